@@ -1,0 +1,405 @@
+//! The command line: `--batch` (both stages headless), `apply`, `simulate`. Parsing is clap;
+//! each command calls into the library and returns an error for `main` to print.
+
+use std::fmt::Write as _;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+use crate::coefficients::CoefficientFile;
+use crate::coefficients::apply::Corrector;
+use crate::geometry::Component;
+use crate::log::{self, Log};
+use crate::progress::{Cancel, Progress};
+use crate::sim;
+use crate::solve::{self, Calibration, stage1};
+
+/// Calibrates a towed airborne fluxgate magnetic tensor gradiometer.
+#[derive(Debug, Parser)]
+#[command(name = "gradcal", version, args_conflicts_with_subcommands = true)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Option<Command>,
+    /// Run both correction stages headless and write the coefficient file.
+    #[arg(long)]
+    pub batch: bool,
+    #[command(flatten)]
+    pub batch_args: BatchArgs,
+}
+
+/// Options of `--batch`.
+#[derive(Debug, Args)]
+pub struct BatchArgs {
+    /// High-altitude rectangle-flight log (MCAP or CSV) [default: fixtures/flight.mcap].
+    #[arg(long, value_name = "LOG")]
+    pub flight: Option<PathBuf>,
+    /// Ground-rotation log (MCAP or CSV) [default: fixtures/ground.mcap].
+    #[arg(long, value_name = "LOG")]
+    pub ground: Option<PathBuf>,
+    /// Coefficient file to write.
+    #[arg(long, value_name = "JSON", default_value = "coefficients.json")]
+    pub out: PathBuf,
+    /// Use flight samples at or above this altitude, m [default: automatic from the position topic].
+    #[arg(long, value_name = "M", conflicts_with = "flight_time")]
+    pub min_alt_m: Option<f64>,
+    /// Use flight samples with log time in START:END, seconds.
+    #[arg(long, value_name = "START:END")]
+    pub flight_time: Option<String>,
+    /// Highest derivative order tried per component (chosen from the data up to this).
+    #[arg(long, default_value_t = 2)]
+    pub max_order: usize,
+    /// Savitzky-Golay window, samples (odd).
+    #[arg(long, default_value_t = 7)]
+    pub sg_window: usize,
+    /// Savitzky-Golay polynomial order.
+    #[arg(long, default_value_t = 3)]
+    pub sg_polyorder: usize,
+    /// Largest relative uncertainty of a scale factor p accepted for export.
+    #[arg(long, default_value_t = 0.005)]
+    pub max_p_uncertainty: f64,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Apply a coefficient file to a log: corrected components and C_T per sample, CSV.
+    Apply {
+        /// Coefficient file.
+        #[arg(long, value_name = "JSON")]
+        coeffs: PathBuf,
+        /// Log to correct (MCAP or CSV).
+        #[arg(long = "in", value_name = "LOG")]
+        input: PathBuf,
+        /// CSV to write: t_s,gxx,gyx,gzx,gxz,gyz,gzz,ct (nT/m).
+        #[arg(long, value_name = "CSV")]
+        out: PathBuf,
+    },
+    /// Write a simulated log (MCAP) and its truth file (<out>.truth.json).
+    Simulate(SimulateArgs),
+}
+
+/// Which log to simulate.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum SimKind {
+    Flight,
+    Ground,
+}
+
+/// Options of `simulate`.
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    pub kind: SimKind,
+    /// Instrument seed: the same seed gives the same instrument in flight and ground logs.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Trajectory and noise seed [default: the instrument seed].
+    #[arg(long)]
+    pub trajectory_seed: Option<u64>,
+    /// Duration, s [default: 900 flight, 300 ground].
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+    /// Sample rate, Hz.
+    #[arg(long, default_value_t = 40.0)]
+    pub rate_hz: f64,
+    /// White noise per fluxgate axis, nT rms.
+    #[arg(long, default_value_t = 0.05)]
+    pub noise_nt: f64,
+    /// Largest fluxgate delay, ms (each fluxgate's is uniform in 0..this).
+    #[arg(long, default_value_t = 3.0)]
+    pub max_delay_ms: f64,
+    /// Scale of the bird's swings or the operator's rotation; 0 = none.
+    #[arg(long, default_value_t = 1.0)]
+    pub motion_scale: f64,
+    /// Ground site (different buried sources).
+    #[arg(long, default_value_t = 0)]
+    pub site: u64,
+    /// MCAP file to write.
+    #[arg(long, value_name = "MCAP")]
+    pub out: PathBuf,
+}
+
+/// Runs the parsed command line.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Some(Command::Apply { coeffs, input, out }) => apply(&coeffs, &input, &out),
+        Some(Command::Simulate(args)) => simulate(&args),
+        None if cli.batch => batch(&cli.batch_args),
+        None => {
+            use clap::CommandFactory;
+            Cli::command().print_help()?;
+            println!("\n(no desktop app in this build: use --batch, apply or simulate)");
+            Ok(())
+        }
+    }
+}
+
+/// A terminal progress bar on stderr; hidden when stderr is not a terminal.
+struct Bar(indicatif::ProgressBar);
+
+impl Bar {
+    fn new() -> Bar {
+        let bar = if std::io::stderr().is_terminal() {
+            indicatif::ProgressBar::new(0)
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{msg:40} [{bar:30}] {percent:>3}%")
+                .expect("a valid template")
+                .progress_chars("=> "),
+        );
+        Bar(bar)
+    }
+}
+
+impl Progress for Bar {
+    fn phase(&self, name: &str, total: u64) {
+        self.0.set_message(name.to_string());
+        self.0.set_length(total);
+        self.0.set_position(0);
+    }
+    fn advance(&self, done: u64) {
+        self.0.set_position(done);
+    }
+}
+
+/// A file of the repository's fixtures, found from the working folder or the source tree.
+fn fixture(name: &str) -> PathBuf {
+    let local = Path::new("fixtures").join(name);
+    if local.exists() {
+        return local;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures")
+        .join(name)
+}
+
+fn import(path: &Path, what: &str, progress: &dyn Progress) -> Result<Log> {
+    let log =
+        log::import_with(path, progress).with_context(|| format!("importing the {what} log"))?;
+    for w in &log.warnings {
+        eprintln!("warning: {w}");
+    }
+    Ok(log)
+}
+
+fn parse_range(text: &str) -> Result<(f64, f64)> {
+    let (a, b) = text
+        .split_once(':')
+        .with_context(|| format!("--flight-time {text:?}: expected START:END in seconds"))?;
+    let parse = |s: &str| -> Result<f64> {
+        s.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .with_context(|| format!("--flight-time {text:?}: {s:?} is not a number of seconds"))
+    };
+    let (a, b) = (parse(a)?, parse(b)?);
+    if b <= a {
+        bail!("--flight-time {text:?}: END must be after START");
+    }
+    Ok((a, b))
+}
+
+fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
+    let mut settings = solve::Settings::default();
+    let s1 = &mut settings.stage1;
+    s1.window = args.sg_window;
+    s1.polyorder = args.sg_polyorder;
+    s1.max_order = args.max_order;
+    s1.selection = match (&args.flight_time, args.min_alt_m) {
+        (Some(range), _) => {
+            let (a, b) = parse_range(range)?;
+            stage1::Selection::TimeRange(a, b)
+        }
+        (None, Some(h)) => stage1::Selection::MinAltitude(h),
+        (None, None) => stage1::Selection::Auto,
+    };
+    settings.stage2.max_p_uncertainty = args.max_p_uncertainty;
+    Ok(settings)
+}
+
+fn batch(args: &BatchArgs) -> Result<()> {
+    let settings = batch_settings(args)?;
+    let flight_path = args
+        .flight
+        .clone()
+        .unwrap_or_else(|| fixture("flight.mcap"));
+    let ground_path = args
+        .ground
+        .clone()
+        .unwrap_or_else(|| fixture("ground.mcap"));
+    let bar = Bar::new();
+    let flight = import(&flight_path, "flight", &bar)?;
+    let ground = import(&ground_path, "ground", &bar)?;
+    let result = solve::calibrate(&flight, &ground, &settings, &bar, &Cancel::default());
+    bar.0.finish_and_clear();
+    let cal = result.context("no coefficient file written")?;
+    for w in &cal.stage1.warnings {
+        eprintln!("warning: {w}");
+    }
+    cal.coefficients
+        .write(&args.out)
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    print!("{}", report(&cal, &flight_path, &ground_path));
+    println!("wrote {}", args.out.display());
+    Ok(())
+}
+
+/// The batch report: a table laid out like Table I of the paper, then the scale factors.
+pub fn report(cal: &Calibration, flight: &Path, ground: &Path) -> String {
+    let s1 = &cal.stage1;
+    let s2 = &cal.stage2;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "Stage 1, high-altitude flight: {} ({} samples, {})",
+        flight.display(),
+        s1.samples_used,
+        s1.selection
+    );
+    let _ = writeln!(
+        out,
+        "{:<9} {:>17} {:>16} {:>17} {:>5} {:>10}",
+        "component",
+        "RMS before (nT/m)",
+        "RMS after (nT/m)",
+        "improvement ratio",
+        "order",
+        "condition"
+    );
+    for f in &s1.components {
+        let _ = writeln!(
+            out,
+            "{:<9} {:>17.3} {:>16.3} {:>17.1} {:>5} {:>10.3e}",
+            f.component,
+            f.rms_before_nt_m,
+            f.rms_after_nt_m,
+            f.improvement_ratio,
+            f.order,
+            f.condition_number
+        );
+    }
+    let _ = writeln!(
+        out,
+        "{:<9} {:>17.3} {:>16.3} {:>17.1}",
+        "C_T", s1.ct.rms_before_nt_m, s1.ct.rms_after_nt_m, s1.ct.improvement_ratio
+    );
+    let _ = writeln!(
+        out,
+        "\nStage 2, ground rotation: {} ({} samples, turned up to {:.0} deg, model {})",
+        ground.display(),
+        s2.samples_used,
+        s2.rotation_deg,
+        s2.ground_model
+    );
+    for s in &s2.scales {
+        let _ = writeln!(
+            out,
+            "  p_{} = {:.5} +- {:.5}  ({:.3} %)",
+            &s.component[1..],
+            s.p,
+            s.sigma,
+            100.0 * s.sigma / s.p
+        );
+    }
+    let _ = writeln!(
+        out,
+        "  C_T mean {:.2} nT/m, spread {:.3} -> {:.3} nT/m; curl g_zx - g_xz rms {:.3} -> {:.3} nT/m",
+        s2.ct_mean_nt_m,
+        s2.ct_spread_before_nt_m,
+        s2.ct_spread_after_nt_m,
+        s2.curl_rms_before_nt_m,
+        s2.curl_rms_after_nt_m
+    );
+    out
+}
+
+fn apply(coeffs: &Path, input: &Path, out: &Path) -> Result<()> {
+    let file = CoefficientFile::read(coeffs)?;
+    let bar = Bar::new();
+    let log = import(input, "input", &bar)?;
+    bar.0.finish_and_clear();
+    if (log.sample_rate_hz / file.sample_rate_hz - 1.0).abs() > 0.01 {
+        eprintln!(
+            "warning: {} is sampled at {:.3} Hz but the coefficients were fitted at {:.3} Hz; derivatives use the file's rate",
+            input.display(),
+            log.sample_rate_hz,
+            file.sample_rate_hz
+        );
+    }
+    if !file.instrument.serial.is_empty()
+        && !log.info.serial.is_empty()
+        && file.instrument.serial != log.info.serial
+    {
+        eprintln!(
+            "warning: {} is from instrument {} but the coefficients are for {}",
+            input.display(),
+            log.info.serial,
+            file.instrument.serial
+        );
+    }
+    let corrector = Corrector::new(&file).with_context(|| format!("{}", coeffs.display()))?;
+    let corrected = corrector.correct(&log, None);
+    let mut csv = String::with_capacity(corrected.g.len() * 100 + 64);
+    csv.push_str("t_s");
+    for c in Component::ALL {
+        csv.push(',');
+        csv.push_str(c.name());
+    }
+    csv.push_str(",ct\n");
+    for (t, g) in corrected.t_s.iter().zip(&corrected.g) {
+        let _ = write!(csv, "{t:.6}");
+        for v in g {
+            let _ = write!(csv, ",{v:.4}");
+        }
+        let _ = writeln!(csv, ",{:.4}", crate::geometry::ct(g));
+    }
+    crate::fsutil::write_atomically(out, csv.as_bytes())
+        .with_context(|| format!("writing {}", out.display()))?;
+    eprintln!(
+        "wrote {} corrected samples to {}",
+        corrected.g.len(),
+        out.display()
+    );
+    Ok(())
+}
+
+fn simulate(args: &SimulateArgs) -> Result<()> {
+    let kind = match args.kind {
+        SimKind::Flight => sim::Kind::Flight,
+        SimKind::Ground => sim::Kind::Ground,
+    };
+    let mut s = sim::Settings::new(kind, args.seed);
+    s.trajectory_seed = args.trajectory_seed.unwrap_or(args.seed);
+    if let Some(d) = args.duration_s {
+        s.duration_s = d;
+    }
+    s.rate_hz = args.rate_hz;
+    s.noise_nt = args.noise_nt;
+    s.max_delay_s = args.max_delay_ms * 1e-3;
+    s.motion_scale = args.motion_scale;
+    s.site = args.site;
+    for (name, v) in [("--duration-s", s.duration_s), ("--rate-hz", s.rate_hz)] {
+        if !(v.is_finite() && v > 0.0) {
+            bail!("{name} must be positive, got {v}");
+        }
+    }
+    for (name, v) in [
+        ("--noise-nt", s.noise_nt),
+        ("--max-delay-ms", s.max_delay_s),
+        ("--motion-scale", s.motion_scale),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            bail!("{name} must be zero or positive, got {v}");
+        }
+    }
+    if s.duration_s * s.rate_hz < 2.0 {
+        bail!("the log would have fewer than 2 samples");
+    }
+    let truth = sim::write(&s, &args.out)?;
+    eprintln!("wrote {} and {}", args.out.display(), truth.display());
+    Ok(())
+}

@@ -1,0 +1,364 @@
+//! The coefficient file the survey logger reads (SPEC.md section 4): its serde model, the
+//! validating reader, the atomic writer, and (in [`apply`]) the one implementation of the
+//! correction formula.
+
+pub mod apply;
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::{Baselines, Component};
+
+/// Value of the `format` field.
+pub const FORMAT: &str = "gradcal.coefficients";
+/// The file version this code reads and writes.
+pub const VERSION: u32 = 1;
+/// The only derivative method SPEC.md defines.
+pub const SAVITZKY_GOLAY: &str = "savitzky-golay";
+
+/// A whole coefficient file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CoefficientFile {
+    pub format: String,
+    pub version: u32,
+    pub created_utc: String,
+    pub instrument: Instrument,
+    pub sample_rate_hz: f64,
+    pub derivative: Derivative,
+    pub components: Components,
+    /// Fit figures of both stages (see README "Coefficient file"); absent in files of other tools.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub quality: Option<serde_json::Value>,
+    /// Input files with SHA-256, solver settings and software version.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inputs: Option<serde_json::Value>,
+}
+
+/// Instrument identity and geometry.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Instrument {
+    pub serial: String,
+    pub baseline_x_m: f64,
+    pub baseline_z_m: f64,
+}
+
+/// The derivative filter the formula uses.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Derivative {
+    pub method: String,
+    pub window: usize,
+    pub polyorder: usize,
+}
+
+/// The six components, each required.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Components {
+    pub gxx: ComponentCoefficients,
+    pub gyx: ComponentCoefficients,
+    pub gzx: ComponentCoefficients,
+    pub gxz: ComponentCoefficients,
+    pub gyz: ComponentCoefficients,
+    pub gzz: ComponentCoefficients,
+}
+
+impl Components {
+    /// Builds the set from one entry per component, in [`Component::ALL`] order.
+    pub fn from_array(c: [ComponentCoefficients; 6]) -> Self {
+        let [gxx, gyx, gzx, gxz, gyz, gzz] = c;
+        Components {
+            gxx,
+            gyx,
+            gzx,
+            gxz,
+            gyz,
+            gzz,
+        }
+    }
+
+    /// The entry of one component.
+    pub fn get(&self, c: Component) -> &ComponentCoefficients {
+        match c {
+            Component::Gxx => &self.gxx,
+            Component::Gyx => &self.gyx,
+            Component::Gzx => &self.gzx,
+            Component::Gxz => &self.gxz,
+            Component::Gyz => &self.gyz,
+            Component::Gzz => &self.gzz,
+        }
+    }
+
+    /// The entry of one component, mutable.
+    pub fn get_mut(&mut self, c: Component) -> &mut ComponentCoefficients {
+        match c {
+            Component::Gxx => &mut self.gxx,
+            Component::Gyx => &mut self.gyx,
+            Component::Gzx => &mut self.gzx,
+            Component::Gxz => &mut self.gxz,
+            Component::Gyz => &mut self.gyz,
+            Component::Gzz => &mut self.gzz,
+        }
+    }
+}
+
+/// Coefficients of one component `g_uv`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ComponentCoefficients {
+    pub pair: [usize; 2],
+    pub field_axis: String,
+    pub baseline_m: f64,
+    pub n: Row,
+    pub m: Row,
+    #[serde(rename = "offset_nT")]
+    pub offset_nt: f64,
+    pub scale: f64,
+}
+
+/// The static row and derivative rows applied to one fluxgate's three axes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    #[serde(rename = "static")]
+    pub static_row: [f64; 3],
+    /// Rows for derivative orders 1..=h.
+    pub derivatives: Vec<[f64; 3]>,
+}
+
+impl Row {
+    /// The identity row `e_u` with no derivative terms: the reference fluxgate of stage 1.
+    pub fn unit(axis: usize) -> Row {
+        let mut static_row = [0.0; 3];
+        static_row[axis] = 1.0;
+        Row {
+            static_row,
+            derivatives: Vec::new(),
+        }
+    }
+}
+
+/// What is wrong with a coefficient file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CoefficientError {
+    #[error("cannot read coefficient file {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("coefficient file {path} is not valid: {source}")]
+    Json {
+        path: String,
+        source: serde_json::Error,
+    },
+    #[error("coefficient file {path} is not valid: {reason}")]
+    Invalid { path: String, reason: String },
+}
+
+impl CoefficientFile {
+    /// Baselines of the instrument the file was made for.
+    pub fn baselines(&self) -> Baselines {
+        Baselines {
+            x_m: self.instrument.baseline_x_m,
+            z_m: self.instrument.baseline_z_m,
+        }
+    }
+
+    /// Checks everything SPEC.md section 4 requires beyond the JSON shape.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.format != FORMAT {
+            return Err(format!("format is {:?}, expected {FORMAT:?}", self.format));
+        }
+        if self.version != VERSION {
+            return Err(format!(
+                "version is {}, this reader knows {VERSION}",
+                self.version
+            ));
+        }
+        if !(self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0) {
+            return Err(format!(
+                "sample_rate_hz must be positive, got {}",
+                self.sample_rate_hz
+            ));
+        }
+        let d = &self.derivative;
+        if d.method != SAVITZKY_GOLAY {
+            return Err(format!(
+                "derivative.method is {:?}, expected {SAVITZKY_GOLAY:?}",
+                d.method
+            ));
+        }
+        if d.window < 3 || d.window % 2 == 0 {
+            return Err(format!(
+                "derivative.window must be odd and at least 3, got {}",
+                d.window
+            ));
+        }
+        if d.polyorder == 0 || d.polyorder >= d.window {
+            return Err(format!(
+                "derivative.polyorder must be between 1 and window - 1, got {}",
+                d.polyorder
+            ));
+        }
+        for (name, b) in [
+            ("baseline_x_m", self.instrument.baseline_x_m),
+            ("baseline_z_m", self.instrument.baseline_z_m),
+        ] {
+            if !(b.is_finite() && b > 0.0) {
+                return Err(format!("instrument.{name} must be positive, got {b}"));
+            }
+        }
+        for c in Component::ALL {
+            let e = self.components.get(c);
+            let name = c.name();
+            let (n, m) = c.pair();
+            if e.pair != [n, m] {
+                return Err(format!(
+                    "{name}.pair is {:?}, SPEC requires [{n}, {m}]",
+                    e.pair
+                ));
+            }
+            if e.field_axis != c.field_axis_name() {
+                return Err(format!(
+                    "{name}.field_axis is {:?}, SPEC requires {:?}",
+                    e.field_axis,
+                    c.field_axis_name()
+                ));
+            }
+            if !(e.baseline_m.is_finite() && e.baseline_m > 0.0) {
+                return Err(format!(
+                    "{name}.baseline_m must be positive, got {}",
+                    e.baseline_m
+                ));
+            }
+            if !e.scale.is_finite() || e.scale == 0.0 {
+                return Err(format!(
+                    "{name}.scale must be finite and non-zero, got {}",
+                    e.scale
+                ));
+            }
+            for (which, row) in [("n", &e.n), ("m", &e.m)] {
+                if row.derivatives.len() > d.polyorder {
+                    return Err(format!(
+                        "{name}.{which} has derivative order {} but the filter's polyorder is {}",
+                        row.derivatives.len(),
+                        d.polyorder
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads and validates a file.
+    pub fn read(path: &Path) -> Result<CoefficientFile, CoefficientError> {
+        let shown = path.display().to_string();
+        let bytes = std::fs::read(path).map_err(|source| CoefficientError::Io {
+            path: shown.clone(),
+            source,
+        })?;
+        Self::from_slice(&bytes, &shown)
+    }
+
+    /// Parses and validates file contents; `path` only names the source in errors.
+    pub fn from_slice(bytes: &[u8], path: &str) -> Result<CoefficientFile, CoefficientError> {
+        let file: CoefficientFile =
+            serde_json::from_slice(bytes).map_err(|source| CoefficientError::Json {
+                path: path.to_string(),
+                source,
+            })?;
+        file.validate()
+            .map_err(|reason| CoefficientError::Invalid {
+                path: path.to_string(),
+                reason,
+            })?;
+        Ok(file)
+    }
+
+    /// Writes the file atomically (temp file in the same folder, then rename).
+    pub fn write(&self, path: &Path) -> std::io::Result<()> {
+        let mut json = serde_json::to_vec_pretty(self).map_err(std::io::Error::other)?;
+        json.push(b'\n');
+        crate::fsutil::write_atomically(path, &json)
+    }
+}
+
+/// The current time as SPEC.md's `created_utc` (RFC 3339, seconds, `Z`).
+pub fn now_utc() -> String {
+    humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SPEC_EXAMPLE_COMPONENT: &str = r#"{
+      "pair": [0, 2], "field_axis": "x", "baseline_m": 0.1,
+      "n": {"static": [1.0, 0.0, 0.0], "derivatives": []},
+      "m": {"static": [0.99, 0.002, -0.001], "derivatives": [[0.0011, 0.0, 0.0]]},
+      "offset_nT": -12.3,
+      "scale": 1.0021
+    }"#;
+
+    fn example(components: &str) -> String {
+        format!(
+            r#"{{
+  "format": "gradcal.coefficients", "version": 1, "created_utc": "2026-12-13T10:00:00Z",
+  "instrument": {{"serial": "GT-0042", "baseline_x_m": 0.1, "baseline_z_m": 0.1}},
+  "sample_rate_hz": 40.0,
+  "derivative": {{"method": "savitzky-golay", "window": 7, "polyorder": 3}},
+  "components": {components}
+}}"#
+        )
+    }
+
+    fn all_six(gxx: &str) -> String {
+        let other = |pair: &str, axis: &str| {
+            format!(
+                r#"{{"pair": {pair}, "field_axis": "{axis}", "baseline_m": 0.1,
+                "n": {{"static": [1,0,0], "derivatives": []}}, "m": {{"static": [1,0,0], "derivatives": []}},
+                "offset_nT": 0, "scale": 1}}"#
+            )
+        };
+        format!(
+            r#"{{"gxx": {gxx}, "gyx": {}, "gzx": {}, "gxz": {}, "gyz": {}, "gzz": {}}}"#,
+            other("[0,2]", "y"),
+            other("[0,2]", "z"),
+            other("[1,3]", "x"),
+            other("[1,3]", "y"),
+            other("[1,3]", "z")
+        )
+    }
+
+    #[test]
+    fn reads_the_spec_example() {
+        let text = example(&all_six(SPEC_EXAMPLE_COMPONENT));
+        let file = CoefficientFile::from_slice(text.as_bytes(), "example.json").unwrap();
+        assert_eq!(file.components.gxx.m.derivatives, vec![[0.0011, 0.0, 0.0]]);
+        assert_eq!(file.components.gxx.offset_nt, -12.3);
+        // Written back, it reads the same.
+        let again = serde_json::to_vec(&file).unwrap();
+        assert_eq!(CoefficientFile::from_slice(&again, "again").unwrap(), file);
+    }
+
+    #[test]
+    fn rejects_what_spec_forbids_with_a_reason() {
+        let missing = example(r#"{"gxx": {}}"#);
+        let err = CoefficientFile::from_slice(missing.as_bytes(), "x.json").unwrap_err();
+        assert!(err.to_string().contains("x.json"), "{err}");
+
+        let wrong_pair = example(&all_six(
+            &SPEC_EXAMPLE_COMPONENT.replace("[0, 2]", "[2, 0]"),
+        ));
+        let err = CoefficientFile::from_slice(wrong_pair.as_bytes(), "x.json").unwrap_err();
+        assert!(err.to_string().contains("gxx.pair"), "{err}");
+
+        let deep = example(&all_six(
+            &SPEC_EXAMPLE_COMPONENT
+                .replace("[[0.0011, 0.0, 0.0]]", "[[0,0,0],[0,0,0],[0,0,0],[0,0,0]]"),
+        ));
+        let err = CoefficientFile::from_slice(deep.as_bytes(), "x.json").unwrap_err();
+        assert!(err.to_string().contains("polyorder"), "{err}");
+
+        let err = CoefficientFile::from_slice(b"{not json", "x.json").unwrap_err();
+        assert!(err.to_string().contains("x.json"), "{err}");
+    }
+}

@@ -1,0 +1,14 @@
+//! gradcal: calibration of a towed airborne fluxgate magnetic tensor gradiometer.
+//!
+//! The domain lives here and never depends on a GUI: [`log`] reads and writes flight and ground
+//! logs, [`sim`] simulates them, [`solve`] fits the two correction stages, [`coefficients`] is the
+//! file the survey logger reads and the one correction formula, and [`cli`] is the command line.
+
+pub mod cli;
+pub mod coefficients;
+pub mod fsutil;
+pub mod geometry;
+pub mod log;
+pub mod progress;
+pub mod sim;
+pub mod solve;

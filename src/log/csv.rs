@@ -1,0 +1,125 @@
+//! CSV logs (SPEC.md section 2.2): one header line, one row per fluxgate sample, required columns
+//! in any order, optional attitude and position, unknown columns ignored.
+
+use std::path::Path;
+
+use super::{Log, LogError, RawStreams};
+
+const FLUX_COLUMNS: [&str; 12] = [
+    "b0x", "b0y", "b0z", "b1x", "b1y", "b1z", "b2x", "b2y", "b2z", "b3x", "b3y", "b3z",
+];
+const ATTITUDE_COLUMNS: [&str; 3] = ["roll_deg", "pitch_deg", "yaw_deg"];
+const POSITION_COLUMNS: [&str; 3] = ["lat_deg", "lon_deg", "alt_m"];
+
+/// Reads a CSV log.
+pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log, LogError> {
+    let file = std::fs::File::open(path).map_err(|source| LogError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .flexible(false)
+        .from_reader(std::io::BufReader::with_capacity(1 << 20, file));
+    let header = reader.headers().map_err(|e| {
+        LogError::invalid(
+            path,
+            format!("not a log: cannot read a CSV header line ({e})"),
+        )
+    })?;
+    let header: Vec<String> = header
+        .iter()
+        .map(|h| h.trim_start_matches('\u{feff}').to_string())
+        .collect();
+    let find = |name: &str| header.iter().position(|h| h == name);
+    let t_col = find("t_s");
+    let flux_cols: Vec<Option<usize>> = FLUX_COLUMNS.iter().map(|c| find(c)).collect();
+    let missing: Vec<&str> = std::iter::once(("t_s", t_col))
+        .chain(FLUX_COLUMNS.iter().copied().zip(flux_cols.iter().copied()))
+        .filter(|(_, c)| c.is_none())
+        .map(|(n, _)| n)
+        .collect();
+    if !missing.is_empty() {
+        return Err(LogError::invalid(
+            path,
+            format!(
+                "not a gradcal log: neither MCAP nor a CSV with the required columns (missing: {})",
+                missing.join(", ")
+            ),
+        ));
+    }
+    let t_col = t_col.expect("checked above");
+    let flux_cols: Vec<usize> = flux_cols
+        .into_iter()
+        .map(|c| c.expect("checked above"))
+        .collect();
+    let optional = |names: [&str; 3]| -> Option<[usize; 3]> {
+        let cols = names.map(find);
+        cols.iter()
+            .all(Option::is_some)
+            .then(|| cols.map(|c| c.expect("all present")))
+    };
+    let attitude_cols = optional(ATTITUDE_COLUMNS);
+    let position_cols = optional(POSITION_COLUMNS);
+
+    let mut raw = RawStreams::default();
+    progress.phase(&format!("reading {}", path.display()), 0);
+    let mut record = csv::StringRecord::new();
+    loop {
+        match reader.read_record(&mut record) {
+            Ok(false) => break,
+            Ok(true) => {}
+            Err(e) => {
+                let line = e.position().map(|p| p.line()).unwrap_or(0);
+                return Err(LogError::invalid(path, format!("line {line}: {e}")));
+            }
+        }
+        let line = record.position().map(|p| p.line()).unwrap_or(0);
+        let cell = |col: usize| -> Result<f64, LogError> {
+            let text = record.get(col).unwrap_or("");
+            let v: f64 = text.parse().map_err(|_| {
+                LogError::invalid(
+                    path,
+                    format!(
+                        "line {line}, column {}: {text:?} is not a number",
+                        header[col]
+                    ),
+                )
+            })?;
+            if !v.is_finite() {
+                return Err(LogError::invalid(
+                    path,
+                    format!(
+                        "line {line}, column {}: non-finite value {text:?}",
+                        header[col]
+                    ),
+                ));
+            }
+            Ok(v)
+        };
+        let t = cell(t_col)?;
+        if let Some(&last) = raw.t_s.last()
+            && t < last
+        {
+            return Err(LogError::invalid(
+                path,
+                format!("line {line}: time goes backwards (t_s {t} after {last})"),
+            ));
+        }
+        let mut b = [[0.0; 3]; 4];
+        for (i, &col) in flux_cols.iter().enumerate() {
+            b[i / 3][i % 3] = cell(col)?;
+        }
+        raw.t_s.push(t);
+        raw.b_nt.push(b);
+        if let Some(cols) = attitude_cols {
+            raw.attitude
+                .push((t, [cell(cols[0])?, cell(cols[1])?, cell(cols[2])?]));
+        }
+        if let Some(cols) = position_cols {
+            raw.position
+                .push((t, [cell(cols[0])?, cell(cols[1])?, cell(cols[2])?]));
+        }
+    }
+    raw.into_log(path)
+}

@@ -1,0 +1,337 @@
+//! A fast path for the three fixed message shapes of SPEC.md section 2.1: the flat JSON
+//! objects of fluxgates, attitude and position, keys in any order. It accepts a subset of what
+//! serde_json accepts and answers `None` for anything else, so the reader then parses the
+//! message with serde_json, which gives the same values or the error to report.
+
+use crate::geometry::Fluxgates;
+
+/// Powers of ten exact in f64.
+const POW10: [f64; 23] = [
+    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
+    1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
+];
+
+struct Cursor<'a> {
+    s: &'a [u8],
+    i: usize,
+}
+
+impl<'a> Cursor<'a> {
+    fn ws(&mut self) {
+        while self.i < self.s.len() && matches!(self.s[self.i], b' ' | b'\t' | b'\n' | b'\r') {
+            self.i += 1;
+        }
+    }
+
+    fn eat(&mut self, c: u8) -> Option<()> {
+        self.ws();
+        (self.s.get(self.i) == Some(&c)).then(|| self.i += 1)
+    }
+
+    fn peek(&mut self) -> Option<u8> {
+        self.ws();
+        self.s.get(self.i).copied()
+    }
+
+    /// A key without escapes.
+    fn key(&mut self) -> Option<&'a [u8]> {
+        self.eat(b'"')?;
+        let start = self.i;
+        while *self.s.get(self.i)? != b'"' {
+            if self.s[self.i] == b'\\' {
+                return None;
+            }
+            self.i += 1;
+        }
+        let k = &self.s[start..self.i];
+        self.i += 1;
+        self.eat(b':')?;
+        Some(k)
+    }
+
+    /// A JSON number: optional minus, digits without a leading zero, optional fraction and
+    /// exponent. Returns the text and, when it fits Clinger's fast path (mantissa below 2^53,
+    /// power of ten within 10^22, both exact in f64, so one correctly rounded operation), the
+    /// value.
+    fn number(&mut self) -> Option<(&'a [u8], Option<f64>)> {
+        self.ws();
+        let start = self.i;
+        let mut mantissa: u64 = 0;
+        let mut mantissa_digits = 0u32;
+        let mut exp10: i32 = 0;
+        let digits =
+            |c: &mut Self, mantissa: &mut u64, count: &mut u32, frac: bool, exp10: &mut i32| {
+                let from = c.i;
+                while c.i < c.s.len() && c.s[c.i].is_ascii_digit() {
+                    if *count < 19 {
+                        *mantissa = *mantissa * 10 + u64::from(c.s[c.i] - b'0');
+                        if *mantissa != 0 {
+                            *count += 1;
+                        }
+                        if frac {
+                            *exp10 -= 1;
+                        }
+                    } else if !frac {
+                        *exp10 += 1;
+                    }
+                    c.i += 1;
+                }
+                c.i - from
+            };
+        let negative = self.s.get(self.i) == Some(&b'-');
+        if negative {
+            self.i += 1;
+        }
+        let int_start = self.i;
+        let n = digits(self, &mut mantissa, &mut mantissa_digits, false, &mut exp10);
+        if n == 0 || (n > 1 && self.s[int_start] == b'0') {
+            return None;
+        }
+        if self.s.get(self.i) == Some(&b'.') {
+            self.i += 1;
+            if digits(self, &mut mantissa, &mut mantissa_digits, true, &mut exp10) == 0 {
+                return None;
+            }
+        }
+        let mut explicit_exp: i64 = 0;
+        if matches!(self.s.get(self.i), Some(b'e' | b'E')) {
+            self.i += 1;
+            let neg = match self.s.get(self.i) {
+                Some(b'-') => {
+                    self.i += 1;
+                    true
+                }
+                Some(b'+') => {
+                    self.i += 1;
+                    false
+                }
+                _ => false,
+            };
+            let from = self.i;
+            while self.i < self.s.len() && self.s[self.i].is_ascii_digit() {
+                explicit_exp = (explicit_exp * 10 + i64::from(self.s[self.i] - b'0')).min(100_000);
+                self.i += 1;
+            }
+            if self.i == from {
+                return None;
+            }
+            if neg {
+                explicit_exp = -explicit_exp;
+            }
+        }
+        let text = &self.s[start..self.i];
+        let e = i64::from(exp10) + explicit_exp;
+        let fast = (mantissa < (1 << 53) && mantissa_digits < 19 && e.abs() <= 22).then(|| {
+            let m = mantissa as f64;
+            let v = if e >= 0 {
+                m * POW10[e as usize]
+            } else {
+                m / POW10[(-e) as usize]
+            };
+            if negative { -v } else { v }
+        });
+        Some((text, fast))
+    }
+
+    fn f64(&mut self) -> Option<f64> {
+        if let Some(v) = self.plain_decimal() {
+            return Some(v);
+        }
+        let (text, fast) = self.number()?;
+        let v = match fast {
+            Some(v) => v,
+            None => std::str::from_utf8(text).ok()?.parse().ok()?,
+        };
+        v.is_finite().then_some(v)
+    }
+
+    /// The common case in one tight loop: `-?digits(.digits)?` with at most 19 digits and no
+    /// exponent, exact by Clinger's fast path. Leaves the cursor alone when it does not apply.
+    fn plain_decimal(&mut self) -> Option<f64> {
+        self.ws();
+        let s = self.s;
+        let mut i = self.i;
+        let negative = s.get(i) == Some(&b'-');
+        if negative {
+            i += 1;
+        }
+        let int_start = i;
+        let mut m: u64 = 0;
+        while let Some(d) = s.get(i).map(|c| c.wrapping_sub(b'0')).filter(|d| *d <= 9) {
+            m = m.wrapping_mul(10).wrapping_add(u64::from(d));
+            i += 1;
+        }
+        let int_len = i - int_start;
+        if int_len == 0 || (int_len > 1 && s[int_start] == b'0') {
+            return None;
+        }
+        let mut frac_len = 0;
+        if s.get(i) == Some(&b'.') {
+            i += 1;
+            let frac_start = i;
+            while let Some(d) = s.get(i).map(|c| c.wrapping_sub(b'0')).filter(|d| *d <= 9) {
+                m = m.wrapping_mul(10).wrapping_add(u64::from(d));
+                i += 1;
+            }
+            frac_len = i - frac_start;
+            if frac_len == 0 {
+                return None;
+            }
+        }
+        if int_len + frac_len > 19
+            || m >= (1 << 53)
+            || frac_len > 22
+            || matches!(s.get(i), Some(b'e' | b'E'))
+        {
+            return None;
+        }
+        let v = m as f64 / POW10[frac_len];
+        self.i = i;
+        Some(if negative { -v } else { v })
+    }
+
+    fn u64(&mut self) -> Option<u64> {
+        let (text, _) = self.number()?;
+        std::str::from_utf8(text).ok()?.parse().ok()
+    }
+
+    fn triple(&mut self) -> Option<[f64; 3]> {
+        self.eat(b'[')?;
+        let a = self.f64()?;
+        self.eat(b',')?;
+        let b = self.f64()?;
+        self.eat(b',')?;
+        let c = self.f64()?;
+        self.eat(b']')?;
+        Some([a, b, c])
+    }
+
+    /// After a value: `,` (more keys, true) or `}` (end, false).
+    fn next_member(&mut self) -> Option<bool> {
+        match self.peek()? {
+            b',' => {
+                self.i += 1;
+                Some(true)
+            }
+            b'}' => {
+                self.i += 1;
+                self.ws();
+                (self.i == self.s.len()).then_some(false)
+            }
+            _ => None,
+        }
+    }
+}
+
+/// `{"seq": n, "b_nT": [[x,y,z] x4]}`; `seq` may be absent.
+pub fn fluxgates(data: &[u8]) -> Option<(Option<u64>, Fluxgates)> {
+    let mut c = Cursor { s: data, i: 0 };
+    c.eat(b'{')?;
+    let (mut seq, mut b) = (None, None);
+    loop {
+        match c.key()? {
+            b"seq" if seq.is_none() => seq = Some(c.u64()?),
+            b"b_nT" if b.is_none() => {
+                c.eat(b'[')?;
+                let mut v = [[0.0; 3]; 4];
+                for (i, row) in v.iter_mut().enumerate() {
+                    if i > 0 {
+                        c.eat(b',')?;
+                    }
+                    *row = c.triple()?;
+                }
+                c.eat(b']')?;
+                b = Some(v);
+            }
+            _ => return None,
+        }
+        if !c.next_member()? {
+            break;
+        }
+    }
+    Some((seq, b?))
+}
+
+/// A flat object of exactly three numeric members named `keys`, in any order.
+pub fn three(data: &[u8], keys: [&str; 3]) -> Option<[f64; 3]> {
+    let mut c = Cursor { s: data, i: 0 };
+    c.eat(b'{')?;
+    let mut v = [None; 3];
+    loop {
+        let k = c.key()?;
+        let slot = keys.iter().position(|name| name.as_bytes() == k)?;
+        if v[slot].is_some() {
+            return None;
+        }
+        v[slot] = Some(c.f64()?);
+        if !c.next_member()? {
+            break;
+        }
+    }
+    Some([v[0]?, v[1]?, v[2]?])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_the_spec_shapes_and_declines_the_rest() {
+        let (seq, b) = fluxgates(
+            br#" {"seq": 123, "b_nT": [[1,2,3],[4.5,-5e2,6E-1],[7,8,9],[10,11,12.25]]} "#,
+        )
+        .unwrap();
+        assert_eq!(seq, Some(123));
+        assert_eq!(b[1], [4.5, -500.0, 0.6]);
+        assert_eq!(b[3][2], 12.25);
+        let (seq, _) = fluxgates(br#"{"b_nT":[[1,2,3],[4,5,6],[7,8,9],[1,1,1]]}"#).unwrap();
+        assert_eq!(seq, None);
+        for bad in [
+            &br#"{"seq": 1, "b_nT": [[1,2,3],[4,5,6],[7,8,9]]}"#[..],
+            br#"{"seq": 1, "b_nT": [[1,2,3],[4,5,6],[7,8,9],[1,1,NaN]]}"#,
+            br#"{"seq": 1, "b_nT": [[1,2,3],[4,5,6],[7,8,9],[1,1,01]]}"#,
+            br#"{"seq": 1, "seq": 2, "b_nT": [[1,2,3],[4,5,6],[7,8,9],[1,1,1]]}"#,
+            br#"{"seq": 1, "extra": 0, "b_nT": [[1,2,3],[4,5,6],[7,8,9],[1,1,1]]}"#,
+            br#"{"seq": 1, "b_nT": [[1,2,3],[4,5,6],[7,8,9],[1,1,1]]} x"#,
+            br#"{"seq": 1, "b_nT": [[1,2,3],[4,5,6],[7,8,9],[1,1,1e999]]}"#,
+        ] {
+            assert_eq!(fluxgates(bad), None, "{}", String::from_utf8_lossy(bad));
+        }
+        let keys = ["roll_deg", "pitch_deg", "yaw_deg"];
+        assert_eq!(
+            three(br#"{"yaw_deg": 3, "roll_deg": 1.5, "pitch_deg": -2}"#, keys),
+            Some([1.5, -2.0, 3.0])
+        );
+        assert_eq!(three(br#"{"yaw_deg": 3, "roll_deg": 1.5}"#, keys), None);
+    }
+
+    #[test]
+    fn numbers_match_the_standard_parser_exactly() {
+        for text in [
+            "0",
+            "-0",
+            "54321.1234",
+            "-12345.6789",
+            "0.0001",
+            "1e-7",
+            "123456789012345678901234",
+            "0.1",
+            "0.30000000000000004",
+            "9007199254740993",
+            "1.7976931348623157e308",
+            "5e-324",
+            "2.2250738585072014e-308",
+            "12.3456789012345678",
+            "-0.000123E+3",
+            "100000000000000000000000",
+        ] {
+            let mut c = Cursor {
+                s: text.as_bytes(),
+                i: 0,
+            };
+            let got = c.f64().unwrap();
+            let want: f64 = text.parse().unwrap();
+            assert_eq!(got.to_bits(), want.to_bits(), "{text}");
+        }
+    }
+}

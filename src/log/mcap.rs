@@ -1,0 +1,587 @@
+//! MCAP logs (SPEC.md section 2.1): a streaming reader that keeps every complete message of a
+//! damaged or truncated file, and the writer used by the simulator and the recorder.
+
+use std::collections::BTreeMap;
+use std::io::{BufReader, Read, Seek, Write};
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::fastjson;
+use super::{
+    InstrumentInfo, Log, LogError, RawStreams, TOPIC_ATTITUDE, TOPIC_FLUXGATES, TOPIC_INFO,
+    TOPIC_POSITION,
+};
+use crate::geometry::Fluxgates;
+
+#[derive(Serialize, Deserialize)]
+struct FluxgatesMsg {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    seq: Option<u64>,
+    #[serde(rename = "b_nT")]
+    b_nt: Fluxgates,
+}
+
+#[derive(Serialize, Deserialize)]
+struct AttitudeMsg {
+    roll_deg: f64,
+    pitch_deg: f64,
+    yaw_deg: f64,
+}
+
+#[derive(Serialize, Deserialize)]
+struct PositionMsg {
+    lat_deg: f64,
+    lon_deg: f64,
+    alt_m: f64,
+}
+
+/// Counts the bytes pulled from the file, to say how far a damaged file was read.
+struct Counting<R> {
+    inner: R,
+    read: std::rc::Rc<std::cell::Cell<u64>>,
+}
+
+impl<R: Read> Read for Counting<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.read.set(self.read.get() + n as u64);
+        Ok(n)
+    }
+}
+
+/// Per-topic bookkeeping: message count and last log_time, for ordering checks and messages.
+#[derive(Default, Clone)]
+struct TopicState {
+    count: u64,
+    first_ns: Option<u64>,
+    last_ns: Option<u64>,
+}
+
+impl TopicState {
+    fn next(&mut self, path: &Path, topic: &str, log_time: u64) -> Result<u64, LogError> {
+        self.count += 1;
+        if let Some(last) = self.last_ns
+            && log_time < last
+        {
+            return Err(LogError::invalid(
+                path,
+                format!(
+                    "time goes backwards at message {} on topic {topic}: log_time {log_time} ns after {last} ns",
+                    self.count
+                ),
+            ));
+        }
+        self.first_ns.get_or_insert(log_time);
+        self.last_ns = Some(log_time);
+        Ok(self.count)
+    }
+}
+
+fn parse<'a, T: Deserialize<'a>>(
+    path: &Path,
+    topic: &str,
+    index: u64,
+    data: &'a [u8],
+) -> Result<T, LogError> {
+    serde_json::from_slice(data).map_err(|e| {
+        let text = String::from_utf8_lossy(data);
+        let reason = if text.contains("NaN") || text.contains("Infinity") {
+            format!("non-finite number (NaN or Infinity) in message {index} on topic {topic}")
+        } else {
+            format!("malformed JSON in message {index} on topic {topic}: {e}")
+        };
+        LogError::invalid(path, reason)
+    })
+}
+
+fn check_finite(path: &Path, topic: &str, index: u64, values: &[f64]) -> Result<(), LogError> {
+    if values.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(LogError::invalid(
+            path,
+            format!("non-finite number in message {index} on topic {topic}"),
+        ))
+    }
+}
+
+const TOPICS: [&str; 4] = [TOPIC_FLUXGATES, TOPIC_ATTITUDE, TOPIC_POSITION, TOPIC_INFO];
+
+/// Turns messages, in file order, into raw streams; shared by the sequential and the parallel
+/// reader so both accept exactly the same files.
+struct Collector<'p> {
+    path: &'p Path,
+    raw: RawStreams,
+    states: [TopicState; 4],
+    seq_missing: bool,
+}
+
+impl<'p> Collector<'p> {
+    fn new(path: &'p Path) -> Self {
+        Collector {
+            path,
+            raw: RawStreams {
+                seq: Some(Vec::new()),
+                ..RawStreams::default()
+            },
+            states: Default::default(),
+            seq_missing: false,
+        }
+    }
+
+    fn message(
+        &mut self,
+        channel: &mcap::Channel,
+        log_time: u64,
+        data: &[u8],
+    ) -> Result<(), LogError> {
+        let path = self.path;
+        let topic = channel.topic.as_str();
+        let Some(slot) = TOPICS.iter().position(|t| *t == topic) else {
+            return Ok(());
+        };
+        if channel.message_encoding != "json" {
+            return Err(LogError::invalid(
+                path,
+                format!(
+                    "topic {topic} has message encoding {:?}; SPEC requires \"json\"",
+                    channel.message_encoding
+                ),
+            ));
+        }
+        let index = self.states[slot].next(path, topic, log_time)?;
+        let t_s = log_time as f64 * 1e-9;
+        let raw = &mut self.raw;
+        match slot {
+            0 => {
+                let (seq, b_nt) = match fastjson::fluxgates(data) {
+                    Some(v) => v,
+                    None => {
+                        let m: FluxgatesMsg = parse(path, topic, index, data)?;
+                        (m.seq, m.b_nt)
+                    }
+                };
+                check_finite(path, topic, index, b_nt.as_flattened())?;
+                match (seq, raw.seq.as_mut()) {
+                    (Some(s), Some(v)) => v.push(s),
+                    _ => self.seq_missing = true,
+                }
+                raw.t_s.push(t_s);
+                raw.b_nt.push(b_nt);
+            }
+            1 => {
+                let v = match fastjson::three(data, ["roll_deg", "pitch_deg", "yaw_deg"]) {
+                    Some(v) => v,
+                    None => {
+                        let m: AttitudeMsg = parse(path, topic, index, data)?;
+                        [m.roll_deg, m.pitch_deg, m.yaw_deg]
+                    }
+                };
+                check_finite(path, topic, index, &v)?;
+                raw.attitude.push((t_s, v));
+            }
+            2 => {
+                let v = match fastjson::three(data, ["lat_deg", "lon_deg", "alt_m"]) {
+                    Some(v) => v,
+                    None => {
+                        let m: PositionMsg = parse(path, topic, index, data)?;
+                        [m.lat_deg, m.lon_deg, m.alt_m]
+                    }
+                };
+                check_finite(path, topic, index, &v)?;
+                raw.position.push((t_s, v));
+            }
+            _ => {
+                let m: InstrumentInfo = parse(path, topic, index, data)?;
+                check_finite(path, topic, index, &[m.baseline_x_m, m.baseline_z_m])?;
+                if !(m.baseline_x_m > 0.0 && m.baseline_z_m > 0.0) {
+                    return Err(LogError::invalid(
+                        path,
+                        format!("message {index} on topic {topic}: baselines must be positive"),
+                    ));
+                }
+                raw.info.get_or_insert(m);
+            }
+        }
+        Ok(())
+    }
+
+    /// Appends a collector of the messages that follow this one's in the file; `None` when
+    /// the two do not join in time order.
+    fn append(mut self, next: Collector<'p>) -> Option<Collector<'p>> {
+        for (a, b) in self.states.iter_mut().zip(&next.states) {
+            if let (Some(last), Some(first)) = (a.last_ns, b.first_ns)
+                && first < last
+            {
+                return None;
+            }
+            a.count += b.count;
+            if b.last_ns.is_some() {
+                a.last_ns = b.last_ns;
+            }
+        }
+        let r = &mut self.raw;
+        let n = next.raw;
+        r.t_s.extend(n.t_s);
+        r.b_nt.extend(n.b_nt);
+        if let (Some(a), Some(b)) = (r.seq.as_mut(), n.seq) {
+            a.extend(b);
+        }
+        r.attitude.extend(n.attitude);
+        r.position.extend(n.position);
+        if r.info.is_none() {
+            r.info = n.info;
+        }
+        self.seq_missing |= next.seq_missing;
+        Some(self)
+    }
+
+    fn finish(mut self) -> Result<Log, LogError> {
+        if self.raw.t_s.is_empty() {
+            let seen: Vec<&str> = TOPICS
+                .iter()
+                .zip(&self.states)
+                .filter(|(_, s)| s.count > 0)
+                .map(|(t, _)| *t)
+                .collect();
+            return Err(LogError::invalid(
+                self.path,
+                format!(
+                    "no messages on the required topic {TOPIC_FLUXGATES} (gradcal topics found: {})",
+                    if seen.is_empty() {
+                        "none".to_string()
+                    } else {
+                        seen.join(", ")
+                    }
+                ),
+            ));
+        }
+        if self.seq_missing {
+            self.raw.seq = None;
+        }
+        self.raw.into_log(self.path)
+    }
+}
+
+/// Reads an MCAP log. Every complete message before damage is kept, with a warning. A complete,
+/// indexed file is read on two threads, chunk by chunk; anything unusual is read sequentially.
+pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log, LogError> {
+    if let Some(log) = read_indexed(path, progress) {
+        return log;
+    }
+    read_sequential(path, progress)
+}
+
+/// The sequential reader: streams the file in order, stops at the first damage.
+fn read_sequential(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log, LogError> {
+    let io_err = |source| LogError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(io_err)?;
+    let total = file.metadata().map_err(io_err)?.len();
+    let read_bytes = std::rc::Rc::new(std::cell::Cell::new(0u64));
+    let source = Counting {
+        inner: BufReader::with_capacity(1 << 20, file),
+        read: read_bytes.clone(),
+    };
+    let mut collector = Collector::new(path);
+    progress.phase(&format!("reading {}", path.display()), total);
+    for message in mcap::io::MessageReader::new(source) {
+        let message = match message {
+            Ok(m) => m,
+            Err(e) => {
+                let raw = &mut collector.raw;
+                if raw.t_s.is_empty() {
+                    return Err(LogError::invalid(
+                        path,
+                        format!("not a readable MCAP file ({e}); no fluxgate sample could be read"),
+                    ));
+                }
+                let span = raw.t_s.last().unwrap_or(&0.0) - raw.t_s.first().unwrap_or(&0.0);
+                let (count, read) = (raw.t_s.len(), read_bytes.get());
+                raw.warnings.push(format!(
+                    "{}: damaged or truncated after {read} of {total} bytes ({e}); kept the {count} complete fluxgate samples before it ({span:.1} s)",
+                    path.display(),
+                ));
+                break;
+            }
+        };
+        collector.message(&message.channel, message.log_time, &message.data)?;
+        if collector.raw.t_s.len() % 8192 == 0 {
+            progress.advance(read_bytes.get());
+        }
+    }
+    collector.finish()
+}
+
+/// Reads the summary section, if the file has a complete one.
+fn summary(file: &std::fs::File, len: u64) -> Option<mcap::Summary> {
+    use mcap::sans_io::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
+    use std::os::unix::fs::FileExt;
+    let mut reader =
+        SummaryReader::new_with_options(SummaryReaderOptions::default().with_file_size(len));
+    let mut pos = 0u64;
+    while let Some(event) = reader.next_event() {
+        match event.ok()? {
+            SummaryReadEvent::ReadRequest(n) => {
+                let buf = reader.insert(n);
+                let read = file.read_at(buf, pos).ok()?;
+                pos += read as u64;
+                reader.notify_read(read);
+            }
+            SummaryReadEvent::SeekRequest(to) => {
+                pos = match to {
+                    std::io::SeekFrom::Start(p) => p,
+                    std::io::SeekFrom::End(d) => len.checked_add_signed(d)?,
+                    std::io::SeekFrom::Current(d) => pos.checked_add_signed(d)?,
+                };
+                reader.notify_seeked(pos);
+            }
+        }
+    }
+    reader.finish()
+}
+
+/// Messages of a run of chunks, in file order, into a collector.
+fn read_chunks<'p>(
+    path: &'p Path,
+    file: &std::fs::File,
+    summary: &mcap::Summary,
+    chunks: &[mcap::records::ChunkIndex],
+    reserve: Option<usize>,
+) -> Option<(Collector<'p>, u64)> {
+    use std::os::unix::fs::FileExt;
+    let mut collector = Collector::new(path);
+    if let Some(n) = reserve {
+        collector.raw.t_s.reserve_exact(n);
+        collector.raw.b_nt.reserve_exact(n);
+        if let Some(seq) = collector.raw.seq.as_mut() {
+            seq.reserve_exact(n);
+        }
+    }
+    let mut buf = Vec::new();
+    let mut messages = 0u64;
+    for index in chunks {
+        buf.resize(usize::try_from(index.chunk_length).ok()?, 0);
+        file.read_exact_at(&mut buf, index.chunk_start_offset)
+            .ok()?;
+        if buf.len() < 9 || buf[0] != 0x06 {
+            return None;
+        }
+        let (header, data) = match mcap::parse_record(0x06, &buf[9..]).ok()? {
+            mcap::records::Record::Chunk { header, data } => (header, data),
+            _ => return None,
+        };
+        for record in mcap::read::ChunkReader::new(header, &data).ok()? {
+            if let mcap::records::Record::Message { header, data } = record.ok()? {
+                let channel = summary.channels.get(&header.channel_id)?;
+                collector.message(channel, header.log_time, &data).ok()?;
+                messages += 1;
+            }
+        }
+    }
+    Some((collector, messages))
+}
+
+/// The parallel reader for complete, indexed files; `None` sends the file to the sequential
+/// reader (no summary, messages outside chunks, or anything it would have to report).
+fn read_indexed(
+    path: &Path,
+    progress: &dyn crate::progress::Progress,
+) -> Option<Result<Log, LogError>> {
+    let file = std::fs::File::open(path).ok()?;
+    let len = file.metadata().ok()?.len();
+    let summary = summary(&file, len)?;
+    let expected = summary.stats.as_ref()?.message_count;
+    let mut chunks = summary.chunk_indexes.clone();
+    if chunks.is_empty() {
+        return None;
+    }
+    chunks.sort_by_key(|c| c.chunk_start_offset);
+    progress.phase(&format!("reading {}", path.display()), len);
+    let mid = chunks.len() / 2;
+    // Room for every fluxgate sample in the first half's vectors, so joining does not copy.
+    let stats = summary.stats.as_ref()?;
+    let fluxgate_count: u64 = summary
+        .channels
+        .iter()
+        .filter(|(_, c)| c.topic == TOPIC_FLUXGATES)
+        .filter_map(|(id, _)| stats.channel_message_counts.get(id))
+        .sum();
+    let reserve = usize::try_from(fluxgate_count).ok();
+    let (first, second) = chunks.split_at(mid);
+    let (a, b) = std::thread::scope(|scope| {
+        let other = std::thread::Builder::new()
+            .name("mcap-reader".into())
+            .spawn_scoped(scope, || read_chunks(path, &file, &summary, second, None))
+            .ok()?;
+        let a = read_chunks(path, &file, &summary, first, reserve);
+        let b = other.join().ok()?;
+        Some((a?, b?))
+    })?;
+    if a.1 + b.1 != expected {
+        return None;
+    }
+    progress.advance(len);
+    let collector = a.0.append(b.0)?;
+    Some(collector.finish())
+}
+
+const FLUXGATES_SCHEMA: &str = r#"{"type":"object","properties":{"seq":{"type":"integer"},"b_nT":{"type":"array","minItems":4,"maxItems":4,"items":{"type":"array","minItems":3,"maxItems":3,"items":{"type":"number"}}}},"required":["b_nT"]}"#;
+const ATTITUDE_SCHEMA: &str = r#"{"type":"object","properties":{"roll_deg":{"type":"number"},"pitch_deg":{"type":"number"},"yaw_deg":{"type":"number"}},"required":["roll_deg","pitch_deg","yaw_deg"]}"#;
+const POSITION_SCHEMA: &str = r#"{"type":"object","properties":{"lat_deg":{"type":"number"},"lon_deg":{"type":"number"},"alt_m":{"type":"number"}},"required":["lat_deg","lon_deg","alt_m"]}"#;
+const INFO_SCHEMA: &str = r#"{"type":"object","properties":{"serial":{"type":"string"},"firmware":{"type":"string"},"baseline_x_m":{"type":"number"},"baseline_z_m":{"type":"number"}}}"#;
+
+/// One sample as the writer takes it.
+#[derive(Debug, Clone, Copy)]
+pub struct SampleRecord {
+    pub t_ns: u64,
+    pub seq: u64,
+    pub b_nt: Fluxgates,
+    pub attitude_deg: Option<[f64; 3]>,
+    pub position: Option<[f64; 3]>,
+}
+
+/// Writes SPEC-conformant MCAP logs, zstd-compressed chunks.
+pub struct McapLogWriter<W: Write + Seek> {
+    writer: mcap::Writer<W>,
+    channels: [u16; 4],
+    sequence: u32,
+    buf: Vec<u8>,
+}
+
+impl<W: Write + Seek> McapLogWriter<W> {
+    /// Starts a log and writes the instrument info at `t_ns`.
+    pub fn new(w: W, info: &InstrumentInfo, t_ns: u64) -> mcap::McapResult<Self> {
+        let options = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .chunk_size(Some(256 * 1024))
+            .library(concat!("gradcal ", env!("CARGO_PKG_VERSION")));
+        let mut writer = mcap::Writer::with_options(w, options)?;
+        let no_metadata = BTreeMap::new();
+        let mut channels = [0u16; 4];
+        for (slot, (topic, schema_name, schema)) in [
+            (TOPIC_FLUXGATES, "gradcal.Fluxgates", FLUXGATES_SCHEMA),
+            (TOPIC_ATTITUDE, "gradcal.Attitude", ATTITUDE_SCHEMA),
+            (TOPIC_POSITION, "gradcal.Position", POSITION_SCHEMA),
+            (TOPIC_INFO, "gradcal.InstrumentInfo", INFO_SCHEMA),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let schema_id = writer.add_schema(schema_name, "jsonschema", schema.as_bytes())?;
+            channels[slot] = writer.add_channel(schema_id, topic, "json", &no_metadata)?;
+        }
+        let mut this = McapLogWriter {
+            writer,
+            channels,
+            sequence: 0,
+            buf: Vec::with_capacity(512),
+        };
+        this.write_info(info, t_ns)?;
+        Ok(this)
+    }
+
+    fn put(&mut self, slot: usize, t_ns: u64) -> mcap::McapResult<()> {
+        let header = mcap::records::MessageHeader {
+            channel_id: self.channels[slot],
+            sequence: self.sequence,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        self.writer.write_to_known_channel(&header, &self.buf)
+    }
+
+    /// Writes an instrument info message.
+    pub fn write_info(&mut self, info: &InstrumentInfo, t_ns: u64) -> mcap::McapResult<()> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, info).expect("serialising a plain struct to memory");
+        self.put(3, t_ns)
+    }
+
+    /// Writes one fluxgate sample and, when given, attitude and position at the same time.
+    pub fn write_sample(&mut self, s: &SampleRecord) -> mcap::McapResult<()> {
+        self.buf.clear();
+        let msg = FluxgatesMsg {
+            seq: Some(s.seq),
+            b_nt: s.b_nt,
+        };
+        serde_json::to_writer(&mut self.buf, &msg).expect("serialising a plain struct to memory");
+        self.put(0, s.t_ns)?;
+        if let Some([roll_deg, pitch_deg, yaw_deg]) = s.attitude_deg {
+            self.buf.clear();
+            let msg = AttitudeMsg {
+                roll_deg,
+                pitch_deg,
+                yaw_deg,
+            };
+            serde_json::to_writer(&mut self.buf, &msg).expect("serialising a plain struct");
+            self.put(1, s.t_ns)?;
+        }
+        if let Some([lat_deg, lon_deg, alt_m]) = s.position {
+            self.buf.clear();
+            let msg = PositionMsg {
+                lat_deg,
+                lon_deg,
+                alt_m,
+            };
+            serde_json::to_writer(&mut self.buf, &msg).expect("serialising a plain struct");
+            self.put(2, s.t_ns)?;
+        }
+        Ok(())
+    }
+
+    /// Closes the current chunk and flushes it to the file, so a crash loses nothing before it.
+    pub fn flush(&mut self) -> mcap::McapResult<()> {
+        self.writer.flush()
+    }
+
+    /// Writes the summary and the end magic.
+    pub fn finish(mut self) -> mcap::McapResult<W> {
+        self.writer.finish()?;
+        Ok(self.writer.into_inner())
+    }
+}
+
+/// Writes a whole log to `path` as MCAP (used for simulated logs); position goes with every
+/// `position_every`-th sample, as a GNSS receiver slower than the fluxgates would give it.
+pub fn write(path: &Path, log: &Log, position_every: usize) -> Result<(), LogError> {
+    let fail = |e: mcap::McapError| LogError::invalid(path, format!("writing MCAP: {e}"));
+    let file = std::fs::File::create(path).map_err(|source| LogError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    let t_ns = |t: f64| (t * 1e9).round().max(0.0) as u64;
+    let start = log.t_s.first().copied().unwrap_or(0.0);
+    let mut w =
+        McapLogWriter::new(std::io::BufWriter::new(file), &log.info, t_ns(start)).map_err(fail)?;
+    let mut seq = 0u64;
+    let mut starts = log.segments.iter().map(|s| s.start).peekable();
+    for (k, b) in log.b_nt.iter().enumerate() {
+        // A new segment skips a sequence number so the gap survives a round trip.
+        while starts.next_if(|&s| s <= k).is_some_and(|s| s == k && k > 0) {
+            seq += 1;
+        }
+        w.write_sample(&SampleRecord {
+            t_ns: t_ns(log.t_s[k]),
+            seq: seq % (1 << 32),
+            b_nt: *b,
+            attitude_deg: log.attitude_deg.as_ref().map(|a| a[k]),
+            position: log
+                .position
+                .as_ref()
+                .filter(|_| k % position_every.max(1) == 0)
+                .map(|p| p[k]),
+        })
+        .map_err(fail)?;
+        seq += 1;
+    }
+    let mut inner = w.finish().map_err(fail)?;
+    inner.flush().map_err(|source| LogError::Io {
+        path: path.display().to_string(),
+        source,
+    })
+}

@@ -1,0 +1,302 @@
+//! Flight and ground logs (SPEC.md section 2) in one in-memory form: fluxgate samples with
+//! times, attitude and position aligned to them, instrument info, and the continuous segments
+//! that derivatives may not straddle. [`import`] reads MCAP or CSV; [`mcap::write`] writes MCAP.
+
+pub mod csv;
+mod fastjson;
+pub mod mcap;
+
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::{Baselines, Fluxgates};
+
+/// Topic of the fluxgate samples.
+pub const TOPIC_FLUXGATES: &str = "/gradiometer/fluxgates";
+/// Topic of the AHRS attitude.
+pub const TOPIC_ATTITUDE: &str = "/ahrs/attitude";
+/// Topic of the GNSS position.
+pub const TOPIC_POSITION: &str = "/gnss/position";
+/// Topic of the instrument info.
+pub const TOPIC_INFO: &str = "/gradiometer/info";
+
+/// Instrument identity and geometry (`gradcal.InstrumentInfo`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InstrumentInfo {
+    #[serde(default)]
+    pub serial: String,
+    #[serde(default)]
+    pub firmware: String,
+    #[serde(default = "default_baseline")]
+    pub baseline_x_m: f64,
+    #[serde(default = "default_baseline")]
+    pub baseline_z_m: f64,
+    /// Nominal rate, sent in the serial info frame; not part of the MCAP schema.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rate_hz: Option<f64>,
+}
+
+fn default_baseline() -> f64 {
+    0.1
+}
+
+impl Default for InstrumentInfo {
+    fn default() -> Self {
+        InstrumentInfo {
+            serial: String::new(),
+            firmware: String::new(),
+            baseline_x_m: default_baseline(),
+            baseline_z_m: default_baseline(),
+            rate_hz: None,
+        }
+    }
+}
+
+impl InstrumentInfo {
+    /// The two baselines.
+    pub fn baselines(&self) -> Baselines {
+        Baselines {
+            x_m: self.baseline_x_m,
+            z_m: self.baseline_z_m,
+        }
+    }
+}
+
+/// Attitude in degrees, roll, pitch, yaw (SPEC.md section 1).
+pub type AttitudeDeg = [f64; 3];
+/// Position: latitude and longitude in degrees, altitude in metres.
+pub type Position = [f64; 3];
+
+/// One imported log.
+#[derive(Debug, Clone, Default)]
+pub struct Log {
+    /// Where it came from, for messages and hashes.
+    pub source: PathBuf,
+    /// Sample times, seconds, non-decreasing.
+    pub t_s: Vec<f64>,
+    /// Raw readings per sample.
+    pub b_nt: Vec<Fluxgates>,
+    /// Attitude interpolated to every sample, when the log has attitude.
+    pub attitude_deg: Option<Vec<AttitudeDeg>>,
+    /// Position interpolated to every sample, when the log has position.
+    pub position: Option<Vec<Position>>,
+    pub info: InstrumentInfo,
+    /// Continuous runs of samples: no gap in `seq` or time inside one.
+    pub segments: Vec<Range<usize>>,
+    /// Sample rate from the timestamps (median interval).
+    pub sample_rate_hz: f64,
+    /// Things the user should know that did not stop the import (truncation, gaps).
+    pub warnings: Vec<String>,
+}
+
+/// Why a log could not be imported. Every message names the file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LogError {
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: {reason}")]
+    Invalid { path: String, reason: String },
+}
+
+impl LogError {
+    pub(crate) fn invalid(path: &Path, reason: impl Into<String>) -> LogError {
+        LogError::Invalid {
+            path: path.display().to_string(),
+            reason: reason.into(),
+        }
+    }
+}
+
+/// Reads a log, MCAP or CSV, told apart by the file's first bytes.
+pub fn import(path: &Path) -> Result<Log, LogError> {
+    import_with(path, &crate::progress::Silent)
+}
+
+/// [`import`], reporting bytes read to `progress`.
+pub fn import_with(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log, LogError> {
+    let mut head = [0u8; 8];
+    let n = {
+        use std::io::Read;
+        let mut f = std::fs::File::open(path).map_err(|source| LogError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        let mut n = 0;
+        while n < head.len() {
+            match f.read(&mut head[n..]) {
+                Ok(0) => break,
+                Ok(k) => n += k,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(source) => {
+                    return Err(LogError::Io {
+                        path: path.display().to_string(),
+                        source,
+                    });
+                }
+            }
+        }
+        n
+    };
+    if n >= 5 && &head[..5] == b"\x89MCAP" {
+        mcap::read(path, progress)
+    } else {
+        csv::read(path, progress)
+    }
+}
+
+/// Raw streams as a reader collects them, before alignment.
+#[derive(Debug, Default)]
+pub(crate) struct RawStreams {
+    pub t_s: Vec<f64>,
+    pub seq: Option<Vec<u64>>,
+    pub b_nt: Vec<Fluxgates>,
+    pub attitude: Vec<(f64, AttitudeDeg)>,
+    pub position: Vec<(f64, Position)>,
+    pub info: Option<InstrumentInfo>,
+    pub warnings: Vec<String>,
+}
+
+impl RawStreams {
+    /// Aligns attitude and position to the fluxgate times and finds the segments.
+    pub fn into_log(self, path: &Path) -> Result<Log, LogError> {
+        let n = self.t_s.len();
+        if n < 2 {
+            return Err(LogError::invalid(
+                path,
+                format!("has {n} fluxgate samples; at least 2 are needed"),
+            ));
+        }
+        let sample_rate_hz = median_rate_hz(&self.t_s)
+            .ok_or_else(|| LogError::invalid(path, "all fluxgate samples have the same time"))?;
+        let segments = find_segments(&self.t_s, self.seq.as_deref(), sample_rate_hz);
+        let mut warnings = self.warnings;
+        if segments.len() > 1 {
+            warnings.push(format!(
+                "{}: {} gaps in the fluxgate samples; derivatives are not taken across them",
+                path.display(),
+                segments.len() - 1
+            ));
+        }
+        let attitude_deg = (!self.attitude.is_empty())
+            .then(|| interpolate(&self.attitude, &self.t_s, &[false, false, true]));
+        let position = (!self.position.is_empty())
+            .then(|| interpolate(&self.position, &self.t_s, &[false, true, false]));
+        Ok(Log {
+            source: path.to_path_buf(),
+            t_s: self.t_s,
+            b_nt: self.b_nt,
+            attitude_deg,
+            position,
+            info: self.info.unwrap_or_default(),
+            segments,
+            sample_rate_hz,
+            warnings,
+        })
+    }
+}
+
+/// The rate from the median sample interval; `None` when no interval is positive.
+pub fn median_rate_hz(t_s: &[f64]) -> Option<f64> {
+    let mut dt: Vec<f64> = t_s
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|d| *d > 0.0)
+        .collect();
+    if dt.is_empty() {
+        return None;
+    }
+    let mid = dt.len() / 2;
+    let (_, median, _) = dt.select_nth_unstable_by(mid, f64::total_cmp);
+    Some(1.0 / *median)
+}
+
+/// Splits samples into continuous runs: a jump in `seq` other than +1 (mod 2^32), or a time
+/// step over 1.5 periods or not positive, starts a new run (SPEC.md section 2.1).
+pub fn find_segments(t_s: &[f64], seq: Option<&[u64]>, rate_hz: f64) -> Vec<Range<usize>> {
+    let period = 1.0 / rate_hz;
+    let mut segments = Vec::new();
+    let mut start = 0;
+    for k in 1..t_s.len() {
+        let dt = t_s[k] - t_s[k - 1];
+        let seq_break =
+            seq.is_some_and(|s| s[k] != (s[k - 1] + 1) % (1 << 32) && s[k] != s[k - 1] + 1);
+        if seq_break || dt > 1.5 * period || dt <= 0.0 {
+            segments.push(start..k);
+            start = k;
+        }
+    }
+    segments.push(start..t_s.len());
+    segments
+}
+
+/// Linear interpolation of timed vectors to the times `at` (clamped at the ends); components
+/// flagged in `wrap_deg` are angles in degrees interpolated the short way round.
+fn interpolate(series: &[(f64, [f64; 3])], at: &[f64], wrap_deg: &[bool; 3]) -> Vec<[f64; 3]> {
+    let mut out = Vec::with_capacity(at.len());
+    let mut j = 0;
+    for &t in at {
+        while j + 1 < series.len() && series[j + 1].0 <= t {
+            j += 1;
+        }
+        let (t0, a) = series[j];
+        if j + 1 >= series.len() || t <= t0 {
+            out.push(a);
+            continue;
+        }
+        let (t1, b) = series[j + 1];
+        let f = if t1 > t0 { (t - t0) / (t1 - t0) } else { 0.0 };
+        let mut v = [0.0; 3];
+        for i in 0..3 {
+            let mut d = b[i] - a[i];
+            if wrap_deg[i] {
+                d = (d + 180.0).rem_euclid(360.0) - 180.0;
+            }
+            v[i] = a[i] + f * d;
+        }
+        out.push(v);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn segments_break_at_time_and_seq_gaps() {
+        let t: Vec<f64> = [0, 1, 2, 3, 6, 7, 8, 9]
+            .iter()
+            .map(|&k| k as f64 * 0.025)
+            .collect();
+        let seq = [10, 11, 12, 13, 14, 15, 17, 18];
+        let s = find_segments(&t, Some(&seq), 40.0);
+        assert_eq!(s, vec![0..4, 4..6, 6..8]);
+        // seq wraps at 2^32 without a gap.
+        let seq = [u32::MAX as u64 - 1, u32::MAX as u64, 0, 1];
+        let t = [0.0, 0.025, 0.05, 0.075];
+        assert_eq!(find_segments(&t, Some(&seq), 40.0), vec![0..4]);
+    }
+
+    #[test]
+    fn yaw_interpolates_across_north() {
+        let s = [(0.0, [0.0, 0.0, 350.0]), (1.0, [10.0, 0.0, 10.0])];
+        let v = interpolate(&s, &[0.5, 2.0], &[false, false, true]);
+        assert!(
+            (v[0][2] - 360.0).abs() < 1e-9 && (v[0][0] - 5.0).abs() < 1e-9,
+            "{v:?}"
+        );
+        assert_eq!(v[1], [10.0, 0.0, 10.0]);
+    }
+
+    #[test]
+    fn median_rate_ignores_a_gap() {
+        let t = [0.0, 0.025, 0.05, 3.0, 3.025];
+        assert!((median_rate_hz(&t).unwrap() - 40.0).abs() < 1e-9);
+    }
+}

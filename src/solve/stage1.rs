@@ -1,0 +1,562 @@
+//! Stage 1, high altitude (METHOD.md): the true gradient is ~0, so each component is fitted to
+//! zero by linear least squares. The reference fluxgate n keeps `n.static = e_u` and no
+//! derivative terms (the identifiability fix: the literal problem has a null space); fluxgate m's
+//! static row, its derivative rows of order 1..h and the offset are fitted. The order h is chosen
+//! per component by a two-fold held-out residual over interleaved time blocks.
+
+use nalgebra::{DMatrix, DVector};
+use serde::Serialize;
+
+use super::SolveError;
+use super::savgol::SavitzkyGolay;
+use crate::coefficients::apply::Corrector;
+use crate::coefficients::{
+    self, CoefficientFile, ComponentCoefficients, Components, Derivative, Instrument, Row,
+};
+use crate::geometry::{self, Baseline, Component, Fluxgates};
+use crate::log::Log;
+use crate::progress::{Cancel, Progress, Silent};
+
+/// Which flight samples are used.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Selection {
+    /// Altitude threshold from the position topic (the top 90 % of the altitude range); every
+    /// sample when the log has no position.
+    Auto,
+    /// Samples at or above this altitude, m.
+    MinAltitude(f64),
+    /// Samples with `start <= t_s <= end` (log time, seconds).
+    TimeRange(f64, f64),
+    /// Every sample.
+    All,
+}
+
+/// Settings of stage 1.
+#[derive(Debug, Clone, Serialize)]
+pub struct Settings {
+    pub window: usize,
+    pub polyorder: usize,
+    /// Highest derivative order tried (at most `polyorder`).
+    pub max_order: usize,
+    pub selection: Selection,
+    /// Length of the interleaved blocks of the held-out order choice, s.
+    pub block_s: f64,
+    /// A higher order is taken only if it lowers the held-out RMS by more than this fraction.
+    pub order_gain: f64,
+    /// Least rms variation of the field along any axis of fluxgate m, nT: below it the flight
+    /// does not excite the fit.
+    pub min_excitation_nt: f64,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            window: 7,
+            polyorder: 3,
+            max_order: 2,
+            selection: Selection::Auto,
+            block_s: 20.0,
+            order_gain: 0.01,
+            min_excitation_nt: 100.0,
+        }
+    }
+}
+
+/// The fit of one component.
+#[derive(Debug, Clone, Serialize)]
+pub struct ComponentFit {
+    pub component: &'static str,
+    pub rms_before_nt_m: f64,
+    pub rms_after_nt_m: f64,
+    pub improvement_ratio: f64,
+    /// Derivative order chosen.
+    pub order: usize,
+    /// Held-out RMS for each order tried, nT/m.
+    pub heldout_rms_nt_m: Vec<f64>,
+    /// Condition number of the standardised design matrix of the chosen order.
+    pub condition_number: f64,
+}
+
+/// RMS of `C_T` before and after.
+#[derive(Debug, Clone, Serialize)]
+pub struct CtFit {
+    pub rms_before_nt_m: f64,
+    pub rms_after_nt_m: f64,
+    pub improvement_ratio: f64,
+}
+
+/// What stage 1 did and how well.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    /// Which samples were used, in words.
+    pub selection: String,
+    pub samples_used: usize,
+    pub components: Vec<ComponentFit>,
+    pub ct: CtFit,
+    pub warnings: Vec<String>,
+}
+
+/// Coefficients with all `scale = 1`, and the report.
+#[derive(Debug, Clone)]
+pub struct Stage1 {
+    pub coefficients: CoefficientFile,
+    pub report: Report,
+}
+
+/// Picks the flight samples to use; returns a mask and a description.
+fn select(
+    log: &Log,
+    selection: &Selection,
+) -> Result<(Vec<bool>, String, Vec<String>), SolveError> {
+    let n = log.t_s.len();
+    let mut warnings = Vec::new();
+    let by_altitude = |min_alt: f64, alts: &[[f64; 3]]| -> Vec<bool> {
+        alts.iter().map(|p| p[2] >= min_alt).collect()
+    };
+    match selection {
+        Selection::All => Ok((vec![true; n], "all samples".into(), warnings)),
+        Selection::TimeRange(a, b) => Ok((
+            log.t_s.iter().map(|t| t >= a && t <= b).collect(),
+            format!("log time {a} s to {b} s"),
+            warnings,
+        )),
+        Selection::MinAltitude(h) => match &log.position {
+            Some(p) => Ok((
+                by_altitude(*h, p),
+                format!("altitude >= {h:.0} m"),
+                warnings,
+            )),
+            None => Err(SolveError::Settings(format!(
+                "an altitude threshold needs the {} topic, which {} does not have; give a time range instead",
+                crate::log::TOPIC_POSITION,
+                log.source.display()
+            ))),
+        },
+        Selection::Auto => match &log.position {
+            Some(p) => {
+                let mut alts: Vec<f64> = p.iter().map(|p| p[2]).collect();
+                alts.sort_by(f64::total_cmp);
+                let q = |f: f64| alts[((alts.len() - 1) as f64 * f).round() as usize];
+                let (lo, hi) = (q(0.01), q(0.99));
+                let threshold = hi - 0.1 * (hi - lo);
+                Ok((
+                    by_altitude(threshold, p),
+                    format!(
+                        "altitude >= {threshold:.0} m (automatic: top 90 % of {lo:.0}-{hi:.0} m)"
+                    ),
+                    warnings,
+                ))
+            }
+            None => {
+                warnings.push(format!(
+                    "{} has no position: all samples used; give a time range to leave out climb and descent",
+                    log.source.display()
+                ));
+                Ok((
+                    vec![true; n],
+                    "all samples (no position topic)".into(),
+                    warnings,
+                ))
+            }
+        },
+    }
+}
+
+/// Gram matrices of one baseline: features of fluxgate m (static, derivatives), an intercept,
+/// then the three targets `T_n[u]`, all shifted by a reference sample.
+struct Gram {
+    folds: [DMatrix<f64>; 2],
+    counts: [usize; 2],
+}
+
+/// Number of feature columns (static + derivatives) for derivative order h.
+fn features(h: usize) -> usize {
+    3 * (1 + h)
+}
+
+impl Gram {
+    fn total(&self) -> DMatrix<f64> {
+        &self.folds[0] + &self.folds[1]
+    }
+}
+
+/// Solves the least-squares fit of target `y` (a column of the Gram) on the first `p` feature
+/// columns plus the intercept; returns (beta with intercept last, scaled normal matrix).
+fn fit(g: &DMatrix<f64>, max_features: usize, p: usize, y: usize) -> Option<DVector<f64>> {
+    let cols: Vec<usize> = (0..p).chain(std::iter::once(max_features)).collect();
+    let k = cols.len();
+    let a = DMatrix::from_fn(k, k, |i, j| g[(cols[i], cols[j])]);
+    let b = DVector::from_fn(k, |i, _| g[(cols[i], y)]);
+    let d = DVector::from_fn(k, |i, _| 1.0 / a[(i, i)].sqrt().max(1e-300));
+    let scaled = DMatrix::from_fn(k, k, |i, j| a[(i, j)] * d[i] * d[j]);
+    let rhs = DVector::from_fn(k, |i, _| b[i] * d[i]);
+    let chol = scaled.cholesky()?;
+    let z = chol.solve(&rhs);
+    Some(DVector::from_fn(k, |i, _| z[i] * d[i]))
+}
+
+/// Residual sum of squares of `beta` (features then intercept) for target `y` under Gram `g`.
+fn rss(g: &DMatrix<f64>, max_features: usize, beta: &DVector<f64>, y: usize) -> f64 {
+    let p = beta.len() - 1;
+    let cols: Vec<usize> = (0..p).chain(std::iter::once(max_features)).collect();
+    // r = y - sum beta_i x_i: w = [-beta, +1 on y].
+    let mut w: Vec<(usize, f64)> = cols
+        .iter()
+        .zip(beta.iter())
+        .map(|(&c, &b)| (c, -b))
+        .collect();
+    w.push((y, 1.0));
+    let mut s = 0.0;
+    for &(i, wi) in &w {
+        for &(j, wj) in &w {
+            s += wi * wj * g[(i, j)];
+        }
+    }
+    s.max(0.0)
+}
+
+/// Condition number of the centred, standardised design of the first `p` feature columns.
+fn condition_number(g: &DMatrix<f64>, max_features: usize, p: usize, n: usize) -> f64 {
+    let n = n as f64;
+    let mean = |i: usize| g[(i, max_features)] / n;
+    let c = DMatrix::from_fn(p, p, |i, j| g[(i, j)] - n * mean(i) * mean(j));
+    let d: Vec<f64> = (0..p).map(|i| 1.0 / c[(i, i)].max(1e-300).sqrt()).collect();
+    let corr = DMatrix::from_fn(p, p, |i, j| c[(i, j)] * d[i] * d[j]);
+    let eig = corr.symmetric_eigenvalues();
+    let max = eig.max();
+    let min = eig.min().max(max * 1e-32);
+    (max / min).sqrt()
+}
+
+/// Smallest rms variation of fluxgate m's field along any direction, nT (the excitation).
+fn excitation_nt(g: &DMatrix<f64>, max_features: usize, n: usize) -> f64 {
+    let nf = n as f64;
+    let mean = |i: usize| g[(i, max_features)] / nf;
+    let c = DMatrix::from_fn(3, 3, |i, j| (g[(i, j)] - nf * mean(i) * mean(j)) / nf);
+    c.symmetric_eigenvalues().min().max(0.0).sqrt()
+}
+
+/// The pass over the flight that sums one baseline's Gram matrices.
+struct Accumulation<'a> {
+    log: &'a Log,
+    mask: &'a [bool],
+    sg: &'a SavitzkyGolay,
+    hmax: usize,
+    t_first: f64,
+    block_s: f64,
+    cancel: &'a Cancel,
+}
+
+impl Accumulation<'_> {
+    /// Sums `z z^T` per fold for the pair `(n, m)`; `None` when cancelled. Also returns the
+    /// number of samples used.
+    fn run(
+        &self,
+        (n, m): (usize, usize),
+        shift: &[f64],
+        progress: &dyn Progress,
+    ) -> Option<(Gram, usize)> {
+        let nf = features(self.hmax);
+        let dim = nf + 4;
+        let half = self.sg.half();
+        let mut sums = [vec![0.0; dim * dim], vec![0.0; dim * dim]];
+        let mut counts = [0usize; 2];
+        let mut z = vec![0.0; dim];
+        let mut done = 0u64;
+        for seg in &self.log.segments {
+            done += seg.len() as u64;
+            if seg.len() <= 2 * half {
+                continue;
+            }
+            let samples: &[Fluxgates] = &self.log.b_nt[seg.clone()];
+            for k in half..seg.len() - half {
+                let i = seg.start + k;
+                if k % 65536 == 0 {
+                    if self.cancel.is_cancelled() {
+                        return None;
+                    }
+                    progress.advance(done - seg.len() as u64 + k as u64);
+                }
+                if !self.mask[i] {
+                    continue;
+                }
+                let fold = (((self.log.t_s[i] - self.t_first) / self.block_s).floor() as i64)
+                    .rem_euclid(2) as usize;
+                z[..3].copy_from_slice(&samples[k][m]);
+                for j in 1..=self.hmax {
+                    z[3 * j..3 * j + 3].copy_from_slice(&self.sg.derivative(samples, m, j, k));
+                }
+                z[nf] = 1.0;
+                z[nf + 1..].copy_from_slice(&samples[k][n]);
+                for (v, s) in z.iter_mut().zip(shift) {
+                    *v -= s;
+                }
+                let g = &mut sums[fold];
+                for r in 0..dim {
+                    let zr = z[r];
+                    let row = &mut g[r * dim..(r + 1) * dim];
+                    for c in r..dim {
+                        row[c] += zr * z[c];
+                    }
+                }
+                counts[fold] += 1;
+            }
+            progress.advance(done);
+        }
+        let folds = sums.map(|s| {
+            let mut g = DMatrix::from_row_slice(dim, dim, &s);
+            g.fill_lower_triangle_with_upper_triangle();
+            g
+        });
+        Some((Gram { folds, counts }, counts[0] + counts[1]))
+    }
+}
+
+/// Runs stage 1 on a flight log.
+pub fn solve(
+    log: &Log,
+    settings: &Settings,
+    progress: &dyn Progress,
+    cancel: &Cancel,
+) -> Result<Stage1, SolveError> {
+    if settings.max_order > settings.polyorder {
+        return Err(SolveError::Settings(format!(
+            "derivative order {} needs a Savitzky-Golay polyorder of at least that, got {}",
+            settings.max_order, settings.polyorder
+        )));
+    }
+    let sg = SavitzkyGolay::new(settings.window, settings.polyorder, log.sample_rate_hz)
+        .map_err(|e| SolveError::Settings(e.to_string()))?;
+    let (mask, selection, mut warnings) = select(log, &settings.selection)?;
+    let baselines = log.info.baselines();
+    let hmax = settings.max_order;
+    let nf = features(hmax);
+    let dim = nf + 1 + 3; // features, intercept, three targets
+    let half = sg.half();
+
+    // The reference sample the data are shifted by, for precision in the Gram sums.
+    let first = log
+        .segments
+        .iter()
+        .filter(|s| s.len() > 2 * half)
+        .flat_map(|s| s.start + half..s.end - half)
+        .find(|&i| mask[i]);
+    let Some(first) = first else {
+        return Err(SolveError::Unsolvable(format!(
+            "no usable flight samples in {} ({selection})",
+            log.source.display()
+        )));
+    };
+    let t_first = log.t_s[first];
+    let pairs = [Component::Gxx.pair(), Component::Gxz.pair()];
+    let shift: Vec<Vec<f64>> = pairs
+        .iter()
+        .map(|&(n, m)| {
+            let mut s = vec![0.0; dim];
+            s[..3].copy_from_slice(&log.b_nt[first][m]);
+            s[nf + 1..].copy_from_slice(&log.b_nt[first][n]);
+            s
+        })
+        .collect();
+
+    let total: usize = log.segments.iter().map(|s| s.len()).sum();
+    progress.phase("stage 1: fitting the flight", total as u64);
+    let job = Accumulation {
+        log,
+        mask: &mask,
+        sg: &sg,
+        hmax,
+        t_first,
+        block_s: settings.block_s,
+        cancel,
+    };
+    // One thread per baseline: the two Gram matrices are independent.
+    let (x, z) = std::thread::scope(|scope| {
+        let other = std::thread::Builder::new()
+            .name("stage1-z".into())
+            .spawn_scoped(scope, || job.run(pairs[1], &shift[1], &Silent))
+            .expect("spawning a worker thread");
+        let x = job.run(pairs[0], &shift[0], progress);
+        (x, other.join().expect("the stage-1 worker does not panic"))
+    });
+    let (Some((gx, used)), Some((gz, _))) = (x, z) else {
+        return Err(SolveError::Cancelled);
+    };
+    let grams = [gx, gz];
+    let needed = 20 * (nf + 1);
+    if used < needed {
+        return Err(SolveError::Unsolvable(format!(
+            "only {used} usable flight samples in {} ({selection}); at least {needed} are needed",
+            log.source.display()
+        )));
+    }
+    for (b, g) in grams.iter().enumerate() {
+        let e = excitation_nt(&g.total(), nf, used);
+        if e < settings.min_excitation_nt {
+            return Err(SolveError::Unsolvable(format!(
+                "the flight in {} does not excite the fit: the field at fluxgate {} varies by only {e:.1} nT rms along its least-varied axis (at least {:.0} nT is needed); fly the rectangle with turns and let the bird swing",
+                log.source.display(),
+                pairs[b].1,
+                settings.min_excitation_nt
+            )));
+        }
+        if g.counts.contains(&0) {
+            warnings.push(format!(
+                "the selected flight is shorter than two {} s blocks: derivative order chosen without held-out data",
+                settings.block_s
+            ));
+        }
+    }
+
+    let mut entries = Vec::with_capacity(6);
+    let mut fits = Vec::with_capacity(6);
+    for c in Component::ALL {
+        let b = match c.baseline() {
+            Baseline::X => 0,
+            Baseline::Z => 1,
+        };
+        let g = &grams[b];
+        let u = c.field_axis();
+        let y = nf + 1 + u;
+        let ds = baselines.of(c);
+        // Held-out RMS of each order: fit on one fold, score on the other, both ways.
+        let mut heldout = Vec::with_capacity(hmax + 1);
+        for h in 0..=hmax {
+            let p = features(h);
+            let mut s = 0.0;
+            let mut ok = true;
+            for (train, test) in [(0, 1), (1, 0)] {
+                if g.counts[train] == 0 || g.counts[test] == 0 {
+                    ok = false;
+                    break;
+                }
+                match fit(&g.folds[train], nf, p, y) {
+                    Some(beta) => s += rss(&g.folds[test], nf, &beta, y),
+                    None => ok = false,
+                }
+            }
+            heldout.push(if ok {
+                (s / used as f64).sqrt() / ds
+            } else {
+                f64::INFINITY
+            });
+        }
+        let mut order = 0;
+        for h in 1..=hmax {
+            if heldout[h] < heldout[order] * (1.0 - settings.order_gain) {
+                order = h;
+            }
+        }
+        let total = g.total();
+        let p = features(order);
+        let beta = fit(&total, nf, p, y).ok_or_else(|| {
+            SolveError::Unsolvable(format!(
+                "{}: the least-squares problem is singular (the flight lacks excitation)",
+                c.name()
+            ))
+        })?;
+        let cond = condition_number(&total, nf, p, used);
+        let s = &shift[b];
+        let static_row = [beta[0], beta[1], beta[2]];
+        let derivatives: Vec<[f64; 3]> = (1..=order)
+            .map(|j| [beta[3 * j], beta[3 * j + 1], beta[3 * j + 2]])
+            .collect();
+        // Undo the shift: y - beta.x - c0 with c0 = intercept + s_y - beta.s_x.
+        let mut c0 = beta[p] + s[y];
+        for i in 0..p {
+            c0 -= beta[i] * s[i];
+        }
+        entries.push(ComponentCoefficients {
+            pair: [c.pair().0, c.pair().1],
+            field_axis: c.field_axis_name().to_string(),
+            baseline_m: ds,
+            n: Row::unit(u),
+            m: Row {
+                static_row,
+                derivatives,
+            },
+            offset_nt: -c0,
+            scale: 1.0,
+        });
+        fits.push((c, order, heldout, cond));
+    }
+    let coefficients = CoefficientFile {
+        format: coefficients::FORMAT.to_string(),
+        version: coefficients::VERSION,
+        created_utc: coefficients::now_utc(),
+        instrument: Instrument {
+            serial: log.info.serial.clone(),
+            baseline_x_m: baselines.x_m,
+            baseline_z_m: baselines.z_m,
+        },
+        sample_rate_hz: log.sample_rate_hz,
+        derivative: Derivative {
+            method: coefficients::SAVITZKY_GOLAY.to_string(),
+            window: settings.window,
+            polyorder: settings.polyorder,
+        },
+        components: Components::from_array(entries.try_into().expect("one entry per component")),
+        quality: None,
+        inputs: None,
+    };
+
+    // Figures from the formula itself, on the samples used.
+    let corrector =
+        Corrector::new(&coefficients).map_err(|e| SolveError::Settings(e.to_string()))?;
+    let keep = |i: usize| mask[i];
+    let (before, after, count) = corrector.fold(
+        log,
+        Some(&keep),
+        || ([0.0; 7], [0.0; 7], 0usize),
+        |(before, after, count), i, row| {
+            let raw = geometry::raw_components(&log.b_nt[i], &baselines);
+            for c in 0..6 {
+                before[c] += raw[c] * raw[c];
+                after[c] += row[c] * row[c];
+            }
+            before[6] += geometry::ct(&raw).powi(2);
+            after[6] += geometry::ct(&row).powi(2);
+            *count += 1;
+        },
+        |a, b| {
+            for c in 0..7 {
+                a.0[c] += b.0[c];
+                a.1[c] += b.1[c];
+            }
+            a.2 += b.2;
+        },
+    );
+    let count = count.max(1) as f64;
+    let rms = |s: f64| (s / count).sqrt();
+    let components = fits
+        .into_iter()
+        .map(|(c, order, heldout_rms_nt_m, condition_number)| {
+            let (b, a) = (rms(before[c.index()]), rms(after[c.index()]));
+            ComponentFit {
+                component: c.name(),
+                rms_before_nt_m: b,
+                rms_after_nt_m: a,
+                improvement_ratio: b / a,
+                order,
+                heldout_rms_nt_m,
+                condition_number,
+            }
+        })
+        .collect();
+    let ct = CtFit {
+        rms_before_nt_m: rms(before[6]),
+        rms_after_nt_m: rms(after[6]),
+        improvement_ratio: rms(before[6]) / rms(after[6]),
+    };
+    Ok(Stage1 {
+        coefficients,
+        report: Report {
+            selection,
+            samples_used: used,
+            components,
+            ct,
+            warnings,
+        },
+    })
+}

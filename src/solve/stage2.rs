@@ -1,0 +1,370 @@
+//! Stage 2, ground rotation (METHOD.md): rotating the instrument changes every component but not
+//! the invariant `C_T`. The six scale factors `p_uv` are fitted so that `C_T` of the stage-1
+//! components stays at its mean `C_bar` (computed with all p = 1), plus the curl-free residual
+//! `p_zx g_zx - p_xz g_xz` at every sample, without which `p_zx` and `p_xz` are not separable.
+//! Nonlinear least squares by the levenberg-marquardt crate, from p = 1.
+
+use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
+use nalgebra::storage::Owned;
+use nalgebra::{DVector, Dyn, Matrix6, OMatrix, U6, Vector3, Vector6};
+use serde::Serialize;
+
+use super::SolveError;
+use crate::coefficients::CoefficientFile;
+use crate::coefficients::apply::Corrector;
+use crate::geometry::{self, Component};
+use crate::log::Log;
+use crate::progress::{Cancel, Progress};
+
+/// Settings of stage 2.
+#[derive(Debug, Clone, Serialize)]
+pub struct Settings {
+    /// Weight of the curl-free residual relative to the `C_T` residual.
+    pub curl_weight: f64,
+    /// Fewest usable ground samples.
+    pub min_samples: usize,
+    /// Least mean `C_T`, nT/m: below it the field is too uniform to fix the scales.
+    pub min_ct_nt_m: f64,
+    /// Least rotation of the instrument over the log, degrees.
+    pub min_rotation_deg: f64,
+    /// Largest relative uncertainty of any p accepted for export.
+    pub max_p_uncertainty: f64,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            curl_weight: 1.0,
+            min_samples: 400,
+            min_ct_nt_m: 20.0,
+            min_rotation_deg: 30.0,
+            max_p_uncertainty: 0.005,
+        }
+    }
+}
+
+/// One fitted scale factor.
+#[derive(Debug, Clone, Serialize)]
+pub struct Scale {
+    pub component: &'static str,
+    pub p: f64,
+    /// One-sigma uncertainty of p (formal, inflated for correlated residuals).
+    pub sigma: f64,
+}
+
+/// What stage 2 did and how well.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    /// Always `scale-only` here: one p per component (the paper's model).
+    pub ground_model: &'static str,
+    pub samples_used: usize,
+    /// `C_bar`: mean `C_T` with all p = 1, nT/m.
+    pub ct_mean_nt_m: f64,
+    /// Standard deviation of `C_T` over the rotation with all p = 1, nT/m.
+    pub ct_spread_before_nt_m: f64,
+    /// ... and with the fitted p.
+    pub ct_spread_after_nt_m: f64,
+    /// RMS of the curl-free residual `g_zx - g_xz` before and after, nT/m.
+    pub curl_rms_before_nt_m: f64,
+    pub curl_rms_after_nt_m: f64,
+    /// Largest rotation of the instrument from its first orientation, degrees.
+    pub rotation_deg: f64,
+    pub scales: Vec<Scale>,
+    /// Why the optimiser stopped.
+    pub termination: String,
+    pub evaluations: usize,
+}
+
+/// The fitted scales and the report.
+#[derive(Debug, Clone)]
+pub struct Stage2 {
+    pub p: [f64; 6],
+    pub report: Report,
+}
+
+/// The C_T + curl least-squares problem.
+struct Problem<'a> {
+    g: &'a [[f64; 6]],
+    c_bar: f64,
+    w: f64,
+    p: Vector6<f64>,
+}
+
+const ZX: usize = 2;
+const XZ: usize = 3;
+
+impl Problem<'_> {
+    fn scaled(&self, g: &[f64; 6]) -> [f64; 6] {
+        let mut s = *g;
+        for (v, p) in s.iter_mut().zip(self.p.iter()) {
+            *v *= p;
+        }
+        s
+    }
+}
+
+impl LeastSquaresProblem<f64, Dyn, U6> for Problem<'_> {
+    type ResidualStorage = Owned<f64, Dyn>;
+    type JacobianStorage = Owned<f64, Dyn, U6>;
+    type ParameterStorage = Owned<f64, U6>;
+
+    fn set_params(&mut self, x: &Vector6<f64>) {
+        self.p = *x;
+    }
+
+    fn params(&self) -> Vector6<f64> {
+        self.p
+    }
+
+    fn residuals(&self) -> Option<DVector<f64>> {
+        let n = self.g.len();
+        let mut r = DVector::zeros(2 * n);
+        for (k, g) in self.g.iter().enumerate() {
+            let s = self.scaled(g);
+            r[k] = geometry::ct(&s) - self.c_bar;
+            r[n + k] = self.w * (s[ZX] - s[XZ]);
+        }
+        Some(r)
+    }
+
+    fn jacobian(&self) -> Option<OMatrix<f64, Dyn, U6>> {
+        let n = self.g.len();
+        let mut j = OMatrix::<f64, Dyn, U6>::zeros(2 * n);
+        let p = &self.p;
+        for (k, g) in self.g.iter().enumerate() {
+            let s = self.scaled(g);
+            let ct = geometry::ct(&s).max(1e-12);
+            let yy = s[0] + s[5]; // -g_yy
+            j[(k, 0)] = (s[0] + yy) * g[0] / ct;
+            j[(k, 1)] = 2.0 * p[1] * g[1] * g[1] / ct;
+            j[(k, 2)] = p[2] * g[2] * g[2] / ct;
+            j[(k, 3)] = p[3] * g[3] * g[3] / ct;
+            j[(k, 4)] = 2.0 * p[4] * g[4] * g[4] / ct;
+            j[(k, 5)] = (s[5] + yy) * g[5] / ct;
+            j[(n + k, ZX)] = self.w * g[ZX];
+            j[(n + k, XZ)] = -self.w * g[XZ];
+        }
+        Some(j)
+    }
+}
+
+fn mean_and_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
+/// Largest angle the instrument turned from its first orientation, degrees: from the attitude
+/// when the log has it, otherwise from the direction of the Earth's field in the instrument
+/// frame (blind to turns about the field itself).
+fn rotation_range_deg(log: &Log, index: &[usize]) -> f64 {
+    let Some(&first) = index.first() else {
+        return 0.0;
+    };
+    if let Some(att) = &log.attitude_deg {
+        let r = |i: usize| {
+            let [roll, pitch, yaw] = att[i].map(f64::to_radians);
+            geometry::nav_from_body(roll, pitch, yaw)
+        };
+        let r0 = r(first).inverse();
+        return index
+            .iter()
+            .map(|&i| (r0 * r(i)).angle().to_degrees())
+            .fold(0.0, f64::max);
+    }
+    let dir = |i: usize| {
+        let b = &log.b_nt[i];
+        let v = (0..4).fold(Vector3::zeros(), |a, f| a + Vector3::from(b[f]));
+        v.normalize()
+    };
+    let d0 = dir(first);
+    index
+        .iter()
+        .map(|&i| d0.dot(&dir(i)).clamp(-1.0, 1.0).acos().to_degrees())
+        .fold(0.0, f64::max)
+}
+
+/// The fitted scales of [`fit_scales`].
+#[derive(Debug, Clone)]
+pub struct FittedScales {
+    pub p: [f64; 6],
+    pub scales: Vec<Scale>,
+    pub termination: String,
+    pub evaluations: usize,
+}
+
+/// Fits the six p to stage-1 components `g` (one row per sample) so that `C_T` stays at
+/// `c_bar` and the curl-free residual vanishes; returns an error in words when it cannot.
+pub fn fit_scales(g: &[[f64; 6]], c_bar: f64, curl_weight: f64) -> Result<FittedScales, String> {
+    let n = g.len();
+    if n < 7 {
+        return Err(format!("{n} samples cannot determine six scales"));
+    }
+    let problem = Problem {
+        g,
+        c_bar,
+        w: curl_weight,
+        p: Vector6::repeat(1.0),
+    };
+    let (problem, lm) = LevenbergMarquardt::new().minimize(problem);
+    if !lm.termination.was_successful() {
+        return Err(format!(
+            "the stage-2 fit did not converge: {:?}",
+            lm.termination
+        ));
+    }
+    let p = problem.p;
+    let r = problem.residuals().expect("residuals are always computed");
+    let jac = problem.jacobian().expect("the Jacobian is always computed");
+    let dof = (2 * n - 6) as f64;
+    let s2 = r.norm_squared() / dof;
+    // Neighbouring samples of a smooth rotation are not independent: inflate by the
+    // lag-1 autocorrelation of the C_T residuals, (1 + rho) / (1 - rho).
+    let ct_res = r.rows(0, n);
+    let rho =
+        (1..n).map(|k| ct_res[k] * ct_res[k - 1]).sum::<f64>() / ct_res.norm_squared().max(1e-300);
+    let rho = rho.clamp(0.0, 0.999);
+    let inflation = (1.0 + rho) / (1.0 - rho);
+    let jtj: Matrix6<f64> = jac.transpose() * &jac;
+    let cov = jtj.try_inverse().ok_or_else(|| {
+        "the scales are not determined: the rotation does not make the components vary relative to each other".to_string()
+    })? * (s2 * inflation);
+    let scales = Component::ALL
+        .iter()
+        .map(|c| Scale {
+            component: c.name(),
+            p: p[c.index()],
+            sigma: cov[(c.index(), c.index())].max(0.0).sqrt(),
+        })
+        .collect();
+    Ok(FittedScales {
+        p: std::array::from_fn(|i| p[i]),
+        scales,
+        termination: format!("{:?}", lm.termination),
+        evaluations: lm.number_of_evaluations,
+    })
+}
+
+/// Runs stage 2 on a ground log with the stage-1 coefficients (their scales are ignored).
+pub fn solve(
+    log: &Log,
+    stage1: &CoefficientFile,
+    settings: &Settings,
+    progress: &dyn Progress,
+    cancel: &Cancel,
+) -> Result<Stage2, SolveError> {
+    let where_ = log.source.display();
+    let corrector = Corrector::new(stage1).map_err(|e| SolveError::Settings(e.to_string()))?;
+    if (log.sample_rate_hz / stage1.sample_rate_hz - 1.0).abs() > 0.01 {
+        return Err(SolveError::Unsolvable(format!(
+            "{where_} is sampled at {:.3} Hz but the flight at {:.3} Hz; the derivative terms need the same rate",
+            log.sample_rate_hz, stage1.sample_rate_hz
+        )));
+    }
+    progress.phase("stage 2: fitting the ground rotation", 3);
+    let half = corrector.margin();
+    let mut index = Vec::new();
+    let mut g = Vec::new();
+    for seg in &log.segments {
+        if seg.len() <= 2 * half {
+            continue;
+        }
+        let samples = &log.b_nt[seg.clone()];
+        for k in half..seg.len() - half {
+            index.push(seg.start + k);
+            g.push(corrector.unscaled_components(samples, k));
+        }
+    }
+    let n = g.len();
+    if n < settings.min_samples {
+        return Err(SolveError::Unsolvable(format!(
+            "too few ground samples in {where_}: {n} usable, at least {} needed",
+            settings.min_samples
+        )));
+    }
+    let ct_before: Vec<f64> = g.iter().map(geometry::ct).collect();
+    let (c_bar, spread_before) = mean_and_std(&ct_before);
+    if c_bar < settings.min_ct_nt_m {
+        return Err(SolveError::Unsolvable(format!(
+            "the ground field in {where_} is too uniform: mean C_T is {c_bar:.1} nT/m, at least {:.0} nT/m is needed; rotate the instrument closer to a magnetic source",
+            settings.min_ct_nt_m
+        )));
+    }
+    let rotation_deg = rotation_range_deg(log, &index);
+    if rotation_deg < settings.min_rotation_deg {
+        return Err(SolveError::Unsolvable(format!(
+            "too little rotation in {where_}: the instrument turned by at most {rotation_deg:.1} degrees (at least {:.0} needed); turn it through all orientations about its centre",
+            settings.min_rotation_deg
+        )));
+    }
+    if cancel.is_cancelled() {
+        return Err(SolveError::Cancelled);
+    }
+    progress.advance(1);
+    let fitted = fit_scales(&g, c_bar, settings.curl_weight)
+        .map_err(|reason| SolveError::Unsolvable(format!("{where_}: {reason}")))?;
+    progress.advance(2);
+    let (p, scales) = (fitted.p, fitted.scales);
+    let worst = scales
+        .iter()
+        .max_by(|a, b| (a.sigma / a.p).total_cmp(&(b.sigma / b.p)))
+        .expect("six scales");
+    if !(worst.sigma / worst.p <= settings.max_p_uncertainty) {
+        return Err(SolveError::Unsolvable(format!(
+            "the ground rotation in {where_} does not determine the scales well enough: p_{} = {:.5} +- {:.3} % (at most {:.3} % accepted); rotate through more orientations",
+            &worst.component[1..],
+            worst.p,
+            100.0 * worst.sigma / worst.p,
+            100.0 * settings.max_p_uncertainty
+        )));
+    }
+    let scaled = |row: &[f64; 6]| -> [f64; 6] { std::array::from_fn(|i| row[i] * p[i]) };
+    let ct_after: Vec<f64> = g.iter().map(|row| geometry::ct(&scaled(row))).collect();
+    let curl_rms = |f: &dyn Fn(&[f64; 6]) -> f64| {
+        (g.iter().map(|row| f(row).powi(2)).sum::<f64>() / n as f64).sqrt()
+    };
+    let curl_before = curl_rms(&|row| row[ZX] - row[XZ]);
+    let curl_after = curl_rms(&|row| row[ZX] * p[ZX] - row[XZ] * p[XZ]);
+    progress.advance(3);
+    Ok(Stage2 {
+        p,
+        report: Report {
+            ground_model: "scale-only",
+            samples_used: n,
+            ct_mean_nt_m: c_bar,
+            ct_spread_before_nt_m: spread_before,
+            ct_spread_after_nt_m: mean_and_std(&ct_after).1,
+            curl_rms_before_nt_m: curl_before,
+            curl_rms_after_nt_m: curl_after,
+            rotation_deg,
+            scales,
+            termination: fitted.termination,
+            evaluations: fitted.evaluations,
+        },
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use levenberg_marquardt::differentiate_numerically;
+
+    #[test]
+    fn analytic_jacobian_matches_numerical() {
+        let g = vec![
+            [120.0, -35.0, 60.0, 61.0, 22.0, -80.0],
+            [-40.0, 90.0, -10.0, -11.0, 150.0, 30.0],
+            [10.0, 5.0, 200.0, 198.0, -60.0, 70.0],
+        ];
+        let mut problem = Problem {
+            g: &g,
+            c_bar: 150.0,
+            w: 1.0,
+            p: Vector6::new(1.01, 0.99, 1.003, 0.997, 1.02, 0.98),
+        };
+        let numerical = differentiate_numerically(&mut problem).unwrap();
+        let analytic = problem.jacobian().unwrap();
+        assert!((numerical - analytic).abs().max() < 1e-6);
+    }
+}
