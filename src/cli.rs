@@ -59,6 +59,13 @@ pub struct BatchArgs {
     /// Largest relative uncertainty of a scale factor p accepted for export.
     #[arg(long, default_value_t = 0.005)]
     pub max_p_uncertainty: f64,
+    /// Total field at the ground rotation point, nT (fixes the absolute scales) [default: the
+    /// value recorded in the ground log, if any].
+    #[arg(long, value_name = "NT")]
+    pub total_field_nt: Option<f64>,
+    /// Ignore any total field recorded in the ground log: relative scales only, as the paper.
+    #[arg(long, conflicts_with = "total_field_nt")]
+    pub no_total_field: bool,
 }
 
 /// The subcommands.
@@ -112,9 +119,12 @@ pub struct SimulateArgs {
     /// Scale of the bird's swings or the operator's rotation; 0 = none.
     #[arg(long, default_value_t = 1.0)]
     pub motion_scale: f64,
-    /// Ground site (different buried sources).
-    #[arg(long, default_value_t = 0)]
-    pub site: u64,
+    /// Ground site (its buried sources) [default: the instrument seed].
+    #[arg(long)]
+    pub site: Option<u64>,
+    /// Ground logs: leave out the operator's total-field reading at the rotation point.
+    #[arg(long)]
+    pub no_site_field: bool,
     /// MCAP file to write.
     #[arg(long, value_name = "MCAP")]
     pub out: PathBuf,
@@ -218,6 +228,7 @@ fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
         (None, None) => stage1::Selection::Auto,
     };
     settings.stage2.max_p_uncertainty = args.max_p_uncertainty;
+    settings.stage2.total_field_nt = args.total_field_nt;
     Ok(settings)
 }
 
@@ -233,11 +244,14 @@ fn batch(args: &BatchArgs) -> Result<()> {
         .unwrap_or_else(|| fixture("ground.mcap"));
     let bar = Bar::new();
     let flight = import(&flight_path, "flight", &bar)?;
-    let ground = import(&ground_path, "ground", &bar)?;
+    let mut ground = import(&ground_path, "ground", &bar)?;
+    if args.no_total_field {
+        ground.site_total_field_nt = None;
+    }
     let result = solve::calibrate(&flight, &ground, &settings, &bar, &Cancel::default());
     bar.0.finish_and_clear();
     let cal = result.context("no coefficient file written")?;
-    for w in &cal.stage1.warnings {
+    for w in cal.stage1.warnings.iter().chain(&cal.stage2.warnings) {
         eprintln!("warning: {w}");
     }
     cal.coefficients
@@ -295,14 +309,21 @@ pub fn report(cal: &Calibration, flight: &Path, ground: &Path) -> String {
         s2.rotation_deg,
         s2.ground_model
     );
-    for s in &s2.scales {
+    let source = match s2.total_field_nt {
+        Some(f) => format!("from the total field {f:.1} nT at the rotation point"),
+        None => "from the invariant fit (relative only: no total field given)".to_string(),
+    };
+    let _ = writeln!(out, "  scales {source}; invariant fit alongside");
+    for (s, inv) in s2.scales.iter().zip(&s2.invariant_scales) {
         let _ = writeln!(
             out,
-            "  p_{} = {:.5} +- {:.5}  ({:.3} %)",
+            "  p_{} = {:.5} +- {:.5}  ({:.3} %)   invariant {:.5} +- {:.5}",
             &s.component[1..],
             s.p,
             s.sigma,
-            100.0 * s.sigma / s.p
+            100.0 * s.sigma / s.p,
+            inv.p,
+            inv.sigma
         );
     }
     let _ = writeln!(
@@ -381,7 +402,10 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
     s.noise_nt = args.noise_nt;
     s.max_delay_s = args.max_delay_ms * 1e-3;
     s.motion_scale = args.motion_scale;
-    s.site = args.site;
+    s.site = args.site.unwrap_or(args.seed);
+    if args.no_site_field {
+        s.site_field_error_nt = None;
+    }
     for (name, v) in [("--duration-s", s.duration_s), ("--rate-hz", s.rate_hz)] {
         if !(v.is_finite() && v > 0.0) {
             bail!("{name} must be positive, got {v}");

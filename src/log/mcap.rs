@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use super::fastjson;
 use super::{
     InstrumentInfo, Log, LogError, RawStreams, TOPIC_ATTITUDE, TOPIC_FLUXGATES, TOPIC_INFO,
-    TOPIC_POSITION,
+    TOPIC_POSITION, TOPIC_SITE_FIELD,
 };
 use crate::geometry::Fluxgates;
 
@@ -27,6 +27,12 @@ struct AttitudeMsg {
     roll_deg: f64,
     pitch_deg: f64,
     yaw_deg: f64,
+}
+
+#[derive(Serialize, Deserialize)]
+struct SiteFieldMsg {
+    #[serde(rename = "total_field_nT")]
+    total_field_nt: f64,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -106,14 +112,20 @@ fn check_finite(path: &Path, topic: &str, index: u64, values: &[f64]) -> Result<
     }
 }
 
-const TOPICS: [&str; 4] = [TOPIC_FLUXGATES, TOPIC_ATTITUDE, TOPIC_POSITION, TOPIC_INFO];
+const TOPICS: [&str; 5] = [
+    TOPIC_FLUXGATES,
+    TOPIC_ATTITUDE,
+    TOPIC_POSITION,
+    TOPIC_INFO,
+    TOPIC_SITE_FIELD,
+];
 
 /// Turns messages, in file order, into raw streams; shared by the sequential and the parallel
 /// reader so both accept exactly the same files.
 struct Collector<'p> {
     path: &'p Path,
     raw: RawStreams,
-    states: [TopicState; 4],
+    states: [TopicState; 5],
     seq_missing: bool,
 }
 
@@ -192,6 +204,19 @@ impl<'p> Collector<'p> {
                 check_finite(path, topic, index, &v)?;
                 raw.position.push((t_s, v));
             }
+            4 => {
+                let m: SiteFieldMsg = parse(path, topic, index, data)?;
+                check_finite(path, topic, index, &[m.total_field_nt])?;
+                if !(m.total_field_nt > 0.0) {
+                    return Err(LogError::invalid(
+                        path,
+                        format!(
+                            "message {index} on topic {topic}: the total field must be positive"
+                        ),
+                    ));
+                }
+                raw.site_total_field_nt = Some(m.total_field_nt);
+            }
             _ => {
                 let m: InstrumentInfo = parse(path, topic, index, data)?;
                 check_finite(path, topic, index, &[m.baseline_x_m, m.baseline_z_m])?;
@@ -232,6 +257,9 @@ impl<'p> Collector<'p> {
         r.position.extend(n.position);
         if r.info.is_none() {
             r.info = n.info;
+        }
+        if n.site_total_field_nt.is_some() {
+            r.site_total_field_nt = n.site_total_field_nt;
         }
         self.seq_missing |= next.seq_missing;
         Some(self)
@@ -432,6 +460,7 @@ fn read_indexed(
 const FLUXGATES_SCHEMA: &str = r#"{"type":"object","properties":{"seq":{"type":"integer"},"b_nT":{"type":"array","minItems":4,"maxItems":4,"items":{"type":"array","minItems":3,"maxItems":3,"items":{"type":"number"}}}},"required":["b_nT"]}"#;
 const ATTITUDE_SCHEMA: &str = r#"{"type":"object","properties":{"roll_deg":{"type":"number"},"pitch_deg":{"type":"number"},"yaw_deg":{"type":"number"}},"required":["roll_deg","pitch_deg","yaw_deg"]}"#;
 const POSITION_SCHEMA: &str = r#"{"type":"object","properties":{"lat_deg":{"type":"number"},"lon_deg":{"type":"number"},"alt_m":{"type":"number"}},"required":["lat_deg","lon_deg","alt_m"]}"#;
+const SITE_FIELD_SCHEMA: &str = r#"{"type":"object","properties":{"total_field_nT":{"type":"number"}},"required":["total_field_nT"]}"#;
 const INFO_SCHEMA: &str = r#"{"type":"object","properties":{"serial":{"type":"string"},"firmware":{"type":"string"},"baseline_x_m":{"type":"number"},"baseline_z_m":{"type":"number"}}}"#;
 
 /// One sample as the writer takes it.
@@ -447,7 +476,7 @@ pub struct SampleRecord {
 /// Writes SPEC-conformant MCAP logs, zstd-compressed chunks.
 pub struct McapLogWriter<W: Write + Seek> {
     writer: mcap::Writer<W>,
-    channels: [u16; 4],
+    channels: [u16; 5],
     sequence: u32,
     buf: Vec<u8>,
 }
@@ -461,12 +490,17 @@ impl<W: Write + Seek> McapLogWriter<W> {
             .library(concat!("gradcal ", env!("CARGO_PKG_VERSION")));
         let mut writer = mcap::Writer::with_options(w, options)?;
         let no_metadata = BTreeMap::new();
-        let mut channels = [0u16; 4];
+        let mut channels = [0u16; 5];
         for (slot, (topic, schema_name, schema)) in [
             (TOPIC_FLUXGATES, "gradcal.Fluxgates", FLUXGATES_SCHEMA),
             (TOPIC_ATTITUDE, "gradcal.Attitude", ATTITUDE_SCHEMA),
             (TOPIC_POSITION, "gradcal.Position", POSITION_SCHEMA),
             (TOPIC_INFO, "gradcal.InstrumentInfo", INFO_SCHEMA),
+            (
+                TOPIC_SITE_FIELD,
+                "gradcal.SiteTotalField",
+                SITE_FIELD_SCHEMA,
+            ),
         ]
         .into_iter()
         .enumerate()
@@ -500,6 +534,14 @@ impl<W: Write + Seek> McapLogWriter<W> {
         self.buf.clear();
         serde_json::to_writer(&mut self.buf, info).expect("serialising a plain struct to memory");
         self.put(3, t_ns)
+    }
+
+    /// Writes the total field at the rotation point, measured by the operator.
+    pub fn write_site_field(&mut self, total_field_nt: f64, t_ns: u64) -> mcap::McapResult<()> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, &SiteFieldMsg { total_field_nt })
+            .expect("serialising a plain struct to memory");
+        self.put(4, t_ns)
     }
 
     /// Writes one fluxgate sample and, when given, attitude and position at the same time.
@@ -558,6 +600,9 @@ pub fn write(path: &Path, log: &Log, position_every: usize) -> Result<(), LogErr
     let start = log.t_s.first().copied().unwrap_or(0.0);
     let mut w =
         McapLogWriter::new(std::io::BufWriter::new(file), &log.info, t_ns(start)).map_err(fail)?;
+    if let Some(f) = log.site_total_field_nt {
+        w.write_site_field(f, t_ns(start)).map_err(fail)?;
+    }
     let mut seq = 0u64;
     let mut starts = log.segments.iter().map(|s| s.start).peekable();
     for (k, b) in log.b_nt.iter().enumerate() {

@@ -21,6 +21,9 @@ pub const TOPIC_ATTITUDE: &str = "/ahrs/attitude";
 pub const TOPIC_POSITION: &str = "/gnss/position";
 /// Topic of the instrument info.
 pub const TOPIC_INFO: &str = "/gradiometer/info";
+/// gradcal's extension topic: the total field at the ground rotation point, measured by the
+/// operator (e.g. with a proton magnetometer), `{"total_field_nT": F}`.
+pub const TOPIC_SITE_FIELD: &str = "/site/total_field";
 
 /// Instrument identity and geometry (`gradcal.InstrumentInfo`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -87,6 +90,8 @@ pub struct Log {
     pub segments: Vec<Range<usize>>,
     /// Sample rate from the timestamps (median interval).
     pub sample_rate_hz: f64,
+    /// Total field at the rotation point, nT, when the log carries it ([`TOPIC_SITE_FIELD`]).
+    pub site_total_field_nt: Option<f64>,
     /// Things the user should know that did not stop the import (truncation, gaps).
     pub warnings: Vec<String>,
 }
@@ -159,6 +164,7 @@ pub(crate) struct RawStreams {
     pub attitude: Vec<(f64, AttitudeDeg)>,
     pub position: Vec<(f64, Position)>,
     pub info: Option<InstrumentInfo>,
+    pub site_total_field_nt: Option<f64>,
     pub warnings: Vec<String>,
 }
 
@@ -196,6 +202,7 @@ impl RawStreams {
             info: self.info.unwrap_or_default(),
             segments,
             sample_rate_hz,
+            site_total_field_nt: self.site_total_field_nt,
             warnings,
         })
     }

@@ -51,10 +51,13 @@ pub struct Settings {
     /// Scales the bird's swings (flight) or the operator's rotation (ground); 0 gives a
     /// straight-and-level flight with no excitation, or a ground log with no rotation.
     pub motion_scale: f64,
-    /// Which ground site: different sites have different buried sources.
+    /// Which ground site (its buried sources); defaults to `seed`.
     pub site: u64,
     /// Rate of the position topic, Hz (a GNSS receiver is slower than the fluxgates).
     pub gnss_rate_hz: f64,
+    /// Ground logs: write the total field at the rotation point as the operator would measure
+    /// it with a proton magnetometer (with this error, nT rms); `None` leaves it out.
+    pub site_field_error_nt: Option<f64>,
 }
 
 impl Settings {
@@ -72,8 +75,9 @@ impl Settings {
             noise_nt: 0.05,
             max_delay_s: 0.003,
             motion_scale: 1.0,
-            site: 0,
+            site: seed,
             gnss_rate_hz: 10.0,
+            site_field_error_nt: Some(0.2),
         }
     }
 }
@@ -113,6 +117,9 @@ pub struct Truth {
     pub dipoles: Vec<Dipole>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tensor: Option<TensorTruth>,
+    /// Ground logs: the mean total field at the rotation point, nT.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub total_field_at_centre_nt: Option<f64>,
 }
 
 impl Truth {
@@ -229,6 +236,18 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
         b_nt.push(b);
     }
     let segments = find_segments(&t_s, None, settings.rate_hz);
+    let total_field_at_centre_nt = (settings.kind == Kind::Ground).then(|| {
+        let centre = trajectory.at(0.0).p_ned_m;
+        let mean_t = settings.duration_s / 2.0;
+        field_at(&centre, mean_t).norm()
+    });
+    let site_total_field_nt = match (total_field_at_centre_nt, settings.site_field_error_nt) {
+        (Some(f), Some(sigma)) => {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            Some(round_to(f + sigma * z, 1))
+        }
+        _ => None,
+    };
     let log = Log {
         source: PathBuf::new(),
         t_s: t_s.clone(),
@@ -244,6 +263,7 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
         },
         segments,
         sample_rate_hz: settings.rate_hz,
+        site_total_field_nt,
         warnings: Vec::new(),
     };
     let by_name = |rows: &[[f64; 6]]| {
@@ -286,6 +306,7 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
         noise_floor_nt_m: std::f64::consts::SQRT_2 * settings.noise_nt / baselines.x_m,
         dipoles,
         tensor,
+        total_field_at_centre_nt,
     };
     (log, truth)
 }

@@ -2,6 +2,7 @@
 //! derivative coefficients on the high-altitude flight, [`stage2`] fits the six scale factors on
 //! the ground rotation. [`savgol`] is the derivative estimator both they and the formula use.
 
+pub mod absolute;
 pub mod savgol;
 pub mod stage1;
 pub mod stage2;
@@ -80,6 +81,7 @@ pub fn calibrate(
     let mut warnings: Vec<String> = flight.warnings.clone();
     warnings.extend(ground.warnings.iter().cloned());
     warnings.extend(s1.report.warnings.iter().cloned());
+    warnings.extend(s2.report.warnings.iter().cloned());
     if !ground.info.serial.is_empty()
         && !flight.info.serial.is_empty()
         && ground.info.serial != flight.info.serial

@@ -10,6 +10,7 @@ use nalgebra::{DVector, Dyn, Matrix6, OMatrix, U6, Vector3, Vector6};
 use serde::Serialize;
 
 use super::SolveError;
+use super::absolute::{self, FluxgateScales};
 use crate::coefficients::CoefficientFile;
 use crate::coefficients::apply::Corrector;
 use crate::geometry::{self, Component};
@@ -29,6 +30,11 @@ pub struct Settings {
     pub min_rotation_deg: f64,
     /// Largest relative uncertainty of any p accepted for export.
     pub max_p_uncertainty: f64,
+    /// Total field at the rotation point, nT (overrides the ground log's own reading): fixes
+    /// the absolute scales, which the invariant fit cannot see.
+    pub total_field_nt: Option<f64>,
+    /// One-sigma uncertainty of that total field, nT.
+    pub total_field_sigma_nt: f64,
 }
 
 impl Default for Settings {
@@ -39,6 +45,8 @@ impl Default for Settings {
             min_ct_nt_m: 20.0,
             min_rotation_deg: 30.0,
             max_p_uncertainty: 0.005,
+            total_field_nt: None,
+            total_field_sigma_nt: 1.0,
         }
     }
 }
@@ -57,6 +65,11 @@ pub struct Scale {
 pub struct Report {
     /// Always `scale-only` here: one p per component (the paper's model).
     pub ground_model: &'static str,
+    /// Where the exported scales come from: `invariant` (the C_T + curl fit, relative scales
+    /// only) or `total-field` (each reference axis's scale from the known total field).
+    pub scale_source: &'static str,
+    /// The total field used, nT, when there was one.
+    pub total_field_nt: Option<f64>,
     pub samples_used: usize,
     /// `C_bar`: mean `C_T` with all p = 1, nT/m.
     pub ct_mean_nt_m: f64,
@@ -69,7 +82,14 @@ pub struct Report {
     pub curl_rms_after_nt_m: f64,
     /// Largest rotation of the instrument from its first orientation, degrees.
     pub rotation_deg: f64,
+    /// The exported scales.
     pub scales: Vec<Scale>,
+    /// The invariant fit's scales (the same as `scales` when `scale_source` is `invariant`).
+    pub invariant_scales: Vec<Scale>,
+    /// Axis scales of the reference fluxgates 0 and 1 from the total field, when known.
+    pub reference_fluxgates: Vec<FluxgateScales>,
+    /// What the user should know (absolute scale unknown, disagreement of the two methods).
+    pub warnings: Vec<String>,
     /// Why the optimiser stopped.
     pub termination: String,
     pub evaluations: usize,
@@ -305,7 +325,58 @@ pub fn solve(
     let fitted = fit_scales(&g, c_bar, settings.curl_weight)
         .map_err(|reason| SolveError::Unsolvable(format!("{where_}: {reason}")))?;
     progress.advance(2);
-    let (p, scales) = (fitted.p, fitted.scales);
+    let invariant_scales = fitted.scales;
+    let mut warnings = Vec::new();
+    let total_field_nt = settings.total_field_nt.or(log.site_total_field_nt);
+    let (scale_source, scales, reference_fluxgates) = match total_field_nt {
+        None => {
+            warnings.push(
+                "absolute scale not fixed: the invariant fit sees relative scales only, so all p share an unknown common factor (about 0.2 % on instruments with 0.4 % scale errors); give the total field at the rotation point to fix it".to_string(),
+            );
+            ("invariant", invariant_scales.clone(), Vec::new())
+        }
+        Some(f) => {
+            let samples: Vec<_> = index.iter().map(|&i| log.b_nt[i]).collect();
+            let refs = [0, 1]
+                .map(|fluxgate| absolute::fluxgate_scales(&samples, fluxgate, f))
+                .into_iter()
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(|reason| SolveError::Unsolvable(format!("{where_}: {reason}")))?;
+            let scales: Vec<Scale> = Component::ALL
+                .iter()
+                .map(|c| {
+                    let r = &refs[c.pair().0];
+                    let p = 1.0 / r.scale[c.field_axis()];
+                    // The field is not uniform over the 5 cm sphere the fluxgate sweeps, which
+                    // bends the ellipsoid: in simulation the scale errors this leaves stay
+                    // within three times the residual over the field.
+                    let rel = ((settings.total_field_sigma_nt / f).powi(2)
+                        + (3.0 * r.residual_rms_nt / f).powi(2))
+                    .sqrt();
+                    Scale {
+                        component: c.name(),
+                        p,
+                        sigma: p * rel,
+                    }
+                })
+                .collect();
+            // The invariant fit should agree up to one common factor.
+            let ratios: Vec<f64> = scales
+                .iter()
+                .zip(&invariant_scales)
+                .map(|(a, b)| a.p / b.p)
+                .collect();
+            let (mean, spread) = mean_and_std(&ratios);
+            if spread > 0.003 {
+                warnings.push(format!(
+                    "the total-field scales and the invariant fit disagree by {:.2} % (beyond a common factor {mean:.4}): check the total field given and that the rotation stayed about one point",
+                    100.0 * spread
+                ));
+            }
+            ("total-field", scales, refs)
+        }
+    };
+    let p: [f64; 6] = std::array::from_fn(|i| scales[i].p);
     let worst = scales
         .iter()
         .max_by(|a, b| (a.sigma / a.p).total_cmp(&(b.sigma / b.p)))
@@ -331,6 +402,8 @@ pub fn solve(
         p,
         report: Report {
             ground_model: "scale-only",
+            scale_source,
+            total_field_nt,
             samples_used: n,
             ct_mean_nt_m: c_bar,
             ct_spread_before_nt_m: spread_before,
@@ -339,6 +412,9 @@ pub fn solve(
             curl_rms_after_nt_m: curl_after,
             rotation_deg,
             scales,
+            invariant_scales,
+            reference_fluxgates,
+            warnings,
             termination: fitted.termination,
             evaluations: fitted.evaluations,
         },

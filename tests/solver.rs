@@ -1,0 +1,323 @@
+//! The solver judged against the simulator's truth: stage 1 on a held-out flight, stage 2's
+//! scale factors, the corrected tensor against the true one, and the refusals.
+
+use gradcal::coefficients::CoefficientFile;
+use gradcal::coefficients::apply::Corrector;
+use gradcal::geometry::Component;
+use gradcal::log::Log;
+use gradcal::progress::{Cancel, Silent};
+use gradcal::sim::{self, Kind, Truth};
+use gradcal::solve::{self, SolveError, stage1, stage2};
+
+fn simulated(
+    kind: Kind,
+    seed: u64,
+    trajectory_seed: u64,
+    tweak: impl FnOnce(&mut sim::Settings),
+) -> (Log, Truth) {
+    let mut s = sim::Settings::new(kind, seed);
+    s.trajectory_seed = trajectory_seed;
+    tweak(&mut s);
+    sim::simulate(&s)
+}
+
+fn stage1_of(flight: &Log, settings: &stage1::Settings) -> stage1::Stage1 {
+    stage1::solve(flight, settings, &Silent, &Cancel::default()).expect("stage 1 solves")
+}
+
+/// RMS per component of the corrected flight at altitude (the true gradient there is ~0).
+fn flight_residual_rms(coefficients: &CoefficientFile, flight: &Log) -> [f64; 6] {
+    let corrector = Corrector::new(coefficients).unwrap();
+    let alt = flight
+        .position
+        .as_ref()
+        .expect("simulated flights have position");
+    let top = alt.iter().map(|p| p[2]).fold(f64::MIN, f64::max);
+    let keep = |i: usize| alt[i][2] > top - 50.0;
+    let c = corrector.correct(flight, Some(&keep));
+    assert!(
+        c.g.len() > 10_000,
+        "held-out flight has {} samples at altitude",
+        c.g.len()
+    );
+    let mut s = [0.0; 6];
+    for g in &c.g {
+        for i in 0..6 {
+            s[i] += g[i] * g[i];
+        }
+    }
+    s.map(|v| (v / c.g.len() as f64).sqrt())
+}
+
+/// RMS error per component of `coefficients` applied to a ground log, against the tensor a
+/// perfect cross would measure there.
+fn ground_error_rms(coefficients: &CoefficientFile, ground: &Log, truth: &Truth) -> [f64; 6] {
+    let tensor = truth.tensor.as_ref().expect("ground truth has the tensor");
+    let c = Corrector::new(coefficients).unwrap().correct(ground, None);
+    let mut s = [0.0; 6];
+    for (g, &i) in c.g.iter().zip(&c.index) {
+        for comp in Component::ALL {
+            let d = g[comp.index()] - tensor.finite_difference[comp.name()][i];
+            s[comp.index()] += d * d;
+        }
+    }
+    s.map(|v| (v / c.g.len() as f64).sqrt())
+}
+
+fn with_scales(mut c: CoefficientFile, p: &[f64; 6]) -> CoefficientFile {
+    for comp in Component::ALL {
+        c.components.get_mut(comp).scale = p[comp.index()];
+    }
+    c
+}
+
+fn p_errors_percent(p: &[f64; 6], truth: &Truth) -> [f64; 6] {
+    Component::ALL.map(|c| 100.0 * (p[c.index()] / truth.p_of(c) - 1.0))
+}
+
+#[test]
+fn stage1_reaches_the_noise_floor_on_a_held_out_flight() {
+    let (flight, truth) = simulated(Kind::Flight, 1, 1, |_| {});
+    let (held_out, _) = simulated(Kind::Flight, 1, 1001, |_| {});
+    let s1 = stage1_of(&flight, &stage1::Settings::default());
+    let rms = flight_residual_rms(&s1.coefficients, &held_out);
+    let floor = truth.noise_floor_nt_m;
+    for c in Component::ALL {
+        let r = rms[c.index()];
+        println!(
+            "{}: held-out {r:.3} nT/m = {:.3} x floor",
+            c.name(),
+            r / floor
+        );
+        assert!(r <= 1.1 * floor, "{}: {r} nT/m > 1.1 x {floor}", c.name());
+    }
+    // The report's own figures agree with the formula on the fitted flight.
+    for f in &s1.report.components {
+        assert!(f.rms_after_nt_m <= 1.05 * floor, "{f:?}");
+        assert!(f.improvement_ratio > 1000.0, "{f:?}");
+        assert!(f.condition_number < 1e3, "{f:?}");
+    }
+}
+
+#[test]
+fn dynamics_matter_the_fit_without_derivative_terms_is_clearly_worse() {
+    let (flight, truth) = simulated(Kind::Flight, 1, 1, |_| {});
+    let (held_out, _) = simulated(Kind::Flight, 1, 1001, |_| {});
+    let static_only = stage1::Settings {
+        max_order: 0,
+        ..stage1::Settings::default()
+    };
+    let rms = flight_residual_rms(&stage1_of(&flight, &static_only).coefficients, &held_out);
+    let floor = truth.noise_floor_nt_m;
+    for c in Component::ALL {
+        println!("{}: static only {:.2} nT/m", c.name(), rms[c.index()]);
+    }
+    // Every fluxgate pair has a delay mismatch, so every component suffers without derivatives.
+    assert!(rms.iter().all(|&r| r > 3.0 * floor), "{rms:?}");
+    assert!(rms.iter().any(|&r| r > 10.0 * floor), "{rms:?}");
+}
+
+#[test]
+fn the_derivative_order_is_chosen_from_the_data() {
+    // No delays: derivative terms explain nothing, the held-out choice stays at order 0.
+    let (flight, _) = simulated(Kind::Flight, 2, 2, |s| s.max_delay_s = 0.0);
+    let s1 = stage1_of(&flight, &stage1::Settings::default());
+    assert!(
+        s1.report.components.iter().all(|f| f.order == 0),
+        "{:#?}",
+        s1.report.components
+    );
+    // With delays every component takes at least first order.
+    let (flight, _) = simulated(Kind::Flight, 2, 2, |_| {});
+    let s1 = stage1_of(&flight, &stage1::Settings::default());
+    assert!(
+        s1.report.components.iter().all(|f| f.order >= 1),
+        "{:#?}",
+        s1.report.components
+    );
+}
+
+fn stage2_of(seed: u64, tweak_ground: impl FnOnce(&mut sim::Settings)) -> (stage2::Stage2, Truth) {
+    let (flight, _) = simulated(Kind::Flight, seed, seed, |_| {});
+    let (ground, truth) = simulated(Kind::Ground, seed, seed, tweak_ground);
+    let s1 = stage1_of(&flight, &stage1::Settings::default());
+    let s2 = stage2::solve(
+        &ground,
+        &s1.coefficients,
+        &stage2::Settings::default(),
+        &Silent,
+        &Cancel::default(),
+    )
+    .expect("stage 2 solves");
+    (s2, truth)
+}
+
+#[test]
+fn stage2_recovers_every_scale_within_0_3_percent() {
+    // Ground logs carry the operator's total-field reading at the rotation point (0.2 nT error):
+    // the scales are absolute.
+    for seed in 1..=5 {
+        let (s2, truth) = stage2_of(seed, |_| {});
+        assert_eq!(s2.report.scale_source, "total-field");
+        let err = p_errors_percent(&s2.p, &truth);
+        println!("seed {seed}: p errors % {err:?}");
+        assert!(err.iter().all(|e| e.abs() <= 0.3), "seed {seed}: {err:?}");
+        // The stated uncertainty covers the error.
+        for (s, e) in s2.report.scales.iter().zip(err) {
+            assert!(
+                e.abs() / 100.0 <= 3.0 * s.sigma / s.p,
+                "seed {seed}: {s:?} error {e} %"
+            );
+        }
+        assert!(s2.report.ct_spread_after_nt_m < s2.report.ct_spread_before_nt_m);
+        assert!(s2.report.warnings.is_empty(), "{:?}", s2.report.warnings);
+    }
+}
+
+#[test]
+fn invariant_only_scales_are_right_up_to_a_common_factor() {
+    // Without a total field, stage 2 is the paper's (plus the curl-free residual): C_T cannot see
+    // a common scale, and the finite-difference error of the 10 cm cross near strong sources
+    // makes C_T of even a perfect instrument vary with orientation (README, "Measured figures").
+    for seed in 1..=5 {
+        let (s2, truth) = stage2_of(seed, |s| s.site_field_error_nt = None);
+        assert_eq!(s2.report.scale_source, "invariant");
+        assert!(
+            s2.report
+                .warnings
+                .iter()
+                .any(|w| w.contains("absolute scale not fixed"))
+        );
+        let err = p_errors_percent(&s2.p, &truth);
+        let common = err.iter().sum::<f64>() / 6.0;
+        let relative = err.map(|e| e - common);
+        println!("seed {seed}: p errors % {err:?}, common {common:+.3} %");
+        assert!(err.iter().all(|e| e.abs() <= 0.6), "seed {seed}: {err:?}");
+        assert!(
+            relative.iter().all(|e| e.abs() <= 0.4),
+            "seed {seed}: {relative:?}"
+        );
+        assert!(s2.report.ct_spread_after_nt_m < s2.report.ct_spread_before_nt_m);
+    }
+}
+
+#[test]
+fn without_the_curl_free_residual_p_zx_and_p_xz_drift_apart() {
+    let (flight, _) = simulated(Kind::Flight, 3, 3, |_| {});
+    let (ground, truth) = simulated(Kind::Ground, 3, 3, |s| s.site_field_error_nt = None);
+    let s1 = stage1_of(&flight, &stage1::Settings::default());
+    let literal = stage2::Settings {
+        curl_weight: 0.0,
+        max_p_uncertainty: 1.0,
+        ..stage2::Settings::default()
+    };
+    let fit = |settings: &stage2::Settings| {
+        let s2 = stage2::solve(
+            &ground,
+            &s1.coefficients,
+            settings,
+            &Silent,
+            &Cancel::default(),
+        )
+        .unwrap();
+        p_errors_percent(&s2.p, &truth)
+    };
+    let literal_err = fit(&literal);
+    let fixed_err = fit(&stage2::Settings::default());
+    println!("literal {literal_err:?}\nwith curl {fixed_err:?}");
+    let (zx, xz) = (Component::Gzx.index(), Component::Gxz.index());
+    assert!(
+        literal_err[zx].abs().max(literal_err[xz].abs()) > 1.0,
+        "{literal_err:?}"
+    );
+    assert!(
+        fixed_err[zx].abs().max(fixed_err[xz].abs()) < 0.3,
+        "{fixed_err:?}"
+    );
+}
+
+#[test]
+fn corrected_ground_tensor_matches_the_truth_on_a_held_out_rotation() {
+    let (flight, truth) = simulated(Kind::Flight, 1, 1, |_| {});
+    let (ground, _) = simulated(Kind::Ground, 1, 1, |_| {});
+    // Same site, another rotation by the operator.
+    let (held_out, held_truth) = simulated(Kind::Ground, 1, 77, |_| {});
+    let cal = solve::calibrate(
+        &flight,
+        &ground,
+        &solve::Settings::default(),
+        &Silent,
+        &Cancel::default(),
+    )
+    .expect("calibrates");
+    let floor = truth.noise_floor_nt_m;
+    let raw = ground_error_rms(
+        &with_scales(cal.coefficients.clone(), &[1.0; 6]),
+        &held_out,
+        &held_truth,
+    );
+    let err = ground_error_rms(&cal.coefficients, &held_out, &held_truth);
+    for c in Component::ALL {
+        println!(
+            "{}: stage 1 only {:.3}, both stages {:.3} nT/m ({:.2} x floor)",
+            c.name(),
+            raw[c.index()],
+            err[c.index()],
+            err[c.index()] / floor
+        );
+    }
+    assert!(err.iter().all(|&e| e < 2.5 * floor), "{err:?}");
+    assert!(
+        err.iter().sum::<f64>() < raw.iter().sum::<f64>(),
+        "stage 2 must help: {err:?} vs {raw:?}"
+    );
+}
+
+fn unsolvable(r: Result<impl std::fmt::Debug, SolveError>) -> String {
+    match r {
+        Err(SolveError::Unsolvable(why)) => why,
+        other => panic!("expected a refusal, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_straight_and_level_flight_is_refused_with_a_reason() {
+    let (flight, _) = simulated(Kind::Flight, 1, 1, |s| s.motion_scale = 0.0);
+    let why = unsolvable(
+        stage1::solve(
+            &flight,
+            &stage1::Settings::default(),
+            &Silent,
+            &Cancel::default(),
+        )
+        .map(|_| ()),
+    );
+    assert!(why.contains("does not excite"), "{why}");
+}
+
+#[test]
+fn ground_data_that_cannot_fix_the_scales_is_refused_with_a_reason() {
+    let (flight, _) = simulated(Kind::Flight, 1, 1, |_| {});
+    let s1 = stage1_of(&flight, &stage1::Settings::default());
+    let try2 = |ground: &Log| {
+        unsolvable(
+            stage2::solve(
+                ground,
+                &s1.coefficients,
+                &stage2::Settings::default(),
+                &Silent,
+                &Cancel::default(),
+            )
+            .map(|_| ()),
+        )
+    };
+    let (still, _) = simulated(Kind::Ground, 1, 1, |s| s.motion_scale = 0.0);
+    let why = try2(&still);
+    assert!(why.contains("too little rotation"), "{why}");
+    let (short, _) = simulated(Kind::Ground, 1, 1, |s| s.duration_s = 5.0);
+    let why = try2(&short);
+    assert!(why.contains("too few ground samples"), "{why}");
+    // A flight at altitude rotated all round is a near-uniform field.
+    let why = try2(&flight);
+    assert!(why.contains("too uniform"), "{why}");
+}
