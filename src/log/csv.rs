@@ -71,7 +71,29 @@ pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log
             Ok(true) => {}
             Err(e) => {
                 let line = e.position().map(|p| p.line()).unwrap_or(0);
-                return Err(LogError::invalid(path, format!("line {line}: {e}")));
+                // A recording cut off mid-line leaves a short last line: keep the rest.
+                if let csv::ErrorKind::UnequalLengths {
+                    len, expected_len, ..
+                } = e.kind()
+                    && len < expected_len
+                    && matches!(reader.read_record(&mut record), Ok(false))
+                {
+                    raw.warnings.push(format!(
+                        "{}: the last line ({line}) is incomplete, as if the recording was cut off; it is ignored",
+                        path.display()
+                    ));
+                    break;
+                }
+                let reason = match e.kind() {
+                    csv::ErrorKind::UnequalLengths {
+                        len, expected_len, ..
+                    } => {
+                        format!("line {line} has {len} cells, the header {expected_len}")
+                    }
+                    csv::ErrorKind::Utf8 { .. } => format!("line {line} is not UTF-8"),
+                    _ => format!("line {line}: {e}"),
+                };
+                return Err(LogError::invalid(path, reason));
             }
         }
         let line = record.position().map(|p| p.line()).unwrap_or(0);

@@ -316,7 +316,12 @@ fn read_sequential(path: &Path, progress: &dyn crate::progress::Progress) -> Res
     };
     let mut collector = Collector::new(path);
     progress.phase(&format!("reading {}", path.display()), total);
-    for message in mcap::io::MessageReader::new(source) {
+    // A corrupt length field must not turn into a huge allocation: no record may be longer
+    // than the file could plausibly unpack to.
+    let limit =
+        usize::try_from(total.saturating_mul(16).clamp(16 << 20, 1 << 30)).unwrap_or(1 << 30);
+    let options = mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(limit);
+    for message in mcap::io::MessageReader::new_with_options(source, options) {
         let message = match message {
             Ok(m) => m,
             Err(e) => {
@@ -391,7 +396,12 @@ fn read_chunks<'p>(
     }
     let mut buf = Vec::new();
     let mut messages = 0u64;
+    let len = file.metadata().ok()?.len();
     for index in chunks {
+        // The index comes from the file: check it before trusting a length.
+        if index.chunk_start_offset.checked_add(index.chunk_length)? > len {
+            return None;
+        }
         buf.resize(usize::try_from(index.chunk_length).ok()?, 0);
         file.read_exact_at(&mut buf, index.chunk_start_offset)
             .ok()?;
@@ -402,6 +412,9 @@ fn read_chunks<'p>(
             mcap::records::Record::Chunk { header, data } => (header, data),
             _ => return None,
         };
+        if header.uncompressed_size > (1 << 30) {
+            return None;
+        }
         for record in mcap::read::ChunkReader::new(header, &data).ok()? {
             if let mcap::records::Record::Message { header, data } = record.ok()? {
                 let channel = summary.channels.get(&header.channel_id)?;

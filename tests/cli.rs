@@ -1,0 +1,582 @@
+//! The real binary on files in a temporary folder: the batch job on the fixtures, `apply`
+//! checked against an independent implementation of SPEC.md section 4 and against the
+//! simulator's true tensor, and every kind of bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use gradcal::coefficients::CoefficientFile;
+use gradcal::sim::Truth;
+
+fn repo(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
+}
+
+fn gradcal(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gradcal"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("the binary runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// Runs a command that must fail: non-zero exit, one `error:` line naming `needles`.
+fn fails_with(dir: &Path, args: &[&str], needles: &[&str]) -> String {
+    let o = gradcal(dir, args);
+    let err = stderr(&o);
+    assert!(!o.status.success(), "{args:?} succeeded: {err}");
+    let errors: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
+    assert_eq!(errors.len(), 1, "one error line expected: {err}");
+    for n in needles {
+        assert!(errors[0].contains(n), "{:?} lacks {n:?}", errors[0]);
+    }
+    assert!(!err.contains("panicked"), "{err}");
+    errors[0].to_string()
+}
+
+fn batch_on_fixtures(dir: &Path) -> (Output, PathBuf) {
+    let out = dir.join("c.json");
+    let o = gradcal(dir, &["--batch", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    (o, out)
+}
+
+#[test]
+fn batch_without_inputs_runs_the_whole_job_on_the_fixtures() {
+    let dir = tempfile::tempdir().unwrap();
+    let (o, out) = batch_on_fixtures(dir.path());
+    let text = stdout(&o);
+    for needle in [
+        "RMS before (nT/m)",
+        "improvement ratio",
+        "gxx",
+        "gzz",
+        "C_T",
+        "p_xx",
+        "p_zz",
+        "+-",
+    ] {
+        assert!(text.contains(needle), "{needle} missing from:\n{text}");
+    }
+    let file = CoefficientFile::read(&out).expect("the written file validates");
+    let quality = file.quality.as_ref().expect("quality section");
+    let inputs = file.inputs.as_ref().expect("inputs section");
+    let sha = gradcal::fsutil::sha256_hex(&repo("fixtures/flight.mcap")).unwrap();
+    assert_eq!(inputs["flight"]["sha256"], sha);
+    assert_eq!(inputs["software"]["version"], env!("CARGO_PKG_VERSION"));
+    // The table shows the file's figures.
+    let gxx = &quality["stage1"]["components"][0];
+    assert_eq!(gxx["component"], "gxx");
+    let after = gxx["rms_after_nt_m"].as_f64().unwrap();
+    assert!(text.contains(&format!("{after:.3}")), "{text}");
+    assert!(
+        after < 0.75,
+        "stage 1 on the fixture flight reaches the floor: {after}"
+    );
+    assert_eq!(quality["stage2"]["scale_source"], "total-field");
+    // Scales agree with the simulator's truth.
+    let truth = Truth::read(&repo("fixtures/ground.truth.json")).unwrap();
+    for c in gradcal::geometry::Component::ALL {
+        let p = file.components.get(c).scale;
+        assert!((p / truth.p_of(c) - 1.0).abs() < 0.003, "{}: {p}", c.name());
+    }
+}
+
+/// Savitzky-Golay derivative weights written from the definition, independently of the crate:
+/// least-squares polynomial by normal equations solved with Gauss-Jordan elimination.
+fn sg_weights(window: usize, polyorder: usize, order: usize, rate_hz: f64) -> Vec<f64> {
+    let half = (window / 2) as f64;
+    let p = polyorder + 1;
+    // Normal matrix N = A^T A and, for each tap i, the solution of N c = A_i^T.
+    let mut n = vec![vec![0.0; p]; p];
+    for i in 0..window {
+        let x = i as f64 - half;
+        for r in 0..p {
+            for c in 0..p {
+                n[r][c] += x.powi((r + c) as i32);
+            }
+        }
+    }
+    // Invert N by Gauss-Jordan.
+    let mut inv = vec![vec![0.0; p]; p];
+    for (r, row) in inv.iter_mut().enumerate() {
+        row[r] = 1.0;
+    }
+    for col in 0..p {
+        let pivot = (col..p)
+            .max_by(|&a, &b| n[a][col].abs().total_cmp(&n[b][col].abs()))
+            .unwrap();
+        n.swap(col, pivot);
+        inv.swap(col, pivot);
+        let d = n[col][col];
+        for c in 0..p {
+            n[col][c] /= d;
+            inv[col][c] /= d;
+        }
+        for r in 0..p {
+            if r != col {
+                let f = n[r][col];
+                for c in 0..p {
+                    n[r][c] -= f * n[col][c];
+                    inv[r][c] -= f * inv[col][c];
+                }
+            }
+        }
+    }
+    let factorial: f64 = (1..=order).map(|k| k as f64).product();
+    (0..window)
+        .map(|i| {
+            let x = i as f64 - half;
+            let coef: f64 = (0..p).map(|c| inv[order][c] * x.powi(c as i32)).sum();
+            coef * factorial * rate_hz.powi(order as i32)
+        })
+        .collect()
+}
+
+#[test]
+fn apply_follows_the_spec_formula_and_reproduces_the_true_tensor() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, coeffs) = batch_on_fixtures(dir.path());
+    let csv = dir.path().join("ground.csv");
+    let ground = repo("fixtures/ground.mcap");
+    let o = gradcal(
+        dir.path(),
+        &[
+            "apply",
+            "--coeffs",
+            coeffs.to_str().unwrap(),
+            "--in",
+            ground.to_str().unwrap(),
+            "--out",
+            csv.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("t_s,gxx,gyx,gzx,gxz,gyz,gzz,ct"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+
+    // SPEC section 4, from the JSON as text, on the raw samples.
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&coeffs).unwrap()).unwrap();
+    let log = gradcal::log::import(&ground).unwrap();
+    let rate = json["sample_rate_hz"].as_f64().unwrap();
+    let window = json["derivative"]["window"].as_u64().unwrap() as usize;
+    let polyorder = json["derivative"]["polyorder"].as_u64().unwrap() as usize;
+    let half = window / 2;
+    assert_eq!(log.segments.len(), 1);
+    assert_eq!(rows.len(), log.t_s.len() - 2 * half);
+    let weights: Vec<Vec<f64>> = (1..=polyorder)
+        .map(|j| sg_weights(window, polyorder, j, rate))
+        .collect();
+    let vec3 = |v: &serde_json::Value| -> [f64; 3] { [0, 1, 2].map(|i| v[i].as_f64().unwrap()) };
+    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let names = ["gxx", "gyx", "gzx", "gxz", "gyz", "gzz"];
+    let mut worst: f64 = 0.0;
+    for (r, row) in rows.iter().enumerate().step_by(97) {
+        let k = r + half;
+        assert!((row[0] - log.t_s[k]).abs() < 1e-6);
+        for (c, name) in names.iter().enumerate() {
+            let e = &json["components"][name];
+            let side = |which: &str, fluxgate: usize| -> f64 {
+                let mut v = dot(vec3(&e[which]["static"]), log.b_nt[k][fluxgate]);
+                for (j, row) in e[which]["derivatives"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .enumerate()
+                {
+                    let d = [0, 1, 2].map(|a| {
+                        (0..window)
+                            .map(|i| weights[j][i] * log.b_nt[k - half + i][fluxgate][a])
+                            .sum::<f64>()
+                    });
+                    v += dot(vec3(row), d);
+                }
+                v
+            };
+            let n = e["pair"][0].as_u64().unwrap() as usize;
+            let m = e["pair"][1].as_u64().unwrap() as usize;
+            let g = e["scale"].as_f64().unwrap()
+                * (side("n", n) - side("m", m) + e["offset_nT"].as_f64().unwrap())
+                / e["baseline_m"].as_f64().unwrap();
+            worst = worst.max((g - row[1 + c]).abs());
+        }
+    }
+    assert!(worst < 2e-4, "apply differs from SPEC by {worst} nT/m");
+
+    // Against the simulator's true tensor (what a perfect cross measures).
+    let truth = Truth::read(&repo("fixtures/ground.truth.json")).unwrap();
+    let tensor = truth.tensor.unwrap();
+    for (c, name) in names.iter().enumerate() {
+        let err = (rows
+            .iter()
+            .enumerate()
+            .map(|(r, row)| (row[1 + c] - tensor.finite_difference[*name][r + half]).powi(2))
+            .sum::<f64>()
+            / rows.len() as f64)
+            .sqrt();
+        println!(
+            "{name}: {err:.3} nT/m vs truth ({:.2} x floor)",
+            err / truth.noise_floor_nt_m
+        );
+        assert!(err < 2.5 * truth.noise_floor_nt_m, "{name}: {err} nT/m");
+    }
+}
+
+#[test]
+fn simulate_is_deterministic_and_writes_its_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["a.mcap", "b.mcap"] {
+        let o = gradcal(
+            dir.path(),
+            &[
+                "simulate",
+                "ground",
+                "--seed",
+                "7",
+                "--duration-s",
+                "20",
+                "--out",
+                name,
+            ],
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let a = std::fs::read(dir.path().join("a.mcap")).unwrap();
+    assert_eq!(a, std::fs::read(dir.path().join("b.mcap")).unwrap());
+    let truth = Truth::read(&dir.path().join("a.truth.json")).unwrap();
+    assert_eq!(truth.fluxgates.len(), 4);
+    assert_eq!(truth.tensor.as_ref().unwrap().t_s.len(), 800);
+    let log = gradcal::log::import(&dir.path().join("a.mcap")).unwrap();
+    assert_eq!(log.t_s.len(), 800);
+    assert_eq!(log.info.serial, "SIM-0007");
+    assert!(log.site_total_field_nt.is_some());
+    assert!((log.sample_rate_hz - 40.0).abs() < 1e-6);
+}
+
+#[test]
+fn a_file_written_by_pythons_mcap_package_imports_like_its_csv() {
+    let mcap = gradcal::log::import(&repo("fixtures/python/python_written.mcap")).unwrap();
+    let csv = gradcal::log::import(&repo("fixtures/python/python_written.csv")).unwrap();
+    assert_eq!(mcap.t_s.len(), 1200);
+    assert_eq!(
+        mcap.b_nt, csv.b_nt,
+        "values differ between the MCAP and CSV imports"
+    );
+    for (a, b) in mcap.t_s.iter().zip(&csv.t_s) {
+        assert!((a - b).abs() < 1e-9);
+    }
+    assert!(mcap.warnings.is_empty(), "{:?}", mcap.warnings);
+    assert_eq!(mcap.info.serial, "PY-0001");
+    assert_eq!(mcap.segments, vec![0..1200]);
+    // Attitude came at 20 Hz, 3 ms late: aligned to the fluxgate times by interpolation.
+    let att = mcap.attitude_deg.as_ref().unwrap();
+    let t: f64 = 600.0 / 40.0;
+    assert!((att[600][0] - 2.0 * t.sin()).abs() < 0.01, "{:?}", att[600]);
+    assert!(mcap.position.is_some());
+}
+
+fn write_text(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// The Python fixture's CSV with line `line` (1-based, header is 1) changed by `edit`.
+fn edited_csv(dir: &Path, name: &str, line: usize, edit: impl Fn(&str) -> String) -> PathBuf {
+    let text = std::fs::read_to_string(repo("fixtures/python/python_written.csv")).unwrap();
+    let out: Vec<String> = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            if i + 1 == line {
+                edit(l)
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    write_text(dir, name, &(out.join("\n") + "\n"))
+}
+
+fn batch_fails(dir: &Path, flight: &Path, ground: &Path, needles: &[&str]) {
+    let out = dir.join("never.json");
+    fails_with(
+        dir,
+        &[
+            "--batch",
+            "--flight",
+            flight.to_str().unwrap(),
+            "--ground",
+            ground.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        needles,
+    );
+    assert!(!out.exists(), "no coefficient file may be written");
+    let leftovers: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}
+
+#[test]
+fn bad_csv_cells_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let ground = repo("fixtures/ground.mcap");
+    let text = edited_csv(dir.path(), "text.csv", 10, |l| {
+        let mut cells: Vec<&str> = l.split(',').collect();
+        cells[2] = "abc";
+        cells.join(",")
+    });
+    batch_fails(
+        dir.path(),
+        &text,
+        &ground,
+        &["text.csv", "line 10", "\"abc\" is not a number"],
+    );
+    let nan = edited_csv(dir.path(), "nan.csv", 12, |l| {
+        let mut cells: Vec<&str> = l.split(',').collect();
+        cells[3] = "NaN";
+        cells.join(",")
+    });
+    batch_fails(
+        dir.path(),
+        &nan,
+        &ground,
+        &["nan.csv", "line 12", "non-finite"],
+    );
+    let back = edited_csv(dir.path(), "back.csv", 20, |l| {
+        let (head, _) = l.rsplit_once(',').unwrap();
+        format!("{head},1.0")
+    });
+    batch_fails(
+        dir.path(),
+        &back,
+        &ground,
+        &["back.csv", "line 20", "time goes backwards"],
+    );
+    let no_columns = write_text(dir.path(), "cols.csv", "t_s,b0x\n1,2\n");
+    batch_fails(
+        dir.path(),
+        &no_columns,
+        &ground,
+        &["cols.csv", "missing: b0y"],
+    );
+    let ragged = edited_csv(dir.path(), "ragged.csv", 7, |l| format!("{l},1"));
+    batch_fails(
+        dir.path(),
+        &ragged,
+        &ground,
+        &["ragged.csv", "line 7 has 15 cells, the header 14"],
+    );
+    batch_fails(
+        dir.path(),
+        &dir.path().join("absent.mcap"),
+        &ground,
+        &["absent.mcap", "cannot read"],
+    );
+}
+
+/// Writes an MCAP whose messages are `(topic, body)` pairs, 25 ms apart.
+fn raw_mcap(dir: &Path, name: &str, messages: &[(&str, String)]) -> PathBuf {
+    let path = dir.join(name);
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(&path).unwrap(),
+    ))
+    .unwrap();
+    let mut channels = std::collections::HashMap::new();
+    for (k, (topic, body)) in messages.iter().enumerate() {
+        let id = *channels.entry(*topic).or_insert_with(|| {
+            let schema = w.add_schema("x", "jsonschema", b"{}").unwrap();
+            w.add_channel(schema, topic, "json", &Default::default())
+                .unwrap()
+        });
+        let t = 1_000_000_000 + k as u64 * 25_000_000;
+        let header = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: k as u32,
+            log_time: t,
+            publish_time: t,
+        };
+        w.write_to_known_channel(&header, body.as_bytes()).unwrap();
+    }
+    w.finish().unwrap();
+    path
+}
+
+fn flux(seq: usize, v: &str) -> (&'static str, String) {
+    (
+        "/gradiometer/fluxgates",
+        format!(r#"{{"seq": {seq}, "b_nT": [[{v},2,3],[4,5,6],[7,8,9],[10,11,12]]}}"#),
+    )
+}
+
+#[test]
+fn bad_mcap_contents_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let ground = repo("fixtures/ground.mcap");
+    let mut messages: Vec<_> = (0..10).map(|k| flux(k, "1.5")).collect();
+    messages[4] = flux(4, "NaN");
+    let nan = raw_mcap(dir.path(), "nan.mcap", &messages);
+    batch_fails(
+        dir.path(),
+        &nan,
+        &ground,
+        &[
+            "nan.mcap",
+            "NaN",
+            "message 5 on topic /gradiometer/fluxgates",
+        ],
+    );
+    messages[4] = ("/gradiometer/fluxgates", "{oops".to_string());
+    let broken = raw_mcap(dir.path(), "broken.mcap", &messages);
+    batch_fails(
+        dir.path(),
+        &broken,
+        &ground,
+        &["broken.mcap", "malformed JSON in message 5"],
+    );
+    let no_flux = raw_mcap(
+        dir.path(),
+        "noflux.mcap",
+        &[(
+            "/ahrs/attitude",
+            r#"{"roll_deg": 1, "pitch_deg": 2, "yaw_deg": 3}"#.to_string(),
+        )],
+    );
+    batch_fails(
+        dir.path(),
+        &no_flux,
+        &ground,
+        &[
+            "noflux.mcap",
+            "no messages on the required topic /gradiometer/fluxgates",
+        ],
+    );
+    let junk = dir.path().join("junk.mcap");
+    std::fs::write(&junk, b"\x89MCAP0\r\n this is not mcap").unwrap();
+    batch_fails(
+        dir.path(),
+        &junk,
+        &ground,
+        &["junk.mcap", "not a readable MCAP file"],
+    );
+}
+
+#[test]
+fn a_truncated_recording_keeps_every_complete_message_with_a_warning() {
+    let dir = tempfile::tempdir().unwrap();
+    let whole = std::fs::read(repo("fixtures/ground.mcap")).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &whole[..whole.len() * 6 / 10]).unwrap();
+    let log = gradcal::log::import(&cut).expect("a truncated file still imports");
+    let full = gradcal::log::import(&repo("fixtures/ground.mcap")).unwrap();
+    assert!(
+        log.warnings
+            .iter()
+            .any(|w| w.contains("truncated") && w.contains("bytes")),
+        "{:?}",
+        log.warnings
+    );
+    // Chunks of about 256 kB: all but the damaged one are kept.
+    let kept = log.t_s.len() as f64 / full.t_s.len() as f64;
+    assert!(kept > 0.45 && kept < 0.61, "kept {kept}");
+    assert_eq!(log.b_nt[..], full.b_nt[..log.b_nt.len()]);
+    // And `apply` works on it, saying so.
+    let (_, coeffs) = batch_on_fixtures(dir.path());
+    let out = dir.path().join("cut.csv");
+    let o = gradcal(
+        dir.path(),
+        &[
+            "apply",
+            "--coeffs",
+            coeffs.to_str().unwrap(),
+            "--in",
+            cut.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("warning:") && stderr(&o).contains("truncated"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn unsolvable_data_gives_a_reason_and_no_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    for (kind, name) in [("flight", "level.mcap"), ("ground", "still.mcap")] {
+        let o = gradcal(
+            d,
+            &[
+                "simulate",
+                kind,
+                "--motion-scale",
+                "0",
+                "--duration-s",
+                "240",
+                "--out",
+                name,
+            ],
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    batch_fails(
+        d,
+        &d.join("level.mcap"),
+        &repo("fixtures/ground.mcap"),
+        &["level.mcap", "does not excite"],
+    );
+    batch_fails(
+        d,
+        &repo("fixtures/flight.mcap"),
+        &d.join("still.mcap"),
+        &["still.mcap", "too little rotation"],
+    );
+}
+
+#[test]
+fn a_bad_coefficient_file_is_refused_and_nothing_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let bad = write_text(
+        d,
+        "bad.json",
+        r#"{"format": "gradcal.coefficients", "version": 2}"#,
+    );
+    let out = d.join("out.csv");
+    let ground = repo("fixtures/ground.mcap");
+    fails_with(
+        d,
+        &[
+            "apply",
+            "--coeffs",
+            bad.to_str().unwrap(),
+            "--in",
+            ground.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &["bad.json"],
+    );
+    assert!(!out.exists());
+}
