@@ -92,6 +92,7 @@ fn batch_without_inputs_runs_the_whole_job_on_the_fixtures() {
 
 /// Savitzky-Golay derivative weights written from the definition, independently of the crate:
 /// least-squares polynomial by normal equations solved with Gauss-Jordan elimination.
+#[allow(clippy::needless_range_loop)] // index loops read like the algebra
 fn sg_weights(window: usize, polyorder: usize, order: usize, rate_hz: f64) -> Vec<f64> {
     let half = (window / 2) as f64;
     let p = polyorder + 1;

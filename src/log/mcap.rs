@@ -207,7 +207,7 @@ impl<'p> Collector<'p> {
             4 => {
                 let m: SiteFieldMsg = parse(path, topic, index, data)?;
                 check_finite(path, topic, index, &[m.total_field_nt])?;
-                if !(m.total_field_nt > 0.0) {
+                if m.total_field_nt <= 0.0 {
                     return Err(LogError::invalid(
                         path,
                         format!(

@@ -155,6 +155,6 @@ mod tests {
         };
         let numerical = differentiate_numerically(&mut p).unwrap();
         let analytic = p.jacobian().unwrap();
-        assert!((numerical - analytic).abs().max() < 1e-6 * analytic.abs().max());
+        assert!((&numerical - &analytic).abs().max() < 1e-6 * analytic.abs().max());
     }
 }

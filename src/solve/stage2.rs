@@ -381,7 +381,8 @@ pub fn solve(
         .iter()
         .max_by(|a, b| (a.sigma / a.p).total_cmp(&(b.sigma / b.p)))
         .expect("six scales");
-    if !(worst.sigma / worst.p <= settings.max_p_uncertainty) {
+    let worst_rel = worst.sigma / worst.p;
+    if worst_rel.is_nan() || worst_rel > settings.max_p_uncertainty {
         return Err(SolveError::Unsolvable(format!(
             "the ground rotation in {where_} does not determine the scales well enough: p_{} = {:.5} +- {:.3} % (at most {:.3} % accepted); rotate through more orientations",
             &worst.component[1..],
