@@ -25,7 +25,10 @@ fn ensure_logs(dir: &Path) -> (PathBuf, PathBuf) {
     let flight = dir.join("flight-4h.mcap");
     let ground = dir.join("ground-5min.mcap");
     if !flight.exists() {
-        eprintln!("simulating a 4-hour flight at 40 Hz into {} ...", flight.display());
+        eprintln!(
+            "simulating a 4-hour flight at 40 Hz into {} ...",
+            flight.display()
+        );
         let mut s = gradcal::sim::Settings::new(gradcal::sim::Kind::Flight, 1);
         s.duration_s = 4.0 * 3600.0;
         gradcal::sim::write(&s, &flight).expect("writing the bench flight");
@@ -93,7 +96,11 @@ fn main() {
             .output()
             .expect("running the measured child");
         let line = String::from_utf8_lossy(&out.stdout).trim().to_string();
-        assert!(out.status.success(), "child failed: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "child failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         println!("run {run}: {line}");
         wall.push(field(&line, "wall_ms"));
         import.push(field(&line, "flight_import_ms"));

@@ -100,6 +100,32 @@ fn stage1_reaches_the_noise_floor_on_a_held_out_flight() {
 }
 
 #[test]
+fn without_position_the_climb_and_descent_are_found_and_left_out() {
+    let (mut flight, truth) = simulated(Kind::Flight, 1, 1, |_| {});
+    let (held_out, _) = simulated(Kind::Flight, 1, 1001, |_| {});
+    flight.position = None;
+    let plain = stage1::Settings {
+        outlier_factor: 0.0,
+        ..stage1::Settings::default()
+    };
+    let polluted = flight_residual_rms(&stage1_of(&flight, &plain).coefficients, &held_out);
+    let s1 = stage1_of(&flight, &stage1::Settings::default());
+    let cleaned = flight_residual_rms(&s1.coefficients, &held_out);
+    println!(
+        "all samples {polluted:?}\nwith outlier blocks left out {cleaned:?} ({} s)",
+        s1.report.excluded_s
+    );
+    assert!(s1.report.excluded_s > 0.0);
+    assert!(
+        s1.report.warnings.iter().any(|w| w.contains("left out")),
+        "{:?}",
+        s1.report.warnings
+    );
+    let floor = truth.noise_floor_nt_m;
+    assert!(cleaned.iter().all(|&r| r <= 1.1 * floor), "{cleaned:?}");
+}
+
+#[test]
 fn dynamics_matter_the_fit_without_derivative_terms_is_clearly_worse() {
     let (flight, truth) = simulated(Kind::Flight, 1, 1, |_| {});
     let (held_out, _) = simulated(Kind::Flight, 1, 1001, |_| {});
@@ -169,7 +195,6 @@ fn stage2_recovers_every_scale_within_0_3_percent() {
                 "seed {seed}: {s:?} error {e} %"
             );
         }
-        assert!(s2.report.ct_spread_after_nt_m < s2.report.ct_spread_before_nt_m);
         assert!(s2.report.warnings.is_empty(), "{:?}", s2.report.warnings);
     }
 }

@@ -79,6 +79,34 @@ impl Dipole {
     }
 }
 
+/// A magnetised layer under the airfield, as a single harmonic of the potential: its gradient is
+/// `gradient_at_ground_nt_m` at the ground and decays as `exp(-2 pi h / wavelength)` with the
+/// height h, so it matters in climb and descent and vanishes at altitude.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Layer {
+    pub wavelength_m: f64,
+    /// Direction of the wave vector, degrees from North.
+    pub strike_deg: f64,
+    pub phase_rad: f64,
+    /// Depth of the layer below the ground, m.
+    pub depth_m: f64,
+    pub gradient_at_ground_nt_m: f64,
+}
+
+impl Layer {
+    /// Field at `p` (NED from the site origin on the ground), nT: `B = -grad(phi)` with
+    /// `phi = A cos(k x + phase) exp(k (z - depth))`, harmonic above the layer.
+    pub fn field(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        let k = std::f64::consts::TAU / self.wavelength_m;
+        let s = self.strike_deg.to_radians();
+        let h = Vector3::new(s.cos(), s.sin(), 0.0);
+        let a = self.gradient_at_ground_nt_m / (k * k * (-k * self.depth_m).exp());
+        let x = k * h.dot(p) + self.phase_rad;
+        let e = (k * (p.z - self.depth_m)).min(0.0).exp();
+        a * k * e * (x.sin() * h - x.cos() * Vector3::z())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -102,5 +130,29 @@ mod tests {
         }
         assert!((j - j.transpose()).norm() < 1e-9 * j.norm());
         assert!(j.trace().abs() < 1e-9 * j.norm());
+    }
+
+    #[test]
+    fn layer_is_curl_and_divergence_free_and_fades_with_height() {
+        let layer = Layer {
+            wavelength_m: 300.0,
+            strike_deg: 30.0,
+            phase_rad: 0.4,
+            depth_m: 10.0,
+            gradient_at_ground_nt_m: 20.0,
+        };
+        let jac = |p: Vector3<f64>| {
+            let h = 1e-3;
+            Matrix3::from_fn(|u, v| {
+                let mut dp = Vector3::zeros();
+                dp[v] = h;
+                (layer.field(&(p + dp))[u] - layer.field(&(p - dp))[u]) / (2.0 * h)
+            })
+        };
+        let j = jac(Vector3::new(40.0, -25.0, -2.0));
+        assert!((j - j.transpose()).norm() < 1e-5 * j.norm(), "{j}");
+        assert!(j.trace().abs() < 1e-5 * j.norm());
+        assert!(j.norm() > 5.0 && j.norm() < 60.0, "{}", j.norm());
+        assert!(jac(Vector3::new(40.0, -25.0, -1000.0)).norm() < 1e-6);
     }
 }

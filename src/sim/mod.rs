@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::geometry::{self, Baselines, Component, Fluxgates};
 use crate::log::{InstrumentInfo, Log, find_segments};
-use field::{Dipole, EarthField};
+use field::{Dipole, EarthField, Layer};
 use instrument::FluxgateErrors;
 use trajectory::{Motion, Trajectory};
 
@@ -115,6 +115,9 @@ pub struct Truth {
     pub noise_floor_nt_m: f64,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub dipoles: Vec<Dipole>,
+    /// Flight logs: the near-surface layers that spoil climb and descent.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub layers: Vec<Layer>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tensor: Option<TensorTruth>,
     /// Ground logs: the mean total field at the rotation point, nT.
@@ -169,14 +172,19 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
         ChaCha8Rng::seed_from_u64(settings.trajectory_seed.wrapping_mul(0x9E37_79B9) ^ 0x5EED);
     let earth = instrument::site_field(&mut rng);
     let trajectory = Trajectory::draw(settings, &mut rng);
-    let dipoles = match settings.kind {
-        Kind::Flight => vec![trajectory::airfield_anomaly()],
-        Kind::Ground => {
-            trajectory::ground_dipoles(settings.site ^ settings.trajectory_seed, &trajectory)
-        }
+    let (dipoles, layers) = match settings.kind {
+        Kind::Flight => (
+            vec![trajectory::airfield_anomaly()],
+            trajectory::surface_layers(&mut rng),
+        ),
+        Kind::Ground => (
+            trajectory::ground_dipoles(settings.site, &trajectory),
+            Vec::new(),
+        ),
     };
     let field_at = |p: &Vector3<f64>, t: f64| -> Vector3<f64> {
-        dipoles.iter().fold(earth.at(p, t), |b, d| b + d.field(p))
+        let b = dipoles.iter().fold(earth.at(p, t), |b, d| b + d.field(p));
+        layers.iter().fold(b, |b, l| b + l.field(p))
     };
     let offsets: Vec<Vector3<f64>> = (0..4)
         .map(|i| geometry::fluxgate_position_m(i, &baselines))
@@ -305,6 +313,7 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
         p,
         noise_floor_nt_m: std::f64::consts::SQRT_2 * settings.noise_nt / baselines.x_m,
         dipoles,
+        layers,
         tensor,
         total_field_at_centre_nt,
     };

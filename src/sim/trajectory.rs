@@ -8,7 +8,7 @@ use nalgebra::{Rotation3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::field::Dipole;
+use super::field::{Dipole, Layer};
 use super::{Kind, Settings};
 use crate::geometry::nav_from_body;
 
@@ -258,12 +258,26 @@ impl Trajectory {
 }
 
 /// A deep, strong source under the airfield: gradients of a few nT/m near the ground that fade
-/// to pT/m at altitude, so climb and descent are visibly unusable for stage 1.
+/// to pT/m at altitude.
 pub fn airfield_anomaly() -> Dipole {
     Dipole {
         position_m: [0.0, 0.0, 300.0],
         moment_am2: [1.0e7, -0.5e7, 4.0e7],
     }
+}
+
+/// Near-surface geology along the whole track: tens of nT/m at the ground, fading within a few
+/// hundred metres, so climb and descent are unusable for stage 1 and must be left out.
+pub fn surface_layers(rng: &mut ChaCha8Rng) -> Vec<Layer> {
+    [(150.0, 15.0), (400.0, 10.0)]
+        .map(|(wavelength_m, gradient)| Layer {
+            wavelength_m,
+            strike_deg: rng.random_range(0.0..360.0),
+            phase_rad: rng.random_range(0.0..std::f64::consts::TAU),
+            depth_m: 5.0,
+            gradient_at_ground_nt_m: gradient,
+        })
+        .to_vec()
 }
 
 /// Buried dipoles of a ground site, 0.3-1.5 m deep, scaled so that the gradient at the

@@ -47,6 +47,10 @@ pub struct Settings {
     /// Least rms variation of the field along any axis of fluxgate m, nT: below it the flight
     /// does not excite the fit.
     pub min_excitation_nt: f64,
+    /// Blocks of this length, s, whose residual RMS exceeds `outlier_factor` times the median
+    /// are left out and the fit repeated; 0 turns this off.
+    pub outlier_factor: f64,
+    pub outlier_block_s: f64,
 }
 
 impl Default for Settings {
@@ -59,6 +63,8 @@ impl Default for Settings {
             block_s: 20.0,
             order_gain: 0.01,
             min_excitation_nt: 100.0,
+            outlier_factor: 4.0,
+            outlier_block_s: 10.0,
         }
     }
 }
@@ -92,6 +98,8 @@ pub struct Report {
     /// Which samples were used, in words.
     pub selection: String,
     pub samples_used: usize,
+    /// Seconds of the selection left out as outliers.
+    pub excluded_s: f64,
     pub components: Vec<ComponentFit>,
     pub ct: CtFit,
     pub warnings: Vec<String>,
@@ -313,7 +321,101 @@ impl Accumulation<'_> {
     }
 }
 
-/// Runs stage 1 on a flight log.
+/// What one least-squares pass gives.
+struct Pass {
+    coefficients: CoefficientFile,
+    /// Per component: order, held-out RMS per order, condition number.
+    fits: Vec<(Component, usize, Vec<f64>, f64)>,
+    used: usize,
+}
+
+/// Residual figures of a coefficient set over the selected samples, from the formula itself.
+struct Figures {
+    before: [f64; 7],
+    after: [f64; 7],
+    count: usize,
+    /// Per time block: sums of squared residuals per component, and the sample count.
+    blocks: Vec<([f64; 6], usize)>,
+}
+
+fn figures(
+    log: &Log,
+    coefficients: &CoefficientFile,
+    mask: &[bool],
+    t0: f64,
+    block_s: f64,
+) -> Result<Figures, SolveError> {
+    let corrector =
+        Corrector::new(coefficients).map_err(|e| SolveError::Settings(e.to_string()))?;
+    let baselines = log.info.baselines();
+    let t_end = log.t_s.last().copied().unwrap_or(t0);
+    let n_blocks = (((t_end - t0) / block_s).floor().max(0.0) as usize) + 1;
+    let block_of =
+        |i: usize| (((log.t_s[i] - t0) / block_s).floor().max(0.0) as usize).min(n_blocks - 1);
+    let keep = |i: usize| mask[i];
+    Ok(corrector.fold(
+        log,
+        Some(&keep),
+        || Figures {
+            before: [0.0; 7],
+            after: [0.0; 7],
+            count: 0,
+            blocks: vec![([0.0; 6], 0); n_blocks],
+        },
+        |f, i, row| {
+            let raw = geometry::raw_components(&log.b_nt[i], &baselines);
+            let block = &mut f.blocks[block_of(i)];
+            for c in 0..6 {
+                f.before[c] += raw[c] * raw[c];
+                f.after[c] += row[c] * row[c];
+                block.0[c] += row[c] * row[c];
+            }
+            block.1 += 1;
+            f.before[6] += geometry::ct(&raw).powi(2);
+            f.after[6] += geometry::ct(&row).powi(2);
+            f.count += 1;
+        },
+        |a, b| {
+            for c in 0..7 {
+                a.before[c] += b.before[c];
+                a.after[c] += b.after[c];
+            }
+            a.count += b.count;
+            for (x, y) in a.blocks.iter_mut().zip(b.blocks) {
+                for c in 0..6 {
+                    x.0[c] += y.0[c];
+                }
+                x.1 += y.1;
+            }
+        },
+    ))
+}
+
+/// Blocks whose residual RMS in some component is over `factor` times that component's median
+/// block RMS (blocks with at least half the usual samples take part).
+fn outlier_blocks(f: &Figures, factor: f64) -> Vec<usize> {
+    let full = f.blocks.iter().map(|b| b.1).max().unwrap_or(0);
+    let judged: Vec<usize> = (0..f.blocks.len())
+        .filter(|&b| f.blocks[b].1 * 2 >= full.max(1))
+        .collect();
+    if judged.len() < 4 {
+        return Vec::new();
+    }
+    let rms = |b: usize, c: usize| (f.blocks[b].0[c] / f.blocks[b].1 as f64).sqrt();
+    let medians: Vec<f64> = (0..6)
+        .map(|c| {
+            let mut v: Vec<f64> = judged.iter().map(|&b| rms(b, c)).collect();
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        })
+        .collect();
+    (0..f.blocks.len())
+        .filter(|&b| f.blocks[b].1 > 0 && (0..6).any(|c| rms(b, c) > factor * medians[c]))
+        .collect()
+}
+
+/// Runs stage 1 on a flight log. Time blocks whose residual stands far above the rest (climb
+/// or descent left in, interference, spikes) are left out and the fit repeated, with a warning.
 pub fn solve(
     log: &Log,
     settings: &Settings,
@@ -326,9 +428,110 @@ pub fn solve(
             settings.max_order, settings.polyorder
         )));
     }
+    let (mut mask, selection, mut warnings) = select(log, &settings.selection)?;
+    let t0 = log.t_s.first().copied().unwrap_or(0.0);
+    let mut pass = fit_pass(
+        log,
+        &mask,
+        settings,
+        progress,
+        cancel,
+        &selection,
+        &mut warnings,
+    )?;
+    let mut f = figures(log, &pass.coefficients, &mask, t0, settings.outlier_block_s)?;
+    let mut excluded_s = 0.0;
+    if settings.outlier_factor > 0.0 {
+        for _ in 0..3 {
+            let bad = outlier_blocks(&f, settings.outlier_factor);
+            if bad.is_empty() {
+                break;
+            }
+            let mut trial = mask.clone();
+            for (i, t) in log.t_s.iter().enumerate() {
+                let b = ((t - t0) / settings.outlier_block_s).floor().max(0.0) as usize;
+                if bad.binary_search(&b).is_ok() {
+                    trial[i] = false;
+                }
+            }
+            let left = trial.iter().filter(|&&k| k).count();
+            if left * 2 < pass.used {
+                warnings.push(format!(
+                    "the residual varies strongly along the flight ({} of {} blocks stand out) but leaving them out would drop half the samples: kept all",
+                    bad.len(),
+                    f.blocks.len()
+                ));
+                break;
+            }
+            excluded_s += bad.len() as f64 * settings.outlier_block_s;
+            mask = trial;
+            pass = fit_pass(
+                log,
+                &mask,
+                settings,
+                progress,
+                cancel,
+                &selection,
+                &mut warnings,
+            )?;
+            f = figures(log, &pass.coefficients, &mask, t0, settings.outlier_block_s)?;
+        }
+        if excluded_s > 0.0 {
+            warnings.push(format!(
+                "left out {excluded_s:.0} s of the selected flight in {} where the residual was over {}x its median (climb or descent, interference, spikes)",
+                log.source.display(),
+                settings.outlier_factor
+            ));
+        }
+    }
+    let count = f.count.max(1) as f64;
+    let rms = |s: f64| (s / count).sqrt();
+    let components = pass
+        .fits
+        .into_iter()
+        .map(|(c, order, heldout_rms_nt_m, condition_number)| {
+            let (b, a) = (rms(f.before[c.index()]), rms(f.after[c.index()]));
+            ComponentFit {
+                component: c.name(),
+                rms_before_nt_m: b,
+                rms_after_nt_m: a,
+                improvement_ratio: b / a,
+                order,
+                heldout_rms_nt_m,
+                condition_number,
+            }
+        })
+        .collect();
+    let ct = CtFit {
+        rms_before_nt_m: rms(f.before[6]),
+        rms_after_nt_m: rms(f.after[6]),
+        improvement_ratio: rms(f.before[6]) / rms(f.after[6]),
+    };
+    Ok(Stage1 {
+        coefficients: pass.coefficients,
+        report: Report {
+            selection,
+            samples_used: pass.used,
+            excluded_s,
+            components,
+            ct,
+            warnings,
+        },
+    })
+}
+
+/// One least-squares pass over the samples `mask` keeps.
+fn fit_pass(
+    log: &Log,
+    mask: &[bool],
+    settings: &Settings,
+    progress: &dyn Progress,
+    cancel: &Cancel,
+    selection: &str,
+    warnings: &mut Vec<String>,
+) -> Result<Pass, SolveError> {
     let sg = SavitzkyGolay::new(settings.window, settings.polyorder, log.sample_rate_hz)
         .map_err(|e| SolveError::Settings(e.to_string()))?;
-    let (mask, selection, mut warnings) = select(log, &settings.selection)?;
     let baselines = log.info.baselines();
     let hmax = settings.max_order;
     let nf = features(hmax);
@@ -364,7 +567,7 @@ pub fn solve(
     progress.phase("stage 1: fitting the flight", total as u64);
     let job = Accumulation {
         log,
-        mask: &mask,
+        mask,
         sg: &sg,
         hmax,
         t_first,
@@ -401,7 +604,7 @@ pub fn solve(
                 settings.min_excitation_nt
             )));
         }
-        if g.counts.contains(&0) {
+        if g.counts.contains(&0) && !warnings.iter().any(|w| w.contains("held-out")) {
             warnings.push(format!(
                 "the selected flight is shorter than two {} s blocks: derivative order chosen without held-out data",
                 settings.block_s
@@ -501,62 +704,9 @@ pub fn solve(
         inputs: None,
     };
 
-    // Figures from the formula itself, on the samples used.
-    let corrector =
-        Corrector::new(&coefficients).map_err(|e| SolveError::Settings(e.to_string()))?;
-    let keep = |i: usize| mask[i];
-    let (before, after, count) = corrector.fold(
-        log,
-        Some(&keep),
-        || ([0.0; 7], [0.0; 7], 0usize),
-        |(before, after, count), i, row| {
-            let raw = geometry::raw_components(&log.b_nt[i], &baselines);
-            for c in 0..6 {
-                before[c] += raw[c] * raw[c];
-                after[c] += row[c] * row[c];
-            }
-            before[6] += geometry::ct(&raw).powi(2);
-            after[6] += geometry::ct(&row).powi(2);
-            *count += 1;
-        },
-        |a, b| {
-            for c in 0..7 {
-                a.0[c] += b.0[c];
-                a.1[c] += b.1[c];
-            }
-            a.2 += b.2;
-        },
-    );
-    let count = count.max(1) as f64;
-    let rms = |s: f64| (s / count).sqrt();
-    let components = fits
-        .into_iter()
-        .map(|(c, order, heldout_rms_nt_m, condition_number)| {
-            let (b, a) = (rms(before[c.index()]), rms(after[c.index()]));
-            ComponentFit {
-                component: c.name(),
-                rms_before_nt_m: b,
-                rms_after_nt_m: a,
-                improvement_ratio: b / a,
-                order,
-                heldout_rms_nt_m,
-                condition_number,
-            }
-        })
-        .collect();
-    let ct = CtFit {
-        rms_before_nt_m: rms(before[6]),
-        rms_after_nt_m: rms(after[6]),
-        improvement_ratio: rms(before[6]) / rms(after[6]),
-    };
-    Ok(Stage1 {
+    Ok(Pass {
         coefficients,
-        report: Report {
-            selection,
-            samples_used: used,
-            components,
-            ct,
-            warnings,
-        },
+        fits,
+        used,
     })
 }

@@ -110,6 +110,9 @@ struct Problem<'a> {
     p: Vector6<f64>,
 }
 
+/// Relative scale uncertainty no total-field fit goes below (see `solve`).
+const AXIS_ANGLE_FLOOR: f64 = 1e-4;
+
 const ZX: usize = 2;
 const XZ: usize = 3;
 
@@ -348,10 +351,12 @@ pub fn solve(
                     let r = &refs[c.pair().0];
                     let p = 1.0 / r.scale[c.field_axis()];
                     // The field is not uniform over the 5 cm sphere the fluxgate sweeps, which
-                    // bends the ellipsoid: in simulation the scale errors this leaves stay
-                    // within three times the residual over the field.
+                    // bends the ellipsoid (in simulation the error this leaves stays within
+                    // three times the residual over the field), and the row norm differs from
+                    // the diagonal term by the axis's misalignment (1 - cos 0.8 deg = 1e-4).
                     let rel = ((settings.total_field_sigma_nt / f).powi(2)
-                        + (3.0 * r.residual_rms_nt / f).powi(2))
+                        + (3.0 * r.residual_rms_nt / f).powi(2)
+                        + AXIS_ANGLE_FLOOR.powi(2))
                     .sqrt();
                     Scale {
                         component: c.name(),
