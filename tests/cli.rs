@@ -581,3 +581,55 @@ fn a_bad_coefficient_file_is_refused_and_nothing_is_written() {
     );
     assert!(!out.exists());
 }
+
+#[test]
+fn derivatives_never_straddle_a_gap() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // Drop ten samples in the middle of the Python fixture's CSV: a 0.275 s gap.
+    let text = std::fs::read_to_string(repo("fixtures/python/python_written.csv")).unwrap();
+    let kept: Vec<&str> = text
+        .lines()
+        .enumerate()
+        .filter(|(i, _)| !(500..510).contains(i))
+        .map(|(_, l)| l)
+        .collect();
+    let gappy = write_text(d, "gappy.csv", &(kept.join("\n") + "\n"));
+    let log = gradcal::log::import(&gappy).unwrap();
+    assert_eq!(log.segments, vec![0..499, 499..1190]);
+    assert!(
+        log.warnings.iter().any(|w| w.contains("1 gaps")),
+        "{:?}",
+        log.warnings
+    );
+    let (_, coeffs) = batch_on_fixtures(d);
+    let out = d.join("gappy-out.csv");
+    let o = gradcal(
+        d,
+        &[
+            "apply",
+            "--coeffs",
+            coeffs.to_str().unwrap(),
+            "--in",
+            gappy.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows: Vec<f64> = std::fs::read_to_string(&out)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    // Three samples at each end of each segment get no value (window 7).
+    assert_eq!(rows.len(), 1190 - 4 * 3);
+    let gap_start = log.t_s[498];
+    let gap_end = log.t_s[499];
+    assert!(
+        rows.iter()
+            .all(|&t| t < gap_start - 0.07 || t > gap_end + 0.07),
+        "a value within 3 samples of the gap"
+    );
+}

@@ -384,6 +384,10 @@ fn read_chunks<'p>(
     summary: &mcap::Summary,
     chunks: &[mcap::records::ChunkIndex],
     reserve: Option<usize>,
+    progress: (
+        &dyn crate::progress::Progress,
+        &std::sync::atomic::AtomicU64,
+    ),
 ) -> Option<(Collector<'p>, u64)> {
     use std::os::unix::fs::FileExt;
     let mut collector = Collector::new(path);
@@ -422,6 +426,9 @@ fn read_chunks<'p>(
                 messages += 1;
             }
         }
+        let (bar, done) = progress;
+        let done = done.fetch_add(index.chunk_length, std::sync::atomic::Ordering::Relaxed);
+        bar.advance(done + index.chunk_length);
     }
     Some((collector, messages))
 }
@@ -453,12 +460,15 @@ fn read_indexed(
         .sum();
     let reserve = usize::try_from(fluxgate_count).ok();
     let (first, second) = chunks.split_at(mid);
+    let done = std::sync::atomic::AtomicU64::new(0);
     let (a, b) = std::thread::scope(|scope| {
         let other = std::thread::Builder::new()
             .name("mcap-reader".into())
-            .spawn_scoped(scope, || read_chunks(path, &file, &summary, second, None))
+            .spawn_scoped(scope, || {
+                read_chunks(path, &file, &summary, second, None, (progress, &done))
+            })
             .ok()?;
-        let a = read_chunks(path, &file, &summary, first, reserve);
+        let a = read_chunks(path, &file, &summary, first, reserve, (progress, &done));
         let b = other.join().ok()?;
         Some((a?, b?))
     })?;
