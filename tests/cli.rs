@@ -20,6 +20,25 @@ fn gradcal(dir: &Path, args: &[&str]) -> Output {
         .expect("the binary runs")
 }
 
+fn apply(dir: &Path, coeffs: &Path, input: &Path, out: &Path) -> Output {
+    let path = |p: &Path| p.to_str().expect("temporary paths are UTF-8").to_string();
+    let args = [
+        "apply",
+        "--coeffs",
+        &path(coeffs),
+        "--in",
+        &path(input),
+        "--out",
+        &path(out),
+    ]
+    .map(String::from);
+    Command::new(env!("CARGO_BIN_EXE_gradcal"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("the binary runs")
+}
+
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -148,18 +167,7 @@ fn apply_follows_the_spec_formula_and_reproduces_the_true_tensor() {
     let (_, coeffs) = batch_on_fixtures(dir.path());
     let csv = dir.path().join("ground.csv");
     let ground = repo("fixtures/ground.mcap");
-    let o = gradcal(
-        dir.path(),
-        &[
-            "apply",
-            "--coeffs",
-            coeffs.to_str().unwrap(),
-            "--in",
-            ground.to_str().unwrap(),
-            "--out",
-            csv.to_str().unwrap(),
-        ],
-    );
+    let o = apply(dir.path(), &coeffs, &ground, &csv);
     assert!(o.status.success(), "{}", stderr(&o));
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
@@ -501,18 +509,7 @@ fn a_truncated_recording_keeps_every_complete_message_with_a_warning() {
     // And `apply` works on it, saying so.
     let (_, coeffs) = batch_on_fixtures(dir.path());
     let out = dir.path().join("cut.csv");
-    let o = gradcal(
-        dir.path(),
-        &[
-            "apply",
-            "--coeffs",
-            coeffs.to_str().unwrap(),
-            "--in",
-            cut.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let o = apply(dir.path(), &coeffs, &cut, &out);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("warning:") && stderr(&o).contains("truncated"),
@@ -604,18 +601,7 @@ fn derivatives_never_straddle_a_gap() {
     );
     let (_, coeffs) = batch_on_fixtures(d);
     let out = d.join("gappy-out.csv");
-    let o = gradcal(
-        d,
-        &[
-            "apply",
-            "--coeffs",
-            coeffs.to_str().unwrap(),
-            "--in",
-            gappy.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let o = apply(d, &coeffs, &gappy, &out);
     assert!(o.status.success(), "{}", stderr(&o));
     let rows: Vec<f64> = std::fs::read_to_string(&out)
         .unwrap()

@@ -430,17 +430,13 @@ pub fn solve(
     }
     let (mut mask, selection, mut warnings) = select(log, &settings.selection)?;
     let t0 = log.t_s.first().copied().unwrap_or(0.0);
-    let mut pass = fit_pass(
-        log,
-        &mask,
-        settings,
-        progress,
-        cancel,
-        &selection,
-        &mut warnings,
-    )?;
-    let mut f = figures(log, &pass.coefficients, &mask, t0, settings.outlier_block_s)?;
-    let mut excluded_s = 0.0;
+    let fit_and_score = |mask: &[bool], warnings: &mut Vec<String>| {
+        let pass = fit_pass(log, mask, settings, progress, cancel, &selection, warnings)?;
+        let f = figures(log, &pass.coefficients, mask, t0, settings.outlier_block_s)?;
+        Ok::<_, SolveError>((pass, f))
+    };
+    let (mut pass, mut f) = fit_and_score(&mask, &mut warnings)?;
+    let mut excluded = 0usize;
     if settings.outlier_factor > 0.0 {
         for _ in 0..3 {
             let bad = outlier_blocks(&f, settings.outlier_factor);
@@ -448,34 +444,27 @@ pub fn solve(
                 break;
             }
             let mut trial = mask.clone();
+            let mut dropped = 0;
             for (i, t) in log.t_s.iter().enumerate() {
                 let b = ((t - t0) / settings.outlier_block_s).floor().max(0.0) as usize;
-                if bad.binary_search(&b).is_ok() {
+                if trial[i] && bad.binary_search(&b).is_ok() {
                     trial[i] = false;
+                    dropped += 1;
                 }
             }
-            let left = trial.iter().filter(|&&k| k).count();
-            if left * 2 < pass.used {
+            if 2 * (excluded + dropped) > pass.used + excluded {
                 warnings.push(format!(
-                    "the residual varies strongly along the flight ({} of {} blocks stand out) but leaving them out would drop half the samples: kept all",
+                    "the residual varies strongly along the flight ({} of {} blocks stand out) but leaving them out would drop half the samples: kept them",
                     bad.len(),
                     f.blocks.len()
                 ));
                 break;
             }
-            excluded_s += bad.len() as f64 * settings.outlier_block_s;
+            excluded += dropped;
             mask = trial;
-            pass = fit_pass(
-                log,
-                &mask,
-                settings,
-                progress,
-                cancel,
-                &selection,
-                &mut warnings,
-            )?;
-            f = figures(log, &pass.coefficients, &mask, t0, settings.outlier_block_s)?;
+            (pass, f) = fit_and_score(&mask, &mut warnings)?;
         }
+        let excluded_s = excluded as f64 / log.sample_rate_hz;
         if excluded_s > 0.0 {
             warnings.push(format!(
                 "left out {excluded_s:.0} s of the selected flight in {} where the residual was over {}x its median (climb or descent, interference, spikes)",
@@ -512,7 +501,7 @@ pub fn solve(
         report: Report {
             selection,
             samples_used: pass.used,
-            excluded_s,
+            excluded_s: excluded as f64 / log.sample_rate_hz,
             components,
             ct,
             warnings,
