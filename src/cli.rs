@@ -14,6 +14,7 @@ use crate::geometry::Component;
 use crate::log::{self, Log};
 use crate::progress::{Cancel, Progress};
 use crate::sim;
+use crate::solve::stage2::GroundModel;
 use crate::solve::{self, Calibration, stage1};
 
 /// Calibrates a towed airborne fluxgate magnetic tensor gradiometer.
@@ -66,6 +67,22 @@ pub struct BatchArgs {
     /// Ignore any total field recorded in the ground log: relative scales only, as the paper.
     #[arg(long, conflicts_with = "total_field_nt")]
     pub no_total_field: bool,
+    /// Ground model: full-tensor mixing when the data determine it (auto), always (full-tensor),
+    /// or one scale per component as the paper (scale-only).
+    #[arg(long, value_enum, default_value_t = ModelArg::Auto)]
+    pub ground_model: ModelArg,
+    /// A simulated ground log of another site (its truth file beside it): report the error of
+    /// both ground models against the true tensor there.
+    #[arg(long, value_name = "LOG")]
+    pub validate: Option<PathBuf>,
+}
+
+/// The `--ground-model` choices.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum ModelArg {
+    Auto,
+    FullTensor,
+    ScaleOnly,
 }
 
 /// The subcommands.
@@ -85,6 +102,18 @@ pub enum Command {
     },
     /// Write a simulated log (MCAP) and its truth file (<out>.truth.json).
     Simulate(SimulateArgs),
+    /// Compare a coefficient file applied to a simulated ground log with its true tensor.
+    Validate {
+        /// Coefficient file.
+        #[arg(long, value_name = "JSON")]
+        coeffs: PathBuf,
+        /// Simulated ground log.
+        #[arg(long, value_name = "LOG")]
+        log: PathBuf,
+        /// Its truth file [default: <log>.truth.json].
+        #[arg(long, value_name = "JSON")]
+        truth: Option<PathBuf>,
+    },
 }
 
 /// Which log to simulate.
@@ -135,6 +164,16 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Some(Command::Apply { coeffs, input, out }) => apply(&coeffs, &input, &out),
         Some(Command::Simulate(args)) => simulate(&args),
+        Some(Command::Validate { coeffs, log, truth }) => {
+            let file = CoefficientFile::read(&coeffs)?;
+            let (log, truth) = validation_data(&log, truth.as_deref())?;
+            let v = sim::validate::validate(&file, &log, &truth).map_err(anyhow::Error::msg)?;
+            print!(
+                "{}",
+                validation_table(&[(coeffs.display().to_string(), &v)])
+            );
+            Ok(())
+        }
         None if cli.batch => batch(&cli.batch_args),
         None => {
             use clap::CommandFactory;
@@ -229,6 +268,11 @@ fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
     };
     settings.stage2.max_p_uncertainty = args.max_p_uncertainty;
     settings.stage2.total_field_nt = args.total_field_nt;
+    settings.stage2.ground_model = match args.ground_model {
+        ModelArg::Auto => GroundModel::Auto,
+        ModelArg::FullTensor => GroundModel::FullTensor,
+        ModelArg::ScaleOnly => GroundModel::ScaleOnly,
+    };
     Ok(settings)
 }
 
@@ -250,7 +294,26 @@ fn batch(args: &BatchArgs) -> Result<()> {
     }
     let result = solve::calibrate(&flight, &ground, &settings, &bar, &Cancel::default());
     bar.0.finish_and_clear();
-    let cal = result.context("no coefficient file written")?;
+    let mut cal = result.context("no coefficient file written")?;
+    let validation = match &args.validate {
+        None => None,
+        Some(path) => {
+            let (log, truth) = validation_data(path, None)?;
+            let chosen = sim::validate::validate(&cal.coefficients, &log, &truth)
+                .map_err(anyhow::Error::msg)
+                .with_context(|| format!("validating on {}", path.display()))?;
+            let scale_only = sim::validate::validate(&cal.scale_only, &log, &truth)
+                .map_err(anyhow::Error::msg)?;
+            if let Some(q) = cal.coefficients.quality.as_mut() {
+                q["validation"] = serde_json::json!({
+                    "log": path.file_name().map(|n| n.to_string_lossy().into_owned()),
+                    cal.ground_model: chosen,
+                    "scale-only": scale_only,
+                });
+            }
+            Some((path.clone(), chosen, scale_only))
+        }
+    };
     for w in cal.stage1.warnings.iter().chain(&cal.stage2.warnings) {
         eprintln!("warning: {w}");
     }
@@ -258,6 +321,17 @@ fn batch(args: &BatchArgs) -> Result<()> {
         .write(&args.out)
         .with_context(|| format!("writing {}", args.out.display()))?;
     print!("{}", report(&cal, &flight_path, &ground_path));
+    if let Some((path, chosen, scale_only)) = &validation {
+        println!(
+            "\nValidation against the true tensor of {}:",
+            path.display()
+        );
+        let mut rows = vec![(cal.ground_model.to_string(), chosen)];
+        if cal.ground_model != "scale-only" {
+            rows.push(("scale-only".to_string(), scale_only));
+        }
+        print!("{}", validation_table(&rows));
+    }
     println!("wrote {}", args.out.display());
     Ok(())
 }
@@ -303,11 +377,10 @@ pub fn report(cal: &Calibration, flight: &Path, ground: &Path) -> String {
     );
     let _ = writeln!(
         out,
-        "\nStage 2, ground rotation: {} ({} samples, turned up to {:.0} deg, model {})",
+        "\nStage 2, ground rotation: {} ({} samples, turned up to {:.0} deg)",
         ground.display(),
         s2.samples_used,
         s2.rotation_deg,
-        s2.ground_model
     );
     let source = match s2.total_field_nt {
         Some(f) => format!("from the total field {f:.1} nT at the rotation point"),
@@ -335,6 +408,72 @@ pub fn report(cal: &Calibration, flight: &Path, ground: &Path) -> String {
         s2.curl_rms_before_nt_m,
         s2.curl_rms_after_nt_m
     );
+    match &cal.full_tensor {
+        Some(f) => {
+            let _ = writeln!(
+                out,
+                "Ground model: full-tensor (3x3 mixing per baseline; worst cross-term uncertainty {:.0} % of its prior; C_T spread {:.3} nT/m)",
+                100.0 * f.worst_prior_ratio,
+                f.ct_spread_nt_m
+            );
+            for (name, m, sd) in [
+                ("x", &f.mixing.x, &f.sigma.x),
+                ("z", &f.mixing.z, &f.sigma.z),
+            ] {
+                for r in 0..3 {
+                    let cells: Vec<String> = (0..3)
+                        .map(|c| format!("{:+.5} +- {:.5}", m[r][c], sd[r][c]))
+                        .collect();
+                    let label = if r == 0 {
+                        format!("  M_{name} =")
+                    } else {
+                        "       ".to_string()
+                    };
+                    let _ = writeln!(out, "{label} [{}]", cells.join(", "));
+                }
+            }
+        }
+        None => {
+            let _ = writeln!(out, "Ground model: scale-only (one p per component)");
+        }
+    }
+    out
+}
+
+/// Reads a simulated log and its truth file (beside it unless given).
+fn validation_data(log: &Path, truth: Option<&Path>) -> Result<(Log, sim::Truth)> {
+    let truth_path = truth
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| sim::truth_path(log));
+    let truth =
+        sim::Truth::read(&truth_path).context("validation needs the simulator's truth file")?;
+    let log = log::import(log).context("importing the validation log")?;
+    Ok((log, truth))
+}
+
+/// Per-component error against the truth, one row per coefficient set.
+fn validation_table(rows: &[(String, &sim::validate::Validation)]) -> String {
+    let mut out = String::new();
+    let Some((_, first)) = rows.first() else {
+        return out;
+    };
+    let _ = writeln!(
+        out,
+        "  error against the true tensor, nT/m rms (x noise floor {:.3} nT/m), {} samples",
+        first.noise_floor_nt_m, first.samples
+    );
+    let _ = write!(out, "  {:<12}", "model");
+    for c in Component::ALL {
+        let _ = write!(out, " {:>13}", c.name());
+    }
+    out.push('\n');
+    for (name, v) in rows {
+        let _ = write!(out, "  {name:<12}");
+        for e in &v.components {
+            let _ = write!(out, " {:>6.3} ({:>4.2}x)", e.rms_nt_m, e.ratio_to_floor);
+        }
+        out.push('\n');
+    }
     out
 }
 

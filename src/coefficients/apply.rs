@@ -11,6 +11,9 @@ use crate::solve::savgol::{SavgolError, SavitzkyGolay};
 pub struct Corrector {
     components: Components,
     filter: SavitzkyGolay,
+    /// Highest derivative order each fluxgate needs, and over all.
+    orders: [usize; 4],
+    max_order: usize,
 }
 
 /// Corrected components of a log: only samples at least `margin` from a segment end.
@@ -37,7 +40,16 @@ fn dot(a: &[f64; 3], b: &[f64; 3]) -> f64 {
 impl Corrector {
     /// Builds the derivative filter the file names. The file is assumed validated.
     pub fn new(file: &CoefficientFile) -> Result<Corrector, SavgolError> {
+        let mut orders = [0; 4];
+        for c in Component::ALL {
+            let e = file.components.get(c);
+            let (n, m) = c.pair();
+            orders[n] = orders[n].max(e.n.derivatives.len());
+            orders[m] = orders[m].max(e.m.derivatives.len());
+        }
         Ok(Corrector {
+            orders,
+            max_order: orders.into_iter().max().unwrap_or(0),
             components: file.components.clone(),
             filter: SavitzkyGolay::new(
                 file.derivative.window,
@@ -52,19 +64,31 @@ impl Corrector {
         self.filter.half()
     }
 
-    /// The component before its `scale`: what stage 1 alone gives (`g_mid`).
-    pub fn unscaled(&self, c: Component, segment: &[Fluxgates], k: usize) -> f64 {
+    /// SPEC.md section 4 before `scale`, for one component at one sample, with `derivative(i, j)`
+    /// the j-th time derivative of fluxgate i's three axes there.
+    fn formula(
+        &self,
+        c: Component,
+        b: &Fluxgates,
+        derivative: impl Fn(usize, usize) -> [f64; 3],
+    ) -> f64 {
         let e = self.components.get(c);
         let (n, m) = c.pair();
-        let b = &segment[k];
         let mut v = dot(&e.n.static_row, &b[n]) - dot(&e.m.static_row, &b[m]) + e.offset_nt;
         for (j, row) in e.n.derivatives.iter().enumerate() {
-            v += dot(row, &self.filter.derivative(segment, n, j + 1, k));
+            v += dot(row, &derivative(n, j + 1));
         }
         for (j, row) in e.m.derivatives.iter().enumerate() {
-            v -= dot(row, &self.filter.derivative(segment, m, j + 1, k));
+            v -= dot(row, &derivative(m, j + 1));
         }
         v / e.baseline_m
+    }
+
+    /// The component before its `scale`: what stage 1 alone gives (`g_mid`).
+    pub fn unscaled(&self, c: Component, segment: &[Fluxgates], k: usize) -> f64 {
+        self.formula(c, &segment[k], |i, j| {
+            self.filter.derivative(segment, i, j, k)
+        })
     }
 
     /// One corrected component at sample `k` of a continuous `segment`, nT/m.
@@ -74,12 +98,24 @@ impl Corrector {
 
     /// All six corrected components at sample `k` of `segment`.
     pub fn components(&self, segment: &[Fluxgates], k: usize) -> [f64; 6] {
-        Component::ALL.map(|c| self.component(c, segment, k))
+        let g = self.unscaled_components(segment, k);
+        Component::ALL.map(|c| self.components.get(c).scale * g[c.index()])
     }
 
-    /// All six before their scales (`g_mid`).
+    /// All six before their scales (`g_mid`). Each fluxgate's derivatives are computed once
+    /// for the components that share it.
     pub fn unscaled_components(&self, segment: &[Fluxgates], k: usize) -> [f64; 6] {
-        Component::ALL.map(|c| self.unscaled(c, segment, k))
+        const CACHED: usize = 4;
+        if self.max_order > CACHED {
+            return Component::ALL.map(|c| self.unscaled(c, segment, k));
+        }
+        let mut d = [[[0.0; 3]; CACHED]; 4];
+        for (i, orders) in d.iter_mut().enumerate() {
+            for (j, slot) in orders.iter_mut().enumerate().take(self.orders[i]) {
+                *slot = self.filter.derivative(segment, i, j + 1, k);
+            }
+        }
+        Component::ALL.map(|c| self.formula(c, &segment[k], |i, j| d[i][j - 1]))
     }
 
     /// Corrects every sample of `log` that has a value (those `selected` keeps, when given).

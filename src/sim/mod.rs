@@ -8,6 +8,7 @@
 pub mod field;
 pub mod instrument;
 pub mod trajectory;
+pub mod validate;
 
 use std::path::{Path, PathBuf};
 

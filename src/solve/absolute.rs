@@ -114,10 +114,18 @@ pub fn fluxgate_scales(
             report.termination
         ));
     }
+    // Conditioning of the fit with the columns normalised (the shape terms and the offsets
+    // have different units): a rotation that leaves some axis unexplored makes it singular.
     let jac = problem.jacobian().expect("the Jacobian is always computed");
-    let jtj = jac.transpose() * &jac;
-    let eig = jtj.symmetric_eigenvalues();
-    if eig.min() <= eig.max() * 1e-12 {
+    let mut jn = jac.clone();
+    for mut col in jn.column_iter_mut() {
+        let norm = col.norm();
+        if norm > 0.0 {
+            col /= norm;
+        }
+    }
+    let eig = (jn.transpose() * &jn).symmetric_eigenvalues();
+    if eig.min() <= eig.max() * 1e-10 {
         return Err(format!(
             "the rotation does not turn fluxgate {fluxgate} through enough orientations to fix its scales"
         ));

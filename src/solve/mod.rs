@@ -3,6 +3,7 @@
 //! the ground rotation. [`savgol`] is the derivative estimator both they and the formula use.
 
 pub mod absolute;
+pub mod full_tensor;
 pub mod savgol;
 pub mod stage1;
 pub mod stage2;
@@ -33,14 +34,48 @@ pub struct Settings {
     pub stage2: stage2::Settings,
 }
 
-/// The whole calibration: the coefficient file ready to write (scales folded in, `quality` and
-/// `inputs` filled), and both reports.
+/// The whole calibration: the coefficient file ready to write (ground model folded in,
+/// `quality` and `inputs` filled), and the reports.
 #[derive(Debug, Clone)]
 pub struct Calibration {
     pub coefficients: CoefficientFile,
+    /// The same instrument with the scale-only ground model, for comparison.
+    pub scale_only: CoefficientFile,
+    /// `full-tensor` or `scale-only`: which one `coefficients` holds.
+    pub ground_model: &'static str,
     pub stage1: stage1::Report,
     pub stage2: stage2::Report,
+    pub full_tensor: Option<full_tensor::MixingFit>,
     pub warnings: Vec<String>,
+}
+
+/// Largest ratio of an off-diagonal mixing term's uncertainty to its prior's that still counts
+/// as determined by the data.
+pub const MAX_PRIOR_RATIO: f64 = 0.5;
+
+/// Ground samples the full-tensor fit uses at most (evenly thinned beyond): a smooth rotation
+/// at 40 Hz carries little more, and the fit's time grows with them.
+const FULL_TENSOR_SAMPLES: usize = 6000;
+
+/// Fits the full-tensor mixing, or says why the scale-only model stays.
+fn full_tensor_stage(
+    s1: &CoefficientFile,
+    s2: &stage2::Stage2,
+    model: stage2::GroundModel,
+) -> Result<Option<(CoefficientFile, full_tensor::MixingFit)>, String> {
+    if model == stage2::GroundModel::ScaleOnly {
+        return Ok(None);
+    }
+    let step = s2.g_mid.len().div_ceil(FULL_TENSOR_SAMPLES).max(1);
+    let g: Vec<[f64; 6]> = s2.g_mid.iter().step_by(step).copied().collect();
+    let fit = full_tensor::fit(&g, &s2.p)?;
+    if fit.worst_prior_ratio > MAX_PRIOR_RATIO {
+        return Err(format!(
+            "the ground rotation does not determine the cross-axis terms (an off-diagonal term's uncertainty is {:.0} % of its prior); rotate through more orientations",
+            100.0 * fit.worst_prior_ratio
+        ));
+    }
+    Ok(Some((full_tensor::fold(s1, &fit.mixing), fit)))
 }
 
 fn file_entry(log: &Log) -> serde_json::Value {
@@ -74,11 +109,28 @@ pub fn calibrate(
         (solved, hashes.join().expect("hashing does not panic"))
     });
     let (s1, s2) = solved?;
-    let mut coefficients = s1.coefficients;
+    let mut scale_only = s1.coefficients.clone();
     for c in Component::ALL {
-        coefficients.components.get_mut(c).scale = s2.p[c.index()];
+        scale_only.components.get_mut(c).scale = s2.p[c.index()];
     }
     let mut warnings: Vec<String> = flight.warnings.clone();
+    let model = settings.stage2.ground_model;
+    let (coefficients, full_tensor, ground_model) =
+        match full_tensor_stage(&s1.coefficients, &s2, model) {
+            Ok(Some((c, fit))) => (c, Some(fit), "full-tensor"),
+            Ok(None) => (scale_only.clone(), None, "scale-only"),
+            Err(why) if model == stage2::GroundModel::FullTensor => {
+                return Err(SolveError::Unsolvable(format!(
+                    "{}: {why}",
+                    ground.source.display()
+                )));
+            }
+            Err(why) => {
+                warnings.push(format!("kept the scale-only ground model: {why}"));
+                (scale_only.clone(), None, "scale-only")
+            }
+        };
+    let mut coefficients = coefficients;
     warnings.extend(ground.warnings.iter().cloned());
     warnings.extend(s1.report.warnings.iter().cloned());
     warnings.extend(s2.report.warnings.iter().cloned());
@@ -92,8 +144,10 @@ pub fn calibrate(
         ));
     }
     coefficients.quality = Some(serde_json::json!({
+        "ground_model": ground_model,
         "stage1": s1.report,
         "stage2": s2.report,
+        "full_tensor": full_tensor,
         "warnings": warnings,
     }));
     coefficients.inputs = Some(serde_json::json!({
@@ -104,8 +158,11 @@ pub fn calibrate(
     }));
     Ok(Calibration {
         coefficients,
+        scale_only,
+        ground_model,
         stage1: s1.report,
         stage2: s2.report,
+        full_tensor,
         warnings,
     })
 }

@@ -35,6 +35,7 @@ pub struct Settings {
     pub total_field_nt: Option<f64>,
     /// One-sigma uncertainty of that total field, nT.
     pub total_field_sigma_nt: f64,
+    pub ground_model: GroundModel,
 }
 
 impl Default for Settings {
@@ -47,6 +48,7 @@ impl Default for Settings {
             max_p_uncertainty: 0.005,
             total_field_nt: None,
             total_field_sigma_nt: 1.0,
+            ground_model: GroundModel::Auto,
         }
     }
 }
@@ -63,8 +65,6 @@ pub struct Scale {
 /// What stage 2 did and how well.
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
-    /// Always `scale-only` here: one p per component (the paper's model).
-    pub ground_model: &'static str,
     /// Where the exported scales come from: `invariant` (the C_T + curl fit, relative scales
     /// only) or `total-field` (each reference axis's scale from the known total field).
     pub scale_source: &'static str,
@@ -100,6 +100,21 @@ pub struct Report {
 pub struct Stage2 {
     pub p: [f64; 6],
     pub report: Report,
+    /// The stage-1 components of every ground sample used, for the full-tensor stage.
+    pub g_mid: Vec<[f64; 6]>,
+}
+
+/// Which ground model the calibration exports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum GroundModel {
+    /// The full-tensor mixing when the data determine it, else scale-only with a warning.
+    #[default]
+    Auto,
+    /// One scale per component (the paper's model).
+    ScaleOnly,
+    /// The full-tensor mixing, or an error.
+    FullTensor,
 }
 
 /// The C_T + curl least-squares problem.
@@ -269,6 +284,30 @@ pub fn fit_scales(g: &[[f64; 6]], c_bar: f64, curl_weight: f64) -> Result<Fitted
     })
 }
 
+/// The six p from the reference fluxgates' axis scales: `p_uv = 1 / scale of axis u of n`.
+fn total_field_scales(refs: &[FluxgateScales], f: f64, f_sigma: f64) -> Vec<Scale> {
+    Component::ALL
+        .iter()
+        .map(|c| {
+            let r = &refs[c.pair().0];
+            let p = 1.0 / r.scale[c.field_axis()];
+            // The field is not uniform over the 5 cm sphere the fluxgate sweeps, which bends
+            // the ellipsoid (in simulation the error this leaves stays within three times the
+            // residual over the field), and the row norm differs from the diagonal term by the
+            // axis's misalignment (1 - cos 0.8 deg = 1e-4).
+            let rel = ((f_sigma / f).powi(2)
+                + (3.0 * r.residual_rms_nt / f).powi(2)
+                + AXIS_ANGLE_FLOOR.powi(2))
+            .sqrt();
+            Scale {
+                component: c.name(),
+                p,
+                sigma: p * rel,
+            }
+        })
+        .collect()
+}
+
 /// Runs stage 2 on a ground log with the stage-1 coefficients (their scales are ignored).
 pub fn solve(
     log: &Log,
@@ -325,60 +364,62 @@ pub fn solve(
         return Err(SolveError::Cancelled);
     }
     progress.advance(1);
-    let fitted = fit_scales(&g, c_bar, settings.curl_weight)
-        .map_err(|reason| SolveError::Unsolvable(format!("{where_}: {reason}")))?;
+    let total_field_nt = settings.total_field_nt.or(log.site_total_field_nt);
+    // The invariant fit and the reference fluxgates' ellipsoids are independent: side by side.
+    let (fitted, ellipsoids) = std::thread::scope(|scope| {
+        let ellipsoids = total_field_nt.map(|f| {
+            std::thread::Builder::new()
+                .name("ellipsoids".into())
+                .spawn_scoped(scope, move || {
+                    let samples: Vec<_> = index.iter().map(|&i| log.b_nt[i]).collect();
+                    [0, 1]
+                        .map(|fluxgate| absolute::fluxgate_scales(&samples, fluxgate, f))
+                        .into_iter()
+                        .collect::<Result<Vec<_>, _>>()
+                })
+                .expect("spawning a worker thread")
+        });
+        let fitted = fit_scales(&g, c_bar, settings.curl_weight);
+        let ellipsoids = ellipsoids.map(|h| h.join().expect("the ellipsoid fit does not panic"));
+        (fitted, ellipsoids)
+    });
+    let fitted = fitted.map_err(|reason| SolveError::Unsolvable(format!("{where_}: {reason}")))?;
     progress.advance(2);
     let invariant_scales = fitted.scales;
     let mut warnings = Vec::new();
-    let total_field_nt = settings.total_field_nt.or(log.site_total_field_nt);
-    let (scale_source, scales, reference_fluxgates) = match total_field_nt {
+    let (scale_source, scales, reference_fluxgates) = match total_field_nt.zip(ellipsoids) {
         None => {
             warnings.push(
                 "absolute scale not fixed: the invariant fit sees relative scales only, so all p share an unknown common factor (about 0.2 % on instruments with 0.4 % scale errors); give the total field at the rotation point to fix it".to_string(),
             );
             ("invariant", invariant_scales.clone(), Vec::new())
         }
-        Some(f) => {
-            let samples: Vec<_> = index.iter().map(|&i| log.b_nt[i]).collect();
-            let refs = [0, 1]
-                .map(|fluxgate| absolute::fluxgate_scales(&samples, fluxgate, f))
-                .into_iter()
-                .collect::<Result<Vec<_>, _>>()
-                .map_err(|reason| SolveError::Unsolvable(format!("{where_}: {reason}")))?;
-            let scales: Vec<Scale> = Component::ALL
-                .iter()
-                .map(|c| {
-                    let r = &refs[c.pair().0];
-                    let p = 1.0 / r.scale[c.field_axis()];
-                    // The field is not uniform over the 5 cm sphere the fluxgate sweeps, which
-                    // bends the ellipsoid (in simulation the error this leaves stays within
-                    // three times the residual over the field), and the row norm differs from
-                    // the diagonal term by the axis's misalignment (1 - cos 0.8 deg = 1e-4).
-                    let rel = ((settings.total_field_sigma_nt / f).powi(2)
-                        + (3.0 * r.residual_rms_nt / f).powi(2)
-                        + AXIS_ANGLE_FLOOR.powi(2))
-                    .sqrt();
-                    Scale {
-                        component: c.name(),
-                        p,
-                        sigma: p * rel,
+        Some((f, refs)) => {
+            match refs {
+                Err(reason) => {
+                    warnings.push(format!(
+                        "the total field {f} nT is known but {reason}: used the invariant fit's relative scales"
+                    ));
+                    ("invariant", invariant_scales.clone(), Vec::new())
+                }
+                Ok(refs) => {
+                    let scales = total_field_scales(&refs, f, settings.total_field_sigma_nt);
+                    // The invariant fit should agree up to one common factor.
+                    let ratios: Vec<f64> = scales
+                        .iter()
+                        .zip(&invariant_scales)
+                        .map(|(a, b)| a.p / b.p)
+                        .collect();
+                    let (mean, spread) = mean_and_std(&ratios);
+                    if spread > 0.003 {
+                        warnings.push(format!(
+                            "the total-field scales and the invariant fit disagree by {:.2} % (beyond a common factor {mean:.4}): check the total field given and that the rotation stayed about one point",
+                            100.0 * spread
+                        ));
                     }
-                })
-                .collect();
-            // The invariant fit should agree up to one common factor.
-            let ratios: Vec<f64> = scales
-                .iter()
-                .zip(&invariant_scales)
-                .map(|(a, b)| a.p / b.p)
-                .collect();
-            let (mean, spread) = mean_and_std(&ratios);
-            if spread > 0.003 {
-                warnings.push(format!(
-                    "the total-field scales and the invariant fit disagree by {:.2} % (beyond a common factor {mean:.4}): check the total field given and that the rotation stayed about one point",
-                    100.0 * spread
-                ));
+                    ("total-field", scales, refs)
+                }
             }
-            ("total-field", scales, refs)
         }
     };
     let p: [f64; 6] = std::array::from_fn(|i| scales[i].p);
@@ -406,8 +447,8 @@ pub fn solve(
     progress.advance(3);
     Ok(Stage2 {
         p,
+        g_mid: g.clone(),
         report: Report {
-            ground_model: "scale-only",
             scale_source,
             total_field_nt,
             samples_used: n,

@@ -1,0 +1,76 @@
+//! Validation against the simulator's truth: a coefficient file applied to a simulated ground
+//! log (ideally a held-out site) and compared, component by component, with the tensor a
+//! perfect cross would have measured there.
+
+use serde::Serialize;
+
+use super::Truth;
+use crate::coefficients::CoefficientFile;
+use crate::coefficients::apply::Corrector;
+use crate::geometry::Component;
+use crate::log::Log;
+
+/// Error of one component against the truth.
+#[derive(Debug, Clone, Serialize)]
+pub struct ComponentError {
+    pub component: &'static str,
+    pub rms_nt_m: f64,
+    /// `rms_nt_m / (sqrt(2) sigma / baseline)`.
+    pub ratio_to_floor: f64,
+}
+
+/// Errors of a coefficient file on a simulated log.
+#[derive(Debug, Clone, Serialize)]
+pub struct Validation {
+    pub samples: usize,
+    pub noise_floor_nt_m: f64,
+    pub components: Vec<ComponentError>,
+}
+
+/// Applies `coefficients` to `log` and compares with `truth` (which must be `log`'s).
+pub fn validate(
+    coefficients: &CoefficientFile,
+    log: &Log,
+    truth: &Truth,
+) -> Result<Validation, String> {
+    let tensor = truth
+        .tensor
+        .as_ref()
+        .ok_or("the truth file has no tensor: validation needs a simulated ground log")?;
+    if tensor.t_s.len() != log.t_s.len() {
+        return Err(format!(
+            "the truth has {} samples but the log {}: not the log's truth file",
+            tensor.t_s.len(),
+            log.t_s.len()
+        ));
+    }
+    let corrector = Corrector::new(coefficients).map_err(|e| e.to_string())?;
+    let corrected = corrector.correct(log, None);
+    if corrected.g.is_empty() {
+        return Err("no sample of the log gets a corrected value".into());
+    }
+    let mut sums = [0.0; 6];
+    for (g, &i) in corrected.g.iter().zip(&corrected.index) {
+        for c in Component::ALL {
+            let d = g[c.index()] - tensor.finite_difference[c.name()][i];
+            sums[c.index()] += d * d;
+        }
+    }
+    let n = corrected.g.len() as f64;
+    let floor = truth.noise_floor_nt_m;
+    Ok(Validation {
+        samples: corrected.g.len(),
+        noise_floor_nt_m: floor,
+        components: Component::ALL
+            .iter()
+            .map(|c| {
+                let rms = (sums[c.index()] / n).sqrt();
+                ComponentError {
+                    component: c.name(),
+                    rms_nt_m: rms,
+                    ratio_to_floor: rms / floor,
+                }
+            })
+            .collect(),
+    })
+}

@@ -1,0 +1,63 @@
+//! The full-tensor ground stage against the true tensor at held-out ground sites (other buried
+//! sources, another rotation), side by side with the scale-only stage.
+
+use gradcal::progress::{Cancel, Silent};
+use gradcal::sim::{self, Kind, validate};
+use gradcal::solve::{self, stage2};
+
+#[test]
+fn full_tensor_stage_reaches_1_3x_the_floor_at_held_out_sites() {
+    let mut table = String::new();
+    for seed in 1..=4u64 {
+        let (flight, _) = sim::simulate(&sim::Settings::new(Kind::Flight, seed));
+        let (ground, _) = sim::simulate(&sim::Settings::new(Kind::Ground, seed));
+        let mut other = sim::Settings::new(Kind::Ground, seed);
+        other.site = 100 + seed;
+        other.trajectory_seed = 200 + seed;
+        let (held_out, truth) = sim::simulate(&other);
+        let cal = solve::calibrate(
+            &flight,
+            &ground,
+            &solve::Settings::default(),
+            &Silent,
+            &Cancel::default(),
+        )
+        .expect("calibrates");
+        assert_eq!(cal.ground_model, "full-tensor", "{:?}", cal.warnings);
+        let full = validate::validate(&cal.coefficients, &held_out, &truth).unwrap();
+        let scale = validate::validate(&cal.scale_only, &held_out, &truth).unwrap();
+        let ratios = |v: &validate::Validation| {
+            v.components
+                .iter()
+                .map(|c| c.ratio_to_floor)
+                .collect::<Vec<_>>()
+        };
+        let (f, s) = (ratios(&full), ratios(&scale));
+        table += &format!("seed {seed}: full-tensor {f:.2?}\n        scale-only  {s:.2?}\n");
+        assert!(
+            f.iter().all(|&r| r <= 1.3),
+            "seed {seed}: full-tensor {f:?}"
+        );
+        let worst = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+        assert!(
+            worst(&s) > 1.3,
+            "seed {seed}: the scale-only stage misses 1.3x somewhere: {s:?}"
+        );
+        assert!(worst(&f) < worst(&s), "seed {seed}: {f:?} vs {s:?}");
+    }
+    println!("{table}");
+}
+
+#[test]
+fn the_scale_only_model_can_still_be_chosen() {
+    let (flight, _) = sim::simulate(&sim::Settings::new(Kind::Flight, 2));
+    let (ground, _) = sim::simulate(&sim::Settings::new(Kind::Ground, 2));
+    let mut settings = solve::Settings::default();
+    settings.stage2.ground_model = stage2::GroundModel::ScaleOnly;
+    let cal = solve::calibrate(&flight, &ground, &settings, &Silent, &Cancel::default()).unwrap();
+    assert_eq!(cal.ground_model, "scale-only");
+    assert!(cal.full_tensor.is_none());
+    assert_eq!(cal.coefficients.components, cal.scale_only.components);
+    let q = cal.coefficients.quality.as_ref().unwrap();
+    assert_eq!(q["ground_model"], "scale-only");
+}
