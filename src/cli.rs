@@ -102,6 +102,10 @@ pub enum Command {
     },
     /// Write a simulated log (MCAP) and its truth file (<out>.truth.json).
     Simulate(SimulateArgs),
+    /// Stream a simulated instrument on a pseudo-terminal (prints the device path).
+    Emulate(EmulateArgs),
+    /// Record a ground rotation from the instrument's serial port, with a live text view.
+    Record(RecordArgs),
     /// Compare a coefficient file applied to a simulated ground log with its true tensor.
     Validate {
         /// Coefficient file.
@@ -114,6 +118,71 @@ pub enum Command {
         #[arg(long, value_name = "JSON")]
         truth: Option<PathBuf>,
     },
+}
+
+/// Options of `emulate`.
+#[derive(Debug, Args)]
+pub struct EmulateArgs {
+    /// Instrument seed (the same instrument as `simulate --seed`).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Frames per second.
+    #[arg(long, default_value_t = 40.0)]
+    pub rate_hz: f64,
+    /// What to play.
+    #[arg(long, value_enum, default_value_t = SimKind::Ground)]
+    pub kind: SimKind,
+    /// Fraction of bytes corrupted.
+    #[arg(long, default_value_t = 0.0)]
+    pub corrupt: f64,
+    /// Fraction of sample frames dropped.
+    #[arg(long, default_value_t = 0.0)]
+    pub drop: f64,
+    /// Fraction of frames preceded by 1-20 junk bytes.
+    #[arg(long, default_value_t = 0.0)]
+    pub junk: f64,
+    /// Stall (send nothing) for STALL_S seconds every this many seconds.
+    #[arg(long, value_name = "S")]
+    pub stall_every_s: Option<f64>,
+    #[arg(long, default_value_t = 2.0)]
+    pub stall_s: f64,
+    /// Hang up for HANGUP_S seconds every this many seconds, then come back on a new device.
+    #[arg(long, value_name = "S")]
+    pub hangup_every_s: Option<f64>,
+    #[arg(long, default_value_t = 3.0)]
+    pub hangup_s: f64,
+    /// Keep this path (a symlink) pointing at the current device, to reconnect after hang-ups.
+    #[arg(long, value_name = "PATH")]
+    pub link: Option<PathBuf>,
+    /// Stop after this many seconds.
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+}
+
+/// Options of `record`.
+#[derive(Debug, Args)]
+pub struct RecordArgs {
+    /// Serial port (a typed path works for devices that are not listed, e.g. /dev/pts/3).
+    #[arg(long)]
+    pub port: Option<String>,
+    /// Baud rate.
+    #[arg(long, default_value_t = crate::link::serial::DEFAULT_BAUD)]
+    pub baud: u32,
+    /// MCAP file to write.
+    #[arg(long, value_name = "MCAP", default_value = "ground.mcap")]
+    pub out: PathBuf,
+    /// Stage-1 coefficients: show C_T live and predict how well stage 2 will be determined.
+    #[arg(long, value_name = "JSON")]
+    pub coeffs: Option<PathBuf>,
+    /// Total field at the rotation point (proton magnetometer), nT, stored in the log.
+    #[arg(long, value_name = "NT")]
+    pub total_field_nt: Option<f64>,
+    /// Stop after this many seconds (default: Ctrl-C or SIGTERM).
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+    /// List the serial ports and exit.
+    #[arg(long)]
+    pub list: bool,
 }
 
 /// Which log to simulate.
@@ -164,6 +233,66 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Some(Command::Apply { coeffs, input, out }) => apply(&coeffs, &input, &out),
         Some(Command::Simulate(args)) => simulate(&args),
+        Some(Command::Emulate(a)) => {
+            for (name, v) in [
+                ("--corrupt", a.corrupt),
+                ("--drop", a.drop),
+                ("--junk", a.junk),
+            ] {
+                if !(0.0..=1.0).contains(&v) {
+                    bail!("{name} must be a fraction between 0 and 1, got {v}");
+                }
+            }
+            if !(a.rate_hz > 0.0 && a.rate_hz <= 10_000.0) {
+                bail!("--rate-hz must be between 0 and 10000, got {}", a.rate_hz);
+            }
+            crate::terminal::emulate(&crate::terminal::EmulateOptions {
+                seed: a.seed,
+                rate_hz: a.rate_hz,
+                kind: match a.kind {
+                    SimKind::Flight => sim::Kind::Flight,
+                    SimKind::Ground => sim::Kind::Ground,
+                },
+                faults: crate::link::emulator::Faults {
+                    corrupt_bytes: a.corrupt,
+                    drop_frames: a.drop,
+                    junk: a.junk,
+                },
+                run: crate::link::emulator::RunOptions {
+                    duration_s: a.duration_s,
+                    stall_every_s: a.stall_every_s,
+                    stall_s: a.stall_s,
+                    hangup_every_s: a.hangup_every_s,
+                    hangup_s: a.hangup_s,
+                    link: a.link,
+                },
+            })
+        }
+        Some(Command::Record(a)) => {
+            if a.list || a.port.is_none() {
+                let ports = crate::link::serial::list_ports();
+                if ports.is_empty() {
+                    println!(
+                        "no serial ports listed (pseudo-terminals never are: give --port PATH)"
+                    );
+                }
+                for p in ports {
+                    println!("{}\t{}", p.name, p.description);
+                }
+                if a.port.is_none() && !a.list {
+                    bail!("give the serial port with --port");
+                }
+                return Ok(());
+            }
+            crate::terminal::record(&crate::terminal::RecordOptions {
+                port: a.port.unwrap_or_default(),
+                baud: a.baud,
+                out: a.out,
+                coeffs: a.coeffs,
+                total_field_nt: a.total_field_nt,
+                duration_s: a.duration_s,
+            })
+        }
         Some(Command::Validate { coeffs, log, truth }) => {
             let file = CoefficientFile::read(&coeffs)?;
             let (log, truth) = validation_data(&log, truth.as_deref())?;

@@ -6,9 +6,12 @@
 
 pub mod cli;
 pub mod coefficients;
+pub mod coverage;
 pub mod fsutil;
 pub mod geometry;
+pub mod link;
 pub mod log;
 pub mod progress;
 pub mod sim;
 pub mod solve;
+pub mod terminal;

@@ -505,8 +505,8 @@ pub struct McapLogWriter<W: Write + Seek> {
 }
 
 impl<W: Write + Seek> McapLogWriter<W> {
-    /// Starts a log and writes the instrument info at `t_ns`.
-    pub fn new(w: W, info: &InstrumentInfo, t_ns: u64) -> mcap::McapResult<Self> {
+    /// Starts a log and writes the instrument info, when known, at `t_ns`.
+    pub fn new(w: W, info: Option<&InstrumentInfo>, t_ns: u64) -> mcap::McapResult<Self> {
         let options = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .chunk_size(Some(256 * 1024))
@@ -537,7 +537,9 @@ impl<W: Write + Seek> McapLogWriter<W> {
             sequence: 0,
             buf: Vec::with_capacity(512),
         };
-        this.write_info(info, t_ns)?;
+        if let Some(info) = info {
+            this.write_info(info, t_ns)?;
+        }
         Ok(this)
     }
 
@@ -621,8 +623,8 @@ pub fn write(path: &Path, log: &Log, position_every: usize) -> Result<(), LogErr
     })?;
     let t_ns = |t: f64| (t * 1e9).round().max(0.0) as u64;
     let start = log.t_s.first().copied().unwrap_or(0.0);
-    let mut w =
-        McapLogWriter::new(std::io::BufWriter::new(file), &log.info, t_ns(start)).map_err(fail)?;
+    let mut w = McapLogWriter::new(std::io::BufWriter::new(file), Some(&log.info), t_ns(start))
+        .map_err(fail)?;
     if let Some(f) = log.site_total_field_nt {
         w.write_site_field(f, t_ns(start)).map_err(fail)?;
     }

@@ -168,22 +168,37 @@ impl LeastSquaresProblem<f64, Dyn, U6> for Problem<'_> {
     fn jacobian(&self) -> Option<OMatrix<f64, Dyn, U6>> {
         let n = self.g.len();
         let mut j = OMatrix::<f64, Dyn, U6>::zeros(2 * n);
-        let p = &self.p;
+        let p: [f64; 6] = std::array::from_fn(|i| self.p[i]);
         for (k, g) in self.g.iter().enumerate() {
-            let s = self.scaled(g);
-            let ct = geometry::ct(&s).max(1e-12);
-            let yy = s[0] + s[5]; // -g_yy
-            j[(k, 0)] = (s[0] + yy) * g[0] / ct;
-            j[(k, 1)] = 2.0 * p[1] * g[1] * g[1] / ct;
-            j[(k, 2)] = p[2] * g[2] * g[2] / ct;
-            j[(k, 3)] = p[3] * g[3] * g[3] / ct;
-            j[(k, 4)] = 2.0 * p[4] * g[4] * g[4] / ct;
-            j[(k, 5)] = (s[5] + yy) * g[5] / ct;
-            j[(n + k, ZX)] = self.w * g[ZX];
-            j[(n + k, XZ)] = -self.w * g[XZ];
+            let (ct_row, curl_row) = jacobian_rows(g, &p, self.w);
+            for i in 0..6 {
+                j[(k, i)] = ct_row[i];
+                j[(n + k, i)] = curl_row[i];
+            }
         }
         Some(j)
     }
+}
+
+/// One sample's rows of the stage-2 Jacobian: `d C_T / d p` and `d curl / d p` at `p`, for
+/// stage-1 components `g` (also used to predict, while the operator rotates, how well the p
+/// will be determined).
+pub fn jacobian_rows(g: &[f64; 6], p: &[f64; 6], curl_weight: f64) -> ([f64; 6], [f64; 6]) {
+    let s: [f64; 6] = std::array::from_fn(|i| g[i] * p[i]);
+    let ct = geometry::ct(&s).max(1e-12);
+    let yy = s[0] + s[5]; // -g_yy
+    let ct_row = [
+        (s[0] + yy) * g[0] / ct,
+        2.0 * p[1] * g[1] * g[1] / ct,
+        p[2] * g[2] * g[2] / ct,
+        p[3] * g[3] * g[3] / ct,
+        2.0 * p[4] * g[4] * g[4] / ct,
+        (s[5] + yy) * g[5] / ct,
+    ];
+    let mut curl_row = [0.0; 6];
+    curl_row[ZX] = curl_weight * g[ZX];
+    curl_row[XZ] = -curl_weight * g[XZ];
+    (ct_row, curl_row)
 }
 
 fn mean_and_std(v: &[f64]) -> (f64, f64) {

@@ -1,0 +1,323 @@
+//! How well a ground rotation has sampled orientations so far, shared by the terminal recorder
+//! and the desktop app: the directions of the instrument's x and z axes (from the AHRS attitude,
+//! or the Earth field's direction in the instrument when the attitude is invalid) binned on 100
+//! equal-area sections of the sphere (a Fibonacci lattice, as MotionCal uses 100 regions), and,
+//! when stage-1 coefficients are known, the uncertainty stage 2 would give the p from the
+//! samples so far. The verdict says "enough" or what to do next.
+
+use nalgebra::{Matrix6, Vector3};
+
+use crate::geometry::{self, Fluxgates};
+use crate::solve::stage2;
+
+/// Sections of the sphere.
+pub const SECTIONS: usize = 100;
+/// Fraction of the sections the x axis and the z axis must visit. The z axis (down in the
+/// instrument) need not point up: an operator turns the instrument on its side, not upside
+/// down, and 35 % is the lower hemisphere and a band above it.
+pub const ENOUGH_FRACTION: [f64; 2] = [0.75, 0.35];
+/// The z axis is not asked to point higher than this above the horizon (NED z = -sin).
+const Z_HINT_MAX_UP: f64 = -0.2;
+/// Largest predicted relative uncertainty of any p counted as enough.
+pub const ENOUGH_SIGMA: f64 = 0.0005;
+/// Noise assumed on C_T for the prediction, nT/m (about the noise floor of the cross).
+const CT_NOISE_NT_M: f64 = 1.0;
+/// Samples of a smooth rotation are not independent; the prediction counts one in this many.
+const CORRELATION_SAMPLES: f64 = 20.0;
+
+/// The verdict shown to the operator.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Verdict {
+    Enough,
+    /// Not yet, with the next motion in words.
+    NotYet(String),
+}
+
+/// The coverage of a rotation so far.
+#[derive(Debug, Clone)]
+pub struct Coverage {
+    centres: Vec<Vector3<f64>>,
+    /// Hits per section for the instrument's x axis and z axis (or the field direction).
+    hits: [Vec<u32>; 2],
+    /// Whether the directions come from the attitude (true) or the field (false).
+    from_attitude: bool,
+    jtj: Matrix6<f64>,
+    jacobian_samples: usize,
+    samples: usize,
+}
+
+impl Default for Coverage {
+    fn default() -> Self {
+        Coverage::new()
+    }
+}
+
+/// Equal-area sections: the Fibonacci lattice on the unit sphere.
+fn fibonacci(n: usize) -> Vec<Vector3<f64>> {
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    (0..n)
+        .map(|i| {
+            let z = 1.0 - (2.0 * i as f64 + 1.0) / n as f64;
+            let r = (1.0 - z * z).sqrt();
+            let phi = golden * i as f64;
+            Vector3::new(r * phi.cos(), r * phi.sin(), z)
+        })
+        .collect()
+}
+
+/// Where a NED direction points, in words.
+fn direction_words(d: &Vector3<f64>) -> String {
+    let mut parts = Vec::new();
+    let horizontal = (d.x * d.x + d.y * d.y).sqrt();
+    if horizontal > 0.35 {
+        let ns = if d.x > 0.38 * horizontal {
+            "north"
+        } else if d.x < -0.38 * horizontal {
+            "south"
+        } else {
+            ""
+        };
+        let ew = if d.y > 0.38 * horizontal {
+            "east"
+        } else if d.y < -0.38 * horizontal {
+            "west"
+        } else {
+            ""
+        };
+        parts.push(format!(
+            "{ns}{}{ew}",
+            if !ns.is_empty() && !ew.is_empty() {
+                "-"
+            } else {
+                ""
+            }
+        ));
+    }
+    if d.z < -0.35 {
+        parts.push("up".into());
+    } else if d.z > 0.35 {
+        parts.push("down".into());
+    }
+    parts.join(" and ")
+}
+
+impl Coverage {
+    /// Nothing seen yet.
+    pub fn new() -> Coverage {
+        Coverage {
+            centres: fibonacci(SECTIONS),
+            hits: [vec![0; SECTIONS], vec![0; SECTIONS]],
+            from_attitude: true,
+            jtj: Matrix6::zeros(),
+            jacobian_samples: 0,
+            samples: 0,
+        }
+    }
+
+    fn section(&self, d: &Vector3<f64>) -> usize {
+        let mut best = 0;
+        let mut best_dot = f64::MIN;
+        for (i, c) in self.centres.iter().enumerate() {
+            let dot = c.dot(d);
+            if dot > best_dot {
+                best_dot = dot;
+                best = i;
+            }
+        }
+        best
+    }
+
+    /// Takes one sample: its attitude (when valid), raw readings, and stage-1 components when
+    /// stage-1 coefficients are known.
+    pub fn add(
+        &mut self,
+        attitude_deg: Option<[f64; 3]>,
+        b_nt: &Fluxgates,
+        g_mid: Option<[f64; 6]>,
+    ) {
+        self.samples += 1;
+        match attitude_deg {
+            Some(att) => {
+                let [roll, pitch, yaw] = att.map(f64::to_radians);
+                let r = geometry::nav_from_body(roll, pitch, yaw);
+                let x = self.section(&(r * Vector3::x()));
+                let z = self.section(&(r * Vector3::z()));
+                self.hits[0][x] += 1;
+                self.hits[1][z] += 1;
+            }
+            None => {
+                // Without attitude: where the Earth's field points in the instrument frame.
+                self.from_attitude = false;
+                let v = (0..4).fold(Vector3::zeros(), |a, f| a + Vector3::from(b_nt[f]));
+                if v.norm() > 0.0 {
+                    let s = self.section(&v.normalize());
+                    self.hits[0][s] += 1;
+                    self.hits[1][s] += 1;
+                }
+            }
+        }
+        if let Some(g) = g_mid {
+            let (ct_row, curl_row) = stage2::jacobian_rows(&g, &[1.0; 6], 1.0);
+            for row in [ct_row, curl_row] {
+                let r = nalgebra::Vector6::from(row);
+                self.jtj += r * r.transpose();
+            }
+            self.jacobian_samples += 1;
+        }
+    }
+
+    /// Samples taken.
+    pub fn samples(&self) -> usize {
+        self.samples
+    }
+
+    /// Fraction of the sections visited, per axis (x, z).
+    pub fn fractions(&self) -> [f64; 2] {
+        self.hits
+            .each_ref()
+            .map(|h| h.iter().filter(|&&n| n > 0).count() as f64 / SECTIONS as f64)
+    }
+
+    /// The largest relative uncertainty of a p that stage 2 would give now, when stage-1
+    /// coefficients are known.
+    pub fn predicted_sigma(&self) -> Option<f64> {
+        if self.jacobian_samples < 10 {
+            return None;
+        }
+        let inv = self.jtj.try_inverse()?;
+        let scale = CT_NOISE_NT_M * CORRELATION_SAMPLES.sqrt();
+        (0..6)
+            .map(|i| inv[(i, i)].max(0.0).sqrt() * scale)
+            .reduce(f64::max)
+            .filter(|v| v.is_finite())
+    }
+
+    /// Progress toward "enough", 0..1: 1 only when the sections are covered and (when it can be
+    /// predicted) the p would be well determined.
+    pub fn progress(&self) -> f64 {
+        let [x, z] = self.fractions();
+        let sections = (x / ENOUGH_FRACTION[0])
+            .min(z / ENOUGH_FRACTION[1])
+            .min(1.0);
+        match (self.jacobian_samples > 0, self.predicted_sigma()) {
+            (false, _) => sections,
+            (true, None) => 0.0,
+            (true, Some(s)) => sections.min((ENOUGH_SIGMA / s).min(1.0)),
+        }
+    }
+
+    /// Enough, or the next motion in words.
+    pub fn verdict(&self) -> Verdict {
+        if self.progress() >= 1.0 {
+            return Verdict::Enough;
+        }
+        let [x, z] = self.fractions();
+        let axis = if x / ENOUGH_FRACTION[0] <= z / ENOUGH_FRACTION[1] {
+            0
+        } else {
+            1
+        };
+        // The empty section farthest from every visited one.
+        let visited: Vec<&Vector3<f64>> = self
+            .centres
+            .iter()
+            .zip(&self.hits[axis])
+            .filter(|(_, n)| **n > 0)
+            .map(|(c, _)| c)
+            .collect();
+        let target = self
+            .centres
+            .iter()
+            .zip(&self.hits[axis])
+            .filter(|(c, n)| **n == 0 && (axis == 0 || c.z > Z_HINT_MAX_UP))
+            .map(|(c, _)| (c, visited.iter().map(|v| v.dot(c)).fold(f64::MIN, f64::max)))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(c, _)| *c);
+        match target {
+            Some(t) if self.from_attitude => {
+                let name = ["x", "z"][axis];
+                Verdict::NotYet(format!(
+                    "not yet: turn the instrument so its {name} axis points {}",
+                    direction_words(&t)
+                ))
+            }
+            Some(_) => Verdict::NotYet(
+                "not yet: tilt and turn the instrument through new orientations (no attitude: judged from the field direction)".into(),
+            ),
+            None => Verdict::NotYet(
+                "not yet: keep rotating, in all orientations, to pin down the scales".into(),
+            ),
+        }
+    }
+
+    /// An equal-area map of one axis's sections (`#` visited, `.` not): rows from up to down,
+    /// columns from north through east, south and west.
+    pub fn map(&self, axis: usize, rows: usize, cols: usize) -> Vec<String> {
+        (0..rows)
+            .map(|r| {
+                (0..cols)
+                    .map(|c| {
+                        // Equal-area: rows equally spaced in z (down positive, so up first).
+                        let z = -1.0 + (2.0 * r as f64 + 1.0) / rows as f64;
+                        let lon = std::f64::consts::TAU * (c as f64 + 0.5) / cols as f64;
+                        let h = (1.0 - z * z).sqrt();
+                        let d = Vector3::new(h * lon.cos(), h * lon.sin(), z);
+                        if self.hits[axis][self.section(&d)] > 0 {
+                            '#'
+                        } else {
+                            '.'
+                        }
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_still_instrument_is_not_enough_and_is_told_where_to_turn() {
+        let mut c = Coverage::new();
+        for _ in 0..100 {
+            c.add(Some([0.0, 0.0, 0.0]), &[[1.0; 3]; 4], None);
+        }
+        assert!(c.fractions()[0] <= 0.02);
+        match c.verdict() {
+            Verdict::NotYet(hint) => assert!(hint.contains("axis points"), "{hint}"),
+            Verdict::Enough => panic!("a still instrument is not enough"),
+        }
+    }
+
+    #[test]
+    fn the_simulated_ground_rotation_becomes_enough() {
+        let (log, _) =
+            crate::sim::simulate(&crate::sim::Settings::new(crate::sim::Kind::Ground, 2));
+        let att = log.attitude_deg.as_ref().unwrap();
+        let mut c = Coverage::new();
+        let mut enough_at = None;
+        for (k, b) in log.b_nt.iter().enumerate() {
+            c.add(Some(att[k]), b, None);
+            if enough_at.is_none() && c.verdict() == Verdict::Enough {
+                enough_at = Some(k);
+            }
+        }
+        let k = enough_at.expect("the full rotation covers the sphere");
+        assert!(k > 400 && k < log.b_nt.len(), "enough after {k} samples");
+        let map = c.map(1, 8, 32);
+        assert_eq!(map.len(), 8);
+        assert!(map.iter().all(|row| row.len() == 32));
+    }
+
+    #[test]
+    fn direction_words_read_naturally() {
+        assert_eq!(direction_words(&Vector3::new(1.0, 0.0, 0.0)), "north");
+        assert_eq!(
+            direction_words(&Vector3::new(0.6, -0.6, -0.5)),
+            "north-west and up"
+        );
+        assert_eq!(direction_words(&Vector3::new(0.0, 0.0, 1.0)), "down");
+    }
+}

@@ -1,0 +1,293 @@
+//! The instrument emulator: streams a simulated ground rotation (or flight) as SPEC.md
+//! section 3 frames in real time, with info frames at start-up and once a second, and the
+//! faults a field link shows: corrupted bytes, dropped frames, junk between frames, stalls,
+//! and (in `gradcal emulate`) hang-ups.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::frame::{self, Frame, STATUS_ATTITUDE_VALID, STATUS_POSITION_VALID, Sample};
+use crate::log::Log;
+use crate::sim;
+
+/// Fault settings; all fractions are probabilities in 0..1.
+#[derive(Debug, Clone, Default)]
+pub struct Faults {
+    /// Probability that any one byte of a frame is corrupted.
+    pub corrupt_bytes: f64,
+    /// Probability that a sample frame is not sent at all.
+    pub drop_frames: f64,
+    /// Probability of 1-20 junk bytes before a frame.
+    pub junk: f64,
+}
+
+/// What became of one sample frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fate {
+    Sent,
+    /// Sent with at least one byte changed.
+    Corrupted,
+    Dropped,
+}
+
+/// The frames of a simulated log, looped, with faults.
+pub struct Stream {
+    log: Log,
+    info: String,
+    k: usize,
+    seq: u32,
+    t0_us: u64,
+    period_us: f64,
+    faults: Faults,
+    rng: ChaCha8Rng,
+}
+
+impl Stream {
+    /// Simulates the log the emulator plays (`duration_s` of it, looped).
+    pub fn new(
+        kind: sim::Kind,
+        seed: u64,
+        rate_hz: f64,
+        duration_s: f64,
+        faults: Faults,
+    ) -> Stream {
+        let mut s = sim::Settings::new(kind, seed);
+        s.rate_hz = rate_hz;
+        s.duration_s = duration_s.max(2.0 / rate_hz);
+        let (log, _) = sim::simulate(&s);
+        let mut info = serde_json::to_value(&log.info).expect("info serialises");
+        info["rate_hz"] = serde_json::json!(rate_hz);
+        Stream {
+            info: info.to_string(),
+            log,
+            k: 0,
+            seq: 0,
+            t0_us: 1_000_000,
+            period_us: 1e6 / rate_hz,
+            faults,
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0xE3E3),
+        }
+    }
+
+    /// The info frame, encoded.
+    pub fn info_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::new();
+        frame::encode(&Frame::Info(self.info.clone()), &mut out).expect("the info text is short");
+        out
+    }
+
+    /// The next sample as the instrument measured it (before faults).
+    pub fn next_sample(&mut self) -> Sample {
+        let k = self.k;
+        let n = self.log.t_s.len();
+        self.k = (self.k + 1) % n;
+        let b = self.log.b_nt[k];
+        let att = self
+            .log
+            .attitude_deg
+            .as_ref()
+            .map(|a| a[k])
+            .unwrap_or_default();
+        let pos = self.log.position.as_ref().map(|p| p[k]).unwrap_or_default();
+        let s = Sample {
+            seq: self.seq,
+            t_us: self.t0_us + (f64::from(self.seq) * self.period_us).round() as u64,
+            b_nt: b.map(|v| v.map(|x| x as f32)),
+            attitude_deg: att.map(|x| x as f32),
+            lat_deg: pos[0],
+            lon_deg: pos[1],
+            alt_m: pos[2] as f32,
+            status: STATUS_ATTITUDE_VALID | STATUS_POSITION_VALID,
+        };
+        self.seq = self.seq.wrapping_add(1);
+        s
+    }
+
+    /// The next sample, the bytes to send for it (junk, frame with faults), and its fate.
+    pub fn next_bytes(&mut self) -> (Sample, Vec<u8>, Fate) {
+        let s = self.next_sample();
+        let mut out = Vec::with_capacity(128);
+        if self.rng.random_bool(self.faults.junk.clamp(0.0, 1.0)) {
+            let n = self.rng.random_range(1..=20);
+            out.extend((0..n).map(|_| self.rng.random::<u8>()));
+        }
+        if self
+            .rng
+            .random_bool(self.faults.drop_frames.clamp(0.0, 1.0))
+        {
+            return (s, out, Fate::Dropped);
+        }
+        let start = out.len();
+        frame::encode(&Frame::Sample(s), &mut out).expect("samples always encode");
+        let mut fate = Fate::Sent;
+        if self.faults.corrupt_bytes > 0.0 {
+            for b in &mut out[start..] {
+                if self
+                    .rng
+                    .random_bool(self.faults.corrupt_bytes.clamp(0.0, 1.0))
+                {
+                    *b ^= self.rng.random_range(1..=255u8);
+                    fate = Fate::Corrupted;
+                }
+            }
+        }
+        (s, out, fate)
+    }
+
+    /// Samples per second.
+    pub fn rate_hz(&self) -> f64 {
+        1e6 / self.period_us
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_clean_stream_decodes_to_the_simulated_samples() {
+        let mut stream = Stream::new(sim::Kind::Ground, 3, 40.0, 5.0, Faults::default());
+        let mut bytes = stream.info_bytes();
+        let mut sent = Vec::new();
+        for _ in 0..300 {
+            let (s, b, fate) = stream.next_bytes();
+            assert_eq!(fate, Fate::Sent);
+            sent.push(s);
+            bytes.extend(b);
+        }
+        let mut d = frame::Decoder::new();
+        let mut out = Vec::new();
+        d.feed(&bytes, &mut out);
+        let got: Vec<Sample> = out
+            .into_iter()
+            .filter_map(|f| match f {
+                Frame::Sample(s) => Some(s),
+                Frame::Info(_) => None,
+            })
+            .collect();
+        assert_eq!(got, sent);
+        assert_eq!(d.stats().info_frames, 1);
+    }
+}
+
+/// How `gradcal emulate` runs a stream on a pseudo-terminal.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Stop after this long (default: until stopped).
+    pub duration_s: Option<f64>,
+    /// Every so many seconds, send nothing for `stall_s`.
+    pub stall_every_s: Option<f64>,
+    pub stall_s: f64,
+    /// Every so many seconds, hang up for `hangup_s` and come back on a new pseudo-terminal.
+    pub hangup_every_s: Option<f64>,
+    pub hangup_s: f64,
+    /// A stable path kept pointing at the current pseudo-terminal (a symlink), for readers to
+    /// reconnect to after a hang-up.
+    pub link: Option<std::path::PathBuf>,
+}
+
+/// What an emulator run sent.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunStats {
+    pub sent: u64,
+    pub corrupted: u64,
+    pub dropped: u64,
+    /// Frames the pseudo-terminal would not take (no reader, or a reader too slow).
+    pub unread: u64,
+    pub hangups: u64,
+}
+
+fn attach(
+    link: Option<&std::path::Path>,
+    announce: &mut dyn FnMut(&str),
+) -> Result<super::serial::PseudoTerminal, String> {
+    let pty = super::serial::pseudo_terminal()?;
+    if let Some(link) = link {
+        let _ = std::fs::remove_file(link);
+        std::os::unix::fs::symlink(&pty.slave_path, link)
+            .map_err(|e| format!("cannot link {} to {}: {e}", link.display(), pty.slave_path))?;
+    }
+    announce(&pty.slave_path);
+    Ok(pty)
+}
+
+/// Streams `stream` in real time on a pseudo-terminal until `stop` is set or the duration is
+/// over; `announce` gets each device path to connect to.
+pub fn run(
+    stream: &mut Stream,
+    options: &RunOptions,
+    stop: &std::sync::atomic::AtomicBool,
+    announce: &mut dyn FnMut(&str),
+) -> Result<RunStats, String> {
+    use std::io::Write;
+    use std::sync::atomic::Ordering;
+    use std::time::{Duration, Instant};
+    let mut pty = Some(attach(options.link.as_deref(), announce)?);
+    let mut stats = RunStats::default();
+    let start = Instant::now();
+    let period = Duration::from_secs_f64(1.0 / stream.rate_hz());
+    let mut due = start;
+    let mut next_info = start;
+    let mut hangup_until: Option<Instant> = None;
+    let mut next_hangup = options
+        .hangup_every_s
+        .map(|s| start + Duration::from_secs_f64(s));
+    let write = |pty: &mut Option<super::serial::PseudoTerminal>, bytes: &[u8]| -> bool {
+        match pty {
+            Some(p) => p.master.write_all(bytes).is_ok(),
+            None => false,
+        }
+    };
+    while !stop.load(Ordering::Relaxed) {
+        let now = Instant::now();
+        let t = (now - start).as_secs_f64();
+        if options.duration_s.is_some_and(|d| t >= d) {
+            break;
+        }
+        if next_hangup.is_some_and(|h| now >= h) {
+            pty = None;
+            stats.hangups += 1;
+            hangup_until = Some(now + Duration::from_secs_f64(options.hangup_s));
+            next_hangup = options
+                .hangup_every_s
+                .map(|s| now + Duration::from_secs_f64(s + options.hangup_s));
+        }
+        if hangup_until.is_some_and(|u| now >= u) {
+            hangup_until = None;
+            pty = Some(attach(options.link.as_deref(), announce)?);
+            next_info = now;
+        }
+        if now >= next_info {
+            next_info += Duration::from_secs(1);
+            let info = stream.info_bytes();
+            write(&mut pty, &info);
+        }
+        if now < due {
+            std::thread::sleep((due - now).min(Duration::from_millis(5)));
+            continue;
+        }
+        due += period;
+        let stalled = options
+            .stall_every_s
+            .is_some_and(|every| every > 0.0 && t % (every + options.stall_s) >= every);
+        let (_, bytes, fate) = stream.next_bytes();
+        match fate {
+            Fate::Dropped => stats.dropped += 1,
+            _ if stalled || pty.is_none() => stats.dropped += 1,
+            Fate::Corrupted => {
+                stats.corrupted += 1;
+                if !write(&mut pty, &bytes) {
+                    stats.unread += 1;
+                }
+            }
+            Fate::Sent => {
+                if write(&mut pty, &bytes) {
+                    stats.sent += 1;
+                } else {
+                    stats.unread += 1;
+                }
+            }
+        }
+    }
+    Ok(stats)
+}
