@@ -75,6 +75,10 @@ pub struct BatchArgs {
     /// both ground models against the true tensor there.
     #[arg(long, value_name = "LOG")]
     pub validate: Option<PathBuf>,
+    /// Only stage 1 (the flight): write its coefficients (all scales 1), e.g. for
+    /// `record --coeffs` to show C_T live during the ground rotation.
+    #[arg(long, conflicts_with_all = ["ground", "validate"])]
+    pub stage1_only: bool,
 }
 
 /// The `--ground-model` choices.
@@ -417,6 +421,24 @@ fn batch(args: &BatchArgs) -> Result<()> {
         .unwrap_or_else(|| fixture("ground.mcap"));
     let bar = Bar::new();
     let flight = import(&flight_path, "flight", &bar)?;
+    if args.stage1_only {
+        let result = stage1::solve(&flight, &settings.stage1, &bar, &Cancel::default());
+        bar.0.finish_and_clear();
+        let mut s1 = result.context("no coefficient file written")?;
+        for w in flight.warnings.iter().chain(&s1.report.warnings) {
+            eprintln!("warning: {w}");
+        }
+        s1.coefficients.quality = Some(serde_json::json!({ "stage1": s1.report }));
+        s1.coefficients
+            .write(&args.out)
+            .with_context(|| format!("writing {}", args.out.display()))?;
+        print!("{}", stage1_table(&s1.report, &flight_path));
+        println!(
+            "wrote {} (stage 1 only: every scale is 1)",
+            args.out.display()
+        );
+        return Ok(());
+    }
     let mut ground = import(&ground_path, "ground", &bar)?;
     if args.no_total_field {
         ground.site_total_field_nt = None;
@@ -467,8 +489,11 @@ fn batch(args: &BatchArgs) -> Result<()> {
 
 /// The batch report: a table laid out like Table I of the paper, then the scale factors.
 pub fn report(cal: &Calibration, flight: &Path, ground: &Path) -> String {
-    let s1 = &cal.stage1;
-    let s2 = &cal.stage2;
+    stage2_report(cal, ground, stage1_table(&cal.stage1, flight))
+}
+
+/// Stage 1's part of the report: Table I of the paper.
+fn stage1_table(s1: &stage1::Report, flight: &Path) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
@@ -504,6 +529,12 @@ pub fn report(cal: &Calibration, flight: &Path, ground: &Path) -> String {
         "{:<9} {:>17.3} {:>16.3} {:>17.1}",
         "C_T", s1.ct.rms_before_nt_m, s1.ct.rms_after_nt_m, s1.ct.improvement_ratio
     );
+    out
+}
+
+/// The rest of the batch report: stage 2 and the ground model.
+fn stage2_report(cal: &Calibration, ground: &Path, mut out: String) -> String {
+    let s2 = &cal.stage2;
     let _ = writeln!(
         out,
         "\nStage 2, ground rotation: {} ({} samples, turned up to {:.0} deg)",

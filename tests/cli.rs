@@ -619,3 +619,20 @@ fn derivatives_never_straddle_a_gap() {
         "a value within 3 samples of the gap"
     );
 }
+
+#[test]
+fn stage1_only_writes_the_flight_coefficients_for_the_recorder() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("s1.json");
+    let o = gradcal(
+        dir.path(),
+        &["--batch", "--stage1-only", "--out", out.to_str().unwrap()],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("improvement ratio"));
+    let file = CoefficientFile::read(&out).unwrap();
+    for c in gradcal::geometry::Component::ALL {
+        assert_eq!(file.components.get(c).scale, 1.0);
+    }
+    assert!(file.quality.unwrap()["stage1"]["components"].is_array());
+}

@@ -250,3 +250,14 @@ fn opening_a_missing_port_is_a_clear_error() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("no serial port at"));
 }
+
+#[test]
+fn a_port_another_reader_holds_is_busy() {
+    let pty = serial::pseudo_terminal().unwrap();
+    let first = Reader::start(&pty.slave_path, 115_200).unwrap();
+    match Reader::start(&pty.slave_path, 115_200) {
+        Err(e) => assert!(e.to_string().contains("busy"), "{e}"),
+        Ok(_) => panic!("a port opened twice"),
+    }
+    first.stop();
+}
