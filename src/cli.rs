@@ -719,8 +719,12 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
             bail!("{name} must be zero or positive, got {v}");
         }
     }
-    if s.duration_s * s.rate_hz < 2.0 {
+    let samples = s.duration_s * s.rate_hz;
+    if samples < 2.0 {
         bail!("the log would have fewer than 2 samples");
+    }
+    if samples > 1e8 {
+        bail!("the log would have {samples:.0} samples; at most 100 million are simulated");
     }
     let truth = sim::write(&s, &args.out)?;
     eprintln!("wrote {} and {}", args.out.display(), truth.display());

@@ -52,16 +52,8 @@ fn flight_residual_rms(coefficients: &CoefficientFile, flight: &Log) -> [f64; 6]
 /// RMS error per component of `coefficients` applied to a ground log, against the tensor a
 /// perfect cross would measure there.
 fn ground_error_rms(coefficients: &CoefficientFile, ground: &Log, truth: &Truth) -> [f64; 6] {
-    let tensor = truth.tensor.as_ref().expect("ground truth has the tensor");
-    let c = Corrector::new(coefficients).unwrap().correct(ground, None);
-    let mut s = [0.0; 6];
-    for (g, &i) in c.g.iter().zip(&c.index) {
-        for comp in Component::ALL {
-            let d = g[comp.index()] - tensor.finite_difference[comp.name()][i];
-            s[comp.index()] += d * d;
-        }
-    }
-    s.map(|v| (v / c.g.len() as f64).sqrt())
+    let v = gradcal::sim::validate::validate(coefficients, ground, truth).expect("validates");
+    std::array::from_fn(|i| v.components[i].rms_nt_m)
 }
 
 fn with_scales(mut c: CoefficientFile, p: &[f64; 6]) -> CoefficientFile {

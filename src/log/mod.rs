@@ -231,8 +231,10 @@ pub fn find_segments(t_s: &[f64], seq: Option<&[u64]>, rate_hz: f64) -> Vec<Rang
     let mut start = 0;
     for k in 1..t_s.len() {
         let dt = t_s[k] - t_s[k - 1];
-        let seq_break =
-            seq.is_some_and(|s| s[k] != (s[k - 1] + 1) % (1 << 32) && s[k] != s[k - 1] + 1);
+        let seq_break = seq.is_some_and(|s| {
+            let next = s[k - 1].wrapping_add(1);
+            s[k] != next && s[k] != next % (1 << 32)
+        });
         if seq_break || dt > 1.5 * period || dt <= 0.0 {
             segments.push(start..k);
             start = k;

@@ -334,8 +334,9 @@ struct Figures {
     before: [f64; 7],
     after: [f64; 7],
     count: usize,
-    /// Per time block: sums of squared residuals per component, and the sample count.
-    blocks: Vec<([f64; 6], usize)>,
+    /// Per time block (by index from the log's start): sums of squared residuals per
+    /// component, and the sample count.
+    blocks: std::collections::BTreeMap<usize, ([f64; 6], usize)>,
 }
 
 fn figures(
@@ -360,11 +361,11 @@ fn figures(
             before: [0.0; 7],
             after: [0.0; 7],
             count: 0,
-            blocks: vec![([0.0; 6], 0); n_blocks],
+            blocks: Default::default(),
         },
         |f, i, row| {
             let raw = geometry::raw_components(&log.b_nt[i], &baselines);
-            let block = &mut f.blocks[block_of(i)];
+            let block = f.blocks.entry(block_of(i)).or_insert(([0.0; 6], 0));
             for c in 0..6 {
                 f.before[c] += raw[c] * raw[c];
                 f.after[c] += row[c] * row[c];
@@ -381,7 +382,8 @@ fn figures(
                 a.after[c] += b.after[c];
             }
             a.count += b.count;
-            for (x, y) in a.blocks.iter_mut().zip(b.blocks) {
+            for (k, y) in b.blocks {
+                let x = a.blocks.entry(k).or_insert(([0.0; 6], 0));
                 for c in 0..6 {
                     x.0[c] += y.0[c];
                 }
@@ -394,23 +396,27 @@ fn figures(
 /// Blocks whose residual RMS in some component is over `factor` times that component's median
 /// block RMS (blocks with at least half the usual samples take part).
 fn outlier_blocks(f: &Figures, factor: f64) -> Vec<usize> {
-    let full = f.blocks.iter().map(|b| b.1).max().unwrap_or(0);
-    let judged: Vec<usize> = (0..f.blocks.len())
-        .filter(|&b| f.blocks[b].1 * 2 >= full.max(1))
+    let full = f.blocks.values().map(|b| b.1).max().unwrap_or(0);
+    let judged: Vec<&([f64; 6], usize)> = f
+        .blocks
+        .values()
+        .filter(|b| b.1 * 2 >= full.max(1))
         .collect();
     if judged.len() < 4 {
         return Vec::new();
     }
-    let rms = |b: usize, c: usize| (f.blocks[b].0[c] / f.blocks[b].1 as f64).sqrt();
+    let rms = |b: &([f64; 6], usize), c: usize| (b.0[c] / b.1 as f64).sqrt();
     let medians: Vec<f64> = (0..6)
         .map(|c| {
-            let mut v: Vec<f64> = judged.iter().map(|&b| rms(b, c)).collect();
+            let mut v: Vec<f64> = judged.iter().map(|b| rms(b, c)).collect();
             v.sort_by(f64::total_cmp);
             v[v.len() / 2]
         })
         .collect();
-    (0..f.blocks.len())
-        .filter(|&b| f.blocks[b].1 > 0 && (0..6).any(|c| rms(b, c) > factor * medians[c]))
+    f.blocks
+        .iter()
+        .filter(|(_, b)| b.1 > 0 && (0..6).any(|c| rms(b, c) > factor * medians[c]))
+        .map(|(&k, _)| k)
         .collect()
 }
 
