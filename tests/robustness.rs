@@ -70,3 +70,46 @@ fn damaged_csv_files_never_panic() {
     .unwrap();
     check_never_panics(&text[..20_000], "damaged.csv", 300);
 }
+
+#[test]
+fn hostile_coefficient_files_are_refused_without_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("c.json");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_gradcal"))
+        .args(["--batch", "--stage1-only", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let good = std::fs::read_to_string(&out).unwrap();
+    let edits: [(&str, &str); 8] = [
+        ("\"window\": 7", "\"window\": 1000000001"),
+        ("\"window\": 7", "\"window\": -7"),
+        ("\"polyorder\": 3", "\"polyorder\": 60"),
+        ("\"polyorder\": 3", "\"polyorder\": 0"),
+        ("\"sample_rate_hz\": ", "\"sample_rate_hz\": -"),
+        ("\"baseline_m\": 0.1", "\"baseline_m\": 0"),
+        ("\"scale\": 1.0", "\"scale\": 1e999"),
+        (
+            "\"format\": \"gradcal.coefficients\"",
+            "\"format\": \"other\"",
+        ),
+    ];
+    for (from, to) in edits {
+        assert!(good.contains(from), "{from} not in the file");
+        let bad = good.replacen(from, to, 1);
+        match gradcal::coefficients::CoefficientFile::from_slice(bad.as_bytes(), "hostile.json") {
+            Ok(file) => {
+                // Whatever validates must also build a corrector.
+                gradcal::coefficients::apply::Corrector::new(&file).expect("a valid file corrects");
+            }
+            Err(e) => assert!(e.to_string().contains("hostile.json"), "{e}"),
+        }
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    for _ in 0..200 {
+        let bytes = mutate(&mut rng, good.as_bytes());
+        if let Ok(file) = gradcal::coefficients::CoefficientFile::from_slice(&bytes, "m.json") {
+            gradcal::coefficients::apply::Corrector::new(&file).expect("a valid file corrects");
+        }
+    }
+}

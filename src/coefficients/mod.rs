@@ -192,11 +192,10 @@ impl CoefficientFile {
                 d.window
             ));
         }
-        if d.polyorder == 0 || d.polyorder >= d.window {
-            return Err(format!(
-                "derivative.polyorder must be between 1 and window - 1, got {}",
-                d.polyorder
-            ));
+        if let Err(e) =
+            crate::solve::savgol::SavitzkyGolay::new(d.window, d.polyorder, self.sample_rate_hz)
+        {
+            return Err(format!("derivative: {e}"));
         }
         for (name, b) in [
             ("baseline_x_m", self.instrument.baseline_x_m),

@@ -19,24 +19,36 @@ pub struct SavitzkyGolay {
 #[derive(Debug, thiserror::Error, PartialEq)]
 #[non_exhaustive]
 pub enum SavgolError {
-    #[error("Savitzky-Golay window must be odd and at least 3, got {0}")]
+    #[error("Savitzky-Golay window must be odd, from 3 to 1001, got {0}")]
     Window(usize),
-    #[error("Savitzky-Golay polyorder must be between 1 and window - 1 = {max}, got {got}")]
+    #[error(
+        "Savitzky-Golay polyorder must be between 1 and the smaller of window - 1 and 10 (here {max}), got {got}"
+    )]
     Polyorder { got: usize, max: usize },
     #[error("sample rate must be positive and finite, got {0} Hz")]
     Rate(f64),
+    #[error(
+        "Savitzky-Golay window {window} with polyorder {polyorder} is numerically singular; use a polyorder of at most {MAX_POLYORDER}"
+    )]
+    Singular { window: usize, polyorder: usize },
 }
+
+/// Longest window accepted (25 s at 40 Hz).
+pub const MAX_WINDOW: usize = 1001;
+
+/// Highest polynomial order accepted: beyond it the normal equations lose all precision.
+pub const MAX_POLYORDER: usize = 10;
 
 impl SavitzkyGolay {
     /// Builds the filter for derivatives of order 1..=polyorder.
     pub fn new(window: usize, polyorder: usize, rate_hz: f64) -> Result<Self, SavgolError> {
-        if window < 3 || window % 2 == 0 {
+        if !(3..=MAX_WINDOW).contains(&window) || window % 2 == 0 {
             return Err(SavgolError::Window(window));
         }
-        if polyorder == 0 || polyorder >= window {
+        if polyorder == 0 || polyorder >= window || polyorder > MAX_POLYORDER {
             return Err(SavgolError::Polyorder {
                 got: polyorder,
-                max: window - 1,
+                max: (window - 1).min(MAX_POLYORDER),
             });
         }
         if !(rate_hz.is_finite() && rate_hz > 0.0) {
@@ -51,7 +63,8 @@ impl SavitzkyGolay {
         let ata = a.transpose() * &a;
         let pinv = ata
             .try_inverse()
-            .expect("A^T A of a Vandermonde matrix with distinct nodes is invertible")
+            .filter(|inv| inv.iter().all(|v| v.is_finite()))
+            .ok_or(SavgolError::Singular { window, polyorder })?
             * a.transpose();
         let dt = 1.0 / rate_hz;
         let mut weights = Vec::with_capacity(polyorder);
@@ -141,5 +154,8 @@ mod tests {
         assert_eq!(SavitzkyGolay::new(6, 3, 40.0), Err(SavgolError::Window(6)));
         assert!(SavitzkyGolay::new(5, 5, 40.0).is_err());
         assert!(SavitzkyGolay::new(7, 3, f64::NAN).is_err());
+        assert!(SavitzkyGolay::new(1001, 60, 40.0).is_err());
+        assert!(SavitzkyGolay::new(1001, 10, 40.0).is_ok());
+        assert!(SavitzkyGolay::new(1_000_001, 3, 40.0).is_err());
     }
 }
