@@ -403,24 +403,33 @@ fn bad_csv_cells_are_clear_errors() {
 
 /// Writes an MCAP whose messages are `(topic, body)` pairs, 25 ms apart.
 fn raw_mcap(dir: &Path, name: &str, messages: &[(&str, String)]) -> PathBuf {
+    let timed: Vec<(u64, &str, String)> = messages
+        .iter()
+        .enumerate()
+        .map(|(k, (topic, body))| (1_000_000_000 + k as u64 * 25_000_000, *topic, body.clone()))
+        .collect();
+    timed_mcap(dir, name, &timed)
+}
+
+/// Writes an MCAP of `(log_time_ns, topic, body)` messages.
+fn timed_mcap(dir: &Path, name: &str, messages: &[(u64, &str, String)]) -> PathBuf {
     let path = dir.join(name);
     let mut w = mcap::Writer::new(std::io::BufWriter::new(
         std::fs::File::create(&path).unwrap(),
     ))
     .unwrap();
     let mut channels = std::collections::HashMap::new();
-    for (k, (topic, body)) in messages.iter().enumerate() {
+    for (k, (t, topic, body)) in messages.iter().enumerate() {
         let id = *channels.entry(*topic).or_insert_with(|| {
             let schema = w.add_schema("x", "jsonschema", b"{}").unwrap();
             w.add_channel(schema, topic, "json", &Default::default())
                 .unwrap()
         });
-        let t = 1_000_000_000 + k as u64 * 25_000_000;
         let header = mcap::records::MessageHeader {
             channel_id: id,
             sequence: k as u32,
-            log_time: t,
-            publish_time: t,
+            log_time: *t,
+            publish_time: *t,
         };
         w.write_to_known_channel(&header, body.as_bytes()).unwrap();
     }
@@ -476,6 +485,20 @@ fn bad_mcap_contents_are_clear_errors() {
             "noflux.mcap",
             "no messages on the required topic /gradiometer/fluxgates",
         ],
+    );
+    let mut timed: Vec<(u64, &str, String)> = (0..10)
+        .map(|k| {
+            let (topic, body) = flux(k, "1.5");
+            (1_000_000_000 + k as u64 * 25_000_000, topic, body)
+        })
+        .collect();
+    timed[6].0 = 1_000_000_000;
+    let back = timed_mcap(dir.path(), "back.mcap", &timed);
+    batch_fails(
+        dir.path(),
+        &back,
+        &ground,
+        &["back.mcap", "time goes backwards at message 7"],
     );
     let junk = dir.path().join("junk.mcap");
     std::fs::write(&junk, b"\x89MCAP0\r\n this is not mcap").unwrap();
