@@ -399,6 +399,8 @@ fn read_chunks<'p>(
         }
     }
     let mut buf = Vec::new();
+    let mut plain = Vec::new();
+    let mut zstd = zstd::bulk::Decompressor::new().ok()?;
     let mut messages = 0u64;
     let len = file.metadata().ok()?.len();
     for index in chunks {
@@ -419,18 +421,75 @@ fn read_chunks<'p>(
         if header.uncompressed_size > (1 << 30) {
             return None;
         }
-        for record in mcap::read::ChunkReader::new(header, &data).ok()? {
-            if let mcap::records::Record::Message { header, data } = record.ok()? {
-                let channel = summary.channels.get(&header.channel_id)?;
-                collector.message(channel, header.log_time, &data).ok()?;
-                messages += 1;
+        let records: &[u8] = match header.compression.as_str() {
+            "" => &data,
+            "zstd" => {
+                let size = usize::try_from(header.uncompressed_size).ok()?;
+                plain.clear();
+                plain.reserve(size);
+                zstd.decompress_to_buffer(&data, &mut plain).ok()?;
+                &plain
             }
+            _ => {
+                // Other compressions go through the mcap crate's chunk reader.
+                for record in mcap::read::ChunkReader::new(header, &data).ok()? {
+                    if let mcap::records::Record::Message { header, data } = record.ok()? {
+                        let channel = summary.channels.get(&header.channel_id)?;
+                        collector.message(channel, header.log_time, &data).ok()?;
+                        messages += 1;
+                    }
+                }
+                continue_progress(progress, index.chunk_length);
+                continue;
+            }
+        };
+        if records.len() as u64 != header.uncompressed_size
+            || (header.uncompressed_crc != 0 && crc32fast::hash(records) != header.uncompressed_crc)
+        {
+            return None;
         }
-        let (bar, done) = progress;
-        let done = done.fetch_add(index.chunk_length, std::sync::atomic::Ordering::Relaxed);
-        bar.advance(done + index.chunk_length);
+        for (channel_id, log_time, data) in chunk_messages(records)? {
+            let channel = summary.channels.get(&channel_id)?;
+            collector.message(channel, log_time, data).ok()?;
+            messages += 1;
+        }
+        continue_progress(progress, index.chunk_length);
     }
     Some((collector, messages))
+}
+
+fn continue_progress(
+    (bar, done): (
+        &dyn crate::progress::Progress,
+        &std::sync::atomic::AtomicU64,
+    ),
+    bytes: u64,
+) {
+    let before = done.fetch_add(bytes, std::sync::atomic::Ordering::Relaxed);
+    bar.advance(before + bytes);
+}
+
+/// The message records of an uncompressed chunk, borrowed: `(channel id, log_time, data)`.
+/// MCAP records are `opcode u8, length u64, body`; a message body is `channel_id u16,
+/// sequence u32, log_time u64, publish_time u64, data`. `None` on any damage.
+fn chunk_messages(records: &[u8]) -> Option<Vec<(u16, u64, &[u8])>> {
+    const MESSAGE: u8 = 0x05;
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < records.len() {
+        let op = *records.get(i)?;
+        let len = u64::from_le_bytes(records.get(i + 1..i + 9)?.try_into().ok()?);
+        let start = i + 9;
+        let end = start.checked_add(usize::try_from(len).ok()?)?;
+        let body = records.get(start..end)?;
+        if op == MESSAGE {
+            let channel_id = u16::from_le_bytes(body.get(0..2)?.try_into().ok()?);
+            let log_time = u64::from_le_bytes(body.get(6..14)?.try_into().ok()?);
+            out.push((channel_id, log_time, body.get(22..)?));
+        }
+        i = end;
+    }
+    Some(out)
 }
 
 /// The parallel reader for complete, indexed files; `None` sends the file to the sequential
@@ -654,4 +713,32 @@ pub fn write(path: &Path, log: &Log, position_every: usize) -> Result<(), LogErr
         path: path.display().to_string(),
         source,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::progress::Silent;
+
+    #[test]
+    fn the_parallel_reader_reads_exactly_what_the_sequential_one_does() {
+        for name in [
+            "fixtures/flight.mcap",
+            "fixtures/ground.mcap",
+            "fixtures/python/python_written.mcap",
+        ] {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(name);
+            let fast = read_indexed(&path, &Silent)
+                .expect("an indexed file")
+                .unwrap();
+            let slow = read_sequential(&path, &Silent).unwrap();
+            assert_eq!(fast.t_s, slow.t_s, "{name}");
+            assert_eq!(fast.b_nt, slow.b_nt, "{name}");
+            assert_eq!(fast.attitude_deg, slow.attitude_deg, "{name}");
+            assert_eq!(fast.position, slow.position, "{name}");
+            assert_eq!(fast.info, slow.info, "{name}");
+            assert_eq!(fast.segments, slow.segments, "{name}");
+            assert_eq!(fast.site_total_field_nt, slow.site_total_field_nt, "{name}");
+        }
+    }
 }
