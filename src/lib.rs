@@ -2,7 +2,9 @@
 //!
 //! The domain lives here and never depends on a GUI: [`log`] reads and writes flight and ground
 //! logs, [`sim`] simulates them, [`solve`] fits the two correction stages, [`coefficients`] is the
-//! file the survey logger reads and the one correction formula, and [`cli`] is the command line.
+//! file the survey logger reads and the one correction formula, [`link`] is the instrument's
+//! serial link (codec, port, emulator, recorder), [`coverage`] judges a ground rotation, and
+//! [`cli`] / [`terminal`] are the command line and its live views.
 
 pub mod cli;
 pub mod coefficients;

@@ -1,12 +1,21 @@
 //! The two correction stages (METHOD.md): [`stage1`] fits each component's static and
 //! derivative coefficients on the high-altitude flight, [`stage2`] fits the six scale factors on
-//! the ground rotation. [`savgol`] is the derivative estimator both they and the formula use.
+//! the ground rotation (absolute when the total field is known, [`absolute`]), and
+//! [`full_tensor`] goes beyond one scale per component. [`savgol`] is the derivative estimator
+//! they and the formula share; [`calibrate`] runs it all.
 
 pub mod absolute;
 pub mod full_tensor;
 pub mod savgol;
 pub mod stage1;
 pub mod stage2;
+
+use serde::Serialize;
+
+use crate::coefficients::CoefficientFile;
+use crate::geometry::Component;
+use crate::log::Log;
+use crate::progress::{Cancel, Progress};
 
 /// Why a stage could not produce coefficients. Each says what the data lack.
 #[derive(Debug, thiserror::Error)]
@@ -19,13 +28,6 @@ pub enum SolveError {
     #[error("cancelled")]
     Cancelled,
 }
-
-use serde::Serialize;
-
-use crate::coefficients::CoefficientFile;
-use crate::geometry::Component;
-use crate::log::Log;
-use crate::progress::{Cancel, Progress};
 
 /// Settings of both stages.
 #[derive(Debug, Clone, Default, Serialize)]
