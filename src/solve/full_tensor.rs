@@ -241,11 +241,7 @@ pub fn fit(g_mid: &[[f64; 6]], p: &[f64; 6]) -> Result<MixingFit, String> {
     let jac = problem.jacobian().expect("the Jacobian is always computed");
     let data_rows = 3 * n;
     let s2 = (r.rows(0, data_rows).norm_squared() / (data_rows - 20) as f64).max(1e-12);
-    let ct_res = r.rows(0, n);
-    let rho = ((1..n).map(|k| ct_res[k] * ct_res[k - 1]).sum::<f64>()
-        / ct_res.norm_squared().max(1e-300))
-    .clamp(0.0, 0.999);
-    let inflation = (1.0 + rho) / (1.0 - rho);
+    let inflation = super::correlation_inflation(r.rows(0, n).as_slice());
     // Covariance: data rows divided by their noise; the prior rows already are (x - prior) /
     // PRIOR_SIGMA.
     let mut weighted = DMatrix::from_iterator(jac.nrows(), 20, jac.iter().copied());

@@ -29,6 +29,16 @@ pub enum SolveError {
     Cancelled,
 }
 
+/// Neighbouring samples of a smooth rotation are not independent: the factor by which the
+/// variance of a least-squares estimate grows, `(1 + rho) / (1 - rho)` with `rho` the lag-1
+/// autocorrelation of the residuals (clamped to 0..0.999).
+pub(crate) fn correlation_inflation(residuals: &[f64]) -> f64 {
+    let energy: f64 = residuals.iter().map(|r| r * r).sum();
+    let lag1: f64 = residuals.windows(2).map(|w| w[0] * w[1]).sum();
+    let rho = (lag1 / energy.max(1e-300)).clamp(0.0, 0.999);
+    (1.0 + rho) / (1.0 - rho)
+}
+
 /// Settings of both stages.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Settings {

@@ -272,13 +272,8 @@ pub fn fit_scales(g: &[[f64; 6]], c_bar: f64, curl_weight: f64) -> Result<Fitted
     let jac = problem.jacobian().expect("the Jacobian is always computed");
     let dof = (2 * n - 6) as f64;
     let s2 = r.norm_squared() / dof;
-    // Neighbouring samples of a smooth rotation are not independent: inflate by the
-    // lag-1 autocorrelation of the C_T residuals, (1 + rho) / (1 - rho).
-    let ct_res = r.rows(0, n);
-    let rho =
-        (1..n).map(|k| ct_res[k] * ct_res[k - 1]).sum::<f64>() / ct_res.norm_squared().max(1e-300);
-    let rho = rho.clamp(0.0, 0.999);
-    let inflation = (1.0 + rho) / (1.0 - rho);
+    // Inflated for the correlation of the C_T residuals along the rotation.
+    let inflation = super::correlation_inflation(r.rows(0, n).as_slice());
     let jtj: Matrix6<f64> = jac.transpose() * &jac;
     let cov = jtj.try_inverse().ok_or_else(|| {
         "the scales are not determined: the rotation does not make the components vary relative to each other".to_string()
