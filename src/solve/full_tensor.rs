@@ -346,11 +346,7 @@ mod tests {
 
     #[test]
     fn analytic_jacobian_matches_numerical() {
-        let g = vec![
-            [120.0, -35.0, 60.0, 61.0, 22.0, -80.0],
-            [-40.0, 90.0, -10.0, -11.0, 150.0, 30.0],
-            [10.0, 5.0, 200.0, 198.0, -60.0, 70.0],
-        ];
+        let g = crate::solve::test_components();
         let mut start = Mixing::from_scales(&[1.01, 0.99, 1.003, 0.997, 1.02, 0.98]);
         start.x[0][1] = 0.004;
         start.z[2][0] = -0.003;

@@ -39,6 +39,16 @@ pub(crate) fn correlation_inflation(residuals: &[f64]) -> f64 {
     (1.0 + rho) / (1.0 - rho)
 }
 
+/// A few stage-1 component rows for the Jacobian tests of the ground stages.
+#[cfg(test)]
+pub(crate) fn test_components() -> Vec<[f64; 6]> {
+    vec![
+        [120.0, -35.0, 60.0, 61.0, 22.0, -80.0],
+        [-40.0, 90.0, -10.0, -11.0, 150.0, 30.0],
+        [10.0, 5.0, 200.0, 198.0, -60.0, 70.0],
+    ]
+}
+
 /// Settings of both stages.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Settings {

@@ -485,11 +485,7 @@ mod tests {
 
     #[test]
     fn analytic_jacobian_matches_numerical() {
-        let g = vec![
-            [120.0, -35.0, 60.0, 61.0, 22.0, -80.0],
-            [-40.0, 90.0, -10.0, -11.0, 150.0, 30.0],
-            [10.0, 5.0, 200.0, 198.0, -60.0, 70.0],
-        ];
+        let g = crate::solve::test_components();
         let mut problem = Problem {
             g: &g,
             c_bar: 150.0,
