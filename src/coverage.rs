@@ -12,18 +12,25 @@ use crate::solve::stage2;
 
 /// Sections of the sphere.
 pub const SECTIONS: usize = 100;
-/// Fraction of the sections the x axis and the z axis must visit. The z axis (down in the
-/// instrument) need not point up: an operator turns the instrument on its side, not upside
-/// down, and 35 % is the lower hemisphere and a band above it.
-pub const ENOUGH_FRACTION: [f64; 2] = [0.75, 0.35];
+/// Fraction of the sections the x axis and the z axis must visit when only the sections can
+/// judge (no stage-1 coefficients). The z axis (down in the instrument) need not point up: an
+/// operator turns the instrument on its side, not upside down, and 35 % is the lower
+/// hemisphere and a band above it. (Five-minute simulated rotations reach x 47-84 %,
+/// z 37-52 %.)
+pub const ENOUGH_FRACTION: [f64; 2] = [0.6, 0.35];
+/// The same when the predicted uncertainty of the p judges too: the sections only guard
+/// against a prediction from too narrow a rotation.
+pub const ENOUGH_FRACTION_WITH_SIGMA: [f64; 2] = [0.4, 0.3];
 /// The z axis is not asked to point higher than this above the horizon (NED z = -sin).
 const Z_HINT_MAX_UP: f64 = -0.2;
 /// Largest predicted relative uncertainty of any p counted as enough.
 pub const ENOUGH_SIGMA: f64 = 0.0005;
 /// Noise assumed on C_T for the prediction, nT/m (about the noise floor of the cross).
 const CT_NOISE_NT_M: f64 = 1.0;
-/// Samples of a smooth rotation are not independent; the prediction counts one in this many.
-const CORRELATION_SAMPLES: f64 = 20.0;
+/// Samples of a smooth rotation are not independent; the prediction counts one in this many
+/// (stage 2's own inflation for correlated residuals is about this on simulated rotations, where
+/// the prediction then lands within 0.9-1.6x of the fit's uncertainty).
+const CORRELATION_SAMPLES: f64 = 2.0;
 
 /// The verdict shown to the operator.
 #[derive(Debug, Clone, PartialEq)]
@@ -196,13 +203,21 @@ impl Coverage {
     /// predicted) the p would be well determined.
     pub fn progress(&self) -> f64 {
         let [x, z] = self.fractions();
-        let sections = (x / ENOUGH_FRACTION[0])
-            .min(z / ENOUGH_FRACTION[1])
-            .min(1.0);
+        let need = self.needed_fractions();
+        let sections = (x / need[0]).min(z / need[1]).min(1.0);
         match (self.jacobian_samples > 0, self.predicted_sigma()) {
             (false, _) => sections,
             (true, None) => 0.0,
             (true, Some(s)) => sections.min((ENOUGH_SIGMA / s).min(1.0)),
+        }
+    }
+
+    /// The section fractions "enough" asks for.
+    fn needed_fractions(&self) -> [f64; 2] {
+        if self.jacobian_samples > 0 {
+            ENOUGH_FRACTION_WITH_SIGMA
+        } else {
+            ENOUGH_FRACTION
         }
     }
 
@@ -212,11 +227,8 @@ impl Coverage {
             return Verdict::Enough;
         }
         let [x, z] = self.fractions();
-        let axis = if x / ENOUGH_FRACTION[0] <= z / ENOUGH_FRACTION[1] {
-            0
-        } else {
-            1
-        };
+        let need = self.needed_fractions();
+        let axis = if x / need[0] <= z / need[1] { 0 } else { 1 };
         // The empty section farthest from every visited one.
         let visited: Vec<&Vector3<f64>> = self
             .centres
@@ -309,6 +321,49 @@ mod tests {
         let map = c.map(1, 8, 32);
         assert_eq!(map.len(), 8);
         assert!(map.iter().all(|row| row.len() == 32));
+    }
+
+    #[test]
+    fn the_prediction_matches_stage_2_and_reaches_enough_with_coefficients() {
+        use crate::progress::{Cancel, Silent};
+        use crate::sim::{Kind, Settings, simulate};
+        let (flight, _) = simulate(&Settings::new(Kind::Flight, 1));
+        let (ground, _) = simulate(&Settings::new(Kind::Ground, 1));
+        let s1 =
+            crate::solve::stage1::solve(&flight, &Default::default(), &Silent, &Cancel::default())
+                .unwrap();
+        let settings = crate::solve::stage2::Settings::default();
+        let s2 = crate::solve::stage2::solve(
+            &ground,
+            &s1.coefficients,
+            &settings,
+            &Silent,
+            &Cancel::default(),
+        )
+        .unwrap();
+        let actual = s2
+            .report
+            .invariant_scales
+            .iter()
+            .map(|s| s.sigma / s.p)
+            .fold(0.0, f64::max);
+        let corrector = crate::coefficients::apply::Corrector::new(&s1.coefficients).unwrap();
+        let att = ground.attitude_deg.as_ref().unwrap();
+        let mut c = Coverage::new();
+        let n = ground.b_nt.len();
+        for (k, (a, b)) in att.iter().zip(&ground.b_nt).enumerate().take(n - 3).skip(3) {
+            c.add(
+                Some(*a),
+                b,
+                Some(corrector.unscaled_components(&ground.b_nt, k)),
+            );
+        }
+        let predicted = c.predicted_sigma().unwrap();
+        assert!(
+            predicted / actual > 0.5 && predicted / actual < 2.0,
+            "{predicted} vs {actual}"
+        );
+        assert_eq!(c.verdict(), Verdict::Enough, "progress {}", c.progress());
     }
 
     #[test]
