@@ -109,14 +109,14 @@ impl LiveTensor {
         }
         let segment: Vec<Fluxgates> = self.window.iter().map(|(_, b)| *b).collect();
         let k = self.corrector.margin();
-        let g = self.corrector.components(&segment, k);
-        let ct = geometry::ct(&g);
+        let g_mid = self.corrector.unscaled_components(&segment, k);
+        let ct = geometry::ct(&self.corrector.scaled(&g_mid));
         self.count += 1;
         let d = ct - self.mean;
         self.mean += d / self.count as f64;
         self.m2 += d * (ct - self.mean);
         self.now = Some(ct);
-        Some(self.corrector.unscaled_components(&segment, k))
+        Some(g_mid)
     }
 
     fn spread(&self) -> f64 {

@@ -98,8 +98,12 @@ impl Corrector {
 
     /// All six corrected components at sample `k` of `segment`.
     pub fn components(&self, segment: &[Fluxgates], k: usize) -> [f64; 6] {
-        let g = self.unscaled_components(segment, k);
-        Component::ALL.map(|c| self.components.get(c).scale * g[c.index()])
+        self.scaled(&self.unscaled_components(segment, k))
+    }
+
+    /// Applies each component's `scale` to stage-1 components (`g_mid`).
+    pub fn scaled(&self, g_mid: &[f64; 6]) -> [f64; 6] {
+        Component::ALL.map(|c| self.components.get(c).scale * g_mid[c.index()])
     }
 
     /// All six before their scales (`g_mid`). Each fluxgate's derivatives are computed once
