@@ -430,18 +430,17 @@ fn read_chunks<'p>(
                 zstd.decompress_to_buffer(&data, &mut plain).ok()?;
                 &plain
             }
-            _ => {
-                // Other compressions go through the mcap crate's chunk reader.
-                for record in mcap::read::ChunkReader::new(header, &data).ok()? {
-                    if let mcap::records::Record::Message { header, data } = record.ok()? {
-                        let channel = summary.channels.get(&header.channel_id)?;
-                        collector.message(channel, header.log_time, &data).ok()?;
-                        messages += 1;
-                    }
-                }
-                continue_progress(progress, index.chunk_length);
-                continue;
+            "lz4" => {
+                use std::io::Read;
+                plain.clear();
+                lz4::Decoder::new(&data[..])
+                    .ok()?
+                    .read_to_end(&mut plain)
+                    .ok()?;
+                &plain
             }
+            // Anything else is left to the sequential reader, which says what it cannot read.
+            _ => return None,
         };
         if records.len() as u64 != header.uncompressed_size
             || (header.uncompressed_crc != 0 && crc32fast::hash(records) != header.uncompressed_crc)
@@ -453,20 +452,11 @@ fn read_chunks<'p>(
             collector.message(channel, log_time, data).ok()?;
             messages += 1;
         }
-        continue_progress(progress, index.chunk_length);
+        let (bar, done) = progress;
+        let before = done.fetch_add(index.chunk_length, std::sync::atomic::Ordering::Relaxed);
+        bar.advance(before + index.chunk_length);
     }
     Some((collector, messages))
-}
-
-fn continue_progress(
-    (bar, done): (
-        &dyn crate::progress::Progress,
-        &std::sync::atomic::AtomicU64,
-    ),
-    bytes: u64,
-) {
-    let before = done.fetch_add(bytes, std::sync::atomic::Ordering::Relaxed);
-    bar.advance(before + bytes);
 }
 
 /// The message records of an uncompressed chunk, borrowed: `(channel id, log_time, data)`.
