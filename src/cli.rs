@@ -161,6 +161,9 @@ pub struct EmulateArgs {
     /// Stop after this many seconds.
     #[arg(long)]
     pub duration_s: Option<f64>,
+    /// Play this many times faster than real time (timestamps keep the instrument's rate).
+    #[arg(long, value_name = "X")]
+    pub speed: Option<f64>,
 }
 
 /// Options of `record`.
@@ -250,6 +253,11 @@ pub fn run(cli: Cli) -> Result<()> {
             if !(a.rate_hz > 0.0 && a.rate_hz <= 10_000.0) {
                 bail!("--rate-hz must be between 0 and 10000, got {}", a.rate_hz);
             }
+            if let Some(x) = a.speed
+                && !(x > 0.0 && x * a.rate_hz <= 10_000.0)
+            {
+                bail!("--speed must be above 0 and give at most 10000 frames/s, got {x}");
+            }
             crate::terminal::emulate(&crate::terminal::EmulateOptions {
                 seed: a.seed,
                 rate_hz: a.rate_hz,
@@ -269,6 +277,7 @@ pub fn run(cli: Cli) -> Result<()> {
                     hangup_every_s: a.hangup_every_s,
                     hangup_s: a.hangup_s,
                     link: a.link,
+                    speed: a.speed,
                 },
             })
         }

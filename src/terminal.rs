@@ -12,13 +12,10 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 
 use crate::coefficients::CoefficientFile;
-use crate::coefficients::apply::Corrector;
-use crate::coverage::{Coverage, Verdict};
-use crate::geometry::{self, Fluxgates};
+use crate::coverage::Verdict;
 use crate::link::emulator::{self, Faults, RunOptions, Stream};
-use crate::link::frame::{LinkStats, STATUS_ATTITUDE_VALID, Sample};
-use crate::link::recorder::Recorder;
 use crate::link::serial::{LinkEvent, Reader};
+use crate::link::session::Session;
 use crate::sim;
 
 /// A flag set by SIGINT or SIGTERM.
@@ -77,116 +74,45 @@ pub struct RecordOptions {
     pub duration_s: Option<f64>,
 }
 
-/// C_T of the samples as they come, when stage-1 coefficients are known.
-struct LiveTensor {
-    corrector: Corrector,
-    window: Vec<(u32, Fluxgates)>,
-    /// Running mean and sum of squares (Welford).
-    count: u64,
-    mean: f64,
-    m2: f64,
-    now: Option<f64>,
-}
-
-impl LiveTensor {
-    /// Takes a sample; returns the stage-1 components of the window's centre when the window
-    /// holds consecutive samples.
-    fn push(&mut self, s: &Sample) -> Option<[f64; 6]> {
-        let w = 2 * self.corrector.margin() + 1;
-        if self
-            .window
-            .last()
-            .is_some_and(|(seq, _)| s.seq != seq.wrapping_add(1))
-        {
-            self.window.clear();
-        }
-        self.window.push((s.seq, s.b_nt.map(|v| v.map(f64::from))));
-        if self.window.len() > w {
-            self.window.remove(0);
-        }
-        if self.window.len() < w {
-            return None;
-        }
-        let segment: Vec<Fluxgates> = self.window.iter().map(|(_, b)| *b).collect();
-        let k = self.corrector.margin();
-        let g_mid = self.corrector.unscaled_components(&segment, k);
-        let ct = geometry::ct(&self.corrector.scaled(&g_mid));
-        self.count += 1;
-        let d = ct - self.mean;
-        self.mean += d / self.count as f64;
-        self.m2 += d * (ct - self.mean);
-        self.now = Some(ct);
-        Some(g_mid)
-    }
-
-    fn spread(&self) -> f64 {
-        if self.count < 2 {
-            0.0
-        } else {
-            (self.m2 / (self.count - 1) as f64).sqrt()
-        }
-    }
-}
-
-/// Everything the live view shows.
+/// The live view of a session.
 struct View {
-    port: String,
-    connected: bool,
-    last_disconnect: Option<String>,
-    stats: LinkStats,
-    serial: String,
-    rate: (Instant, u64, f64),
-    coverage: Coverage,
-    live: Option<LiveTensor>,
-    recorder_samples: u64,
+    session: Session,
     out: PathBuf,
-    started: Instant,
 }
 
 impl View {
-    fn rate_hz(&mut self, samples: u64) -> f64 {
-        let (t, n, _) = self.rate;
-        let dt = t.elapsed().as_secs_f64();
-        if dt >= 1.0 {
-            self.rate = (Instant::now(), samples, (samples - n) as f64 / dt);
-        }
-        self.rate.2
-    }
-
     fn verdict(&self) -> String {
-        match self.coverage.verdict() {
+        match self.session.verdict() {
             Verdict::Enough => "ENOUGH: the rotation determines stage 2; finish with Ctrl-C".into(),
             Verdict::NotYet(hint) => hint,
         }
     }
 
     fn screen(&mut self) -> String {
-        let rate = self.rate_hz(self.stats.samples);
+        let rate = self.session.rate_hz();
+        let verdict = self.verdict();
+        let v = &self.session;
         let mut s = String::new();
         let _ = writeln!(
             s,
             "gradcal record - {} ({})",
-            self.port,
-            if self.connected {
+            v.port,
+            if v.connected {
                 "connected"
             } else {
                 "DISCONNECTED, waiting for it to come back"
             }
         );
-        if let Some(why) = &self.last_disconnect {
+        if let Some(why) = &v.last_disconnect {
             let _ = writeln!(s, "last disconnect: {why}");
         }
-        let st = &self.stats;
+        let st = &v.stats;
         let _ = writeln!(
             s,
             "instrument {}  rate {rate:.1} Hz  samples {}  recorded {} to {}",
-            if self.serial.is_empty() {
-                "?"
-            } else {
-                &self.serial
-            },
+            if v.serial.is_empty() { "?" } else { &v.serial },
             st.samples,
-            self.recorder_samples,
+            v.recorded(),
             self.out.display()
         );
         let _ = writeln!(
@@ -199,29 +125,29 @@ impl View {
             st.junk_bytes,
             st.unknown_types
         );
-        let [x, z] = self.coverage.fractions();
+        let [x, z] = v.coverage.fractions();
         let _ = writeln!(
             s,
             "coverage: x axis {:.0} %, z axis {:.0} % of 100 sections; progress {:.0} %",
             100.0 * x,
             100.0 * z,
-            100.0 * self.coverage.progress()
+            100.0 * v.coverage.progress()
         );
-        if let Some(sigma) = self.coverage.predicted_sigma() {
+        if let Some(sigma) = v.coverage.predicted_sigma() {
             let _ = writeln!(
                 s,
                 "predicted stage-2 uncertainty of the p: {:.3} %",
                 100.0 * sigma
             );
         }
-        match &self.live {
-            Some(l) => {
+        match v.ct_spread() {
+            Some((spread, count)) => {
                 let _ = writeln!(
                     s,
-                    "C_T now {}  spread {:.3} nT/m over {} samples",
-                    l.now.map(|c| format!("{c:.2} nT/m")).unwrap_or("-".into()),
-                    l.spread(),
-                    l.count
+                    "C_T now {}  spread {spread:.3} nT/m over {count} samples",
+                    v.ct_now()
+                        .map(|c| format!("{c:.2} nT/m"))
+                        .unwrap_or("-".into()),
                 );
             }
             None => {
@@ -235,110 +161,75 @@ impl View {
             s,
             "z axis directions (up at the top, N E S W across):          x axis:"
         );
-        let (mz, mx) = (self.coverage.map(1, 8, 32), self.coverage.map(0, 8, 32));
+        let (mz, mx) = (v.coverage.map(1, 8, 32), v.coverage.map(0, 8, 32));
         for (a, b) in mz.iter().zip(&mx) {
             let _ = writeln!(s, "  {a}    {b}");
         }
-        let _ = writeln!(s, "{}", self.verdict());
+        let _ = writeln!(s, "{verdict}");
         let _ = writeln!(
             s,
             "elapsed {:.0} s  - Ctrl-C finishes the file",
-            self.started.elapsed().as_secs_f64()
+            v.started.elapsed().as_secs_f64()
         );
         s
     }
 
     fn line(&mut self) -> String {
-        let rate = self.rate_hz(self.stats.samples);
-        let [x, z] = self.coverage.fractions();
+        let rate = self.session.rate_hz();
+        let verdict = self.verdict();
+        let v = &self.session;
+        let [x, z] = v.coverage.fractions();
         format!(
-            "t={:.0}s rate={rate:.1}Hz recorded={} crc={} gaps={} coverage x={:.0}% z={:.0}% progress={:.0}%{} | {}",
-            self.started.elapsed().as_secs_f64(),
-            self.recorder_samples,
-            self.stats.crc_errors,
-            self.stats.seq_gaps,
+            "t={:.0}s rate={rate:.1}Hz recorded={} crc={} gaps={} coverage x={:.0}% z={:.0}% progress={:.0}%{} | {verdict}",
+            v.started.elapsed().as_secs_f64(),
+            v.recorded(),
+            v.stats.crc_errors,
+            v.stats.seq_gaps,
             100.0 * x,
             100.0 * z,
-            100.0 * self.coverage.progress(),
-            self.live
-                .as_ref()
-                .and_then(|l| l.now.map(|c| format!(" ct={c:.2}")))
+            100.0 * v.coverage.progress(),
+            v.ct_now()
+                .map(|c| format!(" ct={c:.2}"))
                 .unwrap_or_default(),
-            self.verdict()
         )
     }
-}
 
-/// Takes one event of the reader: samples to the file and the view, the rest to the view.
-fn handle(event: LinkEvent, recorder: &mut Recorder, view: &mut View, tty: bool) -> Result<()> {
-    match event {
-        LinkEvent::Samples(samples, _) => {
-            for s in &samples {
-                recorder.sample(s)?;
-                let g_mid = view.live.as_mut().and_then(|l| l.push(s));
-                let attitude =
-                    (s.status & STATUS_ATTITUDE_VALID != 0).then(|| s.attitude_deg.map(f64::from));
-                view.coverage
-                    .add(attitude, &s.b_nt.map(|v| v.map(f64::from)), g_mid);
-            }
-            view.recorder_samples = recorder.samples();
+    /// Takes one event of the reader; says so on a plain line when the link drops.
+    fn handle(&mut self, event: LinkEvent, tty: bool) -> Result<()> {
+        if let (LinkEvent::Disconnected { reason }, false) = (&event, tty) {
+            println!(
+                "disconnected: {reason}; waiting for {} to come back (what was recorded is kept)",
+                self.session.port
+            );
         }
-        LinkEvent::Info(json) => {
-            recorder.info(&json)?;
-            if let Some(i) = recorder.instrument() {
-                view.serial = i.serial.clone();
-            }
-        }
-        LinkEvent::Stats(st) => view.stats = st,
-        LinkEvent::Connected { .. } => view.connected = true,
-        LinkEvent::Disconnected { reason } => {
-            view.connected = false;
-            recorder.flush()?;
-            if !tty {
-                println!(
-                    "disconnected: {reason}; waiting for {} to come back (what was recorded is kept)",
-                    view.port
-                );
-            }
-            view.last_disconnect = Some(reason);
-        }
+        self.session
+            .handle(event)
+            .with_context(|| format!("recording to {}", self.out.display()))
     }
-    Ok(())
 }
 
 /// Records a ground rotation until Ctrl-C / SIGTERM (or the duration), with a live view.
 pub fn record(o: &RecordOptions) -> Result<()> {
     let stop = stop_on_signals()?;
-    let live = match &o.coeffs {
-        Some(path) => {
-            let file = CoefficientFile::read(path)?;
-            Some(LiveTensor {
-                corrector: Corrector::new(&file).with_context(|| path.display().to_string())?,
-                window: Vec::new(),
-                count: 0,
-                mean: 0.0,
-                m2: 0.0,
-                now: None,
-            })
-        }
+    let coefficients = match &o.coeffs {
+        Some(path) => Some((CoefficientFile::read(path)?, path)),
         None => None,
     };
+    let mut session =
+        Session::new(&o.port, coefficients.as_ref().map(|(c, _)| c)).with_context(|| {
+            match &coefficients {
+                Some((_, path)) => format!("using {}", path.display()),
+                None => String::new(),
+            }
+        })?;
     let reader = Reader::start(&o.port, o.baud)?;
-    let mut recorder = Recorder::create(&o.out, o.total_field_nt)
+    session
+        .start_recording(&o.out, o.total_field_nt)
         .with_context(|| format!("creating {}", o.out.display()))?;
     let tty = std::io::stdout().is_terminal();
     let mut view = View {
-        port: o.port.clone(),
-        connected: true,
-        last_disconnect: None,
-        stats: LinkStats::default(),
-        serial: String::new(),
-        rate: (Instant::now(), 0, 0.0),
-        coverage: Coverage::new(),
-        live,
-        recorder_samples: 0,
+        session,
         out: o.out.clone(),
-        started: Instant::now(),
     };
     let mut last_draw = Instant::now() - Duration::from_secs(10);
     let draw_every = if tty {
@@ -349,12 +240,12 @@ pub fn record(o: &RecordOptions) -> Result<()> {
     let mut out = std::io::stdout();
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
         if o.duration_s
-            .is_some_and(|d| view.started.elapsed().as_secs_f64() >= d)
+            .is_some_and(|d| view.session.started.elapsed().as_secs_f64() >= d)
         {
             break;
         }
         match reader.events.recv_timeout(Duration::from_millis(100)) {
-            Ok(event) => handle(event, &mut recorder, &mut view, tty)?,
+            Ok(event) => view.handle(event, tty)?,
             Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
             Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
         }
@@ -370,12 +261,14 @@ pub fn record(o: &RecordOptions) -> Result<()> {
     }
     // What the reader still had queued is recorded too.
     for event in reader.stop() {
-        handle(event, &mut recorder, &mut view, tty)?;
+        view.handle(event, tty)?;
     }
-    let summary = recorder
-        .finish()
+    let summary = view
+        .session
+        .finish_recording()
+        .expect("the recording was started above")
         .with_context(|| format!("finishing {}", o.out.display()))?;
-    let [x, z] = view.coverage.fractions();
+    let [x, z] = view.session.coverage.fractions();
     println!(
         "\nrecorded {} samples ({:.1} s) to {}; coverage x {:.0} %, z {:.0} %; {}; link: {} CRC errors, {} gaps ({} samples missing)",
         summary.samples,
@@ -384,9 +277,9 @@ pub fn record(o: &RecordOptions) -> Result<()> {
         100.0 * x,
         100.0 * z,
         view.verdict(),
-        view.stats.crc_errors,
-        view.stats.seq_gaps,
-        view.stats.missing_samples
+        view.session.stats.crc_errors,
+        view.session.stats.seq_gaps,
+        view.session.stats.missing_samples
     );
     Ok(())
 }

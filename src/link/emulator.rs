@@ -184,6 +184,9 @@ pub struct RunOptions {
     /// A stable path kept pointing at the current pseudo-terminal (a symlink), for readers to
     /// reconnect to after a hang-up.
     pub link: Option<std::path::PathBuf>,
+    /// Send this many times faster than real time (the instrument's clock still advances by
+    /// one sample period per frame): for demonstrations and tests of a whole rotation.
+    pub speed: Option<f64>,
 }
 
 /// What an emulator run sent.
@@ -225,7 +228,8 @@ pub fn run(
     let mut pty = Some(attach(options.link.as_deref(), announce)?);
     let mut stats = RunStats::default();
     let start = Instant::now();
-    let period = Duration::from_secs_f64(1.0 / stream.rate_hz());
+    let speed = options.speed.filter(|s| *s > 0.0).unwrap_or(1.0);
+    let period = Duration::from_secs_f64(1.0 / (stream.rate_hz() * speed));
     let mut due = start;
     let mut next_info = start;
     let mut hangup_until: Option<Instant> = None;

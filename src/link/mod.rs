@@ -5,3 +5,4 @@ pub mod emulator;
 pub mod frame;
 pub mod recorder;
 pub mod serial;
+pub mod session;

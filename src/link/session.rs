@@ -1,0 +1,333 @@
+//! A ground-rotation session: the reader's events turned into what the operator is shown (link
+//! counts, rate, instrument, attitude, coverage, live C_T) and, while recording, into the MCAP
+//! file. `gradcal record` and the desktop app both drive one of these, so the two show the same
+//! figures from the same code.
+
+use std::path::Path;
+use std::time::Instant;
+
+use super::frame::{LinkStats, STATUS_ATTITUDE_VALID, Sample};
+use super::recorder::{Recorder, RecordingSummary};
+use super::serial::LinkEvent;
+use crate::coefficients::CoefficientFile;
+use crate::coefficients::apply::Corrector;
+use crate::coverage::{Coverage, Verdict};
+use crate::geometry::{self, Fluxgates};
+
+/// Longest C_T trace kept (an hour at 40 Hz); older points are dropped first.
+pub const MAX_TRACE: usize = 144_000;
+
+/// C_T of the samples as they come, when stage-1 coefficients are known.
+struct LiveTensor {
+    corrector: Corrector,
+    window: Vec<(u32, Fluxgates)>,
+    /// Running mean and sum of squares (Welford) over the recorded samples.
+    count: u64,
+    mean: f64,
+    m2: f64,
+    now: Option<f64>,
+}
+
+impl LiveTensor {
+    fn new(corrector: Corrector) -> LiveTensor {
+        LiveTensor {
+            corrector,
+            window: Vec::new(),
+            count: 0,
+            mean: 0.0,
+            m2: 0.0,
+            now: None,
+        }
+    }
+
+    /// Takes a sample; returns the stage-1 components of the window's centre when the window
+    /// holds consecutive samples.
+    fn push(&mut self, s: &Sample) -> Option<[f64; 6]> {
+        let w = 2 * self.corrector.margin() + 1;
+        if self
+            .window
+            .last()
+            .is_some_and(|(seq, _)| s.seq != seq.wrapping_add(1))
+        {
+            self.window.clear();
+        }
+        self.window.push((s.seq, s.b_nt.map(|v| v.map(f64::from))));
+        if self.window.len() > w {
+            self.window.remove(0);
+        }
+        if self.window.len() < w {
+            return None;
+        }
+        let segment: Vec<Fluxgates> = self.window.iter().map(|(_, b)| *b).collect();
+        let g_mid = self
+            .corrector
+            .unscaled_components(&segment, self.corrector.margin());
+        self.now = Some(geometry::ct(&self.corrector.scaled(&g_mid)));
+        Some(g_mid)
+    }
+
+    fn count_now(&mut self) {
+        if let Some(ct) = self.now {
+            self.count += 1;
+            let d = ct - self.mean;
+            self.mean += d / self.count as f64;
+            self.m2 += d * (ct - self.mean);
+        }
+    }
+}
+
+/// Whether samples go to the file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RecordState {
+    /// No file open.
+    Idle,
+    Recording,
+    /// The file stays open; samples are not written and coverage does not grow.
+    Paused,
+}
+
+/// Everything a live view shows, kept up to date from the reader's events.
+pub struct Session {
+    pub port: String,
+    pub connected: bool,
+    pub last_disconnect: Option<String>,
+    pub stats: LinkStats,
+    /// The instrument's serial number from its info frames (empty until one arrives).
+    pub serial: String,
+    last_info: Option<String>,
+    /// The last sample decoded.
+    pub latest: Option<Sample>,
+    /// Coverage of the recorded samples.
+    pub coverage: Coverage,
+    /// (instrument time s, C_T nT/m) of every sample since connecting, when coefficients are
+    /// known.
+    pub ct_trace: Vec<[f64; 2]>,
+    live: Option<LiveTensor>,
+    recorder: Option<Recorder>,
+    paused: bool,
+    rate: (Instant, u64, f64),
+    pub started: Instant,
+}
+
+impl Session {
+    /// A session on `port`, with stage-1 coefficients for live C_T and the predicted stage-2
+    /// uncertainty when given.
+    pub fn new(port: &str, coefficients: Option<&CoefficientFile>) -> anyhow::Result<Session> {
+        let live = match coefficients {
+            Some(file) => Some(LiveTensor::new(Corrector::new(file)?)),
+            None => None,
+        };
+        Ok(Session {
+            port: port.to_string(),
+            connected: true,
+            last_disconnect: None,
+            stats: LinkStats::default(),
+            serial: String::new(),
+            last_info: None,
+            latest: None,
+            coverage: Coverage::new(),
+            ct_trace: Vec::new(),
+            live,
+            recorder: None,
+            paused: false,
+            rate: (Instant::now(), 0, 0.0),
+            started: Instant::now(),
+        })
+    }
+
+    /// Whether live C_T is computed.
+    pub fn has_coefficients(&self) -> bool {
+        self.live.is_some()
+    }
+
+    /// Uses new stage-1 coefficients from here on (the coverage's uncertainty prediction
+    /// restarts, since it depends on them).
+    pub fn set_coefficients(&mut self, file: &CoefficientFile) -> anyhow::Result<()> {
+        self.live = Some(LiveTensor::new(Corrector::new(file)?));
+        self.ct_trace.clear();
+        if self.recorder.is_none() {
+            self.coverage = Coverage::new();
+        }
+        Ok(())
+    }
+
+    pub fn state(&self) -> RecordState {
+        match (&self.recorder, self.paused) {
+            (None, _) => RecordState::Idle,
+            (Some(_), false) => RecordState::Recording,
+            (Some(_), true) => RecordState::Paused,
+        }
+    }
+
+    /// Opens a new recording (coverage starts from nothing).
+    pub fn start_recording(
+        &mut self,
+        path: &Path,
+        site_total_field_nt: Option<f64>,
+    ) -> std::io::Result<()> {
+        let mut recorder = Recorder::create(path, site_total_field_nt)?;
+        if let Some(json) = &self.last_info {
+            recorder.info(json)?;
+        }
+        self.recorder = Some(recorder);
+        self.paused = false;
+        self.coverage = Coverage::new();
+        if let Some(l) = &mut self.live {
+            (l.count, l.mean, l.m2) = (0, 0.0, 0.0);
+        }
+        Ok(())
+    }
+
+    /// Pauses or resumes the recording; what was recorded is flushed to disk on pausing.
+    pub fn set_paused(&mut self, paused: bool) -> std::io::Result<()> {
+        self.paused = paused;
+        match &mut self.recorder {
+            Some(r) if paused => r.flush(),
+            _ => Ok(()),
+        }
+    }
+
+    /// Closes the recording; `None` when none was open.
+    pub fn finish_recording(&mut self) -> Option<std::io::Result<RecordingSummary>> {
+        self.paused = false;
+        self.recorder.take().map(Recorder::finish)
+    }
+
+    /// Samples in the current recording.
+    pub fn recorded(&self) -> u64 {
+        self.recorder.as_ref().map_or(0, Recorder::samples)
+    }
+
+    /// Takes one event of the reader.
+    pub fn handle(&mut self, event: LinkEvent) -> std::io::Result<()> {
+        let recording = self.state() == RecordState::Recording;
+        match event {
+            LinkEvent::Samples(samples, _) => {
+                for s in &samples {
+                    let g_mid = self.live.as_mut().and_then(|l| l.push(s));
+                    if let Some(ct) = self.live.as_ref().and_then(|l| l.now)
+                        && g_mid.is_some()
+                    {
+                        if self.ct_trace.len() >= MAX_TRACE {
+                            self.ct_trace.drain(..MAX_TRACE / 4);
+                        }
+                        self.ct_trace.push([s.t_us as f64 * 1e-6, ct]);
+                    }
+                    if recording {
+                        if let Some(r) = &mut self.recorder {
+                            r.sample(s)?;
+                        }
+                        if g_mid.is_some()
+                            && let Some(l) = &mut self.live
+                        {
+                            l.count_now();
+                        }
+                        let attitude = (s.status & STATUS_ATTITUDE_VALID != 0)
+                            .then(|| s.attitude_deg.map(f64::from));
+                        self.coverage
+                            .add(attitude, &s.b_nt.map(|v| v.map(f64::from)), g_mid);
+                    }
+                }
+                if let Some(s) = samples.last() {
+                    self.latest = Some(*s);
+                }
+            }
+            LinkEvent::Info(json) => {
+                if let Ok(info) = serde_json::from_str::<crate::log::InstrumentInfo>(&json) {
+                    self.serial = info.serial;
+                }
+                if let Some(r) = &mut self.recorder {
+                    r.info(&json)?;
+                }
+                self.last_info = Some(json);
+            }
+            LinkEvent::Stats(st) => self.stats = st,
+            LinkEvent::Connected { .. } => self.connected = true,
+            LinkEvent::Disconnected { reason } => {
+                self.connected = false;
+                if let Some(r) = &mut self.recorder {
+                    r.flush()?;
+                }
+                self.last_disconnect = Some(reason);
+            }
+        }
+        Ok(())
+    }
+
+    /// Samples per second decoded, over the last second or so.
+    pub fn rate_hz(&mut self) -> f64 {
+        let (t, n, _) = self.rate;
+        let dt = t.elapsed().as_secs_f64();
+        if dt >= 1.0 {
+            self.rate = (
+                Instant::now(),
+                self.stats.samples,
+                self.stats.samples.saturating_sub(n) as f64 / dt,
+            );
+        }
+        self.rate.2
+    }
+
+    /// C_T of the last sample, nT/m.
+    pub fn ct_now(&self) -> Option<f64> {
+        self.live.as_ref().and_then(|l| l.now)
+    }
+
+    /// (standard deviation of C_T over the recorded samples, their count).
+    pub fn ct_spread(&self) -> Option<(f64, u64)> {
+        self.live.as_ref().map(|l| {
+            let sd = if l.count < 2 {
+                0.0
+            } else {
+                (l.m2 / (l.count - 1) as f64).sqrt()
+            };
+            (sd, l.count)
+        })
+    }
+
+    /// Whether the recording is enough, or the next motion in words.
+    pub fn verdict(&self) -> Verdict {
+        self.coverage.verdict()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::link::emulator::{Faults, Stream};
+    use crate::sim;
+
+    #[test]
+    fn samples_reach_the_file_and_the_coverage_only_while_recording() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("g.mcap");
+        let mut stream = Stream::new(sim::Kind::Ground, 2, 40.0, 30.0, Faults::default());
+        let mut session = Session::new("test", None).unwrap();
+        let batch = |stream: &mut Stream, n: usize| {
+            LinkEvent::Samples(
+                (0..n).map(|_| stream.next_sample()).collect(),
+                Instant::now(),
+            )
+        };
+        session.handle(batch(&mut stream, 100)).unwrap();
+        assert_eq!(session.coverage.samples(), 0);
+        assert_eq!(session.state(), RecordState::Idle);
+        session.start_recording(&path, Some(50_000.0)).unwrap();
+        session.handle(batch(&mut stream, 200)).unwrap();
+        session.set_paused(true).unwrap();
+        session.handle(batch(&mut stream, 50)).unwrap();
+        assert_eq!(session.state(), RecordState::Paused);
+        session.set_paused(false).unwrap();
+        session.handle(batch(&mut stream, 100)).unwrap();
+        assert_eq!(session.recorded(), 300);
+        assert_eq!(session.coverage.samples(), 300);
+        assert!(session.latest.is_some());
+        let summary = session.finish_recording().unwrap().unwrap();
+        assert_eq!(summary.samples, 300);
+        let log = crate::log::import(&path).unwrap();
+        assert_eq!(log.t_s.len(), 300);
+        assert_eq!(log.site_total_field_nt, Some(50_000.0));
+        // The pause left a gap, so the log has two segments.
+        assert_eq!(log.segments.len(), 2);
+    }
+}
