@@ -317,6 +317,9 @@ pub fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         None if cli.batch => batch(&cli.batch_args),
+        #[cfg(feature = "gui")]
+        None => crate::gui::run(),
+        #[cfg(not(feature = "gui"))]
         None => {
             use clap::CommandFactory;
             Cli::command().print_help()?;

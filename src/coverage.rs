@@ -145,10 +145,8 @@ impl Coverage {
         self.samples += 1;
         match attitude_deg {
             Some(att) => {
-                let [roll, pitch, yaw] = att.map(f64::to_radians);
-                let r = geometry::nav_from_body(roll, pitch, yaw);
-                let x = self.section(&(r * Vector3::x()));
-                let z = self.section(&(r * Vector3::z()));
+                let x = self.section(&Coverage::axis_direction(&att, 0));
+                let z = self.section(&Coverage::axis_direction(&att, 1));
                 self.hits[0][x] += 1;
                 self.hits[1][z] += 1;
             }
@@ -171,6 +169,12 @@ impl Coverage {
             }
             self.jacobian_samples += 1;
         }
+    }
+
+    /// Whether the sections are the instrument's axes in the world (from the attitude), or the
+    /// field's direction in the instrument (no attitude in the samples).
+    pub fn from_attitude(&self) -> bool {
+        self.from_attitude
     }
 
     /// Samples taken.
@@ -262,28 +266,53 @@ impl Coverage {
         }
     }
 
-    /// An equal-area map of one axis's sections (`#` visited, `.` not): rows from up to down,
-    /// columns from north through east, south and west.
+    /// Whether each cell of an equal-area map of one axis's sections was visited, row by row:
+    /// rows from up to down (equally spaced in the vertical component), columns from north
+    /// through east, south and west. [`map_position`] places a direction on the same map.
+    pub fn grid(&self, axis: usize, rows: usize, cols: usize) -> Vec<bool> {
+        let mut out = Vec::with_capacity(rows * cols);
+        for r in 0..rows {
+            for c in 0..cols {
+                let z = -1.0 + (2.0 * r as f64 + 1.0) / rows as f64;
+                let lon = std::f64::consts::TAU * (c as f64 + 0.5) / cols as f64;
+                let h = (1.0 - z * z).sqrt();
+                let d = Vector3::new(h * lon.cos(), h * lon.sin(), z);
+                out.push(self.hits[axis][self.section(&d)] > 0);
+            }
+        }
+        out
+    }
+
+    /// The map of [`Coverage::grid`] as text: `#` visited, `.` not.
     pub fn map(&self, axis: usize, rows: usize, cols: usize) -> Vec<String> {
-        (0..rows)
-            .map(|r| {
-                (0..cols)
-                    .map(|c| {
-                        // Equal-area: rows equally spaced in z (down positive, so up first).
-                        let z = -1.0 + (2.0 * r as f64 + 1.0) / rows as f64;
-                        let lon = std::f64::consts::TAU * (c as f64 + 0.5) / cols as f64;
-                        let h = (1.0 - z * z).sqrt();
-                        let d = Vector3::new(h * lon.cos(), h * lon.sin(), z);
-                        if self.hits[axis][self.section(&d)] > 0 {
-                            '#'
-                        } else {
-                            '.'
-                        }
-                    })
-                    .collect()
-            })
+        self.grid(axis, rows, cols)
+            .chunks(cols)
+            .map(|row| row.iter().map(|&v| if v { '#' } else { '.' }).collect())
             .collect()
     }
+
+    /// The direction the instrument's x (axis 0) or z (axis 1) axis points in, north-east-down,
+    /// for an attitude in degrees.
+    pub fn axis_direction(attitude_deg: &[f64; 3], axis: usize) -> Vector3<f64> {
+        let [r, p, y] = attitude_deg.map(f64::to_radians);
+        let body = if axis == 0 {
+            Vector3::x()
+        } else {
+            Vector3::z()
+        };
+        geometry::nav_from_body(r, p, y) * body
+    }
+}
+
+/// Where a north-east-down direction lands on the map of [`Coverage::grid`], as fractions of
+/// its width (from north through east) and height (from up to down).
+pub fn map_position(d: &Vector3<f64>) -> [f64; 2] {
+    let n = d.norm().max(1e-12);
+    let lon = d.y.atan2(d.x).rem_euclid(std::f64::consts::TAU);
+    [
+        lon / std::f64::consts::TAU,
+        ((d.z / n).clamp(-1.0, 1.0) + 1.0) / 2.0,
+    ]
 }
 
 #[cfg(test)]

@@ -11,6 +11,8 @@ pub mod coefficients;
 pub mod coverage;
 pub mod fsutil;
 pub mod geometry;
+#[cfg(feature = "gui")]
+pub mod gui;
 pub mod link;
 pub mod log;
 pub mod progress;

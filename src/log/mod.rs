@@ -86,6 +86,8 @@ pub struct Log {
     /// Position interpolated to every sample, when the log has position.
     pub position: Option<Vec<Position>>,
     pub info: InstrumentInfo,
+    /// Whether `info` came from the log (an info record); otherwise it is the default.
+    pub info_in_log: bool,
     /// Continuous runs of samples: no gap in `seq` or time inside one.
     pub segments: Vec<Range<usize>>,
     /// Sample rate from the timestamps (median interval).
@@ -199,6 +201,7 @@ impl RawStreams {
             b_nt: self.b_nt,
             attitude_deg,
             position,
+            info_in_log: self.info.is_some(),
             info: self.info.unwrap_or_default(),
             segments,
             sample_rate_hz,

@@ -270,6 +270,7 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
             baseline_z_m: baselines.z_m,
             rate_hz: None,
         },
+        info_in_log: true,
         segments,
         sample_rate_hz: settings.rate_hz,
         site_total_field_nt,

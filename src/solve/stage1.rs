@@ -112,8 +112,8 @@ pub struct Stage1 {
     pub report: Report,
 }
 
-/// Picks the flight samples to use; returns a mask and a description.
-fn select(
+/// Picks the flight samples to use; returns a mask, a description and warnings.
+pub fn select(
     log: &Log,
     selection: &Selection,
 ) -> Result<(Vec<bool>, String, Vec<String>), SolveError> {

@@ -1,0 +1,388 @@
+//! Screen 2: the high-altitude rectangle flight. Import it in the background, see altitude over
+//! time and the track, pick the at-altitude samples (automatic by altitude, or a time range),
+//! plot the raw components, and optionally solve stage 1 alone for the live C_T of screen 1.
+
+use eframe::egui;
+use std::sync::Arc;
+
+use egui::{Color32, RichText};
+
+use super::files::{Mode, PathField};
+use super::jobs::Job;
+use super::{App, keys, plot};
+use crate::geometry::{self, Component};
+use crate::log::{self, Log};
+use crate::solve::stage1::{self, Selection};
+
+/// An imported flight with its plots prepared.
+pub struct FlightData {
+    pub log: Arc<Log>,
+    t0: f64,
+    /// (time since start s, altitude m), decimated.
+    altitude: Vec<[f64; 2]>,
+    /// (longitude, latitude), thinned.
+    track: Vec<[f64; 2]>,
+    /// Raw components (uncorrected differences over the baselines), decimated.
+    raw: Vec<Vec<[f64; 2]>>,
+    /// The baselines came from Settings (the log has no instrument info).
+    baselines_from_settings: bool,
+}
+
+fn prepare(mut log: Log, settings_baselines: (f64, f64)) -> FlightData {
+    let baselines_from_settings = !log.info_in_log;
+    if baselines_from_settings {
+        (log.info.baseline_x_m, log.info.baseline_z_m) = settings_baselines;
+    }
+    let t0 = log.t_s.first().copied().unwrap_or(0.0);
+    let rel: Vec<f64> = log.t_s.iter().map(|t| t - t0).collect();
+    let (altitude, track) = match &log.position {
+        Some(p) => {
+            let stride = (p.len() / plot::MAX_POINTS).max(1);
+            (
+                plot::decimated(&rel, |i| p[i][2], plot::MAX_POINTS),
+                p.iter().step_by(stride).map(|q| [q[1], q[0]]).collect(),
+            )
+        }
+        None => (Vec::new(), Vec::new()),
+    };
+    let baselines = log.info.baselines();
+    let raw_all: Vec<[f64; 6]> = log
+        .b_nt
+        .iter()
+        .map(|b| geometry::raw_components(b, &baselines))
+        .collect();
+    let raw = Component::ALL
+        .iter()
+        .map(|c| plot::decimated(&rel, |i| raw_all[i][c.index()], plot::MAX_POINTS))
+        .collect();
+    FlightData {
+        log: Arc::new(log),
+        t0,
+        altitude,
+        track,
+        raw,
+        baselines_from_settings,
+    }
+}
+
+/// State of screen 2.
+pub struct FlightPane {
+    pub field: PathField,
+    job: Option<Job<FlightData>>,
+    pub data: Option<FlightData>,
+    /// Automatic selection by altitude; otherwise `range` (s since the log's start).
+    pub automatic: bool,
+    pub range: (f64, f64),
+    /// (selection it was computed for, used runs in s since start, description).
+    selected: Option<(Selection, Vec<(f64, f64)>, String)>,
+    stage1_job: Option<Job<stage1::Stage1>>,
+}
+
+impl FlightPane {
+    pub fn new() -> FlightPane {
+        FlightPane {
+            field: PathField::new(Mode::Open, "Flight log", &["mcap", "csv"]),
+            job: None,
+            data: None,
+            automatic: true,
+            range: (0.0, 0.0),
+            selected: None,
+            stage1_job: None,
+        }
+    }
+
+    /// The stage-1 selection chosen on this screen.
+    pub fn selection(&self) -> Selection {
+        match (&self.data, self.automatic) {
+            (Some(d), false) => Selection::TimeRange(d.t0 + self.range.0, d.t0 + self.range.1),
+            _ => Selection::Auto,
+        }
+    }
+
+    pub fn is_importing(&self) -> bool {
+        self.job.is_some()
+    }
+
+    /// The used runs of samples for the current selection (cached).
+    fn used_runs(&mut self) -> Option<&(Selection, Vec<(f64, f64)>, String)> {
+        let selection = self.selection();
+        let data = self.data.as_ref()?;
+        if self
+            .selected
+            .as_ref()
+            .is_none_or(|(s, _, _)| *s != selection)
+        {
+            let (runs, description) = match stage1::select(&data.log, &selection) {
+                Ok((mask, description, _)) => {
+                    let mut runs = Vec::new();
+                    let mut start = None;
+                    for (i, used) in mask.iter().enumerate() {
+                        let t = data.log.t_s[i] - data.t0;
+                        match (used, start) {
+                            (true, None) => start = Some(t),
+                            (false, Some(a)) => {
+                                runs.push((a, t));
+                                start = None;
+                            }
+                            _ => {}
+                        }
+                    }
+                    if let (Some(a), Some(t)) = (start, data.log.t_s.last()) {
+                        runs.push((a, t - data.t0));
+                    }
+                    let used = mask.iter().filter(|&&u| u).count();
+                    (
+                        runs,
+                        format!("{description}: {used} of {} samples", mask.len()),
+                    )
+                }
+                Err(e) => (Vec::new(), e.to_string()),
+            };
+            self.selected = Some((selection, runs, description));
+        }
+        self.selected.as_ref()
+    }
+}
+
+impl App {
+    fn open_flight(&mut self, ctx: &egui::Context) {
+        let Some(path) = self.flight.field.path() else {
+            self.error("type the flight log's path or browse for it");
+            return;
+        };
+        if let Some(dir) = path.parent().filter(|d| d.is_dir()) {
+            self.settings.flight_folder = dir.to_path_buf();
+        }
+        let baselines = (self.settings.baseline_x_m, self.settings.baseline_z_m);
+        self.flight.job = Some(Job::spawn("import-flight", ctx, move |progress, _| {
+            let log = log::import_with(&path, progress).map_err(|e| e.to_string())?;
+            Ok(prepare(log, baselines))
+        }));
+        self.flight.selected = None;
+        self.info("importing the flight log…");
+    }
+
+    pub(super) fn poll_flight(&mut self) {
+        if let Some(result) = self.flight.job.as_ref().and_then(Job::poll) {
+            self.flight.job = None;
+            match result {
+                Ok(data) => {
+                    let l = &data.log;
+                    let duration = l.t_s.last().unwrap_or(&0.0) - l.t_s.first().unwrap_or(&0.0);
+                    self.flight.range = (0.0, duration);
+                    self.flight.automatic = true;
+                    self.flight.selected = None;
+                    let msg = format!(
+                        "flight log {}: {} samples, {:.0} s at {:.0} Hz{}",
+                        l.source.display(),
+                        l.t_s.len(),
+                        duration,
+                        l.sample_rate_hz,
+                        if l.warnings.is_empty() {
+                            String::new()
+                        } else {
+                            format!(" ({} warnings below)", l.warnings.len())
+                        }
+                    );
+                    self.flight.data = Some(data);
+                    self.solve.result = None;
+                    self.info(msg);
+                }
+                Err(e) => self.error(format!("flight log not imported: {e}")),
+            }
+        }
+        if let Some(result) = self.flight.stage1_job.as_ref().and_then(Job::poll) {
+            self.flight.stage1_job = None;
+            match result {
+                Ok(s1) => {
+                    let from = self
+                        .flight
+                        .data
+                        .as_ref()
+                        .map(|d| d.log.source.display().to_string())
+                        .unwrap_or_default();
+                    let ct = &s1.report.ct;
+                    let msg = format!(
+                        "stage 1: C_T RMS {:.3} -> {:.3} nT/m; live C_T on screen 1 uses it",
+                        ct.rms_before_nt_m, ct.rms_after_nt_m
+                    );
+                    match self.ground.set_coefficients(s1.coefficients, from) {
+                        Ok(()) => self.info(msg),
+                        Err(e) => self.error(format!("stage-1 coefficients not usable: {e:#}")),
+                    }
+                }
+                Err(e) => self.error(format!("stage 1 failed: {e}")),
+            }
+        }
+    }
+
+    pub(super) fn flight_ui(&mut self, ui: &mut egui::Ui) {
+        let ctx = ui.ctx().clone();
+        let open_key = self.take_key(keys::OPEN_FLIGHT);
+        ui.heading("High-altitude flight log (stage 1)");
+        let folder = self.settings.flight_folder.clone();
+        let picked = self
+            .flight
+            .field
+            .show(ui, "Flight log file (MCAP or CSV)", &folder);
+        let importing = self.flight.is_importing();
+        let open = ui
+            .add_enabled(
+                !importing,
+                egui::Button::new(RichText::new("Open flight log").size(18.0))
+                    .shortcut_text(ctx.format_shortcut(&keys::OPEN_FLIGHT))
+                    .min_size(egui::vec2(200.0, 44.0)),
+            )
+            .clicked();
+        if (open || open_key || picked.is_some()) && !importing {
+            self.open_flight(&ctx);
+        }
+        if let Some(job) = &self.flight.job {
+            let (phase, fraction) = job.progress();
+            ui.horizontal(|ui| {
+                ui.spinner();
+                ui.label(format!("importing: {phase}"));
+            });
+            if let Some(f) = fraction {
+                ui.add(egui::ProgressBar::new(f).show_percentage());
+            }
+        }
+        let Some(data) = &self.flight.data else {
+            ui.label(
+                "No flight log yet. The fixture flight is fixtures/flight.mcap in the repository.",
+            );
+            return;
+        };
+        let log = data.log.clone();
+        let duration = log.t_s.last().unwrap_or(&0.0) - data.t0;
+        ui.label(format!(
+            "{}: {} samples, {:.0} s, {:.1} Hz, instrument {}{}",
+            log.source.display(),
+            log.t_s.len(),
+            duration,
+            log.sample_rate_hz,
+            if log.info.serial.is_empty() {
+                "?"
+            } else {
+                &log.info.serial
+            },
+            if data.baselines_from_settings {
+                format!(
+                    " (no instrument info: baselines {:.3}/{:.3} m from the settings)",
+                    log.info.baseline_x_m, log.info.baseline_z_m
+                )
+            } else {
+                String::new()
+            }
+        ));
+        for w in &log.warnings {
+            ui.colored_label(ui.visuals().warn_fg_color, format!("⚠ {w}"));
+        }
+        ui.separator();
+        ui.horizontal(|ui| {
+            ui.label("Samples used for stage 1:");
+            ui.radio_value(&mut self.flight.automatic, true, "Automatic (by altitude)");
+            ui.radio_value(&mut self.flight.automatic, false, "Time range");
+            ui.add_enabled_ui(!self.flight.automatic, |ui| {
+                let (a, b) = &mut self.flight.range;
+                let l = ui.label("from");
+                ui.add(
+                    egui::DragValue::new(a)
+                        .range(0.0..=duration)
+                        .suffix(" s")
+                        .speed(1.0),
+                )
+                .labelled_by(l.id);
+                let l = ui.label("to");
+                ui.add(
+                    egui::DragValue::new(b)
+                        .range(0.0..=duration)
+                        .suffix(" s")
+                        .speed(1.0),
+                )
+                .labelled_by(l.id);
+                if *b < *a {
+                    std::mem::swap(a, b);
+                }
+            });
+        });
+        let runs = self.flight.used_runs().cloned();
+        if let Some((_, _, description)) = &runs {
+            ui.label(description);
+        }
+        let running = self.flight.stage1_job.is_some();
+        ui.horizontal(|ui| {
+            if ui
+                .add_enabled(!running, egui::Button::new("Solve stage 1 now (for the live C_T)"))
+                .on_hover_text("stage 1 alone, so the rotation guide can show C_T and the predicted uncertainty")
+                .clicked()
+            {
+                let settings = stage1::Settings {
+                    selection: self.flight.selection(),
+                    ..Default::default()
+                };
+                let log = log.clone();
+                self.flight.stage1_job = Some(Job::spawn("stage1", &ctx, move |progress, cancel| {
+                    stage1::solve(&log, &settings, progress, cancel).map_err(|e| e.to_string())
+                }));
+            }
+            if let Some(job) = &self.flight.stage1_job {
+                ui.spinner();
+                ui.label(job.progress().0);
+            }
+        });
+        let Some(data) = &self.flight.data else {
+            return;
+        };
+        let used = Color32::from_rgba_unmultiplied(0, 140, 60, 60);
+        let spans = |p: &mut egui_plot::PlotUi| {
+            if let Some((_, runs, _)) = &runs {
+                for (i, (a, b)) in runs.iter().take(50).enumerate() {
+                    p.span(
+                        egui_plot::Span::new(if i == 0 { "used" } else { "" }, *a..=*b).fill(used),
+                    );
+                }
+            }
+        };
+        let height = ((ui.available_height() - 30.0) / 2.0).clamp(170.0, 260.0);
+        ui.columns(2, |cols| {
+            if data.altitude.is_empty() {
+                cols[0].label("No position topic: no altitude or track. Pick a time range to leave out the climb and descent.");
+            } else {
+                cols[0].label("Altitude (green: samples used)");
+                egui_plot::Plot::new("altitude")
+                    .height(height)
+                    .allow_scroll(false)
+                    .x_axis_label("time since start, s")
+                    .y_axis_label("altitude, m")
+                    .show(&mut cols[0], |p| {
+                        spans(p);
+                        p.line(egui_plot::Line::new("altitude", data.altitude.clone()));
+                    });
+                cols[1].label("Track");
+                egui_plot::Plot::new("track")
+                    .height(height)
+                    .data_aspect(1.0)
+                    .allow_scroll(false)
+                    .x_axis_label("longitude, °")
+                    .y_axis_label("latitude, °")
+                    .show(&mut cols[1], |p| {
+                        p.line(egui_plot::Line::new("track", data.track.clone()));
+                    });
+            }
+        });
+        ui.label("Raw components (fluxgate differences over the baseline, uncorrected)");
+        egui_plot::Plot::new("raw")
+            .height(height)
+            .allow_scroll(false)
+            .legend(egui_plot::Legend::default())
+            .x_axis_label("time since start, s")
+            .y_axis_label("nT/m")
+            .show(ui, |p| {
+                spans(p);
+                for (c, points) in Component::ALL.iter().zip(&data.raw) {
+                    p.line(egui_plot::Line::new(c.name(), points.clone()));
+                }
+            });
+    }
+}

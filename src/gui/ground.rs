@@ -1,0 +1,876 @@
+//! Screen 1: connect the instrument (a serial port, a typed device, or the built-in emulator)
+//! and record the ground rotation, guided by the coverage module: where the axes have pointed,
+//! the next motion in words, a progress figure that reaches 100 % only when stage 2 would be
+//! well determined, and the live C_T once stage-1 coefficients are known.
+
+use eframe::egui;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, sync_channel};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use egui::{Align2, Color32, FontId, RichText, Sense, Stroke, Vec2, vec2};
+use nalgebra::Vector3;
+
+use super::files::{Mode, PathField};
+use super::settings::{Settings, Source};
+use super::{App, keys, plot, theme};
+use crate::coefficients::CoefficientFile;
+use crate::coverage::{self, Coverage, Verdict};
+use crate::link::emulator::{self, Faults, RunOptions, Stream};
+use crate::link::recorder::RecordingSummary;
+use crate::link::serial::{self, PortInfo, Reader};
+use crate::link::session::{RecordState, Session};
+use crate::sim;
+
+/// Baud rates offered (a typed rate is kept too).
+const BAUDS: [u32; 6] = [9_600, 57_600, 115_200, 230_400, 460_800, 921_600];
+
+/// Seed of the emulated instrument: the one the repository's fixtures come from.
+pub const EMULATOR_SEED: u64 = 1;
+
+/// The built-in instrument on a pseudo-terminal.
+struct Emulator {
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl Emulator {
+    /// Starts it; the device path (or why not) arrives on the receiver.
+    fn start(speed: f64) -> (Emulator, Receiver<Result<String, String>>) {
+        let stop = Arc::new(AtomicBool::new(false));
+        let (tx, rx) = sync_channel(4);
+        let thread_stop = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name("emulator".into())
+            .spawn(move || {
+                let mut stream = Stream::new(
+                    sim::Kind::Ground,
+                    EMULATOR_SEED,
+                    40.0,
+                    600.0,
+                    Faults::default(),
+                );
+                let options = RunOptions {
+                    speed: Some(speed),
+                    ..RunOptions::default()
+                };
+                let announce_tx = tx.clone();
+                let mut announce = |path: &str| {
+                    let _ = announce_tx.try_send(Ok(path.to_string()));
+                };
+                if let Err(e) = emulator::run(&mut stream, &options, &thread_stop, &mut announce) {
+                    let _ = tx.try_send(Err(e));
+                }
+            });
+        match thread {
+            Ok(t) => (
+                Emulator {
+                    stop,
+                    thread: Some(t),
+                },
+                rx,
+            ),
+            Err(e) => {
+                let (tx, rx) = sync_channel(1);
+                let _ = tx.send(Err(format!("cannot start the emulator: {e}")));
+                (Emulator { stop, thread: None }, rx)
+            }
+        }
+    }
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// A live link: the reader thread (none when a session is shown without one, as in the frame
+/// benchmark), the emulator when it is the source, and the session they feed.
+pub struct Connection {
+    pub session: Session,
+    reader: Option<Reader>,
+    emulator: Option<Emulator>,
+}
+
+enum Link {
+    Idle,
+    Starting {
+        emulator: Emulator,
+        path: Receiver<Result<String, String>>,
+        since: Instant,
+    },
+    Connected(Box<Connection>),
+}
+
+/// State of screen 1.
+pub struct GroundPane {
+    link: Link,
+    ports: Vec<PortInfo>,
+    pub recording: PathField,
+    /// The last finished recording.
+    pub last_recording: Option<RecordingSummary>,
+    /// Stage-1 coefficients for the live C_T, and where they came from.
+    coefficients: Option<(CoefficientFile, String)>,
+}
+
+fn new_recording_name(folder: &std::path::Path) -> String {
+    let stamp: String = crate::coefficients::now_utc()
+        .chars()
+        .filter(|c| c.is_ascii_digit() || *c == 'T')
+        .collect();
+    folder
+        .join(format!("ground-{stamp}.mcap"))
+        .display()
+        .to_string()
+}
+
+impl GroundPane {
+    pub fn new(settings: &Settings) -> GroundPane {
+        let mut recording = PathField::new(Mode::Save, "MCAP log", &["mcap"]);
+        recording.text = new_recording_name(&settings.recording_folder);
+        GroundPane {
+            link: Link::Idle,
+            ports: serial::list_ports(),
+            recording,
+            last_recording: None,
+            coefficients: None,
+        }
+    }
+
+    /// Shows `session` as if it were live (no reader behind it): for the frame benchmark.
+    pub fn attach_session(&mut self, session: Session) {
+        self.link = Link::Connected(Box::new(Connection {
+            session,
+            reader: None,
+            emulator: None,
+        }));
+    }
+
+    pub fn session(&self) -> Option<&Session> {
+        match &self.link {
+            Link::Connected(c) => Some(&c.session),
+            _ => None,
+        }
+    }
+
+    pub fn session_mut(&mut self) -> Option<&mut Session> {
+        match &mut self.link {
+            Link::Connected(c) => Some(&mut c.session),
+            _ => None,
+        }
+    }
+
+    /// Stage-1 coefficients to use for the live C_T from now on.
+    pub fn set_coefficients(&mut self, file: CoefficientFile, from: String) -> anyhow::Result<()> {
+        if let Some(s) = self.session_mut() {
+            s.set_coefficients(&file)?;
+        }
+        self.coefficients = Some((file, from));
+        Ok(())
+    }
+
+    /// Stops the link; a recording in progress is finished (what it had is kept).
+    pub fn disconnect(&mut self) -> Option<std::io::Result<RecordingSummary>> {
+        let link = std::mem::replace(&mut self.link, Link::Idle);
+        let Link::Connected(mut c) = link else {
+            return None;
+        };
+        if let Some(reader) = c.reader.take() {
+            for event in reader.stop() {
+                let _ = c.session.handle(event);
+            }
+        }
+        drop(c.emulator.take());
+        c.session.finish_recording()
+    }
+}
+
+impl App {
+    /// Takes what the link brought since the last frame.
+    pub(super) fn poll_ground(&mut self, ctx: &egui::Context) {
+        let mut failure = None;
+        match &mut self.ground.link {
+            Link::Idle => return,
+            Link::Starting { path, since, .. } => match path.try_recv() {
+                Ok(Ok(device)) => {
+                    let Link::Starting { emulator, .. } =
+                        std::mem::replace(&mut self.ground.link, Link::Idle)
+                    else {
+                        unreachable!()
+                    };
+                    let label = format!("built-in emulator ({device})");
+                    match self.connect_to(&device, &label, Some(emulator)) {
+                        Ok(()) => self.info(format!("connected to the {label}")),
+                        Err(e) => self.error(e),
+                    }
+                }
+                Ok(Err(e)) => failure = Some(format!("the emulator did not start: {e}")),
+                Err(_) if since.elapsed() > Duration::from_secs(60) => {
+                    failure = Some("the emulator did not start within a minute".into());
+                }
+                Err(_) => {}
+            },
+            Link::Connected(c) => {
+                if let Some(reader) = &c.reader {
+                    // A bounded number per frame keeps the frame short if the link floods.
+                    let events: Vec<_> = reader.events.try_iter().take(4096).collect();
+                    for event in events {
+                        if let Err(e) = c.session.handle(event) {
+                            failure = Some(format!("recording stopped: {e}"));
+                            break;
+                        }
+                    }
+                }
+            }
+        }
+        if let Some(msg) = failure {
+            if matches!(self.ground.link, Link::Connected(_)) {
+                let _ = self.finish_recording();
+            } else {
+                self.ground.link = Link::Idle;
+            }
+            self.error(msg);
+        }
+        ctx.request_repaint_after(Duration::from_millis(100));
+    }
+
+    fn connect_to(
+        &mut self,
+        device: &str,
+        label: &str,
+        emulator: Option<Emulator>,
+    ) -> Result<(), String> {
+        let reader = Reader::start(device, self.settings.baud).map_err(|e| e.to_string())?;
+        let session = Session::new(label, self.ground.coefficients.as_ref().map(|(c, _)| c))
+            .map_err(|e| format!("{e:#}"))?;
+        self.ground.link = Link::Connected(Box::new(Connection {
+            session,
+            reader: Some(reader),
+            emulator,
+        }));
+        Ok(())
+    }
+
+    fn connect(&mut self) {
+        match self.settings.source {
+            Source::Serial => {
+                let port = self.settings.port.trim().to_string();
+                if port.is_empty() {
+                    self.error("choose a listed port or type the device path first");
+                    return;
+                }
+                match self.connect_to(&port, &port, None) {
+                    Ok(()) => self.info(format!("connected to {port}")),
+                    Err(e) => self.error(e),
+                }
+            }
+            Source::Emulator => {
+                let (emulator, path) = Emulator::start(self.settings.emulator_speed);
+                self.ground.link = Link::Starting {
+                    emulator,
+                    path,
+                    since: Instant::now(),
+                };
+                self.info("starting the built-in emulator…");
+            }
+        }
+    }
+
+    fn disconnect(&mut self) {
+        match self.ground.disconnect() {
+            Some(result) => self.recording_finished(result),
+            None => self.info("disconnected"),
+        }
+    }
+
+    fn start_recording(&mut self) {
+        let Some(path) = self.ground.recording.path() else {
+            self.error("give the recording file a name first");
+            return;
+        };
+        let total_field = match self.settings.total_field_nt.trim() {
+            "" => None,
+            t => match t.parse::<f64>() {
+                Ok(v) if v.is_finite() && (1_000.0..=100_000.0).contains(&v) => Some(v),
+                _ => {
+                    self.error(format!(
+                        "the total field reading must be a number of nT between 1000 and 100000, not {t:?}"
+                    ));
+                    return;
+                }
+            },
+        };
+        if path.exists() {
+            self.error(format!(
+                "{} exists already: choose another name (recordings are never overwritten)",
+                path.display()
+            ));
+            return;
+        }
+        let Some(session) = self.ground.session_mut() else {
+            self.error("connect the instrument first");
+            return;
+        };
+        match session.start_recording(&path, total_field) {
+            Ok(()) => {
+                if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+                    self.settings.recording_folder = dir.to_path_buf();
+                }
+                self.info(format!("recording to {}", path.display()));
+            }
+            Err(e) => self.error(format!("cannot create {}: {e}", path.display())),
+        }
+    }
+
+    fn toggle_pause(&mut self) {
+        let Some(session) = self.ground.session_mut() else {
+            return;
+        };
+        let pause = match session.state() {
+            RecordState::Recording => true,
+            RecordState::Paused => false,
+            RecordState::Idle => return,
+        };
+        match session.set_paused(pause) {
+            Ok(()) => self.info(if pause {
+                "paused: samples are not recorded until you resume (F6)"
+            } else {
+                "recording again"
+            }),
+            Err(e) => self.error(format!("pausing: {e}")),
+        }
+    }
+
+    fn finish_recording(&mut self) -> Option<()> {
+        let result = self.ground.session_mut()?.finish_recording()?;
+        self.recording_finished(result);
+        Some(())
+    }
+
+    fn recording_finished(&mut self, result: std::io::Result<RecordingSummary>) {
+        match result {
+            Ok(summary) => {
+                self.solve.ground.text = summary.path.display().to_string();
+                self.info(format!(
+                    "recorded {} samples ({:.0} s) to {}: it is the ground log on screen 3",
+                    summary.samples,
+                    summary.duration_s,
+                    summary.path.display()
+                ));
+                self.ground.recording.text = new_recording_name(&self.settings.recording_folder);
+                self.ground.last_recording = Some(summary);
+            }
+            Err(e) => self.error(format!("the recording could not be closed: {e}")),
+        }
+    }
+
+    pub(super) fn ground_ui(&mut self, ui: &mut egui::Ui) {
+        if self.take_key(keys::START) {
+            self.start_recording();
+        }
+        if self.take_key(keys::PAUSE) {
+            self.toggle_pause();
+        }
+        if self.take_key(keys::FINISH) {
+            self.finish_recording();
+        }
+        ui.horizontal_top(|ui| {
+            ui.vertical(|ui| {
+                ui.set_width(370.0);
+                self.connection_ui(ui);
+                ui.add_space(8.0);
+                self.recording_ui(ui);
+            });
+            ui.separator();
+            ui.vertical(|ui| self.guide_ui(ui));
+        });
+    }
+
+    fn connection_ui(&mut self, ui: &mut egui::Ui) {
+        ui.heading("Instrument");
+        let idle = matches!(self.ground.link, Link::Idle);
+        ui.add_enabled_ui(idle, |ui| {
+            ui.horizontal(|ui| {
+                ui.radio_value(&mut self.settings.source, Source::Serial, "Serial port");
+                ui.radio_value(
+                    &mut self.settings.source,
+                    Source::Emulator,
+                    "Built-in emulator",
+                );
+            });
+            match self.settings.source {
+                Source::Serial => {
+                    ui.horizontal(|ui| {
+                        egui::ComboBox::from_id_salt("ports")
+                            .width(250.0)
+                            .selected_text(if self.ground.ports.is_empty() {
+                                "no ports listed".to_string()
+                            } else {
+                                "listed ports".to_string()
+                            })
+                            .show_ui(ui, |ui| {
+                                for p in &self.ground.ports {
+                                    ui.selectable_value(
+                                        &mut self.settings.port,
+                                        p.name.clone(),
+                                        format!("{}  {}", p.name, p.description),
+                                    );
+                                }
+                            });
+                        if ui.button("Refresh").clicked() {
+                            self.ground.ports = serial::list_ports();
+                        }
+                    });
+                    let l = ui.label("Device path");
+                    ui.add(
+                        egui::TextEdit::singleline(&mut self.settings.port)
+                            .hint_text("/dev/ttyUSB0")
+                            .desired_width(f32::INFINITY),
+                    )
+                    .labelled_by(l.id);
+                    ui.horizontal(|ui| {
+                        ui.label("Baud");
+                        egui::ComboBox::from_id_salt("baud")
+                            .selected_text(self.settings.baud.to_string())
+                            .show_ui(ui, |ui| {
+                                for b in BAUDS {
+                                    ui.selectable_value(&mut self.settings.baud, b, b.to_string());
+                                }
+                            });
+                    });
+                }
+                Source::Emulator => {
+                    ui.label("A simulated gradiometer turned on the ground (the fixtures' instrument), streamed over a pseudo-terminal through the same reader as a real port.");
+                    ui.horizontal(|ui| {
+                        let l = ui.label("Speed");
+                        ui.add(
+                            egui::DragValue::new(&mut self.settings.emulator_speed)
+                                .range(0.5..=50.0)
+                                .speed(0.1)
+                                .suffix(" × real time"),
+                        )
+                        .labelled_by(l.id);
+                    });
+                }
+            }
+        });
+        ui.add_space(4.0);
+        let big = vec2(170.0, 44.0);
+        match &self.ground.link {
+            Link::Idle => {
+                if ui
+                    .add(egui::Button::new(RichText::new("Connect").size(18.0)).min_size(big))
+                    .clicked()
+                {
+                    self.connect();
+                }
+            }
+            Link::Starting { .. } => {
+                ui.horizontal(|ui| {
+                    ui.spinner();
+                    ui.label("starting the emulator…");
+                });
+            }
+            Link::Connected(_) => {
+                if ui
+                    .add(egui::Button::new(RichText::new("Disconnect").size(18.0)).min_size(big))
+                    .clicked()
+                {
+                    self.disconnect();
+                }
+            }
+        }
+        if let Link::Connected(c) = &mut self.ground.link {
+            link_status(ui, &mut c.session);
+        }
+    }
+
+    fn recording_ui(&mut self, ui: &mut egui::Ui) {
+        ui.heading("Recording");
+        let state = self.ground.session().map(Session::state);
+        let connected = state.is_some();
+        let idle = state.is_none_or(|s| s == RecordState::Idle);
+        ui.add_enabled_ui(idle, |ui| {
+            let folder = self.settings.recording_folder.clone();
+            self.ground.recording.show(ui, "Recording file", &folder);
+            let l = ui.label(
+                "Total field at the rotation point, nT (optional: fixes the absolute scale)",
+            );
+            ui.add(
+                egui::TextEdit::singleline(&mut self.settings.total_field_nt)
+                    .hint_text("e.g. 50213.4")
+                    .desired_width(f32::INFINITY),
+            )
+            .labelled_by(l.id);
+        });
+        ui.add_space(4.0);
+        let big = vec2(115.0, 52.0);
+        let shortcut = |k| ui.ctx().format_shortcut(&k);
+        let (start, pause, finish) = (
+            shortcut(keys::START),
+            shortcut(keys::PAUSE),
+            shortcut(keys::FINISH),
+        );
+        let mut clicked = [false; 3];
+        ui.horizontal(|ui| {
+            clicked[0] = ui
+                .add_enabled(
+                    connected && idle,
+                    egui::Button::new(RichText::new("Start").size(19.0))
+                        .shortcut_text(start)
+                        .min_size(big),
+                )
+                .clicked();
+            let paused = state == Some(RecordState::Paused);
+            clicked[1] = ui
+                .add_enabled(
+                    !idle,
+                    egui::Button::new(
+                        RichText::new(if paused { "Resume" } else { "Pause" }).size(19.0),
+                    )
+                    .shortcut_text(pause)
+                    .min_size(big),
+                )
+                .clicked();
+            clicked[2] = ui
+                .add_enabled(
+                    !idle,
+                    egui::Button::new(RichText::new("Finish").size(19.0))
+                        .shortcut_text(finish)
+                        .min_size(big),
+                )
+                .clicked();
+        });
+        if clicked[0] {
+            self.start_recording();
+        }
+        if clicked[1] {
+            self.toggle_pause();
+        }
+        if clicked[2] {
+            self.finish_recording();
+        }
+        if let Some(last) = &self.ground.last_recording {
+            ui.label(format!(
+                "Last recording: {} samples, {:.0} s, {}",
+                last.samples,
+                last.duration_s,
+                last.path.display()
+            ));
+        }
+        match &self.ground.coefficients {
+            Some((_, from)) => {
+                ui.label(format!("Live C_T from the stage-1 coefficients of {from}"));
+            }
+            None => {
+                ui.weak("Live C_T and the predicted uncertainty appear once stage-1 coefficients are known: solve stage 1 on screen 2, or open a coefficient file on screen 3.");
+            }
+        }
+    }
+
+    fn guide_ui(&mut self, ui: &mut egui::Ui) {
+        let Link::Connected(c) = &mut self.ground.link else {
+            ui.heading("Rotation guide");
+            ui.label("Connect the instrument (or the built-in emulator) to begin. Then press Start, and turn the instrument slowly through as many orientations as you can: the maps fill where its axes have pointed, and the guide says which way to turn next.");
+            return;
+        };
+        let s = &mut c.session;
+        let recording = s.state();
+        ui.heading(match recording {
+            RecordState::Idle => "Rotation guide: not recording (Start, F5)".to_string(),
+            RecordState::Recording => format!(
+                "Recording {} samples to {}",
+                s.recorded(),
+                self.ground.recording.text
+            ),
+            RecordState::Paused => format!(
+                "Paused at {} samples ({})",
+                s.recorded(),
+                self.ground.recording.text
+            ),
+        });
+        let progress = s.coverage.progress() as f32;
+        ui.add(
+            egui::ProgressBar::new(progress).desired_height(34.0).text(
+                RichText::new(format!(
+                    "{:.0} % of a well-determined rotation",
+                    100.0 * progress
+                ))
+                .size(18.0),
+            ),
+        );
+        let (text, color) = match s.verdict() {
+            Verdict::Enough => (
+                format!(
+                    "Enough: stage 2 is well determined. Finish the recording ({}).",
+                    ui.ctx().format_shortcut(&keys::FINISH)
+                ),
+                theme::good(ui.visuals()),
+            ),
+            Verdict::NotYet(hint) => (
+                if recording == RecordState::Idle {
+                    "Press Start to record; the guide counts recorded samples only.".to_string()
+                } else {
+                    hint
+                },
+                ui.visuals().text_color(),
+            ),
+        };
+        ui.label(RichText::new(text).size(20.0).color(color).strong());
+        let [fx, fz] = s.coverage.fractions();
+        let sigma = match s.coverage.predicted_sigma() {
+            Some(v) => format!(
+                " · predicted p uncertainty {:.3} % (needs < {:.2} %)",
+                100.0 * v,
+                100.0 * coverage::ENOUGH_SIGMA
+            ),
+            None => String::new(),
+        };
+        ui.label(format!(
+            "Sections visited: x axis {:.0} %, z axis {:.0} %{sigma}",
+            100.0 * fx,
+            100.0 * fz
+        ));
+        let attitude = s
+            .latest
+            .filter(|l| l.status & crate::link::frame::STATUS_ATTITUDE_VALID != 0)
+            .map(|l| l.attitude_deg.map(f64::from));
+        ui.horizontal_top(|ui| {
+            let titles = if s.coverage.from_attitude() {
+                [
+                    "Where the x axis has pointed",
+                    "Where the z axis has pointed",
+                ]
+            } else {
+                [
+                    "Field direction seen by the instrument",
+                    "(no attitude: one map)",
+                ]
+            };
+            for (axis, title) in titles.into_iter().enumerate() {
+                if !s.coverage.from_attitude() && axis == 1 {
+                    break;
+                }
+                ui.vertical(|ui| {
+                    ui.label(title);
+                    let dir = attitude.map(|a| Coverage::axis_direction(&a, axis));
+                    coverage_map(ui, &s.coverage, axis, dir, vec2(290.0, 150.0));
+                });
+            }
+            ui.vertical(|ui| {
+                ui.label("Attitude now");
+                attitude_view(ui, attitude, 150.0);
+            });
+        });
+        ui.add_space(6.0);
+        if s.has_coefficients() {
+            let spread = s
+                .ct_spread()
+                .map(|(sd, n)| format!(" · spread {sd:.3} nT/m over {n} recorded samples"))
+                .unwrap_or_default();
+            ui.label(format!(
+                "Live C_T (stage-1 corrected){}{spread}",
+                s.ct_now()
+                    .map(|c| format!(": {c:.2} nT/m"))
+                    .unwrap_or_default()
+            ));
+            let t0 = s.ct_trace.first().map_or(0.0, |p| p[0]);
+            let shifted: Vec<[f64; 2]> = s.ct_trace.iter().map(|p| [p[0] - t0, p[1]]).collect();
+            let points = plot::decimate(&shifted, plot::MAX_POINTS);
+            egui_plot::Plot::new("live-ct")
+                .height(170.0)
+                .allow_scroll(false)
+                .x_axis_label("time since connecting, s")
+                .y_axis_label("C_T, nT/m")
+                .show(ui, |p| p.line(egui_plot::Line::new("C_T", points)));
+        }
+    }
+}
+
+/// Link figures: state, instrument, rate, errors.
+fn link_status(ui: &mut egui::Ui, s: &mut Session) {
+    let rate = s.rate_hz();
+    egui::Grid::new("link-status")
+        .num_columns(2)
+        .striped(true)
+        .show(ui, |ui| {
+            ui.label("Link");
+            if s.connected {
+                ui.colored_label(theme::good(ui.visuals()), format!("connected: {}", s.port));
+            } else {
+                ui.colored_label(
+                    ui.visuals().error_fg_color,
+                    "DISCONNECTED: waiting for it to come back",
+                );
+            }
+            ui.end_row();
+            if let Some(why) = &s.last_disconnect {
+                ui.label("Last drop");
+                ui.label(why);
+                ui.end_row();
+            }
+            ui.label("Instrument");
+            ui.label(if s.serial.is_empty() {
+                "(no info frame yet)"
+            } else {
+                &s.serial
+            });
+            ui.end_row();
+            ui.label("Sample rate");
+            ui.label(format!("{rate:.1} Hz"));
+            ui.end_row();
+            ui.label("Samples");
+            ui.label(s.stats.samples.to_string());
+            ui.end_row();
+            ui.label("CRC errors");
+            ui.label(s.stats.crc_errors.to_string());
+            ui.end_row();
+            ui.label("Gaps");
+            ui.label(format!(
+                "{} ({} samples missing)",
+                s.stats.seq_gaps, s.stats.missing_samples
+            ));
+            ui.end_row();
+            ui.label("Junk bytes");
+            ui.label(s.stats.junk_bytes.to_string());
+            ui.end_row();
+        });
+}
+
+/// Cells of the coverage maps.
+const MAP_ROWS: usize = 12;
+const MAP_COLS: usize = 36;
+
+/// An equal-area map of one axis's coverage: up at the top, down at the bottom, N E S W
+/// across; visited cells filled, the axis's direction now ringed.
+fn coverage_map(
+    ui: &mut egui::Ui,
+    coverage: &Coverage,
+    axis: usize,
+    now: Option<Vector3<f64>>,
+    size: Vec2,
+) {
+    let (response, painter) = ui.allocate_painter(size + vec2(0.0, 18.0), Sense::hover());
+    let rect = egui::Rect::from_min_size(response.rect.min, size);
+    let visuals = ui.visuals();
+    let (full, empty, ink) = (
+        theme::filled(visuals),
+        theme::empty(visuals),
+        visuals.text_color(),
+    );
+    let cell = vec2(size.x / MAP_COLS as f32, size.y / MAP_ROWS as f32);
+    for (i, visited) in coverage
+        .grid(axis, MAP_ROWS, MAP_COLS)
+        .into_iter()
+        .enumerate()
+    {
+        let (r, c) = (i / MAP_COLS, i % MAP_COLS);
+        let min = rect.min + vec2(c as f32 * cell.x, r as f32 * cell.y);
+        let cell_rect = egui::Rect::from_min_size(min, cell).shrink(0.5);
+        painter.rect_filled(cell_rect, 0.0, if visited { full } else { empty });
+    }
+    painter.rect_stroke(rect, 0.0, Stroke::new(1.0, ink), egui::StrokeKind::Outside);
+    let font = FontId::proportional(12.0);
+    for (f, name) in [(0.0, "N"), (0.25, "E"), (0.5, "S"), (0.75, "W"), (1.0, "N")] {
+        let x = rect.left() + f * rect.width();
+        painter.text(
+            egui::pos2(x, rect.bottom() + 2.0),
+            Align2::CENTER_TOP,
+            name,
+            font.clone(),
+            ink,
+        );
+    }
+    painter.text(
+        rect.left_top() + vec2(3.0, 1.0),
+        Align2::LEFT_TOP,
+        "up",
+        font.clone(),
+        ink,
+    );
+    painter.text(
+        rect.left_bottom() + vec2(3.0, -1.0),
+        Align2::LEFT_BOTTOM,
+        "down",
+        font,
+        ink,
+    );
+    if let Some(d) = now {
+        let [u, v] = coverage::map_position(&d);
+        let p = rect.min + vec2(u as f32 * rect.width(), v as f32 * rect.height());
+        let ring = if visuals.dark_mode {
+            Color32::WHITE
+        } else {
+            Color32::BLACK
+        };
+        painter.circle_stroke(p, 7.0, Stroke::new(3.0, ring));
+        painter.circle_stroke(p, 9.5, Stroke::new(1.5, Color32::from_rgb(230, 120, 0)));
+    }
+    response.on_hover_text(format!(
+        "{:.0} % of the sections visited",
+        100.0 * coverage.fractions()[axis]
+    ));
+}
+
+/// The instrument's axes in the world, seen from the south-west and a little above.
+fn attitude_view(ui: &mut egui::Ui, attitude_deg: Option<[f64; 3]>, size: f32) {
+    let (response, painter) = ui.allocate_painter(vec2(size, size + 20.0), Sense::hover());
+    let centre = response.rect.min + vec2(size / 2.0, size / 2.0);
+    let radius = size * 0.42;
+    let visuals = ui.visuals();
+    let ink = visuals.text_color();
+    painter.circle_stroke(centre, radius, Stroke::new(1.0, visuals.weak_text_color()));
+    let (az, el) = (45f64.to_radians(), 25f64.to_radians());
+    let right = Vector3::new(-az.sin(), az.cos(), 0.0);
+    let up = Vector3::new(el.sin() * az.cos(), el.sin() * az.sin(), -el.cos());
+    let project = |v: Vector3<f64>| vec2((v.dot(&right)) as f32, -(v.dot(&up)) as f32) * radius;
+    let font = FontId::proportional(13.0);
+    let weak = visuals.weak_text_color();
+    for (v, name) in [(Vector3::x(), "N"), (-Vector3::z(), "up")] {
+        let end = centre + project(v);
+        painter.line_segment([centre, end], Stroke::new(1.0, weak));
+        painter.text(end, Align2::CENTER_BOTTOM, name, font.clone(), weak);
+    }
+    let Some(att) = attitude_deg else {
+        painter.text(centre, Align2::CENTER_CENTER, "no attitude", font, ink);
+        return;
+    };
+    let [r, p, y] = att.map(f64::to_radians);
+    let rot = crate::geometry::nav_from_body(r, p, y);
+    let colors = [
+        Color32::from_rgb(210, 30, 30),
+        Color32::from_rgb(20, 150, 40),
+        Color32::from_rgb(30, 80, 230),
+    ];
+    for (i, name) in ["x", "y", "z"].into_iter().enumerate() {
+        let mut body = Vector3::zeros();
+        body[i] = 1.0;
+        let v = project(rot * body);
+        painter.arrow(centre, v, Stroke::new(3.0, colors[i]));
+        painter.text(
+            centre + v * 1.12,
+            Align2::CENTER_CENTER,
+            name,
+            font.clone(),
+            colors[i],
+        );
+    }
+    painter.text(
+        response.rect.center_bottom(),
+        Align2::CENTER_BOTTOM,
+        format!(
+            "roll {:.0}°  pitch {:.0}°  heading {:.0}°",
+            att[0],
+            att[1],
+            att[2].rem_euclid(360.0)
+        ),
+        font,
+        ink,
+    );
+}

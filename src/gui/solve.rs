@@ -1,0 +1,501 @@
+//! Screen 3: solve both stages on a background thread (progress, cancel), show the results laid
+//! out like the paper's Table I with the p_uv and their uncertainties, warnings in words, and
+//! before/after plots like its Fig. 3; export the coefficient file, or open an earlier one.
+
+use eframe::egui;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use egui::RichText;
+
+use super::files::{Mode, PathField};
+use super::jobs::Job;
+use super::settings::Settings;
+use super::{App, keys, plot};
+use crate::coefficients::CoefficientFile;
+use crate::coefficients::apply::Corrector;
+use crate::geometry::{self, Component};
+use crate::log::{self, Log};
+use crate::solve::stage1::{self, Selection};
+use crate::solve::stage2::GroundModel;
+use crate::solve::{self, Calibration};
+
+/// A finished solve and its plots.
+pub struct SolveResult {
+    pub cal: Calibration,
+    pub flight: PathBuf,
+    pub ground: PathBuf,
+    /// Per component: (before, after stage 1 and the scales) over the used flight samples,
+    /// decimated; x in s since the flight's start.
+    fig3: Vec<(Vec<[f64; 2]>, Vec<[f64; 2]>)>,
+}
+
+/// Everything the solve thread needs.
+struct Inputs {
+    flight: Arc<Log>,
+    ground: PathBuf,
+    selection: Selection,
+    ground_model: GroundModel,
+    total_field_nt: Option<f64>,
+    no_info_baselines: (f64, f64),
+}
+
+fn run(
+    inputs: Inputs,
+    progress: &dyn crate::progress::Progress,
+    cancel: &crate::progress::Cancel,
+) -> Result<SolveResult, String> {
+    let mut ground = log::import_with(&inputs.ground, progress).map_err(|e| e.to_string())?;
+    if !ground.info_in_log {
+        (ground.info.baseline_x_m, ground.info.baseline_z_m) = inputs.no_info_baselines;
+    }
+    let mut settings = solve::Settings::default();
+    settings.stage1.selection = inputs.selection.clone();
+    settings.stage2.ground_model = inputs.ground_model;
+    settings.stage2.total_field_nt = inputs.total_field_nt;
+    let flight = &inputs.flight;
+    let cal = solve::calibrate(flight, &ground, &settings, progress, cancel)
+        .map_err(|e| e.to_string())?;
+    progress.phase("plots", 0);
+    let (mask, _, _) = stage1::select(flight, &inputs.selection).map_err(|e| e.to_string())?;
+    let corrector = Corrector::new(&cal.coefficients).map_err(|e| e.to_string())?;
+    let corrected = corrector.correct(flight, Some(&|i| mask[i]));
+    let t0 = flight.t_s.first().copied().unwrap_or(0.0);
+    let baselines = flight.info.baselines();
+    let fig3 = Component::ALL
+        .iter()
+        .map(|c| {
+            let k = c.index();
+            let before: Vec<[f64; 2]> = corrected
+                .index
+                .iter()
+                .map(|&i| {
+                    [
+                        flight.t_s[i] - t0,
+                        geometry::raw_components(&flight.b_nt[i], &baselines)[k],
+                    ]
+                })
+                .collect();
+            let after: Vec<[f64; 2]> = corrected
+                .t_s
+                .iter()
+                .zip(&corrected.g)
+                .map(|(t, g)| [t - t0, g[k]])
+                .collect();
+            (
+                plot::decimate(&before, plot::MAX_POINTS),
+                plot::decimate(&after, plot::MAX_POINTS),
+            )
+        })
+        .collect();
+    Ok(SolveResult {
+        cal,
+        flight: flight.source.clone(),
+        ground: inputs.ground,
+        fig3,
+    })
+}
+
+/// State of screen 3.
+pub struct SolvePane {
+    pub ground: PathField,
+    pub export: PathField,
+    pub open_coefficients: PathField,
+    pub ground_model: GroundModel,
+    /// Total field override, nT (empty: the ground log's own reading).
+    pub total_field: String,
+    job: Option<Job<SolveResult>>,
+    pub result: Option<SolveResult>,
+    figure_component: usize,
+    opened: Option<(CoefficientFile, PathBuf)>,
+    pub exported: Option<PathBuf>,
+}
+
+impl SolvePane {
+    pub fn new(settings: &Settings) -> SolvePane {
+        let mut export = PathField::new(Mode::Save, "Coefficient file", &["json"]);
+        export.text = settings
+            .export_folder
+            .join("coefficients.json")
+            .display()
+            .to_string();
+        SolvePane {
+            ground: PathField::new(Mode::Open, "Ground log", &["mcap", "csv"]),
+            export,
+            open_coefficients: PathField::new(Mode::Open, "Coefficient file", &["json"]),
+            ground_model: GroundModel::Auto,
+            total_field: String::new(),
+            job: None,
+            result: None,
+            figure_component: 0,
+            opened: None,
+            exported: None,
+        }
+    }
+
+    pub fn is_solving(&self) -> bool {
+        self.job.is_some()
+    }
+}
+
+impl App {
+    fn start_solve(&mut self, ctx: &egui::Context) {
+        if self.solve.job.is_some() {
+            return;
+        }
+        let Some(flight) = self.flight.data.as_ref().map(|d| d.log.clone()) else {
+            self.error("import the flight log first (screen 2)");
+            return;
+        };
+        let Some(ground) = self.solve.ground.path() else {
+            self.error("record a ground rotation (screen 1) or give an earlier ground log");
+            return;
+        };
+        let total_field_nt = match self.solve.total_field.trim() {
+            "" => None,
+            t => match t.parse::<f64>() {
+                Ok(v) if v.is_finite() && v > 0.0 => Some(v),
+                _ => {
+                    self.error(format!(
+                        "the total field override must be a number of nT, not {t:?}"
+                    ));
+                    return;
+                }
+            },
+        };
+        let inputs = Inputs {
+            flight,
+            ground,
+            selection: self.flight.selection(),
+            ground_model: self.solve.ground_model,
+            total_field_nt,
+            no_info_baselines: (self.settings.baseline_x_m, self.settings.baseline_z_m),
+        };
+        self.solve.result = None;
+        self.solve.exported = None;
+        self.solve.job = Some(Job::spawn("solver", ctx, move |progress, cancel| {
+            run(inputs, progress, cancel)
+        }));
+        self.info("solving…");
+    }
+
+    pub(super) fn poll_solve(&mut self) {
+        let Some(result) = self.solve.job.as_ref().and_then(Job::poll) else {
+            return;
+        };
+        let cancelled = self.solve.job.as_ref().is_some_and(Job::is_cancelling);
+        self.solve.job = None;
+        match result {
+            Ok(r) => {
+                let n = r.cal.warnings.len();
+                self.info(format!(
+                    "solved ({} ground model){}: export the coefficient file",
+                    r.cal.ground_model,
+                    if n > 0 {
+                        format!(", {n} warnings")
+                    } else {
+                        String::new()
+                    }
+                ));
+                let from = r.flight.display().to_string();
+                let _ = self
+                    .ground
+                    .set_coefficients(r.cal.coefficients.clone(), from);
+                self.solve.result = Some(r);
+            }
+            Err(_) if cancelled => self.info("solve cancelled"),
+            Err(e) => self.error(format!("not solved: {e}")),
+        }
+    }
+
+    fn export(&mut self) {
+        let Some(r) = &self.solve.result else {
+            self.error("nothing to export yet: solve first (F9)");
+            return;
+        };
+        let Some(path) = self.solve.export.path() else {
+            self.error("give the coefficient file a name");
+            return;
+        };
+        match r.cal.coefficients.write(&path) {
+            Ok(()) => {
+                if let Some(dir) = path.parent().filter(|d| d.is_dir()) {
+                    self.settings.export_folder = dir.to_path_buf();
+                }
+                self.info(format!("wrote {}", path.display()));
+                self.solve.exported = Some(path);
+            }
+            Err(e) => self.error(format!("{} not written: {e}", path.display())),
+        }
+    }
+
+    fn open_coefficients(&mut self) {
+        let Some(path) = self.solve.open_coefficients.path() else {
+            self.error("type the coefficient file's path or browse for it");
+            return;
+        };
+        match CoefficientFile::read(&path) {
+            Ok(file) => {
+                let from = path.display().to_string();
+                match self.ground.set_coefficients(file.clone(), from) {
+                    Ok(()) => self.info(format!(
+                        "opened {}: its coefficients give the live C_T on screen 1",
+                        path.display()
+                    )),
+                    Err(e) => self.error(format!("{}: {e:#}", path.display())),
+                }
+                self.solve.opened = Some((file, path));
+            }
+            Err(e) => self.error(format!("{e}")),
+        }
+    }
+
+    pub(super) fn solve_ui(&mut self, ui: &mut egui::Ui) {
+        let ctx = ui.ctx().clone();
+        if self.take_key(keys::SOLVE) {
+            self.start_solve(&ctx);
+        }
+        if self.take_key(keys::CANCEL)
+            && let Some(job) = &self.solve.job
+        {
+            job.cancel();
+        }
+        if self.take_key(keys::EXPORT) {
+            self.export();
+        }
+        ui.horizontal_top(|ui| {
+            ui.vertical(|ui| {
+                ui.set_width(400.0);
+                self.inputs_ui(ui, &ctx);
+            });
+            ui.separator();
+            ui.vertical(|ui| self.results_ui(ui));
+        });
+    }
+
+    fn inputs_ui(&mut self, ui: &mut egui::Ui, ctx: &egui::Context) {
+        ui.heading("Inputs");
+        match &self.flight.data {
+            Some(d) => ui.label(format!("Flight: {}", d.log.source.display())),
+            None => ui.colored_label(ui.visuals().warn_fg_color, "Flight: none yet (screen 2)"),
+        };
+        let folder = self.settings.recording_folder.clone();
+        let solving = self.solve.is_solving();
+        ui.add_enabled_ui(!solving, |ui| {
+            self.solve.ground.show(
+                ui,
+                "Ground rotation log (the last recording, or an earlier one)",
+                &folder,
+            );
+            ui.horizontal(|ui| {
+                ui.label("Ground model");
+                egui::ComboBox::from_id_salt("ground-model")
+                    .selected_text(match self.solve.ground_model {
+                        GroundModel::Auto => "automatic",
+                        GroundModel::FullTensor => "full tensor",
+                        GroundModel::ScaleOnly => "scale only (the paper's)",
+                    })
+                    .show_ui(ui, |ui| {
+                        let m = &mut self.solve.ground_model;
+                        ui.selectable_value(m, GroundModel::Auto, "automatic");
+                        ui.selectable_value(m, GroundModel::FullTensor, "full tensor");
+                        ui.selectable_value(m, GroundModel::ScaleOnly, "scale only (the paper's)");
+                    });
+            });
+            let l = ui.label("Total field override, nT (empty: the ground log's reading)");
+            ui.add(
+                egui::TextEdit::singleline(&mut self.solve.total_field)
+                    .desired_width(f32::INFINITY),
+            )
+            .labelled_by(l.id);
+        });
+        ui.add_space(6.0);
+        let big = egui::vec2(180.0, 50.0);
+        ui.horizontal(|ui| {
+            let solve = ui.add_enabled(
+                !solving,
+                egui::Button::new(RichText::new("Solve").size(20.0))
+                    .shortcut_text(ctx.format_shortcut(&keys::SOLVE))
+                    .min_size(big),
+            );
+            if solve.clicked() {
+                self.start_solve(ctx);
+            }
+            if let Some(job) = &self.solve.job
+                && ui
+                    .add(
+                        egui::Button::new(RichText::new("Cancel").size(20.0))
+                            .shortcut_text(ctx.format_shortcut(&keys::CANCEL))
+                            .min_size(big),
+                    )
+                    .clicked()
+            {
+                job.cancel();
+            }
+        });
+        if let Some(job) = &self.solve.job {
+            let (phase, fraction) = job.progress();
+            ui.horizontal(|ui| {
+                ui.spinner();
+                ui.label(if job.is_cancelling() {
+                    "cancelling…".to_string()
+                } else {
+                    phase
+                });
+            });
+            ui.add(egui::ProgressBar::new(fraction.unwrap_or(0.0)).show_percentage());
+        }
+        ui.separator();
+        ui.heading("Export");
+        let folder = self.settings.export_folder.clone();
+        let picked = self
+            .solve
+            .export
+            .show(ui, "Save the coefficient file as", &folder);
+        let has_result = self.solve.result.is_some();
+        let export = ui
+            .add_enabled(
+                has_result,
+                egui::Button::new(RichText::new("Export coefficients").size(20.0))
+                    .shortcut_text(ctx.format_shortcut(&keys::EXPORT))
+                    .min_size(egui::vec2(260.0, 50.0)),
+            )
+            .clicked();
+        if export || (picked.is_some() && has_result) {
+            self.export();
+        }
+        if let Some(p) = &self.solve.exported {
+            ui.colored_label(
+                super::theme::good(ui.visuals()),
+                format!("Written: {}", p.display()),
+            );
+        }
+        ui.separator();
+        ui.heading("Earlier coefficient file");
+        let picked = self
+            .solve
+            .open_coefficients
+            .show(ui, "Coefficient file to open", &folder);
+        if ui.button("Open coefficient file").clicked() || picked.is_some() {
+            self.open_coefficients();
+        }
+        if let Some((file, path)) = &self.solve.opened {
+            ui.label(format!(
+                "{}: instrument {}, created {}",
+                path.display(),
+                if file.instrument.serial.is_empty() {
+                    "?"
+                } else {
+                    &file.instrument.serial
+                },
+                file.created_utc
+            ));
+            ui.label(format!(
+                "scales {}",
+                Component::ALL
+                    .iter()
+                    .map(|c| format!("{} {:.5}", c.name(), file.components.get(*c).scale))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+        }
+    }
+
+    fn results_ui(&mut self, ui: &mut egui::Ui) {
+        let Some(r) = &self.solve.result else {
+            ui.heading("Results");
+            ui.label("Solve to see the results: the flight (screen 2) gives stage 1, the ground rotation gives stage 2.");
+            return;
+        };
+        let cal = &r.cal;
+        ui.heading(format!("Results ({} ground model)", cal.ground_model));
+        let s1 = &cal.stage1;
+        ui.label(format!(
+            "Stage 1, high-altitude flight: {} samples, {}",
+            s1.samples_used, s1.selection
+        ));
+        egui::Grid::new("table-1")
+            .num_columns(4)
+            .striped(true)
+            .min_col_width(90.0)
+            .show(ui, |ui| {
+                for h in [
+                    "Component",
+                    "RMS before (nT/m)",
+                    "RMS after (nT/m)",
+                    "Improvement ratio",
+                ] {
+                    ui.strong(h);
+                }
+                ui.end_row();
+                for f in &s1.components {
+                    ui.label(f.component);
+                    ui.monospace(format!("{:.3}", f.rms_before_nt_m));
+                    ui.monospace(format!("{:.3}", f.rms_after_nt_m));
+                    ui.monospace(format!("{:.1}", f.improvement_ratio));
+                    ui.end_row();
+                }
+                ui.label("C_T");
+                ui.monospace(format!("{:.3}", s1.ct.rms_before_nt_m));
+                ui.monospace(format!("{:.3}", s1.ct.rms_after_nt_m));
+                ui.monospace(format!("{:.1}", s1.ct.improvement_ratio));
+                ui.end_row();
+            });
+        ui.add_space(6.0);
+        let s2 = &cal.stage2;
+        ui.label(format!(
+            "Stage 2, ground rotation: {} samples, turned up to {:.0}°; scales {}",
+            s2.samples_used,
+            s2.rotation_deg,
+            match s2.total_field_nt {
+                Some(f) => format!("from the total field {f:.1} nT"),
+                None => "from the invariant fit (relative only: no total field)".into(),
+            }
+        ));
+        egui::Grid::new("scales")
+            .num_columns(4)
+            .striped(true)
+            .show(ui, |ui| {
+                for h in ["Scale", "p", "± (1σ)", "± %"] {
+                    ui.strong(h);
+                }
+                ui.end_row();
+                for s in &s2.scales {
+                    ui.label(format!("p_{}", &s.component[1..]));
+                    ui.monospace(format!("{:.5}", s.p));
+                    ui.monospace(format!("{:.5}", s.sigma));
+                    ui.monospace(format!("{:.3}", 100.0 * s.sigma / s.p));
+                    ui.end_row();
+                }
+            });
+        ui.label(format!(
+            "C_T on the ground: mean {:.2} nT/m, spread {:.3} → {:.3} nT/m",
+            s2.ct_mean_nt_m, s2.ct_spread_before_nt_m, s2.ct_spread_after_nt_m
+        ));
+        if cal.warnings.is_empty() {
+            ui.colored_label(super::theme::good(ui.visuals()), "No warnings.");
+        }
+        for w in &cal.warnings {
+            ui.colored_label(ui.visuals().warn_fg_color, format!("⚠ {w}"));
+        }
+        ui.add_space(6.0);
+        ui.horizontal(|ui| {
+            ui.label("Before and after (Fig. 3):");
+            for (i, c) in Component::ALL.iter().enumerate() {
+                ui.selectable_value(&mut self.solve.figure_component, i, c.name());
+            }
+        });
+        let k = self.solve.figure_component.min(5);
+        let (before, after) = &r.fig3[k];
+        egui_plot::Plot::new("fig3")
+            .height(230.0)
+            .allow_scroll(false)
+            .legend(egui_plot::Legend::default())
+            .x_axis_label("flight time, s")
+            .y_axis_label(format!("{}, nT/m", Component::ALL[k].name()))
+            .show(ui, |p| {
+                p.line(egui_plot::Line::new("before calibration", before.clone()));
+                p.line(egui_plot::Line::new("after calibration", after.clone()));
+            });
+    }
+}
