@@ -218,7 +218,7 @@ impl PathField {
                 .id_salt(("browser", self.filter_name))
                 .show(ui, |ui| {
                     if let Some(parent) = folder.parent()
-                        && ui.button("⬆ parent folder").clicked()
+                        && ui.button(".. (parent folder)").clicked()
                     {
                         go = Some(parent.to_path_buf());
                     }
@@ -228,7 +228,7 @@ impl PathField {
                             .map(|n| n.to_string_lossy().into_owned())
                             .unwrap_or_default();
                         if *dir {
-                            if ui.button(format!("📁 {name}")).clicked() {
+                            if ui.button(format!("{name}/")).clicked() {
                                 go = Some(p.clone());
                             }
                         } else if ui.button(name).clicked() {

@@ -65,6 +65,15 @@ fn prepare(mut log: Log, settings_baselines: (f64, f64)) -> FlightData {
     }
 }
 
+/// The samples a selection uses: the selection, the runs of used samples (s since the
+/// start), and a description.
+#[derive(Debug, Clone)]
+struct Used {
+    selection: Selection,
+    runs: Vec<(f64, f64)>,
+    description: String,
+}
+
 /// State of screen 2.
 pub struct FlightPane {
     pub field: PathField,
@@ -73,8 +82,8 @@ pub struct FlightPane {
     /// Automatic selection by altitude; otherwise `range` (s since the log's start).
     pub automatic: bool,
     pub range: (f64, f64),
-    /// (selection it was computed for, used runs in s since start, description).
-    selected: Option<(Selection, Vec<(f64, f64)>, String)>,
+    /// The used samples of the current selection (cached).
+    selected: Option<Used>,
     stage1_job: Option<Job<stage1::Stage1>>,
 }
 
@@ -104,13 +113,13 @@ impl FlightPane {
     }
 
     /// The used runs of samples for the current selection (cached).
-    fn used_runs(&mut self) -> Option<&(Selection, Vec<(f64, f64)>, String)> {
+    fn used_runs(&mut self) -> Option<&Used> {
         let selection = self.selection();
         let data = self.data.as_ref()?;
         if self
             .selected
             .as_ref()
-            .is_none_or(|(s, _, _)| *s != selection)
+            .is_none_or(|u| u.selection != selection)
         {
             let (runs, description) = match stage1::select(&data.log, &selection) {
                 Ok((mask, description, _)) => {
@@ -138,7 +147,11 @@ impl FlightPane {
                 }
                 Err(e) => (Vec::new(), e.to_string()),
             };
-            self.selected = Some((selection, runs, description));
+            self.selected = Some(Used {
+                selection,
+                runs,
+                description,
+            });
         }
         self.selected.as_ref()
     }
@@ -276,7 +289,7 @@ impl App {
             }
         ));
         for w in &log.warnings {
-            ui.colored_label(ui.visuals().warn_fg_color, format!("⚠ {w}"));
+            ui.colored_label(ui.visuals().warn_fg_color, format!("Warning: {w}"));
         }
         ui.separator();
         ui.horizontal(|ui| {
@@ -307,8 +320,8 @@ impl App {
             });
         });
         let runs = self.flight.used_runs().cloned();
-        if let Some((_, _, description)) = &runs {
-            ui.label(description);
+        if let Some(u) = &runs {
+            ui.label(&u.description);
         }
         let running = self.flight.stage1_job.is_some();
         ui.horizontal(|ui| {
@@ -336,8 +349,8 @@ impl App {
         };
         let used = Color32::from_rgba_unmultiplied(0, 140, 60, 60);
         let spans = |p: &mut egui_plot::PlotUi| {
-            if let Some((_, runs, _)) = &runs {
-                for (i, (a, b)) in runs.iter().take(50).enumerate() {
+            if let Some(u) = &runs {
+                for (i, (a, b)) in u.runs.iter().take(50).enumerate() {
                     p.span(
                         egui_plot::Span::new(if i == 0 { "used" } else { "" }, *a..=*b).fill(used),
                     );

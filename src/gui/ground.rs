@@ -30,6 +30,9 @@ const BAUDS: [u32; 6] = [9_600, 57_600, 115_200, 230_400, 460_800, 921_600];
 /// Seed of the emulated instrument: the one the repository's fixtures come from.
 pub const EMULATOR_SEED: u64 = 1;
 
+/// What a starting emulator reports: its device and site's total field, or why it failed.
+type Started = Result<(String, Option<f64>), String>;
+
 /// The built-in instrument on a pseudo-terminal.
 struct Emulator {
     stop: Arc<AtomicBool>,
@@ -37,8 +40,9 @@ struct Emulator {
 }
 
 impl Emulator {
-    /// Starts it; the device path (or why not) arrives on the receiver.
-    fn start(speed: f64) -> (Emulator, Receiver<Result<String, String>>) {
+    /// Starts it; the device path and the emulated site's total-field reading (or why not)
+    /// arrive on the receiver.
+    fn start(speed: f64) -> (Emulator, Receiver<Started>) {
         let stop = Arc::new(AtomicBool::new(false));
         let (tx, rx) = sync_channel(4);
         let thread_stop = stop.clone();
@@ -57,8 +61,9 @@ impl Emulator {
                     ..RunOptions::default()
                 };
                 let announce_tx = tx.clone();
+                let site_field = stream.site_total_field_nt();
                 let mut announce = |path: &str| {
-                    let _ = announce_tx.try_send(Ok(path.to_string()));
+                    let _ = announce_tx.try_send(Ok((path.to_string(), site_field)));
                 };
                 if let Err(e) = emulator::run(&mut stream, &options, &thread_stop, &mut announce) {
                     let _ = tx.try_send(Err(e));
@@ -102,7 +107,7 @@ enum Link {
     Idle,
     Starting {
         emulator: Emulator,
-        path: Receiver<Result<String, String>>,
+        path: Receiver<Started>,
         since: Instant,
     },
     Connected(Box<Connection>),
@@ -117,6 +122,8 @@ pub struct GroundPane {
     pub last_recording: Option<RecordingSummary>,
     /// Stage-1 coefficients for the live C_T, and where they came from.
     coefficients: Option<(CoefficientFile, String)>,
+    /// The built-in emulator's site: the total field an operator would read there, nT.
+    pub emulated_site_field_nt: Option<f64>,
 }
 
 fn new_recording_name(folder: &std::path::Path) -> String {
@@ -140,6 +147,7 @@ impl GroundPane {
             recording,
             last_recording: None,
             coefficients: None,
+            emulated_site_field_nt: None,
         }
     }
 
@@ -198,7 +206,8 @@ impl App {
         match &mut self.ground.link {
             Link::Idle => return,
             Link::Starting { path, since, .. } => match path.try_recv() {
-                Ok(Ok(device)) => {
+                Ok(Ok((device, site_field))) => {
+                    self.ground.emulated_site_field_nt = site_field;
                     let Link::Starting { emulator, .. } =
                         std::mem::replace(&mut self.ground.link, Link::Idle)
                     else {
@@ -407,12 +416,12 @@ impl App {
             match self.settings.source {
                 Source::Serial => {
                     ui.horizontal(|ui| {
-                        egui::ComboBox::from_id_salt("ports")
-                            .width(250.0)
+                        egui::ComboBox::from_label("Listed ports")
+                            .width(150.0)
                             .selected_text(if self.ground.ports.is_empty() {
-                                "no ports listed".to_string()
+                                "none".to_string()
                             } else {
-                                "listed ports".to_string()
+                                format!("{} found", self.ground.ports.len())
                             })
                             .show_ui(ui, |ui| {
                                 for p in &self.ground.ports {
@@ -435,8 +444,7 @@ impl App {
                     )
                     .labelled_by(l.id);
                     ui.horizontal(|ui| {
-                        ui.label("Baud");
-                        egui::ComboBox::from_id_salt("baud")
+                        egui::ComboBox::from_label("Baud")
                             .selected_text(self.settings.baud.to_string())
                             .show_ui(ui, |ui| {
                                 for b in BAUDS {
@@ -493,9 +501,10 @@ impl App {
 
     fn recording_ui(&mut self, ui: &mut egui::Ui) {
         ui.heading("Recording");
-        let state = self.ground.session().map(Session::state);
-        let connected = state.is_some();
-        let idle = state.is_none_or(|s| s == RecordState::Idle);
+        let idle = self
+            .ground
+            .session()
+            .is_none_or(|s| s.state() == RecordState::Idle);
         ui.add_enabled_ui(idle, |ui| {
             let folder = self.settings.recording_folder.clone();
             self.ground.recording.show(ui, "Recording file", &folder);
@@ -508,9 +517,38 @@ impl App {
                     .desired_width(f32::INFINITY),
             )
             .labelled_by(l.id);
+            if let (Some(f), Some(c)) = (self.ground.emulated_site_field_nt, self.ground.session())
+                && c.port.starts_with("built-in emulator")
+            {
+                ui.weak(format!(
+                    "(the emulated site's magnetometer reading: {f:.1} nT)"
+                ));
+            }
         });
-        ui.add_space(4.0);
-        let big = vec2(115.0, 52.0);
+        if let Some(last) = &self.ground.last_recording {
+            ui.label(format!(
+                "Last recording: {} samples, {:.0} s, {}",
+                last.samples,
+                last.duration_s,
+                last.path.display()
+            ));
+        }
+        match &self.ground.coefficients {
+            Some((_, from)) => {
+                ui.label(format!("Live C_T from the stage-1 coefficients of {from}"));
+            }
+            None => {
+                ui.weak("Live C_T and the predicted uncertainty appear once stage-1 coefficients are known: solve stage 1 on screen 2, or open a coefficient file on screen 3.");
+            }
+        }
+    }
+
+    /// The recording's main actions: big, at the top of the guide, on F5/F6/F7.
+    fn actions_ui(&mut self, ui: &mut egui::Ui) {
+        let state = self.ground.session().map(Session::state);
+        let connected = state.is_some();
+        let idle = state.is_none_or(|s| s == RecordState::Idle);
+        let big = vec2(150.0, 54.0);
         let shortcut = |k| ui.ctx().format_shortcut(&k);
         let (start, pause, finish) = (
             shortcut(keys::START),
@@ -556,25 +594,10 @@ impl App {
         if clicked[2] {
             self.finish_recording();
         }
-        if let Some(last) = &self.ground.last_recording {
-            ui.label(format!(
-                "Last recording: {} samples, {:.0} s, {}",
-                last.samples,
-                last.duration_s,
-                last.path.display()
-            ));
-        }
-        match &self.ground.coefficients {
-            Some((_, from)) => {
-                ui.label(format!("Live C_T from the stage-1 coefficients of {from}"));
-            }
-            None => {
-                ui.weak("Live C_T and the predicted uncertainty appear once stage-1 coefficients are known: solve stage 1 on screen 2, or open a coefficient file on screen 3.");
-            }
-        }
     }
 
     fn guide_ui(&mut self, ui: &mut egui::Ui) {
+        self.actions_ui(ui);
         let Link::Connected(c) = &mut self.ground.link else {
             ui.heading("Rotation guide");
             ui.label("Connect the instrument (or the built-in emulator) to begin. Then press Start, and turn the instrument slowly through as many orientations as you can: the maps fill where its axes have pointed, and the guide says which way to turn next.");
@@ -722,23 +745,14 @@ fn link_status(ui: &mut egui::Ui, s: &mut Session) {
                 &s.serial
             });
             ui.end_row();
-            ui.label("Sample rate");
-            ui.label(format!("{rate:.1} Hz"));
+            ui.label("Rate");
+            ui.label(format!("{rate:.1} Hz, {} samples", s.stats.samples));
             ui.end_row();
-            ui.label("Samples");
-            ui.label(s.stats.samples.to_string());
-            ui.end_row();
-            ui.label("CRC errors");
-            ui.label(s.stats.crc_errors.to_string());
-            ui.end_row();
-            ui.label("Gaps");
+            ui.label("Errors");
             ui.label(format!(
-                "{} ({} samples missing)",
-                s.stats.seq_gaps, s.stats.missing_samples
+                "{} CRC, {} gaps ({} missing), {} junk bytes",
+                s.stats.crc_errors, s.stats.seq_gaps, s.stats.missing_samples, s.stats.junk_bytes
             ));
-            ui.end_row();
-            ui.label("Junk bytes");
-            ui.label(s.stats.junk_bytes.to_string());
             ui.end_row();
         });
 }

@@ -260,7 +260,7 @@ impl App {
                     ui.weak("F5 start · F6 pause · F7 finish recording · F9 solve · Ctrl+S export · Ctrl+1/2/3 screens");
                 }
             }
-            if self.status.is_some() && ui.small_button("✕").on_hover_text("dismiss").clicked() {
+            if self.status.is_some() && ui.small_button("Dismiss").on_hover_text("dismiss").clicked() {
                 self.status = None;
             }
         });

@@ -20,14 +20,19 @@ use crate::solve::stage1::{self, Selection};
 use crate::solve::stage2::GroundModel;
 use crate::solve::{self, Calibration};
 
+/// One component before and after calibration: (s since the flight's start, nT/m), decimated.
+struct BeforeAfter {
+    before: Vec<[f64; 2]>,
+    after: Vec<[f64; 2]>,
+}
+
 /// A finished solve and its plots.
 pub struct SolveResult {
     pub cal: Calibration,
     pub flight: PathBuf,
     pub ground: PathBuf,
-    /// Per component: (before, after stage 1 and the scales) over the used flight samples,
-    /// decimated; x in s since the flight's start.
-    fig3: Vec<(Vec<[f64; 2]>, Vec<[f64; 2]>)>,
+    /// Per component, over the flight samples stage 1 used (the paper's Fig. 3).
+    fig3: Vec<BeforeAfter>,
 }
 
 /// Everything the solve thread needs.
@@ -82,10 +87,10 @@ fn run(
                 .zip(&corrected.g)
                 .map(|(t, g)| [t - t0, g[k]])
                 .collect();
-            (
-                plot::decimate(&before, plot::MAX_POINTS),
-                plot::decimate(&after, plot::MAX_POINTS),
-            )
+            BeforeAfter {
+                before: plot::decimate(&before, plot::MAX_POINTS),
+                after: plot::decimate(&after, plot::MAX_POINTS),
+            }
         })
         .collect();
     Ok(SolveResult {
@@ -288,8 +293,7 @@ impl App {
                 &folder,
             );
             ui.horizontal(|ui| {
-                ui.label("Ground model");
-                egui::ComboBox::from_id_salt("ground-model")
+                egui::ComboBox::from_label("Ground model")
                     .selected_text(match self.solve.ground_model {
                         GroundModel::Auto => "automatic",
                         GroundModel::FullTensor => "full tensor",
@@ -469,14 +473,14 @@ impl App {
                 }
             });
         ui.label(format!(
-            "C_T on the ground: mean {:.2} nT/m, spread {:.3} → {:.3} nT/m",
+            "C_T on the ground: mean {:.2} nT/m, spread {:.3} to {:.3} nT/m",
             s2.ct_mean_nt_m, s2.ct_spread_before_nt_m, s2.ct_spread_after_nt_m
         ));
         if cal.warnings.is_empty() {
             ui.colored_label(super::theme::good(ui.visuals()), "No warnings.");
         }
         for w in &cal.warnings {
-            ui.colored_label(ui.visuals().warn_fg_color, format!("⚠ {w}"));
+            ui.colored_label(ui.visuals().warn_fg_color, format!("Warning: {w}"));
         }
         ui.add_space(6.0);
         ui.horizontal(|ui| {
@@ -486,7 +490,7 @@ impl App {
             }
         });
         let k = self.solve.figure_component.min(5);
-        let (before, after) = &r.fig3[k];
+        let BeforeAfter { before, after } = &r.fig3[k];
         egui_plot::Plot::new("fig3")
             .height(230.0)
             .allow_scroll(false)

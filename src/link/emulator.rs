@@ -134,6 +134,12 @@ impl Stream {
         (s, out, fate)
     }
 
+    /// The total-field reading an operator would take at the simulated rotation point, nT
+    /// (ground streams).
+    pub fn site_total_field_nt(&self) -> Option<f64> {
+        self.log.site_total_field_nt
+    }
+
     /// Samples per second.
     pub fn rate_hz(&self) -> f64 {
         1e6 / self.period_us
