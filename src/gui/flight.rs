@@ -158,7 +158,8 @@ impl FlightPane {
 }
 
 impl App {
-    fn open_flight(&mut self, ctx: &egui::Context) {
+    /// Imports the flight log named in the path field, in the background.
+    pub fn open_flight(&mut self, ctx: &egui::Context) {
         let Some(path) = self.flight.field.path() else {
             self.error("type the flight log's path or browse for it");
             return;
@@ -357,13 +358,16 @@ impl App {
                 }
             }
         };
-        let height = ((ui.available_height() - 30.0) / 2.0).clamp(170.0, 260.0);
+        // Both rows of plots on screen when the window allows.
+        let visible = ui.clip_rect().bottom() - ui.cursor().top();
+        let height = ((visible - 70.0) / 2.0).clamp(150.0, 320.0);
         ui.columns(2, |cols| {
             if data.altitude.is_empty() {
                 cols[0].label("No position topic: no altitude or track. Pick a time range to leave out the climb and descent.");
             } else {
                 cols[0].label("Altitude (green: samples used)");
-                egui_plot::Plot::new("altitude")
+                egui_plot::Plot::new("altitude").y_axis_min_width(56.0)
+                .y_grid_spacer(plot::grid_1_2_5)
                     .height(height)
                     .allow_scroll(false)
                     .x_axis_label("time since start, s")
@@ -373,9 +377,12 @@ impl App {
                         p.line(egui_plot::Line::new("altitude", data.altitude.clone()));
                     });
                 cols[1].label("Track");
-                egui_plot::Plot::new("track")
+                // A degree of longitude is cos(latitude) of one of latitude.
+                let lat = data.track.first().map_or(0.0, |p| p[1]);
+                egui_plot::Plot::new("track").y_axis_min_width(56.0)
+                .y_grid_spacer(plot::grid_1_2_5)
                     .height(height)
-                    .data_aspect(1.0)
+                    .data_aspect(lat.to_radians().cos().max(0.05) as f32)
                     .allow_scroll(false)
                     .x_axis_label("longitude, °")
                     .y_axis_label("latitude, °")
@@ -386,6 +393,8 @@ impl App {
         });
         ui.label("Raw components (fluxgate differences over the baseline, uncorrected)");
         egui_plot::Plot::new("raw")
+            .y_axis_min_width(56.0)
+            .y_grid_spacer(plot::grid_1_2_5)
             .height(height)
             .allow_scroll(false)
             .legend(egui_plot::Legend::default())

@@ -683,7 +683,7 @@ impl App {
                 ui.vertical(|ui| {
                     ui.label(title);
                     let dir = attitude.map(|a| Coverage::axis_direction(&a, axis));
-                    coverage_map(ui, &s.coverage, axis, dir, vec2(290.0, 150.0));
+                    coverage_map(ui, &s.coverage, axis, dir, vec2(250.0, 150.0));
                 });
             }
             ui.vertical(|ui| {
@@ -707,6 +707,8 @@ impl App {
             let shifted: Vec<[f64; 2]> = s.ct_trace.iter().map(|p| [p[0] - t0, p[1]]).collect();
             let points = plot::decimate(&shifted, plot::MAX_POINTS);
             egui_plot::Plot::new("live-ct")
+                .y_axis_min_width(56.0)
+                .y_grid_spacer(plot::grid_1_2_5)
                 .height(170.0)
                 .allow_scroll(false)
                 .x_axis_label("time since connecting, s")
@@ -770,8 +772,14 @@ fn coverage_map(
     now: Option<Vector3<f64>>,
     size: Vec2,
 ) {
-    let (response, painter) = ui.allocate_painter(size + vec2(0.0, 18.0), Sense::hover());
-    let rect = egui::Rect::from_min_size(response.rect.min, size);
+    // Room on the left for "up"/"down", below for the compass points, and at the sides for
+    // the ring around a direction on the edge.
+    let margin = vec2(40.0, 10.0);
+    let (response, painter) = ui.allocate_painter(
+        size + vec2(margin.x + margin.y, 20.0 + margin.y),
+        Sense::hover(),
+    );
+    let rect = egui::Rect::from_min_size(response.rect.min + margin, size);
     let visuals = ui.visuals();
     let (full, empty, ink) = (
         theme::filled(visuals),
@@ -801,20 +809,13 @@ fn coverage_map(
             ink,
         );
     }
-    painter.text(
-        rect.left_top() + vec2(3.0, 1.0),
-        Align2::LEFT_TOP,
-        "up",
-        font.clone(),
-        ink,
-    );
-    painter.text(
-        rect.left_bottom() + vec2(3.0, -1.0),
-        Align2::LEFT_BOTTOM,
-        "down",
-        font,
-        ink,
-    );
+    for (anchor, align, name) in [
+        (rect.left_top(), Align2::RIGHT_TOP, "up"),
+        (rect.left_center(), Align2::RIGHT_CENTER, "level"),
+        (rect.left_bottom(), Align2::RIGHT_BOTTOM, "down"),
+    ] {
+        painter.text(anchor - vec2(4.0, 0.0), align, name, font.clone(), ink);
+    }
     if let Some(d) = now {
         let [u, v] = coverage::map_position(&d);
         let p = rect.min + vec2(u as f32 * rect.width(), v as f32 * rect.height());
@@ -834,7 +835,7 @@ fn coverage_map(
 
 /// The instrument's axes in the world, seen from the south-west and a little above.
 fn attitude_view(ui: &mut egui::Ui, attitude_deg: Option<[f64; 3]>, size: f32) {
-    let (response, painter) = ui.allocate_painter(vec2(size, size + 20.0), Sense::hover());
+    let (response, painter) = ui.allocate_painter(vec2(size, size), Sense::hover());
     let centre = response.rect.min + vec2(size / 2.0, size / 2.0);
     let radius = size * 0.42;
     let visuals = ui.visuals();
@@ -875,16 +876,13 @@ fn attitude_view(ui: &mut egui::Ui, attitude_deg: Option<[f64; 3]>, size: f32) {
             colors[i],
         );
     }
-    painter.text(
-        response.rect.center_bottom(),
-        Align2::CENTER_BOTTOM,
-        format!(
-            "roll {:.0}°  pitch {:.0}°  heading {:.0}°",
+    ui.label(
+        RichText::new(format!(
+            "roll {:.0}°  pitch {:.0}°\nheading {:.0}°",
             att[0],
             att[1],
             att[2].rem_euclid(360.0)
-        ),
-        font,
-        ink,
+        ))
+        .size(13.0),
     );
 }

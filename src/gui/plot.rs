@@ -43,6 +43,51 @@ pub fn decimated(x: &[f64], y: impl Fn(usize) -> f64, max_points: usize) -> Vec<
     decimate(&points, max_points)
 }
 
+/// Grid marks at round numbers of a 1-2-5 series (egui_plot's default is powers of ten, which leaves a short
+/// axis over a narrow range, like C_T's, with one number or none).
+pub fn grid_1_2_5(input: egui_plot::GridInput) -> Vec<egui_plot::GridMark> {
+    let (lo, hi) = input.bounds;
+    let base = input.base_step_size.max(f64::MIN_POSITIVE);
+    let nice = |at_least: f64| {
+        let decade = 10f64.powf(at_least.log10().floor());
+        [1.0, 2.0, 5.0, 10.0]
+            .into_iter()
+            .map(|m| m * decade)
+            .find(|s| *s >= at_least)
+            .unwrap_or(10.0 * decade)
+    };
+    // The finest step and two coarser ones, each a multiple of the finer: lines of three
+    // weights (1, 5, 10 / 2, 10, 20 / 5, 10, 50).
+    let fine = nice(base);
+    let mantissa = (fine / 10f64.powf(fine.log10().floor())).round();
+    let steps = match mantissa as u32 {
+        1 | 2 => [fine, 5.0 * fine, 10.0 * fine],
+        _ => [fine, 2.0 * fine, 10.0 * fine],
+    };
+    let mut marks: Vec<egui_plot::GridMark> = Vec::new();
+    for step in steps {
+        let first = (lo / step).ceil() as i64;
+        let last = (hi / step).floor() as i64;
+        if last - first > 2000 {
+            continue;
+        }
+        for k in first..=last {
+            let value = k as f64 * step;
+            match marks
+                .iter_mut()
+                .find(|m| (m.value - value).abs() < step * 1e-6)
+            {
+                Some(m) => m.step_size = step,
+                None => marks.push(egui_plot::GridMark {
+                    value,
+                    step_size: step,
+                }),
+            }
+        }
+    }
+    marks
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -67,5 +112,30 @@ mod tests {
             (-5000.0 + ((54_321 * 7919) % 1000) as f64, 999.0)
         );
         assert_eq!(decimate(&points[..10], 1000).len(), 10);
+    }
+
+    #[test]
+    fn grid_marks_are_round_numbers_with_the_coarsest_step_winning() {
+        let marks = grid_1_2_5(egui_plot::GridInput {
+            bounds: (161.3, 170.2),
+            base_step_size: 0.8,
+        });
+        let at = |v: f64| {
+            marks
+                .iter()
+                .find(|m| (m.value - v).abs() < 1e-9)
+                .map(|m| m.step_size)
+        };
+        assert_eq!(at(163.0), Some(1.0));
+        assert_eq!(at(165.0), Some(5.0));
+        assert_eq!(at(170.0), Some(10.0));
+        assert_eq!(at(161.0), None);
+        let marks = grid_1_2_5(egui_plot::GridInput {
+            bounds: (0.0, 100.0),
+            base_step_size: 3.0,
+        });
+        let steps: std::collections::BTreeSet<u64> =
+            marks.iter().map(|m| m.step_size as u64).collect();
+        assert_eq!(steps.into_iter().collect::<Vec<_>>(), vec![5, 10, 50]);
     }
 }

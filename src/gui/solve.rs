@@ -144,7 +144,8 @@ impl SolvePane {
 }
 
 impl App {
-    fn start_solve(&mut self, ctx: &egui::Context) {
+    /// Solves both stages in the background on the imported flight and the named ground log.
+    pub fn start_solve(&mut self, ctx: &egui::Context) {
         if self.solve.job.is_some() {
             return;
         }
@@ -492,6 +493,8 @@ impl App {
         let k = self.solve.figure_component.min(5);
         let BeforeAfter { before, after } = &r.fig3[k];
         egui_plot::Plot::new("fig3")
+            .y_axis_min_width(56.0)
+            .y_grid_spacer(plot::grid_1_2_5)
             .height(230.0)
             .allow_scroll(false)
             .legend(egui_plot::Legend::default())
