@@ -628,22 +628,24 @@ impl App {
                 .size(18.0),
             ),
         );
-        let (text, color) = match s.verdict() {
-            Verdict::Enough => (
+        let finished = recording == RecordState::Idle && s.coverage.samples() > 0;
+        let (text, color) = match (s.verdict(), recording) {
+            (_, RecordState::Idle) if finished => (
+                "Recording finished: the maps show what it covered. Solve on screen 3, or Start a new one.".to_string(),
+                ui.visuals().text_color(),
+            ),
+            (_, RecordState::Idle) => (
+                "Press Start to record; the guide counts recorded samples only.".to_string(),
+                ui.visuals().text_color(),
+            ),
+            (Verdict::Enough, _) => (
                 format!(
                     "Enough: stage 2 is well determined. Finish the recording ({}).",
                     ui.ctx().format_shortcut(&keys::FINISH)
                 ),
                 theme::good(ui.visuals()),
             ),
-            Verdict::NotYet(hint) => (
-                if recording == RecordState::Idle {
-                    "Press Start to record; the guide counts recorded samples only.".to_string()
-                } else {
-                    hint
-                },
-                ui.visuals().text_color(),
-            ),
+            (Verdict::NotYet(hint), _) => (hint, ui.visuals().text_color()),
         };
         ui.label(RichText::new(text).size(20.0).color(color).strong());
         let [fx, fz] = s.coverage.fractions();

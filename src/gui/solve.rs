@@ -197,10 +197,10 @@ impl App {
                 self.info(format!(
                     "solved ({} ground model){}: export the coefficient file",
                     r.cal.ground_model,
-                    if n > 0 {
-                        format!(", {n} warnings")
-                    } else {
-                        String::new()
+                    match n {
+                        0 => String::new(),
+                        1 => ", 1 warning".into(),
+                        _ => format!(", {n} warnings"),
                     }
                 ));
                 let from = r.flight.display().to_string();
@@ -415,39 +415,11 @@ impl App {
         let cal = &r.cal;
         ui.heading(format!("Results ({} ground model)", cal.ground_model));
         let s1 = &cal.stage1;
+        let s2 = &cal.stage2;
         ui.label(format!(
             "Stage 1, high-altitude flight: {} samples, {}",
             s1.samples_used, s1.selection
         ));
-        egui::Grid::new("table-1")
-            .num_columns(4)
-            .striped(true)
-            .min_col_width(90.0)
-            .show(ui, |ui| {
-                for h in [
-                    "Component",
-                    "RMS before (nT/m)",
-                    "RMS after (nT/m)",
-                    "Improvement ratio",
-                ] {
-                    ui.strong(h);
-                }
-                ui.end_row();
-                for f in &s1.components {
-                    ui.label(f.component);
-                    ui.monospace(format!("{:.3}", f.rms_before_nt_m));
-                    ui.monospace(format!("{:.3}", f.rms_after_nt_m));
-                    ui.monospace(format!("{:.1}", f.improvement_ratio));
-                    ui.end_row();
-                }
-                ui.label("C_T");
-                ui.monospace(format!("{:.3}", s1.ct.rms_before_nt_m));
-                ui.monospace(format!("{:.3}", s1.ct.rms_after_nt_m));
-                ui.monospace(format!("{:.1}", s1.ct.improvement_ratio));
-                ui.end_row();
-            });
-        ui.add_space(6.0);
-        let s2 = &cal.stage2;
         ui.label(format!(
             "Stage 2, ground rotation: {} samples, turned up to {:.0}°; scales {}",
             s2.samples_used,
@@ -457,22 +429,54 @@ impl App {
                 None => "from the invariant fit (relative only: no total field)".into(),
             }
         ));
-        egui::Grid::new("scales")
-            .num_columns(4)
-            .striped(true)
-            .show(ui, |ui| {
-                for h in ["Scale", "p", "± (1σ)", "± %"] {
-                    ui.strong(h);
-                }
-                ui.end_row();
-                for s in &s2.scales {
-                    ui.label(format!("p_{}", &s.component[1..]));
-                    ui.monospace(format!("{:.5}", s.p));
-                    ui.monospace(format!("{:.5}", s.sigma));
-                    ui.monospace(format!("{:.3}", 100.0 * s.sigma / s.p));
+        ui.horizontal_top(|ui| {
+            egui::Grid::new("table-1")
+                .num_columns(4)
+                .striped(true)
+                .min_row_height(22.0)
+                .min_col_width(80.0)
+                .show(ui, |ui| {
+                    for h in [
+                        "Component",
+                        "RMS before (nT/m)",
+                        "RMS after (nT/m)",
+                        "Improvement ratio",
+                    ] {
+                        ui.strong(h);
+                    }
                     ui.end_row();
-                }
-            });
+                    for f in &s1.components {
+                        ui.label(f.component);
+                        ui.monospace(format!("{:.3}", f.rms_before_nt_m));
+                        ui.monospace(format!("{:.3}", f.rms_after_nt_m));
+                        ui.monospace(format!("{:.1}", f.improvement_ratio));
+                        ui.end_row();
+                    }
+                    ui.label("C_T");
+                    ui.monospace(format!("{:.3}", s1.ct.rms_before_nt_m));
+                    ui.monospace(format!("{:.3}", s1.ct.rms_after_nt_m));
+                    ui.monospace(format!("{:.1}", s1.ct.improvement_ratio));
+                    ui.end_row();
+                });
+            ui.add_space(16.0);
+            egui::Grid::new("scales")
+                .num_columns(4)
+                .striped(true)
+                .min_row_height(22.0)
+                .show(ui, |ui| {
+                    for h in ["Scale", "p", "± (1σ)", "± %"] {
+                        ui.strong(h);
+                    }
+                    ui.end_row();
+                    for s in &s2.scales {
+                        ui.label(format!("p_{}", &s.component[1..]));
+                        ui.monospace(format!("{:.5}", s.p));
+                        ui.monospace(format!("{:.5}", s.sigma));
+                        ui.monospace(format!("{:.3}", 100.0 * s.sigma / s.p));
+                        ui.end_row();
+                    }
+                });
+        });
         ui.label(format!(
             "C_T on the ground: mean {:.2} nT/m, spread {:.3} to {:.3} nT/m",
             s2.ct_mean_nt_m, s2.ct_spread_before_nt_m, s2.ct_spread_after_nt_m
@@ -495,7 +499,7 @@ impl App {
         egui_plot::Plot::new("fig3")
             .y_axis_min_width(56.0)
             .y_grid_spacer(plot::grid_1_2_5)
-            .height(230.0)
+            .height(((ui.clip_rect().bottom() - ui.cursor().top()) - 10.0).clamp(180.0, 400.0))
             .allow_scroll(false)
             .legend(egui_plot::Legend::default())
             .x_axis_label("flight time, s")
