@@ -218,6 +218,11 @@ fn settings_are_remembered_between_runs() {
         click(&mut h, "Dark");
         click(&mut h, "A+");
         set_text(&mut h, "Device path", "/dev/ttyFAKE7");
+        click(&mut h, "Settings");
+        h.get_by_role_and_label(Role::SpinButton, "x baseline (fluxgates 0-1)")
+            .set_value_accesskit(0.125);
+        h.step();
+        h.step();
         drop(h);
     }
     let (s, note) = Settings::load(&path);
@@ -225,6 +230,7 @@ fn settings_are_remembered_between_runs() {
     assert_eq!(s.port, "/dev/ttyFAKE7");
     assert_eq!(s.theme, gradcal::gui::settings::ThemeChoice::Dark);
     assert!((s.ui_scale - 1.1).abs() < 1e-6);
+    assert_eq!(s.baseline_x_m, 0.125);
     let mut h = harness(App::new(Some(path)));
     h.step();
     assert_eq!(

@@ -860,11 +860,19 @@ fn attitude_view(ui: &mut egui::Ui, attitude_deg: Option<[f64; 3]>, size: f32) {
     };
     let [r, p, y] = att.map(f64::to_radians);
     let rot = crate::geometry::nav_from_body(r, p, y);
-    let colors = [
-        Color32::from_rgb(210, 30, 30),
-        Color32::from_rgb(20, 150, 40),
-        Color32::from_rgb(30, 80, 230),
-    ];
+    let colors = if visuals.dark_mode {
+        [
+            Color32::from_rgb(255, 90, 90),
+            Color32::from_rgb(80, 220, 100),
+            Color32::from_rgb(110, 160, 255),
+        ]
+    } else {
+        [
+            Color32::from_rgb(210, 30, 30),
+            Color32::from_rgb(20, 150, 40),
+            Color32::from_rgb(30, 80, 230),
+        ]
+    };
     for (i, name) in ["x", "y", "z"].into_iter().enumerate() {
         let mut body = Vector3::zeros();
         body[i] = 1.0;

@@ -82,6 +82,7 @@ pub struct App {
     pub flight: flight::FlightPane,
     pub solve: solve::SolvePane,
     applied_style: Option<(settings::ThemeChoice, f32)>,
+    settings_open: bool,
 }
 
 impl App {
@@ -103,6 +104,7 @@ impl App {
             status: None,
             pressed: Vec::new(),
             applied_style: None,
+            settings_open: false,
         };
         if let Some(n) = note {
             app.error(n);
@@ -160,6 +162,14 @@ impl App {
     /// Draws one frame.
     pub fn show(&mut self, ui: &mut egui::Ui) {
         let ctx = ui.ctx().clone();
+        // egui's own Ctrl +/- zoom changes the scale too: keep the setting in step.
+        let zoom = ctx.zoom_factor();
+        if let Some((theme, applied)) = self.applied_style
+            && (zoom - applied).abs() > 1e-3
+        {
+            self.settings.ui_scale = zoom;
+            self.applied_style = Some((theme, zoom));
+        }
         let choice = (self.settings.theme, self.settings.ui_scale);
         if self.applied_style != Some(choice) {
             theme::apply(&ctx, choice.0, choice.1);
@@ -199,7 +209,53 @@ impl App {
                     Tab::Solve => self.solve_ui(ui),
                 });
         });
+        self.settings_window(&ctx);
         self.save_settings_if_changed();
+    }
+
+    /// The settings that have no place on a screen.
+    fn settings_window(&mut self, ctx: &egui::Context) {
+        let mut open = self.settings_open;
+        egui::Window::new("Settings")
+            .open(&mut open)
+            .resizable(false)
+            .show(ctx, |ui| {
+                let s = &mut self.settings;
+                ui.label("Baselines for logs without instrument info (CSV logs):");
+                egui::Grid::new("settings-grid")
+                    .num_columns(2)
+                    .show(ui, |ui| {
+                        for (name, value) in [
+                            ("x baseline (fluxgates 0-1)", &mut s.baseline_x_m),
+                            ("z baseline (fluxgates 2-3)", &mut s.baseline_z_m),
+                        ] {
+                            let l = ui.label(name);
+                            ui.add(
+                                egui::DragValue::new(value)
+                                    .range(0.01..=2.0)
+                                    .speed(0.001)
+                                    .fixed_decimals(3)
+                                    .suffix(" m"),
+                            )
+                            .labelled_by(l.id);
+                            ui.end_row();
+                        }
+                    });
+                ui.separator();
+                for (name, folder) in [
+                    ("New recordings go to", &s.recording_folder),
+                    ("Flight logs from", &s.flight_folder),
+                    ("Coefficient files to", &s.export_folder),
+                ] {
+                    ui.label(format!("{name} {}", folder.display()));
+                }
+                ui.separator();
+                ui.weak(match &self.settings_path {
+                    Some(p) => format!("Kept in {}", p.display()),
+                    None => "Not kept: no config folder is known".to_string(),
+                });
+            });
+        self.settings_open = open;
     }
 
     fn top_bar(&mut self, ui: &mut egui::Ui) {
@@ -239,6 +295,8 @@ impl App {
                     s.ui_scale = (s.ui_scale - 0.1).max(0.6);
                 }
                 ui.label("Scale");
+                ui.separator();
+                ui.toggle_value(&mut self.settings_open, "Settings");
                 ui.separator();
                 ui.selectable_value(&mut s.theme, settings::ThemeChoice::Dark, "Dark");
                 ui.selectable_value(&mut s.theme, settings::ThemeChoice::Sunlight, "Sunlight");
