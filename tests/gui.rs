@@ -119,6 +119,10 @@ fn the_main_flow_from_emulator_to_exported_file() {
         .clone()
         .expect("a finished recording");
     assert!(recording.samples > 1000, "{recording:?}");
+    eprintln!(
+        "enough after {} samples ({:.0} s of rotation)",
+        recording.samples, recording.duration_s
+    );
     assert!(shows(
         &h,
         &format!("recorded {} samples", recording.samples)

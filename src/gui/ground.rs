@@ -713,7 +713,7 @@ impl App {
                 .y_grid_spacer(plot::grid_1_2_5)
                 .height(170.0)
                 .allow_scroll(false)
-                .x_axis_label("time since connecting, s")
+                .x_axis_label("instrument clock since connecting, s")
                 .y_axis_label("C_T, nT/m")
                 .show(ui, |p| p.line(egui_plot::Line::new("C_T", points)));
         }

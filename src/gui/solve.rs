@@ -487,6 +487,27 @@ impl App {
         for w in &cal.warnings {
             ui.colored_label(ui.visuals().warn_fg_color, format!("Warning: {w}"));
         }
+        if let Some(f) = &cal.full_tensor {
+            egui::CollapsingHeader::new(format!(
+                "Full-tensor mixing per baseline (worst cross-term uncertainty {:.0} % of its prior)",
+                100.0 * f.worst_prior_ratio
+            ))
+            .id_salt("mixing")
+            .show(ui, |ui| {
+                for (name, m, sd) in [
+                    ("M_x", &f.mixing.x, &f.sigma.x),
+                    ("M_z", &f.mixing.z, &f.sigma.z),
+                ] {
+                    ui.label(name);
+                    for r in 0..3 {
+                        let cells: Vec<String> = (0..3)
+                            .map(|c| format!("{:+.5} ± {:.5}", m[r][c], sd[r][c]))
+                            .collect();
+                        ui.monospace(cells.join("   "));
+                    }
+                }
+            });
+        }
         ui.add_space(6.0);
         ui.horizontal(|ui| {
             ui.label("Before and after (Fig. 3):");
