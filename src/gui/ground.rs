@@ -208,15 +208,14 @@ impl App {
             Link::Starting { path, since, .. } => match path.try_recv() {
                 Ok(Ok((device, site_field))) => {
                     self.ground.emulated_site_field_nt = site_field;
-                    let Link::Starting { emulator, .. } =
+                    if let Link::Starting { emulator, .. } =
                         std::mem::replace(&mut self.ground.link, Link::Idle)
-                    else {
-                        unreachable!()
-                    };
-                    let label = format!("built-in emulator ({device})");
-                    match self.connect_to(&device, &label, Some(emulator)) {
-                        Ok(()) => self.info(format!("connected to the {label}")),
-                        Err(e) => self.error(e),
+                    {
+                        let label = format!("built-in emulator ({device})");
+                        match self.connect_to(&device, &label, Some(emulator)) {
+                            Ok(()) => self.info(format!("connected to the {label}")),
+                            Err(e) => self.error(e),
+                        }
                     }
                 }
                 Ok(Err(e)) => failure = Some(format!("the emulator did not start: {e}")),
