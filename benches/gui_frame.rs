@@ -42,6 +42,32 @@ fn frame(ctx: &egui::Context, app: &mut App, t: f64) -> f64 {
     start.elapsed().as_secs_f64() * 1e3
 }
 
+/// Draws frames while a background job runs (at most `limit_s`).
+fn wait_while(
+    ctx: &egui::Context,
+    app: &mut App,
+    t: &mut f64,
+    limit_s: u64,
+    busy: impl Fn(&App) -> bool,
+) {
+    let start = Instant::now();
+    while busy(app) && start.elapsed().as_secs() < limit_s {
+        frame(ctx, app, *t);
+        *t += 1.0 / 60.0;
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+}
+
+/// Times `n` frames of a still screen.
+fn frames(ctx: &egui::Context, app: &mut App, t: &mut f64, n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|_| {
+            *t += 1.0 / 60.0;
+            frame(ctx, app, *t)
+        })
+        .collect()
+}
+
 fn report(name: &str, mut ms: Vec<f64>) {
     ms.sort_by(f64::total_cmp);
     println!(
@@ -119,36 +145,20 @@ fn main() {
     app.tab = Tab::Flight;
     app.flight.field.text = fixtures.join("flight.mcap").display().to_string();
     app.open_flight(&ctx);
-    let start = Instant::now();
-    while app.flight.is_importing() && start.elapsed().as_secs() < 60 {
-        frame(&ctx, &mut app, t);
-        t += 1.0 / 60.0;
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
-    let flight_frames: Vec<f64> = (0..FRAMES / 2)
-        .map(|_| {
-            t += 1.0 / 60.0;
-            frame(&ctx, &mut app, t)
-        })
-        .collect();
-    report("flight screen (36,000 samples)", flight_frames);
+    wait_while(&ctx, &mut app, &mut t, 60, |app| app.flight.is_importing());
+    report(
+        "flight screen (36,000 samples)",
+        frames(&ctx, &mut app, &mut t, FRAMES / 2),
+    );
 
     // The results screen after solving the fixtures.
     app.tab = Tab::Solve;
     app.solve.ground.text = fixtures.join("ground.mcap").display().to_string();
     app.start_solve(&ctx);
-    let start = Instant::now();
-    while app.solve.is_solving() && start.elapsed().as_secs() < 120 {
-        frame(&ctx, &mut app, t);
-        t += 1.0 / 60.0;
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
+    wait_while(&ctx, &mut app, &mut t, 120, |app| app.solve.is_solving());
     assert!(app.solve.result.is_some(), "{:?}", app.status_text());
-    let results: Vec<f64> = (0..FRAMES / 2)
-        .map(|_| {
-            t += 1.0 / 60.0;
-            frame(&ctx, &mut app, t)
-        })
-        .collect();
-    report("results screen (table, Fig. 3)", results);
+    report(
+        "results screen (table, Fig. 3)",
+        frames(&ctx, &mut app, &mut t, FRAMES / 2),
+    );
 }

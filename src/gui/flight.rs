@@ -29,10 +29,8 @@ pub struct FlightData {
 }
 
 fn prepare(mut log: Log, settings_baselines: (f64, f64)) -> FlightData {
-    let baselines_from_settings = !log.info_in_log;
-    if baselines_from_settings {
-        (log.info.baseline_x_m, log.info.baseline_z_m) = settings_baselines;
-    }
+    let baselines_from_settings =
+        super::settings::baselines_when_missing(&mut log, settings_baselines);
     let t0 = log.t_s.first().copied().unwrap_or(0.0);
     let rel: Vec<f64> = log.t_s.iter().map(|t| t - t0).collect();
     let (altitude, track) = match &log.position {
@@ -252,14 +250,7 @@ impl App {
             self.open_flight(&ctx);
         }
         if let Some(job) = &self.flight.job {
-            let (phase, fraction) = job.progress();
-            ui.horizontal(|ui| {
-                ui.spinner();
-                ui.label(format!("importing: {phase}"));
-            });
-            if let Some(f) = fraction {
-                ui.add(egui::ProgressBar::new(f).show_percentage());
-            }
+            job.show(ui, "importing");
         }
         let Some(data) = &self.flight.data else {
             ui.label(

@@ -704,9 +704,10 @@ impl App {
                     .map(|c| format!(": {c:.2} nT/m"))
                     .unwrap_or_default()
             ));
+            // Decimated first, so only the plotted points are shifted to start at 0.
             let t0 = s.ct_trace.first().map_or(0.0, |p| p[0]);
-            let shifted: Vec<[f64; 2]> = s.ct_trace.iter().map(|p| [p[0] - t0, p[1]]).collect();
-            let points = plot::decimate(&shifted, plot::MAX_POINTS);
+            let mut points = plot::decimate(&s.ct_trace, plot::MAX_POINTS);
+            points.iter_mut().for_each(|p| p[0] -= t0);
             egui_plot::Plot::new("live-ct")
                 .y_axis_min_width(56.0)
                 .y_grid_spacer(plot::grid_1_2_5)

@@ -109,6 +109,23 @@ impl<T: Send + 'static> Job<T> {
         self.cancel.is_cancelled()
     }
 
+    /// A spinner with `what` and the phase (or that it is cancelling), and a bar when the
+    /// phase's size is known.
+    pub fn show(&self, ui: &mut egui::Ui, what: &str) {
+        let (phase, fraction) = self.progress();
+        ui.horizontal(|ui| {
+            ui.spinner();
+            ui.label(if self.is_cancelling() {
+                format!("{what}: cancelling…")
+            } else {
+                format!("{what}: {phase}")
+            });
+        });
+        if let Some(f) = fraction {
+            ui.add(egui::ProgressBar::new(f).show_percentage());
+        }
+    }
+
     /// (phase, fraction done when known).
     pub fn progress(&self) -> (String, Option<f32>) {
         let s = self

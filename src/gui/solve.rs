@@ -51,9 +51,7 @@ fn run(
     cancel: &crate::progress::Cancel,
 ) -> Result<SolveResult, String> {
     let mut ground = log::import_with(&inputs.ground, progress).map_err(|e| e.to_string())?;
-    if !ground.info_in_log {
-        (ground.info.baseline_x_m, ground.info.baseline_z_m) = inputs.no_info_baselines;
-    }
+    super::settings::baselines_when_missing(&mut ground, inputs.no_info_baselines);
     let mut settings = solve::Settings::default();
     settings.stage1.selection = inputs.selection.clone();
     settings.stage2.ground_model = inputs.ground_model;
@@ -67,29 +65,28 @@ fn run(
     let corrected = corrector.correct(flight, Some(&|i| mask[i]));
     let t0 = flight.t_s.first().copied().unwrap_or(0.0);
     let baselines = flight.info.baselines();
+    // The raw components of each corrected sample, computed once for all six plots.
+    let raw: Vec<[f64; 6]> = corrected
+        .index
+        .iter()
+        .map(|&i| geometry::raw_components(&flight.b_nt[i], &baselines))
+        .collect();
     let fig3 = Component::ALL
         .iter()
         .map(|c| {
             let k = c.index();
-            let before: Vec<[f64; 2]> = corrected
-                .index
-                .iter()
-                .map(|&i| {
-                    [
-                        flight.t_s[i] - t0,
-                        geometry::raw_components(&flight.b_nt[i], &baselines)[k],
-                    ]
-                })
-                .collect();
-            let after: Vec<[f64; 2]> = corrected
-                .t_s
-                .iter()
-                .zip(&corrected.g)
-                .map(|(t, g)| [t - t0, g[k]])
-                .collect();
+            let series = |g: &[[f64; 6]]| -> Vec<[f64; 2]> {
+                let points: Vec<[f64; 2]> = corrected
+                    .t_s
+                    .iter()
+                    .zip(g)
+                    .map(|(t, g)| [t - t0, g[k]])
+                    .collect();
+                plot::decimate(&points, plot::MAX_POINTS)
+            };
             BeforeAfter {
-                before: plot::decimate(&before, plot::MAX_POINTS),
-                after: plot::decimate(&after, plot::MAX_POINTS),
+                before: series(&raw),
+                after: series(&corrected.g),
             }
         })
         .collect();
@@ -339,16 +336,7 @@ impl App {
             }
         });
         if let Some(job) = &self.solve.job {
-            let (phase, fraction) = job.progress();
-            ui.horizontal(|ui| {
-                ui.spinner();
-                ui.label(if job.is_cancelling() {
-                    "cancelling…".to_string()
-                } else {
-                    phase
-                });
-            });
-            ui.add(egui::ProgressBar::new(fraction.unwrap_or(0.0)).show_percentage());
+            job.show(ui, "solving");
         }
         ui.separator();
         ui.heading("Export");
