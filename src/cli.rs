@@ -67,6 +67,14 @@ pub struct BatchArgs {
     /// Ignore any total field recorded in the ground log: relative scales only, as the paper.
     #[arg(long, conflicts_with = "total_field_nt")]
     pub no_total_field: bool,
+    /// One-sigma scale tolerance of a fluxgate axis (relative): fixes the common scale, with
+    /// its uncertainty, when no total field is given.
+    #[arg(long, value_name = "SD", default_value_t = 0.005)]
+    pub fluxgate_scale_sd: f64,
+    /// One-sigma uncertainty of each baseline in the info message, mm: no measurement here
+    /// can see the baselines' common error, so it is part of every sigma.
+    #[arg(long, value_name = "MM", default_value_t = 0.1)]
+    pub baseline_sd_mm: f64,
     /// Ground model: full-tensor mixing when the data determine it (auto), always (full-tensor),
     /// or one scale per component as the paper (scale-only).
     #[arg(long, value_enum, default_value_t = ModelArg::Auto)]
@@ -230,6 +238,37 @@ pub struct SimulateArgs {
     /// Ground logs: leave out the operator's total-field reading at the rotation point.
     #[arg(long)]
     pub no_site_field: bool,
+    /// Ground logs for validation: the site as the survey sees it (in the bird, at the
+    /// flight's offsets).
+    #[arg(long)]
+    pub survey_conditions: bool,
+    /// The ideal instrument: none of the real-world effects below (each can then be set alone).
+    #[arg(long)]
+    pub ideal: bool,
+    /// Ground logs: sd of each fluxgate offset's change since the flight, nT [default: 2].
+    #[arg(long, value_name = "NT")]
+    pub ground_offset_change_nt: Option<f64>,
+    /// AHRS white noise per sample, degrees sd [default: 0.3].
+    #[arg(long, value_name = "DEG")]
+    pub ahrs_noise_deg: Option<f64>,
+    /// How late the AHRS attitude is, ms [default: 20].
+    #[arg(long, value_name = "MS")]
+    pub ahrs_lag_ms: Option<f64>,
+    /// Fraction of samples whose attitude is invalid, in bursts [default: 0.02].
+    #[arg(long, value_name = "FRACTION")]
+    pub ahrs_invalid: Option<f64>,
+    /// Ground logs: the rotation centre's wander with the operator's hands, cm rms [default: 2].
+    #[arg(long, value_name = "CM")]
+    pub centre_motion_cm: Option<f64>,
+    /// Random-walk drift of every offset, sd after 15 minutes, nT [default: 0.01].
+    #[arg(long, value_name = "NT")]
+    pub offset_drift_nt: Option<f64>,
+    /// Largest error of each true baseline against the info message's, mm [default: 0.1].
+    #[arg(long, value_name = "MM")]
+    pub baseline_error_mm: Option<f64>,
+    /// Flight logs: the bird's own field at the cross centre, nT [default: 5].
+    #[arg(long, value_name = "NT")]
+    pub bird_field_nt: Option<f64>,
     /// MCAP file to write.
     #[arg(long, value_name = "MCAP")]
     pub out: PathBuf,
@@ -412,6 +451,8 @@ fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
         (None, None) => stage1::Selection::Auto,
     };
     settings.stage2.max_p_uncertainty = args.max_p_uncertainty;
+    settings.stage2.fluxgate_scale_sd = args.fluxgate_scale_sd;
+    settings.stage2.baseline_sd_m = args.baseline_sd_mm * 1e-3;
     settings.stage2.total_field_nt = args.total_field_nt;
     settings.stage2.ground_model = match args.ground_model {
         ModelArg::Auto => GroundModel::Auto,
@@ -549,16 +590,28 @@ fn stage2_report(cal: &Calibration, ground: &Path, mut out: String) -> String {
     let s2 = &cal.stage2;
     let _ = writeln!(
         out,
-        "\nStage 2, ground rotation: {} ({} samples, turned up to {:.0} deg)",
+        "\nStage 2, ground rotation: {} ({} samples, {} with attitude, turned up to {:.0} deg)",
         ground.display(),
         s2.samples_used,
+        s2.attitude_samples,
         s2.rotation_deg,
     );
-    let source = match s2.total_field_nt {
-        Some(f) => format!("from the total field {f:.1} nT at the rotation point"),
-        None => "from the invariant fit (relative only: no total field given)".to_string(),
+    let common = &s2.common_scale;
+    let source = match (s2.total_field_nt, common.implied_total_field_nt) {
+        (Some(f), Some(implied)) => format!(
+            "common scale from the total field {f:.1} nT at the rotation point (the fluxgates imply {implied:.0} +- {:.0} nT)",
+            common.implied_total_field_sigma_nt.unwrap_or(0.0)
+        ),
+        _ => format!(
+            "common scale from the fluxgates' tolerance (+- {:.2} %): no total field given",
+            100.0 * common.sigma
+        ),
     };
-    let _ = writeln!(out, "  scales {source}; invariant fit alongside");
+    let _ = writeln!(out, "  {source}");
+    let _ = writeln!(
+        out,
+        "  scale-only model (one p per component), invariant fit alongside:"
+    );
     for (s, inv) in s2.scales.iter().zip(&s2.invariant_scales) {
         let _ = writeln!(
             out,
@@ -573,19 +626,35 @@ fn stage2_report(cal: &Calibration, ground: &Path, mut out: String) -> String {
     }
     let _ = writeln!(
         out,
-        "  C_T mean {:.2} nT/m, spread {:.3} -> {:.3} nT/m; curl g_zx - g_xz rms {:.3} -> {:.3} nT/m",
+        "  C_T mean {:.2} nT/m, spread {:.3} -> {:.3} nT/m; curl g_zx - g_xz rms {:.3} -> {:.3} nT/m; noise {:.3} nT/m",
         s2.ct_mean_nt_m,
         s2.ct_spread_before_nt_m,
         s2.ct_spread_after_nt_m,
         s2.curl_rms_before_nt_m,
-        s2.curl_rms_after_nt_m
+        s2.curl_rms_after_nt_m,
+        s2.noise_nt_m
     );
     match &cal.full_tensor {
         Some(f) => {
+            let how = match (&f.frame, f.worst_prior_ratio) {
+                (Some(frame), _) => format!(
+                    "frame from the AHRS: attitude noise {:.2} deg rms, AHRS {:.1} / {:.1} ms later than fluxgates 0 / 1{}",
+                    frame.attitude_noise_deg,
+                    1e3 * frame.ahrs_lag_s[0],
+                    1e3 * frame.ahrs_lag_s[1],
+                    f.baseline_ratio
+                        .map(|(r, sd)| format!("; baselines' scale ratio {r:.5} +- {sd:.5}"))
+                        .unwrap_or_default()
+                ),
+                (None, Some(worst)) => format!(
+                    "frame of the reference fluxgates (no usable attitude); worst cross-term uncertainty {:.0} % of its prior",
+                    100.0 * worst
+                ),
+                (None, None) => "frame of the reference fluxgates".to_string(),
+            };
             let _ = writeln!(
                 out,
-                "Ground model: full-tensor (3x3 mixing per baseline; worst cross-term uncertainty {:.0} % of its prior; C_T spread {:.3} nT/m)",
-                100.0 * f.worst_prior_ratio,
+                "Ground model: full-tensor (3x3 mixing per baseline; {how}; C_T spread {:.3} nT/m)",
                 f.ct_spread_nt_m
             );
             for (name, m, sd) in [
@@ -606,9 +675,22 @@ fn stage2_report(cal: &Calibration, ground: &Path, mut out: String) -> String {
             }
         }
         None => {
-            let _ = writeln!(out, "Ground model: scale-only (one p per component)");
+            let _ = writeln!(
+                out,
+                "Ground model: scale-only (one p per component; frame of the reference fluxgates)"
+            );
         }
     }
+    let _ = writeln!(
+        out,
+        "Offset change since the flight (body-fixed, fitted on the ground, not exported), nT/m:"
+    );
+    let cells: Vec<String> = cal
+        .offset_change
+        .iter()
+        .map(|o| format!("{} {:+.2} +- {:.2}", o.component, o.nt_m, o.sigma))
+        .collect();
+    let _ = writeln!(out, "  {}", cells.join(", "));
     out
 }
 
@@ -716,6 +798,63 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
     s.site = args.site.unwrap_or(args.seed);
     if args.no_site_field {
         s.site_field_error_nt = None;
+    }
+    if args.ideal {
+        s.real = sim::RealWorld::none();
+    }
+    s.survey_conditions = args.survey_conditions;
+    let r = &mut s.real;
+    for (name, value, target, unit) in [
+        (
+            "--ground-offset-change-nt",
+            args.ground_offset_change_nt,
+            &mut r.ground_offset_change_nt,
+            1.0,
+        ),
+        (
+            "--ahrs-noise-deg",
+            args.ahrs_noise_deg,
+            &mut r.ahrs_noise_deg,
+            1.0,
+        ),
+        ("--ahrs-lag-ms", args.ahrs_lag_ms, &mut r.ahrs_lag_s, 1e-3),
+        (
+            "--centre-motion-cm",
+            args.centre_motion_cm,
+            &mut r.centre_motion_m,
+            1e-2,
+        ),
+        (
+            "--offset-drift-nt",
+            args.offset_drift_nt,
+            &mut r.offset_drift_nt,
+            1.0,
+        ),
+        (
+            "--baseline-error-mm",
+            args.baseline_error_mm,
+            &mut r.baseline_error_m,
+            1e-3,
+        ),
+        (
+            "--bird-field-nt",
+            args.bird_field_nt,
+            &mut r.bird_field_nt,
+            1.0,
+        ),
+    ] {
+        if let Some(v) = value {
+            if !(v.is_finite() && (0.0..=1e6).contains(&v)) {
+                bail!("{name} must be zero or positive, got {v}");
+            }
+            *target = v * unit;
+        }
+    }
+    if let Some(f) = args.ahrs_invalid {
+        if !(0.0..=0.9).contains(&f) {
+            bail!("--ahrs-invalid must be a fraction between 0 and 0.9, got {f}");
+        }
+        r.ahrs_invalid_fraction = f;
     }
     for (name, v) in [("--duration-s", s.duration_s), ("--rate-hz", s.rate_hz)] {
         if !(v.is_finite() && v > 0.0) {

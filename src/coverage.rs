@@ -340,7 +340,7 @@ mod tests {
         let mut c = Coverage::new();
         let mut enough_at = None;
         for (k, b) in log.b_nt.iter().enumerate() {
-            c.add(Some(att[k]), b, None);
+            c.add(att[k], b, None);
             if enough_at.is_none() && c.verdict() == Verdict::Enough {
                 enough_at = Some(k);
             }
@@ -356,8 +356,13 @@ mod tests {
     fn the_prediction_matches_stage_2_and_reaches_enough_with_coefficients() {
         use crate::progress::{Cancel, Silent};
         use crate::sim::{Kind, Settings, simulate};
-        let (flight, _) = simulate(&Settings::new(Kind::Flight, 1));
-        let (ground, _) = simulate(&Settings::new(Kind::Ground, 1));
+        // An ideal instrument turned about its centre: what the orientations alone allow.
+        let ideal = |kind| Settings {
+            real: crate::sim::RealWorld::none(),
+            ..Settings::new(kind, 1)
+        };
+        let (flight, _) = simulate(&ideal(Kind::Flight));
+        let (ground, _) = simulate(&ideal(Kind::Ground));
         let s1 =
             crate::solve::stage1::solve(&flight, &Default::default(), &Silent, &Cancel::default())
                 .unwrap();
@@ -370,22 +375,14 @@ mod tests {
             &Cancel::default(),
         )
         .unwrap();
-        let actual = s2
-            .report
-            .invariant_scales
-            .iter()
-            .map(|s| s.sigma / s.p)
-            .fold(0.0, f64::max);
+        let fit = s2.invariant.as_ref().expect("the invariant fit");
+        let actual = (0..6).map(|i| fit.sigma(i) / fit.q[i]).fold(0.0, f64::max);
         let corrector = crate::coefficients::apply::Corrector::new(&s1.coefficients).unwrap();
         let att = ground.attitude_deg.as_ref().unwrap();
         let mut c = Coverage::new();
         let n = ground.b_nt.len();
         for (k, (a, b)) in att.iter().zip(&ground.b_nt).enumerate().take(n - 3).skip(3) {
-            c.add(
-                Some(*a),
-                b,
-                Some(corrector.unscaled_components(&ground.b_nt, k)),
-            );
+            c.add(*a, b, Some(corrector.unscaled_components(&ground.b_nt, k)));
         }
         let predicted = c.predicted_sigma().unwrap();
         assert!(

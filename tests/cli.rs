@@ -100,7 +100,10 @@ fn batch_without_inputs_runs_the_whole_job_on_the_fixtures() {
         after < 0.75,
         "stage 1 on the fixture flight reaches the floor: {after}"
     );
-    assert_eq!(quality["stage2"]["scale_source"], "total-field");
+    // The fixture ground log has the AHRS: the frame and the scales come from it.
+    assert_eq!(quality["stage2"]["scale_source"], "AHRS");
+    assert_eq!(quality["frame_source"], "AHRS");
+    assert!(text.contains("Offset change since the flight"), "{text}");
     // Scales agree with the simulator's truth.
     let truth = Truth::read(&repo("fixtures/ground.truth.json")).unwrap();
     for c in gradcal::geometry::Component::ALL {
@@ -224,14 +227,25 @@ fn apply_follows_the_spec_formula_and_reproduces_the_true_tensor() {
     }
     assert!(worst < 2e-4, "apply differs from SPEC by {worst} nT/m");
 
-    // Against the simulator's true tensor (what a perfect cross measures).
+    // Against the simulator's true tensor (what a perfect cross measures). The fixture ground
+    // log's offsets moved since the flight: the file keeps the flight's (the survey's), so the
+    // ground rotation reads the reported offset change on top of the tensor.
     let truth = Truth::read(&repo("fixtures/ground.truth.json")).unwrap();
     let tensor = truth.tensor.unwrap();
+    let change: Vec<f64> = json["quality"]["offset_change"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|o| o["nT_m"].as_f64().unwrap())
+        .collect();
+    assert!(change.iter().any(|c| c.abs() > 10.0), "{change:?}");
     for (c, name) in names.iter().enumerate() {
         let err = (rows
             .iter()
             .enumerate()
-            .map(|(r, row)| (row[1 + c] - tensor.finite_difference[*name][r + half]).powi(2))
+            .map(|(r, row)| {
+                (row[1 + c] - change[c] - tensor.finite_difference[*name][r + half]).powi(2)
+            })
             .sum::<f64>()
             / rows.len() as f64)
             .sqrt();
@@ -292,7 +306,8 @@ fn a_file_written_by_pythons_mcap_package_imports_like_its_csv() {
     // Attitude came at 20 Hz, 3 ms late: aligned to the fluxgate times by interpolation.
     let att = mcap.attitude_deg.as_ref().unwrap();
     let t: f64 = 600.0 / 40.0;
-    assert!((att[600][0] - 2.0 * t.sin()).abs() < 0.01, "{:?}", att[600]);
+    let roll = att[600].expect("attitude at every sample")[0];
+    assert!((roll - 2.0 * t.sin()).abs() < 0.01, "{:?}", att[600]);
     assert!(mcap.position.is_some());
 }
 

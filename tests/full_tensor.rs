@@ -1,12 +1,14 @@
 //! The full-tensor ground stage against the true tensor at held-out ground sites (other buried
-//! sources, another rotation), side by side with the scale-only stage.
+//! sources, another rotation, as the survey sees them: in the bird, at the flight's offsets),
+//! side by side with the scale-only stage: with the AHRS (the default instruments, every
+//! real-world effect on) and without it (the invariants alone, on a jig).
 
 use gradcal::progress::{Cancel, Silent};
 use gradcal::sim::{self, Kind, validate};
 use gradcal::solve::{self, stage2};
 
 #[test]
-fn full_tensor_stage_reaches_1_3x_the_floor_at_held_out_sites() {
+fn full_tensor_stage_reaches_1_25x_the_floor_at_held_out_sites() {
     let mut table = String::new();
     for seed in 1..=4u64 {
         let (flight, _) = sim::simulate(&sim::Settings::new(Kind::Flight, seed));
@@ -14,6 +16,7 @@ fn full_tensor_stage_reaches_1_3x_the_floor_at_held_out_sites() {
         let mut other = sim::Settings::new(Kind::Ground, seed);
         other.site = 100 + seed;
         other.trajectory_seed = 200 + seed;
+        other.survey_conditions = true;
         let (held_out, truth) = sim::simulate(&other);
         let cal = solve::calibrate(
             &flight,
@@ -35,9 +38,10 @@ fn full_tensor_stage_reaches_1_3x_the_floor_at_held_out_sites() {
         let (f, s) = (ratios(&full), ratios(&scale));
         table += &format!("seed {seed}: full-tensor {f:.2?}\n        scale-only  {s:.2?}\n");
         assert!(
-            f.iter().all(|&r| r <= 1.3),
+            f.iter().all(|&r| r <= 1.25),
             "seed {seed}: full-tensor {f:?}"
         );
+        assert_eq!(cal.frame_source.name(), "AHRS");
         let worst = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
         assert!(
             worst(&s) > 1.3,
@@ -46,6 +50,48 @@ fn full_tensor_stage_reaches_1_3x_the_floor_at_held_out_sites() {
         assert!(worst(&f) < worst(&s), "seed {seed}: {f:?} vs {s:?}");
     }
     println!("{table}");
+}
+
+#[test]
+fn without_attitude_the_invariants_give_the_mixing_in_the_reference_fluxgates_frame() {
+    // Rotated on a jig (the centre stays put: the invariants cannot tell a wandering centre
+    // from scale errors), offsets moved since the flight, no attitude recorded.
+    for seed in [1u64, 3] {
+        let jig = |kind| {
+            let mut s = sim::Settings::new(kind, seed);
+            s.real.centre_motion_m = 0.0;
+            s
+        };
+        let (flight, _) = sim::simulate(&jig(Kind::Flight));
+        let (mut ground, _) = sim::simulate(&jig(Kind::Ground));
+        ground.attitude_deg = None;
+        let mut other = jig(Kind::Ground);
+        other.site = 100 + seed;
+        other.trajectory_seed = 200 + seed;
+        other.survey_conditions = true;
+        let (held_out, truth) = sim::simulate(&other);
+        let cal = solve::calibrate(
+            &flight,
+            &ground,
+            &solve::Settings::default(),
+            &Silent,
+            &Cancel::default(),
+        )
+        .expect("calibrates");
+        assert_eq!(cal.frame_source.name(), "reference fluxgates");
+        assert!(
+            cal.warnings
+                .iter()
+                .any(|w| w.contains("reference fluxgates' own frame")),
+            "{:?}",
+            cal.warnings
+        );
+        let v = validate::validate(&cal.coefficients, &held_out, &truth).unwrap();
+        let r: Vec<f64> = v.components.iter().map(|c| c.ratio_to_floor).collect();
+        println!("seed {seed}, no attitude ({}): {r:.2?}", cal.ground_model);
+        // The frame of the reference fluxgates is a few tenths of a degree off the AHRS's.
+        assert!(r.iter().all(|&x| x <= 2.5), "seed {seed}: {r:?}");
+    }
 }
 
 #[test]

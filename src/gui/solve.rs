@@ -409,12 +409,25 @@ impl App {
             s1.samples_used, s1.selection
         ));
         ui.label(format!(
-            "Stage 2, ground rotation: {} samples, turned up to {:.0}°; scales {}",
+            "Stage 2, ground rotation: {} samples ({} with attitude), turned up to {:.0}°; common scale {}",
             s2.samples_used,
+            s2.attitude_samples,
             s2.rotation_deg,
             match s2.total_field_nt {
                 Some(f) => format!("from the total field {f:.1} nT"),
-                None => "from the invariant fit (relative only: no total field)".into(),
+                None => format!(
+                    "from the fluxgates' tolerance (± {:.2} %: no total field given)",
+                    100.0 * s2.common_scale.sigma
+                ),
+            }
+        ));
+        ui.label(format!(
+            "Frame of the corrected tensor: {}",
+            match cal.frame_source {
+                solve::full_tensor::FrameSource::Ahrs =>
+                    "AHRS (the reference fluxgates fitted against the attitude)",
+                solve::full_tensor::FrameSource::ReferenceFluxgates =>
+                    "reference fluxgates (no usable attitude: may be turned a few tenths of a degree)",
             }
         ));
         ui.horizontal_top(|ui| {
@@ -469,6 +482,14 @@ impl App {
             "C_T on the ground: mean {:.2} nT/m, spread {:.3} to {:.3} nT/m",
             s2.ct_mean_nt_m, s2.ct_spread_before_nt_m, s2.ct_spread_after_nt_m
         ));
+        ui.label(format!(
+            "Offset change since the flight (fitted on the ground, not exported), nT/m: {}",
+            cal.offset_change
+                .iter()
+                .map(|o| format!("{} {:+.2} ± {:.2}", o.component, o.nt_m, o.sigma))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
         if cal.warnings.is_empty() {
             ui.colored_label(super::theme::good(ui.visuals()), "No warnings.");
         }
@@ -476,10 +497,13 @@ impl App {
             ui.colored_label(ui.visuals().warn_fg_color, format!("Warning: {w}"));
         }
         if let Some(f) = &cal.full_tensor {
-            egui::CollapsingHeader::new(format!(
-                "Full-tensor mixing per baseline (worst cross-term uncertainty {:.0} % of its prior)",
-                100.0 * f.worst_prior_ratio
-            ))
+            egui::CollapsingHeader::new(match f.worst_prior_ratio {
+                Some(worst) => format!(
+                    "Full-tensor mixing per baseline (worst cross-term uncertainty {:.0} % of its prior)",
+                    100.0 * worst
+                ),
+                None => "Full-tensor mixing per baseline (fitted against the attitude)".to_string(),
+            })
             .id_salt("mixing")
             .show(ui, |ui| {
                 for (name, m, sd) in [

@@ -82,22 +82,21 @@ impl Stream {
         let n = self.log.t_s.len();
         self.k = (self.k + 1) % n;
         let b = self.log.b_nt[k];
-        let att = self
-            .log
-            .attitude_deg
-            .as_ref()
-            .map(|a| a[k])
-            .unwrap_or_default();
+        let att = self.log.attitude_deg.as_ref().and_then(|a| a[k]);
         let pos = self.log.position.as_ref().map(|p| p[k]).unwrap_or_default();
         let s = Sample {
             seq: self.seq,
             t_us: self.t0_us + (f64::from(self.seq) * self.period_us).round() as u64,
             b_nt: b.map(|v| v.map(|x| x as f32)),
-            attitude_deg: att.map(|x| x as f32),
+            attitude_deg: att.unwrap_or_default().map(|x| x as f32),
             lat_deg: pos[0],
             lon_deg: pos[1],
             alt_m: pos[2] as f32,
-            status: STATUS_ATTITUDE_VALID | STATUS_POSITION_VALID,
+            status: if att.is_some() {
+                STATUS_ATTITUDE_VALID | STATUS_POSITION_VALID
+            } else {
+                STATUS_POSITION_VALID
+            },
         };
         self.seq = self.seq.wrapping_add(1);
         s

@@ -688,7 +688,7 @@ pub fn write(path: &Path, log: &Log, position_every: usize) -> Result<(), LogErr
             t_ns: t_ns(log.t_s[k]),
             seq: seq % (1 << 32),
             b_nt: *b,
-            attitude_deg: log.attitude_deg.as_ref().map(|a| a[k]),
+            attitude_deg: log.attitude_deg.as_ref().and_then(|a| a[k]),
             position: log
                 .position
                 .as_ref()

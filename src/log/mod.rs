@@ -81,8 +81,9 @@ pub struct Log {
     pub t_s: Vec<f64>,
     /// Raw readings per sample.
     pub b_nt: Vec<Fluxgates>,
-    /// Attitude interpolated to every sample, when the log has attitude.
-    pub attitude_deg: Option<Vec<AttitudeDeg>>,
+    /// Attitude interpolated to every sample, when the log has attitude; `None` at samples
+    /// where the AHRS gave none (marked invalid, or a hole in its topic).
+    pub attitude_deg: Option<Vec<Option<AttitudeDeg>>>,
     /// Position interpolated to every sample, when the log has position.
     pub position: Option<Vec<Position>>,
     pub info: InstrumentInfo,
@@ -192,7 +193,7 @@ impl RawStreams {
             ));
         }
         let attitude_deg = (!self.attitude.is_empty())
-            .then(|| interpolate(&self.attitude, &self.t_s, &[false, false, true]));
+            .then(|| interpolate_where_sampled(&self.attitude, &self.t_s, &[false, false, true]));
         let position = (!self.position.is_empty())
             .then(|| interpolate(&self.position, &self.t_s, &[false, true, false]));
         Ok(Log {
@@ -245,6 +246,37 @@ pub fn find_segments(t_s: &[f64], seq: Option<&[u64]>, rate_hz: f64) -> Vec<Rang
     }
     segments.push(start..t_s.len());
     segments
+}
+
+/// [`interpolate`], but `None` at times not bracketed by two samples at most 1.5 of the series'
+/// median intervals apart (or within half an interval of an end): the AHRS sends no attitude
+/// while it marks it invalid, and such a hole must not be bridged.
+fn interpolate_where_sampled(
+    series: &[(f64, [f64; 3])],
+    at: &[f64],
+    wrap_deg: &[bool; 3],
+) -> Vec<Option<[f64; 3]>> {
+    let times: Vec<f64> = series.iter().map(|s| s.0).collect();
+    let period = median_rate_hz(&times).map_or(f64::INFINITY, |r| 1.0 / r);
+    let values = interpolate(series, at, wrap_deg);
+    let mut j = 0;
+    at.iter()
+        .zip(values)
+        .map(|(&t, v)| {
+            while j + 1 < times.len() && times[j + 1] <= t {
+                j += 1;
+            }
+            let before = times[j];
+            let covered = if t < before {
+                before - t <= 0.5 * period
+            } else if j + 1 < times.len() {
+                times[j + 1] - before <= 1.5 * period
+            } else {
+                t - before <= 0.5 * period
+            };
+            covered.then_some(v)
+        })
+        .collect()
 }
 
 /// Linear interpolation of timed vectors to the times `at` (clamped at the ends); components
@@ -304,6 +336,18 @@ mod tests {
             "{v:?}"
         );
         assert_eq!(v[1], [10.0, 0.0, 10.0]);
+    }
+
+    #[test]
+    fn attitude_holes_are_not_bridged() {
+        let s: Vec<(f64, [f64; 3])> = [0.0, 0.1, 0.2, 0.9, 1.0]
+            .iter()
+            .map(|&t| (t, [t, 0.0, 0.0]))
+            .collect();
+        let v = interpolate_where_sampled(&s, &[0.05, 0.15, 0.5, 0.95, 1.02, 1.2], &[false; 3]);
+        let valid: Vec<bool> = v.iter().map(Option::is_some).collect();
+        assert_eq!(valid, [true, true, false, true, true, false]);
+        assert!((v[0].unwrap()[0] - 0.05).abs() < 1e-12);
     }
 
     #[test]

@@ -7,6 +7,7 @@
 
 pub mod field;
 pub mod instrument;
+pub mod realism;
 pub mod trajectory;
 pub mod validate;
 
@@ -22,6 +23,7 @@ use crate::geometry::{self, Baselines, Component, Fluxgates};
 use crate::log::{InstrumentInfo, Log, find_segments};
 use field::{Dipole, EarthField, Layer};
 use instrument::FluxgateErrors;
+pub use realism::RealWorld;
 use trajectory::{Motion, Trajectory};
 
 /// Which procedure to simulate.
@@ -59,6 +61,13 @@ pub struct Settings {
     /// Ground logs: write the total field at the rotation point as the operator would measure
     /// it with a proton magnetometer (with this error, nT rms); `None` leaves it out.
     pub site_field_error_nt: Option<f64>,
+    /// What real instruments add (on by default; [`RealWorld::none`] for the ideal one).
+    #[serde(default)]
+    pub real: RealWorld,
+    /// Ground logs: the site as the survey would see it, for validation: the gradiometer in its
+    /// bird (the bird's field present) at the flight's offsets (no ground offset change).
+    #[serde(default)]
+    pub survey_conditions: bool,
 }
 
 impl Settings {
@@ -79,6 +88,8 @@ impl Settings {
             site: seed,
             gnss_rate_hz: 10.0,
             site_field_error_nt: Some(0.2),
+            real: RealWorld::default(),
+            survey_conditions: false,
         }
     }
 }
@@ -110,8 +121,21 @@ pub struct Truth {
     pub settings: Settings,
     pub earth_field: EarthField,
     pub fluxgates: Vec<FluxgateTruth>,
-    /// The true stage-2 scale of each component: `1 / C_n[u][u]` of its reference fluxgate.
+    /// The true stage-2 scale of each component: `1 / C_n[u][u]` of its reference fluxgate,
+    /// times the info baseline over the true one.
     pub p: std::collections::BTreeMap<String, f64>,
+    /// The true full-tensor mixing per baseline (`x`, `z`): `g[:, v] = M_v g_mid[:, v]`, i.e.
+    /// `(info baseline / true baseline) C_n^-1` of the reference fluxgate n.
+    #[serde(default)]
+    pub mixing: std::collections::BTreeMap<String, [[f64; 3]; 3]>,
+    /// True baselines x and z, m (the info message gives the nominal ones).
+    #[serde(default)]
+    pub baselines_m: [f64; 2],
+    /// Each fluxgate's offset as its reading carries it, averaged over the log, nT: its own
+    /// offset, plus the ground's change, the drift and (in flight) the bird's field through
+    /// the fluxgate's matrix.
+    #[serde(default, rename = "mean_offset_nT")]
+    pub mean_offset_nt: Vec<[f64; 3]>,
     /// `sqrt(2) * noise / baseline`, nT/m.
     pub noise_floor_nt_m: f64,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -137,6 +161,35 @@ impl Truth {
         use anyhow::Context;
         let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
         serde_json::from_slice(&bytes).with_context(|| format!("parsing {}", path.display()))
+    }
+
+    fn matrix(&self, i: usize) -> Matrix3<f64> {
+        let m = &self.fluxgates[i].matrix;
+        Matrix3::from_fn(|r, c| m[r][c])
+    }
+
+    /// The true change of the body-fixed gradient offset from the flight `flight` to this
+    /// ground log, per component in the corrected frame, nT/m: what the ground's offsets add to
+    /// every corrected component if nothing removed it.
+    pub fn offset_change_since(&self, flight: &Truth) -> [f64; 6] {
+        let delta = |i: usize| {
+            Vector3::from(self.mean_offset_nt[i]) - Vector3::from(flight.mean_offset_nt[i])
+        };
+        // Simulated logs carry the nominal baselines in their info message.
+        let info = [Baselines::default().x_m, Baselines::default().z_m];
+        let mut out = [0.0; 6];
+        for (v, (n, m), key) in [(0, (0, 2), "x"), (1, (1, 3), "z")] {
+            let (an, am) = (self.matrix(n), self.matrix(m));
+            let am_inv = am.try_inverse().expect("a fluxgate matrix is invertible");
+            // Stage 1 maps fluxgate m into n's axes with `C_n C_m^-1`.
+            let raw = (delta(n) - an * am_inv * delta(m)) / info[v];
+            let mix = Matrix3::from_fn(|r, c| self.mixing[key][r][c]);
+            let b = mix * raw;
+            for a in 0..3 {
+                out[3 * v + a] = b[a];
+            }
+        }
+        out
     }
 }
 
@@ -165,14 +218,42 @@ pub fn simulate(settings: &Settings) -> (Log, Truth) {
     )
 }
 
+/// The sources of a log: the Earth, dipoles, layers, and (in flight) the bird's own field.
+struct Sources {
+    earth: EarthField,
+    dipoles: Vec<Dipole>,
+    layers: Vec<Layer>,
+}
+
+impl Sources {
+    fn at(&self, p: &Vector3<f64>, t: f64) -> Vector3<f64> {
+        let b = self
+            .dipoles
+            .iter()
+            .fold(self.earth.at(p, t), |b, d| b + d.field(p));
+        self.layers.iter().fold(b, |b, l| b + l.field(p))
+    }
+}
+
 /// Runs the simulation with the given fluxgates.
 pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Log, Truth) {
-    let baselines = Baselines::default();
+    let real = &settings.real;
+    let nominal = Baselines::default();
+    let [true_x, true_z] = realism::true_baselines(
+        settings.seed,
+        [nominal.x_m, nominal.z_m],
+        real.baseline_error_m,
+    );
+    let true_baselines = Baselines {
+        x_m: true_x,
+        z_m: true_z,
+    };
     let matrices: Vec<Matrix3<f64>> = fluxgates.iter().map(FluxgateErrors::matrix).collect();
     let mut rng =
         ChaCha8Rng::seed_from_u64(settings.trajectory_seed.wrapping_mul(0x9E37_79B9) ^ 0x5EED);
     let earth = instrument::site_field(&mut rng);
     let trajectory = Trajectory::draw(settings, &mut rng);
+    let ground = settings.kind == Kind::Ground;
     let (dipoles, layers) = match settings.kind {
         Kind::Flight => (
             vec![trajectory::airfield_anomaly()],
@@ -183,13 +264,43 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
             Vec::new(),
         ),
     };
-    let field_at = |p: &Vector3<f64>, t: f64| -> Vector3<f64> {
-        let b = dipoles.iter().fold(earth.at(p, t), |b, d| b + d.field(p));
-        layers.iter().fold(b, |b, l| b + l.field(p))
+    let sources = Sources {
+        earth,
+        dipoles,
+        layers,
     };
-    let offsets: Vec<Vector3<f64>> = (0..4)
-        .map(|i| geometry::fluxgate_position_m(i, &baselines))
+    let positions: Vec<Vector3<f64>> = (0..4)
+        .map(|i| geometry::fluxgate_position_m(i, &true_baselines))
         .collect();
+    let nominal_positions: Vec<Vector3<f64>> = (0..4)
+        .map(|i| geometry::fluxgate_position_m(i, &nominal))
+        .collect();
+    // The bird's field is fixed in the body frame: a constant at each fluxgate.
+    let in_bird = !ground || settings.survey_conditions;
+    let bird: Vec<Vector3<f64>> = match realism::bird_dipole(settings.seed, real.bird_field_nt) {
+        Some(d) if in_bird => positions.iter().map(|p| d.field(p)).collect(),
+        _ => vec![Vector3::zeros(); 4],
+    };
+    let offset_change = if ground && !settings.survey_conditions {
+        realism::ground_offset_change(settings.trajectory_seed, real.ground_offset_change_nt)
+    } else {
+        [[0.0; 3]; 4]
+    };
+    let hands = (ground && real.centre_motion_m > 0.0)
+        .then(|| realism::Hands::draw(settings.trajectory_seed, real.centre_motion_m));
+    let centre_at = |t: f64| -> Motion {
+        let mut m = trajectory.at(t);
+        if let Some(h) = &hands {
+            m.p_ned_m += h.at(t);
+        }
+        m
+    };
+    let mut drift = realism::Drift::new(
+        settings.trajectory_seed,
+        real.offset_drift_nt,
+        1.0 / settings.rate_hz,
+    );
+    let mut ahrs = realism::Ahrs::new(settings.trajectory_seed, real, settings.rate_hz);
 
     let n = (settings.duration_s * settings.rate_hz).round() as usize;
     let mut t_s = Vec::with_capacity(n);
@@ -198,9 +309,11 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
     let mut position = Vec::with_capacity(n);
     let mut centre: Vec<[f64; 6]> = Vec::new();
     let mut fd: Vec<[f64; 6]> = Vec::new();
+    let mut offset_sum = [Vector3::<f64>::zeros(); 4];
     let t0 = 1000.0; // instrument clock at the first sample
     for k in 0..n {
         let t = k as f64 / settings.rate_hz;
+        let drift_now = drift.step();
         let mut b = [[0.0; 3]; 4];
         for (i, reading) in b.iter_mut().enumerate() {
             // Each fluxgate sees the field of its own position, `delay` earlier.
@@ -209,46 +322,55 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
                 nav_from_body,
                 p_ned_m,
                 ..
-            } = trajectory.at(te);
-            let p = p_ned_m + nav_from_body * offsets[i];
-            let body = nav_from_body.inverse() * field_at(&p, te);
+            } = centre_at(te);
+            let p = p_ned_m + nav_from_body * positions[i];
+            let body = nav_from_body.inverse() * sources.at(&p, te) + bird[i];
             let noise = Vector3::from_fn(|_, _| {
                 let z: f64 = StandardNormal.sample(&mut rng);
                 z * settings.noise_nt
             });
-            let r = matrices[i] * body + Vector3::from(fluxgates[i].offset_nt) + noise;
+            let offset = Vector3::from(fluxgates[i].offset_nt)
+                + Vector3::from(offset_change[i])
+                + Vector3::from(drift_now[i]);
+            offset_sum[i] += offset + matrices[i] * bird[i];
+            let r = matrices[i] * body + offset + noise;
             *reading = [0, 1, 2].map(|a| round_to(r[a], 4));
         }
-        let m = trajectory.at(t);
-        let (roll, pitch, yaw) = m.nav_from_body.euler_angles();
-        attitude.push([roll, pitch, yaw].map(|a| round_to(a.to_degrees(), 5)));
+        let m = centre_at(t);
+        let reported = ahrs.measure(trajectory.at(t - ahrs.lag_s).nav_from_body);
+        attitude.push(reported.map(|r| {
+            let (roll, pitch, yaw) = r.euler_angles();
+            [roll, pitch, yaw].map(|a| round_to(a.to_degrees(), 5))
+        }));
         position.push([
             round_to(m.lat_deg, 8),
             round_to(m.lon_deg, 8),
             round_to(m.alt_m, 3),
         ]);
-        if settings.kind == Kind::Ground {
+        if ground {
             let body_from_nav = m.nav_from_body.inverse();
-            let jac = dipoles
+            let jac = sources
+                .dipoles
                 .iter()
                 .fold(Matrix3::zeros(), |j, d| j + d.jacobian(&m.p_ned_m));
             let jac_body = body_from_nav.matrix() * jac * m.nav_from_body.matrix();
             centre.push(geometry::components_of_jacobian(&jac_body));
-            let true_b: Vec<Vector3<f64>> = offsets
+            // A perfect cross: the info message's baselines, aligned with the AHRS frame.
+            let true_b: Vec<Vector3<f64>> = nominal_positions
                 .iter()
-                .map(|r| body_from_nav * field_at(&(m.p_ned_m + m.nav_from_body * r), t))
+                .map(|r| body_from_nav * sources.at(&(m.p_ned_m + m.nav_from_body * r), t))
                 .collect();
             let perfect: Fluxgates = [0, 1, 2, 3].map(|i| [true_b[i].x, true_b[i].y, true_b[i].z]);
-            fd.push(geometry::raw_components(&perfect, &baselines));
+            fd.push(geometry::raw_components(&perfect, &nominal));
         }
         t_s.push(t0 + t);
         b_nt.push(b);
     }
     let segments = find_segments(&t_s, None, settings.rate_hz);
-    let total_field_at_centre_nt = (settings.kind == Kind::Ground).then(|| {
+    let total_field_at_centre_nt = ground.then(|| {
         let centre = trajectory.at(0.0).p_ned_m;
         let mean_t = settings.duration_s / 2.0;
-        field_at(&centre, mean_t).norm()
+        sources.at(&centre, mean_t).norm()
     });
     let site_total_field_nt = match (total_field_at_centre_nt, settings.site_field_error_nt) {
         (Some(f), Some(sigma)) => {
@@ -266,8 +388,8 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
         info: InstrumentInfo {
             serial: serial(settings.seed),
             firmware: concat!("gradcal-sim ", env!("CARGO_PKG_VERSION")).to_string(),
-            baseline_x_m: baselines.x_m,
-            baseline_z_m: baselines.z_m,
+            baseline_x_m: nominal.x_m,
+            baseline_z_m: nominal.z_m,
             rate_hz: None,
         },
         info_in_log: true,
@@ -287,23 +409,30 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
             })
             .collect()
     };
-    let tensor = (settings.kind == Kind::Ground).then(|| TensorTruth {
+    let tensor = ground.then(|| TensorTruth {
         t_s,
         centre: by_name(&centre),
         finite_difference: by_name(&fd),
     });
+    let length_ratio = [nominal.x_m / true_x, nominal.z_m / true_z];
+    let mixing_of = |v: usize| -> [[f64; 3]; 3] {
+        let inv = matrices[v]
+            .try_inverse()
+            .expect("a fluxgate matrix is invertible");
+        [0, 1, 2].map(|r| [0, 1, 2].map(|c| length_ratio[v] * inv[(r, c)]))
+    };
     let p = Component::ALL
         .iter()
         .map(|c| {
             let (n, _) = c.pair();
             let u = c.field_axis();
-            (c.name().to_string(), 1.0 / matrices[n][(u, u)])
+            (c.name().to_string(), length_ratio[n] / matrices[n][(u, u)])
         })
         .collect();
     let truth = Truth {
         format: "gradcal.sim-truth".to_string(),
         settings: settings.clone(),
-        earth_field: earth,
+        earth_field: sources.earth,
         fluxgates: fluxgates
             .iter()
             .zip(&matrices)
@@ -313,9 +442,23 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
             })
             .collect(),
         p,
-        noise_floor_nt_m: std::f64::consts::SQRT_2 * settings.noise_nt / baselines.x_m,
-        dipoles,
-        layers,
+        mixing: [
+            ("x".to_string(), mixing_of(0)),
+            ("z".to_string(), mixing_of(1)),
+        ]
+        .into_iter()
+        .collect(),
+        baselines_m: [true_x, true_z],
+        mean_offset_nt: offset_sum
+            .iter()
+            .map(|s| {
+                let m = s / n.max(1) as f64;
+                [m.x, m.y, m.z]
+            })
+            .collect(),
+        noise_floor_nt_m: std::f64::consts::SQRT_2 * settings.noise_nt / nominal.x_m,
+        dipoles: sources.dipoles,
+        layers: sources.layers,
         tensor,
         total_field_at_centre_nt,
     };

@@ -1,38 +1,27 @@
 //! The full-tensor ground stage (beyond the paper). After stage 1 each baseline's three
-//! components are fluxgate n's error matrix applied to the true column, `g_mid[:, v] =
-//! C_n g[:, v]`, so one scale per component cannot undo n's misalignment and
-//! non-orthogonality. Here each baseline gets a 3x3 mixing matrix `M_v` (18 terms), fitted on the
-//! ground rotation so that `C_T` and the determinant (cubic, so it carries what the Frobenius
-//! norm does not) stay constant and the curl-free condition `g_zx = g_xz` holds at every sample.
+//! components are its reference fluxgate's error matrix applied to the true column, `g_mid[:, v]
+//! = A_n g[:, v]`, so one scale per component cannot undo n's misalignment and
+//! non-orthogonality. Here each baseline gets a 3x3 mixing matrix `M_v` (18 terms), in one of two
+//! ways:
 //!
-//! Invariants cannot see a common scale of both matrices; it is held, with a weak prior on every
-//! term, at the scale-only stage's values (`M_v = diag(p)`): what the data do not determine
-//! stays where the scale-only stage put it instead of drifting. When the off-diagonal terms are
-//! not much better determined than that prior, the caller keeps the scale-only result.
+//! - **With the attitude** (frame source `AHRS`): [`super::frame`] fits `A_n` against the AHRS,
+//!   and `M_v = s_v A_n^-1`, with the two baseline scales `s_v` (their ratio; the baselines'
+//!   mean is the info message's) and the offset change fitted on the invariants. The corrected
+//!   tensor is then in the AHRS body frame, as SPEC.md section 1 defines the instrument frame.
+//! - **Without it** (frame source `reference fluxgates`): the 18 terms are fitted on the
+//!   invariants (`C_T`, the determinant and the curl-free condition) with a weak prior towards
+//!   the scale-only stage's `diag(p)`. No invariant sees how the reference fluxgates are turned
+//!   against the AHRS, so the frame is then theirs; when the off-diagonal terms are not much
+//!   better determined than the prior, the caller keeps the scale-only result.
 
-use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
-use nalgebra::storage::Owned;
-use nalgebra::{DMatrix, DVector, Dyn, Matrix3, OMatrix, SVector, U20};
+use nalgebra::{DMatrix, DVector, Matrix3};
 use serde::Serialize;
 
+use super::frame::FrameFit;
+use super::invariant::{self, InvariantFit, Model, PRIOR_SIGMA};
+use super::stage2::{GroundSamples, OffsetChange};
 use crate::coefficients::{CoefficientFile, Row};
 use crate::geometry::{self, Baseline, Component};
-
-type Params = SVector<f64, 20>;
-
-/// Prior standard deviation of each mixing term about `diag(p)`.
-pub const PRIOR_SIGMA: f64 = 0.02;
-/// Weight of the common-scale anchor: in effect a constraint.
-const ANCHOR_WEIGHT: f64 = 1e7;
-/// Parameter indices of the six diagonal terms.
-/// Relative uncertainty given to the anchored common scale in the covariance (that of the
-/// scale-only stage's p, a total-field fit).
-const SCALE_ANCHOR_SIGMA: f64 = 1e-4;
-const DIAGONAL: [usize; 6] = [0, 4, 8, 9, 13, 17];
-
-fn diagonal_mean(x: &Params) -> f64 {
-    DIAGONAL.iter().map(|&i| x[i]).sum::<f64>() / 6.0
-}
 
 /// The two mixing matrices: `g[:, v] = M_v g_mid[:, v]` for v = x (fluxgates 0, 2) and z (1, 3).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -51,6 +40,18 @@ impl Mixing {
         }
     }
 
+    fn from_matrices(m: &[Matrix3<f64>; 2]) -> Mixing {
+        let a = |m: &Matrix3<f64>| [0, 1, 2].map(|r| [0, 1, 2].map(|c| m[(r, c)]));
+        Mixing {
+            x: a(&m[0]),
+            z: a(&m[1]),
+        }
+    }
+
+    fn matrices(&self) -> [Matrix3<f64>; 2] {
+        [self.x, self.z].map(|m| Matrix3::from_fn(|r, c| m[r][c]))
+    }
+
     fn of(&self, b: Baseline) -> &[[f64; 3]; 3] {
         match b {
             Baseline::X => &self.x,
@@ -60,229 +61,332 @@ impl Mixing {
 
     /// Corrected components from stage-1 components.
     pub fn apply(&self, g_mid: &[f64; 6]) -> [f64; 6] {
-        Component::ALL.map(|c| {
-            let m = self.of(c.baseline());
-            let base = if c.baseline() == Baseline::X { 0 } else { 3 };
-            (0..3).map(|w| m[c.field_axis()][w] * g_mid[base + w]).sum()
-        })
+        invariant::correct(&self.matrices(), &[0.0; 6], g_mid)
     }
 
-    fn to_params(self, c_t: f64, det: f64) -> Params {
-        let mut x = Params::zeros();
-        for (k, v) in self.x.iter().chain(self.z.iter()).flatten().enumerate() {
-            x[k] = *v;
+    /// Corrected components with a fitted offset change (in corrected components) removed.
+    pub fn correct_with(&self, g_mid: &[f64; 6], offset: &[OffsetChange]) -> [f64; 6] {
+        let mut c = self.apply(g_mid);
+        for (v, o) in c.iter_mut().zip(offset) {
+            *v -= o.nt_m;
         }
-        x[18] = c_t;
-        x[19] = det;
-        x
+        c
     }
 
-    fn from_params(x: &Params) -> Mixing {
-        let m = |o: usize| std::array::from_fn(|r| std::array::from_fn(|c| x[o + 3 * r + c]));
-        Mixing { x: m(0), z: m(9) }
+    /// The six diagonal terms, in component order (the exported `scale`s).
+    pub fn diagonal(&self) -> [f64; 6] {
+        Component::ALL.map(|c| self.of(c.baseline())[c.field_axis()][c.field_axis()])
     }
 }
 
-/// `d T / d g_c`: where each component enters the assembled tensor (SPEC.md section 1).
-fn tensor_slots() -> [Matrix3<f64>; 6] {
-    let mut e = [Matrix3::zeros(); 6];
-    for (c, slot) in e.iter_mut().enumerate() {
-        let mut g = [0.0; 6];
-        g[c] = 1.0;
-        *slot = geometry::tensor(&g);
-    }
-    e
+/// Where the frame of the corrected tensor comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum FrameSource {
+    /// The reference fluxgates fitted against the attitude: the AHRS body frame.
+    #[serde(rename = "AHRS")]
+    Ahrs,
+    /// No attitude: the reference fluxgates' own axes (up to their small rotation).
+    #[serde(rename = "reference fluxgates")]
+    ReferenceFluxgates,
 }
 
-struct Problem<'a> {
-    g: &'a [[f64; 6]],
-    prior: Params,
-    /// Mean of the six diagonal terms the fit must keep (the common scale, which every residual
-    /// would otherwise shrink towards zero).
-    scale_anchor: f64,
-    prior_weight: f64,
-    /// Scale of the determinant residual: `C_bar^2`, so both invariants are in nT/m.
-    det_scale: f64,
-    x: Params,
-    slots: [Matrix3<f64>; 6],
-}
-
-impl LeastSquaresProblem<f64, Dyn, U20> for Problem<'_> {
-    type ResidualStorage = Owned<f64, Dyn>;
-    type JacobianStorage = Owned<f64, Dyn, U20>;
-    type ParameterStorage = Owned<f64, U20>;
-
-    fn set_params(&mut self, x: &Params) {
-        self.x = *x;
-    }
-
-    fn params(&self) -> Params {
-        self.x
-    }
-
-    fn residuals(&self) -> Option<DVector<f64>> {
-        let n = self.g.len();
-        let m = Mixing::from_params(&self.x);
-        let mut r = DVector::zeros(3 * n + 19);
-        for (k, g) in self.g.iter().enumerate() {
-            let c = m.apply(g);
-            let t = geometry::tensor(&c);
-            r[k] = t.norm() - self.x[18];
-            r[n + k] = (t.determinant() - self.x[19]) / self.det_scale;
-            r[2 * n + k] = c[2] - c[3];
+impl FrameSource {
+    /// The name shown to the user and written in the file.
+    pub fn name(self) -> &'static str {
+        match self {
+            FrameSource::Ahrs => "AHRS",
+            FrameSource::ReferenceFluxgates => "reference fluxgates",
         }
-        for i in 0..18 {
-            r[3 * n + i] = self.prior_weight * (self.x[i] - self.prior[i]);
-        }
-        r[3 * n + 18] = ANCHOR_WEIGHT * (diagonal_mean(&self.x) - self.scale_anchor);
-        Some(r)
-    }
-
-    fn jacobian(&self) -> Option<OMatrix<f64, Dyn, U20>> {
-        let n = self.g.len();
-        let m = Mixing::from_params(&self.x);
-        let mut j = OMatrix::<f64, Dyn, U20>::zeros(3 * n + 19);
-        for (k, g) in self.g.iter().enumerate() {
-            let c = m.apply(g);
-            let t = geometry::tensor(&c);
-            let norm = t.norm().max(1e-12);
-            // Adjugate transposed = d det / d T.
-            let cof = Matrix3::from_fn(|r, s| {
-                let rows: Vec<usize> = (0..3).filter(|&i| i != r).collect();
-                let cols: Vec<usize> = (0..3).filter(|&i| i != s).collect();
-                let minor = t[(rows[0], cols[0])] * t[(rows[1], cols[1])]
-                    - t[(rows[0], cols[1])] * t[(rows[1], cols[0])];
-                if (r + s) % 2 == 0 { minor } else { -minor }
-            });
-            for comp in Component::ALL {
-                let ci = comp.index();
-                let d_ct = t.dot(&self.slots[ci]) / norm;
-                let d_det = cof.dot(&self.slots[ci]) / self.det_scale;
-                let d_curl = match comp {
-                    Component::Gzx => 1.0,
-                    Component::Gxz => -1.0,
-                    _ => 0.0,
-                };
-                // g_c = sum_w M_v[u][w] g_mid[base + w]
-                let (offset, base) = if comp.baseline() == Baseline::X {
-                    (0, 0)
-                } else {
-                    (9, 3)
-                };
-                for w in 0..3 {
-                    let p = offset + 3 * comp.field_axis() + w;
-                    let gm = g[base + w];
-                    j[(k, p)] += d_ct * gm;
-                    j[(n + k, p)] += d_det * gm;
-                    j[(2 * n + k, p)] += d_curl * gm;
-                }
-            }
-            j[(k, 18)] = -1.0;
-            j[(n + k, 19)] = -1.0 / self.det_scale;
-        }
-        for i in 0..18 {
-            j[(3 * n + i, i)] = self.prior_weight;
-        }
-        for i in DIAGONAL {
-            j[(3 * n + 18, i)] = ANCHOR_WEIGHT / 6.0;
-        }
-        Some(j)
     }
 }
 
 /// The fitted mixing, its uncertainties and how well the data determine it.
 #[derive(Debug, Clone, Serialize)]
 pub struct MixingFit {
+    pub frame_source: FrameSource,
     pub mixing: Mixing,
-    /// One-sigma uncertainty of each term, in the layout of `mixing`.
+    /// One-sigma uncertainty of each term, in the layout of `mixing`, the common scale's
+    /// included.
     pub sigma: Mixing,
-    /// Largest ratio of an off-diagonal term's uncertainty to the prior's: near 1 means the
-    /// data say nothing about it.
-    pub worst_prior_ratio: f64,
+    /// The body-fixed gradient offset the ground's fluxgate offsets add since the flight, in
+    /// corrected components (not exported into the coefficients).
+    pub offset_change: Vec<OffsetChange>,
+    /// Without the attitude: largest ratio of an off-diagonal term's uncertainty to the
+    /// prior's (near 1: the data say nothing about it).
+    pub worst_prior_ratio: Option<f64>,
+    /// With the attitude: the ratio of the two baselines' scales, `s_x / s_z`, and its sd.
+    pub baseline_ratio: Option<(f64, f64)>,
     /// Standard deviation of `C_T` over the rotation after the fit, nT/m.
     pub ct_spread_nt_m: f64,
+    /// RMS of `g_zx - g_xz` after the fit, nT/m.
+    pub curl_rms_nt_m: f64,
+    /// The reference fluxgates against the AHRS, when they were fitted.
+    pub frame: Option<FrameFit>,
     pub termination: String,
 }
 
-/// Fits the mixing to stage-1 components `g_mid` starting from (and regularised towards) the
-/// scale-only `p`.
-pub fn fit(g_mid: &[[f64; 6]], p: &[f64; 6]) -> Result<MixingFit, String> {
-    let n = g_mid.len();
-    if n < 50 {
-        return Err(format!("{n} samples cannot determine 18 mixing terms"));
+/// The offset change `M_v beta_v` of a fit, with sd from beta's covariance.
+fn offset_change(maps: &[Matrix3<f64>; 2], fit: &InvariantFit, nq: usize) -> Vec<OffsetChange> {
+    let model = OFFSET_MODEL_SHARE * fit.ct_spread_nt_m;
+    let mut out = Vec::new();
+    for c in Component::ALL {
+        let v = c.index() / 3;
+        let u = c.field_axis();
+        let row: Vec<f64> = (0..3).map(|w| maps[v][(u, w)]).collect();
+        let value: f64 = (0..3).map(|w| row[w] * fit.beta[3 * v + w]).sum();
+        let mut var = 0.0;
+        for a in 0..3 {
+            for b in 0..3 {
+                var += row[a] * row[b] * fit.cov[(nq + 3 * v + a, nq + 3 * v + b)];
+            }
+        }
+        out.push(OffsetChange {
+            component: c.name(),
+            nt_m: value,
+            sigma: var.max(0.0).sqrt().hypot(model),
+        });
     }
-    let start = Mixing::from_scales(p);
-    let corrected: Vec<[f64; 6]> = g_mid.iter().map(|g| start.apply(g)).collect();
-    let c_bar = corrected.iter().map(geometry::ct).sum::<f64>() / n as f64;
-    let det_bar = corrected
+    out
+}
+
+fn summary(maps: &[Matrix3<f64>; 2], fit: &InvariantFit, g: &[[f64; 6]]) -> (f64, f64) {
+    let corrected: Vec<[f64; 6]> = g
         .iter()
-        .map(|g| geometry::tensor(g).determinant())
-        .sum::<f64>()
-        / n as f64;
-    let prior = start.to_params(c_bar, det_bar);
-    // The prior rows are in units of PRIOR_SIGMA; the data rows in nT/m, about their noise.
-    let problem = Problem {
-        g: g_mid,
-        prior,
-        scale_anchor: p.iter().sum::<f64>() / 6.0,
-        prior_weight: 1.0 / PRIOR_SIGMA,
-        det_scale: c_bar * c_bar,
-        x: prior,
-        slots: tensor_slots(),
+        .map(|row| invariant::correct(maps, &fit.beta, row))
+        .collect();
+    let cts: Vec<f64> = corrected.iter().map(geometry::ct).collect();
+    let spread = super::stage2::mean_and_std(&cts).1;
+    let curl =
+        (corrected.iter().map(|c| (c[2] - c[3]).powi(2)).sum::<f64>() / g.len() as f64).sqrt();
+    (spread, curl)
+}
+
+/// The five symmetric traceless basis tensors.
+fn traceless_basis() -> [Matrix3<f64>; 5] {
+    let e = |r: usize, c: usize| {
+        let mut m = Matrix3::zeros();
+        m[(r, c)] = 1.0;
+        m[(c, r)] = 1.0;
+        m
     };
-    let (problem, report) = LevenbergMarquardt::new().minimize(problem);
-    if !report.termination.was_successful() {
-        return Err(format!(
-            "the full-tensor fit did not converge: {:?}",
-            report.termination
-        ));
-    }
-    let r = problem.residuals().expect("residuals are always computed");
-    let jac = problem.jacobian().expect("the Jacobian is always computed");
-    let data_rows = 3 * n;
-    let s2 = (r.rows(0, data_rows).norm_squared() / (data_rows - 20) as f64).max(1e-12);
-    let inflation = super::correlation_inflation(r.rows(0, n).as_slice());
-    // Covariance: data rows divided by their noise; the prior rows already are (x - prior) /
-    // PRIOR_SIGMA.
-    let mut weighted = DMatrix::from_iterator(jac.nrows(), 20, jac.iter().copied());
-    let data_scale = 1.0 / (s2 * inflation).sqrt();
-    for row in 0..data_rows {
-        for c in 0..20 {
-            weighted[(row, c)] *= data_scale;
+    let mut xx = Matrix3::zeros();
+    xx[(0, 0)] = 1.0;
+    xx[(1, 1)] = -1.0;
+    let mut zz = Matrix3::zeros();
+    zz[(2, 2)] = 1.0;
+    zz[(1, 1)] = -1.0;
+    [xx, zz, e(0, 1), e(0, 2), e(1, 2)]
+}
+
+/// The six measured components of a tensor `t[(u, v)] = dB_u / dv`.
+fn components_of(t: &Matrix3<f64>) -> [f64; 6] {
+    geometry::components_of_jacobian(t)
+}
+
+/// A linear least-squares fit `J x = y` with the time-block covariance and the residuals' rms.
+fn linear_fit(
+    jac: DMatrix<f64>,
+    y: DVector<f64>,
+    block_of_row: &dyn Fn(usize) -> Option<usize>,
+    blocks: usize,
+) -> Option<(DVector<f64>, DMatrix<f64>, f64)> {
+    let jt = jac.transpose();
+    let x = (&jt * &jac).try_inverse()? * (&jt * &y);
+    let r = &jac * &x - y;
+    let cov = super::robust_covariance(&jac, &r, block_of_row, blocks)?;
+    let rms = (r.norm_squared() / r.len().max(1) as f64).sqrt();
+    Some((x, cov, rms))
+}
+
+/// The part of a ground fit's residual that does not average out over a rotation, as a share
+/// of the residual's rms: the cross's finite-difference error turns with the instrument but is
+/// not a turned tensor, and its mean over the orientations looks like a body-fixed offset (in
+/// simulation up to a third of the residual of an ideal instrument).
+pub(crate) const OFFSET_MODEL_SHARE: f64 = 1.0 / 3.0;
+
+/// The mixing from the reference fluxgates fitted against the AHRS: `M_v = s_v A_n^-1`, with
+/// `common_sigma` the relative sd of the common scale (field or tolerance, and baselines).
+///
+/// Both remaining fits are linear and use nothing that the rotation centre's wander breaks:
+/// the baselines' scale ratio from the curl-free condition (`g_zx` of the x baseline equals
+/// `g_xz` of the z baseline at any position), and the offset change from the corrected tensor
+/// being one tensor of the local level frame seen through the attitude, plus a body-fixed
+/// offset.
+pub fn from_frame(
+    samples: &GroundSamples,
+    frame: FrameFit,
+    common_sigma: f64,
+) -> Result<MixingFit, String> {
+    let inverse = [0, 1].map(|n| frame.a(n).try_inverse());
+    let [Some(fx), Some(fz)] = inverse else {
+        return Err("a reference fluxgate's fitted matrix is singular".into());
+    };
+    let f = [fx, fz];
+    let in_frame: Vec<[f64; 6]> = samples
+        .g_mid
+        .iter()
+        .map(|g| invariant::correct(&f, &[0.0; 6], g))
+        .collect();
+    let n = in_frame.len();
+    let blocks = super::TimeBlocks::new(&samples.t_s);
+    // s_x a - s_z b = k with s_x + s_z = 2: s_x (a + b) - k = 2 b.
+    let (zx, xz) = (Component::Gzx.index(), Component::Gxz.index());
+    let jac = DMatrix::from_fn(n, 2, |k, c| {
+        if c == 0 {
+            in_frame[k][zx] + in_frame[k][xz]
+        } else {
+            -1.0
+        }
+    });
+    let y = DVector::from_fn(n, |k, _| 2.0 * in_frame[k][xz]);
+    let (x, cov, _) = linear_fit(jac, y, &|row| Some(blocks.of(row)), blocks.count()).ok_or(
+        "the rotation does not make g_zx vary: the baselines' scale ratio is not determined",
+    )?;
+    let s = [x[0], 2.0 - x[0]];
+    let s_sigma = cov[(0, 0)].max(0.0).sqrt();
+    let maps = [f[0] * s[0], f[1] * s[1]];
+    // The offset change: c(t) = R^T G R + beta over the samples with attitude.
+    let basis = traceless_basis();
+    let m = samples.frame.len();
+    let frame_blocks =
+        super::TimeBlocks::new(&samples.frame.iter().map(|s| s.t_s).collect::<Vec<_>>());
+    let mut jac = DMatrix::zeros(6 * m, 11);
+    let mut y = DVector::zeros(6 * m);
+    for (k, fs) in samples.frame.iter().enumerate() {
+        let r = fs.nav_from_body.matrix();
+        let c = invariant::correct(&maps, &[0.0; 6], &samples.g_mid[fs.sample]);
+        for (b, e) in basis.iter().enumerate() {
+            let body = components_of(&(r.transpose() * e * r));
+            for i in 0..6 {
+                jac[(6 * k + i, b)] = body[i];
+            }
+        }
+        for i in 0..6 {
+            jac[(6 * k + i, 5 + i)] = 1.0;
+            y[6 * k + i] = c[i];
         }
     }
-    // The anchor row stands for the uncertainty of the common scale it holds: that of p.
-    for c in 0..20 {
-        weighted[(data_rows + 18, c)] *= 1.0 / (ANCHOR_WEIGHT * SCALE_ANCHOR_SIGMA);
-    }
-    let info = weighted.transpose() * &weighted;
-    let cov = info
-        .try_inverse()
-        .ok_or("the full-tensor problem is singular")?;
-    let sigma = Mixing::from_params(&Params::from_fn(|i, _| cov[(i, i)].max(0.0).sqrt()));
-    let mixing = Mixing::from_params(&problem.x);
-    let mut worst: f64 = 0.0;
-    for m in [&sigma.x, &sigma.z] {
-        for (r, row) in m.iter().enumerate() {
-            for (c, s) in row.iter().enumerate() {
-                if r != c {
-                    worst = worst.max(s / PRIOR_SIGMA);
+    let (x, beta_cov, residual_rms) = linear_fit(
+        jac,
+        y,
+        &|row| Some(frame_blocks.of(row / 6)),
+        frame_blocks.count(),
+    )
+    .ok_or("the attitude does not turn enough to tell the offset change from the tensor")?;
+    let offset_change = Component::ALL
+        .iter()
+        .map(|c| OffsetChange {
+            component: c.name(),
+            nt_m: x[5 + c.index()],
+            sigma: beta_cov[(5 + c.index(), 5 + c.index())]
+                .max(0.0)
+                .sqrt()
+                .hypot(OFFSET_MODEL_SHARE * residual_rms),
+        })
+        .collect();
+    let beta_g_mid: [f64; 6] = {
+        // beta in g_mid units, for the C_T summary.
+        let b: [f64; 6] = std::array::from_fn(|i| x[5 + i]);
+        let inv = maps.map(|m| m.try_inverse().unwrap_or_else(Matrix3::identity));
+        invariant::correct(&inv, &[0.0; 6], &b)
+    };
+    let mut sigma = [Matrix3::zeros(); 2];
+    for v in 0..2 {
+        let inv = f[v];
+        for r in 0..3 {
+            for c in 0..3 {
+                // d M[r][c] / d A[i][j] = -s inv[r][i] inv[j][c]
+                let jrow: Vec<f64> = (0..9)
+                    .map(|ij| -s[v] * inv[(r, ij / 3)] * inv[(ij % 3, c)])
+                    .collect();
+                let mut var = 0.0;
+                for a in 0..9 {
+                    for b in 0..9 {
+                        var += jrow[a] * jrow[b] * frame.cov[(9 * v + a, 9 * v + b)];
+                    }
                 }
+                let value = maps[v][(r, c)];
+                var += (value * s_sigma / s[v]).powi(2) + (value * common_sigma).powi(2);
+                sigma[v][(r, c)] = var.max(0.0).sqrt();
             }
         }
     }
-    let cts: Vec<f64> = g_mid
+    let corrected: Vec<[f64; 6]> = samples
+        .g_mid
         .iter()
-        .map(|g| geometry::ct(&mixing.apply(g)))
+        .map(|g| invariant::correct(&maps, &beta_g_mid, g))
         .collect();
-    let mean = cts.iter().sum::<f64>() / n as f64;
-    let spread = (cts.iter().map(|c| (c - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
+    let cts: Vec<f64> = corrected.iter().map(geometry::ct).collect();
+    let curl = (corrected.iter().map(|c| (c[2] - c[3]).powi(2)).sum::<f64>() / n as f64).sqrt();
+    let ratio = s[0] / s[1];
     Ok(MixingFit {
-        mixing,
-        sigma,
-        worst_prior_ratio: worst,
-        ct_spread_nt_m: spread,
-        termination: format!("{:?}", report.termination),
+        frame_source: FrameSource::Ahrs,
+        mixing: Mixing::from_matrices(&maps),
+        sigma: Mixing::from_matrices(&sigma),
+        offset_change,
+        worst_prior_ratio: None,
+        baseline_ratio: Some((ratio, ratio * s_sigma * (1.0 / s[0] + 1.0 / s[1]))),
+        ct_spread_nt_m: super::stage2::mean_and_std(&cts).1,
+        curl_rms_nt_m: curl,
+        frame: Some(frame),
+        termination: "linear".to_string(),
+    })
+}
+
+/// Fits the mixing on the invariants alone, drawn towards the scale-only `p` (absolute), with
+/// `common_sigma` the relative sd of their common scale.
+pub fn fit(
+    samples: &GroundSamples,
+    p: &[f64; 6],
+    curl_weight: f64,
+    common_sigma: f64,
+) -> Result<MixingFit, String> {
+    let mean_p = p.iter().sum::<f64>() / 6.0;
+    let relative = p.map(|v| v / mean_p);
+    let prior = Mixing::from_scales(&relative).matrices();
+    let model = Model::Mixing { prior };
+    // At most this many samples: a smooth rotation at 40 Hz carries little more.
+    const MAX_SAMPLES: usize = 6000;
+    let step = samples.g_mid.len().div_ceil(MAX_SAMPLES).max(1);
+    let g: Vec<[f64; 6]> = samples.g_mid.iter().step_by(step).copied().collect();
+    let t: Vec<f64> = samples.t_s.iter().step_by(step).copied().collect();
+    let fit = invariant::fit(
+        &model,
+        &invariant::Samples {
+            g_mid: &g,
+            t_s: &t,
+            noise_floor_nt_m: None,
+        },
+        curl_weight,
+        samples.noise_nt_m,
+    )?;
+    let maps = fit.maps(&model).map(|m| m * mean_p);
+    let mut worst: f64 = 0.0;
+    let mut sigma = [Matrix3::zeros(); 2];
+    for v in 0..2 {
+        for r in 0..3 {
+            for c in 0..3 {
+                let i = 9 * v + 3 * r + c;
+                let s = fit.sigma(i);
+                if r != c {
+                    worst = worst.max(s / PRIOR_SIGMA);
+                }
+                sigma[v][(r, c)] = (s * mean_p).hypot(maps[v][(r, c)] * common_sigma);
+            }
+        }
+    }
+    let (ct_spread, curl) = summary(&maps, &fit, &samples.g_mid);
+    Ok(MixingFit {
+        frame_source: FrameSource::ReferenceFluxgates,
+        mixing: Mixing::from_matrices(&maps),
+        sigma: Mixing::from_matrices(&sigma),
+        offset_change: offset_change(&maps, &fit, 18),
+        worst_prior_ratio: Some(worst),
+        baseline_ratio: None,
+        ct_spread_nt_m: ct_spread,
+        curl_rms_nt_m: curl,
+        frame: None,
+        termination: fit.termination,
     })
 }
 
@@ -342,29 +446,6 @@ pub fn fold(stage1: &CoefficientFile, mixing: &Mixing) -> CoefficientFile {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use levenberg_marquardt::differentiate_numerically;
-
-    #[test]
-    fn analytic_jacobian_matches_numerical() {
-        let g = crate::solve::test_components();
-        let mut start = Mixing::from_scales(&[1.01, 0.99, 1.003, 0.997, 1.02, 0.98]);
-        start.x[0][1] = 0.004;
-        start.z[2][0] = -0.003;
-        let prior = Mixing::from_scales(&[1.0; 6]).to_params(150.0, 1e5);
-        let mut p = Problem {
-            g: &g,
-            prior,
-            scale_anchor: 1.0,
-            prior_weight: 50.0,
-            det_scale: 150.0 * 150.0,
-            x: start.to_params(160.0, 2e5),
-            slots: tensor_slots(),
-        };
-        let numerical = differentiate_numerically(&mut p).unwrap();
-        let analytic = p.jacobian().unwrap();
-        let err = (&numerical - &analytic).abs().max();
-        assert!(err < 1e-5 * analytic.abs().max(), "{err}");
-    }
 
     #[test]
     fn a_rotation_that_shows_one_tensor_only_leaves_the_cross_terms_to_the_prior() {
@@ -376,12 +457,15 @@ mod tests {
                 std::array::from_fn(|i| base[i] + wiggle(i))
             })
             .collect();
-        let f = fit(&g, &[1.0; 6]).unwrap();
-        assert!(
-            f.worst_prior_ratio > crate::solve::MAX_PRIOR_RATIO,
-            "{}",
-            f.worst_prior_ratio
-        );
+        let samples = GroundSamples {
+            t_s: (0..g.len()).map(|k| k as f64 * 0.025).collect(),
+            g_mid: g,
+            noise_nt_m: 0.7,
+            ..GroundSamples::default()
+        };
+        let f = fit(&samples, &[1.0; 6], 1.0, 0.0).unwrap();
+        let worst = f.worst_prior_ratio.unwrap();
+        assert!(worst > crate::solve::MAX_PRIOR_RATIO, "{worst}");
     }
 
     #[test]

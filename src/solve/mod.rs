@@ -5,11 +5,14 @@
 //! they and the formula share; [`calibrate`] runs it all.
 
 pub mod absolute;
+pub mod frame;
 pub mod full_tensor;
+pub mod invariant;
 pub mod savgol;
 pub mod stage1;
 pub mod stage2;
 
+use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 use crate::coefficients::CoefficientFile;
@@ -29,14 +32,123 @@ pub enum SolveError {
     Cancelled,
 }
 
-/// Neighbouring samples of a smooth rotation are not independent: the factor by which the
-/// variance of a least-squares estimate grows, `(1 + rho) / (1 - rho)` with `rho` the lag-1
-/// autocorrelation of the residuals (clamped to 0..0.999).
-pub(crate) fn correlation_inflation(residuals: &[f64]) -> f64 {
-    let energy: f64 = residuals.iter().map(|r| r * r).sum();
-    let lag1: f64 = residuals.windows(2).map(|w| w[0] * w[1]).sum();
-    let rho = (lag1 / energy.max(1e-300)).clamp(0.0, 0.999);
-    (1.0 + rho) / (1.0 - rho)
+/// Length of the time blocks of [`robust_covariance`], s.
+pub(crate) const BLOCK_S: f64 = 1.0;
+/// Samples grouped into consecutive [`BLOCK_S`] blocks of time.
+pub(crate) struct TimeBlocks {
+    block: Vec<usize>,
+    count: usize,
+}
+
+impl TimeBlocks {
+    pub fn new(t_s: &[f64]) -> TimeBlocks {
+        let t0 = t_s.first().copied().unwrap_or(0.0);
+        let block: Vec<usize> = t_s
+            .iter()
+            .map(|t| ((t - t0) / BLOCK_S).max(0.0) as usize)
+            .collect();
+        let count = block.last().map_or(0, |b| b + 1);
+        TimeBlocks { block, count }
+    }
+    pub fn of(&self, sample: usize) -> usize {
+        self.block[sample]
+    }
+    pub fn count(&self) -> usize {
+        self.count
+    }
+}
+
+/// Covariance of a least-squares estimate whose residuals are correlated along the
+/// recording: `H^-1 S H^-1` with `H = J^T J` and `S` the Newey-West sum of the time blocks'
+/// scores `J_b^T r_b`, with Bartlett weights over a bandwidth chosen from the scores' own
+/// correlation ([`bandwidth`]), times `G / (G - p)` for `G` blocks and `p` parameters; each
+/// variance is at least what the blocks alone (no lags) give. Rows for which `block_of_row` is
+/// `None` (priors, constraints) carry information of known variance and enter `S` as `J^T J`.
+/// With white residuals of the right size this is the usual `(J^T J)^-1`; with residuals that
+/// are correlated or of another size it is what the estimate's scatter really is. `None` when
+/// `H` is singular.
+pub(crate) fn robust_covariance(
+    jac: &DMatrix<f64>,
+    residuals: &DVector<f64>,
+    block_of_row: &dyn Fn(usize) -> Option<usize>,
+    blocks: usize,
+) -> Option<DMatrix<f64>> {
+    let p = jac.ncols();
+    let h = jac.transpose() * jac;
+    let h_inv = h.clone().try_inverse()?;
+    if !h_inv.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let mut scores = DMatrix::<f64>::zeros(p, blocks.max(1));
+    let mut known = DMatrix::<f64>::zeros(p, p);
+    for row in 0..jac.nrows() {
+        let j = jac.row(row);
+        match block_of_row(row) {
+            Some(b) => {
+                let mut col = scores.column_mut(b.min(blocks.saturating_sub(1)));
+                col.axpy(residuals[row], &j.transpose(), 1.0);
+            }
+            None => known += j.transpose() * j,
+        }
+    }
+    let used = (0..scores.ncols())
+        .filter(|&b| scores.column(b).norm() > 0.0)
+        .count();
+    let small_sample = if used > p {
+        used as f64 / (used - p) as f64
+    } else {
+        2.0
+    };
+    let lag0 = &scores * scores.transpose();
+    let mut meat = lag0.clone();
+    let g = scores.ncols();
+    let l = bandwidth(&scores);
+    for lag in 1..=(l.floor() as usize).min(g.saturating_sub(1)) {
+        let w = 1.0 - lag as f64 / (l + 1.0);
+        let a = scores.columns(0, g - lag);
+        let b = scores.columns(lag, g - lag);
+        let cross = a * b.transpose();
+        meat += (&cross + cross.transpose()) * w;
+    }
+    let sandwich = |m: &DMatrix<f64>| &h_inv * (m * small_sample + &known) * &h_inv;
+    let mut cov = sandwich(&meat);
+    let floor = sandwich(&lag0);
+    // Keep each variance at least the no-lag one, scaling its row and column.
+    for i in 0..p {
+        if cov[(i, i)] < floor[(i, i)] && cov[(i, i)] > 0.0 {
+            let k = (floor[(i, i)] / cov[(i, i)]).sqrt();
+            for j in 0..p {
+                cov[(i, j)] *= k;
+                cov[(j, i)] *= k;
+            }
+        }
+    }
+    Some(cov)
+}
+
+/// Andrews' (1991) bandwidth for Bartlett weights from an AR(1) fit to each parameter's
+/// standardised block scores, in blocks, between 1 and a quarter of the blocks.
+fn bandwidth(scores: &DMatrix<f64>) -> f64 {
+    let g = scores.ncols();
+    if g < 8 {
+        return 1.0;
+    }
+    let (mut num, mut den) = (0.0, 0.0);
+    for row in scores.row_iter() {
+        let energy: f64 = row.iter().map(|x| x * x).sum();
+        if energy <= 0.0 {
+            continue;
+        }
+        let lag1: f64 = (0..g - 1).map(|b| row[b] * row[b + 1]).sum();
+        let rho = (lag1 / energy).clamp(-0.97, 0.97);
+        let s4 = (1.0 - rho * rho).powi(2);
+        num += 4.0 * rho * rho * s4 / ((1.0 - rho).powi(6) * (1.0 + rho).powi(2));
+        den += s4 / (1.0 - rho).powi(4);
+    }
+    if den <= 0.0 {
+        return 1.0;
+    }
+    (1.1447 * (num / den * g as f64).cbrt()).clamp(1.0, g as f64 / 4.0)
 }
 
 /// A few stage-1 component rows for the Jacobian tests of the ground stages.
@@ -65,6 +177,10 @@ pub struct Calibration {
     pub scale_only: CoefficientFile,
     /// `full-tensor` or `scale-only`: which one `coefficients` holds.
     pub ground_model: &'static str,
+    /// Where the corrected tensor's frame comes from.
+    pub frame_source: full_tensor::FrameSource,
+    /// The offset change since the flight of the exported model, nT/m per component.
+    pub offset_change: Vec<stage2::OffsetChange>,
     pub stage1: stage1::Report,
     pub stage2: stage2::Report,
     pub full_tensor: Option<full_tensor::MixingFit>,
@@ -72,32 +188,56 @@ pub struct Calibration {
 }
 
 /// Largest ratio of an off-diagonal mixing term's uncertainty to its prior's that still counts
-/// as determined by the data.
+/// as determined by the data (the full tensor without attitude).
 pub const MAX_PRIOR_RATIO: f64 = 0.5;
 
-/// Ground samples the full-tensor fit uses at most (evenly thinned beyond): a smooth rotation
-/// at 40 Hz carries little more, and the fit's time grows with them.
-const FULL_TENSOR_SAMPLES: usize = 6000;
+/// An offset change above this (nT/m) is worth a word to the operator.
+const LARGE_OFFSET_CHANGE_NT_M: f64 = 100.0;
 
-/// Fits the full-tensor mixing, or says why the scale-only model stays.
+/// The full-tensor mixing: from the attitude when stage 2 made it, else fitted on the
+/// invariants. `Err` says why the scale-only model stays.
 fn full_tensor_stage(
-    s1: &CoefficientFile,
     s2: &stage2::Stage2,
-    model: stage2::GroundModel,
-) -> Result<Option<(CoefficientFile, full_tensor::MixingFit)>, String> {
-    if model == stage2::GroundModel::ScaleOnly {
-        return Ok(None);
+    settings: &stage2::Settings,
+    baseline_sigma: f64,
+) -> Result<full_tensor::MixingFit, String> {
+    if let Some(m) = &s2.ahrs {
+        return Ok(m.clone());
     }
-    let step = s2.g_mid.len().div_ceil(FULL_TENSOR_SAMPLES).max(1);
-    let g: Vec<[f64; 6]> = s2.g_mid.iter().step_by(step).copied().collect();
-    let fit = full_tensor::fit(&g, &s2.p)?;
-    if fit.worst_prior_ratio > MAX_PRIOR_RATIO {
+    let common = s2.report.common_scale.sigma.hypot(baseline_sigma);
+    let fit = full_tensor::fit(&s2.samples, &s2.p, settings.curl_weight, common)?;
+    let worst = fit.worst_prior_ratio.unwrap_or(0.0);
+    if worst > MAX_PRIOR_RATIO {
         return Err(format!(
             "the ground rotation does not determine the cross-axis terms (an off-diagonal term's uncertainty is {:.0} % of its prior); rotate through more orientations",
-            100.0 * fit.worst_prior_ratio
+            100.0 * worst
         ));
     }
-    Ok(Some((full_tensor::fold(s1, &fit.mixing), fit)))
+    Ok(fit)
+}
+
+/// Why the scales are not determined well enough, in words: too few orientations (the fit
+/// would be poor even with residuals at the noise level) or data that disagree with the model.
+fn diagnose_refusal(s2: &stage2::Stage2, component: usize, settings: &stage2::Settings) -> String {
+    let at_floor = s2.invariant.as_ref().and_then(|fit| {
+        fit.cov_at_floor
+            .as_ref()
+            .map(|c| c[(component, component)].max(0.0).sqrt() / fit.q[component])
+    });
+    let r = &s2.report;
+    match at_floor {
+        Some(s) if s > settings.max_p_uncertainty => format!(
+            "too few orientations: even with noise-level residuals p_{} would be +- {:.2} %; rotate through more orientations (each axis up, down and level)",
+            &Component::ALL[component].name()[1..],
+            100.0 * s
+        ),
+        _ => format!(
+            "the data disagree with the model, not too few orientations: C_T still varies by {:.2} nT/m rms over the rotation, {:.0} times what the noise ({:.2} nT/m) explains; the instrument was likely not turned about its centre, moved during the recording, or a source nearby moved",
+            r.ct_spread_after_nt_m,
+            r.ct_spread_after_nt_m / r.noise_nt_m.max(1e-9),
+            r.noise_nt_m
+        ),
+    }
 }
 
 fn file_entry(log: &Log) -> serde_json::Value {
@@ -131,31 +271,79 @@ pub fn calibrate(
         (solved, hashes.join().expect("hashing does not panic"))
     });
     let (s1, s2) = solved?;
+    let where_ = ground.source.display();
     let mut scale_only = s1.coefficients.clone();
     for c in Component::ALL {
         scale_only.components.get_mut(c).scale = s2.p[c.index()];
     }
     let mut warnings: Vec<String> = flight.warnings.clone();
     let model = settings.stage2.ground_model;
-    let (coefficients, full_tensor, ground_model) =
-        match full_tensor_stage(&s1.coefficients, &s2, model) {
-            Ok(Some((c, fit))) => (c, Some(fit), "full-tensor"),
-            Ok(None) => (scale_only.clone(), None, "scale-only"),
+    let baseline_sigma = stage2::baseline_scale_sigma(&settings.stage2, &s1.coefficients);
+    let mut model_warnings = Vec::new();
+    let full = if model == stage2::GroundModel::ScaleOnly {
+        None
+    } else {
+        match full_tensor_stage(&s2, &settings.stage2, baseline_sigma) {
+            Ok(fit) => Some(fit),
             Err(why) if model == stage2::GroundModel::FullTensor => {
-                return Err(SolveError::Unsolvable(format!(
-                    "{}: {why}",
-                    ground.source.display()
-                )));
+                return Err(SolveError::Unsolvable(format!("{where_}: {why}")));
             }
             Err(why) => {
-                warnings.push(format!("kept the scale-only ground model: {why}"));
-                (scale_only.clone(), None, "scale-only")
+                model_warnings.push(format!("kept the scale-only ground model: {why}"));
+                None
             }
-        };
+        }
+    };
+    // The gate: the exported scales must be known well enough.
+    let (exported_p, exported_sigma) = match &full {
+        Some(f) => (f.mixing.diagonal(), f.sigma.diagonal()),
+        None => (s2.p, std::array::from_fn(|i| s2.report.scales[i].sigma)),
+    };
+    let worst = (0..6)
+        .max_by(|&a, &b| {
+            (exported_sigma[a] / exported_p[a]).total_cmp(&(exported_sigma[b] / exported_p[b]))
+        })
+        .expect("six scales");
+    let worst_rel = exported_sigma[worst] / exported_p[worst];
+    if worst_rel.is_nan() || worst_rel > settings.stage2.max_p_uncertainty {
+        return Err(SolveError::Unsolvable(format!(
+            "the ground rotation in {where_} does not determine the scales well enough: p_{} = {:.5} +- {:.3} % (at most {:.3} % accepted): {}",
+            &Component::ALL[worst].name()[1..],
+            exported_p[worst],
+            100.0 * worst_rel,
+            100.0 * settings.stage2.max_p_uncertainty,
+            diagnose_refusal(&s2, worst, &settings.stage2)
+        )));
+    }
+    let (coefficients, ground_model, frame_source, offset_change) = match &full {
+        Some(f) => (
+            full_tensor::fold(&s1.coefficients, &f.mixing),
+            "full-tensor",
+            f.frame_source,
+            f.offset_change.clone(),
+        ),
+        None => (
+            scale_only.clone(),
+            "scale-only",
+            full_tensor::FrameSource::ReferenceFluxgates,
+            s2.report.offset_change.clone(),
+        ),
+    };
+    if let Some(big) = offset_change
+        .iter()
+        .filter(|o| o.nt_m.abs() > LARGE_OFFSET_CHANGE_NT_M)
+        .max_by(|a, b| a.nt_m.abs().total_cmp(&b.nt_m.abs()))
+    {
+        model_warnings.push(format!(
+            "the fluxgate offsets changed a lot since the flight: {} carries {:+.0} nT/m of body-fixed offset on the ground (fitted and left out of the coefficients, which keep the flight's offsets); if the instrument was taken apart or a fluxgate replaced, fly the calibration again",
+            big.component, big.nt_m
+        ));
+    }
     let mut coefficients = coefficients;
     warnings.extend(ground.warnings.iter().cloned());
     warnings.extend(s1.report.warnings.iter().cloned());
     warnings.extend(s2.report.warnings.iter().cloned());
+    warnings.extend(model_warnings);
     if !ground.info.serial.is_empty()
         && !flight.info.serial.is_empty()
         && ground.info.serial != flight.info.serial
@@ -167,9 +355,11 @@ pub fn calibrate(
     }
     coefficients.quality = Some(serde_json::json!({
         "ground_model": ground_model,
+        "frame_source": frame_source.name(),
+        "offset_change": offset_change,
         "stage1": s1.report,
         "stage2": s2.report,
-        "full_tensor": full_tensor,
+        "full_tensor": full,
         "warnings": warnings,
     }));
     coefficients.inputs = Some(serde_json::json!({
@@ -182,9 +372,11 @@ pub fn calibrate(
         coefficients,
         scale_only,
         ground_model,
+        frame_source,
+        offset_change,
         stage1: s1.report,
         stage2: s2.report,
-        full_tensor,
+        full_tensor: full,
         warnings,
     })
 }

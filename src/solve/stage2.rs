@@ -1,16 +1,21 @@
 //! Stage 2, ground rotation (METHOD.md): rotating the instrument changes every component but not
 //! the invariant `C_T`. The six scale factors `p_uv` are fitted so that `C_T` of the stage-1
-//! components stays at its mean `C_bar` (computed with all p = 1), plus the curl-free residual
-//! `p_zx g_zx - p_xz g_xz` at every sample, without which `p_zx` and `p_xz` are not separable.
-//! Nonlinear least squares by the levenberg-marquardt crate, from p = 1.
+//! components stays constant, plus the curl-free residual `p_zx g_zx - p_xz g_xz` at every
+//! sample, without which `p_zx` and `p_xz` are not separable ([`super::invariant`]). Beyond the
+//! paper, the body-fixed gradient offset the ground's fluxgate offsets add since the flight is
+//! fitted beside the scales, and the common scale no invariant sees comes from the operator's
+//! total-field reading or, without one, from the fluxgates' own scale tolerance.
+//!
+//! This module also gathers the ground samples both ground models use ([`GroundSamples`]).
 
-use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
-use nalgebra::storage::Owned;
-use nalgebra::{DVector, Dyn, Matrix6, OMatrix, U6, Vector3, Vector6};
+use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
 
 use super::SolveError;
 use super::absolute::{self, FluxgateScales};
+use super::frame::{self, FrameSample};
+use super::full_tensor::{self, MixingFit};
+use super::invariant::{self, InvariantFit, Model};
 use crate::coefficients::CoefficientFile;
 use crate::coefficients::apply::Corrector;
 use crate::geometry::{self, Component};
@@ -33,8 +38,17 @@ pub struct Settings {
     /// Total field at the rotation point, nT (overrides the ground log's own reading): fixes
     /// the absolute scales, which the invariant fit cannot see.
     pub total_field_nt: Option<f64>,
-    /// One-sigma uncertainty of that total field, nT.
+    /// One-sigma uncertainty of that total-field reading, nT.
     pub total_field_sigma_nt: f64,
+    /// How far from the cross centre the total field may have been read, m: at a site of
+    /// gradient `C_T` it adds `C_T` times this to the reading's uncertainty.
+    pub total_field_position_sd_m: f64,
+    /// One-sigma scale tolerance of a fluxgate axis (relative): without a total field, the mean
+    /// of the twelve axis scales is taken as 1 with `sd / sqrt(12)`.
+    pub fluxgate_scale_sd: f64,
+    /// One-sigma uncertainty of each baseline of the info message, m: the gradients' common
+    /// scale is known no better than the baselines' mean (no measurement here can see it).
+    pub baseline_sd_m: f64,
     pub ground_model: GroundModel,
 }
 
@@ -48,6 +62,9 @@ impl Default for Settings {
             max_p_uncertainty: 0.005,
             total_field_nt: None,
             total_field_sigma_nt: 1.0,
+            total_field_position_sd_m: 0.02,
+            fluxgate_scale_sd: 0.005,
+            baseline_sd_m: 0.0001,
             ground_model: GroundModel::Auto,
         }
     }
@@ -58,34 +75,64 @@ impl Default for Settings {
 pub struct Scale {
     pub component: &'static str,
     pub p: f64,
-    /// One-sigma uncertainty of p (formal, inflated for correlated residuals).
+    /// One-sigma uncertainty of p, the common scale's included.
     pub sigma: f64,
+}
+
+/// The body-fixed gradient offset of one component on the ground, relative to the flight.
+#[derive(Debug, Clone, Serialize)]
+pub struct OffsetChange {
+    pub component: &'static str,
+    #[serde(rename = "nT_m")]
+    pub nt_m: f64,
+    pub sigma: f64,
+}
+
+/// How the common scale of the gradients was fixed and how well.
+#[derive(Debug, Clone, Serialize)]
+pub struct CommonScale {
+    /// `total-field` (the operator's reading) or `fluxgate-tolerance` (mean axis scale 1).
+    pub source: &'static str,
+    /// Relative one-sigma uncertainty of the common scale: the field's or the tolerance's, and
+    /// the baselines'.
+    pub sigma: f64,
+    /// The total field the fluxgates imply if their mean axis scale is 1, nT, with its sd.
+    pub implied_total_field_nt: Option<f64>,
+    pub implied_total_field_sigma_nt: Option<f64>,
 }
 
 /// What stage 2 did and how well.
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
-    /// Where the exported scales come from: `invariant` (the C_T + curl fit, relative scales
-    /// only) or `total-field` (each reference axis's scale from the known total field).
+    /// Where the scale-only model's scales come from: `AHRS` (the diagonal of the mixing fitted
+    /// against the attitude), `total-field` (each reference axis's scale from the known total
+    /// field) or `invariant` (the invariant fit, common scale from the fluxgates' tolerance).
     pub scale_source: &'static str,
     /// The total field used, nT, when there was one.
     pub total_field_nt: Option<f64>,
     pub samples_used: usize,
+    /// Samples with a valid attitude.
+    pub attitude_samples: usize,
     /// `C_bar`: mean `C_T` with all p = 1, nT/m.
     pub ct_mean_nt_m: f64,
     /// Standard deviation of `C_T` over the rotation with all p = 1, nT/m.
     pub ct_spread_before_nt_m: f64,
-    /// ... and with the fitted p.
+    /// ... and with the fitted p and offset change.
     pub ct_spread_after_nt_m: f64,
     /// RMS of the curl-free residual `g_zx - g_xz` before and after, nT/m.
     pub curl_rms_before_nt_m: f64,
     pub curl_rms_after_nt_m: f64,
+    /// White noise of one component estimated from the ground samples, nT/m.
+    pub noise_nt_m: f64,
     /// Largest rotation of the instrument from its first orientation, degrees.
     pub rotation_deg: f64,
-    /// The exported scales.
+    /// The exported scales of the scale-only model.
     pub scales: Vec<Scale>,
     /// The invariant fit's scales (the same as `scales` when `scale_source` is `invariant`).
     pub invariant_scales: Vec<Scale>,
+    /// The offset change the scale-only fit found, in the corrected components.
+    pub offset_change: Vec<OffsetChange>,
+    pub common_scale: CommonScale,
     /// Axis scales of the reference fluxgates 0 and 1 from the total field, when known.
     pub reference_fluxgates: Vec<FluxgateScales>,
     /// What the user should know (absolute scale unknown, disagreement of the two methods).
@@ -95,13 +142,34 @@ pub struct Report {
     pub evaluations: usize,
 }
 
-/// The fitted scales and the report.
+/// The ground samples the ground models use.
+#[derive(Debug, Clone, Default)]
+pub struct GroundSamples {
+    /// Index of each sample in the log.
+    pub index: Vec<usize>,
+    pub t_s: Vec<f64>,
+    /// Stage-1 components.
+    pub g_mid: Vec<[f64; 6]>,
+    /// The samples with a valid attitude, as the frame fit needs them.
+    pub frame: Vec<FrameSample>,
+    /// The stage-1 maps `C_v` of fluxgate m into n's axes (rows = the m.static of the three
+    /// components of baseline v).
+    pub stage1_maps: [Matrix3<f64>; 2],
+    /// White noise of one component, nT/m.
+    pub noise_nt_m: f64,
+}
+
+/// The ground stage's result.
 #[derive(Debug, Clone)]
 pub struct Stage2 {
+    /// The scale-only model's scales.
     pub p: [f64; 6],
     pub report: Report,
-    /// The stage-1 components of every ground sample used, for the full-tensor stage.
-    pub g_mid: Vec<[f64; 6]>,
+    pub samples: GroundSamples,
+    /// The invariant fit of the scales (relative p, offsets), when it could be made.
+    pub invariant: Option<InvariantFit>,
+    /// The full-tensor mixing from the attitude, when the ground log has a usable one.
+    pub ahrs: Option<MixingFit>,
 }
 
 /// Which ground model the calibration exports.
@@ -117,68 +185,8 @@ pub enum GroundModel {
     FullTensor,
 }
 
-/// The C_T + curl least-squares problem.
-struct Problem<'a> {
-    g: &'a [[f64; 6]],
-    c_bar: f64,
-    w: f64,
-    p: Vector6<f64>,
-}
-
-/// Relative scale uncertainty no total-field fit goes below (see `solve`).
-const AXIS_ANGLE_FLOOR: f64 = 1e-4;
-
 const ZX: usize = 2;
 const XZ: usize = 3;
-
-impl Problem<'_> {
-    fn scaled(&self, g: &[f64; 6]) -> [f64; 6] {
-        let mut s = *g;
-        for (v, p) in s.iter_mut().zip(self.p.iter()) {
-            *v *= p;
-        }
-        s
-    }
-}
-
-impl LeastSquaresProblem<f64, Dyn, U6> for Problem<'_> {
-    type ResidualStorage = Owned<f64, Dyn>;
-    type JacobianStorage = Owned<f64, Dyn, U6>;
-    type ParameterStorage = Owned<f64, U6>;
-
-    fn set_params(&mut self, x: &Vector6<f64>) {
-        self.p = *x;
-    }
-
-    fn params(&self) -> Vector6<f64> {
-        self.p
-    }
-
-    fn residuals(&self) -> Option<DVector<f64>> {
-        let n = self.g.len();
-        let mut r = DVector::zeros(2 * n);
-        for (k, g) in self.g.iter().enumerate() {
-            let s = self.scaled(g);
-            r[k] = geometry::ct(&s) - self.c_bar;
-            r[n + k] = self.w * (s[ZX] - s[XZ]);
-        }
-        Some(r)
-    }
-
-    fn jacobian(&self) -> Option<OMatrix<f64, Dyn, U6>> {
-        let n = self.g.len();
-        let mut j = OMatrix::<f64, Dyn, U6>::zeros(2 * n);
-        let p: [f64; 6] = std::array::from_fn(|i| self.p[i]);
-        for (k, g) in self.g.iter().enumerate() {
-            let (ct_row, curl_row) = jacobian_rows(g, &p, self.w);
-            for i in 0..6 {
-                j[(k, i)] = ct_row[i];
-                j[(n + k, i)] = curl_row[i];
-            }
-        }
-        Some(j)
-    }
-}
 
 /// One sample's rows of the stage-2 Jacobian: `d C_T / d p` and `d curl / d p` at `p`, for
 /// stage-1 components `g` (also used to predict, while the operator rotates, how well the p
@@ -201,31 +209,38 @@ pub fn jacobian_rows(g: &[f64; 6], p: &[f64; 6], curl_weight: f64) -> ([f64; 6],
     (ct_row, curl_row)
 }
 
-fn mean_and_std(v: &[f64]) -> (f64, f64) {
+pub(crate) fn mean_and_std(v: &[f64]) -> (f64, f64) {
     let n = v.len().max(1) as f64;
     let mean = v.iter().sum::<f64>() / n;
     let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
     (mean, var.sqrt())
 }
 
+fn rotation(att: &[f64; 3]) -> nalgebra::Rotation3<f64> {
+    let [roll, pitch, yaw] = att.map(f64::to_radians);
+    geometry::nav_from_body(roll, pitch, yaw)
+}
+
 /// Largest angle the instrument turned from its first orientation, degrees: from the attitude
 /// when the log has it, otherwise from the direction of the Earth's field in the instrument
 /// frame (blind to turns about the field itself).
 fn rotation_range_deg(log: &Log, index: &[usize]) -> f64 {
+    if let Some(att) = &log.attitude_deg {
+        let valid: Vec<nalgebra::Rotation3<f64>> = index
+            .iter()
+            .filter_map(|&i| att[i].as_ref().map(rotation))
+            .collect();
+        if let Some(first) = valid.first() {
+            let r0 = first.inverse();
+            return valid
+                .iter()
+                .map(|r| (r0 * r).angle().to_degrees())
+                .fold(0.0, f64::max);
+        }
+    }
     let Some(&first) = index.first() else {
         return 0.0;
     };
-    if let Some(att) = &log.attitude_deg {
-        let r = |i: usize| {
-            let [roll, pitch, yaw] = att[i].map(f64::to_radians);
-            geometry::nav_from_body(roll, pitch, yaw)
-        };
-        let r0 = r(first).inverse();
-        return index
-            .iter()
-            .map(|&i| (r0 * r(i)).angle().to_degrees())
-            .fold(0.0, f64::max);
-    }
     let dir = |i: usize| {
         let b = &log.b_nt[i];
         let v = (0..4).fold(Vector3::zeros(), |a, f| a + Vector3::from(b[f]));
@@ -238,85 +253,150 @@ fn rotation_range_deg(log: &Log, index: &[usize]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// The fitted scales of [`fit_scales`].
-#[derive(Debug, Clone)]
-pub struct FittedScales {
-    pub p: [f64; 6],
-    pub scales: Vec<Scale>,
-    pub termination: String,
-    pub evaluations: usize,
+/// White noise of one component, nT/m, from fourth differences of consecutive samples (a
+/// smooth rotation's signal cancels in them; white noise gives 70 sigma^2).
+fn white_noise_nt_m(g: &[[f64; 6]], index: &[usize]) -> f64 {
+    let mut sum = 0.0;
+    let mut count = 0usize;
+    for (k, w) in g.windows(5).enumerate() {
+        if index[k + 4] != index[k] + 4 {
+            continue;
+        }
+        const TAPS: [f64; 5] = [1.0, -4.0, 6.0, -4.0, 1.0];
+        for c in 0..6 {
+            let d: f64 = TAPS.iter().zip(w).map(|(t, row)| t * row[c]).sum();
+            sum += d * d;
+            count += 1;
+        }
+    }
+    if count == 0 {
+        return 1.0;
+    }
+    (sum / count as f64 / 70.0).sqrt()
 }
 
-/// Fits the six p to stage-1 components `g` (one row per sample) so that `C_T` stays at
-/// `c_bar` and the curl-free residual vanishes; returns an error in words when it cannot.
-pub fn fit_scales(g: &[[f64; 6]], c_bar: f64, curl_weight: f64) -> Result<FittedScales, String> {
-    let n = g.len();
-    if n < 7 {
-        return Err(format!("{n} samples cannot determine six scales"));
-    }
-    let problem = Problem {
-        g,
-        c_bar,
-        w: curl_weight,
-        p: Vector6::repeat(1.0),
+/// The stage-1 map `C_v` of baseline v: rows are the m.static rows of its components.
+fn stage1_maps(stage1: &CoefficientFile) -> [Matrix3<f64>; 2] {
+    [0, 1].map(|v| {
+        let rows: Vec<[f64; 3]> = Component::ALL[3 * v..3 * v + 3]
+            .iter()
+            .map(|c| stage1.components.get(*c).m.static_row)
+            .collect();
+        Matrix3::from_fn(|r, c| rows[r][c])
+    })
+}
+
+/// Gathers the usable ground samples: stage-1 components of every sample that has them and,
+/// where the attitude is valid, the reference fluxgates moved to the centre.
+pub fn collect_samples(
+    log: &Log,
+    stage1: &CoefficientFile,
+    corrector: &Corrector,
+) -> GroundSamples {
+    let half = corrector.margin().max(1);
+    let baselines = stage1.baselines();
+    let mut out = GroundSamples {
+        stage1_maps: stage1_maps(stage1),
+        ..GroundSamples::default()
     };
-    let (problem, lm) = LevenbergMarquardt::new().minimize(problem);
-    if !lm.termination.was_successful() {
+    let dt = 1.0 / log.sample_rate_hz;
+    for seg in &log.segments {
+        if seg.len() <= 2 * half {
+            continue;
+        }
+        let samples = &log.b_nt[seg.clone()];
+        for k in half..seg.len() - half {
+            let i = seg.start + k;
+            let g = corrector.unscaled_components(samples, k);
+            out.index.push(i);
+            out.t_s.push(log.t_s[i]);
+            out.g_mid.push(g);
+            let Some(Some(att)) = log.attitude_deg.as_ref().map(|a| a[i]) else {
+                continue;
+            };
+            let b = &samples[k];
+            let centred = [(0, 0, baselines.x_m), (1, 3, baselines.z_m)].map(|(n, base, d)| {
+                Vector3::new(b[n][0], b[n][1], b[n][2])
+                    - Vector3::new(g[base], g[base + 1], g[base + 2]) * (d / 2.0)
+            });
+            let rate = [0, 1].map(|n| {
+                let (a, c) = (samples[k - 1][n], samples[k + 1][n]);
+                Vector3::new(c[0] - a[0], c[1] - a[1], c[2] - a[2]) / (2.0 * dt)
+            });
+            out.frame.push(FrameSample {
+                sample: out.g_mid.len() - 1,
+                t_s: log.t_s[i],
+                centred_nt: centred,
+                rate_nt_s: rate,
+                nav_from_body: rotation(&att),
+            });
+        }
+    }
+    out.noise_nt_m = white_noise_nt_m(&out.g_mid, &out.index);
+    out
+}
+
+/// The mean axis scale of the four fluxgates implied by the scale-only model's p (the
+/// reference fluxgates' axes are `1 / p`; fluxgates 2 and 3 follow through stage 1's maps).
+fn mean_axis_scale_of_scales(p: &[f64; 6], maps: &[Matrix3<f64>; 2]) -> f64 {
+    let a = [0, 1].map(|v| {
+        Matrix3::from_diagonal(&Vector3::new(
+            1.0 / p[3 * v],
+            1.0 / p[3 * v + 1],
+            1.0 / p[3 * v + 2],
+        ))
+    });
+    let inv = maps.map(|m| m.try_inverse().unwrap_or_else(Matrix3::identity));
+    super::frame::mean_axis_scale(&a, &inv).0
+}
+
+/// The total field's effective one-sigma uncertainty, nT: the reading's and where it was taken.
+pub fn total_field_sigma_nt(settings: &Settings, ct_nt_m: f64) -> f64 {
+    settings
+        .total_field_sigma_nt
+        .hypot(ct_nt_m * settings.total_field_position_sd_m)
+}
+
+/// Relative sd of the gradients' common scale from the baselines.
+pub fn baseline_scale_sigma(settings: &Settings, stage1: &CoefficientFile) -> f64 {
+    let b = stage1.baselines();
+    0.5 * (settings.baseline_sd_m / b.x_m).hypot(settings.baseline_sd_m / b.z_m)
+}
+
+/// Checks the operator's total field against the fluxgates: with their mean axis scale
+/// `mean_axis_scale` at that field, the field they imply is `f / mean_axis_scale`, which must
+/// agree within what the fluxgates' tolerance and the reading allow.
+pub fn check_total_field(
+    f: f64,
+    f_sigma: f64,
+    mean_axis_scale: f64,
+    settings: &Settings,
+) -> Result<CommonScale, String> {
+    let implied = f / mean_axis_scale;
+    let tolerance = settings.fluxgate_scale_sd / 12f64.sqrt();
+    let sd = implied * tolerance.hypot(f_sigma / f);
+    if (implied - f).abs() > 5.0 * sd {
         return Err(format!(
-            "the stage-2 fit did not converge: {:?}",
-            lm.termination
+            "the total field given, {f:.1} nT, disagrees with the fluxgates: with their axis scales within {:.2} % of 1 they imply {implied:.0} +- {sd:.0} nT at the rotation point; check the reading (a digit dropped or swapped?) or give none",
+            100.0 * settings.fluxgate_scale_sd
         ));
     }
-    let p = problem.p;
-    let r = problem.residuals().expect("residuals are always computed");
-    let jac = problem.jacobian().expect("the Jacobian is always computed");
-    let dof = (2 * n - 6) as f64;
-    let s2 = r.norm_squared() / dof;
-    // Inflated for the correlation of the C_T residuals along the rotation.
-    let inflation = super::correlation_inflation(r.rows(0, n).as_slice());
-    let jtj: Matrix6<f64> = jac.transpose() * &jac;
-    let cov = jtj.try_inverse().ok_or_else(|| {
-        "the scales are not determined: the rotation does not make the components vary relative to each other".to_string()
-    })? * (s2 * inflation);
-    let scales = Component::ALL
-        .iter()
-        .map(|c| Scale {
-            component: c.name(),
-            p: p[c.index()],
-            sigma: cov[(c.index(), c.index())].max(0.0).sqrt(),
-        })
-        .collect();
-    Ok(FittedScales {
-        p: std::array::from_fn(|i| p[i]),
-        scales,
-        termination: format!("{:?}", lm.termination),
-        evaluations: lm.number_of_evaluations,
+    Ok(CommonScale {
+        source: "total-field",
+        sigma: f_sigma / f,
+        implied_total_field_nt: Some(implied),
+        implied_total_field_sigma_nt: Some(sd),
     })
 }
 
 /// The six p from the reference fluxgates' axis scales: `p_uv = 1 / scale of axis u of n`.
-fn total_field_scales(refs: &[FluxgateScales], f: f64, f_sigma: f64) -> Vec<Scale> {
-    Component::ALL
-        .iter()
-        .map(|c| {
-            let r = &refs[c.pair().0];
-            let p = 1.0 / r.scale[c.field_axis()];
-            // The field is not uniform over the 5 cm sphere the fluxgate sweeps, which bends
-            // the ellipsoid (in simulation the error this leaves stays within three times the
-            // residual over the field), and the row norm differs from the diagonal term by the
-            // axis's misalignment (1 - cos 0.8 deg = 1e-4).
-            let rel = ((f_sigma / f).powi(2)
-                + (3.0 * r.residual_rms_nt / f).powi(2)
-                + AXIS_ANGLE_FLOOR.powi(2))
-            .sqrt();
-            Scale {
-                component: c.name(),
-                p,
-                sigma: p * rel,
-            }
-        })
-        .collect()
+fn total_field_scales(refs: &[FluxgateScales]) -> [f64; 6] {
+    Component::ALL.map(|c| 1.0 / refs[c.pair().0].scale[c.field_axis()])
 }
+
+/// Relative scale uncertainty no total-field ellipsoid fit goes below: the row norm differs
+/// from the diagonal term by the axis's misalignment (1 - cos 0.8 deg = 1e-4).
+const AXIS_ANGLE_FLOOR: f64 = 1e-4;
 
 /// Runs stage 2 on a ground log with the stage-1 coefficients (their scales are ignored).
 pub fn solve(
@@ -335,19 +415,8 @@ pub fn solve(
         )));
     }
     progress.phase("stage 2: fitting the ground rotation", 3);
-    let half = corrector.margin();
-    let mut index = Vec::new();
-    let mut g = Vec::new();
-    for seg in &log.segments {
-        if seg.len() <= 2 * half {
-            continue;
-        }
-        let samples = &log.b_nt[seg.clone()];
-        for k in half..seg.len() - half {
-            index.push(seg.start + k);
-            g.push(corrector.unscaled_components(samples, k));
-        }
-    }
+    let samples = collect_samples(log, stage1, &corrector);
+    let g = &samples.g_mid;
     let n = g.len();
     if n < settings.min_samples {
         return Err(SolveError::Unsolvable(format!(
@@ -363,7 +432,7 @@ pub fn solve(
             settings.min_ct_nt_m
         )));
     }
-    let rotation_deg = rotation_range_deg(log, &index);
+    let rotation_deg = rotation_range_deg(log, &samples.index);
     if rotation_deg < settings.min_rotation_deg {
         return Err(SolveError::Unsolvable(format!(
             "too little rotation in {where_}: the instrument turned by at most {rotation_deg:.1} degrees (at least {:.0} needed); turn it through all orientations about its centre",
@@ -375,125 +444,400 @@ pub fn solve(
     }
     progress.advance(1);
     let total_field_nt = settings.total_field_nt.or(log.site_total_field_nt);
-    // The invariant fit and the reference fluxgates' ellipsoids are independent: side by side.
-    let (fitted, ellipsoids) = std::thread::scope(|scope| {
-        let ellipsoids = total_field_nt.map(|f| {
+    let noise = samples.noise_nt_m;
+    let baseline_sigma = baseline_scale_sigma(settings, stage1);
+    let f_sigma = total_field_sigma_nt(settings, c_bar);
+    let use_attitude = samples.frame.len() >= MIN_ATTITUDE_SAMPLES;
+    // The AHRS model, the invariant fit and the ellipsoids are independent: side by side.
+    let (ahrs, fitted, ellipsoids) = std::thread::scope(|scope| {
+        let samples = &samples;
+        let ahrs = use_attitude.then(|| {
             std::thread::Builder::new()
-                .name("ellipsoids".into())
+                .name("frame-fit".into())
                 .spawn_scoped(scope, move || {
-                    let samples: Vec<_> = index.iter().map(|&i| log.b_nt[i]).collect();
-                    [0, 1]
-                        .map(|fluxgate| absolute::fluxgate_scales(&samples, fluxgate, f))
-                        .into_iter()
-                        .collect::<Result<Vec<_>, _>>()
+                    ahrs_model(samples, total_field_nt, f_sigma, baseline_sigma, settings)
                 })
                 .expect("spawning a worker thread")
         });
-        let fitted = fit_scales(&g, c_bar, settings.curl_weight);
-        let ellipsoids = ellipsoids.map(|h| h.join().expect("the ellipsoid fit does not panic"));
-        (fitted, ellipsoids)
+        let ellipsoids = total_field_nt.filter(|_| !use_attitude).map(|f| {
+            let b: Vec<_> = samples.index.iter().map(|&i| log.b_nt[i]).collect();
+            [0, 1]
+                .map(|fluxgate| absolute::fluxgate_scales(&b, fluxgate, f))
+                .into_iter()
+                .collect::<Result<Vec<_>, _>>()
+        });
+        let fitted = invariant::fit(
+            &Model::Scales,
+            &invariant::Samples {
+                g_mid: &samples.g_mid,
+                t_s: &samples.t_s,
+                noise_floor_nt_m: Some(noise),
+            },
+            settings.curl_weight,
+            noise,
+        );
+        let ahrs = ahrs.map(|h| h.join().expect("the frame fit does not panic"));
+        (ahrs, fitted, ellipsoids)
     });
-    let fitted = fitted.map_err(|reason| SolveError::Unsolvable(format!("{where_}: {reason}")))?;
-    progress.advance(2);
-    let invariant_scales = fitted.scales;
     let mut warnings = Vec::new();
-    let (scale_source, scales, reference_fluxgates) = match total_field_nt.zip(ellipsoids) {
-        None => {
-            warnings.push(
-                "absolute scale not fixed: the invariant fit sees relative scales only, so all p share an unknown common factor (about 0.2 % on instruments with 0.4 % scale errors); give the total field at the rotation point to fix it".to_string(),
-            );
-            ("invariant", invariant_scales.clone(), Vec::new())
-        }
-        Some((f, refs)) => {
-            match refs {
-                Err(reason) => {
-                    warnings.push(format!(
-                        "the total field {f} nT is known but {reason}: used the invariant fit's relative scales"
-                    ));
-                    ("invariant", invariant_scales.clone(), Vec::new())
-                }
-                Ok(refs) => {
-                    let scales = total_field_scales(&refs, f, settings.total_field_sigma_nt);
-                    // The invariant fit should agree up to one common factor.
-                    let ratios: Vec<f64> = scales
-                        .iter()
-                        .zip(&invariant_scales)
-                        .map(|(a, b)| a.p / b.p)
-                        .collect();
-                    let (mean, spread) = mean_and_std(&ratios);
-                    if spread > 0.003 {
-                        warnings.push(format!(
-                            "the total-field scales and the invariant fit disagree by {:.2} % (beyond a common factor {mean:.4}): check the total field given and that the rotation stayed about one point",
-                            100.0 * spread
-                        ));
-                    }
-                    ("total-field", scales, refs)
-                }
-            }
-        }
-    };
-    let p: [f64; 6] = std::array::from_fn(|i| scales[i].p);
-    let worst = scales
-        .iter()
-        .max_by(|a, b| (a.sigma / a.p).total_cmp(&(b.sigma / b.p)))
-        .expect("six scales");
-    let worst_rel = worst.sigma / worst.p;
-    if worst_rel.is_nan() || worst_rel > settings.max_p_uncertainty {
-        return Err(SolveError::Unsolvable(format!(
-            "the ground rotation in {where_} does not determine the scales well enough: p_{} = {:.5} +- {:.3} % (at most {:.3} % accepted); rotate through more orientations",
-            &worst.component[1..],
-            worst.p,
-            100.0 * worst.sigma / worst.p,
-            100.0 * settings.max_p_uncertainty
-        )));
+    if samples.frame.is_empty() {
+        warnings.push("the ground log has no attitude: the corrected tensor is in the reference fluxgates' own frame, which may be turned a few tenths of a degree against the AHRS; record the AHRS to fix it".to_string());
+    } else if !use_attitude {
+        warnings.push(format!(
+            "only {} ground samples have a valid attitude (at least {MIN_ATTITUDE_SAMPLES} needed): the corrected tensor is in the reference fluxgates' own frame",
+            samples.frame.len()
+        ));
     }
-    let scaled = |row: &[f64; 6]| -> [f64; 6] { std::array::from_fn(|i| row[i] * p[i]) };
-    let ct_after: Vec<f64> = g.iter().map(|row| geometry::ct(&scaled(row))).collect();
-    let curl_rms = |f: &dyn Fn(&[f64; 6]) -> f64| {
-        (g.iter().map(|row| f(row).powi(2)).sum::<f64>() / n as f64).sqrt()
+    let ahrs = match ahrs {
+        None => None,
+        Some(Ok(m)) => Some(m),
+        Some(Err(AhrsFailure::Refuse(why))) => {
+            return Err(SolveError::Unsolvable(format!("{where_}: {why}")));
+        }
+        Some(Err(AhrsFailure::Unusable(why))) => {
+            warnings.push(format!(
+                "{why}: the corrected tensor is in the reference fluxgates' own frame"
+            ));
+            None
+        }
     };
-    let curl_before = curl_rms(&|row| row[ZX] - row[XZ]);
-    let curl_after = curl_rms(&|row| row[ZX] * p[ZX] - row[XZ] * p[XZ]);
+    let invariant = match (fitted, &ahrs) {
+        (Ok(f), _) => Some(f),
+        (Err(reason), None) => {
+            return Err(SolveError::Unsolvable(format!("{where_}: {reason}")));
+        }
+        (Err(reason), Some(_)) => {
+            warnings.push(format!(
+                "the invariant cross-check of the scales could not be made ({reason}); the scales come from the attitude alone"
+            ));
+            None
+        }
+    };
+    progress.advance(2);
+    // The invariant fit's scales, absolute through the fluxgates' tolerance.
+    let tolerance_scale = CommonScale {
+        source: "fluxgate-tolerance",
+        sigma: settings.fluxgate_scale_sd / 12f64.sqrt(),
+        implied_total_field_nt: None,
+        implied_total_field_sigma_nt: None,
+    };
+    let invariant_scales: Vec<Scale> = match &invariant {
+        None => Vec::new(),
+        Some(fit) => {
+            let relative: [f64; 6] = std::array::from_fn(|i| fit.q[i]);
+            let factor = mean_axis_scale_of_scales(&relative, &samples.stage1_maps);
+            Component::ALL
+                .iter()
+                .map(|c| {
+                    let i = c.index();
+                    let p = relative[i] * factor;
+                    let rel = (fit.sigma(i) / fit.q[i])
+                        .hypot(tolerance_scale.sigma)
+                        .hypot(baseline_sigma);
+                    Scale {
+                        component: c.name(),
+                        p,
+                        sigma: p * rel,
+                    }
+                })
+                .collect()
+        }
+    };
+    let source = ScaleSource {
+        ahrs: ahrs.as_ref(),
+        invariant: invariant.as_ref(),
+        invariant_scales: &invariant_scales,
+        ellipsoids,
+        total_field_nt,
+        f_sigma,
+        baseline_sigma,
+        tolerance_scale,
+    };
+    let chosen = source
+        .choose(&samples, settings, &mut warnings)
+        .map_err(|e| SolveError::Unsolvable(format!("{where_}: {e}")))?;
+    let g = &samples.g_mid;
+    let corrected: Vec<[f64; 6]> = match (&ahrs, &invariant) {
+        (Some(m), _) => g
+            .iter()
+            .map(|row| m.mixing.correct_with(row, &chosen.offset_change))
+            .collect(),
+        (None, Some(fit)) => {
+            let maps = fit.maps(&Model::Scales);
+            g.iter()
+                .map(|row| invariant::correct(&maps, &fit.beta, row))
+                .collect()
+        }
+        (None, None) => g.clone(),
+    };
+    let ct_after: Vec<f64> = corrected.iter().map(geometry::ct).collect();
+    let curl_rms = |rows: &[[f64; 6]]| {
+        (rows
+            .iter()
+            .map(|row| (row[ZX] - row[XZ]).powi(2))
+            .sum::<f64>()
+            / n as f64)
+            .sqrt()
+    };
+    let curl_before = curl_rms(g);
+    let curl_after = curl_rms(&corrected);
     progress.advance(3);
+    let (termination, evaluations) = invariant.as_ref().map_or(("linear".to_string(), 0), |f| {
+        (f.termination.clone(), f.evaluations)
+    });
     Ok(Stage2 {
-        p,
-        g_mid: g.clone(),
+        p: chosen.p,
         report: Report {
-            scale_source,
+            scale_source: chosen.source,
             total_field_nt,
             samples_used: n,
+            attitude_samples: samples.frame.len(),
             ct_mean_nt_m: c_bar,
             ct_spread_before_nt_m: spread_before,
             ct_spread_after_nt_m: mean_and_std(&ct_after).1,
             curl_rms_before_nt_m: curl_before,
             curl_rms_after_nt_m: curl_after,
+            noise_nt_m: noise,
             rotation_deg,
-            scales,
+            scales: chosen.scales,
             invariant_scales,
-            reference_fluxgates,
+            offset_change: chosen.offset_change,
+            common_scale: chosen.common_scale,
+            reference_fluxgates: chosen.reference_fluxgates,
             warnings,
-            termination: fitted.termination,
-            evaluations: fitted.evaluations,
+            termination,
+            evaluations,
         },
+        samples,
+        invariant,
+        ahrs,
     })
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use levenberg_marquardt::differentiate_numerically;
+/// Fewest samples with a valid attitude for the frame fit.
+pub const MIN_ATTITUDE_SAMPLES: usize = 400;
+/// An AHRS that disagrees with the fluxgates by more than this (rms, degrees) is not used.
+const MAX_ATTITUDE_NOISE_DEG: f64 = 3.0;
 
-    #[test]
-    fn analytic_jacobian_matches_numerical() {
-        let g = crate::solve::test_components();
-        let mut problem = Problem {
-            g: &g,
-            c_bar: 150.0,
-            w: 1.0,
-            p: Vector6::new(1.01, 0.99, 1.003, 0.997, 1.02, 0.98),
-        };
-        let numerical = differentiate_numerically(&mut problem).unwrap();
-        let analytic = problem.jacobian().unwrap();
-        assert!((numerical - analytic).abs().max() < 1e-6);
+/// Why the AHRS model was not made.
+#[derive(Debug)]
+enum AhrsFailure {
+    /// The attitude cannot be used (warning; the invariants take over).
+    Unusable(String),
+    /// The data contradict something the operator gave (an error whatever the model).
+    Refuse(String),
+}
+
+/// The full-tensor mixing from the reference fluxgates fitted against the attitude.
+fn ahrs_model(
+    samples: &GroundSamples,
+    total_field_nt: Option<f64>,
+    f_sigma: f64,
+    baseline_sigma: f64,
+    settings: &Settings,
+) -> Result<MixingFit, AhrsFailure> {
+    let scale = match total_field_nt {
+        Some(f) => frame::Scale::TotalField(f),
+        None => frame::Scale::FluxgateTolerance {
+            stage1_maps: samples.stage1_maps,
+        },
+    };
+    let fit = frame::fit(&samples.frame, scale).map_err(|why| {
+        AhrsFailure::Unusable(format!("the attitude could not fix the frame ({why})"))
+    })?;
+    if fit.attitude_noise_deg > MAX_ATTITUDE_NOISE_DEG {
+        return Err(AhrsFailure::Unusable(format!(
+            "the attitude disagrees with the fluxgates by {:.1} degrees rms (an AHRS not fixed to the gradiometer, or not working?) and is not used",
+            fit.attitude_noise_deg
+        )));
     }
+    let common = match total_field_nt {
+        Some(f) => {
+            let inv = samples
+                .stage1_maps
+                .map(|m| m.try_inverse().unwrap_or_else(Matrix3::identity));
+            let mean = frame::mean_axis_scale(&[fit.a(0), fit.a(1)], &inv).0;
+            check_total_field(f, f_sigma, mean, settings)
+                .map_err(AhrsFailure::Refuse)?
+                .sigma
+        }
+        None => settings.fluxgate_scale_sd / 12f64.sqrt(),
+    };
+    full_tensor::from_frame(samples, fit, common.hypot(baseline_sigma))
+        .map_err(AhrsFailure::Unusable)
+}
+
+/// The scale-only model's exported scales and where they come from.
+struct Chosen {
+    source: &'static str,
+    p: [f64; 6],
+    scales: Vec<Scale>,
+    offset_change: Vec<OffsetChange>,
+    common_scale: CommonScale,
+    reference_fluxgates: Vec<FluxgateScales>,
+}
+
+/// What the scale-only model can take its scales from, best first: the AHRS model's diagonal,
+/// the total-field ellipsoids, the invariant fit with the fluxgates' tolerance.
+struct ScaleSource<'a> {
+    ahrs: Option<&'a MixingFit>,
+    invariant: Option<&'a InvariantFit>,
+    invariant_scales: &'a [Scale],
+    ellipsoids: Option<Result<Vec<FluxgateScales>, String>>,
+    total_field_nt: Option<f64>,
+    f_sigma: f64,
+    baseline_sigma: f64,
+    tolerance_scale: CommonScale,
+}
+
+impl ScaleSource<'_> {
+    fn choose(
+        self,
+        samples: &GroundSamples,
+        settings: &Settings,
+        warnings: &mut Vec<String>,
+    ) -> Result<Chosen, String> {
+        let invariant_offsets = self.invariant.map(|f| {
+            let p: [f64; 6] = std::array::from_fn(|i| self.invariant_scales[i].p);
+            offset_changes(f, &p)
+        });
+        if let Some(m) = self.ahrs {
+            let p = m.mixing.diagonal();
+            let sd = m.sigma.diagonal();
+            let common_scale = match (self.total_field_nt, &m.frame) {
+                (Some(f), Some(frame)) => {
+                    let inv = samples
+                        .stage1_maps
+                        .map(|m| m.try_inverse().unwrap_or_else(Matrix3::identity));
+                    let mean = frame::mean_axis_scale(&[frame.a(0), frame.a(1)], &inv).0;
+                    check_total_field(f, self.f_sigma, mean, settings)?
+                }
+                _ => self.tolerance_scale,
+            };
+            // The invariant fit as the cross-check: the same scales up to one common factor.
+            if !self.invariant_scales.is_empty() {
+                let ratios: Vec<f64> = p
+                    .iter()
+                    .zip(self.invariant_scales)
+                    .map(|(a, b)| a / b.p)
+                    .collect();
+                let (mean, _) = mean_and_std(&ratios);
+                if let Some((i, _)) = ratios.iter().enumerate().find(|(i, r)| {
+                    let s = &self.invariant_scales[*i];
+                    ((*r / mean) - 1.0).abs() > 4.0 * (s.sigma / s.p).hypot(sd[*i] / p[*i])
+                }) {
+                    warnings.push(format!(
+                        "the invariant fit disagrees with the attitude's scale of {} by {:.2} % beyond a common factor (more than four sigma): check that the rotation stayed about one point",
+                        Component::ALL[i].name(),
+                        100.0 * (ratios[i] / mean - 1.0)
+                    ));
+                }
+            }
+            return Ok(Chosen {
+                source: "AHRS",
+                p,
+                scales: Component::ALL
+                    .iter()
+                    .map(|c| Scale {
+                        component: c.name(),
+                        p: p[c.index()],
+                        sigma: sd[c.index()],
+                    })
+                    .collect(),
+                offset_change: m.offset_change.clone(),
+                common_scale,
+                reference_fluxgates: Vec::new(),
+            });
+        }
+        let fit = self
+            .invariant
+            .expect("without the AHRS model the invariant fit succeeded");
+        let relative: [f64; 6] = std::array::from_fn(|i| fit.q[i]);
+        let invariant_p: [f64; 6] = std::array::from_fn(|i| self.invariant_scales[i].p);
+        let invariant_offsets = invariant_offsets.expect("the invariant fit succeeded");
+        match (self.total_field_nt, self.ellipsoids) {
+            (Some(f), Some(Ok(refs))) => {
+                let p = total_field_scales(&refs);
+                let common = check_total_field(
+                    f,
+                    self.f_sigma,
+                    mean_axis_scale_of_scales(&p, &samples.stage1_maps),
+                    settings,
+                )?;
+                let ratios: Vec<f64> = p.iter().zip(&relative).map(|(a, b)| a / b).collect();
+                let (mean, spread) = mean_and_std(&ratios);
+                let worst_rel = (0..6).map(|i| fit.sigma(i) / fit.q[i]).fold(0.0, f64::max);
+                if spread > 0.003_f64.max(3.0 * worst_rel) {
+                    warnings.push(format!(
+                        "the total-field scales and the invariant fit disagree by {:.2} % (beyond a common factor {mean:.4}): check that the rotation stayed about one point",
+                        100.0 * spread
+                    ));
+                }
+                let scales = Component::ALL
+                    .iter()
+                    .map(|c| {
+                        let r = &refs[c.pair().0];
+                        let i = c.index();
+                        // The field is not uniform over the 5 cm sphere the fluxgate sweeps,
+                        // which bends the ellipsoid (in simulation the error stays within
+                        // three times the residual over the field).
+                        let rel = common
+                            .sigma
+                            .hypot(3.0 * r.residual_rms_nt / f)
+                            .hypot(AXIS_ANGLE_FLOOR)
+                            .hypot(self.baseline_sigma);
+                        Scale {
+                            component: c.name(),
+                            p: p[i],
+                            sigma: p[i] * rel,
+                        }
+                    })
+                    .collect();
+                Ok(Chosen {
+                    source: "total-field",
+                    p,
+                    scales,
+                    offset_change: offset_changes(fit, &p),
+                    common_scale: common,
+                    reference_fluxgates: refs,
+                })
+            }
+            (f, ellipsoids) => {
+                match (f, ellipsoids) {
+                    (Some(f), Some(Err(reason))) => warnings.push(format!(
+                        "the total field {f} nT is known but {reason}: the common scale comes from the fluxgates' tolerance"
+                    )),
+                    _ => warnings.push(format!(
+                        "absolute scale not fixed by a total-field reading: taken from the fluxgates' tolerance (their twelve axis scales average 1 within {:.2} %, which is in every sigma); give the total field at the rotation point to fix it",
+                        100.0 * self.tolerance_scale.sigma
+                    )),
+                }
+                Ok(Chosen {
+                    source: "invariant",
+                    p: invariant_p,
+                    scales: self.invariant_scales.to_vec(),
+                    offset_change: invariant_offsets,
+                    common_scale: self.tolerance_scale,
+                    reference_fluxgates: Vec::new(),
+                })
+            }
+        }
+    }
+}
+
+/// The fitted offset change in corrected components (`p beta` with the exported p), with its
+/// sd.
+fn offset_changes(fit: &InvariantFit, p: &[f64; 6]) -> Vec<OffsetChange> {
+    Component::ALL
+        .iter()
+        .map(|c| {
+            let i = c.index();
+            OffsetChange {
+                component: c.name(),
+                nt_m: p[i] * fit.beta[i],
+                sigma: (p[i] * fit.sigma(6 + i))
+                    .hypot(full_tensor::OFFSET_MODEL_SHARE * fit.ct_spread_nt_m),
+            }
+        })
+        .collect()
 }
