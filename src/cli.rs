@@ -557,22 +557,24 @@ fn stage1_table(s1: &stage1::Report, flight: &Path) -> String {
     );
     let _ = writeln!(
         out,
-        "{:<9} {:>17} {:>16} {:>17} {:>5} {:>10}",
+        "{:<9} {:>17} {:>16} {:>17} {:>12} {:>5} {:>10}",
         "component",
         "RMS before (nT/m)",
         "RMS after (nT/m)",
         "improvement ratio",
+        "noise (nT/m)",
         "order",
         "condition"
     );
     for f in &s1.components {
         let _ = writeln!(
             out,
-            "{:<9} {:>17.3} {:>16.3} {:>17.1} {:>5} {:>10.3e}",
+            "{:<9} {:>17.3} {:>16.3} {:>17.1} {:>12.3} {:>5} {:>10.3e}",
             f.component,
             f.rms_before_nt_m,
             f.rms_after_nt_m,
             f.improvement_ratio,
+            f.noise_nt_m,
             f.order,
             f.condition_number
         );

@@ -588,6 +588,33 @@ fn unsolvable_data_gives_a_reason_and_no_file() {
         &d.join("still.mcap"),
         &["still.mcap", "too little rotation"],
     );
+    // A ground rotation given as the flight: stage 1 cannot bring it near its own noise.
+    batch_fails(
+        d,
+        &repo("fixtures/ground.mcap"),
+        &repo("fixtures/ground.mcap"),
+        &["does not look like a high-altitude flight", "times its own"],
+    );
+}
+
+#[test]
+fn a_total_field_with_a_dropped_digit_is_an_error_naming_both_numbers() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("never.json");
+    let e = fails_with(
+        dir.path(),
+        &[
+            "--batch",
+            "--total-field-nt",
+            "5678.08",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &["5678.1 nT", "disagrees with the fluxgates"],
+    );
+    // ... and the field the fluxgates imply, near the fixture site's 56,780 nT.
+    assert!(e.contains("imply 567"), "{e}");
+    assert!(!out.exists());
 }
 
 #[test]

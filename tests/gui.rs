@@ -210,6 +210,18 @@ fn the_main_flow_from_emulator_to_exported_file() {
         );
     }
     assert_eq!(cells.len(), 6 * 3 + 1 + 12);
+    // Where the frame comes from, and the offsets' change since the flight with its sigmas.
+    assert_eq!(quality["frame_source"], "AHRS");
+    assert!(shows(&h, "Frame of the corrected tensor: AHRS"));
+    for o in quality["offset_change"].as_array().unwrap() {
+        let cell = format!(
+            "{} {:+.2} ± {:.2}",
+            o["component"].as_str().unwrap(),
+            o["nT_m"].as_f64().unwrap(),
+            o["sigma"].as_f64().unwrap()
+        );
+        assert!(shows(&h, &cell), "the results do not show {cell}");
+    }
 }
 
 #[test]

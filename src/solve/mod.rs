@@ -32,6 +32,54 @@ pub enum SolveError {
     Cancelled,
 }
 
+/// White noise of the six components, estimated from fourth differences of consecutive samples
+/// (a smooth signal cancels in them; white noise of sd s gives 70 s^2). Fed in log order.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct WhiteNoise {
+    recent: std::collections::VecDeque<(usize, [f64; 6])>,
+    sum: [f64; 6],
+    count: usize,
+}
+
+impl WhiteNoise {
+    const TAPS: [f64; 5] = [1.0, -4.0, 6.0, -4.0, 1.0];
+
+    /// Takes sample `index` (consecutive indices continue a run; any other starts a new one).
+    pub fn push(&mut self, index: usize, g: [f64; 6]) {
+        if self.recent.back().is_some_and(|(i, _)| *i + 1 != index) {
+            self.recent.clear();
+        }
+        self.recent.push_back((index, g));
+        if self.recent.len() > 5 {
+            self.recent.pop_front();
+        }
+        if self.recent.len() == 5 {
+            for c in 0..6 {
+                let d: f64 = Self::TAPS
+                    .iter()
+                    .zip(&self.recent)
+                    .map(|(t, (_, row))| t * row[c])
+                    .sum();
+                self.sum[c] += d * d;
+            }
+            self.count += 1;
+        }
+    }
+
+    /// Adds another estimate's sums (the run at the seam is not bridged).
+    pub fn merge(&mut self, other: &WhiteNoise) {
+        for c in 0..6 {
+            self.sum[c] += other.sum[c];
+        }
+        self.count += other.count;
+    }
+
+    /// The noise sd of each component, nT/m (`None` before five consecutive samples).
+    pub fn per_component(&self) -> Option<[f64; 6]> {
+        (self.count > 0).then(|| self.sum.map(|s| (s / self.count as f64 / 70.0).sqrt()))
+    }
+}
+
 /// Length of the time blocks of [`robust_covariance`], s.
 pub(crate) const BLOCK_S: f64 = 1.0;
 /// Samples grouped into consecutive [`BLOCK_S`] blocks of time.

@@ -17,6 +17,10 @@ use crate::geometry::{self, Baseline, Component, Fluxgates};
 use crate::log::Log;
 use crate::progress::{Cancel, Progress, Silent};
 
+/// A residual after the fit above this many times the components' own noise is refused: the
+/// flight is not at altitude.
+const NOT_AT_ALTITUDE: f64 = 3.0;
+
 /// Which flight samples are used.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -78,6 +82,9 @@ pub struct ComponentFit {
     pub improvement_ratio: f64,
     /// Derivative order chosen.
     pub order: usize,
+    /// The corrected component's own sample-to-sample (white) noise, nT/m: at altitude, where
+    /// the gradient is zero, the residual after the fit comes down to it.
+    pub noise_nt_m: f64,
     /// Held-out RMS for each order tried, nT/m.
     pub heldout_rms_nt_m: Vec<f64>,
     /// Condition number of the standardised design matrix of the chosen order.
@@ -337,6 +344,8 @@ struct Figures {
     /// Per time block (by index from the log's start): sums of squared residuals per
     /// component, and the sample count.
     blocks: std::collections::BTreeMap<usize, ([f64; 6], usize)>,
+    /// The corrected components' own sample-to-sample noise.
+    noise: super::WhiteNoise,
 }
 
 fn figures(
@@ -362,6 +371,7 @@ fn figures(
             after: [0.0; 7],
             count: 0,
             blocks: Default::default(),
+            noise: Default::default(),
         },
         |f, i, row| {
             let raw = geometry::raw_components(&log.b_nt[i], &baselines);
@@ -372,6 +382,7 @@ fn figures(
                 block.0[c] += row[c] * row[c];
             }
             block.1 += 1;
+            f.noise.push(i, row);
             f.before[6] += geometry::ct(&raw).powi(2);
             f.after[6] += geometry::ct(&row).powi(2);
             f.count += 1;
@@ -382,6 +393,7 @@ fn figures(
                 a.after[c] += b.after[c];
             }
             a.count += b.count;
+            a.noise.merge(&b.noise);
             for (k, y) in b.blocks {
                 let x = a.blocks.entry(k).or_insert(([0.0; 6], 0));
                 for c in 0..6 {
@@ -481,6 +493,22 @@ pub fn solve(
     }
     let count = f.count.max(1) as f64;
     let rms = |s: f64| (s / count).sqrt();
+    let noise = f.noise.per_component().unwrap_or([0.0; 6]);
+    // At altitude the gradient is zero and the residual comes down to the noise; a residual
+    // far above it is a flight that is not at altitude (or not a flight).
+    if let Some(c) = Component::ALL
+        .into_iter()
+        .find(|c| rms(f.after[c.index()]) > NOT_AT_ALTITUDE * noise[c.index()])
+    {
+        return Err(SolveError::Unsolvable(format!(
+            "{} does not look like a high-altitude flight: after the fit {} still varies by {:.2} nT/m rms, {:.0} times its own sample-to-sample noise ({:.3} nT/m; at altitude, where the gradient is zero, the two are equal); select the samples at altitude (--min-alt-m or --flight-time) or check that this is the flight log",
+            log.source.display(),
+            c.name(),
+            rms(f.after[c.index()]),
+            rms(f.after[c.index()]) / noise[c.index()].max(1e-12),
+            noise[c.index()]
+        )));
+    }
     let components = pass
         .fits
         .into_iter()
@@ -492,6 +520,7 @@ pub fn solve(
                 rms_after_nt_m: a,
                 improvement_ratio: b / a,
                 order,
+                noise_nt_m: noise[c.index()],
                 heldout_rms_nt_m,
                 condition_number,
             }

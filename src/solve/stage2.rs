@@ -253,26 +253,15 @@ fn rotation_range_deg(log: &Log, index: &[usize]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// White noise of one component, nT/m, from fourth differences of consecutive samples (a
-/// smooth rotation's signal cancels in them; white noise gives 70 sigma^2).
+/// White noise of one component (the mean over the six), nT/m.
 fn white_noise_nt_m(g: &[[f64; 6]], index: &[usize]) -> f64 {
-    let mut sum = 0.0;
-    let mut count = 0usize;
-    for (k, w) in g.windows(5).enumerate() {
-        if index[k + 4] != index[k] + 4 {
-            continue;
-        }
-        const TAPS: [f64; 5] = [1.0, -4.0, 6.0, -4.0, 1.0];
-        for c in 0..6 {
-            let d: f64 = TAPS.iter().zip(w).map(|(t, row)| t * row[c]).sum();
-            sum += d * d;
-            count += 1;
-        }
+    let mut noise = super::WhiteNoise::default();
+    for (&i, row) in index.iter().zip(g) {
+        noise.push(i, *row);
     }
-    if count == 0 {
-        return 1.0;
-    }
-    (sum / count as f64 / 70.0).sqrt()
+    noise
+        .per_component()
+        .map_or(1.0, |n| n.iter().sum::<f64>() / 6.0)
 }
 
 /// The stage-1 map `C_v` of baseline v: rows are the m.static rows of its components.
