@@ -134,6 +134,8 @@ fn dynamics_matter_the_fit_without_derivative_terms_is_clearly_worse() {
     let (held_out, _) = simulated(Kind::Flight, 1, 1001, |_| {});
     let static_only = stage1::Settings {
         max_order: 0,
+        // Refused by default: the residual stays far above the noise.
+        max_residual_over_noise: f64::INFINITY,
         ..stage1::Settings::default()
     };
     let rms = flight_residual_rms(&stage1_of(&flight, &static_only).coefficients, &held_out);

@@ -1,6 +1,6 @@
 //! The simulated fluxgates: each reads `T = C B(t - delay) + offset + noise`, with
 //! `C = scale * non-orthogonality * misalignment`, drawn per fluxgate from the instrument seed
-//! at the magnitudes METHOD.md gives for Mag629-class sensors.
+//! at the magnitudes docs/METHOD.md gives for Mag629-class sensors.
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::{Rng, SeedableRng};

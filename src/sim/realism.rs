@@ -1,5 +1,5 @@
 //! What real instruments do that the solver does not model, so that the tests meet it
-//! (METHOD.md, "Simulating it faithfully"): offsets that move between the flight and the ground
+//! (docs/METHOD.md, "Simulating it faithfully"): offsets that move between the flight and the ground
 //! and drift slowly, a noisy, late AHRS that marks some samples invalid, a rotation centre that
 //! wanders with the operator's hands, baselines that differ from the info message's, and the
 //! bird's own field in flight.
@@ -41,7 +41,7 @@ pub struct RealWorld {
 }
 
 impl Default for RealWorld {
-    /// Magnitudes a real instrument shows (METHOD.md).
+    /// Magnitudes a real instrument shows (docs/METHOD.md).
     fn default() -> Self {
         RealWorld {
             ground_offset_change_nt: 2.0,

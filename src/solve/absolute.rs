@@ -1,4 +1,4 @@
-//! The absolute scale the invariants cannot see (METHOD.md: `C_T` is blind to a common scale).
+//! The absolute scale the invariants cannot see (docs/METHOD.md: `C_T` is blind to a common scale).
 //! When the total field at the rotation point is known (a proton or Overhauser magnetometer
 //! reading typed in by the operator), each reference fluxgate's axis scales follow from the
 //! ground rotation itself: the readings lie on an ellipsoid `|L (T - o)| = F`, and the scale of

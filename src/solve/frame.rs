@@ -1,5 +1,5 @@
-//! The reference fluxgates against the AHRS (beyond the paper; METHOD.md, "What the invariants
-//! cannot see"). After stage 1 each baseline's components are in its reference fluxgate's raw
+//! The reference fluxgates against the AHRS (beyond the paper; docs/METHOD.md, "What real
+//! instruments add"). After stage 1 each baseline's components are in its reference fluxgate's raw
 //! axes, `g_mid[:, v] = A_n g[:, v]`, and no invariant sees the rotation part of `A_n`. The
 //! attitude does: while the instrument turns about its centre, the field there is one constant
 //! vector `b` of the local level frame, so the reading of fluxgate n moved to the centre obeys
@@ -30,6 +30,8 @@ const GAUGE_WEIGHT: f64 = 1e6;
 
 /// Samples the fit uses at most (evenly thinned beyond).
 const MAX_SAMPLES: usize = 24_000;
+/// Samples the Levenberg-Marquardt search uses before the Gauss-Newton steps on all of them.
+const COARSE_SAMPLES: usize = 3_000;
 
 /// One ground sample as the frame fit sees it.
 #[derive(Debug, Clone, Copy)]
@@ -290,18 +292,41 @@ pub fn fit(samples: &[FrameSample], scale: Scale) -> Result<FrameFit, String> {
     for i in 0..3 {
         x[B_AT + i] = b0[i];
     }
+    // Levenberg-Marquardt on an evenly thinned share of the samples finds the minimum; the
+    // problem is nearly linear there, so Gauss-Newton steps on every sample finish it at a
+    // fraction of the cost.
+    let coarse: Vec<FrameSample> = used
+        .iter()
+        .step_by(used.len().div_ceil(COARSE_SAMPLES).max(1))
+        .copied()
+        .collect();
     let problem = Problem {
-        samples: &used,
+        samples: &coarse,
         scale,
         stage1_inv,
         x,
     };
-    let (problem, report) = LevenbergMarquardt::new().minimize(problem);
+    let (coarse_fit, report) = LevenbergMarquardt::new().minimize(problem);
     if !report.termination.was_successful() {
         return Err(format!(
             "the fit of the reference fluxgates to the attitude did not converge ({:?})",
             report.termination
         ));
+    }
+    let mut problem = Problem {
+        samples: &used,
+        scale,
+        stage1_inv,
+        x: coarse_fit.x,
+    };
+    for _ in 0..2 {
+        let r = problem.residuals().expect("residuals are always computed");
+        let jac = problem.jacobian().expect("the Jacobian is always computed");
+        let step = (jac.transpose() * &jac)
+            .cholesky()
+            .map(|c| c.solve(&(jac.transpose() * &r)))
+            .ok_or("the rotation does not turn the reference fluxgates through enough orientations to fix their frames")?;
+        problem.x -= step;
     }
     let r = problem.residuals().expect("residuals are always computed");
     let jac = problem.jacobian().expect("the Jacobian is always computed");

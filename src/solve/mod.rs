@@ -1,4 +1,4 @@
-//! The two correction stages (METHOD.md): [`stage1`] fits each component's static and
+//! The two correction stages (docs/METHOD.md): [`stage1`] fits each component's static and
 //! derivative coefficients on the high-altitude flight, [`stage2`] fits the six scale factors on
 //! the ground rotation (absolute when the total field is known, [`absolute`]), and
 //! [`full_tensor`] goes beyond one scale per component. [`savgol`] is the derivative estimator

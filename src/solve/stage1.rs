@@ -1,4 +1,4 @@
-//! Stage 1, high altitude (METHOD.md): the true gradient is ~0, so each component is fitted to
+//! Stage 1, high altitude (docs/METHOD.md): the true gradient is ~0, so each component is fitted to
 //! zero by linear least squares. The reference fluxgate n keeps `n.static = e_u` and no
 //! derivative terms (the identifiability fix: the literal problem has a null space); fluxgate m's
 //! static row, its derivative rows of order 1..h and the offset are fitted. The order h is chosen
@@ -16,10 +16,6 @@ use crate::coefficients::{
 use crate::geometry::{self, Baseline, Component, Fluxgates};
 use crate::log::Log;
 use crate::progress::{Cancel, Progress, Silent};
-
-/// A residual after the fit above this many times the components' own noise is refused: the
-/// flight is not at altitude.
-const NOT_AT_ALTITUDE: f64 = 3.0;
 
 /// Which flight samples are used.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -55,6 +51,10 @@ pub struct Settings {
     /// are left out and the fit repeated; 0 turns this off.
     pub outlier_factor: f64,
     pub outlier_block_s: f64,
+    /// A residual after the fit above this many times the components' own sample-to-sample
+    /// noise is refused (at altitude the two are equal; a ground log given as the flight is 55
+    /// times, a flight with part of its climb left in 4 times).
+    pub max_residual_over_noise: f64,
 }
 
 impl Default for Settings {
@@ -69,6 +69,7 @@ impl Default for Settings {
             min_excitation_nt: 100.0,
             outlier_factor: 4.0,
             outlier_block_s: 10.0,
+            max_residual_over_noise: 10.0,
         }
     }
 }
@@ -498,10 +499,10 @@ pub fn solve(
     // far above it is a flight that is not at altitude (or not a flight).
     if let Some(c) = Component::ALL
         .into_iter()
-        .find(|c| rms(f.after[c.index()]) > NOT_AT_ALTITUDE * noise[c.index()])
+        .find(|c| rms(f.after[c.index()]) > settings.max_residual_over_noise * noise[c.index()])
     {
         return Err(SolveError::Unsolvable(format!(
-            "{} does not look like a high-altitude flight: after the fit {} still varies by {:.2} nT/m rms, {:.0} times its own sample-to-sample noise ({:.3} nT/m; at altitude, where the gradient is zero, the two are equal); select the samples at altitude (--min-alt-m or --flight-time) or check that this is the flight log",
+            "{} does not look like a high-altitude flight: after the fit {} still varies by {:.2} nT/m rms, {:.0} times its own sample-to-sample noise ({:.3} nT/m; at altitude, where the gradient is zero, the two are equal); select the samples at altitude (--min-alt-m or --flight-time), check that this is the flight log, or allow a higher derivative order",
             log.source.display(),
             c.name(),
             rms(f.after[c.index()]),

@@ -1,4 +1,4 @@
-//! Stage 2, ground rotation (METHOD.md): rotating the instrument changes every component but not
+//! Stage 2, ground rotation (docs/METHOD.md): rotating the instrument changes every component but not
 //! the invariant `C_T`. The six scale factors `p_uv` are fitted so that `C_T` of the stage-1
 //! components stays constant, plus the curl-free residual `p_zx g_zx - p_xz g_xz` at every
 //! sample, without which `p_zx` and `p_xz` are not separable ([`super::invariant`]). Beyond the

@@ -1,0 +1,239 @@
+#!/usr/bin/env python3
+"""The accuracy table of the README: each real-world effect of the simulator alone and all
+together, judged as an independent check would judge a calibration.
+
+For every instrument (seed) of a row it simulates a calibration flight and ground rotation with
+the row's effects, a held-out flight (same instrument, another flight) and a held-out ground
+site (other buried sources, another rotation, as the survey sees it: in the bird, at the flight's
+offsets), runs `--batch`, applies the coefficient file with `apply`, and compares:
+
+- held-out air: RMS of each corrected component (the truth is zero at altitude) / noise floor;
+- held-out site: RMS of corrected minus the true tensor (what a perfect cross aligned with the
+  AHRS frame measures) / noise floor;
+- sigmas: the share of exported coefficients (mixing terms or p, and the offset change) whose
+  error against the simulator's truth is within 3 of their exported sigmas.
+
+Only the standard library; the solver under test can be any gradcal binary (`--solver`, e.g. an
+older build for the "before" column), the simulator is `--gradcal`.
+
+    python3 tools/accuracy.py                       # the whole table (a few minutes)
+    python3 tools/accuracy.py --rows all --instruments 30
+"""
+
+import argparse
+import concurrent.futures
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+
+FLOOR = math.sqrt(2) * 0.05 / 0.1
+COMPONENTS = ["gxx", "gyx", "gzx", "gxz", "gyz", "gzz"]
+
+# name -> simulate options (applied to every log of the row)
+ROWS = {
+    "ideal instrument": ["--ideal"],
+    "ground offsets moved 2 nT": ["--ideal", "--ground-offset-change-nt", "2"],
+    "AHRS 0.1 deg, 20 ms late, 2 % invalid": ["--ideal", "--ahrs-noise-deg", "0.1", "--ahrs-lag-ms", "20", "--ahrs-invalid", "0.02"],
+    "AHRS 0.3 deg, 20 ms late, 2 % invalid": ["--ideal", "--ahrs-noise-deg", "0.3", "--ahrs-lag-ms", "20", "--ahrs-invalid", "0.02"],
+    "AHRS 0.5 deg, 20 ms late, 2 % invalid": ["--ideal", "--ahrs-noise-deg", "0.5", "--ahrs-lag-ms", "20", "--ahrs-invalid", "0.02"],
+    "rotation centre wanders 2 cm": ["--ideal", "--centre-motion-cm", "2"],
+    "offset drift 0.01 nT / 15 min": ["--ideal", "--offset-drift-nt", "0.01"],
+    "baselines off up to 0.1 mm": ["--ideal", "--baseline-error-mm", "0.1"],
+    "baselines off up to 1 mm": ["--ideal", "--baseline-error-mm", "1"],
+    "bird's field 5 nT in flight": ["--ideal", "--bird-field-nt", "5"],
+    "all together": [],
+    "all together, no total field": ["--no-site-field"],
+}
+# Solver options a row needs (what the operator would know and say).
+ROW_SOLVER = {
+    "baselines off up to 1 mm": ["--baseline-sd-mm", "0.6"],
+}
+
+
+def run(cmd):
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    return r.returncode, r.stdout, r.stderr
+
+
+def mat_inv(m):
+    a, b, c = m[0]
+    d, e, f = m[1]
+    g, h, i = m[2]
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    return [
+        [(e * i - f * h) / det, (c * h - b * i) / det, (b * f - c * e) / det],
+        [(f * g - d * i) / det, (a * i - c * g) / det, (c * d - a * f) / det],
+        [(d * h - e * g) / det, (b * g - a * h) / det, (a * e - b * d) / det],
+    ]
+
+
+def mat_mul(a, b):
+    return [[sum(a[r][k] * b[k][c] for k in range(3)) for c in range(3)] for r in range(3)]
+
+
+def mat_vec(a, v):
+    return [sum(a[r][k] * v[k] for k in range(3)) for r in range(3)]
+
+
+def offset_change_truth(flight, ground):
+    """The body-fixed gradient offset the ground adds since the flight, corrected frame, nT/m."""
+    out = []
+    for v, (n, m), key in [(0, (0, 2), "x"), (1, (1, 3), "z")]:
+        delta = [
+            [ground["mean_offset_nT"][i][a] - flight["mean_offset_nT"][i][a] for a in range(3)]
+            for i in range(4)
+        ]
+        an = ground["fluxgates"][n]["matrix"]
+        am = ground["fluxgates"][m]["matrix"]
+        c = mat_mul(an, mat_inv(am))
+        cm = mat_vec(c, delta[m])
+        raw = [(delta[n][a] - cm[a]) / 0.1 for a in range(3)]
+        out += mat_vec(ground["mixing"][key], raw)
+    return out
+
+
+def rms_ratios(apply_csv, truth_tensor=None, window=None):
+    """Per-component RMS / floor of the corrected output, against the truth tensor if given,
+    over the samples with time in `window` (start, end) if given."""
+    index = None
+    if truth_tensor is not None:
+        index = {round(t, 4): k for k, t in enumerate(truth_tensor["t_s"])}
+    sums = [0.0] * 6
+    n = 0
+    with open(apply_csv) as f:
+        for row in csv.DictReader(f):
+            t = float(row["t_s"])
+            if window and not window[0] <= t <= window[1]:
+                continue
+            values = [float(row[c]) for c in COMPONENTS]
+            if index is not None:
+                k = index.get(round(float(row["t_s"]), 4))
+                if k is None:
+                    continue
+                values = [v - truth_tensor["finite_difference"][c][k] for v, c in zip(values, COMPONENTS)]
+            for i, v in enumerate(values):
+                sums[i] += v * v
+            n += 1
+    if n == 0:
+        return None
+    return [math.sqrt(s / n) / FLOOR for s in sums]
+
+
+def coverage(coeffs, flight_truth, ground_truth, label=""):
+    """(within 3 sigma, total) over the exported coefficients with a sigma."""
+    q = coeffs.get("quality", {})
+    pairs = []
+    ft = q.get("full_tensor")
+    if ft:
+        for key in ["x", "z"]:
+            for r in range(3):
+                for c in range(3):
+                    pairs.append((ft["mixing"][key][r][c], ft["sigma"][key][r][c], ground_truth["mixing"][key][r][c]))
+    else:
+        for s in q["stage2"]["scales"]:
+            pairs.append((s["p"], s["sigma"], ground_truth["p"][s["component"]]))
+    oc = q.get("offset_change")
+    if oc:
+        truth = offset_change_truth(flight_truth, ground_truth)
+        for o, t in zip(oc, truth):
+            pairs.append((o["nT_m"], o["sigma"], t))
+    if os.environ.get("ACCURACY_VERBOSE"):
+        for k, (v, s, t) in enumerate(pairs):
+            if abs(v - t) > 3 * s:
+                print(f"    {label} coefficient {k}: {v:.6f} truth {t:.6f} sigma {s:.2e} ({(v - t) / s:+.1f})", file=sys.stderr)
+    inside = sum(1 for v, s, t in pairs if abs(v - t) <= 3 * s)
+    z = [(v - t) / s for v, s, t in pairs if s > 0]
+    worst = max((abs(x) for x in z), default=float("nan"))
+    return inside, len(pairs), worst, sum(x * x for x in z)
+
+
+def one(args):
+    sim, solver, row, opts, solver_opts, seed, workdir = args
+    d = tempfile.mkdtemp(dir=workdir)
+    p = lambda name: os.path.join(d, name)
+    logs = [
+        (["flight", "--seed", str(seed)], "f.mcap"),
+        (["ground", "--seed", str(seed)], "g.mcap"),
+        (["flight", "--seed", str(seed), "--trajectory-seed", str(1000 + seed), "--duration-s", "600"], "hf.mcap"),
+        (["ground", "--seed", str(seed), "--site", str(100 + seed), "--trajectory-seed", str(200 + seed), "--survey-conditions"], "hs.mcap"),
+    ]
+    for what, name in logs:
+        code, _, err = run([sim, "simulate", *what, *opts, "--out", p(name)])
+        if code:
+            return row, seed, {"error": "simulate: " + err.strip()}
+    code, out, err = run([solver, "--batch", "--flight", p("f.mcap"), "--ground", p("g.mcap"), "--out", p("c.json"), *solver_opts])
+    if code:
+        return row, seed, {"error": err.strip().splitlines()[-1] if err.strip() else "exit %d" % code}
+    res = {}
+    for log, key in [("hf.mcap", "air"), ("hs.mcap", "site")]:
+        code, _, err = run([solver, "apply", "--coeffs", p("c.json"), "--in", p(log), "--out", p(log + ".csv")])
+        if code:
+            return row, seed, {"error": "apply: " + err.strip()}
+        truth = None
+        if key == "site":
+            truth = json.load(open(p("hs.truth.json")))["tensor"]
+        # At altitude: the held-out flight climbs for 75 s and descends in its last 75 s.
+        window = (1000.0 + 100.0, 1000.0 + 500.0) if key == "air" else None
+        res[key] = rms_ratios(p(log + ".csv"), truth, window)
+    coeffs = json.load(open(p("c.json")))
+    res["cover"] = coverage(coeffs, json.load(open(p("f.truth.json"))), json.load(open(p("g.truth.json"))), f"{row} seed {seed}")
+    for f in os.listdir(d):
+        os.remove(os.path.join(d, f))
+    os.rmdir(d)
+    return row, seed, res
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--gradcal", default="target/release/gradcal", help="binary that simulates")
+    ap.add_argument("--solver", help="binary that calibrates [default: --gradcal]")
+    ap.add_argument("--instruments", type=int, default=4, help="instruments per row")
+    ap.add_argument("--all-instruments", type=int, default=30, help="instruments of the 'all together' rows")
+    ap.add_argument("--rows", default="", help="comma-separated row name prefixes [default: every row]")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--solver-option", action="append", default=[], help="extra option for --batch")
+    ap.add_argument("--plain", action="store_true", help="no per-row solver options (for solvers that lack them)")
+    a = ap.parse_args()
+    solver = a.solver or a.gradcal
+    wanted = [x.strip() for x in a.rows.split(",") if x.strip()]
+    rows = [r for r in ROWS if not wanted or any(r.startswith(x) for x in wanted)]
+    work = tempfile.mkdtemp(prefix="gradcal-accuracy-")
+    tasks = []
+    for row in rows:
+        count = a.all_instruments if row.startswith("all together") else a.instruments
+        for seed in range(1, count + 1):
+            row_options = [] if a.plain else ROW_SOLVER.get(row, [])
+            tasks.append((a.gradcal, solver, row, ROWS[row], row_options + a.solver_option, seed, work))
+    results = {r: [] for r in rows}
+    with concurrent.futures.ThreadPoolExecutor(max_workers=a.jobs) as ex:
+        for row, seed, res in ex.map(one, tasks):
+            results[row].append((seed, res))
+            if os.environ.get("ACCURACY_VERBOSE") and "error" not in res:
+                print(f"  {row} seed {seed}: air {' '.join('%.3f' % x for x in res['air'])} site {' '.join('%.2f' % x for x in res['site'])}", file=sys.stderr)
+            if "error" in res:
+                print(f"  {row}, seed {seed}: {res['error']}", file=sys.stderr)
+    print(f"solver: {solver}")
+    print("| effect | instruments | refused | held-out air / floor (worst) | held-out site / floor (median of worst, worst) | within 3 sigma | rms error / sigma | worst error / sigma |")
+    print("|---|---|---|---|---|---|---|---|")
+    for row in rows:
+        ok = [r for _, r in results[row] if "error" not in r]
+        refused = len(results[row]) - len(ok)
+        if not ok:
+            print(f"| {row} | {len(results[row])} | {refused} | - | - | - | - | - |")
+            continue
+        air = max(max(r["air"]) for r in ok)
+        site_worst = sorted(max(r["site"]) for r in ok)
+        median = site_worst[len(site_worst) // 2]
+        inside = sum(r["cover"][0] for r in ok)
+        total = sum(r["cover"][1] for r in ok)
+        worst_z = max(r["cover"][2] for r in ok)
+        rms_z = math.sqrt(sum(r["cover"][3] for r in ok) / total)
+        print(f"| {row} | {len(results[row])} | {refused} | {air:.3f} | {median:.2f}, {site_worst[-1]:.2f} | {100.0 * inside / total:.1f} % of {total} | {rms_z:.2f} | {worst_z:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
