@@ -612,7 +612,7 @@ fn stage2_report(cal: &Calibration, ground: &Path, mut out: String) -> String {
     let _ = writeln!(out, "  {source}");
     let _ = writeln!(
         out,
-        "  scale-only model (one p per component), invariant fit alongside:"
+        "  scale-only model (one p per component), the invariant fit alongside as the cross-check:"
     );
     for (s, inv) in s2.scales.iter().zip(&s2.invariant_scales) {
         let _ = writeln!(
@@ -628,7 +628,7 @@ fn stage2_report(cal: &Calibration, ground: &Path, mut out: String) -> String {
     }
     let _ = writeln!(
         out,
-        "  C_T mean {:.2} nT/m, spread {:.3} -> {:.3} nT/m; curl g_zx - g_xz rms {:.3} -> {:.3} nT/m; noise {:.3} nT/m",
+        "  C_T mean {:.2} nT/m, its sd over the rotation {:.3} -> {:.3} nT/m; curl g_zx - g_xz rms {:.3} -> {:.3} nT/m; noise {:.3} nT/m",
         s2.ct_mean_nt_m,
         s2.ct_spread_before_nt_m,
         s2.ct_spread_after_nt_m,

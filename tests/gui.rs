@@ -215,8 +215,7 @@ fn the_main_flow_from_emulator_to_exported_file() {
     assert!(shows(&h, "Frame of the corrected tensor: AHRS"));
     for o in quality["offset_change"].as_array().unwrap() {
         let cell = format!(
-            "{} {:+.2} ± {:.2}",
-            o["component"].as_str().unwrap(),
+            "{:+.2} ± {:.2}",
             o["nT_m"].as_f64().unwrap(),
             o["sigma"].as_f64().unwrap()
         );

@@ -47,6 +47,8 @@ ROWS = {
     "bird's field 5 nT in flight": ["--ideal", "--bird-field-nt", "5"],
     "all together": [],
     "all together, no total field": ["--no-site-field"],
+    "all together but the drift": ["--offset-drift-nt", "0"],
+    "all together but the drift, no total field": ["--offset-drift-nt", "0", "--no-site-field"],
 }
 # Solver options a row needs (what the operator would know and say).
 ROW_SOLVER = {
@@ -217,7 +219,7 @@ def main():
             if "error" in res:
                 print(f"  {row}, seed {seed}: {res['error']}", file=sys.stderr)
     print(f"solver: {solver}")
-    print("| effect | instruments | refused | held-out air / floor (worst) | held-out site / floor (median of worst, worst) | within 3 sigma | rms error / sigma | worst error / sigma |")
+    print("| effect | instruments | refused | held-out air / floor (median of worst, worst) | held-out site / floor (median of worst, worst) | within 3 sigma | rms error / sigma | worst error / sigma |")
     print("|---|---|---|---|---|---|---|---|")
     for row in rows:
         ok = [r for _, r in results[row] if "error" not in r]
@@ -225,14 +227,14 @@ def main():
         if not ok:
             print(f"| {row} | {len(results[row])} | {refused} | - | - | - | - | - |")
             continue
-        air = max(max(r["air"]) for r in ok)
+        air_worst = sorted(max(r["air"]) for r in ok)
         site_worst = sorted(max(r["site"]) for r in ok)
         median = site_worst[len(site_worst) // 2]
         inside = sum(r["cover"][0] for r in ok)
         total = sum(r["cover"][1] for r in ok)
         worst_z = max(r["cover"][2] for r in ok)
         rms_z = math.sqrt(sum(r["cover"][3] for r in ok) / total)
-        print(f"| {row} | {len(results[row])} | {refused} | {air:.3f} | {median:.2f}, {site_worst[-1]:.2f} | {100.0 * inside / total:.1f} % of {total} | {rms_z:.2f} | {worst_z:.1f} |")
+        print(f"| {row} | {len(results[row])} | {refused} | {air_worst[len(air_worst) // 2]:.3f}, {air_worst[-1]:.3f} | {median:.2f}, {site_worst[-1]:.2f} | {100.0 * inside / total:.1f} % of {total} | {rms_z:.2f} | {worst_z:.1f} |")
 
 
 if __name__ == "__main__":

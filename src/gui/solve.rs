@@ -479,17 +479,26 @@ impl App {
                 });
         });
         ui.label(format!(
-            "C_T on the ground: mean {:.2} nT/m, spread {:.3} to {:.3} nT/m",
+            "C_T on the ground: mean {:.2} nT/m; its standard deviation over the rotation {:.3} nT/m before stage 2, {:.3} nT/m after",
             s2.ct_mean_nt_m, s2.ct_spread_before_nt_m, s2.ct_spread_after_nt_m
         ));
-        ui.label(format!(
-            "Offset change since the flight (fitted on the ground, not exported), nT/m: {}",
-            cal.offset_change
-                .iter()
-                .map(|o| format!("{} {:+.2} ± {:.2}", o.component, o.nt_m, o.sigma))
-                .collect::<Vec<_>>()
-                .join(", ")
-        ));
+        ui.label(
+            "Offset change since the flight, nT/m (fitted on the ground and left out of the coefficients, which keep the flight's offsets; tens of nT/m are usual, above 100 you are warned):",
+        );
+        egui::Grid::new("offset-change")
+            .num_columns(6)
+            .striped(true)
+            .min_col_width(110.0)
+            .show(ui, |ui| {
+                for o in &cal.offset_change {
+                    ui.strong(o.component);
+                }
+                ui.end_row();
+                for o in &cal.offset_change {
+                    ui.monospace(format!("{:+.2} ± {:.2}", o.nt_m, o.sigma));
+                }
+                ui.end_row();
+            });
         if cal.warnings.is_empty() {
             ui.colored_label(super::theme::good(ui.visuals()), "No warnings.");
         }
