@@ -95,6 +95,39 @@ fn without_attitude_the_invariants_give_the_mixing_in_the_reference_fluxgates_fr
 }
 
 #[test]
+fn an_ahrs_mounted_turned_against_the_gradiometer_is_not_used() {
+    // The attitude of a body turned 90 degrees about its z axis: the fit against it finds the
+    // reference fluxgates far off the identity, so the frame falls back to theirs, with words.
+    let (flight, _) = sim::simulate(&sim::Settings::new(Kind::Flight, 2));
+    let mut g = sim::Settings::new(Kind::Ground, 2);
+    g.real.centre_motion_m = 0.0;
+    let (mut ground, _) = sim::simulate(&g);
+    let mount =
+        nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), 90f64.to_radians());
+    for a in ground.attitude_deg.as_mut().unwrap().iter_mut().flatten() {
+        let [r, p, y] = a.map(f64::to_radians);
+        let (r, p, y) = (gradcal::geometry::nav_from_body(r, p, y) * mount).euler_angles();
+        *a = [r, p, y].map(f64::to_degrees);
+    }
+    let cal = solve::calibrate(
+        &flight,
+        &ground,
+        &solve::Settings::default(),
+        &Silent,
+        &Cancel::default(),
+    )
+    .expect("calibrates without the attitude");
+    assert_eq!(cal.frame_source.name(), "reference fluxgates");
+    assert!(
+        cal.warnings
+            .iter()
+            .any(|w| w.contains("AHRS's axes are not the gradiometer's")),
+        "{:?}",
+        cal.warnings
+    );
+}
+
+#[test]
 fn the_scale_only_model_can_still_be_chosen() {
     let (flight, _) = sim::simulate(&sim::Settings::new(Kind::Flight, 2));
     let (ground, _) = sim::simulate(&sim::Settings::new(Kind::Ground, 2));

@@ -156,12 +156,10 @@ impl App {
         };
         let total_field_nt = match self.solve.total_field.trim() {
             "" => None,
-            t => match t.parse::<f64>() {
-                Ok(v) if v.is_finite() && v > 0.0 => Some(v),
-                _ => {
-                    self.error(format!(
-                        "the total field override must be a number of nT, not {t:?}"
-                    ));
+            t => match crate::log::parse_total_field_nt(t) {
+                Ok(v) => Some(v),
+                Err(e) => {
+                    self.error(format!("the total field override: {e}"));
                     return;
                 }
             },
@@ -413,9 +411,13 @@ impl App {
             s2.samples_used,
             s2.attitude_samples,
             s2.rotation_deg,
-            match s2.total_field_nt {
-                Some(f) => format!("from the total field {f:.1} nT"),
-                None => format!(
+            match (s2.total_field_nt, s2.common_scale.source) {
+                (Some(f), "total-field") => format!("from the total field {f:.1} nT"),
+                (Some(_), _) => format!(
+                    "from the fluxgates' tolerance (± {:.2} %: the total field could not be used, see the warnings)",
+                    100.0 * s2.common_scale.sigma
+                ),
+                (None, _) => format!(
                     "from the fluxgates' tolerance (± {:.2} %: no total field given)",
                     100.0 * s2.common_scale.sigma
                 ),

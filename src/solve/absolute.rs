@@ -88,11 +88,7 @@ pub fn fluxgate_scales(
     fluxgate: usize,
     total_field_nt: f64,
 ) -> Result<FluxgateScales, String> {
-    if !(total_field_nt.is_finite() && total_field_nt > 1000.0) {
-        return Err(format!(
-            "total field must be a field strength in nT, got {total_field_nt}"
-        ));
-    }
+    crate::log::check_total_field_nt(total_field_nt)?;
     let t: Vec<Vector3<f64>> = samples.iter().map(|b| Vector3::from(b[fluxgate])).collect();
     if t.len() < 50 {
         return Err(format!(

@@ -51,9 +51,9 @@ pub struct FrameSample {
 pub enum Scale {
     /// `|b|` is the measured total field, nT.
     TotalField(f64),
-    /// The mean axis scale of the four fluxgates is 1; `stage1_maps` are the matrices `C_v`
-    /// that map fluxgate m's reading into n's axes (`A_m = C_v^-1 A_n`).
-    FluxgateTolerance { stage1_maps: [Matrix3<f64>; 2] },
+    /// The mean axis scale of the four fluxgates is 1; `stage1_inverse` are the inverses of
+    /// the matrices `C_v` that map fluxgate m's reading into n's axes (`A_m = C_v^-1 A_n`).
+    FluxgateTolerance { stage1_inverse: [Matrix3<f64>; 2] },
 }
 
 /// The fitted reference fluxgates.
@@ -271,9 +271,7 @@ pub fn fit(samples: &[FrameSample], scale: Scale) -> Result<FrameFit, String> {
     let step = samples.len().div_ceil(MAX_SAMPLES).max(1);
     let used: Vec<FrameSample> = samples.iter().step_by(step).copied().collect();
     let stage1_inv = match scale {
-        Scale::FluxgateTolerance { stage1_maps } => {
-            stage1_maps.map(|m| m.try_inverse().unwrap_or_else(Matrix3::identity))
-        }
+        Scale::FluxgateTolerance { stage1_inverse } => stage1_inverse,
         Scale::TotalField(_) => [Matrix3::identity(); 2],
     };
     let (b0, o0) = linear_start(&used)
@@ -346,8 +344,7 @@ pub fn fit(samples: &[FrameSample], scale: Scale) -> Result<FrameFit, String> {
         [0, 1, 2].map(|r| [0, 1, 2].map(|c| a[(r, c)]))
     });
     let sigma = [0, 1].map(|n| {
-        [0, 1, 2]
-            .map(|r| [0, 1, 2].map(|c| cov[(9 * n + 3 * r + c, 9 * n + 3 * r + c)].max(0.0).sqrt()))
+        [0, 1, 2].map(|r| [0, 1, 2].map(|c| super::sd(cov[(9 * n + 3 * r + c, 9 * n + 3 * r + c)])))
     });
     Ok(FrameFit {
         matrix,
@@ -405,7 +402,10 @@ mod tests {
         for scale in [
             Scale::TotalField(56000.0),
             Scale::FluxgateTolerance {
-                stage1_maps: [tilt, tilt.transpose()],
+                stage1_inverse: [
+                    tilt.try_inverse().unwrap(),
+                    tilt.transpose().try_inverse().unwrap(),
+                ],
             },
         ] {
             let mut x = DVector::zeros(PARAMS);
@@ -466,7 +466,7 @@ mod tests {
                 FrameSample {
                     sample: k,
                     t_s: t,
-                    // The fluxgates are tau earlier than the AHRS: they read at t - tau.
+                    // The fluxgates are tau later than the AHRS: they read the field of t - tau.
                     centred_nt: [reading(0, t - tau[0]), reading(1, t - tau[1])],
                     rate_nt_s: [rate(0), rate(1)],
                     nav_from_body: att(t),

@@ -6,8 +6,9 @@
 //!
 //! - **With the attitude** (frame source `AHRS`): [`super::frame`] fits `A_n` against the AHRS,
 //!   and `M_v = s_v A_n^-1`, with the two baseline scales `s_v` (their ratio; the baselines'
-//!   mean is the info message's) and the offset change fitted on the invariants. The corrected
-//!   tensor is then in the AHRS body frame, as SPEC.md section 1 defines the instrument frame.
+//!   mean is the info message's, their ratio from the curl-free condition) and the offset change
+//!   from the tensor seen through the attitude. The corrected tensor is then in the AHRS body
+//!   frame, as SPEC.md section 1 defines the instrument frame.
 //! - **Without it** (frame source `reference fluxgates`): the 18 terms are fitted on the
 //!   invariants (`C_T`, the determinant and the curl-free condition) with a weak prior towards
 //!   the scale-only stage's `diag(p)`. No invariant sees how the reference fluxgates are turned
@@ -48,7 +49,8 @@ impl Mixing {
         }
     }
 
-    fn matrices(&self) -> [Matrix3<f64>; 2] {
+    /// The two matrices, x and z.
+    pub fn matrices(&self) -> [Matrix3<f64>; 2] {
         [self.x, self.z].map(|m| Matrix3::from_fn(|r, c| m[r][c]))
     }
 
@@ -143,7 +145,7 @@ fn offset_change(maps: &[Matrix3<f64>; 2], fit: &InvariantFit, nq: usize) -> Vec
         out.push(OffsetChange {
             component: c.name(),
             nt_m: value,
-            sigma: var.max(0.0).sqrt().hypot(model),
+            sigma: super::sd(var).hypot(model),
         });
     }
     out
@@ -207,11 +209,12 @@ pub(crate) const OFFSET_MODEL_SHARE: f64 = 1.0 / 3.0;
 /// The mixing from the reference fluxgates fitted against the AHRS: `M_v = s_v A_n^-1`, with
 /// `common_sigma` the relative sd of the common scale (field or tolerance, and baselines).
 ///
-/// Both remaining fits are linear and use nothing that the rotation centre's wander breaks:
-/// the baselines' scale ratio from the curl-free condition (`g_zx` of the x baseline equals
-/// `g_xz` of the z baseline at any position), and the offset change from the corrected tensor
-/// being one tensor of the local level frame seen through the attitude, plus a body-fixed
-/// offset.
+/// Both remaining fits are linear and neither relies on `C_T` staying constant: the baselines'
+/// scale ratio from the curl-free condition (`g_zx` of the x baseline equals `g_xz` of the z
+/// baseline at any position, so the rotation centre's wander does not touch it), and the
+/// offset change from the corrected tensor being one tensor of the local level frame seen
+/// through the attitude, plus a body-fixed offset (the wander and the AHRS's lag change that
+/// tensor along the rotation; both average out of a constant and widen its sigma instead).
 pub fn from_frame(
     samples: &GroundSamples,
     frame: FrameFit,
@@ -243,7 +246,7 @@ pub fn from_frame(
         "the rotation does not make g_zx vary: the baselines' scale ratio is not determined",
     )?;
     let s = [x[0], 2.0 - x[0]];
-    let s_sigma = cov[(0, 0)].max(0.0).sqrt();
+    let s_sigma = super::sd(cov[(0, 0)]);
     let maps = [f[0] * s[0], f[1] * s[1]];
     // The offset change: c(t) = R^T G R + beta over the samples with attitude.
     let basis = traceless_basis();
@@ -278,9 +281,7 @@ pub fn from_frame(
         .map(|c| OffsetChange {
             component: c.name(),
             nt_m: x[5 + c.index()],
-            sigma: beta_cov[(5 + c.index(), 5 + c.index())]
-                .max(0.0)
-                .sqrt()
+            sigma: super::sd(beta_cov[(5 + c.index(), 5 + c.index())])
                 .hypot(OFFSET_MODEL_SHARE * residual_rms),
         })
         .collect();
@@ -307,7 +308,7 @@ pub fn from_frame(
                 }
                 let value = maps[v][(r, c)];
                 var += (value * s_sigma / s[v]).powi(2) + (value * common_sigma).powi(2);
-                sigma[v][(r, c)] = var.max(0.0).sqrt();
+                sigma[v][(r, c)] = super::sd(var);
             }
         }
     }

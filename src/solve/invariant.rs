@@ -7,9 +7,9 @@
 //!
 //! - [`Model::Scales`]: one scale per component (the paper's stage 2), `L_v = diag(p_v)`;
 //! - [`Model::Mixing`]: a 3x3 mixing per baseline drawn towards a prior (the full tensor without
-//!   attitude), with the determinant held constant as well;
-//! - [`Model::Frame`]: one scale per baseline on a frame known from the attitude, `L_v = s_v F_v`
-//!   (what is left once [`super::frame`] has fixed each reference fluxgate).
+//!   attitude), with the determinant held constant as well.
+//!
+//! (With the attitude the frame fit does not need the invariants: [`super::full_tensor`].)
 //!
 //! Every invariant is blind to a common scale: the mean of the diagonal is held at 1 and the
 //! caller fixes the absolute scale. Uncertainties are the time-block sandwich of
@@ -40,9 +40,6 @@ pub enum Model {
     Mixing {
         prior: [Matrix3<f64>; 2],
     },
-    Frame {
-        frame: [Matrix3<f64>; 2],
-    },
 }
 
 impl Model {
@@ -50,7 +47,6 @@ impl Model {
         match self {
             Model::Scales => 6,
             Model::Mixing { .. } => 18,
-            Model::Frame { .. } => 2,
         }
     }
 
@@ -69,12 +65,11 @@ impl Model {
                 ))
             }),
             Model::Mixing { .. } => [0, 1].map(|v| Matrix3::from_fn(|r, c| q[9 * v + 3 * r + c])),
-            Model::Frame { frame } => [0, 1].map(|v| frame[v] * q[v]),
         }
     }
 
-    /// `d c_v / d q_i` for the uncorrected-offset column `h_v = g_mid_v - beta_v`: adds
-    /// `weight * (d r / d c) . (d c / d q)` into `row`.
+    /// Adds `(d r / d c) . (d c / d q)` into `row`, for `h_v = g_mid_v - beta_v` (the
+    /// components with the offset change taken off).
     fn add_q_derivative(&self, dr_dc: &[f64; 6], h: &[f64; 6], row: &mut [f64]) {
         match self {
             Model::Scales => {
@@ -91,14 +86,6 @@ impl Model {
                     }
                 }
             }
-            Model::Frame { frame } => {
-                for v in 0..2 {
-                    for u in 0..3 {
-                        let fh: f64 = (0..3).map(|w| frame[v][(u, w)] * h[3 * v + w]).sum();
-                        row[v] += dr_dc[3 * v + u] * fh;
-                    }
-                }
-            }
         }
     }
 
@@ -107,7 +94,6 @@ impl Model {
         match self {
             Model::Scales => (0..6).collect(),
             Model::Mixing { .. } => vec![0, 4, 8, 9, 13, 17],
-            Model::Frame { .. } => vec![0, 1],
         }
     }
 
@@ -118,7 +104,6 @@ impl Model {
                 .iter()
                 .flat_map(|m| m.transpose().iter().copied().collect::<Vec<_>>())
                 .collect(),
-            Model::Frame { .. } => vec![1.0; 2],
         }
     }
 }
@@ -151,7 +136,12 @@ impl InvariantFit {
 
     /// One-sigma uncertainty of parameter i of `(q, beta)`.
     pub fn sigma(&self, i: usize) -> f64 {
-        self.cov[(i, i)].max(0.0).sqrt()
+        super::sd(self.cov[(i, i)])
+    }
+
+    /// One-sigma uncertainty of the offset change of component i.
+    pub fn beta_sigma(&self, i: usize) -> f64 {
+        self.sigma(self.q.len() + i)
     }
 }
 
@@ -513,9 +503,6 @@ mod tests {
             Model::Scales,
             Model::Mixing {
                 prior: [Matrix3::identity(), tilt],
-            },
-            Model::Frame {
-                frame: [tilt, tilt.transpose()],
             },
         ] {
             let mut p = problem(&model, &g);

@@ -80,6 +80,15 @@ impl WhiteNoise {
     }
 }
 
+/// One sigma from a variance: NaN stays NaN (a covariance that failed must not read as 0).
+pub(crate) fn sd(variance: f64) -> f64 {
+    if variance.is_nan() {
+        f64::NAN
+    } else {
+        variance.max(0.0).sqrt()
+    }
+}
+
 /// Length of the time blocks of [`robust_covariance`], s.
 pub(crate) const BLOCK_S: f64 = 1.0;
 /// Samples grouped into consecutive [`BLOCK_S`] blocks of time.
@@ -89,13 +98,20 @@ pub(crate) struct TimeBlocks {
 }
 
 impl TimeBlocks {
+    /// Blocks of the samples at times `t_s` (non-decreasing); only blocks that hold samples
+    /// are counted, so a jump in time costs nothing.
     pub fn new(t_s: &[f64]) -> TimeBlocks {
         let t0 = t_s.first().copied().unwrap_or(0.0);
-        let block: Vec<usize> = t_s
-            .iter()
-            .map(|t| ((t - t0) / BLOCK_S).max(0.0) as usize)
-            .collect();
-        let count = block.last().map_or(0, |b| b + 1);
+        let mut block = Vec::with_capacity(t_s.len());
+        let (mut count, mut last) = (0usize, None);
+        for t in t_s {
+            let b = ((t - t0) / BLOCK_S).floor();
+            if last != Some(b) {
+                count += 1;
+                last = Some(b);
+            }
+            block.push(count - 1);
+        }
         TimeBlocks { block, count }
     }
     pub fn of(&self, sample: usize) -> usize {
@@ -264,17 +280,29 @@ fn full_tensor_stage(
     Ok(fit)
 }
 
-/// Why the scales are not determined well enough, in words: too few orientations (the fit
-/// would be poor even with residuals at the noise level) or data that disagree with the model.
-fn diagnose_refusal(s2: &stage2::Stage2, component: usize, settings: &stage2::Settings) -> String {
+/// Why the scales are not determined well enough, in words: with the attitude, how far the
+/// AHRS disagrees with the fluxgates; without it, too few orientations (the invariant fit would
+/// be poor even with residuals at the noise level) or data that disagree with the model.
+fn diagnose_refusal(
+    s2: &stage2::Stage2,
+    full: Option<&full_tensor::MixingFit>,
+    component: usize,
+    settings: &stage2::Settings,
+) -> String {
+    if let Some(frame) = full.and_then(|f| f.frame.as_ref()) {
+        return format!(
+            "the reference fluxgates' fit against the attitude is too loose ({} samples with a valid attitude, the AHRS disagreeing with the fluxgates by {:.2} degrees rms); record longer with the AHRS valid, through more orientations",
+            frame.samples_used, frame.attitude_noise_deg
+        );
+    }
     let at_floor = s2.invariant.as_ref().and_then(|fit| {
         fit.cov_at_floor
             .as_ref()
-            .map(|c| c[(component, component)].max(0.0).sqrt() / fit.q[component])
+            .map(|c| sd(c[(component, component)]) / fit.q[component])
     });
     let r = &s2.report;
     match at_floor {
-        Some(s) if s > settings.max_p_uncertainty => format!(
+        Some(s) if s.is_nan() || s > settings.max_p_uncertainty => format!(
             "too few orientations: even with noise-level residuals p_{} would be +- {:.2} %; rotate through more orientations (each axis up, down and level)",
             &Component::ALL[component].name()[1..],
             100.0 * s
@@ -342,26 +370,37 @@ pub fn calibrate(
             }
         }
     };
-    // The gate: the exported scales must be known well enough.
+    // The gate: the exported scales must be known well enough, and every exported number
+    // must be one (a NaN anywhere refuses, whatever its sign).
     let (exported_p, exported_sigma) = match &full {
         Some(f) => (f.mixing.diagonal(), f.sigma.diagonal()),
         None => (s2.p, std::array::from_fn(|i| s2.report.scales[i].sigma)),
     };
-    let worst = (0..6)
-        .max_by(|&a, &b| {
-            (exported_sigma[a] / exported_p[a]).total_cmp(&(exported_sigma[b] / exported_p[b]))
-        })
-        .expect("six scales");
-    let worst_rel = exported_sigma[worst] / exported_p[worst];
-    if worst_rel.is_nan() || worst_rel > settings.stage2.max_p_uncertainty {
+    let max = settings.stage2.max_p_uncertainty;
+    let relative: [f64; 6] = std::array::from_fn(|i| exported_sigma[i] / exported_p[i]);
+    let failing = (0..6)
+        .filter(|&i| !(exported_p[i] > 0.0 && relative[i] <= max))
+        .max_by(|&a, &b| relative[a].abs().total_cmp(&relative[b].abs()));
+    if let Some(worst) = failing {
         return Err(SolveError::Unsolvable(format!(
             "the ground rotation in {where_} does not determine the scales well enough: p_{} = {:.5} +- {:.3} % (at most {:.3} % accepted): {}",
             &Component::ALL[worst].name()[1..],
             exported_p[worst],
-            100.0 * worst_rel,
-            100.0 * settings.stage2.max_p_uncertainty,
-            diagnose_refusal(&s2, worst, &settings.stage2)
+            100.0 * relative[worst],
+            100.0 * max,
+            diagnose_refusal(&s2, full.as_ref(), worst, &settings.stage2)
         )));
+    }
+    if let Some(f) = &full {
+        let all_finite = [&f.mixing, &f.sigma]
+            .iter()
+            .flat_map(|m| m.x.iter().chain(m.z.iter()).flatten())
+            .all(|v| v.is_finite());
+        if !all_finite {
+            return Err(SolveError::Unsolvable(format!(
+                "{where_}: the full-tensor fit gave a term that is not a number; the data do not determine it"
+            )));
+        }
     }
     let (coefficients, ground_model, frame_source, offset_change) = match &full {
         Some(f) => (

@@ -17,6 +17,10 @@ use crate::geometry::{self, Baseline, Component, Fluxgates};
 use crate::log::Log;
 use crate::progress::{Cancel, Progress, Silent};
 
+/// A residual below this, nT/m, is never a reason to refuse (data with almost no noise, such
+/// as synthetic logs, have a tiny one).
+const MEANINGFUL_RESIDUAL_NT_M: f64 = 1.0;
+
 /// Which flight samples are used.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -494,13 +498,16 @@ pub fn solve(
     }
     let count = f.count.max(1) as f64;
     let rms = |s: f64| (s / count).sqrt();
-    let noise = f.noise.per_component().unwrap_or([0.0; 6]);
+    let estimated = f.noise.per_component();
+    let noise = estimated.unwrap_or([f64::NAN; 6]);
     // At altitude the gradient is zero and the residual comes down to the noise; a residual
     // far above it is a flight that is not at altitude (or not a flight).
-    if let Some(c) = Component::ALL
-        .into_iter()
-        .find(|c| rms(f.after[c.index()]) > settings.max_residual_over_noise * noise[c.index()])
-    {
+    if let Some(c) = Component::ALL.into_iter().find(|c| {
+        let after = rms(f.after[c.index()]);
+        estimated.is_some()
+            && after > MEANINGFUL_RESIDUAL_NT_M
+            && after > settings.max_residual_over_noise * noise[c.index()]
+    }) {
         return Err(SolveError::Unsolvable(format!(
             "{} does not look like a high-altitude flight: after the fit {} still varies by {:.2} nT/m rms, {:.0} times its own sample-to-sample noise ({:.3} nT/m; at altitude, where the gradient is zero, the two are equal); select the samples at altitude (--min-alt-m or --flight-time), check that this is the flight log, or allow a higher derivative order",
             log.source.display(),

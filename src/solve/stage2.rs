@@ -130,7 +130,8 @@ pub struct Report {
     pub scales: Vec<Scale>,
     /// The invariant fit's scales (the same as `scales` when `scale_source` is `invariant`).
     pub invariant_scales: Vec<Scale>,
-    /// The offset change the scale-only fit found, in the corrected components.
+    /// The offset change in the corrected components: the AHRS model's when there is one, else
+    /// the invariant fit's.
     pub offset_change: Vec<OffsetChange>,
     pub common_scale: CommonScale,
     /// Axis scales of the reference fluxgates 0 and 1 from the total field, when known.
@@ -152,9 +153,9 @@ pub struct GroundSamples {
     pub g_mid: Vec<[f64; 6]>,
     /// The samples with a valid attitude, as the frame fit needs them.
     pub frame: Vec<FrameSample>,
-    /// The stage-1 maps `C_v` of fluxgate m into n's axes (rows = the m.static of the three
-    /// components of baseline v).
-    pub stage1_maps: [Matrix3<f64>; 2],
+    /// The inverses of stage 1's maps `C_v` of fluxgate m into n's axes (rows of `C_v` = the
+    /// m.static of the three components of baseline v): `A_m = C_v^-1 A_n`.
+    pub stage1_inverse: [Matrix3<f64>; 2],
     /// White noise of one component, nT/m.
     pub noise_nt_m: f64,
 }
@@ -222,10 +223,12 @@ fn rotation(att: &[f64; 3]) -> nalgebra::Rotation3<f64> {
 }
 
 /// Largest angle the instrument turned from its first orientation, degrees: from the attitude
-/// when the log has it, otherwise from the direction of the Earth's field in the instrument
-/// frame (blind to turns about the field itself).
-fn rotation_range_deg(log: &Log, index: &[usize]) -> f64 {
-    if let Some(att) = &log.attitude_deg {
+/// when the log has enough of it, otherwise from the direction of the Earth's field in the
+/// instrument frame (blind to turns about the field itself).
+fn rotation_range_deg(log: &Log, index: &[usize], attitude_samples: usize) -> f64 {
+    if let Some(att) = &log.attitude_deg
+        && attitude_samples >= MIN_ATTITUDE_SAMPLES
+    {
         let valid: Vec<nalgebra::Rotation3<f64>> = index
             .iter()
             .filter_map(|&i| att[i].as_ref().map(rotation))
@@ -264,15 +267,17 @@ fn white_noise_nt_m(g: &[[f64; 6]], index: &[usize]) -> f64 {
         .map_or(1.0, |n| n.iter().sum::<f64>() / 6.0)
 }
 
-/// The stage-1 map `C_v` of baseline v: rows are the m.static rows of its components.
-fn stage1_maps(stage1: &CoefficientFile) -> [Matrix3<f64>; 2] {
-    [0, 1].map(|v| {
+/// The inverses of stage 1's maps `C_v` (rows: the m.static rows of baseline v's components);
+/// `None` when one is singular (no real stage 1 gives that).
+fn stage1_inverse(stage1: &CoefficientFile) -> Option<[Matrix3<f64>; 2]> {
+    let [x, z] = [0, 1].map(|v| {
         let rows: Vec<[f64; 3]> = Component::ALL[3 * v..3 * v + 3]
             .iter()
             .map(|c| stage1.components.get(*c).m.static_row)
             .collect();
-        Matrix3::from_fn(|r, c| rows[r][c])
-    })
+        Matrix3::from_fn(|r, c| rows[r][c]).try_inverse()
+    });
+    Some([x?, z?])
 }
 
 /// Gathers the usable ground samples: stage-1 components of every sample that has them and,
@@ -281,11 +286,13 @@ pub fn collect_samples(
     log: &Log,
     stage1: &CoefficientFile,
     corrector: &Corrector,
-) -> GroundSamples {
+) -> Result<GroundSamples, String> {
     let half = corrector.margin().max(1);
     let baselines = stage1.baselines();
     let mut out = GroundSamples {
-        stage1_maps: stage1_maps(stage1),
+        stage1_inverse: stage1_inverse(stage1).ok_or(
+            "the stage-1 coefficients map one fluxgate onto the other with a singular matrix",
+        )?,
         ..GroundSamples::default()
     };
     let dt = 1.0 / log.sample_rate_hz;
@@ -322,12 +329,12 @@ pub fn collect_samples(
         }
     }
     out.noise_nt_m = white_noise_nt_m(&out.g_mid, &out.index);
-    out
+    Ok(out)
 }
 
 /// The mean axis scale of the four fluxgates implied by the scale-only model's p (the
 /// reference fluxgates' axes are `1 / p`; fluxgates 2 and 3 follow through stage 1's maps).
-fn mean_axis_scale_of_scales(p: &[f64; 6], maps: &[Matrix3<f64>; 2]) -> f64 {
+fn mean_axis_scale_of_scales(p: &[f64; 6], stage1_inverse: &[Matrix3<f64>; 2]) -> f64 {
     let a = [0, 1].map(|v| {
         Matrix3::from_diagonal(&Vector3::new(
             1.0 / p[3 * v],
@@ -335,8 +342,7 @@ fn mean_axis_scale_of_scales(p: &[f64; 6], maps: &[Matrix3<f64>; 2]) -> f64 {
             1.0 / p[3 * v + 2],
         ))
     });
-    let inv = maps.map(|m| m.try_inverse().unwrap_or_else(Matrix3::identity));
-    super::frame::mean_axis_scale(&a, &inv).0
+    super::frame::mean_axis_scale(&a, stage1_inverse).0
 }
 
 /// The total field's effective one-sigma uncertainty, nT: the reading's and where it was taken.
@@ -404,7 +410,8 @@ pub fn solve(
         )));
     }
     progress.phase("stage 2: fitting the ground rotation", 3);
-    let samples = collect_samples(log, stage1, &corrector);
+    let samples = collect_samples(log, stage1, &corrector)
+        .map_err(|e| SolveError::Unsolvable(format!("{where_}: {e}")))?;
     let g = &samples.g_mid;
     let n = g.len();
     if n < settings.min_samples {
@@ -421,7 +428,7 @@ pub fn solve(
             settings.min_ct_nt_m
         )));
     }
-    let rotation_deg = rotation_range_deg(log, &samples.index);
+    let rotation_deg = rotation_range_deg(log, &samples.index, samples.frame.len());
     if rotation_deg < settings.min_rotation_deg {
         return Err(SolveError::Unsolvable(format!(
             "too little rotation in {where_}: the instrument turned by at most {rotation_deg:.1} degrees (at least {:.0} needed); turn it through all orientations about its centre",
@@ -448,13 +455,9 @@ pub fn solve(
                 })
                 .expect("spawning a worker thread")
         });
-        let ellipsoids = total_field_nt.filter(|_| !use_attitude).map(|f| {
-            let b: Vec<_> = samples.index.iter().map(|&i| log.b_nt[i]).collect();
-            [0, 1]
-                .map(|fluxgate| absolute::fluxgate_scales(&b, fluxgate, f))
-                .into_iter()
-                .collect::<Result<Vec<_>, _>>()
-        });
+        let ellipsoids = total_field_nt
+            .filter(|_| !use_attitude)
+            .map(|f| ellipsoid_scales(log, samples, f));
         let fitted = invariant::fit(
             &Model::Scales,
             &invariant::Samples {
@@ -490,6 +493,11 @@ pub fn solve(
             None
         }
     };
+    // Without the AHRS model, the total field fixes the scales through the ellipsoids.
+    let ellipsoids = match (ellipsoids, &ahrs, total_field_nt) {
+        (None, None, Some(f)) => Some(ellipsoid_scales(log, &samples, f)),
+        (e, _, _) => e,
+    };
     let invariant = match (fitted, &ahrs) {
         (Ok(f), _) => Some(f),
         (Err(reason), None) => {
@@ -504,17 +512,12 @@ pub fn solve(
     };
     progress.advance(2);
     // The invariant fit's scales, absolute through the fluxgates' tolerance.
-    let tolerance_scale = CommonScale {
-        source: "fluxgate-tolerance",
-        sigma: settings.fluxgate_scale_sd / 12f64.sqrt(),
-        implied_total_field_nt: None,
-        implied_total_field_sigma_nt: None,
-    };
+    let tolerance_scale = tolerance_scale(settings);
     let invariant_scales: Vec<Scale> = match &invariant {
         None => Vec::new(),
         Some(fit) => {
             let relative: [f64; 6] = std::array::from_fn(|i| fit.q[i]);
-            let factor = mean_axis_scale_of_scales(&relative, &samples.stage1_maps);
+            let factor = mean_axis_scale_of_scales(&relative, &samples.stage1_inverse);
             Component::ALL
                 .iter()
                 .map(|c| {
@@ -547,12 +550,12 @@ pub fn solve(
         .map_err(|e| SolveError::Unsolvable(format!("{where_}: {e}")))?;
     let g = &samples.g_mid;
     let corrected: Vec<[f64; 6]> = match (&ahrs, &invariant) {
-        (Some(m), _) => g
+        (Some((m, _)), _) => g
             .iter()
             .map(|row| m.mixing.correct_with(row, &chosen.offset_change))
             .collect(),
         (None, Some(fit)) => {
-            let maps = fit.maps(&Model::Scales);
+            let maps = full_tensor::Mixing::from_scales(&chosen.p).matrices();
             g.iter()
                 .map(|row| invariant::correct(&maps, &fit.beta, row))
                 .collect()
@@ -599,7 +602,7 @@ pub fn solve(
         },
         samples,
         invariant,
-        ahrs,
+        ahrs: ahrs.map(|(m, _)| m),
     })
 }
 
@@ -617,43 +620,90 @@ enum AhrsFailure {
     Refuse(String),
 }
 
-/// The full-tensor mixing from the reference fluxgates fitted against the attitude.
+/// Largest difference of a reference fluxgate's fitted matrix from the identity that is still
+/// an instrument whose AHRS is mounted with its axes (SPEC.md section 1): a fluxgate is within
+/// a degree and a percent or so.
+const MAX_FRAME_DEVIATION: f64 = 0.05;
+
+/// The full-tensor mixing from the reference fluxgates fitted against the attitude, and how its
+/// common scale was fixed.
 fn ahrs_model(
     samples: &GroundSamples,
     total_field_nt: Option<f64>,
     f_sigma: f64,
     baseline_sigma: f64,
     settings: &Settings,
-) -> Result<MixingFit, AhrsFailure> {
+) -> Result<(MixingFit, CommonScale), AhrsFailure> {
     let scale = match total_field_nt {
         Some(f) => frame::Scale::TotalField(f),
         None => frame::Scale::FluxgateTolerance {
-            stage1_maps: samples.stage1_maps,
+            stage1_inverse: samples.stage1_inverse,
         },
     };
     let fit = frame::fit(&samples.frame, scale).map_err(|why| {
         AhrsFailure::Unusable(format!("the attitude could not fix the frame ({why})"))
     })?;
-    if fit.attitude_noise_deg > MAX_ATTITUDE_NOISE_DEG {
+    if fit.attitude_noise_deg.is_nan() || fit.attitude_noise_deg > MAX_ATTITUDE_NOISE_DEG {
         return Err(AhrsFailure::Unusable(format!(
             "the attitude disagrees with the fluxgates by {:.1} degrees rms (an AHRS not fixed to the gradiometer, or not working?) and is not used",
             fit.attitude_noise_deg
         )));
     }
+    if !fit
+        .matrix
+        .as_flattened()
+        .iter()
+        .flatten()
+        .all(|v| v.is_finite())
+    {
+        return Err(AhrsFailure::Unusable(
+            "the fit of the reference fluxgates against the attitude gave no number".to_string(),
+        ));
+    }
+    let deviation = [0, 1]
+        .iter()
+        .map(|&n| (fit.a(n) - Matrix3::identity()).abs().max())
+        .fold(0.0, f64::max);
+    if deviation.is_nan() || deviation > MAX_FRAME_DEVIATION {
+        return Err(AhrsFailure::Unusable(format!(
+            "the AHRS's axes are not the gradiometer's (a reference fluxgate's matrix against them is {:.0} % off the identity, as if the AHRS were mounted turned by some {:.0} degrees; SPEC.md takes the AHRS body frame as the instrument frame) and the attitude is not used",
+            100.0 * deviation,
+            deviation.to_degrees()
+        )));
+    }
     let common = match total_field_nt {
         Some(f) => {
-            let inv = samples
-                .stage1_maps
-                .map(|m| m.try_inverse().unwrap_or_else(Matrix3::identity));
-            let mean = frame::mean_axis_scale(&[fit.a(0), fit.a(1)], &inv).0;
-            check_total_field(f, f_sigma, mean, settings)
-                .map_err(AhrsFailure::Refuse)?
-                .sigma
+            let mean = frame::mean_axis_scale(&[fit.a(0), fit.a(1)], &samples.stage1_inverse).0;
+            check_total_field(f, f_sigma, mean, settings).map_err(AhrsFailure::Refuse)?
         }
-        None => settings.fluxgate_scale_sd / 12f64.sqrt(),
+        None => tolerance_scale(settings),
     };
-    full_tensor::from_frame(samples, fit, common.hypot(baseline_sigma))
-        .map_err(AhrsFailure::Unusable)
+    let mixing = full_tensor::from_frame(samples, fit, common.sigma.hypot(baseline_sigma))
+        .map_err(AhrsFailure::Unusable)?;
+    Ok((mixing, common))
+}
+
+/// The common scale from the fluxgates' tolerance: the mean of twelve axis scales is 1.
+fn tolerance_scale(settings: &Settings) -> CommonScale {
+    CommonScale {
+        source: "fluxgate-tolerance",
+        sigma: settings.fluxgate_scale_sd / 12f64.sqrt(),
+        implied_total_field_nt: None,
+        implied_total_field_sigma_nt: None,
+    }
+}
+
+/// The reference fluxgates' axis scales from their ellipsoids at the total field `f`.
+fn ellipsoid_scales(
+    log: &Log,
+    samples: &GroundSamples,
+    f: f64,
+) -> Result<Vec<FluxgateScales>, String> {
+    let b: Vec<_> = samples.index.iter().map(|&i| log.b_nt[i]).collect();
+    [0, 1]
+        .map(|fluxgate| absolute::fluxgate_scales(&b, fluxgate, f))
+        .into_iter()
+        .collect()
 }
 
 /// The scale-only model's exported scales and where they come from.
@@ -669,7 +719,7 @@ struct Chosen {
 /// What the scale-only model can take its scales from, best first: the AHRS model's diagonal,
 /// the total-field ellipsoids, the invariant fit with the fluxgates' tolerance.
 struct ScaleSource<'a> {
-    ahrs: Option<&'a MixingFit>,
+    ahrs: Option<&'a (MixingFit, CommonScale)>,
     invariant: Option<&'a InvariantFit>,
     invariant_scales: &'a [Scale],
     ellipsoids: Option<Result<Vec<FluxgateScales>, String>>,
@@ -690,19 +740,10 @@ impl ScaleSource<'_> {
             let p: [f64; 6] = std::array::from_fn(|i| self.invariant_scales[i].p);
             offset_changes(f, &p)
         });
-        if let Some(m) = self.ahrs {
+        if let Some((m, common_scale)) = self.ahrs {
             let p = m.mixing.diagonal();
             let sd = m.sigma.diagonal();
-            let common_scale = match (self.total_field_nt, &m.frame) {
-                (Some(f), Some(frame)) => {
-                    let inv = samples
-                        .stage1_maps
-                        .map(|m| m.try_inverse().unwrap_or_else(Matrix3::identity));
-                    let mean = frame::mean_axis_scale(&[frame.a(0), frame.a(1)], &inv).0;
-                    check_total_field(f, self.f_sigma, mean, settings)?
-                }
-                _ => self.tolerance_scale,
-            };
+            let common_scale = common_scale.clone();
             // The invariant fit as the cross-check: the same scales up to one common factor.
             if !self.invariant_scales.is_empty() {
                 let ratios: Vec<f64> = p
@@ -750,7 +791,7 @@ impl ScaleSource<'_> {
                 let common = check_total_field(
                     f,
                     self.f_sigma,
-                    mean_axis_scale_of_scales(&p, &samples.stage1_maps),
+                    mean_axis_scale_of_scales(&p, &samples.stage1_inverse),
                     settings,
                 )?;
                 let ratios: Vec<f64> = p.iter().zip(&relative).map(|(a, b)| a / b).collect();
@@ -824,7 +865,7 @@ fn offset_changes(fit: &InvariantFit, p: &[f64; 6]) -> Vec<OffsetChange> {
             OffsetChange {
                 component: c.name(),
                 nt_m: p[i] * fit.beta[i],
-                sigma: (p[i] * fit.sigma(6 + i))
+                sigma: (p[i] * fit.beta_sigma(i))
                     .hypot(full_tensor::OFFSET_MODEL_SHARE * fit.ct_spread_nt_m),
             }
         })
