@@ -57,23 +57,23 @@ pub struct BatchArgs {
     /// Savitzky-Golay polynomial order.
     #[arg(long, default_value_t = 3)]
     pub sg_polyorder: usize,
-    /// Largest relative uncertainty of a scale factor p accepted for export.
-    #[arg(long, default_value_t = 0.005)]
+    /// Largest relative uncertainty (one sigma) of a scale factor p accepted for export.
+    #[arg(long, default_value_t = 0.005, value_parser = fraction)]
     pub max_p_uncertainty: f64,
     /// Total field at the ground rotation point, nT (fixes the absolute scales) [default: the
     /// value recorded in the ground log, if any].
-    #[arg(long, value_name = "NT")]
+    #[arg(long, value_name = "NT", value_parser = crate::log::parse_total_field_nt)]
     pub total_field_nt: Option<f64>,
     /// Ignore any total field recorded in the ground log: relative scales only, as the paper.
     #[arg(long, conflicts_with = "total_field_nt")]
     pub no_total_field: bool,
     /// One-sigma scale tolerance of a fluxgate axis (relative): fixes the common scale, with
     /// its uncertainty, when no total field is given.
-    #[arg(long, value_name = "SD", default_value_t = 0.005)]
+    #[arg(long, value_name = "SD", default_value_t = 0.005, value_parser = scale_sd)]
     pub fluxgate_scale_sd: f64,
     /// One-sigma uncertainty of each baseline in the info message, mm: no measurement here
     /// can see the baselines' common error, so it is part of every sigma.
-    #[arg(long, value_name = "MM", default_value_t = 0.1)]
+    #[arg(long, value_name = "MM", default_value_t = 0.1, value_parser = baseline_sd_mm)]
     pub baseline_sd_mm: f64,
     /// Ground model: full-tensor mixing when the data determine it (auto), always (full-tensor),
     /// or one scale per component as the paper (scale-only).
@@ -87,6 +87,38 @@ pub struct BatchArgs {
     /// `record --coeffs` to show C_T live during the ground rotation.
     #[arg(long, conflicts_with_all = ["ground", "validate"])]
     pub stage1_only: bool,
+}
+
+/// A number in `range`, for clap.
+fn number_in(text: &str, range: std::ops::RangeInclusive<f64>, what: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number"))?;
+    if v.is_finite() && range.contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!(
+            "{what} must be between {} and {}, got {text}",
+            range.start(),
+            range.end()
+        ))
+    }
+}
+
+/// A relative uncertainty: above 0, at most 1.
+fn fraction(text: &str) -> Result<f64, String> {
+    number_in(text, f64::MIN_POSITIVE..=1.0, "a relative uncertainty")
+}
+
+/// A fluxgate axis's scale tolerance: above 0, at most 10 %.
+fn scale_sd(text: &str) -> Result<f64, String> {
+    number_in(text, f64::MIN_POSITIVE..=0.1, "a scale tolerance")
+}
+
+/// A baseline's uncertainty, mm: 0 to 10.
+fn baseline_sd_mm(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0..=10.0, "a baseline uncertainty in mm")
 }
 
 /// The `--ground-model` choices.
@@ -153,6 +185,9 @@ pub struct EmulateArgs {
     /// Fraction of frames preceded by 1-20 junk bytes.
     #[arg(long, default_value_t = 0.0)]
     pub junk: f64,
+    /// Fraction of samples that report a fluxgate over range (status bit 2, a NaN reading).
+    #[arg(long, default_value_t = 0.0)]
+    pub over_range: f64,
     /// Stall (send nothing) for STALL_S seconds every this many seconds.
     #[arg(long, value_name = "S")]
     pub stall_every_s: Option<f64>,
@@ -190,7 +225,7 @@ pub struct RecordArgs {
     #[arg(long, value_name = "JSON")]
     pub coeffs: Option<PathBuf>,
     /// Total field at the rotation point (proton magnetometer), nT, stored in the log.
-    #[arg(long, value_name = "NT")]
+    #[arg(long, value_name = "NT", value_parser = crate::log::parse_total_field_nt)]
     pub total_field_nt: Option<f64>,
     /// Stop after this many seconds (default: Ctrl-C or SIGTERM).
     #[arg(long)]
@@ -284,6 +319,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 ("--corrupt", a.corrupt),
                 ("--drop", a.drop),
                 ("--junk", a.junk),
+                ("--over-range", a.over_range),
             ] {
                 if !(0.0..=1.0).contains(&v) {
                     bail!("{name} must be a fraction between 0 and 1, got {v}");
@@ -308,6 +344,7 @@ pub fn run(cli: Cli) -> Result<()> {
                     corrupt_bytes: a.corrupt,
                     drop_frames: a.drop,
                     junk: a.junk,
+                    over_range: a.over_range,
                 },
                 run: crate::link::emulator::RunOptions {
                     duration_s: a.duration_s,
@@ -604,9 +641,14 @@ fn stage2_report(cal: &Calibration, ground: &Path, mut out: String) -> String {
             "common scale from the total field {f:.1} nT at the rotation point (the fluxgates imply {implied:.0} +- {:.0} nT)",
             common.implied_total_field_sigma_nt.unwrap_or(0.0)
         ),
-        _ => format!(
-            "common scale from the fluxgates' tolerance (+- {:.2} %): no total field given",
-            100.0 * common.sigma
+        (given, _) => format!(
+            "common scale from the fluxgates' tolerance (+- {:.2} %): {}",
+            100.0 * common.sigma,
+            if given.is_some() {
+                "the total field given could not be used (see the warnings)"
+            } else {
+                "no total field given"
+            }
         ),
     };
     let _ = writeln!(out, "  {source}");

@@ -373,16 +373,16 @@ fn bad_csv_cells_are_clear_errors() {
         &ground,
         &["text.csv", "line 10", "\"abc\" is not a number"],
     );
-    let nan = edited_csv(dir.path(), "nan.csv", 12, |l| {
+    let inf = edited_csv(dir.path(), "inf.csv", 12, |l| {
         let mut cells: Vec<&str> = l.split(',').collect();
-        cells[3] = "NaN";
+        cells[3] = "inf";
         cells.join(",")
     });
     batch_fails(
         dir.path(),
-        &nan,
+        &inf,
         &ground,
-        &["nan.csv", "line 12", "non-finite"],
+        &["inf.csv", "line 12", "non-finite"],
     );
     let back = edited_csv(dir.path(), "back.csv", 20, |l| {
         let (head, _) = l.rsplit_once(',').unwrap();
@@ -457,6 +457,68 @@ fn flux(seq: usize, v: &str) -> (&'static str, String) {
         "/gradiometer/fluxgates",
         format!(r#"{{"seq": {seq}, "b_nT": [[{v},2,3],[4,5,6],[7,8,9],[10,11,12]]}}"#),
     )
+}
+
+#[test]
+fn over_range_samples_stay_in_the_log_as_gaps() {
+    // SPEC 2.1: a `null` reading, or status bit 2, is a gap for every consumer; a `null`
+    // attitude is no attitude there.
+    let dir = tempfile::tempdir().unwrap();
+    let mut messages: Vec<_> = (0..20).map(|k| flux(k, "1.5")).collect();
+    messages[5] = flux(5, "null");
+    messages[12] = (
+        "/gradiometer/fluxgates",
+        r#"{"seq": 12, "b_nT": [[1,2,3],[4,5,6],[7,8,9],[10,11,12]], "status": 4}"#.to_string(),
+    );
+    messages.push((
+        "/ahrs/attitude",
+        r#"{"roll_deg": null, "pitch_deg": 2, "yaw_deg": 3}"#.to_string(),
+    ));
+    let path = raw_mcap(dir.path(), "over.mcap", &messages);
+    let log = gradcal::log::import(&path).expect("a file with over-range samples imports");
+    assert_eq!(log.t_s.len(), 20, "every sample stays");
+    assert_eq!(log.segments, vec![0..5, 6..12, 13..20]);
+    assert!(log.b_nt[5][0][0].is_nan() && log.b_nt[12][1][1].is_nan());
+    assert!(log.attitude_deg.is_none(), "no finite attitude at all");
+    for needle in [
+        "2 of 20 fluxgate samples have no valid reading",
+        "1 attitude records",
+    ] {
+        assert!(
+            log.warnings.iter().any(|w| w.contains(needle)),
+            "{needle}: {:?}",
+            log.warnings
+        );
+    }
+    // The same in CSV: an empty or `nan` cell in a b column, status bit 2.
+    let csv = write_text(
+        dir.path(),
+        "over.csv",
+        &format!(
+            "t_s,b0x,b0y,b0z,b1x,b1y,b1z,b2x,b2y,b2z,b3x,b3y,b3z,status\n{}",
+            (0..10)
+                .map(|k| {
+                    let b0x = match k {
+                        3 => "",
+                        6 => "nan",
+                        _ => "1.5",
+                    };
+                    let status = if k == 8 { 4 } else { 1 };
+                    format!(
+                        "{},{b0x},2,3,4,5,6,7,8,9,10,11,12,{status}\n",
+                        k as f64 * 0.025
+                    )
+                })
+                .collect::<String>()
+        ),
+    );
+    let log = gradcal::log::import(&csv).unwrap();
+    assert_eq!(log.segments, vec![0..3, 4..6, 7..8, 9..10]);
+    assert!(
+        log.warnings.iter().any(|w| w.contains("3 of 10")),
+        "{:?}",
+        log.warnings
+    );
 }
 
 #[test]

@@ -49,6 +49,7 @@ fn every_frame_is_recorded_equal_or_counted_as_lost() {
         corrupt_bytes: 0.01 / 10.0,
         drop_frames: 0.01,
         junk: 0.05,
+        over_range: 0.0,
     };
     let mut stream = Stream::new(Kind::Ground, 4, 40.0, 60.0, faults);
     let total = 2000;

@@ -304,12 +304,10 @@ impl App {
         };
         let total_field = match self.settings.total_field_nt.trim() {
             "" => None,
-            t => match t.parse::<f64>() {
-                Ok(v) if v.is_finite() && (1_000.0..=100_000.0).contains(&v) => Some(v),
-                _ => {
-                    self.error(format!(
-                        "the total field reading must be a number of nT between 1000 and 100000, not {t:?}"
-                    ));
+            t => match crate::log::parse_total_field_nt(t) {
+                Ok(v) => Some(v),
+                Err(e) => {
+                    self.error(format!("the total field reading: {e}"));
                     return;
                 }
             },

@@ -19,6 +19,8 @@ pub struct Faults {
     pub drop_frames: f64,
     /// Probability of 1-20 junk bytes before a frame.
     pub junk: f64,
+    /// Probability that a sample reports a fluxgate over range (status bit 2, one reading NaN).
+    pub over_range: f64,
 }
 
 /// What became of one sample frame.
@@ -104,7 +106,13 @@ impl Stream {
 
     /// The next sample, the bytes to send for it (junk, frame with faults), and its fate.
     pub fn next_bytes(&mut self) -> (Sample, Vec<u8>, Fate) {
-        let s = self.next_sample();
+        let mut s = self.next_sample();
+        if self.faults.over_range > 0.0
+            && self.rng.random_bool(self.faults.over_range.clamp(0.0, 1.0))
+        {
+            s.status |= frame::STATUS_OVER_RANGE;
+            s.b_nt[0][0] = f32::NAN;
+        }
         let mut out = Vec::with_capacity(128);
         if self.rng.random_bool(self.faults.junk.clamp(0.0, 1.0)) {
             let n = self.rng.random_range(1..=20);

@@ -18,8 +18,8 @@ pub const SAMPLE_LEN: usize = 94;
 pub const STATUS_ATTITUDE_VALID: u16 = 1;
 /// Status bit: the position is valid.
 pub const STATUS_POSITION_VALID: u16 = 2;
-/// Status bit: a fluxgate is over range.
-pub const STATUS_OVER_RANGE: u16 = 4;
+/// Status bit: a fluxgate is over range (logs carry the same bits).
+pub use crate::log::STATUS_OVER_RANGE;
 
 /// One sample frame's payload.
 #[derive(Debug, Clone, Copy, PartialEq)]

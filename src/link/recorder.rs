@@ -95,8 +95,11 @@ impl Recorder {
             t_ns: s.t_us.saturating_mul(1000),
             seq: u64::from(s.seq),
             b_nt: s.b_nt.map(|v| v.map(f64::from)),
-            attitude_deg: (s.status & STATUS_ATTITUDE_VALID != 0)
-                .then(|| s.attitude_deg.map(f64::from)),
+            status: Some(s.status),
+            // An attitude marked valid but not finite is no attitude.
+            attitude_deg: (s.status & STATUS_ATTITUDE_VALID != 0
+                && s.attitude_deg.iter().all(|a| a.is_finite()))
+            .then(|| s.attitude_deg.map(f64::from)),
             position: (s.status & STATUS_POSITION_VALID != 0).then_some([
                 s.lat_deg,
                 s.lon_deg,

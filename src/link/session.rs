@@ -6,13 +6,19 @@
 use std::path::Path;
 use std::time::Instant;
 
-use super::frame::{LinkStats, STATUS_ATTITUDE_VALID, Sample};
+use super::frame::{LinkStats, STATUS_ATTITUDE_VALID, STATUS_OVER_RANGE, Sample};
 use super::recorder::{Recorder, RecordingSummary};
 use super::serial::LinkEvent;
 use crate::coefficients::CoefficientFile;
 use crate::coefficients::apply::Corrector;
 use crate::coverage::{Coverage, Verdict};
 use crate::geometry::{self, Fluxgates};
+
+/// Whether a sample from the link has valid readings: no fluxgate over range (status bit 2)
+/// and every reading finite.
+fn sample_is_valid(s: &Sample) -> bool {
+    s.status & STATUS_OVER_RANGE == 0 && s.b_nt.as_flattened().iter().all(|v| v.is_finite())
+}
 
 /// Longest C_T trace kept (an hour at 40 Hz); older points are dropped first.
 pub const MAX_TRACE: usize = 144_000;
@@ -44,6 +50,11 @@ impl LiveTensor {
     /// holds consecutive samples.
     fn push(&mut self, s: &Sample) -> Option<[f64; 6]> {
         let w = 2 * self.corrector.margin() + 1;
+        // An over-range sample is a gap (SPEC.md section 2.1): the window starts again.
+        if !sample_is_valid(s) {
+            self.window.clear();
+            return None;
+        }
         if self
             .window
             .last()
@@ -222,10 +233,14 @@ impl Session {
                         {
                             l.count_now();
                         }
-                        let attitude = (s.status & STATUS_ATTITUDE_VALID != 0)
+                        // Over-range samples are in the file but say nothing of coverage.
+                        if sample_is_valid(s) {
+                            let attitude = (s.status & STATUS_ATTITUDE_VALID != 0
+                                && s.attitude_deg.iter().all(|a| a.is_finite()))
                             .then(|| s.attitude_deg.map(f64::from));
-                        self.coverage
-                            .add(attitude, &s.b_nt.map(|v| v.map(f64::from)), g_mid);
+                            self.coverage
+                                .add(attitude, &s.b_nt.map(|v| v.map(f64::from)), g_mid);
+                        }
                     }
                 }
                 if let Some(s) = samples.last() {
@@ -329,5 +344,36 @@ mod tests {
         assert_eq!(log.site_total_field_nt, Some(50_000.0));
         // The pause left a gap, so the log has two segments.
         assert_eq!(log.segments.len(), 2);
+    }
+
+    #[test]
+    fn over_range_samples_are_recorded_as_gaps_and_do_not_count_for_coverage() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("g.mcap");
+        let faults = Faults {
+            over_range: 0.05,
+            ..Faults::default()
+        };
+        let mut stream = Stream::new(sim::Kind::Ground, 2, 40.0, 30.0, faults);
+        let mut session = Session::new("test", None).unwrap();
+        session.start_recording(&path, None).unwrap();
+        let samples: Vec<Sample> = (0..400).map(|_| stream.next_bytes().0).collect();
+        let over = samples
+            .iter()
+            .filter(|s| s.status & STATUS_OVER_RANGE != 0)
+            .count();
+        assert!(over > 5, "{over} over-range samples");
+        session
+            .handle(LinkEvent::Samples(samples, Instant::now()))
+            .unwrap();
+        assert_eq!(session.recorded(), 400, "every frame is in the file");
+        assert_eq!(session.coverage.samples(), 400 - over);
+        session.finish_recording().unwrap().unwrap();
+        let log = crate::log::import(&path).expect("a recording with over-range samples imports");
+        assert_eq!(log.t_s.len(), 400);
+        let gaps = log.b_nt.iter().filter(|b| b[0][0].is_nan()).count();
+        assert_eq!(gaps, over);
+        let in_segments: usize = log.segments.iter().map(|s| s.len()).sum();
+        assert_eq!(in_segments, 400 - over);
     }
 }

@@ -11,6 +11,11 @@ const FLUX_COLUMNS: [&str; 12] = [
 const ATTITUDE_COLUMNS: [&str; 3] = ["roll_deg", "pitch_deg", "yaw_deg"];
 const POSITION_COLUMNS: [&str; 3] = ["lat_deg", "lon_deg", "alt_m"];
 
+/// An empty or `nan` cell: no value (SPEC.md section 2.2: in a `b..` column, a gap).
+fn is_missing(text: &str) -> bool {
+    text.is_empty() || text.eq_ignore_ascii_case("nan")
+}
+
 /// Reads a CSV log.
 pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log, LogError> {
     let file = std::fs::File::open(path).map_err(|source| LogError::Io {
@@ -61,6 +66,7 @@ pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log
     };
     let attitude_cols = optional(ATTITUDE_COLUMNS);
     let position_cols = optional(POSITION_COLUMNS);
+    let status_col = find("status");
 
     let mut raw = RawStreams::default();
     progress.phase(&format!("reading {}", path.display()), 0);
@@ -119,6 +125,14 @@ pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log
             }
             Ok(v)
         };
+        // A cell that may be empty or `nan`: `None` then.
+        let maybe = |col: usize| -> Result<Option<f64>, LogError> {
+            if is_missing(record.get(col).unwrap_or("")) {
+                Ok(None)
+            } else {
+                cell(col).map(Some)
+            }
+        };
         let t = cell(t_col)?;
         if let Some(&last) = raw.t_s.last()
             && t < last
@@ -130,17 +144,39 @@ pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log
         }
         let mut b = [[0.0; 3]; 4];
         for (i, &col) in flux_cols.iter().enumerate() {
-            b[i / 3][i % 3] = cell(col)?;
+            b[i / 3][i % 3] = maybe(col)?.unwrap_or(f64::NAN);
         }
-        raw.t_s.push(t);
-        raw.b_nt.push(b);
+        let status = match status_col {
+            Some(col) if !is_missing(record.get(col).unwrap_or("")) => {
+                let text = record.get(col).unwrap_or("");
+                Some(text.parse::<u16>().map_err(|_| {
+                    LogError::invalid(
+                        path,
+                        format!("line {line}, column status: {text:?} is not a status (0-65535)"),
+                    )
+                })?)
+            }
+            _ => None,
+        };
+        raw.push_fluxgates(t, b, status);
+        // Attitude and position with an empty cell: none at this sample.
+        let triple = |cols: [usize; 3]| -> Result<Option<[f64; 3]>, LogError> {
+            let v = [maybe(cols[0])?, maybe(cols[1])?, maybe(cols[2])?];
+            Ok(match v {
+                [Some(a), Some(b), Some(c)] => Some([a, b, c]),
+                _ => None,
+            })
+        };
         if let Some(cols) = attitude_cols {
-            raw.attitude
-                .push((t, [cell(cols[0])?, cell(cols[1])?, cell(cols[2])?]));
+            match triple(cols)? {
+                Some(v) => raw.attitude.push((t, v)),
+                None => raw.skipped_attitude += 1,
+            }
         }
-        if let Some(cols) = position_cols {
-            raw.position
-                .push((t, [cell(cols[0])?, cell(cols[1])?, cell(cols[2])?]));
+        if let Some(cols) = position_cols
+            && let Some(v) = triple(cols)?
+        {
+            raw.position.push((t, v));
         }
     }
     raw.into_log(path)

@@ -195,13 +195,27 @@ impl<'a> Cursor<'a> {
         std::str::from_utf8(text).ok()?.parse().ok()
     }
 
-    fn triple(&mut self) -> Option<[f64; 3]> {
+    /// A number, or `null` as NaN (a reading that is not a finite number, SPEC.md 2.1).
+    fn f64_or_null(&mut self) -> Option<f64> {
+        if self.peek()? == b'n' {
+            let rest = self.s.get(self.i..self.i + 4)?;
+            if rest != b"null" {
+                return None;
+            }
+            self.i += 4;
+            return Some(f64::NAN);
+        }
+        self.f64()
+    }
+
+    /// `[a, b, c]` where each may be `null` (NaN).
+    fn triple_or_nulls(&mut self) -> Option<[f64; 3]> {
         self.eat(b'[')?;
-        let a = self.f64()?;
+        let a = self.f64_or_null()?;
         self.eat(b',')?;
-        let b = self.f64()?;
+        let b = self.f64_or_null()?;
         self.eat(b',')?;
-        let c = self.f64()?;
+        let c = self.f64_or_null()?;
         self.eat(b']')?;
         Some([a, b, c])
     }
@@ -223,14 +237,16 @@ impl<'a> Cursor<'a> {
     }
 }
 
-/// `{"seq": n, "b_nT": [[x,y,z] x4]}`; `seq` may be absent.
-pub fn fluxgates(data: &[u8]) -> Option<(Option<u64>, Fluxgates)> {
+/// `{"seq": n, "b_nT": [[x,y,z] x4], "status": s}`; `seq` and `status` may be absent, a
+/// reading may be `null` (NaN).
+pub fn fluxgates(data: &[u8]) -> Option<(Option<u64>, Fluxgates, Option<u16>)> {
     let mut c = Cursor { s: data, i: 0 };
     c.eat(b'{')?;
-    let (mut seq, mut b) = (None, None);
+    let (mut seq, mut b, mut status) = (None, None, None);
     loop {
         match c.key()? {
             b"seq" if seq.is_none() => seq = Some(c.u64()?),
+            b"status" if status.is_none() => status = Some(u16::try_from(c.u64()?).ok()?),
             b"b_nT" if b.is_none() => {
                 c.eat(b'[')?;
                 let mut v = [[0.0; 3]; 4];
@@ -238,7 +254,7 @@ pub fn fluxgates(data: &[u8]) -> Option<(Option<u64>, Fluxgates)> {
                     if i > 0 {
                         c.eat(b',')?;
                     }
-                    *row = c.triple()?;
+                    *row = c.triple_or_nulls()?;
                 }
                 c.eat(b']')?;
                 b = Some(v);
@@ -249,7 +265,7 @@ pub fn fluxgates(data: &[u8]) -> Option<(Option<u64>, Fluxgates)> {
             break;
         }
     }
-    Some((seq, b?))
+    Some((seq, b?, status))
 }
 
 /// A flat object of exactly three numeric members named `keys`, in any order.
@@ -277,14 +293,21 @@ mod tests {
 
     #[test]
     fn parses_the_spec_shapes_and_declines_the_rest() {
-        let (seq, b) = fluxgates(
+        let (seq, b, _) = fluxgates(
             br#" {"seq": 123, "b_nT": [[1,2,3],[4.5,-5e2,6E-1],[7,8,9],[10,11,12.25]]} "#,
         )
         .unwrap();
         assert_eq!(seq, Some(123));
         assert_eq!(b[1], [4.5, -500.0, 0.6]);
         assert_eq!(b[3][2], 12.25);
-        let (seq, _) = fluxgates(br#"{"b_nT":[[1,2,3],[4,5,6],[7,8,9],[1,1,1]]}"#).unwrap();
+        let (seq, _, status) = fluxgates(br#"{"b_nT":[[1,2,3],[4,5,6],[7,8,9],[1,1,1]]}"#).unwrap();
+        assert_eq!(status, None);
+        // Over range: a null reading and the status of the serial sample.
+        let (_, b, status) =
+            fluxgates(br#"{"seq":3,"b_nT":[[1,null,3],[4,5,6],[7,8,9],[1,1,1]],"status":7}"#)
+                .unwrap();
+        assert!(b[0][1].is_nan() && b[0][0] == 1.0);
+        assert_eq!(status, Some(7));
         assert_eq!(seq, None);
         for bad in [
             &br#"{"seq": 1, "b_nT": [[1,2,3],[4,5,6],[7,8,9]]}"#[..],

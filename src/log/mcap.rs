@@ -14,19 +14,41 @@ use super::{
 };
 use crate::geometry::Fluxgates;
 
-#[derive(Serialize, Deserialize)]
+/// A fluxgate message as written: a reading that is not finite is written as `null`.
+#[derive(Serialize)]
 struct FluxgatesMsg {
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     seq: Option<u64>,
     #[serde(rename = "b_nT")]
     b_nt: Fluxgates,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    status: Option<u16>,
 }
 
-#[derive(Serialize, Deserialize)]
+/// A fluxgate message as read: `null` readings (over range, a failed channel) are gaps.
+#[derive(Deserialize)]
+struct FluxgatesIn {
+    #[serde(default)]
+    seq: Option<u64>,
+    #[serde(rename = "b_nT")]
+    b_nt: [[Option<f64>; 3]; 4],
+    #[serde(default)]
+    status: Option<u16>,
+}
+
+#[derive(Serialize)]
 struct AttitudeMsg {
     roll_deg: f64,
     pitch_deg: f64,
     yaw_deg: f64,
+}
+
+/// An attitude or position record as read: a `null` value means none at that time.
+#[derive(Deserialize)]
+struct AttitudeIn {
+    roll_deg: Option<f64>,
+    pitch_deg: Option<f64>,
+    yaw_deg: Option<f64>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -35,11 +57,28 @@ struct SiteFieldMsg {
     total_field_nt: f64,
 }
 
-#[derive(Serialize, Deserialize)]
+#[derive(Serialize)]
 struct PositionMsg {
     lat_deg: f64,
     lon_deg: f64,
     alt_m: f64,
+}
+
+#[derive(Deserialize)]
+struct PositionIn {
+    lat_deg: Option<f64>,
+    lon_deg: Option<f64>,
+    alt_m: Option<f64>,
+}
+
+/// Three values that are all there and finite, or none.
+fn all_finite(v: [Option<f64>; 3]) -> Option<[f64; 3]> {
+    match v {
+        [Some(a), Some(b), Some(c)] if a.is_finite() && b.is_finite() && c.is_finite() => {
+            Some([a, b, c])
+        }
+        _ => None,
+    }
 }
 
 /// Counts the bytes pulled from the file, to say how far a damaged file was read.
@@ -167,55 +206,54 @@ impl<'p> Collector<'p> {
         let raw = &mut self.raw;
         match slot {
             0 => {
-                let (seq, b_nt) = match fastjson::fluxgates(data) {
+                let (seq, b_nt, status) = match fastjson::fluxgates(data) {
                     Some(v) => v,
                     None => {
-                        let m: FluxgatesMsg = parse(path, topic, index, data)?;
-                        (m.seq, m.b_nt)
+                        let m: FluxgatesIn = parse(path, topic, index, data)?;
+                        (
+                            m.seq,
+                            m.b_nt.map(|f| f.map(|v| v.unwrap_or(f64::NAN))),
+                            m.status,
+                        )
                     }
                 };
-                check_finite(path, topic, index, b_nt.as_flattened())?;
                 match (seq, raw.seq.as_mut()) {
                     (Some(s), Some(v)) => v.push(s),
                     _ => self.seq_missing = true,
                 }
-                raw.t_s.push(t_s);
-                raw.b_nt.push(b_nt);
+                raw.push_fluxgates(t_s, b_nt, status);
             }
             1 => {
                 let v = match fastjson::three(data, ["roll_deg", "pitch_deg", "yaw_deg"]) {
-                    Some(v) => v,
+                    Some(v) => Some(v),
                     None => {
-                        let m: AttitudeMsg = parse(path, topic, index, data)?;
-                        [m.roll_deg, m.pitch_deg, m.yaw_deg]
+                        let m: AttitudeIn = parse(path, topic, index, data)?;
+                        all_finite([m.roll_deg, m.pitch_deg, m.yaw_deg])
                     }
                 };
-                check_finite(path, topic, index, &v)?;
-                raw.attitude.push((t_s, v));
+                match v {
+                    Some(v) => raw.attitude.push((t_s, v)),
+                    None => raw.skipped_attitude += 1,
+                }
             }
             2 => {
                 let v = match fastjson::three(data, ["lat_deg", "lon_deg", "alt_m"]) {
-                    Some(v) => v,
+                    Some(v) => Some(v),
                     None => {
-                        let m: PositionMsg = parse(path, topic, index, data)?;
-                        [m.lat_deg, m.lon_deg, m.alt_m]
+                        let m: PositionIn = parse(path, topic, index, data)?;
+                        all_finite([m.lat_deg, m.lon_deg, m.alt_m])
                     }
                 };
-                check_finite(path, topic, index, &v)?;
-                raw.position.push((t_s, v));
+                if let Some(v) = v {
+                    raw.position.push((t_s, v));
+                }
             }
             4 => {
                 let m: SiteFieldMsg = parse(path, topic, index, data)?;
-                check_finite(path, topic, index, &[m.total_field_nt])?;
-                if m.total_field_nt <= 0.0 {
-                    return Err(LogError::invalid(
-                        path,
-                        format!(
-                            "message {index} on topic {topic}: the total field must be positive"
-                        ),
-                    ));
-                }
-                raw.site_total_field_nt = Some(m.total_field_nt);
+                let f = super::check_total_field_nt(m.total_field_nt).map_err(|e| {
+                    LogError::invalid(path, format!("message {index} on topic {topic}: {e}"))
+                })?;
+                raw.site_total_field_nt = Some(f);
             }
             _ => {
                 let m: InstrumentInfo = parse(path, topic, index, data)?;
@@ -255,6 +293,7 @@ impl<'p> Collector<'p> {
         }
         r.attitude.extend(n.attitude);
         r.position.extend(n.position);
+        r.skipped_attitude += n.skipped_attitude;
         if r.info.is_none() {
             r.info = n.info;
         }
@@ -529,7 +568,7 @@ fn read_indexed(
     Some(collector.finish())
 }
 
-const FLUXGATES_SCHEMA: &str = r#"{"type":"object","properties":{"seq":{"type":"integer"},"b_nT":{"type":"array","minItems":4,"maxItems":4,"items":{"type":"array","minItems":3,"maxItems":3,"items":{"type":"number"}}}},"required":["b_nT"]}"#;
+const FLUXGATES_SCHEMA: &str = r#"{"type":"object","properties":{"seq":{"type":"integer"},"b_nT":{"type":"array","minItems":4,"maxItems":4,"items":{"type":"array","minItems":3,"maxItems":3,"items":{"type":["number","null"]}}},"status":{"type":"integer"}},"required":["b_nT"]}"#;
 const ATTITUDE_SCHEMA: &str = r#"{"type":"object","properties":{"roll_deg":{"type":"number"},"pitch_deg":{"type":"number"},"yaw_deg":{"type":"number"}},"required":["roll_deg","pitch_deg","yaw_deg"]}"#;
 const POSITION_SCHEMA: &str = r#"{"type":"object","properties":{"lat_deg":{"type":"number"},"lon_deg":{"type":"number"},"alt_m":{"type":"number"}},"required":["lat_deg","lon_deg","alt_m"]}"#;
 const SITE_FIELD_SCHEMA: &str = r#"{"type":"object","properties":{"total_field_nT":{"type":"number"}},"required":["total_field_nT"]}"#;
@@ -541,6 +580,8 @@ pub struct SampleRecord {
     pub t_ns: u64,
     pub seq: u64,
     pub b_nt: Fluxgates,
+    /// The serial sample's status bits, when it came from the instrument.
+    pub status: Option<u16>,
     pub attitude_deg: Option<[f64; 3]>,
     pub position: Option<[f64; 3]>,
 }
@@ -624,6 +665,7 @@ impl<W: Write + Seek> McapLogWriter<W> {
         let msg = FluxgatesMsg {
             seq: Some(s.seq),
             b_nt: s.b_nt,
+            status: s.status,
         };
         serde_json::to_writer(&mut self.buf, &msg).expect("serialising a plain struct to memory");
         self.put(0, s.t_ns)?;
@@ -688,6 +730,7 @@ pub fn write(path: &Path, log: &Log, position_every: usize) -> Result<(), LogErr
             t_ns: t_ns(log.t_s[k]),
             seq: seq % (1 << 32),
             b_nt: *b,
+            status: None,
             attitude_deg: log.attitude_deg.as_ref().and_then(|a| a[k]),
             position: log
                 .position

@@ -25,6 +25,33 @@ pub const TOPIC_INFO: &str = "/gradiometer/info";
 /// operator (e.g. with a proton magnetometer), `{"total_field_nT": F}`.
 pub const TOPIC_SITE_FIELD: &str = "/site/total_field";
 
+/// The range a total-field reading must lie in, nT: the Earth's field is 22,000-67,000 nT,
+/// and local sources move it, but a value outside this is a typing or unit mistake.
+pub const TOTAL_FIELD_RANGE_NT: std::ops::RangeInclusive<f64> = 1_000.0..=100_000.0;
+
+/// The one rule for a total-field reading, wherever it comes from (the command line, the app,
+/// the ground log's topic): a finite number of nT in [`TOTAL_FIELD_RANGE_NT`].
+pub fn check_total_field_nt(value: f64) -> Result<f64, String> {
+    if value.is_finite() && TOTAL_FIELD_RANGE_NT.contains(&value) {
+        Ok(value)
+    } else {
+        Err(format!(
+            "a total field must be a number of nT between {:.0} and {:.0}, not {value}",
+            TOTAL_FIELD_RANGE_NT.start(),
+            TOTAL_FIELD_RANGE_NT.end()
+        ))
+    }
+}
+
+/// [`check_total_field_nt`] for typed text.
+pub fn parse_total_field_nt(text: &str) -> Result<f64, String> {
+    let value: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("a total field must be a number of nT, not {text:?}"))?;
+    check_total_field_nt(value)
+}
+
 /// Instrument identity and geometry (`gradcal.InstrumentInfo`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct InstrumentInfo {
@@ -169,9 +196,26 @@ pub(crate) struct RawStreams {
     pub info: Option<InstrumentInfo>,
     pub site_total_field_nt: Option<f64>,
     pub warnings: Vec<String>,
+    /// Attitude records without a finite value, left out.
+    pub skipped_attitude: usize,
 }
 
+/// Status bit 2 of a sample (SPEC.md section 3): a fluxgate over range.
+pub const STATUS_OVER_RANGE: u16 = 1 << 2;
+
 impl RawStreams {
+    /// Takes one fluxgate sample: a reading that is not a finite number, or a sample whose
+    /// status says a fluxgate is over range, stays in the log as a gap (every value NaN).
+    pub fn push_fluxgates(&mut self, t_s: f64, mut b_nt: Fluxgates, status: Option<u16>) {
+        if status.is_some_and(|s| s & STATUS_OVER_RANGE != 0)
+            || !b_nt.as_flattened().iter().all(|v| v.is_finite())
+        {
+            b_nt = [[f64::NAN; 3]; 4];
+        }
+        self.t_s.push(t_s);
+        self.b_nt.push(b_nt);
+    }
+
     /// Aligns attitude and position to the fluxgate times and finds the segments.
     pub fn into_log(self, path: &Path) -> Result<Log, LogError> {
         let n = self.t_s.len();
@@ -183,8 +227,25 @@ impl RawStreams {
         }
         let sample_rate_hz = median_rate_hz(&self.t_s)
             .ok_or_else(|| LogError::invalid(path, "all fluxgate samples have the same time"))?;
-        let segments = find_segments(&self.t_s, self.seq.as_deref(), sample_rate_hz);
+        let segments = without_gap_samples(
+            find_segments(&self.t_s, self.seq.as_deref(), sample_rate_hz),
+            &self.b_nt,
+        );
         let mut warnings = self.warnings;
+        let gap_samples = self.b_nt.iter().filter(|b| b[0][0].is_nan()).count();
+        if gap_samples > 0 {
+            warnings.push(format!(
+                "{}: {gap_samples} of {n} fluxgate samples have no valid reading (over range, a failed channel): kept as gaps",
+                path.display()
+            ));
+        }
+        if self.skipped_attitude > 0 {
+            warnings.push(format!(
+                "{}: {} attitude records without a finite value were left out (no attitude there)",
+                path.display(),
+                self.skipped_attitude
+            ));
+        }
         if segments.len() > 1 {
             warnings.push(format!(
                 "{}: {} gaps in the fluxgate samples; derivatives are not taken across them",
@@ -193,7 +254,7 @@ impl RawStreams {
             ));
         }
         let attitude_deg = (!self.attitude.is_empty())
-            .then(|| interpolate_where_sampled(&self.attitude, &self.t_s, &[false, false, true]));
+            .then(|| interpolate_where_sampled(&self.attitude, &self.t_s, &[true, false, true]));
         let position = (!self.position.is_empty())
             .then(|| interpolate(&self.position, &self.t_s, &[false, true, false]));
         Ok(Log {
@@ -257,7 +318,8 @@ fn interpolate_where_sampled(
     wrap_deg: &[bool; 3],
 ) -> Vec<Option<[f64; 3]>> {
     let times: Vec<f64> = series.iter().map(|s| s.0).collect();
-    let period = median_rate_hz(&times).map_or(f64::INFINITY, |r| 1.0 / r);
+    // One record alone covers only its own instant.
+    let period = median_rate_hz(&times).map_or(0.0, |r| 1.0 / r);
     let values = interpolate(series, at, wrap_deg);
     let mut j = 0;
     at.iter()
@@ -277,6 +339,31 @@ fn interpolate_where_sampled(
             covered.then_some(v)
         })
         .collect()
+}
+
+/// Splits segments at the samples that have no valid reading (NaN, see
+/// [`RawStreams::push_fluxgates`]) and leaves those samples out: nothing that needs
+/// neighbouring samples uses them.
+pub fn without_gap_samples(segments: Vec<Range<usize>>, b_nt: &[Fluxgates]) -> Vec<Range<usize>> {
+    let mut out = Vec::with_capacity(segments.len());
+    for seg in segments {
+        let mut start = seg.start;
+        for i in seg.clone() {
+            if b_nt[i][0][0].is_nan() {
+                if i > start {
+                    out.push(start..i);
+                }
+                start = i + 1;
+            }
+        }
+        if seg.end > start {
+            out.push(start..seg.end);
+        }
+    }
+    if out.is_empty() {
+        out.push(0..0);
+    }
+    out
 }
 
 /// Linear interpolation of timed vectors to the times `at` (clamped at the ends); components
