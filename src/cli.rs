@@ -34,91 +34,121 @@ pub struct Cli {
 #[derive(Debug, Args)]
 pub struct BatchArgs {
     /// High-altitude rectangle-flight log (MCAP or CSV) [default: fixtures/flight.mcap].
-    #[arg(long, value_name = "LOG")]
+    #[arg(long, requires = "batch", value_name = "LOG")]
     pub flight: Option<PathBuf>,
     /// Ground-rotation log (MCAP or CSV) [default: fixtures/ground.mcap].
-    #[arg(long, value_name = "LOG")]
+    #[arg(long, requires = "batch", value_name = "LOG")]
     pub ground: Option<PathBuf>,
     /// Coefficient file to write.
-    #[arg(long, value_name = "JSON", default_value = "coefficients.json")]
+    #[arg(
+        long,
+        requires = "batch",
+        value_name = "JSON",
+        default_value = "coefficients.json"
+    )]
     pub out: PathBuf,
     /// Use flight samples at or above this altitude, m [default: automatic from the position topic].
-    #[arg(long, value_name = "M", conflicts_with = "flight_time")]
+    #[arg(long, requires = "batch", value_name = "M", conflicts_with = "flight_time", value_parser = altitude_m)]
     pub min_alt_m: Option<f64>,
     /// Use flight samples with log time in START:END, seconds.
-    #[arg(long, value_name = "START:END")]
+    #[arg(long, requires = "batch", value_name = "START:END")]
     pub flight_time: Option<String>,
     /// Highest derivative order tried per component (chosen from the data up to this).
-    #[arg(long, default_value_t = 2)]
-    pub max_order: usize,
+    #[arg(long, requires = "batch", default_value_t = 2, value_parser = clap::value_parser!(u8).range(0..=10))]
+    pub max_order: u8,
     /// Savitzky-Golay window, samples (odd).
-    #[arg(long, default_value_t = 7)]
-    pub sg_window: usize,
+    #[arg(long, requires = "batch", default_value_t = 7, value_parser = clap::value_parser!(u16).range(3..=1001))]
+    pub sg_window: u16,
     /// Savitzky-Golay polynomial order.
-    #[arg(long, default_value_t = 3)]
-    pub sg_polyorder: usize,
+    #[arg(long, requires = "batch", default_value_t = 3, value_parser = clap::value_parser!(u8).range(0..=10))]
+    pub sg_polyorder: u8,
     /// Largest relative uncertainty (one sigma) of a scale factor p accepted for export.
-    #[arg(long, default_value_t = 0.005, value_parser = fraction)]
+    #[arg(long, requires = "batch", default_value_t = 0.005, value_parser = fraction)]
     pub max_p_uncertainty: f64,
     /// Total field at the ground rotation point, nT (fixes the absolute scales) [default: the
     /// value recorded in the ground log, if any].
-    #[arg(long, value_name = "NT", value_parser = crate::log::parse_total_field_nt)]
+    #[arg(long, requires = "batch", value_name = "NT", value_parser = crate::log::parse_total_field_nt)]
     pub total_field_nt: Option<f64>,
     /// Ignore any total field recorded in the ground log: relative scales only, as the paper.
-    #[arg(long, conflicts_with = "total_field_nt")]
+    #[arg(long, requires = "batch", conflicts_with = "total_field_nt")]
     pub no_total_field: bool,
     /// One-sigma scale tolerance of a fluxgate axis (relative): fixes the common scale, with
     /// its uncertainty, when no total field is given.
-    #[arg(long, value_name = "SD", default_value_t = 0.005, value_parser = scale_sd)]
+    #[arg(long, requires = "batch", value_name = "SD", default_value_t = 0.005, value_parser = scale_sd)]
     pub fluxgate_scale_sd: f64,
     /// One-sigma uncertainty of each baseline in the info message, mm: no measurement here
     /// can see the baselines' common error, so it is part of every sigma.
-    #[arg(long, value_name = "MM", default_value_t = 0.1, value_parser = baseline_sd_mm)]
+    #[arg(long, requires = "batch", value_name = "MM", default_value_t = 0.1, value_parser = baseline_sd_mm)]
     pub baseline_sd_mm: f64,
     /// Ground model: full-tensor mixing when the data determine it (auto), always (full-tensor),
     /// or one scale per component as the paper (scale-only).
-    #[arg(long, value_enum, default_value_t = ModelArg::Auto)]
+    #[arg(long, requires = "batch", value_enum, default_value_t = ModelArg::Auto)]
     pub ground_model: ModelArg,
     /// A simulated ground log of another site (its truth file beside it): report the error of
     /// both ground models against the true tensor there.
-    #[arg(long, value_name = "LOG")]
+    #[arg(long, requires = "batch", value_name = "LOG")]
     pub validate: Option<PathBuf>,
     /// Only stage 1 (the flight): write its coefficients (all scales 1), e.g. for
     /// `record --coeffs` to show C_T live during the ground rotation.
-    #[arg(long, conflicts_with_all = ["ground", "validate"])]
+    #[arg(long, requires = "batch", conflicts_with_all = ["ground", "validate"])]
     pub stage1_only: bool,
 }
 
-/// A number in `range`, for clap.
-fn number_in(text: &str, range: std::ops::RangeInclusive<f64>, what: &str) -> Result<f64, String> {
+/// A number between `min` (excluded when `open`) and `max`, for clap.
+fn number_in(text: &str, min: f64, open: bool, max: f64, what: &str) -> Result<f64, String> {
     let v: f64 = text
         .trim()
         .parse()
         .map_err(|_| format!("{text:?} is not a number"))?;
-    if v.is_finite() && range.contains(&v) {
+    let above = if open { v > min } else { v >= min };
+    if v.is_finite() && above && v <= max {
         Ok(v)
     } else {
+        let low = if open { "above" } else { "at least" };
         Err(format!(
-            "{what} must be between {} and {}, got {text}",
-            range.start(),
-            range.end()
+            "{what} must be {low} {min} and at most {max}, got {text}"
         ))
     }
 }
 
+/// A probability or share: 0 to 1.
+fn share(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, false, 1.0, "a fraction")
+}
+
+/// A duration, s: above 0, at most a year.
+fn seconds(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, true, 3.2e7, "a duration in seconds")
+}
+
+/// A sample rate, Hz: above 0, at most 10 kHz.
+fn rate_hz(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, true, 10_000.0, "a rate in Hz")
+}
+
+/// A speed-up: above 0, at most 1000 times real time.
+fn speed(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, true, 1000.0, "a speed")
+}
+
+/// An altitude, m: -500 to 20,000.
+fn altitude_m(text: &str) -> Result<f64, String> {
+    number_in(text, -500.0, false, 20_000.0, "an altitude in m")
+}
+
 /// A relative uncertainty: above 0, at most 1.
 fn fraction(text: &str) -> Result<f64, String> {
-    number_in(text, f64::MIN_POSITIVE..=1.0, "a relative uncertainty")
+    number_in(text, 0.0, true, 1.0, "a relative uncertainty")
 }
 
 /// A fluxgate axis's scale tolerance: above 0, at most 10 %.
 fn scale_sd(text: &str) -> Result<f64, String> {
-    number_in(text, f64::MIN_POSITIVE..=0.1, "a scale tolerance")
+    number_in(text, 0.0, true, 0.1, "a scale tolerance")
 }
 
 /// A baseline's uncertainty, mm: 0 to 10.
 fn baseline_sd_mm(text: &str) -> Result<f64, String> {
-    number_in(text, 0.0..=10.0, "a baseline uncertainty in mm")
+    number_in(text, 0.0, false, 10.0, "a baseline uncertainty in mm")
 }
 
 /// The `--ground-model` choices.
@@ -171,41 +201,41 @@ pub struct EmulateArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Frames per second.
-    #[arg(long, default_value_t = 40.0)]
+    #[arg(long, default_value_t = 40.0, value_parser = rate_hz)]
     pub rate_hz: f64,
     /// What to play.
     #[arg(long, value_enum, default_value_t = SimKind::Ground)]
     pub kind: SimKind,
     /// Fraction of bytes corrupted.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = share)]
     pub corrupt: f64,
     /// Fraction of sample frames dropped.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = share)]
     pub drop: f64,
     /// Fraction of frames preceded by 1-20 junk bytes.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = share)]
     pub junk: f64,
     /// Fraction of samples that report a fluxgate over range (status bit 2, a NaN reading).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = share)]
     pub over_range: f64,
     /// Stall (send nothing) for STALL_S seconds every this many seconds.
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", value_parser = seconds)]
     pub stall_every_s: Option<f64>,
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 2.0, value_parser = seconds)]
     pub stall_s: f64,
     /// Hang up for HANGUP_S seconds every this many seconds, then come back on a new device.
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", value_parser = seconds)]
     pub hangup_every_s: Option<f64>,
-    #[arg(long, default_value_t = 3.0)]
+    #[arg(long, default_value_t = 3.0, value_parser = seconds)]
     pub hangup_s: f64,
     /// Keep this path (a symlink) pointing at the current device, to reconnect after hang-ups.
     #[arg(long, value_name = "PATH")]
     pub link: Option<PathBuf>,
     /// Stop after this many seconds.
-    #[arg(long)]
+    #[arg(long, value_parser = seconds)]
     pub duration_s: Option<f64>,
     /// Play this many times faster than real time (timestamps keep the instrument's rate).
-    #[arg(long, value_name = "X")]
+    #[arg(long, value_name = "X", value_parser = speed)]
     pub speed: Option<f64>,
 }
 
@@ -216,7 +246,7 @@ pub struct RecordArgs {
     #[arg(long)]
     pub port: Option<String>,
     /// Baud rate.
-    #[arg(long, default_value_t = crate::link::serial::DEFAULT_BAUD)]
+    #[arg(long, default_value_t = crate::link::serial::DEFAULT_BAUD, value_parser = clap::value_parser!(u32).range(50..=4_000_000))]
     pub baud: u32,
     /// MCAP file to write.
     #[arg(long, value_name = "MCAP", default_value = "ground.mcap")]
@@ -228,7 +258,7 @@ pub struct RecordArgs {
     #[arg(long, value_name = "NT", value_parser = crate::log::parse_total_field_nt)]
     pub total_field_nt: Option<f64>,
     /// Stop after this many seconds (default: Ctrl-C or SIGTERM).
-    #[arg(long)]
+    #[arg(long, value_parser = seconds)]
     pub duration_s: Option<f64>,
     /// List the serial ports and exit.
     #[arg(long)]
@@ -315,19 +345,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Some(Command::Apply { coeffs, input, out }) => apply(&coeffs, &input, &out),
         Some(Command::Simulate(args)) => simulate(&args),
         Some(Command::Emulate(a)) => {
-            for (name, v) in [
-                ("--corrupt", a.corrupt),
-                ("--drop", a.drop),
-                ("--junk", a.junk),
-                ("--over-range", a.over_range),
-            ] {
-                if !(0.0..=1.0).contains(&v) {
-                    bail!("{name} must be a fraction between 0 and 1, got {v}");
-                }
-            }
-            if !(a.rate_hz > 0.0 && a.rate_hz <= 10_000.0) {
-                bail!("--rate-hz must be between 0 and 10000, got {}", a.rate_hz);
-            }
             if let Some(x) = a.speed
                 && !(x > 0.0 && x * a.rate_hz <= 10_000.0)
             {
@@ -476,9 +493,9 @@ fn parse_range(text: &str) -> Result<(f64, f64)> {
 fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
     let mut settings = solve::Settings::default();
     let s1 = &mut settings.stage1;
-    s1.window = args.sg_window;
-    s1.polyorder = args.sg_polyorder;
-    s1.max_order = args.max_order;
+    s1.window = usize::from(args.sg_window);
+    s1.polyorder = usize::from(args.sg_polyorder);
+    s1.max_order = usize::from(args.max_order);
     s1.selection = match (&args.flight_time, args.min_alt_m) {
         (Some(range), _) => {
             let (a, b) = parse_range(range)?;
@@ -499,16 +516,52 @@ fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
     Ok(settings)
 }
 
+/// Refuses an output path that is one of the inputs, or an existing log (MCAP): gradcal never
+/// overwrites a log.
+fn check_output(out: &Path, inputs: &[&Path]) -> Result<()> {
+    let canonical = |p: &Path| std::fs::canonicalize(p).ok();
+    if let Some(o) = canonical(out) {
+        for i in inputs {
+            if canonical(i).as_ref() == Some(&o) {
+                bail!(
+                    "the output {} is also an input: give another --out",
+                    out.display()
+                );
+            }
+        }
+        let mut head = [0u8; 5];
+        let is_mcap = std::fs::File::open(out)
+            .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
+            .is_ok()
+            && &head == b"\x89MCAP";
+        if is_mcap {
+            bail!(
+                "{} is a log (MCAP): gradcal never overwrites a log; give another --out",
+                out.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 fn batch(args: &BatchArgs) -> Result<()> {
     let settings = batch_settings(args)?;
-    let flight_path = args
-        .flight
-        .clone()
-        .unwrap_or_else(|| fixture("flight.mcap"));
-    let ground_path = args
-        .ground
-        .clone()
-        .unwrap_or_else(|| fixture("ground.mcap"));
+    // The fixtures are the default only when neither log is given.
+    let (flight_path, ground_path) = match (&args.flight, &args.ground) {
+        (None, None) => (fixture("flight.mcap"), fixture("ground.mcap")),
+        (Some(f), Some(g)) => (f.clone(), g.clone()),
+        (Some(f), None) if args.stage1_only => (f.clone(), fixture("ground.mcap")),
+        (Some(_), None) => bail!("--flight needs --ground (or --stage1-only)"),
+        (None, Some(_)) => bail!("--ground needs --flight"),
+    };
+    let mut inputs: Vec<&Path> = vec![&flight_path];
+    if !args.stage1_only {
+        inputs.push(&ground_path);
+    }
+    if let Some(v) = &args.validate {
+        inputs.push(v);
+    }
+    check_output(&args.out, &inputs)?;
     let bar = Bar::new();
     let flight = import(&flight_path, "flight", &bar)?;
     if args.stage1_only {
@@ -776,6 +829,7 @@ fn validation_table(rows: &[(String, &sim::validate::Validation)]) -> String {
 }
 
 fn apply(coeffs: &Path, input: &Path, out: &Path) -> Result<()> {
+    check_output(out, &[coeffs, input])?;
     let file = CoefficientFile::read(coeffs)?;
     let bar = Bar::new();
     let log = import(input, "input", &bar)?;
@@ -801,6 +855,14 @@ fn apply(coeffs: &Path, input: &Path, out: &Path) -> Result<()> {
     }
     let corrector = Corrector::new(&file).with_context(|| format!("{}", coeffs.display()))?;
     let corrected = corrector.correct(&log, None);
+    if corrected.g.is_empty() {
+        bail!(
+            "no sample of {} gets a corrected value: its {} continuous runs are all shorter than the derivative filter's {} samples (gaps, repeated times or too short)",
+            input.display(),
+            log.segments.len(),
+            file.derivative.window
+        );
+    }
     let mut csv = String::with_capacity(corrected.g.len() * 100 + 64);
     csv.push_str("t_s");
     for c in Component::ALL {

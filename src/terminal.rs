@@ -270,10 +270,11 @@ pub fn record(o: &RecordOptions) -> Result<()> {
         .with_context(|| format!("finishing {}", o.out.display()))?;
     let [x, z] = view.session.coverage.fractions();
     println!(
-        "\nrecorded {} samples ({:.1} s) to {}; coverage x {:.0} %, z {:.0} %; {}; link: {} CRC errors, {} gaps ({} samples missing)",
+        "\nrecorded {} samples ({:.1} s) to {}{}; coverage x {:.0} %, z {:.0} %; {}; link: {} CRC errors, {} gaps ({} samples missing)",
         summary.samples,
         summary.duration_s,
         summary.path.display(),
+        summary.restarts_words(),
         100.0 * x,
         100.0 * z,
         view.verdict(),

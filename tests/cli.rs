@@ -763,3 +763,215 @@ fn stage1_only_writes_the_flight_coefficients_for_the_recorder() {
     }
     assert!(file.quality.unwrap()["stage1"]["components"].is_array());
 }
+
+#[test]
+fn mistyped_command_lines_are_usage_errors_and_nothing_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let flight = repo("fixtures/flight.mcap");
+    let ground = repo("fixtures/ground.mcap");
+    let f = flight.to_str().unwrap();
+    let g = ground.to_str().unwrap();
+    let out = d.join("never.json");
+    let o = out.to_str().unwrap();
+    // One log without the other: not the fixtures' for the missing one.
+    fails_with(
+        d,
+        &["--batch", "--flight", f, "--out", o],
+        &["--flight needs --ground"],
+    );
+    fails_with(
+        d,
+        &["--batch", "--ground", g, "--out", o],
+        &["--ground needs --flight"],
+    );
+    // Batch options without --batch do not open the window.
+    fails_with(d, &["--flight", f, "--out", o], &["required arguments were not provided"]);
+    // Numbers out of range, each named.
+    for (args, needle) in [
+        (
+            vec!["--batch", "--max-p-uncertainty", "NaN"],
+            "relative uncertainty",
+        ),
+        (
+            vec!["--batch", "--total-field-nt=-5"],
+            "between 1000 and 100000",
+        ),
+        (
+            vec!["--batch", "--sg-window", "100000"],
+            "100000 is not in 3..=1001",
+        ),
+        (vec!["emulate", "--hangup-s=-1"], "a duration in seconds"),
+        (vec!["emulate", "--corrupt", "2"], "a fraction"),
+        (
+            vec!["record", "--port", "/dev/null", "--total-field-nt", "5e9"],
+            "between 1000",
+        ),
+    ] {
+        fails_with(d, &args, &[needle]);
+    }
+    // An output that is an input, or an existing log, is refused.
+    let copy = d.join("ground.mcap");
+    std::fs::copy(&ground, &copy).unwrap();
+    let before = std::fs::read(&copy).unwrap();
+    fails_with(
+        d,
+        &[
+            "--batch",
+            "--flight",
+            f,
+            "--ground",
+            copy.to_str().unwrap(),
+            "--out",
+            copy.to_str().unwrap(),
+        ],
+        &["is also an input"],
+    );
+    let (_, coeffs) = batch_on_fixtures(d);
+    let o = gradcal(
+        d,
+        &[
+            "apply",
+            "--coeffs",
+            coeffs.to_str().unwrap(),
+            "--in",
+            f,
+            "--out",
+            copy.to_str().unwrap(),
+        ],
+    );
+    assert!(
+        stderr(&o).contains("never overwrites a log"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(
+        std::fs::read(&copy).unwrap(),
+        before,
+        "the log is untouched"
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn hostile_files_are_one_error_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (_, coeffs) = batch_on_fixtures(d);
+    let c = coeffs.to_str().unwrap();
+    let ground = repo("fixtures/ground.mcap");
+    let g = ground.to_str().unwrap();
+    let out = d.join("out.csv");
+    let o = out.to_str().unwrap();
+    // A CSV whose "header" is 100 MB of commas.
+    let bomb = d.join("bomb.csv");
+    std::fs::write(&bomb, ",".repeat(100_000_000) + "\n1\n").unwrap();
+    fails_with(
+        d,
+        &[
+            "apply",
+            "--coeffs",
+            c,
+            "--in",
+            bomb.to_str().unwrap(),
+            "--out",
+            o,
+        ],
+        &["longer than 64 KiB"],
+    );
+    // Coefficient files with numbers no instrument has.
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&coeffs).unwrap()).unwrap();
+    for (pointer, value, needle) in [
+        (
+            "/components/gxx/scale",
+            serde_json::json!(1e308),
+            "gxx.scale",
+        ),
+        (
+            "/components/gzz/offset_nT",
+            serde_json::json!(1e308),
+            "gzz.offset_nT",
+        ),
+        (
+            "/sample_rate_hz",
+            serde_json::json!(1e300),
+            "sample_rate_hz",
+        ),
+        (
+            "/components/gyx/m/static/1",
+            serde_json::json!(-1e300),
+            "gyx.m holds",
+        ),
+    ] {
+        let mut bad = json.clone();
+        *bad.pointer_mut(pointer).unwrap() = value;
+        let path = d.join("bad.json");
+        std::fs::write(&path, serde_json::to_vec(&bad).unwrap()).unwrap();
+        fails_with(
+            d,
+            &[
+                "apply",
+                "--coeffs",
+                path.to_str().unwrap(),
+                "--in",
+                g,
+                "--out",
+                o,
+            ],
+            &[needle],
+        );
+    }
+    // Every timestamp twice: no sample gets a value, and that is an error, not an empty file.
+    let text = std::fs::read_to_string(repo("fixtures/python/python_written.csv")).unwrap();
+    let mut lines = text.lines();
+    let mut doubled = format!("{}\n", lines.next().unwrap());
+    for l in lines {
+        doubled.push_str(&format!("{l}\n{l}\n"));
+    }
+    let twice = write_text(d, "twice.csv", &doubled);
+    fails_with(
+        d,
+        &[
+            "apply",
+            "--coeffs",
+            c,
+            "--in",
+            twice.to_str().unwrap(),
+            "--out",
+            o,
+        ],
+        &["no sample of", "gets a corrected value"],
+    );
+    assert!(!out.exists());
+    // A truth file without a component, or with a short one.
+    let truth: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(repo("fixtures/ground.truth.json")).unwrap())
+            .unwrap();
+    let mut missing = truth.clone();
+    missing["tensor"]["finite_difference"]
+        .as_object_mut()
+        .unwrap()
+        .remove("gyz");
+    let mut short = truth;
+    short["tensor"]["finite_difference"]["gxx"] = serde_json::json!([1.0, 2.0]);
+    for (name, t, needle) in [
+        ("missing.json", missing, "no gyz tensor"),
+        ("short.json", short, "has 2 values"),
+    ] {
+        let path = d.join(name);
+        std::fs::write(&path, serde_json::to_vec(&t).unwrap()).unwrap();
+        fails_with(
+            d,
+            &[
+                "validate",
+                "--coeffs",
+                c,
+                "--log",
+                g,
+                "--truth",
+                path.to_str().unwrap(),
+            ],
+            &[needle],
+        );
+    }
+}

@@ -14,6 +14,23 @@ use crate::geometry::{Baselines, Component};
 pub const FORMAT: &str = "gradcal.coefficients";
 /// The file version this code reads and writes.
 pub const VERSION: u32 = 1;
+/// Bounds a real coefficient file stays far within; beyond them a file would turn readings
+/// into infinities (every product of a term and a reading of up to 1e5 nT stays finite).
+const MAX_RATE_HZ: f64 = 100_000.0;
+const MAX_BASELINE_M: f64 = 10.0;
+const MAX_SCALE: f64 = 10.0;
+const MAX_OFFSET_NT: f64 = 1e7;
+const MAX_ROW_TERM: f64 = 1e6;
+
+/// A number as an error message shows it: plain when of ordinary size, else in e-notation.
+fn shown(v: f64) -> String {
+    if v == 0.0 || (1e-4..1e7).contains(&v.abs()) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
 /// The only derivative method SPEC.md defines.
 pub const SAVITZKY_GOLAY: &str = "savitzky-golay";
 
@@ -173,10 +190,13 @@ impl CoefficientFile {
                 self.version
             ));
         }
-        if !(self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0) {
+        if !(self.sample_rate_hz.is_finite()
+            && self.sample_rate_hz > 0.0
+            && self.sample_rate_hz <= MAX_RATE_HZ)
+        {
             return Err(format!(
-                "sample_rate_hz must be positive, got {}",
-                self.sample_rate_hz
+                "sample_rate_hz must be above 0 and at most {MAX_RATE_HZ}, got {}",
+                shown(self.sample_rate_hz)
             ));
         }
         let d = &self.derivative;
@@ -201,8 +221,11 @@ impl CoefficientFile {
             ("baseline_x_m", self.instrument.baseline_x_m),
             ("baseline_z_m", self.instrument.baseline_z_m),
         ] {
-            if !(b.is_finite() && b > 0.0) {
-                return Err(format!("instrument.{name} must be positive, got {b}"));
+            if !(b.is_finite() && b > 0.0 && b <= MAX_BASELINE_M) {
+                return Err(format!(
+                    "instrument.{name} must be above 0 and at most {MAX_BASELINE_M} m, got {}",
+                    shown(b)
+                ));
             }
         }
         for c in Component::ALL {
@@ -222,19 +245,44 @@ impl CoefficientFile {
                     c.field_axis_name()
                 ));
             }
-            if !(e.baseline_m.is_finite() && e.baseline_m > 0.0) {
+            if !(e.baseline_m.is_finite() && e.baseline_m > 0.0 && e.baseline_m <= MAX_BASELINE_M) {
                 return Err(format!(
-                    "{name}.baseline_m must be positive, got {}",
-                    e.baseline_m
+                    "{name}.baseline_m must be above 0 and at most {MAX_BASELINE_M} m, got {}",
+                    shown(e.baseline_m)
                 ));
             }
-            if !e.scale.is_finite() || e.scale == 0.0 {
+            if !(e.scale.is_finite()
+                && e.scale.abs() >= 1.0 / MAX_SCALE
+                && e.scale.abs() <= MAX_SCALE)
+            {
                 return Err(format!(
-                    "{name}.scale must be finite and non-zero, got {}",
-                    e.scale
+                    "{name}.scale must be between {} and {MAX_SCALE} in size, got {}",
+                    1.0 / MAX_SCALE,
+                    shown(e.scale)
+                ));
+            }
+            if !(e.offset_nt.is_finite() && e.offset_nt.abs() <= MAX_OFFSET_NT) {
+                return Err(format!(
+                    "{name}.offset_nT must be a number of at most {} nT in size, got {}",
+                    shown(MAX_OFFSET_NT),
+                    shown(e.offset_nt)
                 ));
             }
             for (which, row) in [("n", &e.n), ("m", &e.m)] {
+                let values = row
+                    .static_row
+                    .iter()
+                    .chain(row.derivatives.iter().flatten());
+                if let Some(v) = values
+                    .copied()
+                    .find(|v| !(v.is_finite() && v.abs() <= MAX_ROW_TERM))
+                {
+                    return Err(format!(
+                        "{name}.{which} holds {}: every static and derivative term must be a number of at most {} in size",
+                        shown(v),
+                        shown(MAX_ROW_TERM)
+                    ));
+                }
                 if row.derivatives.len() > d.polyorder {
                     return Err(format!(
                         "{name}.{which} has derivative order {} but the filter's polyorder is {}",

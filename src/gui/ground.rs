@@ -364,10 +364,11 @@ impl App {
             Ok(summary) => {
                 self.solve.ground.text = summary.path.display().to_string();
                 self.info(format!(
-                    "recorded {} samples ({:.0} s) to {}: it is the ground log on screen 3",
+                    "recorded {} samples ({:.0} s) to {}{}: it is the ground log on screen 3",
                     summary.samples,
                     summary.duration_s,
-                    summary.path.display()
+                    summary.path.display(),
+                    summary.restarts_words()
                 ));
                 self.ground.recording.text = new_recording_name(&self.settings.recording_folder);
                 self.ground.last_recording = Some(summary);

@@ -101,6 +101,12 @@ impl Stream {
             },
         };
         self.seq = self.seq.wrapping_add(1);
+        // The simulated log plays again from its start: the field and attitude jump there, so
+        // one sequence number is skipped, a gap that starts a new segment as a real
+        // instrument's lost sample would (nothing is taken across it).
+        if self.k == 0 {
+            self.seq = self.seq.wrapping_add(1);
+        }
         s
     }
 
@@ -156,6 +162,20 @@ impl Stream {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_loop_back_to_the_start_is_a_gap_not_a_jump() {
+        let mut stream = Stream::new(sim::Kind::Ground, 3, 40.0, 5.0, Faults::default());
+        let n = (5.0 * 40.0) as usize;
+        let seqs: Vec<u32> = (0..n + 3).map(|_| stream.next_sample().seq).collect();
+        assert_eq!(seqs[n - 1], (n - 1) as u32);
+        assert_eq!(
+            seqs[n],
+            n as u32 + 1,
+            "one sequence number skipped at the loop"
+        );
+        assert_eq!(seqs[n + 1], n as u32 + 2);
+    }
 
     #[test]
     fn a_clean_stream_decodes_to_the_simulated_samples() {

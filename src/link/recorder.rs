@@ -22,9 +22,21 @@ pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
 pub struct RecordingSummary {
     pub path: PathBuf,
     pub samples: u64,
-    /// Samples left out because the instrument clock went backwards.
-    pub time_reversals: u64,
+    /// Times the instrument restarted (its clock went back): the samples after a restart are
+    /// kept as a new segment, their times moved on past the ones before.
+    pub restarts: u64,
     pub duration_s: f64,
+}
+
+impl RecordingSummary {
+    /// What the instrument's restarts mean, for the summary line ("" when none).
+    pub fn restarts_words(&self) -> String {
+        match self.restarts {
+            0 => String::new(),
+            1 => "; the instrument restarted once: the samples after it are a new segment".into(),
+            n => format!("; the instrument restarted {n} times: each restart begins a new segment"),
+        }
+    }
 }
 
 /// An MCAP recording in progress.
@@ -33,7 +45,11 @@ pub struct Recorder {
     summary: RecordingSummary,
     info: Option<InstrumentInfo>,
     first_t_us: Option<u64>,
+    /// Last instrument time written (after any restart's shift), and the last one received.
     last_t_us: Option<u64>,
+    last_received_us: Option<u64>,
+    /// Added to the instrument's clock after restarts, so log times never go back.
+    shift_us: u64,
     last_flush: Instant,
 }
 
@@ -41,7 +57,24 @@ impl Recorder {
     /// Creates the file; `site_total_field_nt` is the operator's total-field reading at the
     /// rotation point, when known (gradcal's `/site/total_field` topic).
     pub fn create(path: &Path, site_total_field_nt: Option<f64>) -> std::io::Result<Recorder> {
-        let file = File::create(path)?;
+        // A recording never overwrites a file.
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .map_err(|e| {
+                if e.kind() == std::io::ErrorKind::AlreadyExists {
+                    std::io::Error::new(
+                        e.kind(),
+                        format!(
+                            "{} exists already: a recording never overwrites a file, give another name",
+                            path.display()
+                        ),
+                    )
+                } else {
+                    e
+                }
+            })?;
         let mut writer =
             McapLogWriter::new(BufWriter::new(file), None, 0).map_err(std::io::Error::other)?;
         if let Some(f) = site_total_field_nt {
@@ -59,6 +92,8 @@ impl Recorder {
             info: None,
             first_t_us: None,
             last_t_us: None,
+            last_received_us: None,
+            shift_us: 0,
             last_flush: Instant::now(),
         })
     }
@@ -85,14 +120,21 @@ impl Recorder {
 
     /// Records a sample; flushes when the last flush is older than [`FLUSH_EVERY`].
     pub fn sample(&mut self, s: &Sample) -> std::io::Result<()> {
-        if self.last_t_us.is_some_and(|last| s.t_us < last) {
-            self.summary.time_reversals += 1;
-            return Ok(());
+        // An instrument that restarts begins its clock (and seq) again: keep its samples as a
+        // new segment, moved on in time past the last ones (log times must not go back; the
+        // jump in seq and a second's gap mark the segment).
+        if let (Some(received), Some(last)) = (self.last_received_us, self.last_t_us)
+            && s.t_us < received
+        {
+            self.summary.restarts += 1;
+            self.shift_us = (last + 1_000_000).saturating_sub(s.t_us);
         }
-        self.first_t_us.get_or_insert(s.t_us);
-        self.last_t_us = Some(s.t_us);
+        self.last_received_us = Some(s.t_us);
+        let t_us = s.t_us.saturating_add(self.shift_us);
+        self.first_t_us.get_or_insert(t_us);
+        self.last_t_us = Some(t_us);
         let record = SampleRecord {
-            t_ns: s.t_us.saturating_mul(1000),
+            t_ns: t_us.saturating_mul(1000),
             seq: u64::from(s.seq),
             b_nt: s.b_nt.map(|v| v.map(f64::from)),
             status: Some(s.status),
@@ -137,5 +179,49 @@ impl Recorder {
             self.summary.duration_s = (b - a) as f64 * 1e-6;
         }
         Ok(self.summary)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::link::emulator::{Faults, Stream};
+    use crate::sim;
+
+    #[test]
+    fn a_recording_never_overwrites_a_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("ground.mcap");
+        std::fs::write(&path, b"an earlier log").unwrap();
+        let e = Recorder::create(&path, None).err().expect("refused");
+        assert!(e.to_string().contains("never overwrites"), "{e}");
+        assert_eq!(std::fs::read(&path).unwrap(), b"an earlier log");
+    }
+
+    #[test]
+    fn an_instrument_restart_mid_recording_keeps_every_sample_as_a_new_segment() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("g.mcap");
+        let mut rec = Recorder::create(&path, None).unwrap();
+        let mut before = Stream::new(sim::Kind::Ground, 2, 40.0, 10.0, Faults::default());
+        for _ in 0..300 {
+            rec.sample(&before.next_sample()).unwrap();
+        }
+        // Power cycled: seq and clock start again at 0.
+        let mut after = Stream::new(sim::Kind::Ground, 2, 40.0, 10.0, Faults::default());
+        for _ in 0..200 {
+            rec.sample(&after.next_sample()).unwrap();
+        }
+        let summary = rec.finish().unwrap();
+        assert_eq!(summary.samples, 500);
+        assert_eq!(summary.restarts, 1);
+        assert!(summary.restarts_words().contains("restarted once"));
+        let log = crate::log::import(&path).expect("the recording imports");
+        assert_eq!(log.t_s.len(), 500);
+        assert_eq!(log.segments, vec![0..300, 300..500]);
+        assert!(
+            log.t_s.windows(2).all(|w| w[1] >= w[0]),
+            "times never go back"
+        );
     }
 }

@@ -16,12 +16,43 @@ fn is_missing(text: &str) -> bool {
     text.is_empty() || text.eq_ignore_ascii_case("nan")
 }
 
+/// The longest header line read, bytes: a real one is a few hundred.
+const MAX_HEADER_BYTES: usize = 64 * 1024;
+
+/// Refuses a file whose first line is not a plausible header before the CSV reader takes it
+/// whole (a 100 MB line of commas would be 100 million columns).
+fn check_header_line(file: &mut std::fs::File, path: &Path) -> Result<(), LogError> {
+    use std::io::Read;
+    let mut head = Vec::with_capacity(4096);
+    file.by_ref()
+        .take(MAX_HEADER_BYTES as u64 + 1)
+        .read_to_end(&mut head)
+        .map_err(|source| LogError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+    if !head.contains(&b'\n') && head.len() > MAX_HEADER_BYTES {
+        return Err(LogError::invalid(
+            path,
+            format!(
+                "not a log: its first line is longer than {} KiB, no CSV header is",
+                MAX_HEADER_BYTES / 1024
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Reads a CSV log.
 pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log, LogError> {
-    let file = std::fs::File::open(path).map_err(|source| LogError::Io {
+    let io = |source| LogError::Io {
         path: path.display().to_string(),
         source,
-    })?;
+    };
+    let mut file = std::fs::File::open(path).map_err(io)?;
+    check_header_line(&mut file, path)?;
+    use std::io::Seek;
+    file.seek(std::io::SeekFrom::Start(0)).map_err(io)?;
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
         .flexible(false)

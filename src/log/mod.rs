@@ -232,6 +232,13 @@ impl RawStreams {
             &self.b_nt,
         );
         let mut warnings = self.warnings;
+        let repeated = self.t_s.windows(2).filter(|w| w[1] == w[0]).count();
+        if repeated > 0 {
+            warnings.push(format!(
+                "{}: {repeated} fluxgate samples repeat the time of the one before: each starts a new segment",
+                path.display()
+            ));
+        }
         let gap_samples = self.b_nt.iter().filter(|b| b[0][0].is_nan()).count();
         if gap_samples > 0 {
             warnings.push(format!(

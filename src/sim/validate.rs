@@ -44,6 +44,20 @@ pub fn validate(
             log.t_s.len()
         ));
     }
+    for c in Component::ALL {
+        match tensor.finite_difference.get(c.name()) {
+            Some(v) if v.len() == log.t_s.len() => {}
+            Some(v) => {
+                return Err(format!(
+                    "the truth's {} has {} values for the log's {} samples: not the log's truth file",
+                    c.name(),
+                    v.len(),
+                    log.t_s.len()
+                ));
+            }
+            None => return Err(format!("the truth file has no {} tensor", c.name())),
+        }
+    }
     let corrector = Corrector::new(coefficients).map_err(|e| e.to_string())?;
     let corrected = corrector.correct(log, None);
     if corrected.g.is_empty() {
