@@ -786,7 +786,11 @@ fn mistyped_command_lines_are_usage_errors_and_nothing_is_written() {
         &["--ground needs --flight"],
     );
     // Batch options without --batch do not open the window.
-    fails_with(d, &["--flight", f, "--out", o], &["required arguments were not provided"]);
+    fails_with(
+        d,
+        &["--flight", f, "--out", o],
+        &["required arguments were not provided"],
+    );
     // Numbers out of range, each named.
     for (args, needle) in [
         (

@@ -34,10 +34,12 @@ fn check_never_panics(original: &[u8], name: &str, rounds: usize) {
         match gradcal::log::import(&path) {
             Ok(log) => {
                 assert_eq!(log.t_s.len(), log.b_nt.len());
+                // Every sample a consumer may use is finite (gaps are out of the segments).
                 assert!(
-                    log.b_nt
+                    log.segments
                         .iter()
-                        .all(|b| b.as_flattened().iter().all(|v| v.is_finite()))
+                        .flat_map(|s| s.clone())
+                        .all(|i| { log.b_nt[i].as_flattened().iter().all(|v| v.is_finite()) })
                 );
                 ok += 1;
             }
@@ -112,4 +114,147 @@ fn hostile_coefficient_files_are_refused_without_panic() {
             gradcal::coefficients::apply::Corrector::new(&file).expect("a valid file corrects");
         }
     }
+}
+
+/// The records of an MCAP file from `from`: `(offset, opcode, body offset, body length)`.
+fn records(bytes: &[u8], from: usize, until_op: u8) -> Vec<(usize, u8, usize, usize)> {
+    let mut out = Vec::new();
+    let mut i = from;
+    while i + 9 <= bytes.len() {
+        let op = bytes[i];
+        let len = u64::from_le_bytes(bytes[i + 1..i + 9].try_into().unwrap()) as usize;
+        out.push((i, op, i + 9, len));
+        if op == until_op {
+            break;
+        }
+        i += 9 + len;
+    }
+    out
+}
+
+/// A four-minute simulated ground log (zstd chunks).
+fn chunked_log(dir: &std::path::Path) -> Vec<u8> {
+    let path = dir.join("ground.mcap");
+    let mut s = gradcal::sim::Settings::new(gradcal::sim::Kind::Ground, 3);
+    s.duration_s = 240.0;
+    gradcal::sim::write(&s, &path).unwrap();
+    std::fs::read(&path).unwrap()
+}
+
+fn summary_start(bytes: &[u8]) -> usize {
+    let footer = bytes.len() - 8 - 29;
+    assert_eq!(bytes[footer], 0x02, "the footer record");
+    u64::from_le_bytes(bytes[footer + 9..footer + 17].try_into().unwrap()) as usize
+}
+
+/// Clears the footer's summary CRC, so a patched summary is read as it is.
+fn without_summary_crc(bytes: &mut [u8]) {
+    let footer = bytes.len() - 8 - 29;
+    bytes[footer + 25..footer + 29].fill(0);
+}
+
+fn peak_kb() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
+        })
+        .unwrap_or(0)
+}
+
+#[test]
+fn counts_in_a_file_are_hints_and_bombs_are_refused_under_1_gb() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = chunked_log(dir.path());
+    let path = dir.path().join("hostile.mcap");
+    // Statistics claiming 2^61 messages on every channel.
+    let mut bytes = good.clone();
+    let stats = records(&bytes, summary_start(&bytes), 0x0E)
+        .into_iter()
+        .find(|r| r.1 == 0x0B)
+        .expect("a statistics record");
+    let body = stats.2;
+    bytes[body..body + 8].copy_from_slice(&(1u64 << 61).to_le_bytes());
+    // channel_message_counts: a u32 byte length, then (u16 id, u64 count) entries.
+    let map = body + 8 + 2 + 4 * 4 + 16;
+    let map_len = u32::from_le_bytes(bytes[map..map + 4].try_into().unwrap()) as usize;
+    for e in (map + 4..map + 4 + map_len).step_by(10) {
+        bytes[e + 2..e + 10].copy_from_slice(&(1u64 << 61).to_le_bytes());
+    }
+    without_summary_crc(&mut bytes);
+    std::fs::write(&path, &bytes).unwrap();
+    let log = gradcal::log::import(&path).expect("imports: the counts are only hints");
+    assert_eq!(log.t_s.len(), 9600);
+    // Chunks that claim 1 GiB uncompressed.
+    let mut bytes = good.clone();
+    let chunks: Vec<_> = records(&bytes, 8, 0x0F)
+        .into_iter()
+        .filter(|r| r.1 == 0x06)
+        .collect();
+    assert!(chunks.len() >= 4, "{} chunks", chunks.len());
+    for c in &chunks[..2] {
+        bytes[c.2 + 16..c.2 + 24].copy_from_slice(&(1u64 << 30).to_le_bytes());
+    }
+    std::fs::write(&path, &bytes).unwrap();
+    let log = gradcal::log::import(&path).expect("the other chunks are kept");
+    assert!(log.t_s.len() < 9600 && !log.t_s.is_empty());
+    assert!(
+        log.warnings
+            .iter()
+            .any(|w| w.contains("left out") && w.contains("more than any log")),
+        "{:?}",
+        log.warnings
+    );
+    assert!(peak_kb() < 1_000_000, "peak {} kB", peak_kb());
+}
+
+#[test]
+fn a_damaged_chunk_is_left_out_with_its_time_span_and_the_others_are_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = chunked_log(dir.path());
+    let path = dir.path().join("flipped.mcap");
+    let chunks: Vec<_> = records(&good, 8, 0x0F)
+        .into_iter()
+        .filter(|r| r.1 == 0x06)
+        .collect();
+    // One bit flipped in the compressed data of chunk 1: its CRC no longer matches.
+    let mut bytes = good.clone();
+    let c = chunks[1];
+    bytes[c.2 + c.3 - 20] ^= 0x10;
+    std::fs::write(&path, &bytes).unwrap();
+    let log = gradcal::log::import(&path).expect("imports without the damaged chunk");
+    let lost: Vec<&String> = log
+        .warnings
+        .iter()
+        .filter(|w| w.contains("left out"))
+        .collect();
+    assert_eq!(lost.len(), 1, "{:?}", log.warnings);
+    assert!(
+        lost[0].contains(" s;") && lost[0].contains("-"),
+        "{}",
+        lost[0]
+    );
+    assert!(log.t_s.len() < 9600 && log.t_s.len() > 5000);
+    // An unknown compression name in chunk 2: chunk 3 and the rest are kept.
+    let mut bytes = good.clone();
+    let c = chunks[2];
+    let name = c.2 + 8 + 8 + 8 + 4 + 4;
+    assert_eq!(&bytes[name..name + 4], b"zstd");
+    bytes[name..name + 4].copy_from_slice(b"zzzz");
+    std::fs::write(&path, &bytes).unwrap();
+    let log = gradcal::log::import(&path).unwrap();
+    assert!(
+        log.warnings.iter().any(|w| w.contains("\"zzzz\"")),
+        "{:?}",
+        log.warnings
+    );
+    let last = *log.t_s.last().unwrap();
+    let full = gradcal::log::import(&dir.path().join("ground.mcap")).unwrap();
+    assert_eq!(
+        last,
+        *full.t_s.last().unwrap(),
+        "the chunks after the bad one are kept"
+    );
 }

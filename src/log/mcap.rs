@@ -300,6 +300,7 @@ impl<'p> Collector<'p> {
         if n.site_total_field_nt.is_some() {
             r.site_total_field_nt = n.site_total_field_nt;
         }
+        r.warnings.extend(n.warnings);
         self.seq_missing |= next.seq_missing;
         Some(self)
     }
@@ -359,7 +360,10 @@ fn read_sequential(path: &Path, progress: &dyn crate::progress::Progress) -> Res
     // than the file could plausibly unpack to.
     let limit =
         usize::try_from(total.saturating_mul(16).clamp(16 << 20, 1 << 30)).unwrap_or(1 << 30);
-    let options = mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(limit);
+    let options = mcap::sans_io::LinearReaderOptions::default()
+        .with_record_length_limit(limit)
+        .with_validate_chunk_crcs(true)
+        .with_prevalidate_chunk_crcs(true);
     for message in mcap::io::MessageReader::new_with_options(source, options) {
         let message = match message {
             Ok(m) => m,
@@ -416,7 +420,94 @@ fn summary(file: &std::fs::File, len: u64) -> Option<mcap::Summary> {
     reader.finish()
 }
 
-/// Messages of a run of chunks, in file order, into a collector.
+/// Largest uncompressed chunk the indexed reader unpacks, bytes (a recorder's chunks are a
+/// few hundred KiB): with two readers at once this keeps any file well under 1 GB.
+const MAX_CHUNK_BYTES: u64 = 64 << 20;
+/// Largest ratio of uncompressed to compressed size believed: JSON samples compress 5-20
+/// times; a chunk that claims more is a decompression bomb.
+const MAX_CHUNK_RATIO: u64 = 200;
+
+/// Why one chunk was left out, and the time span it covered.
+fn chunk_lost(path: &Path, index: &mcap::records::ChunkIndex, why: &str) -> String {
+    format!(
+        "{}: a chunk at byte {} ({why}) was left out with the messages of {:.3}-{:.3} s; the other chunks are kept",
+        path.display(),
+        index.chunk_start_offset,
+        index.message_start_time as f64 * 1e-9,
+        index.message_end_time as f64 * 1e-9
+    )
+}
+
+/// Unpacks one chunk's records into `plain` (or borrows them when uncompressed); `Err` says why
+/// the chunk cannot be read (damage, a bomb, an unknown compression).
+fn unpack<'a>(
+    buf: &'a [u8],
+    plain: &'a mut Vec<u8>,
+    zstd: &mut zstd::bulk::Decompressor<'static>,
+) -> Result<&'a [u8], String> {
+    if buf.len() < 9 || buf[0] != 0x06 {
+        return Err("not a chunk record".into());
+    }
+    let (header, data) = match mcap::parse_record(0x06, &buf[9..]) {
+        Ok(mcap::records::Record::Chunk { header, data }) => (header, data),
+        _ => return Err("a damaged chunk header".into()),
+    };
+    let limit = MAX_CHUNK_BYTES.min(
+        (data.len() as u64)
+            .saturating_mul(MAX_CHUNK_RATIO)
+            .max(1 << 20),
+    );
+    if header.uncompressed_size > limit {
+        return Err(format!(
+            "it claims {} bytes uncompressed from {}, more than any log holds",
+            header.uncompressed_size,
+            data.len()
+        ));
+    }
+    let size = usize::try_from(header.uncompressed_size).map_err(|_| "too large")?;
+    let records: &[u8] = match header.compression.as_str() {
+        "" => match data {
+            std::borrow::Cow::Borrowed(d) => d,
+            std::borrow::Cow::Owned(d) => {
+                *plain = d;
+                plain
+            }
+        },
+        "zstd" => {
+            plain.clear();
+            plain.reserve(size);
+            zstd.decompress_to_buffer(&data, plain)
+                .map_err(|e| format!("zstd: {e}"))?;
+            plain
+        }
+        "lz4" => {
+            use std::io::Read;
+            plain.clear();
+            lz4::Decoder::new(&data[..])
+                .map_err(|e| format!("lz4: {e}"))?
+                .take(header.uncompressed_size + 1)
+                .read_to_end(plain)
+                .map_err(|e| format!("lz4: {e}"))?;
+            plain
+        }
+        other => return Err(format!("compression {other:?}, which gradcal cannot read")),
+    };
+    if records.len() as u64 != header.uncompressed_size {
+        return Err(format!(
+            "{} bytes uncompressed where it says {}",
+            records.len(),
+            header.uncompressed_size
+        ));
+    }
+    if header.uncompressed_crc != 0 && crc32fast::hash(records) != header.uncompressed_crc {
+        return Err("its CRC does not match: damaged".into());
+    }
+    Ok(records)
+}
+
+/// Messages of a run of chunks, in file order, into a collector. A chunk that cannot be read
+/// is left out with a warning naming its time span; `None` sends the file to the sequential
+/// reader (message contents it would have to report, an index that points outside the file).
 fn read_chunks<'p>(
     path: &'p Path,
     file: &std::fs::File,
@@ -427,7 +518,7 @@ fn read_chunks<'p>(
         &dyn crate::progress::Progress,
         &std::sync::atomic::AtomicU64,
     ),
-) -> Option<(Collector<'p>, u64)> {
+) -> Option<(Collector<'p>, u64, usize)> {
     use std::os::unix::fs::FileExt;
     let mut collector = Collector::new(path);
     if let Some(n) = reserve {
@@ -440,7 +531,7 @@ fn read_chunks<'p>(
     let mut buf = Vec::new();
     let mut plain = Vec::new();
     let mut zstd = zstd::bulk::Decompressor::new().ok()?;
-    let mut messages = 0u64;
+    let (mut messages, mut lost) = (0u64, 0usize);
     let len = file.metadata().ok()?.len();
     for index in chunks {
         // The index comes from the file: check it before trusting a length.
@@ -450,60 +541,46 @@ fn read_chunks<'p>(
         buf.resize(usize::try_from(index.chunk_length).ok()?, 0);
         file.read_exact_at(&mut buf, index.chunk_start_offset)
             .ok()?;
-        if buf.len() < 9 || buf[0] != 0x06 {
-            return None;
-        }
-        let (header, data) = match mcap::parse_record(0x06, &buf[9..]).ok()? {
-            mcap::records::Record::Chunk { header, data } => (header, data),
-            _ => return None,
-        };
-        if header.uncompressed_size > (1 << 30) {
-            return None;
-        }
-        let records: &[u8] = match header.compression.as_str() {
-            "" => &data,
-            "zstd" => {
-                let size = usize::try_from(header.uncompressed_size).ok()?;
-                plain.clear();
-                plain.reserve(size);
-                zstd.decompress_to_buffer(&data, &mut plain).ok()?;
-                &plain
+        match unpack(&buf, &mut plain, &mut zstd) {
+            Ok(records) => {
+                let mut failed = false;
+                for_each_message(records, |channel_id, log_time, data| {
+                    match summary.channels.get(&channel_id) {
+                        Some(channel) if collector.message(channel, log_time, data).is_ok() => {
+                            messages += 1;
+                            true
+                        }
+                        _ => {
+                            failed = true;
+                            false
+                        }
+                    }
+                })?;
+                if failed {
+                    return None;
+                }
             }
-            "lz4" => {
-                use std::io::Read;
-                plain.clear();
-                lz4::Decoder::new(&data[..])
-                    .ok()?
-                    .read_to_end(&mut plain)
-                    .ok()?;
-                &plain
+            Err(why) => {
+                lost += 1;
+                collector.raw.warnings.push(chunk_lost(path, index, &why));
             }
-            // Anything else is left to the sequential reader, which says what it cannot read.
-            _ => return None,
-        };
-        if records.len() as u64 != header.uncompressed_size
-            || (header.uncompressed_crc != 0 && crc32fast::hash(records) != header.uncompressed_crc)
-        {
-            return None;
-        }
-        for (channel_id, log_time, data) in chunk_messages(records)? {
-            let channel = summary.channels.get(&channel_id)?;
-            collector.message(channel, log_time, data).ok()?;
-            messages += 1;
         }
         let (bar, done) = progress;
         let before = done.fetch_add(index.chunk_length, std::sync::atomic::Ordering::Relaxed);
         bar.advance(before + index.chunk_length);
     }
-    Some((collector, messages))
+    Some((collector, messages, lost))
 }
 
-/// The message records of an uncompressed chunk, borrowed: `(channel id, log_time, data)`.
-/// MCAP records are `opcode u8, length u64, body`; a message body is `channel_id u16,
-/// sequence u32, log_time u64, publish_time u64, data`. `None` on any damage.
-fn chunk_messages(records: &[u8]) -> Option<Vec<(u16, u64, &[u8])>> {
+/// Calls `each(channel id, log_time, data)` for the message records of an uncompressed chunk,
+/// in order, until it returns false. MCAP records are `opcode u8, length u64, body`; a message
+/// body is `channel_id u16, sequence u32, log_time u64, publish_time u64, data`. `None` on any
+/// damage.
+fn for_each_message<'a>(
+    records: &'a [u8],
+    mut each: impl FnMut(u16, u64, &'a [u8]) -> bool,
+) -> Option<()> {
     const MESSAGE: u8 = 0x05;
-    let mut out = Vec::new();
     let mut i = 0;
     while i < records.len() {
         let op = *records.get(i)?;
@@ -514,11 +591,13 @@ fn chunk_messages(records: &[u8]) -> Option<Vec<(u16, u64, &[u8])>> {
         if op == MESSAGE {
             let channel_id = u16::from_le_bytes(body.get(0..2)?.try_into().ok()?);
             let log_time = u64::from_le_bytes(body.get(6..14)?.try_into().ok()?);
-            out.push((channel_id, log_time, body.get(22..)?));
+            if !each(channel_id, log_time, body.get(22..)?) {
+                return Some(());
+            }
         }
         i = end;
     }
-    Some(out)
+    Some(())
 }
 
 /// The parallel reader for complete, indexed files; `None` sends the file to the sequential
@@ -546,7 +625,9 @@ fn read_indexed(
         .filter(|(_, c)| c.topic == TOPIC_FLUXGATES)
         .filter_map(|(id, _)| stats.channel_message_counts.get(id))
         .sum();
-    let reserve = usize::try_from(fluxgate_count).ok();
+    // A hint, never an allocation size: counts come from the file. No sample takes less than
+    // 8 bytes of it.
+    let reserve = usize::try_from(fluxgate_count.min(len / 8).min(100_000_000)).ok();
     let (first, second) = chunks.split_at(mid);
     let done = std::sync::atomic::AtomicU64::new(0);
     let (a, b) = std::thread::scope(|scope| {
@@ -560,7 +641,8 @@ fn read_indexed(
         let b = other.join().ok()?;
         Some((a?, b?))
     })?;
-    if a.1 + b.1 != expected {
+    // Every message is in a chunk, unless chunks were left out (each says so).
+    if a.2 + b.2 == 0 && a.1 + b.1 != expected {
         return None;
     }
     progress.advance(len);
