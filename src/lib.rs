@@ -4,7 +4,8 @@
 //! logs, [`sim`] simulates them, [`solve`] fits the two correction stages, [`coefficients`] is the
 //! file the survey logger reads and the one correction formula, [`link`] is the instrument's
 //! serial link (codec, port, emulator, recorder), [`coverage`] judges a ground rotation, and
-//! [`cli`] / [`terminal`] are the command line and its live views.
+//! [`cli`] / [`terminal`] are the command line and its live views; [`logfile`] keeps what went
+//! wrong where the desktop app's operator has no terminal.
 
 pub mod cli;
 pub mod coefficients;
@@ -15,6 +16,7 @@ pub mod geometry;
 pub mod gui;
 pub mod link;
 pub mod log;
+pub mod logfile;
 pub mod progress;
 pub mod sim;
 pub mod solve;

@@ -373,7 +373,10 @@ impl App {
                 self.ground.recording.text = new_recording_name(&self.settings.recording_folder);
                 self.ground.last_recording = Some(summary);
             }
-            Err(e) => self.error(format!("the recording could not be closed: {e}")),
+            Err(e) => {
+                ::log::error!("closing the recording: {e}");
+                self.error(format!("the recording could not be closed: {e}"));
+            }
         }
     }
 

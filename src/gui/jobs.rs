@@ -68,7 +68,10 @@ impl<T: Send + 'static> Job<T> {
                     work(thread_shared.as_ref(), &thread_cancel)
                 }))
                 .unwrap_or_else(|_| {
-                    Err("the job failed unexpectedly (a bug): see the terminal".into())
+                    Err(format!(
+                        "the job failed unexpectedly (a bug): {}",
+                        crate::logfile::where_to_look()
+                    ))
                 });
                 let _ = tx.send(outcome);
                 thread_shared.ctx.request_repaint();

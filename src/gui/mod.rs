@@ -348,6 +348,12 @@ impl eframe::App for Window {
 
 /// Opens the desktop window and runs it until it is closed.
 pub fn run() -> anyhow::Result<()> {
+    // Without a terminal, the log file is where a failure's details go.
+    if let Some(path) = crate::logfile::default_path()
+        && let Err(e) = crate::logfile::start(&path)
+    {
+        eprintln!("warning: no log file: {e}");
+    }
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_title("gradcal — gradiometer calibration")
