@@ -133,8 +133,8 @@ fn main() {
         owed += RATE_HZ / 60.0;
         let n = owed as usize;
         owed -= n as f64;
-        if let Some(s) = app.ground.session_mut() {
-            feed(s, n);
+        if let Some(mut s) = app.ground.session() {
+            feed(&mut s, n);
         }
         guide.push(frame(&ctx, &mut app, t));
         t += 1.0 / 60.0;

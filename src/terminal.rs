@@ -274,7 +274,7 @@ pub fn record(o: &RecordOptions) -> Result<()> {
         summary.samples,
         summary.duration_s,
         summary.path.display(),
-        summary.restarts_words(),
+        summary.gaps_words(),
         100.0 * x,
         100.0 * z,
         view.verdict(),

@@ -112,6 +112,13 @@ fn the_main_flow_from_emulator_to_exported_file() {
     });
     assert!(shows(&h, "100 % of a well-determined rotation"));
     click(&mut h, "Finish F7");
+    // The session thread closes the file; the window goes on meanwhile.
+    wait_until(
+        &mut h,
+        Duration::from_secs(30),
+        "the recording to close",
+        |h| h.state().ground.last_recording.is_some(),
+    );
     let recording = h
         .state()
         .ground
@@ -128,6 +135,9 @@ fn the_main_flow_from_emulator_to_exported_file() {
         &format!("recorded {} samples", recording.samples)
     ));
     click(&mut h, "Disconnect");
+    wait_until(&mut h, Duration::from_secs(30), "the link to close", |h| {
+        shows(h, "Connect")
+    });
 
     // 3. Import the fixture flight.
     click(&mut h, "2  Flight log");
@@ -221,6 +231,49 @@ fn the_main_flow_from_emulator_to_exported_file() {
         );
         assert!(shows(&h, &cell), "the results do not show {cell}");
     }
+}
+
+#[test]
+fn a_recording_goes_on_while_no_frame_is_drawn() {
+    // A minimized window: eframe stops drawing it. 60 s of the emulated rotation (at 25 times
+    // real time) go by without a single frame, and every sample is in the file.
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(app_in(dir.path(), 25.0));
+    h.step();
+    click(&mut h, "Connect");
+    wait_until(&mut h, Duration::from_secs(120), "the emulator", |h| {
+        shows(h, "connected: built-in emulator")
+    });
+    click(&mut h, "Start F5");
+    let start = h.state().ground.session().unwrap().recorded();
+    std::thread::sleep(Duration::from_secs_f64(60.0 / 25.0));
+    let (recorded, missing) = {
+        let s = h.state().ground.session().unwrap();
+        (s.recorded(), s.stats.missing_samples)
+    };
+    assert!(
+        recorded - start >= 2000,
+        "{} samples recorded in 60 s of instrument time with no frame drawn",
+        recorded - start
+    );
+    assert_eq!(missing, 0, "no sample missing");
+    click(&mut h, "Finish F7");
+    wait_until(
+        &mut h,
+        Duration::from_secs(30),
+        "the recording to close",
+        |h| h.state().ground.last_recording.is_some(),
+    );
+    let summary = h.state().ground.last_recording.clone().unwrap();
+    let log = gradcal::log::import(&summary.path).unwrap();
+    assert_eq!(log.t_s.len() as u64, summary.samples);
+    assert_eq!(
+        log.segments.len(),
+        1,
+        "no gap in the file: {:?}",
+        log.segments
+    );
+    assert!(summary.samples >= recorded);
 }
 
 #[test]

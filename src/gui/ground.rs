@@ -19,6 +19,7 @@ use super::{App, keys, plot, theme};
 use crate::coefficients::CoefficientFile;
 use crate::coverage::{self, Coverage, Verdict};
 use crate::link::emulator::{self, Faults, RunOptions, Stream};
+use crate::link::live::{LiveLink, Notice};
 use crate::link::recorder::RecordingSummary;
 use crate::link::serial::{self, PortInfo, Reader};
 use crate::link::session::{RecordState, Session};
@@ -95,13 +96,15 @@ impl Drop for Emulator {
     }
 }
 
-/// A live link: the reader thread (none when a session is shown without one, as in the frame
-/// benchmark), the emulator when it is the source, and the session they feed.
+/// A live link: the session on its own thread with the reader (or detached, as in the frame
+/// benchmark), and the emulator when it is the source.
 pub struct Connection {
-    pub session: Session,
-    reader: Option<Reader>,
+    live: LiveLink,
     emulator: Option<Emulator>,
 }
+
+/// What the link closing brings: the recording it finished, if one was open.
+type Closed = Option<std::io::Result<RecordingSummary>>;
 
 enum Link {
     Idle,
@@ -111,6 +114,8 @@ enum Link {
         since: Instant,
     },
     Connected(Box<Connection>),
+    /// Being closed on a thread (the reader stops and a recording is synced to disk).
+    Closing(Receiver<Closed>),
 }
 
 /// State of screen 1.
@@ -154,55 +159,52 @@ impl GroundPane {
     /// Shows `session` as if it were live (no reader behind it): for the frame benchmark.
     pub fn attach_session(&mut self, session: Session) {
         self.link = Link::Connected(Box::new(Connection {
-            session,
-            reader: None,
+            live: LiveLink::detached(session),
             emulator: None,
         }));
     }
 
-    pub fn session(&self) -> Option<&Session> {
+    /// The session, locked for a moment (its thread waits meanwhile).
+    pub fn session(&self) -> Option<std::sync::MutexGuard<'_, Session>> {
         match &self.link {
-            Link::Connected(c) => Some(&c.session),
-            _ => None,
-        }
-    }
-
-    pub fn session_mut(&mut self) -> Option<&mut Session> {
-        match &mut self.link {
-            Link::Connected(c) => Some(&mut c.session),
+            Link::Connected(c) => Some(c.live.session()),
             _ => None,
         }
     }
 
     /// Stage-1 coefficients to use for the live C_T from now on.
     pub fn set_coefficients(&mut self, file: CoefficientFile, from: String) -> anyhow::Result<()> {
-        if let Some(s) = self.session_mut() {
+        if let Some(mut s) = self.session() {
             s.set_coefficients(&file)?;
         }
         self.coefficients = Some((file, from));
         Ok(())
     }
 
-    /// Stops the link; a recording in progress is finished (what it had is kept).
-    pub fn disconnect(&mut self) -> Option<std::io::Result<RecordingSummary>> {
-        let link = std::mem::replace(&mut self.link, Link::Idle);
-        let Link::Connected(mut c) = link else {
-            return None;
-        };
-        if let Some(reader) = c.reader.take() {
-            for event in reader.stop() {
-                let _ = c.session.handle(event);
-            }
+    /// Stops the link and waits for it: a recording in progress is finished (what it had is
+    /// kept). For closing the app; the button closes without waiting ([`App::disconnect`]).
+    pub fn disconnect(&mut self) -> Closed {
+        match std::mem::replace(&mut self.link, Link::Idle) {
+            Link::Connected(c) => close(*c),
+            Link::Closing(done) => done.recv().ok().flatten(),
+            _ => None,
         }
-        drop(c.emulator.take());
-        c.session.finish_recording()
     }
+}
+
+/// Closes a connection: the session thread stops (a recording is finished), then the emulator.
+fn close(c: Connection) -> Closed {
+    let Connection { live, emulator } = c;
+    let result = live.stop();
+    drop(emulator);
+    result
 }
 
 impl App {
     /// Takes what the link brought since the last frame.
     pub(super) fn poll_ground(&mut self, ctx: &egui::Context) {
         let mut failure = None;
+        let mut finished = Vec::new();
         match &mut self.ground.link {
             Link::Idle => return,
             Link::Starting { path, since, .. } => match path.try_recv() {
@@ -212,7 +214,7 @@ impl App {
                         std::mem::replace(&mut self.ground.link, Link::Idle)
                     {
                         let label = format!("built-in emulator ({device})");
-                        match self.connect_to(&device, &label, Some(emulator)) {
+                        match self.connect_to(ctx, &device, &label, Some(emulator)) {
                             Ok(()) => self.info(format!("connected to the {label}")),
                             Err(e) => self.error(e),
                         }
@@ -225,22 +227,31 @@ impl App {
                 Err(_) => {}
             },
             Link::Connected(c) => {
-                if let Some(reader) = &c.reader {
-                    // A bounded number per frame keeps the frame short if the link floods.
-                    let events: Vec<_> = reader.events.try_iter().take(4096).collect();
-                    for event in events {
-                        if let Err(e) = c.session.handle(event) {
+                // The session runs on its own thread; here only what it has to say.
+                for notice in c.live.notices() {
+                    match notice {
+                        Notice::Finished(result) => finished.push(result),
+                        Notice::RecordingStopped(e) => {
                             failure = Some(format!("recording stopped: {e}"));
-                            break;
                         }
                     }
                 }
             }
+            Link::Closing(done) => {
+                if let Ok(result) = done.try_recv() {
+                    self.ground.link = Link::Idle;
+                    match result {
+                        Some(r) => self.recording_finished(r),
+                        None => self.info("disconnected"),
+                    }
+                }
+            }
+        }
+        for result in finished {
+            self.recording_finished(result);
         }
         if let Some(msg) = failure {
-            if matches!(self.ground.link, Link::Connected(_)) {
-                let _ = self.finish_recording();
-            } else {
+            if !matches!(self.ground.link, Link::Connected(_)) {
                 self.ground.link = Link::Idle;
             }
             self.error(msg);
@@ -250,6 +261,7 @@ impl App {
 
     fn connect_to(
         &mut self,
+        ctx: &egui::Context,
         device: &str,
         label: &str,
         emulator: Option<Emulator>,
@@ -257,15 +269,14 @@ impl App {
         let reader = Reader::start(device, self.settings.baud).map_err(|e| e.to_string())?;
         let session = Session::new(label, self.ground.coefficients.as_ref().map(|(c, _)| c))
             .map_err(|e| format!("{e:#}"))?;
-        self.ground.link = Link::Connected(Box::new(Connection {
-            session,
-            reader: Some(reader),
-            emulator,
-        }));
+        let ctx = ctx.clone();
+        let live = LiveLink::start(reader, session, move || ctx.request_repaint())
+            .map_err(|e| format!("cannot start the session thread: {e}"))?;
+        self.ground.link = Link::Connected(Box::new(Connection { live, emulator }));
         Ok(())
     }
 
-    fn connect(&mut self) {
+    fn connect(&mut self, ctx: &egui::Context) {
         match self.settings.source {
             Source::Serial => {
                 let port = self.settings.port.trim().to_string();
@@ -273,7 +284,7 @@ impl App {
                     self.error("choose a listed port or type the device path first");
                     return;
                 }
-                match self.connect_to(&port, &port, None) {
+                match self.connect_to(ctx, &port, &port, None) {
                     Ok(()) => self.info(format!("connected to {port}")),
                     Err(e) => self.error(e),
                 }
@@ -290,10 +301,23 @@ impl App {
         }
     }
 
+    /// Closes the link on a thread: the window goes on while a recording is synced.
     fn disconnect(&mut self) {
-        match self.ground.disconnect() {
-            Some(result) => self.recording_finished(result),
-            None => self.info("disconnected"),
+        let Link::Connected(c) = std::mem::replace(&mut self.ground.link, Link::Idle) else {
+            return;
+        };
+        let (tx, rx) = sync_channel(1);
+        let spawned = std::thread::Builder::new()
+            .name("closing-link".into())
+            .spawn(move || {
+                let _ = tx.send(close(*c));
+            });
+        match spawned {
+            Ok(_) => {
+                self.ground.link = Link::Closing(rx);
+                self.info("disconnecting…");
+            }
+            Err(e) => self.error(format!("cannot close the link: {e}")),
         }
     }
 
@@ -319,11 +343,13 @@ impl App {
             ));
             return;
         }
-        let Some(session) = self.ground.session_mut() else {
+        let Some(mut session) = self.ground.session() else {
             self.error("connect the instrument first");
             return;
         };
-        match session.start_recording(&path, total_field) {
+        let started = session.start_recording(&path, total_field);
+        drop(session);
+        match started {
             Ok(()) => {
                 if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
                     self.settings.recording_folder = dir.to_path_buf();
@@ -335,7 +361,7 @@ impl App {
     }
 
     fn toggle_pause(&mut self) {
-        let Some(session) = self.ground.session_mut() else {
+        let Some(mut session) = self.ground.session() else {
             return;
         };
         let pause = match session.state() {
@@ -343,7 +369,9 @@ impl App {
             RecordState::Paused => false,
             RecordState::Idle => return,
         };
-        match session.set_paused(pause) {
+        let result = session.set_paused(pause);
+        drop(session);
+        match result {
             Ok(()) => self.info(if pause {
                 "paused: samples are not recorded until you resume (F6)"
             } else {
@@ -353,10 +381,14 @@ impl App {
         }
     }
 
-    fn finish_recording(&mut self) -> Option<()> {
-        let result = self.ground.session_mut()?.finish_recording()?;
-        self.recording_finished(result);
-        Some(())
+    /// Asks the session thread to close the recording; the result arrives as a notice.
+    fn finish_recording(&mut self) {
+        if let Link::Connected(c) = &self.ground.link
+            && c.live.session().state() != RecordState::Idle
+        {
+            c.live.finish_recording();
+            self.info("finishing the recording…");
+        }
     }
 
     fn recording_finished(&mut self, result: std::io::Result<RecordingSummary>) {
@@ -368,7 +400,7 @@ impl App {
                     summary.samples,
                     summary.duration_s,
                     summary.path.display(),
-                    summary.restarts_words()
+                    summary.gaps_words()
                 ));
                 self.ground.recording.text = new_recording_name(&self.settings.recording_folder);
                 self.ground.last_recording = Some(summary);
@@ -477,13 +509,19 @@ impl App {
                     .add(egui::Button::new(RichText::new("Connect").size(18.0)).min_size(big))
                     .clicked()
                 {
-                    self.connect();
+                    self.connect(ui.ctx());
                 }
             }
             Link::Starting { .. } => {
                 ui.horizontal(|ui| {
                     ui.spinner();
                     ui.label("starting the emulator…");
+                });
+            }
+            Link::Closing(_) => {
+                ui.horizontal(|ui| {
+                    ui.spinner();
+                    ui.label("disconnecting (closing the recording)…");
                 });
             }
             Link::Connected(_) => {
@@ -495,8 +533,8 @@ impl App {
                 }
             }
         }
-        if let Link::Connected(c) = &mut self.ground.link {
-            link_status(ui, &mut c.session);
+        if let Link::Connected(c) = &self.ground.link {
+            link_status(ui, &mut c.live.session());
         }
     }
 
@@ -546,7 +584,7 @@ impl App {
 
     /// The recording's main actions: big, at the top of the guide, on F5/F6/F7.
     fn actions_ui(&mut self, ui: &mut egui::Ui) {
-        let state = self.ground.session().map(Session::state);
+        let state = self.ground.session().map(|s| s.state());
         let connected = state.is_some();
         let idle = state.is_none_or(|s| s == RecordState::Idle);
         let big = vec2(150.0, 54.0);
@@ -599,12 +637,13 @@ impl App {
 
     fn guide_ui(&mut self, ui: &mut egui::Ui) {
         self.actions_ui(ui);
-        let Link::Connected(c) = &mut self.ground.link else {
+        let Link::Connected(c) = &self.ground.link else {
             ui.heading("Rotation guide");
             ui.label("Connect the instrument (or the built-in emulator) to begin. Then press Start, and turn the instrument slowly through as many orientations as you can: the maps fill where its axes have pointed, and the guide says which way to turn next.");
             return;
         };
-        let s = &mut c.session;
+        let mut session = c.live.session();
+        let s = &mut *session;
         let recording = s.state();
         ui.heading(match recording {
             RecordState::Idle => "Rotation guide: not recording (Start, F5)".to_string(),
@@ -619,6 +658,13 @@ impl App {
                 self.ground.recording.text
             ),
         });
+        let gaps = s.recording_gaps();
+        if !gaps.is_empty() {
+            ui.colored_label(
+                ui.visuals().warn_fg_color,
+                RichText::new(format!("So far: {}.", gaps.trim_start_matches("; "))).strong(),
+            );
+        }
         let progress = s.coverage.progress() as f32;
         ui.add(
             egui::ProgressBar::new(progress).desired_height(34.0).text(
@@ -706,18 +752,24 @@ impl App {
                     .map(|c| format!(": {c:.2} nT/m"))
                     .unwrap_or_default()
             ));
-            // Decimated first, so only the plotted points are shifted to start at 0.
+            // Decimated first, so only the plotted points are shifted to start at 0; each run
+            // between gaps is its own line.
             let t0 = s.ct_trace.first().map_or(0.0, |p| p[0]);
-            let mut points = plot::decimate(&s.ct_trace, plot::MAX_POINTS);
-            points.iter_mut().for_each(|p| p[0] -= t0);
+            let mut runs = plot::runs(&s.ct_trace, plot::MAX_POINTS);
+            runs.iter_mut().flatten().for_each(|p| p[0] -= t0);
+            let color = ui.visuals().text_color();
             egui_plot::Plot::new("live-ct")
                 .y_axis_min_width(56.0)
                 .y_grid_spacer(plot::grid_1_2_5)
                 .height(170.0)
                 .allow_scroll(false)
-                .x_axis_label("instrument clock since connecting, s")
+                .x_axis_label("instrument clock since connecting, s (gaps left blank)")
                 .y_axis_label("C_T, nT/m")
-                .show(ui, |p| p.line(egui_plot::Line::new("C_T", points)));
+                .show(ui, |p| {
+                    for run in runs {
+                        p.line(egui_plot::Line::new("C_T", run).color(color));
+                    }
+                });
         }
     }
 }

@@ -37,6 +37,20 @@ pub fn decimate(points: &[[f64; 2]], max_points: usize) -> Vec<[f64; 2]> {
     out
 }
 
+/// The runs of `points` between NaN values (the gaps of a live trace), each decimated to its
+/// share of `max_points`: drawn as separate lines, a gap is never bridged.
+pub fn runs(points: &[[f64; 2]], max_points: usize) -> Vec<Vec<[f64; 2]>> {
+    let pieces: Vec<&[[f64; 2]]> = points
+        .split(|p| p[1].is_nan())
+        .filter(|r| !r.is_empty())
+        .collect();
+    let total: usize = pieces.iter().map(|r| r.len()).sum::<usize>().max(1);
+    pieces
+        .into_iter()
+        .map(|r| decimate(r, (max_points * r.len() / total).max(2)))
+        .collect()
+}
+
 /// `decimate` of the series `(x[i], y(i))`.
 pub fn decimated(x: &[f64], y: impl Fn(usize) -> f64, max_points: usize) -> Vec<[f64; 2]> {
     let points: Vec<[f64; 2]> = x.iter().enumerate().map(|(i, &x)| [x, y(i)]).collect();
@@ -91,6 +105,22 @@ pub fn grid_1_2_5(input: egui_plot::GridInput) -> Vec<egui_plot::GridMark> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_gap_splits_the_trace_into_runs() {
+        let points = [
+            [0.0, 1.0],
+            [1.0, 2.0],
+            [2.0, f64::NAN],
+            [3.0, 4.0],
+            [4.0, 5.0],
+        ];
+        let r = runs(&points, 100);
+        assert_eq!(
+            r,
+            vec![vec![[0.0, 1.0], [1.0, 2.0]], vec![[3.0, 4.0], [4.0, 5.0]]]
+        );
+    }
 
     #[test]
     fn the_envelope_keeps_every_extreme_and_the_order() {

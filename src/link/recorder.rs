@@ -25,17 +25,38 @@ pub struct RecordingSummary {
     /// Times the instrument restarted (its clock went back): the samples after a restart are
     /// kept as a new segment, their times moved on past the ones before.
     pub restarts: u64,
+    /// Breaks in the instrument's sequence numbers while recording, and the samples they miss.
+    pub gaps: u64,
+    pub missing_samples: u64,
+    /// Samples that report a fluxgate over range (kept as gaps).
+    pub over_range: u64,
     pub duration_s: f64,
 }
 
 impl RecordingSummary {
-    /// What the instrument's restarts mean, for the summary line ("" when none).
-    pub fn restarts_words(&self) -> String {
-        match self.restarts {
-            0 => String::new(),
-            1 => "; the instrument restarted once: the samples after it are a new segment".into(),
-            n => format!("; the instrument restarted {n} times: each restart begins a new segment"),
+    /// What the recording lacks, for the summary line ("" when nothing): gaps in the
+    /// instrument's samples, over-range samples, restarts.
+    pub fn gaps_words(&self) -> String {
+        let mut out = String::new();
+        if self.gaps > 0 {
+            out += &format!(
+                "; {} gaps in the instrument's samples ({} missing)",
+                self.gaps, self.missing_samples
+            );
         }
+        if self.over_range > 0 {
+            out += &format!("; {} samples over range (kept as gaps)", self.over_range);
+        }
+        match self.restarts {
+            0 => {}
+            1 => out += "; the instrument restarted once: the samples after it are a new segment",
+            n => {
+                out += &format!(
+                    "; the instrument restarted {n} times: each restart begins a new segment"
+                )
+            }
+        }
+        out
     }
 }
 
@@ -50,6 +71,7 @@ pub struct Recorder {
     last_received_us: Option<u64>,
     /// Added to the instrument's clock after restarts, so log times never go back.
     shift_us: u64,
+    last_seq: Option<u32>,
     last_flush: Instant,
 }
 
@@ -94,6 +116,7 @@ impl Recorder {
             last_t_us: None,
             last_received_us: None,
             shift_us: 0,
+            last_seq: None,
             last_flush: Instant::now(),
         })
     }
@@ -128,6 +151,15 @@ impl Recorder {
         {
             self.summary.restarts += 1;
             self.shift_us = (last + 1_000_000).saturating_sub(s.t_us);
+        } else if let Some(prev) = self.last_seq
+            && s.seq != prev.wrapping_add(1)
+        {
+            self.summary.gaps += 1;
+            self.summary.missing_samples += u64::from(s.seq.wrapping_sub(prev).wrapping_sub(1));
+        }
+        self.last_seq = Some(s.seq);
+        if s.status & super::frame::STATUS_OVER_RANGE != 0 {
+            self.summary.over_range += 1;
         }
         self.last_received_us = Some(s.t_us);
         let t_us = s.t_us.saturating_add(self.shift_us);
@@ -167,6 +199,11 @@ impl Recorder {
     /// Samples so far.
     pub fn samples(&self) -> u64 {
         self.summary.samples
+    }
+
+    /// The recording so far (samples, gaps, restarts).
+    pub fn summary(&self) -> &RecordingSummary {
+        &self.summary
     }
 
     /// Writes the summary section and closes the file.
@@ -215,7 +252,7 @@ mod tests {
         let summary = rec.finish().unwrap();
         assert_eq!(summary.samples, 500);
         assert_eq!(summary.restarts, 1);
-        assert!(summary.restarts_words().contains("restarted once"));
+        assert!(summary.gaps_words().contains("restarted once"));
         let log = crate::log::import(&path).expect("the recording imports");
         assert_eq!(log.t_s.len(), 500);
         assert_eq!(log.segments, vec![0..300, 300..500]);

@@ -180,6 +180,11 @@ impl Reader {
     fn shutdown(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
         if let Some(h) = self.handle.take() {
+            // A thread blocked on a full channel finishes only once the channel has room.
+            while !h.is_finished() {
+                let _ = self.events.try_iter().count();
+                std::thread::sleep(Duration::from_millis(5));
+            }
             let _ = h.join();
         }
     }

@@ -111,8 +111,9 @@ pub struct Session {
     /// Coverage of the recorded samples.
     pub coverage: Coverage,
     /// (instrument time s, C_T nT/m) of every sample since connecting, when coefficients are
-    /// known.
+    /// known; a NaN value marks a gap.
     pub ct_trace: Vec<[f64; 2]>,
+    last_seq: Option<u32>,
     live: Option<LiveTensor>,
     recorder: Option<Recorder>,
     paused: bool,
@@ -138,6 +139,7 @@ impl Session {
             latest: None,
             coverage: Coverage::new(),
             ct_trace: Vec::new(),
+            last_seq: None,
             live,
             recorder: None,
             paused: false,
@@ -200,13 +202,27 @@ impl Session {
 
     /// Closes the recording; `None` when none was open.
     pub fn finish_recording(&mut self) -> Option<std::io::Result<RecordingSummary>> {
+        self.detach_recording().map(Recorder::finish)
+    }
+
+    /// Takes the recording out of the session (it records no more), for the caller to close
+    /// where waiting for the disk does no harm.
+    pub fn detach_recording(&mut self) -> Option<Recorder> {
         self.paused = false;
-        self.recorder.take().map(Recorder::finish)
+        self.recorder.take()
     }
 
     /// Samples in the current recording.
     pub fn recorded(&self) -> u64 {
         self.recorder.as_ref().map_or(0, Recorder::samples)
+    }
+
+    /// What the current recording lacks so far, in words ("" when nothing).
+    pub fn recording_gaps(&self) -> String {
+        self.recorder
+            .as_ref()
+            .map(|r| r.summary().gaps_words())
+            .unwrap_or_default()
     }
 
     /// Takes one event of the reader.
@@ -215,6 +231,16 @@ impl Session {
         match event {
             LinkEvent::Samples(samples, _) => {
                 for s in &samples {
+                    // A lost or over-range sample breaks the trace: a NaN point, which plots
+                    // as a gap, never a line across it.
+                    let gap = self
+                        .last_seq
+                        .is_some_and(|last| s.seq != last.wrapping_add(1))
+                        || !sample_is_valid(s);
+                    self.last_seq = Some(s.seq);
+                    if gap && self.ct_trace.last().is_some_and(|p| !p[1].is_nan()) {
+                        self.ct_trace.push([s.t_us as f64 * 1e-6, f64::NAN]);
+                    }
                     let g_mid = self.live.as_mut().and_then(|l| l.push(s));
                     if let Some(ct) = self.live.as_ref().and_then(|l| l.now)
                         && g_mid.is_some()
