@@ -115,6 +115,9 @@ pub struct Session {
     pub ct_trace: Vec<[f64; 2]>,
     last_seq: Option<u32>,
     live: Option<LiveTensor>,
+    /// The stage-1 coefficients, for checking that the solve accepts the recording.
+    stage1: Option<CoefficientFile>,
+    check: Check,
     recorder: Option<Recorder>,
     paused: bool,
     rate: (Instant, u64, f64),
@@ -125,6 +128,7 @@ impl Session {
     /// A session on `port`, with stage-1 coefficients for live C_T and the predicted stage-2
     /// uncertainty when given.
     pub fn new(port: &str, coefficients: Option<&CoefficientFile>) -> anyhow::Result<Session> {
+        let stage1 = coefficients.cloned();
         let live = match coefficients {
             Some(file) => Some(LiveTensor::new(Corrector::new(file)?)),
             None => None,
@@ -141,6 +145,8 @@ impl Session {
             ct_trace: Vec::new(),
             last_seq: None,
             live,
+            stage1,
+            check: Check::None,
             recorder: None,
             paused: false,
             rate: (Instant::now(), 0, 0.0),
@@ -157,6 +163,8 @@ impl Session {
     /// restarts, since it depends on them).
     pub fn set_coefficients(&mut self, file: &CoefficientFile) -> anyhow::Result<()> {
         self.live = Some(LiveTensor::new(Corrector::new(file)?));
+        self.stage1 = Some(file.clone());
+        self.check = Check::None;
         self.ct_trace.clear();
         if self.recorder.is_none() {
             self.coverage = Coverage::new();
@@ -185,6 +193,7 @@ impl Session {
         self.recorder = Some(recorder);
         self.paused = false;
         self.coverage = Coverage::new();
+        self.check = Check::None;
         if let Some(l) = &mut self.live {
             (l.count, l.mean, l.m2) = (0, 0.0, 0.0);
         }
@@ -272,6 +281,7 @@ impl Session {
                 if let Some(s) = samples.last() {
                     self.latest = Some(*s);
                 }
+                self.update_check();
             }
             LinkEvent::Info(json) => {
                 if let Ok(info) = serde_json::from_str::<crate::log::InstrumentInfo>(&json) {
@@ -326,10 +336,96 @@ impl Session {
         })
     }
 
-    /// Whether the recording is enough, or the next motion in words.
+    /// Whether the recording is enough, or the next motion in words. With stage-1
+    /// coefficients, "enough" is what the solve itself says of the recording so far
+    /// ([`crate::solve::check_ground`]): the coverage asks for it, and until it answers, or
+    /// when it refuses, the verdict says so.
     pub fn verdict(&self) -> Verdict {
-        self.coverage.verdict()
+        match self.coverage.verdict() {
+            Verdict::Enough if self.stage1.is_some() => match &self.check {
+                Check::Done { result: Ok(()), .. } => Verdict::Enough,
+                Check::Done {
+                    result: Err(why), ..
+                } => Verdict::NotYet(format!(
+                    "The coverage looks enough, but the solve refuses the recording so far: {why}"
+                )),
+                _ => Verdict::NotYet(
+                    "The coverage looks enough: checking that the solve accepts it…".to_string(),
+                ),
+            },
+            v => v,
+        }
     }
+
+    /// Starts or collects the solve's check of the recording when the coverage says enough:
+    /// once, and again after [`RECHECK_SAMPLES`] more samples when it refused.
+    fn update_check(&mut self) {
+        if let Check::Running { result, samples } = &self.check
+            && let Ok(r) = result.try_recv()
+        {
+            self.check = Check::Done {
+                result: r,
+                samples: *samples,
+            };
+        }
+        let recorded = self.recorded();
+        let due = match &self.check {
+            Check::None => true,
+            Check::Done {
+                result: Err(_),
+                samples,
+            } => recorded >= samples + RECHECK_SAMPLES,
+            _ => false,
+        };
+        if !due || self.state() != RecordState::Recording {
+            return;
+        }
+        if self.coverage.verdict() != Verdict::Enough {
+            return;
+        }
+        let (Some(stage1), Some(recorder)) = (self.stage1.clone(), self.recorder.as_mut()) else {
+            return;
+        };
+        // What was recorded is in the file once flushed; the check reads it there.
+        if recorder.flush().is_err() {
+            return;
+        }
+        let path = recorder.summary().path.clone();
+        let (tx, rx) = std::sync::mpsc::sync_channel(1);
+        let spawned = std::thread::Builder::new()
+            .name("check-recording".into())
+            .spawn(move || {
+                let result = crate::log::import(&path)
+                    .map_err(|e| e.to_string())
+                    .and_then(|log| {
+                        crate::solve::check_ground(&log, &stage1, &Default::default())
+                            .map_err(|e| e.to_string())
+                    });
+                let _ = tx.send(result);
+            });
+        if spawned.is_ok() {
+            self.check = Check::Running {
+                result: rx,
+                samples: recorded,
+            };
+        }
+    }
+}
+
+/// After a refused check, the recording is checked again this many samples later.
+const RECHECK_SAMPLES: u64 = 400;
+
+/// The solve's check of the recording so far.
+enum Check {
+    None,
+    Running {
+        result: std::sync::mpsc::Receiver<Result<(), String>>,
+        samples: u64,
+    },
+    Done {
+        result: Result<(), String>,
+        samples: u64,
+    },
 }
 
 #[cfg(test)]
@@ -401,5 +497,56 @@ mod tests {
         assert_eq!(gaps, over);
         let in_segments: usize = log.segments.iter().map(|s| s.len()).sum();
         assert_eq!(in_segments, 400 - over);
+    }
+
+    #[test]
+    fn enough_is_what_the_solve_says_of_the_recording() {
+        // With stage-1 coefficients the guide's "enough" waits for the solve's own check of the
+        // recording so far; once it says enough, the recording is accepted.
+        let flight = crate::log::import(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/flight.mcap"),
+        )
+        .unwrap();
+        let s1 = crate::solve::stage1::solve(
+            &flight,
+            &Default::default(),
+            &crate::progress::Silent,
+            &Default::default(),
+        )
+        .unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("g.mcap");
+        let mut stream = Stream::new(sim::Kind::Ground, 1, 40.0, 600.0, Faults::default());
+        let mut session = Session::new("test", Some(&s1.coefficients)).unwrap();
+        session
+            .start_recording(&path, stream.site_total_field_nt())
+            .unwrap();
+        let mut checking_seen = false;
+        for _ in 0..24_000 / 40 {
+            let samples = (0..40).map(|_| stream.next_sample()).collect();
+            session
+                .handle(LinkEvent::Samples(samples, Instant::now()))
+                .unwrap();
+            match session.verdict() {
+                Verdict::Enough => break,
+                Verdict::NotYet(why) if why.contains("checking") => {
+                    checking_seen = true;
+                    // The check runs on its own thread: give it time.
+                    std::thread::sleep(std::time::Duration::from_millis(20));
+                }
+                Verdict::NotYet(_) => {}
+            }
+        }
+        assert_eq!(
+            session.verdict(),
+            Verdict::Enough,
+            "after {} samples",
+            session.recorded()
+        );
+        assert!(checking_seen, "the coverage asked the solve first");
+        let summary = session.finish_recording().unwrap().unwrap();
+        let log = crate::log::import(&summary.path).unwrap();
+        crate::solve::check_ground(&log, &s1.coefficients, &Default::default())
+            .expect("the solve accepts what the guide called enough");
     }
 }

@@ -18,7 +18,7 @@ use serde::Serialize;
 use crate::coefficients::CoefficientFile;
 use crate::geometry::Component;
 use crate::log::Log;
-use crate::progress::{Cancel, Progress};
+use crate::progress::{self, Cancel, Progress};
 
 /// Why a stage could not produce coefficients. Each says what the data lack.
 #[derive(Debug, thiserror::Error)]
@@ -326,6 +326,86 @@ fn file_entry(log: &Log) -> serde_json::Value {
     serde_json::json!({ "file": name, "sha256": sha, "samples": log.t_s.len() })
 }
 
+/// The one decision on a ground rotation: which ground model it gives (the full-tensor mixing
+/// when the data determine it), and whether its scales are known well enough to export. The
+/// calibration and the recording's check ([`check_ground`]) both come here.
+fn ground_model(
+    ground: &Log,
+    s2: &stage2::Stage2,
+    settings: &stage2::Settings,
+    baseline_sigma: f64,
+) -> Result<(Option<full_tensor::MixingFit>, Vec<String>), SolveError> {
+    let where_ = ground.source.display();
+    let model = settings.ground_model;
+    let mut model_warnings = Vec::new();
+    let full = if model == stage2::GroundModel::ScaleOnly {
+        None
+    } else {
+        match full_tensor_stage(s2, settings, baseline_sigma) {
+            Ok(fit) => Some(fit),
+            Err(why) if model == stage2::GroundModel::FullTensor => {
+                return Err(SolveError::Unsolvable(format!("{where_}: {why}")));
+            }
+            Err(why) => {
+                model_warnings.push(format!("kept the scale-only ground model: {why}"));
+                None
+            }
+        }
+    };
+    // The gate: the exported scales must be known well enough, and every exported number
+    // must be one (a NaN anywhere refuses, whatever its sign).
+    let (exported_p, exported_sigma) = match &full {
+        Some(f) => (f.mixing.diagonal(), f.sigma.diagonal()),
+        None => (s2.p, std::array::from_fn(|i| s2.report.scales[i].sigma)),
+    };
+    let max = settings.max_p_uncertainty;
+    let relative: [f64; 6] = std::array::from_fn(|i| exported_sigma[i] / exported_p[i]);
+    let failing = (0..6)
+        .filter(|&i| !(exported_p[i] > 0.0 && relative[i] <= max))
+        .max_by(|&a, &b| relative[a].abs().total_cmp(&relative[b].abs()));
+    if let Some(worst) = failing {
+        return Err(SolveError::Unsolvable(format!(
+            "the ground rotation in {where_} does not determine the scales well enough: p_{} = {:.5} +- {:.3} % (at most {:.3} % accepted): {}",
+            &Component::ALL[worst].name()[1..],
+            exported_p[worst],
+            100.0 * relative[worst],
+            100.0 * max,
+            diagnose_refusal(s2, full.as_ref(), worst, settings)
+        )));
+    }
+    if let Some(f) = &full {
+        let all_finite = [&f.mixing, &f.sigma]
+            .iter()
+            .flat_map(|m| m.x.iter().chain(m.z.iter()).flatten())
+            .all(|v| v.is_finite());
+        if !all_finite {
+            return Err(SolveError::Unsolvable(format!(
+                "{where_}: the full-tensor fit gave a term that is not a number; the data do not determine it"
+            )));
+        }
+    }
+    Ok((full, model_warnings))
+}
+
+/// Whether a ground rotation (a recording so far) would be accepted with these stage-1
+/// coefficients: the same decision as [`calibrate`]'s, so a guide that says "enough" after
+/// this says what the solve will do.
+pub fn check_ground(
+    ground: &Log,
+    stage1: &CoefficientFile,
+    settings: &stage2::Settings,
+) -> Result<(), SolveError> {
+    let s2 = stage2::solve(
+        ground,
+        stage1,
+        settings,
+        &progress::Silent,
+        &Cancel::default(),
+    )?;
+    let baseline_sigma = stage2::baseline_scale_sigma(settings, stage1);
+    ground_model(ground, &s2, settings, baseline_sigma).map(|_| ())
+}
+
 /// Runs stage 1 on the flight, stage 2 on the ground rotation, and folds the scales in.
 pub fn calibrate(
     flight: &Log,
@@ -347,61 +427,13 @@ pub fn calibrate(
         (solved, hashes.join().expect("hashing does not panic"))
     });
     let (s1, s2) = solved?;
-    let where_ = ground.source.display();
     let mut scale_only = s1.coefficients.clone();
     for c in Component::ALL {
         scale_only.components.get_mut(c).scale = s2.p[c.index()];
     }
     let mut warnings: Vec<String> = flight.warnings.clone();
-    let model = settings.stage2.ground_model;
     let baseline_sigma = stage2::baseline_scale_sigma(&settings.stage2, &s1.coefficients);
-    let mut model_warnings = Vec::new();
-    let full = if model == stage2::GroundModel::ScaleOnly {
-        None
-    } else {
-        match full_tensor_stage(&s2, &settings.stage2, baseline_sigma) {
-            Ok(fit) => Some(fit),
-            Err(why) if model == stage2::GroundModel::FullTensor => {
-                return Err(SolveError::Unsolvable(format!("{where_}: {why}")));
-            }
-            Err(why) => {
-                model_warnings.push(format!("kept the scale-only ground model: {why}"));
-                None
-            }
-        }
-    };
-    // The gate: the exported scales must be known well enough, and every exported number
-    // must be one (a NaN anywhere refuses, whatever its sign).
-    let (exported_p, exported_sigma) = match &full {
-        Some(f) => (f.mixing.diagonal(), f.sigma.diagonal()),
-        None => (s2.p, std::array::from_fn(|i| s2.report.scales[i].sigma)),
-    };
-    let max = settings.stage2.max_p_uncertainty;
-    let relative: [f64; 6] = std::array::from_fn(|i| exported_sigma[i] / exported_p[i]);
-    let failing = (0..6)
-        .filter(|&i| !(exported_p[i] > 0.0 && relative[i] <= max))
-        .max_by(|&a, &b| relative[a].abs().total_cmp(&relative[b].abs()));
-    if let Some(worst) = failing {
-        return Err(SolveError::Unsolvable(format!(
-            "the ground rotation in {where_} does not determine the scales well enough: p_{} = {:.5} +- {:.3} % (at most {:.3} % accepted): {}",
-            &Component::ALL[worst].name()[1..],
-            exported_p[worst],
-            100.0 * relative[worst],
-            100.0 * max,
-            diagnose_refusal(&s2, full.as_ref(), worst, &settings.stage2)
-        )));
-    }
-    if let Some(f) = &full {
-        let all_finite = [&f.mixing, &f.sigma]
-            .iter()
-            .flat_map(|m| m.x.iter().chain(m.z.iter()).flatten())
-            .all(|v| v.is_finite());
-        if !all_finite {
-            return Err(SolveError::Unsolvable(format!(
-                "{where_}: the full-tensor fit gave a term that is not a number; the data do not determine it"
-            )));
-        }
-    }
+    let (full, mut model_warnings) = ground_model(ground, &s2, &settings.stage2, baseline_sigma)?;
     let (coefficients, ground_model, frame_source, offset_change) = match &full {
         Some(f) => (
             full_tensor::fold(&s1.coefficients, &f.mixing),
