@@ -18,12 +18,12 @@ use crate::solve::stage1::{self, Selection};
 pub struct FlightData {
     pub log: Arc<Log>,
     t0: f64,
-    /// (time since start s, altitude m), decimated.
-    altitude: Vec<[f64; 2]>,
+    /// (time since start s, altitude m), decimated, run by run between gaps.
+    altitude: Vec<Vec<[f64; 2]>>,
     /// (longitude, latitude), thinned.
     track: Vec<[f64; 2]>,
-    /// Raw components (uncorrected differences over the baselines), decimated.
-    raw: Vec<Vec<[f64; 2]>>,
+    /// Raw components (uncorrected differences over the baselines), decimated, run by run.
+    raw: Vec<Vec<Vec<[f64; 2]>>>,
     /// The baselines came from Settings (the log has no instrument info).
     baselines_from_settings: bool,
 }
@@ -33,11 +33,17 @@ fn prepare(mut log: Log, settings_baselines: (f64, f64)) -> FlightData {
         super::settings::baselines_when_missing(&mut log, settings_baselines);
     let t0 = log.t_s.first().copied().unwrap_or(0.0);
     let rel: Vec<f64> = log.t_s.iter().map(|t| t - t0).collect();
+    // A step over 1.5 sample periods is a gap (SPEC 2.1): the lines stop there.
+    let max_gap = 1.5 / log.sample_rate_hz;
+    let series = |y: &dyn Fn(usize) -> f64| {
+        let points: Vec<[f64; 2]> = rel.iter().enumerate().map(|(i, &x)| [x, y(i)]).collect();
+        plot::runs(&points, max_gap, plot::MAX_POINTS)
+    };
     let (altitude, track) = match &log.position {
         Some(p) => {
             let stride = (p.len() / plot::MAX_POINTS).max(1);
             (
-                plot::decimated(&rel, |i| p[i][2], plot::MAX_POINTS),
+                series(&|i| p[i][2]),
                 p.iter().step_by(stride).map(|q| [q[1], q[0]]).collect(),
             )
         }
@@ -51,7 +57,7 @@ fn prepare(mut log: Log, settings_baselines: (f64, f64)) -> FlightData {
         .collect();
     let raw = Component::ALL
         .iter()
-        .map(|c| plot::decimated(&rel, |i| raw_all[i][c.index()], plot::MAX_POINTS))
+        .map(|c| series(&|i| raw_all[i][c.index()]))
         .collect();
     FlightData {
         log: Arc::new(log),
@@ -365,7 +371,7 @@ impl App {
                     .y_axis_label("altitude, m")
                     .show(&mut cols[0], |p| {
                         spans(p);
-                        p.line(egui_plot::Line::new("altitude", data.altitude.clone()));
+                        plot::lines(p, "altitude", plot::COMPONENT_COLORS[0], &data.altitude);
                     });
                 cols[1].label("Track");
                 // A degree of longitude is cos(latitude) of one of latitude.
@@ -393,8 +399,12 @@ impl App {
             .y_axis_label("nT/m")
             .show(ui, |p| {
                 spans(p);
-                for (c, points) in Component::ALL.iter().zip(&data.raw) {
-                    p.line(egui_plot::Line::new(c.name(), points.clone()));
+                for ((c, runs), color) in Component::ALL
+                    .iter()
+                    .zip(&data.raw)
+                    .zip(plot::COMPONENT_COLORS)
+                {
+                    plot::lines(p, c.name(), color, runs);
                 }
             });
     }

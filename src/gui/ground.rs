@@ -755,7 +755,7 @@ impl App {
             // Decimated first, so only the plotted points are shifted to start at 0; each run
             // between gaps is its own line.
             let t0 = s.ct_trace.first().map_or(0.0, |p| p[0]);
-            let mut runs = plot::runs(&s.ct_trace, plot::MAX_POINTS);
+            let mut runs = plot::runs(&s.ct_trace, f64::INFINITY, plot::MAX_POINTS);
             runs.iter_mut().flatten().for_each(|p| p[0] -= t0);
             let color = ui.visuals().text_color();
             egui_plot::Plot::new("live-ct")
@@ -765,11 +765,7 @@ impl App {
                 .allow_scroll(false)
                 .x_axis_label("instrument clock since connecting, s (gaps left blank)")
                 .y_axis_label("C_T, nT/m")
-                .show(ui, |p| {
-                    for run in runs {
-                        p.line(egui_plot::Line::new("C_T", run).color(color));
-                    }
-                });
+                .show(ui, |p| plot::lines(p, "C_T", color, &runs));
         }
     }
 }

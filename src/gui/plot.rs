@@ -37,13 +37,27 @@ pub fn decimate(points: &[[f64; 2]], max_points: usize) -> Vec<[f64; 2]> {
     out
 }
 
-/// The runs of `points` between NaN values (the gaps of a live trace), each decimated to its
-/// share of `max_points`: drawn as separate lines, a gap is never bridged.
-pub fn runs(points: &[[f64; 2]], max_points: usize) -> Vec<Vec<[f64; 2]>> {
-    let pieces: Vec<&[[f64; 2]]> = points
-        .split(|p| p[1].is_nan())
-        .filter(|r| !r.is_empty())
-        .collect();
+/// The runs of `points` (x increasing) between gaps, each decimated to its share of
+/// `max_points`: a NaN value, or a step in x over `max_gap`, ends a run. Drawn as separate
+/// lines, a gap is never bridged.
+pub fn runs(points: &[[f64; 2]], max_gap: f64, max_points: usize) -> Vec<Vec<[f64; 2]>> {
+    let mut pieces: Vec<&[[f64; 2]]> = Vec::new();
+    let mut start = 0;
+    for i in 0..=points.len() {
+        let ends = i == points.len()
+            || points[i][1].is_nan()
+            || (i > start && points[i][0] - points[i - 1][0] > max_gap);
+        if ends {
+            if i > start {
+                pieces.push(&points[start..i]);
+            }
+            start = if i < points.len() && points[i][1].is_nan() {
+                i + 1
+            } else {
+                i
+            };
+        }
+    }
     let total: usize = pieces.iter().map(|r| r.len()).sum::<usize>().max(1);
     pieces
         .into_iter()
@@ -51,11 +65,27 @@ pub fn runs(points: &[[f64; 2]], max_points: usize) -> Vec<Vec<[f64; 2]>> {
         .collect()
 }
 
-/// `decimate` of the series `(x[i], y(i))`.
-pub fn decimated(x: &[f64], y: impl Fn(usize) -> f64, max_points: usize) -> Vec<[f64; 2]> {
-    let points: Vec<[f64; 2]> = x.iter().enumerate().map(|(i, &x)| [x, y(i)]).collect();
-    decimate(&points, max_points)
+/// Lines of one series drawn run by run, in one colour and under one name.
+pub fn lines(
+    plot: &mut egui_plot::PlotUi<'_>,
+    name: &str,
+    color: eframe::egui::Color32,
+    runs: &[Vec<[f64; 2]>],
+) {
+    for run in runs {
+        plot.line(egui_plot::Line::new(name, run.clone()).color(color));
+    }
 }
+
+/// Colours of the six components' lines, told apart in both themes.
+pub const COMPONENT_COLORS: [eframe::egui::Color32; 6] = [
+    eframe::egui::Color32::from_rgb(31, 119, 180),
+    eframe::egui::Color32::from_rgb(230, 110, 0),
+    eframe::egui::Color32::from_rgb(44, 160, 44),
+    eframe::egui::Color32::from_rgb(214, 39, 40),
+    eframe::egui::Color32::from_rgb(148, 103, 189),
+    eframe::egui::Color32::from_rgb(140, 86, 75),
+];
 
 /// Grid marks at round numbers of a 1-2-5 series (egui_plot's default is powers of ten, which leaves a short
 /// axis over a narrow range, like C_T's, with one number or none).
@@ -115,11 +145,14 @@ mod tests {
             [3.0, 4.0],
             [4.0, 5.0],
         ];
-        let r = runs(&points, 100);
+        let r = runs(&points, f64::INFINITY, 100);
         assert_eq!(
             r,
             vec![vec![[0.0, 1.0], [1.0, 2.0]], vec![[3.0, 4.0], [4.0, 5.0]]]
         );
+        // A step in x over the gap length ends a run too.
+        let points = [[0.0, 1.0], [1.0, 2.0], [5.0, 3.0], [6.0, 4.0]];
+        assert_eq!(runs(&points, 1.5, 100).len(), 2);
     }
 
     #[test]

@@ -22,8 +22,8 @@ use crate::solve::{self, Calibration};
 
 /// One component before and after calibration: (s since the flight's start, nT/m), decimated.
 struct BeforeAfter {
-    before: Vec<[f64; 2]>,
-    after: Vec<[f64; 2]>,
+    before: Vec<Vec<[f64; 2]>>,
+    after: Vec<Vec<[f64; 2]>>,
 }
 
 /// A finished solve and its plots.
@@ -75,14 +75,15 @@ fn run(
         .iter()
         .map(|c| {
             let k = c.index();
-            let series = |g: &[[f64; 6]]| -> Vec<[f64; 2]> {
+            let series = |g: &[[f64; 6]]| -> Vec<Vec<[f64; 2]>> {
                 let points: Vec<[f64; 2]> = corrected
                     .t_s
                     .iter()
                     .zip(g)
                     .map(|(t, g)| [t - t0, g[k]])
                     .collect();
-                plot::decimate(&points, plot::MAX_POINTS)
+                // Samples without a value (gaps, segment ends) end a line.
+                plot::runs(&points, 1.5 / flight.sample_rate_hz, plot::MAX_POINTS)
             };
             BeforeAfter {
                 before: series(&raw),
@@ -549,8 +550,8 @@ impl App {
             .x_axis_label("flight time, s")
             .y_axis_label(format!("{}, nT/m", Component::ALL[k].name()))
             .show(ui, |p| {
-                p.line(egui_plot::Line::new("before calibration", before.clone()));
-                p.line(egui_plot::Line::new("after calibration", after.clone()));
+                plot::lines(p, "before calibration", plot::COMPONENT_COLORS[0], before);
+                plot::lines(p, "after calibration", plot::COMPONENT_COLORS[1], after);
             });
     }
 }
