@@ -262,3 +262,33 @@ fn a_port_another_reader_holds_is_busy() {
     }
     first.stop();
 }
+
+#[test]
+fn dropping_a_reader_whose_channel_is_full_does_not_hang() {
+    // Nobody takes the reader's events; its thread blocks on the full channel. Dropping the
+    // reader must still end it.
+    let mut pty = serial::pseudo_terminal().expect("a pseudo-terminal");
+    let reader = Reader::start(&pty.slave_path, 115_200).expect("the reader opens the slave");
+    let mut stream = Stream::new(Kind::Ground, 2, 40.0, 200.0, Faults::default());
+    // One frame at a time, so each becomes its own event: more than the channel holds. The
+    // writer stops at the first error (the port closes when the reader goes).
+    std::thread::spawn(move || {
+        for _ in 0..3000 {
+            let (_, bytes, _) = stream.next_bytes();
+            if pty.master.write_all(&bytes).is_err() {
+                break;
+            }
+            std::thread::sleep(Duration::from_micros(500));
+        }
+    });
+    std::thread::sleep(Duration::from_secs(2));
+    let (done_tx, done_rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        drop(reader);
+        let _ = done_tx.send(());
+    });
+    assert!(
+        done_rx.recv_timeout(Duration::from_secs(10)).is_ok(),
+        "dropping the reader hung"
+    );
+}
