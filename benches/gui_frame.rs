@@ -92,9 +92,6 @@ fn main() {
     .expect("stage 1 on the fixture");
     let dir = tempfile::tempdir().expect("a temporary folder");
     let mut session = Session::new("benchmark", Some(&s1.coefficients)).expect("a session");
-    session
-        .start_recording(&dir.path().join("ground.mcap"), Some(50_000.0))
-        .expect("a recording");
     let mut stream = Stream::new(
         sim::Kind::Ground,
         1,
@@ -102,6 +99,13 @@ fn main() {
         LIVE_S + 60.0,
         Faults::default(),
     );
+    // The emulated site's own reading, as the operator would type it.
+    session
+        .start_recording(
+            &dir.path().join("ground.mcap"),
+            stream.site_total_field_nt(),
+        )
+        .expect("a recording");
     let mut feed = |session: &mut Session, n: usize| {
         let samples = (0..n).map(|_| stream.next_sample()).collect();
         session
