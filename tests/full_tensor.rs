@@ -3,9 +3,31 @@
 //! side by side with the scale-only stage: with the AHRS (the default instruments, every
 //! real-world effect on) and without it (the invariants alone, on a jig).
 
+use gradcal::log::Log;
 use gradcal::progress::{Cancel, Silent};
-use gradcal::sim::{self, Kind, validate};
-use gradcal::solve::{self, stage2};
+use gradcal::sim::{self, Kind, Truth, validate};
+use gradcal::solve::{self, Calibration, stage2};
+
+/// The default calibration of `flight` and `ground`.
+fn calibrated(flight: &Log, ground: &Log) -> Calibration {
+    solve::calibrate(
+        flight,
+        ground,
+        &solve::Settings::default(),
+        &Silent,
+        &Cancel::default(),
+    )
+    .expect("calibrates")
+}
+
+/// A held-out site of instrument `base.seed` as the survey sees it.
+fn held_out_site(base: &sim::Settings) -> (Log, Truth) {
+    let mut other = base.clone();
+    other.site = 100 + base.seed;
+    other.trajectory_seed = 200 + base.seed;
+    other.survey_conditions = true;
+    sim::simulate(&other)
+}
 
 #[test]
 fn full_tensor_stage_reaches_1_25x_the_floor_at_held_out_sites() {
@@ -13,19 +35,8 @@ fn full_tensor_stage_reaches_1_25x_the_floor_at_held_out_sites() {
     for seed in 1..=4u64 {
         let (flight, _) = sim::simulate(&sim::Settings::new(Kind::Flight, seed));
         let (ground, _) = sim::simulate(&sim::Settings::new(Kind::Ground, seed));
-        let mut other = sim::Settings::new(Kind::Ground, seed);
-        other.site = 100 + seed;
-        other.trajectory_seed = 200 + seed;
-        other.survey_conditions = true;
-        let (held_out, truth) = sim::simulate(&other);
-        let cal = solve::calibrate(
-            &flight,
-            &ground,
-            &solve::Settings::default(),
-            &Silent,
-            &Cancel::default(),
-        )
-        .expect("calibrates");
+        let (held_out, truth) = held_out_site(&sim::Settings::new(Kind::Ground, seed));
+        let cal = calibrated(&flight, &ground);
         assert_eq!(cal.ground_model, "full-tensor", "{:?}", cal.warnings);
         let full = validate::validate(&cal.coefficients, &held_out, &truth).unwrap();
         let scale = validate::validate(&cal.scale_only, &held_out, &truth).unwrap();
@@ -65,19 +76,8 @@ fn without_attitude_the_invariants_give_the_mixing_in_the_reference_fluxgates_fr
         let (flight, _) = sim::simulate(&jig(Kind::Flight));
         let (mut ground, _) = sim::simulate(&jig(Kind::Ground));
         ground.attitude_deg = None;
-        let mut other = jig(Kind::Ground);
-        other.site = 100 + seed;
-        other.trajectory_seed = 200 + seed;
-        other.survey_conditions = true;
-        let (held_out, truth) = sim::simulate(&other);
-        let cal = solve::calibrate(
-            &flight,
-            &ground,
-            &solve::Settings::default(),
-            &Silent,
-            &Cancel::default(),
-        )
-        .expect("calibrates");
+        let (held_out, truth) = held_out_site(&jig(Kind::Ground));
+        let cal = calibrated(&flight, &ground);
         assert_eq!(cal.frame_source.name(), "reference fluxgates");
         assert!(
             cal.warnings
@@ -109,14 +109,7 @@ fn an_ahrs_mounted_turned_against_the_gradiometer_is_not_used() {
         let (r, p, y) = (gradcal::geometry::nav_from_body(r, p, y) * mount).euler_angles();
         *a = [r, p, y].map(f64::to_degrees);
     }
-    let cal = solve::calibrate(
-        &flight,
-        &ground,
-        &solve::Settings::default(),
-        &Silent,
-        &Cancel::default(),
-    )
-    .expect("calibrates without the attitude");
+    let cal = calibrated(&flight, &ground);
     assert_eq!(cal.frame_source.name(), "reference fluxgates");
     assert!(
         cal.warnings
