@@ -52,6 +52,7 @@ fn fails_with(dir: &Path, args: &[&str], needles: &[&str]) -> String {
     let o = gradcal(dir, args);
     let err = stderr(&o);
     assert!(!o.status.success(), "{args:?} succeeded: {err}");
+    assert_eq!(o.status.code(), Some(1), "{args:?}: exit status 1 on any failure");
     let errors: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
     assert_eq!(errors.len(), 1, "one error line expected: {err}");
     for n in needles {
