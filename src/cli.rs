@@ -48,7 +48,7 @@ pub struct BatchArgs {
     )]
     pub out: PathBuf,
     /// Use flight samples at or above this altitude, m [default: automatic from the position topic].
-    #[arg(long, requires = "batch", value_name = "M", conflicts_with = "flight_time", value_parser = altitude_m)]
+    #[arg(long, requires = "batch", value_name = "M", conflicts_with = "flight_time", value_parser = altitude_m, allow_negative_numbers = true)]
     pub min_alt_m: Option<f64>,
     /// Use flight samples with log time in START:END, seconds.
     #[arg(long, requires = "batch", value_name = "START:END")]
@@ -337,6 +337,9 @@ pub struct SimulateArgs {
     /// MCAP file to write.
     #[arg(long, value_name = "MCAP")]
     pub out: PathBuf,
+    /// Replace an existing --out (and its truth file); without it an existing file is refused.
+    #[arg(long)]
+    pub overwrite: bool,
 }
 
 /// Runs the parsed command line.
@@ -516,9 +519,10 @@ fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
     Ok(settings)
 }
 
-/// Refuses an output path that is one of the inputs, or an existing log (MCAP): gradcal never
-/// overwrites a log.
+/// Refuses an output path that is one of the inputs, an existing log (MCAP or CSV) or not a
+/// regular file: gradcal never overwrites a log, nor a device.
 fn check_output(out: &Path, inputs: &[&Path]) -> Result<()> {
+    crate::fsutil::refuse_non_regular(out)?;
     let canonical = |p: &Path| std::fs::canonicalize(p).ok();
     if let Some(o) = canonical(out) {
         for i in inputs {
@@ -529,14 +533,9 @@ fn check_output(out: &Path, inputs: &[&Path]) -> Result<()> {
                 );
             }
         }
-        let mut head = [0u8; 5];
-        let is_mcap = std::fs::File::open(out)
-            .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
-            .is_ok()
-            && &head == b"\x89MCAP";
-        if is_mcap {
+        if crate::fsutil::is_log(out) {
             bail!(
-                "{} is a log (MCAP): gradcal never overwrites a log; give another --out",
+                "{} is a log: gradcal never overwrites a log; give another --out",
                 out.display()
             );
         }
@@ -608,7 +607,12 @@ fn batch(args: &BatchArgs) -> Result<()> {
             Some((path.clone(), chosen, scale_only))
         }
     };
-    for w in cal.stage1.warnings.iter().chain(&cal.stage2.warnings) {
+    // Every warning of the calibration once (the logs' own were printed on import).
+    for w in cal
+        .warnings
+        .iter()
+        .filter(|w| !flight.warnings.contains(w) && !ground.warnings.contains(w))
+    {
         eprintln!("warning: {w}");
     }
     cal.coefficients
@@ -980,8 +984,19 @@ fn simulate(args: &SimulateArgs) -> Result<()> {
     if samples < 2.0 {
         bail!("the log would have fewer than 2 samples");
     }
-    if samples > 1e8 {
-        bail!("the log would have {samples:.0} samples; at most 100 million are simulated");
+    if samples > 2e6 {
+        bail!(
+            "the log would have {samples:.0} samples; at most 2 million (14 hours at 40 Hz) are simulated, which stays within 1 GB"
+        );
+    }
+    for path in [args.out.clone(), sim::truth_path(&args.out)] {
+        crate::fsutil::refuse_non_regular(&path)?;
+        if path.exists() && !args.overwrite {
+            bail!(
+                "{} exists: give --overwrite to replace it (gradcal never replaces a file unasked)",
+                path.display()
+            );
+        }
     }
     let truth = sim::write(&s, &args.out)?;
     eprintln!("wrote {} and {}", args.out.display(), truth.display());

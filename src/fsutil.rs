@@ -7,6 +7,7 @@ use std::path::Path;
 /// never a part: the bytes go to a temporary file in the same folder, are synced, and the
 /// temporary file is renamed over `path`.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    refuse_non_regular(path)?;
     let dir = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
         _ => Path::new("."),
@@ -29,6 +30,43 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         let _ = std::fs::remove_file(&tmp);
     }
     result
+}
+
+/// Refuses an output path that exists and is not a regular file (a device, a pipe, a folder):
+/// renaming over `/dev/null` would replace the device, and a pipe would never end.
+pub fn refuse_non_regular(path: &Path) -> std::io::Result<()> {
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if !m.file_type().is_file() => Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!(
+                "{} exists and is not a regular file (a device, a pipe, a folder or a link): give a file to write",
+                path.display()
+            ),
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// Whether `path` holds a log: an MCAP file, or a CSV whose header has the SPEC columns
+/// `t_s` and `b0x`. Outputs never replace one.
+pub fn is_log(path: &Path) -> bool {
+    use std::io::Read;
+    let mut head = [0u8; 4096];
+    let Ok(n) = std::fs::File::open(path).and_then(|mut f| f.read(&mut head)) else {
+        return false;
+    };
+    let head = &head[..n];
+    if head.starts_with(b"\x89MCAP") {
+        return true;
+    }
+    let first = head.split(|&b| b == b'\n').next().unwrap_or(&[]);
+    let first = String::from_utf8_lossy(first);
+    let cells: Vec<&str> = first
+        .trim_start_matches('\u{feff}')
+        .split(',')
+        .map(str::trim)
+        .collect();
+    cells.contains(&"t_s") && cells.contains(&"b0x")
 }
 
 /// SHA-256 of a file's contents, lower-case hex.

@@ -107,6 +107,23 @@ impl Baselines {
     }
 }
 
+/// The range a baseline must lie in, m: a cross of 1 mm to 10 m (SPEC's is 0.1 m).
+pub const BASELINE_RANGE_M: std::ops::RangeInclusive<f64> = 0.001..=10.0;
+
+/// The one rule for a baseline, wherever it comes from (an info message, a coefficient file,
+/// the app's settings).
+pub fn check_baseline_m(value: f64) -> Result<f64, String> {
+    if value.is_finite() && BASELINE_RANGE_M.contains(&value) {
+        Ok(value)
+    } else {
+        Err(format!(
+            "a baseline must be between {} and {} m, got {value:e}",
+            BASELINE_RANGE_M.start(),
+            BASELINE_RANGE_M.end()
+        ))
+    }
+}
+
 /// The six components with no correction at all: `(T_n[u] - T_m[u]) / baseline`.
 pub fn raw_components(b_nt: &Fluxgates, baselines: &Baselines) -> [f64; 6] {
     Component::ALL.map(|c| {

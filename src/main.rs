@@ -8,13 +8,20 @@ fn main() -> ExitCode {
     let cli = match gradcal::cli::Cli::try_parse() {
         Ok(cli) => cli,
         // --help and --version print and succeed; a usage error is a failure like any other.
-        Err(e) => {
+        Err(e) if !e.use_stderr() => {
             let _ = e.print();
-            return if e.use_stderr() {
-                ExitCode::FAILURE
-            } else {
-                ExitCode::SUCCESS
-            };
+            return ExitCode::SUCCESS;
+        }
+        // A usage error is one line, like every other error.
+        Err(e) => {
+            let text = e.to_string();
+            let first = text
+                .split("\n\n")
+                .next()
+                .unwrap_or("error: bad command line");
+            let line: Vec<&str> = first.split_whitespace().collect();
+            eprintln!("{} (see gradcal --help)", line.join(" "));
+            return ExitCode::FAILURE;
         }
     };
     match gradcal::cli::run(cli) {

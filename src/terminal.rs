@@ -268,6 +268,16 @@ pub fn record(o: &RecordOptions) -> Result<()> {
         .finish_recording()
         .expect("the recording was started above")
         .with_context(|| format!("finishing {}", o.out.display()))?;
+    if summary.samples == 0 {
+        // Nothing to keep: the empty file goes, and the operator hears why.
+        let waited_s = view.session.started.elapsed().as_secs_f64();
+        let _ = std::fs::remove_file(&summary.path);
+        anyhow::bail!(
+            "no sample arrived from {} in {:.0} s (is the instrument on, the port and baud right?); nothing was recorded",
+            o.port,
+            waited_s
+        );
+    }
     let [x, z] = view.session.coverage.fractions();
     println!(
         "\nrecorded {} samples ({:.1} s) to {}{}; coverage x {:.0} %, z {:.0} %; {}; link: {} CRC errors, {} gaps ({} samples missing)",

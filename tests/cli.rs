@@ -2,6 +2,7 @@
 //! checked against an independent implementation of SPEC.md section 4 and against the
 //! simulator's true tensor, and every kind of bad input.
 
+use std::os::unix::fs::FileTypeExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -52,7 +53,11 @@ fn fails_with(dir: &Path, args: &[&str], needles: &[&str]) -> String {
     let o = gradcal(dir, args);
     let err = stderr(&o);
     assert!(!o.status.success(), "{args:?} succeeded: {err}");
-    assert_eq!(o.status.code(), Some(1), "{args:?}: exit status 1 on any failure");
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{args:?}: exit status 1 on any failure"
+    );
     let errors: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
     assert_eq!(errors.len(), 1, "one error line expected: {err}");
     for n in needles {
@@ -979,4 +984,76 @@ fn hostile_files_are_one_error_line() {
             &[needle],
         );
     }
+}
+
+#[test]
+fn outputs_never_replace_a_log_a_device_or_an_unasked_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (_, coeffs) = batch_on_fixtures(d);
+    let c = coeffs.to_str().unwrap();
+    let g = repo("fixtures/ground.mcap");
+    let g = g.to_str().unwrap();
+    // A CSV log as apply's output: refused, untouched.
+    let csv = d.join("log.csv");
+    std::fs::copy(repo("fixtures/python/python_written.csv"), &csv).unwrap();
+    let before = std::fs::read(&csv).unwrap();
+    let csv_s = csv.to_str().unwrap();
+    fails_with(
+        d,
+        &["apply", "--coeffs", c, "--in", g, "--out", csv_s],
+        &["is a log", "never overwrites a log"],
+    );
+    fails_with(
+        d,
+        &["--batch", "--out", csv_s],
+        &["is a log", "never overwrites a log"],
+    );
+    assert_eq!(std::fs::read(&csv).unwrap(), before, "the log is untouched");
+    // A pipe (it would hang) and a folder: refused before any work.
+    let fifo = d.join("pipe");
+    let made = Command::new("mkfifo").arg(&fifo).status().unwrap();
+    assert!(made.success());
+    for target in [fifo.as_path(), d] {
+        let t = target.to_str().unwrap();
+        fails_with(
+            d,
+            &["apply", "--coeffs", c, "--in", g, "--out", t],
+            &["is not a regular file"],
+        );
+        fails_with(d, &["--batch", "--out", t], &["is not a regular file"]);
+    }
+    assert!(
+        std::fs::symlink_metadata(&fifo)
+            .unwrap()
+            .file_type()
+            .is_fifo()
+    );
+    // simulate replaces an existing file only when asked.
+    let sim = d.join("sim.mcap");
+    let s = sim.to_str().unwrap();
+    let short = ["simulate", "ground", "--duration-s", "5"];
+    let first = gradcal(d, &[&short[..], &["--seed", "3", "--out", s]].concat());
+    assert!(first.status.success(), "{}", stderr(&first));
+    let written = std::fs::read(&sim).unwrap();
+    fails_with(
+        d,
+        &[&short[..], &["--seed", "4", "--out", s]].concat(),
+        &["sim.mcap exists", "--overwrite"],
+    );
+    assert_eq!(std::fs::read(&sim).unwrap(), written, "kept unasked");
+    let again = gradcal(d, &[&short[..], &["--overwrite", "--out", s]].concat());
+    assert!(again.status.success(), "{}", stderr(&again));
+}
+
+#[test]
+fn a_csv_column_named_twice_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let twice = edited_csv(dir.path(), "twice.csv", 1, |l| l.replace("b1x", "b0x"));
+    batch_fails(
+        dir.path(),
+        &twice,
+        &repo("fixtures/ground.mcap"),
+        &["twice.csv", "b0x"],
+    );
 }

@@ -17,8 +17,9 @@ pub const VERSION: u32 = 1;
 /// Bounds a real coefficient file stays far within; beyond them a file would turn readings
 /// into infinities (every product of a term and a reading of up to 1e5 nT stays finite).
 const MAX_RATE_HZ: f64 = 100_000.0;
-const MAX_BASELINE_M: f64 = 10.0;
 const MAX_SCALE: f64 = 10.0;
+/// Largest coefficient file read, bytes.
+const MAX_FILE_BYTES: u64 = 16 << 20;
 const MAX_OFFSET_NT: f64 = 1e7;
 const MAX_ROW_TERM: f64 = 1e6;
 
@@ -156,12 +157,12 @@ impl Row {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum CoefficientError {
-    #[error("cannot read coefficient file {path}: {source}")]
+    #[error("cannot read coefficient file {path}")]
     Io {
         path: String,
         source: std::io::Error,
     },
-    #[error("coefficient file {path} is not valid: {source}")]
+    #[error("coefficient file {path} is not valid")]
     Json {
         path: String,
         source: serde_json::Error,
@@ -221,12 +222,7 @@ impl CoefficientFile {
             ("baseline_x_m", self.instrument.baseline_x_m),
             ("baseline_z_m", self.instrument.baseline_z_m),
         ] {
-            if !(b.is_finite() && b > 0.0 && b <= MAX_BASELINE_M) {
-                return Err(format!(
-                    "instrument.{name} must be above 0 and at most {MAX_BASELINE_M} m, got {}",
-                    shown(b)
-                ));
-            }
+            crate::geometry::check_baseline_m(b).map_err(|e| format!("instrument.{name}: {e}"))?;
         }
         for c in Component::ALL {
             let e = self.components.get(c);
@@ -245,12 +241,8 @@ impl CoefficientFile {
                     c.field_axis_name()
                 ));
             }
-            if !(e.baseline_m.is_finite() && e.baseline_m > 0.0 && e.baseline_m <= MAX_BASELINE_M) {
-                return Err(format!(
-                    "{name}.baseline_m must be above 0 and at most {MAX_BASELINE_M} m, got {}",
-                    shown(e.baseline_m)
-                ));
-            }
+            crate::geometry::check_baseline_m(e.baseline_m)
+                .map_err(|err| format!("{name}.baseline_m: {err}"))?;
             if !(e.scale.is_finite()
                 && e.scale.abs() >= 1.0 / MAX_SCALE
                 && e.scale.abs() <= MAX_SCALE)
@@ -297,11 +289,29 @@ impl CoefficientFile {
 
     /// Reads and validates a file.
     pub fn read(path: &Path) -> Result<CoefficientFile, CoefficientError> {
+        use std::io::Read;
         let shown = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| CoefficientError::Io {
+        let io = |source| CoefficientError::Io {
             path: shown.clone(),
             source,
-        })?;
+        };
+        // A coefficient file is a few tens of KiB: a larger one is not one, and its contents
+        // must not be echoed into an error message.
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .map_err(io)?
+            .take(MAX_FILE_BYTES + 1)
+            .read_to_end(&mut bytes)
+            .map_err(io)?;
+        if bytes.len() as u64 > MAX_FILE_BYTES {
+            return Err(CoefficientError::Invalid {
+                path: shown,
+                reason: format!(
+                    "it is over {} MiB; a coefficient file is a few tens of KiB",
+                    MAX_FILE_BYTES >> 20
+                ),
+            });
+        }
         Self::from_slice(&bytes, &shown)
     }
 
@@ -322,6 +332,13 @@ impl CoefficientFile {
 
     /// Writes the file atomically (temp file in the same folder, then rename).
     pub fn write(&self, path: &Path) -> std::io::Result<()> {
+        // Never a file the reader would refuse.
+        self.validate().map_err(|e| {
+            std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!("the coefficients are not valid, nothing written: {e}"),
+            )
+        })?;
         let mut json = serde_json::to_vec_pretty(self).map_err(std::io::Error::other)?;
         json.push(b'\n');
         crate::fsutil::write_atomically(path, &json)

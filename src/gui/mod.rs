@@ -368,7 +368,7 @@ pub fn run() -> anyhow::Result<()> {
     )
     .map_err(|e| {
         anyhow::anyhow!(
-            "cannot open the window: {e}\n(no display? `gradcal --batch`, `gradcal record` and the other subcommands run in a terminal)"
+            "cannot open the window ({e}): no display? `gradcal --batch`, `gradcal record` and the other subcommands run in a terminal"
         )
     })
 }

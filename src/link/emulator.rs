@@ -239,7 +239,19 @@ fn attach(
 ) -> Result<super::serial::PseudoTerminal, String> {
     let pty = super::serial::pseudo_terminal()?;
     if let Some(link) = link {
-        let _ = std::fs::remove_file(link);
+        // Only a link of ours is replaced, never a file.
+        match std::fs::symlink_metadata(link) {
+            Ok(m) if m.file_type().is_symlink() => {
+                let _ = std::fs::remove_file(link);
+            }
+            Ok(_) => {
+                return Err(format!(
+                    "{} exists and is not a link: give --link a path that is free or a link",
+                    link.display()
+                ));
+            }
+            Err(_) => {}
+        }
         std::os::unix::fs::symlink(&pty.slave_path, link)
             .map_err(|e| format!("cannot link {} to {}: {e}", link.display(), pty.slave_path))?;
     }

@@ -67,6 +67,15 @@ pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log
         .iter()
         .map(|h| h.trim_start_matches('\u{feff}').to_string())
         .collect();
+    // A column named twice is ambiguous: which one is b0x?
+    for (i, h) in header.iter().enumerate() {
+        if !h.is_empty() && header[..i].contains(h) {
+            return Err(LogError::invalid(
+                path,
+                format!("the header names column {h:?} twice"),
+            ));
+        }
+    }
     let find = |name: &str| header.iter().position(|h| h == name);
     let t_col = find("t_s");
     let flux_cols: Vec<Option<usize>> = FLUX_COLUMNS.iter().map(|c| find(c)).collect();

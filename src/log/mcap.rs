@@ -140,17 +140,6 @@ fn parse<'a, T: Deserialize<'a>>(
     })
 }
 
-fn check_finite(path: &Path, topic: &str, index: u64, values: &[f64]) -> Result<(), LogError> {
-    if values.iter().all(|v| v.is_finite()) {
-        Ok(())
-    } else {
-        Err(LogError::invalid(
-            path,
-            format!("non-finite number in message {index} on topic {topic}"),
-        ))
-    }
-}
-
 const TOPICS: [&str; 5] = [
     TOPIC_FLUXGATES,
     TOPIC_ATTITUDE,
@@ -257,12 +246,10 @@ impl<'p> Collector<'p> {
             }
             _ => {
                 let m: InstrumentInfo = parse(path, topic, index, data)?;
-                check_finite(path, topic, index, &[m.baseline_x_m, m.baseline_z_m])?;
-                if !(m.baseline_x_m > 0.0 && m.baseline_z_m > 0.0) {
-                    return Err(LogError::invalid(
-                        path,
-                        format!("message {index} on topic {topic}: baselines must be positive"),
-                    ));
+                for b in [m.baseline_x_m, m.baseline_z_m] {
+                    crate::geometry::check_baseline_m(b).map_err(|e| {
+                        LogError::invalid(path, format!("message {index} on topic {topic}: {e}"))
+                    })?;
                 }
                 raw.info.get_or_insert(m);
             }

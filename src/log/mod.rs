@@ -200,15 +200,23 @@ pub(crate) struct RawStreams {
     pub skipped_attitude: usize,
 }
 
+/// The largest reading any fluxgate gives, nT (ten times the Earth's field): beyond it a
+/// reading is over range.
+pub const MAX_READING_NT: f64 = 1e6;
+
 /// Status bit 2 of a sample (SPEC.md section 3): a fluxgate over range.
 pub const STATUS_OVER_RANGE: u16 = 1 << 2;
 
 impl RawStreams {
-    /// Takes one fluxgate sample: a reading that is not a finite number, or a sample whose
-    /// status says a fluxgate is over range, stays in the log as a gap (every value NaN).
+    /// Takes one fluxgate sample: a reading that is not a finite number or beyond
+    /// [`MAX_READING_NT`], or a sample whose status says a fluxgate is over range, stays in the
+    /// log as a gap (every value NaN).
     pub fn push_fluxgates(&mut self, t_s: f64, mut b_nt: Fluxgates, status: Option<u16>) {
         if status.is_some_and(|s| s & STATUS_OVER_RANGE != 0)
-            || !b_nt.as_flattened().iter().all(|v| v.is_finite())
+            || !b_nt
+                .as_flattened()
+                .iter()
+                .all(|v| v.is_finite() && v.abs() <= MAX_READING_NT)
         {
             b_nt = [[f64::NAN; 3]; 4];
         }

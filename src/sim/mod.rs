@@ -148,6 +148,9 @@ pub struct Truth {
     /// Ground logs: the mean total field at the rotation point, nT.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub total_field_at_centre_nt: Option<f64>,
+    /// The log's first reading, nT: tells this log from another of the same length.
+    #[serde(default, rename = "first_reading_nT")]
+    pub first_reading_nt: Option<Fluxgates>,
 }
 
 impl Truth {
@@ -459,6 +462,7 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
         noise_floor_nt_m: std::f64::consts::SQRT_2 * settings.noise_nt / nominal.x_m,
         dipoles: sources.dipoles,
         layers: sources.layers,
+        first_reading_nt: log.b_nt.first().copied(),
         tensor,
         total_field_at_centre_nt,
     };

@@ -44,6 +44,26 @@ pub fn validate(
             log.t_s.len()
         ));
     }
+    let same_times = |a: Option<&f64>, b: Option<&f64>| match (a, b) {
+        (Some(a), Some(b)) => (a - b).abs() < 1e-6,
+        _ => false,
+    };
+    if !same_times(tensor.t_s.first(), log.t_s.first())
+        || !same_times(tensor.t_s.last(), log.t_s.last())
+        || truth.settings.kind != super::Kind::Ground
+        || truth.first_reading_nt.is_some_and(|first| {
+            log.b_nt.first().is_none_or(|b| {
+                b.as_flattened()
+                    .iter()
+                    .zip(first.as_flattened())
+                    .any(|(a, t)| (a - t).abs() > 1e-3)
+            })
+        })
+    {
+        return Err(
+            "the truth file's times are not the log's: not the log's truth file".to_string(),
+        );
+    }
     for c in Component::ALL {
         match tensor.finite_difference.get(c.name()) {
             Some(v) if v.len() == log.t_s.len() => {}
