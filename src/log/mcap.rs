@@ -379,10 +379,49 @@ fn read_sequential(path: &Path, progress: &dyn crate::progress::Progress) -> Res
     collector.finish()
 }
 
-/// Reads the summary section, if the file has a complete one.
+/// Whether the summary section matches the CRC in the footer (true when the writer left it 0):
+/// a flipped bit in a channel record would otherwise file a topic's messages under another
+/// name, and the indexed reader trusts the summary's channels.
+fn summary_crc_matches(file: &std::fs::File, len: u64) -> Option<bool> {
+    use std::os::unix::fs::FileExt;
+    // Footer record: opcode, length 20, summary start, summary offset start, CRC; then the magic.
+    const FOOTER: u64 = 1 + 8 + 20;
+    let footer_at = len.checked_sub(8 + FOOTER)?;
+    let mut footer = [0u8; FOOTER as usize];
+    file.read_exact_at(&mut footer, footer_at).ok()?;
+    let le = |b: &[u8]| u64::from_le_bytes(b.try_into().expect("8 bytes"));
+    if footer[0] != 0x02 || le(&footer[1..9]) != 20 {
+        return None;
+    }
+    let summary_start = le(&footer[9..17]);
+    let saved = u32::from_le_bytes(footer[25..29].try_into().expect("4 bytes"));
+    if saved == 0 || summary_start == 0 {
+        return Some(true);
+    }
+    // The CRC covers the summary section and the footer up to the CRC itself.
+    let end = footer_at + 25;
+    if summary_start > end {
+        return None;
+    }
+    let mut hasher = crc32fast::Hasher::new();
+    let mut buf = vec![0u8; 1 << 20];
+    let mut pos = summary_start;
+    while pos < end {
+        let n = usize::try_from((end - pos).min(buf.len() as u64)).ok()?;
+        file.read_exact_at(&mut buf[..n], pos).ok()?;
+        hasher.update(&buf[..n]);
+        pos += n as u64;
+    }
+    Some(hasher.finalize() == saved)
+}
+
+/// Reads the summary section, if the file has a complete one whose CRC matches.
 fn summary(file: &std::fs::File, len: u64) -> Option<mcap::Summary> {
     use mcap::sans_io::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
     use std::os::unix::fs::FileExt;
+    if !summary_crc_matches(file, len)? {
+        return None;
+    }
     let mut reader =
         SummaryReader::new_with_options(SummaryReaderOptions::default().with_file_size(len));
     let mut pos = 0u64;
@@ -842,5 +881,27 @@ mod tests {
             assert_eq!(fast.segments, slow.segments, "{name}");
             assert_eq!(fast.site_total_field_nt, slow.site_total_field_nt, "{name}");
         }
+    }
+
+    #[test]
+    fn a_flipped_bit_in_the_summary_sends_the_file_to_the_sequential_reader() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/ground.mcap");
+        let mut bytes = std::fs::read(&path).unwrap();
+        // The last copy of the fluxgate topic's name is the summary's channel record.
+        let name = TOPIC_FLUXGATES.as_bytes();
+        let at = bytes
+            .windows(name.len())
+            .rposition(|w| w == name)
+            .expect("the summary names the topic");
+        bytes[at + name.len() - 1] ^= 0x01;
+        let dir = tempfile::tempdir().unwrap();
+        let flipped = dir.path().join("flipped.mcap");
+        std::fs::write(&flipped, &bytes).unwrap();
+        assert!(read_indexed(&flipped, &Silent).is_none());
+        let log = read(&flipped, &Silent).unwrap();
+        let good = read(&path, &Silent).unwrap();
+        assert_eq!(log.t_s, good.t_s);
+        assert_eq!(log.b_nt, good.b_nt);
+        assert_eq!(log.attitude_deg, good.attitude_deg);
     }
 }
