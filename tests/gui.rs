@@ -72,6 +72,17 @@ fn shows(h: &Harness<'_, App>, text: &str) -> bool {
     h.query_all_by_label_contains(text).next().is_some()
 }
 
+/// The app in `dir`, its built-in emulator at 25 times real time, connected.
+fn connected_to_the_emulator(dir: &Path) -> Harness<'static, App> {
+    let mut h = harness(app_in(dir, 25.0));
+    h.step();
+    click(&mut h, "Connect");
+    wait_until(&mut h, Duration::from_secs(120), "the emulator", |h| {
+        shows(h, "connected: built-in emulator")
+    });
+    h
+}
+
 fn set_text(h: &mut Harness<'_, App>, label: &str, text: &str) {
     h.get_by_role_and_label(Role::TextInput, label)
         .set_text_value_accesskit(text);
@@ -82,14 +93,8 @@ fn set_text(h: &mut Harness<'_, App>, label: &str, text: &str) {
 #[test]
 fn the_main_flow_from_emulator_to_exported_file() {
     let dir = tempfile::tempdir().unwrap();
-    let mut h = harness(app_in(dir.path(), 25.0));
-    h.step();
-
     // 1. Connect to the built-in emulator.
-    click(&mut h, "Connect");
-    wait_until(&mut h, Duration::from_secs(120), "the emulator", |h| {
-        shows(h, "connected: built-in emulator")
-    });
+    let mut h = connected_to_the_emulator(dir.path());
     wait_until(&mut h, Duration::from_secs(10), "an info frame", |h| {
         !shows(h, "(no info frame yet)")
     });
@@ -238,12 +243,7 @@ fn a_recording_goes_on_while_no_frame_is_drawn() {
     // A minimized window: eframe stops drawing it. 60 s of the emulated rotation (at 25 times
     // real time) go by without a single frame, and every sample is in the file.
     let dir = tempfile::tempdir().unwrap();
-    let mut h = harness(app_in(dir.path(), 25.0));
-    h.step();
-    click(&mut h, "Connect");
-    wait_until(&mut h, Duration::from_secs(120), "the emulator", |h| {
-        shows(h, "connected: built-in emulator")
-    });
+    let mut h = connected_to_the_emulator(dir.path());
     click(&mut h, "Start F5");
     let start = h.state().ground.session().unwrap().recorded();
     std::thread::sleep(Duration::from_secs_f64(60.0 / 25.0));
