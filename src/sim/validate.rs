@@ -61,7 +61,8 @@ pub fn validate(
         })
     {
         return Err(
-            "the truth file's times are not the log's: not the log's truth file".to_string(),
+            "the truth file's times, kind (ground) or first reading differ from the log's: not the log's truth file"
+                .to_string(),
         );
     }
     for c in Component::ALL {
