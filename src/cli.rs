@@ -92,6 +92,15 @@ pub struct BatchArgs {
     /// `record --coeffs` to show C_T live during the ground rotation.
     #[arg(long, requires = "batch", conflicts_with_all = ["ground", "validate"])]
     pub stage1_only: bool,
+    /// Also write the calibration report: one self-contained HTML page (tables, figures,
+    /// warnings) to file with the survey.
+    #[arg(
+        long,
+        requires = "batch",
+        value_name = "HTML",
+        conflicts_with = "stage1_only"
+    )]
+    pub report: Option<PathBuf>,
 }
 
 /// A number between `min` (excluded when `open`) and `max`, for clap.
@@ -519,23 +528,23 @@ fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
     Ok(settings)
 }
 
-/// Refuses an output path that is one of the inputs, an existing log (MCAP or CSV) or not a
-/// regular file: gradcal never overwrites a log, nor a device.
-fn check_output(out: &Path, inputs: &[&Path]) -> Result<()> {
+/// Refuses an output path (given as `option`) that is one of the inputs, an existing log (MCAP
+/// or CSV) or not a regular file: gradcal never overwrites a log, nor a device.
+fn check_output(out: &Path, option: &str, inputs: &[&Path]) -> Result<()> {
     crate::fsutil::refuse_non_regular(out)?;
     let canonical = |p: &Path| std::fs::canonicalize(p).ok();
     if let Some(o) = canonical(out) {
         for i in inputs {
             if canonical(i).as_ref() == Some(&o) {
                 bail!(
-                    "the output {} is also an input: give another --out",
+                    "the output {} is also an input: give another {option}",
                     out.display()
                 );
             }
         }
         if crate::fsutil::is_log(out) {
             bail!(
-                "{} is a log: gradcal never overwrites a log; give another --out",
+                "{} is a log: gradcal never overwrites a log; give another {option}",
                 out.display()
             );
         }
@@ -560,7 +569,15 @@ fn batch(args: &BatchArgs) -> Result<()> {
     if let Some(v) = &args.validate {
         inputs.push(v);
     }
-    check_output(&args.out, &inputs)?;
+    check_output(&args.out, "--out", &inputs)?;
+    if let Some(report) = &args.report {
+        inputs.push(&args.out);
+        check_output(report, "--report", &inputs)?;
+        // Two names for one file would not be caught above while it does not exist yet.
+        if report == &args.out {
+            bail!("--report and --out name the same file: give the report another name");
+        }
+    }
     let bar = Bar::new();
     let flight = import(&flight_path, "flight", &bar)?;
     if args.stage1_only {
@@ -618,6 +635,12 @@ fn batch(args: &BatchArgs) -> Result<()> {
     cal.coefficients
         .write(&args.out)
         .with_context(|| format!("writing {}", args.out.display()))?;
+    if let Some(path) = &args.report {
+        let figures =
+            crate::report::Figures::new(&flight, &ground, &cal, &settings.stage1.selection)?;
+        crate::report::write(path, &crate::report::html(&cal.coefficients, &figures))
+            .with_context(|| format!("writing the report {}", path.display()))?;
+    }
     print!("{}", report(&cal, &flight_path, &ground_path));
     if let Some((path, chosen, scale_only)) = &validation {
         println!(
@@ -631,6 +654,9 @@ fn batch(args: &BatchArgs) -> Result<()> {
         print!("{}", validation_table(&rows));
     }
     println!("wrote {}", args.out.display());
+    if let Some(path) = &args.report {
+        println!("wrote {}", path.display());
+    }
     Ok(())
 }
 
@@ -833,7 +859,7 @@ fn validation_table(rows: &[(String, &sim::validate::Validation)]) -> String {
 }
 
 fn apply(coeffs: &Path, input: &Path, out: &Path) -> Result<()> {
-    check_output(out, &[coeffs, input])?;
+    check_output(out, "--out", &[coeffs, input])?;
     let file = CoefficientFile::read(coeffs)?;
     let bar = Bar::new();
     let log = import(input, "input", &bar)?;

@@ -12,6 +12,9 @@ use crate::solve::stage2;
 
 /// Sections of the sphere.
 pub const SECTIONS: usize = 100;
+/// Cells of the coverage maps ([`Coverage::grid`]) the app and the report draw.
+pub const MAP_ROWS: usize = 12;
+pub const MAP_COLS: usize = 36;
 /// Fraction of the sections the x axis and the z axis must visit when only the sections can
 /// judge (no stage-1 coefficients). The z axis (down in the instrument) need not point up: an
 /// operator turns the instrument on its side, not upside down, and 35 % is the lower

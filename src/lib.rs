@@ -4,7 +4,8 @@
 //! logs, [`sim`] simulates them, [`solve`] fits the two correction stages, [`coefficients`] is the
 //! file the survey logger reads and the one correction formula, [`link`] is the instrument's
 //! serial link (codec, port, emulator, recorder), [`coverage`] judges a ground rotation, and
-//! [`cli`] / [`terminal`] are the command line and its live views; [`logfile`] keeps what went
+//! [`cli`] / [`terminal`] are the command line and its live views; [`report`] is the calibration
+//! report page (with [`series`], the envelope every plot is cut to); [`logfile`] keeps what went
 //! wrong where the desktop app's operator has no terminal.
 
 pub mod cli;
@@ -18,6 +19,8 @@ pub mod link;
 pub mod log;
 pub mod logfile;
 pub mod progress;
+pub mod report;
+pub mod series;
 pub mod sim;
 pub mod solve;
 pub mod terminal;

@@ -1057,3 +1057,171 @@ fn a_csv_column_named_twice_is_an_error() {
         &["twice.csv", "b0x"],
     );
 }
+
+/// Every attribute value of `doc` that could fetch something (`src`, `href`, any `url(...)`),
+/// for the report's self-containedness.
+fn references(doc: &roxmltree::Document) -> Vec<String> {
+    let mut refs = Vec::new();
+    for node in doc.descendants() {
+        for a in node.attributes() {
+            let name = a.name().to_ascii_lowercase();
+            if name == "src" || name.ends_with("href") || a.value().contains("url(") {
+                refs.push(format!("{name}={}", a.value()));
+            }
+        }
+        if let Some(text) = node.text()
+            && (text.contains("url(") || text.contains("@import"))
+        {
+            refs.push(text.chars().take(80).collect());
+        }
+    }
+    refs
+}
+
+/// The cells of the rows of the table with `id`, as text.
+fn table(doc: &roxmltree::Document, id: &str) -> Vec<Vec<String>> {
+    let t = doc
+        .descendants()
+        .find(|n| n.attribute("id") == Some(id))
+        .unwrap_or_else(|| panic!("no table {id}"));
+    t.descendants()
+        .filter(|n| n.has_tag_name("tbody"))
+        .flat_map(|b| b.children().filter(|r| r.has_tag_name("tr")))
+        .map(|r| {
+            r.children()
+                .filter(|c| c.has_tag_name("td"))
+                .map(|c| {
+                    c.descendants()
+                        .filter(|d| d.is_text())
+                        .filter_map(|d| d.text())
+                        .collect::<String>()
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// The shown `cell` is `value` rounded to the cell's decimals.
+fn shows_value(cell: &str, value: &serde_json::Value) -> bool {
+    let (Ok(shown), Some(v)) = (cell.trim().parse::<f64>(), value.as_f64()) else {
+        return false;
+    };
+    let decimals = cell.trim().split('.').nth(1).map_or(0, str::len) as i32;
+    (shown - v).abs() <= 0.5 * 10f64.powi(-decimals) * (1.0 + 1e-9)
+}
+
+#[test]
+fn the_report_is_one_self_contained_page_with_the_files_numbers() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let o = gradcal(
+        d,
+        &["--batch", "--out", "c.json", "--report", "report.html"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("wrote report.html"), "{}", stdout(&o));
+    let file = CoefficientFile::read(&d.join("c.json")).unwrap();
+    let q = file.quality.as_ref().unwrap();
+    let page = std::fs::read_to_string(d.join("report.html")).unwrap();
+    assert!(page.len() < 1_000_000, "{} bytes", page.len());
+    // Well-formed (as XML, which is stricter than HTML), nothing fetched, no script.
+    let doc = roxmltree::Document::parse_with_options(
+        &page,
+        roxmltree::ParsingOptions {
+            allow_dtd: true,
+            ..Default::default()
+        },
+    )
+    .expect("the page is well-formed");
+    assert_eq!(references(&doc), Vec::<String>::new());
+    for tag in ["script", "link", "img", "iframe", "object", "embed"] {
+        assert!(
+            !doc.descendants().any(|n| n.has_tag_name(tag)),
+            "a <{tag}> in the report"
+        );
+    }
+    assert!(page.contains("@media print") && page.contains("break-before:page"));
+    assert!(page.contains(r#"name="viewport""#));
+    // Table I is the file's quality: six components and C_T.
+    let rows = table(&doc, "table-1");
+    let components = q["stage1"]["components"].as_array().unwrap();
+    assert_eq!(rows.len(), components.len() + 1);
+    for (row, c) in rows.iter().zip(components) {
+        assert_eq!(row[0], c["component"].as_str().unwrap());
+        for (cell, key) in row[1..].iter().zip([
+            "rms_before_nt_m",
+            "rms_after_nt_m",
+            "improvement_ratio",
+            "noise_nt_m",
+        ]) {
+            assert!(shows_value(cell, &c[key]), "{key} {cell} vs {}", c[key]);
+        }
+    }
+    let ct = rows.last().unwrap();
+    assert_eq!(ct[0], "C_T");
+    for (cell, key) in
+        ct[1..]
+            .iter()
+            .zip(["rms_before_nt_m", "rms_after_nt_m", "improvement_ratio"])
+    {
+        assert!(
+            shows_value(cell, &q["stage1"]["ct"][key]),
+            "C_T {key} {cell}"
+        );
+    }
+    // The p with their sigmas, the offset change, the inputs with their hashes, every setting.
+    for (row, s) in table(&doc, "scales")
+        .iter()
+        .zip(q["stage2"]["scales"].as_array().unwrap())
+    {
+        assert!(shows_value(&row[1], &s["p"]) && shows_value(&row[2], &s["sigma"]));
+    }
+    assert_eq!(table(&doc, "offset-change").len(), 6);
+    let inputs = file.inputs.as_ref().unwrap();
+    for log in ["flight", "ground"] {
+        assert!(page.contains(inputs[log]["sha256"].as_str().unwrap()));
+    }
+    let settings = table(&doc, "settings");
+    for stage in ["stage1", "stage2"] {
+        for key in inputs["settings"][stage].as_object().unwrap().keys() {
+            assert!(
+                settings.iter().any(|r| r[0] == stage && &r[1] == key),
+                "setting {stage}.{key} missing"
+            );
+        }
+    }
+    // The figures: Fig. 3 before and after for six components, altitude, track, C_T over the
+    // rotation, two coverage maps.
+    let svgs = doc.descendants().filter(|n| n.has_tag_name("svg")).count();
+    assert_eq!(svgs, 12 + 2 + 2 + 1);
+    assert!(page.contains(&file.instrument.serial) && page.contains(&file.created_utc));
+    for w in q["warnings"].as_array().unwrap() {
+        assert!(page.contains(w.as_str().unwrap()), "warning {w} missing");
+    }
+
+    // The report never replaces the coefficient file, an input or a log.
+    fails_with(
+        d,
+        &["--batch", "--out", "x.json", "--report", "x.json"],
+        &["name the same file"],
+    );
+    std::fs::copy(repo("fixtures/ground.mcap"), d.join("g.mcap")).unwrap();
+    fails_with(
+        d,
+        &["--batch", "--out", "y.json", "--report", "g.mcap"],
+        &["never overwrites a log"],
+    );
+    fails_with(
+        d,
+        &[
+            "--batch",
+            "--stage1-only",
+            "--flight",
+            "g.mcap",
+            "--report",
+            "r.html",
+        ],
+        &["cannot be used with"],
+    );
+    assert!(!d.join("x.json").exists() && !d.join("y.json").exists());
+}

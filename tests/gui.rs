@@ -1,6 +1,7 @@
 //! The desktop app driven headlessly by the labels a person sees (egui_kittest): connect the
 //! built-in emulator, record a ground rotation until the guide says enough, import the fixture
-//! flight, solve, export; the shown table must equal the batch mode's on the same inputs.
+//! flight, solve, export, save the report; the shown table and the report must equal the batch
+//! mode's on the same inputs.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -183,6 +184,14 @@ fn the_main_flow_from_emulator_to_exported_file() {
     click(&mut h, "Export coefficients Ctrl+S");
     assert!(shows(&h, &format!("Written: {}", out.display())));
     let exported = CoefficientFile::read(&out).expect("the exported file validates");
+    let report = dir.path().join("from-the-app.html");
+    set_text(
+        &mut h,
+        "Save the calibration report (HTML) as",
+        report.to_str().unwrap(),
+    );
+    click(&mut h, "Save report");
+    assert!(shows(&h, &format!("Report written: {}", report.display())));
 
     // The batch mode on the same inputs gives the same file and the table shows its figures.
     let batch_out = dir.path().join("batch.json");
@@ -193,6 +202,8 @@ fn the_main_flow_from_emulator_to_exported_file() {
         .arg(&recording.path)
         .arg("--out")
         .arg(&batch_out)
+        .arg("--report")
+        .arg(dir.path().join("batch.html"))
         .output()
         .unwrap();
     assert!(
@@ -205,6 +216,15 @@ fn the_main_flow_from_emulator_to_exported_file() {
         serde_json::to_value(&exported.components).unwrap(),
         serde_json::to_value(&batch.components).unwrap()
     );
+    // The app's report is the page --batch --report writes, but for the time of the solve.
+    let page = |path: &Path, file: &CoefficientFile| {
+        std::fs::read_to_string(path)
+            .unwrap()
+            .replace(&file.created_utc, "(time)")
+    };
+    let app_page = page(&report, &exported);
+    assert_eq!(app_page, page(&dir.path().join("batch.html"), &batch));
+    assert!(app_page.contains("Table I") && app_page.contains("<svg"));
     let quality = batch.quality.as_ref().unwrap();
     let mut cells = Vec::new();
     for c in quality["stage1"]["components"].as_array().unwrap() {

@@ -351,7 +351,7 @@ pub fn now_utc() -> String {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     const SPEC_EXAMPLE_COMPONENT: &str = r#"{
@@ -390,6 +390,12 @@ mod tests {
             other("[1,3]", "y"),
             other("[1,3]", "z")
         )
+    }
+
+    /// The SPEC example as a file, for other modules' tests.
+    pub(crate) fn example_file() -> CoefficientFile {
+        let text = example(&all_six(SPEC_EXAMPLE_COMPONENT));
+        CoefficientFile::from_slice(text.as_bytes(), "example.json").unwrap()
     }
 
     #[test]

@@ -12,6 +12,7 @@ use super::jobs::Job;
 use super::{App, keys, plot};
 use crate::geometry::{self, Component};
 use crate::log::{self, Log};
+use crate::series;
 use crate::solve::stage1::{self, Selection};
 
 /// An imported flight with its plots prepared.
@@ -37,14 +38,14 @@ fn prepare(mut log: Log, settings_baselines: (f64, f64)) -> FlightData {
     let max_gap = 1.5 / log.sample_rate_hz;
     let series = |y: &dyn Fn(usize) -> f64| {
         let points: Vec<[f64; 2]> = rel.iter().enumerate().map(|(i, &x)| [x, y(i)]).collect();
-        plot::runs(&points, max_gap, plot::MAX_POINTS)
+        series::runs(&points, max_gap, series::MAX_POINTS)
     };
     let (altitude, track) = match &log.position {
         Some(p) => {
-            let stride = (p.len() / plot::MAX_POINTS).max(1);
+            let track: Vec<[f64; 2]> = p.iter().map(|q| [q[1], q[0]]).collect();
             (
                 series(&|i| p[i][2]),
-                p.iter().step_by(stride).map(|q| [q[1], q[0]]).collect(),
+                series::thin(&track, series::MAX_POINTS),
             )
         }
         None => (Vec::new(), Vec::new()),

@@ -23,6 +23,7 @@ use crate::link::live::{LiveLink, Notice};
 use crate::link::recorder::RecordingSummary;
 use crate::link::serial::{self, PortInfo, Reader};
 use crate::link::session::{RecordState, Session};
+use crate::series;
 use crate::sim;
 
 /// Baud rates offered (a typed rate is kept too).
@@ -755,7 +756,7 @@ impl App {
             // Decimated first, so only the plotted points are shifted to start at 0; each run
             // between gaps is its own line.
             let t0 = s.ct_trace.first().map_or(0.0, |p| p[0]);
-            let mut runs = plot::runs(&s.ct_trace, f64::INFINITY, plot::MAX_POINTS);
+            let mut runs = series::runs(&s.ct_trace, f64::INFINITY, series::MAX_POINTS);
             runs.iter_mut().flatten().for_each(|p| p[0] -= t0);
             let color = ui.visuals().text_color();
             egui_plot::Plot::new("live-ct")
@@ -811,10 +812,6 @@ fn link_status(ui: &mut egui::Ui, s: &mut Session) {
         });
 }
 
-/// Cells of the coverage maps.
-const MAP_ROWS: usize = 12;
-const MAP_COLS: usize = 36;
-
 /// An equal-area map of one axis's coverage: up at the top, down at the bottom, N E S W
 /// across; visited cells filled, the axis's direction now ringed.
 fn coverage_map(
@@ -838,13 +835,16 @@ fn coverage_map(
         theme::empty(visuals),
         visuals.text_color(),
     );
-    let cell = vec2(size.x / MAP_COLS as f32, size.y / MAP_ROWS as f32);
+    let cell = vec2(
+        size.x / coverage::MAP_COLS as f32,
+        size.y / coverage::MAP_ROWS as f32,
+    );
     for (i, visited) in coverage
-        .grid(axis, MAP_ROWS, MAP_COLS)
+        .grid(axis, coverage::MAP_ROWS, coverage::MAP_COLS)
         .into_iter()
         .enumerate()
     {
-        let (r, c) = (i / MAP_COLS, i % MAP_COLS);
+        let (r, c) = (i / coverage::MAP_COLS, i % coverage::MAP_COLS);
         let min = rect.min + vec2(c as f32 * cell.x, r as f32 * cell.y);
         let cell_rect = egui::Rect::from_min_size(min, cell).shrink(0.5);
         painter.rect_filled(cell_rect, 0.0, if visited { full } else { empty });

@@ -1,69 +1,5 @@
-//! Plot helpers: series are cut down to a min/max envelope before they reach egui_plot, so a
-//! frame draws a few thousand points however long the record.
-
-/// Points per series handed to a plot (two per bucket: the bucket's minimum and maximum).
-pub const MAX_POINTS: usize = 2000;
-
-/// The min/max envelope of `points` (x increasing) in at most `max_points` points, in x order;
-/// short series come back unchanged. Non-finite values are left out.
-pub fn decimate(points: &[[f64; 2]], max_points: usize) -> Vec<[f64; 2]> {
-    if points.len() <= max_points {
-        return points
-            .iter()
-            .copied()
-            .filter(|p| p[1].is_finite())
-            .collect();
-    }
-    let buckets = (max_points / 2).max(1);
-    let per = points.len().div_ceil(buckets);
-    let mut out = Vec::with_capacity(2 * buckets);
-    for chunk in points.chunks(per) {
-        let mut lo: Option<[f64; 2]> = None;
-        let mut hi: Option<[f64; 2]> = None;
-        for p in chunk.iter().filter(|p| p[1].is_finite()) {
-            if lo.is_none_or(|l| p[1] < l[1]) {
-                lo = Some(*p);
-            }
-            if hi.is_none_or(|h| p[1] > h[1]) {
-                hi = Some(*p);
-            }
-        }
-        match (lo, hi) {
-            (Some(l), Some(h)) if l[0] <= h[0] => out.extend([l, h]),
-            (Some(l), Some(h)) => out.extend([h, l]),
-            _ => {}
-        }
-    }
-    out
-}
-
-/// The runs of `points` (x increasing) between gaps, each decimated to its share of
-/// `max_points`: a NaN value, or a step in x over `max_gap`, ends a run. Drawn as separate
-/// lines, a gap is never bridged.
-pub fn runs(points: &[[f64; 2]], max_gap: f64, max_points: usize) -> Vec<Vec<[f64; 2]>> {
-    let mut pieces: Vec<&[[f64; 2]]> = Vec::new();
-    let mut start = 0;
-    for i in 0..=points.len() {
-        let ends = i == points.len()
-            || points[i][1].is_nan()
-            || (i > start && points[i][0] - points[i - 1][0] > max_gap);
-        if ends {
-            if i > start {
-                pieces.push(&points[start..i]);
-            }
-            start = if i < points.len() && points[i][1].is_nan() {
-                i + 1
-            } else {
-                i
-            };
-        }
-    }
-    let total: usize = pieces.iter().map(|r| r.len()).sum::<usize>().max(1);
-    pieces
-        .into_iter()
-        .map(|r| decimate(r, (max_points * r.len() / total).max(2)))
-        .collect()
-}
+//! Plot helpers for egui_plot: lines run by run, the components' colours, round grid marks.
+//! Series are cut down first ([`crate::series`]), so a frame draws a few thousand points.
 
 /// Lines of one series drawn run by run, in one colour and under one name.
 pub fn lines(
@@ -92,17 +28,9 @@ pub const COMPONENT_COLORS: [eframe::egui::Color32; 6] = [
 pub fn grid_1_2_5(input: egui_plot::GridInput) -> Vec<egui_plot::GridMark> {
     let (lo, hi) = input.bounds;
     let base = input.base_step_size.max(f64::MIN_POSITIVE);
-    let nice = |at_least: f64| {
-        let decade = 10f64.powf(at_least.log10().floor());
-        [1.0, 2.0, 5.0, 10.0]
-            .into_iter()
-            .map(|m| m * decade)
-            .find(|s| *s >= at_least)
-            .unwrap_or(10.0 * decade)
-    };
     // The finest step and two coarser ones, each a multiple of the finer: lines of three
     // weights (1, 5, 10 / 2, 10, 20 / 5, 10, 50).
-    let fine = nice(base);
+    let fine = crate::series::nice_step(base);
     let mantissa = (fine / 10f64.powf(fine.log10().floor())).round();
     let steps = match mantissa as u32 {
         1 | 2 => [fine, 5.0 * fine, 10.0 * fine],
@@ -135,47 +63,6 @@ pub fn grid_1_2_5(input: egui_plot::GridInput) -> Vec<egui_plot::GridMark> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn a_gap_splits_the_trace_into_runs() {
-        let points = [
-            [0.0, 1.0],
-            [1.0, 2.0],
-            [2.0, f64::NAN],
-            [3.0, 4.0],
-            [4.0, 5.0],
-        ];
-        let r = runs(&points, f64::INFINITY, 100);
-        assert_eq!(
-            r,
-            vec![vec![[0.0, 1.0], [1.0, 2.0]], vec![[3.0, 4.0], [4.0, 5.0]]]
-        );
-        // A step in x over the gap length ends a run too.
-        let points = [[0.0, 1.0], [1.0, 2.0], [5.0, 3.0], [6.0, 4.0]];
-        assert_eq!(runs(&points, 1.5, 100).len(), 2);
-    }
-
-    #[test]
-    fn the_envelope_keeps_every_extreme_and_the_order() {
-        let points: Vec<[f64; 2]> = (0..100_000)
-            .map(|i| {
-                [
-                    i as f64,
-                    ((i * 7919) % 1000) as f64 - if i == 54_321 { 5000.0 } else { 0.0 },
-                ]
-            })
-            .collect();
-        let d = decimate(&points, 1000);
-        assert!(d.len() <= 1000);
-        assert!(d.windows(2).all(|w| w[0][0] <= w[1][0]));
-        let min = d.iter().map(|p| p[1]).fold(f64::MAX, f64::min);
-        let max = d.iter().map(|p| p[1]).fold(f64::MIN, f64::max);
-        assert_eq!(
-            (min, max),
-            (-5000.0 + ((54_321 * 7919) % 1000) as f64, 999.0)
-        );
-        assert_eq!(decimate(&points[..10], 1000).len(), 10);
-    }
 
     #[test]
     fn grid_marks_are_round_numbers_with_the_coarsest_step_winning() {

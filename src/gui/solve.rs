@@ -13,26 +13,19 @@ use super::jobs::Job;
 use super::settings::Settings;
 use super::{App, keys, plot};
 use crate::coefficients::CoefficientFile;
-use crate::coefficients::apply::Corrector;
-use crate::geometry::{self, Component};
+use crate::geometry::Component;
 use crate::log::{self, Log};
-use crate::solve::stage1::{self, Selection};
+use crate::report;
+use crate::solve::stage1::Selection;
 use crate::solve::stage2::GroundModel;
 use crate::solve::{self, Calibration};
 
-/// One component before and after calibration: (s since the flight's start, nT/m), decimated.
-struct BeforeAfter {
-    before: Vec<Vec<[f64; 2]>>,
-    after: Vec<Vec<[f64; 2]>>,
-}
-
-/// A finished solve and its plots.
+/// A finished solve and its figures (the report's: the app draws the same).
 pub struct SolveResult {
     pub cal: Calibration,
     pub flight: PathBuf,
     pub ground: PathBuf,
-    /// Per component, over the flight samples stage 1 used (the paper's Fig. 3).
-    fig3: Vec<BeforeAfter>,
+    pub figures: report::Figures,
 }
 
 /// Everything the solve thread needs.
@@ -60,42 +53,13 @@ fn run(
     let cal = solve::calibrate(flight, &ground, &settings, progress, cancel)
         .map_err(|e| e.to_string())?;
     progress.phase("plots", 0);
-    let (mask, _, _) = stage1::select(flight, &inputs.selection).map_err(|e| e.to_string())?;
-    let corrector = Corrector::new(&cal.coefficients).map_err(|e| e.to_string())?;
-    let corrected = corrector.correct(flight, Some(&|i| mask[i]));
-    let t0 = flight.t_s.first().copied().unwrap_or(0.0);
-    let baselines = flight.info.baselines();
-    // The raw components of each corrected sample, computed once for all six plots.
-    let raw: Vec<[f64; 6]> = corrected
-        .index
-        .iter()
-        .map(|&i| geometry::raw_components(&flight.b_nt[i], &baselines))
-        .collect();
-    let fig3 = Component::ALL
-        .iter()
-        .map(|c| {
-            let k = c.index();
-            let series = |g: &[[f64; 6]]| -> Vec<Vec<[f64; 2]>> {
-                let points: Vec<[f64; 2]> = corrected
-                    .t_s
-                    .iter()
-                    .zip(g)
-                    .map(|(t, g)| [t - t0, g[k]])
-                    .collect();
-                // Samples without a value (gaps, segment ends) end a line.
-                plot::runs(&points, 1.5 / flight.sample_rate_hz, plot::MAX_POINTS)
-            };
-            BeforeAfter {
-                before: series(&raw),
-                after: series(&corrected.g),
-            }
-        })
-        .collect();
+    let figures = report::Figures::new(flight, &ground, &cal, &inputs.selection)
+        .map_err(|e| e.to_string())?;
     Ok(SolveResult {
         cal,
         flight: flight.source.clone(),
         ground: inputs.ground,
-        fig3,
+        figures,
     })
 }
 
@@ -103,6 +67,7 @@ fn run(
 pub struct SolvePane {
     pub ground: PathField,
     pub export: PathField,
+    pub report: PathField,
     pub open_coefficients: PathField,
     pub ground_model: GroundModel,
     /// Total field override, nT (empty: the ground log's own reading).
@@ -112,6 +77,7 @@ pub struct SolvePane {
     figure_component: usize,
     opened: Option<(CoefficientFile, PathBuf)>,
     pub exported: Option<PathBuf>,
+    pub report_saved: Option<PathBuf>,
 }
 
 impl SolvePane {
@@ -122,9 +88,16 @@ impl SolvePane {
             .join("coefficients.json")
             .display()
             .to_string();
+        let mut report = PathField::new(Mode::Save, "Report", &["html"]);
+        report.text = settings
+            .export_folder
+            .join("report.html")
+            .display()
+            .to_string();
         SolvePane {
             ground: PathField::new(Mode::Open, "Ground log", &["mcap", "csv"]),
             export,
+            report,
             open_coefficients: PathField::new(Mode::Open, "Coefficient file", &["json"]),
             ground_model: GroundModel::Auto,
             total_field: String::new(),
@@ -133,6 +106,7 @@ impl SolvePane {
             figure_component: 0,
             opened: None,
             exported: None,
+            report_saved: None,
         }
     }
 
@@ -175,6 +149,7 @@ impl App {
         };
         self.solve.result = None;
         self.solve.exported = None;
+        self.solve.report_saved = None;
         self.solve.job = Some(Job::spawn("solver", ctx, move |progress, cancel| {
             run(inputs, progress, cancel)
         }));
@@ -226,6 +201,26 @@ impl App {
                 }
                 self.info(format!("wrote {}", path.display()));
                 self.solve.exported = Some(path);
+            }
+            Err(e) => self.error(format!("{} not written: {e}", path.display())),
+        }
+    }
+
+    /// Writes the calibration report of the last solve: the page `--batch --report` writes.
+    fn save_report(&mut self) {
+        let Some(r) = &self.solve.result else {
+            self.error("no report yet: solve first (F9)");
+            return;
+        };
+        let Some(path) = self.solve.report.path() else {
+            self.error("give the report a name");
+            return;
+        };
+        let page = report::html(&r.cal.coefficients, &r.figures);
+        match report::write(&path, &page) {
+            Ok(()) => {
+                self.info(format!("wrote the report {}", path.display()));
+                self.solve.report_saved = Some(path);
             }
             Err(e) => self.error(format!("{} not written: {e}", path.display())),
         }
@@ -360,6 +355,25 @@ impl App {
             ui.colored_label(
                 super::theme::good(ui.visuals()),
                 format!("Written: {}", p.display()),
+            );
+        }
+        let picked = self
+            .solve
+            .report
+            .show(ui, "Save the calibration report (HTML) as", &folder);
+        let save = ui
+            .add_enabled(has_result, egui::Button::new("Save report"))
+            .on_hover_text(
+                "One HTML page with the tables, figures and warnings, to file with the survey",
+            )
+            .clicked();
+        if save || (picked.is_some() && has_result) {
+            self.save_report();
+        }
+        if let Some(p) = &self.solve.report_saved {
+            ui.colored_label(
+                super::theme::good(ui.visuals()),
+                format!("Report written: {}", p.display()),
             );
         }
         ui.separator();
@@ -540,7 +554,7 @@ impl App {
             }
         });
         let k = self.solve.figure_component.min(5);
-        let BeforeAfter { before, after } = &r.fig3[k];
+        let report::BeforeAfter { before, after } = &r.figures.fig3[k];
         egui_plot::Plot::new("fig3")
             .y_axis_min_width(56.0)
             .y_grid_spacer(plot::grid_1_2_5)
