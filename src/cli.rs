@@ -529,9 +529,19 @@ fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
 }
 
 /// Refuses an output path (given as `option`) that is one of the inputs, an existing log (MCAP
-/// or CSV) or not a regular file: gradcal never overwrites a log, nor a device.
+/// or CSV), not a regular file (gradcal never overwrites a log, nor a device) or in a folder
+/// that does not exist.
 fn check_output(out: &Path, option: &str, inputs: &[&Path]) -> Result<()> {
     crate::fsutil::refuse_non_regular(out)?;
+    // Found out before the solve, not after it.
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty())
+        && !dir.is_dir()
+    {
+        bail!(
+            "the folder of {option} {} does not exist: give a file in an existing folder",
+            out.display()
+        );
+    }
     let canonical = |p: &Path| std::fs::canonicalize(p).ok();
     if let Some(o) = canonical(out) {
         for i in inputs {
@@ -639,7 +649,13 @@ fn batch(args: &BatchArgs) -> Result<()> {
         let figures =
             crate::report::Figures::new(&flight, &ground, &cal, &settings.stage1.selection)?;
         crate::report::write(path, &crate::report::html(&cal.coefficients, &figures))
-            .with_context(|| format!("writing the report {}", path.display()))?;
+            .with_context(|| {
+                format!(
+                    "writing the report {} (the coefficient file {} was written)",
+                    path.display(),
+                    args.out.display()
+                )
+            })?;
     }
     print!("{}", report(&cal, &flight_path, &ground_path));
     if let Some((path, chosen, scale_only)) = &validation {

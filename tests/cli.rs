@@ -1223,5 +1223,18 @@ fn the_report_is_one_self_contained_page_with_the_files_numbers() {
         ],
         &["cannot be used with"],
     );
+    // A folder that does not exist is found before the solve: nothing is written.
+    fails_with(
+        d,
+        &[
+            "--batch",
+            "--out",
+            "z.json",
+            "--report",
+            "no/such/folder/r.html",
+        ],
+        &["--report", "does not exist"],
+    );
     assert!(!d.join("x.json").exists() && !d.join("y.json").exists());
+    assert!(!d.join("z.json").exists());
 }
