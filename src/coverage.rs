@@ -248,7 +248,7 @@ impl Coverage {
             .centres
             .iter()
             .zip(&self.hits[axis])
-            .filter(|(c, n)| **n == 0 && (axis == 0 || c.z > Z_HINT_MAX_UP))
+            .filter(|(c, n)| **n == 0 && is_asked(axis, c))
             .map(|(c, _)| (c, visited.iter().map(|v| v.dot(c)).fold(f64::MIN, f64::max)))
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(c, _)| *c);
@@ -273,17 +273,21 @@ impl Coverage {
     /// rows from up to down (equally spaced in the vertical component), columns from north
     /// through east, south and west. [`map_position`] places a direction on the same map.
     pub fn grid(&self, axis: usize, rows: usize, cols: usize) -> Vec<bool> {
-        let mut out = Vec::with_capacity(rows * cols);
-        for r in 0..rows {
-            for c in 0..cols {
-                let z = -1.0 + (2.0 * r as f64 + 1.0) / rows as f64;
-                let lon = std::f64::consts::TAU * (c as f64 + 0.5) / cols as f64;
-                let h = (1.0 - z * z).sqrt();
-                let d = Vector3::new(h * lon.cos(), h * lon.sin(), z);
-                out.push(self.hits[axis][self.section(&d)] > 0);
-            }
-        }
-        out
+        (0..rows * cols)
+            .map(|i| {
+                let d = cell_direction(i / cols, i % cols, rows, cols);
+                self.hits[axis][self.section(&d)] > 0
+            })
+            .collect()
+    }
+
+    /// Whether each cell of the map of [`Coverage::grid`] is a direction the guide asks the axis
+    /// to point in (the z axis is never asked to point up: an operator turns the instrument on
+    /// its side, not upside down).
+    pub fn asked(axis: usize, rows: usize, cols: usize) -> Vec<bool> {
+        (0..rows * cols)
+            .map(|i| is_asked(axis, &cell_direction(i / cols, i % cols, rows, cols)))
+            .collect()
     }
 
     /// The map of [`Coverage::grid`] as text: `#` visited, `.` not.
@@ -307,6 +311,20 @@ impl Coverage {
     }
 }
 
+/// Whether the guide asks `axis` to point along `d` (north-east-down).
+fn is_asked(axis: usize, d: &Vector3<f64>) -> bool {
+    axis == 0 || d.z > Z_HINT_MAX_UP
+}
+
+/// The direction at the centre of a map cell: rows from up to down (equally spaced in the
+/// vertical component), columns from north through east, south and west.
+fn cell_direction(row: usize, col: usize, rows: usize, cols: usize) -> Vector3<f64> {
+    let z = -1.0 + (2.0 * row as f64 + 1.0) / rows as f64;
+    let lon = std::f64::consts::TAU * (col as f64 + 0.5) / cols as f64;
+    let h = (1.0 - z * z).sqrt();
+    Vector3::new(h * lon.cos(), h * lon.sin(), z)
+}
+
 /// Where a north-east-down direction lands on the map of [`Coverage::grid`], as fractions of
 /// its width (from north through east) and height (from up to down).
 pub fn map_position(d: &Vector3<f64>) -> [f64; 2] {
@@ -321,6 +339,27 @@ pub fn map_position(d: &Vector3<f64>) -> [f64; 2] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_maps_mark_what_the_guide_asks_for() {
+        let (rows, cols) = (MAP_ROWS, MAP_COLS);
+        // Every direction of the x axis counts; the z axis is not asked to point up.
+        assert!(Coverage::asked(0, rows, cols).iter().all(|&a| a));
+        let z = Coverage::asked(1, rows, cols);
+        let row = |r: usize| &z[r * cols..(r + 1) * cols];
+        assert!(row(0).iter().all(|&a| !a), "straight up is not needed");
+        assert!(row(rows - 1).iter().all(|&a| a), "straight down is");
+        assert!(row(rows / 2).iter().all(|&a| a), "level is");
+        // The hint never names a direction the map leaves blank.
+        let mut c = Coverage::new();
+        let b = [[20_000.0, 0.0, 45_000.0]; 4];
+        for yaw in (0..360).step_by(10) {
+            c.add(Some([90.0, 0.0, yaw as f64]), &b, None);
+        }
+        if let Verdict::NotYet(hint) = c.verdict() {
+            assert!(!hint.contains("z axis points up"), "{hint}");
+        }
+    }
 
     #[test]
     fn a_still_instrument_is_not_enough_and_is_told_where_to_turn() {

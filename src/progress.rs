@@ -10,6 +10,12 @@ pub trait Progress: Sync {
     fn phase(&self, name: &str, total: u64);
     /// `done` of the current phase's steps are complete.
     fn advance(&self, done: u64);
+    /// A phase named `name` of `total` steps, `done` of them complete already (a later step
+    /// of the same job under its own words). One report, so a bar never shows it at 0.
+    fn step(&self, name: &str, total: u64, done: u64) {
+        self.phase(name, total);
+        self.advance(done);
+    }
 }
 
 /// Progress that goes nowhere.

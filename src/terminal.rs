@@ -89,7 +89,7 @@ impl View {
     }
 
     fn screen(&mut self) -> String {
-        let rate = self.session.rate_hz();
+        let rate = self.session.instrument_rate_hz().unwrap_or(0.0);
         let verdict = self.verdict();
         let v = &self.session;
         let mut s = String::new();
@@ -175,7 +175,7 @@ impl View {
     }
 
     fn line(&mut self) -> String {
-        let rate = self.session.rate_hz();
+        let rate = self.session.instrument_rate_hz().unwrap_or(0.0);
         let verdict = self.verdict();
         let v = &self.session;
         let [x, z] = v.coverage.fractions();

@@ -9,10 +9,10 @@ use std::time::{Duration, Instant};
 use eframe::egui;
 use eframe::egui::accesskit::Role;
 use egui_kittest::Harness;
-use egui_kittest::kittest::Queryable;
+use egui_kittest::kittest::{NodeT, Queryable};
 use gradcal::coefficients::CoefficientFile;
-use gradcal::gui::App;
 use gradcal::gui::settings::{Settings, Source};
+use gradcal::gui::{App, Tab};
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -110,7 +110,15 @@ fn the_main_flow_from_emulator_to_exported_file() {
         &format!("{site_field:.1}"),
     );
 
-    // 2. Record until the guide says enough.
+    // The rate is the instrument's, by its clock, though the emulator runs 25 times faster.
+    wait_until(&mut h, Duration::from_secs(10), "the rate", |h| {
+        shows(h, "40.00 Hz (instrument clock)")
+    });
+
+    // 2. Record until the guide says enough. The file is named for when it starts.
+    std::thread::sleep(Duration::from_millis(1100));
+    let stamp = |t: &str| -> String { t.chars().filter(|c| c.is_ascii_digit()).collect() };
+    let started = stamp(&gradcal::coefficients::now_utc());
     click(&mut h, "Start F5");
     assert!(shows(&h, "samples to"), "{:?}", h.state().status_text());
     wait_until(&mut h, Duration::from_secs(120), "enough coverage", |h| {
@@ -132,6 +140,17 @@ fn the_main_flow_from_emulator_to_exported_file() {
         .clone()
         .expect("a finished recording");
     assert!(recording.samples > 1000, "{recording:?}");
+    let named = stamp(&recording.path.file_name().unwrap().to_string_lossy());
+    assert!(
+        named
+            .parse::<u64>()
+            .unwrap()
+            .abs_diff(started.parse().unwrap())
+            <= 1,
+        "{named} vs the start {started}"
+    );
+    // The total-field reading went into that file and does not stay for the next site.
+    assert_eq!(h.state().settings.total_field_nt, "");
     eprintln!(
         "enough after {} samples ({:.0} s of rotation)",
         recording.samples, recording.duration_s
@@ -184,6 +203,21 @@ fn the_main_flow_from_emulator_to_exported_file() {
     click(&mut h, "Export coefficients Ctrl+S");
     assert!(shows(&h, &format!("Written: {}", out.display())));
     let exported = CoefficientFile::read(&out).expect("the exported file validates");
+    // Exporting again to the same file asks first, and keeps the file until Replace.
+    std::fs::write(&out, b"an older file").unwrap();
+    click(&mut h, "Export coefficients Ctrl+S");
+    assert!(shows(
+        &h,
+        "exists already. Replace it with this coefficient file?"
+    ));
+    assert_eq!(std::fs::read(&out).unwrap(), b"an older file");
+    click(&mut h, "Replace");
+    assert_eq!(CoefficientFile::read(&out).unwrap(), exported);
+    // Plain words on the results; the technical parts behind Details.
+    for jargon in ["Fig. 3", "LostPatience", "its prior"] {
+        assert!(!shows(&h, jargon), "{jargon} on screen 3");
+    }
+    assert!(shows(&h, "Details: the full-tensor mixing per baseline"));
     let report = dir.path().join("from-the-app.html");
     set_text(
         &mut h,
@@ -256,6 +290,112 @@ fn the_main_flow_from_emulator_to_exported_file() {
         );
         assert!(shows(&h, &cell), "the results do not show {cell}");
     }
+
+    // 6. Every screen, filled, at 100, 125 and 150 % on 1366x768.
+    for scale in [1.0, 1.25, 1.5] {
+        h.state_mut().settings.ui_scale = scale;
+        for tab in Tab::ALL {
+            h.state_mut().tab = tab;
+            for _ in 0..4 {
+                h.step();
+            }
+            let problems = layout_problems(&h);
+            assert!(
+                problems.is_empty(),
+                "{tab:?} at {:.0} %:\n{}",
+                100.0 * scale,
+                problems.join("\n")
+            );
+        }
+    }
+}
+
+/// What a person would see wrong on the current screen: two controls or texts over each
+/// other, or a part of the top bar outside the window (it does not scroll). The screen below
+/// it scrolls both ways, so its content may extend past the window; the status line is one
+/// line cut with an ellipsis.
+fn layout_problems(h: &Harness<'_, App>) -> Vec<String> {
+    let window = egui::Rect::from_min_size(
+        egui::Pos2::ZERO,
+        egui::vec2(1366.0, 768.0) / h.ctx.zoom_factor(),
+    );
+    let widgets = [
+        Role::Button,
+        Role::Label,
+        Role::TextInput,
+        Role::CheckBox,
+        Role::RadioButton,
+        Role::ComboBox,
+        Role::SpinButton,
+        Role::Slider,
+    ];
+    let nodes: Vec<(String, egui::Rect)> = h
+        .root()
+        .children_recursive()
+        .filter(|n| widgets.contains(&n.accesskit_node().role()))
+        .map(|n| {
+            let label = n
+                .accesskit_node()
+                .label()
+                .or_else(|| n.accesskit_node().value())
+                .unwrap_or_default();
+            (
+                format!("{:?} {label:?}", n.accesskit_node().role()),
+                n.rect(),
+            )
+        })
+        .filter(|(_, r)| r.width() > 0.5 && r.height() > 0.5)
+        .collect();
+    // The top bar ends below the tabs; the status line begins at its "Clear" button or
+    // shortcut list.
+    let tab_bottom = nodes
+        .iter()
+        .filter(|(name, _)| name.contains("Ground rotation") || name.contains("Solve and export"))
+        .map(|(_, r)| r.bottom())
+        .fold(0.0, f32::max);
+    let top_bar_bottom = nodes
+        .iter()
+        .filter(|(_, r)| r.top() < tab_bottom + 2.0)
+        .map(|(_, r)| r.bottom())
+        .fold(tab_bottom, f32::max)
+        + 12.0;
+    // The status line: its Clear button and its one text.
+    let status_start: String = h
+        .state()
+        .status_text()
+        .unwrap_or("F5 start")
+        .chars()
+        .take(20)
+        .collect();
+    let group = |name: &str, r: &egui::Rect| {
+        if r.bottom() <= top_bar_bottom {
+            0
+        } else if name == "Button \"Clear\"" || name.contains(&status_start) {
+            2
+        } else {
+            1
+        }
+    };
+    let mut problems = Vec::new();
+    for (name, r) in nodes.iter().filter(|(n, r)| group(n, r) != 1) {
+        if !window.contains_rect(*r) {
+            problems.push(format!("{name} at {r:?} is outside the window {window:?}"));
+        }
+    }
+    for (i, (a, ra)) in nodes.iter().enumerate() {
+        for (b, rb) in &nodes[i + 1..] {
+            // The screen scrolls under the status line: only parts of one place can collide.
+            if group(a, ra) != group(b, rb) {
+                continue;
+            }
+            let overlap = ra.shrink(1.0).intersect(rb.shrink(1.0));
+            let one_in_other = ra.contains_rect(*rb) || rb.contains_rect(*ra);
+            if overlap.is_positive() && !one_in_other {
+                problems.push(format!("{a} {ra:?} overlaps {b} {rb:?}"));
+            }
+        }
+    }
+    problems
 }
 
 #[test]
@@ -304,7 +444,9 @@ fn settings_are_remembered_between_runs() {
         let mut h = harness(App::new(Some(path.clone())));
         h.step();
         click(&mut h, "Dark");
-        click(&mut h, "A+");
+        // The scale is a list: each choice is one click, wherever the pointer was.
+        click(&mut h, "Scale");
+        click(&mut h, "110 %");
         set_text(&mut h, "Device path", "/dev/ttyFAKE7");
         click(&mut h, "Settings");
         h.get_by_role_and_label(Role::SpinButton, "x baseline (fluxgates 0-1)")
@@ -357,13 +499,40 @@ fn bad_input_is_reported_not_ignored() {
     wait_until(&mut h, Duration::from_secs(20), "the import to fail", |h| {
         !h.state().flight.is_importing()
             && h.state()
-                .status_text()
+                .problem(Tab::Flight)
                 .is_some_and(|s| s.contains("not imported"))
     });
-    // Solving with nothing gives words, not a crash.
+    // The error is on the screen that failed, wrapped, in full, with Dismiss in the window.
+    let problem = h.state().problem(Tab::Flight).unwrap().to_string();
+    assert!(shows(&h, &problem));
+    let window = egui::Rect::from_min_size(egui::Pos2::ZERO, egui::vec2(1366.0, 768.0));
+    assert!(window.contains_rect(h.get_by_label("Dismiss").rect()));
+    // A ground log opened as the flight is named for what it is.
+    set_text(
+        &mut h,
+        "Flight log file (MCAP or CSV)",
+        fixture("ground.mcap").to_str().unwrap(),
+    );
+    click(&mut h, "Open flight log Ctrl+O");
+    wait_until(
+        &mut h,
+        Duration::from_secs(60),
+        "the ground log to import",
+        |h| h.state().flight.data.is_some() && !h.state().flight.is_importing(),
+    );
+    assert!(shows(&h, "does not look like a high-altitude flight"));
+    assert!(
+        h.state().problem(Tab::Flight).is_none(),
+        "the import went well"
+    );
+    // Solving without a ground log gives words on screen 3, not a crash; screen 1's error
+    // stays on screen 1 and its tab says so.
     click(&mut h, "3  Solve and export");
+    assert!(!shows(&h, "/dev/does-not-exist-42"));
+    assert!(shows(&h, "1  Ground rotation (!)"));
     click(&mut h, "Solve F9");
-    assert!(shows(&h, "import the flight log first"));
+    assert!(shows(&h, "record a ground rotation"));
+    assert!(h.state().problem(Tab::Solve).is_some());
     // Exporting before solving: the button is disabled, the shortcut says why.
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::S);
     h.step();

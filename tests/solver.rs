@@ -393,3 +393,58 @@ fn ground_data_that_cannot_fix_the_scales_is_refused_with_a_reason() {
     let why = try2(&flight);
     assert!(why.contains("too uniform"), "{why}");
 }
+
+/// Progress as the app's bar sees it: (phase, total, done) after every report.
+#[derive(Default)]
+struct Recorded(std::sync::Mutex<Vec<(String, u64, u64)>>);
+
+impl gradcal::progress::Progress for Recorded {
+    fn phase(&self, name: &str, total: u64) {
+        self.0.lock().unwrap().push((name.to_string(), total, 0));
+    }
+    fn advance(&self, done: u64) {
+        let mut v = self.0.lock().unwrap();
+        let (name, total) = v.last().map(|l| (l.0.clone(), l.1)).unwrap_or_default();
+        v.push((name, total, done));
+    }
+    fn step(&self, name: &str, total: u64, done: u64) {
+        self.0.lock().unwrap().push((name.to_string(), total, done));
+    }
+}
+
+#[test]
+fn stage_2_progress_moves_with_the_work_and_ends_full_only_when_it_is_done() {
+    let (flight, _) = simulated(Kind::Flight, 1, 1, |_| {});
+    let (ground, _) = simulated(Kind::Ground, 1, 1, |_| {});
+    let progress = Recorded::default();
+    solve::calibrate(
+        &flight,
+        &ground,
+        &Default::default(),
+        &progress,
+        &Cancel::default(),
+    )
+    .expect("calibrates");
+    let events = progress.0.into_inner().unwrap();
+    let stage2: Vec<_> = events
+        .iter()
+        .filter(|(name, _, _)| name.starts_with("stage 2"))
+        .collect();
+    // Every step has its words and the bar never goes back within stage 2; it is full once,
+    // at the end (after the ground model), and each step's name says what is being done.
+    let fractions: Vec<f64> = stage2
+        .iter()
+        .map(|(_, t, d)| *d as f64 / *t as f64)
+        .collect();
+    assert!(fractions.windows(2).all(|w| w[1] >= w[0]), "{stage2:?}");
+    assert_eq!(
+        fractions.iter().filter(|f| **f >= 1.0).count(),
+        1,
+        "{stage2:?}"
+    );
+    assert_eq!(*fractions.last().unwrap(), 1.0);
+    let steps: std::collections::BTreeSet<&str> =
+        stage2.iter().map(|(name, _, _)| name.as_str()).collect();
+    assert_eq!(steps.len(), stage2::STEPS as usize, "{steps:?}");
+    assert!(steps.iter().any(|s| s.contains("cannot be measured")));
+}

@@ -9,7 +9,7 @@ use egui::{Color32, RichText};
 
 use super::files::{Mode, PathField};
 use super::jobs::Job;
-use super::{App, keys, plot};
+use super::{App, Tab, keys, plot};
 use crate::geometry::{self, Component};
 use crate::log::{self, Log};
 use crate::series;
@@ -77,6 +77,8 @@ struct Used {
     selection: Selection,
     runs: Vec<(f64, f64)>,
     description: String,
+    /// What the selection found wrong (a flight that never left the ground).
+    warnings: Vec<String>,
 }
 
 /// State of screen 2.
@@ -126,8 +128,8 @@ impl FlightPane {
             .as_ref()
             .is_none_or(|u| u.selection != selection)
         {
-            let (runs, description) = match stage1::select(&data.log, &selection) {
-                Ok((mask, description, _)) => {
+            let (runs, description, warnings) = match stage1::select(&data.log, &selection) {
+                Ok((mask, description, warnings)) => {
                     let mut runs = Vec::new();
                     let mut start = None;
                     for (i, used) in mask.iter().enumerate() {
@@ -148,14 +150,16 @@ impl FlightPane {
                     (
                         runs,
                         format!("{description}: {used} of {} samples", mask.len()),
+                        warnings,
                     )
                 }
-                Err(e) => (Vec::new(), e.to_string()),
+                Err(e) => (Vec::new(), e.to_string(), Vec::new()),
             };
             self.selected = Some(Used {
                 selection,
                 runs,
                 description,
+                warnings,
             });
         }
         self.selected.as_ref()
@@ -166,7 +170,7 @@ impl App {
     /// Imports the flight log named in the path field, in the background.
     pub fn open_flight(&mut self, ctx: &egui::Context) {
         let Some(path) = self.flight.field.path() else {
-            self.error("type the flight log's path or browse for it");
+            self.fail(Tab::Flight, "type the flight log's path or browse for it");
             return;
         };
         if let Some(dir) = path.parent().filter(|d| d.is_dir()) {
@@ -178,7 +182,7 @@ impl App {
             Ok(prepare(log, baselines))
         }));
         self.flight.selected = None;
-        self.info("importing the flight log…");
+        self.news(Tab::Flight, "importing the flight log…");
     }
 
     pub(super) fn poll_flight(&mut self) {
@@ -205,9 +209,9 @@ impl App {
                     );
                     self.flight.data = Some(data);
                     self.solve.result = None;
-                    self.info(msg);
+                    self.news(Tab::Flight, msg);
                 }
-                Err(e) => self.error(format!("flight log not imported: {e}")),
+                Err(e) => self.fail(Tab::Flight, format!("flight log not imported: {e}")),
             }
         }
         if let Some(result) = self.flight.stage1_job.as_ref().and_then(Job::poll) {
@@ -226,11 +230,14 @@ impl App {
                         ct.rms_before_nt_m, ct.rms_after_nt_m
                     );
                     match self.ground.set_coefficients(s1.coefficients, from) {
-                        Ok(()) => self.info(msg),
-                        Err(e) => self.error(format!("stage-1 coefficients not usable: {e:#}")),
+                        Ok(()) => self.news(Tab::Flight, msg),
+                        Err(e) => self.fail(
+                            Tab::Flight,
+                            format!("stage-1 coefficients not usable: {e:#}"),
+                        ),
                     }
                 }
-                Err(e) => self.error(format!("stage 1 failed: {e}")),
+                Err(e) => self.fail(Tab::Flight, format!("stage 1 failed: {e}")),
             }
         }
     }
@@ -261,7 +268,7 @@ impl App {
         }
         let Some(data) = &self.flight.data else {
             ui.label(
-                "No flight log yet. The fixture flight is fixtures/flight.mcap in the repository.",
+                "No flight log yet: open the high-altitude rectangle flight (MCAP or CSV) above.",
             );
             return;
         };
@@ -321,6 +328,9 @@ impl App {
         let runs = self.flight.used_runs().cloned();
         if let Some(u) = &runs {
             ui.label(&u.description);
+            for w in &u.warnings {
+                super::message(ui, &format!("Warning: {w}"), ui.visuals().warn_fg_color);
+            }
         }
         let running = self.flight.stage1_job.is_some();
         ui.horizontal(|ui| {

@@ -15,7 +15,7 @@ use nalgebra::Vector3;
 
 use super::files::{Mode, PathField};
 use super::settings::{Settings, Source};
-use super::{App, keys, plot, theme};
+use super::{App, Tab, keys, plot, theme};
 use crate::coefficients::CoefficientFile;
 use crate::coverage::{self, Coverage, Verdict};
 use crate::link::emulator::{self, Faults, RunOptions, Stream};
@@ -130,6 +130,8 @@ pub struct GroundPane {
     coefficients: Option<(CoefficientFile, String)>,
     /// The built-in emulator's site: the total field an operator would read there, nT.
     pub emulated_site_field_nt: Option<f64>,
+    /// The recording name the app made (renewed at Start while the field still holds it).
+    auto_name: String,
 }
 
 fn new_recording_name(folder: &std::path::Path) -> String {
@@ -146,8 +148,10 @@ fn new_recording_name(folder: &std::path::Path) -> String {
 impl GroundPane {
     pub fn new(settings: &Settings) -> GroundPane {
         let mut recording = PathField::new(Mode::Save, "MCAP log", &["mcap"]);
-        recording.text = new_recording_name(&settings.recording_folder);
+        let auto_name = new_recording_name(&settings.recording_folder);
+        recording.text = auto_name.clone();
         GroundPane {
+            auto_name,
             link: Link::Idle,
             ports: serial::list_ports(),
             recording,
@@ -216,8 +220,8 @@ impl App {
                     {
                         let label = format!("built-in emulator ({device})");
                         match self.connect_to(ctx, &device, &label, Some(emulator)) {
-                            Ok(()) => self.info(format!("connected to the {label}")),
-                            Err(e) => self.error(e),
+                            Ok(()) => self.news(Tab::Ground, format!("connected to the {label}")),
+                            Err(e) => self.fail(Tab::Ground, e),
                         }
                     }
                 }
@@ -243,7 +247,7 @@ impl App {
                     self.ground.link = Link::Idle;
                     match result {
                         Some(r) => self.recording_finished(r),
-                        None => self.info("disconnected"),
+                        None => self.news(Tab::Ground, "disconnected"),
                     }
                 }
             }
@@ -255,7 +259,7 @@ impl App {
             if !matches!(self.ground.link, Link::Connected(_)) {
                 self.ground.link = Link::Idle;
             }
-            self.error(msg);
+            self.fail(Tab::Ground, msg);
         }
         ctx.request_repaint_after(Duration::from_millis(100));
     }
@@ -282,12 +286,15 @@ impl App {
             Source::Serial => {
                 let port = self.settings.port.trim().to_string();
                 if port.is_empty() {
-                    self.error("choose a listed port or type the device path first");
+                    self.fail(
+                        Tab::Ground,
+                        "choose a listed port or type the device path first",
+                    );
                     return;
                 }
                 match self.connect_to(ctx, &port, &port, None) {
-                    Ok(()) => self.info(format!("connected to {port}")),
-                    Err(e) => self.error(e),
+                    Ok(()) => self.news(Tab::Ground, format!("connected to {port}")),
+                    Err(e) => self.fail(Tab::Ground, e),
                 }
             }
             Source::Emulator => {
@@ -297,7 +304,7 @@ impl App {
                     path,
                     since: Instant::now(),
                 };
-                self.info("starting the built-in emulator…");
+                self.news(Tab::Ground, "starting the built-in emulator…");
             }
         }
     }
@@ -316,15 +323,20 @@ impl App {
         match spawned {
             Ok(_) => {
                 self.ground.link = Link::Closing(rx);
-                self.info("disconnecting…");
+                self.news(Tab::Ground, "disconnecting…");
             }
-            Err(e) => self.error(format!("cannot close the link: {e}")),
+            Err(e) => self.fail(Tab::Ground, format!("cannot close the link: {e}")),
         }
     }
 
     fn start_recording(&mut self) {
+        // A name the app made is made again now: the file is named for its start.
+        if self.ground.recording.text == self.ground.auto_name {
+            self.ground.auto_name = new_recording_name(&self.settings.recording_folder);
+            self.ground.recording.text = self.ground.auto_name.clone();
+        }
         let Some(path) = self.ground.recording.path() else {
-            self.error("give the recording file a name first");
+            self.fail(Tab::Ground, "give the recording file a name first");
             return;
         };
         let total_field = match self.settings.total_field_nt.trim() {
@@ -332,20 +344,23 @@ impl App {
             t => match crate::log::parse_total_field_nt(t) {
                 Ok(v) => Some(v),
                 Err(e) => {
-                    self.error(format!("the total field reading: {e}"));
+                    self.fail(Tab::Ground, format!("the total field reading: {e}"));
                     return;
                 }
             },
         };
         if path.exists() {
-            self.error(format!(
-                "{} exists already: choose another name (recordings are never overwritten)",
-                path.display()
-            ));
+            self.fail(
+                Tab::Ground,
+                format!(
+                    "{} exists already: choose another name (recordings are never overwritten)",
+                    path.display()
+                ),
+            );
             return;
         }
         let Some(mut session) = self.ground.session() else {
-            self.error("connect the instrument first");
+            self.fail(Tab::Ground, "connect the instrument first");
             return;
         };
         let started = session.start_recording(&path, total_field);
@@ -355,9 +370,12 @@ impl App {
                 if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
                     self.settings.recording_folder = dir.to_path_buf();
                 }
-                self.info(format!("recording to {}", path.display()));
+                self.news(Tab::Ground, format!("recording to {}", path.display()));
             }
-            Err(e) => self.error(format!("cannot create {}: {e}", path.display())),
+            Err(e) => self.fail(
+                Tab::Ground,
+                format!("cannot create {}: {e}", path.display()),
+            ),
         }
     }
 
@@ -373,12 +391,15 @@ impl App {
         let result = session.set_paused(pause);
         drop(session);
         match result {
-            Ok(()) => self.info(if pause {
-                "paused: samples are not recorded until you resume (F6)"
-            } else {
-                "recording again"
-            }),
-            Err(e) => self.error(format!("pausing: {e}")),
+            Ok(()) => self.news(
+                Tab::Ground,
+                if pause {
+                    "paused: samples are not recorded until you resume (F6)"
+                } else {
+                    "recording again"
+                },
+            ),
+            Err(e) => self.fail(Tab::Ground, format!("pausing: {e}")),
         }
     }
 
@@ -388,7 +409,7 @@ impl App {
             && c.live.session().state() != RecordState::Idle
         {
             c.live.finish_recording();
-            self.info("finishing the recording…");
+            self.news(Tab::Ground, "finishing the recording…");
         }
     }
 
@@ -396,19 +417,28 @@ impl App {
         match result {
             Ok(summary) => {
                 self.solve.ground.text = summary.path.display().to_string();
-                self.info(format!(
-                    "recorded {} samples ({:.0} s) to {}{}: it is the ground log on screen 3",
-                    summary.samples,
-                    summary.duration_s,
-                    summary.path.display(),
-                    summary.gaps_words()
-                ));
-                self.ground.recording.text = new_recording_name(&self.settings.recording_folder);
+                self.news(
+                    Tab::Ground,
+                    format!(
+                        "recorded {} samples ({:.0} s) to {}{}: it is the ground log on screen 3",
+                        summary.samples,
+                        summary.duration_s,
+                        summary.path.display(),
+                        summary.gaps_words()
+                    ),
+                );
+                self.ground.auto_name = new_recording_name(&self.settings.recording_folder);
+                self.ground.recording.text = self.ground.auto_name.clone();
                 self.ground.last_recording = Some(summary);
+                // The reading belongs to that site and is in its file; the next site has its own.
+                self.settings.total_field_nt.clear();
             }
             Err(e) => {
                 ::log::error!("closing the recording: {e}");
-                self.error(format!("the recording could not be closed: {e}"));
+                self.fail(
+                    Tab::Ground,
+                    format!("the recording could not be closed: {e}"),
+                );
             }
         }
     }
@@ -667,15 +697,14 @@ impl App {
             );
         }
         let progress = s.coverage.progress() as f32;
-        ui.add(
-            egui::ProgressBar::new(progress).desired_height(34.0).text(
-                RichText::new(format!(
-                    "{:.0} % of a well-determined rotation",
-                    100.0 * progress
-                ))
-                .size(18.0),
-            ),
+        ui.label(
+            RichText::new(format!(
+                "{:.0} % of a well-determined rotation",
+                100.0 * progress
+            ))
+            .size(18.0),
         );
+        theme::progress_bar(ui, progress, 30.0);
         let finished = recording == RecordState::Idle && s.coverage.samples() > 0;
         let (text, color) = match (s.verdict(), recording) {
             (_, RecordState::Idle) if finished => (
@@ -741,6 +770,9 @@ impl App {
                 attitude_view(ui, attitude, 150.0);
             });
         });
+        ui.label(
+            "Maps: filled, visited; orange edge, still to visit; blank, not needed (the z axis need not point up). The ring: where the axis points now.",
+        );
         ui.add_space(6.0);
         if s.has_coefficients() {
             let spread = s
@@ -773,7 +805,9 @@ impl App {
 
 /// Link figures: state, instrument, rate, errors.
 fn link_status(ui: &mut egui::Ui, s: &mut Session) {
-    let rate = s.rate_hz();
+    let rate = s
+        .instrument_rate_hz()
+        .map_or("–".to_string(), |r| format!("{r:.2} Hz"));
     egui::Grid::new("link-status")
         .num_columns(2)
         .striped(true)
@@ -801,7 +835,10 @@ fn link_status(ui: &mut egui::Ui, s: &mut Session) {
             });
             ui.end_row();
             ui.label("Rate");
-            ui.label(format!("{rate:.1} Hz, {} samples", s.stats.samples));
+            ui.label(format!(
+                "{rate} (instrument clock), {} samples",
+                s.stats.samples
+            ));
             ui.end_row();
             ui.label("Errors");
             ui.label(format!(
@@ -823,9 +860,9 @@ fn coverage_map(
 ) {
     // Room on the left for "up"/"down", below for the compass points, and at the sides for
     // the ring around a direction on the edge.
-    let margin = vec2(40.0, 10.0);
+    let margin = vec2(52.0, 10.0);
     let (response, painter) = ui.allocate_painter(
-        size + vec2(margin.x + margin.y, 20.0 + margin.y),
+        size + vec2(margin.x + margin.y, 24.0 + margin.y),
         Sense::hover(),
     );
     let rect = egui::Rect::from_min_size(response.rect.min + margin, size);
@@ -835,22 +872,34 @@ fn coverage_map(
         theme::empty(visuals),
         visuals.text_color(),
     );
-    let cell = vec2(
-        size.x / coverage::MAP_COLS as f32,
-        size.y / coverage::MAP_ROWS as f32,
-    );
-    for (i, visited) in coverage
-        .grid(axis, coverage::MAP_ROWS, coverage::MAP_COLS)
-        .into_iter()
-        .enumerate()
-    {
-        let (r, c) = (i / coverage::MAP_COLS, i % coverage::MAP_COLS);
+    let (rows, cols) = (coverage::MAP_ROWS, coverage::MAP_COLS);
+    let cell = vec2(size.x / cols as f32, size.y / rows as f32);
+    let asked = Coverage::asked(axis, rows, cols);
+    let needed = theme::needed(visuals);
+    for (i, visited) in coverage.grid(axis, rows, cols).into_iter().enumerate() {
+        let (r, c) = (i / cols, i % cols);
         let min = rect.min + vec2(c as f32 * cell.x, r as f32 * cell.y);
         let cell_rect = egui::Rect::from_min_size(min, cell).shrink(0.5);
-        painter.rect_filled(cell_rect, 0.0, if visited { full } else { empty });
+        match (visited, asked[i]) {
+            (true, _) => {
+                painter.rect_filled(cell_rect, 0.0, full);
+            }
+            // Still needed: the empty colour with a strong edge.
+            (false, true) => {
+                painter.rect_filled(cell_rect, 0.0, empty);
+                painter.rect_stroke(
+                    cell_rect.shrink(1.0),
+                    0.0,
+                    Stroke::new(1.5, needed),
+                    egui::StrokeKind::Inside,
+                );
+            }
+            // Not asked for (the z axis pointing up): blank, the panel's own colour.
+            (false, false) => {}
+        }
     }
     painter.rect_stroke(rect, 0.0, Stroke::new(1.0, ink), egui::StrokeKind::Outside);
-    let font = FontId::proportional(12.0);
+    let font = FontId::proportional(16.0);
     for (f, name) in [(0.0, "N"), (0.25, "E"), (0.5, "S"), (0.75, "W"), (1.0, "N")] {
         let x = rect.left() + f * rect.width();
         painter.text(

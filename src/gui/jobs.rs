@@ -38,6 +38,17 @@ impl Progress for Shared {
         }
         self.ctx.request_repaint();
     }
+
+    fn step(&self, name: &str, total: u64, done: u64) {
+        if let Ok(mut s) = self.state.lock() {
+            *s = State {
+                phase: name.to_string(),
+                total,
+                done,
+            };
+        }
+        self.ctx.request_repaint();
+    }
 }
 
 /// A running job that ends with a `T` or an error in words.
@@ -124,8 +135,13 @@ impl<T: Send + 'static> Job<T> {
                 format!("{what}: {phase}")
             });
         });
-        if let Some(f) = fraction {
-            ui.add(egui::ProgressBar::new(f).show_percentage());
+        match fraction {
+            Some(f) => {
+                super::theme::progress_bar(ui, f, 20.0);
+            }
+            None => {
+                ui.weak("(how far it is cannot be measured in this step)");
+            }
         }
     }
 

@@ -33,7 +33,11 @@ pub enum Tab {
 }
 
 impl Tab {
-    const ALL: [Tab; 3] = [Tab::Ground, Tab::Flight, Tab::Solve];
+    pub const ALL: [Tab; 3] = [Tab::Ground, Tab::Flight, Tab::Solve];
+
+    fn index(self) -> usize {
+        self as usize
+    }
 
     fn title(self) -> &'static str {
         match self {
@@ -61,13 +65,6 @@ pub mod keys {
     ];
 }
 
-/// A message in the status line.
-#[derive(Debug, Clone)]
-struct Status {
-    text: String,
-    error: bool,
-}
-
 /// The whole app.
 pub struct App {
     pub settings: Settings,
@@ -75,7 +72,11 @@ pub struct App {
     saved_settings: Settings,
     last_settings_check: Instant,
     pub tab: Tab,
-    status: Option<Status>,
+    /// Short news of the last thing that went well, in the status line.
+    status: Option<String>,
+    /// The last failure on each screen, shown on that screen (wrapped, in full) until it is
+    /// dismissed or the next thing done there goes well.
+    problems: [Option<String>; 3],
     /// Actions asked for by keyboard this frame.
     pressed: Vec<KeyboardShortcut>,
     pub ground: ground::GroundPane,
@@ -102,33 +103,69 @@ impl App {
             last_settings_check: Instant::now(),
             tab: Tab::Ground,
             status: None,
+            problems: Default::default(),
             pressed: Vec::new(),
             applied_style: None,
             settings_open: false,
         };
         if let Some(n) = note {
-            app.error(n);
+            app.fail(Tab::Ground, n);
         }
         app
     }
 
-    fn info(&mut self, text: impl Into<String>) {
-        self.status = Some(Status {
-            text: text.into(),
-            error: false,
-        });
+    /// Something done on `tab` went well: short news in the status line, and the screen's
+    /// last failure is over.
+    fn news(&mut self, tab: Tab, text: impl Into<String>) {
+        self.problems[tab.index()] = None;
+        self.status = Some(text.into());
     }
 
-    fn error(&mut self, text: impl Into<String>) {
-        self.status = Some(Status {
-            text: text.into(),
-            error: true,
+    /// Something done on `tab` failed: the screen shows it until dismissed or the next success
+    /// there; the status line says where when it is another screen.
+    fn fail(&mut self, tab: Tab, text: impl Into<String>) {
+        self.problems[tab.index()] = Some(text.into());
+        self.status = (tab != self.tab).then(|| {
+            format!(
+                "something went wrong on screen {} ({}): see there",
+                tab.index() + 1,
+                &tab.title()[3..]
+            )
         });
     }
 
     /// The status line's text (for tests and the benchmark).
     pub fn status_text(&self) -> Option<&str> {
-        self.status.as_ref().map(|s| s.text.as_str())
+        self.status.as_deref()
+    }
+
+    /// The failure a screen shows, if any (for tests).
+    pub fn problem(&self, tab: Tab) -> Option<&str> {
+        self.problems[tab.index()].as_deref()
+    }
+
+    /// The screen's last failure, wrapped, in the error colour, with a Dismiss button.
+    fn problem_ui(&mut self, ui: &mut egui::Ui) {
+        let i = self.tab.index();
+        let Some(text) = &self.problems[i] else {
+            return;
+        };
+        let visuals = ui.visuals();
+        let color = visuals.error_fg_color;
+        let mut dismiss = false;
+        egui::Frame::new()
+            .fill(theme::problem_fill(visuals))
+            .stroke(egui::Stroke::new(2.0, color))
+            .inner_margin(8.0)
+            .show(ui, |ui| {
+                ui.set_width(ui.available_width());
+                message(ui, text, color);
+                dismiss = ui.button("Dismiss").clicked();
+            });
+        ui.add_space(4.0);
+        if dismiss {
+            self.problems[i] = None;
+        }
     }
 
     /// Whether a keyboard shortcut was pressed this frame (and takes it).
@@ -155,7 +192,7 @@ impl App {
             && let Err(e) = self.settings.save(p)
         {
             let msg = format!("settings not saved to {}: {e}", p.display());
-            self.error(msg);
+            self.fail(self.tab, msg);
         }
     }
 
@@ -201,6 +238,8 @@ impl App {
         egui::Panel::top("top").show(ui, |ui| self.top_bar(ui));
         egui::Panel::bottom("status").show(ui, |ui| self.status_bar(ui));
         egui::CentralPanel::default().show(ui, |ui| {
+            // Above the scrolled screen, so a failure is in view however far it is scrolled.
+            self.problem_ui(ui);
             egui::ScrollArea::both()
                 .auto_shrink([false, false])
                 .show(ui, |ui| match self.tab {
@@ -260,68 +299,109 @@ impl App {
 
     fn top_bar(&mut self, ui: &mut egui::Ui) {
         ui.add_space(4.0);
+        // The tabs and the view controls on one row when they fit (1366 px at up to about
+        // 125 %), the controls on a row of their own otherwise.
+        let one_row = ui.available_width() >= 1060.0;
         ui.horizontal(|ui| {
             ui.heading("gradcal");
             ui.add_space(12.0);
-            for (tab, key) in Tab::ALL.into_iter().zip(keys::TABS) {
-                let button = egui::Button::selectable(
-                    self.tab == tab,
-                    egui::RichText::new(tab.title()).size(17.0),
-                )
-                .min_size(egui::vec2(0.0, 40.0));
-                if ui
-                    .add(button)
-                    .on_hover_text(ui.ctx().format_shortcut(&key))
-                    .clicked()
-                {
-                    self.tab = tab;
-                }
+            self.tabs(ui);
+            if one_row {
+                ui.with_layout(egui::Layout::right_to_left(egui::Align::Center), |ui| {
+                    self.view_controls(ui);
+                });
             }
-            ui.with_layout(egui::Layout::right_to_left(egui::Align::Center), |ui| {
-                let s = &mut self.settings;
-                if ui
-                    .button("A+")
-                    .on_hover_text("larger text and controls")
-                    .clicked()
-                {
-                    s.ui_scale = (s.ui_scale + 0.1).min(2.5);
-                }
-                ui.label(format!("{:.0} %", 100.0 * s.ui_scale));
-                if ui
-                    .button("A−")
-                    .on_hover_text("smaller text and controls")
-                    .clicked()
-                {
-                    s.ui_scale = (s.ui_scale - 0.1).max(0.6);
-                }
-                ui.label("Scale");
-                ui.separator();
-                ui.toggle_value(&mut self.settings_open, "Settings");
-                ui.separator();
-                ui.selectable_value(&mut s.theme, settings::ThemeChoice::Dark, "Dark");
-                ui.selectable_value(&mut s.theme, settings::ThemeChoice::Sunlight, "Sunlight");
-            });
         });
+        if !one_row {
+            ui.with_layout(egui::Layout::right_to_left(egui::Align::Center), |ui| {
+                self.view_controls(ui);
+            });
+        }
         ui.add_space(4.0);
     }
 
+    fn tabs(&mut self, ui: &mut egui::Ui) {
+        for (tab, key) in Tab::ALL.into_iter().zip(keys::TABS) {
+            // A screen with a failure on it says so on its tab.
+            let title = match self.problems[tab.index()] {
+                Some(_) => format!("{} (!)", tab.title()),
+                None => tab.title().to_string(),
+            };
+            let button =
+                egui::Button::selectable(self.tab == tab, egui::RichText::new(title).size(17.0))
+                    .min_size(egui::vec2(0.0, 40.0));
+            if ui
+                .add(button)
+                .on_hover_text(ui.ctx().format_shortcut(&key))
+                .clicked()
+            {
+                self.tab = tab;
+            }
+        }
+    }
+
+    /// Theme, settings and the UI scale, laid out right to left.
+    fn view_controls(&mut self, ui: &mut egui::Ui) {
+        let s = &mut self.settings;
+        // A list rather than A+/A- buttons: a button moves from under the pointer when the
+        // scale changes, and egui would not see a second click until the pointer moves.
+        egui::ComboBox::from_label("Scale")
+            .selected_text(format!("{:.0} %", 100.0 * s.ui_scale))
+            .show_ui(ui, |ui| {
+                for percent in (60..=250).step_by(10) {
+                    let scale = percent as f32 / 100.0;
+                    let chosen = (s.ui_scale - scale).abs() < 0.005;
+                    if ui
+                        .selectable_label(chosen, format!("{percent} %"))
+                        .clicked()
+                    {
+                        s.ui_scale = scale;
+                    }
+                }
+            })
+            .response
+            .on_hover_text("size of text and controls (also Ctrl + / Ctrl −)");
+        ui.separator();
+        ui.toggle_value(&mut self.settings_open, "Settings");
+        ui.separator();
+        ui.selectable_value(&mut s.theme, settings::ThemeChoice::Dark, "Dark");
+        ui.selectable_value(&mut s.theme, settings::ThemeChoice::Sunlight, "Sunlight");
+    }
+
+    /// One line of short news (cut with an ellipsis, in full on hover), or the shortcuts.
     fn status_bar(&mut self, ui: &mut egui::Ui) {
         ui.horizontal(|ui| {
-            match &self.status {
-                Some(s) if s.error => {
-                    ui.colored_label(ui.visuals().error_fg_color, &s.text);
-                }
-                Some(s) => {
-                    ui.label(&s.text);
-                }
-                None => {
-                    ui.weak("F5 start · F6 pause · F7 finish recording · F9 solve · Ctrl+S export · Ctrl+1/2/3 screens");
-                }
-            }
-            if self.status.is_some() && ui.small_button("Dismiss").on_hover_text("dismiss").clicked() {
+            if self.status.is_some() && ui.small_button("Clear").clicked() {
                 self.status = None;
             }
+            match &self.status {
+                Some(text) => ui.add(egui::Label::new(text.as_str()).truncate()),
+                None => ui.add(
+                    egui::Label::new(
+                        egui::RichText::new("F5 start · F6 pause · F7 finish recording · F9 solve · Ctrl+S export · Ctrl+1/2/3 screens")
+                            .weak(),
+                    )
+                    .truncate(),
+                ),
+            };
         });
+    }
+}
+
+/// A message from the domain in plain words, wrapped; its technical detail (after
+/// [`crate::solve::DETAILS`]) behind a "Details" expander.
+pub(crate) fn message(ui: &mut egui::Ui, text: &str, color: egui::Color32) {
+    let (words, details) = match text.split_once(crate::solve::DETAILS) {
+        Some((w, d)) => (w, Some(d.trim_end_matches(']'))),
+        None => (text, None),
+    };
+    ui.add(egui::Label::new(egui::RichText::new(words).color(color)).wrap());
+    if let Some(d) = details {
+        egui::CollapsingHeader::new("Details")
+            .id_salt(text)
+            .show(ui, |ui| {
+                ui.add(egui::Label::new(egui::RichText::new(d).weak()).wrap());
+            });
     }
 }
 
@@ -358,6 +438,9 @@ pub fn run() -> anyhow::Result<()> {
         viewport: egui::ViewportBuilder::default()
             .with_title("gradcal — gradiometer calibration")
             .with_inner_size([1366.0, 768.0])
+            // The monitor's work area: under a window manager the title bar and panels would
+            // push a 1366x768 window's status line off a 1366x768 screen.
+            .with_maximized(true)
             .with_min_inner_size([1024.0, 640.0]),
         ..Default::default()
     };

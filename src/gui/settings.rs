@@ -45,7 +45,9 @@ pub struct Settings {
     /// Baselines for logs with no instrument info (CSV logs), m.
     pub baseline_x_m: f64,
     pub baseline_z_m: f64,
-    /// Last total-field reading typed, nT (text, as typed).
+    /// The total-field reading of the site being recorded, nT (text, as typed). It belongs to
+    /// one recording: not kept between runs, and cleared when a recording is finished.
+    #[serde(skip)]
     pub total_field_nt: String,
     pub theme: ThemeChoice,
     /// UI scale (1.0 = 100 %).

@@ -1,6 +1,7 @@
 //! Screen 3: solve both stages on a background thread (progress, cancel), show the results laid
 //! out like the paper's Table I with the p_uv and their uncertainties, warnings in words, and
-//! before/after plots like its Fig. 3; export the coefficient file, or open an earlier one.
+//! before/after plots on two vertical scales like its Fig. 3; export the coefficient file and the
+//! calibration report, or open an earlier coefficient file.
 
 use eframe::egui;
 use std::path::PathBuf;
@@ -11,7 +12,7 @@ use egui::RichText;
 use super::files::{Mode, PathField};
 use super::jobs::Job;
 use super::settings::Settings;
-use super::{App, keys, plot};
+use super::{App, Tab, keys, plot};
 use crate::coefficients::CoefficientFile;
 use crate::geometry::Component;
 use crate::log::{self, Log};
@@ -52,7 +53,7 @@ fn run(
     let flight = &inputs.flight;
     let cal = solve::calibrate(flight, &ground, &settings, progress, cancel)
         .map_err(|e| e.to_string())?;
-    progress.phase("plots", 0);
+    progress.phase("the figures", 0);
     let figures = report::Figures::new(flight, &ground, &cal, &inputs.selection)
         .map_err(|e| e.to_string())?;
     Ok(SolveResult {
@@ -78,6 +79,24 @@ pub struct SolvePane {
     opened: Option<(CoefficientFile, PathBuf)>,
     pub exported: Option<PathBuf>,
     pub report_saved: Option<PathBuf>,
+    /// An output whose file exists, waiting for the operator's "Replace".
+    confirm: Option<(Output, PathBuf)>,
+}
+
+/// What the screen writes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Output {
+    Coefficients,
+    Report,
+}
+
+impl Output {
+    fn noun(self) -> &'static str {
+        match self {
+            Output::Coefficients => "coefficient file",
+            Output::Report => "report",
+        }
+    }
 }
 
 impl SolvePane {
@@ -107,6 +126,7 @@ impl SolvePane {
             opened: None,
             exported: None,
             report_saved: None,
+            confirm: None,
         }
     }
 
@@ -122,11 +142,14 @@ impl App {
             return;
         }
         let Some(flight) = self.flight.data.as_ref().map(|d| d.log.clone()) else {
-            self.error("import the flight log first (screen 2)");
+            self.fail(Tab::Solve, "import the flight log first (screen 2)");
             return;
         };
         let Some(ground) = self.solve.ground.path() else {
-            self.error("record a ground rotation (screen 1) or give an earlier ground log");
+            self.fail(
+                Tab::Solve,
+                "record a ground rotation (screen 1) or give an earlier ground log",
+            );
             return;
         };
         let total_field_nt = match self.solve.total_field.trim() {
@@ -134,7 +157,7 @@ impl App {
             t => match crate::log::parse_total_field_nt(t) {
                 Ok(v) => Some(v),
                 Err(e) => {
-                    self.error(format!("the total field override: {e}"));
+                    self.fail(Tab::Solve, format!("the total field override: {e}"));
                     return;
                 }
             },
@@ -153,7 +176,7 @@ impl App {
         self.solve.job = Some(Job::spawn("solver", ctx, move |progress, cancel| {
             run(inputs, progress, cancel)
         }));
-        self.info("solving…");
+        self.news(Tab::Solve, "solving…");
     }
 
     pub(super) fn poll_solve(&mut self) {
@@ -165,33 +188,57 @@ impl App {
         match result {
             Ok(r) => {
                 let n = r.cal.warnings.len();
-                self.info(format!(
-                    "solved ({} ground model){}: export the coefficient file",
-                    r.cal.ground_model,
-                    match n {
-                        0 => String::new(),
-                        1 => ", 1 warning".into(),
-                        _ => format!(", {n} warnings"),
-                    }
-                ));
+                self.news(
+                    Tab::Solve,
+                    format!(
+                        "solved ({} ground model){}: export the coefficient file",
+                        r.cal.ground_model,
+                        match n {
+                            0 => String::new(),
+                            1 => ", 1 warning".into(),
+                            _ => format!(", {n} warnings"),
+                        }
+                    ),
+                );
                 let from = r.flight.display().to_string();
                 let _ = self
                     .ground
                     .set_coefficients(r.cal.coefficients.clone(), from);
                 self.solve.result = Some(r);
             }
-            Err(_) if cancelled => self.info("solve cancelled"),
-            Err(e) => self.error(format!("not solved: {e}")),
+            Err(_) if cancelled => self.news(Tab::Solve, "solve cancelled"),
+            Err(e) => self.fail(Tab::Solve, format!("not solved: {e}")),
         }
     }
 
-    fn export(&mut self) {
-        let Some(r) = &self.solve.result else {
-            self.error("nothing to export yet: solve first (F9)");
+    /// The path to write `output` to, unless it names an existing file the operator has not
+    /// agreed to replace (then the screen asks, and nothing is written yet).
+    fn output_path(&mut self, output: Output, replace: bool) -> Option<PathBuf> {
+        let field = match output {
+            Output::Coefficients => &self.solve.export,
+            Output::Report => &self.solve.report,
+        };
+        let Some(path) = field.path() else {
+            self.fail(Tab::Solve, format!("give the {} a name", output.noun()));
+            return None;
+        };
+        if path.is_file() && !replace {
+            self.solve.confirm = Some((output, path));
+            return None;
+        }
+        self.solve.confirm = None;
+        Some(path)
+    }
+
+    fn export(&mut self, replace: bool) {
+        if self.solve.result.is_none() {
+            self.fail(Tab::Solve, "nothing to export yet: solve first (F9)");
+            return;
+        }
+        let Some(path) = self.output_path(Output::Coefficients, replace) else {
             return;
         };
-        let Some(path) = self.solve.export.path() else {
-            self.error("give the coefficient file a name");
+        let Some(r) = &self.solve.result else {
             return;
         };
         match r.cal.coefficients.write(&path) {
@@ -199,51 +246,114 @@ impl App {
                 if let Some(dir) = path.parent().filter(|d| d.is_dir()) {
                     self.settings.export_folder = dir.to_path_buf();
                 }
-                self.info(format!("wrote {}", path.display()));
+                self.news(Tab::Solve, format!("wrote {}", path.display()));
                 self.solve.exported = Some(path);
             }
-            Err(e) => self.error(format!("{} not written: {e}", path.display())),
+            Err(e) => {
+                self.solve.exported = None;
+                self.fail(
+                    Tab::Solve,
+                    format!(
+                        "the coefficient file {} is not written: {e}",
+                        path.display()
+                    ),
+                );
+            }
         }
     }
 
     /// Writes the calibration report of the last solve: the page `--batch --report` writes.
-    fn save_report(&mut self) {
-        let Some(r) = &self.solve.result else {
-            self.error("no report yet: solve first (F9)");
+    fn save_report(&mut self, replace: bool) {
+        if self.solve.result.is_none() {
+            self.fail(Tab::Solve, "no report yet: solve first (F9)");
+            return;
+        }
+        let Some(path) = self.output_path(Output::Report, replace) else {
             return;
         };
-        let Some(path) = self.solve.report.path() else {
-            self.error("give the report a name");
+        let Some(r) = &self.solve.result else {
             return;
         };
         let page = report::html(&r.cal.coefficients, &r.figures);
         match report::write(&path, &page) {
             Ok(()) => {
-                self.info(format!("wrote the report {}", path.display()));
+                self.news(Tab::Solve, format!("wrote the report {}", path.display()));
                 self.solve.report_saved = Some(path);
             }
-            Err(e) => self.error(format!("{} not written: {e}", path.display())),
+            Err(e) => {
+                self.solve.report_saved = None;
+                self.fail(Tab::Solve, format!("the report is not written: {e}"));
+            }
+        }
+    }
+
+    /// "Replace it?" under the button of an output whose file exists.
+    fn confirm_ui(&mut self, ui: &mut egui::Ui, here: Output) {
+        let Some((output, path)) = &self.solve.confirm else {
+            return;
+        };
+        let output = *output;
+        if output != here {
+            return;
+        }
+        let warn = ui.visuals().warn_fg_color;
+        let mut answer = None;
+        egui::Frame::new()
+            .stroke(egui::Stroke::new(2.0, warn))
+            .inner_margin(6.0)
+            .show(ui, |ui| {
+                ui.add(
+                    egui::Label::new(
+                        RichText::new(format!(
+                            "{} exists already. Replace it with this {}?",
+                            path.display(),
+                            output.noun()
+                        ))
+                        .color(warn),
+                    )
+                    .wrap(),
+                );
+                ui.horizontal(|ui| {
+                    if ui.button("Replace").clicked() {
+                        answer = Some(true);
+                    }
+                    if ui.button("Keep the old file").clicked() {
+                        answer = Some(false);
+                    }
+                });
+            });
+        match (answer, output) {
+            (Some(true), Output::Coefficients) => self.export(true),
+            (Some(true), Output::Report) => self.save_report(true),
+            (Some(false), _) => self.solve.confirm = None,
+            (None, _) => {}
         }
     }
 
     fn open_coefficients(&mut self) {
         let Some(path) = self.solve.open_coefficients.path() else {
-            self.error("type the coefficient file's path or browse for it");
+            self.fail(
+                Tab::Solve,
+                "type the coefficient file's path or browse for it",
+            );
             return;
         };
         match CoefficientFile::read(&path) {
             Ok(file) => {
                 let from = path.display().to_string();
                 match self.ground.set_coefficients(file.clone(), from) {
-                    Ok(()) => self.info(format!(
-                        "opened {}: its coefficients give the live C_T on screen 1",
-                        path.display()
-                    )),
-                    Err(e) => self.error(format!("{}: {e:#}", path.display())),
+                    Ok(()) => self.news(
+                        Tab::Solve,
+                        format!(
+                            "opened {}: its coefficients give the live C_T on screen 1",
+                            path.display()
+                        ),
+                    ),
+                    Err(e) => self.fail(Tab::Solve, format!("{}: {e:#}", path.display())),
                 }
                 self.solve.opened = Some((file, path));
             }
-            Err(e) => self.error(format!("{e}")),
+            Err(e) => self.fail(Tab::Solve, format!("{e}")),
         }
     }
 
@@ -258,7 +368,7 @@ impl App {
             job.cancel();
         }
         if self.take_key(keys::EXPORT) {
-            self.export();
+            self.export(false);
         }
         ui.horizontal_top(|ui| {
             ui.vertical(|ui| {
@@ -349,7 +459,8 @@ impl App {
             )
             .clicked();
         if export || (picked.is_some() && has_result) {
-            self.export();
+            // A path picked in the save dialog was agreed to there.
+            self.export(picked.is_some());
         }
         if let Some(p) = &self.solve.exported {
             ui.colored_label(
@@ -357,6 +468,7 @@ impl App {
                 format!("Written: {}", p.display()),
             );
         }
+        self.confirm_ui(ui, Output::Coefficients);
         let picked = self
             .solve
             .report
@@ -368,7 +480,7 @@ impl App {
             )
             .clicked();
         if save || (picked.is_some() && has_result) {
-            self.save_report();
+            self.save_report(picked.is_some());
         }
         if let Some(p) = &self.solve.report_saved {
             ui.colored_label(
@@ -376,6 +488,7 @@ impl App {
                 format!("Report written: {}", p.display()),
             );
         }
+        self.confirm_ui(ui, Output::Report);
         ui.separator();
         ui.heading("Earlier coefficient file");
         let picked = self
@@ -520,18 +633,19 @@ impl App {
             ui.colored_label(super::theme::good(ui.visuals()), "No warnings.");
         }
         for w in &cal.warnings {
-            ui.colored_label(ui.visuals().warn_fg_color, format!("Warning: {w}"));
+            super::message(ui, &format!("Warning: {w}"), ui.visuals().warn_fg_color);
         }
         if let Some(f) = &cal.full_tensor {
-            egui::CollapsingHeader::new(match f.worst_prior_ratio {
-                Some(worst) => format!(
-                    "Full-tensor mixing per baseline (worst cross-term uncertainty {:.0} % of its prior)",
-                    100.0 * worst
-                ),
-                None => "Full-tensor mixing per baseline (fitted against the attitude)".to_string(),
-            })
+            egui::CollapsingHeader::new("Details: the full-tensor mixing per baseline")
             .id_salt("mixing")
             .show(ui, |ui| {
+                ui.label(match f.worst_prior_ratio {
+                    Some(worst) => format!(
+                        "Fitted on the invariants without attitude; the least determined cross-axis term's uncertainty is {:.0} % of its prior.",
+                        100.0 * worst
+                    ),
+                    None => "Fitted against the attitude.".to_string(),
+                });
                 for (name, m, sd) in [
                     ("M_x", &f.mixing.x, &f.sigma.x),
                     ("M_z", &f.mixing.z, &f.sigma.z),
@@ -548,24 +662,44 @@ impl App {
         }
         ui.add_space(6.0);
         ui.horizontal(|ui| {
-            ui.label("Before and after (Fig. 3):");
+            ui.label("Before and after calibration over the flight:");
             for (i, c) in Component::ALL.iter().enumerate() {
                 ui.selectable_value(&mut self.solve.figure_component, i, c.name());
             }
         });
+        // As the paper's Fig. 3, two vertical scales: the raw component (thousands of nT/m)
+        // above, the corrected one (about the noise floor, dashed) below, time axes linked.
         let k = self.solve.figure_component.min(5);
+        let name = Component::ALL[k].name();
         let report::BeforeAfter { before, after } = &r.figures.fig3[k];
-        egui_plot::Plot::new("fig3")
-            .y_axis_min_width(56.0)
-            .y_grid_spacer(plot::grid_1_2_5)
-            .height(((ui.clip_rect().bottom() - ui.cursor().top()) - 10.0).clamp(180.0, 400.0))
-            .allow_scroll(false)
-            .legend(egui_plot::Legend::default())
-            .x_axis_label("flight time, s")
-            .y_axis_label(format!("{}, nT/m", Component::ALL[k].name()))
+        let floor = s1.components.get(k).map(|f| f.noise_nt_m);
+        let height =
+            (((ui.clip_rect().bottom() - ui.cursor().top()) - 20.0) / 2.0).clamp(140.0, 260.0);
+        let link = ui.scope_id().with("fig3-time");
+        let ink = ui.visuals().text_color();
+        let plot = |id: &str, label: String| {
+            egui_plot::Plot::new(id)
+                .y_axis_min_width(56.0)
+                .y_grid_spacer(plot::grid_1_2_5)
+                .height(height)
+                .allow_scroll(false)
+                .link_axis(link, [true, false])
+                .y_axis_label(label)
+        };
+        plot("fig3-before", format!("{name} before, nT/m")).show(ui, |p| {
+            plot::lines(p, "before calibration", plot::COMPONENT_COLORS[0], before);
+        });
+        plot("fig3-after", format!("{name} after, nT/m"))
+            .x_axis_label("flight time, s (dashed: ± the noise floor)")
             .show(ui, |p| {
-                plot::lines(p, "before calibration", plot::COMPONENT_COLORS[0], before);
                 plot::lines(p, "after calibration", plot::COMPONENT_COLORS[1], after);
+                for y in floor.into_iter().flat_map(|f| [f, -f]) {
+                    p.hline(
+                        egui_plot::HLine::new("noise floor", y)
+                            .color(ink)
+                            .style(egui_plot::LineStyle::dashed_loose()),
+                    );
+                }
             });
     }
 }

@@ -120,7 +120,9 @@ pub struct Session {
     check: Check,
     recorder: Option<Recorder>,
     paused: bool,
-    rate: (Instant, u64, f64),
+    /// (sequence number, instrument time) of the first sample since connecting or since the
+    /// instrument restarted: its clock's rate is measured from there.
+    clock_ref: Option<(u32, u64)>,
     pub started: Instant,
 }
 
@@ -149,7 +151,7 @@ impl Session {
             check: Check::None,
             recorder: None,
             paused: false,
-            rate: (Instant::now(), 0, 0.0),
+            clock_ref: None,
             started: Instant::now(),
         })
     }
@@ -280,6 +282,13 @@ impl Session {
                 }
                 if let Some(s) = samples.last() {
                     self.latest = Some(*s);
+                    // A restarted instrument starts its count and clock again.
+                    if self
+                        .clock_ref
+                        .is_none_or(|(seq0, t0)| s.seq < seq0 || s.t_us < t0)
+                    {
+                        self.clock_ref = Some((s.seq, s.t_us));
+                    }
                 }
                 self.update_check();
             }
@@ -305,18 +314,13 @@ impl Session {
         Ok(())
     }
 
-    /// Samples per second decoded, over the last second or so.
-    pub fn rate_hz(&mut self) -> f64 {
-        let (t, n, _) = self.rate;
-        let dt = t.elapsed().as_secs_f64();
-        if dt >= 1.0 {
-            self.rate = (
-                Instant::now(),
-                self.stats.samples,
-                self.stats.samples.saturating_sub(n) as f64 / dt,
-            );
-        }
-        self.rate.2
+    /// The instrument's sample rate by its own clock (sequence numbers over instrument time,
+    /// so neither gaps nor the speed the frames arrive at change it), Hz.
+    pub fn instrument_rate_hz(&self) -> Option<f64> {
+        let ((seq0, t0), last) = (self.clock_ref?, self.latest.as_ref()?);
+        let samples = last.seq.wrapping_sub(seq0) as f64;
+        let seconds = last.t_us.saturating_sub(t0) as f64 * 1e-6;
+        (samples > 0.0 && seconds > 0.0).then(|| samples / seconds)
     }
 
     /// C_T of the last sample, nT/m.

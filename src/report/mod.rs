@@ -726,7 +726,7 @@ fn ground_section(out: &mut String, q: &Value, figures: &Figures) {
     let _ = write!(
         out,
         r#"<section id="ground"><h2>The ground rotation: coverage and C_T</h2>
-<p>Where the instrument's axes pointed during the rotation ({source}): up at the top, down at the bottom, north, east, south and west across, on an equal-area map; filled cells were visited.</p>
+<p>Where the instrument's axes pointed during the rotation ({source}): up at the top, down at the bottom, north, east, south and west across, on an equal-area map. Filled: visited; orange edge: not visited, and the guide asks for it; blank: not needed (the z axis need not point up).</p>
 <div class="maps">"#
     );
     for (axis, name) in [(0, "x"), (1, "z")] {
@@ -739,6 +739,7 @@ fn ground_section(out: &mut String, q: &Value, figures: &Figures) {
             "<figure>{}<figcaption>{}</figcaption></figure>",
             svg::coverage_map(
                 &figures.coverage[axis],
+                &Coverage::asked(axis, coverage::MAP_ROWS, coverage::MAP_COLS),
                 coverage::MAP_ROWS,
                 coverage::MAP_COLS,
                 &title

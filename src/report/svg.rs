@@ -220,8 +220,15 @@ pub fn chart(c: &Chart) -> String {
 }
 
 /// A coverage map (see [`crate::coverage::Coverage::grid`]): `cells` row by row from up to
-/// down, columns from north through east, south and west; visited cells filled.
-pub fn coverage_map(cells: &[bool], rows: usize, cols: usize, title: &str) -> String {
+/// down, columns from north through east, south and west; visited cells filled, cells the
+/// guide asks for (`asked`) and not visited outlined, the rest blank.
+pub fn coverage_map(
+    cells: &[bool],
+    asked: &[bool],
+    rows: usize,
+    cols: usize,
+    title: &str,
+) -> String {
     let cell = 16.0;
     let (x0, y0) = (52.0, 8.0);
     let (w, h) = (cols as f64 * cell, rows as f64 * cell);
@@ -233,15 +240,20 @@ pub fn coverage_map(cells: &[bool], rows: usize, cols: usize, title: &str) -> St
         y0 + h + 24.0,
         esc(title)
     );
-    for (i, _) in cells.iter().enumerate().filter(|(_, v)| **v) {
+    for (i, &visited) in cells.iter().enumerate() {
         let (r, c) = (i / cols, i % cols);
+        let style = match (visited, asked.get(i).copied().unwrap_or(true)) {
+            (true, _) => r##"fill="#1f6fb4""##,
+            (false, true) => r##"fill="#e8e8e8" stroke="#be5a00" stroke-width="1.5""##,
+            (false, false) => r##"fill="#ffffff""##,
+        };
         let _ = write!(
             out,
-            r##"<rect x="{:.0}" y="{:.0}" width="{}" height="{}" fill="#1f6fb4"/>"##,
-            x0 + c as f64 * cell + 0.5,
-            y0 + r as f64 * cell + 0.5,
-            cell - 1.0,
-            cell - 1.0
+            r#"<rect x="{:.1}" y="{:.1}" width="{}" height="{}" {style}/>"#,
+            x0 + c as f64 * cell + 1.0,
+            y0 + r as f64 * cell + 1.0,
+            cell - 2.0,
+            cell - 2.0
         );
     }
     for (f, name) in [(0.0, "N"), (0.25, "E"), (0.5, "S"), (0.75, "W"), (1.0, "N")] {

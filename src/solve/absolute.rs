@@ -105,9 +105,9 @@ pub fn fluxgate_scales(
     };
     let (problem, report) = LevenbergMarquardt::new().minimize(problem);
     if !report.termination.was_successful() {
-        return Err(format!(
-            "the ellipsoid fit of fluxgate {fluxgate} did not converge: {:?}",
-            report.termination
+        return Err(super::not_converged(
+            &format!("the ellipsoid fit of fluxgate {fluxgate}"),
+            &report.termination,
         ));
     }
     // Conditioning of the fit with the columns normalised (the shape terms and the offsets

@@ -306,9 +306,9 @@ pub fn fit(samples: &[FrameSample], scale: Scale) -> Result<FrameFit, String> {
     };
     let (coarse_fit, report) = LevenbergMarquardt::new().minimize(problem);
     if !report.termination.was_successful() {
-        return Err(format!(
-            "the fit of the reference fluxgates to the attitude did not converge ({:?})",
-            report.termination
+        return Err(super::not_converged(
+            "the fit of the reference fluxgates to the attitude",
+            &report.termination,
         ));
     }
     let mut problem = Problem {

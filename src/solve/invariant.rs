@@ -393,10 +393,7 @@ pub fn fit(
         let (solved, r) = LevenbergMarquardt::new().minimize(problem);
         problem = solved;
         if !r.termination.was_successful() {
-            return Err(format!(
-                "the ground fit did not converge ({:?})",
-                r.termination
-            ));
+            return Err(super::not_converged("the ground fit", &r.termination));
         }
         report = Some(r);
         if pass == 0 {

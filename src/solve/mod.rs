@@ -225,6 +225,25 @@ pub(crate) fn test_components() -> Vec<[f64; 6]> {
     ]
 }
 
+/// Where a message's technical detail begins: the app shows what comes before it and keeps the
+/// rest behind a "Details" expander; the terminal prints it all.
+pub const DETAILS: &str = " [details: ";
+
+/// Why a Levenberg-Marquardt fit stopped without converging, in words, with the solver's own
+/// reason as the detail.
+pub(crate) fn not_converged(what: &str, why: &levenberg_marquardt::TerminationReason) -> String {
+    use levenberg_marquardt::TerminationReason as T;
+    let words = match why {
+        T::LostPatience => "it ran out of steps before it settled",
+        T::NoImprovementPossible(_) => "no step improved it any further",
+        T::Numerical(_) | T::User(_) => "a number in it went out of range",
+        _ => "the data do not determine it",
+    };
+    format!(
+        "{what} did not settle: {words}; record a rotation through more orientations, with the instrument still between turns{DETAILS}Levenberg-Marquardt {why:?}]"
+    )
+}
+
 /// Settings of both stages.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Settings {
@@ -434,6 +453,7 @@ pub fn calibrate(
     let mut warnings: Vec<String> = flight.warnings.clone();
     let baseline_sigma = stage2::baseline_scale_sigma(&settings.stage2, &s1.coefficients);
     let (full, mut model_warnings) = ground_model(ground, &s2, &settings.stage2, baseline_sigma)?;
+    progress.advance(stage2::STEPS);
     let (coefficients, ground_model, frame_source, offset_change) = match &full {
         Some(f) => (
             full_tensor::fold(&s1.coefficients, &f.mixing),

@@ -21,6 +21,10 @@ use crate::progress::{Cancel, Progress, Silent};
 /// as synthetic logs, have a tiny one).
 const MEANINGFUL_RESIDUAL_NT_M: f64 = 1.0;
 
+/// A flight whose altitude varies by less than this, m, is not a calibration flight (a climb to
+/// survey height is hundreds of metres); the automatic selection says so.
+pub const MIN_CLIMB_M: f64 = 100.0;
+
 /// Which flight samples are used.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -160,6 +164,12 @@ pub fn select(
                 let q = |f: f64| alts[((alts.len() - 1) as f64 * f).round() as usize];
                 let (lo, hi) = (q(0.01), q(0.99));
                 let threshold = hi - 0.1 * (hi - lo);
+                if hi - lo < MIN_CLIMB_M {
+                    warnings.push(format!(
+                        "{} does not look like a high-altitude flight: its altitude stays within {lo:.0}-{hi:.0} m (is it a ground log?); stage 1 needs the rectangle flown high above the ground's sources",
+                        log.source.display()
+                    ));
+                }
                 Ok((
                     by_altitude(threshold, p),
                     format!(

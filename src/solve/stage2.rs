@@ -393,6 +393,19 @@ fn total_field_scales(refs: &[FluxgateScales]) -> [f64; 6] {
 /// from the diagonal term by the axis's misalignment (1 - cos 0.8 deg = 1e-4).
 const AXIS_ANGLE_FLOOR: f64 = 1e-4;
 
+/// Steps of stage 2 on the progress bar: this function takes the first three, the caller the
+/// last (the ground model, [`crate::solve::calibrate`]).
+pub const STEPS: u64 = 4;
+
+/// Stage 2's step `k` of [`STEPS`] begins: the bar shows the ones done, the words this one.
+fn step(progress: &dyn Progress, k: u64, what: &str) {
+    progress.step(
+        &format!("stage 2, step {k} of {STEPS}: {what}"),
+        STEPS,
+        k - 1,
+    );
+}
+
 /// Runs stage 2 on a ground log with the stage-1 coefficients (their scales are ignored).
 pub fn solve(
     log: &Log,
@@ -409,7 +422,7 @@ pub fn solve(
             log.sample_rate_hz, stage1.sample_rate_hz
         )));
     }
-    progress.phase("stage 2: fitting the ground rotation", 3);
+    step(progress, 1, "the ground samples");
     let samples = collect_samples(log, stage1, &corrector)
         .map_err(|e| SolveError::Unsolvable(format!("{where_}: {e}")))?;
     let g = &samples.g_mid;
@@ -438,7 +451,11 @@ pub fn solve(
     if cancel.is_cancelled() {
         return Err(SolveError::Cancelled);
     }
-    progress.advance(1);
+    step(
+        progress,
+        2,
+        "the fit against the attitude and the invariant fit (their length cannot be measured)",
+    );
     let total_field_nt = settings.total_field_nt.or(log.site_total_field_nt);
     let noise = samples.noise_nt_m;
     let baseline_sigma = baseline_scale_sigma(settings, stage1);
@@ -510,7 +527,7 @@ pub fn solve(
             None
         }
     };
-    progress.advance(2);
+    step(progress, 3, "the scales and their uncertainties");
     // The invariant fit's scales, absolute through the fluxgates' tolerance.
     let tolerance_scale = tolerance_scale(settings);
     let invariant_scales: Vec<Scale> = match &invariant {
@@ -573,7 +590,7 @@ pub fn solve(
     };
     let curl_before = curl_rms(g);
     let curl_after = curl_rms(&corrected);
-    progress.advance(3);
+    step(progress, STEPS, "the ground model");
     let (termination, evaluations) = invariant.as_ref().map_or(("linear".to_string(), 0), |f| {
         (f.termination.clone(), f.evaluations)
     });
