@@ -183,7 +183,7 @@ pub enum Command {
         #[arg(long, value_name = "CSV")]
         out: PathBuf,
     },
-    /// Write a simulated log (MCAP) and its truth file (<out>.truth.json).
+    /// Write a simulated log (MCAP) and its truth file (OUT.truth.json).
     Simulate(SimulateArgs),
     /// Stream a simulated instrument on a pseudo-terminal (prints the device path).
     Emulate(EmulateArgs),
@@ -197,7 +197,7 @@ pub enum Command {
         /// Simulated ground log.
         #[arg(long, value_name = "LOG")]
         log: PathBuf,
-        /// Its truth file [default: <log>.truth.json].
+        /// Its truth file [default: LOG.truth.json].
         #[arg(long, value_name = "JSON")]
         truth: Option<PathBuf>,
     },

@@ -8,6 +8,8 @@
 //! report page (with [`series`], the envelope every plot is cut to); [`logfile`] keeps what went
 //! wrong where the desktop app's operator has no terminal.
 
+#![forbid(unsafe_code)]
+
 pub mod cli;
 pub mod coefficients;
 pub mod coverage;

@@ -1,5 +1,7 @@
 //! The gradcal binary: parse the command line, run it, print any error on one line.
 
+#![forbid(unsafe_code)]
+
 use std::process::ExitCode;
 
 use clap::Parser;

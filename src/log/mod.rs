@@ -357,7 +357,7 @@ fn interpolate_where_sampled(
 }
 
 /// Splits segments at the samples that have no valid reading (NaN, see
-/// [`RawStreams::push_fluxgates`]) and leaves those samples out: nothing that needs
+/// `RawStreams::push_fluxgates`) and leaves those samples out: nothing that needs
 /// neighbouring samples uses them.
 pub fn without_gap_samples(segments: Vec<Range<usize>>, b_nt: &[Fluxgates]) -> Vec<Range<usize>> {
     let mut out = Vec::with_capacity(segments.len());

@@ -15,7 +15,7 @@
 //! otherwise the common scale is held by the fluxgates' own tolerance (the mean of the twelve
 //! axis scales of the four fluxgates is 1, see [`mean_axis_scale`]). The AHRS's noise is what
 //! limits the fit; its uncertainties are the time-block sandwich of
-//! [`super::robust_covariance`].
+//! `solve::robust_covariance`.
 
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
 use nalgebra::storage::Owned;

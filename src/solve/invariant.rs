@@ -13,7 +13,7 @@
 //!
 //! Every invariant is blind to a common scale: the mean of the diagonal is held at 1 and the
 //! caller fixes the absolute scale. Uncertainties are the time-block sandwich of
-//! [`super::robust_covariance`], so residuals that are correlated along the rotation count for
+//! `solve::robust_covariance`, so residuals that are correlated along the rotation count for
 //! what they are.
 
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
