@@ -49,8 +49,10 @@ pub struct Coverage {
     centres: Vec<Vector3<f64>>,
     /// Hits per section for the instrument's x axis and z axis (or the field direction).
     hits: [Vec<u32>; 2],
-    /// Whether the directions come from the attitude (true) or the field (false).
-    from_attitude: bool,
+    /// Hits per section of the field's direction in the instrument, from samples without a
+    /// valid attitude: the maps when no sample has one (kept apart, never mixed in).
+    field_hits: Vec<u32>,
+    attitude_samples: usize,
     jtj: Matrix6<f64>,
     jacobian_samples: usize,
     samples: usize,
@@ -117,7 +119,8 @@ impl Coverage {
         Coverage {
             centres: fibonacci(SECTIONS),
             hits: [vec![0; SECTIONS], vec![0; SECTIONS]],
-            from_attitude: true,
+            field_hits: vec![0; SECTIONS],
+            attitude_samples: 0,
             jtj: Matrix6::zeros(),
             jacobian_samples: 0,
             samples: 0,
@@ -152,15 +155,14 @@ impl Coverage {
                 let z = self.section(&Coverage::axis_direction(&att, 1));
                 self.hits[0][x] += 1;
                 self.hits[1][z] += 1;
+                self.attitude_samples += 1;
             }
             None => {
                 // Without attitude: where the Earth's field points in the instrument frame.
-                self.from_attitude = false;
                 let v = (0..4).fold(Vector3::zeros(), |a, f| a + Vector3::from(b_nt[f]));
                 if v.norm() > 0.0 {
                     let s = self.section(&v.normalize());
-                    self.hits[0][s] += 1;
-                    self.hits[1][s] += 1;
+                    self.field_hits[s] += 1;
                 }
             }
         }
@@ -174,10 +176,20 @@ impl Coverage {
         }
     }
 
-    /// Whether the sections are the instrument's axes in the world (from the attitude), or the
-    /// field's direction in the instrument (no attitude in the samples).
+    /// Whether the sections are the instrument's axes in the world (from the attitude, when
+    /// any sample has one: a burst of invalid attitude does not change the maps), or the field's
+    /// direction in the instrument (no sample with attitude).
     pub fn from_attitude(&self) -> bool {
-        self.from_attitude
+        self.attitude_samples > 0 || self.samples == 0
+    }
+
+    /// Hits per section of one axis, as the maps show them.
+    fn hits_of(&self, axis: usize) -> &[u32] {
+        if self.from_attitude() {
+            &self.hits[axis]
+        } else {
+            &self.field_hits
+        }
     }
 
     /// Samples taken.
@@ -187,9 +199,9 @@ impl Coverage {
 
     /// Fraction of the sections visited, per axis (x, z).
     pub fn fractions(&self) -> [f64; 2] {
-        self.hits
-            .each_ref()
-            .map(|h| h.iter().filter(|&&n| n > 0).count() as f64 / SECTIONS as f64)
+        [0, 1].map(|axis| {
+            self.hits_of(axis).iter().filter(|&&n| n > 0).count() as f64 / SECTIONS as f64
+        })
     }
 
     /// The largest relative uncertainty of a p that stage 2 would give now, when stage-1
@@ -240,20 +252,20 @@ impl Coverage {
         let visited: Vec<&Vector3<f64>> = self
             .centres
             .iter()
-            .zip(&self.hits[axis])
+            .zip(self.hits_of(axis))
             .filter(|(_, n)| **n > 0)
             .map(|(c, _)| c)
             .collect();
         let target = self
             .centres
             .iter()
-            .zip(&self.hits[axis])
+            .zip(self.hits_of(axis))
             .filter(|(c, n)| **n == 0 && is_asked(axis, c))
             .map(|(c, _)| (c, visited.iter().map(|v| v.dot(c)).fold(f64::MIN, f64::max)))
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(c, _)| *c);
         match target {
-            Some(t) if self.from_attitude => {
+            Some(t) if self.from_attitude() => {
                 let name = ["x", "z"][axis];
                 Verdict::NotYet(format!(
                     "not yet: turn the instrument so its {name} axis points {}",
@@ -276,7 +288,7 @@ impl Coverage {
         (0..rows * cols)
             .map(|i| {
                 let d = cell_direction(i / cols, i % cols, rows, cols);
-                self.hits[axis][self.section(&d)] > 0
+                self.hits_of(axis)[self.section(&d)] > 0
             })
             .collect()
     }
@@ -339,6 +351,27 @@ pub fn map_position(d: &Vector3<f64>) -> [f64; 2] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_burst_without_attitude_does_not_change_the_maps() {
+        let mut c = Coverage::new();
+        let b = [[20_000.0, 3_000.0, 45_000.0]; 4];
+        for yaw in (0..360).step_by(30) {
+            c.add(Some([0.0, 0.0, yaw as f64]), &b, None);
+        }
+        let (before, maps) = (c.fractions(), c.grid(1, MAP_ROWS, MAP_COLS));
+        for _ in 0..50 {
+            c.add(None, &b, None);
+        }
+        assert!(c.from_attitude());
+        assert_eq!(c.fractions(), before);
+        assert_eq!(c.grid(1, MAP_ROWS, MAP_COLS), maps);
+        // Without any attitude the field's direction is the map.
+        let mut f = Coverage::new();
+        f.add(None, &b, None);
+        assert!(!f.from_attitude());
+        assert!(f.fractions()[0] > 0.0);
+    }
 
     #[test]
     fn the_maps_mark_what_the_guide_asks_for() {

@@ -201,7 +201,10 @@ fn the_main_flow_from_emulator_to_exported_file() {
         out.to_str().unwrap(),
     );
     click(&mut h, "Export coefficients Ctrl+S");
-    assert!(shows(&h, &format!("Written: {}", out.display())));
+    assert!(shows(
+        &h,
+        &format!("Coefficient file written: {}", out.display())
+    ));
     let exported = CoefficientFile::read(&out).expect("the exported file validates");
     // Exporting again to the same file asks first, and keeps the file until Replace.
     std::fs::write(&out, b"an older file").unwrap();
@@ -377,6 +380,17 @@ fn layout_problems(h: &Harness<'_, App>) -> Vec<String> {
         }
     };
     let mut problems = Vec::new();
+    // The top bar is at most two rows: the view controls sit right under the tabs at most,
+    // and the screen's own work starts below them.
+    let controls = nodes
+        .iter()
+        .find(|(name, _)| name == "Button \"Sunlight\"")
+        .map_or(f32::INFINITY, |(_, r)| r.bottom());
+    if controls > tab_bottom + 60.0 {
+        problems.push(format!(
+            "the view controls are at {controls:.0}, the tabs end at {tab_bottom:.0}"
+        ));
+    }
     for (name, r) in nodes.iter().filter(|(n, r)| group(n, r) != 1) {
         if !window.contains_rect(*r) {
             problems.push(format!("{name} at {r:?} is outside the window {window:?}"));

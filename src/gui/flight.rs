@@ -374,7 +374,7 @@ impl App {
                 cols[0].label("No position topic: no altitude or track. Pick a time range to leave out the climb and descent.");
             } else {
                 cols[0].label("Altitude (green: samples used)");
-                egui_plot::Plot::new("altitude").y_axis_min_width(56.0)
+                egui_plot::Plot::new("altitude").y_axis_min_width(80.0)
                 .y_grid_spacer(plot::grid_1_2_5)
                     .height(height)
                     .allow_scroll(false)
@@ -387,7 +387,7 @@ impl App {
                 cols[1].label("Track");
                 // A degree of longitude is cos(latitude) of one of latitude.
                 let lat = data.track.first().map_or(0.0, |p| p[1]);
-                egui_plot::Plot::new("track").y_axis_min_width(56.0)
+                egui_plot::Plot::new("track").y_axis_min_width(80.0)
                 .y_grid_spacer(plot::grid_1_2_5)
                     .height(height)
                     .data_aspect(lat.to_radians().cos().max(0.05) as f32)
@@ -401,7 +401,7 @@ impl App {
         });
         ui.label("Raw components (fluxgate differences over the baseline, uncorrected)");
         egui_plot::Plot::new("raw")
-            .y_axis_min_width(56.0)
+            .y_axis_min_width(80.0)
             .y_grid_spacer(plot::grid_1_2_5)
             .height(height)
             .allow_scroll(false)

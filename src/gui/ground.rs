@@ -792,7 +792,7 @@ impl App {
             runs.iter_mut().flatten().for_each(|p| p[0] -= t0);
             let color = ui.visuals().text_color();
             egui_plot::Plot::new("live-ct")
-                .y_axis_min_width(56.0)
+                .y_axis_min_width(80.0)
                 .y_grid_spacer(plot::grid_1_2_5)
                 .height(170.0)
                 .allow_scroll(false)
@@ -842,8 +842,14 @@ fn link_status(ui: &mut egui::Ui, s: &mut Session) {
             ui.end_row();
             ui.label("Errors");
             ui.label(format!(
-                "{} CRC, {} gaps ({} missing), {} junk bytes",
-                s.stats.crc_errors, s.stats.seq_gaps, s.stats.missing_samples, s.stats.junk_bytes
+                "{} CRC, {} ({} missing), {} junk bytes",
+                s.stats.crc_errors,
+                match s.stats.seq_gaps {
+                    1 => "1 gap".to_string(),
+                    n => format!("{n} gaps"),
+                },
+                s.stats.missing_samples,
+                s.stats.junk_bytes
             ));
             ui.end_row();
         });

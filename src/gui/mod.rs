@@ -313,9 +313,14 @@ impl App {
             }
         });
         if !one_row {
-            ui.with_layout(egui::Layout::right_to_left(egui::Align::Center), |ui| {
-                self.view_controls(ui);
-            });
+            // A row of its own, as tall as its controls (a bare right-to-left layout would
+            // take the whole window's height).
+            let height = ui.spacing().interact_size.y + 4.0;
+            ui.allocate_ui_with_layout(
+                egui::vec2(ui.available_width(), height),
+                egui::Layout::right_to_left(egui::Align::Center),
+                |ui| self.view_controls(ui),
+            );
         }
         ui.add_space(4.0);
     }
@@ -347,8 +352,9 @@ impl App {
         // scale changes, and egui would not see a second click until the pointer moves.
         egui::ComboBox::from_label("Scale")
             .selected_text(format!("{:.0} %", 100.0 * s.ui_scale))
+            .height(600.0)
             .show_ui(ui, |ui| {
-                for percent in (60..=250).step_by(10) {
+                for percent in (70..=200).step_by(10) {
                     let scale = percent as f32 / 100.0;
                     let chosen = (s.ui_scale - scale).abs() < 0.005;
                     if ui
@@ -418,11 +424,22 @@ impl Drop for App {
 }
 
 /// eframe's side: the window calls [`App::show`].
-struct Window(App);
+struct Window {
+    app: App,
+    /// Frames drawn: the first ones ask the window manager to maximize the window.
+    frames: u32,
+}
 
 impl eframe::App for Window {
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
-        self.0.show(ui);
+        // Asked again once the window is mapped: some window managers ignore the request made
+        // at creation, and a 1366x768 window with a title bar does not fit a 1366x768 screen.
+        if self.frames < 3 {
+            self.frames += 1;
+            ui.ctx()
+                .send_viewport_cmd(egui::ViewportCommand::Maximized(true));
+        }
+        self.app.show(ui);
     }
 }
 
@@ -437,7 +454,8 @@ pub fn run() -> anyhow::Result<()> {
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_title("gradcal — gradiometer calibration")
-            .with_inner_size([1366.0, 768.0])
+            // Fits a 1366x768 screen with a title bar and a panel when it is not maximized.
+            .with_inner_size([1366.0, 700.0])
             // The monitor's work area: under a window manager the title bar and panels would
             // push a 1366x768 window's status line off a 1366x768 screen.
             .with_maximized(true)
@@ -447,7 +465,12 @@ pub fn run() -> anyhow::Result<()> {
     eframe::run_native(
         "gradcal",
         options,
-        Box::new(|_cc| Ok(Box::new(Window(App::new(settings::default_path()))))),
+        Box::new(|_cc| {
+            Ok(Box::new(Window {
+                app: App::new(settings::default_path()),
+                frames: 0,
+            }))
+        }),
     )
     .map_err(|e| {
         anyhow::anyhow!(

@@ -465,7 +465,7 @@ impl App {
         if let Some(p) = &self.solve.exported {
             ui.colored_label(
                 super::theme::good(ui.visuals()),
-                format!("Written: {}", p.display()),
+                format!("Coefficient file written: {}", p.display()),
             );
         }
         self.confirm_ui(ui, Output::Coefficients);
@@ -474,7 +474,11 @@ impl App {
             .report
             .show(ui, "Save the calibration report (HTML) as", &folder);
         let save = ui
-            .add_enabled(has_result, egui::Button::new("Save report"))
+            .add_enabled(
+                has_result,
+                egui::Button::new(RichText::new("Save report").size(20.0))
+                    .min_size(egui::vec2(260.0, 50.0)),
+            )
             .on_hover_text(
                 "One HTML page with the tables, figures and warnings, to file with the survey",
             )
@@ -618,7 +622,8 @@ impl App {
         egui::Grid::new("offset-change")
             .num_columns(6)
             .striped(true)
-            .min_col_width(110.0)
+            .spacing([24.0, 4.0])
+            .min_col_width(120.0)
             .show(ui, |ui| {
                 for o in &cal.offset_change {
                     ui.strong(o.component);
@@ -679,7 +684,7 @@ impl App {
         let ink = ui.visuals().text_color();
         let plot = |id: &str, label: String| {
             egui_plot::Plot::new(id)
-                .y_axis_min_width(56.0)
+                .y_axis_min_width(80.0)
                 .y_grid_spacer(plot::grid_1_2_5)
                 .height(height)
                 .allow_scroll(false)

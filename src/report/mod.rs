@@ -153,24 +153,11 @@ impl Figures {
         };
         let offset_change: [f64; 6] =
             std::array::from_fn(|k| cal.offset_change.get(k).map_or(0.0, |o| o.nt_m));
-        // Where the axes pointed: from the attitude where the log has it (a sample without
-        // one is left out rather than mixed in by its field direction), else from the field.
-        let attitude = ground
-            .attitude_deg
-            .as_ref()
-            .filter(|a| a.iter().any(Option::is_some));
         let mut cov = Coverage::new();
         for (i, b) in ground.b_nt.iter().enumerate() {
-            if !b.iter().flatten().all(|v| v.is_finite()) {
-                continue;
-            }
-            match attitude {
-                Some(a) => {
-                    if let Some(att) = a[i] {
-                        cov.add(Some(att), b, None);
-                    }
-                }
-                None => cov.add(None, b, None),
+            if b.iter().flatten().all(|v| v.is_finite()) {
+                let attitude = ground.attitude_deg.as_ref().and_then(|a| a[i]);
+                cov.add(attitude, b, None);
             }
         }
         let grid = |axis| cov.grid(axis, coverage::MAP_ROWS, coverage::MAP_COLS);
