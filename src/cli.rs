@@ -1,5 +1,6 @@
-//! The command line: `--batch` (both stages headless), `apply`, `simulate`. Parsing is clap;
-//! each command calls into the library and returns an error for `main` to print.
+//! The command line: the desktop app (no arguments), `--batch` (both stages headless, and the
+//! report), `apply`, `simulate`, `validate`, `emulate` and `record`. Parsing is clap; each
+//! command calls into the library and returns an error for `main` to print.
 
 use std::fmt::Write as _;
 use std::io::IsTerminal;

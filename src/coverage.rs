@@ -8,7 +8,6 @@
 use nalgebra::{Matrix6, Vector3};
 
 use crate::geometry::{self, Fluxgates};
-use crate::solve::stage2;
 
 /// Sections of the sphere.
 pub const SECTIONS: usize = 100;
@@ -167,7 +166,7 @@ impl Coverage {
             }
         }
         if let Some(g) = g_mid {
-            let (ct_row, curl_row) = stage2::jacobian_rows(&g, &[1.0; 6], 1.0);
+            let (ct_row, curl_row) = geometry::invariant_rows(&g, &[1.0; 6], 1.0);
             for row in [ct_row, curl_row] {
                 let r = nalgebra::Vector6::from(row);
                 self.jtj += r * r.transpose();

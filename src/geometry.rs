@@ -159,6 +159,28 @@ pub fn ct(g: &[f64; 6]) -> f64 {
         .sqrt()
 }
 
+/// How the invariants of one sample move with the six scale factors: `d C_T / d p` and
+/// `d curl / d p` at `p`, for stage-1 components `g` (`curl = g_zx - g_xz`, weighted by
+/// `curl_weight`). The information model stage 2 fits with and the coverage predicts from.
+pub fn invariant_rows(g: &[f64; 6], p: &[f64; 6], curl_weight: f64) -> ([f64; 6], [f64; 6]) {
+    let s: [f64; 6] = std::array::from_fn(|i| g[i] * p[i]);
+    let ct = ct(&s).max(1e-12);
+    let yy = s[0] + s[5]; // -g_yy
+    let ct_row = [
+        (s[0] + yy) * g[0] / ct,
+        2.0 * p[1] * g[1] * g[1] / ct,
+        p[2] * g[2] * g[2] / ct,
+        p[3] * g[3] * g[3] / ct,
+        2.0 * p[4] * g[4] * g[4] / ct,
+        (s[5] + yy) * g[5] / ct,
+    ];
+    let (zx, xz) = (Component::Gzx.index(), Component::Gxz.index());
+    let mut curl_row = [0.0; 6];
+    curl_row[zx] = curl_weight * g[zx];
+    curl_row[xz] = -curl_weight * g[xz];
+    (ct_row, curl_row)
+}
+
 /// Body-to-North-East-Down rotation `R = Rz(yaw) Ry(pitch) Rx(roll)`, angles in radians.
 pub fn nav_from_body(roll: f64, pitch: f64, yaw: f64) -> Rotation3<f64> {
     Rotation3::from_axis_angle(&Vector3::z_axis(), yaw)

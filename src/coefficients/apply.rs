@@ -1,10 +1,10 @@
 //! The correction formula of SPEC.md section 4, the only place it is written: batch reports,
 //! stage 2, `apply` and the GUI all call [`Corrector`].
 
+use super::savgol::{SavgolError, SavitzkyGolay};
 use super::{CoefficientFile, Components};
 use crate::geometry::{self, Component, Fluxgates};
 use crate::log::Log;
-use crate::solve::savgol::{SavgolError, SavitzkyGolay};
 
 /// Applies a coefficient file to raw fluxgate samples.
 #[derive(Debug, Clone)]

@@ -1,8 +1,9 @@
 //! The coefficient file the survey logger reads (SPEC.md section 4): its serde model, the
-//! validating reader, the atomic writer, and (in [`apply`]) the one implementation of the
-//! correction formula.
+//! validating reader, the atomic writer, (in [`apply`]) the one implementation of the
+//! correction formula, and (in [`savgol`]) its derivative filter.
 
 pub mod apply;
+pub mod savgol;
 
 use std::path::Path;
 
@@ -213,9 +214,11 @@ impl CoefficientFile {
                 d.window
             ));
         }
-        if let Err(e) =
-            crate::solve::savgol::SavitzkyGolay::new(d.window, d.polyorder, self.sample_rate_hz)
-        {
+        if let Err(e) = crate::coefficients::savgol::SavitzkyGolay::new(
+            d.window,
+            d.polyorder,
+            self.sample_rate_hz,
+        ) {
             return Err(format!("derivative: {e}"));
         }
         for (name, b) in [

@@ -63,7 +63,7 @@ pub enum ReportError {
     #[error("the flight samples of the report: {0}")]
     Selection(#[source] SolveError),
     #[error("the derivative filter of the coefficients: {0}")]
-    Filter(#[source] crate::solve::savgol::SavgolError),
+    Filter(#[source] crate::coefficients::savgol::SavgolError),
 }
 
 /// `(t - t0, y)` of the samples where `y` has a value, run by run between gaps (a NaN `y` or

@@ -1,14 +1,14 @@
 //! The two correction stages (docs/METHOD.md): [`stage1`] fits each component's static and
 //! derivative coefficients on the high-altitude flight, [`stage2`] fits the six scale factors on
 //! the ground rotation (absolute when the total field is known, [`absolute`]), and
-//! [`full_tensor`] goes beyond one scale per component. [`savgol`] is the derivative estimator
-//! they and the formula share; [`calibrate`] runs it all.
+//! [`full_tensor`] goes beyond one scale per component; [`calibrate`] runs it all. The
+//! derivative estimator they share with the correction formula is the formula's own,
+//! [`crate::coefficients::savgol`].
 
 pub mod absolute;
 pub mod frame;
 pub mod full_tensor;
 pub mod invariant;
-pub mod savgol;
 pub mod stage1;
 pub mod stage2;
 

@@ -8,8 +8,8 @@ use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 use super::SolveError;
-use super::savgol::SavitzkyGolay;
 use crate::coefficients::apply::Corrector;
+use crate::coefficients::savgol::SavitzkyGolay;
 use crate::coefficients::{
     self, CoefficientFile, ComponentCoefficients, Components, Derivative, Instrument, Row,
 };
@@ -212,7 +212,8 @@ impl Gram {
 }
 
 /// Solves the least-squares fit of target `y` (a column of the Gram) on the first `p` feature
-/// columns plus the intercept; returns (beta with intercept last, scaled normal matrix).
+/// columns plus the intercept; returns beta with the intercept last (`None` when the normal
+/// matrix is not positive definite).
 fn fit(g: &DMatrix<f64>, max_features: usize, p: usize, y: usize) -> Option<DVector<f64>> {
     let cols: Vec<usize> = (0..p).chain(std::iter::once(max_features)).collect();
     let k = cols.len();

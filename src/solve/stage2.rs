@@ -189,27 +189,6 @@ pub enum GroundModel {
 const ZX: usize = 2;
 const XZ: usize = 3;
 
-/// One sample's rows of the stage-2 Jacobian: `d C_T / d p` and `d curl / d p` at `p`, for
-/// stage-1 components `g` (also used to predict, while the operator rotates, how well the p
-/// will be determined).
-pub fn jacobian_rows(g: &[f64; 6], p: &[f64; 6], curl_weight: f64) -> ([f64; 6], [f64; 6]) {
-    let s: [f64; 6] = std::array::from_fn(|i| g[i] * p[i]);
-    let ct = geometry::ct(&s).max(1e-12);
-    let yy = s[0] + s[5]; // -g_yy
-    let ct_row = [
-        (s[0] + yy) * g[0] / ct,
-        2.0 * p[1] * g[1] * g[1] / ct,
-        p[2] * g[2] * g[2] / ct,
-        p[3] * g[3] * g[3] / ct,
-        2.0 * p[4] * g[4] * g[4] / ct,
-        (s[5] + yy) * g[5] / ct,
-    ];
-    let mut curl_row = [0.0; 6];
-    curl_row[ZX] = curl_weight * g[ZX];
-    curl_row[XZ] = -curl_weight * g[XZ];
-    (ct_row, curl_row)
-}
-
 pub(crate) fn mean_and_std(v: &[f64]) -> (f64, f64) {
     let n = v.len().max(1) as f64;
     let mean = v.iter().sum::<f64>() / n;

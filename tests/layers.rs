@@ -1,0 +1,123 @@
+//! The library's layers, checked: each top-level module uses only modules of lower layers
+//! (test code aside), so nothing runs back up. Reading order for a newcomer, bottom up:
+//!
+//! 0. `geometry`, `series`, `fsutil`, `progress`, `logfile`: the cross, plotting series, files,
+//!    progress, the log file; they use nothing of the crate.
+//! 1. `log`: logs in and out.
+//! 2. `coefficients`: the coefficient file, the correction formula and its derivative filter.
+//! 3. `sim`, `solve`, `coverage`: simulation, the two stages, the rotation's coverage; none of
+//!    them uses another.
+//! 4. `link`: the instrument link, its session and recording (which use coverage and the
+//!    solve's check of a recording).
+//! 5. `report`: the calibration report.
+//! 6. `terminal`, `gui`: the terminal views and the desktop app.
+//! 7. `cli`: the command line, which starts any of them.
+
+use std::path::Path;
+
+const LAYERS: &[&[&str]] = &[
+    &["geometry", "series", "fsutil", "progress", "logfile"],
+    &["log"],
+    &["coefficients"],
+    &["sim", "solve", "coverage"],
+    &["link"],
+    &["report"],
+    &["terminal", "gui"],
+    &["cli"],
+];
+
+fn layer(module: &str) -> Option<usize> {
+    LAYERS.iter().position(|l| l.contains(&module))
+}
+
+/// The source without its `#[cfg(test)]` items (the test code may use anything).
+fn without_tests(source: &str) -> String {
+    let mut out = String::new();
+    let mut rest = source;
+    while let Some(at) = rest.find("#[cfg(test)]") {
+        out.push_str(&rest[..at]);
+        let item = &rest[at..];
+        // Skip to the end of the item: its braces balanced, or its `;`.
+        let mut depth = 0usize;
+        let mut end = item.len();
+        for (i, ch) in item.char_indices() {
+            match ch {
+                '{' => depth += 1,
+                '}' => {
+                    depth -= 1;
+                    if depth == 0 {
+                        end = i + 1;
+                        break;
+                    }
+                }
+                ';' if depth == 0 => {
+                    end = i + 1;
+                    break;
+                }
+                _ => {}
+            }
+        }
+        rest = &item[end..];
+    }
+    out.push_str(rest);
+    out
+}
+
+fn rust_files(path: &Path, out: &mut Vec<std::path::PathBuf>) {
+    if path.is_dir() {
+        for entry in std::fs::read_dir(path).unwrap() {
+            rust_files(&entry.unwrap().path(), out);
+        }
+    } else if path.extension().is_some_and(|e| e == "rs") {
+        out.push(path.to_path_buf());
+    }
+}
+
+#[test]
+fn no_module_uses_a_layer_above_its_own_or_beside_it() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    let mut wrong = Vec::new();
+    let mut seen = std::collections::BTreeSet::new();
+    for file in &files {
+        let relative = file.strip_prefix(&src).unwrap();
+        let top = relative
+            .components()
+            .next()
+            .unwrap()
+            .as_os_str()
+            .to_string_lossy()
+            .trim_end_matches(".rs")
+            .to_string();
+        if top == "lib" || top == "main" {
+            continue;
+        }
+        let own = layer(&top).unwrap_or_else(|| panic!("{top} is in no layer: add it"));
+        seen.insert(top.clone());
+        let code = without_tests(&std::fs::read_to_string(file).unwrap());
+        for (at, _) in code.match_indices("crate::") {
+            let used: String = code[at + 7..]
+                .chars()
+                .take_while(|c| c.is_ascii_lowercase() || *c == '_')
+                .collect();
+            if used.is_empty() || used == top {
+                continue;
+            }
+            match layer(&used) {
+                Some(l) if l < own => {}
+                _ => wrong.push(format!(
+                    "{} (layer {own}) uses crate::{used}",
+                    relative.display()
+                )),
+            }
+        }
+    }
+    wrong.sort();
+    wrong.dedup();
+    assert!(wrong.is_empty(), "{}", wrong.join("\n"));
+    // Every layer's module exists (a renamed module is renamed here too).
+    for m in LAYERS.iter().flat_map(|l| l.iter()) {
+        assert!(seen.contains(*m), "no module {m}");
+    }
+}
