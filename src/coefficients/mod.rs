@@ -208,7 +208,7 @@ impl CoefficientFile {
                 d.method
             ));
         }
-        if d.window < 3 || d.window % 2 == 0 {
+        if d.window < 3 || d.window.is_multiple_of(2) {
             return Err(format!(
                 "derivative.window must be odd and at least 3, got {}",
                 d.window

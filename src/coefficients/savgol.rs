@@ -42,7 +42,7 @@ pub const MAX_POLYORDER: usize = 10;
 impl SavitzkyGolay {
     /// Builds the filter for derivatives of order 1..=polyorder.
     pub fn new(window: usize, polyorder: usize, rate_hz: f64) -> Result<Self, SavgolError> {
-        if !(3..=MAX_WINDOW).contains(&window) || window % 2 == 0 {
+        if !(3..=MAX_WINDOW).contains(&window) || window.is_multiple_of(2) {
             return Err(SavgolError::Window(window));
         }
         if polyorder == 0 || polyorder >= window || polyorder > MAX_POLYORDER {

@@ -372,7 +372,7 @@ fn read_sequential(path: &Path, progress: &dyn crate::progress::Progress) -> Res
             }
         };
         collector.message(&message.channel, message.log_time, &message.data)?;
-        if collector.raw.t_s.len() % 8192 == 0 {
+        if collector.raw.t_s.len().is_multiple_of(8192) {
             progress.advance(read_bytes.get());
         }
     }
