@@ -628,7 +628,7 @@ fn batch(args: &BatchArgs) -> Result<()> {
             if let Some(q) = cal.coefficients.quality.as_mut() {
                 q["validation"] = serde_json::json!({
                     "log": path.file_name().map(|n| n.to_string_lossy().into_owned()),
-                    cal.ground_model: chosen,
+                    cal.ground_model.name(): chosen,
                     "scale-only": scale_only,
                 });
             }
@@ -665,7 +665,7 @@ fn batch(args: &BatchArgs) -> Result<()> {
             path.display()
         );
         let mut rows = vec![(cal.ground_model.to_string(), chosen)];
-        if cal.ground_model != "scale-only" {
+        if cal.ground_model != solve::ExportedModel::ScaleOnly {
             rows.push(("scale-only".to_string(), scale_only));
         }
         print!("{}", validation_table(&rows));
@@ -759,8 +759,8 @@ fn stage2_report(cal: &Calibration, ground: &Path, mut out: String) -> String {
     for (s, inv) in s2.scales.iter().zip(&s2.invariant_scales) {
         let _ = writeln!(
             out,
-            "  p_{} = {:.5} +- {:.5}  ({:.3} %)   invariant {:.5} +- {:.5}",
-            &s.component[1..],
+            "  {} = {:.5} +- {:.5}  ({:.3} %)   invariant {:.5} +- {:.5}",
+            s.component.scale_name(),
             s.p,
             s.sigma,
             100.0 * s.sigma / s.p,

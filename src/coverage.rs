@@ -175,6 +175,12 @@ impl Coverage {
         }
     }
 
+    /// Drops the predicted uncertainty (made with other stage-1 coefficients); the maps stay.
+    pub fn forget_prediction(&mut self) {
+        self.jtj = Matrix6::zeros();
+        self.jacobian_samples = 0;
+    }
+
     /// Whether the sections are the instrument's axes in the world (from the attitude, when
     /// any sample has one: a burst of invalid attitude does not change the maps), or the field's
     /// direction in the instrument (no sample with attitude).

@@ -16,7 +16,7 @@ pub enum Baseline {
     Z,
 }
 
-/// One of the six measured tensor components `g_uv = dB_u / dv`.
+/// One of the six measured tensor components `g_uv = dB_u / dv`; written by its name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Component {
     Gxx,
@@ -25,6 +25,18 @@ pub enum Component {
     Gxz,
     Gyz,
     Gzz,
+}
+
+impl serde::Serialize for Component {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_str(self.name())
+    }
+}
+
+impl std::fmt::Display for Component {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 impl Component {
@@ -46,6 +58,11 @@ impl Component {
     /// The name used in files and reports (`gxx`, ...).
     pub fn name(self) -> &'static str {
         ["gxx", "gyx", "gzx", "gxz", "gyz", "gzz"][self.index()]
+    }
+
+    /// The name of its scale factor (`p_xx`, ...).
+    pub fn scale_name(self) -> &'static str {
+        ["p_xx", "p_yx", "p_zx", "p_xz", "p_yz", "p_zz"][self.index()]
     }
 
     /// Looks a component up by its file name.

@@ -37,7 +37,12 @@ fn full_tensor_stage_reaches_1_25x_the_floor_at_held_out_sites() {
         let (ground, _) = sim::simulate(&sim::Settings::new(Kind::Ground, seed));
         let (held_out, truth) = held_out_site(&sim::Settings::new(Kind::Ground, seed));
         let cal = calibrated(&flight, &ground);
-        assert_eq!(cal.ground_model, "full-tensor", "{:?}", cal.warnings);
+        assert_eq!(
+            cal.ground_model,
+            solve::ExportedModel::FullTensor,
+            "{:?}",
+            cal.warnings
+        );
         let full = validate::validate(&cal.coefficients, &held_out, &truth).unwrap();
         let scale = validate::validate(&cal.scale_only, &held_out, &truth).unwrap();
         let ratios = |v: &validate::Validation| {
@@ -127,7 +132,7 @@ fn the_scale_only_model_can_still_be_chosen() {
     let mut settings = solve::Settings::default();
     settings.stage2.ground_model = stage2::GroundModel::ScaleOnly;
     let cal = solve::calibrate(&flight, &ground, &settings, &Silent, &Cancel::default()).unwrap();
-    assert_eq!(cal.ground_model, "scale-only");
+    assert_eq!(cal.ground_model, solve::ExportedModel::ScaleOnly);
     assert!(cal.full_tensor.is_none());
     assert_eq!(cal.coefficients.components, cal.scale_only.components);
     let q = cal.coefficients.quality.as_ref().unwrap();

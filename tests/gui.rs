@@ -149,8 +149,9 @@ fn the_main_flow_from_emulator_to_exported_file() {
             <= 1,
         "{named} vs the start {started}"
     );
-    // The total-field reading went into that file and does not stay for the next site.
-    assert_eq!(h.state().settings.total_field_nt, "");
+    // The total-field reading went into that file; the next recording asks about it.
+    assert!(shows(&h, "This reading was typed for the last recording"));
+    assert!(shows(&h, "Clear the reading"));
     eprintln!(
         "enough after {} samples ({:.0} s of rotation)",
         recording.samples, recording.duration_s

@@ -129,7 +129,11 @@ impl FlightPane {
             .is_none_or(|u| u.selection != selection)
         {
             let (runs, description, warnings) = match stage1::select(&data.log, &selection) {
-                Ok((mask, description, warnings)) => {
+                Ok(stage1::Selected {
+                    mask,
+                    description,
+                    warnings,
+                }) => {
                     let mut runs = Vec::new();
                     let mut start = None;
                     for (i, used) in mask.iter().enumerate() {
@@ -400,12 +404,18 @@ impl App {
             }
         });
         ui.label("Raw components (fluxgate differences over the baseline, uncorrected)");
+        let mut items: Vec<(&str, Color32)> = Component::ALL
+            .iter()
+            .map(|c| c.name())
+            .zip(plot::COMPONENT_COLORS)
+            .collect();
+        items.push(("used (shaded)", Color32::from_rgb(0, 140, 60)));
+        plot::key(ui, &items);
         egui_plot::Plot::new("raw")
             .y_axis_min_width(80.0)
             .y_grid_spacer(plot::grid_1_2_5)
             .height(height)
             .allow_scroll(false)
-            .legend(egui_plot::Legend::default())
             .x_axis_label("time since start, s")
             .y_axis_label("nT/m")
             .show(ui, |p| {

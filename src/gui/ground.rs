@@ -132,6 +132,9 @@ pub struct GroundPane {
     pub emulated_site_field_nt: Option<f64>,
     /// The recording name the app made (renewed at Start while the field still holds it).
     auto_name: String,
+    /// The total-field reading as typed for the last recording, and its file: at a new site the
+    /// operator is asked to clear it.
+    pub total_field_used: Option<(String, std::path::PathBuf)>,
 }
 
 fn new_recording_name(folder: &std::path::Path) -> String {
@@ -152,6 +155,7 @@ impl GroundPane {
         recording.text = auto_name.clone();
         GroundPane {
             auto_name,
+            total_field_used: None,
             link: Link::Idle,
             ports: serial::list_ports(),
             recording,
@@ -429,9 +433,10 @@ impl App {
                 );
                 self.ground.auto_name = new_recording_name(&self.settings.recording_folder);
                 self.ground.recording.text = self.ground.auto_name.clone();
+                // The reading is in that file; the next recording asks whether it is the same site.
+                self.ground.total_field_used = (!self.settings.total_field_nt.trim().is_empty())
+                    .then(|| (self.settings.total_field_nt.clone(), summary.path.clone()));
                 self.ground.last_recording = Some(summary);
-                // The reading belongs to that site and is in its file; the next site has its own.
-                self.settings.total_field_nt.clear();
             }
             Err(e) => {
                 ::log::error!("closing the recording: {e}");
@@ -455,7 +460,9 @@ impl App {
         }
         ui.horizontal_top(|ui| {
             ui.vertical(|ui| {
+                // A fixed width: the column does not creep as its numbers grow.
                 ui.set_width(370.0);
+                ui.set_max_width(370.0);
                 self.connection_ui(ui);
                 ui.add_space(8.0);
                 self.recording_ui(ui);
@@ -587,6 +594,25 @@ impl App {
                     .desired_width(f32::INFINITY),
             )
             .labelled_by(l.id);
+            // A reading belongs to a site: asked again at the next recording.
+            if let Some((value, file)) = &self.ground.total_field_used
+                && *value == self.settings.total_field_nt
+            {
+                let name = file.file_name().map(|n| n.to_string_lossy().into_owned());
+                ui.add(
+                    egui::Label::new(
+                        RichText::new(format!(
+                            "This reading was typed for the last recording ({}). Is this the same site? If not, clear it or type the new site's reading.",
+                            name.unwrap_or_default()
+                        ))
+                        .color(ui.visuals().warn_fg_color),
+                    )
+                    .wrap(),
+                );
+                if ui.button("Clear the reading").clicked() {
+                    self.settings.total_field_nt.clear();
+                }
+            }
             if let (Some(f), Some(c)) = (self.ground.emulated_site_field_nt, self.ground.session())
                 && c.port.starts_with("built-in emulator")
             {

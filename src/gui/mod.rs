@@ -240,8 +240,10 @@ impl App {
         egui::CentralPanel::default().show(ui, |ui| {
             // Above the scrolled screen, so a failure is in view however far it is scrolled.
             self.problem_ui(ui);
+            // Scroll bars always drawn: at a large scale the operator sees there is more.
             egui::ScrollArea::both()
                 .auto_shrink([false, false])
+                .scroll_bar_visibility(egui::scroll_area::ScrollBarVisibility::AlwaysVisible)
                 .show(ui, |ui| match self.tab {
                     Tab::Ground => self.ground_ui(ui),
                     Tab::Flight => self.flight_ui(ui),

@@ -13,6 +13,23 @@ pub fn lines(
     }
 }
 
+/// A key to a plot's lines on one row above it (a legend inside the plot covers the data):
+/// a short line in each colour and its name in the text colour.
+pub fn key(ui: &mut eframe::egui::Ui, items: &[(&str, eframe::egui::Color32)]) {
+    use eframe::egui;
+    ui.horizontal_wrapped(|ui| {
+        for (name, color) in items {
+            let (rect, _) = ui.allocate_exact_size(egui::vec2(22.0, 14.0), egui::Sense::hover());
+            ui.painter().line_segment(
+                [rect.left_center(), rect.right_center()],
+                egui::Stroke::new(3.0, *color),
+            );
+            ui.label(*name);
+            ui.add_space(6.0);
+        }
+    });
+}
+
 /// Colours of the six components' lines, told apart in both themes.
 pub const COMPONENT_COLORS: [eframe::egui::Color32; 6] = [
     eframe::egui::Color32::from_rgb(31, 119, 180),
@@ -28,14 +45,14 @@ pub const COMPONENT_COLORS: [eframe::egui::Color32; 6] = [
 pub fn grid_1_2_5(input: egui_plot::GridInput) -> Vec<egui_plot::GridMark> {
     let (lo, hi) = input.bounds;
     let base = input.base_step_size.max(f64::MIN_POSITIVE);
-    // The finest step and two coarser ones, each a multiple of the finer: lines of three
-    // weights (1, 5, 10 / 2, 10, 20 / 5, 10, 50).
+    // The finest step and the next four of the 1-2-5 series (1, 2, 5, 10, 20): egui_plot
+    // labels the marks of the steps that leave room for a number, so a short axis over a wide
+    // range still gets a few.
     let fine = crate::series::nice_step(base);
-    let mantissa = (fine / 10f64.powf(fine.log10().floor())).round();
-    let steps = match mantissa as u32 {
-        1 | 2 => [fine, 5.0 * fine, 10.0 * fine],
-        _ => [fine, 2.0 * fine, 10.0 * fine],
-    };
+    let mut steps = [fine; 5];
+    for k in 1..steps.len() {
+        steps[k] = crate::series::nice_step(steps[k - 1] * 1.5);
+    }
     let mut marks: Vec<egui_plot::GridMark> = Vec::new();
     for step in steps {
         let first = (lo / step).ceil() as i64;
@@ -86,6 +103,9 @@ mod tests {
         });
         let steps: std::collections::BTreeSet<u64> =
             marks.iter().map(|m| m.step_size as u64).collect();
-        assert_eq!(steps.into_iter().collect::<Vec<_>>(), vec![5, 10, 50]);
+        assert_eq!(
+            steps.into_iter().collect::<Vec<_>>(),
+            vec![5, 10, 20, 50, 100]
+        );
     }
 }

@@ -46,7 +46,8 @@ pub struct Settings {
     pub baseline_x_m: f64,
     pub baseline_z_m: f64,
     /// The total-field reading of the site being recorded, nT (text, as typed). It belongs to
-    /// one recording: not kept between runs, and cleared when a recording is finished.
+    /// a site: not kept between runs, and asked about at the recording after the one it went
+    /// into.
     #[serde(skip)]
     pub total_field_nt: String,
     pub theme: ThemeChoice,

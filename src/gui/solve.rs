@@ -581,7 +581,7 @@ impl App {
                     }
                     ui.end_row();
                     for f in &s1.components {
-                        ui.label(f.component);
+                        ui.label(f.component.name());
                         ui.monospace(format!("{:.3}", f.rms_before_nt_m));
                         ui.monospace(format!("{:.3}", f.rms_after_nt_m));
                         ui.monospace(format!("{:.1}", f.improvement_ratio));
@@ -604,7 +604,7 @@ impl App {
                     }
                     ui.end_row();
                     for s in &s2.scales {
-                        ui.label(format!("p_{}", &s.component[1..]));
+                        ui.label(s.component.scale_name());
                         ui.monospace(format!("{:.5}", s.p));
                         ui.monospace(format!("{:.5}", s.sigma));
                         ui.monospace(format!("{:.3}", 100.0 * s.sigma / s.p));
@@ -626,7 +626,7 @@ impl App {
             .min_col_width(120.0)
             .show(ui, |ui| {
                 for o in &cal.offset_change {
-                    ui.strong(o.component);
+                    ui.strong(o.component.name());
                 }
                 ui.end_row();
                 for o in &cal.offset_change {

@@ -40,8 +40,12 @@ impl RecordingSummary {
         let mut out = String::new();
         if self.gaps > 0 {
             out += &format!(
-                "; {} gaps in the instrument's samples ({} missing)",
-                self.gaps, self.missing_samples
+                "; {} in the instrument's samples ({} missing)",
+                match self.gaps {
+                    1 => "1 gap".to_string(),
+                    n => format!("{n} gaps"),
+                },
+                self.missing_samples
             );
         }
         if self.over_range > 0 {

@@ -168,9 +168,9 @@ impl Session {
         self.stage1 = Some(file.clone());
         self.check = Check::None;
         self.ct_trace.clear();
-        if self.recorder.is_none() {
-            self.coverage = Coverage::new();
-        }
+        // The maps stay (a finished recording's are what it covered); the prediction was made
+        // with other coefficients.
+        self.coverage.forget_prediction();
         Ok(())
     }
 

@@ -108,7 +108,9 @@ impl Figures {
         cal: &Calibration,
         selection: &Selection,
     ) -> Result<Figures, ReportError> {
-        let (mask, _, _) = stage1::select(flight, selection).map_err(ReportError::Selection)?;
+        let mask = stage1::select(flight, selection)
+            .map_err(ReportError::Selection)?
+            .mask;
         let after = Corrector::new(&cal.coefficients).map_err(ReportError::Filter)?;
         // Before stage 2: the stage-1 coefficients, every scale 1.
         let mut stage1_only = cal.scale_only.clone();

@@ -13,7 +13,7 @@ use crate::log::Log;
 /// Error of one component against the truth.
 #[derive(Debug, Clone, Serialize)]
 pub struct ComponentError {
-    pub component: &'static str,
+    pub component: Component,
     pub rms_nt_m: f64,
     /// `rms_nt_m / (sqrt(2) sigma / baseline)`.
     pub ratio_to_floor: f64,
@@ -101,7 +101,7 @@ pub fn validate(
             .map(|c| {
                 let rms = (sums[c.index()] / n).sqrt();
                 ComponentError {
-                    component: c.name(),
+                    component: *c,
                     rms_nt_m: rms,
                     ratio_to_floor: rms / floor,
                 }

@@ -143,7 +143,7 @@ fn offset_change(maps: &[Matrix3<f64>; 2], fit: &InvariantFit, nq: usize) -> Vec
             }
         }
         out.push(OffsetChange {
-            component: c.name(),
+            component: c,
             nt_m: value,
             sigma: super::sd(var).hypot(model),
         });
@@ -279,7 +279,7 @@ pub fn from_frame(
     let offset_change = Component::ALL
         .iter()
         .map(|c| OffsetChange {
-            component: c.name(),
+            component: *c,
             nt_m: x[5 + c.index()],
             sigma: super::sd(beta_cov[(5 + c.index(), 5 + c.index())])
                 .hypot(OFFSET_MODEL_SHARE * residual_rms),

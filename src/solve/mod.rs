@@ -258,8 +258,8 @@ pub struct Calibration {
     pub coefficients: CoefficientFile,
     /// The same instrument with the scale-only ground model, for comparison.
     pub scale_only: CoefficientFile,
-    /// `full-tensor` or `scale-only`: which one `coefficients` holds.
-    pub ground_model: &'static str,
+    /// Which ground model `coefficients` holds.
+    pub ground_model: ExportedModel,
     /// Where the corrected tensor's frame comes from.
     pub frame_source: full_tensor::FrameSource,
     /// The offset change since the flight of the exported model, nT/m per component.
@@ -268,6 +268,32 @@ pub struct Calibration {
     pub stage2: stage2::Report,
     pub full_tensor: Option<full_tensor::MixingFit>,
     pub warnings: Vec<String>,
+}
+
+/// The ground model a calibration's coefficients hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExportedModel {
+    /// A 3x3 mixing per baseline.
+    FullTensor,
+    /// One scale per component (the paper's).
+    ScaleOnly,
+}
+
+impl ExportedModel {
+    /// The name the coefficient file and the reports use.
+    pub fn name(self) -> &'static str {
+        match self {
+            ExportedModel::FullTensor => "full-tensor",
+            ExportedModel::ScaleOnly => "scale-only",
+        }
+    }
+}
+
+impl std::fmt::Display for ExportedModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// Largest ratio of an off-diagonal mixing term's uncertainty to its prior's that still counts
@@ -322,8 +348,8 @@ fn diagnose_refusal(
     let r = &s2.report;
     match at_floor {
         Some(s) if s.is_nan() || s > settings.max_p_uncertainty => format!(
-            "too few orientations: even with noise-level residuals p_{} would be +- {:.2} %; rotate through more orientations (each axis up, down and level)",
-            &Component::ALL[component].name()[1..],
+            "too few orientations: even with noise-level residuals {} would be +- {:.2} %; rotate through more orientations (each axis up, down and level)",
+            Component::ALL[component].scale_name(),
             100.0 * s
         ),
         _ => format!(
@@ -384,8 +410,8 @@ fn ground_model(
         .max_by(|&a, &b| relative[a].abs().total_cmp(&relative[b].abs()));
     if let Some(worst) = failing {
         return Err(SolveError::Unsolvable(format!(
-            "the ground rotation in {where_} does not determine the scales well enough: p_{} = {:.5} +- {:.3} % (at most {:.3} % accepted): {}",
-            &Component::ALL[worst].name()[1..],
+            "the ground rotation in {where_} does not determine the scales well enough: {} = {:.5} +- {:.3} % (at most {:.3} % accepted): {}",
+            Component::ALL[worst].scale_name(),
             exported_p[worst],
             100.0 * relative[worst],
             100.0 * max,
@@ -457,13 +483,13 @@ pub fn calibrate(
     let (coefficients, ground_model, frame_source, offset_change) = match &full {
         Some(f) => (
             full_tensor::fold(&s1.coefficients, &f.mixing),
-            "full-tensor",
+            ExportedModel::FullTensor,
             f.frame_source,
             f.offset_change.clone(),
         ),
         None => (
             scale_only.clone(),
-            "scale-only",
+            ExportedModel::ScaleOnly,
             full_tensor::FrameSource::ReferenceFluxgates,
             s2.report.offset_change.clone(),
         ),

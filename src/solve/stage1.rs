@@ -85,7 +85,7 @@ impl Default for Settings {
 /// The fit of one component.
 #[derive(Debug, Clone, Serialize)]
 pub struct ComponentFit {
-    pub component: &'static str,
+    pub component: Component,
     pub rms_before_nt_m: f64,
     pub rms_after_nt_m: f64,
     pub improvement_ratio: f64,
@@ -128,29 +128,41 @@ pub struct Stage1 {
     pub report: Report,
 }
 
-/// Picks the flight samples to use; returns a mask, a description and warnings.
-pub fn select(
-    log: &Log,
-    selection: &Selection,
-) -> Result<(Vec<bool>, String, Vec<String>), SolveError> {
+/// The flight samples a [`Selection`] picks.
+#[derive(Debug, Clone)]
+pub struct Selected {
+    /// Whether each sample of the log is used.
+    pub mask: Vec<bool>,
+    /// The selection in words ("altitude >= 1150 m (automatic: ...)").
+    pub description: String,
+    /// What the selection found wrong (no position; a flight that never left the ground).
+    pub warnings: Vec<String>,
+}
+
+/// Picks the flight samples to use.
+pub fn select(log: &Log, selection: &Selection) -> Result<Selected, SolveError> {
     let n = log.t_s.len();
     let mut warnings = Vec::new();
     let by_altitude = |min_alt: f64, alts: &[[f64; 3]]| -> Vec<bool> {
         alts.iter().map(|p| p[2] >= min_alt).collect()
     };
     match selection {
-        Selection::All => Ok((vec![true; n], "all samples".into(), warnings)),
-        Selection::TimeRange(a, b) => Ok((
-            log.t_s.iter().map(|t| t >= a && t <= b).collect(),
-            format!("log time {a} s to {b} s"),
+        Selection::All => Ok(Selected {
+            mask: vec![true; n],
+            description: "all samples".into(),
             warnings,
-        )),
+        }),
+        Selection::TimeRange(a, b) => Ok(Selected {
+            mask: log.t_s.iter().map(|t| t >= a && t <= b).collect(),
+            description: format!("log time {a} s to {b} s"),
+            warnings,
+        }),
         Selection::MinAltitude(h) => match &log.position {
-            Some(p) => Ok((
-                by_altitude(*h, p),
-                format!("altitude >= {h:.0} m"),
+            Some(p) => Ok(Selected {
+                mask: by_altitude(*h, p),
+                description: format!("altitude >= {h:.0} m"),
                 warnings,
-            )),
+            }),
             None => Err(SolveError::Settings(format!(
                 "an altitude threshold needs the {} topic, which {} does not have; give a time range instead",
                 crate::log::TOPIC_POSITION,
@@ -170,24 +182,24 @@ pub fn select(
                         log.source.display()
                     ));
                 }
-                Ok((
-                    by_altitude(threshold, p),
-                    format!(
+                Ok(Selected {
+                    mask: by_altitude(threshold, p),
+                    description: format!(
                         "altitude >= {threshold:.0} m (automatic: top 90 % of {lo:.0}-{hi:.0} m)"
                     ),
                     warnings,
-                ))
+                })
             }
             None => {
                 warnings.push(format!(
                     "{} has no position: all samples used; give a time range to leave out climb and descent",
                     log.source.display()
                 ));
-                Ok((
-                    vec![true; n],
-                    "all samples (no position topic)".into(),
+                Ok(Selected {
+                    mask: vec![true; n],
+                    description: "all samples (no position topic)".into(),
                     warnings,
-                ))
+                })
             }
         },
     }
@@ -462,7 +474,11 @@ pub fn solve(
             settings.max_order, settings.polyorder
         )));
     }
-    let (mut mask, selection, mut warnings) = select(log, &settings.selection)?;
+    let Selected {
+        mut mask,
+        description: selection,
+        mut warnings,
+    } = select(log, &settings.selection)?;
     let t0 = log.t_s.first().copied().unwrap_or(0.0);
     let fit_and_score = |mask: &[bool], warnings: &mut Vec<String>| {
         let pass = fit_pass(log, mask, settings, progress, cancel, &selection, warnings)?;
@@ -534,7 +550,7 @@ pub fn solve(
         .map(|(c, order, heldout_rms_nt_m, condition_number)| {
             let (b, a) = (rms(f.before[c.index()]), rms(f.after[c.index()]));
             ComponentFit {
-                component: c.name(),
+                component: c,
                 rms_before_nt_m: b,
                 rms_after_nt_m: a,
                 improvement_ratio: b / a,

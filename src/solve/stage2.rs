@@ -73,7 +73,7 @@ impl Default for Settings {
 /// One fitted scale factor.
 #[derive(Debug, Clone, Serialize)]
 pub struct Scale {
-    pub component: &'static str,
+    pub component: Component,
     pub p: f64,
     /// One-sigma uncertainty of p, the common scale's included.
     pub sigma: f64,
@@ -82,7 +82,7 @@ pub struct Scale {
 /// The body-fixed gradient offset of one component on the ground, relative to the flight.
 #[derive(Debug, Clone, Serialize)]
 pub struct OffsetChange {
-    pub component: &'static str,
+    pub component: Component,
     #[serde(rename = "nT_m")]
     pub nt_m: f64,
     pub sigma: f64,
@@ -523,7 +523,7 @@ pub fn solve(
                         .hypot(tolerance_scale.sigma)
                         .hypot(baseline_sigma);
                     Scale {
-                        component: c.name(),
+                        component: *c,
                         p,
                         sigma: p * rel,
                     }
@@ -765,7 +765,7 @@ impl ScaleSource<'_> {
                 scales: Component::ALL
                     .iter()
                     .map(|c| Scale {
-                        component: c.name(),
+                        component: *c,
                         p: p[c.index()],
                         sigma: sd[c.index()],
                     })
@@ -813,7 +813,7 @@ impl ScaleSource<'_> {
                             .hypot(AXIS_ANGLE_FLOOR)
                             .hypot(self.baseline_sigma);
                         Scale {
-                            component: c.name(),
+                            component: *c,
                             p: p[i],
                             sigma: p[i] * rel,
                         }
@@ -859,7 +859,7 @@ fn offset_changes(fit: &InvariantFit, p: &[f64; 6]) -> Vec<OffsetChange> {
         .map(|c| {
             let i = c.index();
             OffsetChange {
-                component: c.name(),
+                component: *c,
                 nt_m: p[i] * fit.beta[i],
                 sigma: (p[i] * fit.beta_sigma(i))
                     .hypot(full_tensor::OFFSET_MODEL_SHARE * fit.ct_spread_nt_m),
