@@ -93,6 +93,12 @@ pub struct BatchArgs {
     /// `record --coeffs` to show C_T live during the ground rotation.
     #[arg(long, requires = "batch", conflicts_with_all = ["ground", "validate"])]
     pub stage1_only: bool,
+    /// Baselines (x, z), m, for a log without instrument info (a CSV log without an info
+    /// row); a log's own info always wins. The app's Settings hold the same two.
+    #[arg(long, requires = "batch", value_name = "M", default_value_t = 0.1, value_parser = baseline_m)]
+    pub baseline_x_m: f64,
+    #[arg(long, requires = "batch", value_name = "M", default_value_t = 0.1, value_parser = baseline_m)]
+    pub baseline_z_m: f64,
     /// Also write the calibration report: one self-contained HTML page (tables, figures,
     /// warnings) to file with the survey.
     #[arg(
@@ -154,6 +160,15 @@ fn fraction(text: &str) -> Result<f64, String> {
 /// A fluxgate axis's scale tolerance: above 0, at most 10 %.
 fn scale_sd(text: &str) -> Result<f64, String> {
     number_in(text, 0.0, true, 0.1, "a scale tolerance")
+}
+
+/// A baseline, m (the one rule of [`crate::geometry::check_baseline_m`]).
+fn baseline_m(text: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number"))?;
+    crate::geometry::check_baseline_m(v)
 }
 
 /// A baseline's uncertainty, mm: 0 to 10.
@@ -590,7 +605,9 @@ fn batch(args: &BatchArgs) -> Result<()> {
         }
     }
     let bar = Bar::new();
-    let flight = import(&flight_path, "flight", &bar)?;
+    let no_info_baselines = (args.baseline_x_m, args.baseline_z_m);
+    let mut flight = import(&flight_path, "flight", &bar)?;
+    flight.baselines_when_missing(no_info_baselines);
     if args.stage1_only {
         let result = stage1::solve(&flight, &settings.stage1, &bar, &Cancel::default());
         bar.0.finish_and_clear();
@@ -610,6 +627,7 @@ fn batch(args: &BatchArgs) -> Result<()> {
         return Ok(());
     }
     let mut ground = import(&ground_path, "ground", &bar)?;
+    ground.baselines_when_missing(no_info_baselines);
     if args.no_total_field {
         ground.site_total_field_nt = None;
     }

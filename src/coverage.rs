@@ -34,6 +34,26 @@ const CT_NOISE_NT_M: f64 = 1.0;
 /// the prediction then lands within 0.9-1.6x of the fit's uncertainty).
 const CORRELATION_SAMPLES: f64 = 2.0;
 
+/// The instrument axis a map is of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Axis {
+    X,
+    Z,
+}
+
+impl Axis {
+    pub const BOTH: [Axis; 2] = [Axis::X, Axis::Z];
+
+    /// Position in [`Axis::BOTH`] (and in [`Coverage::fractions`]).
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    pub fn name(self) -> &'static str {
+        ["x", "z"][self.index()]
+    }
+}
+
 /// The verdict shown to the operator.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Verdict {
@@ -150,8 +170,8 @@ impl Coverage {
         self.samples += 1;
         match attitude_deg {
             Some(att) => {
-                let x = self.section(&Coverage::axis_direction(&att, 0));
-                let z = self.section(&Coverage::axis_direction(&att, 1));
+                let x = self.section(&Coverage::axis_direction(&att, Axis::X));
+                let z = self.section(&Coverage::axis_direction(&att, Axis::Z));
                 self.hits[0][x] += 1;
                 self.hits[1][z] += 1;
                 self.attitude_samples += 1;
@@ -189,9 +209,9 @@ impl Coverage {
     }
 
     /// Hits per section of one axis, as the maps show them.
-    fn hits_of(&self, axis: usize) -> &[u32] {
+    fn hits_of(&self, axis: Axis) -> &[u32] {
         if self.from_attitude() {
-            &self.hits[axis]
+            &self.hits[axis.index()]
         } else {
             &self.field_hits
         }
@@ -204,7 +224,7 @@ impl Coverage {
 
     /// Fraction of the sections visited, per axis (x, z).
     pub fn fractions(&self) -> [f64; 2] {
-        [0, 1].map(|axis| {
+        Axis::BOTH.map(|axis| {
             self.hits_of(axis).iter().filter(|&&n| n > 0).count() as f64 / SECTIONS as f64
         })
     }
@@ -252,7 +272,11 @@ impl Coverage {
         }
         let [x, z] = self.fractions();
         let need = self.needed_fractions();
-        let axis = if x / need[0] <= z / need[1] { 0 } else { 1 };
+        let axis = if x / need[0] <= z / need[1] {
+            Axis::X
+        } else {
+            Axis::Z
+        };
         // The empty section farthest from every visited one.
         let visited: Vec<&Vector3<f64>> = self
             .centres
@@ -271,7 +295,7 @@ impl Coverage {
             .map(|(c, _)| *c);
         match target {
             Some(t) if self.from_attitude() => {
-                let name = ["x", "z"][axis];
+                let name = axis.name();
                 Verdict::NotYet(format!(
                     "not yet: turn the instrument so its {name} axis points {}",
                     direction_words(&t)
@@ -289,7 +313,7 @@ impl Coverage {
     /// Whether each cell of an equal-area map of one axis's sections was visited, row by row:
     /// rows from up to down (equally spaced in the vertical component), columns from north
     /// through east, south and west. [`map_position`] places a direction on the same map.
-    pub fn grid(&self, axis: usize, rows: usize, cols: usize) -> Vec<bool> {
+    pub fn grid(&self, axis: Axis, rows: usize, cols: usize) -> Vec<bool> {
         (0..rows * cols)
             .map(|i| {
                 let d = cell_direction(i / cols, i % cols, rows, cols);
@@ -301,25 +325,25 @@ impl Coverage {
     /// Whether each cell of the map of [`Coverage::grid`] is a direction the guide asks the axis
     /// to point in (the z axis is never asked to point up: an operator turns the instrument on
     /// its side, not upside down).
-    pub fn asked(axis: usize, rows: usize, cols: usize) -> Vec<bool> {
+    pub fn asked(axis: Axis, rows: usize, cols: usize) -> Vec<bool> {
         (0..rows * cols)
             .map(|i| is_asked(axis, &cell_direction(i / cols, i % cols, rows, cols)))
             .collect()
     }
 
     /// The map of [`Coverage::grid`] as text: `#` visited, `.` not.
-    pub fn map(&self, axis: usize, rows: usize, cols: usize) -> Vec<String> {
+    pub fn map(&self, axis: Axis, rows: usize, cols: usize) -> Vec<String> {
         self.grid(axis, rows, cols)
             .chunks(cols)
             .map(|row| row.iter().map(|&v| if v { '#' } else { '.' }).collect())
             .collect()
     }
 
-    /// The direction the instrument's x (axis 0) or z (axis 1) axis points in, north-east-down,
+    /// The direction the instrument's x or z axis points in, north-east-down,
     /// for an attitude in degrees.
-    pub fn axis_direction(attitude_deg: &[f64; 3], axis: usize) -> Vector3<f64> {
+    pub fn axis_direction(attitude_deg: &[f64; 3], axis: Axis) -> Vector3<f64> {
         let [r, p, y] = attitude_deg.map(f64::to_radians);
-        let body = if axis == 0 {
+        let body = if axis == Axis::X {
             Vector3::x()
         } else {
             Vector3::z()
@@ -329,8 +353,8 @@ impl Coverage {
 }
 
 /// Whether the guide asks `axis` to point along `d` (north-east-down).
-fn is_asked(axis: usize, d: &Vector3<f64>) -> bool {
-    axis == 0 || d.z > Z_HINT_MAX_UP
+fn is_asked(axis: Axis, d: &Vector3<f64>) -> bool {
+    axis == Axis::X || d.z > Z_HINT_MAX_UP
 }
 
 /// The direction at the centre of a map cell: rows from up to down (equally spaced in the
@@ -364,13 +388,13 @@ mod tests {
         for yaw in (0..360).step_by(30) {
             c.add(Some([0.0, 0.0, yaw as f64]), &b, None);
         }
-        let (before, maps) = (c.fractions(), c.grid(1, MAP_ROWS, MAP_COLS));
+        let (before, maps) = (c.fractions(), c.grid(Axis::Z, MAP_ROWS, MAP_COLS));
         for _ in 0..50 {
             c.add(None, &b, None);
         }
         assert!(c.from_attitude());
         assert_eq!(c.fractions(), before);
-        assert_eq!(c.grid(1, MAP_ROWS, MAP_COLS), maps);
+        assert_eq!(c.grid(Axis::Z, MAP_ROWS, MAP_COLS), maps);
         // Without any attitude the field's direction is the map.
         let mut f = Coverage::new();
         f.add(None, &b, None);
@@ -382,8 +406,8 @@ mod tests {
     fn the_maps_mark_what_the_guide_asks_for() {
         let (rows, cols) = (MAP_ROWS, MAP_COLS);
         // Every direction of the x axis counts; the z axis is not asked to point up.
-        assert!(Coverage::asked(0, rows, cols).iter().all(|&a| a));
-        let z = Coverage::asked(1, rows, cols);
+        assert!(Coverage::asked(Axis::X, rows, cols).iter().all(|&a| a));
+        let z = Coverage::asked(Axis::Z, rows, cols);
         let row = |r: usize| &z[r * cols..(r + 1) * cols];
         assert!(row(0).iter().all(|&a| !a), "straight up is not needed");
         assert!(row(rows - 1).iter().all(|&a| a), "straight down is");
@@ -427,7 +451,7 @@ mod tests {
         }
         let k = enough_at.expect("the full rotation covers the sphere");
         assert!(k > 400 && k < log.b_nt.len(), "enough after {k} samples");
-        let map = c.map(1, 8, 32);
+        let map = c.map(Axis::Z, 8, 32);
         assert_eq!(map.len(), 8);
         assert!(map.iter().all(|row| row.len() == 32));
     }

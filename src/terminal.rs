@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 
 use crate::coefficients::CoefficientFile;
-use crate::coverage::Verdict;
+use crate::coverage::{Axis, Verdict};
 use crate::link::emulator::{self, Faults, RunOptions, Stream};
 use crate::link::serial::{LinkEvent, Reader};
 use crate::link::session::Session;
@@ -161,7 +161,10 @@ impl View {
             s,
             "z axis directions (up at the top, N E S W across):          x axis:"
         );
-        let (mz, mx) = (v.coverage.map(1, 8, 32), v.coverage.map(0, 8, 32));
+        let (mz, mx) = (
+            v.coverage.map(Axis::Z, 8, 32),
+            v.coverage.map(Axis::X, 8, 32),
+        );
         for (a, b) in mz.iter().zip(&mx) {
             let _ = writeln!(s, "  {a}    {b}");
         }

@@ -30,8 +30,7 @@ pub struct FlightData {
 }
 
 fn prepare(mut log: Log, settings_baselines: (f64, f64)) -> FlightData {
-    let baselines_from_settings =
-        super::settings::baselines_when_missing(&mut log, settings_baselines);
+    let baselines_from_settings = log.baselines_when_missing(settings_baselines);
     let t0 = log.t_s.first().copied().unwrap_or(0.0);
     let rel: Vec<f64> = log.t_s.iter().map(|t| t - t0).collect();
     // A step over 1.5 sample periods is a gap (SPEC 2.1): the lines stop there.

@@ -17,7 +17,7 @@ use super::files::{Mode, PathField};
 use super::settings::{Settings, Source};
 use super::{App, Tab, keys, plot, theme};
 use crate::coefficients::CoefficientFile;
-use crate::coverage::{self, Coverage, Verdict};
+use crate::coverage::{self, Axis, Coverage, Verdict};
 use crate::link::emulator::{self, Faults, RunOptions, Stream};
 use crate::link::live::{LiveLink, Notice};
 use crate::link::recorder::RecordingSummary;
@@ -781,8 +781,8 @@ impl App {
                     "(no attitude: one map)",
                 ]
             };
-            for (axis, title) in titles.into_iter().enumerate() {
-                if !s.coverage.from_attitude() && axis == 1 {
+            for (axis, title) in Axis::BOTH.into_iter().zip(titles) {
+                if !s.coverage.from_attitude() && axis == Axis::Z {
                     break;
                 }
                 ui.vertical(|ui| {
@@ -886,7 +886,7 @@ fn link_status(ui: &mut egui::Ui, s: &mut Session) {
 fn coverage_map(
     ui: &mut egui::Ui,
     coverage: &Coverage,
-    axis: usize,
+    axis: Axis,
     now: Option<Vector3<f64>>,
     size: Vec2,
 ) {
@@ -962,7 +962,7 @@ fn coverage_map(
     }
     response.on_hover_text(format!(
         "{:.0} % of the sections visited",
-        100.0 * coverage.fractions()[axis]
+        100.0 * coverage.fractions()[axis.index()]
     ));
 }
 

@@ -75,16 +75,6 @@ impl Default for Settings {
     }
 }
 
-/// Gives `log` the settings' baselines when it carries no instrument info (a CSV log); returns
-/// whether it did.
-pub fn baselines_when_missing(log: &mut crate::log::Log, baselines_m: (f64, f64)) -> bool {
-    if log.info_in_log {
-        return false;
-    }
-    (log.info.baseline_x_m, log.info.baseline_z_m) = baselines_m;
-    true
-}
-
 /// The default settings file, when a config folder is known.
 pub fn default_path() -> Option<PathBuf> {
     let base = std::env::var_os("XDG_CONFIG_HOME")

@@ -45,7 +45,7 @@ fn run(
     cancel: &crate::progress::Cancel,
 ) -> Result<SolveResult, String> {
     let mut ground = log::import_with(&inputs.ground, progress).map_err(|e| e.to_string())?;
-    super::settings::baselines_when_missing(&mut ground, inputs.no_info_baselines);
+    ground.baselines_when_missing(inputs.no_info_baselines);
     let mut settings = solve::Settings::default();
     settings.stage1.selection = inputs.selection.clone();
     settings.stage2.ground_model = inputs.ground_model;

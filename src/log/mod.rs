@@ -102,8 +102,10 @@ pub type Position = [f64; 3];
 /// One imported log.
 #[derive(Debug, Clone, Default)]
 pub struct Log {
-    /// Where it came from, for messages and hashes.
+    /// Where it came from, for messages.
     pub source: PathBuf,
+    /// SHA-256 of the file as it was imported (hex); empty for a log made in memory.
+    pub sha256: String,
     /// Sample times, seconds, non-decreasing.
     pub t_s: Vec<f64>,
     /// Raw readings per sample.
@@ -124,6 +126,19 @@ pub struct Log {
     pub site_total_field_nt: Option<f64>,
     /// Things the user should know that did not stop the import (truncation, gaps).
     pub warnings: Vec<String>,
+}
+
+impl Log {
+    /// Gives the log these baselines (x, z, m) when it carries no instrument info (a CSV log
+    /// without an info row); returns whether it did. The app passes its settings, `--batch`
+    /// its `--baseline-x-m` / `--baseline-z-m`.
+    pub fn baselines_when_missing(&mut self, baselines_m: (f64, f64)) -> bool {
+        if self.info_in_log {
+            return false;
+        }
+        (self.info.baseline_x_m, self.info.baseline_z_m) = baselines_m;
+        true
+    }
 }
 
 /// Why a log could not be imported. Every message names the file.
@@ -178,11 +193,26 @@ pub fn import_with(path: &Path, progress: &dyn crate::progress::Progress) -> Res
         }
         n
     };
-    if n >= 5 && &head[..5] == b"\x89MCAP" {
-        mcap::read(path, progress)
-    } else {
-        csv::read(path, progress)
-    }
+    // The file's hash beside the parse: the coefficient file names its inputs by it, and
+    // taken here it is the hash of what was read, not of what the file holds later.
+    let (log, sha256) = std::thread::scope(|scope| {
+        let hash = std::thread::Builder::new()
+            .name("hash-log".into())
+            .spawn_scoped(scope, || crate::fsutil::sha256_hex(path))
+            .expect("spawning a worker thread");
+        let log = if n >= 5 && &head[..5] == b"\x89MCAP" {
+            mcap::read(path, progress)
+        } else {
+            csv::read(path, progress)
+        };
+        (log, hash.join().expect("hashing does not panic"))
+    });
+    let mut log = log?;
+    log.sha256 = sha256.map_err(|source| LogError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    Ok(log)
 }
 
 /// Raw streams as a reader collects them, before alignment.
@@ -274,6 +304,8 @@ impl RawStreams {
             .then(|| interpolate(&self.position, &self.t_s, &[false, true, false]));
         Ok(Log {
             source: path.to_path_buf(),
+            // Set by the import, which hashes the file beside the parse.
+            sha256: String::new(),
             t_s: self.t_s,
             b_nt: self.b_nt,
             attitude_deg,
@@ -413,6 +445,23 @@ fn interpolate(series: &[(f64, [f64; 3])], at: &[f64], wrap_deg: &[bool; 3]) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn baselines_are_given_only_to_a_log_without_instrument_info() {
+        let mut csv = Log::default();
+        assert!(csv.baselines_when_missing((0.125, 0.15)));
+        assert_eq!(
+            (csv.info.baseline_x_m, csv.info.baseline_z_m),
+            (0.125, 0.15)
+        );
+        let mut mcap = Log {
+            info_in_log: true,
+            ..Log::default()
+        };
+        let own = (mcap.info.baseline_x_m, mcap.info.baseline_z_m);
+        assert!(!mcap.baselines_when_missing((0.125, 0.15)));
+        assert_eq!((mcap.info.baseline_x_m, mcap.info.baseline_z_m), own);
+    }
 
     #[test]
     fn segments_break_at_time_and_seq_gaps() {

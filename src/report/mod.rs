@@ -13,7 +13,7 @@ use serde_json::Value;
 
 use crate::coefficients::CoefficientFile;
 use crate::coefficients::apply::Corrector;
-use crate::coverage::{self, Coverage};
+use crate::coverage::{self, Axis, Coverage};
 use crate::geometry::{self, Component};
 use crate::log::Log;
 use crate::series;
@@ -173,7 +173,7 @@ impl Figures {
                 before: ct_of(&before, &[0.0; 6]),
                 after: ct_of(&after, &offset_change),
             },
-            coverage: [grid(0), grid(1)],
+            coverage: Axis::BOTH.map(grid),
             coverage_fractions: cov.fractions(),
             coverage_from_attitude: cov.from_attitude(),
         })
@@ -718,16 +718,17 @@ fn ground_section(out: &mut String, q: &Value, figures: &Figures) {
 <p>Where the instrument's axes pointed during the rotation ({source}): up at the top, down at the bottom, north, east, south and west across, on an equal-area map. Filled: visited; orange edge: not visited, and the guide asks for it; blank: not needed (the z axis need not point up).</p>
 <div class="maps">"#
     );
-    for (axis, name) in [(0, "x"), (1, "z")] {
+    for axis in Axis::BOTH {
         let title = format!(
-            "{name} axis: {:.0} % of the sections visited",
-            100.0 * figures.coverage_fractions[axis]
+            "{} axis: {:.0} % of the sections visited",
+            axis.name(),
+            100.0 * figures.coverage_fractions[axis.index()]
         );
         let _ = write!(
             out,
             "<figure>{}<figcaption>{}</figcaption></figure>",
             svg::coverage_map(
-                &figures.coverage[axis],
+                &figures.coverage[axis.index()],
                 &Coverage::asked(axis, coverage::MAP_ROWS, coverage::MAP_COLS),
                 coverage::MAP_ROWS,
                 coverage::MAP_COLS,

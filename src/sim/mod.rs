@@ -384,6 +384,7 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
     };
     let log = Log {
         source: PathBuf::new(),
+        sha256: String::new(),
         t_s: t_s.clone(),
         b_nt,
         attitude_deg: Some(attitude),

@@ -391,9 +391,9 @@ pub fn fit(
     })
 }
 
-/// Folds a mixing into stage-1 coefficients (all scales 1): component uv becomes
+/// Stage-1 coefficients (all scales 1) with a mixing folded in: component uv becomes
 /// `sum_w M_v[u][w] g_mid_wv`, written in SPEC.md section 4's form with `scale = M_v[u][u]`.
-pub fn fold(stage1: &CoefficientFile, mixing: &Mixing) -> CoefficientFile {
+pub fn with_mixing(stage1: &CoefficientFile, mixing: &Mixing) -> CoefficientFile {
     let mut out = stage1.clone();
     for c in Component::ALL {
         let m = mixing.of(c.baseline())[c.field_axis()];
@@ -488,7 +488,7 @@ mod tests {
         mixing.x[0][2] = 0.003;
         mixing.z[1][0] = -0.002;
         mixing.z[2][1] = 0.001;
-        let folded = fold(&stage1, &mixing);
+        let folded = with_mixing(&stage1, &mixing);
         folded.validate().unwrap();
         let mid = Corrector::new(&stage1).unwrap();
         let out = Corrector::new(&folded).unwrap();

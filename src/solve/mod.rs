@@ -367,8 +367,7 @@ fn file_entry(log: &Log) -> serde_json::Value {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let sha = crate::fsutil::sha256_hex(&log.source).unwrap_or_default();
-    serde_json::json!({ "file": name, "sha256": sha, "samples": log.t_s.len() })
+    serde_json::json!({ "file": name, "sha256": log.sha256, "samples": log.t_s.len() })
 }
 
 /// The one decision on a ground rotation: which ground model it gives (the full-tensor mixing
@@ -459,19 +458,8 @@ pub fn calibrate(
     progress: &dyn Progress,
     cancel: &Cancel,
 ) -> Result<Calibration, SolveError> {
-    // The input hashes are only needed at the end: compute them beside the solve.
-    let (solved, hashes) = std::thread::scope(|scope| {
-        let hashes = std::thread::Builder::new()
-            .name("hash-inputs".into())
-            .spawn_scoped(scope, || (file_entry(flight), file_entry(ground)))
-            .expect("spawning a worker thread");
-        let solved = stage1::solve(flight, &settings.stage1, progress, cancel).and_then(|s1| {
-            let s2 = stage2::solve(ground, &s1.coefficients, &settings.stage2, progress, cancel)?;
-            Ok((s1, s2))
-        });
-        (solved, hashes.join().expect("hashing does not panic"))
-    });
-    let (s1, s2) = solved?;
+    let s1 = stage1::solve(flight, &settings.stage1, progress, cancel)?;
+    let s2 = stage2::solve(ground, &s1.coefficients, &settings.stage2, progress, cancel)?;
     let mut scale_only = s1.coefficients.clone();
     for c in Component::ALL {
         scale_only.components.get_mut(c).scale = s2.p[c.index()];
@@ -482,7 +470,7 @@ pub fn calibrate(
     progress.advance(stage2::STEPS);
     let (coefficients, ground_model, frame_source, offset_change) = match &full {
         Some(f) => (
-            full_tensor::fold(&s1.coefficients, &f.mixing),
+            full_tensor::with_mixing(&s1.coefficients, &f.mixing),
             ExportedModel::FullTensor,
             f.frame_source,
             f.offset_change.clone(),
@@ -528,8 +516,8 @@ pub fn calibrate(
         "warnings": warnings,
     }));
     coefficients.inputs = Some(serde_json::json!({
-        "flight": hashes.0,
-        "ground": hashes.1,
+        "flight": file_entry(flight),
+        "ground": file_entry(ground),
         "settings": settings,
         "software": { "name": "gradcal", "version": env!("CARGO_PKG_VERSION") },
     }));
