@@ -369,9 +369,9 @@ impl App {
                 }
             }
         };
-        // Both rows of plots on screen when the window allows.
-        let visible = ui.clip_rect().bottom() - ui.cursor().top();
-        let height = ((visible - 70.0) / 2.0).clamp(150.0, 320.0);
+        // Both rows of plots on screen when the window allows: a share of the scrolled view's
+        // height (not of what is left below the cursor, which changes as it scrolls).
+        let height = ((ui.clip_rect().height() - 330.0) / 2.0).clamp(150.0, 320.0);
         ui.columns(2, |cols| {
             if data.altitude.is_empty() {
                 cols[0].label("No position topic: no altitude or track. Pick a time range to leave out the climb and descent.");

@@ -458,18 +458,27 @@ impl App {
         if self.take_key(keys::FINISH) {
             self.finish_recording();
         }
-        ui.horizontal_top(|ui| {
-            ui.vertical(|ui| {
-                // A fixed width: the column does not creep as its numbers grow.
-                ui.set_width(370.0);
-                ui.set_max_width(370.0);
-                self.connection_ui(ui);
-                ui.add_space(8.0);
-                self.recording_ui(ui);
+        if ui.available_width() >= super::SIDE_BY_SIDE {
+            ui.horizontal_top(|ui| {
+                ui.vertical(|ui| {
+                    // A fixed width: the column does not creep as its numbers grow.
+                    ui.set_width(370.0);
+                    ui.set_max_width(370.0);
+                    self.connection_ui(ui);
+                    ui.add_space(8.0);
+                    self.recording_ui(ui);
+                });
+                ui.separator();
+                ui.vertical(|ui| self.guide_ui(ui));
             });
+        } else {
+            // Narrow (a large scale): the guide below the instrument and the recording.
+            self.connection_ui(ui);
+            ui.add_space(8.0);
+            self.recording_ui(ui);
             ui.separator();
-            ui.vertical(|ui| self.guide_ui(ui));
-        });
+            self.guide_ui(ui);
+        }
     }
 
     fn connection_ui(&mut self, ui: &mut egui::Ui) {
@@ -803,6 +812,7 @@ impl App {
         if s.has_coefficients() {
             let spread = s
                 .ct_spread()
+                .filter(|(_, n)| *n > 1)
                 .map(|(sd, n)| format!(" · spread {sd:.3} nT/m over {n} recorded samples"))
                 .unwrap_or_default();
             ui.label(format!(

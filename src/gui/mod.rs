@@ -24,6 +24,10 @@ use egui::{Key, KeyboardShortcut, Modifiers};
 pub use ground::Connection;
 use settings::Settings;
 
+/// Width (points) from which screens 1 and 3 put their two columns side by side; below it
+/// (1366 px above about 125 %) the second column goes under the first.
+const SIDE_BY_SIDE: f32 = 1060.0;
+
 /// The app's screens, in the order of the work.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Tab {
@@ -303,7 +307,7 @@ impl App {
         ui.add_space(4.0);
         // The tabs and the view controls on one row when they fit (1366 px at up to about
         // 125 %), the controls on a row of their own otherwise.
-        let one_row = ui.available_width() >= 1060.0;
+        let one_row = ui.available_width() >= SIDE_BY_SIDE;
         ui.horizontal(|ui| {
             ui.heading("gradcal");
             ui.add_space(12.0);

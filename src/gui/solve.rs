@@ -370,14 +370,22 @@ impl App {
         if self.take_key(keys::EXPORT) {
             self.export(false);
         }
-        ui.horizontal_top(|ui| {
-            ui.vertical(|ui| {
-                ui.set_width(400.0);
-                self.inputs_ui(ui, &ctx);
+        // Side by side when there is room (1366 px up to about 125 %), else the results
+        // below the inputs, so nothing needs a sideways scroll.
+        if ui.available_width() >= super::SIDE_BY_SIDE {
+            ui.horizontal_top(|ui| {
+                ui.vertical(|ui| {
+                    ui.set_width(400.0);
+                    self.inputs_ui(ui, &ctx);
+                });
+                ui.separator();
+                ui.vertical(|ui| self.results_ui(ui));
             });
+        } else {
+            self.inputs_ui(ui, &ctx);
             ui.separator();
-            ui.vertical(|ui| self.results_ui(ui));
-        });
+            self.results_ui(ui);
+        }
     }
 
     fn inputs_ui(&mut self, ui: &mut egui::Ui, ctx: &egui::Context) {
@@ -462,12 +470,14 @@ impl App {
             // A path picked in the save dialog was agreed to there.
             self.export(picked.is_some());
         }
-        if let Some(p) = &self.solve.exported {
-            ui.colored_label(
+        // The line is always there, so the buttons below do not move when it fills.
+        match &self.solve.exported {
+            Some(p) => ui.colored_label(
                 super::theme::good(ui.visuals()),
                 format!("Coefficient file written: {}", p.display()),
-            );
-        }
+            ),
+            None => ui.weak("Coefficient file not written yet"),
+        };
         self.confirm_ui(ui, Output::Coefficients);
         let picked = self
             .solve
@@ -486,12 +496,13 @@ impl App {
         if save || (picked.is_some() && has_result) {
             self.save_report(picked.is_some());
         }
-        if let Some(p) = &self.solve.report_saved {
-            ui.colored_label(
+        match &self.solve.report_saved {
+            Some(p) => ui.colored_label(
                 super::theme::good(ui.visuals()),
                 format!("Report written: {}", p.display()),
-            );
-        }
+            ),
+            None => ui.weak("Report not written yet"),
+        };
         self.confirm_ui(ui, Output::Report);
         ui.separator();
         ui.heading("Earlier coefficient file");
@@ -678,8 +689,7 @@ impl App {
         let name = Component::ALL[k].name();
         let report::BeforeAfter { before, after } = &r.figures.fig3[k];
         let floor = s1.components.get(k).map(|f| f.noise_nt_m);
-        let height =
-            (((ui.clip_rect().bottom() - ui.cursor().top()) - 20.0) / 2.0).clamp(140.0, 260.0);
+        let height = ((ui.clip_rect().height() - 330.0) / 2.0).clamp(140.0, 260.0);
         let link = ui.scope_id().with("fig3-time");
         let ink = ui.visuals().text_color();
         let plot = |id: &str, label: String| {
