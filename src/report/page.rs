@@ -1,0 +1,709 @@
+//! The report page: HTML written by hand (well-formed as XML too), one section per part of the
+//! calibration, every number read from the coefficient file and every text escaped.
+
+use std::fmt::Write as _;
+
+use serde_json::Value;
+
+use super::figures::Figures;
+use super::svg::{self, Chart, Line, Mark, esc};
+use crate::coefficients::CoefficientFile;
+use crate::coverage::{self, Axis, Coverage};
+use crate::geometry::Component;
+
+const BEFORE: &str = "#1f77b4";
+const AFTER: &str = "#d45f00";
+const ALL_SAMPLES: &str = "#9a9a9a";
+const USED: &str = "#1d8a3a";
+const FLOOR: &str = "#555555";
+
+/// The value at a JSON pointer, or null.
+fn at<'a>(v: &'a Value, pointer: &str) -> &'a Value {
+    v.pointer(pointer).unwrap_or(&Value::Null)
+}
+
+/// A number with `decimals` decimals; a dash when the file has none there (a NaN is written
+/// as null).
+fn num(v: &Value, decimals: usize) -> String {
+    match v.as_f64() {
+        Some(x) => format!("{x:.decimals$}"),
+        None => "–".into(),
+    }
+}
+
+/// `factor` times a number (a fraction as a percentage), as [`num`].
+fn num_times(v: &Value, factor: f64, decimals: usize) -> String {
+    match v.as_f64() {
+        Some(x) => format!("{:.decimals$}", factor * x),
+        None => "–".into(),
+    }
+}
+
+/// A JSON value as a settings cell: strings bare, the rest as JSON.
+fn setting(v: &Value) -> String {
+    match v {
+        Value::String(s) => s.clone(),
+        Value::Null => "none".into(),
+        other => other.to_string(),
+    }
+}
+
+fn text<'a>(v: &'a Value, or: &'a str) -> &'a str {
+    v.as_str().unwrap_or(or)
+}
+
+fn array(v: &Value) -> &[Value] {
+    v.as_array().map_or(&[], Vec::as_slice)
+}
+
+const STYLE: &str = "
+body{font-family:system-ui,-apple-system,'Segoe UI',Roboto,'DejaVu Sans',sans-serif;max-width:62rem;margin:0 auto;padding:0 1rem 2rem;color:#111;background:#fff;line-height:1.45}
+h1{font-size:1.6rem;margin:1rem 0 .3rem}
+h2{font-size:1.25rem;border-bottom:2px solid #333;padding-bottom:.2rem;margin-top:2.2rem}
+h3{font-size:1.05rem;margin:1.2rem 0 .3rem}
+table{border-collapse:collapse;margin:.4rem 0 .8rem}
+th,td{padding:.2rem .55rem;border-bottom:1px solid #bbb;text-align:right;vertical-align:top}
+th{background:#eee}
+th:first-child,td:first-child{text-align:left}
+td.t{text-align:left}
+.wrap{overflow-x:auto;max-width:100%}
+.num,code{font-family:ui-monospace,Menlo,Consolas,'DejaVu Sans Mono',monospace}
+.sha{word-break:break-all;font-size:.85rem}
+.summary td{text-align:left}
+.warn{background:#fff3d1;border-left:5px solid #a85d00;padding:.4rem .7rem;margin:.4rem 0}
+.good{background:#e5f5e5;border-left:5px solid #1d7a33;padding:.4rem .7rem}
+.note{color:#333;font-size:.92rem}
+figure{margin:.6rem 0 1.2rem}
+figcaption{font-size:.92rem;color:#222}
+svg{width:100%;height:auto;display:block}
+.maps{display:flex;flex-wrap:wrap;gap:1rem}
+.maps figure{flex:1 1 24rem;margin:0}
+@media print{
+ body{max-width:none;padding:0}
+ section{break-before:page;page-break-before:always}
+ section.first{break-before:auto;page-break-before:auto}
+ figure,table{break-inside:avoid;page-break-inside:avoid}
+ .wrap{overflow:visible}
+}
+";
+
+/// The report page of a coefficient file written by a calibration, with its figures.
+pub fn html(file: &CoefficientFile, figures: &Figures) -> String {
+    let null = Value::Null;
+    let q = file.quality.as_ref().unwrap_or(&null);
+    let inputs = file.inputs.as_ref().unwrap_or(&null);
+    let serial = if file.instrument.serial.is_empty() {
+        "(no serial in the logs)"
+    } else {
+        &file.instrument.serial
+    };
+    let mut out = String::with_capacity(600_000);
+    let _ = write!(
+        out,
+        r#"<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"/><meta name="viewport" content="width=device-width, initial-scale=1"/><title>Calibration report: instrument {s}, {d}</title><style>{STYLE}</style></head><body>
+"#,
+        s = esc(serial),
+        d = esc(&file.created_utc)
+    );
+    summary(&mut out, file, q, inputs, serial);
+    stage1_section(&mut out, q, inputs, figures);
+    flight_section(&mut out, q, figures);
+    stage2_section(&mut out, q);
+    ground_section(&mut out, q, figures);
+    if let Some(v) = q.get("validation") {
+        validation_section(&mut out, v);
+    }
+    inputs_section(&mut out, inputs);
+    out.push_str("</body></html>\n");
+    out
+}
+
+fn warnings_list(out: &mut String, q: &Value) {
+    let warnings = array(at(q, "/warnings"));
+    if warnings.is_empty() {
+        out.push_str(r#"<p class="good">No warnings: every check of the solve passed.</p>"#);
+    }
+    for w in warnings {
+        let _ = write!(out, r#"<p class="warn">Warning: {}</p>"#, esc(text(w, "?")));
+    }
+}
+
+fn summary(out: &mut String, file: &CoefficientFile, q: &Value, inputs: &Value, serial: &str) {
+    let software = format!(
+        "{} {}",
+        text(at(inputs, "/software/name"), "?"),
+        text(at(inputs, "/software/version"), "?")
+    );
+    let frame = match text(at(q, "/frame_source"), "") {
+        "AHRS" => "the AHRS (the reference fluxgates fitted against the attitude)",
+        "reference fluxgates" => {
+            "the reference fluxgates' own axes (no usable attitude: may be turned a few tenths of a degree)"
+        }
+        _ => "not in the file",
+    };
+    let _ = write!(
+        out,
+        r#"<section class="first" id="summary"><h1>Calibration report: instrument {}</h1>
+<div class="wrap"><table class="summary"><tbody>
+<tr><th>Instrument</th><td>{}</td></tr>
+<tr><th>Calibrated</th><td>{} (UTC)</td></tr>
+<tr><th>Software</th><td>{}</td></tr>
+<tr><th>Baselines</th><td>x {:.4} m, z {:.4} m</td></tr>
+<tr><th>Sample rate</th><td>{:.3} Hz; derivatives: {} window {}, polynomial order {}</td></tr>
+<tr><th>Ground model</th><td>{}</td></tr>
+<tr><th>Frame of the corrected tensor</th><td>{}</td></tr>
+<tr><th>Flight log</th><td>{}</td></tr>
+<tr><th>Ground log</th><td>{}</td></tr>
+</tbody></table></div>
+<h3>Warnings</h3>
+"#,
+        esc(serial),
+        esc(serial),
+        esc(&file.created_utc),
+        esc(&software),
+        file.instrument.baseline_x_m,
+        file.instrument.baseline_z_m,
+        file.sample_rate_hz,
+        esc(&file.derivative.method),
+        file.derivative.window,
+        file.derivative.polyorder,
+        esc(match text(at(q, "/ground_model"), "") {
+            "full-tensor" => "full tensor (a 3x3 mixing per baseline)",
+            "scale-only" => "scale only (one factor per component, as in the paper)",
+            "" => "not in the file",
+            other => other,
+        }),
+        esc(frame),
+        esc(text(at(inputs, "/flight/file"), "?")),
+        esc(text(at(inputs, "/ground/file"), "?")),
+    );
+    warnings_list(out, q);
+    out.push_str("</section>\n");
+}
+
+fn stage1_section(out: &mut String, q: &Value, inputs: &Value, figures: &Figures) {
+    let s1 = at(q, "/stage1");
+    let components = array(at(s1, "/components"));
+    let _ = write!(
+        out,
+        r#"<section id="stage1"><h2>Stage 1: the high-altitude flight</h2>
+<p>{} samples used: {}{}.</p>
+<h3>Table I: residual before and after stage 1</h3>
+<div class="wrap"><table id="table-1"><thead><tr><th>Component</th><th>RMS before (nT/m)</th><th>RMS after (nT/m)</th><th>Improvement ratio</th><th>Noise floor (nT/m)</th><th>Derivative order</th><th>Condition number</th></tr></thead><tbody>
+"#,
+        num(at(s1, "/samples_used"), 0),
+        esc(text(at(s1, "/selection"), "?")),
+        match at(s1, "/excluded_s").as_f64() {
+            Some(x) if x > 0.0 => format!(", {x:.1} s left out as outliers"),
+            _ => String::new(),
+        }
+    );
+    for c in components {
+        let _ = writeln!(
+            out,
+            r#"<tr><td>{}</td><td class="num">{}</td><td class="num">{}</td><td class="num">{}</td><td class="num">{}</td><td class="num">{}</td><td class="num">{}</td></tr>"#,
+            esc(text(at(c, "/component"), "?")),
+            num(at(c, "/rms_before_nt_m"), 3),
+            num(at(c, "/rms_after_nt_m"), 3),
+            num(at(c, "/improvement_ratio"), 1),
+            num(at(c, "/noise_nt_m"), 3),
+            num(at(c, "/order"), 0),
+            num(at(c, "/condition_number"), 2),
+        );
+    }
+    let _ = write!(
+        out,
+        r#"<tr><td>C_T</td><td class="num">{}</td><td class="num">{}</td><td class="num">{}</td><td></td><td></td><td></td></tr>
+</tbody></table></div>
+<p class="note">The noise floor is each component's own sample-to-sample noise: an after-residual at the floor leaves nothing the model could remove. C_T (the rotation invariant: the tensor's Frobenius norm) combines all six.</p>
+<h3>Held-out residual per derivative order</h3>
+<div class="wrap"><table id="heldout"><thead><tr><th>Component</th>"#,
+        num(at(s1, "/ct/rms_before_nt_m"), 3),
+        num(at(s1, "/ct/rms_after_nt_m"), 3),
+        num(at(s1, "/ct/improvement_ratio"), 1),
+    );
+    let orders = components
+        .iter()
+        .map(|c| array(at(c, "/heldout_rms_nt_m")).len())
+        .max()
+        .unwrap_or(0);
+    for k in 0..orders {
+        let _ = write!(out, "<th>order {k} (nT/m)</th>");
+    }
+    out.push_str("</tr></thead><tbody>\n");
+    for c in components {
+        let chosen = at(c, "/order").as_u64();
+        let _ = write!(out, "<tr><td>{}</td>", esc(text(at(c, "/component"), "?")));
+        for (k, v) in array(at(c, "/heldout_rms_nt_m")).iter().enumerate() {
+            if chosen == Some(k as u64) {
+                let _ = write!(
+                    out,
+                    r#"<td class="num"><strong>{}</strong></td>"#,
+                    num(v, 3)
+                );
+            } else {
+                let _ = write!(out, r#"<td class="num">{}</td>"#, num(v, 3));
+            }
+        }
+        out.push_str("</tr>\n");
+    }
+    let _ = write!(
+        out,
+        r#"</tbody></table></div>
+<p class="note">Fitted on interleaved blocks of the flight and measured on the others; a higher derivative order is used (bold) only where it lowers this residual by more than {} %.</p>
+<h3>Before and after calibration over the flight (as the paper's Fig. 3)</h3>
+<p class="note">Each component before calibration (the raw fluxgate difference over the baseline, thousands of nT/m) and after (about the noise floor), on two vertical scales so both can be seen.</p>
+"#,
+        num_times(at(inputs, "/settings/stage1/order_gain"), 100.0, 0)
+    );
+    for (k, c) in Component::ALL.iter().enumerate() {
+        let Some(f) = figures.fig3.get(k) else {
+            continue;
+        };
+        let floor = components
+            .iter()
+            .find(|x| text(at(x, "/component"), "") == c.name())
+            .and_then(|x| at(x, "/noise_nt_m").as_f64());
+        let marks = floor
+            .map(|n| {
+                [n, -n].map(|value| Mark {
+                    value,
+                    color: FLOOR,
+                })
+            })
+            .into_iter()
+            .flatten()
+            .collect();
+        let name = c.name();
+        let before = svg::chart(&Chart {
+            width: 960.0,
+            height: 190.0,
+            x_label: String::new(),
+            y_label: format!("{name} before, nT/m"),
+            lines: vec![Line {
+                name: "before calibration (raw)".into(),
+                runs: &f.before,
+                color: BEFORE,
+                width: 1.0,
+            }],
+            marks: Vec::new(),
+            aspect: None,
+        });
+        let after = svg::chart(&Chart {
+            width: 960.0,
+            height: 210.0,
+            x_label: "time since the flight's start, s".into(),
+            y_label: format!("{name} after, nT/m"),
+            lines: vec![Line {
+                name: "after calibration".into(),
+                runs: &f.after,
+                color: AFTER,
+                width: 0.8,
+            }],
+            marks,
+            aspect: None,
+        });
+        let _ = writeln!(
+            out,
+            "<figure>{before}{after}<figcaption>{name} before calibration (top) and after (bottom), each on its own scale; dashed: plus and minus the noise floor.</figcaption></figure>"
+        );
+    }
+    out.push_str("</section>\n");
+}
+
+fn flight_section(out: &mut String, q: &Value, figures: &Figures) {
+    let _ = write!(
+        out,
+        r#"<section id="flight"><h2>The flight: altitude and track</h2>
+<p>Green: the samples stage 1 used ({}).</p>
+"#,
+        esc(text(at(q, "/stage1/selection"), "?"))
+    );
+    if figures.altitude.is_empty() {
+        out.push_str(
+            "<p>The flight log has no position: no altitude or track to show.</p></section>\n",
+        );
+        return;
+    }
+    let latitude = figures.track.iter().flatten().next().map_or(0.0, |p| p[1]);
+    for (chart, caption) in [
+        (
+            Chart {
+                width: 960.0,
+                height: 260.0,
+                x_label: "time since the flight's start, s".into(),
+                y_label: "altitude, m".into(),
+                lines: vec![
+                    Line {
+                        name: "all samples".into(),
+                        runs: &figures.altitude,
+                        color: ALL_SAMPLES,
+                        width: 1.5,
+                    },
+                    Line {
+                        name: "used by stage 1".into(),
+                        runs: &figures.altitude_used,
+                        color: USED,
+                        width: 2.5,
+                    },
+                ],
+                marks: Vec::new(),
+                aspect: None,
+            },
+            "Altitude over the flight.",
+        ),
+        (
+            Chart {
+                width: 960.0,
+                height: 520.0,
+                x_label: "longitude, degrees".into(),
+                y_label: "latitude, degrees".into(),
+                lines: vec![
+                    Line {
+                        name: "all samples".into(),
+                        runs: &figures.track,
+                        color: ALL_SAMPLES,
+                        width: 1.5,
+                    },
+                    Line {
+                        name: "used by stage 1".into(),
+                        runs: &figures.track_used,
+                        color: USED,
+                        width: 2.5,
+                    },
+                ],
+                marks: Vec::new(),
+                aspect: Some(1.0 / latitude.to_radians().cos().max(0.05)),
+            },
+            "The track, north up, to scale.",
+        ),
+    ] {
+        let _ = writeln!(
+            out,
+            "<figure>{}<figcaption>{caption}</figcaption></figure>",
+            svg::chart(&chart)
+        );
+    }
+    out.push_str("</section>\n");
+}
+
+/// A 3x3 matrix with its uncertainties as a table.
+fn matrix_table(out: &mut String, name: &str, m: &Value, sd: &Value) {
+    let _ = write!(
+        out,
+        r#"<table class="matrix"><thead><tr><th>{}</th><th>x</th><th>y</th><th>z</th></tr></thead><tbody>"#,
+        esc(name)
+    );
+    for r in 0..3 {
+        let _ = write!(out, "<tr><td>{}</td>", ["x", "y", "z"][r]);
+        for c in 0..3 {
+            let _ = write!(
+                out,
+                r#"<td class="num">{} ± {}</td>"#,
+                num(at(m, &format!("/{r}/{c}")), 5),
+                num(at(sd, &format!("/{r}/{c}")), 5)
+            );
+        }
+        out.push_str("</tr>");
+    }
+    out.push_str("</tbody></table>\n");
+}
+
+fn stage2_section(out: &mut String, q: &Value) {
+    let s2 = at(q, "/stage2");
+    let cs = at(s2, "/common_scale");
+    let common = match (
+        text(at(cs, "/source"), ""),
+        at(s2, "/total_field_nt").as_f64(),
+    ) {
+        ("total-field", Some(f)) => format!(
+            "from the total field {f:.1} nT at the rotation point (the fluxgates imply {} ± {} nT)",
+            num(at(cs, "/implied_total_field_nt"), 0),
+            num(at(cs, "/implied_total_field_sigma_nt"), 0)
+        ),
+        (_, Some(_)) => format!(
+            "from the fluxgates' tolerance (± {} %): the total field given could not be used, see the warnings",
+            num_times(at(cs, "/sigma"), 100.0, 3)
+        ),
+        _ => format!(
+            "from the fluxgates' tolerance (± {} %): no total field given",
+            num_times(at(cs, "/sigma"), 100.0, 3)
+        ),
+    };
+    let _ = write!(
+        out,
+        r#"<section id="stage2"><h2>Stage 2: the ground rotation</h2>
+<p>{} samples ({} with attitude), turned up to {} degrees. Common scale {}.</p>
+<h3>Scale factors p with their uncertainty</h3>
+<div class="wrap"><table id="scales"><thead><tr><th>Scale</th><th>p</th><th>± (1 sigma)</th><th>± %</th><th>Invariant cross-check</th></tr></thead><tbody>
+"#,
+        num(at(s2, "/samples_used"), 0),
+        num(at(s2, "/attitude_samples"), 0),
+        num(at(s2, "/rotation_deg"), 0),
+        esc(&common)
+    );
+    let invariant = array(at(s2, "/invariant_scales"));
+    for (k, s) in array(at(s2, "/scales")).iter().enumerate() {
+        let name = text(at(s, "/component"), "g?");
+        let (p, sd) = (at(s, "/p"), at(s, "/sigma"));
+        let pct = match (p.as_f64(), sd.as_f64()) {
+            (Some(p), Some(sd)) => format!("{:.3}", 100.0 * sd / p),
+            _ => "–".into(),
+        };
+        let check = invariant
+            .get(k)
+            .map(|i| format!("{} ± {}", num(at(i, "/p"), 5), num(at(i, "/sigma"), 5)))
+            .unwrap_or_else(|| "–".into());
+        let _ = writeln!(
+            out,
+            r#"<tr><td>p_{}</td><td class="num">{}</td><td class="num">{}</td><td class="num">{pct}</td><td class="num">{check}</td></tr>"#,
+            esc(name.get(1..).unwrap_or(name)),
+            num(p, 5),
+            num(sd, 5),
+        );
+    }
+    let _ = write!(
+        out,
+        r#"</tbody></table></div>
+<p>C_T on the ground: mean {} nT/m; its standard deviation over the rotation {} nT/m before stage 2, {} nT/m after. Curl (g_zx − g_xz) rms {} → {} nT/m. Noise {} nT/m.</p>
+"#,
+        num(at(s2, "/ct_mean_nt_m"), 2),
+        num(at(s2, "/ct_spread_before_nt_m"), 3),
+        num(at(s2, "/ct_spread_after_nt_m"), 3),
+        num(at(s2, "/curl_rms_before_nt_m"), 3),
+        num(at(s2, "/curl_rms_after_nt_m"), 3),
+        num(at(s2, "/noise_nt_m"), 3),
+    );
+    let full = at(q, "/full_tensor");
+    if full.is_object() {
+        out.push_str("<h3>Full-tensor mixing per baseline</h3>\n<div class=\"wrap\">");
+        matrix_table(out, "M_x", at(full, "/mixing/x"), at(full, "/sigma/x"));
+        matrix_table(out, "M_z", at(full, "/mixing/z"), at(full, "/sigma/z"));
+        out.push_str("</div>");
+        let frame = at(full, "/frame");
+        if frame.is_object() {
+            let lag = array(at(frame, "/ahrs_lag_s"))
+                .iter()
+                .map(|l| num_times(l, 1e3, 1))
+                .collect::<Vec<_>>()
+                .join(" / ");
+            let _ = writeln!(
+                out,
+                "<p>Frame from the AHRS: {} samples with a valid attitude, attitude noise {} degrees rms, AHRS {lag} ms later than the reference fluxgates. Baselines' scale ratio {} ± {}.</p>",
+                num(at(frame, "/samples_used"), 0),
+                num(at(frame, "/attitude_noise_deg"), 2),
+                num(at(full, "/baseline_ratio/0"), 5),
+                num(at(full, "/baseline_ratio/1"), 5),
+            );
+        }
+        if let Some(w) = at(full, "/worst_prior_ratio").as_f64() {
+            let _ = writeln!(
+                out,
+                "<p>Worst cross-axis term's uncertainty: {:.0} % of its prior.</p>",
+                100.0 * w
+            );
+        }
+    }
+    out.push_str(
+        r#"<h3>Offset change since the flight</h3>
+<p class="note">Fitted on the ground beside the scales and left out of the coefficients, which keep the flight's offsets. Tens of nT/m are usual; above 100 the solve warns.</p>
+<div class="wrap"><table id="offset-change"><thead><tr><th>Component</th><th>nT/m</th><th>± (1 sigma)</th></tr></thead><tbody>
+"#,
+    );
+    for o in array(at(q, "/offset_change")) {
+        let _ = writeln!(
+            out,
+            r#"<tr><td>{}</td><td class="num">{}</td><td class="num">{}</td></tr>"#,
+            esc(text(at(o, "/component"), "?")),
+            num(at(o, "/nT_m"), 2),
+            num(at(o, "/sigma"), 2)
+        );
+    }
+    out.push_str("</tbody></table></div></section>\n");
+}
+
+fn ground_section(out: &mut String, q: &Value, figures: &Figures) {
+    let source = if figures.coverage_from_attitude {
+        "from the attitude: where each axis pointed in the world"
+    } else {
+        "from the field's direction in the instrument (the rotation has samples without attitude)"
+    };
+    let _ = write!(
+        out,
+        r#"<section id="ground"><h2>The ground rotation: coverage and C_T</h2>
+<p>Where the instrument's axes pointed during the rotation ({source}): up at the top, down at the bottom, north, east, south and west across, on an equal-area map. Filled: visited; orange edge: not visited, and the guide asks for it; blank: not needed (the z axis need not point up).</p>
+<div class="maps">"#
+    );
+    for axis in Axis::BOTH {
+        let title = format!(
+            "{} axis: {:.0} % of the sections visited",
+            axis.name(),
+            100.0 * figures.coverage_fractions[axis.index()]
+        );
+        let _ = write!(
+            out,
+            "<figure>{}<figcaption>{}</figcaption></figure>",
+            svg::coverage_map(
+                &figures.coverage[axis.index()],
+                &Coverage::asked(axis, coverage::MAP_ROWS, coverage::MAP_COLS),
+                coverage::MAP_ROWS,
+                coverage::MAP_COLS,
+                &title
+            ),
+            esc(&title)
+        );
+    }
+    let _ = write!(
+        out,
+        r#"</div>
+<figure>{}<figcaption>C_T over the rotation with the stage-1 coefficients alone (before stage 2, sd {} nT/m) and with the exported ones, the offset change since the flight taken out (after, sd {} nT/m). C_T does not change as the instrument turns: what varies is calibration error, the rest is the site's field and noise.</figcaption></figure>
+</section>
+"#,
+        svg::chart(&Chart {
+            width: 960.0,
+            height: 280.0,
+            x_label: "time since the rotation's start, s".into(),
+            y_label: "C_T, nT/m".into(),
+            lines: vec![
+                Line {
+                    name: "before stage 2".into(),
+                    runs: &figures.ground_ct.before,
+                    color: BEFORE,
+                    width: 1.0,
+                },
+                Line {
+                    name: "after".into(),
+                    runs: &figures.ground_ct.after,
+                    color: AFTER,
+                    width: 1.0,
+                },
+            ],
+            marks: Vec::new(),
+            aspect: None,
+        }),
+        num(at(q, "/stage2/ct_spread_before_nt_m"), 3),
+        num(at(q, "/stage2/ct_spread_after_nt_m"), 3),
+    );
+}
+
+fn validation_section(out: &mut String, v: &Value) {
+    let _ = write!(
+        out,
+        r#"<section id="validation"><h2>Validation against the true tensor</h2>
+<p>The coefficients applied to {} and compared with its true tensor (a simulated validation site).</p>
+"#,
+        esc(text(at(v, "/log"), "the validation log"))
+    );
+    let Some(models) = v.as_object() else {
+        out.push_str("</section>\n");
+        return;
+    };
+    for (model, val) in models.iter().filter(|(k, _)| k.as_str() != "log") {
+        let _ = write!(
+            out,
+            r#"<h3>{} model: {} samples, noise floor {} nT/m</h3><div class="wrap"><table><thead><tr><th>Component</th><th>RMS error (nT/m)</th><th>Ratio to the floor</th></tr></thead><tbody>"#,
+            esc(model),
+            num(at(val, "/samples"), 0),
+            num(at(val, "/noise_floor_nt_m"), 3)
+        );
+        for c in array(at(val, "/components")) {
+            let _ = write!(
+                out,
+                r#"<tr><td>{}</td><td class="num">{}</td><td class="num">{}</td></tr>"#,
+                esc(text(at(c, "/component"), "?")),
+                num(at(c, "/rms_nt_m"), 3),
+                num(at(c, "/ratio_to_floor"), 2)
+            );
+        }
+        out.push_str("</tbody></table></div>\n");
+    }
+    out.push_str("</section>\n");
+}
+
+fn inputs_section(out: &mut String, inputs: &Value) {
+    out.push_str(
+        r#"<section id="inputs"><h2>Inputs and settings</h2>
+<div class="wrap"><table id="input-files"><thead><tr><th>Log</th><th>File</th><th>Samples</th><th>SHA-256</th></tr></thead><tbody>
+"#,
+    );
+    for (role, key) in [("flight", "/flight"), ("ground rotation", "/ground")] {
+        let f = at(inputs, key);
+        let _ = writeln!(
+            out,
+            r#"<tr><td>{role}</td><td class="t">{}</td><td class="num">{}</td><td class="t num sha">{}</td></tr>"#,
+            esc(text(at(f, "/file"), "?")),
+            num(at(f, "/samples"), 0),
+            esc(text(at(f, "/sha256"), "?"))
+        );
+    }
+    out.push_str(
+        r#"</tbody></table></div>
+<h3>Solver settings</h3>
+<div class="wrap"><table id="settings"><thead><tr><th>Stage</th><th>Setting</th><th>Value</th></tr></thead><tbody>
+"#,
+    );
+    if let Some(stages) = at(inputs, "/settings").as_object() {
+        for (stage, values) in stages {
+            if let Some(values) = values.as_object() {
+                for (name, value) in values {
+                    let _ = writeln!(
+                        out,
+                        r#"<tr><td>{}</td><td class="t"><code>{}</code></td><td class="num">{}</td></tr>"#,
+                        esc(stage),
+                        esc(name),
+                        esc(&setting(value))
+                    );
+                }
+            }
+        }
+    }
+    out.push_str("</tbody></table></div></section>\n");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn words_from_the_logs_cannot_break_the_page() {
+        let mut file = crate::coefficients::tests::example_file();
+        file.instrument.serial = "<b>GT&42</b>".into();
+        file.quality = Some(serde_json::json!({
+            "stage1": {"selection": "t < 5 & \"x\"", "components": [{"component": "gxx",
+                "rms_before_nt_m": 10.0, "rms_after_nt_m": null, "heldout_rms_nt_m": [1.0, 0.5],
+                "order": 1}]},
+            "warnings": ["<script>alert(1)</script> ]]> &amp;"],
+        }));
+        file.inputs = Some(serde_json::json!({
+            "flight": {"file": "a<b>.mcap", "sha256": "00", "samples": 3},
+            "settings": {"stage1": {"selection": "<x>"}},
+        }));
+        let page = html(&file, &Figures::default());
+        let doc = roxmltree::Document::parse_with_options(
+            &page,
+            roxmltree::ParsingOptions {
+                allow_dtd: true,
+                ..Default::default()
+            },
+        )
+        .expect("well-formed");
+        assert!(!doc.descendants().any(|n| n.has_tag_name("script")));
+        let text: String = doc
+            .descendants()
+            .filter(|n| n.is_text())
+            .filter_map(|n| n.text())
+            .collect();
+        for shown in [
+            "<b>GT&42</b>",
+            "<script>alert(1)</script> ]]> &amp;",
+            "a<b>.mcap",
+            "t < 5 & \"x\"",
+        ] {
+            assert!(text.contains(shown), "{shown} not shown as text");
+        }
+        // A missing number is a dash, not a zero; no figures, no position: said in words.
+        assert!(text.contains("–"));
+        assert!(text.contains("no position"));
+    }
+}
