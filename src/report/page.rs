@@ -56,6 +56,22 @@ fn array(v: &Value) -> &[Value] {
     v.as_array().map_or(&[], Vec::as_slice)
 }
 
+/// Table rows of per-component figures: the component's name, then the number at each
+/// pointer with its decimals.
+fn component_rows(out: &mut String, rows: &[Value], columns: &[(&str, usize)]) {
+    for r in rows {
+        let _ = write!(out, "<tr><td>{}</td>", esc(text(at(r, "/component"), "?")));
+        for (pointer, decimals) in columns {
+            let _ = write!(
+                out,
+                r#"<td class="num">{}</td>"#,
+                num(at(r, pointer), *decimals)
+            );
+        }
+        out.push_str("</tr>\n");
+    }
+}
+
 const STYLE: &str = "
 body{font-family:system-ui,-apple-system,'Segoe UI',Roboto,'DejaVu Sans',sans-serif;max-width:62rem;margin:0 auto;padding:0 1rem 2rem;color:#111;background:#fff;line-height:1.45}
 h1{font-size:1.6rem;margin:1rem 0 .3rem}
@@ -199,19 +215,18 @@ fn stage1_section(out: &mut String, q: &Value, inputs: &Value, figures: &Figures
             _ => String::new(),
         }
     );
-    for c in components {
-        let _ = writeln!(
-            out,
-            r#"<tr><td>{}</td><td class="num">{}</td><td class="num">{}</td><td class="num">{}</td><td class="num">{}</td><td class="num">{}</td><td class="num">{}</td></tr>"#,
-            esc(text(at(c, "/component"), "?")),
-            num(at(c, "/rms_before_nt_m"), 3),
-            num(at(c, "/rms_after_nt_m"), 3),
-            num(at(c, "/improvement_ratio"), 1),
-            num(at(c, "/noise_nt_m"), 3),
-            num(at(c, "/order"), 0),
-            num(at(c, "/condition_number"), 2),
-        );
-    }
+    component_rows(
+        out,
+        components,
+        &[
+            ("/rms_before_nt_m", 3),
+            ("/rms_after_nt_m", 3),
+            ("/improvement_ratio", 1),
+            ("/noise_nt_m", 3),
+            ("/order", 0),
+            ("/condition_number", 2),
+        ],
+    );
     let _ = write!(
         out,
         r#"<tr><td>C_T</td><td class="num">{}</td><td class="num">{}</td><td class="num">{}</td><td></td><td></td><td></td></tr>
@@ -511,15 +526,11 @@ fn stage2_section(out: &mut String, q: &Value) {
 <div class="wrap"><table id="offset-change"><thead><tr><th>Component</th><th>nT/m</th><th>± (1 sigma)</th></tr></thead><tbody>
 "#,
     );
-    for o in array(at(q, "/offset_change")) {
-        let _ = writeln!(
-            out,
-            r#"<tr><td>{}</td><td class="num">{}</td><td class="num">{}</td></tr>"#,
-            esc(text(at(o, "/component"), "?")),
-            num(at(o, "/nT_m"), 2),
-            num(at(o, "/sigma"), 2)
-        );
-    }
+    component_rows(
+        out,
+        array(at(q, "/offset_change")),
+        &[("/nT_m", 2), ("/sigma", 2)],
+    );
     out.push_str("</tbody></table></div></section>\n");
 }
 
@@ -607,15 +618,11 @@ fn validation_section(out: &mut String, v: &Value) {
             num(at(val, "/samples"), 0),
             num(at(val, "/noise_floor_nt_m"), 3)
         );
-        for c in array(at(val, "/components")) {
-            let _ = write!(
-                out,
-                r#"<tr><td>{}</td><td class="num">{}</td><td class="num">{}</td></tr>"#,
-                esc(text(at(c, "/component"), "?")),
-                num(at(c, "/rms_nt_m"), 3),
-                num(at(c, "/ratio_to_floor"), 2)
-            );
-        }
+        component_rows(
+            out,
+            array(at(val, "/components")),
+            &[("/rms_nt_m", 3), ("/ratio_to_floor", 2)],
+        );
         out.push_str("</tbody></table></div>\n");
     }
     out.push_str("</section>\n");
