@@ -1,0 +1,408 @@
+//! `--batch`: both stages on two logs, the coefficient file, the report page, and the tables
+//! printed like the paper's Table I.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+
+use super::{Bar, BatchArgs, ModelArg, fixture, import};
+use crate::geometry::Component;
+use crate::log::{self, Log};
+use crate::progress::Cancel;
+use crate::sim;
+use crate::solve::stage2::GroundModel;
+use crate::solve::{self, Calibration, stage1};
+
+fn parse_range(text: &str) -> Result<(f64, f64)> {
+    let (a, b) = text
+        .split_once(':')
+        .with_context(|| format!("--flight-time {text:?}: expected START:END in seconds"))?;
+    let parse = |s: &str| -> Result<f64> {
+        s.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .with_context(|| format!("--flight-time {text:?}: {s:?} is not a number of seconds"))
+    };
+    let (a, b) = (parse(a)?, parse(b)?);
+    if b <= a {
+        bail!("--flight-time {text:?}: END must be after START");
+    }
+    Ok((a, b))
+}
+
+fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
+    let mut settings = solve::Settings::default();
+    let s1 = &mut settings.stage1;
+    s1.window = usize::from(args.sg_window);
+    s1.polyorder = usize::from(args.sg_polyorder);
+    s1.max_order = usize::from(args.max_order);
+    s1.selection = match (&args.flight_time, args.min_alt_m) {
+        (Some(range), _) => {
+            let (a, b) = parse_range(range)?;
+            stage1::Selection::TimeRange(a, b)
+        }
+        (None, Some(h)) => stage1::Selection::MinAltitude(h),
+        (None, None) => stage1::Selection::Auto,
+    };
+    settings.stage2.max_p_uncertainty = args.max_p_uncertainty;
+    settings.stage2.fluxgate_scale_sd = args.fluxgate_scale_sd;
+    settings.stage2.baseline_sd_m = args.baseline_sd_mm * 1e-3;
+    settings.stage2.total_field_nt = args.total_field_nt;
+    settings.stage2.ground_model = match args.ground_model {
+        ModelArg::Auto => GroundModel::Auto,
+        ModelArg::FullTensor => GroundModel::FullTensor,
+        ModelArg::ScaleOnly => GroundModel::ScaleOnly,
+    };
+    Ok(settings)
+}
+
+/// Refuses an output path (given as `option`) that is one of the inputs, an existing log (MCAP
+/// or CSV), not a regular file (gradcal never overwrites a log, nor a device) or in a folder
+/// that does not exist.
+pub(super) fn check_output(out: &Path, option: &str, inputs: &[&Path]) -> Result<()> {
+    crate::fsutil::refuse_non_regular(out)?;
+    // Found out before the solve, not after it.
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty())
+        && !dir.is_dir()
+    {
+        bail!(
+            "the folder of {option} {} does not exist: give a file in an existing folder",
+            out.display()
+        );
+    }
+    let canonical = |p: &Path| std::fs::canonicalize(p).ok();
+    if let Some(o) = canonical(out) {
+        for i in inputs {
+            if canonical(i).as_ref() == Some(&o) {
+                bail!(
+                    "the output {} is also an input: give another {option}",
+                    out.display()
+                );
+            }
+        }
+        if crate::fsutil::is_log(out) {
+            bail!(
+                "{} is a log: gradcal never overwrites a log; give another {option}",
+                out.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+pub(super) fn batch(args: &BatchArgs) -> Result<()> {
+    let settings = batch_settings(args)?;
+    // The fixtures are the default only when neither log is given.
+    let (flight_path, ground_path) = match (&args.flight, &args.ground) {
+        (None, None) => (fixture("flight.mcap"), fixture("ground.mcap")),
+        (Some(f), Some(g)) => (f.clone(), g.clone()),
+        (Some(f), None) if args.stage1_only => (f.clone(), fixture("ground.mcap")),
+        (Some(_), None) => bail!("--flight needs --ground (or --stage1-only)"),
+        (None, Some(_)) => bail!("--ground needs --flight"),
+    };
+    let mut inputs: Vec<&Path> = vec![&flight_path];
+    if !args.stage1_only {
+        inputs.push(&ground_path);
+    }
+    if let Some(v) = &args.validate {
+        inputs.push(v);
+    }
+    check_output(&args.out, "--out", &inputs)?;
+    if let Some(report) = &args.report {
+        inputs.push(&args.out);
+        check_output(report, "--report", &inputs)?;
+        // Two names for one file would not be caught above while it does not exist yet.
+        if report == &args.out {
+            bail!("--report and --out name the same file: give the report another name");
+        }
+    }
+    let bar = Bar::new();
+    let no_info_baselines = (args.baseline_x_m, args.baseline_z_m);
+    let mut flight = import(&flight_path, "flight", &bar)?;
+    flight.baselines_when_missing(no_info_baselines);
+    if args.stage1_only {
+        let result = stage1::solve(&flight, &settings.stage1, &bar, &Cancel::default());
+        bar.0.finish_and_clear();
+        let mut s1 = result.context("no coefficient file written")?;
+        for w in flight.warnings.iter().chain(&s1.report.warnings) {
+            eprintln!("warning: {w}");
+        }
+        s1.coefficients.quality = Some(serde_json::json!({ "stage1": s1.report }));
+        s1.coefficients
+            .write(&args.out)
+            .with_context(|| format!("writing {}", args.out.display()))?;
+        print!("{}", stage1_table(&s1.report, &flight_path));
+        println!(
+            "wrote {} (stage 1 only: every scale is 1)",
+            args.out.display()
+        );
+        return Ok(());
+    }
+    let mut ground = import(&ground_path, "ground", &bar)?;
+    ground.baselines_when_missing(no_info_baselines);
+    if args.no_total_field {
+        ground.site_total_field_nt = None;
+    }
+    let result = solve::calibrate(&flight, &ground, &settings, &bar, &Cancel::default());
+    bar.0.finish_and_clear();
+    let mut cal = result.context("no coefficient file written")?;
+    let validation = match &args.validate {
+        None => None,
+        Some(path) => {
+            let (log, truth) = validation_data(path, None)?;
+            let chosen = sim::validate::validate(&cal.coefficients, &log, &truth)
+                .map_err(anyhow::Error::msg)
+                .with_context(|| format!("validating on {}", path.display()))?;
+            let scale_only = sim::validate::validate(&cal.scale_only, &log, &truth)
+                .map_err(anyhow::Error::msg)?;
+            if let Some(q) = cal.coefficients.quality.as_mut() {
+                q["validation"] = serde_json::json!({
+                    "log": path.file_name().map(|n| n.to_string_lossy().into_owned()),
+                    cal.ground_model.name(): chosen,
+                    "scale-only": scale_only,
+                });
+            }
+            Some((path.clone(), chosen, scale_only))
+        }
+    };
+    // Every warning of the calibration once (the logs' own were printed on import).
+    for w in cal
+        .warnings
+        .iter()
+        .filter(|w| !flight.warnings.contains(w) && !ground.warnings.contains(w))
+    {
+        eprintln!("warning: {w}");
+    }
+    cal.coefficients
+        .write(&args.out)
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    if let Some(path) = &args.report {
+        let figures =
+            crate::report::Figures::new(&flight, &ground, &cal, &settings.stage1.selection)?;
+        crate::report::write(path, &crate::report::html(&cal.coefficients, &figures))
+            .with_context(|| {
+                format!(
+                    "writing the report {} (the coefficient file {} was written)",
+                    path.display(),
+                    args.out.display()
+                )
+            })?;
+    }
+    print!("{}", report(&cal, &flight_path, &ground_path));
+    if let Some((path, chosen, scale_only)) = &validation {
+        println!(
+            "\nValidation against the true tensor of {}:",
+            path.display()
+        );
+        let mut rows = vec![(cal.ground_model.to_string(), chosen)];
+        if cal.ground_model != solve::ExportedModel::ScaleOnly {
+            rows.push(("scale-only".to_string(), scale_only));
+        }
+        print!("{}", validation_table(&rows));
+    }
+    println!("wrote {}", args.out.display());
+    if let Some(path) = &args.report {
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+/// The batch report: a table laid out like Table I of the paper, then the scale factors.
+pub fn report(cal: &Calibration, flight: &Path, ground: &Path) -> String {
+    stage2_report(cal, ground, stage1_table(&cal.stage1, flight))
+}
+
+/// Stage 1's part of the report: Table I of the paper.
+fn stage1_table(s1: &stage1::Report, flight: &Path) -> String {
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "Stage 1, high-altitude flight: {} ({} samples, {})",
+        flight.display(),
+        s1.samples_used,
+        s1.selection
+    );
+    let _ = writeln!(
+        out,
+        "{:<9} {:>17} {:>16} {:>17} {:>12} {:>5} {:>10}",
+        "component",
+        "RMS before (nT/m)",
+        "RMS after (nT/m)",
+        "improvement ratio",
+        "noise (nT/m)",
+        "order",
+        "condition"
+    );
+    for f in &s1.components {
+        let _ = writeln!(
+            out,
+            "{:<9} {:>17.3} {:>16.3} {:>17.1} {:>12.3} {:>5} {:>10.3e}",
+            f.component,
+            f.rms_before_nt_m,
+            f.rms_after_nt_m,
+            f.improvement_ratio,
+            f.noise_nt_m,
+            f.order,
+            f.condition_number
+        );
+    }
+    let _ = writeln!(
+        out,
+        "{:<9} {:>17.3} {:>16.3} {:>17.1}",
+        "C_T", s1.ct.rms_before_nt_m, s1.ct.rms_after_nt_m, s1.ct.improvement_ratio
+    );
+    out
+}
+
+/// The rest of the batch report: stage 2 and the ground model.
+fn stage2_report(cal: &Calibration, ground: &Path, mut out: String) -> String {
+    let s2 = &cal.stage2;
+    let _ = writeln!(
+        out,
+        "\nStage 2, ground rotation: {} ({} samples, {} with attitude, turned up to {:.0} deg)",
+        ground.display(),
+        s2.samples_used,
+        s2.attitude_samples,
+        s2.rotation_deg,
+    );
+    let common = &s2.common_scale;
+    let source = match (s2.total_field_nt, common.implied_total_field_nt) {
+        (Some(f), Some(implied)) => format!(
+            "common scale from the total field {f:.1} nT at the rotation point (the fluxgates imply {implied:.0} +- {:.0} nT)",
+            common.implied_total_field_sigma_nt.unwrap_or(0.0)
+        ),
+        (given, _) => format!(
+            "common scale from the fluxgates' tolerance (+- {:.2} %): {}",
+            100.0 * common.sigma,
+            if given.is_some() {
+                "the total field given could not be used (see the warnings)"
+            } else {
+                "no total field given"
+            }
+        ),
+    };
+    let _ = writeln!(out, "  {source}");
+    let _ = writeln!(
+        out,
+        "  scale-only model (one p per component), the invariant fit alongside as the cross-check:"
+    );
+    for (s, inv) in s2.scales.iter().zip(&s2.invariant_scales) {
+        let _ = writeln!(
+            out,
+            "  {} = {:.5} +- {:.5}  ({:.3} %)   invariant {:.5} +- {:.5}",
+            s.component.scale_name(),
+            s.p,
+            s.sigma,
+            100.0 * s.sigma / s.p,
+            inv.p,
+            inv.sigma
+        );
+    }
+    let _ = writeln!(
+        out,
+        "  C_T mean {:.2} nT/m, its sd over the rotation {:.3} -> {:.3} nT/m; curl g_zx - g_xz rms {:.3} -> {:.3} nT/m; noise {:.3} nT/m",
+        s2.ct_mean_nt_m,
+        s2.ct_spread_before_nt_m,
+        s2.ct_spread_after_nt_m,
+        s2.curl_rms_before_nt_m,
+        s2.curl_rms_after_nt_m,
+        s2.noise_nt_m
+    );
+    match &cal.full_tensor {
+        Some(f) => {
+            let how = match (&f.frame, f.worst_prior_ratio) {
+                (Some(frame), _) => format!(
+                    "frame from the AHRS: attitude noise {:.2} deg rms, AHRS {:.1} / {:.1} ms later than fluxgates 0 / 1{}",
+                    frame.attitude_noise_deg,
+                    1e3 * frame.ahrs_lag_s[0],
+                    1e3 * frame.ahrs_lag_s[1],
+                    f.baseline_ratio
+                        .map(|(r, sd)| format!("; baselines' scale ratio {r:.5} +- {sd:.5}"))
+                        .unwrap_or_default()
+                ),
+                (None, Some(worst)) => format!(
+                    "frame of the reference fluxgates (no usable attitude); worst cross-term uncertainty {:.0} % of its prior",
+                    100.0 * worst
+                ),
+                (None, None) => "frame of the reference fluxgates".to_string(),
+            };
+            let _ = writeln!(
+                out,
+                "Ground model: full-tensor (3x3 mixing per baseline; {how}; C_T spread {:.3} nT/m)",
+                f.ct_spread_nt_m
+            );
+            for (name, m, sd) in [
+                ("x", &f.mixing.x, &f.sigma.x),
+                ("z", &f.mixing.z, &f.sigma.z),
+            ] {
+                for r in 0..3 {
+                    let cells: Vec<String> = (0..3)
+                        .map(|c| format!("{:+.5} +- {:.5}", m[r][c], sd[r][c]))
+                        .collect();
+                    let label = if r == 0 {
+                        format!("  M_{name} =")
+                    } else {
+                        "       ".to_string()
+                    };
+                    let _ = writeln!(out, "{label} [{}]", cells.join(", "));
+                }
+            }
+        }
+        None => {
+            let _ = writeln!(
+                out,
+                "Ground model: scale-only (one p per component; frame of the reference fluxgates)"
+            );
+        }
+    }
+    let _ = writeln!(
+        out,
+        "Offset change since the flight (body-fixed, fitted on the ground, not exported), nT/m:"
+    );
+    let cells: Vec<String> = cal
+        .offset_change
+        .iter()
+        .map(|o| format!("{} {:+.2} +- {:.2}", o.component, o.nt_m, o.sigma))
+        .collect();
+    let _ = writeln!(out, "  {}", cells.join(", "));
+    out
+}
+
+/// Reads a simulated log and its truth file (beside it unless given).
+pub(super) fn validation_data(log: &Path, truth: Option<&Path>) -> Result<(Log, sim::Truth)> {
+    let truth_path = truth
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| sim::truth_path(log));
+    let truth =
+        sim::Truth::read(&truth_path).context("validation needs the simulator's truth file")?;
+    let log = log::import(log).context("importing the validation log")?;
+    Ok((log, truth))
+}
+
+/// Per-component error against the truth, one row per coefficient set.
+pub(super) fn validation_table(rows: &[(String, &sim::validate::Validation)]) -> String {
+    let mut out = String::new();
+    let Some((_, first)) = rows.first() else {
+        return out;
+    };
+    let _ = writeln!(
+        out,
+        "  error against the true tensor, nT/m rms (x noise floor {:.3} nT/m), {} samples",
+        first.noise_floor_nt_m, first.samples
+    );
+    let _ = write!(out, "  {:<12}", "model");
+    for c in Component::ALL {
+        let _ = write!(out, " {:>13}", c.name());
+    }
+    out.push('\n');
+    for (name, v) in rows {
+        let _ = write!(out, "  {name:<12}");
+        for e in &v.components {
+            let _ = write!(out, " {:>6.3} ({:>4.2}x)", e.rms_nt_m, e.ratio_to_floor);
+        }
+        out.push('\n');
+    }
+    out
+}

@@ -1,0 +1,184 @@
+//! `apply` (the correction formula on a log, to CSV) and `simulate` (a log and its truth).
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+
+use super::batch::check_output;
+use super::{Bar, SimKind, SimulateArgs, import};
+use crate::coefficients::CoefficientFile;
+use crate::coefficients::apply::Corrector;
+use crate::geometry::Component;
+use crate::sim;
+
+pub(super) fn apply(coeffs: &Path, input: &Path, out: &Path) -> Result<()> {
+    check_output(out, "--out", &[coeffs, input])?;
+    let file = CoefficientFile::read(coeffs)?;
+    let bar = Bar::new();
+    let log = import(input, "input", &bar)?;
+    bar.0.finish_and_clear();
+    if (log.sample_rate_hz / file.sample_rate_hz - 1.0).abs() > 0.01 {
+        eprintln!(
+            "warning: {} is sampled at {:.3} Hz but the coefficients were fitted at {:.3} Hz; derivatives use the file's rate",
+            input.display(),
+            log.sample_rate_hz,
+            file.sample_rate_hz
+        );
+    }
+    if !file.instrument.serial.is_empty()
+        && !log.info.serial.is_empty()
+        && file.instrument.serial != log.info.serial
+    {
+        eprintln!(
+            "warning: {} is from instrument {} but the coefficients are for {}",
+            input.display(),
+            log.info.serial,
+            file.instrument.serial
+        );
+    }
+    let corrector = Corrector::new(&file).with_context(|| format!("{}", coeffs.display()))?;
+    let corrected = corrector.correct(&log, None);
+    if corrected.g.is_empty() {
+        bail!(
+            "no sample of {} gets a corrected value: its {} continuous runs are all shorter than the derivative filter's {} samples (gaps, repeated times or too short)",
+            input.display(),
+            log.segments.len(),
+            file.derivative.window
+        );
+    }
+    let mut csv = String::with_capacity(corrected.g.len() * 100 + 64);
+    csv.push_str("t_s");
+    for c in Component::ALL {
+        csv.push(',');
+        csv.push_str(c.name());
+    }
+    csv.push_str(",ct\n");
+    for (t, g) in corrected.t_s.iter().zip(&corrected.g) {
+        let _ = write!(csv, "{t:.6}");
+        for v in g {
+            let _ = write!(csv, ",{v:.4}");
+        }
+        let _ = writeln!(csv, ",{:.4}", crate::geometry::ct(g));
+    }
+    crate::fsutil::write_atomically(out, csv.as_bytes())
+        .with_context(|| format!("writing {}", out.display()))?;
+    eprintln!(
+        "wrote {} corrected samples to {}",
+        corrected.g.len(),
+        out.display()
+    );
+    Ok(())
+}
+
+pub(super) fn simulate(args: &SimulateArgs) -> Result<()> {
+    let kind = match args.kind {
+        SimKind::Flight => sim::Kind::Flight,
+        SimKind::Ground => sim::Kind::Ground,
+    };
+    let mut s = sim::Settings::new(kind, args.seed);
+    s.trajectory_seed = args.trajectory_seed.unwrap_or(args.seed);
+    if let Some(d) = args.duration_s {
+        s.duration_s = d;
+    }
+    s.rate_hz = args.rate_hz;
+    s.noise_nt = args.noise_nt;
+    s.max_delay_s = args.max_delay_ms * 1e-3;
+    s.motion_scale = args.motion_scale;
+    s.site = args.site.unwrap_or(args.seed);
+    if args.no_site_field {
+        s.site_field_error_nt = None;
+    }
+    if args.ideal {
+        s.real = sim::RealWorld::none();
+    }
+    s.survey_conditions = args.survey_conditions;
+    let r = &mut s.real;
+    for (name, value, target, unit) in [
+        (
+            "--ground-offset-change-nt",
+            args.ground_offset_change_nt,
+            &mut r.ground_offset_change_nt,
+            1.0,
+        ),
+        (
+            "--ahrs-noise-deg",
+            args.ahrs_noise_deg,
+            &mut r.ahrs_noise_deg,
+            1.0,
+        ),
+        ("--ahrs-lag-ms", args.ahrs_lag_ms, &mut r.ahrs_lag_s, 1e-3),
+        (
+            "--centre-motion-cm",
+            args.centre_motion_cm,
+            &mut r.centre_motion_m,
+            1e-2,
+        ),
+        (
+            "--offset-drift-nt",
+            args.offset_drift_nt,
+            &mut r.offset_drift_nt,
+            1.0,
+        ),
+        (
+            "--baseline-error-mm",
+            args.baseline_error_mm,
+            &mut r.baseline_error_m,
+            1e-3,
+        ),
+        (
+            "--bird-field-nt",
+            args.bird_field_nt,
+            &mut r.bird_field_nt,
+            1.0,
+        ),
+    ] {
+        if let Some(v) = value {
+            if !(v.is_finite() && (0.0..=1e6).contains(&v)) {
+                bail!("{name} must be zero or positive, got {v}");
+            }
+            *target = v * unit;
+        }
+    }
+    if let Some(f) = args.ahrs_invalid {
+        if !(0.0..=0.9).contains(&f) {
+            bail!("--ahrs-invalid must be a fraction between 0 and 0.9, got {f}");
+        }
+        r.ahrs_invalid_fraction = f;
+    }
+    for (name, v) in [("--duration-s", s.duration_s), ("--rate-hz", s.rate_hz)] {
+        if !(v.is_finite() && v > 0.0) {
+            bail!("{name} must be positive, got {v}");
+        }
+    }
+    for (name, v) in [
+        ("--noise-nt", s.noise_nt),
+        ("--max-delay-ms", s.max_delay_s),
+        ("--motion-scale", s.motion_scale),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            bail!("{name} must be zero or positive, got {v}");
+        }
+    }
+    let samples = s.duration_s * s.rate_hz;
+    if samples < 2.0 {
+        bail!("the log would have fewer than 2 samples");
+    }
+    if samples > 2e6 {
+        bail!(
+            "the log would have {samples:.0} samples; at most 2 million (14 hours at 40 Hz) are simulated, which stays within 1 GB"
+        );
+    }
+    for path in [args.out.clone(), sim::truth_path(&args.out)] {
+        crate::fsutil::refuse_non_regular(&path)?;
+        if path.exists() && !args.overwrite {
+            bail!(
+                "{} exists: give --overwrite to replace it (gradcal never replaces a file unasked)",
+                path.display()
+            );
+        }
+    }
+    let truth = sim::write(&s, &args.out)?;
+    eprintln!("wrote {} and {}", args.out.display(), truth.display());
+    Ok(())
+}

@@ -1,0 +1,505 @@
+//! The command line: the desktop app (no arguments), `--batch` (both stages headless, and the
+//! report), `apply`, `simulate`, `validate`, `emulate` and `record`. Parsing is clap; each
+//! command calls into the library and returns an error for `main` to print. Here: the
+//! arguments, the dispatch and what the commands share; [`batch`] is the batch job and its
+//! printed tables, [`commands`] `apply` and `simulate`.
+
+mod batch;
+mod commands;
+
+pub use batch::report;
+use batch::{batch, validation_data, validation_table};
+use commands::{apply, simulate};
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+use crate::coefficients::CoefficientFile;
+use crate::log::{self, Log};
+use crate::progress::Progress;
+use crate::sim;
+
+/// Calibrates a towed airborne fluxgate magnetic tensor gradiometer.
+#[derive(Debug, Parser)]
+#[command(name = "gradcal", version, args_conflicts_with_subcommands = true)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Option<Command>,
+    /// Run both correction stages headless and write the coefficient file.
+    #[arg(long)]
+    pub batch: bool,
+    #[command(flatten)]
+    pub batch_args: BatchArgs,
+}
+
+/// Options of `--batch`.
+#[derive(Debug, Args)]
+pub struct BatchArgs {
+    /// High-altitude rectangle-flight log (MCAP or CSV) [default: fixtures/flight.mcap].
+    #[arg(long, requires = "batch", value_name = "LOG")]
+    pub flight: Option<PathBuf>,
+    /// Ground-rotation log (MCAP or CSV) [default: fixtures/ground.mcap].
+    #[arg(long, requires = "batch", value_name = "LOG")]
+    pub ground: Option<PathBuf>,
+    /// Coefficient file to write.
+    #[arg(
+        long,
+        requires = "batch",
+        value_name = "JSON",
+        default_value = "coefficients.json"
+    )]
+    pub out: PathBuf,
+    /// Use flight samples at or above this altitude, m [default: automatic from the position topic].
+    #[arg(long, requires = "batch", value_name = "M", conflicts_with = "flight_time", value_parser = altitude_m, allow_negative_numbers = true)]
+    pub min_alt_m: Option<f64>,
+    /// Use flight samples with log time in START:END, seconds.
+    #[arg(long, requires = "batch", value_name = "START:END")]
+    pub flight_time: Option<String>,
+    /// Highest derivative order tried per component (chosen from the data up to this).
+    #[arg(long, requires = "batch", default_value_t = 2, value_parser = clap::value_parser!(u8).range(0..=10))]
+    pub max_order: u8,
+    /// Savitzky-Golay window, samples (odd).
+    #[arg(long, requires = "batch", default_value_t = 7, value_parser = clap::value_parser!(u16).range(3..=1001))]
+    pub sg_window: u16,
+    /// Savitzky-Golay polynomial order.
+    #[arg(long, requires = "batch", default_value_t = 3, value_parser = clap::value_parser!(u8).range(0..=10))]
+    pub sg_polyorder: u8,
+    /// Largest relative uncertainty (one sigma) of a scale factor p accepted for export.
+    #[arg(long, requires = "batch", default_value_t = 0.005, value_parser = fraction)]
+    pub max_p_uncertainty: f64,
+    /// Total field at the ground rotation point, nT (fixes the absolute scales) [default: the
+    /// value recorded in the ground log, if any].
+    #[arg(long, requires = "batch", value_name = "NT", value_parser = crate::log::parse_total_field_nt)]
+    pub total_field_nt: Option<f64>,
+    /// Ignore any total field recorded in the ground log: relative scales only, as the paper.
+    #[arg(long, requires = "batch", conflicts_with = "total_field_nt")]
+    pub no_total_field: bool,
+    /// One-sigma scale tolerance of a fluxgate axis (relative): fixes the common scale, with
+    /// its uncertainty, when no total field is given.
+    #[arg(long, requires = "batch", value_name = "SD", default_value_t = 0.005, value_parser = scale_sd)]
+    pub fluxgate_scale_sd: f64,
+    /// One-sigma uncertainty of each baseline in the info message, mm: no measurement here
+    /// can see the baselines' common error, so it is part of every sigma.
+    #[arg(long, requires = "batch", value_name = "MM", default_value_t = 0.1, value_parser = baseline_sd_mm)]
+    pub baseline_sd_mm: f64,
+    /// Ground model: full-tensor mixing when the data determine it (auto), always (full-tensor),
+    /// or one scale per component as the paper (scale-only).
+    #[arg(long, requires = "batch", value_enum, default_value_t = ModelArg::Auto)]
+    pub ground_model: ModelArg,
+    /// A simulated ground log of another site (its truth file beside it): report the error of
+    /// both ground models against the true tensor there.
+    #[arg(long, requires = "batch", value_name = "LOG")]
+    pub validate: Option<PathBuf>,
+    /// Only stage 1 (the flight): write its coefficients (all scales 1), e.g. for
+    /// `record --coeffs` to show C_T live during the ground rotation.
+    #[arg(long, requires = "batch", conflicts_with_all = ["ground", "validate"])]
+    pub stage1_only: bool,
+    /// Baselines (x, z), m, for a log without instrument info (a CSV log without an info
+    /// row); a log's own info always wins. The app's Settings hold the same two.
+    #[arg(long, requires = "batch", value_name = "M", default_value_t = 0.1, value_parser = baseline_m)]
+    pub baseline_x_m: f64,
+    #[arg(long, requires = "batch", value_name = "M", default_value_t = 0.1, value_parser = baseline_m)]
+    pub baseline_z_m: f64,
+    /// Also write the calibration report: one self-contained HTML page (tables, figures,
+    /// warnings) to file with the survey.
+    #[arg(
+        long,
+        requires = "batch",
+        value_name = "HTML",
+        conflicts_with = "stage1_only"
+    )]
+    pub report: Option<PathBuf>,
+}
+
+/// A number between `min` (excluded when `open`) and `max`, for clap.
+fn number_in(text: &str, min: f64, open: bool, max: f64, what: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number"))?;
+    let above = if open { v > min } else { v >= min };
+    if v.is_finite() && above && v <= max {
+        Ok(v)
+    } else {
+        let low = if open { "above" } else { "at least" };
+        Err(format!(
+            "{what} must be {low} {min} and at most {max}, got {text}"
+        ))
+    }
+}
+
+/// A probability or share: 0 to 1.
+fn share(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, false, 1.0, "a fraction")
+}
+
+/// A duration, s: above 0, at most a year.
+fn seconds(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, true, 3.2e7, "a duration in seconds")
+}
+
+/// A sample rate, Hz: above 0, at most 10 kHz.
+fn rate_hz(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, true, 10_000.0, "a rate in Hz")
+}
+
+/// A speed-up: above 0, at most 1000 times real time.
+fn speed(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, true, 1000.0, "a speed")
+}
+
+/// An altitude, m: -500 to 20,000.
+fn altitude_m(text: &str) -> Result<f64, String> {
+    number_in(text, -500.0, false, 20_000.0, "an altitude in m")
+}
+
+/// A relative uncertainty: above 0, at most 1.
+fn fraction(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, true, 1.0, "a relative uncertainty")
+}
+
+/// A fluxgate axis's scale tolerance: above 0, at most 10 %.
+fn scale_sd(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, true, 0.1, "a scale tolerance")
+}
+
+/// A baseline, m (the one rule of [`crate::geometry::check_baseline_m`]).
+fn baseline_m(text: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number"))?;
+    crate::geometry::check_baseline_m(v)
+}
+
+/// A baseline's uncertainty, mm: 0 to 10.
+fn baseline_sd_mm(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, false, 10.0, "a baseline uncertainty in mm")
+}
+
+/// The `--ground-model` choices.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum ModelArg {
+    Auto,
+    FullTensor,
+    ScaleOnly,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Apply a coefficient file to a log: corrected components and C_T per sample, CSV.
+    Apply {
+        /// Coefficient file.
+        #[arg(long, value_name = "JSON")]
+        coeffs: PathBuf,
+        /// Log to correct (MCAP or CSV).
+        #[arg(long = "in", value_name = "LOG")]
+        input: PathBuf,
+        /// CSV to write: t_s,gxx,gyx,gzx,gxz,gyz,gzz,ct (nT/m).
+        #[arg(long, value_name = "CSV")]
+        out: PathBuf,
+    },
+    /// Write a simulated log (MCAP) and its truth file (OUT.truth.json).
+    Simulate(SimulateArgs),
+    /// Stream a simulated instrument on a pseudo-terminal (prints the device path).
+    Emulate(EmulateArgs),
+    /// Record a ground rotation from the instrument's serial port, with a live text view.
+    Record(RecordArgs),
+    /// Compare a coefficient file applied to a simulated ground log with its true tensor.
+    Validate {
+        /// Coefficient file.
+        #[arg(long, value_name = "JSON")]
+        coeffs: PathBuf,
+        /// Simulated ground log.
+        #[arg(long, value_name = "LOG")]
+        log: PathBuf,
+        /// Its truth file [default: LOG.truth.json].
+        #[arg(long, value_name = "JSON")]
+        truth: Option<PathBuf>,
+    },
+}
+
+/// Options of `emulate`.
+#[derive(Debug, Args)]
+pub struct EmulateArgs {
+    /// Instrument seed (the same instrument as `simulate --seed`).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Frames per second.
+    #[arg(long, default_value_t = 40.0, value_parser = rate_hz)]
+    pub rate_hz: f64,
+    /// What to play.
+    #[arg(long, value_enum, default_value_t = SimKind::Ground)]
+    pub kind: SimKind,
+    /// Fraction of bytes corrupted.
+    #[arg(long, default_value_t = 0.0, value_parser = share)]
+    pub corrupt: f64,
+    /// Fraction of sample frames dropped.
+    #[arg(long, default_value_t = 0.0, value_parser = share)]
+    pub drop: f64,
+    /// Fraction of frames preceded by 1-20 junk bytes.
+    #[arg(long, default_value_t = 0.0, value_parser = share)]
+    pub junk: f64,
+    /// Fraction of samples that report a fluxgate over range (status bit 2, a NaN reading).
+    #[arg(long, default_value_t = 0.0, value_parser = share)]
+    pub over_range: f64,
+    /// Stall (send nothing) for STALL_S seconds every this many seconds.
+    #[arg(long, value_name = "S", value_parser = seconds)]
+    pub stall_every_s: Option<f64>,
+    #[arg(long, default_value_t = 2.0, value_parser = seconds)]
+    pub stall_s: f64,
+    /// Hang up for HANGUP_S seconds every this many seconds, then come back on a new device.
+    #[arg(long, value_name = "S", value_parser = seconds)]
+    pub hangup_every_s: Option<f64>,
+    #[arg(long, default_value_t = 3.0, value_parser = seconds)]
+    pub hangup_s: f64,
+    /// Keep this path (a symlink) pointing at the current device, to reconnect after hang-ups.
+    #[arg(long, value_name = "PATH")]
+    pub link: Option<PathBuf>,
+    /// Stop after this many seconds.
+    #[arg(long, value_parser = seconds)]
+    pub duration_s: Option<f64>,
+    /// Play this many times faster than real time (timestamps keep the instrument's rate).
+    #[arg(long, value_name = "X", value_parser = speed)]
+    pub speed: Option<f64>,
+}
+
+/// Options of `record`.
+#[derive(Debug, Args)]
+pub struct RecordArgs {
+    /// Serial port (a typed path works for devices that are not listed, e.g. /dev/pts/3).
+    #[arg(long)]
+    pub port: Option<String>,
+    /// Baud rate.
+    #[arg(long, default_value_t = crate::link::serial::DEFAULT_BAUD, value_parser = clap::value_parser!(u32).range(50..=4_000_000))]
+    pub baud: u32,
+    /// MCAP file to write.
+    #[arg(long, value_name = "MCAP", default_value = "ground.mcap")]
+    pub out: PathBuf,
+    /// Stage-1 coefficients: show C_T live and predict how well stage 2 will be determined.
+    #[arg(long, value_name = "JSON")]
+    pub coeffs: Option<PathBuf>,
+    /// Total field at the rotation point (proton magnetometer), nT, stored in the log.
+    #[arg(long, value_name = "NT", value_parser = crate::log::parse_total_field_nt)]
+    pub total_field_nt: Option<f64>,
+    /// Stop after this many seconds (default: Ctrl-C or SIGTERM).
+    #[arg(long, value_parser = seconds)]
+    pub duration_s: Option<f64>,
+    /// List the serial ports and exit.
+    #[arg(long)]
+    pub list: bool,
+}
+
+/// Which log to simulate.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum SimKind {
+    Flight,
+    Ground,
+}
+
+/// Options of `simulate`.
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    pub kind: SimKind,
+    /// Instrument seed: the same seed gives the same instrument in flight and ground logs.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Trajectory and noise seed [default: the instrument seed].
+    #[arg(long)]
+    pub trajectory_seed: Option<u64>,
+    /// Duration, s [default: 900 flight, 300 ground].
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+    /// Sample rate, Hz.
+    #[arg(long, default_value_t = 40.0)]
+    pub rate_hz: f64,
+    /// White noise per fluxgate axis, nT rms.
+    #[arg(long, default_value_t = 0.05)]
+    pub noise_nt: f64,
+    /// Largest fluxgate delay, ms (each fluxgate's is uniform in 0..this).
+    #[arg(long, default_value_t = 3.0)]
+    pub max_delay_ms: f64,
+    /// Scale of the bird's swings or the operator's rotation; 0 = none.
+    #[arg(long, default_value_t = 1.0)]
+    pub motion_scale: f64,
+    /// Ground site (its buried sources) [default: the instrument seed].
+    #[arg(long)]
+    pub site: Option<u64>,
+    /// Ground logs: leave out the operator's total-field reading at the rotation point.
+    #[arg(long)]
+    pub no_site_field: bool,
+    /// Ground logs for validation: the site as the survey sees it (in the bird, at the
+    /// flight's offsets).
+    #[arg(long)]
+    pub survey_conditions: bool,
+    /// The ideal instrument: none of the real-world effects below (each can then be set alone).
+    #[arg(long)]
+    pub ideal: bool,
+    /// Ground logs: sd of each fluxgate offset's change since the flight, nT [default: 2].
+    #[arg(long, value_name = "NT")]
+    pub ground_offset_change_nt: Option<f64>,
+    /// AHRS white noise per sample, degrees sd [default: 0.3].
+    #[arg(long, value_name = "DEG")]
+    pub ahrs_noise_deg: Option<f64>,
+    /// How late the AHRS attitude is, ms [default: 20].
+    #[arg(long, value_name = "MS")]
+    pub ahrs_lag_ms: Option<f64>,
+    /// Fraction of samples whose attitude is invalid, in bursts [default: 0.02].
+    #[arg(long, value_name = "FRACTION")]
+    pub ahrs_invalid: Option<f64>,
+    /// Ground logs: the rotation centre's wander with the operator's hands, cm rms [default: 2].
+    #[arg(long, value_name = "CM")]
+    pub centre_motion_cm: Option<f64>,
+    /// Random-walk drift of every offset, sd after 15 minutes, nT [default: 0.01].
+    #[arg(long, value_name = "NT")]
+    pub offset_drift_nt: Option<f64>,
+    /// Largest error of each true baseline against the info message's, mm [default: 0.1].
+    #[arg(long, value_name = "MM")]
+    pub baseline_error_mm: Option<f64>,
+    /// Flight logs: the bird's own field at the cross centre, nT [default: 5].
+    #[arg(long, value_name = "NT")]
+    pub bird_field_nt: Option<f64>,
+    /// MCAP file to write.
+    #[arg(long, value_name = "MCAP")]
+    pub out: PathBuf,
+    /// Replace an existing --out (and its truth file); without it an existing file is refused.
+    #[arg(long)]
+    pub overwrite: bool,
+}
+
+/// Runs the parsed command line.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Some(Command::Apply { coeffs, input, out }) => apply(&coeffs, &input, &out),
+        Some(Command::Simulate(args)) => simulate(&args),
+        Some(Command::Emulate(a)) => {
+            if let Some(x) = a.speed
+                && !(x > 0.0 && x * a.rate_hz <= 10_000.0)
+            {
+                bail!("--speed must be above 0 and give at most 10000 frames/s, got {x}");
+            }
+            crate::terminal::emulate(&crate::terminal::EmulateOptions {
+                seed: a.seed,
+                rate_hz: a.rate_hz,
+                kind: match a.kind {
+                    SimKind::Flight => sim::Kind::Flight,
+                    SimKind::Ground => sim::Kind::Ground,
+                },
+                faults: crate::link::emulator::Faults {
+                    corrupt_bytes: a.corrupt,
+                    drop_frames: a.drop,
+                    junk: a.junk,
+                    over_range: a.over_range,
+                },
+                run: crate::link::emulator::RunOptions {
+                    duration_s: a.duration_s,
+                    stall_every_s: a.stall_every_s,
+                    stall_s: a.stall_s,
+                    hangup_every_s: a.hangup_every_s,
+                    hangup_s: a.hangup_s,
+                    link: a.link,
+                    speed: a.speed,
+                },
+            })
+        }
+        Some(Command::Record(a)) => {
+            if a.list || a.port.is_none() {
+                let ports = crate::link::serial::list_ports();
+                if ports.is_empty() {
+                    println!(
+                        "no serial ports listed (pseudo-terminals never are: give --port PATH)"
+                    );
+                }
+                for p in ports {
+                    println!("{}\t{}", p.name, p.description);
+                }
+                if a.port.is_none() && !a.list {
+                    bail!("give the serial port with --port");
+                }
+                return Ok(());
+            }
+            crate::terminal::record(&crate::terminal::RecordOptions {
+                port: a.port.unwrap_or_default(),
+                baud: a.baud,
+                out: a.out,
+                coeffs: a.coeffs,
+                total_field_nt: a.total_field_nt,
+                duration_s: a.duration_s,
+            })
+        }
+        Some(Command::Validate { coeffs, log, truth }) => {
+            let file = CoefficientFile::read(&coeffs)?;
+            let (log, truth) = validation_data(&log, truth.as_deref())?;
+            let v = sim::validate::validate(&file, &log, &truth).map_err(anyhow::Error::msg)?;
+            print!(
+                "{}",
+                validation_table(&[(coeffs.display().to_string(), &v)])
+            );
+            Ok(())
+        }
+        None if cli.batch => batch(&cli.batch_args),
+        #[cfg(feature = "gui")]
+        None => crate::gui::run(),
+        #[cfg(not(feature = "gui"))]
+        None => {
+            use clap::CommandFactory;
+            Cli::command().print_help()?;
+            println!("\n(no desktop app in this build: use --batch, apply or simulate)");
+            Ok(())
+        }
+    }
+}
+
+/// A terminal progress bar on stderr; hidden when stderr is not a terminal.
+struct Bar(indicatif::ProgressBar);
+
+impl Bar {
+    fn new() -> Bar {
+        let bar = if std::io::stderr().is_terminal() {
+            indicatif::ProgressBar::new(0)
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{msg:40} [{bar:30}] {percent:>3}%")
+                .expect("a valid template")
+                .progress_chars("=> "),
+        );
+        Bar(bar)
+    }
+}
+
+impl Progress for Bar {
+    fn phase(&self, name: &str, total: u64) {
+        self.0.set_message(name.to_string());
+        self.0.set_length(total);
+        self.0.set_position(0);
+    }
+    fn advance(&self, done: u64) {
+        self.0.set_position(done);
+    }
+}
+
+/// A file of the repository's fixtures, found from the working folder or the source tree.
+fn fixture(name: &str) -> PathBuf {
+    let local = Path::new("fixtures").join(name);
+    if local.exists() {
+        return local;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures")
+        .join(name)
+}
+
+fn import(path: &Path, what: &str, progress: &dyn Progress) -> Result<Log> {
+    let log =
+        log::import_with(path, progress).with_context(|| format!("importing the {what} log"))?;
+    for w in &log.warnings {
+        eprintln!("warning: {w}");
+    }
+    Ok(log)
+}
