@@ -378,6 +378,7 @@ impl App {
             } else {
                 cols[0].label("Altitude (green: samples used)");
                 egui_plot::Plot::new("altitude").y_axis_min_width(80.0)
+                .x_grid_spacer(plot::grid_1_2_5)
                 .y_grid_spacer(plot::grid_1_2_5)
                     .height(height)
                     .allow_scroll(false)
@@ -391,6 +392,7 @@ impl App {
                 // A degree of longitude is cos(latitude) of one of latitude.
                 let lat = data.track.first().map_or(0.0, |p| p[1]);
                 egui_plot::Plot::new("track").y_axis_min_width(80.0)
+                .x_grid_spacer(plot::grid_1_2_5)
                 .y_grid_spacer(plot::grid_1_2_5)
                     .height(height)
                     .data_aspect(lat.to_radians().cos().max(0.05) as f32)
@@ -412,6 +414,7 @@ impl App {
         plot::key(ui, &items);
         egui_plot::Plot::new("raw")
             .y_axis_min_width(80.0)
+            .x_grid_spacer(plot::grid_1_2_5)
             .y_grid_spacer(plot::grid_1_2_5)
             .height(height)
             .allow_scroll(false)

@@ -45,14 +45,17 @@ pub const COMPONENT_COLORS: [eframe::egui::Color32; 6] = [
 pub fn grid_1_2_5(input: egui_plot::GridInput) -> Vec<egui_plot::GridMark> {
     let (lo, hi) = input.bounds;
     let base = input.base_step_size.max(f64::MIN_POSITIVE);
-    // The finest step and the next four of the 1-2-5 series (1, 2, 5, 10, 20): egui_plot
-    // labels the marks of the steps that leave room for a number, so a short axis over a wide
-    // range still gets a few.
+    // The finest step and four coarser ones, each a multiple of the one before (1, 5, 10, 50,
+    // 100 / 2, 10, 20, 100, 200 / 5, 10, 50, 100, 500): egui_plot labels the marks of the
+    // steps that leave room for a number, so a short axis over a wide range still gets a few,
+    // and nested steps never put two labels side by side.
     let fine = crate::series::nice_step(base);
-    let mut steps = [fine; 5];
-    for k in 1..steps.len() {
-        steps[k] = crate::series::nice_step(steps[k - 1] * 1.5);
+    let mantissa = (fine / 10f64.powf(fine.log10().floor())).round();
+    let steps = match mantissa as u32 {
+        1 | 2 => [1.0, 5.0, 10.0, 50.0, 100.0],
+        _ => [1.0, 2.0, 10.0, 20.0, 100.0],
     }
+    .map(|m| m * fine);
     let mut marks: Vec<egui_plot::GridMark> = Vec::new();
     for step in steps {
         let first = (lo / step).ceil() as i64;
@@ -105,7 +108,7 @@ mod tests {
             marks.iter().map(|m| m.step_size as u64).collect();
         assert_eq!(
             steps.into_iter().collect::<Vec<_>>(),
-            vec![5, 10, 20, 50, 100]
+            vec![5, 10, 50, 100, 500]
         );
     }
 }

@@ -453,57 +453,60 @@ impl App {
         ui.separator();
         ui.heading("Export");
         let folder = self.settings.export_folder.clone();
-        let picked = self
+        let picked_file = self
             .solve
             .export
             .show(ui, "Save the coefficient file as", &folder);
+        let picked_report =
+            self.solve
+                .report
+                .show(ui, "Save the calibration report (HTML) as", &folder);
         let has_result = self.solve.result.is_some();
-        let export = ui
-            .add_enabled(
-                has_result,
-                egui::Button::new(RichText::new("Export coefficients").size(20.0))
-                    .shortcut_text(ctx.format_shortcut(&keys::EXPORT))
-                    .min_size(egui::vec2(260.0, 50.0)),
-            )
-            .clicked();
-        if export || (picked.is_some() && has_result) {
-            // A path picked in the save dialog was agreed to there.
-            self.export(picked.is_some());
-        }
-        // The line is always there, so the buttons below do not move when it fills.
-        match &self.solve.exported {
-            Some(p) => ui.colored_label(
-                super::theme::good(ui.visuals()),
-                format!("Coefficient file written: {}", p.display()),
-            ),
-            None => ui.weak("Coefficient file not written yet"),
-        };
+        // "Replace it?" right above the buttons, where the eye is.
         self.confirm_ui(ui, Output::Coefficients);
-        let picked = self
-            .solve
-            .report
-            .show(ui, "Save the calibration report (HTML) as", &folder);
-        let save = ui
-            .add_enabled(
-                has_result,
-                egui::Button::new(RichText::new("Save report").size(20.0))
-                    .min_size(egui::vec2(260.0, 50.0)),
-            )
-            .on_hover_text(
-                "One HTML page with the tables, figures and warnings, to file with the survey",
-            )
-            .clicked();
-        if save || (picked.is_some() && has_result) {
-            self.save_report(picked.is_some());
-        }
-        match &self.solve.report_saved {
-            Some(p) => ui.colored_label(
-                super::theme::good(ui.visuals()),
-                format!("Report written: {}", p.display()),
-            ),
-            None => ui.weak("Report not written yet"),
-        };
         self.confirm_ui(ui, Output::Report);
+        // Both on one row, so the screen's first view holds them.
+        let big = egui::vec2(190.0, 50.0);
+        let (export, save) = ui
+            .horizontal(|ui| {
+                let export = ui
+                    .add_enabled(
+                        has_result,
+                        egui::Button::new(RichText::new("Export coefficients").size(17.0))
+                            .shortcut_text(ctx.format_shortcut(&keys::EXPORT))
+                            .min_size(big),
+                    )
+                    .clicked();
+                let save = ui
+                    .add_enabled(
+                        has_result,
+                        egui::Button::new(RichText::new("Save report").size(17.0)).min_size(big),
+                    )
+                    .on_hover_text(
+                        "One HTML page with the tables, figures and warnings, to file with the survey",
+                    )
+                    .clicked();
+                (export, save)
+            })
+            .inner;
+        // A path picked in the save dialog was agreed to there.
+        if export || (picked_file.is_some() && has_result) {
+            self.export(picked_file.is_some());
+        }
+        if save || (picked_report.is_some() && has_result) {
+            self.save_report(picked_report.is_some());
+        }
+        // The lines are always there, so nothing below moves when they fill.
+        let good = super::theme::good(ui.visuals());
+        for (written, what) in [
+            (&self.solve.exported, "Coefficient file"),
+            (&self.solve.report_saved, "Report"),
+        ] {
+            match written {
+                Some(p) => ui.colored_label(good, format!("{what} written: {}", p.display())),
+                None => ui.weak(format!("{what} not written yet")),
+            };
+        }
         ui.separator();
         ui.heading("Earlier coefficient file");
         let picked = self
@@ -695,6 +698,7 @@ impl App {
         let plot = |id: &str, label: String| {
             egui_plot::Plot::new(id)
                 .y_axis_min_width(80.0)
+                .x_grid_spacer(plot::grid_1_2_5)
                 .y_grid_spacer(plot::grid_1_2_5)
                 .height(height)
                 .allow_scroll(false)

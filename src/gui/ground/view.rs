@@ -396,6 +396,7 @@ impl App {
             let color = ui.visuals().text_color();
             egui_plot::Plot::new("live-ct")
                 .y_axis_min_width(80.0)
+                .x_grid_spacer(plot::grid_1_2_5)
                 .y_grid_spacer(plot::grid_1_2_5)
                 .height(170.0)
                 .allow_scroll(false)
