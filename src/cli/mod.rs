@@ -1,8 +1,8 @@
 //! The command line: the desktop app (no arguments), `--batch` (both stages headless, and the
 //! report), `apply`, `simulate`, `validate`, `emulate` and `record`. Parsing is clap; each
 //! command calls into the library and returns an error for `main` to print. Here: the
-//! arguments, the dispatch and what the commands share; [`batch`] is the batch job and its
-//! printed tables, [`commands`] `apply` and `simulate`.
+//! arguments, the dispatch and what the commands share; `batch.rs` is the batch job and its
+//! printed tables, `commands.rs` `apply` and `simulate`.
 
 mod batch;
 mod commands;
