@@ -1,0 +1,305 @@
+//! The indexed reader: an MCAP file's summary (its CRC checked) points at its chunks, which are
+//! unpacked on two threads within bounds (64 MiB, 200x) and read in place; a damaged chunk is
+//! left out with its time span and the rest kept.
+
+use std::path::Path;
+
+use super::super::{Log, LogError, TOPIC_FLUXGATES};
+use super::Collector;
+
+/// Whether the summary section matches the CRC in the footer (true when the writer left it 0):
+/// a flipped bit in a channel record would otherwise file a topic's messages under another
+/// name, and the indexed reader trusts the summary's channels.
+fn summary_crc_matches(file: &std::fs::File, len: u64) -> Option<bool> {
+    use std::os::unix::fs::FileExt;
+    // Footer record: opcode, length 20, summary start, summary offset start, CRC; then the magic.
+    const FOOTER: u64 = 1 + 8 + 20;
+    let footer_at = len.checked_sub(8 + FOOTER)?;
+    let mut footer = [0u8; FOOTER as usize];
+    file.read_exact_at(&mut footer, footer_at).ok()?;
+    let le = |b: &[u8]| u64::from_le_bytes(b.try_into().expect("8 bytes"));
+    if footer[0] != 0x02 || le(&footer[1..9]) != 20 {
+        return None;
+    }
+    let summary_start = le(&footer[9..17]);
+    let saved = u32::from_le_bytes(footer[25..29].try_into().expect("4 bytes"));
+    if saved == 0 || summary_start == 0 {
+        return Some(true);
+    }
+    // The CRC covers the summary section and the footer up to the CRC itself.
+    let end = footer_at + 25;
+    if summary_start > end {
+        return None;
+    }
+    let mut hasher = crc32fast::Hasher::new();
+    let mut buf = vec![0u8; 1 << 20];
+    let mut pos = summary_start;
+    while pos < end {
+        let n = usize::try_from((end - pos).min(buf.len() as u64)).ok()?;
+        file.read_exact_at(&mut buf[..n], pos).ok()?;
+        hasher.update(&buf[..n]);
+        pos += n as u64;
+    }
+    Some(hasher.finalize() == saved)
+}
+
+/// Reads the summary section, if the file has a complete one whose CRC matches.
+fn summary(file: &std::fs::File, len: u64) -> Option<mcap::Summary> {
+    use mcap::sans_io::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
+    use std::os::unix::fs::FileExt;
+    if !summary_crc_matches(file, len)? {
+        return None;
+    }
+    let mut reader =
+        SummaryReader::new_with_options(SummaryReaderOptions::default().with_file_size(len));
+    let mut pos = 0u64;
+    while let Some(event) = reader.next_event() {
+        match event.ok()? {
+            SummaryReadEvent::ReadRequest(n) => {
+                let buf = reader.insert(n);
+                let read = file.read_at(buf, pos).ok()?;
+                pos += read as u64;
+                reader.notify_read(read);
+            }
+            SummaryReadEvent::SeekRequest(to) => {
+                pos = match to {
+                    std::io::SeekFrom::Start(p) => p,
+                    std::io::SeekFrom::End(d) => len.checked_add_signed(d)?,
+                    std::io::SeekFrom::Current(d) => pos.checked_add_signed(d)?,
+                };
+                reader.notify_seeked(pos);
+            }
+        }
+    }
+    reader.finish()
+}
+
+/// Largest uncompressed chunk the indexed reader unpacks, bytes (a recorder's chunks are a
+/// few hundred KiB): with two readers at once this keeps any file well under 1 GB.
+const MAX_CHUNK_BYTES: u64 = 64 << 20;
+/// Largest ratio of uncompressed to compressed size believed: JSON samples compress 5-20
+/// times; a chunk that claims more is a decompression bomb.
+const MAX_CHUNK_RATIO: u64 = 200;
+
+/// Why one chunk was left out, and the time span it covered.
+fn chunk_lost(path: &Path, index: &mcap::records::ChunkIndex, why: &str) -> String {
+    format!(
+        "{}: a chunk at byte {} ({why}) was left out with the messages of {:.3}-{:.3} s; the other chunks are kept",
+        path.display(),
+        index.chunk_start_offset,
+        index.message_start_time as f64 * 1e-9,
+        index.message_end_time as f64 * 1e-9
+    )
+}
+
+/// Unpacks one chunk's records into `plain` (or borrows them when uncompressed); `Err` says why
+/// the chunk cannot be read (damage, a bomb, an unknown compression).
+fn unpack<'a>(
+    buf: &'a [u8],
+    plain: &'a mut Vec<u8>,
+    zstd: &mut zstd::bulk::Decompressor<'static>,
+) -> Result<&'a [u8], String> {
+    if buf.len() < 9 || buf[0] != 0x06 {
+        return Err("not a chunk record".into());
+    }
+    let (header, data) = match mcap::parse_record(0x06, &buf[9..]) {
+        Ok(mcap::records::Record::Chunk { header, data }) => (header, data),
+        _ => return Err("a damaged chunk header".into()),
+    };
+    let limit = MAX_CHUNK_BYTES.min(
+        (data.len() as u64)
+            .saturating_mul(MAX_CHUNK_RATIO)
+            .max(1 << 20),
+    );
+    if header.uncompressed_size > limit {
+        return Err(format!(
+            "it claims {} bytes uncompressed from {}, more than any log holds",
+            header.uncompressed_size,
+            data.len()
+        ));
+    }
+    let size = usize::try_from(header.uncompressed_size).map_err(|_| "too large")?;
+    let records: &[u8] = match header.compression.as_str() {
+        "" => match data {
+            std::borrow::Cow::Borrowed(d) => d,
+            std::borrow::Cow::Owned(d) => {
+                *plain = d;
+                plain
+            }
+        },
+        "zstd" => {
+            plain.clear();
+            plain.reserve(size);
+            zstd.decompress_to_buffer(&data, plain)
+                .map_err(|e| format!("zstd: {e}"))?;
+            plain
+        }
+        "lz4" => {
+            use std::io::Read;
+            plain.clear();
+            lz4::Decoder::new(&data[..])
+                .map_err(|e| format!("lz4: {e}"))?
+                .take(header.uncompressed_size + 1)
+                .read_to_end(plain)
+                .map_err(|e| format!("lz4: {e}"))?;
+            plain
+        }
+        other => return Err(format!("compression {other:?}, which gradcal cannot read")),
+    };
+    if records.len() as u64 != header.uncompressed_size {
+        return Err(format!(
+            "{} bytes uncompressed where it says {}",
+            records.len(),
+            header.uncompressed_size
+        ));
+    }
+    if header.uncompressed_crc != 0 && crc32fast::hash(records) != header.uncompressed_crc {
+        return Err("its CRC does not match: damaged".into());
+    }
+    Ok(records)
+}
+
+/// Messages of a run of chunks, in file order, into a collector. A chunk that cannot be read
+/// is left out with a warning naming its time span; `None` sends the file to the sequential
+/// reader (message contents it would have to report, an index that points outside the file).
+fn read_chunks<'p>(
+    path: &'p Path,
+    file: &std::fs::File,
+    summary: &mcap::Summary,
+    chunks: &[mcap::records::ChunkIndex],
+    reserve: Option<usize>,
+    progress: (
+        &dyn crate::progress::Progress,
+        &std::sync::atomic::AtomicU64,
+    ),
+) -> Option<(Collector<'p>, u64, usize)> {
+    use std::os::unix::fs::FileExt;
+    let mut collector = Collector::new(path);
+    if let Some(n) = reserve {
+        collector.raw.t_s.reserve_exact(n);
+        collector.raw.b_nt.reserve_exact(n);
+        if let Some(seq) = collector.raw.seq.as_mut() {
+            seq.reserve_exact(n);
+        }
+    }
+    let mut buf = Vec::new();
+    let mut plain = Vec::new();
+    let mut zstd = zstd::bulk::Decompressor::new().ok()?;
+    let (mut messages, mut lost) = (0u64, 0usize);
+    let len = file.metadata().ok()?.len();
+    for index in chunks {
+        // The index comes from the file: check it before trusting a length.
+        if index.chunk_start_offset.checked_add(index.chunk_length)? > len {
+            return None;
+        }
+        buf.resize(usize::try_from(index.chunk_length).ok()?, 0);
+        file.read_exact_at(&mut buf, index.chunk_start_offset)
+            .ok()?;
+        match unpack(&buf, &mut plain, &mut zstd) {
+            Ok(records) => {
+                let mut failed = false;
+                for_each_message(records, |channel_id, log_time, data| {
+                    match summary.channels.get(&channel_id) {
+                        Some(channel) if collector.message(channel, log_time, data).is_ok() => {
+                            messages += 1;
+                            true
+                        }
+                        _ => {
+                            failed = true;
+                            false
+                        }
+                    }
+                })?;
+                if failed {
+                    return None;
+                }
+            }
+            Err(why) => {
+                lost += 1;
+                collector.raw.warnings.push(chunk_lost(path, index, &why));
+            }
+        }
+        let (bar, done) = progress;
+        let before = done.fetch_add(index.chunk_length, std::sync::atomic::Ordering::Relaxed);
+        bar.advance(before + index.chunk_length);
+    }
+    Some((collector, messages, lost))
+}
+
+/// Calls `each(channel id, log_time, data)` for the message records of an uncompressed chunk,
+/// in order, until it returns false. MCAP records are `opcode u8, length u64, body`; a message
+/// body is `channel_id u16, sequence u32, log_time u64, publish_time u64, data`. `None` on any
+/// damage.
+fn for_each_message<'a>(
+    records: &'a [u8],
+    mut each: impl FnMut(u16, u64, &'a [u8]) -> bool,
+) -> Option<()> {
+    const MESSAGE: u8 = 0x05;
+    let mut i = 0;
+    while i < records.len() {
+        let op = *records.get(i)?;
+        let len = u64::from_le_bytes(records.get(i + 1..i + 9)?.try_into().ok()?);
+        let start = i + 9;
+        let end = start.checked_add(usize::try_from(len).ok()?)?;
+        let body = records.get(start..end)?;
+        if op == MESSAGE {
+            let channel_id = u16::from_le_bytes(body.get(0..2)?.try_into().ok()?);
+            let log_time = u64::from_le_bytes(body.get(6..14)?.try_into().ok()?);
+            if !each(channel_id, log_time, body.get(22..)?) {
+                return Some(());
+            }
+        }
+        i = end;
+    }
+    Some(())
+}
+
+/// The parallel reader for complete, indexed files; `None` sends the file to the sequential
+/// reader (no summary, messages outside chunks, or anything it would have to report).
+pub(super) fn read_indexed(
+    path: &Path,
+    progress: &dyn crate::progress::Progress,
+) -> Option<Result<Log, LogError>> {
+    let file = std::fs::File::open(path).ok()?;
+    let len = file.metadata().ok()?.len();
+    let summary = summary(&file, len)?;
+    let expected = summary.stats.as_ref()?.message_count;
+    let mut chunks = summary.chunk_indexes.clone();
+    if chunks.is_empty() {
+        return None;
+    }
+    chunks.sort_by_key(|c| c.chunk_start_offset);
+    progress.phase(&format!("reading {}", path.display()), len);
+    let mid = chunks.len() / 2;
+    // Room for every fluxgate sample in the first half's vectors, so joining does not copy.
+    let stats = summary.stats.as_ref()?;
+    let fluxgate_count: u64 = summary
+        .channels
+        .iter()
+        .filter(|(_, c)| c.topic == TOPIC_FLUXGATES)
+        .filter_map(|(id, _)| stats.channel_message_counts.get(id))
+        .sum();
+    // A hint, never an allocation size: counts come from the file. No sample takes less than
+    // 8 bytes of it.
+    let reserve = usize::try_from(fluxgate_count.min(len / 8).min(100_000_000)).ok();
+    let (first, second) = chunks.split_at(mid);
+    let done = std::sync::atomic::AtomicU64::new(0);
+    let (a, b) = std::thread::scope(|scope| {
+        let other = std::thread::Builder::new()
+            .name("mcap-reader".into())
+            .spawn_scoped(scope, || {
+                read_chunks(path, &file, &summary, second, None, (progress, &done))
+            })
+            .ok()?;
+        let a = read_chunks(path, &file, &summary, first, reserve, (progress, &done));
+        let b = other.join().ok()?;
+        Some((a?, b?))
+    })?;
+    // Every message is in a chunk, unless chunks were left out (each says so).
+    if a.2 + b.2 == 0 && a.1 + b.1 != expected {
+        return None;
+    }
+    progress.advance(len);
+    let collector = a.0.append(b.0)?;
+    Some(collector.finish())
+}

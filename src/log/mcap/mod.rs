@@ -1,0 +1,436 @@
+//! MCAP logs (SPEC.md section 2.1): the messages, and a streaming reader that keeps every
+//! complete message of a damaged or truncated file; `indexed.rs` reads an indexed file's chunks
+//! on two threads (bounded against bombs), `writer.rs` is the writer the simulator and the
+//! recorder use.
+
+mod indexed;
+mod writer;
+
+pub use writer::{McapLogWriter, SampleRecord, write};
+
+use std::io::{BufReader, Read};
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::fastjson;
+use super::{
+    InstrumentInfo, Log, LogError, RawStreams, TOPIC_ATTITUDE, TOPIC_FLUXGATES, TOPIC_INFO,
+    TOPIC_POSITION, TOPIC_SITE_FIELD,
+};
+use crate::geometry::Fluxgates;
+
+/// A fluxgate message as written: a reading that is not finite is written as `null`.
+#[derive(Serialize)]
+struct FluxgatesMsg {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    seq: Option<u64>,
+    #[serde(rename = "b_nT")]
+    b_nt: Fluxgates,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    status: Option<u16>,
+}
+
+/// A fluxgate message as read: `null` readings (over range, a failed channel) are gaps.
+#[derive(Deserialize)]
+struct FluxgatesIn {
+    #[serde(default)]
+    seq: Option<u64>,
+    #[serde(rename = "b_nT")]
+    b_nt: [[Option<f64>; 3]; 4],
+    #[serde(default)]
+    status: Option<u16>,
+}
+
+#[derive(Serialize)]
+struct AttitudeMsg {
+    roll_deg: f64,
+    pitch_deg: f64,
+    yaw_deg: f64,
+}
+
+/// An attitude or position record as read: a `null` value means none at that time.
+#[derive(Deserialize)]
+struct AttitudeIn {
+    roll_deg: Option<f64>,
+    pitch_deg: Option<f64>,
+    yaw_deg: Option<f64>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct SiteFieldMsg {
+    #[serde(rename = "total_field_nT")]
+    total_field_nt: f64,
+}
+
+#[derive(Serialize)]
+struct PositionMsg {
+    lat_deg: f64,
+    lon_deg: f64,
+    alt_m: f64,
+}
+
+#[derive(Deserialize)]
+struct PositionIn {
+    lat_deg: Option<f64>,
+    lon_deg: Option<f64>,
+    alt_m: Option<f64>,
+}
+
+/// Three values that are all there and finite, or none.
+fn all_finite(v: [Option<f64>; 3]) -> Option<[f64; 3]> {
+    match v {
+        [Some(a), Some(b), Some(c)] if a.is_finite() && b.is_finite() && c.is_finite() => {
+            Some([a, b, c])
+        }
+        _ => None,
+    }
+}
+
+/// Counts the bytes pulled from the file, to say how far a damaged file was read.
+struct Counting<R> {
+    inner: R,
+    read: std::rc::Rc<std::cell::Cell<u64>>,
+}
+
+impl<R: Read> Read for Counting<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.read.set(self.read.get() + n as u64);
+        Ok(n)
+    }
+}
+
+/// Per-topic bookkeeping: message count and last log_time, for ordering checks and messages.
+#[derive(Default, Clone)]
+struct TopicState {
+    count: u64,
+    first_ns: Option<u64>,
+    last_ns: Option<u64>,
+}
+
+impl TopicState {
+    fn next(&mut self, path: &Path, topic: &str, log_time: u64) -> Result<u64, LogError> {
+        self.count += 1;
+        if let Some(last) = self.last_ns
+            && log_time < last
+        {
+            return Err(LogError::invalid(
+                path,
+                format!(
+                    "time goes backwards at message {} on topic {topic}: log_time {log_time} ns after {last} ns",
+                    self.count
+                ),
+            ));
+        }
+        self.first_ns.get_or_insert(log_time);
+        self.last_ns = Some(log_time);
+        Ok(self.count)
+    }
+}
+
+fn parse<'a, T: Deserialize<'a>>(
+    path: &Path,
+    topic: &str,
+    index: u64,
+    data: &'a [u8],
+) -> Result<T, LogError> {
+    serde_json::from_slice(data).map_err(|e| {
+        let text = String::from_utf8_lossy(data);
+        let reason = if text.contains("NaN") || text.contains("Infinity") {
+            format!("non-finite number (NaN or Infinity) in message {index} on topic {topic}")
+        } else {
+            format!("malformed JSON in message {index} on topic {topic}: {e}")
+        };
+        LogError::invalid(path, reason)
+    })
+}
+
+const TOPICS: [&str; 5] = [
+    TOPIC_FLUXGATES,
+    TOPIC_ATTITUDE,
+    TOPIC_POSITION,
+    TOPIC_INFO,
+    TOPIC_SITE_FIELD,
+];
+
+/// Turns messages, in file order, into raw streams; shared by the sequential and the parallel
+/// reader so both accept exactly the same files.
+struct Collector<'p> {
+    path: &'p Path,
+    raw: RawStreams,
+    states: [TopicState; 5],
+    seq_missing: bool,
+}
+
+impl<'p> Collector<'p> {
+    fn new(path: &'p Path) -> Self {
+        Collector {
+            path,
+            raw: RawStreams {
+                seq: Some(Vec::new()),
+                ..RawStreams::default()
+            },
+            states: Default::default(),
+            seq_missing: false,
+        }
+    }
+
+    fn message(
+        &mut self,
+        channel: &mcap::Channel,
+        log_time: u64,
+        data: &[u8],
+    ) -> Result<(), LogError> {
+        let path = self.path;
+        let topic = channel.topic.as_str();
+        let Some(slot) = TOPICS.iter().position(|t| *t == topic) else {
+            return Ok(());
+        };
+        if channel.message_encoding != "json" {
+            return Err(LogError::invalid(
+                path,
+                format!(
+                    "topic {topic} has message encoding {:?}; SPEC requires \"json\"",
+                    channel.message_encoding
+                ),
+            ));
+        }
+        let index = self.states[slot].next(path, topic, log_time)?;
+        let t_s = log_time as f64 * 1e-9;
+        let raw = &mut self.raw;
+        match slot {
+            0 => {
+                let (seq, b_nt, status) = match fastjson::fluxgates(data) {
+                    Some(v) => v,
+                    None => {
+                        let m: FluxgatesIn = parse(path, topic, index, data)?;
+                        (
+                            m.seq,
+                            m.b_nt.map(|f| f.map(|v| v.unwrap_or(f64::NAN))),
+                            m.status,
+                        )
+                    }
+                };
+                match (seq, raw.seq.as_mut()) {
+                    (Some(s), Some(v)) => v.push(s),
+                    _ => self.seq_missing = true,
+                }
+                raw.push_fluxgates(t_s, b_nt, status);
+            }
+            1 => {
+                let v = match fastjson::three(data, ["roll_deg", "pitch_deg", "yaw_deg"]) {
+                    Some(v) => Some(v),
+                    None => {
+                        let m: AttitudeIn = parse(path, topic, index, data)?;
+                        all_finite([m.roll_deg, m.pitch_deg, m.yaw_deg])
+                    }
+                };
+                match v {
+                    Some(v) => raw.attitude.push((t_s, v)),
+                    None => raw.skipped_attitude += 1,
+                }
+            }
+            2 => {
+                let v = match fastjson::three(data, ["lat_deg", "lon_deg", "alt_m"]) {
+                    Some(v) => Some(v),
+                    None => {
+                        let m: PositionIn = parse(path, topic, index, data)?;
+                        all_finite([m.lat_deg, m.lon_deg, m.alt_m])
+                    }
+                };
+                if let Some(v) = v {
+                    raw.position.push((t_s, v));
+                }
+            }
+            4 => {
+                let m: SiteFieldMsg = parse(path, topic, index, data)?;
+                let f = super::check_total_field_nt(m.total_field_nt).map_err(|e| {
+                    LogError::invalid(path, format!("message {index} on topic {topic}: {e}"))
+                })?;
+                raw.site_total_field_nt = Some(f);
+            }
+            _ => {
+                let m: InstrumentInfo = parse(path, topic, index, data)?;
+                for b in [m.baseline_x_m, m.baseline_z_m] {
+                    crate::geometry::check_baseline_m(b).map_err(|e| {
+                        LogError::invalid(path, format!("message {index} on topic {topic}: {e}"))
+                    })?;
+                }
+                raw.info.get_or_insert(m);
+            }
+        }
+        Ok(())
+    }
+
+    /// Appends a collector of the messages that follow this one's in the file; `None` when
+    /// the two do not join in time order.
+    fn append(mut self, next: Collector<'p>) -> Option<Collector<'p>> {
+        for (a, b) in self.states.iter_mut().zip(&next.states) {
+            if let (Some(last), Some(first)) = (a.last_ns, b.first_ns)
+                && first < last
+            {
+                return None;
+            }
+            a.count += b.count;
+            if b.last_ns.is_some() {
+                a.last_ns = b.last_ns;
+            }
+        }
+        let r = &mut self.raw;
+        let n = next.raw;
+        r.t_s.extend(n.t_s);
+        r.b_nt.extend(n.b_nt);
+        if let (Some(a), Some(b)) = (r.seq.as_mut(), n.seq) {
+            a.extend(b);
+        }
+        r.attitude.extend(n.attitude);
+        r.position.extend(n.position);
+        r.skipped_attitude += n.skipped_attitude;
+        if r.info.is_none() {
+            r.info = n.info;
+        }
+        if n.site_total_field_nt.is_some() {
+            r.site_total_field_nt = n.site_total_field_nt;
+        }
+        r.warnings.extend(n.warnings);
+        self.seq_missing |= next.seq_missing;
+        Some(self)
+    }
+
+    fn finish(mut self) -> Result<Log, LogError> {
+        if self.raw.t_s.is_empty() {
+            let seen: Vec<&str> = TOPICS
+                .iter()
+                .zip(&self.states)
+                .filter(|(_, s)| s.count > 0)
+                .map(|(t, _)| *t)
+                .collect();
+            return Err(LogError::invalid(
+                self.path,
+                format!(
+                    "no messages on the required topic {TOPIC_FLUXGATES} (gradcal topics found: {})",
+                    if seen.is_empty() {
+                        "none".to_string()
+                    } else {
+                        seen.join(", ")
+                    }
+                ),
+            ));
+        }
+        if self.seq_missing {
+            self.raw.seq = None;
+        }
+        self.raw.into_log(self.path)
+    }
+}
+
+/// Reads an MCAP log. Every complete message before damage is kept, with a warning. A complete,
+/// indexed file is read on two threads, chunk by chunk; anything unusual is read sequentially.
+pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log, LogError> {
+    if let Some(log) = indexed::read_indexed(path, progress) {
+        return log;
+    }
+    read_sequential(path, progress)
+}
+
+/// The sequential reader: streams the file in order, stops at the first damage.
+fn read_sequential(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log, LogError> {
+    let io_err = |source| LogError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(io_err)?;
+    let total = file.metadata().map_err(io_err)?.len();
+    let read_bytes = std::rc::Rc::new(std::cell::Cell::new(0u64));
+    let source = Counting {
+        inner: BufReader::with_capacity(1 << 20, file),
+        read: read_bytes.clone(),
+    };
+    let mut collector = Collector::new(path);
+    progress.phase(&format!("reading {}", path.display()), total);
+    // A corrupt length field must not turn into a huge allocation: no record may be longer
+    // than the file could plausibly unpack to.
+    let limit =
+        usize::try_from(total.saturating_mul(16).clamp(16 << 20, 1 << 30)).unwrap_or(1 << 30);
+    let options = mcap::sans_io::LinearReaderOptions::default()
+        .with_record_length_limit(limit)
+        .with_validate_chunk_crcs(true)
+        .with_prevalidate_chunk_crcs(true);
+    for message in mcap::io::MessageReader::new_with_options(source, options) {
+        let message = match message {
+            Ok(m) => m,
+            Err(e) => {
+                let raw = &mut collector.raw;
+                if raw.t_s.is_empty() {
+                    return Err(LogError::invalid(
+                        path,
+                        format!("not a readable MCAP file ({e}); no fluxgate sample could be read"),
+                    ));
+                }
+                let span = raw.t_s.last().unwrap_or(&0.0) - raw.t_s.first().unwrap_or(&0.0);
+                let (count, read) = (raw.t_s.len(), read_bytes.get());
+                raw.warnings.push(format!(
+                    "{}: damaged or truncated after {read} of {total} bytes ({e}); kept the {count} complete fluxgate samples before it ({span:.1} s)",
+                    path.display(),
+                ));
+                break;
+            }
+        };
+        collector.message(&message.channel, message.log_time, &message.data)?;
+        if collector.raw.t_s.len().is_multiple_of(8192) {
+            progress.advance(read_bytes.get());
+        }
+    }
+    collector.finish()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::progress::Silent;
+
+    #[test]
+    fn the_parallel_reader_reads_exactly_what_the_sequential_one_does() {
+        for name in [
+            "fixtures/flight.mcap",
+            "fixtures/ground.mcap",
+            "fixtures/python/python_written.mcap",
+        ] {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(name);
+            let fast = indexed::read_indexed(&path, &Silent)
+                .expect("an indexed file")
+                .unwrap();
+            let slow = read_sequential(&path, &Silent).unwrap();
+            assert_eq!(fast.t_s, slow.t_s, "{name}");
+            assert_eq!(fast.b_nt, slow.b_nt, "{name}");
+            assert_eq!(fast.attitude_deg, slow.attitude_deg, "{name}");
+            assert_eq!(fast.position, slow.position, "{name}");
+            assert_eq!(fast.info, slow.info, "{name}");
+            assert_eq!(fast.segments, slow.segments, "{name}");
+            assert_eq!(fast.site_total_field_nt, slow.site_total_field_nt, "{name}");
+        }
+    }
+
+    #[test]
+    fn a_flipped_bit_in_the_summary_sends_the_file_to_the_sequential_reader() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/ground.mcap");
+        let mut bytes = std::fs::read(&path).unwrap();
+        // The last copy of the fluxgate topic's name is the summary's channel record.
+        let name = TOPIC_FLUXGATES.as_bytes();
+        let at = bytes
+            .windows(name.len())
+            .rposition(|w| w == name)
+            .expect("the summary names the topic");
+        bytes[at + name.len() - 1] ^= 0x01;
+        let dir = tempfile::tempdir().unwrap();
+        let flipped = dir.path().join("flipped.mcap");
+        std::fs::write(&flipped, &bytes).unwrap();
+        assert!(indexed::read_indexed(&flipped, &Silent).is_none());
+        let log = read(&flipped, &Silent).unwrap();
+        let good = read(&path, &Silent).unwrap();
+        assert_eq!(log.t_s, good.t_s);
+        assert_eq!(log.b_nt, good.b_nt);
+        assert_eq!(log.attitude_deg, good.attitude_deg);
+    }
+}

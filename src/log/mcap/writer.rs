@@ -1,0 +1,193 @@
+//! The MCAP writer of the simulator and the recorder: one message per stream and sample, a
+//! reading that is not finite written as `null`.
+
+use std::collections::BTreeMap;
+use std::io::{Seek, Write};
+use std::path::Path;
+
+use super::super::{
+    InstrumentInfo, Log, LogError, TOPIC_ATTITUDE, TOPIC_FLUXGATES, TOPIC_INFO, TOPIC_POSITION,
+    TOPIC_SITE_FIELD,
+};
+use super::{AttitudeMsg, FluxgatesMsg, PositionMsg, SiteFieldMsg};
+use crate::geometry::Fluxgates;
+
+const FLUXGATES_SCHEMA: &str = r#"{"type":"object","properties":{"seq":{"type":"integer"},"b_nT":{"type":"array","minItems":4,"maxItems":4,"items":{"type":"array","minItems":3,"maxItems":3,"items":{"type":["number","null"]}}},"status":{"type":"integer"}},"required":["b_nT"]}"#;
+const ATTITUDE_SCHEMA: &str = r#"{"type":"object","properties":{"roll_deg":{"type":"number"},"pitch_deg":{"type":"number"},"yaw_deg":{"type":"number"}},"required":["roll_deg","pitch_deg","yaw_deg"]}"#;
+const POSITION_SCHEMA: &str = r#"{"type":"object","properties":{"lat_deg":{"type":"number"},"lon_deg":{"type":"number"},"alt_m":{"type":"number"}},"required":["lat_deg","lon_deg","alt_m"]}"#;
+const SITE_FIELD_SCHEMA: &str = r#"{"type":"object","properties":{"total_field_nT":{"type":"number"}},"required":["total_field_nT"]}"#;
+const INFO_SCHEMA: &str = r#"{"type":"object","properties":{"serial":{"type":"string"},"firmware":{"type":"string"},"baseline_x_m":{"type":"number"},"baseline_z_m":{"type":"number"}}}"#;
+
+/// One sample as the writer takes it.
+#[derive(Debug, Clone, Copy)]
+pub struct SampleRecord {
+    pub t_ns: u64,
+    pub seq: u64,
+    pub b_nt: Fluxgates,
+    /// The serial sample's status bits, when it came from the instrument.
+    pub status: Option<u16>,
+    pub attitude_deg: Option<[f64; 3]>,
+    pub position: Option<[f64; 3]>,
+}
+
+/// Writes SPEC-conformant MCAP logs, zstd-compressed chunks.
+pub struct McapLogWriter<W: Write + Seek> {
+    writer: mcap::Writer<W>,
+    channels: [u16; 5],
+    sequence: u32,
+    buf: Vec<u8>,
+}
+
+impl<W: Write + Seek> McapLogWriter<W> {
+    /// Starts a log and writes the instrument info, when known, at `t_ns`.
+    pub fn new(w: W, info: Option<&InstrumentInfo>, t_ns: u64) -> mcap::McapResult<Self> {
+        let options = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .chunk_size(Some(256 * 1024))
+            .library(concat!("gradcal ", env!("CARGO_PKG_VERSION")));
+        let mut writer = mcap::Writer::with_options(w, options)?;
+        let no_metadata = BTreeMap::new();
+        let mut channels = [0u16; 5];
+        for (slot, (topic, schema_name, schema)) in [
+            (TOPIC_FLUXGATES, "gradcal.Fluxgates", FLUXGATES_SCHEMA),
+            (TOPIC_ATTITUDE, "gradcal.Attitude", ATTITUDE_SCHEMA),
+            (TOPIC_POSITION, "gradcal.Position", POSITION_SCHEMA),
+            (TOPIC_INFO, "gradcal.InstrumentInfo", INFO_SCHEMA),
+            (
+                TOPIC_SITE_FIELD,
+                "gradcal.SiteTotalField",
+                SITE_FIELD_SCHEMA,
+            ),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let schema_id = writer.add_schema(schema_name, "jsonschema", schema.as_bytes())?;
+            channels[slot] = writer.add_channel(schema_id, topic, "json", &no_metadata)?;
+        }
+        let mut this = McapLogWriter {
+            writer,
+            channels,
+            sequence: 0,
+            buf: Vec::with_capacity(512),
+        };
+        if let Some(info) = info {
+            this.write_info(info, t_ns)?;
+        }
+        Ok(this)
+    }
+
+    fn put(&mut self, slot: usize, t_ns: u64) -> mcap::McapResult<()> {
+        let header = mcap::records::MessageHeader {
+            channel_id: self.channels[slot],
+            sequence: self.sequence,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        self.writer.write_to_known_channel(&header, &self.buf)
+    }
+
+    /// Writes an instrument info message.
+    pub fn write_info(&mut self, info: &InstrumentInfo, t_ns: u64) -> mcap::McapResult<()> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, info).expect("serialising a plain struct to memory");
+        self.put(3, t_ns)
+    }
+
+    /// Writes the total field at the rotation point, measured by the operator.
+    pub fn write_site_field(&mut self, total_field_nt: f64, t_ns: u64) -> mcap::McapResult<()> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, &SiteFieldMsg { total_field_nt })
+            .expect("serialising a plain struct to memory");
+        self.put(4, t_ns)
+    }
+
+    /// Writes one fluxgate sample and, when given, attitude and position at the same time.
+    pub fn write_sample(&mut self, s: &SampleRecord) -> mcap::McapResult<()> {
+        self.buf.clear();
+        let msg = FluxgatesMsg {
+            seq: Some(s.seq),
+            b_nt: s.b_nt,
+            status: s.status,
+        };
+        serde_json::to_writer(&mut self.buf, &msg).expect("serialising a plain struct to memory");
+        self.put(0, s.t_ns)?;
+        if let Some([roll_deg, pitch_deg, yaw_deg]) = s.attitude_deg {
+            self.buf.clear();
+            let msg = AttitudeMsg {
+                roll_deg,
+                pitch_deg,
+                yaw_deg,
+            };
+            serde_json::to_writer(&mut self.buf, &msg).expect("serialising a plain struct");
+            self.put(1, s.t_ns)?;
+        }
+        if let Some([lat_deg, lon_deg, alt_m]) = s.position {
+            self.buf.clear();
+            let msg = PositionMsg {
+                lat_deg,
+                lon_deg,
+                alt_m,
+            };
+            serde_json::to_writer(&mut self.buf, &msg).expect("serialising a plain struct");
+            self.put(2, s.t_ns)?;
+        }
+        Ok(())
+    }
+
+    /// Closes the current chunk and flushes it to the file, so a crash loses nothing before it.
+    pub fn flush(&mut self) -> mcap::McapResult<()> {
+        self.writer.flush()
+    }
+
+    /// Writes the summary and the end magic.
+    pub fn finish(mut self) -> mcap::McapResult<W> {
+        self.writer.finish()?;
+        Ok(self.writer.into_inner())
+    }
+}
+
+/// Writes a whole log to `path` as MCAP (used for simulated logs); position goes with every
+/// `position_every`-th sample, as a GNSS receiver slower than the fluxgates would give it.
+pub fn write(path: &Path, log: &Log, position_every: usize) -> Result<(), LogError> {
+    let fail = |e: mcap::McapError| LogError::invalid(path, format!("writing MCAP: {e}"));
+    let file = std::fs::File::create(path).map_err(|source| LogError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    let t_ns = |t: f64| (t * 1e9).round().max(0.0) as u64;
+    let start = log.t_s.first().copied().unwrap_or(0.0);
+    let mut w = McapLogWriter::new(std::io::BufWriter::new(file), Some(&log.info), t_ns(start))
+        .map_err(fail)?;
+    if let Some(f) = log.site_total_field_nt {
+        w.write_site_field(f, t_ns(start)).map_err(fail)?;
+    }
+    let mut seq = 0u64;
+    let mut starts = log.segments.iter().map(|s| s.start).peekable();
+    for (k, b) in log.b_nt.iter().enumerate() {
+        // A new segment skips a sequence number so the gap survives a round trip.
+        while starts.next_if(|&s| s <= k).is_some_and(|s| s == k && k > 0) {
+            seq += 1;
+        }
+        w.write_sample(&SampleRecord {
+            t_ns: t_ns(log.t_s[k]),
+            seq: seq % (1 << 32),
+            b_nt: *b,
+            status: None,
+            attitude_deg: log.attitude_deg.as_ref().and_then(|a| a[k]),
+            position: log
+                .position
+                .as_ref()
+                .filter(|_| k % position_every.max(1) == 0)
+                .map(|p| p[k]),
+        })
+        .map_err(fail)?;
+        seq += 1;
+    }
+    let mut inner = w.finish().map_err(fail)?;
+    inner.flush().map_err(|source| LogError::Io {
+        path: path.display().to_string(),
+        source,
+    })
+}
