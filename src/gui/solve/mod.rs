@@ -1,7 +1,10 @@
 //! Screen 3: solve both stages on a background thread (progress, cancel), show the results laid
 //! out like the paper's Table I with the p_uv and their uncertainties, warnings in words, and
 //! before/after plots on two vertical scales like its Fig. 3; export the coefficient file and the
-//! calibration report, or open an earlier coefficient file.
+//! calibration report, or open an earlier coefficient file. Here: the solve, the inputs and
+//! the exports; `results.rs` draws the results.
+
+mod results;
 
 use eframe::egui;
 use std::path::PathBuf;
@@ -12,7 +15,7 @@ use egui::RichText;
 use super::files::{Mode, PathField};
 use super::jobs::Job;
 use super::settings::Settings;
-use super::{App, Tab, keys, plot};
+use super::{App, Tab, keys};
 use crate::coefficients::CoefficientFile;
 use crate::geometry::Component;
 use crate::log::{self, Log};
@@ -536,189 +539,5 @@ impl App {
                     .join(", ")
             ));
         }
-    }
-
-    fn results_ui(&mut self, ui: &mut egui::Ui) {
-        let Some(r) = &self.solve.result else {
-            ui.heading("Results");
-            ui.label("Solve to see the results: the flight (screen 2) gives stage 1, the ground rotation gives stage 2.");
-            return;
-        };
-        let cal = &r.cal;
-        ui.heading(format!("Results ({} ground model)", cal.ground_model));
-        let s1 = &cal.stage1;
-        let s2 = &cal.stage2;
-        ui.label(format!(
-            "Stage 1, high-altitude flight: {} samples, {}",
-            s1.samples_used, s1.selection
-        ));
-        ui.label(format!(
-            "Stage 2, ground rotation: {} samples ({} with attitude), turned up to {:.0}°; common scale {}",
-            s2.samples_used,
-            s2.attitude_samples,
-            s2.rotation_deg,
-            match (s2.total_field_nt, s2.common_scale.source) {
-                (Some(f), "total-field") => format!("from the total field {f:.1} nT"),
-                (Some(_), _) => format!(
-                    "from the fluxgates' tolerance (± {:.2} %: the total field could not be used, see the warnings)",
-                    100.0 * s2.common_scale.sigma
-                ),
-                (None, _) => format!(
-                    "from the fluxgates' tolerance (± {:.2} %: no total field given)",
-                    100.0 * s2.common_scale.sigma
-                ),
-            }
-        ));
-        ui.label(format!(
-            "Frame of the corrected tensor: {}",
-            match cal.frame_source {
-                solve::full_tensor::FrameSource::Ahrs =>
-                    "AHRS (the reference fluxgates fitted against the attitude)",
-                solve::full_tensor::FrameSource::ReferenceFluxgates =>
-                    "reference fluxgates (no usable attitude: may be turned a few tenths of a degree)",
-            }
-        ));
-        ui.horizontal_top(|ui| {
-            egui::Grid::new("table-1")
-                .num_columns(4)
-                .striped(true)
-                .min_row_height(22.0)
-                .min_col_width(80.0)
-                .show(ui, |ui| {
-                    for h in [
-                        "Component",
-                        "RMS before (nT/m)",
-                        "RMS after (nT/m)",
-                        "Improvement ratio",
-                    ] {
-                        ui.strong(h);
-                    }
-                    ui.end_row();
-                    for f in &s1.components {
-                        ui.label(f.component.name());
-                        ui.monospace(format!("{:.3}", f.rms_before_nt_m));
-                        ui.monospace(format!("{:.3}", f.rms_after_nt_m));
-                        ui.monospace(format!("{:.1}", f.improvement_ratio));
-                        ui.end_row();
-                    }
-                    ui.label("C_T");
-                    ui.monospace(format!("{:.3}", s1.ct.rms_before_nt_m));
-                    ui.monospace(format!("{:.3}", s1.ct.rms_after_nt_m));
-                    ui.monospace(format!("{:.1}", s1.ct.improvement_ratio));
-                    ui.end_row();
-                });
-            ui.add_space(16.0);
-            egui::Grid::new("scales")
-                .num_columns(4)
-                .striped(true)
-                .min_row_height(22.0)
-                .show(ui, |ui| {
-                    for h in ["Scale", "p", "± (1σ)", "± %"] {
-                        ui.strong(h);
-                    }
-                    ui.end_row();
-                    for s in &s2.scales {
-                        ui.label(s.component.scale_name());
-                        ui.monospace(format!("{:.5}", s.p));
-                        ui.monospace(format!("{:.5}", s.sigma));
-                        ui.monospace(format!("{:.3}", 100.0 * s.sigma / s.p));
-                        ui.end_row();
-                    }
-                });
-        });
-        ui.label(format!(
-            "C_T on the ground: mean {:.2} nT/m; its standard deviation over the rotation {:.3} nT/m before stage 2, {:.3} nT/m after",
-            s2.ct_mean_nt_m, s2.ct_spread_before_nt_m, s2.ct_spread_after_nt_m
-        ));
-        ui.label(
-            "Offset change since the flight, nT/m (fitted on the ground and left out of the coefficients, which keep the flight's offsets; tens of nT/m are usual, above 100 you are warned):",
-        );
-        egui::Grid::new("offset-change")
-            .num_columns(6)
-            .striped(true)
-            .spacing([24.0, 4.0])
-            .min_col_width(120.0)
-            .show(ui, |ui| {
-                for o in &cal.offset_change {
-                    ui.strong(o.component.name());
-                }
-                ui.end_row();
-                for o in &cal.offset_change {
-                    ui.monospace(format!("{:+.2} ± {:.2}", o.nt_m, o.sigma));
-                }
-                ui.end_row();
-            });
-        if cal.warnings.is_empty() {
-            ui.colored_label(super::theme::good(ui.visuals()), "No warnings.");
-        }
-        for w in &cal.warnings {
-            super::message(ui, &format!("Warning: {w}"), ui.visuals().warn_fg_color);
-        }
-        if let Some(f) = &cal.full_tensor {
-            egui::CollapsingHeader::new("Details: the full-tensor mixing per baseline")
-            .id_salt("mixing")
-            .show(ui, |ui| {
-                ui.label(match f.worst_prior_ratio {
-                    Some(worst) => format!(
-                        "Fitted on the invariants without attitude; the least determined cross-axis term's uncertainty is {:.0} % of its prior.",
-                        100.0 * worst
-                    ),
-                    None => "Fitted against the attitude.".to_string(),
-                });
-                for (name, m, sd) in [
-                    ("M_x", &f.mixing.x, &f.sigma.x),
-                    ("M_z", &f.mixing.z, &f.sigma.z),
-                ] {
-                    ui.label(name);
-                    for r in 0..3 {
-                        let cells: Vec<String> = (0..3)
-                            .map(|c| format!("{:+.5} ± {:.5}", m[r][c], sd[r][c]))
-                            .collect();
-                        ui.monospace(cells.join("   "));
-                    }
-                }
-            });
-        }
-        ui.add_space(6.0);
-        ui.horizontal(|ui| {
-            ui.label("Before and after calibration over the flight:");
-            for (i, c) in Component::ALL.iter().enumerate() {
-                ui.selectable_value(&mut self.solve.figure_component, i, c.name());
-            }
-        });
-        // As the paper's Fig. 3, two vertical scales: the raw component (thousands of nT/m)
-        // above, the corrected one (about the noise floor, dashed) below, time axes linked.
-        let k = self.solve.figure_component.min(5);
-        let name = Component::ALL[k].name();
-        let report::BeforeAfter { before, after } = &r.figures.fig3[k];
-        let floor = s1.components.get(k).map(|f| f.noise_nt_m);
-        let height = ((ui.clip_rect().height() - 330.0) / 2.0).clamp(140.0, 260.0);
-        let link = ui.scope_id().with("fig3-time");
-        let ink = ui.visuals().text_color();
-        let plot = |id: &str, label: String| {
-            egui_plot::Plot::new(id)
-                .y_axis_min_width(80.0)
-                .x_grid_spacer(plot::grid_1_2_5)
-                .y_grid_spacer(plot::grid_1_2_5)
-                .height(height)
-                .allow_scroll(false)
-                .link_axis(link, [true, false])
-                .y_axis_label(label)
-        };
-        plot("fig3-before", format!("{name} before, nT/m")).show(ui, |p| {
-            plot::lines(p, "before calibration", plot::COMPONENT_COLORS[0], before);
-        });
-        plot("fig3-after", format!("{name} after, nT/m"))
-            .x_axis_label("flight time, s (dashed: ± the noise floor)")
-            .show(ui, |p| {
-                plot::lines(p, "after calibration", plot::COMPONENT_COLORS[1], after);
-                for y in floor.into_iter().flat_map(|f| [f, -f]) {
-                    p.hline(
-                        egui_plot::HLine::new("noise floor", y)
-                            .color(ink)
-                            .style(egui_plot::LineStyle::dashed_loose()),
-                    );
-                }
-            });
     }
 }
