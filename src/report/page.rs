@@ -1,5 +1,7 @@
 //! The report page: HTML written by hand (well-formed as XML too), one section per part of the
-//! calibration, every number read from the coefficient file and every text escaped.
+//! calibration, every number read from the coefficient file and every text escaped. Over 500
+//! lines because the page is: one function per section, in the page's order, sharing the small
+//! JSON readers at the top; split, a reader would lose the page's order.
 
 use std::fmt::Write as _;
 

@@ -1,5 +1,6 @@
 //! Screen 1 as drawn: the instrument and recording column, the guide (coverage maps, the
-//! attitude, the next motion, progress, live C_T), and their painters.
+//! attitude, the next motion, progress, live C_T), and their painters. About 600 lines: the
+//! screen's parts top to bottom, then the two painters they use.
 
 use eframe::egui;
 
