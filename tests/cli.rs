@@ -811,6 +811,10 @@ fn mistyped_command_lines_are_usage_errors_and_nothing_is_written() {
             vec!["--batch", "--sg-window", "100000"],
             "100000 is not in 3..=1001",
         ),
+        (
+            vec!["--batch", "--baseline-z-m", "-1"],
+            "a baseline must be between",
+        ),
         (vec!["emulate", "--hangup-s=-1"], "a duration in seconds"),
         (vec!["emulate", "--corrupt", "2"], "a fraction"),
         (

@@ -99,9 +99,9 @@ pub struct BatchArgs {
     pub stage1_only: bool,
     /// Baselines (x, z), m, for a log without instrument info (a CSV log without an info
     /// row); a log's own info always wins. The app's Settings hold the same two.
-    #[arg(long, requires = "batch", value_name = "M", default_value_t = 0.1, value_parser = baseline_m)]
+    #[arg(long, requires = "batch", value_name = "M", default_value_t = 0.1, value_parser = baseline_m, allow_negative_numbers = true)]
     pub baseline_x_m: f64,
-    #[arg(long, requires = "batch", value_name = "M", default_value_t = 0.1, value_parser = baseline_m)]
+    #[arg(long, requires = "batch", value_name = "M", default_value_t = 0.1, value_parser = baseline_m, allow_negative_numbers = true)]
     pub baseline_z_m: f64,
     /// Also write the calibration report: one self-contained HTML page (tables, figures,
     /// warnings) to file with the survey.
