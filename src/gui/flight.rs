@@ -392,7 +392,6 @@ impl App {
                 // A degree of longitude is cos(latitude) of one of latitude.
                 let lat = data.track.first().map_or(0.0, |p| p[1]);
                 egui_plot::Plot::new("track").y_axis_min_width(80.0)
-                .x_grid_spacer(plot::grid_1_2_5)
                 .y_grid_spacer(plot::grid_1_2_5)
                     .height(height)
                     .data_aspect(lat.to_radians().cos().max(0.05) as f32)

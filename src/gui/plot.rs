@@ -40,22 +40,17 @@ pub const COMPONENT_COLORS: [eframe::egui::Color32; 6] = [
     eframe::egui::Color32::from_rgb(140, 86, 75),
 ];
 
-/// Grid marks at round numbers of a 1-2-5 series (egui_plot's default is powers of ten, which leaves a short
+/// Grid marks at round numbers (egui_plot's default is powers of ten, which leaves a short
 /// axis over a narrow range, like C_T's, with one number or none).
 pub fn grid_1_2_5(input: egui_plot::GridInput) -> Vec<egui_plot::GridMark> {
     let (lo, hi) = input.bounds;
     let base = input.base_step_size.max(f64::MIN_POSITIVE);
-    // The finest step and four coarser ones, each a multiple of the one before (1, 5, 10, 50,
-    // 100 / 2, 10, 20, 100, 200 / 5, 10, 50, 100, 500): egui_plot labels the marks of the
-    // steps that leave room for a number, so a short axis over a wide range still gets a few,
-    // and nested steps never put two labels side by side.
+    // The finest step of the 1-2-5 series and four coarser ones, each a multiple of the one
+    // before (1, 2, 10, 20, 100 times it): egui_plot labels the marks of the steps that leave
+    // room for a number, so a short axis over a wide range still gets a few (the step twice the
+    // finest is the one usually labelled), and nested steps never put two labels side by side.
     let fine = crate::series::nice_step(base);
-    let mantissa = (fine / 10f64.powf(fine.log10().floor())).round();
-    let steps = match mantissa as u32 {
-        1 | 2 => [1.0, 5.0, 10.0, 50.0, 100.0],
-        _ => [1.0, 2.0, 10.0, 20.0, 100.0],
-    }
-    .map(|m| m * fine);
+    let steps = [1.0, 2.0, 10.0, 20.0, 100.0].map(|m| m * fine);
     let mut marks: Vec<egui_plot::GridMark> = Vec::new();
     for step in steps {
         let first = (lo / step).ceil() as i64;
@@ -97,7 +92,8 @@ mod tests {
                 .map(|m| m.step_size)
         };
         assert_eq!(at(163.0), Some(1.0));
-        assert_eq!(at(165.0), Some(5.0));
+        assert_eq!(at(164.0), Some(2.0));
+        assert_eq!(at(165.0), Some(1.0));
         assert_eq!(at(170.0), Some(10.0));
         assert_eq!(at(161.0), None);
         let marks = grid_1_2_5(egui_plot::GridInput {
