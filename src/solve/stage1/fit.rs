@@ -1,0 +1,265 @@
+//! Stage 1's least squares: the Gram matrices of each baseline accumulated per held-out fold
+//! in one pass over the flight, the fits and residuals they give, and the per-block residual
+//! figures that find outlier blocks.
+
+use super::*;
+
+/// Gram matrices of one baseline: features of fluxgate m (static, derivatives), an intercept,
+/// then the three targets `T_n[u]`, all shifted by a reference sample.
+pub(super) struct Gram {
+    pub(super) folds: [DMatrix<f64>; 2],
+    pub(super) counts: [usize; 2],
+}
+
+/// Number of feature columns (static + derivatives) for derivative order h.
+pub(super) fn features(h: usize) -> usize {
+    3 * (1 + h)
+}
+
+impl Gram {
+    pub(super) fn total(&self) -> DMatrix<f64> {
+        &self.folds[0] + &self.folds[1]
+    }
+}
+
+/// Solves the least-squares fit of target `y` (a column of the Gram) on the first `p` feature
+/// columns plus the intercept; returns beta with the intercept last (`None` when the normal
+/// matrix is not positive definite).
+pub(super) fn fit(
+    g: &DMatrix<f64>,
+    max_features: usize,
+    p: usize,
+    y: usize,
+) -> Option<DVector<f64>> {
+    let cols: Vec<usize> = (0..p).chain(std::iter::once(max_features)).collect();
+    let k = cols.len();
+    let a = DMatrix::from_fn(k, k, |i, j| g[(cols[i], cols[j])]);
+    let b = DVector::from_fn(k, |i, _| g[(cols[i], y)]);
+    let d = DVector::from_fn(k, |i, _| 1.0 / a[(i, i)].sqrt().max(1e-300));
+    let scaled = DMatrix::from_fn(k, k, |i, j| a[(i, j)] * d[i] * d[j]);
+    let rhs = DVector::from_fn(k, |i, _| b[i] * d[i]);
+    let chol = scaled.cholesky()?;
+    let z = chol.solve(&rhs);
+    Some(DVector::from_fn(k, |i, _| z[i] * d[i]))
+}
+
+/// Residual sum of squares of `beta` (features then intercept) for target `y` under Gram `g`.
+pub(super) fn rss(g: &DMatrix<f64>, max_features: usize, beta: &DVector<f64>, y: usize) -> f64 {
+    let p = beta.len() - 1;
+    let cols: Vec<usize> = (0..p).chain(std::iter::once(max_features)).collect();
+    // r = y - sum beta_i x_i: w = [-beta, +1 on y].
+    let mut w: Vec<(usize, f64)> = cols
+        .iter()
+        .zip(beta.iter())
+        .map(|(&c, &b)| (c, -b))
+        .collect();
+    w.push((y, 1.0));
+    let mut s = 0.0;
+    for &(i, wi) in &w {
+        for &(j, wj) in &w {
+            s += wi * wj * g[(i, j)];
+        }
+    }
+    s.max(0.0)
+}
+
+/// Condition number of the centred, standardised design of the first `p` feature columns.
+pub(super) fn condition_number(g: &DMatrix<f64>, max_features: usize, p: usize, n: usize) -> f64 {
+    let n = n as f64;
+    let mean = |i: usize| g[(i, max_features)] / n;
+    let c = DMatrix::from_fn(p, p, |i, j| g[(i, j)] - n * mean(i) * mean(j));
+    let d: Vec<f64> = (0..p).map(|i| 1.0 / c[(i, i)].max(1e-300).sqrt()).collect();
+    let corr = DMatrix::from_fn(p, p, |i, j| c[(i, j)] * d[i] * d[j]);
+    let eig = corr.symmetric_eigenvalues();
+    let max = eig.max();
+    let min = eig.min().max(max * 1e-32);
+    (max / min).sqrt()
+}
+
+/// Smallest rms variation of fluxgate m's field along any direction, nT (the excitation).
+pub(super) fn excitation_nt(g: &DMatrix<f64>, max_features: usize, n: usize) -> f64 {
+    let nf = n as f64;
+    let mean = |i: usize| g[(i, max_features)] / nf;
+    let c = DMatrix::from_fn(3, 3, |i, j| (g[(i, j)] - nf * mean(i) * mean(j)) / nf);
+    c.symmetric_eigenvalues().min().max(0.0).sqrt()
+}
+
+/// The pass over the flight that sums one baseline's Gram matrices.
+pub(super) struct Accumulation<'a> {
+    pub(super) log: &'a Log,
+    pub(super) mask: &'a [bool],
+    pub(super) sg: &'a SavitzkyGolay,
+    pub(super) hmax: usize,
+    pub(super) t_first: f64,
+    pub(super) block_s: f64,
+    pub(super) cancel: &'a Cancel,
+}
+
+impl Accumulation<'_> {
+    /// Sums `z z^T` per fold for the pair `(n, m)`; `None` when cancelled. Also returns the
+    /// number of samples used.
+    pub(super) fn run(
+        &self,
+        (n, m): (usize, usize),
+        shift: &[f64],
+        progress: &dyn Progress,
+    ) -> Option<(Gram, usize)> {
+        let nf = features(self.hmax);
+        let dim = nf + 4;
+        let half = self.sg.half();
+        let mut sums = [vec![0.0; dim * dim], vec![0.0; dim * dim]];
+        let mut counts = [0usize; 2];
+        let mut z = vec![0.0; dim];
+        let mut done = 0u64;
+        for seg in &self.log.segments {
+            done += seg.len() as u64;
+            if seg.len() <= 2 * half {
+                continue;
+            }
+            let samples: &[Fluxgates] = &self.log.b_nt[seg.clone()];
+            for k in half..seg.len() - half {
+                let i = seg.start + k;
+                if k % 65536 == 0 {
+                    if self.cancel.is_cancelled() {
+                        return None;
+                    }
+                    progress.advance(done - seg.len() as u64 + k as u64);
+                }
+                if !self.mask[i] {
+                    continue;
+                }
+                let fold = (((self.log.t_s[i] - self.t_first) / self.block_s).floor() as i64)
+                    .rem_euclid(2) as usize;
+                z[..3].copy_from_slice(&samples[k][m]);
+                for j in 1..=self.hmax {
+                    z[3 * j..3 * j + 3].copy_from_slice(&self.sg.derivative(samples, m, j, k));
+                }
+                z[nf] = 1.0;
+                z[nf + 1..].copy_from_slice(&samples[k][n]);
+                for (v, s) in z.iter_mut().zip(shift) {
+                    *v -= s;
+                }
+                let g = &mut sums[fold];
+                for r in 0..dim {
+                    let zr = z[r];
+                    let row = &mut g[r * dim..(r + 1) * dim];
+                    for c in r..dim {
+                        row[c] += zr * z[c];
+                    }
+                }
+                counts[fold] += 1;
+            }
+            progress.advance(done);
+        }
+        let folds = sums.map(|s| {
+            let mut g = DMatrix::from_row_slice(dim, dim, &s);
+            g.fill_lower_triangle_with_upper_triangle();
+            g
+        });
+        Some((Gram { folds, counts }, counts[0] + counts[1]))
+    }
+}
+
+/// What one least-squares pass gives.
+pub(super) struct Pass {
+    pub(super) coefficients: CoefficientFile,
+    /// Per component: order, held-out RMS per order, condition number.
+    pub(super) fits: Vec<(Component, usize, Vec<f64>, f64)>,
+    pub(super) used: usize,
+}
+
+/// Residual figures of a coefficient set over the selected samples, from the formula itself.
+pub(super) struct Figures {
+    pub(super) before: [f64; 7],
+    pub(super) after: [f64; 7],
+    pub(super) count: usize,
+    /// Per time block (by index from the log's start): sums of squared residuals per
+    /// component, and the sample count.
+    pub(super) blocks: std::collections::BTreeMap<usize, ([f64; 6], usize)>,
+    /// The corrected components' own sample-to-sample noise.
+    pub(super) noise: crate::solve::WhiteNoise,
+}
+
+pub(super) fn figures(
+    log: &Log,
+    coefficients: &CoefficientFile,
+    mask: &[bool],
+    t0: f64,
+    block_s: f64,
+) -> Result<Figures, SolveError> {
+    let corrector =
+        Corrector::new(coefficients).map_err(|e| SolveError::Settings(e.to_string()))?;
+    let baselines = log.info.baselines();
+    let t_end = log.t_s.last().copied().unwrap_or(t0);
+    let n_blocks = (((t_end - t0) / block_s).floor().max(0.0) as usize) + 1;
+    let block_of =
+        |i: usize| (((log.t_s[i] - t0) / block_s).floor().max(0.0) as usize).min(n_blocks - 1);
+    let keep = |i: usize| mask[i];
+    Ok(corrector.fold(
+        log,
+        Some(&keep),
+        || Figures {
+            before: [0.0; 7],
+            after: [0.0; 7],
+            count: 0,
+            blocks: Default::default(),
+            noise: Default::default(),
+        },
+        |f, i, row| {
+            let raw = geometry::raw_components(&log.b_nt[i], &baselines);
+            let block = f.blocks.entry(block_of(i)).or_insert(([0.0; 6], 0));
+            for c in 0..6 {
+                f.before[c] += raw[c] * raw[c];
+                f.after[c] += row[c] * row[c];
+                block.0[c] += row[c] * row[c];
+            }
+            block.1 += 1;
+            f.noise.push(i, row);
+            f.before[6] += geometry::ct(&raw).powi(2);
+            f.after[6] += geometry::ct(&row).powi(2);
+            f.count += 1;
+        },
+        |a, b| {
+            for c in 0..7 {
+                a.before[c] += b.before[c];
+                a.after[c] += b.after[c];
+            }
+            a.count += b.count;
+            a.noise.merge(&b.noise);
+            for (k, y) in b.blocks {
+                let x = a.blocks.entry(k).or_insert(([0.0; 6], 0));
+                for c in 0..6 {
+                    x.0[c] += y.0[c];
+                }
+                x.1 += y.1;
+            }
+        },
+    ))
+}
+
+/// Blocks whose residual RMS in some component is over `factor` times that component's median
+/// block RMS (blocks with at least half the usual samples take part).
+pub(super) fn outlier_blocks(f: &Figures, factor: f64) -> Vec<usize> {
+    let full = f.blocks.values().map(|b| b.1).max().unwrap_or(0);
+    let judged: Vec<&([f64; 6], usize)> = f
+        .blocks
+        .values()
+        .filter(|b| b.1 * 2 >= full.max(1))
+        .collect();
+    if judged.len() < 4 {
+        return Vec::new();
+    }
+    let rms = |b: &([f64; 6], usize), c: usize| (b.0[c] / b.1 as f64).sqrt();
+    let medians: Vec<f64> = (0..6)
+        .map(|c| {
+            let mut v: Vec<f64> = judged.iter().map(|b| rms(b, c)).collect();
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        })
+        .collect();
+    f.blocks
+        .iter()
+        .filter(|(_, b)| b.1 > 0 && (0..6).any(|c| rms(b, c) > factor * medians[c]))
+        .map(|(&k, _)| k)
+        .collect()
+}
