@@ -94,6 +94,14 @@ enum Output {
 }
 
 impl Output {
+    /// What the screen says when there is nothing to write yet.
+    fn nothing_yet(self) -> &'static str {
+        match self {
+            Output::Coefficients => "nothing to export yet: solve first (F9)",
+            Output::Report => "no report yet: solve first (F9)",
+        }
+    }
+
     fn noun(self) -> &'static str {
         match self {
             Output::Coefficients => "coefficient file",
@@ -233,60 +241,48 @@ impl App {
         Some(path)
     }
 
-    fn export(&mut self, replace: bool) {
+    /// Writes `output` of the last solve to its path field's file: the coefficient file, or the
+    /// report page (the one `--batch --report` writes).
+    fn write_output(&mut self, output: Output, replace: bool) {
         if self.solve.result.is_none() {
-            self.fail(Tab::Solve, "nothing to export yet: solve first (F9)");
+            self.fail(Tab::Solve, output.nothing_yet());
             return;
         }
-        let Some(path) = self.output_path(Output::Coefficients, replace) else {
+        let Some(path) = self.output_path(output, replace) else {
             return;
         };
         let Some(r) = &self.solve.result else {
             return;
         };
-        match r.cal.coefficients.write(&path) {
+        let written = match output {
+            Output::Coefficients => r.cal.coefficients.write(&path),
+            Output::Report => report::write(&path, &report::html(&r.cal.coefficients, &r.figures)),
+        };
+        let shown = match output {
+            Output::Coefficients => &mut self.solve.exported,
+            Output::Report => &mut self.solve.report_saved,
+        };
+        *shown = written.is_ok().then(|| path.clone());
+        match written {
             Ok(()) => {
-                if let Some(dir) = path.parent().filter(|d| d.is_dir()) {
+                if output == Output::Coefficients
+                    && let Some(dir) = path.parent().filter(|d| d.is_dir())
+                {
                     self.settings.export_folder = dir.to_path_buf();
                 }
-                self.news(Tab::Solve, format!("wrote {}", path.display()));
-                self.solve.exported = Some(path);
-            }
-            Err(e) => {
-                self.solve.exported = None;
-                self.fail(
+                self.news(
                     Tab::Solve,
-                    format!(
-                        "the coefficient file {} is not written: {e}",
-                        path.display()
-                    ),
+                    format!("wrote the {} {}", output.noun(), path.display()),
                 );
             }
-        }
-    }
-
-    /// Writes the calibration report of the last solve: the page `--batch --report` writes.
-    fn save_report(&mut self, replace: bool) {
-        if self.solve.result.is_none() {
-            self.fail(Tab::Solve, "no report yet: solve first (F9)");
-            return;
-        }
-        let Some(path) = self.output_path(Output::Report, replace) else {
-            return;
-        };
-        let Some(r) = &self.solve.result else {
-            return;
-        };
-        let page = report::html(&r.cal.coefficients, &r.figures);
-        match report::write(&path, &page) {
-            Ok(()) => {
-                self.news(Tab::Solve, format!("wrote the report {}", path.display()));
-                self.solve.report_saved = Some(path);
-            }
-            Err(e) => {
-                self.solve.report_saved = None;
-                self.fail(Tab::Solve, format!("the report is not written: {e}"));
-            }
+            Err(e) => self.fail(
+                Tab::Solve,
+                format!(
+                    "the {} {} is not written: {e}",
+                    output.noun(),
+                    path.display()
+                ),
+            ),
         }
     }
 
@@ -326,8 +322,8 @@ impl App {
                 });
             });
         match (answer, output) {
-            (Some(true), Output::Coefficients) => self.export(true),
-            (Some(true), Output::Report) => self.save_report(true),
+            (Some(true), Output::Coefficients) => self.write_output(Output::Coefficients, true),
+            (Some(true), Output::Report) => self.write_output(Output::Report, true),
             (Some(false), _) => self.solve.confirm = None,
             (None, _) => {}
         }
@@ -371,7 +367,7 @@ impl App {
             job.cancel();
         }
         if self.take_key(keys::EXPORT) {
-            self.export(false);
+            self.write_output(Output::Coefficients, false);
         }
         // Side by side when there is room (1366 px up to about 125 %), else the results
         // below the inputs, so nothing needs a sideways scroll.
@@ -494,10 +490,10 @@ impl App {
             .inner;
         // A path picked in the save dialog was agreed to there.
         if export || (picked_file.is_some() && has_result) {
-            self.export(picked_file.is_some());
+            self.write_output(Output::Coefficients, picked_file.is_some());
         }
         if save || (picked_report.is_some() && has_result) {
-            self.save_report(picked_report.is_some());
+            self.write_output(Output::Report, picked_report.is_some());
         }
         // The lines are always there, so nothing below moves when they fill.
         let good = super::theme::good(ui.visuals());
