@@ -11,6 +11,10 @@ use std::time::Instant;
 
 use gradcal::progress::{Cancel, Silent};
 
+#[path = "../tests/support/memory.rs"]
+mod memory;
+use memory::peak_kb;
+
 const RUNS: usize = 7;
 
 fn data_dir() -> PathBuf {
@@ -38,17 +42,6 @@ fn ensure_logs(dir: &Path) -> (PathBuf, PathBuf) {
         gradcal::sim::write(&s, &ground).expect("writing the bench ground log");
     }
     (flight, ground)
-}
-
-fn peak_kb() -> u64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
-        })
-        .unwrap_or(0)
 }
 
 /// The measured job, in the child.

@@ -4,6 +4,10 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+#[path = "support/memory.rs"]
+mod memory;
+use memory::peak_kb;
+
 fn mutate(rng: &mut ChaCha8Rng, bytes: &[u8]) -> Vec<u8> {
     let mut b = bytes.to_vec();
     for _ in 0..rng.random_range(1..6) {
@@ -151,17 +155,6 @@ fn summary_start(bytes: &[u8]) -> usize {
 fn without_summary_crc(bytes: &mut [u8]) {
     let footer = bytes.len() - 8 - 29;
     bytes[footer + 25..footer + 29].fill(0);
-}
-
-fn peak_kb() -> u64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
-        })
-        .unwrap_or(0)
 }
 
 #[test]
