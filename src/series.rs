@@ -66,6 +66,23 @@ pub fn runs(points: &[[f64; 2]], max_gap: f64, max_points: usize) -> Vec<Vec<[f6
         .collect()
 }
 
+/// `(t - t0, y(i))` at the times `t_s` of a log sampled at `rate_hz`, run by run between gaps
+/// (a NaN `y`, or a step over 1.5 sample periods: SPEC 2.1), each run cut as [`runs`] does.
+pub fn over_time(
+    t_s: &[f64],
+    t0: f64,
+    rate_hz: f64,
+    y: impl Fn(usize) -> f64,
+    max_points: usize,
+) -> Vec<Vec<[f64; 2]>> {
+    let points: Vec<[f64; 2]> = t_s
+        .iter()
+        .enumerate()
+        .map(|(i, t)| [t - t0, y(i)])
+        .collect();
+    runs(&points, 1.5 / rate_hz, max_points)
+}
+
 /// Every `k`-th point of `points`, so that at most `max_points` remain (for a track, whose x
 /// is not monotonic and so has no envelope).
 pub fn thin<T: Copy>(points: &[T], max_points: usize) -> Vec<T> {

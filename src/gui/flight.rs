@@ -32,12 +32,9 @@ pub struct FlightData {
 fn prepare(mut log: Log, settings_baselines: (f64, f64)) -> FlightData {
     let baselines_from_settings = log.baselines_when_missing(settings_baselines);
     let t0 = log.t_s.first().copied().unwrap_or(0.0);
-    let rel: Vec<f64> = log.t_s.iter().map(|t| t - t0).collect();
-    // A step over 1.5 sample periods is a gap (SPEC 2.1): the lines stop there.
-    let max_gap = 1.5 / log.sample_rate_hz;
+    // Gaps (SPEC 2.1) end a line.
     let series = |y: &dyn Fn(usize) -> f64| {
-        let points: Vec<[f64; 2]> = rel.iter().enumerate().map(|(i, &x)| [x, y(i)]).collect();
-        series::runs(&points, max_gap, series::MAX_POINTS)
+        series::over_time(&log.t_s, t0, log.sample_rate_hz, y, series::MAX_POINTS)
     };
     let (altitude, track) = match &log.position {
         Some(p) => {

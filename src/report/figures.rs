@@ -59,12 +59,7 @@ pub enum ReportError {
 /// a step over 1.5 sample periods), decimated to [`POINTS`].
 fn time_runs(log: &Log, t_s: &[f64], y: impl Fn(usize) -> f64) -> Runs {
     let t0 = log.t_s.first().copied().unwrap_or(0.0);
-    let points: Vec<[f64; 2]> = t_s
-        .iter()
-        .enumerate()
-        .map(|(i, t)| [t - t0, y(i)])
-        .collect();
-    series::runs(&points, 1.5 / log.sample_rate_hz, POINTS)
+    series::over_time(t_s, t0, log.sample_rate_hz, y, POINTS)
 }
 
 /// The track of the samples `keep` keeps, run by run, thinned to about [`POINTS`] in all.
