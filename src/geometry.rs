@@ -129,15 +129,15 @@ pub const BASELINE_RANGE_M: std::ops::RangeInclusive<f64> = 0.001..=10.0;
 
 /// The one rule for a baseline, wherever it comes from (an info message, a coefficient file,
 /// the app's settings).
-pub fn check_baseline_m(value: f64) -> Result<f64, String> {
+pub fn check_baseline_m(value: f64) -> Result<f64, crate::error::Invalid> {
     if value.is_finite() && BASELINE_RANGE_M.contains(&value) {
         Ok(value)
     } else {
-        Err(format!(
+        Err(crate::error::Invalid(format!(
             "a baseline must be between {} and {} m, got {value:e}",
             BASELINE_RANGE_M.start(),
             BASELINE_RANGE_M.end()
-        ))
+        )))
     }
 }
 

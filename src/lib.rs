@@ -6,13 +6,15 @@
 //! serial link (codec, port, emulator, recorder), [`coverage`] judges a ground rotation, and
 //! [`cli`] / [`terminal`] are the command line and its live views; [`report`] is the calibration
 //! report page (with [`series`], the envelope every plot is cut to); [`logfile`] keeps what went
-//! wrong where the desktop app's operator has no terminal.
+//! wrong where the desktop app's operator has no terminal; [`error`] is how every module says
+//! what went wrong.
 
 #![forbid(unsafe_code)]
 
 pub mod cli;
 pub mod coefficients;
 pub mod coverage;
+pub mod error;
 pub mod fsutil;
 pub mod geometry;
 #[cfg(feature = "gui")]

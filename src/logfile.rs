@@ -33,16 +33,33 @@ pub fn where_to_look() -> String {
     }
 }
 
+/// Why the log file was not started.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LogFileError {
+    #[error("cannot open the log file {path}")]
+    Open {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("another logger is already set")]
+    Logger(#[from] ::log::SetLoggerError),
+}
+
 /// Appends the `log` records of this process (info and above) to `path`, and every panic with
 /// its thread and place. Once per process; later calls change nothing.
-pub fn start(path: &Path) -> Result<(), String> {
+pub fn start(path: &Path) -> Result<(), LogFileError> {
     if ACTIVE.get().is_some() {
         return Ok(());
     }
+    let open = |source| LogFileError::Open {
+        path: path.display().to_string(),
+        source,
+    };
     if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(open)?;
     }
-    let file = fern::log_file(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let file = fern::log_file(path).map_err(open)?;
     fern::Dispatch::new()
         .format(|out, message, record| {
             out.finish(format_args!(
@@ -54,8 +71,7 @@ pub fn start(path: &Path) -> Result<(), String> {
         })
         .level(::log::LevelFilter::Info)
         .chain(file)
-        .apply()
-        .map_err(|e| e.to_string())?;
+        .apply()?;
     let _ = ACTIVE.set(path.to_path_buf());
     let default = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {

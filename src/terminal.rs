@@ -54,8 +54,7 @@ pub fn emulate(o: &EmulateOptions) -> Result<()> {
             }
         );
     };
-    let stats =
-        emulator::run(&mut stream, &o.run, &stop, &mut announce).map_err(anyhow::Error::msg)?;
+    let stats = emulator::run(&mut stream, &o.run, &stop, &mut announce)?;
     eprintln!(
         "sent {} frames, {} corrupted, {} dropped, {} not read, {} hang-ups",
         stats.sent, stats.corrupted, stats.dropped, stats.unread, stats.hangups

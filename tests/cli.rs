@@ -64,6 +64,11 @@ fn fails_with(dir: &Path, args: &[&str], needles: &[&str]) -> String {
         assert!(errors[0].contains(n), "{:?} lacks {n:?}", errors[0]);
     }
     assert!(!err.contains("panicked"), "{err}");
+    // An error and its sources each say their part once (src/error.rs).
+    let parts: Vec<&str> = errors[0].split(": ").filter(|p| p.len() > 12).collect();
+    for (i, p) in parts.iter().enumerate() {
+        assert!(!parts[..i].contains(p), "{:?} says {p:?} twice", errors[0]);
+    }
     errors[0].to_string()
 }
 
@@ -790,6 +795,12 @@ fn mistyped_command_lines_are_usage_errors_and_nothing_is_written() {
         d,
         &["--batch", "--ground", g, "--out", o],
         &["--ground needs --flight"],
+    );
+    // A file that is not there: the reason once, after the file's name.
+    fails_with(
+        d,
+        &["--batch", "--flight", "absent.mcap", "--ground", g, "--out", o],
+        &["importing the flight log: cannot read absent.mcap: No such file"],
     );
     // Batch options without --batch do not open the window.
     fails_with(

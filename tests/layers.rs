@@ -1,21 +1,26 @@
 //! The library's layers, checked: each top-level module uses only modules of lower layers
 //! (test code aside), so nothing runs back up. Reading order for a newcomer, bottom up:
 //!
-//! 0. `geometry`, `series`, `fsutil`, `progress`, `logfile`: the cross, plotting series, files,
-//!    progress, the log file; they use nothing of the crate.
-//! 1. `log`: logs in and out.
-//! 2. `coefficients`: the coefficient file, the correction formula and its derivative filter.
-//! 3. `sim`, `solve`, `coverage`: simulation, the two stages, the rotation's coverage; none of
+//! 0. `error`: how every module says what went wrong; it uses nothing of the crate.
+//! 1. `geometry`, `series`, `fsutil`, `progress`, `logfile`: the cross, plotting series, files,
+//!    progress, the log file.
+//! 2. `log`: logs in and out.
+//! 3. `coefficients`: the coefficient file, the correction formula and its derivative filter.
+//! 4. `sim`, `solve`, `coverage`: simulation, the two stages, the rotation's coverage; none of
 //!    them uses another.
-//! 4. `link`: the instrument link, its session and recording (which use coverage and the
+//! 5. `link`: the instrument link, its session and recording (which use coverage and the
 //!    solve's check of a recording).
-//! 5. `report`: the calibration report.
-//! 6. `terminal`, `gui`: the terminal views and the desktop app.
-//! 7. `cli`: the command line, which starts any of them.
+//! 6. `report`: the calibration report.
+//! 7. `terminal`, `gui`: the terminal views and the desktop app.
+//! 8. `cli`: the command line, which starts any of them.
+//!
+//! And one error style: below the edges (`cli`, `terminal`, `gui`), typed errors only
+//! (src/error.rs).
 
 use std::path::Path;
 
 const LAYERS: &[&[&str]] = &[
+    &["error"],
     &["geometry", "series", "fsutil", "progress", "logfile"],
     &["log"],
     &["coefficients"],
@@ -120,4 +125,41 @@ fn no_module_uses_a_layer_above_its_own_or_beside_it() {
     for m in LAYERS.iter().flat_map(|l| l.iter()) {
         assert!(seen.contains(*m), "no module {m}");
     }
+}
+
+/// The edges: they may use `anyhow` and carry messages as strings (src/error.rs).
+const EDGES: &[&str] = &["cli", "terminal", "gui", "main"];
+
+#[test]
+fn library_modules_say_what_went_wrong_with_typed_errors() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    let mut wrong = Vec::new();
+    for file in &files {
+        let relative = file.strip_prefix(&src).unwrap();
+        let top = relative.components().next().unwrap().as_os_str();
+        let top = top.to_string_lossy();
+        if EDGES.contains(&top.trim_end_matches(".rs")) {
+            continue;
+        }
+        let code = without_tests(&std::fs::read_to_string(file).unwrap());
+        let code: String = code
+            .lines()
+            .filter(|l| !l.trim_start().starts_with("//"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        // One statement per piece, whitespace folded, so a signature split over lines is seen.
+        let code: String = code.split_whitespace().collect::<Vec<_>>().join(" ");
+        for (what, pattern) in [
+            ("uses anyhow", "anyhow"),
+            ("returns Result<_, String>", ", String>"),
+            ("returns Result<_, &str>", ", &'static str>"),
+        ] {
+            if code.contains(pattern) {
+                wrong.push(format!("{} {what}", relative.display()));
+            }
+        }
+    }
+    assert!(wrong.is_empty(), "{}", wrong.join("\n"));
 }

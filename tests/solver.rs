@@ -296,8 +296,9 @@ fn without_the_curl_free_residual_p_zx_and_p_xz_drift_apart() {
             );
         }
         Err(e) => {
+            let e = gradcal::error::chain(&e);
             println!("literal: {e}");
-            assert!(e.to_string().contains("sensible scales"), "{e}");
+            assert!(e.contains("sensible scales"), "{e}");
         }
     }
     let fixed_err = fit(&stage2::Settings::default()).expect("with the curl-free residual");

@@ -153,10 +153,8 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
         Some(path) => {
             let (log, truth) = validation_data(path, None)?;
             let chosen = sim::validate::validate(&cal.coefficients, &log, &truth)
-                .map_err(anyhow::Error::msg)
                 .with_context(|| format!("validating on {}", path.display()))?;
-            let scale_only = sim::validate::validate(&cal.scale_only, &log, &truth)
-                .map_err(anyhow::Error::msg)?;
+            let scale_only = sim::validate::validate(&cal.scale_only, &log, &truth)?;
             if let Some(q) = cal.coefficients.quality.as_mut() {
                 q["validation"] = serde_json::json!({
                     "log": path.file_name().map(|n| n.to_string_lossy().into_owned()),

@@ -172,7 +172,7 @@ fn baseline_m(text: &str) -> Result<f64, String> {
         .trim()
         .parse()
         .map_err(|_| format!("{text:?} is not a number"))?;
-    crate::geometry::check_baseline_m(v)
+    crate::geometry::check_baseline_m(v).map_err(|e| e.0)
 }
 
 /// A baseline's uncertainty, mm: 0 to 10.
@@ -434,7 +434,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Some(Command::Validate { coeffs, log, truth }) => {
             let file = CoefficientFile::read(&coeffs)?;
             let (log, truth) = validation_data(&log, truth.as_deref())?;
-            let v = sim::validate::validate(&file, &log, &truth).map_err(anyhow::Error::msg)?;
+            let v = sim::validate::validate(&file, &log, &truth)?;
             print!(
                 "{}",
                 validation_table(&[(coeffs.display().to_string(), &v)])

@@ -9,6 +9,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::error::Invalid;
 use crate::geometry::{Baselines, Component};
 
 /// Value of the `format` field.
@@ -168,8 +169,12 @@ pub enum CoefficientError {
         path: String,
         source: serde_json::Error,
     },
-    #[error("coefficient file {path} is not valid: {reason}")]
-    Invalid { path: String, reason: String },
+    #[error("coefficient file {path} is not valid")]
+    Invalid {
+        path: String,
+        #[source]
+        reason: Invalid,
+    },
 }
 
 impl CoefficientFile {
@@ -182,44 +187,47 @@ impl CoefficientFile {
     }
 
     /// Checks everything SPEC.md section 4 requires beyond the JSON shape.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         if self.format != FORMAT {
-            return Err(format!("format is {:?}, expected {FORMAT:?}", self.format));
+            return Err(Invalid(format!(
+                "format is {:?}, expected {FORMAT:?}",
+                self.format
+            )));
         }
         if self.version != VERSION {
-            return Err(format!(
+            return Err(Invalid(format!(
                 "version is {}, this reader knows {VERSION}",
                 self.version
-            ));
+            )));
         }
         if !(self.sample_rate_hz.is_finite()
             && self.sample_rate_hz > 0.0
             && self.sample_rate_hz <= MAX_RATE_HZ)
         {
-            return Err(format!(
+            return Err(Invalid(format!(
                 "sample_rate_hz must be above 0 and at most {MAX_RATE_HZ}, got {}",
                 shown(self.sample_rate_hz)
-            ));
+            )));
         }
         let d = &self.derivative;
         if d.method != SAVITZKY_GOLAY {
-            return Err(format!(
+            return Err(Invalid(format!(
                 "derivative.method is {:?}, expected {SAVITZKY_GOLAY:?}",
                 d.method
-            ));
+            )));
         }
         if d.window < 3 || d.window.is_multiple_of(2) {
-            return Err(format!(
+            return Err(Invalid(format!(
                 "derivative.window must be odd and at least 3, got {}",
                 d.window
-            ));
+            )));
         }
         if let Err(e) = crate::coefficients::savgol::SavitzkyGolay::new(
             d.window,
             d.polyorder,
             self.sample_rate_hz,
         ) {
-            return Err(format!("derivative: {e}"));
+            return Err(Invalid(format!("derivative: {e}")));
         }
         for (name, b) in [
             ("baseline_x_m", self.instrument.baseline_x_m),
@@ -232,17 +240,17 @@ impl CoefficientFile {
             let name = c.name();
             let (n, m) = c.pair();
             if e.pair != [n, m] {
-                return Err(format!(
+                return Err(Invalid(format!(
                     "{name}.pair is {:?}, SPEC requires [{n}, {m}]",
                     e.pair
-                ));
+                )));
             }
             if e.field_axis != c.field_axis_name() {
-                return Err(format!(
+                return Err(Invalid(format!(
                     "{name}.field_axis is {:?}, SPEC requires {:?}",
                     e.field_axis,
                     c.field_axis_name()
-                ));
+                )));
             }
             crate::geometry::check_baseline_m(e.baseline_m)
                 .map_err(|err| format!("{name}.baseline_m: {err}"))?;
@@ -250,18 +258,18 @@ impl CoefficientFile {
                 && e.scale.abs() >= 1.0 / MAX_SCALE
                 && e.scale.abs() <= MAX_SCALE)
             {
-                return Err(format!(
+                return Err(Invalid(format!(
                     "{name}.scale must be between {} and {MAX_SCALE} in size, got {}",
                     1.0 / MAX_SCALE,
                     shown(e.scale)
-                ));
+                )));
             }
             if !(e.offset_nt.is_finite() && e.offset_nt.abs() <= MAX_OFFSET_NT) {
-                return Err(format!(
+                return Err(Invalid(format!(
                     "{name}.offset_nT must be a number of at most {} nT in size, got {}",
                     shown(MAX_OFFSET_NT),
                     shown(e.offset_nt)
-                ));
+                )));
             }
             for (which, row) in [("n", &e.n), ("m", &e.m)] {
                 let values = row
@@ -272,18 +280,18 @@ impl CoefficientFile {
                     .copied()
                     .find(|v| !(v.is_finite() && v.abs() <= MAX_ROW_TERM))
                 {
-                    return Err(format!(
+                    return Err(Invalid(format!(
                         "{name}.{which} holds {}: every static and derivative term must be a number of at most {} in size",
                         shown(v),
                         shown(MAX_ROW_TERM)
-                    ));
+                    )));
                 }
                 if row.derivatives.len() > d.polyorder {
-                    return Err(format!(
+                    return Err(Invalid(format!(
                         "{name}.{which} has derivative order {} but the filter's polyorder is {}",
                         row.derivatives.len(),
                         d.polyorder
-                    ));
+                    )));
                 }
             }
         }
@@ -309,10 +317,10 @@ impl CoefficientFile {
         if bytes.len() as u64 > MAX_FILE_BYTES {
             return Err(CoefficientError::Invalid {
                 path: shown,
-                reason: format!(
+                reason: Invalid(format!(
                     "it is over {} MiB; a coefficient file is a few tens of KiB",
                     MAX_FILE_BYTES >> 20
-                ),
+                )),
             });
         }
         Self::from_slice(&bytes, &shown)
@@ -416,22 +424,22 @@ pub(crate) mod tests {
     fn rejects_what_spec_forbids_with_a_reason() {
         let missing = example(r#"{"gxx": {}}"#);
         let err = CoefficientFile::from_slice(missing.as_bytes(), "x.json").unwrap_err();
-        assert!(err.to_string().contains("x.json"), "{err}");
+        assert!(crate::error::chain(&err).contains("x.json"), "{err}");
 
         let wrong_pair = example(&all_six(
             &SPEC_EXAMPLE_COMPONENT.replace("[0, 2]", "[2, 0]"),
         ));
         let err = CoefficientFile::from_slice(wrong_pair.as_bytes(), "x.json").unwrap_err();
-        assert!(err.to_string().contains("gxx.pair"), "{err}");
+        assert!(crate::error::chain(&err).contains("gxx.pair"), "{err}");
 
         let deep = example(&all_six(
             &SPEC_EXAMPLE_COMPONENT
                 .replace("[[0.0011, 0.0, 0.0]]", "[[0,0,0],[0,0,0],[0,0,0],[0,0,0]]"),
         ));
         let err = CoefficientFile::from_slice(deep.as_bytes(), "x.json").unwrap_err();
-        assert!(err.to_string().contains("polyorder"), "{err}");
+        assert!(crate::error::chain(&err).contains("polyorder"), "{err}");
 
         let err = CoefficientFile::from_slice(b"{not json", "x.json").unwrap_err();
-        assert!(err.to_string().contains("x.json"), "{err}");
+        assert!(crate::error::chain(&err).contains("x.json"), "{err}");
     }
 }

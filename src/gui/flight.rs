@@ -153,7 +153,7 @@ impl FlightPane {
                         warnings,
                     )
                 }
-                Err(e) => (Vec::new(), e.to_string(), Vec::new()),
+                Err(e) => (Vec::new(), crate::error::chain(&e), Vec::new()),
             };
             self.selected = Some(Used {
                 selection,
@@ -178,7 +178,7 @@ impl App {
         }
         let baselines = (self.settings.baseline_x_m, self.settings.baseline_z_m);
         self.flight.job = Some(Job::spawn("import-flight", ctx, move |progress, _| {
-            let log = log::import_with(&path, progress).map_err(|e| e.to_string())?;
+            let log = log::import_with(&path, progress).map_err(|e| crate::error::chain(&e))?;
             Ok(prepare(log, baselines))
         }));
         self.flight.selected = None;
@@ -345,7 +345,7 @@ impl App {
                 };
                 let log = log.clone();
                 self.flight.stage1_job = Some(Job::spawn("stage1", &ctx, move |progress, cancel| {
-                    stage1::solve(&log, &settings, progress, cancel).map_err(|e| e.to_string())
+                    stage1::solve(&log, &settings, progress, cancel).map_err(|e| crate::error::chain(&e))
                 }));
             }
             if let Some(job) = &self.flight.stage1_job {

@@ -455,7 +455,7 @@ pub fn run() -> anyhow::Result<()> {
     if let Some(path) = crate::logfile::default_path()
         && let Err(e) = crate::logfile::start(&path)
     {
-        eprintln!("warning: no log file: {e}");
+        eprintln!("warning: no log file: {}", crate::error::chain(&e));
     }
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()

@@ -233,10 +233,26 @@ pub struct RunStats {
     pub hangups: u64,
 }
 
+/// Why the emulator cannot stream.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum EmulatorError {
+    #[error(transparent)]
+    Terminal(#[from] super::serial::LinkError),
+    #[error("{0} exists and is not a link: give --link a path that is free or a link")]
+    NotALink(String),
+    #[error("cannot link {link} to {device}")]
+    Link {
+        link: String,
+        device: String,
+        source: std::io::Error,
+    },
+}
+
 fn attach(
     link: Option<&std::path::Path>,
     announce: &mut dyn FnMut(&str),
-) -> Result<super::serial::PseudoTerminal, String> {
+) -> Result<super::serial::PseudoTerminal, EmulatorError> {
     let pty = super::serial::pseudo_terminal()?;
     if let Some(link) = link {
         // Only a link of ours is replaced, never a file.
@@ -244,16 +260,16 @@ fn attach(
             Ok(m) if m.file_type().is_symlink() => {
                 let _ = std::fs::remove_file(link);
             }
-            Ok(_) => {
-                return Err(format!(
-                    "{} exists and is not a link: give --link a path that is free or a link",
-                    link.display()
-                ));
-            }
+            Ok(_) => return Err(EmulatorError::NotALink(link.display().to_string())),
             Err(_) => {}
         }
-        std::os::unix::fs::symlink(&pty.slave_path, link)
-            .map_err(|e| format!("cannot link {} to {}: {e}", link.display(), pty.slave_path))?;
+        std::os::unix::fs::symlink(&pty.slave_path, link).map_err(|source| {
+            EmulatorError::Link {
+                link: link.display().to_string(),
+                device: pty.slave_path.clone(),
+                source,
+            }
+        })?;
     }
     announce(&pty.slave_path);
     Ok(pty)
@@ -266,7 +282,7 @@ pub fn run(
     options: &RunOptions,
     stop: &std::sync::atomic::AtomicBool,
     announce: &mut dyn FnMut(&str),
-) -> Result<RunStats, String> {
+) -> Result<RunStats, EmulatorError> {
     use std::io::Write;
     use std::sync::atomic::Ordering;
     use std::time::{Duration, Instant};

@@ -69,8 +69,16 @@ fn put_frame(kind: u8, payload: &[u8], out: &mut Vec<u8>) {
     out.extend_from_slice(&crc.to_le_bytes());
 }
 
+/// Why a frame cannot be encoded.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum EncodeError {
+    #[error("info frame text is {0} bytes, at most 255 fit")]
+    InfoTooLong(usize),
+}
+
 /// Appends the encoded frame to `out`. Info text longer than 255 bytes is an error.
-pub fn encode(frame: &Frame, out: &mut Vec<u8>) -> Result<(), String> {
+pub fn encode(frame: &Frame, out: &mut Vec<u8>) -> Result<(), EncodeError> {
     match frame {
         Frame::Sample(s) => {
             let mut p = Vec::with_capacity(SAMPLE_LEN);
@@ -91,10 +99,7 @@ pub fn encode(frame: &Frame, out: &mut Vec<u8>) -> Result<(), String> {
         }
         Frame::Info(text) => {
             if text.len() > 255 {
-                return Err(format!(
-                    "info frame text is {} bytes, at most 255 fit",
-                    text.len()
-                ));
+                return Err(EncodeError::InfoTooLong(text.len()));
             }
             put_frame(TYPE_INFO, text.as_bytes(), out);
         }

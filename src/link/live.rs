@@ -23,7 +23,7 @@ pub enum Notice {
     /// A recording was closed (finished, or stopped by a write error).
     Finished(std::io::Result<RecordingSummary>),
     /// Writing failed: the recording was closed with what it had.
-    RecordingStopped(String),
+    RecordingStopped(std::io::Error),
 }
 
 /// A session fed by its own thread.
@@ -138,7 +138,7 @@ fn handle(session: &Mutex<Session>, events: Vec<LinkEvent>, notices: &Sender<Not
     for event in events {
         if let Err(e) = s.handle(event) {
             drop(s);
-            let _ = notices.send(Notice::RecordingStopped(e.to_string()));
+            let _ = notices.send(Notice::RecordingStopped(e));
             close(session, notices);
             s = lock(session);
         }

@@ -36,6 +36,8 @@ pub enum LinkError {
     PermissionDenied(String),
     #[error("cannot open serial port {path}: {reason}")]
     Other { path: String, reason: String },
+    #[error("cannot open a pseudo-terminal: {0}")]
+    PseudoTerminal(String),
 }
 
 /// The ports the system lists.
@@ -103,12 +105,15 @@ pub struct PseudoTerminal {
 }
 
 /// Opens a new pseudo-terminal pair.
-pub fn pseudo_terminal() -> Result<PseudoTerminal, String> {
-    let (mut master, slave) = serialport::TTYPort::pair().map_err(|e| e.description)?;
-    let slave_path = slave.name().ok_or("the pseudo-terminal has no name")?;
+pub fn pseudo_terminal() -> Result<PseudoTerminal, LinkError> {
+    let fail = |reason: String| LinkError::PseudoTerminal(reason);
+    let (mut master, slave) = serialport::TTYPort::pair().map_err(|e| fail(e.description))?;
+    let slave_path = slave
+        .name()
+        .ok_or_else(|| fail("it has no name".to_string()))?;
     master
         .set_timeout(Duration::from_millis(20))
-        .map_err(|e| e.description)?;
+        .map_err(|e| fail(e.description))?;
     Ok(PseudoTerminal {
         master: Box::new(master),
         slave_path,

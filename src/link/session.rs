@@ -11,6 +11,7 @@ use super::recorder::{Recorder, RecordingSummary};
 use super::serial::LinkEvent;
 use crate::coefficients::CoefficientFile;
 use crate::coefficients::apply::Corrector;
+use crate::coefficients::savgol::SavgolError;
 use crate::coverage::{Coverage, Verdict};
 use crate::geometry::{self, Fluxgates};
 
@@ -129,7 +130,7 @@ pub struct Session {
 impl Session {
     /// A session on `port`, with stage-1 coefficients for live C_T and the predicted stage-2
     /// uncertainty when given.
-    pub fn new(port: &str, coefficients: Option<&CoefficientFile>) -> anyhow::Result<Session> {
+    pub fn new(port: &str, coefficients: Option<&CoefficientFile>) -> Result<Session, SavgolError> {
         let stage1 = coefficients.cloned();
         let live = match coefficients {
             Some(file) => Some(LiveTensor::new(Corrector::new(file)?)),
@@ -163,7 +164,7 @@ impl Session {
 
     /// Uses new stage-1 coefficients from here on (the coverage's uncertainty prediction
     /// restarts, since it depends on them).
-    pub fn set_coefficients(&mut self, file: &CoefficientFile) -> anyhow::Result<()> {
+    pub fn set_coefficients(&mut self, file: &CoefficientFile) -> Result<(), SavgolError> {
         self.live = Some(LiveTensor::new(Corrector::new(file)?));
         self.stage1 = Some(file.clone());
         self.check = Check::None;
@@ -351,7 +352,8 @@ impl Session {
                 Check::Done {
                     result: Err(why), ..
                 } => Verdict::NotYet(format!(
-                    "The coverage looks enough, but the solve refuses the recording so far: {why}"
+                    "The coverage looks enough, but the solve refuses the recording so far: {}",
+                    crate::error::chain(why)
                 )),
                 _ => Verdict::NotYet(
                     "The coverage looks enough: checking that the solve accepts it…".to_string(),
@@ -400,10 +402,10 @@ impl Session {
             .name("check-recording".into())
             .spawn(move || {
                 let result = crate::log::import(&path)
-                    .map_err(|e| e.to_string())
+                    .map_err(Refusal::Read)
                     .and_then(|log| {
                         crate::solve::check_ground(&log, &stage1, &Default::default())
-                            .map_err(|e| e.to_string())
+                            .map_err(Refusal::Solve)
                     });
                 let _ = tx.send(result);
             });
@@ -423,13 +425,22 @@ const RECHECK_SAMPLES: u64 = 400;
 enum Check {
     None,
     Running {
-        result: std::sync::mpsc::Receiver<Result<(), String>>,
+        result: std::sync::mpsc::Receiver<Result<(), Refusal>>,
         samples: u64,
     },
     Done {
-        result: Result<(), String>,
+        result: Result<(), Refusal>,
         samples: u64,
     },
+}
+
+/// Why the check refused the recording so far.
+#[derive(Debug, thiserror::Error)]
+enum Refusal {
+    #[error("the recording cannot be read back")]
+    Read(#[source] crate::log::LogError),
+    #[error(transparent)]
+    Solve(crate::solve::SolveError),
 }
 
 #[cfg(test)]

@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::error::Invalid;
 use crate::geometry::{Baselines, Fluxgates};
 
 /// Topic of the fluxgate samples.
@@ -31,24 +32,25 @@ pub const TOTAL_FIELD_RANGE_NT: std::ops::RangeInclusive<f64> = 1_000.0..=100_00
 
 /// The one rule for a total-field reading, wherever it comes from (the command line, the app,
 /// the ground log's topic): a finite number of nT in [`TOTAL_FIELD_RANGE_NT`].
-pub fn check_total_field_nt(value: f64) -> Result<f64, String> {
+pub fn check_total_field_nt(value: f64) -> Result<f64, Invalid> {
     if value.is_finite() && TOTAL_FIELD_RANGE_NT.contains(&value) {
         Ok(value)
     } else {
-        Err(format!(
+        Err(Invalid(format!(
             "a total field must be a number of nT between {:.0} and {:.0}, not {value}",
             TOTAL_FIELD_RANGE_NT.start(),
             TOTAL_FIELD_RANGE_NT.end()
-        ))
+        )))
     }
 }
 
 /// [`check_total_field_nt`] for typed text.
-pub fn parse_total_field_nt(text: &str) -> Result<f64, String> {
-    let value: f64 = text
-        .trim()
-        .parse()
-        .map_err(|_| format!("a total field must be a number of nT, not {text:?}"))?;
+pub fn parse_total_field_nt(text: &str) -> Result<f64, Invalid> {
+    let value: f64 = text.trim().parse().map_err(|_| {
+        Invalid(format!(
+            "a total field must be a number of nT, not {text:?}"
+        ))
+    })?;
     check_total_field_nt(value)
 }
 
@@ -145,10 +147,20 @@ impl Log {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum LogError {
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}")]
     Io {
         path: String,
         source: std::io::Error,
+    },
+    #[error("cannot write {path}")]
+    Write {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("cannot write {path} as MCAP")]
+    WriteMcap {
+        path: String,
+        source: ::mcap::McapError,
     },
     #[error("{path}: {reason}")]
     Invalid { path: String, reason: String },

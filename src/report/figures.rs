@@ -49,9 +49,9 @@ pub struct Figures {
 /// Why the figures could not be drawn (neither happens after a successful solve).
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
-    #[error("the flight samples of the report: {0}")]
+    #[error("the flight samples of the report")]
     Selection(#[source] SolveError),
-    #[error("the derivative filter of the coefficients: {0}")]
+    #[error("the derivative filter of the coefficients")]
     Filter(#[source] crate::coefficients::savgol::SavgolError),
 }
 

@@ -160,10 +160,16 @@ impl Truth {
     }
 
     /// Reads a truth file.
-    pub fn read(path: &Path) -> anyhow::Result<Truth> {
-        use anyhow::Context;
-        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-        serde_json::from_slice(&bytes).with_context(|| format!("parsing {}", path.display()))
+    pub fn read(path: &Path) -> Result<Truth, SimError> {
+        let shown = || path.display().to_string();
+        let bytes = std::fs::read(path).map_err(|source| SimError::Read {
+            path: shown(),
+            source,
+        })?;
+        serde_json::from_slice(&bytes).map_err(|source| SimError::Parse {
+            path: shown(),
+            source,
+        })
     }
 
     fn matrix(&self, i: usize) -> Matrix3<f64> {
@@ -471,14 +477,40 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
 }
 
 /// Simulates and writes the log (MCAP) and its truth file beside it; returns the truth path.
-pub fn write(settings: &Settings, out: &Path) -> anyhow::Result<PathBuf> {
-    use anyhow::Context;
+pub fn write(settings: &Settings, out: &Path) -> Result<PathBuf, SimError> {
     let (log, truth) = simulate(settings);
     let position_every = (settings.rate_hz / settings.gnss_rate_hz).round().max(1.0) as usize;
     crate::log::mcap::write(out, &log, position_every)?;
     let truth_file = truth_path(out);
-    let json = serde_json::to_vec(&truth).context("serialising the truth")?;
-    crate::fsutil::write_atomically(&truth_file, &json)
-        .with_context(|| format!("writing {}", truth_file.display()))?;
+    let json = serde_json::to_vec(&truth).map_err(SimError::Serialise)?;
+    crate::fsutil::write_atomically(&truth_file, &json).map_err(|source| SimError::Write {
+        path: truth_file.display().to_string(),
+        source,
+    })?;
     Ok(truth_file)
+}
+
+/// Why a simulated log or its truth could not be read or written.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SimError {
+    #[error("cannot read {path}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path} is not a truth file")]
+    Parse {
+        path: String,
+        source: serde_json::Error,
+    },
+    #[error("cannot write {path}")]
+    Write {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Log(#[from] crate::log::LogError),
+    #[error("the truth cannot be written as JSON")]
+    Serialise(#[source] serde_json::Error),
 }

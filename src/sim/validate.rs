@@ -32,7 +32,7 @@ pub fn validate(
     coefficients: &CoefficientFile,
     log: &Log,
     truth: &Truth,
-) -> Result<Validation, String> {
+) -> Result<Validation, crate::error::Invalid> {
     let tensor = truth
         .tensor
         .as_ref()
@@ -42,7 +42,8 @@ pub fn validate(
             "the truth has {} samples but the log {}: not the log's truth file",
             tensor.t_s.len(),
             log.t_s.len()
-        ));
+        )
+        .into());
     }
     let same_times = |a: Option<&f64>, b: Option<&f64>| match (a, b) {
         (Some(a), Some(b)) => (a - b).abs() < 1e-6,
@@ -62,7 +63,7 @@ pub fn validate(
     {
         return Err(
             "the truth file's times, kind (ground) or first reading differ from the log's: not the log's truth file"
-                .to_string(),
+                .into(),
         );
     }
     for c in Component::ALL {
@@ -74,9 +75,9 @@ pub fn validate(
                     c.name(),
                     v.len(),
                     log.t_s.len()
-                ));
+                ).into());
             }
-            None => return Err(format!("the truth file has no {} tensor", c.name())),
+            None => return Err(format!("the truth file has no {} tensor", c.name()).into()),
         }
     }
     let corrector = Corrector::new(coefficients).map_err(|e| e.to_string())?;

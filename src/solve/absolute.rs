@@ -11,6 +11,7 @@ use nalgebra::{DVector, Dyn, Matrix3, OMatrix, SVector, U9, Vector3};
 type Vector9<T> = SVector<T, 9>;
 use serde::Serialize;
 
+use super::FitError;
 use crate::geometry::Fluxgates;
 
 /// Axis scales of one fluxgate from its readings and the known total field.
@@ -87,14 +88,15 @@ pub fn fluxgate_scales(
     samples: &[Fluxgates],
     fluxgate: usize,
     total_field_nt: f64,
-) -> Result<FluxgateScales, String> {
+) -> Result<FluxgateScales, FitError> {
     crate::log::check_total_field_nt(total_field_nt)?;
     let t: Vec<Vector3<f64>> = samples.iter().map(|b| Vector3::from(b[fluxgate])).collect();
     if t.len() < 50 {
         return Err(format!(
             "{} samples cannot fix the ellipsoid of fluxgate {fluxgate}",
             t.len()
-        ));
+        )
+        .into());
     }
     let mean_norm = t.iter().map(|v| v.norm()).sum::<f64>() / t.len() as f64;
     let k = total_field_nt / mean_norm;
@@ -106,7 +108,7 @@ pub fn fluxgate_scales(
     let (problem, report) = LevenbergMarquardt::new().minimize(problem);
     if !report.termination.was_successful() {
         return Err(super::not_converged(
-            &format!("the ellipsoid fit of fluxgate {fluxgate}"),
+            format!("the ellipsoid fit of fluxgate {fluxgate}"),
             &report.termination,
         ));
     }
@@ -124,7 +126,7 @@ pub fn fluxgate_scales(
     if eig.min() <= eig.max() * 1e-10 {
         return Err(format!(
             "the rotation does not turn fluxgate {fluxgate} through enough orientations to fix its scales"
-        ));
+        ).into());
     }
     let l = problem.l();
     let c = l

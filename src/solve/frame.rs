@@ -22,6 +22,8 @@ use nalgebra::storage::Owned;
 use nalgebra::{DMatrix, DVector, Dyn, Matrix3, Rotation3, Vector3};
 use serde::Serialize;
 
+use super::FitError;
+
 /// Parameters: per reference fluxgate n (0 and 1), `A_n` (9, row-major), `o_n` (3), `tau_n`;
 /// then `b` (3).
 const PARAMS: usize = 29;
@@ -261,12 +263,13 @@ fn linear_start(samples: &[FrameSample]) -> Option<(Vector3<f64>, [Vector3<f64>;
 }
 
 /// Fits the reference fluxgates to `samples` (those with a valid attitude).
-pub fn fit(samples: &[FrameSample], scale: Scale) -> Result<FrameFit, String> {
+pub fn fit(samples: &[FrameSample], scale: Scale) -> Result<FrameFit, FitError> {
     if samples.len() < 200 {
         return Err(format!(
             "{} samples with a valid attitude cannot fix the reference fluxgates' frames",
             samples.len()
-        ));
+        )
+        .into());
     }
     let step = samples.len().div_ceil(MAX_SAMPLES).max(1);
     let used: Vec<FrameSample> = samples.iter().step_by(step).copied().collect();

@@ -18,6 +18,7 @@
 use nalgebra::{DMatrix, DVector, Matrix3};
 use serde::Serialize;
 
+use super::FitError;
 use super::frame::FrameFit;
 use super::invariant::{self, InvariantFit, Model, PRIOR_SIGMA};
 use super::stage2::{GroundSamples, OffsetChange};
@@ -219,7 +220,7 @@ pub fn from_frame(
     samples: &GroundSamples,
     frame: FrameFit,
     common_sigma: f64,
-) -> Result<MixingFit, String> {
+) -> Result<MixingFit, FitError> {
     let inverse = [0, 1].map(|n| frame.a(n).try_inverse());
     let [Some(fx), Some(fz)] = inverse else {
         return Err("a reference fluxgate's fitted matrix is singular".into());
@@ -341,7 +342,7 @@ pub fn fit(
     p: &[f64; 6],
     curl_weight: f64,
     common_sigma: f64,
-) -> Result<MixingFit, String> {
+) -> Result<MixingFit, FitError> {
     let mean_p = p.iter().sum::<f64>() / 6.0;
     let relative = p.map(|v| v / mean_p);
     let prior = Mixing::from_scales(&relative).matrices();

@@ -20,6 +20,7 @@ use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
 use nalgebra::storage::Owned;
 use nalgebra::{DMatrix, DVector, Dyn, Matrix3};
 
+use super::FitError;
 use crate::geometry::{self, Component};
 
 /// Prior standard deviation of each of the model's terms about its prior value.
@@ -342,11 +343,11 @@ pub fn fit(
     samples: &Samples,
     curl_weight: f64,
     noise_nt_m: f64,
-) -> Result<InvariantFit, String> {
+) -> Result<InvariantFit, FitError> {
     let g = samples.g_mid;
     let n = g.len();
     if n < 50 {
-        return Err(format!("{n} samples cannot determine the ground model"));
+        return Err(format!("{n} samples cannot determine the ground model").into());
     }
     let nq = model.q_len();
     let start_q = model.start();
@@ -433,7 +434,7 @@ pub fn fit(
         return Err(format!(
             "the invariants do not fit the model with sensible scales (one went to {:.3}): C_T varies for another reason than the scales; the instrument was likely not turned about its centre, or a source moved",
             q[far]
-        ));
+        ).into());
     }
     let beta = problem.beta();
     let maps = model.maps(&q);

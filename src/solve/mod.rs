@@ -24,12 +24,38 @@ use crate::progress::{self, Cancel, Progress};
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum SolveError {
+    /// What the data lack, in the stage's words.
     #[error("{0}")]
     Unsolvable(String),
+    /// A fit in the stage on the log at `place` gave nothing.
+    #[error("{place}")]
+    Fit {
+        place: String,
+        #[source]
+        source: FitError,
+    },
     #[error("bad settings: {0}")]
     Settings(String),
+    /// The coefficients' derivative filter cannot be built.
+    #[error("bad settings: the derivative filter")]
+    Filter(#[from] crate::coefficients::savgol::SavgolError),
     #[error("cancelled")]
     Cancelled,
+}
+
+impl SolveError {
+    /// A fit on the log at `place` gave nothing.
+    pub(crate) fn fit(place: impl std::fmt::Display, source: FitError) -> SolveError {
+        let place = place.to_string();
+        SolveError::Fit {
+            place: if place.is_empty() {
+                "the log".to_string()
+            } else {
+                place
+            },
+            source,
+        }
+    }
 }
 
 /// White noise of the six components, estimated from fourth differences of consecutive samples
@@ -229,19 +255,64 @@ pub(crate) fn test_components() -> Vec<[f64; 6]> {
 /// rest behind a "Details" expander; the terminal prints it all.
 pub const DETAILS: &str = " [details: ";
 
-/// Why a Levenberg-Marquardt fit stopped without converging, in words, with the solver's own
-/// reason as the detail.
-pub(crate) fn not_converged(what: &str, why: &levenberg_marquardt::TerminationReason) -> String {
+/// Why a fit inside a stage gave nothing. The stage says where ([`SolveError::Fit`]) or keeps
+/// a weaker model with the words as a warning.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum FitError {
+    /// The data do not determine what is fitted; the words say what they lack.
+    #[error("{0}")]
+    Undetermined(String),
+    /// A reading it was given breaks its rule.
+    #[error(transparent)]
+    Input(#[from] crate::error::Invalid),
+    /// The Levenberg-Marquardt iteration of `what` stopped before it converged.
+    /// `words` say why in plain words, `termination` is the solver's own reason.
+    #[error(
+        "{what} did not settle: {words}; record a rotation through more orientations, with the instrument still between turns{details}Levenberg-Marquardt {termination}]",
+        details = DETAILS
+    )]
+    NotConverged {
+        what: String,
+        words: &'static str,
+        termination: String,
+    },
+}
+
+impl From<String> for FitError {
+    fn from(words: String) -> FitError {
+        FitError::Undetermined(words)
+    }
+}
+
+impl From<&str> for FitError {
+    fn from(words: &str) -> FitError {
+        FitError::Undetermined(words.to_string())
+    }
+}
+
+/// Why an iteration stopped, in words.
+fn settle_words(why: &levenberg_marquardt::TerminationReason) -> &'static str {
     use levenberg_marquardt::TerminationReason as T;
-    let words = match why {
+    match why {
         T::LostPatience => "it ran out of steps before it settled",
         T::NoImprovementPossible(_) => "no step improved it any further",
         T::Numerical(_) | T::User(_) => "a number in it went out of range",
         _ => "the data do not determine it",
-    };
-    format!(
-        "{what} did not settle: {words}; record a rotation through more orientations, with the instrument still between turns{DETAILS}Levenberg-Marquardt {why:?}]"
-    )
+    }
+}
+
+/// Why a Levenberg-Marquardt fit stopped without converging, in words, with the solver's own
+/// reason as the detail.
+pub(crate) fn not_converged(
+    what: impl Into<String>,
+    why: &levenberg_marquardt::TerminationReason,
+) -> FitError {
+    FitError::NotConverged {
+        what: what.into(),
+        words: settle_words(why),
+        termination: format!("{why:?}"),
+    }
 }
 
 /// Settings of both stages.
@@ -309,7 +380,7 @@ fn full_tensor_stage(
     s2: &stage2::Stage2,
     settings: &stage2::Settings,
     baseline_sigma: f64,
-) -> Result<full_tensor::MixingFit, String> {
+) -> Result<full_tensor::MixingFit, FitError> {
     if let Some(m) = &s2.ahrs {
         return Ok(m.clone());
     }
@@ -320,7 +391,7 @@ fn full_tensor_stage(
         return Err(format!(
             "the ground rotation does not determine the cross-axis terms (an off-diagonal term's uncertainty is {:.0} % of its prior); rotate through more orientations",
             100.0 * worst
-        ));
+        ).into());
     }
     Ok(fit)
 }
@@ -388,7 +459,7 @@ fn ground_model(
         match full_tensor_stage(s2, settings, baseline_sigma) {
             Ok(fit) => Some(fit),
             Err(why) if model == stage2::GroundModel::FullTensor => {
-                return Err(SolveError::Unsolvable(format!("{where_}: {why}")));
+                return Err(SolveError::fit(&where_, why));
             }
             Err(why) => {
                 model_warnings.push(format!("kept the scale-only ground model: {why}"));

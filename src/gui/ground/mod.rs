@@ -66,7 +66,7 @@ impl Emulator {
                     let _ = announce_tx.try_send(Ok((path.to_string(), site_field)));
                 };
                 if let Err(e) = emulator::run(&mut stream, &options, &thread_stop, &mut announce) {
-                    let _ = tx.try_send(Err(e));
+                    let _ = tx.try_send(Err(crate::error::chain(&e)));
                 }
             });
         match thread {
@@ -273,9 +273,10 @@ impl App {
         label: &str,
         emulator: Option<Emulator>,
     ) -> Result<(), String> {
-        let reader = Reader::start(device, self.settings.baud).map_err(|e| e.to_string())?;
+        let reader =
+            Reader::start(device, self.settings.baud).map_err(|e| crate::error::chain(&e))?;
         let session = Session::new(label, self.ground.coefficients.as_ref().map(|(c, _)| c))
-            .map_err(|e| format!("{e:#}"))?;
+            .map_err(|e| crate::error::chain(&e))?;
         let ctx = ctx.clone();
         let live = LiveLink::start(reader, session, move || ctx.request_repaint())
             .map_err(|e| format!("cannot start the session thread: {e}"))?;

@@ -47,7 +47,8 @@ fn run(
     progress: &dyn crate::progress::Progress,
     cancel: &crate::progress::Cancel,
 ) -> Result<SolveResult, String> {
-    let mut ground = log::import_with(&inputs.ground, progress).map_err(|e| e.to_string())?;
+    let mut ground =
+        log::import_with(&inputs.ground, progress).map_err(|e| crate::error::chain(&e))?;
     ground.baselines_when_missing(inputs.no_info_baselines);
     let mut settings = solve::Settings::default();
     settings.stage1.selection = inputs.selection.clone();
@@ -55,10 +56,10 @@ fn run(
     settings.stage2.total_field_nt = inputs.total_field_nt;
     let flight = &inputs.flight;
     let cal = solve::calibrate(flight, &ground, &settings, progress, cancel)
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| crate::error::chain(&e))?;
     progress.phase("the figures", 0);
     let figures = report::Figures::new(flight, &ground, &cal, &inputs.selection)
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| crate::error::chain(&e))?;
     Ok(SolveResult {
         cal,
         flight: flight.source.clone(),
@@ -352,7 +353,7 @@ impl App {
                 }
                 self.solve.opened = Some((file, path));
             }
-            Err(e) => self.fail(Tab::Solve, format!("{e}")),
+            Err(e) => self.fail(Tab::Solve, crate::error::chain(&e)),
         }
     }
 

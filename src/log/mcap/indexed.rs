@@ -98,7 +98,7 @@ fn unpack<'a>(
     buf: &'a [u8],
     plain: &'a mut Vec<u8>,
     zstd: &mut zstd::bulk::Decompressor<'static>,
-) -> Result<&'a [u8], String> {
+) -> Result<&'a [u8], crate::error::Invalid> {
     if buf.len() < 9 || buf[0] != 0x06 {
         return Err("not a chunk record".into());
     }
@@ -116,7 +116,8 @@ fn unpack<'a>(
             "it claims {} bytes uncompressed from {}, more than any log holds",
             header.uncompressed_size,
             data.len()
-        ));
+        )
+        .into());
     }
     let size = usize::try_from(header.uncompressed_size).map_err(|_| "too large")?;
     let records: &[u8] = match header.compression.as_str() {
@@ -144,14 +145,17 @@ fn unpack<'a>(
                 .map_err(|e| format!("lz4: {e}"))?;
             plain
         }
-        other => return Err(format!("compression {other:?}, which gradcal cannot read")),
+        other => {
+            return Err(format!("compression {other:?}, which gradcal cannot read").into());
+        }
     };
     if records.len() as u64 != header.uncompressed_size {
         return Err(format!(
             "{} bytes uncompressed where it says {}",
             records.len(),
             header.uncompressed_size
-        ));
+        )
+        .into());
     }
     if header.uncompressed_crc != 0 && crc32fast::hash(records) != header.uncompressed_crc {
         return Err("its CRC does not match: damaged".into());
@@ -216,7 +220,7 @@ fn read_chunks<'p>(
             }
             Err(why) => {
                 lost += 1;
-                collector.raw.warnings.push(chunk_lost(path, index, &why));
+                collector.raw.warnings.push(chunk_lost(path, index, &why.0));
             }
         }
         let (bar, done) = progress;

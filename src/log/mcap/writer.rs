@@ -151,8 +151,11 @@ impl<W: Write + Seek> McapLogWriter<W> {
 /// Writes a whole log to `path` as MCAP (used for simulated logs); position goes with every
 /// `position_every`-th sample, as a GNSS receiver slower than the fluxgates would give it.
 pub fn write(path: &Path, log: &Log, position_every: usize) -> Result<(), LogError> {
-    let fail = |e: mcap::McapError| LogError::invalid(path, format!("writing MCAP: {e}"));
-    let file = std::fs::File::create(path).map_err(|source| LogError::Io {
+    let fail = |source: mcap::McapError| LogError::WriteMcap {
+        path: path.display().to_string(),
+        source,
+    };
+    let file = std::fs::File::create(path).map_err(|source| LogError::Write {
         path: path.display().to_string(),
         source,
     })?;
@@ -186,7 +189,7 @@ pub fn write(path: &Path, log: &Log, position_every: usize) -> Result<(), LogErr
         seq += 1;
     }
     let mut inner = w.finish().map_err(fail)?;
-    inner.flush().map_err(|source| LogError::Io {
+    inner.flush().map_err(|source| LogError::Write {
         path: path.display().to_string(),
         source,
     })

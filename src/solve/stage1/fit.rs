@@ -187,8 +187,7 @@ pub(super) fn figures(
     t0: f64,
     block_s: f64,
 ) -> Result<Figures, SolveError> {
-    let corrector =
-        Corrector::new(coefficients).map_err(|e| SolveError::Settings(e.to_string()))?;
+    let corrector = Corrector::new(coefficients)?;
     let baselines = log.info.baselines();
     let t_end = log.t_s.last().copied().unwrap_or(t0);
     let n_blocks = (((t_end - t0) / block_s).floor().max(0.0) as usize) + 1;

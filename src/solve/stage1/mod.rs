@@ -338,8 +338,7 @@ fn fit_pass(
     selection: &str,
     warnings: &mut Vec<String>,
 ) -> Result<Pass, SolveError> {
-    let sg = SavitzkyGolay::new(settings.window, settings.polyorder, log.sample_rate_hz)
-        .map_err(|e| SolveError::Settings(e.to_string()))?;
+    let sg = SavitzkyGolay::new(settings.window, settings.polyorder, log.sample_rate_hz)?;
     let baselines = log.info.baselines();
     let hmax = settings.max_order;
     let nf = features(hmax);

@@ -13,11 +13,11 @@
 use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
 
-use super::SolveError;
 use super::absolute::{self, FluxgateScales};
 use super::frame::{self, FrameSample};
 use super::full_tensor::{self, MixingFit};
 use super::invariant::{self, InvariantFit, Model};
+use super::{FitError, SolveError};
 use crate::coefficients::CoefficientFile;
 use crate::coefficients::apply::Corrector;
 use crate::geometry::{self, Component};
@@ -270,7 +270,7 @@ pub fn collect_samples(
     log: &Log,
     stage1: &CoefficientFile,
     corrector: &Corrector,
-) -> Result<GroundSamples, String> {
+) -> Result<GroundSamples, FitError> {
     let half = corrector.margin().max(1);
     let baselines = stage1.baselines();
     let mut out = GroundSamples {
@@ -350,7 +350,7 @@ pub fn check_total_field(
     f_sigma: f64,
     mean_axis_scale: f64,
     settings: &Settings,
-) -> Result<CommonScale, String> {
+) -> Result<CommonScale, FitError> {
     let implied = f / mean_axis_scale;
     let tolerance = settings.fluxgate_scale_sd / 12f64.sqrt();
     let sd = implied * tolerance.hypot(f_sigma / f);
@@ -358,7 +358,7 @@ pub fn check_total_field(
         return Err(format!(
             "the total field given, {f:.1} nT, disagrees with the fluxgates: with their axis scales within {:.2} % of 1 they imply {implied:.0} +- {sd:.0} nT at the rotation point; check the reading (a digit dropped or swapped?) or give none",
             100.0 * settings.fluxgate_scale_sd
-        ));
+        ).into());
     }
     Ok(CommonScale {
         source: "total-field",
@@ -399,7 +399,7 @@ pub fn solve(
     cancel: &Cancel,
 ) -> Result<Stage2, SolveError> {
     let where_ = log.source.display();
-    let corrector = Corrector::new(stage1).map_err(|e| SolveError::Settings(e.to_string()))?;
+    let corrector = Corrector::new(stage1)?;
     if (log.sample_rate_hz / stage1.sample_rate_hz - 1.0).abs() > 0.01 {
         return Err(SolveError::Unsolvable(format!(
             "{where_} is sampled at {:.3} Hz but the flight at {:.3} Hz; the derivative terms need the same rate",
@@ -407,8 +407,8 @@ pub fn solve(
         )));
     }
     step(progress, 1, "the ground samples");
-    let samples = collect_samples(log, stage1, &corrector)
-        .map_err(|e| SolveError::Unsolvable(format!("{where_}: {e}")))?;
+    let samples =
+        collect_samples(log, stage1, &corrector).map_err(|e| SolveError::fit(&where_, e))?;
     let g = &samples.g_mid;
     let n = g.len();
     if n < settings.min_samples {
@@ -485,7 +485,7 @@ pub fn solve(
         None => None,
         Some(Ok(m)) => Some(m),
         Some(Err(AhrsFailure::Refuse(why))) => {
-            return Err(SolveError::Unsolvable(format!("{where_}: {why}")));
+            return Err(SolveError::fit(&where_, why));
         }
         Some(Err(AhrsFailure::Unusable(why))) => {
             warnings.push(format!(
@@ -502,7 +502,7 @@ pub fn solve(
     let invariant = match (fitted, &ahrs) {
         (Ok(f), _) => Some(f),
         (Err(reason), None) => {
-            return Err(SolveError::Unsolvable(format!("{where_}: {reason}")));
+            return Err(SolveError::fit(&where_, reason));
         }
         (Err(reason), Some(_)) => {
             warnings.push(format!(
@@ -548,7 +548,7 @@ pub fn solve(
     };
     let chosen = source
         .choose(&samples, settings, &mut warnings)
-        .map_err(|e| SolveError::Unsolvable(format!("{where_}: {e}")))?;
+        .map_err(|e| SolveError::fit(&where_, e))?;
     let g = &samples.g_mid;
     let corrected: Vec<[f64; 6]> = match (&ahrs, &invariant) {
         (Some((m, _)), _) => g

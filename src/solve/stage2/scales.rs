@@ -13,9 +13,9 @@ pub(super) const MAX_ATTITUDE_NOISE_DEG: f64 = 3.0;
 #[derive(Debug)]
 pub(super) enum AhrsFailure {
     /// The attitude cannot be used (warning; the invariants take over).
-    Unusable(String),
+    Unusable(FitError),
     /// The data contradict something the operator gave (an error whatever the model).
-    Refuse(String),
+    Refuse(FitError),
 }
 
 /// Largest difference of a reference fluxgate's fitted matrix from the identity that is still
@@ -39,13 +39,13 @@ pub(super) fn ahrs_model(
         },
     };
     let fit = frame::fit(&samples.frame, scale).map_err(|why| {
-        AhrsFailure::Unusable(format!("the attitude could not fix the frame ({why})"))
+        AhrsFailure::Unusable(format!("the attitude could not fix the frame ({why})").into())
     })?;
     if fit.attitude_noise_deg.is_nan() || fit.attitude_noise_deg > MAX_ATTITUDE_NOISE_DEG {
         return Err(AhrsFailure::Unusable(format!(
             "the attitude disagrees with the fluxgates by {:.1} degrees rms (an AHRS not fixed to the gradiometer, or not working?) and is not used",
             fit.attitude_noise_deg
-        )));
+        ).into()));
     }
     if !fit
         .matrix
@@ -55,7 +55,7 @@ pub(super) fn ahrs_model(
         .all(|v| v.is_finite())
     {
         return Err(AhrsFailure::Unusable(
-            "the fit of the reference fluxgates against the attitude gave no number".to_string(),
+            "the fit of the reference fluxgates against the attitude gave no number".into(),
         ));
     }
     let deviation = [0, 1]
@@ -67,7 +67,7 @@ pub(super) fn ahrs_model(
             "the AHRS's axes are not the gradiometer's (a reference fluxgate's matrix against them is {:.0} % off the identity, as if the AHRS were mounted turned by some {:.0} degrees; SPEC.md takes the AHRS body frame as the instrument frame) and the attitude is not used",
             100.0 * deviation,
             deviation.to_degrees()
-        )));
+        ).into()));
     }
     let common = match total_field_nt {
         Some(f) => {
@@ -96,7 +96,7 @@ pub(super) fn ellipsoid_scales(
     log: &Log,
     samples: &GroundSamples,
     f: f64,
-) -> Result<Vec<FluxgateScales>, String> {
+) -> Result<Vec<FluxgateScales>, FitError> {
     let b: Vec<_> = samples.index.iter().map(|&i| log.b_nt[i]).collect();
     [0, 1]
         .map(|fluxgate| absolute::fluxgate_scales(&b, fluxgate, f))
@@ -120,7 +120,7 @@ pub(super) struct ScaleSource<'a> {
     pub(super) ahrs: Option<&'a (MixingFit, CommonScale)>,
     pub(super) invariant: Option<&'a InvariantFit>,
     pub(super) invariant_scales: &'a [Scale],
-    pub(super) ellipsoids: Option<Result<Vec<FluxgateScales>, String>>,
+    pub(super) ellipsoids: Option<Result<Vec<FluxgateScales>, FitError>>,
     pub(super) total_field_nt: Option<f64>,
     pub(super) f_sigma: f64,
     pub(super) baseline_sigma: f64,
@@ -133,7 +133,7 @@ impl ScaleSource<'_> {
         samples: &GroundSamples,
         settings: &Settings,
         warnings: &mut Vec<String>,
-    ) -> Result<Chosen, String> {
+    ) -> Result<Chosen, FitError> {
         let invariant_offsets = self.invariant.map(|f| {
             let p: [f64; 6] = std::array::from_fn(|i| self.invariant_scales[i].p);
             offset_changes(f, &p)

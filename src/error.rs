@@ -1,0 +1,68 @@
+//! How the library says what went wrong, one way everywhere.
+//!
+//! - Each module that can fail has its own `thiserror` enum (`LogError`, `CoefficientError`,
+//!   `SolveError`, `LinkError`, ...); a check of one value against its rule gives [`Invalid`].
+//! - A variant that wraps another error keeps it as its `#[source]` and does not repeat its
+//!   words: the outer error says where or what, the source says why.
+//! - Only the edges (`cli`, `terminal`, `gui`) use `anyhow`; they print an error with its
+//!   sources as one line, `outer: inner: innermost` (`{:#}` of an `anyhow::Error`, or
+//!   [`chain`]), so nothing is said twice and nothing is lost.
+//!
+//! `tests/layers.rs` checks that no library module returns `Result<_, String>` or uses
+//! `anyhow`.
+
+/// A value that breaks the rule it was checked against; the words name the rule and the value.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct Invalid(pub String);
+
+impl Invalid {
+    /// The same value's error under a name: `"{what}: {rule}"`.
+    pub fn within(self, what: impl std::fmt::Display) -> Invalid {
+        Invalid(format!("{what}: {}", self.0))
+    }
+}
+
+impl From<String> for Invalid {
+    fn from(words: String) -> Invalid {
+        Invalid(words)
+    }
+}
+
+impl From<&str> for Invalid {
+    fn from(words: &str) -> Invalid {
+        Invalid(words.to_string())
+    }
+}
+
+/// An error and its sources as one line, `outer: inner: innermost`, the way the command line
+/// prints them.
+pub fn chain(error: &dyn std::error::Error) -> String {
+    let mut line = error.to_string();
+    let mut source = error.source();
+    while let Some(e) = source {
+        line.push_str(": ");
+        line.push_str(&e.to_string());
+        source = e.source();
+    }
+    line
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("reading x.mcap")]
+    struct Outer(#[source] std::io::Error);
+
+    #[test]
+    fn a_chain_says_each_part_once_as_the_command_line_does() {
+        let e = Outer(std::io::Error::new(std::io::ErrorKind::NotFound, "gone"));
+        assert_eq!(chain(&e), "reading x.mcap: gone");
+        assert_eq!(
+            format!("{:#}", anyhow::Error::new(e)),
+            "reading x.mcap: gone"
+        );
+    }
+}
