@@ -799,7 +799,15 @@ fn mistyped_command_lines_are_usage_errors_and_nothing_is_written() {
     // A file that is not there: the reason once, after the file's name.
     fails_with(
         d,
-        &["--batch", "--flight", "absent.mcap", "--ground", g, "--out", o],
+        &[
+            "--batch",
+            "--flight",
+            "absent.mcap",
+            "--ground",
+            g,
+            "--out",
+            o,
+        ],
         &["importing the flight log: cannot read absent.mcap: No such file"],
     );
     // Batch options without --batch do not open the window.

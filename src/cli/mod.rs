@@ -2,7 +2,7 @@
 //! report), `apply`, `simulate`, `validate`, `emulate` and `record`. Parsing is clap; each
 //! command calls into the library and returns an error for `main` to print. Here: the
 //! arguments, the dispatch and what the commands share; `batch.rs` is the batch job and its
-//! printed tables, `commands.rs` `apply` and `simulate`.
+//! printed tables, `commands.rs` `apply` and `simulate`, `values.rs` the numbers' ranges.
 
 mod batch;
 mod commands;
@@ -10,6 +10,10 @@ mod commands;
 pub use batch::report;
 use batch::{batch, validation_data, validation_table};
 use commands::{apply, simulate};
+mod values;
+use values::{
+    altitude_m, baseline_m, baseline_sd_mm, fraction, rate_hz, scale_sd, seconds, share, speed,
+};
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -112,72 +116,6 @@ pub struct BatchArgs {
         conflicts_with = "stage1_only"
     )]
     pub report: Option<PathBuf>,
-}
-
-/// A number between `min` (excluded when `open`) and `max`, for clap.
-fn number_in(text: &str, min: f64, open: bool, max: f64, what: &str) -> Result<f64, String> {
-    let v: f64 = text
-        .trim()
-        .parse()
-        .map_err(|_| format!("{text:?} is not a number"))?;
-    let above = if open { v > min } else { v >= min };
-    if v.is_finite() && above && v <= max {
-        Ok(v)
-    } else {
-        let low = if open { "above" } else { "at least" };
-        Err(format!(
-            "{what} must be {low} {min} and at most {max}, got {text}"
-        ))
-    }
-}
-
-/// A probability or share: 0 to 1.
-fn share(text: &str) -> Result<f64, String> {
-    number_in(text, 0.0, false, 1.0, "a fraction")
-}
-
-/// A duration, s: above 0, at most a year.
-fn seconds(text: &str) -> Result<f64, String> {
-    number_in(text, 0.0, true, 3.2e7, "a duration in seconds")
-}
-
-/// A sample rate, Hz: above 0, at most 10 kHz.
-fn rate_hz(text: &str) -> Result<f64, String> {
-    number_in(text, 0.0, true, 10_000.0, "a rate in Hz")
-}
-
-/// A speed-up: above 0, at most 1000 times real time.
-fn speed(text: &str) -> Result<f64, String> {
-    number_in(text, 0.0, true, 1000.0, "a speed")
-}
-
-/// An altitude, m: -500 to 20,000.
-fn altitude_m(text: &str) -> Result<f64, String> {
-    number_in(text, -500.0, false, 20_000.0, "an altitude in m")
-}
-
-/// A relative uncertainty: above 0, at most 1.
-fn fraction(text: &str) -> Result<f64, String> {
-    number_in(text, 0.0, true, 1.0, "a relative uncertainty")
-}
-
-/// A fluxgate axis's scale tolerance: above 0, at most 10 %.
-fn scale_sd(text: &str) -> Result<f64, String> {
-    number_in(text, 0.0, true, 0.1, "a scale tolerance")
-}
-
-/// A baseline, m (the one rule of [`crate::geometry::check_baseline_m`]).
-fn baseline_m(text: &str) -> Result<f64, String> {
-    let v: f64 = text
-        .trim()
-        .parse()
-        .map_err(|_| format!("{text:?} is not a number"))?;
-    crate::geometry::check_baseline_m(v).map_err(|e| e.0)
-}
-
-/// A baseline's uncertainty, mm: 0 to 10.
-fn baseline_sd_mm(text: &str) -> Result<f64, String> {
-    number_in(text, 0.0, false, 10.0, "a baseline uncertainty in mm")
 }
 
 /// The `--ground-model` choices.

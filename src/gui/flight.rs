@@ -244,6 +244,26 @@ impl App {
 
     pub(super) fn flight_ui(&mut self, ui: &mut egui::Ui) {
         let ctx = ui.ctx().clone();
+        self.open_flight_ui(ui, &ctx);
+        let Some(data) = &self.flight.data else {
+            ui.label(
+                "No flight log yet: open the high-altitude rectangle flight (MCAP or CSV) above.",
+            );
+            return;
+        };
+        summary_ui(ui, data);
+        let log = data.log.clone();
+        let duration = log.t_s.last().unwrap_or(&0.0) - data.t0;
+        ui.separator();
+        let runs = self.selection_ui(ui, duration);
+        self.stage1_ui(ui, &ctx, &log);
+        if let Some(data) = &self.flight.data {
+            plots_ui(ui, data, runs.as_ref());
+        }
+    }
+
+    /// The flight log's path field, its Open button and the import's progress.
+    fn open_flight_ui(&mut self, ui: &mut egui::Ui, ctx: &egui::Context) {
         let open_key = self.take_key(keys::OPEN_FLIGHT);
         ui.heading("High-altitude flight log (stage 1)");
         let folder = self.settings.flight_folder.clone();
@@ -261,43 +281,16 @@ impl App {
             )
             .clicked();
         if (open || open_key || picked.is_some()) && !importing {
-            self.open_flight(&ctx);
+            self.open_flight(ctx);
         }
         if let Some(job) = &self.flight.job {
             job.show(ui, "importing");
         }
-        let Some(data) = &self.flight.data else {
-            ui.label(
-                "No flight log yet: open the high-altitude rectangle flight (MCAP or CSV) above.",
-            );
-            return;
-        };
-        let log = data.log.clone();
-        let duration = log.t_s.last().unwrap_or(&0.0) - data.t0;
-        ui.label(format!(
-            "{}: {} samples, {:.0} s, {:.1} Hz, instrument {}{}",
-            log.source.display(),
-            log.t_s.len(),
-            duration,
-            log.sample_rate_hz,
-            if log.info.serial.is_empty() {
-                "?"
-            } else {
-                &log.info.serial
-            },
-            if data.baselines_from_settings {
-                format!(
-                    " (no instrument info: baselines {:.3}/{:.3} m from the settings)",
-                    log.info.baseline_x_m, log.info.baseline_z_m
-                )
-            } else {
-                String::new()
-            }
-        ));
-        for w in &log.warnings {
-            ui.colored_label(ui.visuals().warn_fg_color, format!("Warning: {w}"));
-        }
-        ui.separator();
+    }
+
+    /// Which samples stage 1 uses (by altitude or a time range in `0..=duration` s), and what
+    /// that selects; returns the selected runs.
+    fn selection_ui(&mut self, ui: &mut egui::Ui, duration: f64) -> Option<Used> {
         ui.horizontal(|ui| {
             ui.label("Samples used for stage 1:");
             ui.radio_value(&mut self.flight.automatic, true, "Automatic (by altitude)");
@@ -332,11 +325,19 @@ impl App {
                 super::message(ui, &format!("Warning: {w}"), ui.visuals().warn_fg_color);
             }
         }
+        runs
+    }
+
+    /// Solve stage 1 alone, for the live C_T of screen 1.
+    fn stage1_ui(&mut self, ui: &mut egui::Ui, ctx: &egui::Context, log: &Arc<Log>) {
         let running = self.flight.stage1_job.is_some();
         ui.horizontal(|ui| {
             if ui
-                .add_enabled(!running, egui::Button::new("Solve stage 1 now (for the live C_T)"))
-                .on_hover_text("stage 1 alone, so the rotation guide can show C_T and the predicted uncertainty")
+                .add_enabled(
+                    !running,
+                    egui::Button::new("Solve stage 1 now (for the live C_T)"),
+                )
+                .on_hover_text(STAGE1_ALONE)
                 .clicked()
             {
                 let settings = stage1::Settings {
@@ -344,87 +345,124 @@ impl App {
                     ..Default::default()
                 };
                 let log = log.clone();
-                self.flight.stage1_job = Some(Job::spawn("stage1", &ctx, move |progress, cancel| {
-                    stage1::solve(&log, &settings, progress, cancel).map_err(|e| crate::error::chain(&e))
-                }));
+                self.flight.stage1_job =
+                    Some(Job::spawn("stage1", ctx, move |progress, cancel| {
+                        stage1::solve(&log, &settings, progress, cancel)
+                            .map_err(|e| crate::error::chain(&e))
+                    }));
             }
             if let Some(job) = &self.flight.stage1_job {
                 ui.spinner();
                 ui.label(job.progress().0);
             }
         });
-        let Some(data) = &self.flight.data else {
-            return;
-        };
-        let used = Color32::from_rgba_unmultiplied(0, 140, 60, 60);
-        let spans = |p: &mut egui_plot::PlotUi| {
-            if let Some(u) = &runs {
-                for (i, (a, b)) in u.runs.iter().take(50).enumerate() {
-                    p.span(
-                        egui_plot::Span::new(if i == 0 { "used" } else { "" }, *a..=*b).fill(used),
-                    );
-                }
+    }
+}
+
+/// The log's name and size, its instrument, and its warnings.
+fn summary_ui(ui: &mut egui::Ui, data: &FlightData) {
+    let log = &data.log;
+    let duration = log.t_s.last().unwrap_or(&0.0) - data.t0;
+    ui.label(format!(
+        "{}: {} samples, {:.0} s, {:.1} Hz, instrument {}{}",
+        log.source.display(),
+        log.t_s.len(),
+        duration,
+        log.sample_rate_hz,
+        if log.info.serial.is_empty() {
+            "?"
+        } else {
+            &log.info.serial
+        },
+        if data.baselines_from_settings {
+            format!(
+                " (no instrument info: baselines {:.3}/{:.3} m from the settings)",
+                log.info.baseline_x_m, log.info.baseline_z_m
+            )
+        } else {
+            String::new()
+        }
+    ));
+    for w in &log.warnings {
+        ui.colored_label(ui.visuals().warn_fg_color, format!("Warning: {w}"));
+    }
+}
+
+const STAGE1_ALONE: &str =
+    "stage 1 alone, so the rotation guide can show C_T and the predicted uncertainty";
+
+const NO_POSITION: &str = "No position topic: no altitude or track. Pick a time range to leave out the climb and descent.";
+
+/// Altitude and track with the used samples shaded, and the raw components.
+fn plots_ui(ui: &mut egui::Ui, data: &FlightData, runs: Option<&Used>) {
+    let used = Color32::from_rgba_unmultiplied(0, 140, 60, 60);
+    let spans = |p: &mut egui_plot::PlotUi| {
+        if let Some(u) = runs {
+            for (i, (a, b)) in u.runs.iter().take(50).enumerate() {
+                p.span(egui_plot::Span::new(if i == 0 { "used" } else { "" }, *a..=*b).fill(used));
             }
-        };
-        // Both rows of plots on screen when the window allows: a share of the scrolled view's
-        // height (not of what is left below the cursor, which changes as it scrolls).
-        let height = ((ui.clip_rect().height() - 330.0) / 2.0).clamp(150.0, 320.0);
-        ui.columns(2, |cols| {
-            if data.altitude.is_empty() {
-                cols[0].label("No position topic: no altitude or track. Pick a time range to leave out the climb and descent.");
-            } else {
-                cols[0].label("Altitude (green: samples used)");
-                egui_plot::Plot::new("altitude").y_axis_min_width(80.0)
+        }
+    };
+    // Both rows of plots on screen when the window allows: a share of the scrolled view's
+    // height (not of what is left below the cursor, which changes as it scrolls).
+    let height = ((ui.clip_rect().height() - 330.0) / 2.0).clamp(150.0, 320.0);
+    ui.columns(2, |cols| {
+        if data.altitude.is_empty() {
+            cols[0].label(NO_POSITION);
+        } else {
+            cols[0].label("Altitude (green: samples used)");
+            egui_plot::Plot::new("altitude")
+                .y_axis_min_width(80.0)
                 .x_grid_spacer(plot::grid_1_2_5)
                 .y_grid_spacer(plot::grid_1_2_5)
-                    .height(height)
-                    .allow_scroll(false)
-                    .x_axis_label("time since start, s")
-                    .y_axis_label("altitude, m")
-                    .show(&mut cols[0], |p| {
-                        spans(p);
-                        plot::lines(p, "altitude", plot::COMPONENT_COLORS[0], &data.altitude);
-                    });
-                cols[1].label("Track");
-                // A degree of longitude is cos(latitude) of one of latitude.
-                let lat = data.track.first().map_or(0.0, |p| p[1]);
-                egui_plot::Plot::new("track").y_axis_min_width(80.0)
+                .height(height)
+                .allow_scroll(false)
+                .x_axis_label("time since start, s")
+                .y_axis_label("altitude, m")
+                .show(&mut cols[0], |p| {
+                    spans(p);
+                    plot::lines(p, "altitude", plot::COMPONENT_COLORS[0], &data.altitude);
+                });
+            cols[1].label("Track");
+            // A degree of longitude is cos(latitude) of one of latitude.
+            let lat = data.track.first().map_or(0.0, |p| p[1]);
+            egui_plot::Plot::new("track")
+                .y_axis_min_width(80.0)
                 .y_grid_spacer(plot::grid_1_2_5)
-                    .height(height)
-                    .data_aspect(lat.to_radians().cos().max(0.05) as f32)
-                    .allow_scroll(false)
-                    .x_axis_label("longitude, °")
-                    .y_axis_label("latitude, °")
-                    .show(&mut cols[1], |p| {
-                        p.line(egui_plot::Line::new("track", data.track.clone()));
-                    });
+                .height(height)
+                .data_aspect(lat.to_radians().cos().max(0.05) as f32)
+                .allow_scroll(false)
+                .x_axis_label("longitude, °")
+                .y_axis_label("latitude, °")
+                .show(&mut cols[1], |p| {
+                    p.line(egui_plot::Line::new("track", data.track.clone()));
+                });
+        }
+    });
+    ui.label("Raw components (fluxgate differences over the baseline, uncorrected)");
+    let mut items: Vec<(&str, Color32)> = Component::ALL
+        .iter()
+        .map(|c| c.name())
+        .zip(plot::COMPONENT_COLORS)
+        .collect();
+    items.push(("used (shaded)", Color32::from_rgb(0, 140, 60)));
+    plot::key(ui, &items);
+    egui_plot::Plot::new("raw")
+        .y_axis_min_width(80.0)
+        .x_grid_spacer(plot::grid_1_2_5)
+        .y_grid_spacer(plot::grid_1_2_5)
+        .height(height)
+        .allow_scroll(false)
+        .x_axis_label("time since start, s")
+        .y_axis_label("nT/m")
+        .show(ui, |p| {
+            spans(p);
+            for ((c, runs), color) in Component::ALL
+                .iter()
+                .zip(&data.raw)
+                .zip(plot::COMPONENT_COLORS)
+            {
+                plot::lines(p, c.name(), color, runs);
             }
         });
-        ui.label("Raw components (fluxgate differences over the baseline, uncorrected)");
-        let mut items: Vec<(&str, Color32)> = Component::ALL
-            .iter()
-            .map(|c| c.name())
-            .zip(plot::COMPONENT_COLORS)
-            .collect();
-        items.push(("used (shaded)", Color32::from_rgb(0, 140, 60)));
-        plot::key(ui, &items);
-        egui_plot::Plot::new("raw")
-            .y_axis_min_width(80.0)
-            .x_grid_spacer(plot::grid_1_2_5)
-            .y_grid_spacer(plot::grid_1_2_5)
-            .height(height)
-            .allow_scroll(false)
-            .x_axis_label("time since start, s")
-            .y_axis_label("nT/m")
-            .show(ui, |p| {
-                spans(p);
-                for ((c, runs), color) in Component::ALL
-                    .iter()
-                    .zip(&data.raw)
-                    .zip(plot::COMPONENT_COLORS)
-                {
-                    plot::lines(p, c.name(), color, runs);
-                }
-            });
-    }
 }

@@ -43,6 +43,160 @@ fn check_header_line(file: &mut std::fs::File, path: &Path) -> Result<(), LogErr
     Ok(())
 }
 
+/// Where each column the reader uses is, from the header line.
+struct Columns {
+    /// The header's names (a byte-order mark removed).
+    names: Vec<String>,
+    t: usize,
+    /// b0x..b3z.
+    flux: Vec<usize>,
+    attitude: Option<[usize; 3]>,
+    position: Option<[usize; 3]>,
+    status: Option<usize>,
+}
+
+impl Columns {
+    /// Finds the columns; refuses a name given twice or a required column missing.
+    fn find(header: &csv::StringRecord, path: &Path) -> Result<Columns, LogError> {
+        let names: Vec<String> = header
+            .iter()
+            .map(|h| h.trim_start_matches('\u{feff}').to_string())
+            .collect();
+        // A column named twice is ambiguous: which one is b0x?
+        for (i, h) in names.iter().enumerate() {
+            if !h.is_empty() && names[..i].contains(h) {
+                return Err(LogError::invalid(
+                    path,
+                    format!("the header names column {h:?} twice"),
+                ));
+            }
+        }
+        let find = |name: &str| names.iter().position(|h| h == name);
+        let required: Vec<(&str, Option<usize>)> = std::iter::once("t_s")
+            .chain(FLUX_COLUMNS)
+            .map(|n| (n, find(n)))
+            .collect();
+        let missing: Vec<&str> = required
+            .iter()
+            .filter(|(_, c)| c.is_none())
+            .map(|(n, _)| *n)
+            .collect();
+        if !missing.is_empty() {
+            return Err(LogError::invalid(
+                path,
+                format!(
+                    "not a gradcal log: neither MCAP nor a CSV with the required columns (missing: {})",
+                    missing.join(", ")
+                ),
+            ));
+        }
+        let found: Vec<usize> = required
+            .iter()
+            .map(|(_, c)| c.expect("checked above"))
+            .collect();
+        let optional = |group: [&str; 3]| -> Option<[usize; 3]> {
+            let cols = group.map(find);
+            cols.iter()
+                .all(Option::is_some)
+                .then(|| cols.map(|c| c.expect("all present")))
+        };
+        Ok(Columns {
+            t: found[0],
+            flux: found[1..].to_vec(),
+            attitude: optional(ATTITUDE_COLUMNS),
+            position: optional(POSITION_COLUMNS),
+            status: find("status"),
+            names,
+        })
+    }
+
+    /// Adds one row to `raw`; `line` names it in errors.
+    fn push_row(
+        &self,
+        record: &csv::StringRecord,
+        line: u64,
+        raw: &mut RawStreams,
+        path: &Path,
+    ) -> Result<(), LogError> {
+        let cell = |col: usize| -> Result<f64, LogError> {
+            let text = record.get(col).unwrap_or("");
+            let v: f64 = text.parse().map_err(|_| {
+                LogError::invalid(
+                    path,
+                    format!(
+                        "line {line}, column {}: {text:?} is not a number",
+                        self.names[col]
+                    ),
+                )
+            })?;
+            if !v.is_finite() {
+                return Err(LogError::invalid(
+                    path,
+                    format!(
+                        "line {line}, column {}: non-finite value {text:?}",
+                        self.names[col]
+                    ),
+                ));
+            }
+            Ok(v)
+        };
+        // A cell that may be empty or `nan`: `None` then.
+        let maybe = |col: usize| -> Result<Option<f64>, LogError> {
+            if is_missing(record.get(col).unwrap_or("")) {
+                Ok(None)
+            } else {
+                cell(col).map(Some)
+            }
+        };
+        let t = cell(self.t)?;
+        if let Some(&last) = raw.t_s.last()
+            && t < last
+        {
+            return Err(LogError::invalid(
+                path,
+                format!("line {line}: time goes backwards (t_s {t} after {last})"),
+            ));
+        }
+        let mut b = [[0.0; 3]; 4];
+        for (i, &col) in self.flux.iter().enumerate() {
+            b[i / 3][i % 3] = maybe(col)?.unwrap_or(f64::NAN);
+        }
+        let status = match self.status {
+            Some(col) if !is_missing(record.get(col).unwrap_or("")) => {
+                let text = record.get(col).unwrap_or("");
+                Some(text.parse::<u16>().map_err(|_| {
+                    LogError::invalid(
+                        path,
+                        format!("line {line}, column status: {text:?} is not a status (0-65535)"),
+                    )
+                })?)
+            }
+            _ => None,
+        };
+        raw.push_fluxgates(t, b, status);
+        // Attitude and position with an empty cell: none at this sample.
+        let triple = |cols: [usize; 3]| -> Result<Option<[f64; 3]>, LogError> {
+            let v = [maybe(cols[0])?, maybe(cols[1])?, maybe(cols[2])?];
+            Ok(match v {
+                [Some(a), Some(b), Some(c)] => Some([a, b, c]),
+                _ => None,
+            })
+        };
+        if let Some(cols) = self.attitude {
+            match triple(cols)? {
+                Some(v) => raw.attitude.push((t, v)),
+                None => raw.skipped_attitude += 1,
+            }
+        }
+        if let Some(cols) = self.position
+            && let Some(v) = triple(cols)?
+        {
+            raw.position.push((t, v));
+        }
+        Ok(())
+    }
+}
+
 /// Reads a CSV log.
 pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log, LogError> {
     let io = |source| LogError::Io {
@@ -63,51 +217,7 @@ pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log
             format!("not a log: cannot read a CSV header line ({e})"),
         )
     })?;
-    let header: Vec<String> = header
-        .iter()
-        .map(|h| h.trim_start_matches('\u{feff}').to_string())
-        .collect();
-    // A column named twice is ambiguous: which one is b0x?
-    for (i, h) in header.iter().enumerate() {
-        if !h.is_empty() && header[..i].contains(h) {
-            return Err(LogError::invalid(
-                path,
-                format!("the header names column {h:?} twice"),
-            ));
-        }
-    }
-    let find = |name: &str| header.iter().position(|h| h == name);
-    let t_col = find("t_s");
-    let flux_cols: Vec<Option<usize>> = FLUX_COLUMNS.iter().map(|c| find(c)).collect();
-    let missing: Vec<&str> = std::iter::once(("t_s", t_col))
-        .chain(FLUX_COLUMNS.iter().copied().zip(flux_cols.iter().copied()))
-        .filter(|(_, c)| c.is_none())
-        .map(|(n, _)| n)
-        .collect();
-    if !missing.is_empty() {
-        return Err(LogError::invalid(
-            path,
-            format!(
-                "not a gradcal log: neither MCAP nor a CSV with the required columns (missing: {})",
-                missing.join(", ")
-            ),
-        ));
-    }
-    let t_col = t_col.expect("checked above");
-    let flux_cols: Vec<usize> = flux_cols
-        .into_iter()
-        .map(|c| c.expect("checked above"))
-        .collect();
-    let optional = |names: [&str; 3]| -> Option<[usize; 3]> {
-        let cols = names.map(find);
-        cols.iter()
-            .all(Option::is_some)
-            .then(|| cols.map(|c| c.expect("all present")))
-    };
-    let attitude_cols = optional(ATTITUDE_COLUMNS);
-    let position_cols = optional(POSITION_COLUMNS);
-    let status_col = find("status");
-
+    let columns = Columns::find(header, path)?;
     let mut raw = RawStreams::default();
     progress.phase(&format!("reading {}", path.display()), 0);
     let mut record = csv::StringRecord::new();
@@ -143,81 +253,7 @@ pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log
             }
         }
         let line = record.position().map(|p| p.line()).unwrap_or(0);
-        let cell = |col: usize| -> Result<f64, LogError> {
-            let text = record.get(col).unwrap_or("");
-            let v: f64 = text.parse().map_err(|_| {
-                LogError::invalid(
-                    path,
-                    format!(
-                        "line {line}, column {}: {text:?} is not a number",
-                        header[col]
-                    ),
-                )
-            })?;
-            if !v.is_finite() {
-                return Err(LogError::invalid(
-                    path,
-                    format!(
-                        "line {line}, column {}: non-finite value {text:?}",
-                        header[col]
-                    ),
-                ));
-            }
-            Ok(v)
-        };
-        // A cell that may be empty or `nan`: `None` then.
-        let maybe = |col: usize| -> Result<Option<f64>, LogError> {
-            if is_missing(record.get(col).unwrap_or("")) {
-                Ok(None)
-            } else {
-                cell(col).map(Some)
-            }
-        };
-        let t = cell(t_col)?;
-        if let Some(&last) = raw.t_s.last()
-            && t < last
-        {
-            return Err(LogError::invalid(
-                path,
-                format!("line {line}: time goes backwards (t_s {t} after {last})"),
-            ));
-        }
-        let mut b = [[0.0; 3]; 4];
-        for (i, &col) in flux_cols.iter().enumerate() {
-            b[i / 3][i % 3] = maybe(col)?.unwrap_or(f64::NAN);
-        }
-        let status = match status_col {
-            Some(col) if !is_missing(record.get(col).unwrap_or("")) => {
-                let text = record.get(col).unwrap_or("");
-                Some(text.parse::<u16>().map_err(|_| {
-                    LogError::invalid(
-                        path,
-                        format!("line {line}, column status: {text:?} is not a status (0-65535)"),
-                    )
-                })?)
-            }
-            _ => None,
-        };
-        raw.push_fluxgates(t, b, status);
-        // Attitude and position with an empty cell: none at this sample.
-        let triple = |cols: [usize; 3]| -> Result<Option<[f64; 3]>, LogError> {
-            let v = [maybe(cols[0])?, maybe(cols[1])?, maybe(cols[2])?];
-            Ok(match v {
-                [Some(a), Some(b), Some(c)] => Some([a, b, c]),
-                _ => None,
-            })
-        };
-        if let Some(cols) = attitude_cols {
-            match triple(cols)? {
-                Some(v) => raw.attitude.push((t, v)),
-                None => raw.skipped_attitude += 1,
-            }
-        }
-        if let Some(cols) = position_cols
-            && let Some(v) = triple(cols)?
-        {
-            raw.position.push((t, v));
-        }
+        columns.push_row(&record, line, &mut raw, path)?;
     }
     raw.into_log(path)
 }

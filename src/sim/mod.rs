@@ -1,8 +1,8 @@
 //! A forward model of the gradiometer, so every part of gradcal can be tested without hardware:
 //! the Earth's field and buried dipoles ([`field`]), four fluxgates with their own scale,
 //! non-orthogonality, misalignment, offset, delay and noise ([`instrument`]), and the two
-//! procedures ([`trajectory`]): a towed-bird rectangle flight at altitude and a ground rotation.
-//! Everything is deterministic for a seed; the [`Truth`] written beside each log holds the
+//! procedures ([`trajectory`]): a towed-bird rectangle flight at altitude and a ground rotation;
+//! `world.rs` samples them into a log. Everything is deterministic for a seed; the [`Truth`] written beside each log holds the
 //! parameters the solver is judged against.
 
 pub mod field;
@@ -10,21 +10,19 @@ pub mod instrument;
 pub mod realism;
 pub mod trajectory;
 pub mod validate;
+mod world;
 
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Vector3};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::{self, Baselines, Component, Fluxgates};
+use crate::geometry::{Baselines, Component, Fluxgates};
 use crate::log::{InstrumentInfo, Log, find_segments};
 use field::{Dipole, EarthField, Layer};
 use instrument::FluxgateErrors;
 pub use realism::RealWorld;
-use trajectory::{Motion, Trajectory};
+use world::{Recorded, World};
 
 /// Which procedure to simulate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -227,174 +225,20 @@ pub fn simulate(settings: &Settings) -> (Log, Truth) {
     )
 }
 
-/// The sources of a log: the Earth, dipoles, layers, and (in flight) the bird's own field.
-struct Sources {
-    earth: EarthField,
-    dipoles: Vec<Dipole>,
-    layers: Vec<Layer>,
-}
-
-impl Sources {
-    fn at(&self, p: &Vector3<f64>, t: f64) -> Vector3<f64> {
-        let b = self
-            .dipoles
-            .iter()
-            .fold(self.earth.at(p, t), |b, d| b + d.field(p));
-        self.layers.iter().fold(b, |b, l| b + l.field(p))
-    }
-}
-
 /// Runs the simulation with the given fluxgates.
 pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Log, Truth) {
-    let real = &settings.real;
+    let mut world = World::new(settings, fluxgates);
+    let recording = world.record();
+    let (total_field_at_centre_nt, site_total_field_nt) = world.site_reading();
     let nominal = Baselines::default();
-    let [true_x, true_z] = realism::true_baselines(
-        settings.seed,
-        [nominal.x_m, nominal.z_m],
-        real.baseline_error_m,
-    );
-    let true_baselines = Baselines {
-        x_m: true_x,
-        z_m: true_z,
-    };
-    let matrices: Vec<Matrix3<f64>> = fluxgates.iter().map(FluxgateErrors::matrix).collect();
-    let mut rng =
-        ChaCha8Rng::seed_from_u64(settings.trajectory_seed.wrapping_mul(0x9E37_79B9) ^ 0x5EED);
-    let earth = instrument::site_field(&mut rng);
-    let trajectory = Trajectory::draw(settings, &mut rng);
-    let ground = settings.kind == Kind::Ground;
-    let (dipoles, layers) = match settings.kind {
-        Kind::Flight => (
-            vec![trajectory::airfield_anomaly()],
-            trajectory::surface_layers(&mut rng),
-        ),
-        Kind::Ground => (
-            trajectory::ground_dipoles(settings.site, &trajectory),
-            Vec::new(),
-        ),
-    };
-    let sources = Sources {
-        earth,
-        dipoles,
-        layers,
-    };
-    let positions: Vec<Vector3<f64>> = (0..4)
-        .map(|i| geometry::fluxgate_position_m(i, &true_baselines))
-        .collect();
-    let nominal_positions: Vec<Vector3<f64>> = (0..4)
-        .map(|i| geometry::fluxgate_position_m(i, &nominal))
-        .collect();
-    // The bird's field is fixed in the body frame: a constant at each fluxgate.
-    let in_bird = !ground || settings.survey_conditions;
-    let bird: Vec<Vector3<f64>> = match realism::bird_dipole(settings.seed, real.bird_field_nt) {
-        Some(d) if in_bird => positions.iter().map(|p| d.field(p)).collect(),
-        _ => vec![Vector3::zeros(); 4],
-    };
-    let offset_change = if ground && !settings.survey_conditions {
-        realism::ground_offset_change(settings.trajectory_seed, real.ground_offset_change_nt)
-    } else {
-        [[0.0; 3]; 4]
-    };
-    let hands = (ground && real.centre_motion_m > 0.0)
-        .then(|| realism::Hands::draw(settings.trajectory_seed, real.centre_motion_m));
-    let centre_at = |t: f64| -> Motion {
-        let mut m = trajectory.at(t);
-        if let Some(h) = &hands {
-            m.p_ned_m += h.at(t);
-        }
-        m
-    };
-    let mut drift = realism::Drift::new(
-        settings.trajectory_seed,
-        real.offset_drift_nt,
-        1.0 / settings.rate_hz,
-    );
-    let mut ahrs = realism::Ahrs::new(settings.trajectory_seed, real, settings.rate_hz);
-
-    let n = (settings.duration_s * settings.rate_hz).round() as usize;
-    let mut t_s = Vec::with_capacity(n);
-    let mut b_nt: Vec<Fluxgates> = Vec::with_capacity(n);
-    let mut attitude = Vec::with_capacity(n);
-    let mut position = Vec::with_capacity(n);
-    let mut centre: Vec<[f64; 6]> = Vec::new();
-    let mut fd: Vec<[f64; 6]> = Vec::new();
-    let mut offset_sum = [Vector3::<f64>::zeros(); 4];
-    let t0 = 1000.0; // instrument clock at the first sample
-    for k in 0..n {
-        let t = k as f64 / settings.rate_hz;
-        let drift_now = drift.step();
-        let mut b = [[0.0; 3]; 4];
-        for (i, reading) in b.iter_mut().enumerate() {
-            // Each fluxgate sees the field of its own position, `delay` earlier.
-            let te = t - fluxgates[i].delay_s;
-            let Motion {
-                nav_from_body,
-                p_ned_m,
-                ..
-            } = centre_at(te);
-            let p = p_ned_m + nav_from_body * positions[i];
-            let body = nav_from_body.inverse() * sources.at(&p, te) + bird[i];
-            let noise = Vector3::from_fn(|_, _| {
-                let z: f64 = StandardNormal.sample(&mut rng);
-                z * settings.noise_nt
-            });
-            let offset = Vector3::from(fluxgates[i].offset_nt)
-                + Vector3::from(offset_change[i])
-                + Vector3::from(drift_now[i]);
-            offset_sum[i] += offset + matrices[i] * bird[i];
-            let r = matrices[i] * body + offset + noise;
-            *reading = [0, 1, 2].map(|a| round_to(r[a], 4));
-        }
-        let m = centre_at(t);
-        let reported = ahrs.measure(trajectory.at(t - ahrs.lag_s).nav_from_body);
-        attitude.push(reported.map(|r| {
-            let (roll, pitch, yaw) = r.euler_angles();
-            [roll, pitch, yaw].map(|a| round_to(a.to_degrees(), 5))
-        }));
-        position.push([
-            round_to(m.lat_deg, 8),
-            round_to(m.lon_deg, 8),
-            round_to(m.alt_m, 3),
-        ]);
-        if ground {
-            let body_from_nav = m.nav_from_body.inverse();
-            let jac = sources
-                .dipoles
-                .iter()
-                .fold(Matrix3::zeros(), |j, d| j + d.jacobian(&m.p_ned_m));
-            let jac_body = body_from_nav.matrix() * jac * m.nav_from_body.matrix();
-            centre.push(geometry::components_of_jacobian(&jac_body));
-            // A perfect cross: the info message's baselines, aligned with the AHRS frame.
-            let true_b: Vec<Vector3<f64>> = nominal_positions
-                .iter()
-                .map(|r| body_from_nav * sources.at(&(m.p_ned_m + m.nav_from_body * r), t))
-                .collect();
-            let perfect: Fluxgates = [0, 1, 2, 3].map(|i| [true_b[i].x, true_b[i].y, true_b[i].z]);
-            fd.push(geometry::raw_components(&perfect, &nominal));
-        }
-        t_s.push(t0 + t);
-        b_nt.push(b);
-    }
-    let segments = find_segments(&t_s, None, settings.rate_hz);
-    let total_field_at_centre_nt = ground.then(|| {
-        let centre = trajectory.at(0.0).p_ned_m;
-        let mean_t = settings.duration_s / 2.0;
-        sources.at(&centre, mean_t).norm()
-    });
-    let site_total_field_nt = match (total_field_at_centre_nt, settings.site_field_error_nt) {
-        (Some(f), Some(sigma)) => {
-            let z: f64 = StandardNormal.sample(&mut rng);
-            Some(round_to(f + sigma * z, 1))
-        }
-        _ => None,
-    };
     let log = Log {
         source: PathBuf::new(),
         sha256: String::new(),
-        t_s: t_s.clone(),
-        b_nt,
-        attitude_deg: Some(attitude),
-        position: Some(position),
+        t_s: recording.t_s.clone(),
+        segments: find_segments(&recording.t_s, None, settings.rate_hz),
+        b_nt: recording.b_nt,
+        attitude_deg: Some(recording.attitude),
+        position: Some(recording.position),
         info: InstrumentInfo {
             serial: serial(settings.seed),
             firmware: concat!("gradcal-sim ", env!("CARGO_PKG_VERSION")).to_string(),
@@ -403,7 +247,6 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
             rate_hz: None,
         },
         info_in_log: true,
-        segments,
         sample_rate_hz: settings.rate_hz,
         site_total_field_nt,
         warnings: Vec::new(),
@@ -419,60 +262,25 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
             })
             .collect()
     };
-    let tensor = ground.then(|| TensorTruth {
-        t_s,
-        centre: by_name(&centre),
-        finite_difference: by_name(&fd),
+    let tensor = world.ground().then(|| TensorTruth {
+        t_s: recording.t_s,
+        centre: by_name(&recording.centre),
+        finite_difference: by_name(&recording.fd),
     });
-    let length_ratio = [nominal.x_m / true_x, nominal.z_m / true_z];
-    let mixing_of = |v: usize| -> [[f64; 3]; 3] {
-        let inv = matrices[v]
-            .try_inverse()
-            .expect("a fluxgate matrix is invertible");
-        [0, 1, 2].map(|r| [0, 1, 2].map(|c| length_ratio[v] * inv[(r, c)]))
-    };
-    let p = Component::ALL
-        .iter()
-        .map(|c| {
-            let (n, _) = c.pair();
-            let u = c.field_axis();
-            (c.name().to_string(), length_ratio[n] / matrices[n][(u, u)])
-        })
-        .collect();
-    let truth = Truth {
-        format: "gradcal.sim-truth".to_string(),
-        settings: settings.clone(),
-        earth_field: sources.earth,
-        fluxgates: fluxgates
-            .iter()
-            .zip(&matrices)
-            .map(|(e, m)| FluxgateTruth {
-                errors: e.clone(),
-                matrix: [0, 1, 2].map(|r| [m[(r, 0)], m[(r, 1)], m[(r, 2)]]),
-            })
-            .collect(),
-        p,
-        mixing: [
-            ("x".to_string(), mixing_of(0)),
-            ("z".to_string(), mixing_of(1)),
-        ]
-        .into_iter()
-        .collect(),
-        baselines_m: [true_x, true_z],
-        mean_offset_nt: offset_sum
+    let n = log.t_s.len();
+    let truth = world.truth(Recorded {
+        mean_offset_nt: recording
+            .offset_sum
             .iter()
             .map(|s| {
                 let m = s / n.max(1) as f64;
                 [m.x, m.y, m.z]
             })
             .collect(),
-        noise_floor_nt_m: std::f64::consts::SQRT_2 * settings.noise_nt / nominal.x_m,
-        dipoles: sources.dipoles,
-        layers: sources.layers,
         first_reading_nt: log.b_nt.first().copied(),
         tensor,
         total_field_at_centre_nt,
-    };
+    });
     (log, truth)
 }
 

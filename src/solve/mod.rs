@@ -3,7 +3,8 @@
 //! the ground rotation (absolute when the total field is known, [`absolute`]), and
 //! [`full_tensor`] goes beyond one scale per component; [`calibrate`] runs it all. The
 //! derivative estimator they share with the correction formula is the formula's own,
-//! [`crate::coefficients::savgol`].
+//! [`crate::coefficients::savgol`]; the statistics they share (noise, time blocks, the robust
+//! covariance) are in `statistics.rs`.
 
 pub mod absolute;
 pub mod frame;
@@ -11,8 +12,12 @@ pub mod full_tensor;
 pub mod invariant;
 pub mod stage1;
 pub mod stage2;
+mod statistics;
 
-use nalgebra::{DMatrix, DVector};
+#[cfg(test)]
+pub(crate) use statistics::test_components;
+pub(crate) use statistics::{TimeBlocks, WhiteNoise, robust_covariance, sd};
+
 use serde::Serialize;
 
 use crate::coefficients::CoefficientFile;
@@ -56,199 +61,6 @@ impl SolveError {
             source,
         }
     }
-}
-
-/// White noise of the six components, estimated from fourth differences of consecutive samples
-/// (a smooth signal cancels in them; white noise of sd s gives 70 s^2). Fed in log order.
-#[derive(Debug, Clone, Default)]
-pub(crate) struct WhiteNoise {
-    recent: std::collections::VecDeque<(usize, [f64; 6])>,
-    sum: [f64; 6],
-    count: usize,
-}
-
-impl WhiteNoise {
-    const TAPS: [f64; 5] = [1.0, -4.0, 6.0, -4.0, 1.0];
-
-    /// Takes sample `index` (consecutive indices continue a run; any other starts a new one).
-    pub fn push(&mut self, index: usize, g: [f64; 6]) {
-        if self.recent.back().is_some_and(|(i, _)| *i + 1 != index) {
-            self.recent.clear();
-        }
-        self.recent.push_back((index, g));
-        if self.recent.len() > 5 {
-            self.recent.pop_front();
-        }
-        if self.recent.len() == 5 {
-            for c in 0..6 {
-                let d: f64 = Self::TAPS
-                    .iter()
-                    .zip(&self.recent)
-                    .map(|(t, (_, row))| t * row[c])
-                    .sum();
-                self.sum[c] += d * d;
-            }
-            self.count += 1;
-        }
-    }
-
-    /// Adds another estimate's sums (the run at the seam is not bridged).
-    pub fn merge(&mut self, other: &WhiteNoise) {
-        for c in 0..6 {
-            self.sum[c] += other.sum[c];
-        }
-        self.count += other.count;
-    }
-
-    /// The noise sd of each component, nT/m (`None` before five consecutive samples).
-    pub fn per_component(&self) -> Option<[f64; 6]> {
-        (self.count > 0).then(|| self.sum.map(|s| (s / self.count as f64 / 70.0).sqrt()))
-    }
-}
-
-/// One sigma from a variance: NaN stays NaN (a covariance that failed must not read as 0).
-pub(crate) fn sd(variance: f64) -> f64 {
-    if variance.is_nan() {
-        f64::NAN
-    } else {
-        variance.max(0.0).sqrt()
-    }
-}
-
-/// Length of the time blocks of [`robust_covariance`], s.
-pub(crate) const BLOCK_S: f64 = 1.0;
-/// Samples grouped into consecutive [`BLOCK_S`] blocks of time.
-pub(crate) struct TimeBlocks {
-    block: Vec<usize>,
-    count: usize,
-}
-
-impl TimeBlocks {
-    /// Blocks of the samples at times `t_s` (non-decreasing); only blocks that hold samples
-    /// are counted, so a jump in time costs nothing.
-    pub fn new(t_s: &[f64]) -> TimeBlocks {
-        let t0 = t_s.first().copied().unwrap_or(0.0);
-        let mut block = Vec::with_capacity(t_s.len());
-        let (mut count, mut last) = (0usize, None);
-        for t in t_s {
-            let b = ((t - t0) / BLOCK_S).floor();
-            if last != Some(b) {
-                count += 1;
-                last = Some(b);
-            }
-            block.push(count - 1);
-        }
-        TimeBlocks { block, count }
-    }
-    pub fn of(&self, sample: usize) -> usize {
-        self.block[sample]
-    }
-    pub fn count(&self) -> usize {
-        self.count
-    }
-}
-
-/// Covariance of a least-squares estimate whose residuals are correlated along the
-/// recording: `H^-1 S H^-1` with `H = J^T J` and `S` the Newey-West sum of the time blocks'
-/// scores `J_b^T r_b`, with Bartlett weights over a bandwidth chosen from the scores' own
-/// correlation ([`bandwidth`]), times `G / (G - p)` for `G` blocks and `p` parameters; each
-/// variance is at least what the blocks alone (no lags) give. Rows for which `block_of_row` is
-/// `None` (priors, constraints) carry information of known variance and enter `S` as `J^T J`.
-/// With white residuals of the right size this is the usual `(J^T J)^-1`; with residuals that
-/// are correlated or of another size it is what the estimate's scatter really is. `None` when
-/// `H` is singular.
-pub(crate) fn robust_covariance(
-    jac: &DMatrix<f64>,
-    residuals: &DVector<f64>,
-    block_of_row: &dyn Fn(usize) -> Option<usize>,
-    blocks: usize,
-) -> Option<DMatrix<f64>> {
-    let p = jac.ncols();
-    let h = jac.transpose() * jac;
-    let h_inv = h.clone().try_inverse()?;
-    if !h_inv.iter().all(|v| v.is_finite()) {
-        return None;
-    }
-    let mut scores = DMatrix::<f64>::zeros(p, blocks.max(1));
-    let mut known = DMatrix::<f64>::zeros(p, p);
-    for row in 0..jac.nrows() {
-        let j = jac.row(row);
-        match block_of_row(row) {
-            Some(b) => {
-                let mut col = scores.column_mut(b.min(blocks.saturating_sub(1)));
-                col.axpy(residuals[row], &j.transpose(), 1.0);
-            }
-            None => known += j.transpose() * j,
-        }
-    }
-    let used = (0..scores.ncols())
-        .filter(|&b| scores.column(b).norm() > 0.0)
-        .count();
-    let small_sample = if used > p {
-        used as f64 / (used - p) as f64
-    } else {
-        2.0
-    };
-    let lag0 = &scores * scores.transpose();
-    let mut meat = lag0.clone();
-    let g = scores.ncols();
-    let l = bandwidth(&scores);
-    for lag in 1..=(l.floor() as usize).min(g.saturating_sub(1)) {
-        let w = 1.0 - lag as f64 / (l + 1.0);
-        let a = scores.columns(0, g - lag);
-        let b = scores.columns(lag, g - lag);
-        let cross = a * b.transpose();
-        meat += (&cross + cross.transpose()) * w;
-    }
-    let sandwich = |m: &DMatrix<f64>| &h_inv * (m * small_sample + &known) * &h_inv;
-    let mut cov = sandwich(&meat);
-    let floor = sandwich(&lag0);
-    // Keep each variance at least the no-lag one, scaling its row and column.
-    for i in 0..p {
-        if cov[(i, i)] < floor[(i, i)] && cov[(i, i)] > 0.0 {
-            let k = (floor[(i, i)] / cov[(i, i)]).sqrt();
-            for j in 0..p {
-                cov[(i, j)] *= k;
-                cov[(j, i)] *= k;
-            }
-        }
-    }
-    Some(cov)
-}
-
-/// Andrews' (1991) bandwidth for Bartlett weights from an AR(1) fit to each parameter's
-/// standardised block scores, in blocks, between 1 and a quarter of the blocks.
-fn bandwidth(scores: &DMatrix<f64>) -> f64 {
-    let g = scores.ncols();
-    if g < 8 {
-        return 1.0;
-    }
-    let (mut num, mut den) = (0.0, 0.0);
-    for row in scores.row_iter() {
-        let energy: f64 = row.iter().map(|x| x * x).sum();
-        if energy <= 0.0 {
-            continue;
-        }
-        let lag1: f64 = (0..g - 1).map(|b| row[b] * row[b + 1]).sum();
-        let rho = (lag1 / energy).clamp(-0.97, 0.97);
-        let s4 = (1.0 - rho * rho).powi(2);
-        num += 4.0 * rho * rho * s4 / ((1.0 - rho).powi(6) * (1.0 + rho).powi(2));
-        den += s4 / (1.0 - rho).powi(4);
-    }
-    if den <= 0.0 {
-        return 1.0;
-    }
-    (1.1447 * (num / den * g as f64).cbrt()).clamp(1.0, g as f64 / 4.0)
-}
-
-/// A few stage-1 component rows for the Jacobian tests of the ground stages.
-#[cfg(test)]
-pub(crate) fn test_components() -> Vec<[f64; 6]> {
-    vec![
-        [120.0, -35.0, 60.0, 61.0, 22.0, -80.0],
-        [-40.0, 90.0, -10.0, -11.0, 150.0, 30.0],
-        [10.0, 5.0, 200.0, 198.0, -60.0, 70.0],
-    ]
 }
 
 /// Where a message's technical detail begins: the app shows what comes before it and keeps the

@@ -1,6 +1,6 @@
 //! Stage 1's least squares: the Gram matrices of each baseline accumulated per held-out fold
-//! in one pass over the flight, the fits and residuals they give, and the per-block residual
-//! figures that find outlier blocks.
+//! in one pass over the flight ([`Sums`]), each component's fit at the order its held-out
+//! residual chooses, and the per-block residual figures that find outlier blocks.
 
 use super::*;
 
@@ -157,6 +157,204 @@ impl Accumulation<'_> {
             g
         });
         Some((Gram { folds, counts }, counts[0] + counts[1]))
+    }
+}
+
+/// Both baselines' Gram matrices over the selected flight, and what they were summed from.
+pub(super) struct Sums {
+    /// Per baseline (x, z).
+    pub(super) grams: [Gram; 2],
+    /// The pairs `(n, m)` of the baselines.
+    pub(super) pairs: [(usize, usize); 2],
+    /// Per baseline, the first used sample's values the data were shifted by (features,
+    /// intercept, targets), for precision in the sums.
+    pub(super) shift: [Vec<f64>; 2],
+    pub(super) used: usize,
+    /// Highest derivative order tried.
+    pub(super) hmax: usize,
+}
+
+impl Sums {
+    /// One pass over the samples `mask` keeps, the two baselines on two threads; refused when
+    /// too few samples are usable.
+    pub(super) fn accumulate(
+        log: &Log,
+        mask: &[bool],
+        settings: &Settings,
+        sg: &SavitzkyGolay,
+        (progress, cancel): (&dyn Progress, &Cancel),
+        selection: &str,
+    ) -> Result<Sums, SolveError> {
+        let hmax = settings.max_order;
+        let nf = features(hmax);
+        let dim = nf + 1 + 3; // features, intercept, three targets
+        let half = sg.half();
+        // The reference sample the data are shifted by, for precision in the Gram sums.
+        let first = log
+            .segments
+            .iter()
+            .filter(|s| s.len() > 2 * half)
+            .flat_map(|s| s.start + half..s.end - half)
+            .find(|&i| mask[i]);
+        let Some(first) = first else {
+            return Err(SolveError::Unsolvable(format!(
+                "no usable flight samples in {} ({selection})",
+                log.source.display()
+            )));
+        };
+        let pairs = [Component::Gxx.pair(), Component::Gxz.pair()];
+        let shift = pairs.map(|(n, m)| {
+            let mut s = vec![0.0; dim];
+            s[..3].copy_from_slice(&log.b_nt[first][m]);
+            s[nf + 1..].copy_from_slice(&log.b_nt[first][n]);
+            s
+        });
+        let total: usize = log.segments.iter().map(|s| s.len()).sum();
+        progress.phase("stage 1: fitting the flight", total as u64);
+        let job = Accumulation {
+            log,
+            mask,
+            sg,
+            hmax,
+            t_first: log.t_s[first],
+            block_s: settings.block_s,
+            cancel,
+        };
+        // One thread per baseline: the two Gram matrices are independent.
+        let (x, z) = std::thread::scope(|scope| {
+            let other = std::thread::Builder::new()
+                .name("stage1-z".into())
+                .spawn_scoped(scope, || job.run(pairs[1], &shift[1], &Silent))
+                .expect("spawning a worker thread");
+            let x = job.run(pairs[0], &shift[0], progress);
+            (x, other.join().expect("the stage-1 worker does not panic"))
+        });
+        let (Some((gx, used)), Some((gz, _))) = (x, z) else {
+            return Err(SolveError::Cancelled);
+        };
+        let needed = 20 * (nf + 1);
+        if used < needed {
+            return Err(SolveError::Unsolvable(format!(
+                "only {used} usable flight samples in {} ({selection}); at least {needed} are needed",
+                log.source.display()
+            )));
+        }
+        Ok(Sums {
+            grams: [gx, gz],
+            pairs,
+            shift,
+            used,
+            hmax,
+        })
+    }
+
+    /// Refuses a flight that does not move the field at a fluxgate along some axis; warns when
+    /// a fold is empty (the order is then chosen without held-out data).
+    pub(super) fn check_excitation(
+        &self,
+        log: &Log,
+        settings: &Settings,
+        warnings: &mut Vec<String>,
+    ) -> Result<(), SolveError> {
+        let nf = features(self.hmax);
+        for (b, g) in self.grams.iter().enumerate() {
+            let e = excitation_nt(&g.total(), nf, self.used);
+            if e < settings.min_excitation_nt {
+                return Err(SolveError::Unsolvable(format!(
+                    "the flight in {} does not excite the fit: the field at fluxgate {} varies by only {e:.1} nT rms along its least-varied axis (at least {:.0} nT is needed); fly the rectangle with turns and let the bird swing",
+                    log.source.display(),
+                    self.pairs[b].1,
+                    settings.min_excitation_nt
+                )));
+            }
+            if g.counts.contains(&0) && !warnings.iter().any(|w| w.contains("held-out")) {
+                warnings.push(format!(
+                    "the selected flight is shorter than two {} s blocks: derivative order chosen without held-out data",
+                    settings.block_s
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Held-out RMS (nT/m) of each derivative order 0..=hmax for target `y` of baseline `b`:
+    /// fit on one fold, score on the other, both ways (infinite where a fold is empty or the
+    /// fit singular).
+    fn heldout(&self, b: usize, y: usize, baseline_m: f64) -> Vec<f64> {
+        let g = &self.grams[b];
+        let nf = features(self.hmax);
+        (0..=self.hmax)
+            .map(|h| {
+                let p = features(h);
+                let mut s = 0.0;
+                for (train, test) in [(0, 1), (1, 0)] {
+                    if g.counts[train] == 0 || g.counts[test] == 0 {
+                        return f64::INFINITY;
+                    }
+                    match fit(&g.folds[train], nf, p, y) {
+                        Some(beta) => s += rss(&g.folds[test], nf, &beta, y),
+                        None => return f64::INFINITY,
+                    }
+                }
+                (s / self.used as f64).sqrt() / baseline_m
+            })
+            .collect()
+    }
+
+    /// Component `c`'s coefficients at the order the held-out residual chooses, with that
+    /// order, the held-out RMS per order and the condition number.
+    pub(super) fn component(
+        &self,
+        c: Component,
+        baseline_m: f64,
+        settings: &Settings,
+    ) -> Result<(ComponentCoefficients, usize, Vec<f64>, f64), SolveError> {
+        let b = match c.baseline() {
+            Baseline::X => 0,
+            Baseline::Z => 1,
+        };
+        let nf = features(self.hmax);
+        let u = c.field_axis();
+        let y = nf + 1 + u;
+        let heldout = self.heldout(b, y, baseline_m);
+        let mut order = 0;
+        for h in 1..=self.hmax {
+            if heldout[h] < heldout[order] * (1.0 - settings.order_gain) {
+                order = h;
+            }
+        }
+        let total = self.grams[b].total();
+        let p = features(order);
+        let beta = fit(&total, nf, p, y).ok_or_else(|| {
+            SolveError::Unsolvable(format!(
+                "{}: the least-squares problem is singular (the flight lacks excitation)",
+                c.name()
+            ))
+        })?;
+        let cond = condition_number(&total, nf, p, self.used);
+        let s = &self.shift[b];
+        let static_row = [beta[0], beta[1], beta[2]];
+        let derivatives: Vec<[f64; 3]> = (1..=order)
+            .map(|j| [beta[3 * j], beta[3 * j + 1], beta[3 * j + 2]])
+            .collect();
+        // Undo the shift: y - beta.x - c0 with c0 = intercept + s_y - beta.s_x.
+        let mut c0 = beta[p] + s[y];
+        for i in 0..p {
+            c0 -= beta[i] * s[i];
+        }
+        let entry = ComponentCoefficients {
+            pair: [c.pair().0, c.pair().1],
+            field_axis: c.field_axis_name().to_string(),
+            baseline_m,
+            n: Row::unit(u),
+            m: Row {
+                static_row,
+                derivatives,
+            },
+            offset_nt: -c0,
+            scale: 1.0,
+        };
+        Ok((entry, order, heldout, cond))
     }
 }
 

@@ -339,158 +339,17 @@ fn fit_pass(
     warnings: &mut Vec<String>,
 ) -> Result<Pass, SolveError> {
     let sg = SavitzkyGolay::new(settings.window, settings.polyorder, log.sample_rate_hz)?;
+    let sums = Sums::accumulate(log, mask, settings, &sg, (progress, cancel), selection)?;
+    sums.check_excitation(log, settings, warnings)?;
     let baselines = log.info.baselines();
-    let hmax = settings.max_order;
-    let nf = features(hmax);
-    let dim = nf + 1 + 3; // features, intercept, three targets
-    let half = sg.half();
-
-    // The reference sample the data are shifted by, for precision in the Gram sums.
-    let first = log
-        .segments
-        .iter()
-        .filter(|s| s.len() > 2 * half)
-        .flat_map(|s| s.start + half..s.end - half)
-        .find(|&i| mask[i]);
-    let Some(first) = first else {
-        return Err(SolveError::Unsolvable(format!(
-            "no usable flight samples in {} ({selection})",
-            log.source.display()
-        )));
-    };
-    let t_first = log.t_s[first];
-    let pairs = [Component::Gxx.pair(), Component::Gxz.pair()];
-    let shift: Vec<Vec<f64>> = pairs
-        .iter()
-        .map(|&(n, m)| {
-            let mut s = vec![0.0; dim];
-            s[..3].copy_from_slice(&log.b_nt[first][m]);
-            s[nf + 1..].copy_from_slice(&log.b_nt[first][n]);
-            s
-        })
-        .collect();
-
-    let total: usize = log.segments.iter().map(|s| s.len()).sum();
-    progress.phase("stage 1: fitting the flight", total as u64);
-    let job = Accumulation {
-        log,
-        mask,
-        sg: &sg,
-        hmax,
-        t_first,
-        block_s: settings.block_s,
-        cancel,
-    };
-    // One thread per baseline: the two Gram matrices are independent.
-    let (x, z) = std::thread::scope(|scope| {
-        let other = std::thread::Builder::new()
-            .name("stage1-z".into())
-            .spawn_scoped(scope, || job.run(pairs[1], &shift[1], &Silent))
-            .expect("spawning a worker thread");
-        let x = job.run(pairs[0], &shift[0], progress);
-        (x, other.join().expect("the stage-1 worker does not panic"))
-    });
-    let (Some((gx, used)), Some((gz, _))) = (x, z) else {
-        return Err(SolveError::Cancelled);
-    };
-    let grams = [gx, gz];
-    let needed = 20 * (nf + 1);
-    if used < needed {
-        return Err(SolveError::Unsolvable(format!(
-            "only {used} usable flight samples in {} ({selection}); at least {needed} are needed",
-            log.source.display()
-        )));
-    }
-    for (b, g) in grams.iter().enumerate() {
-        let e = excitation_nt(&g.total(), nf, used);
-        if e < settings.min_excitation_nt {
-            return Err(SolveError::Unsolvable(format!(
-                "the flight in {} does not excite the fit: the field at fluxgate {} varies by only {e:.1} nT rms along its least-varied axis (at least {:.0} nT is needed); fly the rectangle with turns and let the bird swing",
-                log.source.display(),
-                pairs[b].1,
-                settings.min_excitation_nt
-            )));
-        }
-        if g.counts.contains(&0) && !warnings.iter().any(|w| w.contains("held-out")) {
-            warnings.push(format!(
-                "the selected flight is shorter than two {} s blocks: derivative order chosen without held-out data",
-                settings.block_s
-            ));
-        }
-    }
-
     let mut entries = Vec::with_capacity(6);
     let mut fits = Vec::with_capacity(6);
     for c in Component::ALL {
-        let b = match c.baseline() {
-            Baseline::X => 0,
-            Baseline::Z => 1,
-        };
-        let g = &grams[b];
-        let u = c.field_axis();
-        let y = nf + 1 + u;
-        let ds = baselines.of(c);
-        // Held-out RMS of each order: fit on one fold, score on the other, both ways.
-        let mut heldout = Vec::with_capacity(hmax + 1);
-        for h in 0..=hmax {
-            let p = features(h);
-            let mut s = 0.0;
-            let mut ok = true;
-            for (train, test) in [(0, 1), (1, 0)] {
-                if g.counts[train] == 0 || g.counts[test] == 0 {
-                    ok = false;
-                    break;
-                }
-                match fit(&g.folds[train], nf, p, y) {
-                    Some(beta) => s += rss(&g.folds[test], nf, &beta, y),
-                    None => ok = false,
-                }
-            }
-            heldout.push(if ok {
-                (s / used as f64).sqrt() / ds
-            } else {
-                f64::INFINITY
-            });
-        }
-        let mut order = 0;
-        for h in 1..=hmax {
-            if heldout[h] < heldout[order] * (1.0 - settings.order_gain) {
-                order = h;
-            }
-        }
-        let total = g.total();
-        let p = features(order);
-        let beta = fit(&total, nf, p, y).ok_or_else(|| {
-            SolveError::Unsolvable(format!(
-                "{}: the least-squares problem is singular (the flight lacks excitation)",
-                c.name()
-            ))
-        })?;
-        let cond = condition_number(&total, nf, p, used);
-        let s = &shift[b];
-        let static_row = [beta[0], beta[1], beta[2]];
-        let derivatives: Vec<[f64; 3]> = (1..=order)
-            .map(|j| [beta[3 * j], beta[3 * j + 1], beta[3 * j + 2]])
-            .collect();
-        // Undo the shift: y - beta.x - c0 with c0 = intercept + s_y - beta.s_x.
-        let mut c0 = beta[p] + s[y];
-        for i in 0..p {
-            c0 -= beta[i] * s[i];
-        }
-        entries.push(ComponentCoefficients {
-            pair: [c.pair().0, c.pair().1],
-            field_axis: c.field_axis_name().to_string(),
-            baseline_m: ds,
-            n: Row::unit(u),
-            m: Row {
-                static_row,
-                derivatives,
-            },
-            offset_nt: -c0,
-            scale: 1.0,
-        });
+        let (entry, order, heldout, cond) = sums.component(c, baselines.of(c), settings)?;
+        entries.push(entry);
         fits.push((c, order, heldout, cond));
     }
+    let used = sums.used;
     let coefficients = CoefficientFile {
         format: coefficients::FORMAT.to_string(),
         version: coefficients::VERSION,

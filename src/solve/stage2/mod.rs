@@ -26,6 +26,7 @@ use crate::progress::{Cancel, Progress};
 
 mod scales;
 use scales::*;
+pub use scales::{baseline_scale_sigma, check_total_field, total_field_sigma_nt};
 
 /// Settings of stage 2.
 #[derive(Debug, Clone, Serialize)]
@@ -316,67 +317,6 @@ pub fn collect_samples(
     Ok(out)
 }
 
-/// The mean axis scale of the four fluxgates implied by the scale-only model's p (the
-/// reference fluxgates' axes are `1 / p`; fluxgates 2 and 3 follow through stage 1's maps).
-fn mean_axis_scale_of_scales(p: &[f64; 6], stage1_inverse: &[Matrix3<f64>; 2]) -> f64 {
-    let a = [0, 1].map(|v| {
-        Matrix3::from_diagonal(&Vector3::new(
-            1.0 / p[3 * v],
-            1.0 / p[3 * v + 1],
-            1.0 / p[3 * v + 2],
-        ))
-    });
-    super::frame::mean_axis_scale(&a, stage1_inverse).0
-}
-
-/// The total field's effective one-sigma uncertainty, nT: the reading's and where it was taken.
-pub fn total_field_sigma_nt(settings: &Settings, ct_nt_m: f64) -> f64 {
-    settings
-        .total_field_sigma_nt
-        .hypot(ct_nt_m * settings.total_field_position_sd_m)
-}
-
-/// Relative sd of the gradients' common scale from the baselines.
-pub fn baseline_scale_sigma(settings: &Settings, stage1: &CoefficientFile) -> f64 {
-    let b = stage1.baselines();
-    0.5 * (settings.baseline_sd_m / b.x_m).hypot(settings.baseline_sd_m / b.z_m)
-}
-
-/// Checks the operator's total field against the fluxgates: with their mean axis scale
-/// `mean_axis_scale` at that field, the field they imply is `f / mean_axis_scale`, which must
-/// agree within what the fluxgates' tolerance and the reading allow.
-pub fn check_total_field(
-    f: f64,
-    f_sigma: f64,
-    mean_axis_scale: f64,
-    settings: &Settings,
-) -> Result<CommonScale, FitError> {
-    let implied = f / mean_axis_scale;
-    let tolerance = settings.fluxgate_scale_sd / 12f64.sqrt();
-    let sd = implied * tolerance.hypot(f_sigma / f);
-    if (implied - f).abs() > 5.0 * sd {
-        return Err(format!(
-            "the total field given, {f:.1} nT, disagrees with the fluxgates: with their axis scales within {:.2} % of 1 they imply {implied:.0} +- {sd:.0} nT at the rotation point; check the reading (a digit dropped or swapped?) or give none",
-            100.0 * settings.fluxgate_scale_sd
-        ).into());
-    }
-    Ok(CommonScale {
-        source: "total-field",
-        sigma: f_sigma / f,
-        implied_total_field_nt: Some(implied),
-        implied_total_field_sigma_nt: Some(sd),
-    })
-}
-
-/// The six p from the reference fluxgates' axis scales: `p_uv = 1 / scale of axis u of n`.
-fn total_field_scales(refs: &[FluxgateScales]) -> [f64; 6] {
-    Component::ALL.map(|c| 1.0 / refs[c.pair().0].scale[c.field_axis()])
-}
-
-/// Relative scale uncertainty no total-field ellipsoid fit goes below: the row norm differs
-/// from the diagonal term by the axis's misalignment (1 - cos 0.8 deg = 1e-4).
-const AXIS_ANGLE_FLOOR: f64 = 1e-4;
-
 /// Steps of stage 2 on the progress bar: this function takes the first three, the caller the
 /// last (the ground model, [`crate::solve::calibrate`]).
 pub const STEPS: u64 = 4;
@@ -390,34 +330,39 @@ fn step(progress: &dyn Progress, k: u64, what: &str) {
     );
 }
 
-/// Runs stage 2 on a ground log with the stage-1 coefficients (their scales are ignored).
-pub fn solve(
+/// What the ground samples measured before any fit: the mean `C_T` and its spread, and how far
+/// the instrument turned.
+struct Gate {
+    c_bar: f64,
+    spread_before: f64,
+    rotation_deg: f64,
+}
+
+/// The ground samples, refused when there are too few, the field is too uniform or the
+/// instrument hardly turned.
+fn gated_samples(
     log: &Log,
     stage1: &CoefficientFile,
+    corrector: &Corrector,
     settings: &Settings,
-    progress: &dyn Progress,
-    cancel: &Cancel,
-) -> Result<Stage2, SolveError> {
+) -> Result<(GroundSamples, Gate), SolveError> {
     let where_ = log.source.display();
-    let corrector = Corrector::new(stage1)?;
     if (log.sample_rate_hz / stage1.sample_rate_hz - 1.0).abs() > 0.01 {
         return Err(SolveError::Unsolvable(format!(
             "{where_} is sampled at {:.3} Hz but the flight at {:.3} Hz; the derivative terms need the same rate",
             log.sample_rate_hz, stage1.sample_rate_hz
         )));
     }
-    step(progress, 1, "the ground samples");
     let samples =
-        collect_samples(log, stage1, &corrector).map_err(|e| SolveError::fit(&where_, e))?;
-    let g = &samples.g_mid;
-    let n = g.len();
+        collect_samples(log, stage1, corrector).map_err(|e| SolveError::fit(&where_, e))?;
+    let n = samples.g_mid.len();
     if n < settings.min_samples {
         return Err(SolveError::Unsolvable(format!(
             "too few ground samples in {where_}: {n} usable, at least {} needed",
             settings.min_samples
         )));
     }
-    let ct_before: Vec<f64> = g.iter().map(geometry::ct).collect();
+    let ct_before: Vec<f64> = samples.g_mid.iter().map(geometry::ct).collect();
     let (c_bar, spread_before) = mean_and_std(&ct_before);
     if c_bar < settings.min_ct_nt_m {
         return Err(SolveError::Unsolvable(format!(
@@ -432,125 +377,18 @@ pub fn solve(
             settings.min_rotation_deg
         )));
     }
-    if cancel.is_cancelled() {
-        return Err(SolveError::Cancelled);
-    }
-    step(
-        progress,
-        2,
-        "the fit against the attitude and the invariant fit (their length cannot be measured)",
-    );
-    let total_field_nt = settings.total_field_nt.or(log.site_total_field_nt);
-    let noise = samples.noise_nt_m;
-    let baseline_sigma = baseline_scale_sigma(settings, stage1);
-    let f_sigma = total_field_sigma_nt(settings, c_bar);
-    let use_attitude = samples.frame.len() >= MIN_ATTITUDE_SAMPLES;
-    // The AHRS model, the invariant fit and the ellipsoids are independent: side by side.
-    let (ahrs, fitted, ellipsoids) = std::thread::scope(|scope| {
-        let samples = &samples;
-        let ahrs = use_attitude.then(|| {
-            std::thread::Builder::new()
-                .name("frame-fit".into())
-                .spawn_scoped(scope, move || {
-                    ahrs_model(samples, total_field_nt, f_sigma, baseline_sigma, settings)
-                })
-                .expect("spawning a worker thread")
-        });
-        let ellipsoids = total_field_nt
-            .filter(|_| !use_attitude)
-            .map(|f| ellipsoid_scales(log, samples, f));
-        let fitted = invariant::fit(
-            &Model::Scales,
-            &invariant::Samples {
-                g_mid: &samples.g_mid,
-                t_s: &samples.t_s,
-                noise_floor_nt_m: Some(noise),
-            },
-            settings.curl_weight,
-            noise,
-        );
-        let ahrs = ahrs.map(|h| h.join().expect("the frame fit does not panic"));
-        (ahrs, fitted, ellipsoids)
-    });
-    let mut warnings = Vec::new();
-    if samples.frame.is_empty() {
-        warnings.push("the ground log has no attitude: the corrected tensor is in the reference fluxgates' own frame, which may be turned a few tenths of a degree against the AHRS; record the AHRS to fix it".to_string());
-    } else if !use_attitude {
-        warnings.push(format!(
-            "only {} ground samples have a valid attitude (at least {MIN_ATTITUDE_SAMPLES} needed): the corrected tensor is in the reference fluxgates' own frame",
-            samples.frame.len()
-        ));
-    }
-    let ahrs = match ahrs {
-        None => None,
-        Some(Ok(m)) => Some(m),
-        Some(Err(AhrsFailure::Refuse(why))) => {
-            return Err(SolveError::fit(&where_, why));
-        }
-        Some(Err(AhrsFailure::Unusable(why))) => {
-            warnings.push(format!(
-                "{why}: the corrected tensor is in the reference fluxgates' own frame"
-            ));
-            None
-        }
+    let gate = Gate {
+        c_bar,
+        spread_before,
+        rotation_deg,
     };
-    // Without the AHRS model, the total field fixes the scales through the ellipsoids.
-    let ellipsoids = match (ellipsoids, &ahrs, total_field_nt) {
-        (None, None, Some(f)) => Some(ellipsoid_scales(log, &samples, f)),
-        (e, _, _) => e,
-    };
-    let invariant = match (fitted, &ahrs) {
-        (Ok(f), _) => Some(f),
-        (Err(reason), None) => {
-            return Err(SolveError::fit(&where_, reason));
-        }
-        (Err(reason), Some(_)) => {
-            warnings.push(format!(
-                "the invariant cross-check of the scales could not be made ({reason}); the scales come from the attitude alone"
-            ));
-            None
-        }
-    };
-    step(progress, 3, "the scales and their uncertainties");
-    // The invariant fit's scales, absolute through the fluxgates' tolerance.
-    let tolerance_scale = tolerance_scale(settings);
-    let invariant_scales: Vec<Scale> = match &invariant {
-        None => Vec::new(),
-        Some(fit) => {
-            let relative: [f64; 6] = std::array::from_fn(|i| fit.q[i]);
-            let factor = mean_axis_scale_of_scales(&relative, &samples.stage1_inverse);
-            Component::ALL
-                .iter()
-                .map(|c| {
-                    let i = c.index();
-                    let p = relative[i] * factor;
-                    let rel = (fit.sigma(i) / fit.q[i])
-                        .hypot(tolerance_scale.sigma)
-                        .hypot(baseline_sigma);
-                    Scale {
-                        component: *c,
-                        p,
-                        sigma: p * rel,
-                    }
-                })
-                .collect()
-        }
-    };
-    let source = ScaleSource {
-        ahrs: ahrs.as_ref(),
-        invariant: invariant.as_ref(),
-        invariant_scales: &invariant_scales,
-        ellipsoids,
-        total_field_nt,
-        f_sigma,
-        baseline_sigma,
-        tolerance_scale,
-    };
-    let chosen = source
-        .choose(&samples, settings, &mut warnings)
-        .map_err(|e| SolveError::fit(&where_, e))?;
-    let g = &samples.g_mid;
-    let corrected: Vec<[f64; 6]> = match (&ahrs, &invariant) {
+    Ok((samples, gate))
+}
+
+/// The ground samples corrected with the chosen scales and offset change: by the AHRS model's
+/// mixing when there is one, else by the invariant fit's.
+fn corrected(fits: &Fits, chosen: &Chosen, g: &[[f64; 6]]) -> Vec<[f64; 6]> {
+    match (&fits.ahrs, &fits.invariant) {
         (Some((m, _)), _) => g
             .iter()
             .map(|row| m.mixing.correct_with(row, &chosen.offset_change))
@@ -561,48 +399,96 @@ pub fn solve(
                 .map(|row| invariant::correct(&maps, &fit.beta, row))
                 .collect()
         }
-        (None, None) => g.clone(),
+        (None, None) => g.to_vec(),
+    }
+}
+
+/// RMS of the curl `g_zx - g_xz` over the rows.
+fn curl_rms(rows: &[[f64; 6]]) -> f64 {
+    let sum: f64 = rows.iter().map(|row| (row[ZX] - row[XZ]).powi(2)).sum();
+    (sum / rows.len().max(1) as f64).sqrt()
+}
+
+/// Runs stage 2 on a ground log with the stage-1 coefficients (their scales are ignored).
+pub fn solve(
+    log: &Log,
+    stage1: &CoefficientFile,
+    settings: &Settings,
+    progress: &dyn Progress,
+    cancel: &Cancel,
+) -> Result<Stage2, SolveError> {
+    let corrector = Corrector::new(stage1)?;
+    step(progress, 1, "the ground samples");
+    let (samples, gate) = gated_samples(log, stage1, &corrector, settings)?;
+    if cancel.is_cancelled() {
+        return Err(SolveError::Cancelled);
+    }
+    step(
+        progress,
+        2,
+        "the fit against the attitude and the invariant fit (their length cannot be measured)",
+    );
+    let given = Given {
+        total_field_nt: settings.total_field_nt.or(log.site_total_field_nt),
+        f_sigma: total_field_sigma_nt(settings, gate.c_bar),
+        baseline_sigma: baseline_scale_sigma(settings, stage1),
     };
-    let ct_after: Vec<f64> = corrected.iter().map(geometry::ct).collect();
-    let curl_rms = |rows: &[[f64; 6]]| {
-        (rows
-            .iter()
-            .map(|row| (row[ZX] - row[XZ]).powi(2))
-            .sum::<f64>()
-            / n as f64)
-            .sqrt()
+    let mut fits = Fits::run(log, &samples, &given, settings)?;
+    step(progress, 3, "the scales and their uncertainties");
+    let tolerance_scale = tolerance_scale(settings);
+    let invariant_scales = invariant_scales(
+        fits.invariant.as_ref(),
+        &samples,
+        tolerance_scale.sigma,
+        given.baseline_sigma,
+    );
+    let source = ScaleSource {
+        ahrs: fits.ahrs.as_ref(),
+        invariant: fits.invariant.as_ref(),
+        invariant_scales: &invariant_scales,
+        ellipsoids: fits.ellipsoids.take(),
+        total_field_nt: given.total_field_nt,
+        f_sigma: given.f_sigma,
+        baseline_sigma: given.baseline_sigma,
+        tolerance_scale,
     };
-    let curl_before = curl_rms(g);
-    let curl_after = curl_rms(&corrected);
+    let chosen = source
+        .choose(&samples, settings, &mut fits.warnings)
+        .map_err(|e| SolveError::fit(log.source.display(), e))?;
+    let after = corrected(&fits, &chosen, &samples.g_mid);
+    let ct_after: Vec<f64> = after.iter().map(geometry::ct).collect();
     step(progress, STEPS, "the ground model");
-    let (termination, evaluations) = invariant.as_ref().map_or(("linear".to_string(), 0), |f| {
-        (f.termination.clone(), f.evaluations)
-    });
+    let (termination, evaluations) = fits
+        .invariant
+        .as_ref()
+        .map_or(("linear".to_string(), 0), |f| {
+            (f.termination.clone(), f.evaluations)
+        });
     Ok(Stage2 {
         p: chosen.p,
         report: Report {
             scale_source: chosen.source,
-            total_field_nt,
-            samples_used: n,
+            total_field_nt: given.total_field_nt,
+            samples_used: samples.g_mid.len(),
             attitude_samples: samples.frame.len(),
-            ct_mean_nt_m: c_bar,
-            ct_spread_before_nt_m: spread_before,
+            ct_mean_nt_m: gate.c_bar,
+            ct_spread_before_nt_m: gate.spread_before,
             ct_spread_after_nt_m: mean_and_std(&ct_after).1,
-            curl_rms_before_nt_m: curl_before,
-            curl_rms_after_nt_m: curl_after,
-            noise_nt_m: noise,
-            rotation_deg,
+            curl_rms_before_nt_m: curl_rms(&samples.g_mid),
+            curl_rms_after_nt_m: curl_rms(&after),
+            noise_nt_m: samples.noise_nt_m,
+            rotation_deg: gate.rotation_deg,
             scales: chosen.scales,
             invariant_scales,
             offset_change: chosen.offset_change,
             common_scale: chosen.common_scale,
             reference_fluxgates: chosen.reference_fluxgates,
-            warnings,
+            warnings: fits.warnings,
             termination,
             evaluations,
         },
         samples,
-        invariant,
-        ahrs: ahrs.map(|(m, _)| m),
+        invariant: fits.invariant,
+        ahrs: fits.ahrs.map(|(m, _)| m),
     })
 }

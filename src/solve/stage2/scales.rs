@@ -1,6 +1,6 @@
-//! Where stage 2's scales come from: the reference fluxgates against the AHRS, the invariant
-//! fit, the total field through the ellipsoids, or the fluxgates' tolerance; the choice among
-//! them, and the offset change the chosen fit gives.
+//! Where stage 2's scales come from: the fits, run side by side ([`Fits`]: the reference
+//! fluxgates against the AHRS, the invariant fit, the total field through the ellipsoids), the
+//! fluxgates' tolerance, the choice among them, and the offset change the chosen fit gives.
 
 use super::*;
 
@@ -80,6 +80,203 @@ pub(super) fn ahrs_model(
         .map_err(AhrsFailure::Unusable)?;
     Ok((mixing, common))
 }
+
+/// What the operator and the instrument give the scales: the total field (if read), its
+/// uncertainty, and the baselines' share of the scales' uncertainty.
+pub(super) struct Given {
+    pub(super) total_field_nt: Option<f64>,
+    pub(super) f_sigma: f64,
+    pub(super) baseline_sigma: f64,
+}
+
+/// The fits the scales can come from, and what was said of those that failed.
+pub(super) struct Fits {
+    /// The AHRS model (with attitude).
+    pub(super) ahrs: Option<(MixingFit, CommonScale)>,
+    /// The invariant fit (without attitude it is the scales' source, with it the cross-check).
+    pub(super) invariant: Option<InvariantFit>,
+    /// The reference fluxgates' ellipsoids (a total field, no AHRS model).
+    pub(super) ellipsoids: Option<Result<Vec<FluxgateScales>, FitError>>,
+    pub(super) warnings: Vec<String>,
+}
+
+impl Fits {
+    /// Runs the AHRS model, the invariant fit and the ellipsoids side by side (they are
+    /// independent); a failure the others make up for becomes a warning.
+    pub(super) fn run(
+        log: &Log,
+        samples: &GroundSamples,
+        given: &Given,
+        settings: &Settings,
+    ) -> Result<Fits, SolveError> {
+        let use_attitude = samples.frame.len() >= MIN_ATTITUDE_SAMPLES;
+        let noise = samples.noise_nt_m;
+        let (ahrs, fitted, ellipsoids) = std::thread::scope(|scope| {
+            let ahrs = use_attitude.then(|| {
+                std::thread::Builder::new()
+                    .name("frame-fit".into())
+                    .spawn_scoped(scope, move || {
+                        let Given {
+                            total_field_nt,
+                            f_sigma,
+                            baseline_sigma,
+                        } = *given;
+                        ahrs_model(samples, total_field_nt, f_sigma, baseline_sigma, settings)
+                    })
+                    .expect("spawning a worker thread")
+            });
+            let ellipsoids = given
+                .total_field_nt
+                .filter(|_| !use_attitude)
+                .map(|f| ellipsoid_scales(log, samples, f));
+            let fitted = invariant::fit(
+                &Model::Scales,
+                &invariant::Samples {
+                    g_mid: &samples.g_mid,
+                    t_s: &samples.t_s,
+                    noise_floor_nt_m: Some(noise),
+                },
+                settings.curl_weight,
+                noise,
+            );
+            let ahrs = ahrs.map(|h| h.join().expect("the frame fit does not panic"));
+            (ahrs, fitted, ellipsoids)
+        });
+        let where_ = log.source.display();
+        let mut warnings = Vec::new();
+        if samples.frame.is_empty() {
+            warnings.push("the ground log has no attitude: the corrected tensor is in the reference fluxgates' own frame, which may be turned a few tenths of a degree against the AHRS; record the AHRS to fix it".to_string());
+        } else if !use_attitude {
+            warnings.push(format!(
+                "only {} ground samples have a valid attitude (at least {MIN_ATTITUDE_SAMPLES} needed): the corrected tensor is in the reference fluxgates' own frame",
+                samples.frame.len()
+            ));
+        }
+        let ahrs = match ahrs {
+            None => None,
+            Some(Ok(m)) => Some(m),
+            Some(Err(AhrsFailure::Refuse(why))) => return Err(SolveError::fit(&where_, why)),
+            Some(Err(AhrsFailure::Unusable(why))) => {
+                warnings.push(format!(
+                    "{why}: the corrected tensor is in the reference fluxgates' own frame"
+                ));
+                None
+            }
+        };
+        // Without the AHRS model, the total field fixes the scales through the ellipsoids.
+        let ellipsoids = match (ellipsoids, &ahrs, given.total_field_nt) {
+            (None, None, Some(f)) => Some(ellipsoid_scales(log, samples, f)),
+            (e, _, _) => e,
+        };
+        let invariant = match (fitted, &ahrs) {
+            (Ok(f), _) => Some(f),
+            (Err(reason), None) => return Err(SolveError::fit(&where_, reason)),
+            (Err(reason), Some(_)) => {
+                warnings.push(format!(
+                    "the invariant cross-check of the scales could not be made ({reason}); the scales come from the attitude alone"
+                ));
+                None
+            }
+        };
+        Ok(Fits {
+            ahrs,
+            invariant,
+            ellipsoids,
+            warnings,
+        })
+    }
+}
+
+/// The invariant fit's scales, absolute through the fluxgates' tolerance (relative sd
+/// `tolerance_sigma`) and the baselines'.
+pub(super) fn invariant_scales(
+    invariant: Option<&InvariantFit>,
+    samples: &GroundSamples,
+    tolerance_sigma: f64,
+    baseline_sigma: f64,
+) -> Vec<Scale> {
+    let Some(fit) = invariant else {
+        return Vec::new();
+    };
+    let relative: [f64; 6] = std::array::from_fn(|i| fit.q[i]);
+    let factor = mean_axis_scale_of_scales(&relative, &samples.stage1_inverse);
+    Component::ALL
+        .iter()
+        .map(|c| {
+            let i = c.index();
+            let p = relative[i] * factor;
+            let rel = (fit.sigma(i) / fit.q[i])
+                .hypot(tolerance_sigma)
+                .hypot(baseline_sigma);
+            Scale {
+                component: *c,
+                p,
+                sigma: p * rel,
+            }
+        })
+        .collect()
+}
+
+/// The mean axis scale of the four fluxgates implied by the scale-only model's p (the
+/// reference fluxgates' axes are `1 / p`; fluxgates 2 and 3 follow through stage 1's maps).
+pub(super) fn mean_axis_scale_of_scales(p: &[f64; 6], stage1_inverse: &[Matrix3<f64>; 2]) -> f64 {
+    let a = [0, 1].map(|v| {
+        Matrix3::from_diagonal(&Vector3::new(
+            1.0 / p[3 * v],
+            1.0 / p[3 * v + 1],
+            1.0 / p[3 * v + 2],
+        ))
+    });
+    super::frame::mean_axis_scale(&a, stage1_inverse).0
+}
+
+/// The total field's effective one-sigma uncertainty, nT: the reading's and where it was taken.
+pub fn total_field_sigma_nt(settings: &Settings, ct_nt_m: f64) -> f64 {
+    settings
+        .total_field_sigma_nt
+        .hypot(ct_nt_m * settings.total_field_position_sd_m)
+}
+
+/// Relative sd of the gradients' common scale from the baselines.
+pub fn baseline_scale_sigma(settings: &Settings, stage1: &CoefficientFile) -> f64 {
+    let b = stage1.baselines();
+    0.5 * (settings.baseline_sd_m / b.x_m).hypot(settings.baseline_sd_m / b.z_m)
+}
+
+/// Checks the operator's total field against the fluxgates: with their mean axis scale
+/// `mean_axis_scale` at that field, the field they imply is `f / mean_axis_scale`, which must
+/// agree within what the fluxgates' tolerance and the reading allow.
+pub fn check_total_field(
+    f: f64,
+    f_sigma: f64,
+    mean_axis_scale: f64,
+    settings: &Settings,
+) -> Result<CommonScale, FitError> {
+    let implied = f / mean_axis_scale;
+    let tolerance = settings.fluxgate_scale_sd / 12f64.sqrt();
+    let sd = implied * tolerance.hypot(f_sigma / f);
+    if (implied - f).abs() > 5.0 * sd {
+        return Err(format!(
+            "the total field given, {f:.1} nT, disagrees with the fluxgates: with their axis scales within {:.2} % of 1 they imply {implied:.0} +- {sd:.0} nT at the rotation point; check the reading (a digit dropped or swapped?) or give none",
+            100.0 * settings.fluxgate_scale_sd
+        ).into());
+    }
+    Ok(CommonScale {
+        source: "total-field",
+        sigma: f_sigma / f,
+        implied_total_field_nt: Some(implied),
+        implied_total_field_sigma_nt: Some(sd),
+    })
+}
+
+/// The six p from the reference fluxgates' axis scales: `p_uv = 1 / scale of axis u of n`.
+pub(super) fn total_field_scales(refs: &[FluxgateScales]) -> [f64; 6] {
+    Component::ALL.map(|c| 1.0 / refs[c.pair().0].scale[c.field_axis()])
+}
+
+/// Relative scale uncertainty no total-field ellipsoid fit goes below: the row norm differs
+/// from the diagonal term by the axis's misalignment (1 - cos 0.8 deg = 1e-4).
+pub(super) const AXIS_ANGLE_FLOOR: f64 = 1e-4;
 
 /// The common scale from the fluxgates' tolerance: the mean of twelve axis scales is 1.
 pub(super) fn tolerance_scale(settings: &Settings) -> CommonScale {

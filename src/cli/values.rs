@@ -1,0 +1,67 @@
+//! The command line's numbers, checked as clap parses them: each says its range when refused.
+
+/// A number between `min` (excluded when `open`) and `max`, for clap.
+fn number_in(text: &str, min: f64, open: bool, max: f64, what: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number"))?;
+    let above = if open { v > min } else { v >= min };
+    if v.is_finite() && above && v <= max {
+        Ok(v)
+    } else {
+        let low = if open { "above" } else { "at least" };
+        Err(format!(
+            "{what} must be {low} {min} and at most {max}, got {text}"
+        ))
+    }
+}
+
+/// A probability or share: 0 to 1.
+pub(super) fn share(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, false, 1.0, "a fraction")
+}
+
+/// A duration, s: above 0, at most a year.
+pub(super) fn seconds(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, true, 3.2e7, "a duration in seconds")
+}
+
+/// A sample rate, Hz: above 0, at most 10 kHz.
+pub(super) fn rate_hz(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, true, 10_000.0, "a rate in Hz")
+}
+
+/// A speed-up: above 0, at most 1000 times real time.
+pub(super) fn speed(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, true, 1000.0, "a speed")
+}
+
+/// An altitude, m: -500 to 20,000.
+pub(super) fn altitude_m(text: &str) -> Result<f64, String> {
+    number_in(text, -500.0, false, 20_000.0, "an altitude in m")
+}
+
+/// A relative uncertainty: above 0, at most 1.
+pub(super) fn fraction(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, true, 1.0, "a relative uncertainty")
+}
+
+/// A fluxgate axis's scale tolerance: above 0, at most 10 %.
+pub(super) fn scale_sd(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, true, 0.1, "a scale tolerance")
+}
+
+/// A baseline, m (the one rule of [`crate::geometry::check_baseline_m`]).
+pub(super) fn baseline_m(text: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number"))?;
+    crate::geometry::check_baseline_m(v).map_err(|e| e.0)
+}
+
+/// A baseline's uncertainty, mm: 0 to 10.
+pub(super) fn baseline_sd_mm(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, false, 10.0, "a baseline uncertainty in mm")
+}
