@@ -68,6 +68,11 @@ fn without_tests(source: &str) -> String {
     out
 }
 
+/// A module's unit tests in their own file (`x/tests.rs`, `mod tests;` under `#[cfg(test)]`).
+fn is_unit_tests(relative: &Path) -> bool {
+    relative.file_name().is_some_and(|n| n == "tests.rs")
+}
+
 fn rust_files(path: &Path, out: &mut Vec<std::path::PathBuf>) {
     if path.is_dir() {
         for entry in std::fs::read_dir(path).unwrap() {
@@ -87,6 +92,9 @@ fn no_module_uses_a_layer_above_its_own_or_beside_it() {
     let mut seen = std::collections::BTreeSet::new();
     for file in &files {
         let relative = file.strip_prefix(&src).unwrap();
+        if is_unit_tests(relative) {
+            continue;
+        }
         let top = relative
             .components()
             .next()
@@ -138,6 +146,9 @@ fn library_modules_say_what_went_wrong_with_typed_errors() {
     let mut wrong = Vec::new();
     for file in &files {
         let relative = file.strip_prefix(&src).unwrap();
+        if is_unit_tests(relative) {
+            continue;
+        }
         let top = relative.components().next().unwrap().as_os_str();
         let top = top.to_string_lossy();
         if EDGES.contains(&top.trim_end_matches(".rs")) {

@@ -257,3 +257,50 @@ pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log
     }
     raw.into_log(path)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn columns_in_any_order_with_attitude_position_and_empty_cells() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("log.csv");
+        let flux: Vec<String> = FLUX_COLUMNS.iter().map(|c| c.to_string()).collect();
+        let header = format!(
+            "\u{feff}note,yaw_deg,{},t_s,lat_deg,lon_deg,alt_m,roll_deg,pitch_deg,status",
+            flux.join(",")
+        );
+        let mut text = header + "\n";
+        for k in 0..4 {
+            let b: Vec<String> = (0..12).map(|i| format!("{}", 1000 * i + k)).collect();
+            // Row 2 has no roll (no attitude there); row 3 no altitude (no position).
+            let roll = if k == 2 { String::new() } else { "1.5".into() };
+            let alt = if k == 3 {
+                "nan".to_string()
+            } else {
+                "120.5".into()
+            };
+            text += &format!(
+                "x,{},{},{},-33.9,151.2,{alt},{roll},-2.25,0\n",
+                10.0 + k as f64,
+                b.join(","),
+                5.0 + k as f64 / 40.0
+            );
+        }
+        std::fs::write(&path, text).unwrap();
+        let log = read(&path, &crate::progress::Silent).unwrap();
+        assert_eq!(log.t_s, vec![5.0, 5.025, 5.05, 5.075]);
+        assert_eq!(log.b_nt[1][0], [1.0, 1001.0, 2001.0]);
+        assert_eq!(log.b_nt[3][3], [9003.0, 10003.0, 11003.0]);
+        let att = log.attitude_deg.as_ref().unwrap();
+        assert_eq!(att[0], Some([1.5, -2.25, 10.0]));
+        let pos = log.position.as_ref().unwrap();
+        assert_eq!(pos[0], [-33.9, 151.2, 120.5]);
+        assert!(
+            log.warnings.iter().any(|w| w.contains("attitude")),
+            "the row without roll is said: {:?}",
+            log.warnings
+        );
+    }
+}

@@ -4,6 +4,7 @@
 //! well determined, and the live C_T once stage-1 coefficients are known. Here: the link and
 //! the recording's state and actions; [`view`] draws the screen.
 
+mod paint;
 mod view;
 
 use eframe::egui;

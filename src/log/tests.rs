@@ -1,0 +1,64 @@
+//! Unit tests of `log`.
+
+use super::*;
+
+#[test]
+fn baselines_are_given_only_to_a_log_without_instrument_info() {
+    let mut csv = Log::default();
+    assert!(csv.baselines_when_missing((0.125, 0.15)));
+    assert_eq!(
+        (csv.info.baseline_x_m, csv.info.baseline_z_m),
+        (0.125, 0.15)
+    );
+    let mut mcap = Log {
+        info_in_log: true,
+        ..Log::default()
+    };
+    let own = (mcap.info.baseline_x_m, mcap.info.baseline_z_m);
+    assert!(!mcap.baselines_when_missing((0.125, 0.15)));
+    assert_eq!((mcap.info.baseline_x_m, mcap.info.baseline_z_m), own);
+}
+
+#[test]
+fn segments_break_at_time_and_seq_gaps() {
+    let t: Vec<f64> = [0, 1, 2, 3, 6, 7, 8, 9]
+        .iter()
+        .map(|&k| k as f64 * 0.025)
+        .collect();
+    let seq = [10, 11, 12, 13, 14, 15, 17, 18];
+    let s = find_segments(&t, Some(&seq), 40.0);
+    assert_eq!(s, vec![0..4, 4..6, 6..8]);
+    // seq wraps at 2^32 without a gap.
+    let seq = [u32::MAX as u64 - 1, u32::MAX as u64, 0, 1];
+    let t = [0.0, 0.025, 0.05, 0.075];
+    assert_eq!(find_segments(&t, Some(&seq), 40.0), vec![0..4]);
+}
+
+#[test]
+fn yaw_interpolates_across_north() {
+    let s = [(0.0, [0.0, 0.0, 350.0]), (1.0, [10.0, 0.0, 10.0])];
+    let v = interpolate(&s, &[0.5, 2.0], &[false, false, true]);
+    assert!(
+        (v[0][2] - 360.0).abs() < 1e-9 && (v[0][0] - 5.0).abs() < 1e-9,
+        "{v:?}"
+    );
+    assert_eq!(v[1], [10.0, 0.0, 10.0]);
+}
+
+#[test]
+fn attitude_holes_are_not_bridged() {
+    let s: Vec<(f64, [f64; 3])> = [0.0, 0.1, 0.2, 0.9, 1.0]
+        .iter()
+        .map(|&t| (t, [t, 0.0, 0.0]))
+        .collect();
+    let v = interpolate_where_sampled(&s, &[0.05, 0.15, 0.5, 0.95, 1.02, 1.2], &[false; 3]);
+    let valid: Vec<bool> = v.iter().map(Option::is_some).collect();
+    assert_eq!(valid, [true, true, false, true, true, false]);
+    assert!((v[0].unwrap()[0] - 0.05).abs() < 1e-12);
+}
+
+#[test]
+fn median_rate_ignores_a_gap() {
+    let t = [0.0, 0.025, 0.05, 3.0, 3.025];
+    assert!((median_rate_hz(&t).unwrap() - 40.0).abs() < 1e-9);
+}
