@@ -83,32 +83,52 @@ fn rust_files(path: &Path, out: &mut Vec<std::path::PathBuf>) {
     }
 }
 
-#[test]
-fn no_module_uses_a_layer_above_its_own_or_beside_it() {
+/// A source file of the crate (not a unit-test file): its path under `src/`, its top-level
+/// module, and its code without `#[cfg(test)]` items.
+struct Source {
+    relative: std::path::PathBuf,
+    top: String,
+    code: String,
+}
+
+fn sources() -> Vec<Source> {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
     let mut files = Vec::new();
     rust_files(&src, &mut files);
+    files
+        .iter()
+        .filter_map(|file| {
+            let relative = file.strip_prefix(&src).unwrap().to_path_buf();
+            if is_unit_tests(&relative) {
+                return None;
+            }
+            let top = relative.components().next().unwrap().as_os_str();
+            let top = top.to_string_lossy().trim_end_matches(".rs").to_string();
+            let code = without_tests(&std::fs::read_to_string(file).unwrap());
+            Some(Source {
+                relative,
+                top,
+                code,
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn no_module_uses_a_layer_above_its_own_or_beside_it() {
     let mut wrong = Vec::new();
     let mut seen = std::collections::BTreeSet::new();
-    for file in &files {
-        let relative = file.strip_prefix(&src).unwrap();
-        if is_unit_tests(relative) {
-            continue;
-        }
-        let top = relative
-            .components()
-            .next()
-            .unwrap()
-            .as_os_str()
-            .to_string_lossy()
-            .trim_end_matches(".rs")
-            .to_string();
+    for Source {
+        relative,
+        top,
+        code,
+    } in sources()
+    {
         if top == "lib" || top == "main" {
             continue;
         }
         let own = layer(&top).unwrap_or_else(|| panic!("{top} is in no layer: add it"));
         seen.insert(top.clone());
-        let code = without_tests(&std::fs::read_to_string(file).unwrap());
         for (at, _) in code.match_indices("crate::") {
             let used: String = code[at + 7..]
                 .chars()
@@ -140,21 +160,16 @@ const EDGES: &[&str] = &["cli", "terminal", "gui", "main"];
 
 #[test]
 fn library_modules_say_what_went_wrong_with_typed_errors() {
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
-    let mut files = Vec::new();
-    rust_files(&src, &mut files);
     let mut wrong = Vec::new();
-    for file in &files {
-        let relative = file.strip_prefix(&src).unwrap();
-        if is_unit_tests(relative) {
+    for Source {
+        relative,
+        top,
+        code,
+    } in sources()
+    {
+        if EDGES.contains(&top.as_str()) {
             continue;
         }
-        let top = relative.components().next().unwrap().as_os_str();
-        let top = top.to_string_lossy();
-        if EDGES.contains(&top.trim_end_matches(".rs")) {
-            continue;
-        }
-        let code = without_tests(&std::fs::read_to_string(file).unwrap());
         let code: String = code
             .lines()
             .filter(|l| !l.trim_start().starts_with("//"))

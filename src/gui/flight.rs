@@ -411,12 +411,7 @@ fn plots_ui(ui: &mut egui::Ui, data: &FlightData, runs: Option<&Used>) {
             cols[0].label(NO_POSITION);
         } else {
             cols[0].label("Altitude (green: samples used)");
-            egui_plot::Plot::new("altitude")
-                .y_axis_min_width(80.0)
-                .x_grid_spacer(plot::grid_1_2_5)
-                .y_grid_spacer(plot::grid_1_2_5)
-                .height(height)
-                .allow_scroll(false)
+            plot::framed("altitude", height)
                 .x_axis_label("time since start, s")
                 .y_axis_label("altitude, m")
                 .show(&mut cols[0], |p| {
@@ -447,12 +442,7 @@ fn plots_ui(ui: &mut egui::Ui, data: &FlightData, runs: Option<&Used>) {
         .collect();
     items.push(("used (shaded)", Color32::from_rgb(0, 140, 60)));
     plot::key(ui, &items);
-    egui_plot::Plot::new("raw")
-        .y_axis_min_width(80.0)
-        .x_grid_spacer(plot::grid_1_2_5)
-        .y_grid_spacer(plot::grid_1_2_5)
-        .height(height)
-        .allow_scroll(false)
+    plot::framed("raw", height)
         .x_axis_label("time since start, s")
         .y_axis_label("nT/m")
         .show(ui, |p| {

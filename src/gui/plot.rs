@@ -1,6 +1,17 @@
 //! Plot helpers for egui_plot: lines run by run, the components' colours, round grid marks.
 //! Series are cut down first ([`crate::series`]), so a frame draws a few thousand points.
 
+/// A plot of a series: the y axis wide enough for its numbers, round grid marks on both axes,
+/// `height` points tall, no scroll zoom (the page scrolls under the pointer).
+pub fn framed(id: &str, height: f32) -> egui_plot::Plot<'static> {
+    egui_plot::Plot::new(id)
+        .y_axis_min_width(80.0)
+        .x_grid_spacer(grid_1_2_5)
+        .y_grid_spacer(grid_1_2_5)
+        .height(height)
+        .allow_scroll(false)
+}
+
 /// Lines of one series drawn run by run, in one colour and under one name.
 pub fn lines(
     plot: &mut egui_plot::PlotUi<'_>,

@@ -395,12 +395,7 @@ impl App {
             let mut runs = series::runs(&s.ct_trace, f64::INFINITY, series::MAX_POINTS);
             runs.iter_mut().flatten().for_each(|p| p[0] -= t0);
             let color = ui.visuals().text_color();
-            egui_plot::Plot::new("live-ct")
-                .y_axis_min_width(80.0)
-                .x_grid_spacer(plot::grid_1_2_5)
-                .y_grid_spacer(plot::grid_1_2_5)
-                .height(170.0)
-                .allow_scroll(false)
+            plot::framed("live-ct", 170.0)
                 .x_axis_label("instrument clock since connecting, s (gaps left blank)")
                 .y_axis_label("C_T, nT/m")
                 .show(ui, |p| plot::lines(p, "C_T", color, &runs));

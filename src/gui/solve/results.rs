@@ -167,12 +167,7 @@ impl App {
         let link = ui.scope_id().with("fig3-time");
         let ink = ui.visuals().text_color();
         let plot = |id: &str, label: String| {
-            egui_plot::Plot::new(id)
-                .y_axis_min_width(80.0)
-                .x_grid_spacer(plot::grid_1_2_5)
-                .y_grid_spacer(plot::grid_1_2_5)
-                .height(height)
-                .allow_scroll(false)
+            plot::framed(id, height)
                 .link_axis(link, [true, false])
                 .y_axis_label(label)
         };
