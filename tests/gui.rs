@@ -553,4 +553,21 @@ fn bad_input_is_reported_not_ignored() {
     h.step();
     h.step();
     assert!(shows(&h, "nothing to export yet"));
+    // A coefficient file that is not JSON: its name and why, both (the reason was lost once).
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, b"{\"format\": ").unwrap();
+    set_text(&mut h, "Coefficient file to open", bad.to_str().unwrap());
+    h.get_by_label("Open coefficient file").click_accesskit();
+    h.step();
+    h.step();
+    let problem = h
+        .state()
+        .problem(Tab::Solve)
+        .unwrap_or_default()
+        .to_string();
+    assert!(
+        problem.contains("bad.json is not valid: EOF while parsing"),
+        "{problem}"
+    );
+    assert!(shows(&h, &problem));
 }
