@@ -42,7 +42,12 @@ pub enum LogFileError {
         path: String,
         source: std::io::Error,
     },
-    #[error("another logger is already set")]
+    #[error("cannot create the log file's folder {path}")]
+    Folder {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
     Logger(#[from] ::log::SetLoggerError),
 }
 
@@ -57,7 +62,10 @@ pub fn start(path: &Path) -> Result<(), LogFileError> {
         source,
     };
     if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(open)?;
+        std::fs::create_dir_all(dir).map_err(|source| LogFileError::Folder {
+            path: dir.display().to_string(),
+            source,
+        })?;
     }
     let file = fern::log_file(path).map_err(open)?;
     fern::Dispatch::new()

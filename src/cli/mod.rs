@@ -371,8 +371,10 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Some(Command::Validate { coeffs, log, truth }) => {
             let file = CoefficientFile::read(&coeffs)?;
-            let (log, truth) = validation_data(&log, truth.as_deref())?;
-            let v = sim::validate::validate(&file, &log, &truth)?;
+            let log_path = log;
+            let (log, truth) = validation_data(&log_path, truth.as_deref())?;
+            let v = sim::validate::validate(&file, &log, &truth)
+                .with_context(|| format!("validating on {}", log_path.display()))?;
             print!(
                 "{}",
                 validation_table(&[(coeffs.display().to_string(), &v)])

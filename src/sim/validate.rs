@@ -27,12 +27,35 @@ pub struct Validation {
     pub components: Vec<ComponentError>,
 }
 
+/// Why a validation cannot be made.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ValidateError {
+    /// The truth is not the log's, or has no tensor to compare with.
+    #[error(transparent)]
+    Truth(#[from] crate::error::Invalid),
+    #[error("the coefficients' derivative filter")]
+    Filter(#[from] crate::coefficients::savgol::SavgolError),
+}
+
+impl From<String> for ValidateError {
+    fn from(words: String) -> ValidateError {
+        ValidateError::Truth(crate::error::Invalid(words))
+    }
+}
+
+impl From<&str> for ValidateError {
+    fn from(words: &str) -> ValidateError {
+        ValidateError::Truth(words.into())
+    }
+}
+
 /// Applies `coefficients` to `log` and compares with `truth` (which must be `log`'s).
 pub fn validate(
     coefficients: &CoefficientFile,
     log: &Log,
     truth: &Truth,
-) -> Result<Validation, crate::error::Invalid> {
+) -> Result<Validation, ValidateError> {
     let tensor = truth
         .tensor
         .as_ref()
@@ -80,7 +103,7 @@ pub fn validate(
             None => return Err(format!("the truth file has no {} tensor", c.name()).into()),
         }
     }
-    let corrector = Corrector::new(coefficients).map_err(|e| e.to_string())?;
+    let corrector = Corrector::new(coefficients)?;
     let corrected = corrector.correct(log, None);
     if corrected.g.is_empty() {
         return Err("no sample of the log gets a corrected value".into());

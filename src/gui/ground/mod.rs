@@ -240,7 +240,8 @@ impl App {
                     match notice {
                         Notice::Finished(result) => finished.push(result),
                         Notice::RecordingStopped(e) => {
-                            failure = Some(format!("recording stopped: {e}"));
+                            failure =
+                                Some(format!("recording stopped: {}", crate::error::chain(&e)));
                         }
                     }
                 }
@@ -378,7 +379,11 @@ impl App {
             }
             Err(e) => self.fail(
                 Tab::Ground,
-                format!("cannot create {}: {e}", path.display()),
+                format!(
+                    "cannot create {}: {}",
+                    path.display(),
+                    crate::error::chain(&e)
+                ),
             ),
         }
     }
@@ -403,7 +408,7 @@ impl App {
                     "recording again"
                 },
             ),
-            Err(e) => self.fail(Tab::Ground, format!("pausing: {e}")),
+            Err(e) => self.fail(Tab::Ground, format!("pausing: {}", crate::error::chain(&e))),
         }
     }
 
@@ -439,10 +444,11 @@ impl App {
                 self.ground.last_recording = Some(summary);
             }
             Err(e) => {
-                ::log::error!("closing the recording: {e}");
+                let why = crate::error::chain(&e);
+                ::log::error!("closing the recording: {why}");
                 self.fail(
                     Tab::Ground,
-                    format!("the recording could not be closed: {e}"),
+                    format!("the recording could not be closed: {why}"),
                 );
             }
         }
