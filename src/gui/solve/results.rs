@@ -6,7 +6,7 @@ use eframe::egui;
 use super::super::{App, plot};
 use crate::geometry::Component;
 use crate::report;
-use crate::solve;
+use crate::solve::{self, Calibration};
 
 impl App {
     pub(super) fn results_ui(&mut self, ui: &mut egui::Ui) {
@@ -17,140 +17,19 @@ impl App {
         };
         let cal = &r.cal;
         ui.heading(format!("Results ({} ground model)", cal.ground_model));
-        let s1 = &cal.stage1;
-        let s2 = &cal.stage2;
-        ui.label(format!(
-            "Stage 1, high-altitude flight: {} samples, {}",
-            s1.samples_used, s1.selection
-        ));
-        ui.label(format!(
-            "Stage 2, ground rotation: {} samples ({} with attitude), turned up to {:.0}°; common scale {}",
-            s2.samples_used,
-            s2.attitude_samples,
-            s2.rotation_deg,
-            match (s2.total_field_nt, s2.common_scale.source) {
-                (Some(f), "total-field") => format!("from the total field {f:.1} nT"),
-                (Some(_), _) => format!(
-                    "from the fluxgates' tolerance (± {:.2} %: the total field could not be used, see the warnings)",
-                    100.0 * s2.common_scale.sigma
-                ),
-                (None, _) => format!(
-                    "from the fluxgates' tolerance (± {:.2} %: no total field given)",
-                    100.0 * s2.common_scale.sigma
-                ),
-            }
-        ));
-        ui.label(format!(
-            "Frame of the corrected tensor: {}",
-            match cal.frame_source {
-                solve::full_tensor::FrameSource::Ahrs =>
-                    "AHRS (the reference fluxgates fitted against the attitude)",
-                solve::full_tensor::FrameSource::ReferenceFluxgates =>
-                    "reference fluxgates (no usable attitude: may be turned a few tenths of a degree)",
-            }
-        ));
-        ui.horizontal_top(|ui| {
-            egui::Grid::new("table-1")
-                .num_columns(4)
-                .striped(true)
-                .min_row_height(22.0)
-                .min_col_width(80.0)
-                .show(ui, |ui| {
-                    for h in [
-                        "Component",
-                        "RMS before (nT/m)",
-                        "RMS after (nT/m)",
-                        "Improvement ratio",
-                    ] {
-                        ui.strong(h);
-                    }
-                    ui.end_row();
-                    for f in &s1.components {
-                        ui.label(f.component.name());
-                        ui.monospace(format!("{:.3}", f.rms_before_nt_m));
-                        ui.monospace(format!("{:.3}", f.rms_after_nt_m));
-                        ui.monospace(format!("{:.1}", f.improvement_ratio));
-                        ui.end_row();
-                    }
-                    ui.label("C_T");
-                    ui.monospace(format!("{:.3}", s1.ct.rms_before_nt_m));
-                    ui.monospace(format!("{:.3}", s1.ct.rms_after_nt_m));
-                    ui.monospace(format!("{:.1}", s1.ct.improvement_ratio));
-                    ui.end_row();
-                });
-            ui.add_space(16.0);
-            egui::Grid::new("scales")
-                .num_columns(4)
-                .striped(true)
-                .min_row_height(22.0)
-                .show(ui, |ui| {
-                    for h in ["Scale", "p", "± (1σ)", "± %"] {
-                        ui.strong(h);
-                    }
-                    ui.end_row();
-                    for s in &s2.scales {
-                        ui.label(s.component.scale_name());
-                        ui.monospace(format!("{:.5}", s.p));
-                        ui.monospace(format!("{:.5}", s.sigma));
-                        ui.monospace(format!("{:.3}", 100.0 * s.sigma / s.p));
-                        ui.end_row();
-                    }
-                });
-        });
-        ui.label(format!(
-            "C_T on the ground: mean {:.2} nT/m; its standard deviation over the rotation {:.3} nT/m before stage 2, {:.3} nT/m after",
-            s2.ct_mean_nt_m, s2.ct_spread_before_nt_m, s2.ct_spread_after_nt_m
-        ));
-        ui.label(
-            "Offset change since the flight, nT/m (fitted on the ground and left out of the coefficients, which keep the flight's offsets; tens of nT/m are usual, above 100 you are warned):",
-        );
-        egui::Grid::new("offset-change")
-            .num_columns(6)
-            .striped(true)
-            .spacing([24.0, 4.0])
-            .min_col_width(120.0)
-            .show(ui, |ui| {
-                for o in &cal.offset_change {
-                    ui.strong(o.component.name());
-                }
-                ui.end_row();
-                for o in &cal.offset_change {
-                    ui.monospace(format!("{:+.2} ± {:.2}", o.nt_m, o.sigma));
-                }
-                ui.end_row();
-            });
-        if cal.warnings.is_empty() {
-            ui.colored_label(super::super::theme::good(ui.visuals()), "No warnings.");
-        }
-        for w in &cal.warnings {
-            super::super::message(ui, &format!("Warning: {w}"), ui.visuals().warn_fg_color);
-        }
+        summary_ui(ui, cal);
+        tables_ui(ui, cal);
+        offset_change_ui(ui, cal);
+        warnings_ui(ui, cal);
         if let Some(f) = &cal.full_tensor {
-            egui::CollapsingHeader::new("Details: the full-tensor mixing per baseline")
-            .id_salt("mixing")
-            .show(ui, |ui| {
-                ui.label(match f.worst_prior_ratio {
-                    Some(worst) => format!(
-                        "Fitted on the invariants without attitude; the least determined cross-axis term's uncertainty is {:.0} % of its prior.",
-                        100.0 * worst
-                    ),
-                    None => "Fitted against the attitude.".to_string(),
-                });
-                for (name, m, sd) in [
-                    ("M_x", &f.mixing.x, &f.sigma.x),
-                    ("M_z", &f.mixing.z, &f.sigma.z),
-                ] {
-                    ui.label(name);
-                    for r in 0..3 {
-                        let cells: Vec<String> = (0..3)
-                            .map(|c| format!("{:+.5} ± {:.5}", m[r][c], sd[r][c]))
-                            .collect();
-                        ui.monospace(cells.join("   "));
-                    }
-                }
-            });
+            mixing_ui(ui, f);
         }
         ui.add_space(6.0);
+        self.fig3_ui(ui);
+    }
+
+    /// Fig. 3 of one component, chosen above it.
+    fn fig3_ui(&mut self, ui: &mut egui::Ui) {
         ui.horizontal(|ui| {
             ui.label("Before and after calibration over the flight:");
             for (i, c) in Component::ALL.iter().enumerate() {
@@ -161,8 +40,11 @@ impl App {
         // above, the corrected one (about the noise floor, dashed) below, time axes linked.
         let k = self.solve.figure_component.min(5);
         let name = Component::ALL[k].name();
+        let Some(r) = &self.solve.result else {
+            return;
+        };
         let report::BeforeAfter { before, after } = &r.figures.fig3[k];
-        let floor = s1.components.get(k).map(|f| f.noise_nt_m);
+        let floor = r.cal.stage1.components.get(k).map(|f| f.noise_nt_m);
         let height = ((ui.clip_rect().height() - 330.0) / 2.0).clamp(140.0, 260.0);
         let link = ui.scope_id().with("fig3-time");
         let ink = ui.visuals().text_color();
@@ -187,4 +69,155 @@ impl App {
                 }
             });
     }
+}
+
+/// What each stage used, the common scale's source and the corrected tensor's frame.
+fn summary_ui(ui: &mut egui::Ui, cal: &Calibration) {
+    let (s1, s2) = (&cal.stage1, &cal.stage2);
+    ui.label(format!(
+        "Stage 1, high-altitude flight: {} samples, {}",
+        s1.samples_used, s1.selection
+    ));
+    ui.label(format!(
+        "Stage 2, ground rotation: {} samples ({} with attitude), turned up to {:.0}°; common scale {}",
+        s2.samples_used,
+        s2.attitude_samples,
+        s2.rotation_deg,
+        match (s2.total_field_nt, s2.common_scale.source) {
+            (Some(f), "total-field") => format!("from the total field {f:.1} nT"),
+            (Some(_), _) => format!(
+                "from the fluxgates' tolerance (± {:.2} %: the total field could not be used, see the warnings)",
+                100.0 * s2.common_scale.sigma
+            ),
+            (None, _) => format!(
+                "from the fluxgates' tolerance (± {:.2} %: no total field given)",
+                100.0 * s2.common_scale.sigma
+            ),
+        }
+    ));
+    ui.label(format!(
+        "Frame of the corrected tensor: {}",
+        match cal.frame_source {
+            solve::full_tensor::FrameSource::Ahrs =>
+                "AHRS (the reference fluxgates fitted against the attitude)",
+            solve::full_tensor::FrameSource::ReferenceFluxgates =>
+                "reference fluxgates (no usable attitude: may be turned a few tenths of a degree)",
+        }
+    ));
+}
+
+/// Table I (stage 1) beside the scales with their uncertainties (stage 2).
+fn tables_ui(ui: &mut egui::Ui, cal: &Calibration) {
+    let (s1, s2) = (&cal.stage1, &cal.stage2);
+    ui.horizontal_top(|ui| {
+        egui::Grid::new("table-1")
+            .num_columns(4)
+            .striped(true)
+            .min_row_height(22.0)
+            .min_col_width(80.0)
+            .show(ui, |ui| {
+                for h in [
+                    "Component",
+                    "RMS before (nT/m)",
+                    "RMS after (nT/m)",
+                    "Improvement ratio",
+                ] {
+                    ui.strong(h);
+                }
+                ui.end_row();
+                for f in &s1.components {
+                    ui.label(f.component.name());
+                    ui.monospace(format!("{:.3}", f.rms_before_nt_m));
+                    ui.monospace(format!("{:.3}", f.rms_after_nt_m));
+                    ui.monospace(format!("{:.1}", f.improvement_ratio));
+                    ui.end_row();
+                }
+                ui.label("C_T");
+                ui.monospace(format!("{:.3}", s1.ct.rms_before_nt_m));
+                ui.monospace(format!("{:.3}", s1.ct.rms_after_nt_m));
+                ui.monospace(format!("{:.1}", s1.ct.improvement_ratio));
+                ui.end_row();
+            });
+        ui.add_space(16.0);
+        egui::Grid::new("scales")
+            .num_columns(4)
+            .striped(true)
+            .min_row_height(22.0)
+            .show(ui, |ui| {
+                for h in ["Scale", "p", "± (1σ)", "± %"] {
+                    ui.strong(h);
+                }
+                ui.end_row();
+                for s in &s2.scales {
+                    ui.label(s.component.scale_name());
+                    ui.monospace(format!("{:.5}", s.p));
+                    ui.monospace(format!("{:.5}", s.sigma));
+                    ui.monospace(format!("{:.3}", 100.0 * s.sigma / s.p));
+                    ui.end_row();
+                }
+            });
+    });
+}
+
+/// C_T on the ground before and after, and the offset change since the flight.
+fn offset_change_ui(ui: &mut egui::Ui, cal: &Calibration) {
+    let s2 = &cal.stage2;
+    ui.label(format!(
+        "C_T on the ground: mean {:.2} nT/m; its standard deviation over the rotation {:.3} nT/m before stage 2, {:.3} nT/m after",
+        s2.ct_mean_nt_m, s2.ct_spread_before_nt_m, s2.ct_spread_after_nt_m
+    ));
+    ui.label(
+        "Offset change since the flight, nT/m (fitted on the ground and left out of the coefficients, which keep the flight's offsets; tens of nT/m are usual, above 100 you are warned):",
+    );
+    egui::Grid::new("offset-change")
+        .num_columns(6)
+        .striped(true)
+        .spacing([24.0, 4.0])
+        .min_col_width(120.0)
+        .show(ui, |ui| {
+            for o in &cal.offset_change {
+                ui.strong(o.component.name());
+            }
+            ui.end_row();
+            for o in &cal.offset_change {
+                ui.monospace(format!("{:+.2} ± {:.2}", o.nt_m, o.sigma));
+            }
+            ui.end_row();
+        });
+}
+
+fn warnings_ui(ui: &mut egui::Ui, cal: &Calibration) {
+    if cal.warnings.is_empty() {
+        ui.colored_label(super::super::theme::good(ui.visuals()), "No warnings.");
+    }
+    for w in &cal.warnings {
+        super::super::message(ui, &format!("Warning: {w}"), ui.visuals().warn_fg_color);
+    }
+}
+
+/// The full-tensor mixing per baseline with its uncertainties, under Details.
+fn mixing_ui(ui: &mut egui::Ui, f: &solve::full_tensor::MixingFit) {
+    egui::CollapsingHeader::new("Details: the full-tensor mixing per baseline")
+        .id_salt("mixing")
+        .show(ui, |ui| {
+            ui.label(match f.worst_prior_ratio {
+                Some(worst) => format!(
+                    "Fitted on the invariants without attitude; the least determined cross-axis term's uncertainty is {:.0} % of its prior.",
+                    100.0 * worst
+                ),
+                None => "Fitted against the attitude.".to_string(),
+            });
+            for (name, m, sd) in [
+                ("M_x", &f.mixing.x, &f.sigma.x),
+                ("M_z", &f.mixing.z, &f.sigma.z),
+            ] {
+                ui.label(name);
+                for r in 0..3 {
+                    let cells: Vec<String> = (0..3)
+                        .map(|c| format!("{:+.5} ± {:.5}", m[r][c], sd[r][c]))
+                        .collect();
+                    ui.monospace(cells.join("   "));
+                }
+            }
+        });
 }
