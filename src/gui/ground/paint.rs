@@ -146,11 +146,30 @@ pub(super) fn attitude_view(ui: &mut egui::Ui, attitude_deg: Option<[f64; 3]>, s
     }
     ui.label(
         RichText::new(format!(
-            "roll {:.0}°  pitch {:.0}°\nheading {:.0}°",
-            att[0],
-            att[1],
-            att[2].rem_euclid(360.0)
+            "roll {}°  pitch {}°\nheading {}°",
+            whole_degrees(att[0]),
+            whole_degrees(att[1]),
+            whole_degrees(att[2].round().rem_euclid(360.0))
         ))
         .size(13.0),
     );
+}
+
+/// An angle to the nearest degree as shown: "-0" reads as 0 (a level instrument wobbling
+/// by a tenth of a degree would show "pitch -0°").
+fn whole_degrees(deg: f64) -> String {
+    format!("{:.0}", deg.round() + 0.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::whole_degrees;
+
+    #[test]
+    fn a_level_instrument_reads_zero_not_minus_zero() {
+        assert_eq!(whole_degrees(-0.3), "0");
+        assert_eq!(whole_degrees(-0.6), "-1");
+        assert_eq!(whole_degrees(12.4), "12");
+        assert_eq!(whole_degrees(359.6_f64.round().rem_euclid(360.0)), "0");
+    }
 }
