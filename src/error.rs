@@ -16,13 +16,6 @@
 #[error("{0}")]
 pub struct Invalid(pub String);
 
-impl Invalid {
-    /// The same value's error under a name: `"{what}: {rule}"`.
-    pub fn within(self, what: impl std::fmt::Display) -> Invalid {
-        Invalid(format!("{what}: {}", self.0))
-    }
-}
-
 impl From<String> for Invalid {
     fn from(words: String) -> Invalid {
         Invalid(words)
