@@ -97,7 +97,7 @@ pub(super) fn coverage_map(
 pub(super) fn attitude_view(ui: &mut egui::Ui, attitude_deg: Option<[f64; 3]>, size: f32) {
     let (response, painter) = ui.allocate_painter(vec2(size, size), Sense::hover());
     let centre = response.rect.min + vec2(size / 2.0, size / 2.0);
-    let radius = size * 0.42;
+    let radius = size * 0.38;
     let visuals = ui.visuals();
     let ink = visuals.text_color();
     painter.circle_stroke(centre, radius, Stroke::new(1.0, visuals.weak_text_color()));
@@ -108,9 +108,11 @@ pub(super) fn attitude_view(ui: &mut egui::Ui, attitude_deg: Option<[f64; 3]>, s
     let font = FontId::proportional(13.0);
     let weak = visuals.weak_text_color();
     for (v, name) in [(Vector3::x(), "N"), (-Vector3::z(), "up")] {
-        let end = centre + project(v);
-        painter.line_segment([centre, end], Stroke::new(1.0, weak));
-        painter.text(end, Align2::CENTER_BOTTOM, name, font.clone(), weak);
+        let end = project(v);
+        painter.line_segment([centre, centre + end], Stroke::new(1.0, weak));
+        // The name beyond the circle, where neither the circle nor its line crosses it.
+        let at = centre + end.normalized() * (radius + 10.0);
+        painter.text(at, Align2::CENTER_CENTER, name, font.clone(), weak);
     }
     let Some(att) = attitude_deg else {
         painter.text(centre, Align2::CENTER_CENTER, "no attitude", font, ink);

@@ -408,23 +408,35 @@ fn link_status(ui: &mut egui::Ui, s: &mut Session) {
     let rate = s
         .instrument_rate_hz()
         .map_or("–".to_string(), |r| format!("{r:.2} Hz"));
+    // Values wrap within the column rather than widen it as their numbers grow.
+    let value = |ui: &mut egui::Ui, text: RichText| {
+        ui.add(egui::Label::new(text).wrap());
+    };
+    let width = (ui.available_width() - LINK_NAME_WIDTH).max(120.0);
     egui::Grid::new("link-status")
         .num_columns(2)
         .striped(true)
+        .min_col_width(LINK_NAME_WIDTH - 8.0)
+        .max_col_width(width)
         .show(ui, |ui| {
             ui.label("Link");
             if s.connected {
-                ui.colored_label(theme::good(ui.visuals()), format!("connected: {}", s.port));
+                let good = theme::good(ui.visuals());
+                value(
+                    ui,
+                    RichText::new(format!("connected: {}", s.port)).color(good),
+                );
             } else {
-                ui.colored_label(
-                    ui.visuals().error_fg_color,
-                    "DISCONNECTED: waiting for it to come back",
+                let error = ui.visuals().error_fg_color;
+                value(
+                    ui,
+                    RichText::new("DISCONNECTED: waiting for it to come back").color(error),
                 );
             }
             ui.end_row();
             if let Some(why) = &s.last_disconnect {
                 ui.label("Last drop");
-                ui.label(why);
+                value(ui, RichText::new(why));
                 ui.end_row();
             }
             ui.label("Instrument");
@@ -435,22 +447,28 @@ fn link_status(ui: &mut egui::Ui, s: &mut Session) {
             });
             ui.end_row();
             ui.label("Rate");
-            ui.label(format!(
-                "{rate} (instrument clock), {} samples",
-                s.stats.samples
-            ));
+            value(ui, RichText::new(format!("{rate} (instrument clock)")));
+            ui.end_row();
+            ui.label("Samples");
+            ui.label(s.stats.samples.to_string());
             ui.end_row();
             ui.label("Errors");
-            ui.label(format!(
-                "{} CRC, {} ({} missing), {} junk bytes",
-                s.stats.crc_errors,
-                match s.stats.seq_gaps {
-                    1 => "1 gap".to_string(),
-                    n => format!("{n} gaps"),
-                },
-                s.stats.missing_samples,
-                s.stats.junk_bytes
-            ));
+            value(
+                ui,
+                RichText::new(format!(
+                    "{} CRC, {} ({} missing), {} junk bytes",
+                    s.stats.crc_errors,
+                    match s.stats.seq_gaps {
+                        1 => "1 gap".to_string(),
+                        n => format!("{n} gaps"),
+                    },
+                    s.stats.missing_samples,
+                    s.stats.junk_bytes
+                )),
+            );
             ui.end_row();
         });
 }
+
+/// The width of the link grid's name column, points ("Instrument" and the spacing).
+const LINK_NAME_WIDTH: f32 = 95.0;
