@@ -88,50 +88,51 @@ impl<W: Write + Seek> McapLogWriter<W> {
         self.writer.write_to_known_channel(&header, &self.buf)
     }
 
+    /// Writes `msg` as JSON on the channel in `slot`.
+    fn put_json(
+        &mut self,
+        slot: usize,
+        t_ns: u64,
+        msg: &impl serde::Serialize,
+    ) -> mcap::McapResult<()> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, msg).expect("serialising a plain struct to memory");
+        self.put(slot, t_ns)
+    }
+
     /// Writes an instrument info message.
     pub fn write_info(&mut self, info: &InstrumentInfo, t_ns: u64) -> mcap::McapResult<()> {
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, info).expect("serialising a plain struct to memory");
-        self.put(3, t_ns)
+        self.put_json(3, t_ns, info)
     }
 
     /// Writes the total field at the rotation point, measured by the operator.
     pub fn write_site_field(&mut self, total_field_nt: f64, t_ns: u64) -> mcap::McapResult<()> {
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, &SiteFieldMsg { total_field_nt })
-            .expect("serialising a plain struct to memory");
-        self.put(4, t_ns)
+        self.put_json(4, t_ns, &SiteFieldMsg { total_field_nt })
     }
 
     /// Writes one fluxgate sample and, when given, attitude and position at the same time.
     pub fn write_sample(&mut self, s: &SampleRecord) -> mcap::McapResult<()> {
-        self.buf.clear();
         let msg = FluxgatesMsg {
             seq: Some(s.seq),
             b_nt: s.b_nt,
             status: s.status,
         };
-        serde_json::to_writer(&mut self.buf, &msg).expect("serialising a plain struct to memory");
-        self.put(0, s.t_ns)?;
+        self.put_json(0, s.t_ns, &msg)?;
         if let Some([roll_deg, pitch_deg, yaw_deg]) = s.attitude_deg {
-            self.buf.clear();
             let msg = AttitudeMsg {
                 roll_deg,
                 pitch_deg,
                 yaw_deg,
             };
-            serde_json::to_writer(&mut self.buf, &msg).expect("serialising a plain struct");
-            self.put(1, s.t_ns)?;
+            self.put_json(1, s.t_ns, &msg)?;
         }
         if let Some([lat_deg, lon_deg, alt_m]) = s.position {
-            self.buf.clear();
             let msg = PositionMsg {
                 lat_deg,
                 lon_deg,
                 alt_m,
             };
-            serde_json::to_writer(&mut self.buf, &msg).expect("serialising a plain struct");
-            self.put(2, s.t_ns)?;
+            self.put_json(2, s.t_ns, &msg)?;
         }
         Ok(())
     }
