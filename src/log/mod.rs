@@ -54,6 +54,15 @@ pub fn parse_total_field_nt(text: &str) -> Result<f64, Invalid> {
     check_total_field_nt(value)
 }
 
+/// [`parse_total_field_nt`] for a field that may be left empty: empty (or blanks) is no
+/// reading.
+pub fn parse_optional_total_field_nt(text: &str) -> Result<Option<f64>, Invalid> {
+    match text.trim() {
+        "" => Ok(None),
+        t => parse_total_field_nt(t).map(Some),
+    }
+}
+
 /// Instrument identity and geometry (`gradcal.InstrumentInfo`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct InstrumentInfo {

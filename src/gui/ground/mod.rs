@@ -344,16 +344,14 @@ impl App {
             self.fail(Tab::Ground, "give the recording file a name first");
             return;
         };
-        let total_field = match self.settings.total_field_nt.trim() {
-            "" => None,
-            t => match crate::log::parse_total_field_nt(t) {
-                Ok(v) => Some(v),
+        let total_field =
+            match crate::log::parse_optional_total_field_nt(&self.settings.total_field_nt) {
+                Ok(v) => v,
                 Err(e) => {
                     self.fail(Tab::Ground, format!("the total field reading: {e}"));
                     return;
                 }
-            },
-        };
+            };
         if path.exists() {
             self.fail(
                 Tab::Ground,

@@ -142,16 +142,14 @@ impl App {
             );
             return;
         };
-        let total_field_nt = match self.solve.total_field.trim() {
-            "" => None,
-            t => match crate::log::parse_total_field_nt(t) {
-                Ok(v) => Some(v),
+        let total_field_nt =
+            match crate::log::parse_optional_total_field_nt(&self.solve.total_field) {
+                Ok(v) => v,
                 Err(e) => {
                     self.fail(Tab::Solve, format!("the total field override: {e}"));
                     return;
                 }
-            },
-        };
+            };
         let inputs = Inputs {
             flight,
             ground,
