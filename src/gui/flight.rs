@@ -251,9 +251,9 @@ impl App {
             );
             return;
         };
-        summary_ui(ui, data);
         let log = data.log.clone();
         let duration = log.t_s.last().unwrap_or(&0.0) - data.t0;
+        summary_ui(ui, data, duration);
         ui.separator();
         let runs = self.selection_ui(ui, duration);
         self.stage1_ui(ui, &ctx, &log);
@@ -359,10 +359,9 @@ impl App {
     }
 }
 
-/// The log's name and size, its instrument, and its warnings.
-fn summary_ui(ui: &mut egui::Ui, data: &FlightData) {
+/// The log's name and size (`duration` s), its instrument, and its warnings.
+fn summary_ui(ui: &mut egui::Ui, data: &FlightData, duration: f64) {
     let log = &data.log;
-    let duration = log.t_s.last().unwrap_or(&0.0) - data.t0;
     ui.label(format!(
         "{}: {} samples, {:.0} s, {:.1} Hz, instrument {}{}",
         log.source.display(),
