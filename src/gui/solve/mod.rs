@@ -91,18 +91,14 @@ pub struct SolvePane {
 
 impl SolvePane {
     pub fn new(settings: &Settings) -> SolvePane {
-        let mut export = PathField::new(Mode::Save, "Coefficient file", &["json"]);
-        export.text = settings
-            .export_folder
-            .join("coefficients.json")
-            .display()
-            .to_string();
-        let mut report = PathField::new(Mode::Save, "Report", &["html"]);
-        report.text = settings
-            .export_folder
-            .join("report.html")
-            .display()
-            .to_string();
+        // Each output's field starts with its usual name in the export folder.
+        let output = |label: &'static str, ext: &'static [&'static str], name: &str| {
+            let mut field = PathField::new(Mode::Save, label, ext);
+            field.text = settings.export_folder.join(name).display().to_string();
+            field
+        };
+        let export = output("Coefficient file", &["json"], "coefficients.json");
+        let report = output("Report", &["html"], "report.html");
         SolvePane {
             ground: PathField::new(Mode::Open, "Ground log", &["mcap", "csv"]),
             export,
