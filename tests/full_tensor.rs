@@ -6,7 +6,7 @@
 use gradcal::log::Log;
 use gradcal::progress::{Cancel, Silent};
 use gradcal::sim::{self, Kind, Truth, validate};
-use gradcal::solve::{self, Calibration, stage2};
+use gradcal::solve::{self, Calibration, ground};
 
 /// The default calibration of `flight` and `ground`.
 fn calibrated(flight: &Log, ground: &Log) -> Calibration {
@@ -130,7 +130,7 @@ fn the_scale_only_model_can_still_be_chosen() {
     let (flight, _) = sim::simulate(&sim::Settings::new(Kind::Flight, 2));
     let (ground, _) = sim::simulate(&sim::Settings::new(Kind::Ground, 2));
     let mut settings = solve::Settings::default();
-    settings.stage2.ground_model = stage2::GroundModel::ScaleOnly;
+    settings.stage2.ground_model = ground::GroundModel::ScaleOnly;
     let cal = solve::calibrate(&flight, &ground, &settings, &Silent, &Cancel::default()).unwrap();
     assert_eq!(cal.ground_model, solve::ExportedModel::ScaleOnly);
     assert!(cal.full_tensor.is_none());

@@ -14,6 +14,10 @@
 //! 7. `terminal`, `gui`: the terminal views and the desktop app.
 //! 8. `cli`: the command line, which starts any of them.
 //!
+//! Inside `solve/` the files import each other one way only: a file uses its children and files
+//! beside it that use nothing of it, never the module above it (`super::X` of a `mod.rs` item,
+//! `use super::*`), so the reading order of each folder runs one way.
+//!
 //! And one error style: below the edges (`cli`, `terminal`, `gui`), typed errors only
 //! (src/error.rs).
 
@@ -188,4 +192,193 @@ fn library_modules_say_what_went_wrong_with_typed_errors() {
         }
     }
     assert!(wrong.is_empty(), "{}", wrong.join("\n"));
+}
+
+/// Folders whose files must not import each other in a loop.
+const LOOP_FREE: &[&str] = &["solve"];
+
+/// The module path of a file under `src/` (`solve/ground/mod.rs` is `solve::ground`).
+fn module_of(relative: &Path) -> Vec<String> {
+    let mut parts: Vec<String> = relative
+        .components()
+        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+        .collect();
+    let last = parts.pop().unwrap();
+    let stem = last.trim_end_matches(".rs");
+    if stem != "mod" {
+        parts.push(stem.to_string());
+    }
+    parts
+}
+
+/// The modules a path written in `module` names, as deep as files go: `super::attitude::Fit`
+/// from `solve::ground::mixing` is `solve::ground::attitude`, `super::Settings` is
+/// `solve::ground` itself (an item of its `mod.rs`).
+fn resolve(module: &[String], path: &str, is_module: &dyn Fn(&[String]) -> bool) -> Vec<String> {
+    let mut at: Vec<String>;
+    let mut rest = path;
+    if let Some(r) = rest.strip_prefix("crate::") {
+        at = Vec::new();
+        rest = r;
+    } else {
+        at = module.to_vec();
+        while let Some(r) = rest.strip_prefix("super::") {
+            at.pop();
+            rest = r;
+        }
+    }
+    for name in rest.split("::") {
+        let name: String = name
+            .chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+            .collect();
+        if name.is_empty() {
+            break;
+        }
+        let mut next = at.clone();
+        next.push(name);
+        if !is_module(&next) {
+            break;
+        }
+        at = next;
+    }
+    at
+}
+
+/// The paths a file's code writes that start with `crate::` or `super::`, groups expanded
+/// (`use super::{a, b::C}` gives `super::a` and `super::b::C`).
+fn paths_in(code: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for start in ["crate::", "super::"] {
+        for (at, _) in code.match_indices(start) {
+            if at > 0 {
+                let before = code[..at].chars().next_back().unwrap();
+                if before.is_ascii_alphanumeric() || before == '_' || before == ':' {
+                    continue;
+                }
+            }
+            let tail = &code[at..];
+            let end = tail
+                .find(|c: char| !(c.is_ascii_alphanumeric() || c == '_' || c == ':'))
+                .unwrap_or(tail.len());
+            let head = &tail[..end];
+            if head.ends_with("::") && tail[end..].starts_with('{') {
+                let close = tail[end..].find('}').map_or(tail.len(), |c| end + c);
+                for item in tail[end + 1..close].split(',') {
+                    out.push(format!("{head}{}", item.trim()));
+                }
+            } else {
+                out.push(head.to_string());
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn files_inside_solve_import_each_other_one_way() {
+    let sources = sources();
+    let modules: std::collections::BTreeSet<Vec<String>> =
+        sources.iter().map(|s| module_of(&s.relative)).collect();
+    let is_module = |m: &[String]| modules.contains(m);
+    for folder in LOOP_FREE {
+        let inside = |m: &[String]| m.first().is_some_and(|f| f == folder);
+        let mut edges: std::collections::BTreeMap<
+            Vec<String>,
+            std::collections::BTreeSet<Vec<String>>,
+        > = Default::default();
+        for s in sources.iter().filter(|s| s.top == *folder) {
+            let own = module_of(&s.relative);
+            edges.entry(own.clone()).or_default();
+            // A module uses the modules it declares.
+            if own.len() > 1 {
+                let parent = own[..own.len() - 1].to_vec();
+                edges.entry(parent).or_default().insert(own.clone());
+            }
+            let code: String = s
+                .code
+                .lines()
+                .filter(|l| !l.trim_start().starts_with("//"))
+                .collect::<Vec<_>>()
+                .join("\n");
+            for path in paths_in(&code) {
+                let target = resolve(&own, &path, &is_module);
+                if target != own && inside(&target) {
+                    edges.entry(own.clone()).or_default().insert(target);
+                }
+            }
+        }
+        // Depth-first search for a cycle.
+        fn visit(
+            m: &Vec<String>,
+            edges: &std::collections::BTreeMap<
+                Vec<String>,
+                std::collections::BTreeSet<Vec<String>>,
+            >,
+            state: &mut std::collections::BTreeMap<Vec<String>, u8>,
+            stack: &mut Vec<Vec<String>>,
+        ) -> Option<Vec<Vec<String>>> {
+            match state.get(m) {
+                Some(2) => return None,
+                Some(1) => {
+                    let from = stack.iter().position(|s| s == m).unwrap();
+                    let mut cycle = stack[from..].to_vec();
+                    cycle.push(m.clone());
+                    return Some(cycle);
+                }
+                _ => {}
+            }
+            state.insert(m.clone(), 1);
+            stack.push(m.clone());
+            for next in edges.get(m).into_iter().flatten() {
+                if let Some(c) = visit(next, edges, state, stack) {
+                    return Some(c);
+                }
+            }
+            stack.pop();
+            state.insert(m.clone(), 2);
+            None
+        }
+        let mut state = Default::default();
+        for m in edges.keys() {
+            let mut stack = Vec::new();
+            if let Some(cycle) = visit(m, &edges, &mut state, &mut stack) {
+                let names: Vec<String> = cycle.iter().map(|m| m.join("::")).collect();
+                panic!(
+                    "files inside {folder}/ import each other in a loop: {}",
+                    names.join(" -> ")
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn the_loop_check_sees_a_loop() {
+    // A child that names an item of its parent's mod.rs is a loop with the parent's use of it.
+    let module = |s: &str| s.split("::").map(String::from).collect::<Vec<_>>();
+    let known = [
+        module("solve"),
+        module("solve::ground"),
+        module("solve::ground::mixing"),
+    ];
+    let is_module = |m: &[String]| known.iter().any(|k| k == m);
+    let own = module("solve::ground::mixing");
+    assert_eq!(
+        resolve(&own, "super::Settings", &is_module),
+        module("solve::ground")
+    );
+    assert_eq!(
+        resolve(&own, "super::super::error::FitError", &is_module),
+        module("solve")
+    );
+    assert_eq!(
+        resolve(&own, "crate::solve::ground::mixing::Mixing", &is_module),
+        own
+    );
+    assert_eq!(
+        paths_in("use super::{attitude, mixing::Mixing};"),
+        ["super::attitude", "super::mixing::Mixing"]
+    );
+    assert_eq!(paths_in("use super::*;"), ["super::"]);
 }

@@ -7,7 +7,7 @@ use gradcal::geometry::Component;
 use gradcal::log::Log;
 use gradcal::progress::{Cancel, Silent};
 use gradcal::sim::{self, Kind, Truth};
-use gradcal::solve::{self, SolveError, stage1, stage2};
+use gradcal::solve::{self, SolveError, ground, stage1};
 
 fn simulated(
     kind: Kind,
@@ -168,14 +168,14 @@ fn the_derivative_order_is_chosen_from_the_data() {
     );
 }
 
-fn stage2_of(seed: u64, tweak_ground: impl FnOnce(&mut sim::Settings)) -> (stage2::Stage2, Truth) {
+fn stage2_of(seed: u64, tweak_ground: impl FnOnce(&mut sim::Settings)) -> (ground::Fitted, Truth) {
     let (flight, _) = simulated(Kind::Flight, seed, seed, |_| {});
     let (ground, truth) = simulated(Kind::Ground, seed, seed, tweak_ground);
     let s1 = stage1_of(&flight, &stage1::Settings::default());
-    let s2 = stage2::solve(
+    let s2 = ground::measure(
         &ground,
         &s1.coefficients,
-        &stage2::Settings::default(),
+        &ground::Settings::default(),
         &Silent,
         &Cancel::default(),
     )
@@ -225,10 +225,10 @@ fn invariant_only_scales_are_right_up_to_a_common_factor() {
             s.site_field_error_nt = None;
         });
         let s1 = stage1_of(&flight, &stage1::Settings::default());
-        let s2 = stage2::solve(
+        let s2 = ground::measure(
             &without_attitude(ground),
             &s1.coefficients,
-            &stage2::Settings::default(),
+            &ground::Settings::default(),
             &Silent,
             &Cancel::default(),
         )
@@ -269,13 +269,13 @@ fn without_the_curl_free_residual_p_zx_and_p_xz_drift_apart() {
     });
     let ground = without_attitude(ground);
     let s1 = stage1_of(&flight, &stage1::Settings::default());
-    let literal = stage2::Settings {
+    let literal = ground::Settings {
         curl_weight: 0.0,
         max_p_uncertainty: 1.0,
-        ..stage2::Settings::default()
+        ..ground::Settings::default()
     };
-    let fit = |settings: &stage2::Settings| {
-        stage2::solve(
+    let fit = |settings: &ground::Settings| {
+        ground::measure(
             &ground,
             &s1.coefficients,
             settings,
@@ -301,7 +301,7 @@ fn without_the_curl_free_residual_p_zx_and_p_xz_drift_apart() {
             assert!(e.contains("sensible scales"), "{e}");
         }
     }
-    let fixed_err = fit(&stage2::Settings::default()).expect("with the curl-free residual");
+    let fixed_err = fit(&ground::Settings::default()).expect("with the curl-free residual");
     println!("with curl {fixed_err:?}");
     assert!(
         fixed_err[zx].abs().max(fixed_err[xz].abs()) < 0.3,
@@ -374,10 +374,10 @@ fn ground_data_that_cannot_fix_the_scales_is_refused_with_a_reason() {
     let s1 = stage1_of(&flight, &stage1::Settings::default());
     let try2 = |ground: &Log| {
         unsolvable(
-            stage2::solve(
+            ground::measure(
                 ground,
                 &s1.coefficients,
-                &stage2::Settings::default(),
+                &ground::Settings::default(),
                 &Silent,
                 &Cancel::default(),
             )
@@ -446,6 +446,6 @@ fn stage_2_progress_moves_with_the_work_and_ends_full_only_when_it_is_done() {
     assert_eq!(*fractions.last().unwrap(), 1.0);
     let steps: std::collections::BTreeSet<&str> =
         stage2.iter().map(|(name, _, _)| name.as_str()).collect();
-    assert_eq!(steps.len(), stage2::STEPS as usize, "{steps:?}");
+    assert_eq!(steps.len(), ground::STEPS as usize, "{steps:?}");
     assert!(steps.iter().any(|s| s.contains("cannot be measured")));
 }

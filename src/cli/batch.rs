@@ -11,7 +11,7 @@ use crate::geometry::Component;
 use crate::log::{self, Log};
 use crate::progress::Cancel;
 use crate::sim;
-use crate::solve::stage2::GroundModel;
+use crate::solve::ground::GroundModel;
 use crate::solve::{self, Calibration, stage1};
 
 fn parse_range(text: &str) -> Result<(f64, f64)> {

@@ -89,8 +89,8 @@ fn the_prediction_matches_stage_2_and_reaches_enough_with_coefficients() {
     let (ground, _) = simulate(&ideal(Kind::Ground));
     let s1 = crate::solve::stage1::solve(&flight, &Default::default(), &Silent, &Cancel::default())
         .unwrap();
-    let settings = crate::solve::stage2::Settings::default();
-    let s2 = crate::solve::stage2::solve(
+    let settings = crate::solve::ground::Settings::default();
+    let s2 = crate::solve::ground::measure(
         &ground,
         &s1.coefficients,
         &settings,

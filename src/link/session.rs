@@ -343,7 +343,7 @@ impl Session {
 
     /// Whether the recording is enough, or the next motion in words. With stage-1
     /// coefficients, "enough" is what the solve itself says of the recording so far
-    /// ([`crate::solve::check_ground`]): the coverage asks for it, and until it answers, or
+    /// ([`crate::solve::ground::check`]): the coverage asks for it, and until it answers, or
     /// when it refuses, the verdict says so.
     pub fn verdict(&self) -> Verdict {
         match self.coverage.verdict() {
@@ -404,7 +404,7 @@ impl Session {
                 let result = crate::log::import(&path)
                     .map_err(Refusal::Read)
                     .and_then(|log| {
-                        crate::solve::check_ground(&log, &stage1, &Default::default())
+                        crate::solve::ground::check(&log, &stage1, &Default::default())
                             .map_err(Refusal::Solve)
                     });
                 let _ = tx.send(result);

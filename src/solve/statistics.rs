@@ -52,6 +52,14 @@ impl WhiteNoise {
     }
 }
 
+/// Mean and standard deviation (population) of the values.
+pub(crate) fn mean_and_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
 /// One sigma from a variance: NaN stays NaN (a covariance that failed must not read as 0).
 pub(crate) fn sd(variance: f64) -> f64 {
     if variance.is_nan() {

@@ -22,8 +22,8 @@ use super::{App, Tab, keys};
 use crate::coefficients::CoefficientFile;
 use crate::log::{self, Log};
 use crate::report;
+use crate::solve::ground::GroundModel;
 use crate::solve::stage1::Selection;
-use crate::solve::stage2::GroundModel;
 use crate::solve::{self, Calibration};
 
 /// A finished solve and its figures (the report's: the app draws the same).

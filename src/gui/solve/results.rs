@@ -98,9 +98,9 @@ fn summary_ui(ui: &mut egui::Ui, cal: &Calibration) {
     ui.label(format!(
         "Frame of the corrected tensor: {}",
         match cal.frame_source {
-            solve::full_tensor::FrameSource::Ahrs =>
+            solve::ground::mixing::FrameSource::Ahrs =>
                 "AHRS (the reference fluxgates fitted against the attitude)",
-            solve::full_tensor::FrameSource::ReferenceFluxgates =>
+            solve::ground::mixing::FrameSource::ReferenceFluxgates =>
                 "reference fluxgates (no usable attitude: may be turned a few tenths of a degree)",
         }
     ));
@@ -196,7 +196,7 @@ fn warnings_ui(ui: &mut egui::Ui, cal: &Calibration) {
 }
 
 /// The full-tensor mixing per baseline with its uncertainties, under Details.
-fn mixing_ui(ui: &mut egui::Ui, f: &solve::full_tensor::MixingFit) {
+fn mixing_ui(ui: &mut egui::Ui, f: &solve::ground::mixing::MixingFit) {
     egui::CollapsingHeader::new("Details: the full-tensor mixing per baseline")
         .id_salt("mixing")
         .show(ui, |ui| {

@@ -116,6 +116,6 @@ fn enough_is_what_the_solve_says_of_the_recording() {
     assert!(checking_seen, "the coverage asked the solve first");
     let summary = session.finish_recording().unwrap().unwrap();
     let log = crate::log::import(&summary.path).unwrap();
-    crate::solve::check_ground(&log, &s1.coefficients, &Default::default())
+    crate::solve::ground::check(&log, &s1.coefficients, &Default::default())
         .expect("the solve accepts what the guide called enough");
 }

@@ -2,7 +2,16 @@
 //! in one pass over the flight ([`Sums`]), each component's fit at the order its held-out
 //! residual chooses, and the per-block residual figures that find outlier blocks.
 
-use super::*;
+use nalgebra::{DMatrix, DVector};
+
+use super::settings::Settings;
+use crate::coefficients::apply::Corrector;
+use crate::coefficients::savgol::SavitzkyGolay;
+use crate::coefficients::{CoefficientFile, ComponentCoefficients, Row};
+use crate::geometry::{self, Baseline, Component, Fluxgates};
+use crate::log::Log;
+use crate::progress::{Cancel, Progress, Silent};
+use crate::solve::error::SolveError;
 
 /// Gram matrices of one baseline: features of fluxgate m (static, derivatives), an intercept,
 /// then the three targets `T_n[u]`, all shifted by a reference sample.
@@ -375,7 +384,7 @@ pub(super) struct Figures {
     /// component, and the sample count.
     pub(super) blocks: std::collections::BTreeMap<usize, ([f64; 6], usize)>,
     /// The corrected components' own sample-to-sample noise.
-    pub(super) noise: crate::solve::WhiteNoise,
+    pub(super) noise: crate::solve::statistics::WhiteNoise,
 }
 
 pub(super) fn figures(

@@ -5,21 +5,19 @@
 //! per component by a two-fold held-out residual over interleaved time blocks. `fit.rs` holds
 //! the least squares (Gram matrices per fold, fits, residual figures, outlier blocks).
 
-use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
-use super::SolveError;
-use crate::coefficients::apply::Corrector;
 use crate::coefficients::savgol::SavitzkyGolay;
-use crate::coefficients::{
-    self, CoefficientFile, ComponentCoefficients, Components, Derivative, Instrument, Row,
-};
-use crate::geometry::{self, Baseline, Component, Fluxgates};
+use crate::coefficients::{self, CoefficientFile, Components, Derivative, Instrument};
+use crate::geometry::Component;
 use crate::log::Log;
-use crate::progress::{Cancel, Progress, Silent};
+use crate::progress::{Cancel, Progress};
+use crate::solve::error::SolveError;
 
 mod fit;
-use fit::*;
+mod settings;
+use fit::{Pass, Sums, figures, outlier_blocks};
+pub use settings::{Selection, Settings};
 
 /// A residual below this, nT/m, is never a reason to refuse (data with almost no noise, such
 /// as synthetic logs, have a tiny one).
@@ -28,63 +26,6 @@ const MEANINGFUL_RESIDUAL_NT_M: f64 = 1.0;
 /// A flight whose altitude varies by less than this, m, is not a calibration flight (a climb to
 /// survey height is hundreds of metres); the automatic selection says so.
 pub const MIN_CLIMB_M: f64 = 100.0;
-
-/// Which flight samples are used.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Selection {
-    /// Altitude threshold from the position topic (the top 90 % of the altitude range); every
-    /// sample when the log has no position.
-    Auto,
-    /// Samples at or above this altitude, m.
-    MinAltitude(f64),
-    /// Samples with `start <= t_s <= end` (log time, seconds).
-    TimeRange(f64, f64),
-    /// Every sample.
-    All,
-}
-
-/// Settings of stage 1.
-#[derive(Debug, Clone, Serialize)]
-pub struct Settings {
-    pub window: usize,
-    pub polyorder: usize,
-    /// Highest derivative order tried (at most `polyorder`).
-    pub max_order: usize,
-    pub selection: Selection,
-    /// Length of the interleaved blocks of the held-out order choice, s.
-    pub block_s: f64,
-    /// A higher order is taken only if it lowers the held-out RMS by more than this fraction.
-    pub order_gain: f64,
-    /// Least rms variation of the field along any axis of fluxgate m, nT: below it the flight
-    /// does not excite the fit.
-    pub min_excitation_nt: f64,
-    /// Blocks of this length, s, whose residual RMS exceeds `outlier_factor` times the median
-    /// are left out and the fit repeated; 0 turns this off.
-    pub outlier_factor: f64,
-    pub outlier_block_s: f64,
-    /// A residual after the fit above this many times the components' own sample-to-sample
-    /// noise is refused (at altitude the two are equal; a ground log given as the flight is 55
-    /// times, a flight with part of its climb left in 4 times).
-    pub max_residual_over_noise: f64,
-}
-
-impl Default for Settings {
-    fn default() -> Self {
-        Settings {
-            window: 7,
-            polyorder: 3,
-            max_order: 2,
-            selection: Selection::Auto,
-            block_s: 20.0,
-            order_gain: 0.01,
-            min_excitation_nt: 100.0,
-            outlier_factor: 4.0,
-            outlier_block_s: 10.0,
-            max_residual_over_noise: 10.0,
-        }
-    }
-}
 
 /// The fit of one component.
 #[derive(Debug, Clone, Serialize)]

@@ -9,7 +9,7 @@
 //! - [`Model::Mixing`]: a 3x3 mixing per baseline drawn towards a prior (the full tensor without
 //!   attitude), with the determinant held constant as well.
 //!
-//! (With the attitude the frame fit does not need the invariants: [`super::full_tensor`].)
+//! (With the attitude the frame fit does not need the invariants: [`super::mixing`].)
 //!
 //! Every invariant is blind to a common scale: the mean of the diagonal is held at 1 and the
 //! caller fixes the absolute scale. Uncertainties are the time-block sandwich of
@@ -20,8 +20,9 @@ use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
 use nalgebra::storage::Owned;
 use nalgebra::{DMatrix, DVector, Dyn, Matrix3};
 
-use super::FitError;
 use crate::geometry::{self, Component};
+use crate::solve::error::{FitError, not_converged};
+use crate::solve::statistics::{TimeBlocks, mean_and_std, robust_covariance, sd};
 
 /// Prior standard deviation of each of the model's terms about its prior value.
 pub const PRIOR_SIGMA: f64 = 0.02;
@@ -137,7 +138,7 @@ impl InvariantFit {
 
     /// One-sigma uncertainty of parameter i of `(q, beta)`.
     pub fn sigma(&self, i: usize) -> f64 {
-        super::sd(self.cov[(i, i)])
+        sd(self.cov[(i, i)])
     }
 
     /// One-sigma uncertainty of the offset change of component i.
@@ -378,8 +379,7 @@ pub fn fit(
     // weighed as if they were good to the noise would overrule the priors and trade a
     // component's rotation for a constant. First pass: the scatter before any fit; second:
     // the first pass's.
-    let spread_before =
-        super::stage2::mean_and_std(&first.iter().map(geometry::ct).collect::<Vec<f64>>()).1;
+    let spread_before = mean_and_std(&first.iter().map(geometry::ct).collect::<Vec<f64>>()).1;
     let mut problem = Problem {
         model,
         prior: start_q,
@@ -394,7 +394,7 @@ pub fn fit(
         let (solved, r) = LevenbergMarquardt::new().minimize(problem);
         problem = solved;
         if !r.termination.was_successful() {
-            return Err(super::not_converged("the ground fit", &r.termination));
+            return Err(not_converged("the ground fit", &r.termination));
         }
         report = Some(r);
         if pass == 0 {
@@ -408,9 +408,9 @@ pub fn fit(
     let r = problem.residuals().expect("residuals are always computed");
     let jac = problem.jacobian().expect("the Jacobian is always computed");
     let n_data = problem.rows_per_sample() * n;
-    let blocks = super::TimeBlocks::new(samples.t_s);
+    let blocks = TimeBlocks::new(samples.t_s);
     let block_of_row = |row: usize| (row < n_data).then(|| blocks.of(row % n));
-    let cov_full = super::robust_covariance(&jac, &r, &block_of_row, blocks.count())
+    let cov_full = robust_covariance(&jac, &r, &block_of_row, blocks.count())
         .ok_or("the ground rotation does not determine the model: the orientations leave some combination unseen")?;
     let keep = nq + 6;
     let cov = cov_full.view((0, 0), (keep, keep)).into_owned();

@@ -1,4 +1,4 @@
-//! Unit tests of `full_tensor`.
+//! Unit tests of `mixing`.
 
 use super::*;
 
@@ -18,9 +18,9 @@ fn a_rotation_that_shows_one_tensor_only_leaves_the_cross_terms_to_the_prior() {
         noise_nt_m: 0.7,
         ..GroundSamples::default()
     };
-    let f = fit(&samples, &[1.0; 6], 1.0, 0.0).unwrap();
+    let f = from_invariants(&samples, &[1.0; 6], 1.0, 0.0).unwrap();
     let worst = f.worst_prior_ratio.unwrap();
-    assert!(worst > crate::solve::MAX_PRIOR_RATIO, "{worst}");
+    assert!(worst > crate::solve::ground::MAX_PRIOR_RATIO, "{worst}");
 }
 
 #[test]

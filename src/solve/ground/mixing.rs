@@ -4,7 +4,7 @@
 //! non-orthogonality. Here each baseline gets a 3x3 mixing matrix `M_v` (18 terms), in one of two
 //! ways:
 //!
-//! - **With the attitude** (frame source `AHRS`): [`super::frame`] fits `A_n` against the AHRS,
+//! - **With the attitude** (frame source `AHRS`): [`super::attitude`] fits `A_n` against the AHRS,
 //!   and `M_v = s_v A_n^-1`, with the two baseline scales `s_v` (their ratio; the baselines'
 //!   mean is the info message's, their ratio from the curl-free condition) and the offset change
 //!   from the tensor seen through the attitude. The corrected tensor is then in the AHRS body
@@ -18,12 +18,13 @@
 use nalgebra::{DMatrix, DVector, Matrix3};
 use serde::Serialize;
 
-use super::FitError;
-use super::frame::FrameFit;
+use super::attitude::FrameFit;
 use super::invariant::{self, InvariantFit, Model, PRIOR_SIGMA};
-use super::stage2::{GroundSamples, OffsetChange};
+use super::samples::GroundSamples;
 use crate::coefficients::{CoefficientFile, Row};
 use crate::geometry::{self, Baseline, Component};
+use crate::solve::error::FitError;
+use crate::solve::statistics::{TimeBlocks, mean_and_std, robust_covariance, sd};
 
 /// The two mixing matrices: `g[:, v] = M_v g_mid[:, v]` for v = x (fluxgates 0, 2) and z (1, 3).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -80,6 +81,15 @@ impl Mixing {
     pub fn diagonal(&self) -> [f64; 6] {
         Component::ALL.map(|c| self.of(c.baseline())[c.field_axis()][c.field_axis()])
     }
+}
+
+/// The body-fixed gradient offset of one component on the ground, relative to the flight.
+#[derive(Debug, Clone, Serialize)]
+pub struct OffsetChange {
+    pub component: Component,
+    #[serde(rename = "nT_m")]
+    pub nt_m: f64,
+    pub sigma: f64,
 }
 
 /// Where the frame of the corrected tensor comes from.
@@ -146,7 +156,7 @@ fn offset_change(maps: &[Matrix3<f64>; 2], fit: &InvariantFit, nq: usize) -> Vec
         out.push(OffsetChange {
             component: c,
             nt_m: value,
-            sigma: super::sd(var).hypot(model),
+            sigma: sd(var).hypot(model),
         });
     }
     out
@@ -158,7 +168,7 @@ fn summary(maps: &[Matrix3<f64>; 2], fit: &InvariantFit, g: &[[f64; 6]]) -> (f64
         .map(|row| invariant::correct(maps, &fit.beta, row))
         .collect();
     let cts: Vec<f64> = corrected.iter().map(geometry::ct).collect();
-    let spread = super::stage2::mean_and_std(&cts).1;
+    let spread = mean_and_std(&cts).1;
     let curl =
         (corrected.iter().map(|c| (c[2] - c[3]).powi(2)).sum::<f64>() / g.len() as f64).sqrt();
     (spread, curl)
@@ -196,7 +206,7 @@ fn linear_fit(
     let jt = jac.transpose();
     let x = (&jt * &jac).try_inverse()? * (&jt * &y);
     let r = &jac * &x - y;
-    let cov = super::robust_covariance(&jac, &r, block_of_row, blocks)?;
+    let cov = robust_covariance(&jac, &r, block_of_row, blocks)?;
     let rms = (r.norm_squared() / r.len().max(1) as f64).sqrt();
     Some((x, cov, rms))
 }
@@ -232,7 +242,7 @@ pub fn from_frame(
         .map(|g| invariant::correct(&f, &[0.0; 6], g))
         .collect();
     let n = in_frame.len();
-    let blocks = super::TimeBlocks::new(&samples.t_s);
+    let blocks = TimeBlocks::new(&samples.t_s);
     // s_x a - s_z b = k with s_x + s_z = 2: s_x (a + b) - k = 2 b.
     let (zx, xz) = (Component::Gzx.index(), Component::Gxz.index());
     let jac = DMatrix::from_fn(n, 2, |k, c| {
@@ -247,13 +257,12 @@ pub fn from_frame(
         "the rotation does not make g_zx vary: the baselines' scale ratio is not determined",
     )?;
     let s = [x[0], 2.0 - x[0]];
-    let s_sigma = super::sd(cov[(0, 0)]);
+    let s_sigma = sd(cov[(0, 0)]);
     let maps = [f[0] * s[0], f[1] * s[1]];
     // The offset change: c(t) = R^T G R + beta over the samples with attitude.
     let basis = traceless_basis();
     let m = samples.frame.len();
-    let frame_blocks =
-        super::TimeBlocks::new(&samples.frame.iter().map(|s| s.t_s).collect::<Vec<_>>());
+    let frame_blocks = TimeBlocks::new(&samples.frame.iter().map(|s| s.t_s).collect::<Vec<_>>());
     let mut jac = DMatrix::zeros(6 * m, 11);
     let mut y = DVector::zeros(6 * m);
     for (k, fs) in samples.frame.iter().enumerate() {
@@ -282,7 +291,7 @@ pub fn from_frame(
         .map(|c| OffsetChange {
             component: *c,
             nt_m: x[5 + c.index()],
-            sigma: super::sd(beta_cov[(5 + c.index(), 5 + c.index())])
+            sigma: sd(beta_cov[(5 + c.index(), 5 + c.index())])
                 .hypot(OFFSET_MODEL_SHARE * residual_rms),
         })
         .collect();
@@ -309,7 +318,7 @@ pub fn from_frame(
                 }
                 let value = maps[v][(r, c)];
                 var += (value * s_sigma / s[v]).powi(2) + (value * common_sigma).powi(2);
-                sigma[v][(r, c)] = super::sd(var);
+                sigma[v][(r, c)] = sd(var);
             }
         }
     }
@@ -328,7 +337,7 @@ pub fn from_frame(
         offset_change,
         worst_prior_ratio: None,
         baseline_ratio: Some((ratio, ratio * s_sigma * (1.0 / s[0] + 1.0 / s[1]))),
-        ct_spread_nt_m: super::stage2::mean_and_std(&cts).1,
+        ct_spread_nt_m: mean_and_std(&cts).1,
         curl_rms_nt_m: curl,
         frame: Some(frame),
         termination: "linear".to_string(),
@@ -337,7 +346,7 @@ pub fn from_frame(
 
 /// Fits the mixing on the invariants alone, drawn towards the scale-only `p` (absolute), with
 /// `common_sigma` the relative sd of their common scale.
-pub fn fit(
+pub fn from_invariants(
     samples: &GroundSamples,
     p: &[f64; 6],
     curl_weight: f64,

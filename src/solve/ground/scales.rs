@@ -2,10 +2,43 @@
 //! fluxgates against the AHRS, the invariant fit, the total field through the ellipsoids), the
 //! fluxgates' tolerance, the choice among them, and the offset change the chosen fit gives.
 
-use super::*;
+use nalgebra::{Matrix3, Vector3};
+use serde::Serialize;
 
-/// Fewest samples with a valid attitude for the frame fit.
-pub const MIN_ATTITUDE_SAMPLES: usize = 400;
+use super::attitude;
+use super::ellipsoid::{self, FluxgateScales};
+use super::invariant::{self, InvariantFit, Model};
+use super::mixing::{self, MixingFit, OffsetChange};
+use super::samples::{GroundSamples, MIN_ATTITUDE_SAMPLES};
+use super::settings::Settings;
+use crate::coefficients::CoefficientFile;
+use crate::geometry::Component;
+use crate::log::Log;
+use crate::solve::error::{FitError, SolveError};
+use crate::solve::statistics::mean_and_std;
+
+/// One fitted scale factor.
+#[derive(Debug, Clone, Serialize)]
+pub struct Scale {
+    pub component: Component,
+    pub p: f64,
+    /// One-sigma uncertainty of p, the common scale's included.
+    pub sigma: f64,
+}
+
+/// How the common scale of the gradients was fixed and how well.
+#[derive(Debug, Clone, Serialize)]
+pub struct CommonScale {
+    /// `total-field` (the operator's reading) or `fluxgate-tolerance` (mean axis scale 1).
+    pub source: &'static str,
+    /// Relative one-sigma uncertainty of the common scale: the field's or the tolerance's, and
+    /// the baselines'.
+    pub sigma: f64,
+    /// The total field the fluxgates imply if their mean axis scale is 1, nT, with its sd.
+    pub implied_total_field_nt: Option<f64>,
+    pub implied_total_field_sigma_nt: Option<f64>,
+}
+
 /// An AHRS that disagrees with the fluxgates by more than this (rms, degrees) is not used.
 pub(super) const MAX_ATTITUDE_NOISE_DEG: f64 = 3.0;
 
@@ -33,12 +66,12 @@ pub(super) fn ahrs_model(
     settings: &Settings,
 ) -> Result<(MixingFit, CommonScale), AhrsFailure> {
     let scale = match total_field_nt {
-        Some(f) => frame::Scale::TotalField(f),
-        None => frame::Scale::FluxgateTolerance {
+        Some(f) => attitude::Gauge::TotalField(f),
+        None => attitude::Gauge::FluxgateTolerance {
             stage1_inverse: samples.stage1_inverse,
         },
     };
-    let fit = frame::fit(&samples.frame, scale).map_err(|why| {
+    let fit = attitude::fit(&samples.frame, scale).map_err(|why| {
         AhrsFailure::Unusable(format!("the attitude could not fix the frame ({why})").into())
     })?;
     if fit.attitude_noise_deg.is_nan() || fit.attitude_noise_deg > MAX_ATTITUDE_NOISE_DEG {
@@ -71,12 +104,12 @@ pub(super) fn ahrs_model(
     }
     let common = match total_field_nt {
         Some(f) => {
-            let mean = frame::mean_axis_scale(&[fit.a(0), fit.a(1)], &samples.stage1_inverse).0;
+            let mean = attitude::mean_axis_scale(&[fit.a(0), fit.a(1)], &samples.stage1_inverse).0;
             check_total_field(f, f_sigma, mean, settings).map_err(AhrsFailure::Refuse)?
         }
         None => tolerance_scale(settings),
     };
-    let mixing = full_tensor::from_frame(samples, fit, common.sigma.hypot(baseline_sigma))
+    let mixing = mixing::from_frame(samples, fit, common.sigma.hypot(baseline_sigma))
         .map_err(AhrsFailure::Unusable)?;
     Ok((mixing, common))
 }
@@ -227,7 +260,7 @@ pub(super) fn mean_axis_scale_of_scales(p: &[f64; 6], stage1_inverse: &[Matrix3<
             1.0 / p[3 * v + 2],
         ))
     });
-    super::frame::mean_axis_scale(&a, stage1_inverse).0
+    super::attitude::mean_axis_scale(&a, stage1_inverse).0
 }
 
 /// The total field's effective one-sigma uncertainty, nT: the reading's and where it was taken.
@@ -296,7 +329,7 @@ pub(super) fn ellipsoid_scales(
 ) -> Result<Vec<FluxgateScales>, FitError> {
     let b: Vec<_> = samples.index.iter().map(|&i| log.b_nt[i]).collect();
     [0, 1]
-        .map(|fluxgate| absolute::fluxgate_scales(&b, fluxgate, f))
+        .map(|fluxgate| ellipsoid::fluxgate_scales(&b, fluxgate, f))
         .into_iter()
         .collect()
 }
@@ -461,7 +494,7 @@ pub(super) fn offset_changes(fit: &InvariantFit, p: &[f64; 6]) -> Vec<OffsetChan
                 component: *c,
                 nt_m: p[i] * fit.beta[i],
                 sigma: (p[i] * fit.beta_sigma(i))
-                    .hypot(full_tensor::OFFSET_MODEL_SHARE * fit.ct_spread_nt_m),
+                    .hypot(mixing::OFFSET_MODEL_SHARE * fit.ct_spread_nt_m),
             }
         })
         .collect()

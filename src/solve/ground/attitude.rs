@@ -22,7 +22,8 @@ use nalgebra::storage::Owned;
 use nalgebra::{DMatrix, DVector, Dyn, Matrix3, Rotation3, Vector3};
 use serde::Serialize;
 
-use super::FitError;
+use crate::solve::error::{FitError, not_converged};
+use crate::solve::statistics::{TimeBlocks, robust_covariance, sd};
 
 /// Parameters: per reference fluxgate n (0 and 1), `A_n` (9, row-major), `o_n` (3), `tau_n`;
 /// then `b` (3).
@@ -50,7 +51,7 @@ pub struct FrameSample {
 
 /// How the common scale is fixed.
 #[derive(Debug, Clone, Copy)]
-pub enum Scale {
+pub enum Gauge {
     /// `|b|` is the measured total field, nT.
     TotalField(f64),
     /// The mean axis scale of the four fluxgates is 1; `stage1_inverse` are the inverses of
@@ -131,7 +132,7 @@ pub fn mean_axis_scale(
 
 struct Problem<'a> {
     samples: &'a [FrameSample],
-    scale: Scale,
+    scale: Gauge,
     stage1_inv: [Matrix3<f64>; 2],
     x: DVector<f64>,
 }
@@ -156,7 +157,7 @@ impl Problem<'_> {
     fn gauge(&self) -> (f64, DVector<f64>) {
         let mut grad = DVector::zeros(PARAMS);
         match self.scale {
-            Scale::TotalField(f) => {
+            Gauge::TotalField(f) => {
                 let b = self.b();
                 let norm = b.norm().max(1e-12);
                 for i in 0..3 {
@@ -164,7 +165,7 @@ impl Problem<'_> {
                 }
                 ((norm - f) / f, grad / f)
             }
-            Scale::FluxgateTolerance { .. } => {
+            Gauge::FluxgateTolerance { .. } => {
                 let (value, g) = mean_axis_scale(&[self.a(0), self.a(1)], &self.stage1_inv);
                 for n in 0..2 {
                     for i in 0..9 {
@@ -263,7 +264,7 @@ fn linear_start(samples: &[FrameSample]) -> Option<(Vector3<f64>, [Vector3<f64>;
 }
 
 /// Fits the reference fluxgates to `samples` (those with a valid attitude).
-pub fn fit(samples: &[FrameSample], scale: Scale) -> Result<FrameFit, FitError> {
+pub fn fit(samples: &[FrameSample], scale: Gauge) -> Result<FrameFit, FitError> {
     if samples.len() < 200 {
         return Err(format!(
             "{} samples with a valid attitude cannot fix the reference fluxgates' frames",
@@ -274,14 +275,14 @@ pub fn fit(samples: &[FrameSample], scale: Scale) -> Result<FrameFit, FitError> 
     let step = samples.len().div_ceil(MAX_SAMPLES).max(1);
     let used: Vec<FrameSample> = samples.iter().step_by(step).copied().collect();
     let stage1_inv = match scale {
-        Scale::FluxgateTolerance { stage1_inverse } => stage1_inverse,
-        Scale::TotalField(_) => [Matrix3::identity(); 2],
+        Gauge::FluxgateTolerance { stage1_inverse } => stage1_inverse,
+        Gauge::TotalField(_) => [Matrix3::identity(); 2],
     };
     let (b0, o0) = linear_start(&used)
         .ok_or("the attitude does not turn enough to fix the field at the rotation centre")?;
     let b0 = match scale {
-        Scale::TotalField(f) => b0 * (f / b0.norm().max(1e-9)),
-        Scale::FluxgateTolerance { .. } => b0,
+        Gauge::TotalField(f) => b0 * (f / b0.norm().max(1e-9)),
+        Gauge::FluxgateTolerance { .. } => b0,
     };
     let mut x = DVector::zeros(PARAMS);
     for n in 0..2 {
@@ -309,7 +310,7 @@ pub fn fit(samples: &[FrameSample], scale: Scale) -> Result<FrameFit, FitError> 
     };
     let (coarse_fit, report) = LevenbergMarquardt::new().minimize(problem);
     if !report.termination.was_successful() {
-        return Err(super::not_converged(
+        return Err(not_converged(
             "the fit of the reference fluxgates to the attitude",
             &report.termination,
         ));
@@ -333,9 +334,9 @@ pub fn fit(samples: &[FrameSample], scale: Scale) -> Result<FrameFit, FitError> 
     let jac = problem.jacobian().expect("the Jacobian is always computed");
     let rows = 6 * used.len();
     let t: Vec<f64> = used.iter().map(|s| s.t_s).collect();
-    let blocks = super::TimeBlocks::new(&t);
+    let blocks = TimeBlocks::new(&t);
     let block_of_row = |row: usize| (row < rows).then(|| blocks.of(row / 6));
-    let cov_full = super::robust_covariance(&jac, &r, &block_of_row, blocks.count()).ok_or(
+    let cov_full = robust_covariance(&jac, &r, &block_of_row, blocks.count()).ok_or(
         "the rotation does not turn the reference fluxgates through enough orientations to fix their frames",
     )?;
     let index: Vec<usize> = (0..9).chain(13..22).collect();
@@ -347,7 +348,7 @@ pub fn fit(samples: &[FrameSample], scale: Scale) -> Result<FrameFit, FitError> 
         [0, 1, 2].map(|r| [0, 1, 2].map(|c| a[(r, c)]))
     });
     let sigma = [0, 1].map(|n| {
-        [0, 1, 2].map(|r| [0, 1, 2].map(|c| super::sd(cov[(9 * n + 3 * r + c, 9 * n + 3 * r + c)])))
+        [0, 1, 2].map(|r| [0, 1, 2].map(|c| sd(cov[(9 * n + 3 * r + c, 9 * n + 3 * r + c)])))
     });
     Ok(FrameFit {
         matrix,
@@ -403,8 +404,8 @@ mod tests {
             1.01, 0.004, -0.002, -0.003, 0.998, 0.001, 0.002, -0.001, 1.003,
         );
         for scale in [
-            Scale::TotalField(56000.0),
-            Scale::FluxgateTolerance {
+            Gauge::TotalField(56000.0),
+            Gauge::FluxgateTolerance {
                 stage1_inverse: [
                     tilt.try_inverse().unwrap(),
                     tilt.transpose().try_inverse().unwrap(),
@@ -476,7 +477,7 @@ mod tests {
                 }
             })
             .collect();
-        let f = fit(&samples, Scale::TotalField(b.norm())).unwrap();
+        let f = fit(&samples, Gauge::TotalField(b.norm())).unwrap();
         for n in 0..2 {
             // The lag enters to first order: at 20 ms and these rates the second-order term
             // leaves a few 1e-5.

@@ -26,7 +26,7 @@ fn problem<'a>(model: &'a Model, g: &'a [[f64; 6]]) -> Problem<'a> {
 
 #[test]
 fn analytic_jacobians_match_numerical() {
-    let g = crate::solve::test_components();
+    let g = crate::solve::statistics::test_components();
     let tilt = Matrix3::new(
         1.0, 0.004, -0.002, -0.003, 0.998, 0.001, 0.002, -0.001, 1.003,
     );

@@ -11,8 +11,8 @@ use nalgebra::{DVector, Dyn, Matrix3, OMatrix, SVector, U9, Vector3};
 type Vector9<T> = SVector<T, 9>;
 use serde::Serialize;
 
-use super::FitError;
 use crate::geometry::Fluxgates;
+use crate::solve::error::{FitError, not_converged};
 
 /// Axis scales of one fluxgate from its readings and the known total field.
 #[derive(Debug, Clone, Serialize)]
@@ -107,7 +107,7 @@ pub fn fluxgate_scales(
     };
     let (problem, report) = LevenbergMarquardt::new().minimize(problem);
     if !report.termination.was_successful() {
-        return Err(super::not_converged(
+        return Err(not_converged(
             format!("the ellipsoid fit of fluxgate {fluxgate}"),
             &report.termination,
         ));

@@ -1,0 +1,105 @@
+//! What the stages say when they cannot produce coefficients ([`SolveError`]), and what a fit
+//! inside a stage says when it gives nothing ([`FitError`]). Every file of `solve/` takes them
+//! from here, so none of them imports `solve/mod.rs` (which imports them all).
+
+/// Why a stage could not produce coefficients. Each says what the data lack.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SolveError {
+    /// What the data lack, in the stage's words.
+    #[error("{0}")]
+    Unsolvable(String),
+    /// A fit in the stage on the log at `place` gave nothing.
+    #[error("{place}")]
+    Fit {
+        place: String,
+        #[source]
+        source: FitError,
+    },
+    #[error("bad settings: {0}")]
+    Settings(String),
+    /// The coefficients' derivative filter cannot be built.
+    #[error("bad settings: the derivative filter")]
+    Filter(#[from] crate::coefficients::savgol::SavgolError),
+    #[error("cancelled")]
+    Cancelled,
+}
+
+impl SolveError {
+    /// A fit on the log at `place` gave nothing.
+    pub(crate) fn fit(place: impl std::fmt::Display, source: FitError) -> SolveError {
+        let place = place.to_string();
+        SolveError::Fit {
+            place: if place.is_empty() {
+                "the log".to_string()
+            } else {
+                place
+            },
+            source,
+        }
+    }
+}
+
+/// Where a message's technical detail begins: the app shows what comes before it and keeps the
+/// rest behind a "Details" expander; the terminal prints it all.
+pub const DETAILS: &str = " [details: ";
+
+/// Why a fit inside a stage gave nothing. The stage says where ([`SolveError::Fit`]) or keeps
+/// a weaker model with the words as a warning.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum FitError {
+    /// The data do not determine what is fitted; the words say what they lack.
+    #[error("{0}")]
+    Undetermined(String),
+    /// A reading it was given breaks its rule.
+    #[error(transparent)]
+    Input(#[from] crate::error::Invalid),
+    /// The Levenberg-Marquardt iteration of `what` stopped before it converged.
+    /// `words` say why in plain words, `termination` is the solver's own reason.
+    #[error(
+        "{what} did not settle: {words}; record a rotation through more orientations, with the instrument still between turns{details}Levenberg-Marquardt {termination}]",
+        details = DETAILS
+    )]
+    NotConverged {
+        what: String,
+        words: &'static str,
+        termination: String,
+    },
+}
+
+impl From<String> for FitError {
+    fn from(words: String) -> FitError {
+        FitError::Undetermined(words)
+    }
+}
+
+impl From<&str> for FitError {
+    fn from(words: &str) -> FitError {
+        FitError::Undetermined(words.to_string())
+    }
+}
+
+/// Why an iteration stopped, in words.
+fn settle_words(why: &levenberg_marquardt::TerminationReason) -> &'static str {
+    use levenberg_marquardt::TerminationReason as T;
+    match why {
+        T::LostPatience => "it ran out of steps before it settled",
+        T::NoImprovementPossible(_) => "no step improved it any further",
+        T::Numerical(_) | T::User(_) => "a number in it went out of range",
+        _ => "the data do not determine it",
+    }
+}
+
+/// Why a Levenberg-Marquardt fit stopped without converging, in words, with the solver's own
+/// reason as the detail.
+pub(crate) fn not_converged(
+    what: impl Into<String>,
+    why: &levenberg_marquardt::TerminationReason,
+) -> FitError {
+    FitError::NotConverged {
+        what: what.into(),
+        words: settle_words(why),
+        termination: format!("{why:?}"),
+    }
+}

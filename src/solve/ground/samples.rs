@@ -1,0 +1,205 @@
+//! The ground samples every ground model uses ([`GroundSamples`]): the stage-1 components of
+//! every sample that has them and, where the attitude is valid, the reference fluxgates moved
+//! to the rotation centre; and the gate that refuses a rotation too short, too uniform or too
+//! small before any fit.
+
+use nalgebra::{Matrix3, Vector3};
+
+use super::attitude::FrameSample;
+use super::settings::Settings;
+use crate::coefficients::CoefficientFile;
+use crate::coefficients::apply::Corrector;
+use crate::geometry::{self, Component};
+use crate::log::Log;
+use crate::solve::error::{FitError, SolveError};
+use crate::solve::statistics::{WhiteNoise, mean_and_std};
+
+/// Fewest samples with a valid attitude for the frame fit.
+pub const MIN_ATTITUDE_SAMPLES: usize = 400;
+
+/// The ground samples the ground models use.
+#[derive(Debug, Clone, Default)]
+pub struct GroundSamples {
+    /// Index of each sample in the log.
+    pub index: Vec<usize>,
+    pub t_s: Vec<f64>,
+    /// Stage-1 components.
+    pub g_mid: Vec<[f64; 6]>,
+    /// The samples with a valid attitude, as the frame fit needs them.
+    pub frame: Vec<FrameSample>,
+    /// The inverses of stage 1's maps `C_v` of fluxgate m into n's axes (rows of `C_v` = the
+    /// m.static of the three components of baseline v): `A_m = C_v^-1 A_n`.
+    pub stage1_inverse: [Matrix3<f64>; 2],
+    /// White noise of one component, nT/m.
+    pub noise_nt_m: f64,
+}
+
+fn rotation(att: &[f64; 3]) -> nalgebra::Rotation3<f64> {
+    let [roll, pitch, yaw] = att.map(f64::to_radians);
+    geometry::nav_from_body(roll, pitch, yaw)
+}
+
+/// Largest angle the instrument turned from its first orientation, degrees: from the attitude
+/// when the log has enough of it, otherwise from the direction of the Earth's field in the
+/// instrument frame (blind to turns about the field itself).
+fn rotation_range_deg(log: &Log, index: &[usize], attitude_samples: usize) -> f64 {
+    if let Some(att) = &log.attitude_deg
+        && attitude_samples >= MIN_ATTITUDE_SAMPLES
+    {
+        let valid: Vec<nalgebra::Rotation3<f64>> = index
+            .iter()
+            .filter_map(|&i| att[i].as_ref().map(rotation))
+            .collect();
+        if let Some(first) = valid.first() {
+            let r0 = first.inverse();
+            return valid
+                .iter()
+                .map(|r| (r0 * r).angle().to_degrees())
+                .fold(0.0, f64::max);
+        }
+    }
+    let Some(&first) = index.first() else {
+        return 0.0;
+    };
+    let dir = |i: usize| {
+        let b = &log.b_nt[i];
+        let v = (0..4).fold(Vector3::zeros(), |a, f| a + Vector3::from(b[f]));
+        v.normalize()
+    };
+    let d0 = dir(first);
+    index
+        .iter()
+        .map(|&i| d0.dot(&dir(i)).clamp(-1.0, 1.0).acos().to_degrees())
+        .fold(0.0, f64::max)
+}
+
+/// White noise of one component (the mean over the six), nT/m.
+fn white_noise_nt_m(g: &[[f64; 6]], index: &[usize]) -> f64 {
+    let mut noise = WhiteNoise::default();
+    for (&i, row) in index.iter().zip(g) {
+        noise.push(i, *row);
+    }
+    noise
+        .per_component()
+        .map_or(1.0, |n| n.iter().sum::<f64>() / 6.0)
+}
+
+/// The inverses of stage 1's maps `C_v` (rows: the m.static rows of baseline v's components);
+/// `None` when one is singular (no real stage 1 gives that).
+fn stage1_inverse(stage1: &CoefficientFile) -> Option<[Matrix3<f64>; 2]> {
+    let [x, z] = [0, 1].map(|v| {
+        let rows: Vec<[f64; 3]> = Component::ALL[3 * v..3 * v + 3]
+            .iter()
+            .map(|c| stage1.components.get(*c).m.static_row)
+            .collect();
+        Matrix3::from_fn(|r, c| rows[r][c]).try_inverse()
+    });
+    Some([x?, z?])
+}
+
+/// Gathers the usable ground samples: stage-1 components of every sample that has them and,
+/// where the attitude is valid, the reference fluxgates moved to the centre.
+pub fn collect_samples(
+    log: &Log,
+    stage1: &CoefficientFile,
+    corrector: &Corrector,
+) -> Result<GroundSamples, FitError> {
+    let half = corrector.margin().max(1);
+    let baselines = stage1.baselines();
+    let mut out = GroundSamples {
+        stage1_inverse: stage1_inverse(stage1).ok_or(
+            "the stage-1 coefficients map one fluxgate onto the other with a singular matrix",
+        )?,
+        ..GroundSamples::default()
+    };
+    let dt = 1.0 / log.sample_rate_hz;
+    for seg in &log.segments {
+        if seg.len() <= 2 * half {
+            continue;
+        }
+        let samples = &log.b_nt[seg.clone()];
+        for k in half..seg.len() - half {
+            let i = seg.start + k;
+            let g = corrector.unscaled_components(samples, k);
+            out.index.push(i);
+            out.t_s.push(log.t_s[i]);
+            out.g_mid.push(g);
+            let Some(Some(att)) = log.attitude_deg.as_ref().map(|a| a[i]) else {
+                continue;
+            };
+            let b = &samples[k];
+            let centred = [(0, 0, baselines.x_m), (1, 3, baselines.z_m)].map(|(n, base, d)| {
+                Vector3::new(b[n][0], b[n][1], b[n][2])
+                    - Vector3::new(g[base], g[base + 1], g[base + 2]) * (d / 2.0)
+            });
+            let rate = [0, 1].map(|n| {
+                let (a, c) = (samples[k - 1][n], samples[k + 1][n]);
+                Vector3::new(c[0] - a[0], c[1] - a[1], c[2] - a[2]) / (2.0 * dt)
+            });
+            out.frame.push(FrameSample {
+                sample: out.g_mid.len() - 1,
+                t_s: log.t_s[i],
+                centred_nt: centred,
+                rate_nt_s: rate,
+                nav_from_body: rotation(&att),
+            });
+        }
+    }
+    out.noise_nt_m = white_noise_nt_m(&out.g_mid, &out.index);
+    Ok(out)
+}
+
+/// What the ground samples measured before any fit: the mean `C_T` and its spread, and how far
+/// the instrument turned.
+pub(super) struct Gate {
+    pub(super) c_bar: f64,
+    pub(super) spread_before: f64,
+    pub(super) rotation_deg: f64,
+}
+
+/// The ground samples, refused when there are too few, the field is too uniform or the
+/// instrument hardly turned.
+pub(super) fn gated_samples(
+    log: &Log,
+    stage1: &CoefficientFile,
+    corrector: &Corrector,
+    settings: &Settings,
+) -> Result<(GroundSamples, Gate), SolveError> {
+    let where_ = log.source.display();
+    if (log.sample_rate_hz / stage1.sample_rate_hz - 1.0).abs() > 0.01 {
+        return Err(SolveError::Unsolvable(format!(
+            "{where_} is sampled at {:.3} Hz but the flight at {:.3} Hz; the derivative terms need the same rate",
+            log.sample_rate_hz, stage1.sample_rate_hz
+        )));
+    }
+    let samples =
+        collect_samples(log, stage1, corrector).map_err(|e| SolveError::fit(&where_, e))?;
+    let n = samples.g_mid.len();
+    if n < settings.min_samples {
+        return Err(SolveError::Unsolvable(format!(
+            "too few ground samples in {where_}: {n} usable, at least {} needed",
+            settings.min_samples
+        )));
+    }
+    let ct_before: Vec<f64> = samples.g_mid.iter().map(geometry::ct).collect();
+    let (c_bar, spread_before) = mean_and_std(&ct_before);
+    if c_bar < settings.min_ct_nt_m {
+        return Err(SolveError::Unsolvable(format!(
+            "the ground field in {where_} is too uniform: mean C_T is {c_bar:.1} nT/m, at least {:.0} nT/m is needed; rotate the instrument closer to a magnetic source",
+            settings.min_ct_nt_m
+        )));
+    }
+    let rotation_deg = rotation_range_deg(log, &samples.index, samples.frame.len());
+    if rotation_deg < settings.min_rotation_deg {
+        return Err(SolveError::Unsolvable(format!(
+            "too little rotation in {where_}: the instrument turned by at most {rotation_deg:.1} degrees (at least {:.0} needed); turn it through all orientations about its centre",
+            settings.min_rotation_deg
+        )));
+    }
+    let gate = Gate {
+        c_bar,
+        spread_before,
+        rotation_deg,
+    };
+    Ok((samples, gate))
+}
