@@ -11,12 +11,21 @@ use gradcal::progress::{Cancel, Silent};
 use gradcal::sim::{self, Kind, Truth, validate};
 use gradcal::solve::{self, Calibration};
 
+/// The simulator's instrument with every effect but temperature's (tests/temperature.rs has
+/// those): what this file checks does not depend on it.
+fn settings(kind: Kind, seed: u64) -> sim::Settings {
+    sim::Settings {
+        real: sim::RealWorld::without_temperature(),
+        ..sim::Settings::new(kind, seed)
+    }
+}
+
 /// Flight, ground rotation and their truths for instrument `seed`, with `tweak` applied to both.
 fn calibrate(seed: u64, tweak: impl Fn(&mut sim::Settings)) -> (Calibration, Truth, Truth) {
-    let mut f = sim::Settings::new(Kind::Flight, seed);
+    let mut f = settings(Kind::Flight, seed);
     f.duration_s = 600.0;
     tweak(&mut f);
-    let mut g = sim::Settings::new(Kind::Ground, seed);
+    let mut g = settings(Kind::Ground, seed);
     tweak(&mut g);
     let (flight, flight_truth) = sim::simulate(&f);
     let (ground, ground_truth) = sim::simulate(&g);
@@ -103,12 +112,12 @@ fn a_held_out_site_is_near_the_floor_with_and_without_the_total_field() {
                     s.site_field_error_nt = None;
                 }
             });
-            let mut site = sim::Settings::new(Kind::Ground, seed);
+            let mut site = settings(Kind::Ground, seed);
             site.site = 100 + seed;
             site.trajectory_seed = 200 + seed;
             site.survey_conditions = true;
             let (held_out, truth) = sim::simulate(&site);
-            let v = validate::validate(&cal.coefficients, &held_out, &truth).unwrap();
+            let v = validate::validate(&cal.coefficients, &held_out, &truth, None).unwrap();
             let ratios: Vec<f64> = v.components.iter().map(|c| c.ratio_to_floor).collect();
             println!("seed {seed}, total field {with_field}: {ratios:.2?}");
             let limit = if with_field { 1.25 } else { 1.5 };

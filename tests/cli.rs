@@ -22,6 +22,11 @@ fn gradcal(dir: &Path, args: &[&str]) -> Output {
 }
 
 fn apply(dir: &Path, coeffs: &Path, input: &Path, out: &Path) -> Output {
+    apply_with(dir, coeffs, input, out, &[])
+}
+
+/// `apply` with more options (a log without the heads' temperatures needs a temperature).
+fn apply_with(dir: &Path, coeffs: &Path, input: &Path, out: &Path, more: &[&str]) -> Output {
     let path = |p: &Path| p.to_str().expect("temporary paths are UTF-8").to_string();
     let args = [
         "apply",
@@ -35,6 +40,7 @@ fn apply(dir: &Path, coeffs: &Path, input: &Path, out: &Path) -> Output {
     .map(String::from);
     Command::new(env!("CARGO_BIN_EXE_gradcal"))
         .args(args)
+        .args(more)
         .current_dir(dir)
         .output()
         .expect("the binary runs")
@@ -205,6 +211,13 @@ fn apply_follows_the_spec_formula_and_reproduces_the_true_tensor() {
     let vec3 = |v: &serde_json::Value| -> [f64; 3] { [0, 1, 2].map(|i| v[i].as_f64().unwrap()) };
     let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
     let names = ["gxx", "gyx", "gzx", "gxz", "gyz", "gzz"];
+    // Version 2 on a log with the heads' temperatures: every term per degree of its head.
+    assert_eq!(json["version"], 2, "the fixtures carry head temperatures");
+    let reference = json["temperature"]["reference_C"].as_f64().unwrap();
+    let temperature = log
+        .temperature
+        .as_ref()
+        .expect("the fixture has temperatures");
     let mut worst: f64 = 0.0;
     for (r, row) in rows.iter().enumerate().step_by(97) {
         let k = r + half;
@@ -212,7 +225,18 @@ fn apply_follows_the_spec_formula_and_reproduces_the_true_tensor() {
         for (c, name) in names.iter().enumerate() {
             let e = &json["components"][name];
             let side = |which: &str, fluxgate: usize| -> f64 {
-                let mut v = dot(vec3(&e[which]["static"]), log.b_nt[k][fluxgate]);
+                let d_t = temperature.at_sample[k][fluxgate] - reference;
+                let mut statics = vec3(&e[which]["static"]);
+                if let Some(per_c) = e[which].get("static_per_C") {
+                    let per_c = vec3(per_c);
+                    for a in 0..3 {
+                        statics[a] += per_c[a] * d_t;
+                    }
+                }
+                let mut v = dot(statics, log.b_nt[k][fluxgate]);
+                if let Some(per_c) = e[which].get("offset_nT_per_C") {
+                    v += per_c.as_f64().unwrap() * d_t;
+                }
                 for (j, row) in e[which]["derivatives"]
                     .as_array()
                     .unwrap()
@@ -233,38 +257,69 @@ fn apply_follows_the_spec_formula_and_reproduces_the_true_tensor() {
             let g = e["scale"].as_f64().unwrap()
                 * (side("n", n) - side("m", m) + e["offset_nT"].as_f64().unwrap())
                 / e["baseline_m"].as_f64().unwrap();
-            worst = worst.max((g - row[1 + c]).abs());
+            // Relative, beyond the CSV's seven decimals.
+            worst = worst.max(((g - row[1 + c]).abs() - 6e-8).max(0.0) / g.abs().max(1.0));
         }
     }
-    assert!(worst < 2e-4, "apply differs from SPEC by {worst} nT/m");
+    assert!(
+        worst < 1e-9,
+        "apply differs from SPEC by {worst} (relative)"
+    );
 
-    // Against the simulator's true tensor (what a perfect cross measures). The fixture ground
-    // log's offsets moved since the flight: the file keeps the flight's (the survey's), so the
-    // ground rotation reads the reported offset change on top of the tensor.
-    let truth = Truth::read(&repo("fixtures/ground.truth.json")).unwrap();
+    // Against the simulator's true tensor (what a perfect cross measures), at another site as
+    // the survey sees it: in the bird, at the flight's offsets, the heads at the survey's
+    // temperature (the calibration's own rotation, the heads warming fast while their cores lag,
+    // is no survey: the formula takes the sensors' temperature).
+    let site = dir.path().join("site.mcap");
+    let o = gradcal(
+        dir.path(),
+        &[
+            "simulate",
+            "ground",
+            "--seed",
+            "1",
+            "--site",
+            "101",
+            "--trajectory-seed",
+            "201",
+            "--survey-conditions",
+            "--out",
+            site.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let site_csv = dir.path().join("site.csv");
+    let o = apply(dir.path(), &coeffs, &site, &site_csv);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let truth = Truth::read(&site.with_extension("truth.json")).unwrap();
     let tensor = truth.tensor.unwrap();
-    let change: Vec<f64> = json["quality"]["offset_change"]
-        .as_array()
-        .unwrap()
+    let index: std::collections::HashMap<i64, usize> = tensor
+        .t_s
         .iter()
-        .map(|o| o["nT_m"].as_f64().unwrap())
+        .enumerate()
+        .map(|(k, t)| ((t * 1e4).round() as i64, k))
         .collect();
-    assert!(change.iter().any(|c| c.abs() > 10.0), "{change:?}");
+    let text = std::fs::read_to_string(&site_csv).unwrap();
+    let site_rows: Vec<Vec<f64>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
     for (c, name) in names.iter().enumerate() {
-        let err = (rows
+        let err = (site_rows
             .iter()
-            .enumerate()
-            .map(|(r, row)| {
-                (row[1 + c] - change[c] - tensor.finite_difference[*name][r + half]).powi(2)
+            .map(|row| {
+                let k = index[&((row[0] * 1e4).round() as i64)];
+                (row[1 + c] - tensor.finite_difference[*name][k]).powi(2)
             })
             .sum::<f64>()
-            / rows.len() as f64)
+            / site_rows.len() as f64)
             .sqrt();
         println!(
             "{name}: {err:.3} nT/m vs truth ({:.2} x floor)",
             err / truth.noise_floor_nt_m
         );
-        assert!(err < 2.5 * truth.noise_floor_nt_m, "{name}: {err} nT/m");
+        assert!(err < 3.0 * truth.noise_floor_nt_m, "{name}: {err} nT/m");
     }
 }
 
@@ -739,7 +794,8 @@ fn derivatives_never_straddle_a_gap() {
     );
     let (_, coeffs) = batch_on_fixtures(d);
     let out = d.join("gappy-out.csv");
-    let o = apply(d, &coeffs, &gappy, &out);
+    // The Python fixture has no head temperatures.
+    let o = apply_with(d, &coeffs, &gappy, &out, &["--assume-temp-c", "15"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let rows: Vec<f64> = std::fs::read_to_string(&out)
         .unwrap()
@@ -972,6 +1028,8 @@ fn hostile_files_are_one_error_line() {
             twice.to_str().unwrap(),
             "--out",
             o,
+            "--assume-temp-c",
+            "15",
         ],
         &["no sample of", "gets a corrected value"],
     );

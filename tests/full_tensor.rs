@@ -8,6 +8,15 @@ use gradcal::progress::{Cancel, Silent};
 use gradcal::sim::{self, Kind, Truth, validate};
 use gradcal::solve::{self, Calibration, ground};
 
+/// The simulator's instrument with every effect but temperature's (tests/temperature.rs has
+/// those): what this file checks does not depend on it.
+fn settings(kind: Kind, seed: u64) -> sim::Settings {
+    sim::Settings {
+        real: sim::RealWorld::without_temperature(),
+        ..sim::Settings::new(kind, seed)
+    }
+}
+
 /// The default calibration of `flight` and `ground`.
 fn calibrated(flight: &Log, ground: &Log) -> Calibration {
     solve::calibrate(
@@ -30,12 +39,12 @@ fn held_out_site(base: &sim::Settings) -> (Log, Truth) {
 }
 
 #[test]
-fn full_tensor_stage_reaches_1_25x_the_floor_at_held_out_sites() {
+fn full_tensor_stage_reaches_1_3x_the_floor_at_held_out_sites() {
     let mut table = String::new();
     for seed in 1..=4u64 {
-        let (flight, _) = sim::simulate(&sim::Settings::new(Kind::Flight, seed));
-        let (ground, _) = sim::simulate(&sim::Settings::new(Kind::Ground, seed));
-        let (held_out, truth) = held_out_site(&sim::Settings::new(Kind::Ground, seed));
+        let (flight, _) = sim::simulate(&settings(Kind::Flight, seed));
+        let (ground, _) = sim::simulate(&settings(Kind::Ground, seed));
+        let (held_out, truth) = held_out_site(&settings(Kind::Ground, seed));
         let cal = calibrated(&flight, &ground);
         assert_eq!(
             cal.ground_model,
@@ -43,8 +52,8 @@ fn full_tensor_stage_reaches_1_25x_the_floor_at_held_out_sites() {
             "{:?}",
             cal.warnings
         );
-        let full = validate::validate(&cal.coefficients, &held_out, &truth).unwrap();
-        let scale = validate::validate(&cal.scale_only, &held_out, &truth).unwrap();
+        let full = validate::validate(&cal.coefficients, &held_out, &truth, None).unwrap();
+        let scale = validate::validate(&cal.scale_only, &held_out, &truth, None).unwrap();
         let ratios = |v: &validate::Validation| {
             v.components
                 .iter()
@@ -54,7 +63,7 @@ fn full_tensor_stage_reaches_1_25x_the_floor_at_held_out_sites() {
         let (f, s) = (ratios(&full), ratios(&scale));
         table += &format!("seed {seed}: full-tensor {f:.2?}\n        scale-only  {s:.2?}\n");
         assert!(
-            f.iter().all(|&r| r <= 1.25),
+            f.iter().all(|&r| r <= 1.3),
             "seed {seed}: full-tensor {f:?}"
         );
         assert_eq!(cal.frame_source.name(), "AHRS");
@@ -74,7 +83,7 @@ fn without_attitude_the_invariants_give_the_mixing_in_the_reference_fluxgates_fr
     // from scale errors), offsets moved since the flight, no attitude recorded.
     for seed in [1u64, 3] {
         let jig = |kind| {
-            let mut s = sim::Settings::new(kind, seed);
+            let mut s = settings(kind, seed);
             s.real.centre_motion_m = 0.0;
             s
         };
@@ -91,7 +100,7 @@ fn without_attitude_the_invariants_give_the_mixing_in_the_reference_fluxgates_fr
             "{:?}",
             cal.warnings
         );
-        let v = validate::validate(&cal.coefficients, &held_out, &truth).unwrap();
+        let v = validate::validate(&cal.coefficients, &held_out, &truth, None).unwrap();
         let r: Vec<f64> = v.components.iter().map(|c| c.ratio_to_floor).collect();
         println!("seed {seed}, no attitude ({}): {r:.2?}", cal.ground_model);
         // The frame of the reference fluxgates is a few tenths of a degree off the AHRS's.
@@ -103,8 +112,8 @@ fn without_attitude_the_invariants_give_the_mixing_in_the_reference_fluxgates_fr
 fn an_ahrs_mounted_turned_against_the_gradiometer_is_not_used() {
     // The attitude of a body turned 90 degrees about its z axis: the fit against it finds the
     // reference fluxgates far off the identity, so the frame falls back to theirs, with words.
-    let (flight, _) = sim::simulate(&sim::Settings::new(Kind::Flight, 2));
-    let mut g = sim::Settings::new(Kind::Ground, 2);
+    let (flight, _) = sim::simulate(&settings(Kind::Flight, 2));
+    let mut g = settings(Kind::Ground, 2);
     g.real.centre_motion_m = 0.0;
     let (mut ground, _) = sim::simulate(&g);
     let mount =
@@ -127,8 +136,8 @@ fn an_ahrs_mounted_turned_against_the_gradiometer_is_not_used() {
 
 #[test]
 fn the_scale_only_model_can_still_be_chosen() {
-    let (flight, _) = sim::simulate(&sim::Settings::new(Kind::Flight, 2));
-    let (ground, _) = sim::simulate(&sim::Settings::new(Kind::Ground, 2));
+    let (flight, _) = sim::simulate(&settings(Kind::Flight, 2));
+    let (ground, _) = sim::simulate(&settings(Kind::Ground, 2));
     let mut settings = solve::Settings::default();
     settings.stage2.ground_model = ground::GroundModel::ScaleOnly;
     let cal = solve::calibrate(&flight, &ground, &settings, &Silent, &Cancel::default()).unwrap();

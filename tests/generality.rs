@@ -7,6 +7,15 @@ use gradcal::progress::{Cancel, Silent};
 use gradcal::sim::{self, Kind, validate};
 use gradcal::solve;
 
+/// The simulator's instrument with every effect but temperature's (tests/temperature.rs has
+/// those): what this file checks does not depend on it.
+fn settings(kind: Kind, seed: u64) -> sim::Settings {
+    sim::Settings {
+        real: sim::RealWorld::without_temperature(),
+        ..sim::Settings::new(kind, seed)
+    }
+}
+
 fn held_out_ratios(flight: sim::Settings, ground: sim::Settings, strip_attitude: bool) -> Vec<f64> {
     let (flight_log, _) = sim::simulate(&flight);
     let (mut ground_log, _) = sim::simulate(&ground);
@@ -26,7 +35,7 @@ fn held_out_ratios(flight: sim::Settings, ground: sim::Settings, strip_attitude:
         &Cancel::default(),
     )
     .expect("calibrates");
-    validate::validate(&cal.coefficients, &held, &truth)
+    validate::validate(&cal.coefficients, &held, &truth, None)
         .unwrap()
         .components
         .iter()
@@ -36,8 +45,8 @@ fn held_out_ratios(flight: sim::Settings, ground: sim::Settings, strip_attitude:
 
 #[test]
 fn the_pipeline_reaches_the_floor_on_unlike_instruments() {
-    let flight = sim::Settings::new(Kind::Flight, 6);
-    let ground = sim::Settings::new(Kind::Ground, 6);
+    let flight = settings(Kind::Flight, 6);
+    let ground = settings(Kind::Ground, 6);
     let mut cases: Vec<(&str, sim::Settings, sim::Settings, bool)> = vec![
         ("default", flight.clone(), ground.clone(), false),
         (
@@ -46,7 +55,7 @@ fn the_pipeline_reaches_the_floor_on_unlike_instruments() {
             sim::Settings {
                 real: sim::RealWorld {
                     centre_motion_m: 0.0,
-                    ..Default::default()
+                    ..sim::RealWorld::without_temperature()
                 },
                 ..ground.clone()
             },

@@ -3,6 +3,7 @@
 
 use gradcal::coefficients::CoefficientFile;
 use gradcal::coefficients::apply::Corrector;
+use gradcal::coefficients::apply::Temperatures;
 use gradcal::geometry::Component;
 use gradcal::log::Log;
 use gradcal::progress::{Cancel, Silent};
@@ -17,6 +18,8 @@ fn simulated(
 ) -> (Log, Truth) {
     let mut s = sim::Settings::new(kind, seed);
     s.trajectory_seed = trajectory_seed;
+    // What these tests check does not depend on temperature (tests/temperature.rs).
+    s.real = sim::RealWorld::without_temperature();
     tweak(&mut s);
     sim::simulate(&s)
 }
@@ -34,7 +37,7 @@ fn flight_residual_rms(coefficients: &CoefficientFile, flight: &Log) -> [f64; 6]
         .expect("simulated flights have position");
     let top = alt.iter().map(|p| p[2]).fold(f64::MIN, f64::max);
     let keep = |i: usize| alt[i][2] > top - 50.0;
-    let c = corrector.correct(flight, Some(&keep));
+    let c = corrector.correct(flight, Temperatures::OfLog, Some(&keep));
     assert!(
         c.g.len() > 10_000,
         "held-out flight has {} samples at altitude",
@@ -52,7 +55,7 @@ fn flight_residual_rms(coefficients: &CoefficientFile, flight: &Log) -> [f64; 6]
 /// RMS error per component of `coefficients` applied to a ground log, against the tensor a
 /// perfect cross would measure there.
 fn ground_error_rms(coefficients: &CoefficientFile, ground: &Log, truth: &Truth) -> [f64; 6] {
-    let v = gradcal::sim::validate::validate(coefficients, ground, truth).expect("validates");
+    let v = gradcal::sim::validate::validate(coefficients, ground, truth, None).expect("validates");
     std::array::from_fn(|i| v.components[i].rms_nt_m)
 }
 
@@ -67,6 +70,7 @@ fn with_scales(mut c: CoefficientFile, p: &[f64; 6]) -> CoefficientFile {
 /// the invariant fit alone, as the paper has it.
 fn invariant_only(s: &mut sim::Settings) {
     s.real = sim::RealWorld::none();
+    s.real.thermal.logged = false;
 }
 
 fn without_attitude(mut log: Log) -> Log {
@@ -175,6 +179,7 @@ fn stage2_of(seed: u64, tweak_ground: impl FnOnce(&mut sim::Settings)) -> (groun
     let s2 = ground::measure(
         &ground,
         &s1.coefficients,
+        Temperatures::OfLog,
         &ground::Settings::default(),
         &Silent,
         &Cancel::default(),
@@ -228,6 +233,7 @@ fn invariant_only_scales_are_right_up_to_a_common_factor() {
         let s2 = ground::measure(
             &without_attitude(ground),
             &s1.coefficients,
+            Temperatures::OfLog,
             &ground::Settings::default(),
             &Silent,
             &Cancel::default(),
@@ -278,6 +284,7 @@ fn without_the_curl_free_residual_p_zx_and_p_xz_drift_apart() {
         ground::measure(
             &ground,
             &s1.coefficients,
+            Temperatures::OfLog,
             settings,
             &Silent,
             &Cancel::default(),
@@ -377,6 +384,7 @@ fn ground_data_that_cannot_fix_the_scales_is_refused_with_a_reason() {
             ground::measure(
                 ground,
                 &s1.coefficients,
+                Temperatures::OfLog,
                 &ground::Settings::default(),
                 &Silent,
                 &Cancel::default(),

@@ -46,6 +46,14 @@ fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
         (None, Some(h)) => stage1::Selection::MinAltitude(h),
         (None, None) => stage1::Selection::Auto,
     };
+    settings.joint.scale_per_c_sd = args.temp_scale_sd_ppm / 1e6;
+    settings.joint.offset_nt_per_c_sd = args.temp_offset_sd_nt;
+    settings.joint.core_lag_s = args.core_lag_s;
+    if let Some(lag) = args.core_lag_s {
+        settings.stage1.core_lag_s = lag;
+    }
+    settings.joint.use_temperature = !args.no_temperature;
+    settings.stage1.use_temperature = !args.no_temperature;
     settings.stage2.max_p_uncertainty = args.max_p_uncertainty;
     settings.stage2.fluxgate_scale_sd = args.fluxgate_scale_sd;
     settings.stage2.baseline_sd_m = args.baseline_sd_mm * 1e-3;
@@ -152,9 +160,9 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
         None => None,
         Some(path) => {
             let (log, truth) = validation_data(path, None)?;
-            let chosen = sim::validate::validate(&cal.coefficients, &log, &truth)
+            let chosen = sim::validate::validate(&cal.coefficients, &log, &truth, None)
                 .with_context(|| format!("validating on {}", path.display()))?;
-            let scale_only = sim::validate::validate(&cal.scale_only, &log, &truth)?;
+            let scale_only = sim::validate::validate(&cal.scale_only, &log, &truth, None)?;
             if let Some(q) = cal.coefficients.quality.as_mut() {
                 q["validation"] = serde_json::json!({
                     "log": path.file_name().map(|n| n.to_string_lossy().into_owned()),
@@ -207,9 +215,89 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
     Ok(())
 }
 
-/// The batch report: a table laid out like Table I of the paper, then the scale factors.
+/// The batch report: a table laid out like Table I of the paper, the static coefficients and
+/// temperature terms from both logs, then the scale factors.
 pub fn report(cal: &Calibration, flight: &Path, ground: &Path) -> String {
-    stage2_report(cal, ground, stage1_table(&cal.stage1, flight))
+    let mut out = stage1_table(&cal.stage1, flight);
+    out += &joint_report(&cal.joint);
+    stage2_report(cal, ground, out)
+}
+
+/// The joint fit's part: where the static coefficients come from, the orders both logs chose,
+/// the logs' agreement, and the heads' temperature terms.
+fn joint_report(j: &solve::joint::Report) -> String {
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "\nStatic coefficients from {} ({} flight and {} ground samples): order, residual flight / ground (nT/m), ground alone vs flight (nT/m, sigma)",
+        match j.source {
+            solve::joint::Source::FlightAndGround => "the flight and the ground rotation",
+            solve::joint::Source::Flight => "the flight alone (no usable attitude on the ground)",
+        },
+        j.flight_rows,
+        j.ground_rows
+    );
+    for c in &j.components {
+        let _ = writeln!(
+            out,
+            "  {:<4} {}  {:.3} / {}  {}",
+            c.component.name(),
+            c.order,
+            c.flight_rms_nt_m,
+            c.ground_rms_nt_m
+                .map_or("-".to_string(), |v| format!("{v:.3}")),
+            match (c.change_nt_m, c.change_sigma) {
+                (Some(m), Some(s)) => format!("{m:.2} ({s:.1} sigma)"),
+                _ => "-".to_string(),
+            }
+        );
+    }
+    if let Some(t) = &j.temperature {
+        let [lo, hi] = t.calibrated_c;
+        let _ = writeln!(
+            out,
+            "Temperature: terms at {:.1} degrees C, calibrated {lo:.1} to {hi:.1} (flight {:.1} to {:.1}{}), cores {:.0} s behind their sensors ({})",
+            t.reference_c,
+            t.flight_c[0],
+            t.flight_c[1],
+            t.ground_c
+                .map(|[a, b]| format!(", ground {a:.1} to {b:.1}"))
+                .unwrap_or_default(),
+            t.core_lag_s[0],
+            if t.core_lag_from_data {
+                "from the logs"
+            } else {
+                "as set"
+            }
+        );
+        for h in &t.heads {
+            let scale: Vec<String> = (0..3)
+                .map(|a| {
+                    format!(
+                        "{:+.1} +- {:.1}",
+                        1e6 * h.scale_per_c[a],
+                        1e6 * h.scale_per_c_sigma[a]
+                    )
+                })
+                .collect();
+            let offset: Vec<String> = (0..3)
+                .map(|a| {
+                    format!(
+                        "{:+.3} +- {:.3}",
+                        h.offset_nt_per_c[a], h.offset_nt_per_c_sigma[a]
+                    )
+                })
+                .collect();
+            let _ = writeln!(
+                out,
+                "  head {}: scale {} ppm/C, offset {} nT/C (x, y, z)",
+                h.head,
+                scale.join(", "),
+                offset.join(", ")
+            );
+        }
+    }
+    out
 }
 
 /// Stage 1's part of the report: Table I of the paper.

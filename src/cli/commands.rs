@@ -8,11 +8,16 @@ use anyhow::{Context, Result, bail};
 use super::batch::check_output;
 use super::{Bar, SimKind, SimulateArgs, import};
 use crate::coefficients::CoefficientFile;
-use crate::coefficients::apply::Corrector;
+use crate::coefficients::apply::{Corrector, survey_temperatures};
 use crate::geometry::Component;
 use crate::sim;
 
-pub(super) fn apply(coeffs: &Path, input: &Path, out: &Path) -> Result<()> {
+pub(super) fn apply(
+    coeffs: &Path,
+    input: &Path,
+    out: &Path,
+    assume_temp_c: Option<f64>,
+) -> Result<()> {
     check_output(out, "--out", &[coeffs, input])?;
     let file = CoefficientFile::read(coeffs)?;
     let bar = Bar::new();
@@ -37,8 +42,13 @@ pub(super) fn apply(coeffs: &Path, input: &Path, out: &Path) -> Result<()> {
             file.instrument.serial
         );
     }
+    let (temperatures, survey) =
+        survey_temperatures(&file, &log, assume_temp_c, "--assume-temp-c")?;
+    for w in &survey.warnings {
+        eprintln!("warning: {w}");
+    }
     let corrector = Corrector::new(&file).with_context(|| format!("{}", coeffs.display()))?;
-    let corrected = corrector.correct(&log, None);
+    let corrected = corrector.correct(&log, temperatures, None);
     if corrected.g.is_empty() {
         bail!(
             "no sample of {} gets a corrected value: its {} continuous runs are all shorter than the derivative filter's {} samples (gaps, repeated times or too short)",
@@ -55,11 +65,20 @@ pub(super) fn apply(coeffs: &Path, input: &Path, out: &Path) -> Result<()> {
     }
     csv.push_str(",ct\n");
     for (t, g) in corrected.t_s.iter().zip(&corrected.g) {
+        // A component without a value (a head's temperature missing) is an empty cell.
         let _ = write!(csv, "{t:.6}");
         for v in g {
-            let _ = write!(csv, ",{v:.4}");
+            csv.push(',');
+            if v.is_finite() {
+                let _ = write!(csv, "{v:.7}");
+            }
         }
-        let _ = writeln!(csv, ",{:.4}", crate::geometry::ct(g));
+        csv.push(',');
+        let ct = crate::geometry::ct(g);
+        if ct.is_finite() {
+            let _ = write!(csv, "{ct:.7}");
+        }
+        csv.push('\n');
     }
     crate::fsutil::write_atomically(out, csv.as_bytes())
         .with_context(|| format!("writing {}", out.display()))?;
@@ -132,6 +151,42 @@ pub(super) fn simulate(args: &SimulateArgs) -> Result<()> {
             &mut r.bird_field_nt,
             1.0,
         ),
+        (
+            "--temp-scale-ppm",
+            args.temp_scale_ppm,
+            &mut r.thermal.scale_ppm_per_c,
+            1.0,
+        ),
+        (
+            "--temp-offset-nt",
+            args.temp_offset_nt,
+            &mut r.thermal.offset_nt_per_c,
+            1.0,
+        ),
+        (
+            "--temp-quadratic-ppm",
+            args.temp_quadratic_ppm,
+            &mut r.thermal.scale_ppm_per_c2,
+            1.0,
+        ),
+        (
+            "--temp-quadratic-offset-nt",
+            args.temp_quadratic_offset_nt,
+            &mut r.thermal.offset_nt_per_c2,
+            1.0,
+        ),
+        (
+            "--core-lag-s",
+            args.core_lag_s,
+            &mut r.thermal.core_lag_s,
+            1.0,
+        ),
+        (
+            "--head-spread-c",
+            args.head_spread_c,
+            &mut r.thermal.head_spread_c,
+            1.0,
+        ),
     ] {
         if let Some(v) = value {
             if !(v.is_finite() && (0.0..=1e6).contains(&v)) {
@@ -140,6 +195,36 @@ pub(super) fn simulate(args: &SimulateArgs) -> Result<()> {
             *target = v * unit;
         }
     }
+    if args.no_temperature_log {
+        r.thermal.logged = false;
+    }
+    if args.head_temp_c.is_some()
+        || args.head_env_c.is_some()
+        || args.head_time_constant_s.is_some()
+    {
+        let usual = s.profile();
+        let p = sim::thermal::Profile {
+            start_c: args.head_temp_c.unwrap_or(usual.start_c),
+            environment_c: args.head_env_c.unwrap_or(usual.environment_c),
+            time_constant_s: args.head_time_constant_s.unwrap_or(usual.time_constant_s),
+        };
+        for (name, v) in [
+            ("--head-temp-c", p.start_c),
+            ("--head-env-c", p.environment_c),
+        ] {
+            if !(-60.0..=80.0).contains(&v) {
+                bail!("{name} must be a temperature between -60 and 80 degrees C, got {v}");
+            }
+        }
+        if !(p.time_constant_s.is_finite() && p.time_constant_s > 0.0) {
+            bail!(
+                "--head-time-constant-s must be positive, got {}",
+                p.time_constant_s
+            );
+        }
+        s.temperature = Some(p);
+    }
+    let r = &mut s.real;
     if let Some(f) = args.ahrs_invalid {
         if !(0.0..=0.9).contains(&f) {
             bail!("--ahrs-invalid must be a fraction between 0 and 0.9, got {f}");

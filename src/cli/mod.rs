@@ -12,7 +12,8 @@ use batch::{batch, validation_data, validation_table};
 use commands::{apply, simulate};
 mod values;
 use values::{
-    altitude_m, baseline_m, baseline_sd_mm, fraction, rate_hz, scale_sd, seconds, share, speed,
+    altitude_m, baseline_m, baseline_sd_mm, fraction, lag_s, rate_hz, scale_sd, seconds, share,
+    speed, temperature_offset_nt, temperature_scale_ppm,
 };
 
 use std::io::IsTerminal;
@@ -116,6 +117,21 @@ pub struct BatchArgs {
         conflicts_with = "stage1_only"
     )]
     pub report: Option<PathBuf>,
+    /// The fluxgates' datasheet range of each axis's scale temperature coefficient (one
+    /// sigma), ppm per degree: the prior that holds a term the logs do not determine.
+    #[arg(long, requires = "batch", value_name = "PPM", default_value_t = 15.0, value_parser = temperature_scale_ppm)]
+    pub temp_scale_sd_ppm: f64,
+    /// ... and of each axis's offset temperature coefficient, nT per degree.
+    #[arg(long, requires = "batch", value_name = "NT", default_value_t = 0.15, value_parser = temperature_offset_nt)]
+    pub temp_offset_sd_nt: f64,
+    /// How long the heads' cores lag their temperature sensors, s [default: chosen from the
+    /// logs].
+    #[arg(long, requires = "batch", value_name = "S", value_parser = lag_s)]
+    pub core_lag_s: Option<f64>,
+    /// Fit no temperature terms even when the logs have the heads' temperatures (a version 1
+    /// file).
+    #[arg(long, requires = "batch")]
+    pub no_temperature: bool,
 }
 
 /// The `--ground-model` choices.
@@ -126,7 +142,9 @@ pub enum ModelArg {
     ScaleOnly,
 }
 
-/// The subcommands.
+/// The subcommands (parsed once: the simulator's many options make one variant large, which
+/// costs nothing here).
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Apply a coefficient file to a log: corrected components and C_T per sample, CSV.
@@ -140,6 +158,10 @@ pub enum Command {
         /// CSV to write: t_s,gxx,gyx,gzx,gxz,gyz,gzz,ct (nT/m).
         #[arg(long, value_name = "CSV")]
         out: PathBuf,
+        /// With a version 2 file on a log without head temperatures: take this one, degrees C,
+        /// for every head.
+        #[arg(long, value_name = "C", allow_negative_numbers = true)]
+        assume_temp_c: Option<f64>,
     },
     /// Write a simulated log (MCAP) and its truth file (OUT.truth.json).
     Simulate(SimulateArgs),
@@ -158,6 +180,10 @@ pub enum Command {
         /// Its truth file [default: LOG.truth.json].
         #[arg(long, value_name = "JSON")]
         truth: Option<PathBuf>,
+        /// With a version 2 file on a log without head temperatures: take this one, degrees C,
+        /// for every head.
+        #[arg(long, value_name = "C", allow_negative_numbers = true)]
+        assume_temp_c: Option<f64>,
     },
 }
 
@@ -301,6 +327,42 @@ pub struct SimulateArgs {
     /// Flight logs: the bird's own field at the cross centre, nT [default: 5].
     #[arg(long, value_name = "NT")]
     pub bird_field_nt: Option<f64>,
+    /// Each fluxgate axis's scale temperature coefficient, ppm per degree sd [default: 10].
+    #[arg(long, value_name = "PPM")]
+    pub temp_scale_ppm: Option<f64>,
+    /// Each fluxgate axis's offset temperature coefficient, nT per degree sd [default: 0.1].
+    #[arg(long, value_name = "NT")]
+    pub temp_offset_nt: Option<f64>,
+    /// Each axis's quadratic scale term, ppm per degree squared sd [default: 0.01].
+    #[arg(long, value_name = "PPM")]
+    pub temp_quadratic_ppm: Option<f64>,
+    /// Each axis's quadratic offset term, nT per degree squared sd [default: 0.0005].
+    #[arg(long, value_name = "NT")]
+    pub temp_quadratic_offset_nt: Option<f64>,
+    /// How long each head's core lags its temperature sensor, s [default: 150].
+    #[arg(long, value_name = "S")]
+    pub core_lag_s: Option<f64>,
+    /// Each head's own departure from the instrument's temperature where it is mounted,
+    /// degrees sd [default: 0.2] (it also changes by 0.1 from log to log, and by 0.4 in the
+    /// sun on the ground).
+    #[arg(long, value_name = "C")]
+    pub head_spread_c: Option<f64>,
+    /// The heads' temperature at the start of the log, degrees C [default: 10 flight, 16
+    /// ground, 10.5 with --survey-conditions].
+    #[arg(long, value_name = "C", allow_negative_numbers = true)]
+    pub head_temp_c: Option<f64>,
+    /// The temperature the heads move towards, degrees C [default: -2 flight, 26 ground in
+    /// the sun, 11.5 with --survey-conditions].
+    #[arg(long, value_name = "C", allow_negative_numbers = true)]
+    pub head_env_c: Option<f64>,
+    /// How fast they move there, time constant s [default: 900 flight, 600 ground, 1800 with
+    /// --survey-conditions].
+    #[arg(long, value_name = "S")]
+    pub head_time_constant_s: Option<f64>,
+    /// An instrument without head temperature sensors: the log has no temperature (the
+    /// effects stay).
+    #[arg(long)]
+    pub no_temperature_log: bool,
     /// MCAP file to write.
     #[arg(long, value_name = "MCAP")]
     pub out: PathBuf,
@@ -312,7 +374,12 @@ pub struct SimulateArgs {
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Some(Command::Apply { coeffs, input, out }) => apply(&coeffs, &input, &out),
+        Some(Command::Apply {
+            coeffs,
+            input,
+            out,
+            assume_temp_c,
+        }) => apply(&coeffs, &input, &out, assume_temp_c),
         Some(Command::Simulate(args)) => simulate(&args),
         Some(Command::Emulate(a)) => {
             if let Some(x) = a.speed
@@ -369,11 +436,16 @@ pub fn run(cli: Cli) -> Result<()> {
                 duration_s: a.duration_s,
             })
         }
-        Some(Command::Validate { coeffs, log, truth }) => {
+        Some(Command::Validate {
+            coeffs,
+            log,
+            truth,
+            assume_temp_c,
+        }) => {
             let file = CoefficientFile::read(&coeffs)?;
             let log_path = log;
             let (log, truth) = validation_data(&log_path, truth.as_deref())?;
-            let v = sim::validate::validate(&file, &log, &truth)
+            let v = sim::validate::validate(&file, &log, &truth, assume_temp_c)
                 .with_context(|| format!("validating on {}", log_path.display()))?;
             print!(
                 "{}",

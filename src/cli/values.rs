@@ -61,6 +61,33 @@ pub(super) fn baseline_m(text: &str) -> Result<f64, String> {
     crate::geometry::check_baseline_m(v).map_err(|e| e.0)
 }
 
+/// A scale temperature coefficient's prior sd, ppm per degree: above 0, at most 1000.
+pub(super) fn temperature_scale_ppm(text: &str) -> Result<f64, String> {
+    number_in(
+        text,
+        0.0,
+        true,
+        1000.0,
+        "a scale temperature coefficient in ppm per degree",
+    )
+}
+
+/// An offset temperature coefficient's prior sd, nT per degree: above 0, at most 100.
+pub(super) fn temperature_offset_nt(text: &str) -> Result<f64, String> {
+    number_in(
+        text,
+        0.0,
+        true,
+        100.0,
+        "an offset temperature coefficient in nT per degree",
+    )
+}
+
+/// A core's lag behind its sensor, s: 0 to an hour.
+pub(super) fn lag_s(text: &str) -> Result<f64, String> {
+    number_in(text, 0.0, false, 3600.0, "a lag in seconds")
+}
+
 /// A baseline's uncertainty, mm: 0 to 10.
 pub(super) fn baseline_sd_mm(text: &str) -> Result<f64, String> {
     number_in(text, 0.0, false, 10.0, "a baseline uncertainty in mm")

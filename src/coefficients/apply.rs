@@ -1,5 +1,6 @@
 //! The correction formula of SPEC.md section 4, the only place it is written: batch reports,
-//! stage 2, `apply` and the GUI all call [`Corrector`].
+//! stage 2, `apply` and the GUI all call [`Corrector`]. With a version 2 file each fluxgate's
+//! terms move with its head's temperature ([`Temperatures`] says where those come from).
 
 use super::savgol::{SavgolError, SavitzkyGolay};
 use super::{CoefficientFile, Components};
@@ -14,6 +15,121 @@ pub struct Corrector {
     /// Highest derivative order each fluxgate needs, and over all.
     orders: [usize; 4],
     max_order: usize,
+    /// The reference temperature of a version 2 file's terms, degrees Celsius: then every
+    /// component needs its two heads' temperatures.
+    reference_c: Option<f64>,
+}
+
+/// Where the heads' temperatures at the samples come from, for a file with temperature terms.
+#[derive(Debug, Clone, Copy)]
+pub enum Temperatures<'a> {
+    /// The log's own (SPEC.md section 2); none when it has no temperature.
+    OfLog,
+    /// Given per sample of the log (the solver's estimate of the cores').
+    PerSample(&'a [[f64; 4]]),
+    /// One temperature for every head and sample (the operator's assumption).
+    Assumed(f64),
+}
+
+/// Why a log cannot be corrected with a file's temperature terms.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum TemperatureError {
+    /// A version 2 file on a log without head temperatures.
+    #[error(
+        "the coefficient file's terms move with the heads' temperatures (version 2) but {log} has no head temperatures (no {topic} topic, no temp0_C..temp3_C columns); give {option} T to take one temperature, degrees C, for every head"
+    )]
+    Missing {
+        log: String,
+        topic: &'static str,
+        option: &'static str,
+    },
+    /// An assumed temperature that is not one.
+    #[error("{option} must be a temperature between {} and {} degrees C, got {value}", crate::log::temperature::READING_RANGE_C.start(), crate::log::temperature::READING_RANGE_C.end())]
+    Assumed { option: &'static str, value: f64 },
+}
+
+/// What a survey's head temperatures say against a file's calibrated range.
+#[derive(Debug, Clone, Default)]
+pub struct SurveyTemperatures {
+    /// The lowest and highest head temperature of the log (or the assumed one), degrees C.
+    pub range_c: Option<(f64, f64)>,
+    /// Samples of which some head has no temperature (those components get no value).
+    pub samples_without: usize,
+    /// What the user should know, in words.
+    pub warnings: Vec<String>,
+}
+
+/// The heads' temperatures `log` is corrected at with `file`: its own, or `assume_c` for every
+/// head (the command line's `option`); an error for a version 2 file on a log without them.
+/// The warnings say where the survey leaves the calibrated range by more than
+/// [`super::OUTSIDE_CALIBRATED_C`] (SPEC.md section 4) and how many samples lack a head's.
+pub fn survey_temperatures<'a>(
+    file: &CoefficientFile,
+    log: &'a Log,
+    assume_c: Option<f64>,
+    option: &'static str,
+) -> Result<(Temperatures<'a>, SurveyTemperatures), TemperatureError> {
+    let Some(cal) = &file.temperature else {
+        return Ok((Temperatures::OfLog, SurveyTemperatures::default()));
+    };
+    let mut out = SurveyTemperatures::default();
+    let temps = match (assume_c, &log.temperature) {
+        (Some(c), _) => {
+            if !crate::log::temperature::READING_RANGE_C.contains(&c) {
+                return Err(TemperatureError::Assumed { option, value: c });
+            }
+            out.range_c = Some((c, c));
+            Temperatures::Assumed(c)
+        }
+        (None, Some(t)) => {
+            out.range_c = t.range_c(None);
+            out.samples_without = t
+                .at_sample
+                .iter()
+                .filter(|r| r.iter().any(|v| !v.is_finite()))
+                .count();
+            Temperatures::OfLog
+        }
+        (None, None) => {
+            return Err(TemperatureError::Missing {
+                log: log.source.display().to_string(),
+                topic: crate::log::TOPIC_TEMPERATURE,
+                option,
+            });
+        }
+    };
+    let [lo, hi] = cal.calibrated_c;
+    if let Some((a, b)) = out.range_c {
+        let beyond = (lo - a).max(b - hi);
+        if beyond > super::OUTSIDE_CALIBRATED_C {
+            out.warnings.push(format!(
+                "the heads are at {a:.1} to {b:.1} degrees C in {} but the calibration saw {lo:.1} to {hi:.1}: up to {beyond:.1} degrees beyond it the temperature terms are extrapolated; calibrate nearer the survey's temperature",
+                log.source.display()
+            ));
+        }
+    }
+    if out.samples_without > 0 {
+        out.warnings.push(format!(
+            "{} of {} samples of {} have no temperature for some head (none within {} s): the components of that head get no value there",
+            out.samples_without,
+            log.t_s.len(),
+            log.source.display(),
+            crate::log::temperature::MAX_GAP_S
+        ));
+    }
+    Ok((temps, out))
+}
+
+impl Temperatures<'_> {
+    /// The heads' temperatures at sample `i` of `log`.
+    pub fn at(&self, log: &Log, i: usize) -> Option<[f64; 4]> {
+        match self {
+            Temperatures::OfLog => log.temperature.as_ref().map(|t| t.at_sample[i]),
+            Temperatures::PerSample(t) => t.get(i).copied(),
+            Temperatures::Assumed(c) => Some([*c; 4]),
+        }
+    }
 }
 
 /// Corrected components of a log: only samples at least `margin` from a segment end.
@@ -50,6 +166,7 @@ impl Corrector {
         Ok(Corrector {
             orders,
             max_order: orders.into_iter().max().unwrap_or(0),
+            reference_c: file.temperature.as_ref().map(|t| t.reference_c),
             components: file.components.clone(),
             filter: SavitzkyGolay::new(
                 file.derivative.window,
@@ -64,17 +181,39 @@ impl Corrector {
         self.filter.half()
     }
 
+    /// Whether the file's terms need the heads' temperatures (a version 2 file).
+    pub fn needs_temperature(&self) -> bool {
+        self.reference_c.is_some()
+    }
+
     /// SPEC.md section 4 before `scale`, for one component at one sample, with `derivative(i, j)`
-    /// the j-th time derivative of fluxgate i's three axes there.
+    /// the j-th time derivative of fluxgate i's three axes there and `temp_c` the heads'
+    /// temperatures (NaN when a file with temperature terms has none for a head it needs).
     fn formula(
         &self,
         c: Component,
         b: &Fluxgates,
+        temp_c: Option<&[f64; 4]>,
         derivative: impl Fn(usize, usize) -> [f64; 3],
     ) -> f64 {
         let e = self.components.get(c);
         let (n, m) = c.pair();
-        let mut v = dot(&e.n.static_row, &b[n]) - dot(&e.m.static_row, &b[m]) + e.offset_nt;
+        let mut v = e.offset_nt;
+        for (i, row, sign) in [(n, &e.n, 1.0), (m, &e.m, -1.0)] {
+            let mut s = row.static_row;
+            let mut offset = 0.0;
+            if let Some(reference) = self.reference_c {
+                let d = temp_c.map_or(f64::NAN, |t| t[i] - reference);
+                if !d.is_finite() {
+                    return f64::NAN;
+                }
+                for (a, per_c) in row.static_per_c.unwrap_or_default().iter().enumerate() {
+                    s[a] += per_c * d;
+                }
+                offset = row.offset_nt_per_c.unwrap_or(0.0) * d;
+            }
+            v += sign * (dot(&s, &b[i]) + offset);
+        }
         for (j, row) in e.n.derivatives.iter().enumerate() {
             v += dot(row, &derivative(n, j + 1));
         }
@@ -85,20 +224,27 @@ impl Corrector {
     }
 
     /// The component before its `scale`: what stage 1 alone gives (`g_mid`).
-    pub fn unscaled(&self, c: Component, segment: &[Fluxgates], k: usize) -> f64 {
-        self.formula(c, &segment[k], |i, j| {
+    pub fn unscaled(
+        &self,
+        c: Component,
+        segment: &[Fluxgates],
+        k: usize,
+        temp_c: Option<&[f64; 4]>,
+    ) -> f64 {
+        self.formula(c, &segment[k], temp_c, |i, j| {
             self.filter.derivative(segment, i, j, k)
         })
     }
 
-    /// One corrected component at sample `k` of a continuous `segment`, nT/m.
-    pub fn component(&self, c: Component, segment: &[Fluxgates], k: usize) -> f64 {
-        self.components.get(c).scale * self.unscaled(c, segment, k)
-    }
-
-    /// All six corrected components at sample `k` of `segment`.
-    pub fn components(&self, segment: &[Fluxgates], k: usize) -> [f64; 6] {
-        self.scaled(&self.unscaled_components(segment, k))
+    /// All six corrected components at sample `k` of `segment`, with the heads' temperatures
+    /// there (a component that needs one that is missing is NaN).
+    pub fn components(
+        &self,
+        segment: &[Fluxgates],
+        k: usize,
+        temp_c: Option<&[f64; 4]>,
+    ) -> [f64; 6] {
+        self.scaled(&self.unscaled_components(segment, k, temp_c))
     }
 
     /// Applies each component's `scale` to stage-1 components (`g_mid`).
@@ -108,10 +254,15 @@ impl Corrector {
 
     /// All six before their scales (`g_mid`). Each fluxgate's derivatives are computed once
     /// for the components that share it.
-    pub fn unscaled_components(&self, segment: &[Fluxgates], k: usize) -> [f64; 6] {
+    pub fn unscaled_components(
+        &self,
+        segment: &[Fluxgates],
+        k: usize,
+        temp_c: Option<&[f64; 4]>,
+    ) -> [f64; 6] {
         const CACHED: usize = 4;
         if self.max_order > CACHED {
-            return Component::ALL.map(|c| self.unscaled(c, segment, k));
+            return Component::ALL.map(|c| self.unscaled(c, segment, k, temp_c));
         }
         let mut d = [[[0.0; 3]; CACHED]; 4];
         for (i, orders) in d.iter_mut().enumerate() {
@@ -119,18 +270,22 @@ impl Corrector {
                 *slot = self.filter.derivative(segment, i, j + 1, k);
             }
         }
-        Component::ALL.map(|c| self.formula(c, &segment[k], |i, j| d[i][j - 1]))
+        Component::ALL.map(|c| self.formula(c, &segment[k], temp_c, |i, j| d[i][j - 1]))
     }
 
-    /// Corrects every sample of `log` that has a value (those `selected` keeps, when given).
+    /// Corrects every sample of `log` that has a value in some component (those `selected`
+    /// keeps, when given); a component without one (a head's temperature missing) is NaN.
     pub fn correct(
         &self,
         log: &Log,
+        temperatures: Temperatures,
         selected: Option<&(dyn Fn(usize) -> bool + Sync)>,
     ) -> Corrected {
-        self.fold(
+        self.fold_rows(
             log,
+            temperatures,
             selected,
+            false,
             Corrected::default,
             |out, i, g| {
                 out.index.push(i);
@@ -145,13 +300,30 @@ impl Corrector {
         )
     }
 
-    /// Folds the corrected components of every sample that has a value, in log order, on two
-    /// threads: each half starts from `init()`, `step(acc, index, g)` takes one sample, and
-    /// `merge(first, second)` joins the halves.
+    /// Folds the corrected components of every sample where all six have a value, in log
+    /// order, on two threads: each half starts from `init()`, `step(acc, index, g)` takes one
+    /// sample, and `merge(first, second)` joins the halves.
     pub fn fold<A: Send>(
         &self,
         log: &Log,
+        temperatures: Temperatures,
         selected: Option<&(dyn Fn(usize) -> bool + Sync)>,
+        init: impl Fn() -> A + Sync,
+        step: impl Fn(&mut A, usize, [f64; 6]) + Sync,
+        merge: impl FnOnce(&mut A, A),
+    ) -> A {
+        self.fold_rows(log, temperatures, selected, true, init, step, merge)
+    }
+
+    /// [`Corrector::fold`], with the rows of which only some components have a value too
+    /// unless `complete_only`.
+    #[allow(clippy::too_many_arguments)]
+    fn fold_rows<A: Send>(
+        &self,
+        log: &Log,
+        temperatures: Temperatures,
+        selected: Option<&(dyn Fn(usize) -> bool + Sync)>,
+        complete_only: bool,
         init: impl Fn() -> A + Sync,
         step: impl Fn(&mut A, usize, [f64; 6]) + Sync,
         merge: impl FnOnce(&mut A, A),
@@ -187,7 +359,17 @@ impl Corrector {
                     if selected.is_some_and(|keep| !keep(i)) {
                         continue;
                     }
-                    step(&mut acc, i, self.components(samples, k));
+                    let temp = if self.needs_temperature() {
+                        temperatures.at(log, i)
+                    } else {
+                        None
+                    };
+                    let g = self.components(samples, k, temp.as_ref());
+                    let missing = g.iter().filter(|v| v.is_nan()).count();
+                    if missing == 6 || (complete_only && missing > 0) {
+                        continue;
+                    }
+                    step(&mut acc, i, g);
                 }
             }
             acc

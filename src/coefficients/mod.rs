@@ -14,8 +14,10 @@ use crate::geometry::{Baselines, Component};
 
 /// Value of the `format` field.
 pub const FORMAT: &str = "gradcal.coefficients";
-/// The file version this code reads and writes.
+/// The file version of a calibration without temperature terms (SPEC.md section 4).
 pub const VERSION: u32 = 1;
+/// The file version with temperature terms; this code reads and writes both.
+pub const VERSION_TEMPERATURE: u32 = 2;
 /// Bounds a real coefficient file stays far within; beyond them a file would turn readings
 /// into infinities (every product of a term and a reading of up to 1e5 nT stays finite).
 const MAX_RATE_HZ: f64 = 100_000.0;
@@ -24,6 +26,10 @@ const MAX_SCALE: f64 = 10.0;
 const MAX_FILE_BYTES: u64 = 16 << 20;
 const MAX_OFFSET_NT: f64 = 1e7;
 const MAX_ROW_TERM: f64 = 1e6;
+/// Bounds of the temperature terms, per degree: a fluxgate moves by tens of ppm and tenths of
+/// a nT per degree; these are a hundred times beyond any.
+const MAX_STATIC_PER_C: f64 = 0.01;
+const MAX_OFFSET_NT_PER_C: f64 = 100.0;
 
 /// A number as an error message shows it: plain when of ordinary size, else in e-notation.
 fn shown(v: f64) -> String {
@@ -46,6 +52,9 @@ pub struct CoefficientFile {
     pub instrument: Instrument,
     pub sample_rate_hz: f64,
     pub derivative: Derivative,
+    /// Version 2: the temperatures the terms refer to (absent without temperature terms).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub temperature: Option<TemperatureRange>,
     pub components: Components,
     /// Fit figures of both stages (see README "Coefficient file"); absent in files of other tools.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -70,6 +79,21 @@ pub struct Derivative {
     pub window: usize,
     pub polyorder: usize,
 }
+
+/// The temperatures of a version 2 file's terms.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TemperatureRange {
+    /// The temperature the static terms and offsets hold at, degrees Celsius.
+    #[serde(rename = "reference_C")]
+    pub reference_c: f64,
+    /// The lowest and highest head temperature the calibration saw, degrees Celsius.
+    #[serde(rename = "calibrated_C")]
+    pub calibrated_c: [f64; 2],
+}
+
+/// A survey temperature this far outside the calibrated range deserves a warning (SPEC.md
+/// section 4), degrees.
+pub const OUTSIDE_CALIBRATED_C: f64 = 5.0;
 
 /// The six components, each required.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -141,6 +165,20 @@ pub struct Row {
     pub static_row: [f64; 3],
     /// Rows for derivative orders 1..=h.
     pub derivatives: Vec<[f64; 3]>,
+    /// Version 2: the change of the static row per degree of this fluxgate's head.
+    #[serde(
+        rename = "static_per_C",
+        default,
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub static_per_c: Option<[f64; 3]>,
+    /// Version 2: the change of this fluxgate's offset term per degree of its head, nT.
+    #[serde(
+        rename = "offset_nT_per_C",
+        default,
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub offset_nt_per_c: Option<f64>,
 }
 
 impl Row {
@@ -148,10 +186,22 @@ impl Row {
     pub fn unit(axis: usize) -> Row {
         let mut static_row = [0.0; 3];
         static_row[axis] = 1.0;
+        Row::new(static_row, Vec::new())
+    }
+
+    /// A row without temperature terms.
+    pub fn new(static_row: [f64; 3], derivatives: Vec<[f64; 3]>) -> Row {
         Row {
             static_row,
-            derivatives: Vec::new(),
+            derivatives,
+            static_per_c: None,
+            offset_nt_per_c: None,
         }
+    }
+
+    /// Whether the row has a temperature term.
+    pub fn has_temperature_terms(&self) -> bool {
+        self.static_per_c.is_some() || self.offset_nt_per_c.is_some()
     }
 }
 
@@ -194,12 +244,13 @@ impl CoefficientFile {
                 self.format
             )));
         }
-        if self.version != VERSION {
+        if self.version != VERSION && self.version != VERSION_TEMPERATURE {
             return Err(Invalid(format!(
-                "version is {}, this reader knows {VERSION}",
+                "version is {}, this reader knows {VERSION} and {VERSION_TEMPERATURE}",
                 self.version
             )));
         }
+        self.validate_temperature()?;
         if !(self.sample_rate_hz.is_finite()
             && self.sample_rate_hz > 0.0
             && self.sample_rate_hz <= MAX_RATE_HZ)
@@ -291,6 +342,91 @@ impl CoefficientFile {
                         "{name}.{which} has derivative order {} but the filter's polyorder is {}",
                         row.derivatives.len(),
                         d.polyorder
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether any component carries a temperature term.
+    pub fn has_temperature_terms(&self) -> bool {
+        Component::ALL.iter().any(|&c| {
+            let e = self.components.get(c);
+            e.n.has_temperature_terms() || e.m.has_temperature_terms()
+        })
+    }
+
+    /// The version SPEC.md section 4 gives this content: 2 with temperature, else 1.
+    pub fn version_of_content(&self) -> u32 {
+        if self.temperature.is_some() || self.has_temperature_terms() {
+            VERSION_TEMPERATURE
+        } else {
+            VERSION
+        }
+    }
+
+    /// The temperature rules of version 2: terms need the temperature object, version 1 has
+    /// neither, and every number is in range.
+    fn validate_temperature(&self) -> Result<(), Invalid> {
+        let terms = self.has_temperature_terms();
+        if self.version == VERSION && (terms || self.temperature.is_some()) {
+            return Err(Invalid(
+                "version 1 has no temperature terms: a file with `temperature`, `static_per_C` or `offset_nT_per_C` is version 2".to_string(),
+            ));
+        }
+        let Some(t) = &self.temperature else {
+            if terms {
+                return Err(Invalid(
+                    "the file has temperature terms but no `temperature` object saying the reference temperature they refer to".to_string(),
+                ));
+            }
+            return Ok(());
+        };
+        let range = crate::log::temperature::READING_RANGE_C;
+        let [lo, hi] = t.calibrated_c;
+        for (name, v) in [
+            ("temperature.reference_C", t.reference_c),
+            ("temperature.calibrated_C[0]", lo),
+            ("temperature.calibrated_C[1]", hi),
+        ] {
+            if !range.contains(&v) {
+                return Err(Invalid(format!(
+                    "{name} must be a temperature between {} and {} degrees C, got {}",
+                    range.start(),
+                    range.end(),
+                    shown(v)
+                )));
+            }
+        }
+        if lo > hi {
+            return Err(Invalid(format!(
+                "temperature.calibrated_C is [{lo}, {hi}]: the lowest must come first"
+            )));
+        }
+        for c in Component::ALL {
+            let e = self.components.get(c);
+            for (which, row) in [("n", &e.n), ("m", &e.m)] {
+                if let Some(v) = row
+                    .static_per_c
+                    .iter()
+                    .flatten()
+                    .find(|v| !(v.is_finite() && v.abs() <= MAX_STATIC_PER_C))
+                {
+                    return Err(Invalid(format!(
+                        "{}.{which}.static_per_C holds {}: each term must be a number of at most {MAX_STATIC_PER_C} per degree in size",
+                        c.name(),
+                        shown(*v)
+                    )));
+                }
+                if let Some(v) = row
+                    .offset_nt_per_c
+                    .filter(|v| !(v.is_finite() && v.abs() <= MAX_OFFSET_NT_PER_C))
+                {
+                    return Err(Invalid(format!(
+                        "{}.{which}.offset_nT_per_C is {}: it must be a number of at most {MAX_OFFSET_NT_PER_C} nT per degree in size",
+                        c.name(),
+                        shown(v)
                     )));
                 }
             }

@@ -80,10 +80,15 @@ fn the_simulated_ground_rotation_becomes_enough() {
 fn the_prediction_matches_stage_2_and_reaches_enough_with_coefficients() {
     use crate::progress::{Cancel, Silent};
     use crate::sim::{Kind, Settings, simulate};
-    // An ideal instrument turned about its centre: what the orientations alone allow.
-    let ideal = |kind| Settings {
-        real: crate::sim::RealWorld::none(),
-        ..Settings::new(kind, 1)
+    // An ideal instrument turned about its centre: what the orientations alone allow (one
+    // without head temperature sensors: stage 1 then fits no temperature terms).
+    let ideal = |kind| {
+        let mut real = crate::sim::RealWorld::none();
+        real.thermal.logged = false;
+        Settings {
+            real,
+            ..Settings::new(kind, 1)
+        }
     };
     let (flight, _) = simulate(&ideal(Kind::Flight));
     let (ground, _) = simulate(&ideal(Kind::Ground));
@@ -93,6 +98,7 @@ fn the_prediction_matches_stage_2_and_reaches_enough_with_coefficients() {
     let s2 = crate::solve::ground::measure(
         &ground,
         &s1.coefficients,
+        crate::coefficients::apply::Temperatures::OfLog,
         &settings,
         &Silent,
         &Cancel::default(),
@@ -105,7 +111,15 @@ fn the_prediction_matches_stage_2_and_reaches_enough_with_coefficients() {
     let mut c = Coverage::new();
     let n = ground.b_nt.len();
     for (k, (a, b)) in att.iter().zip(&ground.b_nt).enumerate().take(n - 3).skip(3) {
-        c.add(*a, b, Some(corrector.unscaled_components(&ground.b_nt, k)));
+        c.add(
+            *a,
+            b,
+            Some(corrector.unscaled_components(
+                &ground.b_nt,
+                k,
+                ground.temperature.as_ref().map(|t| &t.at_sample[k]),
+            )),
+        );
     }
     let predicted = c.predicted_sigma().unwrap();
     assert!(

@@ -6,7 +6,9 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::frame::{self, Frame, STATUS_ATTITUDE_VALID, STATUS_POSITION_VALID, Sample};
+use super::frame::{
+    self, Frame, Housekeeping, STATUS_ATTITUDE_VALID, STATUS_POSITION_VALID, Sample,
+};
 use crate::log::Log;
 use crate::sim;
 
@@ -110,8 +112,21 @@ impl Stream {
         s
     }
 
-    /// The next sample, the bytes to send for it (junk, frame with faults), and its fate.
+    /// The heads' temperatures at sample `k` of the log, as a housekeeping frame about once a
+    /// second (instruments with head sensors; the simulated one warms in the sun).
+    fn housekeeping(&self, k: usize, t_us: u64) -> Option<Housekeeping> {
+        let per_second = self.rate_hz().round().max(1.0) as usize;
+        let t = self.log.temperature.as_ref()?;
+        k.is_multiple_of(per_second).then(|| Housekeeping {
+            t_us,
+            temp_c: t.at_sample[k].map(|v| v as f32),
+        })
+    }
+
+    /// The next sample, the bytes to send for it (junk, a housekeeping frame about once a
+    /// second, the sample frame with faults), and the sample frame's fate.
     pub fn next_bytes(&mut self) -> (Sample, Vec<u8>, Fate) {
+        let k = self.k;
         let mut s = self.next_sample();
         if self.faults.over_range > 0.0
             && self.rng.random_bool(self.faults.over_range.clamp(0.0, 1.0))
@@ -119,10 +134,13 @@ impl Stream {
             s.status |= frame::STATUS_OVER_RANGE;
             s.b_nt[0][0] = f32::NAN;
         }
-        let mut out = Vec::with_capacity(128);
+        let mut out = Vec::with_capacity(160);
         if self.rng.random_bool(self.faults.junk.clamp(0.0, 1.0)) {
             let n = self.rng.random_range(1..=20);
             out.extend((0..n).map(|_| self.rng.random::<u8>()));
+        }
+        if let Some(h) = self.housekeeping(k, s.t_us) {
+            frame::encode(&Frame::Housekeeping(h), &mut out).expect("housekeeping encodes");
         }
         if self
             .rng
@@ -195,11 +213,13 @@ mod tests {
             .into_iter()
             .filter_map(|f| match f {
                 Frame::Sample(s) => Some(s),
-                Frame::Info(_) => None,
+                _ => None,
             })
             .collect();
         assert_eq!(got, sent);
         assert_eq!(d.stats().info_frames, 1);
+        // The heads' temperatures once a second (300 samples at 40 Hz: 8 of them).
+        assert_eq!(d.stats().housekeeping_frames, 8);
     }
 }
 

@@ -13,6 +13,10 @@ pub const TYPE_SAMPLE: u8 = 0x01;
 pub const TYPE_INFO: u8 = 0x02;
 /// Payload length of a sample frame.
 pub const SAMPLE_LEN: usize = 94;
+/// Frame type of a housekeeping record (each head's temperature, about once a second).
+pub const TYPE_HOUSEKEEPING: u8 = 0x03;
+/// Payload length of a housekeeping frame.
+pub const HOUSEKEEPING_LEN: usize = 24;
 
 /// Status bit: the attitude is valid.
 pub const STATUS_ATTITUDE_VALID: u16 = 1;
@@ -34,12 +38,22 @@ pub struct Sample {
     pub status: u16,
 }
 
+/// One housekeeping frame's payload.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Housekeeping {
+    /// Instrument clock, microseconds (the samples' clock).
+    pub t_us: u64,
+    /// Each fluxgate head's temperature, degrees Celsius (NaN: no reading).
+    pub temp_c: [f32; 4],
+}
+
 /// A decoded frame.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Frame {
     Sample(Sample),
     /// The info frame's JSON text.
     Info(String),
+    Housekeeping(Housekeeping),
 }
 
 /// CRC-16/CCITT-FALSE: polynomial 0x1021, initial 0xFFFF, no reflection, no final xor.
@@ -103,8 +117,25 @@ pub fn encode(frame: &Frame, out: &mut Vec<u8>) -> Result<(), EncodeError> {
             }
             put_frame(TYPE_INFO, text.as_bytes(), out);
         }
+        Frame::Housekeeping(h) => {
+            let mut p = Vec::with_capacity(HOUSEKEEPING_LEN);
+            p.extend_from_slice(&h.t_us.to_le_bytes());
+            for v in &h.temp_c {
+                p.extend_from_slice(&v.to_le_bytes());
+            }
+            debug_assert_eq!(p.len(), HOUSEKEEPING_LEN);
+            put_frame(TYPE_HOUSEKEEPING, &p, out);
+        }
     }
     Ok(())
+}
+
+fn parse_housekeeping(p: &[u8]) -> Housekeeping {
+    let f32_at = |o: usize| f32::from_le_bytes(p[o..o + 4].try_into().expect("4 bytes"));
+    Housekeeping {
+        t_us: u64::from_le_bytes(p[0..8].try_into().expect("8 bytes")),
+        temp_c: [f32_at(8), f32_at(12), f32_at(16), f32_at(20)],
+    }
 }
 
 fn parse_sample(p: &[u8]) -> Sample {
@@ -132,9 +163,11 @@ pub struct LinkStats {
     pub bytes: u64,
     pub samples: u64,
     pub info_frames: u64,
+    /// Housekeeping frames (the heads' temperatures).
+    pub housekeeping_frames: u64,
     /// Frames whose CRC failed (dropped).
     pub crc_errors: u64,
-    /// Sample frames with a length other than 94 (dropped).
+    /// Sample or housekeeping frames with a length other than 94 or 24 (dropped).
     pub bad_lengths: u64,
     /// Frames of an unknown type with a good CRC (skipped).
     pub unknown_types: u64,
@@ -197,7 +230,9 @@ impl Decoder {
             }
             let kind = self.buf[p + 2];
             let len = usize::from(self.buf[p + 3]);
-            if kind == TYPE_SAMPLE && len != SAMPLE_LEN {
+            if (kind == TYPE_SAMPLE && len != SAMPLE_LEN)
+                || (kind == TYPE_HOUSEKEEPING && len != HOUSEKEEPING_LEN)
+            {
                 self.stats.bad_lengths += 1;
                 p += 1;
                 continue;
@@ -220,6 +255,10 @@ impl Decoder {
                     if let Some(frame) = self.sequence(s) {
                         out.push(frame);
                     }
+                }
+                TYPE_HOUSEKEEPING => {
+                    self.stats.housekeeping_frames += 1;
+                    out.push(Frame::Housekeeping(parse_housekeeping(payload)));
                 }
                 TYPE_INFO => match std::str::from_utf8(payload) {
                     Ok(text) => {
@@ -287,6 +326,33 @@ mod tests {
             encode(&Frame::Sample(sample(s)), &mut out).unwrap();
         }
         out
+    }
+
+    #[test]
+    fn housekeeping_round_trips_and_a_bad_length_is_counted() {
+        let h = Housekeeping {
+            t_us: 123_456_789,
+            temp_c: [21.5, -3.25, f32::NAN, 40.0],
+        };
+        let mut bytes = Vec::new();
+        encode(&Frame::Housekeeping(h), &mut bytes).unwrap();
+        assert_eq!(bytes.len(), 4 + HOUSEKEEPING_LEN + 2);
+        bytes.extend([0xA5, 0x5A, TYPE_HOUSEKEEPING, 20]); // too short for housekeeping
+        bytes.extend(stream(0..2));
+        let mut d = Decoder::new();
+        let mut out = Vec::new();
+        for c in bytes.chunks(5) {
+            d.feed(c, &mut out);
+        }
+        let Frame::Housekeeping(got) = out[0] else {
+            panic!("{out:?}")
+        };
+        assert_eq!(got.t_us, h.t_us);
+        assert_eq!(got.temp_c[..2], h.temp_c[..2]);
+        assert!(got.temp_c[2].is_nan());
+        assert_eq!(d.stats().housekeeping_frames, 1);
+        assert_eq!(d.stats().bad_lengths, 1);
+        assert_eq!(d.stats().samples, 2);
     }
 
     #[test]

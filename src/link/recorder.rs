@@ -31,6 +31,31 @@ pub struct RecordingSummary {
     /// Samples that report a fluxgate over range (kept as gaps).
     pub over_range: u64,
     pub duration_s: f64,
+    /// Each head's temperature at the recording's first and last housekeeping frame, degrees
+    /// C (NaN: no reading), when the instrument sends them.
+    pub temperature_first_c: Option<[f64; 4]>,
+    pub temperature_last_c: Option<[f64; 4]>,
+}
+
+impl RecordingSummary {
+    /// How far the heads' temperatures moved during the recording, in words ("" without
+    /// them): each head's start and end, and the largest change.
+    pub fn temperature_words(&self) -> String {
+        let (Some(a), Some(b)) = (self.temperature_first_c, self.temperature_last_c) else {
+            return String::new();
+        };
+        let moved = (0..4)
+            .map(|h| b[h] - a[h])
+            .filter(|d| d.is_finite())
+            .fold(0.0f64, |m, d| if d.abs() > m.abs() { d } else { m });
+        let heads: Vec<String> = (0..4)
+            .map(|h| format!("{:.1} to {:.1}", a[h], b[h]))
+            .collect();
+        format!(
+            "; heads {} degrees C (moved up to {moved:+.1})",
+            heads.join(", ")
+        )
+    }
 }
 
 impl RecordingSummary {
@@ -191,6 +216,18 @@ impl Recorder {
         if self.last_flush.elapsed() >= FLUSH_EVERY {
             self.flush()?;
         }
+        Ok(())
+    }
+
+    /// Records a housekeeping frame (the heads' temperatures) on the samples' clock.
+    pub fn housekeeping(&mut self, h: &super::frame::Housekeeping) -> std::io::Result<()> {
+        let t_us = h.t_us.saturating_add(self.shift_us);
+        let temp = h.temp_c.map(f64::from);
+        self.writer
+            .write_temperature(temp, t_us.saturating_mul(1000))
+            .map_err(std::io::Error::other)?;
+        self.summary.temperature_first_c.get_or_insert(temp);
+        self.summary.temperature_last_c = Some(temp);
         Ok(())
     }
 

@@ -130,6 +130,8 @@ pub enum LinkEvent {
     Samples(Vec<Sample>, Instant),
     /// An info frame's JSON.
     Info(String),
+    /// A housekeeping frame: the heads' temperatures.
+    Housekeeping(super::frame::Housekeeping),
     /// Counts so far (sent a few times a second).
     Stats(LinkStats),
     /// The port went away (adapter pulled); the reader keeps trying to reopen it.
@@ -236,6 +238,13 @@ fn read_loop(
                                     tx.send(LinkEvent::Samples(std::mem::take(&mut samples), now));
                             }
                             let _ = tx.send(LinkEvent::Info(text));
+                        }
+                        Frame::Housekeeping(h) => {
+                            if !samples.is_empty() {
+                                let _ =
+                                    tx.send(LinkEvent::Samples(std::mem::take(&mut samples), now));
+                            }
+                            let _ = tx.send(LinkEvent::Housekeeping(h));
                         }
                     }
                 }

@@ -47,9 +47,10 @@ impl LiveTensor {
         }
     }
 
-    /// Takes a sample; returns the stage-1 components of the window's centre when the window
-    /// holds consecutive samples.
-    fn push(&mut self, s: &Sample) -> Option<[f64; 6]> {
+    /// Takes a sample (with the heads' latest temperatures, for a file with temperature
+    /// terms); returns the stage-1 components of the window's centre when the window holds
+    /// consecutive samples.
+    fn push(&mut self, s: &Sample, temp_c: Option<[f64; 4]>) -> Option<[f64; 6]> {
         let w = 2 * self.corrector.margin() + 1;
         // An over-range sample is a gap (SPEC.md section 2.1): the window starts again.
         if !sample_is_valid(s) {
@@ -71,9 +72,14 @@ impl LiveTensor {
             return None;
         }
         let segment: Vec<Fluxgates> = self.window.iter().map(|(_, b)| *b).collect();
-        let g_mid = self
-            .corrector
-            .unscaled_components(&segment, self.corrector.margin());
+        let g_mid =
+            self.corrector
+                .unscaled_components(&segment, self.corrector.margin(), temp_c.as_ref());
+        if g_mid.iter().any(|v| v.is_nan()) {
+            // A file with temperature terms before a head's temperature came.
+            self.now = None;
+            return None;
+        }
         self.now = Some(geometry::ct(&self.corrector.scaled(&g_mid)));
         Some(g_mid)
     }
@@ -109,6 +115,11 @@ pub struct Session {
     last_info: Option<String>,
     /// The last sample decoded.
     pub latest: Option<Sample>,
+    /// The heads' temperatures of the last housekeeping frame, degrees C (NaN: no reading),
+    /// and when it came.
+    pub temperature_c: Option<([f64; 4], Instant)>,
+    /// The heads' temperatures at the recording's first housekeeping frame.
+    pub recording_temperature_c: Option<[f64; 4]>,
     /// Coverage of the recorded samples.
     pub coverage: Coverage,
     /// (instrument time s, C_T nT/m) of every sample since connecting, when coefficients are
@@ -144,6 +155,8 @@ impl Session {
             serial: String::new(),
             last_info: None,
             latest: None,
+            temperature_c: None,
+            recording_temperature_c: None,
             coverage: Coverage::new(),
             ct_trace: Vec::new(),
             last_seq: None,
@@ -195,6 +208,7 @@ impl Session {
         }
         self.recorder = Some(recorder);
         self.paused = false;
+        self.recording_temperature_c = None;
         self.coverage = Coverage::new();
         self.check = Check::None;
         if let Some(l) = &mut self.live {
@@ -253,7 +267,14 @@ impl Session {
                     if gap && self.ct_trace.last().is_some_and(|p| !p[1].is_nan()) {
                         self.ct_trace.push([s.t_us as f64 * 1e-6, f64::NAN]);
                     }
-                    let g_mid = self.live.as_mut().and_then(|l| l.push(s));
+                    // Temperatures older than the SPEC's 5 s are none.
+                    let temp = self
+                        .temperature_c
+                        .filter(|(_, at)| {
+                            at.elapsed().as_secs_f64() <= crate::log::temperature::MAX_GAP_S
+                        })
+                        .map(|(t, _)| t);
+                    let g_mid = self.live.as_mut().and_then(|l| l.push(s, temp));
                     if let Some(ct) = self.live.as_ref().and_then(|l| l.now)
                         && g_mid.is_some()
                     {
@@ -302,6 +323,16 @@ impl Session {
                 }
                 self.last_info = Some(json);
             }
+            LinkEvent::Housekeeping(h) => {
+                let temp = h.temp_c.map(f64::from);
+                self.temperature_c = Some((temp, Instant::now()));
+                if recording {
+                    self.recording_temperature_c.get_or_insert(temp);
+                    if let Some(r) = &mut self.recorder {
+                        r.housekeeping(&h)?;
+                    }
+                }
+            }
             LinkEvent::Stats(st) => self.stats = st,
             LinkEvent::Connected { .. } => self.connected = true,
             LinkEvent::Disconnected { reason } => {
@@ -343,7 +374,7 @@ impl Session {
 
     /// Whether the recording is enough, or the next motion in words. With stage-1
     /// coefficients, "enough" is what the solve itself says of the recording so far
-    /// ([`crate::solve::ground::check`]): the coverage asks for it, and until it answers, or
+    /// ([`crate::solve::check_ground`]): the coverage asks for it, and until it answers, or
     /// when it refuses, the verdict says so.
     pub fn verdict(&self) -> Verdict {
         match self.coverage.verdict() {
@@ -404,7 +435,7 @@ impl Session {
                 let result = crate::log::import(&path)
                     .map_err(Refusal::Read)
                     .and_then(|log| {
-                        crate::solve::ground::check(&log, &stage1, &Default::default())
+                        crate::solve::check_ground(&log, &stage1, &Default::default())
                             .map_err(Refusal::Solve)
                     });
                 let _ = tx.send(result);

@@ -10,6 +10,7 @@ const FLUX_COLUMNS: [&str; 12] = [
 ];
 const ATTITUDE_COLUMNS: [&str; 3] = ["roll_deg", "pitch_deg", "yaw_deg"];
 const POSITION_COLUMNS: [&str; 3] = ["lat_deg", "lon_deg", "alt_m"];
+const TEMPERATURE_COLUMNS: [&str; 4] = ["temp0_C", "temp1_C", "temp2_C", "temp3_C"];
 
 /// An empty or `nan` cell: no value (SPEC.md section 2.2: in a `b..` column, a gap).
 fn is_missing(text: &str) -> bool {
@@ -52,6 +53,8 @@ struct Columns {
     flux: Vec<usize>,
     attitude: Option<[usize; 3]>,
     position: Option<[usize; 3]>,
+    /// Each head's temperature column, when the header has it.
+    temperature: [Option<usize>; 4],
     status: Option<usize>,
 }
 
@@ -105,6 +108,7 @@ impl Columns {
             flux: found[1..].to_vec(),
             attitude: optional(ATTITUDE_COLUMNS),
             position: optional(POSITION_COLUMNS),
+            temperature: TEMPERATURE_COLUMNS.map(find),
             status: find("status"),
             names,
         })
@@ -192,6 +196,18 @@ impl Columns {
             && let Some(v) = triple(cols)?
         {
             raw.position.push((t, v));
+        }
+        // Housekeeping arrives about once a second: most rows have no temperature.
+        if self.temperature.iter().any(Option::is_some) {
+            let mut temp = [f64::NAN; 4];
+            for (v, col) in temp.iter_mut().zip(self.temperature) {
+                if let Some(col) = col {
+                    *v = maybe(col)?.unwrap_or(f64::NAN);
+                }
+            }
+            if temp.iter().any(|v| v.is_finite()) {
+                raw.temperature.push((t, temp));
+            }
         }
         Ok(())
     }
@@ -297,10 +313,36 @@ mod tests {
         assert_eq!(att[0], Some([1.5, -2.25, 10.0]));
         let pos = log.position.as_ref().unwrap();
         assert_eq!(pos[0], [-33.9, 151.2, 120.5]);
+        assert!(log.temperature.is_none(), "no temperature columns");
         assert!(
             log.warnings.iter().any(|w| w.contains("attitude")),
             "the row without roll is said: {:?}",
             log.warnings
         );
+    }
+
+    #[test]
+    fn head_temperatures_in_a_few_rows_are_read_as_housekeeping() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("log.csv");
+        let mut text = format!("t_s,{},temp0_C,temp2_C\n", FLUX_COLUMNS.join(","));
+        for k in 0..80 {
+            let b = ["50000"; 12].join(",");
+            // Head temperatures once a second (every 40th row); head 2 without a reading once.
+            let temp = match k {
+                0 => "20.0,18.5",
+                40 => "21.0,",
+                _ => ",",
+            };
+            text += &format!("{},{b},{temp}\n", k as f64 / 40.0);
+        }
+        std::fs::write(&path, text).unwrap();
+        let log = read(&path, &crate::progress::Silent).unwrap();
+        let t = log.temperature.as_ref().expect("temperature columns");
+        assert_eq!(t.records.len(), 2);
+        assert!((t.at_sample[20][0] - 20.5).abs() < 1e-12);
+        assert_eq!(t.at_sample[60][0], 21.0);
+        assert_eq!(t.at_sample[60][2], 18.5, "head 2's one reading, 1.5 s away");
+        assert!(t.at_sample[60][1].is_nan(), "head 1 has no column");
     }
 }

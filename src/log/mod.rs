@@ -5,6 +5,9 @@
 pub mod csv;
 mod fastjson;
 pub mod mcap;
+pub mod temperature;
+
+pub use temperature::HeadTemperatures;
 
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -22,6 +25,8 @@ pub const TOPIC_ATTITUDE: &str = "/ahrs/attitude";
 pub const TOPIC_POSITION: &str = "/gnss/position";
 /// Topic of the instrument info.
 pub const TOPIC_INFO: &str = "/gradiometer/info";
+/// Topic of the heads' temperatures (housekeeping, about once a second).
+pub const TOPIC_TEMPERATURE: &str = "/gradiometer/temperature";
 /// gradcal's extension topic: the total field at the ground rotation point, measured by the
 /// operator (e.g. with a proton magnetometer), `{"total_field_nT": F}`.
 pub const TOPIC_SITE_FIELD: &str = "/site/total_field";
@@ -126,6 +131,8 @@ pub struct Log {
     pub attitude_deg: Option<Vec<Option<AttitudeDeg>>>,
     /// Position interpolated to every sample, when the log has position.
     pub position: Option<Vec<Position>>,
+    /// The fluxgate heads' temperatures, when the log has them (SPEC.md section 2).
+    pub temperature: Option<HeadTemperatures>,
     pub info: InstrumentInfo,
     /// Whether `info` came from the log (an info record); otherwise it is the default.
     pub info_in_log: bool,
@@ -244,6 +251,8 @@ pub(crate) struct RawStreams {
     pub b_nt: Vec<Fluxgates>,
     pub attitude: Vec<(f64, AttitudeDeg)>,
     pub position: Vec<(f64, Position)>,
+    /// Housekeeping records: time and each head's temperature (NaN: none).
+    pub temperature: Vec<(f64, [f64; 4])>,
     pub info: Option<InstrumentInfo>,
     pub site_total_field_nt: Option<f64>,
     pub warnings: Vec<String>,
@@ -323,6 +332,8 @@ impl RawStreams {
             .then(|| interpolate_where_sampled(&self.attitude, &self.t_s, &[true, false, true]));
         let position = (!self.position.is_empty())
             .then(|| interpolate(&self.position, &self.t_s, &[false, true, false]));
+        let temperature = (!self.temperature.is_empty())
+            .then(|| HeadTemperatures::new(self.temperature, &self.t_s));
         Ok(Log {
             source: path.to_path_buf(),
             // Set by the import, which hashes the file beside the parse.
@@ -331,6 +342,7 @@ impl RawStreams {
             b_nt: self.b_nt,
             attitude_deg,
             position,
+            temperature,
             info_in_log: self.info.is_some(),
             info: self.info.unwrap_or_default(),
             segments,

@@ -2,7 +2,7 @@
 //! paper's Fig. 3 for six components, altitude and track with the samples used, C_T over the
 //! rotation before and after stage 2, and the coverage maps. The app draws the same.
 
-use crate::coefficients::apply::Corrector;
+use crate::coefficients::apply::{Corrector, Temperatures};
 use crate::coverage::{self, Axis, Coverage};
 use crate::geometry::{self, Component};
 use crate::log::Log;
@@ -103,7 +103,7 @@ impl Figures {
         }
         let before = Corrector::new(&stage1_only).map_err(ReportError::Filter)?;
 
-        let corrected = after.correct(flight, Some(&|i| mask[i]));
+        let corrected = after.correct(flight, Temperatures::OfLog, Some(&|i| mask[i]));
         let baselines = flight.info.baselines();
         let raw: Vec<[f64; 6]> = corrected
             .index
@@ -132,7 +132,7 @@ impl Figures {
         // After: as stage 2 judged it, with the offset change since the flight (fitted on the
         // ground, not exported) taken out.
         let ct_of = |corrector: &Corrector, offset: &[f64; 6]| {
-            let c = corrector.correct(ground, None);
+            let c = corrector.correct(ground, Temperatures::OfLog, None);
             time_runs(ground, &c.t_s, |i| {
                 geometry::ct(&std::array::from_fn(|k| c.g[i][k] - offset[k]))
             })

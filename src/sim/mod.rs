@@ -8,6 +8,7 @@
 pub mod field;
 pub mod instrument;
 pub mod realism;
+pub mod thermal;
 pub mod trajectory;
 pub mod validate;
 mod world;
@@ -63,9 +64,22 @@ pub struct Settings {
     #[serde(default)]
     pub real: RealWorld,
     /// Ground logs: the site as the survey would see it, for validation: the gradiometer in its
-    /// bird (the bird's field present) at the flight's offsets (no ground offset change).
+    /// bird (the bird's field present) at the flight's offsets (no ground offset change), at
+    /// the survey's temperature.
     #[serde(default)]
     pub survey_conditions: bool,
+    /// How the heads' temperature moves over the log; `None`: the usual of its kind
+    /// ([`thermal::Profile::usual`]).
+    #[serde(default)]
+    pub temperature: Option<thermal::Profile>,
+}
+
+impl Settings {
+    /// The heads' temperature profile of this log.
+    pub fn profile(&self) -> thermal::Profile {
+        self.temperature
+            .unwrap_or_else(|| thermal::Profile::usual(self.kind, self.survey_conditions))
+    }
 }
 
 impl Settings {
@@ -88,6 +102,7 @@ impl Settings {
             site_field_error_nt: Some(0.2),
             real: RealWorld::default(),
             survey_conditions: false,
+            temperature: None,
         }
     }
 }
@@ -149,6 +164,13 @@ pub struct Truth {
     /// The log's first reading, nT: tells this log from another of the same length.
     #[serde(default, rename = "first_reading_nT")]
     pub first_reading_nt: Option<Fluxgates>,
+    /// Each head's temperature behaviour (scale and offset per degree, the core's lag).
+    #[serde(default)]
+    pub thermal: Vec<thermal::HeadThermal>,
+    /// The heads' core temperatures once a second (log time, degrees C), what each fluxgate's
+    /// reading depended on.
+    #[serde(default, rename = "core_C", skip_serializing_if = "Vec::is_empty")]
+    pub core_c: Vec<(f64, [f64; 4])>,
 }
 
 impl Truth {
@@ -239,6 +261,8 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
         b_nt: recording.b_nt,
         attitude_deg: Some(recording.attitude),
         position: Some(recording.position),
+        temperature: (settings.real.thermal.logged && !recording.housekeeping.is_empty())
+            .then(|| crate::log::HeadTemperatures::new(recording.housekeeping, &recording.t_s)),
         info: InstrumentInfo {
             serial: serial(settings.seed),
             firmware: concat!("gradcal-sim ", env!("CARGO_PKG_VERSION")).to_string(),
@@ -280,6 +304,7 @@ pub fn simulate_with(settings: &Settings, fluxgates: Vec<FluxgateErrors>) -> (Lo
         first_reading_nt: log.b_nt.first().copied(),
         tensor,
         total_field_at_centre_nt,
+        core_c: recording.core_1hz,
     });
     (log, truth)
 }

@@ -1,8 +1,8 @@
 //! What real instruments do that the solver does not model, so that the tests meet it
 //! (docs/METHOD.md, "Simulating it faithfully"): offsets that move between the flight and the ground
 //! and drift slowly, a noisy, late AHRS that marks some samples invalid, a rotation centre that
-//! wanders with the operator's hands, baselines that differ from the info message's, and the
-//! bird's own field in flight.
+//! wanders with the operator's hands, baselines that differ from the info message's, the
+//! bird's own field in flight, and (in `thermal.rs`) the heads' temperatures.
 //!
 //! Each effect draws from its own random stream, so switching one off leaves the others (and the
 //! instrument, trajectory and noise of the ideal simulator) exactly as they were.
@@ -38,6 +38,8 @@ pub struct RealWorld {
     /// Flight logs: the bird's remanent field at the cross centre, nT (a dipole in the bird
     /// 0.6-1 m away; gone on the ground, where the gradiometer is out of the bird).
     pub bird_field_nt: f64,
+    /// The heads' temperatures and what they do to each fluxgate.
+    pub thermal: super::thermal::Thermal,
 }
 
 impl Default for RealWorld {
@@ -52,11 +54,23 @@ impl Default for RealWorld {
             offset_drift_nt: 0.01,
             baseline_error_m: 0.0001,
             bird_field_nt: 5.0,
+            thermal: super::thermal::Thermal::default(),
         }
     }
 }
 
 impl RealWorld {
+    /// Every effect but temperature's, on an instrument without head sensors: for checks of
+    /// what does not depend on temperature.
+    pub fn without_temperature() -> Self {
+        let mut thermal = super::thermal::Thermal::none();
+        thermal.logged = false;
+        RealWorld {
+            thermal,
+            ..RealWorld::default()
+        }
+    }
+
     /// The ideal instrument: none of the effects.
     pub fn none() -> Self {
         RealWorld {
@@ -68,6 +82,7 @@ impl RealWorld {
             offset_drift_nt: 0.0,
             baseline_error_m: 0.0,
             bird_field_nt: 0.0,
+            thermal: super::thermal::Thermal::none(),
         }
     }
 }

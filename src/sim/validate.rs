@@ -6,7 +6,7 @@ use serde::Serialize;
 
 use super::Truth;
 use crate::coefficients::CoefficientFile;
-use crate::coefficients::apply::Corrector;
+use crate::coefficients::apply::{Corrector, survey_temperatures};
 use crate::geometry::Component;
 use crate::log::Log;
 
@@ -36,6 +36,8 @@ pub enum ValidateError {
     Truth(#[from] crate::error::Invalid),
     #[error("the coefficients' derivative filter")]
     Filter(#[from] crate::coefficients::savgol::SavgolError),
+    #[error(transparent)]
+    Temperature(#[from] crate::coefficients::apply::TemperatureError),
 }
 
 impl From<String> for ValidateError {
@@ -50,11 +52,13 @@ impl From<&str> for ValidateError {
     }
 }
 
-/// Applies `coefficients` to `log` and compares with `truth` (which must be `log`'s).
+/// Applies `coefficients` to `log` (at the heads' temperatures of the log, or `assume_c` for
+/// every head) and compares with `truth` (which must be `log`'s).
 pub fn validate(
     coefficients: &CoefficientFile,
     log: &Log,
     truth: &Truth,
+    assume_c: Option<f64>,
 ) -> Result<Validation, ValidateError> {
     let tensor = truth
         .tensor
@@ -104,18 +108,23 @@ pub fn validate(
         }
     }
     let corrector = Corrector::new(coefficients)?;
-    let corrected = corrector.correct(log, None);
-    if corrected.g.is_empty() {
-        return Err("no sample of the log gets a corrected value".into());
-    }
+    let (temperatures, _) = survey_temperatures(coefficients, log, assume_c, "--assume-temp-c")?;
+    let corrected = corrector.correct(log, temperatures, None);
     let mut sums = [0.0; 6];
+    let mut counts = [0usize; 6];
     for (g, &i) in corrected.g.iter().zip(&corrected.index) {
         for c in Component::ALL {
-            let d = g[c.index()] - tensor.finite_difference[c.name()][i];
-            sums[c.index()] += d * d;
+            // A component without a value (a head's temperature missing) is not compared.
+            if g[c.index()].is_finite() {
+                let d = g[c.index()] - tensor.finite_difference[c.name()][i];
+                sums[c.index()] += d * d;
+                counts[c.index()] += 1;
+            }
         }
     }
-    let n = corrected.g.len() as f64;
+    if counts.contains(&0) {
+        return Err("no sample of the log gets a corrected value in every component".into());
+    }
     let floor = truth.noise_floor_nt_m;
     Ok(Validation {
         samples: corrected.g.len(),
@@ -123,7 +132,7 @@ pub fn validate(
         components: Component::ALL
             .iter()
             .map(|c| {
-                let rms = (sums[c.index()] / n).sqrt();
+                let rms = (sums[c.index()] / counts[c.index()] as f64).sqrt();
                 ComponentError {
                     component: *c,
                     rms_nt_m: rms,

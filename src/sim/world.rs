@@ -9,6 +9,7 @@ use rand_distr::{Distribution, StandardNormal};
 
 use super::field::{Dipole, EarthField, Layer};
 use super::instrument::{self, FluxgateErrors};
+use super::thermal::{self, HeadThermal, Heads};
 use super::trajectory::{self, Motion, Trajectory};
 use super::{FluxgateTruth, Kind, Settings, TensorTruth, Truth, realism, round_to};
 use crate::geometry::{self, Baselines, Component, Fluxgates};
@@ -50,6 +51,9 @@ pub(super) struct World<'a> {
     bird: Vec<Vector3<f64>>,
     /// Each fluxgate's offset change since the flight (ground logs).
     offset_change: [[f64; 3]; 4],
+    /// Each head's temperature behaviour, and their temperatures through the log.
+    thermal: [HeadThermal; 4],
+    heads: Heads,
 }
 
 /// What the instrument recorded, with the truths gathered on the way.
@@ -64,6 +68,10 @@ pub(super) struct Recording {
     pub(super) fd: Vec<[f64; 6]>,
     /// Per fluxgate, the sum over samples of its offset and the bird's field through it.
     pub(super) offset_sum: [Vector3<f64>; 4],
+    /// The heads' sensors' housekeeping records (log time, degrees C).
+    pub(super) housekeeping: Vec<(f64, [f64; 4])>,
+    /// The cores' temperatures once a second (log time, degrees C).
+    pub(super) core_1hz: Vec<(f64, [f64; 4])>,
 }
 
 /// What the truth file takes from the recording.
@@ -72,6 +80,7 @@ pub(super) struct Recorded {
     pub(super) first_reading_nt: Option<Fluxgates>,
     pub(super) tensor: Option<TensorTruth>,
     pub(super) total_field_at_centre_nt: Option<f64>,
+    pub(super) core_c: Vec<(f64, [f64; 4])>,
 }
 
 impl World<'_> {
@@ -120,6 +129,14 @@ impl World<'_> {
         };
         let hands = (ground && real.centre_motion_m > 0.0)
             .then(|| realism::Hands::draw(settings.trajectory_seed, real.centre_motion_m));
+        let thermal = thermal::draw(settings.seed, &real.thermal);
+        let heads = Heads::new(
+            &thermal,
+            settings.profile(),
+            &real.thermal,
+            settings.trajectory_seed,
+            ground && !settings.survey_conditions,
+        );
         World {
             settings,
             fluxgates,
@@ -137,6 +154,8 @@ impl World<'_> {
             nominal_positions,
             bird,
             offset_change,
+            thermal,
+            heads,
         }
     }
 
@@ -154,9 +173,16 @@ impl World<'_> {
     }
 
     /// One fluxgate's reading at `t`: the field at its own position `delay` earlier, through
-    /// its matrix, with its offset (drift and change since the flight included) and noise. Also
-    /// returns the offset with the bird's field through the fluxgate.
-    fn reading(&mut self, i: usize, t: f64, drift: &[f64; 3]) -> ([f64; 3], Vector3<f64>) {
+    /// its matrix, with its offset (drift and change since the flight included) and noise, and
+    /// its head's core at `core_c` moving its scales and offsets. Also returns the offset with
+    /// the bird's field through the fluxgate (without the temperature's part).
+    fn reading(
+        &mut self,
+        i: usize,
+        t: f64,
+        drift: &[f64; 3],
+        core_c: f64,
+    ) -> ([f64; 3], Vector3<f64>) {
         let te = t - self.fluxgates[i].delay_s;
         let Motion {
             nav_from_body,
@@ -173,7 +199,9 @@ impl World<'_> {
         let offset = Vector3::from(self.fluxgates[i].offset_nt)
             + Vector3::from(self.offset_change[i])
             + Vector3::from(*drift);
-        let r = self.matrices[i] * body + offset + noise;
+        let scale = Vector3::from(self.thermal[i].scale_change(core_c)).add_scalar(1.0);
+        let thermal_offset = Vector3::from(self.thermal[i].offset_change_nt(core_c));
+        let r = (self.matrices[i] * body).component_mul(&scale) + offset + thermal_offset + noise;
         (
             [0, 1, 2].map(|a| round_to(r[a], 4)),
             offset + self.matrices[i] * self.bird[i],
@@ -221,14 +249,27 @@ impl World<'_> {
             centre: Vec::new(),
             fd: Vec::new(),
             offset_sum: [Vector3::zeros(); 4],
+            housekeeping: Vec::new(),
+            core_1hz: Vec::new(),
         };
         let t0 = 1000.0; // instrument clock at the first sample
+        // Housekeeping once a second, off the samples' ticks.
+        let mut next_record = 0.37;
         for k in 0..n {
             let t = k as f64 / settings.rate_hz;
             let drift_now = drift.step();
+            while next_record <= t {
+                self.heads.advance(next_record);
+                out.housekeeping
+                    .push((t0 + next_record, self.heads.reading(next_record)));
+                out.core_1hz
+                    .push((t0 + next_record, self.heads.advance(next_record)));
+                next_record += thermal::RECORD_EVERY_S;
+            }
+            let core = self.heads.advance(t);
             let mut b = [[0.0; 3]; 4];
             for (i, reading) in b.iter_mut().enumerate() {
-                let (r, offset) = self.reading(i, t, &drift_now[i]);
+                let (r, offset) = self.reading(i, t, &drift_now[i], core[i]);
                 *reading = r;
                 out.offset_sum[i] += offset;
             }
@@ -323,6 +364,8 @@ impl World<'_> {
             first_reading_nt: recorded.first_reading_nt,
             tensor: recorded.tensor,
             total_field_at_centre_nt: recorded.total_field_at_centre_nt,
+            thermal: self.thermal.to_vec(),
+            core_c: recorded.core_c,
         }
     }
 }

@@ -8,14 +8,17 @@
 
 pub mod error;
 pub mod ground;
+pub mod joint;
 pub mod stage1;
 mod statistics;
+pub mod temperature;
 
 pub use error::{DETAILS, FitError, SolveError};
 
 use serde::Serialize;
 
 use crate::coefficients::CoefficientFile;
+use crate::coefficients::apply::Temperatures;
 use crate::geometry::Component;
 use crate::log::Log;
 use crate::progress::{Cancel, Progress};
@@ -25,6 +28,8 @@ use crate::progress::{Cancel, Progress};
 pub struct Settings {
     pub stage1: stage1::Settings,
     pub stage2: ground::Settings,
+    /// The static coefficients and temperature terms from both logs.
+    pub joint: joint::Settings,
 }
 
 /// The whole calibration: the coefficient file ready to write (ground model folded in,
@@ -43,6 +48,8 @@ pub struct Calibration {
     pub stage1: stage1::Report,
     pub stage2: ground::Report,
     pub full_tensor: Option<ground::mixing::MixingFit>,
+    /// The static coefficients and temperature terms from both logs.
+    pub joint: joint::Report,
     pub warnings: Vec<String>,
 }
 
@@ -75,6 +82,40 @@ impl std::fmt::Display for ExportedModel {
 /// An offset change above this (nT/m) is worth a word to the operator.
 const LARGE_OFFSET_CHANGE_NT_M: f64 = 100.0;
 
+/// Whether a ground rotation (a recording so far) would be accepted with these stage-1
+/// coefficients (a flight's, at its temperature): the ground's own static rows at its own
+/// temperature first, when its attitude can fix them, then [`ground::check`], the decision of
+/// the calibration, so a guide that says "enough" says what the solve will do.
+pub fn check_ground(
+    ground: &Log,
+    stage1: &CoefficientFile,
+    settings: &ground::Settings,
+) -> Result<(), SolveError> {
+    let at_ground = ground_frame(ground, stage1, settings)
+        .and_then(|frame| joint::ground_rows_only(ground, stage1, frame));
+    match &at_ground {
+        Some((coefficients, core)) => ground::solve(
+            ground,
+            coefficients,
+            at(core),
+            settings,
+            &crate::progress::Silent,
+            &Cancel::default(),
+        )
+        .map(|_| ()),
+        None => ground::check(ground, stage1, settings),
+    }
+}
+
+/// The heads' temperatures the coefficients are applied at inside the solve: the cores'
+/// estimate when the joint fit made one.
+fn at(core: &Option<Vec<[f64; 4]>>) -> Temperatures<'_> {
+    match core {
+        Some(c) => Temperatures::PerSample(c),
+        None => Temperatures::OfLog,
+    }
+}
+
 fn file_entry(log: &Log) -> serde_json::Value {
     let name = log
         .source
@@ -84,7 +125,20 @@ fn file_entry(log: &Log) -> serde_json::Value {
     serde_json::json!({ "file": name, "sha256": log.sha256, "samples": log.t_s.len() })
 }
 
-/// Runs stage 1 on the flight, stage 2 on the ground rotation, and folds the scales in.
+/// The ground's frame for the joint fit: the reference fluxgates against its attitude.
+fn ground_frame(
+    ground: &Log,
+    stage1: &CoefficientFile,
+    settings: &ground::Settings,
+) -> Option<joint::GroundFrame> {
+    ground::attitude_frame(ground, stage1, settings).map(|f| joint::GroundFrame {
+        maps: [f.a(0), f.a(1)],
+        ahrs_lag_s: 0.5 * (f.ahrs_lag_s[0] + f.ahrs_lag_s[1]),
+    })
+}
+
+/// Runs stage 1 on the flight, the static coefficients and temperature terms on both logs,
+/// stage 2 on the ground rotation, and folds the ground model in.
 pub fn calibrate(
     flight: &Log,
     ground: &Log,
@@ -92,12 +146,44 @@ pub fn calibrate(
     progress: &dyn Progress,
     cancel: &Cancel,
 ) -> Result<Calibration, SolveError> {
-    let s1 = stage1::solve(flight, &settings.stage1, progress, cancel)?;
+    let first = stage1::solve(flight, &settings.stage1, progress, cancel)?;
+    let frame = ground_frame(ground, &first.coefficients, &settings.stage2);
+    let j = joint::solve(
+        &joint::Inputs {
+            flight,
+            ground,
+            frame,
+            stage1: &first,
+            stage1_settings: &settings.stage1,
+        },
+        &settings.joint,
+        progress,
+        cancel,
+    )?;
+    let s1 = stage1::Stage1 {
+        report: stage1::refigure(
+            flight,
+            &first,
+            &j.coefficients,
+            at(&j.core_flight),
+            &settings.stage1,
+        )?,
+        coefficients: j.coefficients.clone(),
+        mask: first.mask,
+        core_c: j.core_flight.clone(),
+    };
     let ground::Ground {
         fitted: s2,
         full,
         warnings: mut model_warnings,
-    } = ground::solve(ground, &s1.coefficients, &settings.stage2, progress, cancel)?;
+    } = ground::solve(
+        ground,
+        &s1.coefficients,
+        at(&j.core_ground),
+        &settings.stage2,
+        progress,
+        cancel,
+    )?;
     let mut scale_only = s1.coefficients.clone();
     for c in Component::ALL {
         scale_only.components.get_mut(c).scale = s2.p[c.index()];
@@ -130,6 +216,7 @@ pub fn calibrate(
     let mut coefficients = coefficients;
     warnings.extend(ground.warnings.iter().cloned());
     warnings.extend(s1.report.warnings.iter().cloned());
+    warnings.extend(j.report.warnings.iter().cloned());
     warnings.extend(s2.report.warnings.iter().cloned());
     warnings.extend(model_warnings);
     if !ground.info.serial.is_empty()
@@ -146,6 +233,7 @@ pub fn calibrate(
         "frame_source": frame_source.name(),
         "offset_change": offset_change,
         "stage1": s1.report,
+        "joint": j.report,
         "stage2": s2.report,
         "full_tensor": full,
         "warnings": warnings,
@@ -165,6 +253,7 @@ pub fn calibrate(
         stage1: s1.report,
         stage2: s2.report,
         full_tensor: full,
+        joint: j.report,
         warnings,
     })
 }

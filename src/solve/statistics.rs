@@ -135,6 +135,18 @@ pub(crate) fn robust_covariance(
             None => known += j.transpose() * j,
         }
     }
+    covariance_of_scores(&h_inv, &scores, &known)
+}
+
+/// [`robust_covariance`] from its parts: `h_inv` the inverse of the (weighted) normal matrix,
+/// `scores` one column per time block (`sum over its rows of w r x`), `known` the normal
+/// matrix's part of known variance (priors).
+pub(crate) fn covariance_of_scores(
+    h_inv: &DMatrix<f64>,
+    scores: &DMatrix<f64>,
+    known: &DMatrix<f64>,
+) -> Option<DMatrix<f64>> {
+    let p = h_inv.ncols();
     let used = (0..scores.ncols())
         .filter(|&b| scores.column(b).norm() > 0.0)
         .count();
@@ -143,10 +155,10 @@ pub(crate) fn robust_covariance(
     } else {
         2.0
     };
-    let lag0 = &scores * scores.transpose();
+    let lag0 = scores * scores.transpose();
     let mut meat = lag0.clone();
     let g = scores.ncols();
-    let l = bandwidth(&scores);
+    let l = bandwidth(scores);
     for lag in 1..=(l.floor() as usize).min(g.saturating_sub(1)) {
         let w = 1.0 - lag as f64 / (l + 1.0);
         let a = scores.columns(0, g - lag);
@@ -154,7 +166,7 @@ pub(crate) fn robust_covariance(
         let cross = a * b.transpose();
         meat += (&cross + cross.transpose()) * w;
     }
-    let sandwich = |m: &DMatrix<f64>| &h_inv * (m * small_sample + &known) * &h_inv;
+    let sandwich = |m: &DMatrix<f64>| h_inv * (m * small_sample + known) * h_inv;
     let mut cov = sandwich(&meat);
     let floor = sandwich(&lag0);
     // Keep each variance at least the no-lag one, scaling its row and column.

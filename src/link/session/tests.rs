@@ -92,8 +92,31 @@ fn enough_is_what_the_solve_says_of_the_recording() {
         .start_recording(&path, stream.site_total_field_nt())
         .unwrap();
     let mut checking_seen = false;
+    let mut decoder = crate::link::frame::Decoder::new();
     for _ in 0..24_000 / 40 {
-        let samples = (0..40).map(|_| stream.next_sample()).collect();
+        // The samples and the heads' temperatures, as the reader hands them on.
+        let mut bytes = Vec::new();
+        for _ in 0..40 {
+            bytes.extend(stream.next_bytes().1);
+        }
+        let mut frames = Vec::new();
+        decoder.feed(&bytes, &mut frames);
+        let mut samples = Vec::new();
+        for f in frames {
+            match f {
+                crate::link::frame::Frame::Sample(s) => samples.push(s),
+                crate::link::frame::Frame::Housekeeping(h) => {
+                    session
+                        .handle(LinkEvent::Samples(
+                            std::mem::take(&mut samples),
+                            Instant::now(),
+                        ))
+                        .unwrap();
+                    session.handle(LinkEvent::Housekeeping(h)).unwrap();
+                }
+                crate::link::frame::Frame::Info(_) => {}
+            }
+        }
         session
             .handle(LinkEvent::Samples(samples, Instant::now()))
             .unwrap();
@@ -116,6 +139,6 @@ fn enough_is_what_the_solve_says_of_the_recording() {
     assert!(checking_seen, "the coverage asked the solve first");
     let summary = session.finish_recording().unwrap().unwrap();
     let log = crate::log::import(&summary.path).unwrap();
-    crate::solve::ground::check(&log, &s1.coefficients, &Default::default())
+    crate::solve::check_ground(&log, &s1.coefficients, &Default::default())
         .expect("the solve accepts what the guide called enough");
 }

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use super::fastjson;
 use super::{
     InstrumentInfo, Log, LogError, RawStreams, TOPIC_ATTITUDE, TOPIC_FLUXGATES, TOPIC_INFO,
-    TOPIC_POSITION, TOPIC_SITE_FIELD,
+    TOPIC_POSITION, TOPIC_SITE_FIELD, TOPIC_TEMPERATURE,
 };
 use crate::geometry::Fluxgates;
 
@@ -61,6 +61,13 @@ struct AttitudeIn {
 struct SiteFieldMsg {
     #[serde(rename = "total_field_nT")]
     total_field_nt: f64,
+}
+
+/// The heads' temperatures: `null` where a head's sensor has no reading.
+#[derive(Serialize, Deserialize)]
+struct TemperatureMsg {
+    #[serde(rename = "temp_C")]
+    temp_c: [Option<f64>; 4],
 }
 
 #[derive(Serialize)]
@@ -146,12 +153,13 @@ fn parse<'a, T: Deserialize<'a>>(
     })
 }
 
-const TOPICS: [&str; 5] = [
+const TOPICS: [&str; 6] = [
     TOPIC_FLUXGATES,
     TOPIC_ATTITUDE,
     TOPIC_POSITION,
     TOPIC_INFO,
     TOPIC_SITE_FIELD,
+    TOPIC_TEMPERATURE,
 ];
 
 /// Turns messages, in file order, into raw streams; shared by the sequential and the parallel
@@ -159,7 +167,7 @@ const TOPICS: [&str; 5] = [
 struct Collector<'p> {
     path: &'p Path,
     raw: RawStreams,
-    states: [TopicState; 5],
+    states: [TopicState; 6],
     seq_missing: bool,
 }
 
@@ -243,6 +251,11 @@ impl<'p> Collector<'p> {
                     raw.position.push((t_s, v));
                 }
             }
+            5 => {
+                let m: TemperatureMsg = parse(path, topic, index, data)?;
+                raw.temperature
+                    .push((t_s, m.temp_c.map(|v| v.unwrap_or(f64::NAN))));
+            }
             4 => {
                 let m: SiteFieldMsg = parse(path, topic, index, data)?;
                 let f = super::check_total_field_nt(m.total_field_nt).map_err(|e| {
@@ -286,6 +299,7 @@ impl<'p> Collector<'p> {
         }
         r.attitude.extend(n.attitude);
         r.position.extend(n.position);
+        r.temperature.extend(n.temperature);
         r.skipped_attitude += n.skipped_attitude;
         if r.info.is_none() {
             r.info = n.info;
@@ -406,6 +420,7 @@ mod tests {
             assert_eq!(fast.b_nt, slow.b_nt, "{name}");
             assert_eq!(fast.attitude_deg, slow.attitude_deg, "{name}");
             assert_eq!(fast.position, slow.position, "{name}");
+            assert_eq!(fast.temperature, slow.temperature, "{name}");
             assert_eq!(fast.info, slow.info, "{name}");
             assert_eq!(fast.segments, slow.segments, "{name}");
             assert_eq!(fast.site_total_field_nt, slow.site_total_field_nt, "{name}");

@@ -7,15 +7,16 @@ use std::path::Path;
 
 use super::super::{
     InstrumentInfo, Log, LogError, TOPIC_ATTITUDE, TOPIC_FLUXGATES, TOPIC_INFO, TOPIC_POSITION,
-    TOPIC_SITE_FIELD,
+    TOPIC_SITE_FIELD, TOPIC_TEMPERATURE,
 };
-use super::{AttitudeMsg, FluxgatesMsg, PositionMsg, SiteFieldMsg};
+use super::{AttitudeMsg, FluxgatesMsg, PositionMsg, SiteFieldMsg, TemperatureMsg};
 use crate::geometry::Fluxgates;
 
 const FLUXGATES_SCHEMA: &str = r#"{"type":"object","properties":{"seq":{"type":"integer"},"b_nT":{"type":"array","minItems":4,"maxItems":4,"items":{"type":"array","minItems":3,"maxItems":3,"items":{"type":["number","null"]}}},"status":{"type":"integer"}},"required":["b_nT"]}"#;
 const ATTITUDE_SCHEMA: &str = r#"{"type":"object","properties":{"roll_deg":{"type":"number"},"pitch_deg":{"type":"number"},"yaw_deg":{"type":"number"}},"required":["roll_deg","pitch_deg","yaw_deg"]}"#;
 const POSITION_SCHEMA: &str = r#"{"type":"object","properties":{"lat_deg":{"type":"number"},"lon_deg":{"type":"number"},"alt_m":{"type":"number"}},"required":["lat_deg","lon_deg","alt_m"]}"#;
 const SITE_FIELD_SCHEMA: &str = r#"{"type":"object","properties":{"total_field_nT":{"type":"number"}},"required":["total_field_nT"]}"#;
+const TEMPERATURE_SCHEMA: &str = r#"{"type":"object","properties":{"temp_C":{"type":"array","minItems":4,"maxItems":4,"items":{"type":["number","null"]}}},"required":["temp_C"]}"#;
 const INFO_SCHEMA: &str = r#"{"type":"object","properties":{"serial":{"type":"string"},"firmware":{"type":"string"},"baseline_x_m":{"type":"number"},"baseline_z_m":{"type":"number"}}}"#;
 
 /// One sample as the writer takes it.
@@ -33,7 +34,7 @@ pub struct SampleRecord {
 /// Writes SPEC-conformant MCAP logs, zstd-compressed chunks.
 pub struct McapLogWriter<W: Write + Seek> {
     writer: mcap::Writer<W>,
-    channels: [u16; 5],
+    channels: [u16; 6],
     sequence: u32,
     buf: Vec<u8>,
 }
@@ -47,7 +48,7 @@ impl<W: Write + Seek> McapLogWriter<W> {
             .library(concat!("gradcal ", env!("CARGO_PKG_VERSION")));
         let mut writer = mcap::Writer::with_options(w, options)?;
         let no_metadata = BTreeMap::new();
-        let mut channels = [0u16; 5];
+        let mut channels = [0u16; 6];
         for (slot, (topic, schema_name, schema)) in [
             (TOPIC_FLUXGATES, "gradcal.Fluxgates", FLUXGATES_SCHEMA),
             (TOPIC_ATTITUDE, "gradcal.Attitude", ATTITUDE_SCHEMA),
@@ -110,6 +111,26 @@ impl<W: Write + Seek> McapLogWriter<W> {
         self.put_json(4, t_ns, &SiteFieldMsg { total_field_nt })
     }
 
+    /// Writes a housekeeping record: each head's temperature, degrees Celsius (a value that is
+    /// not finite is written as `null`). The topic is added with the first record, so a log of
+    /// an instrument without head sensors has none.
+    pub fn write_temperature(&mut self, temp_c: [f64; 4], t_ns: u64) -> mcap::McapResult<()> {
+        if self.channels[5] == 0 {
+            let schema_id = self.writer.add_schema(
+                "gradcal.Temperature",
+                "jsonschema",
+                TEMPERATURE_SCHEMA.as_bytes(),
+            )?;
+            self.channels[5] =
+                self.writer
+                    .add_channel(schema_id, TOPIC_TEMPERATURE, "json", &BTreeMap::new())?;
+        }
+        let msg = TemperatureMsg {
+            temp_c: temp_c.map(|v| v.is_finite().then_some(v)),
+        };
+        self.put_json(5, t_ns, &msg)
+    }
+
     /// Writes one fluxgate sample and, when given, attitude and position at the same time.
     pub fn write_sample(&mut self, s: &SampleRecord) -> mcap::McapResult<()> {
         let msg = FluxgatesMsg {
@@ -169,7 +190,16 @@ pub fn write(path: &Path, log: &Log, position_every: usize) -> Result<(), LogErr
     }
     let mut seq = 0u64;
     let mut starts = log.segments.iter().map(|s| s.start).peekable();
+    let mut records = log
+        .temperature
+        .iter()
+        .flat_map(|t| t.records.iter())
+        .peekable();
     for (k, b) in log.b_nt.iter().enumerate() {
+        // Housekeeping in time order among the samples.
+        while let Some((t, temp)) = records.next_if(|(t, _)| *t <= log.t_s[k]) {
+            w.write_temperature(*temp, t_ns(*t)).map_err(fail)?;
+        }
         // A new segment skips a sequence number so the gap survives a round trip.
         while starts.next_if(|&s| s <= k).is_some_and(|s| s == k && k > 0) {
             seq += 1;
@@ -188,6 +218,9 @@ pub fn write(path: &Path, log: &Log, position_every: usize) -> Result<(), LogErr
         })
         .map_err(fail)?;
         seq += 1;
+    }
+    for (t, temp) in records {
+        w.write_temperature(*temp, t_ns(*t)).map_err(fail)?;
     }
     let mut inner = w.finish().map_err(fail)?;
     inner.flush().map_err(|source| LogError::Write {

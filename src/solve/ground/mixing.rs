@@ -175,7 +175,7 @@ fn summary(maps: &[Matrix3<f64>; 2], fit: &InvariantFit, g: &[[f64; 6]]) -> (f64
 }
 
 /// The five symmetric traceless basis tensors.
-fn traceless_basis() -> [Matrix3<f64>; 5] {
+pub(crate) fn traceless_basis() -> [Matrix3<f64>; 5] {
     let e = |r: usize, c: usize| {
         let mut m = Matrix3::zeros();
         m[(r, c)] = 1.0;
@@ -403,53 +403,61 @@ pub fn from_invariants(
 
 /// Stage-1 coefficients (all scales 1) with a mixing folded in: component uv becomes
 /// `sum_w M_v[u][w] g_mid_wv`, written in SPEC.md section 4's form with `scale = M_v[u][u]`.
+/// Every term is linear in the stage-1 components, temperature terms included, so each is
+/// the same weighted sum.
 pub fn with_mixing(stage1: &CoefficientFile, mixing: &Mixing) -> CoefficientFile {
     let mut out = stage1.clone();
     for c in Component::ALL {
         let m = mixing.of(c.baseline())[c.field_axis()];
         let scale = m[c.field_axis()];
-        let same_baseline: Vec<Component> = Component::ALL
+        let same_baseline: Vec<(f64, &crate::coefficients::ComponentCoefficients)> = Component::ALL
             .into_iter()
             .filter(|o| o.baseline() == c.baseline())
+            .map(|o| (m[o.field_axis()] / scale, stage1.components.get(o)))
             .collect();
-        let order = same_baseline
-            .iter()
-            .map(|o| stage1.components.get(*o).m.derivatives.len())
-            .max()
-            .unwrap_or(0);
-        let mut n_static = [0.0; 3];
-        let mut m_static = [0.0; 3];
-        let mut m_derivs = vec![[0.0; 3]; order];
-        let mut offset = 0.0;
-        for o in &same_baseline {
-            let w = m[o.field_axis()] / scale;
-            let e = stage1.components.get(*o);
-            for a in 0..3 {
-                n_static[a] += w * e.n.static_row[a];
-                m_static[a] += w * e.m.static_row[a];
-            }
-            for (j, row) in e.m.derivatives.iter().enumerate() {
-                for a in 0..3 {
-                    m_derivs[j][a] += w * row[a];
-                }
-            }
+        for (_, e) in &same_baseline {
             debug_assert!(
                 e.n.derivatives.is_empty(),
                 "stage 1 keeps n without derivatives"
             );
-            offset += w * e.offset_nt;
         }
+        let rows = |which: fn(&crate::coefficients::ComponentCoefficients) -> &Row| {
+            weighted_row(same_baseline.iter().map(|(w, e)| (*w, which(e))))
+        };
         let entry = out.components.get_mut(c);
-        entry.n = Row {
-            static_row: n_static,
-            derivatives: Vec::new(),
-        };
-        entry.m = Row {
-            static_row: m_static,
-            derivatives: m_derivs,
-        };
-        entry.offset_nt = offset;
+        entry.n = rows(|e| &e.n);
+        entry.m = rows(|e| &e.m);
+        entry.offset_nt = same_baseline.iter().map(|(w, e)| w * e.offset_nt).sum();
         entry.scale = scale;
+    }
+    out
+}
+
+/// `sum_k w_k row_k`, term by term: derivative orders up to the longest, temperature terms
+/// where any row has them.
+fn weighted_row<'a>(rows: impl Iterator<Item = (f64, &'a Row)> + Clone) -> Row {
+    let order = rows
+        .clone()
+        .map(|(_, r)| r.derivatives.len())
+        .max()
+        .unwrap_or(0);
+    let mut out = Row::new([0.0; 3], vec![[0.0; 3]; order]);
+    let add = |sum: &mut [f64; 3], w: f64, row: &[f64; 3]| {
+        for (s, v) in sum.iter_mut().zip(row) {
+            *s += w * v;
+        }
+    };
+    for (w, r) in rows {
+        add(&mut out.static_row, w, &r.static_row);
+        for (sum, d) in out.derivatives.iter_mut().zip(&r.derivatives) {
+            add(sum, w, d);
+        }
+        if let Some(t) = r.static_per_c {
+            add(out.static_per_c.get_or_insert([0.0; 3]), w, &t);
+        }
+        if let Some(t) = r.offset_nt_per_c {
+            *out.offset_nt_per_c.get_or_insert(0.0) += w * t;
+        }
     }
     out
 }

@@ -31,7 +31,7 @@ pub mod settings;
 use serde::Serialize;
 
 use crate::coefficients::CoefficientFile;
-use crate::coefficients::apply::Corrector;
+use crate::coefficients::apply::{Corrector, Temperatures};
 use crate::geometry::{self, Component};
 use crate::log::Log;
 use crate::progress::{self, Cancel, Progress};
@@ -155,13 +155,14 @@ fn curl_rms(rows: &[[f64; 6]]) -> f64 {
 pub fn measure(
     log: &Log,
     stage1: &CoefficientFile,
+    temperatures: Temperatures,
     settings: &Settings,
     progress: &dyn Progress,
     cancel: &Cancel,
 ) -> Result<Fitted, SolveError> {
     let corrector = Corrector::new(stage1)?;
     step(progress, 1, "the ground samples");
-    let (samples, gate) = samples::gated_samples(log, stage1, &corrector, settings)?;
+    let (samples, gate) = samples::gated_samples(log, stage1, &corrector, temperatures, settings)?;
     if cancel.is_cancelled() {
         return Err(SolveError::Cancelled);
     }
@@ -357,17 +358,38 @@ fn ground_model(
     Ok((full, model_warnings))
 }
 
+/// The reference fluxgates against the AHRS alone, when the ground log's attitude can fix
+/// them (with the checks of the AHRS model): the frame in which the joint fit reads the
+/// ground's gradient ([`crate::solve::joint`]). `None` without a usable attitude.
+pub fn attitude_frame(
+    log: &Log,
+    stage1: &CoefficientFile,
+    settings: &Settings,
+) -> Option<attitude::FrameFit> {
+    let corrector = Corrector::new(stage1).ok()?;
+    let samples = samples::collect_samples(log, stage1, &corrector, Temperatures::OfLog).ok()?;
+    if samples.frame.len() < samples::MIN_ATTITUDE_SAMPLES {
+        return None;
+    }
+    scales::attitude_fit(
+        &samples,
+        settings.total_field_nt.or(log.site_total_field_nt),
+    )
+    .ok()
+}
+
 /// Stage 2 on a ground log with the stage-1 coefficients: its fits ([`measure`]) and the one
 /// decision on which ground model is exported, refused when its scales are not known well
 /// enough.
 pub fn solve(
     log: &Log,
     stage1: &CoefficientFile,
+    temperatures: Temperatures,
     settings: &Settings,
     progress: &dyn Progress,
     cancel: &Cancel,
 ) -> Result<Ground, SolveError> {
-    let fitted = measure(log, stage1, settings, progress, cancel)?;
+    let fitted = measure(log, stage1, temperatures, settings, progress, cancel)?;
     step(progress, STEPS, "the ground model");
     let baseline_sigma = baseline_scale_sigma(settings, stage1);
     let (full, warnings) = ground_model(log, &fitted, settings, baseline_sigma)?;
@@ -390,6 +412,7 @@ pub fn check(
     solve(
         ground,
         stage1,
+        Temperatures::OfLog,
         settings,
         &progress::Silent,
         &Cancel::default(),

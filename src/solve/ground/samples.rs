@@ -8,7 +8,7 @@ use nalgebra::{Matrix3, Vector3};
 use super::attitude::FrameSample;
 use super::settings::Settings;
 use crate::coefficients::CoefficientFile;
-use crate::coefficients::apply::Corrector;
+use crate::coefficients::apply::{Corrector, Temperatures};
 use crate::geometry::{self, Component};
 use crate::log::Log;
 use crate::solve::error::{FitError, SolveError};
@@ -103,6 +103,7 @@ pub fn collect_samples(
     log: &Log,
     stage1: &CoefficientFile,
     corrector: &Corrector,
+    temperatures: Temperatures,
 ) -> Result<GroundSamples, FitError> {
     let half = corrector.margin().max(1);
     let baselines = stage1.baselines();
@@ -120,7 +121,11 @@ pub fn collect_samples(
         let samples = &log.b_nt[seg.clone()];
         for k in half..seg.len() - half {
             let i = seg.start + k;
-            let g = corrector.unscaled_components(samples, k);
+            let g = corrector.unscaled_components(samples, k, temperatures.at(log, i).as_ref());
+            if g.iter().any(|v| v.is_nan()) {
+                // A head without a temperature: no stage-1 components here.
+                continue;
+            }
             out.index.push(i);
             out.t_s.push(log.t_s[i]);
             out.g_mid.push(g);
@@ -163,6 +168,7 @@ pub(super) fn gated_samples(
     log: &Log,
     stage1: &CoefficientFile,
     corrector: &Corrector,
+    temperatures: Temperatures,
     settings: &Settings,
 ) -> Result<(GroundSamples, Gate), SolveError> {
     let where_ = log.source.display();
@@ -172,8 +178,8 @@ pub(super) fn gated_samples(
             log.sample_rate_hz, stage1.sample_rate_hz
         )));
     }
-    let samples =
-        collect_samples(log, stage1, corrector).map_err(|e| SolveError::fit(&where_, e))?;
+    let samples = collect_samples(log, stage1, corrector, temperatures)
+        .map_err(|e| SolveError::fit(&where_, e))?;
     let n = samples.g_mid.len();
     if n < settings.min_samples {
         return Err(SolveError::Unsolvable(format!(

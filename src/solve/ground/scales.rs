@@ -56,6 +56,52 @@ pub(super) enum AhrsFailure {
 /// a degree and a percent or so.
 pub(super) const MAX_FRAME_DEVIATION: f64 = 0.05;
 
+/// The reference fluxgates fitted against the attitude, when the attitude can be used: it
+/// agrees with the fluxgates within [`MAX_ATTITUDE_NOISE_DEG`] and its axes are the
+/// gradiometer's (within [`MAX_FRAME_DEVIATION`]).
+pub(super) fn attitude_fit(
+    samples: &GroundSamples,
+    total_field_nt: Option<f64>,
+) -> Result<attitude::FrameFit, FitError> {
+    let scale = match total_field_nt {
+        Some(f) => attitude::Gauge::TotalField(f),
+        None => attitude::Gauge::FluxgateTolerance {
+            stage1_inverse: samples.stage1_inverse,
+        },
+    };
+    let fit = attitude::fit(&samples.frame, scale)
+        .map_err(|why| FitError::from(format!("the attitude could not fix the frame ({why})")))?;
+    if fit.attitude_noise_deg.is_nan() || fit.attitude_noise_deg > MAX_ATTITUDE_NOISE_DEG {
+        return Err(format!(
+            "the attitude disagrees with the fluxgates by {:.1} degrees rms (an AHRS not fixed to the gradiometer, or not working?) and is not used",
+            fit.attitude_noise_deg
+        ).into());
+    }
+    if !fit
+        .matrix
+        .as_flattened()
+        .iter()
+        .flatten()
+        .all(|v| v.is_finite())
+    {
+        return Err(
+            "the fit of the reference fluxgates against the attitude gave no number".into(),
+        );
+    }
+    let deviation = [0, 1]
+        .iter()
+        .map(|&n| (fit.a(n) - Matrix3::identity()).abs().max())
+        .fold(0.0, f64::max);
+    if deviation.is_nan() || deviation > MAX_FRAME_DEVIATION {
+        return Err(format!(
+            "the AHRS's axes are not the gradiometer's (a reference fluxgate's matrix against them is {:.0} % off the identity, as if the AHRS were mounted turned by some {:.0} degrees; SPEC.md takes the AHRS body frame as the instrument frame) and the attitude is not used",
+            100.0 * deviation,
+            deviation.to_degrees()
+        ).into());
+    }
+    Ok(fit)
+}
+
 /// The full-tensor mixing from the reference fluxgates fitted against the attitude, and how its
 /// common scale was fixed.
 pub(super) fn ahrs_model(
@@ -65,43 +111,7 @@ pub(super) fn ahrs_model(
     baseline_sigma: f64,
     settings: &Settings,
 ) -> Result<(MixingFit, CommonScale), AhrsFailure> {
-    let scale = match total_field_nt {
-        Some(f) => attitude::Gauge::TotalField(f),
-        None => attitude::Gauge::FluxgateTolerance {
-            stage1_inverse: samples.stage1_inverse,
-        },
-    };
-    let fit = attitude::fit(&samples.frame, scale).map_err(|why| {
-        AhrsFailure::Unusable(format!("the attitude could not fix the frame ({why})").into())
-    })?;
-    if fit.attitude_noise_deg.is_nan() || fit.attitude_noise_deg > MAX_ATTITUDE_NOISE_DEG {
-        return Err(AhrsFailure::Unusable(format!(
-            "the attitude disagrees with the fluxgates by {:.1} degrees rms (an AHRS not fixed to the gradiometer, or not working?) and is not used",
-            fit.attitude_noise_deg
-        ).into()));
-    }
-    if !fit
-        .matrix
-        .as_flattened()
-        .iter()
-        .flatten()
-        .all(|v| v.is_finite())
-    {
-        return Err(AhrsFailure::Unusable(
-            "the fit of the reference fluxgates against the attitude gave no number".into(),
-        ));
-    }
-    let deviation = [0, 1]
-        .iter()
-        .map(|&n| (fit.a(n) - Matrix3::identity()).abs().max())
-        .fold(0.0, f64::max);
-    if deviation.is_nan() || deviation > MAX_FRAME_DEVIATION {
-        return Err(AhrsFailure::Unusable(format!(
-            "the AHRS's axes are not the gradiometer's (a reference fluxgate's matrix against them is {:.0} % off the identity, as if the AHRS were mounted turned by some {:.0} degrees; SPEC.md takes the AHRS body frame as the instrument frame) and the attitude is not used",
-            100.0 * deviation,
-            deviation.to_degrees()
-        ).into()));
-    }
+    let fit = attitude_fit(samples, total_field_nt).map_err(AhrsFailure::Unusable)?;
     let common = match total_field_nt {
         Some(f) => {
             let mean = attitude::mean_axis_scale(&[fit.a(0), fit.a(1)], &samples.stage1_inverse).0;

@@ -5,7 +5,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::settings::Settings;
-use crate::coefficients::apply::Corrector;
+use crate::coefficients::apply::{Corrector, Temperatures};
 use crate::coefficients::savgol::SavitzkyGolay;
 use crate::coefficients::{CoefficientFile, ComponentCoefficients, Row};
 use crate::geometry::{self, Baseline, Component, Fluxgates};
@@ -25,6 +25,28 @@ pub(super) fn features(h: usize) -> usize {
     3 * (1 + h)
 }
 
+/// With the heads' temperatures, the Gram's last columns (after the three targets): `tau_n`,
+/// `tau_m`, `T_n[a] tau_n` and `T_m[a] tau_m` (readings shifted), each head's core temperature
+/// `tau` from the reference.
+const TEMPERATURE_COLUMNS: usize = 8;
+
+/// The temperature columns of component `u` for a Gram of `nf` features.
+fn temperature_columns(nf: usize, u: usize) -> [usize; 4] {
+    let base = nf + 4;
+    [base, base + 1, base + 2 + u, base + 5 + u]
+}
+
+/// The heads' core temperatures stage 1 fits with, and the temperature they refer to.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Thermal<'a> {
+    pub(super) core_c: &'a [[f64; 4]],
+    pub(super) reference_c: f64,
+}
+
+/// Ridge on the temperature terms, in standardised units: it holds what heads that move
+/// together leave undetermined (their split) near zero and leaves the rest untouched.
+const TEMPERATURE_RIDGE: f64 = 1e-3;
+
 impl Gram {
     pub(super) fn total(&self) -> DMatrix<f64> {
         &self.folds[0] + &self.folds[1]
@@ -32,30 +54,48 @@ impl Gram {
 }
 
 /// Solves the least-squares fit of target `y` (a column of the Gram) on the first `p` feature
-/// columns plus the intercept; returns beta with the intercept last (`None` when the normal
-/// matrix is not positive definite).
+/// columns plus the intercept, and the columns `extra` (held by a small ridge); returns beta
+/// with the intercept after the features and `extra` last (`None` when the normal matrix is
+/// not positive definite).
 pub(super) fn fit(
     g: &DMatrix<f64>,
     max_features: usize,
     p: usize,
     y: usize,
+    extra: &[usize],
 ) -> Option<DVector<f64>> {
-    let cols: Vec<usize> = (0..p).chain(std::iter::once(max_features)).collect();
+    let cols: Vec<usize> = (0..p)
+        .chain(std::iter::once(max_features))
+        .chain(extra.iter().copied())
+        .collect();
     let k = cols.len();
     let a = DMatrix::from_fn(k, k, |i, j| g[(cols[i], cols[j])]);
     let b = DVector::from_fn(k, |i, _| g[(cols[i], y)]);
     let d = DVector::from_fn(k, |i, _| 1.0 / a[(i, i)].sqrt().max(1e-300));
-    let scaled = DMatrix::from_fn(k, k, |i, j| a[(i, j)] * d[i] * d[j]);
+    let ridge = |i: usize| if i > p { TEMPERATURE_RIDGE } else { 0.0 };
+    let scaled = DMatrix::from_fn(k, k, |i, j| {
+        a[(i, j)] * d[i] * d[j] + if i == j { ridge(i) } else { 0.0 }
+    });
     let rhs = DVector::from_fn(k, |i, _| b[i] * d[i]);
     let chol = scaled.cholesky()?;
     let z = chol.solve(&rhs);
     Some(DVector::from_fn(k, |i, _| z[i] * d[i]))
 }
 
-/// Residual sum of squares of `beta` (features then intercept) for target `y` under Gram `g`.
-pub(super) fn rss(g: &DMatrix<f64>, max_features: usize, beta: &DVector<f64>, y: usize) -> f64 {
-    let p = beta.len() - 1;
-    let cols: Vec<usize> = (0..p).chain(std::iter::once(max_features)).collect();
+/// Residual sum of squares of `beta` (features, intercept, `extra`) for target `y` under Gram
+/// `g`.
+pub(super) fn rss(
+    g: &DMatrix<f64>,
+    max_features: usize,
+    beta: &DVector<f64>,
+    y: usize,
+    extra: &[usize],
+) -> f64 {
+    let p = beta.len() - 1 - extra.len();
+    let cols: Vec<usize> = (0..p)
+        .chain(std::iter::once(max_features))
+        .chain(extra.iter().copied())
+        .collect();
     // r = y - sum beta_i x_i: w = [-beta, +1 on y].
     let mut w: Vec<(usize, f64)> = cols
         .iter()
@@ -102,6 +142,7 @@ pub(super) struct Accumulation<'a> {
     pub(super) t_first: f64,
     pub(super) block_s: f64,
     pub(super) cancel: &'a Cancel,
+    pub(super) thermal: Option<Thermal<'a>>,
 }
 
 impl Accumulation<'_> {
@@ -114,7 +155,13 @@ impl Accumulation<'_> {
         progress: &dyn Progress,
     ) -> Option<(Gram, usize)> {
         let nf = features(self.hmax);
-        let dim = nf + 4;
+        let dim = nf
+            + 4
+            + if self.thermal.is_some() {
+                TEMPERATURE_COLUMNS
+            } else {
+                0
+            };
         let half = self.sg.half();
         let mut sums = [vec![0.0; dim * dim], vec![0.0; dim * dim]];
         let mut counts = [0usize; 2];
@@ -137,6 +184,11 @@ impl Accumulation<'_> {
                 if !self.mask[i] {
                     continue;
                 }
+                if let Some(t) = &self.thermal
+                    && !(t.core_c[i][n].is_finite() && t.core_c[i][m].is_finite())
+                {
+                    continue;
+                }
                 let fold = (((self.log.t_s[i] - self.t_first) / self.block_s).floor() as i64)
                     .rem_euclid(2) as usize;
                 z[..3].copy_from_slice(&samples[k][m]);
@@ -144,7 +196,17 @@ impl Accumulation<'_> {
                     z[3 * j..3 * j + 3].copy_from_slice(&self.sg.derivative(samples, m, j, k));
                 }
                 z[nf] = 1.0;
-                z[nf + 1..].copy_from_slice(&samples[k][n]);
+                z[nf + 1..nf + 4].copy_from_slice(&samples[k][n]);
+                if let Some(t) = &self.thermal {
+                    let tau_n = t.core_c[i][n] - t.reference_c;
+                    let tau_m = t.core_c[i][m] - t.reference_c;
+                    z[nf + 4] = tau_n;
+                    z[nf + 5] = tau_m;
+                    for a in 0..3 {
+                        z[nf + 6 + a] = (samples[k][n][a] - shift[nf + 1 + a]) * tau_n;
+                        z[nf + 9 + a] = (samples[k][m][a] - shift[a]) * tau_m;
+                    }
+                }
                 for (v, s) in z.iter_mut().zip(shift) {
                     *v -= s;
                 }
@@ -181,6 +243,8 @@ pub(super) struct Sums {
     pub(super) used: usize,
     /// Highest derivative order tried.
     pub(super) hmax: usize,
+    /// The temperature the terms refer to, when the flight has the heads' temperatures.
+    pub(super) reference_c: Option<f64>,
 }
 
 impl Sums {
@@ -193,10 +257,19 @@ impl Sums {
         sg: &SavitzkyGolay,
         (progress, cancel): (&dyn Progress, &Cancel),
         selection: &str,
+        thermal: Option<Thermal>,
     ) -> Result<Sums, SolveError> {
         let hmax = settings.max_order;
         let nf = features(hmax);
-        let dim = nf + 1 + 3; // features, intercept, three targets
+        // Features, intercept, three targets, and the temperature columns (never shifted).
+        let dim = nf
+            + 1
+            + 3
+            + if thermal.is_some() {
+                TEMPERATURE_COLUMNS
+            } else {
+                0
+            };
         let half = sg.half();
         // The reference sample the data are shifted by, for precision in the Gram sums.
         let first = log
@@ -215,7 +288,7 @@ impl Sums {
         let shift = pairs.map(|(n, m)| {
             let mut s = vec![0.0; dim];
             s[..3].copy_from_slice(&log.b_nt[first][m]);
-            s[nf + 1..].copy_from_slice(&log.b_nt[first][n]);
+            s[nf + 1..nf + 4].copy_from_slice(&log.b_nt[first][n]);
             s
         });
         let total: usize = log.segments.iter().map(|s| s.len()).sum();
@@ -228,6 +301,7 @@ impl Sums {
             t_first: log.t_s[first],
             block_s: settings.block_s,
             cancel,
+            thermal,
         };
         // One thread per baseline: the two Gram matrices are independent.
         let (x, z) = std::thread::scope(|scope| {
@@ -254,6 +328,7 @@ impl Sums {
             shift,
             used,
             hmax,
+            reference_c: thermal.map(|t| t.reference_c),
         })
     }
 
@@ -289,7 +364,7 @@ impl Sums {
     /// Held-out RMS (nT/m) of each derivative order 0..=hmax for target `y` of baseline `b`:
     /// fit on one fold, score on the other, both ways (infinite where a fold is empty or the
     /// fit singular).
-    fn heldout(&self, b: usize, y: usize, baseline_m: f64) -> Vec<f64> {
+    fn heldout(&self, b: usize, y: usize, baseline_m: f64, extra: &[usize]) -> Vec<f64> {
         let g = &self.grams[b];
         let nf = features(self.hmax);
         (0..=self.hmax)
@@ -300,8 +375,8 @@ impl Sums {
                     if g.counts[train] == 0 || g.counts[test] == 0 {
                         return f64::INFINITY;
                     }
-                    match fit(&g.folds[train], nf, p, y) {
-                        Some(beta) => s += rss(&g.folds[test], nf, &beta, y),
+                    match fit(&g.folds[train], nf, p, y, extra) {
+                        Some(beta) => s += rss(&g.folds[test], nf, &beta, y, extra),
                         None => return f64::INFINITY,
                     }
                 }
@@ -325,7 +400,11 @@ impl Sums {
         let nf = features(self.hmax);
         let u = c.field_axis();
         let y = nf + 1 + u;
-        let heldout = self.heldout(b, y, baseline_m);
+        let extra: Vec<usize> = match self.reference_c {
+            Some(_) => temperature_columns(nf, u).to_vec(),
+            None => Vec::new(),
+        };
+        let heldout = self.heldout(b, y, baseline_m, &extra);
         let mut order = 0;
         for h in 1..=self.hmax {
             if heldout[h] < heldout[order] * (1.0 - settings.order_gain) {
@@ -334,7 +413,7 @@ impl Sums {
         }
         let total = self.grams[b].total();
         let p = features(order);
-        let beta = fit(&total, nf, p, y).ok_or_else(|| {
+        let beta = fit(&total, nf, p, y, &extra).ok_or_else(|| {
             SolveError::Unsolvable(format!(
                 "{}: the least-squares problem is singular (the flight lacks excitation)",
                 c.name()
@@ -351,15 +430,29 @@ impl Sums {
         for i in 0..p {
             c0 -= beta[i] * s[i];
         }
+        let mut n = Row::unit(u);
+        let mut m = Row::new(static_row, derivatives);
+        if !extra.is_empty() {
+            // The temperature terms, unshifted: T_n[u] = ... + alpha T_n[u] tau_n + beta tau_n
+            // + kappa T_m[u] tau_m + nu tau_m (SPEC.md section 4, version 2).
+            // In the order of `temperature_columns`: tau_n, tau_m, T_n[u] tau_n, T_m[u] tau_m.
+            let [beta_t, nu, alpha, kappa] = [1, 2, 3, 4].map(|k| beta[p + k]);
+            let (s_n, s_m) = (s[y], s[u]);
+            let mut per_c = [0.0; 3];
+            per_c[u] = -alpha;
+            n.static_per_c = Some(per_c);
+            n.offset_nt_per_c = Some(-(beta_t - alpha * s_n));
+            let mut per_c = [0.0; 3];
+            per_c[u] = kappa;
+            m.static_per_c = Some(per_c);
+            m.offset_nt_per_c = Some(nu - kappa * s_m);
+        }
         let entry = ComponentCoefficients {
             pair: [c.pair().0, c.pair().1],
             field_axis: c.field_axis_name().to_string(),
             baseline_m,
-            n: Row::unit(u),
-            m: Row {
-                static_row,
-                derivatives,
-            },
+            n,
+            m,
             offset_nt: -c0,
             scale: 1.0,
         };
@@ -383,6 +476,8 @@ pub(super) struct Figures {
     /// Per time block (by index from the log's start): sums of squared residuals per
     /// component, and the sample count.
     pub(super) blocks: std::collections::BTreeMap<usize, ([f64; 6], usize)>,
+    /// Per time block, the sums of the residuals (how much of them is slow).
+    pub(super) block_sums: std::collections::BTreeMap<usize, [f64; 6]>,
     /// The corrected components' own sample-to-sample noise.
     pub(super) noise: crate::solve::statistics::WhiteNoise,
 }
@@ -390,6 +485,7 @@ pub(super) struct Figures {
 pub(super) fn figures(
     log: &Log,
     coefficients: &CoefficientFile,
+    temperatures: Temperatures,
     mask: &[bool],
     t0: f64,
     block_s: f64,
@@ -403,21 +499,25 @@ pub(super) fn figures(
     let keep = |i: usize| mask[i];
     Ok(corrector.fold(
         log,
+        temperatures,
         Some(&keep),
         || Figures {
             before: [0.0; 7],
             after: [0.0; 7],
             count: 0,
             blocks: Default::default(),
+            block_sums: Default::default(),
             noise: Default::default(),
         },
         |f, i, row| {
             let raw = geometry::raw_components(&log.b_nt[i], &baselines);
             let block = f.blocks.entry(block_of(i)).or_insert(([0.0; 6], 0));
+            let sums = f.block_sums.entry(block_of(i)).or_insert([0.0; 6]);
             for c in 0..6 {
                 f.before[c] += raw[c] * raw[c];
                 f.after[c] += row[c] * row[c];
                 block.0[c] += row[c] * row[c];
+                sums[c] += row[c];
             }
             block.1 += 1;
             f.noise.push(i, row);
@@ -439,8 +539,30 @@ pub(super) fn figures(
                 }
                 x.1 += y.1;
             }
+            for (k, y) in b.block_sums {
+                let x = a.block_sums.entry(k).or_insert([0.0; 6]);
+                for c in 0..6 {
+                    x[c] += y[c];
+                }
+            }
         },
     ))
+}
+
+impl Figures {
+    /// The share of component `c`'s residual that is slow: the blocks' means' part of its sum
+    /// of squares.
+    pub(super) fn slow_share(&self, c: usize) -> f64 {
+        let slow: f64 = self
+            .blocks
+            .iter()
+            .filter_map(|(k, b)| {
+                let s = self.block_sums.get(k)?;
+                (b.1 > 0).then(|| s[c] * s[c] / b.1 as f64)
+            })
+            .sum();
+        slow / self.after[c].max(1e-300)
+    }
 }
 
 /// Blocks whose residual RMS in some component is over `factor` times that component's median

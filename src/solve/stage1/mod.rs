@@ -7,8 +7,11 @@
 
 use serde::Serialize;
 
+use crate::coefficients::apply::Temperatures;
 use crate::coefficients::savgol::SavitzkyGolay;
-use crate::coefficients::{self, CoefficientFile, Components, Derivative, Instrument};
+use crate::coefficients::{
+    self, CoefficientFile, Components, Derivative, Instrument, TemperatureRange,
+};
 use crate::geometry::Component;
 use crate::log::Log;
 use crate::progress::{Cancel, Progress};
@@ -16,7 +19,7 @@ use crate::solve::error::SolveError;
 
 mod fit;
 mod settings;
-use fit::{Pass, Sums, figures, outlier_blocks};
+use fit::{Pass, Sums, Thermal, figures, outlier_blocks};
 pub use settings::{Selection, Settings};
 
 /// A residual below this, nT/m, is never a reason to refuse (data with almost no noise, such
@@ -71,6 +74,36 @@ pub struct Report {
 pub struct Stage1 {
     pub coefficients: CoefficientFile,
     pub report: Report,
+    /// The flight samples the fit used (the selection, outlier blocks left out).
+    pub mask: Vec<bool>,
+    /// The heads' core temperatures at every flight sample, when the flight has them.
+    pub core_c: Option<Vec<[f64; 4]>>,
+}
+
+/// The reference temperature (the mean of the cores over the samples `mask` keeps, to 0.1
+/// degree) and the cores stage 1 fits with; refused when no kept sample has them.
+fn thermal_of<'a>(
+    log: &Log,
+    core_c: &'a [[f64; 4]],
+    mask: &[bool],
+) -> Result<Thermal<'a>, SolveError> {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (i, c) in core_c.iter().enumerate() {
+        if mask[i] && c.iter().all(|v| v.is_finite()) {
+            sum += c.iter().sum::<f64>();
+            n += 4;
+        }
+    }
+    if n == 0 {
+        return Err(SolveError::Unsolvable(format!(
+            "{} has head temperatures but none at the selected samples",
+            log.source.display()
+        )));
+    }
+    Ok(Thermal {
+        core_c,
+        reference_c: (sum / n as f64 * 10.0).round() / 10.0,
+    })
 }
 
 /// The flight samples a [`Selection`] picks.
@@ -170,9 +203,37 @@ pub fn solve(
         mut warnings,
     } = select(log, &settings.selection)?;
     let t0 = log.t_s.first().copied().unwrap_or(0.0);
+    // With the heads' temperatures: each core's, at a typical lag (the joint fit chooses it).
+    let core_c = settings
+        .use_temperature
+        .then(|| {
+            crate::solve::temperature::estimate(
+                log,
+                [settings.core_lag_s; 4],
+                crate::solve::temperature::TYPICAL_START,
+            )
+        })
+        .flatten();
     let fit_and_score = |mask: &[bool], warnings: &mut Vec<String>| {
-        let pass = fit_pass(log, mask, settings, progress, cancel, &selection, warnings)?;
-        let f = figures(log, &pass.coefficients, mask, t0, settings.outlier_block_s)?;
+        let thermal = match &core_c {
+            Some(core) => Some(thermal_of(log, core, mask)?),
+            None => None,
+        };
+        let pass = fit_pass(
+            log, mask, settings, progress, cancel, &selection, warnings, thermal,
+        )?;
+        let temps = match &core_c {
+            Some(c) => Temperatures::PerSample(c),
+            None => Temperatures::OfLog,
+        };
+        let f = figures(
+            log,
+            &pass.coefficients,
+            temps,
+            mask,
+            t0,
+            settings.outlier_block_s,
+        )?;
         Ok::<_, SolveError>((pass, f))
     };
     let (mut pass, mut f) = fit_and_score(&mask, &mut warnings)?;
@@ -225,6 +286,24 @@ pub fn solve(
             && after > MEANINGFUL_RESIDUAL_NT_M
             && after > settings.max_residual_over_noise * noise[c.index()]
     }) {
+        // Most of it slow, on a log without the heads' temperatures: the fluxgates' scales and
+        // offsets following their temperature through the flight look like that.
+        let climbs = log.position.as_ref().is_some_and(|p| {
+            let (lo, hi) = p.iter().fold((f64::MAX, f64::MIN), |(lo, hi), q| {
+                (lo.min(q[2]), hi.max(q[2]))
+            });
+            hi - lo >= MIN_CLIMB_M
+        });
+        if core_c.is_none() && f.slow_share(c.index()) > 0.5 && climbs {
+            return Err(SolveError::Unsolvable(format!(
+                "after the fit {} still varies by {:.2} nT/m rms in {}, {:.0} times its own sample-to-sample noise ({:.3} nT/m), and most of it slowly, over minutes: the fluxgates' scales and offsets follow their heads' temperature, which changes through a flight at altitude, and this log carries no head temperatures; log them (SPEC.md section 2) so that the calibration can take them into account, or check that the samples are at altitude (--min-alt-m or --flight-time)",
+                c.name(),
+                rms(f.after[c.index()]),
+                log.source.display(),
+                rms(f.after[c.index()]) / noise[c.index()].max(1e-12),
+                noise[c.index()]
+            )));
+        }
         return Err(SolveError::Unsolvable(format!(
             "{} does not look like a high-altitude flight: after the fit {} still varies by {:.2} nT/m rms, {:.0} times its own sample-to-sample noise ({:.3} nT/m; at altitude, where the gradient is zero, the two are equal); select the samples at altitude (--min-alt-m or --flight-time), check that this is the flight log, or allow a higher derivative order",
             log.source.display(),
@@ -257,6 +336,8 @@ pub fn solve(
         improvement_ratio: rms(f.before[6]) / rms(f.after[6]),
     };
     Ok(Stage1 {
+        mask,
+        core_c,
         coefficients: pass.coefficients,
         report: Report {
             selection,
@@ -269,7 +350,48 @@ pub fn solve(
     })
 }
 
+/// Table I again for other coefficients of the same flight (the joint fit's, at the heads'
+/// temperatures `temperatures`): the residuals before and after on the samples stage 1 used,
+/// each component's order as the coefficients have it; the held-out figures stay stage 1's.
+pub fn refigure(
+    log: &Log,
+    stage1: &Stage1,
+    coefficients: &CoefficientFile,
+    temperatures: Temperatures,
+    settings: &Settings,
+) -> Result<Report, SolveError> {
+    let t0 = log.t_s.first().copied().unwrap_or(0.0);
+    let f = figures(
+        log,
+        coefficients,
+        temperatures,
+        &stage1.mask,
+        t0,
+        settings.outlier_block_s,
+    )?;
+    let count = f.count.max(1) as f64;
+    let rms = |s: f64| (s / count).sqrt();
+    let noise = f.noise.per_component().unwrap_or([f64::NAN; 6]);
+    let mut report = stage1.report.clone();
+    for c in report.components.iter_mut() {
+        let i = c.component.index();
+        let (b, a) = (rms(f.before[i]), rms(f.after[i]));
+        c.rms_before_nt_m = b;
+        c.rms_after_nt_m = a;
+        c.improvement_ratio = b / a;
+        c.noise_nt_m = noise[i];
+        c.order = coefficients.components.get(c.component).m.derivatives.len();
+    }
+    report.ct = CtFit {
+        rms_before_nt_m: rms(f.before[6]),
+        rms_after_nt_m: rms(f.after[6]),
+        improvement_ratio: rms(f.before[6]) / rms(f.after[6]),
+    };
+    Ok(report)
+}
+
 /// One least-squares pass over the samples `mask` keeps.
+#[allow(clippy::too_many_arguments)]
 fn fit_pass(
     log: &Log,
     mask: &[bool],
@@ -278,9 +400,18 @@ fn fit_pass(
     cancel: &Cancel,
     selection: &str,
     warnings: &mut Vec<String>,
+    thermal: Option<Thermal>,
 ) -> Result<Pass, SolveError> {
     let sg = SavitzkyGolay::new(settings.window, settings.polyorder, log.sample_rate_hz)?;
-    let sums = Sums::accumulate(log, mask, settings, &sg, (progress, cancel), selection)?;
+    let sums = Sums::accumulate(
+        log,
+        mask,
+        settings,
+        &sg,
+        (progress, cancel),
+        selection,
+        thermal,
+    )?;
     sums.check_excitation(log, settings, warnings)?;
     let baselines = log.info.baselines();
     let mut entries = Vec::with_capacity(6);
@@ -306,10 +437,23 @@ fn fit_pass(
             window: settings.window,
             polyorder: settings.polyorder,
         },
+        temperature: thermal.map(|t| {
+            let range = log
+                .temperature
+                .as_ref()
+                .and_then(|h| h.range_c(Some(&|i| mask[i])))
+                .unwrap_or((t.reference_c, t.reference_c));
+            TemperatureRange {
+                reference_c: t.reference_c,
+                calibrated_c: [range.0, range.1],
+            }
+        }),
         components: Components::from_array(entries.try_into().expect("one entry per component")),
         quality: None,
         inputs: None,
     };
+    let mut coefficients = coefficients;
+    coefficients.version = coefficients.version_of_content();
 
     Ok(Pass {
         coefficients,

@@ -37,6 +37,10 @@ pub struct Settings {
     /// are left out and the fit repeated; 0 turns this off.
     pub outlier_factor: f64,
     pub outlier_block_s: f64,
+    /// Whether the heads' temperatures are fitted when the flight has them.
+    pub use_temperature: bool,
+    /// How long the heads' cores lag their sensors, s (the joint fit then chooses it).
+    pub core_lag_s: f64,
     /// A residual after the fit above this many times the components' own sample-to-sample
     /// noise is refused (at altitude the two are equal; a ground log given as the flight is 55
     /// times, a flight with part of its climb left in 4 times).
@@ -56,6 +60,8 @@ impl Default for Settings {
             outlier_factor: 4.0,
             outlier_block_s: 10.0,
             max_residual_over_noise: 10.0,
+            use_temperature: true,
+            core_lag_s: crate::solve::temperature::TYPICAL_LAG_S,
         }
     }
 }

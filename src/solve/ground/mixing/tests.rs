@@ -48,8 +48,9 @@ fn folding_reproduces_the_mixing_through_the_formula() {
     let out = Corrector::new(&folded).unwrap();
     let seg = &log.b_nt[..];
     for k in [10, 200, 700] {
-        let want = mixing.apply(&mid.unscaled_components(seg, k));
-        let got = out.components(seg, k);
+        let temp = log.temperature.as_ref().map(|t| &t.at_sample[k]);
+        let want = mixing.apply(&mid.unscaled_components(seg, k, temp));
+        let got = out.components(seg, k, temp);
         for c in 0..6 {
             assert!((want[c] - got[c]).abs() < 1e-6, "{k} {c}: {want:?} {got:?}");
         }

@@ -1,0 +1,164 @@
+//! The fluxgate heads' temperatures (SPEC.md section 2): housekeeping records about once a
+//! second, with their own timestamps, interpolated linearly to the fluxgate samples head by
+//! head. A sample more than [`MAX_GAP_S`] from a head's nearest reading has no temperature for
+//! that head (NaN): nothing that needs one may use it there.
+
+/// A sample farther than this from a head's nearest reading has no temperature for it, s.
+pub const MAX_GAP_S: f64 = 5.0;
+
+/// The range a head temperature must lie in to be a reading, degrees Celsius: a sensor that
+/// reports beyond it is broken (or the value is not in Celsius) and counts as no reading.
+pub const READING_RANGE_C: std::ops::RangeInclusive<f64> = -80.0..=150.0;
+
+/// Number of fluxgate heads.
+pub const HEADS: usize = 4;
+
+/// The heads' temperatures of one log.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct HeadTemperatures {
+    /// The housekeeping records as logged: time, s, and each head's temperature, degrees
+    /// Celsius (NaN: no reading of that head in that record).
+    pub records: Vec<(f64, [f64; HEADS])>,
+    /// Each head's temperature at every fluxgate sample (NaN: none within [`MAX_GAP_S`]).
+    pub at_sample: Vec<[f64; HEADS]>,
+}
+
+/// One head's temperatures over a log: where it started, ended and the range it covered.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeadSummary {
+    pub first_c: f64,
+    pub last_c: f64,
+    pub min_c: f64,
+    pub max_c: f64,
+}
+
+impl HeadTemperatures {
+    /// The records interpolated to the sample times `t_s` (non-decreasing).
+    pub fn new(mut records: Vec<(f64, [f64; HEADS])>, t_s: &[f64]) -> HeadTemperatures {
+        // A reading out of range is no reading.
+        for (_, r) in records.iter_mut() {
+            for v in r.iter_mut() {
+                if !READING_RANGE_C.contains(v) {
+                    *v = f64::NAN;
+                }
+            }
+        }
+        records.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut at_sample = vec![[f64::NAN; HEADS]; t_s.len()];
+        for head in 0..HEADS {
+            let series: Vec<(f64, f64)> = records
+                .iter()
+                .filter(|(t, r)| t.is_finite() && r[head].is_finite())
+                .map(|(t, r)| (*t, r[head]))
+                .collect();
+            for (out, v) in at_sample.iter_mut().zip(interpolate(&series, t_s)) {
+                out[head] = v;
+            }
+        }
+        HeadTemperatures { records, at_sample }
+    }
+
+    /// Each head's temperatures over the samples `keep` selects (all when `None`); `None` for a
+    /// head without a reading there.
+    pub fn summary(&self, keep: Option<&dyn Fn(usize) -> bool>) -> [Option<HeadSummary>; HEADS] {
+        std::array::from_fn(|head| {
+            let mut out: Option<HeadSummary> = None;
+            for (i, t) in self.at_sample.iter().enumerate() {
+                let v = t[head];
+                if !v.is_finite() || keep.is_some_and(|k| !k(i)) {
+                    continue;
+                }
+                let s = out.get_or_insert(HeadSummary {
+                    first_c: v,
+                    last_c: v,
+                    min_c: v,
+                    max_c: v,
+                });
+                s.last_c = v;
+                s.min_c = s.min_c.min(v);
+                s.max_c = s.max_c.max(v);
+            }
+            out
+        })
+    }
+
+    /// The lowest and highest temperature of any head over the samples `keep` selects.
+    pub fn range_c(&self, keep: Option<&dyn Fn(usize) -> bool>) -> Option<(f64, f64)> {
+        self.summary(keep)
+            .iter()
+            .flatten()
+            .fold(None, |acc: Option<(f64, f64)>, s| match acc {
+                None => Some((s.min_c, s.max_c)),
+                Some((lo, hi)) => Some((lo.min(s.min_c), hi.max(s.max_c))),
+            })
+    }
+}
+
+/// One head's readings `(t, value)` (time order, finite) at the times `at`: linear between
+/// the two readings around a time, the nearest one's value before the first and after the last,
+/// NaN where the nearest reading is more than [`MAX_GAP_S`] away.
+fn interpolate(series: &[(f64, f64)], at: &[f64]) -> Vec<f64> {
+    let mut out = Vec::with_capacity(at.len());
+    let mut j = 0;
+    for &t in at {
+        if series.is_empty() {
+            out.push(f64::NAN);
+            continue;
+        }
+        while j + 1 < series.len() && series[j + 1].0 <= t {
+            j += 1;
+        }
+        let (t0, a) = series[j];
+        let next = series.get(j + 1).copied();
+        let nearest = match next {
+            Some((t1, _)) if t >= t0 => (t - t0).min(t1 - t),
+            _ => (t - t0).abs(),
+        };
+        if nearest > MAX_GAP_S {
+            out.push(f64::NAN);
+            continue;
+        }
+        let v = match next {
+            Some((t1, b)) if t > t0 && t1 > t0 => a + (b - a) * (t - t0) / (t1 - t0),
+            _ => a,
+        };
+        out.push(v);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn readings_interpolate_per_head_and_leave_far_samples_without() {
+        let nan = f64::NAN;
+        let records = vec![
+            (10.0, [20.0, 21.0, nan, 500.0]),
+            (11.0, [21.0, nan, 30.0, 25.0]),
+            (30.0, [23.0, 22.0, 30.0, 25.0]),
+        ];
+        let t = [9.0, 4.0 + 0.5, 10.5, 12.0, 20.5, 26.0, 30.0, 36.0];
+        let mut times = t.to_vec();
+        times.sort_by(f64::total_cmp);
+        let h = HeadTemperatures::new(records, &times);
+        // times: 4.5, 9, 10.5, 12, 20.5, 26, 30, 36
+        let head0: Vec<f64> = h.at_sample.iter().map(|r| r[0]).collect();
+        assert!(head0[0].is_nan(), "5.5 s before the first reading: none");
+        assert_eq!(head0[1], 20.0, "before the first reading: its value");
+        assert!((head0[2] - 20.5).abs() < 1e-12);
+        assert!((head0[3] - (21.0 + 2.0 * 1.0 / 19.0)).abs() < 1e-12);
+        assert!(head0[4].is_nan(), "9.5 s from either reading: none");
+        assert!((head0[5] - (21.0 + 2.0 * 15.0 / 19.0)).abs() < 1e-12);
+        assert_eq!(head0[6], 23.0);
+        assert!(head0[7].is_nan(), "6 s after the last: none");
+        // Head 1 skips the record without its reading; head 3's 500 degrees is no reading.
+        assert!((h.at_sample[2][1] - (21.0 + 0.5 / 20.0)).abs() < 1e-12);
+        assert_eq!(h.at_sample[2][3], 25.0);
+        let s = h.summary(None);
+        assert_eq!(s[0].unwrap().min_c, 20.0);
+        assert_eq!(s[0].unwrap().max_c, 23.0);
+        assert_eq!(h.range_c(None), Some((20.0, 30.0)));
+    }
+}

@@ -1,0 +1,1253 @@
+//! One calibration from both logs (docs/METHOD.md, "Temperature, and the directions the flight
+//! never saw"). Stage 1 fits each component's static and derivative coefficients on the flight
+//! alone, at the flight's temperature and only along the field directions the flight excites.
+//! Here the same coefficients are fitted on the flight and the ground rotation together: on the
+//! ground the true gradient is the site's, one tensor of the level frame (a nuisance, degree 2
+//! in the attitude, five numbers per baseline), the static leakage is degree 1 and the ground's
+//! own offset change degree 0, so the ground fixes the leakage in every direction; and with
+//! the heads' temperatures each fluxgate's scales and offsets get a term per degree of its own
+//! head (SPEC.md section 4, version 2), from the difference between the logs' temperatures and
+//! from the temperature changing within each, drawn towards zero by the datasheet's ranges
+//! where the data do not determine them (two heads that move together: only their difference
+//! shows).
+//!
+//! - `rows.rs`: the samples used and their sums;
+//! - `model.rs`: one baseline's parameters, the normal equations with the priors.
+//!
+//! The derivative order of each component is chosen on both logs' held-out residual (the
+//! flight cannot see an order-1 fit's trade of a barely excited direction against the offset;
+//! the ground can); each log's rows are weighted by their own residual (the operator's hands
+//! make the ground's larger, and correlated); the uncertainties are the time-block sandwich.
+//! A static row that the flight and the ground disagree on beyond their uncertainties is an
+//! instrument that changed between them: the calibration is refused, saying so.
+
+mod model;
+mod rows;
+
+use nalgebra::{DMatrix, DVector, Matrix3, Rotation3};
+use serde::Serialize;
+
+use crate::coefficients::savgol::SavitzkyGolay;
+use crate::coefficients::{self, CoefficientFile, ComponentCoefficients, Row, TemperatureRange};
+use crate::geometry::{self, Baseline, Component};
+use crate::log::Log;
+use crate::progress::{Cancel, Progress};
+use crate::solve::error::SolveError;
+use crate::solve::stage1;
+use crate::solve::statistics::{covariance_of_scores, sd};
+use crate::solve::temperature::estimate as core_temperatures;
+use model::{Model, Normal, Prior, Quadratic};
+use rows::{Grams, Layout, LogRows, Pair, Scores, Which};
+
+/// Settings of the joint fit.
+#[derive(Debug, Clone, Serialize)]
+pub struct Settings {
+    /// Prior sd of each axis's scale temperature coefficient, per degree (datasheets: 5-20
+    /// ppm).
+    pub scale_per_c_sd: f64,
+    /// Prior sd of each axis's offset temperature coefficient, nT per degree (datasheets:
+    /// 0.05-0.2).
+    pub offset_nt_per_c_sd: f64,
+    /// How long the heads' cores lag their sensors, s; `None`: chosen from the data.
+    pub core_lag_s: Option<f64>,
+    /// Whether the ground rotation's rows take part (they need its attitude).
+    pub use_ground: bool,
+    /// Whether the heads' temperatures are used when both logs have them.
+    pub use_temperature: bool,
+    /// A static row the flight and the ground disagree on by more than this many sigma ...
+    pub max_change_sigma: f64,
+    /// ... and by more than this many times the component's noise (at the flight's field) is
+    /// an instrument that changed between them.
+    pub max_change_noise: f64,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            scale_per_c_sd: 15e-6,
+            offset_nt_per_c_sd: 0.15,
+            core_lag_s: None,
+            use_ground: true,
+            use_temperature: true,
+            max_change_sigma: 8.0,
+            max_change_noise: 10.0,
+        }
+    }
+}
+
+/// The core lags tried, s, before a parabola through the best three refines the choice.
+const LAG_CANDIDATES_S: [f64; 6] = [60.0, 90.0, 120.0, 150.0, 180.0, 240.0];
+/// Where a flight's cores start: the log begins on the ground, and its climb leaves the lag
+/// time to settle before the samples at altitude.
+const FLIGHT_START: f64 = 1.0;
+/// Every this many samples take part in the search for the lag.
+const SEARCH_STRIDE: usize = 8;
+/// The residuals' correlation is measured over blocks of this many seconds.
+const CORRELATION_BLOCKS: usize = 60;
+/// ... and the time-block covariance sums the scores over this many seconds: the residuals of
+/// the temperature model (a core's lag, a head's own drift) are slow, and a covariance of
+/// one-second blocks would take them for information.
+const COVARIANCE_BLOCKS: usize = 30;
+
+/// The ground's frame, from the reference fluxgates fitted against the AHRS.
+#[derive(Debug, Clone, Copy)]
+pub struct GroundFrame {
+    /// Per baseline, the map of the true tensor's column into stage 1's components (`A_n`).
+    pub maps: [Matrix3<f64>; 2],
+    /// How much later the AHRS's attitude is than the fluxgates, s.
+    pub ahrs_lag_s: f64,
+}
+
+/// What the joint fit takes.
+pub struct Inputs<'a> {
+    pub flight: &'a Log,
+    pub ground: &'a Log,
+    /// The ground's frame; `None` without a usable attitude (the flight alone then).
+    pub frame: Option<GroundFrame>,
+    /// Stage 1 on the flight: its selection, its orders and residuals.
+    pub stage1: &'a stage1::Stage1,
+    pub stage1_settings: &'a stage1::Settings,
+}
+
+/// Where the static coefficients come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Source {
+    /// The flight and the ground rotation.
+    FlightAndGround,
+    /// The flight alone (the ground log has no usable attitude).
+    Flight,
+}
+
+/// One component's fit.
+#[derive(Debug, Clone, Serialize)]
+pub struct ComponentReport {
+    pub component: Component,
+    /// The derivative order chosen (on both logs' held-out residual).
+    pub order: usize,
+    /// Held-out RMS per order tried, nT/m: the flight's and the ground's.
+    pub heldout_flight_nt_m: Vec<f64>,
+    pub heldout_ground_nt_m: Vec<f64>,
+    /// RMS of the fit's residual, nT/m, over each log's rows.
+    pub flight_rms_nt_m: f64,
+    pub ground_rms_nt_m: Option<f64>,
+    /// Fluxgate m's static row in fluxgate n's axes at the reference temperature (stage 1's
+    /// static coefficients), and its one-sigma.
+    pub m_static: [f64; 3],
+    pub m_static_sigma: [f64; 3],
+    /// How far the static row the ground alone gives is from the flight's, nT/m at the
+    /// flight's field, and in sigma.
+    pub change_nt_m: Option<f64>,
+    pub change_sigma: Option<f64>,
+}
+
+/// One head's temperature terms, per axis, with their one-sigma.
+#[derive(Debug, Clone, Serialize)]
+pub struct HeadTerms {
+    pub head: usize,
+    /// Relative change of the axis's scale per degree.
+    #[serde(rename = "scale_per_C")]
+    pub scale_per_c: [f64; 3],
+    #[serde(rename = "scale_per_C_sigma")]
+    pub scale_per_c_sigma: [f64; 3],
+    /// Change of the axis's offset per degree, nT.
+    #[serde(rename = "offset_nT_per_C")]
+    pub offset_nt_per_c: [f64; 3],
+    #[serde(rename = "offset_nT_per_C_sigma")]
+    pub offset_nt_per_c_sigma: [f64; 3],
+}
+
+/// What the temperature part found.
+#[derive(Debug, Clone, Serialize)]
+pub struct TemperatureReport {
+    #[serde(rename = "reference_C")]
+    pub reference_c: f64,
+    /// The lowest and highest head temperature the fit's samples saw, degrees C.
+    #[serde(rename = "calibrated_C")]
+    pub calibrated_c: [f64; 2],
+    #[serde(rename = "flight_C")]
+    pub flight_c: [f64; 2],
+    #[serde(rename = "ground_C")]
+    pub ground_c: Option<[f64; 2]>,
+    /// How long each head's core lags its sensor, s, and whether the data chose them.
+    pub core_lag_s: [f64; 4],
+    pub core_lag_from_data: bool,
+    /// Where the ground rotation's cores started: the fraction of a steady ramp's lag behind
+    /// their sensors.
+    pub ground_core_start: f64,
+    pub heads: Vec<HeadTerms>,
+}
+
+/// What the joint fit did.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub source: Source,
+    pub flight_rows: usize,
+    pub ground_rows: usize,
+    pub components: Vec<ComponentReport>,
+    pub temperature: Option<TemperatureReport>,
+    pub warnings: Vec<String>,
+}
+
+/// The joint fit's result.
+#[derive(Debug, Clone)]
+pub struct Joint {
+    /// Stage-1 form (n fixed to `e_u`, every scale 1), version 2 with temperature terms.
+    pub coefficients: CoefficientFile,
+    pub report: Report,
+    /// The cores' temperatures per sample of the flight and the ground (the lag chosen), for
+    /// the ground stage and the figures.
+    pub core_flight: Option<Vec<[f64; 4]>>,
+    pub core_ground: Option<Vec<[f64; 4]>>,
+}
+
+/// The two baselines.
+const BASELINES: [Baseline; 2] = [Baseline::X, Baseline::Z];
+
+fn components_of(b: Baseline) -> [Component; 3] {
+    match b {
+        Baseline::X => [Component::Gxx, Component::Gyx, Component::Gzx],
+        Baseline::Z => [Component::Gxz, Component::Gyz, Component::Gzz],
+    }
+}
+
+/// The ground's attitude at sample `i`, moved on by the AHRS's lag (slerp between samples).
+fn attitude_at(log: &Log, i: usize, lag_s: f64) -> Option<Matrix3<f64>> {
+    let att = log.attitude_deg.as_ref()?;
+    let rot = |a: &[f64; 3]| {
+        let [r, p, y] = a.map(f64::to_radians);
+        geometry::nav_from_body(r, p, y)
+    };
+    let here = rot(att[i].as_ref()?);
+    let at = i as f64 + lag_s * log.sample_rate_hz;
+    let j = at.floor();
+    if j < 0.0 || j as usize + 1 >= att.len() {
+        return Some(*here.matrix());
+    }
+    let j = j as usize;
+    let period = 1.0 / log.sample_rate_hz;
+    let continuous = (log.t_s[j + 1] - log.t_s[j] - period).abs() < 0.5 * period;
+    match (att[j].as_ref(), att[j + 1].as_ref()) {
+        (Some(a), Some(b)) if continuous => {
+            let (ra, rb): (Rotation3<f64>, Rotation3<f64>) = (rot(a), rot(b));
+            Some(*ra.slerp(&rb, at - j as f64).matrix())
+        }
+        _ => Some(*here.matrix()),
+    }
+}
+
+/// What both logs' rows are made from.
+struct RowSource<'a> {
+    flight: &'a Log,
+    ground: &'a Log,
+    mask: &'a [bool],
+    half: usize,
+    block_s: f64,
+    frame: Option<GroundFrame>,
+}
+
+impl RowSource<'_> {
+    /// The rows of both logs with these core temperatures (the ground's only with a frame).
+    fn build<'b>(
+        &'b self,
+        core_flight: Option<&'b [[f64; 4]]>,
+        core_ground: Option<&'b [[f64; 4]]>,
+    ) -> (LogRows<'b>, Option<LogRows<'b>>) {
+        let mask = self.mask;
+        let flight = LogRows::new(
+            Which::Flight,
+            self.flight,
+            self.half,
+            &|i| mask[i],
+            core_flight,
+            self.block_s,
+            &|_| None,
+        );
+        let ground = self.frame.map(|f| {
+            LogRows::new(
+                Which::Ground,
+                self.ground,
+                self.half,
+                &|_| true,
+                core_ground,
+                self.block_s,
+                &|i| attitude_at(self.ground, i, f.ahrs_lag_s),
+            )
+        });
+        (flight, ground)
+    }
+}
+
+/// Both logs' rows, and what is shared by them, for one core lag.
+struct Setup<'a> {
+    layout: Layout,
+    pairs: [Pair; 2],
+    flight: LogRows<'a>,
+    ground: Option<LogRows<'a>>,
+}
+
+impl Setup<'_> {
+    fn logs(&self) -> Vec<&LogRows<'_>> {
+        std::iter::once(&self.flight)
+            .chain(self.ground.as_ref())
+            .collect()
+    }
+}
+
+/// The weights of the rows: per log and component (index in [`Component::ALL`]), one over
+/// the residual's variance and its correlation.
+type Weights = [[f64; 6]; 2];
+
+/// One baseline's fit.
+#[derive(Debug, Clone)]
+struct Fitted {
+    model: Model,
+    x: DVector<f64>,
+    normal: Normal,
+    priors: Normal,
+}
+
+/// The datasheet priors of a baseline's temperature terms (on the unshifted terms: an offset
+/// term in shifted readings is `k_o + k s`).
+fn priors(model: &Model, pair: &Pair, settings: &Settings) -> Vec<Prior> {
+    let Some(t) = model.thermal() else {
+        return Vec::new();
+    };
+    let (s_scale, s_offset) = (settings.scale_per_c_sd, settings.offset_nt_per_c_sd);
+    let mut out = Vec::new();
+    for a in 0..3 {
+        for k in [t.k_n + a, t.k_m + a] {
+            out.push(Prior {
+                g: vec![(k, 1.0)],
+                mean: 0.0,
+                sigma: s_scale,
+            });
+        }
+        out.push(Prior {
+            g: vec![(t.k_on + a, 1.0), (t.k_n + a, -pair.shift_n[a])],
+            mean: 0.0,
+            sigma: s_offset,
+        });
+        out.push(Prior {
+            g: om_unshift(model, pair, a),
+            mean: 0.0,
+            sigma: s_offset,
+        });
+    }
+    out
+}
+
+/// Head m's offset term of axis `a` unshifted, as a combination of the parameters: the shifted
+/// one less what the scale terms of component `a` took from the shift,
+/// `k_om[a] = k~_om[a] - sum_b row_a[b] k_m[b] s_m[b]`.
+fn om_unshift(model: &Model, pair: &Pair, a: usize) -> Vec<(usize, f64)> {
+    let t = model.thermal().expect("temperature terms");
+    let mut g = vec![(t.k_om + a, 1.0)];
+    for b in 0..3 {
+        g.push((t.k_m + b, -model.rows[a][b] * pair.shift_m[b]));
+    }
+    g
+}
+
+/// The normal equations of `model` on the folds `folds` of both logs.
+fn normal(
+    grams: &Grams,
+    layout: &Layout,
+    model: &Model,
+    comps: &[Component; 3],
+    weights: &Weights,
+    folds: &[usize],
+) -> Normal {
+    let mut n = Normal::new(model.len());
+    for (log, w) in weights.iter().enumerate() {
+        for &f in folds {
+            if grams.counts[log][f] == 0 {
+                continue;
+            }
+            for (u, c) in comps.iter().enumerate() {
+                let q = Quadratic::of(&grams.s[log][f], layout, model, u);
+                n.add(&q, w[c.index()]);
+            }
+        }
+    }
+    n
+}
+
+/// Fits `model` to the folds `folds` of one baseline's sums.
+fn fit(
+    grams: &Grams,
+    layout: &Layout,
+    pair: &Pair,
+    model: &Model,
+    weights: &Weights,
+    folds: &[usize],
+    settings: &Settings,
+) -> Option<Fitted> {
+    let comps = components_of(pair.baseline);
+    let mut n = normal(grams, layout, model, &comps, weights, folds);
+    let mut p = Normal::new(model.len());
+    for prior in priors(model, pair, settings) {
+        n.add_prior(&prior);
+        p.add_prior(&prior);
+    }
+    let x = n.solve()?;
+    Some(Fitted {
+        model: model.clone(),
+        x,
+        normal: n,
+        priors: p,
+    })
+}
+
+/// Component `u`'s held-out sums of squares (unweighted), per log, of the model fitted on
+/// each fold and scored on the other; `None` where a fold is empty or a fit singular.
+fn heldout(
+    grams: &Grams,
+    layout: &Layout,
+    pair: &Pair,
+    model: &Model,
+    weights: &Weights,
+    u: usize,
+    settings: &Settings,
+) -> Option<[f64; 2]> {
+    let mut out = [0.0; 2];
+    for (train, test) in [(0, 1), (1, 0)] {
+        if grams.counts[0][train] == 0 || grams.counts[0][test] == 0 {
+            return None;
+        }
+        let f = fit(grams, layout, pair, model, weights, &[train], settings)?;
+        for (log, o) in out.iter_mut().enumerate() {
+            if grams.counts[log][test] > 0 {
+                *o += Quadratic::of(&grams.s[log][test], layout, model, u).at(&f.x);
+            }
+        }
+    }
+    Some(out)
+}
+
+/// Component `u`'s terms from a fit, unshifted: its row, derivative rows and offset.
+struct Terms {
+    row: [f64; 3],
+    derivs: Vec<[f64; 3]>,
+    c0: f64,
+}
+
+fn terms(f: &Fitted, pair: &Pair, u: usize) -> Terms {
+    let p = f.model.named(u);
+    let x = &f.x;
+    let row = [x[p.row], x[p.row + 1], x[p.row + 2]];
+    let derivs = (0..f.model.orders[u])
+        .map(|j| [0, 1, 2].map(|a| x[p.derivs + 3 * j + a]))
+        .collect();
+    let c0 = x[p.c0] + pair.shift_n[u] - (0..3).map(|a| row[a] * pair.shift_m[a]).sum::<f64>();
+    Terms { row, derivs, c0 }
+}
+
+/// A baseline's temperature terms from a fit, unshifted, per axis: `(k_n, k_on, k_m, k_om)`.
+fn thermal_terms(f: &Fitted, pair: &Pair) -> Option<[[f64; 3]; 4]> {
+    let t = f.model.thermal()?;
+    let x = &f.x;
+    Some([
+        [0, 1, 2].map(|a| x[t.k_n + a]),
+        [0, 1, 2].map(|a| x[t.k_on + a] - x[t.k_n + a] * pair.shift_n[a]),
+        [0, 1, 2].map(|a| x[t.k_m + a]),
+        [0, 1, 2].map(|a| {
+            om_unshift(&f.model, pair, a)
+                .iter()
+                .map(|&(i, w)| w * x[i])
+                .sum()
+        }),
+    ])
+}
+
+/// Each component's fitted static row (for the next pass's weights of head m's terms).
+fn rows_of(f: &Fitted) -> [[f64; 3]; 3] {
+    std::array::from_fn(|u| {
+        let p = f.model.named(u);
+        [0, 1, 2].map(|a| f.x[p.row + a])
+    })
+}
+
+/// Per log and component: residual variance and correlation, from a pass over the rows.
+fn residual_weights(scores: &Scores, comps: &[Component; 3], into: &mut Weights) {
+    for (log, weights) in into.iter_mut().enumerate() {
+        let n = scores.rows[log];
+        if n == 0 {
+            continue;
+        }
+        for (u, c) in comps.iter().enumerate() {
+            let var = scores.sum_sq[log][u] / n as f64;
+            let correlation =
+                (scores.block_sq[log][u] / scores.sum_sq[log][u].max(1e-300)).clamp(1.0, 1e4);
+            if var > 0.0 {
+                weights[c.index()] = 1.0 / (var * correlation);
+            }
+        }
+    }
+}
+
+/// The residual forms of a fit, for the scores pass.
+fn forms(
+    f: &Fitted,
+    layout: &Layout,
+    comps: &[Component; 3],
+    weights: &Weights,
+) -> [rows::ResidualForm; 3] {
+    std::array::from_fn(|u| rows::ResidualForm {
+        c: f.model.residual_form(layout, u, &f.x),
+        columns: f.model.columns(layout, u),
+        weight: [weights[0][comps[u].index()], weights[1][comps[u].index()]],
+    })
+}
+
+/// The static row of component `u` as one log alone gives it, the rest held at the fit's:
+/// the row and its covariance.
+fn row_from_one_log(
+    grams: &Grams,
+    layout: &Layout,
+    f: &Fitted,
+    u: usize,
+    log: usize,
+    weight: f64,
+) -> Option<([f64; 3], nalgebra::Matrix3<f64>)> {
+    let p = f.model.named(u);
+    let mut free = vec![p.row, p.row + 1, p.row + 2];
+    match log {
+        0 => free.push(p.c0),
+        _ => {
+            free.extend(p.delta);
+            if let Some(g) = f.model.g_start() {
+                free.extend(g..g + 5);
+            }
+        }
+    }
+    let mut n = Normal::new(f.model.len());
+    for fold in 0..2 {
+        if grams.counts[log][fold] > 0 {
+            n.add(
+                &Quadratic::of(&grams.s[log][fold], layout, &f.model, u),
+                weight,
+            );
+        }
+    }
+    // Minimise over the free parameters from the fit's solution: N_ff d = b_f - (N x)_f.
+    let k = free.len();
+    let nx = &n.n * &f.x;
+    let sub = DMatrix::from_fn(k, k, |i, j| n.n[(free[i], free[j])]);
+    let rhs = DVector::from_fn(k, |i, _| n.b[free[i]] - nx[free[i]]);
+    let inv = (Normal {
+        n: sub,
+        b: rhs.clone(),
+    })
+    .inverse()?;
+    let d = &inv * rhs;
+    let row = [0, 1, 2].map(|a| f.x[p.row + a] + d[a]);
+    let cov = nalgebra::Matrix3::from_fn(|i, j| inv[(i, j)]);
+    Some((row, cov))
+}
+
+/// Runs the joint fit.
+pub fn solve(
+    inputs: &Inputs,
+    settings: &Settings,
+    progress: &dyn Progress,
+    cancel: &Cancel,
+) -> Result<Joint, SolveError> {
+    let (flight, ground) = (inputs.flight, inputs.ground);
+    let s1 = inputs.stage1;
+    let stage1 = &s1.coefficients;
+    let mut warnings = Vec::new();
+    let sg = SavitzkyGolay::new(
+        stage1.derivative.window,
+        stage1.derivative.polyorder,
+        stage1.sample_rate_hz,
+    )?;
+    let half = sg.half();
+    let h = inputs.stage1_settings.max_order;
+    let layout = Layout { h };
+    let same_rate = (ground.sample_rate_hz / flight.sample_rate_hz - 1.0).abs() <= 0.01;
+    let frame = inputs.frame.filter(|_| settings.use_ground && same_rate);
+    let temperature =
+        settings.use_temperature && flight.temperature.is_some() && ground.temperature.is_some();
+    if settings.use_temperature && flight.temperature.is_some() != ground.temperature.is_some() {
+        let (with, without) = if flight.temperature.is_some() {
+            ("flight", "ground rotation")
+        } else {
+            ("ground rotation", "flight")
+        };
+        warnings.push(format!(
+            "the {with} has the heads' temperatures but the {without} has none: no temperature terms were fitted"
+        ));
+    }
+    progress.step("the static coefficients from both logs", 4, 0);
+    let baselines = stage1.baselines();
+    let mask = &s1.mask;
+    // The reference sample the readings are shifted by: the first the flight uses.
+    let first = LogRows::new(
+        Which::Flight,
+        flight,
+        half,
+        &|i| mask[i],
+        None,
+        1e9,
+        &|_| None,
+    )
+    .used
+    .first()
+    .map(|u| u.i)
+    .ok_or_else(|| {
+        SolveError::Unsolvable(format!(
+            "no usable flight samples in {}",
+            flight.source.display()
+        ))
+    })?;
+    // The reference temperature: the mean of the heads' over the samples both logs use.
+    let sensor_range = |log: &Log, keep: &dyn Fn(usize) -> bool| {
+        log.temperature.as_ref().and_then(|t| t.range_c(Some(keep)))
+    };
+    let flight_range = sensor_range(flight, &|i| mask[i]);
+    let ground_range = frame.and_then(|_| sensor_range(ground, &|_| true));
+    let reference_c = if temperature {
+        let mean = |log: &Log, keep: &dyn Fn(usize) -> bool| {
+            let t = log.temperature.as_ref()?;
+            let (mut s, mut n) = (0.0, 0usize);
+            for (i, r) in t.at_sample.iter().enumerate() {
+                if keep(i) && r.iter().all(|v| v.is_finite()) {
+                    s += r.iter().sum::<f64>();
+                    n += 4;
+                }
+            }
+            (n > 0).then_some((s, n))
+        };
+        let parts: Vec<(f64, usize)> = [mean(flight, &|i| mask[i])]
+            .into_iter()
+            .chain(frame.map(|_| mean(ground, &|_| true)))
+            .flatten()
+            .collect();
+        let (s, n) = parts.iter().fold((0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        if n == 0 {
+            return Err(SolveError::Unsolvable(
+                "no sample has a temperature for every head".into(),
+            ));
+        }
+        (s / n as f64 * 10.0).round() / 10.0
+    } else {
+        0.0
+    };
+    let pairs = BASELINES.map(|b| {
+        let c = components_of(b)[0];
+        let (n, m) = c.pair();
+        let v = match b {
+            Baseline::X => 0,
+            Baseline::Z => 1,
+        };
+        Pair {
+            baseline: b,
+            pair: (n, m),
+            baseline_m: baselines.of(c),
+            shift_n: flight.b_nt[first][n],
+            shift_m: flight.b_nt[first][m],
+            reference_c,
+            frame_map: frame.map_or_else(Matrix3::identity, |f| f.maps[v]),
+        }
+    });
+    let source = RowSource {
+        flight,
+        ground,
+        mask,
+        half,
+        block_s: inputs.stage1_settings.block_s,
+        frame,
+    };
+    // Initial weights: the flight's residual from stage 1, the ground's five times it.
+    let mut weights: Weights = [[0.0; 6]; 2];
+    for c in &s1.report.components {
+        let var = (c.rms_after_nt_m * baselines.of(c.component))
+            .powi(2)
+            .max(1e-12);
+        weights[0][c.component.index()] = 1.0 / var;
+        weights[1][c.component.index()] = 1.0 / (25.0 * var);
+    }
+    let stage1_orders: [usize; 6] = std::array::from_fn(|i| s1.report.components[i].order.min(h));
+    let stage1_rows: [[[f64; 3]; 3]; 2] = std::array::from_fn(|b| {
+        std::array::from_fn(|u| {
+            stage1
+                .components
+                .get(Component::ALL[3 * b + u])
+                .m
+                .static_row
+        })
+    });
+    let base_model = |b: usize, ground_rows: bool| Model {
+        orders: std::array::from_fn(|u| stage1_orders[3 * b + u]),
+        temperature,
+        ground: ground_rows,
+        flight: true,
+        rows: stage1_rows[b],
+    };
+    // The cores' lags: chosen by the weighted residual of both logs, on a share of the
+    // samples: one for all heads on a grid, then each head's own.
+    let score = |lags: &[f64; 4], start: f64, baselines: &[usize]| -> Result<f64, SolveError> {
+        if cancel.is_cancelled() {
+            return Err(SolveError::Cancelled);
+        }
+        let cf = core_temperatures(flight, *lags, FLIGHT_START);
+        let cg = core_temperatures(ground, *lags, start);
+        let (fr, gr) = source.build(cf.as_deref(), cg.as_deref());
+        let (fr, gr) = (
+            fr.thinned(SEARCH_STRIDE),
+            gr.map(|g| g.thinned(SEARCH_STRIDE)),
+        );
+        let logs: Vec<&LogRows> = std::iter::once(&fr).chain(gr.as_ref()).collect();
+        let mut total = 0.0;
+        for &b in baselines {
+            let pair = &pairs[b];
+            let grams = Grams::accumulate(&layout, pair, &sg, &logs);
+            let model = base_model(b, gr.is_some());
+            let comps = components_of(pair.baseline);
+            let Some(f) = fit(&grams, &layout, pair, &model, &weights, &[0, 1], settings) else {
+                return Ok(f64::INFINITY);
+            };
+            for (log, w) in weights.iter().enumerate() {
+                for fold in 0..2 {
+                    for (u, c) in comps.iter().enumerate() {
+                        total += w[c.index()]
+                            * Quadratic::of(&grams.s[log][fold], &layout, &model, u).at(&f.x);
+                    }
+                }
+            }
+        }
+        Ok(total)
+    };
+    // The lag on a grid, then where the ground's cores start, then the lag again.
+    let lag_search = |start: f64| -> Result<f64, SolveError> {
+        let mut rss = Vec::new();
+        for &lag in &LAG_CANDIDATES_S {
+            rss.push(score(&[lag; 4], start, &[0, 1])?);
+        }
+        Ok(best_of(&LAG_CANDIDATES_S, &rss))
+    };
+    let (lags, ground_start, lag_from_data) = match (temperature, settings.core_lag_s) {
+        (false, _) => ([0.0; 4], 1.0, false),
+        (true, lag) => {
+            let first = match lag {
+                Some(l) => l,
+                None => lag_search(crate::solve::temperature::TYPICAL_START)?,
+            };
+            // Where the ground's cores started is the transient's to absorb.
+            let start = crate::solve::temperature::TYPICAL_START;
+            ([first; 4], start, settings.core_lag_s.is_none())
+        }
+    };
+    progress.step("the static coefficients from both logs", 4, 1);
+    let core_flight = temperature
+        .then(|| core_temperatures(flight, lags, FLIGHT_START))
+        .flatten();
+    let core_ground = temperature
+        .then(|| core_temperatures(ground, lags, ground_start))
+        .flatten();
+    let (flight_rows, ground_rows) = source.build(core_flight.as_deref(), core_ground.as_deref());
+    let setup = Setup {
+        layout,
+        pairs,
+        flight: flight_rows,
+        ground: ground_rows,
+    };
+    let logs = setup.logs();
+    let with_ground = setup.ground.is_some();
+    if cancel.is_cancelled() {
+        return Err(SolveError::Cancelled);
+    }
+    // The sums of both baselines, on two threads.
+    let grams: [Grams; 2] = std::thread::scope(|scope| {
+        let other = std::thread::Builder::new()
+            .name("joint-z".into())
+            .spawn_scoped(scope, || {
+                Grams::accumulate(&setup.layout, &setup.pairs[1], &sg, &logs)
+            })
+            .expect("spawning a worker thread");
+        let x = Grams::accumulate(&setup.layout, &setup.pairs[0], &sg, &logs);
+        [x, other.join().expect("the joint worker does not panic")]
+    });
+    progress.step("the static coefficients from both logs", 4, 2);
+    // Passes: weights and rows from the residuals, then the orders on both logs' held-out
+    // residual, then the final fit and its uncertainties.
+    let mut fits: Vec<Fitted> = Vec::new();
+    let mut orders_out = [0usize; 6];
+    let mut heldout_out: Vec<(Vec<f64>, Vec<f64>)> = vec![(Vec::new(), Vec::new()); 6];
+    let mut rows_now = stage1_rows;
+    let mut last_scores: Vec<Scores> = Vec::new();
+    for pass in 0..3 {
+        fits.clear();
+        last_scores.clear();
+        for (b, pair) in setup.pairs.iter().enumerate() {
+            let comps = components_of(pair.baseline);
+            let mut model = base_model(b, with_ground);
+            model.rows = rows_now[b];
+            if pass >= 1 {
+                // Each component's order on both logs' held-out residual, the others at the
+                // highest order.
+                for (u, c) in comps.iter().enumerate() {
+                    let mut scores = Vec::new();
+                    for order in 0..=h {
+                        let mut trial = model.clone();
+                        trial.orders = [h; 3];
+                        trial.orders[u] = order;
+                        scores.push(heldout(
+                            &grams[b],
+                            &setup.layout,
+                            pair,
+                            &trial,
+                            &weights,
+                            u,
+                            settings,
+                        ));
+                    }
+                    let weighted: Vec<f64> = scores
+                        .iter()
+                        .map(|s| {
+                            s.map_or(f64::INFINITY, |[f, g]| {
+                                weights[0][c.index()] * f + weights[1][c.index()] * g
+                            })
+                        })
+                        .collect();
+                    let mut order = 0;
+                    if weighted.iter().all(|w| w.is_finite()) {
+                        for o in 1..=h {
+                            let gain = inputs.stage1_settings.order_gain;
+                            // The sums are of squares: a gain in RMS of g is one of about 2g.
+                            if weighted[o] < weighted[order] * (1.0 - gain).powi(2) {
+                                order = o;
+                            }
+                        }
+                    } else {
+                        order = stage1_orders[c.index()];
+                    }
+                    if pass == 1 {
+                        model.orders[u] = order;
+                    } else {
+                        model.orders[u] = orders_out[c.index()];
+                    }
+                    let rms = |s: &Option<[f64; 2]>, log: usize| {
+                        let count = grams[b].counts[log][0] + grams[b].counts[log][1];
+                        s.map_or(f64::INFINITY, |v| {
+                            (v[log] / count.max(1) as f64).sqrt() / pair.baseline_m
+                        })
+                    };
+                    heldout_out[c.index()] = (
+                        scores.iter().map(|s| rms(s, 0)).collect(),
+                        if with_ground {
+                            scores.iter().map(|s| rms(s, 1)).collect()
+                        } else {
+                            Vec::new()
+                        },
+                    );
+                }
+                for (u, c) in comps.iter().enumerate() {
+                    if pass == 1 {
+                        orders_out[c.index()] = model.orders[u];
+                    }
+                }
+            }
+            let f = fit(&grams[b], &setup.layout, pair, &model, &weights, &[0, 1], settings)
+                .ok_or_else(|| {
+                    SolveError::Unsolvable(format!(
+                        "the static coefficients of the {} baseline are not determined by {} and {} together (a singular fit)",
+                        match pair.baseline {
+                            Baseline::X => "x",
+                            Baseline::Z => "z",
+                        },
+                        flight.source.display(),
+                        ground.source.display()
+                    ))
+                })?;
+            let scores = Scores::run(
+                &setup.layout,
+                pair,
+                &sg,
+                &logs,
+                &forms(&f, &setup.layout, &comps, &weights),
+                f.model.len(),
+                CORRELATION_BLOCKS,
+            );
+            rows_now[b] = rows_of(&f);
+            fits.push(f);
+            last_scores.push(scores);
+        }
+        if pass < 2 {
+            for (b, pair) in setup.pairs.iter().enumerate() {
+                residual_weights(&last_scores[b], &components_of(pair.baseline), &mut weights);
+            }
+        }
+        if cancel.is_cancelled() {
+            return Err(SolveError::Cancelled);
+        }
+    }
+    progress.step("the static coefficients from both logs", 4, 3);
+    // Uncertainties: the time-block sandwich of the final fit.
+    let mut covs = Vec::new();
+    for (b, f) in fits.iter().enumerate() {
+        let h_inv = f.normal.inverse().ok_or_else(|| {
+            SolveError::Unsolvable("the joint fit's normal matrix is singular".into())
+        })?;
+        let scores = &last_scores[b].scores;
+        let groups = scores.ncols().div_ceil(COVARIANCE_BLOCKS);
+        let grouped = DMatrix::from_fn(scores.nrows(), groups, |r, g| {
+            (g * COVARIANCE_BLOCKS..((g + 1) * COVARIANCE_BLOCKS).min(scores.ncols()))
+                .map(|c| scores[(r, c)])
+                .sum()
+        });
+        let cov =
+            covariance_of_scores(&h_inv, &grouped, &f.priors.n).unwrap_or_else(|| h_inv.clone());
+        covs.push(cov);
+    }
+    // The coefficients, the report, and the check that both logs agree.
+    let mut entries: Vec<ComponentCoefficients> = Vec::new();
+    let mut components = Vec::new();
+    let mut heads: Vec<HeadTerms> = (0..4)
+        .map(|head| HeadTerms {
+            head,
+            scale_per_c: [0.0; 3],
+            scale_per_c_sigma: [0.0; 3],
+            offset_nt_per_c: [0.0; 3],
+            offset_nt_per_c_sigma: [0.0; 3],
+        })
+        .collect();
+    let mut worst_change: Option<(Component, f64, f64)> = None;
+    for (b, pair) in setup.pairs.iter().enumerate() {
+        let f = &fits[b];
+        let cov = &covs[b];
+        let comps = components_of(pair.baseline);
+        let var_of = |g: &[(usize, f64)]| {
+            let mut v = 0.0;
+            for &(i, gi) in g {
+                for &(j, gj) in g {
+                    v += gi * gj * cov[(i, j)];
+                }
+            }
+            sd(v)
+        };
+        for (u, c) in comps.iter().enumerate() {
+            let t = terms(f, pair, u);
+            let p = f.model.named(u);
+            let sc = &last_scores[b];
+            let rms = |log: usize| {
+                (sc.rows[log] > 0)
+                    .then(|| (sc.sum_sq[log][u] / sc.rows[log] as f64).sqrt() / pair.baseline_m)
+            };
+            let (change_nt_m, change_sigma) = if with_ground {
+                let one = |log: usize| {
+                    row_from_one_log(&grams[b], &setup.layout, f, u, log, weights[log][c.index()])
+                };
+                match (one(0), one(1)) {
+                    (Some((rf, cf)), Some((rg, cg))) => {
+                        let d = nalgebra::Vector3::from(rg) - nalgebra::Vector3::from(rf);
+                        let field = nalgebra::Vector3::from(pair.shift_m).norm();
+                        let chi = (cf + cg)
+                            .try_inverse()
+                            .map(|inv| (d.transpose() * inv * d)[(0, 0)].max(0.0).sqrt());
+                        let moved = d.norm() * field / pair.baseline_m;
+                        (Some(moved), chi)
+                    }
+                    _ => (None, None),
+                }
+            } else {
+                (None, None)
+            };
+            let noise = s1.report.components[c.index()].noise_nt_m;
+            if let (Some(moved), Some(chi)) = (change_nt_m, change_sigma)
+                && chi > settings.max_change_sigma
+                && moved > settings.max_change_noise * noise
+                && worst_change.is_none_or(|(_, m, _)| moved > m)
+            {
+                worst_change = Some((*c, moved, chi));
+            }
+            components.push(ComponentReport {
+                component: *c,
+                order: f.model.orders[u],
+                heldout_flight_nt_m: heldout_out[c.index()].0.clone(),
+                heldout_ground_nt_m: heldout_out[c.index()].1.clone(),
+                flight_rms_nt_m: rms(0).unwrap_or(f64::NAN),
+                ground_rms_nt_m: rms(1),
+                m_static: t.row,
+                m_static_sigma: [0, 1, 2].map(|a| sd(cov[(p.row + a, p.row + a)])),
+                change_nt_m,
+                change_sigma,
+            });
+            let (n, m) = pair.pair;
+            let axis = c.field_axis();
+            let thermal = thermal_terms(f, pair);
+            if let (Some([k_n, k_on, k_m, k_om]), Some(tp)) = (thermal, f.model.thermal())
+                && u == 0
+            {
+                for a in 0..3 {
+                    heads[n].scale_per_c[a] = k_n[a];
+                    heads[n].scale_per_c_sigma[a] = sd(cov[(tp.k_n + a, tp.k_n + a)]);
+                    heads[n].offset_nt_per_c[a] = k_on[a];
+                    heads[n].offset_nt_per_c_sigma[a] =
+                        var_of(&[(tp.k_on + a, 1.0), (tp.k_n + a, -pair.shift_n[a])]);
+                    heads[m].scale_per_c[a] = k_m[a];
+                    heads[m].scale_per_c_sigma[a] = sd(cov[(tp.k_m + a, tp.k_m + a)]);
+                    heads[m].offset_nt_per_c[a] = k_om[a];
+                    heads[m].offset_nt_per_c_sigma[a] = var_of(&om_unshift(&f.model, pair, a));
+                }
+            }
+            let n_row = Row {
+                static_per_c: thermal.map(|[k_n, ..]| {
+                    let mut v = [0.0; 3];
+                    v[axis] = -k_n[axis];
+                    v
+                }),
+                offset_nt_per_c: thermal.map(|[_, k_on, ..]| -k_on[axis]),
+                ..Row::unit(axis)
+            };
+            let m_row = Row {
+                static_per_c: thermal.map(|[_, _, k_m, _]| [0, 1, 2].map(|a| -t.row[a] * k_m[a])),
+                offset_nt_per_c: thermal.map(|[_, _, _, k_om]| -k_om[axis]),
+                ..Row::new(t.row, t.derivs.clone())
+            };
+            entries.push(ComponentCoefficients {
+                pair: [n, m],
+                field_axis: c.field_axis_name().to_string(),
+                baseline_m: pair.baseline_m,
+                n: n_row,
+                m: m_row,
+                offset_nt: -t.c0,
+                scale: 1.0,
+            });
+        }
+    }
+    if let Some((c, moved, chi)) = worst_change {
+        let f_field = nalgebra::Vector3::from(setup.pairs[0].shift_m).norm();
+        let cause = if temperature {
+            format!(
+                "beyond what the heads' temperatures explain (the heads were at {} in the flight and {} on the ground, the temperature terms within their datasheet priors); if the instrument was taken apart or mounted on another jig between them, fly the calibration again with it as it flies",
+                range_words(flight_range),
+                range_words(ground_range)
+            )
+        } else {
+            "; a temperature difference does this, and these logs carry no head temperatures: log the heads' temperatures (SPEC.md section 2) or calibrate at the survey's temperature".to_string()
+        };
+        return Err(SolveError::Unsolvable(format!(
+            "the instrument changed between the flight and the ground: the static coefficients of {c} moved by {moved:.1} nT/m (at the flight's {f_field:.0} nT) between {} and {}, {chi:.0} times their uncertainty{}{cause}",
+            flight.source.display(),
+            ground.source.display(),
+            if temperature { ", " } else { "" }
+        )));
+    }
+    // Entries in component order.
+    let mut ordered: Vec<ComponentCoefficients> = Vec::with_capacity(6);
+    for c in Component::ALL {
+        let i = components
+            .iter()
+            .position(|r: &ComponentReport| r.component == c)
+            .expect("every component fitted");
+        ordered.push(entries[i].clone());
+    }
+    components.sort_by_key(|r| r.component);
+    let calibrated = [flight_range, ground_range].into_iter().flatten().fold(
+        None,
+        |acc: Option<(f64, f64)>, (lo, hi)| match acc {
+            None => Some((lo, hi)),
+            Some((a, b)) => Some((a.min(lo), b.max(hi))),
+        },
+    );
+    let temperature_report = (temperature).then(|| TemperatureReport {
+        reference_c,
+        calibrated_c: calibrated.map_or([reference_c; 2], |(a, b)| [a, b]),
+        flight_c: flight_range.map_or([f64::NAN; 2], |(a, b)| [a, b]),
+        ground_c: ground_range.map(|(a, b)| [a, b]),
+        core_lag_s: lags,
+        core_lag_from_data: lag_from_data,
+        ground_core_start: ground_start,
+        heads,
+    });
+    let mut coefficients = stage1.clone();
+    coefficients.components =
+        coefficients::Components::from_array(ordered.try_into().expect("six components"));
+    coefficients.temperature = temperature_report.as_ref().map(|t| TemperatureRange {
+        reference_c: t.reference_c,
+        calibrated_c: t.calibrated_c,
+    });
+    coefficients.version = coefficients.version_of_content();
+    progress.step("the static coefficients from both logs", 4, 4);
+    Ok(Joint {
+        coefficients,
+        report: Report {
+            source: if with_ground {
+                Source::FlightAndGround
+            } else {
+                Source::Flight
+            },
+            flight_rows: setup.flight.used.len(),
+            ground_rows: setup.ground.as_ref().map_or(0, |g| g.used.len()),
+            components,
+            temperature: temperature_report,
+            warnings,
+        },
+        core_flight,
+        core_ground,
+    })
+}
+
+/// The `x` of the least `y`, refined by a parabola through it and its neighbours (unevenly
+/// spaced, `x` increasing).
+fn best_of(x: &[f64], y: &[f64]) -> f64 {
+    let best = (0..y.len())
+        .min_by(|&a, &b| y[a].total_cmp(&y[b]))
+        .expect("candidates");
+    if best == 0 || best + 1 >= y.len() || !y.iter().all(|v| v.is_finite()) {
+        return x[best];
+    }
+    let (x0, x1, x2) = (x[best - 1], x[best], x[best + 1]);
+    let d1 = (y[best] - y[best - 1]) / (x1 - x0);
+    let d2 = (y[best + 1] - y[best]) / (x2 - x1);
+    let curvature = (d2 - d1) / (x2 - x0);
+    if curvature > 0.0 {
+        (0.5 * (x0 + x1) - d1 / (2.0 * curvature)).clamp(x0, x2)
+    } else {
+        x1
+    }
+}
+
+/// The static rows and offsets the ground rotation alone gives at its own temperature, the
+/// derivative rows and orders kept from `stage1` (a fit made on a flight at another
+/// temperature): what the recording's check needs, so that a guide does not take the heads'
+/// warming since the flight for a rotation that is not enough; with the cores' temperatures
+/// they refer to. `None` when the ground does not determine them (no usable attitude, a
+/// singular fit).
+pub fn ground_rows_only(
+    ground: &Log,
+    stage1: &CoefficientFile,
+    frame: GroundFrame,
+) -> Option<(CoefficientFile, Option<Vec<[f64; 4]>>)> {
+    let settings = Settings::default();
+    // The heads warm while the operator turns the instrument: their temperature terms too,
+    // within the datasheet's priors (what one log can say of them).
+    let core = crate::solve::temperature::estimate(
+        ground,
+        [crate::solve::temperature::TYPICAL_LAG_S; 4],
+        crate::solve::temperature::TYPICAL_START,
+    );
+    let sg = SavitzkyGolay::new(
+        stage1.derivative.window,
+        stage1.derivative.polyorder,
+        stage1.sample_rate_hz,
+    )
+    .ok()?;
+    let orders: [usize; 6] =
+        std::array::from_fn(|i| stage1.components.get(Component::ALL[i]).m.derivatives.len());
+    let layout = Layout {
+        h: orders.iter().copied().max().unwrap_or(0),
+    };
+    let rows = LogRows::new(
+        Which::Ground,
+        ground,
+        sg.half(),
+        &|_| true,
+        core.as_deref(),
+        20.0,
+        &|i| attitude_at(ground, i, frame.ahrs_lag_s),
+    );
+    let first = rows.used.first()?.i;
+    let reference_c = match &core {
+        Some(c) => {
+            let (s, n) = rows.used.iter().fold((0.0, 0usize), |(s, n), u| {
+                (s + c[u.i].iter().sum::<f64>(), n + 4)
+            });
+            (s / n.max(1) as f64 * 10.0).round() / 10.0
+        }
+        None => 0.0,
+    };
+    let baselines = stage1.baselines();
+    let mut out = stage1.clone();
+    for (v, b) in BASELINES.iter().enumerate() {
+        let comps = components_of(*b);
+        let (n, m) = comps[0].pair();
+        let pair = Pair {
+            baseline: *b,
+            pair: (n, m),
+            baseline_m: baselines.of(comps[0]),
+            shift_n: ground.b_nt[first][n],
+            shift_m: ground.b_nt[first][m],
+            reference_c,
+            frame_map: frame.maps[v],
+        };
+        let model = Model {
+            orders: std::array::from_fn(|u| orders[3 * v + u]),
+            temperature: core.is_some(),
+            ground: true,
+            flight: false,
+            rows: std::array::from_fn(|u| stage1.components.get(comps[u]).m.static_row),
+        };
+        let grams = Grams::accumulate(&layout, &pair, &sg, &[&rows]);
+        let mut normal = Normal::new(model.len());
+        for fold in 0..2 {
+            for u in 0..3 {
+                normal.add(&Quadratic::of(&grams.s[1][fold], &layout, &model, u), 1.0);
+            }
+        }
+        for prior in priors(&model, &pair, &settings) {
+            normal.add_prior(&prior);
+        }
+        let x = normal.solve()?;
+        let fitted = Fitted {
+            model: model.clone(),
+            x,
+            normal: normal.clone(),
+            priors: Normal::new(0),
+        };
+        let thermal = thermal_terms(&fitted, &pair);
+        for (u, c) in comps.iter().enumerate() {
+            let p = model.named(u);
+            let x = &fitted.x;
+            let row = [0, 1, 2].map(|a| x[p.row + a]);
+            let delta = p.delta.map_or(0.0, |d| x[d]);
+            let c0 =
+                delta + pair.shift_n[u] - (0..3).map(|a| row[a] * pair.shift_m[a]).sum::<f64>();
+            let axis = c.field_axis();
+            let e = out.components.get_mut(*c);
+            e.m = Row {
+                static_per_c: thermal.map(|[_, _, k_m, _]| [0, 1, 2].map(|a| -row[a] * k_m[a])),
+                offset_nt_per_c: thermal.map(|[_, _, _, k_om]| -k_om[axis]),
+                ..Row::new(
+                    row,
+                    (0..model.orders[u])
+                        .map(|j| [0, 1, 2].map(|a| x[p.derivs + 3 * j + a]))
+                        .collect(),
+                )
+            };
+            e.n = Row {
+                static_per_c: thermal.map(|[k_n, ..]| {
+                    let mut s = [0.0; 3];
+                    s[axis] = -k_n[axis];
+                    s
+                }),
+                offset_nt_per_c: thermal.map(|[_, k_on, ..]| -k_on[axis]),
+                ..Row::unit(axis)
+            };
+            e.offset_nt = -c0;
+        }
+    }
+    out.temperature = core.as_ref().map(|_| {
+        let range = ground
+            .temperature
+            .as_ref()
+            .and_then(|t| t.range_c(None))
+            .unwrap_or((reference_c, reference_c));
+        TemperatureRange {
+            reference_c,
+            calibrated_c: [range.0, range.1],
+        }
+    });
+    out.version = out.version_of_content();
+    Some((out, core))
+}
+
+/// A temperature range in words.
+fn range_words(r: Option<(f64, f64)>) -> String {
+    match r {
+        Some((a, b)) => format!("{a:.1} to {b:.1} degrees C"),
+        None => "no recorded temperature".to_string(),
+    }
+}

@@ -1,0 +1,408 @@
+//! The rows of the joint fit: which samples of each log it uses, and for one baseline the
+//! vector `z` of every quantity a row's model is a linear combination of ([`Layout`]); the
+//! fit only ever needs the sums `z z^T` per log and held-out fold ([`Grams`]), and once, for
+//! the uncertainties, the residuals' sums per second ([`Scores`]).
+
+use nalgebra::{DMatrix, Matrix3};
+
+use crate::coefficients::savgol::SavitzkyGolay;
+use crate::geometry::{Baseline, Fluxgates};
+use crate::log::Log;
+use crate::solve::ground::mixing::traceless_basis;
+use crate::solve::statistics::BLOCK_S;
+
+/// Which log a row comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Which {
+    /// The high-altitude flight: the true gradient is zero.
+    Flight = 0,
+    /// The ground rotation: the site's gradient, one tensor of the level frame.
+    Ground = 1,
+}
+
+/// Where each quantity sits in a row's vector `z` (one baseline, fluxgate n the reference, m
+/// the other). Readings are shifted by a reference sample, for precision in the sums.
+#[derive(Debug, Clone, Copy)]
+pub struct Layout {
+    /// Highest derivative order.
+    pub h: usize,
+}
+
+impl Layout {
+    /// `T_m[a]`.
+    pub fn tm(&self, a: usize) -> usize {
+        a
+    }
+    /// `D^j T_m[a]`, j = 1..=h.
+    pub fn deriv(&self, j: usize, a: usize) -> usize {
+        3 * j + a
+    }
+    /// The constant.
+    pub fn one(&self) -> usize {
+        3 + 3 * self.h
+    }
+    /// 1 on the ground, 0 in the flight: the ground's own offset change.
+    pub fn ground(&self) -> usize {
+        self.one() + 1
+    }
+    /// `tau_n`, the reference head's core temperature from the reference.
+    pub fn tau_n(&self) -> usize {
+        self.one() + 2
+    }
+    /// `tau_m`.
+    pub fn tau_m(&self) -> usize {
+        self.one() + 3
+    }
+    /// `T_n[u] tau_n`.
+    pub fn tn_tau(&self, u: usize) -> usize {
+        self.one() + 4 + u
+    }
+    /// `T_m[a] tau_m`.
+    pub fn tm_tau(&self, a: usize) -> usize {
+        self.one() + 7 + a
+    }
+    /// The site's gradient basis tensor `k` seen by component `u` (ground rows).
+    pub fn target(&self, u: usize, k: usize) -> usize {
+        self.one() + 10 + 5 * u + k
+    }
+    /// The row's left side, `T_n[u]`.
+    pub fn y(&self, u: usize) -> usize {
+        self.one() + 25 + u
+    }
+    pub fn len(&self) -> usize {
+        self.one() + 28
+    }
+    /// The entries that are zero in every flight row (the ground's own).
+    fn ground_only(&self, i: usize) -> bool {
+        i == self.ground() || (self.target(0, 0)..self.y(0)).contains(&i)
+    }
+}
+
+/// One used sample.
+#[derive(Debug, Clone)]
+pub struct Used {
+    /// Index in the log.
+    pub i: usize,
+    /// Its segment, and its place in it.
+    pub segment: std::ops::Range<usize>,
+    pub k: usize,
+    /// Held-out fold (interleaved time blocks), and its one-second block.
+    pub fold: usize,
+    pub block: usize,
+}
+
+/// The used samples of one log and what their rows need beyond the readings.
+pub struct LogRows<'a> {
+    pub which: Which,
+    pub log: &'a Log,
+    pub used: Vec<Used>,
+    /// Each head's core temperature at every sample of the log, when the fit uses them.
+    pub core_c: Option<&'a [[f64; 4]]>,
+    /// Ground rows: the attitude at each used sample (`nav_from_body`), lag corrected.
+    pub attitude: Vec<Matrix3<f64>>,
+    /// One-second blocks the used samples fall into.
+    pub blocks: usize,
+}
+
+impl<'a> LogRows<'a> {
+    /// The samples of `log` that `keep` keeps, at least the filter's half-window from a
+    /// segment's end, with finite readings and (when `core_c` is given) a temperature for
+    /// every head; `attitude(i)` gives a ground row's attitude (`None`: not used).
+    pub fn new(
+        which: Which,
+        log: &'a Log,
+        half: usize,
+        keep: &dyn Fn(usize) -> bool,
+        core_c: Option<&'a [[f64; 4]]>,
+        fold_block_s: f64,
+        attitude: &dyn Fn(usize) -> Option<Matrix3<f64>>,
+    ) -> LogRows<'a> {
+        let t_first = log.t_s.first().copied().unwrap_or(0.0);
+        let mut used = Vec::new();
+        let mut att = Vec::new();
+        let (mut blocks, mut last_block) = (0usize, None);
+        for seg in &log.segments {
+            if seg.len() <= 2 * half {
+                continue;
+            }
+            for k in half..seg.len() - half {
+                let i = seg.start + k;
+                if !keep(i) {
+                    continue;
+                }
+                if core_c.is_some_and(|c| c[i].iter().any(|v| !v.is_finite())) {
+                    continue;
+                }
+                let r = match which {
+                    Which::Flight => None,
+                    Which::Ground => match attitude(i) {
+                        Some(r) => Some(r),
+                        None => continue,
+                    },
+                };
+                let t = log.t_s[i] - t_first;
+                let fold = ((t / fold_block_s).floor() as i64).rem_euclid(2) as usize;
+                let b = (t / BLOCK_S).floor() as i64;
+                if last_block != Some(b) {
+                    blocks += 1;
+                    last_block = Some(b);
+                }
+                used.push(Used {
+                    i,
+                    segment: seg.clone(),
+                    k,
+                    fold,
+                    block: blocks - 1,
+                });
+                if let Some(r) = r {
+                    att.push(r);
+                }
+            }
+        }
+        LogRows {
+            which,
+            log,
+            used,
+            core_c,
+            attitude: att,
+            blocks,
+        }
+    }
+
+    /// Every `stride`-th used sample (for a quick search).
+    pub fn thinned(&self, stride: usize) -> LogRows<'a> {
+        let keep: Vec<usize> = (0..self.used.len()).step_by(stride.max(1)).collect();
+        LogRows {
+            which: self.which,
+            log: self.log,
+            used: keep.iter().map(|&j| self.used[j].clone()).collect(),
+            core_c: self.core_c,
+            attitude: if self.attitude.is_empty() {
+                Vec::new()
+            } else {
+                keep.iter().map(|&j| self.attitude[j]).collect()
+            },
+            blocks: self.blocks,
+        }
+    }
+}
+
+/// What a baseline's rows are made with.
+pub struct Pair {
+    pub baseline: Baseline,
+    /// `(n, m)`.
+    pub pair: (usize, usize),
+    pub baseline_m: f64,
+    /// The readings rows are shifted by: `T_n` and `T_m` of a reference sample.
+    pub shift_n: [f64; 3],
+    pub shift_m: [f64; 3],
+    /// The temperature the terms refer to, degrees C.
+    pub reference_c: f64,
+    /// Ground rows: the map of the true column into stage 1's components (`M_v^-1`).
+    pub frame_map: Matrix3<f64>,
+}
+
+impl Pair {
+    /// The column of the body tensor this baseline measures (x: 0, z: 2).
+    fn column(&self) -> usize {
+        match self.baseline {
+            Baseline::X => 0,
+            Baseline::Z => 2,
+        }
+    }
+
+    /// The row vector of used sample `j` of `rows` into `z` (of length `layout.len()`).
+    pub fn fill(
+        &self,
+        layout: &Layout,
+        sg: &SavitzkyGolay,
+        rows: &LogRows,
+        j: usize,
+        basis: &[Matrix3<f64>; 5],
+        z: &mut [f64],
+    ) {
+        let u = &rows.used[j];
+        let samples: &[Fluxgates] = &rows.log.b_nt[u.segment.clone()];
+        let b = &samples[u.k];
+        let (n, m) = self.pair;
+        z.fill(0.0);
+        for a in 0..3 {
+            z[layout.tm(a)] = b[m][a] - self.shift_m[a];
+        }
+        for jj in 1..=layout.h {
+            let d = sg.derivative(samples, m, jj, u.k);
+            for a in 0..3 {
+                z[layout.deriv(jj, a)] = d[a];
+            }
+        }
+        z[layout.one()] = 1.0;
+        if let Some(core) = rows.core_c {
+            let tau_n = core[u.i][n] - self.reference_c;
+            let tau_m = core[u.i][m] - self.reference_c;
+            z[layout.tau_n()] = tau_n;
+            z[layout.tau_m()] = tau_m;
+            for a in 0..3 {
+                z[layout.tn_tau(a)] = (b[n][a] - self.shift_n[a]) * tau_n;
+                z[layout.tm_tau(a)] = (b[m][a] - self.shift_m[a]) * tau_m;
+            }
+        }
+        if rows.which == Which::Ground {
+            z[layout.ground()] = 1.0;
+            let r = &rows.attitude[j];
+            let col = self.column();
+            for (k, e) in basis.iter().enumerate() {
+                let body = r.transpose() * e * r;
+                let t = self.frame_map * body.column(col);
+                for uu in 0..3 {
+                    z[layout.target(uu, k)] = self.baseline_m * t[uu];
+                }
+            }
+        }
+        for a in 0..3 {
+            z[layout.y(a)] = b[n][a] - self.shift_n[a];
+        }
+    }
+}
+
+/// The sums `z z^T` of one baseline per log and fold: `s[log][fold]`.
+pub struct Grams {
+    pub s: [[DMatrix<f64>; 2]; 2],
+    pub counts: [[usize; 2]; 2],
+}
+
+impl Grams {
+    /// Sums over the rows of both logs.
+    pub fn accumulate(
+        layout: &Layout,
+        baseline: &Pair,
+        sg: &SavitzkyGolay,
+        logs: &[&LogRows],
+    ) -> Grams {
+        let len = layout.len();
+        let basis = traceless_basis();
+        let mut s = [
+            [vec![0.0; len * len], vec![0.0; len * len]],
+            [vec![0.0; len * len], vec![0.0; len * len]],
+        ];
+        let mut counts = [[0usize; 2]; 2];
+        let mut z = vec![0.0; len];
+        for rows in logs {
+            let w = rows.which as usize;
+            // The entries that can be non-zero in this log's rows.
+            let live: Vec<usize> = (0..len)
+                .filter(|&i| rows.which == Which::Ground || !layout.ground_only(i))
+                .filter(|&i| {
+                    rows.core_c.is_some() || !(layout.tau_n()..layout.target(0, 0)).contains(&i)
+                })
+                .collect();
+            for j in 0..rows.used.len() {
+                baseline.fill(layout, sg, rows, j, &basis, &mut z);
+                let f = rows.used[j].fold;
+                let g = &mut s[w][f];
+                for (x, &r) in live.iter().enumerate() {
+                    let zr = z[r];
+                    if zr == 0.0 {
+                        continue;
+                    }
+                    let row = &mut g[r * len..(r + 1) * len];
+                    for &c in &live[x..] {
+                        row[c] += zr * z[c];
+                    }
+                }
+                counts[w][f] += 1;
+            }
+        }
+        let s = s.map(|log| {
+            log.map(|v| {
+                let mut m = DMatrix::from_row_slice(len, len, &v);
+                m.fill_lower_triangle_with_upper_triangle();
+                m
+            })
+        });
+        Grams { s, counts }
+    }
+}
+
+/// A residual's linear form over `z`, and the parameters' columns of `z` (for the scores).
+pub struct ResidualForm {
+    /// `r = c . z`.
+    pub c: Vec<f64>,
+    /// Per parameter of the fit, the combination of `z` that multiplies it in this
+    /// component's rows.
+    pub columns: Vec<Vec<(usize, f64)>>,
+    /// The row weight.
+    pub weight: [f64; 2],
+}
+
+/// The residuals' sums per one-second block, for the time-block covariance, and their sums of
+/// squares per log.
+pub struct Scores {
+    /// Per block (flight blocks first, then the ground's): the score vector.
+    pub scores: DMatrix<f64>,
+    /// Per log and component: sum of squared residuals, the number of rows, and the sum over
+    /// groups of blocks of the squared group sums (for the residuals' correlation).
+    pub sum_sq: [[f64; 3]; 2],
+    pub rows: [usize; 2],
+    pub block_sq: [[f64; 3]; 2],
+}
+
+impl Scores {
+    /// One pass over the rows with each component's residual form.
+    pub fn run(
+        layout: &Layout,
+        baseline: &Pair,
+        sg: &SavitzkyGolay,
+        logs: &[&LogRows],
+        forms: &[ResidualForm; 3],
+        params: usize,
+        group: usize,
+    ) -> Scores {
+        let basis = traceless_basis();
+        let total_blocks: usize = logs.iter().map(|r| r.blocks).sum();
+        let mut scores = DMatrix::zeros(params, total_blocks.max(1));
+        let mut sum_sq = [[0.0; 3]; 2];
+        let mut block_sq = [[0.0; 3]; 2];
+        let mut rows_n = [0usize; 2];
+        let mut z = vec![0.0; layout.len()];
+        let mut offset = 0;
+        for rows in logs {
+            let w = rows.which as usize;
+            let mut current = usize::MAX;
+            let mut block_sum = [0.0; 3];
+            for j in 0..rows.used.len() {
+                baseline.fill(layout, sg, rows, j, &basis, &mut z);
+                let b = rows.used[j].block;
+                if b / group.max(1) != current {
+                    for u in 0..3 {
+                        block_sq[w][u] += block_sum[u] * block_sum[u];
+                    }
+                    block_sum = [0.0; 3];
+                    current = b / group.max(1);
+                }
+                for (u, form) in forms.iter().enumerate() {
+                    let r: f64 = form.c.iter().zip(&z).map(|(c, v)| c * v).sum();
+                    sum_sq[w][u] += r * r;
+                    block_sum[u] += r;
+                    let wr = form.weight[w] * r;
+                    let mut col = scores.column_mut(offset + b);
+                    for (p, c) in form.columns.iter().enumerate() {
+                        if !c.is_empty() {
+                            col[p] += wr * c.iter().map(|&(i, w)| w * z[i]).sum::<f64>();
+                        }
+                    }
+                }
+                rows_n[w] += 1;
+            }
+            for u in 0..3 {
+                block_sq[w][u] += block_sum[u] * block_sum[u];
+            }
+            offset += rows.blocks;
+        }
+        Scores {
+            scores,
+            sum_sq,
+            rows: rows_n,
+            block_sq,
+        }
+    }
+}

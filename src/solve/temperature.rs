@@ -1,0 +1,192 @@
+//! The heads' cores, as the fits see them: a fluxgate's reading follows the temperature of its
+//! core, which lags the head's sensor (on its housing) by minutes, so the sensor's readings are
+//! passed through a first-order lag of time constant `lag_s`. At a log's start the core is
+//! `sensor - f lag rate`: with `f = 1` where a ramp going on for long would have left it, with
+//! `f = 0` where one that only began would; the joint fit chooses the lag and, for a ground
+//! rotation (which starts as the heads begin to warm), `f` ([`super::joint`]); stage 1 takes
+//! typical values.
+//!
+//! Before that the readings are smoothed without delay (a local straight line): the four
+//! heads' mean over half a minute, each head's departure from it over five minutes. A sensor's
+//! noise is not in the fluxgates' readings; left in, the difference between two heads'
+//! readings, times a 50,000 nT field, would look like information on how a pair's terms split
+//! between its heads, which the logs do not have. Real differences between heads move slowly
+//! (the sun on one side, a head warming faster), and a straight line follows a steady ramp
+//! without lag.
+
+use crate::log::Log;
+use crate::log::temperature::HEADS;
+
+/// Seconds of sensor readings the start's rate is fitted over.
+const START_RATE_S: f64 = 120.0;
+/// The windows of the smoothing, s: the heads' mean, and each head's departure from it.
+const MEAN_WINDOW_S: f64 = 31.0;
+const DEPARTURE_WINDOW_S: f64 = 31.0;
+
+/// The value at `t` of the straight line fitted to the finite points of `series` within
+/// `window / 2` of it (their mean when the line is not determined); NaN without any.
+fn local_line(series: &[(f64, f64)], t: f64, window: f64) -> f64 {
+    let lo = series.partition_point(|p| p.0 < t - window / 2.0);
+    let hi = series.partition_point(|p| p.0 <= t + window / 2.0);
+    let (mut n, mut st, mut sv, mut stt, mut stv) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for &(ti, v) in &series[lo..hi] {
+        if v.is_finite() {
+            let d = ti - t;
+            n += 1.0;
+            st += d;
+            sv += v;
+            stt += d * d;
+            stv += d * v;
+        }
+    }
+    if n == 0.0 {
+        return f64::NAN;
+    }
+    let var = stt - st * st / n;
+    if n < 3.0 || var <= 1e-9 {
+        return sv / n;
+    }
+    let slope = (stv - st * sv / n) / var;
+    sv / n - slope * st / n
+}
+
+/// The housekeeping records smoothed: the heads' mean over [`MEAN_WINDOW_S`], each head's
+/// departure from it over [`DEPARTURE_WINDOW_S`]; a head without a reading in a record keeps
+/// none there.
+pub fn smoothed(records: &[(f64, [f64; HEADS])]) -> Vec<(f64, [f64; HEADS])> {
+    let mean: Vec<(f64, f64)> = records
+        .iter()
+        .map(|(t, r)| {
+            let (s, n) = r
+                .iter()
+                .filter(|v| v.is_finite())
+                .fold((0.0, 0), |(s, n), v| (s + v, n + 1));
+            (*t, if n == HEADS { s / n as f64 } else { f64::NAN })
+        })
+        .collect();
+    let departure: [Vec<(f64, f64)>; HEADS] = std::array::from_fn(|h| {
+        records
+            .iter()
+            .zip(&mean)
+            .map(|((t, r), (_, m))| (*t, r[h] - m))
+            .collect()
+    });
+    // A head missing from a record leaves the mean undefined there: the head's own series
+    // then gives its value.
+    let own: [Vec<(f64, f64)>; HEADS] =
+        std::array::from_fn(|h| records.iter().map(|(t, r)| (*t, r[h])).collect());
+    records
+        .iter()
+        .map(|(t, r)| {
+            let m = local_line(&mean, *t, MEAN_WINDOW_S);
+            let v = std::array::from_fn(|h| {
+                if !r[h].is_finite() {
+                    return f64::NAN;
+                }
+                let d = local_line(&departure[h], *t, DEPARTURE_WINDOW_S);
+                if m.is_finite() && d.is_finite() {
+                    m + d
+                } else {
+                    local_line(&own[h], *t, MEAN_WINDOW_S)
+                }
+            });
+            (*t, v)
+        })
+        .collect()
+}
+
+/// The lag stage 1 takes (the joint fit then chooses one from the data), s.
+pub const TYPICAL_LAG_S: f64 = 120.0;
+/// How far behind its steady ramp's place a core starts, as stage 1 takes it.
+pub const TYPICAL_START: f64 = 0.5;
+
+/// Each head's core temperature at every sample of `log` for core lags `lag_s` (per head; NaN
+/// where the sensor has no reading), starting `start` of a steady ramp's lag behind; `None`
+/// when the log has no temperature.
+pub fn estimate(log: &Log, lag_s: [f64; HEADS], start: f64) -> Option<Vec<[f64; HEADS]>> {
+    let t = log.temperature.as_ref()?;
+    let sensor = &crate::log::HeadTemperatures::new(smoothed(&t.records), &log.t_s).at_sample;
+    let mut out = vec![[f64::NAN; HEADS]; sensor.len()];
+    for head in 0..HEADS {
+        let lag_s = lag_s[head];
+        let Some(first) = (0..sensor.len()).find(|&i| sensor[i][head].is_finite()) else {
+            continue;
+        };
+        // The sensor's rate over its first readings: a least-squares line.
+        let t0 = log.t_s[first];
+        let (mut n, mut st, mut sv, mut stt, mut stv) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for (t, s) in log.t_s[first..].iter().zip(&sensor[first..]) {
+            let dt = t - t0;
+            if dt > START_RATE_S {
+                break;
+            }
+            let v = s[head];
+            if v.is_finite() {
+                n += 1.0;
+                st += dt;
+                sv += v;
+                stt += dt * dt;
+                stv += dt * v;
+            }
+        }
+        let var = stt - st * st / n;
+        let (rate, at_start) = if n >= 3.0 && var > 0.0 {
+            let rate = (stv - st * sv / n) / var;
+            (rate, sv / n - rate * st / n)
+        } else {
+            (0.0, sensor[first][head])
+        };
+        let mut core = at_start - start * lag_s * rate;
+        let mut last_t = t0;
+        for i in first..sensor.len() {
+            let v = sensor[i][head];
+            let ti = log.t_s[i];
+            if v.is_finite() {
+                core = if lag_s > 0.0 {
+                    v + (core - v) * (-(ti - last_t).max(0.0) / lag_s).exp()
+                } else {
+                    v
+                };
+                out[i][head] = core;
+            }
+            last_t = ti;
+        }
+    }
+    Some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::log::HeadTemperatures;
+
+    #[test]
+    fn a_ramp_is_followed_at_lag_times_rate_behind() {
+        // A sensor warming 1 degree a minute for ten minutes.
+        let t_s: Vec<f64> = (0..24_000).map(|k| k as f64 / 40.0).collect();
+        let records: Vec<(f64, [f64; 4])> = (0..600)
+            .map(|s| (s as f64, [20.0 + s as f64 / 60.0; 4]))
+            .collect();
+        let log = Log {
+            temperature: Some(HeadTemperatures::new(records, &t_s)),
+            t_s,
+            ..Log::default()
+        };
+        let core = estimate(&log, [120.0; 4], 1.0).unwrap();
+        for i in [0, 8_000, 20_000] {
+            let sensor = log.temperature.as_ref().unwrap().at_sample[i][2];
+            assert!(
+                (sensor - core[i][2] - 2.0).abs() < 0.02,
+                "{i}: sensor {sensor} core {}",
+                core[i][2]
+            );
+        }
+        let same = estimate(&log, [0.0; 4], 1.0).unwrap();
+        let sensor = log.temperature.as_ref().unwrap().at_sample[100][1];
+        assert!(
+            (same[100][1] - sensor).abs() < 1e-9,
+            "{} {sensor}",
+            same[100][1]
+        );
+    }
+}
