@@ -124,6 +124,9 @@ impl View {
             st.junk_bytes,
             st.unknown_types
         );
+        if let Some(t) = v.temperature_words() {
+            let _ = writeln!(s, "{t}");
+        }
         let [x, z] = v.coverage.fractions();
         let _ = writeln!(
             s,
@@ -193,7 +196,10 @@ impl View {
             v.ct_now()
                 .map(|c| format!(" ct={c:.2}"))
                 .unwrap_or_default(),
-        )
+        ) + &v
+            .temperature_words()
+            .map(|t| format!(" | {t}"))
+            .unwrap_or_default()
     }
 
     /// Takes one event of the reader; says so on a plain line when the link drops.
@@ -282,11 +288,12 @@ pub fn record(o: &RecordOptions) -> Result<()> {
     }
     let [x, z] = view.session.coverage.fractions();
     println!(
-        "\nrecorded {} samples ({:.1} s) to {}{}; coverage x {:.0} %, z {:.0} %; {}; link: {} CRC errors, {} gaps ({} samples missing)",
+        "\nrecorded {} samples ({:.1} s) to {}{}{}; coverage x {:.0} %, z {:.0} %; {}; link: {} CRC errors, {} gaps ({} samples missing)",
         summary.samples,
         summary.duration_s,
         summary.path.display(),
         summary.gaps_words(),
+        summary.temperature_words(),
         100.0 * x,
         100.0 * z,
         view.verdict(),

@@ -14,20 +14,21 @@ use crate::sim;
 use crate::solve::ground::GroundModel;
 use crate::solve::{self, Calibration, stage1};
 
-fn parse_range(text: &str) -> Result<(f64, f64)> {
+/// `A:B` with `A < B`, for `option` (in `unit`).
+fn parse_range(text: &str, option: &str, unit: &str) -> Result<(f64, f64)> {
     let (a, b) = text
         .split_once(':')
-        .with_context(|| format!("--flight-time {text:?}: expected START:END in seconds"))?;
+        .with_context(|| format!("{option} {text:?}: expected LOW:HIGH in {unit}"))?;
     let parse = |s: &str| -> Result<f64> {
         s.trim()
             .parse::<f64>()
             .ok()
             .filter(|v| v.is_finite())
-            .with_context(|| format!("--flight-time {text:?}: {s:?} is not a number of seconds"))
+            .with_context(|| format!("{option} {text:?}: {s:?} is not a number of {unit}"))
     };
     let (a, b) = (parse(a)?, parse(b)?);
     if b <= a {
-        bail!("--flight-time {text:?}: END must be after START");
+        bail!("{option} {text:?}: the second number must be above the first");
     }
     Ok((a, b))
 }
@@ -40,7 +41,7 @@ fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
     s1.max_order = usize::from(args.max_order);
     s1.selection = match (&args.flight_time, args.min_alt_m) {
         (Some(range), _) => {
-            let (a, b) = parse_range(range)?;
+            let (a, b) = parse_range(range, "--flight-time", "seconds")?;
             stage1::Selection::TimeRange(a, b)
         }
         (None, Some(h)) => stage1::Selection::MinAltitude(h),
@@ -53,6 +54,10 @@ fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
         settings.stage1.core_lag_s = lag;
     }
     settings.joint.use_temperature = !args.no_temperature;
+    if let Some(text) = &args.survey_temp_c {
+        let (a, b) = parse_range(text, "--survey-temp-c", "degrees C")?;
+        settings.joint.survey_c = Some([a, b]);
+    }
     settings.stage1.use_temperature = !args.no_temperature;
     settings.stage2.max_p_uncertainty = args.max_p_uncertainty;
     settings.stage2.fluxgate_scale_sd = args.fluxgate_scale_sd;
@@ -219,13 +224,13 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
 /// temperature terms from both logs, then the scale factors.
 pub fn report(cal: &Calibration, flight: &Path, ground: &Path) -> String {
     let mut out = stage1_table(&cal.stage1, flight);
-    out += &joint_report(&cal.joint);
+    out += &joint_report(&cal.joint, cal.survey_c);
     stage2_report(cal, ground, out)
 }
 
 /// The joint fit's part: where the static coefficients come from, the orders both logs chose,
 /// the logs' agreement, and the heads' temperature terms.
-fn joint_report(j: &solve::joint::Report) -> String {
+fn joint_report(j: &solve::joint::Report, survey_c: Option<[f64; 2]>) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
@@ -254,6 +259,11 @@ fn joint_report(j: &solve::joint::Report) -> String {
     }
     if let Some(t) = &j.temperature {
         let [lo, hi] = t.calibrated_c;
+        let _ = writeln!(
+            out,
+            "Temperature coverage: {}",
+            solve::joint::coverage_words(t.calibrated_c, survey_c)
+        );
         let _ = writeln!(
             out,
             "Temperature: terms at {:.1} degrees C, calibrated {lo:.1} to {hi:.1} (flight {:.1} to {:.1}{}), cores {:.0} s behind their sensors ({})",

@@ -128,6 +128,15 @@ pub struct BatchArgs {
     /// logs].
     #[arg(long, requires = "batch", value_name = "S", value_parser = lag_s)]
     pub core_lag_s: Option<f64>,
+    /// The heads' temperatures the survey expects, degrees C, LO:HI: the report says how much
+    /// of it the calibration covers.
+    #[arg(
+        long,
+        requires = "batch",
+        value_name = "LO:HI",
+        allow_hyphen_values = true
+    )]
+    pub survey_temp_c: Option<String>,
     /// Fit no temperature terms even when the logs have the heads' temperatures (a version 1
     /// file).
     #[arg(long, requires = "batch")]

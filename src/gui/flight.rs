@@ -382,6 +382,17 @@ fn summary_ui(ui: &mut egui::Ui, data: &FlightData, duration: f64) {
             String::new()
         }
     ));
+    match &log.temperature {
+        Some(t) => {
+            ui.label(format!("Temperature: {}", t.words()));
+        }
+        None => {
+            ui.colored_label(
+                ui.visuals().warn_fg_color,
+                "No head temperatures in this log: the calibration cannot follow the fluxgates' temperature (a warmer ground rotation then looks like an instrument that changed).",
+            );
+        }
+    }
     for w in &log.warnings {
         ui.colored_label(ui.visuals().warn_fg_color, format!("Warning: {w}"));
     }

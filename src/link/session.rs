@@ -355,6 +355,36 @@ impl Session {
         (samples > 0.0 && seconds > 0.0).then(|| samples / seconds)
     }
 
+    /// The heads' temperatures in words, when the instrument sends them: each head's last
+    /// reading and, while recording, how far the heads moved since the recording began (a
+    /// reading older than the SPEC's 5 s is said to be old).
+    pub fn temperature_words(&self) -> Option<String> {
+        let (now, at) = self.temperature_c?;
+        let shown = |v: f64| {
+            if v.is_finite() {
+                format!("{v:.2}")
+            } else {
+                "-".to_string()
+            }
+        };
+        let mut s = format!(
+            "heads {} degrees C",
+            now.iter().map(|v| shown(*v)).collect::<Vec<_>>().join(" ")
+        );
+        let age = at.elapsed().as_secs_f64();
+        if age > crate::log::temperature::MAX_GAP_S {
+            s += &format!(" ({age:.0} s ago: no reading since)");
+        }
+        if let Some(start) = self.recording_temperature_c {
+            let moved = (0..4)
+                .map(|h| now[h] - start[h])
+                .filter(|d| d.is_finite())
+                .fold(0.0f64, |m, d| if d.abs() > m.abs() { d } else { m });
+            s += &format!(", moved up to {moved:+.2} since the recording began");
+        }
+        Some(s)
+    }
+
     /// C_T of the last sample, nT/m.
     pub fn ct_now(&self) -> Option<f64> {
         self.live.as_ref().and_then(|l| l.now)

@@ -82,6 +82,30 @@ impl HeadTemperatures {
         })
     }
 
+    /// The heads' temperatures over the log in words: where each started and ended, and the
+    /// range all covered.
+    pub fn words(&self) -> String {
+        let s = self.summary(None);
+        let list = |f: &dyn Fn(&HeadSummary) -> f64| {
+            s.iter()
+                .map(|h| {
+                    h.as_ref()
+                        .map_or("-".to_string(), |h| format!("{:.1}", f(h)))
+                })
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let range = self
+            .range_c(None)
+            .map(|(lo, hi)| format!(" ({lo:.1} to {hi:.1} over the log)"))
+            .unwrap_or_default();
+        format!(
+            "heads 0-3 from {} to {} degrees C{range}",
+            list(&|h| h.first_c),
+            list(&|h| h.last_c)
+        )
+    }
+
     /// The lowest and highest temperature of any head over the samples `keep` selects.
     pub fn range_c(&self, keep: Option<&dyn Fn(usize) -> bool>) -> Option<(f64, f64)> {
         self.summary(keep)

@@ -127,6 +127,7 @@ pub fn html(file: &CoefficientFile, figures: &Figures) -> String {
     summary(&mut out, file, q, inputs, serial);
     stage1_section(&mut out, q, inputs, figures);
     flight_section(&mut out, q, figures);
+    temperature_section(&mut out, q, inputs);
     stage2_section(&mut out, q);
     ground_section(&mut out, q, figures);
     if let Some(v) = q.get("validation") {
@@ -425,6 +426,93 @@ fn matrix_table(out: &mut String, name: &str, m: &Value, sd: &Value) {
         out.push_str("</tr>");
     }
     out.push_str("</tbody></table>\n");
+}
+
+/// The static coefficients from both logs and the heads' temperature terms.
+fn temperature_section(out: &mut String, q: &Value, inputs: &Value) {
+    let j = at(q, "/joint");
+    if j.is_null() {
+        return;
+    }
+    let source = match text(at(j, "/source"), "") {
+        "flight-and-ground" => "the flight and the ground rotation together",
+        "flight" => "the flight alone (the ground log has no usable attitude)",
+        _ => "–",
+    };
+    let _ = write!(
+        out,
+        r#"<section id="temperature"><h2>Static coefficients and temperature</h2>
+<p>The static coefficients come from {} ({} flight and {} ground samples); each component's derivative order is chosen on both logs' held-out residual.</p>
+<div class="wrap"><table id="joint"><thead><tr><th>Component</th><th>Order</th><th>Flight residual, nT/m</th><th>Ground residual, nT/m</th><th>Ground alone vs flight, nT/m (sigma)</th></tr></thead><tbody>
+"#,
+        esc(source),
+        num(at(j, "/flight_rows"), 0),
+        num(at(j, "/ground_rows"), 0)
+    );
+    for c in array(at(j, "/components")) {
+        let _ = writeln!(
+            out,
+            "<tr><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{} ({})</td></tr>",
+            esc(text(at(c, "/component"), "g?")),
+            num(at(c, "/order"), 0),
+            num(at(c, "/flight_rms_nt_m"), 3),
+            num(at(c, "/ground_rms_nt_m"), 3),
+            num(at(c, "/change_nt_m"), 2),
+            num(at(c, "/change_sigma"), 1)
+        );
+    }
+    out.push_str("</tbody></table></div>\n");
+    let t = at(j, "/temperature");
+    if t.is_null() {
+        out.push_str("<p>No temperature terms: the logs carry no head temperatures, so the coefficients hold at the calibration's temperature only (a version 1 file).</p></section>\n");
+        return;
+    }
+    let pair = |v: &Value| match (at(v, "/0").as_f64(), at(v, "/1").as_f64()) {
+        (Some(a), Some(b)) => Some([a, b]),
+        _ => None,
+    };
+    let calibrated = pair(at(t, "/calibrated_C")).unwrap_or([f64::NAN; 2]);
+    let survey = pair(at(inputs, "/settings/joint/survey_c"));
+    let _ = writeln!(
+        out,
+        "<p>Terms at {} °C; {}. Flight {} to {} °C, ground {} to {} °C; the heads' cores {} s behind their sensors ({}).</p>",
+        num(at(t, "/reference_C"), 1),
+        esc(&crate::solve::joint::coverage_words(calibrated, survey)),
+        num(at(t, "/flight_C/0"), 1),
+        num(at(t, "/flight_C/1"), 1),
+        num(at(t, "/ground_C/0"), 1),
+        num(at(t, "/ground_C/1"), 1),
+        num(at(t, "/core_lag_s/0"), 0),
+        if at(t, "/core_lag_from_data").as_bool() == Some(true) {
+            "from the logs"
+        } else {
+            "as set"
+        }
+    );
+    out.push_str(r#"<div class="wrap"><table id="heads"><thead><tr><th>Head</th><th>Scale x, y, z, ppm/°C</th><th>Offset x, y, z, nT/°C</th></tr></thead><tbody>
+"#);
+    for h in array(at(t, "/heads")) {
+        let cell = |key: &str, factor: f64, decimals: usize| {
+            (0..3)
+                .map(|a| {
+                    format!(
+                        "{} ± {}",
+                        num_times(at(h, &format!("/{key}/{a}")), factor, decimals),
+                        num_times(at(h, &format!("/{key}_sigma/{a}")), factor, decimals)
+                    )
+                })
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let _ = writeln!(
+            out,
+            "<tr><td>{}</td><td>{}</td><td>{}</td></tr>",
+            num(at(h, "/head"), 0),
+            esc(&cell("scale_per_C", 1e6, 1)),
+            esc(&cell("offset_nT_per_C", 1.0, 3))
+        );
+    }
+    out.push_str("</tbody></table></div></section>\n");
 }
 
 fn stage2_section(out: &mut String, q: &Value) {

@@ -50,6 +50,8 @@ pub struct Calibration {
     pub full_tensor: Option<ground::mixing::MixingFit>,
     /// The static coefficients and temperature terms from both logs.
     pub joint: joint::Report,
+    /// The heads' temperatures the survey expects, as set.
+    pub survey_c: Option<[f64; 2]>,
     pub warnings: Vec<String>,
 }
 
@@ -254,6 +256,7 @@ pub fn calibrate(
         stage2: s2.report,
         full_tensor: full,
         joint: j.report,
+        survey_c: settings.joint.survey_c,
         warnings,
     })
 }

@@ -452,6 +452,14 @@ fn link_status(ui: &mut egui::Ui, s: &mut Session) {
             ui.label("Samples");
             ui.label(s.stats.samples.to_string());
             ui.end_row();
+            if let Some(t) = s.temperature_words() {
+                ui.label("Heads");
+                value(
+                    ui,
+                    RichText::new(t.trim_start_matches("heads ").to_string()),
+                );
+                ui.end_row();
+            }
             ui.label("Errors");
             value(
                 ui,

@@ -18,6 +18,7 @@ impl App {
         let cal = &r.cal;
         ui.heading(format!("Results ({} ground model)", cal.ground_model));
         summary_ui(ui, cal);
+        temperature_ui(ui, cal);
         tables_ui(ui, cal);
         offset_change_ui(ui, cal);
         warnings_ui(ui, cal);
@@ -69,6 +70,77 @@ impl App {
                 }
             });
     }
+}
+
+/// The heads' temperatures: the range the survey can trust, and each head's terms under
+/// Details.
+fn temperature_ui(ui: &mut egui::Ui, cal: &Calibration) {
+    let j = &cal.joint;
+    let Some(t) = &j.temperature else {
+        ui.colored_label(
+            ui.visuals().warn_fg_color,
+            "No temperature terms (version 1 file): the logs carry no head temperatures, so the coefficients hold at the calibration's temperature only.",
+        );
+        return;
+    };
+    ui.label(format!(
+        "Temperature: terms at {:.1} °C; {}.",
+        t.reference_c,
+        solve::joint::coverage_words(t.calibrated_c, cal.survey_c)
+    ));
+    egui::CollapsingHeader::new("Temperature terms per head (Details)")
+        .id_salt("temperature-terms")
+        .show(ui, |ui| {
+            ui.label(format!(
+                "Flight {:.1} to {:.1} °C{}; cores {:.0} s behind their sensors ({}).",
+                t.flight_c[0],
+                t.flight_c[1],
+                t.ground_c
+                    .map(|[a, b]| format!(", ground {a:.1} to {b:.1} °C"))
+                    .unwrap_or_default(),
+                t.core_lag_s[0],
+                if t.core_lag_from_data {
+                    "from the logs"
+                } else {
+                    "as set"
+                }
+            ));
+            egui::Grid::new("temperature-heads")
+                .striped(true)
+                .show(ui, |ui| {
+                    ui.label("head");
+                    ui.label("scale x, y, z (ppm/°C)");
+                    ui.label("offset x, y, z (nT/°C)");
+                    ui.end_row();
+                    for h in &t.heads {
+                        ui.label(h.head.to_string());
+                        ui.label(
+                            (0..3)
+                                .map(|a| {
+                                    format!(
+                                        "{:+.1} ± {:.1}",
+                                        1e6 * h.scale_per_c[a],
+                                        1e6 * h.scale_per_c_sigma[a]
+                                    )
+                                })
+                                .collect::<Vec<_>>()
+                                .join(", "),
+                        );
+                        ui.label(
+                            (0..3)
+                                .map(|a| {
+                                    format!(
+                                        "{:+.3} ± {:.3}",
+                                        h.offset_nt_per_c[a], h.offset_nt_per_c_sigma[a]
+                                    )
+                                })
+                                .collect::<Vec<_>>()
+                                .join(", "),
+                        );
+                        ui.end_row();
+                    }
+                });
+        });
 }
 
 /// What each stage used, the common scale's source and the corrected tensor's frame.

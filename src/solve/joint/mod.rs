@@ -54,6 +54,9 @@ pub struct Settings {
     pub use_ground: bool,
     /// Whether the heads' temperatures are used when both logs have them.
     pub use_temperature: bool,
+    /// The heads' temperatures the survey expects, degrees C (lowest, highest): what the
+    /// calibrated range is judged against.
+    pub survey_c: Option<[f64; 2]>,
     /// A static row the flight and the ground disagree on by more than this many sigma ...
     pub max_change_sigma: f64,
     /// ... and by more than this many times the component's noise (at the flight's field) is
@@ -69,6 +72,7 @@ impl Default for Settings {
             core_lag_s: None,
             use_ground: true,
             use_temperature: true,
+            survey_c: None,
             max_change_sigma: 8.0,
             max_change_noise: 10.0,
         }
@@ -1242,6 +1246,43 @@ pub fn ground_rows_only(
     });
     out.version = out.version_of_content();
     Some((out, core))
+}
+
+/// What the calibrated range of head temperatures means for the survey, in words: the range
+/// it can trust and, against the survey's expected range when given, how much of it that
+/// covers and what would widen it.
+pub fn coverage_words(calibrated_c: [f64; 2], survey_c: Option<[f64; 2]>) -> String {
+    let [lo, hi] = calibrated_c;
+    let mut s = format!(
+        "the survey can trust head temperatures of {lo:.1} to {hi:.1} degrees C (more than {} degrees beyond them the temperature terms are extrapolated)",
+        crate::coefficients::OUTSIDE_CALIBRATED_C
+    );
+    if let Some([a, b]) = survey_c {
+        let width = (b - a).max(1e-9);
+        let inside = (b.min(hi) - a.max(lo)).max(0.0);
+        let share = if b > a {
+            inside / width
+        } else if (lo..=hi).contains(&a) {
+            1.0
+        } else {
+            0.0
+        };
+        s += &format!(
+            "; the survey's expected {a:.1} to {b:.1} degrees C is {:.0} % inside",
+            100.0 * share
+        );
+        if a < lo {
+            s += &format!(
+                "; a ground rotation while the heads are still at {a:.0} degrees (early, or in the shade) would widen it downwards"
+            );
+        }
+        if b > hi {
+            s += &format!(
+                "; a rotation with the heads at {b:.0} degrees (in the sun) would widen it upwards"
+            );
+        }
+    }
+    s
 }
 
 /// A temperature range in words.
