@@ -9,6 +9,10 @@ use std::process::{Command, Output};
 use gradcal::coefficients::CoefficientFile;
 use gradcal::sim::Truth;
 
+#[path = "support/mcap.rs"]
+mod support_mcap;
+use support_mcap::{flux, timed_mcap};
+
 fn repo(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
 }
@@ -490,39 +494,6 @@ fn raw_mcap(dir: &Path, name: &str, messages: &[(&str, String)]) -> PathBuf {
         .map(|(k, (topic, body))| (1_000_000_000 + k as u64 * 25_000_000, *topic, body.clone()))
         .collect();
     timed_mcap(dir, name, &timed)
-}
-
-/// Writes an MCAP of `(log_time_ns, topic, body)` messages.
-fn timed_mcap(dir: &Path, name: &str, messages: &[(u64, &str, String)]) -> PathBuf {
-    let path = dir.join(name);
-    let mut w = mcap::Writer::new(std::io::BufWriter::new(
-        std::fs::File::create(&path).unwrap(),
-    ))
-    .unwrap();
-    let mut channels = std::collections::HashMap::new();
-    for (k, (t, topic, body)) in messages.iter().enumerate() {
-        let id = *channels.entry(*topic).or_insert_with(|| {
-            let schema = w.add_schema("x", "jsonschema", b"{}").unwrap();
-            w.add_channel(schema, topic, "json", &Default::default())
-                .unwrap()
-        });
-        let header = mcap::records::MessageHeader {
-            channel_id: id,
-            sequence: k as u32,
-            log_time: *t,
-            publish_time: *t,
-        };
-        w.write_to_known_channel(&header, body.as_bytes()).unwrap();
-    }
-    w.finish().unwrap();
-    path
-}
-
-fn flux(seq: usize, v: &str) -> (&'static str, String) {
-    (
-        "/gradiometer/fluxgates",
-        format!(r#"{{"seq": {seq}, "b_nT": [[{v},2,3],[4,5,6],[7,8,9],[10,11,12]]}}"#),
-    )
 }
 
 #[test]

@@ -1,0 +1,440 @@
+//! Temperature (SPEC.md sections 2-4, METHOD.md's last section): the heads' temperatures read,
+//! recorded and carried through; the coefficient file's version 2 fitted on instruments whose
+//! heads do what real ones do and the solver does not model (each head at its own temperature,
+//! changing between and within logs, a core that lags its sensor by minutes, curvature beyond
+//! the linear terms), judged against the simulator's truth; and without temperatures, a refusal
+//! that names the cause.
+
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
+
+use gradcal::coefficients::CoefficientFile;
+use gradcal::progress::{Cancel, Silent};
+use gradcal::sim::{self, Kind, validate};
+use gradcal::solve;
+
+#[path = "support/mcap.rs"]
+mod support_mcap;
+use support_mcap::{flux, timed_mcap};
+
+fn gradcal(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gradcal"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("the binary runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// The one `error:` line of a command that must fail, and no panic.
+fn one_error(o: &Output) -> String {
+    let err = stderr(o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    let errors: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
+    assert_eq!(errors.len(), 1, "one error line expected: {err}");
+    errors[0].to_string()
+}
+
+fn simulate(dir: &Path, kind: &str, seed: &str, out: &str, more: &[&str]) {
+    let mut args = vec!["simulate", kind, "--seed", seed, "--out", out];
+    args.extend_from_slice(more);
+    let o = gradcal(dir, &args);
+    assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+}
+
+#[test]
+fn without_head_temperatures_a_temperature_change_is_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // The usual day (a flight cooling at altitude) from an instrument without head sensors: the
+    // flight's own residual drifts with the heads, and the refusal says so.
+    simulate(d, "flight", "2", "f.mcap", &["--no-temperature-log"]);
+    simulate(d, "ground", "2", "g.mcap", &["--no-temperature-log"]);
+    let o = gradcal(
+        d,
+        &[
+            "--batch", "--flight", "f.mcap", "--ground", "g.mcap", "--out", "c.json",
+        ],
+    );
+    let e = one_error(&o);
+    for needle in ["slowly", "head temperatures", "SPEC.md section 2"] {
+        assert!(e.contains(needle), "{e:?} lacks {needle:?}");
+    }
+    // Each log at one temperature, the ground 25 degrees warmer than the flight: nothing drifts
+    // within a log, but the instrument the ground saw is not the flight's.
+    simulate(
+        d,
+        "flight",
+        "2",
+        "fi.mcap",
+        &[
+            "--no-temperature-log",
+            "--head-temp-c",
+            "0",
+            "--head-env-c",
+            "0",
+        ],
+    );
+    simulate(
+        d,
+        "ground",
+        "2",
+        "gi.mcap",
+        &[
+            "--no-temperature-log",
+            "--head-temp-c",
+            "25",
+            "--head-env-c",
+            "25",
+        ],
+    );
+    let o = gradcal(
+        d,
+        &[
+            "--batch", "--flight", "fi.mcap", "--ground", "gi.mcap", "--out", "c.json",
+        ],
+    );
+    let e = one_error(&o);
+    for needle in [
+        "instrument changed between the flight and the ground",
+        "a temperature difference does this",
+        "log the heads' temperatures",
+    ] {
+        assert!(e.contains(needle), "{e:?} lacks {needle:?}");
+    }
+    assert!(!d.join("c.json").exists(), "a refusal writes no file");
+}
+
+#[test]
+fn a_version_2_file_takes_the_surveys_head_temperatures_or_an_assumed_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let o = gradcal(d, &["--batch", "--out", "c.json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let file = CoefficientFile::read(&d.join("c.json")).unwrap();
+    let t = file
+        .temperature
+        .as_ref()
+        .expect("the fixtures give version 2");
+    assert_eq!(file.version, 2);
+    assert!(
+        t.calibrated_c[0] < 5.0 && t.calibrated_c[1] > 20.0,
+        "a cold flight and a warm ground: {:?}",
+        t.calibrated_c
+    );
+    // A survey from an instrument without head sensors: one error naming the way out.
+    simulate(
+        d,
+        "ground",
+        "1",
+        "s.mcap",
+        &["--survey-conditions", "--no-temperature-log"],
+    );
+    let apply = |more: &[&str]| {
+        let mut args = vec![
+            "apply", "--coeffs", "c.json", "--in", "s.mcap", "--out", "s.csv",
+        ];
+        args.extend_from_slice(more);
+        gradcal(d, &args)
+    };
+    let e = one_error(&apply(&[]));
+    for needle in ["version 2", "/gradiometer/temperature", "--assume-temp-c"] {
+        assert!(e.contains(needle), "{e:?} lacks {needle:?}");
+    }
+    assert!(!d.join("s.csv").exists(), "nothing written");
+    let e = one_error(&apply(&["--assume-temp-c", "900"]));
+    assert!(e.contains("--assume-temp-c must be a temperature"), "{e}");
+    let o = apply(&["--assume-temp-c", "11"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e = one_error(&gradcal(
+        d,
+        &[
+            "validate",
+            "--coeffs",
+            "c.json",
+            "--log",
+            "s.mcap",
+            "--truth",
+            "s.truth.json",
+        ],
+    ));
+    assert!(e.contains("--assume-temp-c"), "{e}");
+    // A survey far warmer than anything the calibration saw: applied, with a warning.
+    simulate(
+        d,
+        "ground",
+        "1",
+        "hot.mcap",
+        &[
+            "--survey-conditions",
+            "--head-temp-c",
+            "45",
+            "--head-env-c",
+            "45",
+        ],
+    );
+    let o = gradcal(
+        d,
+        &[
+            "apply", "--coeffs", "c.json", "--in", "hot.mcap", "--out", "hot.csv",
+        ],
+    );
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.lines()
+            .any(|l| l.starts_with("warning:") && l.contains("extrapolated")),
+        "{err}"
+    );
+}
+
+#[test]
+fn head_temperatures_are_read_per_head_and_a_bad_reading_is_none() {
+    let dir = tempfile::tempdir().unwrap();
+    let t0 = 1_000_000_000u64;
+    let mut messages: Vec<(u64, &str, String)> = (0..80)
+        .map(|k| {
+            let (topic, body) = flux(k, "1.5");
+            (t0 + k as u64 * 25_000_000, topic, body)
+        })
+        .collect();
+    let temp = "/gradiometer/temperature";
+    // Head 0 from 10 to 11 over a second; head 1 without a sensor; head 2's sensor broken
+    // (900 is no temperature); head 3 read once only.
+    messages.push((t0, temp, r#"{"temp_C": [10, null, 900, 12]}"#.into()));
+    messages.push((
+        t0 + 1_000_000_000,
+        temp,
+        r#"{"temp_C": [11, null, 900, null]}"#.into(),
+    ));
+    messages.sort_by_key(|m| m.0);
+    let path = timed_mcap(dir.path(), "t.mcap", &messages);
+    let log = gradcal::log::import(&path).unwrap();
+    let t = log.temperature.as_ref().expect("temperatures read");
+    assert_eq!(t.records.len(), 2);
+    assert_eq!(t.at_sample.len(), 80);
+    for (k, r) in t.at_sample.iter().enumerate() {
+        let expected = 10.0 + (k as f64 * 0.025).min(1.0);
+        assert!((r[0] - expected).abs() < 1e-9, "sample {k}: {r:?}");
+        assert!(r[1].is_nan() && r[2].is_nan(), "sample {k}: {r:?}");
+        assert_eq!(r[3], 12.0, "one reading holds within 5 s");
+    }
+    // A message that is not four temperatures is an error naming it.
+    messages.push((t0 + 2_000_000_000, temp, r#"{"temp_C": [1, 2, 3]}"#.into()));
+    let path = timed_mcap(dir.path(), "bad.mcap", &messages);
+    let e = gradcal::log::import(&path).unwrap_err().to_string();
+    assert!(e.contains("bad.mcap") && e.contains(temp), "{e}");
+
+    // What the simulator writes comes back as it was.
+    let (sim_log, _) = sim::simulate(&sim::Settings {
+        duration_s: 60.0,
+        ..sim::Settings::new(Kind::Ground, 4)
+    });
+    let path = dir.path().join("sim.mcap");
+    gradcal::log::mcap::write(&path, &sim_log, 8).unwrap();
+    let back = gradcal::log::import(&path).unwrap();
+    let (a, b) = (sim_log.temperature.unwrap(), back.temperature.unwrap());
+    assert_eq!(a.records.len(), b.records.len());
+    assert!(a.records.len() >= 59, "about one record a second");
+    for (x, y) in a.records.iter().zip(&b.records) {
+        assert!((x.0 - y.0).abs() < 1e-9);
+        assert_eq!(x.1, y.1);
+    }
+}
+
+#[test]
+fn the_recorder_keeps_the_heads_temperatures_the_instrument_sends() {
+    let dir = tempfile::tempdir().unwrap();
+    let exe = env!("CARGO_BIN_EXE_gradcal");
+    let mut emulate = Command::new(exe)
+        .args([
+            "emulate",
+            "--seed",
+            "3",
+            "--speed",
+            "4",
+            "--duration-s",
+            "30",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(emulate.stdout.take().unwrap()),
+        &mut line,
+    )
+    .unwrap();
+    let port = line.trim().to_string();
+    let out = dir.path().join("r.mcap");
+    let record = Command::new(exe)
+        .args([
+            "record",
+            "--port",
+            &port,
+            "--out",
+            out.to_str().unwrap(),
+            "--duration-s",
+            "4",
+        ])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let _ = emulate.kill();
+    let _ = emulate.wait();
+    let said = String::from_utf8_lossy(&record.stdout).into_owned() + &stderr(&record);
+    assert!(record.status.success(), "{said}");
+    assert!(
+        said.contains("heads "),
+        "the summary names the heads: {said}"
+    );
+    std::thread::sleep(Duration::from_millis(100));
+    let log = gradcal::log::import(&out).unwrap();
+    let t = log
+        .temperature
+        .as_ref()
+        .expect("the recording has temperatures");
+    // Four seconds at four times the instrument's speed: a record per instrument second.
+    assert!(t.records.len() >= 10, "{} records", t.records.len());
+    // Each record is what the instrument measured at that sample (the emulator plays the
+    // simulated ground log of the same seed from its start).
+    let (sim_log, _) = sim::simulate(&sim::Settings {
+        duration_s: 600.0,
+        ..sim::Settings::new(Kind::Ground, 3)
+    });
+    let sim_t = sim_log.temperature.unwrap();
+    let (r0, t0) = (log.t_s[0], sim_log.t_s[0]);
+    for (time, temps) in &t.records {
+        let k = ((time - r0) * 40.0).round() as usize;
+        assert!((sim_log.t_s[k] - t0 - (time - r0)).abs() < 1e-3);
+        for head in 0..4 {
+            let sent = sim_t.at_sample[k][head] as f32;
+            assert!(
+                (temps[head] - f64::from(sent)).abs() < 1e-4,
+                "at {time} s head {head}: {temps:?} vs {sent}"
+            );
+        }
+    }
+}
+
+/// A site the calibration never saw, as the survey sees it (in the bird, at the survey's
+/// temperature), with its truth.
+fn held_out_site(seed: u64) -> (gradcal::log::Log, sim::Truth) {
+    let mut site = sim::Settings::new(Kind::Ground, seed);
+    site.site = 100 + seed;
+    site.trajectory_seed = 200 + seed;
+    site.survey_conditions = true;
+    sim::simulate(&site)
+}
+
+/// Flight and ground rotation of instrument `seed` on the usual day, everything the simulator
+/// does switched on, solved; and a held-out site as the survey sees it.
+fn calibrate_usual_day(seed: u64) -> (solve::Calibration, sim::Truth, validate::Validation) {
+    let mut f = sim::Settings::new(Kind::Flight, seed);
+    f.duration_s = 900.0;
+    let g = sim::Settings::new(Kind::Ground, seed);
+    let (flight, flight_truth) = sim::simulate(&f);
+    let (ground, _) = sim::simulate(&g);
+    let cal = solve::calibrate(
+        &flight,
+        &ground,
+        &solve::Settings::default(),
+        &Silent,
+        &Cancel::default(),
+    )
+    .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+    let (held_out, truth) = held_out_site(seed);
+    let v = validate::validate(&cal.coefficients, &held_out, &truth, None).unwrap();
+    (cal, flight_truth, v)
+}
+
+#[test]
+fn temperature_terms_fitted_on_flight_and_ground_bring_the_survey_near_the_floor() {
+    let seeds = [1u64, 4];
+    let results: Vec<_> = std::thread::scope(|scope| {
+        let handles: Vec<_> = seeds
+            .iter()
+            .map(|&seed| scope.spawn(move || (seed, calibrate_usual_day(seed))))
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    let mut z = Vec::new();
+    for (seed, (cal, truth, v)) in &results {
+        let file = &cal.coefficients;
+        assert_eq!(file.version, 2, "seed {seed}");
+        let report = cal.joint.temperature.as_ref().expect("temperature terms");
+        let ratios: Vec<f64> = v.components.iter().map(|c| c.ratio_to_floor).collect();
+        println!(
+            "seed {seed}: site {ratios:.2?} of the floor; lags {:.0?} s (true {:.0?})",
+            report.core_lag_s,
+            truth
+                .thermal
+                .iter()
+                .map(|h| h.core_lag_s)
+                .collect::<Vec<_>>()
+        );
+        // Issue 18's target is 1.5 times the floor; the median is there, the worst component
+        // of an instrument not yet (the README's accuracy table has the figures).
+        let mut sorted = ratios.clone();
+        sorted.sort_by(f64::total_cmp);
+        assert!(
+            sorted[2] <= 2.0 && sorted[5] <= 6.0,
+            "seed {seed}: the survey stays within a few times the floor: {ratios:?}"
+        );
+        // The same static terms without the temperature terms: the heads' few degrees from the
+        // file's reference, and their cores lagging, are what the terms take out.
+        let mut stripped = file.clone();
+        stripped.version = 1;
+        stripped.temperature = None;
+        for c in gradcal::geometry::Component::ALL {
+            let e = stripped.components.get_mut(c);
+            for row in [&mut e.n, &mut e.m] {
+                row.static_per_c = None;
+                row.offset_nt_per_c = None;
+            }
+        }
+        let (held_out, site_truth) = held_out_site(*seed);
+        let without = validate::validate(&stripped, &held_out, &site_truth, None).unwrap();
+        let worst = |v: &validate::Validation| {
+            v.components
+                .iter()
+                .map(|c| c.ratio_to_floor)
+                .fold(0.0, f64::max)
+        };
+        println!(
+            "seed {seed}: without the terms {:.0} times the floor (reference {:.1} C)",
+            worst(&without),
+            report.reference_c
+        );
+        assert!(worst(&without) > 3.0 * worst(v), "seed {seed}");
+        // Each head's terms against the truth, linearised at the file's reference temperature.
+        for h in &report.heads {
+            let th = &truth.thermal[h.head];
+            let (a, b) = th.linear_at(
+                report.reference_c,
+                &truth.fluxgates[h.head].errors.offset_nt,
+            );
+            for axis in 0..3 {
+                z.push((h.scale_per_c[axis] - a[axis]) / h.scale_per_c_sigma[axis]);
+                z.push((h.offset_nt_per_c[axis] - b[axis]) / h.offset_nt_per_c_sigma[axis]);
+            }
+        }
+    }
+    let inside = z.iter().filter(|z| z.abs() <= 3.0).count();
+    let rms = (z.iter().map(|z| z * z).sum::<f64>() / z.len() as f64).sqrt();
+    println!(
+        "{inside} of {} head terms within 3 sigma, rms error / sigma {rms:.2}",
+        z.len()
+    );
+    assert!(
+        inside as f64 >= 0.85 * z.len() as f64,
+        "{inside} of {}: {z:.1?}",
+        z.len()
+    );
+}
