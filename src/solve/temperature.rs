@@ -2,9 +2,8 @@
 //! core, which lags the head's sensor (on its housing) by minutes, so the sensor's readings are
 //! passed through a first-order lag of time constant `lag_s`. At a log's start the core is
 //! `sensor - f lag rate`: with `f = 1` where a ramp going on for long would have left it, with
-//! `f = 0` where one that only began would; the joint fit chooses the lag and, for a ground
-//! rotation (which starts as the heads begin to warm), `f` ([`super::joint`]); stage 1 takes
-//! typical values.
+//! `f = 0` where one that only began would; the joint fit chooses the lag and each log's `f`
+//! ([`super::joint`]); stage 1 takes typical values.
 //!
 //! Before that the readings are smoothed without delay (a local straight line): the four
 //! heads' mean over half a minute, each head's departure from it over five minutes. A sensor's

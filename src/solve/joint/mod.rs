@@ -79,11 +79,31 @@ impl Default for Settings {
     }
 }
 
+/// What the heads' cores are estimated with: each head's lag and where each log's cores start.
+#[derive(Debug, Clone)]
+struct Cores {
+    lags: [f64; 4],
+    flight_start: f64,
+    ground_start: f64,
+}
+
+impl Cores {
+    fn start_mut(&mut self, ground: bool) -> &mut f64 {
+        if ground {
+            &mut self.ground_start
+        } else {
+            &mut self.flight_start
+        }
+    }
+}
+
 /// The core lags tried, s, before a parabola through the best three refines the choice.
-const LAG_CANDIDATES_S: [f64; 6] = [60.0, 90.0, 120.0, 150.0, 180.0, 240.0];
-/// Where a flight's cores start: the log begins on the ground, and its climb leaves the lag
-/// time to settle before the samples at altitude.
-const FLIGHT_START: f64 = 1.0;
+const LAG_CANDIDATES_S: [f64; 9] = [0.0, 30.0, 60.0, 90.0, 120.0, 150.0, 180.0, 240.0, 300.0];
+/// Where a log's cores start (`f` of [`crate::solve::temperature`]), tried before a parabola
+/// refines the choice: from a change that only began to one going on for long. A flight's
+/// climb leaves the lag some minutes to settle before the samples at altitude, not always
+/// enough; a ground rotation starts as the heads begin to warm.
+const START_CANDIDATES: [f64; 5] = [0.0, 0.25, 0.5, 0.75, 1.0];
 /// Every this many samples take part in the search for the lag.
 const SEARCH_STRIDE: usize = 8;
 /// The residuals' correlation is measured over blocks of this many seconds.
@@ -176,8 +196,9 @@ pub struct TemperatureReport {
     /// How long each head's core lags its sensor, s, and whether the data chose them.
     pub core_lag_s: [f64; 4],
     pub core_lag_from_data: bool,
-    /// Where the ground rotation's cores started: the fraction of a steady ramp's lag behind
-    /// their sensors.
+    /// Where the flight's and the ground rotation's cores started: the fraction of a steady
+    /// ramp's lag behind their sensors.
+    pub flight_core_start: f64,
     pub ground_core_start: f64,
     pub heads: Vec<HeadTerms>,
 }
@@ -689,14 +710,14 @@ pub fn solve(
         flight: true,
         rows: stage1_rows[b],
     };
-    // The cores' lags: chosen by the weighted residual of both logs, on a share of the
-    // samples: one for all heads on a grid, then each head's own.
-    let score = |lags: &[f64; 4], start: f64, baselines: &[usize]| -> Result<f64, SolveError> {
+    // How the cores are estimated is chosen by the weighted residual of both logs, on a share
+    // of the samples.
+    let score = |c: &Cores, baselines: &[usize]| -> Result<f64, SolveError> {
         if cancel.is_cancelled() {
             return Err(SolveError::Cancelled);
         }
-        let cf = core_temperatures(flight, *lags, FLIGHT_START);
-        let cg = core_temperatures(ground, *lags, start);
+        let cf = core_temperatures(flight, c.lags, c.flight_start);
+        let cg = core_temperatures(ground, c.lags, c.ground_start);
         let (fr, gr) = source.build(cf.as_deref(), cg.as_deref());
         let (fr, gr) = (
             fr.thinned(SEARCH_STRIDE),
@@ -723,32 +744,58 @@ pub fn solve(
         }
         Ok(total)
     };
-    // The lag on a grid, then where the ground's cores start, then the lag again.
-    let lag_search = |start: f64| -> Result<f64, SolveError> {
-        let mut rss = Vec::new();
-        for &lag in &LAG_CANDIDATES_S {
-            rss.push(score(&[lag; 4], start, &[0, 1])?);
-        }
-        Ok(best_of(&LAG_CANDIDATES_S, &rss))
+    // The lag on a grid, each with where each log's cores start best for it (a start trades
+    // with the lag: a core assumed to start further behind looks like a longer lag for
+    // minutes); then the best lag refined, and the starts again for it.
+    let typical = crate::solve::temperature::TYPICAL_START;
+    let mut cores = Cores {
+        lags: [settings
+            .core_lag_s
+            .unwrap_or(crate::solve::temperature::TYPICAL_LAG_S); 4],
+        flight_start: typical,
+        ground_start: typical,
     };
-    let (lags, ground_start, lag_from_data) = match (temperature, settings.core_lag_s) {
-        (false, _) => ([0.0; 4], 1.0, false),
-        (true, lag) => {
-            let first = match lag {
-                Some(l) => l,
-                None => lag_search(crate::solve::temperature::TYPICAL_START)?,
+    let lag_from_data = temperature && settings.core_lag_s.is_none();
+    if temperature {
+        let starts = |base: &Cores| -> Result<(Cores, f64), SolveError> {
+            let mut c = base.clone();
+            let mut best_rss = f64::INFINITY;
+            let logs: &[bool] = if frame.is_some() {
+                &[false, true]
+            } else {
+                &[false]
             };
-            // Where the ground's cores started is the transient's to absorb.
-            let start = crate::solve::temperature::TYPICAL_START;
-            ([first; 4], start, settings.core_lag_s.is_none())
+            for &ground_log in logs {
+                let mut rss = Vec::new();
+                for &v in &START_CANDIDATES {
+                    let mut trial = c.clone();
+                    *trial.start_mut(ground_log) = v;
+                    rss.push(score(&trial, &[0, 1])?);
+                }
+                *c.start_mut(ground_log) = best_of(&START_CANDIDATES, &rss);
+                best_rss = rss.iter().copied().fold(f64::INFINITY, f64::min);
+            }
+            Ok((c, best_rss))
+        };
+        if lag_from_data {
+            let mut rss = Vec::new();
+            for &lag in &LAG_CANDIDATES_S {
+                let trial = Cores {
+                    lags: [lag; 4],
+                    ..cores.clone()
+                };
+                rss.push(starts(&trial)?.1);
+            }
+            cores.lags = [best_of(&LAG_CANDIDATES_S, &rss); 4];
         }
-    };
+        cores = starts(&cores)?.0;
+    }
     progress.step("the static coefficients from both logs", 4, 1);
     let core_flight = temperature
-        .then(|| core_temperatures(flight, lags, FLIGHT_START))
+        .then(|| core_temperatures(flight, cores.lags, cores.flight_start))
         .flatten();
     let core_ground = temperature
-        .then(|| core_temperatures(ground, lags, ground_start))
+        .then(|| core_temperatures(ground, cores.lags, cores.ground_start))
         .flatten();
     let (flight_rows, ground_rows) = source.build(core_flight.as_deref(), core_ground.as_deref());
     let setup = Setup {
@@ -1061,9 +1108,10 @@ pub fn solve(
         calibrated_c: calibrated.map_or([reference_c; 2], |(a, b)| [a, b]),
         flight_c: flight_range.map_or([f64::NAN; 2], |(a, b)| [a, b]),
         ground_c: ground_range.map(|(a, b)| [a, b]),
-        core_lag_s: lags,
+        core_lag_s: cores.lags,
         core_lag_from_data: lag_from_data,
-        ground_core_start: ground_start,
+        flight_core_start: cores.flight_start,
+        ground_core_start: cores.ground_start,
         heads,
     });
     let mut coefficients = stage1.clone();
