@@ -438,3 +438,55 @@ fn temperature_terms_fitted_on_flight_and_ground_bring_the_survey_near_the_floor
         z.len()
     );
 }
+
+#[test]
+fn heads_whose_temperature_does_not_show_get_no_terms_fitted_to_the_noise() {
+    // The heads' temperatures logged and changing as usual, but fluxgates without any
+    // temperature coefficient: terms fitted anyway would carry the noise degrees away to the
+    // survey (seed 14 of the accuracy table: 2.0x the floor at the site instead of 1.2x).
+    let settings = |kind, seed| {
+        let mut s = sim::Settings::new(kind, seed);
+        let t = &mut s.real.thermal;
+        t.scale_ppm_per_c = 0.0;
+        t.offset_nt_per_c = 0.0;
+        t.scale_ppm_per_c2 = 0.0;
+        t.offset_nt_per_c2 = 0.0;
+        s
+    };
+    let seed = 14;
+    let (flight, _) = sim::simulate(&sim::Settings {
+        duration_s: 900.0,
+        ..settings(Kind::Flight, seed)
+    });
+    let (ground, _) = sim::simulate(&settings(Kind::Ground, seed));
+    assert!(flight.temperature.is_some() && ground.temperature.is_some());
+    let cal = solve::calibrate(
+        &flight,
+        &ground,
+        &solve::Settings::default(),
+        &Silent,
+        &Cancel::default(),
+    )
+    .unwrap();
+    let t = cal
+        .joint
+        .temperature
+        .as_ref()
+        .expect("a temperature report");
+    assert_eq!(t.terms_fitted, [false, false]);
+    assert_eq!(cal.coefficients.version, 2, "the logs carry temperatures");
+    for c in gradcal::geometry::Component::ALL {
+        let e = cal.coefficients.components.get(c);
+        assert_eq!(e.m.static_per_c, Some([0.0; 3]));
+        assert_eq!(e.m.offset_nt_per_c, Some(0.0));
+    }
+    let mut site = settings(Kind::Ground, seed);
+    site.site = 100 + seed;
+    site.trajectory_seed = 200 + seed;
+    site.survey_conditions = true;
+    let (held_out, truth) = sim::simulate(&site);
+    let v = validate::validate(&cal.coefficients, &held_out, &truth, None).unwrap();
+    let ratios: Vec<f64> = v.components.iter().map(|c| c.ratio_to_floor).collect();
+    println!("site {ratios:.2?} of the floor");
+    assert!(ratios.iter().all(|&r| r <= 1.3), "{ratios:?}");
+}

@@ -280,6 +280,15 @@ fn joint_report(j: &solve::joint::Report, survey_c: Option<[f64; 2]>) -> String 
                 "as set"
             }
         );
+        for (b, fitted) in t.terms_fitted.iter().enumerate() {
+            if !fitted {
+                let _ = writeln!(
+                    out,
+                    "  the {} baseline's heads: no temperature effect that both logs' held-out residual could see; terms zero, within their priors",
+                    ["x", "z"][b]
+                );
+            }
+        }
         for h in &t.heads {
             let scale: Vec<String> = (0..3)
                 .map(|a| {

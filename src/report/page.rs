@@ -489,6 +489,14 @@ fn temperature_section(out: &mut String, q: &Value, inputs: &Value) {
             "as set"
         }
     );
+    for (b, name) in ["x", "z"].iter().enumerate() {
+        if at(t, &format!("/terms_fitted/{b}")).as_bool() == Some(false) {
+            let _ = writeln!(
+                out,
+                "<p>The {name} baseline's heads showed no temperature effect that both logs' held-out residual could see: their terms are zero, within their priors.</p>"
+            );
+        }
+    }
     out.push_str(r#"<div class="wrap"><table id="heads"><thead><tr><th>Head</th><th>Scale x, y, z, ppm/°C</th><th>Offset x, y, z, nT/°C</th></tr></thead><tbody>
 "#);
     for h in array(at(t, "/heads")) {

@@ -18,9 +18,10 @@ use crate::log::temperature::HEADS;
 
 /// Seconds of sensor readings the start's rate is fitted over.
 const START_RATE_S: f64 = 120.0;
-/// The windows of the smoothing, s: the heads' mean, and each head's departure from it.
-const MEAN_WINDOW_S: f64 = 31.0;
-const DEPARTURE_WINDOW_S: f64 = 31.0;
+/// The window of the smoothing of the heads' mean, s.
+pub const MEAN_WINDOW_S: f64 = 31.0;
+/// The window of the smoothing of each head's departure from the heads' mean, s.
+pub const DEPARTURE_WINDOW_S: f64 = 31.0;
 
 /// The value at `t` of the straight line fitted to the finite points of `series` within
 /// `window / 2` of it (their mean when the line is not determined); NaN without any.

@@ -196,6 +196,10 @@ pub struct TemperatureReport {
     /// How long each head's core lags its sensor, s, and whether the data chose them.
     pub core_lag_s: [f64; 4],
     pub core_lag_from_data: bool,
+    /// Whether the x and the z baseline's heads got temperature terms: not where both logs'
+    /// held-out residual did not improve with them (their terms are then zero, with their
+    /// priors as sigmas).
+    pub terms_fitted: [bool; 2],
     /// Where the flight's and the ground rotation's cores started: the fraction of a steady
     /// ramp's lag behind their sensors.
     pub flight_core_start: f64,
@@ -828,6 +832,8 @@ pub fn solve(
     let mut heldout_out: Vec<(Vec<f64>, Vec<f64>)> = vec![(Vec::new(), Vec::new()); 6];
     let mut rows_now = stage1_rows;
     let mut last_scores: Vec<Scores> = Vec::new();
+    // Whether each baseline's temperature terms are fitted: chosen with the orders.
+    let mut terms_fitted = [temperature; 2];
     for pass in 0..3 {
         fits.clear();
         last_scores.clear();
@@ -835,6 +841,7 @@ pub fn solve(
             let comps = components_of(pair.baseline);
             let mut model = base_model(b, with_ground);
             model.rows = rows_now[b];
+            model.temperature = terms_fitted[b];
             if pass >= 1 {
                 // Each component's order on both logs' held-out residual, the others at the
                 // highest order.
@@ -897,6 +904,32 @@ pub fn solve(
                 for (u, c) in comps.iter().enumerate() {
                     if pass == 1 {
                         orders_out[c.index()] = model.orders[u];
+                    }
+                }
+                // The temperature terms, as a higher order is: only if both logs' held-out
+                // residual says they help. An instrument whose heads' temperature does not
+                // show in its readings would otherwise get terms fitted to the noise, which
+                // the survey, degrees away, pays for.
+                if pass == 1 && temperature {
+                    let gain = inputs.stage1_settings.order_gain;
+                    let total = |m: &Model| -> Option<f64> {
+                        let mut sum = 0.0;
+                        for (u, c) in comps.iter().enumerate() {
+                            let [f, g] =
+                                heldout(&grams[b], &setup.layout, pair, m, &weights, u, settings)?;
+                            sum += weights[0][c.index()] * f + weights[1][c.index()] * g;
+                        }
+                        Some(sum)
+                    };
+                    let without = Model {
+                        temperature: false,
+                        ..model.clone()
+                    };
+                    if let (Some(with), Some(plain)) = (total(&model), total(&without))
+                        && with >= plain * (1.0 - gain).powi(2)
+                    {
+                        terms_fitted[b] = false;
+                        model = without;
                     }
                 }
             }
@@ -1027,7 +1060,14 @@ pub fn solve(
             });
             let (n, m) = pair.pair;
             let axis = c.field_axis();
-            let thermal = thermal_terms(f, pair);
+            // A baseline whose terms were not fitted has them zero, within their priors.
+            let thermal = thermal_terms(f, pair).or_else(|| temperature.then_some([[0.0; 3]; 4]));
+            if temperature && !terms_fitted[b] && u == 0 {
+                for head in [n, m] {
+                    heads[head].scale_per_c_sigma = [settings.scale_per_c_sd; 3];
+                    heads[head].offset_nt_per_c_sigma = [settings.offset_nt_per_c_sd; 3];
+                }
+            }
             if let (Some([k_n, k_on, k_m, k_om]), Some(tp)) = (thermal, f.model.thermal())
                 && u == 0
             {
@@ -1110,6 +1150,7 @@ pub fn solve(
         ground_c: ground_range.map(|(a, b)| [a, b]),
         core_lag_s: cores.lags,
         core_lag_from_data: lag_from_data,
+        terms_fitted,
         flight_core_start: cores.flight_start,
         ground_core_start: cores.ground_start,
         heads,
