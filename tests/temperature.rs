@@ -108,6 +108,27 @@ fn without_head_temperatures_a_temperature_change_is_refused_by_name() {
         assert!(e.contains(needle), "{e:?} lacks {needle:?}");
     }
     assert!(!d.join("c.json").exists(), "a refusal writes no file");
+    // An instrument whose flight alone fits near its noise and whose change between the logs
+    // stays under the refusal's sigmas only because fitting both logs at once is so bad (the
+    // misfit inflates them): one set of coefficients leaves the flight at 12x its noise. It
+    // once got a file (27x the floor in the survey).
+    simulate(d, "flight", "16", "f16.mcap", &["--no-temperature-log"]);
+    simulate(d, "ground", "16", "g16.mcap", &["--no-temperature-log"]);
+    let o = gradcal(
+        d,
+        &[
+            "--batch", "--flight", "f16.mcap", "--ground", "g16.mcap", "--out", "c.json",
+        ],
+    );
+    let e = one_error(&o);
+    for needle in [
+        "instrument changed between the flight and the ground",
+        "one set of coefficients for both leaves the flight at",
+        "a temperature difference does this",
+    ] {
+        assert!(e.contains(needle), "{e:?} lacks {needle:?}");
+    }
+    assert!(!d.join("c.json").exists(), "a refusal writes no file");
 }
 
 #[test]

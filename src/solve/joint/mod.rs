@@ -143,6 +143,18 @@ pub enum Source {
     Flight,
 }
 
+/// The largest change of a component's static coefficients between the logs that is refused.
+#[derive(Clone, Copy)]
+struct Change {
+    component: Component,
+    /// How far the ground alone puts the row from the flight's, nT/m, and in sigmas.
+    moved: f64,
+    chi: f64,
+    /// Where the joint fit leaves the flight far above its noise: that residual, the flight's
+    /// alone, and the noise, nT/m.
+    misfit: Option<(f64, f64, f64)>,
+}
+
 /// One component's fit.
 #[derive(Debug, Clone, Serialize)]
 pub struct ComponentReport {
@@ -997,7 +1009,7 @@ pub fn solve(
             offset_nt_per_c_sigma: [0.0; 3],
         })
         .collect();
-    let mut worst_change: Option<(Component, f64, f64)> = None;
+    let mut worst_change: Option<Change> = None;
     for (b, pair) in setup.pairs.iter().enumerate() {
         let f = &fits[b];
         let cov = &covs[b];
@@ -1039,12 +1051,25 @@ pub fn solve(
                 (None, None)
             };
             let noise = s1.report.components[c.index()].noise_nt_m;
+            // A flight no longer near its noise once the ground must be fitted too: one set of
+            // coefficients does not describe both logs, and the misfit itself inflates the
+            // uncertainty the change is measured against.
+            let misfit = rms(0).filter(|&r| {
+                r > stage1::MEANINGFUL_RESIDUAL_NT_M
+                    && r > inputs.stage1_settings.max_residual_over_noise * noise
+            });
             if let (Some(moved), Some(chi)) = (change_nt_m, change_sigma)
-                && chi > settings.max_change_sigma
+                && (chi > settings.max_change_sigma || misfit.is_some())
                 && moved > settings.max_change_noise * noise
-                && worst_change.is_none_or(|(_, m, _)| moved > m)
+                && worst_change.is_none_or(|w| moved > w.moved)
             {
-                worst_change = Some((*c, moved, chi));
+                worst_change = Some(Change {
+                    component: *c,
+                    moved,
+                    chi,
+                    misfit: misfit
+                        .map(|r| (r, s1.report.components[c.index()].rms_after_nt_m, noise)),
+                });
             }
             components.push(ComponentReport {
                 component: *c,
@@ -1108,7 +1133,13 @@ pub fn solve(
             });
         }
     }
-    if let Some((c, moved, chi)) = worst_change {
+    if let Some(Change {
+        component: c,
+        moved,
+        chi,
+        misfit,
+    }) = worst_change
+    {
         let f_field = nalgebra::Vector3::from(setup.pairs[0].shift_m).norm();
         let cause = if temperature {
             format!(
@@ -1120,9 +1151,13 @@ pub fn solve(
             "; a temperature difference does this, and these logs carry no head temperatures: log the heads' temperatures (SPEC.md section 2) or calibrate at the survey's temperature".to_string()
         };
         return Err(SolveError::Unsolvable(format!(
-            "the instrument changed between the flight and the ground: the static coefficients of {c} moved by {moved:.1} nT/m (at the flight's {f_field:.0} nT) between {} and {}, {chi:.0} times their uncertainty{}{cause}",
+            "the instrument changed between the flight and the ground: the static coefficients of {c} moved by {moved:.1} nT/m (at the flight's {f_field:.0} nT) between {} and {}, {chi:.0} times their uncertainty{}{}{cause}",
             flight.source.display(),
             ground.source.display(),
+            misfit.map_or(String::new(), |(joint, alone, noise)| format!(
+                ", and one set of coefficients for both leaves the flight at {joint:.2} nT/m rms in {c} ({alone:.2} nT/m on the flight alone), {:.0} times its noise",
+                joint / noise.max(1e-12)
+            )),
             if temperature { ", " } else { "" }
         )));
     }

@@ -24,7 +24,7 @@ pub use settings::{Selection, Settings};
 
 /// A residual below this, nT/m, is never a reason to refuse (data with almost no noise, such
 /// as synthetic logs, have a tiny one).
-const MEANINGFUL_RESIDUAL_NT_M: f64 = 1.0;
+pub const MEANINGFUL_RESIDUAL_NT_M: f64 = 1.0;
 
 /// A flight whose altitude varies by less than this, m, is not a calibration flight (a climb to
 /// survey height is hundreds of metres); the automatic selection says so.
