@@ -182,6 +182,12 @@ pub(super) fn simulate(args: &SimulateArgs) -> Result<()> {
             1.0,
         ),
         (
+            "--core-lag-spread",
+            args.core_lag_spread,
+            &mut r.thermal.core_lag_spread,
+            1.0,
+        ),
+        (
             "--head-spread-c",
             args.head_spread_c,
             &mut r.thermal.head_spread_c,

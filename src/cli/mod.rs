@@ -351,6 +351,9 @@ pub struct SimulateArgs {
     /// How long each head's core lags its temperature sensor, s [default: 150].
     #[arg(long, value_name = "S")]
     pub core_lag_s: Option<f64>,
+    /// How much each head's core lag differs from the others', relative sd [default: 0.05].
+    #[arg(long, value_name = "FRACTION")]
+    pub core_lag_spread: Option<f64>,
     /// Each head's own departure from the instrument's temperature where it is mounted,
     /// degrees sd [default: 0.2] (it also changes by 0.1 from log to log, and by 0.4 in the
     /// sun on the ground).

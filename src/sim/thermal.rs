@@ -32,8 +32,10 @@ pub struct Thermal {
     pub scale_ppm_per_c2: f64,
     /// Quadratic offset term, nT per degree squared.
     pub offset_nt_per_c2: f64,
-    /// How long the core lags its head's sensor (first order), s; each head within 5 %.
+    /// How long the core lags its head's sensor (first order), s.
     pub core_lag_s: f64,
+    /// How much each head's lag differs from it (relative sd: heads of one make, mounted alike).
+    pub core_lag_spread: f64,
     /// Each head's own departure from the instrument's temperature where it is mounted (the
     /// same in every log), degrees sd.
     pub head_spread_c: f64,
@@ -59,6 +61,7 @@ impl Default for Thermal {
             scale_ppm_per_c2: 0.01,
             offset_nt_per_c2: 0.0005,
             core_lag_s: 150.0,
+            core_lag_spread: 0.05,
             head_spread_c: 0.2,
             log_spread_c: 0.1,
             sun_spread_c: 0.4,
@@ -78,6 +81,7 @@ impl Thermal {
             scale_ppm_per_c2: 0.0,
             offset_nt_per_c2: 0.0,
             core_lag_s: 0.0,
+            core_lag_spread: 0.0,
             head_spread_c: 0.0,
             log_spread_c: 0.0,
             sun_spread_c: 0.0,
@@ -153,7 +157,7 @@ pub fn draw(seed: u64, t: &Thermal) -> [HeadThermal; HEADS] {
         scale_per_c2: [0; 3].map(|_| 1e-6 * t.scale_ppm_per_c2 * normal(&mut rng)),
         offset_nt_per_c: [0; 3].map(|_| t.offset_nt_per_c * normal(&mut rng)),
         offset_nt_per_c2: [0; 3].map(|_| t.offset_nt_per_c2 * normal(&mut rng)),
-        core_lag_s: lag * (1.0 + 0.05 * normal(&mut rng)).max(0.5),
+        core_lag_s: lag * (1.0 + t.core_lag_spread * normal(&mut rng)).max(0.5),
         mounted_c: t.head_spread_c * normal(&mut rng),
     })
 }
