@@ -50,6 +50,10 @@ pub struct Settings {
     pub offset_nt_per_c_sd: f64,
     /// How long the heads' cores lag their sensors, s; `None`: chosen from the data.
     pub core_lag_s: Option<f64>,
+    /// How well a lag chosen from the data is known, s (sd): the logs determine it weakly (a
+    /// lagged exponential course is an exponential one with a larger swing, so the lag trades
+    /// with the temperature terms), and its uncertainty goes into every sigma of the fit.
+    pub core_lag_sd_s: f64,
     /// Whether the ground rotation's rows take part (they need its attitude).
     pub use_ground: bool,
     /// Whether the heads' temperatures are used when both logs have them.
@@ -70,6 +74,7 @@ impl Default for Settings {
             scale_per_c_sd: 15e-6,
             offset_nt_per_c_sd: 0.15,
             core_lag_s: None,
+            core_lag_sd_s: 30.0,
             use_ground: true,
             use_temperature: true,
             survey_c: None,
@@ -996,6 +1001,41 @@ pub fn solve(
         let cov =
             covariance_of_scores(&h_inv, &grouped, &f.priors.n).unwrap_or_else(|| h_inv.clone());
         covs.push(cov);
+    }
+    // The lag's own uncertainty, through the fit's change over +-1 sd of it (the starts kept).
+    if lag_from_data && settings.core_lag_sd_s > 0.0 {
+        let sd = settings.core_lag_sd_s;
+        let refit = |lag: f64| -> Option<Vec<DVector<f64>>> {
+            let lags = [lag; 4];
+            let cf = core_temperatures(flight, lags, cores.flight_start);
+            let cg = core_temperatures(ground, lags, cores.ground_start);
+            let (fr, gr) = source.build(cf.as_deref(), cg.as_deref());
+            let logs: Vec<&LogRows> = std::iter::once(&fr).chain(gr.as_ref()).collect();
+            (0..2)
+                .map(|b| {
+                    let pair = &setup.pairs[b];
+                    let g = Grams::accumulate(&setup.layout, pair, &sg, &logs);
+                    let f = &fits[b];
+                    fit(
+                        &g,
+                        &setup.layout,
+                        pair,
+                        &f.model,
+                        &weights,
+                        &[0, 1],
+                        settings,
+                    )
+                    .map(|f| f.x)
+                })
+                .collect()
+        };
+        let (lo, hi) = ((cores.lags[0] - sd).max(0.0), cores.lags[0] + sd);
+        if let (Some(a), Some(b)) = (refit(lo), refit(hi)) {
+            for (k, cov) in covs.iter_mut().enumerate() {
+                let d = (&b[k] - &a[k]) * (sd / (hi - lo));
+                *cov += &d * d.transpose();
+            }
+        }
     }
     // The coefficients, the report, and the check that both logs agree.
     let mut entries: Vec<ComponentCoefficients> = Vec::new();
