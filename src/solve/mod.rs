@@ -175,8 +175,8 @@ pub fn calibrate(
         core_c: j.core_flight.clone(),
     };
     let ground::Ground {
-        fitted: s2,
-        full,
+        fitted: mut s2,
+        mut full,
         warnings: mut model_warnings,
     } = ground::solve(
         ground,
@@ -205,6 +205,28 @@ pub fn calibrate(
             s2.report.offset_change.clone(),
         ),
     };
+    // The ground stage fits the offset change on the ground corrected at its cores'
+    // temperatures: how well the temperature terms predict the ground's offsets is part of
+    // its uncertainty.
+    let mut offset_change = offset_change;
+    for o in &mut offset_change {
+        if let Some(s) = j
+            .report
+            .components
+            .iter()
+            .find(|r| r.component == o.component)
+            .and_then(|r| r.ground_offset_sigma_nt_m)
+        {
+            o.sigma = o.sigma.hypot(s);
+        }
+    }
+    // One offset change in the file, wherever it shows.
+    if let Some(f) = full.as_mut() {
+        f.offset_change = offset_change.clone();
+    }
+    if full.is_none() {
+        s2.report.offset_change = offset_change.clone();
+    }
     if let Some(big) = offset_change
         .iter()
         .filter(|o| o.nt_m.abs() > LARGE_OFFSET_CHANGE_NT_M)

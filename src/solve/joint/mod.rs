@@ -180,6 +180,11 @@ pub struct ComponentReport {
     /// flight's field, and in sigma.
     pub change_nt_m: Option<f64>,
     pub change_sigma: Option<f64>,
+    /// The one-sigma of the ground's own offset change (the nuisance beside the temperature
+    /// terms), nT/m: how well the flight's offsets and the temperature terms (the core lag's
+    /// uncertainty included) predict the ground's, which the ground stage's offset change
+    /// carries too.
+    pub ground_offset_sigma_nt_m: Option<f64>,
 }
 
 /// One head's temperature terms, per axis, with their one-sigma.
@@ -1122,6 +1127,7 @@ pub fn solve(
                 m_static_sigma: [0, 1, 2].map(|a| sd(cov[(p.row + a, p.row + a)])),
                 change_nt_m,
                 change_sigma,
+                ground_offset_sigma_nt_m: p.delta.map(|d| sd(cov[(d, d)]) / pair.baseline_m),
             });
             let (n, m) = pair.pair;
             let axis = c.field_axis();
