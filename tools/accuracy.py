@@ -4,14 +4,19 @@ together, judged as an independent check would judge a calibration.
 
 For every instrument (seed) of a row it simulates a calibration flight and ground rotation with
 the row's effects, a held-out flight (same instrument, another flight) and a held-out ground
-site (other buried sources, another rotation, as the survey sees it: in the bird, at the flight's
-offsets), runs `--batch`, applies the coefficient file with `apply`, and compares:
+site (other buried sources, another rotation), both as the survey sees them (in the bird, at the
+flight's offsets, at the survey's temperature: between the cold flight and the warm ground),
+runs `--batch`, applies the coefficient file with `apply`, and compares:
 
 - held-out air: RMS of each corrected component (the truth is zero at altitude) / noise floor;
+  and the same flight with its heads steady at 11 degC (SPEC 4's formula takes the sensors'
+  temperature, so cores that lag a survey's warming are an error no coefficient file removes);
 - held-out site: RMS of corrected minus the true tensor (what a perfect cross aligned with the
   AHRS frame measures) / noise floor;
-- sigmas: the share of exported coefficients (mixing terms or p, and the offset change) whose
-  error against the simulator's truth is within 3 of their exported sigmas.
+- sigmas: the share of exported coefficients whose error against the simulator's truth is
+  within 3 of their exported sigmas: the mixing terms or p, the offset change, and (where the
+  file has them) the static rows of both logs' fit and each head's temperature terms, the
+  truth linearised at the file's reference temperature.
 
 Only the standard library; the solver under test can be any gradcal binary (`--solver`, e.g. an
 older build for the "before" column), the simulator is `--gradcal`.
@@ -45,10 +50,18 @@ ROWS = {
     "baselines off up to 0.1 mm": ["--ideal", "--baseline-error-mm", "0.1"],
     "baselines off up to 1 mm": ["--ideal", "--baseline-error-mm", "1"],
     "bird's field 5 nT in flight": ["--ideal", "--bird-field-nt", "5"],
+    "scale 10 ppm/degC per axis": ["--ideal", "--temp-scale-ppm", "10"],
+    "offset 0.1 nT/degC per axis": ["--ideal", "--temp-offset-nt", "0.1"],
+    "quadratic terms only": ["--ideal", "--temp-quadratic-ppm", "0.01", "--temp-quadratic-offset-nt", "0.0005"],
+    "scale and offset, cores 150 s behind, equal": ["--ideal", "--temp-scale-ppm", "10", "--temp-offset-nt", "0.1", "--core-lag-s", "150"],
+    "scale and offset, cores 150 s behind, 5 % apart": ["--ideal", "--temp-scale-ppm", "10", "--temp-offset-nt", "0.1", "--core-lag-s", "150", "--core-lag-spread", "0.05"],
+    "scale and offset, heads 0.2 degC apart": ["--ideal", "--temp-scale-ppm", "10", "--temp-offset-nt", "0.1", "--head-spread-c", "0.2"],
     "all together": [],
     "all together, no total field": ["--no-site-field"],
     "all together but the drift": ["--offset-drift-nt", "0"],
     "all together but the drift, no total field": ["--offset-drift-nt", "0", "--no-site-field"],
+    "all together but temperature": ["--temp-scale-ppm", "0", "--temp-offset-nt", "0", "--temp-quadratic-ppm", "0", "--temp-quadratic-offset-nt", "0"],
+    "all together, heads without temperature sensors": ["--no-temperature-log"],
 }
 # Solver options a row needs (what the operator would know and say).
 ROW_SOLVER = {
@@ -125,6 +138,61 @@ def rms_ratios(apply_csv, truth_tensor=None, window=None):
     return [math.sqrt(s / n) / FLOOR for s in sums]
 
 
+DATASHEET_C = 20.0
+
+
+def scale_change(th, c):
+    d = c - DATASHEET_C
+    return [th["scale_per_c"][a] * d + th["scale_per_c2"][a] * d * d for a in range(3)]
+
+
+def offset_change(th, c):
+    d = c - DATASHEET_C
+    return [th["offset_nT_per_C"][a] * d + th["offset_nT_per_C2"][a] * d * d for a in range(3)]
+
+
+def linear_at(th, reference, offset):
+    """What a linear model at `reference` sees of a head's behaviour, per axis: (scale per degree
+    relative to the scale there, offset per degree net of the scale's share of the offset)."""
+    h = 0.01
+    s0, sp, sm = scale_change(th, reference), scale_change(th, reference + h), scale_change(th, reference - h)
+    o0, op, om = offset_change(th, reference), offset_change(th, reference + h), offset_change(th, reference - h)
+    a = [(sp[i] - sm[i]) / (2 * h) / (1 + s0[i]) for i in range(3)]
+    b = [(op[i] - om[i]) / (2 * h) - a[i] * (offset[i] + o0[i]) for i in range(3)]
+    return a, b
+
+
+def matrix_at(truth, i, c):
+    m = truth["fluxgates"][i]["matrix"]
+    th = truth.get("thermal") or []
+    s = scale_change(th[i], c) if th else [0.0] * 3
+    return [[m[r][k] * (1 + s[r]) for k in range(3)] for r in range(3)]
+
+
+def joint_pairs(joint, flight_truth):
+    """(value, sigma, truth) of the static rows the flight and the ground gave together, and of
+    each head's temperature terms."""
+    if not joint:
+        return []
+    out = []
+    t = joint.get("temperature")
+    reference = t["reference_C"] if t else DATASHEET_C
+    if t:
+        for h in t["heads"]:
+            i = h["head"]
+            a, b = linear_at(flight_truth["thermal"][i], reference, flight_truth["fluxgates"][i]["offset_nT"])
+            for k in range(3):
+                out.append((h["scale_per_C"][k], h["scale_per_C_sigma"][k], a[k]))
+                out.append((h["offset_nT_per_C"][k], h["offset_nT_per_C_sigma"][k], b[k]))
+    for comp in joint["components"]:
+        c = COMPONENTS.index(comp["component"])
+        n, m = [(0, 2), (1, 3)][c // 3]
+        row = mat_mul(matrix_at(flight_truth, n, reference), mat_inv(matrix_at(flight_truth, m, reference)))[c % 3]
+        for a in range(3):
+            out.append((comp["m_static"][a], comp["m_static_sigma"][a], row[a]))
+    return out
+
+
 def coverage(coeffs, flight_truth, ground_truth, label=""):
     """(within 3 sigma, total) over the exported coefficients with a sigma."""
     q = coeffs.get("quality", {})
@@ -143,6 +211,7 @@ def coverage(coeffs, flight_truth, ground_truth, label=""):
         truth = offset_change_truth(flight_truth, ground_truth)
         for o, t in zip(oc, truth):
             pairs.append((o["nT_m"], o["sigma"], t))
+    pairs += joint_pairs(q.get("joint"), flight_truth)
     if os.environ.get("ACCURACY_VERBOSE"):
         for k, (v, s, t) in enumerate(pairs):
             if abs(v - t) > 3 * s:
@@ -160,8 +229,11 @@ def one(args):
     logs = [
         (["flight", "--seed", str(seed)], "f.mcap"),
         (["ground", "--seed", str(seed)], "g.mcap"),
-        (["flight", "--seed", str(seed), "--trajectory-seed", str(1000 + seed), "--duration-s", "600"], "hf.mcap"),
+        (["flight", "--seed", str(seed), "--trajectory-seed", str(1000 + seed), "--duration-s", "600", "--survey-conditions"], "hf.mcap"),
         (["ground", "--seed", str(seed), "--site", str(100 + seed), "--trajectory-seed", str(200 + seed), "--survey-conditions"], "hs.mcap"),
+        # The same held-out flight with its heads steady at 11 degC: the cores at their sensors,
+        # so what SPEC 4's formula (the sensors' temperature) cannot follow is not in it.
+        (["flight", "--seed", str(seed), "--trajectory-seed", str(1000 + seed), "--duration-s", "600", "--survey-conditions", "--head-temp-c", "11", "--head-env-c", "11"], "hq.mcap"),
     ]
     for what, name in logs:
         code, _, err = run([sim, "simulate", *what, *opts, "--out", p(name)])
@@ -171,7 +243,7 @@ def one(args):
     if code:
         return row, seed, {"error": err.strip().splitlines()[-1] if err.strip() else "exit %d" % code}
     res = {}
-    for log, key in [("hf.mcap", "air"), ("hs.mcap", "site")]:
+    for log, key in [("hf.mcap", "air"), ("hq.mcap", "steady"), ("hs.mcap", "site")]:
         code, _, err = run([solver, "apply", "--coeffs", p("c.json"), "--in", p(log), "--out", p(log + ".csv")])
         if code:
             return row, seed, {"error": "apply: " + err.strip()}
@@ -179,7 +251,7 @@ def one(args):
         if key == "site":
             truth = json.load(open(p("hs.truth.json")))["tensor"]
         # At altitude: the held-out flight climbs for 75 s and descends in its last 75 s.
-        window = (1000.0 + 100.0, 1000.0 + 500.0) if key == "air" else None
+        window = None if key == "site" else (1000.0 + 100.0, 1000.0 + 500.0)
         res[key] = rms_ratios(p(log + ".csv"), truth, window)
     coeffs = json.load(open(p("c.json")))
     res["cover"] = coverage(coeffs, json.load(open(p("f.truth.json"))), json.load(open(p("g.truth.json"))), f"{row} seed {seed}")
@@ -219,22 +291,23 @@ def main():
             if "error" in res:
                 print(f"  {row}, seed {seed}: {res['error']}", file=sys.stderr)
     print(f"solver: {solver}")
-    print("| effect | instruments | refused | held-out air / floor (median of worst, worst) | held-out site / floor (median of worst, worst) | within 3 sigma | rms error / sigma | worst error / sigma |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| effect | instruments | refused | held-out air / floor (median of worst, worst) | the same, heads steady | held-out site / floor (median of worst, worst) | within 3 sigma | rms error / sigma | worst error / sigma |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for row in rows:
         ok = [r for _, r in results[row] if "error" not in r]
         refused = len(results[row]) - len(ok)
         if not ok:
-            print(f"| {row} | {len(results[row])} | {refused} | - | - | - | - | - |")
+            print(f"| {row} | {len(results[row])} | {refused} | - | - | - | - | - | - |")
             continue
         air_worst = sorted(max(r["air"]) for r in ok)
+        steady_worst = sorted(max(r["steady"]) for r in ok)
         site_worst = sorted(max(r["site"]) for r in ok)
         median = site_worst[len(site_worst) // 2]
         inside = sum(r["cover"][0] for r in ok)
         total = sum(r["cover"][1] for r in ok)
         worst_z = max(r["cover"][2] for r in ok)
         rms_z = math.sqrt(sum(r["cover"][3] for r in ok) / total)
-        print(f"| {row} | {len(results[row])} | {refused} | {air_worst[len(air_worst) // 2]:.3f}, {air_worst[-1]:.3f} | {median:.2f}, {site_worst[-1]:.2f} | {100.0 * inside / total:.1f} % of {total} | {rms_z:.2f} | {worst_z:.1f} |")
+        print(f"| {row} | {len(results[row])} | {refused} | {air_worst[len(air_worst) // 2]:.3f}, {air_worst[-1]:.3f} | {steady_worst[len(steady_worst) // 2]:.3f}, {steady_worst[-1]:.3f} | {median:.2f}, {site_worst[-1]:.2f} | {100.0 * inside / total:.1f} % of {total} | {rms_z:.2f} | {worst_z:.1f} |")
 
 
 if __name__ == "__main__":
