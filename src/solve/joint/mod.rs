@@ -102,6 +102,10 @@ impl Cores {
     }
 }
 
+/// A change of a static row between the logs is only an instrument that changed when fitting
+/// that row on one log alone removes at least this share of the log's residual.
+const MIN_EXPLAINED_BY_CHANGE: f64 = 0.5;
+
 /// The core lags tried, s, before a parabola through the best three refines the choice.
 const LAG_CANDIDATES_S: [f64; 9] = [0.0, 30.0, 60.0, 90.0, 120.0, 150.0, 180.0, 240.0, 300.0];
 /// Where a log's cores start (`f` of [`crate::solve::temperature`]), tried before a parabola
@@ -152,8 +156,10 @@ pub enum Source {
 #[derive(Clone, Copy)]
 struct Change {
     component: Component,
-    /// How far the ground alone puts the row from the flight's, nT/m, and in sigmas.
+    /// How far the ground alone puts the row from the flight's, nT/m at the flight's field,
+    /// its rms over the flight's field variation, nT/m, and in sigmas.
     moved: f64,
+    seen: f64,
     chi: f64,
     /// Where the joint fit leaves the flight far above its noise: that residual, the flight's
     /// alone, and the noise, nT/m.
@@ -560,7 +566,7 @@ fn row_from_one_log(
     u: usize,
     log: usize,
     weight: f64,
-) -> Option<([f64; 3], nalgebra::Matrix3<f64>)> {
+) -> Option<OneLog> {
     let p = f.model.named(u);
     let mut free = vec![p.row, p.row + 1, p.row + 2];
     match log {
@@ -591,10 +597,32 @@ fn row_from_one_log(
         b: rhs.clone(),
     })
     .inverse()?;
-    let d = &inv * rhs;
+    let d = &inv * &rhs;
     let row = [0, 1, 2].map(|a| f.x[p.row + a] + d[a]);
     let cov = nalgebra::Matrix3::from_fn(|i, j| inv[(i, j)]);
-    Some((row, cov))
+    // The share of the log's residual at the joint solution that its own row removes.
+    let rss: f64 = (0..2)
+        .filter(|&fold| grams.counts[log][fold] > 0)
+        .map(|fold| weight * Quadratic::of(&grams.s[log][fold], layout, &f.model, u).at(&f.x))
+        .sum();
+    let explained = if rss > 0.0 {
+        (rhs.dot(&d) / rss).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    Some(OneLog {
+        row,
+        cov,
+        explained,
+    })
+}
+
+/// A static row fitted on one log alone (the other parameters at the joint solution).
+struct OneLog {
+    row: [f64; 3],
+    cov: nalgebra::Matrix3<f64>,
+    /// The share of that log's residual at the joint solution that its own row removes.
+    explained: f64,
 }
 
 /// Runs the joint fit.
@@ -992,10 +1020,12 @@ pub fn solve(
     progress.step("the static coefficients from both logs", 4, 3);
     // Uncertainties: the time-block sandwich of the final fit.
     let mut covs = Vec::new();
+    let mut naive = Vec::new();
     for (b, f) in fits.iter().enumerate() {
         let h_inv = f.normal.inverse().ok_or_else(|| {
             SolveError::Unsolvable("the joint fit's normal matrix is singular".into())
         })?;
+        naive.push(h_inv.clone());
         let scores = &last_scores[b].scores;
         let groups = scores.ncols().div_ceil(COVARIANCE_BLOCKS);
         let grouped = DMatrix::from_fn(scores.nrows(), groups, |r, g| {
@@ -1076,24 +1106,49 @@ pub fn solve(
                 (sc.rows[log] > 0)
                     .then(|| (sc.sum_sq[log][u] / sc.rows[log] as f64).sqrt() / pair.baseline_m)
             };
-            let (change_nt_m, change_sigma) = if with_ground {
+            let (change_nt_m, change_sigma, change_seen) = if with_ground {
                 let one = |log: usize| {
                     row_from_one_log(&grams[b], &setup.layout, f, u, log, weights[log][c.index()])
                 };
                 match (one(0), one(1)) {
-                    (Some((rf, cf)), Some((rg, cg))) => {
+                    (Some(fl), Some(gr)) => {
+                        let (rf, cf, rg, cg) = (fl.row, fl.cov, gr.row, gr.cov);
                         let d = nalgebra::Vector3::from(rg) - nalgebra::Vector3::from(rf);
                         let field = nalgebra::Vector3::from(pair.shift_m).norm();
-                        let chi = (cf + cg)
-                            .try_inverse()
-                            .map(|inv| (d.transpose() * inv * d)[(0, 0)].max(0.0).sqrt());
+                        // The one-log rows' covariances are the normal matrix's, as if the
+                        // residuals were white; the joint fit's sandwich says by how much
+                        // their slow part (the site, the hands, the temperature model) makes
+                        // that too small.
+                        let p = f.model.named(u);
+                        let trace = |m: &DMatrix<f64>| {
+                            (0..3).map(|a| m[(p.row + a, p.row + a)]).sum::<f64>()
+                        };
+                        let inflation = (trace(cov) / trace(&naive[b]).max(1e-300)).max(1.0);
+                        let chi = (cf + cg).try_inverse().map(|inv| {
+                            ((d.transpose() * inv * d)[(0, 0)].max(0.0) / inflation).sqrt()
+                        });
                         let moved = d.norm() * field / pair.baseline_m;
-                        (Some(moved), chi)
+                        // What the flight itself sees of the change: its rms over the field's
+                        // variation along the flight (the flight row's information is that
+                        // variation times the log's weight, the offset profiled out).
+                        let rows = (grams[b].counts[0][0] + grams[b].counts[0][1]) as f64;
+                        let seen = cf.try_inverse().map(|info| {
+                            ((d.transpose() * info * d)[(0, 0)].max(0.0)
+                                / (weights[0][c.index()] * rows).max(1e-300))
+                            .sqrt()
+                                / pair.baseline_m
+                        });
+                        // A change of the instrument is what one log's misfit is about:
+                        // its own row removes most of it. A ground whose model does not fit
+                        // (a strong site's curvature, the hands) keeps its misfit with any row.
+                        let seen = seen
+                            .filter(|_| fl.explained.max(gr.explained) >= MIN_EXPLAINED_BY_CHANGE);
+                        (Some(moved), chi, seen)
                     }
-                    _ => (None, None),
+                    _ => (None, None, None),
                 }
             } else {
-                (None, None)
+                (None, None, None)
             };
             let noise = s1.report.components[c.index()].noise_nt_m;
             // A flight no longer near its noise once the ground must be fitted too: one set of
@@ -1103,14 +1158,18 @@ pub fn solve(
                 r > stage1::MEANINGFUL_RESIDUAL_NT_M
                     && r > inputs.stage1_settings.max_residual_over_noise * noise
             });
-            if let (Some(moved), Some(chi)) = (change_nt_m, change_sigma)
+            // A change the flight does not see (along a field direction its manoeuvres hardly
+            // vary, where its row traded with the offset) is what the ground is for, not an
+            // instrument that changed.
+            if let (Some(moved), Some(chi), Some(seen)) = (change_nt_m, change_sigma, change_seen)
                 && (chi > settings.max_change_sigma || misfit.is_some())
-                && moved > settings.max_change_noise * noise
+                && seen > settings.max_change_noise * noise
                 && worst_change.is_none_or(|w| moved > w.moved)
             {
                 worst_change = Some(Change {
                     component: *c,
                     moved,
+                    seen,
                     chi,
                     misfit: misfit
                         .map(|r| (r, s1.report.components[c.index()].rms_after_nt_m, noise)),
@@ -1182,6 +1241,7 @@ pub fn solve(
     if let Some(Change {
         component: c,
         moved,
+        seen,
         chi,
         misfit,
     }) = worst_change
@@ -1197,7 +1257,7 @@ pub fn solve(
             "; a temperature difference does this, and these logs carry no head temperatures: log the heads' temperatures (SPEC.md section 2) or calibrate at the survey's temperature".to_string()
         };
         return Err(SolveError::Unsolvable(format!(
-            "the instrument changed between the flight and the ground: the static coefficients of {c} moved by {moved:.1} nT/m (at the flight's {f_field:.0} nT) between {} and {}, {chi:.0} times their uncertainty{}{}{cause}",
+            "the instrument changed between the flight and the ground: the static coefficients of {c} moved by {moved:.1} nT/m (at the flight's {f_field:.0} nT; {seen:.1} nT/m rms over the field directions the flight flew through) between {} and {}, {chi:.0} times their uncertainty{}{}{cause}",
             flight.source.display(),
             ground.source.display(),
             misfit.map_or(String::new(), |(joint, alone, noise)| format!(
