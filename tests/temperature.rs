@@ -132,6 +132,56 @@ fn without_head_temperatures_a_temperature_change_is_refused_by_name() {
 }
 
 #[test]
+fn a_ground_its_model_cannot_fit_is_no_instrument_that_changed() {
+    // A strong site (400 nT/m: the site model leaves 6-11 nT/m on the ground whatever the rows)
+    // under a flight of small swings: the ground alone puts a static row 99 nT/m from the
+    // flight's, 9 sigma, but its own row removes a few per cent of its misfit. Not refused; the
+    // file holds the survey's site.
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let still = [
+        "--temp-scale-ppm",
+        "0",
+        "--temp-offset-nt",
+        "0",
+        "--temp-quadratic-ppm",
+        "0",
+        "--temp-quadratic-offset-nt",
+        "0",
+    ];
+    let mut flight = still.to_vec();
+    flight.extend(["--motion-scale", "0.3"]);
+    simulate(d, "flight", "2", "f.mcap", &flight);
+    simulate(d, "ground", "2", "g.mcap", &still);
+    let mut site = still.to_vec();
+    site.extend([
+        "--site",
+        "102",
+        "--trajectory-seed",
+        "202",
+        "--survey-conditions",
+    ]);
+    simulate(d, "ground", "2", "site.mcap", &site);
+    let o = gradcal(
+        d,
+        &[
+            "--batch", "--flight", "f.mcap", "--ground", "g.mcap", "--out", "c.json",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = gradcal(d, &["validate", "--coeffs", "c.json", "--log", "site.mcap"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let ratios: Vec<f64> = out
+        .split('(')
+        .skip(1)
+        .filter_map(|p| p.split_once("x)").and_then(|(v, _)| v.parse().ok()))
+        .collect();
+    assert_eq!(ratios.len(), 6, "{out}");
+    assert!(ratios.iter().all(|&r| r < 1.3), "site x floor {ratios:?}");
+}
+
+#[test]
 fn a_version_2_file_takes_the_surveys_head_temperatures_or_an_assumed_one() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
