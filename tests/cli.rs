@@ -711,9 +711,30 @@ fn a_total_field_with_a_dropped_digit_is_an_error_naming_both_numbers() {
         ],
         &["5678.1 nT", "disagrees with the fluxgates"],
     );
-    // ... and the field the fluxgates imply, near the fixture site's 56,780 nT.
-    assert!(e.contains("imply 567"), "{e}");
+    // ... and the field the fluxgates imply, near the fixture site's 56,780 nT whatever was
+    // typed (it once said 567 nT here: the typed field divided by the scale, not times it).
+    let implied: f64 = e
+        .split("imply ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no implied field in {e}"));
+    assert!((implied / 56_780.8 - 1.0).abs() < 0.005, "{e}");
     assert!(!out.exists());
+    // On the fixtures as they are, the file says the same field.
+    let good = dir.path().join("good.json");
+    let o = gradcal(dir.path(), &["--batch", "--out", good.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&good).unwrap()).unwrap();
+    let common = &json["quality"]["stage2"]["common_scale"];
+    let implied = common["implied_total_field_nt"].as_f64().unwrap();
+    // The fixture's fluxgates at the site's true 56,780.8 nT read as a field of about 56,833.
+    assert!(
+        (implied - 56_833.0).abs() < 3.0 * common["implied_total_field_sigma_nt"].as_f64().unwrap(),
+        "{common}"
+    );
+    assert!(implied > 56_780.8, "{common}");
 }
 
 #[test]
@@ -1257,6 +1278,31 @@ fn the_report_is_one_self_contained_page_with_the_files_numbers() {
         &["--batch", "--out", "x.json", "--report", "x.json"],
         &["name the same file"],
     );
+    // ... by any other name of it (the paths were compared as typed: c.json then held the HTML).
+    std::fs::create_dir_all(d.join("sub")).unwrap();
+    let absolute = d.join("x.json");
+    for other in ["./x.json", "sub/../x.json", absolute.to_str().unwrap()] {
+        fails_with(
+            d,
+            &["--batch", "--out", "x.json", "--report", other],
+            &["name the same file"],
+        );
+        assert!(!d.join("x.json").exists(), "{other}");
+    }
+    // ... nor the truth file --validate reads beside its log.
+    let o = gradcal(d, &["simulate", "ground", "--seed", "3", "--out", "v.mcap"]);
+    assert!(o.status.success());
+    let truth_before = std::fs::read(d.join("v.truth.json")).unwrap();
+    for option in ["--out", "--report"] {
+        let mut args = vec!["--batch", "--validate", "v.mcap"];
+        if option == "--out" {
+            args.extend(["--out", "v.truth.json"]);
+        } else {
+            args.extend(["--out", "z.json", "--report", "v.truth.json"]);
+        }
+        fails_with(d, &args, &["also an input"]);
+        assert_eq!(std::fs::read(d.join("v.truth.json")).unwrap(), truth_before);
+    }
     std::fs::copy(repo("fixtures/ground.mcap"), d.join("g.mcap")).unwrap();
     fails_with(
         d,

@@ -71,6 +71,18 @@ fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
     Ok(settings)
 }
 
+/// The file a path names, whether or not it exists yet: its folder resolved (`.`, `..`,
+/// links) and its name; `None` where the folder does not exist.
+pub(super) fn resolved(path: &Path) -> Option<std::path::PathBuf> {
+    if let Ok(p) = std::fs::canonicalize(path) {
+        return Some(p);
+    }
+    let name = path.file_name()?;
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
+    let dir = std::fs::canonicalize(dir.unwrap_or(Path::new("."))).ok()?;
+    Some(dir.join(name))
+}
+
 /// Refuses an output path (given as `option`) that is one of the inputs, an existing log (MCAP
 /// or CSV), not a regular file (gradcal never overwrites a log, nor a device) or in a folder
 /// that does not exist.
@@ -85,22 +97,21 @@ pub(super) fn check_output(out: &Path, option: &str, inputs: &[&Path]) -> Result
             out.display()
         );
     }
-    let canonical = |p: &Path| std::fs::canonicalize(p).ok();
-    if let Some(o) = canonical(out) {
+    if let Some(o) = resolved(out) {
         for i in inputs {
-            if canonical(i).as_ref() == Some(&o) {
+            if resolved(i).as_ref() == Some(&o) {
                 bail!(
                     "the output {} is also an input: give another {option}",
                     out.display()
                 );
             }
         }
-        if crate::fsutil::is_log(out) {
-            bail!(
-                "{} is a log: gradcal never overwrites a log; give another {option}",
-                out.display()
-            );
-        }
+    }
+    if out.exists() && crate::fsutil::is_log(out) {
+        bail!(
+            "{} is a log: gradcal never overwrites a log; give another {option}",
+            out.display()
+        );
     }
     Ok(())
 }
@@ -119,17 +130,20 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
     if !args.stage1_only {
         inputs.push(&ground_path);
     }
+    let validate_truth = args.validate.as_deref().map(sim::truth_path);
     if let Some(v) = &args.validate {
         inputs.push(v);
     }
+    if let Some(t) = &validate_truth {
+        inputs.push(t);
+    }
     check_output(&args.out, "--out", &inputs)?;
     if let Some(report) = &args.report {
-        inputs.push(&args.out);
-        check_output(report, "--report", &inputs)?;
-        // Two names for one file would not be caught above while it does not exist yet.
-        if report == &args.out {
+        // Two names for one file (`c.json`, `./c.json`, `sub/../c.json`, the absolute path).
+        if resolved(report).is_some() && resolved(report) == resolved(&args.out) {
             bail!("--report and --out name the same file: give the report another name");
         }
+        check_output(report, "--report", &inputs)?;
     }
     let bar = Bar::new();
     let no_info_baselines = (args.baseline_x_m, args.baseline_z_m);

@@ -287,15 +287,16 @@ pub fn baseline_scale_sigma(settings: &Settings, stage1: &CoefficientFile) -> f6
 }
 
 /// Checks the operator's total field against the fluxgates: with their mean axis scale
-/// `mean_axis_scale` at that field, the field they imply is `f / mean_axis_scale`, which must
-/// agree within what the fluxgates' tolerance and the reading allow.
+/// `mean_axis_scale` fitted at that field (readings are scale times field, so it goes as
+/// `1 / f`), the field at which their mean axis scale is 1 is `f * mean_axis_scale`, which
+/// must agree within what the fluxgates' tolerance and the reading allow.
 pub fn check_total_field(
     f: f64,
     f_sigma: f64,
     mean_axis_scale: f64,
     settings: &Settings,
 ) -> Result<CommonScale, FitError> {
-    let implied = f / mean_axis_scale;
+    let implied = f * mean_axis_scale;
     let tolerance = settings.fluxgate_scale_sd / 12f64.sqrt();
     let sd = implied * tolerance.hypot(f_sigma / f);
     if (implied - f).abs() > 5.0 * sd {
