@@ -738,6 +738,42 @@ fn a_total_field_with_a_dropped_digit_is_an_error_naming_both_numbers() {
 }
 
 #[test]
+fn a_total_field_the_fluxgates_doubt_is_warned_about_with_both_numbers() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // 57,100 nT where the fluxgates imply 56,829 +- 82: 3.3 sigma, under the refusal's 5. It
+    // once passed without a word, the scales following the reading.
+    let o = gradcal(
+        d,
+        &["--batch", "--total-field-nt", "57100", "--out", "c.json"],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr);
+    let warning = err
+        .lines()
+        .find(|l| l.starts_with("warning: the total field given, 57100.0 nT"))
+        .unwrap_or_else(|| panic!("no warning in {err}"));
+    assert!(warning.contains("sigma from the 568"), "{warning}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("c.json")).unwrap()).unwrap();
+    assert!(
+        json["quality"]["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|w| w
+                .as_str()
+                .unwrap()
+                .starts_with("the total field given, 57100.0 nT")),
+        "the file's warnings carry it"
+    );
+    // The fixture's own reading: no such warning.
+    let o = gradcal(d, &["--batch", "--out", "c2.json"]);
+    assert!(o.status.success());
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("the total field given"));
+}
+
+#[test]
 fn a_bad_coefficient_file_is_refused_and_nothing_is_written() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();

@@ -198,6 +198,19 @@ pub fn measure(
     let chosen = source
         .choose(&samples, settings, &mut fits.warnings)
         .map_err(|e| SolveError::fit(log.source.display(), e))?;
+    // A reading beyond what the fluxgates allow is refused ([`check_total_field`]); one
+    // between is said, with both numbers.
+    if let (Some(f), Some(implied), Some(sd)) = (
+        given.total_field_nt,
+        chosen.common_scale.implied_total_field_nt,
+        chosen.common_scale.implied_total_field_sigma_nt,
+    ) && (implied - f).abs() > TOTAL_FIELD_WARN_SIGMA * sd
+    {
+        fits.warnings.push(format!(
+            "the total field given, {f:.1} nT, is {:.1} sigma from the {implied:.0} +- {sd:.0} nT the fluxgates imply at the rotation point: check the reading (a digit dropped or swapped?); the scales follow the reading",
+            (implied - f).abs() / sd
+        ));
+    }
     let after = corrected(&fits, &chosen, &samples.g_mid);
     let ct_after: Vec<f64> = after.iter().map(geometry::ct).collect();
     let (termination, evaluations) = fits
@@ -234,6 +247,10 @@ pub fn measure(
         ahrs: fits.ahrs.map(|(m, _)| m),
     })
 }
+
+/// A total field this many sigma from the one the fluxgates imply is warned about (beyond the
+/// refusal's 5 it is refused).
+pub const TOTAL_FIELD_WARN_SIGMA: f64 = 2.0;
 
 /// Largest ratio of an off-diagonal mixing term's uncertainty to its prior's that still counts
 /// as determined by the data (the full tensor without attitude).
