@@ -41,6 +41,24 @@ pub fn chain(error: &dyn std::error::Error) -> String {
     line
 }
 
+/// Text from outside (an instrument's serial, a file's words, a path) as a terminal may show
+/// it: every control character, the escape that starts a terminal's commands among them,
+/// written as `\u{..}`, so such text can neither clear the screen nor forge a line.
+pub fn printable(text: &str) -> std::borrow::Cow<'_, str> {
+    if !text.chars().any(char::is_control) {
+        return std::borrow::Cow::Borrowed(text);
+    }
+    let mut out = String::with_capacity(text.len() + 8);
+    for c in text.chars() {
+        if c.is_control() {
+            out.push_str(&format!("\\u{{{:x}}}", c as u32));
+        } else {
+            out.push(c);
+        }
+    }
+    std::borrow::Cow::Owned(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -56,6 +74,15 @@ mod tests {
         assert_eq!(
             format!("{:#}", anyhow::Error::new(e)),
             "reading x.mcap: gone"
+        );
+    }
+
+    #[test]
+    fn control_characters_are_written_out() {
+        assert_eq!(printable("SIM-0001"), "SIM-0001");
+        assert_eq!(
+            printable("A\u{1b}[2J\nerror: x"),
+            "A\\u{1b}[2J\\u{a}error: x"
         );
     }
 }

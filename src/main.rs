@@ -29,7 +29,7 @@ fn main() -> ExitCode {
     match gradcal::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", gradcal::error::printable(&format!("{e:#}")));
             ExitCode::FAILURE
         }
     }

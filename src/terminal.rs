@@ -103,13 +103,17 @@ impl View {
             }
         );
         if let Some(why) = &v.last_disconnect {
-            let _ = writeln!(s, "last disconnect: {why}");
+            let _ = writeln!(s, "last disconnect: {}", crate::error::printable(why));
         }
         let st = &v.stats;
         let _ = writeln!(
             s,
             "instrument {}  rate {rate:.1} Hz  samples {}  recorded {} to {}",
-            if v.serial.is_empty() { "?" } else { &v.serial },
+            if v.serial.is_empty() {
+                "?".into()
+            } else {
+                crate::error::printable(&v.serial)
+            },
             st.samples,
             v.recorded(),
             self.out.display()

@@ -1372,3 +1372,32 @@ fn the_report_is_one_self_contained_page_with_the_files_numbers() {
     assert!(!d.join("x.json").exists() && !d.join("y.json").exists());
     assert!(!d.join("z.json").exists());
 }
+
+#[test]
+fn words_from_outside_cannot_drive_the_terminal() {
+    // An instrument serial with a terminal's clear-screen command and a forged error line, in
+    // a coefficient file: `apply` names it in its warning, written out, on one line.
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let o = gradcal(d, &["--batch", "--out", "c.json"]);
+    assert!(o.status.success());
+    let mut json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("c.json")).unwrap()).unwrap();
+    json["instrument"]["serial"] = "EVIL\u{1b}[2J\u{1b}[H\nerror: forged".into();
+    std::fs::write(d.join("evil.json"), json.to_string()).unwrap();
+    let o = apply(
+        d,
+        &d.join("evil.json"),
+        &repo("fixtures/ground.mcap"),
+        &d.join("out.csv"),
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains('\u{1b}'), "{err:?}");
+    assert!(!err.lines().any(|l| l.starts_with("error:")), "{err:?}");
+    assert!(
+        err.lines()
+            .any(|l| l.starts_with("warning:") && l.contains("EVIL\\u{1b}[2J")),
+        "{err:?}"
+    );
+}

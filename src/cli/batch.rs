@@ -154,7 +154,7 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
         bar.0.finish_and_clear();
         let mut s1 = result.context("no coefficient file written")?;
         for w in flight.warnings.iter().chain(&s1.report.warnings) {
-            eprintln!("warning: {w}");
+            eprintln!("warning: {}", crate::error::printable(w));
         }
         s1.coefficients.quality = Some(serde_json::json!({ "stage1": s1.report }));
         s1.coefficients
@@ -198,7 +198,7 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
         .iter()
         .filter(|w| !flight.warnings.contains(w) && !ground.warnings.contains(w))
     {
-        eprintln!("warning: {w}");
+        eprintln!("warning: {}", crate::error::printable(w));
     }
     cal.coefficients
         .write(&args.out)

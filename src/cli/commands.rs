@@ -37,15 +37,15 @@ pub(super) fn apply(
     {
         eprintln!(
             "warning: {} is from instrument {} but the coefficients are for {}",
-            input.display(),
-            log.info.serial,
-            file.instrument.serial
+            crate::error::printable(&input.display().to_string()),
+            crate::error::printable(&log.info.serial),
+            crate::error::printable(&file.instrument.serial)
         );
     }
     let (temperatures, survey) =
         survey_temperatures(&file, &log, assume_temp_c, "--assume-temp-c")?;
     for w in &survey.warnings {
-        eprintln!("warning: {w}");
+        eprintln!("warning: {}", crate::error::printable(w));
     }
     let corrector = Corrector::new(&file).with_context(|| format!("{}", coeffs.display()))?;
     let corrected = corrector.correct(&log, temperatures, None);

@@ -523,7 +523,7 @@ fn import(path: &Path, what: &str, progress: &dyn Progress) -> Result<Log> {
     let log =
         log::import_with(path, progress).with_context(|| format!("importing the {what} log"))?;
     for w in &log.warnings {
-        eprintln!("warning: {w}");
+        eprintln!("warning: {}", crate::error::printable(w));
     }
     Ok(log)
 }
