@@ -2,6 +2,7 @@
 
 #![forbid(unsafe_code)]
 
+use std::io::Write as _;
 use std::process::ExitCode;
 
 use clap::Parser;
@@ -22,14 +23,18 @@ fn main() -> ExitCode {
                 .next()
                 .unwrap_or("error: bad command line");
             let line: Vec<&str> = first.split_whitespace().collect();
-            eprintln!("{} (see gradcal --help)", line.join(" "));
+            let _ = writeln!(std::io::stderr(), "{} (see gradcal --help)", line.join(" "));
             return ExitCode::FAILURE;
         }
     };
     match gradcal::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {}", gradcal::error::printable(&format!("{e:#}")));
+            let _ = writeln!(
+                std::io::stderr(),
+                "error: {}",
+                gradcal::error::printable(&format!("{e:#}"))
+            );
             ExitCode::FAILURE
         }
     }

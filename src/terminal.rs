@@ -40,12 +40,17 @@ pub struct EmulateOptions {
 /// Runs the emulator until stopped; prints the device path (and each new one after a hang-up).
 pub fn emulate(o: &EmulateOptions) -> Result<()> {
     let stop = stop_on_signals()?;
-    eprintln!("simulating the instrument (seed {}) ...", o.seed);
+    let _ = writeln!(
+        std::io::stderr(),
+        "simulating the instrument (seed {}) ...",
+        o.seed
+    );
     let mut stream = Stream::new(o.kind, o.seed, o.rate_hz, 600.0, o.faults.clone());
     let mut announce = |path: &str| {
-        println!("{path}");
+        let _ = writeln!(std::io::stdout(), "{path}");
         let _ = std::io::stdout().flush();
-        eprintln!(
+        let _ = writeln!(
+            std::io::stderr(),
             "streaming {} frames/s on {path}{}",
             o.rate_hz,
             match &o.run.link {
@@ -55,9 +60,14 @@ pub fn emulate(o: &EmulateOptions) -> Result<()> {
         );
     };
     let stats = emulator::run(&mut stream, &o.run, &stop, &mut announce)?;
-    eprintln!(
+    let _ = writeln!(
+        std::io::stderr(),
         "sent {} frames, {} corrupted, {} dropped, {} not read, {} hang-ups",
-        stats.sent, stats.corrupted, stats.dropped, stats.unread, stats.hangups
+        stats.sent,
+        stats.corrupted,
+        stats.dropped,
+        stats.unread,
+        stats.hangups
     );
     Ok(())
 }
@@ -209,8 +219,11 @@ impl View {
     /// Takes one event of the reader; says so on a plain line when the link drops.
     fn handle(&mut self, event: LinkEvent, tty: bool) -> Result<()> {
         if let (LinkEvent::Disconnected { reason }, false) = (&event, tty) {
-            println!(
-                "disconnected: {reason}; waiting for {} to come back (what was recorded is kept)",
+            // A standard output that cannot take it must not end the recording.
+            let _ = writeln!(
+                std::io::stdout(),
+                "disconnected: {}; waiting for {} to come back (what was recorded is kept)",
+                crate::error::printable(reason),
                 self.session.port
             );
         }
@@ -291,7 +304,8 @@ pub fn record(o: &RecordOptions) -> Result<()> {
         );
     }
     let [x, z] = view.session.coverage.fractions();
-    println!(
+    let _ = writeln!(
+        std::io::stdout(),
         "\nrecorded {} samples ({:.1} s) to {}{}{}; coverage x {:.0} %, z {:.0} %; {}; link: {} CRC errors, {} gaps ({} samples missing)",
         summary.samples,
         summary.duration_s,

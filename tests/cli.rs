@@ -4,7 +4,7 @@
 
 use std::os::unix::fs::FileTypeExt;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Command, Output, Stdio};
 
 use gradcal::coefficients::CoefficientFile;
 use gradcal::sim::Truth;
@@ -1400,4 +1400,63 @@ fn words_from_outside_cannot_drive_the_terminal() {
             .any(|l| l.starts_with("warning:") && l.contains("EVIL\\u{1b}[2J")),
         "{err:?}"
     );
+}
+
+#[test]
+fn a_full_disk_on_standard_output_or_error_is_said_not_a_panic() {
+    let full = || {
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/full")
+            .expect("/dev/full on Linux")
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let run = |args: &[&str], stdout_full: bool| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_gradcal"));
+        c.args(args).current_dir(d);
+        if stdout_full {
+            c.stdout(Stdio::from(full())).stderr(Stdio::piped());
+        } else {
+            c.stdout(Stdio::piped()).stderr(Stdio::from(full()));
+        }
+        c.output().unwrap()
+    };
+    // --batch >/dev/full: the files are written, and standard error says the output was not.
+    let o = run(&["--batch", "--out", "c.json", "--report", "r.html"], true);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(
+        err.contains("standard output could not be written")
+            && err.contains("c.json and r.html written"),
+        "{err}"
+    );
+    assert!(d.join("c.json").exists() && d.join("r.html").exists());
+    // validate >/dev/full: its table is its output, so that is an error.
+    let o = gradcal(d, &["simulate", "ground", "--seed", "3", "--out", "v.mcap"]);
+    assert!(o.status.success());
+    let o = run(&["validate", "--coeffs", "c.json", "--log", "v.mcap"], true);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    let errors: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
+    assert_eq!(errors.len(), 1, "{err}");
+    assert!(errors[0].contains("standard output"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    // apply 2>/dev/full: the warnings are lost, the corrected samples are not.
+    let ground = repo("fixtures/ground.mcap");
+    let o = run(
+        &[
+            "apply",
+            "--coeffs",
+            "c.json",
+            "--in",
+            ground.to_str().unwrap(),
+            "--out",
+            "a.csv",
+        ],
+        false,
+    );
+    assert_eq!(o.status.code(), Some(0));
+    assert!(d.join("a.csv").exists());
 }

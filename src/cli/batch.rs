@@ -154,17 +154,18 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
         bar.0.finish_and_clear();
         let mut s1 = result.context("no coefficient file written")?;
         for w in flight.warnings.iter().chain(&s1.report.warnings) {
-            eprintln!("warning: {}", crate::error::printable(w));
+            super::warn(w);
         }
         s1.coefficients.quality = Some(serde_json::json!({ "stage1": s1.report }));
         s1.coefficients
             .write(&args.out)
             .with_context(|| format!("writing {}", args.out.display()))?;
-        print!("{}", stage1_table(&s1.report, &flight_path));
-        println!(
-            "wrote {} (stage 1 only: every scale is 1)",
+        let text = format!(
+            "{}wrote {} (stage 1 only: every scale is 1)\n",
+            stage1_table(&s1.report, &flight_path),
             args.out.display()
         );
+        super::say_after_writing(&text, &[&args.out]);
         return Ok(());
     }
     let mut ground = import(&ground_path, "ground", &bar)?;
@@ -198,7 +199,7 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
         .iter()
         .filter(|w| !flight.warnings.contains(w) && !ground.warnings.contains(w))
     {
-        eprintln!("warning: {}", crate::error::printable(w));
+        super::warn(w);
     }
     cal.coefficients
         .write(&args.out)
@@ -215,9 +216,10 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
                 )
             })?;
     }
-    print!("{}", report(&cal, &flight_path, &ground_path));
+    let mut text = report(&cal, &flight_path, &ground_path);
     if let Some((path, chosen, scale_only)) = &validation {
-        println!(
+        let _ = writeln!(
+            text,
             "\nValidation against the true tensor of {}:",
             path.display()
         );
@@ -225,12 +227,15 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
         if cal.ground_model != solve::ExportedModel::ScaleOnly {
             rows.push(("scale-only".to_string(), scale_only));
         }
-        print!("{}", validation_table(&rows));
+        text.push_str(&validation_table(&rows));
     }
-    println!("wrote {}", args.out.display());
+    let mut written: Vec<&Path> = vec![&args.out];
+    let _ = writeln!(text, "wrote {}", args.out.display());
     if let Some(path) = &args.report {
-        println!("wrote {}", path.display());
+        let _ = writeln!(text, "wrote {}", path.display());
+        written.push(path);
     }
+    super::say_after_writing(&text, &written);
     Ok(())
 }
 

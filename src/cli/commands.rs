@@ -5,6 +5,8 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 
+use std::io::Write as _;
+
 use super::batch::check_output;
 use super::{Bar, SimKind, SimulateArgs, import};
 use crate::coefficients::CoefficientFile;
@@ -24,28 +26,28 @@ pub(super) fn apply(
     let log = import(input, "input", &bar)?;
     bar.0.finish_and_clear();
     if (log.sample_rate_hz / file.sample_rate_hz - 1.0).abs() > 0.01 {
-        eprintln!(
-            "warning: {} is sampled at {:.3} Hz but the coefficients were fitted at {:.3} Hz; derivatives use the file's rate",
+        super::warn(&format!(
+            "{} is sampled at {:.3} Hz but the coefficients were fitted at {:.3} Hz; derivatives use the file's rate",
             input.display(),
             log.sample_rate_hz,
             file.sample_rate_hz
-        );
+        ));
     }
     if !file.instrument.serial.is_empty()
         && !log.info.serial.is_empty()
         && file.instrument.serial != log.info.serial
     {
-        eprintln!(
-            "warning: {} is from instrument {} but the coefficients are for {}",
-            crate::error::printable(&input.display().to_string()),
-            crate::error::printable(&log.info.serial),
-            crate::error::printable(&file.instrument.serial)
-        );
+        super::warn(&format!(
+            "{} is from instrument {} but the coefficients are for {}",
+            input.display(),
+            log.info.serial,
+            file.instrument.serial
+        ));
     }
     let (temperatures, survey) =
         survey_temperatures(&file, &log, assume_temp_c, "--assume-temp-c")?;
     for w in &survey.warnings {
-        eprintln!("warning: {}", crate::error::printable(w));
+        super::warn(w);
     }
     let corrector = Corrector::new(&file).with_context(|| format!("{}", coeffs.display()))?;
     let corrected = corrector.correct(&log, temperatures, None);
@@ -82,7 +84,10 @@ pub(super) fn apply(
     }
     crate::fsutil::write_atomically(out, csv.as_bytes())
         .with_context(|| format!("writing {}", out.display()))?;
-    eprintln!(
+    // Said where the warnings go (the corrected samples are the file); a standard error that
+    // cannot take it changes nothing.
+    let _ = writeln!(
+        std::io::stderr(),
         "wrote {} corrected samples to {}",
         corrected.g.len(),
         out.display()
@@ -270,6 +275,11 @@ pub(super) fn simulate(args: &SimulateArgs) -> Result<()> {
         }
     }
     let truth = sim::write(&s, &args.out)?;
-    eprintln!("wrote {} and {}", args.out.display(), truth.display());
+    let _ = writeln!(
+        std::io::stderr(),
+        "wrote {} and {}",
+        args.out.display(),
+        truth.display()
+    );
     Ok(())
 }

@@ -426,14 +426,20 @@ pub fn run(cli: Cli) -> Result<()> {
         Some(Command::Record(a)) => {
             if a.list || a.port.is_none() {
                 let ports = crate::link::serial::list_ports();
+                let mut text = String::new();
                 if ports.is_empty() {
-                    println!(
-                        "no serial ports listed (pseudo-terminals never are: give --port PATH)"
+                    text.push_str(
+                        "no serial ports listed (pseudo-terminals never are: give --port PATH)\n",
                     );
                 }
                 for p in ports {
-                    println!("{}\t{}", p.name, p.description);
+                    text.push_str(&format!(
+                        "{}\t{}\n",
+                        crate::error::printable(&p.name),
+                        crate::error::printable(&p.description)
+                    ));
                 }
+                say(&text).context("writing the ports to standard output")?;
                 if a.port.is_none() && !a.list {
                     bail!("give the serial port with --port");
                 }
@@ -459,10 +465,8 @@ pub fn run(cli: Cli) -> Result<()> {
             let (log, truth) = validation_data(&log_path, truth.as_deref())?;
             let v = sim::validate::validate(&file, &log, &truth, assume_temp_c)
                 .with_context(|| format!("validating on {}", log_path.display()))?;
-            print!(
-                "{}",
-                validation_table(&[(coeffs.display().to_string(), &v)])
-            );
+            say(&validation_table(&[(coeffs.display().to_string(), &v)]))
+                .context("writing the table to standard output")?;
             Ok(())
         }
         None if cli.batch => batch(&cli.batch_args),
@@ -472,7 +476,7 @@ pub fn run(cli: Cli) -> Result<()> {
         None => {
             use clap::CommandFactory;
             Cli::command().print_help()?;
-            println!("\n(no desktop app in this build: use --batch, apply or simulate)");
+            say("\n(no desktop app in this build: use --batch, apply or simulate)\n")?;
             Ok(())
         }
     }
@@ -519,11 +523,43 @@ fn fixture(name: &str) -> PathBuf {
         .join(name)
 }
 
+/// A warning on standard error; one that cannot be written (a full disk, a closed pipe) is no
+/// reason to stop.
+pub(crate) fn warn(words: &str) {
+    use std::io::Write;
+    let _ = writeln!(
+        std::io::stderr(),
+        "warning: {}",
+        crate::error::printable(words)
+    );
+}
+
+/// A command's output on standard output, written and flushed: the error when it cannot take
+/// it (a full disk, a closed pipe), never a panic.
+pub(crate) fn say(text: &str) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    out.write_all(text.as_bytes())?;
+    out.flush()
+}
+
+/// The output of a command whose files are written: a standard output that cannot take it is
+/// said on standard error, and the files stay.
+pub(crate) fn say_after_writing(text: &str, written: &[&Path]) {
+    if let Err(e) = say(text) {
+        let files: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
+        warn(&format!(
+            "standard output could not be written ({e}); {} written",
+            files.join(" and ")
+        ));
+    }
+}
+
 fn import(path: &Path, what: &str, progress: &dyn Progress) -> Result<Log> {
     let log =
         log::import_with(path, progress).with_context(|| format!("importing the {what} log"))?;
     for w in &log.warnings {
-        eprintln!("warning: {}", crate::error::printable(w));
+        warn(w);
     }
     Ok(log)
 }
