@@ -47,6 +47,19 @@ pub fn refuse_non_regular(path: &Path) -> std::io::Result<()> {
     }
 }
 
+/// Refuses an input path that is not a regular file (a device such as `/dev/zero`, a pipe, a
+/// folder): a device never ends and a pipe without a writer blocks the open itself, so this
+/// looks before opening. A path that does not exist is left to the open, which names it.
+pub fn require_regular_input(path: &Path) -> std::io::Result<()> {
+    match std::fs::metadata(path) {
+        Ok(m) if !m.is_file() => Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "not a regular file (a device, a pipe or a folder): give the file itself",
+        )),
+        _ => Ok(()),
+    }
+}
+
 /// Whether `path` holds a log: an MCAP file, or a CSV whose header has the SPEC columns
 /// `t_s` and `b0x`. Outputs never replace one.
 pub fn is_log(path: &Path) -> bool {

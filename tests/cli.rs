@@ -1460,3 +1460,72 @@ fn a_full_disk_on_standard_output_or_error_is_said_not_a_panic() {
     assert_eq!(o.status.code(), Some(0));
     assert!(d.join("a.csv").exists());
 }
+
+#[test]
+fn inputs_that_are_not_regular_files_are_refused_up_front() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let o = gradcal(d, &["--batch", "--out", "c.json"]);
+    assert!(o.status.success());
+    assert!(
+        Command::new("mkfifo")
+            .arg(d.join("fifo"))
+            .status()
+            .unwrap()
+            .success()
+    );
+    let ground = repo("fixtures/ground.mcap");
+    let ground = ground.to_str().unwrap();
+    // Each once never ended: /dev/zero read on forever, a pipe without a writer blocked the open.
+    let cases: [&[&str]; 5] = [
+        &[
+            "apply",
+            "--coeffs",
+            "c.json",
+            "--in",
+            "/dev/zero",
+            "--out",
+            "a.csv",
+        ],
+        &[
+            "apply", "--coeffs", "c.json", "--in", "fifo", "--out", "a.csv",
+        ],
+        &[
+            "apply", "--coeffs", "fifo", "--in", ground, "--out", "a.csv",
+        ],
+        &[
+            "--batch",
+            "--flight",
+            "/dev/urandom",
+            "--ground",
+            ground,
+            "--out",
+            "b.json",
+        ],
+        &[
+            "--batch", "--flight", ground, "--ground", "fifo", "--out", "b.json",
+        ],
+    ];
+    for args in cases {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_gradcal"))
+            .args(args)
+            .current_dir(d)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let start = std::time::Instant::now();
+        while child.try_wait().unwrap().is_none() {
+            if start.elapsed() > std::time::Duration::from_secs(30) {
+                let _ = child.kill();
+                panic!("{args:?} did not end");
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        let o = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert!(err.contains("not a regular file"), "{args:?}: {err}");
+        assert!(!d.join("a.csv").exists() && !d.join("b.json").exists());
+    }
+}

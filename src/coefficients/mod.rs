@@ -444,6 +444,7 @@ impl CoefficientFile {
         };
         // A coefficient file is a few tens of KiB: a larger one is not one, and its contents
         // must not be echoed into an error message.
+        crate::fsutil::require_regular_input(path).map_err(io)?;
         let mut bytes = Vec::new();
         std::fs::File::open(path)
             .map_err(io)?

@@ -198,6 +198,10 @@ pub fn import(path: &Path) -> Result<Log, LogError> {
 
 /// [`import`], reporting bytes read to `progress`.
 pub fn import_with(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log, LogError> {
+    crate::fsutil::require_regular_input(path).map_err(|source| LogError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
     let mut head = [0u8; 8];
     let n = {
         use std::io::Read;
