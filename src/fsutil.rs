@@ -64,11 +64,15 @@ pub fn require_regular_input(path: &Path) -> std::io::Result<()> {
 /// `t_s` and `b0x`. Outputs never replace one.
 pub fn is_log(path: &Path) -> bool {
     use std::io::Read;
-    let mut head = [0u8; 4096];
-    let Ok(n) = std::fs::File::open(path).and_then(|mut f| f.read(&mut head)) else {
+    // As much as the CSV reader takes for its first line.
+    let mut head = Vec::new();
+    if std::fs::File::open(path)
+        .and_then(|f| f.take(64 * 1024).read_to_end(&mut head))
+        .is_err()
+    {
         return false;
-    };
-    let head = &head[..n];
+    }
+    let head = &head[..];
     if head.starts_with(b"\x89MCAP") {
         return true;
     }
@@ -77,7 +81,7 @@ pub fn is_log(path: &Path) -> bool {
     let cells: Vec<&str> = first
         .trim_start_matches('\u{feff}')
         .split(',')
-        .map(str::trim)
+        .map(|c| c.trim().trim_matches('"').trim())
         .collect();
     cells.contains(&"t_s") && cells.contains(&"b0x")
 }

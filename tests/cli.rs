@@ -1529,3 +1529,79 @@ fn inputs_that_are_not_regular_files_are_refused_up_front() {
         assert!(!d.join("a.csv").exists() && !d.join("b.json").exists());
     }
 }
+
+#[test]
+fn an_existing_file_gradcal_did_not_write_is_kept_unless_overwrite_is_given() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let ground = repo("fixtures/ground.mcap");
+    let ground = ground.to_str().unwrap();
+    std::fs::write(d.join("notes.txt"), "the operator's notes\n").unwrap();
+    // Logs the importer reads, with a quoted header and with a first column name of 5 KiB:
+    // they were not known as logs, and apply --out replaced them.
+    let quoted = "\"t_s\",\"b0x\",\"b0y\",\"b0z\"\n0.0,1,2,3\n";
+    std::fs::write(d.join("quoted.csv"), quoted).unwrap();
+    let long = format!("{},t_s,b0x\n1,0.0,1\n", "x".repeat(5000));
+    std::fs::write(d.join("long.csv"), &long).unwrap();
+    fails_with(
+        d,
+        &["--batch", "--out", "notes.txt"],
+        &[
+            "notes.txt exists and is not a coefficient file gradcal wrote",
+            "--overwrite",
+        ],
+    );
+    fails_with(
+        d,
+        &["--batch", "--out", "c.json", "--report", "notes.txt"],
+        &["not a calibration report gradcal wrote"],
+    );
+    for (out, words) in [
+        ("notes.txt", "not a file of corrected samples gradcal wrote"),
+        ("quoted.csv", "is a log"),
+        ("long.csv", "is a log"),
+    ] {
+        fails_with(
+            d,
+            &["apply", "--coeffs", "c.json", "--in", ground, "--out", out],
+            &[words],
+        );
+    }
+    assert_eq!(
+        std::fs::read_to_string(d.join("notes.txt")).unwrap(),
+        "the operator's notes\n"
+    );
+    assert_eq!(
+        std::fs::read_to_string(d.join("quoted.csv")).unwrap(),
+        quoted
+    );
+    assert_eq!(std::fs::read_to_string(d.join("long.csv")).unwrap(), long);
+    // What gradcal wrote it replaces (a second run), and with --overwrite anything but a log.
+    for _ in 0..2 {
+        let o = gradcal(d, &["--batch", "--out", "c.json", "--report", "r.html"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let o = gradcal(
+            d,
+            &[
+                "apply", "--coeffs", "c.json", "--in", ground, "--out", "a.csv",
+            ],
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let o = gradcal(d, &["--batch", "--out", "notes.txt", "--overwrite"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    fails_with(
+        d,
+        &[
+            "apply",
+            "--coeffs",
+            "c.json",
+            "--in",
+            ground,
+            "--out",
+            "quoted.csv",
+            "--overwrite",
+        ],
+        &["is a log"],
+    );
+}

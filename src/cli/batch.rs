@@ -86,7 +86,13 @@ pub(super) fn resolved(path: &Path) -> Option<std::path::PathBuf> {
 /// Refuses an output path (given as `option`) that is one of the inputs, an existing log (MCAP
 /// or CSV), not a regular file (gradcal never overwrites a log, nor a device) or in a folder
 /// that does not exist.
-pub(super) fn check_output(out: &Path, option: &str, inputs: &[&Path]) -> Result<()> {
+pub(super) fn check_output(
+    out: &Path,
+    option: &str,
+    inputs: &[&Path],
+    kind: Output,
+    overwrite: bool,
+) -> Result<()> {
     crate::fsutil::refuse_non_regular(out)?;
     // Found out before the solve, not after it.
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty())
@@ -113,7 +119,53 @@ pub(super) fn check_output(out: &Path, option: &str, inputs: &[&Path]) -> Result
             out.display()
         );
     }
+    if out.exists() && !overwrite && !kind.written_by_gradcal(out) {
+        bail!(
+            "{} exists and is not {} gradcal wrote: give another {option}, or add --overwrite to replace it",
+            out.display(),
+            kind.words()
+        );
+    }
     Ok(())
+}
+
+/// What an output holds: an existing file is replaced only when gradcal wrote one like it
+/// (or with `--overwrite`; a log never).
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Output {
+    Coefficients,
+    Report,
+    Corrected,
+}
+
+impl Output {
+    fn words(self) -> &'static str {
+        match self {
+            Output::Coefficients => "a coefficient file",
+            Output::Report => "a calibration report",
+            Output::Corrected => "a file of corrected samples",
+        }
+    }
+
+    /// Whether the file at `path` starts as gradcal's outputs of this kind do.
+    fn written_by_gradcal(self, path: &Path) -> bool {
+        use std::io::Read;
+        let mut head = Vec::new();
+        if std::fs::File::open(path)
+            .and_then(|f| f.take(4096).read_to_end(&mut head))
+            .is_err()
+        {
+            return false;
+        }
+        let head = String::from_utf8_lossy(&head);
+        match self {
+            Output::Coefficients => head.contains("\"gradcal.coefficients\""),
+            Output::Report => {
+                head.starts_with("<!DOCTYPE html>") && head.contains("<title>Calibration report:")
+            }
+            Output::Corrected => head.lines().next() == Some(super::commands::CORRECTED_HEADER),
+        }
+    }
 }
 
 pub(super) fn batch(args: &BatchArgs) -> Result<()> {
@@ -137,13 +189,19 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
     if let Some(t) = &validate_truth {
         inputs.push(t);
     }
-    check_output(&args.out, "--out", &inputs)?;
+    check_output(
+        &args.out,
+        "--out",
+        &inputs,
+        Output::Coefficients,
+        args.overwrite,
+    )?;
     if let Some(report) = &args.report {
         // Two names for one file (`c.json`, `./c.json`, `sub/../c.json`, the absolute path).
         if resolved(report).is_some() && resolved(report) == resolved(&args.out) {
             bail!("--report and --out name the same file: give the report another name");
         }
-        check_output(report, "--report", &inputs)?;
+        check_output(report, "--report", &inputs, Output::Report, args.overwrite)?;
     }
     let bar = Bar::new();
     let no_info_baselines = (args.baseline_x_m, args.baseline_z_m);

@@ -7,20 +7,23 @@ use anyhow::{Context, Result, bail};
 
 use std::io::Write as _;
 
-use super::batch::check_output;
+use super::batch::{Output, check_output};
 use super::{Bar, SimKind, SimulateArgs, import};
 use crate::coefficients::CoefficientFile;
 use crate::coefficients::apply::{Corrector, survey_temperatures};
-use crate::geometry::Component;
 use crate::sim;
+
+/// The header of `apply`'s output (README "Commands").
+pub(super) const CORRECTED_HEADER: &str = "t_s,gxx,gyx,gzx,gxz,gyz,gzz,ct";
 
 pub(super) fn apply(
     coeffs: &Path,
     input: &Path,
     out: &Path,
     assume_temp_c: Option<f64>,
+    overwrite: bool,
 ) -> Result<()> {
-    check_output(out, "--out", &[coeffs, input])?;
+    check_output(out, "--out", &[coeffs, input], Output::Corrected, overwrite)?;
     let file = CoefficientFile::read(coeffs)?;
     let bar = Bar::new();
     let log = import(input, "input", &bar)?;
@@ -60,12 +63,8 @@ pub(super) fn apply(
         );
     }
     let mut csv = String::with_capacity(corrected.g.len() * 100 + 64);
-    csv.push_str("t_s");
-    for c in Component::ALL {
-        csv.push(',');
-        csv.push_str(c.name());
-    }
-    csv.push_str(",ct\n");
+    csv.push_str(CORRECTED_HEADER);
+    csv.push('\n');
     for (t, g) in corrected.t_s.iter().zip(&corrected.g) {
         // A component without a value (a head's temperature missing) is an empty cell.
         let _ = write!(csv, "{t:.6}");

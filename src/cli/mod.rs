@@ -57,6 +57,10 @@ pub struct BatchArgs {
         default_value = "coefficients.json"
     )]
     pub out: PathBuf,
+    /// Replace an existing --out or --report that is not a coefficient file or report gradcal
+    /// wrote (a log never).
+    #[arg(long, requires = "batch")]
+    pub overwrite: bool,
     /// Use flight samples at or above this altitude, m [default: automatic from the position topic].
     #[arg(long, requires = "batch", value_name = "M", conflicts_with = "flight_time", value_parser = altitude_m, allow_negative_numbers = true)]
     pub min_alt_m: Option<f64>,
@@ -171,6 +175,9 @@ pub enum Command {
         /// for every head.
         #[arg(long, value_name = "C", allow_negative_numbers = true)]
         assume_temp_c: Option<f64>,
+        /// Replace an existing --out that is not corrected samples gradcal wrote (a log never).
+        #[arg(long)]
+        overwrite: bool,
     },
     /// Write a simulated log (MCAP) and its truth file (OUT.truth.json).
     Simulate(SimulateArgs),
@@ -391,7 +398,8 @@ pub fn run(cli: Cli) -> Result<()> {
             input,
             out,
             assume_temp_c,
-        }) => apply(&coeffs, &input, &out, assume_temp_c),
+            overwrite,
+        }) => apply(&coeffs, &input, &out, assume_temp_c, overwrite),
         Some(Command::Simulate(args)) => simulate(&args),
         Some(Command::Emulate(a)) => {
             if let Some(x) = a.speed
