@@ -251,3 +251,86 @@ fn a_damaged_chunk_is_left_out_with_its_time_span_and_the_others_are_kept() {
         "the chunks after the bad one are kept"
     );
 }
+
+/// Runs the binary and follows its peak resident memory (VmHWM, MiB) until it exits.
+fn run_measuring_peak(dir: &std::path::Path, args: &[&str]) -> (std::process::Output, u64) {
+    use std::process::{Command, Stdio};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_gradcal"))
+        .args(args)
+        .current_dir(dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut peak = 0u64;
+    let start = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        peak = peak.max(memory::peak_kb_of(child.id()));
+        assert!(start.elapsed().as_secs() < 120, "{args:?} did not end");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    (child.wait_with_output().unwrap(), peak / 1024)
+}
+
+#[test]
+fn one_huge_csv_line_is_refused_without_reading_it_into_memory() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // A valid header and first row, then a 1.5 GB line (sparse: no disk is used). It took
+    // 3.5 GB and ended with "0 fluxgate samples".
+    let flux: Vec<String> = (0..4)
+        .flat_map(|i| ["x", "y", "z"].map(|a| format!("b{i}{a}")))
+        .collect();
+    let head = format!(
+        "t_s,{}\n0.0,{}\n",
+        flux.join(","),
+        vec!["1.0"; 12].join(",")
+    );
+    let path = d.join("huge.csv");
+    std::fs::write(&path, &head).unwrap();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&path)
+        .unwrap()
+        .set_len(1_500_000_000)
+        .unwrap();
+    let c = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+    let (o, peak_mb) = run_measuring_peak(
+        d,
+        &[
+            "--batch",
+            "--flight",
+            path.to_str().unwrap(),
+            "--ground",
+            c.join("ground.mcap").to_str().unwrap(),
+            "--out",
+            "c.json",
+        ],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("line 3 is longer than 1 MiB"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    eprintln!("peak {peak_mb} MiB");
+    assert!(peak_mb < 200, "{peak_mb} MiB");
+}
+
+#[test]
+fn a_csv_log_with_cr_alone_ending_its_lines_reads_as_with_lf() {
+    // Old Mac line ends: refused once as "first line longer than 64 KiB".
+    let dir = tempfile::tempdir().unwrap();
+    let csv =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/python/python_written.csv");
+    let lf = std::fs::read(&csv).unwrap();
+    let cr: Vec<u8> = lf
+        .iter()
+        .map(|&b| if b == b'\n' { b'\r' } else { b })
+        .collect();
+    let path = dir.path().join("cr.csv");
+    std::fs::write(&path, cr).unwrap();
+    let a = gradcal::log::import(&csv).unwrap();
+    let b = gradcal::log::import(&path).expect("CR line ends read");
+    assert_eq!(a.t_s, b.t_s);
+    assert_eq!(a.b_nt, b.b_nt);
+    assert_eq!(a.segments, b.segments);
+}

@@ -32,7 +32,8 @@ fn check_header_line(file: &mut std::fs::File, path: &Path) -> Result<(), LogErr
             path: path.display().to_string(),
             source,
         })?;
-    if !head.contains(&b'\n') && head.len() > MAX_HEADER_BYTES {
+    // A line ends at LF, CRLF or a CR alone (old Mac files), as the CSV parser reads them.
+    if !head.iter().any(|&b| b == b'\n' || b == b'\r') && head.len() > MAX_HEADER_BYTES {
         return Err(LogError::invalid(
             path,
             format!(
@@ -213,6 +214,49 @@ impl Columns {
     }
 }
 
+/// No line of a log is longer than this (a row of the SPEC columns is a few hundred bytes); a
+/// longer one is not read into memory.
+const MAX_LINE_BYTES: usize = 1 << 20;
+
+/// A reader that fails, instead of handing on, a line longer than [`MAX_LINE_BYTES`]: the CSV
+/// parser would hold the whole line (a 1.5 GB line took 3.5 GB).
+struct LineLimit<R> {
+    inner: R,
+    since_newline: usize,
+    lines: usize,
+    previous: u8,
+}
+
+impl<R: std::io::Read> std::io::Read for LineLimit<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        for &b in &buf[..n] {
+            // LF, CRLF and a CR alone each end a line.
+            if b == b'\r' || b == b'\n' {
+                if !(b == b'\n' && self.previous == b'\r') {
+                    self.lines += 1;
+                }
+                self.since_newline = 0;
+                self.previous = b;
+            } else {
+                self.previous = b;
+                self.since_newline += 1;
+                if self.since_newline > MAX_LINE_BYTES {
+                    return Err(std::io::Error::new(
+                        std::io::ErrorKind::InvalidData,
+                        format!(
+                            "line {} is longer than {} MiB, which no line of a log is",
+                            self.lines + 1,
+                            MAX_LINE_BYTES >> 20
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(n)
+    }
+}
+
 /// Reads a CSV log.
 pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log, LogError> {
     let io = |source| LogError::Io {
@@ -226,7 +270,15 @@ pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
         .flexible(false)
-        .from_reader(std::io::BufReader::with_capacity(1 << 20, file));
+        .from_reader(std::io::BufReader::with_capacity(
+            1 << 20,
+            LineLimit {
+                inner: file,
+                since_newline: 0,
+                lines: 0,
+                previous: 0,
+            },
+        ));
     let header = reader.headers().map_err(|e| {
         LogError::invalid(
             path,
@@ -263,6 +315,9 @@ pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log
                         format!("line {line} has {len} cells, the header {expected_len}")
                     }
                     csv::ErrorKind::Utf8 { .. } => format!("line {line} is not UTF-8"),
+                    csv::ErrorKind::Io(e) if e.kind() == std::io::ErrorKind::InvalidData => {
+                        e.to_string()
+                    }
                     _ => format!("line {line}: {e}"),
                 };
                 return Err(LogError::invalid(path, reason));
