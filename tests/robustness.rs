@@ -284,7 +284,7 @@ fn one_huge_csv_line_is_refused_without_reading_it_into_memory() {
     let head = format!(
         "t_s,{}\n0.0,{}\n",
         flux.join(","),
-        vec!["1.0"; 12].join(",")
+        ["1.0"; 12].join(",")
     );
     let path = d.join("huge.csv");
     std::fs::write(&path, &head).unwrap();
