@@ -281,11 +281,7 @@ fn one_huge_csv_line_is_refused_without_reading_it_into_memory() {
     let flux: Vec<String> = (0..4)
         .flat_map(|i| ["x", "y", "z"].map(|a| format!("b{i}{a}")))
         .collect();
-    let head = format!(
-        "t_s,{}\n0.0,{}\n",
-        flux.join(","),
-        ["1.0"; 12].join(",")
-    );
+    let head = format!("t_s,{}\n0.0,{}\n", flux.join(","), ["1.0"; 12].join(","));
     let path = d.join("huge.csv");
     std::fs::write(&path, &head).unwrap();
     std::fs::OpenOptions::new()
@@ -333,4 +329,93 @@ fn a_csv_log_with_cr_alone_ending_its_lines_reads_as_with_lf() {
     assert_eq!(a.t_s, b.t_s);
     assert_eq!(a.b_nt, b.b_nt);
     assert_eq!(a.segments, b.segments);
+}
+
+#[test]
+fn lengths_a_file_declares_never_size_a_buffer_over_1_gb() {
+    use std::io::{Seek, SeekFrom, Write};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let good = chunked_log(d);
+    let start = summary_start(&good);
+    let hole: u64 = 2_100_000_000;
+    // 1. An index declaring a 2 GB chunk in a 2.1 GB sparse file (a hole between the data and
+    // the summary, the summary's offsets moved past it): it took 2 GB.
+    let mut tail = good[start..].to_vec();
+    let shift = |v: &mut [u8]| {
+        let x = u64::from_le_bytes(v[..8].try_into().unwrap()) + hole;
+        v[..8].copy_from_slice(&x.to_le_bytes());
+    };
+    let mut first_chunk_index = true;
+    for (_, op, body, _) in records(&tail, 0, 0x02) {
+        match op {
+            // Summary offset: group_start after the opcode byte.
+            0x0E => shift(&mut tail[body + 1..body + 9]),
+            // Chunk index: message times, then chunk_start_offset, then chunk_length.
+            0x08 if first_chunk_index => {
+                tail[body + 24..body + 32].copy_from_slice(&2_000_000_000u64.to_le_bytes());
+                first_chunk_index = false;
+            }
+            0x02 => {
+                shift(&mut tail[body..body + 8]);
+                shift(&mut tail[body + 8..body + 16]);
+                tail[body + 16..body + 20].fill(0);
+            }
+            _ => {}
+        }
+    }
+    assert!(!first_chunk_index, "a chunk index");
+    let path = d.join("declared.mcap");
+    let mut f = std::fs::File::create(&path).unwrap();
+    f.write_all(&good[..start]).unwrap();
+    f.seek(SeekFrom::Start(start as u64 + hole)).unwrap();
+    f.write_all(&tail).unwrap();
+    drop(f);
+    let (o, peak_mb) = run_measuring_peak(
+        d,
+        &[
+            "--batch",
+            "--stage1-only",
+            "--flight",
+            "declared.mcap",
+            "--out",
+            "x.json",
+        ],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    eprintln!("declared chunk: peak {peak_mb} MiB; {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(peak_mb < 300, "{peak_mb} MiB: {err}");
+    assert!(err.contains("more than any log's chunk"), "{err}");
+    std::fs::remove_file(&path).unwrap();
+    // 2. A file without a summary whose data holds an unknown record declaring 1 GiB (sparse):
+    // it was read whole and skipped without a word.
+    let path = d.join("record.mcap");
+    let mut f = std::fs::File::create(&path).unwrap();
+    let data_end = records(&good, 8, 0x0F)
+        .iter()
+        .find(|r| r.1 == 0x0F)
+        .map(|r| r.0)
+        .unwrap();
+    f.write_all(&good[..data_end]).unwrap();
+    f.write_all(&[0x80]).unwrap();
+    f.write_all(&(1u64 << 30).to_le_bytes()).unwrap();
+    f.set_len(data_end as u64 + 9 + (1 << 30) + 64).unwrap();
+    drop(f);
+    let (o, peak_mb) = run_measuring_peak(
+        d,
+        &[
+            "--batch",
+            "--stage1-only",
+            "--flight",
+            "record.mcap",
+            "--out",
+            "y.json",
+        ],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    eprintln!("declared record: peak {peak_mb} MiB; {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(peak_mb < 300, "{peak_mb} MiB: {err}");
+    assert!(err.contains("damaged or truncated"), "{err}");
 }

@@ -76,7 +76,7 @@ fn summary(file: &std::fs::File, len: u64) -> Option<mcap::Summary> {
 
 /// Largest uncompressed chunk the indexed reader unpacks, bytes (a recorder's chunks are a
 /// few hundred KiB): with two readers at once this keeps any file well under 1 GB.
-const MAX_CHUNK_BYTES: u64 = 64 << 20;
+pub(super) const MAX_CHUNK_BYTES: u64 = 64 << 20;
 /// Largest ratio of uncompressed to compressed size believed: JSON samples compress 5-20
 /// times; a chunk that claims more is a decompression bomb.
 const MAX_CHUNK_RATIO: u64 = 200;
@@ -195,6 +195,20 @@ fn read_chunks<'p>(
         // The index comes from the file: check it before trusting a length.
         if index.chunk_start_offset.checked_add(index.chunk_length)? > len {
             return None;
+        }
+        // A compressed chunk is no longer than the largest uncompressed one believed: a longer
+        // claim is not read into memory (a sparse file declaring one 2 GB chunk took 2 GB).
+        if index.chunk_length > MAX_CHUNK_BYTES + 4096 {
+            lost += 1;
+            collector.raw.warnings.push(chunk_lost(
+                path,
+                index,
+                &format!(
+                    "it is {} bytes long, more than any log's chunk",
+                    index.chunk_length
+                ),
+            ));
+            continue;
         }
         buf.resize(usize::try_from(index.chunk_length).ok()?, 0);
         file.read_exact_at(&mut buf, index.chunk_start_offset)

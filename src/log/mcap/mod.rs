@@ -363,10 +363,10 @@ fn read_sequential(path: &Path, progress: &dyn crate::progress::Progress) -> Res
     };
     let mut collector = Collector::new(path);
     progress.phase(&format!("reading {}", path.display()), total);
-    // A corrupt length field must not turn into a huge allocation: no record may be longer
-    // than the file could plausibly unpack to.
-    let limit =
-        usize::try_from(total.saturating_mul(16).clamp(16 << 20, 1 << 30)).unwrap_or(1 << 30);
+    // A corrupt length field must not turn into a huge allocation: no record is longer than
+    // the largest chunk believed (a gigabyte attachment or unknown record in a sparse file was
+    // read whole, and skipped without a word; now the reading stops there, and says so).
+    let limit = usize::try_from(indexed::MAX_CHUNK_BYTES + 4096).unwrap_or(usize::MAX);
     let options = mcap::sans_io::LinearReaderOptions::default()
         .with_record_length_limit(limit)
         .with_validate_chunk_crcs(true)
