@@ -1153,6 +1153,32 @@ fn outputs_never_replace_a_log_a_device_or_an_unasked_file() {
     assert_eq!(std::fs::read(&sim).unwrap(), written, "kept unasked");
     let again = gradcal(d, &[&short[..], &["--overwrite", "--out", s]].concat());
     assert!(again.status.success(), "{}", stderr(&again));
+    // Effects beyond what an instrument could do are refused: they wrote a log of nulls, or
+    // negative baselines, with exit 0.
+    for (option, value, words) in [
+        (
+            "--noise-nt",
+            "1e308",
+            "--noise-nt must be between 0 and 10000, got 1e308",
+        ),
+        (
+            "--baseline-error-mm",
+            "1e6",
+            "--baseline-error-mm must be between 0 and 10",
+        ),
+        (
+            "--ahrs-noise-deg",
+            "720",
+            "--ahrs-noise-deg must be between 0 and 90",
+        ),
+    ] {
+        fails_with(
+            d,
+            &[&short[..], &[option, value, "--out", "odd.mcap"]].concat(),
+            &[words],
+        );
+        assert!(!d.join("odd.mcap").exists());
+    }
 }
 
 #[test]

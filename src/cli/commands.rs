@@ -94,6 +94,15 @@ pub(super) fn apply(
     Ok(())
 }
 
+/// A number as typed, or in exponent form when it is huge (1e308 is not 309 digits).
+fn number(v: f64) -> String {
+    if v.is_finite() && v.abs() < 1e6 {
+        v.to_string()
+    } else {
+        format!("{v:e}")
+    }
+}
+
 pub(super) fn simulate(args: &SimulateArgs) -> Result<()> {
     let kind = match args.kind {
         SimKind::Flight => sim::Kind::Flight,
@@ -117,90 +126,111 @@ pub(super) fn simulate(args: &SimulateArgs) -> Result<()> {
     }
     s.survey_conditions = args.survey_conditions;
     let r = &mut s.real;
-    for (name, value, target, unit) in [
+    // Each effect up to what an instrument could do (a baseline off by more than 10 mm is
+    // another instrument, a noise of 1e308 nT writes nulls).
+    for (name, value, target, unit, max) in [
         (
             "--ground-offset-change-nt",
             args.ground_offset_change_nt,
             &mut r.ground_offset_change_nt,
             1.0,
+            1e4,
         ),
         (
             "--ahrs-noise-deg",
             args.ahrs_noise_deg,
             &mut r.ahrs_noise_deg,
             1.0,
+            90.0,
         ),
-        ("--ahrs-lag-ms", args.ahrs_lag_ms, &mut r.ahrs_lag_s, 1e-3),
+        (
+            "--ahrs-lag-ms",
+            args.ahrs_lag_ms,
+            &mut r.ahrs_lag_s,
+            1e-3,
+            1e4,
+        ),
         (
             "--centre-motion-cm",
             args.centre_motion_cm,
             &mut r.centre_motion_m,
             1e-2,
+            100.0,
         ),
         (
             "--offset-drift-nt",
             args.offset_drift_nt,
             &mut r.offset_drift_nt,
             1.0,
+            1e4,
         ),
         (
             "--baseline-error-mm",
             args.baseline_error_mm,
             &mut r.baseline_error_m,
             1e-3,
+            10.0,
         ),
         (
             "--bird-field-nt",
             args.bird_field_nt,
             &mut r.bird_field_nt,
             1.0,
+            1e4,
         ),
         (
             "--temp-scale-ppm",
             args.temp_scale_ppm,
             &mut r.thermal.scale_ppm_per_c,
             1.0,
+            1e4,
         ),
         (
             "--temp-offset-nt",
             args.temp_offset_nt,
             &mut r.thermal.offset_nt_per_c,
             1.0,
+            100.0,
         ),
         (
             "--temp-quadratic-ppm",
             args.temp_quadratic_ppm,
             &mut r.thermal.scale_ppm_per_c2,
             1.0,
+            100.0,
         ),
         (
             "--temp-quadratic-offset-nt",
             args.temp_quadratic_offset_nt,
             &mut r.thermal.offset_nt_per_c2,
             1.0,
+            10.0,
         ),
         (
             "--core-lag-s",
             args.core_lag_s,
             &mut r.thermal.core_lag_s,
             1.0,
+            1e4,
         ),
         (
             "--core-lag-spread",
             args.core_lag_spread,
             &mut r.thermal.core_lag_spread,
             1.0,
+            0.5,
         ),
         (
             "--head-spread-c",
             args.head_spread_c,
             &mut r.thermal.head_spread_c,
             1.0,
+            20.0,
         ),
     ] {
         if let Some(v) = value {
-            if !(v.is_finite() && (0.0..=1e6).contains(&v)) {
-                bail!("{name} must be zero or positive, got {v}");
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                bail!("{name} must be between 0 and {max}, got {}", number(v));
             }
             *target = v * unit;
         }
@@ -246,13 +276,17 @@ pub(super) fn simulate(args: &SimulateArgs) -> Result<()> {
             bail!("{name} must be positive, got {v}");
         }
     }
-    for (name, v) in [
-        ("--noise-nt", s.noise_nt),
-        ("--max-delay-ms", s.max_delay_s),
-        ("--motion-scale", s.motion_scale),
+    for (name, v, max, shown) in [
+        ("--noise-nt", s.noise_nt, 1e4, 1.0),
+        ("--max-delay-ms", s.max_delay_s, 1.0, 1e3),
+        ("--motion-scale", s.motion_scale, 10.0, 1.0),
     ] {
-        if !(v.is_finite() && v >= 0.0) {
-            bail!("{name} must be zero or positive, got {v}");
+        if !(v.is_finite() && (0.0..=max).contains(&v)) {
+            bail!(
+                "{name} must be between 0 and {}, got {}",
+                max * shown,
+                number(v * shown)
+            );
         }
     }
     let samples = s.duration_s * s.rate_hz;
