@@ -419,3 +419,39 @@ fn lengths_a_file_declares_never_size_a_buffer_over_1_gb() {
     assert!(peak_mb < 300, "{peak_mb} MiB: {err}");
     assert!(err.contains("damaged or truncated"), "{err}");
 }
+
+#[test]
+fn a_position_off_the_earth_is_left_out_with_a_warning() {
+    // A latitude of 1e308 reached the report's track figure as -inf.
+    let dir = tempfile::tempdir().unwrap();
+    let csv =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/python/python_written.csv");
+    let text = std::fs::read_to_string(csv).unwrap();
+    let mut out = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let extra = match i {
+            0 => "lat_deg,lon_deg,alt_m",
+            5 => "1e308,8.5,1000",
+            9 => "47.1,8.5,1e308",
+            _ => "47.1,8.5,1000",
+        };
+        out += &format!("{line},{extra}\n");
+    }
+    let path = dir.path().join("odd.csv");
+    std::fs::write(&path, out).unwrap();
+    let log = gradcal::log::import(&path).unwrap();
+    let position = log.position.expect("the other fixes are kept");
+    assert!(
+        position
+            .iter()
+            .all(|p| p[0] == 47.1 || (p[0] - 47.1).abs() < 1e-9)
+    );
+    assert!(position.iter().all(|p| (p[2] - 1000.0).abs() < 1e-9));
+    assert!(
+        log.warnings
+            .iter()
+            .any(|w| w.contains("2 position records off the Earth")),
+        "{:?}",
+        log.warnings
+    );
+}

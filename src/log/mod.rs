@@ -21,6 +21,10 @@ use crate::geometry::{Baselines, Fluxgates};
 pub const TOPIC_FLUXGATES: &str = "/gradiometer/fluxgates";
 /// Topic of the AHRS attitude.
 pub const TOPIC_ATTITUDE: &str = "/ahrs/attitude";
+/// The altitudes a position may have, m: the Dead Sea shore to well above any survey aircraft.
+const MIN_ALTITUDE_M: f64 = -1_000.0;
+const MAX_ALTITUDE_M: f64 = 20_000.0;
+
 /// Topic of the GNSS position.
 pub const TOPIC_POSITION: &str = "/gnss/position";
 /// Topic of the instrument info.
@@ -334,8 +338,24 @@ impl RawStreams {
         }
         let attitude_deg = (!self.attitude.is_empty())
             .then(|| interpolate_where_sampled(&self.attitude, &self.t_s, &[true, false, true]));
-        let position = (!self.position.is_empty())
-            .then(|| interpolate(&self.position, &self.t_s, &[false, true, false]));
+        // A fix off the Earth (a latitude beyond 90 degrees, an altitude of 1e308 m) is no
+        // position: it would reach the altitude selection and the report's track.
+        let mut positions = self.position;
+        let before = positions.len();
+        positions.retain(|(_, p)| {
+            (-90.0..=90.0).contains(&p[0])
+                && (-360.0..=360.0).contains(&p[1])
+                && (MIN_ALTITUDE_M..=MAX_ALTITUDE_M).contains(&p[2])
+        });
+        if positions.len() < before {
+            warnings.push(format!(
+                "{}: {} position records off the Earth (latitude beyond 90 degrees, longitude beyond 360, altitude outside {MIN_ALTITUDE_M:.0} to {MAX_ALTITUDE_M:.0} m) were left out",
+                path.display(),
+                before - positions.len()
+            ));
+        }
+        let position = (!positions.is_empty())
+            .then(|| interpolate(&positions, &self.t_s, &[false, true, false]));
         let temperature = (!self.temperature.is_empty())
             .then(|| HeadTemperatures::new(self.temperature, &self.t_s));
         Ok(Log {
