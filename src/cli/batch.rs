@@ -198,7 +198,8 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
     )?;
     if let Some(report) = &args.report {
         // Two names for one file (`c.json`, `./c.json`, `sub/../c.json`, the absolute path).
-        if resolved(report).is_some() && resolved(report) == resolved(&args.out) {
+        let same = resolved(report);
+        if same.is_some() && same == resolved(&args.out) {
             bail!("--report and --out name the same file: give the report another name");
         }
         check_output(report, "--report", &inputs, Output::Report, args.overwrite)?;
@@ -343,19 +344,14 @@ fn joint_report(j: &solve::joint::Report, survey_c: Option<[f64; 2]>) -> String 
         );
         let _ = writeln!(
             out,
-            "Temperature: terms at {:.1} degrees C, calibrated {lo:.1} to {hi:.1} (flight {:.1} to {:.1}{}), cores {:.0} s behind their sensors ({})",
+            "Temperature: terms at {:.1} degrees C, calibrated {lo:.1} to {hi:.1} (flight {:.1} to {:.1}{}), {}",
             t.reference_c,
             t.flight_c[0],
             t.flight_c[1],
             t.ground_c
                 .map(|[a, b]| format!(", ground {a:.1} to {b:.1}"))
                 .unwrap_or_default(),
-            t.core_lag_s[0],
-            if t.core_lag_from_data {
-                "from the logs"
-            } else {
-                "as set"
-            }
+            t.lag_words()
         );
         for (b, fitted) in t.terms_fitted.iter().enumerate() {
             if !fitted {

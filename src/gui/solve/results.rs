@@ -92,18 +92,13 @@ fn temperature_ui(ui: &mut egui::Ui, cal: &Calibration) {
         .id_salt("temperature-terms")
         .show(ui, |ui| {
             ui.label(format!(
-                "Flight {:.1} to {:.1} °C{}; cores {:.0} s behind their sensors ({}).",
+                "Flight {:.1} to {:.1} °C{}; {}.",
                 t.flight_c[0],
                 t.flight_c[1],
                 t.ground_c
                     .map(|[a, b]| format!(", ground {a:.1} to {b:.1} °C"))
                     .unwrap_or_default(),
-                t.core_lag_s[0],
-                if t.core_lag_from_data {
-                    "from the logs"
-                } else {
-                    "as set"
-                }
+                t.lag_words()
             ));
             egui::Grid::new("temperature-heads")
                 .striped(true)

@@ -1478,6 +1478,21 @@ pub fn ground_rows_only(
     Some((out, core))
 }
 
+impl TemperatureReport {
+    /// The cores' lag in words: "cores 134 s behind their sensors (from the logs)".
+    pub fn lag_words(&self) -> String {
+        format!(
+            "cores {:.0} s behind their sensors ({})",
+            self.core_lag_s[0],
+            if self.core_lag_from_data {
+                "from the logs"
+            } else {
+                "as set"
+            }
+        )
+    }
+}
+
 /// What the calibrated range of head temperatures means for the survey, in words: the range
 /// it can trust and, against the survey's expected range when given, how much of it that
 /// covers and what would widen it.

@@ -236,16 +236,22 @@ impl Normal {
         }
     }
 
-    /// The solution, scaled for precision; `None` when singular. Parameters no row and no
-    /// prior touches (an empty diagonal) stay at zero.
-    pub fn solve(&self) -> Option<DVector<f64>> {
-        let p = self.n.nrows();
-        let d: Vec<f64> = (0..p)
+    /// Each parameter's scaling for precision, `1 / sqrt` of its diagonal (0 where nothing
+    /// touches it).
+    fn scaling(&self) -> Vec<f64> {
+        (0..self.n.nrows())
             .map(|i| {
                 let v = self.n[(i, i)];
                 if v > 0.0 { 1.0 / v.sqrt() } else { 0.0 }
             })
-            .collect();
+            .collect()
+    }
+
+    /// The solution, scaled for precision; `None` when singular. Parameters no row and no
+    /// prior touches (an empty diagonal) stay at zero.
+    pub fn solve(&self) -> Option<DVector<f64>> {
+        let p = self.n.nrows();
+        let d = self.scaling();
         let live: Vec<usize> = (0..p).filter(|&i| d[i] > 0.0).collect();
         let k = live.len();
         let scaled = DMatrix::from_fn(k, k, |i, j| {
@@ -263,12 +269,7 @@ impl Normal {
     /// The inverse of the normal matrix (the parameters' covariance for unit weights).
     pub fn inverse(&self) -> Option<DMatrix<f64>> {
         let p = self.n.nrows();
-        let d: Vec<f64> = (0..p)
-            .map(|i| {
-                let v = self.n[(i, i)];
-                if v > 0.0 { 1.0 / v.sqrt() } else { 0.0 }
-            })
-            .collect();
+        let d = self.scaling();
         let scaled = DMatrix::from_fn(p, p, |i, j| {
             if d[i] == 0.0 || d[j] == 0.0 {
                 if i == j { 1.0 } else { 0.0 }
