@@ -12,17 +12,12 @@ use gradcal::sim::Truth;
 #[path = "support/mcap.rs"]
 mod support_mcap;
 use support_mcap::{flux, timed_mcap};
+#[path = "support/run.rs"]
+mod support_run;
+use support_run::{gradcal, stderr};
 
 fn repo(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
-}
-
-fn gradcal(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gradcal"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("the binary runs")
 }
 
 fn apply(dir: &Path, coeffs: &Path, input: &Path, out: &Path) -> Output {
@@ -48,10 +43,6 @@ fn apply_with(dir: &Path, coeffs: &Path, input: &Path, out: &Path, more: &[&str]
         .current_dir(dir)
         .output()
         .expect("the binary runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 fn stdout(o: &Output) -> String {
@@ -1533,22 +1524,7 @@ fn inputs_that_are_not_regular_files_are_refused_up_front() {
         ],
     ];
     for args in cases {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_gradcal"))
-            .args(args)
-            .current_dir(d)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let start = std::time::Instant::now();
-        while child.try_wait().unwrap().is_none() {
-            if start.elapsed() > std::time::Duration::from_secs(30) {
-                let _ = child.kill();
-                panic!("{args:?} did not end");
-            }
-            std::thread::sleep(std::time::Duration::from_millis(50));
-        }
-        let o = child.wait_with_output().unwrap();
+        let o = support_run::gradcal_within(d, args, 30, |_| {});
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
         assert!(err.contains("not a regular file"), "{args:?}: {err}");

@@ -12,6 +12,10 @@ use gradcal::link::frame::Sample;
 use gradcal::link::serial::{self, LinkEvent, Reader};
 use gradcal::sim::Kind;
 
+#[path = "support/run.rs"]
+mod support_run;
+use support_run::emulator;
+
 /// Writes all of `bytes`, waiting while the terminal's buffer is full.
 fn write_fully(port: &mut dyn Write, mut bytes: &[u8]) {
     while !bytes.is_empty() {
@@ -180,19 +184,7 @@ fn the_reader_reconnects_after_a_hang_up_and_keeps_counting() {
 fn a_recording_killed_with_sigkill_keeps_all_but_the_last_second() {
     let dir = tempfile::tempdir().unwrap();
     let exe = env!("CARGO_BIN_EXE_gradcal");
-    let mut emulate = Command::new(exe)
-        .args(["emulate", "--seed", "3", "--duration-s", "30"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    std::io::BufRead::read_line(
-        &mut std::io::BufReader::new(emulate.stdout.take().unwrap()),
-        &mut line,
-    )
-    .unwrap();
-    let port = line.trim().to_string();
+    let (mut emulate, port) = emulator(&["--seed", "3", "--duration-s", "30"]);
     assert!(port.starts_with("/dev/"), "{port}");
     let out = dir.path().join("killed.mcap");
     let started = Instant::now();

@@ -7,6 +7,8 @@ use rand_chacha::ChaCha8Rng;
 #[path = "support/memory.rs"]
 mod memory;
 use memory::peak_kb;
+#[path = "support/run.rs"]
+mod support_run;
 
 fn mutate(rng: &mut ChaCha8Rng, bytes: &[u8]) -> Vec<u8> {
     let mut b = bytes.to_vec();
@@ -254,22 +256,11 @@ fn a_damaged_chunk_is_left_out_with_its_time_span_and_the_others_are_kept() {
 
 /// Runs the binary and follows its peak resident memory (VmHWM, MiB) until it exits.
 fn run_measuring_peak(dir: &std::path::Path, args: &[&str]) -> (std::process::Output, u64) {
-    use std::process::{Command, Stdio};
-    let mut child = Command::new(env!("CARGO_BIN_EXE_gradcal"))
-        .args(args)
-        .current_dir(dir)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
     let mut peak = 0u64;
-    let start = std::time::Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        peak = peak.max(memory::peak_kb_of(child.id()));
-        assert!(start.elapsed().as_secs() < 120, "{args:?} did not end");
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
-    (child.wait_with_output().unwrap(), peak / 1024)
+    let o = support_run::gradcal_within(dir, args, 120, |pid| {
+        peak = peak.max(memory::peak_kb_of(pid));
+    });
+    (o, peak / 1024)
 }
 
 #[test]

@@ -17,18 +17,9 @@ use gradcal::solve;
 #[path = "support/mcap.rs"]
 mod support_mcap;
 use support_mcap::{flux, timed_mcap};
-
-fn gradcal(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gradcal"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("the binary runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+#[path = "support/run.rs"]
+mod support_run;
+use support_run::{emulator, gradcal, stderr};
 
 /// The one `error:` line of a command that must fail, and no panic.
 fn one_error(o: &Output) -> String {
@@ -38,6 +29,22 @@ fn one_error(o: &Output) -> String {
     let errors: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
     assert_eq!(errors.len(), 1, "one error line expected: {err}");
     errors[0].to_string()
+}
+
+/// `--batch` on `flight` and `ground` in `dir` is refused with one error line naming every
+/// needle, and writes no file.
+fn refused(dir: &Path, flight: &str, ground: &str, needles: &[&str]) {
+    let o = gradcal(
+        dir,
+        &[
+            "--batch", "--flight", flight, "--ground", ground, "--out", "c.json",
+        ],
+    );
+    let e = one_error(&o);
+    for needle in needles {
+        assert!(e.contains(needle), "{e:?} lacks {needle:?}");
+    }
+    assert!(!dir.join("c.json").exists(), "a refusal writes no file");
 }
 
 fn simulate(dir: &Path, kind: &str, seed: &str, out: &str, more: &[&str]) {
@@ -55,16 +62,12 @@ fn without_head_temperatures_a_temperature_change_is_refused_by_name() {
     // flight's own residual drifts with the heads, and the refusal says so.
     simulate(d, "flight", "2", "f.mcap", &["--no-temperature-log"]);
     simulate(d, "ground", "2", "g.mcap", &["--no-temperature-log"]);
-    let o = gradcal(
+    refused(
         d,
-        &[
-            "--batch", "--flight", "f.mcap", "--ground", "g.mcap", "--out", "c.json",
-        ],
+        "f.mcap",
+        "g.mcap",
+        &["slowly", "head temperatures", "SPEC.md section 2"],
     );
-    let e = one_error(&o);
-    for needle in ["slowly", "head temperatures", "SPEC.md section 2"] {
-        assert!(e.contains(needle), "{e:?} lacks {needle:?}");
-    }
     // Each log at one temperature, the ground 25 degrees warmer than the flight: nothing drifts
     // within a log, but the instrument the ground saw is not the flight's.
     simulate(
@@ -93,42 +96,32 @@ fn without_head_temperatures_a_temperature_change_is_refused_by_name() {
             "25",
         ],
     );
-    let o = gradcal(
+    refused(
         d,
+        "fi.mcap",
+        "gi.mcap",
         &[
-            "--batch", "--flight", "fi.mcap", "--ground", "gi.mcap", "--out", "c.json",
+            "instrument changed between the flight and the ground",
+            "a temperature difference does this",
+            "log the heads' temperatures",
         ],
     );
-    let e = one_error(&o);
-    for needle in [
-        "instrument changed between the flight and the ground",
-        "a temperature difference does this",
-        "log the heads' temperatures",
-    ] {
-        assert!(e.contains(needle), "{e:?} lacks {needle:?}");
-    }
-    assert!(!d.join("c.json").exists(), "a refusal writes no file");
     // An instrument whose flight alone fits near its noise and whose change between the logs
     // stays under the refusal's sigmas only because fitting both logs at once is so bad (the
     // misfit inflates them): one set of coefficients leaves the flight at 12x its noise. It
     // once got a file (27x the floor in the survey).
     simulate(d, "flight", "16", "f16.mcap", &["--no-temperature-log"]);
     simulate(d, "ground", "16", "g16.mcap", &["--no-temperature-log"]);
-    let o = gradcal(
+    refused(
         d,
+        "f16.mcap",
+        "g16.mcap",
         &[
-            "--batch", "--flight", "f16.mcap", "--ground", "g16.mcap", "--out", "c.json",
+            "instrument changed between the flight and the ground",
+            "one set of coefficients for both leaves the flight at",
+            "a temperature difference does this",
         ],
     );
-    let e = one_error(&o);
-    for needle in [
-        "instrument changed between the flight and the ground",
-        "one set of coefficients for both leaves the flight at",
-        "a temperature difference does this",
-    ] {
-        assert!(e.contains(needle), "{e:?} lacks {needle:?}");
-    }
-    assert!(!d.join("c.json").exists(), "a refusal writes no file");
 }
 
 #[test]
@@ -322,27 +315,7 @@ fn head_temperatures_are_read_per_head_and_a_bad_reading_is_none() {
 fn the_recorder_keeps_the_heads_temperatures_the_instrument_sends() {
     let dir = tempfile::tempdir().unwrap();
     let exe = env!("CARGO_BIN_EXE_gradcal");
-    let mut emulate = Command::new(exe)
-        .args([
-            "emulate",
-            "--seed",
-            "3",
-            "--speed",
-            "4",
-            "--duration-s",
-            "30",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    std::io::BufRead::read_line(
-        &mut std::io::BufReader::new(emulate.stdout.take().unwrap()),
-        &mut line,
-    )
-    .unwrap();
-    let port = line.trim().to_string();
+    let (mut emulate, port) = emulator(&["--seed", "3", "--speed", "4", "--duration-s", "30"]);
     let out = dir.path().join("r.mcap");
     let record = Command::new(exe)
         .args([
