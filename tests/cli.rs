@@ -1607,3 +1607,73 @@ fn an_existing_file_gradcal_did_not_write_is_kept_unless_overwrite_is_given() {
         &["is a log"],
     );
 }
+
+#[test]
+fn baselines_in_a_log_that_contradict_the_flight_or_the_file_are_warned_about() {
+    // A ground log or a survey whose info says 1.0 m where the flight and the file say 0.1 m
+    // passed without a word.
+    let dir = tempfile::tempdir().unwrap();
+    let mut ground = gradcal::log::import(&repo("fixtures/ground.mcap")).unwrap();
+    ground.info.baseline_x_m = 1.0;
+    let wide = dir.path().join("wide.mcap");
+    gradcal::log::mcap::write(&wide, &ground, 40).unwrap();
+    let out = dir.path().join("c.json");
+    let o = gradcal(
+        dir.path(),
+        &[
+            "--batch",
+            "--flight",
+            repo("fixtures/flight.mcap").to_str().unwrap(),
+            "--ground",
+            wide.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    let said = "its instrument info gives baselines of 1.0000 m (x) and 0.1000 m (z) but the flight has 0.1000 m and 0.1000 m; the flight's are used";
+    assert!(err.contains(said), "{err}");
+    let file = CoefficientFile::read(&out).unwrap();
+    let quality = serde_json::to_string(&file.quality).unwrap();
+    assert!(
+        quality.contains("1.0000 m (x)"),
+        "the file's warnings say it too"
+    );
+    assert_eq!(file.baselines().x_m, 0.1);
+
+    let o = gradcal(
+        dir.path(),
+        &[
+            "apply",
+            "--coeffs",
+            out.to_str().unwrap(),
+            "--in",
+            wide.to_str().unwrap(),
+            "--out",
+            dir.path().join("g.csv").to_str().unwrap(),
+        ],
+    );
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains(
+            "but the coefficient file has 0.1000 m and 0.1000 m; the coefficient file's are used"
+        ),
+        "{err}"
+    );
+    // The fixtures agree with each other: no such warning.
+    let o = gradcal(
+        dir.path(),
+        &[
+            "apply",
+            "--coeffs",
+            out.to_str().unwrap(),
+            "--in",
+            repo("fixtures/ground.mcap").to_str().unwrap(),
+            "--out",
+            dir.path().join("h.csv").to_str().unwrap(),
+        ],
+    );
+    assert!(!stderr(&o).contains("baselines"), "{}", stderr(&o));
+}

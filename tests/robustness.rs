@@ -446,3 +446,60 @@ fn a_position_off_the_earth_is_left_out_with_a_warning() {
         log.warnings
     );
 }
+
+#[path = "support/csv.rs"]
+mod support_csv;
+
+#[test]
+fn one_reading_of_0_or_1e5_in_a_ground_log_is_a_gap_named_in_a_warning() {
+    // Each made the ground stage refuse, "the instrument changed between the flight and the
+    // ground" or "does not determine the scales": a wrong cause for one glitch.
+    let dir = tempfile::tempdir().unwrap();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let ground = gradcal::log::import(&root.join("fixtures/ground.mcap")).unwrap();
+    let field = ground.site_total_field_nt.unwrap().to_string();
+    let scales = |name: &str, glitch: Option<f64>| {
+        let p = support_csv::log_as_csv(&ground, dir.path(), name, |i, b| {
+            if let (Some(v), 3000) = (glitch, i) {
+                b[1][2] = v;
+            }
+        });
+        let out = dir.path().join(format!("{name}.json"));
+        let o = support_run::gradcal(
+            dir.path(),
+            &[
+                "--batch",
+                "--flight",
+                root.join("fixtures/flight.mcap").to_str().unwrap(),
+                "--ground",
+                p.to_str().unwrap(),
+                "--total-field-nt",
+                &field,
+                "--out",
+                out.to_str().unwrap(),
+            ],
+        );
+        let stderr = support_run::stderr(&o);
+        assert!(o.status.success(), "{name}: {stderr}");
+        let file = gradcal::coefficients::CoefficientFile::read(&out).unwrap();
+        let scales: Vec<f64> = gradcal::geometry::Component::ALL
+            .iter()
+            .map(|&c| file.components.get(c).scale)
+            .collect();
+        (scales, stderr)
+    };
+    let (clean, stderr) = scales("clean.csv", None);
+    assert!(!stderr.contains("glitch"), "{stderr}");
+    let t = ground.t_s[3000];
+    for v in [0.0, 1e5] {
+        let (glitched, stderr) = scales("glitch.csv", Some(v));
+        let named = format!(
+            "1 fluxgate sample holds a reading no fluxgate of the instrument can have given (a glitch: far from the other heads and from the samples around it), left out as gaps: fluxgate 1 z at t = {t:.3} s reads {v:.0} nT where about"
+        );
+        assert!(stderr.contains(&named), "{stderr}");
+        // The stage then is as without it: the scales to far within their 0.07 % sigma.
+        for (a, b) in clean.iter().zip(&glitched) {
+            assert!((a / b - 1.0).abs() < 5e-5, "{clean:?} {glitched:?}");
+        }
+    }
+}

@@ -47,6 +47,9 @@ pub(super) fn apply(
             file.instrument.serial
         ));
     }
+    if let Some(w) = log.baselines_contradict(file.baselines(), "the coefficient file") {
+        super::warn(&w);
+    }
     let (temperatures, survey) =
         survey_temperatures(&file, &log, assume_temp_c, "--assume-temp-c")?;
     for w in &survey.warnings {

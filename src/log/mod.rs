@@ -4,6 +4,7 @@
 
 pub mod csv;
 mod fastjson;
+pub mod glitch;
 pub mod mcap;
 pub mod temperature;
 
@@ -163,6 +164,31 @@ impl Log {
     }
 }
 
+/// How far a log's baselines may be from those used before they are said to contradict them,
+/// m: the info message gives nominal lengths, so anything beyond rounding is another
+/// instrument or a mistyped setting.
+pub const BASELINE_TOLERANCE_M: f64 = 1e-4;
+
+impl Log {
+    /// The warning when the log's own instrument info gives other baselines than `used`, the
+    /// ones the computation takes from `used_from` ("the flight", "the coefficient file");
+    /// `None` when they agree or the log carries no info.
+    pub fn baselines_contradict(&self, used: Baselines, used_from: &str) -> Option<String> {
+        let own = self.info.baselines();
+        let apart = (own.x_m - used.x_m).abs().max((own.z_m - used.z_m).abs());
+        (self.info_in_log && apart > BASELINE_TOLERANCE_M).then(|| {
+            format!(
+                "{}: its instrument info gives baselines of {:.4} m (x) and {:.4} m (z) but {used_from} has {:.4} m and {:.4} m; {used_from}'s are used: if the log's are right, it is from another instrument or {used_from} was made with the wrong baselines",
+                self.source.display(),
+                own.x_m,
+                own.z_m,
+                used.x_m,
+                used.z_m
+            )
+        })
+    }
+}
+
 /// Why a log could not be imported. Every message names the file.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -293,7 +319,7 @@ impl RawStreams {
     }
 
     /// Aligns attitude and position to the fluxgate times and finds the segments.
-    pub fn into_log(self, path: &Path) -> Result<Log, LogError> {
+    pub fn into_log(mut self, path: &Path) -> Result<Log, LogError> {
         let n = self.t_s.len();
         if n < 2 {
             return Err(LogError::invalid(
@@ -303,11 +329,20 @@ impl RawStreams {
         }
         let sample_rate_hz = median_rate_hz(&self.t_s)
             .ok_or_else(|| LogError::invalid(path, "all fluxgate samples have the same time"))?;
-        let segments = without_gap_samples(
+        let mut segments = without_gap_samples(
             find_segments(&self.t_s, self.seq.as_deref(), sample_rate_hz),
             &self.b_nt,
         );
         let mut warnings = self.warnings;
+        let gap_samples = self.b_nt.iter().filter(|b| b[0][0].is_nan()).count();
+        let glitches = glitch::find(&self.b_nt, &segments);
+        if !glitches.is_empty() {
+            warnings.push(glitches_words(path, &glitches, &self.t_s));
+            for g in &glitches {
+                self.b_nt[g.sample] = [[f64::NAN; 3]; 4];
+            }
+            segments = without_gap_samples(segments, &self.b_nt);
+        }
         let repeated = self.t_s.windows(2).filter(|w| w[1] == w[0]).count();
         if repeated > 0 {
             warnings.push(format!(
@@ -315,7 +350,6 @@ impl RawStreams {
                 path.display()
             ));
         }
-        let gap_samples = self.b_nt.iter().filter(|b| b[0][0].is_nan()).count();
         if gap_samples > 0 {
             warnings.push(format!(
                 "{}: {gap_samples} of {n} fluxgate samples have no valid reading (over range, a failed channel): kept as gaps",
@@ -375,6 +409,39 @@ impl RawStreams {
             warnings,
         })
     }
+}
+
+/// The warning for readings [`glitch::find`] found: how many, and the first few by time, head,
+/// axis and value.
+fn glitches_words(path: &Path, glitches: &[glitch::Glitch], t_s: &[f64]) -> String {
+    const NAMED: usize = 3;
+    let named: Vec<String> = glitches
+        .iter()
+        .take(NAMED)
+        .map(|g| {
+            format!(
+                "fluxgate {} {} at t = {:.3} s reads {:.0} nT where about {:.0} nT was due",
+                g.head,
+                ["x", "y", "z"][g.axis],
+                t_s[g.sample],
+                g.value_nt,
+                g.expected_nt
+            )
+        })
+        .collect();
+    let more = match glitches.len() {
+        n if n > NAMED => format!("; and {} more", n - NAMED),
+        _ => String::new(),
+    };
+    let count = match glitches.len() {
+        1 => "1 fluxgate sample holds".to_string(),
+        n => format!("{n} fluxgate samples hold"),
+    };
+    format!(
+        "{}: {count} a reading no fluxgate of the instrument can have given (a glitch: far from the other heads and from the samples around it), left out as gaps: {}{more}",
+        path.display(),
+        named.join("; ")
+    )
 }
 
 /// The rate from the median sample interval; `None` when no interval is positive.

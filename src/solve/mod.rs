@@ -252,6 +252,7 @@ pub fn calibrate(
             flight.info.serial, ground.info.serial
         ));
     }
+    warnings.extend(ground.baselines_contradict(flight.info.baselines(), "the flight"));
     coefficients.quality = Some(serde_json::json!({
         "ground_model": ground_model,
         "frame_source": frame_source.name(),
