@@ -502,4 +502,16 @@ fn one_reading_of_0_or_1e5_in_a_ground_log_is_a_gap_named_in_a_warning() {
             assert!((a / b - 1.0).abs() < 5e-5, "{clean:?} {glitched:?}");
         }
     }
+    // A channel that glitches every other sample is a fault, and said to be one.
+    let faulty = support_csv::log_as_csv(&ground, dir.path(), "faulty.csv", |i, b| {
+        if i % 2 == 1 {
+            b[2][0] = 0.0;
+        }
+    });
+    let log = gradcal::log::import(&faulty).unwrap();
+    let said = log.warnings.iter().find(|w| w.contains("glitch")).unwrap();
+    assert!(
+        said.contains("a fault rather than a glitch") && said.contains("most are fluxgate 2's"),
+        "{said}"
+    );
 }

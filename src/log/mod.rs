@@ -10,6 +10,7 @@ pub mod temperature;
 
 pub use temperature::HeadTemperatures;
 
+use std::fmt::Write as _;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
@@ -429,10 +430,23 @@ fn glitches_words(path: &Path, glitches: &[glitch::Glitch], t_s: &[f64]) -> Stri
             )
         })
         .collect();
-    let more = match glitches.len() {
+    let mut more = match glitches.len() {
         n if n > NAMED => format!("; and {} more", n - NAMED),
         _ => String::new(),
     };
+    // Past one in a hundred they are a fault, and the check finds only the large ones.
+    if glitches.len() * 100 > t_s.len() {
+        let mut heads = [0; 4];
+        for g in glitches {
+            heads[g.head] += 1;
+        }
+        let head = (0..4).max_by_key(|&h| heads[h]).unwrap_or(0);
+        let _ = write!(
+            more,
+            ". That is {:.1} % of the samples, a fault rather than a glitch: smaller ones the check cannot see remain (most are fluxgate {head}'s, whose channel or cable needs a look)",
+            100.0 * glitches.len() as f64 / t_s.len() as f64
+        );
+    }
     let count = match glitches.len() {
         1 => "1 fluxgate sample holds".to_string(),
         n => format!("{n} fluxgate samples hold"),
