@@ -102,16 +102,12 @@ impl View {
         let verdict = self.verdict();
         let v = &self.session;
         let mut s = String::new();
-        let _ = writeln!(
-            s,
-            "gradcal record - {} ({})",
-            v.port,
-            if v.connected {
-                "connected"
-            } else {
-                "DISCONNECTED, waiting for it to come back"
-            }
-        );
+        let link = match (v.connected, v.silent_for()) {
+            (true, Some(quiet)) => format!("SILENT: no frame for {:.0} s", quiet.as_secs_f64()),
+            (true, None) => "connected".to_string(),
+            (false, _) => "DISCONNECTED, waiting for it to come back".to_string(),
+        };
+        let _ = writeln!(s, "gradcal record - {} ({link})", v.port);
         if let Some(why) = &v.last_disconnect {
             let _ = writeln!(s, "last disconnect: {}", crate::error::printable(why));
         }

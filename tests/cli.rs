@@ -1677,3 +1677,41 @@ fn baselines_in_a_log_that_contradict_the_flight_or_the_file_are_warned_about() 
     );
     assert!(!stderr(&o).contains("baselines"), "{}", stderr(&o));
 }
+
+#[test]
+fn a_refusal_with_logs_of_two_instruments_says_so_first() {
+    // It said "the instrument changed between the flight and the ground" (or "record longer"),
+    // and named the two serials only after a success.
+    let dir = tempfile::tempdir().unwrap();
+    let other = dir.path().join("other.mcap");
+    let o = gradcal(
+        dir.path(),
+        &[
+            "simulate",
+            "ground",
+            "--seed",
+            "7",
+            "--duration-s",
+            "200",
+            "--out",
+            other.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let flight = repo("fixtures/flight.mcap");
+    fails_with(
+        dir.path(),
+        &[
+            "--batch",
+            "--flight",
+            flight.to_str().unwrap(),
+            "--ground",
+            other.to_str().unwrap(),
+            "--out",
+            dir.path().join("c.json").to_str().unwrap(),
+        ],
+        &[
+            "error: no coefficient file written: the ground rotation is from another instrument than the flight (SIM-0007, not SIM-0001): the coefficients of one instrument do not fit another (the solve refused: ",
+        ],
+    );
+}

@@ -73,10 +73,15 @@ impl Stream {
         }
     }
 
+    /// The info frame's text (`gradcal.InstrumentInfo` and `rate_hz`, JSON).
+    pub fn info_json(&self) -> String {
+        self.info.clone()
+    }
+
     /// The info frame, encoded.
     pub fn info_bytes(&self) -> Vec<u8> {
         let mut out = Vec::new();
-        frame::encode(&Frame::Info(self.info.clone()), &mut out).expect("the info text is short");
+        frame::encode(&Frame::Info(self.info_json()), &mut out).expect("the info text is short");
         out
     }
 

@@ -35,6 +35,16 @@ pub struct RecordingSummary {
     /// C (NaN: no reading), when the instrument sends them.
     pub temperature_first_c: Option<[f64; 4]>,
     pub temperature_last_c: Option<[f64; 4]>,
+    /// Times the link went silent (no frame for over [`super::session::SILENT_AFTER`]) while
+    /// recording, and how long in all, s.
+    pub silences: u64,
+    pub silent_s: f64,
+    /// When the cable or device dropped while recording (UTC, "HH:MM:SS"), and how often it
+    /// came back.
+    pub drops: Vec<String>,
+    pub reconnections: u64,
+    /// The recording held no sample, so its file was removed: an empty recording is no log.
+    pub discarded: bool,
 }
 
 impl RecordingSummary {
@@ -75,6 +85,27 @@ impl RecordingSummary {
         }
         if self.over_range > 0 {
             out += &format!("; {} samples over range (kept as gaps)", self.over_range);
+        }
+        if self.silences > 0 {
+            out += &format!(
+                "; the link was silent {} ({:.0} s in all with no frame: the samples on either side are kept, a gap between them)",
+                match self.silences {
+                    1 => "once".to_string(),
+                    n => format!("{n} times"),
+                },
+                self.silent_s
+            );
+        }
+        if !self.drops.is_empty() {
+            out += &format!(
+                "; the link dropped at {} UTC and came back {} (every sample received is kept)",
+                self.drops.join(", "),
+                match self.reconnections {
+                    0 => "no time".to_string(),
+                    1 => "once".to_string(),
+                    n => format!("{n} times"),
+                }
+            );
         }
         match self.restarts {
             0 => {}
@@ -247,11 +278,36 @@ impl Recorder {
         &self.summary
     }
 
-    /// Writes the summary section and closes the file.
+    /// The link said nothing for `seconds` while recording.
+    pub fn note_silence(&mut self, seconds: f64) {
+        self.summary.silences += 1;
+        self.summary.silent_s += seconds;
+    }
+
+    /// The link dropped while recording (it may come back: [`Recorder::note_reconnection`]).
+    pub fn note_drop(&mut self) {
+        let now = crate::coefficients::now_utc();
+        // "2026-12-18T01:02:03Z": the time of day.
+        let time = now.get(11..19).unwrap_or(&now).to_string();
+        self.summary.drops.push(time);
+    }
+
+    pub fn note_reconnection(&mut self) {
+        self.summary.reconnections += 1;
+    }
+
+    /// Writes the summary section and closes the file; a recording without a sample is
+    /// removed instead (`discarded`), so it can never stand in for a log.
     pub fn finish(mut self) -> std::io::Result<RecordingSummary> {
         use std::io::Write;
         let mut inner = self.writer.finish().map_err(std::io::Error::other)?;
         inner.flush()?;
+        if self.summary.samples == 0 {
+            drop(inner);
+            std::fs::remove_file(&self.summary.path)?;
+            self.summary.discarded = true;
+            return Ok(self.summary);
+        }
         inner.get_ref().sync_all()?;
         if let (Some(a), Some(b)) = (self.first_t_us, self.last_t_us) {
             self.summary.duration_s = (b - a) as f64 * 1e-6;

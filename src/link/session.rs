@@ -21,6 +21,17 @@ fn sample_is_valid(s: &Sample) -> bool {
     s.status & STATUS_OVER_RANGE == 0 && s.b_nt.as_flattened().iter().all(|v| v.is_finite())
 }
 
+/// A connected link with no valid frame for this long is silent: the instrument stopped
+/// sending, or nothing is on the port.
+pub const SILENT_AFTER: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// The live C_T level beyond which the stage-1 coefficients cannot be this instrument's: a
+/// ground site reads some hundreds of nT/m (the fixtures' about 200), another instrument's
+/// coefficients give some 10,000.
+pub const CT_MISFIT_NT_M: f64 = 3000.0;
+/// How many of the latest live C_T points that level is judged on.
+const CT_MISFIT_POINTS: usize = 200;
+
 /// Longest C_T trace kept (an hour at 40 Hz); older points are dropped first.
 pub const MAX_TRACE: usize = 144_000;
 
@@ -112,6 +123,11 @@ pub struct Session {
     pub stats: LinkStats,
     /// The instrument's serial number from its info frames (empty until one arrives).
     pub serial: String,
+    /// Its baselines, from the same frames.
+    pub baselines: Option<crate::geometry::Baselines>,
+    /// When the last valid frame came (or the link connected): past [`SILENT_AFTER`] the link
+    /// is silent.
+    pub last_frame: Instant,
     last_info: Option<String>,
     /// The last sample decoded.
     pub latest: Option<Sample>,
@@ -131,6 +147,8 @@ pub struct Session {
     stage1: Option<CoefficientFile>,
     check: Check,
     recorder: Option<Recorder>,
+    /// When the recording began: a silence counts in it only from there.
+    recording_since: Option<Instant>,
     paused: bool,
     /// (sequence number, instrument time) of the first sample since connecting or since the
     /// instrument restarted: its clock's rate is measured from there.
@@ -153,6 +171,8 @@ impl Session {
             last_disconnect: None,
             stats: LinkStats::default(),
             serial: String::new(),
+            baselines: None,
+            last_frame: Instant::now(),
             last_info: None,
             latest: None,
             temperature_c: None,
@@ -164,6 +184,7 @@ impl Session {
             stage1,
             check: Check::None,
             recorder: None,
+            recording_since: None,
             paused: false,
             clock_ref: None,
             started: Instant::now(),
@@ -207,6 +228,7 @@ impl Session {
             recorder.info(json)?;
         }
         self.recorder = Some(recorder);
+        self.recording_since = Some(Instant::now());
         self.paused = false;
         self.recording_temperature_c = None;
         self.coverage = Coverage::new();
@@ -235,12 +257,85 @@ impl Session {
     /// where waiting for the disk does no harm.
     pub fn detach_recording(&mut self) -> Option<Recorder> {
         self.paused = false;
+        // A silence the recording ends in is one it had.
+        self.note_silence();
+        self.recording_since = None;
         self.recorder.take()
+    }
+
+    /// How long a connected link has had no valid frame, once that is past [`SILENT_AFTER`].
+    pub fn silent_for(&self) -> Option<std::time::Duration> {
+        let quiet = self.last_frame.elapsed();
+        (self.connected && quiet > SILENT_AFTER).then_some(quiet)
+    }
+
+    /// A frame came: a silence before it, while recording, is counted in the recording.
+    fn heard(&mut self) {
+        self.note_silence();
+        self.last_frame = Instant::now();
+    }
+
+    /// Counts the silence now, as far as it falls in the recording, in the recording.
+    fn note_silence(&mut self) {
+        let (Some(quiet), Some(r), Some(since)) =
+            (self.silent_for(), &mut self.recorder, self.recording_since)
+        else {
+            return;
+        };
+        let quiet = quiet.min(since.elapsed());
+        if quiet > SILENT_AFTER {
+            r.note_silence(quiet.as_secs_f64());
+        }
+    }
+
+    /// How the instrument on the link differs from the one the stage-1 coefficients are for
+    /// (serial, baselines), in words: said before anything is recorded.
+    pub fn instrument_mismatch(&self) -> Option<String> {
+        let file = self.stage1.as_ref()?;
+        let here = self.baselines.unwrap_or(file.baselines());
+        crate::log::other_instrument(
+            (&self.serial, here),
+            (&file.instrument.serial, file.baselines()),
+        )
+        .map(|m| {
+            format!(
+                "The instrument on the link is not the one the stage-1 coefficients are for ({m}): its live C_T and the guide's checks mean nothing for it, and the solve will refuse. Connect that instrument, or load the flight of this one on screen 2."
+            )
+        })
+    }
+
+    /// When the live C_T is far beyond any ground site's (the median of the latest
+    /// [`CT_MISFIT_POINTS`] points past [`CT_MISFIT_NT_M`]), the words that say the
+    /// coefficients do not fit.
+    pub fn coefficients_misfit(&self) -> Option<String> {
+        let mut recent: Vec<f64> = self
+            .ct_trace
+            .iter()
+            .rev()
+            .map(|p| p[1])
+            .filter(|v| v.is_finite())
+            .take(CT_MISFIT_POINTS)
+            .collect();
+        if recent.len() < CT_MISFIT_POINTS {
+            return None;
+        }
+        let mid = recent.len() / 2;
+        let level = *recent.select_nth_unstable_by(mid, f64::total_cmp).1;
+        (level > CT_MISFIT_NT_M).then(|| {
+            format!(
+                "These coefficients do not fit this instrument: the live C_T reads {level:.0} nT/m where a ground site gives some hundreds (the stage-1 coefficients are another instrument's, or something magnetic is within a metre of it). Recording on will not help: load the flight of this instrument on screen 2, or move away from the iron."
+            )
+        })
     }
 
     /// Samples in the current recording.
     pub fn recorded(&self) -> u64 {
         self.recorder.as_ref().map_or(0, Recorder::samples)
+    }
+
+    /// The current recording so far.
+    pub fn recording_summary(&self) -> Option<&RecordingSummary> {
+        self.recorder.as_ref().map(Recorder::summary)
     }
 
     /// What the current recording lacks so far, in words ("" when nothing).
@@ -256,6 +351,9 @@ impl Session {
         let recording = self.state() == RecordState::Recording;
         match event {
             LinkEvent::Samples(samples, _) => {
+                if !samples.is_empty() {
+                    self.heard();
+                }
                 for s in &samples {
                     // A lost or over-range sample breaks the trace: a NaN point, which plots
                     // as a gap, never a line across it.
@@ -315,7 +413,9 @@ impl Session {
                 self.update_check();
             }
             LinkEvent::Info(json) => {
+                self.heard();
                 if let Ok(info) = serde_json::from_str::<crate::log::InstrumentInfo>(&json) {
+                    self.baselines = Some(info.baselines());
                     self.serial = info.serial;
                 }
                 if let Some(r) = &mut self.recorder {
@@ -324,6 +424,7 @@ impl Session {
                 self.last_info = Some(json);
             }
             LinkEvent::Housekeeping(h) => {
+                self.heard();
                 let temp = h.temp_c.map(f64::from);
                 self.temperature_c = Some((temp, Instant::now()));
                 if recording {
@@ -334,8 +435,19 @@ impl Session {
                 }
             }
             LinkEvent::Stats(st) => self.stats = st,
-            LinkEvent::Connected { .. } => self.connected = true,
+            LinkEvent::Connected { .. } => {
+                if let (false, Some(r)) = (self.connected, &mut self.recorder) {
+                    r.note_reconnection();
+                }
+                self.connected = true;
+                self.last_frame = Instant::now();
+            }
             LinkEvent::Disconnected { reason } => {
+                // A silence that ends in the drop is part of the drop.
+                self.last_frame = Instant::now();
+                if let (true, Some(r)) = (self.connected, &mut self.recorder) {
+                    r.note_drop();
+                }
                 self.connected = false;
                 if let Some(r) = &mut self.recorder {
                     r.flush()?;
@@ -407,6 +519,24 @@ impl Session {
     /// ([`crate::solve::check_ground`]): the coverage asks for it, and until it answers, or
     /// when it refuses, the verdict says so.
     pub fn verdict(&self) -> Verdict {
+        // What makes recording on useless comes first.
+        if let Some(why) = self
+            .instrument_mismatch()
+            .or_else(|| self.coefficients_misfit())
+        {
+            return Verdict::NotYet(why);
+        }
+        if let Some(quiet) = self.silent_for() {
+            return Verdict::NotYet(format!(
+                "No frame from the instrument for {:.0} s: check the cable and that the instrument is on (the recording waits; what it has is kept).",
+                quiet.as_secs_f64()
+            ));
+        }
+        if !self.connected {
+            return Verdict::NotYet(
+                "The link dropped: reconnect the cable. What was recorded is kept, and the recording goes on when the instrument is back.".to_string(),
+            );
+        }
         match self.coverage.verdict() {
             Verdict::Enough if self.stage1.is_some() => match &self.check {
                 Check::Done { result: Ok(()), .. } => Verdict::Enough,

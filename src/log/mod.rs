@@ -170,6 +170,24 @@ impl Log {
 /// instrument or a mistyped setting.
 pub const BASELINE_TOLERANCE_M: f64 = 1e-4;
 
+/// How instrument `this` (serial, baselines) differs from `expected`, in words ("EMU-7, not
+/// SIM-0001"; "baselines of 1.0000 and 0.1000 m, not 0.1000 and 0.1000 m"); `None` when they
+/// agree as far as both are known (an empty serial is unknown).
+pub fn other_instrument(this: (&str, Baselines), expected: (&str, Baselines)) -> Option<String> {
+    let mut differences = Vec::new();
+    if !this.0.is_empty() && !expected.0.is_empty() && this.0 != expected.0 {
+        differences.push(format!("{}, not {}", this.0, expected.0));
+    }
+    let (a, b) = (this.1, expected.1);
+    if (a.x_m - b.x_m).abs().max((a.z_m - b.z_m).abs()) > BASELINE_TOLERANCE_M {
+        differences.push(format!(
+            "baselines of {:.4} and {:.4} m, not {:.4} and {:.4} m",
+            a.x_m, a.z_m, b.x_m, b.z_m
+        ));
+    }
+    (!differences.is_empty()).then(|| differences.join("; "))
+}
+
 impl Log {
     /// The warning when the log's own instrument info gives other baselines than `used`, the
     /// ones the computation takes from `used_from` ("the flight", "the coefficient file");

@@ -23,9 +23,30 @@ pub enum SolveError {
     Filter(#[from] crate::coefficients::savgol::SavgolError),
     #[error("cancelled")]
     Cancelled,
+    /// The logs (or the coefficients and the log) are of two instruments: most likely why the
+    /// stage refused.
+    #[error(
+        "{mismatch}: the coefficients of one instrument do not fit another (the solve refused: {refusal})"
+    )]
+    OtherInstrument {
+        mismatch: String,
+        refusal: Box<SolveError>,
+    },
 }
 
 impl SolveError {
+    /// This refusal, said to come of `mismatch` (two instruments) when there is one.
+    pub(crate) fn of_instruments(self, mismatch: Option<String>) -> SolveError {
+        match (self, mismatch) {
+            (SolveError::Cancelled, _) => SolveError::Cancelled,
+            (e, Some(mismatch)) => SolveError::OtherInstrument {
+                mismatch,
+                refusal: Box::new(e),
+            },
+            (e, None) => e,
+        }
+    }
+
     /// A fit on the log at `place` gave nothing.
     pub(crate) fn fit(place: impl std::fmt::Display, source: FitError) -> SolveError {
         let place = place.to_string();

@@ -107,6 +107,28 @@ pub fn check_ground(
         .map(|_| ()),
         None => ground::check(ground, stage1, settings),
     }
+    .map_err(|e| {
+        let mismatch =
+            log_instrument_differs(ground, (&stage1.instrument.serial, stage1.baselines()));
+        e.of_instruments(mismatch.map(|m| {
+            format!(
+                "the ground rotation is from another instrument than the stage-1 coefficients ({m})"
+            )
+        }))
+    })
+}
+
+/// How the instrument of `log` differs from `expected` (serial, baselines), in words; the
+/// log's baselines count only where it says them itself (a CSV's are a setting).
+fn log_instrument_differs(
+    log: &Log,
+    expected: (&str, crate::geometry::Baselines),
+) -> Option<String> {
+    let baselines = match log.info_in_log {
+        true => log.info.baselines(),
+        false => expected.1,
+    };
+    crate::log::other_instrument((&log.info.serial, baselines), expected)
 }
 
 /// The heads' temperatures the coefficients are applied at inside the solve: the cores'
@@ -142,6 +164,22 @@ fn ground_frame(
 /// Runs stage 1 on the flight, the static coefficients and temperature terms on both logs,
 /// stage 2 on the ground rotation, and folds the ground model in.
 pub fn calibrate(
+    flight: &Log,
+    ground: &Log,
+    settings: &Settings,
+    progress: &dyn Progress,
+    cancel: &Cancel,
+) -> Result<Calibration, SolveError> {
+    calibrate_logs(flight, ground, settings, progress, cancel).map_err(|e| {
+        let mismatch =
+            log_instrument_differs(ground, (&flight.info.serial, flight.info.baselines()));
+        e.of_instruments(mismatch.map(|m| {
+            format!("the ground rotation is from another instrument than the flight ({m})")
+        }))
+    })
+}
+
+fn calibrate_logs(
     flight: &Log,
     ground: &Log,
     settings: &Settings,

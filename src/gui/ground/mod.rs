@@ -366,6 +366,25 @@ impl App {
             self.fail(Tab::Ground, "connect the instrument first");
             return;
         };
+        if let Some(quiet) = session.silent_for() {
+            drop(session);
+            self.fail(
+                Tab::Ground,
+                format!(
+                    "nothing was started: no frame has come from the instrument for {:.0} s (is it on, the cable in, the baud right?)",
+                    quiet.as_secs_f64()
+                ),
+            );
+            return;
+        }
+        if !session.connected {
+            drop(session);
+            self.fail(
+                Tab::Ground,
+                "nothing was started: the link is down; plug the cable back in first",
+            );
+            return;
+        }
         let started = session.start_recording(&path, total_field);
         drop(session);
         match started {
@@ -422,6 +441,17 @@ impl App {
 
     fn recording_finished(&mut self, result: std::io::Result<RecordingSummary>) {
         match result {
+            Ok(summary) if summary.discarded => {
+                // An empty recording never stands in for a log already chosen.
+                self.fail(
+                    Tab::Ground,
+                    format!(
+                        "the recording got no sample from the instrument{}, so {} was not kept; screen 3's ground log is unchanged",
+                        summary.gaps_words().replace("; ", ", "),
+                        summary.path.display()
+                    ),
+                );
+            }
             Ok(summary) => {
                 self.solve.ground.text = summary.path.display().to_string();
                 self.news(

@@ -218,8 +218,12 @@ impl App {
 
     /// The recording's main actions: big, at the top of the guide, on F5/F6/F7.
     fn actions_ui(&mut self, ui: &mut egui::Ui) {
-        let state = self.ground.session().map(|s| s.state());
-        let connected = state.is_some();
+        let (state, hearing) = match self.ground.session() {
+            Some(s) => (Some(s.state()), s.connected && s.silent_for().is_none()),
+            None => (None, false),
+        };
+        // Start wants a link that is sending: a recording of nothing is no recording.
+        let connected = state.is_some() && hearing;
         let idle = state.is_none_or(|s| s == RecordState::Idle);
         let big = vec2(150.0, 54.0);
         let shortcut = |k| ui.ctx().format_shortcut(&k);
@@ -279,8 +283,21 @@ impl App {
         let mut session = c.live.session();
         let s = &mut *session;
         let recording = s.state();
+        link_banners(ui, s);
+        let quiet = s.silent_for().map(|q| q.as_secs_f64());
         ui.heading(match recording {
             RecordState::Idle => "Rotation guide: not recording (Start, F5)".to_string(),
+            RecordState::Recording if !s.connected => format!(
+                "Recording: the link dropped ({} samples kept in {})",
+                s.recorded(),
+                self.ground.recording.text
+            ),
+            RecordState::Recording if quiet.is_some() => format!(
+                "Recording: no frame for {:.0} s ({} samples so far in {})",
+                quiet.unwrap_or_default(),
+                s.recorded(),
+                self.ground.recording.text
+            ),
             RecordState::Recording => format!(
                 "Recording {} samples to {}",
                 s.recorded(),
@@ -403,6 +420,65 @@ impl App {
     }
 }
 
+/// What stops a recording from being any use, above the guide where the operator looks: the
+/// wrong instrument, coefficients that do not fit it, a link that dropped or went silent.
+fn link_banners(ui: &mut egui::Ui, s: &Session) {
+    let banner = |ui: &mut egui::Ui, text: String, color: egui::Color32| {
+        egui::Frame::new()
+            .stroke(egui::Stroke::new(2.0, color))
+            .inner_margin(8.0)
+            .corner_radius(4.0)
+            .show(ui, |ui| {
+                ui.add(egui::Label::new(RichText::new(text).color(color).strong()).wrap());
+            });
+    };
+    let error = ui.visuals().error_fg_color;
+    let warn = ui.visuals().warn_fg_color;
+    if let Some(why) = s.instrument_mismatch().or_else(|| s.coefficients_misfit()) {
+        banner(ui, why, error);
+    }
+    let recorded = s.recording_summary();
+    if !s.connected {
+        let kept = match recorded {
+            Some(r) => format!(
+                " {} samples are kept in the recording, which goes on when it is back.",
+                r.samples
+            ),
+            None => String::new(),
+        };
+        let when = recorded
+            .and_then(|r| r.drops.last())
+            .map(|t| format!(" at {t} UTC"))
+            .unwrap_or_default();
+        banner(
+            ui,
+            format!(
+                "The link dropped{when}: {}. Plug the cable back in; the link reconnects by itself.{kept}",
+                s.last_disconnect.as_deref().unwrap_or("the port went away")
+            ),
+            error,
+        );
+    } else if let Some(quiet) = s.silent_for() {
+        banner(
+            ui,
+            format!(
+                "The link is silent: no frame from the instrument for {:.0} s. Check that it is on and the cable is in; the port is still open.",
+                quiet.as_secs_f64()
+            ),
+            warn,
+        );
+    } else if let Some(r) = recorded.filter(|r| !r.drops.is_empty()) {
+        banner(
+            ui,
+            format!(
+                "The link dropped during this recording (at {} UTC) and came back: every sample received is kept, the time it was out is a gap.",
+                r.drops.join(", ")
+            ),
+            warn,
+        );
+    }
+}
+
 /// Link figures: state, instrument, rate, errors.
 fn link_status(ui: &mut egui::Ui, s: &mut Session) {
     let rate = s
@@ -420,7 +496,17 @@ fn link_status(ui: &mut egui::Ui, s: &mut Session) {
         .max_col_width(width)
         .show(ui, |ui| {
             ui.label("Link");
-            if s.connected {
+            if let Some(quiet) = s.silent_for() {
+                value(
+                    ui,
+                    RichText::new(format!(
+                        "SILENT: no frame for {:.0} s on {} (is the instrument on, the baud right?)",
+                        quiet.as_secs_f64(),
+                        s.port
+                    ))
+                    .color(ui.visuals().warn_fg_color),
+                );
+            } else if s.connected {
                 let good = theme::good(ui.visuals());
                 value(
                     ui,

@@ -142,3 +142,173 @@ fn enough_is_what_the_solve_says_of_the_recording() {
     crate::solve::check_ground(&log, &s1.coefficients, &Default::default())
         .expect("the solve accepts what the guide called enough");
 }
+
+/// `n` samples of `stream` with its housekeeping and info frames, decoded as the reader hands
+/// them on.
+fn feed(session: &mut Session, stream: &mut Stream, n: usize) {
+    let mut bytes = Vec::new();
+    for _ in 0..n {
+        bytes.extend(stream.next_bytes().1);
+    }
+    let mut frames = Vec::new();
+    crate::link::frame::Decoder::new().feed(&bytes, &mut frames);
+    let mut batch = Vec::new();
+    for f in frames {
+        let event = match f {
+            crate::link::frame::Frame::Sample(s) => {
+                batch.push(s);
+                continue;
+            }
+            crate::link::frame::Frame::Housekeeping(h) => LinkEvent::Housekeeping(h),
+            crate::link::frame::Frame::Info(json) => LinkEvent::Info(json),
+        };
+        let samples = LinkEvent::Samples(std::mem::take(&mut batch), Instant::now());
+        session.handle(samples).unwrap();
+        session.handle(event).unwrap();
+    }
+    session
+        .handle(LinkEvent::Samples(batch, Instant::now()))
+        .unwrap();
+}
+
+fn samples(stream: &mut Stream, n: usize) -> LinkEvent {
+    LinkEvent::Samples(
+        (0..n).map(|_| stream.next_sample()).collect(),
+        Instant::now(),
+    )
+}
+
+/// `session` as if its last frame came `seconds` ago (and its recording, if one is open,
+/// began no later).
+fn quiet_for(session: &mut Session, seconds: f64) {
+    let then = Instant::now()
+        .checked_sub(std::time::Duration::from_secs_f64(seconds))
+        .unwrap();
+    session.last_frame = then;
+    if let Some(since) = &mut session.recording_since {
+        *since = (*since).min(then);
+    }
+}
+
+#[test]
+fn a_link_without_frames_for_2_s_is_silent_and_a_silence_is_a_gap_in_the_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut stream = Stream::new(sim::Kind::Ground, 2, 40.0, 30.0, Faults::default());
+    let mut session = Session::new("test", None).unwrap();
+    session.handle(samples(&mut stream, 40)).unwrap();
+    assert_eq!(session.silent_for(), None);
+    quiet_for(&mut session, 3.0);
+    assert!(session.silent_for().is_some_and(|q| q.as_secs_f64() >= 3.0));
+    match session.verdict() {
+        Verdict::NotYet(why) => assert!(
+            why.contains("No frame from the instrument for 3 s"),
+            "{why}"
+        ),
+        v => panic!("{v:?}"),
+    }
+    session
+        .start_recording(&dir.path().join("g.mcap"), None)
+        .unwrap();
+    session.handle(samples(&mut stream, 100)).unwrap();
+    // Stalled mid-recording for 5 s, then back.
+    quiet_for(&mut session, 5.0);
+    session.handle(samples(&mut stream, 100)).unwrap();
+    assert_eq!(session.silent_for(), None);
+    // Unplugged, and back.
+    session
+        .handle(LinkEvent::Disconnected {
+            reason: "the device went away".into(),
+        })
+        .unwrap();
+    assert!(!session.connected);
+    assert_eq!(session.recording_summary().unwrap().drops.len(), 1);
+    session
+        .handle(LinkEvent::Connected {
+            port: "test".into(),
+        })
+        .unwrap();
+    session.handle(samples(&mut stream, 100)).unwrap();
+    let summary = session.finish_recording().unwrap().unwrap();
+    assert_eq!(summary.samples, 300);
+    assert_eq!((summary.silences, summary.reconnections), (1, 1));
+    assert!((summary.silent_s - 5.0).abs() < 0.5, "{}", summary.silent_s);
+    let words = summary.gaps_words();
+    assert!(
+        words.contains("the link was silent once (5 s in all"),
+        "{words}"
+    );
+    assert!(words.contains("UTC and came back once"), "{words}");
+}
+
+#[test]
+fn a_recording_without_a_sample_is_not_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("g.mcap");
+    let mut session = Session::new("test", None).unwrap();
+    session.start_recording(&path, Some(50_000.0)).unwrap();
+    quiet_for(&mut session, 4.0);
+    let summary = session.finish_recording().unwrap().unwrap();
+    assert!(summary.discarded);
+    assert_eq!(summary.silences, 1, "the silence it ended in is said");
+    assert!(!path.exists(), "no file of nothing");
+}
+
+#[test]
+fn another_instrument_on_the_link_and_coefficients_that_do_not_fit_are_said_at_once() {
+    let flight = crate::log::import(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/flight.mcap"),
+    )
+    .unwrap();
+    let s1 = crate::solve::stage1::solve(
+        &flight,
+        &Default::default(),
+        &crate::progress::Silent,
+        &Default::default(),
+    )
+    .unwrap();
+    // The fixtures' instrument on the link: nothing said, C_T at the site's level.
+    let mut same = Stream::new(sim::Kind::Ground, 1, 40.0, 60.0, Faults::default());
+    let mut session = Session::new("test", Some(&s1.coefficients)).unwrap();
+    session.handle(LinkEvent::Info(same.info_json())).unwrap();
+    feed(&mut session, &mut same, 800);
+    assert_eq!(session.instrument_mismatch(), None);
+    assert_eq!(session.coefficients_misfit(), None);
+    // Another instrument: its serial is said before anything is recorded, and its C_T
+    // against these coefficients is far beyond a site's.
+    let mut other = Stream::new(sim::Kind::Ground, 7, 40.0, 60.0, Faults::default());
+    let mut session = Session::new("test", Some(&s1.coefficients)).unwrap();
+    session.handle(LinkEvent::Info(other.info_json())).unwrap();
+    let said = session.instrument_mismatch().expect("said at once");
+    assert!(said.contains("(SIM-0007, not SIM-0001)"), "{said}");
+    feed(&mut session, &mut other, 800);
+    let level: Vec<f64> = session
+        .ct_trace
+        .iter()
+        .rev()
+        .take(5)
+        .map(|p| p[1])
+        .collect();
+    let misfit = session
+        .coefficients_misfit()
+        .unwrap_or_else(|| panic!("C_T far off: {level:?}"));
+    assert!(
+        misfit.contains("These coefficients do not fit this instrument"),
+        "{misfit}"
+    );
+    match session.verdict() {
+        Verdict::NotYet(why) => assert_eq!(why, said),
+        v => panic!("{v:?}"),
+    }
+    // Without an info frame (an older instrument), the C_T alone says it.
+    let mut session = Session::new("test", Some(&s1.coefficients)).unwrap();
+    let mut silent_one = Stream::new(sim::Kind::Ground, 7, 40.0, 60.0, Faults::default());
+    feed(&mut session, &mut silent_one, 800);
+    session.serial.clear();
+    session.baselines = None;
+    assert_eq!(session.instrument_mismatch(), None);
+    assert!(matches!(session.verdict(), Verdict::NotYet(w) if w == misfit_words(&session)));
+}
+
+fn misfit_words(session: &Session) -> String {
+    session.coefficients_misfit().unwrap_or_default()
+}
