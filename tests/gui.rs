@@ -571,3 +571,136 @@ fn bad_input_is_reported_not_ignored() {
     );
     assert!(shows(&h, &problem));
 }
+
+#[path = "support/run.rs"]
+mod support_run;
+
+fn signal(child: &std::process::Child, sig: &str) {
+    let ok = std::process::Command::new("kill")
+        .args([sig, &child.id().to_string()])
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "kill {sig}");
+}
+
+#[test]
+fn another_instrument_a_silent_link_and_an_unplug_are_said_where_the_operator_looks() {
+    // Issue 19, items 1-3, on a pty with the instrument emulator: a rotation from another
+    // instrument (SIM-0007) after the fixtures' flight (SIM-0001) guided on to 100 %; a link
+    // that stopped sending stayed green and its empty recording replaced the ground log; an
+    // unplug was said only in the link row.
+    let dir = tempfile::tempdir().unwrap();
+    let (mut emulate, port) = support_run::emulator(&["--seed", "7"]);
+    let path = dir.path().join("settings.json");
+    Settings {
+        source: Source::Serial,
+        port: port.clone(),
+        recording_folder: dir.path().to_path_buf(),
+        export_folder: dir.path().to_path_buf(),
+        flight_folder: dir.path().to_path_buf(),
+        ..Settings::default()
+    }
+    .save(&path)
+    .unwrap();
+    let mut h = harness(App::new(Some(path)));
+    let flight = gradcal::log::import(&fixture("flight.mcap")).unwrap();
+    let stage1 = gradcal::solve::stage1::solve(
+        &flight,
+        &Default::default(),
+        &gradcal::progress::Silent,
+        &Default::default(),
+    )
+    .unwrap();
+    h.state_mut()
+        .ground
+        .set_coefficients(stage1.coefficients, "the fixtures' flight".into())
+        .unwrap();
+    let chosen = fixture("ground.mcap").display().to_string();
+    h.state_mut().solve.ground.text = chosen.clone();
+    h.step();
+    click(&mut h, "Connect");
+    wait_until(&mut h, Duration::from_secs(30), "the link", |h| {
+        shows(h, "connected: ")
+    });
+    // 1. Said at once, before anything is recorded.
+    wait_until(
+        &mut h,
+        Duration::from_secs(10),
+        "the other instrument",
+        |h| {
+            shows(
+                h,
+                "The instrument on the link is not the one the stage-1 coefficients are for (SIM-0007, not SIM-0001)",
+            )
+        },
+    );
+    // 2. Silent: amber, in words, and Start does nothing.
+    signal(&emulate, "-STOP");
+    wait_until(&mut h, Duration::from_secs(10), "a silent link", |h| {
+        shows(h, "SILENT: no frame for")
+            && shows(h, "The link is silent: no frame from the instrument for")
+    });
+    click(&mut h, "Start F5");
+    assert!(
+        h.state().ground.session().unwrap().state() == gradcal::link::session::RecordState::Idle
+    );
+    // The link went silent just as a recording started: it got nothing, and is not kept.
+    let empty = dir.path().join("empty.mcap");
+    h.state()
+        .ground
+        .session()
+        .unwrap()
+        .start_recording(&empty, None)
+        .unwrap();
+    h.step();
+    click(&mut h, "Finish F7");
+    wait_until(
+        &mut h,
+        Duration::from_secs(10),
+        "the empty recording",
+        |h| {
+            h.state()
+                .problem(Tab::Ground)
+                .is_some_and(|p| p.contains("was not kept"))
+        },
+    );
+    assert!(!empty.exists());
+    assert_eq!(
+        h.state().solve.ground.text,
+        chosen,
+        "the chosen ground log stays"
+    );
+    // 3. Back, recording, then unplugged: a banner above the guide and the finish words.
+    signal(&emulate, "-CONT");
+    wait_until(&mut h, Duration::from_secs(10), "frames again", |h| {
+        !shows(h, "SILENT")
+    });
+    click(&mut h, "Start F5");
+    wait_until(&mut h, Duration::from_secs(20), "samples recorded", |h| {
+        h.state().ground.session().unwrap().recorded() > 80
+    });
+    emulate.kill().unwrap();
+    let _ = emulate.wait();
+    wait_until(&mut h, Duration::from_secs(10), "the drop banner", |h| {
+        shows(h, "The link dropped at") && shows(h, "Recording: the link dropped")
+    });
+    click(&mut h, "Finish F7");
+    wait_until(
+        &mut h,
+        Duration::from_secs(20),
+        "the recording to close",
+        |h| h.state().ground.last_recording.is_some(),
+    );
+    let status = h.state().status_text().unwrap_or_default().to_string();
+    assert!(
+        status.contains("the link dropped at") && status.contains("UTC and has not come back"),
+        "{status}"
+    );
+    let summary = h.state().ground.last_recording.clone().unwrap();
+    assert!(summary.samples > 80 && summary.path.exists());
+    assert_eq!(
+        h.state().solve.ground.text,
+        summary.path.display().to_string()
+    );
+}

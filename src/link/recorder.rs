@@ -98,12 +98,12 @@ impl RecordingSummary {
         }
         if !self.drops.is_empty() {
             out += &format!(
-                "; the link dropped at {} UTC and came back {} (every sample received is kept)",
+                "; the link dropped at {} UTC and {} (every sample received is kept)",
                 self.drops.join(", "),
                 match self.reconnections {
-                    0 => "no time".to_string(),
-                    1 => "once".to_string(),
-                    n => format!("{n} times"),
+                    0 => "has not come back".to_string(),
+                    1 => "came back once".to_string(),
+                    n => format!("came back {n} times"),
                 }
             );
         }
