@@ -704,3 +704,106 @@ fn another_instrument_a_silent_link_and_an_unplug_are_said_where_the_operator_lo
         summary.path.display().to_string()
     );
 }
+
+/// Opens `path` as the flight on screen 2 and waits for the import to end.
+fn open_flight(h: &mut Harness<'_, App>, path: &Path) {
+    // "2  Flight log", or "2  Flight log (!)" after a failure there.
+    h.query_all_by_label_contains("2  Flight log")
+        .next()
+        .unwrap()
+        .click();
+    h.step();
+    h.step();
+    set_text(h, "Flight log file (MCAP or CSV)", path.to_str().unwrap());
+    click(h, "Open flight log Ctrl+O");
+    wait_until(h, Duration::from_secs(60), "the flight import", |h| {
+        !h.state().flight.is_importing()
+    });
+}
+
+#[test]
+fn results_and_the_flight_are_replaced_only_by_a_success() {
+    // A failed solve wiped the good results not yet exported; a ground log opened as the
+    // flight replaced the good flight with only an inline warning.
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(app_in(dir.path(), 1.0));
+    h.step();
+    open_flight(&mut h, &fixture("flight.mcap"));
+    let flight = fixture("flight.mcap");
+    assert_eq!(h.state().flight.data.as_ref().unwrap().log.source, flight);
+    click(&mut h, "3  Solve and export");
+    set_text(
+        &mut h,
+        "Ground rotation log (the last recording, or an earlier one)",
+        fixture("ground.mcap").to_str().unwrap(),
+    );
+    click(&mut h, "Solve F9");
+    wait_until(&mut h, Duration::from_secs(300), "the solve", |h| {
+        !h.state().solve.is_solving()
+    });
+    let solved = h.state().solve.result.as_ref().unwrap().solved_utc.clone();
+    assert!(shows(
+        &h,
+        &format!("Solved at {solved} from flight flight.mcap, ground ground.mcap.")
+    ));
+    // A ground log that cannot be solved: the results stay, and the failure says so.
+    let short = dir.path().join("short.mcap");
+    let o = support_run::gradcal(
+        dir.path(),
+        &[
+            "simulate",
+            "ground",
+            "--duration-s",
+            "5",
+            "--out",
+            short.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success());
+    set_text(
+        &mut h,
+        "Ground rotation log (the last recording, or an earlier one)",
+        short.to_str().unwrap(),
+    );
+    click(&mut h, "Solve F9");
+    wait_until(&mut h, Duration::from_secs(300), "the failed solve", |h| {
+        !h.state().solve.is_solving()
+    });
+    let problem = h
+        .state()
+        .problem(Tab::Solve)
+        .unwrap_or_default()
+        .to_string();
+    assert!(
+        problem.starts_with("not solved: ")
+            && problem.contains(&format!("The results shown are still those of the solve at {solved} (flight flight.mcap, ground ground.mcap), and can be exported")),
+        "{problem}"
+    );
+    assert_eq!(h.state().solve.result.as_ref().unwrap().solved_utc, solved);
+    assert!(shows(
+        &h,
+        "is not the one these results come from: Solve again to use them"
+    ));
+    // The ground log opened as the flight: the flight stays, and says why; opened again, it is
+    // taken.
+    open_flight(&mut h, &fixture("ground.mcap"));
+    assert_eq!(h.state().flight.data.as_ref().unwrap().log.source, flight);
+    let problem = h
+        .state()
+        .problem(Tab::Flight)
+        .unwrap_or_default()
+        .to_string();
+    assert!(
+        problem.contains("stands still (median ground speed 0.0 m/s): it looks like a ground log, not a flight, so the flight stays"),
+        "{problem}"
+    );
+    open_flight(&mut h, &fixture("ground.mcap"));
+    assert_eq!(
+        h.state().flight.data.as_ref().unwrap().log.source,
+        fixture("ground.mcap")
+    );
+    assert!(
+        h.state().solve.result.is_some(),
+        "the results stay with a new flight too"
+    );
+}

@@ -457,3 +457,27 @@ fn stage_2_progress_moves_with_the_work_and_ends_full_only_when_it_is_done() {
     assert_eq!(steps.len(), ground::STEPS as usize, "{steps:?}");
     assert!(steps.iter().any(|s| s.contains("cannot be measured")));
 }
+
+#[test]
+fn a_ground_log_is_one_that_stands_still_not_one_at_a_constant_altitude() {
+    // A flight held level at 1,200 m was asked "is it a ground log?".
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let said = |log: &Log| {
+        stage1::select(log, &stage1::Selection::Auto)
+            .unwrap()
+            .warnings
+            .iter()
+            .any(|w| w.contains("is it a ground log?"))
+    };
+    let ground = gradcal::log::import(&root.join("fixtures/ground.mcap")).unwrap();
+    assert!(ground.position.is_some());
+    assert!(said(&ground));
+    assert!(stage1::median_ground_speed_m_s(&ground).unwrap() < 1.0);
+    let mut level = gradcal::log::import(&root.join("fixtures/flight.mcap")).unwrap();
+    assert!(!said(&level));
+    for p in level.position.as_mut().unwrap() {
+        p[2] = 1200.0;
+    }
+    assert!(!said(&level), "a level flight is a flight");
+    assert!(stage1::median_ground_speed_m_s(&level).unwrap() > 20.0);
+}

@@ -88,6 +88,9 @@ pub struct FlightPane {
     /// The used samples of the current selection (cached).
     selected: Option<Used>,
     stage1_job: Option<Job<stage1::Stage1>>,
+    /// A log that stands still, not put in place of the flight already open: opened again, it
+    /// is.
+    kept_out: Option<std::path::PathBuf>,
 }
 
 impl FlightPane {
@@ -100,6 +103,7 @@ impl FlightPane {
             range: (0.0, 0.0),
             selected: None,
             stage1_job: None,
+            kept_out: None,
         }
     }
 
@@ -185,11 +189,35 @@ impl App {
         self.news(Tab::Flight, "importing the flight log…");
     }
 
+    /// Whether a newly imported log should not replace the flight already open: it stands
+    /// still (a ground log opened by mistake), and was not kept out once already.
+    fn keeps_the_flight_open(&self, new: &FlightData) -> bool {
+        self.flight.data.is_some()
+            && self.flight.kept_out.as_ref() != Some(&new.log.source)
+            && stage1::median_ground_speed_m_s(&new.log)
+                .is_some_and(|v| v < stage1::MIN_FLIGHT_SPEED_M_S)
+    }
+
     pub(super) fn poll_flight(&mut self) {
         if let Some(result) = self.flight.job.as_ref().and_then(Job::poll) {
             self.flight.job = None;
             match result {
+                Ok(data) if self.keeps_the_flight_open(&data) => {
+                    let (new, open) = (
+                        &data.log.source,
+                        self.flight.data.as_ref().map(|d| d.log.source.clone()),
+                    );
+                    let speed = stage1::median_ground_speed_m_s(&data.log).unwrap_or(0.0);
+                    let msg = format!(
+                        "{} stands still (median ground speed {speed:.1} m/s): it looks like a ground log, not a flight, so the flight stays {}. Open it again to use it anyway.",
+                        new.display(),
+                        open.map(|p| p.display().to_string()).unwrap_or_default()
+                    );
+                    self.flight.kept_out = Some(new.clone());
+                    self.fail(Tab::Flight, msg);
+                }
                 Ok(data) => {
+                    self.flight.kept_out = None;
                     let l = &data.log;
                     let duration = l.t_s.last().unwrap_or(&0.0) - l.t_s.first().unwrap_or(&0.0);
                     self.flight.range = (0.0, duration);
@@ -208,7 +236,6 @@ impl App {
                         }
                     );
                     self.flight.data = Some(data);
-                    self.solve.result = None;
                     self.news(Tab::Flight, msg);
                 }
                 Err(e) => self.fail(Tab::Flight, format!("flight log not imported: {e}")),

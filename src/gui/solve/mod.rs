@@ -32,6 +32,9 @@ pub struct SolveResult {
     pub flight: PathBuf,
     pub ground: PathBuf,
     pub figures: report::Figures,
+    /// When it was solved (UTC, RFC 3339): results stay until a solve succeeds, so the screen
+    /// says which solve they are.
+    pub solved_utc: String,
 }
 
 /// Everything the solve thread needs.
@@ -67,6 +70,7 @@ fn run(
         flight: flight.source.clone(),
         ground: inputs.ground,
         figures,
+        solved_utc: crate::coefficients::now_utc(),
     })
 }
 
@@ -119,6 +123,36 @@ impl SolvePane {
     pub fn is_solving(&self) -> bool {
         self.job.is_some()
     }
+
+    /// What a failed or cancelled solve left in place, in words ("" when there were no
+    /// results).
+    fn kept_words(&self) -> String {
+        match &self.result {
+            Some(r) => format!(
+                ". The results shown are still those of the solve at {} ({}), and can be exported",
+                r.solved_utc,
+                r.inputs_words()
+            ),
+            None => String::new(),
+        }
+    }
+}
+
+impl SolveResult {
+    /// The logs it was solved from, by file name.
+    pub fn inputs_words(&self) -> String {
+        let name = |p: &PathBuf| {
+            p.file_name().map_or_else(
+                || p.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            )
+        };
+        format!(
+            "flight {}, ground {}",
+            name(&self.flight),
+            name(&self.ground)
+        )
+    }
 }
 
 impl App {
@@ -154,9 +188,7 @@ impl App {
             total_field_nt,
             no_info_baselines: (self.settings.baseline_x_m, self.settings.baseline_z_m),
         };
-        self.solve.result = None;
-        self.solve.exported = None;
-        self.solve.report_saved = None;
+        // What is shown stays until a solve succeeds: a failed one loses nothing.
         self.solve.job = Some(Job::spawn("solver", ctx, move |progress, cancel| {
             run(inputs, progress, cancel)
         }));
@@ -189,9 +221,17 @@ impl App {
                     .ground
                     .set_coefficients(r.cal.coefficients.clone(), from);
                 self.solve.result = Some(r);
+                self.solve.exported = None;
+                self.solve.report_saved = None;
             }
-            Err(_) if cancelled => self.news(Tab::Solve, "solve cancelled"),
-            Err(e) => self.fail(Tab::Solve, format!("not solved: {e}")),
+            Err(_) if cancelled => self.news(
+                Tab::Solve,
+                format!("solve cancelled{}", self.solve.kept_words()),
+            ),
+            Err(e) => {
+                let kept = self.solve.kept_words();
+                self.fail(Tab::Solve, format!("not solved: {e}{kept}"));
+            }
         }
     }
 

@@ -17,6 +17,19 @@ impl App {
         };
         let cal = &r.cal;
         ui.heading(format!("Results ({} ground model)", cal.ground_model));
+        ui.label(format!(
+            "Solved at {} from {}.",
+            r.solved_utc,
+            r.inputs_words()
+        ));
+        let flight_now = self.flight.data.as_ref().map(|d| &d.log.source);
+        let ground_now = self.solve.ground.path();
+        if flight_now != Some(&r.flight) || ground_now.as_ref() != Some(&r.ground) {
+            ui.colored_label(
+                ui.visuals().warn_fg_color,
+                "The flight or the ground log chosen now is not the one these results come from: Solve again to use them (what is shown, and exported, is this solve's).",
+            );
+        }
         summary_ui(ui, cal);
         temperature_ui(ui, cal);
         tables_ui(ui, cal);

@@ -26,9 +26,37 @@ pub use settings::{Selection, Settings};
 /// as synthetic logs, have a tiny one).
 pub const MEANINGFUL_RESIDUAL_NT_M: f64 = 1.0;
 
-/// A flight whose altitude varies by less than this, m, is not a calibration flight (a climb to
-/// survey height is hundreds of metres); the automatic selection says so.
+/// A flight whose altitude varies by less than this, m, climbed to no altitude (a climb to
+/// survey height is hundreds of metres).
 pub const MIN_CLIMB_M: f64 = 100.0;
+
+/// A log whose position moves slower than this, m/s (median over seconds), is no flight: a
+/// towed bird flies at 25 m/s and more, a ground rotation stands. The automatic selection says
+/// so; a level flight at a constant altitude is a flight.
+pub const MIN_FLIGHT_SPEED_M_S: f64 = 5.0;
+
+/// The median ground speed of a log with positions, m/s, from the positions one second apart
+/// (`None` without positions, or shorter than two seconds).
+pub fn median_ground_speed_m_s(log: &Log) -> Option<f64> {
+    let p = log.position.as_ref()?;
+    let step = (log.sample_rate_hz.round() as usize).max(1);
+    let mut speeds: Vec<f64> = (step..p.len())
+        .step_by(step)
+        .filter_map(|i| {
+            let (a, b) = (p[i - step], p[i]);
+            let dt = log.t_s[i] - log.t_s[i - step];
+            let metres_per_degree = 111_320.0;
+            let north = (b[0] - a[0]) * metres_per_degree;
+            let east = (b[1] - a[1]) * metres_per_degree * a[0].to_radians().cos();
+            (dt > 0.0).then(|| north.hypot(east) / dt)
+        })
+        .collect();
+    if speeds.is_empty() {
+        return None;
+    }
+    let mid = speeds.len() / 2;
+    Some(*speeds.select_nth_unstable_by(mid, f64::total_cmp).1)
+}
 
 /// The fit of one component.
 #[derive(Debug, Clone, Serialize)]
@@ -154,9 +182,11 @@ pub fn select(log: &Log, selection: &Selection) -> Result<Selected, SolveError> 
                 let q = |f: f64| alts[((alts.len() - 1) as f64 * f).round() as usize];
                 let (lo, hi) = (q(0.01), q(0.99));
                 let threshold = hi - 0.1 * (hi - lo);
-                if hi - lo < MIN_CLIMB_M {
+                if let Some(speed) = median_ground_speed_m_s(log)
+                    && speed < MIN_FLIGHT_SPEED_M_S
+                {
                     warnings.push(format!(
-                        "{} does not look like a high-altitude flight: its altitude stays within {lo:.0}-{hi:.0} m (is it a ground log?); stage 1 needs the rectangle flown high above the ground's sources",
+                        "{} does not look like a flight: it hardly moves (median ground speed {speed:.1} m/s, altitude {lo:.0}-{hi:.0} m; is it a ground log?); stage 1 needs the rectangle flown high above the ground's sources",
                         log.source.display()
                     ));
                 }
