@@ -807,3 +807,90 @@ fn results_and_the_flight_are_replaced_only_by_a_success() {
         "the results stay with a new flight too"
     );
 }
+
+#[test]
+fn the_app_solves_with_the_settings_batch_has_and_the_file_says_which() {
+    // The app built its own solver settings (four of them): the p gate, the tolerances and the
+    // temperature priors could not be set, and nothing said which values it used.
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(app_in(dir.path(), 1.0));
+    h.step();
+    click(&mut h, "Settings");
+    for label in [
+        "Highest derivative order tried",
+        "Derivative filter window, samples (odd)",
+        "Derivative filter polynomial order",
+        "Largest p uncertainty exported",
+        "Fluxgate axis scale tolerance (1 sigma)",
+        "Baseline length uncertainty (1 sigma)",
+        "Heads' temperatures",
+        "Scale change per degree, datasheet range",
+        "Offset change per degree, datasheet range",
+        "Cores' lag behind their sensors",
+        "Survey's head temperatures",
+    ] {
+        assert!(shows(&h, label), "{label} in the Settings window");
+    }
+    {
+        let o = &mut h.state_mut().settings.solver;
+        o.max_order = 1;
+        o.baseline_sd_mm = 0.5;
+        o.temp_scale_sd_ppm = 10.0;
+        o.core_lag_s = Some(120.0);
+        o.survey_temp_c = Some([5.0, 25.0]);
+    }
+    h.get_by_role_and_label(Role::Button, "Settings").click();
+    h.step();
+    open_flight(&mut h, &fixture("flight.mcap"));
+    click(&mut h, "3  Solve and export");
+    set_text(
+        &mut h,
+        "Ground rotation log (the last recording, or an earlier one)",
+        fixture("ground.mcap").to_str().unwrap(),
+    );
+    click(&mut h, "Solve F9");
+    wait_until(&mut h, Duration::from_secs(300), "the solve", |h| {
+        !h.state().solve.is_solving()
+    });
+    let out = dir.path().join("app.json");
+    set_text(
+        &mut h,
+        "Save the coefficient file as",
+        out.to_str().unwrap(),
+    );
+    click(&mut h, "Export coefficients Ctrl+S");
+    let app = CoefficientFile::read(&out).expect("exported");
+    let batch_out = dir.path().join("batch.json");
+    let o = support_run::gradcal(
+        dir.path(),
+        &[
+            "--batch",
+            "--flight",
+            fixture("flight.mcap").to_str().unwrap(),
+            "--ground",
+            fixture("ground.mcap").to_str().unwrap(),
+            "--max-order",
+            "1",
+            "--baseline-sd-mm",
+            "0.5",
+            "--temp-scale-sd-ppm",
+            "10",
+            "--core-lag-s",
+            "120",
+            "--survey-temp-c",
+            "5:25",
+            "--out",
+            batch_out.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", support_run::stderr(&o));
+    let batch = CoefficientFile::read(&batch_out).unwrap();
+    let settings = |f: &CoefficientFile| f.inputs.as_ref().unwrap()["settings"].clone();
+    assert_eq!(settings(&app), settings(&batch));
+    assert_eq!(settings(&app)["stage2"]["baseline_sd_m"], 0.0005);
+    assert_eq!(settings(&app)["stage1"]["max_order"], 1);
+    assert_eq!(
+        serde_json::to_value(&app.components).unwrap(),
+        serde_json::to_value(&batch.components).unwrap()
+    );
+}

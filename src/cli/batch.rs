@@ -34,12 +34,7 @@ fn parse_range(text: &str, option: &str, unit: &str) -> Result<(f64, f64)> {
 }
 
 fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
-    let mut settings = solve::Settings::default();
-    let s1 = &mut settings.stage1;
-    s1.window = usize::from(args.sg_window);
-    s1.polyorder = usize::from(args.sg_polyorder);
-    s1.max_order = usize::from(args.max_order);
-    s1.selection = match (&args.flight_time, args.min_alt_m) {
+    let selection = match (&args.flight_time, args.min_alt_m) {
         (Some(range), _) => {
             let (a, b) = parse_range(range, "--flight-time", "seconds")?;
             stage1::Selection::TimeRange(a, b)
@@ -47,28 +42,34 @@ fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
         (None, Some(h)) => stage1::Selection::MinAltitude(h),
         (None, None) => stage1::Selection::Auto,
     };
-    settings.joint.scale_per_c_sd = args.temp_scale_sd_ppm / 1e6;
-    settings.joint.offset_nt_per_c_sd = args.temp_offset_sd_nt;
-    settings.joint.core_lag_s = args.core_lag_s;
-    if let Some(lag) = args.core_lag_s {
-        settings.stage1.core_lag_s = lag;
-    }
-    settings.joint.use_temperature = !args.no_temperature;
-    if let Some(text) = &args.survey_temp_c {
-        let (a, b) = parse_range(text, "--survey-temp-c", "degrees C")?;
-        settings.joint.survey_c = Some([a, b]);
-    }
-    settings.stage1.use_temperature = !args.no_temperature;
-    settings.stage2.max_p_uncertainty = args.max_p_uncertainty;
-    settings.stage2.fluxgate_scale_sd = args.fluxgate_scale_sd;
-    settings.stage2.baseline_sd_m = args.baseline_sd_mm * 1e-3;
-    settings.stage2.total_field_nt = args.total_field_nt;
-    settings.stage2.ground_model = match args.ground_model {
-        ModelArg::Auto => GroundModel::Auto,
-        ModelArg::FullTensor => GroundModel::FullTensor,
-        ModelArg::ScaleOnly => GroundModel::ScaleOnly,
+    let survey_temp_c = match &args.survey_temp_c {
+        Some(text) => {
+            let (a, b) = parse_range(text, "--survey-temp-c", "degrees C")?;
+            Some([a, b])
+        }
+        None => None,
     };
-    Ok(settings)
+    let options = solve::options::Options {
+        max_order: usize::from(args.max_order),
+        sg_window: usize::from(args.sg_window),
+        sg_polyorder: usize::from(args.sg_polyorder),
+        max_p_uncertainty: args.max_p_uncertainty,
+        fluxgate_scale_sd: args.fluxgate_scale_sd,
+        baseline_sd_mm: args.baseline_sd_mm,
+        ground_model: match args.ground_model {
+            ModelArg::Auto => GroundModel::Auto,
+            ModelArg::FullTensor => GroundModel::FullTensor,
+            ModelArg::ScaleOnly => GroundModel::ScaleOnly,
+        },
+        use_temperature: !args.no_temperature,
+        temp_scale_sd_ppm: args.temp_scale_sd_ppm,
+        temp_offset_sd_nt: args.temp_offset_sd_nt,
+        core_lag_s: args.core_lag_s,
+        survey_temp_c,
+    };
+    options
+        .settings(selection, args.total_field_nt)
+        .map_err(anyhow::Error::msg)
 }
 
 /// The file a path names, whether or not it exists yet: its folder resolved (`.`, `..`,

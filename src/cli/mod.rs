@@ -19,6 +19,7 @@ use values::{
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
+use crate::solve::options::DEFAULTS;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
@@ -68,16 +69,16 @@ pub struct BatchArgs {
     #[arg(long, requires = "batch", value_name = "START:END")]
     pub flight_time: Option<String>,
     /// Highest derivative order tried per component (chosen from the data up to this).
-    #[arg(long, requires = "batch", default_value_t = 2, value_parser = clap::value_parser!(u8).range(0..=10))]
+    #[arg(long, requires = "batch", default_value_t = DEFAULTS.max_order as u8, value_parser = clap::value_parser!(u8).range(0..=10))]
     pub max_order: u8,
     /// Savitzky-Golay window, samples (odd).
-    #[arg(long, requires = "batch", default_value_t = 7, value_parser = clap::value_parser!(u16).range(3..=1001))]
+    #[arg(long, requires = "batch", default_value_t = DEFAULTS.sg_window as u16, value_parser = clap::value_parser!(u16).range(3..=1001))]
     pub sg_window: u16,
     /// Savitzky-Golay polynomial order.
-    #[arg(long, requires = "batch", default_value_t = 3, value_parser = clap::value_parser!(u8).range(0..=10))]
+    #[arg(long, requires = "batch", default_value_t = DEFAULTS.sg_polyorder as u8, value_parser = clap::value_parser!(u8).range(0..=10))]
     pub sg_polyorder: u8,
     /// Largest relative uncertainty (one sigma) of a scale factor p accepted for export.
-    #[arg(long, requires = "batch", default_value_t = 0.005, value_parser = fraction)]
+    #[arg(long, requires = "batch", default_value_t = DEFAULTS.max_p_uncertainty, value_parser = fraction)]
     pub max_p_uncertainty: f64,
     /// Total field at the ground rotation point, nT (fixes the absolute scales) [default: the
     /// value recorded in the ground log, if any].
@@ -88,11 +89,11 @@ pub struct BatchArgs {
     pub no_total_field: bool,
     /// One-sigma scale tolerance of a fluxgate axis (relative): fixes the common scale, with
     /// its uncertainty, when no total field is given.
-    #[arg(long, requires = "batch", value_name = "SD", default_value_t = 0.005, value_parser = scale_sd)]
+    #[arg(long, requires = "batch", value_name = "SD", default_value_t = DEFAULTS.fluxgate_scale_sd, value_parser = scale_sd)]
     pub fluxgate_scale_sd: f64,
     /// One-sigma uncertainty of each baseline in the info message, mm: no measurement here
     /// can see the baselines' common error, so it is part of every sigma.
-    #[arg(long, requires = "batch", value_name = "MM", default_value_t = 0.1, value_parser = baseline_sd_mm)]
+    #[arg(long, requires = "batch", value_name = "MM", default_value_t = DEFAULTS.baseline_sd_mm, value_parser = baseline_sd_mm)]
     pub baseline_sd_mm: f64,
     /// Ground model: full-tensor mixing when the data determine it (auto), always (full-tensor),
     /// or one scale per component as the paper (scale-only).
@@ -123,10 +124,10 @@ pub struct BatchArgs {
     pub report: Option<PathBuf>,
     /// The fluxgates' datasheet range of each axis's scale temperature coefficient (one
     /// sigma), ppm per degree: the prior that holds a term the logs do not determine.
-    #[arg(long, requires = "batch", value_name = "PPM", default_value_t = 15.0, value_parser = temperature_scale_ppm)]
+    #[arg(long, requires = "batch", value_name = "PPM", default_value_t = DEFAULTS.temp_scale_sd_ppm, value_parser = temperature_scale_ppm)]
     pub temp_scale_sd_ppm: f64,
     /// ... and of each axis's offset temperature coefficient, nT per degree.
-    #[arg(long, requires = "batch", value_name = "NT", default_value_t = 0.15, value_parser = temperature_offset_nt)]
+    #[arg(long, requires = "batch", value_name = "NT", default_value_t = DEFAULTS.temp_offset_sd_nt, value_parser = temperature_offset_nt)]
     pub temp_offset_sd_nt: f64,
     /// How long the heads' cores lag their temperature sensors, s [default: chosen from the
     /// logs].

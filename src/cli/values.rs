@@ -1,20 +1,16 @@
 //! The command line's numbers, checked as clap parses them: each says its range when refused.
 
+use crate::solve::options::{self, Bounds};
+
 /// A number between `min` (excluded when `open`) and `max`, for clap.
-fn number_in(text: &str, min: f64, open: bool, max: f64, what: &str) -> Result<f64, String> {
-    let v: f64 = text
-        .trim()
-        .parse()
-        .map_err(|_| format!("{text:?} is not a number"))?;
-    let above = if open { v > min } else { v >= min };
-    if v.is_finite() && above && v <= max {
-        Ok(v)
-    } else {
-        let low = if open { "above" } else { "at least" };
-        Err(format!(
-            "{what} must be {low} {min} and at most {max}, got {text}"
-        ))
-    }
+fn number_in(
+    text: &str,
+    min: f64,
+    open: bool,
+    max: f64,
+    what: &'static str,
+) -> Result<f64, String> {
+    Bounds::new(what, min, open, max).parse(text)
 }
 
 /// A probability or share: 0 to 1.
@@ -44,12 +40,12 @@ pub(super) fn altitude_m(text: &str) -> Result<f64, String> {
 
 /// A relative uncertainty: above 0, at most 1.
 pub(super) fn fraction(text: &str) -> Result<f64, String> {
-    number_in(text, 0.0, true, 1.0, "a relative uncertainty")
+    options::P_UNCERTAINTY.parse(text)
 }
 
 /// A fluxgate axis's scale tolerance: above 0, at most 10 %.
 pub(super) fn scale_sd(text: &str) -> Result<f64, String> {
-    number_in(text, 0.0, true, 0.1, "a scale tolerance")
+    options::FLUXGATE_SCALE_SD.parse(text)
 }
 
 /// A baseline, m (the one rule of [`crate::geometry::check_baseline_m`]).
@@ -63,32 +59,20 @@ pub(super) fn baseline_m(text: &str) -> Result<f64, String> {
 
 /// A scale temperature coefficient's prior sd, ppm per degree: above 0, at most 1000.
 pub(super) fn temperature_scale_ppm(text: &str) -> Result<f64, String> {
-    number_in(
-        text,
-        0.0,
-        true,
-        1000.0,
-        "a scale temperature coefficient in ppm per degree",
-    )
+    options::TEMP_SCALE_SD_PPM.parse(text)
 }
 
 /// An offset temperature coefficient's prior sd, nT per degree: above 0, at most 100.
 pub(super) fn temperature_offset_nt(text: &str) -> Result<f64, String> {
-    number_in(
-        text,
-        0.0,
-        true,
-        100.0,
-        "an offset temperature coefficient in nT per degree",
-    )
+    options::TEMP_OFFSET_SD_NT.parse(text)
 }
 
 /// A core's lag behind its sensor, s: 0 to an hour.
 pub(super) fn lag_s(text: &str) -> Result<f64, String> {
-    number_in(text, 0.0, false, 3600.0, "a lag in seconds")
+    options::CORE_LAG_S.parse(text)
 }
 
 /// A baseline's uncertainty, mm: 0 to 10.
 pub(super) fn baseline_sd_mm(text: &str) -> Result<f64, String> {
-    number_in(text, 0.0, false, 10.0, "a baseline uncertainty in mm")
+    options::BASELINE_SD_MM.parse(text)
 }

@@ -264,6 +264,11 @@ impl App {
         egui::Window::new("Settings")
             .open(&mut open)
             .resizable(false)
+            // Below the tabs, at the right: the tabs stay in view.
+            .anchor(egui::Align2::RIGHT_TOP, egui::vec2(-8.0, 64.0))
+            .vscroll(true)
+            .min_height(ctx.content_rect().height() - 140.0)
+            .max_height(ctx.content_rect().height() - 140.0)
             .show(ctx, |ui| {
                 let s = &mut self.settings;
                 ui.label("Baselines for logs without instrument info (CSV logs):");
@@ -286,6 +291,9 @@ impl App {
                             ui.end_row();
                         }
                     });
+                ui.separator();
+                ui.strong("Solver (the ground model is on screen 3)");
+                settings::solver_ui(ui, &mut s.solver);
                 ui.separator();
                 for (name, folder) in [
                     ("New recordings go to", &s.recording_folder),

@@ -53,6 +53,8 @@ pub struct Settings {
     pub theme: ThemeChoice,
     /// UI scale (1.0 = 100 %).
     pub ui_scale: f32,
+    /// The solve's choices: the same type, and the same defaults, as `--batch`'s flags.
+    pub solver: crate::solve::options::Options,
 }
 
 impl Default for Settings {
@@ -71,6 +73,7 @@ impl Default for Settings {
             total_field_nt: String::new(),
             theme: ThemeChoice::Sunlight,
             ui_scale: 1.0,
+            solver: crate::solve::options::DEFAULTS,
         }
     }
 }
@@ -160,5 +163,165 @@ mod tests {
         let (loaded, note) = Settings::load(&path);
         assert_eq!(loaded, Settings::default());
         assert!(note.unwrap().contains("not understood"));
+    }
+}
+
+/// The solve's choices in the Settings window: every one `--batch` has, in the same units and
+/// ranges (`solve::options`), under names an operator reads.
+pub fn solver_ui(ui: &mut eframe::egui::Ui, o: &mut crate::solve::options::Options) {
+    use crate::solve::options::{self as opt, Bounds};
+    use eframe::egui::{self, DragValue};
+    // A value kept in `scale` times its unit (a share shown in %).
+    let number = |ui: &mut egui::Ui, name: &str, v: &mut f64, b: Bounds, scale: f64, unit: &str| {
+        let l = ui.label(name);
+        let mut shown = *v * scale;
+        let low = if b.open {
+            b.min * scale + 1e-3
+        } else {
+            b.min * scale
+        };
+        let changed = ui
+            .add(
+                DragValue::new(&mut shown)
+                    .range(low..=b.max * scale)
+                    .speed(0.01)
+                    .max_decimals(4)
+                    .suffix(unit),
+            )
+            .labelled_by(l.id)
+            .changed();
+        if changed {
+            *v = shown / scale;
+        }
+        ui.end_row();
+    };
+    let count =
+        |ui: &mut egui::Ui, name: &str, v: &mut usize, r: std::ops::RangeInclusive<usize>| {
+            let l = ui.label(name);
+            ui.add(DragValue::new(v).range(r)).labelled_by(l.id);
+            ui.end_row();
+        };
+    egui::Grid::new("solver-grid")
+        .num_columns(2)
+        .show(ui, |ui| {
+            count(
+                ui,
+                "Highest derivative order tried",
+                &mut o.max_order,
+                opt::MAX_ORDER,
+            );
+            count(
+                ui,
+                "Derivative filter window, samples (odd)",
+                &mut o.sg_window,
+                opt::SG_WINDOW,
+            );
+            count(
+                ui,
+                "Derivative filter polynomial order",
+                &mut o.sg_polyorder,
+                opt::SG_POLYORDER,
+            );
+            number(
+                ui,
+                "Largest p uncertainty exported",
+                &mut o.max_p_uncertainty,
+                opt::P_UNCERTAINTY,
+                100.0,
+                " %",
+            );
+            number(
+                ui,
+                "Fluxgate axis scale tolerance (1 sigma)",
+                &mut o.fluxgate_scale_sd,
+                opt::FLUXGATE_SCALE_SD,
+                100.0,
+                " %",
+            );
+            number(
+                ui,
+                "Baseline length uncertainty (1 sigma)",
+                &mut o.baseline_sd_mm,
+                opt::BASELINE_SD_MM,
+                1.0,
+                " mm",
+            );
+            let l = ui.label("Heads' temperatures");
+            ui.checkbox(&mut o.use_temperature, "use them when the logs have them")
+                .labelled_by(l.id);
+            ui.end_row();
+            ui.add_enabled_ui(o.use_temperature, |ui| {
+                ui.label("Scale change per degree, datasheet range");
+            });
+            let mut ppm = o.temp_scale_sd_ppm;
+            ui.add_enabled(
+                o.use_temperature,
+                DragValue::new(&mut ppm)
+                    .range(0.1..=opt::TEMP_SCALE_SD_PPM.max)
+                    .speed(0.1)
+                    .suffix(" ppm/°C"),
+            );
+            o.temp_scale_sd_ppm = ppm;
+            ui.end_row();
+            ui.add_enabled_ui(o.use_temperature, |ui| {
+                ui.label("Offset change per degree, datasheet range");
+            });
+            let mut nt = o.temp_offset_sd_nt;
+            ui.add_enabled(
+                o.use_temperature,
+                DragValue::new(&mut nt)
+                    .range(0.001..=opt::TEMP_OFFSET_SD_NT.max)
+                    .speed(0.001)
+                    .max_decimals(3)
+                    .suffix(" nT/°C"),
+            );
+            o.temp_offset_sd_nt = nt;
+            ui.end_row();
+            let l = ui.label("Cores' lag behind their sensors");
+            ui.horizontal(|ui| {
+                let mut from_logs = o.core_lag_s.is_none();
+                if ui
+                    .checkbox(&mut from_logs, "from the logs")
+                    .labelled_by(l.id)
+                    .changed()
+                {
+                    o.core_lag_s = (!from_logs).then_some(crate::solve::temperature::TYPICAL_LAG_S);
+                }
+                if let Some(lag) = &mut o.core_lag_s {
+                    ui.add(
+                        DragValue::new(lag)
+                            .range(opt::CORE_LAG_S.range())
+                            .suffix(" s"),
+                    );
+                }
+            });
+            ui.end_row();
+            let l = ui.label("Survey's head temperatures");
+            ui.horizontal(|ui| {
+                let mut set = o.survey_temp_c.is_some();
+                if ui.checkbox(&mut set, "known").labelled_by(l.id).changed() {
+                    o.survey_temp_c = set.then_some([5.0, 25.0]);
+                }
+                if let Some([a, b]) = &mut o.survey_temp_c {
+                    ui.add(
+                        DragValue::new(a)
+                            .range(opt::SURVEY_TEMP_C.range())
+                            .suffix(" °C"),
+                    );
+                    ui.label("to");
+                    ui.add(
+                        DragValue::new(b)
+                            .range(opt::SURVEY_TEMP_C.range())
+                            .suffix(" °C"),
+                    );
+                }
+            });
+            ui.end_row();
+        });
+    if let Err(e) = o.check() {
+        ui.colored_label(ui.visuals().error_fg_color, format!("Not usable: {e}"));
+    }
+    if ui.button("Solver defaults").clicked() {
+        *o = opt::DEFAULTS;
     }
 }

@@ -9,6 +9,7 @@
 pub mod error;
 pub mod ground;
 pub mod joint;
+pub mod options;
 pub mod stage1;
 mod statistics;
 pub mod temperature;

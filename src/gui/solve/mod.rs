@@ -41,9 +41,8 @@ pub struct SolveResult {
 struct Inputs {
     flight: Arc<Log>,
     ground: PathBuf,
+    settings: solve::Settings,
     selection: Selection,
-    ground_model: GroundModel,
-    total_field_nt: Option<f64>,
     no_info_baselines: (f64, f64),
 }
 
@@ -55,12 +54,8 @@ fn run(
     let mut ground =
         log::import_with(&inputs.ground, progress).map_err(|e| crate::error::chain(&e))?;
     ground.baselines_when_missing(inputs.no_info_baselines);
-    let mut settings = solve::Settings::default();
-    settings.stage1.selection = inputs.selection.clone();
-    settings.stage2.ground_model = inputs.ground_model;
-    settings.stage2.total_field_nt = inputs.total_field_nt;
     let flight = &inputs.flight;
-    let cal = solve::calibrate(flight, &ground, &settings, progress, cancel)
+    let cal = solve::calibrate(flight, &ground, &inputs.settings, progress, cancel)
         .map_err(|e| crate::error::chain(&e))?;
     progress.phase("the figures", 0);
     let figures = report::Figures::new(flight, &ground, &cal, &inputs.selection)
@@ -80,7 +75,6 @@ pub struct SolvePane {
     pub export: PathField,
     pub report: PathField,
     pub open_coefficients: PathField,
-    pub ground_model: GroundModel,
     /// Total field override, nT (empty: the ground log's own reading).
     pub total_field: String,
     job: Option<Job<SolveResult>>,
@@ -108,7 +102,6 @@ impl SolvePane {
             export,
             report,
             open_coefficients: PathField::new(Mode::Open, "Coefficient file", &["json"]),
-            ground_model: GroundModel::Auto,
             total_field: String::new(),
             job: None,
             result: None,
@@ -180,12 +173,26 @@ impl App {
                     return;
                 }
             };
+        let selection = self.flight.selection();
+        let settings = match self
+            .settings
+            .solver
+            .settings(selection.clone(), total_field_nt)
+        {
+            Ok(s) => s,
+            Err(e) => {
+                self.fail(
+                    Tab::Solve,
+                    format!("not solved: a solver setting is out of range ({e}); change it under Settings"),
+                );
+                return;
+            }
+        };
         let inputs = Inputs {
             flight,
             ground,
-            selection: self.flight.selection(),
-            ground_model: self.solve.ground_model,
-            total_field_nt,
+            settings,
+            selection,
             no_info_baselines: (self.settings.baseline_x_m, self.settings.baseline_z_m),
         };
         // What is shown stays until a solve succeeds: a failed one loses nothing.
@@ -282,13 +289,13 @@ impl App {
             );
             ui.horizontal(|ui| {
                 egui::ComboBox::from_label("Ground model")
-                    .selected_text(match self.solve.ground_model {
+                    .selected_text(match self.settings.solver.ground_model {
                         GroundModel::Auto => "automatic",
                         GroundModel::FullTensor => "full tensor",
                         GroundModel::ScaleOnly => "scale only (the paper's)",
                     })
                     .show_ui(ui, |ui| {
-                        let m = &mut self.solve.ground_model;
+                        let m = &mut self.settings.solver.ground_model;
                         ui.selectable_value(m, GroundModel::Auto, "automatic");
                         ui.selectable_value(m, GroundModel::FullTensor, "full tensor");
                         ui.selectable_value(m, GroundModel::ScaleOnly, "scale only (the paper's)");

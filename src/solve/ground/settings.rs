@@ -1,6 +1,6 @@
 //! The ground stage's settings, and which ground model the calibration exports.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Settings of stage 2.
 #[derive(Debug, Clone, Serialize)]
@@ -51,7 +51,7 @@ impl Default for Settings {
 }
 
 /// Which ground model the calibration exports.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum GroundModel {
     /// The full-tensor mixing when the data determine it, else scale-only with a warning.
