@@ -139,33 +139,6 @@ impl Settings {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn settings_survive_a_round_trip_and_bad_files_give_defaults() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("a").join("settings.json");
-        let s = Settings {
-            port: "/dev/ttyUSB3".into(),
-            baud: 230_400,
-            theme: ThemeChoice::Dark,
-            ui_scale: 1.5,
-            ..Settings::default()
-        };
-        s.save(&path).unwrap();
-        assert_eq!(Settings::load(&path), (s, None));
-        std::fs::write(&path, b"{\"ui_scale\": 99, \"baud\": 9600}").unwrap();
-        let (loaded, note) = Settings::load(&path);
-        assert_eq!((loaded.ui_scale, loaded.baud, note), (1.0, 9600, None));
-        std::fs::write(&path, b"not json").unwrap();
-        let (loaded, note) = Settings::load(&path);
-        assert_eq!(loaded, Settings::default());
-        assert!(note.unwrap().contains("not understood"));
-    }
-}
-
 /// The solve's choices in the Settings window: every one `--batch` has, in the same units and
 /// ranges (`solve::options`), under names an operator reads.
 pub fn solver_ui(ui: &mut eframe::egui::Ui, o: &mut crate::solve::options::Options) {
@@ -323,5 +296,32 @@ pub fn solver_ui(ui: &mut eframe::egui::Ui, o: &mut crate::solve::options::Optio
     }
     if ui.button("Solver defaults").clicked() {
         *o = opt::DEFAULTS;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settings_survive_a_round_trip_and_bad_files_give_defaults() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a").join("settings.json");
+        let s = Settings {
+            port: "/dev/ttyUSB3".into(),
+            baud: 230_400,
+            theme: ThemeChoice::Dark,
+            ui_scale: 1.5,
+            ..Settings::default()
+        };
+        s.save(&path).unwrap();
+        assert_eq!(Settings::load(&path), (s, None));
+        std::fs::write(&path, b"{\"ui_scale\": 99, \"baud\": 9600}").unwrap();
+        let (loaded, note) = Settings::load(&path);
+        assert_eq!((loaded.ui_scale, loaded.baud, note), (1.0, 9600, None));
+        std::fs::write(&path, b"not json").unwrap();
+        let (loaded, note) = Settings::load(&path);
+        assert_eq!(loaded, Settings::default());
+        assert!(note.unwrap().contains("not understood"));
     }
 }
