@@ -145,12 +145,11 @@ impl View {
             100.0 * z,
             100.0 * v.coverage.progress()
         );
-        if let Some(sigma) = v.coverage.predicted_sigma() {
-            let _ = writeln!(
-                s,
-                "predicted stage-2 uncertainty of the p: {:.3} %",
-                100.0 * sigma
-            );
+        if let Some(p) = v.prediction() {
+            let _ = writeln!(s, "{}", p.words());
+            if let Some(ask) = p.ask_for_the_field("give it to --batch as --total-field-nt") {
+                let _ = writeln!(s, "{ask}");
+            }
         }
         match v.ct_spread() {
             Some((spread, count)) => {

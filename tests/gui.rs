@@ -535,7 +535,7 @@ fn bad_input_is_reported_not_ignored() {
         "the ground log to import",
         |h| h.state().flight.data.is_some() && !h.state().flight.is_importing(),
     );
-    assert!(shows(&h, "does not look like a high-altitude flight"));
+    assert!(shows(&h, "does not look like a flight: it hardly moves"));
     assert!(
         h.state().problem(Tab::Flight).is_none(),
         "the import went well"

@@ -145,6 +145,11 @@ pub struct Session {
     live: Option<LiveTensor>,
     /// The stage-1 coefficients, for checking that the solve accepts the recording.
     stage1: Option<CoefficientFile>,
+    /// The ground stage's settings the solve will use (the app's, or the defaults): the check
+    /// and the prediction use them too.
+    solver: crate::solve::ground::Settings,
+    /// The total field the recording carries, nT.
+    recording_field_nt: Option<f64>,
     check: Check,
     recorder: Option<Recorder>,
     /// When the recording began: a silence counts in it only from there.
@@ -182,12 +187,62 @@ impl Session {
             last_seq: None,
             live,
             stage1,
+            solver: Default::default(),
+            recording_field_nt: None,
             check: Check::None,
             recorder: None,
             recording_since: None,
             paused: false,
             clock_ref: None,
             started: Instant::now(),
+        })
+    }
+
+    /// The ground stage's settings the solve will use, for the check of the recording and the
+    /// prediction (a total field in them is the one to be typed for the solve).
+    pub fn set_solver(&mut self, settings: crate::solve::ground::Settings) {
+        if settings != self.solver {
+            self.solver = settings;
+            // A check made with other settings says nothing now.
+            self.check = Check::None;
+        }
+    }
+
+    /// The uncertainty of the p the solve would give now: the rotation's part (the coverage's
+    /// prediction) and the common scale's, which no rotation makes smaller, with the total
+    /// field the recording carries (or the one set for the solve), the same model and
+    /// settings as the stage.
+    pub fn prediction(&self) -> Option<Prediction> {
+        let rotation = self.coverage.predicted_sigma()?;
+        let baselines = self.stage1.as_ref()?.baselines();
+        let ct = self
+            .live
+            .as_ref()
+            .filter(|l| l.count > 0)
+            .map_or(0.0, |l| l.mean.abs());
+        let field = self.recording_field_nt.or(self.solver.total_field_nt);
+        let common = |f| crate::solve::ground::common_scale_sigma(&self.solver, baselines, f, ct);
+        let total = rotation.hypot(common(field));
+        // What a typed total field would buy, at the site's field the instrument reads.
+        let with_field = match field {
+            Some(_) => None,
+            None => self
+                .latest
+                .map(|s| {
+                    s.b_nt[0]
+                        .iter()
+                        .map(|v| f64::from(*v).powi(2))
+                        .sum::<f64>()
+                        .sqrt()
+                })
+                .filter(|f| *f > 1000.0)
+                .map(|f| rotation.hypot(common(Some(f)))),
+        };
+        Some(Prediction {
+            rotation,
+            common: common(field),
+            total,
+            with_field,
         })
     }
 
@@ -228,6 +283,7 @@ impl Session {
             recorder.info(json)?;
         }
         self.recorder = Some(recorder);
+        self.recording_field_nt = site_total_field_nt;
         self.recording_since = Some(Instant::now());
         self.paused = false;
         self.recording_temperature_c = None;
@@ -588,6 +644,7 @@ impl Session {
             return;
         }
         let path = recorder.summary().path.clone();
+        let solver = self.solver.clone();
         let (tx, rx) = std::sync::mpsc::sync_channel(1);
         let spawned = std::thread::Builder::new()
             .name("check-recording".into())
@@ -595,8 +652,7 @@ impl Session {
                 let result = crate::log::import(&path)
                     .map_err(Refusal::Read)
                     .and_then(|log| {
-                        crate::solve::check_ground(&log, &stage1, &Default::default())
-                            .map_err(Refusal::Solve)
+                        crate::solve::check_ground(&log, &stage1, &solver).map_err(Refusal::Solve)
                     });
                 let _ = tx.send(result);
             });
@@ -606,6 +662,44 @@ impl Session {
                 samples: recorded,
             };
         }
+    }
+}
+
+/// The p uncertainty the solve would give now, relative.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prediction {
+    /// From the rotation so far.
+    pub rotation: f64,
+    /// From the common scale (the total field or the fluxgates' tolerance, and the baselines).
+    pub common: f64,
+    pub total: f64,
+    /// The total with a total-field reading, when there is none.
+    pub with_field: Option<f64>,
+}
+
+impl Prediction {
+    /// In words, for the guide and `record`'s view.
+    pub fn words(&self) -> String {
+        format!(
+            "predicted p uncertainty {:.3} % ({:.3} % from the rotation, {:.3} % from the common scale)",
+            100.0 * self.total,
+            100.0 * self.rotation,
+            100.0 * self.common
+        )
+    }
+
+    /// What the site's total field buys, in words, when it is not given; `how` says where to
+    /// give it.
+    pub fn ask_for_the_field(&self, how: &str) -> Option<String> {
+        let with = self.with_field?;
+        (with < 0.9 * self.total).then(|| {
+            format!(
+                "The site's total field makes the scales {:.1}x tighter ({:.3} % -> {:.3} %): read it at the rotation point and {how}.",
+                self.total / with,
+                100.0 * self.total,
+                100.0 * with
+            )
+        })
     }
 }
 

@@ -235,6 +235,17 @@ impl App {
                 Err(_) => {}
             },
             Link::Connected(c) => {
+                // The guide's check and prediction with the settings the solve will use.
+                let typed = [&self.settings.total_field_nt, &self.solve.total_field]
+                    .into_iter()
+                    .find_map(|t| crate::log::parse_optional_total_field_nt(t).ok().flatten());
+                if let Ok(settings) = self
+                    .settings
+                    .solver
+                    .settings(crate::solve::stage1::Selection::Auto, typed)
+                {
+                    c.live.session().set_solver(settings.stage2);
+                }
                 // The session runs on its own thread; here only what it has to say.
                 for notice in c.live.notices() {
                     match notice {

@@ -346,19 +346,26 @@ impl App {
         };
         ui.label(RichText::new(text).size(20.0).color(color).strong());
         let [fx, fz] = s.coverage.fractions();
-        let sigma = match s.coverage.predicted_sigma() {
-            Some(v) => format!(
-                " · predicted p uncertainty {:.3} % (needs < {:.2} %)",
-                100.0 * v,
-                100.0 * coverage::ENOUGH_SIGMA
-            ),
-            None => String::new(),
-        };
         ui.label(format!(
-            "Sections visited: x axis {:.0} %, z axis {:.0} %{sigma}",
+            "Sections visited: x axis {:.0} %, z axis {:.0} %",
             100.0 * fx,
             100.0 * fz
         ));
+        if let Some(p) = s.prediction() {
+            ui.label(format!(
+                "{}; the rotation's part needs < {:.2} %",
+                p.words().replacen("predicted", "Predicted", 1),
+                100.0 * coverage::ENOUGH_SIGMA
+            ));
+            if let Some(ask) = p.ask_for_the_field(
+                "type it under Total field before Start, or as the override on screen 3 before solving",
+            ) {
+                ui.colored_label(
+                    ui.visuals().warn_fg_color,
+                    RichText::new(ask).strong(),
+                );
+            }
+        }
         let attitude = s
             .latest
             .filter(|l| l.status & crate::link::frame::STATUS_ATTITUDE_VALID != 0)

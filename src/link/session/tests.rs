@@ -312,3 +312,76 @@ fn another_instrument_on_the_link_and_coefficients_that_do_not_fit_are_said_at_o
 fn misfit_words(session: &Session) -> String {
     session.coefficients_misfit().unwrap_or_default()
 }
+
+#[test]
+fn the_predicted_uncertainty_is_the_solves_with_and_without_a_total_field() {
+    // Without a total field the prediction was the rotation's part alone: 0.028 % at
+    // "enough", where the solve then gave 0.161 %.
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let flight = crate::log::import(&root.join("fixtures/flight.mcap")).unwrap();
+    let s1 = crate::solve::stage1::solve(
+        &flight,
+        &Default::default(),
+        &crate::progress::Silent,
+        &Default::default(),
+    )
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("g.mcap");
+    let mut stream = Stream::new(sim::Kind::Ground, 1, 40.0, 600.0, Faults::default());
+    let site_field = stream.site_total_field_nt().unwrap();
+    let mut session = Session::new("test", Some(&s1.coefficients)).unwrap();
+    session.start_recording(&path, None).unwrap();
+    for _ in 0..300 {
+        feed(&mut session, &mut stream, 40);
+        if session.coverage.verdict() == Verdict::Enough {
+            break;
+        }
+    }
+    let predicted = session
+        .prediction()
+        .expect("a prediction with stage-1 coefficients");
+    let with_field = predicted.with_field.expect("what a field would buy");
+    assert!(predicted.total > 2.0 * predicted.rotation, "{predicted:?}");
+    let ask = predicted.ask_for_the_field("type it").unwrap();
+    assert!(
+        ask.starts_with("The site's total field makes the scales"),
+        "{ask}"
+    );
+    session.finish_recording().unwrap().unwrap();
+    let ground = crate::log::import(&path).unwrap();
+    let solved = |total_field_nt: Option<f64>| {
+        let mut settings = crate::solve::Settings::default();
+        settings.stage2.total_field_nt = total_field_nt;
+        let cal = crate::solve::calibrate(
+            &flight,
+            &ground,
+            &settings,
+            &crate::progress::Silent,
+            &Default::default(),
+        )
+        .unwrap();
+        cal.stage2
+            .scales
+            .iter()
+            .map(|s| s.sigma / s.p)
+            .fold(0.0, f64::max)
+    };
+    for (prediction, actual) in [
+        (predicted.total, solved(None)),
+        (with_field, solved(Some(site_field))),
+    ] {
+        let ratio = prediction / actual;
+        println!(
+            "predicted {:.3} %, solved {:.3} %",
+            100.0 * prediction,
+            100.0 * actual
+        );
+        assert!(
+            (0.67..1.5).contains(&ratio),
+            "predicted {:.3} %, solved {:.3} %",
+            100.0 * prediction,
+            100.0 * actual
+        );
+    }
+}

@@ -43,7 +43,8 @@ use mixing::{MixingFit, OffsetChange};
 use samples::GroundSamples;
 use scales::{Chosen, Fits, Given, ScaleSource};
 pub use scales::{
-    CommonScale, Scale, baseline_scale_sigma, check_total_field, total_field_sigma_nt,
+    CommonScale, Scale, baseline_scale_sigma, check_total_field, common_scale_sigma,
+    total_field_sigma_nt,
 };
 pub use settings::{GroundModel, Settings};
 

@@ -282,8 +282,27 @@ pub fn total_field_sigma_nt(settings: &Settings, ct_nt_m: f64) -> f64 {
 
 /// Relative sd of the gradients' common scale from the baselines.
 pub fn baseline_scale_sigma(settings: &Settings, stage1: &CoefficientFile) -> f64 {
-    let b = stage1.baselines();
+    baselines_sigma(settings, stage1.baselines())
+}
+
+fn baselines_sigma(settings: &Settings, b: crate::geometry::Baselines) -> f64 {
     0.5 * (settings.baseline_sd_m / b.x_m).hypot(settings.baseline_sd_m / b.z_m)
+}
+
+/// The relative sd every p carries from the common scale, as the stage computes it: the total
+/// field's (when one is given; at a site of gradient `ct_nt_m`) or the fluxgates' tolerance,
+/// and the baselines'. What a rotation cannot make smaller, for the guide's prediction.
+pub fn common_scale_sigma(
+    settings: &Settings,
+    baselines: crate::geometry::Baselines,
+    total_field_nt: Option<f64>,
+    ct_nt_m: f64,
+) -> f64 {
+    let source = match total_field_nt {
+        Some(f) => total_field_sigma_nt(settings, ct_nt_m) / f,
+        None => tolerance_scale(settings).sigma,
+    };
+    source.hypot(baselines_sigma(settings, baselines))
 }
 
 /// Checks the operator's total field against the fluxgates: with their mean axis scale

@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 /// Settings of stage 2.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Settings {
     /// Weight of the curl-free residual relative to the `C_T` residual.
     pub curl_weight: f64,
