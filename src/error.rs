@@ -11,6 +11,10 @@
 //! `tests/layers.rs` checks that no library module returns `Result<_, String>` or uses
 //! `anyhow`.
 
+/// Where a message's technical detail begins: the app shows what comes before it and keeps the
+/// rest behind a "Details" expander; the terminal prints it all.
+pub const DETAILS: &str = " [details: ";
+
 /// A value that breaks the rule it was checked against; the words name the rule and the value.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{0}")]

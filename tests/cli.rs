@@ -1715,3 +1715,32 @@ fn a_refusal_with_logs_of_two_instruments_says_so_first() {
         ],
     );
 }
+
+#[test]
+fn a_file_that_is_no_log_is_named_for_what_it_is() {
+    // "cannot read a CSV header line (CSV parse error: ... invalid utf-8 ...)" for a damaged
+    // .mcap; the parser's words are now the details after what happened.
+    let dir = tempfile::tempdir().unwrap();
+    let junk: Vec<u8> = (0..4000u32)
+        .map(|i| (i * 7919 % 251) as u8 | 0x80)
+        .collect();
+    std::fs::write(dir.path().join("junk.mcap"), &junk).unwrap();
+    std::fs::write(dir.path().join("junk.bin"), &junk).unwrap();
+    for (name, words) in [
+        (
+            "junk.mcap",
+            "junk.mcap: is named .mcap but does not begin as an MCAP file does (damaged at its start, or another kind of file) [details: cannot read a CSV header line: ",
+        ),
+        (
+            "junk.bin",
+            "junk.bin: is neither an MCAP log nor a CSV log (its first line is not text): another kind of file, or damaged [details: ",
+        ),
+    ] {
+        let e = gradcal::log::import(&dir.path().join(name)).unwrap_err();
+        assert!(
+            gradcal::error::chain(&e).contains(words),
+            "{}",
+            gradcal::error::chain(&e)
+        );
+    }
+}

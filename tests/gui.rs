@@ -565,11 +565,11 @@ fn bad_input_is_reported_not_ignored() {
         .problem(Tab::Solve)
         .unwrap_or_default()
         .to_string();
-    assert!(
-        problem.contains("bad.json is not valid: EOF while parsing"),
-        "{problem}"
-    );
-    assert!(shows(&h, &problem));
+    let words = "bad.json is not a coefficient file gradcal can read: it ends before its JSON does (cut off?) (open one gradcal wrote)";
+    assert!(problem.contains(words), "{problem}");
+    // The parser's own words only behind Details.
+    assert!(shows(&h, words) && shows(&h, "Details"));
+    assert!(!shows(&h, "EOF while parsing"));
 }
 
 #[path = "support/run.rs"]
@@ -805,6 +805,27 @@ fn results_and_the_flight_are_replaced_only_by_a_success() {
     assert!(
         h.state().solve.result.is_some(),
         "the results stay with a new flight too"
+    );
+    // Solved as the flight, it is refused in the app's words: its controls, not flags.
+    h.query_all_by_label_contains("3  Solve and export")
+        .next()
+        .unwrap()
+        .click();
+    h.step();
+    h.step();
+    click(&mut h, "Solve F9");
+    wait_until(&mut h, Duration::from_secs(300), "the refused solve", |h| {
+        !h.state().solve.is_solving()
+    });
+    let problem = h
+        .state()
+        .problem(Tab::Solve)
+        .unwrap_or_default()
+        .to_string();
+    assert!(
+        problem.contains("(screen 2: the altitude threshold or a time range)")
+            && !problem.contains("--"),
+        "{problem}"
     );
 }
 

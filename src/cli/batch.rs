@@ -69,7 +69,7 @@ fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
     };
     options
         .settings(selection, args.total_field_nt)
-        .map_err(anyhow::Error::msg)
+        .map_err(anyhow::Error::from)
 }
 
 /// The file a path names, whether or not it exists yet: its folder resolved (`.`, `..`,

@@ -10,7 +10,9 @@ fn number_in(
     max: f64,
     what: &'static str,
 ) -> Result<f64, String> {
-    Bounds::new(what, min, open, max).parse(text)
+    Bounds::new(what, min, open, max)
+        .parse(text)
+        .map_err(|e| e.0)
 }
 
 /// A probability or share: 0 to 1.
@@ -40,12 +42,12 @@ pub(super) fn altitude_m(text: &str) -> Result<f64, String> {
 
 /// A relative uncertainty: above 0, at most 1.
 pub(super) fn fraction(text: &str) -> Result<f64, String> {
-    options::P_UNCERTAINTY.parse(text)
+    options::P_UNCERTAINTY.parse(text).map_err(|e| e.0)
 }
 
 /// A fluxgate axis's scale tolerance: above 0, at most 10 %.
 pub(super) fn scale_sd(text: &str) -> Result<f64, String> {
-    options::FLUXGATE_SCALE_SD.parse(text)
+    options::FLUXGATE_SCALE_SD.parse(text).map_err(|e| e.0)
 }
 
 /// A baseline, m (the one rule of [`crate::geometry::check_baseline_m`]).
@@ -59,20 +61,20 @@ pub(super) fn baseline_m(text: &str) -> Result<f64, String> {
 
 /// A scale temperature coefficient's prior sd, ppm per degree: above 0, at most 1000.
 pub(super) fn temperature_scale_ppm(text: &str) -> Result<f64, String> {
-    options::TEMP_SCALE_SD_PPM.parse(text)
+    options::TEMP_SCALE_SD_PPM.parse(text).map_err(|e| e.0)
 }
 
 /// An offset temperature coefficient's prior sd, nT per degree: above 0, at most 100.
 pub(super) fn temperature_offset_nt(text: &str) -> Result<f64, String> {
-    options::TEMP_OFFSET_SD_NT.parse(text)
+    options::TEMP_OFFSET_SD_NT.parse(text).map_err(|e| e.0)
 }
 
 /// A core's lag behind its sensor, s: 0 to an hour.
 pub(super) fn lag_s(text: &str) -> Result<f64, String> {
-    options::CORE_LAG_S.parse(text)
+    options::CORE_LAG_S.parse(text).map_err(|e| e.0)
 }
 
 /// A baseline's uncertainty, mm: 0 to 10.
 pub(super) fn baseline_sd_mm(text: &str) -> Result<f64, String> {
-    options::BASELINE_SD_MM.parse(text)
+    options::BASELINE_SD_MM.parse(text).map_err(|e| e.0)
 }

@@ -214,10 +214,15 @@ pub enum CoefficientError {
         path: String,
         source: std::io::Error,
     },
-    #[error("coefficient file {path} is not valid")]
+    /// Not JSON, or JSON of another shape; the parser's words are the details.
+    #[error(
+        "{path} is not a coefficient file gradcal can read: {what} (open one gradcal wrote){details}{parser}]",
+        details = crate::error::DETAILS
+    )]
     Json {
         path: String,
-        source: serde_json::Error,
+        what: &'static str,
+        parser: String,
     },
     #[error("coefficient file {path} is not valid")]
     Invalid {
@@ -466,9 +471,16 @@ impl CoefficientFile {
     /// Parses and validates file contents; `path` only names the source in errors.
     pub fn from_slice(bytes: &[u8], path: &str) -> Result<CoefficientFile, CoefficientError> {
         let file: CoefficientFile =
-            serde_json::from_slice(bytes).map_err(|source| CoefficientError::Json {
+            serde_json::from_slice(bytes).map_err(|e| CoefficientError::Json {
                 path: path.to_string(),
-                source,
+                what: match e.classify() {
+                    serde_json::error::Category::Data => {
+                        "it is JSON, but not with the fields SPEC.md section 4 gives a coefficient file"
+                    }
+                    serde_json::error::Category::Eof => "it ends before its JSON does (cut off?)",
+                    _ => "it is not JSON text (another kind of file, or damaged)",
+                },
+                parser: e.to_string(),
             })?;
         file.validate()
             .map_err(|reason| CoefficientError::Invalid {

@@ -229,10 +229,10 @@ impl App {
                         l.t_s.len(),
                         duration,
                         l.sample_rate_hz,
-                        if l.warnings.is_empty() {
-                            String::new()
-                        } else {
-                            format!(" ({} warnings below)", l.warnings.len())
+                        match l.warnings.len() {
+                            0 => String::new(),
+                            1 => " (a warning below)".to_string(),
+                            n => format!(" ({n} warnings below)"),
                         }
                     );
                     self.flight.data = Some(data);

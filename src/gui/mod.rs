@@ -128,7 +128,7 @@ impl App {
     /// Something done on `tab` failed: the screen shows it until dismissed or the next success
     /// there; the status line says where when it is another screen.
     fn fail(&mut self, tab: Tab, text: impl Into<String>) {
-        self.problems[tab.index()] = Some(text.into());
+        self.problems[tab.index()] = Some(for_operator(&text.into()));
         self.status = (tab != self.tab).then(|| {
             format!(
                 "something went wrong on screen {} ({}): see there",
@@ -406,6 +406,40 @@ impl App {
             };
         });
     }
+}
+
+/// The command line's words in a domain message, and what the app calls the same thing: the
+/// operator has controls, not flags.
+const FLAG_WORDS: [(&str, &str); 8] = [
+    (
+        "(--min-alt-m or --flight-time)",
+        "(screen 2: the altitude threshold or a time range)",
+    ),
+    ("--min-alt-m", "screen 2's altitude threshold"),
+    ("--flight-time", "screen 2's time range"),
+    (
+        "--total-field-nt",
+        "the total field (screen 1, or the override on screen 3)",
+    ),
+    (
+        "--max-p-uncertainty",
+        "Settings: Largest p uncertainty exported",
+    ),
+    (
+        "--fluxgate-scale-sd",
+        "Settings: Fluxgate axis scale tolerance",
+    ),
+    ("--core-lag-s", "Settings: Cores' lag"),
+    ("--no-temperature", "Settings: Heads' temperatures"),
+];
+
+/// `text` with the command line's flags named as the app's controls ([`FLAG_WORDS`]).
+pub(crate) fn for_operator(text: &str) -> String {
+    FLAG_WORDS
+        .iter()
+        .fold(text.to_string(), |t, (flag, control)| {
+            t.replace(flag, control)
+        })
 }
 
 /// A message from the domain in plain words, wrapped; its technical detail (after

@@ -259,7 +259,7 @@ fn read_loop(
             {
                 None
             }
-            Err(e) => Some(e.to_string()),
+            Err(e) => Some(lost_words(&e)),
         };
         if last_stats.elapsed() >= Duration::from_millis(200) {
             last_stats = Instant::now();
@@ -295,4 +295,17 @@ fn read_loop(
         }
     }
     let _ = tx.send(LinkEvent::Stats(decoder.stats()));
+}
+
+/// Why a port stopped reading, in an operator's words, the system's after them.
+fn lost_words(e: &std::io::Error) -> String {
+    use std::io::ErrorKind::*;
+    let what = match e.kind() {
+        BrokenPipe | UnexpectedEof | NotConnected | ConnectionReset | ConnectionAborted => {
+            "the instrument or its cable went away"
+        }
+        PermissionDenied => "the port is no longer ours to read",
+        _ => "the port stopped reading",
+    };
+    format!("{what} ({e})")
 }

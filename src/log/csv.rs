@@ -280,9 +280,17 @@ pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log
             },
         ));
     let header = reader.headers().map_err(|e| {
+        let named_mcap = path
+            .extension()
+            .is_some_and(|x| x.eq_ignore_ascii_case("mcap"));
+        let what = if named_mcap {
+            "is named .mcap but does not begin as an MCAP file does (damaged at its start, or another kind of file)"
+        } else {
+            "is neither an MCAP log nor a CSV log (its first line is not text): another kind of file, or damaged"
+        };
         LogError::invalid(
             path,
-            format!("not a log: cannot read a CSV header line ({e})"),
+            format!("{what}{}cannot read a CSV header line: {e}]", crate::error::DETAILS),
         )
     })?;
     let columns = Columns::find(header, path)?;

@@ -61,9 +61,7 @@ impl SolveError {
     }
 }
 
-/// Where a message's technical detail begins: the app shows what comes before it and keeps the
-/// rest behind a "Details" expander; the terminal prints it all.
-pub const DETAILS: &str = " [details: ";
+pub use crate::error::DETAILS;
 
 /// Why a fit inside a stage gave nothing. The stage says where ([`SolveError::Fit`]) or keeps
 /// a weaker model with the words as a warning.

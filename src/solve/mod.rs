@@ -10,6 +10,7 @@ pub mod error;
 pub mod ground;
 pub mod joint;
 pub mod options;
+mod settings;
 pub mod stage1;
 mod statistics;
 pub mod temperature;
@@ -24,14 +25,7 @@ use crate::geometry::Component;
 use crate::log::Log;
 use crate::progress::{Cancel, Progress};
 
-/// Settings of both stages.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct Settings {
-    pub stage1: stage1::Settings,
-    pub stage2: ground::Settings,
-    /// The static coefficients and temperature terms from both logs.
-    pub joint: joint::Settings,
-}
+pub use settings::Settings;
 
 /// The whole calibration: the coefficient file ready to write (ground model folded in,
 /// `quality` and `inputs` filled), and the reports.

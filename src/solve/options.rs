@@ -10,9 +10,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::Settings;
 use super::ground::GroundModel;
+use super::settings::Settings;
 use super::stage1::Selection;
+use crate::error::Invalid;
 
 /// The range a number may take, and what it is, for the words when it is outside.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,7 +36,7 @@ impl Bounds {
     }
 
     /// `v` when it is inside, else the words that say the range.
-    pub fn check(&self, v: f64) -> Result<f64, String> {
+    pub fn check(&self, v: f64) -> Result<f64, Invalid> {
         let above = if self.open {
             v > self.min
         } else {
@@ -45,21 +46,21 @@ impl Bounds {
             Ok(v)
         } else {
             let low = if self.open { "above" } else { "at least" };
-            Err(format!(
+            Err(Invalid(format!(
                 "{} must be {low} {} and at most {}, got {v}",
                 self.what, self.min, self.max
-            ))
+            )))
         }
     }
 
     /// [`Bounds::check`] of a number as typed.
-    pub fn parse(&self, text: &str) -> Result<f64, String> {
+    pub fn parse(&self, text: &str) -> Result<f64, Invalid> {
         let v: f64 = text
             .trim()
             .parse()
-            .map_err(|_| format!("{text:?} is not a number"))?;
+            .map_err(|_| Invalid(format!("{text:?} is not a number")))?;
         self.check(v)
-            .map_err(|e| e.replace(&format!("got {v}"), &format!("got {text}")))
+            .map_err(|e| Invalid(e.0.replace(&format!("got {v}"), &format!("got {text}"))))
     }
 
     /// The range for a slider or a drag value.
@@ -144,7 +145,7 @@ impl Default for Options {
 
 impl Options {
     /// Whether every value is in its range (a settings file from outside may say anything).
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), Invalid> {
         P_UNCERTAINTY.check(self.max_p_uncertainty)?;
         FLUXGATE_SCALE_SD.check(self.fluxgate_scale_sd)?;
         BASELINE_SD_MM.check(self.baseline_sd_mm)?;
@@ -157,9 +158,9 @@ impl Options {
             SURVEY_TEMP_C.check(a)?;
             SURVEY_TEMP_C.check(b)?;
             if b <= a {
-                return Err(format!(
+                return Err(Invalid(format!(
                     "the survey's head temperatures {a} to {b} degrees C: the second must be above the first"
-                ));
+                )));
             }
         }
         for (what, v, range) in [
@@ -168,11 +169,11 @@ impl Options {
             ("the highest derivative order", self.max_order, MAX_ORDER),
         ] {
             if !range.contains(&v) {
-                return Err(format!(
+                return Err(Invalid(format!(
                     "{what} must be {} to {}, got {v}",
                     range.start(),
                     range.end()
-                ));
+                )));
             }
         }
         Ok(())
@@ -184,7 +185,7 @@ impl Options {
         &self,
         selection: Selection,
         total_field_nt: Option<f64>,
-    ) -> Result<Settings, String> {
+    ) -> Result<Settings, Invalid> {
         self.check()?;
         let mut settings = Settings::default();
         let s1 = &mut settings.stage1;
@@ -232,7 +233,7 @@ mod tests {
             max_p_uncertainty: 0.0,
             ..DEFAULTS
         };
-        let e = bad.check().unwrap_err();
+        let e = bad.check().unwrap_err().0;
         assert_eq!(
             e,
             "a relative uncertainty must be above 0 and at most 1, got 0"
@@ -241,7 +242,7 @@ mod tests {
             survey_temp_c: Some([20.0, 10.0]),
             ..DEFAULTS
         };
-        assert!(bad.check().unwrap_err().contains("second must be above"));
+        assert!(bad.check().unwrap_err().0.contains("second must be above"));
         let bad = Options {
             sg_window: 2,
             ..DEFAULTS
@@ -249,10 +250,17 @@ mod tests {
         assert!(
             bad.check()
                 .unwrap_err()
+                .0
                 .contains("window must be 3 to 1001")
         );
         assert_eq!(P_UNCERTAINTY.parse(" 0.01 "), Ok(0.01));
-        assert!(P_UNCERTAINTY.parse("2e0").unwrap_err().ends_with("got 2e0"));
+        assert!(
+            P_UNCERTAINTY
+                .parse("2e0")
+                .unwrap_err()
+                .0
+                .ends_with("got 2e0")
+        );
     }
 
     #[test]
