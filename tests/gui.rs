@@ -11,7 +11,7 @@ use eframe::egui::accesskit::Role;
 use egui_kittest::Harness;
 use egui_kittest::kittest::{NodeT, Queryable};
 use gradcal::coefficients::CoefficientFile;
-use gradcal::gui::settings::{Settings, Source};
+use gradcal::gui::settings::{Settings, Source, ThemeChoice};
 use gradcal::gui::{App, Tab};
 
 fn fixture(name: &str) -> PathBuf {
@@ -295,23 +295,62 @@ fn the_main_flow_from_emulator_to_exported_file() {
         assert!(shows(&h, &cell), "the results do not show {cell}");
     }
 
-    // 6. Every screen, filled, at 100, 125 and 150 % on 1366x768.
-    for scale in [1.0, 1.25, 1.5] {
-        h.state_mut().settings.ui_scale = scale;
-        for tab in Tab::ALL {
-            h.state_mut().tab = tab;
-            for _ in 0..4 {
-                h.step();
+    // 6. Every screen, filled, at every scale from 70 to 200 % in 10 % steps, in both themes,
+    // on 1366x768.
+    every_scale_is_clean(&mut h, &Tab::ALL);
+}
+
+/// `tabs` as they are now at every scale from 70 to 200 % in 10 % steps, in both themes, on
+/// 1366x768: no [`layout_problems`]. Leaves the app at 100 %, Sunlight.
+fn every_scale_is_clean(h: &mut Harness<'_, App>, tabs: &[Tab]) {
+    let mut all = Vec::new();
+    for theme in [ThemeChoice::Sunlight, ThemeChoice::Dark] {
+        for step in 7..=20 {
+            let scale = step as f32 / 10.0;
+            h.state_mut().settings.theme = theme;
+            h.state_mut().settings.ui_scale = scale;
+            for &tab in tabs {
+                h.state_mut().tab = tab;
+                for _ in 0..4 {
+                    h.step();
+                }
+                let mut problems = layout_problems(h);
+                if step == 10 {
+                    problems.extend(primary_buttons_out_of_view(h, tab));
+                }
+                for p in problems {
+                    all.push(format!(
+                        "{tab:?} at {:.0} % ({theme:?}): {p}",
+                        100.0 * scale
+                    ));
+                }
             }
-            let problems = layout_problems(&h);
-            assert!(
-                problems.is_empty(),
-                "{tab:?} at {:.0} %:\n{}",
-                100.0 * scale,
-                problems.join("\n")
-            );
         }
     }
+    h.state_mut().settings.theme = ThemeChoice::Sunlight;
+    h.state_mut().settings.ui_scale = 1.0;
+    for _ in 0..4 {
+        h.step();
+    }
+    assert!(all.is_empty(), "{}", all.join("\n"));
+}
+
+/// The main buttons of `tab` that are not in view without scrolling (above the status line).
+fn primary_buttons_out_of_view(h: &Harness<'_, App>, tab: Tab) -> Vec<String> {
+    let buttons: &[&str] = match tab {
+        Tab::Ground => &["Start F5", "Pause F6", "Finish F7"],
+        Tab::Flight => &["Open flight log Ctrl+O"],
+        Tab::Solve => &["Solve F9", "Export coefficients Ctrl+S", "Save report"],
+    };
+    // The status line's top: the screen ends there.
+    let view_bottom = 768.0 - 40.0;
+    buttons
+        .iter()
+        .filter_map(|b| {
+            let r = h.get_by_role_and_label(Role::Button, b).rect();
+            (r.bottom() > view_bottom).then(|| format!("{b} at {r:?} is below the view at 100 %"))
+        })
+        .collect()
 }
 
 /// What a person would see wrong on the current screen: two controls or texts over each
@@ -371,11 +410,26 @@ fn layout_problems(h: &Harness<'_, App>) -> Vec<String> {
         .chars()
         .take(20)
         .collect();
+    // The failure panel above the status line: from its text up.
+    let problem_top = h
+        .state()
+        .problem(h.state().tab)
+        .and_then(|p| {
+            let words: String = p.chars().take(30).collect();
+            nodes
+                .iter()
+                .filter(|(name, _)| name.contains(&words))
+                .map(|(_, r)| r.top() - 12.0)
+                .reduce(f32::min)
+        })
+        .unwrap_or(f32::INFINITY);
     let group = |name: &str, r: &egui::Rect| {
         if r.bottom() <= top_bar_bottom {
             0
         } else if name == "Button \"Clear\"" || name.contains(&status_start) {
             2
+        } else if r.top() >= problem_top {
+            3
         } else {
             1
         }
@@ -395,6 +449,16 @@ fn layout_problems(h: &Harness<'_, App>) -> Vec<String> {
     for (name, r) in nodes.iter().filter(|(n, r)| group(n, r) != 1) {
         if !window.contains_rect(*r) {
             problems.push(format!("{name} at {r:?} is outside the window {window:?}"));
+        }
+    }
+    // The screen scrolls down, not sideways: nothing of it may lie past the window's right
+    // edge, where it would be cut off (a table losing its last columns).
+    for (name, r) in nodes.iter().filter(|(n, r)| group(n, r) == 1) {
+        if r.right() > window.right() + 0.5 {
+            problems.push(format!(
+                "{name} at {r:?} is cut off at the right edge {:.0}",
+                window.right()
+            ));
         }
     }
     for (i, (a, ra)) in nodes.iter().enumerate() {
@@ -635,6 +699,8 @@ fn another_instrument_a_silent_link_and_an_unplug_are_said_where_the_operator_lo
             )
         },
     );
+    // Screen 1 connected, with its banner, maps and live C_T, at every scale.
+    every_scale_is_clean(&mut h, &[Tab::Ground]);
     // 2. Silent: amber, in words, and Start does nothing.
     signal(&emulate, "-STOP");
     wait_until(&mut h, Duration::from_secs(10), "a silent link", |h| {
@@ -765,10 +831,25 @@ fn results_and_the_flight_are_replaced_only_by_a_success() {
         "Ground rotation log (the last recording, or an earlier one)",
         short.to_str().unwrap(),
     );
-    click(&mut h, "Solve F9");
+    let solve_at = h.get_by_label("Solve F9").rect();
+    let export_at = h.get_by_label("Export coefficients Ctrl+S").rect();
+    h.get_by_label("Solve F9").click();
+    h.step();
+    if h.state().solve.is_solving() {
+        assert_eq!(
+            h.get_by_label("Export coefficients Ctrl+S").rect(),
+            export_at
+        );
+    }
     wait_until(&mut h, Duration::from_secs(300), "the failed solve", |h| {
         !h.state().solve.is_solving()
     });
+    // Nothing moved under the pointer: not when the solve ran, not when its failure appeared.
+    assert_eq!(h.get_by_label("Solve F9").rect(), solve_at);
+    assert_eq!(
+        h.get_by_label("Export coefficients Ctrl+S").rect(),
+        export_at
+    );
     let problem = h
         .state()
         .problem(Tab::Solve)

@@ -318,7 +318,7 @@ impl App {
     /// Which samples stage 1 uses (by altitude or a time range in `0..=duration` s), and what
     /// that selects; returns the selected runs.
     fn selection_ui(&mut self, ui: &mut egui::Ui, duration: f64) -> Option<Used> {
-        ui.horizontal(|ui| {
+        ui.horizontal_wrapped(|ui| {
             ui.label("Samples used for stage 1:");
             ui.radio_value(&mut self.flight.automatic, true, "Automatic (by altitude)");
             ui.radio_value(&mut self.flight.automatic, false, "Time range");

@@ -129,11 +129,15 @@ impl<T: Send + 'static> Job<T> {
         let (phase, fraction) = self.progress();
         ui.horizontal(|ui| {
             ui.spinner();
-            ui.label(if self.is_cancelling() {
-                format!("{what}: cancelling…")
-            } else {
-                format!("{what}: {phase}")
-            });
+            // One line, cut to the column: a long phase never widens or lengthens it.
+            ui.add(
+                egui::Label::new(if self.is_cancelling() {
+                    format!("{what}: cancelling…")
+                } else {
+                    format!("{what}: {phase}")
+                })
+                .truncate(),
+            );
         });
         match fraction {
             Some(f) => {

@@ -208,9 +208,13 @@ impl App {
         if let Some((theme, applied)) = self.applied_style
             && (zoom - applied).abs() > 1e-3
         {
-            self.settings.ui_scale = zoom;
-            self.applied_style = Some((theme, zoom));
+            // Within the scales every screen is laid out for (the list's): past them, the
+            // zoom is set back.
+            let kept = zoom.clamp(MIN_SCALE, MAX_SCALE);
+            self.settings.ui_scale = kept;
+            self.applied_style = (kept == zoom).then_some((theme, zoom));
         }
+        self.settings.ui_scale = self.settings.ui_scale.clamp(MIN_SCALE, MAX_SCALE);
         let choice = (self.settings.theme, self.settings.ui_scale);
         if self.applied_style != Some(choice) {
             theme::apply(&ctx, choice.0, choice.1);
@@ -241,11 +245,23 @@ impl App {
 
         egui::Panel::top("top").show(ui, |ui| self.top_bar(ui));
         egui::Panel::bottom("status").show(ui, |ui| self.status_bar(ui));
+        // Above the status line, so a failure is in view however far the screen is scrolled,
+        // and nothing on the screen moves when one appears.
+        if self.problems[self.tab.index()].is_some() {
+            egui::Panel::bottom("problem")
+                .frame(egui::Frame::new().inner_margin(4.0))
+                .show(ui, |ui| {
+                    egui::ScrollArea::vertical()
+                        .max_height(200.0)
+                        .show(ui, |ui| self.problem_ui(ui));
+                });
+        }
         egui::CentralPanel::default().show(ui, |ui| {
-            // Above the scrolled screen, so a failure is in view however far it is scrolled.
-            self.problem_ui(ui);
-            // Scroll bars always drawn: at a large scale the operator sees there is more.
-            egui::ScrollArea::both()
+            // Scroll bars always drawn: at a large scale the operator sees there is more. Down
+            // only: each screen fits its width (a test checks every scale), so nothing hides
+            // past the right edge. Each screen keeps its own scroll position.
+            egui::ScrollArea::vertical()
+                .id_salt(("screen", self.tab.index()))
                 .auto_shrink([false, false])
                 .scroll_bar_visibility(egui::scroll_area::ScrollBarVisibility::AlwaysVisible)
                 .show(ui, |ui| match self.tab {
@@ -369,6 +385,7 @@ impl App {
             .height(600.0)
             .show_ui(ui, |ui| {
                 for percent in (70..=200).step_by(10) {
+                    debug_assert!((MIN_SCALE..=MAX_SCALE).contains(&(percent as f32 / 100.0)));
                     let scale = percent as f32 / 100.0;
                     let chosen = (s.ui_scale - scale).abs() < 0.005;
                     if ui
@@ -407,6 +424,11 @@ impl App {
         });
     }
 }
+
+/// The UI scales every screen is laid out for (a test checks each 10 % step); Ctrl +/- stays
+/// within them.
+pub const MIN_SCALE: f32 = 0.7;
+pub const MAX_SCALE: f32 = 2.0;
 
 /// The command line's words in a domain message, and what the app calls the same thing: the
 /// operator has controls, not flags.

@@ -370,7 +370,13 @@ impl App {
             .latest
             .filter(|l| l.status & crate::link::frame::STATUS_ATTITUDE_VALID != 0)
             .map(|l| l.attitude_deg.map(f64::from));
-        ui.horizontal_top(|ui| {
+        // The maps shrink to the column (down to 140 points each), and the dial goes below
+        // them when even that does not fit: nothing is cut off at the right.
+        // Each map has 62 points of margin; the dial is 150 wide.
+        let map_width =
+            ((ui.available_width() - 170.0 - 2.0 * 62.0 - 24.0) / 2.0).clamp(140.0, 250.0);
+        let map_size = vec2(map_width, map_width * 0.6);
+        ui.horizontal_wrapped(|ui| {
             let titles = if s.coverage.from_attitude() {
                 [
                     "Where the x axis has pointed",
@@ -389,7 +395,7 @@ impl App {
                 ui.vertical(|ui| {
                     ui.label(title);
                     let dir = attitude.map(|a| Coverage::axis_direction(&a, axis));
-                    coverage_map(ui, &s.coverage, axis, dir, vec2(250.0, 150.0));
+                    coverage_map(ui, &s.coverage, axis, dir, map_size);
                 });
             }
             ui.vertical(|ui| {

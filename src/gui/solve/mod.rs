@@ -332,9 +332,18 @@ impl App {
                 job.cancel();
             }
         });
-        if let Some(job) = &self.solve.job {
-            job.show(ui, "solving");
-        }
+        // The progress has its place whether or not a solve runs: nothing below it moves
+        // when one starts.
+        let slot = egui::vec2(
+            ui.available_width(),
+            2.0 * ui.spacing().interact_size.y + 12.0,
+        );
+        ui.allocate_ui_with_layout(slot, egui::Layout::top_down(egui::Align::Min), |ui| {
+            ui.set_min_size(slot);
+            if let Some(job) = &self.solve.job {
+                job.show(ui, "solving");
+            }
+        });
         ui.separator();
         self.export_ui(ui, ctx);
         ui.separator();

@@ -187,9 +187,17 @@ fn summary_ui(ui: &mut egui::Ui, cal: &Calibration) {
 }
 
 /// Table I (stage 1) beside the scales with their uncertainties (stage 2).
+/// Table I and the p side by side need this width, points; narrower, the p go below.
+const TABLES_SIDE_BY_SIDE: f32 = 900.0;
+
 fn tables_ui(ui: &mut egui::Ui, cal: &Calibration) {
     let (s1, s2) = (&cal.stage1, &cal.stage2);
-    ui.horizontal_top(|ui| {
+    let layout = if ui.available_width() >= TABLES_SIDE_BY_SIDE {
+        egui::Layout::left_to_right(egui::Align::Min)
+    } else {
+        egui::Layout::top_down(egui::Align::Min)
+    };
+    ui.with_layout(layout, |ui| {
         egui::Grid::new("table-1")
             .num_columns(4)
             .striped(true)
@@ -249,20 +257,28 @@ fn offset_change_ui(ui: &mut egui::Ui, cal: &Calibration) {
     ui.label(
         "Offset change since the flight, nT/m (fitted on the ground and left out of the coefficients, which keep the flight's offsets; tens of nT/m are usual, above 100 you are warned):",
     );
+    // Six columns where they fit, else two rows of three.
+    let per_row = if ui.available_width() >= 6.0 * 144.0 {
+        6
+    } else {
+        3
+    };
     egui::Grid::new("offset-change")
-        .num_columns(6)
+        .num_columns(per_row)
         .striped(true)
         .spacing([24.0, 4.0])
         .min_col_width(120.0)
         .show(ui, |ui| {
-            for o in &cal.offset_change {
-                ui.strong(o.component.name());
+            for row in cal.offset_change.chunks(per_row) {
+                for o in row {
+                    ui.strong(o.component.name());
+                }
+                ui.end_row();
+                for o in row {
+                    ui.monospace(format!("{:+.2} ± {:.2}", o.nt_m, o.sigma));
+                }
+                ui.end_row();
             }
-            ui.end_row();
-            for o in &cal.offset_change {
-                ui.monospace(format!("{:+.2} ± {:.2}", o.nt_m, o.sigma));
-            }
-            ui.end_row();
         });
 }
 
