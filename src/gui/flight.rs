@@ -432,7 +432,8 @@ const NO_POSITION: &str = "No position topic: no altitude or track. Pick a time 
 
 /// Altitude and track with the used samples shaded, and the raw components.
 fn plots_ui(ui: &mut egui::Ui, data: &FlightData, runs: Option<&Used>) {
-    let used = Color32::from_rgba_unmultiplied(0, 140, 60, 60);
+    // Grey: no component's colour (the green was gzx's).
+    let used = Color32::from_rgba_unmultiplied(110, 110, 110, 60);
     let spans = |p: &mut egui_plot::PlotUi| {
         if let Some(u) = runs {
             for (i, (a, b)) in u.runs.iter().take(50).enumerate() {
@@ -447,7 +448,7 @@ fn plots_ui(ui: &mut egui::Ui, data: &FlightData, runs: Option<&Used>) {
         if data.altitude.is_empty() {
             cols[0].label(NO_POSITION);
         } else {
-            cols[0].label("Altitude (green: samples used)");
+            cols[0].label("Altitude (shaded grey: samples used)");
             plot::framed("altitude", height)
                 .x_axis_label("time since start, s")
                 .y_axis_label("altitude, m")
@@ -477,7 +478,7 @@ fn plots_ui(ui: &mut egui::Ui, data: &FlightData, runs: Option<&Used>) {
         .map(|c| c.name())
         .zip(plot::COMPONENT_COLORS)
         .collect();
-    items.push(("used (shaded)", Color32::from_rgb(0, 140, 60)));
+    items.push(("used (shaded)", Color32::from_rgb(150, 150, 150)));
     plot::key(ui, &items);
     plot::framed("raw", height)
         .x_axis_label("time since start, s")

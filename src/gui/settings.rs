@@ -59,7 +59,12 @@ pub struct Settings {
 
 impl Default for Settings {
     fn default() -> Self {
-        let here = std::env::current_dir().unwrap_or_default();
+        // The operator's home, not wherever the app happened to be started from.
+        let here = std::env::var_os("HOME")
+            .map(PathBuf::from)
+            .filter(|h| h.is_dir())
+            .or_else(|| std::env::current_dir().ok())
+            .unwrap_or_default();
         Settings {
             source: Source::Serial,
             port: String::new(),

@@ -229,15 +229,17 @@ pub fn coverage_map(
     cols: usize,
     title: &str,
 ) -> String {
+    // The map is drawn about 400 px wide of its 650 units: its words are 22 units, so they
+    // read at the page's 13 px (they were 8).
     let cell = 16.0;
-    let (x0, y0) = (52.0, 8.0);
+    let (x0, y0) = (78.0, 12.0);
     let (w, h) = (cols as f64 * cell, rows as f64 * cell);
     let mut out = String::new();
     let _ = write!(
         out,
-        r##"<svg viewBox="0 0 {:.0} {:.0}" role="img" font-size="13" font-family="sans-serif"><title>{}</title><rect x="{x0}" y="{y0}" width="{w}" height="{h}" fill="#e8e8e8" stroke="#222"/>"##,
-        x0 + w + 12.0,
-        y0 + h + 24.0,
+        r##"<svg viewBox="0 0 {:.0} {:.0}" role="img" font-size="22" font-family="sans-serif"><title>{}</title><rect x="{x0}" y="{y0}" width="{w}" height="{h}" fill="#e8e8e8" stroke="#222"/>"##,
+        x0 + w + 16.0,
+        y0 + h + 34.0,
         esc(title)
     );
     for (i, &visited) in cells.iter().enumerate() {
@@ -261,20 +263,20 @@ pub fn coverage_map(
             out,
             r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{name}</text>"#,
             x0 + f * w,
-            y0 + h + 17.0
+            y0 + h + 26.0
         );
     }
     for (f, name) in [(0.0, "up"), (0.5, "level"), (1.0, "down")] {
         let _ = write!(
             out,
             r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{name}</text>"#,
-            x0 - 5.0,
+            x0 - 6.0,
             y0 + f * h
-                + 4.0
+                + 7.0
                 + if f == 0.0 {
-                    6.0
+                    9.0
                 } else if f == 1.0 {
-                    -4.0
+                    -7.0
                 } else {
                     0.0
                 }
