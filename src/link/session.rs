@@ -30,7 +30,7 @@ pub const SILENT_AFTER: std::time::Duration = std::time::Duration::from_secs(2);
 /// coefficients give some 10,000.
 pub const CT_MISFIT_NT_M: f64 = 3000.0;
 /// How many of the latest live C_T points that level is judged on.
-const CT_MISFIT_POINTS: usize = 200;
+pub const CT_MISFIT_POINTS: usize = 200;
 
 /// Longest C_T trace kept (an hour at 40 Hz); older points are dropped first.
 pub const MAX_TRACE: usize = 144_000;

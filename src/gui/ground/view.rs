@@ -39,8 +39,16 @@ impl App {
                 ui.separator();
                 ui.vertical(|ui| self.guide_ui(ui));
             });
+        } else if matches!(self.ground.link, Link::Connected(_)) {
+            // Narrow (a large scale), connected: the actions and the guide first, where the
+            // operator looks while turning; the instrument and the recording below.
+            self.guide_ui(ui);
+            ui.separator();
+            self.connection_ui(ui);
+            ui.add_space(8.0);
+            self.recording_ui(ui);
         } else {
-            // Narrow (a large scale): the guide below the instrument and the recording.
+            // Narrow, not connected yet: Connect first.
             self.connection_ui(ui);
             ui.add_space(8.0);
             self.recording_ui(ui);
