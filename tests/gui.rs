@@ -996,3 +996,20 @@ fn the_app_solves_with_the_settings_batch_has_and_the_file_says_which() {
         serde_json::to_value(&batch.components).unwrap()
     );
 }
+
+#[test]
+fn a_failure_that_an_action_elsewhere_answers_goes_away() {
+    // Screen 3's "import the flight log first" stayed after the flight was imported.
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(app_in(dir.path(), 1.0));
+    h.step();
+    click(&mut h, "3  Solve and export");
+    click(&mut h, "Solve F9");
+    assert!(
+        h.state()
+            .problem(Tab::Solve)
+            .is_some_and(|p| p.starts_with("import the flight log first"))
+    );
+    open_flight(&mut h, &fixture("flight.mcap"));
+    assert_eq!(h.state().problem(Tab::Solve), None);
+}

@@ -236,6 +236,13 @@ impl App {
                         }
                     );
                     self.flight.data = Some(data);
+                    // Screen 3's "import the flight log first" is answered now.
+                    if self.problems[Tab::Solve.index()]
+                        .as_deref()
+                        .is_some_and(|p| p.starts_with(NO_FLIGHT_YET))
+                    {
+                        self.problems[Tab::Solve.index()] = None;
+                    }
                     self.news(Tab::Flight, msg);
                 }
                 Err(e) => self.fail(Tab::Flight, format!("flight log not imported: {e}")),
@@ -424,6 +431,9 @@ fn summary_ui(ui: &mut egui::Ui, data: &FlightData, duration: f64) {
         ui.colored_label(ui.visuals().warn_fg_color, format!("Warning: {w}"));
     }
 }
+
+/// What screen 3 says when Solve is pressed before a flight is open.
+pub(super) const NO_FLIGHT_YET: &str = "import the flight log first (screen 2)";
 
 const STAGE1_ALONE: &str =
     "stage 1 alone, so the rotation guide can show C_T and the predicted uncertainty";

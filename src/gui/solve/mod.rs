@@ -155,7 +155,7 @@ impl App {
             return;
         }
         let Some(flight) = self.flight.data.as_ref().map(|d| d.log.clone()) else {
-            self.fail(Tab::Solve, "import the flight log first (screen 2)");
+            self.fail(Tab::Solve, super::flight::NO_FLIGHT_YET);
             return;
         };
         let Some(ground) = self.solve.ground.path() else {
