@@ -771,6 +771,20 @@ fn another_instrument_a_silent_link_and_an_unplug_are_said_where_the_operator_lo
     );
 }
 
+/// Solves on screen 3 with the fixture ground log and waits for the solve to end.
+fn solve_with_the_fixture_ground(h: &mut Harness<'_, App>) {
+    click(h, "3  Solve and export");
+    set_text(
+        h,
+        "Ground rotation log (the last recording, or an earlier one)",
+        fixture("ground.mcap").to_str().unwrap(),
+    );
+    click(h, "Solve F9");
+    wait_until(h, Duration::from_secs(300), "the solve", |h| {
+        !h.state().solve.is_solving()
+    });
+}
+
 /// Opens `path` as the flight on screen 2 and waits for the import to end.
 fn open_flight(h: &mut Harness<'_, App>, path: &Path) {
     // "2  Flight log", or "2  Flight log (!)" after a failure there.
@@ -797,16 +811,7 @@ fn results_and_the_flight_are_replaced_only_by_a_success() {
     open_flight(&mut h, &fixture("flight.mcap"));
     let flight = fixture("flight.mcap");
     assert_eq!(h.state().flight.data.as_ref().unwrap().log.source, flight);
-    click(&mut h, "3  Solve and export");
-    set_text(
-        &mut h,
-        "Ground rotation log (the last recording, or an earlier one)",
-        fixture("ground.mcap").to_str().unwrap(),
-    );
-    click(&mut h, "Solve F9");
-    wait_until(&mut h, Duration::from_secs(300), "the solve", |h| {
-        !h.state().solve.is_solving()
-    });
+    solve_with_the_fixture_ground(&mut h);
     let solved = h.state().solve.result.as_ref().unwrap().solved_utc.clone();
     assert!(shows(
         &h,
@@ -944,16 +949,7 @@ fn the_app_solves_with_the_settings_batch_has_and_the_file_says_which() {
     h.get_by_role_and_label(Role::Button, "Settings").click();
     h.step();
     open_flight(&mut h, &fixture("flight.mcap"));
-    click(&mut h, "3  Solve and export");
-    set_text(
-        &mut h,
-        "Ground rotation log (the last recording, or an earlier one)",
-        fixture("ground.mcap").to_str().unwrap(),
-    );
-    click(&mut h, "Solve F9");
-    wait_until(&mut h, Duration::from_secs(300), "the solve", |h| {
-        !h.state().solve.is_solving()
-    });
+    solve_with_the_fixture_ground(&mut h);
     let out = dir.path().join("app.json");
     set_text(
         &mut h,

@@ -73,17 +73,7 @@ fn over_range_samples_are_recorded_as_gaps_and_do_not_count_for_coverage() {
 fn enough_is_what_the_solve_says_of_the_recording() {
     // With stage-1 coefficients the guide's "enough" waits for the solve's own check of the
     // recording so far; once it says enough, the recording is accepted.
-    let flight = crate::log::import(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/flight.mcap"),
-    )
-    .unwrap();
-    let s1 = crate::solve::stage1::solve(
-        &flight,
-        &Default::default(),
-        &crate::progress::Silent,
-        &Default::default(),
-    )
-    .unwrap();
+    let (_, s1) = fixture_stage1();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("g.mcap");
     let mut stream = Stream::new(sim::Kind::Ground, 1, 40.0, 600.0, Faults::default());
@@ -255,17 +245,7 @@ fn a_recording_without_a_sample_is_not_kept() {
 
 #[test]
 fn another_instrument_on_the_link_and_coefficients_that_do_not_fit_are_said_at_once() {
-    let flight = crate::log::import(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/flight.mcap"),
-    )
-    .unwrap();
-    let s1 = crate::solve::stage1::solve(
-        &flight,
-        &Default::default(),
-        &crate::progress::Silent,
-        &Default::default(),
-    )
-    .unwrap();
+    let (_, s1) = fixture_stage1();
     // The fixtures' instrument on the link: nothing said, C_T at the site's level.
     let mut same = Stream::new(sim::Kind::Ground, 1, 40.0, 60.0, Faults::default());
     let mut session = Session::new("test", Some(&s1.coefficients)).unwrap();
@@ -317,15 +297,7 @@ fn misfit_words(session: &Session) -> String {
 fn the_predicted_uncertainty_is_the_solves_with_and_without_a_total_field() {
     // Without a total field the prediction was the rotation's part alone: 0.028 % at
     // "enough", where the solve then gave 0.161 %.
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let flight = crate::log::import(&root.join("fixtures/flight.mcap")).unwrap();
-    let s1 = crate::solve::stage1::solve(
-        &flight,
-        &Default::default(),
-        &crate::progress::Silent,
-        &Default::default(),
-    )
-    .unwrap();
+    let (flight, s1) = fixture_stage1();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("g.mcap");
     let mut stream = Stream::new(sim::Kind::Ground, 1, 40.0, 600.0, Faults::default());
@@ -384,4 +356,20 @@ fn the_predicted_uncertainty_is_the_solves_with_and_without_a_total_field() {
             100.0 * actual
         );
     }
+}
+
+/// The fixture flight and its stage 1.
+fn fixture_stage1() -> (crate::log::Log, crate::solve::stage1::Stage1) {
+    let flight = crate::log::import(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/flight.mcap"),
+    )
+    .unwrap();
+    let s1 = crate::solve::stage1::solve(
+        &flight,
+        &Default::default(),
+        &crate::progress::Silent,
+        &Default::default(),
+    )
+    .unwrap();
+    (flight, s1)
 }
