@@ -1711,7 +1711,7 @@ fn a_refusal_with_logs_of_two_instruments_says_so_first() {
             dir.path().join("c.json").to_str().unwrap(),
         ],
         &[
-            "error: no coefficient file written: the ground rotation is from another instrument than the flight (SIM-0007, not SIM-0001): the coefficients of one instrument do not fit another (the solve refused: ",
+            "error: no coefficient file written: the ground rotation is from another instrument than the flight (SIM-0007, not SIM-0001): the coefficients of one instrument do not fit another. The solve refused: ",
         ],
     );
 }

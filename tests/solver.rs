@@ -472,12 +472,12 @@ fn a_ground_log_is_one_that_stands_still_not_one_at_a_constant_altitude() {
     let ground = gradcal::log::import(&root.join("fixtures/ground.mcap")).unwrap();
     assert!(ground.position.is_some());
     assert!(said(&ground));
-    assert!(stage1::median_ground_speed_m_s(&ground).unwrap() < 1.0);
+    assert!(stage1::ground_speed_m_s(&ground).unwrap() < 1.0);
     let mut level = gradcal::log::import(&root.join("fixtures/flight.mcap")).unwrap();
     assert!(!said(&level));
     for p in level.position.as_mut().unwrap() {
         p[2] = 1200.0;
     }
     assert!(!said(&level), "a level flight is a flight");
-    assert!(stage1::median_ground_speed_m_s(&level).unwrap() > 20.0);
+    assert!(stage1::ground_speed_m_s(&level).unwrap() > 20.0);
 }

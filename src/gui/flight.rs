@@ -194,8 +194,7 @@ impl App {
     fn keeps_the_flight_open(&self, new: &FlightData) -> bool {
         self.flight.data.is_some()
             && self.flight.kept_out.as_ref() != Some(&new.log.source)
-            && stage1::median_ground_speed_m_s(&new.log)
-                .is_some_and(|v| v < stage1::MIN_FLIGHT_SPEED_M_S)
+            && stage1::ground_speed_m_s(&new.log).is_some_and(|v| v < stage1::MIN_FLIGHT_SPEED_M_S)
     }
 
     pub(super) fn poll_flight(&mut self) {
@@ -207,9 +206,9 @@ impl App {
                         &data.log.source,
                         self.flight.data.as_ref().map(|d| d.log.source.clone()),
                     );
-                    let speed = stage1::median_ground_speed_m_s(&data.log).unwrap_or(0.0);
+                    let speed = stage1::ground_speed_m_s(&data.log).unwrap_or(0.0);
                     let msg = format!(
-                        "{} stands still (median ground speed {speed:.1} m/s): it looks like a ground log, not a flight, so the flight stays {}. Open it again to use it anyway.",
+                        "{} stands still (under {speed:.1} m/s in nine of ten seconds): it looks like a ground log, not a flight, so the flight stays {}. Open it again to use it anyway.",
                         new.display(),
                         open.map(|p| p.display().to_string()).unwrap_or_default()
                     );

@@ -432,17 +432,13 @@ pub const MAX_SCALE: f32 = 2.0;
 
 /// The command line's words in a domain message, and what the app calls the same thing: the
 /// operator has controls, not flags.
-const FLAG_WORDS: [(&str, &str); 8] = [
+const FLAG_WORDS: [(&str, &str); 7] = [
     (
         "(--min-alt-m or --flight-time)",
         "(screen 2: the altitude threshold or a time range)",
     ),
     ("--min-alt-m", "screen 2's altitude threshold"),
     ("--flight-time", "screen 2's time range"),
-    (
-        "--total-field-nt",
-        "the total field (screen 1, or the override on screen 3)",
-    ),
     (
         "--max-p-uncertainty",
         "Settings: Largest p uncertainty exported",

@@ -125,8 +125,8 @@ pub struct Session {
     pub serial: String,
     /// Its baselines, from the same frames.
     pub baselines: Option<crate::geometry::Baselines>,
-    /// When the last valid frame came (or the link connected): past [`SILENT_AFTER`] the link
-    /// is silent.
+    /// When the last sample frame came (or the link connected): past [`SILENT_AFTER`] the
+    /// link is silent (info and housekeeping frames alone record nothing).
     pub last_frame: Instant,
     last_info: Option<String>,
     /// The last sample decoded.
@@ -150,6 +150,8 @@ pub struct Session {
     solver: crate::solve::ground::Settings,
     /// The total field the recording carries, nT.
     recording_field_nt: Option<f64>,
+    /// The running check was made with settings changed since.
+    check_stale: bool,
     check: Check,
     recorder: Option<Recorder>,
     /// When the recording began: a silence counts in it only from there.
@@ -189,6 +191,7 @@ impl Session {
             stage1,
             solver: Default::default(),
             recording_field_nt: None,
+            check_stale: false,
             check: Check::None,
             recorder: None,
             recording_since: None,
@@ -203,8 +206,12 @@ impl Session {
     pub fn set_solver(&mut self, settings: crate::solve::ground::Settings) {
         if settings != self.solver {
             self.solver = settings;
-            // A check made with other settings says nothing now.
-            self.check = Check::None;
+            // A check made with other settings says nothing now; one running is let finish
+            // (not a thread more each time a setting moves) and then made again.
+            match &self.check {
+                Check::Running { .. } => self.check_stale = true,
+                _ => self.check = Check::None,
+            }
         }
     }
 
@@ -220,7 +227,9 @@ impl Session {
             .as_ref()
             .filter(|l| l.count > 0)
             .map_or(0.0, |l| l.mean.abs());
-        let field = self.recording_field_nt.or(self.solver.total_field_nt);
+        // The solve's order: a total field set for it (screen 3's override), else the one
+        // the recording carries.
+        let field = self.solver.total_field_nt.or(self.recording_field_nt);
         let common = |f| crate::solve::ground::common_scale_sigma(&self.solver, baselines, f, ct);
         let total = rotation.hypot(common(field));
         // What a typed total field would buy, at the site's field the instrument reads.
@@ -297,6 +306,10 @@ impl Session {
 
     /// Pauses or resumes the recording; what was recorded is flushed to disk on pausing.
     pub fn set_paused(&mut self, paused: bool) -> std::io::Result<()> {
+        if self.paused && !paused {
+            // A silence while paused is none of the recording's.
+            self.recording_since = Some(Instant::now());
+        }
         self.paused = paused;
         match &mut self.recorder {
             Some(r) if paused => r.flush(),
@@ -333,6 +346,9 @@ impl Session {
 
     /// Counts the silence now, as far as it falls in the recording, in the recording.
     fn note_silence(&mut self) {
+        if self.paused {
+            return;
+        }
         let (Some(quiet), Some(r), Some(since)) =
             (self.silent_for(), &mut self.recorder, self.recording_since)
         else {
@@ -355,8 +371,19 @@ impl Session {
         )
         .map(|m| {
             format!(
-                "The instrument on the link is not the one the stage-1 coefficients are for ({m}): its live C_T and the guide's checks mean nothing for it, and the solve will refuse. Connect that instrument, or load the flight of this one on screen 2."
+                "The instrument on the link is not the one the stage-1 coefficients are for ({m}): its live C_T and the guide's checks mean nothing for it. Connect that instrument, or load the flight of this one on screen 2."
             )
+        })
+    }
+
+    /// Whether the serial on the link is another than the stage-1 coefficients' (both known):
+    /// recording on is of no use then. Baselines alone that differ are said
+    /// ([`Session::instrument_mismatch`]) but the solve only warns of them.
+    fn other_serial(&self) -> bool {
+        self.stage1.as_ref().is_some_and(|f| {
+            !self.serial.is_empty()
+                && !f.instrument.serial.is_empty()
+                && self.serial != f.instrument.serial
         })
     }
 
@@ -469,7 +496,6 @@ impl Session {
                 self.update_check();
             }
             LinkEvent::Info(json) => {
-                self.heard();
                 if let Ok(info) = serde_json::from_str::<crate::log::InstrumentInfo>(&json) {
                     self.baselines = Some(info.baselines());
                     self.serial = info.serial;
@@ -480,7 +506,6 @@ impl Session {
                 self.last_info = Some(json);
             }
             LinkEvent::Housekeeping(h) => {
-                self.heard();
                 let temp = h.temp_c.map(f64::from);
                 self.temperature_c = Some((temp, Instant::now()));
                 if recording {
@@ -576,10 +601,8 @@ impl Session {
     /// when it refuses, the verdict says so.
     pub fn verdict(&self) -> Verdict {
         // What makes recording on useless comes first.
-        if let Some(why) = self
-            .instrument_mismatch()
-            .or_else(|| self.coefficients_misfit())
-        {
+        let mismatch = self.instrument_mismatch().filter(|_| self.other_serial());
+        if let Some(why) = mismatch.or_else(|| self.coefficients_misfit()) {
             return Verdict::NotYet(why);
         }
         if let Some(quiet) = self.silent_for() {
@@ -616,9 +639,13 @@ impl Session {
         if let Check::Running { result, samples } = &self.check
             && let Ok(r) = result.try_recv()
         {
-            self.check = Check::Done {
-                result: r,
-                samples: *samples,
+            self.check = if std::mem::take(&mut self.check_stale) {
+                Check::None
+            } else {
+                Check::Done {
+                    result: r,
+                    samples: *samples,
+                }
             };
         }
         let recorded = self.recorded();

@@ -4,8 +4,9 @@
 //! the wrong cause, and in a survey it is a spike of thousands of nT/m.
 //!
 //! Two checks, both on what the instrument cannot do rather than on what a log usually holds:
-//! - **Magnitude.** A head's field magnitude stays within [`MAGNITUDE_SHARE`] of its median over
-//!   the log: no place a gradiometer is calibrated or flown has a field that changes by more.
+//! - **Magnitude.** A head's field magnitude more than [`MAGNITUDE_SHARE`] from its median
+//!   over the log and from the other heads' at that sample (a strong anomaly moves them all),
+//!   or under 1 % of it (a frame of zeros: the Earth's field is never nothing).
 //! - **Against the other heads.** The four heads are 10 cm apart and see nearly the same field:
 //!   each axis's reading minus the median of the other three heads' same axis changes slowly (it
 //!   is gradient times baseline plus the heads' different errors times the field). A reading
@@ -78,7 +79,22 @@ pub fn find(b_nt: &[Fluxgates], segments: &[Range<usize>]) -> Vec<Glitch> {
         );
         for seg in segments {
             for i in seg.clone() {
-                if (norm(b_nt[i][head]) - typical).abs() <= MAGNITUDE_SHARE * typical {
+                let m = norm(b_nt[i][head]);
+                if (m - typical).abs() <= MAGNITUDE_SHARE * typical {
+                    continue;
+                }
+                // A field that changes that much (a strong anomaly) changes for every head:
+                // a glitch is one head apart from the others, or a frame of nothing.
+                let others = {
+                    let mut o = [0.0; 3];
+                    for (k, h) in (0..4).filter(|h| *h != head).enumerate() {
+                        o[k] = norm(b_nt[i][h]);
+                    }
+                    o.sort_by(f64::total_cmp);
+                    o[1]
+                };
+                let dead = m < 0.01 * typical;
+                if !dead && (m - others).abs() <= MAGNITUDE_SHARE * typical {
                     continue;
                 }
                 // Named by the axis that departs most from its own course.
@@ -263,6 +279,22 @@ mod tests {
         let clean = turning(2000)[300][1][2];
         assert!((found[0].expected_nt - clean).abs() < 50.0, "{found:?}");
         assert_eq!((found[1].head, found[1].axis), (3, 0));
+    }
+
+    #[test]
+    fn a_field_that_changes_for_every_head_is_no_glitch() {
+        // Over a strong anomaly the field itself moves by more than a quarter: all heads
+        // together, slowly.
+        let mut b = turning(2000);
+        for (i, row) in b.iter_mut().enumerate().skip(600).take(400) {
+            let bump = 1.0 + 0.4 * (std::f64::consts::PI * (i - 600) as f64 / 400.0).sin();
+            for head in row.iter_mut() {
+                for v in head.iter_mut() {
+                    *v *= bump;
+                }
+            }
+        }
+        assert_eq!(find(&b, std::slice::from_ref(&(0..2000))), vec![]);
     }
 
     #[test]

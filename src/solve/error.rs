@@ -26,7 +26,7 @@ pub enum SolveError {
     /// The logs (or the coefficients and the log) are of two instruments: most likely why the
     /// stage refused.
     #[error(
-        "{mismatch}: the coefficients of one instrument do not fit another (the solve refused: {refusal})"
+        "{mismatch}: the coefficients of one instrument do not fit another. The solve refused: {refusal}"
     )]
     OtherInstrument {
         mismatch: String,

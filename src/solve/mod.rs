@@ -165,7 +165,9 @@ pub fn calibrate(
     progress: &dyn Progress,
     cancel: &Cancel,
 ) -> Result<Calibration, SolveError> {
-    calibrate_logs(flight, ground, settings, progress, cancel).map_err(|e| {
+    // The flight alone first: its refusals are the flight's, whatever the ground log is.
+    let first = stage1::solve(flight, &settings.stage1, progress, cancel)?;
+    with_stage1(flight, ground, first, settings, progress, cancel).map_err(|e| {
         let mismatch =
             log_instrument_differs(ground, (&flight.info.serial, flight.info.baselines()));
         e.of_instruments(mismatch.map(|m| {
@@ -174,14 +176,15 @@ pub fn calibrate(
     })
 }
 
-fn calibrate_logs(
+/// [`calibrate`] once stage 1 has solved the flight.
+fn with_stage1(
     flight: &Log,
     ground: &Log,
+    first: stage1::Stage1,
     settings: &Settings,
     progress: &dyn Progress,
     cancel: &Cancel,
 ) -> Result<Calibration, SolveError> {
-    let first = stage1::solve(flight, &settings.stage1, progress, cancel)?;
     let frame = ground_frame(ground, &first.coefficients, &settings.stage2);
     let j = joint::solve(
         &joint::Inputs {

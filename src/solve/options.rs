@@ -163,6 +163,18 @@ impl Options {
                 )));
             }
         }
+        if self.sg_window.is_multiple_of(2) || self.sg_polyorder >= self.sg_window {
+            return Err(Invalid(format!(
+                "the derivative filter's window must be odd and above its polynomial order, got a window of {} and order {}",
+                self.sg_window, self.sg_polyorder
+            )));
+        }
+        if self.max_order > self.sg_polyorder {
+            return Err(Invalid(format!(
+                "the highest derivative order ({}) needs a filter polynomial order of at least that, got {}",
+                self.max_order, self.sg_polyorder
+            )));
+        }
         for (what, v, range) in [
             ("the derivative filter's window", self.sg_window, SG_WINDOW),
             ("its polynomial order", self.sg_polyorder, SG_POLYORDER),
@@ -247,12 +259,7 @@ mod tests {
             sg_window: 2,
             ..DEFAULTS
         };
-        assert!(
-            bad.check()
-                .unwrap_err()
-                .0
-                .contains("window must be 3 to 1001")
-        );
+        assert!(bad.check().unwrap_err().0.contains("window must be odd"));
         assert_eq!(P_UNCERTAINTY.parse(" 0.01 "), Ok(0.01));
         assert!(
             P_UNCERTAINTY

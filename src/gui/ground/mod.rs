@@ -236,8 +236,12 @@ impl App {
             },
             Link::Connected(c) => {
                 // The guide's check and prediction with the settings the solve will use.
-                let typed = [&self.settings.total_field_nt, &self.solve.total_field]
+                // The solve's order: screen 3's override, else the field the recording
+                // carries (the session knows it); screen 1's only until a recording takes it.
+                let idle = c.live.session().state() == RecordState::Idle;
+                let typed = [&self.solve.total_field, &self.settings.total_field_nt]
                     .into_iter()
+                    .take(if idle { 2 } else { 1 })
                     .find_map(|t| crate::log::parse_optional_total_field_nt(t).ok().flatten());
                 if let Ok(settings) = self
                     .settings
@@ -454,11 +458,15 @@ impl App {
         match result {
             Ok(summary) if summary.discarded => {
                 // An empty recording never stands in for a log already chosen.
+                let why = match (summary.silences, summary.drops.is_empty()) {
+                    (0, true) => "",
+                    (_, true) => " (the link was silent)",
+                    _ => " (the link dropped)",
+                };
                 self.fail(
                     Tab::Ground,
                     format!(
-                        "the recording got no sample from the instrument{}, so {} was not kept; screen 3's ground log is unchanged",
-                        summary.gaps_words().replace("; ", ", "),
+                        "the recording got no sample from the instrument{why}, so {} was not kept; screen 3's ground log is unchanged",
                         summary.path.display()
                     ),
                 );

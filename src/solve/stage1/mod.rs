@@ -30,14 +30,17 @@ pub const MEANINGFUL_RESIDUAL_NT_M: f64 = 1.0;
 /// survey height is hundreds of metres).
 pub const MIN_CLIMB_M: f64 = 100.0;
 
-/// A log whose position moves slower than this, m/s (median over seconds), is no flight: a
-/// towed bird flies at 25 m/s and more, a ground rotation stands. The automatic selection says
+/// A log whose position moves slower than this, m/s, in nine of ten of its seconds is no
+/// flight: a towed bird flies at 25 m/s and more, a ground rotation stands (a flight with a
+/// long wait on the apron, or without GPS for a part, still moves in more than one second of
+/// ten). The automatic selection says
 /// so; a level flight at a constant altitude is a flight.
 pub const MIN_FLIGHT_SPEED_M_S: f64 = 5.0;
 
-/// The median ground speed of a log with positions, m/s, from the positions one second apart
-/// (`None` without positions, or shorter than two seconds).
-pub fn median_ground_speed_m_s(log: &Log) -> Option<f64> {
+/// The ground speed a log with positions stays under in nine of ten of its seconds, m/s (the
+/// 90th percentile, from the positions one second apart; `None` without positions, or shorter
+/// than two seconds).
+pub fn ground_speed_m_s(log: &Log) -> Option<f64> {
     let p = log.position.as_ref()?;
     let step = (log.sample_rate_hz.round() as usize).max(1);
     let mut speeds: Vec<f64> = (step..p.len())
@@ -54,8 +57,8 @@ pub fn median_ground_speed_m_s(log: &Log) -> Option<f64> {
     if speeds.is_empty() {
         return None;
     }
-    let mid = speeds.len() / 2;
-    Some(*speeds.select_nth_unstable_by(mid, f64::total_cmp).1)
+    let k = (speeds.len() - 1) * 9 / 10;
+    Some(*speeds.select_nth_unstable_by(k, f64::total_cmp).1)
 }
 
 /// The fit of one component.
@@ -182,11 +185,11 @@ pub fn select(log: &Log, selection: &Selection) -> Result<Selected, SolveError> 
                 let q = |f: f64| alts[((alts.len() - 1) as f64 * f).round() as usize];
                 let (lo, hi) = (q(0.01), q(0.99));
                 let threshold = hi - 0.1 * (hi - lo);
-                if let Some(speed) = median_ground_speed_m_s(log)
+                if let Some(speed) = ground_speed_m_s(log)
                     && speed < MIN_FLIGHT_SPEED_M_S
                 {
                     warnings.push(format!(
-                        "{} does not look like a flight: it hardly moves (median ground speed {speed:.1} m/s, altitude {lo:.0}-{hi:.0} m; is it a ground log?); stage 1 needs the rectangle flown high above the ground's sources",
+                        "{} does not look like a flight: it hardly moves (under {speed:.1} m/s in nine of ten seconds, altitude {lo:.0}-{hi:.0} m; is it a ground log?); stage 1 needs the rectangle flown high above the ground's sources",
                         log.source.display()
                     ));
                 }
