@@ -4,7 +4,7 @@
 //! the info message's, the bird's own field in flight). Judged against the simulator's truth:
 //! every exported sigma must cover its coefficient's error, and the corrected tensor at a
 //! held-out site (as the survey sees it: in the bird, at the flight's offsets) must stay near
-//! the noise floor. The README's accuracy table (`tools/accuracy.py`) runs the same through the
+//! the noise floor. docs/ACCURACY.md's accuracy table (`tools/accuracy.py`) runs the same through the
 //! binary, effect by effect.
 
 use gradcal::progress::{Cancel, Silent};

@@ -221,7 +221,7 @@ fn stage2_recovers_every_scale_within_0_3_percent() {
 fn invariant_only_scales_are_right_up_to_a_common_factor() {
     // Without a total field or attitude, stage 2 is the paper's (plus the curl-free residual):
     // C_T cannot see a common scale, and the finite-difference error of the 10 cm cross near
-    // strong sources makes C_T of even a perfect instrument vary with orientation (README,
+    // strong sources makes C_T of even a perfect instrument vary with orientation (docs/ACCURACY.md,
     // "Measured figures").
     for seed in 1..=5 {
         let (flight, _) = simulated(Kind::Flight, seed, seed, invariant_only);

@@ -424,7 +424,7 @@ fn temperature_terms_fitted_on_flight_and_ground_bring_the_survey_near_the_floor
                 .collect::<Vec<_>>()
         );
         // Issue 18's target is 1.5 times the floor; the median is there, the worst component
-        // of an instrument not yet (the README's accuracy table has the figures).
+        // of an instrument not yet (docs/ACCURACY.md's accuracy table has the figures).
         let mut sorted = ratios.clone();
         sorted.sort_by(f64::total_cmp);
         assert!(

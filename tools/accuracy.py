@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The accuracy table of the README: each real-world effect of the simulator alone and all
+"""The accuracy table of docs/ACCURACY.md: each real-world effect of the simulator alone and all
 together, judged as an independent check would judge a calibration.
 
 For every instrument (seed) of a row it simulates a calibration flight and ground rotation with

@@ -1,5 +1,5 @@
 #!/bin/sh
-# The README's pictures of the calibration report: the report of the fixtures rendered by
+# The pictures of the calibration report in docs/OPERATOR.md: the report of the fixtures rendered by
 # headless Chromium, cut into the top of the page and the figures.
 # Needs: chromium and imagemagick (Debian: apt-get install -y chromium imagemagick), and a
 # release build (cargo build --release).

@@ -13,7 +13,7 @@ use crate::coefficients::CoefficientFile;
 use crate::coefficients::apply::{Corrector, survey_temperatures};
 use crate::sim;
 
-/// The header of `apply`'s output (README "Commands").
+/// The header of `apply`'s output (docs/OPERATOR.md, "Command reference").
 pub(super) const CORRECTED_HEADER: &str = "t_s,gxx,gyx,gzx,gxz,gyz,gzz,ct";
 
 pub(super) fn apply(

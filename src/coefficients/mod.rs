@@ -56,7 +56,7 @@ pub struct CoefficientFile {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub temperature: Option<TemperatureRange>,
     pub components: Components,
-    /// Fit figures of both stages (see README "Coefficient file"); absent in files of other tools.
+    /// Fit figures of both stages (see docs/FORMATS.md, "The coefficient file"); absent in files of other tools.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub quality: Option<serde_json::Value>,
     /// Input files with SHA-256, solver settings and software version.
