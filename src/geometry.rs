@@ -216,6 +216,13 @@ pub fn fluxgate_position_m(i: usize, baselines: &Baselines) -> Vector3<f64> {
     }
 }
 
+/// How many degrees of longitude make the distance of one degree of latitude at `latitude_deg`
+/// (1 / cos latitude, held finite near the poles): the x:y data aspect that draws a
+/// longitude/latitude track to scale.
+pub fn longitude_per_latitude_degree(latitude_deg: f64) -> f64 {
+    1.0 / latitude_deg.to_radians().cos().max(0.05)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -238,6 +245,17 @@ mod tests {
         // Pitch up 90 degrees: body x points Up (= -Down).
         let r = nav_from_body(0.0, std::f64::consts::FRAC_PI_2, 0.0);
         assert!((r * Vector3::x() + Vector3::z()).norm() < 1e-12);
+    }
+
+    #[test]
+    fn a_square_on_the_ground_is_square_in_a_track_drawn_at_that_aspect() {
+        // 1 km east and 1 km north at 60 degrees: twice as many degrees east as north.
+        let km_per_degree = 111.32;
+        let north = 1.0 / km_per_degree;
+        let east = 1.0 / (km_per_degree * 60f64.to_radians().cos());
+        assert!((east / north - longitude_per_latitude_degree(60.0)).abs() < 1e-9);
+        assert_eq!(longitude_per_latitude_degree(0.0), 1.0);
+        assert!(longitude_per_latitude_degree(90.0).is_finite());
     }
 
     #[test]

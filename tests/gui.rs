@@ -551,6 +551,48 @@ fn settings_are_remembered_between_runs() {
 }
 
 #[test]
+fn a_long_path_shows_its_file_name_until_the_field_is_clicked_into() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(app_in(dir.path(), 1.0));
+    h.step();
+    let name = "ground-20261221T124936.mcap";
+    let long = format!(
+        "/home/operator/{}{name}",
+        "calibration-2026-12-14/".repeat(4)
+    );
+    h.state_mut().ground.recording.text = long.clone();
+    h.step();
+    h.step();
+    let field = || "Recording file";
+    let shown = h
+        .get_by_role_and_label(Role::TextInput, field())
+        .value()
+        .unwrap();
+    assert!(
+        shown.starts_with('…') && shown.ends_with(name) && shown.len() < long.len(),
+        "{shown:?}"
+    );
+    // Clicked into, the whole path is there to edit; typing keeps it.
+    h.get_by_role_and_label(Role::TextInput, field()).focus();
+    h.step();
+    h.step();
+    let value = h.get_by_role_and_label(Role::TextInput, field()).value();
+    assert_eq!(value.as_deref(), Some(long.as_str()));
+    h.get_by_role_and_label(Role::TextInput, field())
+        .type_text("x");
+    h.step();
+    h.step();
+    assert!(
+        h.state()
+            .ground
+            .recording
+            .text
+            .starts_with("/home/operator/")
+    );
+    assert_eq!(h.state().ground.recording.text.len(), long.len() + 1);
+}
+
+#[test]
 fn bad_input_is_reported_not_ignored() {
     let dir = tempfile::tempdir().unwrap();
     let mut h = harness(app_in(dir.path(), 1.0));

@@ -18,6 +18,43 @@ pub enum Mode {
     Save,
 }
 
+/// What a shortened path begins with.
+const ELLIPSIS: char = '…';
+/// The text edit's inner margins together, points.
+const FIELD_MARGIN_PT: f32 = 12.0;
+
+/// When `text` is wider than `width` points in the body font: the part it leaves out and the
+/// shortest "…" + end of `text` that fits (at least the last character).
+fn tail_that_fits(ui: &egui::Ui, text: &str, width: f32) -> Option<(String, String)> {
+    let font = egui::TextStyle::Body.resolve(ui.style());
+    let wide = |s: String| {
+        ui.painter()
+            .layout_no_wrap(s, font.clone(), egui::Color32::PLACEHOLDER)
+            .size()
+            .x
+            > width
+    };
+    if !wide(text.to_owned()) {
+        return None;
+    }
+    let starts: Vec<usize> = text.char_indices().map(|(i, _)| i).collect();
+    // The first start whose tail fits; tails only get narrower further on.
+    let (mut lo, mut hi) = (1, starts.len() - 1);
+    while lo < hi {
+        let mid = (lo + hi) / 2;
+        if wide(format!("{ELLIPSIS}{}", &text[starts[mid]..])) {
+            lo = mid + 1;
+        } else {
+            hi = mid;
+        }
+    }
+    let cut = starts[hi];
+    Some((
+        text[..cut].to_owned(),
+        format!("{ELLIPSIS}{}", &text[cut..]),
+    ))
+}
+
 /// A path field with its dialogs.
 pub struct PathField {
     pub text: String,
@@ -145,15 +182,33 @@ impl PathField {
         let label_response = ui.label(label);
         ui.horizontal(|ui| {
             let field_width = (ui.available_width() - 110.0).max(120.0);
-            ui.add(
-                egui::TextEdit::singleline(&mut self.text)
-                    .desired_width(field_width)
-                    .hint_text(match self.mode {
-                        Mode::Open => "type a path or browse",
-                        Mode::Save => "where to save",
-                    }),
-            )
-            .labelled_by(label_response.id);
+            // A long path shows its end (the file's name) until the field is clicked into.
+            let id = ui.make_persistent_id(("path field", label));
+            let focused = ui.memory(|m| m.has_focus(id));
+            let mut tail = (!focused)
+                .then(|| tail_that_fits(ui, &self.text, field_width - FIELD_MARGIN_PT))
+                .flatten();
+            let response = ui
+                .add(
+                    egui::TextEdit::singleline(tail.as_mut().map_or(&mut self.text, |t| &mut t.1))
+                        .id(id)
+                        .desired_width(field_width)
+                        .hint_text(match self.mode {
+                            Mode::Open => "type a path or browse",
+                            Mode::Save => "where to save",
+                        }),
+                )
+                .labelled_by(label_response.id)
+                .on_hover_text(self.text.clone());
+            if let Some((hidden, shown)) = tail
+                && response.changed()
+            {
+                // Typed into the shortened text in the frame that focused it: keep what it hid.
+                self.text = match shown.strip_prefix(ELLIPSIS) {
+                    Some(rest) => format!("{hidden}{rest}"),
+                    None => shown,
+                };
+            }
             let browsing = self.dialog.is_some();
             if ui
                 .add_enabled(!browsing, egui::Button::new("Browse…"))

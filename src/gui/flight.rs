@@ -466,13 +466,13 @@ fn plots_ui(ui: &mut egui::Ui, data: &FlightData, runs: Option<&Used>) {
                     plot::lines(p, "altitude", plot::COMPONENT_COLORS[0], &data.altitude);
                 });
             cols[1].label("Track");
-            // A degree of longitude is cos(latitude) of one of latitude.
+            // To scale: a degree of longitude is cos(latitude) of one of latitude on the ground.
             let lat = data.track.first().map_or(0.0, |p| p[1]);
             egui_plot::Plot::new("track")
                 .y_axis_min_width(80.0)
                 .y_grid_spacer(plot::grid_1_2_5)
                 .height(height)
-                .data_aspect(lat.to_radians().cos().max(0.05) as f32)
+                .data_aspect(geometry::longitude_per_latitude_degree(lat) as f32)
                 .allow_scroll(false)
                 .x_axis_label("longitude, °")
                 .y_axis_label("latitude, °")

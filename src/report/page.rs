@@ -392,7 +392,7 @@ fn flight_section(out: &mut String, q: &Value, figures: &Figures) {
                     },
                 ],
                 marks: Vec::new(),
-                aspect: Some(1.0 / latitude.to_radians().cos().max(0.05)),
+                aspect: Some(crate::geometry::longitude_per_latitude_degree(latitude)),
             },
             "The track, north up, to scale.",
         ),
