@@ -81,6 +81,30 @@ fn batch_on_fixtures(dir: &Path) -> (Output, PathBuf) {
 }
 
 #[test]
+fn an_installed_gradcal_started_away_from_a_checkout_names_the_options_not_a_build_path() {
+    let dir = tempfile::tempdir().unwrap();
+    // As on a field laptop: no fixtures/ in the working folder.
+    let o = Command::new(env!("CARGO_BIN_EXE_gradcal"))
+        .args(["--batch", "--out", "c.json"])
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    let errors: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
+    assert_eq!(errors.len(), 1, "{err}");
+    assert!(
+        errors[0].contains("--flight") && errors[0].contains("--ground"),
+        "{err}"
+    );
+    assert!(
+        !err.contains(env!("CARGO_MANIFEST_DIR")),
+        "a build-machine path: {err}"
+    );
+    assert!(!dir.path().join("c.json").exists());
+}
+
+#[test]
 fn batch_without_inputs_runs_the_whole_job_on_the_fixtures() {
     let dir = tempfile::tempdir().unwrap();
     let (o, out) = batch_on_fixtures(dir.path());
@@ -1429,6 +1453,7 @@ fn a_full_disk_on_standard_output_or_error_is_said_not_a_panic() {
     };
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
+    support_run::with_fixtures(d);
     let run = |args: &[&str], stdout_full: bool| {
         let mut c = Command::new(env!("CARGO_BIN_EXE_gradcal"));
         c.args(args).current_dir(d);

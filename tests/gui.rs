@@ -568,8 +568,10 @@ fn a_long_path_shows_its_file_name_until_the_field_is_clicked_into() {
         .get_by_role_and_label(Role::TextInput, field())
         .value()
         .unwrap();
+    // The end of the path, as much as fits: most of the file's name in a narrow column.
+    let end = shown.strip_prefix('…').expect("shortened at its start");
     assert!(
-        shown.starts_with('…') && shown.ends_with(name) && shown.len() < long.len(),
+        long.ends_with(end) && end.len() >= name.len() / 2 && end.len() < long.len() / 2,
         "{shown:?}"
     );
     // Clicked into, the whole path is there to edit; typing keeps it.

@@ -2,7 +2,7 @@
 //! printed like the paper's Table I.
 
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 
@@ -114,7 +114,9 @@ pub(super) fn check_output(
             }
         }
     }
-    if out.exists() && crate::fsutil::is_log(out) {
+    // `apply`'s MCAP holds the log's topics beside the corrected ones, but is its own output.
+    let own_corrected_mcap = matches!(kind, Output::Corrected) && kind.written_by_gradcal(out);
+    if out.exists() && crate::fsutil::is_log(out) && !own_corrected_mcap {
         bail!(
             "{} is a log: gradcal never overwrites a log; give another {option}",
             out.display()
@@ -164,7 +166,11 @@ impl Output {
             Output::Report => {
                 head.starts_with("<!DOCTYPE html>") && head.contains("<title>Calibration report:")
             }
-            Output::Corrected => head.lines().next() == Some(super::commands::CORRECTED_HEADER),
+            Output::Corrected => {
+                head.lines().next() == Some(super::commands::CORRECTED_HEADER)
+                    || (head.starts_with("\u{fffd}MCAP")
+                        && head.contains(crate::log::mcap::CORRECTED_LIBRARY))
+            }
         }
     }
 }
@@ -173,9 +179,11 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
     let settings = batch_settings(args)?;
     // The fixtures are the default only when neither log is given.
     let (flight_path, ground_path) = match (&args.flight, &args.ground) {
-        (None, None) => (fixture("flight.mcap"), fixture("ground.mcap")),
+        (None, None) if args.stage1_only => (fixture("flight.mcap")?, PathBuf::new()),
+        (None, None) => (fixture("flight.mcap")?, fixture("ground.mcap")?),
         (Some(f), Some(g)) => (f.clone(), g.clone()),
-        (Some(f), None) if args.stage1_only => (f.clone(), fixture("ground.mcap")),
+        // Stage 1 alone reads no ground log.
+        (Some(f), None) if args.stage1_only => (f.clone(), PathBuf::new()),
         (Some(_), None) => bail!("--flight needs --ground (or --stage1-only)"),
         (None, Some(_)) => bail!("--ground needs --flight"),
     };

@@ -8,9 +8,13 @@ use anyhow::{Context, Result, bail};
 use std::io::Write as _;
 
 use super::batch::{Output, check_output};
-use super::{Bar, SimKind, SimulateArgs, import};
+use super::{Bar, SimKind, SimulateArgs};
 use crate::coefficients::CoefficientFile;
-use crate::coefficients::apply::{Corrector, survey_temperatures};
+use crate::coefficients::apply::{self, Corrector, SurveyTemperatures, survey_temperatures};
+use crate::fsutil::AtomicFile;
+use crate::log::Log;
+use crate::log::mcap::CorrectedMcapWriter;
+use crate::log::stream::{Piece, Stop, StreamError};
 use crate::sim;
 
 /// The header of `apply`'s output (docs/OPERATOR.md, "Command reference").
@@ -25,11 +29,97 @@ pub(super) fn apply(
 ) -> Result<()> {
     check_output(out, "--out", &[coeffs, input], Output::Corrected, overwrite)?;
     let file = CoefficientFile::read(coeffs)?;
+    let corrector = Corrector::new(&file).with_context(|| format!("{}", coeffs.display()))?;
+    // Ctrl-C ends the run between two pieces, leaving no part of the output.
+    let interrupted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, interrupted.clone())
+            .context("installing a signal handler")?;
+    }
+    let mut output =
+        Corrected::create(out).with_context(|| format!("writing {}", out.display()))?;
+    let copies = output.copies_other_topics();
     let bar = Bar::new();
-    let log = import(input, "input", &bar)?;
+    let mut survey = SurveyTemperatures::default();
+    let (mut checked, mut written) = (false, 0usize);
+    let mut text = String::new();
+    let mut each = |piece: Piece| -> Result<(), Stop> {
+        if interrupted.load(std::sync::atomic::Ordering::Relaxed) {
+            return Err(
+                format!("interrupted (Ctrl-C): nothing written to {}", out.display()).into(),
+            );
+        }
+        let log = &piece.log;
+        if !checked {
+            checked = true;
+            for w in instrument_warnings(&file, log, input) {
+                bar.0.suspend(|| super::warn(&w));
+            }
+        }
+        let (temperatures, here) = survey_temperatures(
+            &file,
+            log,
+            assume_temp_c,
+            "--assume-temp-c",
+            piece.own.clone(),
+        )?;
+        survey.add(&here);
+        let own = piece.own.clone();
+        let corrected = corrector.correct(log, temperatures, Some(&move |i| own.contains(&i)));
+        written += corrected.g.len();
+        output
+            .write(&corrected, piece.passed.as_ref(), &mut text)
+            .map_err(|e| format!("writing {}: {e}", out.display()))?;
+        Ok(())
+    };
+    let read = if copies {
+        crate::log::stream::stream_passing_on
+    } else {
+        crate::log::stream::stream
+    };
+    let streamed = read(input, &bar, corrector.stream_context(), &mut each);
     bar.0.finish_and_clear();
+    let streamed = match streamed {
+        Ok(s) => s,
+        Err(StreamError::Log(e)) => {
+            return Err(anyhow::Error::new(e).context("importing the input log"));
+        }
+        Err(StreamError::Stopped(e)) => return Err(anyhow::anyhow!(e)),
+    };
+    for w in streamed
+        .warnings
+        .iter()
+        .chain(&survey.warnings(&file, input))
+    {
+        super::warn(w);
+    }
+    if written == 0 {
+        bail!(
+            "no sample of {} gets a corrected value: its {} continuous runs are all shorter than the derivative filter's {} samples (gaps, repeated times or too short)",
+            input.display(),
+            streamed.runs,
+            file.derivative.window
+        );
+    }
+    output
+        .finish()
+        .with_context(|| format!("writing {}", out.display()))?;
+    // Said where the warnings go (the corrected samples are the file); a standard error that
+    // cannot take it changes nothing.
+    let _ = writeln!(
+        std::io::stderr(),
+        "wrote {written} corrected samples to {}",
+        out.display()
+    );
+    Ok(())
+}
+
+/// What a log's first piece says against the coefficient file: another rate, instrument or
+/// baselines.
+fn instrument_warnings(file: &CoefficientFile, log: &Log, input: &Path) -> Vec<String> {
+    let mut out = Vec::new();
     if (log.sample_rate_hz / file.sample_rate_hz - 1.0).abs() > 0.01 {
-        super::warn(&format!(
+        out.push(format!(
             "{} is sampled at {:.3} Hz but the coefficients were fitted at {:.3} Hz; derivatives use the file's rate",
             input.display(),
             log.sample_rate_hz,
@@ -40,61 +130,102 @@ pub(super) fn apply(
         && !log.info.serial.is_empty()
         && file.instrument.serial != log.info.serial
     {
-        super::warn(&format!(
+        out.push(format!(
             "{} is from instrument {} but the coefficients are for {}",
             input.display(),
             log.info.serial,
             file.instrument.serial
         ));
     }
-    if let Some(w) = log.baselines_contradict(file.baselines(), "the coefficient file") {
-        super::warn(&w);
+    out.extend(log.baselines_contradict(file.baselines(), "the coefficient file"));
+    out
+}
+
+/// `apply`'s output as it is written: CSV, or MCAP for a path ending in `.mcap`.
+enum Corrected {
+    Csv(AtomicFile),
+    Mcap(Box<CorrectedMcapWriter<AtomicFile>>),
+}
+
+impl Corrected {
+    fn create(path: &Path) -> Result<Corrected> {
+        let file = AtomicFile::create(path)?;
+        let mcap = path
+            .extension()
+            .is_some_and(|x| x.eq_ignore_ascii_case("mcap"));
+        Ok(if mcap {
+            Corrected::Mcap(Box::new(CorrectedMcapWriter::new(file)?))
+        } else {
+            let mut file = file;
+            writeln!(file, "{CORRECTED_HEADER}")?;
+            Corrected::Csv(file)
+        })
     }
-    let (temperatures, survey) =
-        survey_temperatures(&file, &log, assume_temp_c, "--assume-temp-c")?;
-    for w in &survey.warnings {
-        super::warn(w);
+
+    /// Whether the input's other topics go with the corrected samples.
+    fn copies_other_topics(&self) -> bool {
+        matches!(self, Corrected::Mcap(_))
     }
-    let corrector = Corrector::new(&file).with_context(|| format!("{}", coeffs.display()))?;
-    let corrected = corrector.correct(&log, temperatures, None);
-    if corrected.g.is_empty() {
-        bail!(
-            "no sample of {} gets a corrected value: its {} continuous runs are all shorter than the derivative filter's {} samples (gaps, repeated times or too short)",
-            input.display(),
-            log.segments.len(),
-            file.derivative.window
-        );
-    }
-    let mut csv = String::with_capacity(corrected.g.len() * 100 + 64);
-    csv.push_str(CORRECTED_HEADER);
-    csv.push('\n');
-    for (t, g) in corrected.t_s.iter().zip(&corrected.g) {
-        // A component without a value (a head's temperature missing) is an empty cell.
-        let _ = write!(csv, "{t:.6}");
-        for v in g {
-            csv.push(',');
-            if v.is_finite() {
-                let _ = write!(csv, "{v:.7}");
+
+    /// Writes a piece's corrected samples (`text`: room for the CSV rows), and into an MCAP the
+    /// input's messages read with them.
+    fn write(
+        &mut self,
+        c: &apply::Corrected,
+        passed: Option<&crate::log::Passed>,
+        text: &mut String,
+    ) -> Result<(), Stop> {
+        if let (Corrected::Mcap(w), Some(passed)) = (&mut *self, passed) {
+            w.write_passed(passed)?;
+        }
+        match self {
+            Corrected::Csv(file) => {
+                text.clear();
+                for (t, g) in c.t_s.iter().zip(&c.g) {
+                    corrected_row(text, *t, g);
+                }
+                file.write_all(text.as_bytes())?;
+            }
+            Corrected::Mcap(w) => {
+                for (t, g) in c.t_s.iter().zip(&c.g) {
+                    w.write(*t, g, crate::geometry::ct(g))?;
+                }
             }
         }
-        csv.push(',');
-        let ct = crate::geometry::ct(g);
-        if ct.is_finite() {
-            let _ = write!(csv, "{ct:.7}");
-        }
-        csv.push('\n');
+        Ok(())
     }
-    crate::fsutil::write_atomically(out, csv.as_bytes())
-        .with_context(|| format!("writing {}", out.display()))?;
-    // Said where the warnings go (the corrected samples are the file); a standard error that
-    // cannot take it changes nothing.
-    let _ = writeln!(
-        std::io::stderr(),
-        "wrote {} corrected samples to {}",
-        corrected.g.len(),
-        out.display()
-    );
-    Ok(())
+
+    /// Completes the file (an MCAP's summary) and puts it in place.
+    fn finish(self) -> Result<()> {
+        match self {
+            Corrected::Csv(file) => {
+                file.commit()?;
+                Ok(())
+            }
+            Corrected::Mcap(w) => {
+                w.finish()?.commit()?;
+                Ok(())
+            }
+        }
+    }
+}
+
+/// One row of `apply`'s CSV: a component without a value (a head's temperature missing) is an
+/// empty cell.
+fn corrected_row(csv: &mut String, t: f64, g: &[f64; 6]) {
+    let _ = write!(csv, "{t:.6}");
+    for v in g {
+        csv.push(',');
+        if v.is_finite() {
+            let _ = write!(csv, "{v:.7}");
+        }
+    }
+    csv.push(',');
+    let ct = crate::geometry::ct(g);
+    if ct.is_finite() {
+        let _ = write!(csv, "{ct:.7}");
+    }
+    csv.push('\n');
 }
 
 /// A number as typed, or in exponent form when it is huge (1e308 is not 309 digits).

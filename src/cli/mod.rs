@@ -161,7 +161,7 @@ pub enum ModelArg {
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Apply a coefficient file to a log: corrected components and C_T per sample, CSV.
+    /// Apply a coefficient file to a log: corrected components and C_T per sample, CSV or MCAP.
     Apply {
         /// Coefficient file.
         #[arg(long, value_name = "JSON")]
@@ -169,7 +169,8 @@ pub enum Command {
         /// Log to correct (MCAP or CSV).
         #[arg(long = "in", value_name = "LOG")]
         input: PathBuf,
-        /// CSV to write: t_s,gxx,gyx,gzx,gxz,gyz,gzz,ct (nT/m).
+        /// File to write: CSV (t_s,gxx,gyx,gzx,gxz,gyz,gzz,ct, nT/m), or for a name ending in
+        /// .mcap an MCAP with the topic /gradiometer/tensor beside the input's own topics.
         #[arg(long, value_name = "CSV")]
         out: PathBuf,
         /// With a version 2 file on a log without head temperatures: take this one, degrees C,
@@ -521,15 +522,18 @@ impl Progress for Bar {
     }
 }
 
-/// A file of the repository's fixtures, found from the working folder or the source tree.
-fn fixture(name: &str) -> PathBuf {
+/// A file of the repository's fixtures, from the `fixtures/` folder in the working folder (as
+/// `cargo run` and a checkout have it). Never a path of the machine the binary was built on: an
+/// installed gradcal started elsewhere is told which options to give.
+fn fixture(name: &str) -> Result<PathBuf> {
     let local = Path::new("fixtures").join(name);
-    if local.exists() {
-        return local;
+    if local.is_file() {
+        return Ok(local);
     }
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("fixtures")
-        .join(name)
+    bail!(
+        "no logs given and no {} here to fall back on: give --flight FILE --ground FILE (or run in a checkout of gradcal, whose fixtures/ are the default)",
+        local.display()
+    )
 }
 
 /// A warning on standard error; one that cannot be written (a full disk, a closed pipe) is no

@@ -56,24 +56,27 @@ pub struct SurveyTemperatures {
     pub range_c: Option<(f64, f64)>,
     /// Samples of which some head has no temperature (those components get no value).
     pub samples_without: usize,
-    /// What the user should know, in words.
-    pub warnings: Vec<String>,
+    /// Samples looked at.
+    pub samples: usize,
 }
 
 /// The heads' temperatures `log` is corrected at with `file`: its own, or `assume_c` for every
 /// head (the command line's `option`); an error for a version 2 file on a log without them.
-/// The warnings say where the survey leaves the calibrated range by more than
-/// [`super::OUTSIDE_CALIBRATED_C`] (SPEC.md section 4) and how many samples lack a head's.
+/// What they say is taken over the samples `within` (a streamed piece's own).
 pub fn survey_temperatures<'a>(
     file: &CoefficientFile,
     log: &'a Log,
     assume_c: Option<f64>,
     option: &'static str,
+    within: std::ops::Range<usize>,
 ) -> Result<(Temperatures<'a>, SurveyTemperatures), TemperatureError> {
-    let Some(cal) = &file.temperature else {
-        return Ok((Temperatures::OfLog, SurveyTemperatures::default()));
+    let mut out = SurveyTemperatures {
+        samples: within.len(),
+        ..SurveyTemperatures::default()
     };
-    let mut out = SurveyTemperatures::default();
+    if file.temperature.is_none() {
+        return Ok((Temperatures::OfLog, out));
+    }
     let temps = match (assume_c, &log.temperature) {
         (Some(c), _) => {
             if !crate::log::temperature::READING_RANGE_C.contains(&c) {
@@ -83,9 +86,8 @@ pub fn survey_temperatures<'a>(
             Temperatures::Assumed(c)
         }
         (None, Some(t)) => {
-            out.range_c = t.range_c(None);
-            out.samples_without = t
-                .at_sample
+            out.range_c = t.range_c(Some(&|i| within.contains(&i)));
+            out.samples_without = t.at_sample[within.clone()]
                 .iter()
                 .filter(|r| r.iter().any(|v| !v.is_finite()))
                 .count();
@@ -99,26 +101,49 @@ pub fn survey_temperatures<'a>(
             });
         }
     };
-    let [lo, hi] = cal.calibrated_c;
-    if let Some((a, b)) = out.range_c {
-        let beyond = (lo - a).max(b - hi);
-        if beyond > super::OUTSIDE_CALIBRATED_C {
-            out.warnings.push(format!(
-                "the heads are at {a:.1} to {b:.1} degrees C in {} but the calibration saw {lo:.1} to {hi:.1}: up to {beyond:.1} degrees beyond it the temperature terms are extrapolated; calibrate nearer the survey's temperature",
-                log.source.display()
+    Ok((temps, out))
+}
+
+impl SurveyTemperatures {
+    /// Adds what the next piece of the same log says.
+    pub fn add(&mut self, next: &SurveyTemperatures) {
+        self.range_c = match (self.range_c, next.range_c) {
+            (Some((a, b)), Some((c, d))) => Some((a.min(c), b.max(d))),
+            (a, b) => a.or(b),
+        };
+        self.samples_without += next.samples_without;
+        self.samples += next.samples;
+    }
+
+    /// What the user should know of the log `source` against `file`, in words: where the
+    /// survey leaves the calibrated range by more than [`super::OUTSIDE_CALIBRATED_C`] (SPEC.md
+    /// section 4) and how many samples lack a head's temperature.
+    pub fn warnings(&self, file: &CoefficientFile, source: &std::path::Path) -> Vec<String> {
+        let mut out = Vec::new();
+        let Some(cal) = &file.temperature else {
+            return out;
+        };
+        let [lo, hi] = cal.calibrated_c;
+        if let Some((a, b)) = self.range_c {
+            let beyond = (lo - a).max(b - hi);
+            if beyond > super::OUTSIDE_CALIBRATED_C {
+                out.push(format!(
+                    "the heads are at {a:.1} to {b:.1} degrees C in {} but the calibration saw {lo:.1} to {hi:.1}: up to {beyond:.1} degrees beyond it the temperature terms are extrapolated; calibrate nearer the survey's temperature",
+                    source.display()
+                ));
+            }
+        }
+        if self.samples_without > 0 {
+            out.push(format!(
+                "{} of {} samples of {} have no temperature for some head (none within {} s): the components of that head get no value there",
+                self.samples_without,
+                self.samples,
+                source.display(),
+                crate::log::temperature::MAX_GAP_S
             ));
         }
+        out
     }
-    if out.samples_without > 0 {
-        out.warnings.push(format!(
-            "{} of {} samples of {} have no temperature for some head (none within {} s): the components of that head get no value there",
-            out.samples_without,
-            log.t_s.len(),
-            log.source.display(),
-            crate::log::temperature::MAX_GAP_S
-        ));
-    }
-    Ok((temps, out))
 }
 
 impl Temperatures<'_> {
@@ -179,6 +204,12 @@ impl Corrector {
     /// Samples at each end of a segment that get no corrected value.
     pub fn margin(&self) -> usize {
         self.filter.half()
+    }
+
+    /// Samples of context a streamed log's pieces need around their own for this correction:
+    /// the derivative filter's and the glitch check's ([`crate::log::stream`]).
+    pub fn stream_context(&self) -> usize {
+        self.margin() + crate::log::glitch::CONTEXT
     }
 
     /// Whether the file's terms need the heads' temperatures (a version 2 file).

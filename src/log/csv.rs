@@ -3,6 +3,7 @@
 
 use std::path::Path;
 
+use super::stream::Cutter;
 use super::{Log, LogError, RawStreams};
 
 const FLUX_COLUMNS: [&str; 12] = [
@@ -259,6 +260,25 @@ impl<R: std::io::Read> std::io::Read for LineLimit<R> {
 
 /// Reads a CSV log.
 pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log, LogError> {
+    read_rows(path, progress, None)?.into_log(path)
+}
+
+/// Reads a CSV log piece by piece into `cutter`.
+pub(crate) fn read_streaming(
+    path: &Path,
+    progress: &dyn crate::progress::Progress,
+    cutter: &mut Cutter,
+) -> Result<(), LogError> {
+    let raw = read_rows(path, progress, Some(&mut *cutter))?;
+    cutter.finish(raw)
+}
+
+/// The rows of a CSV log as raw streams, offered to `cutter` as they come when there is one.
+fn read_rows(
+    path: &Path,
+    progress: &dyn crate::progress::Progress,
+    mut cutter: Option<&mut Cutter>,
+) -> Result<RawStreams, LogError> {
     let io = |source| LogError::Io {
         path: path.display().to_string(),
         source,
@@ -333,8 +353,11 @@ pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log
         }
         let line = record.position().map(|p| p.line()).unwrap_or(0);
         columns.push_row(&record, line, &mut raw, path)?;
+        if let Some(c) = cutter.as_deref_mut() {
+            c.offer(&mut raw)?;
+        }
     }
-    raw.into_log(path)
+    Ok(raw)
 }
 
 #[cfg(test)]

@@ -31,6 +31,9 @@ pub const LEVEL_NT: f64 = 5000.0;
 /// Samples on each side of the course a reading is compared with: up to this many glitches in
 /// a row are found.
 const HALF_WINDOW: usize = 5;
+
+/// Samples on each side of a reading that its judgement looks at (the window, and one more).
+pub const CONTEXT: usize = HALF_WINDOW + 1;
 /// How many samples, at most, the log's typical levels and scatter are taken from.
 const STATISTICS_SAMPLES: usize = 20_000;
 

@@ -6,6 +6,7 @@ pub mod csv;
 mod fastjson;
 pub mod glitch;
 pub mod mcap;
+pub mod stream;
 pub mod temperature;
 
 pub use temperature::HeadTemperatures;
@@ -36,6 +37,9 @@ pub const TOPIC_TEMPERATURE: &str = "/gradiometer/temperature";
 /// gradcal's extension topic: the total field at the ground rotation point, measured by the
 /// operator (e.g. with a proton magnetometer), `{"total_field_nT": F}`.
 pub const TOPIC_SITE_FIELD: &str = "/site/total_field";
+/// gradcal's extension topic (docs/SPEC.md): `apply`'s corrected components and `C_T`, one
+/// message per corrected sample at the sample's time.
+pub const TOPIC_TENSOR: &str = "/gradiometer/tensor";
 
 /// The range a total-field reading must lie in, nT: the Earth's field is 22,000-67,000 nT,
 /// and local sources move it, but a value outside this is a typing or unit mistake.
@@ -247,33 +251,7 @@ pub fn import(path: &Path) -> Result<Log, LogError> {
 
 /// [`import`], reporting bytes read to `progress`.
 pub fn import_with(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log, LogError> {
-    crate::fsutil::require_regular_input(path).map_err(|source| LogError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
-    let mut head = [0u8; 8];
-    let n = {
-        use std::io::Read;
-        let mut f = std::fs::File::open(path).map_err(|source| LogError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
-        let mut n = 0;
-        while n < head.len() {
-            match f.read(&mut head[n..]) {
-                Ok(0) => break,
-                Ok(k) => n += k,
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(source) => {
-                    return Err(LogError::Io {
-                        path: path.display().to_string(),
-                        source,
-                    });
-                }
-            }
-        }
-        n
-    };
+    let is_mcap = starts_as_mcap(path)?;
     // The file's hash beside the parse: the coefficient file names its inputs by it, and
     // taken here it is the hash of what was read, not of what the file holds later.
     let (log, sha256) = std::thread::scope(|scope| {
@@ -281,7 +259,7 @@ pub fn import_with(path: &Path, progress: &dyn crate::progress::Progress) -> Res
             .name("hash-log".into())
             .spawn_scoped(scope, || crate::fsutil::sha256_hex(path))
             .expect("spawning a worker thread");
-        let log = if n >= 5 && &head[..5] == b"\x89MCAP" {
+        let log = if is_mcap {
             mcap::read(path, progress)
         } else {
             csv::read(path, progress)
@@ -294,6 +272,24 @@ pub fn import_with(path: &Path, progress: &dyn crate::progress::Progress) -> Res
         source,
     })?;
     Ok(log)
+}
+
+/// Whether the log at `path` is MCAP (its first bytes) rather than CSV; an error for a path that
+/// is not a regular file or cannot be read.
+pub fn starts_as_mcap(path: &Path) -> Result<bool, LogError> {
+    use std::io::Read;
+    let io = |source| LogError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    crate::fsutil::require_regular_input(path).map_err(io)?;
+    let mut head = Vec::with_capacity(5);
+    std::fs::File::open(path)
+        .map_err(io)?
+        .take(5)
+        .read_to_end(&mut head)
+        .map_err(io)?;
+    Ok(head == b"\x89MCAP")
 }
 
 /// Raw streams as a reader collects them, before alignment.
@@ -311,6 +307,41 @@ pub(crate) struct RawStreams {
     pub warnings: Vec<String>,
     /// Attitude records without a finite value, left out.
     pub skipped_attitude: usize,
+    /// The MCAP messages of every topic but the fluxgates', as read, when a streamed log's
+    /// consumer copies them (`None`: not kept).
+    pub passed: Option<Passed>,
+}
+
+/// MCAP messages handed on untouched, and the channels they are on (each channel with the
+/// first of its messages).
+#[derive(Debug, Default)]
+pub struct Passed {
+    pub channels: Vec<PassedChannel>,
+    /// Channel id, log time (ns) and where its body is in `data`, of each message in file order.
+    pub messages: Vec<(u16, u64, Range<usize>)>,
+    /// The messages' bodies, one after the other.
+    pub data: Vec<u8>,
+}
+
+impl Passed {
+    /// The messages: channel id, log time (ns) and body.
+    pub fn iter(&self) -> impl Iterator<Item = (u16, u64, &[u8])> {
+        self.messages
+            .iter()
+            .map(|(c, t, r)| (*c, *t, &self.data[r.clone()]))
+    }
+}
+
+/// A channel of passed messages as its file describes it.
+#[derive(Debug, Clone)]
+pub struct PassedChannel {
+    pub id: u16,
+    pub topic: String,
+    pub message_encoding: String,
+    /// Its metadata, key and value.
+    pub metadata: Vec<(String, String)>,
+    /// Name, encoding and data of its schema.
+    pub schema: Option<(String, String, Vec<u8>)>,
 }
 
 /// The largest reading any fluxgate gives, nT (ten times the Earth's field): beyond it a
@@ -338,7 +369,20 @@ impl RawStreams {
     }
 
     /// Aligns attitude and position to the fluxgate times and finds the segments.
-    pub fn into_log(mut self, path: &Path) -> Result<Log, LogError> {
+    pub fn into_log(self, path: &Path) -> Result<Log, LogError> {
+        let n = self.t_s.len();
+        let (mut log, tally) = self.into_log_within(path, 0..n)?;
+        log.warnings = tally.words(path);
+        Ok(log)
+    }
+
+    /// [`RawStreams::into_log`] without the warnings: what they count, counted over the samples
+    /// `own` (a piece of a streamed log counts only its own, not the context around them).
+    pub(crate) fn into_log_within(
+        mut self,
+        path: &Path,
+        own: Range<usize>,
+    ) -> Result<(Log, Tally), LogError> {
         let n = self.t_s.len();
         if n < 2 {
             return Err(LogError::invalid(
@@ -352,43 +396,38 @@ impl RawStreams {
             find_segments(&self.t_s, self.seq.as_deref(), sample_rate_hz),
             &self.b_nt,
         );
-        let mut warnings = self.warnings;
-        let gap_samples = self.b_nt.iter().filter(|b| b[0][0].is_nan()).count();
+        let mut tally = Tally {
+            reader: std::mem::take(&mut self.warnings),
+            samples: own.len(),
+            gap_samples: self.b_nt[own.clone()]
+                .iter()
+                .filter(|b| b[0][0].is_nan())
+                .count(),
+            skipped_attitude: self.skipped_attitude,
+            ..Tally::default()
+        };
         let glitches = glitch::find(&self.b_nt, &segments);
         if !glitches.is_empty() {
-            warnings.push(glitches_words(path, &glitches, &self.t_s));
             for g in &glitches {
                 self.b_nt[g.sample] = [[f64::NAN; 3]; 4];
             }
             segments = without_gap_samples(segments, &self.b_nt);
         }
-        let repeated = self.t_s.windows(2).filter(|w| w[1] == w[0]).count();
-        if repeated > 0 {
-            warnings.push(format!(
-                "{}: {repeated} fluxgate samples repeat the time of the one before: each starts a new segment",
-                path.display()
-            ));
-        }
-        if gap_samples > 0 {
-            warnings.push(format!(
-                "{}: {gap_samples} of {n} fluxgate samples have no valid reading (over range, a failed channel): kept as gaps",
-                path.display()
-            ));
-        }
-        if self.skipped_attitude > 0 {
-            warnings.push(format!(
-                "{}: {} attitude records without a finite value were left out (no attitude there)",
-                path.display(),
-                self.skipped_attitude
-            ));
-        }
-        if segments.len() > 1 {
-            warnings.push(format!(
-                "{}: {} gaps in the fluxgate samples; derivatives are not taken across them",
-                path.display(),
-                segments.len() - 1
-            ));
-        }
+        tally.glitches = glitches
+            .into_iter()
+            .filter(|g| own.contains(&g.sample))
+            .map(|g| (self.t_s[g.sample], g))
+            .collect();
+        tally.repeated = (own.start.max(1)..own.end)
+            .filter(|&i| self.t_s[i] == self.t_s[i - 1])
+            .count();
+        // Every start of a segment after the log's first is a gap; a piece's first sample is
+        // the start of its context, not of the log.
+        tally.gaps = segments
+            .iter()
+            .filter(|s| own.contains(&s.start))
+            .count()
+            .saturating_sub(usize::from(own.start == 0));
         let attitude_deg = (!self.attitude.is_empty())
             .then(|| interpolate_where_sampled(&self.attitude, &self.t_s, &[true, false, true]));
         // A fix off the Earth (a latitude beyond 90 degrees, an altitude of 1e308 m) is no
@@ -400,18 +439,12 @@ impl RawStreams {
                 && (-360.0..=360.0).contains(&p[1])
                 && (MIN_ALTITUDE_M..=MAX_ALTITUDE_M).contains(&p[2])
         });
-        if positions.len() < before {
-            warnings.push(format!(
-                "{}: {} position records off the Earth (latitude beyond 90 degrees, longitude beyond 360, altitude outside {MIN_ALTITUDE_M:.0} to {MAX_ALTITUDE_M:.0} m) were left out",
-                path.display(),
-                before - positions.len()
-            ));
-        }
+        tally.positions_off = before - positions.len();
         let position = (!positions.is_empty())
             .then(|| interpolate(&positions, &self.t_s, &[false, true, false]));
         let temperature = (!self.temperature.is_empty())
             .then(|| HeadTemperatures::new(self.temperature, &self.t_s));
-        Ok(Log {
+        let log = Log {
             source: path.to_path_buf(),
             // Set by the import, which hashes the file beside the parse.
             sha256: String::new(),
@@ -425,24 +458,101 @@ impl RawStreams {
             segments,
             sample_rate_hz,
             site_total_field_nt: self.site_total_field_nt,
-            warnings,
-        })
+            warnings: Vec::new(),
+        };
+        Ok((log, tally))
     }
 }
 
-/// The warning for readings [`glitch::find`] found: how many, and the first few by time, head,
-/// axis and value.
-fn glitches_words(path: &Path, glitches: &[glitch::Glitch], t_s: &[f64]) -> String {
+/// What an import says to the user, counted: the reader's own warnings (damage, truncation),
+/// then glitches, repeated times, samples without a reading, attitude left out, gaps and
+/// positions off the Earth. Counts of a log's pieces add up to the whole log's.
+#[derive(Debug, Default)]
+pub(crate) struct Tally {
+    pub reader: Vec<String>,
+    /// Fluxgate samples counted.
+    pub samples: usize,
+    /// Each glitch with its sample's time.
+    pub glitches: Vec<(f64, glitch::Glitch)>,
+    pub repeated: usize,
+    pub gap_samples: usize,
+    pub skipped_attitude: usize,
+    pub gaps: usize,
+    pub positions_off: usize,
+}
+
+impl Tally {
+    /// Adds the counts of the piece after this one's.
+    pub fn add(&mut self, next: Tally) {
+        self.reader.extend(next.reader);
+        self.samples += next.samples;
+        self.glitches.extend(next.glitches);
+        self.repeated += next.repeated;
+        self.gap_samples += next.gap_samples;
+        self.skipped_attitude += next.skipped_attitude;
+        self.gaps += next.gaps;
+        self.positions_off += next.positions_off;
+    }
+
+    /// The warnings, in words, in the order above.
+    pub fn words(self, path: &Path) -> Vec<String> {
+        let mut warnings = self.reader;
+        if !self.glitches.is_empty() {
+            warnings.push(glitches_words(path, &self.glitches, self.samples));
+        }
+        if self.repeated > 0 {
+            warnings.push(format!(
+                "{}: {} fluxgate samples repeat the time of the one before: each starts a new segment",
+                path.display(),
+                self.repeated
+            ));
+        }
+        if self.gap_samples > 0 {
+            warnings.push(format!(
+                "{}: {} of {} fluxgate samples have no valid reading (over range, a failed channel): kept as gaps",
+                path.display(),
+                self.gap_samples,
+                self.samples
+            ));
+        }
+        if self.skipped_attitude > 0 {
+            warnings.push(format!(
+                "{}: {} attitude records without a finite value were left out (no attitude there)",
+                path.display(),
+                self.skipped_attitude
+            ));
+        }
+        if self.gaps > 0 {
+            warnings.push(format!(
+                "{}: {} gaps in the fluxgate samples; derivatives are not taken across them",
+                path.display(),
+                self.gaps
+            ));
+        }
+        if self.positions_off > 0 {
+            warnings.push(format!(
+                "{}: {} position records off the Earth (latitude beyond 90 degrees, longitude beyond 360, altitude outside {MIN_ALTITUDE_M:.0} to {MAX_ALTITUDE_M:.0} m) were left out",
+                path.display(),
+                self.positions_off
+            ));
+        }
+        warnings
+    }
+}
+
+/// The warning for readings [`glitch::find`] found (each with its sample's time) among
+/// `samples`: how many, and the first few by time, head, axis and value.
+fn glitches_words(path: &Path, glitches: &[(f64, glitch::Glitch)], samples: usize) -> String {
     const NAMED: usize = 3;
     let named: Vec<String> = glitches
         .iter()
         .take(NAMED)
-        .map(|g| {
+        .map(|(t, g)| {
             format!(
                 "fluxgate {} {} at t = {:.3} s reads {:.0} nT where about {:.0} nT was due",
                 g.head,
                 ["x", "y", "z"][g.axis],
-                t_s[g.sample],
+                t,
                 g.value_nt,
                 g.expected_nt
             )
@@ -453,16 +563,16 @@ fn glitches_words(path: &Path, glitches: &[glitch::Glitch], t_s: &[f64]) -> Stri
         _ => String::new(),
     };
     // Past one in a hundred they are a fault, and the check finds only the large ones.
-    if glitches.len() * 100 > t_s.len() {
+    if glitches.len() * 100 > samples {
         let mut heads = [0; 4];
-        for g in glitches {
+        for (_, g) in glitches {
             heads[g.head] += 1;
         }
         let head = (0..4).max_by_key(|&h| heads[h]).unwrap_or(0);
         let _ = write!(
             more,
             ". That is {:.1} % of the samples, a fault rather than a glitch: smaller ones the check cannot see remain (most are fluxgate {head}'s, whose channel or cable needs a look)",
-            100.0 * glitches.len() as f64 / t_s.len() as f64
+            100.0 * glitches.len() as f64 / samples as f64
         );
     }
     let count = match glitches.len() {

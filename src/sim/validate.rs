@@ -108,7 +108,13 @@ pub fn validate(
         }
     }
     let corrector = Corrector::new(coefficients)?;
-    let (temperatures, _) = survey_temperatures(coefficients, log, assume_c, "--assume-temp-c")?;
+    let (temperatures, _) = survey_temperatures(
+        coefficients,
+        log,
+        assume_c,
+        "--assume-temp-c",
+        0..log.t_s.len(),
+    )?;
     let corrected = corrector.correct(log, temperatures, None);
     let mut sums = [0.0; 6];
     let mut counts = [0usize; 6];

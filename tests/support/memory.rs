@@ -2,6 +2,7 @@
 //! it.
 
 /// The process's peak resident memory so far (Linux `VmHWM`), kB; 0 where it cannot be read.
+#[allow(dead_code)]
 pub fn peak_kb() -> u64 {
     hwm_kb("/proc/self/status")
 }

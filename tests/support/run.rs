@@ -5,8 +5,19 @@
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 
-/// Runs `gradcal args` in `dir` to its end.
+/// Gives `dir` the repository's `fixtures/` (a link), as a checkout has them: the batch job's
+/// default inputs are found there, never in the tree the binary was built from.
+pub fn with_fixtures(dir: &Path) {
+    let link = dir.join("fixtures");
+    if !link.exists() {
+        std::os::unix::fs::symlink(Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures"), link)
+            .expect("a link in a temporary folder");
+    }
+}
+
+/// Runs `gradcal args` in `dir` (with the fixtures) to its end.
 pub fn gradcal(dir: &Path, args: &[&str]) -> Output {
+    with_fixtures(dir);
     Command::new(env!("CARGO_BIN_EXE_gradcal"))
         .args(args)
         .current_dir(dir)
@@ -44,6 +55,7 @@ pub fn gradcal_within(
     limit_s: u64,
     mut each: impl FnMut(u32),
 ) -> Output {
+    with_fixtures(dir);
     let mut child = Command::new(env!("CARGO_BIN_EXE_gradcal"))
         .args(args)
         .current_dir(dir)

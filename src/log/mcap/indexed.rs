@@ -163,6 +163,88 @@ fn unpack<'a>(
     Ok(records)
 }
 
+/// The buffers a chunk is read and inflated in, kept from chunk to chunk.
+struct ChunkBuffers {
+    buf: Vec<u8>,
+    plain: Vec<u8>,
+    zstd: zstd::bulk::Decompressor<'static>,
+}
+
+impl ChunkBuffers {
+    fn new() -> Option<ChunkBuffers> {
+        Some(ChunkBuffers {
+            buf: Vec::new(),
+            plain: Vec::new(),
+            zstd: zstd::bulk::Decompressor::new().ok()?,
+        })
+    }
+}
+
+/// What became of one chunk.
+enum Chunk {
+    /// Its messages are in the collector.
+    Read(u64),
+    /// Left out, with the warning that says so.
+    Lost(String),
+    /// Its records end in damage after the messages now in the collector.
+    Damaged(u64),
+    /// A message the collector refused (the sequential reader says why in its own words).
+    Refused(LogError),
+}
+
+/// Reads the chunk `index` points to into `collector`; `None` when the file cannot be read
+/// there.
+fn read_chunk(
+    path: &Path,
+    file: &std::fs::File,
+    summary: &mcap::Summary,
+    index: &mcap::records::ChunkIndex,
+    bufs: &mut ChunkBuffers,
+    collector: &mut Collector,
+) -> Option<Chunk> {
+    use std::os::unix::fs::FileExt;
+    if index.chunk_length > MAX_CHUNK_BYTES + 4096 {
+        let why = format!(
+            "it is {} bytes long, more than any log's chunk",
+            index.chunk_length
+        );
+        return Some(Chunk::Lost(chunk_lost(path, index, &why)));
+    }
+    bufs.buf
+        .resize(usize::try_from(index.chunk_length).ok()?, 0);
+    file.read_exact_at(&mut bufs.buf, index.chunk_start_offset)
+        .ok()?;
+    let records = match unpack(&bufs.buf, &mut bufs.plain, &mut bufs.zstd) {
+        Ok(records) => records,
+        Err(why) => return Some(Chunk::Lost(chunk_lost(path, index, &why.0))),
+    };
+    let (mut messages, mut refused) = (0u64, None);
+    let complete = for_each_message(records, |channel_id, log_time, data| {
+        let Some(channel) = summary.channels.get(&channel_id) else {
+            refused = Some(LogError::invalid(
+                path,
+                format!("a message on channel {channel_id}, which the file does not describe"),
+            ));
+            return false;
+        };
+        match collector.message(channel, log_time, data) {
+            Ok(()) => {
+                messages += 1;
+                true
+            }
+            Err(e) => {
+                refused = Some(e);
+                false
+            }
+        }
+    });
+    Some(match (refused, complete) {
+        (Some(e), _) => Chunk::Refused(e),
+        (None, Some(())) => Chunk::Read(messages),
+        (None, None) => Chunk::Damaged(messages),
+    })
+}
+
 /// Messages of a run of chunks, in file order, into a collector. A chunk that cannot be read
 /// is left out with a warning naming its time span; `None` sends the file to the sequential
 /// reader (message contents it would have to report, an index that points outside the file).
@@ -177,7 +259,6 @@ fn read_chunks<'p>(
         &std::sync::atomic::AtomicU64,
     ),
 ) -> Option<(Collector<'p>, u64, usize)> {
-    use std::os::unix::fs::FileExt;
     let mut collector = Collector::new(path);
     if let Some(n) = reserve {
         collector.raw.t_s.reserve_exact(n);
@@ -186,56 +267,20 @@ fn read_chunks<'p>(
             seq.reserve_exact(n);
         }
     }
-    let mut buf = Vec::new();
-    let mut plain = Vec::new();
-    let mut zstd = zstd::bulk::Decompressor::new().ok()?;
+    let mut bufs = ChunkBuffers::new()?;
     let (mut messages, mut lost) = (0u64, 0usize);
     let len = file.metadata().ok()?.len();
     for index in chunks {
-        // The index comes from the file: check it before trusting a length.
         if index.chunk_start_offset.checked_add(index.chunk_length)? > len {
             return None;
         }
-        // A compressed chunk is no longer than the largest uncompressed one believed: a longer
-        // claim is not read into memory (a sparse file declaring one 2 GB chunk took 2 GB).
-        if index.chunk_length > MAX_CHUNK_BYTES + 4096 {
-            lost += 1;
-            collector.raw.warnings.push(chunk_lost(
-                path,
-                index,
-                &format!(
-                    "it is {} bytes long, more than any log's chunk",
-                    index.chunk_length
-                ),
-            ));
-            continue;
-        }
-        buf.resize(usize::try_from(index.chunk_length).ok()?, 0);
-        file.read_exact_at(&mut buf, index.chunk_start_offset)
-            .ok()?;
-        match unpack(&buf, &mut plain, &mut zstd) {
-            Ok(records) => {
-                let mut failed = false;
-                for_each_message(records, |channel_id, log_time, data| {
-                    match summary.channels.get(&channel_id) {
-                        Some(channel) if collector.message(channel, log_time, data).is_ok() => {
-                            messages += 1;
-                            true
-                        }
-                        _ => {
-                            failed = true;
-                            false
-                        }
-                    }
-                })?;
-                if failed {
-                    return None;
-                }
-            }
-            Err(why) => {
+        match read_chunk(path, file, summary, index, &mut bufs, &mut collector)? {
+            Chunk::Read(n) => messages += n,
+            Chunk::Lost(warning) => {
                 lost += 1;
-                collector.raw.warnings.push(chunk_lost(path, index, &why.0));
+                collector.raw.warnings.push(warning);
             }
+            Chunk::Damaged(_) | Chunk::Refused(_) => return None,
         }
         let (bar, done) = progress;
         let before = done.fetch_add(index.chunk_length, std::sync::atomic::Ordering::Relaxed);
@@ -320,4 +365,80 @@ pub(super) fn read_indexed(
     progress.advance(len);
     let collector = a.0.append(b.0)?;
     Some(collector.finish())
+}
+
+/// The indexed reader for [`super::read_streaming`]: the chunks of a complete, indexed file in
+/// order, each decoded straight into the streams the cutter takes pieces from (a chunk at a
+/// time in memory). `None` sends the file to the sequential reader, and is decided before the
+/// first piece: no summary, a chunk beyond the file's end, or chunks whose times overlap (the
+/// sequential reader checks the order message by message).
+pub(super) fn read_indexed_streaming(
+    path: &Path,
+    progress: &dyn crate::progress::Progress,
+    cutter: &mut super::Cutter,
+) -> Option<Result<super::RawStreams, LogError>> {
+    let file = std::fs::File::open(path).ok()?;
+    let len = file.metadata().ok()?.len();
+    let summary = summary(&file, len)?;
+    let expected = summary.stats.as_ref()?.message_count;
+    let mut chunks = summary.chunk_indexes.clone();
+    if chunks.is_empty() {
+        return None;
+    }
+    chunks.sort_by_key(|c| c.chunk_start_offset);
+    let in_file = chunks.iter().all(|c| {
+        c.chunk_start_offset
+            .checked_add(c.chunk_length)
+            .is_some_and(|e| e <= len)
+    });
+    let in_order = chunks
+        .windows(2)
+        .all(|w| w[1].message_start_time >= w[0].message_end_time);
+    if !in_file || !in_order {
+        return None;
+    }
+    progress.phase(&format!("reading {}", path.display()), len);
+    let mut collector = Collector::new(path);
+    if cutter.passes_on() {
+        collector = collector.passing_on();
+    }
+    let mut bufs = ChunkBuffers::new()?;
+    let (mut messages, mut lost, mut done) = (0u64, 0usize, 0u64);
+    for index in &chunks {
+        done += index.chunk_length;
+        let read = read_chunk(path, &file, &summary, index, &mut bufs, &mut collector);
+        match read {
+            Some(Chunk::Read(n)) => messages += n,
+            Some(Chunk::Lost(warning)) => {
+                lost += 1;
+                collector.raw.warnings.push(warning);
+            }
+            Some(Chunk::Damaged(n)) => {
+                messages += n;
+                lost += 1;
+                let why = "its records are damaged after the messages kept";
+                collector.raw.warnings.push(chunk_lost(path, index, why));
+            }
+            Some(Chunk::Refused(e)) => return Some(Err(e)),
+            None => {
+                return Some(Err(LogError::invalid(
+                    path,
+                    format!("cannot read the chunk at byte {}", index.chunk_start_offset),
+                )));
+            }
+        }
+        progress.advance(done);
+        if let Err(e) = cutter.offer(&mut collector.raw) {
+            return Some(Err(e));
+        }
+    }
+    if lost == 0 && messages < expected {
+        collector.raw.warnings.push(format!(
+            "{}: {} of the {expected} messages its summary counts are outside its chunks and were not read",
+            path.display(),
+            expected - messages
+        ));
+    }
+    progress.advance(len);
+    Some(collector.finish_raw())
 }

@@ -6,7 +6,7 @@
 mod indexed;
 mod writer;
 
-pub use writer::{McapLogWriter, SampleRecord, write};
+pub use writer::{CORRECTED_LIBRARY, CorrectedMcapWriter, McapLogWriter, SampleRecord, write};
 
 use std::io::{BufReader, Read};
 use std::path::Path;
@@ -14,6 +14,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::fastjson;
+use super::stream::Cutter;
 use super::{
     InstrumentInfo, Log, LogError, RawStreams, TOPIC_ATTITUDE, TOPIC_FLUXGATES, TOPIC_INFO,
     TOPIC_POSITION, TOPIC_SITE_FIELD, TOPIC_TEMPERATURE,
@@ -169,6 +170,8 @@ struct Collector<'p> {
     raw: RawStreams,
     states: [TopicState; 6],
     seq_missing: bool,
+    /// Channels whose messages were passed on already (when `raw.passed` keeps them).
+    passed_channels: std::collections::HashSet<u16>,
 }
 
 impl<'p> Collector<'p> {
@@ -181,7 +184,45 @@ impl<'p> Collector<'p> {
             },
             states: Default::default(),
             seq_missing: false,
+            passed_channels: Default::default(),
         }
+    }
+
+    /// Keeps the messages of every topic but the fluxgates' (and an earlier corrected tensor)
+    /// in `raw.passed`, for a consumer that copies them.
+    fn passing_on(mut self) -> Self {
+        self.raw.passed = Some(super::Passed::default());
+        self
+    }
+
+    fn pass_on(&mut self, channel: &mcap::Channel, log_time: u64, data: &[u8]) {
+        let Some(passed) = self.raw.passed.as_mut() else {
+            return;
+        };
+        if channel.topic == TOPIC_FLUXGATES || channel.topic == super::TOPIC_TENSOR {
+            return;
+        }
+        if self.passed_channels.insert(channel.id) {
+            passed.channels.push(super::PassedChannel {
+                id: channel.id,
+                topic: channel.topic.clone(),
+                message_encoding: channel.message_encoding.clone(),
+                metadata: channel
+                    .metadata
+                    .iter()
+                    .map(|(k, v)| (k.clone(), v.clone()))
+                    .collect(),
+                schema: channel
+                    .schema
+                    .as_ref()
+                    .map(|s| (s.name.clone(), s.encoding.clone(), s.data.to_vec())),
+            });
+        }
+        let at = passed.data.len();
+        passed.data.extend_from_slice(data);
+        passed
+            .messages
+            .push((channel.id, log_time, at..passed.data.len()));
     }
 
     fn message(
@@ -190,6 +231,7 @@ impl<'p> Collector<'p> {
         log_time: u64,
         data: &[u8],
     ) -> Result<(), LogError> {
+        self.pass_on(channel, log_time, data);
         let path = self.path;
         let topic = channel.topic.as_str();
         let Some(slot) = TOPICS.iter().position(|t| *t == topic) else {
@@ -222,7 +264,11 @@ impl<'p> Collector<'p> {
                 };
                 match (seq, raw.seq.as_mut()) {
                     (Some(s), Some(v)) => v.push(s),
-                    _ => self.seq_missing = true,
+                    // A log of which a sample has none has no sequence numbers.
+                    _ => {
+                        self.seq_missing = true;
+                        raw.seq = None;
+                    }
                 }
                 raw.push_fluxgates(t_s, b_nt, status);
             }
@@ -312,7 +358,13 @@ impl<'p> Collector<'p> {
         Some(self)
     }
 
-    fn finish(mut self) -> Result<Log, LogError> {
+    fn finish(self) -> Result<Log, LogError> {
+        let path = self.path;
+        self.finish_raw()?.into_log(path)
+    }
+
+    /// The streams collected, once the file is read; an error when it held no fluxgate sample.
+    fn finish_raw(mut self) -> Result<RawStreams, LogError> {
         if self.raw.t_s.is_empty() {
             let seen: Vec<&str> = TOPICS
                 .iter()
@@ -335,7 +387,7 @@ impl<'p> Collector<'p> {
         if self.seq_missing {
             self.raw.seq = None;
         }
-        self.raw.into_log(self.path)
+        Ok(self.raw)
     }
 }
 
@@ -348,8 +400,31 @@ pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log
     read_sequential(path, progress)
 }
 
+/// Reads an MCAP log piece by piece into `cutter`: a complete, indexed file chunk by chunk,
+/// decoded on two threads; anything unusual sequentially.
+pub(crate) fn read_streaming(
+    path: &Path,
+    progress: &dyn crate::progress::Progress,
+    cutter: &mut Cutter,
+) -> Result<(), LogError> {
+    let raw = match indexed::read_indexed_streaming(path, progress, cutter) {
+        Some(raw) => raw?,
+        None => messages_in_order(path, progress, Some(&mut *cutter))?,
+    };
+    cutter.finish(raw)
+}
+
 /// The sequential reader: streams the file in order, stops at the first damage.
 fn read_sequential(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log, LogError> {
+    messages_in_order(path, progress, None)?.into_log(path)
+}
+
+/// The sequential reader's streams, offered to `cutter` as they come when there is one.
+fn messages_in_order(
+    path: &Path,
+    progress: &dyn crate::progress::Progress,
+    mut cutter: Option<&mut Cutter>,
+) -> Result<RawStreams, LogError> {
     let io_err = |source| LogError::Io {
         path: path.display().to_string(),
         source,
@@ -362,6 +437,9 @@ fn read_sequential(path: &Path, progress: &dyn crate::progress::Progress) -> Res
         read: read_bytes.clone(),
     };
     let mut collector = Collector::new(path);
+    if cutter.as_ref().is_some_and(|c| c.passes_on()) {
+        collector = collector.passing_on();
+    }
     progress.phase(&format!("reading {}", path.display()), total);
     // A corrupt length field must not turn into a huge allocation: no record is longer than
     // the largest chunk believed (a gigabyte attachment or unknown record in a sparse file was
@@ -382,8 +460,12 @@ fn read_sequential(path: &Path, progress: &dyn crate::progress::Progress) -> Res
                         format!("not a readable MCAP file ({e}); no fluxgate sample could be read"),
                     ));
                 }
-                let span = raw.t_s.last().unwrap_or(&0.0) - raw.t_s.first().unwrap_or(&0.0);
-                let (count, read) = (raw.t_s.len(), read_bytes.get());
+                let (count, first) = match cutter.as_deref() {
+                    Some(c) => c.read_so_far(raw),
+                    None => (raw.t_s.len(), raw.t_s.first().copied()),
+                };
+                let span = raw.t_s.last().unwrap_or(&0.0) - first.unwrap_or(0.0);
+                let read = read_bytes.get();
                 raw.warnings.push(format!(
                     "{}: damaged or truncated after {read} of {total} bytes ({e}); kept the {count} complete fluxgate samples before it ({span:.1} s)",
                     path.display(),
@@ -395,8 +477,11 @@ fn read_sequential(path: &Path, progress: &dyn crate::progress::Progress) -> Res
         if collector.raw.t_s.len().is_multiple_of(8192) {
             progress.advance(read_bytes.get());
         }
+        if let Some(c) = cutter.as_deref_mut() {
+            c.offer(&mut collector.raw)?;
+        }
     }
-    collector.finish()
+    collector.finish_raw()
 }
 
 #[cfg(test)]

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use super::super::{
     InstrumentInfo, Log, LogError, TOPIC_ATTITUDE, TOPIC_FLUXGATES, TOPIC_INFO, TOPIC_POSITION,
-    TOPIC_SITE_FIELD, TOPIC_TEMPERATURE,
+    TOPIC_SITE_FIELD, TOPIC_TEMPERATURE, TOPIC_TENSOR,
 };
 use super::{AttitudeMsg, FluxgatesMsg, PositionMsg, SiteFieldMsg, TemperatureMsg};
 use crate::geometry::Fluxgates;
@@ -227,4 +227,118 @@ pub fn write(path: &Path, log: &Log, position_every: usize) -> Result<(), LogErr
         path: path.display().to_string(),
         source,
     })
+}
+
+const TENSOR_SCHEMA: &str = r#"{"type":"object","description":"gradcal apply: the corrected gradient tensor components and C_T, nT/m (null: no value, a head's temperature missing)","properties":{"gxx":{"type":["number","null"]},"gyx":{"type":["number","null"]},"gzx":{"type":["number","null"]},"gxz":{"type":["number","null"]},"gyz":{"type":["number","null"]},"gzz":{"type":["number","null"]},"ct":{"type":["number","null"]}},"required":["gxx","gyx","gzx","gxz","gyz","gzz","ct"]}"#;
+
+/// The library an MCAP of corrected samples names in its header: how `apply` knows its own
+/// output (which it may replace) from a log (which it never does).
+pub const CORRECTED_LIBRARY: &str = concat!("gradcal ", env!("CARGO_PKG_VERSION"), " apply");
+
+/// `apply`'s MCAP output: the corrected samples on [`TOPIC_TENSOR`], and the input log's other
+/// messages (all but the raw fluxgate readings, which stay in the input) copied beside them, so
+/// a viewer shows the corrected survey with its attitude, position and the heads' temperatures.
+pub struct CorrectedMcapWriter<W: Write + Seek> {
+    writer: mcap::Writer<W>,
+    channel: u16,
+    sequence: u32,
+    buf: Vec<u8>,
+    /// The output's channel of each input channel copied.
+    copied: std::collections::HashMap<u16, u16>,
+}
+
+impl<W: Write + Seek> CorrectedMcapWriter<W> {
+    pub fn new(w: W) -> mcap::McapResult<Self> {
+        // zstd's fastest level on this thread: the output is written at about the speed it is
+        // read (the default level took three quarters of the time, lz4 wrote twice the bytes).
+        let options = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(1)
+            .compression_threads(0)
+            .chunk_size(Some(1 << 20))
+            .library(CORRECTED_LIBRARY);
+        let mut writer = mcap::Writer::with_options(w, options)?;
+        let schema = writer.add_schema("gradcal.Tensor", "jsonschema", TENSOR_SCHEMA.as_bytes())?;
+        let channel = writer.add_channel(schema, TOPIC_TENSOR, "json", &BTreeMap::new())?;
+        Ok(CorrectedMcapWriter {
+            writer,
+            channel,
+            sequence: 0,
+            buf: Vec::with_capacity(256),
+            copied: Default::default(),
+        })
+    }
+
+    /// One corrected sample at `t_s`: the six components and `C_T` (not finite: `null`).
+    pub fn write(&mut self, t_s: f64, g: &[f64; 6], ct: f64) -> mcap::McapResult<()> {
+        use std::fmt::Write as _;
+        let mut text = String::with_capacity(200);
+        text.push('{');
+        let names = ["gxx", "gyx", "gzx", "gxz", "gyz", "gzz", "ct"];
+        for (k, (name, v)) in names.iter().zip(g.iter().chain([&ct])).enumerate() {
+            if k > 0 {
+                text.push(',');
+            }
+            let _ = write!(text, "\"{name}\":");
+            if v.is_finite() {
+                let _ = write!(text, "{v:.7}");
+            } else {
+                text.push_str("null");
+            }
+        }
+        text.push('}');
+        self.buf.clear();
+        self.buf.extend_from_slice(text.as_bytes());
+        let t_ns = (t_s * 1e9).round().max(0.0) as u64;
+        self.sequence = self.sequence.wrapping_add(1);
+        self.writer.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: self.channel,
+                sequence: self.sequence,
+                log_time: t_ns,
+                publish_time: t_ns,
+            },
+            &self.buf,
+        )
+    }
+
+    /// Copies messages of the input log (its other topics), on channels and schemas like
+    /// theirs, at their log time.
+    pub fn write_passed(&mut self, passed: &crate::log::Passed) -> mcap::McapResult<()> {
+        for c in &passed.channels {
+            let schema = match &c.schema {
+                Some((name, encoding, data)) => self.writer.add_schema(name, encoding, data)?,
+                None => 0,
+            };
+            let id = self.writer.add_channel(
+                schema,
+                &c.topic,
+                &c.message_encoding,
+                &c.metadata.iter().cloned().collect(),
+            )?;
+            self.copied.insert(c.id, id);
+        }
+        for (channel, t_ns, data) in passed.iter() {
+            let Some(&channel_id) = self.copied.get(&channel) else {
+                continue;
+            };
+            self.sequence = self.sequence.wrapping_add(1);
+            self.writer.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id,
+                    sequence: self.sequence,
+                    log_time: t_ns,
+                    publish_time: t_ns,
+                },
+                data,
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Writes the summary and the end magic.
+    pub fn finish(mut self) -> mcap::McapResult<W> {
+        self.writer.finish()?;
+        Ok(self.writer.into_inner())
+    }
 }

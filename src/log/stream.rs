@@ -1,0 +1,323 @@
+//! A log read piece by piece, in bounded memory: a survey day (hours at 100-200 Hz) never
+//! held whole. The readers hand their raw streams to a [`Cutter`] as they go; it cuts them
+//! into [`Piece`]s of about [`PIECE_SAMPLES`] samples, each with `context` samples of the
+//! pieces before and after it, so that whatever a sample's value needs of its neighbours (the
+//! derivative filter, the glitch check, the temperature records around it) is in its piece.
+//!
+//! A piece is imported as a log of its own ([`RawStreams::into_log_within`]): a log shorter
+//! than one piece comes out exactly as [`super::import`] gives it. A longer one differs only
+//! where the glitch check's statistics (taken per piece) would judge a reading differently.
+//! Pieces carry the fluxgates and the heads' temperatures; attitude and position are not kept.
+
+use std::ops::Range;
+use std::path::Path;
+
+use super::{Log, LogError, Passed, RawStreams, Tally};
+
+/// Samples a piece owns, apart from its context: about 15 MB of readings, temperatures,
+/// corrected values and passed messages (three pieces are in memory at a time: being read,
+/// waiting, being used).
+pub const PIECE_SAMPLES: usize = 1 << 16;
+
+/// A piece waits this many pieces' worth for the temperature records that follow its last
+/// sample (a log whose housekeeping falls behind), then is cut without them.
+const TEMPERATURE_PATIENCE: usize = 3;
+
+/// Part of a streamed log: a log of its own, of which the samples `own` are this piece's; the
+/// rest are context from the pieces before and after it.
+pub struct Piece {
+    pub log: Log,
+    pub own: Range<usize>,
+    /// An MCAP log's messages of every other topic read since the piece before, when asked
+    /// for ([`stream_passing_on`]).
+    pub passed: Option<Passed>,
+}
+
+/// Why a streamed log stopped: the log, or what was done with a piece.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum StreamError {
+    #[error(transparent)]
+    Log(#[from] LogError),
+    /// The consumer of a piece failed (writing its output, a setting the log contradicts).
+    #[error(transparent)]
+    Stopped(Box<dyn std::error::Error + Send + Sync>),
+}
+
+/// What one piece's consumer may fail with.
+pub type Stop = Box<dyn std::error::Error + Send + Sync>;
+
+/// What a whole streamed log said: its warnings (as [`super::import`] gives them) and the
+/// number of fluxgate samples.
+#[derive(Debug)]
+pub struct Streamed {
+    pub samples: usize,
+    /// Continuous runs of samples (one more than the gaps).
+    pub runs: usize,
+    pub warnings: Vec<String>,
+}
+
+/// Cuts the raw streams a reader collects into pieces and hands each to its consumer.
+pub(crate) struct Cutter<'a> {
+    path: &'a Path,
+    context: usize,
+    piece: usize,
+    /// Samples of the buffer that earlier pieces owned (the context before the next).
+    owned_before: usize,
+    tally: Tally,
+    each: &'a mut dyn FnMut(Piece) -> Result<(), Stop>,
+    /// The consumer's failure, kept while the reader is stopped with a plain error.
+    stopped: Option<Stop>,
+    /// The time of the log's first sample, once a piece is cut.
+    first_t_s: Option<f64>,
+    /// Whether the pieces carry the other topics' messages.
+    pass_on: bool,
+}
+
+impl<'a> Cutter<'a> {
+    pub fn new(
+        path: &'a Path,
+        context: usize,
+        each: &'a mut dyn FnMut(Piece) -> Result<(), Stop>,
+    ) -> Cutter<'a> {
+        Cutter {
+            path,
+            context,
+            piece: PIECE_SAMPLES,
+            owned_before: 0,
+            tally: Tally::default(),
+            each,
+            stopped: None,
+            first_t_s: None,
+            pass_on: false,
+        }
+    }
+
+    /// Whether the reader keeps the other topics' messages for the pieces.
+    pub fn passes_on(&self) -> bool {
+        self.pass_on
+    }
+
+    /// Fluxgate samples read so far, given the reader's streams, and the first one's time.
+    pub fn read_so_far(&self, raw: &RawStreams) -> (usize, Option<f64>) {
+        (
+            self.tally.samples + raw.t_s.len() - self.owned_before,
+            self.first_t_s.or(raw.t_s.first().copied()),
+        )
+    }
+
+    /// Takes a reader's streams so far: cuts a piece when they hold one and its context after
+    /// it. A sample's temperature lies between the heads' readings around it, so the piece ends
+    /// where every head has a reading after its last sample (an instrument's housekeeping
+    /// comes about once a second); it waits [`TEMPERATURE_PATIENCE`] pieces for one that falls
+    /// behind, then cuts without it.
+    pub fn offer(&mut self, raw: &mut RawStreams) -> Result<(), LogError> {
+        let n = raw.t_s.len();
+        if n < self.owned_before + self.piece + self.context {
+            return Ok(());
+        }
+        let mut own_end = n - self.context;
+        let covered = (0..4)
+            .filter_map(|head| {
+                let (t, _) = raw
+                    .temperature
+                    .iter()
+                    .rev()
+                    .find(|(_, r)| r[head].is_finite())?;
+                Some(raw.t_s.partition_point(|s| s <= t))
+            })
+            .min();
+        if let Some(covered) = covered.filter(|&c| c < own_end) {
+            if covered > self.owned_before + self.piece / 2 {
+                own_end = covered;
+            } else if n < self.owned_before + TEMPERATURE_PATIENCE * self.piece + self.context {
+                return Ok(());
+            }
+        }
+        self.cut(raw, own_end)
+    }
+
+    /// Cuts the piece that owns the buffer's samples up to `own_end` and keeps what the next
+    /// needs.
+    fn cut(&mut self, raw: &mut RawStreams, own_end: usize) -> Result<(), LogError> {
+        let n = raw.t_s.len();
+        let keep_from = own_end.saturating_sub(self.context);
+        let next = RawStreams {
+            t_s: raw.t_s[keep_from..].to_vec(),
+            seq: raw
+                .seq
+                .as_ref()
+                .filter(|s| s.len() == n)
+                .map(|s| s[keep_from..].to_vec()),
+            b_nt: raw.b_nt[keep_from..].to_vec(),
+            temperature: records_from(&raw.temperature, raw.t_s[keep_from]),
+            info: raw.info.clone(),
+            site_total_field_nt: raw.site_total_field_nt,
+            passed: raw.passed.as_ref().map(|_| Passed::default()),
+            ..RawStreams::default()
+        };
+        let mut piece = std::mem::replace(raw, next);
+        // Not kept: the consumers of pieces correct the fluxgates.
+        piece.attitude = Vec::new();
+        piece.position = Vec::new();
+        let own = self.owned_before..own_end;
+        self.owned_before = own_end - keep_from;
+        self.first_t_s = self.first_t_s.or(piece.t_s.first().copied());
+        self.hand_on(piece, own)
+    }
+
+    fn hand_on(&mut self, mut piece: RawStreams, own: Range<usize>) -> Result<(), LogError> {
+        // A log of which some sample has no sequence number has none (as a whole log).
+        if piece
+            .seq
+            .as_ref()
+            .is_some_and(|s| s.len() != piece.t_s.len())
+        {
+            piece.seq = None;
+        }
+        let passed = piece.passed.take();
+        let (log, tally) = piece.into_log_within(self.path, own.clone())?;
+        self.tally.add(tally);
+        (self.each)(Piece { log, own, passed }).map_err(|e| {
+            self.stopped = Some(e);
+            LogError::invalid(self.path, "stopped")
+        })
+    }
+
+    /// The last piece: everything the reader has left.
+    pub fn finish(&mut self, raw: RawStreams) -> Result<(), LogError> {
+        let n = raw.t_s.len();
+        let own = self.owned_before..n;
+        self.hand_on(raw, own)
+    }
+
+    /// What the whole log said, once the reader is done; the consumer's failure first.
+    pub fn end(self, read: Result<(), LogError>) -> Result<Streamed, StreamError> {
+        if let Some(stop) = self.stopped {
+            return Err(StreamError::Stopped(stop));
+        }
+        read?;
+        Ok(Streamed {
+            samples: self.tally.samples,
+            runs: self.tally.gaps + 1,
+            warnings: self.tally.words(self.path),
+        })
+    }
+}
+
+/// The temperature records a piece starting at `t0` needs: those from `t0` on, and each head's
+/// last reading before it (a sample's value lies between the readings around it).
+fn records_from(records: &[(f64, [f64; 4])], t0: f64) -> Vec<(f64, [f64; 4])> {
+    let first_after = records.partition_point(|(t, _)| *t < t0);
+    let from = (0..4)
+        .filter_map(|head| {
+            records[..first_after]
+                .iter()
+                .rposition(|(_, r)| r[head].is_finite())
+        })
+        .min()
+        .unwrap_or(first_after);
+    records[from..].to_vec()
+}
+
+/// Reads the log at `path` (MCAP or CSV) piece by piece, handing each to `each` in order;
+/// `context` samples on each side of a piece's own (at least what one sample's value needs of
+/// its neighbours). The file's hash is not taken.
+pub fn stream(
+    path: &Path,
+    progress: &dyn crate::progress::Progress,
+    context: usize,
+    each: &mut dyn FnMut(Piece) -> Result<(), Stop>,
+) -> Result<Streamed, StreamError> {
+    read_in_pieces(path, progress, context, PIECE_SAMPLES, false, each)
+}
+
+/// [`stream`], each piece with the messages of the MCAP log's other topics read since the piece
+/// before ([`Piece::passed`]: all but the fluxgates'), for a consumer that copies them.
+pub fn stream_passing_on(
+    path: &Path,
+    progress: &dyn crate::progress::Progress,
+    context: usize,
+    each: &mut dyn FnMut(Piece) -> Result<(), Stop>,
+) -> Result<Streamed, StreamError> {
+    read_in_pieces(path, progress, context, PIECE_SAMPLES, true, each)
+}
+
+/// [`stream`] with pieces of `piece` samples (tests cut small logs into many).
+pub fn stream_in_pieces_of(
+    path: &Path,
+    progress: &dyn crate::progress::Progress,
+    context: usize,
+    piece: usize,
+    each: &mut dyn FnMut(Piece) -> Result<(), Stop>,
+) -> Result<Streamed, StreamError> {
+    read_in_pieces(path, progress, context, piece, false, each)
+}
+
+/// The file is read and cut on a thread of its own while `each` takes the piece before: reading
+/// (inflating and parsing) and what the consumer does (correcting, writing) take both cores.
+fn read_in_pieces(
+    path: &Path,
+    progress: &dyn crate::progress::Progress,
+    context: usize,
+    piece: usize,
+    pass_on: bool,
+    each: &mut dyn FnMut(Piece) -> Result<(), Stop>,
+) -> Result<Streamed, StreamError> {
+    let is_mcap = super::starts_as_mcap(path)?;
+    // One piece waiting beside the one being read and the one being consumed.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Piece>(1);
+    std::thread::scope(|scope| {
+        let reader = std::thread::Builder::new()
+            .name("log-reader".into())
+            .spawn_scoped(scope, move || {
+                let mut send = |p: Piece| tx.send(p).map_err(|_| Stop::from("stopped"));
+                let mut cutter = Cutter::new(path, context, &mut send);
+                cutter.piece = piece.max(1);
+                cutter.pass_on = pass_on && is_mcap;
+                let read = if is_mcap {
+                    super::mcap::read_streaming(path, progress, &mut cutter)
+                } else {
+                    super::csv::read_streaming(path, progress, &mut cutter)
+                };
+                cutter.end(read)
+            })
+            .expect("spawning a worker thread");
+        let mut failed = None;
+        for p in rx.iter() {
+            if let Err(e) = each(p) {
+                failed = Some(e);
+                break;
+            }
+        }
+        // The reader's next piece finds nobody to take it, and it stops.
+        drop(rx);
+        let read = reader.join().expect("the log reader does not panic");
+        match failed {
+            Some(e) => Err(StreamError::Stopped(e)),
+            None => read,
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_piece_keeps_each_heads_last_reading_before_it() {
+        let nan = f64::NAN;
+        let records = vec![
+            (0.0, [1.0, 1.0, nan, 1.0]),
+            (1.0, [2.0, nan, nan, 2.0]),
+            (5.0, [nan, nan, 3.0, nan]),
+            (9.0, [4.0, 4.0, 4.0, 4.0]),
+        ];
+        // Head 1's last before t = 6 is at 0, head 2's at 5: from the record at 0.
+        let kept = records_from(&records, 6.0);
+        assert_eq!(kept.len(), 4);
+        // After every head's reading at 9, only that and what follows.
+        assert_eq!(records_from(&records, 9.5).len(), 1);
+        assert_eq!(records_from(&records, -1.0).len(), 4);
+    }
+}

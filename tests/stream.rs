@@ -1,0 +1,319 @@
+//! Survey-day scale: a log read piece by piece corrects exactly as the whole log does (MCAP and
+//! CSV, with gaps, glitches and repeated times), `apply` on a 2 M-sample survey stays in bounded
+//! memory, and its MCAP output reads back as the SPEC extension says.
+
+use std::path::{Path, PathBuf};
+
+use gradcal::coefficients::CoefficientFile;
+use gradcal::coefficients::apply::{Corrector, Temperatures, survey_temperatures};
+use gradcal::log::stream::{Piece, stream_in_pieces_of};
+
+#[path = "support/csv.rs"]
+mod support_csv;
+#[path = "support/memory.rs"]
+mod support_memory;
+#[path = "support/run.rs"]
+mod support_run;
+#[path = "support/survey.rs"]
+mod support_survey;
+use support_run::{gradcal, gradcal_within, stderr};
+
+fn repo(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
+}
+
+/// The coefficient file `--batch` makes of the fixtures (version 2: temperature terms).
+fn fixture_coefficients(dir: &Path) -> PathBuf {
+    let out = dir.join("c.json");
+    let o = gradcal(dir, &["--batch", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    out
+}
+
+type Rows = Vec<(f64, [f64; 6])>;
+
+fn bits(rows: &Rows) -> Vec<(u64, [u64; 6])> {
+    rows.iter()
+        .map(|(t, g)| (t.to_bits(), g.map(f64::to_bits)))
+        .collect()
+}
+
+/// Every corrected sample of the whole log, and its warnings.
+fn whole(file: &CoefficientFile, path: &Path) -> (Rows, Vec<String>) {
+    let log = gradcal::log::import(path).unwrap();
+    let corrector = Corrector::new(file).unwrap();
+    // A log without head temperatures is corrected at an assumed one, in pieces as whole.
+    let temps = match survey_temperatures(file, &log, None, "x", 0..log.t_s.len()) {
+        Ok((t, _)) => t,
+        Err(_) => Temperatures::Assumed(20.0),
+    };
+    let c = corrector.correct(&log, temps, None);
+    (c.t_s.into_iter().zip(c.g).collect(), log.warnings)
+}
+
+/// The same, read in pieces of `piece` samples.
+fn in_pieces(file: &CoefficientFile, path: &Path, piece: usize) -> (Rows, Vec<String>, usize) {
+    let corrector = Corrector::new(file).unwrap();
+    let (mut rows, mut pieces) = (Rows::new(), 0);
+    let mut each = |p: Piece| {
+        pieces += 1;
+        let temps = match survey_temperatures(file, &p.log, None, "x", p.own.clone()) {
+            Ok((t, _)) => t,
+            Err(_) => Temperatures::Assumed(20.0),
+        };
+        let own = p.own.clone();
+        let c = corrector.correct(&p.log, temps, Some(&move |i| own.contains(&i)));
+        rows.extend(c.t_s.into_iter().zip(c.g));
+        Ok(())
+    };
+    let streamed = stream_in_pieces_of(
+        path,
+        &gradcal::progress::Silent,
+        corrector.stream_context(),
+        piece,
+        &mut each,
+    )
+    .unwrap();
+    (rows, streamed.warnings, pieces)
+}
+
+#[test]
+fn a_log_read_in_pieces_corrects_exactly_as_the_whole_log_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let coeffs = CoefficientFile::read(&fixture_coefficients(dir.path())).unwrap();
+    let ground = gradcal::log::import(&repo("fixtures/ground.mcap")).unwrap();
+    // The ground log as CSV with what a real one has: runs of samples without a reading, a
+    // glitch, a stretch cut out (a gap in time) and a repeated time.
+    let damaged = support_csv::log_as_csv(&ground, dir.path(), "damaged.csv", |i, b| {
+        if (3000..3004).contains(&i) || (7000..7010).contains(&i) {
+            *b = [[f64::NAN; 3]; 4];
+        }
+        if i == 5000 {
+            b[2][1] = 1e5;
+        }
+    });
+    let text = std::fs::read_to_string(&damaged).unwrap();
+    let mut lines: Vec<&str> = text.lines().collect();
+    lines.drain(9000..9100);
+    let repeated = lines[10_500].to_string();
+    lines.insert(10_501, &repeated);
+    let damaged_text = lines.join("\n") + "\n";
+    std::fs::write(&damaged, damaged_text).unwrap();
+
+    for path in [
+        repo("fixtures/ground.mcap"),
+        repo("fixtures/flight.mcap"),
+        repo("fixtures/python/python_written.mcap"),
+        damaged.clone(),
+    ] {
+        let (expected, warnings) = whole(&coeffs, &path);
+        assert!(expected.len() > 1000, "{}", path.display());
+        for piece in [997, 4096] {
+            let (rows, streamed_warnings, pieces) = in_pieces(&coeffs, &path, piece);
+            // Never more than a piece and its patience in one.
+            assert!(
+                pieces * piece * 4 >= rows.len(),
+                "{} in {pieces} pieces",
+                path.display()
+            );
+            assert_eq!(
+                rows.len(),
+                expected.len(),
+                "{} in pieces of {piece}",
+                path.display()
+            );
+            assert!(
+                bits(&rows) == bits(&expected),
+                "{} in pieces of {piece}: values differ",
+                path.display()
+            );
+            assert_eq!(streamed_warnings, warnings, "{}", path.display());
+        }
+        if path == damaged {
+            assert!(
+                warnings.iter().any(|w| w.contains("a glitch")),
+                "{warnings:?}"
+            );
+            assert!(
+                warnings.iter().any(|w| w.contains("repeat the time")),
+                "{warnings:?}"
+            );
+            assert!(
+                warnings.iter().any(|w| w.contains("gaps in the fluxgate")),
+                "{warnings:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn apply_writes_an_mcap_of_the_corrected_tensor_beside_the_inputs_other_topics() {
+    let dir = tempfile::tempdir().unwrap();
+    let coeffs = fixture_coefficients(dir.path());
+    let input = repo("fixtures/ground.mcap");
+    let (csv, mcap_out) = (dir.path().join("g.csv"), dir.path().join("g.mcap"));
+    for out in [&csv, &mcap_out] {
+        let o = gradcal(
+            dir.path(),
+            &[
+                "apply",
+                "--coeffs",
+                coeffs.to_str().unwrap(),
+                "--in",
+                input.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ],
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    // The CSV's rows, to compare with the messages.
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let rows: Vec<Vec<Option<f64>>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|c| c.parse().ok()).collect())
+        .collect();
+    let bytes = std::fs::read(&mcap_out).unwrap();
+    let summary = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("an indexed file");
+    let (mut tensor, mut fluxgates, mut attitude, mut temperature) = (Vec::new(), 0, 0, 0);
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        match m.channel.topic.as_str() {
+            "/gradiometer/tensor" => {
+                let schema = m.channel.schema.as_ref().expect("a schema");
+                assert_eq!(schema.name, "gradcal.Tensor");
+                assert_eq!(schema.encoding, "jsonschema");
+                assert_eq!(m.channel.message_encoding, "json");
+                let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+                tensor.push((m.log_time, v));
+            }
+            "/gradiometer/fluxgates" => fluxgates += 1,
+            "/ahrs/attitude" => attitude += 1,
+            "/gradiometer/temperature" => temperature += 1,
+            _ => {}
+        }
+    }
+    // The other topics copied, message for message; the raw readings stay in the input.
+    let input_bytes = std::fs::read(&input).unwrap();
+    let (mut input_attitude, mut input_temperature) = (0, 0);
+    for m in mcap::MessageStream::new(&input_bytes).unwrap() {
+        match m.unwrap().channel.topic.as_str() {
+            "/ahrs/attitude" => input_attitude += 1,
+            "/gradiometer/temperature" => input_temperature += 1,
+            _ => {}
+        }
+    }
+    assert_eq!(fluxgates, 0);
+    assert!(input_attitude > 1000 && input_temperature > 100);
+    assert_eq!((attitude, temperature), (input_attitude, input_temperature));
+    assert!(summary.channels.len() >= 5, "the input's topics copied");
+    assert_eq!(tensor.len(), rows.len(), "one message per corrected sample");
+    for ((t_ns, v), row) in tensor.iter().zip(&rows) {
+        let t = row[0].unwrap();
+        assert!(
+            (*t_ns as f64 * 1e-9 - t).abs() < 1e-6,
+            "time is the sample's"
+        );
+        for (k, name) in ["gxx", "gyx", "gzx", "gxz", "gyz", "gzz", "ct"]
+            .iter()
+            .enumerate()
+        {
+            let value = v[name].as_f64();
+            match (value, row[k + 1]) {
+                (Some(a), Some(b)) => assert!((a - b).abs() <= 1e-6, "{name}: {a} vs {b}"),
+                (None, None) => {}
+                other => panic!("{name}: {other:?}"),
+            }
+        }
+    }
+    // Its own output may be replaced.
+    let again = gradcal(
+        dir.path(),
+        &[
+            "apply",
+            "--coeffs",
+            coeffs.to_str().unwrap(),
+            "--in",
+            input.to_str().unwrap(),
+            "--out",
+            mcap_out.to_str().unwrap(),
+        ],
+    );
+    assert!(again.status.success(), "{}", stderr(&again));
+}
+
+#[test]
+fn a_2m_sample_survey_goes_through_apply_in_bounded_memory() {
+    let dir = tempfile::tempdir().unwrap();
+    let coeffs = fixture_coefficients(dir.path());
+    let survey = dir.path().join("survey.mcap");
+    const SAMPLES: usize = 2_000_000;
+    support_survey::write_survey(&survey, SAMPLES, 200.0);
+    let out = dir.path().join("corrected.mcap");
+    let mut peak_kb = 0;
+    let o = gradcal_within(
+        dir.path(),
+        &[
+            "apply",
+            "--coeffs",
+            coeffs.to_str().unwrap(),
+            "--in",
+            survey.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        900,
+        |pid| peak_kb = peak_kb.max(support_memory::peak_kb_of(pid)),
+    );
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    let written: usize = err
+        .lines()
+        .find_map(|l| l.strip_prefix("wrote ")?.split(' ').next()?.parse().ok())
+        .expect("the count of corrected samples");
+    // One run, every sample but the filter's ends.
+    assert!(written > SAMPLES - 10, "{written} of {SAMPLES}");
+    let peak_mb = peak_kb / 1024;
+    println!("apply on {SAMPLES} samples: peak {peak_mb} MB");
+    assert!(peak_mb > 0 && peak_mb < 256, "peak {peak_mb} MB");
+
+    // Ctrl-C half way leaves nothing: no output, no temporary file beside it.
+    let stopped = dir.path().join("stopped.mcap");
+    let mut interrupted = false;
+    let start = std::time::Instant::now();
+    let o = gradcal_within(
+        dir.path(),
+        &[
+            "apply",
+            "--coeffs",
+            coeffs.to_str().unwrap(),
+            "--in",
+            survey.to_str().unwrap(),
+            "--out",
+            stopped.to_str().unwrap(),
+        ],
+        900,
+        |pid| {
+            if !interrupted && start.elapsed() > std::time::Duration::from_millis(1500) {
+                interrupted = true;
+                let _ = std::process::Command::new("kill")
+                    .args(["-INT", &pid.to_string()])
+                    .status();
+            }
+        },
+    );
+    let err = stderr(&o);
+    assert!(interrupted, "apply ended before it could be interrupted");
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("interrupted"), "{err}");
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains("stopped"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
