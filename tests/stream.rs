@@ -30,6 +30,20 @@ fn fixture_coefficients(dir: &Path) -> PathBuf {
     out
 }
 
+/// `gradcal apply` of `coeffs` to `input`, written to `out`.
+fn apply_args<'a>(coeffs: &'a Path, input: &'a Path, out: &'a Path) -> [&'a str; 7] {
+    let s = |p: &'a Path| p.to_str().expect("temporary paths are UTF-8");
+    [
+        "apply",
+        "--coeffs",
+        s(coeffs),
+        "--in",
+        s(input),
+        "--out",
+        s(out),
+    ]
+}
+
 type Rows = Vec<(f64, [f64; 6])>;
 
 fn bits(rows: &Rows) -> Vec<(u64, [u64; 6])> {
@@ -153,18 +167,7 @@ fn apply_writes_an_mcap_of_the_corrected_tensor_beside_the_inputs_other_topics()
     let input = repo("fixtures/ground.mcap");
     let (csv, mcap_out) = (dir.path().join("g.csv"), dir.path().join("g.mcap"));
     for out in [&csv, &mcap_out] {
-        let o = gradcal(
-            dir.path(),
-            &[
-                "apply",
-                "--coeffs",
-                coeffs.to_str().unwrap(),
-                "--in",
-                input.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-            ],
-        );
+        let o = gradcal(dir.path(), &apply_args(&coeffs, &input, out));
         assert!(o.status.success(), "{}", stderr(&o));
     }
     // The CSV's rows, to compare with the messages.
@@ -230,18 +233,7 @@ fn apply_writes_an_mcap_of_the_corrected_tensor_beside_the_inputs_other_topics()
         }
     }
     // Its own output may be replaced.
-    let again = gradcal(
-        dir.path(),
-        &[
-            "apply",
-            "--coeffs",
-            coeffs.to_str().unwrap(),
-            "--in",
-            input.to_str().unwrap(),
-            "--out",
-            mcap_out.to_str().unwrap(),
-        ],
-    );
+    let again = gradcal(dir.path(), &apply_args(&coeffs, &input, &mcap_out));
     assert!(again.status.success(), "{}", stderr(&again));
 }
 
@@ -256,15 +248,7 @@ fn a_2m_sample_survey_goes_through_apply_in_bounded_memory() {
     let mut peak_kb = 0;
     let o = gradcal_within(
         dir.path(),
-        &[
-            "apply",
-            "--coeffs",
-            coeffs.to_str().unwrap(),
-            "--in",
-            survey.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
+        &apply_args(&coeffs, &survey, &out),
         900,
         |pid| peak_kb = peak_kb.max(support_memory::peak_kb_of(pid)),
     );
@@ -286,15 +270,7 @@ fn a_2m_sample_survey_goes_through_apply_in_bounded_memory() {
     let start = std::time::Instant::now();
     let o = gradcal_within(
         dir.path(),
-        &[
-            "apply",
-            "--coeffs",
-            coeffs.to_str().unwrap(),
-            "--in",
-            survey.to_str().unwrap(),
-            "--out",
-            stopped.to_str().unwrap(),
-        ],
+        &apply_args(&coeffs, &survey, &stopped),
         900,
         |pid| {
             if !interrupted && start.elapsed() > std::time::Duration::from_millis(1500) {

@@ -317,21 +317,50 @@ fn for_each_message<'a>(
     Some(())
 }
 
+/// A complete, indexed file: its summary, the number of messages it counts and its chunks in
+/// file order; `None` when it has no summary (or no chunk) to trust.
+struct Indexed {
+    file: std::fs::File,
+    len: u64,
+    summary: mcap::Summary,
+    expected: u64,
+    chunks: Vec<mcap::records::ChunkIndex>,
+}
+
+impl Indexed {
+    fn open(path: &Path) -> Option<Indexed> {
+        let file = std::fs::File::open(path).ok()?;
+        let len = file.metadata().ok()?.len();
+        let summary = summary(&file, len)?;
+        let expected = summary.stats.as_ref()?.message_count;
+        let mut chunks = summary.chunk_indexes.clone();
+        if chunks.is_empty() {
+            return None;
+        }
+        chunks.sort_by_key(|c| c.chunk_start_offset);
+        Some(Indexed {
+            file,
+            len,
+            summary,
+            expected,
+            chunks,
+        })
+    }
+}
+
 /// The parallel reader for complete, indexed files; `None` sends the file to the sequential
 /// reader (no summary, messages outside chunks, or anything it would have to report).
 pub(super) fn read_indexed(
     path: &Path,
     progress: &dyn crate::progress::Progress,
 ) -> Option<Result<Log, LogError>> {
-    let file = std::fs::File::open(path).ok()?;
-    let len = file.metadata().ok()?.len();
-    let summary = summary(&file, len)?;
-    let expected = summary.stats.as_ref()?.message_count;
-    let mut chunks = summary.chunk_indexes.clone();
-    if chunks.is_empty() {
-        return None;
-    }
-    chunks.sort_by_key(|c| c.chunk_start_offset);
+    let Indexed {
+        file,
+        len,
+        summary,
+        expected,
+        chunks,
+    } = Indexed::open(path)?;
     progress.phase(&format!("reading {}", path.display()), len);
     let mid = chunks.len() / 2;
     // Room for every fluxgate sample in the first half's vectors, so joining does not copy.
@@ -377,15 +406,13 @@ pub(super) fn read_indexed_streaming(
     progress: &dyn crate::progress::Progress,
     cutter: &mut super::Cutter,
 ) -> Option<Result<super::RawStreams, LogError>> {
-    let file = std::fs::File::open(path).ok()?;
-    let len = file.metadata().ok()?.len();
-    let summary = summary(&file, len)?;
-    let expected = summary.stats.as_ref()?.message_count;
-    let mut chunks = summary.chunk_indexes.clone();
-    if chunks.is_empty() {
-        return None;
-    }
-    chunks.sort_by_key(|c| c.chunk_start_offset);
+    let Indexed {
+        file,
+        len,
+        summary,
+        expected,
+        chunks,
+    } = Indexed::open(path)?;
     let in_file = chunks.iter().all(|c| {
         c.chunk_start_offset
             .checked_add(c.chunk_length)
