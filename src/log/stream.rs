@@ -1,13 +1,15 @@
 //! A log read piece by piece, in bounded memory: a survey day (hours at 100-200 Hz) never
-//! held whole. The readers hand their raw streams to a [`Cutter`] as they go; it cuts them
+//! held whole. The readers hand their raw streams to a cutter as they go; it cuts them
 //! into [`Piece`]s of about [`PIECE_SAMPLES`] samples, each with `context` samples of the
 //! pieces before and after it, so that whatever a sample's value needs of its neighbours (the
 //! derivative filter, the glitch check, the temperature records around it) is in its piece.
 //!
-//! A piece is imported as a log of its own ([`RawStreams::into_log_within`]): a log shorter
+//! A piece is imported as a log of its own (`RawStreams::into_log_within`): a log shorter
 //! than one piece comes out exactly as [`super::import`] gives it. A longer one differs only
-//! where the glitch check's statistics (taken per piece) would judge a reading differently.
-//! Pieces carry the fluxgates and the heads' temperatures; attitude and position are not kept.
+//! where the glitch check's statistics (taken per piece) would judge a reading differently, or
+//! where a head silent for over a minute speaks again. Pieces carry the fluxgates and the
+//! heads' temperatures; attitude and position are not kept (an MCAP log's messages of other
+//! topics go with the pieces untouched when asked for, to be copied).
 
 use std::ops::Range;
 use std::path::Path;
@@ -18,6 +20,12 @@ use super::{Log, LogError, Passed, RawStreams, Tally};
 /// corrected values and passed messages (three pieces are in memory at a time: being read,
 /// waiting, being used).
 pub const PIECE_SAMPLES: usize = 1 << 16;
+
+/// A head without a reading for this long, s, is taken as silent: a piece neither waits for its
+/// next reading nor keeps its last one. Only where such a head speaks again, the samples within
+/// [`super::temperature::MAX_GAP_S`] of its new reading get another value than in the whole log
+/// (there they lie between a reading long ago and the new one; here only the new one is known).
+const SILENT_HEAD_S: f64 = 60.0;
 
 /// A piece waits this many pieces' worth for the temperature records that follow its last
 /// sample (a log whose housekeeping falls behind), then is cut without them.
@@ -117,12 +125,15 @@ impl<'a> Cutter<'a> {
             return Ok(());
         }
         let mut own_end = n - self.context;
+        // A head silent for longer does not hold the cut back (its samples have no temperature).
+        let recent = raw.t_s[n - 1] - SILENT_HEAD_S;
         let covered = (0..4)
             .filter_map(|head| {
                 let (t, _) = raw
                     .temperature
                     .iter()
                     .rev()
+                    .take_while(|(t, _)| *t >= recent)
                     .find(|(_, r)| r[head].is_finite())?;
                 Some(raw.t_s.partition_point(|s| s <= t))
             })
@@ -206,14 +217,17 @@ impl<'a> Cutter<'a> {
 }
 
 /// The temperature records a piece starting at `t0` needs: those from `t0` on, and each head's
-/// last reading before it (a sample's value lies between the readings around it).
+/// last reading before it (a sample's value lies between the readings around it) unless that
+/// head has been silent for [`SILENT_HEAD_S`].
 fn records_from(records: &[(f64, [f64; 4])], t0: f64) -> Vec<(f64, [f64; 4])> {
     let first_after = records.partition_point(|(t, _)| *t < t0);
+    let recent = records.partition_point(|(t, _)| *t < t0 - SILENT_HEAD_S);
     let from = (0..4)
         .filter_map(|head| {
-            records[..first_after]
+            records[recent..first_after]
                 .iter()
                 .rposition(|(_, r)| r[head].is_finite())
+                .map(|i| recent + i)
         })
         .min()
         .unwrap_or(first_after);
@@ -319,5 +333,8 @@ mod tests {
         // After every head's reading at 9, only that and what follows.
         assert_eq!(records_from(&records, 9.5).len(), 1);
         assert_eq!(records_from(&records, -1.0).len(), 4);
+        // A head silent for over a minute is not waited for: from its fellows' last reading.
+        let records = vec![(0.0, [1.0; 4]), (100.0, [2.0, 2.0, 2.0, nan])];
+        assert_eq!(records_from(&records, 150.0).len(), 1);
     }
 }
