@@ -93,6 +93,9 @@ pub(super) fn apply(
     {
         super::warn(w);
     }
+    if interrupted.load(std::sync::atomic::Ordering::Relaxed) {
+        bail!("interrupted (Ctrl-C): nothing written to {}", out.display());
+    }
     if written == 0 {
         bail!(
             "no sample of {} gets a corrected value: its {} continuous runs are all shorter than the derivative filter's {} samples (gaps, repeated times or too short)",

@@ -371,17 +371,20 @@ impl RawStreams {
     /// Aligns attitude and position to the fluxgate times and finds the segments.
     pub fn into_log(self, path: &Path) -> Result<Log, LogError> {
         let n = self.t_s.len();
-        let (mut log, tally) = self.into_log_within(path, 0..n)?;
+        let (mut log, tally) = self.into_log_within(path, 0..n, None)?;
         log.warnings = tally.words(path);
         Ok(log)
     }
 
     /// [`RawStreams::into_log`] without the warnings: what they count, counted over the samples
     /// `own` (a piece of a streamed log counts only its own, not the context around them).
+    /// `rate_hz` is the log's rate when known (a streamed log's, from its first piece); else it
+    /// is found from these samples.
     pub(crate) fn into_log_within(
         mut self,
         path: &Path,
         own: Range<usize>,
+        rate_hz: Option<f64>,
     ) -> Result<(Log, Tally), LogError> {
         let n = self.t_s.len();
         if n < 2 {
@@ -390,8 +393,12 @@ impl RawStreams {
                 format!("has {n} fluxgate samples; at least 2 are needed"),
             ));
         }
-        let sample_rate_hz = median_rate_hz(&self.t_s)
-            .ok_or_else(|| LogError::invalid(path, "all fluxgate samples have the same time"))?;
+        let sample_rate_hz = match rate_hz {
+            Some(r) => r,
+            None => median_rate_hz(&self.t_s).ok_or_else(|| {
+                LogError::invalid(path, "all fluxgate samples have the same time")
+            })?,
+        };
         let mut segments = without_gap_samples(
             find_segments(&self.t_s, self.seq.as_deref(), sample_rate_hz),
             &self.b_nt,
@@ -413,21 +420,15 @@ impl RawStreams {
             }
             segments = without_gap_samples(segments, &self.b_nt);
         }
-        tally.glitches = glitches
-            .into_iter()
-            .filter(|g| own.contains(&g.sample))
-            .map(|g| (self.t_s[g.sample], g))
-            .collect();
+        for g in glitches.into_iter().filter(|g| own.contains(&g.sample)) {
+            tally.glitch(self.t_s[g.sample], g);
+        }
         tally.repeated = (own.start.max(1)..own.end)
             .filter(|&i| self.t_s[i] == self.t_s[i - 1])
             .count();
-        // Every start of a segment after the log's first is a gap; a piece's first sample is
-        // the start of its context, not of the log.
-        tally.gaps = segments
-            .iter()
-            .filter(|s| own.contains(&s.start))
-            .count()
-            .saturating_sub(usize::from(own.start == 0));
+        // Every start of a segment after the log's first is a gap (a piece's first sample is
+        // the start of its context, not a segment's of its own).
+        tally.segment_starts = segments.iter().filter(|s| own.contains(&s.start)).count();
         let attitude_deg = (!self.attitude.is_empty())
             .then(|| interpolate_where_sampled(&self.attitude, &self.t_s, &[true, false, true]));
         // A fix off the Earth (a latitude beyond 90 degrees, an altitude of 1e308 m) is no
@@ -472,33 +473,59 @@ pub(crate) struct Tally {
     pub reader: Vec<String>,
     /// Fluxgate samples counted.
     pub samples: usize,
-    /// Each glitch with its sample's time.
-    pub glitches: Vec<(f64, glitch::Glitch)>,
+    pub glitches: usize,
+    /// The first glitches (up to [`NAMED_GLITCHES`]) with their samples' times.
+    pub first_glitches: Vec<(f64, glitch::Glitch)>,
+    /// Glitches per head.
+    pub glitch_heads: [usize; 4],
     pub repeated: usize,
     pub gap_samples: usize,
     pub skipped_attitude: usize,
-    pub gaps: usize,
+    /// Starts of continuous runs: one more than the gaps.
+    pub segment_starts: usize,
     pub positions_off: usize,
 }
 
+/// Glitches named in the warning; the rest are counted.
+const NAMED_GLITCHES: usize = 3;
+
 impl Tally {
+    fn glitch(&mut self, t_s: f64, g: glitch::Glitch) {
+        self.glitches += 1;
+        self.glitch_heads[g.head] += 1;
+        if self.first_glitches.len() < NAMED_GLITCHES {
+            self.first_glitches.push((t_s, g));
+        }
+    }
+
     /// Adds the counts of the piece after this one's.
     pub fn add(&mut self, next: Tally) {
         self.reader.extend(next.reader);
         self.samples += next.samples;
-        self.glitches.extend(next.glitches);
+        self.glitches += next.glitches;
+        for (a, b) in self.glitch_heads.iter_mut().zip(next.glitch_heads) {
+            *a += b;
+        }
+        let room = NAMED_GLITCHES - self.first_glitches.len();
+        self.first_glitches
+            .extend(next.first_glitches.into_iter().take(room));
         self.repeated += next.repeated;
         self.gap_samples += next.gap_samples;
         self.skipped_attitude += next.skipped_attitude;
-        self.gaps += next.gaps;
+        self.segment_starts += next.segment_starts;
         self.positions_off += next.positions_off;
     }
 
+    /// The gaps between continuous runs.
+    pub fn gaps(&self) -> usize {
+        self.segment_starts.saturating_sub(1)
+    }
+
     /// The warnings, in words, in the order above.
-    pub fn words(self, path: &Path) -> Vec<String> {
-        let mut warnings = self.reader;
-        if !self.glitches.is_empty() {
-            warnings.push(glitches_words(path, &self.glitches, self.samples));
+    pub fn words(mut self, path: &Path) -> Vec<String> {
+        let mut warnings = std::mem::take(&mut self.reader);
+        if self.glitches > 0 {
+            warnings.push(glitches_words(path, &self));
         }
         if self.repeated > 0 {
             warnings.push(format!(
@@ -522,11 +549,11 @@ impl Tally {
                 self.skipped_attitude
             ));
         }
-        if self.gaps > 0 {
+        if self.gaps() > 0 {
             warnings.push(format!(
                 "{}: {} gaps in the fluxgate samples; derivatives are not taken across them",
                 path.display(),
-                self.gaps
+                self.gaps()
             ));
         }
         if self.positions_off > 0 {
@@ -540,13 +567,12 @@ impl Tally {
     }
 }
 
-/// The warning for readings [`glitch::find`] found (each with its sample's time) among
-/// `samples`: how many, and the first few by time, head, axis and value.
-fn glitches_words(path: &Path, glitches: &[(f64, glitch::Glitch)], samples: usize) -> String {
-    const NAMED: usize = 3;
-    let named: Vec<String> = glitches
+/// The warning for the readings [`glitch::find`] found that `tally` counts: how many, and the
+/// first few by time, head, axis and value.
+fn glitches_words(path: &Path, tally: &Tally) -> String {
+    let named: Vec<String> = tally
+        .first_glitches
         .iter()
-        .take(NAMED)
         .map(|(t, g)| {
             format!(
                 "fluxgate {} {} at t = {:.3} s reads {:.0} nT where about {:.0} nT was due",
@@ -558,24 +584,22 @@ fn glitches_words(path: &Path, glitches: &[(f64, glitch::Glitch)], samples: usiz
             )
         })
         .collect();
-    let mut more = match glitches.len() {
-        n if n > NAMED => format!("; and {} more", n - NAMED),
+    let (count, samples) = (tally.glitches, tally.samples);
+    let mut more = match count {
+        n if n > NAMED_GLITCHES => format!("; and {} more", n - NAMED_GLITCHES),
         _ => String::new(),
     };
     // Past one in a hundred they are a fault, and the check finds only the large ones.
-    if glitches.len() * 100 > samples {
-        let mut heads = [0; 4];
-        for (_, g) in glitches {
-            heads[g.head] += 1;
-        }
+    if count * 100 > samples {
+        let heads = tally.glitch_heads;
         let head = (0..4).max_by_key(|&h| heads[h]).unwrap_or(0);
         let _ = write!(
             more,
             ". That is {:.1} % of the samples, a fault rather than a glitch: smaller ones the check cannot see remain (most are fluxgate {head}'s, whose channel or cable needs a look)",
-            100.0 * glitches.len() as f64 / samples as f64
+            100.0 * count as f64 / samples as f64
         );
     }
-    let count = match glitches.len() {
+    let count = match count {
         1 => "1 fluxgate sample holds".to_string(),
         n => format!("{n} fluxgate samples hold"),
     };

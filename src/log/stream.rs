@@ -27,6 +27,10 @@ pub const PIECE_SAMPLES: usize = 1 << 16;
 /// (there they lie between a reading long ago and the new one; here only the new one is known).
 const SILENT_HEAD_S: f64 = 60.0;
 
+/// Other topics' message bodies a piece may gather before it goes on however few fluxgate
+/// samples it has, bytes.
+const PASSED_BYTES: usize = 32 << 20;
+
 /// A piece waits this many pieces' worth for the temperature records that follow its last
 /// sample (a log whose housekeeping falls behind), then is cut without them.
 const TEMPERATURE_PATIENCE: usize = 3;
@@ -80,6 +84,8 @@ pub(crate) struct Cutter<'a> {
     first_t_s: Option<f64>,
     /// Whether the pieces carry the other topics' messages.
     pass_on: bool,
+    /// The log's sample rate, from its first piece: every piece finds its gaps by it.
+    rate_hz: Option<f64>,
 }
 
 impl<'a> Cutter<'a> {
@@ -98,6 +104,7 @@ impl<'a> Cutter<'a> {
             stopped: None,
             first_t_s: None,
             pass_on: false,
+            rate_hz: None,
         }
     }
 
@@ -121,10 +128,20 @@ impl<'a> Cutter<'a> {
     /// behind, then cuts without it.
     pub fn offer(&mut self, raw: &mut RawStreams) -> Result<(), LogError> {
         let n = raw.t_s.len();
-        if n < self.owned_before + self.piece + self.context {
+        // Other topics' messages heavier than a piece's worth of readings go on with what
+        // samples there are (a log of few fluxgate samples among much else).
+        let heavy = raw
+            .passed
+            .as_ref()
+            .is_some_and(|p| p.data.len() > PASSED_BYTES)
+            && n > self.owned_before + self.context + 1;
+        if n < self.owned_before + self.piece + self.context && !heavy {
             return Ok(());
         }
         let mut own_end = n - self.context;
+        if heavy && n < self.owned_before + self.piece + self.context {
+            return self.cut(raw, own_end);
+        }
         // A head silent for longer does not hold the cut back (its samples have no temperature).
         let recent = raw.t_s[n - 1] - SILENT_HEAD_S;
         let covered = (0..4)
@@ -134,7 +151,7 @@ impl<'a> Cutter<'a> {
                     .iter()
                     .rev()
                     .take_while(|(t, _)| *t >= recent)
-                    .find(|(_, r)| r[head].is_finite())?;
+                    .find(|(_, r)| is_reading(r[head]))?;
                 Some(raw.t_s.partition_point(|s| s <= t))
             })
             .min();
@@ -187,7 +204,8 @@ impl<'a> Cutter<'a> {
             piece.seq = None;
         }
         let passed = piece.passed.take();
-        let (log, tally) = piece.into_log_within(self.path, own.clone())?;
+        let (log, tally) = piece.into_log_within(self.path, own.clone(), self.rate_hz)?;
+        self.rate_hz = Some(log.sample_rate_hz);
         self.tally.add(tally);
         (self.each)(Piece { log, own, passed }).map_err(|e| {
             self.stopped = Some(e);
@@ -210,10 +228,16 @@ impl<'a> Cutter<'a> {
         read?;
         Ok(Streamed {
             samples: self.tally.samples,
-            runs: self.tally.gaps + 1,
+            runs: self.tally.segment_starts,
             warnings: self.tally.words(self.path),
         })
     }
+}
+
+/// Whether a head's record holds a reading (one in the range a sensor gives, as the import
+/// takes it).
+fn is_reading(c: f64) -> bool {
+    super::temperature::READING_RANGE_C.contains(&c)
 }
 
 /// The temperature records a piece starting at `t0` needs: those from `t0` on, and each head's
@@ -226,7 +250,7 @@ fn records_from(records: &[(f64, [f64; 4])], t0: f64) -> Vec<(f64, [f64; 4])> {
         .filter_map(|head| {
             records[recent..first_after]
                 .iter()
-                .rposition(|(_, r)| r[head].is_finite())
+                .rposition(|(_, r)| is_reading(r[head]))
                 .map(|i| recent + i)
         })
         .min()
@@ -286,7 +310,7 @@ fn read_in_pieces(
             .name("log-reader".into())
             .spawn_scoped(scope, move || {
                 let mut send = |p: Piece| tx.send(p).map_err(|_| Stop::from("stopped"));
-                let mut cutter = Cutter::new(path, context, &mut send);
+                let mut cutter = Cutter::new(path, context.max(1), &mut send);
                 cutter.piece = piece.max(1);
                 cutter.pass_on = pass_on && is_mcap;
                 let read = if is_mcap {
@@ -336,5 +360,8 @@ mod tests {
         // A head silent for over a minute is not waited for: from its fellows' last reading.
         let records = vec![(0.0, [1.0; 4]), (100.0, [2.0, 2.0, 2.0, nan])];
         assert_eq!(records_from(&records, 150.0).len(), 1);
+        // A value no sensor gives is no reading (as the import takes it): the one before it is.
+        let records = vec![(100.0, [20.0; 4]), (100.5, [999.0; 4]), (101.0, [21.0; 4])];
+        assert_eq!(records_from(&records, 100.8).len(), 3);
     }
 }

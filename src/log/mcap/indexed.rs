@@ -413,6 +413,10 @@ pub(super) fn read_indexed_streaming(
         expected,
         chunks,
     } = Indexed::open(path)?;
+    // A summary without its channels: the sequential reader finds them in the data.
+    if summary.channels.is_empty() {
+        return None;
+    }
     let in_file = chunks.iter().all(|c| {
         c.chunk_start_offset
             .checked_add(c.chunk_length)
@@ -425,10 +429,7 @@ pub(super) fn read_indexed_streaming(
         return None;
     }
     progress.phase(&format!("reading {}", path.display()), len);
-    let mut collector = Collector::new(path);
-    if cutter.passes_on() {
-        collector = collector.passing_on();
-    }
+    let mut collector = Collector::streaming(path, cutter.passes_on());
     let mut bufs = ChunkBuffers::new()?;
     let (mut messages, mut lost, mut done) = (0u64, 0usize, 0u64);
     for index in &chunks {

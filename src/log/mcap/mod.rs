@@ -172,6 +172,9 @@ struct Collector<'p> {
     seq_missing: bool,
     /// Channels whose messages were passed on already (when `raw.passed` keeps them).
     passed_channels: std::collections::HashSet<u16>,
+    /// Whether attitude and position are kept (a streamed log's pieces carry neither: they
+    /// would pile up between fluxgate samples).
+    navigation: bool,
 }
 
 impl<'p> Collector<'p> {
@@ -185,16 +188,23 @@ impl<'p> Collector<'p> {
             states: Default::default(),
             seq_missing: false,
             passed_channels: Default::default(),
+            navigation: true,
         }
     }
 
-    /// Keeps the messages of every topic but the fluxgates' (and an earlier corrected tensor)
-    /// in `raw.passed`, for a consumer that copies them.
-    fn passing_on(mut self) -> Self {
-        self.raw.passed = Some(super::Passed::default());
-        self
+    /// A collector for a streamed log: checks attitude and position as the whole log's
+    /// import does, keeps neither.
+    fn streaming(path: &'p Path, pass_on: bool) -> Self {
+        let mut c = Collector::new(path);
+        c.navigation = false;
+        if pass_on {
+            c.raw.passed = Some(super::Passed::default());
+        }
+        c
     }
 
+    /// Keeps a message of any topic but the fluxgates' (and an earlier corrected tensor) in
+    /// `raw.passed`, when the consumer copies them.
     fn pass_on(&mut self, channel: &mcap::Channel, log_time: u64, data: &[u8]) {
         let Some(passed) = self.raw.passed.as_mut() else {
             return;
@@ -281,7 +291,8 @@ impl<'p> Collector<'p> {
                     }
                 };
                 match v {
-                    Some(v) => raw.attitude.push((t_s, v)),
+                    Some(v) if self.navigation => raw.attitude.push((t_s, v)),
+                    Some(_) => {}
                     None => raw.skipped_attitude += 1,
                 }
             }
@@ -293,7 +304,9 @@ impl<'p> Collector<'p> {
                         all_finite([m.lat_deg, m.lon_deg, m.alt_m])
                     }
                 };
-                if let Some(v) = v {
+                if let Some(v) = v
+                    && self.navigation
+                {
                     raw.position.push((t_s, v));
                 }
             }
@@ -436,10 +449,10 @@ fn messages_in_order(
         inner: BufReader::with_capacity(1 << 20, file),
         read: read_bytes.clone(),
     };
-    let mut collector = Collector::new(path);
-    if cutter.as_ref().is_some_and(|c| c.passes_on()) {
-        collector = collector.passing_on();
-    }
+    let mut collector = match cutter.as_ref() {
+        Some(c) => Collector::streaming(path, c.passes_on()),
+        None => Collector::new(path),
+    };
     progress.phase(&format!("reading {}", path.display()), total);
     // A corrupt length field must not turn into a huge allocation: no record is longer than
     // the largest chunk believed (a gigabyte attachment or unknown record in a sparse file was
