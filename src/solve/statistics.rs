@@ -52,6 +52,22 @@ impl WhiteNoise {
     }
 }
 
+/// RMS over rows of the six components of the curl `g_zx - g_xz` (zero for a true gradient
+/// tensor, which is symmetric); 0 for no rows.
+pub(crate) fn curl_rms(rows: &[[f64; 6]]) -> f64 {
+    use crate::geometry::Component;
+    let (zx, xz) = (Component::Gzx.index(), Component::Gxz.index());
+    let sum: f64 = rows.iter().map(|row| (row[zx] - row[xz]).powi(2)).sum();
+    (sum / rows.len().max(1) as f64).sqrt()
+}
+
+/// How much `C_T` varies over rows of the six components (its population standard deviation),
+/// nT/m: zero where the instrument turns in a uniform gradient with perfect coefficients.
+pub(crate) fn ct_spread(rows: &[[f64; 6]]) -> f64 {
+    let cts: Vec<f64> = rows.iter().map(crate::geometry::ct).collect();
+    mean_and_std(&cts).1
+}
+
 /// Mean and standard deviation (population) of the values.
 pub(crate) fn mean_and_std(v: &[f64]) -> (f64, f64) {
     let n = v.len().max(1) as f64;
@@ -215,4 +231,53 @@ pub(crate) fn test_components() -> Vec<[f64; 6]> {
         [-40.0, 90.0, -10.0, -11.0, 150.0, 30.0],
         [10.0, 5.0, 200.0, 198.0, -60.0, 70.0],
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mean_and_std_is_the_population_one_and_nothing_is_zero() {
+        let (mean, std) = mean_and_std(&[1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(mean, 2.5);
+        assert!((std - 1.25f64.sqrt()).abs() < 1e-15);
+        assert_eq!(mean_and_std(&[]), (0.0, 0.0));
+    }
+
+    #[test]
+    fn a_sigma_from_a_variance_keeps_a_failure_visible() {
+        assert!(sd(f64::NAN).is_nan());
+        assert_eq!(sd(-1e-18), 0.0);
+        assert_eq!(sd(4.0), 2.0);
+    }
+
+    #[test]
+    fn the_curl_of_a_symmetric_tensor_is_zero_and_of_others_its_rms() {
+        // Order gxx, gyx, gzx, gxz, gyz, gzz: the curl is gzx - gxz.
+        let symmetric = [[1.0, 2.0, 3.0, 3.0, 5.0, 6.0]; 4];
+        assert_eq!(curl_rms(&symmetric), 0.0);
+        let rows = [
+            [0.0, 0.0, 3.0, 0.0, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 5.0, 0.0, 0.0],
+        ];
+        assert!((curl_rms(&rows) - 17f64.sqrt()).abs() < 1e-15);
+        assert_eq!(curl_rms(&[]), 0.0);
+    }
+
+    #[test]
+    fn the_ct_spread_is_how_far_ct_varies() {
+        // C_T of a tensor with only gzx is |gzx|: 3 and 5 spread by 1.
+        let rows = [
+            [0.0, 0.0, 3.0, 0.0, 0.0, 0.0],
+            [0.0, 0.0, -5.0, 0.0, 0.0, 0.0],
+        ];
+        assert!((ct_spread(&rows) - 1.0).abs() < 1e-15);
+        // Two tensors of the same C_T (8.5 squared, with gyy = -(gxx + gzz)): no spread.
+        let turned = [
+            [2.0, 0.5, 1.0, 1.0, 0.0, -1.0],
+            [-1.0, -0.5, 0.0, 0.0, 1.0, -1.0],
+        ];
+        assert!(ct_spread(&turned) < 1e-12);
+    }
 }

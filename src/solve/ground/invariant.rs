@@ -22,7 +22,7 @@ use nalgebra::{DMatrix, DVector, Dyn, Matrix3};
 
 use crate::geometry::{self, Component};
 use crate::solve::error::{FitError, not_converged};
-use crate::solve::statistics::{TimeBlocks, mean_and_std, robust_covariance, sd};
+use crate::solve::statistics::{TimeBlocks, ct_spread, curl_rms, robust_covariance, sd};
 
 /// Prior standard deviation of each of the model's terms about its prior value.
 pub const PRIOR_SIGMA: f64 = 0.02;
@@ -379,7 +379,7 @@ pub fn fit(
     // weighed as if they were good to the noise would overrule the priors and trade a
     // component's rotation for a constant. First pass: the scatter before any fit; second:
     // the first pass's.
-    let spread_before = mean_and_std(&first.iter().map(geometry::ct).collect::<Vec<f64>>()).1;
+    let spread_before = ct_spread(&first);
     let mut problem = Problem {
         model,
         prior: start_q,
@@ -439,10 +439,8 @@ pub fn fit(
     let beta = problem.beta();
     let maps = model.maps(&q);
     let corrected: Vec<[f64; 6]> = g.iter().map(|s| problem.corrected(&maps, s).1).collect();
-    let cts: Vec<f64> = corrected.iter().map(geometry::ct).collect();
-    let mean = cts.iter().sum::<f64>() / n as f64;
-    let spread = (cts.iter().map(|c| (c - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
-    let curl = (corrected.iter().map(|c| (c[2] - c[3]).powi(2)).sum::<f64>() / n as f64).sqrt();
+    let spread = ct_spread(&corrected);
+    let curl = curl_rms(&corrected);
     Ok(InvariantFit {
         q,
         beta,

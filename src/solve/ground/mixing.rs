@@ -24,7 +24,7 @@ use super::samples::GroundSamples;
 use crate::coefficients::{CoefficientFile, Row};
 use crate::geometry::{self, Baseline, Component};
 use crate::solve::error::FitError;
-use crate::solve::statistics::{TimeBlocks, mean_and_std, robust_covariance, sd};
+use crate::solve::statistics::{TimeBlocks, ct_spread, curl_rms, robust_covariance, sd};
 
 /// The two mixing matrices: `g[:, v] = M_v g_mid[:, v]` for v = x (fluxgates 0, 2) and z (1, 3).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -167,11 +167,7 @@ fn summary(maps: &[Matrix3<f64>; 2], fit: &InvariantFit, g: &[[f64; 6]]) -> (f64
         .iter()
         .map(|row| invariant::correct(maps, &fit.beta, row))
         .collect();
-    let cts: Vec<f64> = corrected.iter().map(geometry::ct).collect();
-    let spread = mean_and_std(&cts).1;
-    let curl =
-        (corrected.iter().map(|c| (c[2] - c[3]).powi(2)).sum::<f64>() / g.len() as f64).sqrt();
-    (spread, curl)
+    (ct_spread(&corrected), curl_rms(&corrected))
 }
 
 /// The five symmetric traceless basis tensors.
@@ -327,8 +323,7 @@ pub fn from_frame(
         .iter()
         .map(|g| invariant::correct(&maps, &beta_g_mid, g))
         .collect();
-    let cts: Vec<f64> = corrected.iter().map(geometry::ct).collect();
-    let curl = (corrected.iter().map(|c| (c[2] - c[3]).powi(2)).sum::<f64>() / n as f64).sqrt();
+    let curl = curl_rms(&corrected);
     let ratio = s[0] / s[1];
     Ok(MixingFit {
         frame_source: FrameSource::Ahrs,
@@ -337,7 +332,7 @@ pub fn from_frame(
         offset_change,
         worst_prior_ratio: None,
         baseline_ratio: Some((ratio, ratio * s_sigma * (1.0 / s[0] + 1.0 / s[1]))),
-        ct_spread_nt_m: mean_and_std(&cts).1,
+        ct_spread_nt_m: ct_spread(&corrected),
         curl_rms_nt_m: curl,
         frame: Some(frame),
         termination: "linear".to_string(),
@@ -386,7 +381,7 @@ pub fn from_invariants(
             }
         }
     }
-    let (ct_spread, curl) = summary(&maps, &fit, &samples.g_mid);
+    let (spread, curl) = summary(&maps, &fit, &samples.g_mid);
     Ok(MixingFit {
         frame_source: FrameSource::ReferenceFluxgates,
         mixing: Mixing::from_matrices(&maps),
@@ -394,7 +389,7 @@ pub fn from_invariants(
         offset_change: offset_change(&maps, &fit, 18),
         worst_prior_ratio: Some(worst),
         baseline_ratio: None,
-        ct_spread_nt_m: ct_spread,
+        ct_spread_nt_m: spread,
         curl_rms_nt_m: curl,
         frame: None,
         termination: fit.termination,

@@ -32,11 +32,11 @@ use serde::Serialize;
 
 use crate::coefficients::CoefficientFile;
 use crate::coefficients::apply::{Corrector, Temperatures};
-use crate::geometry::{self, Component};
+use crate::geometry::Component;
 use crate::log::Log;
 use crate::progress::{self, Cancel, Progress};
 use crate::solve::error::{FitError, SolveError};
-use crate::solve::statistics::{mean_and_std, sd};
+use crate::solve::statistics::{ct_spread, curl_rms, sd};
 use ellipsoid::FluxgateScales;
 use invariant::InvariantFit;
 use mixing::{MixingFit, OffsetChange};
@@ -144,13 +144,6 @@ fn corrected(fits: &Fits, chosen: &Chosen, g: &[[f64; 6]]) -> Vec<[f64; 6]> {
     }
 }
 
-/// RMS of the curl `g_zx - g_xz` over the rows.
-fn curl_rms(rows: &[[f64; 6]]) -> f64 {
-    let (zx, xz) = (Component::Gzx.index(), Component::Gxz.index());
-    let sum: f64 = rows.iter().map(|row| (row[zx] - row[xz]).powi(2)).sum();
-    (sum / rows.len().max(1) as f64).sqrt()
-}
-
 /// Stage 2's fits on a ground log with the stage-1 coefficients (their scales are ignored),
 /// without the decision on the model ([`solve`] makes it).
 pub fn measure(
@@ -213,7 +206,6 @@ pub fn measure(
         ));
     }
     let after = corrected(&fits, &chosen, &samples.g_mid);
-    let ct_after: Vec<f64> = after.iter().map(geometry::ct).collect();
     let (termination, evaluations) = fits
         .invariant
         .as_ref()
@@ -229,7 +221,7 @@ pub fn measure(
             attitude_samples: samples.frame.len(),
             ct_mean_nt_m: gate.c_bar,
             ct_spread_before_nt_m: gate.spread_before,
-            ct_spread_after_nt_m: mean_and_std(&ct_after).1,
+            ct_spread_after_nt_m: ct_spread(&after),
             curl_rms_before_nt_m: curl_rms(&samples.g_mid),
             curl_rms_after_nt_m: curl_rms(&after),
             noise_nt_m: samples.noise_nt_m,
