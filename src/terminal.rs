@@ -19,7 +19,7 @@ use crate::link::session::Session;
 use crate::sim;
 
 /// A flag set by SIGINT or SIGTERM.
-fn stop_on_signals() -> Result<Arc<AtomicBool>> {
+pub(crate) fn stop_on_signals() -> Result<Arc<AtomicBool>> {
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, stop.clone()).context("installing a signal handler")?;

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use gradcal::coefficients::CoefficientFile;
 use gradcal::coefficients::apply::{Corrector, Temperatures, survey_temperatures};
-use gradcal::log::stream::{Piece, stream_in_pieces_of};
+use gradcal::log::stream::{Piece, Reading, stream};
 
 #[path = "support/csv.rs"]
 mod support_csv;
@@ -80,14 +80,11 @@ fn in_pieces(file: &CoefficientFile, path: &Path, piece: usize) -> (Rows, Vec<St
         rows.extend(c.t_s.into_iter().zip(c.g));
         Ok(())
     };
-    let streamed = stream_in_pieces_of(
-        path,
-        &gradcal::progress::Silent,
-        corrector.stream_context(),
+    let reading = Reading {
         piece,
-        &mut each,
-    )
-    .unwrap();
+        ..Reading::new(corrector.stream_context())
+    };
+    let streamed = stream(path, &gradcal::progress::Silent, reading, &mut each).unwrap();
     (rows, streamed.warnings, pieces)
 }
 

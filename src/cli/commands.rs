@@ -14,7 +14,7 @@ use crate::coefficients::apply::{self, Corrector, SurveyTemperatures, survey_tem
 use crate::fsutil::AtomicFile;
 use crate::log::Log;
 use crate::log::mcap::CorrectedMcapWriter;
-use crate::log::stream::{Piece, Stop, StreamError};
+use crate::log::stream::{Piece, Reading, Stop, StreamError};
 use crate::sim;
 
 /// The header of `apply`'s output (docs/OPERATOR.md, "Command reference").
@@ -31,11 +31,7 @@ pub(super) fn apply(
     let file = CoefficientFile::read(coeffs)?;
     let corrector = Corrector::new(&file).with_context(|| format!("{}", coeffs.display()))?;
     // Ctrl-C ends the run between two pieces, leaving no part of the output.
-    let interrupted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, interrupted.clone())
-            .context("installing a signal handler")?;
-    }
+    let interrupted = crate::terminal::stop_on_signals()?;
     let mut output =
         Corrected::create(out).with_context(|| format!("writing {}", out.display()))?;
     let copies = output.copies_other_topics();
@@ -72,12 +68,11 @@ pub(super) fn apply(
             .map_err(|e| format!("writing {}: {e}", out.display()))?;
         Ok(())
     };
-    let read = if copies {
-        crate::log::stream::stream_passing_on
-    } else {
-        crate::log::stream::stream
+    let reading = Reading {
+        pass_on: copies,
+        ..Reading::new(corrector.stream_context())
     };
-    let streamed = read(input, &bar, corrector.stream_context(), &mut each);
+    let streamed = crate::log::stream::stream(input, &bar, reading, &mut each);
     bar.0.finish_and_clear();
     let streamed = match streamed {
         Ok(s) => s,

@@ -41,7 +41,7 @@ pub struct Piece {
     pub log: Log,
     pub own: Range<usize>,
     /// An MCAP log's messages of every other topic read since the piece before, when asked
-    /// for ([`stream_passing_on`]).
+    /// for ([`Reading::pass_on`]).
     pub passed: Option<Passed>,
 }
 
@@ -258,48 +258,38 @@ fn records_from(records: &[(f64, [f64; 4])], t0: f64) -> Vec<(f64, [f64; 4])> {
     records[from..].to_vec()
 }
 
-/// Reads the log at `path` (MCAP or CSV) piece by piece, handing each to `each` in order;
-/// `context` samples on each side of a piece's own (at least what one sample's value needs of
-/// its neighbours). The file's hash is not taken.
+/// How a log is read in pieces.
+#[derive(Debug, Clone, Copy)]
+pub struct Reading {
+    /// Samples on each side of a piece's own (at least what one sample's value needs of its
+    /// neighbours).
+    pub context: usize,
+    /// Samples a piece owns ([`PIECE_SAMPLES`]; tests cut small logs into many).
+    pub piece: usize,
+    /// Whether each piece carries the MCAP log's messages of other topics read since the piece
+    /// before ([`Piece::passed`]: all but the fluxgates'), for a consumer that copies them.
+    pub pass_on: bool,
+}
+
+impl Reading {
+    /// Pieces of [`PIECE_SAMPLES`] with `context` around them, no other topics.
+    pub fn new(context: usize) -> Reading {
+        Reading {
+            context,
+            piece: PIECE_SAMPLES,
+            pass_on: false,
+        }
+    }
+}
+
+/// Reads the log at `path` (MCAP or CSV) piece by piece as `reading` says, handing each to
+/// `each` in order. The file's hash is not taken. The file is read and cut on a thread of its
+/// own while `each` takes the piece before: reading (inflating and parsing) and what the
+/// consumer does (correcting, writing) take both cores.
 pub fn stream(
     path: &Path,
     progress: &dyn crate::progress::Progress,
-    context: usize,
-    each: &mut dyn FnMut(Piece) -> Result<(), Stop>,
-) -> Result<Streamed, StreamError> {
-    read_in_pieces(path, progress, context, PIECE_SAMPLES, false, each)
-}
-
-/// [`stream`], each piece with the messages of the MCAP log's other topics read since the piece
-/// before ([`Piece::passed`]: all but the fluxgates'), for a consumer that copies them.
-pub fn stream_passing_on(
-    path: &Path,
-    progress: &dyn crate::progress::Progress,
-    context: usize,
-    each: &mut dyn FnMut(Piece) -> Result<(), Stop>,
-) -> Result<Streamed, StreamError> {
-    read_in_pieces(path, progress, context, PIECE_SAMPLES, true, each)
-}
-
-/// [`stream`] with pieces of `piece` samples (tests cut small logs into many).
-pub fn stream_in_pieces_of(
-    path: &Path,
-    progress: &dyn crate::progress::Progress,
-    context: usize,
-    piece: usize,
-    each: &mut dyn FnMut(Piece) -> Result<(), Stop>,
-) -> Result<Streamed, StreamError> {
-    read_in_pieces(path, progress, context, piece, false, each)
-}
-
-/// The file is read and cut on a thread of its own while `each` takes the piece before: reading
-/// (inflating and parsing) and what the consumer does (correcting, writing) take both cores.
-fn read_in_pieces(
-    path: &Path,
-    progress: &dyn crate::progress::Progress,
-    context: usize,
-    piece: usize,
-    pass_on: bool,
+    reading: Reading,
     each: &mut dyn FnMut(Piece) -> Result<(), Stop>,
 ) -> Result<Streamed, StreamError> {
     let is_mcap = super::starts_as_mcap(path)?;
@@ -310,9 +300,9 @@ fn read_in_pieces(
             .name("log-reader".into())
             .spawn_scoped(scope, move || {
                 let mut send = |p: Piece| tx.send(p).map_err(|_| Stop::from("stopped"));
-                let mut cutter = Cutter::new(path, context.max(1), &mut send);
-                cutter.piece = piece.max(1);
-                cutter.pass_on = pass_on && is_mcap;
+                let mut cutter = Cutter::new(path, reading.context.max(1), &mut send);
+                cutter.piece = reading.piece.max(1);
+                cutter.pass_on = reading.pass_on && is_mcap;
                 let read = if is_mcap {
                     super::mcap::read_streaming(path, progress, &mut cutter)
                 } else {
