@@ -60,6 +60,7 @@ ROWS = {
     "all together, no total field": ["--no-site-field"],
     "all together but the drift": ["--offset-drift-nt", "0"],
     "all together but the drift, no total field": ["--offset-drift-nt", "0", "--no-site-field"],
+    "all together but the curvature": ["--temp-quadratic-ppm", "0", "--temp-quadratic-offset-nt", "0"],
     "all together but temperature": ["--temp-scale-ppm", "0", "--temp-offset-nt", "0", "--temp-quadratic-ppm", "0", "--temp-quadratic-offset-nt", "0"],
     "all together, heads without temperature sensors": ["--no-temperature-log"],
 }
@@ -267,14 +268,17 @@ def main():
     ap.add_argument("--solver", help="binary that calibrates [default: --gradcal]")
     ap.add_argument("--instruments", type=int, default=4, help="instruments per row")
     ap.add_argument("--all-instruments", type=int, default=30, help="instruments of the 'all together' rows")
-    ap.add_argument("--rows", default="", help="comma-separated row name prefixes [default: every row]")
+    ap.add_argument("--rows", default="", help="comma-separated row name prefixes, or whole names ending in '$' [default: every row]")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--solver-option", action="append", default=[], help="extra option for --batch")
     ap.add_argument("--plain", action="store_true", help="no per-row solver options (for solvers that lack them)")
     a = ap.parse_args()
     solver = a.solver or a.gradcal
     wanted = [x.strip() for x in a.rows.split(",") if x.strip()]
-    rows = [r for r in ROWS if not wanted or any(r.startswith(x) for x in wanted)]
+    def chosen(r, x):
+        return r == x[:-1] if x.endswith("$") else r.startswith(x)
+
+    rows = [r for r in ROWS if not wanted or any(chosen(r, x) for x in wanted)]
     work = tempfile.mkdtemp(prefix="gradcal-accuracy-")
     tasks = []
     for row in rows:
