@@ -301,12 +301,11 @@ pub fn record(o: &RecordOptions) -> Result<()> {
     let [x, z] = view.session.coverage.fractions();
     let _ = writeln!(
         std::io::stdout(),
-        "\nrecorded {} samples ({:.1} s) to {}{}{}; coverage x {:.0} %, z {:.0} %; {}; link: {} CRC errors, {} gaps ({} samples missing)",
+        "\nrecorded {} samples ({:.1} s) to {}{}; coverage x {:.0} %, z {:.0} %; {}; link: {} CRC errors, {} gaps ({} samples missing)",
         summary.samples,
         summary.duration_s,
         summary.path.display(),
-        summary.gaps_words(),
-        summary.temperature_words(),
+        summary.clauses(),
         100.0 * x,
         100.0 * z,
         view.verdict(),

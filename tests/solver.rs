@@ -8,6 +8,7 @@ use gradcal::geometry::Component;
 use gradcal::log::Log;
 use gradcal::progress::{Cancel, Silent};
 use gradcal::sim::{self, Kind, Truth};
+use gradcal::solve::ground::ScaleSource;
 use gradcal::solve::{self, SolveError, ground, stage1};
 
 fn simulated(
@@ -194,7 +195,7 @@ fn stage2_recovers_every_scale_within_0_3_percent() {
     // and the AHRS: the scales are absolute, from the reference fluxgates fitted against it.
     for seed in 1..=5 {
         let (s2, truth) = stage2_of(seed, |_| {});
-        assert_eq!(s2.report.scale_source, "AHRS");
+        assert_eq!(s2.report.scale_source, ScaleSource::Ahrs);
         let err = p_errors_percent(&s2.p, &truth);
         println!("seed {seed}: p errors % {err:?}");
         assert!(err.iter().all(|e| e.abs() <= 0.3), "seed {seed}: {err:?}");
@@ -239,7 +240,7 @@ fn invariant_only_scales_are_right_up_to_a_common_factor() {
             &Cancel::default(),
         )
         .expect("stage 2 solves");
-        assert_eq!(s2.report.scale_source, "invariant");
+        assert_eq!(s2.report.scale_source, ScaleSource::Invariant);
         assert!(
             s2.report
                 .warnings

@@ -15,40 +15,13 @@ use crate::solve::ground::GroundModel;
 use crate::solve::{self, Calibration, stage1};
 
 /// `A:B` with `A < B`, for `option` (in `unit`).
-fn parse_range(text: &str, option: &str, unit: &str) -> Result<(f64, f64)> {
-    let (a, b) = text
-        .split_once(':')
-        .with_context(|| format!("{option} {text:?}: expected LOW:HIGH in {unit}"))?;
-    let parse = |s: &str| -> Result<f64> {
-        s.trim()
-            .parse::<f64>()
-            .ok()
-            .filter(|v| v.is_finite())
-            .with_context(|| format!("{option} {text:?}: {s:?} is not a number of {unit}"))
-    };
-    let (a, b) = (parse(a)?, parse(b)?);
-    if b <= a {
-        bail!("{option} {text:?}: the second number must be above the first");
-    }
-    Ok((a, b))
-}
-
 fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
-    let selection = match (&args.flight_time, args.min_alt_m) {
-        (Some(range), _) => {
-            let (a, b) = parse_range(range, "--flight-time", "seconds")?;
-            stage1::Selection::TimeRange(a, b)
-        }
+    let selection = match (args.flight_time, args.min_alt_m) {
+        (Some((a, b)), _) => stage1::Selection::TimeRange(a, b),
         (None, Some(h)) => stage1::Selection::MinAltitude(h),
         (None, None) => stage1::Selection::Auto,
     };
-    let survey_temp_c = match &args.survey_temp_c {
-        Some(text) => {
-            let (a, b) = parse_range(text, "--survey-temp-c", "degrees C")?;
-            Some([a, b])
-        }
-        None => None,
-    };
+    let survey_temp_c = args.survey_temp_c.map(|(a, b)| [a, b]);
     let options = solve::options::Options {
         max_order: usize::from(args.max_order),
         sg_window: usize::from(args.sg_window),

@@ -12,8 +12,8 @@ use batch::{batch, validation_data, validation_table};
 use commands::{apply, simulate};
 mod values;
 use values::{
-    altitude_m, baseline_m, baseline_sd_mm, fraction, lag_s, rate_hz, scale_sd, seconds, share,
-    speed, temperature_offset_nt, temperature_scale_ppm,
+    altitude_m, baseline_m, baseline_sd_mm, celsius_range, fraction, lag_s, rate_hz, scale_sd,
+    seconds, seconds_range, share, speed, temperature_offset_nt, temperature_scale_ppm,
 };
 
 use std::io::IsTerminal;
@@ -66,8 +66,8 @@ pub struct BatchArgs {
     #[arg(long, requires = "batch", value_name = "M", conflicts_with = "flight_time", value_parser = altitude_m, allow_negative_numbers = true)]
     pub min_alt_m: Option<f64>,
     /// Use flight samples with log time in START:END, seconds.
-    #[arg(long, requires = "batch", value_name = "START:END")]
-    pub flight_time: Option<String>,
+    #[arg(long, requires = "batch", value_name = "START:END", value_parser = seconds_range, allow_hyphen_values = true)]
+    pub flight_time: Option<(f64, f64)>,
     /// Highest derivative order tried per component (chosen from the data up to this).
     #[arg(long, requires = "batch", default_value_t = DEFAULTS.max_order as u8, value_parser = clap::value_parser!(u8).range(0..=10))]
     pub max_order: u8,
@@ -139,9 +139,10 @@ pub struct BatchArgs {
         long,
         requires = "batch",
         value_name = "LO:HI",
+        value_parser = celsius_range,
         allow_hyphen_values = true
     )]
-    pub survey_temp_c: Option<String>,
+    pub survey_temp_c: Option<(f64, f64)>,
     /// Fit no temperature terms even when the logs have the heads' temperatures (a version 1
     /// file).
     #[arg(long, requires = "batch")]

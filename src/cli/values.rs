@@ -78,3 +78,59 @@ pub(super) fn lag_s(text: &str) -> Result<f64, String> {
 pub(super) fn baseline_sd_mm(text: &str) -> Result<f64, String> {
     options::BASELINE_SD_MM.parse(text).map_err(|e| e.0)
 }
+
+/// `LOW:HIGH`, two finite numbers of `unit` with the second above the first.
+fn range(text: &str, unit: &str) -> Result<(f64, f64), String> {
+    let (a, b) = text
+        .split_once(':')
+        .ok_or_else(|| format!("expected LOW:HIGH in {unit}"))?;
+    let number = |s: &str| {
+        s.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("{s:?} is not a number of {unit}"))
+    };
+    let (a, b) = (number(a)?, number(b)?);
+    if b <= a {
+        return Err("the second number must be above the first".into());
+    }
+    Ok((a, b))
+}
+
+/// A span of log time, s: `START:END`.
+pub(super) fn seconds_range(text: &str) -> Result<(f64, f64), String> {
+    range(text, "seconds")
+}
+
+/// A span of temperatures, degrees C: `LO:HI`.
+pub(super) fn celsius_range(text: &str) -> Result<(f64, f64), String> {
+    range(text, "degrees C")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_range_is_two_numbers_the_second_above_the_first() {
+        assert_eq!(seconds_range("100:2500"), Ok((100.0, 2500.0)));
+        assert_eq!(celsius_range(" -5 : 12.5"), Ok((-5.0, 12.5)));
+        assert_eq!(
+            seconds_range("100"),
+            Err("expected LOW:HIGH in seconds".into())
+        );
+        assert_eq!(
+            celsius_range("4:warm"),
+            Err("\"warm\" is not a number of degrees C".into())
+        );
+        assert_eq!(
+            seconds_range("nan:5"),
+            Err("\"nan\" is not a number of seconds".into())
+        );
+        assert_eq!(
+            seconds_range("9:3"),
+            Err("the second number must be above the first".into())
+        );
+    }
+}

@@ -48,11 +48,11 @@ pub struct RecordingSummary {
 }
 
 impl RecordingSummary {
-    /// How far the heads' temperatures moved during the recording, in words ("" without
+    /// How far the heads' temperatures moved during the recording, in words (`None` without
     /// them): each head's start and end, and the largest change.
-    pub fn temperature_words(&self) -> String {
+    pub fn temperature_words(&self) -> Option<String> {
         let (Some(a), Some(b)) = (self.temperature_first_c, self.temperature_last_c) else {
-            return String::new();
+            return None;
         };
         let moved = (0..4)
             .map(|h| b[h] - a[h])
@@ -61,62 +61,73 @@ impl RecordingSummary {
         let heads: Vec<String> = (0..4)
             .map(|h| format!("{:.1} to {:.1}", a[h], b[h]))
             .collect();
-        format!(
-            "; heads {} degrees C (moved up to {moved:+.1})",
+        Some(format!(
+            "heads {} degrees C (moved up to {moved:+.1})",
             heads.join(", ")
-        )
+        ))
     }
-}
 
-impl RecordingSummary {
-    /// What the recording lacks, for the summary line ("" when nothing): gaps in the
-    /// instrument's samples, over-range samples, restarts.
-    pub fn gaps_words(&self) -> String {
-        let mut out = String::new();
+    /// What the recording lacks, one clause each (none when nothing): gaps in the
+    /// instrument's samples, over-range samples, silences, drops, restarts.
+    pub fn lacks(&self) -> Vec<String> {
+        let mut out = Vec::new();
         if self.gaps > 0 {
-            out += &format!(
-                "; {} in the instrument's samples ({} missing)",
+            out.push(format!(
+                "{} in the instrument's samples ({} missing)",
                 match self.gaps {
                     1 => "1 gap".to_string(),
                     n => format!("{n} gaps"),
                 },
                 self.missing_samples
-            );
+            ));
         }
         if self.over_range > 0 {
-            out += &format!("; {} samples over range (kept as gaps)", self.over_range);
+            out.push(format!(
+                "{} samples over range (kept as gaps)",
+                self.over_range
+            ));
         }
         if self.silences > 0 {
-            out += &format!(
-                "; the link was silent {} ({:.0} s in all with no frame: the samples on either side are kept, a gap between them)",
+            out.push(format!(
+                "the link was silent {} ({:.0} s in all with no frame: the samples on either side are kept, a gap between them)",
                 match self.silences {
                     1 => "once".to_string(),
                     n => format!("{n} times"),
                 },
                 self.silent_s
-            );
+            ));
         }
         if !self.drops.is_empty() {
-            out += &format!(
-                "; the link dropped at {} UTC and {} (every sample received is kept)",
+            out.push(format!(
+                "the link dropped at {} UTC and {} (every sample received is kept)",
                 self.drops.join(", "),
                 match self.reconnections {
                     0 => "has not come back".to_string(),
                     1 => "came back once".to_string(),
                     n => format!("came back {n} times"),
                 }
-            );
+            ));
         }
         match self.restarts {
             0 => {}
-            1 => out += "; the instrument restarted once: the samples after it are a new segment",
-            n => {
-                out += &format!(
-                    "; the instrument restarted {n} times: each restart begins a new segment"
-                )
-            }
+            1 => out.push(
+                "the instrument restarted once: the samples after it are a new segment".into(),
+            ),
+            n => out.push(format!(
+                "the instrument restarted {n} times: each restart begins a new segment"
+            )),
         }
         out
+    }
+
+    /// The summary line's clauses after its first ("; " before each): what the recording
+    /// lacks and how far the heads' temperatures moved.
+    pub fn clauses(&self) -> String {
+        self.lacks()
+            .into_iter()
+            .chain(self.temperature_words())
+            .map(|c| format!("; {c}"))
+            .collect()
     }
 }
 
@@ -349,7 +360,11 @@ mod tests {
         let summary = rec.finish().unwrap();
         assert_eq!(summary.samples, 500);
         assert_eq!(summary.restarts, 1);
-        assert!(summary.gaps_words().contains("restarted once"));
+        assert!(
+            summary
+                .clauses()
+                .contains("; the instrument restarted once")
+        );
         let log = crate::log::import(&path).expect("the recording imports");
         assert_eq!(log.t_s.len(), 500);
         assert_eq!(log.segments, vec![0..300, 300..500]);

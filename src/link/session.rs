@@ -421,11 +421,11 @@ impl Session {
         self.recorder.as_ref().map(Recorder::summary)
     }
 
-    /// What the current recording lacks so far, in words ("" when nothing).
-    pub fn recording_gaps(&self) -> String {
+    /// What the current recording lacks so far, one clause each (none when nothing).
+    pub fn recording_gaps(&self) -> Vec<String> {
         self.recorder
             .as_ref()
-            .map(|r| r.summary().gaps_words())
+            .map(|r| r.summary().lacks())
             .unwrap_or_default()
     }
 

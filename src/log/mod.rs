@@ -47,7 +47,7 @@ pub const TOTAL_FIELD_RANGE_NT: std::ops::RangeInclusive<f64> = 1_000.0..=100_00
 
 /// The one rule for a total-field reading, wherever it comes from (the command line, the app,
 /// the ground log's topic): a finite number of nT in [`TOTAL_FIELD_RANGE_NT`].
-pub fn check_total_field_nt(value: f64) -> Result<f64, Invalid> {
+pub fn plausible_total_field_nt(value: f64) -> Result<f64, Invalid> {
     if value.is_finite() && TOTAL_FIELD_RANGE_NT.contains(&value) {
         Ok(value)
     } else {
@@ -59,14 +59,14 @@ pub fn check_total_field_nt(value: f64) -> Result<f64, Invalid> {
     }
 }
 
-/// [`check_total_field_nt`] for typed text.
+/// [`plausible_total_field_nt`] for typed text.
 pub fn parse_total_field_nt(text: &str) -> Result<f64, Invalid> {
     let value: f64 = text.trim().parse().map_err(|_| {
         Invalid(format!(
             "a total field must be a number of nT, not {text:?}"
         ))
     })?;
-    check_total_field_nt(value)
+    plausible_total_field_nt(value)
 }
 
 /// [`parse_total_field_nt`] for a field that may be left empty: empty (or blanks) is no

@@ -48,7 +48,7 @@ impl SolveError {
     }
 
     /// A fit on the log at `place` gave nothing.
-    pub(crate) fn fit(place: impl std::fmt::Display, source: FitError) -> SolveError {
+    pub(crate) fn failed_fit(place: impl std::fmt::Display, source: FitError) -> SolveError {
         let place = place.to_string();
         SolveError::Fit {
             place: if place.is_empty() {

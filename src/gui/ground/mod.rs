@@ -476,12 +476,11 @@ impl App {
                 self.news(
                     Tab::Ground,
                     format!(
-                        "recorded {} samples ({:.0} s) to {}{}{}: it is the ground log on screen 3",
+                        "recorded {} samples ({:.0} s) to {}{}: it is the ground log on screen 3",
                         summary.samples,
                         summary.duration_s,
                         summary.path.display(),
-                        summary.gaps_words(),
-                        summary.temperature_words()
+                        summary.clauses()
                     ),
                 );
                 self.ground.auto_name = new_recording_name(&self.settings.recording_folder);

@@ -321,7 +321,7 @@ impl App {
         if !gaps.is_empty() {
             ui.colored_label(
                 ui.visuals().warn_fg_color,
-                RichText::new(format!("So far: {}.", gaps.trim_start_matches("; "))).strong(),
+                RichText::new(format!("So far: {}.", gaps.join("; "))).strong(),
             );
         }
         let progress = s.coverage.progress() as f32;

@@ -164,7 +164,7 @@ fn summary_ui(ui: &mut egui::Ui, cal: &Calibration) {
         s2.attitude_samples,
         s2.rotation_deg,
         match (s2.total_field_nt, s2.common_scale.source) {
-            (Some(f), "total-field") => format!("from the total field {f:.1} nT"),
+            (Some(f), solve::ground::CommonScaleSource::TotalField) => format!("from the total field {f:.1} nT"),
             (Some(_), _) => format!(
                 "from the fluxgates' tolerance (± {:.2} %: the total field could not be used, see the warnings)",
                 100.0 * s2.common_scale.sigma

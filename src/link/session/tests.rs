@@ -222,7 +222,7 @@ fn a_link_without_frames_for_2_s_is_silent_and_a_silence_is_a_gap_in_the_summary
     assert_eq!(summary.samples, 300);
     assert_eq!((summary.silences, summary.reconnections), (1, 1));
     assert!((summary.silent_s - 5.0).abs() < 0.5, "{}", summary.silent_s);
-    let words = summary.gaps_words();
+    let words = summary.lacks().join("; ");
     assert!(
         words.contains("the link was silent once (5 s in all"),
         "{words}"

@@ -317,7 +317,7 @@ impl<'p> Collector<'p> {
             }
             4 => {
                 let m: SiteFieldMsg = parse(path, topic, index, data)?;
-                let f = super::check_total_field_nt(m.total_field_nt).map_err(|e| {
+                let f = super::plausible_total_field_nt(m.total_field_nt).map_err(|e| {
                     LogError::invalid(path, format!("message {index} on topic {topic}: {e}"))
                 })?;
                 raw.site_total_field_nt = Some(f);

@@ -264,7 +264,7 @@ fn linear_start(samples: &[FrameSample]) -> Option<(Vector3<f64>, [Vector3<f64>;
 }
 
 /// Fits the reference fluxgates to `samples` (those with a valid attitude).
-pub fn fit(samples: &[FrameSample], scale: Gauge) -> Result<FrameFit, FitError> {
+pub fn fit_frame(samples: &[FrameSample], scale: Gauge) -> Result<FrameFit, FitError> {
     if samples.len() < 200 {
         return Err(format!(
             "{} samples with a valid attitude cannot fix the reference fluxgates' frames",
@@ -477,7 +477,7 @@ mod tests {
                 }
             })
             .collect();
-        let f = fit(&samples, Gauge::TotalField(b.norm())).unwrap();
+        let f = fit_frame(&samples, Gauge::TotalField(b.norm())).unwrap();
         for n in 0..2 {
             // The lag enters to first order: at 20 ms and these rates the second-order term
             // leaves a few 1e-5.

@@ -89,7 +89,7 @@ pub fn fluxgate_scales(
     fluxgate: usize,
     total_field_nt: f64,
 ) -> Result<FluxgateScales, FitError> {
-    crate::log::check_total_field_nt(total_field_nt)?;
+    crate::log::plausible_total_field_nt(total_field_nt)?;
     let t: Vec<Vector3<f64>> = samples.iter().map(|b| Vector3::from(b[fluxgate])).collect();
     if t.len() < 50 {
         return Err(format!(

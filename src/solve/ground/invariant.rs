@@ -339,7 +339,7 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
 
 /// Fits `model` to the samples; `noise_nt_m` is the expected noise of a `C_T` residual (it
 /// weighs the data against the prior of [`Model::Mixing`]).
-pub fn fit(
+pub fn fit_invariants(
     model: &Model,
     samples: &Samples,
     curl_weight: f64,

@@ -356,7 +356,7 @@ pub fn from_invariants(
     let step = samples.g_mid.len().div_ceil(MAX_SAMPLES).max(1);
     let g: Vec<[f64; 6]> = samples.g_mid.iter().step_by(step).copied().collect();
     let t: Vec<f64> = samples.t_s.iter().step_by(step).copied().collect();
-    let fit = invariant::fit(
+    let fit = invariant::fit_invariants(
         &model,
         &invariant::Samples {
             g_mid: &g,

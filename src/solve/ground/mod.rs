@@ -41,20 +41,18 @@ use ellipsoid::FluxgateScales;
 use invariant::InvariantFit;
 use mixing::{MixingFit, OffsetChange};
 use samples::GroundSamples;
-use scales::{Chosen, Fits, Given, ScaleSource};
+use scales::{Candidates, Chosen, Fits, Given};
 pub use scales::{
-    CommonScale, Scale, baseline_scale_sigma, check_total_field, common_scale_sigma,
-    total_field_sigma_nt,
+    CommonScale, CommonScaleSource, Scale, ScaleSource, baseline_scale_sigma,
+    common_scale_from_total_field, common_scale_sigma, total_field_sigma_nt,
 };
 pub use settings::{GroundModel, Settings};
 
 /// What stage 2 did and how well.
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
-    /// Where the scale-only model's scales come from: `AHRS` (the diagonal of the mixing fitted
-    /// against the attitude), `total-field` (each reference axis's scale from the known total
-    /// field) or `invariant` (the invariant fit, common scale from the fluxgates' tolerance).
-    pub scale_source: &'static str,
+    /// Where the scale-only model's scales come from.
+    pub scale_source: ScaleSource,
     /// The total field used, nT, when there was one.
     pub total_field_nt: Option<f64>,
     pub samples_used: usize,
@@ -75,7 +73,7 @@ pub struct Report {
     pub rotation_deg: f64,
     /// The exported scales of the scale-only model.
     pub scales: Vec<Scale>,
-    /// The invariant fit's scales (the same as `scales` when `scale_source` is `invariant`).
+    /// The invariant fit's scales (the same as `scales` when `scale_source` is [`ScaleSource::Invariant`]).
     pub invariant_scales: Vec<Scale>,
     /// The offset change in the corrected components: the AHRS model's when there is one, else
     /// the invariant fit's.
@@ -179,7 +177,7 @@ pub fn measure(
         tolerance_scale.sigma,
         given.baseline_sigma,
     );
-    let source = ScaleSource {
+    let source = Candidates {
         ahrs: fits.ahrs.as_ref(),
         invariant: fits.invariant.as_ref(),
         invariant_scales: &invariant_scales,
@@ -191,8 +189,8 @@ pub fn measure(
     };
     let chosen = source
         .choose(&samples, settings, &mut fits.warnings)
-        .map_err(|e| SolveError::fit(log.source.display(), e))?;
-    // A reading beyond what the fluxgates allow is refused ([`check_total_field`]); one
+        .map_err(|e| SolveError::failed_fit(log.source.display(), e))?;
+    // A reading beyond what the fluxgates allow is refused ([`common_scale_from_total_field`]); one
     // between is said, with both numbers.
     if let (Some(f), Some(implied), Some(sd)) = (
         given.total_field_nt,
@@ -325,7 +323,7 @@ fn ground_model(
         match full_tensor_stage(s2, settings, baseline_sigma) {
             Ok(fit) => Some(fit),
             Err(why) if model == GroundModel::FullTensor => {
-                return Err(SolveError::fit(&where_, why));
+                return Err(SolveError::failed_fit(&where_, why));
             }
             Err(why) => {
                 model_warnings.push(format!("kept the scale-only ground model: {why}"));

@@ -179,7 +179,7 @@ pub(super) fn gated_samples(
         )));
     }
     let samples = collect_samples(log, stage1, corrector, temperatures)
-        .map_err(|e| SolveError::fit(&where_, e))?;
+        .map_err(|e| SolveError::failed_fit(&where_, e))?;
     let n = samples.g_mid.len();
     if n < settings.min_samples {
         return Err(SolveError::Unsolvable(format!(

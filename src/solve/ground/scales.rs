@@ -29,8 +29,7 @@ pub struct Scale {
 /// How the common scale of the gradients was fixed and how well.
 #[derive(Debug, Clone, Serialize)]
 pub struct CommonScale {
-    /// `total-field` (the operator's reading) or `fluxgate-tolerance` (mean axis scale 1).
-    pub source: &'static str,
+    pub source: CommonScaleSource,
     /// Relative one-sigma uncertainty of the common scale: the field's or the tolerance's, and
     /// the baselines'.
     pub sigma: f64,
@@ -69,7 +68,7 @@ pub(super) fn attitude_fit(
             stage1_inverse: samples.stage1_inverse,
         },
     };
-    let fit = attitude::fit(&samples.frame, scale)
+    let fit = attitude::fit_frame(&samples.frame, scale)
         .map_err(|why| FitError::from(format!("the attitude could not fix the frame ({why})")))?;
     if fit.attitude_noise_deg.is_nan() || fit.attitude_noise_deg > MAX_ATTITUDE_NOISE_DEG {
         return Err(format!(
@@ -115,7 +114,8 @@ pub(super) fn ahrs_model(
     let common = match total_field_nt {
         Some(f) => {
             let mean = attitude::mean_axis_scale(&[fit.a(0), fit.a(1)], &samples.stage1_inverse).0;
-            check_total_field(f, f_sigma, mean, settings).map_err(AhrsFailure::Refuse)?
+            common_scale_from_total_field(f, f_sigma, mean, settings)
+                .map_err(AhrsFailure::Refuse)?
         }
         None => tolerance_scale(settings),
     };
@@ -172,7 +172,7 @@ impl Fits {
                 .total_field_nt
                 .filter(|_| !use_attitude)
                 .map(|f| ellipsoid_scales(log, samples, f));
-            let fitted = invariant::fit(
+            let fitted = invariant::fit_invariants(
                 &Model::Scales,
                 &invariant::Samples {
                     g_mid: &samples.g_mid,
@@ -198,7 +198,9 @@ impl Fits {
         let ahrs = match ahrs {
             None => None,
             Some(Ok(m)) => Some(m),
-            Some(Err(AhrsFailure::Refuse(why))) => return Err(SolveError::fit(&where_, why)),
+            Some(Err(AhrsFailure::Refuse(why))) => {
+                return Err(SolveError::failed_fit(&where_, why));
+            }
             Some(Err(AhrsFailure::Unusable(why))) => {
                 warnings.push(format!(
                     "{why}: the corrected tensor is in the reference fluxgates' own frame"
@@ -213,7 +215,7 @@ impl Fits {
         };
         let invariant = match (fitted, &ahrs) {
             (Ok(f), _) => Some(f),
-            (Err(reason), None) => return Err(SolveError::fit(&where_, reason)),
+            (Err(reason), None) => return Err(SolveError::failed_fit(&where_, reason)),
             (Err(reason), Some(_)) => {
                 warnings.push(format!(
                     "the invariant cross-check of the scales could not be made ({reason}); the scales come from the attitude alone"
@@ -309,7 +311,7 @@ pub fn common_scale_sigma(
 /// `mean_axis_scale` fitted at that field (readings are scale times field, so it goes as
 /// `1 / f`), the field at which their mean axis scale is 1 is `f * mean_axis_scale`, which
 /// must agree within what the fluxgates' tolerance and the reading allow.
-pub fn check_total_field(
+pub fn common_scale_from_total_field(
     f: f64,
     f_sigma: f64,
     mean_axis_scale: f64,
@@ -325,7 +327,7 @@ pub fn check_total_field(
         ).into());
     }
     Ok(CommonScale {
-        source: "total-field",
+        source: CommonScaleSource::TotalField,
         sigma: f_sigma / f,
         implied_total_field_nt: Some(implied),
         implied_total_field_sigma_nt: Some(sd),
@@ -344,7 +346,7 @@ pub(super) const AXIS_ANGLE_FLOOR: f64 = 1e-4;
 /// The common scale from the fluxgates' tolerance: the mean of twelve axis scales is 1.
 pub(super) fn tolerance_scale(settings: &Settings) -> CommonScale {
     CommonScale {
-        source: "fluxgate-tolerance",
+        source: CommonScaleSource::FluxgateTolerance,
         sigma: settings.fluxgate_scale_sd / 12f64.sqrt(),
         implied_total_field_nt: None,
         implied_total_field_sigma_nt: None,
@@ -364,9 +366,45 @@ pub(super) fn ellipsoid_scales(
         .collect()
 }
 
+/// Where the scale-only model's scales come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum ScaleSource {
+    /// The diagonal of the mixing fitted against the attitude.
+    #[serde(rename = "AHRS")]
+    Ahrs,
+    /// Each reference axis's scale from its ellipsoid at the operator's total field.
+    #[serde(rename = "total-field")]
+    TotalField,
+    /// The invariant fit, its common scale from the fluxgates' tolerance.
+    #[serde(rename = "invariant")]
+    Invariant,
+}
+
+impl ScaleSource {
+    /// The name written in the file.
+    pub fn name(self) -> &'static str {
+        match self {
+            ScaleSource::Ahrs => "AHRS",
+            ScaleSource::TotalField => "total-field",
+            ScaleSource::Invariant => "invariant",
+        }
+    }
+}
+
+/// What fixes the common scale of the gradients.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum CommonScaleSource {
+    /// The operator's total-field reading.
+    #[serde(rename = "total-field")]
+    TotalField,
+    /// The fluxgates' tolerance: their mean axis scale is 1.
+    #[serde(rename = "fluxgate-tolerance")]
+    FluxgateTolerance,
+}
+
 /// The scale-only model's exported scales and where they come from.
 pub(super) struct Chosen {
-    pub(super) source: &'static str,
+    pub(super) source: ScaleSource,
     pub(super) p: [f64; 6],
     pub(super) scales: Vec<Scale>,
     pub(super) offset_change: Vec<OffsetChange>,
@@ -376,7 +414,7 @@ pub(super) struct Chosen {
 
 /// What the scale-only model can take its scales from, best first: the AHRS model's diagonal,
 /// the total-field ellipsoids, the invariant fit with the fluxgates' tolerance.
-pub(super) struct ScaleSource<'a> {
+pub(super) struct Candidates<'a> {
     pub(super) ahrs: Option<&'a (MixingFit, CommonScale)>,
     pub(super) invariant: Option<&'a InvariantFit>,
     pub(super) invariant_scales: &'a [Scale],
@@ -387,129 +425,172 @@ pub(super) struct ScaleSource<'a> {
     pub(super) tolerance_scale: CommonScale,
 }
 
-impl ScaleSource<'_> {
+/// The component whose AHRS scale `p` (sd `sd`) departs from the invariant fit's beyond one
+/// common factor by more than four sigma, with the departure (relative): the invariant fit
+/// as the AHRS model's cross-check.
+fn ahrs_against_invariant(
+    p: &[f64; 6],
+    sd: &[f64; 6],
+    invariant: &[Scale],
+) -> Option<(Component, f64)> {
+    if invariant.is_empty() {
+        return None;
+    }
+    let ratios: Vec<f64> = p.iter().zip(invariant).map(|(a, b)| a / b.p).collect();
+    let (mean, _) = mean_and_std(&ratios);
+    ratios.iter().enumerate().find_map(|(i, r)| {
+        let s = &invariant[i];
+        let departure = r / mean - 1.0;
+        (departure.abs() > 4.0 * (s.sigma / s.p).hypot(sd[i] / p[i]))
+            .then_some((Component::ALL[i], departure))
+    })
+}
+
+/// The spread of the total-field scales `p` over the invariant fit's relative ones
+/// (`relative`, their worst relative sigma `worst_relative`) beyond one common factor, with
+/// that factor, when it is more than 0.3 % and three sigma.
+fn total_field_against_invariant(
+    p: &[f64; 6],
+    relative: &[f64; 6],
+    worst_relative: f64,
+) -> Option<(f64, f64)> {
+    let ratios: Vec<f64> = p.iter().zip(relative).map(|(a, b)| a / b).collect();
+    let (mean, spread) = mean_and_std(&ratios);
+    (spread > 0.003_f64.max(3.0 * worst_relative)).then_some((spread, mean))
+}
+
+impl Candidates<'_> {
+    /// The best source the fits allow, with what the others say against it as warnings.
     pub(super) fn choose(
         self,
         samples: &GroundSamples,
         settings: &Settings,
         warnings: &mut Vec<String>,
     ) -> Result<Chosen, FitError> {
-        let invariant_offsets = self.invariant.map(|f| {
-            let p: [f64; 6] = std::array::from_fn(|i| self.invariant_scales[i].p);
-            offset_changes(f, &p)
-        });
         if let Some((m, common_scale)) = self.ahrs {
-            let p = m.mixing.diagonal();
-            let sd = m.sigma.diagonal();
-            let common_scale = common_scale.clone();
-            // The invariant fit as the cross-check: the same scales up to one common factor.
-            if !self.invariant_scales.is_empty() {
-                let ratios: Vec<f64> = p
-                    .iter()
-                    .zip(self.invariant_scales)
-                    .map(|(a, b)| a / b.p)
-                    .collect();
-                let (mean, _) = mean_and_std(&ratios);
-                if let Some((i, _)) = ratios.iter().enumerate().find(|(i, r)| {
-                    let s = &self.invariant_scales[*i];
-                    ((*r / mean) - 1.0).abs() > 4.0 * (s.sigma / s.p).hypot(sd[*i] / p[*i])
-                }) {
-                    warnings.push(format!(
-                        "the invariant fit disagrees with the attitude's scale of {} by {:.2} % beyond a common factor (more than four sigma): check that the rotation stayed about one point",
-                        Component::ALL[i].name(),
-                        100.0 * (ratios[i] / mean - 1.0)
-                    ));
-                }
-            }
-            return Ok(Chosen {
-                source: "AHRS",
-                p,
-                scales: Component::ALL
-                    .iter()
-                    .map(|c| Scale {
-                        component: *c,
-                        p: p[c.index()],
-                        sigma: sd[c.index()],
-                    })
-                    .collect(),
-                offset_change: m.offset_change.clone(),
-                common_scale,
-                reference_fluxgates: Vec::new(),
-            });
+            return Ok(self.ahrs_diagonal(m, common_scale, warnings));
         }
         let fit = self
             .invariant
             .expect("without the AHRS model the invariant fit succeeded");
-        let relative: [f64; 6] = std::array::from_fn(|i| fit.q[i]);
-        let invariant_p: [f64; 6] = std::array::from_fn(|i| self.invariant_scales[i].p);
-        let invariant_offsets = invariant_offsets.expect("the invariant fit succeeded");
         match (self.total_field_nt, self.ellipsoids) {
             (Some(f), Some(Ok(refs))) => {
-                let p = total_field_scales(&refs);
-                let common = check_total_field(
+                let mean_axis_scale =
+                    mean_axis_scale_of_scales(&total_field_scales(&refs), &samples.stage1_inverse);
+                let common =
+                    common_scale_from_total_field(f, self.f_sigma, mean_axis_scale, settings)?;
+                Ok(total_field_axes(
+                    fit,
+                    refs,
+                    common,
                     f,
-                    self.f_sigma,
-                    mean_axis_scale_of_scales(&p, &samples.stage1_inverse),
-                    settings,
-                )?;
-                let ratios: Vec<f64> = p.iter().zip(&relative).map(|(a, b)| a / b).collect();
-                let (mean, spread) = mean_and_std(&ratios);
-                let worst_rel = (0..6).map(|i| fit.sigma(i) / fit.q[i]).fold(0.0, f64::max);
-                if spread > 0.003_f64.max(3.0 * worst_rel) {
-                    warnings.push(format!(
-                        "the total-field scales and the invariant fit disagree by {:.2} % (beyond a common factor {mean:.4}): check that the rotation stayed about one point",
-                        100.0 * spread
-                    ));
-                }
-                let scales = Component::ALL
-                    .iter()
-                    .map(|c| {
-                        let r = &refs[c.pair().0];
-                        let i = c.index();
-                        // The field is not uniform over the 5 cm sphere the fluxgate sweeps,
-                        // which bends the ellipsoid (in simulation the error stays within
-                        // three times the residual over the field).
-                        let rel = common
-                            .sigma
-                            .hypot(3.0 * r.residual_rms_nt / f)
-                            .hypot(AXIS_ANGLE_FLOOR)
-                            .hypot(self.baseline_sigma);
-                        Scale {
-                            component: *c,
-                            p: p[i],
-                            sigma: p[i] * rel,
-                        }
-                    })
-                    .collect();
-                Ok(Chosen {
-                    source: "total-field",
-                    p,
-                    scales,
-                    offset_change: offset_changes(fit, &p),
-                    common_scale: common,
-                    reference_fluxgates: refs,
-                })
+                    self.baseline_sigma,
+                    warnings,
+                ))
             }
             (f, ellipsoids) => {
-                match (f, ellipsoids) {
-                    (Some(f), Some(Err(reason))) => warnings.push(format!(
+                warnings.push(match (f, ellipsoids) {
+                    (Some(f), Some(Err(reason))) => format!(
                         "the total field {f} nT is known but {reason}: the common scale comes from the fluxgates' tolerance"
-                    )),
-                    _ => warnings.push(format!(
+                    ),
+                    _ => format!(
                         "absolute scale not fixed by a total-field reading: taken from the fluxgates' tolerance (their twelve axis scales average 1 within {:.2} %, which is in every sigma); give the total field at the rotation point to fix it",
                         100.0 * self.tolerance_scale.sigma
-                    )),
-                }
+                    ),
+                });
+                let p: [f64; 6] = std::array::from_fn(|i| self.invariant_scales[i].p);
                 Ok(Chosen {
-                    source: "invariant",
-                    p: invariant_p,
+                    source: ScaleSource::Invariant,
+                    p,
                     scales: self.invariant_scales.to_vec(),
-                    offset_change: invariant_offsets,
+                    offset_change: offset_changes(fit, &p),
                     common_scale: self.tolerance_scale,
                     reference_fluxgates: Vec::new(),
                 })
             }
         }
+    }
+
+    /// The AHRS model's diagonal, cross-checked against the invariant fit.
+    fn ahrs_diagonal(
+        &self,
+        m: &MixingFit,
+        common_scale: &CommonScale,
+        warnings: &mut Vec<String>,
+    ) -> Chosen {
+        let p = m.mixing.diagonal();
+        let sd = m.sigma.diagonal();
+        if let Some((c, departure)) = ahrs_against_invariant(&p, &sd, self.invariant_scales) {
+            warnings.push(format!(
+                "the invariant fit disagrees with the attitude's scale of {} by {:.2} % beyond a common factor (more than four sigma): check that the rotation stayed about one point",
+                c.name(),
+                100.0 * departure
+            ));
+        }
+        Chosen {
+            source: ScaleSource::Ahrs,
+            p,
+            scales: Component::ALL
+                .iter()
+                .map(|c| Scale {
+                    component: *c,
+                    p: p[c.index()],
+                    sigma: sd[c.index()],
+                })
+                .collect(),
+            offset_change: m.offset_change.clone(),
+            common_scale: common_scale.clone(),
+            reference_fluxgates: Vec::new(),
+        }
+    }
+}
+
+/// The reference axes' scales from their ellipsoids at the total field `f` (`common`, already
+/// checked against the fluxgates), cross-checked against the invariant fit.
+fn total_field_axes(
+    fit: &InvariantFit,
+    refs: Vec<FluxgateScales>,
+    common: CommonScale,
+    f: f64,
+    baseline_sigma: f64,
+    warnings: &mut Vec<String>,
+) -> Chosen {
+    let p = total_field_scales(&refs);
+    let relative: [f64; 6] = std::array::from_fn(|i| fit.q[i]);
+    let worst_relative = (0..6).map(|i| fit.sigma(i) / fit.q[i]).fold(0.0, f64::max);
+    if let Some((spread, mean)) = total_field_against_invariant(&p, &relative, worst_relative) {
+        warnings.push(format!(
+            "the total-field scales and the invariant fit disagree by {:.2} % (beyond a common factor {mean:.4}): check that the rotation stayed about one point",
+            100.0 * spread
+        ));
+    }
+    let scales = Component::ALL
+        .iter()
+        .map(|c| {
+            let r = &refs[c.pair().0];
+            let i = c.index();
+            // The field is not uniform over the 5 cm sphere the fluxgate sweeps, which bends
+            // the ellipsoid (in simulation the error stays within three times the residual
+            // over the field).
+            let rel = common
+                .sigma
+                .hypot(3.0 * r.residual_rms_nt / f)
+                .hypot(AXIS_ANGLE_FLOOR)
+                .hypot(baseline_sigma);
+            Scale {
+                component: *c,
+                p: p[i],
+                sigma: p[i] * rel,
+            }
+        })
+        .collect();
+    Chosen {
+        source: ScaleSource::TotalField,
+        p,
+        scales,
+        offset_change: offset_changes(fit, &p),
+        common_scale: common,
+        reference_fluxgates: refs,
     }
 }
 
@@ -528,4 +609,70 @@ pub(super) fn offset_changes(fit: &InvariantFit, p: &[f64; 6]) -> Vec<OffsetChan
             }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scales(p: [f64; 6], relative_sigma: f64) -> Vec<Scale> {
+        Component::ALL
+            .iter()
+            .map(|c| Scale {
+                component: *c,
+                p: p[c.index()],
+                sigma: relative_sigma * p[c.index()],
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_ahrs_scales_agree_with_the_invariant_fit_up_to_one_common_factor() {
+        let invariant = scales([1.01, 0.99, 1.0, 1.02, 0.98, 1.0], 1e-3);
+        // The same scales, 0.5 % larger all together: no disagreement.
+        let p = invariant.iter().map(|s| 1.005 * s.p).collect::<Vec<_>>();
+        let p: [f64; 6] = p.try_into().unwrap();
+        assert_eq!(ahrs_against_invariant(&p, &[1e-3; 6], &invariant), None);
+        // gzx 1 % off beyond the common factor, at sigmas of 0.1 %: named, with its departure.
+        let mut off = p;
+        off[Component::Gzx.index()] *= 1.01;
+        let (c, departure) = ahrs_against_invariant(&off, &[1e-3; 6], &invariant).unwrap();
+        assert_eq!(c, Component::Gzx);
+        assert!((departure - 0.01 * 5.0 / 6.0).abs() < 1e-3, "{departure}");
+        // ... at sigmas of 1 % it is within four of them: not named.
+        let loose = scales([1.01, 0.99, 1.0, 1.02, 0.98, 1.0], 1e-2);
+        assert_eq!(ahrs_against_invariant(&off, &[1e-2; 6], &loose), None);
+        // Without an invariant fit there is nothing to check against.
+        assert_eq!(ahrs_against_invariant(&off, &[1e-3; 6], &[]), None);
+    }
+
+    #[test]
+    fn the_total_field_scales_are_checked_beyond_their_common_factor() {
+        let relative = [1.0, 0.99, 1.01, 1.0, 1.02, 0.98];
+        let p = relative.map(|q| 0.97 * q);
+        assert_eq!(total_field_against_invariant(&p, &relative, 1e-4), None);
+        let mut off = p;
+        off[0] *= 1.01;
+        let (spread, mean) = total_field_against_invariant(&off, &relative, 1e-4).unwrap();
+        assert!(spread > 0.003 && (mean - 0.97 * (1.0 + 0.01 / 6.0)).abs() < 1e-6);
+        // A loose invariant fit (2 % sigmas) tolerates what it cannot see.
+        assert_eq!(total_field_against_invariant(&off, &relative, 2e-2), None);
+    }
+
+    #[test]
+    fn a_total_field_the_fluxgates_contradict_is_refused_and_one_they_allow_fixes_the_scale() {
+        let settings = Settings::default();
+        let common = common_scale_from_total_field(50_000.0, 50.0, 1.0005, &settings).unwrap();
+        assert_eq!(common.source, CommonScaleSource::TotalField);
+        assert!((common.sigma - 1e-3).abs() < 1e-12);
+        assert!((common.implied_total_field_nt.unwrap() - 50_025.0).abs() < 1e-6);
+        // A digit swapped: 5,000 nT off where the fluxgates allow a few hundred.
+        let refused = common_scale_from_total_field(45_000.0, 50.0, 1.1111, &settings);
+        assert!(
+            refused
+                .unwrap_err()
+                .to_string()
+                .contains("disagrees with the fluxgates")
+        );
+    }
 }

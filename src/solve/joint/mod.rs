@@ -431,7 +431,7 @@ fn normal(
 }
 
 /// Fits `model` to the folds `folds` of one baseline's sums.
-fn fit(
+fn fit_baseline(
     grams: &Grams,
     layout: &Layout,
     pair: &Pair,
@@ -472,7 +472,7 @@ fn heldout(
         if grams.counts[0][train] == 0 || grams.counts[0][test] == 0 {
             return None;
         }
-        let f = fit(grams, layout, pair, model, weights, &[train], settings)?;
+        let f = fit_baseline(grams, layout, pair, model, weights, &[train], settings)?;
         for (log, o) in out.iter_mut().enumerate() {
             if grams.counts[log][test] > 0 {
                 *o += Quadratic::of(&grams.s[log][test], layout, model, u).at(&f.x);
@@ -784,7 +784,8 @@ pub fn solve(
             let grams = Grams::accumulate(&layout, pair, &sg, &logs);
             let model = base_model(b, gr.is_some());
             let comps = components_of(pair.baseline);
-            let Some(f) = fit(&grams, &layout, pair, &model, &weights, &[0, 1], settings) else {
+            let Some(f) = fit_baseline(&grams, &layout, pair, &model, &weights, &[0, 1], settings)
+            else {
                 return Ok(f64::INFINITY);
             };
             for (log, w) in weights.iter().enumerate() {
@@ -983,7 +984,7 @@ pub fn solve(
                     }
                 }
             }
-            let f = fit(&grams[b], &setup.layout, pair, &model, &weights, &[0, 1], settings)
+            let f = fit_baseline(&grams[b], &setup.layout, pair, &model, &weights, &[0, 1], settings)
                 .ok_or_else(|| {
                     SolveError::Unsolvable(format!(
                         "the static coefficients of the {} baseline are not determined by {} and {} together (a singular fit)",
@@ -1051,7 +1052,7 @@ pub fn solve(
                     let pair = &setup.pairs[b];
                     let g = Grams::accumulate(&setup.layout, pair, &sg, &logs);
                     let f = &fits[b];
-                    fit(
+                    fit_baseline(
                         &g,
                         &setup.layout,
                         pair,

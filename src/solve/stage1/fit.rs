@@ -57,7 +57,7 @@ impl Gram {
 /// columns plus the intercept, and the columns `extra` (held by a small ridge); returns beta
 /// with the intercept after the features and `extra` last (`None` when the normal matrix is
 /// not positive definite).
-pub(super) fn fit(
+pub(super) fn least_squares(
     g: &DMatrix<f64>,
     max_features: usize,
     p: usize,
@@ -375,7 +375,7 @@ impl Sums {
                     if g.counts[train] == 0 || g.counts[test] == 0 {
                         return f64::INFINITY;
                     }
-                    match fit(&g.folds[train], nf, p, y, extra) {
+                    match least_squares(&g.folds[train], nf, p, y, extra) {
                         Some(beta) => s += rss(&g.folds[test], nf, &beta, y, extra),
                         None => return f64::INFINITY,
                     }
@@ -413,7 +413,7 @@ impl Sums {
         }
         let total = self.grams[b].total();
         let p = features(order);
-        let beta = fit(&total, nf, p, y, &extra).ok_or_else(|| {
+        let beta = least_squares(&total, nf, p, y, &extra).ok_or_else(|| {
             SolveError::Unsolvable(format!(
                 "{}: the least-squares problem is singular (the flight lacks excitation)",
                 c.name()
