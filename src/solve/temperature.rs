@@ -104,55 +104,101 @@ pub const TYPICAL_START: f64 = 0.5;
 /// where the sensor has no reading), starting `start` of a steady ramp's lag behind; `None`
 /// when the log has no temperature.
 pub fn estimate(log: &Log, lag_s: [f64; HEADS], start: f64) -> Option<Vec<[f64; HEADS]>> {
-    let t = log.temperature.as_ref()?;
-    let sensor = &crate::log::HeadTemperatures::new(smoothed(&t.records), &log.t_s).at_sample;
-    let mut out = vec![[f64::NAN; HEADS]; sensor.len()];
-    for head in 0..HEADS {
-        let lag_s = lag_s[head];
-        let Some(first) = (0..sensor.len()).find(|&i| sensor[i][head].is_finite()) else {
-            continue;
-        };
-        // The sensor's rate over its first readings: a least-squares line.
-        let t0 = log.t_s[first];
-        let (mut n, mut st, mut sv, mut stt, mut stv) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        for (t, s) in log.t_s[first..].iter().zip(&sensor[first..]) {
-            let dt = t - t0;
-            if dt > START_RATE_S {
-                break;
+    Some(Sensors::of(log)?.cores(&log.t_s, lag_s, start))
+}
+
+/// What the cores are estimated from, whatever their lags: each head's smoothed sensor
+/// reading at every sample, and where and how fast it begins (a search over lags computes
+/// this once).
+pub struct Sensors {
+    at_sample: Vec<[f64; HEADS]>,
+    /// Per head: its first sample with a reading, the sensor's value there on the line fitted
+    /// to its first readings, and that line's rate, degrees per second.
+    starts: [Option<(usize, f64, f64)>; HEADS],
+}
+
+impl Sensors {
+    /// `None` when the log has no temperature.
+    pub fn of(log: &Log) -> Option<Sensors> {
+        let t = log.temperature.as_ref()?;
+        let sensor = crate::log::HeadTemperatures::new(smoothed(&t.records), &log.t_s).at_sample;
+        let starts = std::array::from_fn(|head| {
+            let first = (0..sensor.len()).find(|&i| sensor[i][head].is_finite())?;
+            // The sensor's rate over its first readings: a least-squares line.
+            let t0 = log.t_s[first];
+            let (mut n, mut st, mut sv, mut stt, mut stv) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            for (t, s) in log.t_s[first..].iter().zip(&sensor[first..]) {
+                let dt = t - t0;
+                if dt > START_RATE_S {
+                    break;
+                }
+                let v = s[head];
+                if v.is_finite() {
+                    n += 1.0;
+                    st += dt;
+                    sv += v;
+                    stt += dt * dt;
+                    stv += dt * v;
+                }
             }
-            let v = s[head];
-            if v.is_finite() {
-                n += 1.0;
-                st += dt;
-                sv += v;
-                stt += dt * dt;
-                stv += dt * v;
-            }
-        }
-        let var = stt - st * st / n;
-        let (rate, at_start) = if n >= 3.0 && var > 0.0 {
-            let rate = (stv - st * sv / n) / var;
-            (rate, sv / n - rate * st / n)
-        } else {
-            (0.0, sensor[first][head])
-        };
-        let mut core = at_start - start * lag_s * rate;
-        let mut last_t = t0;
-        for i in first..sensor.len() {
-            let v = sensor[i][head];
-            let ti = log.t_s[i];
-            if v.is_finite() {
-                core = if lag_s > 0.0 {
-                    v + (core - v) * (-(ti - last_t).max(0.0) / lag_s).exp()
-                } else {
-                    v
-                };
-                out[i][head] = core;
-            }
-            last_t = ti;
-        }
+            let var = stt - st * st / n;
+            let (rate, at_start) = if n >= 3.0 && var > 0.0 {
+                let rate = (stv - st * sv / n) / var;
+                (rate, sv / n - rate * st / n)
+            } else {
+                (0.0, sensor[first][head])
+            };
+            Some((first, at_start, rate))
+        });
+        Some(Sensors {
+            at_sample: sensor,
+            starts,
+        })
     }
-    Some(out)
+
+    /// The cores at every sample (`t_s`: the log's sample times) for lags `lag_s`, starting
+    /// `start` of a steady ramp's lag behind. A core is finite exactly where its sensor has a
+    /// reading, whatever the lag.
+    pub fn cores(&self, t_s: &[f64], lag_s: [f64; HEADS], start: f64) -> Vec<[f64; HEADS]> {
+        let sensor = &self.at_sample;
+        let mut out = vec![[f64::NAN; HEADS]; sensor.len()];
+        for head in 0..HEADS {
+            let lag_s = lag_s[head];
+            let Some((first, at_start, rate)) = self.starts[head] else {
+                continue;
+            };
+            let mut core = at_start - start * lag_s * rate;
+            let mut last_t = t_s[first];
+            // The samples are mostly evenly spaced (their steps differ in the last bits): the
+            // decay over the last few distinct steps, kept.
+            let mut decays = [(f64::NAN, f64::NAN); 4];
+            let mut next = 0;
+            for i in first..sensor.len() {
+                let v = sensor[i][head];
+                let ti = t_s[i];
+                if v.is_finite() {
+                    core = if lag_s > 0.0 {
+                        let dt = (ti - last_t).max(0.0);
+                        let decay = match decays.iter().find(|d| d.0.to_bits() == dt.to_bits()) {
+                            Some(d) => d.1,
+                            None => {
+                                let d = (-dt / lag_s).exp();
+                                decays[next] = (dt, d);
+                                next = (next + 1) % decays.len();
+                                d
+                            }
+                        };
+                        v + (core - v) * decay
+                    } else {
+                        v
+                    };
+                    out[i][head] = core;
+                }
+                last_t = ti;
+            }
+        }
+        out
+    }
 }
 
 #[cfg(test)]

@@ -35,7 +35,7 @@ use crate::progress::{Cancel, Progress};
 use crate::solve::error::SolveError;
 use crate::solve::stage1;
 use crate::solve::statistics::{covariance_of_scores, sd};
-use crate::solve::temperature::estimate as core_temperatures;
+use crate::solve::temperature::Sensors;
 use model::{Model, Normal, Prior, Quadratic};
 use rows::{Grams, Layout, LogRows, Pair, Scores, Which};
 
@@ -765,24 +765,73 @@ pub fn solve(
         rows: stage1_rows[b],
     };
     // How the cores are estimated is chosen by the weighted residual of both logs, on a share
-    // of the samples.
+    // of the samples. The sensors' courses and the search's rows are made once (which samples
+    // take part does not depend on the cores), and each log's cores and sums are kept for the
+    // next trial, which mostly changes the other log's start only.
+    let sensors = temperature.then(|| [Sensors::of(flight), Sensors::of(ground)]);
+    let cores_of = |ground_log: bool, lags: [f64; 4], start: f64| -> Option<Vec<[f64; 4]>> {
+        let log = if ground_log { ground } else { flight };
+        sensors.as_ref()?[usize::from(ground_log)]
+            .as_ref()
+            .map(|s| s.cores(&log.t_s, lags, start))
+    };
+    let typical_cores = [
+        cores_of(
+            false,
+            [crate::solve::temperature::TYPICAL_LAG_S; 4],
+            crate::solve::temperature::TYPICAL_START,
+        ),
+        cores_of(
+            true,
+            [crate::solve::temperature::TYPICAL_LAG_S; 4],
+            crate::solve::temperature::TYPICAL_START,
+        ),
+    ];
+    let (search_flight, search_ground) = {
+        let (fr, gr) = source.build(typical_cores[0].as_deref(), typical_cores[1].as_deref());
+        (
+            fr.thinned(SEARCH_STRIDE),
+            gr.map(|g| g.thinned(SEARCH_STRIDE)),
+        )
+    };
+    // Per log and baseline: the trial's key (lags and start) and its sums.
+    type Kept = std::cell::RefCell<Option<([f64; 5], std::rc::Rc<Grams>)>>;
+    let kept: [[Kept; 2]; 2] = Default::default();
+    let sums_of = |ground_log: bool, b: usize, c: &Cores| -> std::rc::Rc<Grams> {
+        let start = if ground_log {
+            c.ground_start
+        } else {
+            c.flight_start
+        };
+        let key = [c.lags[0], c.lags[1], c.lags[2], c.lags[3], start];
+        let cell = &kept[usize::from(ground_log)][b];
+        if let Some((k, g)) = &*cell.borrow()
+            && k.iter().zip(&key).all(|(a, b)| a.to_bits() == b.to_bits())
+        {
+            return g.clone();
+        }
+        let cores = cores_of(ground_log, c.lags, start);
+        let rows = if ground_log {
+            search_ground
+                .as_ref()
+                .map(|g| g.with_cores(cores.as_deref()))
+        } else {
+            Some(search_flight.with_cores(cores.as_deref()))
+        };
+        let logs: Vec<&LogRows> = rows.iter().collect();
+        let g = std::rc::Rc::new(Grams::accumulate(&layout, &pairs[b], &sg, &logs));
+        *cell.borrow_mut() = Some((key, g.clone()));
+        g
+    };
     let score = |c: &Cores, baselines: &[usize]| -> Result<f64, SolveError> {
         if cancel.is_cancelled() {
             return Err(SolveError::Cancelled);
         }
-        let cf = core_temperatures(flight, c.lags, c.flight_start);
-        let cg = core_temperatures(ground, c.lags, c.ground_start);
-        let (fr, gr) = source.build(cf.as_deref(), cg.as_deref());
-        let (fr, gr) = (
-            fr.thinned(SEARCH_STRIDE),
-            gr.map(|g| g.thinned(SEARCH_STRIDE)),
-        );
-        let logs: Vec<&LogRows> = std::iter::once(&fr).chain(gr.as_ref()).collect();
         let mut total = 0.0;
         for &b in baselines {
             let pair = &pairs[b];
-            let grams = Grams::accumulate(&layout, pair, &sg, &logs);
-            let model = base_model(b, gr.is_some());
+            let grams = Grams::of_each(&sums_of(false, b, c), &sums_of(true, b, c));
+            let model = base_model(b, search_ground.is_some());
             let comps = components_of(pair.baseline);
             let Some(f) = fit_baseline(&grams, &layout, pair, &model, &weights, &[0, 1], settings)
             else {
@@ -845,13 +894,14 @@ pub fn solve(
         }
         cores = starts(&cores)?.0;
     }
+    // The search's rows and sums are done with.
+    drop(kept);
+    drop(search_flight);
+    drop(search_ground);
+    drop(typical_cores);
     progress.step("the static coefficients from both logs", 4, 1);
-    let core_flight = temperature
-        .then(|| core_temperatures(flight, cores.lags, cores.flight_start))
-        .flatten();
-    let core_ground = temperature
-        .then(|| core_temperatures(ground, cores.lags, cores.ground_start))
-        .flatten();
+    let core_flight = cores_of(false, cores.lags, cores.flight_start);
+    let core_ground = cores_of(true, cores.lags, cores.ground_start);
     let (flight_rows, ground_rows) = source.build(core_flight.as_deref(), core_ground.as_deref());
     let setup = Setup {
         layout,
@@ -1043,8 +1093,8 @@ pub fn solve(
         let sd = settings.core_lag_sd_s;
         let refit = |lag: f64| -> Option<Vec<DVector<f64>>> {
             let lags = [lag; 4];
-            let cf = core_temperatures(flight, lags, cores.flight_start);
-            let cg = core_temperatures(ground, lags, cores.ground_start);
+            let cf = cores_of(false, lags, cores.flight_start);
+            let cg = cores_of(true, lags, cores.ground_start);
             let (fr, gr) = source.build(cf.as_deref(), cg.as_deref());
             let logs: Vec<&LogRows> = std::iter::once(&fr).chain(gr.as_ref()).collect();
             (0..2)

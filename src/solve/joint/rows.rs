@@ -169,6 +169,22 @@ impl<'a> LogRows<'a> {
         }
     }
 
+    /// The same rows with other core temperatures: which samples take part does not depend on
+    /// the lags or the starts, since a core is finite exactly where its sensor reads.
+    pub fn with_cores<'b>(&self, core_c: Option<&'b [[f64; 4]]>) -> LogRows<'b>
+    where
+        'a: 'b,
+    {
+        LogRows {
+            which: self.which,
+            log: self.log,
+            used: self.used.clone(),
+            core_c,
+            attitude: self.attitude.clone(),
+            blocks: self.blocks,
+        }
+    }
+
     /// Every `stride`-th used sample (for a quick search).
     pub fn thinned(&self, stride: usize) -> LogRows<'a> {
         let keep: Vec<usize> = (0..self.used.len()).step_by(stride.max(1)).collect();
@@ -320,6 +336,17 @@ impl Grams {
             })
         });
         Grams { s, counts }
+    }
+}
+
+impl Grams {
+    /// The flight's sums from `flight` and the ground's from `ground` (each accumulated over
+    /// its own log alone: the two never mix, so this is what both together give).
+    pub fn of_each(flight: &Grams, ground: &Grams) -> Grams {
+        Grams {
+            s: [flight.s[0].clone(), ground.s[1].clone()],
+            counts: [flight.counts[0], ground.counts[1]],
+        }
     }
 }
 
