@@ -208,8 +208,6 @@ fn stage1_section(out: &mut String, q: &Value, inputs: &Value, figures: &Figures
         out,
         r#"<section id="stage1"><h2>Stage 1: the high-altitude flight</h2>
 <p>{} samples used: {}{}.</p>
-<h3>Table I: residual before and after stage 1</h3>
-<div class="wrap"><table id="table-1"><thead><tr><th>Component</th><th>RMS before (nT/m)</th><th>RMS after (nT/m)</th><th>Improvement ratio</th><th>Noise floor (nT/m)</th><th>Derivative order</th><th>Condition number</th></tr></thead><tbody>
 "#,
         num(at(s1, "/samples_used"), 0),
         esc(text(at(s1, "/selection"), "?")),
@@ -217,6 +215,19 @@ fn stage1_section(out: &mut String, q: &Value, inputs: &Value, figures: &Figures
             Some(x) if x > 0.0 => format!(", {x:.1} s left out as outliers"),
             _ => String::new(),
         }
+    );
+    table_1(out, s1, components);
+    heldout_table(out, components, at(inputs, "/settings/stage1/order_gain"));
+    fig_3(out, components, figures);
+    out.push_str("</section>\n");
+}
+
+/// The paper's Table I: each component's residual before and after stage 1, and C_T's.
+fn table_1(out: &mut String, s1: &Value, components: &[Value]) {
+    out.push_str(
+        r#"<h3>Table I: residual before and after stage 1</h3>
+<div class="wrap"><table id="table-1"><thead><tr><th>Component</th><th>RMS before (nT/m)</th><th>RMS after (nT/m)</th><th>Improvement ratio</th><th>Noise floor (nT/m)</th><th>Derivative order</th><th>Condition number</th></tr></thead><tbody>
+"#,
     );
     component_rows(
         out,
@@ -235,11 +246,19 @@ fn stage1_section(out: &mut String, q: &Value, inputs: &Value, figures: &Figures
         r#"<tr><td>C_T</td><td class="num">{}</td><td class="num">{}</td><td class="num">{}</td><td></td><td></td><td></td></tr>
 </tbody></table></div>
 <p class="note">The noise floor is each component's own sample-to-sample noise: an after-residual at the floor leaves nothing the model could remove. C_T (the rotation invariant: the tensor's Frobenius norm) combines all six.</p>
-<h3>Held-out residual per derivative order</h3>
-<div class="wrap"><table id="heldout"><thead><tr><th>Component</th>"#,
+"#,
         num(at(s1, "/ct/rms_before_nt_m"), 3),
         num(at(s1, "/ct/rms_after_nt_m"), 3),
         num(at(s1, "/ct/improvement_ratio"), 1),
+    );
+}
+
+/// Each component's held-out residual at each derivative order, the chosen order in bold;
+/// `order_gain` is the share a higher order must gain.
+fn heldout_table(out: &mut String, components: &[Value], order_gain: &Value) {
+    out.push_str(
+        r#"<h3>Held-out residual per derivative order</h3>
+<div class="wrap"><table id="heldout"><thead><tr><th>Component</th>"#,
     );
     let orders = components
         .iter()
@@ -270,10 +289,18 @@ fn stage1_section(out: &mut String, q: &Value, inputs: &Value, figures: &Figures
         out,
         r#"</tbody></table></div>
 <p class="note">Fitted on interleaved blocks of the flight and measured on the others; a higher derivative order is used (bold) only where it lowers this residual by more than {} %.</p>
-<h3>Before and after calibration over the flight (as the paper's Fig. 3)</h3>
+"#,
+        num_times(order_gain, 100.0, 0)
+    );
+}
+
+/// The paper's Fig. 3: each component before and after calibration over the flight, each on
+/// its own scale, the after-plot with the component's noise floor marked.
+fn fig_3(out: &mut String, components: &[Value], figures: &Figures) {
+    out.push_str(
+        r#"<h3>Before and after calibration over the flight (as the paper's Fig. 3)</h3>
 <p class="note">Each component before calibration (the raw fluxgate difference over the baseline, thousands of nT/m) and after (about the noise floor), on two vertical scales so both can be seen.</p>
 "#,
-        num_times(at(inputs, "/settings/stage1/order_gain"), 100.0, 0)
     );
     for (k, c) in Component::ALL.iter().enumerate() {
         let Some(f) = figures.fig3.get(k) else {
@@ -327,7 +354,6 @@ fn stage1_section(out: &mut String, q: &Value, inputs: &Value, figures: &Figures
             "<figure>{before}{after}<figcaption>{name} before calibration (top) and after (bottom), each on its own scale; dashed: plus and minus the noise floor.</figcaption></figure>"
         );
     }
-    out.push_str("</section>\n");
 }
 
 fn flight_section(out: &mut String, q: &Value, figures: &Figures) {
@@ -769,6 +795,43 @@ fn inputs_section(out: &mut String, inputs: &Value) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_heldout_table_bolds_the_chosen_order_and_says_the_gain_asked() {
+        let components = [
+            serde_json::json!({"component": "gxx", "order": 1, "heldout_rms_nt_m": [2.0, 0.71, 0.7]}),
+            serde_json::json!({"component": "gzz", "order": 0, "heldout_rms_nt_m": [0.7]}),
+        ];
+        let mut out = String::new();
+        heldout_table(&mut out, &components, &serde_json::json!(0.02));
+        // As many order columns as the longest row, each row as long as its own.
+        assert_eq!(out.matches("<th>order ").count(), 3);
+        assert!(out.contains(
+            r#"<tr><td>gxx</td><td class="num">2.000</td><td class="num"><strong>0.710</strong></td><td class="num">0.700</td></tr>"#
+        ));
+        assert!(
+            out.contains(r#"<tr><td>gzz</td><td class="num"><strong>0.700</strong></td></tr>"#)
+        );
+        assert!(out.contains("by more than 2 %"));
+    }
+
+    #[test]
+    fn table_1_has_a_row_per_component_and_c_t_with_dashes_for_what_is_missing() {
+        let components = [
+            serde_json::json!({"component": "gyz", "rms_before_nt_m": 1234.5,
+            "rms_after_nt_m": 0.72, "improvement_ratio": 1714.6, "noise_nt_m": 0.705,
+            "order": 2, "condition_number": 12.345}),
+        ];
+        let s1 = serde_json::json!({"ct": {"rms_before_nt_m": 2000.0}});
+        let mut out = String::new();
+        table_1(&mut out, &s1, &components);
+        assert!(out.contains(
+            r#"<td>gyz</td><td class="num">1234.500</td><td class="num">0.720</td><td class="num">1714.6</td><td class="num">0.705</td><td class="num">2</td><td class="num">12.35</td>"#
+        ), "{out}");
+        assert!(out.contains(
+            r#"<tr><td>C_T</td><td class="num">2000.000</td><td class="num">–</td><td class="num">–</td>"#
+        ), "{out}");
+    }
 
     #[test]
     fn words_from_the_logs_cannot_break_the_page() {

@@ -293,30 +293,13 @@ impl App {
         let recording = s.state();
         link_banners(ui, s);
         let quiet = s.silent_for().map(|q| q.as_secs_f64());
-        ui.heading(match recording {
-            RecordState::Idle => "Rotation guide: not recording (Start, F5)".to_string(),
-            RecordState::Recording if !s.connected => format!(
-                "Recording: the link dropped ({} samples kept in {})",
-                s.recorded(),
-                self.ground.recording.text
-            ),
-            RecordState::Recording if quiet.is_some() => format!(
-                "Recording: no frame for {:.0} s ({} samples so far in {})",
-                quiet.unwrap_or_default(),
-                s.recorded(),
-                self.ground.recording.text
-            ),
-            RecordState::Recording => format!(
-                "Recording {} samples to {}",
-                s.recorded(),
-                self.ground.recording.text
-            ),
-            RecordState::Paused => format!(
-                "Paused at {} samples ({})",
-                s.recorded(),
-                self.ground.recording.text
-            ),
-        });
+        ui.heading(recording_heading(
+            recording,
+            s.connected,
+            quiet,
+            s.recorded(),
+            &self.ground.recording.text,
+        ));
         let gaps = s.recording_gaps();
         if !gaps.is_empty() {
             ui.colored_label(
@@ -333,24 +316,16 @@ impl App {
             .size(18.0),
         );
         theme::progress_bar(ui, progress, 30.0);
-        let finished = recording == RecordState::Idle && s.coverage.samples() > 0;
-        let (text, color) = match (s.verdict(), recording) {
-            (_, RecordState::Idle) if finished => (
-                "Recording finished: the maps show what it covered. Solve on screen 3, or Start a new one.".to_string(),
-                ui.visuals().text_color(),
-            ),
-            (_, RecordState::Idle) => (
-                "Press Start to record; the guide counts recorded samples only.".to_string(),
-                ui.visuals().text_color(),
-            ),
-            (Verdict::Enough, _) => (
-                format!(
-                    "Enough: stage 2 is well determined. Finish the recording ({}).",
-                    ui.ctx().format_shortcut(&keys::FINISH)
-                ),
-                theme::good(ui.visuals()),
-            ),
-            (Verdict::NotYet(hint), _) => (hint, ui.visuals().text_color()),
+        let (text, enough) = next_step(
+            s.verdict(),
+            recording,
+            s.coverage.samples() > 0,
+            &ui.ctx().format_shortcut(&keys::FINISH),
+        );
+        let color = if enough {
+            theme::good(ui.visuals())
+        } else {
+            ui.visuals().text_color()
         };
         ui.label(RichText::new(text).size(20.0).color(color).strong());
         let [fx, fz] = s.coverage.fractions();
@@ -374,71 +349,127 @@ impl App {
                 );
             }
         }
-        let attitude = s
-            .latest
-            .filter(|l| l.status & crate::link::frame::STATUS_ATTITUDE_VALID != 0)
-            .map(|l| l.attitude_deg.map(f64::from));
-        // The maps shrink to the column (down to 140 points each), and the dial goes below
-        // them when even that does not fit: nothing is cut off at the right.
-        // Each map has 62 points of margin; the dial is 150 wide.
-        let map_width =
-            ((ui.available_width() - 170.0 - 2.0 * 62.0 - 24.0) / 2.0).clamp(140.0, 250.0);
-        let map_size = vec2(map_width, map_width * 0.6);
-        ui.horizontal_wrapped(|ui| {
-            let titles = if s.coverage.from_attitude() {
-                [
-                    "Where the x axis has pointed",
-                    "Where the z axis has pointed",
-                ]
-            } else {
-                [
-                    "Field direction seen by the instrument",
-                    "(no attitude: one map)",
-                ]
-            };
-            for (axis, title) in Axis::BOTH.into_iter().zip(titles) {
-                if !s.coverage.from_attitude() && axis == Axis::Z {
-                    break;
-                }
-                ui.vertical(|ui| {
-                    ui.label(title);
-                    let dir = attitude.map(|a| Coverage::axis_direction(&a, axis));
-                    coverage_map(ui, &s.coverage, axis, dir, map_size);
-                });
-            }
-            ui.vertical(|ui| {
-                ui.label("Attitude now");
-                attitude_view(ui, attitude, 150.0);
-            });
-        });
-        ui.label(
-            "Maps: filled, visited; orange edge, still to visit; blank, not needed (the z axis need not point up). The ring: where the axis points now.",
-        );
+        maps_ui(ui, s);
         ui.add_space(6.0);
         if s.has_coefficients() {
-            let spread = s
-                .ct_spread()
-                .filter(|(_, n)| *n > 1)
-                .map(|(sd, n)| format!(" · spread {sd:.3} nT/m over {n} recorded samples"))
-                .unwrap_or_default();
-            ui.label(format!(
-                "Live C_T (stage-1 corrected){}{spread}",
-                s.ct_now()
-                    .map(|c| format!(": {c:.2} nT/m"))
-                    .unwrap_or_default()
-            ));
-            // Decimated first, so only the plotted points are shifted to start at 0; each run
-            // between gaps is its own line.
-            let t0 = s.ct_trace.first().map_or(0.0, |p| p[0]);
-            let mut runs = series::runs(&s.ct_trace, f64::INFINITY, series::MAX_POINTS);
-            runs.iter_mut().flatten().for_each(|p| p[0] -= t0);
-            let color = ui.visuals().text_color();
-            plot::framed("live-ct", 170.0)
-                .x_axis_label("instrument clock since connecting, s (gaps left blank)")
-                .y_axis_label("C_T, nT/m")
-                .show(ui, |p| plot::lines(p, "C_T", color, &runs));
+            live_ct_ui(ui, s);
         }
     }
+}
+
+/// The guide's heading: what is being recorded, or why nothing is.
+fn recording_heading(
+    state: RecordState,
+    connected: bool,
+    quiet_s: Option<f64>,
+    recorded: u64,
+    name: &str,
+) -> String {
+    match state {
+        RecordState::Idle => "Rotation guide: not recording (Start, F5)".to_string(),
+        RecordState::Recording if !connected => {
+            format!("Recording: the link dropped ({recorded} samples kept in {name})")
+        }
+        RecordState::Recording if quiet_s.is_some() => format!(
+            "Recording: no frame for {:.0} s ({recorded} samples so far in {name})",
+            quiet_s.unwrap_or_default()
+        ),
+        RecordState::Recording => format!("Recording {recorded} samples to {name}"),
+        RecordState::Paused => format!("Paused at {recorded} samples ({name})"),
+    }
+}
+
+/// What the operator does next, and whether the rotation is enough (`finish_key`: the
+/// shortcut that finishes a recording; `covered`: whether any sample is in the coverage).
+fn next_step(
+    verdict: Verdict,
+    state: RecordState,
+    covered: bool,
+    finish_key: &str,
+) -> (String, bool) {
+    match (verdict, state) {
+        (_, RecordState::Idle) if covered => (
+            "Recording finished: the maps show what it covered. Solve on screen 3, or Start a new one.".to_string(),
+            false,
+        ),
+        (_, RecordState::Idle) => (
+            "Press Start to record; the guide counts recorded samples only.".to_string(),
+            false,
+        ),
+        (Verdict::Enough, _) => (
+            format!("Enough: stage 2 is well determined. Finish the recording ({finish_key})."),
+            true,
+        ),
+        (Verdict::NotYet(hint), _) => (hint, false),
+    }
+}
+
+/// The coverage maps of both axes (one without attitude) and the attitude dial.
+fn maps_ui(ui: &mut egui::Ui, s: &Session) {
+    let attitude = s
+        .latest
+        .filter(|l| l.status & crate::link::frame::STATUS_ATTITUDE_VALID != 0)
+        .map(|l| l.attitude_deg.map(f64::from));
+    // The maps shrink to the column (down to 140 points each), and the dial goes below
+    // them when even that does not fit: nothing is cut off at the right.
+    // Each map has 62 points of margin; the dial is 150 wide.
+    let map_width = ((ui.available_width() - 170.0 - 2.0 * 62.0 - 24.0) / 2.0).clamp(140.0, 250.0);
+    let map_size = vec2(map_width, map_width * 0.6);
+    ui.horizontal_wrapped(|ui| {
+        let titles = if s.coverage.from_attitude() {
+            [
+                "Where the x axis has pointed",
+                "Where the z axis has pointed",
+            ]
+        } else {
+            [
+                "Field direction seen by the instrument",
+                "(no attitude: one map)",
+            ]
+        };
+        for (axis, title) in Axis::BOTH.into_iter().zip(titles) {
+            if !s.coverage.from_attitude() && axis == Axis::Z {
+                break;
+            }
+            ui.vertical(|ui| {
+                ui.label(title);
+                let dir = attitude.map(|a| Coverage::axis_direction(&a, axis));
+                coverage_map(ui, &s.coverage, axis, dir, map_size);
+            });
+        }
+        ui.vertical(|ui| {
+            ui.label("Attitude now");
+            attitude_view(ui, attitude, 150.0);
+        });
+    });
+    ui.label(
+        "Maps: filled, visited; orange edge, still to visit; blank, not needed (the z axis need not point up). The ring: where the axis points now.",
+    );
+}
+
+/// The live C_T through the stage-1 coefficients, with its spread over the recording.
+fn live_ct_ui(ui: &mut egui::Ui, s: &Session) {
+    let spread = s
+        .ct_spread()
+        .filter(|(_, n)| *n > 1)
+        .map(|(sd, n)| format!(" · spread {sd:.3} nT/m over {n} recorded samples"))
+        .unwrap_or_default();
+    ui.label(format!(
+        "Live C_T (stage-1 corrected){}{spread}",
+        s.ct_now()
+            .map(|c| format!(": {c:.2} nT/m"))
+            .unwrap_or_default()
+    ));
+    // Decimated first, so only the plotted points are shifted to start at 0; each run
+    // between gaps is its own line.
+    let t0 = s.ct_trace.first().map_or(0.0, |p| p[0]);
+    let mut runs = series::runs(&s.ct_trace, f64::INFINITY, series::MAX_POINTS);
+    runs.iter_mut().flatten().for_each(|p| p[0] -= t0);
+    let color = ui.visuals().text_color();
+    plot::framed("live-ct", 170.0)
+        .x_axis_label("instrument clock since connecting, s (gaps left blank)")
+        .y_axis_label("C_T, nT/m")
+        .show(ui, |p| plot::lines(p, "C_T", color, &runs));
 }
 
 /// What stops a recording from being any use, above the guide where the operator looks: the
@@ -587,3 +618,52 @@ fn link_status(ui: &mut egui::Ui, s: &mut Session) {
 
 /// The width of the link grid's name column, points ("Instrument" and the spacing).
 const LINK_NAME_WIDTH: f32 = 95.0;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_heading_says_why_a_recording_gets_no_samples() {
+        let name = "round.mcap";
+        assert_eq!(
+            recording_heading(RecordState::Recording, true, None, 1200, name),
+            "Recording 1200 samples to round.mcap"
+        );
+        // A dropped link comes before a silent one: the cable, not the instrument.
+        assert_eq!(
+            recording_heading(RecordState::Recording, false, Some(4.0), 1200, name),
+            "Recording: the link dropped (1200 samples kept in round.mcap)"
+        );
+        assert_eq!(
+            recording_heading(RecordState::Recording, true, Some(3.6), 1200, name),
+            "Recording: no frame for 4 s (1200 samples so far in round.mcap)"
+        );
+        assert_eq!(
+            recording_heading(RecordState::Paused, false, None, 7, name),
+            "Paused at 7 samples (round.mcap)"
+        );
+        assert!(recording_heading(RecordState::Idle, true, None, 0, name).contains("Start, F5"));
+    }
+
+    #[test]
+    fn the_next_step_is_enough_only_while_recording() {
+        let hint = || Verdict::NotYet("turn the x axis down".into());
+        assert_eq!(
+            next_step(Verdict::Enough, RecordState::Recording, true, "F6"),
+            (
+                "Enough: stage 2 is well determined. Finish the recording (F6).".into(),
+                true
+            )
+        );
+        assert_eq!(
+            next_step(hint(), RecordState::Paused, true, "F6"),
+            ("turn the x axis down".into(), false)
+        );
+        // Not recording: what the maps show, or how to begin, whatever the verdict.
+        let (done, enough) = next_step(Verdict::Enough, RecordState::Idle, true, "F6");
+        assert!(done.starts_with("Recording finished") && !enough);
+        let (begin, _) = next_step(hint(), RecordState::Idle, false, "F6");
+        assert!(begin.starts_with("Press Start"));
+    }
+}
