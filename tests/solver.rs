@@ -219,6 +219,26 @@ fn stage2_recovers_every_scale_within_0_3_percent() {
 }
 
 #[test]
+fn a_ground_log_far_longer_than_a_rotation_is_thinned_said_and_still_right() {
+    // 27 minutes at 40 Hz: just over the samples the ground fits take, so one in two.
+    let max = ground::samples::MAX_SAMPLES as f64;
+    let (s2, truth) = stage2_of(2, |s| s.duration_s = (max + 4_000.0) / s.rate_hz);
+    let said: Vec<&String> = s2
+        .report
+        .warnings
+        .iter()
+        .filter(|w| w.contains("its fits take one sample in 2"))
+        .collect();
+    assert_eq!(said.len(), 1, "{:?}", s2.report.warnings);
+    assert!(s2.samples.g_mid.len() <= ground::samples::MAX_SAMPLES);
+    assert!(s2.samples.g_mid.len() > ground::samples::MAX_SAMPLES / 2);
+    let err = p_errors_percent(&s2.p, &truth);
+    for (s, e) in s2.report.scales.iter().zip(err) {
+        assert!(e.abs() / 100.0 <= 3.0 * s.sigma / s.p, "{s:?} error {e} %");
+    }
+}
+
+#[test]
 fn invariant_only_scales_are_right_up_to_a_common_factor() {
     // Without a total field or attitude, stage 2 is the paper's (plus the curl-free residual):
     // C_T cannot see a common scale, and the finite-difference error of the 10 cm cross near

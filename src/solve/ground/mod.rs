@@ -169,6 +169,7 @@ pub fn measure(
         baseline_sigma: baseline_scale_sigma(settings, stage1),
     };
     let mut fits = Fits::run(log, &samples, &given, settings)?;
+    fits.warnings.extend(samples.thinned_words());
     step(progress, 3, "the scales and their uncertainties");
     let tolerance_scale = scales::tolerance_scale(settings);
     let invariant_scales = scales::invariant_scales(

@@ -32,6 +32,25 @@ pub struct GroundSamples {
     pub stage1_inverse: [Matrix3<f64>; 2],
     /// White noise of one component, nT/m.
     pub noise_nt_m: f64,
+    /// When the log had more samples than the fits take ([`MAX_SAMPLES`]): one usable sample
+    /// in how many was kept, of how many usable.
+    pub thinned: Option<(usize, usize)>,
+}
+
+/// The most ground samples the fits take: a rotation is minutes (a 10-minute one at 40 Hz is
+/// 24,000 samples); a longer log is thinned evenly to about this, so that its fits (whose
+/// Jacobians hold a row per sample and residual) stay within memory.
+pub const MAX_SAMPLES: usize = 60_000;
+
+impl GroundSamples {
+    /// The warning of a thinned log, if it was.
+    pub fn thinned_words(&self) -> Option<String> {
+        let (stride, total) = self.thinned?;
+        Some(format!(
+            "the ground log has {total} usable samples, more than a rotation needs: its fits take one sample in {stride} ({} samples, evenly over the log) to stay within memory",
+            self.g_mid.len()
+        ))
+    }
 }
 
 fn rotation(att: &[f64; 3]) -> nalgebra::Rotation3<f64> {
@@ -73,17 +92,6 @@ fn rotation_range_deg(log: &Log, index: &[usize], attitude_samples: usize) -> f6
         .fold(0.0, f64::max)
 }
 
-/// White noise of one component (the mean over the six), nT/m.
-fn white_noise_nt_m(g: &[[f64; 6]], index: &[usize]) -> f64 {
-    let mut noise = WhiteNoise::default();
-    for (&i, row) in index.iter().zip(g) {
-        noise.push(i, *row);
-    }
-    noise
-        .per_component()
-        .map_or(1.0, |n| n.iter().sum::<f64>() / 6.0)
-}
-
 /// The inverses of stage 1's maps `C_v` (rows: the m.static rows of baseline v's components);
 /// `None` when one is singular (no real stage 1 gives that).
 fn stage1_inverse(stage1: &CoefficientFile) -> Option<[Matrix3<f64>; 2]> {
@@ -114,6 +122,11 @@ pub fn collect_samples(
         ..GroundSamples::default()
     };
     let dt = 1.0 / log.sample_rate_hz;
+    // A log far longer than a rotation keeps one usable sample in `stride` (all of them go
+    // into the noise).
+    let stride = log.t_s.len().div_ceil(MAX_SAMPLES).max(1);
+    let mut usable = 0usize;
+    let mut noise = WhiteNoise::default();
     for seg in &log.segments {
         if seg.len() <= 2 * half {
             continue;
@@ -124,6 +137,11 @@ pub fn collect_samples(
             let g = corrector.unscaled_components(samples, k, temperatures.at(log, i).as_ref());
             if g.iter().any(|v| v.is_nan()) {
                 // A head without a temperature: no stage-1 components here.
+                continue;
+            }
+            noise.push(i, g);
+            usable += 1;
+            if !(usable - 1).is_multiple_of(stride) {
                 continue;
             }
             out.index.push(i);
@@ -150,7 +168,13 @@ pub fn collect_samples(
             });
         }
     }
-    out.noise_nt_m = white_noise_nt_m(&out.g_mid, &out.index);
+    // White noise of one component (the mean over the six).
+    out.noise_nt_m = noise
+        .per_component()
+        .map_or(1.0, |n| n.iter().sum::<f64>() / 6.0);
+    if stride > 1 {
+        out.thinned = Some((stride, usable));
+    }
     Ok(out)
 }
 

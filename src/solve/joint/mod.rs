@@ -320,12 +320,20 @@ impl RowSource<'_> {
             self.block_s,
             &|_| None,
         );
+        // A ground log far longer than a rotation is thinned evenly, as the ground stage's
+        // fits take it (`ground::samples::MAX_SAMPLES`, which says so in a warning).
+        let stride = self
+            .ground
+            .t_s
+            .len()
+            .div_ceil(crate::solve::ground::samples::MAX_SAMPLES)
+            .max(1);
         let ground = self.frame.map(|f| {
             LogRows::new(
                 Which::Ground,
                 self.ground,
                 self.half,
-                &|_| true,
+                &|i| i.is_multiple_of(stride),
                 core_ground,
                 self.block_s,
                 &|i| attitude_at(self.ground, i, f.ahrs_lag_s),
