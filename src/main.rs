@@ -33,7 +33,7 @@ fn main() -> ExitCode {
             let _ = writeln!(
                 std::io::stderr(),
                 "error: {}",
-                gradcal::error::printable(&format!("{e:#}"))
+                gradcal::error::printable(&gradcal::error::chain(e.as_ref()))
             );
             ExitCode::FAILURE
         }

@@ -215,14 +215,12 @@ pub enum CoefficientError {
         source: std::io::Error,
     },
     /// Not JSON, or JSON of another shape; the parser's words are the details.
-    #[error(
-        "{path} is not a coefficient file gradcal can read: {what} (open one gradcal wrote){details}{parser}]",
-        details = crate::error::DETAILS
-    )]
+    #[error("{path} is not a coefficient file gradcal can read: {what} (open one gradcal wrote)")]
     Json {
         path: String,
         what: &'static str,
-        parser: String,
+        #[source]
+        parser: crate::error::Details,
     },
     #[error("coefficient file {path} is not valid")]
     Invalid {
@@ -480,7 +478,7 @@ impl CoefficientFile {
                     serde_json::error::Category::Eof => "it ends before its JSON does (cut off?)",
                     _ => "it is not JSON text (another kind of file, or damaged)",
                 },
-                parser: e.to_string(),
+                parser: crate::error::Details(e.to_string()),
             })?;
         file.validate()
             .map_err(|reason| CoefficientError::Invalid {

@@ -10,6 +10,7 @@ use egui::{Color32, RichText};
 use super::files::{Mode, PathField};
 use super::jobs::Job;
 use super::{App, Tab, keys, plot};
+use crate::error::Message;
 use crate::geometry::{self, Component};
 use crate::log::{self, Log};
 use crate::series;
@@ -182,7 +183,7 @@ impl App {
         }
         let baselines = (self.settings.baseline_x_m, self.settings.baseline_z_m);
         self.flight.job = Some(Job::spawn("import-flight", ctx, move |progress, _| {
-            let log = log::import_with(&path, progress).map_err(|e| crate::error::chain(&e))?;
+            let log = log::import_with(&path, progress).map_err(|e| Message::of(&e))?;
             Ok(prepare(log, baselines))
         }));
         self.flight.selected = None;
@@ -237,14 +238,14 @@ impl App {
                     self.flight.data = Some(data);
                     // Screen 3's "import the flight log first" is answered now.
                     if self.problems[Tab::Solve.index()]
-                        .as_deref()
-                        .is_some_and(|p| p.starts_with(NO_FLIGHT_YET))
+                        .as_ref()
+                        .is_some_and(|p| p.words.starts_with(NO_FLIGHT_YET))
                     {
                         self.problems[Tab::Solve.index()] = None;
                     }
                     self.news(Tab::Flight, msg);
                 }
-                Err(e) => self.fail(Tab::Flight, format!("flight log not imported: {e}")),
+                Err(e) => self.fail(Tab::Flight, e.after("flight log not imported: ")),
             }
         }
         if let Some(result) = self.flight.stage1_job.as_ref().and_then(Job::poll) {
@@ -266,11 +267,11 @@ impl App {
                         Ok(()) => self.news(Tab::Flight, msg),
                         Err(e) => self.fail(
                             Tab::Flight,
-                            format!("stage-1 coefficients not usable: {e:#}"),
+                            Message::of(e.as_ref()).after("stage-1 coefficients not usable: "),
                         ),
                     }
                 }
-                Err(e) => self.fail(Tab::Flight, format!("stage 1 failed: {e}")),
+                Err(e) => self.fail(Tab::Flight, e.after("stage 1 failed: ")),
             }
         }
     }
@@ -355,7 +356,11 @@ impl App {
         if let Some(u) = &runs {
             ui.label(&u.description);
             for w in &u.warnings {
-                super::message(ui, &format!("Warning: {w}"), ui.visuals().warn_fg_color);
+                super::message(
+                    ui,
+                    &format!("Warning: {w}").into(),
+                    ui.visuals().warn_fg_color,
+                );
             }
         }
         runs
@@ -381,7 +386,7 @@ impl App {
                 self.flight.stage1_job =
                     Some(Job::spawn("stage1", ctx, move |progress, cancel| {
                         stage1::solve(&log, &settings, progress, cancel)
-                            .map_err(|e| crate::error::chain(&e))
+                            .map_err(|e| Message::of(&e))
                     }));
             }
             if let Some(job) = &self.flight.stage1_job {

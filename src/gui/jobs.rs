@@ -5,6 +5,7 @@ use eframe::egui;
 use std::sync::mpsc::{Receiver, sync_channel};
 use std::sync::{Arc, Mutex};
 
+use crate::error::Message;
 use crate::progress::{Cancel, Progress};
 
 #[derive(Debug, Clone, Default)]
@@ -51,10 +52,10 @@ impl Progress for Shared {
     }
 }
 
-/// A running job that ends with a `T` or an error in words.
+/// A running job that ends with a `T` or an error (its words and details).
 pub struct Job<T> {
     shared: Arc<Shared>,
-    result: Receiver<Result<T, String>>,
+    result: Receiver<Result<T, Message>>,
     cancel: Cancel,
 }
 
@@ -63,7 +64,7 @@ impl<T: Send + 'static> Job<T> {
     pub fn spawn(
         name: &str,
         ctx: &egui::Context,
-        work: impl FnOnce(&dyn Progress, &Cancel) -> Result<T, String> + Send + 'static,
+        work: impl FnOnce(&dyn Progress, &Cancel) -> Result<T, Message> + Send + 'static,
     ) -> Job<T> {
         let shared = Arc::new(Shared {
             state: Mutex::new(State::default()),
@@ -82,14 +83,15 @@ impl<T: Send + 'static> Job<T> {
                     Err(format!(
                         "the job failed unexpectedly (a bug): {}",
                         crate::logfile::where_to_look()
-                    ))
+                    )
+                    .into())
                 });
                 let _ = tx.send(outcome);
                 thread_shared.ctx.request_repaint();
             });
         if let Err(e) = spawned {
             let (tx, rx) = sync_channel(1);
-            let _ = tx.send(Err(format!("cannot start a thread: {e}")));
+            let _ = tx.send(Err(format!("cannot start a thread: {e}").into()));
             return Job {
                 shared,
                 result: rx,
@@ -104,7 +106,7 @@ impl<T: Send + 'static> Job<T> {
     }
 
     /// The result, once the job is over.
-    pub fn poll(&self) -> Option<Result<T, String>> {
+    pub fn poll(&self) -> Option<Result<T, Message>> {
         match self.result.try_recv() {
             Ok(r) => Some(r),
             Err(std::sync::mpsc::TryRecvError::Empty) => None,

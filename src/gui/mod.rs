@@ -24,6 +24,8 @@ use egui::{Key, KeyboardShortcut, Modifiers};
 pub use ground::Connection;
 use settings::Settings;
 
+use crate::error::Message;
+
 /// Width (points) from which screens 1 and 3 put their two columns side by side; below it
 /// (1366 px above about 125 %) the second column goes under the first.
 const SIDE_BY_SIDE: f32 = 1060.0;
@@ -80,7 +82,7 @@ pub struct App {
     status: Option<String>,
     /// The last failure on each screen, shown on that screen (wrapped, in full) until it is
     /// dismissed or the next thing done there goes well.
-    problems: [Option<String>; 3],
+    problems: [Option<Message>; 3],
     /// Actions asked for by keyboard this frame.
     pressed: Vec<KeyboardShortcut>,
     pub ground: ground::GroundPane,
@@ -127,8 +129,12 @@ impl App {
 
     /// Something done on `tab` failed: the screen shows it until dismissed or the next success
     /// there; the status line says where when it is another screen.
-    fn fail(&mut self, tab: Tab, text: impl Into<String>) {
-        self.problems[tab.index()] = Some(for_operator(&text.into()));
+    fn fail(&mut self, tab: Tab, message: impl Into<Message>) {
+        let message = message.into();
+        self.problems[tab.index()] = Some(Message {
+            words: for_operator(&message.words),
+            ..message
+        });
         self.status = (tab != self.tab).then(|| {
             format!(
                 "something went wrong on screen {} ({}): see there",
@@ -143,15 +149,17 @@ impl App {
         self.status.as_deref()
     }
 
-    /// The failure a screen shows, if any (for tests).
+    /// The words of the failure a screen shows, if any (for tests).
     pub fn problem(&self, tab: Tab) -> Option<&str> {
-        self.problems[tab.index()].as_deref()
+        self.problems[tab.index()]
+            .as_ref()
+            .map(|m| m.words.as_str())
     }
 
     /// The screen's last failure, wrapped, in the error colour, with a Dismiss button.
     fn problem_ui(&mut self, ui: &mut egui::Ui) {
         let i = self.tab.index();
-        let Some(text) = &self.problems[i] else {
+        let Some(problem) = &self.problems[i] else {
             return;
         };
         let visuals = ui.visuals();
@@ -163,7 +171,7 @@ impl App {
             .inner_margin(8.0)
             .show(ui, |ui| {
                 ui.set_width(ui.available_width());
-                message(ui, text, color);
+                message(ui, problem, color);
                 dismiss = ui.button("Dismiss").clicked();
             });
         ui.add_space(4.0);
@@ -460,17 +468,13 @@ pub(crate) fn for_operator(text: &str) -> String {
         })
 }
 
-/// A message from the domain in plain words, wrapped; its technical detail (after
-/// [`crate::solve::DETAILS`]) behind a "Details" expander.
-pub(crate) fn message(ui: &mut egui::Ui, text: &str, color: egui::Color32) {
-    let (words, details) = match text.split_once(crate::solve::DETAILS) {
-        Some((w, d)) => (w, Some(d.trim_end_matches(']'))),
-        None => (text, None),
-    };
-    ui.add(egui::Label::new(egui::RichText::new(words).color(color)).wrap());
-    if let Some(d) = details {
+/// A message from the domain in plain words, wrapped; its technical detail behind a
+/// "Details" expander.
+pub(crate) fn message(ui: &mut egui::Ui, message: &Message, color: egui::Color32) {
+    ui.add(egui::Label::new(egui::RichText::new(&message.words).color(color)).wrap());
+    if let Some(d) = &message.details {
         egui::CollapsingHeader::new("Details")
-            .id_salt(text)
+            .id_salt(&message.words)
             .show(ui, |ui| {
                 ui.add(egui::Label::new(egui::RichText::new(d).weak()).wrap());
             });

@@ -308,10 +308,11 @@ fn read_rows(
         } else {
             "is neither an MCAP log nor a CSV log (its first line is not text): another kind of file, or damaged"
         };
-        LogError::invalid(
-            path,
-            format!("{what}{}cannot read a CSV header line: {e}]", crate::error::DETAILS),
-        )
+        LogError::Unreadable {
+            path: path.display().to_string(),
+            reason: what.to_string(),
+            details: crate::error::Details(format!("cannot read a CSV header line: {e}")),
+        }
     })?;
     let columns = Columns::find(header, path)?;
     let mut raw = RawStreams::default();

@@ -233,6 +233,14 @@ pub enum LogError {
     },
     #[error("{path}: {reason}")]
     Invalid { path: String, reason: String },
+    /// As `Invalid`, with a reader's own words as the details.
+    #[error("{path}: {reason}")]
+    Unreadable {
+        path: String,
+        reason: String,
+        #[source]
+        details: crate::error::Details,
+    },
 }
 
 impl LogError {

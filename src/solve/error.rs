@@ -61,8 +61,6 @@ impl SolveError {
     }
 }
 
-pub use crate::error::DETAILS;
-
 /// Why a fit inside a stage gave nothing. The stage says where ([`SolveError::Fit`]) or keeps
 /// a weaker model with the words as a warning.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -77,13 +75,13 @@ pub enum FitError {
     /// The Levenberg-Marquardt iteration of `what` stopped before it converged.
     /// `words` say why in plain words, `termination` is the solver's own reason.
     #[error(
-        "{what} did not settle: {words}; record a rotation through more orientations, with the instrument still between turns{details}Levenberg-Marquardt {termination}]",
-        details = DETAILS
+        "{what} did not settle: {words}; record a rotation through more orientations, with the instrument still between turns"
     )]
     NotConverged {
         what: String,
         words: &'static str,
-        termination: String,
+        #[source]
+        termination: crate::error::Details,
     },
 }
 
@@ -119,6 +117,6 @@ pub(crate) fn not_converged(
     FitError::NotConverged {
         what: what.into(),
         words: settle_words(why),
-        termination: format!("{why:?}"),
+        termination: crate::error::Details(format!("Levenberg-Marquardt {why:?}")),
     }
 }

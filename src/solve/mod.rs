@@ -15,7 +15,7 @@ pub mod stage1;
 mod statistics;
 pub mod temperature;
 
-pub use error::{DETAILS, FitError, SolveError};
+pub use error::{FitError, SolveError};
 
 use serde::Serialize;
 

@@ -9,6 +9,7 @@ use egui::RichText;
 
 use super::super::{App, Tab, keys};
 use crate::coefficients::CoefficientFile;
+use crate::error::Message;
 use crate::geometry::Component;
 use crate::report;
 
@@ -256,11 +257,14 @@ impl App {
                             path.display()
                         ),
                     ),
-                    Err(e) => self.fail(Tab::Solve, format!("{}: {e:#}", path.display())),
+                    Err(e) => self.fail(
+                        Tab::Solve,
+                        Message::of(e.as_ref()).after(&format!("{}: ", path.display())),
+                    ),
                 }
                 self.solve.opened = Some((file, path));
             }
-            Err(e) => self.fail(Tab::Solve, crate::error::chain(&e)),
+            Err(e) => self.fail(Tab::Solve, Message::of(&e)),
         }
     }
 }

@@ -20,6 +20,7 @@ use super::jobs::Job;
 use super::settings::Settings;
 use super::{App, Tab, keys};
 use crate::coefficients::CoefficientFile;
+use crate::error::Message;
 use crate::log::{self, Log};
 use crate::report;
 use crate::solve::ground::GroundModel;
@@ -50,16 +51,15 @@ fn run(
     inputs: Inputs,
     progress: &dyn crate::progress::Progress,
     cancel: &crate::progress::Cancel,
-) -> Result<SolveResult, String> {
-    let mut ground =
-        log::import_with(&inputs.ground, progress).map_err(|e| crate::error::chain(&e))?;
+) -> Result<SolveResult, Message> {
+    let mut ground = log::import_with(&inputs.ground, progress).map_err(|e| Message::of(&e))?;
     ground.baselines_when_missing(inputs.no_info_baselines);
     let flight = &inputs.flight;
     let cal = solve::calibrate(flight, &ground, &inputs.settings, progress, cancel)
-        .map_err(|e| crate::error::chain(&e))?;
+        .map_err(|e| Message::of(&e))?;
     progress.phase("the figures", 0);
     let figures = report::Figures::new(flight, &ground, &cal, &inputs.selection)
-        .map_err(|e| crate::error::chain(&e))?;
+        .map_err(|e| Message::of(&e))?;
     Ok(SolveResult {
         cal,
         flight: flight.source.clone(),
@@ -237,7 +237,13 @@ impl App {
             ),
             Err(e) => {
                 let kept = self.solve.kept_words();
-                self.fail(Tab::Solve, format!("not solved: {e}{kept}"));
+                self.fail(
+                    Tab::Solve,
+                    Message {
+                        words: format!("not solved: {}{kept}", e.words),
+                        ..e
+                    },
+                );
             }
         }
     }

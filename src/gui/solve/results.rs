@@ -287,7 +287,11 @@ fn warnings_ui(ui: &mut egui::Ui, cal: &Calibration) {
         ui.colored_label(super::super::theme::good(ui.visuals()), "No warnings.");
     }
     for w in &cal.warnings {
-        super::super::message(ui, &format!("Warning: {w}"), ui.visuals().warn_fg_color);
+        super::super::message(
+            ui,
+            &format!("Warning: {w}").into(),
+            ui.visuals().warn_fg_color,
+        );
     }
 }
 
