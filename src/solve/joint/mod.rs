@@ -795,13 +795,14 @@ pub fn solve(
             crate::solve::temperature::TYPICAL_START,
         ),
     ];
-    let (search_flight, search_ground) = {
+    // (Only when there is a lag to search for.)
+    let search = temperature.then(|| {
         let (fr, gr) = source.build(typical_cores[0].as_deref(), typical_cores[1].as_deref());
         (
             fr.thinned(SEARCH_STRIDE),
             gr.map(|g| g.thinned(SEARCH_STRIDE)),
         )
-    };
+    });
     // Per log and baseline: the trial's key (lags and start) and its sums.
     type Kept = std::cell::RefCell<Option<([f64; 5], std::rc::Rc<Grams>)>>;
     let kept: [[Kept; 2]; 2] = Default::default();
@@ -819,6 +820,9 @@ pub fn solve(
             return g.clone();
         }
         let cores = cores_of(ground_log, c.lags, start);
+        let (search_flight, search_ground) = search
+            .as_ref()
+            .expect("the lag is searched for with temperatures");
         let rows = if ground_log {
             search_ground
                 .as_ref()
@@ -839,7 +843,7 @@ pub fn solve(
         for &b in baselines {
             let pair = &pairs[b];
             let grams = Grams::of_each(&sums_of(false, b, c), &sums_of(true, b, c));
-            let model = base_model(b, search_ground.is_some());
+            let model = base_model(b, frame.is_some());
             let comps = components_of(pair.baseline);
             let Some(f) = fit_baseline(&grams, &layout, pair, &model, &weights, &[0, 1], settings)
             else {
@@ -904,8 +908,7 @@ pub fn solve(
     }
     // The search's rows and sums are done with.
     drop(kept);
-    drop(search_flight);
-    drop(search_ground);
+    drop(search);
     drop(typical_cores);
     progress.step("the static coefficients from both logs", 4, 1);
     let core_flight = cores_of(false, cores.lags, cores.flight_start);
