@@ -162,39 +162,54 @@ impl Sensors {
     pub fn cores(&self, t_s: &[f64], lag_s: [f64; HEADS], start: f64) -> Vec<[f64; HEADS]> {
         let sensor = &self.at_sample;
         let mut out = vec![[f64::NAN; HEADS]; sensor.len()];
+        // Each head's core follows its sensor through a first-order lag from its first reading.
+        // The samples are walked once for all heads (in memory order); the steps are mostly
+        // even (they differ in the last bits), so each head keeps the decay over the last few
+        // distinct steps.
+        let mut core = [f64::NAN; HEADS];
+        let mut decays = [[(f64::NAN, f64::NAN); 4]; HEADS];
+        let mut next = [0usize; HEADS];
         for head in 0..HEADS {
-            let lag_s = lag_s[head];
-            let Some((first, at_start, rate)) = self.starts[head] else {
-                continue;
-            };
-            let mut core = at_start - start * lag_s * rate;
-            let mut last_t = t_s[first];
-            // The samples are mostly evenly spaced (their steps differ in the last bits): the
-            // decay over the last few distinct steps, kept.
-            let mut decays = [(f64::NAN, f64::NAN); 4];
-            let mut next = 0;
-            for i in first..sensor.len() {
-                let v = sensor[i][head];
-                let ti = t_s[i];
-                if v.is_finite() {
-                    core = if lag_s > 0.0 {
-                        let dt = (ti - last_t).max(0.0);
-                        let decay = match decays.iter().find(|d| d.0.to_bits() == dt.to_bits()) {
-                            Some(d) => d.1,
-                            None => {
-                                let d = (-dt / lag_s).exp();
-                                decays[next] = (dt, d);
-                                next = (next + 1) % decays.len();
-                                d
-                            }
-                        };
-                        v + (core - v) * decay
-                    } else {
-                        v
-                    };
-                    out[i][head] = core;
+            if let Some((_, at_start, rate)) = self.starts[head] {
+                core[head] = at_start - start * lag_s[head] * rate;
+            }
+        }
+        let from = self.starts.iter().flatten().map(|s| s.0).min();
+        for i in from.unwrap_or(sensor.len())..sensor.len() {
+            for head in 0..HEADS {
+                let Some((first, _, _)) = self.starts[head] else {
+                    continue;
+                };
+                if i < first {
+                    continue;
                 }
-                last_t = ti;
+                let v = sensor[i][head];
+                if !v.is_finite() {
+                    continue;
+                }
+                let lag = lag_s[head];
+                core[head] = if lag > 0.0 {
+                    // From the head's first reading, or the sample before.
+                    let dt = if i == first {
+                        0.0
+                    } else {
+                        (t_s[i] - t_s[i - 1]).max(0.0)
+                    };
+                    let kept = &mut decays[head];
+                    let decay = match kept.iter().find(|d| d.0.to_bits() == dt.to_bits()) {
+                        Some(d) => d.1,
+                        None => {
+                            let d = (-dt / lag).exp();
+                            kept[next[head]] = (dt, d);
+                            next[head] = (next[head] + 1) % kept.len();
+                            d
+                        }
+                    };
+                    v + (core[head] - v) * decay
+                } else {
+                    v
+                };
+                out[i][head] = core[head];
             }
         }
         out
