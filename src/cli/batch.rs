@@ -257,7 +257,7 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
                 )
             })?;
     }
-    let mut text = report(&cal, &flight_path, &ground_path);
+    let mut text = summary_table(&cal, &flight_path, &ground_path);
     if let Some((path, chosen, scale_only)) = &validation {
         let _ = writeln!(
             text,
@@ -280,9 +280,10 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
     Ok(())
 }
 
-/// The batch report: a table laid out like Table I of the paper, the static coefficients and
-/// temperature terms from both logs, then the scale factors.
-pub fn report(cal: &Calibration, flight: &Path, ground: &Path) -> String {
+/// What `--batch` prints (not the HTML report, [`crate::report`]): a table laid out like
+/// Table I of the paper, the static coefficients and temperature terms from both logs, then
+/// the scale factors.
+fn summary_table(cal: &Calibration, flight: &Path, ground: &Path) -> String {
     let mut out = stage1_table(&cal.stage1, flight);
     out += &joint_report(&cal.joint, cal.survey_c);
     stage2_report(cal, ground, out)

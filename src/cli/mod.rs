@@ -7,7 +7,6 @@
 mod batch;
 mod commands;
 
-pub use batch::report;
 use batch::{batch, validation_data, validation_table};
 use commands::{apply, simulate};
 mod values;
