@@ -42,6 +42,12 @@ pub struct GroundSamples {
 /// Jacobians hold a row per sample and residual) stay within memory.
 pub const MAX_SAMPLES: usize = 60_000;
 
+/// One sample in how many of `log` a ground fit takes: 1 up to [`MAX_SAMPLES`] samples, more
+/// beyond (the ground stage's fits and the joint fit's ground rows thin alike).
+pub fn stride(log: &Log) -> usize {
+    log.t_s.len().div_ceil(MAX_SAMPLES).max(1)
+}
+
 impl GroundSamples {
     /// The warning of a thinned log, if it was.
     pub fn thinned_words(&self) -> Option<String> {
@@ -124,7 +130,7 @@ pub fn collect_samples(
     let dt = 1.0 / log.sample_rate_hz;
     // A log far longer than a rotation keeps one usable sample in `stride` (all of them go
     // into the noise).
-    let stride = log.t_s.len().div_ceil(MAX_SAMPLES).max(1);
+    let stride = stride(log);
     let mut usable = 0usize;
     let mut noise = WhiteNoise::default();
     for seg in &log.segments {

@@ -475,12 +475,13 @@ impl Candidates<'_> {
             .expect("without the AHRS model the invariant fit succeeded");
         match (self.total_field_nt, self.ellipsoids) {
             (Some(f), Some(Ok(refs))) => {
-                let mean_axis_scale =
-                    mean_axis_scale_of_scales(&total_field_scales(&refs), &samples.stage1_inverse);
+                let p = total_field_scales(&refs);
+                let mean_axis_scale = mean_axis_scale_of_scales(&p, &samples.stage1_inverse);
                 let common =
                     common_scale_from_total_field(f, self.f_sigma, mean_axis_scale, settings)?;
                 Ok(total_field_axes(
                     fit,
+                    p,
                     refs,
                     common,
                     f,
@@ -545,17 +546,18 @@ impl Candidates<'_> {
     }
 }
 
-/// The reference axes' scales from their ellipsoids at the total field `f` (`common`, already
-/// checked against the fluxgates), cross-checked against the invariant fit.
+/// The reference axes' scales `p` ([`total_field_scales`] of `refs`, their ellipsoids at the
+/// total field `f`; `common`, already checked against the fluxgates), cross-checked against
+/// the invariant fit.
 fn total_field_axes(
     fit: &InvariantFit,
+    p: [f64; 6],
     refs: Vec<FluxgateScales>,
     common: CommonScale,
     f: f64,
     baseline_sigma: f64,
     warnings: &mut Vec<String>,
 ) -> Chosen {
-    let p = total_field_scales(&refs);
     let relative: [f64; 6] = std::array::from_fn(|i| fit.q[i]);
     let worst_relative = (0..6).map(|i| fit.sigma(i) / fit.q[i]).fold(0.0, f64::max);
     if let Some((spread, mean)) = total_field_against_invariant(&p, &relative, worst_relative) {

@@ -321,13 +321,8 @@ impl RowSource<'_> {
             &|_| None,
         );
         // A ground log far longer than a rotation is thinned evenly, as the ground stage's
-        // fits take it (`ground::samples::MAX_SAMPLES`, which says so in a warning).
-        let stride = self
-            .ground
-            .t_s
-            .len()
-            .div_ceil(crate::solve::ground::samples::MAX_SAMPLES)
-            .max(1);
+        // fits take it (which says so in a warning).
+        let stride = crate::solve::ground::samples::stride(self.ground);
         let ground = self.frame.map(|f| {
             LogRows::new(
                 Which::Ground,
