@@ -17,7 +17,20 @@ pub enum Baseline {
 }
 
 /// One of the six measured tensor components `g_uv = dB_u / dv`; written by its name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
+#[serde(rename_all = "lowercase")]
 pub enum Component {
     Gxx,
     Gyx,
@@ -25,12 +38,6 @@ pub enum Component {
     Gxz,
     Gyz,
     Gzz,
-}
-
-impl serde::Serialize for Component {
-    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-        serializer.serialize_str(self.name())
-    }
 }
 
 impl std::fmt::Display for Component {

@@ -6,7 +6,7 @@
 use gradcal::log::Log;
 use gradcal::progress::{Cancel, Silent};
 use gradcal::sim::{self, Kind, Truth, validate};
-use gradcal::solve::{self, Calibration, ground};
+use gradcal::solve::{self, Calibration, Warning, ground};
 
 /// The simulator's instrument with every effect but temperature's (tests/temperature.rs has
 /// those): what this file checks does not depend on it.
@@ -96,7 +96,7 @@ fn without_attitude_the_invariants_give_the_mixing_in_the_reference_fluxgates_fr
         assert!(
             cal.warnings
                 .iter()
-                .any(|w| w.contains("reference fluxgates' own frame")),
+                .any(|w| matches!(w, Warning::NoAttitude)),
             "{:?}",
             cal.warnings
         );
@@ -128,7 +128,8 @@ fn an_ahrs_mounted_turned_against_the_gradiometer_is_not_used() {
     assert!(
         cal.warnings
             .iter()
-            .any(|w| w.contains("AHRS's axes are not the gradiometer's")),
+            .any(|w| matches!(w, Warning::AttitudeUnusable { why }
+                if why.contains("AHRS's axes are not the gradiometer's"))),
         "{:?}",
         cal.warnings
     );

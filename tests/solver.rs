@@ -9,7 +9,7 @@ use gradcal::log::Log;
 use gradcal::progress::{Cancel, Silent};
 use gradcal::sim::{self, Kind, Truth};
 use gradcal::solve::ground::ScaleSource;
-use gradcal::solve::{self, SolveError, ground, stage1};
+use gradcal::solve::{self, SolveError, Warning, ground, stage1};
 
 fn simulated(
     kind: Kind,
@@ -125,7 +125,10 @@ fn without_position_the_climb_and_descent_are_found_and_left_out() {
     );
     assert!(s1.report.excluded_s > 0.0);
     assert!(
-        s1.report.warnings.iter().any(|w| w.contains("left out")),
+        s1.report
+            .warnings
+            .iter()
+            .any(|w| matches!(w, Warning::LeftOut { .. })),
         "{:?}",
         s1.report.warnings
     );
@@ -208,11 +211,11 @@ fn stage2_recovers_every_scale_within_0_3_percent() {
         }
         // The invariant cross-check may be impossible with the operator's hands moving the
         // centre (it says so); nothing else is worth a warning here.
-        let other: Vec<&String> = s2
+        let other: Vec<&Warning> = s2
             .report
             .warnings
             .iter()
-            .filter(|w| !w.contains("invariant cross-check"))
+            .filter(|w| !matches!(w, Warning::NoInvariantCheck { .. }))
             .collect();
         assert!(other.is_empty(), "{other:?}");
     }
@@ -223,11 +226,11 @@ fn a_ground_log_far_longer_than_a_rotation_is_thinned_said_and_still_right() {
     // 27 minutes at 40 Hz: just over the samples the ground fits take, so one in two.
     let max = ground::samples::MAX_SAMPLES as f64;
     let (s2, truth) = stage2_of(2, |s| s.duration_s = (max + 4_000.0) / s.rate_hz);
-    let said: Vec<&String> = s2
+    let said: Vec<&Warning> = s2
         .report
         .warnings
         .iter()
-        .filter(|w| w.contains("its fits take one sample in 2"))
+        .filter(|w| matches!(w, Warning::Thinned { stride: 2, .. }))
         .collect();
     assert_eq!(said.len(), 1, "{:?}", s2.report.warnings);
     assert!(s2.samples.g_mid.len() <= ground::samples::MAX_SAMPLES);
@@ -265,7 +268,7 @@ fn invariant_only_scales_are_right_up_to_a_common_factor() {
             s2.report
                 .warnings
                 .iter()
-                .any(|w| w.contains("absolute scale not fixed"))
+                .any(|w| matches!(w, Warning::NoTotalField { .. }))
         );
         let err = p_errors_percent(&s2.p, &truth);
         let common = err.iter().sum::<f64>() / 6.0;
@@ -488,7 +491,7 @@ fn a_ground_log_is_one_that_stands_still_not_one_at_a_constant_altitude() {
             .unwrap()
             .warnings
             .iter()
-            .any(|w| w.contains("is it a ground log?"))
+            .any(|w| matches!(w, Warning::NotAFlight { .. }))
     };
     let ground = gradcal::log::import(&root.join("fixtures/ground.mcap")).unwrap();
     assert!(ground.position.is_some());

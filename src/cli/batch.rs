@@ -194,10 +194,18 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
         let result = stage1::solve(&flight, &settings.stage1, &bar, &Cancel::default());
         bar.0.finish_and_clear();
         let mut s1 = result.context("no coefficient file written")?;
-        for w in flight.warnings.iter().chain(&s1.report.warnings) {
+        for w in &flight.warnings {
             super::warn(w);
         }
-        s1.coefficients.quality = Some(serde_json::json!({ "stage1": s1.report }));
+        for w in &s1.report.warnings {
+            super::warn(&w.to_string());
+        }
+        s1.coefficients.quality = Some(
+            solve::quality::Stage1Quality {
+                stage1: s1.report.clone(),
+            }
+            .to_value(),
+        );
         s1.coefficients
             .write(&args.out)
             .with_context(|| format!("writing {}", args.out.display()))?;
@@ -224,23 +232,19 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
             let chosen = sim::validate::validate(&cal.coefficients, &log, &truth, None)
                 .with_context(|| format!("validating on {}", path.display()))?;
             let scale_only = sim::validate::validate(&cal.scale_only, &log, &truth, None)?;
-            if let Some(q) = cal.coefficients.quality.as_mut() {
-                q["validation"] = serde_json::json!({
-                    "log": path.file_name().map(|n| n.to_string_lossy().into_owned()),
-                    cal.ground_model.name(): chosen,
-                    "scale-only": scale_only,
-                });
-            }
+            let validations = solve::quality::Validations {
+                log: path.file_name().map(|n| n.to_string_lossy().into_owned()),
+                full_tensor: (cal.ground_model == solve::ExportedModel::FullTensor)
+                    .then(|| chosen.clone()),
+                scale_only: scale_only.clone(),
+            };
+            cal.coefficients.quality = Some(cal.quality(Some(validations)).to_value());
             Some((path.clone(), chosen, scale_only))
         }
     };
     // Every warning of the calibration once (the logs' own were printed on import).
-    for w in cal
-        .warnings
-        .iter()
-        .filter(|w| !flight.warnings.contains(w) && !ground.warnings.contains(w))
-    {
-        super::warn(w);
+    for w in cal.warnings.iter().filter(|w| !w.is_the_logs()) {
+        super::warn(&w.to_string());
     }
     cal.coefficients
         .write(&args.out)

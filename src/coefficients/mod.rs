@@ -4,6 +4,7 @@
 
 pub mod apply;
 pub mod savgol;
+pub mod validation;
 
 use std::path::Path;
 

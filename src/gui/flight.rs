@@ -75,7 +75,7 @@ struct Used {
     runs: Vec<(f64, f64)>,
     description: String,
     /// What the selection found wrong (a flight that never left the ground).
-    warnings: Vec<String>,
+    warnings: Vec<crate::solve::Warning>,
 }
 
 /// State of screen 2.

@@ -1,7 +1,8 @@
 //! The report page: HTML written by hand (well-formed as XML too), one section per part of the
-//! calibration, every number read from the coefficient file and every text escaped. Over 500
-//! lines because the page is: one function per section, in the page's order, sharing the small
-//! JSON readers at the top; split, a reader would lose the page's order.
+//! calibration, every number read from the coefficient file (its `quality` section read back
+//! as [`Quality`]) and every text escaped. Over 500 lines because the page is: one function per
+//! section, in the page's order, sharing the small formatters at the top; split, a reader would
+//! lose the page's order.
 
 use std::fmt::Write as _;
 
@@ -10,8 +11,16 @@ use serde_json::Value;
 use super::figures::Figures;
 use super::svg::{self, Chart, Line, Mark, esc};
 use crate::coefficients::CoefficientFile;
+use crate::coefficients::validation::Validation;
 use crate::coverage::{self, Axis, Coverage};
 use crate::geometry::Component;
+use crate::solve::ExportedModel;
+use crate::solve::Warning;
+use crate::solve::ground::CommonScaleSource;
+use crate::solve::ground::mixing::{FrameSource, OffsetChange};
+use crate::solve::joint::Source;
+use crate::solve::quality::{Quality, Validations};
+use crate::solve::stage1::{ComponentFit, CtFit};
 
 const BEFORE: &str = "#1f77b4";
 const AFTER: &str = "#d45f00";
@@ -19,26 +28,34 @@ const ALL_SAMPLES: &str = "#9a9a9a";
 const USED: &str = "#1d8a3a";
 const FLOOR: &str = "#555555";
 
-/// The value at a JSON pointer, or null.
+/// The value at a JSON pointer, or null (for `inputs`, which stays JSON).
 fn at<'a>(v: &'a Value, pointer: &str) -> &'a Value {
     v.pointer(pointer).unwrap_or(&Value::Null)
 }
 
-/// A number with `decimals` decimals; a dash when the file has none there (a NaN is written
-/// as null).
-fn num(v: &Value, decimals: usize) -> String {
-    match v.as_f64() {
-        Some(x) => format!("{x:.decimals$}"),
-        None => "–".into(),
+/// A number with `decimals` decimals; a dash for a figure that could not be computed (NaN, or
+/// null in the file).
+fn num(x: f64, decimals: usize) -> String {
+    if x.is_finite() {
+        format!("{x:.decimals$}")
+    } else {
+        "–".into()
     }
 }
 
-/// `factor` times a number (a fraction as a percentage), as [`num`].
-fn num_times(v: &Value, factor: f64, decimals: usize) -> String {
-    match v.as_f64() {
-        Some(x) => format!("{:.decimals$}", factor * x),
-        None => "–".into(),
-    }
+/// A count.
+fn count(n: usize) -> String {
+    num(n as f64, 0)
+}
+
+/// An optional number, as [`num`].
+fn opt(x: Option<f64>, decimals: usize) -> String {
+    num(x.unwrap_or(f64::NAN), decimals)
+}
+
+/// A number of `inputs`, as [`num`].
+fn json_num(v: &Value, decimals: usize) -> String {
+    num(v.as_f64().unwrap_or(f64::NAN), decimals)
 }
 
 /// A JSON value as a settings cell: strings bare, the rest as JSON.
@@ -54,21 +71,21 @@ fn text<'a>(v: &'a Value, or: &'a str) -> &'a str {
     v.as_str().unwrap_or(or)
 }
 
-fn array(v: &Value) -> &[Value] {
-    v.as_array().map_or(&[], Vec::as_slice)
-}
+/// A table column: the figure of a row, and its decimals.
+type Column<T> = (fn(&T) -> f64, usize);
 
-/// Table rows of per-component figures: the component's name, then the number at each
-/// pointer with its decimals.
-fn component_rows(out: &mut String, rows: &[Value], columns: &[(&str, usize)]) {
+/// Table rows of per-component figures: the component's name, then each number with its
+/// decimals.
+fn component_rows<T>(
+    out: &mut String,
+    rows: &[T],
+    component: impl Fn(&T) -> Component,
+    columns: &[Column<T>],
+) {
     for r in rows {
-        let _ = write!(out, "<tr><td>{}</td>", esc(text(at(r, "/component"), "?")));
-        for (pointer, decimals) in columns {
-            let _ = write!(
-                out,
-                r#"<td class="num">{}</td>"#,
-                num(at(r, pointer), *decimals)
-            );
+        let _ = write!(out, "<tr><td>{}</td>", component(r));
+        for (column, decimals) in columns {
+            let _ = write!(out, r#"<td class="num">{}</td>"#, num(column(r), *decimals));
         }
         out.push_str("</tr>\n");
     }
@@ -108,8 +125,11 @@ svg{width:100%;height:auto;display:block}
 /// The report page of a coefficient file written by a calibration, with its figures.
 pub fn html(file: &CoefficientFile, figures: &Figures) -> String {
     let null = Value::Null;
-    let q = file.quality.as_ref().unwrap_or(&null);
     let inputs = file.inputs.as_ref().unwrap_or(&null);
+    let quality = match &file.quality {
+        Some(v) => Quality::from_value(v).map_err(|e| e.to_string()),
+        None => Err("the file has none".into()),
+    };
     let serial = if file.instrument.serial.is_empty() {
         "(no serial in the logs)"
     } else {
@@ -124,42 +144,62 @@ pub fn html(file: &CoefficientFile, figures: &Figures) -> String {
         s = esc(serial),
         d = esc(&file.created_utc)
     );
-    summary(&mut out, file, q, inputs, serial);
-    stage1_section(&mut out, q, inputs, figures);
-    flight_section(&mut out, q, figures);
-    temperature_section(&mut out, q, inputs);
-    stage2_section(&mut out, q);
-    ground_section(&mut out, q, figures);
-    if let Some(v) = q.get("validation") {
-        validation_section(&mut out, v);
+    summary(&mut out, file, quality.as_ref().ok(), inputs, serial);
+    match &quality {
+        Ok(q) => {
+            stage1_section(&mut out, q, inputs, figures);
+            flight_section(&mut out, q, figures);
+            temperature_section(&mut out, q, inputs);
+            stage2_section(&mut out, q);
+            ground_section(&mut out, q, figures);
+            if let Some(v) = &q.validation {
+                validation_section(&mut out, v);
+            }
+        }
+        Err(e) => {
+            let _ = writeln!(
+                out,
+                r#"<section id="quality"><p class="warn">The file's quality figures cannot be read ({}): this page shows its identity and inputs only.</p></section>"#,
+                esc(e)
+            );
+        }
     }
     inputs_section(&mut out, inputs);
     out.push_str("</body></html>\n");
     out
 }
 
-fn warnings_list(out: &mut String, q: &Value) {
-    let warnings = array(at(q, "/warnings"));
+fn warnings_list(out: &mut String, warnings: &[Warning]) {
     if warnings.is_empty() {
         out.push_str(r#"<p class="good">No warnings: every check of the solve passed.</p>"#);
     }
     for w in warnings {
-        let _ = write!(out, r#"<p class="warn">Warning: {}</p>"#, esc(text(w, "?")));
+        let _ = write!(
+            out,
+            r#"<p class="warn">Warning: {}</p>"#,
+            esc(&w.to_string())
+        );
     }
 }
 
-fn summary(out: &mut String, file: &CoefficientFile, q: &Value, inputs: &Value, serial: &str) {
+fn summary(
+    out: &mut String,
+    file: &CoefficientFile,
+    q: Option<&Quality>,
+    inputs: &Value,
+    serial: &str,
+) {
     let software = format!(
         "{} {}",
         text(at(inputs, "/software/name"), "?"),
         text(at(inputs, "/software/version"), "?")
     );
-    let frame = match text(at(q, "/frame_source"), "") {
-        "AHRS" => "the AHRS (the reference fluxgates fitted against the attitude)",
-        "reference fluxgates" => {
+    let frame = match q.map(|q| q.frame_source) {
+        Some(FrameSource::Ahrs) => "the AHRS (the reference fluxgates fitted against the attitude)",
+        Some(FrameSource::ReferenceFluxgates) => {
             "the reference fluxgates' own axes (no usable attitude: may be turned a few tenths of a degree)"
         }
-        _ => "not in the file",
+        None => "not in the file",
     };
     let _ = write!(
         out,
@@ -187,43 +227,48 @@ fn summary(out: &mut String, file: &CoefficientFile, q: &Value, inputs: &Value, 
         esc(&file.derivative.method),
         file.derivative.window,
         file.derivative.polyorder,
-        esc(match text(at(q, "/ground_model"), "") {
-            "full-tensor" => "full tensor (a 3x3 mixing per baseline)",
-            "scale-only" => "scale only (one factor per component, as in the paper)",
-            "" => "not in the file",
-            other => other,
+        esc(match q.map(|q| q.ground_model) {
+            Some(ExportedModel::FullTensor) => "full tensor (a 3x3 mixing per baseline)",
+            Some(ExportedModel::ScaleOnly) => {
+                "scale only (one factor per component, as in the paper)"
+            }
+            None => "not in the file",
         }),
         esc(frame),
         esc(text(at(inputs, "/flight/file"), "?")),
         esc(text(at(inputs, "/ground/file"), "?")),
     );
-    warnings_list(out, q);
+    if let Some(q) = q {
+        warnings_list(out, &q.warnings);
+    }
     out.push_str("</section>\n");
 }
 
-fn stage1_section(out: &mut String, q: &Value, inputs: &Value, figures: &Figures) {
-    let s1 = at(q, "/stage1");
-    let components = array(at(s1, "/components"));
+fn stage1_section(out: &mut String, q: &Quality, inputs: &Value, figures: &Figures) {
+    let s1 = &q.stage1;
+    let components = &s1.components;
     let _ = write!(
         out,
         r#"<section id="stage1"><h2>Stage 1: the high-altitude flight</h2>
 <p>{} samples used: {}{}.</p>
 "#,
-        num(at(s1, "/samples_used"), 0),
-        esc(text(at(s1, "/selection"), "?")),
-        match at(s1, "/excluded_s").as_f64() {
-            Some(x) if x > 0.0 => format!(", {x:.1} s left out as outliers"),
-            _ => String::new(),
+        count(s1.samples_used),
+        esc(&s1.selection),
+        if s1.excluded_s > 0.0 {
+            format!(", {:.1} s left out as outliers", s1.excluded_s)
+        } else {
+            String::new()
         }
     );
-    table_1(out, s1, components);
-    heldout_table(out, components, at(inputs, "/settings/stage1/order_gain"));
+    table_1(out, &s1.ct, components);
+    let order_gain = at(inputs, "/settings/stage1/order_gain").as_f64();
+    heldout_table(out, components, order_gain.unwrap_or(f64::NAN));
     fig_3(out, components, figures);
     out.push_str("</section>\n");
 }
 
 /// The paper's Table I: each component's residual before and after stage 1, and C_T's.
-fn table_1(out: &mut String, s1: &Value, components: &[Value]) {
+fn table_1(out: &mut String, ct: &CtFit, components: &[ComponentFit]) {
     out.push_str(
         r#"<h3>Table I: residual before and after stage 1</h3>
 <div class="wrap"><table id="table-1"><thead><tr><th>Component</th><th>RMS before (nT/m)</th><th>RMS after (nT/m)</th><th>Improvement ratio</th><th>Noise floor (nT/m)</th><th>Derivative order</th><th>Condition number</th></tr></thead><tbody>
@@ -232,13 +277,14 @@ fn table_1(out: &mut String, s1: &Value, components: &[Value]) {
     component_rows(
         out,
         components,
+        |c| c.component,
         &[
-            ("/rms_before_nt_m", 3),
-            ("/rms_after_nt_m", 3),
-            ("/improvement_ratio", 1),
-            ("/noise_nt_m", 3),
-            ("/order", 0),
-            ("/condition_number", 2),
+            (|c| c.rms_before_nt_m, 3),
+            (|c| c.rms_after_nt_m, 3),
+            (|c| c.improvement_ratio, 1),
+            (|c| c.noise_nt_m, 3),
+            (|c| c.order as f64, 0),
+            (|c| c.condition_number, 2),
         ],
     );
     let _ = write!(
@@ -247,22 +293,22 @@ fn table_1(out: &mut String, s1: &Value, components: &[Value]) {
 </tbody></table></div>
 <p class="note">The noise floor is each component's own sample-to-sample noise: an after-residual at the floor leaves nothing the model could remove. C_T (the rotation invariant: the tensor's Frobenius norm) combines all six.</p>
 "#,
-        num(at(s1, "/ct/rms_before_nt_m"), 3),
-        num(at(s1, "/ct/rms_after_nt_m"), 3),
-        num(at(s1, "/ct/improvement_ratio"), 1),
+        num(ct.rms_before_nt_m, 3),
+        num(ct.rms_after_nt_m, 3),
+        num(ct.improvement_ratio, 1),
     );
 }
 
 /// Each component's held-out residual at each derivative order, the chosen order in bold;
 /// `order_gain` is the share a higher order must gain.
-fn heldout_table(out: &mut String, components: &[Value], order_gain: &Value) {
+fn heldout_table(out: &mut String, components: &[ComponentFit], order_gain: f64) {
     out.push_str(
         r#"<h3>Held-out residual per derivative order</h3>
 <div class="wrap"><table id="heldout"><thead><tr><th>Component</th>"#,
     );
     let orders = components
         .iter()
-        .map(|c| array(at(c, "/heldout_rms_nt_m")).len())
+        .map(|c| c.heldout_rms_nt_m.len())
         .max()
         .unwrap_or(0);
     for k in 0..orders {
@@ -270,10 +316,9 @@ fn heldout_table(out: &mut String, components: &[Value], order_gain: &Value) {
     }
     out.push_str("</tr></thead><tbody>\n");
     for c in components {
-        let chosen = at(c, "/order").as_u64();
-        let _ = write!(out, "<tr><td>{}</td>", esc(text(at(c, "/component"), "?")));
-        for (k, v) in array(at(c, "/heldout_rms_nt_m")).iter().enumerate() {
-            if chosen == Some(k as u64) {
+        let _ = write!(out, "<tr><td>{}</td>", c.component);
+        for (k, &v) in c.heldout_rms_nt_m.iter().enumerate() {
+            if k == c.order {
                 let _ = write!(
                     out,
                     r#"<td class="num"><strong>{}</strong></td>"#,
@@ -290,13 +335,13 @@ fn heldout_table(out: &mut String, components: &[Value], order_gain: &Value) {
         r#"</tbody></table></div>
 <p class="note">Fitted on interleaved blocks of the flight and measured on the others; a higher derivative order is used (bold) only where it lowers this residual by more than {} %.</p>
 "#,
-        num_times(order_gain, 100.0, 0)
+        num(100.0 * order_gain, 0)
     );
 }
 
 /// The paper's Fig. 3: each component before and after calibration over the flight, each on
 /// its own scale, the after-plot with the component's noise floor marked.
-fn fig_3(out: &mut String, components: &[Value], figures: &Figures) {
+fn fig_3(out: &mut String, components: &[ComponentFit], figures: &Figures) {
     out.push_str(
         r#"<h3>Before and after calibration over the flight (as the paper's Fig. 3)</h3>
 <p class="note">Each component before calibration (the raw fluxgate difference over the baseline, thousands of nT/m) and after (about the noise floor), on two vertical scales so both can be seen.</p>
@@ -308,8 +353,9 @@ fn fig_3(out: &mut String, components: &[Value], figures: &Figures) {
         };
         let floor = components
             .iter()
-            .find(|x| text(at(x, "/component"), "") == c.name())
-            .and_then(|x| at(x, "/noise_nt_m").as_f64());
+            .find(|x| x.component == *c)
+            .map(|x| x.noise_nt_m)
+            .filter(|n| n.is_finite());
         let marks = floor
             .map(|n| {
                 [n, -n].map(|value| Mark {
@@ -356,13 +402,13 @@ fn fig_3(out: &mut String, components: &[Value], figures: &Figures) {
     }
 }
 
-fn flight_section(out: &mut String, q: &Value, figures: &Figures) {
+fn flight_section(out: &mut String, q: &Quality, figures: &Figures) {
     let _ = write!(
         out,
         r#"<section id="flight"><h2>The flight: altitude and track</h2>
 <p>Green: the samples stage 1 used ({}).</p>
 "#,
-        esc(text(at(q, "/stage1/selection"), "?"))
+        esc(&q.stage1.selection)
     );
     if figures.altitude.is_empty() {
         out.push_str(
@@ -433,7 +479,7 @@ fn flight_section(out: &mut String, q: &Value, figures: &Figures) {
 }
 
 /// A 3x3 matrix with its uncertainties as a table.
-fn matrix_table(out: &mut String, name: &str, m: &Value, sd: &Value) {
+fn matrix_table(out: &mut String, name: &str, m: &[[f64; 3]; 3], sd: &[[f64; 3]; 3]) {
     let _ = write!(
         out,
         r#"<table class="matrix"><thead><tr><th>{}</th><th>x</th><th>y</th><th>z</th></tr></thead><tbody>"#,
@@ -445,8 +491,8 @@ fn matrix_table(out: &mut String, name: &str, m: &Value, sd: &Value) {
             let _ = write!(
                 out,
                 r#"<td class="num">{} ± {}</td>"#,
-                num(at(m, &format!("/{r}/{c}")), 5),
-                num(at(sd, &format!("/{r}/{c}")), 5)
+                num(m[r][c], 5),
+                num(sd[r][c], 5)
             );
         }
         out.push_str("</tr>");
@@ -455,15 +501,11 @@ fn matrix_table(out: &mut String, name: &str, m: &Value, sd: &Value) {
 }
 
 /// The static coefficients from both logs and the heads' temperature terms.
-fn temperature_section(out: &mut String, q: &Value, inputs: &Value) {
-    let j = at(q, "/joint");
-    if j.is_null() {
-        return;
-    }
-    let source = match text(at(j, "/source"), "") {
-        "flight-and-ground" => "the flight and the ground rotation together",
-        "flight" => "the flight alone (the ground log has no usable attitude)",
-        _ => "–",
+fn temperature_section(out: &mut String, q: &Quality, inputs: &Value) {
+    let j = &q.joint;
+    let source = match j.source {
+        Source::FlightAndGround => "the flight and the ground rotation together",
+        Source::Flight => "the flight alone (the ground log has no usable attitude)",
     };
     let _ = write!(
         out,
@@ -472,51 +514,52 @@ fn temperature_section(out: &mut String, q: &Value, inputs: &Value) {
 <div class="wrap"><table id="joint"><thead><tr><th>Component</th><th>Order</th><th>Flight residual, nT/m</th><th>Ground residual, nT/m</th><th>Ground alone vs flight, nT/m (sigma)</th></tr></thead><tbody>
 "#,
         esc(source),
-        num(at(j, "/flight_rows"), 0),
-        num(at(j, "/ground_rows"), 0)
+        count(j.flight_rows),
+        count(j.ground_rows)
     );
-    for c in array(at(j, "/components")) {
+    for c in &j.components {
         let _ = writeln!(
             out,
             "<tr><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{} ({})</td></tr>",
-            esc(text(at(c, "/component"), "g?")),
-            num(at(c, "/order"), 0),
-            num(at(c, "/flight_rms_nt_m"), 3),
-            num(at(c, "/ground_rms_nt_m"), 3),
-            num(at(c, "/change_nt_m"), 2),
-            num(at(c, "/change_sigma"), 1)
+            c.component,
+            count(c.order),
+            num(c.flight_rms_nt_m, 3),
+            opt(c.ground_rms_nt_m, 3),
+            opt(c.change_nt_m, 2),
+            opt(c.change_sigma, 1)
         );
     }
     out.push_str("</tbody></table></div>\n");
-    let t = at(j, "/temperature");
-    if t.is_null() {
+    let Some(t) = &j.temperature else {
         out.push_str("<p>No temperature terms: the logs carry no head temperatures, so the coefficients hold at the calibration's temperature only (a version 1 file).</p></section>\n");
         return;
-    }
-    let pair = |v: &Value| match (at(v, "/0").as_f64(), at(v, "/1").as_f64()) {
+    };
+    let survey = match (
+        at(inputs, "/settings/joint/survey_c/0").as_f64(),
+        at(inputs, "/settings/joint/survey_c/1").as_f64(),
+    ) {
         (Some(a), Some(b)) => Some([a, b]),
         _ => None,
     };
-    let calibrated = pair(at(t, "/calibrated_C")).unwrap_or([f64::NAN; 2]);
-    let survey = pair(at(inputs, "/settings/joint/survey_c"));
+    let ground_c = t.ground_c.unwrap_or([f64::NAN; 2]);
     let _ = writeln!(
         out,
         "<p>Terms at {} °C; {}. Flight {} to {} °C, ground {} to {} °C; the heads' cores {} s behind their sensors ({}).</p>",
-        num(at(t, "/reference_C"), 1),
-        esc(&crate::solve::joint::coverage_words(calibrated, survey)),
-        num(at(t, "/flight_C/0"), 1),
-        num(at(t, "/flight_C/1"), 1),
-        num(at(t, "/ground_C/0"), 1),
-        num(at(t, "/ground_C/1"), 1),
-        num(at(t, "/core_lag_s/0"), 0),
-        if at(t, "/core_lag_from_data").as_bool() == Some(true) {
+        num(t.reference_c, 1),
+        esc(&crate::solve::joint::coverage_words(t.calibrated_c, survey)),
+        num(t.flight_c[0], 1),
+        num(t.flight_c[1], 1),
+        num(ground_c[0], 1),
+        num(ground_c[1], 1),
+        num(t.core_lag_s[0], 0),
+        if t.core_lag_from_data {
             "from the logs"
         } else {
             "as set"
         }
     );
-    for (b, name) in ["x", "z"].iter().enumerate() {
-        if at(t, &format!("/terms_fitted/{b}")).as_bool() == Some(false) {
+    for (fitted, name) in t.terms_fitted.iter().zip(["x", "z"]) {
+        if !fitted {
             let _ = writeln!(
                 out,
                 "<p>The {name} baseline's heads showed no temperature effect that both logs' held-out residual could see: their terms are zero, within their priors.</p>"
@@ -525,14 +568,14 @@ fn temperature_section(out: &mut String, q: &Value, inputs: &Value) {
     }
     out.push_str(r#"<div class="wrap"><table id="heads"><thead><tr><th>Head</th><th>Scale x, y, z, ppm/°C</th><th>Offset x, y, z, nT/°C</th></tr></thead><tbody>
 "#);
-    for h in array(at(t, "/heads")) {
-        let cell = |key: &str, factor: f64, decimals: usize| {
+    for h in &t.heads {
+        let cell = |value: &[f64; 3], sigma: &[f64; 3], factor: f64, decimals: usize| {
             (0..3)
                 .map(|a| {
                     format!(
                         "{} ± {}",
-                        num_times(at(h, &format!("/{key}/{a}")), factor, decimals),
-                        num_times(at(h, &format!("/{key}_sigma/{a}")), factor, decimals)
+                        num(factor * value[a], decimals),
+                        num(factor * sigma[a], decimals)
                     )
                 })
                 .collect::<Vec<_>>()
@@ -541,33 +584,30 @@ fn temperature_section(out: &mut String, q: &Value, inputs: &Value) {
         let _ = writeln!(
             out,
             "<tr><td>{}</td><td>{}</td><td>{}</td></tr>",
-            num(at(h, "/head"), 0),
-            esc(&cell("scale_per_C", 1e6, 1)),
-            esc(&cell("offset_nT_per_C", 1.0, 3))
+            count(h.head),
+            esc(&cell(&h.scale_per_c, &h.scale_per_c_sigma, 1e6, 1)),
+            esc(&cell(&h.offset_nt_per_c, &h.offset_nt_per_c_sigma, 1.0, 3))
         );
     }
     out.push_str("</tbody></table></div></section>\n");
 }
 
-fn stage2_section(out: &mut String, q: &Value) {
-    let s2 = at(q, "/stage2");
-    let cs = at(s2, "/common_scale");
-    let common = match (
-        text(at(cs, "/source"), ""),
-        at(s2, "/total_field_nt").as_f64(),
-    ) {
-        ("total-field", Some(f)) => format!(
+fn stage2_section(out: &mut String, q: &Quality) {
+    let s2 = &q.stage2;
+    let cs = &s2.common_scale;
+    let common = match (cs.source, s2.total_field_nt) {
+        (CommonScaleSource::TotalField, Some(f)) => format!(
             "from the total field {f:.1} nT at the rotation point (the fluxgates imply {} ± {} nT)",
-            num(at(cs, "/implied_total_field_nt"), 0),
-            num(at(cs, "/implied_total_field_sigma_nt"), 0)
+            opt(cs.implied_total_field_nt, 0),
+            opt(cs.implied_total_field_sigma_nt, 0)
         ),
         (_, Some(_)) => format!(
             "from the fluxgates' tolerance (± {} %): the total field given could not be used, see the warnings",
-            num_times(at(cs, "/sigma"), 100.0, 3)
+            num(100.0 * cs.sigma, 3)
         ),
         _ => format!(
             "from the fluxgates' tolerance (± {} %): no total field given",
-            num_times(at(cs, "/sigma"), 100.0, 3)
+            num(100.0 * cs.sigma, 3)
         ),
     };
     let _ = write!(
@@ -577,22 +617,23 @@ fn stage2_section(out: &mut String, q: &Value) {
 <h3>Scale factors p with their uncertainty</h3>
 <div class="wrap"><table id="scales"><thead><tr><th>Scale</th><th>p</th><th>± (1 sigma)</th><th>± %</th><th>Invariant cross-check</th></tr></thead><tbody>
 "#,
-        num(at(s2, "/samples_used"), 0),
-        num(at(s2, "/attitude_samples"), 0),
-        num(at(s2, "/rotation_deg"), 0),
+        count(s2.samples_used),
+        count(s2.attitude_samples),
+        num(s2.rotation_deg, 0),
         esc(&common)
     );
-    let invariant = array(at(s2, "/invariant_scales"));
-    for (k, s) in array(at(s2, "/scales")).iter().enumerate() {
-        let name = text(at(s, "/component"), "g?");
-        let (p, sd) = (at(s, "/p"), at(s, "/sigma"));
-        let pct = match (p.as_f64(), sd.as_f64()) {
-            (Some(p), Some(sd)) => format!("{:.3}", 100.0 * sd / p),
-            _ => "–".into(),
+    for (k, s) in s2.scales.iter().enumerate() {
+        let name = s.component.name();
+        let (p, sd) = (s.p, s.sigma);
+        let pct = if p.is_finite() && sd.is_finite() {
+            format!("{:.3}", 100.0 * sd / p)
+        } else {
+            "–".into()
         };
-        let check = invariant
+        let check = s2
+            .invariant_scales
             .get(k)
-            .map(|i| format!("{} ± {}", num(at(i, "/p"), 5), num(at(i, "/sigma"), 5)))
+            .map(|i| format!("{} ± {}", num(i.p, 5), num(i.sigma, 5)))
             .unwrap_or_else(|| "–".into());
         let _ = writeln!(
             out,
@@ -607,36 +648,36 @@ fn stage2_section(out: &mut String, q: &Value) {
         r#"</tbody></table></div>
 <p>C_T on the ground: mean {} nT/m; its standard deviation over the rotation {} nT/m before stage 2, {} nT/m after. Curl (g_zx − g_xz) rms {} → {} nT/m. Noise {} nT/m.</p>
 "#,
-        num(at(s2, "/ct_mean_nt_m"), 2),
-        num(at(s2, "/ct_spread_before_nt_m"), 3),
-        num(at(s2, "/ct_spread_after_nt_m"), 3),
-        num(at(s2, "/curl_rms_before_nt_m"), 3),
-        num(at(s2, "/curl_rms_after_nt_m"), 3),
-        num(at(s2, "/noise_nt_m"), 3),
+        num(s2.ct_mean_nt_m, 2),
+        num(s2.ct_spread_before_nt_m, 3),
+        num(s2.ct_spread_after_nt_m, 3),
+        num(s2.curl_rms_before_nt_m, 3),
+        num(s2.curl_rms_after_nt_m, 3),
+        num(s2.noise_nt_m, 3),
     );
-    let full = at(q, "/full_tensor");
-    if full.is_object() {
+    if let Some(full) = &q.full_tensor {
         out.push_str("<h3>Full-tensor mixing per baseline</h3>\n<div class=\"wrap\">");
-        matrix_table(out, "M_x", at(full, "/mixing/x"), at(full, "/sigma/x"));
-        matrix_table(out, "M_z", at(full, "/mixing/z"), at(full, "/sigma/z"));
+        matrix_table(out, "M_x", &full.mixing.x, &full.sigma.x);
+        matrix_table(out, "M_z", &full.mixing.z, &full.sigma.z);
         out.push_str("</div>");
-        let frame = at(full, "/frame");
-        if frame.is_object() {
-            let lag = array(at(frame, "/ahrs_lag_s"))
+        if let Some(frame) = &full.frame {
+            let lag = frame
+                .ahrs_lag_s
                 .iter()
-                .map(|l| num_times(l, 1e3, 1))
+                .map(|l| num(1e3 * l, 1))
                 .collect::<Vec<_>>()
                 .join(" / ");
+            let (ratio, ratio_sd) = full.baseline_ratio.unwrap_or((f64::NAN, f64::NAN));
             let _ = writeln!(
                 out,
                 "<p>Frame from the AHRS: {} samples with a valid attitude, attitude noise {} degrees rms, AHRS {lag} ms later than the reference fluxgates. Baselines' scale ratio {} ± {}.</p>",
-                num(at(frame, "/samples_used"), 0),
-                num(at(frame, "/attitude_noise_deg"), 2),
-                num(at(full, "/baseline_ratio/0"), 5),
-                num(at(full, "/baseline_ratio/1"), 5),
+                count(frame.samples_used),
+                num(frame.attitude_noise_deg, 2),
+                num(ratio, 5),
+                num(ratio_sd, 5),
             );
         }
-        if let Some(w) = at(full, "/worst_prior_ratio").as_f64() {
+        if let Some(w) = full.worst_prior_ratio.filter(|w| w.is_finite()) {
             let _ = writeln!(
                 out,
                 "<p>Worst cross-axis term's uncertainty: {:.0} % of its prior.</p>",
@@ -652,13 +693,14 @@ fn stage2_section(out: &mut String, q: &Value) {
     );
     component_rows(
         out,
-        array(at(q, "/offset_change")),
-        &[("/nT_m", 2), ("/sigma", 2)],
+        &q.offset_change,
+        |c: &OffsetChange| c.component,
+        &[(|c| c.nt_m, 2), (|c| c.sigma, 2)],
     );
     out.push_str("</tbody></table></div></section>\n");
 }
 
-fn ground_section(out: &mut String, q: &Value, figures: &Figures) {
+fn ground_section(out: &mut String, q: &Quality, figures: &Figures) {
     let source = if figures.coverage_from_attitude {
         "from the attitude: where each axis pointed in the world"
     } else {
@@ -717,39 +759,45 @@ fn ground_section(out: &mut String, q: &Value, figures: &Figures) {
             marks: Vec::new(),
             aspect: None,
         }),
-        num(at(q, "/stage2/ct_spread_before_nt_m"), 3),
-        num(at(q, "/stage2/ct_spread_after_nt_m"), 3),
+        num(q.stage2.ct_spread_before_nt_m, 3),
+        num(q.stage2.ct_spread_after_nt_m, 3),
     );
 }
 
-fn validation_section(out: &mut String, v: &Value) {
+fn validation_section(out: &mut String, v: &Validations) {
     let _ = write!(
         out,
         r#"<section id="validation"><h2>Validation against the true tensor</h2>
 <p>The coefficients applied to {} and compared with its true tensor (a simulated validation site).</p>
 "#,
-        esc(text(at(v, "/log"), "the validation log"))
+        esc(v.log.as_deref().unwrap_or("the validation log"))
     );
-    let Some(models) = v.as_object() else {
-        out.push_str("</section>\n");
-        return;
-    };
-    for (model, val) in models.iter().filter(|(k, _)| k.as_str() != "log") {
+    let models = [
+        (ExportedModel::FullTensor, v.full_tensor.as_ref()),
+        (ExportedModel::ScaleOnly, Some(&v.scale_only)),
+    ];
+    for (model, val) in models {
+        let Some(val) = val else { continue };
         let _ = write!(
             out,
             r#"<h3>{} model: {} samples, noise floor {} nT/m</h3><div class="wrap"><table><thead><tr><th>Component</th><th>RMS error (nT/m)</th><th>Ratio to the floor</th></tr></thead><tbody>"#,
-            esc(model),
-            num(at(val, "/samples"), 0),
-            num(at(val, "/noise_floor_nt_m"), 3)
+            model,
+            count(val.samples),
+            num(val.noise_floor_nt_m, 3)
         );
-        component_rows(
-            out,
-            array(at(val, "/components")),
-            &[("/rms_nt_m", 3), ("/ratio_to_floor", 2)],
-        );
+        validation_rows(out, val);
         out.push_str("</tbody></table></div>\n");
     }
     out.push_str("</section>\n");
+}
+
+fn validation_rows(out: &mut String, val: &Validation) {
+    component_rows(
+        out,
+        &val.components,
+        |c| c.component,
+        &[(|c| c.rms_nt_m, 3), (|c| c.ratio_to_floor, 2)],
+    );
 }
 
 fn inputs_section(out: &mut String, inputs: &Value) {
@@ -764,7 +812,7 @@ fn inputs_section(out: &mut String, inputs: &Value) {
             out,
             r#"<tr><td>{role}</td><td class="t">{}</td><td class="num">{}</td><td class="t num sha">{}</td></tr>"#,
             esc(text(at(f, "/file"), "?")),
-            num(at(f, "/samples"), 0),
+            json_num(at(f, "/samples"), 0),
             esc(text(at(f, "/sha256"), "?"))
         );
     }
@@ -796,14 +844,36 @@ fn inputs_section(out: &mut String, inputs: &Value) {
 mod tests {
     use super::*;
 
+    /// A real calibration's `quality` (the fixtures with `--validate` on a simulated site).
+    /// When a quality type changes: `gradcal simulate ground --seed 1 --site 101
+    /// --trajectory-seed 201 --survey-conditions --out val.mcap`, `gradcal --batch --validate
+    /// val.mcap --out c.json`, and `c.json`'s `quality` here.
+    fn example_quality() -> Quality {
+        let text = include_str!("../solve/quality/example.json");
+        Quality::from_value(&serde_json::from_str(text).unwrap()).unwrap()
+    }
+
+    fn fit(component: Component, order: usize, heldout: &[f64]) -> ComponentFit {
+        ComponentFit {
+            component,
+            rms_before_nt_m: 1234.5,
+            rms_after_nt_m: 0.72,
+            improvement_ratio: 1714.6,
+            order,
+            noise_nt_m: 0.705,
+            heldout_rms_nt_m: heldout.to_vec(),
+            condition_number: 12.345,
+        }
+    }
+
     #[test]
     fn the_heldout_table_bolds_the_chosen_order_and_says_the_gain_asked() {
         let components = [
-            serde_json::json!({"component": "gxx", "order": 1, "heldout_rms_nt_m": [2.0, 0.71, 0.7]}),
-            serde_json::json!({"component": "gzz", "order": 0, "heldout_rms_nt_m": [0.7]}),
+            fit(Component::Gxx, 1, &[2.0, 0.71, 0.7]),
+            fit(Component::Gzz, 0, &[0.7]),
         ];
         let mut out = String::new();
-        heldout_table(&mut out, &components, &serde_json::json!(0.02));
+        heldout_table(&mut out, &components, 0.02);
         // As many order columns as the longest row, each row as long as its own.
         assert_eq!(out.matches("<th>order ").count(), 3);
         assert!(out.contains(
@@ -817,14 +887,14 @@ mod tests {
 
     #[test]
     fn table_1_has_a_row_per_component_and_c_t_with_dashes_for_what_is_missing() {
-        let components = [
-            serde_json::json!({"component": "gyz", "rms_before_nt_m": 1234.5,
-            "rms_after_nt_m": 0.72, "improvement_ratio": 1714.6, "noise_nt_m": 0.705,
-            "order": 2, "condition_number": 12.345}),
-        ];
-        let s1 = serde_json::json!({"ct": {"rms_before_nt_m": 2000.0}});
+        let components = [fit(Component::Gyz, 2, &[1.0, 0.8, 0.72])];
+        let ct = CtFit {
+            rms_before_nt_m: 2000.0,
+            rms_after_nt_m: f64::NAN,
+            improvement_ratio: f64::NAN,
+        };
         let mut out = String::new();
-        table_1(&mut out, &s1, &components);
+        table_1(&mut out, &ct, &components);
         assert!(out.contains(
             r#"<td>gyz</td><td class="num">1234.500</td><td class="num">0.720</td><td class="num">1714.6</td><td class="num">0.705</td><td class="num">2</td><td class="num">12.35</td>"#
         ), "{out}");
@@ -834,15 +904,54 @@ mod tests {
     }
 
     #[test]
+    fn every_section_is_read_from_the_typed_quality() {
+        let mut file = crate::coefficients::tests::example_file();
+        let q = example_quality();
+        file.quality = Some(q.to_value());
+        let page = html(&file, &Figures::default());
+        for id in [
+            "stage1",
+            "temperature",
+            "stage2",
+            "ground",
+            "validation",
+            "inputs",
+        ] {
+            assert!(page.contains(&format!(r#"<section id="{id}">"#)), "{id}");
+        }
+        // The figures are the file's.
+        let s2 = &q.stage2;
+        assert!(page.contains(&format!("mean {:.2} nT/m", s2.ct_mean_nt_m)));
+        assert!(page.contains("<h3>full-tensor model:") && page.contains("<h3>scale-only model:"));
+        assert!(!page.contains("cannot be read"));
+    }
+
+    #[test]
+    fn a_quality_section_of_another_shape_is_said_and_the_rest_shown() {
+        let mut file = crate::coefficients::tests::example_file();
+        let mut q = example_quality().to_value();
+        q["stage2"].as_object_mut().unwrap().remove("ct_mean_nt_m");
+        file.quality = Some(q);
+        let page = html(&file, &Figures::default());
+        assert!(
+            page.contains("cannot be read (missing field `ct_mean_nt_m`"),
+            "{}",
+            &page[page.find("<section id=\"quality\"").unwrap_or(0)..][..300]
+        );
+        assert!(page.contains(r#"<section id="inputs">"#));
+        assert!(!page.contains(r#"<section id="stage1">"#));
+    }
+
+    #[test]
     fn words_from_the_logs_cannot_break_the_page() {
         let mut file = crate::coefficients::tests::example_file();
         file.instrument.serial = "<b>GT&42</b>".into();
-        file.quality = Some(serde_json::json!({
-            "stage1": {"selection": "t < 5 & \"x\"", "components": [{"component": "gxx",
-                "rms_before_nt_m": 10.0, "rms_after_nt_m": null, "heldout_rms_nt_m": [1.0, 0.5],
-                "order": 1}]},
-            "warnings": ["<script>alert(1)</script> ]]> &amp;"],
-        }));
+        let mut q = example_quality();
+        q.stage1.selection = "t < 5 & \"x\"".into();
+        q.stage1.components[0].rms_after_nt_m = f64::NAN;
+        q.warnings = vec![Warning::Read("<script>alert(1)</script> ]]> &amp;".into())];
+        q.validation = None;
+        file.quality = Some(q.to_value());
         file.inputs = Some(serde_json::json!({
             "flight": {"file": "a<b>.mcap", "sha256": "00", "samples": 3},
             "settings": {"stage1": {"selection": "<x>"}},

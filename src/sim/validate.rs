@@ -2,30 +2,13 @@
 //! log (ideally a held-out site) and compared, component by component, with the tensor a
 //! perfect cross would have measured there.
 
-use serde::Serialize;
-
 use super::Truth;
 use crate::coefficients::CoefficientFile;
 use crate::coefficients::apply::{Corrector, survey_temperatures};
 use crate::geometry::Component;
 use crate::log::Log;
 
-/// Error of one component against the truth.
-#[derive(Debug, Clone, Serialize)]
-pub struct ComponentError {
-    pub component: Component,
-    pub rms_nt_m: f64,
-    /// `rms_nt_m / (sqrt(2) sigma / baseline)`.
-    pub ratio_to_floor: f64,
-}
-
-/// Errors of a coefficient file on a simulated log.
-#[derive(Debug, Clone, Serialize)]
-pub struct Validation {
-    pub samples: usize,
-    pub noise_floor_nt_m: f64,
-    pub components: Vec<ComponentError>,
-}
+pub use crate::coefficients::validation::{ComponentError, Validation};
 
 /// Why a validation cannot be made.
 #[derive(Debug, thiserror::Error)]

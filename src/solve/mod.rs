@@ -10,14 +10,14 @@ pub mod error;
 pub mod ground;
 pub mod joint;
 pub mod options;
+pub mod quality;
 mod settings;
 pub mod stage1;
 mod statistics;
 pub mod temperature;
+pub mod warning;
 
 pub use error::{FitError, SolveError};
-
-use serde::Serialize;
 
 use crate::coefficients::CoefficientFile;
 use crate::coefficients::apply::Temperatures;
@@ -25,7 +25,9 @@ use crate::geometry::Component;
 use crate::log::Log;
 use crate::progress::{Cancel, Progress};
 
+pub use ground::ExportedModel;
 pub use settings::Settings;
+pub use warning::Warning;
 
 /// The whole calibration: the coefficient file ready to write (ground model folded in,
 /// `quality` and `inputs` filled), and the reports.
@@ -47,32 +49,23 @@ pub struct Calibration {
     pub joint: joint::Report,
     /// The heads' temperatures the survey expects, as set.
     pub survey_c: Option<[f64; 2]>,
-    pub warnings: Vec<String>,
+    pub warnings: Vec<Warning>,
 }
 
-/// The ground model a calibration's coefficients hold.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ExportedModel {
-    /// A 3x3 mixing per baseline.
-    FullTensor,
-    /// One scale per component (the paper's).
-    ScaleOnly,
-}
-
-impl ExportedModel {
-    /// The name the coefficient file and the reports use.
-    pub fn name(self) -> &'static str {
-        match self {
-            ExportedModel::FullTensor => "full-tensor",
-            ExportedModel::ScaleOnly => "scale-only",
+impl Calibration {
+    /// The file's `quality` section: these figures, and the validation when there is one.
+    pub fn quality(&self, validation: Option<quality::Validations>) -> quality::Quality {
+        quality::Quality {
+            ground_model: self.ground_model,
+            frame_source: self.frame_source,
+            offset_change: self.offset_change.clone(),
+            stage1: self.stage1.clone(),
+            joint: self.joint.clone(),
+            stage2: self.stage2.clone(),
+            full_tensor: self.full_tensor.clone(),
+            warnings: self.warnings.clone(),
+            validation,
         }
-    }
-}
-
-impl std::fmt::Display for ExportedModel {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
     }
 }
 
@@ -226,7 +219,7 @@ fn with_stage1(
     for c in Component::ALL {
         scale_only.components.get_mut(c).scale = s2.p[c.index()];
     }
-    let mut warnings: Vec<String> = flight.warnings.clone();
+    let mut warnings: Vec<Warning> = flight.warnings.iter().cloned().map(Warning::Log).collect();
     let (coefficients, ground_model, frame_source, offset_change) = match &full {
         Some(f) => (
             ground::mixing::with_mixing(&s1.coefficients, &f.mixing),
@@ -268,13 +261,13 @@ fn with_stage1(
         .filter(|o| o.nt_m.abs() > LARGE_OFFSET_CHANGE_NT_M)
         .max_by(|a, b| a.nt_m.abs().total_cmp(&b.nt_m.abs()))
     {
-        model_warnings.push(format!(
-            "the fluxgate offsets changed a lot since the flight: {} carries {:+.0} nT/m of body-fixed offset on the ground (fitted and left out of the coefficients, which keep the flight's offsets); if the instrument was taken apart or a fluxgate replaced, fly the calibration again",
-            big.component, big.nt_m
-        ));
+        model_warnings.push(Warning::LargeOffsetChange {
+            component: big.component,
+            nt_m: big.nt_m,
+        });
     }
     let mut coefficients = coefficients;
-    warnings.extend(ground.warnings.iter().cloned());
+    warnings.extend(ground.warnings.iter().cloned().map(Warning::Log));
     warnings.extend(s1.report.warnings.iter().cloned());
     warnings.extend(j.report.warnings.iter().cloned());
     warnings.extend(s2.report.warnings.iter().cloned());
@@ -283,29 +276,23 @@ fn with_stage1(
         && !flight.info.serial.is_empty()
         && ground.info.serial != flight.info.serial
     {
-        warnings.push(format!(
-            "the flight is from instrument {} but the ground rotation from {}",
-            flight.info.serial, ground.info.serial
-        ));
+        warnings.push(Warning::TwoInstruments {
+            flight: flight.info.serial.clone(),
+            ground: ground.info.serial.clone(),
+        });
     }
-    warnings.extend(ground.baselines_contradict(flight.info.baselines(), "the flight"));
-    coefficients.quality = Some(serde_json::json!({
-        "ground_model": ground_model,
-        "frame_source": frame_source.name(),
-        "offset_change": offset_change,
-        "stage1": s1.report,
-        "joint": j.report,
-        "stage2": s2.report,
-        "full_tensor": full,
-        "warnings": warnings,
-    }));
+    warnings.extend(
+        ground
+            .baselines_contradict(flight.info.baselines(), "the flight")
+            .map(Warning::Baselines),
+    );
     coefficients.inputs = Some(serde_json::json!({
         "flight": file_entry(flight),
         "ground": file_entry(ground),
         "settings": settings,
         "software": { "name": "gradcal", "version": env!("CARGO_PKG_VERSION") },
     }));
-    Ok(Calibration {
+    let mut calibration = Calibration {
         coefficients,
         scale_only,
         ground_model,
@@ -317,5 +304,7 @@ fn with_stage1(
         joint: j.report,
         survey_c: settings.joint.survey_c,
         warnings,
-    })
+    };
+    calibration.coefficients.quality = Some(calibration.quality(None).to_value());
+    Ok(calibration)
 }

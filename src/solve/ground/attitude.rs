@@ -20,7 +20,8 @@
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
 use nalgebra::storage::Owned;
 use nalgebra::{DMatrix, DVector, Dyn, Matrix3, Rotation3, Vector3};
-use serde::Serialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 use crate::solve::error::{FitError, not_converged};
 use crate::solve::statistics::{TimeBlocks, robust_covariance, sd};
@@ -60,7 +61,7 @@ pub enum Gauge {
 }
 
 /// The fitted reference fluxgates.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct FrameFit {
     /// `A_0` and `A_1`: each reference fluxgate's full matrix against the AHRS body frame.
     pub matrix: [[[f64; 3]; 3]; 2],
@@ -80,8 +81,13 @@ pub struct FrameFit {
     pub samples_used: usize,
     pub termination: String,
     /// Covariance of `(vec A_0, vec A_1)`, row-major, 18 x 18.
-    #[serde(skip)]
+    #[serde(skip, default = "no_covariance")]
     pub cov: DMatrix<f64>,
+}
+
+/// A frame fit read back from a file has no covariance (the file does not keep it).
+fn no_covariance() -> DMatrix<f64> {
+    DMatrix::zeros(0, 0)
 }
 
 impl FrameFit {

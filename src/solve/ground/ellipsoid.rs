@@ -9,13 +9,14 @@ use nalgebra::storage::Owned;
 use nalgebra::{DVector, Dyn, Matrix3, OMatrix, SVector, U9, Vector3};
 
 type Vector9<T> = SVector<T, 9>;
-use serde::Serialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 use crate::geometry::Fluxgates;
 use crate::solve::error::{FitError, not_converged};
 
 /// Axis scales of one fluxgate from its readings and the known total field.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct FluxgateScales {
     pub fluxgate: usize,
     /// Scale of each axis (reading / field along it).

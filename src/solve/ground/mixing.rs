@@ -16,7 +16,8 @@
 //!   better determined than the prior, the caller keeps the scale-only result.
 
 use nalgebra::{DMatrix, DVector, Matrix3};
-use serde::Serialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 use super::attitude::FrameFit;
 use super::invariant::{self, InvariantFit, Model, PRIOR_SIGMA};
@@ -27,7 +28,7 @@ use crate::solve::error::FitError;
 use crate::solve::statistics::{TimeBlocks, ct_spread, curl_rms, robust_covariance, sd};
 
 /// The two mixing matrices: `g[:, v] = M_v g_mid[:, v]` for v = x (fluxgates 0, 2) and z (1, 3).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Mixing {
     pub x: [[f64; 3]; 3],
     pub z: [[f64; 3]; 3],
@@ -84,7 +85,7 @@ impl Mixing {
 }
 
 /// The body-fixed gradient offset of one component on the ground, relative to the flight.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct OffsetChange {
     pub component: Component,
     #[serde(rename = "nT_m")]
@@ -93,7 +94,7 @@ pub struct OffsetChange {
 }
 
 /// Where the frame of the corrected tensor comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 pub enum FrameSource {
     /// The reference fluxgates fitted against the attitude: the AHRS body frame.
     #[serde(rename = "AHRS")]
@@ -114,7 +115,7 @@ impl FrameSource {
 }
 
 /// The fitted mixing, its uncertainties and how well the data determine it.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct MixingFit {
     pub frame_source: FrameSource,
     pub mixing: Mixing,

@@ -28,7 +28,8 @@ pub mod samples;
 mod scales;
 pub mod settings;
 
-use serde::Serialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 use crate::coefficients::CoefficientFile;
 use crate::coefficients::apply::{Corrector, Temperatures};
@@ -37,6 +38,7 @@ use crate::log::Log;
 use crate::progress::{self, Cancel, Progress};
 use crate::solve::error::{FitError, SolveError};
 use crate::solve::statistics::{ct_spread, curl_rms, sd};
+use crate::solve::warning::Warning;
 use ellipsoid::FluxgateScales;
 use invariant::InvariantFit;
 use mixing::{MixingFit, OffsetChange};
@@ -46,10 +48,11 @@ pub use scales::{
     CommonScale, CommonScaleSource, Scale, ScaleSource, baseline_scale_sigma,
     common_scale_from_total_field, common_scale_sigma, total_field_sigma_nt,
 };
-pub use settings::{GroundModel, Settings};
+pub use settings::{ExportedModel, GroundModel, Settings};
 
 /// What stage 2 did and how well.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
+#[schemars(rename = "GroundReport")]
 pub struct Report {
     /// Where the scale-only model's scales come from.
     pub scale_source: ScaleSource,
@@ -82,7 +85,7 @@ pub struct Report {
     /// Axis scales of the reference fluxgates 0 and 1 from the total field, when known.
     pub reference_fluxgates: Vec<FluxgateScales>,
     /// What the user should know (absolute scale unknown, disagreement of the two methods).
-    pub warnings: Vec<String>,
+    pub warnings: Vec<Warning>,
     /// Why the optimiser stopped.
     pub termination: String,
     pub evaluations: usize,
@@ -108,7 +111,7 @@ pub struct Ground {
     /// The full-tensor mixing when it is exported; `None` for the scale-only model.
     pub full: Option<MixingFit>,
     /// What the decision on the model says (a full-tensor fit kept out, and why).
-    pub warnings: Vec<String>,
+    pub warnings: Vec<Warning>,
 }
 
 /// Steps of stage 2 on the progress bar: [`measure`] takes the first three, [`solve`] the
@@ -169,7 +172,7 @@ pub fn measure(
         baseline_sigma: baseline_scale_sigma(settings, stage1),
     };
     let mut fits = Fits::run(log, &samples, &given, settings)?;
-    fits.warnings.extend(samples.thinned_words());
+    fits.warnings.extend(samples.thinned_warning());
     step(progress, 3, "the scales and their uncertainties");
     let tolerance_scale = scales::tolerance_scale(settings);
     let invariant_scales = scales::invariant_scales(
@@ -199,10 +202,11 @@ pub fn measure(
         chosen.common_scale.implied_total_field_sigma_nt,
     ) && (implied - f).abs() > TOTAL_FIELD_WARN_SIGMA * sd
     {
-        fits.warnings.push(format!(
-            "the total field given, {f:.1} nT, is {:.1} sigma from the {implied:.0} +- {sd:.0} nT the fluxgates imply at the rotation point: check the reading (a digit dropped or swapped?); the scales follow the reading",
-            (implied - f).abs() / sd
-        ));
+        fits.warnings.push(Warning::TotalFieldOff {
+            given_nt: f,
+            implied_nt: implied,
+            sd_nt: sd,
+        });
     }
     let after = corrected(&fits, &chosen, &samples.g_mid);
     let (termination, evaluations) = fits
@@ -314,7 +318,7 @@ fn ground_model(
     s2: &Fitted,
     settings: &Settings,
     baseline_sigma: f64,
-) -> Result<(Option<MixingFit>, Vec<String>), SolveError> {
+) -> Result<(Option<MixingFit>, Vec<Warning>), SolveError> {
     let where_ = ground.source.display();
     let model = settings.ground_model;
     let mut model_warnings = Vec::new();
@@ -327,7 +331,9 @@ fn ground_model(
                 return Err(SolveError::failed_fit(&where_, why));
             }
             Err(why) => {
-                model_warnings.push(format!("kept the scale-only ground model: {why}"));
+                model_warnings.push(Warning::KeptScaleOnly {
+                    why: why.to_string(),
+                });
                 None
             }
         }

@@ -13,6 +13,7 @@ use crate::geometry::{self, Component};
 use crate::log::Log;
 use crate::solve::error::{FitError, SolveError};
 use crate::solve::statistics::{WhiteNoise, mean_and_std};
+use crate::solve::warning::Warning;
 
 /// Fewest samples with a valid attitude for the frame fit.
 pub const MIN_ATTITUDE_SAMPLES: usize = 400;
@@ -50,12 +51,13 @@ pub fn stride(log: &Log) -> usize {
 
 impl GroundSamples {
     /// The warning of a thinned log, if it was.
-    pub fn thinned_words(&self) -> Option<String> {
-        let (stride, total) = self.thinned?;
-        Some(format!(
-            "the ground log has {total} usable samples, more than a rotation needs: its fits take one sample in {stride} ({} samples, evenly over the log) to stay within memory",
-            self.g_mid.len()
-        ))
+    pub fn thinned_warning(&self) -> Option<Warning> {
+        let (stride, usable) = self.thinned?;
+        Some(Warning::Thinned {
+            usable,
+            stride,
+            kept: self.g_mid.len(),
+        })
     }
 }
 

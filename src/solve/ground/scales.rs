@@ -3,7 +3,8 @@
 //! fluxgates' tolerance, the choice among them, and the offset change the chosen fit gives.
 
 use nalgebra::{Matrix3, Vector3};
-use serde::Serialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 use super::attitude;
 use super::ellipsoid::{self, FluxgateScales};
@@ -16,9 +17,10 @@ use crate::geometry::Component;
 use crate::log::Log;
 use crate::solve::error::{FitError, SolveError};
 use crate::solve::statistics::mean_and_std;
+use crate::solve::warning::Warning;
 
 /// One fitted scale factor.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct Scale {
     pub component: Component,
     pub p: f64,
@@ -27,7 +29,7 @@ pub struct Scale {
 }
 
 /// How the common scale of the gradients was fixed and how well.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct CommonScale {
     pub source: CommonScaleSource,
     /// Relative one-sigma uncertainty of the common scale: the field's or the tolerance's, and
@@ -140,7 +142,7 @@ pub(super) struct Fits {
     pub(super) invariant: Option<InvariantFit>,
     /// The reference fluxgates' ellipsoids (a total field, no AHRS model).
     pub(super) ellipsoids: Option<Result<Vec<FluxgateScales>, FitError>>,
-    pub(super) warnings: Vec<String>,
+    pub(super) warnings: Vec<Warning>,
 }
 
 impl Fits {
@@ -188,12 +190,12 @@ impl Fits {
         let where_ = log.source.display();
         let mut warnings = Vec::new();
         if samples.frame.is_empty() {
-            warnings.push("the ground log has no attitude: the corrected tensor is in the reference fluxgates' own frame, which may be turned a few tenths of a degree against the AHRS; record the AHRS to fix it".to_string());
+            warnings.push(Warning::NoAttitude);
         } else if !use_attitude {
-            warnings.push(format!(
-                "only {} ground samples have a valid attitude (at least {MIN_ATTITUDE_SAMPLES} needed): the corrected tensor is in the reference fluxgates' own frame",
-                samples.frame.len()
-            ));
+            warnings.push(Warning::FewAttitude {
+                samples: samples.frame.len(),
+                needed: MIN_ATTITUDE_SAMPLES,
+            });
         }
         let ahrs = match ahrs {
             None => None,
@@ -202,9 +204,9 @@ impl Fits {
                 return Err(SolveError::failed_fit(&where_, why));
             }
             Some(Err(AhrsFailure::Unusable(why))) => {
-                warnings.push(format!(
-                    "{why}: the corrected tensor is in the reference fluxgates' own frame"
-                ));
+                warnings.push(Warning::AttitudeUnusable {
+                    why: why.to_string(),
+                });
                 None
             }
         };
@@ -217,9 +219,9 @@ impl Fits {
             (Ok(f), _) => Some(f),
             (Err(reason), None) => return Err(SolveError::failed_fit(&where_, reason)),
             (Err(reason), Some(_)) => {
-                warnings.push(format!(
-                    "the invariant cross-check of the scales could not be made ({reason}); the scales come from the attitude alone"
-                ));
+                warnings.push(Warning::NoInvariantCheck {
+                    why: reason.to_string(),
+                });
                 None
             }
         };
@@ -367,7 +369,7 @@ pub(super) fn ellipsoid_scales(
 }
 
 /// Where the scale-only model's scales come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 pub enum ScaleSource {
     /// The diagonal of the mixing fitted against the attitude.
     #[serde(rename = "AHRS")]
@@ -392,7 +394,7 @@ impl ScaleSource {
 }
 
 /// What fixes the common scale of the gradients.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 pub enum CommonScaleSource {
     /// The operator's total-field reading.
     #[serde(rename = "total-field")]
@@ -465,7 +467,7 @@ impl Candidates<'_> {
         self,
         samples: &GroundSamples,
         settings: &Settings,
-        warnings: &mut Vec<String>,
+        warnings: &mut Vec<Warning>,
     ) -> Result<Chosen, FitError> {
         if let Some((m, common_scale)) = self.ahrs {
             return Ok(self.ahrs_diagonal(m, common_scale, warnings));
@@ -491,13 +493,13 @@ impl Candidates<'_> {
             }
             (f, ellipsoids) => {
                 warnings.push(match (f, ellipsoids) {
-                    (Some(f), Some(Err(reason))) => format!(
-                        "the total field {f} nT is known but {reason}: the common scale comes from the fluxgates' tolerance"
-                    ),
-                    _ => format!(
-                        "absolute scale not fixed by a total-field reading: taken from the fluxgates' tolerance (their twelve axis scales average 1 within {:.2} %, which is in every sigma); give the total field at the rotation point to fix it",
-                        100.0 * self.tolerance_scale.sigma
-                    ),
+                    (Some(f), Some(Err(reason))) => Warning::TotalFieldUnusable {
+                        total_field_nt: f,
+                        why: reason.to_string(),
+                    },
+                    _ => Warning::NoTotalField {
+                        tolerance_sd: self.tolerance_scale.sigma,
+                    },
                 });
                 let p: [f64; 6] = std::array::from_fn(|i| self.invariant_scales[i].p);
                 Ok(Chosen {
@@ -517,16 +519,15 @@ impl Candidates<'_> {
         &self,
         m: &MixingFit,
         common_scale: &CommonScale,
-        warnings: &mut Vec<String>,
+        warnings: &mut Vec<Warning>,
     ) -> Chosen {
         let p = m.mixing.diagonal();
         let sd = m.sigma.diagonal();
         if let Some((c, departure)) = ahrs_against_invariant(&p, &sd, self.invariant_scales) {
-            warnings.push(format!(
-                "the invariant fit disagrees with the attitude's scale of {} by {:.2} % beyond a common factor (more than four sigma): check that the rotation stayed about one point",
-                c.name(),
-                100.0 * departure
-            ));
+            warnings.push(Warning::InvariantAgainstAttitude {
+                component: c,
+                departure,
+            });
         }
         Chosen {
             source: ScaleSource::Ahrs,
@@ -556,15 +557,12 @@ fn total_field_axes(
     common: CommonScale,
     f: f64,
     baseline_sigma: f64,
-    warnings: &mut Vec<String>,
+    warnings: &mut Vec<Warning>,
 ) -> Chosen {
     let relative: [f64; 6] = std::array::from_fn(|i| fit.q[i]);
     let worst_relative = (0..6).map(|i| fit.sigma(i) / fit.q[i]).fold(0.0, f64::max);
     if let Some((spread, mean)) = total_field_against_invariant(&p, &relative, worst_relative) {
-        warnings.push(format!(
-            "the total-field scales and the invariant fit disagree by {:.2} % (beyond a common factor {mean:.4}): check that the rotation stayed about one point",
-            100.0 * spread
-        ));
+        warnings.push(Warning::TotalFieldAgainstInvariant { spread, mean });
     }
     let scales = Component::ALL
         .iter()

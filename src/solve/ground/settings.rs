@@ -1,5 +1,6 @@
 //! The ground stage's settings, and which ground model the calibration exports.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Settings of stage 2.
@@ -61,4 +62,30 @@ pub enum GroundModel {
     ScaleOnly,
     /// The full-tensor mixing, or an error.
     FullTensor,
+}
+
+/// The ground model a calibration's coefficients hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExportedModel {
+    /// A 3x3 mixing per baseline.
+    FullTensor,
+    /// One scale per component (the paper's).
+    ScaleOnly,
+}
+
+impl ExportedModel {
+    /// The name the coefficient file and the reports use.
+    pub fn name(self) -> &'static str {
+        match self {
+            ExportedModel::FullTensor => "full-tensor",
+            ExportedModel::ScaleOnly => "scale-only",
+        }
+    }
+}
+
+impl std::fmt::Display for ExportedModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }

@@ -25,7 +25,8 @@ mod model;
 mod rows;
 
 use nalgebra::{DMatrix, DVector, Matrix3, Rotation3};
-use serde::Serialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 use crate::coefficients::savgol::SavitzkyGolay;
 use crate::coefficients::{self, CoefficientFile, ComponentCoefficients, Row, TemperatureRange};
@@ -36,6 +37,7 @@ use crate::solve::error::SolveError;
 use crate::solve::stage1;
 use crate::solve::statistics::{covariance_of_scores, sd};
 use crate::solve::temperature::Sensors;
+use crate::solve::warning::Warning;
 use model::{Model, Normal, Prior, Quadratic};
 use rows::{Grams, Layout, LogRows, Pair, Scores, Which};
 
@@ -143,7 +145,7 @@ pub struct Inputs<'a> {
 }
 
 /// Where the static coefficients come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Source {
     /// The flight and the ground rotation.
@@ -167,7 +169,7 @@ struct Change {
 }
 
 /// One component's fit.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct ComponentReport {
     pub component: Component,
     /// The derivative order chosen (on both logs' held-out residual).
@@ -194,7 +196,7 @@ pub struct ComponentReport {
 }
 
 /// One head's temperature terms, per axis, with their one-sigma.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct HeadTerms {
     pub head: usize,
     /// Relative change of the axis's scale per degree.
@@ -210,7 +212,7 @@ pub struct HeadTerms {
 }
 
 /// What the temperature part found.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct TemperatureReport {
     #[serde(rename = "reference_C")]
     pub reference_c: f64,
@@ -236,14 +238,15 @@ pub struct TemperatureReport {
 }
 
 /// What the joint fit did.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
+#[schemars(rename = "JointReport")]
 pub struct Report {
     pub source: Source,
     pub flight_rows: usize,
     pub ground_rows: usize,
     pub components: Vec<ComponentReport>,
     pub temperature: Option<TemperatureReport>,
-    pub warnings: Vec<String>,
+    pub warnings: Vec<Warning>,
 }
 
 /// The joint fit's result.
@@ -657,9 +660,7 @@ pub fn solve(
         } else {
             ("ground rotation", "flight")
         };
-        warnings.push(format!(
-            "the {with} has the heads' temperatures but the {without} has none: no temperature terms were fitted"
-        ));
+        warnings.push(Warning::TemperatureInOneLog { with, without });
     }
     progress.step("the static coefficients from both logs", 4, 0);
     let baselines = stage1.baselines();

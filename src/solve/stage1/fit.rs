@@ -12,6 +12,7 @@ use crate::geometry::{self, Baseline, Component, Fluxgates};
 use crate::log::Log;
 use crate::progress::{Cancel, Progress, Silent};
 use crate::solve::error::SolveError;
+use crate::solve::warning::Warning;
 
 /// Gram matrices of one baseline: features of fluxgate m (static, derivatives), an intercept,
 /// then the three targets `T_n[u]`, all shifted by a reference sample.
@@ -338,7 +339,7 @@ impl Sums {
         &self,
         log: &Log,
         settings: &Settings,
-        warnings: &mut Vec<String>,
+        warnings: &mut Vec<Warning>,
     ) -> Result<(), SolveError> {
         let nf = features(self.hmax);
         for (b, g) in self.grams.iter().enumerate() {
@@ -351,11 +352,14 @@ impl Sums {
                     settings.min_excitation_nt
                 )));
             }
-            if g.counts.contains(&0) && !warnings.iter().any(|w| w.contains("held-out")) {
-                warnings.push(format!(
-                    "the selected flight is shorter than two {} s blocks: derivative order chosen without held-out data",
-                    settings.block_s
-                ));
+            if g.counts.contains(&0)
+                && !warnings
+                    .iter()
+                    .any(|w| matches!(w, Warning::NoHeldOut { .. }))
+            {
+                warnings.push(Warning::NoHeldOut {
+                    block_s: settings.block_s,
+                });
             }
         }
         Ok(())

@@ -5,7 +5,8 @@
 //! per component by a two-fold held-out residual over interleaved time blocks. `fit.rs` holds
 //! the least squares (Gram matrices per fold, fits, residual figures, outlier blocks).
 
-use serde::Serialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 use crate::coefficients::apply::Temperatures;
 use crate::coefficients::savgol::SavitzkyGolay;
@@ -16,6 +17,7 @@ use crate::geometry::Component;
 use crate::log::Log;
 use crate::progress::{Cancel, Progress};
 use crate::solve::error::SolveError;
+use crate::solve::warning::Warning;
 
 mod fit;
 mod settings;
@@ -62,7 +64,7 @@ pub fn ground_speed_m_s(log: &Log) -> Option<f64> {
 }
 
 /// The fit of one component.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct ComponentFit {
     pub component: Component,
     pub rms_before_nt_m: f64,
@@ -80,7 +82,7 @@ pub struct ComponentFit {
 }
 
 /// RMS of `C_T` before and after.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct CtFit {
     pub rms_before_nt_m: f64,
     pub rms_after_nt_m: f64,
@@ -88,7 +90,8 @@ pub struct CtFit {
 }
 
 /// What stage 1 did and how well.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
+#[schemars(rename = "Stage1Report")]
 pub struct Report {
     /// Which samples were used, in words.
     pub selection: String,
@@ -97,7 +100,7 @@ pub struct Report {
     pub excluded_s: f64,
     pub components: Vec<ComponentFit>,
     pub ct: CtFit,
-    pub warnings: Vec<String>,
+    pub warnings: Vec<Warning>,
 }
 
 /// Coefficients with all `scale = 1`, and the report.
@@ -145,7 +148,7 @@ pub struct Selected {
     /// The selection in words ("altitude >= 1150 m (automatic: ...)").
     pub description: String,
     /// What the selection found wrong (no position; a flight that never left the ground).
-    pub warnings: Vec<String>,
+    pub warnings: Vec<Warning>,
 }
 
 /// Picks the flight samples to use.
@@ -188,10 +191,11 @@ pub fn select(log: &Log, selection: &Selection) -> Result<Selected, SolveError> 
                 if let Some(speed) = ground_speed_m_s(log)
                     && speed < MIN_FLIGHT_SPEED_M_S
                 {
-                    warnings.push(format!(
-                        "{} does not look like a flight: it hardly moves (under {speed:.1} m/s in nine of ten seconds, altitude {lo:.0}-{hi:.0} m; is it a ground log?); stage 1 needs the rectangle flown high above the ground's sources",
-                        log.source.display()
-                    ));
+                    warnings.push(Warning::NotAFlight {
+                        log: log.source.display().to_string(),
+                        speed_m_s: speed,
+                        altitude_m: [lo, hi],
+                    });
                 }
                 Ok(Selected {
                     mask: by_altitude(threshold, p),
@@ -202,10 +206,9 @@ pub fn select(log: &Log, selection: &Selection) -> Result<Selected, SolveError> 
                 })
             }
             None => {
-                warnings.push(format!(
-                    "{} has no position: all samples used; give a time range to leave out climb and descent",
-                    log.source.display()
-                ));
+                warnings.push(Warning::NoPosition {
+                    log: log.source.display().to_string(),
+                });
                 Ok(Selected {
                     mask: vec![true; n],
                     description: "all samples (no position topic)".into(),
@@ -247,7 +250,7 @@ pub fn solve(
             )
         })
         .flatten();
-    let fit_and_score = |mask: &[bool], warnings: &mut Vec<String>| {
+    let fit_and_score = |mask: &[bool], warnings: &mut Vec<Warning>| {
         let thermal = match &core_c {
             Some(core) => Some(thermal_of(log, core, mask)?),
             None => None,
@@ -287,11 +290,10 @@ pub fn solve(
                 }
             }
             if 2 * (excluded + dropped) > pass.used + excluded {
-                warnings.push(format!(
-                    "the residual varies strongly along the flight ({} of {} blocks stand out) but leaving them out would drop half the samples: kept them",
-                    bad.len(),
-                    f.blocks.len()
-                ));
+                warnings.push(Warning::ResidualVaries {
+                    standing_out: bad.len(),
+                    blocks: f.blocks.len(),
+                });
                 break;
             }
             excluded += dropped;
@@ -300,11 +302,11 @@ pub fn solve(
         }
         let excluded_s = excluded as f64 / log.sample_rate_hz;
         if excluded_s > 0.0 {
-            warnings.push(format!(
-                "left out {excluded_s:.0} s of the selected flight in {} where the residual was over {}x its median (climb or descent, interference, spikes)",
-                log.source.display(),
-                settings.outlier_factor
-            ));
+            warnings.push(Warning::LeftOut {
+                seconds: excluded_s,
+                log: log.source.display().to_string(),
+                outlier_factor: settings.outlier_factor,
+            });
         }
     }
     let count = f.count.max(1) as f64;
@@ -432,7 +434,7 @@ fn fit_pass(
     progress: &dyn Progress,
     cancel: &Cancel,
     selection: &str,
-    warnings: &mut Vec<String>,
+    warnings: &mut Vec<Warning>,
     thermal: Option<Thermal>,
 ) -> Result<Pass, SolveError> {
     let sg = SavitzkyGolay::new(settings.window, settings.polyorder, log.sample_rate_hz)?;
