@@ -22,6 +22,7 @@ pub mod gui;
 pub mod link;
 pub mod log;
 pub mod logfile;
+pub mod parallel;
 pub mod progress;
 pub mod report;
 pub mod series;

@@ -25,7 +25,9 @@ use std::path::Path;
 
 const LAYERS: &[&[&str]] = &[
     &["error"],
-    &["geometry", "series", "fsutil", "progress", "logfile"],
+    &[
+        "geometry", "series", "fsutil", "progress", "logfile", "parallel",
+    ],
     &["log"],
     &["coefficients"],
     &["sim", "solve", "coverage"],

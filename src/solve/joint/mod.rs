@@ -799,23 +799,43 @@ pub fn solve(
             gr.map(|g| g.thinned(SEARCH_STRIDE)),
         )
     });
-    // Per log and baseline: the trial's key (lags and start) and its sums.
-    type Kept = std::cell::RefCell<Option<([f64; 5], std::rc::Rc<Grams>)>>;
+    // Per log: the trial's key (lags and start) and its cores, which both baselines' threads
+    // use (the first to ask makes them, the other waits for them).
+    type KeptCores = std::sync::Mutex<Option<([f64; 5], std::sync::Arc<Option<Vec<[f64; 4]>>>)>>;
+    let kept_cores: [KeptCores; 2] = Default::default();
+    let shared_cores = |ground_log: bool, key: [f64; 5], lags: [f64; 4], start: f64| {
+        let mut cell = kept_cores[usize::from(ground_log)]
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some((k, cores)) = &*cell
+            && k.iter().zip(&key).all(|(a, b)| a.to_bits() == b.to_bits())
+        {
+            return cores.clone();
+        }
+        let cores = std::sync::Arc::new(cores_of(ground_log, lags, start));
+        *cell = Some((key, cores.clone()));
+        cores
+    };
+    // Per log and baseline: the trial's key (lags and start) and its sums. (A baseline's are
+    // made on its own thread: see `score`.)
+    type Kept = std::sync::Mutex<Option<([f64; 5], std::sync::Arc<Grams>)>>;
     let kept: [[Kept; 2]; 2] = Default::default();
-    let sums_of = |ground_log: bool, b: usize, c: &Cores| -> std::rc::Rc<Grams> {
+    let sums_of = |ground_log: bool, b: usize, c: &Cores| -> std::sync::Arc<Grams> {
         let start = if ground_log {
             c.ground_start
         } else {
             c.flight_start
         };
         let key = [c.lags[0], c.lags[1], c.lags[2], c.lags[3], start];
-        let cell = &kept[usize::from(ground_log)][b];
-        if let Some((k, g)) = &*cell.borrow()
+        let mut cell = kept[usize::from(ground_log)][b]
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some((k, g)) = &*cell
             && k.iter().zip(&key).all(|(a, b)| a.to_bits() == b.to_bits())
         {
             return g.clone();
         }
-        let cores = cores_of(ground_log, c.lags, start);
+        let cores = shared_cores(ground_log, key, c.lags, start);
         let (search_flight, search_ground) = search
             .as_ref()
             .expect("the lag is searched for with temperatures");
@@ -827,34 +847,42 @@ pub fn solve(
             Some(search_flight.with_cores(cores.as_deref()))
         };
         let logs: Vec<&LogRows> = rows.iter().collect();
-        let g = std::rc::Rc::new(Grams::accumulate(&layout, &pairs[b], &sg, &logs));
-        *cell.borrow_mut() = Some((key, g.clone()));
+        let g = std::sync::Arc::new(Grams::accumulate(&layout, &pairs[b], &sg, &logs));
+        *cell = Some((key, g.clone()));
         g
     };
-    let score = |c: &Cores, baselines: &[usize]| -> Result<f64, SolveError> {
-        if cancel.is_cancelled() {
-            return Err(SolveError::Cancelled);
-        }
-        let mut total = 0.0;
-        for &b in baselines {
-            let pair = &pairs[b];
-            let grams = Grams::of_each(&sums_of(false, b, c), &sums_of(true, b, c));
-            let model = base_model(b, frame.is_some());
-            let comps = components_of(pair.baseline);
-            let Some(f) = fit_baseline(&grams, &layout, pair, &model, &weights, &[0, 1], settings)
-            else {
-                return Ok(f64::INFINITY);
-            };
-            for (log, w) in weights.iter().enumerate() {
-                for fold in 0..2 {
-                    for (u, c) in comps.iter().enumerate() {
-                        total += w[c.index()]
-                            * Quadratic::of(&grams.s[log][fold], &layout, &model, u).at(&f.x);
-                    }
+    // A baseline's terms of the weighted residual, in the order they are summed (`None`: its
+    // fit failed).
+    let residual_terms = |c: &Cores, b: usize| -> Option<Vec<f64>> {
+        let pair = &pairs[b];
+        let grams = Grams::of_each(&sums_of(false, b, c), &sums_of(true, b, c));
+        let model = base_model(b, frame.is_some());
+        let comps = components_of(pair.baseline);
+        let f = fit_baseline(&grams, &layout, pair, &model, &weights, &[0, 1], settings)?;
+        let mut out = Vec::new();
+        for (log, w) in weights.iter().enumerate() {
+            for fold in 0..2 {
+                for (u, c) in comps.iter().enumerate() {
+                    out.push(
+                        w[c.index()]
+                            * Quadratic::of(&grams.s[log][fold], &layout, &model, u).at(&f.x),
+                    );
                 }
             }
         }
-        Ok(total)
+        Some(out)
+    };
+    // Both baselines' weighted residual: the x baseline's on this thread, the z baseline's on
+    // another, summed in one order as one thread would.
+    let score = |c: &Cores| -> Result<f64, SolveError> {
+        if cancel.is_cancelled() {
+            return Err(SolveError::Cancelled);
+        }
+        let (x, z) = crate::parallel::join(|| residual_terms(c, 0), || residual_terms(c, 1));
+        let (Some(x), Some(z)) = (x, z) else {
+            return Ok(f64::INFINITY);
+        };
+        Ok(x.iter().chain(&z).fold(0.0, |total, t| total + t))
     };
     // The lag on a grid, each with where each log's cores start best for it (a start trades
     // with the lag: a core assumed to start further behind looks like a longer lag for
@@ -882,7 +910,7 @@ pub fn solve(
                 for &v in &START_CANDIDATES {
                     let mut trial = c.clone();
                     *trial.start_mut(ground_log) = v;
-                    rss.push(score(&trial, &[0, 1])?);
+                    rss.push(score(&trial)?);
                 }
                 *c.start_mut(ground_log) = best_of(&START_CANDIDATES, &rss);
                 best_rss = rss.iter().copied().fold(f64::INFINITY, f64::min);
@@ -902,8 +930,9 @@ pub fn solve(
         }
         cores = starts(&cores)?.0;
     }
-    // The search's rows and sums are done with.
+    // The search's rows, cores and sums are done with.
     drop(kept);
+    drop(kept_cores);
     drop(search);
     drop(typical_cores);
     progress.step("the static coefficients from both logs", 4, 1);
@@ -1123,7 +1152,7 @@ pub fn solve(
                 .collect()
         };
         let (lo, hi) = ((cores.lags[0] - sd).max(0.0), cores.lags[0] + sd);
-        if let (Some(a), Some(b)) = (refit(lo), refit(hi)) {
+        if let (Some(a), Some(b)) = crate::parallel::join(|| refit(lo), || refit(hi)) {
             for (k, cov) in covs.iter_mut().enumerate() {
                 let d = (&b[k] - &a[k]) * (sd / (hi - lo));
                 *cov += &d * d.transpose();
