@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 
 use std::io::Write as _;
 
-use super::batch::{Output, check_output};
+use super::output::{CORRECTED_HEADER, Output, check_output};
 use super::{Bar, SimKind, SimulateArgs};
 use crate::coefficients::CoefficientFile;
 use crate::coefficients::apply::{self, Corrector, SurveyTemperatures, survey_temperatures};
@@ -16,9 +16,6 @@ use crate::log::Log;
 use crate::log::mcap::CorrectedMcapWriter;
 use crate::log::stream::{Piece, Reading, Stop, StreamError};
 use crate::sim;
-
-/// The header of `apply`'s output (docs/OPERATOR.md, "Command reference").
-pub(super) const CORRECTED_HEADER: &str = "t_s,gxx,gyx,gzx,gxz,gyz,gzz,ct";
 
 pub(super) fn apply(
     coeffs: &Path,

@@ -6,6 +6,7 @@
 
 mod batch;
 mod commands;
+mod output;
 
 use batch::{batch, validation_data, validation_table};
 use commands::{apply, simulate};

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use super::stream::Cutter;
+use super::cutter::Cutter;
 use super::{Log, LogError, RawStreams};
 
 const FLUX_COLUMNS: [&str; 12] = [

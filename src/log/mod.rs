@@ -3,6 +3,7 @@
 //! that derivatives may not straddle. [`import`] reads MCAP or CSV; [`mcap::write`] writes MCAP.
 
 pub mod csv;
+mod cutter;
 mod fastjson;
 pub mod glitch;
 pub mod mcap;

@@ -13,8 +13,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use super::cutter::Cutter;
 use super::fastjson;
-use super::stream::Cutter;
 use super::{
     InstrumentInfo, Log, LogError, RawStreams, TOPIC_ATTITUDE, TOPIC_FLUXGATES, TOPIC_INFO,
     TOPIC_POSITION, TOPIC_SITE_FIELD, TOPIC_TEMPERATURE,
