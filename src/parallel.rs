@@ -1,7 +1,7 @@
-//! Two pieces of work on two threads: the machines gradcal runs on have two cores or more, and
-//! the solver's heaviest loops have two independent halves (the x and the z baseline; a fit at
-//! two lags). Each half computes what it would alone, so the results are the same bits as one
-//! after the other.
+//! Two pieces of work on two threads: a field laptop has two cores or more (on one it still
+//! works, without the gain), and the solver's heaviest loop, the joint fit's search for the
+//! cores' lag, has two independent halves (the x and the z baseline). Each half computes what
+//! it would alone, so the results are the same bits as one after the other.
 
 /// `a()` on this thread and `b()` on another, both results; a panic in either is this
 /// thread's.

@@ -141,7 +141,7 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
         }
     };
     // Every warning of the calibration once (the logs' own were printed on import).
-    for w in cal.warnings.iter().filter(|w| !w.is_the_logs()) {
+    for w in cal.warnings.iter().filter(|w| !w.is_from_a_log()) {
         super::warn(&w.to_string());
     }
     cal.coefficients

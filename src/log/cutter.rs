@@ -34,7 +34,7 @@ pub struct Piece {
     pub log: Log,
     pub own: Range<usize>,
     /// An MCAP log's messages of every other topic read since the piece before, when asked
-    /// for (`stream::Reading::pass_on`).
+    /// for ([`super::stream::Reading::pass_on`]).
     pub passed: Option<Passed>,
 }
 

@@ -202,7 +202,7 @@ impl std::fmt::Display for Warning {
 
 impl Warning {
     /// Whether this is one of the logs' own (said on import).
-    pub fn is_the_logs(&self) -> bool {
+    pub fn is_from_a_log(&self) -> bool {
         matches!(self, Warning::Log(_))
     }
 }
@@ -249,7 +249,7 @@ mod tests {
         assert!(w.to_string().contains("gzx carries +123 nT/m"));
         let back: Warning = serde_json::from_value(json).unwrap();
         assert_eq!(back, Warning::Read(w.to_string()));
-        assert!(Warning::Log("a glitch".into()).is_the_logs() && !back.is_the_logs());
+        assert!(Warning::Log("a glitch".into()).is_from_a_log() && !back.is_from_a_log());
     }
 
     #[test]

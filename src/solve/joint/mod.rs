@@ -1152,7 +1152,7 @@ pub fn solve(
                 .collect()
         };
         let (lo, hi) = ((cores.lags[0] - sd).max(0.0), cores.lags[0] + sd);
-        if let (Some(a), Some(b)) = crate::parallel::join(|| refit(lo), || refit(hi)) {
+        if let (Some(a), Some(b)) = (refit(lo), refit(hi)) {
             for (k, cov) in covs.iter_mut().enumerate() {
                 let d = (&b[k] - &a[k]) * (sd / (hi - lo));
                 *cov += &d * d.transpose();

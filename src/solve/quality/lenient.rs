@@ -3,6 +3,11 @@
 //! a `null` where a number is wanted is NaN. So a figure the solver could not compute reads back
 //! as the NaN it was, and every other mismatch (a missing field, a renamed one, a string for a
 //! number) is still an error.
+//!
+//! Limits: a `null` read through `deserialize_any` is a unit, so a NaN inside a type that
+//! serde reads by buffering (`#[serde(untagged)]`, `flatten`, internally tagged enums) does not
+//! read back; the quality types use none. An `Option<f64>` written as `Some(NaN)` reads back as
+//! `None` (both print as a dash).
 
 use serde::de::value::{MapAccessDeserializer, MapDeserializer, SeqDeserializer};
 use serde::de::{self, IntoDeserializer, Visitor};

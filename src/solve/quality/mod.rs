@@ -4,7 +4,7 @@
 //! the committed schema equal to it.
 //!
 //! The section is written through a `serde_json::Value`, so its keys are in sorted order, as
-//! the files have always had them, and read back through [`lenient::Lenient`], so a figure
+//! the files have always had them, and read back through `lenient::Lenient`, so a figure
 //! the solver could not compute (written as `null`) reads back as NaN.
 
 mod lenient;
