@@ -43,7 +43,11 @@ fn calibrate(seed: u64, tweak: impl Fn(&mut sim::Settings)) -> (Calibration, Tru
 /// (error, sigma) of every exported coefficient with a sigma: the 18 mixing terms and the six
 /// offset changes.
 fn errors(cal: &Calibration, flight: &Truth, ground: &Truth) -> Vec<(f64, f64)> {
-    let f = cal.full_tensor.as_ref().expect("the full-tensor model");
+    let f = cal
+        .quality
+        .full_tensor
+        .as_ref()
+        .expect("the full-tensor model");
     let mut out = Vec::new();
     for (key, m, sd) in [
         ("x", &f.mixing.x, &f.sigma.x),
@@ -56,7 +60,7 @@ fn errors(cal: &Calibration, flight: &Truth, ground: &Truth) -> Vec<(f64, f64)> 
         }
     }
     let truth = ground.offset_change_since(flight);
-    for (o, t) in cal.offset_change.iter().zip(truth) {
+    for (o, t) in cal.quality.offset_change.iter().zip(truth) {
         out.push((o.nt_m - t, o.sigma));
     }
     out
@@ -74,7 +78,7 @@ fn exported_sigmas_cover_the_truth_on_thirty_instruments() {
                         .iter()
                         .map(|&seed| {
                             let (cal, ft, gt) = calibrate(seed, |_| {});
-                            assert_eq!(cal.frame_source.name(), "AHRS", "seed {seed}");
+                            assert_eq!(cal.quality.frame_source.name(), "AHRS", "seed {seed}");
                             errors(&cal, &ft, &gt)
                         })
                         .collect::<Vec<_>>()
@@ -134,7 +138,7 @@ fn offsets_that_moved_since_the_flight_are_fitted_and_reported() {
     // 2 nT per axis is what a real instrument's offsets move between 1,000 m and the ground.
     let (cal, ft, gt) = calibrate(7, |s| s.real.ground_offset_change_nt = 2.0);
     let truth = gt.offset_change_since(&ft);
-    for (o, t) in cal.offset_change.iter().zip(truth) {
+    for (o, t) in cal.quality.offset_change.iter().zip(truth) {
         println!(
             "{}: {:+.2} +- {:.2} nT/m, truth {t:+.2}",
             o.component, o.nt_m, o.sigma

@@ -47,10 +47,10 @@ fn full_tensor_stage_reaches_1_3x_the_floor_at_held_out_sites() {
         let (held_out, truth) = held_out_site(&settings(Kind::Ground, seed));
         let cal = calibrated(&flight, &ground);
         assert_eq!(
-            cal.ground_model,
+            cal.quality.ground_model,
             solve::ExportedModel::FullTensor,
             "{:?}",
-            cal.warnings
+            cal.quality.warnings
         );
         let full = validate::validate(&cal.coefficients, &held_out, &truth, None).unwrap();
         let scale = validate::validate(&cal.scale_only, &held_out, &truth, None).unwrap();
@@ -66,7 +66,7 @@ fn full_tensor_stage_reaches_1_3x_the_floor_at_held_out_sites() {
             f.iter().all(|&r| r <= 1.3),
             "seed {seed}: full-tensor {f:?}"
         );
-        assert_eq!(cal.frame_source.name(), "AHRS");
+        assert_eq!(cal.quality.frame_source.name(), "AHRS");
         let worst = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
         assert!(
             worst(&s) > 1.3,
@@ -92,17 +92,21 @@ fn without_attitude_the_invariants_give_the_mixing_in_the_reference_fluxgates_fr
         ground.attitude_deg = None;
         let (held_out, truth) = held_out_site(&jig(Kind::Ground));
         let cal = calibrated(&flight, &ground);
-        assert_eq!(cal.frame_source.name(), "reference fluxgates");
+        assert_eq!(cal.quality.frame_source.name(), "reference fluxgates");
         assert!(
-            cal.warnings
+            cal.quality
+                .warnings
                 .iter()
                 .any(|w| matches!(w, Warning::NoAttitude)),
             "{:?}",
-            cal.warnings
+            cal.quality.warnings
         );
         let v = validate::validate(&cal.coefficients, &held_out, &truth, None).unwrap();
         let r: Vec<f64> = v.components.iter().map(|c| c.ratio_to_floor).collect();
-        println!("seed {seed}, no attitude ({}): {r:.2?}", cal.ground_model);
+        println!(
+            "seed {seed}, no attitude ({}): {r:.2?}",
+            cal.quality.ground_model
+        );
         // The frame of the reference fluxgates is a few tenths of a degree off the AHRS's.
         assert!(r.iter().all(|&x| x <= 2.5), "seed {seed}: {r:?}");
     }
@@ -124,14 +128,15 @@ fn an_ahrs_mounted_turned_against_the_gradiometer_is_not_used() {
         *a = [r, p, y].map(f64::to_degrees);
     }
     let cal = calibrated(&flight, &ground);
-    assert_eq!(cal.frame_source.name(), "reference fluxgates");
+    assert_eq!(cal.quality.frame_source.name(), "reference fluxgates");
     assert!(
-        cal.warnings
+        cal.quality
+            .warnings
             .iter()
             .any(|w| matches!(w, Warning::AttitudeUnusable { why }
                 if why.contains("AHRS's axes are not the gradiometer's"))),
         "{:?}",
-        cal.warnings
+        cal.quality.warnings
     );
 }
 
@@ -142,8 +147,8 @@ fn the_scale_only_model_can_still_be_chosen() {
     let mut settings = solve::Settings::default();
     settings.stage2.ground_model = ground::GroundModel::ScaleOnly;
     let cal = solve::calibrate(&flight, &ground, &settings, &Silent, &Cancel::default()).unwrap();
-    assert_eq!(cal.ground_model, solve::ExportedModel::ScaleOnly);
-    assert!(cal.full_tensor.is_none());
+    assert_eq!(cal.quality.ground_model, solve::ExportedModel::ScaleOnly);
+    assert!(cal.quality.full_tensor.is_none());
     assert_eq!(cal.coefficients.components, cal.scale_only.components);
     let q = cal.coefficients.quality.as_ref().unwrap();
     assert_eq!(q["ground_model"], "scale-only");

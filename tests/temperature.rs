@@ -412,7 +412,12 @@ fn temperature_terms_fitted_on_flight_and_ground_bring_the_survey_near_the_floor
     for (seed, (cal, truth, v)) in &results {
         let file = &cal.coefficients;
         assert_eq!(file.version, 2, "seed {seed}");
-        let report = cal.joint.temperature.as_ref().expect("temperature terms");
+        let report = cal
+            .quality
+            .joint
+            .temperature
+            .as_ref()
+            .expect("temperature terms");
         let ratios: Vec<f64> = v.components.iter().map(|c| c.ratio_to_floor).collect();
         println!(
             "seed {seed}: site {ratios:.2?} of the floor; lags {:.0?} s (true {:.0?})",
@@ -513,6 +518,7 @@ fn heads_whose_temperature_does_not_show_get_no_terms_fitted_to_the_noise() {
     )
     .unwrap();
     let t = cal
+        .quality
         .joint
         .temperature
         .as_ref()

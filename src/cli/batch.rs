@@ -123,25 +123,28 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
     let result = solve::calibrate(&flight, &ground, &settings, &bar, &Cancel::default());
     bar.0.finish_and_clear();
     let mut cal = result.context("no coefficient file written")?;
-    let validation = match &args.validate {
-        None => None,
-        Some(path) => {
-            let (log, truth) = validation_data(path, None)?;
-            let chosen = sim::validate::validate(&cal.coefficients, &log, &truth, None)
-                .with_context(|| format!("validating on {}", path.display()))?;
-            let scale_only = sim::validate::validate(&cal.scale_only, &log, &truth, None)?;
-            let validations = solve::quality::Validations {
-                log: path.file_name().map(|n| n.to_string_lossy().into_owned()),
-                full_tensor: (cal.ground_model == solve::ExportedModel::FullTensor)
-                    .then(|| chosen.clone()),
-                scale_only: scale_only.clone(),
-            };
-            cal.coefficients.quality = Some(cal.quality(Some(validations)).to_value());
-            Some((path.clone(), chosen, scale_only))
-        }
-    };
+    // The exported file and the scale-only one on the validation log (one file, validated
+    // once, when the scale-only model is the exported one).
+    if let Some(path) = &args.validate {
+        let (log, truth) = validation_data(path, None)?;
+        let validate = |file| {
+            sim::validate::validate(file, &log, &truth, None)
+                .with_context(|| format!("validating on {}", path.display()))
+        };
+        let full_tensor = match cal.quality.ground_model {
+            solve::ExportedModel::FullTensor => Some(validate(&cal.coefficients)?),
+            solve::ExportedModel::ScaleOnly => None,
+        };
+        let scale_only = validate(&cal.scale_only)?;
+        cal.quality.validation = Some(solve::quality::Validations {
+            log: path.file_name().map(|n| n.to_string_lossy().into_owned()),
+            full_tensor,
+            scale_only,
+        });
+        cal.coefficients.quality = Some(cal.quality.to_value());
+    }
     // Every warning of the calibration once (the logs' own were printed on import).
-    for w in cal.warnings.iter().filter(|w| !w.is_from_a_log()) {
+    for w in cal.quality.warnings.iter().filter(|w| !w.is_from_a_log()) {
         super::warn(&w.to_string());
     }
     cal.coefficients
@@ -160,15 +163,15 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
             })?;
     }
     let mut text = summary_table(&cal, &flight_path, &ground_path);
-    if let Some((path, chosen, scale_only)) = &validation {
+    if let (Some(path), Some(v)) = (&args.validate, &cal.quality.validation) {
         let _ = writeln!(
             text,
             "\nValidation against the true tensor of {}:",
             path.display()
         );
-        let mut rows = vec![(cal.ground_model.to_string(), chosen)];
-        if cal.ground_model != solve::ExportedModel::ScaleOnly {
-            rows.push(("scale-only".to_string(), scale_only));
+        let mut rows = vec![(cal.quality.ground_model.to_string(), v.exported())];
+        if v.full_tensor.is_some() {
+            rows.push(("scale-only".to_string(), &v.scale_only));
         }
         text.push_str(&validation_table(&rows));
     }
@@ -186,8 +189,8 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
 /// Table I of the paper, the static coefficients and temperature terms from both logs, then
 /// the scale factors.
 fn summary_table(cal: &Calibration, flight: &Path, ground: &Path) -> String {
-    let mut out = stage1_table(&cal.stage1, flight);
-    out += &joint_report(&cal.joint, cal.survey_c);
+    let mut out = stage1_table(&cal.quality.stage1, flight);
+    out += &joint_report(&cal.quality.joint, cal.survey_c);
     stage2_report(cal, ground, out)
 }
 
@@ -321,7 +324,7 @@ fn stage1_table(s1: &stage1::Report, flight: &Path) -> String {
 
 /// The rest of the batch report: stage 2 and the ground model.
 fn stage2_report(cal: &Calibration, ground: &Path, mut out: String) -> String {
-    let s2 = &cal.stage2;
+    let s2 = &cal.quality.stage2;
     let _ = writeln!(
         out,
         "\nStage 2, ground rotation: {} ({} samples, {} with attitude, turned up to {:.0} deg)",
@@ -373,7 +376,7 @@ fn stage2_report(cal: &Calibration, ground: &Path, mut out: String) -> String {
         s2.curl_rms_after_nt_m,
         s2.noise_nt_m
     );
-    match &cal.full_tensor {
+    match &cal.quality.full_tensor {
         Some(f) => {
             let how = match (&f.frame, f.worst_prior_ratio) {
                 (Some(frame), _) => format!(
@@ -425,6 +428,7 @@ fn stage2_report(cal: &Calibration, ground: &Path, mut out: String) -> String {
         "Offset change since the flight (body-fixed, fitted on the ground, not exported), nT/m:"
     );
     let cells: Vec<String> = cal
+        .quality
         .offset_change
         .iter()
         .map(|o| format!("{} {:+.2} +- {:.2}", o.component, o.nt_m, o.sigma))

@@ -138,7 +138,7 @@ impl Figures {
             })
         };
         let offset_change: [f64; 6] =
-            std::array::from_fn(|k| cal.offset_change.get(k).map_or(0.0, |o| o.nt_m));
+            std::array::from_fn(|k| cal.quality.offset_change.get(k).map_or(0.0, |o| o.nt_m));
         let mut cov = Coverage::new();
         for (i, b) in ground.b_nt.iter().enumerate() {
             if b.iter().flatten().all(|v| v.is_finite()) {

@@ -36,37 +36,11 @@ pub struct Calibration {
     pub coefficients: CoefficientFile,
     /// The same instrument with the scale-only ground model, for comparison.
     pub scale_only: CoefficientFile,
-    /// Which ground model `coefficients` holds.
-    pub ground_model: ExportedModel,
-    /// Where the corrected tensor's frame comes from.
-    pub frame_source: ground::mixing::FrameSource,
-    /// The offset change since the flight of the exported model, nT/m per component.
-    pub offset_change: Vec<ground::mixing::OffsetChange>,
-    pub stage1: stage1::Report,
-    pub stage2: ground::Report,
-    pub full_tensor: Option<ground::mixing::MixingFit>,
-    /// The static coefficients and temperature terms from both logs.
-    pub joint: joint::Report,
+    /// The figures of both stages: what the file's `quality` section is written from (the
+    /// ground model it holds, the frame, the offset change, each stage's report, the warnings).
+    pub quality: quality::Quality,
     /// The heads' temperatures the survey expects, as set.
     pub survey_c: Option<[f64; 2]>,
-    pub warnings: Vec<Warning>,
-}
-
-impl Calibration {
-    /// The file's `quality` section: these figures, and the validation when there is one.
-    pub fn quality(&self, validation: Option<quality::Validations>) -> quality::Quality {
-        quality::Quality {
-            ground_model: self.ground_model,
-            frame_source: self.frame_source,
-            offset_change: self.offset_change.clone(),
-            stage1: self.stage1.clone(),
-            joint: self.joint.clone(),
-            stage2: self.stage2.clone(),
-            full_tensor: self.full_tensor.clone(),
-            warnings: self.warnings.clone(),
-            validation,
-        }
-    }
 }
 
 /// An offset change above this (nT/m) is worth a word to the operator.
@@ -292,19 +266,22 @@ fn with_stage1(
         "settings": settings,
         "software": { "name": "gradcal", "version": env!("CARGO_PKG_VERSION") },
     }));
-    let mut calibration = Calibration {
-        coefficients,
-        scale_only,
+    let quality = quality::Quality {
         ground_model,
         frame_source,
         offset_change,
         stage1: s1.report,
+        joint: j.report,
         stage2: s2.report,
         full_tensor: full,
-        joint: j.report,
-        survey_c: settings.joint.survey_c,
         warnings,
+        validation: None,
     };
-    calibration.coefficients.quality = Some(calibration.quality(None).to_value());
-    Ok(calibration)
+    coefficients.quality = Some(quality.to_value());
+    Ok(Calibration {
+        coefficients,
+        scale_only,
+        quality,
+        survey_c: settings.joint.survey_c,
+    })
 }

@@ -210,12 +210,12 @@ impl App {
         self.solve.job = None;
         match result {
             Ok(r) => {
-                let n = r.cal.warnings.len();
+                let n = r.cal.quality.warnings.len();
                 self.news(
                     Tab::Solve,
                     format!(
                         "solved ({} ground model){}: export the coefficient file",
-                        r.cal.ground_model,
+                        r.cal.quality.ground_model,
                         match n {
                             0 => String::new(),
                             1 => ", 1 warning".into(),

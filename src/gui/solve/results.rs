@@ -16,7 +16,10 @@ impl App {
             return;
         };
         let cal = &r.cal;
-        ui.heading(format!("Results ({} ground model)", cal.ground_model));
+        ui.heading(format!(
+            "Results ({} ground model)",
+            cal.quality.ground_model
+        ));
         ui.label(format!(
             "Solved at {} from {}.",
             r.solved_utc,
@@ -35,7 +38,7 @@ impl App {
         tables_ui(ui, cal);
         offset_change_ui(ui, cal);
         warnings_ui(ui, cal);
-        if let Some(f) = &cal.full_tensor {
+        if let Some(f) = &cal.quality.full_tensor {
             mixing_ui(ui, f);
         }
         ui.add_space(6.0);
@@ -58,7 +61,7 @@ impl App {
             return;
         };
         let report::BeforeAfter { before, after } = &r.figures.fig3[k];
-        let floor = r.cal.stage1.components.get(k).map(|f| f.noise_nt_m);
+        let floor = r.cal.quality.stage1.components.get(k).map(|f| f.noise_nt_m);
         let height = ((ui.clip_rect().height() - 330.0) / 2.0).clamp(140.0, 260.0);
         let link = ui.scope_id().with("fig3-time");
         let ink = ui.visuals().text_color();
@@ -88,7 +91,7 @@ impl App {
 /// The heads' temperatures: the range the survey can trust, and each head's terms under
 /// Details.
 fn temperature_ui(ui: &mut egui::Ui, cal: &Calibration) {
-    let j = &cal.joint;
+    let j = &cal.quality.joint;
     let Some(t) = &j.temperature else {
         ui.colored_label(
             ui.visuals().warn_fg_color,
@@ -153,7 +156,7 @@ fn temperature_ui(ui: &mut egui::Ui, cal: &Calibration) {
 
 /// What each stage used, the common scale's source and the corrected tensor's frame.
 fn summary_ui(ui: &mut egui::Ui, cal: &Calibration) {
-    let (s1, s2) = (&cal.stage1, &cal.stage2);
+    let (s1, s2) = (&cal.quality.stage1, &cal.quality.stage2);
     ui.label(format!(
         "Stage 1, high-altitude flight: {} samples, {}",
         s1.samples_used, s1.selection
@@ -177,7 +180,7 @@ fn summary_ui(ui: &mut egui::Ui, cal: &Calibration) {
     ));
     ui.label(format!(
         "Frame of the corrected tensor: {}",
-        match cal.frame_source {
+        match cal.quality.frame_source {
             solve::ground::mixing::FrameSource::Ahrs =>
                 "AHRS (the reference fluxgates fitted against the attitude)",
             solve::ground::mixing::FrameSource::ReferenceFluxgates =>
@@ -191,7 +194,7 @@ fn summary_ui(ui: &mut egui::Ui, cal: &Calibration) {
 const TABLES_SIDE_BY_SIDE: f32 = 900.0;
 
 fn tables_ui(ui: &mut egui::Ui, cal: &Calibration) {
-    let (s1, s2) = (&cal.stage1, &cal.stage2);
+    let (s1, s2) = (&cal.quality.stage1, &cal.quality.stage2);
     let layout = if ui.available_width() >= TABLES_SIDE_BY_SIDE {
         egui::Layout::left_to_right(egui::Align::Min)
     } else {
@@ -249,7 +252,7 @@ fn tables_ui(ui: &mut egui::Ui, cal: &Calibration) {
 
 /// C_T on the ground before and after, and the offset change since the flight.
 fn offset_change_ui(ui: &mut egui::Ui, cal: &Calibration) {
-    let s2 = &cal.stage2;
+    let s2 = &cal.quality.stage2;
     ui.label(format!(
         "C_T on the ground: mean {:.2} nT/m; its standard deviation over the rotation {:.3} nT/m before stage 2, {:.3} nT/m after",
         s2.ct_mean_nt_m, s2.ct_spread_before_nt_m, s2.ct_spread_after_nt_m
@@ -269,7 +272,7 @@ fn offset_change_ui(ui: &mut egui::Ui, cal: &Calibration) {
         .spacing([24.0, 4.0])
         .min_col_width(120.0)
         .show(ui, |ui| {
-            for row in cal.offset_change.chunks(per_row) {
+            for row in cal.quality.offset_change.chunks(per_row) {
                 for o in row {
                     ui.strong(o.component.name());
                 }
@@ -283,10 +286,10 @@ fn offset_change_ui(ui: &mut egui::Ui, cal: &Calibration) {
 }
 
 fn warnings_ui(ui: &mut egui::Ui, cal: &Calibration) {
-    if cal.warnings.is_empty() {
+    if cal.quality.warnings.is_empty() {
         ui.colored_label(super::super::theme::good(ui.visuals()), "No warnings.");
     }
-    for w in &cal.warnings {
+    for w in &cal.quality.warnings {
         super::super::message(
             ui,
             &format!("Warning: {w}").into(),

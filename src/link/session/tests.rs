@@ -333,7 +333,8 @@ fn the_predicted_uncertainty_is_the_solves_with_and_without_a_total_field() {
             &Default::default(),
         )
         .unwrap();
-        cal.stage2
+        cal.quality
+            .stage2
             .scales
             .iter()
             .map(|s| s.sigma / s.p)
