@@ -63,6 +63,7 @@ ROWS = {
     "all together but the curvature": ["--temp-quadratic-ppm", "0", "--temp-quadratic-offset-nt", "0"],
     "all together but the curvature and the drift": ["--temp-quadratic-ppm", "0", "--temp-quadratic-offset-nt", "0", "--offset-drift-nt", "0"],
     "all together but the curvature and the drift with equal core lags": ["--temp-quadratic-ppm", "0", "--temp-quadratic-offset-nt", "0", "--offset-drift-nt", "0", "--core-lag-spread", "0"],
+    "all together but the curvature and the drift with heads alike": ["--temp-quadratic-ppm", "0", "--temp-quadratic-offset-nt", "0", "--offset-drift-nt", "0", "--heads-alike"],
     "all together but temperature": ["--temp-scale-ppm", "0", "--temp-offset-nt", "0", "--temp-quadratic-ppm", "0", "--temp-quadratic-offset-nt", "0"],
     "all together, heads without temperature sensors": ["--no-temperature-log"],
 }

@@ -367,6 +367,9 @@ pub(super) fn simulate(args: &SimulateArgs) -> Result<()> {
     if args.no_temperature_log {
         r.thermal.logged = false;
     }
+    if args.heads_alike {
+        r.thermal = r.thermal.clone().alike();
+    }
     if args.head_temp_c.is_some()
         || args.head_env_c.is_some()
         || args.head_time_constant_s.is_some()

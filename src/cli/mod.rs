@@ -369,6 +369,11 @@ pub struct SimulateArgs {
     /// sun on the ground).
     #[arg(long, value_name = "C")]
     pub head_spread_c: Option<f64>,
+    /// Every head at the instrument's one temperature, warming alike, its core at one lag (no
+    /// spread between heads of any kind: a diagnostic of what the split of a pair's terms
+    /// between its heads costs).
+    #[arg(long)]
+    pub heads_alike: bool,
     /// The heads' temperature at the start of the log, degrees C [default: 10 flight, 16
     /// ground, 10.5 with --survey-conditions].
     #[arg(long, value_name = "C", allow_negative_numbers = true)]

@@ -91,6 +91,22 @@ impl Thermal {
     }
 }
 
+impl Thermal {
+    /// The same with every head at the instrument's one temperature, warming alike, its core
+    /// at one lag: no difference between heads of any kind (a diagnostic: what is left when
+    /// the split of a pair's terms between its heads does not matter).
+    pub fn alike(self) -> Self {
+        Thermal {
+            core_lag_spread: 0.0,
+            head_spread_c: 0.0,
+            log_spread_c: 0.0,
+            sun_spread_c: 0.0,
+            rate_spread: 0.0,
+            ..self
+        }
+    }
+}
+
 /// One head's temperature behaviour (the truth).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct HeadThermal {
@@ -346,6 +362,15 @@ mod tests {
         let spread = start.iter().cloned().fold(f64::MIN, f64::max)
             - start.iter().cloned().fold(f64::MAX, f64::min);
         assert!(spread > 0.1, "{start:?}");
+        // Heads alike: one temperature and one core for all, in the sun as in the bird.
+        let t = Thermal::default().alike();
+        let heads = draw(3, &t);
+        let mut h = Heads::new(&heads, Profile::usual(Kind::Ground, false), &t, 9, true);
+        let core = h.advance(300.0);
+        for i in 1..HEADS {
+            assert_eq!(h.housing(i, 300.0), h.housing(0, 300.0));
+            assert_eq!(core[i], core[0]);
+        }
         // The linear model at a reference brings a reading back to it.
         let (a, _) = heads[0].linear_at(20.0, &[0.0; 3]);
         assert!((a[0] - heads[0].scale_per_c[0]).abs() < 1e-12);
