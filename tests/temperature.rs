@@ -462,6 +462,23 @@ fn temperature_terms_fitted_on_flight_and_ground_bring_the_survey_near_the_floor
             report.reference_c
         );
         assert!(worst(&without) > 3.0 * worst(v), "seed {seed}");
+        // What the terms' uncertainty leaves in the survey: given in the middle of the
+        // calibrated range, per component, the split between a pair's heads a part of it.
+        let at = report.survey_at_c.expect("the survey's sigmas are given");
+        let [lo, hi] = report.calibrated_c;
+        assert!((at - 0.5 * (lo + hi)).abs() < 1e-9, "seed {seed}: {at}");
+        assert_eq!(report.head_difference_sd_c, Some(0.2));
+        for c in &cal.quality.joint.components {
+            let (total, split) = (
+                c.survey_sigma_nt_m.expect("a survey sigma"),
+                c.survey_split_sigma_nt_m.expect("its split"),
+            );
+            assert!(
+                total.is_finite() && split > 0.0 && split <= total && total < 50.0,
+                "seed {seed} {}: {total} ({split})",
+                c.component
+            );
+        }
         // Each head's terms against the truth, linearised at the file's reference temperature.
         for h in &report.heads {
             let th = &truth.thermal[h.head];

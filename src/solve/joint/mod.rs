@@ -63,6 +63,11 @@ pub struct Settings {
     /// The heads' temperatures the survey expects, degrees C (lowest, highest): what the
     /// calibrated range is judged against.
     pub survey_c: Option<[f64; 2]>,
+    /// How far two heads' temperatures may stand to each other otherwise in the survey than
+    /// in the calibration, degrees (sd): the logs see how a pair's terms split between its
+    /// heads only through their difference, so the survey's error from the terms is judged
+    /// with it ([`ComponentReport::survey_sigma_nt_m`]).
+    pub head_difference_sd_c: f64,
     /// A static row the flight and the ground disagree on by more than this many sigma ...
     pub max_change_sigma: f64,
     /// ... and by more than this many times the component's noise (at the flight's field) is
@@ -80,6 +85,7 @@ impl Default for Settings {
             use_ground: true,
             use_temperature: true,
             survey_c: None,
+            head_difference_sd_c: 0.2,
             max_change_sigma: 8.0,
             max_change_noise: 10.0,
         }
@@ -193,6 +199,16 @@ pub struct ComponentReport {
     /// uncertainty included) predict the ground's, which the ground stage's offset change
     /// carries too.
     pub ground_offset_sigma_nt_m: Option<f64>,
+    /// The one-sigma of the survey's gradient from the temperature terms' uncertainty, nT/m,
+    /// at [`TemperatureReport::survey_at_c`] over the flight's field directions: with both
+    /// heads there, and with each head [`Settings::head_difference_sd_c`] off where the
+    /// calibration's heads stood to each other (how the pair's terms split between its heads,
+    /// which the logs see only through the heads' difference) ...
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub survey_sigma_nt_m: Option<f64>,
+    /// ... and the split's part of it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub survey_split_sigma_nt_m: Option<f64>,
 }
 
 /// One head's temperature terms, per axis, with their one-sigma.
@@ -235,6 +251,21 @@ pub struct TemperatureReport {
     pub flight_core_start: f64,
     pub ground_core_start: f64,
     pub heads: Vec<HeadTerms>,
+    /// The heads' temperature the survey's sigmas are given at (the middle of the survey's
+    /// expected range, else of the calibrated range), degrees C, and the change of the heads'
+    /// difference they allow for, degrees (sd).
+    #[serde(
+        default,
+        rename = "survey_at_C",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub survey_at_c: Option<f64>,
+    #[serde(
+        default,
+        rename = "head_difference_sd_C",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub head_difference_sd_c: Option<f64>,
 }
 
 /// What the joint fit did.
@@ -1172,6 +1203,17 @@ pub fn solve(
         })
         .collect();
     let mut worst_change: Option<Change> = None;
+    // Where the survey's sigmas are given: the middle of its expected range, else of the
+    // calibrated one.
+    let survey_at_c = settings.survey_c.map(|[a, b]| 0.5 * (a + b)).or_else(|| {
+        let (lo, hi) = [flight_range, ground_range]
+            .into_iter()
+            .flatten()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), (lo, hi)| {
+                (a.min(lo), b.max(hi))
+            });
+        (lo <= hi).then_some(0.5 * (lo + hi))
+    });
     for (b, pair) in setup.pairs.iter().enumerate() {
         let f = &fits[b];
         let cov = &covs[b];
@@ -1184,6 +1226,18 @@ pub fn solve(
                 }
             }
             sd(v)
+        };
+        let survey: [Option<(f64, f64)>; 3] = match survey_at_c {
+            Some(at) => survey_sigmas(
+                f,
+                cov,
+                pair,
+                flight,
+                mask,
+                at - pair.reference_c,
+                settings.head_difference_sd_c,
+            ),
+            None => [None; 3],
         };
         for (u, c) in comps.iter().enumerate() {
             let t = terms(f, pair, u);
@@ -1274,6 +1328,8 @@ pub fn solve(
                 change_nt_m,
                 change_sigma,
                 ground_offset_sigma_nt_m: p.delta.map(|d| sd(cov[(d, d)]) / pair.baseline_m),
+                survey_sigma_nt_m: survey[u].map(|(at, split)| at.hypot(split)),
+                survey_split_sigma_nt_m: survey[u].map(|(_, split)| split),
             });
             let (n, m) = pair.pair;
             let axis = c.field_axis();
@@ -1382,6 +1438,8 @@ pub fn solve(
         flight_core_start: cores.flight_start,
         ground_core_start: cores.ground_start,
         heads,
+        survey_at_c,
+        head_difference_sd_c: survey_at_c.map(|_| settings.head_difference_sd_c),
     });
     let mut coefficients = stage1.clone();
     coefficients.components =
@@ -1408,6 +1466,72 @@ pub fn solve(
         },
         core_flight,
         core_ground,
+    })
+}
+
+/// How far the survey's gradient may be off from the uncertainty of a baseline's temperature
+/// terms (its covariance `cov`), nT/m (one sigma) per component, averaged over the flight's
+/// field directions: `(at, split)`, with both heads `tau` degrees from the reference, and from
+/// each head's temperature `sd_d` off where the calibration's heads stood to each other.
+/// `None` where the baseline has no terms fitted.
+fn survey_sigmas(
+    f: &Fitted,
+    cov: &DMatrix<f64>,
+    pair: &Pair,
+    flight: &Log,
+    mask: &[bool],
+    tau: f64,
+    sd_d: f64,
+) -> [Option<(f64, f64)>; 3] {
+    let Some(tp) = f.model.thermal() else {
+        return [None; 3];
+    };
+    let var = |g: &[(usize, f64)]| {
+        let mut v = 0.0;
+        for &(i, gi) in g {
+            for &(j, gj) in g {
+                v += gi * gj * cov[(i, j)];
+            }
+        }
+        v
+    };
+    let (n, m) = pair.pair;
+    let stride = (flight.b_nt.len() / 2_000).max(1);
+    std::array::from_fn(|u| {
+        let (mut at, mut split, mut count) = (0.0, 0.0, 0usize);
+        for i in (0..flight.b_nt.len().min(mask.len())).step_by(stride) {
+            if !mask[i] {
+                continue;
+            }
+            let b = &flight.b_nt[i];
+            // The component's change per degree of head n and of head m (shifted readings,
+            // as the parameters are).
+            let per_n = [(tp.k_n + u, b[n][u] - pair.shift_n[u]), (tp.k_on + u, 1.0)];
+            let per_m: Vec<(usize, f64)> = (0..3)
+                .map(|a| {
+                    (
+                        tp.k_m + a,
+                        -f.model.rows[u][a] * (b[m][a] - pair.shift_m[a]),
+                    )
+                })
+                .chain(std::iter::once((tp.k_om + u, -1.0)))
+                .collect();
+            let both: Vec<(usize, f64)> = per_n
+                .iter()
+                .chain(&per_m)
+                .map(|&(k, v)| (k, v * tau))
+                .collect();
+            at += var(&both);
+            split += (var(&per_n) + var(&per_m)) * sd_d * sd_d;
+            count += 1;
+        }
+        (count > 0).then(|| {
+            let c = count as f64;
+            (
+                (at / c).max(0.0).sqrt() / pair.baseline_m,
+                (split / c).max(0.0).sqrt() / pair.baseline_m,
+            )
+        })
     })
 }
 
