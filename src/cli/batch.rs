@@ -276,26 +276,8 @@ fn joint_report(j: &solve::joint::Report, survey_c: Option<[f64; 2]>) -> String 
                 offset.join(", ")
             );
         }
-        if let (Some(at), Some(sd_d)) = (t.survey_at_c, t.head_difference_sd_c) {
-            let figures: Vec<String> = j
-                .components
-                .iter()
-                .filter_map(|c| {
-                    Some(format!(
-                        "{} {:.2} ({:.2})",
-                        c.component.name(),
-                        c.survey_sigma_nt_m?,
-                        c.survey_split_sigma_nt_m?
-                    ))
-                })
-                .collect();
-            if !figures.is_empty() {
-                let _ = writeln!(
-                    out,
-                    "  the terms' uncertainty in the survey at {at:.1} degrees C, the heads' difference {sd_d:.1} degrees off the calibration's, nT/m (of it, how the terms split between a pair's heads): {}",
-                    figures.join(", ")
-                );
-            }
+        if let Some(words) = solve::joint::survey_words(j) {
+            let _ = writeln!(out, "  {words}");
         }
     }
     out

@@ -590,28 +590,8 @@ fn temperature_section(out: &mut String, q: &Quality, inputs: &Value) {
         );
     }
     out.push_str("</tbody></table></div>\n");
-    if let (Some(at_c), Some(sd_d)) = (t.survey_at_c, t.head_difference_sd_c) {
-        let figures: Vec<String> = j
-            .components
-            .iter()
-            .filter_map(|c| {
-                Some(format!(
-                    "{} {} ({})",
-                    c.component,
-                    num(c.survey_sigma_nt_m?, 2),
-                    num(c.survey_split_sigma_nt_m?, 2)
-                ))
-            })
-            .collect();
-        if !figures.is_empty() {
-            let _ = writeln!(
-                out,
-                "<p id=\"survey-sigma\">What the terms' uncertainty leaves in the survey at {} °C, with each head {} °C off where the calibration's heads stood to each other, nT/m (one sigma; in brackets the part from how a pair's terms split between its heads, which the logs see only through the heads' difference): {}.</p>",
-                num(at_c, 1),
-                num(sd_d, 1),
-                esc(&figures.join(", "))
-            );
-        }
+    if let Some(words) = crate::solve::joint::survey_words(j) {
+        let _ = writeln!(out, "<p id=\"survey-sigma\">{}.</p>", esc(&words));
     }
     out.push_str("</section>\n");
 }

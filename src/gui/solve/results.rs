@@ -104,6 +104,9 @@ fn temperature_ui(ui: &mut egui::Ui, cal: &Calibration) {
         t.reference_c,
         solve::joint::coverage_words(t.calibrated_c, cal.survey_c)
     ));
+    if let Some(words) = solve::joint::survey_words(j) {
+        ui.label(format!("{words}."));
+    }
     egui::CollapsingHeader::new("Temperature terms per head (Details)")
         .id_salt("temperature-terms")
         .show(ui, |ui| {

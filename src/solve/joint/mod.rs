@@ -1469,6 +1469,32 @@ pub fn solve(
     })
 }
 
+/// What the temperature terms' uncertainty leaves in the survey, in words with the figures
+/// (`None` without them): "What the terms' uncertainty leaves in the survey at 11.7 degrees
+/// C, ...: gxx 0.38 (0.24), ...".
+pub fn survey_words(j: &Report) -> Option<String> {
+    let t = j.temperature.as_ref()?;
+    let (at, sd_d) = (t.survey_at_c?, t.head_difference_sd_c?);
+    let figures: Vec<String> = j
+        .components
+        .iter()
+        .filter_map(|c| {
+            Some(format!(
+                "{} {:.2} ({:.2})",
+                c.component.name(),
+                c.survey_sigma_nt_m?,
+                c.survey_split_sigma_nt_m?
+            ))
+        })
+        .collect();
+    (!figures.is_empty()).then(|| {
+        format!(
+            "What the terms' uncertainty leaves in the survey at {at:.1} degrees C, with each head {sd_d:.1} degrees off where the calibration's heads stood to each other, nT/m one sigma (in brackets, the part from how a pair's terms split between its heads, which the logs see only through the heads' difference): {}",
+            figures.join(", ")
+        )
+    })
+}
+
 /// How far the survey's gradient may be off from the uncertainty of a baseline's temperature
 /// terms (its covariance `cov`), nT/m (one sigma) per component, averaged over the flight's
 /// field directions: `(at, split)`, with both heads `tau` degrees from the reference, and from
