@@ -372,7 +372,7 @@ pub struct SimulateArgs {
     /// Every head at the instrument's one temperature, warming alike, its core at one lag (no
     /// spread between heads of any kind: a diagnostic of what the split of a pair's terms
     /// between its heads costs).
-    #[arg(long)]
+    #[arg(long, conflicts_with_all = ["head_spread_c", "core_lag_spread"])]
     pub heads_alike: bool,
     /// The heads' temperature at the start of the log, degrees C [default: 10 flight, 16
     /// ground, 10.5 with --survey-conditions].

@@ -81,20 +81,16 @@ impl Thermal {
             scale_ppm_per_c2: 0.0,
             offset_nt_per_c2: 0.0,
             core_lag_s: 0.0,
-            core_lag_spread: 0.0,
-            head_spread_c: 0.0,
-            log_spread_c: 0.0,
-            sun_spread_c: 0.0,
-            rate_spread: 0.0,
-            ..Thermal::default()
+            ..Thermal::default().alike()
         }
     }
 }
 
 impl Thermal {
     /// The same with every head at the instrument's one temperature, warming alike, its core
-    /// at one lag: no difference between heads of any kind (a diagnostic: what is left when
-    /// the split of a pair's terms between its heads does not matter).
+    /// at one lag: no difference between heads of any kind but each sensor's own noise (a
+    /// diagnostic: what is left when the split of a pair's terms between its heads does not
+    /// matter).
     pub fn alike(self) -> Self {
         Thermal {
             core_lag_spread: 0.0,

@@ -105,7 +105,7 @@ fn temperature_ui(ui: &mut egui::Ui, cal: &Calibration) {
         solve::joint::coverage_words(t.calibrated_c, cal.survey_c)
     ));
     if let Some(words) = solve::joint::survey_words(j) {
-        ui.label(format!("{words}."));
+        ui.label(words);
     }
     egui::CollapsingHeader::new("Temperature terms per head (Details)")
         .id_salt("temperature-terms")

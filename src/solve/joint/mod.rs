@@ -200,10 +200,10 @@ pub struct ComponentReport {
     /// carries too.
     pub ground_offset_sigma_nt_m: Option<f64>,
     /// The one-sigma of the survey's gradient from the temperature terms' uncertainty, nT/m,
-    /// at [`TemperatureReport::survey_at_c`] over the flight's field directions: with both
-    /// heads there, and with each head [`Settings::head_difference_sd_c`] off where the
-    /// calibration's heads stood to each other (how the pair's terms split between its heads,
-    /// which the logs see only through the heads' difference) ...
+    /// at the temperature's `survey_at_C` over the flight's field directions: with both heads
+    /// there, and with each head `head_difference_sd_C` off where the calibration's heads stood
+    /// to each other (how the pair's terms split between its heads, which the logs see only
+    /// through the heads' difference; an assumed change) ...
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub survey_sigma_nt_m: Option<f64>,
     /// ... and the split's part of it.
@@ -251,15 +251,16 @@ pub struct TemperatureReport {
     pub flight_core_start: f64,
     pub ground_core_start: f64,
     pub heads: Vec<HeadTerms>,
-    /// The heads' temperature the survey's sigmas are given at (the middle of the survey's
-    /// expected range, else of the calibrated range), degrees C, and the change of the heads'
-    /// difference they allow for, degrees (sd).
+    /// The heads' temperature the components' survey sigmas are given at (the middle of the
+    /// survey's expected range, else of the calibrated range), degrees C.
     #[serde(
         default,
         rename = "survey_at_C",
         skip_serializing_if = "Option::is_none"
     )]
     pub survey_at_c: Option<f64>,
+    /// How far each head is taken to stand otherwise to the others in the survey than in the
+    /// calibration for those sigmas, degrees (sd; an assumption, not measured).
     #[serde(
         default,
         rename = "head_difference_sd_C",
@@ -1203,37 +1204,32 @@ pub fn solve(
         })
         .collect();
     let mut worst_change: Option<Change> = None;
-    // Where the survey's sigmas are given: the middle of its expected range, else of the
-    // calibrated one.
-    let survey_at_c = settings.survey_c.map(|[a, b]| 0.5 * (a + b)).or_else(|| {
-        let (lo, hi) = [flight_range, ground_range]
-            .into_iter()
-            .flatten()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), (lo, hi)| {
-                (a.min(lo), b.max(hi))
-            });
-        (lo <= hi).then_some(0.5 * (lo + hi))
-    });
+    // The range of head temperatures the logs covered, and where the survey's sigmas are
+    // given: the middle of its expected range, else of the calibrated one.
+    let calibrated = [flight_range, ground_range].into_iter().flatten().fold(
+        None,
+        |acc: Option<(f64, f64)>, (lo, hi)| match acc {
+            None => Some((lo, hi)),
+            Some((a, b)) => Some((a.min(lo), b.max(hi))),
+        },
+    );
+    let survey_at_c = settings
+        .survey_c
+        .map(|[a, b]| (a, b))
+        .or(calibrated)
+        .map(|(a, b)| 0.5 * (a + b));
     for (b, pair) in setup.pairs.iter().enumerate() {
         let f = &fits[b];
         let cov = &covs[b];
         let comps = components_of(pair.baseline);
-        let var_of = |g: &[(usize, f64)]| {
-            let mut v = 0.0;
-            for &(i, gi) in g {
-                for &(j, gj) in g {
-                    v += gi * gj * cov[(i, j)];
-                }
-            }
-            sd(v)
-        };
+        let var_of = |g: &[(usize, f64)]| sd(variance(cov, g));
         let survey: [Option<(f64, f64)>; 3] = match survey_at_c {
             Some(at) => survey_sigmas(
                 f,
                 cov,
                 pair,
-                flight,
-                mask,
+                &setup.layout,
+                &setup.flight,
                 at - pair.reference_c,
                 settings.head_difference_sd_c,
             ),
@@ -1420,13 +1416,6 @@ pub fn solve(
         ordered.push(entries[i].clone());
     }
     components.sort_by_key(|r| r.component);
-    let calibrated = [flight_range, ground_range].into_iter().flatten().fold(
-        None,
-        |acc: Option<(f64, f64)>, (lo, hi)| match acc {
-            None => Some((lo, hi)),
-            Some((a, b)) => Some((a.min(lo), b.max(hi))),
-        },
-    );
     let temperature_report = (temperature).then(|| TemperatureReport {
         reference_c,
         calibrated_c: calibrated.map_or([reference_c; 2], |(a, b)| [a, b]),
@@ -1487,75 +1476,107 @@ pub fn survey_words(j: &Report) -> Option<String> {
             ))
         })
         .collect();
+    let unfitted: Vec<&str> = t
+        .terms_fitted
+        .iter()
+        .zip(["x", "z"])
+        .filter(|(fitted, _)| !**fitted)
+        .map(|(_, name)| name)
+        .collect();
     (!figures.is_empty()).then(|| {
         format!(
-            "What the terms' uncertainty leaves in the survey at {at:.1} degrees C, with each head {sd_d:.1} degrees off where the calibration's heads stood to each other, nT/m one sigma (in brackets, the part from how a pair's terms split between its heads, which the logs see only through the heads' difference): {}",
-            figures.join(", ")
+            "What the terms' uncertainty leaves in the survey at {at:.1} degrees C if each head stands {sd_d:.1} degrees otherwise to the others than in the calibration (assumed), nT/m one sigma (in brackets, the part from how a pair's terms split between its heads, which the logs see only through the heads' difference): {}{}.",
+            figures.join(", "),
+            if unfitted.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    "; the {} baseline's terms were not fitted, and its components have no figure",
+                    unfitted.join(" and ")
+                )
+            }
         )
     })
 }
 
+/// `g' C g` for a combination `g` of the parameters of covariance `cov`.
+fn variance(cov: &DMatrix<f64>, g: &[(usize, f64)]) -> f64 {
+    let mut v = 0.0;
+    for &(i, gi) in g {
+        for &(j, gj) in g {
+            v += gi * gj * cov[(i, j)];
+        }
+    }
+    v
+}
+
 /// How far the survey's gradient may be off from the uncertainty of a baseline's temperature
-/// terms (its covariance `cov`), nT/m (one sigma) per component, averaged over the flight's
-/// field directions: `(at, split)`, with both heads `tau` degrees from the reference, and from
-/// each head's temperature `sd_d` off where the calibration's heads stood to each other.
-/// `None` where the baseline has no terms fitted.
+/// terms (its covariance `cov`), nT/m (one sigma) per component, averaged over the field
+/// directions of the flight rows `flight`: `(at, split)`, with both heads `tau` degrees from
+/// the reference, and from each head's temperature `sd_d` off where the calibration's heads
+/// stood to each other. `None` where the baseline has no terms fitted. (Only the temperature
+/// terms: the static rows' and offsets' own sigmas are the flight's, at its temperature.)
 fn survey_sigmas(
     f: &Fitted,
     cov: &DMatrix<f64>,
     pair: &Pair,
-    flight: &Log,
-    mask: &[bool],
+    layout: &Layout,
+    flight: &LogRows,
     tau: f64,
     sd_d: f64,
 ) -> [Option<(f64, f64)>; 3] {
     let Some(tp) = f.model.thermal() else {
         return [None; 3];
     };
-    let var = |g: &[(usize, f64)]| {
-        let mut v = 0.0;
-        for &(i, gi) in g {
-            for &(j, gj) in g {
-                v += gi * gj * cov[(i, j)];
-            }
-        }
-        v
-    };
     let (n, m) = pair.pair;
-    let stride = (flight.b_nt.len() / 2_000).max(1);
+    let stride = (flight.used.len() / 2_000).max(1);
+    let of_n =
+        |zi: usize| zi == layout.tau_n() || (layout.tn_tau(0)..=layout.tn_tau(2)).contains(&zi);
+    let of_m =
+        |zi: usize| zi == layout.tau_m() || (layout.tm_tau(0)..=layout.tm_tau(2)).contains(&zi);
     std::array::from_fn(|u| {
+        // The model's own columns: what each temperature parameter multiplies in the rows.
+        let columns = f.model.columns(layout, u);
+        let mut z = vec![0.0; layout.len()];
         let (mut at, mut split, mut count) = (0.0, 0.0, 0usize);
-        for i in (0..flight.b_nt.len().min(mask.len())).step_by(stride) {
-            if !mask[i] {
-                continue;
+        for used in flight.used.iter().step_by(stride) {
+            let b = &flight.log.b_nt[used.i];
+            // One degree of each head: the component's change per degree of head n and of
+            // head m (shifted readings, as the parameters are).
+            z[layout.tau_n()] = 1.0;
+            z[layout.tau_m()] = 1.0;
+            for a in 0..3 {
+                z[layout.tn_tau(a)] = b[n][a] - pair.shift_n[a];
+                z[layout.tm_tau(a)] = b[m][a] - pair.shift_m[a];
             }
-            let b = &flight.b_nt[i];
-            // The component's change per degree of head n and of head m (shifted readings,
-            // as the parameters are).
-            let per_n = [(tp.k_n + u, b[n][u] - pair.shift_n[u]), (tp.k_on + u, 1.0)];
-            let per_m: Vec<(usize, f64)> = (0..3)
-                .map(|a| {
-                    (
-                        tp.k_m + a,
-                        -f.model.rows[u][a] * (b[m][a] - pair.shift_m[a]),
-                    )
-                })
-                .chain(std::iter::once((tp.k_om + u, -1.0)))
-                .collect();
+            let per = |of: &dyn Fn(usize) -> bool| -> Vec<(usize, f64)> {
+                (tp.k_n..tp.k_n + model::THERMAL_PARAMS)
+                    .map(|k| {
+                        let v = columns[k]
+                            .iter()
+                            .filter(|(zi, _)| of(*zi))
+                            .map(|(zi, c)| c * z[*zi])
+                            .sum::<f64>();
+                        (k, v)
+                    })
+                    .filter(|(_, v)| *v != 0.0)
+                    .collect()
+            };
+            let (per_n, per_m) = (per(&of_n), per(&of_m));
             let both: Vec<(usize, f64)> = per_n
                 .iter()
                 .chain(&per_m)
                 .map(|&(k, v)| (k, v * tau))
                 .collect();
-            at += var(&both);
-            split += (var(&per_n) + var(&per_m)) * sd_d * sd_d;
+            at += variance(cov, &both);
+            split += (variance(cov, &per_n) + variance(cov, &per_m)) * sd_d * sd_d;
             count += 1;
         }
         (count > 0).then(|| {
             let c = count as f64;
             (
-                (at / c).max(0.0).sqrt() / pair.baseline_m,
-                (split / c).max(0.0).sqrt() / pair.baseline_m,
+                sd(at / c) / pair.baseline_m,
+                sd(split / c) / pair.baseline_m,
             )
         })
     })
@@ -1772,5 +1793,96 @@ fn range_words(r: Option<(f64, f64)>) -> String {
     match r {
         Some((a, b)) => format!("{a:.1} to {b:.1} degrees C"),
         None => "no recorded temperature".to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_survey_sigma_is_the_terms_covariance_through_one_degree_of_each_head() {
+        // Two flight samples; the x pair (heads 0 and 2), no derivative terms.
+        let b_nt: Vec<crate::geometry::Fluxgates> = vec![
+            [[20_000.0, 0.0, 50_000.0]; 4],
+            [[-20_000.0, 10_000.0, 50_000.0]; 4],
+        ];
+        let log = Log {
+            t_s: vec![0.0, 0.025],
+            b_nt,
+            segments: vec![0..2],
+            sample_rate_hz: 40.0,
+            ..Log::default()
+        };
+        let layout = Layout { h: 0 };
+        let rows_m = [[0.5, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        let model = Model {
+            orders: [0; 3],
+            temperature: true,
+            ground: false,
+            flight: true,
+            rows: rows_m,
+        };
+        let len = model.len();
+        let f = Fitted {
+            model: model.clone(),
+            x: DVector::zeros(len),
+            normal: Normal::new(len),
+            priors: Normal::new(len),
+        };
+        let pair = Pair {
+            baseline: Baseline::X,
+            pair: (0, 2),
+            baseline_m: 0.1,
+            shift_n: [0.0; 3],
+            shift_m: [0.0; 3],
+            reference_c: 10.0,
+            frame_map: Matrix3::identity(),
+        };
+        let flight = LogRows::new(Which::Flight, &log, 0, &|_| true, None, 20.0, &|_| None);
+        // Independent terms: each head's scale terms 1e-5 per degree, offsets 0.1 nT.
+        let tp = model.thermal().unwrap();
+        let mut cov = DMatrix::zeros(len, len);
+        for a in 0..3 {
+            cov[(tp.k_n + a, tp.k_n + a)] = 1e-10;
+            cov[(tp.k_m + a, tp.k_m + a)] = 1e-10;
+            cov[(tp.k_on + a, tp.k_on + a)] = 0.01;
+            cov[(tp.k_om + a, tp.k_om + a)] = 0.01;
+        }
+        let (tau, sd_d) = (3.0, 0.2);
+        let s = survey_sigmas(&f, &cov, &pair, &layout, &flight, tau, sd_d);
+        // Component gxx (u = 0): per degree of head n `k_n[0] T_n[0] + k_on[0]`, of head m
+        // `-(0.5 k_m[0] T_m[0]) - k_om[0]`, averaged over the two samples' variances.
+        let mut at = 0.0;
+        let mut split = 0.0;
+        for t in [20_000.0f64, -20_000.0] {
+            let n = 1e-10 * t * t + 0.01;
+            let m = 0.25 * 1e-10 * t * t + 0.01;
+            at += (n + m) * tau * tau;
+            split += (n + m) * sd_d * sd_d;
+        }
+        let (got_at, got_split) = s[0].unwrap();
+        let want_at = (at / 2.0).sqrt() / 0.1;
+        let want_split = (split / 2.0).sqrt() / 0.1;
+        assert!(
+            (got_at - want_at).abs() < 1e-9 * want_at,
+            "{got_at} {want_at}"
+        );
+        assert!(
+            (got_split - want_split).abs() < 1e-9 * want_split,
+            "{got_split} {want_split}"
+        );
+        // Without terms, no figure.
+        let plain = Fitted {
+            model: Model {
+                temperature: false,
+                ..model
+            },
+            ..f
+        };
+        assert_eq!(
+            survey_sigmas(&plain, &cov, &pair, &layout, &flight, tau, sd_d),
+            [None; 3]
+        );
     }
 }
