@@ -1810,7 +1810,7 @@ mod tests {
         let log = Log {
             t_s: vec![0.0, 0.025],
             b_nt,
-            segments: vec![0..2],
+            segments: std::iter::once(0..2).collect(),
             sample_rate_hz: 40.0,
             ..Log::default()
         };
