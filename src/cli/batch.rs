@@ -40,6 +40,7 @@ fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
         temp_offset_sd_nt: args.temp_offset_sd_nt,
         core_lag_s: args.core_lag_s,
         survey_temp_c,
+        head_difference_sd_c: args.head_difference_sd_c,
     };
     options
         .settings(selection, args.total_field_nt)

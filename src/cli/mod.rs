@@ -12,8 +12,9 @@ use batch::{batch, validation_data, validation_table};
 use commands::{apply, simulate};
 mod values;
 use values::{
-    altitude_m, baseline_m, baseline_sd_mm, celsius_range, fraction, lag_s, rate_hz, scale_sd,
-    seconds, seconds_range, share, speed, temperature_offset_nt, temperature_scale_ppm,
+    altitude_m, baseline_m, baseline_sd_mm, celsius_range, fraction, head_difference_c, lag_s,
+    rate_hz, scale_sd, seconds, seconds_range, share, speed, temperature_offset_nt,
+    temperature_scale_ppm,
 };
 
 use std::io::IsTerminal;
@@ -143,6 +144,10 @@ pub struct BatchArgs {
         allow_hyphen_values = true
     )]
     pub survey_temp_c: Option<(f64, f64)>,
+    /// How far each head may stand otherwise to the others in the survey than in the
+    /// calibration, degrees (sd): the survey's sigmas of the temperature terms assume it.
+    #[arg(long, requires = "batch", value_name = "C", default_value_t = DEFAULTS.head_difference_sd_c, value_parser = head_difference_c)]
+    pub head_difference_sd_c: f64,
     /// Fit no temperature terms even when the logs have the heads' temperatures (a version 1
     /// file).
     #[arg(long, requires = "batch")]

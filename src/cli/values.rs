@@ -74,6 +74,11 @@ pub(super) fn lag_s(text: &str) -> Result<f64, String> {
     options::CORE_LAG_S.parse(text).map_err(|e| e.0)
 }
 
+/// A change of the heads' difference, degrees: 0 to 10.
+pub(super) fn head_difference_c(text: &str) -> Result<f64, String> {
+    options::HEAD_DIFFERENCE_SD_C.parse(text).map_err(|e| e.0)
+}
+
 /// A baseline's uncertainty, mm: 0 to 10.
 pub(super) fn baseline_sd_mm(text: &str) -> Result<f64, String> {
     options::BASELINE_SD_MM.parse(text).map_err(|e| e.0)

@@ -295,6 +295,15 @@ pub fn solver_ui(ui: &mut eframe::egui::Ui, o: &mut crate::solve::options::Optio
                 }
             });
             ui.end_row();
+            let l = ui.label("Heads' difference may change by");
+            ui.add(
+                DragValue::new(&mut o.head_difference_sd_c)
+                    .range(opt::HEAD_DIFFERENCE_SD_C.range())
+                    .speed(0.01)
+                    .suffix(" °C (sd)"),
+            )
+            .labelled_by(l.id);
+            ui.end_row();
         });
     if let Err(e) = o.check() {
         ui.colored_label(ui.visuals().error_fg_color, format!("Not usable: {e}"));

@@ -85,6 +85,12 @@ pub const TEMP_OFFSET_SD_NT: Bounds = Bounds::new(
     100.0,
 );
 pub const CORE_LAG_S: Bounds = Bounds::new("a lag in seconds", 0.0, false, 3600.0);
+pub const HEAD_DIFFERENCE_SD_C: Bounds = Bounds::new(
+    "a change of the heads' difference in degrees",
+    0.0,
+    false,
+    10.0,
+);
 pub const SURVEY_TEMP_C: Bounds =
     Bounds::new("a head temperature in degrees C", -80.0, false, 150.0);
 /// The derivative filter's window (odd), its polynomial order, and the highest derivative
@@ -119,6 +125,9 @@ pub struct Options {
     pub core_lag_s: Option<f64>,
     /// The survey's expected head temperatures, degrees C (`--survey-temp-c`).
     pub survey_temp_c: Option<[f64; 2]>,
+    /// How far each head may stand otherwise to the others in the survey than in the
+    /// calibration, degrees (sd), for the survey's sigmas (`--head-difference-sd-c`).
+    pub head_difference_sd_c: f64,
 }
 
 /// The defaults, the command line's and the app's.
@@ -135,6 +144,7 @@ pub const DEFAULTS: Options = Options {
     temp_offset_sd_nt: 0.15,
     core_lag_s: None,
     survey_temp_c: None,
+    head_difference_sd_c: 0.2,
 };
 
 impl Default for Options {
@@ -154,6 +164,7 @@ impl Options {
         if let Some(lag) = self.core_lag_s {
             CORE_LAG_S.check(lag)?;
         }
+        HEAD_DIFFERENCE_SD_C.check(self.head_difference_sd_c)?;
         if let Some([a, b]) = self.survey_temp_c {
             SURVEY_TEMP_C.check(a)?;
             SURVEY_TEMP_C.check(b)?;
@@ -215,6 +226,7 @@ impl Options {
         j.core_lag_s = self.core_lag_s;
         j.use_temperature = self.use_temperature;
         j.survey_c = self.survey_temp_c;
+        j.head_difference_sd_c = self.head_difference_sd_c;
         let s2 = &mut settings.stage2;
         s2.max_p_uncertainty = self.max_p_uncertainty;
         s2.fluxgate_scale_sd = self.fluxgate_scale_sd;
