@@ -979,6 +979,7 @@ fn the_app_solves_with_the_settings_batch_has_and_the_file_says_which() {
         "Offset change per degree, datasheet range",
         "Cores' lag behind their sensors",
         "Survey's head temperatures",
+        "Heads' difference may change by",
     ] {
         assert!(shows(&h, label), "{label} in the Settings window");
     }
@@ -989,6 +990,7 @@ fn the_app_solves_with_the_settings_batch_has_and_the_file_says_which() {
         o.temp_scale_sd_ppm = 10.0;
         o.core_lag_s = Some(120.0);
         o.survey_temp_c = Some([5.0, 25.0]);
+        o.head_difference_sd_c = 0.3;
     }
     h.get_by_role_and_label(Role::Button, "Settings").click();
     h.step();
@@ -1021,6 +1023,8 @@ fn the_app_solves_with_the_settings_batch_has_and_the_file_says_which() {
             "120",
             "--survey-temp-c",
             "5:25",
+            "--head-difference-sd-c",
+            "0.3",
             "--out",
             batch_out.to_str().unwrap(),
         ],
@@ -1031,6 +1035,7 @@ fn the_app_solves_with_the_settings_batch_has_and_the_file_says_which() {
     assert_eq!(settings(&app), settings(&batch));
     assert_eq!(settings(&app)["stage2"]["baseline_sd_m"], 0.0005);
     assert_eq!(settings(&app)["stage1"]["max_order"], 1);
+    assert_eq!(settings(&app)["joint"]["head_difference_sd_c"], 0.3);
     assert_eq!(
         serde_json::to_value(&app.components).unwrap(),
         serde_json::to_value(&batch.components).unwrap()
