@@ -290,3 +290,86 @@ fn a_2m_sample_survey_goes_through_apply_in_bounded_memory() {
         .collect();
     assert!(left.is_empty(), "{left:?}");
 }
+
+#[test]
+fn a_log_past_the_solvers_budget_keeps_runs_as_logged_evenly_over_it() {
+    use gradcal::log::bounded::{RUN_SAMPLES, import_bounded};
+    let path = repo("fixtures/flight.mcap");
+    let whole = gradcal::log::import(&path).unwrap();
+    let n = whole.t_s.len();
+    let progress = gradcal::progress::Silent;
+    // Within the budget: the whole log, to the bit.
+    let (same, thinning) = import_bounded(&path, &progress, n).unwrap();
+    assert!(thinning.is_none());
+    assert_eq!(bits_of(&same), bits_of(&whole));
+    assert_eq!(same.sha256, whole.sha256);
+    assert_eq!(same.warnings, whole.warnings);
+
+    let budget = n / 3;
+    let (thin, thinning) = import_bounded(&path, &progress, budget).unwrap();
+    let thinning = thinning.expect("the log is thinned");
+    assert_eq!(thinning.samples, n);
+    assert_eq!(thinning.one_run_in, 4, "{thinning:?}");
+    assert_eq!(thin.t_s.len(), thinning.kept);
+    assert!(thinning.kept <= budget && thinning.kept > budget / 2, "{thinning:?}");
+    assert_eq!(thin.sha256, whole.sha256);
+    assert!(
+        thin.warnings.last().unwrap().contains("one run of 1024 consecutive samples in 4"),
+        "{:?}",
+        thin.warnings
+    );
+    // The first piece's median step, not the whole log's: the same to a part in 1e9.
+    assert!((thin.sample_rate_hz / whole.sample_rate_hz - 1.0).abs() < 1e-9);
+    assert_eq!(thin.info.serial, whole.info.serial);
+    // Each kept sample is the whole log's at its time: readings, attitude, position and the
+    // heads' temperatures; each segment lies within one of the whole log's.
+    let at = |t: f64| whole.t_s.partition_point(|&s| s < t);
+    let (wa, wp, wt) = (
+        whole.attitude_deg.as_ref().unwrap(),
+        whole.position.as_ref().unwrap(),
+        whole.temperature.as_ref().unwrap(),
+    );
+    let (ta, tp, tt) = (
+        thin.attitude_deg.as_ref().unwrap(),
+        thin.position.as_ref().unwrap(),
+        thin.temperature.as_ref().unwrap(),
+    );
+    assert_eq!(tt.records, wt.records, "every housekeeping record is kept");
+    let same_bits = |a: &[f64], b: &[f64]| {
+        a.iter().map(|v| v.to_bits()).eq(b.iter().map(|v| v.to_bits()))
+    };
+    let mut runs = 0;
+    for seg in &thin.segments {
+        let first = at(thin.t_s[seg.start]);
+        assert!(
+            whole.segments.iter().any(|w| w.contains(&first) && w.contains(&(first + seg.len() - 1))),
+            "a kept segment spans a gap of the whole log"
+        );
+        for i in seg.clone() {
+            let j = first + (i - seg.start);
+            assert_eq!(thin.t_s[i].to_bits(), whole.t_s[j].to_bits());
+            assert_eq!(thin.b_nt[i], whole.b_nt[j]);
+            assert_eq!(ta[i], wa[j]);
+            assert_eq!(tp[i], wp[j]);
+            assert!(same_bits(&tt.at_sample[i], &wt.at_sample[j]));
+        }
+        // The runs start a whole number of pieces apart: one in four, from the first.
+        if seg.start == 0 || thin.t_s[seg.start] - thin.t_s[seg.start - 1] > 1.0 {
+            runs += 1;
+        }
+    }
+    assert!(runs >= thinning.kept / RUN_SAMPLES / 2, "{runs} runs");
+    // They lie over the whole log: the last within five runs of its end.
+    let span = whole.t_s[n - 1] - whole.t_s[0];
+    let kept_span = thin.t_s[thin.t_s.len() - 1] - thin.t_s[0];
+    assert!(kept_span > span - 5.0 * 4.0 * RUN_SAMPLES as f64 / whole.sample_rate_hz);
+}
+
+/// A log's times and readings, bit for bit.
+fn bits_of(log: &gradcal::log::Log) -> Vec<(u64, Vec<u64>)> {
+    log.t_s
+        .iter()
+        .zip(&log.b_nt)
+        .map(|(t, b)| (t.to_bits(), b.iter().flatten().map(|v| v.to_bits()).collect()))
+        .collect()
+}

@@ -66,10 +66,20 @@ ROWS = {
     "all together but the curvature and the drift with heads alike": ["--temp-quadratic-ppm", "0", "--temp-quadratic-offset-nt", "0", "--offset-drift-nt", "0", "--heads-alike"],
     "all together but temperature": ["--temp-scale-ppm", "0", "--temp-offset-nt", "0", "--temp-quadratic-ppm", "0", "--temp-quadratic-offset-nt", "0"],
     "all together, heads without temperature sensors": ["--no-temperature-log"],
+    # The calibration flight an hour long (ROW_FLIGHT), whole and thinned by the solver.
+    "all together, an hour's flight": [],
+    "all together, an hour's flight thinned to a quarter": [],
+}
+# Simulate options of a row's calibration flight alone.
+ROW_FLIGHT = {
+    "all together, an hour's flight": ["--duration-s", "3600"],
+    "all together, an hour's flight thinned to a quarter": ["--duration-s", "3600"],
 }
 # Solver options a row needs (what the operator would know and say).
 ROW_SOLVER = {
     "baselines off up to 1 mm": ["--baseline-sd-mm", "0.6"],
+    # 144,000 samples kept as one run of 1024 in four (about 36,000, as many as the others').
+    "all together, an hour's flight thinned to a quarter": ["--max-log-samples", "40000"],
 }
 
 
@@ -231,7 +241,7 @@ def one(args):
     d = tempfile.mkdtemp(dir=workdir)
     p = lambda name: os.path.join(d, name)
     logs = [
-        (["flight", "--seed", str(seed)], "f.mcap"),
+        (["flight", "--seed", str(seed), *ROW_FLIGHT.get(row, [])], "f.mcap"),
         (["ground", "--seed", str(seed)], "g.mcap"),
         (["flight", "--seed", str(seed), "--trajectory-seed", str(1000 + seed), "--duration-s", "600", "--survey-conditions"], "hf.mcap"),
         (["ground", "--seed", str(seed), "--site", str(100 + seed), "--trajectory-seed", str(200 + seed), "--survey-conditions"], "hs.mcap"),

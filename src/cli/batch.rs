@@ -87,7 +87,7 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
     }
     let bar = Bar::new();
     let no_info_baselines = (args.baseline_x_m, args.baseline_z_m);
-    let mut flight = import(&flight_path, "flight", &bar)?;
+    let mut flight = import(&flight_path, "flight", args.max_log_samples, &bar)?;
     flight.baselines_when_missing(no_info_baselines);
     if args.stage1_only {
         let result = stage1::solve(&flight, &settings.stage1, &bar, &Cancel::default());
@@ -116,7 +116,7 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
         super::say_after_writing(&text, &[&args.out]);
         return Ok(());
     }
-    let mut ground = import(&ground_path, "ground", &bar)?;
+    let mut ground = import(&ground_path, "ground", args.max_log_samples, &bar)?;
     ground.baselines_when_missing(no_info_baselines);
     if args.no_total_field {
         ground.site_total_field_nt = None;

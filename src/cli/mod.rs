@@ -104,6 +104,11 @@ pub struct BatchArgs {
     /// both ground models against the true tensor there.
     #[arg(long, requires = "batch", value_name = "LOG")]
     pub validate: Option<PathBuf>,
+    /// The most fluxgate samples the solver keeps of one log: a longer log is thinned to runs
+    /// of consecutive samples evenly over it (and a warning says so), so that memory stays
+    /// bounded whatever its length.
+    #[arg(long, requires = "batch", value_name = "N", default_value_t = crate::log::bounded::MAX_SAMPLES as u64, value_parser = clap::value_parser!(u64).range(crate::log::bounded::MIN_SAMPLES as u64..=100_000_000))]
+    pub max_log_samples: u64,
     /// Only stage 1 (the flight): write its coefficients (all scales 1), e.g. for
     /// `record --coeffs` to show C_T live during the ground rotation.
     #[arg(long, requires = "batch", conflicts_with_all = ["ground", "validate"])]
@@ -579,9 +584,10 @@ pub(crate) fn say_after_writing(text: &str, written: &[&Path]) {
     }
 }
 
-fn import(path: &Path, what: &str, progress: &dyn Progress) -> Result<Log> {
-    let log =
-        log::import_with(path, progress).with_context(|| format!("importing the {what} log"))?;
+fn import(path: &Path, what: &str, max_samples: u64, progress: &dyn Progress) -> Result<Log> {
+    let max = usize::try_from(max_samples).unwrap_or(usize::MAX);
+    let (log, _) = log::bounded::import_bounded(path, progress, max)
+        .with_context(|| format!("importing the {what} log"))?;
     for w in &log.warnings {
         warn(w);
     }

@@ -183,7 +183,8 @@ impl App {
         }
         let baselines = (self.settings.baseline_x_m, self.settings.baseline_z_m);
         self.flight.job = Some(Job::spawn("import-flight", ctx, move |progress, _| {
-            let log = log::import_with(&path, progress).map_err(|e| Message::of(&e))?;
+            let log =
+                log::bounded::import_to_solve(&path, progress).map_err(|e| Message::of(&e))?;
             Ok(prepare(log, baselines))
         }));
         self.flight.selected = None;

@@ -77,6 +77,8 @@ pub(crate) struct Cutter<'a> {
     first_t_s: Option<f64>,
     /// Whether the pieces carry the other topics' messages.
     pub(super) pass_on: bool,
+    /// Whether the pieces keep attitude and position (interpolated to their samples).
+    pub(super) navigation: bool,
     /// The log's sample rate, from its first piece: every piece finds its gaps by it.
     rate_hz: Option<f64>,
 }
@@ -97,6 +99,7 @@ impl<'a> Cutter<'a> {
             stopped: None,
             first_t_s: None,
             pass_on: false,
+            navigation: false,
             rate_hz: None,
         }
     }
@@ -177,10 +180,28 @@ impl<'a> Cutter<'a> {
             passed: raw.passed.as_ref().map(|_| Passed::default()),
             ..RawStreams::default()
         };
+        let t0 = raw.t_s[keep_from];
+        let next = RawStreams {
+            // From the last record before the next piece's first sample: its samples are
+            // interpolated between the records around them, as in the whole log.
+            attitude: if self.navigation {
+                records_around(&raw.attitude, t0)
+            } else {
+                Vec::new()
+            },
+            position: if self.navigation {
+                records_around(&raw.position, t0)
+            } else {
+                Vec::new()
+            },
+            ..next
+        };
         let mut piece = std::mem::replace(raw, next);
-        // Not kept: the consumers of pieces correct the fluxgates.
-        piece.attitude = Vec::new();
-        piece.position = Vec::new();
+        if !self.navigation {
+            // Not kept: the consumers of pieces correct the fluxgates.
+            piece.attitude = Vec::new();
+            piece.position = Vec::new();
+        }
         let own = self.owned_before..own_end;
         self.owned_before = own_end - keep_from;
         self.first_t_s = self.first_t_s.or(piece.t_s.first().copied());
@@ -231,6 +252,13 @@ impl<'a> Cutter<'a> {
 /// takes it).
 fn is_reading(c: f64) -> bool {
     super::temperature::READING_RANGE_C.contains(&c)
+}
+
+/// The records of `series` (time first, in order) a piece starting at `t0` interpolates from:
+/// the last before `t0` and all from it on.
+fn records_around<T: Copy>(series: &[(f64, T)], t0: f64) -> Vec<(f64, T)> {
+    let from = series.partition_point(|(t, _)| *t < t0).saturating_sub(1);
+    series[from..].to_vec()
 }
 
 /// The temperature records a piece starting at `t0` needs: those from `t0` on, and each head's

@@ -2,6 +2,7 @@
 //! times, attitude and position aligned to them, instrument info, and the continuous segments
 //! that derivatives may not straddle. [`import`] reads MCAP or CSV; [`mcap::write`] writes MCAP.
 
+pub mod bounded;
 pub mod csv;
 mod cutter;
 mod fastjson;

@@ -8,7 +8,7 @@
 //! than one piece comes out exactly as [`super::import`] gives it. A longer one differs only
 //! where the glitch check's statistics (taken per piece) would judge a reading differently, or
 //! where a head silent for over a minute speaks again. Pieces carry the fluxgates and the
-//! heads' temperatures; attitude and position are not kept (an MCAP log's messages of other
+//! heads' temperatures; attitude and position when asked for (an MCAP log's messages of other
 //! topics go with the pieces untouched when asked for, to be copied).
 
 use std::path::Path;
@@ -27,6 +27,9 @@ pub struct Reading {
     /// Whether each piece carries the MCAP log's messages of other topics read since the piece
     /// before ([`Piece::passed`]: all but the fluxgates'), for a consumer that copies them.
     pub pass_on: bool,
+    /// Whether each piece keeps the log's attitude and position, interpolated to its samples
+    /// as in the whole log (a consumer that solves rather than corrects).
+    pub navigation: bool,
 }
 
 impl Reading {
@@ -36,6 +39,7 @@ impl Reading {
             context,
             piece: PIECE_SAMPLES,
             pass_on: false,
+            navigation: false,
         }
     }
 }
@@ -61,6 +65,7 @@ pub fn stream(
                 let mut cutter = Cutter::new(path, reading.context.max(1), &mut send);
                 cutter.piece = reading.piece.max(1);
                 cutter.pass_on = reading.pass_on && is_mcap;
+                cutter.navigation = reading.navigation;
                 let read = if is_mcap {
                     super::mcap::read_streaming(path, progress, &mut cutter)
                 } else {

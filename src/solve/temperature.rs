@@ -95,6 +95,10 @@ pub fn smoothed(records: &[(f64, [f64; HEADS])]) -> Vec<(f64, [f64; HEADS])> {
         .collect()
 }
 
+/// A step between samples longer than this, s, is a gap: the cores follow the readings
+/// within it (the housekeeping comes about once a second; a log's sample steps are far shorter).
+const GAP_S: f64 = 2.0;
+
 /// The lag stage 1 takes (the joint fit then chooses one from the data), s.
 pub const TYPICAL_LAG_S: f64 = 120.0;
 /// How far behind its steady ramp's place a core starts, as stage 1 takes it.
@@ -112,6 +116,9 @@ pub fn estimate(log: &Log, lag_s: [f64; HEADS], start: f64) -> Option<Vec<[f64; 
 /// this once).
 pub struct Sensors {
     at_sample: Vec<[f64; HEADS]>,
+    /// The smoothed readings themselves: across a gap in the samples (a thinned log's runs
+    /// lie minutes apart) a core follows the readings between.
+    smoothed: Vec<(f64, [f64; HEADS])>,
     /// Per head: its first sample with a reading, the sensor's value there on the line fitted
     /// to its first readings, and that line's rate, degrees per second.
     starts: [Option<(usize, f64, f64)>; HEADS],
@@ -121,7 +128,8 @@ impl Sensors {
     /// `None` when the log has no temperature.
     pub fn of(log: &Log) -> Option<Sensors> {
         let t = log.temperature.as_ref()?;
-        let sensor = crate::log::HeadTemperatures::new(smoothed(&t.records), &log.t_s).at_sample;
+        let smoothed = smoothed(&t.records);
+        let sensor = crate::log::HeadTemperatures::new(smoothed.clone(), &log.t_s).at_sample;
         let starts = std::array::from_fn(|head| {
             let first = (0..sensor.len()).find(|&i| sensor[i][head].is_finite())?;
             // The sensor's rate over its first readings: a least-squares line.
@@ -152,6 +160,7 @@ impl Sensors {
         });
         Some(Sensors {
             at_sample: sensor,
+            smoothed,
             starts,
         })
     }
@@ -190,11 +199,26 @@ impl Sensors {
                 let lag = lag_s[head];
                 core[head] = if lag > 0.0 {
                     // From the head's first reading, or the sample before.
-                    let dt = if i == first {
+                    let mut dt = if i == first {
                         0.0
                     } else {
                         (t_s[i] - t_s[i - 1]).max(0.0)
                     };
+                    if dt > GAP_S {
+                        // Across a gap, through the readings within it.
+                        let (from, to) = (t_s[i - 1], t_s[i]);
+                        let lo = self.smoothed.partition_point(|r| r.0 <= from);
+                        let hi = self.smoothed.partition_point(|r| r.0 < to);
+                        let mut at = from;
+                        for &(tr, r) in &self.smoothed[lo..hi] {
+                            if r[head].is_finite() {
+                                core[head] =
+                                    r[head] + (core[head] - r[head]) * (-(tr - at) / lag).exp();
+                                at = tr;
+                            }
+                        }
+                        dt = to - at;
+                    }
                     let kept = &mut decays[head];
                     let decay = match kept.iter().find(|d| d.0.to_bits() == dt.to_bits()) {
                         Some(d) => d.1,

@@ -52,7 +52,8 @@ fn run(
     progress: &dyn crate::progress::Progress,
     cancel: &crate::progress::Cancel,
 ) -> Result<SolveResult, Message> {
-    let mut ground = log::import_with(&inputs.ground, progress).map_err(|e| Message::of(&e))?;
+    let mut ground =
+        log::bounded::import_to_solve(&inputs.ground, progress).map_err(|e| Message::of(&e))?;
     ground.baselines_when_missing(inputs.no_info_baselines);
     let flight = &inputs.flight;
     let cal = solve::calibrate(flight, &ground, &inputs.settings, progress, cancel)

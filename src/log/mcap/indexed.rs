@@ -429,7 +429,7 @@ pub(super) fn read_indexed_streaming(
         return None;
     }
     progress.phase(&format!("reading {}", path.display()), len);
-    let mut collector = Collector::streaming(path, cutter.passes_on());
+    let mut collector = Collector::streaming(path, cutter);
     let mut bufs = ChunkBuffers::new()?;
     let (mut messages, mut lost, mut done) = (0u64, 0usize, 0u64);
     for index in &chunks {

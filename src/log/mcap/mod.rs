@@ -172,8 +172,8 @@ struct Collector<'p> {
     seq_missing: bool,
     /// Channels whose messages were passed on already (when `raw.passed` keeps them).
     passed_channels: std::collections::HashSet<u16>,
-    /// Whether attitude and position are kept (a streamed log's pieces carry neither: they
-    /// would pile up between fluxgate samples).
+    /// Whether attitude and position are kept (a streamed log's pieces carry them only when
+    /// asked to).
     navigation: bool,
 }
 
@@ -193,10 +193,11 @@ impl<'p> Collector<'p> {
     }
 
     /// A collector for a streamed log: checks attitude and position as the whole log's
-    /// import does, keeps neither.
-    fn streaming(path: &'p Path, pass_on: bool) -> Self {
+    /// import does, and keeps them only when the pieces carry them.
+    fn streaming(path: &'p Path, cutter: &Cutter) -> Self {
         let mut c = Collector::new(path);
-        c.navigation = false;
+        c.navigation = cutter.navigation;
+        let pass_on = cutter.passes_on();
         if pass_on {
             c.raw.passed = Some(super::Passed::default());
         }
@@ -450,7 +451,7 @@ fn messages_in_order(
         read: read_bytes.clone(),
     };
     let mut collector = match cutter.as_ref() {
-        Some(c) => Collector::streaming(path, c.passes_on()),
+        Some(c) => Collector::streaming(path, c),
         None => Collector::new(path),
     };
     progress.phase(&format!("reading {}", path.display()), total);

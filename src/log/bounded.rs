@@ -1,0 +1,235 @@
+//! A log for the solver in bounded memory: a calibration log is minutes to an hour, but nothing
+//! stops an operator from handing the solver a survey day (hours at 100-200 Hz, millions of
+//! samples), and whole it would take gigabytes. Such a log is read piece by piece
+//! ([`super::stream`]) and thinned as it goes: it keeps runs of [`RUN_SAMPLES`] consecutive
+//! samples, one run in `k` (a power of two, doubled whenever the kept samples pass the budget),
+//! so that what is kept lies evenly over the whole log and is never more than `max_samples`.
+//!
+//! Within a run the samples are as logged: at the log's own rate, so the derivative filter,
+//! the fluxgates' lags and the noise figures are the log's. Each run is a continuous segment of
+//! its own. The heads' temperature records are kept whole (about one a second: a day is
+//! 30,000): a core lags its sensor by minutes, and between two runs it follows the readings
+//! the runs did not keep ([`crate::solve::temperature`]).
+//!
+//! A log within the budget is imported whole, as [`super::import_with`] gives it, to the bit.
+
+use std::path::Path;
+
+use super::stream::{Reading, StreamError, stream};
+use super::{AttitudeDeg, HeadTemperatures, Log, LogError, Position};
+use crate::geometry::Fluxgates;
+
+/// The most samples of one log the solver keeps: a calibration flight of 100 minutes at 40 Hz
+/// is 240,000 samples; this is about 80 MB of readings, attitude and position, and the fits'
+/// own rows on top.
+pub const MAX_SAMPLES: usize = 250_000;
+
+/// The smallest budget `--max-log-samples` takes: a few runs.
+pub const MIN_SAMPLES: usize = 4 * RUN_SAMPLES;
+
+/// Consecutive samples a thinned log keeps together: 25 s at 40 Hz, 5 s at 200 Hz, short enough
+/// that the runs sample the log's manoeuvres evenly, long enough that the derivative filter's
+/// margins cost under one per cent.
+pub const RUN_SAMPLES: usize = 1024;
+
+/// How a log was thinned ([`import_bounded`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Thinning {
+    /// Fluxgate samples in the log.
+    pub samples: usize,
+    /// One run in this many was kept.
+    pub one_run_in: usize,
+    /// Samples kept.
+    pub kept: usize,
+    /// The budget.
+    pub max_samples: usize,
+}
+
+impl Thinning {
+    /// What the thinning did, for the user.
+    pub fn words(&self, path: &Path) -> String {
+        format!(
+            "{} has {} fluxgate samples, more than the solver keeps of one log ({}): it takes one run of {RUN_SAMPLES} consecutive samples in {} ({} samples, evenly over the log), as logged",
+            path.display(),
+            self.samples,
+            self.max_samples,
+            self.one_run_in,
+            self.kept
+        )
+    }
+}
+
+/// The log at `path` (MCAP or CSV), whole when it has at most `max_samples` fluxgate samples,
+/// else thinned to at most that many (see the module); the thinning, if there was one, is the
+/// log's last warning and is returned beside it.
+pub fn import_bounded(
+    path: &Path,
+    progress: &dyn crate::progress::Progress,
+    max_samples: usize,
+) -> Result<(Log, Option<Thinning>), LogError> {
+    let (thinned, sha256) = std::thread::scope(|scope| {
+        let hash = std::thread::Builder::new()
+            .name("hash-log".into())
+            .spawn_scoped(scope, || crate::fsutil::sha256_hex(path))
+            .expect("spawning a worker thread");
+        let thinned = thin(path, progress, max_samples);
+        (thinned, hash.join().expect("hashing does not panic"))
+    });
+    let Some((mut log, thinning)) = thinned? else {
+        // Within the budget: the whole log, exactly as the import gives it.
+        return Ok((super::import_with(path, progress)?, None));
+    };
+    log.sha256 = sha256.map_err(|source| LogError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    Ok((log, Some(thinning)))
+}
+
+/// [`import_bounded`] at the solver's budget, [`MAX_SAMPLES`]: how `--batch` and the app read
+/// the logs they solve from.
+pub fn import_to_solve(
+    path: &Path,
+    progress: &dyn crate::progress::Progress,
+) -> Result<Log, LogError> {
+    Ok(import_bounded(path, progress, MAX_SAMPLES)?.0)
+}
+
+/// One kept run: the samples a piece owned.
+struct Run {
+    /// Which piece of the log it was.
+    piece: usize,
+    t_s: Vec<f64>,
+    b_nt: Vec<Fluxgates>,
+    attitude: Option<Vec<Option<AttitudeDeg>>>,
+    position: Option<Vec<Position>>,
+    /// Its continuous stretches (a gap inside a piece splits it), relative to its first sample.
+    segments: Vec<std::ops::Range<usize>>,
+}
+
+/// The log thinned to at most `max_samples`; `None` when it has no more than that.
+fn thin(
+    path: &Path,
+    progress: &dyn crate::progress::Progress,
+    max_samples: usize,
+) -> Result<Option<(Log, Thinning)>, LogError> {
+    let reading = Reading {
+        piece: RUN_SAMPLES,
+        navigation: true,
+        ..Reading::new(super::glitch::CONTEXT)
+    };
+    let mut runs: Vec<Run> = Vec::new();
+    let mut kept = 0usize;
+    let mut one_in = 1usize;
+    let mut pieces = 0usize;
+    let mut records: Vec<(f64, [f64; 4])> = Vec::new();
+    let mut first: Option<Log> = None;
+    let mut site_total_field_nt = None;
+    let mut info = None;
+    let mut each = |p: super::stream::Piece| -> Result<(), super::stream::Stop> {
+        let index = pieces;
+        pieces += 1;
+        let log = p.log;
+        if let Some(t) = &log.temperature {
+            let last = records.last().map_or(f64::NEG_INFINITY, |r| r.0);
+            records.extend(t.records.iter().filter(|r| r.0 > last));
+        }
+        site_total_field_nt = log.site_total_field_nt.or(site_total_field_nt);
+        if log.info_in_log {
+            info = Some(log.info.clone());
+        }
+        if index % one_in == 0 {
+            let own = p.own.clone();
+            let segments = log
+                .segments
+                .iter()
+                .filter(|s| s.start < own.end && s.end > own.start)
+                .map(|s| s.start.max(own.start) - own.start..s.end.min(own.end) - own.start)
+                .collect();
+            kept += own.len();
+            runs.push(Run {
+                piece: index,
+                t_s: log.t_s[own.clone()].to_vec(),
+                b_nt: log.b_nt[own.clone()].to_vec(),
+                attitude: log.attitude_deg.as_ref().map(|a| a[own.clone()].to_vec()),
+                position: log.position.as_ref().map(|a| a[own.clone()].to_vec()),
+                segments,
+            });
+            while kept > max_samples {
+                one_in *= 2;
+                runs.retain(|r| r.piece % one_in == 0);
+                kept = runs.iter().map(|r| r.t_s.len()).sum();
+            }
+        }
+        if first.is_none() {
+            first = Some(Log {
+                t_s: Vec::new(),
+                b_nt: Vec::new(),
+                attitude_deg: None,
+                position: None,
+                temperature: None,
+                segments: Vec::new(),
+                ..log
+            });
+        }
+        Ok(())
+    };
+    let streamed = match stream(path, progress, reading, &mut each) {
+        Ok(s) => s,
+        Err(StreamError::Log(e)) => return Err(e),
+        Err(StreamError::Stopped(e)) => return Err(LogError::invalid(path, e.to_string())),
+    };
+    if one_in == 1 {
+        return Ok(None);
+    }
+    let first = first.expect("a thinned log had pieces");
+    let has_attitude = runs.iter().any(|r| r.attitude.is_some());
+    let has_position = runs.iter().any(|r| r.position.is_some());
+    let mut t_s = Vec::with_capacity(kept);
+    let mut b_nt = Vec::with_capacity(kept);
+    let mut attitude = Vec::with_capacity(if has_attitude { kept } else { 0 });
+    let mut position = Vec::with_capacity(if has_position { kept } else { 0 });
+    let mut segments = Vec::new();
+    for run in runs {
+        if has_position && run.position.is_none() {
+            // A run before the log's first fix: the altitude selection needs a position at
+            // every sample, and this one has none.
+            continue;
+        }
+        let at = t_s.len();
+        let n = run.t_s.len();
+        segments.extend(run.segments.iter().map(|s| at + s.start..at + s.end));
+        t_s.extend(run.t_s);
+        b_nt.extend(run.b_nt);
+        if has_attitude {
+            match run.attitude {
+                Some(a) => attitude.extend(a),
+                None => attitude.extend(std::iter::repeat_n(None, n)),
+            }
+        }
+        position.extend(run.position.into_iter().flatten());
+    }
+    let temperature = (!records.is_empty()).then(|| HeadTemperatures::new(records, &t_s));
+    let thinning = Thinning {
+        samples: streamed.samples,
+        one_run_in: one_in,
+        kept: t_s.len(),
+        max_samples,
+    };
+    let mut warnings = streamed.warnings;
+    warnings.push(thinning.words(path));
+    let log = Log {
+        t_s,
+        b_nt,
+        attitude_deg: has_attitude.then_some(attitude),
+        position: has_position.then_some(position),
+        temperature,
+        segments,
+        site_total_field_nt,
+        warnings,
+        info_in_log: info.is_some(),
+        info: info.unwrap_or_default(),
+        ..first
+    };
+    Ok(Some((log, thinning)))
+}
