@@ -40,8 +40,10 @@ pub struct GroundSamples {
 
 /// The most ground samples the fits take: a rotation is minutes (a 10-minute one at 40 Hz is
 /// 24,000 samples); a longer log is thinned evenly to about this, so that its fits (whose
-/// Jacobians hold a row per sample and residual) stay within memory.
-pub const MAX_SAMPLES: usize = 60_000;
+/// Jacobians hold a row per sample and residual: about 0.5 kB a sample in each of the mixing fit's
+/// three copies) stay within memory: a 5-minute rotation at 200 Hz takes one sample in two,
+/// and `--batch` stays under 200 MB beside a flight at the solver's budget.
+pub const MAX_SAMPLES: usize = 30_000;
 
 /// One sample in how many of `log` a ground fit takes: 1 up to [`MAX_SAMPLES`] samples, more
 /// beyond (the ground stage's fits and the joint fit's ground rows thin alike).
