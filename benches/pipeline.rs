@@ -1,6 +1,7 @@
 //! Benchmark of the whole batch job: import of a 4-hour flight at 40 Hz (576,000 samples, JSON
-//! MCAP) and a 5-minute ground rotation, then both stages. Target: under 1 s wall and under
-//! 200 MB peak memory on the 2-core reference machine.
+//! MCAP) and a 5-minute ground rotation as `--batch` and the app read them (the flight past the
+//! solver's budget, so thinned: [`gradcal::log::bounded`]), then both stages. Target (issue 21):
+//! 0.3 s wall and under 200 MB peak memory on the 2-core reference machine.
 //!
 //! `cargo bench --bench pipeline` (first run simulates the logs into target/bench-data). Each
 //! measurement runs in a fresh child process so that its peak memory (VmHWM) is its own.
@@ -47,13 +48,15 @@ fn ensure_logs(dir: &Path) -> (PathBuf, PathBuf) {
 /// The measured job, in the child.
 fn child(flight: &Path, ground: &Path) {
     let t0 = Instant::now();
-    let f = gradcal::log::import(flight).expect("importing the flight");
+    let read = |p: &Path| gradcal::log::bounded::import_to_solve(p, &Silent);
+    let f = read(flight).expect("importing the flight");
     let t1 = Instant::now();
-    let g = gradcal::log::import(ground).expect("importing the ground log");
+    let g = read(ground).expect("importing the ground log");
     let cal = gradcal::solve::calibrate(&f, &g, &Default::default(), &Silent, &Cancel::default())
         .expect("calibrating");
     let t2 = Instant::now();
-    assert_eq!(f.t_s.len(), 576_000);
+    // One run of 1024 samples in four.
+    assert!((140_000..=gradcal::log::bounded::MAX_SAMPLES).contains(&f.t_s.len()));
     std::hint::black_box(&cal);
     println!(
         "wall_ms={:.1} flight_import_ms={:.1} ground_and_solve_ms={:.1} peak_kb={}",
@@ -102,7 +105,7 @@ fn main() {
     }
     let max_peak_mb = peak.iter().copied().fold(0.0, f64::max) / 1024.0;
     println!(
-        "pipeline (4 h flight at 40 Hz + 5 min ground, {RUNS} runs): median wall {:.0} ms (flight import {:.0} ms, ground import + both stages {:.0} ms), peak memory {max_peak_mb:.0} MB; target < 1000 ms, < 200 MB",
+        "pipeline (4 h flight at 40 Hz + 5 min ground, {RUNS} runs): median wall {:.0} ms (flight import {:.0} ms, ground import + both stages {:.0} ms), peak memory {max_peak_mb:.0} MB; target < 300 ms, < 200 MB",
         median(&mut wall),
         median(&mut import),
         median(&mut solve)

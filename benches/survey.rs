@@ -1,8 +1,10 @@
-//! Survey-day scale: `gradcal apply` on survey logs of 0.25, 1, 2 and 4 million samples (200 Hz,
-//! with attitude, position and the heads' temperatures), MCAP in and MCAP out and CSV out: the
-//! median wall time of a few runs, samples per second and the peak memory of the process.
-//! Memory must stay flat (the largest within 1.2x of the smallest, under 200 MB) and the time
-//! linear. `cargo bench --bench survey` prints the table; the logs are kept in
+//! Survey-day scale. `gradcal apply` on survey logs of 0.25, 1, 2 and 4 million samples (200 Hz,
+//! with attitude, position and the heads' temperatures), MCAP in and MCAP out and CSV out; and
+//! `gradcal --batch` with calibration flights of as many samples (200 Hz, and a 5-minute ground
+//! rotation at 200 Hz). For each: the median wall time of a few runs, samples per second and
+//! the peak memory of the process. Memory must stay flat (the largest within 1.2x of the
+//! smallest, under 200 MB) and the time linear (`apply`) or bounded (`--batch`, which thins a
+//! log past its budget). `cargo bench --bench survey` prints both tables; the logs are kept in
 //! `target/bench-data/` between runs.
 
 use std::path::{Path, PathBuf};
@@ -49,6 +51,80 @@ fn measure(args: &[&str]) -> (f64, f64) {
     (start.elapsed().as_secs_f64(), peak as f64 / 1024.0)
 }
 
+/// Runs `args` [`RUNS`] times: the median wall seconds and the largest peak, MB.
+fn median_and_peak(args: &[&str]) -> (f64, f64) {
+    let (mut wall, mut peak) = (Vec::new(), 0.0f64);
+    for _ in 0..RUNS {
+        let (w, p) = measure(args);
+        wall.push(w);
+        peak = peak.max(p);
+    }
+    (median(&mut wall), peak)
+}
+
+/// `gradcal simulate` to `out` unless it is there.
+fn simulate(out: &Path, args: &[&str]) {
+    if out.exists() {
+        return;
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_gradcal"))
+        .arg("simulate")
+        .args(args)
+        .args(["--out", out.to_str().unwrap()])
+        .output()
+        .expect("running the simulator");
+    assert!(o.status.success(), "simulate {args:?} failed");
+}
+
+/// A flight of `samples` at 200 Hz. The simulator makes at most 2 million: a longer one is two
+/// flights of the same instrument one after the other (other trajectories; the second's times
+/// follow the first's after a minute, its sequence numbers start again: a gap).
+fn flight(dir: &Path, samples: usize) -> PathBuf {
+    let out = dir.join(format!("flight-{samples}-200hz.mcap"));
+    if out.exists() {
+        return out;
+    }
+    let part = |samples: usize, trajectory: u64| {
+        let p = dir.join(format!("flight-{samples}-200hz-t{trajectory}.mcap"));
+        let duration = (samples as f64 / 200.0).to_string();
+        let seed = trajectory.to_string();
+        let args = ["flight", "--rate-hz", "200", "--duration-s", &duration];
+        simulate(&p, &[&args[..], &["--trajectory-seed", &seed]].concat());
+        p
+    };
+    if samples <= 2_000_000 {
+        let p = part(samples, 1);
+        std::fs::rename(&p, &out).expect("naming the flight");
+        return out;
+    }
+    let halves = [part(samples / 2, 1), part(samples / 2, 2)];
+    let tmp = out.with_extension("partial");
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(&tmp).expect("the joined flight"),
+    ))
+    .expect("an MCAP writer");
+    // The last time written so far, ns.
+    let mut end: Option<u64> = None;
+    for half in &halves {
+        let bytes = std::fs::read(half).expect("a half of the flight");
+        let mut shift = None;
+        for m in mcap::MessageStream::new(&bytes).expect("an MCAP log") {
+            let mut m = m.expect("a message");
+            let by = *shift.get_or_insert(end.map_or(0, |e| e + 60_000_000_000 - m.log_time));
+            m.log_time += by;
+            m.publish_time += by;
+            end = Some(end.unwrap_or(0).max(m.log_time));
+            w.write(&m).expect("writing the joined flight");
+        }
+    }
+    w.finish().expect("finishing the joined flight");
+    std::fs::rename(&tmp, &out).expect("naming the joined flight");
+    for half in halves {
+        let _ = std::fs::remove_file(half);
+    }
+    out
+}
+
 fn main() {
     let dir = data_dir();
     let coeffs = dir.join("survey-coefficients.json");
@@ -81,14 +157,8 @@ fn main() {
                 "--out",
                 target.to_str().unwrap(),
             ];
-            let (mut wall, mut peak) = (Vec::new(), 0.0f64);
-            for _ in 0..RUNS {
-                let (w, p) = measure(&args);
-                wall.push(w);
-                peak = peak.max(p);
-            }
+            let (w, peak) = median_and_peak(&args);
             let _ = std::fs::remove_file(&target);
-            let w = median(&mut wall);
             println!(
                 "| {samples} | {out} | {w:.2} | {:.0} | {peak:.0} |",
                 samples as f64 / w
@@ -101,6 +171,44 @@ fn main() {
     });
     println!(
         "peak memory {lo:.0}-{hi:.0} MB over 0.25-4 M samples ({:.2}x); target flat within 1.2x and < 200 MB, >= 400,000 samples/s MCAP in and out",
+        hi / lo
+    );
+    batch(&dir);
+}
+
+/// `--batch` with flights of each size.
+fn batch(dir: &Path) {
+    let ground = dir.join("ground-5min-200hz.mcap");
+    simulate(&ground, &["ground", "--rate-hz", "200"]);
+    println!();
+    println!(
+        "--batch, a flight of N samples at 200 Hz and a 5-minute ground at 200 Hz (median of {RUNS} runs; peak memory the largest)"
+    );
+    println!("| flight samples | wall s | peak MB |");
+    println!("|---|---|---|");
+    let out = dir.join("batch-coefficients.json");
+    let mut peaks = Vec::new();
+    for samples in SIZES {
+        let flight = flight(dir, samples);
+        let args = [
+            "--batch",
+            "--overwrite",
+            "--flight",
+            flight.to_str().unwrap(),
+            "--ground",
+            ground.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        let (w, peak) = median_and_peak(&args);
+        println!("| {samples} | {w:.2} | {peak:.0} |");
+        peaks.push(peak);
+    }
+    let (lo, hi) = peaks.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &p| {
+        (lo.min(p), hi.max(p))
+    });
+    println!(
+        "peak memory {lo:.0}-{hi:.0} MB over 0.25-4 M samples ({:.2}x); target flat within 1.2x and < 200 MB",
         hi / lo
     );
 }

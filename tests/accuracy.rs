@@ -11,6 +11,10 @@ use gradcal::progress::{Cancel, Silent};
 use gradcal::sim::{self, Kind, Truth, validate};
 use gradcal::solve::{self, Calibration};
 
+#[path = "support/truth.rs"]
+mod support_truth;
+use support_truth::errors;
+
 /// The simulator's instrument with every effect but temperature's (tests/temperature.rs has
 /// those): what this file checks does not depend on it.
 fn settings(kind: Kind, seed: u64) -> sim::Settings {
@@ -38,32 +42,6 @@ fn calibrate(seed: u64, tweak: impl Fn(&mut sim::Settings)) -> (Calibration, Tru
     )
     .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
     (cal, flight_truth, ground_truth)
-}
-
-/// (error, sigma) of every exported coefficient with a sigma: the 18 mixing terms and the six
-/// offset changes.
-fn errors(cal: &Calibration, flight: &Truth, ground: &Truth) -> Vec<(f64, f64)> {
-    let f = cal
-        .quality
-        .full_tensor
-        .as_ref()
-        .expect("the full-tensor model");
-    let mut out = Vec::new();
-    for (key, m, sd) in [
-        ("x", &f.mixing.x, &f.sigma.x),
-        ("z", &f.mixing.z, &f.sigma.z),
-    ] {
-        for r in 0..3 {
-            for c in 0..3 {
-                out.push((m[r][c] - ground.mixing[key][r][c], sd[r][c]));
-            }
-        }
-    }
-    let truth = ground.offset_change_since(flight);
-    for (o, t) in cal.quality.offset_change.iter().zip(truth) {
-        out.push((o.nt_m - t, o.sigma));
-    }
-    out
 }
 
 #[test]

@@ -16,6 +16,8 @@ mod support_memory;
 mod support_run;
 #[path = "support/survey.rs"]
 mod support_survey;
+#[path = "support/truth.rs"]
+mod support_truth;
 use support_run::{gradcal, gradcal_within, stderr};
 
 fn repo(path: &str) -> PathBuf {
@@ -311,10 +313,16 @@ fn a_log_past_the_solvers_budget_keeps_runs_as_logged_evenly_over_it() {
     assert_eq!(thinning.samples, n);
     assert_eq!(thinning.one_run_in, 4, "{thinning:?}");
     assert_eq!(thin.t_s.len(), thinning.kept);
-    assert!(thinning.kept <= budget && thinning.kept > budget / 2, "{thinning:?}");
+    assert!(
+        thinning.kept <= budget && thinning.kept > budget / 2,
+        "{thinning:?}"
+    );
     assert_eq!(thin.sha256, whole.sha256);
     assert!(
-        thin.warnings.last().unwrap().contains("one run of 1024 consecutive samples in 4"),
+        thin.warnings
+            .last()
+            .unwrap()
+            .contains("one run of 1024 consecutive samples in 4"),
         "{:?}",
         thin.warnings
     );
@@ -336,13 +344,18 @@ fn a_log_past_the_solvers_budget_keeps_runs_as_logged_evenly_over_it() {
     );
     assert_eq!(tt.records, wt.records, "every housekeeping record is kept");
     let same_bits = |a: &[f64], b: &[f64]| {
-        a.iter().map(|v| v.to_bits()).eq(b.iter().map(|v| v.to_bits()))
+        a.iter()
+            .map(|v| v.to_bits())
+            .eq(b.iter().map(|v| v.to_bits()))
     };
     let mut runs = 0;
     for seg in &thin.segments {
         let first = at(thin.t_s[seg.start]);
         assert!(
-            whole.segments.iter().any(|w| w.contains(&first) && w.contains(&(first + seg.len() - 1))),
+            whole
+                .segments
+                .iter()
+                .any(|w| w.contains(&first) && w.contains(&(first + seg.len() - 1))),
             "a kept segment spans a gap of the whole log"
         );
         for i in seg.clone() {
@@ -370,6 +383,48 @@ fn bits_of(log: &gradcal::log::Log) -> Vec<(u64, Vec<u64>)> {
     log.t_s
         .iter()
         .zip(&log.b_nt)
-        .map(|(t, b)| (t.to_bits(), b.iter().flatten().map(|v| v.to_bits()).collect()))
+        .map(|(t, b)| {
+            (
+                t.to_bits(),
+                b.iter().flatten().map(|v| v.to_bits()).collect(),
+            )
+        })
         .collect()
+}
+
+#[test]
+fn a_flight_thinned_to_a_quarter_still_calibrates_within_its_sigmas_of_the_truth() {
+    use gradcal::progress::{Cancel, Silent};
+    use gradcal::sim::{self, Kind};
+    let dir = tempfile::tempdir().unwrap();
+    let mut all = Vec::new();
+    for seed in 1..=3 {
+        // Every effect, temperature's too: the cores cross the gaps between the runs.
+        let f = sim::Settings::new(Kind::Flight, seed);
+        let (flight, flight_truth) = sim::simulate(&f);
+        let path = dir.path().join(format!("f{seed}.mcap"));
+        let position_every = (f.rate_hz / f.gnss_rate_hz).round().max(1.0) as usize;
+        gradcal::log::mcap::write(&path, &flight, position_every).unwrap();
+        let budget = flight.t_s.len() / 3;
+        let (thin, thinning) =
+            gradcal::log::bounded::import_bounded(&path, &Silent, budget).unwrap();
+        assert_eq!(thinning.map(|t| t.one_run_in), Some(4), "seed {seed}");
+        let (ground, ground_truth) = sim::simulate(&sim::Settings::new(Kind::Ground, seed));
+        let cal = gradcal::solve::calibrate(
+            &thin,
+            &ground,
+            &Default::default(),
+            &Silent,
+            &Cancel::default(),
+        )
+        .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        all.extend(support_truth::errors(&cal, &flight_truth, &ground_truth));
+    }
+    let inside = all.iter().filter(|(e, s)| e.abs() <= 3.0 * s).count();
+    println!("{inside} of {} coefficients within 3 sigma", all.len());
+    assert!(
+        inside as f64 >= 0.95 * all.len() as f64,
+        "{inside} of {} within 3 sigma",
+        all.len()
+    );
 }

@@ -138,7 +138,7 @@ fn thin(
         if log.info_in_log {
             info = Some(log.info.clone());
         }
-        if index % one_in == 0 {
+        if index.is_multiple_of(one_in) {
             let own = p.own.clone();
             let segments = log
                 .segments
@@ -157,7 +157,7 @@ fn thin(
             });
             while kept > max_samples {
                 one_in *= 2;
-                runs.retain(|r| r.piece % one_in == 0);
+                runs.retain(|r| r.piece.is_multiple_of(one_in));
                 kept = runs.iter().map(|r| r.t_s.len()).sum();
             }
         }
