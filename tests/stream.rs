@@ -306,6 +306,17 @@ fn a_log_past_the_solvers_budget_keeps_runs_as_logged_evenly_over_it() {
     assert_eq!(bits_of(&same), bits_of(&whole));
     assert_eq!(same.sha256, whole.sha256);
     assert_eq!(same.warnings, whole.warnings);
+    // A CSV log counts its samples nowhere: the thinning pass keeps every run, and then the
+    // whole import is what comes out.
+    let dir = tempfile::tempdir().unwrap();
+    let csv = support_csv::log_as_csv(&whole, dir.path(), "flight.csv", |_, _| {});
+    let whole_csv = gradcal::log::import(&csv).unwrap();
+    let (same, thinning) = import_bounded(&csv, &progress, n).unwrap();
+    assert!(thinning.is_none());
+    assert_eq!(bits_of(&same), bits_of(&whole_csv));
+    assert_eq!(same.warnings, whole_csv.warnings);
+    let (_, thinning) = import_bounded(&csv, &progress, n / 3).unwrap();
+    assert_eq!(thinning.map(|t| t.one_run_in), Some(4));
 
     let budget = n / 3;
     let (thin, thinning) = import_bounded(&path, &progress, budget).unwrap();

@@ -11,7 +11,9 @@
 //! 30,000): a core lags its sensor by minutes, and between two runs it follows the readings
 //! the runs did not keep ([`crate::solve::temperature`]).
 //!
-//! A log within the budget is imported whole, as [`super::import_with`] gives it, to the bit.
+//! A log within the budget is imported whole, as [`super::import_with`] gives it, to the bit:
+//! at once when its MCAP summary counts its samples, else after the thinning pass finds that
+//! it kept every run (a CSV log, an MCAP log without a summary: read twice).
 
 use std::path::Path;
 
@@ -67,6 +69,13 @@ pub fn import_bounded(
     progress: &dyn crate::progress::Progress,
     max_samples: usize,
 ) -> Result<(Log, Option<Thinning>), LogError> {
+    // An indexed MCAP log counts its samples in its summary: within the budget, it is read
+    // whole at once (a summary that undercounts gets the whole import and its own limits).
+    if super::starts_as_mcap(path)?
+        && super::mcap::counted_samples(path).is_some_and(|n| n <= max_samples as u64)
+    {
+        return Ok((super::import_with(path, progress)?, None));
+    }
     let (thinned, sha256) = std::thread::scope(|scope| {
         let hash = std::thread::Builder::new()
             .name("hash-log".into())

@@ -348,6 +348,25 @@ impl Indexed {
     }
 }
 
+/// The fluxgate messages the summary counts.
+fn fluxgate_messages(summary: &mcap::Summary) -> Option<u64> {
+    let stats = summary.stats.as_ref()?;
+    Some(
+        summary
+            .channels
+            .iter()
+            .filter(|(_, c)| c.topic == TOPIC_FLUXGATES)
+            .filter_map(|(id, _)| stats.channel_message_counts.get(id))
+            .sum(),
+    )
+}
+
+/// The fluxgate samples a complete, indexed file's summary counts, without reading its chunks;
+/// `None` without one to trust. A count from the file, so a hint.
+pub(crate) fn counted_samples(path: &Path) -> Option<u64> {
+    fluxgate_messages(&Indexed::open(path)?.summary)
+}
+
 /// The parallel reader for complete, indexed files; `None` sends the file to the sequential
 /// reader (no summary, messages outside chunks, or anything it would have to report).
 pub(super) fn read_indexed(
@@ -364,13 +383,7 @@ pub(super) fn read_indexed(
     progress.phase(&format!("reading {}", path.display()), len);
     let mid = chunks.len() / 2;
     // Room for every fluxgate sample in the first half's vectors, so joining does not copy.
-    let stats = summary.stats.as_ref()?;
-    let fluxgate_count: u64 = summary
-        .channels
-        .iter()
-        .filter(|(_, c)| c.topic == TOPIC_FLUXGATES)
-        .filter_map(|(id, _)| stats.channel_message_counts.get(id))
-        .sum();
+    let fluxgate_count = fluxgate_messages(&summary)?;
     // A hint, never an allocation size: counts come from the file. No sample takes less than
     // 8 bytes of it.
     let reserve = usize::try_from(fluxgate_count.min(len / 8).min(100_000_000)).ok();

@@ -4,6 +4,7 @@
 //! recorder use.
 
 mod indexed;
+pub(crate) use indexed::counted_samples;
 mod writer;
 
 pub use writer::{CORRECTED_LIBRARY, CorrectedMcapWriter, McapLogWriter, SampleRecord, write};
