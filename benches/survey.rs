@@ -110,7 +110,8 @@ fn flight(dir: &Path, samples: usize) -> PathBuf {
         let mut shift = None;
         for m in mcap::MessageStream::new(&bytes).expect("an MCAP log") {
             let mut m = m.expect("a message");
-            let by = *shift.get_or_insert(end.map_or(0, |e| e + 60_000_000_000 - m.log_time));
+            let by = *shift
+                .get_or_insert(end.map_or(0, |e| (e + 60_000_000_000).saturating_sub(m.log_time)));
             m.log_time += by;
             m.publish_time += by;
             end = Some(end.unwrap_or(0).max(m.log_time));

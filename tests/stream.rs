@@ -295,7 +295,7 @@ fn a_2m_sample_survey_goes_through_apply_in_bounded_memory() {
 
 #[test]
 fn a_log_past_the_solvers_budget_keeps_runs_as_logged_evenly_over_it() {
-    use gradcal::log::bounded::{RUN_SAMPLES, import_bounded};
+    use gradcal::log::bounded::import_bounded;
     let path = repo("fixtures/flight.mcap");
     let whole = gradcal::log::import(&path).unwrap();
     let n = whole.t_s.len();
@@ -317,9 +317,29 @@ fn a_log_past_the_solvers_budget_keeps_runs_as_logged_evenly_over_it() {
     assert_eq!(same.warnings, whole_csv.warnings);
     let (_, thinning) = import_bounded(&csv, &progress, n / 3).unwrap();
     assert_eq!(thinning.map(|t| t.one_run_in), Some(4));
+    thinned_as_logged(&path, &whole);
+    // 200 Hz with a position fix every 20 samples: a piece waits for the fix after its last
+    // sample, as it does for the heads' readings.
+    let mut f = gradcal::sim::Settings::new(gradcal::sim::Kind::Flight, 3);
+    (f.rate_hz, f.duration_s) = (200.0, 150.0);
+    for logged in [true, false] {
+        // Without housekeeping records, nothing else holds a piece's end back to a fix.
+        f.real.thermal.logged = logged;
+        let path = dir.path().join(format!("f200-{logged}.mcap"));
+        gradcal::sim::write(&f, &path).unwrap();
+        let whole = gradcal::log::import(&path).unwrap();
+        thinned_as_logged(&path, &whole);
+    }
+}
 
+/// `path` (whose whole import is `whole`) thinned to a third: one run of at most
+/// [`RUN_SAMPLES`] in four, each sample as in the whole log.
+fn thinned_as_logged(path: &Path, whole: &gradcal::log::Log) {
+    use gradcal::log::bounded::{RUN_SAMPLES, import_bounded};
+    let progress = gradcal::progress::Silent;
+    let n = whole.t_s.len();
     let budget = n / 3;
-    let (thin, thinning) = import_bounded(&path, &progress, budget).unwrap();
+    let (thin, thinning) = import_bounded(path, &progress, budget).unwrap();
     let thinning = thinning.expect("the log is thinned");
     assert_eq!(thinning.samples, n);
     assert_eq!(thinning.one_run_in, 4, "{thinning:?}");
@@ -346,14 +366,18 @@ fn a_log_past_the_solvers_budget_keeps_runs_as_logged_evenly_over_it() {
     let (wa, wp, wt) = (
         whole.attitude_deg.as_ref().unwrap(),
         whole.position.as_ref().unwrap(),
-        whole.temperature.as_ref().unwrap(),
+        whole.temperature.as_ref(),
     );
     let (ta, tp, tt) = (
         thin.attitude_deg.as_ref().unwrap(),
         thin.position.as_ref().unwrap(),
-        thin.temperature.as_ref().unwrap(),
+        thin.temperature.as_ref(),
     );
-    assert_eq!(tt.records, wt.records, "every housekeeping record is kept");
+    assert_eq!(
+        tt.map(|t| &t.records),
+        wt.map(|t| &t.records),
+        "every housekeeping record is kept"
+    );
     let same_bits = |a: &[f64], b: &[f64]| {
         a.iter()
             .map(|v| v.to_bits())
@@ -361,6 +385,7 @@ fn a_log_past_the_solvers_budget_keeps_runs_as_logged_evenly_over_it() {
     };
     let mut runs = 0;
     for seg in &thin.segments {
+        assert!(seg.len() <= RUN_SAMPLES, "a run of {}", seg.len());
         let first = at(thin.t_s[seg.start]);
         assert!(
             whole
@@ -375,7 +400,9 @@ fn a_log_past_the_solvers_budget_keeps_runs_as_logged_evenly_over_it() {
             assert_eq!(thin.b_nt[i], whole.b_nt[j]);
             assert_eq!(ta[i], wa[j]);
             assert_eq!(tp[i], wp[j]);
-            assert!(same_bits(&tt.at_sample[i], &wt.at_sample[j]));
+            if let (Some(tt), Some(wt)) = (tt, wt) {
+                assert!(same_bits(&tt.at_sample[i], &wt.at_sample[j]));
+            }
         }
         // The runs start a whole number of pieces apart: one in four, from the first.
         if seg.start == 0 || thin.t_s[seg.start] - thin.t_s[seg.start - 1] > 1.0 {

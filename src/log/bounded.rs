@@ -164,7 +164,8 @@ fn thin(
                 position: log.position.as_ref().map(|a| a[own.clone()].to_vec()),
                 segments,
             });
-            while kept > max_samples {
+            // (One run alone is never dropped: pieces are far shorter than any budget.)
+            while kept > max_samples && runs.len() > 1 {
                 one_in *= 2;
                 runs.retain(|r| r.piece.is_multiple_of(one_in));
                 kept = runs.iter().map(|r| r.t_s.len()).sum();

@@ -117,48 +117,66 @@ impl<'a> Cutter<'a> {
         )
     }
 
-    /// Takes a reader's streams so far: cuts a piece when they hold one and its context after
-    /// it. A sample's temperature lies between the heads' readings around it, so the piece ends
-    /// where every head has a reading after its last sample (an instrument's housekeeping
-    /// comes about once a second); it waits [`TEMPERATURE_PATIENCE`] pieces for one that falls
-    /// behind, then cuts without it.
+    /// Takes a reader's streams so far: cuts pieces while they hold one and its context after
+    /// it (a reader may offer a whole chunk of many pieces at once). A sample's temperature
+    /// lies between the heads' readings around it, so a piece ends where every head has a
+    /// reading after its last sample (an instrument's housekeeping comes about once a second),
+    /// and, when the pieces keep attitude and position, where each has a record after it; it
+    /// waits [`TEMPERATURE_PATIENCE`] pieces for one that falls behind, then cuts without it.
     pub fn offer(&mut self, raw: &mut RawStreams) -> Result<(), LogError> {
-        let n = raw.t_s.len();
-        // Other topics' messages heavier than a piece's worth of readings go on with what
-        // samples there are (a log of few fluxgate samples among much else).
-        let heavy = raw
-            .passed
-            .as_ref()
-            .is_some_and(|p| p.data.len() > PASSED_BYTES)
-            && n > self.owned_before + self.context + 1;
-        if n < self.owned_before + self.piece + self.context && !heavy {
-            return Ok(());
-        }
-        let mut own_end = n - self.context;
-        if heavy && n < self.owned_before + self.piece + self.context {
-            return self.cut(raw, own_end);
-        }
-        // A head silent for longer does not hold the cut back (its samples have no temperature).
-        let recent = raw.t_s[n - 1] - SILENT_HEAD_S;
-        let covered = (0..4)
-            .filter_map(|head| {
-                let (t, _) = raw
-                    .temperature
-                    .iter()
-                    .rev()
-                    .take_while(|(t, _)| *t >= recent)
-                    .find(|(_, r)| is_reading(r[head]))?;
-                Some(raw.t_s.partition_point(|s| s <= t))
-            })
-            .min();
-        if let Some(covered) = covered.filter(|&c| c < own_end) {
-            if covered > self.owned_before + self.piece / 2 {
-                own_end = covered;
-            } else if n < self.owned_before + TEMPERATURE_PATIENCE * self.piece + self.context {
+        loop {
+            let n = raw.t_s.len();
+            // Other topics' messages heavier than a piece's worth of readings go on with what
+            // samples there are (a log of few fluxgate samples among much else).
+            let heavy = raw
+                .passed
+                .as_ref()
+                .is_some_and(|p| p.data.len() > PASSED_BYTES)
+                && n > self.owned_before + self.context + 1;
+            if n < self.owned_before + self.piece + self.context && !heavy {
                 return Ok(());
             }
+            let mut own_end = (n - self.context).min(self.owned_before + self.piece);
+            if heavy && n < self.owned_before + self.piece + self.context {
+                return self.cut(raw, n - self.context);
+            }
+            if let Some(covered) = self.covered(raw).filter(|&c| c < own_end) {
+                if covered > self.owned_before + self.piece / 2 {
+                    own_end = covered;
+                } else if n < self.owned_before + TEMPERATURE_PATIENCE * self.piece + self.context {
+                    return Ok(());
+                }
+            }
+            self.cut(raw, own_end)?;
         }
-        self.cut(raw, own_end)
+    }
+
+    /// The samples of the buffer whose values the records read so far determine: those up to
+    /// every head's last temperature reading (and the last attitude and position record, when
+    /// the pieces keep them). A stream silent for longer than [`SILENT_HEAD_S`] does not hold
+    /// the cut back (its samples have no value, or keep its last).
+    fn covered(&self, raw: &RawStreams) -> Option<usize> {
+        let n = raw.t_s.len();
+        let recent = raw.t_s[n - 1] - SILENT_HEAD_S;
+        let upto = |t: f64| raw.t_s.partition_point(|s| *s <= t);
+        let heads = (0..4).filter_map(|head| {
+            let (t, _) = raw
+                .temperature
+                .iter()
+                .rev()
+                .take_while(|(t, _)| *t >= recent)
+                .find(|(_, r)| is_reading(r[head]))?;
+            Some(upto(*t))
+        });
+        let navigation = [
+            raw.attitude.last().map(|r| r.0),
+            raw.position.last().map(|r| r.0),
+        ]
+        .into_iter()
+        .flatten()
+        .filter(|t| self.navigation && *t >= recent)
+        .map(upto);
+        heads.chain(navigation).min()
     }
 
     /// Cuts the piece that owns the buffer's samples up to `own_end` and keeps what the next
