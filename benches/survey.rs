@@ -36,6 +36,7 @@ fn measure(args: &[&str]) -> (f64, f64) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_gradcal"))
         .args(args)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
         .expect("running gradcal");
@@ -84,20 +85,21 @@ fn flight(dir: &Path, samples: usize) -> PathBuf {
     if out.exists() {
         return out;
     }
-    let part = |samples: usize, trajectory: u64| {
-        let p = dir.join(format!("flight-{samples}-200hz-t{trajectory}.mcap"));
+    let part = |p: &Path, samples: usize, trajectory: u64| {
         let duration = (samples as f64 / 200.0).to_string();
         let seed = trajectory.to_string();
         let args = ["flight", "--rate-hz", "200", "--duration-s", &duration];
-        simulate(&p, &[&args[..], &["--trajectory-seed", &seed]].concat());
-        p
+        simulate(p, &[&args[..], &["--trajectory-seed", &seed]].concat());
     };
     if samples <= 2_000_000 {
-        let p = part(samples, 1);
-        std::fs::rename(&p, &out).expect("naming the flight");
+        part(&out, samples, 1);
         return out;
     }
-    let halves = [part(samples / 2, 1), part(samples / 2, 2)];
+    let halves = [1, 2].map(|t| {
+        let p = dir.join(format!("flight-{samples}-200hz-part{t}.mcap"));
+        part(&p, samples / 2, t);
+        p
+    });
     let tmp = out.with_extension("partial");
     let mut w = mcap::Writer::new(std::io::BufWriter::new(
         std::fs::File::create(&tmp).expect("the joined flight"),
@@ -121,6 +123,7 @@ fn flight(dir: &Path, samples: usize) -> PathBuf {
     w.finish().expect("finishing the joined flight");
     std::fs::rename(&tmp, &out).expect("naming the joined flight");
     for half in halves {
+        let _ = std::fs::remove_file(half.with_extension("truth.json"));
         let _ = std::fs::remove_file(half);
     }
     out
@@ -128,6 +131,21 @@ fn flight(dir: &Path, samples: usize) -> PathBuf {
 
 fn main() {
     let dir = data_dir();
+    // `cargo bench --bench survey -- apply` (or `-- batch`): that table alone.
+    let only: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| a == "apply" || a == "batch")
+        .collect();
+    if only.is_empty() || only.iter().any(|a| a == "apply") {
+        apply(&dir);
+    }
+    if only.is_empty() || only.iter().any(|a| a == "batch") {
+        batch(&dir);
+    }
+}
+
+/// `apply` on survey logs of each size, to MCAP and to CSV.
+fn apply(dir: &Path) {
     let coeffs = dir.join("survey-coefficients.json");
     if !coeffs.exists() {
         let ok = Command::new(env!("CARGO_BIN_EXE_gradcal"))
@@ -174,7 +192,6 @@ fn main() {
         "peak memory {lo:.0}-{hi:.0} MB over 0.25-4 M samples ({:.2}x); target flat within 1.2x and < 200 MB, >= 400,000 samples/s MCAP in and out",
         hi / lo
     );
-    batch(&dir);
 }
 
 /// `--batch` with flights of each size.

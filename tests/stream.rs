@@ -330,6 +330,20 @@ fn a_log_past_the_solvers_budget_keeps_runs_as_logged_evenly_over_it() {
         let whole = gradcal::log::import(&path).unwrap();
         thinned_as_logged(&path, &whole);
     }
+    // Longer than is imported whole, within the budget: every piece, joined where they run on,
+    // is the whole log.
+    f.duration_s = 1.2 * gradcal::log::bounded::WHOLE_SAMPLES as f64 / f.rate_hz;
+    let path = dir.path().join("f200-long.mcap");
+    gradcal::sim::write(&f, &path).unwrap();
+    let whole = gradcal::log::import(&path).unwrap();
+    let (joined, thinning) = import_bounded(&path, &progress, whole.t_s.len()).unwrap();
+    assert!(thinning.is_none());
+    assert_eq!(joined.segments, whole.segments);
+    assert_eq!(bits_of(&joined), bits_of(&whole));
+    assert_eq!(joined.attitude_deg, whole.attitude_deg);
+    assert_eq!(joined.position, whole.position);
+    assert_eq!(joined.warnings, whole.warnings);
+    assert_eq!(joined.sha256, whole.sha256);
 }
 
 /// `path` (whose whole import is `whole`) thinned to a third: one run of at most

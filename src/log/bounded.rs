@@ -2,8 +2,9 @@
 //! stops an operator from handing the solver a survey day (hours at 100-200 Hz, millions of
 //! samples), and whole it would take gigabytes. Such a log is read piece by piece
 //! ([`super::stream`]) and thinned as it goes: it keeps runs of [`RUN_SAMPLES`] consecutive
-//! samples, one run in `k` (a power of two, doubled whenever the kept samples pass the budget),
-//! so that what is kept lies evenly over the whole log and is never more than `max_samples`.
+//! samples, one run in `k` (the fewest that fit when the MCAP summary counts the samples; else
+//! 2, 4, 8, ..., doubled whenever the kept samples pass the budget), so that what is kept lies
+//! evenly over the whole log and is never more than `max_samples`.
 //!
 //! Within a run the samples are as logged: at the log's own rate, so the derivative filter,
 //! the fluxgates' lags and the noise figures are the log's. Each run is a continuous segment of
@@ -11,9 +12,12 @@
 //! 30,000): a core lags its sensor by minutes, and between two runs it follows the readings
 //! the runs did not keep ([`crate::solve::temperature`]).
 //!
-//! A log within the budget is imported whole, as [`super::import_with`] gives it, to the bit:
-//! at once when its MCAP summary counts its samples, else after the thinning pass finds that
-//! it kept every run (a CSV log, an MCAP log without a summary: read twice).
+//! A log of at most [`WHOLE_SAMPLES`] is imported whole, as [`super::import_with`] gives it, to
+//! the bit: at once when its MCAP summary counts its samples, else after the pass in pieces
+//! found it that short (a CSV log, an MCAP log without a summary: read twice). A longer one
+//! within the budget keeps every piece, joined where they run on: it is the whole log but where
+//! the pieces' import differs from the whole one ([`super::stream`]: the glitch statistics are
+//! per piece, the rate is the first piece's).
 
 use std::path::Path;
 
@@ -25,6 +29,12 @@ use crate::geometry::Fluxgates;
 /// is 240,000 samples; this is about 80 MB of readings, attitude and position, and the fits'
 /// own rows on top.
 pub const MAX_SAMPLES: usize = 250_000;
+
+/// A log of at most this many samples is imported whole ([`super::import_with`], to the bit);
+/// a longer one is read in pieces and joined, even within the budget: the whole import holds
+/// the raw streams beside the log (a quarter-million samples at 200 Hz took `--batch` to
+/// 201 MB whole, 144 MB in pieces).
+pub const WHOLE_SAMPLES: usize = 100_000;
 
 /// The smallest budget `--max-log-samples` takes: a few runs.
 pub const MIN_SAMPLES: usize = 4 * RUN_SAMPLES;
@@ -61,38 +71,46 @@ impl Thinning {
     }
 }
 
-/// The log at `path` (MCAP or CSV), whole when it has at most `max_samples` fluxgate samples,
-/// else thinned to at most that many (see the module); the thinning, if there was one, is the
+/// The log at `path` (MCAP or CSV): whole when it has at most [`WHOLE_SAMPLES`] (or
+/// `max_samples`, when fewer) fluxgate samples, else read in pieces, and thinned to at most
+/// `max_samples` when it has more (see the module); the thinning, if there was one, is the
 /// log's last warning and is returned beside it.
 pub fn import_bounded(
     path: &Path,
     progress: &dyn crate::progress::Progress,
     max_samples: usize,
 ) -> Result<(Log, Option<Thinning>), LogError> {
-    // An indexed MCAP log counts its samples in its summary: within the budget, it is read
-    // whole at once (a summary that undercounts gets the whole import and its own limits).
-    if super::starts_as_mcap(path)?
-        && super::mcap::counted_samples(path).is_some_and(|n| n <= max_samples as u64)
-    {
+    let whole = WHOLE_SAMPLES.min(max_samples) as u64;
+    // An indexed MCAP log counts its samples in its summary: a short one is read whole at
+    // once (a summary that undercounts gets the whole import and its own limits), a long one
+    // is thinned by as much as it needs from the start.
+    let counted = if super::starts_as_mcap(path)? {
+        super::mcap::counted_samples(path)
+    } else {
+        None
+    };
+    if counted.is_some_and(|n| n <= whole) {
         return Ok((super::import_with(path, progress)?, None));
     }
-    let (thinned, sha256) = std::thread::scope(|scope| {
+    let (read, sha256) = std::thread::scope(|scope| {
         let hash = std::thread::Builder::new()
             .name("hash-log".into())
             .spawn_scoped(scope, || crate::fsutil::sha256_hex(path))
             .expect("spawning a worker thread");
-        let thinned = thin(path, progress, max_samples);
-        (thinned, hash.join().expect("hashing does not panic"))
+        let read = thin(path, progress, max_samples, counted);
+        (read, hash.join().expect("hashing does not panic"))
     });
-    let Some((mut log, thinning)) = thinned? else {
-        // Within the budget: the whole log, exactly as the import gives it.
+    let (mut log, thinning, samples) = read?;
+    if samples as u64 <= whole {
+        // A short log without a count (CSV, or MCAP without a summary): whole, exactly as the
+        // import gives it.
         return Ok((super::import_with(path, progress)?, None));
-    };
+    }
     log.sha256 = sha256.map_err(|source| LogError::Io {
         path: path.display().to_string(),
         source,
     })?;
-    Ok((log, Some(thinning)))
+    Ok((log, thinning))
 }
 
 /// [`import_bounded`] at the solver's budget, [`MAX_SAMPLES`]: how `--batch` and the app read
@@ -114,14 +132,19 @@ struct Run {
     position: Option<Vec<Position>>,
     /// Its continuous stretches (a gap inside a piece splits it), relative to its first sample.
     segments: Vec<std::ops::Range<usize>>,
+    /// Whether its first stretch goes on from the piece before (no gap between them).
+    continues: bool,
 }
 
-/// The log thinned to at most `max_samples`; `None` when it has no more than that.
+/// The log read in pieces, thinned to at most `max_samples` when it has more; and its number
+/// of fluxgate samples. With the samples `counted` beforehand, one run in `k` from the start,
+/// the fewest that fit; else `k` starts at 1 and doubles as the log passes the budget.
 fn thin(
     path: &Path,
     progress: &dyn crate::progress::Progress,
     max_samples: usize,
-) -> Result<Option<(Log, Thinning)>, LogError> {
+    counted: Option<u64>,
+) -> Result<(Log, Option<Thinning>, usize), LogError> {
     let reading = Reading {
         piece: RUN_SAMPLES,
         navigation: true,
@@ -129,7 +152,13 @@ fn thin(
     };
     let mut runs: Vec<Run> = Vec::new();
     let mut kept = 0usize;
-    let mut one_in = 1usize;
+    let mut one_in = counted.filter(|&n| n > max_samples as u64).map_or(1, |n| {
+        let pieces = n.div_ceil(RUN_SAMPLES as u64);
+        let room = (max_samples / RUN_SAMPLES).max(1) as u64;
+        usize::try_from(pieces.div_ceil(room))
+            .unwrap_or(usize::MAX)
+            .max(1)
+    });
     let mut pieces = 0usize;
     let mut records: Vec<(f64, [f64; 4])> = Vec::new();
     let mut first: Option<Log> = None;
@@ -155,6 +184,10 @@ fn thin(
                 .filter(|s| s.start < own.end && s.end > own.start)
                 .map(|s| s.start.max(own.start) - own.start..s.end.min(own.end) - own.start)
                 .collect();
+            let continues = log
+                .segments
+                .iter()
+                .any(|s| s.start < own.start && s.end > own.start);
             kept += own.len();
             runs.push(Run {
                 piece: index,
@@ -163,6 +196,7 @@ fn thin(
                 attitude: log.attitude_deg.as_ref().map(|a| a[own.clone()].to_vec()),
                 position: log.position.as_ref().map(|a| a[own.clone()].to_vec()),
                 segments,
+                continues,
             });
             // (One run alone is never dropped: pieces are far shorter than any budget.)
             while kept > max_samples && runs.len() > 1 {
@@ -189,10 +223,7 @@ fn thin(
         Err(StreamError::Log(e)) => return Err(e),
         Err(StreamError::Stopped(e)) => return Err(LogError::invalid(path, e.to_string())),
     };
-    if one_in == 1 {
-        return Ok(None);
-    }
-    let first = first.expect("a thinned log had pieces");
+    let first = first.expect("a streamed log has pieces");
     let has_attitude = runs.iter().any(|r| r.attitude.is_some());
     let has_position = runs.iter().any(|r| r.position.is_some());
     let mut t_s = Vec::with_capacity(kept);
@@ -200,6 +231,7 @@ fn thin(
     let mut attitude = Vec::with_capacity(if has_attitude { kept } else { 0 });
     let mut position = Vec::with_capacity(if has_position { kept } else { 0 });
     let mut segments = Vec::new();
+    let mut previous = None;
     for run in runs {
         if has_position && run.position.is_none() {
             // A run before the log's first fix: the altitude selection needs a position at
@@ -208,7 +240,22 @@ fn thin(
         }
         let at = t_s.len();
         let n = run.t_s.len();
-        segments.extend(run.segments.iter().map(|s| at + s.start..at + s.end));
+        let mut own = run.segments.iter().map(|s| at + s.start..at + s.end);
+        // Within the budget every piece is kept, and a stretch goes on across pieces.
+        let joined = run.continues
+            && run.piece == previous.map_or(usize::MAX, |p| p + 1)
+            && segments
+                .last()
+                .is_some_and(|s: &std::ops::Range<usize>| s.end == at);
+        if joined && let Some(next) = own.next() {
+            if next.start == at {
+                segments.last_mut().expect("checked").end = next.end;
+            } else {
+                segments.push(next);
+            }
+        }
+        segments.extend(own);
+        previous = Some(run.piece);
         t_s.extend(run.t_s);
         b_nt.extend(run.b_nt);
         if has_attitude {
@@ -220,14 +267,14 @@ fn thin(
         position.extend(run.position.into_iter().flatten());
     }
     let temperature = (!records.is_empty()).then(|| HeadTemperatures::new(records, &t_s));
-    let thinning = Thinning {
+    let thinning = (one_in > 1).then_some(Thinning {
         samples: streamed.samples,
         one_run_in: one_in,
         kept: t_s.len(),
         max_samples,
-    };
+    });
     let mut warnings = streamed.warnings;
-    warnings.push(thinning.words(path));
+    warnings.extend(thinning.map(|t| t.words(path)));
     let log = Log {
         t_s,
         b_nt,
@@ -241,5 +288,5 @@ fn thin(
         info: info.unwrap_or_default(),
         ..first
     };
-    Ok(Some((log, thinning)))
+    Ok((log, thinning, streamed.samples))
 }
