@@ -52,6 +52,13 @@ fn measure(args: &[&str]) -> (f64, f64) {
     (start.elapsed().as_secs_f64(), peak as f64 / 1024.0)
 }
 
+/// The smallest and the largest of `peaks`.
+fn spread(peaks: &[f64]) -> (f64, f64) {
+    peaks.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &p| {
+        (lo.min(p), hi.max(p))
+    })
+}
+
 /// Runs `args` [`RUNS`] times: the median wall seconds and the largest peak, MB.
 fn median_and_peak(args: &[&str]) -> (f64, f64) {
     let (mut wall, mut peak) = (Vec::new(), 0.0f64);
@@ -185,9 +192,7 @@ fn apply(dir: &Path) {
             peaks.push(peak);
         }
     }
-    let (lo, hi) = peaks.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &p| {
-        (lo.min(p), hi.max(p))
-    });
+    let (lo, hi) = spread(&peaks);
     println!(
         "peak memory {lo:.0}-{hi:.0} MB over 0.25-4 M samples ({:.2}x); target flat within 1.2x and < 200 MB, >= 400,000 samples/s MCAP in and out",
         hi / lo
@@ -222,9 +227,7 @@ fn batch(dir: &Path) {
         println!("| {samples} | {w:.2} | {peak:.0} |");
         peaks.push(peak);
     }
-    let (lo, hi) = peaks.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &p| {
-        (lo.min(p), hi.max(p))
-    });
+    let (lo, hi) = spread(&peaks);
     println!(
         "peak memory {lo:.0}-{hi:.0} MB over 0.25-4 M samples ({:.2}x); target flat within 1.2x and < 200 MB",
         hi / lo
