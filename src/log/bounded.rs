@@ -10,7 +10,7 @@
 //! the fluxgates' lags and the noise figures are the log's. Each run is a continuous segment of
 //! its own. The heads' temperature records are kept whole (about one a second: a day is
 //! 30,000): a core lags its sensor by minutes, and between two runs it follows the readings
-//! the runs did not keep ([`crate::solve::temperature`]).
+//! the runs did not keep (the solver's `solve::temperature`).
 //!
 //! A log of at most [`WHOLE_SAMPLES`] is imported whole, as [`super::import_with`] gives it, to
 //! the bit: at once when its MCAP summary counts its samples, else after the pass in pieces
