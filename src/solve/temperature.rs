@@ -132,15 +132,29 @@ impl Sensors {
         let sensor = crate::log::HeadTemperatures::new(smoothed.clone(), &log.t_s).at_sample;
         let starts = std::array::from_fn(|head| {
             let first = (0..sensor.len()).find(|&i| sensor[i][head].is_finite())?;
-            // The sensor's rate over its first readings: a least-squares line.
+            // The sensor's rate over its first readings: a least-squares line, through the
+            // samples; through the smoothed readings themselves when the samples have a gap
+            // there (a thinned log's runs lie minutes apart).
             let t0 = log.t_s[first];
+            let end = first + log.t_s[first..].partition_point(|t| t - t0 <= START_RATE_S);
+            let gapped = log.t_s[first..end].windows(2).any(|w| w[1] - w[0] > GAP_S);
+            let points: Box<dyn Iterator<Item = (f64, f64)>> = if gapped {
+                Box::new(
+                    smoothed
+                        .iter()
+                        .filter(|r| r.0 >= t0 && r.0 - t0 <= START_RATE_S)
+                        .map(|r| (r.0 - t0, r.1[head])),
+                )
+            } else {
+                Box::new(
+                    log.t_s[first..end]
+                        .iter()
+                        .zip(&sensor[first..end])
+                        .map(|(t, s)| (t - t0, s[head])),
+                )
+            };
             let (mut n, mut st, mut sv, mut stt, mut stv) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            for (t, s) in log.t_s[first..].iter().zip(&sensor[first..]) {
-                let dt = t - t0;
-                if dt > START_RATE_S {
-                    break;
-                }
-                let v = s[head];
+            for (dt, v) in points {
                 if v.is_finite() {
                     n += 1.0;
                     st += dt;
@@ -199,37 +213,45 @@ impl Sensors {
                 let lag = lag_s[head];
                 core[head] = if lag > 0.0 {
                     // From the head's first reading, or the sample before.
-                    let mut dt = if i == first {
+                    let dt = if i == first {
                         0.0
                     } else {
                         (t_s[i] - t_s[i - 1]).max(0.0)
                     };
                     if dt > GAP_S {
-                        // Across a gap, through the readings within it.
+                        // Across a gap, through the readings within it, each stretch between
+                        // two of them a straight line.
                         let (from, to) = (t_s[i - 1], t_s[i]);
                         let lo = self.smoothed.partition_point(|r| r.0 <= from);
                         let hi = self.smoothed.partition_point(|r| r.0 < to);
-                        let mut at = from;
-                        for &(tr, r) in &self.smoothed[lo..hi] {
-                            if r[head].is_finite() {
-                                core[head] =
-                                    r[head] + (core[head] - r[head]) * (-(tr - at) / lag).exp();
-                                at = tr;
+                        let within = self.smoothed[lo..hi]
+                            .iter()
+                            .map(|r| (r.0, r.1[head]))
+                            .filter(|r| r.1.is_finite());
+                        let mut before =
+                            Some((from, sensor[i - 1][head])).filter(|p| p.1.is_finite());
+                        let mut c = core[head];
+                        for point in within.chain([(to, v)]) {
+                            c = match before {
+                                Some(a) => along_a_line(c, a, point, lag),
+                                None => point.1 + (c - point.1) * (-(point.0 - from) / lag).exp(),
+                            };
+                            before = Some(point);
+                        }
+                        c
+                    } else {
+                        let kept = &mut decays[head];
+                        let decay = match kept.iter().find(|d| d.0.to_bits() == dt.to_bits()) {
+                            Some(d) => d.1,
+                            None => {
+                                let d = (-dt / lag).exp();
+                                kept[next[head]] = (dt, d);
+                                next[head] = (next[head] + 1) % kept.len();
+                                d
                             }
-                        }
-                        dt = to - at;
+                        };
+                        v + (core[head] - v) * decay
                     }
-                    let kept = &mut decays[head];
-                    let decay = match kept.iter().find(|d| d.0.to_bits() == dt.to_bits()) {
-                        Some(d) => d.1,
-                        None => {
-                            let d = (-dt / lag).exp();
-                            kept[next[head]] = (dt, d);
-                            next[head] = (next[head] + 1) % kept.len();
-                            d
-                        }
-                    };
-                    v + (core[head] - v) * decay
                 } else {
                     v
                 };
@@ -238,6 +260,17 @@ impl Sensors {
         }
         out
     }
+}
+
+/// A core at `c` when its sensor reads `a` (time, value), after the sensor has gone in a
+/// straight line to `b`: the first-order lag's exact answer to a ramp.
+fn along_a_line(c: f64, a: (f64, f64), b: (f64, f64), lag: f64) -> f64 {
+    let span = b.0 - a.0;
+    if span <= 0.0 {
+        return c;
+    }
+    let behind = lag * (b.1 - a.1) / span;
+    b.1 - behind + (c - a.1 + behind) * (-span / lag).exp()
 }
 
 #[cfg(test)]
@@ -273,5 +306,41 @@ mod tests {
             "{} {sensor}",
             same[100][1]
         );
+    }
+
+    #[test]
+    fn across_the_gaps_of_a_thinned_log_a_core_follows_the_readings_it_did_not_keep() {
+        // The same ramp, its samples kept in runs of 10 s, one every 100 s (the housekeeping
+        // whole): the cores and their starts as in the whole log.
+        let whole_t: Vec<f64> = (0..24_000).map(|k| k as f64 / 40.0).collect();
+        let records: Vec<(f64, [f64; 4])> = (0..600)
+            .map(|s| (s as f64, [20.0 + s as f64 / 60.0; 4]))
+            .collect();
+        let log_of = |t_s: Vec<f64>| Log {
+            temperature: Some(HeadTemperatures::new(records.clone(), &t_s)),
+            t_s,
+            ..Log::default()
+        };
+        let whole = log_of(whole_t.clone());
+        let kept: Vec<usize> = (0..whole_t.len()).filter(|k| k % 4000 < 400).collect();
+        let thinned = log_of(kept.iter().map(|&k| whole_t[k]).collect());
+        let starts = |log: &Log| Sensors::of(log).unwrap().starts[0].unwrap();
+        let (w, t) = (starts(&whole), starts(&thinned));
+        assert!(
+            (w.2 - t.2).abs() < 1e-4 && (w.1 - t.1).abs() < 1e-3,
+            "{w:?} {t:?}"
+        );
+        let (cw, ct) = (
+            estimate(&whole, [120.0; 4], 0.5).unwrap(),
+            estimate(&thinned, [120.0; 4], 0.5).unwrap(),
+        );
+        for (i, &k) in kept.iter().enumerate().step_by(97) {
+            assert!(
+                (cw[k][0] - ct[i][0]).abs() < 2e-3,
+                "{k}: {} {}",
+                cw[k][0],
+                ct[i][0]
+            );
+        }
     }
 }
