@@ -92,24 +92,14 @@ pub fn import_bounded(
     if counted.is_some_and(|n| n <= whole) {
         return Ok((super::import_with(path, progress)?, None));
     }
-    let (read, sha256) = std::thread::scope(|scope| {
-        let hash = std::thread::Builder::new()
-            .name("hash-log".into())
-            .spawn_scoped(scope, || crate::fsutil::sha256_hex(path))
-            .expect("spawning a worker thread");
-        let read = thin(path, progress, max_samples, counted);
-        (read, hash.join().expect("hashing does not panic"))
-    });
+    let (read, sha256) = super::hashed_beside(path, || thin(path, progress, max_samples, counted));
     let (mut log, thinning, samples) = read?;
     if samples as u64 <= whole {
         // A short log without a count (CSV, or MCAP without a summary): whole, exactly as the
         // import gives it.
         return Ok((super::import_with(path, progress)?, None));
     }
-    log.sha256 = sha256.map_err(|source| LogError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
+    log.sha256 = sha256?;
     Ok((log, thinning))
 }
 

@@ -184,6 +184,15 @@ impl<'a> Cutter<'a> {
     fn cut(&mut self, raw: &mut RawStreams, own_end: usize) -> Result<(), LogError> {
         let n = raw.t_s.len();
         let keep_from = own_end.saturating_sub(self.context);
+        let t0 = raw.t_s[keep_from];
+        let kept = self.navigation;
+        let navigation = |series: &[(f64, [f64; 3])]| {
+            if kept {
+                records_around(series, t0)
+            } else {
+                Vec::new()
+            }
+        };
         let next = RawStreams {
             t_s: raw.t_s[keep_from..].to_vec(),
             seq: raw
@@ -192,27 +201,15 @@ impl<'a> Cutter<'a> {
                 .filter(|s| s.len() == n)
                 .map(|s| s[keep_from..].to_vec()),
             b_nt: raw.b_nt[keep_from..].to_vec(),
-            temperature: records_from(&raw.temperature, raw.t_s[keep_from]),
+            temperature: records_from(&raw.temperature, t0),
+            // From the last record before the next piece's first sample: its samples are
+            // interpolated between the records around them, as in the whole log.
+            attitude: navigation(&raw.attitude),
+            position: navigation(&raw.position),
             info: raw.info.clone(),
             site_total_field_nt: raw.site_total_field_nt,
             passed: raw.passed.as_ref().map(|_| Passed::default()),
             ..RawStreams::default()
-        };
-        let t0 = raw.t_s[keep_from];
-        let next = RawStreams {
-            // From the last record before the next piece's first sample: its samples are
-            // interpolated between the records around them, as in the whole log.
-            attitude: if self.navigation {
-                records_around(&raw.attitude, t0)
-            } else {
-                Vec::new()
-            },
-            position: if self.navigation {
-                records_around(&raw.position, t0)
-            } else {
-                Vec::new()
-            },
-            ..next
         };
         let mut piece = std::mem::replace(raw, next);
         if !self.navigation {
@@ -274,7 +271,7 @@ fn is_reading(c: f64) -> bool {
 
 /// The records of `series` (time first, in order) a piece starting at `t0` interpolates from:
 /// the last before `t0` and all from it on.
-fn records_around<T: Copy>(series: &[(f64, T)], t0: f64) -> Vec<(f64, T)> {
+fn records_around(series: &[(f64, [f64; 3])], t0: f64) -> Vec<(f64, [f64; 3])> {
     let from = series.partition_point(|(t, _)| *t < t0).saturating_sub(1);
     series[from..].to_vec()
 }

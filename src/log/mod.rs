@@ -262,26 +262,38 @@ pub fn import(path: &Path) -> Result<Log, LogError> {
 /// [`import`], reporting bytes read to `progress`.
 pub fn import_with(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log, LogError> {
     let is_mcap = starts_as_mcap(path)?;
-    // The file's hash beside the parse: the coefficient file names its inputs by it, and
-    // taken here it is the hash of what was read, not of what the file holds later.
-    let (log, sha256) = std::thread::scope(|scope| {
+    let (log, sha256) = hashed_beside(path, || {
+        if is_mcap {
+            mcap::read(path, progress)
+        } else {
+            csv::read(path, progress)
+        }
+    });
+    let mut log = log?;
+    log.sha256 = sha256?;
+    Ok(log)
+}
+
+/// What `read` gives, and the SHA-256 (hex) of the file at `path` taken beside it on a thread
+/// of its own: the coefficient file names its inputs by it, and taken while the log is read it
+/// is the hash of what was read, not of what the file holds later.
+pub(crate) fn hashed_beside<T>(
+    path: &Path,
+    read: impl FnOnce() -> T,
+) -> (T, Result<String, LogError>) {
+    let (read, sha256) = std::thread::scope(|scope| {
         let hash = std::thread::Builder::new()
             .name("hash-log".into())
             .spawn_scoped(scope, || crate::fsutil::sha256_hex(path))
             .expect("spawning a worker thread");
-        let log = if is_mcap {
-            mcap::read(path, progress)
-        } else {
-            csv::read(path, progress)
-        };
-        (log, hash.join().expect("hashing does not panic"))
+        let read = read();
+        (read, hash.join().expect("hashing does not panic"))
     });
-    let mut log = log?;
-    log.sha256 = sha256.map_err(|source| LogError::Io {
+    let sha256 = sha256.map_err(|source| LogError::Io {
         path: path.display().to_string(),
         source,
-    })?;
-    Ok(log)
+    });
+    (read, sha256)
 }
 
 /// Whether the log at `path` is MCAP (its first bytes) rather than CSV; an error for a path that

@@ -278,13 +278,18 @@ mod tests {
     use super::*;
     use crate::log::HeadTemperatures;
 
+    /// Housekeeping once a second for ten minutes: every head warming 1 degree a minute.
+    fn ramp() -> Vec<(f64, [f64; 4])> {
+        (0..600)
+            .map(|s| (s as f64, [20.0 + s as f64 / 60.0; 4]))
+            .collect()
+    }
+
     #[test]
     fn a_ramp_is_followed_at_lag_times_rate_behind() {
         // A sensor warming 1 degree a minute for ten minutes.
         let t_s: Vec<f64> = (0..24_000).map(|k| k as f64 / 40.0).collect();
-        let records: Vec<(f64, [f64; 4])> = (0..600)
-            .map(|s| (s as f64, [20.0 + s as f64 / 60.0; 4]))
-            .collect();
+        let records = ramp();
         let log = Log {
             temperature: Some(HeadTemperatures::new(records, &t_s)),
             t_s,
@@ -313,9 +318,7 @@ mod tests {
         // The same ramp, its samples kept in runs of 10 s, one every 100 s (the housekeeping
         // whole): the cores and their starts as in the whole log.
         let whole_t: Vec<f64> = (0..24_000).map(|k| k as f64 / 40.0).collect();
-        let records: Vec<(f64, [f64; 4])> = (0..600)
-            .map(|s| (s as f64, [20.0 + s as f64 / 60.0; 4]))
-            .collect();
+        let records = ramp();
         let log_of = |t_s: Vec<f64>| Log {
             temperature: Some(HeadTemperatures::new(records.clone(), &t_s)),
             t_s,

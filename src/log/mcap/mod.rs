@@ -198,8 +198,7 @@ impl<'p> Collector<'p> {
     fn streaming(path: &'p Path, cutter: &Cutter) -> Self {
         let mut c = Collector::new(path);
         c.navigation = cutter.navigation;
-        let pass_on = cutter.passes_on();
-        if pass_on {
+        if cutter.passes_on() {
             c.raw.passed = Some(super::Passed::default());
         }
         c
