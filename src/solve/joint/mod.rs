@@ -402,6 +402,17 @@ struct Fitted {
     priors: Normal,
 }
 
+/// What one pass of the joint fit gives for one baseline.
+struct Pass {
+    /// The orders the pass chose (its components', in the baseline's order).
+    orders: [usize; 3],
+    fit: Fitted,
+    scores: Scores,
+    /// Per component: the held-out residual at each order, flight and ground.
+    heldout: [(Vec<f64>, Vec<f64>); 3],
+    terms_fitted: bool,
+}
+
 /// The datasheet priors of a baseline's temperature terms (on the unshifted terms: an offset
 /// term in shifted readings is `k_o + k s`).
 fn priors(model: &Model, pair: &Pair, settings: &Settings) -> Vec<Prior> {
@@ -1006,11 +1017,16 @@ pub fn solve(
     for pass in 0..3 {
         fits.clear();
         last_scores.clear();
-        for (b, pair) in setup.pairs.iter().enumerate() {
+        // One baseline's pass (the two are independent within a pass: each on its own
+        // thread, the same bits as one after the other).
+        let one = |b: usize| -> Result<Pass, SolveError> {
+            let pair = &setup.pairs[b];
             let comps = components_of(pair.baseline);
+            let mut heldout_b: [(Vec<f64>, Vec<f64>); 3] = Default::default();
+            let mut terms_b = terms_fitted[b];
             let mut model = base_model(b, with_ground);
             model.rows = rows_now[b];
-            model.temperature = terms_fitted[b];
+            model.temperature = terms_b;
             if pass >= 1 {
                 // Each component's order on both logs' held-out residual, the others at the
                 // highest order.
@@ -1061,7 +1077,7 @@ pub fn solve(
                             (v[log] / count.max(1) as f64).sqrt() / pair.baseline_m
                         })
                     };
-                    heldout_out[c.index()] = (
+                    heldout_b[u] = (
                         scores.iter().map(|s| rms(s, 0)).collect(),
                         if with_ground {
                             scores.iter().map(|s| rms(s, 1)).collect()
@@ -1069,11 +1085,6 @@ pub fn solve(
                             Vec::new()
                         },
                     );
-                }
-                for (u, c) in comps.iter().enumerate() {
-                    if pass == 1 {
-                        orders_out[c.index()] = model.orders[u];
-                    }
                 }
                 // The temperature terms, as a higher order is: only if both logs' held-out
                 // residual says they help. An instrument whose heads' temperature does not
@@ -1097,7 +1108,7 @@ pub fn solve(
                     if let (Some(with), Some(plain)) = (total(&model), total(&without))
                         && with >= plain * (1.0 - gain).powi(2)
                     {
-                        terms_fitted[b] = false;
+                        terms_b = false;
                         model = without;
                     }
                 }
@@ -1123,9 +1134,31 @@ pub fn solve(
                 f.model.len(),
                 CORRELATION_BLOCKS,
             );
-            rows_now[b] = rows_of(&f);
-            fits.push(f);
-            last_scores.push(scores);
+            Ok(Pass {
+                orders: model.orders,
+                fit: f,
+                scores,
+                heldout: heldout_b,
+                terms_fitted: terms_b,
+            })
+        };
+        let (x, z) = crate::parallel::join(|| one(0), || one(1));
+        for (b, out) in [x?, z?].into_iter().enumerate() {
+            for (u, c) in components_of(setup.pairs[b].baseline).iter().enumerate() {
+                if pass == 1 {
+                    orders_out[c.index()] = out.orders[u];
+                }
+            }
+            for (c, h) in components_of(setup.pairs[b].baseline)
+                .iter()
+                .zip(out.heldout)
+            {
+                heldout_out[c.index()] = h;
+            }
+            terms_fitted[b] = out.terms_fitted;
+            rows_now[b] = rows_of(&out.fit);
+            fits.push(out.fit);
+            last_scores.push(out.scores);
         }
         if pass < 2 {
             for (b, pair) in setup.pairs.iter().enumerate() {
@@ -1184,7 +1217,8 @@ pub fn solve(
                 .collect()
         };
         let (lo, hi) = ((cores.lags[0] - sd).max(0.0), cores.lags[0] + sd);
-        if let (Some(a), Some(b)) = (refit(lo), refit(hi)) {
+        // (The two refits on two threads.)
+        if let (Some(a), Some(b)) = crate::parallel::join(|| refit(lo), || refit(hi)) {
             for (k, cov) in covs.iter_mut().enumerate() {
                 let d = (&b[k] - &a[k]) * (sd / (hi - lo));
                 *cov += &d * d.transpose();
