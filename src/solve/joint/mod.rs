@@ -39,7 +39,7 @@ use crate::solve::statistics::{covariance_of_scores, sd};
 use crate::solve::temperature::Sensors;
 use crate::solve::warning::Warning;
 use model::{Model, Normal, Prior, Quadratic};
-use rows::{Grams, Layout, LogRows, Pair, Scores, Which};
+use rows::{Grams, Layout, LogRows, Pair, Scores, StartGrams, Which};
 
 /// Settings of the joint fit.
 #[derive(Debug, Clone, Serialize)]
@@ -842,57 +842,77 @@ pub fn solve(
             gr.map(|g| g.thinned(SEARCH_STRIDE)),
         )
     });
-    // Per log: the trial's key (lags and start) and its cores, which both baselines' threads
-    // use (the first to ask makes them, the other waits for them).
-    type KeptCores = std::sync::Mutex<Option<([f64; 5], std::sync::Arc<Option<Vec<[f64; 4]>>>)>>;
+    // Per log: the trial's lags and its cores, at a start of 0 and per unit of the start (a
+    // core is linear in where it starts: [`StartGrams`]), which both baselines' threads use
+    // (the first to ask makes them, the other waits for them).
+    type StartCores = Option<(Vec<[f64; 4]>, Vec<[f64; 4]>)>;
+    type KeptCores = std::sync::Mutex<Option<([f64; 4], std::sync::Arc<StartCores>)>>;
     let kept_cores: [KeptCores; 2] = Default::default();
-    let shared_cores = |ground_log: bool, key: [f64; 5], lags: [f64; 4], start: f64| {
+    let same =
+        |a: &[f64; 4], b: &[f64; 4]| a.iter().zip(b).all(|(a, b)| a.to_bits() == b.to_bits());
+    let shared_cores = |ground_log: bool, lags: [f64; 4]| {
         let mut cell = kept_cores[usize::from(ground_log)]
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
         if let Some((k, cores)) = &*cell
-            && k.iter().zip(&key).all(|(a, b)| a.to_bits() == b.to_bits())
+            && same(k, &lags)
         {
             return cores.clone();
         }
-        let cores = std::sync::Arc::new(cores_of(ground_log, lags, start));
-        *cell = Some((key, cores.clone()));
+        let at_zero = cores_of(ground_log, lags, 0.0);
+        let at_one = cores_of(ground_log, lags, 1.0);
+        let cores = std::sync::Arc::new(at_zero.zip(at_one).map(|(zero, one)| {
+            let per_start = zero
+                .iter()
+                .zip(&one)
+                .map(|(z, o)| std::array::from_fn(|h| o[h] - z[h]))
+                .collect();
+            (zero, per_start)
+        }));
+        *cell = Some((lags, cores.clone()));
         cores
     };
-    // Per log and baseline: the trial's key (lags and start) and its sums. (A baseline's are
-    // made on its own thread: see `score`.)
-    type Kept = std::sync::Mutex<Option<([f64; 5], std::sync::Arc<Grams>)>>;
+    // Per log and baseline: the trial's lags and its sums as a function of the start. (A
+    // baseline's are made on its own thread: see `score`.)
+    type Kept = std::sync::Mutex<Option<([f64; 4], std::sync::Arc<Option<StartGrams>>)>>;
     let kept: [[Kept; 2]; 2] = Default::default();
-    let sums_of = |ground_log: bool, b: usize, c: &Cores| -> std::sync::Arc<Grams> {
+    let sums_of = |ground_log: bool, b: usize, c: &Cores| -> Grams {
         let start = if ground_log {
             c.ground_start
         } else {
             c.flight_start
         };
-        let key = [c.lags[0], c.lags[1], c.lags[2], c.lags[3], start];
-        let mut cell = kept[usize::from(ground_log)][b]
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        if let Some((k, g)) = &*cell
-            && k.iter().zip(&key).all(|(a, b)| a.to_bits() == b.to_bits())
-        {
-            return g.clone();
-        }
-        let cores = shared_cores(ground_log, key, c.lags, start);
-        let (search_flight, search_ground) = search
-            .as_ref()
-            .expect("the lag is searched for with temperatures");
-        let rows = if ground_log {
-            search_ground
-                .as_ref()
-                .map(|g| g.with_cores(cores.as_deref()))
-        } else {
-            Some(search_flight.with_cores(cores.as_deref()))
+        let sums = {
+            let mut cell = kept[usize::from(ground_log)][b]
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            match &*cell {
+                Some((k, g)) if same(k, &c.lags) => g.clone(),
+                _ => {
+                    let cores = shared_cores(ground_log, c.lags);
+                    let (search_flight, search_ground) = search
+                        .as_ref()
+                        .expect("the lag is searched for with temperatures");
+                    let rows = if ground_log {
+                        search_ground.as_ref()
+                    } else {
+                        Some(search_flight)
+                    };
+                    let g = std::sync::Arc::new(rows.zip(cores.as_ref().as_ref()).map(
+                        |(rows, (at_zero, per_start))| {
+                            let rows = rows.with_cores(Some(at_zero));
+                            StartGrams::accumulate(&layout, &pairs[b], &sg, &rows, per_start)
+                        },
+                    ));
+                    *cell = Some((c.lags, g.clone()));
+                    g
+                }
+            }
         };
-        let logs: Vec<&LogRows> = rows.iter().collect();
-        let g = std::sync::Arc::new(Grams::accumulate(&layout, &pairs[b], &sg, &logs));
-        *cell = Some((key, g.clone()));
-        g
+        match &*sums {
+            Some(g) => g.at(start),
+            None => Grams::accumulate(&layout, &pairs[b], &sg, &[]),
+        }
     };
     // A baseline's terms of the weighted residual, in the order they are summed (`None`: its
     // fit failed).

@@ -255,12 +255,7 @@ impl Pair {
         if let Some(core) = rows.core_c {
             let tau_n = core[u.i][n] - self.reference_c;
             let tau_m = core[u.i][m] - self.reference_c;
-            z[layout.tau_n()] = tau_n;
-            z[layout.tau_m()] = tau_m;
-            for a in 0..3 {
-                z[layout.tn_tau(a)] = (b[n][a] - self.shift_n[a]) * tau_n;
-                z[layout.tm_tau(a)] = (b[m][a] - self.shift_m[a]) * tau_m;
-            }
+            self.temperature_entries(layout, b, tau_n, tau_m, z);
         }
         if rows.which == Which::Ground {
             z[layout.ground()] = 1.0;
@@ -280,6 +275,27 @@ impl Pair {
     }
 }
 
+impl Pair {
+    /// The entries of `z` that are the heads' cores, `tau_n` and `tau_m` from the reference
+    /// temperature, for readings `b` (the others untouched).
+    fn temperature_entries(
+        &self,
+        layout: &Layout,
+        b: &Fluxgates,
+        tau_n: f64,
+        tau_m: f64,
+        z: &mut [f64],
+    ) {
+        let (n, m) = self.pair;
+        z[layout.tau_n()] = tau_n;
+        z[layout.tau_m()] = tau_m;
+        for a in 0..3 {
+            z[layout.tn_tau(a)] = (b[n][a] - self.shift_n[a]) * tau_n;
+            z[layout.tm_tau(a)] = (b[m][a] - self.shift_m[a]) * tau_m;
+        }
+    }
+}
+
 /// The sums `z z^T` of one baseline per log and fold: `s[log][fold]`.
 pub struct Grams {
     pub s: [[DMatrix<f64>; 2]; 2],
@@ -294,7 +310,31 @@ impl Grams {
         sg: &SavitzkyGolay,
         logs: &[&LogRows],
     ) -> Grams {
+        Self::accumulate_with(layout, baseline, sg, logs, None).0
+    }
+
+    /// [`Grams::accumulate`], and with `per_start` (per log, each head's core per unit of
+    /// where the cores start, at every sample of the log: the cores are `core_c + s
+    /// per_start`) the sums' terms in `s` and `s^2`.
+    fn accumulate_with(
+        layout: &Layout,
+        baseline: &Pair,
+        sg: &SavitzkyGolay,
+        logs: &[&LogRows],
+        per_start: Option<&[&[[f64; 4]]]>,
+    ) -> (Grams, Option<[Sums; 2]>) {
         let len = layout.len();
+        let cores = layout.tau_n()..layout.target(0, 0);
+        let zeros = || {
+            [
+                [vec![0.0; len * len], vec![0.0; len * len]],
+                [vec![0.0; len * len], vec![0.0; len * len]],
+            ]
+        };
+        // `z_s`: the row's change per unit of the start, non-zero only in the cores' entries;
+        // `linear[r][c]` sums `z_s[r] z[c]`, `square` sums `z_s z_s^T`.
+        let (mut linear, mut square) = (zeros(), zeros());
+        let mut z_s = vec![0.0; len];
         let basis = traceless_basis();
         let mut s = [
             [vec![0.0; len * len], vec![0.0; len * len]],
@@ -302,7 +342,7 @@ impl Grams {
         ];
         let mut counts = [[0usize; 2]; 2];
         let mut z = vec![0.0; len];
-        for rows in logs {
+        for (l, rows) in logs.iter().enumerate() {
             let w = rows.which as usize;
             // The entries that can be non-zero in this log's rows.
             let live: Vec<usize> = (0..len)
@@ -311,6 +351,7 @@ impl Grams {
                     rows.core_c.is_some() || !(layout.tau_n()..layout.target(0, 0)).contains(&i)
                 })
                 .collect();
+            let per_start = per_start.map(|p| p[l]);
             for j in 0..rows.used.len() {
                 baseline.fill(layout, sg, rows, j, &basis, &mut z);
                 let f = rows.used[j].fold;
@@ -326,6 +367,23 @@ impl Grams {
                     }
                 }
                 counts[w][f] += 1;
+                if let Some(per_start) = per_start {
+                    let u = &rows.used[j];
+                    let (n, m) = baseline.pair;
+                    let b = &rows.log.b_nt[u.i];
+                    let d = &per_start[u.i];
+                    baseline.temperature_entries(layout, b, d[n], d[m], &mut z_s);
+                    let (lin, sq) = (&mut linear[w][f], &mut square[w][f]);
+                    for r in cores.clone() {
+                        let zr = z_s[r];
+                        for &c in &live {
+                            lin[r * len + c] += zr * z[c];
+                        }
+                        for c in cores.clone() {
+                            sq[r * len + c] += zr * z_s[c];
+                        }
+                    }
+                }
             }
         }
         let s = s.map(|log| {
@@ -335,7 +393,69 @@ impl Grams {
                 m
             })
         });
-        Grams { s, counts }
+        let start = per_start.map(|_| {
+            let full = |v: Vec<f64>| DMatrix::from_row_slice(len, len, &v);
+            [
+                // `sum (z_s z^T + z z_s^T)`, and `sum z_s z_s^T` (symmetric already).
+                linear.map(|log| {
+                    log.map(|v| {
+                        let m = full(v);
+                        &m + m.transpose()
+                    })
+                }),
+                square.map(|log| log.map(full)),
+            ]
+        });
+        (Grams { s, counts }, start)
+    }
+}
+
+/// Sums per log and fold, as [`Grams::s`].
+type Sums = [[DMatrix<f64>; 2]; 2];
+
+/// A baseline's sums as a function of where the heads' cores start (`s`, as
+/// [`crate::solve::temperature::Sensors::cores`] takes it). A core is a first-order lag of its
+/// sensor, so it is linear in where it starts: `core(s) = core(0) + s d` at every sample, and
+/// the sums are `G(0) + s L + s^2 Q`. A search over starts needs one pass over the rows, not
+/// one per start.
+pub struct StartGrams {
+    at_zero: Grams,
+    linear: Sums,
+    square: Sums,
+}
+
+impl StartGrams {
+    /// The sums over `rows` (its cores at a start of 0) with `per_start`, each head's core per
+    /// unit of the start at every sample of the log.
+    pub fn accumulate(
+        layout: &Layout,
+        baseline: &Pair,
+        sg: &SavitzkyGolay,
+        rows: &LogRows,
+        per_start: &[[f64; 4]],
+    ) -> StartGrams {
+        let (at_zero, start) =
+            Grams::accumulate_with(layout, baseline, sg, &[rows], Some(&[per_start]));
+        let [linear, square] = start.expect("asked for with a start");
+        StartGrams {
+            at_zero,
+            linear,
+            square,
+        }
+    }
+
+    /// The sums with the cores starting at `s`.
+    pub fn at(&self, s: f64) -> Grams {
+        let mut out = Grams {
+            s: self.at_zero.s.clone(),
+            counts: self.at_zero.counts,
+        };
+        for (log, sums) in out.s.iter_mut().enumerate() {
+            for (fold, g) in sums.iter_mut().enumerate() {
+                *g += &self.linear[log][fold] * s + &self.square[log][fold] * (s * s);
+            }
+        }
+        out
     }
 }
 
@@ -430,6 +550,81 @@ impl Scores {
             sum_sq,
             rows: rows_n,
             block_sq,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solve::temperature::Sensors;
+
+    #[test]
+    fn the_sums_at_any_start_are_the_sums_of_the_cores_started_there() {
+        let sg = SavitzkyGolay::new(7, 3, 40.0).expect("a valid filter");
+        let layout = Layout { h: 2 };
+        for kind in [crate::sim::Kind::Flight, crate::sim::Kind::Ground] {
+            let (log, _) = crate::sim::simulate(&crate::sim::Settings {
+                duration_s: 240.0,
+                ..crate::sim::Settings::new(kind, 3)
+            });
+            let which = match kind {
+                crate::sim::Kind::Flight => Which::Flight,
+                crate::sim::Kind::Ground => Which::Ground,
+            };
+            let sensors = Sensors::of(&log).expect("the simulator logs the heads");
+            let lags = [150.0, 140.0, 160.0, 120.0];
+            let cores = |s: f64| sensors.cores(&log.t_s, lags, s);
+            let (zero, one) = (cores(0.0), cores(1.0));
+            let per_start: Vec<[f64; 4]> = zero
+                .iter()
+                .zip(&one)
+                .map(|(z, o)| std::array::from_fn(|h| o[h] - z[h]))
+                .collect();
+            let tilted = Matrix3::new(0.8, -0.6, 0.0, 0.6, 0.8, 0.0, 0.0, 0.0, 1.0);
+            let rows = LogRows::new(
+                which,
+                &log,
+                sg.half(),
+                &|i| i % 3 == 0,
+                Some(&zero),
+                10.0,
+                &|_| Some(tilted),
+            );
+            let pair = Pair {
+                baseline: Baseline::X,
+                pair: (0, 2),
+                baseline_m: 0.1,
+                shift_n: log.b_nt[0][0],
+                shift_m: log.b_nt[0][2],
+                reference_c: 12.0,
+                frame_map: Matrix3::identity(),
+            };
+            let sums = StartGrams::accumulate(&layout, &pair, &sg, &rows, &per_start);
+            for s in [0.0, 0.3, 0.75, 1.0] {
+                let at = cores(s);
+                let direct = Grams::accumulate(&layout, &pair, &sg, &[&rows.with_cores(Some(&at))]);
+                let got = sums.at(s);
+                let w = which as usize;
+                assert_eq!(got.counts, direct.counts);
+                assert!(direct.counts[w][0] > 100 && direct.counts[w][1] > 100);
+                for f in 0..2 {
+                    let (x, y) = (&got.s[w][f], &direct.s[w][f]);
+                    // Against the entries' own scale (the diagonal): the sums are of products
+                    // of readings of tens of thousands of nT.
+                    for i in 0..x.nrows() {
+                        for j in 0..x.ncols() {
+                            let scale = (y[(i, i)] * y[(j, j)]).abs().sqrt();
+                            assert!(
+                                (x[(i, j)] - y[(i, j)]).abs() <= 1e-12 * scale,
+                                "{kind:?} start {s}: entry ({i}, {j}) {} against {}",
+                                x[(i, j)],
+                                y[(i, j)]
+                            );
+                        }
+                    }
+                }
+            }
         }
     }
 }
