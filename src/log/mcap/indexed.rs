@@ -405,7 +405,8 @@ pub(super) fn read_indexed(
         return None;
     }
     progress.advance(len);
-    let collector = a.0.append(b.0)?;
+    let mut collector = a.0;
+    collector.append(b.0)?;
     Some(collector.finish())
 }
 
@@ -445,9 +446,11 @@ pub(super) fn read_indexed_streaming(
     let mut collector = Collector::streaming(path, cutter);
     let mut bufs = ChunkBuffers::new()?;
     let (mut messages, mut lost, mut done) = (0u64, 0usize, 0u64);
-    for index in &chunks {
-        done += index.chunk_length;
-        let read = read_chunk(path, &file, &summary, index, &mut bufs, &mut collector);
+    // What became of a chunk read into `collector`, said there; `Err` to stop.
+    let mut handle = |read: Option<Chunk>,
+                      index: &mcap::records::ChunkIndex,
+                      collector: &mut Collector|
+     -> Result<(), LogError> {
         match read {
             Some(Chunk::Read(n)) => messages += n,
             Some(Chunk::Lost(warning)) => {
@@ -460,18 +463,91 @@ pub(super) fn read_indexed_streaming(
                 let why = "its records are damaged after the messages kept";
                 collector.raw.warnings.push(chunk_lost(path, index, why));
             }
-            Some(Chunk::Refused(e)) => return Some(Err(e)),
+            Some(Chunk::Refused(e)) => return Err(e),
             None => {
-                return Some(Err(LogError::invalid(
+                return Err(LogError::invalid(
                     path,
                     format!("cannot read the chunk at byte {}", index.chunk_start_offset),
-                )));
+                ));
             }
         }
-        progress.advance(done);
-        if let Err(e) = cutter.offer(&mut collector.raw) {
-            return Some(Err(e));
+        Ok(())
+    };
+    // Every second chunk is inflated and parsed on a helper thread, one pair ahead, into a
+    // collector of its own, which joins this one's after the chunk before is offered: the
+    // cutter sees the same streams after every chunk as from one thread. A chunk the helper
+    // could not read cleanly (lost, damaged, refused, a sample without a sequence number, or
+    // messages before the chunk before's end) is read again here, so that whatever it says is
+    // said as one thread says it.
+    let read = std::thread::scope(|scope| -> Result<(), LogError> {
+        let (jobs, for_helper) = std::sync::mpsc::channel::<usize>();
+        let (helper_done, done_by_helper) = std::sync::mpsc::channel();
+        let chunks = &chunks;
+        let (file, summary) = (&file, &summary);
+        let navigation = collector.navigation;
+        let passes_on = collector.raw.passed.is_some();
+        let helper = std::thread::Builder::new()
+            .name("mcap-chunks".into())
+            .spawn_scoped(scope, move || {
+                let Some(mut bufs) = ChunkBuffers::new() else {
+                    return;
+                };
+                for i in for_helper {
+                    let mut c = Collector::new(path);
+                    c.navigation = navigation;
+                    if passes_on {
+                        c.raw.passed = Some(crate::log::Passed::default());
+                    }
+                    let read = read_chunk(path, file, summary, &chunks[i], &mut bufs, &mut c);
+                    let clean = matches!(read, Some(Chunk::Read(_))) && !c.seq_missing;
+                    if helper_done.send((i, c, clean.then_some(read))).is_err() {
+                        return;
+                    }
+                }
+            });
+        let helper_up = helper.is_ok();
+        let ask = |i: usize| helper_up && i < chunks.len() && jobs.send(i).is_ok();
+        let mut asked = ask(1);
+        let mut i = 0;
+        while i < chunks.len() {
+            let index = &chunks[i];
+            done += index.chunk_length;
+            let read = read_chunk(path, file, summary, index, &mut bufs, &mut collector);
+            handle(read, index, &mut collector)?;
+            progress.advance(done);
+            cutter.offer(&mut collector.raw)?;
+            i += 1;
+            if i >= chunks.len() {
+                break;
+            }
+            // The next chunk: the helper's, or read here.
+            let index = &chunks[i];
+            done += index.chunk_length;
+            let theirs = if asked {
+                done_by_helper.recv().ok()
+            } else {
+                None
+            };
+            asked = ask(i + 2);
+            match theirs {
+                Some((at, c, Some(read))) if at == i && collector.joins(&c) => {
+                    collector.append(c).expect("checked that they join");
+                    handle(read, index, &mut collector)?;
+                }
+                _ => {
+                    let read = read_chunk(path, file, summary, index, &mut bufs, &mut collector);
+                    handle(read, index, &mut collector)?;
+                }
+            }
+            progress.advance(done);
+            cutter.offer(&mut collector.raw)?;
+            i += 1;
         }
+        drop(jobs);
+        Ok(())
+    });
+    if let Err(e) = read {
+        return Some(Err(e));
     }
     if lost == 0 && messages < expected {
         collector.raw.warnings.push(format!(

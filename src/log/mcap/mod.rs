@@ -336,15 +336,13 @@ impl<'p> Collector<'p> {
         Ok(())
     }
 
-    /// Appends a collector of the messages that follow this one's in the file; `None` when
-    /// the two do not join in time order.
-    fn append(mut self, next: Collector<'p>) -> Option<Collector<'p>> {
+    /// Appends a collector of the messages that follow this one's in the file; `None` (and
+    /// nothing appended) when the two do not join in time order.
+    fn append(&mut self, next: Collector<'p>) -> Option<()> {
+        if !self.joins(&next) {
+            return None;
+        }
         for (a, b) in self.states.iter_mut().zip(&next.states) {
-            if let (Some(last), Some(first)) = (a.last_ns, b.first_ns)
-                && first < last
-            {
-                return None;
-            }
             a.count += b.count;
             if b.last_ns.is_some() {
                 a.last_ns = b.last_ns;
@@ -368,8 +366,30 @@ impl<'p> Collector<'p> {
             r.site_total_field_nt = n.site_total_field_nt;
         }
         r.warnings.extend(n.warnings);
+        if let (Some(mine), Some(theirs)) = (r.passed.as_mut(), n.passed) {
+            for c in theirs.channels {
+                if self.passed_channels.insert(c.id) {
+                    mine.channels.push(c);
+                }
+            }
+            let at = mine.data.len();
+            mine.data.extend(theirs.data);
+            mine.messages.extend(
+                theirs
+                    .messages
+                    .into_iter()
+                    .map(|(c, t, b)| (c, t, at + b.start..at + b.end)),
+            );
+        }
         self.seq_missing |= next.seq_missing;
-        Some(self)
+        Some(())
+    }
+
+    /// Whether `next`'s messages follow this one's in time on every topic.
+    fn joins(&self, next: &Collector<'p>) -> bool {
+        self.states.iter().zip(&next.states).all(
+            |(a, b)| !matches!((a.last_ns, b.first_ns), (Some(last), Some(first)) if first < last),
+        )
     }
 
     fn finish(self) -> Result<Log, LogError> {
