@@ -324,22 +324,16 @@ impl Grams {
         per_start: Option<&[&[[f64; 4]]]>,
     ) -> (Grams, Option<[Sums; 2]>) {
         let len = layout.len();
-        let cores = layout.tau_n()..layout.target(0, 0);
-        let zeros = || {
-            [
-                [vec![0.0; len * len], vec![0.0; len * len]],
-                [vec![0.0; len * len], vec![0.0; len * len]],
-            ]
+        let cores: Vec<usize> = (layout.tau_n()..layout.target(0, 0)).collect();
+        let zeros = || -> Sums {
+            std::array::from_fn(|_| std::array::from_fn(|_| DMatrix::zeros(len, len)))
         };
+        let mut s = zeros();
         // `z_s`: the row's change per unit of the start, non-zero only in the cores' entries;
-        // `linear[r][c]` sums `z_s[r] z[c]`, `square` sums `z_s z_s^T`.
+        // `linear` sums `z_s z^T + z z_s^T`, `square` sums `z_s z_s^T`.
         let (mut linear, mut square) = (zeros(), zeros());
         let mut z_s = vec![0.0; len];
         let basis = traceless_basis();
-        let mut s = [
-            [vec![0.0; len * len], vec![0.0; len * len]],
-            [vec![0.0; len * len], vec![0.0; len * len]],
-        ];
         let mut counts = [[0usize; 2]; 2];
         let mut z = vec![0.0; len];
         for (l, rows) in logs.iter().enumerate() {
@@ -347,66 +341,113 @@ impl Grams {
             // The entries that can be non-zero in this log's rows.
             let live: Vec<usize> = (0..len)
                 .filter(|&i| rows.which == Which::Ground || !layout.ground_only(i))
-                .filter(|&i| {
-                    rows.core_c.is_some() || !(layout.tau_n()..layout.target(0, 0)).contains(&i)
-                })
+                .filter(|&i| rows.core_c.is_some() || !cores.contains(&i))
                 .collect();
             let per_start = per_start.map(|p| p[l]);
+            let with_start = per_start.is_some();
+            // Per fold: the rows waiting to be summed as one matrix product (a row each, the
+            // live entries), their change per unit of the start (the cores' entries), and the
+            // sums so far over the live entries.
+            let mut block: [Block; 2] = std::array::from_fn(|_| {
+                Block::new(live.len(), if with_start { cores.len() } else { 0 })
+            });
             for j in 0..rows.used.len() {
                 baseline.fill(layout, sg, rows, j, &basis, &mut z);
                 let f = rows.used[j].fold;
-                let g = &mut s[w][f];
+                let b = &mut block[f];
+                let k = b.filled;
                 for (x, &r) in live.iter().enumerate() {
-                    let zr = z[r];
-                    if zr == 0.0 {
-                        continue;
-                    }
-                    let row = &mut g[r * len..(r + 1) * len];
-                    for &c in &live[x..] {
-                        row[c] += zr * z[c];
-                    }
+                    b.z[(k, x)] = z[r];
                 }
-                counts[w][f] += 1;
                 if let Some(per_start) = per_start {
                     let u = &rows.used[j];
                     let (n, m) = baseline.pair;
-                    let b = &rows.log.b_nt[u.i];
                     let d = &per_start[u.i];
-                    baseline.temperature_entries(layout, b, d[n], d[m], &mut z_s);
-                    let (lin, sq) = (&mut linear[w][f], &mut square[w][f]);
-                    for r in cores.clone() {
-                        let zr = z_s[r];
-                        for &c in &live {
-                            lin[r * len + c] += zr * z[c];
+                    baseline.temperature_entries(layout, &rows.log.b_nt[u.i], d[n], d[m], &mut z_s);
+                    for (x, &r) in cores.iter().enumerate() {
+                        b.z_s[(k, x)] = z_s[r];
+                    }
+                }
+                counts[w][f] += 1;
+                b.filled += 1;
+                if b.filled == BLOCK_ROWS {
+                    b.sum();
+                }
+            }
+            for (f, mut b) in block.into_iter().enumerate() {
+                b.sum();
+                for (x, &r) in live.iter().enumerate() {
+                    for (y, &c) in live.iter().enumerate() {
+                        s[w][f][(r, c)] += b.zz[(x, y)];
+                    }
+                }
+                if with_start {
+                    for (x, &r) in cores.iter().enumerate() {
+                        for (y, &c) in live.iter().enumerate() {
+                            linear[w][f][(r, c)] += b.sz[(x, y)];
+                            linear[w][f][(c, r)] += b.sz[(x, y)];
                         }
-                        for c in cores.clone() {
-                            sq[r * len + c] += zr * z_s[c];
+                        for (y, &c) in cores.iter().enumerate() {
+                            square[w][f][(r, c)] += b.ss[(x, y)];
                         }
                     }
                 }
             }
         }
-        let s = s.map(|log| {
-            log.map(|v| {
-                let mut m = DMatrix::from_row_slice(len, len, &v);
-                m.fill_lower_triangle_with_upper_triangle();
-                m
-            })
-        });
-        let start = per_start.map(|_| {
-            let full = |v: Vec<f64>| DMatrix::from_row_slice(len, len, &v);
-            [
-                // `sum (z_s z^T + z z_s^T)`, and `sum z_s z_s^T` (symmetric already).
-                linear.map(|log| {
-                    log.map(|v| {
-                        let m = full(v);
-                        &m + m.transpose()
-                    })
-                }),
-                square.map(|log| log.map(full)),
-            ]
-        });
+        // (A product's two triangles may differ in the last bits.)
+        for m in s.iter_mut().flatten() {
+            m.fill_lower_triangle_with_upper_triangle();
+        }
+        let start = per_start.map(|_| [linear, square]);
         (Grams { s, counts }, start)
+    }
+}
+
+/// Rows a [`Block`] sums at a time.
+const BLOCK_ROWS: usize = 256;
+
+/// Rows of one log and fold waiting to be summed, and their sums so far: a matrix product
+/// per [`BLOCK_ROWS`] rows rather than a sum per row (the rows' vectors are a few dozen
+/// entries, and the product runs at several times the speed).
+struct Block {
+    /// The rows' live entries, one row each.
+    z: DMatrix<f64>,
+    /// Their change per unit of the start, in the cores' entries (no columns without one).
+    z_s: DMatrix<f64>,
+    filled: usize,
+    /// `sum z z^T`, `sum z_s z^T`, `sum z_s z_s^T`.
+    zz: DMatrix<f64>,
+    sz: DMatrix<f64>,
+    ss: DMatrix<f64>,
+}
+
+impl Block {
+    fn new(live: usize, cores: usize) -> Block {
+        Block {
+            z: DMatrix::zeros(BLOCK_ROWS, live),
+            z_s: DMatrix::zeros(BLOCK_ROWS, cores),
+            filled: 0,
+            zz: DMatrix::zeros(live, live),
+            sz: DMatrix::zeros(cores, live),
+            ss: DMatrix::zeros(cores, cores),
+        }
+    }
+
+    /// Adds the rows waiting to the sums.
+    fn sum(&mut self) {
+        let k = self.filled;
+        if k == 0 {
+            return;
+        }
+        let z = self.z.rows(0, k);
+        let zt = z.transpose();
+        self.zz.gemm(1.0, &zt, &z, 1.0);
+        if self.z_s.ncols() > 0 {
+            let st = self.z_s.rows(0, k).transpose();
+            self.sz.gemm(1.0, &st, &z, 1.0);
+            self.ss.gemm(1.0, &st, &self.z_s.rows(0, k), 1.0);
+        }
+        self.filled = 0;
     }
 }
 
