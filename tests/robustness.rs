@@ -254,6 +254,68 @@ fn a_damaged_chunk_is_left_out_with_its_time_span_and_the_others_are_kept() {
     );
 }
 
+/// The samples and warnings of `path` read in pieces of 1000 (the streaming reader: two
+/// chunks in three inflated on a helper thread).
+fn streamed(path: &std::path::Path) -> (Vec<u64>, Vec<String>) {
+    use gradcal::log::stream::{Piece, Reading, stream};
+    let mut t = Vec::new();
+    let mut each = |p: Piece| {
+        t.extend(p.log.t_s[p.own.clone()].iter().map(|v| v.to_bits()));
+        Ok(())
+    };
+    let reading = Reading {
+        piece: 1000,
+        ..Reading::new(gradcal::log::glitch::CONTEXT)
+    };
+    let s = stream(path, &gradcal::progress::Silent, reading, &mut each).unwrap();
+    (t, s.warnings)
+}
+
+#[test]
+fn a_damaged_chunk_the_streaming_readers_helper_met_is_said_as_one_thread_says_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = chunked_log(dir.path());
+    let chunks: Vec<_> = records(&good, 8, 0x0F)
+        .into_iter()
+        .filter(|r| r.1 == 0x06)
+        .collect();
+    assert!(chunks.len() >= 6, "{} chunks", chunks.len());
+    let path = dir.path().join("damaged.mcap");
+    let whole_times = |p: &std::path::Path| -> Vec<u64> {
+        let log = gradcal::log::import(p).unwrap();
+        log.t_s.iter().map(|v| v.to_bits()).collect()
+    };
+    let (all, warnings) = streamed(&dir.path().join("ground.mcap"));
+    assert_eq!(all, whole_times(&dir.path().join("ground.mcap")));
+    assert!(
+        !warnings.iter().any(|w| w.contains("left out")),
+        "{warnings:?}"
+    );
+    // Chunks 1 and 2 are the helper's, 3 the reader's own: a CRC that fails and an unknown
+    // compression, in each place.
+    for k in [1, 2, 3] {
+        let c = chunks[k];
+        let mut flipped = good.clone();
+        flipped[c.2 + c.3 - 20] ^= 0x10;
+        let mut unknown = good.clone();
+        let name = c.2 + 8 + 8 + 8 + 4 + 4;
+        unknown[name..name + 4].copy_from_slice(b"zzzz");
+        for (bytes, says) in [(flipped, "left out"), (unknown, "\"zzzz\"")] {
+            std::fs::write(&path, &bytes).unwrap();
+            let (t, warnings) = streamed(&path);
+            let lost: Vec<&String> = warnings.iter().filter(|w| w.contains(says)).collect();
+            assert_eq!(lost.len(), 1, "chunk {k}: {warnings:?}");
+            // The chunks around it are kept, in order, as the whole import keeps them.
+            assert!(t.len() < all.len() && t.len() > all.len() / 2, "chunk {k}");
+            assert_eq!(t, whole_times(&path), "chunk {k}");
+            assert!(
+                t.windows(2)
+                    .all(|w| f64::from_bits(w[0]) < f64::from_bits(w[1]))
+            );
+        }
+    }
+}
+
 /// Runs the binary and follows its peak resident memory (VmHWM, MiB) until it exits.
 fn run_measuring_peak(dir: &std::path::Path, args: &[&str]) -> (std::process::Output, u64) {
     let mut peak = 0u64;

@@ -410,6 +410,10 @@ pub(super) fn read_indexed(
     Some(collector.finish())
 }
 
+/// The streaming reader's own thread inflates and parses one chunk in this many, and cuts the
+/// pieces (about as much work as a third of the decoding); its helper thread the others.
+const OWN_CHUNK_IN: usize = 3;
+
 /// The indexed reader for [`super::read_streaming`]: the chunks of a complete, indexed file in
 /// order, each decoded straight into the streams the cutter takes pieces from (a chunk at a
 /// time in memory). `None` sends the file to the sequential reader, and is decided before the
@@ -473,8 +477,8 @@ pub(super) fn read_indexed_streaming(
         }
         Ok(())
     };
-    // Every second chunk is inflated and parsed on a helper thread, one pair ahead, into a
-    // collector of its own, which joins this one's after the chunk before is offered: the
+    // Two chunks in three are inflated and parsed on a helper thread, a round ahead, each into
+    // a collector of its own, which joins this one's after the chunk before is offered: the
     // cutter sees the same streams after every chunk as from one thread. A chunk the helper
     // could not read cleanly (lost, damaged, refused, a sample without a sequence number, or
     // messages before the chunk before's end) is read again here, so that whatever it says is
@@ -506,29 +510,23 @@ pub(super) fn read_indexed_streaming(
                 }
             });
         let helper_up = helper.is_ok();
-        let ask = |i: usize| helper_up && i < chunks.len() && jobs.send(i).is_ok();
-        let mut asked = ask(1);
-        let mut i = 0;
-        while i < chunks.len() {
-            let index = &chunks[i];
-            done += index.chunk_length;
-            let read = read_chunk(path, file, summary, index, &mut bufs, &mut collector);
-            handle(read, index, &mut collector)?;
-            progress.advance(done);
-            cutter.offer(&mut collector.raw)?;
-            i += 1;
-            if i >= chunks.len() {
-                break;
+        // Whether the helper was asked for each chunk, asked for up to a round ahead.
+        let mut asked = vec![false; chunks.len()];
+        let mut next_ask = 0;
+        for i in 0..chunks.len() {
+            while next_ask < chunks.len() && next_ask <= i + OWN_CHUNK_IN {
+                if !next_ask.is_multiple_of(OWN_CHUNK_IN) {
+                    asked[next_ask] = helper_up && jobs.send(next_ask).is_ok();
+                }
+                next_ask += 1;
             }
-            // The next chunk: the helper's, or read here.
             let index = &chunks[i];
             done += index.chunk_length;
-            let theirs = if asked {
+            let theirs = if asked[i] {
                 done_by_helper.recv().ok()
             } else {
                 None
             };
-            asked = ask(i + 2);
             match theirs {
                 Some((at, c, Some(read))) if at == i && collector.joins(&c) => {
                     collector.append(c).expect("checked that they join");
@@ -541,7 +539,6 @@ pub(super) fn read_indexed_streaming(
             }
             progress.advance(done);
             cutter.offer(&mut collector.raw)?;
-            i += 1;
         }
         drop(jobs);
         Ok(())
