@@ -415,8 +415,9 @@ pub(super) fn read_indexed(
 const OWN_CHUNK_IN: usize = 3;
 
 /// The indexed reader for [`super::read_streaming`]: the chunks of a complete, indexed file in
-/// order, each decoded straight into the streams the cutter takes pieces from (a chunk at a
-/// time in memory). `None` sends the file to the sequential reader, and is decided before the
+/// order, each decoded straight into the streams the cutter takes pieces from (a few chunks at
+/// a time in memory: the one read here, and the helper's, [`OWN_CHUNK_IN`]). `None` sends the
+/// file to the sequential reader, and is decided before the
 /// first piece: no summary, a chunk beyond the file's end, or chunks whose times overlap (the
 /// sequential reader checks the order message by message).
 pub(super) fn read_indexed_streaming(

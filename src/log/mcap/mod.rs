@@ -344,6 +344,7 @@ impl<'p> Collector<'p> {
         }
         for (a, b) in self.states.iter_mut().zip(&next.states) {
             a.count += b.count;
+            a.first_ns = a.first_ns.or(b.first_ns);
             if b.last_ns.is_some() {
                 a.last_ns = b.last_ns;
             }

@@ -494,6 +494,8 @@ impl StartGrams {
         for (log, sums) in out.s.iter_mut().enumerate() {
             for (fold, g) in sums.iter_mut().enumerate() {
                 *g += &self.linear[log][fold] * s + &self.square[log][fold] * (s * s);
+                // (`square` is a product: its two triangles may differ in the last bits.)
+                g.fill_lower_triangle_with_upper_triangle();
             }
         }
         out
@@ -646,6 +648,28 @@ mod tests {
                 let at = cores(s);
                 let direct = Grams::accumulate(&layout, &pair, &sg, &[&rows.with_cores(Some(&at))]);
                 let got = sums.at(s);
+                // The direct sums against a plain sum over the rows, one at a time.
+                let at_rows = rows.with_cores(Some(&at));
+                let basis = traceless_basis();
+                let mut z = vec![0.0; layout.len()];
+                let mut plain = [
+                    DMatrix::<f64>::zeros(layout.len(), layout.len()),
+                    DMatrix::<f64>::zeros(layout.len(), layout.len()),
+                ];
+                for j in 0..at_rows.used.len() {
+                    pair.fill(&layout, &sg, &at_rows, j, &basis, &mut z);
+                    let v = nalgebra::DVector::from_column_slice(&z);
+                    plain[at_rows.used[j].fold] += &v * v.transpose();
+                }
+                for f in 0..2 {
+                    let (x, y) = (&direct.s[which as usize][f], &plain[f]);
+                    for i in 0..x.nrows() {
+                        for j in 0..x.ncols() {
+                            let scale = (y[(i, i)] * y[(j, j)]).abs().sqrt();
+                            assert!((x[(i, j)] - y[(i, j)]).abs() <= 1e-12 * scale);
+                        }
+                    }
+                }
                 let w = which as usize;
                 assert_eq!(got.counts, direct.counts);
                 assert!(direct.counts[w][0] > 100 && direct.counts[w][1] > 100);
