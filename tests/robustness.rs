@@ -7,6 +7,8 @@ use rand_chacha::ChaCha8Rng;
 #[path = "support/memory.rs"]
 mod memory;
 use memory::peak_kb;
+#[path = "support/mcap.rs"]
+mod support_mcap;
 #[path = "support/run.rs"]
 mod support_run;
 
@@ -312,6 +314,61 @@ fn a_damaged_chunk_the_streaming_readers_helper_met_is_said_as_one_thread_says_i
                 t.windows(2)
                     .all(|w| f64::from_bits(w[0]) < f64::from_bits(w[1]))
             );
+        }
+    }
+}
+
+#[test]
+fn a_bad_message_in_any_chunk_of_a_streamed_log_is_said_as_the_whole_import_says_it() {
+    use gradcal::log::stream::{Reading, stream};
+    let dir = tempfile::tempdir().unwrap();
+    // 3,000 samples at 40 Hz in chunks of about 4 kB: some 60 chunks, two in three of them
+    // the streaming reader's helper's.
+    let good: Vec<(u64, &str, String)> = (0..3000)
+        .map(|k| {
+            let (topic, body) = support_mcap::flux(k, "1000.5");
+            (k as u64 * 25_000_000, topic, body)
+        })
+        .collect();
+    let streamed = |path: &std::path::Path| {
+        let mut each = |_: gradcal::log::stream::Piece| Ok(());
+        let reading = Reading {
+            piece: 500,
+            ..Reading::new(gradcal::log::glitch::CONTEXT)
+        };
+        stream(path, &gradcal::progress::Silent, reading, &mut each)
+    };
+    let path = support_mcap::timed_mcap_in_chunks(dir.path(), "good.mcap", &good, 4096);
+    let s = streamed(&path).unwrap();
+    assert_eq!(s.samples, 3000);
+    // Malformed JSON, a non-finite number and a message without its sequence number, each at
+    // samples spread over three neighbouring chunks.
+    for at in [1201, 1251, 1301, 1351] {
+        for (what, body) in [
+            ("malformed", support_mcap::flux(at, "1000.5,").1),
+            ("non-finite", support_mcap::flux(at, "NaN").1),
+            (
+                "no seq",
+                r#"{"b_nT": [[1000.5,2,3],[4,5,6],[7,8,9],[10,11,12]]}"#.to_string(),
+            ),
+        ] {
+            let mut messages = good.clone();
+            messages[at].2 = body;
+            let path = support_mcap::timed_mcap_in_chunks(dir.path(), "bad.mcap", &messages, 4096);
+            match (gradcal::log::import(&path), streamed(&path)) {
+                (Err(whole), Err(pieces)) => {
+                    assert_eq!(pieces.to_string(), whole.to_string(), "{what} at {at}");
+                }
+                (Ok(whole), Ok(pieces)) => {
+                    assert_eq!(pieces.samples, whole.t_s.len(), "{what} at {at}");
+                    assert_eq!(pieces.warnings, whole.warnings, "{what} at {at}");
+                }
+                (whole, pieces) => panic!(
+                    "{what} at {at}: the whole import {:?}, in pieces {:?}",
+                    whole.map(|l| l.warnings),
+                    pieces.map(|s| s.warnings)
+                ),
+            }
         }
     }
 }
