@@ -14,6 +14,7 @@
 pub mod cli;
 pub mod coefficients;
 pub mod coverage;
+pub mod decimal;
 pub mod error;
 pub mod fsutil;
 pub mod geometry;

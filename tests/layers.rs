@@ -2,8 +2,8 @@
 //! (test code aside), so nothing runs back up. Reading order for a newcomer, bottom up:
 //!
 //! 0. `error`: how every module says what went wrong; it uses nothing of the crate.
-//! 1. `geometry`, `series`, `fsutil`, `progress`, `logfile`: the cross, plotting series, files,
-//!    progress, the log file.
+//! 1. `geometry`, `series`, `fsutil`, `progress`, `logfile`, `parallel`, `decimal`: the cross,
+//!    plotting series, files, progress, the log file, two threads, numbers as text.
 //! 2. `log`: logs in and out.
 //! 3. `coefficients`: the coefficient file, the correction formula and its derivative filter.
 //! 4. `sim`, `solve`, `coverage`: simulation, the two stages, the rotation's coverage; none of
@@ -26,7 +26,7 @@ use std::path::Path;
 const LAYERS: &[&[&str]] = &[
     &["error"],
     &[
-        "geometry", "series", "fsutil", "progress", "logfile", "parallel",
+        "geometry", "series", "fsutil", "progress", "logfile", "parallel", "decimal",
     ],
     &["log"],
     &["coefficients"],

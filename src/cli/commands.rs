@@ -1,6 +1,5 @@
 //! `apply` (the correction formula on a log, to CSV) and `simulate` (a log and its truth).
 
-use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
@@ -208,17 +207,17 @@ impl Corrected {
 /// One row of `apply`'s CSV: a component without a value (a head's temperature missing) is an
 /// empty cell.
 fn corrected_row(csv: &mut String, t: f64, g: &[f64; 6]) {
-    let _ = write!(csv, "{t:.6}");
+    crate::decimal::push_fixed(csv, t, 6);
     for v in g {
         csv.push(',');
         if v.is_finite() {
-            let _ = write!(csv, "{v:.7}");
+            crate::decimal::push_fixed(csv, *v, 7);
         }
     }
     csv.push(',');
     let ct = crate::geometry::ct(g);
     if ct.is_finite() {
-        let _ = write!(csv, "{ct:.7}");
+        crate::decimal::push_fixed(csv, ct, 7);
     }
     csv.push('\n');
 }

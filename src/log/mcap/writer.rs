@@ -281,7 +281,7 @@ impl<W: Write + Seek> CorrectedMcapWriter<W> {
             }
             let _ = write!(text, "\"{name}\":");
             if v.is_finite() {
-                let _ = write!(text, "{v:.7}");
+                crate::decimal::push_fixed(&mut text, *v, 7);
             } else {
                 text.push_str("null");
             }
