@@ -661,8 +661,8 @@ mod tests {
                     let v = nalgebra::DVector::from_column_slice(&z);
                     plain[at_rows.used[j].fold] += &v * v.transpose();
                 }
-                for f in 0..2 {
-                    let (x, y) = (&direct.s[which as usize][f], &plain[f]);
+                for (f, y) in plain.iter().enumerate() {
+                    let x = &direct.s[which as usize][f];
                     for i in 0..x.nrows() {
                         for j in 0..x.ncols() {
                             let scale = (y[(i, i)] * y[(j, j)]).abs().sqrt();
