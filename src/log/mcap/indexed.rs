@@ -489,8 +489,7 @@ pub(super) fn read_indexed_streaming(
         let (helper_done, done_by_helper) = std::sync::mpsc::channel();
         let chunks = &chunks;
         let (file, summary) = (&file, &summary);
-        let navigation = collector.navigation;
-        let passes_on = collector.raw.passed.is_some();
+        let empty = collector.empty_like();
         let helper = std::thread::Builder::new()
             .name("mcap-chunks".into())
             .spawn_scoped(scope, move || {
@@ -498,11 +497,7 @@ pub(super) fn read_indexed_streaming(
                     return;
                 };
                 for i in for_helper {
-                    let mut c = Collector::new(path);
-                    c.navigation = navigation;
-                    if passes_on {
-                        c.raw.passed = Some(crate::log::Passed::default());
-                    }
+                    let mut c = empty.empty_like();
                     let read = read_chunk(path, file, summary, &chunks[i], &mut bufs, &mut c);
                     let clean = matches!(read, Some(Chunk::Read(_))) && !c.seq_missing;
                     if helper_done.send((i, c, clean.then_some(read))).is_err() {

@@ -196,12 +196,21 @@ impl<'p> Collector<'p> {
     /// A collector for a streamed log: checks attitude and position as the whole log's
     /// import does, and keeps them only when the pieces carry them.
     fn streaming(path: &'p Path, cutter: &Cutter) -> Self {
-        let mut c = Collector::new(path);
-        c.navigation = cutter.navigation;
-        if cutter.passes_on() {
-            c.raw.passed = Some(super::Passed::default());
+        Collector::new(path).keeping_as(cutter.navigation, cutter.passes_on())
+    }
+
+    /// An empty collector that keeps what this one keeps (attitude and position, passed
+    /// messages), for the messages that follow.
+    fn empty_like(&self) -> Self {
+        Collector::new(self.path).keeping_as(self.navigation, self.raw.passed.is_some())
+    }
+
+    fn keeping_as(mut self, navigation: bool, passes_on: bool) -> Self {
+        self.navigation = navigation;
+        if passes_on {
+            self.raw.passed = Some(super::Passed::default());
         }
-        c
+        self
     }
 
     /// Keeps a message of any topic but the fluxgates' (and an earlier corrected tensor) in
