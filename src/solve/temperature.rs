@@ -262,6 +262,26 @@ impl Sensors {
     }
 }
 
+impl Sensors {
+    /// The cores for lags `lag_s` at a start of 0, and each core's change per unit of the
+    /// start (a core is linear in where it starts: the cores at start `s` are the first plus
+    /// `s` times the second).
+    pub fn cores_by_start(
+        &self,
+        t_s: &[f64],
+        lag_s: [f64; HEADS],
+    ) -> (Vec<[f64; HEADS]>, Vec<[f64; HEADS]>) {
+        let zero = self.cores(t_s, lag_s, 0.0);
+        let one = self.cores(t_s, lag_s, 1.0);
+        let per_start = zero
+            .iter()
+            .zip(&one)
+            .map(|(z, o)| std::array::from_fn(|h| o[h] - z[h]))
+            .collect();
+        (zero, per_start)
+    }
+}
+
 /// A core at `c` when its sensor reads `a` (time, value), after the sensor has gone in a
 /// straight line to `b`: the first-order lag's exact answer to a ramp.
 fn along_a_line(c: f64, a: (f64, f64), b: (f64, f64), lag: f64) -> f64 {

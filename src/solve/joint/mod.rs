@@ -859,16 +859,13 @@ pub fn solve(
         {
             return cores.clone();
         }
-        let at_zero = cores_of(ground_log, lags, 0.0);
-        let at_one = cores_of(ground_log, lags, 1.0);
-        let cores = std::sync::Arc::new(at_zero.zip(at_one).map(|(zero, one)| {
-            let per_start = zero
-                .iter()
-                .zip(&one)
-                .map(|(z, o)| std::array::from_fn(|h| o[h] - z[h]))
-                .collect();
-            (zero, per_start)
-        }));
+        let log = if ground_log { ground } else { flight };
+        let cores = std::sync::Arc::new(
+            sensors
+                .as_ref()
+                .and_then(|s| s[usize::from(ground_log)].as_ref())
+                .map(|s| s.cores_by_start(&log.t_s, lags)),
+        );
         *cell = Some((lags, cores.clone()));
         cores
     };

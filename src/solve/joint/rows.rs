@@ -273,9 +273,7 @@ impl Pair {
             z[layout.y(a)] = b[n][a] - self.shift_n[a];
         }
     }
-}
 
-impl Pair {
     /// The entries of `z` that are the heads' cores, `tau_n` and `tau_m` from the reference
     /// temperature, for readings `b` (the others untouched).
     fn temperature_entries(
@@ -618,12 +616,7 @@ mod tests {
             let sensors = Sensors::of(&log).expect("the simulator logs the heads");
             let lags = [150.0, 140.0, 160.0, 120.0];
             let cores = |s: f64| sensors.cores(&log.t_s, lags, s);
-            let (zero, one) = (cores(0.0), cores(1.0));
-            let per_start: Vec<[f64; 4]> = zero
-                .iter()
-                .zip(&one)
-                .map(|(z, o)| std::array::from_fn(|h| o[h] - z[h]))
-                .collect();
+            let (zero, per_start) = sensors.cores_by_start(&log.t_s, lags);
             let tilted = Matrix3::new(0.8, -0.6, 0.0, 0.6, 0.8, 0.0, 0.0, 0.0, 1.0);
             let rows = LogRows::new(
                 which,
