@@ -373,6 +373,88 @@ fn a_bad_message_in_any_chunk_of_a_streamed_log_is_said_as_the_whole_import_says
     }
 }
 
+#[test]
+fn a_helper_chunk_out_of_time_order_under_an_index_that_says_otherwise_is_read_as_one_thread_reads_it()
+ {
+    use gradcal::log::stream::{Reading, stream};
+    let dir = tempfile::tempdir().unwrap();
+    let times = |shift: &dyn Fn(usize) -> u64| -> Vec<(u64, &str, String)> {
+        (0..3000)
+            .map(|k| {
+                let (topic, body) = support_mcap::flux(k, "1000.5");
+                (k as u64 * 25_000_000 - shift(k), topic, body)
+            })
+            .collect()
+    };
+    let good = support_mcap::timed_mcap_in_chunks(dir.path(), "good.mcap", &times(&|_| 0), 4096);
+    let bytes = std::fs::read(&good).unwrap();
+    // Each chunk's first and last message time, from its record: the same bodies make the
+    // same chunks whatever their times.
+    let chunks: Vec<(u64, u64)> = records(&bytes, 8, 0x0F)
+        .into_iter()
+        .filter(|r| r.1 == 0x06)
+        .map(|r| {
+            let at = |o: usize| u64::from_le_bytes(bytes[r.2 + o..r.2 + o + 8].try_into().unwrap());
+            (at(0), at(8))
+        })
+        .collect();
+    assert!(chunks.len() > 20, "{} chunks", chunks.len());
+    let streamed = |path: &std::path::Path| {
+        let mut each = |_: gradcal::log::stream::Piece| Ok(());
+        let reading = Reading {
+            piece: 500,
+            ..Reading::new(gradcal::log::glitch::CONTEXT)
+        };
+        stream(path, &gradcal::progress::Silent, reading, &mut each)
+    };
+    // Chunks 10 and 11 are the helper's, 12 the reader's own: each one's messages moved to
+    // before the chunk before's last, and the summary's chunk index made to say that they
+    // still follow it (a writer that indexed the times it meant, not the ones it wrote).
+    for k in [10, 11, 12] {
+        let (first, _) = chunks[k];
+        let back = 62_500_000;
+        let late = |i: usize| {
+            let t = i as u64 * 25_000_000;
+            if t >= first && t <= chunks[k].1 {
+                back
+            } else {
+                0
+            }
+        };
+        let path =
+            support_mcap::timed_mcap_in_chunks(dir.path(), "unordered.mcap", &times(&late), 4096);
+        let mut bytes = std::fs::read(&path).unwrap();
+        let index = records(&bytes, summary_start(&bytes), 0x0E)
+            .into_iter()
+            .filter(|r| r.1 == 0x08)
+            .nth(k)
+            .expect("the chunk's index");
+        assert_eq!(
+            u64::from_le_bytes(bytes[index.2..index.2 + 8].try_into().unwrap()),
+            first - back,
+            "chunk {k} is the one moved"
+        );
+        bytes[index.2..index.2 + 8].copy_from_slice(&chunks[k - 1].1.to_le_bytes());
+        without_summary_crc(&mut bytes);
+        std::fs::write(&path, &bytes).unwrap();
+        match (gradcal::log::import(&path), streamed(&path)) {
+            (Err(whole), Err(pieces)) => {
+                assert_eq!(pieces.to_string(), whole.to_string(), "chunk {k}");
+            }
+            (Ok(whole), Ok(pieces)) => {
+                assert!(whole.t_s.windows(2).all(|w| w[0] < w[1]), "chunk {k}");
+                assert_eq!(pieces.samples, whole.t_s.len(), "chunk {k}");
+                assert_eq!(pieces.warnings, whole.warnings, "chunk {k}");
+            }
+            (whole, pieces) => panic!(
+                "chunk {k}: the whole import {:?}, in pieces {:?}",
+                whole.map(|l| l.warnings),
+                pieces.map(|s| s.warnings)
+            ),
+        }
+    }
+}
+
 /// Runs the binary and follows its peak resident memory (VmHWM, MiB) until it exits.
 fn run_measuring_peak(dir: &std::path::Path, args: &[&str]) -> (std::process::Output, u64) {
     let mut peak = 0u64;
