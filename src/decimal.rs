@@ -1,35 +1,64 @@
 //! A number as fixed-point decimal text, exactly as `format!("{v:.N}")` writes it, for the
-//! corrected survey's millions of values (`apply`'s CSV and MCAP): integer arithmetic where
-//! the rounding is unambiguous, the standard library's formatter where it is not (within a
-//! thousandth of a tie, numbers of a million and more, anything not finite), so the text is
-//! the same to the byte and only the time differs.
-
-use std::fmt::Write as _;
+//! corrected survey's millions of values (`apply`'s CSV and MCAP): exact integer arithmetic on
+//! the number's bits, the standard library's formatter where that would have to settle a
+//! rounding (an exact tie) or the number is out of its way (a million and more, anything not
+//! finite), so the text is the same to the byte and only the time differs.
 
 /// The most decimals the fast path takes.
 const MAX_DIGITS: usize = 9;
 
 /// Appends `v` with `digits` decimals, as `write!(out, "{v:.digits$}")` does.
 pub fn push_fixed(out: &mut String, v: f64, digits: usize) {
-    if !(digits <= MAX_DIGITS && v.is_finite() && v.abs() < 1e6) {
-        let _ = write!(out, "{v:.digits$}");
-        return;
-    }
-    let scale = 10f64.powi(digits as i32);
-    let a = v.abs();
-    // `a * scale` is `p + e` exactly (the product's rounding error, by a fused multiply-add),
-    // and under 1e15, so `p`, its floor and `p - floor` are exact.
-    let p = a * scale;
-    let e = a.mul_add(scale, -p);
-    let floor = p.floor();
-    let frac = (p - floor) + e;
-    if (frac - 0.5).abs() < 1e-3 {
-        let _ = write!(out, "{v:.digits$}");
-        return;
-    }
-    let n = floor as u64 + u64::from(frac > 0.5);
-    // Digits from the last: the decimals, the point, then at least one integer digit.
     let mut buf = [0u8; 32];
+    match fixed(v, digits, &mut buf) {
+        Some(at) => out.push_str(std::str::from_utf8(&buf[at..]).expect("ASCII digits")),
+        None => {
+            use std::fmt::Write as _;
+            let _ = write!(out, "{v:.digits$}");
+        }
+    }
+}
+
+/// [`push_fixed`] onto bytes (a message being built).
+pub fn push_fixed_bytes(out: &mut Vec<u8>, v: f64, digits: usize) {
+    let mut buf = [0u8; 32];
+    match fixed(v, digits, &mut buf) {
+        Some(at) => out.extend_from_slice(&buf[at..]),
+        None => {
+            use std::io::Write as _;
+            let _ = write!(out, "{v:.digits$}");
+        }
+    }
+}
+
+/// The text of `v` with `digits` decimals at the end of `buf`, from the index returned;
+/// `None` where the standard formatter must say it.
+fn fixed(v: f64, digits: usize, buf: &mut [u8; 32]) -> Option<usize> {
+    if !(digits <= MAX_DIGITS && v.is_finite() && v.abs() < 1e6) {
+        return None;
+    }
+    // |v| is m 2^-s exactly (s > 0 below 2^52), so |v| 10^digits is m 10^digits 2^-s: its
+    // integer part and remainder in integers, rounded to the nearest. An exact tie is left to
+    // the standard formatter, which settles it its own way.
+    let bits = v.to_bits();
+    let exponent = ((bits >> 52) & 0x7ff) as u32;
+    let fraction = bits & ((1 << 52) - 1);
+    let (m, s) = match exponent {
+        0 => (fraction, 1074),
+        e => (fraction | (1 << 52), 1075 - e),
+    };
+    let p = u128::from(m) * u128::from(10u64.pow(digits as u32));
+    // Below 2^83 and shifted by 128 or more: under 2^-45, nearest to 0.
+    let n = if s >= 128 {
+        0
+    } else {
+        let (whole, rest, half) = (p >> s, p & ((1 << s) - 1), 1u128 << (s - 1));
+        if rest == half {
+            return None;
+        }
+        u64::try_from(whole).ok()? + u64::from(rest > half)
+    };
+    // Digits from the last: the decimals, the point, at least one integer digit, the sign.
     let mut at = buf.len();
     let mut rest = n;
     let mut k = 0;
@@ -47,9 +76,10 @@ pub fn push_fixed(out: &mut String, v: f64, digits: usize) {
         }
     }
     if v.is_sign_negative() {
-        out.push('-');
+        at -= 1;
+        buf[at] = b'-';
     }
-    out.push_str(std::str::from_utf8(&buf[at..]).expect("ASCII digits"));
+    Some(at)
 }
 
 #[cfg(test)]
@@ -61,6 +91,13 @@ mod tests {
         let mut out = String::new();
         push_fixed(&mut out, v, digits);
         assert_eq!(out, format!("{v:.digits$}"), "{v:e} to {digits} decimals");
+        let mut bytes = b"x".to_vec();
+        push_fixed_bytes(&mut bytes, v, digits);
+        assert_eq!(
+            bytes,
+            format!("x{v:.digits$}").into_bytes(),
+            "{v:e} to {digits} decimals"
+        );
     }
 
     #[test]
@@ -99,6 +136,39 @@ mod tests {
             for digits in [0, 1, 2, 6, 7, 8] {
                 same(v, digits);
                 same(v / 1024.0, digits);
+            }
+        }
+    }
+
+    #[test]
+    fn next_to_a_half_and_at_the_edges() {
+        // Decimal halves are never exact in binary: the nearest numbers either side of one,
+        // and of a whole decimal, at every number of decimals.
+        for d in 0..=10i32 {
+            for k in (0..3000u64).chain([999_999_999, 123_456_789_012]) {
+                for base in [(k as f64 + 0.5) / 10f64.powi(d), k as f64 / 10f64.powi(d)] {
+                    for v in [base, base.next_up(), base.next_down()] {
+                        for digits in [d as usize, d as usize + 1] {
+                            same(v, digits);
+                            same(-v, digits);
+                        }
+                    }
+                }
+            }
+        }
+        for v in [
+            9.999_999_999_5,
+            0.999_999_999_5,
+            999_999.999_999_95,
+            1e6f64.next_down(),
+            5e-324,
+            -5e-324,
+            f64::MIN_POSITIVE.next_down(),
+            4.999_999_9e-8,
+            -4.999_999_9e-8,
+        ] {
+            for digits in 0..=10 {
+                same(v, digits);
             }
         }
     }

@@ -35,7 +35,7 @@ pub(super) fn apply(
     let mut survey = SurveyTemperatures::default();
     let (mut checked, mut written) = (false, 0usize);
     let mut text = String::new();
-    let mut each = |piece: Piece| -> Result<(), Stop> {
+    let mut each = |mut piece: Piece| -> Result<(), Stop> {
         if interrupted.load(std::sync::atomic::Ordering::Relaxed) {
             return Err(
                 format!("interrupted (Ctrl-C): nothing written to {}", out.display()).into(),
@@ -60,7 +60,7 @@ pub(super) fn apply(
         let corrected = corrector.correct(log, temperatures, Some(&move |i| own.contains(&i)));
         written += corrected.g.len();
         output
-            .write(&corrected, piece.passed.as_ref(), &mut text)
+            .write(&corrected, piece.passed.take(), &mut text)
             .map_err(|e| format!("writing {}: {e}", out.display()))?;
         Ok(())
     };
@@ -166,7 +166,7 @@ impl Corrected {
     fn write(
         &mut self,
         c: &apply::Corrected,
-        passed: Option<&crate::log::Passed>,
+        passed: Option<crate::log::Passed>,
         text: &mut String,
     ) -> Result<(), Stop> {
         if let (Corrected::Mcap(w), Some(passed)) = (&mut *self, passed) {

@@ -238,19 +238,39 @@ pub const CORRECTED_LIBRARY: &str = concat!("gradcal ", env!("CARGO_PKG_VERSION"
 /// `apply`'s MCAP output: the corrected samples on [`TOPIC_TENSOR`], and the input log's other
 /// messages (all but the raw fluxgate readings, which stay in the input) copied beside them, so
 /// a viewer shows the corrected survey with its attitude, position and the heads' temperatures.
-pub struct CorrectedMcapWriter<W: Write + Seek> {
-    writer: mcap::Writer<W>,
-    channel: u16,
-    sequence: u32,
-    buf: Vec<u8>,
-    /// The output's channel of each input channel copied.
-    copied: std::collections::HashMap<u16, u16>,
+///
+/// The records are written on a thread of their own ("mcap-writer": the mcap crate's writer and
+/// its zstd, most of `apply`'s time), fed in batches of messages already formatted here, so the
+/// formatting and the correction run beside the compression. The records, their order and
+/// their chunks are what one thread writes.
+pub struct CorrectedMcapWriter<W: Write + Seek + Send + 'static> {
+    batch: Batch,
+    to_writer: Option<std::sync::mpsc::SyncSender<Op>>,
+    writer: Option<std::thread::JoinHandle<mcap::McapResult<W>>>,
 }
 
-impl<W: Write + Seek> CorrectedMcapWriter<W> {
+/// Corrected samples formatted: their text one after the other, and each one's time and end.
+#[derive(Default)]
+struct Batch {
+    text: Vec<u8>,
+    messages: Vec<(u64, usize)>,
+}
+
+/// A batch this big goes to the writer, bytes.
+const BATCH_BYTES: usize = 256 * 1024;
+
+/// What the writer's thread is given, in order.
+enum Op {
+    Passed(crate::log::Passed),
+    Tensors(Batch),
+    /// The summary and the end magic: without it the file is left unfinished.
+    Finish,
+}
+
+impl<W: Write + Seek + Send + 'static> CorrectedMcapWriter<W> {
     pub fn new(w: W) -> mcap::McapResult<Self> {
-        // zstd's fastest level on this thread: the output is written at about the speed it is
-        // read (the default level took three quarters of the time, lz4 wrote twice the bytes).
+        // zstd's fastest level: the output is written at about the speed it is read (the
+        // default level took three quarters of the time, lz4 wrote twice the bytes).
         let options = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(1)
@@ -260,85 +280,156 @@ impl<W: Write + Seek> CorrectedMcapWriter<W> {
         let mut writer = mcap::Writer::with_options(w, options)?;
         let schema = writer.add_schema("gradcal.Tensor", "jsonschema", TENSOR_SCHEMA.as_bytes())?;
         let channel = writer.add_channel(schema, TOPIC_TENSOR, "json", &BTreeMap::new())?;
+        // Two batches waiting beside the one written: a few hundred kB.
+        let (to_writer, ops) = std::sync::mpsc::sync_channel(2);
+        let thread = std::thread::Builder::new()
+            .name("mcap-writer".into())
+            .spawn(move || write_records(writer, channel, ops))
+            .map_err(mcap::McapError::Io)?;
         Ok(CorrectedMcapWriter {
-            writer,
-            channel,
-            sequence: 0,
-            buf: Vec::with_capacity(256),
-            copied: Default::default(),
+            batch: Batch::default(),
+            to_writer: Some(to_writer),
+            writer: Some(thread),
         })
     }
 
     /// One corrected sample at `t_s`: the six components and `C_T` (not finite: `null`).
     pub fn write(&mut self, t_s: f64, g: &[f64; 6], ct: f64) -> mcap::McapResult<()> {
-        use std::fmt::Write as _;
-        let mut text = String::with_capacity(200);
-        text.push('{');
-        let names = ["gxx", "gyx", "gzx", "gxz", "gyz", "gzz", "ct"];
-        for (k, (name, v)) in names.iter().zip(g.iter().chain([&ct])).enumerate() {
-            if k > 0 {
-                text.push(',');
-            }
-            let _ = write!(text, "\"{name}\":");
+        let text = &mut self.batch.text;
+        for (k, (key, v)) in TENSOR_KEYS.iter().zip(g.iter().chain([&ct])).enumerate() {
+            text.extend_from_slice(if k == 0 { b"{" } else { b"," });
+            text.extend_from_slice(key.as_bytes());
             if v.is_finite() {
-                crate::decimal::push_fixed(&mut text, *v, 7);
+                crate::decimal::push_fixed_bytes(text, *v, 7);
             } else {
-                text.push_str("null");
+                text.extend_from_slice(b"null");
             }
         }
-        text.push('}');
-        self.buf.clear();
-        self.buf.extend_from_slice(text.as_bytes());
+        text.push(b'}');
         let t_ns = (t_s * 1e9).round().max(0.0) as u64;
-        self.sequence = self.sequence.wrapping_add(1);
-        self.writer.write_to_known_channel(
-            &mcap::records::MessageHeader {
-                channel_id: self.channel,
-                sequence: self.sequence,
-                log_time: t_ns,
-                publish_time: t_ns,
-            },
-            &self.buf,
-        )
-    }
-
-    /// Copies messages of the input log (its other topics), on channels and schemas like
-    /// theirs, at their log time.
-    pub fn write_passed(&mut self, passed: &crate::log::Passed) -> mcap::McapResult<()> {
-        for c in &passed.channels {
-            let schema = match &c.schema {
-                Some((name, encoding, data)) => self.writer.add_schema(name, encoding, data)?,
-                None => 0,
-            };
-            let id = self.writer.add_channel(
-                schema,
-                &c.topic,
-                &c.message_encoding,
-                &c.metadata.iter().cloned().collect(),
-            )?;
-            self.copied.insert(c.id, id);
-        }
-        for (channel, t_ns, data) in passed.iter() {
-            let Some(&channel_id) = self.copied.get(&channel) else {
-                continue;
-            };
-            self.sequence = self.sequence.wrapping_add(1);
-            self.writer.write_to_known_channel(
-                &mcap::records::MessageHeader {
-                    channel_id,
-                    sequence: self.sequence,
-                    log_time: t_ns,
-                    publish_time: t_ns,
-                },
-                data,
-            )?;
+        self.batch.messages.push((t_ns, text.len()));
+        if text.len() >= BATCH_BYTES {
+            self.send_batch()?;
         }
         Ok(())
     }
 
+    /// Copies messages of the input log (its other topics), on channels and schemas like
+    /// theirs, at their log time, after the corrected samples written before.
+    pub fn write_passed(&mut self, passed: crate::log::Passed) -> mcap::McapResult<()> {
+        self.send_batch()?;
+        self.send(Op::Passed(passed))
+    }
+
+    fn send_batch(&mut self) -> mcap::McapResult<()> {
+        if self.batch.messages.is_empty() {
+            return Ok(());
+        }
+        let batch = std::mem::take(&mut self.batch);
+        self.send(Op::Tensors(batch))
+    }
+
+    /// Gives the writer its next work; when it has stopped, its error.
+    fn send(&mut self, op: Op) -> mcap::McapResult<()> {
+        let sent = self.to_writer.as_ref().is_some_and(|w| w.send(op).is_ok());
+        if sent {
+            return Ok(());
+        }
+        self.to_writer = None;
+        Err(self
+            .join()
+            .err()
+            .unwrap_or(mcap::McapError::AttemptedWriteAfterFailure))
+    }
+
+    fn join(&mut self) -> mcap::McapResult<W> {
+        match self.writer.take().map(|t| t.join()) {
+            Some(Ok(result)) => result,
+            Some(Err(panic)) => std::panic::resume_unwind(panic),
+            None => Err(mcap::McapError::AttemptedWriteAfterFailure),
+        }
+    }
+
     /// Writes the summary and the end magic.
     pub fn finish(mut self) -> mcap::McapResult<W> {
-        self.writer.finish()?;
-        Ok(self.writer.into_inner())
+        self.send_batch()?;
+        self.send(Op::Finish)?;
+        self.to_writer = None;
+        self.join()
     }
+}
+
+impl<W: Write + Seek + Send + 'static> Drop for CorrectedMcapWriter<W> {
+    /// An output given up (an error, Ctrl-C): its writer stops without finishing the file,
+    /// and is waited for, so whatever it owns (a temporary file) is gone when this returns.
+    fn drop(&mut self) {
+        self.to_writer = None;
+        if let Some(t) = self.writer.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The keys of a corrected sample's JSON, each with its colon.
+const TENSOR_KEYS: [&str; 7] = [
+    "\"gxx\":", "\"gyx\":", "\"gzx\":", "\"gxz\":", "\"gyz\":", "\"gzz\":", "\"ct\":",
+];
+
+/// The writer's thread: the records in the order given, one sequence over all of them.
+fn write_records<W: Write + Seek>(
+    mut writer: mcap::Writer<W>,
+    channel: u16,
+    ops: std::sync::mpsc::Receiver<Op>,
+) -> mcap::McapResult<W> {
+    let mut sequence = 0u32;
+    // The output's channel of each input channel copied.
+    let mut copied = std::collections::HashMap::<u16, u16>::new();
+    let mut message = |writer: &mut mcap::Writer<W>, channel_id, t_ns, data: &[u8]| {
+        sequence = sequence.wrapping_add(1);
+        writer.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id,
+                sequence,
+                log_time: t_ns,
+                publish_time: t_ns,
+            },
+            data,
+        )
+    };
+    for op in ops {
+        match op {
+            Op::Tensors(batch) => {
+                let mut start = 0;
+                for &(t_ns, end) in &batch.messages {
+                    message(&mut writer, channel, t_ns, &batch.text[start..end])?;
+                    start = end;
+                }
+            }
+            Op::Passed(passed) => {
+                for c in &passed.channels {
+                    let schema = match &c.schema {
+                        Some((name, encoding, data)) => writer.add_schema(name, encoding, data)?,
+                        None => 0,
+                    };
+                    let id = writer.add_channel(
+                        schema,
+                        &c.topic,
+                        &c.message_encoding,
+                        &c.metadata.iter().cloned().collect(),
+                    )?;
+                    copied.insert(c.id, id);
+                }
+                for (input, t_ns, data) in passed.iter() {
+                    if let Some(&id) = copied.get(&input) {
+                        message(&mut writer, id, t_ns, data)?;
+                    }
+                }
+            }
+            Op::Finish => {
+                writer.finish()?;
+                return Ok(writer.into_inner());
+            }
+        }
+    }
+    Err(mcap::McapError::AttemptedWriteAfterFailure)
 }
