@@ -16,6 +16,35 @@ struct Cursor<'a> {
     i: usize,
 }
 
+/// `m / 10^k` correctly rounded (to nearest, ties to even, as the standard parser), for the
+/// mantissas of up to 19 digits that Clinger's fast path cannot take: a shortest round-trip
+/// text has 16 or 17 digits, as every reading of a log written from f64 does. In integers: the
+/// quotient of `m 2^s` by `10^k` to 55 or 56 bits, whose last bits and remainder say the
+/// rounding. `None` (the standard parser then) for a zero mantissa, `k` beyond 19 or a
+/// number with so few decimals for its digits that the quotient would need `s` below zero.
+fn long_decimal(m: u64, k: u32) -> Option<f64> {
+    if m == 0 || k > 19 {
+        return None;
+    }
+    let p = 10u128.pow(k);
+    let (bits_m, bits_p) = (128 - u128::from(m).leading_zeros(), 128 - p.leading_zeros());
+    // m < 2^bits_m, 2^(bits_p - 1) <= p: the quotient is in (2^54, 2^56), m 2^s below 2^119.
+    let s = (55 + bits_p).checked_sub(bits_m)?;
+    let num = u128::from(m) << s;
+    let (q, sticky) = (num / p, num % p != 0);
+    let extra = (128 - q.leading_zeros()) - 53;
+    let mut mantissa = (q >> extra) as u64;
+    let (guard, half) = (q & ((1 << extra) - 1), 1u128 << (extra - 1));
+    if guard > half || (guard == half && (sticky || mantissa & 1 == 1)) {
+        mantissa += 1;
+    }
+    // The value is mantissa 2^(extra - s), mantissa below 2^53 or just 2^53: exact in f64, and
+    // a power of two (s at most 119 - 54, so within 2^-65 and 2^3) multiplies it exactly.
+    let e = extra as i32 - s as i32;
+    let scale = f64::from_bits(((1023 + e) as u64) << 52);
+    Some(mantissa as f64 * scale)
+}
+
 impl<'a> Cursor<'a> {
     fn ws(&mut self) {
         while self.i < self.s.len() && matches!(self.s[self.i], b' ' | b'\t' | b'\n' | b'\r') {
@@ -178,14 +207,14 @@ impl<'a> Cursor<'a> {
                 return None;
             }
         }
-        if int_len + frac_len > 19
-            || m >= (1 << 53)
-            || frac_len > 22
-            || matches!(s.get(i), Some(b'e' | b'E'))
-        {
+        if int_len + frac_len > 19 || matches!(s.get(i), Some(b'e' | b'E')) {
             return None;
         }
-        let v = m as f64 / POW10[frac_len];
+        let v = if m < (1 << 53) && frac_len <= 22 {
+            m as f64 / POW10[frac_len]
+        } else {
+            long_decimal(m, frac_len as u32)?
+        };
         self.i = i;
         Some(if negative { -v } else { v })
     }
@@ -347,6 +376,21 @@ mod tests {
             "12.3456789012345678",
             "-0.000123E+3",
             "100000000000000000000000",
+            "17999.989390766907",
+            "-1002.9772573275776",
+            "50009.003670674225",
+            "0.0021485917261452963",
+            "9999999999999999999",
+            "0.9999999999999999999",
+            "9007199254740992.5",
+            "9007199254740993.5",
+            "900719925474099.25",
+            "1.0000000000000002",
+            "1.00000000000000011102230246251565404",
+            "4503599627370496.75",
+            "4503599627370496.5",
+            "4503599627370497.5",
+            "-9007199254740995.0",
         ] {
             let mut c = Cursor {
                 s: text.as_bytes(),
@@ -355,6 +399,35 @@ mod tests {
             let got = c.f64().unwrap();
             let want: f64 = text.parse().unwrap();
             assert_eq!(got.to_bits(), want.to_bits(), "{text}");
+        }
+    }
+
+    fn parsed(text: &str) -> Option<f64> {
+        Cursor {
+            s: text.as_bytes(),
+            i: 0,
+        }
+        .f64()
+    }
+
+    proptest::proptest! {
+        /// A log written from f64 carries each reading's shortest round-trip text.
+        #[test]
+        fn a_numbers_shortest_text_reads_back_as_it(v in -1e7f64..1e7, e in -6i32..2) {
+            let v = v * 10f64.powi(e);
+            let text = v.to_string();
+            proptest::prop_assert_eq!(parsed(&text).map(f64::to_bits), Some(v.to_bits()), "{}", text);
+        }
+
+        /// Any plain decimal of up to 19 digits (and a few more) as the standard parser reads it.
+        #[test]
+        fn any_digits_as_the_standard_parser(
+            int in "-?(0|[1-9][0-9]{0,9})",
+            frac in "[0-9]{1,19}",
+        ) {
+            let text = format!("{int}.{frac}");
+            let want: f64 = text.parse().unwrap();
+            proptest::prop_assert_eq!(parsed(&text).map(f64::to_bits), Some(want.to_bits()), "{}", text);
         }
     }
 }
