@@ -318,9 +318,39 @@ fn a_damaged_chunk_the_streaming_readers_helper_met_is_said_as_one_thread_says_i
     }
 }
 
+/// A log streamed in pieces of 500 samples, nothing done with them.
+fn streamed_in_pieces(
+    path: &std::path::Path,
+) -> Result<gradcal::log::stream::Streamed, gradcal::log::stream::StreamError> {
+    use gradcal::log::stream::{Reading, stream};
+    let mut each = |_: gradcal::log::stream::Piece| Ok(());
+    let reading = Reading {
+        piece: 500,
+        ..Reading::new(gradcal::log::glitch::CONTEXT)
+    };
+    stream(path, &gradcal::progress::Silent, reading, &mut each)
+}
+
+/// Streamed, the log gives the whole import's error, or its samples (in time order) and
+/// warnings.
+fn said_as_the_whole_import_says_it(path: &std::path::Path, what: &str) {
+    match (gradcal::log::import(path), streamed_in_pieces(path)) {
+        (Err(whole), Err(pieces)) => assert_eq!(pieces.to_string(), whole.to_string(), "{what}"),
+        (Ok(whole), Ok(pieces)) => {
+            assert!(whole.t_s.windows(2).all(|w| w[0] < w[1]), "{what}");
+            assert_eq!(pieces.samples, whole.t_s.len(), "{what}");
+            assert_eq!(pieces.warnings, whole.warnings, "{what}");
+        }
+        (whole, pieces) => panic!(
+            "{what}: the whole import {:?}, in pieces {:?}",
+            whole.map(|l| l.warnings),
+            pieces.map(|s| s.warnings)
+        ),
+    }
+}
+
 #[test]
 fn a_bad_message_in_any_chunk_of_a_streamed_log_is_said_as_the_whole_import_says_it() {
-    use gradcal::log::stream::{Reading, stream};
     let dir = tempfile::tempdir().unwrap();
     // 3,000 samples at 40 Hz in chunks of about 4 kB: some 60 chunks, two in three of them
     // the streaming reader's helper's.
@@ -330,16 +360,8 @@ fn a_bad_message_in_any_chunk_of_a_streamed_log_is_said_as_the_whole_import_says
             (k as u64 * 25_000_000, topic, body)
         })
         .collect();
-    let streamed = |path: &std::path::Path| {
-        let mut each = |_: gradcal::log::stream::Piece| Ok(());
-        let reading = Reading {
-            piece: 500,
-            ..Reading::new(gradcal::log::glitch::CONTEXT)
-        };
-        stream(path, &gradcal::progress::Silent, reading, &mut each)
-    };
     let path = support_mcap::timed_mcap_in_chunks(dir.path(), "good.mcap", &good, 4096);
-    let s = streamed(&path).unwrap();
+    let s = streamed_in_pieces(&path).unwrap();
     assert_eq!(s.samples, 3000);
     // Malformed JSON, a non-finite number and a message without its sequence number, each at
     // samples spread over three neighbouring chunks.
@@ -355,20 +377,7 @@ fn a_bad_message_in_any_chunk_of_a_streamed_log_is_said_as_the_whole_import_says
             let mut messages = good.clone();
             messages[at].2 = body;
             let path = support_mcap::timed_mcap_in_chunks(dir.path(), "bad.mcap", &messages, 4096);
-            match (gradcal::log::import(&path), streamed(&path)) {
-                (Err(whole), Err(pieces)) => {
-                    assert_eq!(pieces.to_string(), whole.to_string(), "{what} at {at}");
-                }
-                (Ok(whole), Ok(pieces)) => {
-                    assert_eq!(pieces.samples, whole.t_s.len(), "{what} at {at}");
-                    assert_eq!(pieces.warnings, whole.warnings, "{what} at {at}");
-                }
-                (whole, pieces) => panic!(
-                    "{what} at {at}: the whole import {:?}, in pieces {:?}",
-                    whole.map(|l| l.warnings),
-                    pieces.map(|s| s.warnings)
-                ),
-            }
+            said_as_the_whole_import_says_it(&path, &format!("{what} at {at}"));
         }
     }
 }
@@ -376,7 +385,6 @@ fn a_bad_message_in_any_chunk_of_a_streamed_log_is_said_as_the_whole_import_says
 #[test]
 fn a_helper_chunk_out_of_time_order_under_an_index_that_says_otherwise_is_read_as_one_thread_reads_it()
  {
-    use gradcal::log::stream::{Reading, stream};
     let dir = tempfile::tempdir().unwrap();
     let times = |shift: &dyn Fn(usize) -> u64| -> Vec<(u64, &str, String)> {
         (0..3000)
@@ -399,14 +407,6 @@ fn a_helper_chunk_out_of_time_order_under_an_index_that_says_otherwise_is_read_a
         })
         .collect();
     assert!(chunks.len() > 20, "{} chunks", chunks.len());
-    let streamed = |path: &std::path::Path| {
-        let mut each = |_: gradcal::log::stream::Piece| Ok(());
-        let reading = Reading {
-            piece: 500,
-            ..Reading::new(gradcal::log::glitch::CONTEXT)
-        };
-        stream(path, &gradcal::progress::Silent, reading, &mut each)
-    };
     // Chunks 10 and 11 are the helper's, 12 the reader's own: each one's messages moved to
     // before the chunk before's last, and the summary's chunk index made to say that they
     // still follow it (a writer that indexed the times it meant, not the ones it wrote).
@@ -437,21 +437,7 @@ fn a_helper_chunk_out_of_time_order_under_an_index_that_says_otherwise_is_read_a
         bytes[index.2..index.2 + 8].copy_from_slice(&chunks[k - 1].1.to_le_bytes());
         without_summary_crc(&mut bytes);
         std::fs::write(&path, &bytes).unwrap();
-        match (gradcal::log::import(&path), streamed(&path)) {
-            (Err(whole), Err(pieces)) => {
-                assert_eq!(pieces.to_string(), whole.to_string(), "chunk {k}");
-            }
-            (Ok(whole), Ok(pieces)) => {
-                assert!(whole.t_s.windows(2).all(|w| w[0] < w[1]), "chunk {k}");
-                assert_eq!(pieces.samples, whole.t_s.len(), "chunk {k}");
-                assert_eq!(pieces.warnings, whole.warnings, "chunk {k}");
-            }
-            (whole, pieces) => panic!(
-                "chunk {k}: the whole import {:?}, in pieces {:?}",
-                whole.map(|l| l.warnings),
-                pieces.map(|s| s.warnings)
-            ),
-        }
+        said_as_the_whole_import_says_it(&path, &format!("chunk {k}"));
     }
 }
 
