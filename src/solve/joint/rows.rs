@@ -3,7 +3,7 @@
 //! fit only ever needs the sums `z z^T` per log and held-out fold ([`Grams`]), and once, for
 //! the uncertainties, the residuals' sums per second ([`Scores`]).
 
-use nalgebra::{DMatrix, Matrix3};
+use nalgebra::{DMatrix, DVector, Matrix3};
 
 use crate::coefficients::savgol::SavitzkyGolay;
 use crate::geometry::{Baseline, Fluxgates};
@@ -535,7 +535,9 @@ pub struct Scores {
 }
 
 impl Scores {
-    /// One pass over the rows with each component's residual form.
+    /// One pass over the rows with each component's residual form. A block's score is
+    /// `sum_rows w r M z`, `M` the parameters' columns of `z`: linear in `z`, so the rows' `w r z`
+    /// are summed over the block and the columns applied once to the sum.
     pub fn run(
         layout: &Layout,
         baseline: &Pair,
@@ -551,7 +553,31 @@ impl Scores {
         let mut sum_sq = [[0.0; 3]; 2];
         let mut block_sq = [[0.0; 3]; 2];
         let mut rows_n = [0usize; 2];
-        let mut z = vec![0.0; layout.len()];
+        let len = layout.len();
+        let mut z = vec![0.0; len];
+        // Each component's columns as one map from z to the parameters.
+        let columns: [DMatrix<f64>; 3] = std::array::from_fn(|u| {
+            let mut m = DMatrix::zeros(params, len);
+            for (p, c) in forms[u].columns.iter().enumerate() {
+                for &(i, w) in c {
+                    m[(p, i)] += w;
+                }
+            }
+            m
+        });
+        // The current block's sums of w r z, per component.
+        let mut weighted: [DVector<f64>; 3] = std::array::from_fn(|_| DVector::zeros(len));
+        let mut score_block = None;
+        let add_scores =
+            |scores: &mut DMatrix<f64>, weighted: &mut [DVector<f64>; 3], at: Option<usize>| {
+                if let Some(b) = at {
+                    let mut col = scores.column_mut(b);
+                    for (m, v) in columns.iter().zip(weighted.iter_mut()) {
+                        col.gemv(1.0, m, v, 1.0);
+                        v.fill(0.0);
+                    }
+                }
+            };
         let mut offset = 0;
         for rows in logs {
             let w = rows.which as usize;
@@ -567,16 +593,17 @@ impl Scores {
                     block_sum = [0.0; 3];
                     current = b / group.max(1);
                 }
+                if score_block != Some(offset + b) {
+                    add_scores(&mut scores, &mut weighted, score_block);
+                    score_block = Some(offset + b);
+                }
                 for (u, form) in forms.iter().enumerate() {
                     let r: f64 = form.c.iter().zip(&z).map(|(c, v)| c * v).sum();
                     sum_sq[w][u] += r * r;
                     block_sum[u] += r;
                     let wr = form.weight[w] * r;
-                    let mut col = scores.column_mut(offset + b);
-                    for (p, c) in form.columns.iter().enumerate() {
-                        if !c.is_empty() {
-                            col[p] += wr * c.iter().map(|&(i, w)| w * z[i]).sum::<f64>();
-                        }
+                    for (acc, v) in weighted[u].iter_mut().zip(&z) {
+                        *acc += wr * v;
                     }
                 }
                 rows_n[w] += 1;
@@ -586,6 +613,7 @@ impl Scores {
             }
             offset += rows.blocks;
         }
+        add_scores(&mut scores, &mut weighted, score_block);
         Scores {
             scores,
             sum_sq,
@@ -599,6 +627,102 @@ impl Scores {
 mod tests {
     use super::*;
     use crate::solve::temperature::Sensors;
+
+    #[test]
+    fn the_scores_are_each_rows_weighted_residual_times_its_columns_summed_per_block() {
+        let sg = SavitzkyGolay::new(7, 3, 40.0).expect("a valid filter");
+        let layout = Layout { h: 2 };
+        let (flight, _) = crate::sim::simulate(&crate::sim::Settings {
+            duration_s: 120.0,
+            ..crate::sim::Settings::new(crate::sim::Kind::Flight, 3)
+        });
+        let (ground, _) = crate::sim::simulate(&crate::sim::Settings {
+            duration_s: 60.0,
+            ..crate::sim::Settings::new(crate::sim::Kind::Ground, 3)
+        });
+        let cores = |log: &Log| {
+            Sensors::of(log)
+                .expect("the simulator logs the heads")
+                .cores_by_start(&log.t_s, [150.0; 4])
+                .0
+        };
+        let (flight_cores, ground_cores) = (cores(&flight), cores(&ground));
+        let rows_of = |which, log, zero| {
+            LogRows::new(
+                which,
+                log,
+                sg.half(),
+                &|i| i % 2 == 0,
+                Some(zero),
+                10.0,
+                &|_| Some(Matrix3::identity()),
+            )
+        };
+        let logs = [
+            rows_of(Which::Flight, &flight, &flight_cores),
+            rows_of(Which::Ground, &ground, &ground_cores),
+        ];
+        let pair = Pair {
+            baseline: Baseline::X,
+            pair: (0, 2),
+            baseline_m: 0.1,
+            shift_n: flight.b_nt[0][0],
+            shift_m: flight.b_nt[0][2],
+            reference_c: 12.0,
+            frame_map: Matrix3::identity(),
+        };
+        let len = layout.len();
+        let params = 23;
+        // Forms of no particular fit: a residual that mixes every entry of z, and parameters
+        // that each take one to three entries (one none).
+        let forms: [ResidualForm; 3] = std::array::from_fn(|u| ResidualForm {
+            c: (0..len)
+                .map(|i| 1e-3 * ((i * 7 + u * 3) % 11) as f64 - 5e-3)
+                .collect(),
+            columns: (0..params)
+                .map(|p| {
+                    (0..(p + u) % 4)
+                        .map(|k| ((p * 5 + k * 13 + u) % len, 0.5 + k as f64))
+                        .collect()
+                })
+                .collect(),
+            weight: [1.0 + u as f64, 0.25],
+        });
+        let refs = [&logs[0], &logs[1]];
+        let got = Scores::run(&layout, &pair, &sg, &refs, &forms, params, 3);
+        let basis = traceless_basis();
+        let mut z = vec![0.0; len];
+        let mut want = DMatrix::<f64>::zeros(params, got.scores.ncols());
+        let mut sum_sq = [[0.0; 3]; 2];
+        let mut offset = 0;
+        for rows in refs {
+            let w = rows.which as usize;
+            for j in 0..rows.used.len() {
+                pair.fill(&layout, &sg, rows, j, &basis, &mut z);
+                for (u, form) in forms.iter().enumerate() {
+                    let r: f64 = form.c.iter().zip(&z).map(|(c, v)| c * v).sum();
+                    sum_sq[w][u] += r * r;
+                    for (p, c) in form.columns.iter().enumerate() {
+                        let x: f64 = c.iter().map(|&(i, cw)| cw * z[i]).sum();
+                        want[(p, offset + rows.used[j].block)] += form.weight[w] * r * x;
+                    }
+                }
+            }
+            offset += rows.blocks;
+        }
+        assert!(got.rows[0] > 1000 && got.rows[1] > 500, "{:?}", got.rows);
+        assert!(want.iter().filter(|v| **v != 0.0).count() > params * 50);
+        let scale = want.amax();
+        for (x, y) in got.scores.iter().zip(want.iter()) {
+            assert!((x - y).abs() <= 1e-12 * scale, "{x} against {y}");
+        }
+        for w in 0..2 {
+            for u in 0..3 {
+                let (x, y) = (got.sum_sq[w][u], sum_sq[w][u]);
+                assert!((x - y).abs() <= 1e-12 * y, "{x} against {y}");
+            }
+        }
+    }
 
     #[test]
     fn the_sums_at_any_start_are_the_sums_of_the_cores_started_there() {
