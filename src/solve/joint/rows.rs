@@ -716,11 +716,8 @@ mod tests {
         for (x, y) in got.scores.iter().zip(want.iter()) {
             assert!((x - y).abs() <= 1e-12 * scale, "{x} against {y}");
         }
-        for w in 0..2 {
-            for u in 0..3 {
-                let (x, y) = (got.sum_sq[w][u], sum_sq[w][u]);
-                assert!((x - y).abs() <= 1e-12 * y, "{x} against {y}");
-            }
+        for (x, y) in got.sum_sq.iter().flatten().zip(sum_sq.iter().flatten()) {
+            assert!((x - y).abs() <= 1e-12 * y, "{x} against {y}");
         }
     }
 
