@@ -280,7 +280,8 @@ impl<W: Write + Seek + Send + 'static> CorrectedMcapWriter<W> {
         let mut writer = mcap::Writer::with_options(w, options)?;
         let schema = writer.add_schema("gradcal.Tensor", "jsonschema", TENSOR_SCHEMA.as_bytes())?;
         let channel = writer.add_channel(schema, TOPIC_TENSOR, "json", &BTreeMap::new())?;
-        // Two batches waiting beside the one written: a few hundred kB.
+        // Two batches (256 kB) or pieces' copied messages (a few MB) waiting beside the one
+        // being written.
         let (to_writer, ops) = std::sync::mpsc::sync_channel(2);
         let thread = std::thread::Builder::new()
             .name("mcap-writer".into())
