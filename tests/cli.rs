@@ -1108,6 +1108,42 @@ fn hostile_files_are_one_error_line() {
             &[needle],
         );
     }
+    // A flight's truth (no tensor) is said before its log is read, and before --batch
+    // solves: here the log is not one at all, and the flight to solve is not either.
+    let flight_truth = repo("fixtures/flight.truth.json");
+    let not_a_log = write_text(d, "not_a_log.mcap", "not a log");
+    fails_with(
+        d,
+        &[
+            "validate",
+            "--coeffs",
+            c,
+            "--log",
+            not_a_log.to_str().unwrap(),
+            "--truth",
+            flight_truth.to_str().unwrap(),
+        ],
+        &["not_a_log.mcap", "no tensor", "simulated ground log"],
+    );
+    let flight = repo("fixtures/flight.mcap");
+    let beside = d.join("flight_copy.mcap");
+    std::fs::copy(&flight, &beside).unwrap();
+    std::fs::copy(&flight_truth, d.join("flight_copy.truth.json")).unwrap();
+    fails_with(
+        d,
+        &[
+            "--batch",
+            "--flight",
+            not_a_log.to_str().unwrap(),
+            "--ground",
+            g,
+            "--validate",
+            beside.to_str().unwrap(),
+            "--out",
+            d.join("never.json").to_str().unwrap(),
+        ],
+        &["flight_copy.mcap", "no tensor"],
+    );
 }
 
 #[test]

@@ -85,6 +85,11 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
         }
         check_output(report, "--report", &inputs, Output::Report, args.overwrite)?;
     }
+    // A wrong validation log is said before the solve.
+    let validating = match &args.validate {
+        Some(v) => Some((v, validation_truth(v, None)?)),
+        None => None,
+    };
     let bar = Bar::new();
     let no_info_baselines = (args.baseline_x_m, args.baseline_z_m);
     let mut flight = import(&flight_path, "flight", args.max_log_samples, &bar)?;
@@ -126,8 +131,8 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
     let mut cal = result.context("no coefficient file written")?;
     // The exported file and the scale-only one on the validation log (one file, validated
     // once, when the scale-only model is the exported one).
-    if let Some(path) = &args.validate {
-        let (log, truth) = validation_data(path, None)?;
+    if let Some((path, truth)) = validating {
+        let log = validation_log(path)?;
         let validate = |file| {
             sim::validate::validate(file, &log, &truth, None)
                 .with_context(|| format!("validating on {}", path.display()))
@@ -442,14 +447,22 @@ fn stage2_report(cal: &Calibration, ground: &Path, mut out: String) -> String {
 }
 
 /// Reads a simulated log and its truth file (beside it unless given).
-pub(super) fn validation_data(log: &Path, truth: Option<&Path>) -> Result<(Log, sim::Truth)> {
+/// The truth file of a validation log (`truth`, or the one beside it), read and checked
+/// before the log, which may be long, is read (and before `--batch` solves).
+pub(super) fn validation_truth(log: &Path, truth: Option<&Path>) -> Result<sim::Truth> {
     let truth_path = truth
         .map(Path::to_path_buf)
         .unwrap_or_else(|| sim::truth_path(log));
     let truth =
         sim::Truth::read(&truth_path).context("validation needs the simulator's truth file")?;
-    let log = log::import(log).context("importing the validation log")?;
-    Ok((log, truth))
+    sim::validate::true_tensor(&truth)
+        .with_context(|| format!("validating on {}", log.display()))?;
+    Ok(truth)
+}
+
+/// The validation log, imported.
+pub(super) fn validation_log(log: &Path) -> Result<Log> {
+    log::import(log).context("importing the validation log")
 }
 
 /// Per-component error against the truth, one row per coefficient set.

@@ -8,7 +8,7 @@ mod batch;
 mod commands;
 mod output;
 
-use batch::{batch, validation_data, validation_table};
+use batch::{batch, validation_log, validation_table, validation_truth};
 use commands::{apply, simulate};
 mod values;
 use values::{
@@ -488,7 +488,8 @@ pub fn run(cli: Cli) -> Result<()> {
         }) => {
             let file = CoefficientFile::read(&coeffs)?;
             let log_path = log;
-            let (log, truth) = validation_data(&log_path, truth.as_deref())?;
+            let truth = validation_truth(&log_path, truth.as_deref())?;
+            let log = validation_log(&log_path)?;
             let v = sim::validate::validate(&file, &log, &truth, assume_temp_c)
                 .with_context(|| format!("validating on {}", log_path.display()))?;
             say(&validation_table(&[(coeffs.display().to_string(), &v)]))

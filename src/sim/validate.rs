@@ -35,6 +35,15 @@ impl From<&str> for ValidateError {
     }
 }
 
+/// The true tensor of `truth`, when it is one a validation can use (a simulated ground log's):
+/// asked before the log is read, which may be long.
+pub fn true_tensor(truth: &Truth) -> Result<&super::TensorTruth, ValidateError> {
+    Ok(truth
+        .tensor
+        .as_ref()
+        .ok_or("the truth file has no tensor: validation needs a simulated ground log")?)
+}
+
 /// Applies `coefficients` to `log` (at the heads' temperatures of the log, or `assume_c` for
 /// every head) and compares with `truth` (which must be `log`'s).
 pub fn validate(
@@ -43,10 +52,7 @@ pub fn validate(
     truth: &Truth,
     assume_c: Option<f64>,
 ) -> Result<Validation, ValidateError> {
-    let tensor = truth
-        .tensor
-        .as_ref()
-        .ok_or("the truth file has no tensor: validation needs a simulated ground log")?;
+    let tensor = true_tensor(truth)?;
     if tensor.t_s.len() != log.t_s.len() {
         return Err(format!(
             "the truth has {} samples but the log {}: not the log's truth file",
