@@ -628,6 +628,19 @@ mod tests {
     use super::*;
     use crate::solve::temperature::Sensors;
 
+    /// The x baseline's pair, its readings shifted by `log`'s first.
+    fn x_pair(log: &Log) -> Pair {
+        Pair {
+            baseline: Baseline::X,
+            pair: (0, 2),
+            baseline_m: 0.1,
+            shift_n: log.b_nt[0][0],
+            shift_m: log.b_nt[0][2],
+            reference_c: 12.0,
+            frame_map: Matrix3::identity(),
+        }
+    }
+
     #[test]
     fn the_scores_are_each_rows_weighted_residual_times_its_columns_summed_per_block() {
         let sg = SavitzkyGolay::new(7, 3, 40.0).expect("a valid filter");
@@ -662,15 +675,7 @@ mod tests {
             rows_of(Which::Flight, &flight, &flight_cores),
             rows_of(Which::Ground, &ground, &ground_cores),
         ];
-        let pair = Pair {
-            baseline: Baseline::X,
-            pair: (0, 2),
-            baseline_m: 0.1,
-            shift_n: flight.b_nt[0][0],
-            shift_m: flight.b_nt[0][2],
-            reference_c: 12.0,
-            frame_map: Matrix3::identity(),
-        };
+        let pair = x_pair(&flight);
         let len = layout.len();
         let params = 23;
         // Forms of no particular fit: a residual that mixes every entry of z, and parameters
@@ -748,15 +753,7 @@ mod tests {
                 10.0,
                 &|_| Some(tilted),
             );
-            let pair = Pair {
-                baseline: Baseline::X,
-                pair: (0, 2),
-                baseline_m: 0.1,
-                shift_n: log.b_nt[0][0],
-                shift_m: log.b_nt[0][2],
-                reference_c: 12.0,
-                frame_map: Matrix3::identity(),
-            };
+            let pair = x_pair(&log);
             let sums = StartGrams::accumulate(&layout, &pair, &sg, &rows, &per_start);
             for s in [0.0, 0.3, 0.75, 1.0] {
                 let at = cores(s);
