@@ -446,7 +446,6 @@ fn stage2_report(cal: &Calibration, ground: &Path, mut out: String) -> String {
     out
 }
 
-/// Reads a simulated log and its truth file (beside it unless given).
 /// The truth file of a validation log (`truth`, or the one beside it), read and checked
 /// before the log, which may be long, is read (and before `--batch` solves).
 pub(super) fn validation_truth(log: &Path, truth: Option<&Path>) -> Result<sim::Truth> {
