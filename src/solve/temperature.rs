@@ -260,9 +260,7 @@ impl Sensors {
         }
         out
     }
-}
 
-impl Sensors {
     /// The cores for lags `lag_s` at a start of 0, and each core's change per unit of the
     /// start (a core is linear in where it starts: the cores at start `s` are the first plus
     /// `s` times the second).
