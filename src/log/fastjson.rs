@@ -210,7 +210,8 @@ impl<'a> Cursor<'a> {
         if int_len + frac_len > 19 || matches!(s.get(i), Some(b'e' | b'E')) {
             return None;
         }
-        let v = if m < (1 << 53) && frac_len <= 22 {
+        // At most 19 digits, so 10^frac_len is exact in f64 (Clinger's fast path, below 2^53).
+        let v = if m < (1 << 53) {
             m as f64 / POW10[frac_len]
         } else {
             long_decimal(m, frac_len as u32)?
@@ -392,11 +393,7 @@ mod tests {
             "4503599627370497.5",
             "-9007199254740995.0",
         ] {
-            let mut c = Cursor {
-                s: text.as_bytes(),
-                i: 0,
-            };
-            let got = c.f64().unwrap();
+            let got = parsed(text).unwrap();
             let want: f64 = text.parse().unwrap();
             assert_eq!(got.to_bits(), want.to_bits(), "{text}");
         }
