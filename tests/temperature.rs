@@ -468,14 +468,24 @@ fn temperature_terms_fitted_on_flight_and_ground_bring_the_survey_near_the_floor
         let [lo, hi] = report.calibrated_c;
         assert!((at - 0.5 * (lo + hi)).abs() < 1e-9, "seed {seed}: {at}");
         assert_eq!(report.head_difference_sd_c, Some(0.2));
+        // The curvature between the logs' mean cores: in the middle of the calibrated range,
+        // between them, it is never zero.
+        let [t_f, t_g] = report.logs_mean_core_c.expect("both logs' cores");
+        assert!(t_f < at && at < t_g, "seed {seed}: {t_f} {at} {t_g}");
+        assert_eq!(report.curvature_nt_per_c2_sd, Some(0.0007));
         for c in &cal.quality.joint.components {
-            let (total, split) = (
+            let (total, split, curvature) = (
                 c.survey_sigma_nt_m.expect("a survey sigma"),
                 c.survey_split_sigma_nt_m.expect("its split"),
+                c.survey_curvature_sigma_nt_m.expect("its curvature"),
             );
             assert!(
-                total.is_finite() && split > 0.0 && split <= total && total < 50.0,
-                "seed {seed} {}: {total} ({split})",
+                total.is_finite()
+                    && split > 0.0
+                    && curvature > 0.0
+                    && split.hypot(curvature) <= total * (1.0 + 1e-12)
+                    && total < 50.0,
+                "seed {seed} {}: {total} ({split}, {curvature})",
                 c.component
             );
         }

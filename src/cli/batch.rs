@@ -41,6 +41,7 @@ fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
         core_lag_s: args.core_lag_s,
         survey_temp_c,
         head_difference_sd_c: args.head_difference_sd_c,
+        temp_curvature_sd_nt: args.temp_curvature_sd_nt,
     };
     options
         .settings(selection, args.total_field_nt)

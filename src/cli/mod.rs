@@ -12,9 +12,9 @@ use batch::{batch, validation_log, validation_table, validation_truth};
 use commands::{apply, simulate};
 mod values;
 use values::{
-    altitude_m, baseline_m, baseline_sd_mm, celsius_range, fraction, head_difference_c, lag_s,
-    rate_hz, scale_sd, seconds, seconds_range, share, speed, temperature_offset_nt,
-    temperature_scale_ppm,
+    altitude_m, baseline_m, baseline_sd_mm, celsius_range, curvature_nt, fraction,
+    head_difference_c, lag_s, rate_hz, scale_sd, seconds, seconds_range, share, speed,
+    temperature_offset_nt, temperature_scale_ppm,
 };
 
 use std::io::IsTerminal;
@@ -153,6 +153,11 @@ pub struct BatchArgs {
     /// calibration, degrees (sd): the survey's sigmas of the temperature terms assume it.
     #[arg(long, requires = "batch", value_name = "C", default_value_t = DEFAULTS.head_difference_sd_c, value_parser = head_difference_c)]
     pub head_difference_sd_c: f64,
+    /// How far each axis's reading may curve with its head's temperature beyond the linear
+    /// terms, nT per degree squared (sd): linear terms fitted on a cold flight and a warm
+    /// ground miss a curve in between, and the survey's sigmas assume this much of one.
+    #[arg(long, requires = "batch", value_name = "NT", default_value_t = DEFAULTS.temp_curvature_sd_nt, value_parser = curvature_nt)]
+    pub temp_curvature_sd_nt: f64,
     /// Fit no temperature terms even when the logs have the heads' temperatures (a version 1
     /// file).
     #[arg(long, requires = "batch")]

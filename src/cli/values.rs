@@ -79,6 +79,11 @@ pub(super) fn head_difference_c(text: &str) -> Result<f64, String> {
     options::HEAD_DIFFERENCE_SD_C.parse(text).map_err(|e| e.0)
 }
 
+/// A curvature with temperature, nT per degree squared: 0 to 1.
+pub(super) fn curvature_nt(text: &str) -> Result<f64, String> {
+    options::TEMP_CURVATURE_SD_NT.parse(text).map_err(|e| e.0)
+}
+
 /// A baseline's uncertainty, mm: 0 to 10.
 pub(super) fn baseline_sd_mm(text: &str) -> Result<f64, String> {
     options::BASELINE_SD_MM.parse(text).map_err(|e| e.0)

@@ -304,6 +304,16 @@ pub fn solver_ui(ui: &mut eframe::egui::Ui, o: &mut crate::solve::options::Optio
             )
             .labelled_by(l.id);
             ui.end_row();
+            let l = ui.label("Curvature beyond the linear terms");
+            ui.add(
+                DragValue::new(&mut o.temp_curvature_sd_nt)
+                    .range(opt::TEMP_CURVATURE_SD_NT.range())
+                    .speed(0.0001)
+                    .max_decimals(4)
+                    .suffix(" nT/°C² (sd)"),
+            )
+            .labelled_by(l.id);
+            ui.end_row();
         });
     if let Err(e) = o.check() {
         ui.colored_label(ui.visuals().error_fg_color, format!("Not usable: {e}"));

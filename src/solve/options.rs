@@ -91,6 +91,8 @@ pub const HEAD_DIFFERENCE_SD_C: Bounds = Bounds::new(
     false,
     10.0,
 );
+pub const TEMP_CURVATURE_SD_NT: Bounds =
+    Bounds::new("a curvature in nT per degree squared", 0.0, false, 1.0);
 pub const SURVEY_TEMP_C: Bounds =
     Bounds::new("a head temperature in degrees C", -80.0, false, 150.0);
 /// The derivative filter's window (odd), its polynomial order, and the highest derivative
@@ -128,6 +130,9 @@ pub struct Options {
     /// How far each head may stand otherwise to the others in the survey than in the
     /// calibration, degrees (sd), for the survey's sigmas (`--head-difference-sd-c`).
     pub head_difference_sd_c: f64,
+    /// How far each axis may curve with temperature beyond the linear terms, nT per degree
+    /// squared (sd), for the survey's sigmas (`--temp-curvature-sd-nt`).
+    pub temp_curvature_sd_nt: f64,
 }
 
 /// The defaults, the command line's and the app's.
@@ -145,6 +150,7 @@ pub const DEFAULTS: Options = Options {
     core_lag_s: None,
     survey_temp_c: None,
     head_difference_sd_c: 0.2,
+    temp_curvature_sd_nt: 0.0007,
 };
 
 impl Default for Options {
@@ -165,6 +171,7 @@ impl Options {
             CORE_LAG_S.check(lag)?;
         }
         HEAD_DIFFERENCE_SD_C.check(self.head_difference_sd_c)?;
+        TEMP_CURVATURE_SD_NT.check(self.temp_curvature_sd_nt)?;
         if let Some([a, b]) = self.survey_temp_c {
             SURVEY_TEMP_C.check(a)?;
             SURVEY_TEMP_C.check(b)?;
@@ -227,6 +234,7 @@ impl Options {
         j.use_temperature = self.use_temperature;
         j.survey_c = self.survey_temp_c;
         j.head_difference_sd_c = self.head_difference_sd_c;
+        j.curvature_nt_per_c2_sd = self.temp_curvature_sd_nt;
         let s2 = &mut settings.stage2;
         s2.max_p_uncertainty = self.max_p_uncertainty;
         s2.fluxgate_scale_sd = self.fluxgate_scale_sd;

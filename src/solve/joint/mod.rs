@@ -68,6 +68,11 @@ pub struct Settings {
     /// heads only through their difference, so the survey's error from the terms is judged
     /// with it ([`ComponentReport::survey_sigma_nt_m`]).
     pub head_difference_sd_c: f64,
+    /// How far each axis's reading may curve with its head's temperature beyond the linear
+    /// terms, nT per degree squared (sd; the scale's and the offset's together): SPEC 4's terms
+    /// are linear, and between a cold flight and a warm ground they are about the secant of
+    /// the curve, which the survey between them pays for ([`ComponentReport::survey_sigma_nt_m`]).
+    pub curvature_nt_per_c2_sd: f64,
     /// A static row the flight and the ground disagree on by more than this many sigma ...
     pub max_change_sigma: f64,
     /// ... and by more than this many times the component's noise (at the flight's field) is
@@ -86,6 +91,7 @@ impl Default for Settings {
             use_temperature: true,
             survey_c: None,
             head_difference_sd_c: 0.2,
+            curvature_nt_per_c2_sd: 0.0007,
             max_change_sigma: 8.0,
             max_change_noise: 10.0,
         }
@@ -203,12 +209,17 @@ pub struct ComponentReport {
     /// at the temperature's `survey_at_C` over the flight's field directions: with both heads
     /// there, and with each head `head_difference_sd_C` off where the calibration's heads stood
     /// to each other (how the pair's terms split between its heads, which the logs see only
-    /// through the heads' difference; an assumed change) ...
+    /// through the heads' difference; an assumed change), and with each axis curving by
+    /// `curvature_sd_nT_per_C2` between the logs' temperatures (which linear terms cannot
+    /// follow) ...
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub survey_sigma_nt_m: Option<f64>,
-    /// ... and the split's part of it.
+    /// ... the split's part of it ...
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub survey_split_sigma_nt_m: Option<f64>,
+    /// ... and the curvature's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub survey_curvature_sigma_nt_m: Option<f64>,
 }
 
 /// One head's temperature terms, per axis, with their one-sigma.
@@ -267,6 +278,21 @@ pub struct TemperatureReport {
         skip_serializing_if = "Option::is_none"
     )]
     pub head_difference_sd_c: Option<f64>,
+    /// How far each axis is taken to curve beyond the linear terms for those sigmas, nT per
+    /// degree squared (sd; an assumption, not measured) ...
+    #[serde(
+        default,
+        rename = "curvature_sd_nT_per_C2",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub curvature_nt_per_c2_sd: Option<f64>,
+    /// ... between the flight's and the ground's mean core temperature, degrees C.
+    #[serde(
+        default,
+        rename = "logs_mean_core_C",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub logs_mean_core_c: Option<[f64; 2]>,
 }
 
 /// What the joint fit did.
@@ -1269,6 +1295,12 @@ pub fn solve(
         .map(|[a, b]| (a, b))
         .or(calibrated)
         .map(|(a, b)| 0.5 * (a + b));
+    // Where the flight's and the ground's cores stood on average: the linear terms are about
+    // the secant between them.
+    let logs_mean_core_c = setup
+        .ground
+        .as_ref()
+        .and_then(|g| Some([mean_core(&setup.flight)?, mean_core(g)?]));
     for (b, pair) in setup.pairs.iter().enumerate() {
         let f = &fits[b];
         let cov = &covs[b];
@@ -1286,6 +1318,9 @@ pub fn solve(
             ),
             None => [None; 3],
         };
+        let curvature = survey_at_c.zip(logs_mean_core_c).map(|(at, [t_f, t_g])| {
+            curvature_sigma(settings.curvature_nt_per_c2_sd, t_f, t_g, at) / pair.baseline_m
+        });
         for (u, c) in comps.iter().enumerate() {
             let t = terms(f, pair, u);
             let p = f.model.named(u);
@@ -1375,8 +1410,10 @@ pub fn solve(
                 change_nt_m,
                 change_sigma,
                 ground_offset_sigma_nt_m: p.delta.map(|d| sd(cov[(d, d)]) / pair.baseline_m),
-                survey_sigma_nt_m: survey[u].map(|(at, split)| at.hypot(split)),
+                survey_sigma_nt_m: survey[u]
+                    .map(|(at, split)| at.hypot(split).hypot(curvature.unwrap_or(0.0))),
                 survey_split_sigma_nt_m: survey[u].map(|(_, split)| split),
+                survey_curvature_sigma_nt_m: survey[u].and(curvature),
             });
             let (n, m) = pair.pair;
             let axis = c.field_axis();
@@ -1480,6 +1517,10 @@ pub fn solve(
         heads,
         survey_at_c,
         head_difference_sd_c: survey_at_c.map(|_| settings.head_difference_sd_c),
+        curvature_nt_per_c2_sd: survey_at_c
+            .and(logs_mean_core_c)
+            .map(|_| settings.curvature_nt_per_c2_sd),
+        logs_mean_core_c,
     });
     let mut coefficients = stage1.clone();
     coefficients.components =
@@ -1519,11 +1560,14 @@ pub fn survey_words(j: &Report) -> Option<String> {
         .components
         .iter()
         .filter_map(|c| {
+            let curvature = c
+                .survey_curvature_sigma_nt_m
+                .map_or(String::new(), |v| format!(", curvature {v:.2}"));
             Some(format!(
-                "{} {:.2} ({:.2})",
+                "{} {:.2} (split {:.2}{curvature})",
                 c.component.name(),
                 c.survey_sigma_nt_m?,
-                c.survey_split_sigma_nt_m?
+                c.survey_split_sigma_nt_m?,
             ))
         })
         .collect();
@@ -1534,9 +1578,15 @@ pub fn survey_words(j: &Report) -> Option<String> {
         .filter(|(fitted, _)| !**fitted)
         .map(|(_, name)| name)
         .collect();
+    let curvature = match (t.curvature_nt_per_c2_sd, t.logs_mean_core_c) {
+        (Some(sd), Some([f, g])) => format!(
+            "; the curvature, each axis curving by {sd} nT per degree squared (assumed), which linear terms fitted between the flight's {f:.1} and the ground's {g:.1} degrees cannot follow"
+        ),
+        _ => String::new(),
+    };
     (!figures.is_empty()).then(|| {
         format!(
-            "What the terms' uncertainty leaves in the survey at {at:.1} degrees C if each head stands {sd_d:.1} degrees otherwise to the others than in the calibration (assumed), nT/m one sigma (in brackets, the part from how a pair's terms split between its heads, which the logs see only through the heads' difference): {}{}.",
+            "What the terms' uncertainty leaves in the survey at {at:.1} degrees C if each head stands {sd_d:.1} degrees otherwise to the others than in the calibration (assumed), nT/m one sigma: {}{}. The split is how a pair's terms divide between its heads, which the logs see only through the heads' difference{curvature}.",
             figures.join(", "),
             if unfitted.is_empty() {
                 String::new()
@@ -1631,6 +1681,28 @@ fn survey_sigmas(
             )
         })
     })
+}
+
+/// The four heads' mean core temperature over a log's used rows, degrees C (`None`: no
+/// cores).
+fn mean_core(rows: &LogRows) -> Option<f64> {
+    let core = rows.core_c?;
+    let (mut sum, mut count) = (0.0, 0usize);
+    for u in &rows.used {
+        sum += core[u.i].iter().sum::<f64>();
+        count += 4;
+    }
+    (count > 0).then(|| sum / count as f64)
+}
+
+/// What linear temperature terms cannot follow: a component's error at `at` degrees from each
+/// axis of both heads curving by `sd` nT per degree squared (one sigma, the heads'
+/// independent), nT, with the terms fitted on logs at `t_f` and `t_g` degrees. Linear terms
+/// fitted at two temperatures are the secant of a curve `c T^2`, which misses it by
+/// `c (T - t_f) (T - t_g)`; between the logs the miss is largest in the middle, outside them it
+/// grows with the square of the distance.
+fn curvature_sigma(sd: f64, t_f: f64, t_g: f64, at: f64) -> f64 {
+    std::f64::consts::SQRT_2 * sd * ((at - t_f) * (at - t_g)).abs()
 }
 
 /// The `x` of the least `y`, refined by a parabola through it and its neighbours (unevenly
@@ -1850,6 +1922,28 @@ fn range_words(r: Option<(f64, f64)>) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_curvature_sigma_is_what_the_secant_between_the_logs_misses() {
+        // Each of the two heads' axis curves by c T^2 (c one sigma); linear terms through the
+        // flight's and the ground's temperature are the secant, and the component carries
+        // the difference of the two heads' misses: sqrt(2) c |miss| for independent heads.
+        let (c, t_f, t_g) = (0.0007, 3.5, 20.0);
+        let curve = |t: f64| c * t * t;
+        let secant = |t: f64| curve(t_f) + (curve(t_g) - curve(t_f)) / (t_g - t_f) * (t - t_f);
+        for at in [-5.0, 3.5, 8.0, 11.75, 15.0, 20.0, 30.0] {
+            let miss = curve(at) - secant(at);
+            let want = std::f64::consts::SQRT_2 * miss.abs();
+            let got = curvature_sigma(c, t_f, t_g, at);
+            assert!((got - want).abs() <= 1e-12, "{at}: {got} {want}");
+            // The same whatever the temperature it is counted from.
+            assert!((curvature_sigma(c, t_f - 7.0, t_g - 7.0, at - 7.0) - got).abs() <= 1e-12);
+        }
+        // The middle is where the survey pays most between the logs: at 11.75 degrees, 0.07
+        // nT a pair, 0.67 nT/m over 0.1 m.
+        let middle = curvature_sigma(c, t_f, t_g, 11.75) / 0.1;
+        assert!((middle - 0.674).abs() < 1e-3, "{middle}");
+    }
 
     #[test]
     fn the_survey_sigma_is_the_terms_covariance_through_one_degree_of_each_head() {
