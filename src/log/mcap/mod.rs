@@ -1,8 +1,9 @@
 //! MCAP logs (SPEC.md section 2.1): the messages, and a streaming reader that keeps every
 //! complete message of a damaged or truncated file; `indexed.rs` reads an indexed file's chunks
 //! on two threads (bounded against bombs), `writer.rs` is the writer the simulator and the
-//! recorder use.
+//! recorder use (and `apply`'s, whose records `chunked.rs` writes).
 
+mod chunked;
 mod indexed;
 pub(crate) use indexed::counted_samples;
 mod writer;

@@ -239,11 +239,12 @@ pub const CORRECTED_LIBRARY: &str = concat!("gradcal ", env!("CARGO_PKG_VERSION"
 /// messages (all but the raw fluxgate readings, which stay in the input) copied beside them, so
 /// a viewer shows the corrected survey with its attitude, position and the heads' temperatures.
 ///
-/// The records are written on a thread of their own ("mcap-writer": the mcap crate's writer and
-/// its zstd, most of `apply`'s time), fed in batches of messages already formatted here, so the
-/// formatting and the correction run beside the compression. The records, their order and
-/// their chunks are what one thread writes.
-pub struct CorrectedMcapWriter<W: Write + Seek + Send + 'static> {
+/// The records are written on a thread of their own ("mcap-writer": the compression, most of
+/// `apply`'s time), fed in batches of messages already formatted here, so the formatting and
+/// the correction run beside the compression. The records, their order and their chunks are
+/// what one thread writes (`log/mcap/chunked.rs`: the mcap crate's writer took 1.5 times the
+/// CPU for the same records).
+pub struct CorrectedMcapWriter<W: Write + Send + 'static> {
     batch: Batch,
     to_writer: Option<std::sync::mpsc::SyncSender<Op>>,
     writer: Option<std::thread::JoinHandle<mcap::McapResult<W>>>,
@@ -267,17 +268,12 @@ enum Op {
     Finish,
 }
 
-impl<W: Write + Seek + Send + 'static> CorrectedMcapWriter<W> {
+impl<W: Write + Send + 'static> CorrectedMcapWriter<W> {
     pub fn new(w: W) -> mcap::McapResult<Self> {
-        // zstd's fastest level: the output is written at about the speed it is read (the
-        // default level took three quarters of the time, lz4 wrote twice the bytes).
-        let options = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_level(1)
-            .compression_threads(0)
-            .chunk_size(Some(1 << 20))
-            .library(CORRECTED_LIBRARY);
-        let mut writer = mcap::Writer::with_options(w, options)?;
+        // Chunks of 1 MiB at zstd's fastest level: the output is written at about the speed
+        // it is read (the default level took three quarters of the time, lz4 wrote twice the
+        // bytes).
+        let mut writer = super::chunked::ChunkedWriter::new(w, CORRECTED_LIBRARY, 1 << 20, 1)?;
         let schema = writer.add_schema("gradcal.Tensor", "jsonschema", TENSOR_SCHEMA.as_bytes())?;
         let channel = writer.add_channel(schema, TOPIC_TENSOR, "json", &BTreeMap::new())?;
         // Two batches (256 kB) or pieces' copied messages (a few MB) waiting beside the one
@@ -360,7 +356,7 @@ impl<W: Write + Seek + Send + 'static> CorrectedMcapWriter<W> {
     }
 }
 
-impl<W: Write + Seek + Send + 'static> Drop for CorrectedMcapWriter<W> {
+impl<W: Write + Send + 'static> Drop for CorrectedMcapWriter<W> {
     /// An output given up (an error, Ctrl-C): its writer stops without finishing the file,
     /// and is waited for, so whatever it owns (a temporary file) is gone when this returns.
     fn drop(&mut self) {
@@ -377,26 +373,19 @@ const TENSOR_KEYS: [&str; 7] = [
 ];
 
 /// The writer's thread: the records in the order given, one sequence over all of them.
-fn write_records<W: Write + Seek>(
-    mut writer: mcap::Writer<W>,
+fn write_records<W: Write>(
+    mut writer: super::chunked::ChunkedWriter<W>,
     channel: u16,
     ops: std::sync::mpsc::Receiver<Op>,
 ) -> mcap::McapResult<W> {
     let mut sequence = 0u32;
     // The output's channel of each input channel copied.
     let mut copied = std::collections::HashMap::<u16, u16>::new();
-    let mut message = |writer: &mut mcap::Writer<W>, channel_id, t_ns, data: &[u8]| {
-        sequence = sequence.wrapping_add(1);
-        writer.write_to_known_channel(
-            &mcap::records::MessageHeader {
-                channel_id,
-                sequence,
-                log_time: t_ns,
-                publish_time: t_ns,
-            },
-            data,
-        )
-    };
+    let mut message =
+        |writer: &mut super::chunked::ChunkedWriter<W>, channel_id, t_ns, data: &[u8]| {
+            sequence = sequence.wrapping_add(1);
+            writer.message(channel_id, sequence, t_ns, data)
+        };
     for op in ops {
         match op {
             Op::Tensors(batch) => {
@@ -426,10 +415,7 @@ fn write_records<W: Write + Seek>(
                     }
                 }
             }
-            Op::Finish => {
-                writer.finish()?;
-                return Ok(writer.into_inner());
-            }
+            Op::Finish => return Ok(writer.finish()?),
         }
     }
     Err(mcap::McapError::AttemptedWriteAfterFailure)
