@@ -45,6 +45,40 @@ fn long_decimal(m: u64, k: u32) -> Option<f64> {
     Some(mantissa as f64 * scale)
 }
 
+/// The digits of `s` from `i` on, appended to `m` (wrapping: a caller that takes at most 19
+/// digits checks their count); where they end. Eight at a time while there are eight: a chain
+/// of one multiplication per digit was most of a reading's parse.
+fn digits(s: &[u8], mut i: usize, m: &mut u64) -> usize {
+    while let Some(v) = s
+        .get(i..i + 8)
+        .and_then(|b| eight_digits(u64::from_le_bytes(b.try_into().expect("eight bytes"))))
+    {
+        *m = m.wrapping_mul(100_000_000).wrapping_add(v);
+        i += 8;
+    }
+    while let Some(d) = s.get(i).map(|c| c.wrapping_sub(b'0')).filter(|d| *d <= 9) {
+        *m = m.wrapping_mul(10).wrapping_add(u64::from(d));
+        i += 1;
+    }
+    i
+}
+
+/// The value of eight ASCII digits, the first in the lowest byte of `chunk`; `None` if a byte
+/// is no digit. (Each byte's high nibble is 3 and its low one at most 9, checked for all eight
+/// at once; then pairs, fours and the eight are combined by three multiplications.)
+fn eight_digits(chunk: u64) -> Option<u64> {
+    const HIGH: u64 = 0xF0F0_F0F0_F0F0_F0F0;
+    let above_nine = chunk.wrapping_add(0x0606_0606_0606_0606) & HIGH;
+    if (chunk & HIGH) | (above_nine >> 4) != 0x3333_3333_3333_3333 {
+        return None;
+    }
+    let v = chunk - 0x3030_3030_3030_3030;
+    let v = v.wrapping_mul(10).wrapping_add(v >> 8);
+    let low = (v & 0x0000_00FF_0000_00FF).wrapping_mul(100 + (1_000_000 << 32));
+    let high = ((v >> 16) & 0x0000_00FF_0000_00FF).wrapping_mul(1 + (10_000 << 32));
+    Some(low.wrapping_add(high) >> 32)
+}
+
 impl<'a> Cursor<'a> {
     fn ws(&mut self) {
         while self.i < self.s.len() && matches!(self.s[self.i], b' ' | b'\t' | b'\n' | b'\r') {
@@ -186,10 +220,7 @@ impl<'a> Cursor<'a> {
         }
         let int_start = i;
         let mut m: u64 = 0;
-        while let Some(d) = s.get(i).map(|c| c.wrapping_sub(b'0')).filter(|d| *d <= 9) {
-            m = m.wrapping_mul(10).wrapping_add(u64::from(d));
-            i += 1;
-        }
+        i = digits(s, i, &mut m);
         let int_len = i - int_start;
         if int_len == 0 || (int_len > 1 && s[int_start] == b'0') {
             return None;
@@ -198,10 +229,7 @@ impl<'a> Cursor<'a> {
         if s.get(i) == Some(&b'.') {
             i += 1;
             let frac_start = i;
-            while let Some(d) = s.get(i).map(|c| c.wrapping_sub(b'0')).filter(|d| *d <= 9) {
-                m = m.wrapping_mul(10).wrapping_add(u64::from(d));
-                i += 1;
-            }
+            i = digits(s, i, &mut m);
             frac_len = i - frac_start;
             if frac_len == 0 {
                 return None;
@@ -320,6 +348,43 @@ pub fn three(data: &[u8], keys: [&str; 3]) -> Option<[f64; 3]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn eight_digits_are_read_at_once_and_anything_else_is_declined() {
+        let naive = |b: &[u8; 8]| -> Option<u64> {
+            b.iter().try_fold(0u64, |m, &c| {
+                c.is_ascii_digit().then(|| m * 10 + u64::from(c - b'0'))
+            })
+        };
+        let read = |b: &[u8; 8]| eight_digits(u64::from_le_bytes(*b));
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        for k in 0..200_000u32 {
+            // Digits, each with a chance of any byte at all in one place.
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let mut b = [0u8; 8];
+            for (j, c) in b.iter_mut().enumerate() {
+                *c = b'0' + ((x >> (5 * j)) % 10) as u8;
+            }
+            if k % 2 == 1 {
+                b[(k as usize / 2) % 8] = (x >> 56) as u8;
+            }
+            assert_eq!(read(&b), naive(&b), "{b:?}");
+        }
+        // Every byte in every place, the others digits: the bytes either side of '0'..'9' and
+        // those whose carry would reach the next byte.
+        for place in 0..8 {
+            for c in 0..=255u8 {
+                let mut b = *b"91827364";
+                b[place] = c;
+                assert_eq!(read(&b), naive(&b), "{b:?}");
+            }
+        }
+        assert_eq!(read(b"00000000"), Some(0));
+        assert_eq!(read(b"99999999"), Some(99_999_999));
+        assert_eq!(read(b"12345678"), Some(12_345_678));
+    }
 
     #[test]
     fn parses_the_spec_shapes_and_declines_the_rest() {
