@@ -188,12 +188,53 @@ fn library_modules_say_what_went_wrong_with_typed_errors() {
             ("returns Result<_, String>", ", String>"),
             ("returns Result<_, &str>", ", &'static str>"),
         ] {
-            if code.contains(pattern) {
+            let found = if pattern.starts_with(',') {
+                closes_a_result(&code, pattern)
+            } else {
+                code.contains(pattern)
+            };
+            if found {
                 wrong.push(format!("{} {what}", relative.display()));
             }
         }
     }
     assert!(wrong.is_empty(), "{}", wrong.join("\n"));
+}
+
+/// Whether `pattern` (the last argument of a generic type and its `>`) closes a `Result<...>`
+/// somewhere in `code`, not another type's (a `BTreeMap<String, String>`).
+fn closes_a_result(code: &str, pattern: &str) -> bool {
+    code.match_indices(pattern).any(|(at, _)| {
+        // Back to the `<` that opens this argument list.
+        let mut depth = 0;
+        let open = code[..at].char_indices().rev().find(|&(_, c)| {
+            match c {
+                '>' => depth += 1,
+                '<' if depth == 0 => return true,
+                '<' => depth -= 1,
+                _ => {}
+            }
+            false
+        });
+        open.is_some_and(|(i, _)| code[..i].trim_end().ends_with("Result"))
+    })
+}
+
+#[test]
+fn the_typed_error_check_tells_a_result_from_a_map() {
+    assert!(closes_a_result(
+        "fn f() -> Result<u8, String> {",
+        ", String>"
+    ));
+    assert!(closes_a_result(
+        "-> io::Result<Vec<Option<u8>>, String>",
+        ", String>"
+    ));
+    assert!(!closes_a_result("m: BTreeMap<String, String>", ", String>"));
+    assert!(!closes_a_result(
+        "Result<BTreeMap<u8, String>, Error>",
+        ", String>"
+    ));
 }
 
 /// Folders whose files must not import each other in a loop.
