@@ -165,13 +165,14 @@ fn apply(dir: &Path) {
     println!("apply, MCAP in (median of {RUNS} runs; peak memory the largest)");
     println!("| samples | out | wall s | samples/s | peak MB |");
     println!("|---|---|---|---|---|");
-    let mut peaks = Vec::new();
+    // Peak memory by output: each must be flat over the sizes.
+    let mut peaks: [Vec<f64>; 2] = Default::default();
     for samples in SIZES {
         let log = dir.join(format!("survey-{samples}.mcap"));
         if !log.exists() {
             survey::write_survey(&log, samples, 200.0);
         }
-        for out in ["mcap", "csv"] {
+        for (k, out) in ["mcap", "csv"].into_iter().enumerate() {
             let target = dir.join(format!("corrected-{samples}.{out}"));
             let args = [
                 "apply",
@@ -189,14 +190,17 @@ fn apply(dir: &Path) {
                 "| {samples} | {out} | {w:.2} | {:.0} | {peak:.0} |",
                 samples as f64 / w
             );
-            peaks.push(peak);
+            peaks[k].push(peak);
         }
     }
-    let (lo, hi) = spread(&peaks);
-    println!(
-        "peak memory {lo:.0}-{hi:.0} MB over 0.25-4 M samples ({:.2}x); target flat within 1.2x and < 200 MB, >= 400,000 samples/s MCAP in and out",
-        hi / lo
-    );
+    for (out, peaks) in ["MCAP", "CSV"].iter().zip(&peaks) {
+        let (lo, hi) = spread(peaks);
+        println!(
+            "peak memory to {out} {lo:.0}-{hi:.0} MB over 0.25-4 M samples ({:.2}x)",
+            hi / lo
+        );
+    }
+    println!("target: each flat within 1.2x and < 200 MB; >= 400,000 samples/s MCAP in and out");
 }
 
 /// `--batch` with flights of each size.

@@ -1,6 +1,7 @@
 //! The gradcal binary: parse the command line, run it, print any error on one line.
 
-#![forbid(unsafe_code)]
+// One call into the C library (`bounded_heap`) and nothing else.
+#![deny(unsafe_code)]
 
 use std::io::Write as _;
 use std::process::ExitCode;
@@ -27,6 +28,9 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
+    if matches!(cli.command, Some(gradcal::cli::Command::Apply { .. })) {
+        bounded_heap();
+    }
     match gradcal::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -39,3 +43,23 @@ fn main() -> ExitCode {
         }
     }
 }
+
+/// `apply` streams a log of any length through pieces of a few MB each, allocated on the
+/// reader's threads and freed on others. glibc's malloc raises its mmap threshold to the largest
+/// block freed so far, after which such blocks stay in its arenas, fragment them, and the
+/// process's memory creeps with the log (36 -> 42 MB over a 4 M-sample run, 35 MB at 0.25 M).
+/// A fixed threshold of 1 MiB gives each large block back when it is freed: flat at 25-28 MB,
+/// for about a tenth more time (docs/ACCURACY.md, "A survey day").
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+#[allow(unsafe_code)]
+fn bounded_heap() {
+    // SAFETY: mallopt only sets a parameter of the allocator, under the allocator's own lock;
+    // it takes no pointer. Its result (0 where the parameter is refused) changes nothing here.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 20);
+    }
+}
+
+/// Other allocators return large blocks by themselves.
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn bounded_heap() {}

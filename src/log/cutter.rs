@@ -9,10 +9,11 @@ use std::path::Path;
 
 use super::{Log, LogError, Passed, RawStreams, Tally};
 
-/// Samples a piece owns, apart from its context: about 15 MB of readings, temperatures,
+/// Samples a piece owns, apart from its context: about 4 MB of readings, temperatures,
 /// corrected values and passed messages (three pieces are in memory at a time: being read,
-/// waiting, being used).
-pub const PIECE_SAMPLES: usize = 1 << 16;
+/// waiting, being used). Four times as many took four times the memory, and a log of a quarter
+/// million samples did not fill the pipeline (docs/ACCURACY.md, "A survey day").
+pub const PIECE_SAMPLES: usize = 1 << 14;
 
 /// A head without a reading for this long, s, is taken as silent: a piece neither waits for its
 /// next reading nor keeps its last one. Only where such a head speaks again, the samples within

@@ -331,9 +331,10 @@ impl Indexed {
     fn open(path: &Path) -> Option<Indexed> {
         let file = std::fs::File::open(path).ok()?;
         let len = file.metadata().ok()?.len();
-        let summary = summary(&file, len)?;
+        let mut summary = summary(&file, len)?;
         let expected = summary.stats.as_ref()?.message_count;
-        let mut chunks = summary.chunk_indexes.clone();
+        // The chunks' index is the summary's largest part (about 1 kB a chunk): taken, not copied.
+        let mut chunks = std::mem::take(&mut summary.chunk_indexes);
         if chunks.is_empty() {
             return None;
         }
