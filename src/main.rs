@@ -46,10 +46,11 @@ fn main() -> ExitCode {
 
 /// `apply` streams a log of any length through pieces of a few MB each, allocated on the
 /// reader's threads and freed on others. glibc's malloc raises its mmap threshold to the largest
-/// block freed so far, after which such blocks stay in its arenas, fragment them, and the
-/// process's memory creeps with the log (36 -> 42 MB over a 4 M-sample run, 35 MB at 0.25 M).
-/// A fixed threshold of 1 MiB gives each large block back when it is freed: flat at 25-28 MB,
-/// for about a tenth more time (docs/ACCURACY.md, "A survey day").
+/// mmapped block freed so far, after which such blocks come from its arenas, fragment them, and
+/// the process's memory creeps with the log (sampled through a 4 M-sample run: 36 -> 42 MB).
+/// A fixed threshold of 1 MiB gives each large block back when it is freed: 25-28 MB all
+/// through, 27-31 MB at the peak from 0.25 to 4 M samples, for 12-20 % more time
+/// (docs/ACCURACY.md, "A survey day").
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 #[allow(unsafe_code)]
 fn bounded_heap() {

@@ -22,12 +22,13 @@ pub const PIECE_SAMPLES: usize = 1 << 14;
 const SILENT_HEAD_S: f64 = 60.0;
 
 /// Other topics' message bodies a piece may gather before it goes on however few fluxgate
-/// samples it has, bytes.
-const PASSED_BYTES: usize = 32 << 20;
+/// samples it has, bytes (about twice a piece's own, for a log with attitude at every sample).
+const PASSED_BYTES: usize = 8 << 20;
 
 /// A piece waits this many pieces' worth for the temperature records that follow its last
-/// sample (a log whose housekeeping falls behind), then is cut without them.
-const TEMPERATURE_PATIENCE: usize = 3;
+/// sample (a log whose housekeeping falls behind), then is cut without them: 196,608 samples,
+/// as long as when the pieces were four times larger.
+const TEMPERATURE_PATIENCE: usize = 12;
 
 /// Part of a streamed log: a log of its own, of which the samples `own` are this piece's; the
 /// rest are context from the pieces before and after it.
