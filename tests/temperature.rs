@@ -567,3 +567,43 @@ fn heads_whose_temperature_does_not_show_get_no_terms_fitted_to_the_noise() {
     println!("site {ratios:.2?} of the floor");
     assert!(ratios.iter().all(|&r| r <= 1.3), "{ratios:?}");
 }
+
+#[test]
+fn cores_that_follow_their_sensors_are_given_no_lag() {
+    // Offsets that move with the heads' temperature, cores without a lag (the accuracy table's
+    // "offset 0.1 nT/degC per axis"): by its residual alone the search took 84 s on this
+    // instrument, which each log's start turns into a fit as good, and the offsets' terms came
+    // out smaller by `1 + lag / tau` (the site 1.56x the floor in the median, 4.6x the worst).
+    let settings = |kind, seed| {
+        let mut s = sim::Settings::new(kind, seed);
+        s.real = sim::RealWorld::none();
+        s.real.thermal.offset_nt_per_c = 0.1;
+        s
+    };
+    let seed = 2;
+    let (flight, truth) = sim::simulate(&sim::Settings {
+        duration_s: 900.0,
+        ..settings(Kind::Flight, seed)
+    });
+    let (ground, _) = sim::simulate(&settings(Kind::Ground, seed));
+    assert!(truth.thermal.iter().all(|h| h.core_lag_s == 0.0));
+    let cal = solve::calibrate(
+        &flight,
+        &ground,
+        &solve::Settings::default(),
+        &Silent,
+        &Cancel::default(),
+    )
+    .unwrap();
+    let t = cal.quality.joint.temperature.as_ref().expect("a report");
+    assert_eq!(t.core_lag_s, [0.0; 4]);
+    let mut site = settings(Kind::Ground, seed);
+    site.site = 100 + seed;
+    site.trajectory_seed = 200 + seed;
+    site.survey_conditions = true;
+    let (held_out, site_truth) = sim::simulate(&site);
+    let v = validate::validate(&cal.coefficients, &held_out, &site_truth, None).unwrap();
+    let ratios: Vec<f64> = v.components.iter().map(|c| c.ratio_to_floor).collect();
+    println!("site {ratios:.2?} of the floor");
+    assert!(ratios.iter().all(|&r| r <= 1.25), "{ratios:?}");
+}

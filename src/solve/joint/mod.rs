@@ -121,6 +121,7 @@ impl Cores {
 const MIN_EXPLAINED_BY_CHANGE: f64 = 0.5;
 
 /// The core lags tried, s, before a parabola through the best three refines the choice.
+/// (The first is none: [`lag_of`].)
 const LAG_CANDIDATES_S: [f64; 9] = [0.0, 30.0, 60.0, 90.0, 120.0, 150.0, 180.0, 240.0, 300.0];
 /// Where a log's cores start (`f` of [`crate::solve::temperature`]), tried before a parabola
 /// refines the choice: from a change that only began to one going on for long. A flight's
@@ -1012,7 +1013,7 @@ pub fn solve(
                 };
                 rss.push(starts(&trial)?.1);
             }
-            cores.lags = [best_of(&LAG_CANDIDATES_S, &rss); 4];
+            cores.lags = [lag_of(&rss); 4];
         }
         cores = starts(&cores)?.0;
     }
@@ -1705,6 +1706,26 @@ fn curvature_sigma(sd: f64, t_f: f64, t_g: f64, at: f64) -> f64 {
     std::f64::consts::SQRT_2 * sd * ((at - t_f) * (at - t_g)).abs()
 }
 
+/// A residual within this share of the best is one the logs cannot tell from it. Where the
+/// heads' cores follow their sensors, lag 0's residual came out 0-9e-5 of itself above the
+/// best lag's (four instruments); where they lag by 150 s, 0.02-1.8 above it (30 instruments).
+const LAG_INDIFFERENCE: f64 = 1e-3;
+
+/// The lag the residuals `rss` of [`LAG_CANDIDATES_S`] choose: none where the logs cannot
+/// tell none from the best ([`LAG_INDIFFERENCE`]), else the best, refined by [`best_of`]. A
+/// lag the logs do not need is not taken: each log's start (which does nothing at lag 0)
+/// absorbs a little of the noise at any other, and the temperature terms then come out
+/// smaller by `1 + lag / tau`, which a survey at another temperature pays (with no lag in the
+/// heads the search took 23-84 s, and the offsets' terms 10 % small).
+fn lag_of(rss: &[f64]) -> f64 {
+    let best = rss.iter().copied().fold(f64::INFINITY, f64::min);
+    if rss[0] <= best * (1.0 + LAG_INDIFFERENCE) {
+        LAG_CANDIDATES_S[0]
+    } else {
+        best_of(&LAG_CANDIDATES_S, rss)
+    }
+}
+
 /// The `x` of the least `y`, refined by a parabola through it and its neighbours (unevenly
 /// spaced, `x` increasing).
 fn best_of(x: &[f64], y: &[f64]) -> f64 {
@@ -1922,6 +1943,30 @@ fn range_words(r: Option<(f64, f64)>) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn no_lag_is_taken_that_the_logs_cannot_tell_from_none() {
+        // Residuals over the grid, relative to the best, as measured: seed 2 of cores without
+        // a lag (the best at 90 s, lag 0 8.5e-5 above it), seed 7 of cores 150 s behind.
+        let of = |rel: [f64; 9]| lag_of(&rel.map(|r| 1e4 * (1.0 + r)));
+        let none = [
+            8.5e-5, 1.2e-4, 3.3e-5, 0.0, 7.4e-5, 3.8e-4, 9.3e-4, 2.5e-3, 4.5e-3,
+        ];
+        assert_eq!(of(none), 0.0);
+        let lagged = [
+            2.25e-2, 1.35e-2, 5.08e-3, 1.71e-3, 3.17e-4, 0.0, 6.58e-4, 4.2e-3, 1.09e-2,
+        ];
+        let lag = of(lagged);
+        assert_eq!(
+            lag,
+            best_of(&LAG_CANDIDATES_S, &lagged.map(|r| 1e4 * (1.0 + r)))
+        );
+        assert!(lag > 120.0 && lag < 180.0, "{lag}");
+        // Just beyond the indifference: the best, refined.
+        let mut told = none;
+        told[0] = 1.1 * LAG_INDIFFERENCE;
+        assert!((of(told) - 90.0).abs() < 30.0, "{}", of(told));
+    }
 
     #[test]
     fn the_curvature_sigma_is_what_the_secant_between_the_logs_misses() {
