@@ -370,11 +370,25 @@ fn the_recorder_keeps_the_heads_temperatures_the_instrument_sends() {
 /// A site the calibration never saw, as the survey sees it (in the bird, at the survey's
 /// temperature), with its truth.
 fn held_out_site(seed: u64) -> (gradcal::log::Log, sim::Truth) {
-    let mut site = sim::Settings::new(Kind::Ground, seed);
-    site.site = 100 + seed;
-    site.trajectory_seed = 200 + seed;
+    held_out_site_of(sim::Settings::new(Kind::Ground, seed))
+}
+
+/// The held-out site of the instrument whose ground rotation `ground` simulates: other buried
+/// sources, another rotation, as the survey sees it.
+fn held_out_site_of(mut site: sim::Settings) -> (gradcal::log::Log, sim::Truth) {
+    site.site = 100 + site.seed;
+    site.trajectory_seed = 200 + site.seed;
     site.survey_conditions = true;
     sim::simulate(&site)
+}
+
+/// Each component of that site corrected by `file`, its error over the floor (printed).
+fn site_ratios(file: &gradcal::coefficients::CoefficientFile, ground: sim::Settings) -> Vec<f64> {
+    let (held_out, truth) = held_out_site_of(ground);
+    let v = validate::validate(file, &held_out, &truth, None).unwrap();
+    let ratios: Vec<f64> = v.components.iter().map(|c| c.ratio_to_floor).collect();
+    println!("site {ratios:.2?} of the floor");
+    ratios
 }
 
 /// Flight and ground rotation of instrument `seed` on the usual day, everything the simulator
@@ -557,14 +571,7 @@ fn heads_whose_temperature_does_not_show_get_no_terms_fitted_to_the_noise() {
         assert_eq!(e.m.static_per_c, Some([0.0; 3]));
         assert_eq!(e.m.offset_nt_per_c, Some(0.0));
     }
-    let mut site = settings(Kind::Ground, seed);
-    site.site = 100 + seed;
-    site.trajectory_seed = 200 + seed;
-    site.survey_conditions = true;
-    let (held_out, truth) = sim::simulate(&site);
-    let v = validate::validate(&cal.coefficients, &held_out, &truth, None).unwrap();
-    let ratios: Vec<f64> = v.components.iter().map(|c| c.ratio_to_floor).collect();
-    println!("site {ratios:.2?} of the floor");
+    let ratios = site_ratios(&cal.coefficients, settings(Kind::Ground, seed));
     assert!(ratios.iter().all(|&r| r <= 1.3), "{ratios:?}");
 }
 
@@ -597,13 +604,6 @@ fn cores_that_follow_their_sensors_are_given_no_lag() {
     .unwrap();
     let t = cal.quality.joint.temperature.as_ref().expect("a report");
     assert_eq!(t.core_lag_s, [0.0; 4]);
-    let mut site = settings(Kind::Ground, seed);
-    site.site = 100 + seed;
-    site.trajectory_seed = 200 + seed;
-    site.survey_conditions = true;
-    let (held_out, site_truth) = sim::simulate(&site);
-    let v = validate::validate(&cal.coefficients, &held_out, &site_truth, None).unwrap();
-    let ratios: Vec<f64> = v.components.iter().map(|c| c.ratio_to_floor).collect();
-    println!("site {ratios:.2?} of the floor");
+    let ratios = site_ratios(&cal.coefficients, settings(Kind::Ground, seed));
     assert!(ratios.iter().all(|&r| r <= 1.25), "{ratios:?}");
 }
