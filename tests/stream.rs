@@ -123,7 +123,7 @@ fn a_log_read_in_pieces_corrects_exactly_as_the_whole_log_does() {
         assert!(expected.len() > 1000, "{}", path.display());
         for piece in [997, 4096] {
             let (rows, streamed_warnings, pieces) = in_pieces(&coeffs, &path, piece);
-            // Never more than a piece and its patience in one.
+            // Pieces about the size asked for (the fixtures' housekeeping never falls behind).
             assert!(
                 pieces * piece * 4 >= rows.len(),
                 "{} in {pieces} pieces",

@@ -544,19 +544,14 @@ fn temperature_section(out: &mut String, q: &Quality, inputs: &Value) {
     let ground_c = t.ground_c.unwrap_or([f64::NAN; 2]);
     let _ = writeln!(
         out,
-        "<p>Terms at {} °C; {}. Flight {} to {} °C, ground {} to {} °C; the heads' cores {} s behind their sensors ({}).</p>",
+        "<p>Terms at {} °C; {}. Flight {} to {} °C, ground {} to {} °C; the heads' {}.</p>",
         num(t.reference_c, 1),
         esc(&crate::solve::joint::coverage_words(t.calibrated_c, survey)),
         num(t.flight_c[0], 1),
         num(t.flight_c[1], 1),
         num(ground_c[0], 1),
         num(ground_c[1], 1),
-        num(t.core_lag_s[0], 0),
-        if t.core_lag_from_data {
-            "from the logs"
-        } else {
-            "as set"
-        }
+        esc(&t.lag_words()),
     );
     for (fitted, name) in t.terms_fitted.iter().zip(["x", "z"]) {
         if !fitted {

@@ -1881,17 +1881,18 @@ pub fn ground_rows_only(
 }
 
 impl TemperatureReport {
-    /// The cores' lag in words: "cores 134 s behind their sensors (from the logs)".
+    /// The cores' lag in words: "cores 134 s behind their sensors (from the logs)", or that the
+    /// logs show none.
     pub fn lag_words(&self) -> String {
-        format!(
-            "cores {:.0} s behind their sensors ({})",
-            self.core_lag_s[0],
-            if self.core_lag_from_data {
-                "from the logs"
-            } else {
-                "as set"
+        match (self.core_lag_s[0], self.core_lag_from_data) {
+            (lag, true) if lag == 0.0 => {
+                "cores at their sensors (the logs show no lag behind them)".to_string()
             }
-        )
+            (lag, from_data) => format!(
+                "cores {lag:.0} s behind their sensors ({})",
+                if from_data { "from the logs" } else { "as set" }
+            ),
+        }
     }
 }
 
