@@ -26,11 +26,20 @@ fn settings(kind: Kind, seed: u64) -> sim::Settings {
 
 /// Flight, ground rotation and their truths for instrument `seed`, with `tweak` applied to both.
 fn calibrate(seed: u64, tweak: impl Fn(&mut sim::Settings)) -> (Calibration, Truth, Truth) {
+    calibrate_with(seed, &tweak, &tweak)
+}
+
+/// The same with the flight's and the ground's settings tweaked apart.
+fn calibrate_with(
+    seed: u64,
+    flight: impl Fn(&mut sim::Settings),
+    ground: impl Fn(&mut sim::Settings),
+) -> (Calibration, Truth, Truth) {
     let mut f = settings(Kind::Flight, seed);
     f.duration_s = 600.0;
-    tweak(&mut f);
+    flight(&mut f);
     let mut g = settings(Kind::Ground, seed);
-    tweak(&mut g);
+    ground(&mut g);
     let (flight, flight_truth) = sim::simulate(&f);
     let (ground, ground_truth) = sim::simulate(&g);
     let cal = solve::calibrate(
@@ -130,4 +139,31 @@ fn offsets_that_moved_since_the_flight_are_fitted_and_reported() {
     let q = cal.coefficients.quality.as_ref().unwrap();
     assert_eq!(q["offset_change"].as_array().unwrap().len(), 6);
     assert_eq!(q["frame_source"], "AHRS");
+}
+
+#[test]
+fn a_calibration_flight_of_small_swings_leaves_the_directions_it_misses_to_the_ground() {
+    // Swings of a third of the usual: what little the flight turns the field through, the
+    // joint fit takes from the ground rotation, which sees every direction (issue 18: a flight
+    // alone traded the body z field's leakage against the offset, 2.1-2.2x the floor at a
+    // held-out site). docs/ACCURACY.md's row "... with the flight's swings a third" has 30.
+    for seed in [2u64, 7] {
+        let (cal, ft, gt) = calibrate_with(seed, |f| f.motion_scale = 0.3, |_| {});
+        let mut site = settings(Kind::Ground, seed);
+        site.site = 100 + seed;
+        site.trajectory_seed = 200 + seed;
+        site.survey_conditions = true;
+        let (held_out, truth) = sim::simulate(&site);
+        let v = validate::validate(&cal.coefficients, &held_out, &truth, None).unwrap();
+        let ratios: Vec<f64> = v.components.iter().map(|c| c.ratio_to_floor).collect();
+        println!("seed {seed}: site {ratios:.2?} of the floor");
+        assert!(ratios.iter().all(|&r| r <= 1.2), "seed {seed}: {ratios:?}");
+        let all = errors(&cal, &ft, &gt);
+        let inside = all.iter().filter(|(e, s)| e.abs() <= 3.0 * s).count();
+        assert!(
+            inside + 1 >= all.len(),
+            "seed {seed}: {inside} of {} within 3 sigma",
+            all.len()
+        );
+    }
 }

@@ -69,11 +69,17 @@ ROWS = {
     # The calibration flight an hour long (ROW_FLIGHT), whole and thinned by the solver.
     "all together, an hour's flight": [],
     "all together, an hour's flight thinned to a quarter": [],
+    # A calibration flight of small swings (ROW_FLIGHT: banks of a third), whose body z field
+    # hardly changes: the direction it does not excite comes from the ground (issue 18).
+    "all together but temperature with the flight's swings a third": ["--temp-scale-ppm", "0", "--temp-offset-nt", "0", "--temp-quadratic-ppm", "0", "--temp-quadratic-offset-nt", "0"],
+    "all together with the flight's swings a third": [],
 }
 # Simulate options of a row's calibration flight alone.
 ROW_FLIGHT = {
     "all together, an hour's flight": ["--duration-s", "3600"],
     "all together, an hour's flight thinned to a quarter": ["--duration-s", "3600"],
+    "all together but temperature with the flight's swings a third": ["--motion-scale", "0.3"],
+    "all together with the flight's swings a third": ["--motion-scale", "0.3"],
 }
 # Solver options a row needs (what the operator would know and say).
 ROW_SOLVER = {
