@@ -1884,15 +1884,18 @@ impl TemperatureReport {
     /// The cores' lag in words: "cores 134 s behind their sensors (from the logs)", or that the
     /// logs show none.
     pub fn lag_words(&self) -> String {
-        match (self.core_lag_s[0], self.core_lag_from_data) {
-            (lag, true) if lag == 0.0 => {
-                "cores at their sensors (the logs show no lag behind them)".to_string()
-            }
-            (lag, from_data) => format!(
-                "cores {lag:.0} s behind their sensors ({})",
-                if from_data { "from the logs" } else { "as set" }
-            ),
+        let lag = self.core_lag_s[0];
+        if self.core_lag_from_data && lag == 0.0 {
+            return "cores at their sensors (the logs show no lag behind them)".to_string();
         }
+        format!(
+            "cores {lag:.0} s behind their sensors ({})",
+            if self.core_lag_from_data {
+                "from the logs"
+            } else {
+                "as set"
+            }
+        )
     }
 }
 
