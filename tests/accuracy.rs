@@ -94,6 +94,18 @@ fn exported_sigmas_cover_the_truth_on_thirty_instruments() {
     );
 }
 
+/// Each component of instrument `seed`'s held-out site (other buried sources, another
+/// rotation, as the survey sees it) corrected by `cal`, its error over the floor.
+fn site_ratios(cal: &Calibration, seed: u64) -> Vec<f64> {
+    let mut site = settings(Kind::Ground, seed);
+    site.site = 100 + seed;
+    site.trajectory_seed = 200 + seed;
+    site.survey_conditions = true;
+    let (held_out, truth) = sim::simulate(&site);
+    let v = validate::validate(&cal.coefficients, &held_out, &truth, None).unwrap();
+    v.components.iter().map(|c| c.ratio_to_floor).collect()
+}
+
 #[test]
 fn a_held_out_site_is_near_the_floor_with_and_without_the_total_field() {
     for seed in [2u64, 5] {
@@ -103,13 +115,7 @@ fn a_held_out_site_is_near_the_floor_with_and_without_the_total_field() {
                     s.site_field_error_nt = None;
                 }
             });
-            let mut site = settings(Kind::Ground, seed);
-            site.site = 100 + seed;
-            site.trajectory_seed = 200 + seed;
-            site.survey_conditions = true;
-            let (held_out, truth) = sim::simulate(&site);
-            let v = validate::validate(&cal.coefficients, &held_out, &truth, None).unwrap();
-            let ratios: Vec<f64> = v.components.iter().map(|c| c.ratio_to_floor).collect();
+            let ratios = site_ratios(&cal, seed);
             println!("seed {seed}, total field {with_field}: {ratios:.2?}");
             let limit = if with_field { 1.25 } else { 1.5 };
             assert!(
@@ -149,13 +155,7 @@ fn a_calibration_flight_of_small_swings_leaves_the_directions_it_misses_to_the_g
     // held-out site). docs/ACCURACY.md's row "... with the flight's swings a third" has 30.
     for seed in [2u64, 7] {
         let (cal, ft, gt) = calibrate_with(seed, |f| f.motion_scale = 0.3, |_| {});
-        let mut site = settings(Kind::Ground, seed);
-        site.site = 100 + seed;
-        site.trajectory_seed = 200 + seed;
-        site.survey_conditions = true;
-        let (held_out, truth) = sim::simulate(&site);
-        let v = validate::validate(&cal.coefficients, &held_out, &truth, None).unwrap();
-        let ratios: Vec<f64> = v.components.iter().map(|c| c.ratio_to_floor).collect();
+        let ratios = site_ratios(&cal, seed);
         println!("seed {seed}: site {ratios:.2?} of the floor");
         assert!(ratios.iter().all(|&r| r <= 1.2), "seed {seed}: {ratios:?}");
         let all = errors(&cal, &ft, &gt);

@@ -382,6 +382,29 @@ fn held_out_site_of(mut site: sim::Settings) -> (gradcal::log::Log, sim::Truth) 
     sim::simulate(&site)
 }
 
+/// A 15-minute flight and a ground rotation of instrument `seed` as `settings` makes them
+/// (both logging the heads' temperatures), solved; and the flight's truth.
+fn calibrated_on(
+    settings: &dyn Fn(Kind, u64) -> sim::Settings,
+    seed: u64,
+) -> (solve::Calibration, sim::Truth) {
+    let (flight, truth) = sim::simulate(&sim::Settings {
+        duration_s: 900.0,
+        ..settings(Kind::Flight, seed)
+    });
+    let (ground, _) = sim::simulate(&settings(Kind::Ground, seed));
+    assert!(flight.temperature.is_some() && ground.temperature.is_some());
+    let cal = solve::calibrate(
+        &flight,
+        &ground,
+        &solve::Settings::default(),
+        &Silent,
+        &Cancel::default(),
+    )
+    .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+    (cal, truth)
+}
+
 /// Each component of that site corrected by `file`, its error over the floor (printed).
 fn site_ratios(file: &gradcal::coefficients::CoefficientFile, ground: sim::Settings) -> Vec<f64> {
     let (held_out, truth) = held_out_site_of(ground);
@@ -394,19 +417,7 @@ fn site_ratios(file: &gradcal::coefficients::CoefficientFile, ground: sim::Setti
 /// Flight and ground rotation of instrument `seed` on the usual day, everything the simulator
 /// does switched on, solved; and a held-out site as the survey sees it.
 fn calibrate_usual_day(seed: u64) -> (solve::Calibration, sim::Truth, validate::Validation) {
-    let mut f = sim::Settings::new(Kind::Flight, seed);
-    f.duration_s = 900.0;
-    let g = sim::Settings::new(Kind::Ground, seed);
-    let (flight, flight_truth) = sim::simulate(&f);
-    let (ground, _) = sim::simulate(&g);
-    let cal = solve::calibrate(
-        &flight,
-        &ground,
-        &solve::Settings::default(),
-        &Silent,
-        &Cancel::default(),
-    )
-    .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+    let (cal, flight_truth) = calibrated_on(&sim::Settings::new, seed);
     let (held_out, truth) = held_out_site(seed);
     let v = validate::validate(&cal.coefficients, &held_out, &truth, None).unwrap();
     (cal, flight_truth, v)
@@ -544,20 +555,7 @@ fn heads_whose_temperature_does_not_show_get_no_terms_fitted_to_the_noise() {
         s
     };
     let seed = 14;
-    let (flight, _) = sim::simulate(&sim::Settings {
-        duration_s: 900.0,
-        ..settings(Kind::Flight, seed)
-    });
-    let (ground, _) = sim::simulate(&settings(Kind::Ground, seed));
-    assert!(flight.temperature.is_some() && ground.temperature.is_some());
-    let cal = solve::calibrate(
-        &flight,
-        &ground,
-        &solve::Settings::default(),
-        &Silent,
-        &Cancel::default(),
-    )
-    .unwrap();
+    let (cal, _) = calibrated_on(&settings, seed);
     let t = cal
         .quality
         .joint
@@ -588,20 +586,8 @@ fn cores_that_follow_their_sensors_are_given_no_lag() {
         s
     };
     let seed = 2;
-    let (flight, truth) = sim::simulate(&sim::Settings {
-        duration_s: 900.0,
-        ..settings(Kind::Flight, seed)
-    });
-    let (ground, _) = sim::simulate(&settings(Kind::Ground, seed));
+    let (cal, truth) = calibrated_on(&settings, seed);
     assert!(truth.thermal.iter().all(|h| h.core_lag_s == 0.0));
-    let cal = solve::calibrate(
-        &flight,
-        &ground,
-        &solve::Settings::default(),
-        &Silent,
-        &Cancel::default(),
-    )
-    .unwrap();
     let t = cal.quality.joint.temperature.as_ref().expect("a report");
     assert_eq!(t.core_lag_s, [0.0; 4]);
     let ratios = site_ratios(&cal.coefficients, settings(Kind::Ground, seed));

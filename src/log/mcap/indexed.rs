@@ -333,7 +333,8 @@ impl Indexed {
         let len = file.metadata().ok()?.len();
         let mut summary = summary(&file, len)?;
         let expected = summary.stats.as_ref()?.message_count;
-        // The chunks' index is the summary's largest part (a few hundred bytes a chunk): taken, not copied.
+        // The chunks' index is the summary's largest part (a few hundred bytes a chunk): taken,
+        // not copied.
         let mut chunks = std::mem::take(&mut summary.chunk_indexes);
         if chunks.is_empty() {
             return None;
