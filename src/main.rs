@@ -49,7 +49,7 @@ fn main() -> ExitCode {
 /// mmapped block freed so far, after which such blocks come from its arenas, fragment them, and
 /// the process's memory creeps with the log (sampled through a 4 M-sample run: 36 -> 42 MB).
 /// A fixed threshold of 1 MiB gives each large block back when it is freed: 25-28 MB all
-/// through, 27-31 MB at the peak from 0.25 to 4 M samples, for 12-20 % more time
+/// through, 23-31 MB at the peak from 0.25 to 4 M samples, for 12-20 % more time
 /// (docs/ACCURACY.md, "A survey day").
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 #[allow(unsafe_code)]
