@@ -153,14 +153,13 @@ impl<W: Write> ChunkedWriter<W> {
             .entry(channel)
             .or_default()
             .push((t_ns, chunk.records.len() as u64));
-        let r = &mut chunk.records;
-        r.push(op::MESSAGE);
-        r.extend_from_slice(&(22 + data.len() as u64).to_le_bytes());
-        r.extend_from_slice(&channel.to_le_bytes());
-        r.extend_from_slice(&sequence.to_le_bytes());
-        r.extend_from_slice(&t_ns.to_le_bytes());
-        r.extend_from_slice(&t_ns.to_le_bytes());
-        r.extend_from_slice(data);
+        record(&mut chunk.records, op::MESSAGE, |r| {
+            r.extend_from_slice(&channel.to_le_bytes());
+            r.extend_from_slice(&sequence.to_le_bytes());
+            r.extend_from_slice(&t_ns.to_le_bytes());
+            r.extend_from_slice(&t_ns.to_le_bytes());
+            r.extend_from_slice(data);
+        });
         chunk.bounds = Some(widen(chunk.bounds, t_ns));
         self.message_bounds = Some(widen(self.message_bounds, t_ns));
         *self.channel_counts.entry(channel).or_insert(0) += 1;
