@@ -256,6 +256,58 @@ fn a_damaged_chunk_is_left_out_with_its_time_span_and_the_others_are_kept() {
     );
 }
 
+#[test]
+fn a_recording_cut_short_keeps_the_chunks_after_a_damaged_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = chunked_log(dir.path());
+    let chunks: Vec<_> = records(&good, 8, 0x0F)
+        .into_iter()
+        .filter(|r| r.1 == 0x06)
+        .collect();
+    assert!(chunks.len() >= 6, "{} chunks", chunks.len());
+    // Cut inside the last chunk: no summary, no footer, as a recorder that lost its power
+    // leaves it; read by the sequential reader.
+    let last = chunks[chunks.len() - 1];
+    let mut cut = good[..last.2 + last.3 / 2].to_vec();
+    let path = dir.path().join("cut.mcap");
+    std::fs::write(&path, &cut).unwrap();
+    let whole = gradcal::log::import(&path).expect("a cut recording keeps what it had");
+    assert!(
+        whole.warnings.iter().any(|w| w.contains("truncated")),
+        "{:?}",
+        whole.warnings
+    );
+    assert!(!whole.warnings.iter().any(|w| w.contains("left out")));
+    // One bit flipped in the compressed data of chunk 2 as well: its CRC no longer matches.
+    let c = chunks[2];
+    cut[c.2 + c.3 - 20] ^= 0x10;
+    std::fs::write(&path, &cut).unwrap();
+    let log = gradcal::log::import(&path).expect("the other chunks are kept");
+    let lost: Vec<&String> = log
+        .warnings
+        .iter()
+        .filter(|w| w.contains("left out"))
+        .collect();
+    assert_eq!(lost.len(), 1, "{:?}", log.warnings);
+    assert!(lost[0].contains(&format!("at byte {}", c.0)), "{}", lost[0]);
+    assert!(lost[0].contains(" s;"), "{}", lost[0]);
+    assert!(log.warnings.iter().any(|w| w.contains("truncated")));
+    // What is kept is the cut recording but one chunk's samples, up to its last sample.
+    assert_eq!(
+        log.t_s.last(),
+        whole.t_s.last(),
+        "the chunks after it are kept"
+    );
+    let lost_samples = whole.t_s.len() - log.t_s.len();
+    assert!(
+        lost_samples > 0 && lost_samples < whole.t_s.len() / (chunks.len() - 2),
+        "{lost_samples} of {}",
+        whole.t_s.len()
+    );
+    let kept: std::collections::HashSet<u64> = whole.t_s.iter().map(|t| t.to_bits()).collect();
+    assert!(log.t_s.iter().all(|t| kept.contains(&t.to_bits())));
+}
+
 /// The samples and warnings of `path` read in pieces of 1000 (the streaming reader: two
 /// chunks in three inflated on a helper thread).
 fn streamed(path: &std::path::Path) -> (Vec<u64>, Vec<String>) {

@@ -152,7 +152,9 @@ fn a_log_read_in_pieces_corrects_exactly_as_the_whole_log_does() {
                 "{warnings:?}"
             );
             assert!(
-                warnings.iter().any(|w| w.contains("gaps in the fluxgate")),
+                warnings
+                    .iter()
+                    .any(|w| w.contains("in the fluxgate samples; derivatives")),
                 "{warnings:?}"
             );
         }

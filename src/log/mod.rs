@@ -572,10 +572,15 @@ impl Tally {
             ));
         }
         if self.gaps() > 0 {
+            let gaps = self.gaps();
+            let (noun, them) = if gaps == 1 {
+                ("gap", "it")
+            } else {
+                ("gaps", "them")
+            };
             warnings.push(format!(
-                "{}: {} gaps in the fluxgate samples; derivatives are not taken across them",
+                "{}: {gaps} {noun} in the fluxgate samples; derivatives are not taken across {them}",
                 path.display(),
-                self.gaps()
             ));
         }
         if self.positions_off > 0 {

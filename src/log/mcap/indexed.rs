@@ -83,12 +83,33 @@ const MAX_CHUNK_RATIO: u64 = 200;
 
 /// Why one chunk was left out, and the time span it covered.
 fn chunk_lost(path: &Path, index: &mcap::records::ChunkIndex, why: &str) -> String {
-    format!(
-        "{}: a chunk at byte {} ({why}) was left out with the messages of {:.3}-{:.3} s; the other chunks are kept",
-        path.display(),
+    chunk_lost_at(
+        path,
         index.chunk_start_offset,
-        index.message_start_time as f64 * 1e-9,
-        index.message_end_time as f64 * 1e-9
+        Some((index.message_start_time, index.message_end_time)),
+        why,
+    )
+}
+
+/// Why the chunk at byte `offset` was left out, and the time span (log_time ns) it covered
+/// when its header says.
+pub(super) fn chunk_lost_at(
+    path: &Path,
+    offset: u64,
+    span: Option<(u64, u64)>,
+    why: &str,
+) -> String {
+    let messages = match span {
+        Some((start, end)) => format!(
+            "the messages of {:.3}-{:.3} s",
+            start as f64 * 1e-9,
+            end as f64 * 1e-9
+        ),
+        None => "its messages (its header is damaged too)".to_string(),
+    };
+    format!(
+        "{}: a chunk at byte {offset} ({why}) was left out with {messages}; the other chunks are kept",
+        path.display(),
     )
 }
 
@@ -102,7 +123,16 @@ fn unpack<'a>(
     if buf.len() < 9 || buf[0] != 0x06 {
         return Err("not a chunk record".into());
     }
-    let (header, data) = match mcap::parse_record(0x06, &buf[9..]) {
+    unpack_body(&buf[9..], plain, zstd)
+}
+
+/// [`unpack`] for a chunk record's body (what follows its opcode and length).
+pub(super) fn unpack_body<'a>(
+    body: &'a [u8],
+    plain: &'a mut Vec<u8>,
+    zstd: &mut zstd::bulk::Decompressor<'static>,
+) -> Result<&'a [u8], crate::error::Invalid> {
+    let (header, data) = match mcap::parse_record(0x06, body) {
         Ok(mcap::records::Record::Chunk { header, data }) => (header, data),
         _ => return Err("a damaged chunk header".into()),
     };
@@ -297,7 +327,38 @@ fn for_each_message<'a>(
     records: &'a [u8],
     mut each: impl FnMut(u16, u64, &'a [u8]) -> bool,
 ) -> Option<()> {
-    const MESSAGE: u8 = 0x05;
+    let mut damaged = false;
+    for_each_record(records, |op, body| {
+        if op != MESSAGE {
+            return true;
+        }
+        match message_parts(body) {
+            Some((channel_id, log_time, data)) => each(channel_id, log_time, data),
+            None => {
+                damaged = true;
+                false
+            }
+        }
+    })
+    .filter(|_| !damaged)
+}
+
+/// The opcode of a message record.
+pub(super) const MESSAGE: u8 = 0x05;
+
+/// A message record's channel id, log_time and data.
+pub(super) fn message_parts(body: &[u8]) -> Option<(u16, u64, &[u8])> {
+    let channel_id = u16::from_le_bytes(body.get(0..2)?.try_into().ok()?);
+    let log_time = u64::from_le_bytes(body.get(6..14)?.try_into().ok()?);
+    Some((channel_id, log_time, body.get(22..)?))
+}
+
+/// Calls `each(opcode, body)` for the records of an uncompressed chunk, in order, until it
+/// returns false; `None` when the records end in damage.
+pub(super) fn for_each_record<'a>(
+    records: &'a [u8],
+    mut each: impl FnMut(u8, &'a [u8]) -> bool,
+) -> Option<()> {
     let mut i = 0;
     while i < records.len() {
         let op = *records.get(i)?;
@@ -305,12 +366,8 @@ fn for_each_message<'a>(
         let start = i + 9;
         let end = start.checked_add(usize::try_from(len).ok()?)?;
         let body = records.get(start..end)?;
-        if op == MESSAGE {
-            let channel_id = u16::from_le_bytes(body.get(0..2)?.try_into().ok()?);
-            let log_time = u64::from_le_bytes(body.get(6..14)?.try_into().ok()?);
-            if !each(channel_id, log_time, body.get(22..)?) {
-                return Some(());
-            }
+        if !each(op, body) {
+            return Some(());
         }
         i = end;
     }

@@ -6,6 +6,7 @@
 mod chunked;
 mod indexed;
 pub(crate) use indexed::counted_samples;
+mod linear;
 mod writer;
 
 pub use writer::{CORRECTED_LIBRARY, CorrectedMcapWriter, McapLogWriter, SampleRecord, write};
@@ -459,16 +460,47 @@ pub(crate) fn read_streaming(
     cutter.finish(raw)
 }
 
-/// The sequential reader: streams the file in order, stops at the first damage.
+/// The sequential reader: streams the file in order, leaving out the chunks it cannot read and
+/// stopping at damage to the records' framing.
 fn read_sequential(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log, LogError> {
     messages_in_order(path, progress, None)?.into_log(path)
+}
+
+/// Where the sequential walk's messages go: the collector, and the cutter when there is one.
+struct Sequential<'a, 'p, 'c> {
+    collector: Collector<'p>,
+    cutter: Option<&'a mut Cutter<'c>>,
+    progress: &'a dyn crate::progress::Progress,
+    read_bytes: std::rc::Rc<std::cell::Cell<u64>>,
+}
+
+impl linear::Messages for Sequential<'_, '_, '_> {
+    fn message(
+        &mut self,
+        channel: &mcap::Channel,
+        log_time: u64,
+        data: &[u8],
+    ) -> Result<(), LogError> {
+        self.collector.message(channel, log_time, data)?;
+        if self.collector.raw.t_s.len().is_multiple_of(8192) {
+            self.progress.advance(self.read_bytes.get());
+        }
+        if let Some(c) = self.cutter.as_deref_mut() {
+            c.offer(&mut self.collector.raw)?;
+        }
+        Ok(())
+    }
+
+    fn warn(&mut self, warning: String) {
+        self.collector.raw.warnings.push(warning);
+    }
 }
 
 /// The sequential reader's streams, offered to `cutter` as they come when there is one.
 fn messages_in_order(
     path: &Path,
     progress: &dyn crate::progress::Progress,
-    mut cutter: Option<&mut Cutter>,
+    cutter: Option<&mut Cutter>,
 ) -> Result<RawStreams, LogError> {
     let io_err = |source| LogError::Io {
         path: path.display().to_string(),
@@ -481,52 +513,41 @@ fn messages_in_order(
         inner: BufReader::with_capacity(1 << 20, file),
         read: read_bytes.clone(),
     };
-    let mut collector = match cutter.as_ref() {
+    let collector = match cutter.as_ref() {
         Some(c) => Collector::streaming(path, c),
         None => Collector::new(path),
     };
     progress.phase(&format!("reading {}", path.display()), total);
-    // A corrupt length field must not turn into a huge allocation: no record is longer than
-    // the largest chunk believed (a gigabyte attachment or unknown record in a sparse file was
-    // read whole, and skipped without a word; now the reading stops there, and says so).
-    let limit = usize::try_from(indexed::MAX_CHUNK_BYTES + 4096).unwrap_or(usize::MAX);
-    let options = mcap::sans_io::LinearReaderOptions::default()
-        .with_record_length_limit(limit)
-        .with_validate_chunk_crcs(true)
-        .with_prevalidate_chunk_crcs(true);
-    for message in mcap::io::MessageReader::new_with_options(source, options) {
-        let message = match message {
-            Ok(m) => m,
-            Err(e) => {
-                let raw = &mut collector.raw;
-                if raw.t_s.is_empty() {
-                    return Err(LogError::invalid(
-                        path,
-                        format!("not a readable MCAP file ({e}); no fluxgate sample could be read"),
-                    ));
-                }
-                let (count, first) = match cutter.as_deref() {
-                    Some(c) => c.read_so_far(raw),
-                    None => (raw.t_s.len(), raw.t_s.first().copied()),
-                };
-                let span = raw.t_s.last().unwrap_or(&0.0) - first.unwrap_or(0.0);
-                let read = read_bytes.get();
-                raw.warnings.push(format!(
-                    "{}: damaged or truncated after {read} of {total} bytes ({e}); kept the {count} complete fluxgate samples before it ({span:.1} s)",
-                    path.display(),
-                ));
-                break;
-            }
+    let mut to = Sequential {
+        collector,
+        cutter,
+        progress,
+        read_bytes,
+    };
+    if let Some(stopped) = linear::walk(path, source, &mut to)? {
+        let raw = &mut to.collector.raw;
+        if raw.t_s.is_empty() {
+            return Err(LogError::invalid(
+                path,
+                format!(
+                    "not a readable MCAP file ({}); no fluxgate sample could be read",
+                    stopped.why
+                ),
+            ));
+        }
+        let (count, first) = match to.cutter.as_deref() {
+            Some(c) => c.read_so_far(raw),
+            None => (raw.t_s.len(), raw.t_s.first().copied()),
         };
-        collector.message(&message.channel, message.log_time, &message.data)?;
-        if collector.raw.t_s.len().is_multiple_of(8192) {
-            progress.advance(read_bytes.get());
-        }
-        if let Some(c) = cutter.as_deref_mut() {
-            c.offer(&mut collector.raw)?;
-        }
+        let span = raw.t_s.last().unwrap_or(&0.0) - first.unwrap_or(0.0);
+        raw.warnings.push(format!(
+            "{}: damaged or truncated after {} of {total} bytes ({}); kept the {count} complete fluxgate samples before it ({span:.1} s)",
+            path.display(),
+            stopped.at,
+            stopped.why,
+        ));
     }
-    collector.finish_raw()
+    to.collector.finish_raw()
 }
 
 #[cfg(test)]
