@@ -306,6 +306,31 @@ fn a_recording_cut_short_keeps_the_chunks_after_a_damaged_one() {
     );
     let kept: std::collections::HashSet<u64> = whole.t_s.iter().map(|t| t.to_bits()).collect();
     assert!(log.t_s.iter().all(|t| kept.contains(&t.to_bits())));
+    // The channels are described once, in the first chunk: with it damaged, the error says
+    // so rather than leave a log of nothing.
+    let mut first = good[..last.2 + last.3 / 2].to_vec();
+    let c = chunks[0];
+    first[c.2 + c.3 - 20] ^= 0x10;
+    std::fs::write(&path, &first).unwrap();
+    let e = gradcal::log::import(&path).unwrap_err().to_string();
+    assert!(
+        e.contains("1 chunk was left out") && e.contains("description of the channels"),
+        "{e}"
+    );
+    // The last chunk as the mcap crate's writer leaves it when killed: its length never
+    // written.
+    let mut unfinished = good[..last.2 + last.3 / 2].to_vec();
+    unfinished[last.0 + 1..last.0 + 9].copy_from_slice(&u64::MAX.to_le_bytes());
+    std::fs::write(&path, &unfinished).unwrap();
+    let log = gradcal::log::import(&path).unwrap();
+    assert_eq!(log.t_s, whole.t_s);
+    assert!(
+        log.warnings
+            .iter()
+            .any(|w| w.contains("a chunk its writer had not finished")),
+        "{:?}",
+        log.warnings
+    );
 }
 
 /// The samples and warnings of `path` read in pieces of 1000 (the streaming reader: two

@@ -105,11 +105,22 @@ pub(super) fn chunk_lost_at(
             start as f64 * 1e-9,
             end as f64 * 1e-9
         ),
-        None => "its messages (its header is damaged too)".to_string(),
+        None => "its messages".to_string(),
     };
     format!(
         "{}: a chunk at byte {offset} ({why}) was left out with {messages}; the other chunks are kept",
         path.display(),
+    )
+}
+
+/// A chunk whose records end in damage after `kept` complete messages, which are kept.
+pub(super) fn chunk_cut_at(path: &Path, offset: u64, span: (u64, u64), kept: u64) -> String {
+    let plural = if kept == 1 { "" } else { "s" };
+    format!(
+        "{}: a chunk at byte {offset} (messages of {:.3}-{:.3} s) is damaged after its first {kept} message{plural}: those are kept, the rest of the chunk left out; the other chunks are kept",
+        path.display(),
+        span.0 as f64 * 1e-9,
+        span.1 as f64 * 1e-9
     )
 }
 
@@ -524,8 +535,9 @@ pub(super) fn read_indexed_streaming(
             Some(Chunk::Damaged(n)) => {
                 messages += n;
                 lost += 1;
-                let why = "its records are damaged after the messages kept";
-                collector.raw.warnings.push(chunk_lost(path, index, why));
+                let span = (index.message_start_time, index.message_end_time);
+                let warning = chunk_cut_at(path, index.chunk_start_offset, span, n);
+                collector.raw.warnings.push(warning);
             }
             Some(Chunk::Refused(e)) => return Err(e),
             None => {

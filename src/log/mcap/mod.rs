@@ -524,13 +524,28 @@ fn messages_in_order(
         progress,
         read_bytes,
     };
-    if let Some(stopped) = linear::walk(path, source, &mut to)? {
+    let walked = linear::walk(path, source, &mut to)?;
+    // Where nothing is left, how many chunks were left out is part of why.
+    let chunks = match walked.lost_chunks {
+        0 => String::new(),
+        1 => "1 chunk was left out as damaged".to_string(),
+        n => format!("{n} chunks were left out as damaged"),
+    };
+    let lost = match (walked.lost_chunks, walked.undescribed) {
+        (0, 0) => String::new(),
+        (_, 0) => format!("; {chunks}"),
+        (0, m) => format!("; {m} messages are on channels no record of the file describes"),
+        (_, m) => format!(
+            "; {chunks}, and with it the description of the channels of the {m} messages after it (gradcal's writers, like most, describe a channel once, in the first chunk that uses it)"
+        ),
+    };
+    if let Some(stopped) = walked.stopped {
         let raw = &mut to.collector.raw;
         if raw.t_s.is_empty() {
             return Err(LogError::invalid(
                 path,
                 format!(
-                    "not a readable MCAP file ({}); no fluxgate sample could be read",
+                    "not a readable MCAP file ({}); no fluxgate sample could be read{lost}",
                     stopped.why
                 ),
             ));
@@ -547,7 +562,13 @@ fn messages_in_order(
             stopped.why,
         ));
     }
-    to.collector.finish_raw()
+    to.collector.finish_raw().map_err(|e| match e {
+        LogError::Invalid { path, reason } if !lost.is_empty() => LogError::Invalid {
+            path,
+            reason: format!("{reason}{lost}"),
+        },
+        e => e,
+    })
 }
 
 #[cfg(test)]
@@ -576,6 +597,68 @@ mod tests {
             assert_eq!(fast.segments, slow.segments, "{name}");
             assert_eq!(fast.site_total_field_nt, slow.site_total_field_nt, "{name}");
         }
+    }
+
+    /// An MCAP record: opcode, length, body.
+    fn record(op: u8, body: &[u8]) -> Vec<u8> {
+        let mut r = vec![op];
+        r.extend((body.len() as u64).to_le_bytes());
+        r.extend(body);
+        r
+    }
+
+    fn string(s: &str) -> Vec<u8> {
+        let mut b = (s.len() as u32).to_le_bytes().to_vec();
+        b.extend(s.as_bytes());
+        b
+    }
+
+    fn channel(id: u16, topic: &str) -> Vec<u8> {
+        let mut b = id.to_le_bytes().to_vec();
+        b.extend(0u16.to_le_bytes());
+        b.extend(string(topic));
+        b.extend(string("json"));
+        b.extend(0u32.to_le_bytes());
+        record(0x04, &b)
+    }
+
+    fn message(id: u16, k: u64) -> Vec<u8> {
+        let mut b = id.to_le_bytes().to_vec();
+        b.extend((k as u32).to_le_bytes());
+        let t = 1_000_000_000 + k * 25_000_000;
+        b.extend(t.to_le_bytes());
+        b.extend(t.to_le_bytes());
+        b.extend(br#"{"b_nT":[[1,2,3],[4,5,6],[7,8,9],[10,11,12]]}"#);
+        record(0x05, &b)
+    }
+
+    #[test]
+    fn a_channel_described_twice_otherwise_is_not_guessed_at() {
+        let mut file = b"\x89MCAP0\r\n".to_vec();
+        file.extend(record(0x01, &[string(""), string("test")].concat()));
+        file.extend(channel(1, TOPIC_FLUXGATES));
+        file.extend((0..10).flat_map(|k| message(1, k)));
+        file.extend(channel(1, TOPIC_ATTITUDE));
+        file.extend((10..15).flat_map(|k| message(1, k)));
+        // A message on a channel nothing describes.
+        file.extend(message(7, 15));
+        file.extend(record(0x0F, &0u32.to_le_bytes()));
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("twice.mcap");
+        std::fs::write(&path, &file).unwrap();
+        let raw = messages_in_order(&path, &Silent, None).unwrap();
+        assert_eq!(raw.t_s.len(), 10);
+        let said = raw.warnings.join("\n");
+        assert!(
+            said.contains("channel id 1 is described twice")
+                && said.contains("5 messages on channels described twice"),
+            "{said}"
+        );
+        assert!(
+            said.contains("1 message on channel id 7, which no readable record"),
+            "{said}"
+        );
+        assert!(!said.contains("truncated"), "{said}");
     }
 
     #[test]
