@@ -317,6 +317,44 @@ fn a_recording_cut_short_keeps_the_chunks_after_a_damaged_one() {
         e.contains("1 chunk was left out") && e.contains("description of the channels"),
         "{e}"
     );
+    // One bit in a chunk's opcode (a summary's opcode, or a message index's): its CRC says it
+    // is the chunk, and it is read as one, with a word. One bit making a message index a
+    // chunk costs nothing.
+    // (The indexed reader, where the index says a chunk is, reads it as one all the same.)
+    let all = records(&good, 8, 0x0F);
+    let index = all.iter().find(|r| r.1 == 0x07).expect("message indexes");
+    let data_end = all.last().unwrap().0;
+    for (at, flipped) in [(chunks[2].0, 0x0E), (chunks[2].0, 0x07), (index.0, 0x06)] {
+        let mut bytes = good.clone();
+        bytes[at] = flipped;
+        std::fs::write(&path, &bytes).unwrap();
+        let indexed = gradcal::log::import(&path).unwrap();
+        assert_eq!(indexed.t_s.len(), 9600, "opcode {flipped:#04x} at {at}");
+        bytes.truncate(data_end);
+        std::fs::write(&path, &bytes).unwrap();
+        let log = gradcal::log::import(&path).unwrap();
+        assert_eq!(log.t_s.len(), 9600, "opcode {flipped:#04x} at {at}");
+        assert!(
+            log.warnings
+                .iter()
+                .any(|w| w.contains(&format!("at byte {at}")) && w.contains("opcode")),
+            "{:?}",
+            log.warnings
+        );
+    }
+    // Zeros after the data (a file padded, or a sparse one): damage, said where it begins.
+    let mut padded = good[..data_end].to_vec();
+    padded.extend(std::iter::repeat_n(0u8, 1 << 20));
+    std::fs::write(&path, &padded).unwrap();
+    let log = gradcal::log::import(&path).unwrap();
+    assert_eq!(log.t_s.len(), 9600);
+    assert!(
+        log.warnings
+            .iter()
+            .any(|w| w.contains(&format!("after {data_end} of")) && w.contains("opcode 0")),
+        "{:?}",
+        log.warnings
+    );
     // The last chunk as the mcap crate's writer leaves it when killed: its length never
     // written.
     let mut unfinished = good[..last.2 + last.3 / 2].to_vec();

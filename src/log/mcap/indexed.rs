@@ -83,13 +83,12 @@ const MAX_CHUNK_RATIO: u64 = 200;
 
 /// Why one chunk was left out, and the time span it covered.
 fn chunk_lost(path: &Path, index: &mcap::records::ChunkIndex, why: &str) -> String {
-    chunk_lost_at(
-        path,
-        index.chunk_start_offset,
-        Some((index.message_start_time, index.message_end_time)),
-        why,
-    )
+    let span = Some((index.message_start_time, index.message_end_time));
+    chunk_lost_at(path, index.chunk_start_offset, span, why) + OTHERS_KEPT
 }
+
+/// What the indexed reader does after a chunk it could not read.
+const OTHERS_KEPT: &str = "; the other chunks are kept";
 
 /// Why the chunk at byte `offset` was left out, and the time span (log_time ns) it covered
 /// when its header says.
@@ -108,7 +107,7 @@ pub(super) fn chunk_lost_at(
         None => "its messages".to_string(),
     };
     format!(
-        "{}: a chunk at byte {offset} ({why}) was left out with {messages}; the other chunks are kept",
+        "{}: a chunk at byte {offset} ({why}) was left out with {messages}",
         path.display(),
     )
 }
@@ -117,7 +116,7 @@ pub(super) fn chunk_lost_at(
 pub(super) fn chunk_cut_at(path: &Path, offset: u64, span: (u64, u64), kept: u64) -> String {
     let plural = if kept == 1 { "" } else { "s" };
     format!(
-        "{}: a chunk at byte {offset} (messages of {:.3}-{:.3} s) is damaged after its first {kept} message{plural}: those are kept, the rest of the chunk left out; the other chunks are kept",
+        "{}: a chunk at byte {offset} (messages of {:.3}-{:.3} s) is damaged after its first {kept} message{plural}: those are kept, the rest of the chunk left out",
         path.display(),
         span.0 as f64 * 1e-9,
         span.1 as f64 * 1e-9
@@ -131,7 +130,16 @@ fn unpack<'a>(
     plain: &'a mut Vec<u8>,
     zstd: &mut zstd::bulk::Decompressor<'static>,
 ) -> Result<&'a [u8], crate::error::Invalid> {
-    if buf.len() < 9 || buf[0] != 0x06 {
+    if buf.len() < 9 {
+        return Err("not a chunk record".into());
+    }
+    // Where the index points, a record whose opcode alone is not a chunk's is still read as
+    // one if its CRC says its records are whole (one bit flipped in the opcode loses nothing).
+    let has_crc = || match mcap::parse_record(0x06, &buf[9..]) {
+        Ok(mcap::records::Record::Chunk { header, .. }) => header.uncompressed_crc != 0,
+        _ => false,
+    };
+    if buf[0] != 0x06 && !has_crc() {
         return Err("not a chunk record".into());
     }
     unpack_body(&buf[9..], plain, zstd)
@@ -536,7 +544,7 @@ pub(super) fn read_indexed_streaming(
                 messages += n;
                 lost += 1;
                 let span = (index.message_start_time, index.message_end_time);
-                let warning = chunk_cut_at(path, index.chunk_start_offset, span, n);
+                let warning = chunk_cut_at(path, index.chunk_start_offset, span, n) + OTHERS_KEPT;
                 collector.raw.warnings.push(warning);
             }
             Some(Chunk::Refused(e)) => return Err(e),

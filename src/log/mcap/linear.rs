@@ -47,13 +47,17 @@ pub(super) struct Walked {
     pub undescribed: u64,
 }
 
-/// Walks the MCAP records `source` holds, handing every message of every readable chunk (and
-/// every message outside chunks) to `to`, in file order, until the data section's end (or the
-/// damage that ends the walk: a file that ends anywhere before it is damage too); `Err` when
-/// `to` refused a message.
+/// What the sequential reader does after a chunk it could not read.
+const GOES_ON: &str = "; the reading goes on after it";
+
+/// Walks the MCAP records `source` (of `total` bytes) holds, handing every message of every
+/// readable chunk (and every message outside chunks) to `to`, in file order, until the data
+/// section's end (or the damage that ends the walk: a file that ends anywhere before it is
+/// damage too); `Err` when `to` refused a message.
 pub(super) fn walk(
     path: &Path,
     mut source: impl Read,
+    total: u64,
     to: &mut dyn Messages,
 ) -> Result<Walked, LogError> {
     // A corrupt length field must not turn into a huge allocation: no record is longer than
@@ -64,13 +68,16 @@ pub(super) fn walk(
         .with_record_length_limit(limit)
         .with_emit_chunks(true);
     let mut reader = LinearReader::new_with_options(options);
-    let mut channels = Channels::default();
-    let mut plain = Vec::new();
-    let mut zstd = zstd::bulk::Decompressor::new().map_err(|e| LogError::Io {
-        path: path.display().to_string(),
-        source: e,
-    })?;
-    let mut lost_chunks = 0;
+    let mut walker = Walker {
+        path,
+        channels: Channels::default(),
+        plain: Vec::new(),
+        zstd: zstd::bulk::Decompressor::new().map_err(|e| LogError::Io {
+            path: path.display().to_string(),
+            source: e,
+        })?,
+        lost_chunks: 0,
+    };
     // The start magic, then each record's opcode, length and body.
     let mut at = 8u64;
     let stopped = loop {
@@ -81,6 +88,12 @@ pub(super) fn walk(
                 opcode: op::CHUNK,
                 len: u64::MAX,
             })) => break Some("a chunk its writer had not finished".to_string()),
+            Some(Err(mcap::McapError::UnexpectedEof)) if at >= total => {
+                break Some("the file ends there, before its data section's end".to_string());
+            }
+            Some(Err(mcap::McapError::UnexpectedEof)) => {
+                break Some("the file ends inside the record there".to_string());
+            }
             Some(Err(e)) => break Some(e.to_string()),
         };
         let (opcode, data) = match event {
@@ -100,63 +113,192 @@ pub(super) fn walk(
             }
             LinearReadEvent::Record { opcode, data } => (opcode, data),
         };
-        let offset = at;
+        if let Some(why) = walker.record(at, opcode, data, to)? {
+            break Some(why);
+        }
+        at += 9 + data.len() as u64;
+        if opcode == op::DATA_END {
+            // The summary follows: it repeats what the data section said.
+            break None;
+        }
+    };
+    walker.channels.warn(path, walker.lost_chunks, to);
+    Ok(Walked {
+        stopped: stopped.map(|why| Stopped { at, why }),
+        lost_chunks: walker.lost_chunks,
+        undescribed: walker.channels.undescribed,
+    })
+}
+
+/// The walk's state between records.
+struct Walker<'p> {
+    path: &'p Path,
+    channels: Channels,
+    plain: Vec<u8>,
+    zstd: zstd::bulk::Decompressor<'static>,
+    lost_chunks: usize,
+}
+
+/// What became of a chunk.
+enum ChunkRead {
+    /// Its messages were handed on.
+    Read,
+    /// Its records end in damage after this many messages, which were handed on.
+    Cut(u64),
+    /// Not readable, and why.
+    Unreadable(String),
+}
+
+impl Walker<'_> {
+    /// One record of the data section at byte `offset`; `Some(why)` when it is damage that
+    /// ends the walk.
+    fn record(
+        &mut self,
+        offset: u64,
+        opcode: u8,
+        data: &[u8],
+        to: &mut dyn Messages,
+    ) -> Result<Option<String>, LogError> {
+        let path = self.path;
         match opcode {
-            // The summary follows: it repeats what the data section said. (A data end record
-            // is its CRC alone: one of another length is damage, not the end.)
-            op::DATA_END if data.len() == 4 => break None,
-            op::DATA_END => {
-                break Some(format!(
-                    "a data end record of {} bytes, where it has 4",
-                    data.len()
+            // No MCAP record has opcode 0: zeros (a file padded or overwritten) or damage.
+            0x00 => {
+                return Ok(Some(
+                    "a record of opcode 0, which no MCAP record has".into(),
                 ));
             }
-            op::CHUNK => match super::indexed::unpack_body(data, &mut plain, &mut zstd) {
-                Ok(records) => {
-                    let (mut refused, mut damaged, mut kept) = (None, false, 0u64);
-                    let framed =
-                        for_each_record(records, |op, body| match channels.record(op, body, to) {
-                            Ok(Some(handed)) => {
-                                kept += u64::from(handed);
-                                true
-                            }
-                            Ok(None) => {
-                                damaged = true;
-                                false
-                            }
-                            Err(e) => {
-                                refused = Some(e);
-                                false
-                            }
-                        });
-                    if let Some(e) = refused {
-                        return Err(e);
-                    }
-                    if damaged || framed.is_none() {
-                        lost_chunks += 1;
-                        let span = chunk_span(data).unwrap_or((0, 0));
-                        to.warn(chunk_cut_at(path, offset, span, kept));
-                    }
+            // A data end record is its CRC alone: one of another length is damage, not the end.
+            op::DATA_END if data.len() != 4 => {
+                return Ok(Some(format!(
+                    "a data end record of {} bytes, where it has 4",
+                    data.len()
+                )));
+            }
+            op::DATA_END => {}
+            op::CHUNK => match self.chunk(data, to)? {
+                ChunkRead::Read => {}
+                ChunkRead::Cut(kept) => {
+                    self.lost_chunks += 1;
+                    let span = chunk_span(data).unwrap_or((0, 0));
+                    to.warn(chunk_cut_at(path, offset, span, kept) + GOES_ON);
                 }
-                Err(why) => {
-                    lost_chunks += 1;
-                    to.warn(chunk_lost_at(path, offset, chunk_span(data), &why.0));
+                // One bit can make a message index look like a chunk: then nothing is lost.
+                ChunkRead::Unreadable(_) if is_message_index(data) => {
+                    to.warn(format!(
+                        "{}: a record at byte {offset} marked as a chunk reads as a message index (its opcode is damaged): passed over, no message was in it",
+                        path.display()
+                    ));
+                }
+                ChunkRead::Unreadable(why) => {
+                    self.lost_chunks += 1;
+                    to.warn(chunk_lost_at(path, offset, chunk_span(data), &why) + GOES_ON);
                 }
             },
-            op => {
-                if channels.record(op, data, to)?.is_none() {
-                    break Some("a message record too short to be one".to_string());
+            MESSAGE => {
+                if self.channels.record(opcode, data, to)?.is_none() {
+                    return Ok(Some("a message record too short to be one".to_string()));
+                }
+            }
+            _ => {
+                // One bit can make a chunk look like another record: its CRC tells.
+                let kind = match opcode {
+                    op::HEADER
+                    | op::SCHEMA
+                    | op::CHANNEL
+                    | op::MESSAGE_INDEX
+                    | op::ATTACHMENT
+                    | op::METADATA => "does not read as one",
+                    0x01..=op::DATA_END => "is one only a summary holds",
+                    _ => "is one MCAP does not define",
+                };
+                let crc = match mcap::parse_record(op::CHUNK, data) {
+                    Ok(Record::Chunk { header, .. }) => header.uncompressed_crc,
+                    _ => 0,
+                };
+                let what = format!("a record at byte {offset} marked as opcode {opcode:#04x}");
+                if crc != 0 {
+                    match self.chunk(data, to)? {
+                        ChunkRead::Read => {
+                            to.warn(format!(
+                                "{}: {what} holds a chunk whose CRC matches (its opcode is damaged): read as that chunk",
+                                path.display()
+                            ));
+                            return Ok(None);
+                        }
+                        ChunkRead::Cut(kept) => {
+                            self.lost_chunks += 1;
+                            let span = chunk_span(data).unwrap_or((0, 0));
+                            to.warn(format!(
+                                "{}: {what} holds a chunk (its opcode is damaged); {}",
+                                path.display(),
+                                chunk_cut_at(path, offset, span, kept) + GOES_ON
+                            ));
+                            return Ok(None);
+                        }
+                        ChunkRead::Unreadable(_) => {}
+                    }
+                }
+                let reads = match opcode {
+                    // The commonest record after messages: checked by its layout, not parsed.
+                    op::MESSAGE_INDEX => is_message_index(data),
+                    _ => !matches!(
+                        mcap::parse_record(opcode, data),
+                        Ok(Record::Unknown { .. }) | Err(_)
+                    ),
+                };
+                if kind == "does not read as one" && reads {
+                    self.channels.record(opcode, data, to)?;
+                } else {
+                    to.warn(format!(
+                        "{}: {what} ({} bytes) {kind}: passed over{GOES_ON}",
+                        path.display(),
+                        data.len()
+                    ));
                 }
             }
         }
-        at += 9 + data.len() as u64;
-    };
-    channels.warn(path, lost_chunks, to);
-    Ok(Walked {
-        stopped: stopped.map(|why| Stopped { at, why }),
-        lost_chunks,
-        undescribed: channels.undescribed,
-    })
+        Ok(None)
+    }
+
+    /// Unpacks the chunk whose record body is `data` and hands on its messages.
+    fn chunk(&mut self, data: &[u8], to: &mut dyn Messages) -> Result<ChunkRead, LogError> {
+        let records = match super::indexed::unpack_body(data, &mut self.plain, &mut self.zstd) {
+            Ok(records) => records,
+            Err(why) => return Ok(ChunkRead::Unreadable(why.0)),
+        };
+        let channels = &mut self.channels;
+        let (mut refused, mut damaged, mut kept) = (None, false, 0u64);
+        let framed = for_each_record(records, |op, body| match channels.record(op, body, to) {
+            Ok(Some(handed)) => {
+                kept += u64::from(handed);
+                true
+            }
+            Ok(None) => {
+                damaged = true;
+                false
+            }
+            Err(e) => {
+                refused = Some(e);
+                false
+            }
+        });
+        if let Some(e) = refused {
+            return Err(e);
+        }
+        Ok(if damaged || framed.is_none() {
+            ChunkRead::Cut(kept)
+        } else {
+            ChunkRead::Read
+        })
+    }
+}
+
+/// Whether `body` is laid out as a message index record's: a channel id (u16), then the byte
+/// length (u32) of what follows, pairs of log_time and offset (u64 each).
+fn is_message_index(body: &[u8]) -> bool {
+    body.get(2..6)
+        .map(|b| u32::from_le_bytes(b.try_into().expect("four bytes")) as usize)
+        .is_some_and(|n| n == body.len() - 6 && n % 16 == 0)
 }
 
 /// A chunk's time span (log_time ns) when its header can still be read.
@@ -180,6 +322,9 @@ struct Channels {
     undescribed: u64,
     undescribed_ids: std::collections::BTreeSet<u16>,
     after_contest: u64,
+    /// Channels read without their schema, which no record before them described (the id,
+    /// its topic and schema id).
+    schemaless: std::collections::BTreeMap<u16, (String, u16)>,
 }
 
 impl Channels {
@@ -223,14 +368,26 @@ impl Channels {
             }
             op::CHANNEL => {
                 if let Ok(Record::Channel(channel)) = mcap::parse_record(opcode, body) {
-                    let (id, topic) = (channel.id, channel.topic.clone());
-                    if let Err(mcap::McapError::ConflictingChannels(_)) =
-                        self.known.add_channel(channel)
-                    {
-                        let first = self.known.get(id).map(|c| c.topic.clone());
-                        self.contested
-                            .entry(id)
-                            .or_insert((first.unwrap_or_default(), topic));
+                    let (id, topic, schema) =
+                        (channel.id, channel.topic.clone(), channel.schema_id);
+                    match self.known.add_channel(channel.clone()) {
+                        Err(mcap::McapError::ConflictingChannels(_)) => {
+                            let first = self.known.get(id).map(|c| c.topic.clone());
+                            self.contested
+                                .entry(id)
+                                .or_insert((first.unwrap_or_default(), topic));
+                        }
+                        // gradcal reads its topics by SPEC.md, not by their schemas.
+                        Err(mcap::McapError::UnknownSchema(..)) => {
+                            let without = mcap::records::Channel {
+                                schema_id: 0,
+                                ..channel
+                            };
+                            if self.known.add_channel(without).is_ok() {
+                                self.schemaless.insert(id, (topic, schema));
+                            }
+                        }
+                        _ => {}
                     }
                 }
             }
@@ -256,6 +413,12 @@ impl Channels {
                 if ids.len() == 1 { "" } else { "s" },
                 ids.join(", "),
                 if self.undescribed == 1 { "was" } else { "were" },
+            ));
+        }
+        for (id, (topic, schema)) in &self.schemaless {
+            to.warn(format!(
+                "{}: channel id {id} ({topic}) names schema {schema}, which no record before it describes: its messages are read without it (gradcal reads its topics by SPEC.md)",
+                path.display(),
             ));
         }
         for (id, (first, second)) in &self.contested {

@@ -524,7 +524,7 @@ fn messages_in_order(
         progress,
         read_bytes,
     };
-    let walked = linear::walk(path, source, &mut to)?;
+    let walked = linear::walk(path, source, total, &mut to)?;
     // Where nothing is left, how many chunks were left out is part of why.
     let chunks = match walked.lost_chunks {
         0 => String::new(),
