@@ -831,7 +831,9 @@ fn derivatives_never_straddle_a_gap() {
     let log = gradcal::log::import(&gappy).unwrap();
     assert_eq!(log.segments, vec![0..499, 499..1190]);
     assert!(
-        log.warnings.iter().any(|w| w.contains("1 gaps")),
+        log.warnings
+            .iter()
+            .any(|w| w.contains("1 gap in the fluxgate samples")),
         "{:?}",
         log.warnings
     );

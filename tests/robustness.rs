@@ -371,6 +371,32 @@ fn a_recording_cut_short_keeps_the_chunks_after_a_damaged_one() {
     );
 }
 
+#[test]
+fn a_summary_without_a_crc_that_points_beside_a_chunk_is_not_trusted() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = chunked_log(dir.path());
+    let mut bytes = good.clone();
+    without_summary_crc(&mut bytes);
+    // The third chunk index's chunk_start_offset, one byte on.
+    let index = records(&good, summary_start(&good), 0x02)
+        .into_iter()
+        .filter(|r| r.1 == 0x08)
+        .nth(2)
+        .expect("chunk indexes");
+    let at = index.2 + 16;
+    let offset = u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap());
+    bytes[at..at + 8].copy_from_slice(&(offset + 1).to_le_bytes());
+    let path = dir.path().join("beside.mcap");
+    std::fs::write(&path, &bytes).unwrap();
+    let log = gradcal::log::import(&path).unwrap();
+    assert_eq!(log.t_s.len(), 9600, "{:?}", log.warnings);
+    assert!(
+        !log.warnings.iter().any(|w| w.contains("left out")),
+        "{:?}",
+        log.warnings
+    );
+}
+
 /// The samples and warnings of `path` read in pieces of 1000 (the streaming reader: two
 /// chunks in three inflated on a helper thread).
 fn streamed(path: &std::path::Path) -> (Vec<u64>, Vec<String>) {
@@ -652,12 +678,16 @@ fn lengths_a_file_declares_never_size_a_buffer_over_1_gb() {
             0x02 => {
                 shift(&mut tail[body..body + 8]);
                 shift(&mut tail[body + 8..body + 16]);
-                tail[body + 16..body + 20].fill(0);
             }
             _ => {}
         }
     }
     assert!(!first_chunk_index, "a chunk index");
+    // The summary's CRC made anew: a summary that holds together, which the indexed reader
+    // trusts (one without a CRC has its chunks checked where it points first).
+    let crc_at = tail.len() - 8 - 4;
+    let crc = crc32fast::hash(&tail[..crc_at]);
+    tail[crc_at..crc_at + 4].copy_from_slice(&crc.to_le_bytes());
     let path = d.join("declared.mcap");
     let mut f = std::fs::File::create(&path).unwrap();
     f.write_all(&good[..start]).unwrap();

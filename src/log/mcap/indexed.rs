@@ -7,10 +7,10 @@ use std::path::Path;
 use super::super::{Log, LogError, TOPIC_FLUXGATES};
 use super::Collector;
 
-/// Whether the summary section matches the CRC in the footer (true when the writer left it 0):
-/// a flipped bit in a channel record would otherwise file a topic's messages under another
-/// name, and the indexed reader trusts the summary's channels.
-fn summary_crc_matches(file: &std::fs::File, len: u64) -> Option<bool> {
+/// Whether the summary section matches the CRC in the footer (`None` when the writer left it
+/// 0): a flipped bit in a channel record would otherwise file a topic's messages under another
+/// name, and the indexed reader trusts the summary's channels. The outer `None`: no footer.
+fn summary_crc_matches(file: &std::fs::File, len: u64) -> Option<Option<bool>> {
     use std::os::unix::fs::FileExt;
     // Footer record: opcode, length 20, summary start, summary offset start, CRC; then the magic.
     const FOOTER: u64 = 1 + 8 + 20;
@@ -24,7 +24,7 @@ fn summary_crc_matches(file: &std::fs::File, len: u64) -> Option<bool> {
     let summary_start = le(&footer[9..17]);
     let saved = u32::from_le_bytes(footer[25..29].try_into().expect("4 bytes"));
     if saved == 0 || summary_start == 0 {
-        return Some(true);
+        return Some(None);
     }
     // The CRC covers the summary section and the footer up to the CRC itself.
     let end = footer_at + 25;
@@ -40,16 +40,19 @@ fn summary_crc_matches(file: &std::fs::File, len: u64) -> Option<bool> {
         hasher.update(&buf[..n]);
         pos += n as u64;
     }
-    Some(hasher.finalize() == saved)
+    Some(Some(hasher.finalize() == saved))
 }
 
-/// Reads the summary section, if the file has a complete one whose CRC matches.
-fn summary(file: &std::fs::File, len: u64) -> Option<mcap::Summary> {
+/// Reads the summary section, if the file has a complete one whose CRC matches, or none is
+/// given (then the second value is false).
+fn summary(file: &std::fs::File, len: u64) -> Option<(mcap::Summary, bool)> {
     use mcap::sans_io::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
     use std::os::unix::fs::FileExt;
-    if !summary_crc_matches(file, len)? {
-        return None;
-    }
+    let verified = match summary_crc_matches(file, len)? {
+        Some(false) => return None,
+        Some(true) => true,
+        None => false,
+    };
     let mut reader =
         SummaryReader::new_with_options(SummaryReaderOptions::default().with_file_size(len));
     let mut pos = 0u64;
@@ -71,7 +74,21 @@ fn summary(file: &std::fs::File, len: u64) -> Option<mcap::Summary> {
             }
         }
     }
-    reader.finish()
+    reader.finish().map(|s| (s, verified))
+}
+
+/// Whether every chunk the index names begins where it says, as long as it says: checked when
+/// the summary has no CRC (a flipped bit in an offset would otherwise leave out a whole chunk
+/// that the sequential reader reads).
+fn chunks_where_indexed(file: &std::fs::File, chunks: &[mcap::records::ChunkIndex]) -> bool {
+    use std::os::unix::fs::FileExt;
+    chunks.iter().all(|c| {
+        let mut head = [0u8; 9];
+        file.read_exact_at(&mut head, c.chunk_start_offset).is_ok()
+            && head[0] == 0x06
+            && u64::from_le_bytes(head[1..9].try_into().expect("8 bytes")).checked_add(9)
+                == Some(c.chunk_length)
+    })
 }
 
 /// Largest uncompressed chunk the indexed reader unpacks, bytes (a recorder's chunks are a
@@ -399,6 +416,8 @@ struct Indexed {
     file: std::fs::File,
     len: u64,
     summary: mcap::Summary,
+    /// Whether the summary's CRC was given (and matched).
+    verified: bool,
     expected: u64,
     chunks: Vec<mcap::records::ChunkIndex>,
 }
@@ -407,12 +426,12 @@ impl Indexed {
     fn open(path: &Path) -> Option<Indexed> {
         let file = std::fs::File::open(path).ok()?;
         let len = file.metadata().ok()?.len();
-        let mut summary = summary(&file, len)?;
+        let (mut summary, verified) = summary(&file, len)?;
         let expected = summary.stats.as_ref()?.message_count;
         // The chunks' index is the summary's largest part (a few hundred bytes a chunk): taken,
         // not copied.
         let mut chunks = std::mem::take(&mut summary.chunk_indexes);
-        if chunks.is_empty() {
+        if chunks.is_empty() || !(verified || chunks_where_indexed(&file, &chunks)) {
             return None;
         }
         chunks.sort_by_key(|c| c.chunk_start_offset);
@@ -420,6 +439,7 @@ impl Indexed {
             file,
             len,
             summary,
+            verified,
             expected,
             chunks,
         })
@@ -457,6 +477,7 @@ pub(super) fn read_indexed(
         summary,
         expected,
         chunks,
+        ..
     } = Indexed::open(path)?;
     progress.phase(&format!("reading {}", path.display()), len);
     let mid = chunks.len() / 2;
@@ -507,6 +528,7 @@ pub(super) fn read_indexed_streaming(
         file,
         len,
         summary,
+        verified,
         expected,
         chunks,
     } = Indexed::open(path)?;
@@ -622,11 +644,18 @@ pub(super) fn read_indexed_streaming(
         return Some(Err(e));
     }
     if lost == 0 && messages < expected {
-        collector.raw.warnings.push(format!(
-            "{}: {} of the {expected} messages its summary counts are outside its chunks and were not read",
-            path.display(),
-            expected - messages
-        ));
+        let outside = expected - messages;
+        collector.raw.warnings.push(if verified {
+            format!(
+                "{}: {outside} of the {expected} messages its summary counts are outside its chunks and were not read",
+                path.display(),
+            )
+        } else {
+            format!(
+                "{}: its summary (which has no CRC) counts {expected} messages, its chunks hold {messages}: the count is damaged, or {outside} messages are outside the chunks and were not read",
+                path.display(),
+            )
+        });
     }
     progress.advance(len);
     Some(collector.finish_raw())
