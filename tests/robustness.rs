@@ -372,6 +372,43 @@ fn a_recording_cut_short_keeps_the_chunks_after_a_damaged_one() {
 }
 
 #[test]
+fn a_damaged_record_length_costs_at_most_its_own_record() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = chunked_log(dir.path());
+    let all = records(&good, 8, 0x0F);
+    let data_end = all.last().unwrap().0;
+    let chunks: Vec<_> = all.iter().filter(|r| r.1 == 0x06).collect();
+    let c = chunks[2];
+    let path = dir.path().join("length.mcap");
+    let whole = gradcal::log::import(&dir.path().join("ground.mcap")).unwrap();
+    // No summary: the sequential reader, which follows the lengths.
+    for (delta, lost) in [(-1i64, true), (1, false), (100_000, false)] {
+        let mut bytes = good[..data_end].to_vec();
+        let len = (c.3 as i64 + delta) as u64;
+        bytes[c.0 + 1..c.0 + 9].copy_from_slice(&len.to_le_bytes());
+        std::fs::write(&path, &bytes).unwrap();
+        let log = gradcal::log::import(&path).unwrap();
+        let said = log.warnings.join("\n");
+        assert!(
+            said.contains("damaged at byte") && said.contains("goes on from there"),
+            "{delta}: {said}"
+        );
+        // Every chunk after it is read: the last sample is the file's.
+        assert_eq!(log.t_s.last(), whole.t_s.last(), "{delta}: {said}");
+        if lost {
+            // Its own messages went with its length.
+            assert!(
+                log.t_s.len() < 9600 && log.t_s.len() > 9600 - 9600 / 4,
+                "{delta}"
+            );
+        } else {
+            // A chunk record made longer is read whole, and so is the one it swallowed.
+            assert_eq!(log.t_s.len(), 9600, "{delta}: {said}");
+        }
+    }
+}
+
+#[test]
 fn a_summary_without_a_crc_that_points_beside_a_chunk_is_not_trusted() {
     let dir = tempfile::tempdir().unwrap();
     let good = chunked_log(dir.path());

@@ -5,7 +5,7 @@
 //! reader does; only damage to the records' own framing (a length that is not one, the file
 //! ending inside a record) ends the walk, keeping every complete message before it.
 
-use std::io::Read;
+use std::io::{Read, Seek};
 use std::path::Path;
 
 use mcap::read::ChannelAccumulator;
@@ -56,18 +56,18 @@ const GOES_ON: &str = "; the reading goes on after it";
 /// damage too); `Err` when `to` refused a message.
 pub(super) fn walk(
     path: &Path,
-    mut source: impl Read,
+    mut source: impl Read + Seek,
+    file: &std::fs::File,
     total: u64,
     to: &mut dyn Messages,
 ) -> Result<Walked, LogError> {
     // A corrupt length field must not turn into a huge allocation: no record is longer than
     // the largest chunk believed (a gigabyte attachment or unknown record in a sparse file was
     // read whole, and skipped without a word; now the reading stops there, and says so).
-    let limit = usize::try_from(MAX_CHUNK_BYTES + 4096).unwrap_or(usize::MAX);
     let options = LinearReaderOptions::default()
-        .with_record_length_limit(limit)
+        .with_record_length_limit(RECORD_LIMIT)
         .with_emit_chunks(true);
-    let mut reader = LinearReader::new_with_options(options);
+    let mut reader = LinearReader::new_with_options(options.clone());
     let mut walker = Walker {
         path,
         channels: Channels::default(),
@@ -81,20 +81,68 @@ pub(super) fn walk(
     // The start magic, then each record's opcode, length and body.
     let mut at = 8u64;
     let stopped = loop {
+        let Some(why) = records(&mut reader, &mut source, &mut walker, &mut at, total, to)? else {
+            break None;
+        };
+        // Damage to the framing: the records go on with the next chunk whose CRC holds,
+        // within the longest record's reach (nothing after a file cut short).
+        let Some(next) = (at < total)
+            .then(|| next_chunk(file, at + 1, total, &mut walker))
+            .flatten()
+        else {
+            break Some(why);
+        };
+        to.warn(format!(
+            "{}: the records are damaged at byte {at} ({why}); the next chunk whose CRC holds begins at byte {next}, and the reading goes on from there",
+            path.display(),
+        ));
+        source
+            .seek(std::io::SeekFrom::Start(next))
+            .map_err(|e| LogError::Io {
+                path: path.display().to_string(),
+                source: e,
+            })?;
+        reader = LinearReader::new_with_options(options.clone().with_skip_start_magic(true));
+        at = next;
+    };
+    walker.channels.warn(path, walker.lost_chunks, to);
+    Ok(Walked {
+        stopped: stopped.map(|why| Stopped { at, why }),
+        lost_chunks: walker.lost_chunks,
+        undescribed: walker.channels.undescribed,
+    })
+}
+
+/// The longest record believed, bytes: the largest chunk and its header.
+const RECORD_LIMIT: usize = MAX_CHUNK_BYTES as usize + 4096;
+
+/// Walks the records from where `reader` stands (byte `at`, kept up to date: the end of the
+/// last whole record) to the data section's end (`None`) or to damage (`Some(why)`).
+fn records(
+    reader: &mut LinearReader,
+    source: &mut impl Read,
+    walker: &mut Walker,
+    at: &mut u64,
+    total: u64,
+    to: &mut dyn Messages,
+) -> Result<Option<String>, LogError> {
+    loop {
         let event = match reader.next_event() {
-            None => break None,
+            None => return Ok(None),
             Some(Ok(e)) => e,
             Some(Err(mcap::McapError::RecordTooLarge {
                 opcode: op::CHUNK,
                 len: u64::MAX,
-            })) => break Some("a chunk its writer had not finished".to_string()),
-            Some(Err(mcap::McapError::UnexpectedEof)) if at >= total => {
-                break Some("the file ends there, before its data section's end".to_string());
+            })) => return Ok(Some("a chunk its writer had not finished".to_string())),
+            Some(Err(mcap::McapError::UnexpectedEof)) if *at >= total => {
+                return Ok(Some(
+                    "the file ends there, before its data section's end".to_string(),
+                ));
             }
             Some(Err(mcap::McapError::UnexpectedEof)) => {
-                break Some("the file ends inside the record there".to_string());
+                return Ok(Some("the file ends inside the record there".to_string()));
             }
-            Some(Err(e)) => break Some(e.to_string()),
+            Some(Err(e)) => return Ok(Some(e.to_string())),
         };
         let (opcode, data) = match event {
             LinearReadEvent::ReadRequest(need) => {
@@ -107,27 +155,47 @@ pub(super) fn walk(
                 };
                 match read {
                     Ok(n) => reader.notify_read(n),
-                    Err(e) => break Some(e.to_string()),
+                    Err(e) => return Ok(Some(e.to_string())),
                 }
                 continue;
             }
             LinearReadEvent::Record { opcode, data } => (opcode, data),
         };
-        if let Some(why) = walker.record(at, opcode, data, to)? {
-            break Some(why);
+        if let Some(why) = walker.record(*at, opcode, data, to)? {
+            return Ok(Some(why));
         }
-        at += 9 + data.len() as u64;
+        *at += 9 + data.len() as u64;
         if opcode == op::DATA_END {
             // The summary follows: it repeats what the data section said.
-            break None;
+            return Ok(None);
         }
-    };
-    walker.channels.warn(path, walker.lost_chunks, to);
-    Ok(Walked {
-        stopped: stopped.map(|why| Stopped { at, why }),
-        lost_chunks: walker.lost_chunks,
-        undescribed: walker.channels.undescribed,
-    })
+    }
+}
+
+/// The first byte from `from` on where a chunk whose CRC holds begins, searched as far as the
+/// longest record reaches (the damaged record was no longer, so the one after it begins
+/// within that).
+fn next_chunk(file: &std::fs::File, from: u64, total: u64, walker: &mut Walker) -> Option<u64> {
+    use std::os::unix::fs::FileExt;
+    let end = total.min(from.saturating_add(RECORD_LIMIT as u64 + (1 << 20)));
+    let mut buf = vec![0u8; 1 << 20];
+    let mut pos = from;
+    while pos < end {
+        let n = usize::try_from(end - pos).map_or(buf.len(), |r| r.min(buf.len()));
+        file.read_exact_at(&mut buf[..n], pos).ok()?;
+        for (i, _) in buf[..n]
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| **b == op::CHUNK)
+        {
+            let p = pos + i as u64;
+            if walker.chunk_at(file, p, total) {
+                return Some(p);
+            }
+        }
+        pos += n as u64;
+    }
+    None
 }
 
 /// The walk's state between records.
@@ -176,6 +244,14 @@ impl Walker<'_> {
             }
             op::DATA_END => {}
             op::CHUNK => match self.chunk(data, to)? {
+                // A record longer than its chunk: one bit in its length can swallow the
+                // records after it whole, so what follows is searched for.
+                ChunkRead::Read if chunk_extra(data) > 0 => {
+                    return Ok(Some(format!(
+                        "a chunk record {} bytes longer than its chunk: its length is damaged",
+                        chunk_extra(data)
+                    )));
+                }
                 ChunkRead::Read => {}
                 ChunkRead::Cut(kept) => {
                     self.lost_chunks += 1;
@@ -260,6 +336,32 @@ impl Walker<'_> {
         Ok(None)
     }
 
+    /// Whether a chunk record whose CRC holds begins at byte `p` of `file`.
+    fn chunk_at(&mut self, file: &std::fs::File, p: u64, total: u64) -> bool {
+        use std::os::unix::fs::FileExt;
+        let mut head = [0u8; 9];
+        if file.read_exact_at(&mut head, p).is_err() || head[0] != op::CHUNK {
+            return false;
+        }
+        let len = u64::from_le_bytes(head[1..].try_into().expect("8 bytes"));
+        // The smallest chunk: its header (8 + 8 + 8 + 4 + 4 + 8 bytes) and no records.
+        let fits = p
+            .checked_add(9)
+            .and_then(|b| b.checked_add(len))
+            .is_some_and(|e| e <= total);
+        if !(40..=RECORD_LIMIT as u64).contains(&len) || !fits {
+            return false;
+        }
+        let mut body = vec![0u8; len as usize];
+        if file.read_exact_at(&mut body, p + 9).is_err() {
+            return false;
+        }
+        matches!(
+            mcap::parse_record(op::CHUNK, &body),
+            Ok(Record::Chunk { header, .. }) if header.uncompressed_crc != 0
+        ) && super::indexed::unpack_body(&body, &mut self.plain, &mut self.zstd).is_ok()
+    }
+
     /// Unpacks the chunk whose record body is `data` and hands on its messages.
     fn chunk(&mut self, data: &[u8], to: &mut dyn Messages) -> Result<ChunkRead, LogError> {
         let records = match super::indexed::unpack_body(data, &mut self.plain, &mut self.zstd) {
@@ -299,6 +401,17 @@ fn is_message_index(body: &[u8]) -> bool {
     body.get(2..6)
         .map(|b| u32::from_le_bytes(b.try_into().expect("four bytes")) as usize)
         .is_some_and(|n| n == body.len() - 6 && n % 16 == 0)
+}
+
+/// Bytes of a chunk record's body past its records (none in a file any writer made).
+fn chunk_extra(body: &[u8]) -> usize {
+    match mcap::parse_record(op::CHUNK, body) {
+        Ok(Record::Chunk { header, data }) => {
+            let used = 8 + 8 + 8 + 4 + 4 + header.compression.len() + 8 + data.len();
+            body.len().saturating_sub(used)
+        }
+        _ => 0,
+    }
 }
 
 /// A chunk's time span (log_time ns) when its header can still be read.

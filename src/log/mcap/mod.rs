@@ -104,6 +104,12 @@ struct Counting<R> {
     read: std::rc::Rc<std::cell::Cell<u64>>,
 }
 
+impl<R: std::io::Seek> std::io::Seek for Counting<R> {
+    fn seek(&mut self, to: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.inner.seek(to)
+    }
+}
+
 impl<R: Read> Read for Counting<R> {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         let n = self.inner.read(buf)?;
@@ -508,6 +514,9 @@ fn messages_in_order(
     };
     let file = std::fs::File::open(path).map_err(io_err)?;
     let total = file.metadata().map_err(io_err)?.len();
+    // The walk searches for the next whole chunk through this handle where the records are
+    // damaged.
+    let search = file.try_clone().map_err(io_err)?;
     let read_bytes = std::rc::Rc::new(std::cell::Cell::new(0u64));
     let source = Counting {
         inner: BufReader::with_capacity(1 << 20, file),
@@ -524,7 +533,7 @@ fn messages_in_order(
         progress,
         read_bytes,
     };
-    let walked = linear::walk(path, source, total, &mut to)?;
+    let walked = linear::walk(path, source, &search, total, &mut to)?;
     // Where nothing is left, how many chunks were left out is part of why.
     let chunks = match walked.lost_chunks {
         0 => String::new(),
