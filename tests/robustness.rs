@@ -324,7 +324,18 @@ fn a_recording_cut_short_keeps_the_chunks_after_a_damaged_one() {
     let all = records(&good, 8, 0x0F);
     let index = all.iter().find(|r| r.1 == 0x07).expect("message indexes");
     let data_end = all.last().unwrap().0;
-    for (at, flipped) in [(chunks[2].0, 0x0E), (chunks[2].0, 0x07), (index.0, 0x06)] {
+    let chunk = chunks[2].0;
+    let cases = [
+        (chunk, 0x0E),
+        (chunk, 0x07),
+        (chunk, 0x05),
+        (chunk, 0x0F),
+        (chunk, 0x02),
+        (index.0, 0x06),
+        (index.0, 0x05),
+        (index.0, 0x02),
+    ];
+    for (at, flipped) in cases {
         let mut bytes = good.clone();
         bytes[at] = flipped;
         std::fs::write(&path, &bytes).unwrap();

@@ -132,6 +132,14 @@ pub(super) fn chunk_lost_at(
 /// A chunk whose records end in damage after `kept` complete messages, which are kept.
 pub(super) fn chunk_cut_at(path: &Path, offset: u64, span: (u64, u64), kept: u64) -> String {
     let plural = if kept == 1 { "" } else { "s" };
+    if kept == 0 {
+        return format!(
+            "{}: a chunk at byte {offset} (messages of {:.3}-{:.3} s) is damaged before its first message: it was left out",
+            path.display(),
+            span.0 as f64 * 1e-9,
+            span.1 as f64 * 1e-9
+        );
+    }
     format!(
         "{}: a chunk at byte {offset} (messages of {:.3}-{:.3} s) is damaged after its first {kept} message{plural}: those are kept, the rest of the chunk left out",
         path.display(),
@@ -178,11 +186,14 @@ pub(super) fn unpack_body<'a>(
             .max(1 << 20),
     );
     if header.uncompressed_size > limit {
-        return Err(format!(
-            "it claims {} bytes uncompressed from {}, more than any log holds",
-            header.uncompressed_size,
-            data.len()
-        )
+        let (claims, from) = (header.uncompressed_size, data.len());
+        return Err(if claims > MAX_CHUNK_BYTES {
+            format!("it claims {claims} bytes uncompressed from {from}, more than any log holds")
+        } else {
+            format!(
+                "it claims {claims} bytes uncompressed from {from}, more than {MAX_CHUNK_RATIO} times: no log compresses so well"
+            )
+        }
         .into());
     }
     let size = usize::try_from(header.uncompressed_size).map_err(|_| "too large")?;
@@ -216,11 +227,13 @@ pub(super) fn unpack_body<'a>(
         }
     };
     if records.len() as u64 != header.uncompressed_size {
-        return Err(format!(
-            "{} bytes uncompressed where it says {}",
-            records.len(),
-            header.uncompressed_size
-        )
+        // (lz4 is read to one byte past the size it claims, so more is said as more.)
+        let (got, says) = (records.len() as u64, header.uncompressed_size);
+        return Err(if got > says {
+            format!("more bytes uncompressed than the {says} it says")
+        } else {
+            format!("{got} bytes uncompressed where it says {says}")
+        }
         .into());
     }
     if header.uncompressed_crc != 0 && crc32fast::hash(records) != header.uncompressed_crc {

@@ -80,22 +80,35 @@ pub(super) fn walk(
     };
     // The start magic, then each record's opcode, length and body.
     let mut at = 8u64;
+    // Where the reading last began afresh: never twice at one byte.
+    let mut restarted = None;
     let stopped = loop {
-        let Some(why) = records(&mut reader, &mut source, &mut walker, &mut at, total, to)? else {
-            break None;
+        let next = match records(&mut reader, &mut source, &mut walker, &mut at, total, to)? {
+            Next::End => break None,
+            // A chunk marked as a record the reader ends a section at (a data end, a footer):
+            // the reading goes on after it, afresh.
+            Next::Restart => at,
+            Next::Damage { why, judged } => {
+                // Damage to the framing: the records go on with the next chunk whose CRC
+                // holds, within the longest record's reach (nothing after a file cut short);
+                // from the damaged record itself when the reader could not read it (it may
+                // be whole, the reader lost in what came before), else after it.
+                let from = if judged { at + 1 } else { at };
+                let found = (from < total)
+                    .then(|| next_chunk(file, from, total, &mut walker))
+                    .flatten()
+                    .filter(|n| restarted != Some(*n));
+                let Some(next) = found else {
+                    break Some(why);
+                };
+                to.warn(format!(
+                    "{}: the records are damaged at byte {at} ({why}); the next chunk whose CRC holds begins at byte {next}, and the reading goes on from there",
+                    path.display(),
+                ));
+                next
+            }
         };
-        // Damage to the framing: the records go on with the next chunk whose CRC holds,
-        // within the longest record's reach (nothing after a file cut short).
-        let Some(next) = (at < total)
-            .then(|| next_chunk(file, at + 1, total, &mut walker))
-            .flatten()
-        else {
-            break Some(why);
-        };
-        to.warn(format!(
-            "{}: the records are damaged at byte {at} ({why}); the next chunk whose CRC holds begins at byte {next}, and the reading goes on from there",
-            path.display(),
-        ));
+        restarted = Some(next);
         source
             .seek(std::io::SeekFrom::Start(next))
             .map_err(|e| LogError::Io {
@@ -116,8 +129,19 @@ pub(super) fn walk(
 /// The longest record believed, bytes: the largest chunk and its header.
 const RECORD_LIMIT: usize = MAX_CHUNK_BYTES as usize + 4096;
 
+/// Where a run of records ended.
+enum Next {
+    /// At the data section's end.
+    End,
+    /// After a chunk marked as a record that ends a section: the reading begins afresh there.
+    Restart,
+    /// At damage to the framing; `judged`: the record at the damage was read, and judged
+    /// damaged (else the reader could not read it).
+    Damage { why: String, judged: bool },
+}
+
 /// Walks the records from where `reader` stands (byte `at`, kept up to date: the end of the
-/// last whole record) to the data section's end (`None`) or to damage (`Some(why)`).
+/// last whole record) until the data section's end, damage or a restart.
 fn records(
     reader: &mut LinearReader,
     source: &mut impl Read,
@@ -125,24 +149,25 @@ fn records(
     at: &mut u64,
     total: u64,
     to: &mut dyn Messages,
-) -> Result<Option<String>, LogError> {
+) -> Result<Next, LogError> {
+    let damage = |why: String| Ok(Next::Damage { why, judged: false });
     loop {
         let event = match reader.next_event() {
-            None => return Ok(None),
+            None => return Ok(Next::End),
             Some(Ok(e)) => e,
             Some(Err(mcap::McapError::RecordTooLarge {
                 opcode: op::CHUNK,
                 len: u64::MAX,
-            })) => return Ok(Some("a chunk its writer had not finished".to_string())),
+            })) => return damage("a chunk its writer had not finished".to_string()),
             Some(Err(mcap::McapError::UnexpectedEof)) if *at >= total => {
-                return Ok(Some(
-                    "the file ends there, before its data section's end".to_string(),
-                ));
+                return damage("the file ends there, before its data section's end".to_string());
             }
             Some(Err(mcap::McapError::UnexpectedEof)) => {
-                return Ok(Some("the file ends inside the record there".to_string()));
+                return damage(
+                    "the record there runs past the file's end: the file is cut short, or the record's length is damaged".to_string(),
+                );
             }
-            Some(Err(e)) => return Ok(Some(e.to_string())),
+            Some(Err(e)) => return damage(e.to_string()),
         };
         let (opcode, data) = match event {
             LinearReadEvent::ReadRequest(need) => {
@@ -155,21 +180,35 @@ fn records(
                 };
                 match read {
                     Ok(n) => reader.notify_read(n),
-                    Err(e) => return Ok(Some(e.to_string())),
+                    Err(e) => return damage(e.to_string()),
                 }
                 continue;
             }
             LinearReadEvent::Record { opcode, data } => (opcode, data),
         };
-        if let Some(why) = walker.record(*at, opcode, data, to)? {
-            return Ok(Some(why));
+        let outcome = walker.record(*at, opcode, data, to)?;
+        if let Outcome::Damage(why) = outcome {
+            return Ok(Next::Damage { why, judged: true });
         }
         *at += 9 + data.len() as u64;
-        if opcode == op::DATA_END {
+        match (opcode, outcome) {
+            // (A footer in the data section is damage, passed over with a word.)
+            (op::DATA_END, Outcome::AsChunk) | (op::FOOTER, _) => return Ok(Next::Restart),
             // The summary follows: it repeats what the data section said.
-            return Ok(None);
+            (op::DATA_END, _) => return Ok(Next::End),
+            _ => {}
         }
     }
+}
+
+/// What became of one record of the data section.
+enum Outcome {
+    /// Read as what it is marked as.
+    Read,
+    /// Marked as another record, read as the chunk it is.
+    AsChunk,
+    /// Damage to the framing, and why.
+    Damage(String),
 }
 
 /// The first byte from `from` on where a chunk whose CRC holds begins, searched as far as the
@@ -226,31 +265,32 @@ impl Walker<'_> {
         opcode: u8,
         data: &[u8],
         to: &mut dyn Messages,
-    ) -> Result<Option<String>, LogError> {
+    ) -> Result<Outcome, LogError> {
         let path = self.path;
+        // One bit can make a chunk look like any other record: its CRC tells.
+        if opcode != op::CHUNK && self.disguised_chunk(offset, opcode, data, to)? {
+            return Ok(Outcome::AsChunk);
+        }
+        let damage = |why: String| Ok(Outcome::Damage(why));
         match opcode {
             // No MCAP record has opcode 0: zeros (a file padded or overwritten) or damage.
-            0x00 => {
-                return Ok(Some(
-                    "a record of opcode 0, which no MCAP record has".into(),
-                ));
-            }
+            0x00 => return damage("a record of opcode 0, which no MCAP record has".into()),
             // A data end record is its CRC alone: one of another length is damage, not the end.
             op::DATA_END if data.len() != 4 => {
-                return Ok(Some(format!(
+                return damage(format!(
                     "a data end record of {} bytes, where it has 4",
                     data.len()
-                )));
+                ));
             }
             op::DATA_END => {}
             op::CHUNK => match self.chunk(data, to)? {
                 // A record longer than its chunk: one bit in its length can swallow the
                 // records after it whole, so what follows is searched for.
                 ChunkRead::Read if chunk_extra(data) > 0 => {
-                    return Ok(Some(format!(
+                    return damage(format!(
                         "a chunk record {} bytes longer than its chunk: its length is damaged",
                         chunk_extra(data)
-                    )));
+                    ));
                 }
                 ChunkRead::Read => {}
                 ChunkRead::Cut(kept) => {
@@ -270,13 +310,17 @@ impl Walker<'_> {
                     to.warn(chunk_lost_at(path, offset, chunk_span(data), &why) + GOES_ON);
                 }
             },
+            // ... or a message: its entries' offsets are no text's bytes.
+            MESSAGE if is_message_index(data) => to.warn(format!(
+                "{}: a record at byte {offset} marked as a message reads as a message index (its opcode is damaged): passed over, no message was in it",
+                path.display()
+            )),
             MESSAGE => {
                 if self.channels.record(opcode, data, to)?.is_none() {
-                    return Ok(Some("a message record too short to be one".to_string()));
+                    return damage("a message record too short to be one".to_string());
                 }
             }
             _ => {
-                // One bit can make a chunk look like another record: its CRC tells.
                 let kind = match opcode {
                     op::HEADER
                     | op::SCHEMA
@@ -287,33 +331,6 @@ impl Walker<'_> {
                     0x01..=op::DATA_END => "is one only a summary holds",
                     _ => "is one MCAP does not define",
                 };
-                let crc = match mcap::parse_record(op::CHUNK, data) {
-                    Ok(Record::Chunk { header, .. }) => header.uncompressed_crc,
-                    _ => 0,
-                };
-                let what = format!("a record at byte {offset} marked as opcode {opcode:#04x}");
-                if crc != 0 {
-                    match self.chunk(data, to)? {
-                        ChunkRead::Read => {
-                            to.warn(format!(
-                                "{}: {what} holds a chunk whose CRC matches (its opcode is damaged): read as that chunk",
-                                path.display()
-                            ));
-                            return Ok(None);
-                        }
-                        ChunkRead::Cut(kept) => {
-                            self.lost_chunks += 1;
-                            let span = chunk_span(data).unwrap_or((0, 0));
-                            to.warn(format!(
-                                "{}: {what} holds a chunk (its opcode is damaged); {}",
-                                path.display(),
-                                chunk_cut_at(path, offset, span, kept) + GOES_ON
-                            ));
-                            return Ok(None);
-                        }
-                        ChunkRead::Unreadable(_) => {}
-                    }
-                }
                 let reads = match opcode {
                     // The commonest record after messages: checked by its layout, not parsed.
                     op::MESSAGE_INDEX => is_message_index(data),
@@ -326,14 +343,51 @@ impl Walker<'_> {
                     self.channels.record(opcode, data, to)?;
                 } else {
                     to.warn(format!(
-                        "{}: {what} ({} bytes) {kind}: passed over{GOES_ON}",
+                        "{}: a record at byte {offset} marked as opcode {opcode:#04x} ({} bytes) {kind}: passed over{GOES_ON}",
                         path.display(),
                         data.len()
                     ));
                 }
             }
         }
-        Ok(None)
+        Ok(Outcome::Read)
+    }
+
+    /// Whether the record at byte `offset`, marked as `opcode`, is a chunk whose CRC holds; if
+    /// so its messages are handed on, with a warning.
+    fn disguised_chunk(
+        &mut self,
+        offset: u64,
+        opcode: u8,
+        data: &[u8],
+        to: &mut dyn Messages,
+    ) -> Result<bool, LogError> {
+        let crc = match mcap::parse_record(op::CHUNK, data) {
+            Ok(Record::Chunk { header, .. }) => header.uncompressed_crc,
+            _ => 0,
+        };
+        if crc == 0 {
+            return Ok(false);
+        }
+        let path = self.path;
+        let what = format!("a record at byte {offset} marked as opcode {opcode:#04x}");
+        match self.chunk(data, to)? {
+            ChunkRead::Read => to.warn(format!(
+                "{}: {what} holds a chunk whose CRC matches (its opcode is damaged): read as that chunk",
+                path.display()
+            )),
+            ChunkRead::Cut(kept) => {
+                self.lost_chunks += 1;
+                let span = chunk_span(data).unwrap_or((0, 0));
+                to.warn(format!(
+                    "{}: {what} holds a chunk (its opcode is damaged); {}",
+                    path.display(),
+                    chunk_cut_at(path, offset, span, kept) + GOES_ON
+                ));
+            }
+            ChunkRead::Unreadable(_) => return Ok(false),
+        }
+        Ok(true)
     }
 
     /// Whether a chunk record whose CRC holds begins at byte `p` of `file`.
@@ -398,9 +452,16 @@ impl Walker<'_> {
 /// Whether `body` is laid out as a message index record's: a channel id (u16), then the byte
 /// length (u32) of what follows, pairs of log_time and offset (u64 each).
 fn is_message_index(body: &[u8]) -> bool {
-    body.get(2..6)
+    let laid_out = body
+        .get(2..6)
         .map(|b| u32::from_le_bytes(b.try_into().expect("four bytes")) as usize)
-        .is_some_and(|n| n == body.len() - 6 && n % 16 == 0)
+        .is_some_and(|n| n == body.len() - 6 && n % 16 == 0);
+    // Each offset is into a chunk of at most 64 MiB: text's bytes (0x20 and up) make no
+    // such number.
+    laid_out
+        && body[6..].chunks_exact(16).all(|e| {
+            u64::from_le_bytes(e[8..16].try_into().expect("eight bytes")) <= MAX_CHUNK_BYTES
+        })
 }
 
 /// Bytes of a chunk record's body past its records (none in a file any writer made).
@@ -412,6 +473,11 @@ fn chunk_extra(body: &[u8]) -> usize {
         }
         _ => 0,
     }
+}
+
+/// A channel record's topic, encoding and schema, in words.
+fn described(topic: &str, encoding: &str, schema: u16) -> String {
+    format!("{topic:?} ({encoding:?}, schema {schema})")
 }
 
 /// A chunk's time span (log_time ns) when its header can still be read.
@@ -485,10 +551,15 @@ impl Channels {
                         (channel.id, channel.topic.clone(), channel.schema_id);
                     match self.known.add_channel(channel.clone()) {
                         Err(mcap::McapError::ConflictingChannels(_)) => {
-                            let first = self.known.get(id).map(|c| c.topic.clone());
-                            self.contested
-                                .entry(id)
-                                .or_insert((first.unwrap_or_default(), topic));
+                            let first = self.known.get(id).map_or_else(String::new, |c| {
+                                described(
+                                    &c.topic,
+                                    &c.message_encoding,
+                                    c.schema.as_ref().map_or(0, |s| s.id),
+                                )
+                            });
+                            let second = described(&topic, &channel.message_encoding, schema);
+                            self.contested.entry(id).or_insert((first, second));
                         }
                         // gradcal reads its topics by SPEC.md, not by their schemas.
                         Err(mcap::McapError::UnknownSchema(..)) => {
@@ -536,7 +607,7 @@ impl Channels {
         }
         for (id, (first, second)) in &self.contested {
             to.warn(format!(
-                "{}: channel id {id} is described twice, as {first:?} and as {second:?}: which is right is not known, so its messages after the second description were left out",
+                "{}: channel id {id} is described twice, as {first} and as {second}: which is right is not known, so its messages after the second description were left out",
                 path.display(),
             ));
         }
