@@ -140,6 +140,20 @@ fn records(bytes: &[u8], from: usize, until_op: u8) -> Vec<(usize, u8, usize, us
     out
 }
 
+/// One bit flipped in the compressed data of the chunk `c` (as [`records`] gives it): its CRC
+/// no longer matches.
+fn damage_data_of(bytes: &mut [u8], c: (usize, u8, usize, usize)) {
+    bytes[c.2 + c.3 - 20] ^= 0x10;
+}
+
+/// A log's warnings of chunks left out.
+fn left_out(log: &gradcal::log::Log) -> Vec<&String> {
+    log.warnings
+        .iter()
+        .filter(|w| w.contains("left out"))
+        .collect()
+}
+
 /// A four-minute simulated ground log (zstd chunks).
 fn chunked_log(dir: &std::path::Path) -> Vec<u8> {
     let path = dir.join("ground.mcap");
@@ -219,14 +233,10 @@ fn a_damaged_chunk_is_left_out_with_its_time_span_and_the_others_are_kept() {
     // One bit flipped in the compressed data of chunk 1: its CRC no longer matches.
     let mut bytes = good.clone();
     let c = chunks[1];
-    bytes[c.2 + c.3 - 20] ^= 0x10;
+    damage_data_of(&mut bytes, c);
     std::fs::write(&path, &bytes).unwrap();
     let log = gradcal::log::import(&path).expect("imports without the damaged chunk");
-    let lost: Vec<&String> = log
-        .warnings
-        .iter()
-        .filter(|w| w.contains("left out"))
-        .collect();
+    let lost = left_out(&log);
     assert_eq!(lost.len(), 1, "{:?}", log.warnings);
     assert!(
         lost[0].contains(" s;") && lost[0].contains("-"),
@@ -280,14 +290,10 @@ fn a_recording_cut_short_keeps_the_chunks_after_a_damaged_one() {
     assert!(!whole.warnings.iter().any(|w| w.contains("left out")));
     // One bit flipped in the compressed data of chunk 2 as well: its CRC no longer matches.
     let c = chunks[2];
-    cut[c.2 + c.3 - 20] ^= 0x10;
+    damage_data_of(&mut cut, c);
     std::fs::write(&path, &cut).unwrap();
     let log = gradcal::log::import(&path).expect("the other chunks are kept");
-    let lost: Vec<&String> = log
-        .warnings
-        .iter()
-        .filter(|w| w.contains("left out"))
-        .collect();
+    let lost = left_out(&log);
     assert_eq!(lost.len(), 1, "{:?}", log.warnings);
     assert!(lost[0].contains(&format!("at byte {}", c.0)), "{}", lost[0]);
     assert!(lost[0].contains(" s;"), "{}", lost[0]);
@@ -310,7 +316,7 @@ fn a_recording_cut_short_keeps_the_chunks_after_a_damaged_one() {
     // so rather than leave a log of nothing.
     let mut first = good[..last.2 + last.3 / 2].to_vec();
     let c = chunks[0];
-    first[c.2 + c.3 - 20] ^= 0x10;
+    damage_data_of(&mut first, c);
     std::fs::write(&path, &first).unwrap();
     let e = gradcal::log::import(&path).unwrap_err().to_string();
     assert!(
@@ -487,7 +493,7 @@ fn a_damaged_chunk_the_streaming_readers_helper_met_is_said_as_one_thread_says_i
     for k in [1, 2, 3] {
         let c = chunks[k];
         let mut flipped = good.clone();
-        flipped[c.2 + c.3 - 20] ^= 0x10;
+        damage_data_of(&mut flipped, c);
         let mut unknown = good.clone();
         let name = c.2 + 8 + 8 + 8 + 4 + 4;
         unknown[name..name + 4].copy_from_slice(b"zzzz");
