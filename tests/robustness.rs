@@ -140,6 +140,14 @@ fn records(bytes: &[u8], from: usize, until_op: u8) -> Vec<(usize, u8, usize, us
     out
 }
 
+/// The chunk records of an MCAP file's data section, as [`records`] gives them.
+fn chunks_of(bytes: &[u8]) -> Vec<(usize, u8, usize, usize)> {
+    records(bytes, 8, 0x0F)
+        .into_iter()
+        .filter(|r| r.1 == 0x06)
+        .collect()
+}
+
 /// One bit flipped in the compressed data of the chunk `c` (as [`records`] gives it): its CRC
 /// no longer matches.
 fn damage_data_of(bytes: &mut [u8], c: (usize, u8, usize, usize)) {
@@ -226,10 +234,7 @@ fn a_damaged_chunk_is_left_out_with_its_time_span_and_the_others_are_kept() {
     let dir = tempfile::tempdir().unwrap();
     let good = chunked_log(dir.path());
     let path = dir.path().join("flipped.mcap");
-    let chunks: Vec<_> = records(&good, 8, 0x0F)
-        .into_iter()
-        .filter(|r| r.1 == 0x06)
-        .collect();
+    let chunks = chunks_of(&good);
     // One bit flipped in the compressed data of chunk 1: its CRC no longer matches.
     let mut bytes = good.clone();
     let c = chunks[1];
@@ -270,10 +275,7 @@ fn a_damaged_chunk_is_left_out_with_its_time_span_and_the_others_are_kept() {
 fn a_recording_cut_short_keeps_the_chunks_after_a_damaged_one() {
     let dir = tempfile::tempdir().unwrap();
     let good = chunked_log(dir.path());
-    let chunks: Vec<_> = records(&good, 8, 0x0F)
-        .into_iter()
-        .filter(|r| r.1 == 0x06)
-        .collect();
+    let chunks = chunks_of(&good);
     assert!(chunks.len() >= 6, "{} chunks", chunks.len());
     // Cut inside the last chunk: no summary, no footer, as a recorder that lost its power
     // leaves it; read by the sequential reader.
@@ -472,10 +474,7 @@ fn streamed(path: &std::path::Path) -> (Vec<u64>, Vec<String>) {
 fn a_damaged_chunk_the_streaming_readers_helper_met_is_said_as_one_thread_says_it() {
     let dir = tempfile::tempdir().unwrap();
     let good = chunked_log(dir.path());
-    let chunks: Vec<_> = records(&good, 8, 0x0F)
-        .into_iter()
-        .filter(|r| r.1 == 0x06)
-        .collect();
+    let chunks = chunks_of(&good);
     assert!(chunks.len() >= 6, "{} chunks", chunks.len());
     let path = dir.path().join("damaged.mcap");
     let whole_times = |p: &std::path::Path| -> Vec<u64> {
