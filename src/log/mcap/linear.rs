@@ -2,8 +2,10 @@
 //! summary to trust (a recording cut short by a crash or a pulled cable, a damaged summary).
 //! A chunk that cannot be read (a bit flipped in it, a bomb, an unknown compression) is left out
 //! with a warning naming its time span, and the walk goes on with the next one, as the indexed
-//! reader does; only damage to the records' own framing (a length that is not one, the file
-//! ending inside a record) ends the walk, keeping every complete message before it.
+//! reader does. A record whose opcode is damaged is told by the CRC of the chunk it may be;
+//! past damage to the records' own framing (a length that is not one) the walk goes on from the
+//! next chunk whose CRC holds. Only a file that ends (or turns to zeros) before its data
+//! section's end ends the walk early, keeping every complete message before it.
 
 use std::io::{Read, Seek};
 use std::path::Path;
@@ -50,10 +52,11 @@ pub(super) struct Walked {
 /// What the sequential reader does after a chunk it could not read.
 const GOES_ON: &str = "; the reading goes on after it";
 
-/// Walks the MCAP records `source` (of `total` bytes) holds, handing every message of every
-/// readable chunk (and every message outside chunks) to `to`, in file order, until the data
-/// section's end (or the damage that ends the walk: a file that ends anywhere before it is
-/// damage too); `Err` when `to` refused a message.
+/// Walks the MCAP records `source` (of `total` bytes; `file` the same file, searched where the
+/// records are damaged) holds, handing every message of every readable chunk (and every
+/// message outside chunks) to `to`, in file order, until the data section's end (or the damage
+/// that ends the walk: a file that ends anywhere before it is damage too); `Err` when `to`
+/// refused a message.
 pub(super) fn walk(
     path: &Path,
     mut source: impl Read + Seek,
@@ -63,7 +66,8 @@ pub(super) fn walk(
 ) -> Result<Walked, LogError> {
     // A corrupt length field must not turn into a huge allocation: no record is longer than
     // the largest chunk believed (a gigabyte attachment or unknown record in a sparse file was
-    // read whole, and skipped without a word; now the reading stops there, and says so).
+    // read whole, and skipped without a word; now it is damage, said, and the next whole chunk
+    // is searched for).
     let options = LinearReaderOptions::default()
         .with_record_length_limit(RECORD_LIMIT)
         .with_emit_chunks(true);

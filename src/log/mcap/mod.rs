@@ -466,8 +466,8 @@ pub(crate) fn read_streaming(
     cutter.finish(raw)
 }
 
-/// The sequential reader: streams the file in order, leaving out the chunks it cannot read and
-/// stopping at damage to the records' framing.
+/// The sequential reader: streams the file in order, leaving out the chunks it cannot read
+/// (`linear.rs`).
 fn read_sequential(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log, LogError> {
     messages_in_order(path, progress, None)?.into_log(path)
 }
