@@ -400,18 +400,29 @@ fn a_damaged_record_length_costs_at_most_its_own_record() {
     let c = chunks[2];
     let path = dir.path().join("length.mcap");
     let whole = gradcal::log::import(&dir.path().join("ground.mcap")).unwrap();
-    // No summary: the sequential reader, which follows the lengths.
-    for (delta, lost) in [(-1i64, true), (1, false), (100_000, false)] {
+    // No summary: the sequential reader, which follows the lengths. A length one short, one
+    // long, or long enough to swallow the next chunk: the chunk is read by its own fields'
+    // length (its CRC holds), and nothing is lost. One past the file's end: the reader cannot
+    // read the record, and the walk goes on from the next whole chunk.
+    let past_end = (data_end - c.0) as i64;
+    for (delta, lost) in [
+        (-1i64, false),
+        (1, false),
+        (100_000, false),
+        (past_end, true),
+    ] {
         let mut bytes = good[..data_end].to_vec();
         let len = (c.3 as i64 + delta) as u64;
         bytes[c.0 + 1..c.0 + 9].copy_from_slice(&len.to_le_bytes());
         std::fs::write(&path, &bytes).unwrap();
         let log = gradcal::log::import(&path).unwrap();
         let said = log.warnings.join("\n");
-        assert!(
-            said.contains("damaged at byte") && said.contains("goes on from there"),
-            "{delta}: {said}"
-        );
+        let word = if lost {
+            "goes on from there"
+        } else {
+            "read by the chunk's own length"
+        };
+        assert!(said.contains(word), "{delta}: {said}");
         // Every chunk after it is read: the last sample is the file's.
         assert_eq!(log.t_s.last(), whole.t_s.last(), "{delta}: {said}");
         if lost {
@@ -421,7 +432,6 @@ fn a_damaged_record_length_costs_at_most_its_own_record() {
                 "{delta}"
             );
         } else {
-            // A chunk record made longer is read whole, and so is the one it swallowed.
             assert_eq!(log.t_s.len(), 9600, "{delta}: {said}");
         }
     }

@@ -74,6 +74,8 @@ pub(super) fn walk(
     let mut reader = LinearReader::new_with_options(options.clone());
     let mut walker = Walker {
         path,
+        file,
+        total,
         channels: Channels::default(),
         plain: Vec::new(),
         zstd: zstd::bulk::Decompressor::new().map_err(|e| LogError::Io {
@@ -191,8 +193,13 @@ fn records(
             LinearReadEvent::Record { opcode, data } => (opcode, data),
         };
         let outcome = walker.record(*at, opcode, data, to)?;
-        if let Outcome::Damage(why) = outcome {
-            return Ok(Next::Damage { why, judged: true });
+        match outcome {
+            Outcome::Damage(why) => return Ok(Next::Damage { why, judged: true }),
+            Outcome::RestartAt(next) => {
+                *at = next;
+                return Ok(Next::Restart);
+            }
+            _ => {}
         }
         *at += 9 + data.len() as u64;
         match (opcode, outcome) {
@@ -211,6 +218,8 @@ enum Outcome {
     Read,
     /// Marked as another record, read as the chunk it is.
     AsChunk,
+    /// Read, and the records go on at this byte, afresh (its length was damaged).
+    RestartAt(u64),
     /// Damage to the framing, and why.
     Damage(String),
 }
@@ -244,6 +253,9 @@ fn next_chunk(file: &std::fs::File, from: u64, total: u64, walker: &mut Walker) 
 /// The walk's state between records.
 struct Walker<'p> {
     path: &'p Path,
+    /// The file walked, read in place where a record's length is damaged, and its length.
+    file: &'p std::fs::File,
+    total: u64,
     channels: Channels,
     plain: Vec<u8>,
     zstd: zstd::bulk::Decompressor<'static>,
@@ -287,15 +299,28 @@ impl Walker<'_> {
                 ));
             }
             op::DATA_END => {}
+            // A record whose length is not its chunk's (one bit in it can swallow the records
+            // after it whole, or cut the chunk short): the chunk read by its own length, and
+            // the records go on after it.
+            op::CHUNK if chunk_length(data).is_some_and(|n| n != data.len() as u64) => {
+                let says = chunk_length(data).expect("checked");
+                let Some(end) = self.chunk_by_its_length(offset, says, to)? else {
+                    self.lost_chunks += 1;
+                    let why = format!(
+                        "its record is {} bytes long where its chunk says {says}, and the chunk does not read",
+                        data.len()
+                    );
+                    to.warn(chunk_lost_at(path, offset, chunk_span(data), &why) + GOES_ON);
+                    return damage("a chunk record's length is damaged".to_string());
+                };
+                to.warn(format!(
+                    "{}: the chunk record at byte {offset} is {} bytes long where its chunk says {says} (its length is damaged): read by the chunk's own length, whose CRC holds, and the reading goes on after it",
+                    path.display(),
+                    data.len()
+                ));
+                return Ok(Outcome::RestartAt(end));
+            }
             op::CHUNK => match self.chunk(data, to)? {
-                // A record longer than its chunk: one bit in its length can swallow the
-                // records after it whole, so what follows is searched for.
-                ChunkRead::Read if chunk_extra(data) > 0 => {
-                    return damage(format!(
-                        "a chunk record {} bytes longer than its chunk: its length is damaged",
-                        chunk_extra(data)
-                    ));
-                }
                 ChunkRead::Read => {}
                 ChunkRead::Cut(kept) => {
                     self.lost_chunks += 1;
@@ -394,6 +419,37 @@ impl Walker<'_> {
         Ok(true)
     }
 
+    /// The chunk at byte `offset` read with a body of `says` bytes (what its own fields say)
+    /// when that fits the file and its CRC holds: its messages handed on, and the byte after
+    /// it.
+    fn chunk_by_its_length(
+        &mut self,
+        offset: u64,
+        says: u64,
+        to: &mut dyn Messages,
+    ) -> Result<Option<u64>, LogError> {
+        use std::os::unix::fs::FileExt;
+        let end = offset.checked_add(9).and_then(|b| b.checked_add(says));
+        let Some(end) = end.filter(|e| *e <= self.total && says <= RECORD_LIMIT as u64) else {
+            return Ok(None);
+        };
+        let mut body = vec![0u8; says as usize];
+        if self.file.read_exact_at(&mut body, offset + 9).is_err() {
+            return Ok(None);
+        }
+        let crc = match mcap::parse_record(op::CHUNK, &body) {
+            Ok(Record::Chunk { header, .. }) => header.uncompressed_crc,
+            _ => 0,
+        };
+        if crc == 0 {
+            return Ok(None);
+        }
+        Ok(match self.chunk(&body, to)? {
+            ChunkRead::Unreadable(_) => None,
+            _ => Some(end),
+        })
+    }
+
     /// Whether a chunk record whose CRC holds begins at byte `p` of `file`.
     fn chunk_at(&mut self, file: &std::fs::File, p: u64, total: u64) -> bool {
         use std::os::unix::fs::FileExt;
@@ -468,15 +524,15 @@ fn is_message_index(body: &[u8]) -> bool {
         })
 }
 
-/// Bytes of a chunk record's body past its records (none in a file any writer made).
-fn chunk_extra(body: &[u8]) -> usize {
-    match mcap::parse_record(op::CHUNK, body) {
-        Ok(Record::Chunk { header, data }) => {
-            let used = 8 + 8 + 8 + 4 + 4 + header.compression.len() + 8 + data.len();
-            body.len().saturating_sub(used)
-        }
-        _ => 0,
-    }
+/// The length of a chunk record's body by its own fields (its header, then its records), read
+/// from the first bytes of `body`: every writer makes the record exactly that long. `None`
+/// where the fields themselves do not hold (fewer bytes than they need to say it).
+fn chunk_length(body: &[u8]) -> Option<u64> {
+    let u32_at = |i: usize| Some(u32::from_le_bytes(body.get(i..i + 4)?.try_into().ok()?));
+    let compression = u64::from(u32_at(28)?);
+    let at = 32 + usize::try_from(compression).ok()?;
+    let records = u64::from_le_bytes(body.get(at..at + 8)?.try_into().ok()?);
+    (32 + compression + 8).checked_add(records)
 }
 
 /// A channel record's topic, encoding and schema, in words.
