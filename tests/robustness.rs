@@ -401,19 +401,28 @@ fn a_damaged_record_length_costs_at_most_its_own_record() {
     let path = dir.path().join("length.mcap");
     let whole = gradcal::log::import(&dir.path().join("ground.mcap")).unwrap();
     // No summary: the sequential reader, which follows the lengths. A length one short, one
-    // long, or long enough to swallow the next chunk: the chunk is read by its own fields'
-    // length (its CRC holds), and nothing is lost. One past the file's end: the reader cannot
-    // read the record, and the walk goes on from the next whole chunk.
+    // long, long enough to swallow the next chunk, past the file's end or past any record's:
+    // the chunk is read by its own fields' length (its CRC holds), and nothing is lost. With
+    // its header's records length damaged as well, the chunk is lost and the walk goes on
+    // from the next whole one.
     let past_end = (data_end - c.0) as i64;
-    for (delta, lost) in [
+    let cases = [
         (-1i64, false),
         (1, false),
         (100_000, false),
-        (past_end, true),
-    ] {
+        (past_end, false),
+        (1 << 40, false),
+        (-1, true),
+    ];
+    for (delta, lost) in cases {
         let mut bytes = good[..data_end].to_vec();
         let len = (c.3 as i64 + delta) as u64;
         bytes[c.0 + 1..c.0 + 9].copy_from_slice(&len.to_le_bytes());
+        if lost {
+            // The records length, after the header's three times, CRC and compression name.
+            let at = c.2 + 8 + 8 + 8 + 4 + 4 + 4;
+            bytes[at + 2] ^= 0x01;
+        }
         std::fs::write(&path, &bytes).unwrap();
         let log = gradcal::log::import(&path).unwrap();
         let said = log.warnings.join("\n");

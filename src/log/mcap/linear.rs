@@ -94,6 +94,15 @@ pub(super) fn walk(
             // A chunk marked as a record the reader ends a section at (a data end, a footer):
             // the reading goes on after it, afresh.
             Next::Restart => at,
+            // A chunk record the reader could not read for its length (past the file's end,
+            // past any record's): read by its own fields' length where its CRC holds.
+            Next::Damage { judged: false, .. } if let Some(end) = walker.chunk_here(at, to)? => {
+                to.warn(format!(
+                    "{}: the chunk record at byte {at} has a length its chunk does not (its length is damaged): read by the chunk's own length, whose CRC holds, and the reading goes on after it",
+                    path.display(),
+                ));
+                end
+            }
             Next::Damage { why, judged } => {
                 // Damage to the framing: the records go on with the next chunk whose CRC
                 // holds, within the longest record's reach (nothing after a file cut short);
@@ -417,6 +426,23 @@ impl Walker<'_> {
             ChunkRead::Unreadable(_) => return Ok(false),
         }
         Ok(true)
+    }
+
+    /// Where the record at byte `at` is a chunk whose own fields give a length its record
+    /// does not: the chunk read by [`Self::chunk_by_its_length`], and the byte after it.
+    fn chunk_here(&mut self, at: u64, to: &mut dyn Messages) -> Result<Option<u64>, LogError> {
+        use std::os::unix::fs::FileExt;
+        let mut head = [0u8; 9 + 4096];
+        let n = usize::try_from(self.total.saturating_sub(at))
+            .map_or(head.len(), |r| r.min(head.len()));
+        if n < 9 || self.file.read_exact_at(&mut head[..n], at).is_err() || head[0] != op::CHUNK {
+            return Ok(None);
+        }
+        let recorded = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
+        match chunk_length(&head[9..n]) {
+            Some(says) if says != recorded => self.chunk_by_its_length(at, says, to),
+            _ => Ok(None),
+        }
     }
 
     /// The chunk at byte `offset` read with a body of `says` bytes (what its own fields say)
