@@ -447,6 +447,57 @@ fn a_damaged_record_length_costs_at_most_its_own_record() {
 }
 
 #[test]
+fn damage_beside_a_chunk_costs_no_chunk_and_damage_in_one_is_said_with_its_times() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = chunked_log(dir.path());
+    let all = records(&good, 8, 0x0F);
+    let data_end = all.last().unwrap().0;
+    let chunks = chunks_of(&good);
+    let index = all.iter().find(|r| r.1 == 0x07).expect("message indexes");
+    let path = dir.path().join("beside.mcap");
+    let read = |bytes: &[u8]| {
+        std::fs::write(&path, bytes).unwrap();
+        let log = gradcal::log::import(&path).unwrap();
+        let said = log.warnings.join("\n");
+        (log.t_s.len(), said)
+    };
+    // A message index's length made 512 KiB longer: it would swallow the chunks after it.
+    let mut bytes = good[..data_end].to_vec();
+    bytes[index.0 + 3] ^= 0x08;
+    let (n, said) = read(&bytes);
+    assert!(n == 9600 && said.contains("damaged at byte"), "{n}: {said}");
+    // A chunk's count of its records bytes damaged, its record's length whole.
+    let mut bytes = good[..data_end].to_vec();
+    let count = chunks[2].2 + 8 + 8 + 8 + 4 + 4 + 4;
+    bytes[count + 1] ^= 0x04;
+    let (n, said) = read(&bytes);
+    assert!(
+        n == 9600 && said.contains("that count is damaged"),
+        "{n}: {said}"
+    );
+    // A chunk with its opcode and its data damaged: lost, said as a chunk, with its times.
+    let mut bytes = good[..data_end].to_vec();
+    bytes[chunks[3].0] = 0x0E;
+    damage_data_of(&mut bytes, chunks[3]);
+    let (n, said) = read(&bytes);
+    assert!(n < 9600 && n > 9600 - 9600 / 4, "{n}: {said}");
+    assert!(
+        said.contains("opcode is damaged") && said.contains(" s;"),
+        "{said}"
+    );
+    // A summary without a CRC whose chunk index has lost its opcode: not trusted.
+    let mut bytes = good.clone();
+    without_summary_crc(&mut bytes);
+    let chunk_index = records(&good, summary_start(&good), 0x02)
+        .into_iter()
+        .find(|r| r.1 == 0x08)
+        .expect("chunk indexes");
+    bytes[chunk_index.0] ^= 0x10;
+    let (n, said) = read(&bytes);
+    assert!(n == 9600 && !said.contains("left out"), "{n}: {said}");
+}
+
+#[test]
 fn a_summary_without_a_crc_that_points_beside_a_chunk_is_not_trusted() {
     let dir = tempfile::tempdir().unwrap();
     let good = chunked_log(dir.path());

@@ -77,18 +77,38 @@ fn summary(file: &std::fs::File, len: u64) -> Option<(mcap::Summary, bool)> {
     reader.finish().map(|s| (s, verified))
 }
 
-/// Whether every chunk the index names begins where it says, as long as it says: checked when
-/// the summary has no CRC (a flipped bit in an offset would otherwise leave out a whole chunk
-/// that the sequential reader reads).
+/// Whether the chunks the index names are the data section's chunks, each where and as long as
+/// it says: checked when the summary has no CRC (a flipped bit in an offset would otherwise
+/// leave out a whole chunk, one in a chunk index's opcode hide one, that the sequential reader
+/// reads). The data section's records are walked by their headers alone (9 bytes each).
 fn chunks_where_indexed(file: &std::fs::File, chunks: &[mcap::records::ChunkIndex]) -> bool {
     use std::os::unix::fs::FileExt;
-    chunks.iter().all(|c| {
+    let len = match file.metadata() {
+        Ok(m) => m.len(),
+        Err(_) => return false,
+    };
+    let mut indexed = chunks
+        .iter()
+        .map(|c| (c.chunk_start_offset, c.chunk_length));
+    let mut at = 8u64;
+    loop {
         let mut head = [0u8; 9];
-        file.read_exact_at(&mut head, c.chunk_start_offset).is_ok()
-            && head[0] == 0x06
-            && u64::from_le_bytes(head[1..9].try_into().expect("8 bytes")).checked_add(9)
-                == Some(c.chunk_length)
-    })
+        if file.read_exact_at(&mut head, at).is_err() {
+            return false;
+        }
+        let record = 9u64.checked_add(u64::from_le_bytes(head[1..9].try_into().expect("8 bytes")));
+        let Some(end) = record.and_then(|r| at.checked_add(r)).filter(|e| *e <= len) else {
+            return false;
+        };
+        match head[0] {
+            0x06 if indexed.next() != Some((at, end - at)) => return false,
+            // The data section's end: every chunk the index names was met.
+            0x0F => return indexed.next().is_none(),
+            0x00 => return false,
+            _ => {}
+        }
+        at = end;
+    }
 }
 
 /// Largest uncompressed chunk the indexed reader unpacks, bytes (a recorder's chunks are a
@@ -444,10 +464,10 @@ impl Indexed {
         // The chunks' index is the summary's largest part (a few hundred bytes a chunk): taken,
         // not copied.
         let mut chunks = std::mem::take(&mut summary.chunk_indexes);
+        chunks.sort_by_key(|c| c.chunk_start_offset);
         if chunks.is_empty() || !(verified || chunks_where_indexed(&file, &chunks)) {
             return None;
         }
-        chunks.sort_by_key(|c| c.chunk_start_offset);
         Some(Indexed {
             file,
             len,

@@ -116,8 +116,17 @@ pub(super) fn walk(
                 let Some(next) = found else {
                     break Some(why);
                 };
+                // What may be lost: from the last message read to the first of that chunk.
+                let between = match (walker.channels.last_ns, walker.span_at(next)) {
+                    (Some(a), Some((b, _))) if b > a => format!(
+                        "; the messages between {:.3} and {:.3} s, if there were any, are lost",
+                        a as f64 * 1e-9,
+                        b as f64 * 1e-9
+                    ),
+                    _ => String::new(),
+                };
                 to.warn(format!(
-                    "{}: the records are damaged at byte {at} ({why}); the next chunk whose CRC holds begins at byte {next}, and the reading goes on from there",
+                    "{}: the records are damaged at byte {at} ({why}); the next chunk whose CRC holds begins at byte {next}, and the reading goes on from there{between}",
                     path.display(),
                 ));
                 next
@@ -293,8 +302,10 @@ impl Walker<'_> {
     ) -> Result<Outcome, LogError> {
         let path = self.path;
         // One bit can make a chunk look like any other record: its CRC tells.
-        if opcode != op::CHUNK && self.disguised_chunk(offset, opcode, data, to)? {
-            return Ok(Outcome::AsChunk);
+        if opcode != op::CHUNK
+            && let Some(outcome) = self.disguised_chunk(offset, opcode, data, to)?
+        {
+            return Ok(outcome);
         }
         let damage = |why: String| Ok(Outcome::Damage(why));
         match opcode {
@@ -314,9 +325,21 @@ impl Walker<'_> {
             op::CHUNK if chunk_length(data).is_some_and(|n| n != data.len() as u64) => {
                 let says = chunk_length(data).expect("checked");
                 let Some(end) = self.chunk_by_its_length(offset, says, to)? else {
+                    // Or the record's length is right and the header's count of its records
+                    // is what is damaged.
+                    if let Some(mended) = with_records_length_mended(data)
+                        && !matches!(self.chunk(&mended, to)?, ChunkRead::Unreadable(_))
+                    {
+                        to.warn(format!(
+                            "{}: the chunk at byte {offset} counts its records as {says} bytes where its record holds {} (that count is damaged): read by its record's length, whose CRC holds",
+                            path.display(),
+                            data.len()
+                        ));
+                        return Ok(Outcome::Read);
+                    }
                     self.lost_chunks += 1;
                     let why = format!(
-                        "its record is {} bytes long where its chunk says {says}, and the chunk does not read",
+                        "its record is {} bytes long where its chunk says {says}, and the chunk does not read at either",
                         data.len()
                     );
                     to.warn(chunk_lost_at(path, offset, chunk_span(data), &why) + GOES_ON);
@@ -380,9 +403,10 @@ impl Walker<'_> {
                 if kind == "does not read as one" && reads {
                     self.channels.record(opcode, data, to)?;
                 } else {
-                    to.warn(format!(
-                        "{}: a record at byte {offset} marked as opcode {opcode:#04x} ({} bytes) {kind}: passed over{GOES_ON}",
-                        path.display(),
+                    // Its length may be damaged as well, and swallow chunks after it: the
+                    // records go on at the next whole chunk after its start.
+                    return damage(format!(
+                        "a record marked as opcode {opcode:#04x}, {} bytes long, {kind}",
                         data.len()
                     ));
                 }
@@ -391,24 +415,36 @@ impl Walker<'_> {
         Ok(Outcome::Read)
     }
 
-    /// Whether the record at byte `offset`, marked as `opcode`, is a chunk whose CRC holds; if
-    /// so its messages are handed on, with a warning.
+    /// Whether the record at byte `offset`, marked as `opcode`, is a chunk (whose CRC holds,
+    /// at its record's length or its own fields'); if so its messages are handed on, with a
+    /// warning, and what became of it. A chunk whose data are damaged too is said as lost.
     fn disguised_chunk(
         &mut self,
         offset: u64,
         opcode: u8,
         data: &[u8],
         to: &mut dyn Messages,
-    ) -> Result<bool, LogError> {
-        let crc = match mcap::parse_record(op::CHUNK, data) {
-            Ok(Record::Chunk { header, .. }) => header.uncompressed_crc,
-            _ => 0,
-        };
-        if crc == 0 {
-            return Ok(false);
-        }
+    ) -> Result<Option<Outcome>, LogError> {
         let path = self.path;
         let what = format!("a record at byte {offset} marked as opcode {opcode:#04x}");
+        let header = match mcap::parse_record(op::CHUNK, data) {
+            Ok(Record::Chunk { header, .. }) => Some(header),
+            _ => None,
+        };
+        let Some(header) = header.filter(|h| h.uncompressed_crc != 0) else {
+            // Its length may be damaged too: the chunk its own fields make, if any.
+            let says = chunk_length(data).filter(|n| *n != data.len() as u64);
+            if let Some(says) = says
+                && let Some(end) = self.chunk_by_its_length(offset, says, to)?
+            {
+                to.warn(format!(
+                    "{}: {what} holds a chunk whose CRC matches at the length its own fields give (its opcode and length are damaged): read as that chunk",
+                    path.display()
+                ));
+                return Ok(Some(Outcome::RestartAt(end)));
+            }
+            return Ok(None);
+        };
         match self.chunk(data, to)? {
             ChunkRead::Read => to.warn(format!(
                 "{}: {what} holds a chunk whose CRC matches (its opcode is damaged): read as that chunk",
@@ -423,9 +459,28 @@ impl Walker<'_> {
                     chunk_cut_at(path, offset, span, kept) + GOES_ON
                 ));
             }
-            ChunkRead::Unreadable(_) => return Ok(false),
+            // A chunk by its header (a compression gradcal knows, its times in order), damaged
+            // within as well: lost, and said as a chunk.
+            ChunkRead::Unreadable(why)
+                if ["", "zstd", "lz4"].contains(&header.compression.as_str())
+                    && header.message_start_time <= header.message_end_time =>
+            {
+                self.lost_chunks += 1;
+                let span = Some((header.message_start_time, header.message_end_time));
+                let why = format!("its opcode is damaged, and {why}");
+                to.warn(chunk_lost_at(path, offset, span, &why) + GOES_ON);
+            }
+            ChunkRead::Unreadable(_) => return Ok(None),
         }
-        Ok(true)
+        Ok(Some(Outcome::AsChunk))
+    }
+
+    /// The time span of the chunk record at byte `at`.
+    fn span_at(&self, at: u64) -> Option<(u64, u64)> {
+        use std::os::unix::fs::FileExt;
+        let mut head = [0u8; 16];
+        self.file.read_exact_at(&mut head, at + 9).ok()?;
+        chunk_span(&head)
     }
 
     /// Where the record at byte `at` is a chunk whose own fields give a length its record
@@ -552,11 +607,17 @@ fn is_message_index(body: &[u8]) -> bool {
 
 /// The length of a chunk record's body by its own fields (its header, then its records), read
 /// from the first bytes of `body`: every writer makes the record exactly that long. `None`
-/// where the fields themselves do not hold (fewer bytes than they need to say it).
+/// where the fields themselves do not hold (fewer bytes than they need to say it, or a
+/// compression gradcal does not read).
 fn chunk_length(body: &[u8]) -> Option<u64> {
     let u32_at = |i: usize| Some(u32::from_le_bytes(body.get(i..i + 4)?.try_into().ok()?));
     let compression = u64::from(u32_at(28)?);
     let at = 32 + usize::try_from(compression).ok()?;
+    // Only a compression gradcal reads: the other records' bytes seldom look so.
+    let name = body.get(32..at)?;
+    if !matches!(name, b"" | b"zstd" | b"lz4") {
+        return None;
+    }
     let records = u64::from_le_bytes(body.get(at..at + 8)?.try_into().ok()?);
     (32 + compression + 8).checked_add(records)
 }
@@ -572,8 +633,23 @@ fn chunk_span(body: &[u8]) -> Option<(u64, u64)> {
         Ok(Record::Chunk { header, .. }) => {
             Some((header.message_start_time, header.message_end_time))
         }
-        _ => None,
+        // The first two fields, read as they stand (what follows them may be what is damaged).
+        _ => {
+            let u64_at = |i: usize| Some(u64::from_le_bytes(body.get(i..i + 8)?.try_into().ok()?));
+            Some((u64_at(0)?, u64_at(8)?)).filter(|(a, b)| a <= b)
+        }
     }
+}
+
+/// A chunk record's body with its header's count of records bytes set to what the record
+/// holds; `None` where the header does not reach that far.
+fn with_records_length_mended(body: &[u8]) -> Option<Vec<u8>> {
+    let compression = u32::from_le_bytes(body.get(28..32)?.try_into().ok()?) as usize;
+    let at = 32usize.checked_add(compression)?;
+    let records = body.len().checked_sub(at.checked_add(8)?)?;
+    let mut mended = body.to_vec();
+    mended[at..at + 8].copy_from_slice(&(records as u64).to_le_bytes());
+    Some(mended)
 }
 
 /// The schemas and channels the walk has read, and the messages it could not give a channel.
@@ -587,6 +663,8 @@ struct Channels {
     undescribed: u64,
     undescribed_ids: std::collections::BTreeSet<u16>,
     after_contest: u64,
+    /// The log_time of the latest message handed on.
+    last_ns: Option<u64>,
     /// Channels read without their schema, which no record before them described (the id,
     /// its topic and schema id).
     schemaless: std::collections::BTreeMap<u16, (String, u16)>,
@@ -616,6 +694,7 @@ impl Channels {
                 match self.known.get(id) {
                     Some(channel) => {
                         to.message(&channel, log_time, data)?;
+                        self.last_ns = self.last_ns.max(Some(log_time));
                         return Ok(Some(true));
                     }
                     None => {
