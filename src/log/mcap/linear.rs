@@ -291,8 +291,7 @@ enum ChunkRead {
 }
 
 impl Walker<'_> {
-    /// One record of the data section at byte `offset`; `Some(why)` when it is damage that
-    /// ends the walk.
+    /// One record of the data section at byte `offset`, and what became of it.
     fn record(
         &mut self,
         offset: u64,
