@@ -565,7 +565,7 @@ fn messages_in_order(
         };
         let span = raw.t_s.last().unwrap_or(&0.0) - first.unwrap_or(0.0);
         raw.warnings.push(format!(
-            "{}: damaged or truncated after {} of {total} bytes ({}); kept the {count} complete fluxgate samples before it ({span:.1} s)",
+            "{}: damaged or truncated after {} of {total} bytes ({}); kept the {count} complete fluxgate samples before it (its first and last {span:.1} s apart)",
             path.display(),
             stopped.at,
             stopped.why,
