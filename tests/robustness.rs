@@ -466,6 +466,12 @@ fn damage_beside_a_chunk_costs_no_chunk_and_damage_in_one_is_said_with_its_times
     bytes[index.0 + 3] ^= 0x08;
     let (n, said) = read(&bytes);
     assert!(n == 9600 && said.contains("damaged at byte"), "{n}: {said}");
+    // The header's length made longer: it would swallow the first chunk, and with it every
+    // channel's description.
+    let mut bytes = good[..data_end].to_vec();
+    bytes[10] ^= 0x01;
+    let (n, said) = read(&bytes);
+    assert!(n == 9600 && said.contains("a header record"), "{n}: {said}");
     // A chunk's count of its records bytes damaged, its record's length whole.
     let mut bytes = good[..data_end].to_vec();
     let count = chunks[2].2 + 8 + 8 + 8 + 4 + 4 + 4;

@@ -318,6 +318,15 @@ impl Walker<'_> {
                 ));
             }
             op::DATA_END => {}
+            // A header is two strings and no more: one longer has a damaged length, which
+            // may swallow the chunks after it.
+            op::HEADER if header_length(data) != Some(data.len()) => {
+                return damage(format!(
+                    "a header record {} bytes long, where its strings take {}",
+                    data.len(),
+                    header_length(data).map_or_else(|| "more".to_string(), |n| n.to_string())
+                ));
+            }
             // A record whose length is not its chunk's (one bit in it can swallow the records
             // after it whole, or cut the chunk short): the chunk read by its own length, and
             // the records go on after it.
@@ -619,6 +628,16 @@ fn chunk_length(body: &[u8]) -> Option<u64> {
     }
     let records = u64::from_le_bytes(body.get(at..at + 8)?.try_into().ok()?);
     (32 + compression + 8).checked_add(records)
+}
+
+/// The length of a header record's body by its fields: the profile and the library, each a
+/// u32 length and its bytes.
+fn header_length(body: &[u8]) -> Option<usize> {
+    let u32_at = |i: usize| -> Option<usize> {
+        Some(u32::from_le_bytes(body.get(i..i + 4)?.try_into().ok()?) as usize)
+    };
+    let library = 4usize.checked_add(u32_at(0)?)?;
+    library.checked_add(4)?.checked_add(u32_at(library)?)
 }
 
 /// A channel record's topic, encoding and schema, in words.
