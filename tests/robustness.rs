@@ -299,6 +299,8 @@ fn a_recording_cut_short_keeps_the_chunks_after_a_damaged_one() {
     assert_eq!(lost.len(), 1, "{:?}", log.warnings);
     assert!(lost[0].contains(&format!("at byte {}", c.0)), "{}", lost[0]);
     assert!(lost[0].contains(" s;"), "{}", lost[0]);
+    // ... with the times read around it, which hold where the chunk's own may not.
+    assert!(lost[0].contains("no message between"), "{}", lost[0]);
     assert!(log.warnings.iter().any(|w| w.contains("truncated")));
     // What is kept is the cut recording but one chunk's samples, up to its last sample.
     assert_eq!(

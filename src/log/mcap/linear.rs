@@ -350,7 +350,8 @@ impl Walker<'_> {
                         "its record is {} bytes long where its chunk says {says}, and the chunk does not read at either",
                         data.len()
                     );
-                    to.warn(chunk_lost_at(path, offset, chunk_span(data), &why) + GOES_ON);
+                    self.channels
+                        .lost(chunk_lost_at(path, offset, chunk_span(data), &why) + GOES_ON);
                     return damage("a chunk record's length is damaged".to_string());
                 };
                 to.warn(format!(
@@ -365,7 +366,8 @@ impl Walker<'_> {
                 ChunkRead::Cut(kept) => {
                     self.lost_chunks += 1;
                     let span = chunk_span(data).unwrap_or((0, 0));
-                    to.warn(chunk_cut_at(path, offset, span, kept) + GOES_ON);
+                    self.channels
+                        .lost(chunk_cut_at(path, offset, span, kept) + GOES_ON);
                 }
                 // One bit can make a message index look like a chunk: then nothing is lost.
                 ChunkRead::Unreadable(_) if is_message_index(data) => {
@@ -376,7 +378,8 @@ impl Walker<'_> {
                 }
                 ChunkRead::Unreadable(why) => {
                     self.lost_chunks += 1;
-                    to.warn(chunk_lost_at(path, offset, chunk_span(data), &why) + GOES_ON);
+                    self.channels
+                        .lost(chunk_lost_at(path, offset, chunk_span(data), &why) + GOES_ON);
                 }
             },
             // ... or a message: its entries' offsets are no text's bytes.
@@ -461,7 +464,7 @@ impl Walker<'_> {
             ChunkRead::Cut(kept) => {
                 self.lost_chunks += 1;
                 let span = chunk_span(data).unwrap_or((0, 0));
-                to.warn(format!(
+                self.channels.lost(format!(
                     "{}: {what} holds a chunk (its opcode is damaged); {}",
                     path.display(),
                     chunk_cut_at(path, offset, span, kept) + GOES_ON
@@ -476,7 +479,8 @@ impl Walker<'_> {
                 self.lost_chunks += 1;
                 let span = Some((header.message_start_time, header.message_end_time));
                 let why = format!("its opcode is damaged, and {why}");
-                to.warn(chunk_lost_at(path, offset, span, &why) + GOES_ON);
+                self.channels
+                    .lost(chunk_lost_at(path, offset, span, &why) + GOES_ON);
             }
             ChunkRead::Unreadable(_) => return Ok(None),
         }
@@ -683,6 +687,9 @@ struct Channels {
     after_contest: u64,
     /// The log_time of the latest message handed on.
     last_ns: Option<u64>,
+    /// Warnings of chunks lost, each with the latest message's time before it, said once the
+    /// next message read shows where the loss ends (a chunk's own times may be damaged too).
+    pending: Vec<(String, Option<u64>)>,
     /// Channels read without their schema, which no record before them described (the id,
     /// its topic and schema id).
     schemaless: std::collections::BTreeMap<u16, (String, u16)>,
@@ -711,6 +718,9 @@ impl Channels {
                 }
                 match self.known.get(id) {
                     Some(channel) => {
+                        if !self.pending.is_empty() {
+                            self.said_lost(Some(log_time), to);
+                        }
                         to.message(&channel, log_time, data)?;
                         self.last_ns = self.last_ns.max(Some(log_time));
                         return Ok(Some(true));
@@ -763,8 +773,35 @@ impl Channels {
         Ok(Some(false))
     }
 
+    /// A warning of a chunk lost, said with the times read around it.
+    fn lost(&mut self, warning: String) {
+        self.pending.push((warning, self.last_ns));
+    }
+
+    /// The warnings of chunks lost since the last message read, now that the next one (at
+    /// `next_ns`, or none: the end) shows where the loss ends.
+    fn said_lost(&mut self, next_ns: Option<u64>, to: &mut dyn Messages) {
+        for (warning, before) in std::mem::take(&mut self.pending) {
+            let s = |ns: u64| ns as f64 * 1e-9;
+            let read = match (before, next_ns) {
+                (Some(a), Some(b)) => {
+                    format!(
+                        "; no message between {:.3} and {:.3} s was read",
+                        s(a),
+                        s(b)
+                    )
+                }
+                (Some(a), None) => format!("; no message after {:.3} s was read", s(a)),
+                (None, Some(b)) => format!("; no message before {:.3} s was read", s(b)),
+                (None, None) => String::new(),
+            };
+            to.warn(warning + &read);
+        }
+    }
+
     /// The warnings for the messages left out without a channel.
-    fn warn(&self, path: &Path, lost_chunks: usize, to: &mut dyn Messages) {
+    fn warn(&mut self, path: &Path, lost_chunks: usize, to: &mut dyn Messages) {
+        self.said_lost(None, to);
         if self.undescribed > 0 {
             let ids: Vec<String> = self.undescribed_ids.iter().map(u16::to_string).collect();
             let maybe = if lost_chunks > 0 {
