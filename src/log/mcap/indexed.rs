@@ -398,7 +398,7 @@ fn for_each_message<'a>(
 ) -> Option<()> {
     let mut damaged = false;
     for_each_record(records, |op, body| {
-        if op != MESSAGE {
+        if op != mcap::records::op::MESSAGE {
             return true;
         }
         match message_parts(body) {
@@ -411,9 +411,6 @@ fn for_each_message<'a>(
     })
     .filter(|_| !damaged)
 }
-
-/// The opcode of a message record.
-pub(super) const MESSAGE: u8 = 0x05;
 
 /// A message record's channel id, log_time and data.
 pub(super) fn message_parts(body: &[u8]) -> Option<(u16, u64, &[u8])> {

@@ -15,7 +15,7 @@ use mcap::records::{Record, op};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use super::indexed::{
-    MAX_CHUNK_BYTES, MESSAGE, chunk_cut_at, chunk_lost_at, for_each_record, message_parts,
+    MAX_CHUNK_BYTES, chunk_cut_at, chunk_lost_at, for_each_record, message_parts,
 };
 use crate::log::LogError;
 
@@ -383,11 +383,11 @@ impl Walker<'_> {
                 }
             },
             // ... or a message: its entries' offsets are no text's bytes.
-            MESSAGE if is_message_index(data) => to.warn(format!(
+            op::MESSAGE if is_message_index(data) => to.warn(format!(
                 "{}: a record at byte {offset} marked as a message reads as a message index (its opcode is damaged): passed over, no message was in it",
                 path.display()
             )),
-            MESSAGE => {
+            op::MESSAGE => {
                 if self.channels.record(opcode, data, to)?.is_none() {
                     return damage("a message record too short to be one".to_string());
                 }
@@ -708,7 +708,7 @@ impl Channels {
         to: &mut dyn Messages,
     ) -> Result<Option<bool>, LogError> {
         match opcode {
-            MESSAGE => {
+            op::MESSAGE => {
                 let Some((id, log_time, data)) = message_parts(body) else {
                     return Ok(None);
                 };
