@@ -96,7 +96,7 @@ fn chunks_where_indexed(file: &std::fs::File, chunks: &[mcap::records::ChunkInde
         if file.read_exact_at(&mut head, at).is_err() {
             return false;
         }
-        let record = 9u64.checked_add(u64::from_le_bytes(head[1..9].try_into().expect("8 bytes")));
+        let record = le_u64(&head, 1).and_then(|n| n.checked_add(9));
         let Some(end) = record.and_then(|r| at.checked_add(r)).filter(|e| *e <= len) else {
             return false;
         };
@@ -180,11 +180,7 @@ fn unpack<'a>(
     }
     // Where the index points, a record whose opcode alone is not a chunk's is still read as
     // one if its CRC says its records are whole (one bit flipped in the opcode loses nothing).
-    let has_crc = || match mcap::parse_record(0x06, &buf[9..]) {
-        Ok(mcap::records::Record::Chunk { header, .. }) => header.uncompressed_crc != 0,
-        _ => false,
-    };
-    if buf[0] != 0x06 && !has_crc() {
+    if buf[0] != 0x06 && chunk_crc(&buf[9..]).is_none() {
         return Err("not a chunk record".into());
     }
     unpack_body(&buf[9..], plain, zstd)
@@ -415,8 +411,32 @@ fn for_each_message<'a>(
 /// A message record's channel id, log_time and data.
 pub(super) fn message_parts(body: &[u8]) -> Option<(u16, u64, &[u8])> {
     let channel_id = u16::from_le_bytes(body.get(0..2)?.try_into().ok()?);
-    let log_time = u64::from_le_bytes(body.get(6..14)?.try_into().ok()?);
-    Some((channel_id, log_time, body.get(22..)?))
+    Some((channel_id, le_u64(body, 6)?, body.get(22..)?))
+}
+
+/// The little-endian u32 at byte `i` of `b`, if `b` reaches that far.
+pub(super) fn le_u32(b: &[u8], i: usize) -> Option<u32> {
+    Some(u32::from_le_bytes(
+        b.get(i..i.checked_add(4)?)?.try_into().ok()?,
+    ))
+}
+
+/// The little-endian u64 at byte `i` of `b`, if `b` reaches that far.
+pub(super) fn le_u64(b: &[u8], i: usize) -> Option<u64> {
+    Some(u64::from_le_bytes(
+        b.get(i..i.checked_add(8)?)?.try_into().ok()?,
+    ))
+}
+
+/// The CRC of the records of the chunk whose record body is `body`, when its header reads and
+/// gives one (0: none given).
+pub(super) fn chunk_crc(body: &[u8]) -> Option<u32> {
+    match mcap::parse_record(0x06, body) {
+        Ok(mcap::records::Record::Chunk { header, .. }) => {
+            Some(header.uncompressed_crc).filter(|c| *c != 0)
+        }
+        _ => None,
+    }
 }
 
 /// Calls `each(opcode, body)` for the records of an uncompressed chunk, in order, until it

@@ -15,7 +15,8 @@ use mcap::records::{Record, op};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use super::indexed::{
-    MAX_CHUNK_BYTES, chunk_cut_at, chunk_lost_at, for_each_record, message_parts,
+    MAX_CHUNK_BYTES, chunk_crc, chunk_cut_at, chunk_lost_at, for_each_record, le_u32, le_u64,
+    message_parts,
 };
 use crate::log::LogError;
 
@@ -110,7 +111,7 @@ pub(super) fn walk(
                 // be whole, the reader lost in what came before), else after it.
                 let from = if judged { at + 1 } else { at };
                 let found = (from < total)
-                    .then(|| next_chunk(file, from, total, &mut walker))
+                    .then(|| walker.next_chunk(from))
                     .flatten()
                     .filter(|n| restarted != Some(*n));
                 let Some(next) = found else {
@@ -242,32 +243,6 @@ enum Outcome {
     Damage(String),
 }
 
-/// The first byte from `from` on where a chunk whose CRC holds begins, searched as far as the
-/// longest record reaches (the damaged record was no longer, so the one after it begins
-/// within that).
-fn next_chunk(file: &std::fs::File, from: u64, total: u64, walker: &mut Walker) -> Option<u64> {
-    use std::os::unix::fs::FileExt;
-    let end = total.min(from.saturating_add(RECORD_LIMIT as u64 + (1 << 20)));
-    let mut buf = vec![0u8; 1 << 20];
-    let mut pos = from;
-    while pos < end {
-        let n = usize::try_from(end - pos).map_or(buf.len(), |r| r.min(buf.len()));
-        file.read_exact_at(&mut buf[..n], pos).ok()?;
-        for (i, _) in buf[..n]
-            .iter()
-            .enumerate()
-            .filter(|(_, b)| **b == op::CHUNK)
-        {
-            let p = pos + i as u64;
-            if walker.chunk_at(file, p, total) {
-                return Some(p);
-            }
-        }
-        pos += n as u64;
-    }
-    None
-}
-
 /// The walk's state between records.
 struct Walker<'p> {
     path: &'p Path,
@@ -330,8 +305,9 @@ impl Walker<'_> {
             // A record whose length is not its chunk's (one bit in it can swallow the records
             // after it whole, or cut the chunk short): the chunk read by its own length, and
             // the records go on after it.
-            op::CHUNK if chunk_length(data).is_some_and(|n| n != data.len() as u64) => {
-                let says = chunk_length(data).expect("checked");
+            op::CHUNK
+                if let Some(says) = chunk_length(data).filter(|n| *n != data.len() as u64) =>
+            {
                 let Some(end) = self.chunk_by_its_length(offset, says, to)? else {
                     // Or the record's length is right and the header's count of its records
                     // is what is damaged.
@@ -505,7 +481,7 @@ impl Walker<'_> {
         if n < 9 || self.file.read_exact_at(&mut head[..n], at).is_err() || head[0] != op::CHUNK {
             return Ok(None);
         }
-        let recorded = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
+        let recorded = le_u64(&head, 1).expect("9 bytes");
         match chunk_length(&head[9..n]) {
             Some(says) if says != recorded => self.chunk_by_its_length(at, says, to),
             _ => Ok(None),
@@ -521,52 +497,76 @@ impl Walker<'_> {
         says: u64,
         to: &mut dyn Messages,
     ) -> Result<Option<u64>, LogError> {
-        use std::os::unix::fs::FileExt;
-        let end = offset.checked_add(9).and_then(|b| b.checked_add(says));
-        let Some(end) = end.filter(|e| *e <= self.total && says <= RECORD_LIMIT as u64) else {
+        let Some(body) = self
+            .body_at(offset, says)
+            .filter(|b| chunk_crc(b).is_some())
+        else {
             return Ok(None);
         };
-        let mut body = vec![0u8; says as usize];
-        if self.file.read_exact_at(&mut body, offset + 9).is_err() {
-            return Ok(None);
-        }
-        let crc = match mcap::parse_record(op::CHUNK, &body) {
-            Ok(Record::Chunk { header, .. }) => header.uncompressed_crc,
-            _ => 0,
-        };
-        if crc == 0 {
-            return Ok(None);
-        }
         Ok(match self.chunk(&body, to)? {
             ChunkRead::Unreadable(_) => None,
-            _ => Some(end),
+            _ => Some(offset + 9 + says),
         })
     }
 
-    /// Whether a chunk record whose CRC holds begins at byte `p` of `file`.
-    fn chunk_at(&mut self, file: &std::fs::File, p: u64, total: u64) -> bool {
+    /// The first byte from `from` on where a chunk whose CRC holds begins, searched as far as
+    /// the longest record reaches (the damaged record was no longer, so the one after it
+    /// begins within that).
+    fn next_chunk(&mut self, from: u64) -> Option<u64> {
+        use std::os::unix::fs::FileExt;
+        let end = self
+            .total
+            .min(from.saturating_add(RECORD_LIMIT as u64 + (1 << 20)));
+        let mut buf = vec![0u8; 1 << 20];
+        let mut pos = from;
+        while pos < end {
+            let n = usize::try_from(end - pos).map_or(buf.len(), |r| r.min(buf.len()));
+            self.file.read_exact_at(&mut buf[..n], pos).ok()?;
+            for (i, _) in buf[..n]
+                .iter()
+                .enumerate()
+                .filter(|(_, b)| **b == op::CHUNK)
+            {
+                let p = pos + i as u64;
+                if self.chunk_at(p) {
+                    return Some(p);
+                }
+            }
+            pos += n as u64;
+        }
+        None
+    }
+
+    /// Whether a chunk record whose CRC holds begins at byte `p` of the file.
+    fn chunk_at(&mut self, p: u64) -> bool {
         use std::os::unix::fs::FileExt;
         let mut head = [0u8; 9];
-        if file.read_exact_at(&mut head, p).is_err() || head[0] != op::CHUNK {
+        if self.file.read_exact_at(&mut head, p).is_err() || head[0] != op::CHUNK {
             return false;
         }
-        let len = u64::from_le_bytes(head[1..].try_into().expect("8 bytes"));
+        let len = le_u64(&head, 1).expect("9 bytes");
         // The smallest chunk: its header (8 + 8 + 8 + 4 + 4 + 8 bytes) and no records.
-        let fits = p
-            .checked_add(9)
-            .and_then(|b| b.checked_add(len))
-            .is_some_and(|e| e <= total);
-        if !(40..=RECORD_LIMIT as u64).contains(&len) || !fits {
+        if len < 40 {
             return false;
         }
-        let mut body = vec![0u8; len as usize];
-        if file.read_exact_at(&mut body, p + 9).is_err() {
+        let Some(body) = self.body_at(p, len) else {
             return false;
+        };
+        chunk_crc(&body).is_some()
+            && super::indexed::unpack_body(&body, &mut self.plain, &mut self.zstd).is_ok()
+    }
+
+    /// The `len` bytes after the opcode and length of the record at byte `p`, when they are
+    /// within the file and no longer than any record.
+    fn body_at(&self, p: u64, len: u64) -> Option<Vec<u8>> {
+        use std::os::unix::fs::FileExt;
+        let end = p.checked_add(9)?.checked_add(len)?;
+        if end > self.total || len > RECORD_LIMIT as u64 {
+            return None;
         }
-        matches!(
-            mcap::parse_record(op::CHUNK, &body),
-            Ok(Record::Chunk { header, .. }) if header.uncompressed_crc != 0
-        ) && super::indexed::unpack_body(&body, &mut self.plain, &mut self.zstd).is_ok()
+        let mut body = vec![0u8; usize::try_from(len).ok()?];
+        self.file.read_exact_at(&mut body, p + 9).ok()?;
+        Some(body)
     }
 
     /// Unpacks the chunk whose record body is `data` and hands on its messages.
@@ -605,16 +605,13 @@ impl Walker<'_> {
 /// Whether `body` is laid out as a message index record's: a channel id (u16), then the byte
 /// length (u32) of what follows, pairs of log_time and offset (u64 each).
 fn is_message_index(body: &[u8]) -> bool {
-    let laid_out = body
-        .get(2..6)
-        .map(|b| u32::from_le_bytes(b.try_into().expect("four bytes")) as usize)
-        .is_some_and(|n| n == body.len() - 6 && n % 16 == 0);
+    let laid_out = le_u32(body, 2).is_some_and(|n| n as usize == body.len() - 6 && n % 16 == 0);
     // Each offset is into a chunk of at most 64 MiB: text's bytes (0x20 and up) make no
     // such number.
     laid_out
-        && body[6..].chunks_exact(16).all(|e| {
-            u64::from_le_bytes(e[8..16].try_into().expect("eight bytes")) <= MAX_CHUNK_BYTES
-        })
+        && body[6..]
+            .chunks_exact(16)
+            .all(|e| le_u64(e, 8).is_some_and(|offset| offset <= MAX_CHUNK_BYTES))
 }
 
 /// The length of a chunk record's body by its own fields (its header, then its records), read
@@ -622,26 +619,28 @@ fn is_message_index(body: &[u8]) -> bool {
 /// where the fields themselves do not hold (fewer bytes than they need to say it, or a
 /// compression gradcal does not read).
 fn chunk_length(body: &[u8]) -> Option<u64> {
-    let u32_at = |i: usize| Some(u32::from_le_bytes(body.get(i..i + 4)?.try_into().ok()?));
-    let compression = u64::from(u32_at(28)?);
-    let at = 32 + usize::try_from(compression).ok()?;
+    let at = records_count_at(body)?;
     // Only a compression gradcal reads: the other records' bytes seldom look so.
     let name = body.get(32..at)?;
     if !matches!(name, b"" | b"zstd" | b"lz4") {
         return None;
     }
-    let records = u64::from_le_bytes(body.get(at..at + 8)?.try_into().ok()?);
-    (32 + compression + 8).checked_add(records)
+    (at as u64 + 8).checked_add(le_u64(body, at)?)
+}
+
+/// Where a chunk record's body gives the count of its records bytes: after its three times,
+/// CRC and compression name (a u32 length and its bytes).
+fn records_count_at(body: &[u8]) -> Option<usize> {
+    32usize.checked_add(le_u32(body, 28)? as usize)
 }
 
 /// The length of a header record's body by its fields: the profile and the library, each a
 /// u32 length and its bytes.
 fn header_length(body: &[u8]) -> Option<usize> {
-    let u32_at = |i: usize| -> Option<usize> {
-        Some(u32::from_le_bytes(body.get(i..i + 4)?.try_into().ok()?) as usize)
-    };
-    let library = 4usize.checked_add(u32_at(0)?)?;
-    library.checked_add(4)?.checked_add(u32_at(library)?)
+    let library = 4usize.checked_add(le_u32(body, 0)? as usize)?;
+    library
+        .checked_add(4)?
+        .checked_add(le_u32(body, library)? as usize)
 }
 
 /// A channel record's topic, encoding and schema, in words.
@@ -656,18 +655,14 @@ fn chunk_span(body: &[u8]) -> Option<(u64, u64)> {
             Some((header.message_start_time, header.message_end_time))
         }
         // The first two fields, read as they stand (what follows them may be what is damaged).
-        _ => {
-            let u64_at = |i: usize| Some(u64::from_le_bytes(body.get(i..i + 8)?.try_into().ok()?));
-            Some((u64_at(0)?, u64_at(8)?)).filter(|(a, b)| a <= b)
-        }
+        _ => Some((le_u64(body, 0)?, le_u64(body, 8)?)).filter(|(a, b)| a <= b),
     }
 }
 
 /// A chunk record's body with its header's count of records bytes set to what the record
 /// holds; `None` where the header does not reach that far.
 fn with_records_length_mended(body: &[u8]) -> Option<Vec<u8>> {
-    let compression = u32::from_le_bytes(body.get(28..32)?.try_into().ok()?) as usize;
-    let at = 32usize.checked_add(compression)?;
+    let at = records_count_at(body)?;
     let records = body.len().checked_sub(at.checked_add(8)?)?;
     let mut mended = body.to_vec();
     mended[at..at + 8].copy_from_slice(&(records as u64).to_le_bytes());
