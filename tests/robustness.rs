@@ -593,7 +593,7 @@ fn a_damaged_chunk_the_streaming_readers_helper_met_is_said_as_one_thread_says_i
 /// A log streamed in pieces of 500 samples, nothing done with them.
 fn streamed_in_pieces(
     path: &std::path::Path,
-) -> Result<gradcal::log::stream::Streamed, gradcal::log::stream::StreamError> {
+) -> Result<gradcal::log::stream::Streamed, gradcal::log::stream::Failed> {
     use gradcal::log::stream::{Reading, stream};
     let mut each = |_: gradcal::log::stream::Piece| Ok(());
     let reading = Reading {
@@ -601,6 +601,43 @@ fn streamed_in_pieces(
         ..Reading::new(gradcal::log::glitch::CONTEXT)
     };
     stream(path, &gradcal::progress::Silent, reading, &mut each)
+}
+
+/// A consumer that stops mid-log (`apply` at a piece without temperatures, a full disk) still
+/// learns what the reading had said until then: the damage that may be why.
+#[test]
+fn a_stream_that_stops_keeps_what_its_reading_had_said() {
+    use gradcal::log::stream::{Reading, stream};
+    let dir = tempfile::tempdir().unwrap();
+    let mut bytes = chunked_log(dir.path());
+    let chunks = chunks_of(&bytes);
+    damage_data_of(&mut bytes, chunks[1]);
+    let path = dir.path().join("damaged.mcap");
+    std::fs::write(&path, &bytes).unwrap();
+    let mut pieces = 0;
+    let mut each = |_: gradcal::log::stream::Piece| {
+        pieces += 1;
+        if pieces == 3 {
+            Err("the consumer stops".into())
+        } else {
+            Ok(())
+        }
+    };
+    let reading = Reading {
+        piece: 500,
+        ..Reading::new(gradcal::log::glitch::CONTEXT)
+    };
+    let failed = stream(&path, &gradcal::progress::Silent, reading, &mut each).unwrap_err();
+    assert_eq!(failed.to_string(), "the consumer stops");
+    let lost: Vec<_> = failed
+        .warnings
+        .iter()
+        .filter(|w| w.contains("left out"))
+        .collect();
+    assert_eq!(lost.len(), 1, "{:?}", failed.warnings);
+    // The whole log says it the same way.
+    let whole = gradcal::log::import(&path).unwrap();
+    assert_eq!(left_out(&whole), lost);
 }
 
 /// Streamed, the log gives the whole import's error, or its samples (in time order) and

@@ -72,10 +72,16 @@ pub(super) fn apply(
     bar.0.finish_and_clear();
     let streamed = match streamed {
         Ok(s) => s,
-        Err(StreamError::Log(e)) => {
-            return Err(anyhow::Error::new(e).context("importing the input log"));
+        Err(failed) => {
+            // What the log had said until then may be why (a chunk lost, a head gone silent).
+            for w in &failed.warnings {
+                super::warn(w);
+            }
+            return Err(match failed.error {
+                StreamError::Log(e) => anyhow::Error::new(e).context("importing the input log"),
+                StreamError::Stopped(e) => anyhow::anyhow!(e),
+            });
         }
-        Err(StreamError::Stopped(e)) => return Err(anyhow::anyhow!(e)),
     };
     for w in streamed
         .warnings

@@ -210,8 +210,12 @@ fn thin(
     };
     let streamed = match stream(path, progress, reading, &mut each) {
         Ok(s) => s,
-        Err(StreamError::Log(e)) => return Err(e),
-        Err(StreamError::Stopped(e)) => return Err(LogError::invalid(path, e.to_string())),
+        Err(f) => {
+            return Err(match f.error {
+                StreamError::Log(e) => e,
+                StreamError::Stopped(e) => LogError::invalid(path, e.to_string()),
+            });
+        }
     };
     let first = first.expect("a streamed log has pieces");
     let has_attitude = runs.iter().any(|r| r.attitude.is_some());

@@ -51,6 +51,24 @@ pub enum StreamError {
     Stopped(Box<dyn std::error::Error + Send + Sync>),
 }
 
+/// A streamed log that did not end: why, and what its reading had said until then (the
+/// warnings of the pieces already handed on: the damage or the gaps that may explain it).
+#[derive(Debug, thiserror::Error)]
+#[error("{error}")]
+pub struct Failed {
+    pub error: StreamError,
+    pub warnings: Vec<String>,
+}
+
+impl From<LogError> for Failed {
+    fn from(e: LogError) -> Failed {
+        Failed {
+            error: StreamError::Log(e),
+            warnings: Vec::new(),
+        }
+    }
+}
+
 /// What one piece's consumer may fail with.
 pub type Stop = Box<dyn std::error::Error + Send + Sync>;
 
@@ -252,11 +270,18 @@ impl<'a> Cutter<'a> {
     }
 
     /// What the whole log said, once the reader is done; the consumer's failure first.
-    pub fn end(self, read: Result<(), LogError>) -> Result<Streamed, StreamError> {
-        if let Some(stop) = self.stopped {
-            return Err(StreamError::Stopped(stop));
+    pub fn end(self, read: Result<(), LogError>) -> Result<Streamed, Failed> {
+        let error = match (self.stopped, read) {
+            (Some(stop), _) => Some(StreamError::Stopped(stop)),
+            (None, Err(e)) => Some(StreamError::Log(e)),
+            (None, Ok(())) => None,
+        };
+        if let Some(error) = error {
+            return Err(Failed {
+                error,
+                warnings: self.tally.words(self.path),
+            });
         }
-        read?;
         Ok(Streamed {
             samples: self.tally.samples,
             runs: self.tally.segment_starts,

@@ -14,7 +14,7 @@
 use std::path::Path;
 
 use super::cutter::Cutter;
-pub use super::cutter::{PIECE_SAMPLES, Piece, Stop, StreamError, Streamed};
+pub use super::cutter::{Failed, PIECE_SAMPLES, Piece, Stop, StreamError, Streamed};
 
 /// How a log is read in pieces.
 #[derive(Debug, Clone, Copy)]
@@ -53,7 +53,7 @@ pub fn stream(
     progress: &dyn crate::progress::Progress,
     reading: Reading,
     each: &mut dyn FnMut(Piece) -> Result<(), Stop>,
-) -> Result<Streamed, StreamError> {
+) -> Result<Streamed, Failed> {
     let is_mcap = super::starts_as_mcap(path)?;
     // One piece waiting beside the one being read and the one being consumed.
     let (tx, rx) = std::sync::mpsc::sync_channel::<Piece>(1);
@@ -84,9 +84,18 @@ pub fn stream(
         // The reader's next piece finds nobody to take it, and it stops.
         drop(rx);
         let read = reader.join().expect("the log reader does not panic");
-        match failed {
-            Some(e) => Err(StreamError::Stopped(e)),
-            None => read,
+        match (failed, read) {
+            // What the reader had said: of the pieces up to the one that failed, and the one or
+            // two it had read ahead.
+            (Some(e), Err(Failed { warnings, .. })) => Err(Failed {
+                error: StreamError::Stopped(e),
+                warnings,
+            }),
+            (Some(e), Ok(s)) => Err(Failed {
+                error: StreamError::Stopped(e),
+                warnings: s.warnings,
+            }),
+            (None, read) => read,
         }
     })
 }
