@@ -7,7 +7,9 @@
 //! evenly over the whole log and is never more than `max_samples`.
 //!
 //! Within a run the samples are as logged: at the log's own rate, so the derivative filter,
-//! the fluxgates' lags and the noise figures are the log's. Each run is a continuous segment of
+//! the fluxgates' lags and the noise figures are the log's. The runs left out are only
+//! skimmed ([`super::stream::Piece::skimmed`]): counted, their glitches not looked for, their
+//! samples' values not worked out (a third less time for a 4-hour flight). Each run is a continuous segment of
 //! its own. The heads' temperature records are kept whole (about one a second: a day is
 //! 30,000): a core lags its sensor by minutes, and between two runs it follows the readings
 //! the runs did not keep (the solver's `solve::temperature`).
@@ -61,7 +63,7 @@ impl Thinning {
     /// What the thinning did, for the user.
     pub fn words(&self, path: &Path) -> String {
         format!(
-            "{} has {} fluxgate samples, more than the solver keeps of one log ({}): it takes one run of {RUN_SAMPLES} consecutive samples in {} ({} samples, evenly over the log), as logged",
+            "{} has {} fluxgate samples, more than the solver keeps of one log ({}): it takes one run of {RUN_SAMPLES} consecutive samples in {} ({} samples, evenly over the log), as logged (glitches are looked for only in these)",
             path.display(),
             self.samples,
             self.max_samples,
@@ -135,11 +137,6 @@ fn thin(
     max_samples: usize,
     counted: Option<u64>,
 ) -> Result<(Log, Option<Thinning>, usize), LogError> {
-    let reading = Reading {
-        piece: RUN_SAMPLES,
-        navigation: true,
-        ..Reading::new(super::glitch::CONTEXT)
-    };
     let mut runs: Vec<Run> = Vec::new();
     let mut kept = 0usize;
     let mut one_in = counted.filter(|&n| n > max_samples as u64).map_or(1, |n| {
@@ -149,6 +146,15 @@ fn thin(
             .unwrap_or(usize::MAX)
             .max(1)
     });
+    // The reader skims the pieces that will not be kept: `one_in` is only ever doubled, so a
+    // piece a smaller one left out stays out.
+    let shared_one_in = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(one_in));
+    let reading = Reading {
+        piece: RUN_SAMPLES,
+        navigation: true,
+        keeps_one_piece_in: Some(shared_one_in.clone()),
+        ..Reading::new(super::glitch::CONTEXT)
+    };
     let mut pieces = 0usize;
     let mut records: Vec<(f64, [f64; 4])> = Vec::new();
     let mut first: Option<Log> = None;
@@ -166,7 +172,10 @@ fn thin(
         if log.info_in_log {
             info = Some(log.info.clone());
         }
-        if index.is_multiple_of(one_in) {
+        // (The reader may have read a piece whole that a doubled `one_in` now leaves out; it
+        // never skims one that is kept.)
+        debug_assert!(!p.skimmed || !index.is_multiple_of(one_in));
+        if index.is_multiple_of(one_in) && !p.skimmed {
             let own = p.own.clone();
             let segments = log
                 .segments
@@ -194,6 +203,7 @@ fn thin(
                 runs.retain(|r| r.piece.is_multiple_of(one_in));
                 kept = runs.iter().map(|r| r.t_s.len()).sum();
             }
+            shared_one_in.store(one_in, std::sync::atomic::Ordering::Relaxed);
         }
         if first.is_none() {
             first = Some(Log {

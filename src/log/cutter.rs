@@ -35,6 +35,11 @@ const TEMPERATURE_PATIENCE: usize = 12;
 pub struct Piece {
     pub log: Log,
     pub own: Range<usize>,
+    /// A piece its consumer said it would not keep
+    /// ([`super::stream::Reading::keeps_one_piece_in`]): its log has no samples, only the
+    /// heads' temperature records, the instrument's description and the site's total field;
+    /// its count in the warnings has its samples, gaps and repeated times, not its glitches.
+    pub skimmed: bool,
     /// An MCAP log's messages of every other topic read since the piece before, when asked
     /// for ([`super::stream::Reading::pass_on`]).
     pub passed: Option<Passed>,
@@ -101,6 +106,10 @@ pub(crate) struct Cutter<'a> {
     pub(super) navigation: bool,
     /// The log's sample rate, from its first piece: every piece finds its gaps by it.
     rate_hz: Option<f64>,
+    /// Pieces handed on so far.
+    pieces: usize,
+    /// Which pieces the consumer keeps (the others are skimmed).
+    pub(super) keeps_one_piece_in: Option<std::sync::Arc<std::sync::atomic::AtomicUsize>>,
 }
 
 impl<'a> Cutter<'a> {
@@ -121,6 +130,8 @@ impl<'a> Cutter<'a> {
             pass_on: false,
             navigation: false,
             rate_hz: None,
+            pieces: 0,
+            keeps_one_piece_in: None,
         }
     }
 
@@ -253,10 +264,27 @@ impl<'a> Cutter<'a> {
             piece.seq = None;
         }
         let passed = piece.passed.take();
-        let (log, tally) = piece.into_log_within(self.path, own.clone(), self.rate_hz)?;
+        // (The first piece is always kept: it gives the rate.)
+        let skimmed = self.keeps_one_piece_in.as_ref().is_some_and(|k| {
+            !self
+                .pieces
+                .is_multiple_of(k.load(std::sync::atomic::Ordering::Relaxed).max(1))
+        });
+        self.pieces += 1;
+        let (log, tally) = if skimmed {
+            piece.into_skimmed_within(self.path, own.clone(), self.rate_hz)?
+        } else {
+            piece.into_log_within(self.path, own.clone(), self.rate_hz)?
+        };
         self.rate_hz = Some(log.sample_rate_hz);
         self.tally.add(tally);
-        (self.each)(Piece { log, own, passed }).map_err(|e| {
+        (self.each)(Piece {
+            log,
+            own,
+            skimmed,
+            passed,
+        })
+        .map_err(|e| {
             self.stopped = Some(e);
             LogError::invalid(self.path, "stopped")
         })

@@ -403,10 +403,33 @@ impl RawStreams {
     /// `rate_hz` is the log's rate when known (a streamed log's, from its first piece); else it
     /// is found from these samples.
     pub(crate) fn into_log_within(
+        self,
+        path: &Path,
+        own: Range<usize>,
+        rate_hz: Option<f64>,
+    ) -> Result<(Log, Tally), LogError> {
+        self.into_log_as(path, own, rate_hz, true)
+    }
+
+    /// A piece of a streamed log its consumer will not keep (a thinned log's,
+    /// [`stream::Piece::skimmed`]): counted as [`RawStreams::into_log_within`] counts it, but
+    /// for the glitches, which are not looked for; its log has the heads' temperature records,
+    /// the instrument's description and the site's total field, and no samples.
+    pub(crate) fn into_skimmed_within(
+        self,
+        path: &Path,
+        own: Range<usize>,
+        rate_hz: Option<f64>,
+    ) -> Result<(Log, Tally), LogError> {
+        self.into_log_as(path, own, rate_hz, false)
+    }
+
+    fn into_log_as(
         mut self,
         path: &Path,
         own: Range<usize>,
         rate_hz: Option<f64>,
+        whole: bool,
     ) -> Result<(Log, Tally), LogError> {
         let n = self.t_s.len();
         if n < 2 {
@@ -435,7 +458,11 @@ impl RawStreams {
             skipped_attitude: self.skipped_attitude,
             ..Tally::default()
         };
-        let glitches = glitch::find(&self.b_nt, &segments);
+        let glitches = if whole {
+            glitch::find(&self.b_nt, &segments)
+        } else {
+            Vec::new()
+        };
         if !glitches.is_empty() {
             for g in &glitches {
                 self.b_nt[g.sample] = [[f64::NAN; 3]; 4];
@@ -451,7 +478,13 @@ impl RawStreams {
         // Every start of a segment after the log's first is a gap (a piece's first sample is
         // the start of its context, not a segment's of its own).
         tally.segment_starts = segments.iter().filter(|s| own.contains(&s.start)).count();
-        let attitude_deg = (!self.attitude.is_empty())
+        if !whole {
+            // Nothing of its samples is kept.
+            self.t_s.clear();
+            self.b_nt.clear();
+            segments.clear();
+        }
+        let attitude_deg = (!self.attitude.is_empty() && whole)
             .then(|| interpolate_where_sampled(&self.attitude, &self.t_s, &[true, false, true]));
         // A fix off the Earth (a latitude beyond 90 degrees, an altitude of 1e308 m) is no
         // position: it would reach the altitude selection and the report's track.
@@ -463,7 +496,7 @@ impl RawStreams {
                 && (MIN_ALTITUDE_M..=MAX_ALTITUDE_M).contains(&p[2])
         });
         tally.positions_off = before - positions.len();
-        let position = (!positions.is_empty())
+        let position = (!positions.is_empty() && whole)
             .then(|| interpolate(&positions, &self.t_s, &[false, true, false]));
         let temperature = (!self.temperature.is_empty())
             .then(|| HeadTemperatures::new(self.temperature, &self.t_s));

@@ -17,7 +17,7 @@ use super::cutter::Cutter;
 pub use super::cutter::{Failed, PIECE_SAMPLES, Piece, Stop, StreamError, Streamed};
 
 /// How a log is read in pieces.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct Reading {
     /// Samples on each side of a piece's own (at least what one sample's value needs of its
     /// neighbours).
@@ -30,6 +30,11 @@ pub struct Reading {
     /// Whether each piece keeps the log's attitude and position, interpolated to its samples
     /// as in the whole log (a consumer that solves rather than corrects).
     pub navigation: bool,
+    /// The consumer keeps only the pieces whose index (from 0) is a multiple of this, and may
+    /// raise it as it goes, each time to a multiple of what it was (a thinning consumer,
+    /// `bounded.rs`): the others are handed on [`Piece::skimmed`], without their samples'
+    /// values worked out. `None`: every piece whole.
+    pub keeps_one_piece_in: Option<std::sync::Arc<std::sync::atomic::AtomicUsize>>,
 }
 
 impl Reading {
@@ -40,6 +45,7 @@ impl Reading {
             piece: PIECE_SAMPLES,
             pass_on: false,
             navigation: false,
+            keeps_one_piece_in: None,
         }
     }
 }
@@ -66,6 +72,7 @@ pub fn stream(
                 cutter.piece = reading.piece.max(1);
                 cutter.pass_on = reading.pass_on && is_mcap;
                 cutter.navigation = reading.navigation;
+                cutter.keeps_one_piece_in = reading.keeps_one_piece_in;
                 let read = if is_mcap {
                     super::mcap::read_streaming(path, progress, &mut cutter)
                 } else {
