@@ -263,14 +263,17 @@ impl Sensors {
 
     /// The cores for lags `lag_s` at a start of 0, and each core's change per unit of the
     /// start (a core is linear in where it starts: the cores at start `s` are the first plus
-    /// `s` times the second).
+    /// `s` times the second). The two walks run on two threads (the lag search asks for these
+    /// while the other baseline's thread waits for them).
     pub fn cores_by_start(
         &self,
         t_s: &[f64],
         lag_s: [f64; HEADS],
     ) -> (Vec<[f64; HEADS]>, Vec<[f64; HEADS]>) {
-        let zero = self.cores(t_s, lag_s, 0.0);
-        let one = self.cores(t_s, lag_s, 1.0);
+        let (zero, one) = crate::parallel::join(
+            || self.cores(t_s, lag_s, 0.0),
+            || self.cores(t_s, lag_s, 1.0),
+        );
         let per_start = zero
             .iter()
             .zip(&one)

@@ -39,7 +39,7 @@ use crate::solve::statistics::{covariance_of_scores, sd};
 use crate::solve::temperature::Sensors;
 use crate::solve::warning::Warning;
 use model::{Model, Normal, Prior, Quadratic};
-use rows::{Grams, Layout, LogRows, Pair, Scores, StartGrams, Which};
+use rows::{Filled, Grams, Layout, LogRows, Pair, Scores, StartGrams, Which};
 
 /// Settings of the joint fit.
 #[derive(Debug, Clone, Serialize)]
@@ -896,6 +896,8 @@ pub fn solve(
         *cell = Some((lags, cores.clone()));
         cores
     };
+    // Per log and baseline: the search's rows but for their cores, made once.
+    let filled: [[std::sync::OnceLock<Filled>; 2]; 2] = Default::default();
     // Per log and baseline: the trial's lags and its sums as a function of the start. (A
     // baseline's are made on its own thread: see `score`.)
     type Kept = std::sync::Mutex<Option<([f64; 4], std::sync::Arc<Option<StartGrams>>)>>;
@@ -924,8 +926,12 @@ pub fn solve(
                     };
                     let g = std::sync::Arc::new(rows.zip(cores.as_ref().as_ref()).map(
                         |(rows, (at_zero, per_start))| {
+                            let filled = filled[usize::from(ground_log)][b]
+                                .get_or_init(|| Filled::new(&layout, &pairs[b], &sg, rows));
                             let rows = rows.with_cores(Some(at_zero));
-                            StartGrams::accumulate(&layout, &pairs[b], &sg, &rows, per_start)
+                            StartGrams::accumulate(
+                                &layout, &pairs[b], &sg, &rows, filled, per_start,
+                            )
                         },
                     ));
                     *cell = Some((c.lags, g.clone()));
@@ -1019,6 +1025,7 @@ pub fn solve(
     }
     // The search's rows, cores and sums are done with.
     drop(kept);
+    drop(filled);
     drop(kept_cores);
     drop(search);
     drop(typical_cores);

@@ -76,6 +76,10 @@ impl Layout {
     fn ground_only(&self, i: usize) -> bool {
         i == self.ground() || (self.target(0, 0)..self.y(0)).contains(&i)
     }
+    /// The entries that are the heads' cores (zero in rows without them).
+    fn is_core(&self, i: usize) -> bool {
+        (self.tau_n()..self.target(0, 0)).contains(&i)
+    }
 }
 
 /// One used sample.
@@ -252,11 +256,7 @@ impl Pair {
             }
         }
         z[layout.one()] = 1.0;
-        if let Some(core) = rows.core_c {
-            let tau_n = core[u.i][n] - self.reference_c;
-            let tau_m = core[u.i][m] - self.reference_c;
-            self.temperature_entries(layout, b, tau_n, tau_m, z);
-        }
+        self.core_entries(layout, rows, j, z);
         if rows.which == Which::Ground {
             z[layout.ground()] = 1.0;
             let r = &rows.attitude[j];
@@ -271,6 +271,18 @@ impl Pair {
         }
         for a in 0..3 {
             z[layout.y(a)] = b[n][a] - self.shift_n[a];
+        }
+    }
+
+    /// The entries of `z` that are the heads' cores, for used sample `j` of `rows` (none
+    /// without cores; the others untouched).
+    fn core_entries(&self, layout: &Layout, rows: &LogRows, j: usize, z: &mut [f64]) {
+        if let Some(core) = rows.core_c {
+            let u = &rows.used[j];
+            let (n, m) = self.pair;
+            let tau_n = core[u.i][n] - self.reference_c;
+            let tau_m = core[u.i][m] - self.reference_c;
+            self.temperature_entries(layout, &rows.log.b_nt[u.i], tau_n, tau_m, z);
         }
     }
 
@@ -294,6 +306,34 @@ impl Pair {
     }
 }
 
+/// One baseline's rows of one log made once, for a search that changes only the cores: each
+/// used sample's `z` (as [`Pair::fill`] makes it) without its cores' entries, which a trial's
+/// cores fill in. The same bits as filling each row anew.
+pub struct Filled {
+    len: usize,
+    z: Vec<f64>,
+}
+
+impl Filled {
+    pub fn new(layout: &Layout, baseline: &Pair, sg: &SavitzkyGolay, rows: &LogRows) -> Filled {
+        let len = layout.len();
+        let basis = traceless_basis();
+        let without = rows.with_cores(None);
+        let mut z = vec![0.0; len * rows.used.len()];
+        for (j, row) in z.chunks_exact_mut(len).enumerate() {
+            baseline.fill(layout, sg, &without, j, &basis, row);
+        }
+        Filled { len, z }
+    }
+
+    /// Used sample `j`'s row with the cores of `rows` (the rows it was made from, or the same
+    /// with other cores) into `z`.
+    fn row(&self, baseline: &Pair, layout: &Layout, rows: &LogRows, j: usize, z: &mut [f64]) {
+        z.copy_from_slice(&self.z[j * self.len..(j + 1) * self.len]);
+        baseline.core_entries(layout, rows, j, z);
+    }
+}
+
 /// The sums `z z^T` of one baseline per log and fold: `s[log][fold]`.
 pub struct Grams {
     pub s: [[DMatrix<f64>; 2]; 2],
@@ -308,21 +348,23 @@ impl Grams {
         sg: &SavitzkyGolay,
         logs: &[&LogRows],
     ) -> Grams {
-        Self::accumulate_with(layout, baseline, sg, logs, None).0
+        Self::accumulate_with(layout, baseline, sg, logs, None, None).0
     }
 
     /// [`Grams::accumulate`], and with `per_start` (per log, each head's core per unit of
     /// where the cores start, at every sample of the log: the cores are `core_c + s
-    /// per_start`) the sums' terms in `s` and `s^2`.
+    /// per_start`) the sums' terms in `s` and `s^2`; with `filled` (per log), the rows made
+    /// from it.
     fn accumulate_with(
         layout: &Layout,
         baseline: &Pair,
         sg: &SavitzkyGolay,
         logs: &[&LogRows],
         per_start: Option<&[&[[f64; 4]]]>,
+        filled: Option<&[&Filled]>,
     ) -> (Grams, Option<[Sums; 2]>) {
         let len = layout.len();
-        let cores: Vec<usize> = (layout.tau_n()..layout.target(0, 0)).collect();
+        let cores: Vec<usize> = (0..len).filter(|&i| layout.is_core(i)).collect();
         let zeros = || -> Sums {
             std::array::from_fn(|_| std::array::from_fn(|_| DMatrix::zeros(len, len)))
         };
@@ -342,6 +384,7 @@ impl Grams {
                 .filter(|&i| rows.core_c.is_some() || !cores.contains(&i))
                 .collect();
             let per_start = per_start.map(|p| p[l]);
+            let filled = filled.map(|f| f[l]);
             let with_start = per_start.is_some();
             // Per fold: the rows waiting to be summed as one matrix product (a row each, the
             // live entries), their change per unit of the start (the cores' entries), and the
@@ -350,7 +393,10 @@ impl Grams {
                 Block::new(live.len(), if with_start { cores.len() } else { 0 })
             });
             for j in 0..rows.used.len() {
-                baseline.fill(layout, sg, rows, j, &basis, &mut z);
+                match filled {
+                    Some(filled) => filled.row(baseline, layout, rows, j, &mut z),
+                    None => baseline.fill(layout, sg, rows, j, &basis, &mut z),
+                }
                 let f = rows.used[j].fold;
                 let b = &mut block[f];
                 let k = b.filled;
@@ -465,16 +511,24 @@ pub struct StartGrams {
 
 impl StartGrams {
     /// The sums over `rows` (its cores at a start of 0) with `per_start`, each head's core per
-    /// unit of the start at every sample of the log.
+    /// unit of the start at every sample of the log; the rows made from `filled` (made from
+    /// `rows` with any cores).
     pub fn accumulate(
         layout: &Layout,
         baseline: &Pair,
         sg: &SavitzkyGolay,
         rows: &LogRows,
+        filled: &Filled,
         per_start: &[[f64; 4]],
     ) -> StartGrams {
-        let (at_zero, start) =
-            Grams::accumulate_with(layout, baseline, sg, &[rows], Some(&[per_start]));
+        let (at_zero, start) = Grams::accumulate_with(
+            layout,
+            baseline,
+            sg,
+            &[rows],
+            Some(&[per_start]),
+            Some(&[filled]),
+        );
         let [linear, square] = start.expect("asked for with a start");
         StartGrams {
             at_zero,
@@ -581,6 +635,15 @@ impl Scores {
         let mut offset = 0;
         for rows in logs {
             let w = rows.which as usize;
+            // The entries that can be non-zero in this log's rows: the others add exact zeros
+            // to the residual and the sums, so leaving them out changes no bit.
+            let live: Vec<usize> = (0..len)
+                .filter(|&i| rows.which == Which::Ground || !layout.ground_only(i))
+                .filter(|&i| rows.core_c.is_some() || !layout.is_core(i))
+                .collect();
+            let c_live: [Vec<f64>; 3] =
+                std::array::from_fn(|u| live.iter().map(|&i| forms[u].c[i]).collect());
+            let mut z_live = vec![0.0; live.len()];
             let mut current = usize::MAX;
             let mut block_sum = [0.0; 3];
             for j in 0..rows.used.len() {
@@ -597,13 +660,17 @@ impl Scores {
                     add_scores(&mut scores, &mut weighted, score_block);
                     score_block = Some(offset + b);
                 }
+                for (x, &i) in live.iter().enumerate() {
+                    z_live[x] = z[i];
+                }
                 for (u, form) in forms.iter().enumerate() {
-                    let r: f64 = form.c.iter().zip(&z).map(|(c, v)| c * v).sum();
+                    let r: f64 = c_live[u].iter().zip(&z_live).map(|(c, v)| c * v).sum();
                     sum_sq[w][u] += r * r;
                     block_sum[u] += r;
                     let wr = form.weight[w] * r;
-                    for (acc, v) in weighted[u].iter_mut().zip(&z) {
-                        *acc += wr * v;
+                    let acc = &mut weighted[u];
+                    for (&i, v) in live.iter().zip(&z_live) {
+                        acc[i] += wr * v;
                     }
                 }
                 rows_n[w] += 1;
@@ -754,7 +821,13 @@ mod tests {
                 &|_| Some(tilted),
             );
             let pair = x_pair(&log);
-            let sums = StartGrams::accumulate(&layout, &pair, &sg, &rows, &per_start);
+            // The rows made once, from other cores: each trial's fill in their own.
+            let other = sensors.cores(&log.t_s, [60.0; 4], 0.2);
+            let filled = Filled::new(&layout, &pair, &sg, &rows.with_cores(Some(&other)));
+            let sums = StartGrams::accumulate(&layout, &pair, &sg, &rows, &filled, &per_start);
+            // At a start of 0, the same bits as the rows filled anew.
+            let anew = Grams::accumulate(&layout, &pair, &sg, &[&rows]);
+            assert_eq!(sums.at(0.0).s, anew.s);
             for s in [0.0, 0.3, 0.75, 1.0] {
                 let at = cores(s);
                 let direct = Grams::accumulate(&layout, &pair, &sg, &[&rows.with_cores(Some(&at))]);
