@@ -319,6 +319,9 @@ fn a_log_past_the_solvers_budget_keeps_runs_as_logged_evenly_over_it() {
     assert_eq!(same.warnings, whole_csv.warnings);
     let (_, thinning) = import_bounded(&csv, &progress, n / 3).unwrap();
     assert_eq!(thinning.map(|t| t.one_run_in), Some(4));
+    // Thinned as it goes (one run in 1, 2, then 4, the reader skimming the runs left out as
+    // it learns of them), each kept sample is still the whole log's.
+    thinned_as_logged(&csv, &whole_csv);
     thinned_as_logged(&path, &whole);
     // 200 Hz with a position fix every 20 samples: a piece waits for the fix after its last
     // sample, as it does for the heads' readings.
@@ -381,12 +384,12 @@ fn thinned_as_logged(path: &Path, whole: &gradcal::log::Log) {
     let at = |t: f64| whole.t_s.partition_point(|&s| s < t);
     let (wa, wp, wt) = (
         whole.attitude_deg.as_ref().unwrap(),
-        whole.position.as_ref().unwrap(),
+        whole.position.as_ref(),
         whole.temperature.as_ref(),
     );
     let (ta, tp, tt) = (
         thin.attitude_deg.as_ref().unwrap(),
-        thin.position.as_ref().unwrap(),
+        thin.position.as_ref(),
         thin.temperature.as_ref(),
     );
     assert_eq!(
@@ -415,7 +418,7 @@ fn thinned_as_logged(path: &Path, whole: &gradcal::log::Log) {
             assert_eq!(thin.t_s[i].to_bits(), whole.t_s[j].to_bits());
             assert_eq!(thin.b_nt[i], whole.b_nt[j]);
             assert_eq!(ta[i], wa[j]);
-            assert_eq!(tp[i], wp[j]);
+            assert_eq!(tp.map(|p| p[i]), wp.map(|p| p[j]));
             if let (Some(tt), Some(wt)) = (tt, wt) {
                 assert!(same_bits(&tt.at_sample[i], &wt.at_sample[j]));
             }
