@@ -35,7 +35,7 @@ const GAUGE_WEIGHT: f64 = 1e6;
 /// Samples the fit uses at most (evenly thinned beyond).
 const MAX_SAMPLES: usize = 24_000;
 /// Samples the Levenberg-Marquardt search uses before the Gauss-Newton steps on all of them.
-const COARSE_SAMPLES: usize = 3_000;
+const COARSE_SAMPLES: usize = 1_000;
 
 /// One ground sample as the frame fit sees it.
 #[derive(Debug, Clone, Copy)]
