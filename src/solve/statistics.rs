@@ -134,21 +134,29 @@ pub(crate) fn robust_covariance(
     blocks: usize,
 ) -> Option<DMatrix<f64>> {
     let p = jac.ncols();
-    let h = jac.transpose() * jac;
+    // (Column by column: the Jacobian is column-major, and can be tens of MB.)
+    let h = jac.tr_mul(jac);
     let h_inv = h.clone().try_inverse()?;
     if !h_inv.iter().all(|v| v.is_finite()) {
         return None;
     }
+    let last = blocks.saturating_sub(1);
+    let block: Vec<Option<usize>> = (0..jac.nrows())
+        .map(|row| block_of_row(row).map(|b| b.min(last)))
+        .collect();
     let mut scores = DMatrix::<f64>::zeros(p, blocks.max(1));
-    let mut known = DMatrix::<f64>::zeros(p, p);
-    for row in 0..jac.nrows() {
-        let j = jac.row(row);
-        match block_of_row(row) {
-            Some(b) => {
-                let mut col = scores.column_mut(b.min(blocks.saturating_sub(1)));
-                col.axpy(residuals[row], &j.transpose(), 1.0);
+    for (c, column) in jac.column_iter().enumerate() {
+        for ((b, j), r) in block.iter().zip(column.iter()).zip(residuals.iter()) {
+            if let Some(b) = b {
+                scores[(c, *b)] += r * j;
             }
-            None => known += j.transpose() * j,
+        }
+    }
+    let mut known = DMatrix::<f64>::zeros(p, p);
+    for (row, b) in block.iter().enumerate() {
+        if b.is_none() {
+            let j = jac.row(row);
+            known += j.transpose() * j;
         }
     }
     covariance_of_scores(&h_inv, &scores, &known)
