@@ -1182,7 +1182,8 @@ pub fn solve(
                 &sg,
                 &logs,
                 &forms(&f, &setup.layout, &comps, &weights),
-                f.model.len(),
+                // (The block scores only for the final fit's uncertainties.)
+                (pass == 2).then(|| f.model.len()),
                 CORRELATION_BLOCKS,
             );
             Ok(Pass {

@@ -591,19 +591,23 @@ pub struct Scores {
 impl Scores {
     /// One pass over the rows with each component's residual form. A block's score is
     /// `sum_rows w r M z`, `M` the parameters' columns of `z`: linear in `z`, so the rows' `w r z`
-    /// are summed over the block and the columns applied once to the sum.
+    /// are summed over the block and the columns applied once to the sum. With `params`
+    /// `None` only the residuals' sums are made (`scores` is empty): a pass that only
+    /// reweighs.
     pub fn run(
         layout: &Layout,
         baseline: &Pair,
         sg: &SavitzkyGolay,
         logs: &[&LogRows],
         forms: &[ResidualForm; 3],
-        params: usize,
+        params: Option<usize>,
         group: usize,
     ) -> Scores {
         let basis = traceless_basis();
+        let with_scores = params.is_some();
+        let params = params.unwrap_or(0);
         let total_blocks: usize = logs.iter().map(|r| r.blocks).sum();
-        let mut scores = DMatrix::zeros(params, total_blocks.max(1));
+        let mut scores = DMatrix::zeros(params, if with_scores { total_blocks.max(1) } else { 0 });
         let mut sum_sq = [[0.0; 3]; 2];
         let mut block_sq = [[0.0; 3]; 2];
         let mut rows_n = [0usize; 2];
@@ -612,7 +616,7 @@ impl Scores {
         // Each component's columns as one map from z to the parameters.
         let columns: [DMatrix<f64>; 3] = std::array::from_fn(|u| {
             let mut m = DMatrix::zeros(params, len);
-            for (p, c) in forms[u].columns.iter().enumerate() {
+            for (p, c) in forms[u].columns.iter().enumerate().take(params) {
                 for &(i, w) in c {
                     m[(p, i)] += w;
                 }
@@ -656,7 +660,7 @@ impl Scores {
                     block_sum = [0.0; 3];
                     current = b / group.max(1);
                 }
-                if score_block != Some(offset + b) {
+                if with_scores && score_block != Some(offset + b) {
                     add_scores(&mut scores, &mut weighted, score_block);
                     score_block = Some(offset + b);
                 }
@@ -667,6 +671,9 @@ impl Scores {
                     let r: f64 = c_live[u].iter().zip(&z_live).map(|(c, v)| c * v).sum();
                     sum_sq[w][u] += r * r;
                     block_sum[u] += r;
+                    if !with_scores {
+                        continue;
+                    }
                     let wr = form.weight[w] * r;
                     let acc = &mut weighted[u];
                     for (&i, v) in live.iter().zip(&z_live) {
@@ -761,7 +768,14 @@ mod tests {
             weight: [1.0 + u as f64, 0.25],
         });
         let refs = [&logs[0], &logs[1]];
-        let got = Scores::run(&layout, &pair, &sg, &refs, &forms, params, 3);
+        let got = Scores::run(&layout, &pair, &sg, &refs, &forms, Some(params), 3);
+        // Without scores, the same residual sums.
+        let sums = Scores::run(&layout, &pair, &sg, &refs, &forms, None, 3);
+        assert_eq!(
+            (sums.sum_sq, sums.block_sq, sums.rows),
+            (got.sum_sq, got.block_sq, got.rows)
+        );
+        assert_eq!(sums.scores.len(), 0);
         let basis = traceless_basis();
         let mut z = vec![0.0; len];
         let mut want = DMatrix::<f64>::zeros(params, got.scores.ncols());
