@@ -134,8 +134,7 @@ pub(crate) fn robust_covariance(
     blocks: usize,
 ) -> Option<DMatrix<f64>> {
     let p = jac.ncols();
-    // (Column by column: the Jacobian is column-major, and can be tens of MB.)
-    let h = jac.tr_mul(jac);
+    let h = normal_matrix(jac);
     let h_inv = h.clone().try_inverse()?;
     if !h_inv.iter().all(|v| v.is_finite()) {
         return None;
@@ -144,13 +143,20 @@ pub(crate) fn robust_covariance(
     let block: Vec<Option<usize>> = (0..jac.nrows())
         .map(|row| block_of_row(row).map(|b| b.min(last)))
         .collect();
+    // Each run of consecutive rows in one block as one product (`J_run^T r_run`).
     let mut scores = DMatrix::<f64>::zeros(p, blocks.max(1));
-    for (c, column) in jac.column_iter().enumerate() {
-        for ((b, j), r) in block.iter().zip(column.iter()).zip(residuals.iter()) {
-            if let Some(b) = b {
-                scores[(c, *b)] += r * j;
-            }
+    let mut start = 0;
+    while start < block.len() {
+        let end = (start + 1..=block.len())
+            .find(|&e| e == block.len() || block[e] != block[start])
+            .unwrap_or(block.len());
+        if let Some(b) = block[start] {
+            let n = end - start;
+            scores
+                .column_mut(b)
+                .gemv_tr(1.0, &jac.rows(start, n), &residuals.rows(start, n), 1.0);
         }
+        start = end;
     }
     let mut known = DMatrix::<f64>::zeros(p, p);
     for (row, b) in block.iter().enumerate() {
@@ -160,6 +166,21 @@ pub(crate) fn robust_covariance(
         }
     }
     covariance_of_scores(&h_inv, &scores, &known)
+}
+
+/// `J^T J` for a tall Jacobian (tens of MB for a long rotation): a few thousand rows at a
+/// time, each block's transpose (in the cache) times the block as one matrix product, at
+/// several times the speed of a dot product per entry and without a transposed copy of it all.
+pub(crate) fn normal_matrix(jac: &DMatrix<f64>) -> DMatrix<f64> {
+    const ROWS: usize = 2048;
+    let mut h = DMatrix::zeros(jac.ncols(), jac.ncols());
+    for start in (0..jac.nrows()).step_by(ROWS) {
+        let block = jac.rows(start, ROWS.min(jac.nrows() - start));
+        h.gemm(1.0, &block.transpose(), &block, 1.0);
+    }
+    // (A product's two triangles may differ in the last bits.)
+    h.fill_lower_triangle_with_upper_triangle();
+    h
 }
 
 /// [`robust_covariance`] from its parts: `h_inv` the inverse of the (weighted) normal matrix,

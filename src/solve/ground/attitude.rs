@@ -330,10 +330,7 @@ pub fn fit_frame(samples: &[FrameSample], scale: Gauge) -> Result<FrameFit, FitE
     for _ in 0..2 {
         let r = problem.residuals().expect("residuals are always computed");
         let jac = problem.jacobian().expect("the Jacobian is always computed");
-        // (`tr_mul`: the normal equations without a transposed copy of the Jacobian, which
-        // is tens of MB for a long rotation.)
-        let step = jac
-            .tr_mul(&jac)
+        let step = crate::solve::statistics::normal_matrix(&jac)
             .cholesky()
             .map(|c| c.solve(&jac.tr_mul(&r)))
             .ok_or("the rotation does not turn the reference fluxgates through enough orientations to fix their frames")?;
