@@ -17,6 +17,8 @@ use gradcal::solve;
 #[path = "support/mcap.rs"]
 mod support_mcap;
 use support_mcap::{flux, timed_mcap};
+#[path = "support/csv.rs"]
+mod support_csv;
 #[path = "support/run.rs"]
 mod support_run;
 use support_run::{emulator, gradcal, stderr};
@@ -172,6 +174,71 @@ fn a_ground_its_model_cannot_fit_is_no_instrument_that_changed() {
         .collect();
     assert_eq!(ratios.len(), 6, "{out}");
     assert!(ratios.iter().all(|&r| r < 1.3), "site x floor {ratios:?}");
+}
+
+/// A survey whose housekeeping falls silent for minutes mid-log: the samples without their
+/// heads' temperatures get no value (SPEC 4) and are counted; the rest are corrected. Only a
+/// log without any is refused (above).
+#[test]
+fn a_survey_whose_heads_fall_silent_for_minutes_is_corrected_around_the_silence() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let o = gradcal(d, &["--batch", "--out", "c.json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // 20 minutes at 40 Hz: the streamed pieces' second, 410-819 s, lies in the silence, over
+    // a minute from its last reading (a head silent that long is not waited for).
+    simulate(
+        d,
+        "ground",
+        "1",
+        "s.mcap",
+        &["--survey-conditions", "--duration-s", "1200"],
+    );
+    let mut log = gradcal::log::import(&d.join("s.mcap")).unwrap();
+    let (quiet_from, quiet_to) = (300.0, 900.0);
+    let t0 = log.t_s[0];
+    log.temperature
+        .as_mut()
+        .expect("the survey logs its heads")
+        .records
+        .retain(|r| r.0 - t0 < quiet_from || r.0 - t0 > quiet_to);
+    let csv = support_csv::log_as_csv(&log, d, "s.csv", |_, _| {});
+    let o = gradcal(
+        d,
+        &[
+            "apply",
+            "--coeffs",
+            "c.json",
+            "--in",
+            csv.to_str().unwrap(),
+            "--out",
+            "out.csv",
+        ],
+    );
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.lines()
+            .any(|l| l.starts_with("warning:") && l.contains("have no temperature for some head")),
+        "{err}"
+    );
+    let text = std::fs::read_to_string(d.join("out.csv")).unwrap();
+    let t: Vec<f64> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    let t0 = log.t_s[0];
+    assert!(
+        t.iter().any(|&t| t - t0 < quiet_from - 10.0),
+        "before the silence"
+    );
+    assert!(t.iter().any(|&t| t - t0 > quiet_to + 10.0), "after it");
+    assert!(
+        !t.iter()
+            .any(|&t| t - t0 > quiet_from + 10.0 && t - t0 < quiet_to - 10.0),
+        "no value within it"
+    );
 }
 
 #[test]

@@ -9,7 +9,9 @@ use std::io::Write as _;
 use super::output::{CORRECTED_HEADER, Output, check_output};
 use super::{Bar, SimKind, SimulateArgs};
 use crate::coefficients::CoefficientFile;
-use crate::coefficients::apply::{self, Corrector, SurveyTemperatures, survey_temperatures};
+use crate::coefficients::apply::{
+    self, Corrector, SurveyTemperatures, TemperatureError, Temperatures, survey_temperatures,
+};
 use crate::fsutil::AtomicFile;
 use crate::log::Log;
 use crate::log::mcap::CorrectedMcapWriter;
@@ -42,19 +44,35 @@ pub(super) fn apply(
             );
         }
         let log = &piece.log;
+        let first = !checked;
         if !checked {
             checked = true;
             for w in instrument_warnings(&file, log, input) {
                 bar.0.suspend(|| super::warn(&w));
             }
         }
-        let (temperatures, here) = survey_temperatures(
+        let (temperatures, here) = match survey_temperatures(
             &file,
             log,
             assume_temp_c,
             "--assume-temp-c",
             piece.own.clone(),
-        )?;
+        ) {
+            Ok(t) => t,
+            // A later piece without a single head reading (the housekeeping silent for
+            // minutes) in a log that has them: its samples get no value, as SPEC 4 says of a
+            // sample without its heads' temperatures, and are counted. A log whose first piece
+            // has none is taken to have none.
+            Err(TemperatureError::Missing { .. }) if !first => (
+                Temperatures::OfLog,
+                SurveyTemperatures {
+                    samples: piece.own.len(),
+                    samples_without: piece.own.len(),
+                    ..SurveyTemperatures::default()
+                },
+            ),
+            Err(e) => return Err(e.into()),
+        };
         survey.add(&here);
         let own = piece.own.clone();
         let corrected = corrector.correct(log, temperatures, Some(&move |i| own.contains(&i)));
