@@ -351,6 +351,49 @@ fn a_log_past_the_solvers_budget_keeps_runs_as_logged_evenly_over_it() {
     assert_eq!(joined.sha256, whole.sha256);
 }
 
+/// A log thinned as it goes counts the glitches of the runs it keeps in the end, though the
+/// reader looked at some runs a later doubling left out: so many and no more, the same every
+/// time, and their share of the samples looked at.
+#[test]
+fn a_thinned_log_counts_the_glitches_of_the_runs_it_keeps() {
+    use gradcal::log::bounded::import_bounded;
+    let whole = gradcal::log::import(&repo("fixtures/flight.mcap")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    // Head 1 reads nothing at every 997th sample.
+    let glitched = |i: usize| i % 997 == 500;
+    let csv = support_csv::log_as_csv(&whole, dir.path(), "glitched.csv", |i, b| {
+        if glitched(i) {
+            b[1] = [0.0; 3];
+        }
+    });
+    let progress = gradcal::progress::Silent;
+    let budget = whole.t_s.len() / 3;
+    let (thin, thinning) = import_bounded(&csv, &progress, budget).unwrap();
+    assert_eq!(thinning.map(|t| t.one_run_in), Some(4));
+    let kept = (0..whole.t_s.len())
+        .filter(|&i| glitched(i))
+        .filter(|&i| {
+            // (The CSV gives the times to the microsecond.)
+            let t = whole.t_s[i];
+            let j = thin.t_s.partition_point(|s| *s < t - 1e-5);
+            thin.t_s.get(j).is_some_and(|s| (s - t).abs() < 1e-5)
+        })
+        .count();
+    assert!(kept > 3, "{kept}");
+    let words = thin
+        .warnings
+        .iter()
+        .find(|w| w.contains("a glitch"))
+        .expect("the glitches are said");
+    assert!(
+        words.contains(&format!("{kept} fluxgate samples hold")),
+        "{kept}: {words}"
+    );
+    assert!(!words.contains("a fault"), "one in 997: {words}");
+    let (again, _) = import_bounded(&csv, &progress, budget).unwrap();
+    assert_eq!(again.warnings, thin.warnings);
+}
+
 /// `path` (whose whole import is `whole`) thinned to a third: one run of at most
 /// [`RUN_SAMPLES`] in four, each sample as in the whole log.
 fn thinned_as_logged(path: &Path, whole: &gradcal::log::Log) {

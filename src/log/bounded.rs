@@ -9,7 +9,7 @@
 //! Within a run the samples are as logged: at the log's own rate, so the derivative filter,
 //! the fluxgates' lags and the noise figures are the log's. The runs left out are only
 //! skimmed ([`super::stream::Piece::skimmed`]): counted, their glitches not looked for, their
-//! samples' values not worked out (a third less time for a 4-hour flight). Each run is a continuous segment of
+//! samples' values not worked out (a quarter less time for a 4-hour flight). Each run is a continuous segment of
 //! its own. The heads' temperature records are kept whole (about one a second: a day is
 //! 30,000): a core lags its sensor by minutes, and between two runs it follows the readings
 //! the runs did not keep (the solver's `solve::temperature`).
@@ -114,6 +114,53 @@ pub fn import_to_solve(
     Ok(import_bounded(path, progress, MAX_SAMPLES)?.0)
 }
 
+/// Which pieces of a thinned log are kept: one in `one_in`, doubled whenever the kept samples
+/// pass the budget. The reader, which skims the pieces left out, and the consumer, which keeps
+/// the others, each hold one and offer it the same pieces, so that they choose alike with
+/// nothing shared between their threads.
+#[derive(Debug, Clone)]
+pub struct KeptRuns {
+    one_in: usize,
+    max_samples: usize,
+    /// The pieces kept so far and their samples.
+    kept: Vec<(usize, usize)>,
+    samples: usize,
+}
+
+impl KeptRuns {
+    pub(crate) fn new(one_in: usize, max_samples: usize) -> KeptRuns {
+        KeptRuns {
+            one_in: one_in.max(1),
+            max_samples,
+            kept: Vec::new(),
+            samples: 0,
+        }
+    }
+
+    /// Offers the next piece, `index`, of `len` samples: whether it is kept now (a later
+    /// doubling may leave it out again, and leaves out some of those before it).
+    pub(crate) fn offer(&mut self, index: usize, len: usize) -> bool {
+        if !index.is_multiple_of(self.one_in) {
+            return false;
+        }
+        self.kept.push((index, len));
+        self.samples += len;
+        // (One run alone is never dropped: pieces are far shorter than any budget.)
+        while self.samples > self.max_samples && self.kept.len() > 1 {
+            self.one_in *= 2;
+            let one_in = self.one_in;
+            self.kept.retain(|(i, _)| i.is_multiple_of(one_in));
+            self.samples = self.kept.iter().map(|k| k.1).sum();
+        }
+        self.keeps(index)
+    }
+
+    /// Whether a piece offered before is kept (so far).
+    pub(crate) fn keeps(&self, index: usize) -> bool {
+        index.is_multiple_of(self.one_in)
+    }
+}
+
 /// One kept run: the samples a piece owned.
 struct Run {
     /// Which piece of the log it was.
@@ -138,21 +185,19 @@ fn thin(
     counted: Option<u64>,
 ) -> Result<(Log, Option<Thinning>, usize), LogError> {
     let mut runs: Vec<Run> = Vec::new();
-    let mut kept = 0usize;
-    let mut one_in = counted.filter(|&n| n > max_samples as u64).map_or(1, |n| {
+    let one_in = counted.filter(|&n| n > max_samples as u64).map_or(1, |n| {
         let pieces = n.div_ceil(RUN_SAMPLES as u64);
         let room = (max_samples / RUN_SAMPLES).max(1) as u64;
         usize::try_from(pieces.div_ceil(room))
             .unwrap_or(usize::MAX)
             .max(1)
     });
-    // The reader skims the pieces that will not be kept: `one_in` is only ever doubled, so a
-    // piece a smaller one left out stays out.
-    let shared_one_in = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(one_in));
+    let mut keep = KeptRuns::new(one_in, max_samples);
+    // The reader skims the pieces that will not be kept, choosing as `keep` does.
     let reading = Reading {
         piece: RUN_SAMPLES,
         navigation: true,
-        keeps_one_piece_in: Some(shared_one_in.clone()),
+        thinning: Some(keep.clone()),
         ..Reading::new(super::glitch::CONTEXT)
     };
     let mut pieces = 0usize;
@@ -172,10 +217,8 @@ fn thin(
         if log.info_in_log {
             info = Some(log.info.clone());
         }
-        // (The reader may have read a piece whole that a doubled `one_in` now leaves out; it
-        // never skims one that is kept.)
-        debug_assert!(!p.skimmed || !index.is_multiple_of(one_in));
-        if index.is_multiple_of(one_in) && !p.skimmed {
+        if keep.offer(index, p.own.len()) {
+            debug_assert!(!p.skimmed, "the reader chooses as `keep` does");
             let own = p.own.clone();
             let segments = log
                 .segments
@@ -187,7 +230,6 @@ fn thin(
                 .segments
                 .iter()
                 .any(|s| s.start < own.start && s.end > own.start);
-            kept += own.len();
             runs.push(Run {
                 piece: index,
                 t_s: log.t_s[own.clone()].to_vec(),
@@ -197,14 +239,8 @@ fn thin(
                 segments,
                 continues,
             });
-            // (One run alone is never dropped: pieces are far shorter than any budget.)
-            while kept > max_samples && runs.len() > 1 {
-                one_in *= 2;
-                runs.retain(|r| r.piece.is_multiple_of(one_in));
-                kept = runs.iter().map(|r| r.t_s.len()).sum();
-            }
-            shared_one_in.store(one_in, std::sync::atomic::Ordering::Relaxed);
         }
+        runs.retain(|r| keep.keeps(r.piece));
         if first.is_none() {
             first = Some(Log {
                 t_s: Vec::new(),
@@ -228,6 +264,7 @@ fn thin(
         }
     };
     let first = first.expect("a streamed log has pieces");
+    let kept: usize = runs.iter().map(|r| r.t_s.len()).sum();
     let has_attitude = runs.iter().any(|r| r.attitude.is_some());
     let has_position = runs.iter().any(|r| r.position.is_some());
     let mut t_s = Vec::with_capacity(kept);
@@ -271,9 +308,9 @@ fn thin(
         position.extend(run.position.into_iter().flatten());
     }
     let temperature = (!records.is_empty()).then(|| HeadTemperatures::new(records, &t_s));
-    let thinning = (one_in > 1).then_some(Thinning {
+    let thinning = (keep.one_in > 1).then_some(Thinning {
         samples: streamed.samples,
-        one_run_in: one_in,
+        one_run_in: keep.one_in,
         kept: t_s.len(),
         max_samples,
     });

@@ -35,10 +35,10 @@ const TEMPERATURE_PATIENCE: usize = 12;
 pub struct Piece {
     pub log: Log,
     pub own: Range<usize>,
-    /// A piece its consumer said it would not keep
-    /// ([`super::stream::Reading::keeps_one_piece_in`]): its log has no samples, only the
-    /// heads' temperature records, the instrument's description and the site's total field;
-    /// its count in the warnings has its samples, gaps and repeated times, not its glitches.
+    /// A piece a thinning consumer does not keep ([`super::stream::Reading::thinning`]): its
+    /// log has no samples, only the heads' temperature records, the instrument's description
+    /// and the site's total field; its count in the warnings has its samples, gaps and repeated
+    /// times, not its glitches.
     pub skimmed: bool,
     /// An MCAP log's messages of every other topic read since the piece before, when asked
     /// for ([`super::stream::Reading::pass_on`]).
@@ -108,8 +108,10 @@ pub(crate) struct Cutter<'a> {
     rate_hz: Option<f64>,
     /// Pieces handed on so far.
     pieces: usize,
-    /// Which pieces the consumer keeps (the others are skimmed).
-    pub(super) keeps_one_piece_in: Option<std::sync::Arc<std::sync::atomic::AtomicUsize>>,
+    /// Which pieces a thinning consumer keeps (the others are skimmed), and the glitches of
+    /// those kept so far, by piece: only theirs are counted.
+    pub(super) thinning: Option<super::bounded::KeptRuns>,
+    kept_glitches: Vec<(usize, super::Glitches)>,
 }
 
 impl<'a> Cutter<'a> {
@@ -131,7 +133,8 @@ impl<'a> Cutter<'a> {
             navigation: false,
             rate_hz: None,
             pieces: 0,
-            keeps_one_piece_in: None,
+            thinning: None,
+            kept_glitches: Vec::new(),
         }
     }
 
@@ -265,17 +268,24 @@ impl<'a> Cutter<'a> {
         }
         let passed = piece.passed.take();
         // (The first piece is always kept: it gives the rate.)
-        let skimmed = self.keeps_one_piece_in.as_ref().is_some_and(|k| {
-            !self
-                .pieces
-                .is_multiple_of(k.load(std::sync::atomic::Ordering::Relaxed).max(1))
-        });
+        let index = self.pieces;
         self.pieces += 1;
-        let (log, tally) = if skimmed {
+        let skimmed = self
+            .thinning
+            .as_mut()
+            .is_some_and(|k| !k.offer(index, own.len()));
+        let (log, mut tally) = if skimmed {
             piece.into_skimmed_within(self.path, own.clone(), self.rate_hz)?
         } else {
             piece.into_log_within(self.path, own.clone(), self.rate_hz)?
         };
+        if let Some(keep) = &self.thinning {
+            let glitches = std::mem::take(&mut tally.glitches);
+            if !skimmed {
+                self.kept_glitches.push((index, glitches));
+            }
+            self.kept_glitches.retain(|(i, _)| keep.keeps(*i));
+        }
         self.rate_hz = Some(log.sample_rate_hz);
         self.tally.add(tally);
         (self.each)(Piece {
@@ -298,7 +308,10 @@ impl<'a> Cutter<'a> {
     }
 
     /// What the whole log said, once the reader is done; the consumer's failure first.
-    pub fn end(self, read: Result<(), LogError>) -> Result<Streamed, Failed> {
+    pub fn end(mut self, read: Result<(), LogError>) -> Result<Streamed, Failed> {
+        for (_, glitches) in std::mem::take(&mut self.kept_glitches) {
+            self.tally.glitches.add(glitches);
+        }
         let error = match (self.stopped, read) {
             (Some(stop), _) => Some(StreamError::Stopped(stop)),
             (None, Err(e)) => Some(StreamError::Log(e)),

@@ -469,8 +469,11 @@ impl RawStreams {
             }
             segments = without_gap_samples(segments, &self.b_nt);
         }
+        if whole {
+            tally.glitches.checked = own.len();
+        }
         for g in glitches.into_iter().filter(|g| own.contains(&g.sample)) {
-            tally.glitch(self.t_s[g.sample], g);
+            tally.glitches.note(self.t_s[g.sample], g);
         }
         tally.repeated = (own.start.max(1)..own.end)
             .filter(|&i| self.t_s[i] == self.t_s[i - 1])
@@ -528,11 +531,7 @@ pub(crate) struct Tally {
     pub reader: Vec<String>,
     /// Fluxgate samples counted.
     pub samples: usize,
-    pub glitches: usize,
-    /// The first glitches (up to [`NAMED_GLITCHES`]) with their samples' times.
-    pub first_glitches: Vec<(f64, glitch::Glitch)>,
-    /// Glitches per head.
-    pub glitch_heads: [usize; 4],
+    pub glitches: Glitches,
     pub repeated: usize,
     pub gap_samples: usize,
     pub skipped_attitude: usize,
@@ -541,29 +540,48 @@ pub(crate) struct Tally {
     pub positions_off: usize,
 }
 
+/// The glitches the check found, counted; a log's pieces' add up to the whole log's.
+#[derive(Debug, Default, Clone)]
+pub(crate) struct Glitches {
+    pub count: usize,
+    /// The first ones (up to [`NAMED_GLITCHES`]) with their samples' times.
+    pub first: Vec<(f64, glitch::Glitch)>,
+    /// Per head.
+    pub heads: [usize; 4],
+    /// Samples the check looked at (a thinned log's skimmed runs are not looked at).
+    pub checked: usize,
+}
+
 /// Glitches named in the warning; the rest are counted.
 const NAMED_GLITCHES: usize = 3;
 
-impl Tally {
-    fn glitch(&mut self, t_s: f64, g: glitch::Glitch) {
-        self.glitches += 1;
-        self.glitch_heads[g.head] += 1;
-        if self.first_glitches.len() < NAMED_GLITCHES {
-            self.first_glitches.push((t_s, g));
+impl Glitches {
+    fn note(&mut self, t_s: f64, g: glitch::Glitch) {
+        self.count += 1;
+        self.heads[g.head] += 1;
+        if self.first.len() < NAMED_GLITCHES {
+            self.first.push((t_s, g));
         }
     }
 
+    /// Adds those of the piece after this one's.
+    pub fn add(&mut self, next: Glitches) {
+        self.count += next.count;
+        for (a, b) in self.heads.iter_mut().zip(next.heads) {
+            *a += b;
+        }
+        let room = NAMED_GLITCHES - self.first.len();
+        self.first.extend(next.first.into_iter().take(room));
+        self.checked += next.checked;
+    }
+}
+
+impl Tally {
     /// Adds the counts of the piece after this one's.
     pub fn add(&mut self, next: Tally) {
         self.reader.extend(next.reader);
         self.samples += next.samples;
-        self.glitches += next.glitches;
-        for (a, b) in self.glitch_heads.iter_mut().zip(next.glitch_heads) {
-            *a += b;
-        }
-        let room = NAMED_GLITCHES - self.first_glitches.len();
-        self.first_glitches
-            .extend(next.first_glitches.into_iter().take(room));
+        self.glitches.add(next.glitches);
         self.repeated += next.repeated;
         self.gap_samples += next.gap_samples;
         self.skipped_attitude += next.skipped_attitude;
@@ -579,8 +597,8 @@ impl Tally {
     /// The warnings, in words, in the order above.
     pub fn words(mut self, path: &Path) -> Vec<String> {
         let mut warnings = std::mem::take(&mut self.reader);
-        if self.glitches > 0 {
-            warnings.push(glitches_words(path, &self));
+        if self.glitches.count > 0 {
+            warnings.push(glitches_words(path, &self.glitches));
         }
         if self.repeated > 0 {
             warnings.push(format!(
@@ -629,9 +647,9 @@ impl Tally {
 
 /// The warning for the readings [`glitch::find`] found that `tally` counts: how many, and the
 /// first few by time, head, axis and value.
-fn glitches_words(path: &Path, tally: &Tally) -> String {
-    let named: Vec<String> = tally
-        .first_glitches
+fn glitches_words(path: &Path, glitches: &Glitches) -> String {
+    let named: Vec<String> = glitches
+        .first
         .iter()
         .map(|(t, g)| {
             format!(
@@ -644,14 +662,14 @@ fn glitches_words(path: &Path, tally: &Tally) -> String {
             )
         })
         .collect();
-    let (count, samples) = (tally.glitches, tally.samples);
+    let (count, samples) = (glitches.count, glitches.checked);
     let mut more = match count {
         n if n > NAMED_GLITCHES => format!("; and {} more", n - NAMED_GLITCHES),
         _ => String::new(),
     };
     // Past one in a hundred they are a fault, and the check finds only the large ones.
     if count * 100 > samples {
-        let heads = tally.glitch_heads;
+        let heads = glitches.heads;
         let head = (0..4).max_by_key(|&h| heads[h]).unwrap_or(0);
         let _ = write!(
             more,

@@ -30,11 +30,10 @@ pub struct Reading {
     /// Whether each piece keeps the log's attitude and position, interpolated to its samples
     /// as in the whole log (a consumer that solves rather than corrects).
     pub navigation: bool,
-    /// The consumer keeps only the pieces whose index (from 0) is a multiple of this, and may
-    /// raise it as it goes, each time to a multiple of what it was (a thinning consumer,
-    /// `bounded.rs`): the others are handed on [`Piece::skimmed`], without their samples'
-    /// values worked out. `None`: every piece whole.
-    pub keeps_one_piece_in: Option<std::sync::Arc<std::sync::atomic::AtomicUsize>>,
+    /// The pieces a thinning consumer keeps (`bounded.rs`), chosen by the reader's own copy:
+    /// the others are handed on [`Piece::skimmed`], without their samples' values worked out,
+    /// and the glitches are counted in those kept in the end only. `None`: every piece whole.
+    pub thinning: Option<super::bounded::KeptRuns>,
 }
 
 impl Reading {
@@ -45,7 +44,7 @@ impl Reading {
             piece: PIECE_SAMPLES,
             pass_on: false,
             navigation: false,
-            keeps_one_piece_in: None,
+            thinning: None,
         }
     }
 }
@@ -72,7 +71,7 @@ pub fn stream(
                 cutter.piece = reading.piece.max(1);
                 cutter.pass_on = reading.pass_on && is_mcap;
                 cutter.navigation = reading.navigation;
-                cutter.keeps_one_piece_in = reading.keeps_one_piece_in;
+                cutter.thinning = reading.thinning;
                 let read = if is_mcap {
                     super::mcap::read_streaming(path, progress, &mut cutter)
                 } else {
