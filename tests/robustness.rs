@@ -229,6 +229,47 @@ fn counts_in_a_file_are_hints_and_bombs_are_refused_under_1_gb() {
     assert!(peak_kb() < 1_000_000, "peak {} kB", peak_kb());
 }
 
+/// A summary whose count of samples is wrong either way: the log is read in pieces, counting,
+/// and thinned to the budget as its own samples need, with a warning (one that said 3,000 of
+/// 2 M samples had the whole import take 1.1 GB).
+#[test]
+fn a_summary_that_miscounts_the_samples_costs_neither_the_budget_nor_the_thinning() {
+    use gradcal::log::bounded::import_bounded;
+    let dir = tempfile::tempdir().unwrap();
+    let good = chunked_log(dir.path());
+    let path = dir.path().join("miscounted.mcap");
+    let counted_as = |n: u64| {
+        let mut bytes = good.clone();
+        let stats = records(&bytes, summary_start(&bytes), 0x0E)
+            .into_iter()
+            .find(|r| r.1 == 0x0B)
+            .expect("a statistics record");
+        let map = stats.2 + 8 + 2 + 4 * 4 + 16;
+        let map_len = u32::from_le_bytes(bytes[map..map + 4].try_into().unwrap()) as usize;
+        for e in (map + 4..map + 4 + map_len).step_by(10) {
+            bytes[e + 2..e + 10].copy_from_slice(&n.to_le_bytes());
+        }
+        without_summary_crc(&mut bytes);
+        std::fs::write(&path, &bytes).unwrap();
+    };
+    let progress = gradcal::progress::Silent;
+    for (said, one_in) in [(1_000, 4), (48_000, 3)] {
+        counted_as(said);
+        let (log, thinning) = import_bounded(&path, &progress, 4096).unwrap();
+        let thinning = thinning.expect("thinned to the budget");
+        assert_eq!(thinning.samples, 9600);
+        assert!(log.t_s.len() <= 4096, "{said}: {}", log.t_s.len());
+        // Undercounted: one in 1, 2, 4 as it goes; overcounted: read again at the fewest.
+        assert_eq!(thinning.one_run_in, one_in, "{said}");
+        let word = format!("its summary counts {said} fluxgate samples, it holds 9600");
+        assert!(
+            log.warnings.iter().any(|w| w.contains(&word)),
+            "{said}: {:?}",
+            log.warnings
+        );
+    }
+}
+
 #[test]
 fn a_damaged_chunk_is_left_out_with_its_time_span_and_the_others_are_kept() {
     let dir = tempfile::tempdir().unwrap();

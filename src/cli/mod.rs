@@ -107,7 +107,7 @@ pub struct BatchArgs {
     /// The most fluxgate samples the solver keeps of one log: a longer log is thinned to runs
     /// of consecutive samples evenly over it (and a warning says so), so that memory stays
     /// bounded whatever its length.
-    #[arg(long, requires = "batch", value_name = "N", default_value_t = crate::log::bounded::MAX_SAMPLES as u64, value_parser = clap::value_parser!(u64).range(crate::log::bounded::MIN_SAMPLES as u64..=100_000_000))]
+    #[arg(long, requires = "batch", value_name = "N", default_value_t = crate::log::bounded::MAX_SAMPLES as u64, value_parser = clap::value_parser!(u64).range(crate::log::bounded::MIN_SAMPLES as u64..=crate::log::bounded::MAX_BUDGET as u64))]
     pub max_log_samples: u64,
     /// Only stage 1 (the flight): write its coefficients (all scales 1), e.g. for
     /// `record --coeffs` to show C_T live during the ground rotation.

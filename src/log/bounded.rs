@@ -41,6 +41,17 @@ pub const WHOLE_SAMPLES: usize = 100_000;
 /// The smallest budget `--max-log-samples` takes: a few runs.
 pub const MIN_SAMPLES: usize = 4 * RUN_SAMPLES;
 
+/// The largest budget `--max-log-samples` takes: about 600 MB of `--batch` (2 M samples kept
+/// took it to 1.1 GB, past what any input may take).
+pub const MAX_BUDGET: usize = 1_000_000;
+
+/// A summary's count of at most [`WHOLE_SAMPLES`] is believed for reading the log whole at once
+/// only if the file is no longer than this many bytes a sample and [`WHOLE_SLACK_BYTES`] (a
+/// zstd log takes about 150 bytes a sample, an uncompressed one about 600: such a log goes
+/// through the pass in pieces first, which counts for itself).
+const WHOLE_BYTES_PER_SAMPLE: u64 = 400;
+const WHOLE_SLACK_BYTES: u64 = 8 << 20;
+
 /// Consecutive samples a thinned log keeps together: 25 s at 40 Hz, 5 s at 200 Hz, short enough
 /// that the runs sample the log's manoeuvres evenly, long enough that the derivative filter's
 /// margins cost under one per cent.
@@ -84,18 +95,42 @@ pub fn import_bounded(
 ) -> Result<(Log, Option<Thinning>), LogError> {
     let whole = WHOLE_SAMPLES.min(max_samples) as u64;
     // An indexed MCAP log counts its samples in its summary: a short one is read whole at
-    // once (a summary that undercounts gets the whole import and its own limits), a long one
-    // is thinned by as much as it needs from the start.
+    // once, a long one is thinned by as much as it needs from the start. The count is the
+    // file's word, a hint: a file longer than so many samples take is not read whole on it
+    // (a summary that said 50,000 of 2 M samples took the whole import to 1.1 GB).
     let counted = if super::starts_as_mcap(path)? {
         super::mcap::counted_samples(path)
     } else {
         None
     };
-    if counted.is_some_and(|n| n <= whole) {
-        return Ok((super::import_with(path, progress)?, None));
+    let len = std::fs::metadata(path).map_or(u64::MAX, |m| m.len());
+    let plausible = |n: u64| len <= n.saturating_mul(WHOLE_BYTES_PER_SAMPLE) + WHOLE_SLACK_BYTES;
+    if counted.is_some_and(|n| n <= whole && plausible(n)) {
+        let log = super::import_with(path, progress)?;
+        if log.t_s.len() as u64 <= whole {
+            return Ok((log, None));
+        }
+        // More than the summary said: read in pieces, counting.
     }
-    let (read, sha256) = super::hashed_beside(path, || thin(path, progress, max_samples, counted));
-    let (mut log, thinning, samples) = read?;
+    let believed = counted.filter(|&n| n > whole && plausible_as_long(n, len));
+    let (read, sha256) = super::hashed_beside(path, || thin(path, progress, max_samples, believed));
+    let (mut log, mut thinning, mut samples) = read?;
+    if let (Some(said), Some(t)) = (believed, thinning)
+        && (samples as u64) < said
+        && one_in_for(samples as u64, max_samples) < t.one_run_in
+    {
+        // A summary that overcounts: read again at the thinning the samples need.
+        (log, thinning, samples) = thin(path, progress, max_samples, Some(samples as u64))?;
+    }
+    if let Some(said) = counted.filter(|&n| n != samples as u64) {
+        log.warnings.insert(
+            0,
+            format!(
+                "{}: its summary counts {said} fluxgate samples, it holds {samples}: the summary is damaged (the log was read in pieces, counting)",
+                path.display(),
+            ),
+        );
+    }
     if samples as u64 <= whole {
         // A short log without a count (CSV, or MCAP without a summary): whole, exactly as the
         // import gives it.
@@ -161,6 +196,26 @@ impl KeptRuns {
     }
 }
 
+/// Whether a summary's count of `n` samples can be those of a file of `len` bytes: a sample
+/// takes a few tens of bytes at the least (a count of 2^61 would make the thinning keep one
+/// run in a million million).
+fn plausible_as_long(n: u64, len: u64) -> bool {
+    n <= len / 16
+}
+
+/// The fewest `k` for which one run in `k` of a log of `n` samples fits in `max_samples`
+/// (1 when it all fits).
+fn one_in_for(n: u64, max_samples: usize) -> usize {
+    if n <= max_samples as u64 {
+        return 1;
+    }
+    let pieces = n.div_ceil(RUN_SAMPLES as u64);
+    let room = (max_samples / RUN_SAMPLES).max(1) as u64;
+    usize::try_from(pieces.div_ceil(room))
+        .unwrap_or(usize::MAX)
+        .max(1)
+}
+
 /// One kept run: the samples a piece owned.
 struct Run {
     /// Which piece of the log it was.
@@ -185,13 +240,7 @@ fn thin(
     counted: Option<u64>,
 ) -> Result<(Log, Option<Thinning>, usize), LogError> {
     let mut runs: Vec<Run> = Vec::new();
-    let one_in = counted.filter(|&n| n > max_samples as u64).map_or(1, |n| {
-        let pieces = n.div_ceil(RUN_SAMPLES as u64);
-        let room = (max_samples / RUN_SAMPLES).max(1) as u64;
-        usize::try_from(pieces.div_ceil(room))
-            .unwrap_or(usize::MAX)
-            .max(1)
-    });
+    let one_in = counted.map_or(1, |n| one_in_for(n, max_samples));
     let mut keep = KeptRuns::new(one_in, max_samples);
     // The reader skims the pieces that will not be kept, choosing as `keep` does.
     let reading = Reading {
