@@ -239,6 +239,39 @@ fn a_survey_whose_heads_fall_silent_for_minutes_is_corrected_around_the_silence(
             .any(|&t| t - t0 > quiet_from + 10.0 && t - t0 < quiet_to - 10.0),
         "no value within it"
     );
+    // Housekeeping that begins only after the first piece read (16,384 samples): the same.
+    let mut late = gradcal::log::import(&d.join("s.mcap")).unwrap();
+    late.temperature
+        .as_mut()
+        .expect("the survey logs its heads")
+        .records
+        .retain(|r| r.0 - t0 > 500.0);
+    let csv = support_csv::log_as_csv(&late, d, "late.csv", |_, _| {});
+    let apply = |input: &str, more: &[&str]| {
+        let mut args = vec![
+            "apply", "--coeffs", "c.json", "--in", input, "--out", "o.csv",
+        ];
+        args.extend_from_slice(more);
+        args.push("--overwrite");
+        gradcal(d, &args)
+    };
+    let o = apply(csv.to_str().unwrap(), &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("have no temperature for some head"),
+        "{}",
+        stderr(&o)
+    );
+    // An assumed temperature on a log with its own: said, with how many samples it replaces.
+    let o = apply("s.mcap", &["--assume-temp-c", "11"]);
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.lines().any(|l| l.starts_with("warning:")
+            && l.contains("heads' own temperatures at 48000 of its 48000 samples")
+            && l.contains("--assume-temp-c")),
+        "{err}"
+    );
 }
 
 #[test]

@@ -44,7 +44,6 @@ pub(super) fn apply(
             );
         }
         let log = &piece.log;
-        let first = !checked;
         if !checked {
             checked = true;
             for w in instrument_warnings(&file, log, input) {
@@ -59,11 +58,10 @@ pub(super) fn apply(
             piece.own.clone(),
         ) {
             Ok(t) => t,
-            // A later piece without a single head reading (the housekeeping silent for
-            // minutes) in a log that has them: its samples get no value, as SPEC 4 says of a
-            // sample without its heads' temperatures, and are counted. A log whose first piece
-            // has none is taken to have none.
-            Err(TemperatureError::Missing { .. }) if !first => (
+            // A piece without a single head reading (the housekeeping silent for minutes, or
+            // not begun): its samples get no value, as SPEC 4 says of a sample without its
+            // heads' temperatures, and are counted. A log without any is refused at its end.
+            Err(TemperatureError::Missing { .. }) => (
                 Temperatures::OfLog,
                 SurveyTemperatures {
                     samples: piece.own.len(),
@@ -101,15 +99,27 @@ pub(super) fn apply(
             });
         }
     };
-    for w in streamed
-        .warnings
-        .iter()
-        .chain(&survey.warnings(&file, input))
-    {
+    // A version 2 file on a log with no head temperature reading at all.
+    let no_readings =
+        file.temperature.is_some() && assume_temp_c.is_none() && survey.range_c.is_none();
+    let survey_words = if no_readings {
+        Vec::new()
+    } else {
+        survey.warnings(&file, input)
+    };
+    for w in streamed.warnings.iter().chain(&survey_words) {
         super::warn(w);
     }
     if interrupted.load(std::sync::atomic::Ordering::Relaxed) {
         bail!("interrupted (Ctrl-C): nothing written to {}", out.display());
+    }
+    if no_readings {
+        return Err(TemperatureError::Missing {
+            log: input.display().to_string(),
+            topic: crate::log::TOPIC_TEMPERATURE,
+            option: "--assume-temp-c",
+        }
+        .into());
     }
     if written == 0 {
         bail!(

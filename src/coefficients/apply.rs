@@ -37,7 +37,7 @@ pub enum Temperatures<'a> {
 pub enum TemperatureError {
     /// A version 2 file on a log without head temperatures.
     #[error(
-        "the coefficient file's terms move with the heads' temperatures (version 2) but {log} has no head temperatures (no {topic} topic, no temp0_C..temp3_C columns); give {option} T to take one temperature, degrees C, for every head"
+        "the coefficient file's terms move with the heads' temperatures (version 2) but {log} has no head temperature reading (none on a {topic} topic or in temp0_C..temp3_C columns); give {option} T to take one temperature, degrees C, for every head"
     )]
     Missing {
         log: String,
@@ -58,6 +58,10 @@ pub struct SurveyTemperatures {
     pub samples_without: usize,
     /// Samples looked at.
     pub samples: usize,
+    /// Samples whose heads' own temperatures an assumed one replaced, and the option that
+    /// assumed it.
+    pub overridden: usize,
+    pub option: Option<&'static str>,
 }
 
 /// The heads' temperatures `log` is corrected at with `file`: its own, or `assume_c` for every
@@ -78,11 +82,18 @@ pub fn survey_temperatures<'a>(
         return Ok((Temperatures::OfLog, out));
     }
     let temps = match (assume_c, &log.temperature) {
-        (Some(c), _) => {
+        (Some(c), own) => {
             if !crate::log::temperature::READING_RANGE_C.contains(&c) {
                 return Err(TemperatureError::Assumed { option, value: c });
             }
             out.range_c = Some((c, c));
+            out.option = Some(option);
+            out.overridden = own.as_ref().map_or(0, |t| {
+                t.at_sample[within.clone()]
+                    .iter()
+                    .filter(|r| r.iter().all(|v| v.is_finite()))
+                    .count()
+            });
             Temperatures::Assumed(c)
         }
         (None, Some(t)) => {
@@ -113,6 +124,8 @@ impl SurveyTemperatures {
         };
         self.samples_without += next.samples_without;
         self.samples += next.samples;
+        self.overridden += next.overridden;
+        self.option = self.option.or(next.option);
     }
 
     /// What the user should know of the log `source` against `file`, in words: where the
@@ -132,6 +145,15 @@ impl SurveyTemperatures {
                     source.display()
                 ));
             }
+        }
+        if self.overridden > 0 {
+            out.push(format!(
+                "{} has its heads' own temperatures at {} of its {} samples, and {} replaced them with one for every head: the terms take that one, not what the sensors read",
+                source.display(),
+                self.overridden,
+                self.samples,
+                self.option.unwrap_or("the assumed temperature"),
+            ));
         }
         if self.samples_without > 0 {
             out.push(format!(
