@@ -681,6 +681,35 @@ fn a_stream_that_stops_keeps_what_its_reading_had_said() {
     assert_eq!(left_out(&whole), lost);
 }
 
+/// A reading that fails before its next piece still says what it found since the last one: a
+/// damaged chunk just before the time goes backwards.
+#[test]
+fn a_stream_that_fails_says_the_damage_it_read_just_before() {
+    use gradcal::log::stream::{Reading, stream};
+    let dir = tempfile::tempdir().unwrap();
+    let good = chunked_log(dir.path());
+    let chunks = chunks_of(&good);
+    // Chunks 0-3 without the summary, chunk 2 damaged, then chunk 1 again.
+    let mut bytes = good[..chunks[4].0].to_vec();
+    damage_data_of(&mut bytes, chunks[2]);
+    bytes.extend_from_slice(&good[chunks[1].0..chunks[1].2 + chunks[1].3]);
+    let path = dir.path().join("backwards.mcap");
+    std::fs::write(&path, &bytes).unwrap();
+    let mut each = |_: gradcal::log::stream::Piece| Ok(());
+    // One piece would be the whole log: none is cut before the failure.
+    let reading = Reading::new(gradcal::log::glitch::CONTEXT);
+    let failed = stream(&path, &gradcal::progress::Silent, reading, &mut each).unwrap_err();
+    assert!(
+        failed.to_string().contains("time goes backwards"),
+        "{failed}"
+    );
+    assert!(
+        failed.warnings.iter().any(|w| w.contains("left out")),
+        "{:?}",
+        failed.warnings
+    );
+}
+
 /// Streamed, the log gives the whole import's error, or its samples (in time order) and
 /// warnings.
 fn said_as_the_whole_import_says_it(path: &std::path::Path, what: &str) {

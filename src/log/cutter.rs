@@ -300,6 +300,12 @@ impl<'a> Cutter<'a> {
         })
     }
 
+    /// The reader's warnings since the last piece, when it stops with an error: said with the
+    /// failure ([`Failed::warnings`]).
+    pub fn pending(&mut self, warnings: Vec<String>) {
+        self.tally.reader.extend(warnings);
+    }
+
     /// The last piece: everything the reader has left.
     pub fn finish(&mut self, raw: RawStreams) -> Result<(), LogError> {
         let n = raw.t_s.len();

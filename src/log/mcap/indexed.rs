@@ -691,6 +691,8 @@ pub(super) fn read_indexed_streaming(
         Ok(())
     });
     if let Err(e) = read {
+        // What the reading had said since the last piece may be why.
+        cutter.pending(std::mem::take(&mut collector.raw.warnings));
         return Some(Err(e));
     }
     if lost == 0 && messages < expected {

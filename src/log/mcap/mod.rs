@@ -533,7 +533,16 @@ fn messages_in_order(
         progress,
         read_bytes,
     };
-    let walked = linear::walk(path, source, &search, total, &mut to)?;
+    let walked = match linear::walk(path, source, &search, total, &mut to) {
+        Ok(w) => w,
+        Err(e) => {
+            // What the reading had said since the last piece may be why.
+            if let Some(c) = to.cutter.as_deref_mut() {
+                c.pending(std::mem::take(&mut to.collector.raw.warnings));
+            }
+            return Err(e);
+        }
+    };
     // Where nothing is left, how many chunks were left out is part of why.
     let chunks = match walked.lost_chunks {
         0 => String::new(),
