@@ -693,3 +693,33 @@ fn cores_that_follow_their_sensors_are_given_no_lag() {
     let ratios = site_ratios(&cal.coefficients, settings(Kind::Ground, seed));
     assert!(ratios.iter().all(|&r| r <= 1.25), "{ratios:?}");
 }
+
+/// A head whose temperature is missing for minutes in the flight costs its pair those samples,
+/// not the other pair's fit: each baseline's figures are over its own rows.
+#[test]
+fn a_head_silent_for_minutes_in_the_flight_costs_its_pair_those_samples_only() {
+    let (mut flight, _) = sim::simulate(&sim::Settings::new(Kind::Flight, 2));
+    let t0 = flight.t_s[0];
+    let t = flight
+        .temperature
+        .as_mut()
+        .expect("the simulator logs its heads");
+    let mut records = t.records.clone();
+    for r in records.iter_mut() {
+        if (250.0..625.0).contains(&(r.0 - t0)) {
+            r.1[2] = f64::NAN;
+        }
+    }
+    *t = gradcal::log::HeadTemperatures::new(records, &flight.t_s);
+    let s1 = solve::stage1::solve(&flight, &Default::default(), &Silent, &Cancel::default())
+        .expect("stage 1 solves with head 2 silent for six minutes");
+    for c in &s1.report.components {
+        assert!(
+            c.rms_after_nt_m < 1.5 * c.noise_nt_m,
+            "{:?}: {} against a noise of {}",
+            c.component,
+            c.rms_after_nt_m,
+            c.noise_nt_m
+        );
+    }
+}

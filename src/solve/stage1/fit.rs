@@ -52,6 +52,12 @@ impl Gram {
     pub(super) fn total(&self) -> DMatrix<f64> {
         &self.folds[0] + &self.folds[1]
     }
+
+    /// The rows summed (a baseline's own: fewer than the other's where one of its heads has no
+    /// temperature).
+    pub(super) fn rows(&self) -> usize {
+        self.counts[0] + self.counts[1]
+    }
 }
 
 /// Solves the least-squares fit of target `y` (a column of the Gram) on the first `p` feature
@@ -313,10 +319,12 @@ impl Sums {
             let x = job.run(pairs[0], &shift[0], progress);
             (x, other.join().expect("the stage-1 worker does not panic"))
         });
-        let (Some((gx, used)), Some((gz, _))) = (x, z) else {
+        let (Some((gx, used)), Some((gz, used_z))) = (x, z) else {
             return Err(SolveError::Cancelled);
         };
         let needed = 20 * (nf + 1);
+        // (A baseline uses fewer where one of its heads has no temperature.)
+        let used = used.min(used_z);
         if used < needed {
             return Err(SolveError::Unsolvable(format!(
                 "only {used} usable flight samples in {} ({selection}); at least {needed} are needed",
@@ -343,7 +351,7 @@ impl Sums {
     ) -> Result<(), SolveError> {
         let nf = features(self.hmax);
         for (b, g) in self.grams.iter().enumerate() {
-            let e = excitation_nt(&g.total(), nf, self.used);
+            let e = excitation_nt(&g.total(), nf, g.rows());
             if e < settings.min_excitation_nt {
                 return Err(SolveError::Unsolvable(format!(
                     "the flight in {} does not excite the fit: the field at fluxgate {} varies by only {e:.1} nT rms along its least-varied axis (at least {:.0} nT is needed); fly the rectangle with turns and let the bird swing",
@@ -384,7 +392,7 @@ impl Sums {
                         None => return f64::INFINITY,
                     }
                 }
-                (s / self.used as f64).sqrt() / baseline_m
+                (s / g.rows() as f64).sqrt() / baseline_m
             })
             .collect()
     }
@@ -423,7 +431,7 @@ impl Sums {
                 c.name()
             ))
         })?;
-        let cond = condition_number(&total, nf, p, self.used);
+        let cond = condition_number(&total, nf, p, self.grams[b].rows());
         let s = &self.shift[b];
         let static_row = [beta[0], beta[1], beta[2]];
         let derivatives: Vec<[f64; 3]> = (1..=order)
