@@ -874,6 +874,27 @@ fn stage1_only_writes_the_flight_coefficients_for_the_recorder() {
         assert_eq!(file.components.get(c).scale, 1.0);
     }
     assert!(file.quality.unwrap()["stage1"]["components"].is_array());
+    // A log's warnings are said once (thinned to a budget: one warning at least).
+    let o = gradcal(
+        dir.path(),
+        &[
+            "--batch",
+            "--stage1-only",
+            "--max-log-samples",
+            "20000",
+            "--out",
+            out.to_str().unwrap(),
+            "--overwrite",
+        ],
+    );
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    let warnings: Vec<&str> = err.lines().filter(|l| l.starts_with("warning:")).collect();
+    assert!(!warnings.is_empty(), "{err}");
+    let mut once = warnings.clone();
+    once.sort_unstable();
+    once.dedup();
+    assert_eq!(once.len(), warnings.len(), "each warning once: {err}");
 }
 
 #[test]

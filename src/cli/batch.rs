@@ -99,9 +99,7 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
         let result = stage1::solve(&flight, &settings.stage1, &bar, &Cancel::default());
         bar.0.finish_and_clear();
         let mut s1 = result.context("no coefficient file written")?;
-        for w in &flight.warnings {
-            super::warn(w);
-        }
+        // (The log's own warnings were printed on import.)
         for w in &s1.report.warnings {
             super::warn(&w.to_string());
         }
