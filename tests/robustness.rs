@@ -261,7 +261,7 @@ fn a_summary_that_miscounts_the_samples_costs_neither_the_budget_nor_the_thinnin
         assert!(log.t_s.len() <= 4096, "{said}: {}", log.t_s.len());
         // Undercounted: one in 1, 2, 4 as it goes; overcounted: read again at the fewest.
         assert_eq!(thinning.one_run_in, one_in, "{said}");
-        let word = format!("its summary counts {said} fluxgate samples, it holds 9600");
+        let word = format!("its summary counts {said} fluxgate samples, 9600 were read");
         assert!(
             log.warnings.iter().any(|w| w.contains(&word)),
             "{said}: {:?}",

@@ -126,7 +126,7 @@ pub fn import_bounded(
         log.warnings.insert(
             0,
             format!(
-                "{}: its summary counts {said} fluxgate samples, it holds {samples}: the summary is damaged (the log was read in pieces, counting)",
+                "{}: its summary counts {said} fluxgate samples, {samples} were read: a damaged summary, or chunks left out (said apart); the thinning is the samples' own",
                 path.display(),
             ),
         );
