@@ -146,17 +146,14 @@ pub(crate) fn robust_covariance(
     // Each run of consecutive rows in one block as one product (`J_run^T r_run`).
     let mut scores = DMatrix::<f64>::zeros(p, blocks.max(1));
     let mut start = 0;
-    while start < block.len() {
-        let end = (start + 1..=block.len())
-            .find(|&e| e == block.len() || block[e] != block[start])
-            .unwrap_or(block.len());
-        if let Some(b) = block[start] {
-            let n = end - start;
+    for run in block.chunk_by(|a, b| a == b) {
+        if let Some(b) = run[0] {
+            let n = run.len();
             scores
                 .column_mut(b)
                 .gemv_tr(1.0, &jac.rows(start, n), &residuals.rows(start, n), 1.0);
         }
-        start = end;
+        start += run.len();
     }
     let mut known = DMatrix::<f64>::zeros(p, p);
     for (row, b) in block.iter().enumerate() {
