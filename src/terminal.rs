@@ -45,7 +45,22 @@ pub fn emulate(o: &EmulateOptions) -> Result<()> {
         "simulating the instrument (seed {}) ...",
         o.seed
     );
-    let mut stream = Stream::new(o.kind, o.seed, o.rate_hz, 600.0, o.faults.clone());
+    let played_s = o.run.played_s(o.rate_hz);
+    if o.run.loops(o.rate_hz) {
+        let _ = writeln!(
+            std::io::stderr(),
+            "the simulated {played_s:.0} s play again from their start after that (one sequence number skipped; the field, the attitude and the heads' temperatures jump back){}",
+            if o.run.duration_s.is_some() {
+                format!(
+                    ": at most {} samples are simulated",
+                    emulator::MAX_PLAYED_SAMPLES
+                )
+            } else {
+                ": give --duration-s to simulate the whole run".to_string()
+            }
+        );
+    }
+    let mut stream = Stream::new(o.kind, o.seed, o.rate_hz, played_s, o.faults.clone());
     let mut announce = |path: &str| {
         let _ = writeln!(std::io::stdout(), "{path}");
         let _ = std::io::stdout().flush();

@@ -201,6 +201,30 @@ mod tests {
     }
 
     #[test]
+    fn a_run_with_a_duration_plays_its_whole_log_once() {
+        let run = |duration_s, speed| RunOptions {
+            duration_s,
+            speed,
+            ..RunOptions::default()
+        };
+        // Until stopped: ten minutes, looped.
+        assert_eq!(run(None, None).played_s(40.0), MIN_PLAYED_S);
+        assert!(run(None, None).loops(40.0));
+        // A short run plays the start of the ten minutes.
+        assert_eq!(run(Some(30.0), None).played_s(40.0), MIN_PLAYED_S);
+        assert!(!run(Some(30.0), None).loops(40.0));
+        // An hour, or ten minutes at six times real time: the whole of it, once.
+        assert_eq!(run(Some(3600.0), None).played_s(40.0), 3601.0);
+        assert!(!run(Some(3600.0), None).loops(40.0));
+        assert_eq!(run(Some(600.0), Some(6.0)).played_s(40.0), 3601.0);
+        assert!(!run(Some(600.0), Some(6.0)).loops(40.0));
+        // A day: as much as memory allows, looped.
+        let day = run(Some(86_400.0), None);
+        assert_eq!(day.played_s(200.0), MAX_PLAYED_SAMPLES / 200.0);
+        assert!(day.loops(200.0));
+    }
+
+    #[test]
     fn a_clean_stream_decodes_to_the_simulated_samples() {
         let mut stream = Stream::new(sim::Kind::Ground, 3, 40.0, 5.0, Faults::default());
         let mut bytes = stream.info_bytes();
@@ -245,6 +269,34 @@ pub struct RunOptions {
     /// Send this many times faster than real time (the instrument's clock still advances by
     /// one sample period per frame): for demonstrations and tests of a whole rotation.
     pub speed: Option<f64>,
+}
+
+/// The most samples the emulator simulates before its log plays again from the start (about
+/// 200 bytes each in memory: 3.5 hours at 40 Hz).
+pub const MAX_PLAYED_SAMPLES: f64 = 500_000.0;
+
+/// The shortest log the emulator plays, s (a short run plays the start of it).
+pub const MIN_PLAYED_S: f64 = 600.0;
+
+impl RunOptions {
+    /// Seconds of log a run at `rate_hz` simulates: the whole run when it has a duration (at
+    /// its speed: nothing loops, no jump in the field or the heads' temperatures), else
+    /// [`MIN_PLAYED_S`], looped; at most [`MAX_PLAYED_SAMPLES`].
+    pub fn played_s(&self, rate_hz: f64) -> f64 {
+        let speed = self.speed.filter(|s| *s > 0.0).unwrap_or(1.0);
+        let wanted = self
+            .duration_s
+            .filter(|d| d.is_finite())
+            .map_or(MIN_PLAYED_S, |d| (d * speed + 1.0).max(MIN_PLAYED_S));
+        wanted.min(MAX_PLAYED_SAMPLES / rate_hz).max(2.0 / rate_hz)
+    }
+
+    /// Whether a run plays its log more than once.
+    pub fn loops(&self, rate_hz: f64) -> bool {
+        let speed = self.speed.filter(|s| *s > 0.0).unwrap_or(1.0);
+        self.duration_s
+            .is_none_or(|d| !d.is_finite() || d * speed >= self.played_s(rate_hz))
+    }
 }
 
 /// What an emulator run sent.
