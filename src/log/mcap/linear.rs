@@ -89,59 +89,72 @@ pub(super) fn walk(
     let mut at = 8u64;
     // Where the reading last began afresh: never twice at one byte.
     let mut restarted = None;
-    let stopped = loop {
-        let next = match records(&mut reader, &mut source, &mut walker, &mut at, total, to)? {
-            Next::End => break None,
-            // A chunk marked as a record the reader ends a section at (a data end, a footer):
-            // the reading goes on after it, afresh.
-            Next::Restart => at,
-            // A chunk record the reader could not read for its length (past the file's end,
-            // past any record's): read by its own fields' length where its CRC holds.
-            Next::Damage { judged: false, .. } if let Some(end) = walker.chunk_here(at, to)? => {
-                to.warn(format!(
-                    "{}: the chunk record at byte {at} has a length its chunk does not (its length is damaged): read by the chunk's own length, whose CRC holds, and the reading goes on after it",
-                    path.display(),
-                ));
-                end
-            }
-            Next::Damage { why, judged } => {
-                // Damage to the framing: the records go on with the next chunk whose CRC
-                // holds, within the longest record's reach (nothing after a file cut short);
-                // from the damaged record itself when the reader could not read it (it may
-                // be whole, the reader lost in what came before), else after it.
-                let from = if judged { at + 1 } else { at };
-                let found = (from < total)
-                    .then(|| walker.next_chunk(from))
-                    .flatten()
-                    .filter(|n| restarted != Some(*n));
-                let Some(next) = found else {
-                    break Some(why);
-                };
-                // What may be lost: from the last message read to the first of that chunk.
-                let between = match (walker.channels.last_ns, walker.span_at(next)) {
-                    (Some(a), Some((b, _))) if b > a => format!(
-                        "; the messages between {:.3} and {:.3} s, if there were any, are lost",
-                        a as f64 * 1e-9,
-                        b as f64 * 1e-9
-                    ),
-                    _ => String::new(),
-                };
-                to.warn(format!(
-                    "{}: the records are damaged at byte {at} ({why}); the next chunk whose CRC holds begins at byte {next}, and the reading goes on from there{between}",
-                    path.display(),
-                ));
-                next
-            }
-        };
-        restarted = Some(next);
-        source
-            .seek(std::io::SeekFrom::Start(next))
-            .map_err(|e| LogError::Io {
-                path: path.display().to_string(),
-                source: e,
-            })?;
-        reader = LinearReader::new_with_options(options.clone().with_skip_start_magic(true));
-        at = next;
+    // The walk until its end (`None`) or the damage that ends it; `Err` when `to` refused a
+    // message, after what the walk had counted up to it is said.
+    let mut walk = || -> Result<Option<String>, LogError> {
+        loop {
+            let next = match records(&mut reader, &mut source, &mut walker, &mut at, total, to)? {
+                Next::End => return Ok(None),
+                // A chunk marked as a record the reader ends a section at (a data end, a footer):
+                // the reading goes on after it, afresh.
+                Next::Restart => at,
+                // A chunk record the reader could not read for its length (past the file's end,
+                // past any record's): read by its own fields' length where its CRC holds.
+                Next::Damage { judged: false, .. }
+                    if let Some(end) = walker.chunk_here(at, to)? =>
+                {
+                    to.warn(format!(
+                        "{}: the chunk record at byte {at} has a length its chunk does not (its length is damaged): read by the chunk's own length, whose CRC holds, and the reading goes on after it",
+                        path.display(),
+                    ));
+                    end
+                }
+                Next::Damage { why, judged } => {
+                    // Damage to the framing: the records go on with the next chunk whose CRC
+                    // holds, within the longest record's reach (nothing after a file cut short);
+                    // from the damaged record itself when the reader could not read it (it may
+                    // be whole, the reader lost in what came before), else after it.
+                    let from = if judged { at + 1 } else { at };
+                    let found = (from < total)
+                        .then(|| walker.next_chunk(from))
+                        .flatten()
+                        .filter(|n| restarted != Some(*n));
+                    let Some(next) = found else {
+                        return Ok(Some(why));
+                    };
+                    // What may be lost: from the last message read to the first of that chunk.
+                    let between = match (walker.channels.last_ns, walker.span_at(next)) {
+                        (Some(a), Some((b, _))) if b > a => format!(
+                            "; the messages between {:.3} and {:.3} s, if there were any, are lost",
+                            a as f64 * 1e-9,
+                            b as f64 * 1e-9
+                        ),
+                        _ => String::new(),
+                    };
+                    to.warn(format!(
+                        "{}: the records are damaged at byte {at} ({why}); the next chunk whose CRC holds begins at byte {next}, and the reading goes on from there{between}",
+                        path.display(),
+                    ));
+                    next
+                }
+            };
+            restarted = Some(next);
+            source
+                .seek(std::io::SeekFrom::Start(next))
+                .map_err(|e| LogError::Io {
+                    path: path.display().to_string(),
+                    source: e,
+                })?;
+            reader = LinearReader::new_with_options(options.clone().with_skip_start_magic(true));
+            at = next;
+        }
+    };
+    let stopped = match walk() {
+        Ok(stopped) => stopped,
+        Err(e) => {
+            walker.channels.warn(path, walker.lost_chunks, to);
+            return Err(e);
+        }
     };
     walker.channels.warn(path, walker.lost_chunks, to);
     Ok(Walked {

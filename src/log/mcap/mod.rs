@@ -680,6 +680,35 @@ mod tests {
     }
 
     #[test]
+    fn a_log_refused_midway_says_what_its_walk_had_counted() {
+        let mut file = b"\x89MCAP0\r\n".to_vec();
+        file.extend(record(0x01, &[string(""), string("test")].concat()));
+        file.extend(channel(1, TOPIC_FLUXGATES));
+        file.extend((0..10).flat_map(|k| message(1, k)));
+        // A message on a channel nothing describes, then time going backwards.
+        file.extend(message(7, 10));
+        file.extend(message(1, 3));
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("backwards.mcap");
+        std::fs::write(&path, &file).unwrap();
+        let mut each = |_: crate::log::stream::Piece| Ok(());
+        let reading = crate::log::stream::Reading::new(crate::log::glitch::CONTEXT);
+        let failed = crate::log::stream::stream(&path, &Silent, reading, &mut each).unwrap_err();
+        assert!(
+            failed.to_string().contains("time goes backwards"),
+            "{failed}"
+        );
+        assert!(
+            failed
+                .warnings
+                .iter()
+                .any(|w| w.contains("1 message on channel id 7, which no readable record")),
+            "{:?}",
+            failed.warnings
+        );
+    }
+
+    #[test]
     fn a_flipped_bit_in_the_summary_sends_the_file_to_the_sequential_reader() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/ground.mcap");
         let mut bytes = std::fs::read(&path).unwrap();
