@@ -62,7 +62,7 @@ impl RecordingSummary {
             .map(|h| format!("{:.1} to {:.1}", a[h], b[h]))
             .collect();
         Some(format!(
-            "heads {} degrees C (moved up to {moved:+.1})",
+            "heads {} degrees C (changed by up to {moved:+.1})",
             heads.join(", ")
         ))
     }
@@ -137,11 +137,11 @@ pub struct Recorder {
     summary: RecordingSummary,
     info: Option<InstrumentInfo>,
     first_t_us: Option<u64>,
-    /// Last instrument time written (after any restart's shift), and the last one received.
+    /// Last sample time written (after any restart's shift).
     last_t_us: Option<u64>,
-    last_received_us: Option<u64>,
-    /// Added to the instrument's clock after restarts, so log times never go back.
-    shift_us: u64,
+    /// The instrument's clock since its last restart, and what is added to it so that log
+    /// times never go back.
+    clock: Clock,
     last_seq: Option<u32>,
     last_flush: Instant,
 }
@@ -185,8 +185,7 @@ impl Recorder {
             info: None,
             first_t_us: None,
             last_t_us: None,
-            last_received_us: None,
-            shift_us: 0,
+            clock: Clock::default(),
             last_seq: None,
             last_flush: Instant::now(),
         })
@@ -216,13 +215,9 @@ impl Recorder {
     pub fn sample(&mut self, s: &Sample) -> std::io::Result<()> {
         // An instrument that restarts begins its clock (and seq) again: keep its samples as a
         // new segment, moved on in time past the last ones (log times must not go back; the
-        // jump in seq and a second's gap mark the segment).
-        if let (Some(received), Some(last)) = (self.last_received_us, self.last_t_us)
-            && s.t_us < received
-        {
-            self.summary.restarts += 1;
-            self.shift_us = (last + 1_000_000).saturating_sub(s.t_us);
-        } else if let Some(prev) = self.last_seq
+        // jump in seq and a gap of seconds mark the segment).
+        let t_us = self.on_clock(Kind::Sample, s.t_us);
+        if let Some(prev) = self.last_seq
             && s.seq != prev.wrapping_add(1)
         {
             self.summary.gaps += 1;
@@ -232,8 +227,6 @@ impl Recorder {
         if s.status & super::frame::STATUS_OVER_RANGE != 0 {
             self.summary.over_range += 1;
         }
-        self.last_received_us = Some(s.t_us);
-        let t_us = s.t_us.saturating_add(self.shift_us);
         self.first_t_us.get_or_insert(t_us);
         self.last_t_us = Some(t_us);
         let record = SampleRecord {
@@ -263,7 +256,7 @@ impl Recorder {
 
     /// Records a housekeeping frame (the heads' temperatures) on the samples' clock.
     pub fn housekeeping(&mut self, h: &super::frame::Housekeeping) -> std::io::Result<()> {
-        let t_us = h.t_us.saturating_add(self.shift_us);
+        let t_us = self.on_clock(Kind::Housekeeping, h.t_us);
         let temp = h.temp_c.map(f64::from);
         self.writer
             .write_temperature(temp, t_us.saturating_mul(1000))
@@ -271,6 +264,16 @@ impl Recorder {
         self.summary.temperature_first_c.get_or_insert(temp);
         self.summary.temperature_last_c = Some(temp);
         Ok(())
+    }
+
+    /// The log time of a frame of `kind` at instrument time `t_us`, after any restart it shows
+    /// (counted; a sample after it begins a new segment).
+    fn on_clock(&mut self, kind: Kind, t_us: u64) -> u64 {
+        if self.clock.restarted(kind, t_us) {
+            self.summary.restarts += 1;
+            self.last_seq = None;
+        }
+        self.clock.log_us(t_us)
     }
 
     /// Closes the current chunk and hands it to the operating system.
@@ -327,6 +330,59 @@ impl Recorder {
     }
 }
 
+/// What a frame carries the instrument's clock for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Kind {
+    Sample,
+    Housekeeping,
+}
+
+/// A frame of the other kind may be stamped this far behind the last one (housekeeping comes
+/// about once a second, measured a little before it is sent) without the clock having gone back.
+const ACROSS_KINDS_US: u64 = 2_000_000;
+
+/// The instrument's clock as the frames show it, and the shift that keeps log times going on
+/// across its restarts: samples and housekeeping on one clock, so that whichever comes first
+/// after a restart shows it and both topics move on by the same shift.
+#[derive(Debug, Default)]
+pub(super) struct Clock {
+    /// The last instrument time received of each kind since the last restart (samples,
+    /// housekeeping).
+    received_us: [Option<u64>; 2],
+    /// The latest log time given out.
+    latest_log_us: Option<u64>,
+    /// Added to the instrument's clock.
+    shift_us: u64,
+}
+
+impl Clock {
+    /// Whether a frame of `kind` at `t_us` shows a restart: its clock behind the last frame of
+    /// its kind, or far behind the last of the other kind. A restart moves the shift on past
+    /// every log time given out (by more than [`ACROSS_KINDS_US`], so that a frame of the
+    /// other kind stamped a little earlier does not go back either).
+    pub(super) fn restarted(&mut self, kind: Kind, t_us: u64) -> bool {
+        let (own, other) = match kind {
+            Kind::Sample => (0, 1),
+            Kind::Housekeeping => (1, 0),
+        };
+        let back = self.received_us[own].is_some_and(|r| t_us < r)
+            || self.received_us[other].is_some_and(|r| t_us.saturating_add(ACROSS_KINDS_US) < r);
+        if back && let Some(latest) = self.latest_log_us {
+            self.shift_us = (latest + ACROSS_KINDS_US + 1_000_000).saturating_sub(t_us);
+            self.received_us = [None, None];
+        }
+        self.received_us[own] = Some(t_us);
+        back
+    }
+
+    /// The log time of instrument time `t_us`.
+    pub(super) fn log_us(&mut self, t_us: u64) -> u64 {
+        let log = t_us.saturating_add(self.shift_us);
+        self.latest_log_us = self.latest_log_us.max(Some(log));
+        log
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -372,5 +428,49 @@ mod tests {
             log.t_s.windows(2).all(|w| w[1] >= w[0]),
             "times never go back"
         );
+    }
+
+    #[test]
+    fn a_restart_the_heads_temperature_shows_first_moves_both_topics_on() {
+        use super::super::frame::Housekeeping;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("g.mcap");
+        let mut rec = Recorder::create(&path, None).unwrap();
+        let heads = |t_us| Housekeeping {
+            t_us,
+            temp_c: [20.0, 20.1, 20.2, 20.3],
+        };
+        let mut before = Stream::new(sim::Kind::Ground, 2, 40.0, 10.0, Faults::default());
+        for k in 0..300 {
+            let s = before.next_sample();
+            if k % 40 == 0 {
+                rec.housekeeping(&heads(s.t_us)).unwrap();
+            }
+            // A housekeeping frame stamped a little before the sample it follows is no restart.
+            if k == 100 {
+                rec.housekeeping(&heads(s.t_us - 500_000)).unwrap();
+            }
+            rec.sample(&s).unwrap();
+        }
+        // Power cycled: the housekeeping frame comes before the first sample.
+        let mut after = Stream::new(sim::Kind::Ground, 2, 40.0, 10.0, Faults::default());
+        for k in 0..200 {
+            let s = after.next_sample();
+            if k % 40 == 0 {
+                rec.housekeeping(&heads(s.t_us)).unwrap();
+            }
+            rec.sample(&s).unwrap();
+        }
+        let summary = rec.finish().unwrap();
+        assert_eq!(summary.restarts, 1);
+        assert_eq!(summary.gaps, 0, "a restart is no gap in the samples");
+        let log = crate::log::import(&path).expect("the recording imports");
+        assert_eq!(log.t_s.len(), 500);
+        assert_eq!(log.segments, vec![0..300, 300..500]);
+        let records = &log.temperature.as_ref().expect("temperatures").records;
+        assert_eq!(records.len(), 8 + 1 + 5);
+        assert!(records.windows(2).all(|w| w[1].0 >= w[0].0));
+        // The heads' readings after the restart stand with the samples after it.
+        assert!(records[9].0 > log.t_s[299] && records[9].0 <= log.t_s[300]);
     }
 }

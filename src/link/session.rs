@@ -141,6 +141,8 @@ pub struct Session {
     /// (instrument time s, C_T nT/m) of every sample since connecting, when coefficients are
     /// known; a NaN value marks a gap.
     pub ct_trace: Vec<[f64; 2]>,
+    /// The trace's clock: the instrument's, moved on past its restarts (a restart is a gap).
+    trace_clock: super::recorder::Clock,
     last_seq: Option<u32>,
     live: Option<LiveTensor>,
     /// The stage-1 coefficients, for checking that the solve accepts the recording.
@@ -186,6 +188,7 @@ impl Session {
             recording_temperature_c: None,
             coverage: Coverage::new(),
             ct_trace: Vec::new(),
+            trace_clock: Default::default(),
             last_seq: None,
             live,
             stage1,
@@ -329,6 +332,8 @@ impl Session {
         // A silence the recording ends in is one it had.
         self.note_silence();
         self.recording_since = None;
+        // How far the heads moved is the finished recording's summary's to say now.
+        self.recording_temperature_c = None;
         self.recorder.take()
     }
 
@@ -440,13 +445,18 @@ impl Session {
                 for s in &samples {
                     // A lost or over-range sample breaks the trace: a NaN point, which plots
                     // as a gap, never a line across it.
-                    let gap = self
-                        .last_seq
-                        .is_some_and(|last| s.seq != last.wrapping_add(1))
+                    let restarted = self
+                        .trace_clock
+                        .restarted(super::recorder::Kind::Sample, s.t_us);
+                    let t_s = self.trace_clock.log_us(s.t_us) as f64 * 1e-6;
+                    let gap = restarted
+                        || self
+                            .last_seq
+                            .is_some_and(|last| s.seq != last.wrapping_add(1))
                         || !sample_is_valid(s);
                     self.last_seq = Some(s.seq);
                     if gap && self.ct_trace.last().is_some_and(|p| !p[1].is_nan()) {
-                        self.ct_trace.push([s.t_us as f64 * 1e-6, f64::NAN]);
+                        self.ct_trace.push([t_s, f64::NAN]);
                     }
                     // Temperatures older than the SPEC's 5 s are none.
                     let temp = self
@@ -462,7 +472,7 @@ impl Session {
                         if self.ct_trace.len() >= MAX_TRACE {
                             self.ct_trace.drain(..MAX_TRACE / 4);
                         }
-                        self.ct_trace.push([s.t_us as f64 * 1e-6, ct]);
+                        self.ct_trace.push([t_s, ct]);
                     }
                     if recording {
                         if let Some(r) = &mut self.recorder {
@@ -573,7 +583,7 @@ impl Session {
                 .map(|h| now[h] - start[h])
                 .filter(|d| d.is_finite())
                 .fold(0.0f64, |m, d| if d.abs() > m.abs() { d } else { m });
-            s += &format!(", moved up to {moved:+.2} since the recording began");
+            s += &format!(", changed by up to {moved:+.2} since the recording began");
         }
         Some(s)
     }

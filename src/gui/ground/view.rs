@@ -308,16 +308,17 @@ impl App {
             );
         }
         let progress = s.coverage.progress() as f32;
-        ui.label(
-            RichText::new(format!(
-                "{:.0} % of a well-determined rotation",
-                100.0 * progress
-            ))
-            .size(18.0),
-        );
+        let verdict = s.verdict();
+        // Full coverage is not yet enough where the solve's check has not accepted it.
+        let covered = if progress >= 1.0 && !matches!(verdict, Verdict::Enough) {
+            "orientations covered: the solve's check decides (below)".to_string()
+        } else {
+            format!("{:.0} % of a well-determined rotation", 100.0 * progress)
+        };
+        ui.label(RichText::new(covered).size(18.0));
         theme::progress_bar(ui, progress, 30.0);
         let (text, enough) = next_step(
-            s.verdict(),
+            verdict,
             recording,
             s.coverage.samples() > 0,
             &ui.ctx().format_shortcut(&keys::FINISH),
@@ -467,7 +468,7 @@ fn live_ct_ui(ui: &mut egui::Ui, s: &Session) {
     runs.iter_mut().flatten().for_each(|p| p[0] -= t0);
     let color = ui.visuals().text_color();
     plot::framed("live-ct", 170.0)
-        .x_axis_label("instrument clock since connecting, s (gaps left blank)")
+        .x_axis_label("instrument clock since the trace began, s (gaps left blank)")
         .y_axis_label("C_T, nT/m")
         .show(ui, |p| plot::lines(p, "C_T", color, &runs));
 }

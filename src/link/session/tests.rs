@@ -374,3 +374,28 @@ fn fixture_stage1() -> (crate::log::Log, crate::solve::stage1::Stage1) {
     .unwrap();
     (flight, s1)
 }
+
+#[test]
+fn an_instrument_restarted_mid_recording_leaves_a_log_that_imports_and_a_trace_that_goes_on() {
+    let (_, s1) = fixture_stage1();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("g.mcap");
+    let mut session = Session::new("test", Some(&s1.coefficients)).unwrap();
+    let mut before = Stream::new(sim::Kind::Ground, 1, 40.0, 60.0, Faults::default());
+    session.start_recording(&path, None).unwrap();
+    feed(&mut session, &mut before, 800);
+    // Power cycled: clock and count from 0 again, its first housekeeping frame before its
+    // first sample (the app saw "time goes backwards" on the temperature topic).
+    let mut after = Stream::new(sim::Kind::Ground, 1, 40.0, 60.0, Faults::default());
+    feed(&mut session, &mut after, 400);
+    assert!(
+        session.ct_trace.windows(2).all(|w| w[1][0] >= w[0][0]),
+        "the trace's clock never goes back"
+    );
+    assert!(session.ct_trace.iter().any(|p| p[1].is_nan()), "a gap");
+    let summary = session.finish_recording().unwrap().unwrap();
+    assert_eq!(summary.restarts, 1);
+    let log = crate::log::import(&path).expect("the recording imports");
+    assert_eq!(log.t_s.len(), 1200);
+    assert_eq!(log.segments.len(), 2);
+}
