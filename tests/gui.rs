@@ -924,7 +924,7 @@ fn results_and_the_flight_are_replaced_only_by_a_success() {
         .unwrap_or_default()
         .to_string();
     assert!(
-        problem.contains("stands still (under 0.0 m/s in nine of ten seconds): it looks like a ground log, not a flight, so the flight stays"),
+        problem.contains("stands still (at most 0.0 m/s in nine of ten seconds, where a flight moves at more than 5): it looks like a ground log, not a flight, so the flight stays"),
         "{problem}"
     );
     open_flight(&mut h, &fixture("ground.mcap"));

@@ -210,8 +210,9 @@ impl App {
                     );
                     let speed = stage1::ground_speed_m_s(&data.log).unwrap_or(0.0);
                     let msg = format!(
-                        "{} stands still (under {speed:.1} m/s in nine of ten seconds): it looks like a ground log, not a flight, so the flight stays {}. Open it again to use it anyway.",
+                        "{} stands still (at most {speed:.1} m/s in nine of ten seconds, where a flight moves at more than {:.0}): it looks like a ground log, not a flight, so the flight stays {}. Open it again to use it anyway.",
                         new.display(),
+                        stage1::MIN_FLIGHT_SPEED_M_S,
                         open.map(|p| p.display().to_string()).unwrap_or_default()
                     );
                     self.flight.kept_out = Some(new.clone());

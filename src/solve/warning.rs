@@ -99,7 +99,8 @@ impl std::fmt::Display for Warning {
                 altitude_m: [lo, hi],
             } => write!(
                 f,
-                "{log} does not look like a flight: it hardly moves (under {speed_m_s:.1} m/s in nine of ten seconds, altitude {lo:.0}-{hi:.0} m; is it a ground log?); stage 1 needs the rectangle flown high above the ground's sources"
+                "{log} does not look like a flight: it hardly moves (at most {speed_m_s:.1} m/s in nine of ten seconds, where a flight moves at more than {min:.0}; altitude {lo:.0}-{hi:.0} m; is it a ground log?); stage 1 needs the rectangle flown high above the ground's sources",
+                min = super::stage1::MIN_FLIGHT_SPEED_M_S
             ),
             Warning::NoPosition { log } => write!(
                 f,

@@ -31,6 +31,11 @@ const BAUDS: [u32; 6] = [9_600, 57_600, 115_200, 230_400, 460_800, 921_600];
 /// Seed of the emulated instrument: the one the repository's fixtures come from.
 pub const EMULATOR_SEED: u64 = 1;
 
+/// Seconds of log the built-in emulator simulates before it plays again from the start (with
+/// a jump in the field and the heads' temperatures): an hour, past any rotation at any of its
+/// speeds (about 30 MB).
+const EMULATED_S: f64 = 3600.0;
+
 /// What a starting emulator reports: its device and site's total field, or why it failed.
 type Started = Result<(String, Option<f64>), String>;
 
@@ -54,7 +59,7 @@ impl Emulator {
                     sim::Kind::Ground,
                     EMULATOR_SEED,
                     40.0,
-                    600.0,
+                    EMULATED_S,
                     Faults::default(),
                 );
                 let options = RunOptions {

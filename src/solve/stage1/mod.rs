@@ -200,7 +200,7 @@ pub fn select(log: &Log, selection: &Selection) -> Result<Selected, SolveError> 
                 Ok(Selected {
                     mask: by_altitude(threshold, p),
                     description: format!(
-                        "altitude >= {threshold:.0} m (automatic: top 90 % of {lo:.0}-{hi:.0} m)"
+                        "altitude >= {threshold:.0} m (automatic: the top tenth of {lo:.0}-{hi:.0} m)"
                     ),
                     warnings,
                 })

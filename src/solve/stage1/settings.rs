@@ -7,7 +7,7 @@ use serde::Serialize;
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Selection {
-    /// Altitude threshold from the position topic (the top 90 % of the altitude range); every
+    /// Altitude threshold from the position topic (the top tenth of the altitude range, between its 1st and 99th percentiles); every
     /// sample when the log has no position.
     Auto,
     /// Samples at or above this altitude, m.
