@@ -723,3 +723,49 @@ fn a_head_silent_for_minutes_in_the_flight_costs_its_pair_those_samples_only() {
         );
     }
 }
+
+#[test]
+fn head_readings_that_contradict_each_other_are_none_and_said() {
+    // Every housekeeping record of the flight twice at its time, head 1's second reading
+    // 50 degrees off: which is right is not known. Before, `--batch` wrote a file whose terms
+    // took the flight for 57 degrees, 456 nT/m off in the survey, without a word.
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    simulate(d, "ground", "1", "g.mcap", &[]);
+    let (mut flight, _) = sim::simulate(&sim::Settings::new(Kind::Flight, 1));
+    let t = flight
+        .temperature
+        .as_mut()
+        .expect("the simulator logs its heads");
+    let records: Vec<(f64, [f64; 4])> = t
+        .records
+        .iter()
+        .flat_map(|&(time, r)| {
+            let mut off = r;
+            off[1] += 50.0;
+            [(time, r), (time, off)]
+        })
+        .collect();
+    *t = gradcal::log::HeadTemperatures::new(records, &flight.t_s);
+    gradcal::log::mcap::write(&d.join("f.mcap"), &flight, 10).unwrap();
+    let o = gradcal(
+        d,
+        &[
+            "--batch", "--flight", "f.mcap", "--ground", "g.mcap", "--out", "c.json",
+        ],
+    );
+    let err = stderr(&o);
+    assert!(
+        err.contains("head temperature readings contradict another of the same head within 0.25 s (by up to 50.0 degrees)"),
+        "{err}"
+    );
+    one_error(&o);
+    assert!(
+        err.contains("not one of its") && err.contains("head 1 at 0"),
+        "{err}"
+    );
+    assert!(
+        !d.join("c.json").exists(),
+        "no file from contradicted readings"
+    );
+}

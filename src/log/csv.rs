@@ -208,7 +208,7 @@ impl Columns {
                 }
             }
             if temp.iter().any(|v| v.is_finite()) {
-                raw.temperature.push((t, temp));
+                raw.push_temperature(t, temp);
             }
         }
         Ok(())

@@ -329,6 +329,11 @@ pub(crate) struct RawStreams {
     pub warnings: Vec<String>,
     /// Attitude records without a finite value, left out.
     pub skipped_attitude: usize,
+    /// What became of the housekeeping records ([`RawStreams::push_temperature`]).
+    pub housekeeping: Housekeeping,
+    /// The range of each head's readings merged into the last temperature record (`None`:
+    /// nothing merged into it yet).
+    merged_range: Option<[(f64, f64); 4]>,
     /// The MCAP messages of every topic but the fluxgates', as read, when a streamed log's
     /// consumer copies them (`None`: not kept).
     pub passed: Option<Passed>,
@@ -373,7 +378,126 @@ pub const MAX_READING_NT: f64 = 1e6;
 /// Status bit 2 of a sample (SPEC.md section 3): a fluxgate over range.
 pub const STATUS_OVER_RANGE: u16 = 1 << 2;
 
+/// Housekeeping records closer than this to the one before are merged into it, s: SPEC 2's
+/// heads' temperatures come about once a second, and a log of thousands a second (or
+/// millions at one time) must not cost memory and time without end.
+pub const TEMPERATURE_SPACING_S: f64 = 0.25;
+
+/// Two readings of one head merged into one record that differ by more than this, degrees,
+/// contradict each other: that head has no reading there (which of them is right is not
+/// known; a sensor's noise is hundredths of a degree).
+pub const TEMPERATURE_CONTRADICTION_C: f64 = 1.0;
+
+/// What became of a log's housekeeping records, counted (a log's pieces' add up).
+#[derive(Debug, Default, Clone, Copy, PartialEq)]
+pub(crate) struct Housekeeping {
+    /// Records merged into the one before ([`TEMPERATURE_SPACING_S`]).
+    pub merged: usize,
+    /// Head readings taken as none because another of the same head within
+    /// [`TEMPERATURE_SPACING_S`] contradicts them, and the largest difference.
+    pub contradicted: usize,
+    pub contradiction_c: f64,
+    /// Head readings outside [`temperature::READING_RANGE_C`] (a finite number no sensor
+    /// gives), taken as none.
+    pub out_of_range: usize,
+}
+
+impl Housekeeping {
+    pub fn add(&mut self, next: Housekeeping) {
+        self.merged += next.merged;
+        self.contradicted += next.contradicted;
+        self.contradiction_c = self.contradiction_c.max(next.contradiction_c);
+        self.out_of_range += next.out_of_range;
+    }
+
+    /// The warnings, in words.
+    fn words(&self, path: &Path) -> Vec<String> {
+        let mut out = Vec::new();
+        let (lo, hi) = (
+            temperature::READING_RANGE_C.start(),
+            temperature::READING_RANGE_C.end(),
+        );
+        if self.out_of_range > 0 {
+            out.push(format!(
+                "{}: {} head temperature readings outside {lo:.0} to {hi:.0} degrees C were taken as no reading (a broken sensor, or not degrees Celsius)",
+                path.display(),
+                self.out_of_range
+            ));
+        }
+        if self.merged > 0 {
+            out.push(format!(
+                "{}: {} housekeeping records came within {TEMPERATURE_SPACING_S} s of the one before and were merged into it (the heads' temperatures come about once a second)",
+                path.display(),
+                self.merged
+            ));
+        }
+        if self.contradicted > 0 {
+            out.push(format!(
+                "{}: {} head temperature readings contradict another of the same head within {TEMPERATURE_SPACING_S} s (by up to {:.1} degrees): which is right is not known, so that head has no temperature there",
+                path.display(),
+                self.contradicted,
+                self.contradiction_c
+            ));
+        }
+        out
+    }
+}
+
 impl RawStreams {
+    /// Takes one housekeeping record at `t_s`: each head's temperature, NaN where it has no
+    /// reading. A value outside [`temperature::READING_RANGE_C`] is none (counted); a record
+    /// within [`TEMPERATURE_SPACING_S`] of the last is merged into it: a head's first reading
+    /// there is its value, and readings of one head that contradict each other
+    /// ([`TEMPERATURE_CONTRADICTION_C`]) leave it none there (counted).
+    pub fn push_temperature(&mut self, t_s: f64, mut temp_c: [f64; 4]) {
+        for v in &mut temp_c {
+            if v.is_finite() && !temperature::READING_RANGE_C.contains(v) {
+                self.housekeeping.out_of_range += 1;
+            }
+            if !temperature::READING_RANGE_C.contains(v) {
+                *v = f64::NAN;
+            }
+        }
+        let Some((t_last, last)) = self.temperature.last_mut() else {
+            self.temperature.push((t_s, temp_c));
+            return;
+        };
+        // (A time that is not a number merges into nothing.)
+        if t_s - *t_last >= TEMPERATURE_SPACING_S || t_s.is_nan() {
+            self.temperature.push((t_s, temp_c));
+            self.merged_range = None;
+            return;
+        }
+        self.housekeeping.merged += 1;
+        let range = self
+            .merged_range
+            .get_or_insert_with(|| last.map(|v| (v, v)));
+        for ((v, (lo, hi)), new) in last.iter_mut().zip(range.iter_mut()).zip(temp_c) {
+            if !new.is_finite() {
+                continue;
+            }
+            let was = *hi - *lo;
+            (*lo, *hi) = if lo.is_finite() {
+                (lo.min(new), hi.max(new))
+            } else {
+                (new, new)
+            };
+            let spread = *hi - *lo;
+            if spread > TEMPERATURE_CONTRADICTION_C {
+                // The reading kept and this one, or this one where they contradicted already.
+                self.housekeeping.contradicted += if was > TEMPERATURE_CONTRADICTION_C {
+                    1
+                } else {
+                    2
+                };
+                self.housekeeping.contradiction_c = self.housekeeping.contradiction_c.max(spread);
+                *v = f64::NAN;
+            } else if v.is_nan() {
+                *v = new;
+            }
+        }
+    }
+
     /// Takes one fluxgate sample: a reading that is not a finite number or beyond
     /// [`MAX_READING_NT`], or a sample whose status says a fluxgate is over range, stays in the
     /// log as a gap (every value NaN).
@@ -456,6 +580,7 @@ impl RawStreams {
                 .filter(|b| b[0][0].is_nan())
                 .count(),
             skipped_attitude: self.skipped_attitude,
+            housekeeping: self.housekeeping,
             ..Tally::default()
         };
         let glitches = if whole {
@@ -535,6 +660,7 @@ pub(crate) struct Tally {
     pub repeated: usize,
     pub gap_samples: usize,
     pub skipped_attitude: usize,
+    pub housekeeping: Housekeeping,
     /// Starts of continuous runs: one more than the gaps.
     pub segment_starts: usize,
     pub positions_off: usize,
@@ -585,6 +711,7 @@ impl Tally {
         self.repeated += next.repeated;
         self.gap_samples += next.gap_samples;
         self.skipped_attitude += next.skipped_attitude;
+        self.housekeeping.add(next.housekeeping);
         self.segment_starts += next.segment_starts;
         self.positions_off += next.positions_off;
     }
@@ -622,6 +749,7 @@ impl Tally {
                 self.skipped_attitude
             ));
         }
+        warnings.extend(self.housekeeping.words(path));
         if self.gaps() > 0 {
             let gaps = self.gaps();
             let (noun, them) = if gaps == 1 {

@@ -62,3 +62,51 @@ fn median_rate_ignores_a_gap() {
     let t = [0.0, 0.025, 0.05, 3.0, 3.025];
     assert!((median_rate_hz(&t).unwrap() - 40.0).abs() < 1e-9);
 }
+
+#[test]
+fn housekeeping_records_are_merged_to_a_few_a_second_and_contradictions_are_none() {
+    let nan = f64::NAN;
+    let mut raw = RawStreams::default();
+    // A thousand records a second for two seconds, heads at 20-23 degrees and noisy.
+    for k in 0..2000 {
+        let t = k as f64 * 1e-3;
+        let noise = 0.01 * ((k % 7) as f64 - 3.0);
+        raw.push_temperature(t, [20.0 + noise, 21.0, 22.0, 23.0]);
+    }
+    // Every 0.25 s one record: 8, the rest merged.
+    assert_eq!(raw.temperature.len(), 8);
+    assert_eq!(raw.housekeeping.merged, 1992);
+    assert_eq!(raw.housekeeping.contradicted, 0);
+    assert!(
+        raw.temperature
+            .iter()
+            .all(|(_, r)| r.iter().all(|v| v.is_finite()))
+    );
+    // The same time twice, head 1 50 degrees apart and head 3 only in the second: head 1 has
+    // none there, head 3 the second's reading.
+    raw.push_temperature(10.0, [20.0, 21.0, 22.0, nan]);
+    raw.push_temperature(10.0, [20.0, 71.0, 22.0, 23.0]);
+    raw.push_temperature(10.1, [20.0, 21.0, 22.0, 23.0]);
+    let (t, last) = *raw.temperature.last().unwrap();
+    assert_eq!(t, 10.0);
+    assert!(last[1].is_nan());
+    assert_eq!([last[0], last[2], last[3]], [20.0, 22.0, 23.0]);
+    assert_eq!(raw.housekeeping.contradicted, 3);
+    assert_eq!(raw.housekeeping.contradiction_c, 50.0);
+    // A value no sensor gives is none, and counted; null is none, and not.
+    raw.push_temperature(20.0, [1e308, -300.0, nan, 22.0]);
+    assert_eq!(raw.housekeeping.out_of_range, 2);
+    let words = raw.housekeeping.words(Path::new("h.mcap")).join("\n");
+    assert!(
+        words.contains("2 head temperature readings outside -80 to 150"),
+        "{words}"
+    );
+    assert!(
+        words.contains("1994 housekeeping records came within 0.25 s"),
+        "{words}"
+    );
+    assert!(
+        words.contains("3 head temperature readings contradict another"),
+        "{words}"
+    );
+}

@@ -21,6 +21,8 @@ pub enum Warning {
     NotAFlight {
         log: String,
         speed_m_s: f64,
+        /// The speed a flight moves at more than.
+        flight_m_s: f64,
         altitude_m: [f64; 2],
     },
     /// The flight log has no position, so every sample is used.
@@ -96,11 +98,11 @@ impl std::fmt::Display for Warning {
             Warning::NotAFlight {
                 log,
                 speed_m_s,
+                flight_m_s,
                 altitude_m: [lo, hi],
             } => write!(
                 f,
-                "{log} does not look like a flight: it hardly moves (at most {speed_m_s:.1} m/s in nine of ten seconds, where a flight moves at more than {min:.0}; altitude {lo:.0}-{hi:.0} m; is it a ground log?); stage 1 needs the rectangle flown high above the ground's sources",
-                min = super::stage1::MIN_FLIGHT_SPEED_M_S
+                "{log} does not look like a flight: it hardly moves (at most {speed_m_s:.1} m/s in nine of ten seconds, where a flight moves at more than {flight_m_s:.0}; altitude {lo:.0}-{hi:.0} m; is it a ground log?); stage 1 needs the rectangle flown high above the ground's sources"
             ),
             Warning::NoPosition { log } => write!(
                 f,

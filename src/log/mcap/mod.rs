@@ -330,8 +330,7 @@ impl<'p> Collector<'p> {
             }
             5 => {
                 let m: TemperatureMsg = parse(path, topic, index, data)?;
-                raw.temperature
-                    .push((t_s, m.temp_c.map(|v| v.unwrap_or(f64::NAN))));
+                raw.push_temperature(t_s, m.temp_c.map(|v| v.unwrap_or(f64::NAN)));
             }
             4 => {
                 let m: SiteFieldMsg = parse(path, topic, index, data)?;
@@ -375,7 +374,12 @@ impl<'p> Collector<'p> {
         }
         r.attitude.extend(n.attitude);
         r.position.extend(n.position);
-        r.temperature.extend(n.temperature);
+        // Through the one rule, as one thread would have taken them (the helper's chunk began
+        // with none before it to merge into).
+        for (t, temp) in n.temperature {
+            r.push_temperature(t, temp);
+        }
+        r.housekeeping.add(n.housekeeping);
         r.skipped_attitude += n.skipped_attitude;
         if r.info.is_none() {
             r.info = n.info;

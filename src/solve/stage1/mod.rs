@@ -122,16 +122,31 @@ fn thermal_of<'a>(
     mask: &[bool],
 ) -> Result<Thermal<'a>, SolveError> {
     let (mut sum, mut n) = (0.0, 0usize);
+    let mut per_head = [0usize; 4];
+    let mut selected = 0usize;
     for (i, c) in core_c.iter().enumerate() {
-        if mask[i] && c.iter().all(|v| v.is_finite()) {
+        if !mask[i] {
+            continue;
+        }
+        selected += 1;
+        for (count, v) in per_head.iter_mut().zip(c) {
+            *count += usize::from(v.is_finite());
+        }
+        if c.iter().all(|v| v.is_finite()) {
             sum += c.iter().sum::<f64>();
             n += 4;
         }
     }
     if n == 0 {
+        let heads: Vec<String> = per_head
+            .iter()
+            .enumerate()
+            .map(|(h, k)| format!("head {h} at {k}"))
+            .collect();
         return Err(SolveError::Unsolvable(format!(
-            "{} has head temperatures but none at the selected samples",
-            log.source.display()
+            "{} has head temperatures, but not one of its {selected} selected samples has all four heads' (a sample needs every head's: {}); a head without readings there, or readings taken as none (see the warnings)",
+            log.source.display(),
+            heads.join(", ")
         )));
     }
     Ok(Thermal {
@@ -194,6 +209,7 @@ pub fn select(log: &Log, selection: &Selection) -> Result<Selected, SolveError> 
                     warnings.push(Warning::NotAFlight {
                         log: log.source.display().to_string(),
                         speed_m_s: speed,
+                        flight_m_s: MIN_FLIGHT_SPEED_M_S,
                         altitude_m: [lo, hi],
                     });
                 }
