@@ -21,7 +21,7 @@ const BATCH: usize = 256;
 #[derive(Debug)]
 pub enum Notice {
     /// A recording was closed (finished, or stopped by a write error).
-    Finished(std::io::Result<RecordingSummary>),
+    Finished(Box<std::io::Result<RecordingSummary>>),
     /// Writing failed: the recording was closed with what it had.
     RecordingStopped(std::io::Error),
 }
@@ -99,7 +99,7 @@ impl LiveLink {
         let mut last = None;
         for n in self.notices.try_iter() {
             if let Notice::Finished(r) = n {
-                last = Some(r);
+                last = Some(*r);
             }
         }
         last
@@ -129,7 +129,7 @@ fn lock(session: &Mutex<Session>) -> MutexGuard<'_, Session> {
 fn close(session: &Mutex<Session>, notices: &Sender<Notice>) {
     let recorder = lock(session).detach_recording();
     if let Some(r) = recorder {
-        let _ = notices.send(Notice::Finished(r.finish()));
+        let _ = notices.send(Notice::Finished(Box::new(r.finish())));
     }
 }
 
@@ -212,7 +212,7 @@ mod tests {
         live.finish_recording();
         let summary = loop {
             if let Some(Notice::Finished(r)) = live.notices().into_iter().next() {
-                break r.unwrap();
+                break (*r).unwrap();
             }
             std::thread::sleep(Duration::from_millis(20));
         };

@@ -30,6 +30,11 @@ pub struct RecordingSummary {
     pub missing_samples: u64,
     /// Samples that report a fluxgate over range (kept as gaps).
     pub over_range: u64,
+    /// Frames stamped before the last of their kind with no restart to explain it (a sample
+    /// whose sequence number goes on; a housekeeping frame, which never shows a restart by
+    /// itself): left out, so that the log's times never go back.
+    pub samples_back_in_time: u64,
+    pub housekeeping_back_in_time: u64,
     pub duration_s: f64,
     /// Each head's temperature at the recording's first and last housekeeping frame, degrees
     /// C (NaN: no reading), when the instrument sends them.
@@ -106,6 +111,18 @@ impl RecordingSummary {
                     1 => "came back once".to_string(),
                     n => format!("came back {n} times"),
                 }
+            ));
+        }
+        if self.samples_back_in_time > 0 {
+            out.push(format!(
+                "{} samples stamped before the one before them by the instrument's clock, with their sequence numbers going on (no restart), were left out",
+                self.samples_back_in_time
+            ));
+        }
+        if self.housekeeping_back_in_time > 0 {
+            out.push(format!(
+                "{} housekeeping frames (the heads' temperatures) stamped before the last one, or from before a restart, were left out",
+                self.housekeeping_back_in_time
             ));
         }
         match self.restarts {
@@ -216,7 +233,18 @@ impl Recorder {
         // An instrument that restarts begins its clock (and seq) again: keep its samples as a
         // new segment, moved on in time past the last ones (log times must not go back; the
         // jump in seq and a gap of seconds mark the segment).
-        let t_us = self.on_clock(Kind::Sample, s.t_us);
+        let t_us = match self.clock.sample(s.t_us, s.seq) {
+            Stamp::Next(t) => t,
+            Stamp::Restart(t) => {
+                self.summary.restarts += 1;
+                self.last_seq = None;
+                t
+            }
+            Stamp::Back => {
+                self.summary.samples_back_in_time += 1;
+                return Ok(());
+            }
+        };
         if let Some(prev) = self.last_seq
             && s.seq != prev.wrapping_add(1)
         {
@@ -256,7 +284,10 @@ impl Recorder {
 
     /// Records a housekeeping frame (the heads' temperatures) on the samples' clock.
     pub fn housekeeping(&mut self, h: &super::frame::Housekeeping) -> std::io::Result<()> {
-        let t_us = self.on_clock(Kind::Housekeeping, h.t_us);
+        let Some(t_us) = self.clock.housekeeping(h.t_us) else {
+            self.summary.housekeeping_back_in_time += 1;
+            return Ok(());
+        };
         let temp = h.temp_c.map(f64::from);
         self.writer
             .write_temperature(temp, t_us.saturating_mul(1000))
@@ -264,16 +295,6 @@ impl Recorder {
         self.summary.temperature_first_c.get_or_insert(temp);
         self.summary.temperature_last_c = Some(temp);
         Ok(())
-    }
-
-    /// The log time of a frame of `kind` at instrument time `t_us`, after any restart it shows
-    /// (counted; a sample after it begins a new segment).
-    fn on_clock(&mut self, kind: Kind, t_us: u64) -> u64 {
-        if self.clock.restarted(kind, t_us) {
-            self.summary.restarts += 1;
-            self.last_seq = None;
-        }
-        self.clock.log_us(t_us)
     }
 
     /// Closes the current chunk and hands it to the operating system.
@@ -330,56 +351,76 @@ impl Recorder {
     }
 }
 
-/// What a frame carries the instrument's clock for.
+/// Where a sample stands on the log's clock.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum Kind {
-    Sample,
-    Housekeeping,
+pub(super) enum Stamp {
+    /// At this log time, after the sample before.
+    Next(u64),
+    /// At this log time, the first after a restart (its clock went back, its sequence numbers
+    /// began again).
+    Restart(u64),
+    /// Stamped before the sample before with its sequence number going on: no restart, a
+    /// clock that cannot be believed there.
+    Back,
 }
 
-/// A frame of the other kind may be stamped this far behind the last one (housekeeping comes
-/// about once a second, measured a little before it is sent) without the clock having gone back.
-const ACROSS_KINDS_US: u64 = 2_000_000;
+/// A housekeeping frame this far behind the last sample is from before a restart: its clock
+/// is the samples', and it comes about once a second (measured a little before it is sent).
+const HOUSEKEEPING_BEHIND_US: u64 = 2_000_000;
 
-/// The instrument's clock as the frames show it, and the shift that keeps log times going on
-/// across its restarts: samples and housekeeping on one clock, so that whichever comes first
-/// after a restart shows it and both topics move on by the same shift.
+/// The instrument's clock as its frames show it, and the shift that keeps log times going on
+/// across its restarts. The samples say when it restarted (their clock back and their
+/// sequence numbers begun again); a housekeeping frame takes their shift, and is left out
+/// where its time would go back.
 #[derive(Debug, Default)]
 pub(super) struct Clock {
-    /// The last instrument time received of each kind since the last restart (samples,
-    /// housekeeping).
-    received_us: [Option<u64>; 2],
-    /// The latest log time given out.
-    latest_log_us: Option<u64>,
+    /// The last sample's instrument time and sequence number.
+    last_sample: Option<(u64, u32)>,
+    /// The last log times given to a sample and to a housekeeping frame.
+    sample_log_us: Option<u64>,
+    housekeeping_log_us: Option<u64>,
     /// Added to the instrument's clock.
     shift_us: u64,
 }
 
 impl Clock {
-    /// Whether a frame of `kind` at `t_us` shows a restart: its clock behind the last frame of
-    /// its kind, or far behind the last of the other kind. A restart moves the shift on past
-    /// every log time given out (by more than [`ACROSS_KINDS_US`], so that a frame of the
-    /// other kind stamped a little earlier does not go back either).
-    pub(super) fn restarted(&mut self, kind: Kind, t_us: u64) -> bool {
-        let (own, other) = match kind {
-            Kind::Sample => (0, 1),
-            Kind::Housekeeping => (1, 0),
+    /// The log time of a sample at instrument time `t_us` with sequence number `seq`.
+    pub(super) fn sample(&mut self, t_us: u64, seq: u32) -> Stamp {
+        let stamp = match self.last_sample {
+            Some((t, last_seq)) if t_us < t => {
+                if seq == last_seq.wrapping_add(1) {
+                    return Stamp::Back;
+                }
+                // Past every log time given out, with a gap of seconds (a housekeeping frame
+                // stamped a little before the restart's first sample goes on too).
+                let latest = self
+                    .sample_log_us
+                    .max(self.housekeeping_log_us)
+                    .unwrap_or(0);
+                self.shift_us = (latest + HOUSEKEEPING_BEHIND_US + 1_000_000).saturating_sub(t_us);
+                Stamp::Restart(t_us.saturating_add(self.shift_us))
+            }
+            _ => Stamp::Next(t_us.saturating_add(self.shift_us)),
         };
-        let back = self.received_us[own].is_some_and(|r| t_us < r)
-            || self.received_us[other].is_some_and(|r| t_us.saturating_add(ACROSS_KINDS_US) < r);
-        if back && let Some(latest) = self.latest_log_us {
-            self.shift_us = (latest + ACROSS_KINDS_US + 1_000_000).saturating_sub(t_us);
-            self.received_us = [None, None];
+        self.last_sample = Some((t_us, seq));
+        if let Stamp::Next(t) | Stamp::Restart(t) = stamp {
+            self.sample_log_us = Some(t);
         }
-        self.received_us[own] = Some(t_us);
-        back
+        stamp
     }
 
-    /// The log time of instrument time `t_us`.
-    pub(super) fn log_us(&mut self, t_us: u64) -> u64 {
-        let log = t_us.saturating_add(self.shift_us);
-        self.latest_log_us = self.latest_log_us.max(Some(log));
-        log
+    /// The log time of a housekeeping frame at instrument time `t_us`; `None` where it would go
+    /// back (before the last housekeeping frame, or from before a restart).
+    pub(super) fn housekeeping(&mut self, t_us: u64) -> Option<u64> {
+        let t = t_us.saturating_add(self.shift_us);
+        let behind = self
+            .sample_log_us
+            .is_some_and(|s| t.saturating_add(HOUSEKEEPING_BEHIND_US) < s);
+        if behind || self.housekeeping_log_us.is_some_and(|h| t < h) {
+            return None;
+        }
+        self.housekeeping_log_us = Some(t);
+        Some(t)
     }
 }
 
@@ -447,8 +488,8 @@ mod tests {
                 rec.housekeeping(&heads(s.t_us)).unwrap();
             }
             // A housekeeping frame stamped a little before the sample it follows is no restart.
-            if k == 100 {
-                rec.housekeeping(&heads(s.t_us - 500_000)).unwrap();
+            if k == 110 {
+                rec.housekeeping(&heads(s.t_us - 200_000)).unwrap();
             }
             rec.sample(&s).unwrap();
         }
@@ -464,13 +505,57 @@ mod tests {
         let summary = rec.finish().unwrap();
         assert_eq!(summary.restarts, 1);
         assert_eq!(summary.gaps, 0, "a restart is no gap in the samples");
+        // The frame before the restart's first sample is on the old shift, far behind: left
+        // out (its clock is the samples', and they had not yet shown the restart).
+        assert_eq!(summary.housekeeping_back_in_time, 1);
         let log = crate::log::import(&path).expect("the recording imports");
         assert_eq!(log.t_s.len(), 500);
         assert_eq!(log.segments, vec![0..300, 300..500]);
         let records = &log.temperature.as_ref().expect("temperatures").records;
-        assert_eq!(records.len(), 8 + 1 + 5);
+        assert_eq!(records.len(), 8 + 1 + 4);
         assert!(records.windows(2).all(|w| w[1].0 >= w[0].0));
         // The heads' readings after the restart stand with the samples after it.
-        assert!(records[9].0 > log.t_s[299] && records[9].0 <= log.t_s[300]);
+        assert_eq!(records[9].0, log.t_s[340]);
+    }
+
+    #[test]
+    fn frames_whose_clock_goes_back_without_a_restart_are_left_out() {
+        use super::super::frame::Housekeeping;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("g.mcap");
+        let mut rec = Recorder::create(&path, None).unwrap();
+        let mut stream = Stream::new(sim::Kind::Ground, 2, 40.0, 10.0, Faults::default());
+        for k in 0..300u64 {
+            let mut s = stream.next_sample();
+            // Every tenth sample stamped a second early, its sequence number going on.
+            if k % 10 == 9 {
+                s.t_us -= 1_000_000;
+            }
+            // The housekeeping clock running backwards.
+            if k % 40 == 0 {
+                let h = Housekeeping {
+                    t_us: 100_000_000 - k * 25_000,
+                    temp_c: [20.0; 4],
+                };
+                rec.housekeeping(&h).unwrap();
+            }
+            rec.sample(&s).unwrap();
+        }
+        let summary = rec.finish().unwrap();
+        assert_eq!(summary.restarts, 0);
+        assert_eq!(summary.samples_back_in_time, 30);
+        assert!(summary.housekeeping_back_in_time >= 6);
+        assert!(
+            summary
+                .clauses()
+                .contains("30 samples stamped before the one before them")
+        );
+        let log = crate::log::import(&path).expect("the recording imports");
+        assert_eq!(log.t_s.len(), 270);
+        assert!(
+            (log.sample_rate_hz - 40.0).abs() < 0.1,
+            "{}",
+            log.sample_rate_hz
+        );
     }
 }

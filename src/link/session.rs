@@ -445,17 +445,23 @@ impl Session {
                 for s in &samples {
                     // A lost or over-range sample breaks the trace: a NaN point, which plots
                     // as a gap, never a line across it.
-                    let restarted = self
-                        .trace_clock
-                        .restarted(super::recorder::Kind::Sample, s.t_us);
-                    let t_s = self.trace_clock.log_us(s.t_us) as f64 * 1e-6;
+                    // The trace's time; none for a sample stamped before the one before.
+                    use super::recorder::Stamp;
+                    let (t_s, restarted) = match self.trace_clock.sample(s.t_us, s.seq) {
+                        Stamp::Next(t) => (Some(t as f64 * 1e-6), false),
+                        Stamp::Restart(t) => (Some(t as f64 * 1e-6), true),
+                        Stamp::Back => (None, false),
+                    };
                     let gap = restarted
                         || self
                             .last_seq
                             .is_some_and(|last| s.seq != last.wrapping_add(1))
                         || !sample_is_valid(s);
                     self.last_seq = Some(s.seq);
-                    if gap && self.ct_trace.last().is_some_and(|p| !p[1].is_nan()) {
+                    if let Some(t_s) = t_s
+                        && gap
+                        && self.ct_trace.last().is_some_and(|p| !p[1].is_nan())
+                    {
                         self.ct_trace.push([t_s, f64::NAN]);
                     }
                     // Temperatures older than the SPEC's 5 s are none.
@@ -467,6 +473,7 @@ impl Session {
                         .map(|(t, _)| t);
                     let g_mid = self.live.as_mut().and_then(|l| l.push(s, temp));
                     if let Some(ct) = self.live.as_ref().and_then(|l| l.now)
+                        && let Some(t_s) = t_s
                         && g_mid.is_some()
                     {
                         if self.ct_trace.len() >= MAX_TRACE {

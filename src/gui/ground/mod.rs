@@ -258,7 +258,7 @@ impl App {
                 // The session runs on its own thread; here only what it has to say.
                 for notice in c.live.notices() {
                     match notice {
-                        Notice::Finished(result) => finished.push(result),
+                        Notice::Finished(result) => finished.push(*result),
                         Notice::RecordingStopped(e) => {
                             failure =
                                 Some(format!("recording stopped: {}", crate::error::chain(&e)));
