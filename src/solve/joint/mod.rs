@@ -440,6 +440,50 @@ struct Pass {
     terms_fitted: bool,
 }
 
+/// A temperature term this many of its datasheet prior's sigmas from zero is no fluxgate's:
+/// the heads' temperatures as logged do not describe the instrument (a sensor that spikes,
+/// sticks or reads degrees off, readings at the wrong time). Over the simulator's instruments
+/// with every effect the terms stay within about 3.
+pub const BEYOND_PRIOR_SIGMAS: f64 = 8.0;
+
+/// Why the heads' terms cannot be a fluxgate's (the term farthest beyond its prior, when one
+/// is beyond [`BEYOND_PRIOR_SIGMAS`]), in words; `None` when none is.
+fn beyond_any_fluxgate(heads: &[HeadTerms], settings: &Settings) -> Option<String> {
+    let axes = ["x", "y", "z"];
+    let (scale_sd, offset_sd) = (settings.scale_per_c_sd, settings.offset_nt_per_c_sd);
+    // (sigmas from zero, head, axis, whether the offset's)
+    let worst = heads
+        .iter()
+        .flat_map(|h| {
+            (0..3).flat_map(move |a| {
+                [
+                    ((h.scale_per_c[a] / scale_sd).abs(), h, a, false),
+                    ((h.offset_nt_per_c[a] / offset_sd).abs(), h, a, true),
+                ]
+            })
+        })
+        .filter(|(z, ..)| z.is_finite() && *z > BEYOND_PRIOR_SIGMAS)
+        .max_by(|a, b| a.0.total_cmp(&b.0))?;
+    let (z, h, a, offset) = worst;
+    let term = if offset {
+        format!(
+            "offset term on {} came out {:+.2} nT per degree, {z:.0} times the datasheet's sigma ({offset_sd:.2} nT, --temp-offset-sd-nt)",
+            axes[a], h.offset_nt_per_c[a]
+        )
+    } else {
+        format!(
+            "scale term on {} came out {:+.0} ppm per degree, {z:.0} times the datasheet's sigma ({:.0} ppm, --temp-scale-sd-ppm)",
+            axes[a],
+            h.scale_per_c[a] * 1e6,
+            scale_sd * 1e6
+        )
+    };
+    Some(format!(
+        "head {}'s {term}: no fluxgate moves so with its temperature, so the heads' temperatures as logged do not describe the instrument (a sensor that spikes, sticks or reads degrees off, or readings stamped at the wrong time); look at each head's temperature in both logs, or fit without them (--no-temperature) at the survey's temperature",
+        h.head
+    ))
+}
+
 /// The datasheet priors of a baseline's temperature terms (on the unshifted terms: an offset
 /// term in shifted readings is `k_o + k s`).
 fn priors(model: &Model, pair: &Pair, settings: &Settings) -> Vec<Prior> {
@@ -1503,6 +1547,9 @@ pub fn solve(
             if temperature { ", " } else { "" }
         )));
     }
+    if temperature && let Some(why) = beyond_any_fluxgate(&heads, settings) {
+        return Err(SolveError::Unsolvable(why));
+    }
     // Entries in component order.
     let mut ordered: Vec<ComponentCoefficients> = Vec::with_capacity(6);
     for c in Component::ALL {
@@ -2000,6 +2047,37 @@ mod tests {
         // nT a pair, 0.67 nT/m over 0.1 m.
         let middle = curvature_sigma(c, t_f, t_g, 11.75) / 0.1;
         assert!((middle - 0.674).abs() < 1e-3, "{middle}");
+    }
+
+    #[test]
+    fn a_term_no_fluxgate_has_is_named_and_one_within_its_prior_is_not() {
+        let settings = Settings::default();
+        let mut heads: Vec<HeadTerms> = (0..4)
+            .map(|head| HeadTerms {
+                head,
+                scale_per_c: [20e-6, -30e-6, 10e-6],
+                scale_per_c_sigma: [5e-6; 3],
+                offset_nt_per_c: [0.2, -0.3, 0.1],
+                offset_nt_per_c_sigma: [0.05; 3],
+            })
+            .collect();
+        // Within 2 of the datasheet's sigmas (15 ppm, 0.15 nT): a fluxgate's.
+        assert_eq!(beyond_any_fluxgate(&heads, &settings), None);
+        heads[2].scale_per_c[1] = 300e-6;
+        heads[3].offset_nt_per_c[0] = -1.8;
+        let why = beyond_any_fluxgate(&heads, &settings).expect("named");
+        assert!(
+            why.starts_with("head 2's scale term on y came out +300 ppm per degree, 20 times the datasheet's sigma (15 ppm, --temp-scale-sd-ppm)"),
+            "{why}"
+        );
+        assert!(why.contains("do not describe the instrument"), "{why}");
+        // A wider datasheet accepts it.
+        let wide = Settings {
+            scale_per_c_sd: 50e-6,
+            offset_nt_per_c_sd: 0.3,
+            ..Settings::default()
+        };
+        assert_eq!(beyond_any_fluxgate(&heads, &wide), None);
     }
 
     #[test]
