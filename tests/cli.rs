@@ -1227,6 +1227,26 @@ fn outputs_never_replace_a_log_a_device_or_an_unasked_file() {
     assert_eq!(std::fs::read(&sim).unwrap(), written, "kept unasked");
     let again = gradcal(d, &[&short[..], &["--overwrite", "--out", s]].concat());
     assert!(again.status.success(), "{}", stderr(&again));
+    // A log simulate did not write (no truth file beside it: a recording, a survey, a CSV log)
+    // it never replaces, --overwrite or not.
+    std::fs::remove_file(d.join("sim.truth.json")).unwrap();
+    let csv = d.join("real.csv");
+    std::fs::write(&csv, "t_s,b0x,b0y,b0z\n0.0,1,2,3\n").unwrap();
+    for (path, kept) in [
+        (&sim, std::fs::read(&sim).unwrap()),
+        (&csv, std::fs::read(&csv).unwrap()),
+    ] {
+        let out = path.to_str().unwrap();
+        fails_with(
+            d,
+            &[&short[..], &["--overwrite", "--out", out]].concat(),
+            &[
+                "is a log without a truth file beside it",
+                "never overwrites a log",
+            ],
+        );
+        assert_eq!(&std::fs::read(path).unwrap(), &kept, "{out} kept");
+    }
     // Effects beyond what an instrument could do are refused: they wrote a log of nulls, or
     // negative baselines, with exit 0.
     for (option, value, words) in [

@@ -463,7 +463,18 @@ pub(super) fn simulate(args: &SimulateArgs) -> Result<()> {
             "the log would have {samples:.0} samples; at most 2 million (14 hours at 40 Hz) are simulated, which stays within 1 GB"
         );
     }
-    for path in [args.out.clone(), sim::truth_path(&args.out)] {
+    let truth = sim::truth_path(&args.out);
+    // A log is replaced only where it is one `simulate` wrote: its truth file beside it (a
+    // recording or a survey never has one).
+    for (path, beside) in [(&args.out, Some(&truth)), (&truth, None)] {
+        if path.exists() && crate::fsutil::is_log(path) && !beside.is_some_and(|t| t.is_file()) {
+            bail!(
+                "{} is a log without a truth file beside it, so not one simulate wrote: gradcal never overwrites a log; give another --out",
+                path.display()
+            );
+        }
+    }
+    for path in [args.out.clone(), truth] {
         crate::fsutil::refuse_non_regular(&path)?;
         if path.exists() && !args.overwrite {
             bail!(
