@@ -268,7 +268,9 @@ fn a_survey_whose_heads_fall_silent_for_minutes_is_corrected_around_the_silence(
     assert!(o.status.success(), "{err}");
     assert!(
         err.lines().any(|l| l.starts_with("warning:")
-            && l.contains("heads' own temperatures at 48000 of its 48000 samples")
+            && l.contains(
+                "heads' own temperatures (of some heads or all) at 48000 of its 48000 samples"
+            )
             && l.contains("--assume-temp-c")),
         "{err}"
     );
@@ -756,7 +758,7 @@ fn head_readings_that_contradict_each_other_are_none_and_said() {
     );
     let err = stderr(&o);
     assert!(
-        err.contains("head temperature readings contradict another of the same head within 0.25 s (by up to 50.0 degrees)"),
+        err.contains("times a head's temperature readings in the same 0.25 s contradict each other (by up to 50.0 degrees)"),
         "{err}"
     );
     one_error(&o);

@@ -58,8 +58,8 @@ pub struct SurveyTemperatures {
     pub samples_without: usize,
     /// Samples looked at.
     pub samples: usize,
-    /// Samples whose heads' own temperatures an assumed one replaced, and the option that
-    /// assumed it.
+    /// Samples where an assumed temperature replaced the own readings of some head or all, and
+    /// the option that assumed it.
     pub overridden: usize,
     pub option: Option<&'static str>,
 }
@@ -91,7 +91,7 @@ pub fn survey_temperatures<'a>(
             out.overridden = own.as_ref().map_or(0, |t| {
                 t.at_sample[within.clone()]
                     .iter()
-                    .filter(|r| r.iter().all(|v| v.is_finite()))
+                    .filter(|r| r.iter().any(|v| v.is_finite()))
                     .count()
             });
             Temperatures::Assumed(c)
@@ -148,7 +148,7 @@ impl SurveyTemperatures {
         }
         if self.overridden > 0 {
             out.push(format!(
-                "{} has its heads' own temperatures at {} of its {} samples, and {} replaced them with one for every head: the terms take that one, not what the sensors read",
+                "{} has its heads' own temperatures (of some heads or all) at {} of its {} samples, and {} replaced them with one for every head: the terms take that one, not what the sensors read",
                 source.display(),
                 self.overridden,
                 self.samples,

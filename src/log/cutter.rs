@@ -236,6 +236,8 @@ impl<'a> Cutter<'a> {
                 .map(|s| s[keep_from..].to_vec()),
             b_nt: raw.b_nt[keep_from..].to_vec(),
             temperature: records_from(&raw.temperature, t0),
+            // The last record's quarter second may go on in the next records.
+            last_range: raw.last_range,
             // From the last record before the next piece's first sample: its samples are
             // interpolated between the records around them, as in the whole log.
             attitude: navigation(&raw.attitude),

@@ -331,9 +331,10 @@ pub(crate) struct RawStreams {
     pub skipped_attitude: usize,
     /// What became of the housekeeping records ([`RawStreams::push_temperature`]).
     pub housekeeping: Housekeeping,
-    /// The range of each head's readings merged into the last temperature record (`None`:
-    /// nothing merged into it yet).
-    merged_range: Option<[(f64, f64); 4]>,
+    /// The range of each head's readings in the first and the last temperature record's
+    /// quarter second ([`RawStreams::push_temperature`]; `None`: only the record's own).
+    first_range: Option<Ranges>,
+    last_range: Option<Ranges>,
     /// The MCAP messages of every topic but the fluxgates', as read, when a streamed log's
     /// consumer copies them (`None`: not kept).
     pub passed: Option<Passed>,
@@ -378,23 +379,28 @@ pub const MAX_READING_NT: f64 = 1e6;
 /// Status bit 2 of a sample (SPEC.md section 3): a fluxgate over range.
 pub const STATUS_OVER_RANGE: u16 = 1 << 2;
 
-/// Housekeeping records closer than this to the one before are merged into it, s: SPEC 2's
-/// heads' temperatures come about once a second, and a log of thousands a second (or
-/// millions at one time) must not cost memory and time without end.
+/// Housekeeping records in one quarter second of the log's clock (`floor(t / this)`) are
+/// merged into its first, s: SPEC 2's heads' temperatures come about once a second, and a
+/// log of thousands a second (or millions at one time) must not cost memory and time without
+/// end. (A grid, not a distance from the last record: where a reader's threads split the log
+/// makes no difference.)
 pub const TEMPERATURE_SPACING_S: f64 = 0.25;
 
-/// Two readings of one head merged into one record that differ by more than this, degrees,
+/// Two readings of one head in one quarter second that differ by more than this, degrees,
 /// contradict each other: that head has no reading there (which of them is right is not
 /// known; a sensor's noise is hundredths of a degree).
 pub const TEMPERATURE_CONTRADICTION_C: f64 = 1.0;
+
+/// Each head's lowest and highest reading in a record's quarter second (NaN: none).
+pub(crate) type Ranges = [(f64, f64); 4];
 
 /// What became of a log's housekeeping records, counted (a log's pieces' add up).
 #[derive(Debug, Default, Clone, Copy, PartialEq)]
 pub(crate) struct Housekeeping {
     /// Records merged into the one before ([`TEMPERATURE_SPACING_S`]).
     pub merged: usize,
-    /// Head readings taken as none because another of the same head within
-    /// [`TEMPERATURE_SPACING_S`] contradicts them, and the largest difference.
+    /// Quarter seconds in which a head's readings contradict each other (per head), and the
+    /// largest difference, degrees.
     pub contradicted: usize,
     pub contradiction_c: f64,
     /// Head readings outside [`temperature::READING_RANGE_C`] (a finite number no sensor
@@ -426,14 +432,14 @@ impl Housekeeping {
         }
         if self.merged > 0 {
             out.push(format!(
-                "{}: {} housekeeping records came within {TEMPERATURE_SPACING_S} s of the one before and were merged into it (the heads' temperatures come about once a second)",
+                "{}: {} housekeeping records came in the same {TEMPERATURE_SPACING_S} s as the one before and were merged into it (the heads' temperatures come about once a second)",
                 path.display(),
                 self.merged
             ));
         }
         if self.contradicted > 0 {
             out.push(format!(
-                "{}: {} head temperature readings contradict another of the same head within {TEMPERATURE_SPACING_S} s (by up to {:.1} degrees): which is right is not known, so that head has no temperature there",
+                "{}: {} times a head's temperature readings in the same {TEMPERATURE_SPACING_S} s contradict each other (by up to {:.1} degrees): which is right is not known, so that head has no temperature there",
                 path.display(),
                 self.contradicted,
                 self.contradiction_c
@@ -443,12 +449,53 @@ impl Housekeeping {
     }
 }
 
+/// The quarter second a housekeeping record's time falls in.
+fn temperature_cell(t_s: f64) -> f64 {
+    (t_s / TEMPERATURE_SPACING_S).floor()
+}
+
+/// Merges the readings `new` of a quarter second, whose ranges are `new_range` (the
+/// readings themselves when `None`), into the record `value` of the same quarter second with
+/// the ranges `range`: each head keeps its first reading unless its readings there contradict
+/// each other (then none), and `counts` counts the quarter seconds newly contradicted.
+fn merge_readings(
+    value: &mut [f64; 4],
+    range: &mut Ranges,
+    new: [f64; 4],
+    new_range: Option<&Ranges>,
+    counts: &mut Housekeeping,
+) {
+    let contradicted = |(lo, hi): (f64, f64)| hi - lo > TEMPERATURE_CONTRADICTION_C;
+    for h in 0..4 {
+        let theirs = new_range.map_or((new[h], new[h]), |r| r[h]);
+        if theirs.0.is_nan() {
+            continue;
+        }
+        let (was, was_theirs) = (contradicted(range[h]), contradicted(theirs));
+        let (lo, hi) = range[h];
+        range[h] = if lo.is_nan() {
+            theirs
+        } else {
+            (lo.min(theirs.0), hi.max(theirs.1))
+        };
+        let now = contradicted(range[h]);
+        // Each quarter second and head counted once, wherever its readings were first joined.
+        counts.contradicted = (counts.contradicted + usize::from(now))
+            .saturating_sub(usize::from(was) + usize::from(was_theirs));
+        if now {
+            counts.contradiction_c = counts.contradiction_c.max(range[h].1 - range[h].0);
+            value[h] = f64::NAN;
+        } else if value[h].is_nan() {
+            value[h] = new[h];
+        }
+    }
+}
+
 impl RawStreams {
     /// Takes one housekeeping record at `t_s`: each head's temperature, NaN where it has no
-    /// reading. A value outside [`temperature::READING_RANGE_C`] is none (counted); a record
-    /// within [`TEMPERATURE_SPACING_S`] of the last is merged into it: a head's first reading
-    /// there is its value, and readings of one head that contradict each other
-    /// ([`TEMPERATURE_CONTRADICTION_C`]) leave it none there (counted).
+    /// reading. A value outside [`temperature::READING_RANGE_C`] is none (counted); a record in
+    /// the same quarter second as the last ([`TEMPERATURE_SPACING_S`]) is merged into it
+    /// ([`merge_readings`]).
     pub fn push_temperature(&mut self, t_s: f64, mut temp_c: [f64; 4]) {
         for v in &mut temp_c {
             if v.is_finite() && !temperature::READING_RANGE_C.contains(v) {
@@ -458,43 +505,64 @@ impl RawStreams {
                 *v = f64::NAN;
             }
         }
-        let Some((t_last, last)) = self.temperature.last_mut() else {
-            self.temperature.push((t_s, temp_c));
+        self.join_temperature(vec![(t_s, temp_c)], None, None);
+    }
+
+    /// Appends the housekeeping records of `next`, read after these (a reader's helper
+    /// thread's chunk), as if they had been read one after the other here.
+    pub(crate) fn append_temperature(&mut self, next: &mut RawStreams) {
+        self.housekeeping
+            .add(std::mem::take(&mut next.housekeeping));
+        let (first, last) = (next.first_range.take(), next.last_range.take());
+        self.join_temperature(std::mem::take(&mut next.temperature), first, last);
+    }
+
+    /// Appends the housekeeping `records` (time order, each in a quarter second of its own)
+    /// with the ranges of their first and last record's quarter seconds: the first merged into
+    /// the last record here where they share one, as if read one after the other.
+    fn join_temperature(
+        &mut self,
+        records: Vec<(f64, [f64; 4])>,
+        first_range: Option<Ranges>,
+        last_range: Option<Ranges>,
+    ) {
+        let n = records.len();
+        let mut records = records.into_iter();
+        let Some((t, first)) = records.next() else {
             return;
         };
-        // (A time that is not a number merges into nothing.)
-        if t_s - *t_last >= TEMPERATURE_SPACING_S || t_s.is_nan() {
-            self.temperature.push((t_s, temp_c));
-            self.merged_range = None;
-            return;
-        }
-        self.housekeeping.merged += 1;
-        let range = self
-            .merged_range
-            .get_or_insert_with(|| last.map(|v| (v, v)));
-        for ((v, (lo, hi)), new) in last.iter_mut().zip(range.iter_mut()).zip(temp_c) {
-            if !new.is_finite() {
-                continue;
-            }
-            let was = *hi - *lo;
-            (*lo, *hi) = if lo.is_finite() {
-                (lo.min(new), hi.max(new))
+        let joins = self
+            .temperature
+            .last()
+            .is_some_and(|(t_last, _)| temperature_cell(*t_last) == temperature_cell(t));
+        let own_range = |r: &[f64; 4]| r.map(|v| (v, v));
+        if joins {
+            let (_, last) = self.temperature.last_mut().expect("a last record");
+            let range = self.last_range.get_or_insert_with(|| own_range(last));
+            let theirs = if n == 1 {
+                last_range.or(first_range)
             } else {
-                (new, new)
+                first_range
             };
-            let spread = *hi - *lo;
-            if spread > TEMPERATURE_CONTRADICTION_C {
-                // The reading kept and this one, or this one where they contradicted already.
-                self.housekeeping.contradicted += if was > TEMPERATURE_CONTRADICTION_C {
-                    1
-                } else {
-                    2
-                };
-                self.housekeeping.contradiction_c = self.housekeeping.contradiction_c.max(spread);
-                *v = f64::NAN;
-            } else if v.is_nan() {
-                *v = new;
+            merge_readings(last, range, first, theirs.as_ref(), &mut self.housekeeping);
+            self.housekeeping.merged += 1;
+        } else {
+            if self.temperature.len() == 1 {
+                self.first_range = self.last_range.take();
             }
+            self.temperature.push((t, first));
+            self.last_range = if n == 1 {
+                last_range.or(first_range)
+            } else {
+                first_range
+            };
+        }
+        if n > 1 {
+            if self.temperature.len() == 1 {
+                self.first_range = self.last_range.take();
+            }
+            self.temperature.extend(records);
+            self.last_range = last_range;
         }
     }
 

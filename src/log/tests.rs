@@ -91,7 +91,10 @@ fn housekeeping_records_are_merged_to_a_few_a_second_and_contradictions_are_none
     assert_eq!(t, 10.0);
     assert!(last[1].is_nan());
     assert_eq!([last[0], last[2], last[3]], [20.0, 22.0, 23.0]);
-    assert_eq!(raw.housekeeping.contradicted, 3);
+    assert_eq!(
+        raw.housekeeping.contradicted, 1,
+        "one head in one quarter second"
+    );
     assert_eq!(raw.housekeeping.contradiction_c, 50.0);
     // A value no sensor gives is none, and counted; null is none, and not.
     raw.push_temperature(20.0, [1e308, -300.0, nan, 22.0]);
@@ -102,11 +105,66 @@ fn housekeeping_records_are_merged_to_a_few_a_second_and_contradictions_are_none
         "{words}"
     );
     assert!(
-        words.contains("1994 housekeeping records came within 0.25 s"),
+        words.contains("1994 housekeeping records came in the same 0.25 s"),
         "{words}"
     );
     assert!(
-        words.contains("3 head temperature readings contradict another"),
+        words.contains(
+            "1 times a head's temperature readings in the same 0.25 s contradict each other"
+        ),
         "{words}"
     );
+}
+
+#[test]
+fn housekeeping_read_on_two_threads_is_merged_as_read_on_one() {
+    let nan = f64::NAN;
+    // Records every 0.1 s: some quarter seconds hold three, head 2 contradicting itself in
+    // some, head 3 without a reading in others.
+    let records: Vec<(f64, [f64; 4])> = (0..60)
+        .map(|k| {
+            let t = 100.0 + 0.1 * k as f64;
+            let h2 = if k % 7 == 3 { 40.0 } else { 22.0 };
+            let h3 = if k % 5 == 0 {
+                nan
+            } else {
+                23.0 + 0.001 * k as f64
+            };
+            (t, [20.0, 21.0, h2, h3])
+        })
+        .collect();
+    let read = |records: &[(f64, [f64; 4])]| {
+        let mut raw = RawStreams::default();
+        for &(t, r) in records {
+            raw.push_temperature(t, r);
+        }
+        raw
+    };
+    let one = read(&records);
+    assert!(one.housekeeping.contradicted > 0 && one.housekeeping.merged > 0);
+    let same = |a: &RawStreams, b: &RawStreams, what: &str| {
+        assert_eq!(a.housekeeping, b.housekeeping, "{what}");
+        assert_eq!(a.temperature.len(), b.temperature.len(), "{what}");
+        for (x, y) in a.temperature.iter().zip(&b.temperature) {
+            assert_eq!(x.0, y.0, "{what}");
+            for h in 0..4 {
+                assert!(
+                    x.1[h] == y.1[h] || (x.1[h].is_nan() && y.1[h].is_nan()),
+                    "{what}: {x:?} {y:?}"
+                );
+            }
+        }
+    };
+    // Split anywhere (inside a quarter second or between two), each part read alone, joined,
+    // and one more record after.
+    let more = (106.05, [20.0, 21.0, 60.0, 23.0]);
+    let mut after = read(&records);
+    after.push_temperature(more.0, more.1);
+    for at in 1..records.len() {
+        let (mut a, mut b) = (read(&records[..at]), read(&records[at..]));
+        a.append_temperature(&mut b);
+        same(&a, &one, &format!("split at {at}"));
+        a.push_temperature(more.0, more.1);
+        same(&a, &after, &format!("split at {at}, then one more"));
+    }
 }

@@ -366,7 +366,10 @@ impl<'p> Collector<'p> {
             }
         }
         let r = &mut self.raw;
-        let n = next.raw;
+        let mut n = next.raw;
+        // As one thread would have taken them (the helper's chunk began with none before it
+        // to merge into).
+        r.append_temperature(&mut n);
         r.t_s.extend(n.t_s);
         r.b_nt.extend(n.b_nt);
         if let (Some(a), Some(b)) = (r.seq.as_mut(), n.seq) {
@@ -374,12 +377,6 @@ impl<'p> Collector<'p> {
         }
         r.attitude.extend(n.attitude);
         r.position.extend(n.position);
-        // Through the one rule, as one thread would have taken them (the helper's chunk began
-        // with none before it to merge into).
-        for (t, temp) in n.temperature {
-            r.push_temperature(t, temp);
-        }
-        r.housekeeping.add(n.housekeeping);
         r.skipped_attitude += n.skipped_attitude;
         if r.info.is_none() {
             r.info = n.info;

@@ -36,6 +36,8 @@ pub struct GroundSamples {
     /// When the log had more samples than the fits take ([`MAX_SAMPLES`]): one usable sample
     /// in how many was kept, of how many usable.
     pub thinned: Option<(usize, usize)>,
+    /// Samples within the segments left out for want of a head's temperature.
+    pub without_temperature: usize,
 }
 
 /// The most ground samples the fits take: a rotation is minutes (a 10-minute one at 40 Hz is
@@ -147,6 +149,7 @@ pub fn collect_samples(
             let g = corrector.unscaled_components(samples, k, temperatures.at(log, i).as_ref());
             if g.iter().any(|v| v.is_nan()) {
                 // A head without a temperature: no stage-1 components here.
+                out.without_temperature += 1;
                 continue;
             }
             noise.push(i, g);
@@ -216,8 +219,15 @@ pub(super) fn gated_samples(
         .map_err(|e| SolveError::failed_fit(&where_, e))?;
     let n = samples.g_mid.len();
     if n < settings.min_samples {
+        let why = match samples.without_temperature {
+            0 => String::new(),
+            k => format!(
+                "; {k} more have no temperature for some head (none within {} s of a reading: a head without readings there, or readings taken as none, as the warnings say), which the temperature terms need (--no-temperature fits none)",
+                crate::log::temperature::MAX_GAP_S
+            ),
+        };
         return Err(SolveError::Unsolvable(format!(
-            "too few ground samples in {where_}: {n} usable, at least {} needed",
+            "too few ground samples in {where_}: {n} usable, at least {} needed{why}",
             settings.min_samples
         )));
     }
