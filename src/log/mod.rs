@@ -406,6 +406,9 @@ pub(crate) struct Housekeeping {
     /// Head readings outside [`temperature::READING_RANGE_C`] (a finite number no sensor
     /// gives), taken as none.
     pub out_of_range: usize,
+    /// Head readings taken as a sensor's glitches ([`temperature::SPIKE_C`]) within the
+    /// samples' time.
+    pub spikes: usize,
 }
 
 impl Housekeeping {
@@ -414,6 +417,7 @@ impl Housekeeping {
         self.contradicted += next.contradicted;
         self.contradiction_c = self.contradiction_c.max(next.contradiction_c);
         self.out_of_range += next.out_of_range;
+        self.spikes += next.spikes;
     }
 
     /// The warnings, in words.
@@ -428,6 +432,15 @@ impl Housekeeping {
                 "{}: {} head temperature readings outside {lo:.0} to {hi:.0} degrees C were taken as no reading (a broken sensor, or not degrees Celsius)",
                 path.display(),
                 self.out_of_range
+            ));
+        }
+        if self.spikes > 0 {
+            out.push(format!(
+                "{}: {} head temperature readings stood more than {:.0} degrees from the same head's readings within {:.0} s around them and were taken as a sensor's glitches (no reading)",
+                path.display(),
+                self.spikes,
+                temperature::SPIKE_C,
+                temperature::SPIKE_WINDOW_S / 2.0
             ));
         }
         if self.merged > 0 {
@@ -696,6 +709,19 @@ impl RawStreams {
             .then(|| interpolate(&positions, &self.t_s, &[false, true, false]));
         let temperature = (!self.temperature.is_empty())
             .then(|| HeadTemperatures::new(self.temperature, &self.t_s));
+        // The glitches among the readings of this piece's own samples' time (the context's
+        // are the pieces' around it).
+        if let (Some(t), Some(&first), Some(&last)) = (
+            &temperature,
+            self.t_s.get(own.start),
+            own.end.checked_sub(1).and_then(|i| self.t_s.get(i)),
+        ) {
+            tally.housekeeping.spikes += t
+                .spikes
+                .iter()
+                .filter(|(at, _)| (first..=last).contains(at))
+                .count();
+        }
         let log = Log {
             source: path.to_path_buf(),
             // Set by the import, which hashes the file beside the parse.

@@ -13,6 +13,18 @@ pub const READING_RANGE_C: std::ops::RangeInclusive<f64> = -80.0..=150.0;
 /// Number of fluxgate heads.
 pub const HEADS: usize = 4;
 
+/// A head's reading this far from the median of the same head's other readings within
+/// [`SPIKE_WINDOW_S`] is a glitch of its sensor, degrees, and no reading: a head's temperature
+/// moves by tenths of a degree in that time (the sun on the apron: about 0.3), and a reading
+/// 150 degrees off for a few seconds, through a core lagging by minutes, would pass for a
+/// warming long after it.
+pub const SPIKE_C: f64 = 3.0;
+
+/// The span of readings around one that it is judged against, s (centred; at least
+/// [`SPIKE_NEIGHBOURS`] of them, else it is kept).
+pub const SPIKE_WINDOW_S: f64 = 30.0;
+const SPIKE_NEIGHBOURS: usize = 4;
+
 /// The heads' temperatures of one log.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct HeadTemperatures {
@@ -21,6 +33,8 @@ pub struct HeadTemperatures {
     pub records: Vec<(f64, [f64; HEADS])>,
     /// Each head's temperature at every fluxgate sample (NaN: none within [`MAX_GAP_S`]).
     pub at_sample: Vec<[f64; HEADS]>,
+    /// The readings taken as glitches ([`SPIKE_C`]): time, s, and head.
+    pub spikes: Vec<(f64, usize)>,
 }
 
 /// One head's temperatures over a log: where it started, ended and the range it covered.
@@ -44,6 +58,7 @@ impl HeadTemperatures {
             }
         }
         records.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let spikes = despike(&mut records);
         let mut at_sample = vec![[f64::NAN; HEADS]; t_s.len()];
         for head in 0..HEADS {
             let series: Vec<(f64, f64)> = records
@@ -55,7 +70,11 @@ impl HeadTemperatures {
                 out[head] = v;
             }
         }
-        HeadTemperatures { records, at_sample }
+        HeadTemperatures {
+            records,
+            at_sample,
+            spikes,
+        }
     }
 
     /// Each head's temperatures over the samples `keep` selects (all when `None`); `None` for a
@@ -118,6 +137,46 @@ impl HeadTemperatures {
     }
 }
 
+/// Takes the readings of `records` (time order) that stand more than [`SPIKE_C`] from the
+/// median of the same head's others within [`SPIKE_WINDOW_S`] as none; their times and heads.
+/// The median of the readings around, not the one before and after: a glitch of a few
+/// readings in a row is found too, and a reading on either side of a gap in the records is
+/// judged by those on its side.
+fn despike(records: &mut [(f64, [f64; HEADS])]) -> Vec<(f64, usize)> {
+    let mut spikes = Vec::new();
+    for head in 0..HEADS {
+        let series: Vec<(f64, f64)> = records
+            .iter()
+            .filter(|(t, r)| t.is_finite() && r[head].is_finite())
+            .map(|(t, r)| (*t, r[head]))
+            .collect();
+        let mut around = Vec::new();
+        for (i, &(t, v)) in series.iter().enumerate() {
+            let lo = series.partition_point(|p| p.0 < t - SPIKE_WINDOW_S / 2.0);
+            let hi = series.partition_point(|p| p.0 <= t + SPIKE_WINDOW_S / 2.0);
+            around.clear();
+            around.extend((lo..hi).filter(|&j| j != i).map(|j| series[j].1));
+            if around.len() < SPIKE_NEIGHBOURS {
+                continue;
+            }
+            around.sort_by(f64::total_cmp);
+            let median = around[around.len() / 2];
+            if (v - median).abs() > SPIKE_C {
+                spikes.push((t, head));
+            }
+        }
+    }
+    // (Marked after every head's judgement: each against the readings as logged.)
+    for &(t, head) in &spikes {
+        let at = records.partition_point(|r| r.0 < t);
+        if let Some(r) = records[at..].iter_mut().take_while(|r| r.0 == t).next() {
+            r.1[head] = f64::NAN;
+        }
+    }
+    spikes.sort_by(|a, b| a.0.total_cmp(&b.0));
+    spikes
+}
+
 /// One head's readings `(t, value)` (time order, finite) at the times `at`: linear between
 /// the two readings around a time, the nearest one's value before the first and after the last,
 /// NaN where the nearest reading is more than [`MAX_GAP_S`] away.
@@ -154,6 +213,47 @@ fn interpolate(series: &[(f64, f64)], at: &[f64]) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_sensors_glitch_is_no_reading_and_a_warming_or_a_step_stays() {
+        // Once a second for ten minutes: the heads warm at 0.02 degrees a second (faster than
+        // the sun on the apron), with 0.02 degrees of noise.
+        let mut records: Vec<(f64, [f64; HEADS])> = (0..600)
+            .map(|k| {
+                let t = k as f64;
+                let noise = 0.02 * ((k * 7 % 5) as f64 - 2.0);
+                (t, [10.0 + 0.02 * t + noise, 11.0, 12.0 + 0.02 * t, 13.0])
+            })
+            .collect();
+        // Head 0 glitches to 149 degrees for three readings; head 3 steps by 5 degrees for
+        // good at 400 s (a sensor moved, or a real step: kept but where it is judged against
+        // both sides).
+        for r in &mut records[200..203] {
+            r.1[0] = 149.0;
+        }
+        for r in &mut records[400..] {
+            r.1[3] = 18.0;
+        }
+        let t_s: Vec<f64> = (0..6000).map(|k| k as f64 * 0.1).collect();
+        let h = HeadTemperatures::new(records, &t_s);
+        let head0: Vec<f64> = h.spikes.iter().filter(|s| s.1 == 0).map(|s| s.0).collect();
+        assert_eq!(head0, vec![200.0, 201.0, 202.0]);
+        assert!(
+            (h.at_sample[2010][0] - (10.0 + 0.02 * 201.0)).abs() < 0.1,
+            "bridged"
+        );
+        assert!(
+            h.spikes.iter().all(|s| s.1 != 1 && s.1 != 2),
+            "{:?}",
+            h.spikes
+        );
+        // The step: only readings within a few seconds of it, where half the window is on
+        // either side.
+        let step: Vec<f64> = h.spikes.iter().filter(|s| s.1 == 3).map(|s| s.0).collect();
+        assert!(step.iter().all(|t| (393.0..407.0).contains(t)), "{step:?}");
+        assert_eq!(h.at_sample[5000][3], 18.0);
+        assert_eq!(h.at_sample[3000][3], 13.0);
+    }
 
     #[test]
     fn readings_interpolate_per_head_and_leave_far_samples_without() {
