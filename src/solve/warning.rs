@@ -44,6 +44,14 @@ pub enum Warning {
         with: &'static str,
         without: &'static str,
     },
+    /// A head's sensor read one value, to the last digit, for minutes.
+    FrozenHead {
+        log: String,
+        head: usize,
+        value_c: f64,
+        from_s: f64,
+        seconds: f64,
+    },
 
     // The ground stage.
     /// The ground log has many more samples than a rotation needs: its fits thin them.
@@ -130,6 +138,16 @@ impl std::fmt::Display for Warning {
             Warning::TemperatureInOneLog { with, without } => write!(
                 f,
                 "the {with} has the heads' temperatures but the {without} has none: no temperature terms were fitted"
+            ),
+            Warning::FrozenHead {
+                log,
+                head,
+                value_c,
+                from_s,
+                seconds,
+            } => write!(
+                f,
+                "head {head}'s temperature sensor in {log} read {value_c} degrees C to the last digit for {seconds:.0} s from {from_s:.1} s, where a sensor's noise moves its last digit every few readings: a sensor that stopped is taken for a head that did not warm; look at its readings"
             ),
             Warning::Thinned {
                 usable,

@@ -440,6 +440,88 @@ struct Pass {
     terms_fitted: bool,
 }
 
+/// How far one head may stand otherwise to the other three in one log than in the other,
+/// degrees (the median over each log of its reading less the others' mean): heads mounted
+/// together in one housing move so apart only where a sensor reads wrong (the simulator's
+/// move 0.1 from log to log, and 0.4 in the sun). A constant difference, a head warmer than
+/// the others in both logs, is no error.
+pub const HEAD_APART_C: f64 = 2.0;
+
+/// Why the heads' temperatures cannot both be right (a head that stood otherwise to the others
+/// in the flight than on the ground by more than [`HEAD_APART_C`]), in words; `None` when they
+/// can.
+fn heads_moved_apart(flight: &Log, ground: &Log) -> Option<String> {
+    let departures = |log: &Log| -> Option<[f64; 4]> {
+        let records = &log.temperature.as_ref()?.records;
+        let all: Vec<&[f64; 4]> = records
+            .iter()
+            .map(|(_, r)| r)
+            .filter(|r| r.iter().all(|v| v.is_finite()))
+            .collect();
+        if all.is_empty() {
+            return None;
+        }
+        Some(std::array::from_fn(|h| {
+            let mut d: Vec<f64> = all
+                .iter()
+                .map(|r| r[h] - (r.iter().sum::<f64>() - r[h]) / 3.0)
+                .collect();
+            d.sort_by(f64::total_cmp);
+            d[d.len() / 2]
+        }))
+    };
+    let (f, g) = (departures(flight)?, departures(ground)?);
+    let (head, moved) = (0..4)
+        .map(|h| (h, f[h] - g[h]))
+        .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))?;
+    (moved.abs() > HEAD_APART_C).then(|| {
+        format!(
+            "head {head}'s temperature sensor stood {:+.1} degrees from the other three heads' mean in {} and {:+.1} in {}: heads mounted together do not move {:.1} degrees apart, so its sensor reads wrong in one of the logs (or the heads' readings are in another order in one); look at its readings, or fit without the heads' temperatures (--no-temperature) at the survey's temperature",
+            f[head],
+            flight.source.display(),
+            g[head],
+            ground.source.display(),
+            moved.abs()
+        )
+    })
+}
+
+/// A head's sensor that reads one value to the last digit for this long, s, has stopped (or
+/// its housekeeping repeats an old reading): a sensor's noise moves its last digit every few
+/// readings.
+pub const FROZEN_S: f64 = 120.0;
+
+/// Each head of `log` whose readings stood at one value for [`FROZEN_S`] or more (its longest
+/// such run), as a warning.
+fn frozen_heads(log: &Log) -> Vec<Warning> {
+    let Some(t) = &log.temperature else {
+        return Vec::new();
+    };
+    (0..4)
+        .filter_map(|head| {
+            let readings: Vec<(f64, f64)> = t
+                .records
+                .iter()
+                .filter(|(_, r)| r[head].is_finite())
+                .map(|(time, r)| (*time, r[head]))
+                .collect();
+            let longest = readings
+                .chunk_by(|a, b| a.1 == b.1)
+                .filter(|run| run.len() > 2)
+                .map(|run| (run[0], run[run.len() - 1].0 - run[0].0))
+                .max_by(|a, b| a.1.total_cmp(&b.1))?;
+            let ((from_s, value_c), seconds) = longest;
+            (seconds >= FROZEN_S).then(|| Warning::FrozenHead {
+                log: log.source.display().to_string(),
+                head,
+                value_c,
+                from_s,
+                seconds,
+            })
+        })
+        .collect()
+}
+
 /// A temperature term this many of its datasheet prior's sigmas from zero is no fluxgate's:
 /// the heads' temperatures as logged do not describe the instrument (a sensor that spikes,
 /// sticks or reads degrees off, readings at the wrong time). Over the simulator's instruments
@@ -775,6 +857,12 @@ pub fn solve(
             ("ground rotation", "flight")
         };
         warnings.push(Warning::TemperatureInOneLog { with, without });
+    }
+    if temperature && let Some(why) = heads_moved_apart(flight, ground) {
+        return Err(SolveError::Unsolvable(why));
+    }
+    if temperature {
+        warnings.extend([flight, ground].into_iter().flat_map(frozen_heads));
     }
     progress.step("the static coefficients from both logs", 4, 0);
     let baselines = stage1.baselines();
@@ -2047,6 +2135,65 @@ mod tests {
         // nT a pair, 0.67 nT/m over 0.1 m.
         let middle = curvature_sigma(c, t_f, t_g, 11.75) / 0.1;
         assert!((middle - 0.674).abs() < 1e-3, "{middle}");
+    }
+
+    /// A log of ten minutes of housekeeping only, once a second: `head(h, t)` each head's.
+    fn heads_log(name: &str, head: impl Fn(usize, f64) -> f64) -> Log {
+        let records: Vec<(f64, [f64; 4])> = (0..600)
+            .map(|k| (k as f64, std::array::from_fn(|h| head(h, k as f64))))
+            .collect();
+        let t_s: Vec<f64> = (0..600).map(|k| k as f64).collect();
+        Log {
+            source: name.into(),
+            temperature: Some(crate::log::HeadTemperatures::new(records, &t_s)),
+            t_s,
+            ..Log::default()
+        }
+    }
+
+    #[test]
+    fn a_head_that_moved_apart_from_the_others_between_the_logs_is_refused() {
+        // Noise enough that no reading repeats for long; head 1 two degrees warmer throughout.
+        let noise = |h: usize, t: f64| 0.01 * (((t as usize) * 7 + h * 3) % 5) as f64;
+        let warm = |h: usize| if h == 1 { 2.0 } else { 0.2 * h as f64 };
+        let flight = heads_log("f.mcap", |h, t| 5.0 + warm(h) + noise(h, t));
+        let ground = heads_log("g.mcap", |h, t| 20.0 + 0.01 * t + warm(h) + noise(h, t));
+        assert_eq!(
+            heads_moved_apart(&flight, &ground),
+            None,
+            "a constant difference"
+        );
+        assert!(frozen_heads(&flight).is_empty());
+        // Head 0 reads 10 degrees high in the flight alone.
+        let off = heads_log("f.mcap", |h, t| {
+            5.0 + warm(h) + noise(h, t) + if h == 0 { 10.0 } else { 0.0 }
+        });
+        let why = heads_moved_apart(&off, &ground).expect("refused");
+        assert!(
+            why.starts_with("head 0's temperature sensor stood +9.0 degrees from the other three heads' mean in f.mcap and -1.0 in g.mcap: heads mounted together do not move 10.0 degrees apart"),
+            "{why}"
+        );
+    }
+
+    #[test]
+    fn a_sensor_that_reads_one_value_for_minutes_is_said() {
+        let ground = heads_log("g.mcap", |h, t| {
+            if h == 2 && t >= 300.0 {
+                21.5
+            } else {
+                20.0 + 0.005 * t + 0.01 * (((t as usize) * 7 + h * 3) % 5) as f64
+            }
+        });
+        let said: Vec<String> = frozen_heads(&ground)
+            .iter()
+            .map(|w| w.to_string())
+            .collect();
+        assert_eq!(said.len(), 1, "{said:?}");
+        assert!(
+            said[0].starts_with("head 2's temperature sensor in g.mcap read 21.5 degrees C to the last digit for 299 s from 300.0 s"),
+            "{}",
+            said[0]
+        );
     }
 
     #[test]
