@@ -442,10 +442,10 @@ struct Pass {
 
 /// How far one head may stand otherwise to the other three in one log than in the other,
 /// degrees (the median over each log of its reading less the others' mean): heads mounted
-/// together in one housing move so apart only where a sensor reads wrong (the simulator's
-/// move 0.1 from log to log, and 0.4 in the sun). A constant difference, a head warmer than
-/// the others in both logs, is no error.
-pub const HEAD_APART_C: f64 = 2.0;
+/// together in one housing move so apart only where a sensor reads wrong (over 30 of the
+/// simulator's instruments, each head at its own rate in the sun, 0.25-1.5 degrees and once
+/// 2.5). A constant difference, a head warmer than the others in both logs, is no error.
+pub const HEAD_APART_C: f64 = 5.0;
 
 /// Why the heads' temperatures cannot both be right (a head that stood otherwise to the others
 /// in the flight than on the ground by more than [`HEAD_APART_C`]), in words; `None` when they
