@@ -748,7 +748,8 @@ fn head_readings_that_contradict_each_other_are_none_and_said() {
             [(time, r), (time, off)]
         })
         .collect();
-    *t = gradcal::log::HeadTemperatures::new(records, &flight.t_s);
+    // As logged (the import's own rules are what is tested).
+    t.records = records;
     gradcal::log::mcap::write(&d.join("f.mcap"), &flight, 10).unwrap();
     let o = gradcal(
         d,

@@ -28,8 +28,17 @@ pub struct BeforeAfter {
 #[derive(Debug, Clone, Default)]
 pub struct Figures {
     /// Per component in [`Component::ALL`] order, over the flight samples stage 1 used
-    /// (s since the flight's start, nT/m): the paper's Fig. 3.
+    /// (s since the flight's start, nT/m): the paper's Fig. 3. After: the file's formula at the
+    /// heads' cores' temperatures as the fit found them (where the logs have them), as Table
+    /// I's after-residual is.
     pub fig3: Vec<BeforeAfter>,
+    /// Per component, the RMS over the same samples of the file's formula at the heads' sensor
+    /// readings, as the survey logger applies it (SPEC 4), nT/m: where the heads cool or warm
+    /// fast the cores lag the sensors and this departs from the floor (`None` without the
+    /// heads' temperatures, where the two are the same).
+    pub fig3_at_sensors_rms_nt_m: Option<[f64; 6]>,
+    /// The heads' sensor readings over those samples, lowest and highest, degrees C.
+    pub fig3_sensors_c: Option<[f64; 2]>,
     /// (s since the flight's start, altitude m) of every sample, and of the used ones.
     pub altitude: Runs,
     pub altitude_used: Runs,
@@ -103,7 +112,36 @@ impl Figures {
         }
         let before = Corrector::new(&stage1_only).map_err(ReportError::Filter)?;
 
-        let corrected = after.correct(flight, Temperatures::OfLog, Some(&|i| mask[i]));
+        let used = |i: usize| mask[i];
+        let (corrected, at_sensors_rms, sensors_c) = match &cal.flight_core_c {
+            Some(core) => {
+                let at_sensors = after.correct(flight, Temperatures::OfLog, Some(&used));
+                let rms: [f64; 6] = std::array::from_fn(|k| {
+                    let (s, n) = at_sensors
+                        .g
+                        .iter()
+                        .map(|g| g[k])
+                        .filter(|v| v.is_finite())
+                        .fold((0.0, 0usize), |(s, n), v| (s + v * v, n + 1));
+                    (s / n.max(1) as f64).sqrt()
+                });
+                let range = flight
+                    .temperature
+                    .as_ref()
+                    .and_then(|t| t.range_c(Some(&used)))
+                    .map(|(a, b)| [a, b]);
+                (
+                    after.correct(flight, Temperatures::PerSample(core), Some(&used)),
+                    Some(rms),
+                    range,
+                )
+            }
+            None => (
+                after.correct(flight, Temperatures::OfLog, Some(&used)),
+                None,
+                None,
+            ),
+        };
         let baselines = flight.info.baselines();
         let raw: Vec<[f64; 6]> = corrected
             .index
@@ -149,6 +187,8 @@ impl Figures {
         let grid = |axis| cov.grid(axis, coverage::MAP_ROWS, coverage::MAP_COLS);
         Ok(Figures {
             fig3,
+            fig3_at_sensors_rms_nt_m: at_sensors_rms,
+            fig3_sensors_c: sensors_c,
             altitude,
             altitude_used,
             track,

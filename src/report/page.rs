@@ -339,6 +339,35 @@ fn heldout_table(out: &mut String, components: &[ComponentFit], order_gain: f64)
     );
 }
 
+/// What the file's formula leaves at the flight's sensor readings, beside the after-plot at the
+/// cores' temperatures ([`Figures::fig3_at_sensors_rms_nt_m`]), in words; the app says it too.
+pub fn at_sensors_words(components: &[ComponentFit], figures: &Figures) -> Option<String> {
+    let rms = figures.fig3_at_sensors_rms_nt_m?;
+    let list: Vec<String> = Component::ALL
+        .iter()
+        .map(|c| {
+            let floor = components
+                .iter()
+                .find(|x| x.component == *c)
+                .map_or(f64::NAN, |x| x.noise_nt_m);
+            format!(
+                "{} {:.2} ({:.1}x)",
+                c.name(),
+                rms[c.index()],
+                rms[c.index()] / floor
+            )
+        })
+        .collect();
+    let heads = figures
+        .fig3_sensors_c
+        .map(|[a, b]| format!(", whose heads' sensors read {a:.1} to {b:.1} degrees C,"))
+        .unwrap_or_default();
+    Some(format!(
+        "After: at the heads' cores' temperatures as the fit found them, as Table I's after-residual is (a core lags its sensor by minutes). The survey logger applies the file at the sensors' readings (SPEC 4): on this flight{heads} that leaves, nT/m rms (x the floor), {}. Where the heads cool or warm fast the cores lag the sensors and the formula cannot follow; a survey whose heads change slowly sees little of it.",
+        list.join(", ")
+    ))
+}
+
 /// The paper's Fig. 3: each component before and after calibration over the flight, each on
 /// its own scale, the after-plot with the component's noise floor marked.
 fn fig_3(out: &mut String, components: &[ComponentFit], figures: &Figures) {
@@ -347,6 +376,9 @@ fn fig_3(out: &mut String, components: &[ComponentFit], figures: &Figures) {
 <p class="note">Each component before calibration (the raw fluxgate difference over the baseline, thousands of nT/m) and after (about the noise floor), on two vertical scales so both can be seen.</p>
 "#,
     );
+    if let Some(note) = at_sensors_words(components, figures) {
+        let _ = writeln!(out, "<p class=\"note\">{}</p>", esc(&note));
+    }
     for (k, c) in Component::ALL.iter().enumerate() {
         let Some(f) = figures.fig3.get(k) else {
             continue;

@@ -41,6 +41,9 @@ pub struct Calibration {
     pub quality: quality::Quality,
     /// The heads' temperatures the survey expects, as set.
     pub survey_c: Option<[f64; 2]>,
+    /// The heads' cores' temperatures at every flight sample, as the fit found them (they lag
+    /// the sensors by minutes), when the logs have the heads' temperatures.
+    pub flight_core_c: Option<Vec<[f64; 4]>>,
 }
 
 /// An offset change above this (nT/m) is worth a word to the operator.
@@ -283,5 +286,6 @@ fn with_stage1(
         scale_only,
         quality,
         survey_c: settings.joint.survey_c,
+        flight_core_c: s1.core_c,
     })
 }

@@ -85,6 +85,11 @@ impl App {
                     );
                 }
             });
+        if let Some(note) =
+            report::page::at_sensors_words(&r.cal.quality.stage1.components, &r.figures)
+        {
+            ui.add(egui::Label::new(egui::RichText::new(note).small()).wrap());
+        }
     }
 }
 
