@@ -861,6 +861,16 @@ fn results_and_the_flight_are_replaced_only_by_a_success() {
         &h,
         &format!("Solved at {solved} from flight flight.mcap, ground ground.mcap.")
     ));
+    // Settings changed after the solve: the results say they are the earlier settings'.
+    let stale = "The solver's settings, the total field or the flight's samples (screen 2) have changed since this solve";
+    assert!(!shows(&h, stale));
+    let before = h.state().settings.solver.clone();
+    h.state_mut().settings.solver.max_order = 1;
+    h.run();
+    assert!(shows(&h, stale));
+    h.state_mut().settings.solver = before;
+    h.run();
+    assert!(!shows(&h, stale));
     // A ground log that cannot be solved: the results stay, and the failure says so.
     let short = dir.path().join("short.mcap");
     let o = support_run::gradcal(

@@ -36,6 +36,11 @@ pub struct SolveResult {
     /// When it was solved (UTC, RFC 3339): results stay until a solve succeeds, so the screen
     /// says which solve they are.
     pub solved_utc: String,
+    /// The solver's settings and the total-field override it was solved with (the screen says
+    /// when they have changed since).
+    pub options: crate::solve::options::Options,
+    pub total_field: String,
+    pub selection: Selection,
 }
 
 /// Everything the solve thread needs.
@@ -45,6 +50,8 @@ struct Inputs {
     settings: solve::Settings,
     selection: Selection,
     no_info_baselines: (f64, f64),
+    options: crate::solve::options::Options,
+    total_field: String,
 }
 
 fn run(
@@ -67,6 +74,9 @@ fn run(
         ground: inputs.ground,
         figures,
         solved_utc: crate::coefficients::now_utc(),
+        options: inputs.options,
+        total_field: inputs.total_field,
+        selection: inputs.selection,
     })
 }
 
@@ -195,6 +205,8 @@ impl App {
             settings,
             selection,
             no_info_baselines: (self.settings.baseline_x_m, self.settings.baseline_z_m),
+            options: self.settings.solver.clone(),
+            total_field: self.solve.total_field.clone(),
         };
         // What is shown stays until a solve succeeds: a failed one loses nothing.
         self.solve.job = Some(Job::spawn("solver", ctx, move |progress, cancel| {

@@ -33,6 +33,15 @@ impl App {
                 "The flight or the ground log chosen now is not the one these results come from: Solve again to use them (what is shown, and exported, is this solve's).",
             );
         }
+        if self.settings.solver != r.options
+            || self.solve.total_field != r.total_field
+            || self.flight.selection() != r.selection
+        {
+            ui.colored_label(
+                ui.visuals().warn_fg_color,
+                "The solver's settings, the total field or the flight's samples (screen 2) have changed since this solve: Solve again for them to take effect (what is shown, and exported, is this solve's).",
+            );
+        }
         summary_ui(ui, cal);
         temperature_ui(ui, cal);
         tables_ui(ui, cal);
