@@ -159,8 +159,11 @@ pub struct ComponentCoefficients {
     pub scale: f64,
 }
 
-/// The static row and derivative rows applied to one fluxgate's three axes.
+/// The static row and derivative rows applied to one fluxgate's three axes. A key SPEC 4 does
+/// not give a row is refused, not passed over: its temperature terms are optional, and one
+/// misspelled (`offset_nT_per_c`) would silently be none.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Row {
     #[serde(rename = "static")]
     pub static_row: [f64; 3],
@@ -207,6 +210,10 @@ impl Row {
 }
 
 /// What is wrong with a coefficient file.
+/// What a coefficient file that is JSON but not SPEC 4's is, in words.
+const SHAPE: &str =
+    "it is JSON, but not with the fields SPEC.md section 4 gives a coefficient file";
+
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum CoefficientError {
@@ -472,10 +479,11 @@ impl CoefficientFile {
         let file: CoefficientFile =
             serde_json::from_slice(bytes).map_err(|e| CoefficientError::Json {
                 path: path.to_string(),
+                // (An array of the wrong length is a syntax error to the typed parser: JSON
+                // that any parser reads is said as JSON of another shape.)
                 what: match e.classify() {
-                    serde_json::error::Category::Data => {
-                        "it is JSON, but not with the fields SPEC.md section 4 gives a coefficient file"
-                    }
+                    serde_json::error::Category::Data => SHAPE,
+                    _ if serde_json::from_slice::<serde::de::IgnoredAny>(bytes).is_ok() => SHAPE,
                     serde_json::error::Category::Eof => "it ends before its JSON does (cut off?)",
                     _ => "it is not JSON text (another kind of file, or damaged)",
                 },
@@ -589,5 +597,28 @@ pub(crate) mod tests {
 
         let err = CoefficientFile::from_slice(b"{not json", "x.json").unwrap_err();
         assert!(crate::error::chain(&err).contains("x.json"), "{err}");
+        assert!(err.to_string().contains("it is not JSON text"), "{err}");
+
+        // A term's key misspelled is refused, not taken as no term.
+        let misspelled = example(&all_six(&SPEC_EXAMPLE_COMPONENT.replace(
+            r#""derivatives": []}"#,
+            r#""derivatives": [], "offset_nT_per_c": 0.1}"#,
+        )));
+        let err = CoefficientFile::from_slice(misspelled.as_bytes(), "x.json").unwrap_err();
+        assert!(
+            crate::error::chain(&err).contains("unknown field `offset_nT_per_c`"),
+            "{}",
+            crate::error::chain(&err)
+        );
+        // A row of four is JSON of another shape, not "not JSON".
+        let long = example(&all_six(
+            &SPEC_EXAMPLE_COMPONENT.replace("[1.0, 0.0, 0.0]", "[1.0, 0.0, 0.0, 0.0]"),
+        ));
+        let err = CoefficientFile::from_slice(long.as_bytes(), "x.json").unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("it is JSON, but not with the fields"),
+            "{err}"
+        );
     }
 }
