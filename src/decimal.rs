@@ -82,6 +82,16 @@ fn fixed(v: f64, digits: usize, buf: &mut [u8; 32]) -> Option<usize> {
     Some(at)
 }
 
+/// A number as an error message quotes it: as Rust writes it when of ordinary size, else in
+/// e-notation (1e308 is not 309 digits).
+pub fn given(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() || (1e-4..1e7).contains(&v.abs()) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

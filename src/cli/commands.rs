@@ -418,7 +418,10 @@ pub(super) fn simulate(args: &SimulateArgs) -> Result<()> {
             ("--head-env-c", p.environment_c),
         ] {
             if !(-60.0..=80.0).contains(&v) {
-                bail!("{name} must be a temperature between -60 and 80 degrees C, got {v}");
+                bail!(
+                    "{name} must be a temperature between -60 and 80 degrees C, got {}",
+                    crate::decimal::given(v)
+                );
             }
         }
         if !(p.time_constant_s.is_finite() && p.time_constant_s > 0.0) {
@@ -438,7 +441,7 @@ pub(super) fn simulate(args: &SimulateArgs) -> Result<()> {
     }
     for (name, v) in [("--duration-s", s.duration_s), ("--rate-hz", s.rate_hz)] {
         if !(v.is_finite() && v > 0.0) {
-            bail!("{name} must be positive, got {v}");
+            bail!("{name} must be positive, got {}", crate::decimal::given(v));
         }
     }
     for (name, v, max, shown) in [

@@ -115,7 +115,10 @@ pub(super) fn seconds_range(text: &str) -> Result<(f64, f64), String> {
 
 /// A span of temperatures, degrees C: `LO:HI`.
 pub(super) fn celsius_range(text: &str) -> Result<(f64, f64), String> {
-    range(text, "degrees C")
+    let (a, b) = range(text, "degrees C")?;
+    let bounds = crate::solve::options::SURVEY_TEMP_C;
+    bounds.check(a).and(bounds.check(b)).map_err(|e| e.0)?;
+    Ok((a, b))
 }
 
 #[cfg(test)]
@@ -133,6 +136,13 @@ mod tests {
         assert_eq!(
             celsius_range("4:warm"),
             Err("\"warm\" is not a number of degrees C".into())
+        );
+        assert_eq!(
+            celsius_range("-1e308:20"),
+            Err(
+                "a head temperature in degrees C must be at least -80 and at most 150, got -1e308"
+                    .into()
+            )
         );
         assert_eq!(
             seconds_range("nan:5"),

@@ -45,7 +45,7 @@ pub enum TemperatureError {
         option: &'static str,
     },
     /// An assumed temperature that is not one.
-    #[error("{option} must be a temperature between {} and {} degrees C, got {value}", crate::log::temperature::READING_RANGE_C.start(), crate::log::temperature::READING_RANGE_C.end())]
+    #[error("{option} must be a temperature between {} and {} degrees C, got {}", crate::log::temperature::READING_RANGE_C.start(), crate::log::temperature::READING_RANGE_C.end(), crate::decimal::given(*value))]
     Assumed { option: &'static str, value: f64 },
 }
 

@@ -10,6 +10,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::decimal::given;
+
 use crate::error::Invalid;
 use crate::geometry::{Baselines, Component};
 
@@ -31,15 +33,6 @@ const MAX_ROW_TERM: f64 = 1e6;
 /// a nT per degree; these are a hundred times beyond any.
 const MAX_STATIC_PER_C: f64 = 0.01;
 const MAX_OFFSET_NT_PER_C: f64 = 100.0;
-
-/// A number as an error message shows it: plain when of ordinary size, else in e-notation.
-fn shown(v: f64) -> String {
-    if v == 0.0 || (1e-4..1e7).contains(&v.abs()) {
-        format!("{v}")
-    } else {
-        format!("{v:e}")
-    }
-}
 
 /// The only derivative method SPEC.md defines.
 pub const SAVITZKY_GOLAY: &str = "savitzky-golay";
@@ -268,7 +261,7 @@ impl CoefficientFile {
         {
             return Err(Invalid(format!(
                 "sample_rate_hz must be above 0 and at most {MAX_RATE_HZ}, got {}",
-                shown(self.sample_rate_hz)
+                given(self.sample_rate_hz)
             )));
         }
         let d = &self.derivative;
@@ -323,14 +316,14 @@ impl CoefficientFile {
                 return Err(Invalid(format!(
                     "{name}.scale must be between {} and {MAX_SCALE} in size, got {}",
                     1.0 / MAX_SCALE,
-                    shown(e.scale)
+                    given(e.scale)
                 )));
             }
             if !(e.offset_nt.is_finite() && e.offset_nt.abs() <= MAX_OFFSET_NT) {
                 return Err(Invalid(format!(
                     "{name}.offset_nT must be a number of at most {} nT in size, got {}",
-                    shown(MAX_OFFSET_NT),
-                    shown(e.offset_nt)
+                    given(MAX_OFFSET_NT),
+                    given(e.offset_nt)
                 )));
             }
             for (which, row) in [("n", &e.n), ("m", &e.m)] {
@@ -344,8 +337,8 @@ impl CoefficientFile {
                 {
                     return Err(Invalid(format!(
                         "{name}.{which} holds {}: every static and derivative term must be a number of at most {} in size",
-                        shown(v),
-                        shown(MAX_ROW_TERM)
+                        given(v),
+                        given(MAX_ROW_TERM)
                     )));
                 }
                 if row.derivatives.len() > d.polyorder {
@@ -406,7 +399,7 @@ impl CoefficientFile {
                     "{name} must be a temperature between {} and {} degrees C, got {}",
                     range.start(),
                     range.end(),
-                    shown(v)
+                    given(v)
                 )));
             }
         }
@@ -427,7 +420,7 @@ impl CoefficientFile {
                     return Err(Invalid(format!(
                         "{}.{which}.static_per_C holds {}: each term must be a number of at most {MAX_STATIC_PER_C} per degree in size",
                         c.name(),
-                        shown(*v)
+                        given(*v)
                     )));
                 }
                 if let Some(v) = row
@@ -437,7 +430,7 @@ impl CoefficientFile {
                     return Err(Invalid(format!(
                         "{}.{which}.offset_nT_per_C is {}: it must be a number of at most {MAX_OFFSET_NT_PER_C} nT per degree in size",
                         c.name(),
-                        shown(v)
+                        given(v)
                     )));
                 }
             }

@@ -47,8 +47,11 @@ impl Bounds {
         } else {
             let low = if self.open { "above" } else { "at least" };
             Err(Invalid(format!(
-                "{} must be {low} {} and at most {}, got {v}",
-                self.what, self.min, self.max
+                "{} must be {low} {} and at most {}, got {}",
+                self.what,
+                self.min,
+                self.max,
+                crate::decimal::given(v)
             )))
         }
     }
@@ -59,8 +62,10 @@ impl Bounds {
             .trim()
             .parse()
             .map_err(|_| Invalid(format!("{text:?} is not a number")))?;
-        self.check(v)
-            .map_err(|e| Invalid(e.0.replace(&format!("got {v}"), &format!("got {text}"))))
+        self.check(v).map_err(|e| {
+            let got = format!("got {}", crate::decimal::given(v));
+            Invalid(e.0.replace(&got, &format!("got {text}")))
+        })
     }
 
     /// The range for a slider or a drag value.
