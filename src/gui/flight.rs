@@ -26,6 +26,9 @@ pub struct FlightData {
     track: Vec<[f64; 2]>,
     /// Raw components (uncorrected differences over the baselines), decimated, run by run.
     raw: Vec<Vec<Vec<[f64; 2]>>>,
+    /// Each head's temperature at the samples (its sensor's, degrees C), decimated, run by run
+    /// (empty without the heads' temperatures).
+    heads: Vec<Vec<Vec<[f64; 2]>>>,
     /// The baselines came from Settings (the log has no instrument info).
     baselines_from_settings: bool,
 }
@@ -57,12 +60,17 @@ fn prepare(mut log: Log, settings_baselines: (f64, f64)) -> FlightData {
         .iter()
         .map(|c| series(&|i| raw_all[i][c.index()]))
         .collect();
+    let heads = match &log.temperature {
+        Some(t) => (0..4).map(|h| series(&|i| t.at_sample[i][h])).collect(),
+        None => Vec::new(),
+    };
     FlightData {
         log: Arc::new(log),
         t0,
         altitude,
         track,
         raw,
+        heads,
         baselines_from_settings,
     }
 }
@@ -509,4 +517,21 @@ fn plots_ui(ui: &mut egui::Ui, data: &FlightData, runs: Option<&Used>) {
                 plot::lines(p, c.name(), color, runs);
             }
         });
+    if !data.heads.is_empty() {
+        ui.label("The heads' temperatures (their sensors; the cores lag them by minutes)");
+        let names = ["head 0", "head 1", "head 2", "head 3"];
+        let items: Vec<(&str, Color32)> = names.into_iter().zip(plot::COMPONENT_COLORS).collect();
+        plot::key(ui, &items);
+        plot::framed("heads", (0.6 * height).max(120.0))
+            .x_axis_label("time since start, s")
+            .y_axis_label("degrees C")
+            .show(ui, |p| {
+                spans(p);
+                for ((name, runs), color) in
+                    names.iter().zip(&data.heads).zip(plot::COMPONENT_COLORS)
+                {
+                    plot::lines(p, name, color, runs);
+                }
+            });
+    }
 }
