@@ -1728,9 +1728,18 @@ pub fn survey_words(j: &Report) -> Option<String> {
         ),
         _ => String::new(),
     };
+    // Without the survey's expected range the middle of the calibrated one stands for it.
+    let [lo, hi] = t.calibrated_c;
+    let at_words = if (at - 0.5 * (lo + hi)).abs() < 1e-9 {
+        format!(
+            "{at:.1} degrees C (the middle of the calibrated range: no survey range was given, --survey-temp-c or Settings)"
+        )
+    } else {
+        format!("{at:.1} degrees C")
+    };
     (!figures.is_empty()).then(|| {
         format!(
-            "What the terms' uncertainty leaves in the survey at {at:.1} degrees C if each head stands {sd_d:.1} degrees otherwise to the others than in the calibration (assumed), nT/m one sigma: {}{}. The split is how a pair's terms divide between its heads, which the logs see only through the heads' difference{curvature}.",
+            "What the terms' uncertainty leaves in the survey at {at_words} if each head stands {sd_d:.1} degrees otherwise to the others than in the calibration (assumed), nT/m one sigma: {}{}. The split is how a pair's terms divide between its heads, which the logs see only through the heads' difference{curvature}.",
             figures.join(", "),
             if unfitted.is_empty() {
                 String::new()
