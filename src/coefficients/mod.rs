@@ -202,11 +202,11 @@ impl Row {
     }
 }
 
-/// What is wrong with a coefficient file.
 /// What a coefficient file that is JSON but not SPEC 4's is, in words.
 const SHAPE: &str =
     "it is JSON, but not with the fields SPEC.md section 4 gives a coefficient file";
 
+/// What is wrong with a coefficient file.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum CoefficientError {

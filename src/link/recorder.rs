@@ -121,7 +121,7 @@ impl RecordingSummary {
         }
         if self.housekeeping_back_in_time > 0 {
             out.push(format!(
-                "{} housekeeping frames (the heads' temperatures) stamped before the last one, or from before a restart, were left out",
+                "{} housekeeping frames (the heads' temperatures) stamped before the last one (as a restart's first ones are, until a sample shows it) were left out",
                 self.housekeeping_back_in_time
             ));
         }
@@ -242,6 +242,8 @@ impl Recorder {
             }
             Stamp::Back => {
                 self.summary.samples_back_in_time += 1;
+                // Left out, not lost: no gap in the sequence.
+                self.last_seq = Some(s.seq);
                 return Ok(());
             }
         };
@@ -364,14 +366,16 @@ pub(super) enum Stamp {
     Back,
 }
 
-/// A housekeeping frame this far behind the last sample is from before a restart: its clock
-/// is the samples', and it comes about once a second (measured a little before it is sent).
-const HOUSEKEEPING_BEHIND_US: u64 = 2_000_000;
+/// A restart's shift moves the log's clock this far past every log time given out, beyond its
+/// second's gap: a housekeeping frame measured a little before the restart's first sample
+/// (SPEC 2 allows a reading up to 5 s from a sample) goes on too.
+const RESTART_MARGIN_US: u64 = 6_000_000;
 
 /// The instrument's clock as its frames show it, and the shift that keeps log times going on
 /// across its restarts. The samples say when it restarted (their clock back and their
 /// sequence numbers begun again); a housekeeping frame takes their shift, and is left out
-/// where its time would go back.
+/// where its time would go back before the last housekeeping frame's (so a restart's first
+/// frames, on the old shift until a sample shows the restart, are left out).
 #[derive(Debug, Default)]
 pub(super) struct Clock {
     /// The last sample's instrument time and sequence number.
@@ -387,17 +391,21 @@ impl Clock {
     /// The log time of a sample at instrument time `t_us` with sequence number `seq`.
     pub(super) fn sample(&mut self, t_us: u64, seq: u32) -> Stamp {
         let stamp = match self.last_sample {
-            Some((t, last_seq)) if t_us < t => {
+            // (A sample at the time of the one before, its sequence going on, is as little
+            // believed: the log would start a new segment at a repeated time.)
+            Some((t, last_seq)) if t_us < t || (t_us == t && seq == last_seq.wrapping_add(1)) => {
                 if seq == last_seq.wrapping_add(1) {
+                    // The clock is not believed here, the sequence goes on: the next sample is
+                    // judged against this one's number and the last time believed.
+                    self.last_sample = Some((t, seq));
                     return Stamp::Back;
                 }
-                // Past every log time given out, with a gap of seconds (a housekeeping frame
-                // stamped a little before the restart's first sample goes on too).
+                // Past every log time given out, with a gap of seconds.
                 let latest = self
                     .sample_log_us
                     .max(self.housekeeping_log_us)
                     .unwrap_or(0);
-                self.shift_us = (latest + HOUSEKEEPING_BEHIND_US + 1_000_000).saturating_sub(t_us);
+                self.shift_us = (latest + RESTART_MARGIN_US + 1_000_000).saturating_sub(t_us);
                 Stamp::Restart(t_us.saturating_add(self.shift_us))
             }
             _ => Stamp::Next(t_us.saturating_add(self.shift_us)),
@@ -410,13 +418,10 @@ impl Clock {
     }
 
     /// The log time of a housekeeping frame at instrument time `t_us`; `None` where it would go
-    /// back (before the last housekeeping frame, or from before a restart).
+    /// back (before the last housekeeping frame's).
     pub(super) fn housekeeping(&mut self, t_us: u64) -> Option<u64> {
         let t = t_us.saturating_add(self.shift_us);
-        let behind = self
-            .sample_log_us
-            .is_some_and(|s| t.saturating_add(HOUSEKEEPING_BEHIND_US) < s);
-        if behind || self.housekeeping_log_us.is_some_and(|h| t < h) {
+        if self.housekeeping_log_us.is_some_and(|h| t < h) {
             return None;
         }
         self.housekeeping_log_us = Some(t);
@@ -519,6 +524,40 @@ mod tests {
     }
 
     #[test]
+    fn a_clock_set_back_once_is_no_restart_and_late_housekeeping_is_kept() {
+        use super::super::frame::Housekeeping;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("g.mcap");
+        let mut rec = Recorder::create(&path, None).unwrap();
+        let mut stream = Stream::new(sim::Kind::Ground, 2, 40.0, 20.0, Faults::default());
+        for k in 0..600u64 {
+            let mut s = stream.next_sample();
+            // The clock set back by 0.175 s at sample 300 (re-synced), for good.
+            if k >= 300 {
+                s.t_us -= 175_000;
+            }
+            // Each heads' reading stamped 4 s before it is sent (a slow conversion).
+            if k % 40 == 0 && s.t_us > 4_000_000 {
+                let h = Housekeeping {
+                    t_us: s.t_us - 4_000_000,
+                    temp_c: [20.0; 4],
+                };
+                rec.housekeeping(&h).unwrap();
+            }
+            rec.sample(&s).unwrap();
+        }
+        let summary = rec.finish().unwrap();
+        assert_eq!(summary.restarts, 0, "a clock set back is no restart");
+        assert_eq!(summary.gaps, 0);
+        // The samples stamped before the last believed one (0.175 s of them) are left out.
+        assert_eq!(summary.samples_back_in_time, 7);
+        assert_eq!(summary.housekeeping_back_in_time, 0, "late, not back");
+        let log = crate::log::import(&path).expect("the recording imports");
+        assert_eq!(log.t_s.len(), 593);
+        assert_eq!(log.temperature.as_ref().unwrap().records.len(), 11);
+    }
+
+    #[test]
     fn frames_whose_clock_goes_back_without_a_restart_are_left_out() {
         use super::super::frame::Housekeeping;
         let dir = tempfile::tempdir().unwrap();
@@ -543,6 +582,7 @@ mod tests {
         }
         let summary = rec.finish().unwrap();
         assert_eq!(summary.restarts, 0);
+        assert_eq!(summary.gaps, 0, "left out, not lost");
         assert_eq!(summary.samples_back_in_time, 30);
         assert!(summary.housekeeping_back_in_time >= 6);
         assert!(

@@ -391,13 +391,17 @@ pub const TEMPERATURE_SPACING_S: f64 = 0.25;
 /// known; a sensor's noise is hundredths of a degree).
 pub const TEMPERATURE_CONTRADICTION_C: f64 = 1.0;
 
+/// Tenths of the records that must have been merged into others before a warning says so.
+const MERGED_WORTH_A_WORD: usize = 9;
+
 /// Each head's lowest and highest reading in a record's quarter second (NaN: none).
 pub(crate) type Ranges = [(f64, f64); 4];
 
 /// What became of a log's housekeeping records, counted (a log's pieces' add up).
 #[derive(Debug, Default, Clone, Copy, PartialEq)]
 pub(crate) struct Housekeeping {
-    /// Records merged into the one before ([`TEMPERATURE_SPACING_S`]).
+    /// Records taken, and merged into the one before ([`TEMPERATURE_SPACING_S`]).
+    pub records: usize,
     pub merged: usize,
     /// Quarter seconds in which a head's readings contradict each other (per head), and the
     /// largest difference, degrees.
@@ -413,6 +417,7 @@ pub(crate) struct Housekeeping {
 
 impl Housekeeping {
     pub fn add(&mut self, next: Housekeeping) {
+        self.records += next.records;
         self.merged += next.merged;
         self.contradicted += next.contradicted;
         self.contradiction_c = self.contradiction_c.max(next.contradiction_c);
@@ -443,7 +448,9 @@ impl Housekeeping {
                 temperature::SPIKE_WINDOW_S / 2.0
             ));
         }
-        if self.merged > 0 {
+        // Merging loses nothing worth a word at a few records a second (10 Hz housekeeping,
+        // each head in a frame of its own): only where they come by the dozen.
+        if self.merged > MERGED_WORTH_A_WORD * self.records / 10 {
             out.push(format!(
                 "{}: {} housekeeping records came in the same {TEMPERATURE_SPACING_S} s as the one before and were merged into it (the heads' temperatures come about once a second)",
                 path.display(),
@@ -518,6 +525,7 @@ impl RawStreams {
                 *v = f64::NAN;
             }
         }
+        self.housekeeping.records += 1;
         self.join_temperature(vec![(t_s, temp_c)], None, None);
     }
 
@@ -544,10 +552,13 @@ impl RawStreams {
         let Some((t, first)) = records.next() else {
             return;
         };
-        let joins = self
-            .temperature
-            .last()
-            .is_some_and(|(t_last, _)| temperature_cell(*t_last) == temperature_cell(t));
+        // (A time past any quarter second's number, or none, joins nothing.)
+        let cell = temperature_cell(t);
+        let joins = cell.is_finite()
+            && self
+                .temperature
+                .last()
+                .is_some_and(|(t_last, _)| temperature_cell(*t_last) == cell);
         let own_range = |r: &[f64; 4]| r.map(|v| (v, v));
         if joins {
             let (_, last) = self.temperature.last_mut().expect("a last record");
@@ -687,6 +698,12 @@ impl RawStreams {
         // Every start of a segment after the log's first is a gap (a piece's first sample is
         // the start of its context, not a segment's of its own).
         tally.segment_starts = segments.iter().filter(|s| own.contains(&s.start)).count();
+        // This piece's own samples' time (its context's are the pieces' around it).
+        let own_time = self
+            .t_s
+            .get(own.start)
+            .zip(own.end.checked_sub(1).and_then(|i| self.t_s.get(i)))
+            .map(|(a, b)| *a..=*b);
         if !whole {
             // Nothing of its samples is kept.
             self.t_s.clear();
@@ -709,17 +726,12 @@ impl RawStreams {
             .then(|| interpolate(&positions, &self.t_s, &[false, true, false]));
         let temperature = (!self.temperature.is_empty())
             .then(|| HeadTemperatures::new(self.temperature, &self.t_s));
-        // The glitches among the readings of this piece's own samples' time (the context's
-        // are the pieces' around it).
-        if let (Some(t), Some(&first), Some(&last)) = (
-            &temperature,
-            self.t_s.get(own.start),
-            own.end.checked_sub(1).and_then(|i| self.t_s.get(i)),
-        ) {
+        // The glitches among the readings of this piece's own samples' time.
+        if let (Some(t), Some(own_time)) = (&temperature, own_time) {
             tally.housekeeping.spikes += t
                 .spikes
                 .iter()
-                .filter(|(at, _)| (first..=last).contains(at))
+                .filter(|(at, _)| own_time.contains(at))
                 .count();
         }
         let log = Log {

@@ -24,6 +24,8 @@ pub const SPIKE_C: f64 = 3.0;
 /// [`SPIKE_NEIGHBOURS`] of them, else it is kept).
 pub const SPIKE_WINDOW_S: f64 = 30.0;
 const SPIKE_NEIGHBOURS: usize = 4;
+/// How many readings away [`despike`]'s quick look compares a reading with.
+const FAR_READINGS: usize = 8;
 
 /// The heads' temperatures of one log.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -47,8 +49,19 @@ pub struct HeadSummary {
 }
 
 impl HeadTemperatures {
-    /// The records interpolated to the sample times `t_s` (non-decreasing).
-    pub fn new(mut records: Vec<(f64, [f64; HEADS])>, t_s: &[f64]) -> HeadTemperatures {
+    /// The records interpolated to the sample times `t_s` (non-decreasing), values out of
+    /// range and a sensor's glitches ([`SPIKE_C`]) taken as none.
+    pub fn new(records: Vec<(f64, [f64; HEADS])>, t_s: &[f64]) -> HeadTemperatures {
+        Self::of(records, t_s, true)
+    }
+
+    /// [`HeadTemperatures::new`] of records already judged (smoothed ones): no glitch is looked
+    /// for.
+    pub fn judged(records: Vec<(f64, [f64; HEADS])>, t_s: &[f64]) -> HeadTemperatures {
+        Self::of(records, t_s, false)
+    }
+
+    fn of(mut records: Vec<(f64, [f64; HEADS])>, t_s: &[f64], glitches: bool) -> HeadTemperatures {
         // A reading out of range is no reading.
         for (_, r) in records.iter_mut() {
             for v in r.iter_mut() {
@@ -58,7 +71,11 @@ impl HeadTemperatures {
             }
         }
         records.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let spikes = despike(&mut records);
+        let spikes = if glitches {
+            despike(&mut records)
+        } else {
+            Vec::new()
+        };
         let mut at_sample = vec![[f64::NAN; HEADS]; t_s.len()];
         for head in 0..HEADS {
             let series: Vec<(f64, f64)> = records
@@ -152,6 +169,19 @@ fn despike(records: &mut [(f64, [f64; HEADS])]) -> Vec<(f64, usize)> {
             .collect();
         let mut around = Vec::new();
         for (i, &(t, v)) in series.iter().enumerate() {
+            // Within a glitch's size of the readings just before and after it, and of those
+            // eight away (past any glitch of up to eight readings it could be in): none, and
+            // most readings are, so the median is seldom needed.
+            let near = |j: Option<usize>| {
+                j.and_then(|j| series.get(j))
+                    .is_some_and(|p| (p.1 - v).abs() <= SPIKE_C)
+            };
+            if [1, FAR_READINGS]
+                .iter()
+                .all(|&k| near(i.checked_sub(k)) && near(Some(i + k)))
+            {
+                continue;
+            }
             let lo = series.partition_point(|p| p.0 < t - SPIKE_WINDOW_S / 2.0);
             let hi = series.partition_point(|p| p.0 <= t + SPIKE_WINDOW_S / 2.0);
             around.clear();

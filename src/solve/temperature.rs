@@ -129,7 +129,7 @@ impl Sensors {
     pub fn of(log: &Log) -> Option<Sensors> {
         let t = log.temperature.as_ref()?;
         let smoothed = smoothed(&t.records);
-        let sensor = crate::log::HeadTemperatures::new(smoothed.clone(), &log.t_s).at_sample;
+        let sensor = crate::log::HeadTemperatures::judged(smoothed.clone(), &log.t_s).at_sample;
         let starts = std::array::from_fn(|head| {
             let first = (0..sensor.len()).find(|&i| sensor[i][head].is_finite())?;
             // The sensor's rate over its first readings: a least-squares line, through the

@@ -44,6 +44,13 @@ pub enum Warning {
         with: &'static str,
         without: &'static str,
     },
+    /// A head stood otherwise to the other three in the flight than on the ground by degrees
+    /// (its median departure from their mean in each log: log and degrees).
+    HeadApart {
+        head: usize,
+        flight: (String, f64),
+        ground: (String, f64),
+    },
     /// A head's sensor read one value, to the last digit, for minutes.
     FrozenHead {
         log: String,
@@ -139,6 +146,15 @@ impl std::fmt::Display for Warning {
                 f,
                 "the {with} has the heads' temperatures but the {without} has none: no temperature terms were fitted"
             ),
+            Warning::HeadApart {
+                head,
+                flight: (flight, in_flight),
+                ground: (ground, on_ground),
+            } => write!(
+                f,
+                "head {head}'s temperature sensor stood {in_flight:+.1} degrees from the other three heads' mean in {flight} and {on_ground:+.1} in {ground}: heads mounted together seldom move {:.1} degrees apart, and a sensor that reads wrong in one log does this (its terms are then wrong); look at its readings, or fit without the heads' temperatures (--no-temperature) at the survey's temperature",
+                (in_flight - on_ground).abs()
+            ),
             Warning::FrozenHead {
                 log,
                 head,
@@ -147,7 +163,7 @@ impl std::fmt::Display for Warning {
                 seconds,
             } => write!(
                 f,
-                "head {head}'s temperature sensor in {log} read {value_c} degrees C to the last digit for {seconds:.0} s from {from_s:.1} s, where a sensor's noise moves its last digit every few readings: a sensor that stopped is taken for a head that did not warm; look at its readings"
+                "head {head}'s temperature sensor in {log} read {value_c:.2} degrees C to the last digit for {seconds:.0} s from {from_s:.1} s while the other heads' moved (or all read that one value): a sensor that stopped is taken for a head that did not warm; look at its readings"
             ),
             Warning::Thinned {
                 usable,

@@ -441,77 +441,95 @@ struct Pass {
 }
 
 /// How far one head may stand otherwise to the other three in one log than in the other,
-/// degrees (the median over each log of its reading less the others' mean): heads mounted
-/// together in one housing move so apart only where a sensor reads wrong (over 30 of the
-/// simulator's instruments, each head at its own rate in the sun, 0.25-1.5 degrees and once
-/// 2.5). A constant difference, a head warmer than the others in both logs, is no error.
+/// degrees (the median over each log's samples of its temperature less the others' mean),
+/// before it is a word: heads mounted together seldom move so far apart, and a sensor that
+/// reads wrong in one log does this (over 30 of the simulator's instruments, each head at its
+/// own rate in the sun, 0.25-1.5 degrees and once 2.5). A warning, not a refusal: a head near
+/// warm electronics in still air on the ground, cooled by the airflow in flight, may do it
+/// for real, and its own terms then follow it.
 pub const HEAD_APART_C: f64 = 5.0;
 
-/// Why the heads' temperatures cannot both be right (a head that stood otherwise to the others
-/// in the flight than on the ground by more than [`HEAD_APART_C`]), in words; `None` when they
-/// can.
-fn heads_moved_apart(flight: &Log, ground: &Log) -> Option<String> {
-    let departures = |log: &Log| -> Option<[f64; 4]> {
-        let records = &log.temperature.as_ref()?.records;
-        let all: Vec<&[f64; 4]> = records
+/// Each head's median departure from the other three's mean over `log`'s samples (every
+/// 40th, where all four have a temperature).
+fn head_departures(log: &Log) -> Option<[f64; 4]> {
+    let t = log.temperature.as_ref()?;
+    let all: Vec<&[f64; 4]> = t
+        .at_sample
+        .iter()
+        .step_by(40)
+        .filter(|r| r.iter().all(|v| v.is_finite()))
+        .collect();
+    if all.is_empty() {
+        return None;
+    }
+    Some(std::array::from_fn(|h| {
+        let mut d: Vec<f64> = all
             .iter()
-            .map(|(_, r)| r)
-            .filter(|r| r.iter().all(|v| v.is_finite()))
+            .map(|r| r[h] - (r.iter().sum::<f64>() - r[h]) / 3.0)
             .collect();
-        if all.is_empty() {
-            return None;
-        }
-        Some(std::array::from_fn(|h| {
-            let mut d: Vec<f64> = all
-                .iter()
-                .map(|r| r[h] - (r.iter().sum::<f64>() - r[h]) / 3.0)
-                .collect();
-            d.sort_by(f64::total_cmp);
-            d[d.len() / 2]
-        }))
-    };
-    let (f, g) = (departures(flight)?, departures(ground)?);
+        d.sort_by(f64::total_cmp);
+        d[d.len() / 2]
+    }))
+}
+
+/// The head that stood otherwise to the other three in the flight than on the ground by more
+/// than [`HEAD_APART_C`] (the farthest), as a warning.
+fn heads_moved_apart(flight: &Log, ground: &Log) -> Option<Warning> {
+    let (f, g) = (head_departures(flight)?, head_departures(ground)?);
     let (head, moved) = (0..4)
         .map(|h| (h, f[h] - g[h]))
         .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))?;
-    (moved.abs() > HEAD_APART_C).then(|| {
-        format!(
-            "head {head}'s temperature sensor stood {:+.1} degrees from the other three heads' mean in {} and {:+.1} in {}: heads mounted together do not move {:.1} degrees apart, so its sensor reads wrong in one of the logs (or the heads' readings are in another order in one); look at its readings, or fit without the heads' temperatures (--no-temperature) at the survey's temperature",
-            f[head],
-            flight.source.display(),
-            g[head],
-            ground.source.display(),
-            moved.abs()
-        )
+    (moved.abs() > HEAD_APART_C).then(|| Warning::HeadApart {
+        head,
+        flight: (flight.source.display().to_string(), f[head]),
+        ground: (ground.source.display().to_string(), g[head]),
     })
 }
 
-/// A head's sensor that reads one value to the last digit for this long, s, has stopped (or
-/// its housekeeping repeats an old reading): a sensor's noise moves its last digit every few
-/// readings.
+/// A head's sensor that reads one value to the last digit for this long, s, while another
+/// head's moves by more than [`FROZEN_OTHERS_MOVE_C`] (or all four read that one value), has
+/// stopped, or its housekeeping repeats an old reading. (A steady instrument's sensors at a
+/// tenth of a degree may hold one value for minutes: alone, that is no sign.)
 pub const FROZEN_S: f64 = 120.0;
+const FROZEN_OTHERS_MOVE_C: f64 = 0.5;
 
 /// Each head of `log` whose readings stood at one value for [`FROZEN_S`] or more (its longest
-/// such run), as a warning.
+/// such run) where the others' did not, as a warning.
 fn frozen_heads(log: &Log) -> Vec<Warning> {
     let Some(t) = &log.temperature else {
         return Vec::new();
     };
+    let records = &t.records;
     (0..4)
         .filter_map(|head| {
-            let readings: Vec<(f64, f64)> = t
-                .records
+            let readings: Vec<(f64, f64)> = records
                 .iter()
                 .filter(|(_, r)| r[head].is_finite())
                 .map(|(time, r)| (*time, r[head]))
                 .collect();
-            let longest = readings
+            let ((from_s, value_c), seconds) = readings
                 .chunk_by(|a, b| a.1 == b.1)
                 .filter(|run| run.len() > 2)
                 .map(|run| (run[0], run[run.len() - 1].0 - run[0].0))
                 .max_by(|a, b| a.1.total_cmp(&b.1))?;
-            let ((from_s, value_c), seconds) = longest;
-            (seconds >= FROZEN_S).then(|| Warning::FrozenHead {
+            if seconds < FROZEN_S {
+                return None;
+            }
+            let (mut lo, mut hi) = ([f64::INFINITY; 4], [f64::NEG_INFINITY; 4]);
+            for (_, r) in records
+                .iter()
+                .filter(|(time, _)| (from_s..=from_s + seconds).contains(time))
+            {
+                for h in 0..4 {
+                    if r[h].is_finite() {
+                        (lo[h], hi[h]) = (lo[h].min(r[h]), hi[h].max(r[h]));
+                    }
+                }
+            }
+            let mut others = (0..4).filter(|&h| h != head);
+            let moved = others.clone().any(|h| hi[h] - lo[h] > FROZEN_OTHERS_MOVE_C);
+            let all_one = others.all(|h| lo[h] == value_c && hi[h] == value_c);
+            (moved || all_one).then(|| Warning::FrozenHead {
                 log: log.source.display().to_string(),
                 head,
                 value_c,
@@ -561,7 +579,7 @@ fn beyond_any_fluxgate(heads: &[HeadTerms], settings: &Settings) -> Option<Strin
         )
     };
     Some(format!(
-        "head {}'s {term}: no fluxgate moves so with its temperature, so the heads' temperatures as logged do not describe the instrument (a sensor that spikes, sticks or reads degrees off, or readings stamped at the wrong time); look at each head's temperature in both logs, or fit without them (--no-temperature) at the survey's temperature",
+        "head {}'s {term}: beyond any fluxgate of that datasheet, so the heads' temperatures as logged do not describe the instrument (a sensor that spikes, sticks or reads degrees off, or readings stamped at the wrong time), or the datasheet is another's (give its figure); look at each head's temperature in both logs, or fit without them (--no-temperature) at the survey's temperature",
         h.head
     ))
 }
@@ -858,10 +876,8 @@ pub fn solve(
         };
         warnings.push(Warning::TemperatureInOneLog { with, without });
     }
-    if temperature && let Some(why) = heads_moved_apart(flight, ground) {
-        return Err(SolveError::Unsolvable(why));
-    }
     if temperature {
+        warnings.extend(heads_moved_apart(flight, ground));
         warnings.extend([flight, ground].into_iter().flat_map(frozen_heads));
     }
     progress.step("the static coefficients from both logs", 4, 0);
@@ -2161,15 +2177,14 @@ mod tests {
     }
 
     #[test]
-    fn a_head_that_moved_apart_from_the_others_between_the_logs_is_refused() {
+    fn a_head_that_moved_apart_from_the_others_between_the_logs_is_said() {
         // Noise enough that no reading repeats for long; head 1 two degrees warmer throughout.
         let noise = |h: usize, t: f64| 0.01 * (((t as usize) * 7 + h * 3) % 5) as f64;
         let warm = |h: usize| if h == 1 { 2.0 } else { 0.2 * h as f64 };
         let flight = heads_log("f.mcap", |h, t| 5.0 + warm(h) + noise(h, t));
         let ground = heads_log("g.mcap", |h, t| 20.0 + 0.01 * t + warm(h) + noise(h, t));
-        assert_eq!(
-            heads_moved_apart(&flight, &ground),
-            None,
+        assert!(
+            heads_moved_apart(&flight, &ground).is_none(),
             "a constant difference"
         );
         assert!(frozen_heads(&flight).is_empty());
@@ -2177,9 +2192,9 @@ mod tests {
         let off = heads_log("f.mcap", |h, t| {
             5.0 + warm(h) + noise(h, t) + if h == 0 { 10.0 } else { 0.0 }
         });
-        let why = heads_moved_apart(&off, &ground).expect("refused");
+        let why = heads_moved_apart(&off, &ground).expect("said").to_string();
         assert!(
-            why.starts_with("head 0's temperature sensor stood +9.0 degrees from the other three heads' mean in f.mcap and -1.0 in g.mcap: heads mounted together do not move 10.0 degrees apart"),
+            why.starts_with("head 0's temperature sensor stood +9.0 degrees from the other three heads' mean in f.mcap and -1.0 in g.mcap: heads mounted together seldom move 10.0 degrees apart"),
             "{why}"
         );
     }
@@ -2199,10 +2214,16 @@ mod tests {
             .collect();
         assert_eq!(said.len(), 1, "{said:?}");
         assert!(
-            said[0].starts_with("head 2's temperature sensor in g.mcap read 21.5 degrees C to the last digit for 299 s from 300.0 s"),
+            said[0].starts_with("head 2's temperature sensor in g.mcap read 21.50 degrees C to the last digit for 299 s from 300.0 s while the other heads' moved"),
             "{}",
             said[0]
         );
+        // A steady instrument's sensors at a tenth of a degree hold their values for minutes:
+        // no sign of a stopped one.
+        let steady = heads_log("s.mcap", |h, t| {
+            (10.0 * (18.0 + 0.1 * h as f64 + 0.0004 * t)).round() / 10.0
+        });
+        assert!(frozen_heads(&steady).is_empty());
     }
 
     #[test]
