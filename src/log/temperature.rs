@@ -78,11 +78,7 @@ impl HeadTemperatures {
         };
         let mut at_sample = vec![[f64::NAN; HEADS]; t_s.len()];
         for head in 0..HEADS {
-            let series: Vec<(f64, f64)> = records
-                .iter()
-                .filter(|(t, r)| t.is_finite() && r[head].is_finite())
-                .map(|(t, r)| (*t, r[head]))
-                .collect();
+            let series = head_series(&records, head);
             for (out, v) in at_sample.iter_mut().zip(interpolate(&series, t_s)) {
                 out[head] = v;
             }
@@ -154,6 +150,15 @@ impl HeadTemperatures {
     }
 }
 
+/// One head's readings of `records`: `(t, value)` where both are finite.
+pub fn head_series(records: &[(f64, [f64; HEADS])], head: usize) -> Vec<(f64, f64)> {
+    records
+        .iter()
+        .filter(|(t, r)| t.is_finite() && r[head].is_finite())
+        .map(|(t, r)| (*t, r[head]))
+        .collect()
+}
+
 /// Takes the readings of `records` (time order) that stand more than [`SPIKE_C`] from the
 /// median of the same head's others within [`SPIKE_WINDOW_S`] as none; their times and heads.
 /// The median of the readings around, not the one before and after: a glitch of a few
@@ -162,11 +167,7 @@ impl HeadTemperatures {
 fn despike(records: &mut [(f64, [f64; HEADS])]) -> Vec<(f64, usize)> {
     let mut spikes = Vec::new();
     for head in 0..HEADS {
-        let series: Vec<(f64, f64)> = records
-            .iter()
-            .filter(|(t, r)| t.is_finite() && r[head].is_finite())
-            .map(|(t, r)| (*t, r[head]))
-            .collect();
+        let series = head_series(records, head);
         let mut around = Vec::new();
         for (i, &(t, v)) in series.iter().enumerate() {
             // Within a glitch's size of the readings just before and after it, and of those

@@ -502,11 +502,7 @@ fn frozen_heads(log: &Log) -> Vec<Warning> {
     let records = &t.records;
     (0..4)
         .filter_map(|head| {
-            let readings: Vec<(f64, f64)> = records
-                .iter()
-                .filter(|(_, r)| r[head].is_finite())
-                .map(|(time, r)| (*time, r[head]))
-                .collect();
+            let readings = crate::log::temperature::head_series(records, head);
             let ((from_s, value_c), seconds) = readings
                 .chunk_by(|a, b| a.1 == b.1)
                 .filter(|run| run.len() > 2)
