@@ -23,6 +23,7 @@ pub const SPIKE_C: f64 = 3.0;
 /// The span of readings around one that it is judged against, s (centred; at least
 /// [`SPIKE_NEIGHBOURS`] of them, else it is kept).
 pub const SPIKE_WINDOW_S: f64 = 30.0;
+/// The fewest readings around one that it is judged against.
 pub const SPIKE_NEIGHBOURS: usize = 4;
 /// How many readings away [`despike`]'s quick look compares a reading with.
 const FAR_READINGS: usize = 8;

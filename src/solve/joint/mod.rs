@@ -491,6 +491,7 @@ fn heads_moved_apart(flight: &Log, ground: &Log) -> Option<Warning> {
 /// stopped, or its housekeeping repeats an old reading. (A steady instrument's sensors at a
 /// tenth of a degree may hold one value for minutes: alone, that is no sign.)
 pub const FROZEN_S: f64 = 120.0;
+/// How far another head must move meanwhile, degrees ([`FROZEN_S`]).
 pub const FROZEN_OTHERS_MOVE_C: f64 = 0.5;
 
 /// Each head of `log` whose readings stood at one value for [`FROZEN_S`] or more (its longest
