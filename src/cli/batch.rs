@@ -281,7 +281,7 @@ fn joint_report(j: &solve::joint::Report, survey_c: Option<[f64; 2]>) -> String 
                 offset.join(", ")
             );
         }
-        if let Some(words) = solve::joint::survey_words(j) {
+        if let Some(words) = solve::joint::survey_words(j, survey_c) {
             let _ = writeln!(out, "  {words}");
         }
     }

@@ -617,7 +617,7 @@ fn temperature_section(out: &mut String, q: &Quality, inputs: &Value) {
         );
     }
     out.push_str("</tbody></table></div>\n");
-    if let Some(words) = crate::solve::joint::survey_words(j) {
+    if let Some(words) = crate::solve::joint::survey_words(j, survey) {
         let _ = writeln!(out, "<p id=\"survey-sigma\">{}</p>", esc(&words));
     }
     out.push_str("</section>\n");

@@ -118,7 +118,7 @@ fn temperature_ui(ui: &mut egui::Ui, cal: &Calibration) {
         t.reference_c,
         solve::joint::coverage_words(t.calibrated_c, cal.survey_c)
     ));
-    if let Some(words) = solve::joint::survey_words(j) {
+    if let Some(words) = solve::joint::survey_words(j, cal.survey_c) {
         ui.label(words);
     }
     egui::CollapsingHeader::new("Temperature terms per head (Details)")

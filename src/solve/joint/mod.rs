@@ -1708,9 +1708,9 @@ pub fn solve(
 }
 
 /// What the temperature terms' uncertainty leaves in the survey, in words with the figures
-/// (`None` without them): "What the terms' uncertainty leaves in the survey at 11.7 degrees
-/// C, ...: gxx 0.38 (0.24), ...".
-pub fn survey_words(j: &Report) -> Option<String> {
+/// (`None` without them), `survey_c` the survey's expected range as given: "What the terms'
+/// uncertainty leaves in the survey at 11.7 degrees C, ...: gxx 0.38 (0.24), ...".
+pub fn survey_words(j: &Report, survey_c: Option<[f64; 2]>) -> Option<String> {
     let t = j.temperature.as_ref()?;
     let (at, sd_d) = (t.survey_at_c?, t.head_difference_sd_c?);
     let figures: Vec<String> = j
@@ -1742,8 +1742,7 @@ pub fn survey_words(j: &Report) -> Option<String> {
         _ => String::new(),
     };
     // Without the survey's expected range the middle of the calibrated one stands for it.
-    let [lo, hi] = t.calibrated_c;
-    let at_words = if (at - 0.5 * (lo + hi)).abs() < 1e-9 {
+    let at_words = if survey_c.is_none() {
         format!(
             "{at:.1} degrees C (the middle of the calibrated range: no survey range was given, --survey-temp-c or Settings)"
         )
