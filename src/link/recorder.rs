@@ -154,8 +154,6 @@ pub struct Recorder {
     summary: RecordingSummary,
     info: Option<InstrumentInfo>,
     first_t_us: Option<u64>,
-    /// Last sample time written (after any restart's shift).
-    last_t_us: Option<u64>,
     /// The instrument's clock since its last restart, and what is added to it so that log
     /// times never go back.
     clock: Clock,
@@ -201,7 +199,6 @@ impl Recorder {
             },
             info: None,
             first_t_us: None,
-            last_t_us: None,
             clock: Clock::default(),
             last_seq: None,
             last_flush: Instant::now(),
@@ -214,7 +211,7 @@ impl Recorder {
             return Ok(());
         };
         if self.info.as_ref() != Some(&info) {
-            let t_ns = self.last_t_us.unwrap_or(0) * 1000;
+            let t_ns = self.clock.sample_log_us.unwrap_or(0) * 1000;
             self.writer
                 .write_info(&info, t_ns)
                 .map_err(std::io::Error::other)?;
@@ -258,7 +255,6 @@ impl Recorder {
             self.summary.over_range += 1;
         }
         self.first_t_us.get_or_insert(t_us);
-        self.last_t_us = Some(t_us);
         let record = SampleRecord {
             t_ns: t_us.saturating_mul(1000),
             seq: u64::from(s.seq),
@@ -346,7 +342,7 @@ impl Recorder {
             return Ok(self.summary);
         }
         inner.get_ref().sync_all()?;
-        if let (Some(a), Some(b)) = (self.first_t_us, self.last_t_us) {
+        if let (Some(a), Some(b)) = (self.first_t_us, self.clock.sample_log_us) {
             self.summary.duration_s = (b - a) as f64 * 1e-6;
         }
         Ok(self.summary)
@@ -380,7 +376,8 @@ const RESTART_MARGIN_US: u64 = 6_000_000;
 pub(super) struct Clock {
     /// The last sample's instrument time and sequence number.
     last_sample: Option<(u64, u32)>,
-    /// The last log times given to a sample and to a housekeeping frame.
+    /// The last log times given to a sample (the last sample written) and to a housekeeping
+    /// frame.
     sample_log_us: Option<u64>,
     housekeeping_log_us: Option<u64>,
     /// Added to the instrument's clock.
@@ -431,9 +428,23 @@ impl Clock {
 
 #[cfg(test)]
 mod tests {
+    use super::super::frame::Housekeeping;
     use super::*;
     use crate::link::emulator::{Faults, Stream};
     use crate::sim;
+
+    /// A recording into a fresh folder (kept while the folder is), and its path.
+    fn recording() -> (tempfile::TempDir, PathBuf, Recorder) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("g.mcap");
+        let rec = Recorder::create(&path, None).unwrap();
+        (dir, path, rec)
+    }
+
+    /// A housekeeping frame at `t_us` with the heads at `temp_c`.
+    fn heads_at(t_us: u64, temp_c: [f32; 4]) -> Housekeeping {
+        Housekeeping { t_us, temp_c }
+    }
 
     #[test]
     fn a_recording_never_overwrites_a_file() {
@@ -447,9 +458,7 @@ mod tests {
 
     #[test]
     fn an_instrument_restart_mid_recording_keeps_every_sample_as_a_new_segment() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("g.mcap");
-        let mut rec = Recorder::create(&path, None).unwrap();
+        let (_dir, path, mut rec) = recording();
         let mut before = Stream::new(sim::Kind::Ground, 2, 40.0, 10.0, Faults::default());
         for _ in 0..300 {
             rec.sample(&before.next_sample()).unwrap();
@@ -478,14 +487,8 @@ mod tests {
 
     #[test]
     fn a_restart_the_heads_temperature_shows_first_moves_both_topics_on() {
-        use super::super::frame::Housekeeping;
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("g.mcap");
-        let mut rec = Recorder::create(&path, None).unwrap();
-        let heads = |t_us| Housekeeping {
-            t_us,
-            temp_c: [20.0, 20.1, 20.2, 20.3],
-        };
+        let (_dir, path, mut rec) = recording();
+        let heads = |t_us| heads_at(t_us, [20.0, 20.1, 20.2, 20.3]);
         let mut before = Stream::new(sim::Kind::Ground, 2, 40.0, 10.0, Faults::default());
         for k in 0..300 {
             let s = before.next_sample();
@@ -525,10 +528,7 @@ mod tests {
 
     #[test]
     fn a_clock_set_back_once_is_no_restart_and_late_housekeeping_is_kept() {
-        use super::super::frame::Housekeeping;
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("g.mcap");
-        let mut rec = Recorder::create(&path, None).unwrap();
+        let (_dir, path, mut rec) = recording();
         let mut stream = Stream::new(sim::Kind::Ground, 2, 40.0, 20.0, Faults::default());
         for k in 0..600u64 {
             let mut s = stream.next_sample();
@@ -538,11 +538,8 @@ mod tests {
             }
             // Each heads' reading stamped 4 s before it is sent (a slow conversion).
             if k % 40 == 0 && s.t_us > 4_000_000 {
-                let h = Housekeeping {
-                    t_us: s.t_us - 4_000_000,
-                    temp_c: [20.0; 4],
-                };
-                rec.housekeeping(&h).unwrap();
+                rec.housekeeping(&heads_at(s.t_us - 4_000_000, [20.0; 4]))
+                    .unwrap();
             }
             rec.sample(&s).unwrap();
         }
@@ -559,10 +556,7 @@ mod tests {
 
     #[test]
     fn frames_whose_clock_goes_back_without_a_restart_are_left_out() {
-        use super::super::frame::Housekeeping;
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("g.mcap");
-        let mut rec = Recorder::create(&path, None).unwrap();
+        let (_dir, path, mut rec) = recording();
         let mut stream = Stream::new(sim::Kind::Ground, 2, 40.0, 10.0, Faults::default());
         for k in 0..300u64 {
             let mut s = stream.next_sample();
@@ -572,11 +566,8 @@ mod tests {
             }
             // The housekeeping clock running backwards.
             if k % 40 == 0 {
-                let h = Housekeeping {
-                    t_us: 100_000_000 - k * 25_000,
-                    temp_c: [20.0; 4],
-                };
-                rec.housekeeping(&h).unwrap();
+                rec.housekeeping(&heads_at(100_000_000 - k * 25_000, [20.0; 4]))
+                    .unwrap();
             }
             rec.sample(&s).unwrap();
         }
