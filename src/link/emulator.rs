@@ -279,11 +279,16 @@ pub const MAX_PLAYED_SAMPLES: f64 = 500_000.0;
 pub const MIN_PLAYED_S: f64 = 600.0;
 
 impl RunOptions {
+    /// How many times faster than real time the run plays (1 unless a speed above 0 is given).
+    pub fn speed(&self) -> f64 {
+        self.speed.filter(|s| *s > 0.0).unwrap_or(1.0)
+    }
+
     /// Seconds of log a run at `rate_hz` simulates: the whole run when it has a duration (at
     /// its speed: nothing loops, no jump in the field or the heads' temperatures), else
     /// [`MIN_PLAYED_S`], looped; at most [`MAX_PLAYED_SAMPLES`].
     pub fn played_s(&self, rate_hz: f64) -> f64 {
-        let speed = self.speed.filter(|s| *s > 0.0).unwrap_or(1.0);
+        let speed = self.speed();
         let wanted = self
             .duration_s
             .filter(|d| d.is_finite())
@@ -293,7 +298,7 @@ impl RunOptions {
 
     /// Whether a run plays its log more than once.
     pub fn loops(&self, rate_hz: f64) -> bool {
-        let speed = self.speed.filter(|s| *s > 0.0).unwrap_or(1.0);
+        let speed = self.speed();
         self.duration_s
             .is_none_or(|d| !d.is_finite() || d * speed >= self.played_s(rate_hz))
     }
@@ -366,7 +371,7 @@ pub fn run(
     let mut pty = Some(attach(options.link.as_deref(), announce)?);
     let mut stats = RunStats::default();
     let start = Instant::now();
-    let speed = options.speed.filter(|s| *s > 0.0).unwrap_or(1.0);
+    let speed = options.speed();
     let period = Duration::from_secs_f64(1.0 / (stream.rate_hz() * speed));
     let mut due = start;
     let mut next_info = start;
