@@ -49,6 +49,14 @@ fn refused(dir: &Path, flight: &str, ground: &str, needles: &[&str]) {
     assert!(!dir.join("c.json").exists(), "a refusal writes no file");
 }
 
+/// A folder with the fixtures' coefficient file, `c.json` (version 2), written by `--batch`.
+fn calibrated_fixtures() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    let o = gradcal(dir.path(), &["--batch", "--out", "c.json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    dir
+}
+
 fn simulate(dir: &Path, kind: &str, seed: &str, out: &str, more: &[&str]) {
     let mut args = vec!["simulate", kind, "--seed", seed, "--out", out];
     args.extend_from_slice(more);
@@ -181,10 +189,8 @@ fn a_ground_its_model_cannot_fit_is_no_instrument_that_changed() {
 /// log without any is refused (above).
 #[test]
 fn a_survey_whose_heads_fall_silent_for_minutes_is_corrected_around_the_silence() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = calibrated_fixtures();
     let d = dir.path();
-    let o = gradcal(d, &["--batch", "--out", "c.json"]);
-    assert!(o.status.success(), "{}", stderr(&o));
     // 20 minutes at 40 Hz: the streamed pieces' second, 410-819 s, lies in the silence, over
     // a minute from its last reading (a head silent that long is not waited for).
     simulate(
@@ -278,10 +284,8 @@ fn a_survey_whose_heads_fall_silent_for_minutes_is_corrected_around_the_silence(
 
 #[test]
 fn a_version_2_file_takes_the_surveys_head_temperatures_or_an_assumed_one() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = calibrated_fixtures();
     let d = dir.path();
-    let o = gradcal(d, &["--batch", "--out", "c.json"]);
-    assert!(o.status.success(), "{}", stderr(&o));
     let file = CoefficientFile::read(&d.join("c.json")).unwrap();
     let t = file
         .temperature
