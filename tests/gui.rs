@@ -20,6 +20,13 @@ fn fixture(name: &str) -> PathBuf {
         .join(name)
 }
 
+/// The status line's top in the harness's 1366x768: the screen ends there.
+const STATUS_TOP: f32 = 768.0 - 40.0;
+
+/// What a maximised window on a 1366x768 screen has less than the harness: its title bar (20
+/// px under openbox). What is laid out from the top is that much nearer the screen's foot.
+const TITLE_BAR: f32 = 20.0;
+
 fn harness(app: App) -> Harness<'static, App> {
     Harness::builder()
         .with_size(egui::vec2(1366.0, 768.0))
@@ -104,10 +111,14 @@ fn the_main_flow_from_emulator_to_exported_file() {
         .ground
         .emulated_site_field_nt
         .expect("the emulator's site field");
-    set_text(
-        &mut h,
-        "Total field at the rotation point, nT (optional: fixes the absolute scale)",
-        &format!("{site_field:.1}"),
+    let total_field = "Total field at the rotation point, nT (optional: fixes the absolute scale)";
+    set_text(&mut h, total_field, &format!("{site_field:.1}"));
+    // What is set before Start is in the first view once the link's figures are up (the
+    // link's settings were shown above it, and pushed it below the window).
+    let input = h.get_by_role_and_label(Role::TextInput, total_field).rect();
+    assert!(
+        input.bottom() < STATUS_TOP - TITLE_BAR,
+        "the total field's input at {input:?} is below the view"
     );
 
     // The rate is the instrument's, by its clock, though the emulator runs 25 times faster.
@@ -342,8 +353,7 @@ fn primary_buttons_out_of_view(h: &Harness<'_, App>, tab: Tab) -> Vec<String> {
         Tab::Flight => &["Open flight log Ctrl+O"],
         Tab::Solve => &["Solve F9", "Export coefficients Ctrl+S", "Save report"],
     };
-    // The status line's top: the screen ends there.
-    let view_bottom = 768.0 - 40.0;
+    let view_bottom = STATUS_TOP;
     buttons
         .iter()
         .filter_map(|b| {
@@ -656,6 +666,21 @@ fn bad_input_is_reported_not_ignored() {
     click(&mut h, "Solve F9");
     assert!(shows(&h, "record a ground rotation"));
     assert!(h.state().problem(Tab::Solve).is_some());
+    // The failure's words at the foot of the screen leave the screen's buttons in view above
+    // them, and their Dismiss in the window (both were pushed out once).
+    let above_the_failure = |h: &Harness<'_, App>| {
+        let dismiss = h.get_by_label("Dismiss").rect();
+        assert!(dismiss.bottom() < STATUS_TOP, "Dismiss at {dismiss:?}");
+        for b in ["Solve F9", "Export coefficients Ctrl+S", "Save report"] {
+            let r = h.get_by_role_and_label(Role::Button, b).rect();
+            // (The failure's words are at the foot, the buttons from the top.)
+            assert!(
+                r.bottom() + TITLE_BAR < dismiss.top(),
+                "{b} at {r:?} is under the failure's words (Dismiss at {dismiss:?})"
+            );
+        }
+    };
+    above_the_failure(&h);
     // Exporting before solving: the button is disabled, the shortcut says why.
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::S);
     h.step();
@@ -678,6 +703,7 @@ fn bad_input_is_reported_not_ignored() {
     // The parser's own words only behind Details.
     assert!(shows(&h, words) && shows(&h, "Details"));
     assert!(!shows(&h, "EOF while parsing"));
+    above_the_failure(&h);
 }
 
 #[path = "support/run.rs"]

@@ -30,6 +30,10 @@ use crate::error::Message;
 /// (1366 px above about 125 %) the second column goes under the first.
 const SIDE_BY_SIDE: f32 = 1060.0;
 
+/// The most height a failure's words take at the foot of a screen before they scroll: about
+/// five lines, so a long refusal leaves the screen above it usable.
+const PROBLEM_HEIGHT: f32 = 110.0;
+
 /// The app's screens, in the order of the work.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Tab {
@@ -156,7 +160,8 @@ impl App {
             .map(|m| m.words.as_str())
     }
 
-    /// The screen's last failure, wrapped, in the error colour, with a Dismiss button.
+    /// The screen's last failure, wrapped, in the error colour, with a Dismiss button at its
+    /// top right: in view however long the words (only they scroll, under it).
     fn problem_ui(&mut self, ui: &mut egui::Ui) {
         let i = self.tab.index();
         let Some(problem) = &self.problems[i] else {
@@ -171,10 +176,18 @@ impl App {
             .inner_margin(8.0)
             .show(ui, |ui| {
                 ui.set_width(ui.available_width());
-                message(ui, problem, color);
-                dismiss = ui.button("Dismiss").clicked();
+                ui.with_layout(egui::Layout::right_to_left(egui::Align::Min), |ui| {
+                    dismiss = ui.button("Dismiss").clicked();
+                    ui.with_layout(egui::Layout::top_down(egui::Align::Min), |ui| {
+                        egui::ScrollArea::vertical()
+                            .max_height(PROBLEM_HEIGHT)
+                            .show(ui, |ui| {
+                                ui.set_width(ui.available_width());
+                                message(ui, problem, color);
+                            });
+                    });
+                });
             });
-        ui.add_space(4.0);
         if dismiss {
             self.problems[i] = None;
         }
@@ -258,11 +271,7 @@ impl App {
         if self.problems[self.tab.index()].is_some() {
             egui::Panel::bottom("problem")
                 .frame(egui::Frame::new().inner_margin(4.0))
-                .show(ui, |ui| {
-                    egui::ScrollArea::vertical()
-                        .max_height(200.0)
-                        .show(ui, |ui| self.problem_ui(ui));
-                });
+                .show(ui, |ui| self.problem_ui(ui));
         }
         egui::CentralPanel::default().show(ui, |ui| {
             // Scroll bars always drawn: at a large scale the operator sees there is more. Down

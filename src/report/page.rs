@@ -576,7 +576,7 @@ fn temperature_section(out: &mut String, q: &Quality, inputs: &Value) {
     let ground_c = t.ground_c.unwrap_or([f64::NAN; 2]);
     let _ = writeln!(
         out,
-        "<p>Terms at {} °C; {}. Flight {} to {} °C, ground {} to {} °C; the heads' {}.</p>",
+        "<p>Terms at {} degrees C; {}. Flight {} to {} degrees C, ground {} to {} degrees C; the heads' {}.</p>",
         num(t.reference_c, 1),
         esc(&crate::solve::joint::coverage_words(t.calibrated_c, survey)),
         num(t.flight_c[0], 1),

@@ -60,7 +60,9 @@ impl App {
     fn connection_ui(&mut self, ui: &mut egui::Ui) {
         ui.heading("Instrument");
         let idle = matches!(self.ground.link, Link::Idle);
-        ui.add_enabled_ui(idle, |ui| {
+        // Once a link is up, the link's own line in the figures below says what it is: its
+        // settings are not shown, so the recording's inputs stay in the first view.
+        if idle {
             ui.horizontal(|ui| {
                 ui.radio_value(&mut self.settings.source, Source::Serial, "Serial port");
                 ui.radio_value(
@@ -123,7 +125,7 @@ impl App {
                     });
                 }
             }
-        });
+        }
         ui.add_space(4.0);
         let big = vec2(170.0, 44.0);
         match &self.ground.link {

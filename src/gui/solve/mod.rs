@@ -27,6 +27,10 @@ use crate::solve::ground::GroundModel;
 use crate::solve::stage1::Selection;
 use crate::solve::{self, Calibration};
 
+/// The inputs' column beside the results: wide enough for the ground log's and the total
+/// field's labels on one line each at 100 %.
+const INPUTS_WIDTH: f32 = 440.0;
+
 /// A finished solve and its figures (the report's: the app draws the same).
 pub struct SolveResult {
     pub cal: Calibration,
@@ -279,7 +283,8 @@ impl App {
         if ui.available_width() >= super::SIDE_BY_SIDE {
             ui.horizontal_top(|ui| {
                 ui.vertical(|ui| {
-                    ui.set_width(400.0);
+                    // The Export buttons stay in the first view above a failure's words.
+                    ui.set_width(INPUTS_WIDTH);
                     self.inputs_ui(ui, &ctx);
                 });
                 ui.separator();

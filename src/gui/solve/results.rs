@@ -114,7 +114,7 @@ fn temperature_ui(ui: &mut egui::Ui, cal: &Calibration) {
         return;
     };
     ui.label(format!(
-        "Temperature: terms at {:.1} °C; {}.",
+        "Temperature: terms at {:.1} degrees C; {}.",
         t.reference_c,
         solve::joint::coverage_words(t.calibrated_c, cal.survey_c)
     ));
@@ -125,11 +125,11 @@ fn temperature_ui(ui: &mut egui::Ui, cal: &Calibration) {
         .id_salt("temperature-terms")
         .show(ui, |ui| {
             ui.label(format!(
-                "Flight {:.1} to {:.1} °C{}; {}.",
+                "Flight {:.1} to {:.1} degrees C{}; {}.",
                 t.flight_c[0],
                 t.flight_c[1],
                 t.ground_c
-                    .map(|[a, b]| format!(", ground {a:.1} to {b:.1} °C"))
+                    .map(|[a, b]| format!(", ground {a:.1} to {b:.1} degrees C"))
                     .unwrap_or_default(),
                 t.lag_words()
             ));
