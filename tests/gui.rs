@@ -171,6 +171,13 @@ fn the_main_flow_from_emulator_to_exported_file() {
         &h,
         &format!("recorded {} samples", recording.samples)
     ));
+    // The heads' temperatures over the recording stay on the screen, not only in the status
+    // line's news (its own label, apart from the status line's sentence).
+    let heads = recording.temperature_words().expect("the emulator's heads");
+    assert!(
+        h.query_all_by_label(&heads).next().is_some(),
+        "{heads:?} on the screen"
+    );
     click(&mut h, "Disconnect");
     wait_until(&mut h, Duration::from_secs(30), "the link to close", |h| {
         shows(h, "Connect")

@@ -215,6 +215,15 @@ impl App {
                 last.duration_s,
                 last.path.display()
             ));
+            // The summary stays here after the status line has gone on to other news: what
+            // the recording lacks in the warning colour, then the heads' temperatures.
+            let warn = ui.visuals().warn_fg_color;
+            for lack in last.lacks() {
+                ui.add(egui::Label::new(RichText::new(lack).color(warn)).wrap());
+            }
+            if let Some(t) = last.temperature_words() {
+                ui.add(egui::Label::new(t).wrap());
+            }
         }
         match &self.ground.coefficients {
             Some((_, from)) => {
