@@ -66,6 +66,11 @@ ROWS = {
     "all together but the curvature and the drift with heads alike": ["--temp-quadratic-ppm", "0", "--temp-quadratic-offset-nt", "0", "--offset-drift-nt", "0", "--heads-alike"],
     "all together but temperature": ["--temp-scale-ppm", "0", "--temp-offset-nt", "0", "--temp-quadratic-ppm", "0", "--temp-quadratic-offset-nt", "0"],
     "all together, heads without temperature sensors": ["--no-temperature-log"],
+    # What an instrument may do that the solver's model does not: sensors that read to a
+    # tenth of a degree (many do), a core that follows its housing through three stages
+    # rather than one (the same mean delay, a later and steeper start).
+    "all together with sensors that read to 0.1 degC": ["--temp-resolution-c", "0.1"],
+    "all together with cores lagging in three stages": ["--core-stages", "3"],
     # The calibration flight an hour long (ROW_FLIGHT), whole and thinned by the solver.
     "all together, an hour's flight": [],
     "all together, an hour's flight thinned to a quarter": [],

@@ -397,6 +397,18 @@ pub(super) fn simulate(args: &SimulateArgs) -> Result<()> {
             *target = v * unit;
         }
     }
+    if let Some(c) = args.temp_resolution_c {
+        if !(c.is_finite() && c > 0.0 && c <= 1.0) {
+            bail!(
+                "--temp-resolution-c must be above 0 and at most 1 degree, got {}",
+                crate::decimal::given(c)
+            );
+        }
+        r.thermal.sensor_resolution_c = c;
+    }
+    if let Some(n) = args.core_stages {
+        r.thermal.core_stages = n;
+    }
     if args.no_temperature_log {
         r.thermal.logged = false;
     }

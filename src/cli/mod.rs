@@ -384,6 +384,15 @@ pub struct SimulateArgs {
     /// sun on the ground).
     #[arg(long, value_name = "C")]
     pub head_spread_c: Option<f64>,
+    /// What each head's temperature sensor reads to, degrees [default: 0.01] (a DS18B20-like
+    /// sensor 0.0625, many 0.1).
+    #[arg(long, value_name = "C")]
+    pub temp_resolution_c: Option<f64>,
+    /// Through how many equal first-order stages each head's core follows its sensor's
+    /// housing [default: 1, the solver's model]; more: the same mean delay, a later and steeper
+    /// start.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=8))]
+    pub core_stages: Option<u32>,
     /// Every head at the instrument's one temperature, warming alike, its core at one lag (no
     /// spread between heads of any kind: a diagnostic of what the split of a pair's terms
     /// between its heads costs).

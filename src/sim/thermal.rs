@@ -46,8 +46,17 @@ pub struct Thermal {
     /// How much each head's warming or cooling differs from the others' (relative sd: heads of
     /// one make, mounted alike).
     pub rate_spread: f64,
-    /// The sensor's white noise, degrees (readings are rounded to 0.01).
+    /// The sensor's white noise, degrees.
     pub sensor_noise_c: f64,
+    /// What the sensor's readings are rounded to, degrees (0.01; a DS18B20-like sensor 0.0625,
+    /// many 0.1).
+    #[serde(skip_serializing_if = "is_usual_resolution")]
+    pub sensor_resolution_c: f64,
+    /// Through how many equal first-order stages the core follows its housing (1: a
+    /// first-order lag, as the solver models it; more: the same mean delay with a later, steeper
+    /// start, as a core inside layers of potting and housing follows).
+    #[serde(skip_serializing_if = "is_first_order")]
+    pub core_stages: u32,
     /// Whether the instrument sends its heads' temperatures (an older one does not).
     pub logged: bool,
 }
@@ -67,9 +76,22 @@ impl Default for Thermal {
             sun_spread_c: 0.4,
             rate_spread: 0.05,
             sensor_noise_c: 0.02,
+            sensor_resolution_c: USUAL_RESOLUTION_C,
+            core_stages: 1,
             logged: true,
         }
     }
+}
+
+/// The sensors' usual resolution, degrees (a truth file without one had it).
+const USUAL_RESOLUTION_C: f64 = 0.01;
+
+fn is_usual_resolution(c: &f64) -> bool {
+    *c == USUAL_RESOLUTION_C
+}
+
+fn is_first_order(n: &u32) -> bool {
+    *n == 1
 }
 
 impl Thermal {
@@ -232,9 +254,14 @@ pub struct Heads {
     heads: [HeadProcess; HEADS],
     /// Each core's temperature at `t_s`.
     core: [f64; HEADS],
+    /// The stages between housing and core at `t_s`, housing side first (none for a
+    /// first-order lag).
+    between: Vec<[f64; HEADS]>,
     t_s: f64,
     rng: ChaCha8Rng,
     noise_c: f64,
+    /// Readings are whole multiples of this, degrees.
+    resolution_c: f64,
 }
 
 /// A housekeeping record every this many seconds.
@@ -278,14 +305,17 @@ impl Heads {
             profile,
             heads: procs,
             core: [0.0; HEADS],
+            between: Vec::new(),
             t_s: 0.0,
             rng: stream(seed, 0x5E45),
             noise_c: t.sensor_noise_c,
+            resolution_c: t.sensor_resolution_c,
         };
         // Before the change began the head sat at its start temperature, core and housing
         // alike; run the cores through the time since.
         let start = -began_s;
         this.core = std::array::from_fn(|i| this.housing(i, start));
+        this.between = vec![this.core; t.core_stages.max(1) as usize - 1];
         this.t_s = start;
         this.advance(0.0);
         this
@@ -308,14 +338,23 @@ impl Heads {
         while self.t_s < t_s {
             let dt = (t_s - self.t_s).min(STEP_S);
             let mid = self.t_s + 0.5 * dt;
+            let stages = self.between.len() + 1;
             for i in 0..HEADS {
                 let lag = self.heads[i].lag_s;
-                let h = self.housing(i, mid);
-                self.core[i] = if lag > 0.0 {
-                    h + (self.core[i] - h) * (-dt / lag).exp()
-                } else {
-                    self.housing(i, self.t_s + dt)
-                };
+                if lag <= 0.0 {
+                    self.core[i] = self.housing(i, self.t_s + dt);
+                    continue;
+                }
+                // Each stage follows the one before it (at the middle of the step), with
+                // an equal share of the lag.
+                let decay = (-dt * stages as f64 / lag).exp();
+                let mut input = self.housing(i, mid);
+                for stage in &mut self.between {
+                    let before = stage[i];
+                    stage[i] = input + (before - input) * decay;
+                    input = 0.5 * (before + stage[i]);
+                }
+                self.core[i] = input + (self.core[i] - input) * decay;
             }
             self.t_s += dt;
         }
@@ -323,11 +362,19 @@ impl Heads {
     }
 
     /// What the sensors report at `t_s`: each housing with the sensor's noise, rounded to
-    /// 0.01 degrees.
+    /// the sensor's resolution.
     pub fn reading(&mut self, t_s: f64) -> [f64; HEADS] {
+        // A resolution of 1/n degrees as a division by n, so that 0.01 gives exactly the
+        // readings it always gave (and 0.0625 sixteenths).
+        let per_degree = 1.0 / self.resolution_c;
+        let whole = per_degree.round();
         std::array::from_fn(|i| {
             let v = self.housing(i, t_s) + self.noise_c * normal(&mut self.rng);
-            (v * 100.0).round() / 100.0
+            if (per_degree - whole).abs() < 1e-9 * whole {
+                (v * whole).round() / whole
+            } else {
+                (v / self.resolution_c).round() * self.resolution_c
+            }
         })
     }
 }
@@ -370,5 +417,47 @@ mod tests {
         // The linear model at a reference brings a reading back to it.
         let (a, _) = heads[0].linear_at(20.0, &[0.0; 3]);
         assert!((a[0] - heads[0].scale_per_c[0]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_core_of_several_stages_starts_later_and_sensors_read_to_their_resolution() {
+        let one = Thermal::default().alike();
+        let three = Thermal {
+            core_stages: 3,
+            ..one.clone()
+        };
+        let heads = draw(3, &one);
+        let profile = Profile::usual(Kind::Ground, false);
+        let mut a = Heads::new(&heads, profile, &one, 9, true);
+        let mut b = Heads::new(&heads, profile, &three, 9, true);
+        // The same housing; the three-stage core behind the first-order one early on (its
+        // start is later), both behind the housing.
+        let (ca, cb) = (a.advance(60.0)[0], b.advance(60.0)[0]);
+        let housing = a.housing(0, 60.0);
+        assert_eq!(housing, b.housing(0, 60.0));
+        assert!(cb < ca && ca < housing, "{cb} {ca} {housing}");
+        // Long after a change, the same mean delay: both within a tenth of a degree.
+        let (ca, cb) = (a.advance(3000.0)[0], b.advance(3000.0)[0]);
+        assert!((ca - cb).abs() < 0.1, "{ca} {cb}");
+        // Readings: whole hundredths as always, or whole tenths.
+        let tenths = Thermal {
+            sensor_resolution_c: 0.1,
+            ..one.clone()
+        };
+        let mut h = Heads::new(
+            &heads,
+            Profile::usual(Kind::Ground, false),
+            &tenths,
+            9,
+            true,
+        );
+        for t in [0.0, 100.0, 200.0] {
+            for r in h.reading(t) {
+                assert!(((r * 10.0).round() - r * 10.0).abs() < 1e-9, "{r}");
+            }
+        }
+        let mut h = Heads::new(&heads, Profile::usual(Kind::Ground, false), &one, 9, true);
+        let r = h.reading(100.0)[0];
+        assert_eq!(r, (r * 100.0).round() / 100.0);
     }
 }
