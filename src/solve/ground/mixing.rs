@@ -219,7 +219,8 @@ pub(crate) const OFFSET_MODEL_SHARE: f64 = 1.0 / 3.0;
 ///
 /// Both remaining fits are linear and neither relies on `C_T` staying constant: the baselines'
 /// scale ratio from the curl-free condition (`g_zx` of the x baseline equals `g_xz` of the z
-/// baseline at any position, so the rotation centre's wander does not touch it), and the
+/// baseline at any position, so the rotation centre's wander does not touch it; beside a
+/// constant, a leakage of the field is fitted, what the static rows leave in the curl), and the
 /// offset change from the corrected tensor being one tensor of the local level frame seen
 /// through the attitude, plus a body-fixed offset (the wander and the AHRS's lag change that
 /// tensor along the rotation; both average out of a constant and widen its sigma instead).
@@ -238,18 +239,30 @@ pub fn from_frame(
         .iter()
         .map(|g| invariant::correct(&f, &[0.0; 6], g))
         .collect();
-    let n = in_frame.len();
-    let blocks = TimeBlocks::new(&samples.t_s);
-    // s_x a - s_z b = k with s_x + s_z = 2: s_x (a + b) - k = 2 b.
+    // s_x a - s_z b = k + l . B with s_x + s_z = 2: s_x (a + b) - k - l . B = 2 b, over the
+    // samples with attitude (those the frame was fitted on). `l . B` is what the two
+    // baselines' static rows leave of the field itself in `g_zx - g_xz` (the joint fit's
+    // rows are not exact: its temperature terms, the heads' split); left out, that leakage,
+    // which turns with the instrument as the site's tensor does, went into the ratio: 1.6 %
+    // (16 sigma) on one instrument of 30, a few sigma on four more, with every effect of
+    // docs/ACCURACY.md on.
     let (zx, xz) = (Component::Gzx.index(), Component::Gxz.index());
-    let jac = DMatrix::from_fn(n, 2, |k, c| {
-        if c == 0 {
-            in_frame[k][zx] + in_frame[k][xz]
-        } else {
-            -1.0
+    let frame_samples = &samples.frame;
+    let jac = DMatrix::from_fn(frame_samples.len(), 5, |k, c| {
+        let f = &frame_samples[k];
+        let g = &in_frame[f.sample];
+        // The field at the centre, in units of 50,000 nT (the fit's columns of one size).
+        let field = (f.centred_nt[0] + f.centred_nt[1]) * (0.5 / 50_000.0);
+        match c {
+            0 => g[zx] + g[xz],
+            1 => -1.0,
+            _ => field[c - 2],
         }
     });
-    let y = DVector::from_fn(n, |k, _| 2.0 * in_frame[k][xz]);
+    let y = DVector::from_fn(frame_samples.len(), |k, _| {
+        2.0 * in_frame[frame_samples[k].sample][xz]
+    });
+    let blocks = TimeBlocks::new(&frame_samples.iter().map(|s| s.t_s).collect::<Vec<_>>());
     let (x, cov, _) = linear_fit(jac, y, &|row| Some(blocks.of(row)), blocks.count()).ok_or(
         "the rotation does not make g_zx vary: the baselines' scale ratio is not determined",
     )?;
