@@ -263,9 +263,14 @@ pub fn from_frame(
         2.0 * in_frame[frame_samples[k].sample][xz]
     });
     let blocks = TimeBlocks::new(&frame_samples.iter().map(|s| s.t_s).collect::<Vec<_>>());
-    let (x, cov, _) = linear_fit(jac, y, &|row| Some(blocks.of(row)), blocks.count()).ok_or(
-        "the rotation does not make g_zx vary: the baselines' scale ratio is not determined",
-    )?;
+    let block_of = |row| Some(blocks.of(row));
+    // A rotation that keeps one body axis's field (turned about that axis alone) cannot tell
+    // the leakage from the constant: then the constant alone, as before the leakage.
+    let (x, cov, _) = linear_fit(jac.clone(), y.clone(), &block_of, blocks.count())
+        .or_else(|| linear_fit(jac.columns(0, 2).into_owned(), y, &block_of, blocks.count()))
+        .ok_or(
+            "the rotation does not make g_zx vary: the baselines' scale ratio is not determined",
+        )?;
     let s = [x[0], 2.0 - x[0]];
     let s_sigma = sd(cov[(0, 0)]);
     let maps = [f[0] * s[0], f[1] * s[1]];
