@@ -113,6 +113,16 @@ fn the_main_flow_from_emulator_to_exported_file() {
         .expect("the emulator's site field");
     let total_field = "Total field at the rotation point, nT (optional: fixes the absolute scale)";
     set_text(&mut h, total_field, &format!("{site_field:.1}"));
+    // The rate is the instrument's, by its clock, though the emulator runs 25 times faster.
+    wait_until(&mut h, Duration::from_secs(10), "the rate", |h| {
+        shows(h, "40.00 Hz (instrument clock)")
+    });
+    wait_until(
+        &mut h,
+        Duration::from_secs(10),
+        "the heads' temperatures",
+        |h| shows(h, "degrees C"),
+    );
     // What is set before Start is in the first view once the link's figures are up (the
     // link's settings were shown above it, and pushed it below the window).
     let input = h.get_by_role_and_label(Role::TextInput, total_field).rect();
@@ -120,11 +130,6 @@ fn the_main_flow_from_emulator_to_exported_file() {
         input.bottom() < STATUS_TOP - TITLE_BAR,
         "the total field's input at {input:?} is below the view"
     );
-
-    // The rate is the instrument's, by its clock, though the emulator runs 25 times faster.
-    wait_until(&mut h, Duration::from_secs(10), "the rate", |h| {
-        shows(h, "40.00 Hz (instrument clock)")
-    });
 
     // 2. Record until the guide says enough. The file is named for when it starts.
     std::thread::sleep(Duration::from_millis(1100));

@@ -398,9 +398,9 @@ pub(super) fn simulate(args: &SimulateArgs) -> Result<()> {
         }
     }
     if let Some(c) = args.temp_resolution_c {
-        if !(c.is_finite() && c > 0.0 && c <= 1.0) {
+        if !(1e-4..=1.0).contains(&c) {
             bail!(
-                "--temp-resolution-c must be above 0 and at most 1 degree, got {}",
+                "--temp-resolution-c must be between 0.0001 and 1 degrees C, got {}",
                 crate::decimal::given(c)
             );
         }

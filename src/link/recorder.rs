@@ -59,12 +59,15 @@ impl RecordingSummary {
         let (Some(a), Some(b)) = (self.temperature_first_c, self.temperature_last_c) else {
             return None;
         };
-        let moved = (0..4)
-            .map(|h| b[h] - a[h])
-            .filter(|d| d.is_finite())
-            .fold(0.0f64, |m, d| if d.abs() > m.abs() { d } else { m });
+        let moved = super::session::largest_change(&a, &b);
         let heads: Vec<String> = (0..4)
-            .map(|h| format!("{:.1} to {:.1}", a[h], b[h]))
+            .map(|h| {
+                format!(
+                    "{} to {}",
+                    super::session::reading_words(a[h], 1),
+                    super::session::reading_words(b[h], 1)
+                )
+            })
             .collect();
         Some(format!(
             "heads {} degrees C (changed by up to {moved:+.1})",
@@ -432,6 +435,19 @@ mod tests {
     use super::*;
     use crate::link::emulator::{Faults, Stream};
     use crate::sim;
+
+    #[test]
+    fn a_head_without_readings_is_a_dash_in_the_summary_not_nan() {
+        let summary = RecordingSummary {
+            temperature_first_c: Some([f64::NAN, 17.04, 18.0, 19.0]),
+            temperature_last_c: Some([f64::NAN, 18.46, 18.0, 18.9]),
+            ..RecordingSummary::default()
+        };
+        assert_eq!(
+            summary.temperature_words().unwrap(),
+            "heads - to -, 17.0 to 18.5, 18.0 to 18.0, 19.0 to 18.9 degrees C (changed by up to +1.4)"
+        );
+    }
 
     /// A recording into a fresh folder (kept while the folder is), and its path.
     fn recording() -> (tempfile::TempDir, PathBuf, Recorder) {

@@ -570,26 +570,19 @@ impl Session {
     /// reading older than the SPEC's 5 s is said to be old).
     pub fn temperature_words(&self) -> Option<String> {
         let (now, at) = self.temperature_c?;
-        let shown = |v: f64| {
-            if v.is_finite() {
-                format!("{v:.2}")
-            } else {
-                "-".to_string()
-            }
-        };
         let mut s = format!(
             "heads {} degrees C",
-            now.iter().map(|v| shown(*v)).collect::<Vec<_>>().join(" ")
+            now.iter()
+                .map(|v| reading_words(*v, 2))
+                .collect::<Vec<_>>()
+                .join(" ")
         );
         let age = at.elapsed().as_secs_f64();
         if age > crate::log::temperature::MAX_GAP_S {
             s += &format!(" ({age:.0} s ago: no reading since)");
         }
         if let Some(start) = self.recording_temperature_c {
-            let moved = (0..4)
-                .map(|h| now[h] - start[h])
-                .filter(|d| d.is_finite())
-                .fold(0.0f64, |m, d| if d.abs() > m.abs() { d } else { m });
+            let moved = largest_change(&start, &now);
             s += &format!(", changed by up to {moved:+.2} since the recording began");
         }
         Some(s)
@@ -770,6 +763,24 @@ enum Refusal {
     Read(#[source] crate::log::LogError),
     #[error(transparent)]
     Solve(crate::solve::SolveError),
+}
+
+/// A head's temperature reading in words, `decimals` after the point; "-" for none.
+pub(crate) fn reading_words(v: f64, decimals: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.decimals$}")
+    } else {
+        "-".to_string()
+    }
+}
+
+/// The largest change of any head's reading from `from` to `to`, with its sign (0 where no head
+/// has both).
+pub(crate) fn largest_change(from: &[f64; 4], to: &[f64; 4]) -> f64 {
+    (0..4)
+        .map(|h| to[h] - from[h])
+        .filter(|d| d.is_finite())
+        .fold(0.0f64, |m, d| if d.abs() > m.abs() { d } else { m })
 }
 
 #[cfg(test)]

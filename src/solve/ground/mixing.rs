@@ -214,6 +214,11 @@ fn linear_fit(
 /// simulation up to a third of the residual of an ideal instrument).
 pub(crate) const OFFSET_MODEL_SHARE: f64 = 1.0 / 3.0;
 
+/// How much larger the baselines' scale ratio's sigma may come out with the field's leakage
+/// fitted beside it than without, for the leakage to be fitted ([`from_frame`]): 1.6 on the
+/// fixtures' rotation over the whole sphere, thousands about one body axis alone.
+const LEAKAGE_SIGMA_GROWTH: f64 = 3.0;
+
 /// The mixing from the reference fluxgates fitted against the AHRS: `M_v = s_v A_n^-1`, with
 /// `common_sigma` the relative sd of the common scale (field or tolerance, and baselines).
 ///
@@ -249,10 +254,10 @@ pub fn from_frame(
     let (zx, xz) = (Component::Gzx.index(), Component::Gxz.index());
     let frame_samples = &samples.frame;
     let jac = DMatrix::from_fn(frame_samples.len(), 5, |k, c| {
-        let f = &frame_samples[k];
-        let g = &in_frame[f.sample];
+        let sample = &frame_samples[k];
+        let g = &in_frame[sample.sample];
         // The field at the centre, in units of 50,000 nT (the fit's columns of one size).
-        let field = (f.centred_nt[0] + f.centred_nt[1]) * (0.5 / 50_000.0);
+        let field = (sample.centred_nt[0] + sample.centred_nt[1]) * (0.5 / 50_000.0);
         match c {
             0 => g[zx] + g[xz],
             1 => -1.0,
@@ -262,25 +267,37 @@ pub fn from_frame(
     let y = DVector::from_fn(frame_samples.len(), |k, _| {
         2.0 * in_frame[frame_samples[k].sample][xz]
     });
-    let blocks = TimeBlocks::new(&frame_samples.iter().map(|s| s.t_s).collect::<Vec<_>>());
-    let block_of = |row| Some(blocks.of(row));
-    // A rotation that keeps one body axis's field (turned about that axis alone) cannot tell
-    // the leakage from the constant: then the constant alone, as before the leakage.
-    let (x, cov, _) = linear_fit(jac.clone(), y.clone(), &block_of, blocks.count())
-        .or_else(|| linear_fit(jac.columns(0, 2).into_owned(), y, &block_of, blocks.count()))
-        .ok_or(
-            "the rotation does not make g_zx vary: the baselines' scale ratio is not determined",
-        )?;
+    let frame_blocks = TimeBlocks::new(&frame_samples.iter().map(|s| s.t_s).collect::<Vec<_>>());
+    let block_of = |row| Some(frame_blocks.of(row));
+    let undetermined =
+        "the rotation does not make g_zx vary: the baselines' scale ratio is not determined";
+    let constant_only = linear_fit(
+        jac.columns(0, 2).into_owned(),
+        y.clone(),
+        &block_of,
+        frame_blocks.count(),
+    )
+    .ok_or(undetermined)?;
+    // A rotation about one body axis alone turns g_zx (or g_xz) as it turns the field: the
+    // leakage then cannot be told from the ratio, whose sigma shows it. There the constant
+    // alone, as before the leakage.
+    let (x, cov, _) = match linear_fit(jac, y, &block_of, frame_blocks.count()) {
+        Some(fit)
+            if fit.1[(0, 0)].sqrt() <= LEAKAGE_SIGMA_GROWTH * constant_only.1[(0, 0)].sqrt() =>
+        {
+            fit
+        }
+        _ => constant_only,
+    };
     let s = [x[0], 2.0 - x[0]];
     let s_sigma = sd(cov[(0, 0)]);
     let maps = [f[0] * s[0], f[1] * s[1]];
     // The offset change: c(t) = R^T G R + beta over the samples with attitude.
     let basis = traceless_basis();
-    let m = samples.frame.len();
-    let frame_blocks = TimeBlocks::new(&samples.frame.iter().map(|s| s.t_s).collect::<Vec<_>>());
+    let m = frame_samples.len();
     let mut jac = DMatrix::zeros(6 * m, 11);
     let mut y = DVector::zeros(6 * m);
-    for (k, fs) in samples.frame.iter().enumerate() {
+    for (k, fs) in frame_samples.iter().enumerate() {
         let r = fs.nav_from_body.matrix();
         let c = invariant::correct(&maps, &[0.0; 6], &samples.g_mid[fs.sample]);
         for (b, e) in basis.iter().enumerate() {
