@@ -31,6 +31,7 @@ import csv
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -296,13 +297,14 @@ def main():
     ap.add_argument("--solver", help="binary that calibrates [default: --gradcal]")
     ap.add_argument("--instruments", type=int, default=4, help="instruments per row")
     ap.add_argument("--all-instruments", type=int, default=30, help="instruments of the 'all together' rows")
-    ap.add_argument("--rows", default="", help="comma-separated row name prefixes, or whole names ending in '$' [default: every row]")
+    ap.add_argument("--rows", default="", help="row name prefixes, or whole names ending in '$', separated by commas without a space after them (row names hold ', ') [default: every row]")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--solver-option", action="append", default=[], help="extra option for --batch")
     ap.add_argument("--plain", action="store_true", help="no per-row solver options (for solvers that lack them)")
     a = ap.parse_args()
     solver = a.solver or a.gradcal
-    wanted = [x.strip() for x in a.rows.split(",") if x.strip()]
+    # Row names hold ", " themselves: only a comma not followed by a space separates two.
+    wanted = [x.strip() for x in re.split(r",(?! )", a.rows) if x.strip()]
     def chosen(r, x):
         return r == x[:-1] if x.endswith("$") else r.startswith(x)
 
