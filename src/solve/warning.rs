@@ -163,7 +163,7 @@ impl std::fmt::Display for Warning {
                 seconds,
             } => write!(
                 f,
-                "head {head}'s temperature sensor in {log} read {value_c:.2} degrees C to the last digit for {seconds:.0} s from {from_s:.1} s while the other heads' moved (or all read that one value): a sensor that stopped is taken for a head that did not warm; look at its readings"
+                "head {head}'s temperature sensor in {log} read {value_c:.2} degrees C to the last digit for {seconds:.0} s from {from_s:.1} s, where a working sensor's reading changes (another head's moved, all read that one value, or its own had changed with most readings before): a sensor that stopped is taken for a head that did not warm; look at its readings"
             ),
             Warning::Thinned {
                 usable,

@@ -493,6 +493,12 @@ fn heads_moved_apart(flight: &Log, ground: &Log) -> Option<Warning> {
 pub const FROZEN_S: f64 = 120.0;
 /// How far another head must move meanwhile, degrees ([`FROZEN_S`]).
 pub const FROZEN_OTHERS_MOVE_C: f64 = 0.5;
+/// Or: in the [`FROZEN_S`] before it held, the head's own reading changed from one record to
+/// the next in at least this share of at least [`FROZEN_LIVELY_READINGS`] records (the
+/// simulator's 0.01-degree sensors with 0.02 degrees of noise change in nine of ten; a
+/// tenth-of-a-degree sensor warming half a degree a minute in one of twelve).
+pub const FROZEN_LIVELY_SHARE: f64 = 0.5;
+pub const FROZEN_LIVELY_READINGS: usize = 30;
 
 /// Each head of `log` whose readings stood at one value for [`FROZEN_S`] or more (its longest
 /// such run) where the others' did not, as a warning.
@@ -526,7 +532,18 @@ fn frozen_heads(log: &Log) -> Vec<Warning> {
             let mut others = (0..4).filter(|&h| h != head);
             let moved = others.clone().any(|h| hi[h] - lo[h] > FROZEN_OTHERS_MOVE_C);
             let all_one = others.all(|h| lo[h] == value_c && hi[h] == value_c);
-            (moved || all_one).then(|| Warning::FrozenHead {
+            // A sensor whose last digit changed with most of its readings before (its noise,
+            // or a warming) does not hold one for minutes: it stopped, whatever the others
+            // did (all four stopped at once, each at its own value, is said this way).
+            let before: Vec<f64> = readings
+                .iter()
+                .filter(|(time, _)| (from_s - FROZEN_S..from_s).contains(time))
+                .map(|r| r.1)
+                .collect();
+            let changes = before.windows(2).filter(|w| w[0] != w[1]).count();
+            let went_quiet = before.len() >= FROZEN_LIVELY_READINGS
+                && changes as f64 >= FROZEN_LIVELY_SHARE * (before.len() - 1) as f64;
+            (moved || all_one || went_quiet).then(|| Warning::FrozenHead {
                 log: log.source.display().to_string(),
                 head,
                 value_c,
@@ -2196,6 +2213,21 @@ mod tests {
     }
 
     #[test]
+    fn four_sensors_that_stop_at_once_each_at_its_own_value_are_said() {
+        let live = |h: usize, t: f64| {
+            20.0 + 0.1 * h as f64 + 0.01 * (((t as usize) * 7 + h * 3) % 5) as f64
+        };
+        let stuck = heads_log("g.mcap", |h, t| live(h, t.min(300.0)));
+        let said: Vec<String> = frozen_heads(&stuck).iter().map(|w| w.to_string()).collect();
+        assert_eq!(said.len(), 4, "{said:?}");
+        assert!(
+            said[1].starts_with("head 1's temperature sensor in g.mcap read 20.1"),
+            "{}",
+            said[1]
+        );
+    }
+
+    #[test]
     fn a_sensor_that_reads_one_value_for_minutes_is_said() {
         let ground = heads_log("g.mcap", |h, t| {
             if h == 2 && t >= 300.0 {
@@ -2210,7 +2242,7 @@ mod tests {
             .collect();
         assert_eq!(said.len(), 1, "{said:?}");
         assert!(
-            said[0].starts_with("head 2's temperature sensor in g.mcap read 21.50 degrees C to the last digit for 299 s from 300.0 s while the other heads' moved"),
+            said[0].starts_with("head 2's temperature sensor in g.mcap read 21.50 degrees C to the last digit for 299 s from 300.0 s, where a working sensor's reading changes"),
             "{}",
             said[0]
         );
