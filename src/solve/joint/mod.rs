@@ -498,6 +498,7 @@ pub const FROZEN_OTHERS_MOVE_C: f64 = 0.5;
 /// simulator's 0.01-degree sensors with 0.02 degrees of noise change in nine of ten; a
 /// tenth-of-a-degree sensor warming half a degree a minute in one of twelve).
 pub const FROZEN_LIVELY_SHARE: f64 = 0.5;
+/// The fewest records before the held value that [`FROZEN_LIVELY_SHARE`] is judged on.
 pub const FROZEN_LIVELY_READINGS: usize = 30;
 
 /// Each head of `log` whose readings stood at one value for [`FROZEN_S`] or more (its longest
