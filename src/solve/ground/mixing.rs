@@ -239,11 +239,6 @@ pub fn from_frame(
         return Err("a reference fluxgate's fitted matrix is singular".into());
     };
     let f = [fx, fz];
-    let in_frame: Vec<[f64; 6]> = samples
-        .g_mid
-        .iter()
-        .map(|g| invariant::correct(&f, &[0.0; 6], g))
-        .collect();
     // s_x a - s_z b = k + l . B with s_x + s_z = 2: s_x (a + b) - k - l . B = 2 b, over the
     // samples with attitude (those the frame was fitted on). `l . B` is what the two
     // baselines' static rows leave of the field itself in `g_zx - g_xz` (the joint fit's
@@ -253,9 +248,13 @@ pub fn from_frame(
     // docs/ACCURACY.md on.
     let (zx, xz) = (Component::Gzx.index(), Component::Gxz.index());
     let frame_samples = &samples.frame;
+    // The components in the AHRS frame, at the samples with attitude.
+    let in_frame: Vec<[f64; 6]> = frame_samples
+        .iter()
+        .map(|s| invariant::correct(&f, &[0.0; 6], &samples.g_mid[s.sample]))
+        .collect();
     let jac = DMatrix::from_fn(frame_samples.len(), 5, |k, c| {
-        let sample = &frame_samples[k];
-        let g = &in_frame[sample.sample];
+        let (sample, g) = (&frame_samples[k], &in_frame[k]);
         // The field at the centre, in units of 50,000 nT (the fit's columns of one size).
         let field = (sample.centred_nt[0] + sample.centred_nt[1]) * (0.5 / 50_000.0);
         match c {
@@ -264,9 +263,7 @@ pub fn from_frame(
             _ => field[c - 2],
         }
     });
-    let y = DVector::from_fn(frame_samples.len(), |k, _| {
-        2.0 * in_frame[frame_samples[k].sample][xz]
-    });
+    let y = DVector::from_fn(frame_samples.len(), |k, _| 2.0 * in_frame[k][xz]);
     let frame_blocks = TimeBlocks::new(&frame_samples.iter().map(|s| s.t_s).collect::<Vec<_>>());
     let block_of = |row| Some(frame_blocks.of(row));
     let undetermined =
