@@ -5,12 +5,14 @@
 //!
 //! `cargo bench --bench pipeline` (first run simulates the logs into target/bench-data). Each
 //! measurement runs in a fresh child process so that its peak memory (VmHWM) is its own.
+//! `GRADCAL_BENCH_PHASES=1` has each child print, on standard error, how long each phase of
+//! the job took (the progress reports' phases and steps), for finding where the time goes.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
-use gradcal::progress::{Cancel, Silent};
+use gradcal::progress::{Cancel, Progress};
 
 #[path = "../tests/support/memory.rs"]
 mod memory;
@@ -45,16 +47,42 @@ fn ensure_logs(dir: &Path) -> (PathBuf, PathBuf) {
     (flight, ground)
 }
 
+/// Progress that notes when each phase and step starts (`GRADCAL_BENCH_PHASES`).
+#[derive(Default)]
+struct Phases(std::sync::Mutex<Vec<(String, Instant)>>);
+
+impl Progress for Phases {
+    fn phase(&self, name: &str, _: u64) {
+        let mut v = self.0.lock().expect("phase list");
+        if v.last().is_none_or(|(last, _)| last != name) {
+            v.push((name.to_string(), Instant::now()));
+        }
+    }
+    fn advance(&self, _: u64) {}
+    fn step(&self, name: &str, total: u64, done: u64) {
+        let mut v = self.0.lock().expect("phase list");
+        v.push((format!("{name} ({done} of {total} done)"), Instant::now()));
+    }
+}
+
 /// The measured job, in the child.
 fn child(flight: &Path, ground: &Path) {
+    let phases = Phases::default();
     let t0 = Instant::now();
-    let read = |p: &Path| gradcal::log::bounded::import_to_solve(p, &Silent);
+    let read = |p: &Path| gradcal::log::bounded::import_to_solve(p, &phases);
     let f = read(flight).expect("importing the flight");
     let t1 = Instant::now();
     let g = read(ground).expect("importing the ground log");
-    let cal = gradcal::solve::calibrate(&f, &g, &Default::default(), &Silent, &Cancel::default())
+    let cal = gradcal::solve::calibrate(&f, &g, &Default::default(), &phases, &Cancel::default())
         .expect("calibrating");
     let t2 = Instant::now();
+    if std::env::var_os("GRADCAL_BENCH_PHASES").is_some() {
+        let v = phases.0.into_inner().expect("phase list");
+        for (i, (name, start)) in v.iter().enumerate() {
+            let end = v.get(i + 1).map_or(t2, |(_, s)| *s);
+            eprintln!("{:7.1} ms  {name}", (end - *start).as_secs_f64() * 1e3);
+        }
+    }
     // One run of 1024 samples in four.
     assert!((140_000..=gradcal::log::bounded::MAX_SAMPLES).contains(&f.t_s.len()));
     std::hint::black_box(&cal);
@@ -87,10 +115,12 @@ fn main() {
     let exe = std::env::current_exe().expect("own path");
     let (mut wall, mut import, mut solve, mut peak) = (vec![], vec![], vec![], vec![]);
     for run in 0..RUNS {
-        let out = Command::new(&exe)
-            .env("GRADCAL_BENCH_CHILD", "1")
-            .output()
-            .expect("running the measured child");
+        let mut child = Command::new(&exe);
+        child.env("GRADCAL_BENCH_CHILD", "1");
+        if std::env::var_os("GRADCAL_BENCH_PHASES").is_some() {
+            child.stderr(std::process::Stdio::inherit());
+        }
+        let out = child.output().expect("running the measured child");
         let line = String::from_utf8_lossy(&out.stdout).trim().to_string();
         assert!(
             out.status.success(),
