@@ -188,7 +188,17 @@ pub(crate) fn covariance_of_scores(
     scores: &DMatrix<f64>,
     known: &DMatrix<f64>,
 ) -> Option<DMatrix<f64>> {
-    let p = h_inv.ncols();
+    let (meat, lag0) = meats(scores, h_inv.ncols());
+    let sandwich = |m: &DMatrix<f64>| h_inv * (m + known) * h_inv;
+    let mut cov = sandwich(&meat);
+    floor_variances(&mut cov, &sandwich(&lag0));
+    Some(cov)
+}
+
+/// The scores' covariance with their lags (Bartlett weights over the bandwidth the scores
+/// show) and without, both scaled for `p` parameters fitted on few blocks: the sandwich's
+/// meat.
+fn meats(scores: &DMatrix<f64>, p: usize) -> (DMatrix<f64>, DMatrix<f64>) {
     let used = (0..scores.ncols())
         .filter(|&b| scores.column(b).norm() > 0.0)
         .count();
@@ -208,10 +218,13 @@ pub(crate) fn covariance_of_scores(
         let cross = a * b.transpose();
         meat += (&cross + cross.transpose()) * w;
     }
-    let sandwich = |m: &DMatrix<f64>| h_inv * (m * small_sample + known) * h_inv;
-    let mut cov = sandwich(&meat);
-    let floor = sandwich(&lag0);
-    // Keep each variance at least the no-lag one, scaling its row and column.
+    (meat * small_sample, lag0 * small_sample)
+}
+
+/// Keeps each variance of `cov` at least `floor`'s (the no-lag sandwich's), scaling its row
+/// and column.
+fn floor_variances(cov: &mut DMatrix<f64>, floor: &DMatrix<f64>) {
+    let p = cov.ncols();
     for i in 0..p {
         if cov[(i, i)] < floor[(i, i)] && cov[(i, i)] > 0.0 {
             let k = (floor[(i, i)] / cov[(i, i)]).sqrt();
@@ -221,7 +234,161 @@ pub(crate) fn covariance_of_scores(
             }
         }
     }
-    Some(cov)
+}
+
+/// A least-squares fit with priors, the data weighed by what they are worth: the estimate
+/// and its covariance.
+///
+/// The normal equations `(D + P) x = b_D + b_P` (`normal`, with the priors' part `priors`)
+/// trust the data as if their residuals were white once weighted. Where the residuals are
+/// slow (a temperature model's misfit over minutes) and so are the regressors (temperature
+/// terms), the data's information overstates what they determine, by as much as the scores'
+/// covariance (the sandwich's meat, from `scores`) exceeds it; such a fit moves a term its
+/// data hardly determine far from its prior. Here the parameters the priors touch (`t`) are
+/// weighed: the data's information on them with the others (`f`) profiled out, `I =
+/// D_tt - D_tf D_ff^-1 D_ft`, and the same profiled scores' meat `M_t`, give the data's
+/// honest information `I M_t^-1 I` (generalised least squares in the scores: in whitened
+/// coordinates `I^1/2 R^-1 I^1/2`, `R = I^-1/2 M_t I^-1/2` with its eigenvalues kept at least
+/// 1, so that no direction counts for more than white data would, nor one the few blocks'
+/// meat happens to miss), and that is what meets the priors. The other parameters follow
+/// from theirs, `x_f = D_ff^-1 (b_f - D_ft x_t)`: weighing them too would mix the blocks'
+/// sampling noise into terms white data determine. The covariance is the sandwich of that
+/// estimator (`A M A^T` for `x = A b_D + ...`) plus the priors' own part, each variance at
+/// least the no-lag sandwich's. With `M_t` equal to `I` this is the plain fit and its
+/// covariance `(D + P)^-1`; without priors, the plain fit and its sandwich. `None` when a
+/// matrix is singular.
+pub(crate) fn weighed_against_priors(
+    normal: (&DMatrix<f64>, &DVector<f64>),
+    priors: (&DMatrix<f64>, &DVector<f64>),
+    scores: &DMatrix<f64>,
+) -> Option<(DVector<f64>, DMatrix<f64>)> {
+    let p = normal.0.ncols();
+    // Scaled for precision by the full normal matrix's diagonal; parameters nothing touches
+    // stay at zero.
+    let scale: Vec<f64> = (0..p)
+        .map(|i| {
+            let v = normal.0[(i, i)];
+            if v > 0.0 { 1.0 / v.sqrt() } else { 0.0 }
+        })
+        .collect();
+    let free: Vec<usize> = (0..p)
+        .filter(|&i| scale[i] > 0.0 && priors.0[(i, i)] == 0.0)
+        .collect();
+    let held: Vec<usize> = (0..p)
+        .filter(|&i| scale[i] > 0.0 && priors.0[(i, i)] > 0.0)
+        .collect();
+    let k = free.len() + held.len();
+    let block = |m: &DMatrix<f64>, rows: &[usize], cols: &[usize]| {
+        DMatrix::from_fn(rows.len(), cols.len(), |i, j| {
+            m[(rows[i], cols[j])] * scale[rows[i]] * scale[cols[j]]
+        })
+    };
+    let part = |v: &DVector<f64>, rows: &[usize]| {
+        DVector::from_fn(rows.len(), |i, _| v[rows[i]] * scale[rows[i]])
+    };
+    let data = normal.0 - priors.0;
+    let data_b = normal.1 - priors.1;
+    let (d_ff, d_ft, d_tt) = (
+        block(&data, &free, &free),
+        block(&data, &free, &held),
+        block(&data, &held, &held),
+    );
+    let (b_f, b_t) = (part(&data_b, &free), part(&data_b, &held));
+    let prior_tt = block(priors.0, &held, &held);
+    let prior_b = part(priors.1, &held);
+    let scores_of = |rows: &[usize]| {
+        DMatrix::from_fn(rows.len(), scores.ncols(), |i, c| {
+            scores[(rows[i], c)] * scale[rows[i]]
+        })
+    };
+    let (s_f, s_t) = (scores_of(&free), scores_of(&held));
+    // The others profiled out.
+    let d_ff_inv = if free.is_empty() {
+        DMatrix::zeros(0, 0)
+    } else {
+        d_ff.cholesky()?.inverse()
+    };
+    let g = &d_ff_inv * &d_ft;
+    let mut info = &d_tt - d_ft.transpose() * &g;
+    info.fill_lower_triangle_with_upper_triangle();
+    let profiled_scores = &s_t - g.transpose() * &s_f;
+    let (meat_t, _) = meats(&profiled_scores, k);
+    // The profiled information's range, and its square roots there; R there, its
+    // eigenvalues kept at least 1.
+    let (values, vectors) = if held.is_empty() {
+        (DVector::zeros(0), DMatrix::zeros(0, 0))
+    } else {
+        let eig = info.symmetric_eigen();
+        (eig.eigenvalues, eig.eigenvectors)
+    };
+    let top = values.iter().copied().fold(0.0, f64::max);
+    let range: Vec<usize> = (0..held.len())
+        .filter(|&i| values[i] > top * 1e-12)
+        .collect();
+    let r = range.len();
+    let v = DMatrix::from_fn(held.len(), r, |i, j| vectors[(i, range[j])]);
+    let root = DVector::from_fn(r, |j, _| values[range[j]].sqrt());
+    let mut ratio = v.transpose() * &meat_t * &v;
+    for i in 0..r {
+        for j in 0..r {
+            ratio[(i, j)] /= root[i] * root[j];
+        }
+    }
+    ratio.fill_lower_triangle_with_upper_triangle();
+    let r_inv = if r == 0 {
+        DMatrix::zeros(0, 0)
+    } else {
+        let re = ratio.symmetric_eigen();
+        let kept = DVector::from_fn(r, |i, _| 1.0 / re.eigenvalues[i].max(1.0));
+        &re.eigenvectors * DMatrix::from_diagonal(&kept) * re.eigenvectors.transpose()
+    };
+    let left = &v * DMatrix::from_diagonal(&root);
+    let through = &left * &r_inv * DMatrix::from_diagonal(&root.map(|x| 1.0 / x)) * v.transpose();
+    let mut h = &left * &r_inv * left.transpose() + &prior_tt;
+    h.fill_lower_triangle_with_upper_triangle();
+    let h_inv = if held.is_empty() {
+        DMatrix::zeros(0, 0)
+    } else {
+        h.cholesky()?.inverse()
+    };
+    // x = A b_D + c, in the order free, held.
+    let (nf, nt) = (free.len(), held.len());
+    let mut a = DMatrix::zeros(k, k);
+    let a_t = &h_inv * &through;
+    // x_t = a_t (b_t - g^T b_f) + h_inv b_P
+    a.view_mut((nf, 0), (nt, nf))
+        .copy_from(&(-&a_t * g.transpose()));
+    a.view_mut((nf, nf), (nt, nt)).copy_from(&a_t);
+    // x_f = d_ff^-1 b_f - g x_t
+    let a_tf = a.view((nf, 0), (nt, k)).clone_owned();
+    let mut a_f = -&g * a_tf;
+    {
+        let mut lead = a_f.view_mut((0, 0), (nf, nf));
+        lead += &d_ff_inv;
+    }
+    a.view_mut((0, 0), (nf, k)).copy_from(&a_f);
+    let c_t = &h_inv * &prior_b;
+    let c = DVector::from_iterator(k, (-&g * &c_t).iter().chain(c_t.iter()).copied());
+    let b_all = DVector::from_iterator(k, b_f.iter().chain(b_t.iter()).copied());
+    let x_scaled = &a * b_all + c;
+    // The priors' own part, through the map from the priors' information to x.
+    let mut lift = DMatrix::zeros(k, nt);
+    lift.view_mut((0, 0), (nf, nt)).copy_from(&(-&g));
+    lift.view_mut((nf, 0), (nt, nt)).fill_with_identity();
+    let known = &lift * &h_inv * &prior_tt * &h_inv * lift.transpose();
+    let order: Vec<usize> = free.iter().chain(&held).copied().collect();
+    let (meat, lag0) = meats(&scores_of(&order), k);
+    let mut cov_scaled = &a * meat * a.transpose() + &known;
+    floor_variances(&mut cov_scaled, &(&a * lag0 * a.transpose() + &known));
+    let mut x = DVector::zeros(p);
+    let mut cov = DMatrix::zeros(p, p);
+    for (i, &li) in order.iter().enumerate() {
+        x[li] = x_scaled[i] * scale[li];
+        for (j, &lj) in order.iter().enumerate() {
+            cov[(li, lj)] = cov_scaled[(i, j)] * scale[li] * scale[lj];
+        }
+    }
+    (x.iter().chain(cov.iter()).all(|v| v.is_finite())).then_some((x, cov))
 }
 
 /// Andrews' (1991) bandwidth for Bartlett weights from an AR(1) fit to each parameter's
@@ -262,6 +429,147 @@ pub(crate) fn test_components() -> Vec<[f64; 6]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A fit of `y = a u + c s` with `u` fast, `s` slow, `c` drawn from its prior, and the
+    /// noise white plus a slow misfit: its normal equations (the prior on `c`), the scores of
+    /// its residual in blocks of 100 samples, and the truth.
+    fn slow_misfit(
+        rng: &mut rand_chacha::ChaCha8Rng,
+        misfit: f64,
+        prior_sd: f64,
+    ) -> (Normal2, DMatrix<f64>, [f64; 2]) {
+        use rand::Rng;
+        use rand_distr::{Distribution, Normal};
+        let (n, block) = (3600, 100);
+        let white = Normal::new(0.0, 1.0).unwrap();
+        let truth = [1.0, prior_sd * white.sample(rng)];
+        let (k, phase) = (
+            rng.random_range(1..=3) as f64,
+            rng.random_range(0.0..std::f64::consts::TAU),
+        );
+        let rows: Vec<([f64; 2], f64)> = (0..n)
+            .map(|i| {
+                let t = i as f64 / n as f64;
+                let x = [white.sample(rng), (std::f64::consts::TAU * 1.5 * t).sin()];
+                let slow = misfit * (std::f64::consts::TAU * k * t + phase).sin();
+                (
+                    x,
+                    truth[0] * x[0] + truth[1] * x[1] + slow + white.sample(rng),
+                )
+            })
+            .collect();
+        let mut data = DMatrix::zeros(2, 2);
+        let mut b = DVector::zeros(2);
+        for (x, y) in &rows {
+            let x = DVector::from_column_slice(x);
+            data += &x * x.transpose();
+            b += &x * *y;
+        }
+        let mut priors = DMatrix::zeros(2, 2);
+        priors[(1, 1)] = 1.0 / (prior_sd * prior_sd);
+        let plain = (&data + &priors).cholesky().unwrap().solve(&b);
+        let scores = DMatrix::from_fn(2, n / block, |r, c| {
+            rows[c * block..(c + 1) * block]
+                .iter()
+                .map(|(x, y)| x[r] * (y - x[0] * plain[0] - x[1] * plain[1]))
+                .sum()
+        });
+        ((&data + &priors, b, priors), scores, truth)
+    }
+
+    type Normal2 = (DMatrix<f64>, DVector<f64>, DMatrix<f64>);
+
+    #[test]
+    fn data_weighed_by_their_worth_give_a_slow_term_back_to_its_prior() {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let prior_sd = 0.1;
+        let trials = 200;
+        // Squared errors of the slow term, plain and weighed; the same of the fast one; how
+        // often each is within 3 of its sigma; the fast term's largest move.
+        let (mut slow, mut fast, mut within) = ([0.0; 2], [0.0; 2], [0; 2]);
+        let mut fast_moved: f64 = 0.0;
+        for _ in 0..trials {
+            let ((n, b, priors), scores, truth) = slow_misfit(&mut rng, 1.0, prior_sd);
+            let plain = n.clone().cholesky().unwrap().solve(&b);
+            let plain_cov =
+                covariance_of_scores(&n.clone().try_inverse().unwrap(), &scores, &priors).unwrap();
+            let zero = DVector::zeros(2);
+            let (x, cov) = weighed_against_priors((&n, &b), (&priors, &zero), &scores).unwrap();
+            for (k, (x, cov)) in [(&plain, &plain_cov), (&x, &cov)].into_iter().enumerate() {
+                slow[k] += (x[1] - truth[1]).powi(2);
+                fast[k] += (x[0] - truth[0]).powi(2);
+                if (x[1] - truth[1]).abs() < 3.0 * cov[(1, 1)].sqrt() {
+                    within[k] += 1;
+                }
+            }
+            fast_moved = fast_moved.max((x[0] - plain[0]).abs() / cov[(0, 0)].sqrt());
+        }
+        let rms = |sq: f64| (sq / trials as f64).sqrt();
+        // The misfit's projection on the slow regressor: the plain fit takes it all, more
+        // than three times the prior's own error, and its sandwich sigma misses it often.
+        assert!(rms(slow[0]) > 3.0 * prior_sd, "plain {}", rms(slow[0]));
+        assert!(
+            within[0] < 180,
+            "plain: {} of {trials} within 3 sigma",
+            within[0]
+        );
+        // Weighed, the term stays near its prior, with a sigma that holds it.
+        assert!(rms(slow[1]) < 1.25 * prior_sd, "weighed {}", rms(slow[1]));
+        assert!(
+            within[1] >= 188,
+            "weighed: {} of {trials} within 3 sigma",
+            within[1]
+        );
+        // The fast term, which white data determine, keeps its estimate.
+        assert!(rms(fast[1]) < 1.05 * rms(fast[0]), "fast {fast:?}");
+        assert!(
+            fast_moved < 1.0,
+            "the fast term moved by {fast_moved} sigma"
+        );
+    }
+
+    #[test]
+    fn where_the_scores_say_the_data_are_white_the_weighed_fit_is_the_plain_one() {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let ((n, b, priors), scores, _) = slow_misfit(&mut rng, 1.0, 0.1);
+        // Scores far smaller than the normal matrix says: no direction is worth less than
+        // white data, so nothing is weighed.
+        let scores = scores * 1e-3;
+        let zero = DVector::zeros(2);
+        let plain = n.clone().cholesky().unwrap().solve(&b);
+        let (x, cov) = weighed_against_priors((&n, &b), (&priors, &zero), &scores).unwrap();
+        assert!(
+            (&x - &plain).norm() < 1e-9 * plain.norm(),
+            "{x} against {plain}"
+        );
+        let sandwich =
+            covariance_of_scores(&n.clone().try_inverse().unwrap(), &scores, &priors).unwrap();
+        assert!(
+            (&cov - &sandwich).norm() < 1e-9 * sandwich.norm(),
+            "{cov} against {sandwich}"
+        );
+    }
+
+    #[test]
+    fn without_priors_the_weighed_fit_is_the_plain_one() {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let ((n, b, priors), scores, _) = slow_misfit(&mut rng, 0.3, 0.1);
+        let data = &n - &priors;
+        let zero = (DMatrix::zeros(2, 2), DVector::zeros(2));
+        let plain = data.clone().cholesky().unwrap().solve(&b);
+        let (x, cov) = weighed_against_priors((&data, &b), (&zero.0, &zero.1), &scores).unwrap();
+        assert!(
+            (&x - &plain).norm() < 1e-9 * plain.norm(),
+            "{x} against {plain}"
+        );
+        // ... and its covariance the plain fit's sandwich.
+        let h_inv = data.try_inverse().unwrap();
+        let sandwich = covariance_of_scores(&h_inv, &scores, &zero.0).unwrap();
+        assert!((&cov - &sandwich).norm() < 1e-9 * sandwich.norm());
+    }
 
     #[test]
     fn mean_and_std_is_the_population_one_and_nothing_is_zero() {

@@ -35,7 +35,7 @@ use crate::log::Log;
 use crate::progress::{Cancel, Progress};
 use crate::solve::error::SolveError;
 use crate::solve::stage1;
-use crate::solve::statistics::{covariance_of_scores, sd};
+use crate::solve::statistics::{covariance_of_scores, sd, weighed_against_priors};
 use crate::solve::temperature::Sensors;
 use crate::solve::warning::Warning;
 use model::{Model, Normal, Prior, Quadratic};
@@ -1385,9 +1385,12 @@ pub fn solve(
         }
     }
     progress.step("the static coefficients from both logs", 4, 3);
-    // Uncertainties: the time-block sandwich of the final fit.
+    // The final estimate, the data weighed against the priors by what the time blocks say
+    // they are worth, and its time-block sandwich.
     let mut covs = Vec::new();
+    let mut weighed = Vec::new();
     let mut naive = Vec::new();
+    let mut groups_of = Vec::new();
     for (b, f) in fits.iter().enumerate() {
         let h_inv = f.normal.inverse().ok_or_else(|| {
             SolveError::Unsolvable("the joint fit's normal matrix is singular".into())
@@ -1400,11 +1403,35 @@ pub fn solve(
                 .map(|c| scores[(r, c)])
                 .sum()
         });
-        let cov =
-            covariance_of_scores(&h_inv, &grouped, &f.priors.n).unwrap_or_else(|| h_inv.clone());
-        covs.push(cov);
+        // The estimate itself with the data weighed by what they are worth against the
+        // priors, and its sandwich; the plain fit and its sandwich where that cannot be made.
+        match weighed_against_priors(
+            (&f.normal.n, &f.normal.b),
+            (&f.priors.n, &f.priors.b),
+            &grouped,
+        ) {
+            Some((x, cov)) => {
+                weighed.push(Some(x));
+                covs.push(cov);
+                groups_of.push(Some(grouped));
+            }
+            None => {
+                weighed.push(None);
+                covs.push(
+                    covariance_of_scores(&h_inv, &grouped, &f.priors.n)
+                        .unwrap_or_else(|| h_inv.clone()),
+                );
+                groups_of.push(None);
+            }
+        }
     }
-    // The lag's own uncertainty, through the fit's change over +-1 sd of it (the starts kept).
+    for (f, x) in fits.iter_mut().zip(weighed) {
+        if let Some(x) = x {
+            f.x = x;
+        }
+    }
+    // The lag's own uncertainty, through the fit's change over +-1 sd of it (the starts kept;
+    // each refit weighed as the fit was, with its scores).
     if lag_from_data && settings.core_lag_sd_s > 0.0 {
         let sd = settings.core_lag_sd_s;
         let refit = |lag: f64| -> Option<Vec<DVector<f64>>> {
@@ -1427,7 +1454,15 @@ pub fn solve(
                         &[0, 1],
                         settings,
                     )
-                    .map(|f| f.x)
+                    .and_then(|f| match &groups_of[b] {
+                        Some(grouped) => weighed_against_priors(
+                            (&f.normal.n, &f.normal.b),
+                            (&f.priors.n, &f.priors.b),
+                            grouped,
+                        )
+                        .map(|(x, _)| x),
+                        None => Some(f.x),
+                    })
                 })
                 .collect()
         };
