@@ -199,14 +199,26 @@ pub(crate) fn covariance_of_scores(
 /// show) and without, both scaled for `p` parameters fitted on few blocks: the sandwich's
 /// meat.
 fn meats(scores: &DMatrix<f64>, p: usize) -> (DMatrix<f64>, DMatrix<f64>) {
-    let used = (0..scores.ncols())
-        .filter(|&b| scores.column(b).norm() > 0.0)
-        .count();
+    let used = used_blocks(scores);
     let small_sample = if used > p {
         used as f64 / (used - p) as f64
     } else {
         2.0
     };
+    let (meat, lag0) = block_covariances(scores);
+    (meat * small_sample, lag0 * small_sample)
+}
+
+/// The blocks that have a score.
+fn used_blocks(scores: &DMatrix<f64>) -> usize {
+    (0..scores.ncols())
+        .filter(|&b| scores.column(b).norm() > 0.0)
+        .count()
+}
+
+/// The scores' covariance with their lags (Bartlett weights over the bandwidth the scores
+/// show) and without, as they are.
+fn block_covariances(scores: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>) {
     let lag0 = scores * scores.transpose();
     let mut meat = lag0.clone();
     let g = scores.ncols();
@@ -218,7 +230,7 @@ fn meats(scores: &DMatrix<f64>, p: usize) -> (DMatrix<f64>, DMatrix<f64>) {
         let cross = a * b.transpose();
         meat += (&cross + cross.transpose()) * w;
     }
-    (meat * small_sample, lag0 * small_sample)
+    (meat, lag0)
 }
 
 /// Keeps each variance of `cov` at least `floor`'s (the no-lag sandwich's), scaling its row
@@ -236,6 +248,9 @@ fn floor_variances(cov: &mut DMatrix<f64>, floor: &DMatrix<f64>) {
     }
 }
 
+/// The most sweeps an eigen-decomposition may take before [`weighed_against_priors`] gives up.
+const EIGEN_ITERATIONS: usize = 10_000;
+
 /// A least-squares fit with priors, the data weighed by what they are worth: the estimate
 /// and its covariance.
 ///
@@ -250,13 +265,19 @@ fn floor_variances(cov: &mut DMatrix<f64>, floor: &DMatrix<f64>) {
 /// honest information `I M_t^-1 I` (generalised least squares in the scores: in whitened
 /// coordinates `I^1/2 R^-1 I^1/2`, `R = I^-1/2 M_t I^-1/2` with its eigenvalues kept at least
 /// 1, so that no direction counts for more than white data would, nor one the few blocks'
-/// meat happens to miss), and that is what meets the priors. The other parameters follow
-/// from theirs, `x_f = D_ff^-1 (b_f - D_ft x_t)`: weighing them too would mix the blocks'
+/// meat happens to miss), and that is what meets the priors. `M_t` is taken as it is: a
+/// small-sample factor for the parameters fitted is the sigmas' business, and here it would
+/// jump with the blocks' count (twice at as many blocks as parameters, forty times at one
+/// more). A few dozen blocks' meat is rough: on white data its eigenvalues spread about 1 (up
+/// to `(1 + sqrt(n / G))^2` for `n` directions and `G` blocks), so white data too are weighed
+/// down a little at random towards the priors; counting only what passes that edge was
+/// measured, and gave most of the gain away (docs/METHOD.md). The other parameters follow
+/// from the weighed ones, `x_f = D_ff^-1 (b_f - D_ft x_t)`: weighing them too would mix the blocks'
 /// sampling noise into terms white data determine. The covariance is the sandwich of that
 /// estimator (`A M A^T` for `x = A b_D + ...`) plus the priors' own part, each variance at
-/// least the no-lag sandwich's. With `M_t` equal to `I` this is the plain fit and its
-/// covariance `(D + P)^-1`; without priors, the plain fit and its sandwich. `None` when a
-/// matrix is singular.
+/// least the no-lag sandwich's. Where no eigenvalue of `R` is above 1 this is the plain fit
+/// and its sandwich (`(D + P)^-1 (M + P) (D + P)^-1`); so it is without priors. `None` when
+/// a matrix is singular or an eigen-decomposition does not converge.
 pub(crate) fn weighed_against_priors(
     normal: (&DMatrix<f64>, &DVector<f64>),
     priors: (&DMatrix<f64>, &DVector<f64>),
@@ -312,13 +333,13 @@ pub(crate) fn weighed_against_priors(
     let mut info = &d_tt - d_ft.transpose() * &g;
     info.fill_lower_triangle_with_upper_triangle();
     let profiled_scores = &s_t - g.transpose() * &s_f;
-    let (meat_t, _) = meats(&profiled_scores, k);
-    // The profiled information's range, and its square roots there; R there, its
-    // eigenvalues kept at least 1.
+    let (meat_t, _) = block_covariances(&profiled_scores);
+    // The profiled information's range, and its square roots there; R there, each
+    // eigenvalue kept at least 1.
     let (values, vectors) = if held.is_empty() {
         (DVector::zeros(0), DMatrix::zeros(0, 0))
     } else {
-        let eig = info.symmetric_eigen();
+        let eig = info.try_symmetric_eigen(f64::EPSILON, EIGEN_ITERATIONS)?;
         (eig.eigenvalues, eig.eigenvectors)
     };
     let top = values.iter().copied().fold(0.0, f64::max);
@@ -338,7 +359,7 @@ pub(crate) fn weighed_against_priors(
     let r_inv = if r == 0 {
         DMatrix::zeros(0, 0)
     } else {
-        let re = ratio.symmetric_eigen();
+        let re = ratio.try_symmetric_eigen(f64::EPSILON, EIGEN_ITERATIONS)?;
         let kept = DVector::from_fn(r, |i, _| 1.0 / re.eigenvalues[i].max(1.0));
         &re.eigenvectors * DMatrix::from_diagonal(&kept) * re.eigenvectors.transpose()
     };
@@ -514,12 +535,20 @@ mod tests {
             "plain: {} of {trials} within 3 sigma",
             within[0]
         );
-        // Weighed, the term stays near its prior, with a sigma that holds it.
-        assert!(rms(slow[1]) < 1.25 * prior_sd, "weighed {}", rms(slow[1]));
+        // Weighed, the term stays near its prior (under half the plain error), with a sigma
+        // that holds it clearly more often (a sandwich of 36 blocks is short of 99.7 % either
+        // way).
+        assert!(rms(slow[1]) < 1.5 * prior_sd, "weighed {}", rms(slow[1]));
         assert!(
-            within[1] >= 188,
-            "weighed: {} of {trials} within 3 sigma",
-            within[1]
+            rms(slow[1]) < 0.5 * rms(slow[0]),
+            "weighed {}",
+            rms(slow[1])
+        );
+        assert!(
+            within[1] >= 184 && within[1] >= within[0] + 8,
+            "weighed: {} of {trials} within 3 sigma, plain {}",
+            within[1],
+            within[0]
         );
         // The fast term, which white data determine, keeps its estimate.
         assert!(rms(fast[1]) < 1.05 * rms(fast[0]), "fast {fast:?}");

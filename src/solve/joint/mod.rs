@@ -1454,14 +1454,16 @@ pub fn solve(
                         &[0, 1],
                         settings,
                     )
-                    .and_then(|f| match &groups_of[b] {
+                    .map(|f| match &groups_of[b] {
+                        // (The plain refit where the weighed one cannot be made: the
+                        // lag's part is not dropped from every sigma.)
                         Some(grouped) => weighed_against_priors(
                             (&f.normal.n, &f.normal.b),
                             (&f.priors.n, &f.priors.b),
                             grouped,
                         )
-                        .map(|(x, _)| x),
-                        None => Some(f.x),
+                        .map_or(f.x, |(x, _)| x),
+                        None => f.x,
                     })
                 })
                 .collect()
