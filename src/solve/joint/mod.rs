@@ -1425,6 +1425,9 @@ pub fn solve(
             }
         }
     }
+    // (The residuals' figures, the orders and the held-out choices stay the plain fit's: the
+    // weighed estimate is still the least-squares one in the other parameters, and moves the
+    // sums of squares only to second order.)
     for (f, x) in fits.iter_mut().zip(weighed) {
         if let Some(x) = x {
             f.x = x;
