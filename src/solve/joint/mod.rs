@@ -1386,12 +1386,15 @@ pub fn solve(
     }
     progress.step("the static coefficients from both logs", 4, 3);
     // The final estimate, the data weighed against the priors by what the time blocks say
-    // they are worth, and its time-block sandwich.
+    // they are worth, and its time-block sandwich. (The residuals' figures, the orders and
+    // the held-out choices stay the plain fit's: the weighed estimate is still the
+    // least-squares one in the other parameters, and moves the sums of squares only to
+    // second order.)
     let mut covs = Vec::new();
-    let mut weighed = Vec::new();
     let mut naive = Vec::new();
+    // Per baseline, the scores it was weighed with (`None`: the plain fit kept).
     let mut groups_of = Vec::new();
-    for (b, f) in fits.iter().enumerate() {
+    for (b, f) in fits.iter_mut().enumerate() {
         let h_inv = f.normal.inverse().ok_or_else(|| {
             SolveError::Unsolvable("the joint fit's normal matrix is singular".into())
         })?;
@@ -1411,26 +1414,17 @@ pub fn solve(
             &grouped,
         ) {
             Some((x, cov)) => {
-                weighed.push(Some(x));
+                f.x = x;
                 covs.push(cov);
                 groups_of.push(Some(grouped));
             }
             None => {
-                weighed.push(None);
                 covs.push(
                     covariance_of_scores(&h_inv, &grouped, &f.priors.n)
                         .unwrap_or_else(|| h_inv.clone()),
                 );
                 groups_of.push(None);
             }
-        }
-    }
-    // (The residuals' figures, the orders and the held-out choices stay the plain fit's: the
-    // weighed estimate is still the least-squares one in the other parameters, and moves the
-    // sums of squares only to second order.)
-    for (f, x) in fits.iter_mut().zip(weighed) {
-        if let Some(x) = x {
-            f.x = x;
         }
     }
     // The lag's own uncertainty, through the fit's change over +-1 sd of it (the starts kept;
