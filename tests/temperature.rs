@@ -13,6 +13,7 @@ use gradcal::coefficients::CoefficientFile;
 use gradcal::progress::{Cancel, Silent};
 use gradcal::sim::{self, Kind, validate};
 use gradcal::solve;
+use gradcal::solve::joint::measured::MeasuredHead;
 
 #[path = "support/mcap.rs"]
 mod support_mcap;
@@ -494,6 +495,15 @@ fn calibrated_on(
     settings: &dyn Fn(Kind, u64) -> sim::Settings,
     seed: u64,
 ) -> (solve::Calibration, sim::Truth) {
+    calibrated_with(settings, seed, &solve::Settings::default())
+}
+
+/// [`calibrated_on`] with the solver's settings `solve_settings`.
+fn calibrated_with(
+    settings: &dyn Fn(Kind, u64) -> sim::Settings,
+    seed: u64,
+    solve_settings: &solve::Settings,
+) -> (solve::Calibration, sim::Truth) {
     let (flight, truth) = sim::simulate(&sim::Settings {
         duration_s: 900.0,
         ..settings(Kind::Flight, seed)
@@ -503,7 +513,7 @@ fn calibrated_on(
     let cal = solve::calibrate(
         &flight,
         &ground,
-        &solve::Settings::default(),
+        solve_settings,
         &Silent,
         &Cancel::default(),
     )
@@ -774,5 +784,202 @@ fn head_readings_that_contradict_each_other_are_none_and_said() {
     assert!(
         !d.join("c.json").exists(),
         "no file from contradicted readings"
+    );
+}
+
+/// Each head's terms error against the truth linearised at the file's reference, in units of
+/// the datasheet's sd (15 ppm, 0.15 nT per degree), rms; and the share within 3 of their sigmas.
+fn head_terms_error(cal: &solve::Calibration, truth: &sim::Truth) -> (f64, f64) {
+    let report = cal
+        .quality
+        .joint
+        .temperature
+        .as_ref()
+        .expect("temperature terms");
+    let (mut sq, mut n, mut inside) = (0.0, 0, 0);
+    for h in &report.heads {
+        let (a, b) = truth.thermal[h.head].linear_at(
+            report.reference_c,
+            &truth.fluxgates[h.head].errors.offset_nt,
+        );
+        for axis in 0..3 {
+            for (e, sigma, sd) in [
+                (
+                    h.scale_per_c[axis] - a[axis],
+                    h.scale_per_c_sigma[axis],
+                    15e-6,
+                ),
+                (
+                    h.offset_nt_per_c[axis] - b[axis],
+                    h.offset_nt_per_c_sigma[axis],
+                    0.15,
+                ),
+            ] {
+                sq += (e / sd).powi(2);
+                n += 1;
+                inside += usize::from(e.abs() <= 3.0 * sigma);
+            }
+        }
+    }
+    ((sq / n as f64).sqrt(), inside as f64 / n as f64)
+}
+
+#[test]
+fn each_heads_terms_measured_in_a_chamber_hold_the_split_the_logs_hardly_see() {
+    // Instrument 9: its x pair's z scale terms split between the heads as the logs cannot
+    // tell (plain: +3.7 and +30 ppm per degree for a truth of -16.8 and +8.2), and its held-out
+    // site is the table's worst.
+    let seed = 9;
+    let (plain, truth) = calibrated_on(&sim::Settings::new, seed);
+    // A chamber's sheet: each axis's slope at 15 degrees (the middle of -10..40), off by
+    // errors of 2 ppm and 0.02 nT per degree (a fixed draw), and each head's core lag (the
+    // solver takes their differences about the lag it chooses) off by a few seconds.
+    let draws = [
+        0.6, -1.3, 0.2, 1.1, -0.4, -0.9, 1.6, 0.3, -0.7, 0.8, -1.5, 0.1,
+    ];
+    let measured: Vec<MeasuredHead> = (0..4)
+        .map(|i| {
+            let (a, b) = truth.thermal[i].linear_at(15.0, &truth.fluxgates[i].errors.offset_nt);
+            let d = |k: usize| draws[(3 * i + k) % draws.len()];
+            MeasuredHead {
+                head: i,
+                scale_per_c: std::array::from_fn(|k| a[k] + 2e-6 * d(k)),
+                scale_per_c_sigma: [2e-6; 3],
+                offset_nt_per_c: std::array::from_fn(|k| b[k] + 0.02 * d(k + 1)),
+                offset_nt_per_c_sigma: [0.02; 3],
+                core_lag_s: Some(truth.thermal[i].core_lag_s + 2.0 * d(i + 2)),
+            }
+        })
+        .collect();
+    let mut settings = solve::Settings::default();
+    settings.joint.measured_heads = Some(measured.clone());
+    let (chamber, _) = calibrated_with(&sim::Settings::new, seed, &settings);
+    let report = chamber.quality.joint.temperature.as_ref().unwrap();
+    // The cores lag as the sheet's lags differ, about the lag the logs choose.
+    let sheet: Vec<f64> = measured.iter().map(|m| m.core_lag_s.unwrap()).collect();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    for (fitted, given) in report.core_lag_s.iter().zip(&sheet) {
+        let (d_fit, d_given) = (fitted - mean(&report.core_lag_s), given - mean(&sheet));
+        assert!(
+            (d_fit - d_given).abs() < 1e-9,
+            "{:?} {sheet:?}",
+            report.core_lag_s
+        );
+    }
+    assert!(report.core_lag_from_data);
+    assert_eq!(report.terms_fitted, [true, true]);
+    // The file says what it was given.
+    let given =
+        &chamber.coefficients.inputs.as_ref().unwrap()["settings"]["joint"]["measured_heads"];
+    assert_eq!(given.as_array().map(Vec::len), Some(4), "{given}");
+    let (plain_err, plain_inside) = head_terms_error(&plain, &truth);
+    let (chamber_err, chamber_inside) = head_terms_error(&chamber, &truth);
+    println!(
+        "head terms' rms error / datasheet sd: {plain_err:.2} from the logs, {chamber_err:.2} with the chamber's; within 3 sigma {:.0} % and {:.0} %",
+        100.0 * plain_inside,
+        100.0 * chamber_inside
+    );
+    assert!(chamber_err < 0.4 * plain_err, "{chamber_err} {plain_err}");
+    assert!(chamber_inside >= 0.95, "{chamber_inside}");
+    // And the survey: the held-out site's worst component.
+    let worst = |cal: &solve::Calibration| {
+        site_ratios(&cal.coefficients, sim::Settings::new(Kind::Ground, seed))
+            .into_iter()
+            .fold(0.0, f64::max)
+    };
+    let (w_plain, w_chamber) = (worst(&plain), worst(&chamber));
+    assert!(
+        w_chamber < 0.7 * w_plain,
+        "site {w_chamber} against {w_plain}"
+    );
+}
+
+#[test]
+fn a_head_terms_file_is_taken_recorded_and_refused_in_one_line_when_wrong() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let head = |h: usize| {
+        serde_json::json!({
+            "head": h, "scale_per_C": [0.0, 0.0, 0.0], "scale_per_C_sigma": [3e-6, 3e-6, 3e-6],
+            "offset_nT_per_C": [0.0, 0.0, 0.0], "offset_nT_per_C_sigma": [0.03, 0.03, 0.03]
+        })
+    };
+    let sheet = serde_json::json!({
+        "format": "gradcal.head-terms", "version": 1, "heads": (0..4).map(head).collect::<Vec<_>>()
+    });
+    std::fs::write(d.join("heads.json"), sheet.to_string()).unwrap();
+    let o = gradcal(
+        d,
+        &["--batch", "--head-terms", "heads.json", "--out", "c.json"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let file = CoefficientFile::read(&d.join("c.json")).unwrap();
+    let given = &file.inputs.as_ref().unwrap()["settings"]["joint"]["measured_heads"];
+    assert_eq!(given[2]["offset_nT_per_C_sigma"][1], 0.03, "{given}");
+    // The sheet's terms (all zero) pull the heads' terms towards them against the datasheet's
+    // range: their sum of squares, in the datasheet's sds, is smaller.
+    let plain = calibrated_fixtures();
+    let plain = CoefficientFile::read(&plain.path().join("c.json")).unwrap();
+    let size = |f: &CoefficientFile| -> f64 {
+        let heads = &f.quality.as_ref().unwrap()["joint"]["temperature"]["heads"];
+        let terms = |h: &serde_json::Value, key: &str, sd: f64| -> f64 {
+            h[key]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| (v.as_f64().unwrap() / sd).powi(2))
+                .sum()
+        };
+        heads
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|h| terms(h, "scale_per_C", 15e-6) + terms(h, "offset_nT_per_C", 0.15))
+            .sum()
+    };
+    println!(
+        "terms' size: {:.1} with the sheet, {:.1} without",
+        size(&file),
+        size(&plain)
+    );
+    assert!(size(&file) < 0.7 * size(&plain));
+    // A file that is not one, a head missing, the output over it: one line each, nothing
+    // written.
+    std::fs::write(d.join("three.json"), {
+        let mut s = sheet.clone();
+        s["heads"].as_array_mut().unwrap().pop();
+        s.to_string()
+    })
+    .unwrap();
+    std::fs::write(d.join("table.csv"), "t_s,b0x_nT\n0,1\n").unwrap();
+    for (file, needle) in [
+        (
+            "fixtures/flight.mcap",
+            "is over 1 MiB: a head-terms file is a few kB",
+        ),
+        ("table.csv", "is not a head-terms file"),
+        ("three.json", "got heads [0, 1, 2]"),
+        ("none.json", "cannot read the head-terms file none.json"),
+    ] {
+        let o = gradcal(d, &["--batch", "--head-terms", file, "--out", "x.json"]);
+        let e = one_error(&o);
+        assert!(e.contains(needle), "{e}");
+        assert!(!d.join("x.json").exists());
+    }
+    let o = gradcal(
+        d,
+        &[
+            "--batch",
+            "--head-terms",
+            "heads.json",
+            "--out",
+            "heads.json",
+            "--overwrite",
+        ],
+    );
+    assert!(one_error(&o).contains("is also an input"));
+    assert_eq!(
+        std::fs::read_to_string(d.join("heads.json")).unwrap(),
+        sheet.to_string()
     );
 }

@@ -38,6 +38,11 @@ fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
         use_temperature: !args.no_temperature,
         temp_scale_sd_ppm: args.temp_scale_sd_ppm,
         temp_offset_sd_nt: args.temp_offset_sd_nt,
+        head_terms: args
+            .head_terms
+            .as_deref()
+            .map(solve::joint::measured::read)
+            .transpose()?,
         core_lag_s: args.core_lag_s,
         survey_temp_c,
         head_difference_sd_c: args.head_difference_sd_c,
@@ -70,6 +75,9 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
     }
     if let Some(t) = &validate_truth {
         inputs.push(t);
+    }
+    if let Some(h) = &args.head_terms {
+        inputs.push(h);
     }
     check_output(
         &args.out,
@@ -246,6 +254,9 @@ fn joint_report(j: &solve::joint::Report, survey_c: Option<[f64; 2]>) -> String 
                 .unwrap_or_default(),
             t.lag_words()
         );
+        if let Some(words) = t.priors_words() {
+            let _ = writeln!(out, "  {words}");
+        }
         for (b, fitted) in t.terms_fitted.iter().enumerate() {
             if !fitted {
                 let _ = writeln!(

@@ -135,6 +135,16 @@ pub struct BatchArgs {
     /// ... and of each axis's offset temperature coefficient, nT per degree.
     #[arg(long, requires = "batch", value_name = "NT", default_value_t = DEFAULTS.temp_offset_sd_nt, value_parser = temperature_offset_nt)]
     pub temp_offset_sd_nt: f64,
+    /// Each head's temperature terms as measured in a thermal chamber or by the maker, with
+    /// their sigmas (a JSON file, docs/FORMATS.md): the priors in place of the datasheet's
+    /// range (the logs tell a pair's two heads apart only weakly).
+    #[arg(
+        long,
+        requires = "batch",
+        value_name = "JSON",
+        conflicts_with = "no_temperature"
+    )]
+    pub head_terms: Option<PathBuf>,
     /// How long the heads' cores lag their temperature sensors, s [default: chosen from the
     /// logs].
     #[arg(long, requires = "batch", value_name = "S", value_parser = lag_s)]

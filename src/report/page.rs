@@ -585,6 +585,9 @@ fn temperature_section(out: &mut String, q: &Quality, inputs: &Value) {
         num(ground_c[1], 1),
         esc(&t.lag_words()),
     );
+    if let Some(words) = t.priors_words() {
+        let _ = writeln!(out, "<p>{}.</p>", esc(words));
+    }
     for (fitted, name) in t.terms_fitted.iter().zip(["x", "z"]) {
         if !fitted {
             let _ = writeln!(
@@ -857,12 +860,19 @@ fn inputs_section(out: &mut String, inputs: &Value) {
         for (stage, values) in stages {
             if let Some(values) = values.as_object() {
                 for (name, value) in values {
+                    // (Each head's measured terms are in the temperature section.)
+                    let cell = match value.as_array() {
+                        Some(heads) if name == "measured_heads" => {
+                            format!("{} heads' measured terms (--head-terms)", heads.len())
+                        }
+                        _ => setting(value),
+                    };
                     let _ = writeln!(
                         out,
                         r#"<tr><td>{}</td><td class="t"><code>{}</code></td><td class="num">{}</td></tr>"#,
                         esc(stage),
                         esc(name),
-                        esc(&setting(value))
+                        esc(&cell)
                     );
                 }
             }

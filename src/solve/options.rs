@@ -11,6 +11,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::ground::GroundModel;
+use super::joint::measured::MeasuredHead;
 use super::settings::Settings;
 use super::stage1::Selection;
 use crate::error::Invalid;
@@ -128,6 +129,9 @@ pub struct Options {
     /// (`--temp-scale-sd-ppm`, `--temp-offset-sd-nt`).
     pub temp_scale_sd_ppm: f64,
     pub temp_offset_sd_nt: f64,
+    /// Each head's temperature terms as measured elsewhere, the priors in place of the
+    /// datasheet's range (`--head-terms FILE`, read by [`crate::solve::joint::measured`]).
+    pub head_terms: Option<Vec<MeasuredHead>>,
     /// How long the cores lag their sensors, s; `None`: chosen from the logs (`--core-lag-s`).
     pub core_lag_s: Option<f64>,
     /// The survey's expected head temperatures, degrees C (`--survey-temp-c`).
@@ -152,6 +156,7 @@ pub const DEFAULTS: Options = Options {
     use_temperature: true,
     temp_scale_sd_ppm: 15.0,
     temp_offset_sd_nt: 0.15,
+    head_terms: None,
     core_lag_s: None,
     survey_temp_c: None,
     head_difference_sd_c: 0.2,
@@ -172,6 +177,9 @@ impl Options {
         BASELINE_SD_MM.check(self.baseline_sd_mm)?;
         TEMP_SCALE_SD_PPM.check(self.temp_scale_sd_ppm)?;
         TEMP_OFFSET_SD_NT.check(self.temp_offset_sd_nt)?;
+        if let Some(heads) = &self.head_terms {
+            super::joint::measured::check(heads)?;
+        }
         if let Some(lag) = self.core_lag_s {
             CORE_LAG_S.check(lag)?;
         }
@@ -235,6 +243,7 @@ impl Options {
         let j = &mut settings.joint;
         j.scale_per_c_sd = self.temp_scale_sd_ppm / 1e6;
         j.offset_nt_per_c_sd = self.temp_offset_sd_nt;
+        j.measured_heads = self.head_terms.clone();
         j.core_lag_s = self.core_lag_s;
         j.use_temperature = self.use_temperature;
         j.survey_c = self.survey_temp_c;

@@ -21,6 +21,7 @@
 //! A static row that the flight and the ground disagree on beyond their uncertainties is an
 //! instrument that changed between them: the calibration is refused, saying so.
 
+pub mod measured;
 mod model;
 mod rows;
 
@@ -50,6 +51,10 @@ pub struct Settings {
     /// Prior sd of each axis's offset temperature coefficient, nT per degree (datasheets:
     /// 0.05-0.2).
     pub offset_nt_per_c_sd: f64,
+    /// Each head's terms as measured elsewhere, in head order ([`measured`]): the priors in
+    /// place of the two above, and the terms always fitted.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub measured_heads: Option<Vec<measured::MeasuredHead>>,
     /// How long the heads' cores lag their sensors, s; `None`: chosen from the data.
     pub core_lag_s: Option<f64>,
     /// How well a lag chosen from the data is known, s (sd): the logs determine it weakly (a
@@ -85,6 +90,7 @@ impl Default for Settings {
         Settings {
             scale_per_c_sd: 15e-6,
             offset_nt_per_c_sd: 0.15,
+            measured_heads: None,
             core_lag_s: None,
             core_lag_sd_s: 30.0,
             use_ground: true,
@@ -263,6 +269,10 @@ pub struct TemperatureReport {
     pub flight_core_start: f64,
     pub ground_core_start: f64,
     pub heads: Vec<HeadTerms>,
+    /// Whether the heads' terms had measured priors (`--head-terms`) in place of the
+    /// datasheet's range.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub measured_priors: bool,
     /// The heads' temperature the components' survey sigmas are given at (the middle of the
     /// survey's expected range, else of the calibrated range), degrees C.
     #[serde(
@@ -566,28 +576,45 @@ pub const BEYOND_PRIOR_SIGMAS: f64 = 8.0;
 fn beyond_any_fluxgate(heads: &[HeadTerms], settings: &Settings) -> Option<String> {
     let axes = ["x", "y", "z"];
     let (scale_sd, offset_sd) = (settings.scale_per_c_sd, settings.offset_nt_per_c_sd);
-    // (sigmas from zero, head, axis, whether the offset's)
+    // Where the heads were measured, how far the terms came out from the measurement (a head
+    // measured beyond the datasheet is no sign of a wrong reading).
+    let measured = |h: usize, a: usize| {
+        settings.measured_heads.as_ref().map_or((0.0, 0.0), |m| {
+            (m[h].scale_per_c[a], m[h].offset_nt_per_c[a])
+        })
+    };
+    // (sigmas from zero, or from the measurement, head, axis, whether the offset's)
     let worst = heads
         .iter()
         .flat_map(|h| {
             (0..3).flat_map(move |a| {
+                let (scale, offset) = measured(h.head, a);
                 [
-                    ((h.scale_per_c[a] / scale_sd).abs(), h, a, false),
-                    ((h.offset_nt_per_c[a] / offset_sd).abs(), h, a, true),
+                    (((h.scale_per_c[a] - scale) / scale_sd).abs(), h, a, false),
+                    (
+                        ((h.offset_nt_per_c[a] - offset) / offset_sd).abs(),
+                        h,
+                        a,
+                        true,
+                    ),
                 ]
             })
         })
         .filter(|(z, ..)| z.is_finite() && *z > BEYOND_PRIOR_SIGMAS)
         .max_by(|a, b| a.0.total_cmp(&b.0))?;
     let (z, h, a, offset) = worst;
+    let from = match settings.measured_heads {
+        Some(_) => " from the head-terms file's",
+        None => "",
+    };
     let term = if offset {
         format!(
-            "offset term on {} came out {:+.2} nT per degree, {z:.0} times the datasheet's sigma ({offset_sd:.2} nT, --temp-offset-sd-nt)",
+            "offset term on {} came out {:+.2} nT per degree, {z:.0} times the datasheet's sigma ({offset_sd:.2} nT, --temp-offset-sd-nt){from}",
             axes[a], h.offset_nt_per_c[a]
         )
     } else {
         format!(
-            "scale term on {} came out {:+.0} ppm per degree, {z:.0} times the datasheet's sigma ({:.0} ppm, --temp-scale-sd-ppm)",
+            "scale term on {} came out {:+.0} ppm per degree, {z:.0} times the datasheet's sigma ({:.0} ppm, --temp-scale-sd-ppm){from}",
             axes[a],
             h.scale_per_c[a] * 1e6,
             scale_sd * 1e6
@@ -599,31 +626,47 @@ fn beyond_any_fluxgate(heads: &[HeadTerms], settings: &Settings) -> Option<Strin
     ))
 }
 
-/// The datasheet priors of a baseline's temperature terms (on the unshifted terms: an offset
-/// term in shifted readings is `k_o + k s`).
+/// The priors of a baseline's temperature terms (on the unshifted terms: an offset term in
+/// shifted readings is `k_o + k s`): each head's measured terms where they are given, else
+/// the datasheet's range about zero.
 fn priors(model: &Model, pair: &Pair, settings: &Settings) -> Vec<Prior> {
     let Some(t) = model.thermal() else {
         return Vec::new();
     };
-    let (s_scale, s_offset) = (settings.scale_per_c_sd, settings.offset_nt_per_c_sd);
+    // (mean, sigma) of head `h`'s scale term and offset term on axis `a`.
+    let of = |h: usize, a: usize| match &settings.measured_heads {
+        Some(m) => {
+            let m = &m[h];
+            (
+                (m.scale_per_c[a], m.scale_per_c_sigma[a]),
+                (m.offset_nt_per_c[a], m.offset_nt_per_c_sigma[a]),
+            )
+        }
+        None => (
+            (0.0, settings.scale_per_c_sd),
+            (0.0, settings.offset_nt_per_c_sd),
+        ),
+    };
+    let (n, m) = pair.pair;
     let mut out = Vec::new();
     for a in 0..3 {
-        for k in [t.k_n + a, t.k_m + a] {
+        let ((scale_n, offset_n), (scale_m, offset_m)) = (of(n, a), of(m, a));
+        for (k, (mean, sigma)) in [(t.k_n + a, scale_n), (t.k_m + a, scale_m)] {
             out.push(Prior {
                 g: vec![(k, 1.0)],
-                mean: 0.0,
-                sigma: s_scale,
+                mean,
+                sigma,
             });
         }
         out.push(Prior {
             g: vec![(t.k_on + a, 1.0), (t.k_n + a, -pair.shift_n[a])],
-            mean: 0.0,
-            sigma: s_offset,
+            mean: offset_n.0,
+            sigma: offset_n.1,
         });
         out.push(Prior {
             g: om_unshift(model, pair, a),
-            mean: 0.0,
-            sigma: s_offset,
+            mean: offset_m.0,
+            sigma: offset_m.1,
         });
     }
     out
@@ -1144,10 +1187,24 @@ pub fn solve(
     // with the lag: a core assumed to start further behind looks like a longer lag for
     // minutes); then the best lag refined, and the starts again for it.
     let typical = crate::solve::temperature::TYPICAL_START;
+    // Where a chamber measured each head's lag, the heads lag by their lags' differences
+    // about the lag that is searched or set (a chamber's step times the four heads alike, so
+    // their differences are what it measures best, and a few seconds of error in the lag
+    // itself cost the survey more than the logs' own choice: docs/METHOD.md).
+    let lag_shape: [f64; 4] = match settings.measured_heads.as_deref().and_then(measured::lags) {
+        Some(lags) => {
+            let mean = lags.iter().sum::<f64>() / 4.0;
+            lags.map(|l| l - mean)
+        }
+        None => [0.0; 4],
+    };
+    let lags_at = |lag: f64| -> [f64; 4] { lag_shape.map(|d| (lag + d).max(0.0)) };
+    // The lag about which the heads differ (their one lag without a chamber's).
+    let mut common_lag = settings
+        .core_lag_s
+        .unwrap_or(crate::solve::temperature::TYPICAL_LAG_S);
     let mut cores = Cores {
-        lags: [settings
-            .core_lag_s
-            .unwrap_or(crate::solve::temperature::TYPICAL_LAG_S); 4],
+        lags: lags_at(common_lag),
         flight_start: typical,
         ground_start: typical,
     };
@@ -1177,12 +1234,13 @@ pub fn solve(
             let mut rss = Vec::new();
             for &lag in &LAG_CANDIDATES_S {
                 let trial = Cores {
-                    lags: [lag; 4],
+                    lags: lags_at(lag),
                     ..cores.clone()
                 };
                 rss.push(starts(&trial)?.1);
             }
-            cores.lags = [lag_of(&rss); 4];
+            common_lag = lag_of(&rss);
+            cores.lags = lags_at(common_lag);
         }
         cores = starts(&cores)?.0;
     }
@@ -1304,7 +1362,9 @@ pub fn solve(
                 // residual says they help. An instrument whose heads' temperature does not
                 // show in its readings would otherwise get terms fitted to the noise, which
                 // the survey, degrees away, pays for.
-                if pass == 1 && temperature {
+                // (Measured terms are priors as narrow as their measurement: they hold the
+                // terms, and zero terms would throw them away.)
+                if pass == 1 && temperature && settings.measured_heads.is_none() {
                     let gain = inputs.stage1_settings.order_gain;
                     let total = |m: &Model| -> Option<f64> {
                         let mut sum = 0.0;
@@ -1432,7 +1492,7 @@ pub fn solve(
     if lag_from_data && settings.core_lag_sd_s > 0.0 {
         let sd = settings.core_lag_sd_s;
         let refit = |lag: f64| -> Option<Vec<DVector<f64>>> {
-            let lags = [lag; 4];
+            let lags = lags_at(lag);
             let cf = cores_of(false, lags, cores.flight_start);
             let cg = cores_of(true, lags, cores.ground_start);
             let (fr, gr) = source.build(cf.as_deref(), cg.as_deref());
@@ -1465,7 +1525,7 @@ pub fn solve(
                 })
                 .collect()
         };
-        let (lo, hi) = ((cores.lags[0] - sd).max(0.0), cores.lags[0] + sd);
+        let (lo, hi) = ((common_lag - sd).max(0.0), common_lag + sd);
         // (The two refits on two threads.)
         if let (Some(a), Some(b)) = crate::parallel::join(|| refit(lo), || refit(hi)) {
             for (k, cov) in covs.iter_mut().enumerate() {
@@ -1724,6 +1784,7 @@ pub fn solve(
         flight_core_start: cores.flight_start,
         ground_core_start: cores.ground_start,
         heads,
+        measured_priors: settings.measured_heads.is_some(),
         survey_at_c,
         head_difference_sd_c: survey_at_c.map(|_| settings.head_difference_sd_c),
         curvature_nt_per_c2_sd: survey_at_c
@@ -2097,21 +2158,39 @@ pub fn ground_rows_only(
 }
 
 impl TemperatureReport {
+    /// What the heads' terms had as priors, in words, where they were measured ones.
+    pub fn priors_words(&self) -> Option<&'static str> {
+        self.measured_priors.then_some(
+            "Priors: each head's terms as measured (--head-terms), in place of the datasheet's range",
+        )
+    }
+
     /// The cores' lag in words: "cores 134 s behind their sensors (from the logs)", or that the
     /// logs show none.
     pub fn lag_words(&self) -> String {
         let lag = self.core_lag_s[0];
+        let (lo, hi) = self
+            .core_lag_s
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &l| {
+                (a.min(l), b.max(l))
+            });
+        let how = if self.core_lag_from_data {
+            "from the logs"
+        } else {
+            "as set"
+        };
+        if hi > lo {
+            // Each head's own, as the head-terms file's lags differ.
+            let mean = self.core_lag_s.iter().sum::<f64>() / 4.0;
+            return format!(
+                "cores {lo:.0}-{hi:.0} s behind their sensors ({mean:.0} s on average {how}, apart as the head-terms file's lags)"
+            );
+        }
         if self.core_lag_from_data && lag == 0.0 {
             return "cores at their sensors (the logs show no lag behind them)".to_string();
         }
-        format!(
-            "cores {lag:.0} s behind their sensors ({})",
-            if self.core_lag_from_data {
-                "from the logs"
-            } else {
-                "as set"
-            }
-        )
+        format!("cores {lag:.0} s behind their sensors ({how})")
     }
 }
 
@@ -2318,6 +2397,26 @@ mod tests {
             ..Settings::default()
         };
         assert_eq!(beyond_any_fluxgate(&heads, &wide), None);
+        // So does a chamber that measured them so: the distance is from its measurement.
+        let sheet = |h: &HeadTerms| measured::MeasuredHead {
+            head: h.head,
+            scale_per_c: h.scale_per_c,
+            scale_per_c_sigma: [2e-6; 3],
+            offset_nt_per_c: h.offset_nt_per_c,
+            offset_nt_per_c_sigma: [0.02; 3],
+            core_lag_s: None,
+        };
+        let chamber = Settings {
+            measured_heads: Some(heads.iter().map(sheet).collect()),
+            ..Settings::default()
+        };
+        assert_eq!(beyond_any_fluxgate(&heads, &chamber), None);
+        heads[1].scale_per_c[0] += 200e-6;
+        let why = beyond_any_fluxgate(&heads, &chamber).expect("named");
+        assert!(
+            why.contains("13 times the datasheet's sigma (15 ppm, --temp-scale-sd-ppm) from the head-terms file's"),
+            "{why}"
+        );
     }
 
     #[test]
