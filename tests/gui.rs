@@ -550,7 +550,7 @@ fn settings_are_remembered_between_runs() {
         click(&mut h, "110 %");
         set_text(&mut h, "Device path", "/dev/ttyFAKE7");
         click(&mut h, "Settings");
-        h.get_by_role_and_label(Role::SpinButton, "x baseline (fluxgates 0-1)")
+        h.get_by_role_and_label(Role::SpinButton, "x baseline (fluxgates 0 and 2)")
             .set_value_accesskit(0.125);
         h.step();
         h.step();
@@ -1105,4 +1105,72 @@ fn a_failure_that_an_action_elsewhere_answers_goes_away() {
     );
     open_flight(&mut h, &fixture("flight.mcap"));
     assert_eq!(h.state().problem(Tab::Solve), None);
+}
+
+#[test]
+fn a_head_terms_file_loaded_in_settings_becomes_the_solves_priors_and_is_remembered() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("settings.json");
+    let head = |h: usize| {
+        format!(
+            r#"{{"head": {h}, "scale_per_C": [1e-6, 0, 0], "scale_per_C_sigma": [2e-6, 2e-6, 2e-6],
+                "offset_nT_per_C": [0, 0, 0], "offset_nT_per_C_sigma": [0.02, 0.02, 0.02]}}"#
+        )
+    };
+    let sheet = dir.path().join("sheet.json");
+    let heads: Vec<String> = (0..4).map(head).collect();
+    std::fs::write(
+        &sheet,
+        format!(
+            r#"{{"format": "gradcal.head-terms", "version": 1, "heads": [{}]}}"#,
+            heads.join(",")
+        ),
+    )
+    .unwrap();
+    let three = dir.path().join("three.json");
+    std::fs::write(
+        &three,
+        format!(
+            r#"{{"format": "gradcal.head-terms", "version": 1, "heads": [{}]}}"#,
+            heads[..3].join(",")
+        ),
+    )
+    .unwrap();
+    let field = "Each head's terms measured in a thermal chamber (a head-terms file, optional)";
+    // (A screen tall enough that the Settings window shows the field without scrolling.)
+    let tall = |app: App| {
+        Harness::builder()
+            .with_size(egui::vec2(1366.0, 1600.0))
+            .with_max_steps(200)
+            .build_ui_state(|ui, app: &mut App| app.show(ui), app)
+    };
+    {
+        let mut h = tall(App::new(Some(path.clone())));
+        h.step();
+        click(&mut h, "Settings");
+        // A file that is not one is said, and changes nothing.
+        set_text(&mut h, field, three.to_str().unwrap());
+        click(&mut h, "Load");
+        h.get_by_label_contains("got heads [0, 1, 2]");
+        assert_eq!(h.state().settings.solver.head_terms, None);
+        set_text(&mut h, field, sheet.to_str().unwrap());
+        click(&mut h, "Load");
+        h.get_by_label_contains("The four heads' measured terms are the solve's priors");
+        let taken = h.state().settings.solver.head_terms.clone().expect("taken");
+        assert_eq!(taken[3].scale_per_c[0], 1e-6);
+        h.step();
+        drop(h);
+    }
+    let (s, _) = Settings::load(&path);
+    assert_eq!(s.solver.head_terms.map(|h| h.len()), Some(4));
+    let mut h = tall(App::new(Some(path)));
+    h.step();
+    click(&mut h, "Settings");
+    h.step();
+    click(&mut h, "Use the datasheet's range");
+    assert_eq!(h.state().settings.solver.head_terms, None);
+    assert!(shows(
+        &h,
+        "None: each term's prior is the datasheet's range above."
+    ));
 }

@@ -94,6 +94,9 @@ pub struct App {
     pub solve: solve::SolvePane,
     applied_style: Option<(settings::ThemeChoice, f32)>,
     settings_open: bool,
+    /// The Settings window's head-terms file, and why the last one was not taken.
+    head_terms_field: files::PathField,
+    head_terms_problem: Option<String>,
 }
 
 impl App {
@@ -117,6 +120,8 @@ impl App {
             pressed: Vec::new(),
             applied_style: None,
             settings_open: false,
+            head_terms_field: files::PathField::new(files::Mode::Open, "head terms", &["json"]),
+            head_terms_problem: None,
         };
         if let Some(n) = note {
             app.fail(Tab::Ground, n);
@@ -309,8 +314,8 @@ impl App {
                     .num_columns(2)
                     .show(ui, |ui| {
                         for (name, value) in [
-                            ("x baseline (fluxgates 0-1)", &mut s.baseline_x_m),
-                            ("z baseline (fluxgates 2-3)", &mut s.baseline_z_m),
+                            ("x baseline (fluxgates 0 and 2)", &mut s.baseline_x_m),
+                            ("z baseline (fluxgates 1 and 3)", &mut s.baseline_z_m),
                         ] {
                             let l = ui.label(name);
                             ui.add(
@@ -326,7 +331,15 @@ impl App {
                     });
                 ui.separator();
                 ui.strong("Solver (the ground model is on screen 3)");
-                settings::solver_ui(ui, &mut s.solver);
+                settings::solver_ui(
+                    ui,
+                    &mut s.solver,
+                    (
+                        &mut self.head_terms_field,
+                        &mut self.head_terms_problem,
+                        &s.flight_folder,
+                    ),
+                );
                 ui.separator();
                 for (name, folder) in [
                     ("New recordings go to", &s.recording_folder),

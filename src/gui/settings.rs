@@ -146,7 +146,11 @@ impl Settings {
 
 /// The solve's choices in the Settings window: every one `--batch` has, in the same units and
 /// ranges (`solve::options`), under names an operator reads.
-pub fn solver_ui(ui: &mut eframe::egui::Ui, o: &mut crate::solve::options::Options) {
+pub fn solver_ui(
+    ui: &mut eframe::egui::Ui,
+    o: &mut crate::solve::options::Options,
+    head_terms: HeadTermsField,
+) {
     use crate::solve::options::{self as opt, Bounds};
     use eframe::egui::{self, DragValue};
     // A value kept in `scale` times its unit (a share shown in %).
@@ -315,12 +319,67 @@ pub fn solver_ui(ui: &mut eframe::egui::Ui, o: &mut crate::solve::options::Optio
             .labelled_by(l.id);
             ui.end_row();
         });
+    head_terms_ui(ui, o, head_terms);
     if let Err(e) = o.check() {
         ui.colored_label(ui.visuals().error_fg_color, format!("Not usable: {e}"));
     }
     if ui.button("Solver defaults").clicked() {
         *o = opt::DEFAULTS;
     }
+}
+
+/// The Settings window's head-terms file field, why the last file was not taken, and the
+/// folder to browse from.
+pub type HeadTermsField<'a> = (
+    &'a mut super::files::PathField,
+    &'a mut Option<String>,
+    &'a Path,
+);
+
+/// Each head's measured temperature terms (`--head-terms`): a file loaded into the solver's
+/// options (their values are what the settings keep), or the datasheet's range.
+fn head_terms_ui(
+    ui: &mut eframe::egui::Ui,
+    o: &mut crate::solve::options::Options,
+    (field, problem, folder): HeadTermsField,
+) {
+    ui.add_space(4.0);
+    let picked = field.show(
+        ui,
+        "Each head's terms measured in a thermal chamber (a head-terms file, optional)",
+        folder,
+    );
+    let load = ui
+        .horizontal(|ui| {
+            let load = ui
+                .add_enabled(field.path().is_some(), eframe::egui::Button::new("Load"))
+                .clicked();
+            if o.head_terms.is_some() && ui.button("Use the datasheet's range").clicked() {
+                o.head_terms = None;
+                *problem = None;
+            }
+            load
+        })
+        .inner;
+    if let Some(path) = picked.or_else(|| load.then(|| field.path()).flatten()) {
+        match crate::solve::joint::measured::read(&path) {
+            Ok(heads) => {
+                o.head_terms = Some(heads);
+                *problem = None;
+            }
+            Err(e) => *problem = Some(e.0),
+        }
+    }
+    if let Some(p) = problem {
+        ui.colored_label(ui.visuals().error_fg_color, format!("Not taken: {p}"));
+    }
+    ui.label(match &o.head_terms {
+        Some(heads) if crate::solve::joint::measured::lags(heads).is_some() => {
+            "The four heads' measured terms are the solve's priors, and their cores lag as their measured lags differ."
+        }
+        Some(_) => "The four heads' measured terms are the solve's priors.",
+        None => "None: each term's prior is the datasheet's range above.",
+    });
 }
 
 #[cfg(test)]

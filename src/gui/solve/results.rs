@@ -133,6 +133,9 @@ fn temperature_ui(ui: &mut egui::Ui, cal: &Calibration) {
                     .unwrap_or_default(),
                 t.lag_words()
             ));
+            if let Some(words) = t.priors_words() {
+                ui.label(format!("{words}."));
+            }
             egui::Grid::new("temperature-heads")
                 .striped(true)
                 .show(ui, |ui| {
