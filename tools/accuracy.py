@@ -79,6 +79,14 @@ ROWS = {
     # hardly changes: the direction it does not excite comes from the ground (issue 18).
     "all together but temperature with the flight's swings a third": ["--temp-scale-ppm", "0", "--temp-offset-nt", "0", "--temp-quadratic-ppm", "0", "--temp-quadratic-offset-nt", "0"],
     "all together with the flight's swings a third": [],
+    # The ground rotation begun as the bird comes out of the shade at the survey's temperature
+    # (ROW_GROUND), warming in the sun as usual: the calibrated range then holds the survey's.
+    "all together with the ground rotation begun at the survey's temperature": [],
+    # Each head's terms measured in a thermal chamber (ROW_CHAMBER) and given to the solver
+    # (`--head-terms`): the split between a pair's heads that the logs hardly see.
+    "all together with each head's terms measured to 2 ppm and 0.02 nT per degC": [],
+    "all together with each head's terms measured to 5 ppm and 0.05 nT per degC": [],
+    "all together with each head's terms measured to 2 ppm and 0.02 nT per degC, its core's lag to 5 s": [],
 }
 # Simulate options of a row's calibration flight alone.
 ROW_FLIGHT = {
@@ -87,6 +95,42 @@ ROW_FLIGHT = {
     "all together but temperature with the flight's swings a third": ["--motion-scale", "0.3"],
     "all together with the flight's swings a third": ["--motion-scale", "0.3"],
 }
+# Simulate options of a row's calibration ground rotation alone.
+ROW_GROUND = {
+    "all together with the ground rotation begun at the survey's temperature": ["--head-temp-c", "10.5"],
+}
+# A thermal chamber's measurement of each head's terms (scale sd relative per degree, offset sd
+# nT per degree, and the core's lag sd in s where it measured that too): the slope of each axis
+# over -10..40 degC, at its middle, with the chamber's error drawn per instrument; the solver
+# gets it as `--head-terms`.
+ROW_CHAMBER = {
+    "all together with each head's terms measured to 2 ppm and 0.02 nT per degC": (2e-6, 0.02, None),
+    "all together with each head's terms measured to 5 ppm and 0.05 nT per degC": (5e-6, 0.05, None),
+    "all together with each head's terms measured to 2 ppm and 0.02 nT per degC, its core's lag to 5 s": (2e-6, 0.02, 5.0),
+}
+CHAMBER_MIDDLE_C = 15.0
+
+
+def chamber_sheet(flight_truth, sd, seed):
+    """The head-terms file a thermal chamber gives of the instrument (docs/FORMATS.md)."""
+    import random
+    rng = random.Random(7919 * seed + 17)
+    s_sd, o_sd, lag_sd = sd
+    heads = []
+    for i, th in enumerate(flight_truth["thermal"]):
+        a, b = linear_at(th, CHAMBER_MIDDLE_C, flight_truth["fluxgates"][i]["offset_nT"])
+        heads.append({
+            "head": i,
+            "scale_per_C": [v + rng.gauss(0.0, s_sd) for v in a],
+            "scale_per_C_sigma": [s_sd] * 3,
+            "offset_nT_per_C": [v + rng.gauss(0.0, o_sd) for v in b],
+            "offset_nT_per_C_sigma": [o_sd] * 3,
+        })
+        if lag_sd is not None:
+            heads[-1]["core_lag_s"] = max(0.0, th["core_lag_s"] + rng.gauss(0.0, lag_sd))
+    return {"format": "gradcal.head-terms", "version": 1, "heads": heads}
+
+
 # Solver options a row needs (what the operator would know and say).
 ROW_SOLVER = {
     "baselines off up to 1 mm": ["--baseline-sd-mm", "0.6"],
@@ -254,7 +298,7 @@ def one(args):
     p = lambda name: os.path.join(d, name)
     logs = [
         (["flight", "--seed", str(seed), *ROW_FLIGHT.get(row, [])], "f.mcap"),
-        (["ground", "--seed", str(seed)], "g.mcap"),
+        (["ground", "--seed", str(seed), *ROW_GROUND.get(row, [])], "g.mcap"),
         (["flight", "--seed", str(seed), "--trajectory-seed", str(1000 + seed), "--duration-s", "600", "--survey-conditions"], "hf.mcap"),
         (["ground", "--seed", str(seed), "--site", str(100 + seed), "--trajectory-seed", str(200 + seed), "--survey-conditions"], "hs.mcap"),
         # The same held-out flight with its heads steady at 11 degC: the cores at their sensors,
@@ -265,6 +309,10 @@ def one(args):
         code, _, err = run([sim, "simulate", *what, *opts, "--out", p(name)])
         if code:
             return row, seed, {"error": "simulate: " + err.strip()}
+    if row in ROW_CHAMBER:
+        with open(p("chamber.json"), "w") as f:
+            json.dump(chamber_sheet(json.load(open(p("f.truth.json"))), ROW_CHAMBER[row], seed), f)
+        solver_opts = [*solver_opts, "--head-terms", p("chamber.json")]
     code, out, err = run([solver, "--batch", "--flight", p("f.mcap"), "--ground", p("g.mcap"), "--out", p("c.json"), *solver_opts])
     if code:
         return row, seed, {"error": err.strip().splitlines()[-1] if err.strip() else "exit %d" % code}
