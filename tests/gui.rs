@@ -1157,7 +1157,7 @@ fn a_head_terms_file_loaded_in_settings_becomes_the_solves_priors_and_is_remembe
         click(&mut h, "Load");
         h.get_by_label_contains("The four heads' measured terms are the solve's priors");
         let taken = h.state().settings.solver.head_terms.clone().expect("taken");
-        assert_eq!(taken[3].scale_per_c[0], 1e-6);
+        assert_eq!(taken[3].terms.scale_per_c[0], 1e-6);
         h.step();
         drop(h);
     }

@@ -842,11 +842,13 @@ fn each_heads_terms_measured_in_a_chamber_hold_the_split_the_logs_hardly_see() {
             let (a, b) = truth.thermal[i].linear_at(15.0, &truth.fluxgates[i].errors.offset_nt);
             let d = |k: usize| draws[(3 * i + k) % draws.len()];
             MeasuredHead {
-                head: i,
-                scale_per_c: std::array::from_fn(|k| a[k] + 2e-6 * d(k)),
-                scale_per_c_sigma: [2e-6; 3],
-                offset_nt_per_c: std::array::from_fn(|k| b[k] + 0.02 * d(k + 1)),
-                offset_nt_per_c_sigma: [0.02; 3],
+                terms: gradcal::solve::joint::HeadTerms {
+                    head: i,
+                    scale_per_c: std::array::from_fn(|k| a[k] + 2e-6 * d(k)),
+                    scale_per_c_sigma: [2e-6; 3],
+                    offset_nt_per_c: std::array::from_fn(|k| b[k] + 0.02 * d(k + 1)),
+                    offset_nt_per_c_sigma: [0.02; 3],
+                },
                 core_lag_s: Some(truth.thermal[i].core_lag_s + 2.0 * d(i + 2)),
             }
         })

@@ -32,6 +32,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use super::terms::HeadTerms;
 use crate::decimal::given;
 use crate::error::Invalid;
 
@@ -53,21 +54,12 @@ const MIN_OFFSET_SIGMA: f64 = 1e-4;
 /// The longest core lag a file may give, s (as `--core-lag-s`).
 const MAX_LAG_S: f64 = 3600.0;
 
-/// One head as measured: its terms per axis with their one-sigma (the names and units of the
-/// coefficient file's `quality.joint.temperature.heads`) and, optionally, its core's lag.
+/// One head as measured: its terms per axis with their one-sigma (as the coefficient file's
+/// `quality.joint.temperature.heads` gives them) and, optionally, its core's lag.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MeasuredHead {
-    pub head: usize,
-    /// Relative change of the axis's scale per degree.
-    #[serde(rename = "scale_per_C")]
-    pub scale_per_c: [f64; 3],
-    #[serde(rename = "scale_per_C_sigma")]
-    pub scale_per_c_sigma: [f64; 3],
-    /// Change of the axis's offset per degree, nT.
-    #[serde(rename = "offset_nT_per_C")]
-    pub offset_nt_per_c: [f64; 3],
-    #[serde(rename = "offset_nT_per_C_sigma")]
-    pub offset_nt_per_c_sigma: [f64; 3],
+    #[serde(flatten)]
+    pub terms: HeadTerms,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub core_lag_s: Option<f64>,
 }
@@ -119,7 +111,7 @@ pub fn read(path: &Path) -> Result<Vec<MeasuredHead>, Invalid> {
         )));
     }
     let mut heads = file.heads;
-    heads.sort_by_key(|h| h.head);
+    heads.sort_by_key(|h| h.terms.head);
     check(&heads).map_err(|e| Invalid(format!("{shown}: {}", e.0)))?;
     Ok(heads)
 }
@@ -127,7 +119,7 @@ pub fn read(path: &Path) -> Result<Vec<MeasuredHead>, Invalid> {
 /// Whether `heads` are the four heads in order, each term a number a fluxgate may have and
 /// each sigma above zero (a settings file from outside may say anything).
 pub fn check(heads: &[MeasuredHead]) -> Result<(), Invalid> {
-    let which: Vec<usize> = heads.iter().map(|h| h.head).collect();
+    let which: Vec<usize> = heads.iter().map(|h| h.terms.head).collect();
     if which != [0, 1, 2, 3] {
         return Err(Invalid(format!(
             "the head terms must be of heads 0, 1, 2 and 3, once each, got heads {which:?}"
@@ -146,11 +138,11 @@ pub fn check(heads: &[MeasuredHead]) -> Result<(), Invalid> {
         {
             return Err(Invalid(format!(
                 "head {}'s core_lag_s is {}: it must be a number of seconds from 0 to {MAX_LAG_S}",
-                m.head,
+                m.terms.head,
                 given(v)
             )));
         }
-        let h = m;
+        let h = &m.terms;
         let terms = [
             ("scale_per_C", &h.scale_per_c, MAX_SCALE_PER_C, 0.0),
             (
@@ -221,9 +213,9 @@ mod tests {
         let heads = [3, 1, 0, 2].map(head).to_vec();
         let good = serde_json::json!({"format": FORMAT, "version": 1, "heads": heads});
         let read_back = read(&written(dir.path(), "good.json", &good)).unwrap();
-        let heads_read: Vec<usize> = read_back.iter().map(|h| h.head).collect();
+        let heads_read: Vec<usize> = read_back.iter().map(|h| h.terms.head).collect();
         assert_eq!(heads_read, [0, 1, 2, 3]);
-        assert_eq!(read_back[2].scale_per_c[0], -1.2e-5);
+        assert_eq!(read_back[2].terms.scale_per_c[0], -1.2e-5);
         assert_eq!(lags(&read_back), None);
         let mut timed = good.clone();
         for (i, h) in timed["heads"]

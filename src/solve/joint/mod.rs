@@ -24,6 +24,7 @@
 pub mod measured;
 mod model;
 mod rows;
+mod terms;
 
 use nalgebra::{DMatrix, DVector, Matrix3, Rotation3};
 use schemars::JsonSchema;
@@ -41,6 +42,7 @@ use crate::solve::temperature::Sensors;
 use crate::solve::warning::Warning;
 use model::{Model, Normal, Prior, Quadratic};
 use rows::{Filled, Grams, Layout, LogRows, Pair, Scores, StartGrams, Which};
+pub use terms::HeadTerms;
 
 /// Settings of the joint fit.
 #[derive(Debug, Clone, Serialize)]
@@ -227,22 +229,6 @@ pub struct ComponentReport {
     /// ... and the curvature's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub survey_curvature_sigma_nt_m: Option<f64>,
-}
-
-/// One head's temperature terms, per axis, with their one-sigma.
-#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
-pub struct HeadTerms {
-    pub head: usize,
-    /// Relative change of the axis's scale per degree.
-    #[serde(rename = "scale_per_C")]
-    pub scale_per_c: [f64; 3],
-    #[serde(rename = "scale_per_C_sigma")]
-    pub scale_per_c_sigma: [f64; 3],
-    /// Change of the axis's offset per degree, nT.
-    #[serde(rename = "offset_nT_per_C")]
-    pub offset_nt_per_c: [f64; 3],
-    #[serde(rename = "offset_nT_per_C_sigma")]
-    pub offset_nt_per_c_sigma: [f64; 3],
 }
 
 /// What the temperature part found.
@@ -580,7 +566,7 @@ fn beyond_any_fluxgate(heads: &[HeadTerms], settings: &Settings) -> Option<Strin
     // measured beyond the datasheet is no sign of a wrong reading).
     let measured = |h: usize, a: usize| {
         settings.measured_heads.as_ref().map_or((0.0, 0.0), |m| {
-            (m[h].scale_per_c[a], m[h].offset_nt_per_c[a])
+            (m[h].terms.scale_per_c[a], m[h].terms.offset_nt_per_c[a])
         })
     };
     // (sigmas from zero, or from the measurement, head, axis, whether the offset's)
@@ -636,7 +622,7 @@ fn priors(model: &Model, pair: &Pair, settings: &Settings) -> Vec<Prior> {
     // (mean, sigma) of head `h`'s scale term and offset term on axis `a`.
     let of = |h: usize, a: usize| match &settings.measured_heads {
         Some(m) => {
-            let m = &m[h];
+            let m = &m[h].terms;
             (
                 (m.scale_per_c[a], m.scale_per_c_sigma[a]),
                 (m.offset_nt_per_c[a], m.offset_nt_per_c_sigma[a]),
@@ -2399,11 +2385,11 @@ mod tests {
         assert_eq!(beyond_any_fluxgate(&heads, &wide), None);
         // So does a chamber that measured them so: the distance is from its measurement.
         let sheet = |h: &HeadTerms| measured::MeasuredHead {
-            head: h.head,
-            scale_per_c: h.scale_per_c,
-            scale_per_c_sigma: [2e-6; 3],
-            offset_nt_per_c: h.offset_nt_per_c,
-            offset_nt_per_c_sigma: [0.02; 3],
+            terms: HeadTerms {
+                scale_per_c_sigma: [2e-6; 3],
+                offset_nt_per_c_sigma: [0.02; 3],
+                ..h.clone()
+            },
             core_lag_s: None,
         };
         let chamber = Settings {
