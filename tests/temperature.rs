@@ -900,61 +900,134 @@ fn each_heads_terms_measured_in_a_chamber_hold_the_split_the_logs_hardly_see() {
 fn a_head_terms_file_is_taken_recorded_and_refused_in_one_line_when_wrong() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let head = |h: usize| {
-        serde_json::json!({
-            "head": h, "scale_per_C": [0.0, 0.0, 0.0], "scale_per_C_sigma": [3e-6, 3e-6, 3e-6],
-            "offset_nT_per_C": [0.0, 0.0, 0.0], "offset_nT_per_C_sigma": [0.03, 0.03, 0.03]
-        })
+    // The fixture instrument's own terms (its truth, at a chamber's 15 degrees), to 3 ppm and
+    // 0.03 nT; and the same sheet with its signs reversed.
+    let truth: sim::Truth = serde_json::from_str(
+        &std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/flight.truth.json"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let sheet = |sign: f64| {
+        let heads: Vec<serde_json::Value> = (0..4)
+            .map(|h| {
+                let (a, b) = truth.thermal[h].linear_at(15.0, &truth.fluxgates[h].errors.offset_nt);
+                serde_json::json!({
+                    "head": h, "scale_per_C": a.map(|v| sign * v), "scale_per_C_sigma": [3e-6, 3e-6, 3e-6],
+                    "offset_nT_per_C": b.map(|v| sign * v), "offset_nT_per_C_sigma": [0.03, 0.03, 0.03]
+                })
+            })
+            .collect();
+        serde_json::json!({"format": "gradcal.head-terms", "version": 1, "heads": heads})
     };
-    let sheet = serde_json::json!({
-        "format": "gradcal.head-terms", "version": 1, "heads": (0..4).map(head).collect::<Vec<_>>()
-    });
-    std::fs::write(d.join("heads.json"), sheet.to_string()).unwrap();
+    let right = sheet(1.0);
+    std::fs::write(d.join("heads.json"), right.to_string()).unwrap();
+    std::fs::write(d.join("reversed.json"), sheet(-1.0).to_string()).unwrap();
     let o = gradcal(
         d,
         &["--batch", "--head-terms", "heads.json", "--out", "c.json"],
     );
     assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("Priors: each head's terms as measured (--head-terms)"),
+        "{out}"
+    );
     let file = CoefficientFile::read(&d.join("c.json")).unwrap();
     let given = &file.inputs.as_ref().unwrap()["settings"]["joint"]["measured_heads"];
     assert_eq!(given[2]["offset_nT_per_C_sigma"][1], 0.03, "{given}");
-    // The sheet's terms (all zero) pull the heads' terms towards them against the datasheet's
-    // range: their sum of squares, in the datasheet's sds, is smaller.
+    // The sheet pulls the heads' terms towards it: nearer the truth than the datasheet's
+    // range leaves them (their rms error in the datasheet's sds).
     let plain = calibrated_fixtures();
     let plain = CoefficientFile::read(&plain.path().join("c.json")).unwrap();
-    let size = |f: &CoefficientFile| -> f64 {
-        let heads = &f.quality.as_ref().unwrap()["joint"]["temperature"]["heads"];
-        let terms = |h: &serde_json::Value, key: &str, sd: f64| -> f64 {
-            h[key]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|v| (v.as_f64().unwrap() / sd).powi(2))
-                .sum()
-        };
-        heads
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|h| terms(h, "scale_per_C", 15e-6) + terms(h, "offset_nT_per_C", 0.15))
-            .sum()
+    let error = |f: &CoefficientFile| -> f64 {
+        let t = &f.quality.as_ref().unwrap()["joint"]["temperature"];
+        let reference = t["reference_C"].as_f64().unwrap();
+        let mut sq = Vec::new();
+        for h in t["heads"].as_array().unwrap() {
+            let i = h["head"].as_u64().unwrap() as usize;
+            let (a, b) =
+                truth.thermal[i].linear_at(reference, &truth.fluxgates[i].errors.offset_nt);
+            for k in 0..3 {
+                sq.push(((h["scale_per_C"][k].as_f64().unwrap() - a[k]) / 15e-6).powi(2));
+                sq.push(((h["offset_nT_per_C"][k].as_f64().unwrap() - b[k]) / 0.15).powi(2));
+            }
+        }
+        (sq.iter().sum::<f64>() / sq.len() as f64).sqrt()
     };
     println!(
-        "terms' size: {:.1} with the sheet, {:.1} without",
-        size(&file),
-        size(&plain)
+        "terms' rms error / datasheet sd: {:.2} with the sheet, {:.2} without",
+        error(&file),
+        error(&plain)
     );
-    assert!(size(&file) < 0.7 * size(&plain));
-    // A file that is not one, a head missing, the output over it: one line each, nothing
-    // written.
+    assert!(error(&file) < 0.5 * error(&plain));
+    // A sheet of the narrowest sigmas comes back as it is: its means are on the exported
+    // terms themselves; and its cores' lags, with --core-lag-s, lag as they differ about it.
+    let mut narrow = right.clone();
+    for (i, h) in narrow["heads"]
+        .as_array_mut()
+        .unwrap()
+        .iter_mut()
+        .enumerate()
+    {
+        h["scale_per_C_sigma"] = serde_json::json!([1e-8, 1e-8, 1e-8]);
+        h["offset_nT_per_C_sigma"] = serde_json::json!([1e-4, 1e-4, 1e-4]);
+        h["core_lag_s"] = (140.0 + 4.0 * i as f64).into();
+    }
+    std::fs::write(d.join("narrow.json"), narrow.to_string()).unwrap();
+    let o = gradcal(
+        d,
+        &[
+            "--batch",
+            "--head-terms",
+            "narrow.json",
+            "--core-lag-s",
+            "150",
+            "--out",
+            "n.json",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let n = CoefficientFile::read(&d.join("n.json")).unwrap();
+    let t = &n.quality.as_ref().unwrap()["joint"]["temperature"];
+    for h in t["heads"].as_array().unwrap() {
+        let given = &narrow["heads"][h["head"].as_u64().unwrap() as usize];
+        for k in 0..3 {
+            for (key, sigma) in [("scale_per_C", 1e-8), ("offset_nT_per_C", 1e-4)] {
+                let (got, want) = (h[key][k].as_f64().unwrap(), given[key][k].as_f64().unwrap());
+                assert!(
+                    (got - want).abs() < 3.0 * sigma,
+                    "{key}: {got} against {want}"
+                );
+            }
+        }
+    }
+    let lags: Vec<f64> = t["core_lag_s"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert_eq!(
+        lags,
+        [144.0, 148.0, 152.0, 156.0],
+        "the sheet's 140-152 s moved to a mean of 150"
+    );
+    // A sheet the logs contradict (its signs reversed), a file that is not one, a head
+    // missing, the output over it: one line each, nothing written.
     std::fs::write(d.join("three.json"), {
-        let mut s = sheet.clone();
+        let mut s = right.clone();
         s["heads"].as_array_mut().unwrap().pop();
         s.to_string()
     })
     .unwrap();
     std::fs::write(d.join("table.csv"), "t_s,b0x_nT\n0,1\n").unwrap();
     for (file, needle) in [
+        (
+            "reversed.json",
+            "the logs say the file is not of these heads",
+        ),
         (
             "fixtures/flight.mcap",
             "is over 1 MiB: a head-terms file is a few kB",
@@ -982,6 +1055,56 @@ fn a_head_terms_file_is_taken_recorded_and_refused_in_one_line_when_wrong() {
     assert!(one_error(&o).contains("is also an input"));
     assert_eq!(
         std::fs::read_to_string(d.join("heads.json")).unwrap(),
-        sheet.to_string()
+        right.to_string()
     );
+}
+
+#[test]
+fn a_head_terms_file_the_logs_cannot_use_is_said_not_to_be_used() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // An instrument without head sensors (and without temperature effects, so that it
+    // calibrates): the file's terms have no temperatures to go with.
+    let quiet = [
+        "--no-temperature-log",
+        "--temp-scale-ppm",
+        "0",
+        "--temp-offset-nt",
+        "0",
+        "--temp-quadratic-ppm",
+        "0",
+        "--temp-quadratic-offset-nt",
+        "0",
+    ];
+    simulate(d, "flight", "3", "f.mcap", &quiet);
+    simulate(d, "ground", "3", "g.mcap", &quiet);
+    let head = |h: usize| {
+        serde_json::json!({
+            "head": h, "scale_per_C": [0.0, 0.0, 0.0], "scale_per_C_sigma": [3e-6, 3e-6, 3e-6],
+            "offset_nT_per_C": [0.0, 0.0, 0.0], "offset_nT_per_C_sigma": [0.03, 0.03, 0.03]
+        })
+    };
+    let sheet = serde_json::json!({
+        "format": "gradcal.head-terms", "version": 1, "heads": (0..4).map(head).collect::<Vec<_>>()
+    });
+    std::fs::write(d.join("heads.json"), sheet.to_string()).unwrap();
+    let o = gradcal(
+        d,
+        &[
+            "--batch",
+            "--flight",
+            "f.mcap",
+            "--ground",
+            "g.mcap",
+            "--head-terms",
+            "heads.json",
+            "--out",
+            "c.json",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let said = format!("{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
+    assert!(said.contains("the head-terms file was not used"), "{said}");
+    let file = CoefficientFile::read(&d.join("c.json")).unwrap();
+    assert_eq!(file.version, 1);
 }

@@ -87,6 +87,8 @@ ROWS = {
     "all together with each head's terms measured to 2 ppm and 0.02 nT per degC": [],
     "all together with each head's terms measured to 5 ppm and 0.05 nT per degC": [],
     "all together with each head's terms measured to 2 ppm and 0.02 nT per degC, its core's lag to 5 s": [],
+    "all together with each head's terms measured to 1 ppm and 0.01 nT per degC": [],
+    "all together with each head's terms measured to 1 ppm and 0.01 nT per degC, its core's lag to 1 s": [],
 }
 # Simulate options of a row's calibration flight alone.
 ROW_FLIGHT = {
@@ -107,6 +109,8 @@ ROW_CHAMBER = {
     "all together with each head's terms measured to 2 ppm and 0.02 nT per degC": (2e-6, 0.02, None),
     "all together with each head's terms measured to 5 ppm and 0.05 nT per degC": (5e-6, 0.05, None),
     "all together with each head's terms measured to 2 ppm and 0.02 nT per degC, its core's lag to 5 s": (2e-6, 0.02, 5.0),
+    "all together with each head's terms measured to 1 ppm and 0.01 nT per degC": (1e-6, 0.01, None),
+    "all together with each head's terms measured to 1 ppm and 0.01 nT per degC, its core's lag to 1 s": (1e-6, 0.01, 1.0),
 }
 CHAMBER_MIDDLE_C = 15.0
 
@@ -126,8 +130,12 @@ def chamber_sheet(flight_truth, sd, seed):
             "offset_nT_per_C": [v + rng.gauss(0.0, o_sd) for v in b],
             "offset_nT_per_C_sigma": [o_sd] * 3,
         })
+    # (The lags' errors from a stream of their own: a row with lags has the same terms' errors
+    # as the row without.)
+    lag_rng = random.Random(7919 * seed + 29)
+    for i, th in enumerate(flight_truth["thermal"]):
         if lag_sd is not None:
-            heads[-1]["core_lag_s"] = max(0.0, th["core_lag_s"] + rng.gauss(0.0, lag_sd))
+            heads[i]["core_lag_s"] = max(0.0, th["core_lag_s"] + lag_rng.gauss(0.0, lag_sd))
     return {"format": "gradcal.head-terms", "version": 1, "heads": heads}
 
 

@@ -142,7 +142,7 @@ pub struct BatchArgs {
         long,
         requires = "batch",
         value_name = "JSON",
-        conflicts_with = "no_temperature"
+        conflicts_with_all = ["no_temperature", "stage1_only"]
     )]
     pub head_terms: Option<PathBuf>,
     /// How long the heads' cores lag their temperature sensors, s [default: chosen from the

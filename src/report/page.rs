@@ -860,7 +860,8 @@ fn inputs_section(out: &mut String, inputs: &Value) {
         for (stage, values) in stages {
             if let Some(values) = values.as_object() {
                 for (name, value) in values {
-                    // (Each head's measured terms are in the temperature section.)
+                    // (The sheet's own values are in the coefficient file's inputs; the
+                    // temperature section says the terms had them as priors.)
                     let cell = match value.as_array() {
                         Some(heads) if name == "measured_heads" => {
                             format!("{} heads' measured terms (--head-terms)", heads.len())

@@ -44,6 +44,9 @@ pub enum Warning {
         with: &'static str,
         without: &'static str,
     },
+    /// Each head's measured terms were given, but no temperature terms were fitted (the logs
+    /// carry no heads' temperatures, or they are not to be used).
+    HeadTermsUnused,
     /// A head stood otherwise to the other three in the flight than on the ground by degrees
     /// (its median departure from their mean in each log: log and degrees).
     HeadApart {
@@ -145,6 +148,10 @@ impl std::fmt::Display for Warning {
             Warning::TemperatureInOneLog { with, without } => write!(
                 f,
                 "the {with} has the heads' temperatures but the {without} has none: no temperature terms were fitted"
+            ),
+            Warning::HeadTermsUnused => write!(
+                f,
+                "the head-terms file was not used: no temperature terms were fitted (the logs carry no heads' temperatures, or they are not to be used), so the file holds at the calibration's temperature only"
             ),
             Warning::HeadApart {
                 head,

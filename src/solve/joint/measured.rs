@@ -43,7 +43,7 @@ pub const FORMAT: &str = "gradcal.head-terms";
 const MAX_FILE_BYTES: u64 = 1 << 20;
 
 /// The largest scale term (relative per degree) and offset term (nT per degree) a file may
-/// give, as the coefficient file's own limits ...
+/// give: a thousand ppm and 100 nT, far beyond any fluxgate's ...
 const MAX_SCALE_PER_C: f64 = 1e-3;
 const MAX_OFFSET_NT_PER_C: f64 = 100.0;
 /// ... and the narrowest sigmas: a measurement is never exact, and a prior of no width would
@@ -51,8 +51,19 @@ const MAX_OFFSET_NT_PER_C: f64 = 100.0;
 const MIN_SCALE_SIGMA: f64 = 1e-8;
 const MIN_OFFSET_SIGMA: f64 = 1e-4;
 
-/// The longest core lag a file may give, s (as `--core-lag-s`).
+/// The longest core lag a file may give, s (as `--core-lag-s` may).
 const MAX_LAG_S: f64 = 3600.0;
+
+/// The keys a head of the file has: a misspelt one is refused, not ignored (a `core_lag`
+/// would otherwise drop the lags without a word).
+const HEAD_KEYS: [&str; 6] = [
+    "head",
+    "scale_per_C",
+    "scale_per_C_sigma",
+    "offset_nT_per_C",
+    "offset_nT_per_C_sigma",
+    "core_lag_s",
+];
 
 /// One head as measured: its terms per axis with their one-sigma (as the coefficient file's
 /// `quality.joint.temperature.heads` gives them) and, optionally, its core's lag.
@@ -64,17 +75,18 @@ pub struct MeasuredHead {
     pub core_lag_s: Option<f64>,
 }
 
-/// Each head's core lag, s, when the heads give them (checked: all or none).
-pub fn lags(heads: &[MeasuredHead]) -> Option<[f64; 4]> {
-    let lag = |i: usize| heads.get(i)?.core_lag_s;
-    Some([lag(0)?, lag(1)?, lag(2)?, lag(3)?])
+/// Head `h` of checked heads ([`check`]: each of the four once, in any order).
+pub fn head(heads: &[MeasuredHead], h: usize) -> &MeasuredHead {
+    heads
+        .iter()
+        .find(|m| m.terms.head == h)
+        .expect("checked heads have each head")
 }
 
-#[derive(Deserialize)]
-struct File {
-    format: String,
-    version: u64,
-    heads: Vec<MeasuredHead>,
+/// Each head's core lag, s, when checked heads give them (all or none).
+pub fn lags(heads: &[MeasuredHead]) -> Option<[f64; 4]> {
+    let lag = |h: usize| heads.iter().find(|m| m.terms.head == h)?.core_lag_s;
+    Some([lag(0)?, lag(1)?, lag(2)?, lag(3)?])
 }
 
 /// The four heads' terms of the file at `path`, in head order, checked ([`check`]).
@@ -93,33 +105,66 @@ pub fn read(path: &Path) -> Result<Vec<MeasuredHead>, Invalid> {
             MAX_FILE_BYTES >> 20
         )));
     }
-    let file: File = serde_json::from_slice(&bytes).map_err(|e| {
+    let not_one = |why: String| {
         Invalid(format!(
-            "{shown} is not a head-terms file (JSON with \"format\": \"{FORMAT}\", \"version\": 1 and the four heads' terms; docs/FORMATS.md): {e}"
+            "{shown} is not a head-terms file (JSON with \"format\": \"{FORMAT}\", \"version\": 1 and the four heads' terms; docs/FORMATS.md): {why}"
         ))
-    })?;
-    if file.format != FORMAT {
-        return Err(Invalid(format!(
-            "{shown} is a {:?} file, not a head-terms file ({FORMAT:?})",
-            file.format
-        )));
+    };
+    // (A byte-order mark, as some editors write, is not JSON's but harmless.)
+    let text = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(&bytes);
+    let value: serde_json::Value =
+        serde_json::from_slice(text).map_err(|e| not_one(e.to_string()))?;
+    let top = value
+        .as_object()
+        .ok_or_else(|| not_one("it is not a JSON object".into()))?;
+    let format = top.get("format").and_then(|v| v.as_str());
+    if format != Some(FORMAT) {
+        return Err(match format {
+            Some(f) => Invalid(format!(
+                "{shown} is a {f:?} file, not a head-terms file ({FORMAT:?})"
+            )),
+            None => not_one("it has no \"format\"".into()),
+        });
     }
-    if file.version != 1 {
-        return Err(Invalid(format!(
-            "{shown} is a head-terms file of version {}; this gradcal reads version 1",
-            file.version
-        )));
+    match top.get("version").and_then(|v| v.as_u64()) {
+        Some(1) => {}
+        Some(v) => {
+            return Err(Invalid(format!(
+                "{shown} is a head-terms file of version {v}; this gradcal reads version 1"
+            )));
+        }
+        None => return Err(not_one("it has no \"version\" number".into())),
     }
-    let mut heads = file.heads;
+    let listed = top
+        .get("heads")
+        .and_then(|v| v.as_array())
+        .ok_or_else(|| not_one("it has no \"heads\" list".into()))?;
+    let mut heads = Vec::new();
+    for (i, h) in listed.iter().enumerate() {
+        let keys = h
+            .as_object()
+            .ok_or_else(|| not_one(format!("its heads[{i}] is not an object")))?;
+        if let Some(k) = keys.keys().find(|k| !HEAD_KEYS.contains(&k.as_str())) {
+            return Err(not_one(format!(
+                "its heads[{i}] has a key {k:?}, none of {HEAD_KEYS:?}"
+            )));
+        }
+        heads.push(
+            serde_json::from_value::<MeasuredHead>(h.clone())
+                .map_err(|e| not_one(format!("its heads[{i}]: {e}")))?,
+        );
+    }
     heads.sort_by_key(|h| h.terms.head);
     check(&heads).map_err(|e| Invalid(format!("{shown}: {}", e.0)))?;
     Ok(heads)
 }
 
-/// Whether `heads` are the four heads in order, each term a number a fluxgate may have and
-/// each sigma above zero (a settings file from outside may say anything).
+/// Whether `heads` are the four heads, each once (in any order), each term a number a
+/// fluxgate may have and each sigma above zero (a settings file from outside may say
+/// anything).
 pub fn check(heads: &[MeasuredHead]) -> Result<(), Invalid> {
-    let which: Vec<usize> = heads.iter().map(|h| h.terms.head).collect();
+    let mut which: Vec<usize> = heads.iter().map(|h| h.terms.head).collect();
+    which.sort_unstable();
     if which != [0, 1, 2, 3] {
         return Err(Invalid(format!(
             "the head terms must be of heads 0, 1, 2 and 3, once each, got heads {which:?}"

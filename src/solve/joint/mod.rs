@@ -566,7 +566,8 @@ fn beyond_any_fluxgate(heads: &[HeadTerms], settings: &Settings) -> Option<Strin
     // measured beyond the datasheet is no sign of a wrong reading).
     let measured = |h: usize, a: usize| {
         settings.measured_heads.as_ref().map_or((0.0, 0.0), |m| {
-            (m[h].terms.scale_per_c[a], m[h].terms.offset_nt_per_c[a])
+            let m = &measured::head(m, h).terms;
+            (m.scale_per_c[a], m.offset_nt_per_c[a])
         })
     };
     // (sigmas from zero, or from the measurement, head, axis, whether the offset's)
@@ -589,9 +590,16 @@ fn beyond_any_fluxgate(heads: &[HeadTerms], settings: &Settings) -> Option<Strin
         .filter(|(z, ..)| z.is_finite() && *z > BEYOND_PRIOR_SIGMAS)
         .max_by(|a, b| a.0.total_cmp(&b.0))?;
     let (z, h, a, offset) = worst;
-    let from = match settings.measured_heads {
-        Some(_) => " from the head-terms file's",
-        None => "",
+    let from = match &settings.measured_heads {
+        Some(m) => {
+            let m = &measured::head(m, h.head).terms;
+            if offset {
+                format!(" from the head-terms file's {:+.2}", m.offset_nt_per_c[a])
+            } else {
+                format!(" from the head-terms file's {:+.0}", m.scale_per_c[a] * 1e6)
+            }
+        }
+        None => String::new(),
     };
     let term = if offset {
         format!(
@@ -612,6 +620,65 @@ fn beyond_any_fluxgate(heads: &[HeadTerms], settings: &Settings) -> Option<Strin
     ))
 }
 
+/// How far a head's term may come out from a head-terms file's, in the file's own sigmas,
+/// before the file is taken for another instrument's or other heads': on 12 simulated
+/// instruments with right sheets (2 and 5 ppm, 0.02 and 0.05 nT; tools/accuracy.py's
+/// `chamber_sheet`) the farthest of each instrument's 24 terms came out 1.2-3.4 of them away,
+/// and a review's sheets of another head numbering or reversed signs 11-15.
+pub const BEYOND_SHEET_SIGMAS: f64 = 6.0;
+
+/// Why the heads' terms say the head-terms file is not this instrument's (the term farthest
+/// from the file's, when one is beyond [`BEYOND_SHEET_SIGMAS`] of its sigmas), in words.
+fn far_from_the_sheet(heads: &[HeadTerms], settings: &Settings) -> Option<String> {
+    let sheet = settings.measured_heads.as_deref()?;
+    let axes = ["x", "y", "z"];
+    // (sheet sigmas away, head, axis, whether the offset's)
+    let (z, h, a, offset) = heads
+        .iter()
+        .flat_map(|h| {
+            let m = &measured::head(sheet, h.head).terms;
+            (0..3).flat_map(move |a| {
+                [
+                    (
+                        ((h.scale_per_c[a] - m.scale_per_c[a]) / m.scale_per_c_sigma[a]).abs(),
+                        h,
+                        a,
+                        false,
+                    ),
+                    (
+                        ((h.offset_nt_per_c[a] - m.offset_nt_per_c[a])
+                            / m.offset_nt_per_c_sigma[a])
+                            .abs(),
+                        h,
+                        a,
+                        true,
+                    ),
+                ]
+            })
+        })
+        .filter(|(z, ..)| z.is_finite() && *z > BEYOND_SHEET_SIGMAS)
+        .max_by(|a, b| a.0.total_cmp(&b.0))?;
+    let m = &measured::head(sheet, h.head).terms;
+    let term = if offset {
+        format!(
+            "offset term on {} came out {:+.3} nT per degree where the head-terms file gives {:+.3} +- {:.3}",
+            axes[a], h.offset_nt_per_c[a], m.offset_nt_per_c[a], m.offset_nt_per_c_sigma[a]
+        )
+    } else {
+        format!(
+            "scale term on {} came out {:+.1} ppm per degree where the head-terms file gives {:+.1} +- {:.1}",
+            axes[a],
+            h.scale_per_c[a] * 1e6,
+            m.scale_per_c[a] * 1e6,
+            m.scale_per_c_sigma[a] * 1e6
+        )
+    };
+    Some(format!(
+        "head {}'s {term}, {z:.0} of its sigmas away: the logs say the file is not of these heads (another instrument's, its heads numbered otherwise, or its signs reversed), or the heads' temperatures as logged do not describe them; look at the file against the instrument (SPEC.md section 1 numbers the heads), or calibrate without --head-terms",
+        h.head
+    ))
+}
+
 /// The priors of a baseline's temperature terms (on the unshifted terms: an offset term in
 /// shifted readings is `k_o + k s`): each head's measured terms where they are given, else
 /// the datasheet's range about zero.
@@ -622,7 +689,7 @@ fn priors(model: &Model, pair: &Pair, settings: &Settings) -> Vec<Prior> {
     // (mean, sigma) of head `h`'s scale term and offset term on axis `a`.
     let of = |h: usize, a: usize| match &settings.measured_heads {
         Some(m) => {
-            let m = &m[h].terms;
+            let m = &measured::head(m, h).terms;
             (
                 (m.scale_per_c[a], m.scale_per_c_sigma[a]),
                 (m.offset_nt_per_c[a], m.offset_nt_per_c_sigma[a]),
@@ -897,6 +964,9 @@ pub fn solve(
     cancel: &Cancel,
 ) -> Result<Joint, SolveError> {
     let (flight, ground) = (inputs.flight, inputs.ground);
+    if let Some(heads) = &settings.measured_heads {
+        measured::check(heads).map_err(|e| SolveError::Unsolvable(e.0))?;
+    }
     let s1 = inputs.stage1;
     let stage1 = &s1.coefficients;
     let mut warnings = Vec::new();
@@ -919,6 +989,9 @@ pub fn solve(
             ("ground rotation", "flight")
         };
         warnings.push(Warning::TemperatureInOneLog { with, without });
+    }
+    if !temperature && settings.measured_heads.is_some() {
+        warnings.push(Warning::HeadTermsUnused);
     }
     if temperature {
         warnings.extend(heads_moved_apart(flight, ground));
@@ -1184,11 +1257,16 @@ pub fn solve(
         }
         None => [0.0; 4],
     };
-    let lags_at = |lag: f64| -> [f64; 4] { lag_shape.map(|d| (lag + d).max(0.0)) };
+    // (No head's lag below zero: the common lag is at least the largest of the heads'
+    // shortfalls below the mean, so the heads keep the sheet's differences whatever the logs
+    // choose.)
+    let least_lag = lag_shape.iter().fold(0.0_f64, |a, &d| a.max(-d));
+    let lags_at = |lag: f64| -> [f64; 4] { lag_shape.map(|d| (lag.max(least_lag) + d).max(0.0)) };
     // The lag about which the heads differ (their one lag without a chamber's).
     let mut common_lag = settings
         .core_lag_s
-        .unwrap_or(crate::solve::temperature::TYPICAL_LAG_S);
+        .unwrap_or(crate::solve::temperature::TYPICAL_LAG_S)
+        .max(least_lag);
     let mut cores = Cores {
         lags: lags_at(common_lag),
         flight_start: typical,
@@ -1225,7 +1303,7 @@ pub fn solve(
                 };
                 rss.push(starts(&trial)?.1);
             }
-            common_lag = lag_of(&rss);
+            common_lag = lag_of(&rss).max(least_lag);
             cores.lags = lags_at(common_lag);
         }
         cores = starts(&cores)?.0;
@@ -1511,7 +1589,7 @@ pub fn solve(
                 })
                 .collect()
         };
-        let (lo, hi) = ((common_lag - sd).max(0.0), common_lag + sd);
+        let (lo, hi) = ((common_lag - sd).max(least_lag), common_lag + sd);
         // (The two refits on two threads.)
         if let (Some(a), Some(b)) = crate::parallel::join(|| refit(lo), || refit(hi)) {
             for (k, cov) in covs.iter_mut().enumerate() {
@@ -1717,6 +1795,9 @@ pub fn solve(
             });
         }
     }
+    if temperature && let Some(why) = far_from_the_sheet(&heads, settings) {
+        return Err(SolveError::Unsolvable(why));
+    }
     if let Some(Change {
         component: c,
         moved,
@@ -1728,9 +1809,13 @@ pub fn solve(
         let f_field = nalgebra::Vector3::from(setup.pairs[0].shift_m).norm();
         let cause = if temperature {
             format!(
-                "beyond what the heads' temperatures explain (the heads were at {} in the flight and {} on the ground, the temperature terms within their datasheet priors); if the instrument was taken apart or mounted on another jig between them, fly the calibration again with it as it flies",
+                "beyond what the heads' temperatures explain (the heads were at {} in the flight and {} on the ground, the temperature terms within {}); if the instrument was taken apart or mounted on another jig between them, fly the calibration again with it as it flies",
                 range_words(flight_range),
-                range_words(ground_range)
+                range_words(ground_range),
+                match settings.measured_heads {
+                    Some(_) => "the head-terms file's sigmas of them (is it this instrument's?)",
+                    None => "their datasheet priors",
+                }
             )
         } else {
             "; a temperature difference does this, and these logs carry no head temperatures: log the heads' temperatures (SPEC.md section 2) or calibrate at the survey's temperature".to_string()
@@ -2397,10 +2482,19 @@ mod tests {
             ..Settings::default()
         };
         assert_eq!(beyond_any_fluxgate(&heads, &chamber), None);
+        assert_eq!(far_from_the_sheet(&heads, &chamber), None);
+        // Off the sheet by more than 6 of its sigmas: the sheet is not of these heads.
+        heads[3].offset_nt_per_c[2] += 0.16;
+        let why = far_from_the_sheet(&heads, &chamber).expect("named");
+        assert!(
+            why.starts_with("head 3's offset term on z came out +0.260 nT per degree where the head-terms file gives +0.100 +- 0.020, 8 of its sigmas away: the logs say the file is not of these heads"),
+            "{why}"
+        );
+        assert_eq!(far_from_the_sheet(&heads, &Settings::default()), None);
         heads[1].scale_per_c[0] += 200e-6;
         let why = beyond_any_fluxgate(&heads, &chamber).expect("named");
         assert!(
-            why.contains("13 times the datasheet's sigma (15 ppm, --temp-scale-sd-ppm) from the head-terms file's"),
+            why.contains("13 times the datasheet's sigma (15 ppm, --temp-scale-sd-ppm) from the head-terms file's +20:"),
             "{why}"
         );
     }
