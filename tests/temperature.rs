@@ -926,7 +926,15 @@ fn a_head_terms_file_is_taken_recorded_and_refused_in_one_line_when_wrong() {
     std::fs::write(d.join("reversed.json"), sheet(-1.0).to_string()).unwrap();
     let o = gradcal(
         d,
-        &["--batch", "--head-terms", "heads.json", "--out", "c.json"],
+        &[
+            "--batch",
+            "--head-terms",
+            "heads.json",
+            "--out",
+            "c.json",
+            "--report",
+            "r.html",
+        ],
     );
     assert!(o.status.success(), "{}", stderr(&o));
     let out = String::from_utf8_lossy(&o.stdout);
@@ -934,6 +942,10 @@ fn a_head_terms_file_is_taken_recorded_and_refused_in_one_line_when_wrong() {
         out.contains("Priors: each head's terms as measured (--head-terms)"),
         "{out}"
     );
+    // The report says so too, and shows the file's terms beside the fitted ones.
+    let page = std::fs::read_to_string(d.join("r.html")).unwrap();
+    assert!(page.contains("<p>Priors: each head&#39;s terms as measured"));
+    assert_eq!(page.matches("(head-terms file)</td>").count(), 4);
     let file = CoefficientFile::read(&d.join("c.json")).unwrap();
     let given = &file.inputs.as_ref().unwrap()["settings"]["joint"]["measured_heads"];
     assert_eq!(given[2]["offset_nT_per_C_sigma"][1], 0.03, "{given}");

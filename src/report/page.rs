@@ -618,6 +618,26 @@ fn temperature_section(out: &mut String, q: &Quality, inputs: &Value) {
             esc(&cell(&h.scale_per_c, &h.scale_per_c_sigma, 1e6, 1)),
             esc(&cell(&h.offset_nt_per_c, &h.offset_nt_per_c_sigma, 1.0, 3))
         );
+        // Beside each head's fitted terms, the head-terms file's it had as priors.
+        let sheet = at(inputs, "/settings/joint/measured_heads")
+            .as_array()
+            .and_then(|heads| {
+                heads.iter().find_map(|m| {
+                    serde_json::from_value::<crate::solve::joint::measured::MeasuredHead>(m.clone())
+                        .ok()
+                        .filter(|m| m.terms.head == h.head)
+                })
+            });
+        if let Some(m) = sheet {
+            let m = &m.terms;
+            let _ = writeln!(
+                out,
+                "<tr><td>{} (head-terms file)</td><td>{}</td><td>{}</td></tr>",
+                count(h.head),
+                esc(&cell(&m.scale_per_c, &m.scale_per_c_sigma, 1e6, 1)),
+                esc(&cell(&m.offset_nt_per_c, &m.offset_nt_per_c_sigma, 1.0, 3))
+            );
+        }
     }
     out.push_str("</tbody></table></div>\n");
     if let Some(words) = crate::solve::joint::survey_words(j, survey) {
@@ -860,8 +880,8 @@ fn inputs_section(out: &mut String, inputs: &Value) {
         for (stage, values) in stages {
             if let Some(values) = values.as_object() {
                 for (name, value) in values {
-                    // (The sheet's own values are in the coefficient file's inputs; the
-                    // temperature section says the terms had them as priors.)
+                    // (The sheet's own values are in the temperature section, beside the
+                    // terms fitted with them.)
                     let cell = match value.as_array() {
                         Some(heads) if name == "measured_heads" => {
                             format!("{} heads' measured terms (--head-terms)", heads.len())
