@@ -58,6 +58,18 @@ fn calibrated_fixtures() -> tempfile::TempDir {
     dir
 }
 
+/// `simulate` options of an instrument whose heads' temperatures change nothing.
+const WITHOUT_TEMPERATURE_EFFECTS: [&str; 8] = [
+    "--temp-scale-ppm",
+    "0",
+    "--temp-offset-nt",
+    "0",
+    "--temp-quadratic-ppm",
+    "0",
+    "--temp-quadratic-offset-nt",
+    "0",
+];
+
 fn simulate(dir: &Path, kind: &str, seed: &str, out: &str, more: &[&str]) {
     let mut args = vec!["simulate", kind, "--seed", seed, "--out", out];
     args.extend_from_slice(more);
@@ -143,16 +155,7 @@ fn a_ground_its_model_cannot_fit_is_no_instrument_that_changed() {
     // file holds the survey's site.
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let still = [
-        "--temp-scale-ppm",
-        "0",
-        "--temp-offset-nt",
-        "0",
-        "--temp-quadratic-ppm",
-        "0",
-        "--temp-quadratic-offset-nt",
-        "0",
-    ];
+    let still = WITHOUT_TEMPERATURE_EFFECTS;
     let mut flight = still.to_vec();
     flight.extend(["--motion-scale", "0.3"]);
     simulate(d, "flight", "2", "f.mcap", &flight);
@@ -1077,17 +1080,8 @@ fn a_head_terms_file_the_logs_cannot_use_is_said_not_to_be_used() {
     let d = dir.path();
     // An instrument without head sensors (and without temperature effects, so that it
     // calibrates): the file's terms have no temperatures to go with.
-    let quiet = [
-        "--no-temperature-log",
-        "--temp-scale-ppm",
-        "0",
-        "--temp-offset-nt",
-        "0",
-        "--temp-quadratic-ppm",
-        "0",
-        "--temp-quadratic-offset-nt",
-        "0",
-    ];
+    let mut quiet = WITHOUT_TEMPERATURE_EFFECTS.to_vec();
+    quiet.push("--no-temperature-log");
     simulate(d, "flight", "3", "f.mcap", &quiet);
     simulate(d, "ground", "3", "g.mcap", &quiet);
     let head = |h: usize| {

@@ -53,7 +53,7 @@ pub struct Settings {
     /// Prior sd of each axis's offset temperature coefficient, nT per degree (datasheets:
     /// 0.05-0.2).
     pub offset_nt_per_c_sd: f64,
-    /// Each head's terms as measured elsewhere, in head order ([`measured`]): the priors in
+    /// Each head's terms as measured elsewhere ([`measured`], each head once): the priors in
     /// place of the two above, and the terms always fitted.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub measured_heads: Option<Vec<measured::MeasuredHead>>,
@@ -85,6 +85,28 @@ pub struct Settings {
     /// ... and by more than this many times the component's noise (at the flight's field) is
     /// an instrument that changed between them.
     pub max_change_noise: f64,
+}
+
+impl Settings {
+    /// The head-terms file's `(mean, sigma)` of head `h`'s term on axis `a` (its offset term
+    /// when `offset`), where a file was given.
+    fn measured_term(&self, h: usize, a: usize, offset: bool) -> Option<(f64, f64)> {
+        let m = &measured::head(self.measured_heads.as_deref()?, h).terms;
+        Some(if offset {
+            (m.offset_nt_per_c[a], m.offset_nt_per_c_sigma[a])
+        } else {
+            (m.scale_per_c[a], m.scale_per_c_sigma[a])
+        })
+    }
+
+    /// The datasheet's sd of a term (an offset term's when `offset`).
+    fn datasheet_sd(&self, offset: bool) -> f64 {
+        if offset {
+            self.offset_nt_per_c_sd
+        } else {
+            self.scale_per_c_sd
+        }
+    }
 }
 
 impl Default for Settings {
@@ -557,6 +579,33 @@ fn frozen_heads(log: &Log) -> Vec<Warning> {
 /// with every effect the terms stay within about 3.
 pub const BEYOND_PRIOR_SIGMAS: f64 = 8.0;
 
+/// The term of `heads` farthest from `(mean, sd) = from(head, axis, offset)` in those sds,
+/// when it is beyond `limit` of them: how far, the head, the axis and whether the offset's.
+fn farthest_term(
+    heads: &[HeadTerms],
+    limit: f64,
+    from: impl Fn(usize, usize, bool) -> (f64, f64),
+) -> Option<(f64, &HeadTerms, usize, bool)> {
+    let from = &from;
+    heads
+        .iter()
+        .flat_map(|h| {
+            (0..3).flat_map(move |a| {
+                [false, true].map(|offset| {
+                    let value = if offset {
+                        h.offset_nt_per_c[a]
+                    } else {
+                        h.scale_per_c[a]
+                    };
+                    let (mean, sd) = from(h.head, a, offset);
+                    (((value - mean) / sd).abs(), h, a, offset)
+                })
+            })
+        })
+        .filter(|(z, ..)| z.is_finite() && *z > limit)
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+}
+
 /// Why the heads' terms cannot be a fluxgate's (the term farthest beyond its prior, when one
 /// is beyond [`BEYOND_PRIOR_SIGMAS`]), in words; `None` when none is.
 fn beyond_any_fluxgate(heads: &[HeadTerms], settings: &Settings) -> Option<String> {
@@ -564,41 +613,13 @@ fn beyond_any_fluxgate(heads: &[HeadTerms], settings: &Settings) -> Option<Strin
     let (scale_sd, offset_sd) = (settings.scale_per_c_sd, settings.offset_nt_per_c_sd);
     // Where the heads were measured, how far the terms came out from the measurement (a head
     // measured beyond the datasheet is no sign of a wrong reading).
-    let measured = |h: usize, a: usize| {
-        settings.measured_heads.as_ref().map_or((0.0, 0.0), |m| {
-            let m = &measured::head(m, h).terms;
-            (m.scale_per_c[a], m.offset_nt_per_c[a])
-        })
-    };
-    // (sigmas from zero, or from the measurement, head, axis, whether the offset's)
-    let worst = heads
-        .iter()
-        .flat_map(|h| {
-            (0..3).flat_map(move |a| {
-                let (scale, offset) = measured(h.head, a);
-                [
-                    (((h.scale_per_c[a] - scale) / scale_sd).abs(), h, a, false),
-                    (
-                        ((h.offset_nt_per_c[a] - offset) / offset_sd).abs(),
-                        h,
-                        a,
-                        true,
-                    ),
-                ]
-            })
-        })
-        .filter(|(z, ..)| z.is_finite() && *z > BEYOND_PRIOR_SIGMAS)
-        .max_by(|a, b| a.0.total_cmp(&b.0))?;
-    let (z, h, a, offset) = worst;
-    let from = match &settings.measured_heads {
-        Some(m) => {
-            let m = &measured::head(m, h.head).terms;
-            if offset {
-                format!(" from the head-terms file's {:+.2}", m.offset_nt_per_c[a])
-            } else {
-                format!(" from the head-terms file's {:+.0}", m.scale_per_c[a] * 1e6)
-            }
-        }
+    let (z, h, a, offset) = farthest_term(heads, BEYOND_PRIOR_SIGMAS, |h, a, offset| {
+        let mean = settings.measured_term(h, a, offset).map_or(0.0, |m| m.0);
+        (mean, settings.datasheet_sd(offset))
+    })?;
+    let from = match settings.measured_term(h.head, a, offset) {
+        Some((mean, _)) if offset => format!(" from the head-terms file's {mean:+.2}"),
+        Some((mean, _)) => format!(" from the head-terms file's {:+.0}", mean * 1e6),
         None => String::new(),
     };
     let term = if offset {
@@ -632,32 +653,11 @@ pub const BEYOND_SHEET_SIGMAS: f64 = 6.0;
 fn far_from_the_sheet(heads: &[HeadTerms], settings: &Settings) -> Option<String> {
     let sheet = settings.measured_heads.as_deref()?;
     let axes = ["x", "y", "z"];
-    // (sheet sigmas away, head, axis, whether the offset's)
-    let (z, h, a, offset) = heads
-        .iter()
-        .flat_map(|h| {
-            let m = &measured::head(sheet, h.head).terms;
-            (0..3).flat_map(move |a| {
-                [
-                    (
-                        ((h.scale_per_c[a] - m.scale_per_c[a]) / m.scale_per_c_sigma[a]).abs(),
-                        h,
-                        a,
-                        false,
-                    ),
-                    (
-                        ((h.offset_nt_per_c[a] - m.offset_nt_per_c[a])
-                            / m.offset_nt_per_c_sigma[a])
-                            .abs(),
-                        h,
-                        a,
-                        true,
-                    ),
-                ]
-            })
-        })
-        .filter(|(z, ..)| z.is_finite() && *z > BEYOND_SHEET_SIGMAS)
-        .max_by(|a, b| a.0.total_cmp(&b.0))?;
+    let (z, h, a, offset) = farthest_term(heads, BEYOND_SHEET_SIGMAS, |h, a, offset| {
+        settings
+            .measured_term(h, a, offset)
+            .expect("a sheet of every head")
+    })?;
     let m = &measured::head(sheet, h.head).terms;
     let term = if offset {
         format!(
@@ -687,23 +687,17 @@ fn priors(model: &Model, pair: &Pair, settings: &Settings) -> Vec<Prior> {
         return Vec::new();
     };
     // (mean, sigma) of head `h`'s scale term and offset term on axis `a`.
-    let of = |h: usize, a: usize| match &settings.measured_heads {
-        Some(m) => {
-            let m = &measured::head(m, h).terms;
-            (
-                (m.scale_per_c[a], m.scale_per_c_sigma[a]),
-                (m.offset_nt_per_c[a], m.offset_nt_per_c_sigma[a]),
-            )
-        }
-        None => (
-            (0.0, settings.scale_per_c_sd),
-            (0.0, settings.offset_nt_per_c_sd),
-        ),
+    let of = |h: usize, a: usize| {
+        [false, true].map(|offset| {
+            settings
+                .measured_term(h, a, offset)
+                .unwrap_or((0.0, settings.datasheet_sd(offset)))
+        })
     };
     let (n, m) = pair.pair;
     let mut out = Vec::new();
     for a in 0..3 {
-        let ((scale_n, offset_n), (scale_m, offset_m)) = (of(n, a), of(m, a));
+        let ([scale_n, offset_n], [scale_m, offset_m]) = (of(n, a), of(m, a));
         for (k, (mean, sigma)) in [(t.k_n + a, scale_n), (t.k_m + a, scale_m)] {
             out.push(Prior {
                 g: vec![(k, 1.0)],
