@@ -10,6 +10,8 @@ use gradcal::log::stream::{Piece, Reading, stream};
 
 #[path = "support/csv.rs"]
 mod support_csv;
+#[path = "support/mcap.rs"]
+mod support_mcap;
 #[path = "support/memory.rs"]
 mod support_memory;
 #[path = "support/run.rs"]
@@ -308,8 +310,8 @@ fn a_log_past_the_solvers_budget_keeps_runs_as_logged_evenly_over_it() {
     assert_eq!(bits_of(&same), bits_of(&whole));
     assert_eq!(same.sha256, whole.sha256);
     assert_eq!(same.warnings, whole.warnings);
-    // A CSV log counts its samples nowhere: the thinning pass keeps every run, and then the
-    // whole import is what comes out.
+    // A CSV log's rows are counted (its lines) as an MCAP summary counts its samples: within
+    // the budget it is the whole import, past it one run in the fewest that fit.
     let dir = tempfile::tempdir().unwrap();
     let csv = support_csv::log_as_csv(&whole, dir.path(), "flight.csv", |_, _| {});
     let whole_csv = gradcal::log::import(&csv).unwrap();
@@ -317,12 +319,41 @@ fn a_log_past_the_solvers_budget_keeps_runs_as_logged_evenly_over_it() {
     assert!(thinning.is_none());
     assert_eq!(bits_of(&same), bits_of(&whole_csv));
     assert_eq!(same.warnings, whole_csv.warnings);
-    let (_, thinning) = import_bounded(&csv, &progress, n / 3).unwrap();
-    assert_eq!(thinning.map(|t| t.one_run_in), Some(4));
-    // Thinned as it goes (one run in 1, 2, then 4, the reader skimming the runs left out as
-    // it learns of them), each kept sample is still the whole log's.
+    // An MCAP log without a summary counts its samples nowhere: the thinning pass keeps every
+    // run, and then the whole import is what comes out.
+    let bare = dir.path().join("flight-without-summary.mcap");
+    support_mcap::without_summary(&path, &bare);
+    let whole_bare = gradcal::log::import(&bare).unwrap();
+    assert_eq!(bits_of(&whole_bare), bits_of(&whole));
+    let (same, thinning) = import_bounded(&bare, &progress, n).unwrap();
+    assert!(thinning.is_none());
+    assert_eq!(bits_of(&same), bits_of(&whole_bare));
+    assert_eq!(same.warnings, whole_bare.warnings);
+    // 36 runs in 12 runs' room (and some to spare: a piece may own a few samples more): one
+    // in 3 where the samples are counted, one in 4 (1, 2, 4) where they are found as the log
+    // goes, which kept little more than half the budget.
+    let room = 12 * gradcal::log::bounded::RUN_SAMPLES + 512;
+    for (log, one_in) in [(&path, 3), (&csv, 3), (&bare, 4)] {
+        let (thin, thinning) = import_bounded(log, &progress, room).unwrap();
+        let thinning = thinning.expect("thinned");
+        assert_eq!(thinning.one_run_in, one_in, "{}", log.display());
+        assert_eq!((thinning.samples, thinning.kept), (n, thin.t_s.len()));
+        assert!(thinning.kept <= room, "{thinning:?}");
+        assert!(
+            !thin
+                .warnings
+                .iter()
+                .any(|w| w.contains("its summary counts")),
+            "{:?}",
+            thin.warnings
+        );
+    }
+    // Thinned to a third (one run in 4: counted, or as it goes, 1, 2, then 4, the reader
+    // skimming the runs left out as it learns of them), each kept sample is still the whole
+    // log's.
     thinned_as_logged(&csv, &whole_csv);
     thinned_as_logged(&path, &whole);
+    thinned_as_logged(&bare, &whole_bare);
     // 200 Hz with a position fix every 20 samples: a piece waits for the fix after its last
     // sample, as it does for the heads' readings.
     let mut f = gradcal::sim::Settings::new(gradcal::sim::Kind::Flight, 3);
@@ -351,12 +382,11 @@ fn a_log_past_the_solvers_budget_keeps_runs_as_logged_evenly_over_it() {
     assert_eq!(joined.sha256, whole.sha256);
 }
 
-/// A log thinned as it goes counts the glitches of the runs it keeps in the end, though the
-/// reader looked at some runs a later doubling left out: so many and no more, the same every
-/// time, and their share of the samples looked at.
+/// A thinned log counts the glitches of the runs it keeps in the end, also where it is thinned
+/// as it goes and the reader looked at some runs a later doubling left out: so many and no
+/// more, the same every time, and their share of the samples looked at.
 #[test]
 fn a_thinned_log_counts_the_glitches_of_the_runs_it_keeps() {
-    use gradcal::log::bounded::import_bounded;
     let whole = gradcal::log::import(&repo("fixtures/flight.mcap")).unwrap();
     let dir = tempfile::tempdir().unwrap();
     // Head 1 reads nothing at every 997th sample.
@@ -366,9 +396,31 @@ fn a_thinned_log_counts_the_glitches_of_the_runs_it_keeps() {
             b[1] = [0.0; 3];
         }
     });
+    // The same without a count: an MCAP log without a summary, thinned as it goes.
+    let mut edited = whole.clone();
+    for (i, b) in edited.b_nt.iter_mut().enumerate() {
+        if glitched(i) {
+            b[1] = [0.0; 3];
+        }
+    }
+    let summarised = dir.path().join("glitched.mcap");
+    gradcal::log::mcap::write(&summarised, &edited, 10).unwrap();
+    let bare = dir.path().join("glitched-without-summary.mcap");
+    support_mcap::without_summary(&summarised, &bare);
+    for log in [csv, bare] {
+        glitches_of_the_kept_runs(&log, &whole, glitched);
+    }
+}
+
+fn glitches_of_the_kept_runs(
+    log: &Path,
+    whole: &gradcal::log::Log,
+    glitched: impl Fn(usize) -> bool,
+) {
+    use gradcal::log::bounded::import_bounded;
     let progress = gradcal::progress::Silent;
     let budget = whole.t_s.len() / 3;
-    let (thin, thinning) = import_bounded(&csv, &progress, budget).unwrap();
+    let (thin, thinning) = import_bounded(log, &progress, budget).unwrap();
     assert_eq!(thinning.map(|t| t.one_run_in), Some(4));
     let kept = (0..whole.t_s.len())
         .filter(|&i| glitched(i))
@@ -390,7 +442,7 @@ fn a_thinned_log_counts_the_glitches_of_the_runs_it_keeps() {
         "{kept}: {words}"
     );
     assert!(!words.contains("a fault"), "one in 997: {words}");
-    let (again, _) = import_bounded(&csv, &progress, budget).unwrap();
+    let (again, _) = import_bounded(log, &progress, budget).unwrap();
     assert_eq!(again.warnings, thin.warnings);
 }
 

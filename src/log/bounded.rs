@@ -2,9 +2,10 @@
 //! stops an operator from handing the solver a survey day (hours at 100-200 Hz, millions of
 //! samples), and whole it would take gigabytes. Such a log is read piece by piece
 //! ([`super::stream`]) and thinned as it goes: it keeps runs of [`RUN_SAMPLES`] consecutive
-//! samples, one run in `k` (the fewest that fit when the MCAP summary counts the samples; else
-//! 2, 4, 8, ..., doubled whenever the kept samples pass the budget), so that what is kept lies
-//! evenly over the whole log and is never more than `max_samples`.
+//! samples, one run in `k` (the fewest that fit when the samples are counted beforehand: by the
+//! MCAP summary, or a CSV log's lines; else 2, 4, 8, ..., doubled whenever the kept samples pass
+//! the budget), so that what is kept lies evenly over the whole log and is never more than
+//! `max_samples`.
 //!
 //! Within a run the samples are as logged: at the log's own rate, so the derivative filter,
 //! the fluxgates' lags and the noise figures are the log's. The runs left out are only
@@ -15,8 +16,8 @@
 //! the runs did not keep (the solver's `solve::temperature`).
 //!
 //! A log of at most [`WHOLE_SAMPLES`] is imported whole, as [`super::import_with`] gives it, to
-//! the bit: at once when its MCAP summary counts its samples, else after the pass in pieces
-//! found it that short (a CSV log, an MCAP log without a summary: read twice). A longer one
+//! the bit: at once when its samples are counted (an MCAP summary, a CSV log's lines), else
+//! after the pass in pieces found it that short (an MCAP log without a summary: read twice). A longer one
 //! within the budget keeps every piece, joined where they run on: it is the whole log but where
 //! the pieces' import differs from the whole one ([`super::stream`]: the glitch statistics are
 //! per piece, the rate is the first piece's).
@@ -94,14 +95,17 @@ pub fn import_bounded(
     max_samples: usize,
 ) -> Result<(Log, Option<Thinning>), LogError> {
     let whole = WHOLE_SAMPLES.min(max_samples) as u64;
-    // An indexed MCAP log counts its samples in its summary: a short one is read whole at
-    // once, a long one is thinned by as much as it needs from the start. The count is the
-    // file's word, a hint: a file longer than so many samples take is not read whole on it
-    // (a summary that said 50,000 of 2 M samples took the whole import to 1.1 GB).
-    let counted = if super::starts_as_mcap(path)? {
+    // An indexed MCAP log counts its samples in its summary, a CSV log's lines are counted
+    // (a row a sample, a pass at the speed of the disk): a short log is read whole at once, a
+    // long one is thinned by as much as it needs from the start (doubling as it goes, one
+    // run in 16 where 9 fit kept little more than half the budget). The count is a hint: a
+    // file longer than so many samples take is not read whole on it (a summary that said
+    // 50,000 of 2 M samples took the whole import to 1.1 GB).
+    let mcap = super::starts_as_mcap(path)?;
+    let counted = if mcap {
         super::mcap::counted_samples(path)
     } else {
-        None
+        super::csv::counted_rows(path)
     };
     let len = std::fs::metadata(path).map_or(u64::MAX, |m| m.len());
     let plausible = |n: u64| len <= n.saturating_mul(WHOLE_BYTES_PER_SAMPLE) + WHOLE_SLACK_BYTES;
@@ -110,7 +114,7 @@ pub fn import_bounded(
         if log.t_s.len() as u64 <= whole {
             return Ok((log, None));
         }
-        // More than the summary said: read in pieces, counting.
+        // More than the count said: read in pieces, counting.
     }
     let believed = counted.filter(|&n| n > whole && plausible_as_long(n, len));
     let (read, sha256) = super::hashed_beside(path, || thin(path, progress, max_samples, believed));
@@ -119,10 +123,11 @@ pub fn import_bounded(
         && (samples as u64) < said
         && one_in_for(samples as u64, max_samples) < t.one_run_in
     {
-        // A summary that overcounts: read again at the thinning the samples need.
+        // A count over the samples (a damaged summary, a CSV log's blank lines): read again
+        // at the thinning the samples need.
         (log, thinning, samples) = thin(path, progress, max_samples, Some(samples as u64))?;
     }
-    if let Some(said) = counted.filter(|&n| n != samples as u64) {
+    if let Some(said) = counted.filter(|&n| mcap && n != samples as u64) {
         log.warnings.insert(
             0,
             format!(
@@ -132,8 +137,8 @@ pub fn import_bounded(
         );
     }
     if samples as u64 <= whole {
-        // A short log without a count (CSV, or MCAP without a summary): whole, exactly as the
-        // import gives it.
+        // A short log without a count (an MCAP log without a summary), or one a count said
+        // was longer: whole, exactly as the import gives it.
         return Ok((super::import_with(path, progress)?, None));
     }
     log.sha256 = sha256?;

@@ -263,6 +263,33 @@ pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log
     read_rows(path, progress, None)?.into_log(path)
 }
 
+/// How many rows the CSV log at `path` has at most: its line ends (LF, or a CR alone in a file
+/// without LF) but the header's, and one more when the last line has none. An upper bound (a
+/// blank line counts, a quoted cell across lines counts twice), counted at the speed of the
+/// disk: the hint a thinning takes its one run in `k` from, as an MCAP summary's count
+/// ([`super::bounded`]), which the reading then checks. `None` when the file cannot be read.
+pub(crate) fn counted_rows(path: &Path) -> Option<u64> {
+    use std::io::Read;
+    let mut file = std::fs::File::open(path).ok()?;
+    let mut buf = vec![0u8; 1 << 16];
+    let (mut lf, mut cr, mut last) = (0u64, 0u64, None);
+    loop {
+        let n = match file.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(_) => return None,
+        };
+        // Two plain counts the compiler vectorises.
+        lf += buf[..n].iter().filter(|&&b| b == b'\n').count() as u64;
+        cr += buf[..n].iter().filter(|&&b| b == b'\r').count() as u64;
+        last = Some(buf[n - 1]);
+    }
+    let ends = if lf > 0 { lf } else { cr };
+    let unended = last.is_some_and(|b| b != b'\n' && b != b'\r');
+    Some((ends + u64::from(unended)).saturating_sub(1))
+}
+
 /// Reads a CSV log piece by piece into `cutter`.
 pub(crate) fn read_streaming(
     path: &Path,
@@ -364,6 +391,25 @@ fn read_rows(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rows_are_counted_by_line_ends_of_any_kind() {
+        let dir = tempfile::tempdir().unwrap();
+        let count = |text: &str| {
+            let path = dir.path().join("rows.csv");
+            std::fs::write(&path, text).unwrap();
+            counted_rows(&path)
+        };
+        assert_eq!(count("t_s,b0x\n1,2\n3,4\n"), Some(2));
+        assert_eq!(count("t_s,b0x\r\n1,2\r\n3,4\r\n"), Some(2));
+        assert_eq!(count("t_s,b0x\r1,2\r3,4"), Some(2));
+        // The last row without its line end; a blank line counts (an upper bound).
+        assert_eq!(count("t_s,b0x\n1,2\n3,4"), Some(2));
+        assert_eq!(count("t_s,b0x\n1,2\n\n3,4\n"), Some(3));
+        assert_eq!(count("t_s,b0x"), Some(0));
+        assert_eq!(count(""), Some(0));
+        assert_eq!(counted_rows(&dir.path().join("missing.csv")), None);
+    }
 
     #[test]
     fn columns_in_any_order_with_attitude_position_and_empty_cells() {

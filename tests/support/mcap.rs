@@ -49,3 +49,23 @@ pub fn flux(seq: usize, v: &str) -> (&'static str, String) {
         format!(r#"{{"seq": {seq}, "b_nT": [[{v},2,3],[4,5,6],[7,8,9],[10,11,12]]}}"#),
     )
 }
+
+/// A copy of the MCAP file `from` at `to` without its summary (a recorder's that could not
+/// write one, a writer that leaves it out): its data section as it was, then a footer that
+/// points at no summary. Nothing in it counts the samples.
+pub fn without_summary(from: &Path, to: &Path) {
+    let bytes = std::fs::read(from).unwrap();
+    // The footer: opcode, length 20, summary start, summary offset start, summary CRC; then
+    // the magic.
+    let footer = bytes.len() - 8 - 29;
+    assert_eq!(bytes[footer], 0x02, "an MCAP file ends with its footer");
+    let at = |k: usize| u64::from_le_bytes(bytes[k..k + 8].try_into().unwrap()) as usize;
+    let summary_start = at(footer + 9);
+    assert!(summary_start > 0, "{} has a summary", from.display());
+    let mut out = bytes[..summary_start].to_vec();
+    out.push(0x02);
+    out.extend(20u64.to_le_bytes());
+    out.extend([0u8; 20]);
+    out.extend(b"\x89MCAP0\r\n");
+    std::fs::write(to, out).unwrap();
+}
