@@ -222,7 +222,7 @@ fn counts_in_a_file_are_hints_and_bombs_are_refused_under_1_gb() {
     assert!(
         log.warnings
             .iter()
-            .any(|w| w.contains("left out") && w.contains("more than any log")),
+            .any(|w| w.contains("left out") && w.contains("no log compresses so well")),
         "{:?}",
         log.warnings
     );
@@ -947,7 +947,10 @@ fn lengths_a_file_declares_never_size_a_buffer_over_1_gb() {
     eprintln!("declared chunk: peak {peak_mb} MiB; {err}");
     assert!(!err.contains("panicked"), "{err}");
     assert!(peak_mb < 300, "{peak_mb} MiB: {err}");
-    assert!(err.contains("more than any log's chunk"), "{err}");
+    assert!(
+        err.contains("more than gradcal unpacks of one chunk"),
+        "{err}"
+    );
     std::fs::remove_file(&path).unwrap();
     // 2. A file without a summary whose data holds an unknown record declaring 1 GiB (sparse):
     // it was read whole and skipped without a word.
@@ -1084,4 +1087,63 @@ fn one_reading_of_0_or_1e5_in_a_ground_log_is_a_gap_named_in_a_warning() {
         said.contains("a fault rather than a glitch") && said.contains("most are fluxgate 2's"),
         "{said}"
     );
+}
+
+/// A valid file may hold a chunk larger than gradcal unpacks (a camera's frames written in one
+/// chunk with the fluxgates'): it is left out, said as too large (not as damage, not as a file
+/// that holds no fluxgates) with what to do, and the chunks after it are read where the summary
+/// describes their channels (without one, the chunk left out held the description, and that is
+/// said too).
+#[test]
+fn a_chunk_past_the_limit_is_said_as_too_large_and_the_others_are_read() {
+    let dir = tempfile::tempdir().unwrap();
+    // 65 MiB that do not compress: more than the 64 MiB gradcal unpacks of one chunk.
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let frame: String = (0..65 << 20)
+        .map(|_| char::from(b'a' + rng.random_range(0..26u8)))
+        .collect();
+    let sample = |k: usize| {
+        let (topic, body) = support_mcap::flux(k, "1");
+        (1_000_000_000 + 25_000_000 * k as u64, topic, body)
+    };
+    for fluxgates_after in [400usize, 0] {
+        let mut messages: Vec<(u64, &str, String)> = (0..100).map(sample).collect();
+        messages.push((3_500_000_000, "/camera/image", frame.clone()));
+        messages.extend((100..100 + fluxgates_after).map(sample));
+        let name = format!("camera-{fluxgates_after}.mcap");
+        let path = support_mcap::timed_mcap_in_chunks(dir.path(), &name, &messages, 1 << 20);
+        let bare = dir
+            .path()
+            .join(format!("camera-{fluxgates_after}-bare.mcap"));
+        support_mcap::without_summary(&path, &bare);
+        for file in [&path, &bare] {
+            let said = |w: &str| {
+                w.contains("more than gradcal unpacks of one chunk, 64 MiB")
+                    && w.contains("write the log with smaller chunks")
+                    && !w.contains("damaged")
+            };
+            match gradcal::log::import(file) {
+                Ok(log) => {
+                    assert!(fluxgates_after > 0 && file == &path, "{}", file.display());
+                    assert_eq!(log.t_s.len(), fluxgates_after, "{}", file.display());
+                    assert!(log.warnings.iter().any(|w| said(w)), "{:?}", log.warnings);
+                }
+                Err(e) => {
+                    assert!(
+                        fluxgates_after == 0 || file == &bare,
+                        "{}: {e}",
+                        file.display()
+                    );
+                    let e = e.to_string();
+                    assert!(
+                        said(&e) && e.contains("no messages on the required topic"),
+                        "{e}"
+                    );
+                    if fluxgates_after > 0 {
+                        assert!(e.contains("describe a channel once"), "{e}");
+                    }
+                }
+            }
+        }
+    }
 }

@@ -114,6 +114,10 @@ fn chunks_where_indexed(file: &std::fs::File, chunks: &[mcap::records::ChunkInde
 /// Largest uncompressed chunk the indexed reader unpacks, bytes (a recorder's chunks are a
 /// few hundred KiB): with two readers at once this keeps any file well under 1 GB.
 pub(super) const MAX_CHUNK_BYTES: u64 = 64 << 20;
+
+/// What is said of a chunk past [`MAX_CHUNK_BYTES`]: a valid file may hold one (a camera's
+/// frames in one chunk with the fluxgates'), and the operator can write it otherwise.
+pub(super) const PAST_CHUNK_LIMIT: &str = "more than gradcal unpacks of one chunk, 64 MiB (a recorder's chunks are a few hundred KiB: write the log with smaller chunks)";
 /// Largest ratio of uncompressed to compressed size believed: JSON samples compress 5-20
 /// times; a chunk that claims more is a decompression bomb.
 const MAX_CHUNK_RATIO: u64 = 200;
@@ -203,12 +207,14 @@ pub(super) fn unpack_body<'a>(
     );
     if header.uncompressed_size > limit {
         let (claims, from) = (header.uncompressed_size, data.len());
-        return Err(if claims > MAX_CHUNK_BYTES {
-            format!("it claims {claims} bytes uncompressed from {from}, more than any log holds")
-        } else {
+        // A bomb or a damaged size first: a large chunk that compresses as logs do is valid.
+        let bomb = claims > (from as u64).saturating_mul(MAX_CHUNK_RATIO).max(1 << 20);
+        return Err(if bomb {
             format!(
                 "it claims {claims} bytes uncompressed from {from}, more than {MAX_CHUNK_RATIO} times: no log compresses so well"
             )
+        } else {
+            format!("it claims {claims} bytes uncompressed from {from}, {PAST_CHUNK_LIMIT}")
         }
         .into());
     }
@@ -300,7 +306,7 @@ fn read_chunk(
     use std::os::unix::fs::FileExt;
     if index.chunk_length > MAX_CHUNK_BYTES + 4096 {
         let why = format!(
-            "it is {} bytes long, more than any log's chunk",
+            "it is {} bytes long, {PAST_CHUNK_LIMIT}",
             index.chunk_length
         );
         return Some(Chunk::Lost(chunk_lost(path, index, &why)));

@@ -84,6 +84,7 @@ pub(super) fn walk(
             source: e,
         })?,
         lost_chunks: 0,
+        index_reach: MAX_CHUNK_BYTES,
     };
     // The start magic, then each record's opcode, length and body.
     let mut at = 8u64;
@@ -197,6 +198,15 @@ fn records(
                 opcode: op::CHUNK,
                 len: u64::MAX,
             })) => return damage("a chunk its writer had not finished".to_string()),
+            // A whole chunk larger than any gradcal reads (a camera's frames with the
+            // fluxgates'): left out with a word, and the reading goes on after it.
+            Some(Err(mcap::McapError::RecordTooLarge {
+                opcode: op::CHUNK,
+                len,
+            })) if let Some(end) = walker.too_large_chunk(*at, len) => {
+                *at = end;
+                return Ok(Next::Restart);
+            }
             Some(Err(mcap::McapError::UnexpectedEof)) if *at >= total => {
                 return damage("the file ends there, before its data section's end".to_string());
             }
@@ -266,6 +276,10 @@ struct Walker<'p> {
     plain: Vec<u8>,
     zstd: zstd::bulk::Decompressor<'static>,
     lost_chunks: usize,
+    /// The largest offset a message index after the last chunk may hold: that chunk's
+    /// uncompressed size where it is past the chunks read (up to 4 GiB), else
+    /// [`MAX_CHUNK_BYTES`].
+    index_reach: u64,
 }
 
 /// What became of a chunk.
@@ -350,7 +364,12 @@ impl Walker<'_> {
                 ));
                 return Ok(Outcome::RestartAt(end));
             }
-            op::CHUNK => match self.chunk(data, to)? {
+            op::CHUNK => match {
+                self.index_reach = le_u64(data, 16)
+                    .filter(|n| *n <= 1 << 32)
+                    .map_or(MAX_CHUNK_BYTES, |n| n.max(MAX_CHUNK_BYTES));
+                self.chunk(data, to)?
+            } {
                 ChunkRead::Read => {}
                 ChunkRead::Cut(kept) => {
                     self.lost_chunks += 1;
@@ -359,7 +378,7 @@ impl Walker<'_> {
                         .lost(chunk_cut_at(path, offset, span, kept) + GOES_ON);
                 }
                 // One bit can make a message index look like a chunk: then nothing is lost.
-                ChunkRead::Unreadable(_) if is_message_index(data) => {
+                ChunkRead::Unreadable(_) if is_message_index(data, MAX_CHUNK_BYTES) => {
                     to.warn(format!(
                         "{}: a record at byte {offset} marked as a chunk reads as a message index (its opcode is damaged): passed over, no message was in it",
                         path.display()
@@ -372,7 +391,7 @@ impl Walker<'_> {
                 }
             },
             // ... or a message: its entries' offsets are no text's bytes.
-            op::MESSAGE if is_message_index(data) => to.warn(format!(
+            op::MESSAGE if is_message_index(data, MAX_CHUNK_BYTES) => to.warn(format!(
                 "{}: a record at byte {offset} marked as a message reads as a message index (its opcode is damaged): passed over, no message was in it",
                 path.display()
             )),
@@ -394,7 +413,7 @@ impl Walker<'_> {
                 };
                 let reads = match opcode {
                     // The commonest record after messages: checked by its layout, not parsed.
-                    op::MESSAGE_INDEX => is_message_index(data),
+                    op::MESSAGE_INDEX => is_message_index(data, self.index_reach),
                     _ => !matches!(
                         mcap::parse_record(opcode, data),
                         Ok(Record::Unknown { .. }) | Err(_)
@@ -474,6 +493,39 @@ impl Walker<'_> {
             ChunkRead::Unreadable(_) => return Ok(None),
         }
         Ok(Some(Outcome::AsChunk))
+    }
+
+    /// The chunk record at byte `at`, `len` bytes long, past the longest record read: when its
+    /// header's own sizes say a chunk of that length (it is whole, not a damaged length) and it
+    /// ends within the file, it is left out, said, and its end returned.
+    fn too_large_chunk(&mut self, at: u64, len: u64) -> Option<u64> {
+        use std::os::unix::fs::FileExt;
+        let end = at.checked_add(9)?.checked_add(len)?;
+        if end > self.total {
+            return None;
+        }
+        // Times, uncompressed size and CRC, the compression's name, the records' length.
+        let mut head = [0u8; 64];
+        let got = self.file.read_at(&mut head, at + 9).ok()?;
+        let head = &head[..got];
+        let (start, stop) = (le_u64(head, 0)?, le_u64(head, 8)?);
+        let name_len = usize::try_from(le_u32(head, 28)?)
+            .ok()
+            .filter(|n| *n <= 16)?;
+        let name = head.get(32..32 + name_len)?;
+        let records = le_u64(head, 32 + name_len)?;
+        let whole = (32 + name_len as u64 + 8).checked_add(records) == Some(len);
+        if start > stop || !whole || ![&b""[..], b"zstd", b"lz4"].contains(&name) {
+            return None;
+        }
+        self.lost_chunks += 1;
+        let why = format!(
+            "it is {len} bytes long, {}",
+            super::indexed::PAST_CHUNK_LIMIT
+        );
+        self.channels
+            .lost(chunk_lost_at(self.path, at, Some((start, stop)), &why) + GOES_ON);
+        Some(end)
     }
 
     /// The time span of the chunk record at byte `at`.
@@ -617,14 +669,16 @@ impl Walker<'_> {
 
 /// Whether `body` is laid out as a message index record's: a channel id (u16), then the byte
 /// length (u32) of what follows, pairs of log_time and offset (u64 each).
-fn is_message_index(body: &[u8]) -> bool {
+/// `reach`: the largest offset believed, [`MAX_CHUNK_BYTES`] or the size of the chunk before
+/// (one too large to be read has its message indexes all the same).
+fn is_message_index(body: &[u8], reach: u64) -> bool {
     let laid_out = le_u32(body, 2).is_some_and(|n| n as usize == body.len() - 6 && n % 16 == 0);
-    // Each offset is into a chunk of at most 64 MiB: text's bytes (0x20 and up) make no
-    // such number.
+    // Each offset is into a chunk of at most that many bytes: text's bytes (0x20 and up) make
+    // no such number.
     laid_out
         && body[6..]
             .chunks_exact(16)
-            .all(|e| le_u64(e, 8).is_some_and(|offset| offset <= MAX_CHUNK_BYTES))
+            .all(|e| le_u64(e, 8).is_some_and(|offset| offset <= reach))
 }
 
 /// The length of a chunk record's body by its own fields (its header, then its records), read

@@ -425,10 +425,22 @@ impl<'p> Collector<'p> {
                 .filter(|(_, s)| s.count > 0)
                 .map(|(t, _)| *t)
                 .collect();
+            // What the reading said (chunks left out) is why, when it said anything.
+            let said = match self.raw.warnings.as_slice() {
+                [] => String::new(),
+                [one] => format!("; the reading said: {one}"),
+                [first, rest] => {
+                    format!("; the reading said: {first} (and one more warning: {rest})")
+                }
+                [first, rest @ ..] => format!(
+                    "; the reading said: {first} (and {} more warnings)",
+                    rest.len()
+                ),
+            };
             return Err(LogError::invalid(
                 self.path,
                 format!(
-                    "no messages on the required topic {TOPIC_FLUXGATES} (gradcal topics found: {})",
+                    "no messages on the required topic {TOPIC_FLUXGATES} (gradcal topics found: {}){said}",
                     if seen.is_empty() {
                         "none".to_string()
                     } else {
@@ -547,8 +559,8 @@ fn messages_in_order(
     // Where nothing is left, how many chunks were left out is part of why.
     let chunks = match walked.lost_chunks {
         0 => String::new(),
-        1 => "1 chunk was left out as damaged".to_string(),
-        n => format!("{n} chunks were left out as damaged"),
+        1 => "1 chunk was left out".to_string(),
+        n => format!("{n} chunks were left out"),
     };
     let lost = match (walked.lost_chunks, walked.undescribed) {
         (0, 0) => String::new(),
@@ -581,8 +593,10 @@ fn messages_in_order(
             stopped.why,
         ));
     }
+    // (A log without samples whose reading said why has the words in its error already.)
+    let said = !to.collector.raw.warnings.is_empty() && walked.undescribed == 0;
     to.collector.finish_raw().map_err(|e| match e {
-        LogError::Invalid { path, reason } if !lost.is_empty() => LogError::Invalid {
+        LogError::Invalid { path, reason } if !lost.is_empty() && !said => LogError::Invalid {
             path,
             reason: format!("{reason}{lost}"),
         },
