@@ -364,12 +364,12 @@ impl Walker<'_> {
                 ));
                 return Ok(Outcome::RestartAt(end));
             }
-            op::CHUNK => match {
+            op::CHUNK => {
+                // A message index after this chunk may point as far into it as it unpacks to.
                 self.index_reach = le_u64(data, 16)
                     .filter(|n| *n <= 1 << 32)
                     .map_or(MAX_CHUNK_BYTES, |n| n.max(MAX_CHUNK_BYTES));
-                self.chunk(data, to)?
-            } {
+                match self.chunk(data, to)? {
                 ChunkRead::Read => {}
                 ChunkRead::Cut(kept) => {
                     self.lost_chunks += 1;
@@ -389,7 +389,8 @@ impl Walker<'_> {
                     self.channels
                         .lost(chunk_lost_at(path, offset, chunk_span(data), &why) + GOES_ON);
                 }
-            },
+                }
+            }
             // ... or a message: its entries' offsets are no text's bytes.
             op::MESSAGE if is_message_index(data, MAX_CHUNK_BYTES) => to.warn(format!(
                 "{}: a record at byte {offset} marked as a message reads as a message index (its opcode is damaged): passed over, no message was in it",
