@@ -40,6 +40,10 @@ pub struct RecordingSummary {
     /// C (NaN: no reading), when the instrument sends them.
     pub temperature_first_c: Option<[f64; 4]>,
     pub temperature_last_c: Option<[f64; 4]>,
+    /// Each head's lowest and highest reading during the recording (NaN: none): a
+    /// temperature that went up and came back moved further than its first and last say.
+    pub temperature_low_c: Option<[f64; 4]>,
+    pub temperature_high_c: Option<[f64; 4]>,
     /// Times the link went silent (no frame for over [`super::session::SILENT_AFTER`]) while
     /// recording, and how long in all, s.
     pub silences: u64,
@@ -60,6 +64,20 @@ impl RecordingSummary {
             return None;
         };
         let moved = super::session::largest_change(&a, &b);
+        // The widest any head went, where that is more than its change from first to last.
+        let spanned = self
+            .temperature_low_c
+            .zip(self.temperature_high_c)
+            .map(|(lo, hi)| {
+                (0..4)
+                    .map(|h| hi[h] - lo[h])
+                    .filter(|d| d.is_finite())
+                    .fold(0.0f64, f64::max)
+            })
+            .filter(|s| *s >= moved.abs() + 0.05);
+        let on_the_way = spanned
+            .map(|s| format!(", over {s:.1} degrees on the way"))
+            .unwrap_or_default();
         let heads: Vec<String> = (0..4)
             .map(|h| {
                 format!(
@@ -70,7 +88,7 @@ impl RecordingSummary {
             })
             .collect();
         Some(format!(
-            "heads {} degrees C (changed by up to {moved:+.1})",
+            "heads {} degrees C (changed by up to {moved:+.1}{on_the_way})",
             heads.join(", ")
         ))
     }
@@ -295,6 +313,11 @@ impl Recorder {
             .map_err(std::io::Error::other)?;
         self.summary.temperature_first_c.get_or_insert(temp);
         self.summary.temperature_last_c = Some(temp);
+        // (`min` and `max` pass over NaN: a head without a reading keeps what it had.)
+        let low = self.summary.temperature_low_c.get_or_insert([f64::NAN; 4]);
+        *low = std::array::from_fn(|h| low[h].min(temp[h]));
+        let high = self.summary.temperature_high_c.get_or_insert([f64::NAN; 4]);
+        *high = std::array::from_fn(|h| high[h].max(temp[h]));
         Ok(())
     }
 
@@ -446,6 +469,16 @@ mod tests {
         assert_eq!(
             summary.temperature_words().unwrap(),
             "heads - to -, 17.0 to 18.5, 18.0 to 18.0, 19.0 to 18.9 degrees C (changed by up to +1.4)"
+        );
+        // A head that went up and came back: how far, beside the change.
+        let summary = RecordingSummary {
+            temperature_low_c: Some([f64::NAN, 17.04, 18.0, 18.9]),
+            temperature_high_c: Some([f64::NAN, 18.46, 21.7, 19.0]),
+            ..summary
+        };
+        assert_eq!(
+            summary.temperature_words().unwrap(),
+            "heads - to -, 17.0 to 18.5, 18.0 to 18.0, 19.0 to 18.9 degrees C (changed by up to +1.4, over 3.7 degrees on the way)"
         );
     }
 
