@@ -505,3 +505,37 @@ fn a_ground_log_is_one_that_stands_still_not_one_at_a_constant_altitude() {
     assert!(!said(&level), "a level flight is a flight");
     assert!(stage1::ground_speed_m_s(&level).unwrap() > 20.0);
 }
+
+#[test]
+fn a_time_range_is_said_to_the_millisecond_and_one_that_ends_before_it_begins_is_refused() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let flight = gradcal::log::import(&root.join("fixtures/flight.mcap")).unwrap();
+    let t0 = flight.t_s[0];
+    // An offset from the log's start is a sum: said as typed, not as 1001.0000000000001.
+    let picked = stage1::select(
+        &flight,
+        &stage1::Selection::TimeRange(t0 + 0.1 + 0.2, t0 + 60.0),
+    )
+    .unwrap();
+    let said = |t: f64| {
+        let s = format!("{t:.3}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    };
+    assert_eq!(
+        picked.description,
+        format!("log time {} s to {} s", said(t0 + 0.3), said(t0 + 60.0))
+    );
+    assert!(
+        !picked.description.contains("0000"),
+        "{}",
+        picked.description
+    );
+    assert!(picked.mask.iter().any(|&u| u));
+    let refused = stage1::select(&flight, &stage1::Selection::TimeRange(t0 + 60.0, t0 + 10.0))
+        .expect_err("a range that ends before it begins selects nothing: refused");
+    assert!(
+        refused.to_string().contains("ends (log time")
+            && refused.to_string().contains("before it begins"),
+        "{refused}"
+    );
+}

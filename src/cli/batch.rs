@@ -15,7 +15,7 @@ use crate::sim;
 use crate::solve::ground::GroundModel;
 use crate::solve::{self, Calibration, stage1};
 
-/// `A:B` with `A < B`, for `option` (in `unit`).
+/// The solve's settings from the batch's options.
 fn batch_settings(args: &BatchArgs) -> Result<solve::Settings> {
     let selection = match (args.flight_time, args.min_alt_m) {
         (Some((a, b)), _) => stage1::Selection::TimeRange(a, b),

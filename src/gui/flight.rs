@@ -339,32 +339,41 @@ impl App {
             ui.label("Samples used for stage 1:");
             ui.radio_value(&mut self.flight.automatic, true, "Automatic (by altitude)");
             ui.radio_value(&mut self.flight.automatic, false, "Time range");
-            ui.add_enabled_ui(!self.flight.automatic, |ui| {
-                let (a, b) = &mut self.flight.range;
-                let l = ui.label("from");
-                ui.add(
-                    egui::DragValue::new(a)
-                        .range(0.0..=duration)
-                        .suffix(" s")
-                        .speed(1.0),
-                )
-                .labelled_by(l.id);
-                let l = ui.label("to");
-                ui.add(
-                    egui::DragValue::new(b)
-                        .range(0.0..=duration)
-                        .suffix(" s")
-                        .speed(1.0),
-                )
-                .labelled_by(l.id);
-                if *b < *a {
-                    std::mem::swap(a, b);
-                }
-            });
+            // (Each widget enabled by itself: a nested enabled ui does not wrap with the line.)
+            let on = !self.flight.automatic;
+            let (a, b) = &mut self.flight.range;
+            let l = ui.add_enabled(on, egui::Label::new("from"));
+            ui.add_enabled(
+                on,
+                egui::DragValue::new(a)
+                    .range(0.0..=duration)
+                    .suffix(" s")
+                    .speed(1.0),
+            )
+            .labelled_by(l.id);
+            let l = ui.add_enabled(on, egui::Label::new("to"));
+            ui.add_enabled(
+                on,
+                egui::DragValue::new(b)
+                    .range(0.0..=duration)
+                    .suffix(" s")
+                    .speed(1.0),
+            )
+            .labelled_by(l.id);
+            ui.add_enabled(
+                on,
+                egui::Label::new("after the log's start").wrap_mode(egui::TextWrapMode::Extend),
+            );
         });
         let runs = self.flight.used_runs().cloned();
         if let Some(u) = &runs {
-            ui.label(&u.description);
+            // A range that selects nothing (one that ends before it begins) is said as what
+            // is wrong, not as a selection.
+            if u.runs.is_empty() {
+                ui.colored_label(ui.visuals().error_fg_color, &u.description);
+            } else {
+                ui.label(&u.description);
+            }
             for w in &u.warnings {
                 super::message(
                     ui,

@@ -166,6 +166,12 @@ pub struct Selected {
     pub warnings: Vec<Warning>,
 }
 
+/// A time as given, to the millisecond: `1001.0000000000001` is `1001`, `12.5` stays.
+fn millis(t: f64) -> String {
+    let s = format!("{t:.3}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
 /// Picks the flight samples to use.
 pub fn select(log: &Log, selection: &Selection) -> Result<Selected, SolveError> {
     let n = log.t_s.len();
@@ -179,9 +185,13 @@ pub fn select(log: &Log, selection: &Selection) -> Result<Selected, SolveError> 
             description: "all samples".into(),
             warnings,
         }),
+        Selection::TimeRange(a, b) if b < a => Err(SolveError::Settings(format!(
+            "the time range ends (log time {b:.3} s) before it begins ({a:.3} s)"
+        ))),
+        // (To the millisecond: a range set as an offset from the log's start is a sum.)
         Selection::TimeRange(a, b) => Ok(Selected {
             mask: log.t_s.iter().map(|t| t >= a && t <= b).collect(),
-            description: format!("log time {a} s to {b} s"),
+            description: format!("log time {} s to {} s", millis(*a), millis(*b)),
             warnings,
         }),
         Selection::MinAltitude(h) => match &log.position {
