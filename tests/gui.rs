@@ -518,22 +518,39 @@ fn a_recording_goes_on_while_no_frame_is_drawn() {
         recorded - start
     );
     assert_eq!(missing, 0, "no sample missing");
-    click(&mut h, "Finish F7");
+    // On another screen the status line says a recording is going on, and the recording's
+    // keys work there.
+    click(&mut h, "3  Solve and export");
+    assert!(shows(&h, "Recording: "), "{:?}", h.state().status_text());
+    h.key_press(egui::Key::F6);
+    h.step();
+    assert!(shows(&h, "Paused at "), "F6 pauses on screen 3");
+    h.key_press(egui::Key::F6);
+    h.step();
+    assert!(shows(&h, "Recording: "), "F6 resumes on screen 3");
+    h.key_press(egui::Key::F7);
+    h.step();
     wait_until(
         &mut h,
         Duration::from_secs(30),
         "the recording to close",
         |h| h.state().ground.last_recording.is_some(),
     );
+    assert!(
+        !shows(&h, "Recording: "),
+        "the status line lets go when it closes"
+    );
     let summary = h.state().ground.last_recording.clone().unwrap();
     let log = gradcal::log::import(&summary.path).unwrap();
     assert_eq!(log.t_s.len() as u64, summary.samples);
+    // No gap while no frame was drawn: the one break is the pause's.
     assert_eq!(
         log.segments.len(),
-        1,
-        "no gap in the file: {:?}",
+        2,
+        "one break in the file, at the pause: {:?}",
         log.segments
     );
+    assert!(log.segments[0].end as u64 >= recorded, "{:?}", log.segments);
     assert!(summary.samples >= recorded);
 }
 

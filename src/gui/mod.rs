@@ -264,6 +264,18 @@ impl App {
                 self.tab = tab;
             }
         }
+        // The recording's keys work on every screen (the status line names them there): pause
+        // and finish where the operator is, start on screen 1, where the guide is.
+        if self.take_key(keys::START) {
+            self.tab = Tab::Ground;
+            self.start_recording();
+        }
+        if self.take_key(keys::PAUSE) {
+            self.toggle_pause();
+        }
+        if self.take_key(keys::FINISH) {
+            self.finish_recording();
+        }
         // Background work first: the link's samples, finished jobs.
         self.poll_ground(&ctx);
         self.poll_flight();
@@ -438,6 +450,21 @@ impl App {
     /// One line of short news (cut with an ellipsis, in full on hover), or the shortcuts.
     fn status_bar(&mut self, ui: &mut egui::Ui) {
         ui.horizontal(|ui| {
+            // A recording going on is in view on every screen.
+            if let Some((state, recorded)) = self.recording_now() {
+                let (words, color) = match state {
+                    crate::link::session::RecordState::Paused => (
+                        format!("Paused at {recorded} samples (F6 resume, F7 finish)"),
+                        ui.visuals().warn_fg_color,
+                    ),
+                    _ => (
+                        format!("Recording: {recorded} samples (F6 pause, F7 finish)"),
+                        ui.visuals().error_fg_color,
+                    ),
+                };
+                ui.label(egui::RichText::new(words).strong().color(color));
+                ui.separator();
+            }
             if self.status.is_some() && ui.small_button("Clear").clicked() {
                 self.status = None;
             }
@@ -551,7 +578,9 @@ pub fn run() -> anyhow::Result<()> {
             // The monitor's work area: under a window manager the title bar and panels would
             // push a 1366x768 window's status line off a 1366x768 screen.
             .with_maximized(true)
-            .with_min_inner_size([1024.0, 640.0]),
+            // Small enough for a 1024x600 netbook's screen with its title bar (the screens
+            // scroll down; narrower, their columns go below each other).
+            .with_min_inner_size([800.0, 480.0]),
         ..Default::default()
     };
     eframe::run_native(

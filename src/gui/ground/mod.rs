@@ -354,7 +354,7 @@ impl App {
         }
     }
 
-    fn start_recording(&mut self) {
+    pub(in crate::gui) fn start_recording(&mut self) {
         // A name the app made is made again now: the file is named for its start.
         if self.ground.recording.text == self.ground.auto_name {
             self.ground.auto_name = new_recording_name(&self.settings.recording_folder);
@@ -425,7 +425,7 @@ impl App {
         }
     }
 
-    fn toggle_pause(&mut self) {
+    pub(in crate::gui) fn toggle_pause(&mut self) {
         let Some(mut session) = self.ground.session() else {
             return;
         };
@@ -449,8 +449,16 @@ impl App {
         }
     }
 
+    /// The recording's state and its samples so far, when one is going on (the status line
+    /// says so on every screen).
+    pub(in crate::gui) fn recording_now(&self) -> Option<(RecordState, u64)> {
+        let session = self.ground.session()?;
+        let state = session.state();
+        (state != RecordState::Idle).then(|| (state, session.recorded()))
+    }
+
     /// Asks the session thread to close the recording; the result arrives as a notice.
-    fn finish_recording(&mut self) {
+    pub(in crate::gui) fn finish_recording(&mut self) {
         if let Link::Connected(c) = &self.ground.link
             && c.live.session().state() != RecordState::Idle
         {

@@ -17,15 +17,6 @@ use crate::series;
 
 impl App {
     pub(in crate::gui) fn ground_ui(&mut self, ui: &mut egui::Ui) {
-        if self.take_key(keys::START) {
-            self.start_recording();
-        }
-        if self.take_key(keys::PAUSE) {
-            self.toggle_pause();
-        }
-        if self.take_key(keys::FINISH) {
-            self.finish_recording();
-        }
         if ui.available_width() >= super::super::SIDE_BY_SIDE {
             ui.horizontal_top(|ui| {
                 ui.vertical(|ui| {
@@ -352,13 +343,14 @@ impl App {
                 p.words().replacen("predicted", "Predicted", 1),
                 100.0 * coverage::ENOUGH_SIGMA
             ));
-            if let Some(ask) = p.ask_for_the_field(
-                "type it under Total field before Start, or as the override on screen 3 before solving",
-            ) {
-                ui.colored_label(
-                    ui.visuals().warn_fg_color,
-                    RichText::new(ask).strong(),
-                );
+            // (While recording the Total field is shut: the recording's reading is set.)
+            let how = if recording == RecordState::Idle {
+                "type it under Total field before Start, or as the override on screen 3 before solving"
+            } else {
+                "type it as the override on screen 3 before solving (the Total field here is set when a recording starts)"
+            };
+            if let Some(ask) = p.ask_for_the_field(how) {
+                ui.colored_label(ui.visuals().warn_fg_color, RichText::new(ask).strong());
             }
         }
         maps_ui(ui, s);

@@ -231,12 +231,12 @@ impl App {
                 self.news(
                     Tab::Solve,
                     format!(
-                        "solved ({} ground model){}: export the coefficient file",
+                        "solved ({} ground model){}; export the coefficient file (Ctrl+S)",
                         r.cal.quality.ground_model,
                         match n {
                             0 => String::new(),
-                            1 => ", 1 warning".into(),
-                            _ => format!(", {n} warnings"),
+                            1 => " with 1 warning (in the results)".into(),
+                            _ => format!(" with {n} warnings (in the results)"),
                         }
                     ),
                 );
