@@ -530,6 +530,53 @@ fn thinned_as_logged(path: &Path, whole: &gradcal::log::Log) {
     assert!(kept_span > span - 5.0 * 4.0 * RUN_SAMPLES as f64 / whole.sample_rate_hz);
 }
 
+#[test]
+fn a_log_reads_the_same_to_the_bit_whatever_its_layout() {
+    // Other writers cut chunks elsewhere and write a slow topic later (buffered): where the
+    // reader's first piece ends follows the file's chunks and order (it waits for the heads'
+    // temperatures), and nothing read may: the rate (the median step, which rounds to two
+    // values about equally often at 600 s), the samples, the segments, the temperatures. (An
+    // independent check saw 40.00000000003638 and 39.99999999985448 Hz from two writers' files
+    // of one long log; these layouts do not reproduce it, and guard what they can.)
+    let path = repo("fixtures/flight.mcap");
+    let dir = tempfile::tempdir().unwrap();
+    let read = |chunk_bytes: u64, late_s: f64| {
+        let other = dir
+            .path()
+            .join(format!("flight-{chunk_bytes}-{late_s}.mcap"));
+        let late = ("/gradiometer/temperature", late_s);
+        support_mcap::rechunked(&path, &other, chunk_bytes, late, &|t| t + 600_000_000_000);
+        [
+            gradcal::log::import(&other).unwrap(),
+            gradcal::log::bounded::import_to_solve(&other, &gradcal::progress::Silent).unwrap(),
+        ]
+    };
+    let [first, _] = read(256 << 10, 0.0);
+    assert!(
+        first.t_s.len() > 2 * gradcal::log::stream::PIECE_SAMPLES,
+        "the fixture is read in several pieces"
+    );
+    for (chunk_bytes, late_s) in [(8 << 10, 0.0), (100 << 10, 20.0), (3 << 20, 45.0)] {
+        for log in read(chunk_bytes, late_s) {
+            let said = format!("chunks of {chunk_bytes} bytes, temperatures {late_s} s late");
+            assert_eq!(
+                log.sample_rate_hz.to_bits(),
+                first.sample_rate_hz.to_bits(),
+                "{said}: {} Hz, as written {} Hz",
+                log.sample_rate_hz,
+                first.sample_rate_hz
+            );
+            assert!(bits_of(&log) == bits_of(&first), "{said}: the samples");
+            assert_eq!(log.segments, first.segments, "{said}");
+            assert_eq!(
+                format!("{:?}", log.temperature),
+                format!("{:?}", first.temperature),
+                "{said}: the heads' temperatures"
+            );
+        }
+    }
+}
+
 /// A log's times and readings, bit for bit.
 fn bits_of(log: &gradcal::log::Log) -> Vec<(u64, Vec<u64>)> {
     log.t_s

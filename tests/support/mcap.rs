@@ -69,3 +69,60 @@ pub fn without_summary(from: &Path, to: &Path) {
     out.extend(b"\x89MCAP0\r\n");
     std::fs::write(to, out).unwrap();
 }
+
+/// A copy of the MCAP file `from` at `to` with chunks of about `chunk_bytes` (uncompressed),
+/// and the messages on `late_topic` written `late_s` after their log time (a writer that
+/// buffers a slow topic): the same messages on the same channels, laid out as another writer
+/// would; each message's time `retime`d (another clock's start, the same in every layout).
+pub fn rechunked(
+    from: &Path,
+    to: &Path,
+    chunk_bytes: u64,
+    (late_topic, late_s): (&str, f64),
+    retime: &dyn Fn(u64) -> u64,
+) {
+    let bytes = std::fs::read(from).unwrap();
+    let mut w = mcap::WriteOptions::new()
+        .chunk_size(Some(chunk_bytes))
+        .create(std::io::BufWriter::new(std::fs::File::create(to).unwrap()))
+        .unwrap();
+    let mut channels = std::collections::HashMap::new();
+    let mut late: std::collections::VecDeque<mcap::Message> = Default::default();
+    let late_ns = (late_s * 1e9) as u64;
+    let mut write = |w: &mut mcap::Writer<_>, message: &mcap::Message| {
+        let c = &message.channel;
+        let id = *channels.entry(c.id).or_insert_with(|| {
+            let schema = c
+                .schema
+                .as_ref()
+                .map_or(0, |s| w.add_schema(&s.name, &s.encoding, &s.data).unwrap());
+            w.add_channel(schema, &c.topic, &c.message_encoding, &c.metadata)
+                .unwrap()
+        });
+        let header = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: message.sequence,
+            log_time: retime(message.log_time),
+            publish_time: retime(message.publish_time),
+        };
+        w.write_to_known_channel(&header, &message.data).unwrap();
+    };
+    for message in mcap::MessageStream::new(&bytes).unwrap() {
+        let message = message.unwrap();
+        while late
+            .front()
+            .is_some_and(|m| m.log_time + late_ns <= message.log_time)
+        {
+            write(&mut w, &late.pop_front().unwrap());
+        }
+        if message.channel.topic == late_topic {
+            late.push_back(message);
+        } else {
+            write(&mut w, &message);
+        }
+    }
+    for message in late {
+        write(&mut w, &message);
+    }
+    w.finish().unwrap();
+}
