@@ -195,7 +195,17 @@ fn the_main_flow_from_emulator_to_exported_file() {
         "Flight log file (MCAP or CSV)",
         fixture("flight.mcap").to_str().unwrap(),
     );
-    click(&mut h, "Open flight log Ctrl+O");
+    // Enter in the field opens it, as the button does.
+    h.get_by_role_and_label(Role::TextInput, "Flight log file (MCAP or CSV)")
+        .focus();
+    h.step();
+    h.key_press(egui::Key::Enter);
+    h.step();
+    h.step();
+    assert!(
+        h.state().flight.is_importing() || h.state().flight.data.is_some(),
+        "Enter in the path field opened the flight"
+    );
     wait_until(&mut h, Duration::from_secs(60), "the flight import", |h| {
         h.state().flight.data.is_some() && !h.state().flight.is_importing()
     });
@@ -238,8 +248,25 @@ fn the_main_flow_from_emulator_to_exported_file() {
         "exists already. Replace it with this coefficient file?"
     ));
     assert_eq!(std::fs::read(&out).unwrap(), b"an older file");
+    // The question pushes the buttons down: the screen follows them (a short animation), so
+    // they stay in view.
+    for _ in 0..30 {
+        h.step();
+    }
+    let export = h
+        .get_by_role_and_label(Role::Button, "Export coefficients Ctrl+S")
+        .rect();
+    assert!(
+        export.bottom() <= STATUS_TOP,
+        "Export at {export:?} under the question"
+    );
     click(&mut h, "Replace");
     assert_eq!(CoefficientFile::read(&out).unwrap(), exported);
+    // The question pushed the buttons down and the screen followed them: back to its top,
+    // as the operator would scroll, for the layout checks below.
+    h.get_by_label("Inputs").scroll_to_me();
+    h.step();
+    h.step();
     // Plain words on the results; the technical parts behind Details.
     for jargon in ["Fig. 3", "LostPatience", "its prior"] {
         assert!(!shows(&h, jargon), "{jargon} on screen 3");
@@ -525,6 +552,9 @@ fn a_recording_goes_on_while_no_frame_is_drawn() {
     h.key_press(egui::Key::F6);
     h.step();
     assert!(shows(&h, "Paused at "), "F6 pauses on screen 3");
+    // (Long enough for samples to go by unrecorded: the file has a break there.)
+    std::thread::sleep(Duration::from_millis(300));
+    h.step();
     h.key_press(egui::Key::F6);
     h.step();
     assert!(shows(&h, "Recording: "), "F6 resumes on screen 3");
@@ -571,6 +601,15 @@ fn settings_are_remembered_between_runs() {
             .set_value_accesskit(0.125);
         h.step();
         h.step();
+        // The filter's window is odd: a step onto 8 goes on to 9, a step down from 9 to 7.
+        let window = "Derivative filter window, samples (odd)";
+        for (typed, kept) in [(8.0, 9), (8.0, 7), (11.0, 11)] {
+            h.get_by_role_and_label(Role::SpinButton, window)
+                .set_value_accesskit(typed);
+            h.step();
+            h.step();
+            assert_eq!(h.state().settings.solver.sg_window, kept, "typed {typed}");
+        }
         drop(h);
     }
     let (s, note) = Settings::load(&path);

@@ -200,6 +200,13 @@ impl PathField {
                 )
                 .labelled_by(label_response.id)
                 .on_hover_text(self.text.clone());
+            // Enter in a field that opens a file opens what was typed, as its button does.
+            if self.mode == Mode::Open
+                && response.lost_focus()
+                && ui.input(|i| i.key_pressed(egui::Key::Enter))
+            {
+                picked = self.path();
+            }
             if let Some((hidden, shown)) = tail
                 && response.changed()
             {

@@ -192,12 +192,22 @@ pub fn solver_ui(
                 &mut o.max_order,
                 opt::MAX_ORDER,
             );
+            // The window is odd: a step onto an even count goes on to the next odd one, in
+            // the direction it went (typed 8 after 7 is 9; dragged down from 9, 7).
+            let before = o.sg_window;
             count(
                 ui,
                 "Derivative filter window, samples (odd)",
                 &mut o.sg_window,
                 opt::SG_WINDOW,
             );
+            if o.sg_window.is_multiple_of(2) {
+                o.sg_window = if o.sg_window < before {
+                    o.sg_window - 1
+                } else {
+                    o.sg_window + 1
+                };
+            }
             count(
                 ui,
                 "Derivative filter polynomial order",

@@ -456,7 +456,12 @@ fn live_ct_ui(ui: &mut egui::Ui, s: &Session) {
     let spread = s
         .ct_spread()
         .filter(|(_, n)| *n > 1)
-        .map(|(sd, n)| format!(" · spread {sd:.3} nT/m over {n} recorded samples"))
+        // (Of the recording's samples, those since the coefficients came whose filter
+        // window is whole: fewer than recorded where they came late.)
+        .map(|(sd, n)| {
+            let of = s.recorded().max(n);
+            format!(" · spread {sd:.3} nT/m over {n} of {of} recorded samples")
+        })
         .unwrap_or_default();
     ui.label(format!(
         "Live C_T (stage-1 corrected){}{spread}",

@@ -56,28 +56,31 @@ impl App {
         self.confirm_ui(ui, Output::Report);
         // Both on one row, so the screen's first view holds them.
         let big = egui::vec2(190.0, 50.0);
-        let (export, save) = ui
-            .horizontal(|ui| {
-                let export = ui
-                    .add_enabled(
-                        has_result,
-                        egui::Button::new(RichText::new("Export coefficients").size(17.0))
-                            .shortcut_text(ctx.format_shortcut(&keys::EXPORT))
-                            .min_size(big),
-                    )
-                    .clicked();
-                let save = ui
-                    .add_enabled(
-                        has_result,
-                        egui::Button::new(RichText::new("Save report").size(17.0)).min_size(big),
-                    )
-                    .on_hover_text(
-                        "One HTML page with the tables, figures and warnings, to file with the survey",
-                    )
-                    .clicked();
-                (export, save)
-            })
-            .inner;
+        let row = ui.horizontal(|ui| {
+            let export = ui
+                .add_enabled(
+                    has_result,
+                    egui::Button::new(RichText::new("Export coefficients").size(17.0))
+                        .shortcut_text(ctx.format_shortcut(&keys::EXPORT))
+                        .min_size(big),
+                )
+                .clicked();
+            let save = ui
+                .add_enabled(
+                    has_result,
+                    egui::Button::new(RichText::new("Save report").size(17.0)).min_size(big),
+                )
+                .on_hover_text(
+                    "One HTML page with the tables, figures and warnings, to file with the survey",
+                )
+                .clicked();
+            (export, save)
+        });
+        if std::mem::take(&mut self.solve.confirm_to_view) {
+            // (Only as far as needed: a row in view stays where it is.)
+            row.response.scroll_to_me(None);
+        }
+        let (export, save) = row.inner;
         // A path picked in the save dialog was agreed to there.
         if export || (picked_file.is_some() && has_result) {
             self.write_output(Output::Coefficients, picked_file.is_some());
@@ -87,13 +90,18 @@ impl App {
         }
         // The lines are always there, so nothing below moves when they fill.
         let good = super::super::theme::good(ui.visuals());
-        for (written, what) in [
-            (&self.solve.exported, "Coefficient file"),
-            (&self.solve.report_saved, "Report"),
+        for (written, what, field) in [
+            (&self.solve.exported, "Coefficient file", &self.solve.export),
+            (&self.solve.report_saved, "Report", &self.solve.report),
         ] {
-            match written {
-                Some(p) => ui.colored_label(good, format!("{what} written: {}", p.display())),
-                None => ui.weak(format!("{what} not written yet")),
+            // (A file already at the path is not this solve's: said, so it is not taken for it.)
+            let earlier = field.path().filter(|p| p.is_file());
+            match (written, earlier) {
+                (Some(p), _) => ui.colored_label(good, format!("{what} written: {}", p.display())),
+                (None, Some(_)) => ui.weak(format!(
+                    "{what} not written yet: the file at that path is an earlier one"
+                )),
+                (None, None) => ui.weak(format!("{what} not written yet")),
             };
         }
     }
@@ -144,6 +152,7 @@ impl App {
         };
         if path.is_file() && !replace {
             self.solve.confirm = Some((output, path));
+            self.solve.confirm_to_view = true;
             return None;
         }
         self.solve.confirm = None;

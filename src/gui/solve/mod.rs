@@ -100,6 +100,9 @@ pub struct SolvePane {
     pub report_saved: Option<PathBuf>,
     /// An output whose file exists, waiting for the operator's "Replace".
     confirm: Option<(Output, PathBuf)>,
+    /// Whether the buttons are to be scrolled into view below a question just asked (it
+    /// pushes them down, off a 768-line screen).
+    confirm_to_view: bool,
 }
 
 impl SolvePane {
@@ -125,6 +128,7 @@ impl SolvePane {
             exported: None,
             report_saved: None,
             confirm: None,
+            confirm_to_view: false,
         }
     }
 
