@@ -94,6 +94,9 @@ pub struct App {
     pub solve: solve::SolvePane,
     applied_style: Option<(settings::ThemeChoice, f32)>,
     settings_open: bool,
+    /// Where the top bar ends, points (one row or two, with the scale): the Settings window
+    /// opens below it.
+    top_bar_bottom: f32,
     /// The Settings window's head-terms file, and why the last one was not taken.
     head_terms_field: files::PathField,
     head_terms_problem: Option<String>,
@@ -120,6 +123,7 @@ impl App {
             pressed: Vec::new(),
             applied_style: None,
             settings_open: false,
+            top_bar_bottom: 64.0,
             head_terms_field: files::PathField::new(files::Mode::Open, "head terms", &["json"]),
             head_terms_problem: None,
         };
@@ -281,7 +285,11 @@ impl App {
         self.poll_flight();
         self.poll_solve();
 
-        egui::Panel::top("top").show(ui, |ui| self.top_bar(ui));
+        self.top_bar_bottom = egui::Panel::top("top")
+            .show(ui, |ui| self.top_bar(ui))
+            .response
+            .rect
+            .bottom();
         egui::Panel::bottom("status").show(ui, |ui| self.status_bar(ui));
         // Above the status line, so a failure is in view however far the screen is scrolled,
         // and nothing on the screen moves when one appears.
@@ -314,11 +322,15 @@ impl App {
         egui::Window::new("Settings")
             .open(&mut open)
             .resizable(false)
-            // Below the tabs, at the right: the tabs stay in view.
-            .anchor(egui::Align2::RIGHT_TOP, egui::vec2(-8.0, 64.0))
+            // Below the top bar, at the right: the tabs and the view controls stay in view
+            // (the bar is two rows on a narrow screen).
+            .anchor(
+                egui::Align2::RIGHT_TOP,
+                egui::vec2(-8.0, self.top_bar_bottom + 4.0),
+            )
             .vscroll(true)
-            .min_height(ctx.content_rect().height() - 140.0)
-            .max_height(ctx.content_rect().height() - 140.0)
+            .min_height(ctx.content_rect().height() - self.top_bar_bottom - 76.0)
+            .max_height(ctx.content_rect().height() - self.top_bar_bottom - 76.0)
             .show(ctx, |ui| {
                 let s = &mut self.settings;
                 ui.label("Baselines for logs without instrument info (CSV logs):");
