@@ -342,24 +342,17 @@ impl App {
             // (Each widget enabled by itself: a nested enabled ui does not wrap with the line.)
             let on = !self.flight.automatic;
             let (a, b) = &mut self.flight.range;
-            let l = ui.add_enabled(on, egui::Label::new("from"));
-            ui.add_enabled(
-                on,
-                egui::DragValue::new(a)
-                    .range(0.0..=duration)
-                    .suffix(" s")
-                    .speed(1.0),
-            )
-            .labelled_by(l.id);
-            let l = ui.add_enabled(on, egui::Label::new("to"));
-            ui.add_enabled(
-                on,
-                egui::DragValue::new(b)
-                    .range(0.0..=duration)
-                    .suffix(" s")
-                    .speed(1.0),
-            )
-            .labelled_by(l.id);
+            for (name, v) in [("from", a), ("to", b)] {
+                let l = ui.add_enabled(on, egui::Label::new(name));
+                ui.add_enabled(
+                    on,
+                    egui::DragValue::new(v)
+                        .range(0.0..=duration)
+                        .suffix(" s")
+                        .speed(1.0),
+                )
+                .labelled_by(l.id);
+            }
             ui.add_enabled(
                 on,
                 egui::Label::new("after the log's start").wrap_mode(egui::TextWrapMode::Extend),
