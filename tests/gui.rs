@@ -558,6 +558,12 @@ fn a_recording_goes_on_while_no_frame_is_drawn() {
     h.key_press(egui::Key::F6);
     h.step();
     assert!(shows(&h, "Recording: "), "F6 resumes on screen 3");
+    // F5 while recording starts nothing (nor leaves the screen).
+    let recorded_before = h.state().ground.session().unwrap().recorded();
+    h.key_press(egui::Key::F5);
+    h.step();
+    assert_eq!(h.state().tab, Tab::Solve);
+    assert!(h.state().ground.session().unwrap().recorded() >= recorded_before);
     h.key_press(egui::Key::F7);
     h.step();
     wait_until(

@@ -1147,3 +1147,44 @@ fn a_chunk_past_the_limit_is_said_as_too_large_and_the_others_are_read() {
         }
     }
 }
+
+#[test]
+fn the_message_index_after_a_too_large_chunk_is_not_taken_for_damage() {
+    // Three camera frames of 34 MiB in one chunk: the last begins 68 MiB into it, past the
+    // 64 MiB gradcal unpacks, and the chunk's message index after it points there: the
+    // sequential reader (no summary) passes over the chunk and its index with no word of
+    // damage.
+    let dir = tempfile::tempdir().unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let frame: String = (0..34 << 20)
+        .map(|_| char::from(b'a' + rng.random_range(0..26u8)))
+        .collect();
+    let sample = |k: usize| {
+        let (topic, body) = support_mcap::flux(k, "1");
+        (1_000_000_000 + 25_000_000 * k as u64, topic, body)
+    };
+    let mut messages: Vec<(u64, &str, String)> = Vec::new();
+    for k in 0..3 {
+        messages.push((900_000_000 + k, "/camera/image", frame.clone()));
+    }
+    messages.extend((0..400).map(sample));
+    let path = support_mcap::timed_mcap_in_chunks(dir.path(), "frames.mcap", &messages, 70 << 20);
+    let bare = dir.path().join("frames-bare.mcap");
+    support_mcap::without_summary(&path, &bare);
+    let log = gradcal::log::import(&path).unwrap();
+    assert_eq!(log.t_s.len(), 400);
+    let too_large = |w: &str| w.contains("more than gradcal unpacks of one chunk");
+    assert!(
+        log.warnings.iter().any(|w| too_large(w)),
+        "{:?}",
+        log.warnings
+    );
+    // Without the summary the fluxgates' channel is described in the chunk left out (the
+    // writer described it there): refused for that, and not as damage.
+    let e = gradcal::log::import(&bare).unwrap_err().to_string();
+    assert!(
+        too_large(&e) && e.contains("describe a channel once"),
+        "{e}"
+    );
+    assert!(!e.contains("damaged"), "{e}");
+}

@@ -128,6 +128,24 @@ impl FlightPane {
         self.job.is_some()
     }
 
+    /// A time range in the words of its fields (seconds after the log's start, not the log's
+    /// clock), or why it selects nothing.
+    fn range_words(&self) -> Option<String> {
+        let (a, b) = self.range;
+        let s = stage1::millis;
+        (!self.automatic).then(|| {
+            if b < a {
+                format!(
+                    "the time range ends ({} s after the log's start) before it begins ({} s): set its end after its start",
+                    s(b),
+                    s(a)
+                )
+            } else {
+                format!("{} s to {} s after the log's start", s(a), s(b))
+            }
+        })
+    }
+
     /// The used runs of samples for the current selection (cached).
     fn used_runs(&mut self) -> Option<&Used> {
         let selection = self.selection();
@@ -160,13 +178,19 @@ impl FlightPane {
                         runs.push((a, t - data.t0));
                     }
                     let used = mask.iter().filter(|&&u| u).count();
+                    let description = self.range_words().unwrap_or(description);
                     (
                         runs,
                         format!("{description}: {used} of {} samples", mask.len()),
                         warnings,
                     )
                 }
-                Err(e) => (Vec::new(), crate::error::chain(&e), Vec::new()),
+                Err(e) => (
+                    Vec::new(),
+                    self.range_words()
+                        .unwrap_or_else(|| crate::error::chain(&e)),
+                    Vec::new(),
+                ),
             };
             self.selected = Some(Used {
                 selection,

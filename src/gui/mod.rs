@@ -270,7 +270,7 @@ impl App {
         }
         // The recording's keys work on every screen (the status line names them there): pause
         // and finish where the operator is, start on screen 1, where the guide is.
-        if self.take_key(keys::START) {
+        if self.take_key(keys::START) && self.recording_now().is_none() {
             self.tab = Tab::Ground;
             self.start_recording();
         }

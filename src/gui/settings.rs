@@ -194,13 +194,16 @@ pub fn solver_ui(
             );
             // The window is odd: a step onto an even count goes on to the next odd one, in
             // the direction it went (typed 8 after 7 is 9; dragged down from 9, 7).
+            // (Taken when the typing ends: "41" is not 5 after its first key.)
             let before = o.sg_window;
-            count(
-                ui,
-                "Derivative filter window, samples (odd)",
-                &mut o.sg_window,
-                opt::SG_WINDOW,
-            );
+            let l = ui.label("Derivative filter window, samples (odd)");
+            ui.add(
+                DragValue::new(&mut o.sg_window)
+                    .range(opt::SG_WINDOW)
+                    .update_while_editing(false),
+            )
+            .labelled_by(l.id);
+            ui.end_row();
             if o.sg_window.is_multiple_of(2) {
                 o.sg_window = if o.sg_window < before {
                     o.sg_window - 1

@@ -263,16 +263,18 @@ pub fn read(path: &Path, progress: &dyn crate::progress::Progress) -> Result<Log
     read_rows(path, progress, None)?.into_log(path)
 }
 
-/// How many rows the CSV log at `path` has at most: its line ends (LF, or a CR alone in a file
-/// without LF) but the header's, and one more when the last line has none. An upper bound (a
-/// blank line counts, a quoted cell across lines counts twice), counted at the speed of the
-/// disk: the hint a thinning takes its one run in `k` from, as an MCAP summary's count
-/// ([`super::bounded`]), which the reading then checks. `None` when the file cannot be read.
+/// How many rows the CSV log at `path` has at most: its line ends (LF, CR alone, CRLF once)
+/// but the header's, and one more when the last line has none. An upper bound (a blank line
+/// counts, a quoted cell across lines counts twice), counted at the speed of the disk: the
+/// hint a thinning takes its one run in `k` from, as an MCAP summary's count
+/// ([`super::bounded`]), which the reading then checks. `None` when the file cannot be read,
+/// or its first line names no `t_s` column (not a log: the reading says so, without a pass
+/// over the whole file first).
 pub(crate) fn counted_rows(path: &Path) -> Option<u64> {
     use std::io::Read;
     let mut file = std::fs::File::open(path).ok()?;
     let mut buf = vec![0u8; 1 << 16];
-    let (mut lf, mut cr, mut last) = (0u64, 0u64, None);
+    let (mut lf, mut cr, mut crlf, mut last) = (0u64, 0u64, 0u64, None);
     loop {
         let n = match file.read(&mut buf) {
             Ok(0) => break,
@@ -280,13 +282,22 @@ pub(crate) fn counted_rows(path: &Path) -> Option<u64> {
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
             Err(_) => return None,
         };
-        // Two plain counts the compiler vectorises.
-        lf += buf[..n].iter().filter(|&&b| b == b'\n').count() as u64;
-        cr += buf[..n].iter().filter(|&&b| b == b'\r').count() as u64;
-        last = Some(buf[n - 1]);
+        let b = &buf[..n];
+        if last.is_none() {
+            let header = b.split(|c| *c == b'\n' || *c == b'\r').next()?;
+            if !header.windows(3).any(|w| w == b"t_s") {
+                return None;
+            }
+        }
+        // Plain counts the compiler vectorises.
+        lf += b.iter().filter(|&&c| c == b'\n').count() as u64;
+        cr += b.iter().filter(|&&c| c == b'\r').count() as u64;
+        crlf += b.windows(2).filter(|w| w == b"\r\n").count() as u64;
+        crlf += u64::from(last == Some(b'\r') && b[0] == b'\n');
+        last = Some(b[n - 1]);
     }
-    let ends = if lf > 0 { lf } else { cr };
-    let unended = last.is_some_and(|b| b != b'\n' && b != b'\r');
+    let ends = lf + cr - crlf;
+    let unended = last.is_some_and(|c| c != b'\n' && c != b'\r');
     Some((ends + u64::from(unended)).saturating_sub(1))
 }
 
@@ -408,6 +419,14 @@ mod tests {
         assert_eq!(count("t_s,b0x\n1,2\n\n3,4\n"), Some(3));
         assert_eq!(count("t_s,b0x"), Some(0));
         assert_eq!(count(""), Some(0));
+        // A CR alone in a file of LFs ends a line too (as the reading takes it); a CRLF cut
+        // between two reads of the file is one line end.
+        assert_eq!(count("t_s,b0x\n1,2\r3,4\n"), Some(2));
+        let long_header = format!("t_s{}\r\n1,2\n", "x".repeat((1 << 16) - 4));
+        assert_eq!(long_header.as_bytes()[(1 << 16) - 1], b'\r');
+        assert_eq!(count(&long_header), Some(1));
+        // No t_s in the first line: not a log, and not counted through.
+        assert_eq!(count("hello\n1,2\n"), None);
         assert_eq!(counted_rows(&dir.path().join("missing.csv")), None);
     }
 

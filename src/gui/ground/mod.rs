@@ -355,6 +355,10 @@ impl App {
     }
 
     pub(in crate::gui) fn start_recording(&mut self) {
+        // (F5 works on every screen: a recording going on is not started again.)
+        if self.recording_now().is_some() {
+            return;
+        }
         // A name the app made is made again now: the file is named for its start.
         if self.ground.recording.text == self.ground.auto_name {
             self.ground.auto_name = new_recording_name(&self.settings.recording_folder);

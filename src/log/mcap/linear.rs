@@ -520,6 +520,10 @@ impl Walker<'_> {
             return None;
         }
         self.lost_chunks += 1;
+        // Its message index, after it, points as far into it as it unpacks to.
+        self.index_reach = le_u64(head, 16)
+            .filter(|n| *n <= 1 << 32)
+            .map_or(MAX_CHUNK_BYTES, |n| n.max(MAX_CHUNK_BYTES));
         let why = format!(
             "it is {len} bytes long, {}",
             super::indexed::PAST_CHUNK_LIMIT

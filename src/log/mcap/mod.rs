@@ -593,8 +593,16 @@ fn messages_in_order(
             stopped.why,
         ));
     }
-    // (A log without samples whose reading said why has the words in its error already.)
-    let said = !to.collector.raw.warnings.is_empty() && walked.undescribed == 0;
+    // (A log without samples whose one lost chunk is the reading's first word, which its
+    // error quotes, has the count in it already; more chunks, or other words first, do not.)
+    let said = walked.undescribed == 0
+        && walked.lost_chunks == 1
+        && to
+            .collector
+            .raw
+            .warnings
+            .first()
+            .is_some_and(|w| w.contains("was left out"));
     to.collector.finish_raw().map_err(|e| match e {
         LogError::Invalid { path, reason } if !lost.is_empty() && !said => LogError::Invalid {
             path,

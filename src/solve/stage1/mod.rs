@@ -167,7 +167,7 @@ pub struct Selected {
 }
 
 /// A time as given, to the millisecond: `1001.0000000000001` is `1001`, `12.5` stays.
-fn millis(t: f64) -> String {
+pub(crate) fn millis(t: f64) -> String {
     let s = format!("{t:.3}");
     s.trim_end_matches('0').trim_end_matches('.').to_string()
 }
@@ -186,7 +186,9 @@ pub fn select(log: &Log, selection: &Selection) -> Result<Selected, SolveError> 
             warnings,
         }),
         Selection::TimeRange(a, b) if b < a => Err(SolveError::Settings(format!(
-            "the time range ends (log time {b:.3} s) before it begins ({a:.3} s)"
+            "the time range ends (log time {} s) before it begins ({} s)",
+            millis(*b),
+            millis(*a)
         ))),
         // (To the millisecond: a range set as an offset from the log's start is a sum.)
         Selection::TimeRange(a, b) => Ok(Selected {
