@@ -99,7 +99,7 @@ impl App {
             match (written, earlier) {
                 (Some(p), _) => ui.colored_label(good, format!("{what} written: {}", p.display())),
                 (None, Some(_)) => ui.weak(format!(
-                    "{what} not written yet: the file at that path is an earlier one"
+                    "{what} not written yet: a file is already at that path (not this solve's)"
                 )),
                 (None, None) => ui.weak(format!("{what} not written yet")),
             };
