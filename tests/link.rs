@@ -284,3 +284,56 @@ fn dropping_a_reader_whose_channel_is_full_does_not_hang() {
         "dropping the reader hung"
     );
 }
+
+#[test]
+fn what_the_port_held_before_it_was_opened_is_not_read_as_a_gap() {
+    // The instrument streams before anyone connects: the terminal's buffer fills with frames
+    // and the rest are lost. Connecting then reads from what comes now, not from the stale
+    // backlog (which made "1 gap (561 missing)" at every connection).
+    let mut pty = serial::pseudo_terminal().expect("a pseudo-terminal");
+    let mut stream = Stream::new(Kind::Ground, 4, 40.0, 600.0, Faults::default());
+    let mut stale = 0;
+    loop {
+        let (s, bytes, _) = stream.next_bytes();
+        if pty.master.write_all(&bytes).is_err() {
+            break;
+        }
+        stale = s.seq;
+        assert!(stale < 100_000, "the terminal's buffer never filled");
+    }
+    assert!(stale > 10, "{stale} frames filled the buffer");
+    // Frames the instrument sent while nobody read are lost.
+    for _ in 0..500 {
+        stream.next_bytes();
+    }
+    let reader = Reader::start(&pty.slave_path, 115_200).expect("the reader opens the slave");
+    let writer = std::thread::spawn(move || {
+        for _ in 0..200 {
+            let (_, bytes, _) = stream.next_bytes();
+            write_fully(&mut pty.master, &bytes);
+            std::thread::sleep(Duration::from_micros(300));
+        }
+        std::thread::sleep(Duration::from_millis(300));
+        pty
+    });
+    let (samples, events) = collect(&reader, Duration::from_secs(20), |s| s.len() >= 150);
+    let _pty = writer.join().unwrap();
+    let rest = reader.stop();
+    assert!(samples.len() >= 150, "{} samples read", samples.len());
+    assert!(
+        samples[0].seq > stale + 500,
+        "the first sample read is {} of the backlog up to {stale}",
+        samples[0].seq
+    );
+    let stats = events
+        .iter()
+        .chain(&rest)
+        .rev()
+        .find_map(|e| match e {
+            LinkEvent::Stats(s) => Some(*s),
+            _ => None,
+        })
+        .expect("the reader's stats");
+    assert_eq!(stats.seq_gaps, 0, "{stats:?}");
+    assert_eq!(stats.missing_samples, 0, "{stats:?}");
+}

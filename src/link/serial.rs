@@ -70,7 +70,7 @@ pub fn open(path: &str, baud: u32) -> Result<Box<dyn SerialPort>, LinkError> {
     if !Path::new(path).exists() {
         return Err(LinkError::NotFound(path.to_string()));
     }
-    serialport::new(path, baud)
+    let port = serialport::new(path, baud)
         .timeout(Duration::from_millis(100))
         .open()
         .map_err(|e| {
@@ -93,7 +93,13 @@ pub fn open(path: &str, baud: u32) -> Result<Box<dyn SerialPort>, LinkError> {
                     reason,
                 },
             }
-        })
+        })?;
+    // What the port's buffer held before it was opened is stale, and the instrument went on
+    // while it was full: read, it is a gap at every connection (a pseudo-terminal's backlog
+    // said "1 gap (561 missing)" before anything was recorded). (Not every port can clear:
+    // then the backlog is read as before.)
+    let _ = port.clear(serialport::ClearBuffer::Input);
+    Ok(port)
 }
 
 /// A pseudo-terminal: write frames to `master`, connect to `slave_path`. `slave` keeps the
