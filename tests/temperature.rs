@@ -457,16 +457,17 @@ fn the_recorder_keeps_the_heads_temperatures_the_instrument_sends() {
     // Four seconds at four times the instrument's speed: a record per instrument second.
     assert!(t.records.len() >= 10, "{} records", t.records.len());
     // Each record is what the instrument measured at that sample (the emulator plays the
-    // simulated ground log of the same seed from its start).
+    // simulated ground log of the same seed from its start, its clock at 1 s there; the
+    // recording begins where the connection did, what the port held before is not read).
     let (sim_log, _) = sim::simulate(&sim::Settings {
         duration_s: 600.0,
         ..sim::Settings::new(Kind::Ground, 3)
     });
     let sim_t = sim_log.temperature.unwrap();
-    let (r0, t0) = (log.t_s[0], sim_log.t_s[0]);
+    let t0 = sim_log.t_s[0];
     for (time, temps) in &t.records {
-        let k = ((time - r0) * 40.0).round() as usize;
-        assert!((sim_log.t_s[k] - t0 - (time - r0)).abs() < 1e-3);
+        let k = ((time - 1.0) * 40.0).round() as usize;
+        assert!((sim_log.t_s[k] - t0 - (time - 1.0)).abs() < 1e-3);
         for head in 0..4 {
             let sent = sim_t.at_sample[k][head] as f32;
             assert!(
