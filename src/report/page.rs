@@ -598,26 +598,29 @@ fn temperature_section(out: &mut String, q: &Quality, inputs: &Value) {
     }
     out.push_str(r#"<div class="wrap"><table id="heads"><thead><tr><th>Head</th><th>Scale x, y, z, ppm/°C</th><th>Offset x, y, z, nT/°C</th></tr></thead><tbody>
 "#);
-    for h in &t.heads {
-        let cell = |value: &[f64; 3], sigma: &[f64; 3], factor: f64, decimals: usize| {
-            (0..3)
-                .map(|a| {
-                    format!(
-                        "{} ± {}",
-                        num(factor * value[a], decimals),
-                        num(factor * sigma[a], decimals)
-                    )
-                })
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
+    let cell = |value: &[f64; 3], sigma: &[f64; 3], factor: f64, decimals: usize| {
+        (0..3)
+            .map(|a| {
+                format!(
+                    "{} ± {}",
+                    num(factor * value[a], decimals),
+                    num(factor * sigma[a], decimals)
+                )
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    // One row of a head's terms, as fitted or as a head-terms file gives them.
+    let row = |out: &mut String, label: &str, h: &crate::solve::joint::HeadTerms| {
         let _ = writeln!(
             out,
-            "<tr><td>{}</td><td>{}</td><td>{}</td></tr>",
-            count(h.head),
+            "<tr><td>{label}</td><td>{}</td><td>{}</td></tr>",
             esc(&cell(&h.scale_per_c, &h.scale_per_c_sigma, 1e6, 1)),
             esc(&cell(&h.offset_nt_per_c, &h.offset_nt_per_c_sigma, 1.0, 3))
         );
+    };
+    for h in &t.heads {
+        row(out, &count(h.head), h);
         // Beside each head's fitted terms, the head-terms file's it had as priors.
         let sheet = at(inputs, "/settings/joint/measured_heads")
             .as_array()
@@ -629,13 +632,10 @@ fn temperature_section(out: &mut String, q: &Quality, inputs: &Value) {
                 })
             });
         if let Some(m) = sheet {
-            let m = &m.terms;
-            let _ = writeln!(
+            row(
                 out,
-                "<tr><td>{} (head-terms file)</td><td>{}</td><td>{}</td></tr>",
-                count(h.head),
-                esc(&cell(&m.scale_per_c, &m.scale_per_c_sigma, 1e6, 1)),
-                esc(&cell(&m.offset_nt_per_c, &m.offset_nt_per_c_sigma, 1.0, 3))
+                &format!("{} (head-terms file)", count(h.head)),
+                &m.terms,
             );
         }
     }
