@@ -1089,6 +1089,20 @@ fn one_reading_of_0_or_1e5_in_a_ground_log_is_a_gap_named_in_a_warning() {
     );
 }
 
+/// `bytes` letters that do not compress (a camera frame as far as zstd can tell).
+fn camera_frame(bytes: usize, seed: u64) -> String {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..bytes)
+        .map(|_| char::from(b'a' + rng.random_range(0..26u8)))
+        .collect()
+}
+
+/// Fluxgate sample `k` at 40 Hz from 1 s, as a hand-made MCAP message.
+fn sample(k: usize) -> (u64, &'static str, String) {
+    let (topic, body) = support_mcap::flux(k, "1");
+    (1_000_000_000 + 25_000_000 * k as u64, topic, body)
+}
+
 /// A valid file may hold a chunk larger than gradcal unpacks (a camera's frames written in one
 /// chunk with the fluxgates'): it is left out, said as too large (not as damage, not as a file
 /// that holds no fluxgates) with what to do, and the chunks after it are read where the summary
@@ -1098,14 +1112,7 @@ fn one_reading_of_0_or_1e5_in_a_ground_log_is_a_gap_named_in_a_warning() {
 fn a_chunk_past_the_limit_is_said_as_too_large_and_the_others_are_read() {
     let dir = tempfile::tempdir().unwrap();
     // 65 MiB that do not compress: more than the 64 MiB gradcal unpacks of one chunk.
-    let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let frame: String = (0..65 << 20)
-        .map(|_| char::from(b'a' + rng.random_range(0..26u8)))
-        .collect();
-    let sample = |k: usize| {
-        let (topic, body) = support_mcap::flux(k, "1");
-        (1_000_000_000 + 25_000_000 * k as u64, topic, body)
-    };
+    let frame = camera_frame(65 << 20, 7);
     for fluxgates_after in [400usize, 0] {
         let mut messages: Vec<(u64, &str, String)> = (0..100).map(sample).collect();
         messages.push((3_500_000_000, "/camera/image", frame.clone()));
@@ -1155,14 +1162,7 @@ fn the_message_index_after_a_too_large_chunk_is_not_taken_for_damage() {
     // sequential reader (no summary) passes over the chunk and its index with no word of
     // damage.
     let dir = tempfile::tempdir().unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(8);
-    let frame: String = (0..34 << 20)
-        .map(|_| char::from(b'a' + rng.random_range(0..26u8)))
-        .collect();
-    let sample = |k: usize| {
-        let (topic, body) = support_mcap::flux(k, "1");
-        (1_000_000_000 + 25_000_000 * k as u64, topic, body)
-    };
+    let frame = camera_frame(34 << 20, 8);
     let mut messages: Vec<(u64, &str, String)> = Vec::new();
     for k in 0..3 {
         messages.push((900_000_000 + k, "/camera/image", frame.clone()));
