@@ -131,6 +131,11 @@ impl Settings {
         if self.baud == 0 {
             self.baud = d.baud;
         }
+        // The window's field only ever steps onto odd counts; an even one in the file is
+        // taken as the next odd one, as the field would (the solve refuses an even window).
+        if self.solver.sg_window.is_multiple_of(2) {
+            self.solver.sg_window += 1;
+        }
         self
     }
 
@@ -415,6 +420,11 @@ mod tests {
         std::fs::write(&path, b"{\"ui_scale\": 99, \"baud\": 9600}").unwrap();
         let (loaded, note) = Settings::load(&path);
         assert_eq!((loaded.ui_scale, loaded.baud, note), (1.0, 9600, None));
+        // A hand-edited even window comes back odd, as the field would step it.
+        std::fs::write(&path, b"{\"solver\": {\"sg_window\": 8}}").unwrap();
+        let (loaded, note) = Settings::load(&path);
+        assert_eq!((loaded.solver.sg_window, note), (9, None));
+        assert!(loaded.solver.check().is_ok());
         std::fs::write(&path, b"not json").unwrap();
         let (loaded, note) = Settings::load(&path);
         assert_eq!(loaded, Settings::default());
