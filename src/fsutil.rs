@@ -125,6 +125,20 @@ pub fn require_regular_input(path: &Path) -> std::io::Result<()> {
     }
 }
 
+/// The bytes of the small input file at `path` (a coefficient file, a head-terms file, a truth
+/// file): refused unless it is a regular file ([`require_regular_input`]), and read no further
+/// than `max_bytes`; `Ok(None)` when it is longer (it is not such a file, and its contents must
+/// not be held or echoed).
+pub fn read_small_input(path: &Path, max_bytes: u64) -> std::io::Result<Option<Vec<u8>>> {
+    use std::io::Read;
+    require_regular_input(path)?;
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)?
+        .take(max_bytes + 1)
+        .read_to_end(&mut bytes)?;
+    Ok((bytes.len() as u64 <= max_bytes).then_some(bytes))
+}
+
 /// Whether `path` holds a log: an MCAP file, or a CSV whose header has the SPEC columns
 /// `t_s` and `b0x`. Outputs never replace one.
 pub fn is_log(path: &Path) -> bool {

@@ -66,6 +66,11 @@ pub(super) fn check_output(
             kind.words()
         );
     }
+    // A folder that exists but takes no file (read-only, `/proc`) is found now too: a file
+    // beside the output is made and removed at once, as the write will make one.
+    if let Err(e) = crate::fsutil::AtomicFile::create(out) {
+        bail!("cannot write {option} {}: {e}", out.display());
+    }
     Ok(())
 }
 

@@ -127,6 +127,13 @@ pub struct TensorTruth {
     pub finite_difference: std::collections::BTreeMap<String, Vec<f64>>,
 }
 
+/// The `format` of a truth file.
+pub const TRUTH_FORMAT: &str = "gradcal.sim-truth";
+
+/// The largest truth file read ([`Truth::read`]): its per-sample tensor takes up to four
+/// times its text in memory, so this keeps a hostile one under 1 GB.
+pub const MAX_TRUTH_BYTES: u64 = 96 << 20;
+
 /// The truth file written beside a simulated log.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Truth {
@@ -182,14 +189,32 @@ impl Truth {
     /// Reads a truth file.
     pub fn read(path: &Path) -> Result<Truth, SimError> {
         let shown = || path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| SimError::Read {
+        let bytes = crate::fsutil::read_small_input(path, MAX_TRUTH_BYTES)
+            .map_err(|source| SimError::Read {
+                path: shown(),
+                source,
+            })?
+            .ok_or_else(|| SimError::TooLarge { path: shown() })?;
+        let truth: Truth = serde_json::from_slice(&bytes).map_err(|source| SimError::Parse {
             path: shown(),
             source,
         })?;
-        serde_json::from_slice(&bytes).map_err(|source| SimError::Parse {
-            path: shown(),
-            source,
-        })
+        if truth.format != TRUTH_FORMAT {
+            return Err(SimError::Content {
+                path: shown(),
+                what: format!("its format is {:?}, not {TRUTH_FORMAT:?}", truth.format),
+            });
+        }
+        if !(truth.noise_floor_nt_m.is_finite() && truth.noise_floor_nt_m > 0.0) {
+            return Err(SimError::Content {
+                path: shown(),
+                what: format!(
+                    "its noise_floor_nt_m is {}: the floor errors are judged against must be above 0",
+                    crate::decimal::given(truth.noise_floor_nt_m)
+                ),
+            });
+        }
+        Ok(truth)
     }
 
     fn matrix(&self, i: usize) -> Matrix3<f64> {
@@ -337,6 +362,13 @@ pub enum SimError {
         path: String,
         source: serde_json::Error,
     },
+    #[error(
+        "{path} is over {} MiB, more than a truth file of the logs validate takes (a simulated log's truth is about 250 bytes a sample: a validation log of up to 400,000 samples)",
+        MAX_TRUTH_BYTES >> 20
+    )]
+    TooLarge { path: String },
+    #[error("{path} is not a truth file of gradcal's simulator: {what}")]
+    Content { path: String, what: String },
     #[error("cannot write {path}")]
     Write {
         path: String,

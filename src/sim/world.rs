@@ -337,7 +337,7 @@ impl World<'_> {
             })
             .collect();
         Truth {
-            format: "gradcal.sim-truth".to_string(),
+            format: super::TRUTH_FORMAT.to_string(),
             settings: self.settings.clone(),
             earth_field: self.sources.earth,
             fluxgates: self
