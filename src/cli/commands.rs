@@ -165,7 +165,7 @@ fn instrument_warnings(file: &CoefficientFile, log: &Log, input: &Path) -> Vec<S
             file.instrument.serial
         ));
     }
-    out.extend(log.baselines_contradict(file.baselines(), "the coefficient file"));
+    out.extend(log.baselines_contradict(file.component_baselines(), "the coefficient file"));
     out
 }
 

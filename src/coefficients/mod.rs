@@ -24,7 +24,21 @@ pub const VERSION_TEMPERATURE: u32 = 2;
 /// Bounds a real coefficient file stays far within; beyond them a file would turn readings
 /// into infinities (every product of a term and a reading of up to 1e5 nT stays finite).
 const MAX_RATE_HZ: f64 = 100_000.0;
+/// Longest instrument serial a file may give, characters.
+const MAX_SERIAL_CHARS: usize = 256;
+/// Slowest rate a file may be fitted at: below it derivative terms are meaningless.
+const MIN_RATE_HZ: f64 = 1.0;
 const MAX_SCALE: f64 = 10.0;
+/// How far a fluxgate's own axis's static coefficient may be from 1, and its other axes' from
+/// 0: a fluxgate's scale is within a few per cent and its axes within a degree or two, so a
+/// row beyond these (an axis of zeros, a reversed one) is not a calibration of it.
+const STATIC_OWN: std::ops::RangeInclusive<f64> = 0.5..=2.0;
+const MAX_STATIC_CROSS: f64 = 0.5;
+/// Most a row's derivative terms may multiply its readings' noise by: a lag of a few ms is
+/// about 0.01, so beyond this the terms are not a correction but an amplifier.
+const MAX_DERIVATIVE_NOISE_GAIN: f64 = 10.0;
+/// Most a component's baseline may differ from the instrument's of its direction, as a share.
+const MAX_BASELINE_SHARE: f64 = 0.1;
 /// Largest coefficient file read, bytes.
 const MAX_FILE_BYTES: u64 = 16 << 20;
 const MAX_OFFSET_NT: f64 = 1e7;
@@ -240,6 +254,15 @@ impl CoefficientFile {
         }
     }
 
+    /// The baselines the formula divides by: the x and z components' own (`gxx`, `gxz`),
+    /// within 10 % of the instrument's ([`Self::validate`]).
+    pub fn component_baselines(&self) -> Baselines {
+        Baselines {
+            x_m: self.components.get(Component::Gxx).baseline_m,
+            z_m: self.components.get(Component::Gxz).baseline_m,
+        }
+    }
+
     /// Checks everything SPEC.md section 4 requires beyond the JSON shape.
     pub fn validate(&self) -> Result<(), Invalid> {
         if self.format != FORMAT {
@@ -256,11 +279,11 @@ impl CoefficientFile {
         }
         self.validate_temperature()?;
         if !(self.sample_rate_hz.is_finite()
-            && self.sample_rate_hz > 0.0
+            && self.sample_rate_hz >= MIN_RATE_HZ
             && self.sample_rate_hz <= MAX_RATE_HZ)
         {
             return Err(Invalid(format!(
-                "sample_rate_hz must be above 0 and at most {MAX_RATE_HZ}, got {}",
+                "sample_rate_hz must be {MIN_RATE_HZ} to {MAX_RATE_HZ} Hz, got {}",
                 given(self.sample_rate_hz)
             )));
         }
@@ -277,12 +300,18 @@ impl CoefficientFile {
                 d.window
             )));
         }
-        if let Err(e) = crate::coefficients::savgol::SavitzkyGolay::new(
+        let filter = crate::coefficients::savgol::SavitzkyGolay::new(
             d.window,
             d.polyorder,
             self.sample_rate_hz,
-        ) {
-            return Err(Invalid(format!("derivative: {e}")));
+        )
+        .map_err(|e| Invalid(format!("derivative: {e}")))?;
+        // (Echoed in warnings, escaped: a few characters, not megabytes.)
+        let serial = self.instrument.serial.chars().count();
+        if serial > MAX_SERIAL_CHARS {
+            return Err(Invalid(format!(
+                "instrument.serial is {serial} characters: a serial number is at most {MAX_SERIAL_CHARS}"
+            )));
         }
         for (name, b) in [
             ("baseline_x_m", self.instrument.baseline_x_m),
@@ -309,12 +338,21 @@ impl CoefficientFile {
             }
             crate::geometry::check_baseline_m(e.baseline_m)
                 .map_err(|err| format!("{name}.baseline_m: {err}"))?;
-            if !(e.scale.is_finite()
-                && e.scale.abs() >= 1.0 / MAX_SCALE
-                && e.scale.abs() <= MAX_SCALE)
-            {
+            let (direction, instrument) = match c.baseline() {
+                crate::geometry::Baseline::X => ("baseline_x_m", self.instrument.baseline_x_m),
+                crate::geometry::Baseline::Z => ("baseline_z_m", self.instrument.baseline_z_m),
+            };
+            if (e.baseline_m / instrument - 1.0).abs() > MAX_BASELINE_SHARE {
                 return Err(Invalid(format!(
-                    "{name}.scale must be between {} and {MAX_SCALE} in size, got {}",
+                    "{name}.baseline_m is {} m and instrument.{direction} {} m: more than {} % apart, they are not one instrument's (the formula divides by the component's)",
+                    given(e.baseline_m),
+                    given(instrument),
+                    MAX_BASELINE_SHARE * 100.0
+                )));
+            }
+            if !(e.scale.is_finite() && e.scale >= 1.0 / MAX_SCALE && e.scale <= MAX_SCALE) {
+                return Err(Invalid(format!(
+                    "{name}.scale must be {} to {MAX_SCALE}, got {}",
                     1.0 / MAX_SCALE,
                     given(e.scale)
                 )));
@@ -346,6 +384,37 @@ impl CoefficientFile {
                         "{name}.{which} has derivative order {} but the filter's polyorder is {}",
                         row.derivatives.len(),
                         d.polyorder
+                    )));
+                }
+                let u = c.field_axis();
+                for (axis, &v) in row.static_row.iter().enumerate() {
+                    let fits = if axis == u {
+                        STATIC_OWN.contains(&v)
+                    } else {
+                        v.abs() <= MAX_STATIC_CROSS
+                    };
+                    if !fits {
+                        return Err(Invalid(format!(
+                            "{name}.{which}.static[{axis}] is {}: a fluxgate's own axis ({u}) takes {} to {}, each other axis at most {MAX_STATIC_CROSS} in size (a real one is within a few per cent of 1 and 0)",
+                            given(v),
+                            STATIC_OWN.start(),
+                            STATIC_OWN.end()
+                        )));
+                    }
+                }
+                let gain: f64 = row
+                    .derivatives
+                    .iter()
+                    .enumerate()
+                    .map(|(j, terms)| {
+                        let largest = terms.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+                        largest * filter.noise_gain(j + 1)
+                    })
+                    .sum();
+                if gain > MAX_DERIVATIVE_NOISE_GAIN {
+                    return Err(Invalid(format!(
+                        "{name}.{which}'s derivative terms multiply the readings' noise by {gain:.3e} at {} Hz with this filter, more than {MAX_DERIVATIVE_NOISE_GAIN}: not a correction (a lag of a few ms gives about 0.01)",
+                        given(self.sample_rate_hz)
                     )));
                 }
             }
@@ -440,48 +509,51 @@ impl CoefficientFile {
 
     /// Reads and validates a file.
     pub fn read(path: &Path) -> Result<CoefficientFile, CoefficientError> {
-        use std::io::Read;
         let shown = path.display().to_string();
-        let io = |source| CoefficientError::Io {
-            path: shown.clone(),
-            source,
-        };
         // A coefficient file is a few tens of KiB: a larger one is not one, and its contents
         // must not be echoed into an error message.
-        crate::fsutil::require_regular_input(path).map_err(io)?;
-        let mut bytes = Vec::new();
-        std::fs::File::open(path)
-            .map_err(io)?
-            .take(MAX_FILE_BYTES + 1)
-            .read_to_end(&mut bytes)
-            .map_err(io)?;
-        if bytes.len() as u64 > MAX_FILE_BYTES {
-            return Err(CoefficientError::Invalid {
-                path: shown,
+        let bytes = crate::fsutil::read_small_input(path, MAX_FILE_BYTES)
+            .map_err(|source| CoefficientError::Io {
+                path: shown.clone(),
+                source,
+            })?
+            .ok_or_else(|| CoefficientError::Invalid {
+                path: shown.clone(),
                 reason: Invalid(format!(
                     "it is over {} MiB; a coefficient file is a few tens of KiB",
                     MAX_FILE_BYTES >> 20
                 )),
-            });
-        }
+            })?;
         Self::from_slice(&bytes, &shown)
     }
 
     /// Parses and validates file contents; `path` only names the source in errors.
     pub fn from_slice(bytes: &[u8], path: &str) -> Result<CoefficientFile, CoefficientError> {
-        let file: CoefficientFile =
-            serde_json::from_slice(bytes).map_err(|e| CoefficientError::Json {
-                path: path.to_string(),
-                // (An array of the wrong length is a syntax error to the typed parser: JSON
-                // that any parser reads is said as JSON of another shape.)
-                what: match e.classify() {
-                    serde_json::error::Category::Data => SHAPE,
-                    _ if serde_json::from_slice::<serde::de::IgnoredAny>(bytes).is_ok() => SHAPE,
-                    serde_json::error::Category::Eof => "it ends before its JSON does (cut off?)",
-                    _ => "it is not JSON text (another kind of file, or damaged)",
-                },
-                parser: crate::error::Details(e.to_string()),
-            })?;
+        // (A byte-order mark, as some editors write, is not JSON's but harmless.)
+        let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
+        let json_error = |what, e: serde_json::Error| CoefficientError::Json {
+            path: path.to_string(),
+            what,
+            parser: crate::error::Details(e.to_string()),
+        };
+        let file: CoefficientFile = serde_json::from_slice(bytes).map_err(|e| {
+            // Whether it is JSON at all is asked of a parser that takes any JSON (the typed
+            // one says a file of brackets has the wrong shape, and an array of the wrong
+            // length is a syntax error to it); text that is not UTF-8 is no JSON either.
+            if std::str::from_utf8(bytes).is_err() {
+                return json_error("it is not UTF-8 text (another kind of file, or damaged)", e);
+            }
+            match serde_json::from_slice::<serde::de::IgnoredAny>(bytes) {
+                Ok(_) => json_error(SHAPE, e),
+                Err(any) if any.classify() == serde_json::error::Category::Eof => {
+                    json_error("it ends before its JSON does (cut off?)", any)
+                }
+                Err(any) => json_error(
+                    "it is not JSON text (another kind of file, or damaged)",
+                    any,
+                ),
+            }
+        })?;
         file.validate()
             .map_err(|reason| CoefficientError::Invalid {
                 path: path.to_string(),
@@ -536,9 +608,15 @@ pub(crate) mod tests {
 
     fn all_six(gxx: &str) -> String {
         let other = |pair: &str, axis: &str| {
+            // (Each fluxgate's row along the component's own axis.)
+            let row = match axis {
+                "x" => "[1,0,0]",
+                "y" => "[0,1,0]",
+                _ => "[0,0,1]",
+            };
             format!(
                 r#"{{"pair": {pair}, "field_axis": "{axis}", "baseline_m": 0.1,
-                "n": {{"static": [1,0,0], "derivatives": []}}, "m": {{"static": [1,0,0], "derivatives": []}},
+                "n": {{"static": {row}, "derivatives": []}}, "m": {{"static": {row}, "derivatives": []}},
                 "offset_nT": 0, "scale": 1}}"#
             )
         };
@@ -612,6 +690,83 @@ pub(crate) mod tests {
             err.to_string()
                 .contains("it is JSON, but not with the fields"),
             "{err}"
+        );
+        // Brackets that never close are cut-off JSON, bytes that are not UTF-8 no JSON text.
+        let brackets = "[".repeat(100_000);
+        let err = CoefficientFile::from_slice(brackets.as_bytes(), "x.json").unwrap_err();
+        assert!(
+            err.to_string().contains("ends before its JSON does"),
+            "{err}"
+        );
+        let err = CoefficientFile::from_slice(b"{\"format\": \"\xff\"}", "x.json").unwrap_err();
+        assert!(err.to_string().contains("it is not UTF-8 text"), "{err}");
+    }
+
+    #[test]
+    fn a_byte_order_mark_is_read_past() {
+        let text = example(&all_six(SPEC_EXAMPLE_COMPONENT));
+        let marked = [b"\xEF\xBB\xBF".as_slice(), text.as_bytes()].concat();
+        assert_eq!(
+            CoefficientFile::from_slice(&marked, "bom.json").unwrap(),
+            example_file()
+        );
+    }
+
+    /// Values a file may hold by its shape but no calibration of a real instrument gives:
+    /// each refused with the figures, where the formula would give a wrong survey silently.
+    #[test]
+    fn a_file_no_calibration_gives_is_refused() {
+        let refused = |edit: &dyn Fn(&mut serde_json::Value), says: &str| {
+            let mut v: serde_json::Value =
+                serde_json::from_str(&example(&all_six(SPEC_EXAMPLE_COMPONENT))).unwrap();
+            edit(&mut v);
+            let text = serde_json::to_vec(&v).unwrap();
+            let err = CoefficientFile::from_slice(&text, "x.json").unwrap_err();
+            let words = crate::error::chain(&err);
+            assert!(words.contains(says), "{says:?} not in {words}");
+        };
+        refused(
+            &|v| v["components"]["gxx"]["baseline_m"] = 0.2.into(),
+            "gxx.baseline_m is 0.2 m and instrument.baseline_x_m 0.1 m: more than 10 % apart",
+        );
+        refused(
+            &|v| v["instrument"]["baseline_z_m"] = 0.05.into(),
+            "gxz.baseline_m is 0.1 m and instrument.baseline_z_m 0.05 m",
+        );
+        refused(
+            &|v| v["components"]["gxx"]["scale"] = (-1.0).into(),
+            "gxx.scale must be 0.1 to 10, got -1",
+        );
+        refused(
+            &|v| v["components"]["gxx"]["n"]["static"] = serde_json::json!([0, 0, 0]),
+            "gxx.n.static[0] is 0: a fluxgate's own axis (0) takes 0.5 to 2",
+        );
+        refused(
+            &|v| v["components"]["gzx"]["m"]["static"] = serde_json::json!([0.6, 0, 1]),
+            "gzx.m.static[0] is 0.6",
+        );
+        refused(
+            &|v| v["sample_rate_hz"] = 1e-300.into(),
+            "sample_rate_hz must be 1 to 100000 Hz, got 1e-300",
+        );
+        refused(
+            &|v| v["instrument"]["serial"] = "x".repeat(300).into(),
+            "instrument.serial is 300 characters",
+        );
+        // Derivative terms that amplify the readings' noise (a lag of a few ms is 0.01).
+        refused(
+            &|v| {
+                v["sample_rate_hz"] = 1e5.into();
+                v["derivative"] =
+                    serde_json::json!({"method": "savitzky-golay", "window": 11, "polyorder": 10});
+                v["components"]["gxx"]["m"]["derivatives"] =
+                    serde_json::json!(vec![[1e6, 0.0, 0.0]; 10]);
+            },
+            "gxx.m's derivative terms multiply the readings' noise by",
+        );
+        refused(
+            &|v| v["components"]["gxx"]["m"]["derivatives"] = serde_json::json!([[2.0, 0, 0]]),
+            "more than 10: not a correction",
         );
     }
 }
