@@ -149,6 +149,9 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
             solve::ExportedModel::ScaleOnly => None,
         };
         let scale_only = validate(&cal.scale_only)?;
+        for w in sim::validate::temperature_warnings(&cal.coefficients, &log, None)? {
+            super::warn(&w);
+        }
         cal.quality.validation = Some(solve::quality::Validations {
             log: path.file_name().map(|n| n.to_string_lossy().into_owned()),
             full_tensor,

@@ -201,7 +201,7 @@ pub enum Command {
         out: PathBuf,
         /// With a version 2 file on a log without head temperatures: take this one, degrees C,
         /// for every head.
-        #[arg(long, value_name = "C", allow_negative_numbers = true)]
+        #[arg(long, value_name = "C", allow_hyphen_values = true)]
         assume_temp_c: Option<f64>,
         /// Replace an existing --out that is not corrected samples gradcal wrote (a log never).
         #[arg(long)]
@@ -226,7 +226,7 @@ pub enum Command {
         truth: Option<PathBuf>,
         /// With a version 2 file on a log without head temperatures: take this one, degrees C,
         /// for every head.
-        #[arg(long, value_name = "C", allow_negative_numbers = true)]
+        #[arg(long, value_name = "C", allow_hyphen_values = true)]
         assume_temp_c: Option<f64>,
     },
 }
@@ -516,6 +516,9 @@ pub fn run(cli: Cli) -> Result<()> {
             let log = validation_log(&log_path)?;
             let v = sim::validate::validate(&file, &log, &truth, assume_temp_c)
                 .with_context(|| format!("validating on {}", log_path.display()))?;
+            for w in sim::validate::temperature_warnings(&file, &log, assume_temp_c)? {
+                warn(&w);
+            }
             say(&validation_table(&[(coeffs.display().to_string(), &v)]))
                 .context("writing the table to standard output")?;
             Ok(())

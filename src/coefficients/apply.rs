@@ -62,6 +62,8 @@ pub struct SurveyTemperatures {
     /// the option that assumed it.
     pub overridden: usize,
     pub option: Option<&'static str>,
+    /// A temperature was assumed for a file without temperature terms (it changes nothing).
+    pub assumed_unused: bool,
 }
 
 /// The heads' temperatures `log` is corrected at with `file`: its own, or `assume_c` for every
@@ -79,6 +81,8 @@ pub fn survey_temperatures<'a>(
         ..SurveyTemperatures::default()
     };
     if file.temperature.is_none() {
+        out.assumed_unused = assume_c.is_some();
+        out.option = assume_c.map(|_| option);
         return Ok((Temperatures::OfLog, out));
     }
     let temps = match (assume_c, &log.temperature) {
@@ -126,6 +130,7 @@ impl SurveyTemperatures {
         self.samples += next.samples;
         self.overridden += next.overridden;
         self.option = self.option.or(next.option);
+        self.assumed_unused |= next.assumed_unused;
     }
 
     /// What the user should know of the log `source` against `file`, in words: where the
@@ -134,6 +139,13 @@ impl SurveyTemperatures {
     pub fn warnings(&self, file: &CoefficientFile, source: &std::path::Path) -> Vec<String> {
         let mut out = Vec::new();
         let Some(cal) = &file.temperature else {
+            if self.assumed_unused {
+                out.push(format!(
+                    "the coefficient file has no temperature terms (version {}): {} changes nothing",
+                    file.version,
+                    self.option.unwrap_or("the assumed temperature")
+                ));
+            }
             return out;
         };
         let [lo, hi] = cal.calibrated_c;
