@@ -39,6 +39,9 @@ pub struct EmulateOptions {
 
 /// Runs the emulator until stopped; prints the device path (and each new one after a hang-up).
 pub fn emulate(o: &EmulateOptions) -> Result<()> {
+    if let Some(link) = &o.run.link {
+        emulator::check_link(link)?;
+    }
     let stop = stop_on_signals()?;
     let _ = writeln!(
         std::io::stderr(),

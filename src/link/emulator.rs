@@ -331,19 +331,26 @@ pub enum EmulatorError {
     },
 }
 
+/// Refuses a `--link` path that holds something other than a link (only a link of ours is
+/// replaced, never a file); asked before the emulator starts, and again at each attach.
+pub fn check_link(link: &std::path::Path) -> Result<(), EmulatorError> {
+    match std::fs::symlink_metadata(link) {
+        Ok(m) if !m.file_type().is_symlink() => {
+            Err(EmulatorError::NotALink(link.display().to_string()))
+        }
+        _ => Ok(()),
+    }
+}
+
 fn attach(
     link: Option<&std::path::Path>,
     announce: &mut dyn FnMut(&str),
 ) -> Result<super::serial::PseudoTerminal, EmulatorError> {
     let pty = super::serial::pseudo_terminal()?;
     if let Some(link) = link {
-        // Only a link of ours is replaced, never a file.
-        match std::fs::symlink_metadata(link) {
-            Ok(m) if m.file_type().is_symlink() => {
-                let _ = std::fs::remove_file(link);
-            }
-            Ok(_) => return Err(EmulatorError::NotALink(link.display().to_string())),
-            Err(_) => {}
+        check_link(link)?;
+        if std::fs::symlink_metadata(link).is_ok() {
+            let _ = std::fs::remove_file(link);
         }
         std::os::unix::fs::symlink(&pty.slave_path, link).map_err(|source| {
             EmulatorError::Link {

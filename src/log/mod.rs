@@ -54,9 +54,10 @@ pub fn plausible_total_field_nt(value: f64) -> Result<f64, Invalid> {
         Ok(value)
     } else {
         Err(Invalid(format!(
-            "a total field must be a number of nT between {:.0} and {:.0}, not {value}",
+            "a total field must be a number of nT between {:.0} and {:.0}, not {}",
             TOTAL_FIELD_RANGE_NT.start(),
-            TOTAL_FIELD_RANGE_NT.end()
+            TOTAL_FIELD_RANGE_NT.end(),
+            crate::decimal::given(value)
         )))
     }
 }

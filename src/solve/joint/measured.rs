@@ -91,20 +91,15 @@ pub fn lags(heads: &[MeasuredHead]) -> Option<[f64; 4]> {
 
 /// The four heads' terms of the file at `path`, in head order, checked ([`check`]).
 pub fn read(path: &Path) -> Result<Vec<MeasuredHead>, Invalid> {
-    use std::io::Read;
     let shown = path.display();
-    crate::fsutil::require_regular_input(path)
-        .map_err(|e| Invalid(format!("cannot read the head-terms file {shown}: {e}")))?;
-    let mut bytes = Vec::new();
-    std::fs::File::open(path)
-        .and_then(|f| f.take(MAX_FILE_BYTES + 1).read_to_end(&mut bytes))
-        .map_err(|e| Invalid(format!("cannot read the head-terms file {shown}: {e}")))?;
-    if bytes.len() as u64 > MAX_FILE_BYTES {
-        return Err(Invalid(format!(
-            "{shown} is over {} MiB: a head-terms file is a few kB",
-            MAX_FILE_BYTES >> 20
-        )));
-    }
+    let bytes = crate::fsutil::read_small_input(path, MAX_FILE_BYTES)
+        .map_err(|e| Invalid(format!("cannot read the head-terms file {shown}: {e}")))?
+        .ok_or_else(|| {
+            Invalid(format!(
+                "{shown} is over {} MiB: a head-terms file is a few kB",
+                MAX_FILE_BYTES >> 20
+            ))
+        })?;
     let not_one = |why: String| {
         Invalid(format!(
             "{shown} is not a head-terms file (JSON with \"format\": \"{FORMAT}\", \"version\": 1 and the four heads' terms; docs/FORMATS.md): {why}"
@@ -112,6 +107,8 @@ pub fn read(path: &Path) -> Result<Vec<MeasuredHead>, Invalid> {
     };
     // (A byte-order mark, as some editors write, is not JSON's but harmless.)
     let text = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(&bytes);
+    // (A key twice in one object would be read as its last, silently: refused first.)
+    serde_json::from_slice::<Unique>(text).map_err(|e| not_one(e.to_string()))?;
     let value: serde_json::Value =
         serde_json::from_slice(text).map_err(|e| not_one(e.to_string()))?;
     let top = value
@@ -126,14 +123,19 @@ pub fn read(path: &Path) -> Result<Vec<MeasuredHead>, Invalid> {
             None => not_one("it has no \"format\"".into()),
         });
     }
-    match top.get("version").and_then(|v| v.as_u64()) {
-        Some(1) => {}
-        Some(v) => {
+    match top.get("version").map(|v| (v, v.as_u64())) {
+        Some((_, Some(1))) => {}
+        Some((_, Some(v))) => {
             return Err(Invalid(format!(
                 "{shown} is a head-terms file of version {v}; this gradcal reads version 1"
             )));
         }
-        None => return Err(not_one("it has no \"version\" number".into())),
+        Some((v, None)) => {
+            return Err(not_one(format!(
+                "its \"version\" is {v}, not a whole number"
+            )));
+        }
+        None => return Err(not_one("it has no \"version\"".into())),
     }
     let listed = top
         .get("heads")
@@ -157,6 +159,57 @@ pub fn read(path: &Path) -> Result<Vec<MeasuredHead>, Invalid> {
     heads.sort_by_key(|h| h.terms.head);
     check(&heads).map_err(|e| Invalid(format!("{shown}: {}", e.0)))?;
     Ok(heads)
+}
+
+/// Any JSON value, refused where one object has a key twice.
+struct Unique;
+
+impl<'de> serde::Deserialize<'de> for Unique {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Unique, D::Error> {
+        d.deserialize_any(Unique)
+    }
+}
+
+impl<'de> serde::de::Visitor<'de> for Unique {
+    type Value = Unique;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("a JSON value")
+    }
+    fn visit_bool<E>(self, _: bool) -> Result<Unique, E> {
+        Ok(Unique)
+    }
+    fn visit_i64<E>(self, _: i64) -> Result<Unique, E> {
+        Ok(Unique)
+    }
+    fn visit_u64<E>(self, _: u64) -> Result<Unique, E> {
+        Ok(Unique)
+    }
+    fn visit_f64<E>(self, _: f64) -> Result<Unique, E> {
+        Ok(Unique)
+    }
+    fn visit_str<E>(self, _: &str) -> Result<Unique, E> {
+        Ok(Unique)
+    }
+    fn visit_unit<E>(self) -> Result<Unique, E> {
+        Ok(Unique)
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut a: A) -> Result<Unique, A::Error> {
+        while a.next_element::<Unique>()?.is_some() {}
+        Ok(Unique)
+    }
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut a: A) -> Result<Unique, A::Error> {
+        let mut seen = std::collections::HashSet::new();
+        while let Some(key) = a.next_key::<String>()? {
+            if !seen.insert(key.clone()) {
+                return Err(serde::de::Error::custom(format!(
+                    "the key {key:?} twice in one object"
+                )));
+            }
+            a.next_value::<Unique>()?;
+        }
+        Ok(Unique)
+    }
 }
 
 /// Whether `heads` are the four heads, each once (in any order), each term a number a
@@ -315,6 +368,20 @@ mod tests {
         );
         let e = wrong(&|v| v["heads"][0]["scale_per_C"] = serde_json::json!([1e-6, 2e-6]));
         assert!(e.contains("is not a head-terms file"), "{e}");
+        let e = wrong(&|v| v["version"] = "1".into());
+        assert!(
+            e.ends_with("its \"version\" is \"1\", not a whole number"),
+            "{e}"
+        );
+        // A key twice (the last would win silently), at the top and within a head.
+        let text = serde_json::to_string(&good).unwrap();
+        let p = dir.path().join("twice.json");
+        std::fs::write(&p, text.replacen("{", "{\"heads\": [], ", 1)).unwrap();
+        let e = read(&p).unwrap_err().0;
+        assert!(e.contains("the key \"heads\" twice in one object"), "{e}");
+        std::fs::write(&p, text.replacen("\"head\":", "\"head\": 3, \"head\":", 1)).unwrap();
+        let e = read(&p).unwrap_err().0;
+        assert!(e.contains("the key \"head\" twice in one object"), "{e}");
         // Not JSON at all, and too large: said, not echoed.
         let p = dir.path().join("log.mcap");
         std::fs::write(&p, b"\x89MCAP0\r\n").unwrap();

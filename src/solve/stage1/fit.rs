@@ -16,6 +16,14 @@ use crate::solve::warning::Warning;
 
 /// Gram matrices of one baseline: features of fluxgate m (static, derivatives), an intercept,
 /// then the three targets `T_n[u]`, all shifted by a reference sample.
+/// The refusal of a selection that leaves the fit no sample (`selection` in words).
+pub(super) fn no_usable_samples(log: &Log, selection: &str) -> SolveError {
+    SolveError::Unsolvable(format!(
+        "no usable flight samples in {} ({selection})",
+        log.source.display()
+    ))
+}
+
 pub(super) struct Gram {
     pub(super) folds: [DMatrix<f64>; 2],
     pub(super) counts: [usize; 2],
@@ -286,10 +294,7 @@ impl Sums {
             .flat_map(|s| s.start + half..s.end - half)
             .find(|&i| mask[i]);
         let Some(first) = first else {
-            return Err(SolveError::Unsolvable(format!(
-                "no usable flight samples in {} ({selection})",
-                log.source.display()
-            )));
+            return Err(no_usable_samples(log, selection));
         };
         let pairs = [Component::Gxx.pair(), Component::Gxz.pair()];
         let shift = pairs.map(|(n, m)| {

@@ -120,6 +120,7 @@ fn thermal_of<'a>(
     log: &Log,
     core_c: &'a [[f64; 4]],
     mask: &[bool],
+    selection: &str,
 ) -> Result<Thermal<'a>, SolveError> {
     let (mut sum, mut n) = (0.0, 0usize);
     let mut per_head = [0usize; 4];
@@ -136,6 +137,9 @@ fn thermal_of<'a>(
             sum += c.iter().sum::<f64>();
             n += 4;
         }
+    }
+    if selected == 0 {
+        return Err(fit::no_usable_samples(log, selection));
     }
     if n == 0 {
         let heads: Vec<String> = per_head
@@ -280,7 +284,7 @@ pub fn solve(
         .flatten();
     let fit_and_score = |mask: &[bool], warnings: &mut Vec<Warning>| {
         let thermal = match &core_c {
-            Some(core) => Some(thermal_of(log, core, mask)?),
+            Some(core) => Some(thermal_of(log, core, mask, &selection)?),
             None => None,
         };
         let pass = fit_pass(
@@ -358,8 +362,14 @@ pub fn solve(
             hi - lo >= MIN_CLIMB_M
         });
         if core_c.is_none() && f.slow_share(c.index()) > 0.5 && climbs {
+            // (A log with temperatures they were told not to use: the option is the cause.)
+            let remedy = if log.temperature.is_some() {
+                "this log's head temperatures were left out (--no-temperature): leave that option out so that the calibration takes them into account"
+            } else {
+                "this log carries no head temperatures; log them (SPEC.md section 2) so that the calibration can take them into account"
+            };
             return Err(SolveError::Unsolvable(format!(
-                "after the fit {} still varies by {:.2} nT/m rms in {}, {:.0} times its own sample-to-sample noise ({:.3} nT/m), and most of it slowly, over minutes: the fluxgates' scales and offsets follow their heads' temperature, which changes through a flight at altitude, and this log carries no head temperatures; log them (SPEC.md section 2) so that the calibration can take them into account, or check that the samples are at altitude (--min-alt-m or --flight-time)",
+                "after the fit {} still varies by {:.2} nT/m rms in {}, {:.0} times its own sample-to-sample noise ({:.3} nT/m), and most of it slowly, over minutes: the fluxgates' scales and offsets follow their heads' temperature, which changes through a flight at altitude, and {remedy}, or check that the samples are at altitude (--min-alt-m or --flight-time)",
                 c.name(),
                 rms(f.after[c.index()]),
                 log.source.display(),
