@@ -1848,3 +1848,162 @@ fn a_file_that_is_no_log_is_named_for_what_it_is() {
         );
     }
 }
+
+/// The second round of hostile inputs (an independent probe's findings): each is one `error:`
+/// line before any work, or a warning where the work is right but the user should know.
+#[test]
+fn a_truth_file_a_report_path_and_a_selection_that_cannot_be_are_said_before_the_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (_, coeffs) = batch_on_fixtures(d);
+    let c = coeffs.to_str().unwrap();
+    let g = repo("fixtures/ground.mcap");
+    let g = g.to_str().unwrap();
+    // A truth file that is a pipe (it would hang), one larger than any (/dev/zero took the
+    // machine's memory), one of another format or without a floor.
+    let fifo = d.join("pipe.truth.json");
+    assert!(
+        Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let validate = |truth: &Path| {
+        [
+            "validate",
+            "--coeffs",
+            c,
+            "--log",
+            g,
+            "--truth",
+            truth.to_str().unwrap(),
+        ]
+        .map(String::from)
+    };
+    fn run(args: &[String]) -> Vec<&str> {
+        args.iter().map(String::as_str).collect()
+    }
+    fails_with(d, &run(&validate(&fifo)), &["not a regular file"]);
+    let big = d.join("big.truth.json");
+    std::fs::File::create(&big)
+        .unwrap()
+        .set_len(gradcal::sim::MAX_TRUTH_BYTES + 1)
+        .unwrap();
+    fails_with(d, &run(&validate(&big)), &["big.truth.json is over 96 MiB"]);
+    let truth: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(repo("fixtures/ground.truth.json")).unwrap())
+            .unwrap();
+    for (key, value, says) in [
+        (
+            "noise_floor_nt_m",
+            serde_json::json!(0.0),
+            "its noise_floor_nt_m is 0",
+        ),
+        (
+            "format",
+            serde_json::json!("other.truth"),
+            "its format is \"other.truth\"",
+        ),
+    ] {
+        let mut t = truth.clone();
+        t[key] = value;
+        let p = d.join("edited.truth.json");
+        std::fs::write(&p, t.to_string()).unwrap();
+        fails_with(
+            d,
+            &run(&validate(&p)),
+            &["not a truth file of gradcal's simulator", says],
+        );
+    }
+    // A report that cannot be written is found before the solve, and no coefficient file is
+    // left behind.
+    fails_with(
+        d,
+        &["--batch", "--out", "r.json", "--report", "/proc/r.html"],
+        &["cannot write --report /proc/r.html"],
+    );
+    assert!(!d.join("r.json").exists());
+    // A selection without samples is said as one, not as the heads' temperatures.
+    let e = fails_with(
+        d,
+        &["--batch", "--out", "s.json", "--min-alt-m", "5000"],
+        &[],
+    );
+    assert!(
+        e.contains("no usable flight samples in") && e.contains("(altitude >= 5000 m)"),
+        "{e}"
+    );
+    // Temperatures left out by the option: the option is named, not the log blamed.
+    let e = fails_with(d, &["--batch", "--out", "t.json", "--no-temperature"], &[]);
+    assert!(e.contains("were left out (--no-temperature)"), "{e}");
+    assert!(!e.contains("carries no head temperatures"), "{e}");
+    // validate says what apply says of a survey outside the calibrated range.
+    let hot = d.join("hot.mcap");
+    let sim = gradcal(
+        d,
+        &[
+            "simulate",
+            "ground",
+            "--seed",
+            "1",
+            "--duration-s",
+            "30",
+            "--head-temp-c",
+            "60",
+            "--head-env-c",
+            "60",
+            "--out",
+            hot.to_str().unwrap(),
+        ],
+    );
+    assert!(sim.status.success(), "{}", stderr(&sim));
+    let o = gradcal(
+        d,
+        &["validate", "--coeffs", c, "--log", hot.to_str().unwrap()],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).lines().any(|l| l.starts_with("warning:")
+            && l.contains("but the calibration saw")
+            && l.contains("extrapolated")),
+        "{}",
+        stderr(&o)
+    );
+    // A temperature assumed for a file without temperature terms is said to change nothing.
+    let mut v1: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&coeffs).unwrap()).unwrap();
+    v1["version"] = 1.into();
+    v1.as_object_mut().unwrap().remove("temperature");
+    for (_, comp) in v1["components"].as_object_mut().unwrap() {
+        for row in ["n", "m"] {
+            let r = comp[row].as_object_mut().unwrap();
+            r.remove("static_per_C");
+            r.remove("offset_nT_per_C");
+        }
+    }
+    let v1_path = d.join("v1.json");
+    std::fs::write(&v1_path, v1.to_string()).unwrap();
+    let o = apply_with(
+        d,
+        &v1_path,
+        Path::new(g),
+        &d.join("v1.csv"),
+        &["--assume-temp-c", "-5"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("no temperature terms (version 1): --assume-temp-c changes nothing"),
+        "{}",
+        stderr(&o)
+    );
+    // The emulator's link path that holds a folder: the one error line, before it starts.
+    let o = gradcal(d, &["emulate", "--link", d.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = stderr(&o);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.starts_with("error:") && err.contains("exists and is not a link"),
+        "{err}"
+    );
+}
