@@ -1897,8 +1897,8 @@ fn a_truth_file_a_report_path_and_a_selection_that_cannot_be_are_said_before_the
     for (key, value, says) in [
         (
             "noise_floor_nt_m",
-            serde_json::json!(0.0),
-            "its noise_floor_nt_m is 0",
+            serde_json::json!(-1.0),
+            "its noise_floor_nt_m is -1",
         ),
         (
             "format",
@@ -1936,7 +1936,10 @@ fn a_truth_file_a_report_path_and_a_selection_that_cannot_be_are_said_before_the
     );
     // Temperatures left out by the option: the option is named, not the log blamed.
     let e = fails_with(d, &["--batch", "--out", "t.json", "--no-temperature"], &[]);
-    assert!(e.contains("were left out (--no-temperature)"), "{e}");
+    assert!(
+        e.contains("were left out (--no-temperature, or the app"),
+        "{e}"
+    );
     assert!(!e.contains("carries no head temperatures"), "{e}");
     // validate says what apply says of a survey outside the calibrated range.
     let hot = d.join("hot.mcap");

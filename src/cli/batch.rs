@@ -149,8 +149,9 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
             solve::ExportedModel::ScaleOnly => None,
         };
         let scale_only = validate(&cal.scale_only)?;
-        for w in sim::validate::temperature_warnings(&cal.coefficients, &log, None)? {
-            super::warn(&w);
+        // (The two files share their temperature terms: the exported one's are said.)
+        for w in &full_tensor.as_ref().unwrap_or(&scale_only).warnings {
+            super::warn(w);
         }
         cal.quality.validation = Some(solve::quality::Validations {
             log: path.file_name().map(|n| n.to_string_lossy().into_owned()),
@@ -496,7 +497,13 @@ pub(super) fn validation_table(rows: &[(String, &sim::validate::Validation)]) ->
     for (name, v) in rows {
         let _ = write!(out, "  {name:<12}");
         for e in &v.components {
-            let _ = write!(out, " {:>6.3} ({:>4.2}x)", e.rms_nt_m, e.ratio_to_floor);
+            // (A simulation without noise has no floor to be a multiple of.)
+            let ratio = if e.ratio_to_floor.is_finite() {
+                format!("{:>4.2}x", e.ratio_to_floor)
+            } else {
+                "   -".to_string()
+            };
+            let _ = write!(out, " {:>6.3} ({ratio})", e.rms_nt_m);
         }
         out.push('\n');
     }

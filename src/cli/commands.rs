@@ -505,5 +505,12 @@ pub(super) fn simulate(args: &SimulateArgs) -> Result<()> {
         args.out.display(),
         truth.display()
     );
+    if std::fs::metadata(&truth).is_ok_and(|m| m.len() > sim::MAX_TRUTH_BYTES) {
+        super::warn(&format!(
+            "{} is over {} MiB, more than validate reads: validate with a shorter log (a ground log's truth takes about 250 bytes a sample)",
+            truth.display(),
+            sim::MAX_TRUTH_BYTES >> 20
+        ));
+    }
     Ok(())
 }

@@ -516,8 +516,8 @@ pub fn run(cli: Cli) -> Result<()> {
             let log = validation_log(&log_path)?;
             let v = sim::validate::validate(&file, &log, &truth, assume_temp_c)
                 .with_context(|| format!("validating on {}", log_path.display()))?;
-            for w in sim::validate::temperature_warnings(&file, &log, assume_temp_c)? {
-                warn(&w);
+            for w in &v.warnings {
+                warn(w);
             }
             say(&validation_table(&[(coeffs.display().to_string(), &v)]))
                 .context("writing the table to standard output")?;

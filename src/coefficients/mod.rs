@@ -26,17 +26,17 @@ pub const VERSION_TEMPERATURE: u32 = 2;
 const MAX_RATE_HZ: f64 = 100_000.0;
 /// Longest instrument serial a file may give, characters.
 const MAX_SERIAL_CHARS: usize = 256;
-/// Slowest rate a file may be fitted at: below it derivative terms are meaningless.
-const MIN_RATE_HZ: f64 = 1.0;
 const MAX_SCALE: f64 = 10.0;
 /// How far a fluxgate's own axis's static coefficient may be from 1, and its other axes' from
 /// 0: a fluxgate's scale is within a few per cent and its axes within a degree or two, so a
 /// row beyond these (an axis of zeros, a reversed one) is not a calibration of it.
 const STATIC_OWN: std::ops::RangeInclusive<f64> = 0.5..=2.0;
 const MAX_STATIC_CROSS: f64 = 0.5;
-/// Most a row's derivative terms may multiply its readings' noise by: a lag of a few ms is
-/// about 0.01, so beyond this the terms are not a correction but an amplifier.
-const MAX_DERIVATIVE_NOISE_GAIN: f64 = 10.0;
+/// Longest lag a row's derivative terms may stand for, s: the j-th term of a lag `tau` is
+/// `(-tau)^j / j!`, and no fluxgate lags its field by a second (a few ms is usual), so a term
+/// of order j beyond `MAX_LAG_S^j` is not a lag's (a hostile file's 1e6 at order 10 and 100 kHz
+/// wrote values of 1e57 nT/m).
+const MAX_LAG_S: f64 = 1.0;
 /// Most a component's baseline may differ from the instrument's of its direction, as a share.
 const MAX_BASELINE_SHARE: f64 = 0.1;
 /// Largest coefficient file read, bytes.
@@ -279,11 +279,11 @@ impl CoefficientFile {
         }
         self.validate_temperature()?;
         if !(self.sample_rate_hz.is_finite()
-            && self.sample_rate_hz >= MIN_RATE_HZ
+            && self.sample_rate_hz > 0.0
             && self.sample_rate_hz <= MAX_RATE_HZ)
         {
             return Err(Invalid(format!(
-                "sample_rate_hz must be {MIN_RATE_HZ} to {MAX_RATE_HZ} Hz, got {}",
+                "sample_rate_hz must be above 0 and at most {MAX_RATE_HZ}, got {}",
                 given(self.sample_rate_hz)
             )));
         }
@@ -300,12 +300,13 @@ impl CoefficientFile {
                 d.window
             )));
         }
-        let filter = crate::coefficients::savgol::SavitzkyGolay::new(
+        if let Err(e) = crate::coefficients::savgol::SavitzkyGolay::new(
             d.window,
             d.polyorder,
             self.sample_rate_hz,
-        )
-        .map_err(|e| Invalid(format!("derivative: {e}")))?;
+        ) {
+            return Err(Invalid(format!("derivative: {e}")));
+        }
         // (Echoed in warnings, escaped: a few characters, not megabytes.)
         let serial = self.instrument.serial.chars().count();
         if serial > MAX_SERIAL_CHARS {
@@ -395,27 +396,24 @@ impl CoefficientFile {
                     };
                     if !fits {
                         return Err(Invalid(format!(
-                            "{name}.{which}.static[{axis}] is {}: a fluxgate's own axis ({u}) takes {} to {}, each other axis at most {MAX_STATIC_CROSS} in size (a real one is within a few per cent of 1 and 0)",
+                            "{name}.{which}.static[{axis}] is {}: the term of the component's own axis ({}) takes {} to {}, each other axis's at most {MAX_STATIC_CROSS} in size (a real fluxgate's are within a few per cent of 1 and 0)",
                             given(v),
+                            c.field_axis_name(),
                             STATIC_OWN.start(),
                             STATIC_OWN.end()
                         )));
                     }
                 }
-                let gain: f64 = row
-                    .derivatives
-                    .iter()
-                    .enumerate()
-                    .map(|(j, terms)| {
-                        let largest = terms.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
-                        largest * filter.noise_gain(j + 1)
-                    })
-                    .sum();
-                if gain > MAX_DERIVATIVE_NOISE_GAIN {
-                    return Err(Invalid(format!(
-                        "{name}.{which}'s derivative terms multiply the readings' noise by {gain:.3e} at {} Hz with this filter, more than {MAX_DERIVATIVE_NOISE_GAIN}: not a correction (a lag of a few ms gives about 0.01)",
-                        given(self.sample_rate_hz)
-                    )));
+                for (j, terms) in row.derivatives.iter().enumerate() {
+                    let most = MAX_LAG_S.powi(j as i32 + 1);
+                    if let Some(v) = terms.iter().copied().find(|v| v.abs() > most) {
+                        return Err(Invalid(format!(
+                            "{name}.{which}.derivatives[{j}] holds {}: a term of order {} stands for a lag of at most {MAX_LAG_S} s only up to {} in size (a lag of a few ms gives 1e-3 at order 1)",
+                            given(v),
+                            j + 1,
+                            given(most)
+                        )));
+                    }
                 }
             }
         }
@@ -739,21 +737,17 @@ pub(crate) mod tests {
         );
         refused(
             &|v| v["components"]["gxx"]["n"]["static"] = serde_json::json!([0, 0, 0]),
-            "gxx.n.static[0] is 0: a fluxgate's own axis (0) takes 0.5 to 2",
+            "gxx.n.static[0] is 0: the term of the component's own axis (x) takes 0.5 to 2",
         );
         refused(
             &|v| v["components"]["gzx"]["m"]["static"] = serde_json::json!([0.6, 0, 1]),
             "gzx.m.static[0] is 0.6",
         );
         refused(
-            &|v| v["sample_rate_hz"] = 1e-300.into(),
-            "sample_rate_hz must be 1 to 100000 Hz, got 1e-300",
-        );
-        refused(
             &|v| v["instrument"]["serial"] = "x".repeat(300).into(),
             "instrument.serial is 300 characters",
         );
-        // Derivative terms that amplify the readings' noise (a lag of a few ms is 0.01).
+        // Derivative terms no lag gives (a lag of a few ms is 1e-3 at order 1).
         refused(
             &|v| {
                 v["sample_rate_hz"] = 1e5.into();
@@ -762,11 +756,14 @@ pub(crate) mod tests {
                 v["components"]["gxx"]["m"]["derivatives"] =
                     serde_json::json!(vec![[1e6, 0.0, 0.0]; 10]);
             },
-            "gxx.m's derivative terms multiply the readings' noise by",
+            "gxx.m.derivatives[0] holds 1000000: a term of order 1 stands for a lag of at most 1 s only up to 1 in size",
         );
         refused(
-            &|v| v["components"]["gxx"]["m"]["derivatives"] = serde_json::json!([[2.0, 0, 0]]),
-            "more than 10: not a correction",
+            &|v| {
+                v["components"]["gxx"]["m"]["derivatives"] =
+                    serde_json::json!([[0.01, 0, 0], [0, 0, 2.0]])
+            },
+            "gxx.m.derivatives[1] holds 2: a term of order 2",
         );
     }
 }

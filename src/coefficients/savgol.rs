@@ -96,16 +96,6 @@ impl SavitzkyGolay {
         self.window / 2
     }
 
-    /// How much the `order`-th derivative multiplies white noise on the readings (the taps'
-    /// root sum of squares, per s^order).
-    pub fn noise_gain(&self, order: usize) -> f64 {
-        self.weights[order - 1]
-            .iter()
-            .map(|w| w * w)
-            .sum::<f64>()
-            .sqrt()
-    }
-
     /// The `order`-th derivative of one fluxgate's three axes at sample `k` of `segment`, in
     /// nT/s^order. `k` must be at least `half()` from either end of the segment.
     pub fn derivative(

@@ -22,4 +22,8 @@ pub struct Validation {
     pub samples: usize,
     pub noise_floor_nt_m: f64,
     pub components: Vec<ComponentError>,
+    /// What `apply` would say of the log's heads against the file (outside the calibrated
+    /// range, samples without a head's temperature), for the user; not kept in a file.
+    #[serde(skip)]
+    pub warnings: Vec<String>,
 }

@@ -83,6 +83,9 @@ impl Default for Settings {
     }
 }
 
+/// Largest settings file read (one is about 2 KiB).
+const MAX_SETTINGS_BYTES: u64 = 1 << 20;
+
 /// The default settings file, when a config folder is known.
 pub fn default_path() -> Option<PathBuf> {
     let base = std::env::var_os("XDG_CONFIG_HOME")
@@ -95,7 +98,14 @@ pub fn default_path() -> Option<PathBuf> {
 impl Settings {
     /// Reads the settings; the defaults (and why) when the file is missing or not readable.
     pub fn load(path: &Path) -> (Settings, Option<String>) {
-        match std::fs::read(path) {
+        match crate::fsutil::read_small_input(path, MAX_SETTINGS_BYTES).and_then(|b| {
+            b.ok_or_else(|| {
+                std::io::Error::other(format!(
+                    "it is over {} KiB, more than a settings file",
+                    MAX_SETTINGS_BYTES >> 10
+                ))
+            })
+        }) {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => (Settings::default(), None),
             Err(e) => (
                 Settings::default(),
@@ -131,10 +141,14 @@ impl Settings {
         if self.baud == 0 {
             self.baud = d.baud;
         }
-        // The window's field only ever steps onto odd counts; an even one in the file is
-        // taken as the next odd one, as the field would (the solve refuses an even window).
-        if self.solver.sg_window.is_multiple_of(2) {
-            self.solver.sg_window += 1;
+        // The window's field only takes odd counts in its range; one outside it in the file is
+        // brought in, an even one taken as the next odd one, as the field would (the solve
+        // refuses both).
+        let range = crate::solve::options::SG_WINDOW;
+        let w = &mut self.solver.sg_window;
+        *w = (*w).clamp(*range.start(), *range.end());
+        if w.is_multiple_of(2) {
+            *w = if *w < *range.end() { *w + 1 } else { *w - 1 };
         }
         self
     }
@@ -425,6 +439,10 @@ mod tests {
         let (loaded, note) = Settings::load(&path);
         assert_eq!((loaded.solver.sg_window, note), (9, None));
         assert!(loaded.solver.check().is_ok());
+        for (given, read) in [(0, 3), (1002, 1001), (usize::MAX - 1, 1001)] {
+            std::fs::write(&path, format!("{{\"solver\": {{\"sg_window\": {given}}}}}")).unwrap();
+            assert_eq!(Settings::load(&path).0.solver.sg_window, read, "{given}");
+        }
         std::fs::write(&path, b"not json").unwrap();
         let (loaded, note) = Settings::load(&path);
         assert_eq!(loaded, Settings::default());

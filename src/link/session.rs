@@ -369,10 +369,10 @@ impl Session {
     /// (serial, baselines), in words: said before anything is recorded.
     pub fn instrument_mismatch(&self) -> Option<String> {
         let file = self.stage1.as_ref()?;
-        let here = self.baselines.unwrap_or(file.baselines());
+        let here = self.baselines.unwrap_or(file.component_baselines());
         crate::log::other_instrument(
             (&self.serial, here),
-            (&file.instrument.serial, file.baselines()),
+            (&file.instrument.serial, file.component_baselines()),
         )
         .map(|m| {
             format!(

@@ -205,11 +205,12 @@ impl Truth {
                 what: format!("its format is {:?}, not {TRUTH_FORMAT:?}", truth.format),
             });
         }
-        if !(truth.noise_floor_nt_m.is_finite() && truth.noise_floor_nt_m > 0.0) {
+        // (0 is a simulation without noise, `--noise-nt 0`: its ratios are not given.)
+        if !(truth.noise_floor_nt_m.is_finite() && truth.noise_floor_nt_m >= 0.0) {
             return Err(SimError::Content {
                 path: shown(),
                 what: format!(
-                    "its noise_floor_nt_m is {}: the floor errors are judged against must be above 0",
+                    "its noise_floor_nt_m is {}: the floor errors are judged against is a number of at least 0",
                     crate::decimal::given(truth.noise_floor_nt_m)
                 ),
             });

@@ -44,24 +44,6 @@ pub fn true_tensor(truth: &Truth) -> Result<&super::TensorTruth, ValidateError> 
         .ok_or("the truth file has no tensor: validation needs a simulated ground log")?)
 }
 
-/// What `apply` would say of the log's head temperatures against the file (the survey
-/// outside the calibrated range, samples without a head's temperature), for `validate` to say
-/// as well.
-pub fn temperature_warnings(
-    coefficients: &CoefficientFile,
-    log: &Log,
-    assume_c: Option<f64>,
-) -> Result<Vec<String>, ValidateError> {
-    let (_, survey) = survey_temperatures(
-        coefficients,
-        log,
-        assume_c,
-        "--assume-temp-c",
-        0..log.t_s.len(),
-    )?;
-    Ok(survey.warnings(coefficients, &log.source))
-}
-
 /// Applies `coefficients` to `log` (at the heads' temperatures of the log, or `assume_c` for
 /// every head) and compares with `truth` (which must be `log`'s).
 pub fn validate(
@@ -115,7 +97,7 @@ pub fn validate(
         }
     }
     let corrector = Corrector::new(coefficients)?;
-    let (temperatures, _) = survey_temperatures(
+    let (temperatures, survey) = survey_temperatures(
         coefficients,
         log,
         assume_c,
@@ -153,5 +135,6 @@ pub fn validate(
                 }
             })
             .collect(),
+        warnings: survey.warnings(coefficients, &log.source),
     })
 }

@@ -132,7 +132,7 @@ pub fn read(path: &Path) -> Result<Vec<MeasuredHead>, Invalid> {
         }
         Some((v, None)) => {
             return Err(not_one(format!(
-                "its \"version\" is {v}, not a whole number"
+                "its \"version\" is {v}: give it as the whole number 1"
             )));
         }
         None => return Err(not_one("it has no \"version\"".into())),
@@ -370,7 +370,7 @@ mod tests {
         assert!(e.contains("is not a head-terms file"), "{e}");
         let e = wrong(&|v| v["version"] = "1".into());
         assert!(
-            e.ends_with("its \"version\" is \"1\", not a whole number"),
+            e.ends_with("its \"version\" is \"1\": give it as the whole number 1"),
             "{e}"
         );
         // A key twice (the last would win silently), at the top and within a head.

@@ -14,8 +14,6 @@ use crate::progress::{Cancel, Progress, Silent};
 use crate::solve::error::SolveError;
 use crate::solve::warning::Warning;
 
-/// Gram matrices of one baseline: features of fluxgate m (static, derivatives), an intercept,
-/// then the three targets `T_n[u]`, all shifted by a reference sample.
 /// The refusal of a selection that leaves the fit no sample (`selection` in words).
 pub(super) fn no_usable_samples(log: &Log, selection: &str) -> SolveError {
     SolveError::Unsolvable(format!(
@@ -24,6 +22,8 @@ pub(super) fn no_usable_samples(log: &Log, selection: &str) -> SolveError {
     ))
 }
 
+/// Gram matrices of one baseline: features of fluxgate m (static, derivatives), an intercept,
+/// then the three targets `T_n[u]`, all shifted by a reference sample.
 pub(super) struct Gram {
     pub(super) folds: [DMatrix<f64>; 2],
     pub(super) counts: [usize; 2],

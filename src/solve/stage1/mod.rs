@@ -364,7 +364,7 @@ pub fn solve(
         if core_c.is_none() && f.slow_share(c.index()) > 0.5 && climbs {
             // (A log with temperatures they were told not to use: the option is the cause.)
             let remedy = if log.temperature.is_some() {
-                "this log's head temperatures were left out (--no-temperature): leave that option out so that the calibration takes them into account"
+                "this log's head temperatures were left out (--no-temperature, or the app's Settings with \"Heads' temperatures: use them\" unticked): use them so that the calibration takes them into account"
             } else {
                 "this log carries no head temperatures; log them (SPEC.md section 2) so that the calibration can take them into account"
             };
