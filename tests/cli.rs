@@ -73,6 +73,19 @@ fn fails_with(dir: &Path, args: &[&str], needles: &[&str]) -> String {
     errors[0].to_string()
 }
 
+/// A temporary folder with the fixtures' coefficient file in it (`c.json`).
+fn calibrated_folder() -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, coeffs) = batch_on_fixtures(dir.path());
+    (dir, coeffs)
+}
+
+/// A named pipe at `path` (an input that would hang a reader, an output that never ends).
+fn fifo_at(path: &Path) -> PathBuf {
+    assert!(Command::new("mkfifo").arg(path).status().unwrap().success());
+    path.to_path_buf()
+}
+
 fn batch_on_fixtures(dir: &Path) -> (Output, PathBuf) {
     let out = dir.join("c.json");
     let o = gradcal(dir, &["--batch", "--out", out.to_str().unwrap()]);
@@ -1010,9 +1023,8 @@ fn mistyped_command_lines_are_usage_errors_and_nothing_is_written() {
 
 #[test]
 fn hostile_files_are_one_error_line() {
-    let dir = tempfile::tempdir().unwrap();
+    let (dir, coeffs) = calibrated_folder();
     let d = dir.path();
-    let (_, coeffs) = batch_on_fixtures(d);
     let c = coeffs.to_str().unwrap();
     let ground = repo("fixtures/ground.mcap");
     let g = ground.to_str().unwrap();
@@ -1171,9 +1183,8 @@ fn hostile_files_are_one_error_line() {
 
 #[test]
 fn outputs_never_replace_a_log_a_device_or_an_unasked_file() {
-    let dir = tempfile::tempdir().unwrap();
+    let (dir, coeffs) = calibrated_folder();
     let d = dir.path();
-    let (_, coeffs) = batch_on_fixtures(d);
     let c = coeffs.to_str().unwrap();
     let g = repo("fixtures/ground.mcap");
     let g = g.to_str().unwrap();
@@ -1194,9 +1205,7 @@ fn outputs_never_replace_a_log_a_device_or_an_unasked_file() {
     );
     assert_eq!(std::fs::read(&csv).unwrap(), before, "the log is untouched");
     // A pipe (it would hang) and a folder: refused before any work.
-    let fifo = d.join("pipe");
-    let made = Command::new("mkfifo").arg(&fifo).status().unwrap();
-    assert!(made.success());
+    let fifo = fifo_at(&d.join("pipe"));
     for target in [fifo.as_path(), d] {
         let t = target.to_str().unwrap();
         fails_with(
@@ -1588,13 +1597,7 @@ fn inputs_that_are_not_regular_files_are_refused_up_front() {
     let d = dir.path();
     let o = gradcal(d, &["--batch", "--out", "c.json"]);
     assert!(o.status.success());
-    assert!(
-        Command::new("mkfifo")
-            .arg(d.join("fifo"))
-            .status()
-            .unwrap()
-            .success()
-    );
+    fifo_at(&d.join("fifo"));
     let ground = repo("fixtures/ground.mcap");
     let ground = ground.to_str().unwrap();
     // Each once never ended: /dev/zero read on forever, a pipe without a writer blocked the open.
@@ -1853,22 +1856,14 @@ fn a_file_that_is_no_log_is_named_for_what_it_is() {
 /// line before any work, or a warning where the work is right but the user should know.
 #[test]
 fn a_truth_file_a_report_path_and_a_selection_that_cannot_be_are_said_before_the_work() {
-    let dir = tempfile::tempdir().unwrap();
+    let (dir, coeffs) = calibrated_folder();
     let d = dir.path();
-    let (_, coeffs) = batch_on_fixtures(d);
     let c = coeffs.to_str().unwrap();
     let g = repo("fixtures/ground.mcap");
     let g = g.to_str().unwrap();
     // A truth file that is a pipe (it would hang), one larger than any (/dev/zero took the
     // machine's memory), one of another format or without a floor.
-    let fifo = d.join("pipe.truth.json");
-    assert!(
-        Command::new("mkfifo")
-            .arg(&fifo)
-            .status()
-            .unwrap()
-            .success()
-    );
+    let fifo = fifo_at(&d.join("pipe.truth.json"));
     let validate = |truth: &Path| {
         [
             "validate",
