@@ -71,6 +71,20 @@ fn smooth_step(u: f64) -> f64 {
     u * u * u * u * (35.0 - 84.0 * u + 70.0 * u * u - 20.0 * u * u * u)
 }
 
+/// How far an aircraft at `speed_m_s` climbs towards `altitude_m` in `climb_s` (the climb's
+/// course a [`smooth_step`]): all the way when that is flyable, else as far as a climb of at
+/// most 30 m/s whose angle changes by at most a degree a second goes (a 10 s log climbed
+/// 1000 m at 88 degrees). Logs of ten minutes or more climb all the way.
+fn climb_m(altitude_m: f64, climb_s: f64, speed_m_s: f64) -> f64 {
+    // The steepest rate of the course, per metre climbed over its duration.
+    let peak = smooth_step_rate(0.5);
+    let angle = (1.0 * climb_s / 2.0)
+        .to_radians()
+        .min(std::f64::consts::FRAC_PI_4);
+    let rate = (speed_m_s * angle.tan()).min(30.0);
+    altitude_m.min(rate * climb_s / peak)
+}
+
 /// Rate of [`smooth_step`] with respect to u.
 fn smooth_step_rate(u: f64) -> f64 {
     if !(0.0..=1.0).contains(&u) {
@@ -84,6 +98,9 @@ fn smooth_step_rate(u: f64) -> f64 {
 struct Flight {
     speed_m_s: f64,
     altitude_m: f64,
+    /// How far the log climbs to `altitude_m` (and descends from it): all of it in a log of
+    /// ten minutes or more, less in a shorter one, which begins part way up ([`climb_m`]).
+    climbed_m: f64,
     climb_s: f64,
     descent_start_s: f64,
     leg_s: f64,
@@ -118,17 +135,18 @@ impl Flight {
 
     /// Altitude above ground and climb rate.
     fn height(&self, t: f64) -> (f64, f64) {
+        let start = self.altitude_m - self.climbed_m;
         if t < self.descent_start_s {
             let u = t / self.climb_s;
             (
-                self.altitude_m * smooth_step(u),
-                self.altitude_m * smooth_step_rate(u) / self.climb_s,
+                start + self.climbed_m * smooth_step(u),
+                self.climbed_m * smooth_step_rate(u) / self.climb_s,
             )
         } else {
             let u = (t - self.descent_start_s) / self.climb_s;
             (
-                self.altitude_m * (1.0 - smooth_step(u)),
-                -self.altitude_m * smooth_step_rate(u) / self.climb_s,
+                start + self.climbed_m * (1.0 - smooth_step(u)),
+                -self.climbed_m * smooth_step_rate(u) / self.climb_s,
             )
         }
     }
@@ -200,6 +218,7 @@ impl Trajectory {
                 let mut f = Flight {
                     speed_m_s: 40.0,
                     altitude_m: 1000.0,
+                    climbed_m: climb_m(1000.0, climb_s, 40.0),
                     climb_s,
                     descent_start_s: s.duration_s - climb_s,
                     leg_s: rng.random_range(50.0..70.0),
@@ -341,6 +360,35 @@ mod tests {
             }
             last_rate = Some(rate);
             t += dt;
+        }
+    }
+
+    /// A short flight is flyable: a log of ten minutes or more climbs all 1000 m, a shorter
+    /// one begins part way up, and none pitches beyond what the climb's angle and the swings
+    /// give (a 10 s log pitched to 87 degrees in half a second).
+    #[test]
+    fn a_short_flight_climbs_only_as_steeply_as_an_aircraft_can() {
+        for (duration_s, climbed) in [
+            (600.0, 1000.0),
+            (900.0, 1000.0),
+            (120.0, 36.0),
+            (10.0, 0.25),
+        ] {
+            let mut s = Settings::new(Kind::Flight, 3);
+            s.duration_s = duration_s;
+            let tr = Trajectory::draw(&s, &mut ChaCha8Rng::seed_from_u64(1));
+            let Path::Flight(f) = &tr.path else {
+                unreachable!("a flight's path")
+            };
+            assert!(
+                (f.climbed_m - climbed).abs() <= 0.05 * climbed,
+                "{duration_s} s: {} m",
+                f.climbed_m
+            );
+            let steepest = (0..(duration_s * 40.0) as usize)
+                .map(|k| f.height(k as f64 / 40.0).1.abs())
+                .fold(0.0, f64::max);
+            assert!(steepest <= 30.0 + 1e-9, "{duration_s} s: {steepest} m/s");
         }
     }
 }
