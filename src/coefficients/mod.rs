@@ -339,9 +339,10 @@ impl CoefficientFile {
             }
             crate::geometry::check_baseline_m(e.baseline_m)
                 .map_err(|err| format!("{name}.baseline_m: {err}"))?;
-            let (direction, instrument) = match c.baseline() {
-                crate::geometry::Baseline::X => ("baseline_x_m", self.instrument.baseline_x_m),
-                crate::geometry::Baseline::Z => ("baseline_z_m", self.instrument.baseline_z_m),
+            let instrument = self.baselines().of(c);
+            let direction = match c.baseline() {
+                crate::geometry::Baseline::X => "baseline_x_m",
+                crate::geometry::Baseline::Z => "baseline_z_m",
             };
             if (e.baseline_m / instrument - 1.0).abs() > MAX_BASELINE_SHARE {
                 return Err(Invalid(format!(

@@ -348,10 +348,9 @@ fn attach(
 ) -> Result<super::serial::PseudoTerminal, EmulatorError> {
     let pty = super::serial::pseudo_terminal()?;
     if let Some(link) = link {
+        // (A link of ours, or nothing: `check_link`.)
         check_link(link)?;
-        if std::fs::symlink_metadata(link).is_ok() {
-            let _ = std::fs::remove_file(link);
-        }
+        let _ = std::fs::remove_file(link);
         std::os::unix::fs::symlink(&pty.slave_path, link).map_err(|source| {
             EmulatorError::Link {
                 link: link.display().to_string(),
