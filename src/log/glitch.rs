@@ -64,16 +64,40 @@ pub fn find(b_nt: &[Fluxgates], segments: &[Range<usize>]) -> Vec<Glitch> {
         .flat_map(|s| s.clone())
         .step_by(stride)
         .collect();
-    let mut worst: std::collections::BTreeMap<usize, (f64, Glitch)> = Default::default();
-    let mut note = |g: Glitch| {
-        let size = (g.value_nt - g.expected_nt).abs();
-        let slot = worst.entry(g.sample).or_insert((size, g));
-        if size > slot.0 {
-            *slot = (size, g);
-        }
-    };
+    // Two heads on each of two threads (the check is a pass over the log per head and axis),
+    // merged as one thread would have noted them: the earlier head's on a tie.
+    let (mut worst, later) = crate::parallel::join(
+        || worst_of(b_nt, segments, &samples, 0..2),
+        || worst_of(b_nt, segments, &samples, 2..4),
+    );
+    for (size, g) in later.into_values() {
+        keep_larger(&mut worst, size, g);
+    }
+    worst.into_values().map(|(_, g)| g).collect()
+}
+
+/// Per sample, the largest departure and its glitch.
+type Worst = std::collections::BTreeMap<usize, (f64, Glitch)>;
+
+/// `g` of departure `size` in place of its sample's glitch, if larger (the first on a tie).
+fn keep_larger(worst: &mut Worst, size: f64, g: Glitch) {
+    let slot = worst.entry(g.sample).or_insert((size, g));
+    if size > slot.0 {
+        *slot = (size, g);
+    }
+}
+
+/// `heads`' glitches, per sample its largest departure.
+fn worst_of(
+    b_nt: &[Fluxgates],
+    segments: &[Range<usize>],
+    samples: &[usize],
+    heads: Range<usize>,
+) -> Worst {
+    let mut worst = Worst::default();
+    let mut note = |g: Glitch| keep_larger(&mut worst, (g.value_nt - g.expected_nt).abs(), g);
     let mut r = vec![0.0; b_nt.len()];
-    for head in 0..4 {
+    for head in heads {
         let typical = median(
             &mut samples
                 .iter()
@@ -125,7 +149,7 @@ pub fn find(b_nt: &[Fluxgates], segments: &[Range<usize>]) -> Vec<Glitch> {
             let centre = median(&mut level);
             let mut spread: Vec<f64> = samples.iter().map(|&i| (r[i] - centre).abs()).collect();
             let level_bound = LEVEL_NT + 10.0 * 1.4826 * median(&mut spread);
-            let scatter = sample_scatter(&r, segments, &samples);
+            let scatter = sample_scatter(&r, segments, samples);
             let local_bound = LOCAL_NT.max(20.0 * scatter);
             for seg in segments {
                 // The window's median only near a jump: the cheap test first.
@@ -164,7 +188,7 @@ pub fn find(b_nt: &[Fluxgates], segments: &[Range<usize>]) -> Vec<Glitch> {
             }
         }
     }
-    worst.into_values().map(|(_, g)| g).collect()
+    worst
 }
 
 fn norm(v: [f64; 3]) -> f64 {
