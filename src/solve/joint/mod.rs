@@ -236,9 +236,11 @@ pub struct ComponentReport {
     /// uncertainty included) predict the ground's, which the ground stage's offset change
     /// carries too.
     pub ground_offset_sigma_nt_m: Option<f64>,
-    /// The one-sigma of the survey's gradient from the temperature terms' uncertainty, nT/m,
-    /// at the temperature's `survey_at_C` over the flight's field directions: with both heads
-    /// there, and with each head `head_difference_sd_C` off where the calibration's heads stood
+    /// The one-sigma of the survey's gradient from the fit's uncertainty, nT/m, at the
+    /// temperature's `survey_at_C` over the flight's field directions: the component's offset
+    /// and static row with the temperature terms that carry them from the flight's temperature
+    /// to the survey's (the ground's own offset change being a nuisance, the offset at the
+    /// survey is the flight's moved by the terms), with both heads there, and with each head `head_difference_sd_C` off where the calibration's heads stood
     /// to each other (how the pair's terms split between its heads, which the logs see only
     /// through the heads' difference; an assumed change), and with each axis curving by
     /// `curvature_sd_nT_per_C2` between the logs' temperatures (which linear terms cannot
@@ -1954,12 +1956,15 @@ fn variance(cov: &DMatrix<f64>, g: &[(usize, f64)]) -> f64 {
     v
 }
 
-/// How far the survey's gradient may be off from the uncertainty of a baseline's temperature
-/// terms (its covariance `cov`), nT/m (one sigma) per component, averaged over the field
-/// directions of the flight rows `flight`: `(at, split)`, with both heads `tau` degrees from
-/// the reference, and from each head's temperature `sd_d` off where the calibration's heads
-/// stood to each other. `None` where the baseline has no terms fitted. (Only the temperature
-/// terms: the static rows' and offsets' own sigmas are the flight's, at its temperature.)
+/// How far the survey's gradient may be off from the uncertainty of a baseline's fit (its
+/// covariance `cov`), nT/m (one sigma) per component, averaged over the field directions of
+/// the flight rows `flight`: `(at, split)`, with both heads `tau` degrees from the reference,
+/// and from each head's temperature `sd_d` off where the calibration's heads stood to each
+/// other. `at` is the component's offset, static row and temperature terms together: the
+/// offset at the reference is the flight's carried there by the terms (the ground's own offset
+/// change is a nuisance), so at a survey far from the flight's temperature it is as uncertain
+/// as the terms, and with them it is what the survey's gradient is off by. `None` where the
+/// baseline has no terms fitted.
 fn survey_sigmas(
     f: &Fitted,
     cov: &DMatrix<f64>,
@@ -2007,10 +2012,12 @@ fn survey_sigmas(
                     .collect()
             };
             let (per_n, per_m) = (per(&of_n), per(&of_m));
-            let both: Vec<(usize, f64)> = per_n
-                .iter()
-                .chain(&per_m)
-                .map(|&(k, v)| (k, v * tau))
+            // The offset and the static row (as the parameters are: on the shifted readings),
+            // and the terms at the survey's temperature.
+            let p = f.model.named(u);
+            let both: Vec<(usize, f64)> = std::iter::once((p.c0, 1.0))
+                .chain((0..3).map(|a| (p.row + a, b[m][a] - pair.shift_m[a])))
+                .chain(per_n.iter().chain(&per_m).map(|&(k, v)| (k, v * tau)))
                 .collect();
             at += variance(cov, &both);
             split += (variance(cov, &per_n) + variance(cov, &per_m)) * sd_d * sd_d;
@@ -2494,7 +2501,7 @@ mod tests {
     }
 
     #[test]
-    fn the_survey_sigma_is_the_terms_covariance_through_one_degree_of_each_head() {
+    fn the_survey_sigma_is_the_offset_row_and_terms_covariance_through_one_degree_of_each_head() {
         // Two flight samples; the x pair (heads 0 and 2), no derivative terms.
         let b_nt: Vec<crate::geometry::Fluxgates> = vec![
             [[20_000.0, 0.0, 50_000.0]; 4],
@@ -2542,16 +2549,26 @@ mod tests {
             cov[(tp.k_on + a, tp.k_on + a)] = 0.01;
             cov[(tp.k_om + a, tp.k_om + a)] = 0.01;
         }
+        // gxx's offset (0.3 nT), its row's x term (1e-6), and the offset carried by head n's
+        // offset term: the flight's offset is `c0 - 10 k_on` at 0 degrees, so c0 and k_on
+        // covary.
+        let p = model.named(0);
+        cov[(p.c0, p.c0)] = 0.09;
+        cov[(p.c0, tp.k_on)] = -0.02;
+        cov[(tp.k_on, p.c0)] = -0.02;
+        cov[(p.row, p.row)] = 1e-12;
         let (tau, sd_d) = (3.0, 0.2);
         let s = survey_sigmas(&f, &cov, &pair, &layout, &flight, tau, sd_d);
-        // Component gxx (u = 0): per degree of head n `k_n[0] T_n[0] + k_on[0]`, of head m
-        // `-(0.5 k_m[0] T_m[0]) - k_om[0]`, averaged over the two samples' variances.
+        // Component gxx (u = 0): the offset, the row's x term times head m's x reading, and
+        // per degree of head n `k_n[0] T_n[0] + k_on[0]`, of head m `-(0.5 k_m[0] T_m[0]) -
+        // k_om[0]`, averaged over the two samples' variances.
         let mut at = 0.0;
         let mut split = 0.0;
         for t in [20_000.0f64, -20_000.0] {
             let n = 1e-10 * t * t + 0.01;
             let m = 0.25 * 1e-10 * t * t + 0.01;
-            at += (n + m) * tau * tau;
+            let own = 0.09 + 1e-12 * t * t + 2.0 * tau * -0.02;
+            at += (n + m) * tau * tau + own;
             split += (n + m) * sd_d * sd_d;
         }
         let (got_at, got_split) = s[0].unwrap();
