@@ -36,7 +36,8 @@ fn one_error(o: &Output) -> String {
 
 /// `--batch` on `flight` and `ground` in `dir` is refused with one error line naming every
 /// needle, and writes no file.
-fn refused(dir: &Path, flight: &str, ground: &str, needles: &[&str]) {
+/// The refusal's one line, which has every one of `needles`.
+fn refused(dir: &Path, flight: &str, ground: &str, needles: &[&str]) -> String {
     let o = gradcal(
         dir,
         &[
@@ -48,6 +49,7 @@ fn refused(dir: &Path, flight: &str, ground: &str, needles: &[&str]) {
         assert!(e.contains(needle), "{e:?} lacks {needle:?}");
     }
     assert!(!dir.join("c.json").exists(), "a refusal writes no file");
+    e
 }
 
 /// A folder with the fixtures' coefficient file, `c.json` (version 2), written by `--batch`.
@@ -126,13 +128,14 @@ fn without_head_temperatures_a_temperature_change_is_refused_by_name() {
         &[
             "instrument changed between the flight and the ground",
             "a temperature difference does this",
-            "log the heads' temperatures",
+            "these logs carry no head temperatures: log them",
         ],
     );
     // An instrument whose flight alone fits near its noise and whose change between the logs
     // stays under the refusal's sigmas only because fitting both logs at once is so bad (the
-    // misfit inflates them): one set of coefficients leaves the flight at 12x its noise. It
-    // once got a file (27x the floor in the survey).
+    // misfit inflates them): one set of coefficients leaves the flight at 12x its noise (and
+    // the ground at 59x, which the refusal names since gyz moved most). It once got a file (27x
+    // the floor in the survey).
     simulate(d, "flight", "16", "f16.mcap", &["--no-temperature-log"]);
     simulate(d, "ground", "16", "g16.mcap", &["--no-temperature-log"]);
     refused(
@@ -141,10 +144,54 @@ fn without_head_temperatures_a_temperature_change_is_refused_by_name() {
         "g16.mcap",
         &[
             "instrument changed between the flight and the ground",
-            "one set of coefficients for both leaves the flight at",
+            "one set of coefficients for both leaves the",
             "a temperature difference does this",
         ],
     );
+    // The same where it is the ground rotation that one set of coefficients leaves far above
+    // its noise (34x; the rows 3 sigma apart), while its own row would bring it down. An
+    // independent simulator's instrument like it got a file 15-54x the floor in the survey.
+    simulate(d, "flight", "7", "f7.mcap", &["--no-temperature-log"]);
+    simulate(d, "ground", "7", "g7.mcap", &["--no-temperature-log"]);
+    refused(
+        d,
+        "f7.mcap",
+        "g7.mcap",
+        &[
+            "instrument changed between the flight and the ground",
+            "one set of coefficients for both leaves the ground rotation at",
+            "a temperature difference does this",
+        ],
+    );
+}
+
+#[test]
+fn temperatures_in_one_log_only_are_refused_naming_the_log_without_them() {
+    // One set of terms must describe both logs, so one log's temperatures alone are not used:
+    // the flight's drift with the heads is then the refusal, and it names the log that lacks
+    // them (once it was stage 2's "record longer ... through more orientations", the flight's
+    // coefficients having terms the ground could not be corrected with).
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    simulate(d, "flight", "2", "f.mcap", &[]);
+    simulate(d, "ground", "2", "g.mcap", &[]);
+    simulate(d, "flight", "2", "fn.mcap", &["--no-temperature-log"]);
+    simulate(d, "ground", "2", "gn.mcap", &["--no-temperature-log"]);
+    for (flight, ground, words) in [
+        (
+            "f.mcap",
+            "gn.mcap",
+            "the ground rotation carries no head temperatures, so the flight's could not be used either",
+        ),
+        (
+            "fn.mcap",
+            "g.mcap",
+            "the flight carries no head temperatures, so the ground rotation's could not be used either",
+        ),
+    ] {
+        let e = refused(d, flight, ground, &[words, "SPEC.md section 2"]);
+        assert!(!e.contains("orientations"), "{e}");
+    }
 }
 
 #[test]

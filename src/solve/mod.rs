@@ -135,8 +135,20 @@ pub fn calibrate(
     progress: &dyn Progress,
     cancel: &Cancel,
 ) -> Result<Calibration, SolveError> {
-    // The flight alone first: its refusals are the flight's, whatever the ground log is.
-    let first = stage1::solve(flight, &settings.stage1, progress, cancel)?;
+    // The flight alone first: its refusals are the flight's, whatever the ground log is. (Its
+    // temperatures only where the ground has them too: one set of terms must describe both
+    // logs, and the ground's frame and rows are taken with the flight's coefficients.)
+    let one_sided = settings.stage1.use_temperature
+        && flight.temperature.is_some()
+        && ground.temperature.is_none();
+    let stage1_settings = stage1::Settings {
+        use_temperature: settings.stage1.use_temperature && !one_sided,
+        temperature_remedy: (flight.temperature.is_some() != ground.temperature.is_some()).then(
+            || temperature::unused_remedy(flight, Some(ground), settings.stage1.use_temperature),
+        ),
+        ..settings.stage1.clone()
+    };
+    let first = stage1::solve(flight, &stage1_settings, progress, cancel)?;
     with_stage1(flight, ground, first, settings, progress, cancel).map_err(|e| {
         let mismatch =
             log_instrument_differs(ground, (&flight.info.serial, flight.info.baselines()));

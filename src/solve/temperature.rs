@@ -16,6 +16,33 @@
 use crate::log::Log;
 use crate::log::temperature::HEADS;
 
+/// What to do about a calibration without temperature terms, in a refusal's words: the logs
+/// that carry no head temperatures, or the option that left them out (`use_temperature` off).
+/// One model must span both logs, so one log's temperatures alone are not used either.
+pub fn unused_remedy(flight: &Log, ground: Option<&Log>, use_temperature: bool) -> &'static str {
+    let flight_has = flight.temperature.is_some();
+    match ground.map(|g| g.temperature.is_some()) {
+        Some(false) if flight_has && use_temperature => {
+            "the ground rotation carries no head temperatures, so the flight's could not be used either (one set of terms must describe both logs): log them on the ground too (SPEC.md section 2)"
+        }
+        Some(true) if !flight_has && use_temperature => {
+            "the flight carries no head temperatures, so the ground rotation's could not be used either (one set of terms must describe both logs): log them in the flight too (SPEC.md section 2)"
+        }
+        None if !use_temperature && flight_has => {
+            "this log's head temperatures were left out (--no-temperature, or the app's Settings with \"Heads' temperatures: use them\" unticked): use them so that the calibration takes them into account"
+        }
+        Some(ground_has) if !use_temperature && (flight_has || ground_has) => {
+            "the logs' head temperatures were left out (--no-temperature, or the app's Settings with \"Heads' temperatures: use them\" unticked): use them so that the calibration takes them into account"
+        }
+        None => {
+            "this log carries no head temperatures: log them (SPEC.md section 2) so that the calibration can take them into account"
+        }
+        Some(_) => {
+            "these logs carry no head temperatures: log them (SPEC.md section 2) so that the calibration can take them into account"
+        }
+    }
+}
+
 /// Seconds of sensor readings the start's rate is fitted over.
 const START_RATE_S: f64 = 120.0;
 /// The window of the smoothing of the heads' mean, s.

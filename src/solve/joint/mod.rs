@@ -206,9 +206,9 @@ struct Change {
     moved: f64,
     seen: f64,
     chi: f64,
-    /// Where the joint fit leaves the flight far above its noise: that residual, the flight's
-    /// alone, and the noise, nT/m.
-    misfit: Option<(f64, f64, f64)>,
+    /// Where the joint fit leaves a log far above its noise: which log, that residual, the
+    /// log's with its own row, and the noise, nT/m.
+    misfit: Option<(&'static str, f64, f64, f64)>,
 }
 
 /// One component's fit.
@@ -1655,7 +1655,7 @@ pub fn solve(
                 (sc.rows[log] > 0)
                     .then(|| (sc.sum_sq[log][u] / sc.rows[log] as f64).sqrt() / pair.baseline_m)
             };
-            let (change_nt_m, change_sigma, change_seen) = if with_ground {
+            let (change_nt_m, change_sigma, change_seen, ground_explained) = if with_ground {
                 let one = |log: usize| {
                     row_from_one_log(&grams[b], &setup.layout, f, u, log, weights[log][c.index()])
                 };
@@ -1692,21 +1692,34 @@ pub fn solve(
                         // (a strong site's curvature, the hands) keeps its misfit with any row.
                         let seen = seen
                             .filter(|_| fl.explained.max(gr.explained) >= MIN_EXPLAINED_BY_CHANGE);
-                        (Some(moved), chi, seen)
+                        (Some(moved), chi, seen, Some(gr.explained))
                     }
-                    _ => (None, None, None),
+                    _ => (None, None, None, None),
                 }
             } else {
-                (None, None, None)
+                (None, None, None, None)
             };
             let noise = s1.report.components[c.index()].noise_nt_m;
             // A flight no longer near its noise once the ground must be fitted too: one set of
             // coefficients does not describe both logs, and the misfit itself inflates the
             // uncertainty the change is measured against.
-            let misfit = rms(0).filter(|&r| {
-                r > stage1::MEANINGFUL_RESIDUAL_NT_M
-                    && r > inputs.stage1_settings.max_residual_over_noise * noise
-            });
+            // Or a ground rotation left far above it, which its own row would bring down (a
+            // ground whose model does not fit keeps its misfit with any row): the flight's
+            // coefficients do not describe the instrument on the ground.
+            let far = |r: &f64| {
+                *r > stage1::MEANINGFUL_RESIDUAL_NT_M
+                    && *r > inputs.stage1_settings.max_residual_over_noise * noise
+            };
+            let misfit = rms(0)
+                .filter(far)
+                .map(|r| ("flight", r, s1.report.components[c.index()].rms_after_nt_m))
+                .or_else(|| {
+                    let explained = ground_explained?;
+                    rms(1)
+                        .filter(far)
+                        .filter(|_| explained >= MIN_EXPLAINED_BY_CHANGE)
+                        .map(|r| ("ground rotation", r, r * (1.0 - explained).sqrt()))
+                });
             // A change the flight does not see (along a field direction its manoeuvres hardly
             // vary, where its row traded with the offset) is what the ground is for, not an
             // instrument that changed.
@@ -1720,8 +1733,7 @@ pub fn solve(
                     moved,
                     seen,
                     chi,
-                    misfit: misfit
-                        .map(|r| (r, s1.report.components[c.index()].rms_after_nt_m, noise)),
+                    misfit: misfit.map(|(log, r, alone)| (log, r, alone, noise)),
                 });
             }
             components.push(ComponentReport {
@@ -1814,14 +1826,21 @@ pub fn solve(
                 }
             )
         } else {
-            "; a temperature difference does this, and these logs carry no head temperatures: log the heads' temperatures (SPEC.md section 2) or calibrate at the survey's temperature".to_string()
+            format!(
+                "; a temperature difference does this, and {}, or calibrate at the survey's temperature",
+                crate::solve::temperature::unused_remedy(
+                    flight,
+                    Some(ground),
+                    settings.use_temperature
+                )
+            )
         };
         return Err(SolveError::Unsolvable(format!(
             "the instrument changed between the flight and the ground: the static coefficients of {c} moved by {moved:.1} nT/m (at the flight's {f_field:.0} nT; {seen:.1} nT/m rms over the field directions the flight flew through) between {} and {}, {chi:.0} times their uncertainty{}{}{cause}",
             flight.source.display(),
             ground.source.display(),
-            misfit.map_or(String::new(), |(joint, alone, noise)| format!(
-                ", and one set of coefficients for both leaves the flight at {joint:.2} nT/m rms in {c} ({alone:.2} nT/m on the flight alone), {:.0} times its noise",
+            misfit.map_or(String::new(), |(log, joint, alone, noise)| format!(
+                ", and one set of coefficients for both leaves the {log} at {joint:.2} nT/m rms in {c} ({alone:.2} nT/m with its own), {:.0} times its noise",
                 joint / noise.max(1e-12)
             )),
             if temperature { ", " } else { "" }

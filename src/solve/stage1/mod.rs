@@ -362,12 +362,9 @@ pub fn solve(
             hi - lo >= MIN_CLIMB_M
         });
         if core_c.is_none() && f.slow_share(c.index()) > 0.5 && climbs {
-            // (A log with temperatures they were told not to use: the option is the cause.)
-            let remedy = if log.temperature.is_some() {
-                "this log's head temperatures were left out (--no-temperature, or the app's Settings with \"Heads' temperatures: use them\" unticked): use them so that the calibration takes them into account"
-            } else {
-                "this log carries no head temperatures; log them (SPEC.md section 2) so that the calibration can take them into account"
-            };
+            let remedy = settings.temperature_remedy.unwrap_or_else(|| {
+                crate::solve::temperature::unused_remedy(log, None, settings.use_temperature)
+            });
             return Err(SolveError::Unsolvable(format!(
                 "after the fit {} still varies by {:.2} nT/m rms in {}, {:.0} times its own sample-to-sample noise ({:.3} nT/m), and most of it slowly, over minutes: the fluxgates' scales and offsets follow their heads' temperature, which changes through a flight at altitude, and {remedy}, or check that the samples are at altitude (--min-alt-m or --flight-time)",
                 c.name(),

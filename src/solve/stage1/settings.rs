@@ -39,6 +39,11 @@ pub struct Settings {
     pub outlier_block_s: f64,
     /// Whether the heads' temperatures are fitted when the flight has them.
     pub use_temperature: bool,
+    /// What to do where the flight has the heads' temperatures but they are not used, in a
+    /// refusal's words (`None`: `use_temperature` was turned off by the option):
+    /// [`crate::solve::temperature::unused_remedy`].
+    #[serde(skip)]
+    pub temperature_remedy: Option<&'static str>,
     /// How long the heads' cores lag their sensors, s (the joint fit then chooses it).
     pub core_lag_s: f64,
     /// A residual after the fit above this many times the components' own sample-to-sample
@@ -61,6 +66,7 @@ impl Default for Settings {
             outlier_block_s: 10.0,
             max_residual_over_noise: 10.0,
             use_temperature: true,
+            temperature_remedy: None,
             core_lag_s: crate::solve::temperature::TYPICAL_LAG_S,
         }
     }
