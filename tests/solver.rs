@@ -507,6 +507,32 @@ fn a_ground_log_is_one_that_stands_still_not_one_at_a_constant_altitude() {
 }
 
 #[test]
+fn a_flight_logged_at_altitude_only_is_taken_whole_not_its_top_tenth() {
+    // 1185-1215 m all through (an independent simulator's flight): the top tenth was its top 3
+    // m, a fifth of the samples.
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut level = gradcal::log::import(&root.join("fixtures/flight.mcap")).unwrap();
+    let n = level.position.as_ref().unwrap().len();
+    for (i, p) in level.position.as_mut().unwrap().iter_mut().enumerate() {
+        p[2] = 1185.0 + 30.0 * i as f64 / (n - 1) as f64;
+    }
+    let s = stage1::select(&level, &stage1::Selection::Auto).unwrap();
+    assert!(s.mask.iter().all(|&u| u), "{}", s.description);
+    assert_eq!(
+        s.description,
+        "altitude >= 1165 m (automatic: within 50 m of the top of 1185-1215 m)"
+    );
+    // A climb to altitude keeps the top tenth (the fixture: 250-1250 m).
+    let climb = gradcal::log::import(&root.join("fixtures/flight.mcap")).unwrap();
+    let s = stage1::select(&climb, &stage1::Selection::Auto).unwrap();
+    assert!(
+        s.description.contains("the top tenth of 250-1250 m"),
+        "{}",
+        s.description
+    );
+}
+
+#[test]
 fn a_time_range_is_said_to_the_millisecond_and_one_that_ends_before_it_begins_is_refused() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let flight = gradcal::log::import(&root.join("fixtures/flight.mcap")).unwrap();

@@ -38,6 +38,10 @@ pub const MIN_CLIMB_M: f64 = 100.0;
 /// ten). The automatic selection says
 /// so; a level flight at a constant altitude is a flight.
 pub const MIN_FLIGHT_SPEED_M_S: f64 = 5.0;
+/// The automatic selection takes the top tenth of the altitude range flown, but never a band
+/// narrower than this, m: a flight logged at altitude only (1185-1215 m) would otherwise keep its
+/// top 3 m, a fifth of its samples, and nothing in the field changes over 50 m up there.
+pub const MIN_ALTITUDE_BAND_M: f64 = 50.0;
 
 /// The ground speed a log with positions stays under in nine of ten of its seconds, m/s (the
 /// 90th percentile, from the positions one second apart; `None` without positions, or shorter
@@ -218,7 +222,8 @@ pub fn select(log: &Log, selection: &Selection) -> Result<Selected, SolveError> 
                 alts.sort_by(f64::total_cmp);
                 let q = |f: f64| alts[((alts.len() - 1) as f64 * f).round() as usize];
                 let (lo, hi) = (q(0.01), q(0.99));
-                let threshold = hi - 0.1 * (hi - lo);
+                let tenth = 0.1 * (hi - lo);
+                let threshold = hi - tenth.max(MIN_ALTITUDE_BAND_M);
                 if let Some(speed) = ground_speed_m_s(log)
                     && speed < MIN_FLIGHT_SPEED_M_S
                 {
@@ -231,9 +236,15 @@ pub fn select(log: &Log, selection: &Selection) -> Result<Selected, SolveError> 
                 }
                 Ok(Selected {
                     mask: by_altitude(threshold, p),
-                    description: format!(
-                        "altitude >= {threshold:.0} m (automatic: the top tenth of {lo:.0}-{hi:.0} m)"
-                    ),
+                    description: if tenth >= MIN_ALTITUDE_BAND_M {
+                        format!(
+                            "altitude >= {threshold:.0} m (automatic: the top tenth of {lo:.0}-{hi:.0} m)"
+                        )
+                    } else {
+                        format!(
+                            "altitude >= {threshold:.0} m (automatic: within {MIN_ALTITUDE_BAND_M:.0} m of the top of {lo:.0}-{hi:.0} m)"
+                        )
+                    },
                     warnings,
                 })
             }
