@@ -245,8 +245,10 @@ pub fn measure(
 }
 
 /// A total field this many sigma from the one the fluxgates imply is warned about (beyond the
-/// refusal's 5 it is refused).
-pub const TOTAL_FIELD_WARN_SIGMA: f64 = 2.0;
+/// refusal's 5 it is refused). At 2 one right reading in twenty was told to look for a dropped
+/// digit (an independent simulator's exact total field at 2.2 sigma); a dropped digit, or a
+/// swap among the leading ones, is hundreds of nT or more (the sigma is 70-80 nT).
+pub const TOTAL_FIELD_WARN_SIGMA: f64 = 3.0;
 
 /// Largest ratio of an off-diagonal mixing term's uncertainty to its prior's that still counts
 /// as determined by the data (the full tensor without attitude).
