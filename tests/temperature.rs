@@ -654,7 +654,7 @@ fn temperature_terms_fitted_on_flight_and_ground_bring_the_survey_near_the_floor
             report.reference_c
         );
         assert!(worst(&without) > 3.0 * worst(v), "seed {seed}");
-        // What the terms' uncertainty leaves in the survey: given in the middle of the
+        // What the fit's uncertainty leaves in the survey: given in the middle of the
         // calibrated range, per component, the split between a pair's heads a part of it.
         let at = report.survey_at_c.expect("the survey's sigmas are given");
         let [lo, hi] = report.calibrated_c;

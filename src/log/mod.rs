@@ -657,7 +657,7 @@ impl RawStreams {
         }
         let sample_rate_hz = match rate_hz {
             Some(r) => r,
-            None => median_rate_hz(&self.t_s).ok_or_else(|| {
+            None => sample_rate_hz(&self.t_s).ok_or_else(|| {
                 LogError::invalid(path, "all fluxgate samples have the same time")
             })?,
         };
@@ -921,6 +921,34 @@ fn glitches_words(path: &Path, glitches: &Glitches) -> String {
         path.display(),
         named.join("; ")
     )
+}
+
+/// The rate the samples were taken at: over the runs between gaps (an interval beyond 1.5 of
+/// the median one, or not positive, ends a run), their intervals over their lengths. The median
+/// interval alone is quantised to the resolution of the timestamps in seconds (0.24 us at a
+/// 2026 epoch: a log at 40 Hz read as 39.99985 Hz, or as 40.0000000004, by where its samples
+/// fell); `None` when no interval is positive.
+pub fn sample_rate_hz(t_s: &[f64]) -> Option<f64> {
+    let period = 1.0 / median_rate_hz(t_s)?;
+    let (mut span, mut intervals, mut start) = (0.0, 0usize, 0usize);
+    for k in 1..=t_s.len() {
+        let ends = k == t_s.len() || {
+            let dt = t_s[k] - t_s[k - 1];
+            dt <= 0.0 || dt > 1.5 * period
+        };
+        if ends {
+            if k - 1 > start {
+                span += t_s[k - 1] - t_s[start];
+                intervals += k - 1 - start;
+            }
+            start = k;
+        }
+    }
+    Some(if span > 0.0 {
+        intervals as f64 / span
+    } else {
+        1.0 / period
+    })
 }
 
 /// The rate from the median sample interval; `None` when no interval is positive.

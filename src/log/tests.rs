@@ -58,6 +58,26 @@ fn attitude_holes_are_not_bridged() {
 }
 
 #[test]
+fn the_rate_of_a_log_at_a_real_epoch_is_its_rate_not_its_timestamps_resolution() {
+    // 40 Hz from 2025-12-06, timestamps of whole nanoseconds, two samples dropped: each
+    // interval in seconds is 0.025 to about 2.4e-7.
+    let t: Vec<f64> = (0..60_000u64)
+        .filter(|k| !(30_000..30_002).contains(k))
+        .map(|k| (1_765_000_000_000_000_000 + k * 25_000_000) as f64 * 1e-9)
+        .collect();
+    assert!(
+        (sample_rate_hz(&t).unwrap() - 40.0).abs() < 1e-7,
+        "{:?}",
+        sample_rate_hz(&t)
+    );
+    assert!(
+        (median_rate_hz(&t).unwrap() - 40.0).abs() > 1e-5,
+        "{:?}",
+        median_rate_hz(&t)
+    );
+}
+
+#[test]
 fn median_rate_ignores_a_gap() {
     let t = [0.0, 0.025, 0.05, 3.0, 3.025];
     assert!((median_rate_hz(&t).unwrap() - 40.0).abs() < 1e-9);

@@ -1906,8 +1906,8 @@ pub fn solve(
     })
 }
 
-/// What the temperature terms' uncertainty leaves in the survey, in words with the figures
-/// (`None` without them), `survey_c` the survey's expected range as given: "What the terms'
+/// What the fit's uncertainty (offsets, rows and temperature terms) leaves in the survey, in words with the figures
+/// (`None` without them), `survey_c` the survey's expected range as given: "What the fit's
 /// uncertainty leaves in the survey at 11.7 degrees C, ...: gxx 0.38 (0.24), ...".
 pub fn survey_words(j: &Report, survey_c: Option<[f64; 2]>) -> Option<String> {
     let t = j.temperature.as_ref()?;
@@ -1950,7 +1950,7 @@ pub fn survey_words(j: &Report, survey_c: Option<[f64; 2]>) -> Option<String> {
     };
     (!figures.is_empty()).then(|| {
         format!(
-            "What the terms' uncertainty leaves in the survey at {at_words} if each head stands {sd_d:.1} degrees otherwise to the others than in the calibration (assumed), nT/m one sigma: {}{}. The split is how a pair's terms divide between its heads, which the logs see only through the heads' difference{curvature}.",
+            "What the fit's uncertainty leaves in the survey at {at_words} (the offsets and static rows, carried there from the flight's temperature by the temperature terms, and the terms) if each head stands {sd_d:.1} degrees otherwise to the others than in the calibration (assumed), nT/m one sigma: {}{}. The split is how a pair's terms divide between its heads, which the logs see only through the heads' difference{curvature}.",
             figures.join(", "),
             if unfitted.is_empty() {
                 String::new()
