@@ -471,7 +471,7 @@ fn thinned_as_logged(path: &Path, whole: &gradcal::log::Log) {
         "{:?}",
         thin.warnings
     );
-    // The first piece's median step, not the whole log's: the same to a part in 1e9.
+    // The first piece's rate, not the whole log's: the same to a part in 1e9.
     assert!((thin.sample_rate_hz / whole.sample_rate_hz - 1.0).abs() < 1e-9);
     assert_eq!(thin.info.serial, whole.info.serial);
     // Each kept sample is the whole log's at its time: readings, attitude, position and the

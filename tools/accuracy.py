@@ -336,7 +336,8 @@ def one(args):
         window = None if key == "site" else (1000.0 + 100.0, 1000.0 + 500.0)
         res[key] = rms_ratios(p(log + ".csv"), truth, window)
     coeffs = json.load(open(p("c.json")))
-    # The file's own sigma of the survey's error from the temperature terms, per component.
+    # The file's own sigma of the survey's error (its offset, static row and temperature terms),
+    # per component.
     joint = coeffs.get("quality", {}).get("joint") or {}
     by_name = {c["component"]: c.get("survey_sigma_nt_m") for c in joint.get("components", [])}
     res["survey_sigma"] = [by_name.get(c) for c in COMPONENTS]
@@ -398,8 +399,8 @@ def main():
         worst_z = max(r["cover"][2] for r in ok)
         rms_z = math.sqrt(sum(r["cover"][3] for r in ok) / total)
         print(f"| {row} | {len(results[row])} | {refused} | {air_worst[len(air_worst) // 2]:.3f}, {air_worst[-1]:.3f} | {steady_worst[len(steady_worst) // 2]:.3f}, {steady_worst[-1]:.3f} | {median:.2f}, {site_worst[-1]:.2f} | {100.0 * inside / total:.1f} % of {total} | {rms_z:.2f} | {worst_z:.1f} |")
-    # The held-out air's error beyond the floor against the file's survey sigma of the
-    # temperature terms (quality.joint.components[].survey_sigma_nt_m), where the file has it.
+    # The held-out air's error beyond the floor against the file's survey sigma
+    # (quality.joint.components[].survey_sigma_nt_m), where the file has it.
     for row in rows:
         pairs = [
             (math.sqrt(max(0.0, a * a - 1.0)) * FLOOR, s)

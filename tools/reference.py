@@ -10,7 +10,8 @@ reads, timed phase by phase:
 2. stage 1 on the flight: per component, linear least squares of the pair's difference on both
    fluxgates' static readings, their derivatives of order 1 and 2 (Savitzky-Golay, 7 samples,
    degree 3, per continuous segment) and an offset, over the samples at altitude (the top tenth
-   of the altitude range between its 1st and 99th percentiles, gradcal's default selection);
+   of the altitude range between its 1st and 99th percentiles, and at least its top 50 m,
+   gradcal's default selection);
 and no more: the paper's stage 2 (the scale factors p from the rotation invariant held
 constant) read literally is degenerate on a hand-turned rotation (docs/METHOD.md), and its
 work (12,000 ground samples, a few parameters) is a few tens of milliseconds in numpy, under
@@ -161,7 +162,7 @@ def stage1(log):
     ok = ~log["bad"] & np.isfinite(d1).all(axis=(1, 2)) & np.isfinite(d2).all(axis=(1, 2))
     if log["alt"] is not None:
         lo, hi = np.quantile(log["alt"], [0.01, 0.99])
-        ok &= log["alt"] >= hi - 0.1 * (hi - lo)
+        ok &= log["alt"] >= hi - max(0.1 * (hi - lo), 50.0)
     b = log["b"][ok]
     d1, d2 = d1[ok], d2[ok]
     coeffs = {}

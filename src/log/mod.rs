@@ -151,7 +151,7 @@ pub struct Log {
     pub info_in_log: bool,
     /// Continuous runs of samples: no gap in `seq` or time inside one.
     pub segments: Vec<Range<usize>>,
-    /// Sample rate from the timestamps (median interval).
+    /// Sample rate from the timestamps ([`sample_rate_hz`]).
     pub sample_rate_hz: f64,
     /// Total field at the rotation point, nT, when the log carries it ([`TOPIC_SITE_FIELD`]).
     pub site_total_field_nt: Option<f64>,
@@ -924,7 +924,9 @@ fn glitches_words(path: &Path, glitches: &Glitches) -> String {
 }
 
 /// The rate the samples were taken at: over the runs between gaps (an interval beyond 1.5 of
-/// the median one, or not positive, ends a run), their intervals over their lengths. The median
+/// the median one ends a run, and so does one under half of it: a sample stamped late by more
+/// than half a period makes a long interval and a short one, and counting the short one alone
+/// would read the rate high), their intervals over their lengths. The median
 /// interval alone is quantised to the resolution of the timestamps in seconds (0.24 us at a
 /// 2026 epoch: a log at 40 Hz read as 39.99985 Hz, or as 40.0000000004, by where its samples
 /// fell); `None` when no interval is positive.
@@ -934,7 +936,7 @@ pub fn sample_rate_hz(t_s: &[f64]) -> Option<f64> {
     for k in 1..=t_s.len() {
         let ends = k == t_s.len() || {
             let dt = t_s[k] - t_s[k - 1];
-            dt <= 0.0 || dt > 1.5 * period
+            dt <= 0.5 * period || dt > 1.5 * period
         };
         if ends {
             if k - 1 > start {

@@ -75,6 +75,16 @@ fn the_rate_of_a_log_at_a_real_epoch_is_its_rate_not_its_timestamps_resolution()
         "{:?}",
         median_rate_hz(&t)
     );
+    // One sample in a hundred stamped 15 ms late (more than half a period): the long interval
+    // and the short one after it are both left out, not the long one alone.
+    let late: Vec<f64> = (0..60_000u64)
+        .map(|k| k as f64 * 0.025 + if k % 100 == 50 { 0.015 } else { 0.0 })
+        .collect();
+    assert!(
+        (sample_rate_hz(&late).unwrap() - 40.0).abs() < 1e-9,
+        "{:?}",
+        sample_rate_hz(&late)
+    );
 }
 
 #[test]

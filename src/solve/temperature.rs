@@ -16,16 +16,17 @@
 use crate::log::Log;
 use crate::log::temperature::HEADS;
 
-/// What to do about a calibration without temperature terms, in a refusal's words: the logs
-/// that carry no head temperatures, or the option that left them out (`use_temperature` off).
-/// One model must span both logs, so one log's temperatures alone are not used either.
+/// What to do about a calibration without temperature terms, in a refusal's words: the log
+/// that carries no head temperatures (one model must span both logs, so one log's alone are not
+/// used either, whatever the option), or the option that left them out (`use_temperature`
+/// off), or that neither log has them.
 pub fn unused_remedy(flight: &Log, ground: Option<&Log>, use_temperature: bool) -> &'static str {
     let flight_has = flight.temperature.is_some();
     match ground.map(|g| g.temperature.is_some()) {
-        Some(false) if flight_has && use_temperature => {
+        Some(false) if flight_has => {
             "the ground rotation carries no head temperatures, so the flight's could not be used either (one set of terms must describe both logs): log them on the ground too (SPEC.md section 2)"
         }
-        Some(true) if !flight_has && use_temperature => {
+        Some(true) if !flight_has => {
             "the flight carries no head temperatures, so the ground rotation's could not be used either (one set of terms must describe both logs): log them in the flight too (SPEC.md section 2)"
         }
         None if !use_temperature && flight_has => {

@@ -206,9 +206,10 @@ struct Change {
     moved: f64,
     seen: f64,
     chi: f64,
-    /// Where the joint fit leaves a log far above its noise: which log, that residual, the
-    /// log's with its own row, and the noise, nT/m.
-    misfit: Option<(&'static str, f64, f64, f64)>,
+    /// Where the joint fit leaves a log far above the component's noise: which log, that
+    /// residual, the log's with its own (the flight's: stage 1's, on the flight alone; the
+    /// ground's: its own static row), its words, and the noise, nT/m.
+    misfit: Option<(&'static str, f64, f64, &'static str, f64)>,
 }
 
 /// One component's fit.
@@ -1712,13 +1713,19 @@ pub fn solve(
             };
             let misfit = rms(0)
                 .filter(far)
-                .map(|r| ("flight", r, s1.report.components[c.index()].rms_after_nt_m))
+                .map(|r| {
+                    let alone = s1.report.components[c.index()].rms_after_nt_m;
+                    ("flight", r, alone, "on the flight alone")
+                })
                 .or_else(|| {
                     let explained = ground_explained?;
                     rms(1)
                         .filter(far)
                         .filter(|_| explained >= MIN_EXPLAINED_BY_CHANGE)
-                        .map(|r| ("ground rotation", r, r * (1.0 - explained).sqrt()))
+                        .map(|r| {
+                            let alone = r * (1.0 - explained).sqrt();
+                            ("ground rotation", r, alone, "with its own static row")
+                        })
                 });
             // A change the flight does not see (along a field direction its manoeuvres hardly
             // vary, where its row traded with the offset) is what the ground is for, not an
@@ -1733,7 +1740,7 @@ pub fn solve(
                     moved,
                     seen,
                     chi,
-                    misfit: misfit.map(|(log, r, alone)| (log, r, alone, noise)),
+                    misfit: misfit.map(|(log, r, alone, words)| (log, r, alone, words, noise)),
                 });
             }
             components.push(ComponentReport {
@@ -1839,8 +1846,8 @@ pub fn solve(
             "the instrument changed between the flight and the ground: the static coefficients of {c} moved by {moved:.1} nT/m (at the flight's {f_field:.0} nT; {seen:.1} nT/m rms over the field directions the flight flew through) between {} and {}, {chi:.0} times their uncertainty{}{}{cause}",
             flight.source.display(),
             ground.source.display(),
-            misfit.map_or(String::new(), |(log, joint, alone, noise)| format!(
-                ", and one set of coefficients for both leaves the {log} at {joint:.2} nT/m rms in {c} ({alone:.2} nT/m with its own), {:.0} times its noise",
+            misfit.map_or(String::new(), |(log, joint, alone, words, noise)| format!(
+                ", and one set of coefficients for both leaves the {log} at {joint:.2} nT/m rms in {c} ({alone:.2} nT/m {words}), {:.0} times the component's noise",
                 joint / noise.max(1e-12)
             )),
             if temperature { ", " } else { "" }
@@ -1950,7 +1957,7 @@ pub fn survey_words(j: &Report, survey_c: Option<[f64; 2]>) -> Option<String> {
     };
     (!figures.is_empty()).then(|| {
         format!(
-            "What the fit's uncertainty leaves in the survey at {at_words} (the offsets and static rows, carried there from the flight's temperature by the temperature terms, and the terms) if each head stands {sd_d:.1} degrees otherwise to the others than in the calibration (assumed), nT/m one sigma: {}{}. The split is how a pair's terms divide between its heads, which the logs see only through the heads' difference{curvature}.",
+            "What the fit's uncertainty (the offsets and static rows, carried from the flight's temperature by the temperature terms, and the terms) leaves in the survey at {at_words} if each head stands {sd_d:.1} degrees otherwise to the others than in the calibration (assumed), nT/m one sigma: {}{}. The split is how a pair's terms divide between its heads, which the logs see only through the heads' difference{curvature}.",
             figures.join(", "),
             if unfitted.is_empty() {
                 String::new()
@@ -2554,7 +2561,7 @@ mod tests {
             pair: (0, 2),
             baseline_m: 0.1,
             shift_n: [0.0; 3],
-            shift_m: [0.0; 3],
+            shift_m: [1000.0, 0.0, 0.0],
             reference_c: 10.0,
             frame_map: Matrix3::identity(),
         };
@@ -2568,26 +2575,29 @@ mod tests {
             cov[(tp.k_on + a, tp.k_on + a)] = 0.01;
             cov[(tp.k_om + a, tp.k_om + a)] = 0.01;
         }
-        // gxx's offset (0.3 nT), its row's x term (1e-6), and the offset carried by head n's
-        // offset term: the flight's offset is `c0 - 10 k_on` at 0 degrees, so c0 and k_on
-        // covary.
+        // gxx's offset (0.3 nT) and its row's x term (1e-6), each covarying with a term: the
+        // offset with head n's offset term, the row with head m's x scale term.
         let p = model.named(0);
         cov[(p.c0, p.c0)] = 0.09;
         cov[(p.c0, tp.k_on)] = -0.02;
         cov[(tp.k_on, p.c0)] = -0.02;
         cov[(p.row, p.row)] = 1e-12;
+        cov[(p.row, tp.k_m)] = 3e-12;
+        cov[(tp.k_m, p.row)] = 3e-12;
         let (tau, sd_d) = (3.0, 0.2);
         let s = survey_sigmas(&f, &cov, &pair, &layout, &flight, tau, sd_d);
-        // Component gxx (u = 0): the offset, the row's x term times head m's x reading, and
-        // per degree of head n `k_n[0] T_n[0] + k_on[0]`, of head m `-(0.5 k_m[0] T_m[0]) -
-        // k_om[0]`, averaged over the two samples' variances.
+        // Component gxx (u = 0): the offset, the row's x term times head m's shifted x
+        // reading `s`, and per degree of head n `k_n[0] T_n[0] + k_on[0]`, of head m `-(0.5
+        // k_m[0] s) - k_om[0]`, averaged over the two samples' variances.
         let mut at = 0.0;
         let mut split = 0.0;
         for t in [20_000.0f64, -20_000.0] {
+            let s = t - 1000.0;
             let n = 1e-10 * t * t + 0.01;
-            let m = 0.25 * 1e-10 * t * t + 0.01;
-            let own = 0.09 + 1e-12 * t * t + 2.0 * tau * -0.02;
-            at += (n + m) * tau * tau + own;
+            let m = 0.25 * 1e-10 * s * s + 0.01;
+            let own = 0.09 + 1e-12 * s * s + 2.0 * tau * -0.02;
+            let row_with_k_m = 2.0 * s * (-0.5 * s * tau) * 3e-12;
+            at += (n + m) * tau * tau + own + row_with_k_m;
             split += (n + m) * sd_d * sd_d;
         }
         let (got_at, got_split) = s[0].unwrap();

@@ -7,7 +7,7 @@ use serde::Serialize;
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Selection {
-    /// Altitude threshold from the position topic (the top tenth of the altitude range, between its 1st and 99th percentiles); every
+    /// Altitude threshold from the position topic (the top tenth of the altitude range, between its 1st and 99th percentiles, and at least its top 50 m); every
     /// sample when the log has no position.
     Auto,
     /// Samples at or above this altitude, m.
@@ -39,9 +39,9 @@ pub struct Settings {
     pub outlier_block_s: f64,
     /// Whether the heads' temperatures are fitted when the flight has them.
     pub use_temperature: bool,
-    /// What to do where the flight has the heads' temperatures but they are not used, in a
-    /// refusal's words (`None`: `use_temperature` was turned off by the option):
-    /// [`crate::solve::temperature::unused_remedy`].
+    /// What to do about a flight fitted without the heads' temperatures, in a refusal's words,
+    /// where only one of the calibration's two logs has them (`None`: the flight's own case,
+    /// [`crate::solve::temperature::unused_remedy`] of the flight alone).
     #[serde(skip)]
     pub temperature_remedy: Option<&'static str>,
     /// How long the heads' cores lag their sensors, s (the joint fit then chooses it).
