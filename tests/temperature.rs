@@ -131,38 +131,30 @@ fn without_head_temperatures_a_temperature_change_is_refused_by_name() {
             "these logs carry no head temperatures: log them",
         ],
     );
-    // An instrument whose flight alone fits near its noise and whose change between the logs
+    // Instruments whose flight alone fits near its noise and whose change between the logs
     // stays under the refusal's sigmas only because fitting both logs at once is so bad (the
-    // misfit inflates them): one set of coefficients leaves the flight at 12x its noise (and
-    // the ground at 59x, which the refusal names since gyz moved most). It once got a file (27x
-    // the floor in the survey).
-    simulate(d, "flight", "16", "f16.mcap", &["--no-temperature-log"]);
-    simulate(d, "ground", "16", "g16.mcap", &["--no-temperature-log"]);
-    refused(
-        d,
-        "f16.mcap",
-        "g16.mcap",
-        &[
-            "instrument changed between the flight and the ground",
-            "one set of coefficients for both leaves the",
-            "a temperature difference does this",
-        ],
-    );
-    // The same where it is the ground rotation that one set of coefficients leaves far above
-    // its noise (34x; the rows 3 sigma apart), while its own row would bring it down. An
-    // independent simulator's instrument like it got a file 15-54x the floor in the survey.
-    simulate(d, "flight", "7", "f7.mcap", &["--no-temperature-log"]);
-    simulate(d, "ground", "7", "g7.mcap", &["--no-temperature-log"]);
-    refused(
-        d,
-        "f7.mcap",
-        "g7.mcap",
-        &[
-            "instrument changed between the flight and the ground",
+    // misfit inflates them). Seed 16: one set of coefficients leaves the flight at 12x its
+    // noise and the ground at 59x (the refusal names the ground, where gyz moved most); it
+    // once got a file, 27x the floor in the survey. Seed 7: the ground at 34x, the rows 3
+    // sigma apart, while its own row would bring it down; an independent simulator's
+    // instrument like it got a file 15-54x the floor in the survey.
+    for (seed, misfit) in [
+        ("16", "one set of coefficients for both leaves the"),
+        (
+            "7",
             "one set of coefficients for both leaves the ground rotation at",
+        ),
+    ] {
+        let (f, g) = (format!("f{seed}.mcap"), format!("g{seed}.mcap"));
+        simulate(d, "flight", seed, &f, &["--no-temperature-log"]);
+        simulate(d, "ground", seed, &g, &["--no-temperature-log"]);
+        let needles = [
+            "instrument changed between the flight and the ground",
+            misfit,
             "a temperature difference does this",
-        ],
-    );
+        ];
+        refused(d, &f, &g, &needles);
+    }
 }
 
 #[test]
