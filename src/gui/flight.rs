@@ -402,9 +402,16 @@ impl App {
         runs
     }
 
-    /// Solve stage 1 alone, for the live C_T of screen 1.
+    /// Solve stage 1 alone, for the live C_T of screen 1: with the app's solver settings (the
+    /// filter, the orders, the heads' temperatures), as the solve on screen 3 takes them.
     fn stage1_ui(&mut self, ui: &mut egui::Ui, ctx: &egui::Context, log: &Arc<Log>) {
         let running = self.flight.stage1_job.is_some();
+        let settings = self
+            .settings
+            .solver
+            .settings(self.flight.selection(), None)
+            .map(|s| s.stage1);
+        let mut failed = None;
         ui.horizontal(|ui| {
             if ui
                 .add_enabled(
@@ -414,22 +421,29 @@ impl App {
                 .on_hover_text(STAGE1_ALONE)
                 .clicked()
             {
-                let settings = stage1::Settings {
-                    selection: self.flight.selection(),
-                    ..Default::default()
-                };
-                let log = log.clone();
-                self.flight.stage1_job =
-                    Some(Job::spawn("stage1", ctx, move |progress, cancel| {
-                        stage1::solve(&log, &settings, progress, cancel)
-                            .map_err(|e| Message::of(&e))
-                    }));
+                match settings {
+                    Ok(settings) => {
+                        let log = log.clone();
+                        self.flight.stage1_job =
+                            Some(Job::spawn("stage1", ctx, move |progress, cancel| {
+                                stage1::solve(&log, &settings, progress, cancel)
+                                    .map_err(|e| Message::of(&e))
+                            }));
+                    }
+                    Err(e) => failed = Some(e),
+                }
             }
             if let Some(job) = &self.flight.stage1_job {
                 ui.spinner();
                 ui.label(job.progress().0);
             }
         });
+        if let Some(e) = failed {
+            self.fail(
+                Tab::Flight,
+                format!("stage 1 not solved: a solver setting is out of range ({e}); change it under Settings"),
+            );
+        }
     }
 }
 
