@@ -406,11 +406,6 @@ impl App {
     /// filter, the orders, the heads' temperatures), as the solve on screen 3 takes them.
     fn stage1_ui(&mut self, ui: &mut egui::Ui, ctx: &egui::Context, log: &Arc<Log>) {
         let running = self.flight.stage1_job.is_some();
-        let settings = self
-            .settings
-            .solver
-            .settings(self.flight.selection(), None)
-            .map(|s| s.stage1);
         let mut failed = None;
         ui.horizontal(|ui| {
             if ui
@@ -421,6 +416,12 @@ impl App {
                 .on_hover_text(STAGE1_ALONE)
                 .clicked()
             {
+                // (Made when pressed, not every frame.)
+                let settings = self
+                    .settings
+                    .solver
+                    .settings(self.flight.selection(), None)
+                    .map(|s| s.stage1);
                 match settings {
                     Ok(settings) => {
                         let log = log.clone();
@@ -441,7 +442,7 @@ impl App {
         if let Some(e) = failed {
             self.fail(
                 Tab::Flight,
-                format!("stage 1 not solved: a solver setting is out of range ({e}); change it under Settings"),
+                format!("stage 1 not solved: {}", super::setting_out_of_range(&e)),
             );
         }
     }

@@ -574,6 +574,12 @@ impl eframe::App for Window {
     }
 }
 
+/// Why a solve did not start: a solver setting out of range, and where to change it (screens
+/// 2 and 3 say it alike).
+fn setting_out_of_range(e: &dyn std::fmt::Display) -> String {
+    format!("a solver setting is out of range ({e}); change it under Settings")
+}
+
 /// Opens the desktop window and runs it until it is closed.
 pub fn run() -> anyhow::Result<()> {
     // Without a terminal, the log file is where a failure's details go.

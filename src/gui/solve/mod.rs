@@ -202,7 +202,7 @@ impl App {
             Err(e) => {
                 self.fail(
                     Tab::Solve,
-                    format!("not solved: a solver setting is out of range ({e}); change it under Settings"),
+                    format!("not solved: {}", super::setting_out_of_range(&e)),
                 );
                 return;
             }
