@@ -208,8 +208,8 @@ struct Change {
     chi: f64,
     /// Where the joint fit leaves a log far above the component's noise: which log, that
     /// residual, the log's with its own (the flight's: stage 1's, on the flight alone; the
-    /// ground's: its own static row), its words, and the noise, nT/m.
-    misfit: Option<(&'static str, f64, f64, &'static str, f64)>,
+    /// ground's: its own static row), and the noise, nT/m.
+    misfit: Option<(Which, f64, f64, f64)>,
 }
 
 /// One component's fit.
@@ -1714,18 +1714,18 @@ pub fn solve(
             let misfit = rms(0)
                 .filter(far)
                 .map(|r| {
-                    let alone = s1.report.components[c.index()].rms_after_nt_m;
-                    ("flight", r, alone, "on the flight alone")
+                    (
+                        Which::Flight,
+                        r,
+                        s1.report.components[c.index()].rms_after_nt_m,
+                    )
                 })
                 .or_else(|| {
                     let explained = ground_explained?;
                     rms(1)
                         .filter(far)
                         .filter(|_| explained >= MIN_EXPLAINED_BY_CHANGE)
-                        .map(|r| {
-                            let alone = r * (1.0 - explained).sqrt();
-                            ("ground rotation", r, alone, "with its own static row")
-                        })
+                        .map(|r| (Which::Ground, r, r * (1.0 - explained).sqrt()))
                 });
             // A change the flight does not see (along a field direction its manoeuvres hardly
             // vary, where its row traded with the offset) is what the ground is for, not an
@@ -1740,7 +1740,7 @@ pub fn solve(
                     moved,
                     seen,
                     chi,
-                    misfit: misfit.map(|(log, r, alone, words)| (log, r, alone, words, noise)),
+                    misfit: misfit.map(|(log, r, alone)| (log, r, alone, noise)),
                 });
             }
             components.push(ComponentReport {
@@ -1846,10 +1846,16 @@ pub fn solve(
             "the instrument changed between the flight and the ground: the static coefficients of {c} moved by {moved:.1} nT/m (at the flight's {f_field:.0} nT; {seen:.1} nT/m rms over the field directions the flight flew through) between {} and {}, {chi:.0} times their uncertainty{}{}{cause}",
             flight.source.display(),
             ground.source.display(),
-            misfit.map_or(String::new(), |(log, joint, alone, words, noise)| format!(
-                ", and one set of coefficients for both leaves the {log} at {joint:.2} nT/m rms in {c} ({alone:.2} nT/m {words}), {:.0} times the component's noise",
-                joint / noise.max(1e-12)
-            )),
+            misfit.map_or(String::new(), |(log, joint, alone, noise)| {
+                let (name, fitted) = match log {
+                    Which::Flight => ("flight", "on the flight alone"),
+                    Which::Ground => ("ground rotation", "with its own static row"),
+                };
+                format!(
+                    ", and one set of coefficients for both leaves the {name} at {joint:.2} nT/m rms in {c} ({alone:.2} nT/m {fitted}), {:.0} times the component's noise",
+                    joint / noise.max(1e-12)
+                )
+            }),
             if temperature { ", " } else { "" }
         )));
     }
