@@ -753,6 +753,37 @@ fn cores_that_follow_their_sensors_are_given_no_lag() {
     assert!(ratios.iter().all(|&r| r <= 1.25), "{ratios:?}");
 }
 
+#[test]
+fn cores_that_lag_alike_give_terms_that_hold_where_the_heads_are_steady() {
+    // Scale and offset terms, every core 150 s behind its sensor and nothing else (the
+    // accuracy table's "cores 150 s behind, equal"). The lag was found (150 s) but each log's
+    // start, chosen on a grid with the other log's where it stood, was 0.04 off the flight's:
+    // a held-out site with its heads steady at 11 degrees (their cores at their sensors, so
+    // SPEC 4's formula is exact) stayed at 1.37x the floor in gzz. The starts searched
+    // together bring it to the floor.
+    let settings = |kind, seed| {
+        let mut s = sim::Settings::new(kind, seed);
+        s.real = sim::RealWorld::none();
+        s.real.thermal.scale_ppm_per_c = 10.0;
+        s.real.thermal.offset_nt_per_c = 0.1;
+        s.real.thermal.core_lag_s = 150.0;
+        s
+    };
+    let seed = 1;
+    let (cal, truth) = calibrated_on(&settings, seed);
+    assert!(truth.thermal.iter().all(|h| h.core_lag_s == 150.0));
+    let t = cal.quality.joint.temperature.as_ref().expect("a report");
+    assert!((t.core_lag_s[0] - 150.0).abs() < 10.0, "{:?}", t.core_lag_s);
+    let mut steady = settings(Kind::Ground, seed);
+    steady.temperature = Some(sim::thermal::Profile {
+        start_c: 11.0,
+        environment_c: 11.0,
+        time_constant_s: 1800.0,
+    });
+    let ratios = site_ratios(&cal.coefficients, steady);
+    assert!(ratios.iter().all(|&r| r <= 1.2), "{ratios:?}");
+}
+
 /// A head whose temperature is missing for minutes in the flight costs its pair those samples,
 /// not the other pair's fit: each baseline's figures are over its own rows.
 #[test]

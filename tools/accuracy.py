@@ -378,7 +378,7 @@ def main():
         for row, seed, res in ex.map(one, tasks):
             results[row].append((seed, res))
             if os.environ.get("ACCURACY_VERBOSE") and "error" not in res:
-                print(f"  {row} seed {seed}: air {' '.join('%.3f' % x for x in res['air'])} site {' '.join('%.2f' % x for x in res['site'])}", file=sys.stderr)
+                print(f"  {row} seed {seed}: air {' '.join('%.3f' % x for x in res['air'])} steady {' '.join('%.3f' % x for x in res['steady'])} site {' '.join('%.2f' % x for x in res['site'])}", file=sys.stderr)
             if "error" in res:
                 print(f"  {row}, seed {seed}: {res['error']}", file=sys.stderr)
     print(f"solver: {solver}")

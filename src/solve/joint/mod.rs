@@ -1304,6 +1304,10 @@ pub fn solve(
             cores.lags = lags_at(common_lag);
         }
         cores = starts(&cores)?.0;
+        // At the lag chosen, the two starts to where the residual is least for both: the grid
+        // chose each with the other where it stood, and a start off by a few hundredths of a
+        // ramp's lag moves the terms the survey pays for (docs/METHOD.md).
+        cores = converged_starts(cores, frame.is_some(), &score)?;
     }
     // The search's rows, cores and sums are done with.
     drop(kept);
@@ -2087,6 +2091,78 @@ fn curvature_sigma(sd: f64, t_f: f64, t_g: f64, at: f64) -> f64 {
     std::f64::consts::SQRT_2 * sd * ((at - t_f) * (at - t_g)).abs()
 }
 
+/// The largest start [`converged_starts`] takes: a core that has followed an exponential
+/// course of time constant `tau` for long is `tau / (tau - lag)` of a ramp's lag behind (1.2
+/// for a flight's 900 s and a lag of 150 s), beyond the grid's steady ramp.
+const START_MAX: f64 = 1.5;
+/// How far about its place a start is searched first, and once it has settled.
+const START_SPAN: [f64; 2] = [0.15, 0.05];
+/// Where the search stops: starts this close (a start 0.04 off moved a steady survey from 1.05x
+/// to 1.36x the floor on one instrument).
+const START_TOLERANCE: f64 = 0.004;
+/// The most sweeps over the logs' starts.
+const START_SWEEPS: usize = 8;
+
+/// The logs' starts at `c`'s lags searched together: each log's in turn by a golden-section
+/// search of `score` about where it stands (wider again when it moved to the edge), until
+/// neither moves by more than [`START_TOLERANCE`]. (The grid of [`START_CANDIDATES`] chooses
+/// each log's start with the other's where it stood, once: on an instrument whose cores lag
+/// by 150 s it left the flight's 0.04 and the ground's 0.02 from where the residual of both
+/// is least, and the truth.)
+fn converged_starts(
+    mut c: Cores,
+    with_ground: bool,
+    score: &dyn Fn(&Cores) -> Result<f64, SolveError>,
+) -> Result<Cores, SolveError> {
+    let logs: &[bool] = if with_ground {
+        &[false, true]
+    } else {
+        &[false]
+    };
+    let golden = 0.5 * (5f64.sqrt() - 1.0);
+    let mut span = [START_SPAN[0]; 2];
+    for _ in 0..START_SWEEPS {
+        let mut moved: f64 = 0.0;
+        for &ground_log in logs {
+            let at = *c.start_mut(ground_log);
+            let half = span[usize::from(ground_log)];
+            let (mut lo, mut hi) = ((at - half).max(0.0), (at + half).min(START_MAX));
+            let score_at = |v: f64| -> Result<f64, SolveError> {
+                let mut trial = c.clone();
+                *trial.start_mut(ground_log) = v;
+                score(&trial)
+            };
+            let (mut a, mut b) = (hi - golden * (hi - lo), lo + golden * (hi - lo));
+            let (mut fa, mut fb) = (score_at(a)?, score_at(b)?);
+            while hi - lo > START_TOLERANCE {
+                if fa < fb {
+                    (hi, b, fb) = (b, a, fa);
+                    a = hi - golden * (hi - lo);
+                    fa = score_at(a)?;
+                } else {
+                    (lo, a, fa) = (a, b, fb);
+                    b = lo + golden * (hi - lo);
+                    fb = score_at(b)?;
+                }
+            }
+            let v = 0.5 * (lo + hi);
+            // (At the edge of the span the least may lie beyond it: the next sweep looks as
+            // widely again.)
+            span[usize::from(ground_log)] = if (v - at).abs() > 0.8 * half {
+                START_SPAN[0]
+            } else {
+                START_SPAN[1]
+            };
+            moved = moved.max((v - at).abs());
+            *c.start_mut(ground_log) = v;
+        }
+        if moved < START_TOLERANCE {
+            break;
+        }
+    }
+    Ok(c)
+}
+
 /// A residual within this share of the best is one the logs cannot tell from it. Where the
 /// heads' cores follow their sensors, lag 0's residual came out 0-9e-5 of itself above the
 /// best lag's (four instruments); where they lag by 150 s, 0.02-1.8 above it (30 instruments).
@@ -2346,6 +2422,45 @@ fn range_words(r: Option<(f64, f64)>) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_starts_are_searched_together_to_where_both_fit_best() {
+        // Two starts that trade with each other (one set of terms for both logs: correlated
+        // by 0.3 here, about as the measured instrument moved them), the grid's
+        // choice of each with the other where it stood as the place to begin.
+        let residual = |best: (f64, f64)| {
+            move |c: &Cores| -> Result<f64, SolveError> {
+                let (a, b) = (c.flight_start - best.0, c.ground_start - best.1);
+                Ok(1e4 + a * a + b * b + 0.6 * a * b)
+            }
+        };
+        let begun = Cores {
+            lags: [150.0; 4],
+            flight_start: 0.835,
+            ground_start: 0.831,
+        };
+        let near = |c: &Cores, best: (f64, f64)| {
+            (c.flight_start - best.0).abs() < 2.0 * START_TOLERANCE
+                && (c.ground_start - best.1).abs() < 2.0 * START_TOLERANCE
+        };
+        for best in [(0.787, 0.852), (1.3, 0.2)] {
+            let c = converged_starts(begun.clone(), true, &residual(best)).unwrap();
+            assert!(near(&c, best), "{best:?}: {c:?}");
+            assert_eq!(c.lags, begun.lags);
+        }
+        // A least beyond what a core can be: at the largest start. Without a ground rotation
+        // only the flight's start moves.
+        let c = converged_starts(begun.clone(), true, &residual((2.5, 0.5))).unwrap();
+        assert!(c.flight_start > START_MAX - 2.0 * START_TOLERANCE, "{c:?}");
+        let c = converged_starts(begun.clone(), false, &residual((0.6, 0.2))).unwrap();
+        assert!((c.flight_start - 0.6).abs() > 0.01 && c.ground_start == begun.ground_start);
+        let along = |c: &Cores| residual((0.6, 0.2))(c).unwrap();
+        let mut better = begun.clone();
+        better.flight_start = c.flight_start + 0.01;
+        assert!(along(&c) <= along(&better));
+        better.flight_start = c.flight_start - 0.01;
+        assert!(along(&c) <= along(&better));
+    }
 
     #[test]
     fn no_lag_is_taken_that_the_logs_cannot_tell_from_none() {
