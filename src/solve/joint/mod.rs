@@ -2132,20 +2132,32 @@ fn converged_starts(
                 *trial.start_mut(ground_log) = v;
                 score(&trial)
             };
+            // The least residual seen, the place it stands included: a fit that fails at
+            // some start (an infinite residual) never moves it there.
+            let mut least = (score_at(at)?, at);
+            let mut seen = |f: f64, v: f64| {
+                if f < least.0 {
+                    least = (f, v);
+                }
+            };
             let (mut a, mut b) = (hi - golden * (hi - lo), lo + golden * (hi - lo));
             let (mut fa, mut fb) = (score_at(a)?, score_at(b)?);
+            seen(fa, a);
+            seen(fb, b);
             while hi - lo > START_TOLERANCE {
                 if fa < fb {
                     (hi, b, fb) = (b, a, fa);
                     a = hi - golden * (hi - lo);
                     fa = score_at(a)?;
+                    seen(fa, a);
                 } else {
                     (lo, a, fa) = (a, b, fb);
                     b = lo + golden * (hi - lo);
                     fb = score_at(b)?;
+                    seen(fb, b);
                 }
             }
-            let v = 0.5 * (lo + hi);
+            let v = least.1;
             // (At the edge of the span the least may lie beyond it: the next sweep looks as
             // widely again.)
             span[usize::from(ground_log)] = if (v - at).abs() > 0.8 * half {
@@ -2448,6 +2460,19 @@ mod tests {
             assert!(near(&c, best), "{best:?}: {c:?}");
             assert_eq!(c.lags, begun.lags);
         }
+        // A residual that fails (infinite) away from where the starts stand, or everywhere:
+        // they stay.
+        let failing = |c: &Cores| -> Result<f64, SolveError> {
+            Ok(if c.flight_start == 0.835 && c.ground_start == 0.831 {
+                1.0
+            } else {
+                f64::INFINITY
+            })
+        };
+        let c = converged_starts(begun.clone(), true, &failing).unwrap();
+        assert_eq!((c.flight_start, c.ground_start), (0.835, 0.831));
+        let c = converged_starts(begun.clone(), true, &|_: &Cores| Ok(f64::NAN)).unwrap();
+        assert_eq!((c.flight_start, c.ground_start), (0.835, 0.831));
         // A least beyond what a core can be: at the largest start. Without a ground rotation
         // only the flight's start moves.
         let c = converged_starts(begun.clone(), true, &residual((2.5, 0.5))).unwrap();
