@@ -2102,6 +2102,8 @@ const START_SPAN: [f64; 2] = [0.15, 0.05];
 const START_TOLERANCE: f64 = 0.004;
 /// The most sweeps over the logs' starts.
 const START_SWEEPS: usize = 8;
+/// A start moves only for a residual less by this share of it (not for its rounding).
+const START_GAIN: f64 = 1e-10;
 
 /// The logs' starts at `c`'s lags searched together: each log's in turn by a golden-section
 /// search of `score` about where it stands (wider again when it moved to the edge), until
@@ -2124,7 +2126,7 @@ fn converged_starts(
     for _ in 0..START_SWEEPS {
         let mut moved: f64 = 0.0;
         for &ground_log in logs {
-            let at = *c.start_mut(ground_log);
+            let at = c.start_mut(ground_log).clamp(0.0, START_MAX);
             let half = span[usize::from(ground_log)];
             let (mut lo, mut hi) = ((at - half).max(0.0), (at + half).min(START_MAX));
             let score_at = |v: f64| -> Result<f64, SolveError> {
@@ -2133,10 +2135,11 @@ fn converged_starts(
                 score(&trial)
             };
             // The least residual seen, the place it stands included: a fit that fails at
-            // some start (an infinite residual) never moves it there.
+            // some start (an infinite residual) never moves it there, nor does a residual
+            // as flat as its rounding.
             let mut least = (score_at(at)?, at);
             let mut seen = |f: f64, v: f64| {
-                if f < least.0 {
+                if f < least.0 - START_GAIN * least.0.abs() {
                     least = (f, v);
                 }
             };
@@ -2455,7 +2458,9 @@ mod tests {
             (c.flight_start - best.0).abs() < 2.0 * START_TOLERANCE
                 && (c.ground_start - best.1).abs() < 2.0 * START_TOLERANCE
         };
-        for best in [(0.787, 0.852), (1.3, 0.2)] {
+        // (The first least is where one pass over each start, as the grid makes, is 0.036
+        // off: only sweeps again reach it.)
+        for best in [(0.787, 0.952), (1.3, 0.2)] {
             let c = converged_starts(begun.clone(), true, &residual(best)).unwrap();
             assert!(near(&c, best), "{best:?}: {c:?}");
             assert_eq!(c.lags, begun.lags);
