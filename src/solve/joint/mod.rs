@@ -1271,14 +1271,15 @@ pub fn solve(
     };
     let lag_from_data = temperature && settings.core_lag_s.is_none();
     if temperature {
+        // Whose starts are chosen: the flight's, and the ground's where it takes part.
+        let logs: &[bool] = if frame.is_some() {
+            &[false, true]
+        } else {
+            &[false]
+        };
         let starts = |base: &Cores| -> Result<(Cores, f64), SolveError> {
             let mut c = base.clone();
             let mut best_rss = f64::INFINITY;
-            let logs: &[bool] = if frame.is_some() {
-                &[false, true]
-            } else {
-                &[false]
-            };
             for &ground_log in logs {
                 let mut rss = Vec::new();
                 for &v in &START_CANDIDATES {
@@ -1307,7 +1308,7 @@ pub fn solve(
         // At the lag chosen, the two starts to where the residual is least for both: the grid
         // chose each with the other where it stood, and a start off by a few hundredths of a
         // ramp's lag moves the terms the survey pays for (docs/METHOD.md).
-        cores = converged_starts(cores, frame.is_some(), &score)?;
+        cores = converged_starts(cores, logs, &score)?;
     }
     // The search's rows, cores and sums are done with.
     drop(kept);
@@ -2098,14 +2099,15 @@ const START_MAX: f64 = 1.5;
 /// How far about its place a start is searched first, and once it has settled.
 const START_SPAN: [f64; 2] = [0.15, 0.05];
 /// Where the search stops: starts this close (a start 0.04 off moved a steady survey from 1.05x
-/// to 1.36x the floor on one instrument).
+/// to 1.37x the floor on one instrument).
 const START_TOLERANCE: f64 = 0.004;
 /// The most sweeps over the logs' starts.
 const START_SWEEPS: usize = 8;
 /// A start moves only for a residual less by this share of it (not for its rounding).
 const START_GAIN: f64 = 1e-10;
 
-/// The logs' starts at `c`'s lags searched together: each log's in turn by a golden-section
+/// The starts of `logs` (`false` the flight's, `true` the ground's) at `c`'s lags searched
+/// together: each log's in turn by a golden-section
 /// search of `score` about where it stands (wider again when it moved to the edge), until
 /// neither moves by more than [`START_TOLERANCE`]. (The grid of [`START_CANDIDATES`] chooses
 /// each log's start with the other's where it stood, once: on an instrument whose cores lag
@@ -2113,20 +2115,19 @@ const START_GAIN: f64 = 1e-10;
 /// is least, and the truth.)
 fn converged_starts(
     mut c: Cores,
-    with_ground: bool,
+    logs: &[bool],
     score: &dyn Fn(&Cores) -> Result<f64, SolveError>,
 ) -> Result<Cores, SolveError> {
-    let logs: &[bool] = if with_ground {
-        &[false, true]
-    } else {
-        &[false]
-    };
     let golden = 0.5 * (5f64.sqrt() - 1.0);
     let mut span = [START_SPAN[0]; 2];
+    // The residual at `c` as it stands, once a search has left it there (the next search
+    // begins where the last ended).
+    let mut here: Option<f64> = None;
     for _ in 0..START_SWEEPS {
         let mut moved: f64 = 0.0;
         for &ground_log in logs {
-            let at = c.start_mut(ground_log).clamp(0.0, START_MAX);
+            let standing = *c.start_mut(ground_log);
+            let at = standing.clamp(0.0, START_MAX);
             let half = span[usize::from(ground_log)];
             let (mut lo, mut hi) = ((at - half).max(0.0), (at + half).min(START_MAX));
             let score_at = |v: f64| -> Result<f64, SolveError> {
@@ -2137,7 +2138,11 @@ fn converged_starts(
             // The least residual seen, the place it stands included: a fit that fails at
             // some start (an infinite residual) never moves it there, nor does a residual
             // as flat as its rounding.
-            let mut least = (score_at(at)?, at);
+            let at_here = match here {
+                Some(f) if at == standing => f,
+                _ => score_at(at)?,
+            };
+            let mut least = (at_here, at);
             let mut seen = |f: f64, v: f64| {
                 if f < least.0 - START_GAIN * least.0.abs() {
                     least = (f, v);
@@ -2170,6 +2175,7 @@ fn converged_starts(
             };
             moved = moved.max((v - at).abs());
             *c.start_mut(ground_log) = v;
+            here = Some(least.0);
         }
         if moved < START_TOLERANCE {
             break;
@@ -2461,7 +2467,7 @@ mod tests {
         // (The first least is where one pass over each start, as the grid makes, is 0.036
         // off: only sweeps again reach it.)
         for best in [(0.787, 0.952), (1.3, 0.2)] {
-            let c = converged_starts(begun.clone(), true, &residual(best)).unwrap();
+            let c = converged_starts(begun.clone(), &[false, true], &residual(best)).unwrap();
             assert!(near(&c, best), "{best:?}: {c:?}");
             assert_eq!(c.lags, begun.lags);
         }
@@ -2474,15 +2480,15 @@ mod tests {
                 f64::INFINITY
             })
         };
-        let c = converged_starts(begun.clone(), true, &failing).unwrap();
+        let c = converged_starts(begun.clone(), &[false, true], &failing).unwrap();
         assert_eq!((c.flight_start, c.ground_start), (0.835, 0.831));
-        let c = converged_starts(begun.clone(), true, &|_: &Cores| Ok(f64::NAN)).unwrap();
+        let c = converged_starts(begun.clone(), &[false, true], &|_: &Cores| Ok(f64::NAN)).unwrap();
         assert_eq!((c.flight_start, c.ground_start), (0.835, 0.831));
         // A least beyond what a core can be: at the largest start. Without a ground rotation
         // only the flight's start moves.
-        let c = converged_starts(begun.clone(), true, &residual((2.5, 0.5))).unwrap();
+        let c = converged_starts(begun.clone(), &[false, true], &residual((2.5, 0.5))).unwrap();
         assert!(c.flight_start > START_MAX - 2.0 * START_TOLERANCE, "{c:?}");
-        let c = converged_starts(begun.clone(), false, &residual((0.6, 0.2))).unwrap();
+        let c = converged_starts(begun.clone(), &[false], &residual((0.6, 0.2))).unwrap();
         assert!((c.flight_start - 0.6).abs() > 0.01 && c.ground_start == begun.ground_start);
         let along = |c: &Cores| residual((0.6, 0.2))(c).unwrap();
         let mut better = begun.clone();
