@@ -754,7 +754,7 @@ fn cores_that_follow_their_sensors_are_given_no_lag() {
 }
 
 #[test]
-fn cores_that_lag_alike_give_terms_that_hold_where_the_heads_are_steady() {
+fn cores_that_lag_alike_give_terms_that_hold_where_the_cores_temperature_is_what_is_read() {
     // Scale and offset terms, every core 150 s behind its sensor and nothing else (the
     // accuracy table's "cores 150 s behind, equal"). The lag was found (150 s) but each log's
     // start, chosen on a grid with the other log's where it stood, was 0.04 off the flight's:
@@ -782,6 +782,18 @@ fn cores_that_lag_alike_give_terms_that_hold_where_the_heads_are_steady() {
     });
     let ratios = site_ratios(&cal.coefficients, steady);
     assert!(ratios.iter().all(|&r| r <= 1.2), "{ratios:?}");
+    // The same file at a site where the heads warm as a survey's do (a degree in half an hour),
+    // its sensors reading the cores (which no real sensor does): the terms, the lag and the
+    // starts hold while the heads warm too, and what a warming survey shows beyond this is
+    // SPEC 4's formula taking the sensors' temperature (docs/METHOD.md).
+    // (With the sensors as they are, the same site is at 1.31x in gzz: the warming is enough
+    // for the cores' lag to show.)
+    let usual = site_ratios(&cal.coefficients, settings(Kind::Ground, seed));
+    assert!(usual.iter().any(|&r| r > 1.2), "{usual:?}");
+    let mut warming = settings(Kind::Ground, seed);
+    warming.real.thermal.sensors_read_cores = true;
+    let ratios = site_ratios(&cal.coefficients, warming);
+    assert!(ratios.iter().all(|&r| r <= 1.1), "{ratios:?}");
 }
 
 /// A head whose temperature is missing for minutes in the flight costs its pair those samples,

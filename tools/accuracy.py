@@ -9,8 +9,11 @@ flight's offsets, at the survey's temperature: between the cold flight and the w
 runs `--batch`, applies the coefficient file with `apply`, and compares:
 
 - held-out air: RMS of each corrected component (the truth is zero at altitude) / noise floor;
-  and the same flight with its heads steady at 11 degC (SPEC 4's formula takes the sensors'
-  temperature, so cores that lag a survey's warming are an error no coefficient file removes);
+  the same flight with each head's sensor reading its core (`simulate --sensors-read-cores`,
+  which no real sensor does: SPEC 4's formula takes the sensors' temperature, so cores that lag
+  a survey's warming are an error no coefficient file removes, and this column is the same
+  file without it); and the same flight with its heads steady at 11 degC (the cores at their
+  sensors);
 - held-out site: RMS of corrected minus the true tensor (what a perfect cross aligned with the
   AHRS frame measures) / noise floor;
 - sigmas: the share of exported coefficients whose error against the simulator's truth is
@@ -312,6 +315,8 @@ def one(args):
         # The same held-out flight with its heads steady at 11 degC: the cores at their sensors,
         # so what SPEC 4's formula (the sensors' temperature) cannot follow is not in it.
         (["flight", "--seed", str(seed), "--trajectory-seed", str(1000 + seed), "--duration-s", "600", "--survey-conditions", "--head-temp-c", "11", "--head-env-c", "11"], "hq.mcap"),
+        # The same warming flight again, its sensors reading the cores: the same samples.
+        (["flight", "--seed", str(seed), "--trajectory-seed", str(1000 + seed), "--duration-s", "600", "--survey-conditions", "--sensors-read-cores"], "hc.mcap"),
     ]
     for what, name in logs:
         code, _, err = run([sim, "simulate", *what, *opts, "--out", p(name)])
@@ -325,7 +330,7 @@ def one(args):
     if code:
         return row, seed, {"error": err.strip().splitlines()[-1] if err.strip() else "exit %d" % code}
     res = {}
-    for log, key in [("hf.mcap", "air"), ("hq.mcap", "steady"), ("hs.mcap", "site")]:
+    for log, key in [("hf.mcap", "air"), ("hc.mcap", "cores"), ("hq.mcap", "steady"), ("hs.mcap", "site")]:
         code, _, err = run([solver, "apply", "--coeffs", p("c.json"), "--in", p(log), "--out", p(log + ".csv")])
         if code:
             return row, seed, {"error": "apply: " + err.strip()}
@@ -378,19 +383,20 @@ def main():
         for row, seed, res in ex.map(one, tasks):
             results[row].append((seed, res))
             if os.environ.get("ACCURACY_VERBOSE") and "error" not in res:
-                print(f"  {row} seed {seed}: air {' '.join('%.3f' % x for x in res['air'])} steady {' '.join('%.3f' % x for x in res['steady'])} site {' '.join('%.2f' % x for x in res['site'])}", file=sys.stderr)
+                print(f"  {row} seed {seed}: air {' '.join('%.3f' % x for x in res['air'])} cores {' '.join('%.3f' % x for x in res['cores'])} steady {' '.join('%.3f' % x for x in res['steady'])} site {' '.join('%.2f' % x for x in res['site'])}", file=sys.stderr)
             if "error" in res:
                 print(f"  {row}, seed {seed}: {res['error']}", file=sys.stderr)
     print(f"solver: {solver}")
-    print("| effect | instruments | refused | held-out air / floor (median of worst, worst) | the same, heads steady | held-out site / floor (median of worst, worst) | within 3 sigma | rms error / sigma | worst error / sigma |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| effect | instruments | refused | held-out air / floor (median of worst, worst) | the same, sensors reading the cores | the same, heads steady | held-out site / floor (median of worst, worst) | within 3 sigma | rms error / sigma | worst error / sigma |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for row in rows:
         ok = [r for _, r in results[row] if "error" not in r]
         refused = len(results[row]) - len(ok)
         if not ok:
-            print(f"| {row} | {len(results[row])} | {refused} | - | - | - | - | - | - |")
+            print(f"| {row} | {len(results[row])} | {refused} | - | - | - | - | - | - | - |")
             continue
         air_worst = sorted(max(r["air"]) for r in ok)
+        cores_worst = sorted(max(r["cores"]) for r in ok)
         steady_worst = sorted(max(r["steady"]) for r in ok)
         site_worst = sorted(max(r["site"]) for r in ok)
         median = site_worst[len(site_worst) // 2]
@@ -398,7 +404,7 @@ def main():
         total = sum(r["cover"][1] for r in ok)
         worst_z = max(r["cover"][2] for r in ok)
         rms_z = math.sqrt(sum(r["cover"][3] for r in ok) / total)
-        print(f"| {row} | {len(results[row])} | {refused} | {air_worst[len(air_worst) // 2]:.3f}, {air_worst[-1]:.3f} | {steady_worst[len(steady_worst) // 2]:.3f}, {steady_worst[-1]:.3f} | {median:.2f}, {site_worst[-1]:.2f} | {100.0 * inside / total:.1f} % of {total} | {rms_z:.2f} | {worst_z:.1f} |")
+        print(f"| {row} | {len(results[row])} | {refused} | {air_worst[len(air_worst) // 2]:.3f}, {air_worst[-1]:.3f} | {cores_worst[len(cores_worst) // 2]:.3f}, {cores_worst[-1]:.3f} | {steady_worst[len(steady_worst) // 2]:.3f}, {steady_worst[-1]:.3f} | {median:.2f}, {site_worst[-1]:.2f} | {100.0 * inside / total:.1f} % of {total} | {rms_z:.2f} | {worst_z:.1f} |")
     # The held-out air's error beyond the floor against the file's survey sigma
     # (quality.joint.components[].survey_sigma_nt_m), where the file has it.
     for row in rows:

@@ -415,6 +415,7 @@ pub(super) fn simulate(args: &SimulateArgs) -> Result<()> {
     if args.heads_alike {
         r.thermal = r.thermal.clone().alike();
     }
+    r.thermal.sensors_read_cores = args.sensors_read_cores;
     if args.head_temp_c.is_some()
         || args.head_env_c.is_some()
         || args.head_time_constant_s.is_some()

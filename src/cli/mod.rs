@@ -408,6 +408,11 @@ pub struct SimulateArgs {
     /// between its heads costs).
     #[arg(long, conflicts_with_all = ["head_spread_c", "core_lag_spread"])]
     pub heads_alike: bool,
+    /// Each head's sensor reads its core's temperature, not its housing's (no real sensor
+    /// does: a diagnostic of what SPEC 4's formula, taking the sensors' temperature, cannot
+    /// follow while the heads warm or cool; the fluxgates' samples are the same).
+    #[arg(long)]
+    pub sensors_read_cores: bool,
     /// The heads' temperature at the start of the log, degrees C [default: 10 flight, 16
     /// ground, 10.5 with --survey-conditions].
     #[arg(long, value_name = "C", allow_negative_numbers = true)]

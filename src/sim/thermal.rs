@@ -59,6 +59,11 @@ pub struct Thermal {
     pub core_stages: u32,
     /// Whether the instrument sends its heads' temperatures (an older one does not).
     pub logged: bool,
+    /// Whether each head's sensor reads its core's temperature instead of its housing's (no
+    /// real sensor does: a diagnostic of what SPEC 4's formula, which takes the sensor's
+    /// temperature, cannot follow while the heads warm or cool).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub sensors_read_cores: bool,
 }
 
 impl Default for Thermal {
@@ -79,6 +84,7 @@ impl Default for Thermal {
             sensor_resolution_c: USUAL_RESOLUTION_C,
             core_stages: 1,
             logged: true,
+            sensors_read_cores: false,
         }
     }
 }
@@ -262,6 +268,8 @@ pub struct Heads {
     noise_c: f64,
     /// Readings are whole multiples of this, degrees.
     resolution_c: f64,
+    /// The sensors read the cores ([`Thermal::sensors_read_cores`]).
+    reads_core: bool,
 }
 
 /// A housekeeping record every this many seconds.
@@ -310,6 +318,7 @@ impl Heads {
             rng: stream(seed, 0x5E45),
             noise_c: t.sensor_noise_c,
             resolution_c: t.sensor_resolution_c,
+            reads_core: t.sensors_read_cores,
         };
         // Before the change began the head sat at its start temperature, core and housing
         // alike; run the cores through the time since.
@@ -361,15 +370,21 @@ impl Heads {
         self.core
     }
 
-    /// What the sensors report at `t_s`: each housing with the sensor's noise, rounded to
-    /// the sensor's resolution.
+    /// What the sensors report at `t_s`: each housing (or core, [`Thermal::sensors_read_cores`])
+    /// with the sensor's noise, rounded to the sensor's resolution.
     pub fn reading(&mut self, t_s: f64) -> [f64; HEADS] {
+        let core = if self.reads_core {
+            Some(self.advance(t_s))
+        } else {
+            None
+        };
         // A resolution of 1/n degrees as a division by n, so that 0.01 gives exactly the
         // readings it always gave (and 0.0625 sixteenths).
         let per_degree = 1.0 / self.resolution_c;
         let whole = per_degree.round();
         std::array::from_fn(|i| {
-            let v = self.housing(i, t_s) + self.noise_c * normal(&mut self.rng);
+            let v = core.map_or_else(|| self.housing(i, t_s), |c| c[i])
+                + self.noise_c * normal(&mut self.rng);
             if (per_degree - whole).abs() < 1e-9 * whole {
                 (v * whole).round() / whole
             } else {
@@ -459,5 +474,39 @@ mod tests {
         let mut h = Heads::new(&heads, Profile::usual(Kind::Ground, false), &one, 9, true);
         let r = h.reading(100.0)[0];
         assert_eq!(r, (r * 100.0).round() / 100.0);
+    }
+
+    #[test]
+    fn sensors_that_read_the_cores_report_them_and_leave_the_housings_alone() {
+        let usual = Thermal::default();
+        let cores = Thermal {
+            sensors_read_cores: true,
+            ..usual.clone()
+        };
+        let heads = draw(5, &usual);
+        let profile = Profile::usual(Kind::Ground, false);
+        let mut a = Heads::new(&heads, profile, &usual, 9, true);
+        let mut b = Heads::new(&heads, profile, &cores, 9, true);
+        for t in [0.0, 100.0, 300.0] {
+            let (ra, rb) = (a.reading(t), b.reading(t));
+            let core = b.advance(t);
+            for i in 0..HEADS {
+                // The same housing and core whatever the sensors read; warming in the sun, the
+                // core is tenths of a degree behind, and each sensor reads its own to its
+                // noise (0.02 degrees) and resolution.
+                assert_eq!(a.housing(i, t), b.housing(i, t));
+                assert_eq!(a.advance(t)[i], core[i]);
+                assert!(
+                    (rb[i] - core[i]).abs() < 0.1,
+                    "{t} {i}: {} {}",
+                    rb[i],
+                    core[i]
+                );
+                assert!((ra[i] - a.housing(i, t)).abs() < 0.1);
+                if t >= 100.0 {
+                    assert!(ra[i] - rb[i] > 0.3, "{t} {i}: {} {}", ra[i], rb[i]);
+                }
+            }
+        }
     }
 }
