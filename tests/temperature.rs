@@ -794,6 +794,66 @@ fn cores_that_lag_alike_give_terms_that_hold_where_the_cores_temperature_is_what
     warming.real.thermal.sensors_read_cores = true;
     let ratios = site_ratios(&cal.coefficients, warming);
     assert!(ratios.iter().all(|&r| r <= 1.1), "{ratios:?}");
+    // What the file says a survey costs per degree an hour of its heads' warming
+    // (`survey_warming_nt_m_per_c_per_h`), times a held-out flight's own warming, is what the
+    // sensors as they are add to it against the sensors reading the cores.
+    let flight = |cores: bool| {
+        let mut s = settings(Kind::Flight, seed);
+        s.trajectory_seed = 1000 + seed;
+        s.duration_s = 600.0;
+        s.survey_conditions = true;
+        s.real.thermal.sensors_read_cores = cores;
+        s
+    };
+    // The same samples (the sensors' readings differ only), corrected as SPEC 4 says, at
+    // altitude (the held-out flight climbs for 75 s and descends in its last 75 s).
+    let corrector = gradcal::coefficients::apply::Corrector::new(&cal.coefficients).unwrap();
+    let corrected = |cores: bool| {
+        let (log, _) = sim::simulate(&flight(cores));
+        let t0 = log.t_s[0];
+        let keep = |i: usize| (100.0..500.0).contains(&(log.t_s[i] - t0));
+        let c = corrector.correct(
+            &log,
+            gradcal::coefficients::apply::Temperatures::OfLog,
+            Some(&keep),
+        );
+        let t = log.temperature.as_ref().unwrap();
+        let within: Vec<_> = t
+            .records
+            .iter()
+            .filter(|r| (100.0..500.0).contains(&(r.0 - t0)))
+            .collect();
+        let (first, last) = (within[0], within[within.len() - 1]);
+        let rate = (last.1.iter().sum::<f64>() - first.1.iter().sum::<f64>())
+            / 4.0
+            / ((last.0 - first.0) / 3600.0);
+        (c, rate)
+    };
+    let ((as_applied, rate), (read_through, _)) = (corrected(false), corrected(true));
+    assert_eq!(as_applied.index, read_through.index);
+    for (u, c) in cal.quality.joint.components.iter().enumerate() {
+        let n = as_applied.g.len() as f64;
+        let added = (as_applied
+            .g
+            .iter()
+            .zip(&read_through.g)
+            .map(|(a, b)| (a[u] - b[u]).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt();
+        let said = c.survey_warming_nt_m_per_c_per_h.expect("a figure") * rate;
+        println!(
+            "{:?}: added {added:.3} said {said:.3} nT/m at {rate:.2} degrees an hour",
+            c.component
+        );
+        // (Said for a steady ramp: in the survey's exponential approach, and with each core
+        // still settling from its start, the cores are a little further behind: 1.2x here.)
+        assert!(
+            added > 0.7 * said && added < 1.4 * said,
+            "{:?}: added {added} said {said}",
+            c.component
+        );
+    }
 }
 
 /// A head whose temperature is missing for minutes in the flight costs its pair those samples,

@@ -254,6 +254,15 @@ pub struct ComponentReport {
     /// ... and the curvature's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub survey_curvature_sigma_nt_m: Option<f64>,
+    /// What a survey whose heads warm or cool alike at one degree an hour gets wrong, nT/m
+    /// (rms over the flight's field directions), with no uncertainty in it: each head's core
+    /// lags its sensor by `core_lag_s`, and SPEC 4's formula takes the sensor's temperature, so
+    /// the terms are applied `lag / 3600` degrees ahead of the cores (a steady ramp's; in an
+    /// exponential approach of time constant `tau` the cores are `tau / (tau - lag)` of it
+    /// behind). It grows with the rate (two degrees an hour, twice this) and vanishes where
+    /// the heads are steady.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub survey_warming_nt_m_per_c_per_h: Option<f64>,
 }
 
 /// What the temperature part found.
@@ -1638,7 +1647,7 @@ pub fn solve(
         let cov = &covs[b];
         let comps = components_of(pair.baseline);
         let var_of = |g: &[(usize, f64)]| sd(variance(cov, g));
-        let survey: [Option<(f64, f64)>; 3] = match survey_at_c {
+        let survey: [Option<(f64, f64, f64)>; 3] = match survey_at_c {
             Some(at) => survey_sigmas(
                 f,
                 cov,
@@ -1647,6 +1656,7 @@ pub fn solve(
                 &setup.flight,
                 at - pair.reference_c,
                 settings.head_difference_sd_c,
+                cores.lags,
             ),
             None => [None; 3],
         };
@@ -1761,9 +1771,10 @@ pub fn solve(
                 change_sigma,
                 ground_offset_sigma_nt_m: p.delta.map(|d| sd(cov[(d, d)]) / pair.baseline_m),
                 survey_sigma_nt_m: survey[u]
-                    .map(|(at, split)| at.hypot(split).hypot(curvature.unwrap_or(0.0))),
-                survey_split_sigma_nt_m: survey[u].map(|(_, split)| split),
+                    .map(|(at, split, _)| at.hypot(split).hypot(curvature.unwrap_or(0.0))),
+                survey_split_sigma_nt_m: survey[u].map(|(_, split, _)| split),
                 survey_curvature_sigma_nt_m: survey[u].and(curvature),
+                survey_warming_nt_m_per_c_per_h: survey[u].map(|(_, _, warming)| warming),
             });
             let (n, m) = pair.pair;
             let axis = c.field_axis();
@@ -1966,9 +1977,29 @@ pub fn survey_words(j: &Report, survey_c: Option<[f64; 2]>) -> Option<String> {
     } else {
         format!("{at:.1} degrees C")
     };
+    let warming: Vec<String> = j
+        .components
+        .iter()
+        .filter_map(|c| {
+            Some(format!(
+                "{} {:.2}",
+                c.component.name(),
+                c.survey_warming_nt_m_per_c_per_h?
+            ))
+        })
+        .collect();
+    let lag = t.core_lag_s.iter().sum::<f64>() / 4.0;
+    let warming = if warming.is_empty() || lag <= 0.0 {
+        String::new()
+    } else {
+        format!(
+            " A survey whose heads warm or cool at one degree an hour is off by, nT/m: {} (each core {lag:.0} s behind its sensor, which SPEC 4's formula, taking the sensors' temperature, cannot follow; twice that at two degrees an hour): let the heads settle before the survey.",
+            warming.join(", ")
+        )
+    };
     (!figures.is_empty()).then(|| {
         format!(
-            "What the fit's uncertainty (the offsets and static rows, carried from the flight's temperature by the temperature terms, and the terms) leaves in the survey at {at_words} if each head stands {sd_d:.1} degrees otherwise to the others than in the calibration (assumed), nT/m one sigma: {}{}. The split is how a pair's terms divide between its heads, which the logs see only through the heads' difference{curvature}.",
+            "What the fit's uncertainty (the offsets and static rows, carried from the flight's temperature by the temperature terms, and the terms) leaves in the survey at {at_words} if each head stands {sd_d:.1} degrees otherwise to the others than in the calibration (assumed), nT/m one sigma: {}{}. The split is how a pair's terms divide between its heads, which the logs see only through the heads' difference{curvature}.{warming}",
             figures.join(", "),
             if unfitted.is_empty() {
                 String::new()
@@ -1995,13 +2026,17 @@ fn variance(cov: &DMatrix<f64>, g: &[(usize, f64)]) -> f64 {
 
 /// How far the survey's gradient may be off from the uncertainty of a baseline's fit (its
 /// covariance `cov`), nT/m (one sigma) per component, averaged over the field directions of
-/// the flight rows `flight`: `(at, split)`, with both heads `tau` degrees from the reference,
+/// the flight rows `flight`: `(at, split, warming)`, with both heads `tau` degrees from the reference,
 /// and from each head's temperature `sd_d` off where the calibration's heads stood to each
 /// other. `at` is the component's offset, static row and temperature terms together: the
 /// offset at the reference is the flight's carried there by the terms (the ground's own offset
 /// change is a nuisance), so at a survey far from the flight's temperature it is as uncertain
-/// as the terms, and with them it is what the survey's gradient is off by. `None` where the
+/// as the terms, and with them it is what the survey's gradient is off by. And `warming`,
+/// what the fitted terms leave in a survey whose heads warm alike at one degree an hour while
+/// each core lags its sensor by its `lags` (SPEC 4 takes the sensors' temperature): no
+/// uncertainty, a rate's systematic error (rms over the same directions). `None` where the
 /// baseline has no terms fitted.
+#[allow(clippy::too_many_arguments)]
 fn survey_sigmas(
     f: &Fitted,
     cov: &DMatrix<f64>,
@@ -2010,7 +2045,8 @@ fn survey_sigmas(
     flight: &LogRows,
     tau: f64,
     sd_d: f64,
-) -> [Option<(f64, f64)>; 3] {
+    lags: [f64; 4],
+) -> [Option<(f64, f64, f64)>; 3] {
     let Some(tp) = f.model.thermal() else {
         return [None; 3];
     };
@@ -2024,7 +2060,7 @@ fn survey_sigmas(
         // The model's own columns: what each temperature parameter multiplies in the rows.
         let columns = f.model.columns(layout, u);
         let mut z = vec![0.0; layout.len()];
-        let (mut at, mut split, mut count) = (0.0, 0.0, 0usize);
+        let (mut at, mut split, mut warming, mut count) = (0.0, 0.0, 0.0, 0usize);
         for used in flight.used.iter().step_by(stride) {
             let b = &flight.log.b_nt[used.i];
             // One degree of each head: the component's change per degree of head n and of
@@ -2058,6 +2094,12 @@ fn survey_sigmas(
                 .collect();
             at += variance(cov, &both);
             split += (variance(cov, &per_n) + variance(cov, &per_m)) * sd_d * sd_d;
+            // The heads warming alike at one degree an hour, each core `lag` behind its
+            // sensor: SPEC 4 takes the sensors' temperature, so the terms are applied `lag / 3600`
+            // degrees ahead of the cores.
+            let value = |per: &[(usize, f64)]| per.iter().map(|&(k, v)| v * f.x[k]).sum::<f64>();
+            let ahead = value(&per_n) * lags[n] + value(&per_m) * lags[m];
+            warming += (ahead / 3600.0).powi(2);
             count += 1;
         }
         (count > 0).then(|| {
@@ -2065,6 +2107,7 @@ fn survey_sigmas(
             (
                 sd(at / c) / pair.baseline_m,
                 sd(split / c) / pair.baseline_m,
+                (warming / c).sqrt() / pair.baseline_m,
             )
         })
     })
@@ -2707,7 +2750,7 @@ mod tests {
             rows: rows_m,
         };
         let len = model.len();
-        let f = Fitted {
+        let mut f = Fitted {
             model: model.clone(),
             x: DVector::zeros(len),
             normal: Normal::new(len),
@@ -2725,6 +2768,12 @@ mod tests {
         let flight = LogRows::new(Which::Flight, &log, 0, &|_| true, None, 20.0, &|_| None);
         // Independent terms: each head's scale terms 1e-5 per degree, offsets 0.1 nT.
         let tp = model.thermal().unwrap();
+        // The terms fitted (for the warming's figure): 10 and 20 ppm, 0.1 and 0.05 nT per degree.
+        f.x[tp.k_n] = 1e-5;
+        f.x[tp.k_on] = 0.1;
+        f.x[tp.k_m] = 2e-5;
+        f.x[tp.k_om] = 0.05;
+        let lags = [100.0, 0.0, 200.0, 0.0];
         let mut cov = DMatrix::zeros(len, len);
         for a in 0..3 {
             cov[(tp.k_n + a, tp.k_n + a)] = 1e-10;
@@ -2742,12 +2791,13 @@ mod tests {
         cov[(p.row, tp.k_m)] = 3e-12;
         cov[(tp.k_m, p.row)] = 3e-12;
         let (tau, sd_d) = (3.0, 0.2);
-        let s = survey_sigmas(&f, &cov, &pair, &layout, &flight, tau, sd_d);
+        let s = survey_sigmas(&f, &cov, &pair, &layout, &flight, tau, sd_d, lags);
         // Component gxx (u = 0): the offset, the row's x term times head m's shifted x
         // reading `s`, and per degree of head n `k_n[0] T_n[0] + k_on[0]`, of head m `-(0.5
         // k_m[0] s) - k_om[0]`, averaged over the two samples' variances.
         let mut at = 0.0;
         let mut split = 0.0;
+        let mut warming = 0.0;
         for t in [20_000.0f64, -20_000.0] {
             let s = t - 1000.0;
             let n = 1e-10 * t * t + 0.01;
@@ -2756,8 +2806,16 @@ mod tests {
             let row_with_k_m = 2.0 * s * (-0.5 * s * tau) * 3e-12;
             at += (n + m) * tau * tau + own + row_with_k_m;
             split += (n + m) * sd_d * sd_d;
+            // At a degree an hour each head's terms act `lag / 3600` degrees ahead.
+            let ahead = (1e-5 * t + 0.1) * 100.0 + (-0.5 * 2e-5 * s - 0.05) * 200.0;
+            warming += (ahead / 3600.0).powi(2);
         }
-        let (got_at, got_split) = s[0].unwrap();
+        let (got_at, got_split, got_warming) = s[0].unwrap();
+        let want_warming = (warming / 2.0).sqrt() / 0.1;
+        assert!(
+            (got_warming - want_warming).abs() < 1e-9 * want_warming,
+            "{got_warming} {want_warming}"
+        );
         let want_at = (at / 2.0).sqrt() / 0.1;
         let want_split = (split / 2.0).sqrt() / 0.1;
         assert!(
@@ -2777,7 +2835,7 @@ mod tests {
             ..f
         };
         assert_eq!(
-            survey_sigmas(&plain, &cov, &pair, &layout, &flight, tau, sd_d),
+            survey_sigmas(&plain, &cov, &pair, &layout, &flight, tau, sd_d, lags),
             [None; 3]
         );
     }
