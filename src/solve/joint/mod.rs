@@ -2026,9 +2026,9 @@ fn variance(cov: &DMatrix<f64>, g: &[(usize, f64)]) -> f64 {
 
 /// How far the survey's gradient may be off from the uncertainty of a baseline's fit (its
 /// covariance `cov`), nT/m (one sigma) per component, averaged over the field directions of
-/// the flight rows `flight`: `(at, split, warming)`, with both heads `tau` degrees from the reference,
-/// and from each head's temperature `sd_d` off where the calibration's heads stood to each
-/// other. `at` is the component's offset, static row and temperature terms together: the
+/// the flight rows `flight`: `(at, split, warming)`, with both heads `tau` degrees from the
+/// reference, and from each head's temperature `sd_d` off where the calibration's heads stood
+/// to each other. `at` is the component's offset, static row and temperature terms together: the
 /// offset at the reference is the flight's carried there by the terms (the ground's own offset
 /// change is a nuisance), so at a survey far from the flight's temperature it is as uncertain
 /// as the terms, and with them it is what the survey's gradient is off by. And `warming`,
@@ -2095,8 +2095,8 @@ fn survey_sigmas(
             at += variance(cov, &both);
             split += (variance(cov, &per_n) + variance(cov, &per_m)) * sd_d * sd_d;
             // The heads warming alike at one degree an hour, each core `lag` behind its
-            // sensor: SPEC 4 takes the sensors' temperature, so the terms are applied `lag / 3600`
-            // degrees ahead of the cores.
+            // sensor: SPEC 4 takes the sensors' temperature, so the terms are applied
+            // `lag / 3600` degrees ahead of the cores.
             let value = |per: &[(usize, f64)]| per.iter().map(|&(k, v)| v * f.x[k]).sum::<f64>();
             let ahead = value(&per_n) * lags[n] + value(&per_m) * lags[m];
             warming += (ahead / 3600.0).powi(2);
