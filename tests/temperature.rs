@@ -780,7 +780,7 @@ fn cores_that_lag_alike_give_terms_that_hold_where_the_cores_temperature_is_what
         environment_c: 11.0,
         time_constant_s: 1800.0,
     });
-    let ratios = site_ratios(&cal.coefficients, steady);
+    let ratios = site_ratios(&cal.coefficients, steady.clone());
     assert!(ratios.iter().all(|&r| r <= 1.2), "{ratios:?}");
     // The same file at a site where the heads warm as a survey's do (a degree in half an hour),
     // its sensors reading the cores (which no real sensor does): the terms, the lag and the
@@ -790,6 +790,17 @@ fn cores_that_lag_alike_give_terms_that_hold_where_the_cores_temperature_is_what
     // for the cores' lag to show.)
     let usual = site_ratios(&cal.coefficients, settings(Kind::Ground, seed));
     assert!(usual.iter().any(|&r| r > 1.2), "{usual:?}");
+    // ... which `validate` and `apply` tell, with what it costs; where the heads are steady,
+    // nothing.
+    let told = |site: sim::Settings| {
+        let (held_out, truth) = held_out_site_of(site);
+        let v = validate::validate(&cal.coefficients, &held_out, &truth, None).unwrap();
+        v.warnings
+            .iter()
+            .any(|w| w.contains("warmed at up to") && w.contains("let the heads settle"))
+    };
+    assert!(told(settings(Kind::Ground, seed)));
+    assert!(!told(steady.clone()));
     let mut warming = settings(Kind::Ground, seed);
     warming.real.thermal.sensors_read_cores = true;
     let ratios = site_ratios(&cal.coefficients, warming);

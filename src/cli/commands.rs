@@ -35,6 +35,7 @@ pub(super) fn apply(
     let copies = output.copies_other_topics();
     let bar = Bar::new();
     let mut survey = SurveyTemperatures::default();
+    let mut warming = apply::Warming::default();
     let (mut checked, mut written) = (false, 0usize);
     let mut text = String::new();
     let mut each = |mut piece: Piece| -> Result<(), Stop> {
@@ -72,6 +73,9 @@ pub(super) fn apply(
             Err(e) => return Err(e.into()),
         };
         survey.add(&here);
+        if assume_temp_c.is_none() {
+            warming.add(log);
+        }
         let own = piece.own.clone();
         let corrected = corrector.correct(log, temperatures, Some(&move |i| own.contains(&i)));
         written += corrected.g.len();
@@ -105,7 +109,9 @@ pub(super) fn apply(
     let survey_words = if no_readings {
         Vec::new()
     } else {
-        survey.warnings(&file, input)
+        let mut w = survey.warnings(&file, input);
+        w.extend(warming.warning(&file, input));
+        w
     };
     for w in streamed.warnings.iter().chain(&survey_words) {
         super::warn(w);

@@ -180,6 +180,132 @@ impl SurveyTemperatures {
     }
 }
 
+/// The span over which [`Warming`] takes the heads' rate of change, s: a couple of the cores'
+/// lags, and long enough that the sensors' noise (0.02 degrees a reading) moves a slope fitted
+/// over it by a few hundredths of a degree an hour.
+pub const WARMING_WINDOW_S: f64 = 300.0;
+
+/// A survey's heads warming or cooling faster than this share of a component's noise in what
+/// the file says that costs is told ([`Warming::warning`]).
+const WARMING_NOISE_SHARE: f64 = 0.5;
+
+/// How fast a survey's heads warm or cool, from their records as they come (over the pieces of
+/// a streamed log, each record once): the steepest least-squares slope of the four heads' mean
+/// over any [`WARMING_WINDOW_S`], degrees an hour. SPEC 4's formula takes the sensors'
+/// temperature while each core lags its sensor, so the file's
+/// `survey_warming_nt_m_per_c_per_h` times this is what the survey gets wrong there.
+#[derive(Debug, Clone, Default)]
+pub struct Warming {
+    /// The records of the last window: time, s, and the heads' mean, degrees.
+    window: std::collections::VecDeque<(f64, f64)>,
+    first_t: Option<f64>,
+    last_t: Option<f64>,
+    /// The steepest slope, degrees an hour (signed), and how far into the log its window
+    /// ended, s.
+    pub steepest: Option<(f64, f64)>,
+}
+
+impl Warming {
+    /// Takes the records of `log` (a piece of the survey) not seen before.
+    pub fn add(&mut self, log: &Log) {
+        if let Some(t) = &log.temperature {
+            self.add_records(&t.records);
+        }
+    }
+
+    /// Takes the housekeeping records (time, s; each head's temperature) later than the last
+    /// taken; a record without every head's reading is left out.
+    pub fn add_records(&mut self, records: &[(f64, [f64; 4])]) {
+        for &(ts, r) in records {
+            if !ts.is_finite()
+                || self.last_t.is_some_and(|last| ts <= last)
+                || !r.iter().all(|v| v.is_finite())
+            {
+                continue;
+            }
+            self.last_t = Some(ts);
+            let first = *self.first_t.get_or_insert(ts);
+            self.window
+                .push_back((ts - first, r.iter().sum::<f64>() / 4.0));
+            let now = ts - first;
+            while self
+                .window
+                .front()
+                .is_some_and(|&(t0, _)| now - t0 > WARMING_WINDOW_S)
+            {
+                self.window.pop_front();
+            }
+            let span = now - self.window.front().map_or(now, |w| w.0);
+            if span < 0.9 * WARMING_WINDOW_S || self.window.len() < 10 {
+                continue;
+            }
+            let n = self.window.len() as f64;
+            let (mt, my) = self
+                .window
+                .iter()
+                .fold((0.0, 0.0), |(a, b), &(t, y)| (a + t / n, b + y / n));
+            let (sty, stt) = self.window.iter().fold((0.0, 0.0), |(a, b), &(t, y)| {
+                (a + (t - mt) * (y - my), b + (t - mt) * (t - mt))
+            });
+            let slope = sty / stt * 3600.0;
+            if slope.is_finite() && self.steepest.is_none_or(|(s, _)| slope.abs() > s.abs()) {
+                self.steepest = Some((slope, now));
+            }
+        }
+    }
+
+    /// What the user should know of the survey `source`'s warming against `file`: where the
+    /// file's own figure (`quality.joint.components[].survey_warming_nt_m_per_c_per_h`) at the
+    /// steepest rate comes to more than half a component's noise (`quality.stage1`), the rate,
+    /// when, and what it costs. Nothing for a file without those figures.
+    pub fn warning(&self, file: &CoefficientFile, source: &std::path::Path) -> Option<String> {
+        let (rate, at) = self.steepest?;
+        let q = file.quality.as_ref()?;
+        let number = |v: Option<&serde_json::Value>| {
+            v.and_then(serde_json::Value::as_f64)
+                .filter(|x| x.is_finite() && *x >= 0.0)
+        };
+        let of = |section: &str, name: &str, key: &str| {
+            q.get(section)?
+                .get("components")?
+                .as_array()?
+                .iter()
+                .find(|c| c.get("component").and_then(serde_json::Value::as_str) == Some(name))
+                .and_then(|c| number(c.get(key)))
+        };
+        let costs: Vec<(&str, f64, f64)> = Component::ALL
+            .iter()
+            .filter_map(|c| {
+                let name = c.name();
+                let per = of("joint", name, "survey_warming_nt_m_per_c_per_h")?;
+                let noise = of("stage1", name, "noise_nt_m").filter(|n| *n > 0.0)?;
+                Some((name, per * rate.abs(), noise))
+            })
+            .collect();
+        let (worst, cost, noise) = costs
+            .iter()
+            .copied()
+            .max_by(|a, b| (a.1 / a.2).total_cmp(&(b.1 / b.2)))?;
+        if cost <= WARMING_NOISE_SHARE * noise {
+            return None;
+        }
+        let all: Vec<String> = costs
+            .iter()
+            .map(|(name, cost, _)| format!("{name} {cost:.2}"))
+            .collect();
+        Some(format!(
+            "the heads {} at up to {:.1} degrees an hour in {} (the {:.0} minutes to {:.0} minutes in): SPEC 4's formula takes the sensors' temperature while each core lags its sensor, so there {worst} is off by about {cost:.2} nT/m, {:.1} times its noise (nT/m: {}; the file's survey_warming_nt_m_per_c_per_h times the rate): let the heads settle before the survey, or leave those minutes out",
+            if rate > 0.0 { "warmed" } else { "cooled" },
+            rate.abs(),
+            source.display(),
+            WARMING_WINDOW_S / 60.0,
+            at / 60.0,
+            cost / noise,
+            all.join(", ")
+        ))
+    }
+}
+
 impl Temperatures<'_> {
     /// The heads' temperatures at sample `i` of `log`.
     pub fn at(&self, log: &Log, i: usize) -> Option<[f64; 4]> {
@@ -452,5 +578,85 @@ impl Corrector {
         });
         merge(&mut a, b);
         a
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Records once a second for `minutes`, the heads at `start` and moving by `per_hour`
+    /// after `steady_s`, each head 0.1 degrees from the next and read to 0.01 degrees.
+    fn records(minutes: f64, steady_s: f64, per_hour: f64) -> Vec<(f64, [f64; 4])> {
+        (0..(minutes * 60.0) as usize)
+            .map(|k| {
+                let t = 1000.0 + k as f64;
+                let moved = ((k as f64 - steady_s).max(0.0)) * per_hour / 3600.0;
+                let r = [0.0, 0.1, 0.2, 0.3].map(|d| ((11.0 + d + moved) * 100.0).round() / 100.0);
+                (t, r)
+            })
+            .collect()
+    }
+
+    fn with_figures(warming: f64, noise: f64) -> CoefficientFile {
+        let mut file = crate::coefficients::tests::example_file();
+        let joint: Vec<serde_json::Value> = Component::ALL
+            .iter()
+            .map(|c| {
+                serde_json::json!({"component": c.name(),
+                    "survey_warming_nt_m_per_c_per_h": if *c == Component::Gzz { warming } else { 0.1 }})
+            })
+            .collect();
+        let stage1: Vec<serde_json::Value> = Component::ALL
+            .iter()
+            .map(|c| serde_json::json!({"component": c.name(), "noise_nt_m": noise}))
+            .collect();
+        file.quality = Some(serde_json::json!({
+            "joint": {"components": joint},
+            "stage1": {"components": stage1},
+        }));
+        file
+    }
+
+    #[test]
+    fn the_steepest_warming_is_found_across_pieces_and_told_with_what_it_costs() {
+        // Steady for ten minutes, then two degrees an hour, handed on in pieces that overlap
+        // (a record twice is taken once).
+        let all = records(30.0, 600.0, 2.0);
+        let mut w = Warming::default();
+        for piece in all.chunks(100).zip(all.chunks(100).skip(1)) {
+            let mut both = piece.0.to_vec();
+            both.extend_from_slice(piece.1);
+            w.add_records(&both);
+        }
+        let (rate, at) = w.steepest.unwrap();
+        assert!((rate - 2.0).abs() < 0.05, "{rate}");
+        assert!(at >= 900.0, "{at}");
+        // gzz 0.5 nT/m per degree an hour: 1 nT/m, over half its noise of 0.7.
+        let path = std::path::Path::new("survey.mcap");
+        let words = w.warning(&with_figures(0.5, 0.7), path).expect("a warning");
+        assert!(
+            words.contains("warmed at up to 2.0 degrees an hour"),
+            "{words}"
+        );
+        assert!(words.contains("gzz is off by about 1.00 nT/m"), "{words}");
+        // Under half the noise, or a file without the figures: nothing.
+        assert!(w.warning(&with_figures(0.1, 0.7), path).is_none());
+        assert!(
+            w.warning(&crate::coefficients::tests::example_file(), path)
+                .is_none()
+        );
+        // Heads that stay put: no rate worth telling, whatever the sensors' rounding.
+        let mut steady = Warming::default();
+        steady.add_records(&records(30.0, 1e9, 0.0));
+        assert!(steady.steepest.unwrap().0.abs() < 0.01);
+        assert!(steady.warning(&with_figures(0.5, 0.7), path).is_none());
+        // Cooling is told as cooling; records missing a head are left out.
+        let mut cooling = Warming::default();
+        let mut down = records(20.0, 0.0, -3.0);
+        down[50].1[2] = f64::NAN;
+        cooling.add_records(&down);
+        let words = cooling.warning(&with_figures(0.5, 0.7), path).unwrap();
+        assert!(words.contains("cooled at up to 3.0"), "{words}");
     }
 }

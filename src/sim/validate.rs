@@ -4,7 +4,7 @@
 
 use super::Truth;
 use crate::coefficients::CoefficientFile;
-use crate::coefficients::apply::{Corrector, survey_temperatures};
+use crate::coefficients::apply::{Corrector, Warming, survey_temperatures};
 use crate::geometry::Component;
 use crate::log::Log;
 
@@ -135,6 +135,14 @@ pub fn validate(
                 }
             })
             .collect(),
-        warnings: survey.warnings(coefficients, &log.source),
+        warnings: {
+            let mut w = survey.warnings(coefficients, &log.source);
+            if assume_c.is_none() {
+                let mut warming = Warming::default();
+                warming.add(log);
+                w.extend(warming.warning(coefficients, &log.source));
+            }
+            w
+        },
     })
 }
