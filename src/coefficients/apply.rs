@@ -277,7 +277,9 @@ impl Warming {
             .iter()
             .filter_map(|c| {
                 let name = c.name();
-                let per = of("joint", name, "survey_warming_nt_m_per_c_per_h")?;
+                // (No calibration gives a thousand nT/m per degree an hour.)
+                let per =
+                    of("joint", name, "survey_warming_nt_m_per_c_per_h").filter(|p| *p < 1e3)?;
                 let noise = of("stage1", name, "noise_nt_m").filter(|n| *n > 0.0)?;
                 Some((name, per * rate.abs(), noise))
             })
@@ -294,7 +296,7 @@ impl Warming {
             .map(|(name, cost, _)| format!("{name} {cost:.2}"))
             .collect();
         Some(format!(
-            "the heads {} at up to {:.1} degrees an hour in {} (the {:.0} minutes to {:.0} minutes in): SPEC 4's formula takes the sensors' temperature while each core lags its sensor, so there {worst} is off by about {cost:.2} nT/m, {:.1} times its noise (nT/m: {}; the file's survey_warming_nt_m_per_c_per_h times the rate): let the heads settle before the survey, or leave those minutes out",
+            "the heads {} at up to {:.1} degrees an hour in {} (over the {:.0} minutes to minute {:.0}): SPEC 4's formula takes the sensors' temperature while each core lags its sensor, so there {worst} is off by about {cost:.2} nT/m, {:.1} times its noise (nT/m: {}; the file's survey_warming_nt_m_per_c_per_h times the rate): let the heads settle before the survey, or leave those minutes out",
             if rate > 0.0 { "warmed" } else { "cooled" },
             rate.abs(),
             source.display(),
