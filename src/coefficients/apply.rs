@@ -200,8 +200,8 @@ pub struct Warming {
     window: std::collections::VecDeque<(f64, f64)>,
     first_t: Option<f64>,
     last_t: Option<f64>,
-    /// The steepest slope, degrees an hour (signed), and how far into the log its window
-    /// ended, s.
+    /// The steepest slope, degrees an hour (signed), and when its window ended, s after the
+    /// log's first complete head record (not its first sample).
     pub steepest: Option<(f64, f64)>,
 }
 
