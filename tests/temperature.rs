@@ -733,6 +733,66 @@ fn heads_whose_temperature_does_not_show_get_no_terms_fitted_to_the_noise() {
 }
 
 #[test]
+fn the_static_rows_and_offset_changes_sigmas_carry_what_curving_terms_leave() {
+    // Heads whose scales and offsets curve with temperature by the datasheet's (the accuracy
+    // table's "quadratic terms only"): SPEC 4's linear terms fitted between a cold flight and
+    // a warm ground are the secant, so each static row's diagonal at the reference
+    // temperature is off the curve there, and the ground's offset change takes what the
+    // offsets curve between the logs. Before their sigmas carried it these seeds had rows
+    // 5-13 sigma off and offset changes 4-5 sigma off.
+    let settings = |kind, seed| {
+        let mut s = sim::Settings::new(kind, seed);
+        s.real = sim::RealWorld::none();
+        s.real.thermal.scale_ppm_per_c2 = 0.01;
+        s.real.thermal.offset_nt_per_c2 = 0.0005;
+        s
+    };
+    let results: Vec<_> = std::thread::scope(|scope| {
+        let handles: Vec<_> = [1u64, 2]
+            .iter()
+            .map(|&seed| {
+                scope.spawn(move || {
+                    let (cal, flight) = calibrated_on(&settings, seed);
+                    let (_, ground) = sim::simulate(&settings(Kind::Ground, seed));
+                    (seed, cal, flight, ground)
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    let mut z = Vec::new();
+    for (seed, cal, flight, ground) in &results {
+        let t = cal.quality.joint.temperature.as_ref().expect("a report");
+        // The truth's matrices at the reference temperature, each axis scaled by its curve.
+        let at = |i: usize| {
+            let s = flight.thermal[i].scale_change(t.reference_c);
+            let m = &flight.fluxgates[i].matrix;
+            nalgebra::Matrix3::from_fn(|r, c| m[r][c] * (1.0 + s[r]))
+        };
+        for c in &cal.quality.joint.components {
+            let (n, m) = c.component.pair();
+            let axis = c.component.field_axis();
+            let row = at(n) * at(m).try_inverse().unwrap();
+            let (e, sigma) = (c.m_static[axis] - row[(axis, axis)], c.m_static_sigma[axis]);
+            println!("seed {seed} {}: row {e:+.2e} +- {sigma:.2e}", c.component);
+            assert!(sigma < 5e-6, "seed {seed} {}: {sigma}", c.component);
+            z.push(e / sigma);
+        }
+        let truth = ground.offset_change_since(flight);
+        for (o, t) in cal.quality.offset_change.iter().zip(truth) {
+            println!(
+                "seed {seed} {}: change {:+.2} +- {:.2} nT/m, truth {t:+.2}",
+                o.component, o.nt_m, o.sigma
+            );
+            assert!(o.sigma < 5.0, "seed {seed} {}: {}", o.component, o.sigma);
+            z.push((o.nt_m - t) / o.sigma);
+        }
+    }
+    let worst = z.iter().fold(0.0_f64, |a, z| a.max(z.abs()));
+    assert!(worst <= 3.0, "worst {worst:.1} sigma: {z:.1?}");
+}
+
+#[test]
 fn cores_that_follow_their_sensors_are_given_no_lag() {
     // Offsets that move with the heads' temperature, cores without a lag (the accuracy table's
     // "offset 0.1 nT/degC per axis"): by its residual alone the search took 84 s on this

@@ -1031,6 +1031,9 @@ pub fn solve(
     };
     let flight_range = sensor_range(flight, &|i| mask[i]);
     let ground_range = frame.and_then(|_| sensor_range(ground, &|_| true));
+    // The reference temperature, and each log's mean sensor temperature where both logs
+    // take part.
+    let mut logs_mean_sensor_c = None;
     let reference_c = if temperature {
         let mean = |log: &Log, keep: &dyn Fn(usize) -> bool| {
             let t = log.temperature.as_ref()?;
@@ -1048,6 +1051,9 @@ pub fn solve(
             .chain(frame.map(|_| mean(ground, &|_| true)))
             .flatten()
             .collect();
+        if let [(sf, nf), (sg, ng)] = parts[..] {
+            logs_mean_sensor_c = Some([sf / nf as f64, sg / ng as f64]);
+        }
         let (s, n) = parts.iter().fold((0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
         if n == 0 {
             return Err(SolveError::Unsolvable(
@@ -1663,9 +1669,39 @@ pub fn solve(
         let curvature = survey_at_c.zip(logs_mean_core_c).map(|(at, [t_f, t_g])| {
             curvature_sigma(settings.curvature_nt_per_c2_sd, t_f, t_g, at) / pair.baseline_m
         });
+        // A static row's diagonal entry is the ratio of the heads' scales along the
+        // component's field axis. Where each curves by the assumed curvature (relative: over
+        // the flight's field), linear terms fitted on logs at two temperatures give the
+        // secant's value at the reference temperature, not the curve's there (which is what
+        // the row is of). The secant between the logs' sensor temperatures where they lie
+        // further apart than the cores: a core lag the logs choose trades with the curvature
+        // (on the simulator, cores that followed their sensors were taken to lag 300 s, and
+        // the rows were off by nearly twice the secant between the cores).
+        let static_curvature = logs_mean_core_c.map(|cores| {
+            let field = nalgebra::Vector3::from(pair.shift_m).norm().max(1.0);
+            let secant = |[t_f, t_g]: [f64; 2]| {
+                curvature_sigma(
+                    settings.curvature_nt_per_c2_sd / field,
+                    t_f,
+                    t_g,
+                    pair.reference_c,
+                )
+            };
+            secant(cores).max(logs_mean_sensor_c.map_or(0.0, secant))
+        });
+        // The ground's own offset change takes what the offsets' curvature leaves between
+        // the logs (the same wider of the two spreads).
+        let change_curvature = logs_mean_core_c.map(|cores| {
+            let change = |t: [f64; 2]| {
+                change_curvature_sigma(settings.curvature_nt_per_c2_sd, t[0], t[1])
+                    / pair.baseline_m
+            };
+            change(cores).max(logs_mean_sensor_c.map_or(0.0, change))
+        });
         for (u, c) in comps.iter().enumerate() {
             let t = terms(f, pair, u);
             let p = f.model.named(u);
+            let axis = c.field_axis();
             let sc = &last_scores[b];
             let rms = |log: usize| {
                 (sc.rows[log] > 0)
@@ -1766,10 +1802,18 @@ pub fn solve(
                 flight_rms_nt_m: rms(0).unwrap_or(f64::NAN),
                 ground_rms_nt_m: rms(1),
                 m_static: t.row,
-                m_static_sigma: [0, 1, 2].map(|a| sd(cov[(p.row + a, p.row + a)])),
+                m_static_sigma: [0, 1, 2].map(|a| {
+                    let fit = sd(cov[(p.row + a, p.row + a)]);
+                    match static_curvature.filter(|_| a == axis) {
+                        Some(curving) => fit.hypot(curving),
+                        None => fit,
+                    }
+                }),
                 change_nt_m,
                 change_sigma,
-                ground_offset_sigma_nt_m: p.delta.map(|d| sd(cov[(d, d)]) / pair.baseline_m),
+                ground_offset_sigma_nt_m: p.delta.map(|d| {
+                    (sd(cov[(d, d)]) / pair.baseline_m).hypot(change_curvature.unwrap_or(0.0))
+                }),
                 survey_sigma_nt_m: survey[u]
                     .map(|(at, split, _)| at.hypot(split).hypot(curvature.unwrap_or(0.0))),
                 survey_split_sigma_nt_m: survey[u].map(|(_, split, _)| split),
@@ -1777,7 +1821,6 @@ pub fn solve(
                 survey_warming_nt_m_per_c_per_h: survey[u].map(|(_, _, warming)| warming),
             });
             let (n, m) = pair.pair;
-            let axis = c.field_axis();
             // A baseline whose terms were not fitted has them zero, within their priors.
             let thermal = thermal_terms(f, pair).or_else(|| temperature.then_some([[0.0; 3]; 4]));
             if temperature && !terms_fitted[b] && u == 0 {
@@ -2133,6 +2176,18 @@ fn mean_core(rows: &LogRows) -> Option<f64> {
 /// grows with the square of the distance.
 fn curvature_sigma(sd: f64, t_f: f64, t_g: f64, at: f64) -> f64 {
     std::f64::consts::SQRT_2 * sd * ((at - t_f) * (at - t_g)).abs()
+}
+
+/// What the ground's own offset change takes of the offsets curving by `sd` nT per degree
+/// squared (one sigma, the heads' independent), nT, with the logs at `t_f` and `t_g` degrees.
+/// The offsets' temperature terms come from the temperature changing within each log (the
+/// change between the logs is the nuisance itself), so they are the curve's slope at some
+/// temperature `t` between the logs, and the ground's offset carried from the flight's along
+/// it misses the curve `c T^2` there by `c (t_g - t_f) (t_g + t_f - 2 t)`: at most
+/// `c (t_g - t_f)^2`, with `t` at the flight's (its longer log holds most of what the slope is
+/// from; on the simulator the change took 0.87 of it).
+fn change_curvature_sigma(sd: f64, t_f: f64, t_g: f64) -> f64 {
+    std::f64::consts::SQRT_2 * sd * (t_g - t_f).powi(2)
 }
 
 /// The largest start [`converged_starts`] takes: a core that has followed an exponential
