@@ -225,7 +225,9 @@ pub struct ComponentReport {
     pub flight_rms_nt_m: f64,
     pub ground_rms_nt_m: Option<f64>,
     /// Fluxgate m's static row in fluxgate n's axes at the reference temperature (stage 1's
-    /// static coefficients), and its one-sigma.
+    /// static coefficients), and its one-sigma (the diagonal entry's with what the heads'
+    /// scales curving by `curvature_sd_nT_per_C2` over the flight's field leave of the
+    /// secant between the logs' temperatures there, the sensors' or the cores', the wider).
     pub m_static: [f64; 3],
     pub m_static_sigma: [f64; 3],
     /// How far the static row the ground alone gives is from the flight's, nT/m at the
@@ -234,8 +236,9 @@ pub struct ComponentReport {
     pub change_sigma: Option<f64>,
     /// The one-sigma of the ground's own offset change (the nuisance beside the temperature
     /// terms), nT/m: how well the flight's offsets and the temperature terms (the core lag's
-    /// uncertainty included) predict the ground's, which the ground stage's offset change
-    /// carries too.
+    /// uncertainty included) predict the ground's, and what the offsets curving by
+    /// `curvature_sd_nT_per_C2` leave between the logs; the ground stage's offset change
+    /// carries it too.
     pub ground_offset_sigma_nt_m: Option<f64>,
     /// The one-sigma of the survey's gradient from the fit's uncertainty, nT/m, at the
     /// temperature's `survey_at_C` over the flight's field directions: the component's offset
@@ -2618,6 +2621,27 @@ mod tests {
         let mut told = none;
         told[0] = 1.1 * LAG_INDIFFERENCE;
         assert!((of(told) - 90.0).abs() < 30.0, "{}", of(told));
+    }
+
+    #[test]
+    fn the_offset_changes_curvature_is_the_most_a_slope_between_the_logs_misses() {
+        // Offsets curving by c T^2, their terms the curve's slope at some t between the logs
+        // (where the within-log changes put it), the ground's offset carried from the
+        // flight's along that slope: the change takes the miss at the ground, most with t at
+        // the flight's temperature, none with t in the middle.
+        let (c, t_f, t_g) = (0.0007, 3.5, 20.0);
+        let curve = |t: f64| c * t * t;
+        let miss = |t: f64| curve(t_g) - (curve(t_f) + 2.0 * c * t * (t_g - t_f));
+        let most = (0..=100)
+            .map(|k| miss(t_f + (t_g - t_f) * f64::from(k) / 100.0).abs())
+            .fold(0.0, f64::max);
+        let got = change_curvature_sigma(c, t_f, t_g);
+        assert!(
+            (got - std::f64::consts::SQRT_2 * most).abs() <= 1e-12,
+            "{got} {most}"
+        );
+        assert!((miss(t_f) - most).abs() <= 1e-12 && miss(0.5 * (t_f + t_g)).abs() <= 1e-12);
+        assert!((change_curvature_sigma(c, t_g, t_f) - got).abs() <= 1e-12);
     }
 
     #[test]
