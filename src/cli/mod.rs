@@ -165,7 +165,8 @@ pub struct BatchArgs {
     pub head_difference_sd_c: f64,
     /// How far each axis's reading may curve with its head's temperature beyond the linear
     /// terms, nT per degree squared (sd): linear terms fitted on a cold flight and a warm
-    /// ground miss a curve in between, and the survey's sigmas assume this much of one.
+    /// ground miss a curve in between, and the survey's, the static rows' and the offset
+    /// change's sigmas assume this much of one (0: heads known not to curve).
     #[arg(long, requires = "batch", value_name = "NT", default_value_t = DEFAULTS.temp_curvature_sd_nt, value_parser = curvature_nt)]
     pub temp_curvature_sd_nt: f64,
     /// Fit no temperature terms even when the logs have the heads' temperatures (a version 1
