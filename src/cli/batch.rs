@@ -299,6 +299,9 @@ fn joint_report(j: &solve::joint::Report, survey_c: Option<[f64; 2]>) -> String 
         if let Some(words) = solve::joint::survey_words(j, survey_c) {
             let _ = writeln!(out, "  {words}");
         }
+        if let Some(words) = solve::joint::warming_words(j) {
+            let _ = writeln!(out, "  {words}");
+        }
     }
     out
 }

@@ -643,6 +643,9 @@ fn temperature_section(out: &mut String, q: &Quality, inputs: &Value) {
     if let Some(words) = crate::solve::joint::survey_words(j, survey) {
         let _ = writeln!(out, "<p id=\"survey-sigma\">{}</p>", esc(&words));
     }
+    if let Some(words) = crate::solve::joint::warming_words(j) {
+        let _ = writeln!(out, "<p id=\"survey-warming\">{}</p>", esc(&words));
+    }
     out.push_str("</section>\n");
 }
 
@@ -986,6 +989,30 @@ mod tests {
         assert!(page.contains(&format!("mean {:.2} nT/m", s2.ct_mean_nt_m)));
         assert!(page.contains("<h3>full-tensor model:") && page.contains("<h3>scale-only model:"));
         assert!(!page.contains("cannot be read"));
+    }
+
+    #[test]
+    fn what_a_warming_survey_costs_is_a_paragraph_of_its_own_after_the_survey_sigma() {
+        let mut file = crate::coefficients::tests::example_file();
+        let mut q = example_quality().to_value();
+        file.quality = Some(q.clone());
+        let page = html(&file, &Figures::default());
+        // A file from before the figure: the survey sigma only.
+        assert!(page.contains(r#"<p id="survey-sigma">"#));
+        assert!(!page.contains("survey-warming"));
+        for c in q["joint"]["components"].as_array_mut().unwrap() {
+            c["survey_warming_nt_m_per_c_per_h"] = serde_json::json!(0.25);
+        }
+        file.quality = Some(q);
+        let page = html(&file, &Figures::default());
+        let (sigma, warming) = (
+            page.find(r#"<p id="survey-sigma">"#).unwrap(),
+            page.find(r#"<p id="survey-warming">A survey whose heads warm or cool"#)
+                .unwrap(),
+        );
+        assert!(sigma < warming);
+        assert!(!page[sigma..warming].contains("A survey whose heads"));
+        assert!(page[warming..].contains("gxx 0.25, gyx 0.25"));
     }
 
     #[test]

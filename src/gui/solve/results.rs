@@ -121,6 +121,9 @@ fn temperature_ui(ui: &mut egui::Ui, cal: &Calibration) {
     if let Some(words) = solve::joint::survey_words(j, cal.survey_c) {
         ui.label(words);
     }
+    if let Some(words) = solve::joint::warming_words(j) {
+        ui.label(words);
+    }
     egui::CollapsingHeader::new("Temperature terms per head (Details)")
         .id_salt("temperature-terms")
         .show(ui, |ui| {

@@ -2023,6 +2023,27 @@ pub fn survey_words(j: &Report, survey_c: Option<[f64; 2]>) -> Option<String> {
     } else {
         format!("{at:.1} degrees C")
     };
+    (!figures.is_empty()).then(|| {
+        format!(
+            "What the fit's uncertainty (the offsets and static rows, carried from the flight's temperature by the temperature terms, and the terms) leaves in the survey at {at_words} if each head stands {sd_d:.1} degrees otherwise to the others than in the calibration (assumed), nT/m one sigma: {}{}. The split is how a pair's terms divide between its heads, which the logs see only through the heads' difference{curvature}.",
+            figures.join(", "),
+            if unfitted.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    "; the {} baseline's terms were not fitted, and its components have no figure",
+                    unfitted.join(" and ")
+                )
+            }
+        )
+    })
+}
+
+/// What a survey whose heads warm or cool costs, in words (`quality.joint.components`'
+/// `survey_warming_nt_m_per_c_per_h`), for `--batch`, screen 3 and the report: a paragraph of
+/// its own after [`survey_words`]. `None` without the figures or where the cores do not lag.
+pub fn warming_words(j: &Report) -> Option<String> {
+    let t = j.temperature.as_ref()?;
     let warming: Vec<String> = j
         .components
         .iter()
@@ -2035,26 +2056,10 @@ pub fn survey_words(j: &Report, survey_c: Option<[f64; 2]>) -> Option<String> {
         })
         .collect();
     let lag = t.core_lag_s.iter().sum::<f64>() / 4.0;
-    let warming = if warming.is_empty() || lag <= 0.0 {
-        String::new()
-    } else {
+    (!warming.is_empty() && lag > 0.0).then(|| {
         format!(
-            " A survey whose heads warm or cool at one degree an hour is off by, nT/m: {} (each core {lag:.0} s behind its sensor, which SPEC 4's formula, taking the sensors' temperature, cannot follow; twice that at two degrees an hour): let the heads settle before the survey.",
+            "A survey whose heads warm or cool at one degree an hour is off by, nT/m: {} (each core {lag:.0} s behind its sensor, which SPEC 4's formula, taking the sensors' temperature, cannot follow; twice that at two degrees an hour): let the heads settle before the survey.",
             warming.join(", ")
-        )
-    };
-    (!figures.is_empty()).then(|| {
-        format!(
-            "What the fit's uncertainty (the offsets and static rows, carried from the flight's temperature by the temperature terms, and the terms) leaves in the survey at {at_words} if each head stands {sd_d:.1} degrees otherwise to the others than in the calibration (assumed), nT/m one sigma: {}{}. The split is how a pair's terms divide between its heads, which the logs see only through the heads' difference{curvature}.{warming}",
-            figures.join(", "),
-            if unfitted.is_empty() {
-                String::new()
-            } else {
-                format!(
-                    "; the {} baseline's terms were not fitted, and its components have no figure",
-                    unfitted.join(" and ")
-                )
-            }
         )
     })
 }
