@@ -140,7 +140,8 @@ pub struct Options {
     /// calibration, degrees (sd), for the survey's sigmas (`--head-difference-sd-c`).
     pub head_difference_sd_c: f64,
     /// How far each axis may curve with temperature beyond the linear terms, nT per degree
-    /// squared (sd), for the survey's sigmas (`--temp-curvature-sd-nt`).
+    /// squared (sd), for the survey's, the static rows' and the offset change's sigmas
+    /// (`--temp-curvature-sd-nt`).
     pub temp_curvature_sd_nt: f64,
 }
 

@@ -78,7 +78,11 @@ pub struct Settings {
     /// How far each axis's reading may curve with its head's temperature beyond the linear
     /// terms, nT per degree squared (sd; the scale's and the offset's together): SPEC 4's terms
     /// are linear, and between a cold flight and a warm ground they are about the secant of
-    /// the curve, which the survey between them pays for ([`ComponentReport::survey_sigma_nt_m`]).
+    /// the curve, which the survey between them pays for ([`ComponentReport::survey_sigma_nt_m`]),
+    /// and so do the static rows at the reference temperature and the ground's offset change
+    /// ([`ComponentReport::m_static_sigma`], [`ComponentReport::ground_offset_sigma_nt_m`]):
+    /// each of those takes the whole of it, the scale's part for the one and the offset's for
+    /// the other unknown (a bound).
     pub curvature_nt_per_c2_sd: f64,
     /// A static row the flight and the ground disagree on by more than this many sigma ...
     pub max_change_sigma: f64,
@@ -225,9 +229,9 @@ pub struct ComponentReport {
     pub flight_rms_nt_m: f64,
     pub ground_rms_nt_m: Option<f64>,
     /// Fluxgate m's static row in fluxgate n's axes at the reference temperature (stage 1's
-    /// static coefficients), and its one-sigma (the diagonal entry's with what the heads'
-    /// scales curving by `curvature_sd_nT_per_C2` over the flight's field leave of the
-    /// secant between the logs' temperatures there, the sensors' or the cores', the wider).
+    /// static coefficients), and its one-sigma. With temperature terms the diagonal entry's
+    /// sigma also holds what linear terms miss at the reference temperature of heads whose
+    /// scales curve by `curvature_sd_nT_per_C2` over the flight's field.
     pub m_static: [f64; 3],
     pub m_static_sigma: [f64; 3],
     /// How far the static row the ground alone gives is from the flight's, nT/m at the
@@ -312,21 +316,31 @@ pub struct TemperatureReport {
         skip_serializing_if = "Option::is_none"
     )]
     pub head_difference_sd_c: Option<f64>,
-    /// How far each axis is taken to curve beyond the linear terms for those sigmas, nT per
-    /// degree squared (sd; an assumption, not measured) ...
+    /// How far each axis is taken to curve beyond the linear terms for those sigmas and for
+    /// the static rows' and the ground offset's, nT per degree squared (sd; an assumption,
+    /// not measured) ...
     #[serde(
         default,
         rename = "curvature_sd_nT_per_C2",
         skip_serializing_if = "Option::is_none"
     )]
     pub curvature_nt_per_c2_sd: Option<f64>,
-    /// ... between the flight's and the ground's mean core temperature, degrees C.
+    /// ... between the flight's and the ground's mean core temperature, degrees C (over the
+    /// fit's rows) ...
     #[serde(
         default,
         rename = "logs_mean_core_C",
         skip_serializing_if = "Option::is_none"
     )]
     pub logs_mean_core_c: Option<[f64; 2]>,
+    /// ... and mean sensor temperature (over the samples the reference temperature is the
+    /// mean of), degrees C: the static rows and the ground's offset change take the wider.
+    #[serde(
+        default,
+        rename = "logs_mean_sensor_C",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub logs_mean_sensor_c: Option<[f64; 2]>,
 }
 
 /// What the joint fit did.
@@ -1034,8 +1048,8 @@ pub fn solve(
     };
     let flight_range = sensor_range(flight, &|i| mask[i]);
     let ground_range = frame.and_then(|_| sensor_range(ground, &|_| true));
-    // The reference temperature, and each log's mean sensor temperature where both logs
-    // take part.
+    // Each log's mean sensor temperature where both logs take part, over the samples the
+    // reference is the mean of.
     let mut logs_mean_sensor_c = None;
     let reference_c = if temperature {
         let mean = |log: &Log, keep: &dyn Fn(usize) -> bool| {
@@ -1676,10 +1690,12 @@ pub fn solve(
         // component's field axis. Where each curves by the assumed curvature (relative: over
         // the flight's field), linear terms fitted on logs at two temperatures give the
         // secant's value at the reference temperature, not the curve's there (which is what
-        // the row is of). The secant between the logs' sensor temperatures where they lie
-        // further apart than the cores: a core lag the logs choose trades with the curvature
-        // (on the simulator, cores that followed their sensors were taken to lag 300 s, and
-        // the rows were off by nearly twice the secant between the cores).
+        // the row is of). The larger of two secants' misses: between the logs' mean core
+        // temperatures and between their mean sensor temperatures, since a core lag the logs
+        // choose trades with the curvature (on the simulator, cores that followed their
+        // sensors were taken to lag 300 s, and a row was off by five times the cores' secant
+        // and 1.75 times the sensors'). The survey sigma keeps the cores' secant: it held the
+        // held-out air in 180 of 180 components, and widened it would say less.
         let static_curvature = logs_mean_core_c.map(|cores| {
             let field = nalgebra::Vector3::from(pair.shift_m).norm().max(1.0);
             let secant = |[t_f, t_g]: [f64; 2]| {
@@ -1693,7 +1709,7 @@ pub fn solve(
             secant(cores).max(logs_mean_sensor_c.map_or(0.0, secant))
         });
         // The ground's own offset change takes what the offsets' curvature leaves between
-        // the logs (the same wider of the two spreads).
+        // the logs (the wider of the two spreads again).
         let change_curvature = logs_mean_core_c.map(|cores| {
             let change = |t: [f64; 2]| {
                 change_curvature_sigma(settings.curvature_nt_per_c2_sd, t[0], t[1])
@@ -1948,10 +1964,9 @@ pub fn solve(
         measured_priors: settings.measured_heads.is_some(),
         survey_at_c,
         head_difference_sd_c: survey_at_c.map(|_| settings.head_difference_sd_c),
-        curvature_nt_per_c2_sd: survey_at_c
-            .and(logs_mean_core_c)
-            .map(|_| settings.curvature_nt_per_c2_sd),
+        curvature_nt_per_c2_sd: logs_mean_core_c.map(|_| settings.curvature_nt_per_c2_sd),
         logs_mean_core_c,
+        logs_mean_sensor_c: logs_mean_core_c.and(logs_mean_sensor_c),
     });
     let mut coefficients = stage1.clone();
     coefficients.components =
@@ -2192,8 +2207,9 @@ fn curvature_sigma(sd: f64, t_f: f64, t_g: f64, at: f64) -> f64 {
 /// change between the logs is the nuisance itself), so they are the curve's slope at some
 /// temperature `t` between the logs, and the ground's offset carried from the flight's along
 /// it misses the curve `c T^2` there by `c (t_g - t_f) (t_g + t_f - 2 t)`: at most
-/// `c (t_g - t_f)^2`, with `t` at the flight's (its longer log holds most of what the slope is
-/// from; on the simulator the change took 0.87 of it).
+/// `c (t_g - t_f)^2`, with `t` at either log's temperature. The most is taken: where `t` lies
+/// is not known, and the flight's longer log holds most of what the slope is from (on the
+/// simulator the change took 0.87 of it).
 fn change_curvature_sigma(sd: f64, t_f: f64, t_g: f64) -> f64 {
     std::f64::consts::SQRT_2 * sd * (t_g - t_f).powi(2)
 }
