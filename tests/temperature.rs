@@ -775,7 +775,8 @@ fn the_static_rows_and_offset_changes_sigmas_carry_what_curving_terms_leave() {
             let row = at(n) * at(m).try_inverse().unwrap();
             let (e, sigma) = (c.m_static[axis] - row[(axis, axis)], c.m_static_sigma[axis]);
             println!("seed {seed} {}: row {e:+.2e} +- {sigma:.2e}", c.component);
-            assert!(sigma < 5e-6, "seed {seed} {}: {sigma}", c.component);
+            // Not wider than the secant's miss needs (about 1e-6 here).
+            assert!(sigma < 2e-6, "seed {seed} {}: {sigma}", c.component);
             z.push(e / sigma);
         }
         let truth = ground.offset_change_since(flight);
@@ -784,7 +785,8 @@ fn the_static_rows_and_offset_changes_sigmas_carry_what_curving_terms_leave() {
                 "seed {seed} {}: change {:+.2} +- {:.2} nT/m, truth {t:+.2}",
                 o.component, o.nt_m, o.sigma
             );
-            assert!(o.sigma < 5.0, "seed {seed} {}: {}", o.component, o.sigma);
+            // Nor the change's (about 2.5-2.9 nT/m for logs 16-17 degrees apart).
+            assert!(o.sigma < 4.0, "seed {seed} {}: {}", o.component, o.sigma);
             z.push((o.nt_m - t) / o.sigma);
         }
     }
