@@ -596,6 +596,15 @@ fn temperature_terms_fitted_on_flight_and_ground_bring_the_survey_near_the_floor
     for (seed, (cal, truth, v)) in &results {
         let file = &cal.coefficients;
         assert_eq!(file.version, 2, "seed {seed}");
+        // Cores 150 s behind: a lag within the search, and no word of the longest.
+        assert!(
+            !cal.quality
+                .joint
+                .warnings
+                .iter()
+                .any(|w| matches!(w, solve::Warning::LongestLag { .. })),
+            "seed {seed}"
+        );
         let report = cal
             .quality
             .joint
@@ -763,6 +772,16 @@ fn the_static_rows_and_offset_changes_sigmas_carry_what_curving_terms_leave() {
     let mut z = Vec::new();
     for (seed, cal, flight, ground) in &results {
         let t = cal.quality.joint.temperature.as_ref().expect("a report");
+        // Cores that follow their sensors, curving terms: where the search ends at its
+        // longest lag, the operator is told that curving terms look like one.
+        let longest = cal
+            .quality
+            .joint
+            .warnings
+            .iter()
+            .any(|w| matches!(w, solve::Warning::LongestLag { .. }));
+        println!("seed {seed}: lag {:.0} s", t.core_lag_s[0]);
+        assert_eq!(longest, t.core_lag_s[0] >= 300.0, "seed {seed}");
         // The truth's matrices at the reference temperature, each axis scaled by its curve.
         let at = |i: usize| {
             let s = flight.thermal[i].scale_change(t.reference_c);

@@ -54,6 +54,9 @@ pub enum Warning {
         flight: (String, f64),
         ground: (String, f64),
     },
+    /// The logs chose the longest core lag the search tries (s): cores seldom lag that long,
+    /// and heads whose terms curve with temperature look like a long lag.
+    LongestLag { lag_s: f64 },
     /// A head's sensor read one value, to the last digit, for minutes.
     FrozenHead {
         log: String,
@@ -161,6 +164,10 @@ impl std::fmt::Display for Warning {
                 f,
                 "head {head}'s temperature sensor stood {in_flight:+.1} degrees from the other three heads' mean in {flight} and {on_ground:+.1} in {ground}: heads mounted together seldom move {:.1} degrees apart, and a sensor that reads wrong in one log does this (its terms are then wrong); look at its readings, or fit without the heads' temperatures (--no-temperature) at the survey's temperature",
                 (in_flight - on_ground).abs()
+            ),
+            Warning::LongestLag { lag_s } => write!(
+                f,
+                "the logs put the heads' cores {lag_s:.0} s behind their sensors, the longest lag the search tries (about 150 s is usual): heads whose scales or offsets curve with temperature look like a long lag, and the lag then trades with the curvature (on the simulator's curving heads whose cores follow their sensors, the held-out survey came out at 1.69 times the noise floor, and at 1.24 with their lag given); if a chamber measured the lag, give it (--core-lag-s)"
             ),
             Warning::FrozenHead {
                 log,

@@ -1335,6 +1335,10 @@ pub fn solve(
             }
             common_lag = lag_of(&rss).max(least_lag);
             cores.lags = lags_at(common_lag);
+            let longest = LAG_CANDIDATES_S[LAG_CANDIDATES_S.len() - 1];
+            if common_lag >= longest {
+                warnings.push(Warning::LongestLag { lag_s: common_lag });
+            }
         }
         cores = starts(&cores)?.0;
         // At the lag chosen, the two starts to where the residual is least for both: the grid
