@@ -1669,6 +1669,12 @@ pub fn solve(
         .ground
         .as_ref()
         .and_then(|g| Some([mean_core(&setup.flight)?, mean_core(g)?]));
+    // What a curvature leaves as `miss` of the logs' two temperatures: the larger over their
+    // mean cores and over their mean sensors (a core lag the logs choose trades with the
+    // curvature, below); none without the cores.
+    let larger_of_the_spreads = |miss: &dyn Fn([f64; 2]) -> f64| {
+        logs_mean_core_c.map(|cores| miss(cores).max(logs_mean_sensor_c.map_or(0.0, miss)))
+    };
     for (b, pair) in setup.pairs.iter().enumerate() {
         let f = &fits[b];
         let cov = &covs[b];
@@ -1700,26 +1706,19 @@ pub fn solve(
         // sensors were taken to lag 300 s, and a row was off by five times the cores' secant
         // and 1.75 times the sensors'). The survey sigma keeps the cores' secant: it held the
         // held-out air in 180 of 180 components, and widened it would say less.
-        let static_curvature = logs_mean_core_c.map(|cores| {
-            let field = nalgebra::Vector3::from(pair.shift_m).norm().max(1.0);
-            let secant = |[t_f, t_g]: [f64; 2]| {
-                curvature_sigma(
-                    settings.curvature_nt_per_c2_sd / field,
-                    t_f,
-                    t_g,
-                    pair.reference_c,
-                )
-            };
-            secant(cores).max(logs_mean_sensor_c.map_or(0.0, secant))
+        let field = nalgebra::Vector3::from(pair.shift_m).norm().max(1.0);
+        let static_curvature = larger_of_the_spreads(&|[t_f, t_g]| {
+            curvature_sigma(
+                settings.curvature_nt_per_c2_sd / field,
+                t_f,
+                t_g,
+                pair.reference_c,
+            )
         });
         // The ground's own offset change takes what the offsets' curvature leaves between
-        // the logs (the wider of the two spreads again).
-        let change_curvature = logs_mean_core_c.map(|cores| {
-            let change = |t: [f64; 2]| {
-                change_curvature_sigma(settings.curvature_nt_per_c2_sd, t[0], t[1])
-                    / pair.baseline_m
-            };
-            change(cores).max(logs_mean_sensor_c.map_or(0.0, change))
+        // the logs (again the larger of the two spreads').
+        let change_curvature = larger_of_the_spreads(&|[t_f, t_g]| {
+            change_curvature_sigma(settings.curvature_nt_per_c2_sd, t_f, t_g) / pair.baseline_m
         });
         for (u, c) in comps.iter().enumerate() {
             let t = terms(f, pair, u);
