@@ -319,7 +319,7 @@ pub fn record(o: &RecordOptions) -> Result<()> {
     let [x, z] = view.session.coverage.fractions();
     let _ = writeln!(
         std::io::stdout(),
-        "\nrecorded {} samples ({:.1} s) to {}{}; coverage x {:.0} %, z {:.0} %; {}; link: {} CRC errors, {} gaps ({} samples missing)",
+        "\nrecorded {} samples ({:.1} s) to {}{}; coverage x {:.0} %, z {:.0} %; {}; link: {} CRC errors, {} frames of a wrong length, {} gaps ({} samples missing)",
         summary.samples,
         summary.duration_s,
         summary.path.display(),
@@ -328,6 +328,7 @@ pub fn record(o: &RecordOptions) -> Result<()> {
         100.0 * z,
         view.verdict(),
         view.session.stats.crc_errors,
+        view.session.stats.bad_lengths,
         view.session.stats.seq_gaps,
         view.session.stats.missing_samples
     );

@@ -362,6 +362,45 @@ fn a_version_2_file_takes_the_surveys_head_temperatures_or_an_assumed_one() {
     assert!(!d.join("s.csv").exists(), "nothing written");
     let e = one_error(&apply(&["--assume-temp-c", "900"]));
     assert!(e.contains("--assume-temp-c must be a temperature"), "{e}");
+    // Readings that reach no sample (a housekeeping clock far from the samples'), and readings
+    // of one head only: each refused for what it is.
+    let (survey, _) = sim::simulate(&sim::Settings {
+        duration_s: 60.0,
+        ..sim::Settings::new(Kind::Ground, 1)
+    });
+    type Record = (f64, [f64; 4]);
+    let edited = |name: &str, edit: &dyn Fn(&mut Record)| {
+        let mut log = survey.clone();
+        log.temperature
+            .as_mut()
+            .unwrap()
+            .records
+            .iter_mut()
+            .for_each(edit);
+        gradcal::log::mcap::write(&d.join(name), &log, 8).unwrap();
+        let o = gradcal(
+            d,
+            &[
+                "apply", "--coeffs", "c.json", "--in", name, "--out", "e.csv",
+            ],
+        );
+        assert!(!d.join("e.csv").exists(), "nothing written");
+        one_error(&o)
+    };
+    let e = edited("far.mcap", &|r| r.0 += 1e5);
+    assert!(
+        e.contains("has no head temperature reading within 5 s of a fluxgate sample")
+            && e.contains("--assume-temp-c"),
+        "{e}"
+    );
+    let e = edited("one.mcap", &|r| {
+        r.1 = [r.1[0], f64::NAN, f64::NAN, f64::NAN]
+    });
+    assert!(
+        e.contains("at every sample some head has no temperature")
+            && e.contains("each component needs both its heads'"),
+        "{e}"
+    );
     let o = apply(&["--assume-temp-c", "11"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let e = one_error(&gradcal(

@@ -37,7 +37,8 @@ pub enum Temperatures<'a> {
 pub enum TemperatureError {
     /// A version 2 file on a log without head temperatures.
     #[error(
-        "the coefficient file's terms move with the heads' temperatures (version 2) but {log} has no head temperature reading (none on a {topic} topic or in temp0_C..temp3_C columns); give {option} T to take one temperature, degrees C, for every head"
+        "the coefficient file's terms move with the heads' temperatures (version 2) but {log} has no head temperature reading within {} s of a fluxgate sample (none on a {topic} topic or in temp0_C..temp3_C columns, or none at the samples' times); give {option} T to take one temperature, degrees C, for every head",
+        crate::log::temperature::MAX_GAP_S
     )]
     Missing {
         log: String,
@@ -149,6 +150,14 @@ impl SurveyTemperatures {
             return out;
         };
         let [lo, hi] = cal.calibrated_c;
+        // (A file another tool wrote: gradcal's reference is the logs' mean temperature.)
+        let reference = cal.reference_c;
+        let off = (lo - reference).max(reference - hi);
+        if off > super::OUTSIDE_CALIBRATED_C {
+            out.push(format!(
+                "the coefficient file's reference temperature, {reference:.1} degrees C, is {off:.1} degrees outside what its calibration saw ({lo:.1} to {hi:.1}): its static coefficients and offsets are said to hold where no log measured them; check the tool that wrote it"
+            ));
+        }
         if let Some((a, b)) = self.range_c {
             let beyond = (lo - a).max(b - hi);
             if beyond > super::OUTSIDE_CALIBRATED_C {
@@ -660,5 +669,28 @@ mod tests {
         cooling.add_records(&down);
         let words = cooling.warning(&with_figures(0.5, 0.7), path).unwrap();
         assert!(words.contains("cooled at up to 3.0"), "{words}");
+    }
+
+    #[test]
+    fn a_reference_temperature_no_log_measured_at_is_told() {
+        let file_at = |reference: f64| {
+            let mut v = crate::coefficients::tests::example_version_2();
+            v["temperature"]["reference_C"] = reference.into();
+            CoefficientFile::from_slice(&serde_json::to_vec(&v).unwrap(), "c.json").unwrap()
+        };
+        let survey = SurveyTemperatures {
+            range_c: Some((10.0, 12.0)),
+            samples: 100,
+            ..SurveyTemperatures::default()
+        };
+        let path = std::path::Path::new("survey.mcap");
+        // Calibrated 2.5 to 21: a reference within 5 degrees of it is a file's own choice.
+        assert!(survey.warnings(&file_at(12.0), path).is_empty());
+        assert!(survey.warnings(&file_at(25.0), path).is_empty());
+        let words = survey.warnings(&file_at(100.0), path).join("\n");
+        assert!(
+            words.contains("reference temperature, 100.0 degrees C, is 79.0 degrees outside what its calibration saw (2.5 to 21.0)"),
+            "{words}"
+        );
     }
 }

@@ -88,8 +88,10 @@ pub struct Derivative {
     pub polyorder: usize,
 }
 
-/// The temperatures of a version 2 file's terms.
+/// The temperatures of a version 2 file's terms. A key SPEC 4 does not give is refused, as in a
+/// [`Row`]: a later version's terms here, passed over, would leave the survey silently wrong.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TemperatureRange {
     /// The temperature the static terms and offsets hold at, degrees Celsius.
     #[serde(rename = "reference_C")]
@@ -213,6 +215,66 @@ impl Row {
     /// Whether the row has a temperature term.
     pub fn has_temperature_terms(&self) -> bool {
         self.static_per_c.is_some() || self.offset_nt_per_c.is_some()
+    }
+}
+
+/// Where SPEC 4 gives an object, an object, and where it gives a temperature term, a number or
+/// nothing: the typed reader takes an array for an object (its fields in order: `[20, [1, 2]]`
+/// for the temperature object) and `null` for an absent term or temperature object, which
+/// another tool's file could mean otherwise (gradcal writes a NaN figure as `null`).
+fn shapes_as_spec_gives(file: &serde_json::Value) -> Result<(), Invalid> {
+    let object = |v: Option<&serde_json::Value>, name: &str| -> Result<(), Invalid> {
+        match v {
+            Some(serde_json::Value::Object(_)) => Ok(()),
+            Some(other) => Err(Invalid(format!(
+                "{name} is {}, where SPEC.md section 4 gives an object{}",
+                json_kind(other),
+                if name == "temperature" {
+                    " (a file without temperature terms leaves the key out)"
+                } else {
+                    ""
+                }
+            ))),
+            // (Required keys are there: the typed reader saw them.)
+            None => Ok(()),
+        }
+    };
+    object(Some(file), "the file")?;
+    for key in ["instrument", "derivative", "temperature", "components"] {
+        object(file.get(key), key)?;
+    }
+    let components = file.get("components");
+    for c in Component::ALL {
+        let e = components.and_then(|cs| cs.get(c.name()));
+        object(e, c.name())?;
+        for which in ["n", "m"] {
+            let row = e.and_then(|e| e.get(which));
+            object(row, &format!("{}.{which}", c.name()))?;
+            for term in ["static_per_C", "offset_nT_per_C"] {
+                if row
+                    .and_then(|r| r.get(term))
+                    .is_some_and(serde_json::Value::is_null)
+                {
+                    return Err(Invalid(format!(
+                        "{}.{which}.{term} is null: a temperature term is a number, or left out for none",
+                        c.name()
+                    )));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// What kind of JSON value `v` is, in words.
+fn json_kind(v: &serde_json::Value) -> &'static str {
+    match v {
+        serde_json::Value::Null => "null",
+        serde_json::Value::Bool(_) => "a boolean",
+        serde_json::Value::Number(_) => "a number",
+        serde_json::Value::String(_) => "a string",
+        serde_json::Value::Array(_) => "an array",
+        serde_json::Value::Object(_) => "an object",
     }
 }
 
@@ -553,11 +615,15 @@ impl CoefficientFile {
                 ),
             }
         })?;
-        file.validate()
-            .map_err(|reason| CoefficientError::Invalid {
-                path: path.to_string(),
-                reason,
-            })?;
+        let invalid = |reason| CoefficientError::Invalid {
+            path: path.to_string(),
+            reason,
+        };
+        // (It parsed as the typed file, so it parses as any JSON.)
+        let any: serde_json::Value =
+            serde_json::from_slice(bytes).map_err(|e| json_error(SHAPE, e))?;
+        shapes_as_spec_gives(&any).map_err(invalid)?;
+        file.validate().map_err(invalid)?;
         Ok(file)
     }
 
@@ -713,6 +779,61 @@ pub(crate) mod tests {
 
     /// Values a file may hold by its shape but no calibration of a real instrument gives:
     /// each refused with the figures, where the formula would give a wrong survey silently.
+    /// The SPEC example as version 2: a temperature object and terms on gxx's `n`.
+    pub(crate) fn example_version_2() -> serde_json::Value {
+        let mut v: serde_json::Value =
+            serde_json::from_str(&example(&all_six(SPEC_EXAMPLE_COMPONENT))).unwrap();
+        v["version"] = 2.into();
+        v["temperature"] = serde_json::json!({"reference_C": 12.0, "calibrated_C": [2.5, 21.0]});
+        v["components"]["gxx"]["n"]["static_per_C"] = serde_json::json!([1e-5, 0, 0]);
+        v["components"]["gxx"]["n"]["offset_nT_per_C"] = 0.1.into();
+        v
+    }
+
+    #[test]
+    fn a_version_2_file_has_objects_and_numbers_where_spec_gives_them() {
+        let read = |v: &serde_json::Value| {
+            CoefficientFile::from_slice(&serde_json::to_vec(v).unwrap(), "x.json")
+        };
+        let good = example_version_2();
+        let file = read(&good).expect("the version 2 example");
+        assert_eq!(file.components.gxx.n.offset_nt_per_c, Some(0.1));
+        assert_eq!(file.temperature.as_ref().unwrap().reference_c, 12.0);
+        let refused = |edit: &dyn Fn(&mut serde_json::Value), says: &str| {
+            let mut v = good.clone();
+            edit(&mut v);
+            let words = crate::error::chain(&read(&v).unwrap_err());
+            assert!(words.contains(says), "{says:?} not in {words}");
+        };
+        // The typed reader alone takes an array for the object, its fields in order.
+        refused(
+            &|v| v["temperature"] = serde_json::json!([12.0, [2.5, 21.0]]),
+            "temperature is an array, where SPEC.md section 4 gives an object",
+        );
+        refused(
+            &|v| v["temperature"] = serde_json::Value::Null,
+            "temperature is null, where SPEC.md section 4 gives an object (a file without temperature terms leaves the key out)",
+        );
+        refused(
+            &|v| v["components"]["gyz"]["m"] = serde_json::json!([[0, 1, 0], []]),
+            "gyz.m is an array",
+        );
+        // A null term is not an absent one (gradcal writes a NaN figure as null).
+        refused(
+            &|v| v["components"]["gxx"]["n"]["offset_nT_per_C"] = serde_json::Value::Null,
+            "gxx.n.offset_nT_per_C is null: a temperature term is a number, or left out for none",
+        );
+        refused(
+            &|v| v["components"]["gzz"]["m"]["static_per_C"] = serde_json::Value::Null,
+            "gzz.m.static_per_C is null",
+        );
+        // A key the temperature object does not have: a later version's term, not passed over.
+        refused(
+            &|v| v["temperature"]["quadratic_per_C2"] = 1e-8.into(),
+            "unknown field `quadratic_per_C2`",
+        );
+    }
+
     #[test]
     fn a_file_no_calibration_gives_is_refused() {
         let refused = |edit: &dyn Fn(&mut serde_json::Value), says: &str| {

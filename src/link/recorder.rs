@@ -35,6 +35,9 @@ pub struct RecordingSummary {
     /// itself): left out, so that the log's times never go back.
     pub samples_back_in_time: u64,
     pub housekeeping_back_in_time: u64,
+    /// Housekeeping frames stamped over [`crate::log::temperature::MAX_GAP_S`] from the last
+    /// sample (recorded; the instrument's clocks disagree, and their readings reach no sample).
+    pub housekeeping_off_clock: u64,
     pub duration_s: f64,
     /// Each head's temperature at the recording's first and last housekeeping frame, degrees
     /// C (NaN: no reading), when the instrument sends them.
@@ -144,6 +147,13 @@ impl RecordingSummary {
             out.push(format!(
                 "{} housekeeping frames (the heads' temperatures) stamped before the last one (as a restart's first ones are, until a sample shows it) were left out",
                 self.housekeeping_back_in_time
+            ));
+        }
+        if self.housekeeping_off_clock > 0 {
+            out.push(format!(
+                "{} housekeeping frames (the heads' temperatures) were stamped over {} s from the samples by the instrument's clock: recorded, but their readings reach no sample (the instrument's clocks disagree)",
+                self.housekeeping_off_clock,
+                crate::log::temperature::MAX_GAP_S
             ));
         }
         match self.restarts {
@@ -307,10 +317,21 @@ impl Recorder {
             self.summary.housekeeping_back_in_time += 1;
             return Ok(());
         };
-        let temp = h.temp_c.map(f64::from);
         self.writer
-            .write_temperature(temp, t_us.saturating_mul(1000))
+            .write_temperature(h.temp_c.map(f64::from), t_us.saturating_mul(1000))
             .map_err(std::io::Error::other)?;
+        // Stamped seconds from the samples: its readings reach none of them (SPEC 2's 5 s).
+        if self
+            .clock
+            .sample_log_us
+            .is_some_and(|s| s.abs_diff(t_us) as f64 * 1e-6 > crate::log::temperature::MAX_GAP_S)
+        {
+            self.summary.housekeeping_off_clock += 1;
+        }
+        // The summary as the logs read it: a value out of range is no reading.
+        let temp = h
+            .temp_c
+            .map(|v| crate::log::temperature::reading(f64::from(v)));
         self.summary.temperature_first_c.get_or_insert(temp);
         self.summary.temperature_last_c = Some(temp);
         // (`min` and `max` pass over NaN: a head without a reading keeps what it had.)
@@ -601,6 +622,42 @@ mod tests {
         let log = crate::log::import(&path).expect("the recording imports");
         assert_eq!(log.t_s.len(), 593);
         assert_eq!(log.temperature.as_ref().unwrap().records.len(), 11);
+    }
+
+    #[test]
+    fn housekeeping_far_from_the_samples_and_readings_out_of_range_are_told_as_the_logs_read_them()
+    {
+        let (_dir, path, mut rec) = recording();
+        let mut stream = Stream::new(sim::Kind::Ground, 2, 40.0, 10.0, Faults::default());
+        for k in 0..400u64 {
+            let s = stream.next_sample();
+            if k % 40 == 0 {
+                // Head 0 reads 1e30 (a broken channel), head 1 -300; the last three frames
+                // stamped a minute late.
+                let late = if k >= 280 { 60_000_000 } else { 0 };
+                let at = 20.0 + k as f32 / 400.0;
+                rec.housekeeping(&heads_at(s.t_us + late, [1e30, -300.0, at, 18.0]))
+                    .unwrap();
+            }
+            rec.sample(&s).unwrap();
+        }
+        let summary = rec.finish().unwrap();
+        assert_eq!(summary.housekeeping_off_clock, 3);
+        let clauses = summary.clauses();
+        assert!(
+            clauses.contains("3 housekeeping frames (the heads' temperatures) were stamped over 5 s from the samples"),
+            "{clauses}"
+        );
+        // The broken heads are no reading, as the logs read them: not 1e30, not -300.
+        assert!(
+            clauses.contains(
+                "heads - to -, - to -, 20.0 to 20.9, 18.0 to 18.0 degrees C (changed by up to +0.9)"
+            ),
+            "{clauses}"
+        );
+        // Recorded as sent: nothing lost.
+        let log = crate::log::import(&path).expect("the recording imports");
+        assert_eq!(log.temperature.as_ref().unwrap().records.len(), 10);
     }
 
     #[test]

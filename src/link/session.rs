@@ -523,7 +523,10 @@ impl Session {
                 self.last_info = Some(json);
             }
             LinkEvent::Housekeeping(h) => {
-                let temp = h.temp_c.map(f64::from);
+                // (Shown as the logs read it: a value out of range is no reading.)
+                let temp = h
+                    .temp_c
+                    .map(|v| crate::log::temperature::reading(f64::from(v)));
                 self.temperature_c = Some((temp, Instant::now()));
                 if recording {
                     self.recording_temperature_c.get_or_insert(temp);

@@ -10,6 +10,15 @@ pub const MAX_GAP_S: f64 = 5.0;
 /// reports beyond it is broken (or the value is not in Celsius) and counts as no reading.
 pub const READING_RANGE_C: std::ops::RangeInclusive<f64> = -80.0..=150.0;
 
+/// A head's value as a reading: itself within [`READING_RANGE_C`], else NaN (no reading).
+pub fn reading(v: f64) -> f64 {
+    if READING_RANGE_C.contains(&v) {
+        v
+    } else {
+        f64::NAN
+    }
+}
+
 /// Number of fluxgate heads.
 pub const HEADS: usize = 4;
 
@@ -65,11 +74,7 @@ impl HeadTemperatures {
     fn of(mut records: Vec<(f64, [f64; HEADS])>, t_s: &[f64], glitches: bool) -> HeadTemperatures {
         // A reading out of range is no reading.
         for (_, r) in records.iter_mut() {
-            for v in r.iter_mut() {
-                if !READING_RANGE_C.contains(v) {
-                    *v = f64::NAN;
-                }
-            }
+            *r = r.map(reading);
         }
         records.sort_by(|a, b| a.0.total_cmp(&b.0));
         let spikes = if glitches {
