@@ -558,6 +558,28 @@ fn a_recording_goes_on_while_no_frame_is_drawn() {
     h.key_press(egui::Key::F6);
     h.step();
     assert!(shows(&h, "Recording: "), "F6 resumes on screen 3");
+    // The window's close button while recording asks first; keeping on records on.
+    let close = |h: &mut Harness<'_, App>, on: bool| {
+        let events = &mut h
+            .input_mut()
+            .viewports
+            .entry(egui::ViewportId::ROOT)
+            .or_default()
+            .events;
+        events.retain(|e| *e != egui::ViewportEvent::Close);
+        if on {
+            events.push(egui::ViewportEvent::Close);
+        }
+    };
+    close(&mut h, true);
+    h.step();
+    close(&mut h, false);
+    h.step();
+    assert!(shows(&h, "A recording is going on"), "asked before closing");
+    click(&mut h, "Keep recording");
+    h.step();
+    assert!(!shows(&h, "A recording is going on"));
+    assert!(shows(&h, "Recording: "), "still recording");
     // F5 while recording starts nothing (nor leaves the screen).
     let recorded_before = h.state().ground.session().unwrap().recorded();
     h.key_press(egui::Key::F5);
@@ -579,6 +601,9 @@ fn a_recording_goes_on_while_no_frame_is_drawn() {
     let summary = h.state().ground.last_recording.clone().unwrap();
     let log = gradcal::log::import(&summary.path).unwrap();
     assert_eq!(log.t_s.len() as u64, summary.samples);
+    // The pause is told as a pause, not as samples the instrument lost.
+    assert_eq!((summary.pauses, summary.gaps), (1, 0), "{summary:?}");
+    assert!(summary.lacks().is_empty(), "{:?}", summary.lacks());
     // No gap while no frame was drawn: the one break is the pause's.
     assert_eq!(
         log.segments.len(),

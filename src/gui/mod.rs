@@ -100,6 +100,10 @@ pub struct App {
     /// The Settings window's head-terms file, and why the last one was not taken.
     head_terms_field: files::PathField,
     head_terms_problem: Option<String>,
+    /// The window was asked to close while recording: whether the operator is being asked,
+    /// and whether they said to finish and quit.
+    close_asked: bool,
+    close_confirmed: bool,
 }
 
 impl App {
@@ -126,6 +130,8 @@ impl App {
             top_bar_bottom: 64.0,
             head_terms_field: files::PathField::new(files::Mode::Open, "head terms", &["json"]),
             head_terms_problem: None,
+            close_asked: false,
+            close_confirmed: false,
         };
         if let Some(n) = note {
             app.fail(Tab::Ground, n);
@@ -313,7 +319,43 @@ impl App {
                 });
         });
         self.settings_window(&ctx);
+        self.close_while_recording(&ctx);
         self.save_settings_if_changed();
+    }
+
+    /// The window's close button while recording asks first: closing would end the recording
+    /// (it is closed properly either way, nothing recorded is lost), and a click meant for
+    /// another window should not end a rotation half done.
+    fn close_while_recording(&mut self, ctx: &egui::Context) {
+        let recording = self.recording_now();
+        if ctx.input(|i| i.viewport().close_requested())
+            && recording.is_some()
+            && !self.close_confirmed
+        {
+            ctx.send_viewport_cmd(egui::ViewportCommand::CancelClose);
+            self.close_asked = true;
+        }
+        let Some((_, recorded)) = recording.filter(|_| self.close_asked) else {
+            self.close_asked = false;
+            return;
+        };
+        egui::Modal::new(egui::Id::unique("close-while-recording")).show(ctx, |ui| {
+            ui.set_max_width(420.0);
+            ui.heading("A recording is going on");
+            ui.label(format!(
+                "{recorded} samples so far. Quitting finishes the recording (the file keeps every sample received) and closes gradcal."
+            ));
+            ui.horizontal(|ui| {
+                if ui.button("Keep recording").clicked() {
+                    self.close_asked = false;
+                }
+                if ui.button("Finish and quit").clicked() {
+                    self.close_asked = false;
+                    self.close_confirmed = true;
+                    ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+                }
+            });
+        });
     }
 
     /// The settings that have no place on a screen.
@@ -410,11 +452,18 @@ impl App {
     }
 
     fn tabs(&mut self, ui: &mut egui::Ui) {
+        // A recording whose link is lost is a problem of screen 1's while it lasts.
+        let link_lost = self
+            .ground
+            .session()
+            .is_some_and(|s| !s.connected && s.state() != crate::link::session::RecordState::Idle);
         for (tab, key) in Tab::ALL.into_iter().zip(keys::TABS) {
             // A screen with a failure on it says so on its tab.
-            let title = match self.problems[tab.index()] {
-                Some(_) => format!("{} (!)", tab.title()),
-                None => tab.title().to_string(),
+            let problem = self.problems[tab.index()].is_some() || (tab == Tab::Ground && link_lost);
+            let title = if problem {
+                format!("{} (!)", tab.title())
+            } else {
+                tab.title().to_string()
             };
             let button =
                 egui::Button::selectable(self.tab == tab, egui::RichText::new(title).size(17.0))
@@ -464,9 +513,23 @@ impl App {
         ui.horizontal(|ui| {
             // A recording going on is in view on every screen.
             if let Some((state, recorded)) = self.recording_now() {
-                let (words, color) = match state {
-                    crate::link::session::RecordState::Paused => (
+                // A link that dropped or went silent is said here too: the operator may be on
+                // another screen when the cable is pulled.
+                let link = self.ground.session().and_then(|s| {
+                    if !s.connected {
+                        Some("link lost, waiting for the instrument".to_string())
+                    } else {
+                        s.silent_for()
+                            .map(|q| format!("no frame for {:.0} s", q.as_secs_f64()))
+                    }
+                });
+                let (words, color) = match (state, link) {
+                    (crate::link::session::RecordState::Paused, _) => (
                         format!("Paused at {recorded} samples (F6 resume, F7 finish)"),
+                        ui.visuals().warn_fg_color,
+                    ),
+                    (_, Some(link)) => (
+                        format!("Recording, {link}: {recorded} samples kept (F7 finish)"),
                         ui.visuals().warn_fg_color,
                     ),
                     _ => (
@@ -501,7 +564,11 @@ pub const MAX_SCALE: f32 = 2.0;
 
 /// The command line's words in a domain message, and what the app calls the same thing: the
 /// operator has controls, not flags.
-const FLAG_WORDS: [(&str, &str); 7] = [
+const FLAG_WORDS: [(&str, &str); 8] = [
+    (
+        "--survey-temp-c or Settings",
+        "Settings: Survey's head temperatures",
+    ),
     (
         "(--min-alt-m or --flight-time)",
         "(screen 2: the altitude threshold or a time range)",

@@ -28,6 +28,10 @@ pub struct RecordingSummary {
     /// Breaks in the instrument's sequence numbers while recording, and the samples they miss.
     pub gaps: u64,
     pub missing_samples: u64,
+    /// Times the operator paused the recording, and the instrument's samples not recorded
+    /// while paused (a gap in the log, as intended: no sample lost).
+    pub pauses: u64,
+    pub paused_samples: u64,
     /// Samples that report a fluxgate over range (kept as gaps).
     pub over_range: u64,
     /// Frames stamped before the last of their kind with no restart to explain it (a sample
@@ -168,11 +172,27 @@ impl RecordingSummary {
         out
     }
 
+    /// The operator's pauses, in words (`None` without any): said apart from what the
+    /// recording lacks, since nothing was lost.
+    pub fn paused_words(&self) -> Option<String> {
+        (self.pauses > 0).then(|| {
+            format!(
+                "paused {} ({} of the instrument's samples not recorded meanwhile: a gap in the log, as asked)",
+                match self.pauses {
+                    1 => "once".to_string(),
+                    n => format!("{n} times"),
+                },
+                self.paused_samples
+            )
+        })
+    }
+
     /// The summary line's clauses after its first ("; " before each): what the recording
-    /// lacks and how far the heads' temperatures moved.
+    /// lacks, its pauses and how far the heads' temperatures moved.
     pub fn clauses(&self) -> String {
         self.lacks()
             .into_iter()
+            .chain(self.paused_words())
             .chain(self.temperature_words())
             .map(|c| format!("; {c}"))
             .collect()
@@ -189,6 +209,8 @@ pub struct Recorder {
     /// times never go back.
     clock: Clock,
     last_seq: Option<u32>,
+    /// Paused since the last sample recorded: the next one's jump in seq is the pause's.
+    resuming: bool,
     last_flush: Instant,
 }
 
@@ -232,6 +254,7 @@ impl Recorder {
             first_t_us: None,
             clock: Clock::default(),
             last_seq: None,
+            resuming: false,
             last_flush: Instant::now(),
         })
     }
@@ -278,9 +301,15 @@ impl Recorder {
         if let Some(prev) = self.last_seq
             && s.seq != prev.wrapping_add(1)
         {
-            self.summary.gaps += 1;
-            self.summary.missing_samples += u64::from(s.seq.wrapping_sub(prev).wrapping_sub(1));
+            let missing = u64::from(s.seq.wrapping_sub(prev).wrapping_sub(1));
+            if self.resuming {
+                self.summary.paused_samples += missing;
+            } else {
+                self.summary.gaps += 1;
+                self.summary.missing_samples += missing;
+            }
         }
+        self.resuming = false;
         self.last_seq = Some(s.seq);
         if s.status & super::frame::STATUS_OVER_RANGE != 0 {
             self.summary.over_range += 1;
@@ -340,6 +369,13 @@ impl Recorder {
         let high = self.summary.temperature_high_c.get_or_insert([f64::NAN; 4]);
         *high = std::array::from_fn(|h| high[h].max(temp[h]));
         Ok(())
+    }
+
+    /// The operator paused the recording: the samples until it resumes are not recorded, and
+    /// the jump in seq they leave is the pause's, not a gap in the instrument's samples.
+    pub fn pause(&mut self) {
+        self.summary.pauses += 1;
+        self.resuming = true;
     }
 
     /// Closes the current chunk and hands it to the operating system.

@@ -25,6 +25,11 @@ fn sample_is_valid(s: &Sample) -> bool {
 /// sending, or nothing is on the port.
 pub const SILENT_AFTER: std::time::Duration = std::time::Duration::from_secs(2);
 
+/// A total field reading further than this share from the fluxgates' own is a slip
+/// ([`Session::total_field_slip`]): their scales are within a few per cent of 1, a nearby car
+/// moves the field by a few hundred nT, and a digit dropped moves it ninefold.
+pub const TOTAL_FIELD_SLIP: f64 = 0.05;
+
 /// The live C_T level beyond which the stage-1 coefficients cannot be this instrument's: a
 /// ground site reads some hundreds of nT/m (the fixtures' about 200), another instrument's
 /// coefficients give some 10,000.
@@ -284,6 +289,25 @@ impl Session {
         }
     }
 
+    /// Where a total field reading `given_nt` is further than [`TOTAL_FIELD_SLIP`] from what
+    /// the fluxgates read at the last sample (the four heads' mean magnitude), in words: a slip
+    /// of the keyboard (a digit dropped), said while the operator is still at the rotation
+    /// point rather than at the solve. `None` where it agrees, or before a full sample.
+    pub fn total_field_slip(&self, given_nt: f64) -> Option<String> {
+        let s = self.latest.as_ref()?;
+        let heads = s
+            .b_nt
+            .map(|b| b.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>().sqrt());
+        let live = heads.iter().sum::<f64>() / 4.0;
+        let off = given_nt / live - 1.0;
+        (live.is_finite() && live > 0.0 && off.abs() > TOTAL_FIELD_SLIP).then(|| {
+            format!(
+                "the total field reading, {given_nt:.1} nT, is {:.0} % from the {live:.0} nT the fluxgates read now (their scales are within a few per cent of 1); check it (a digit dropped or swapped?), or leave the field empty",
+                100.0 * off.abs()
+            )
+        })
+    }
+
     /// Opens a new recording (coverage starts from nothing).
     pub fn start_recording(
         &mut self,
@@ -313,9 +337,13 @@ impl Session {
             // A silence while paused is none of the recording's.
             self.recording_since = Some(Instant::now());
         }
+        let pausing = paused && !self.paused;
         self.paused = paused;
         match &mut self.recorder {
-            Some(r) if paused => r.flush(),
+            Some(r) if pausing => {
+                r.pause();
+                r.flush()
+            }
             _ => Ok(()),
         }
     }

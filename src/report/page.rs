@@ -144,7 +144,14 @@ pub fn html(file: &CoefficientFile, figures: &Figures) -> String {
         s = esc(serial),
         d = esc(&file.created_utc)
     );
-    summary(&mut out, file, quality.as_ref().ok(), inputs, serial);
+    summary(
+        &mut out,
+        file,
+        quality.as_ref().ok(),
+        inputs,
+        serial,
+        figures,
+    );
     match &quality {
         Ok(q) => {
             stage1_section(&mut out, q, inputs, figures);
@@ -169,9 +176,14 @@ pub fn html(file: &CoefficientFile, figures: &Figures) -> String {
     out
 }
 
-fn warnings_list(out: &mut String, warnings: &[Warning]) {
+/// The solve's warnings, and the flight at the sensors' readings where it is far above the
+/// floor ([`at_sensors_headline`]).
+fn warnings_list(out: &mut String, warnings: &[Warning], at_sensors: Option<&str>) {
     if warnings.is_empty() {
-        out.push_str(r#"<p class="good">No warnings: every check of the solve passed.</p>"#);
+        out.push_str(match at_sensors {
+            None => r#"<p class="good">No warnings: every check of the solve passed.</p>"#,
+            Some(_) => r#"<p>No warnings: every check of the solve passed; but note:</p>"#,
+        });
     }
     for w in warnings {
         let _ = write!(
@@ -179,6 +191,9 @@ fn warnings_list(out: &mut String, warnings: &[Warning]) {
             r#"<p class="warn">Warning: {}</p>"#,
             esc(&w.to_string())
         );
+    }
+    if let Some(note) = at_sensors {
+        let _ = write!(out, r#"<p class="warn" id="at-sensors">{}</p>"#, esc(note));
     }
 }
 
@@ -188,6 +203,7 @@ fn summary(
     q: Option<&Quality>,
     inputs: &Value,
     serial: &str,
+    figures: &Figures,
 ) {
     let software = format!(
         "{} {}",
@@ -239,7 +255,8 @@ fn summary(
         esc(text(at(inputs, "/ground/file"), "?")),
     );
     if let Some(q) = q {
-        warnings_list(out, &q.warnings);
+        let at_sensors = at_sensors_headline(&q.stage1.components, figures);
+        warnings_list(out, &q.warnings, at_sensors.as_deref());
     }
     out.push_str("</section>\n");
 }
@@ -337,6 +354,37 @@ fn heldout_table(out: &mut String, components: &[ComponentFit], order_gain: f64)
 "#,
         num(100.0 * order_gain, 0)
     );
+}
+
+/// A component left over this many times its noise floor at the flight's sensor readings is
+/// said beside the warnings, not only under Fig. 3 ([`at_sensors_headline`]).
+pub const AT_SENSORS_NOTABLE: f64 = 2.0;
+
+/// The flight's worst component at the heads' sensor readings ([`at_sensors_words`]) in a
+/// sentence, where it is over [`AT_SENSORS_NOTABLE`] times its floor: no check of the solve
+/// fails there (the fit is at the cores' temperatures, as it should be), but a green "no
+/// warnings" beside a file that leaves 20 times the floor on its own flight as the survey
+/// logger applies it would mislead. Said in the app and the report.
+pub fn at_sensors_headline(components: &[ComponentFit], figures: &Figures) -> Option<String> {
+    let rms = figures.fig3_at_sensors_rms_nt_m?;
+    let (c, r, ratio) = Component::ALL
+        .iter()
+        .filter_map(|c| {
+            let floor = components.iter().find(|x| x.component == *c)?.noise_nt_m;
+            let ratio = rms[c.index()] / floor;
+            ratio.is_finite().then_some((*c, rms[c.index()], ratio))
+        })
+        .max_by(|a, b| a.2.total_cmp(&b.2))?;
+    let heads = figures
+        .fig3_sensors_c
+        .map(|[a, b]| format!("; its heads' sensors read {a:.1} to {b:.1} degrees C"))
+        .unwrap_or_default();
+    (ratio > AT_SENSORS_NOTABLE).then(|| {
+        format!(
+            "Applied as the survey logger applies it, at the heads' sensor readings (SPEC 4), the file leaves up to {ratio:.1}x the noise floor on this flight ({} {r:.2} nT/m rms{heads}): each core lags its sensor by minutes, and while the heads cool or warm fast the formula cannot follow. A survey whose heads change as fast sees the same: let them settle before the survey (under the plot over the flight: every component).",
+            c.name()
+        )
+    })
 }
 
 /// What the file's formula leaves at the flight's sensor readings, beside the after-plot at the
@@ -1013,6 +1061,38 @@ mod tests {
         assert!(sigma < warming);
         assert!(!page[sigma..warming].contains("A survey whose heads"));
         assert!(page[warming..].contains("gxx 0.25, gyx 0.25"));
+    }
+
+    #[test]
+    fn a_flight_far_above_the_floor_at_the_sensors_readings_is_said_beside_the_warnings() {
+        let mut file = crate::coefficients::tests::example_file();
+        let q = example_quality();
+        file.quality = Some(q.to_value());
+        let floors: Vec<f64> = q.stage1.components.iter().map(|c| c.noise_nt_m).collect();
+        let at = |ratios: [f64; 6]| Figures {
+            fig3_at_sensors_rms_nt_m: Some(std::array::from_fn(|i| ratios[i] * floors[i])),
+            fig3_sensors_c: Some([1.5, 9.0]),
+            ..Figures::default()
+        };
+        // Near the floor (or without the heads' temperatures): the caption under Fig. 3 only.
+        for figures in [Figures::default(), at([1.1, 1.3, 1.9, 1.2, 1.0, 1.5])] {
+            let page = html(&file, &figures);
+            assert!(!page.contains(r#"id="at-sensors""#));
+        }
+        let page = html(&file, &at([1.1, 1.3, 1.9, 1.2, 1.0, 24.3]));
+        let note = &page[page.find(r#"<p class="warn" id="at-sensors">"#).unwrap()..];
+        assert!(
+            note.contains("leaves up to 24.3x the noise floor on this flight (gzz")
+                && note.contains("its heads&#39; sensors read 1.5 to 9.0 degrees C")
+                && note.contains("let them settle before the survey"),
+            "{}",
+            &note[..400]
+        );
+        // Beside the warnings, in the summary, and no green "every check passed" alone.
+        assert!(page.find(r#"id="at-sensors""#) < page.find(r#"<section id="stage1">"#));
+        if q.warnings.is_empty() {
+            assert!(!page.contains(r#"<p class="good">No warnings"#));
+        }
     }
 
     #[test]

@@ -409,6 +409,13 @@ impl App {
             );
             return;
         }
+        // A reading far from what the fluxgates read now is a slip of the keyboard (a digit
+        // dropped): said while the operator is still at the rotation point, not at the solve.
+        if let Some(slip) = total_field.and_then(|f| session.total_field_slip(f)) {
+            drop(session);
+            self.fail(Tab::Ground, format!("nothing was started: {slip}"));
+            return;
+        }
         let started = session.start_recording(&path, total_field);
         drop(session);
         match started {

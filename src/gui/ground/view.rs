@@ -212,6 +212,9 @@ impl App {
             for lack in last.lacks() {
                 ui.add(egui::Label::new(RichText::new(lack).color(warn)).wrap());
             }
+            if let Some(p) = last.paused_words() {
+                ui.add(egui::Label::new(p).wrap());
+            }
             if let Some(t) = last.temperature_words() {
                 ui.add(egui::Label::new(t).wrap());
             }

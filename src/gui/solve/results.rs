@@ -46,7 +46,11 @@ impl App {
         temperature_ui(ui, cal);
         tables_ui(ui, cal);
         offset_change_ui(ui, cal);
-        warnings_ui(ui, cal);
+        warnings_ui(
+            ui,
+            cal,
+            report::page::at_sensors_headline(&cal.quality.stage1.components, &r.figures),
+        );
         if let Some(f) = &cal.quality.full_tensor {
             mixing_ui(ui, f);
         }
@@ -119,10 +123,10 @@ fn temperature_ui(ui: &mut egui::Ui, cal: &Calibration) {
         solve::joint::coverage_words(t.calibrated_c, cal.survey_c)
     ));
     if let Some(words) = solve::joint::survey_words(j, cal.survey_c) {
-        ui.label(words);
+        ui.label(super::super::for_operator(&words));
     }
     if let Some(words) = solve::joint::warming_words(j) {
-        ui.label(words);
+        ui.label(super::super::for_operator(&words));
     }
     egui::CollapsingHeader::new("Temperature terms per head (Details)")
         .id_salt("temperature-terms")
@@ -308,9 +312,14 @@ fn offset_change_ui(ui: &mut egui::Ui, cal: &Calibration) {
         });
 }
 
-fn warnings_ui(ui: &mut egui::Ui, cal: &Calibration) {
+/// The solve's warnings, and the flight at the sensors' readings where it is far above the
+/// floor (`at_sensors`: [`report::page::at_sensors_headline`]).
+fn warnings_ui(ui: &mut egui::Ui, cal: &Calibration, at_sensors: Option<String>) {
     if cal.quality.warnings.is_empty() {
-        ui.colored_label(super::super::theme::good(ui.visuals()), "No warnings.");
+        match at_sensors {
+            None => ui.colored_label(super::super::theme::good(ui.visuals()), "No warnings."),
+            Some(_) => ui.label("No warnings from the solve's checks; but note:"),
+        };
     }
     for w in &cal.quality.warnings {
         super::super::message(
@@ -318,6 +327,9 @@ fn warnings_ui(ui: &mut egui::Ui, cal: &Calibration) {
             &format!("Warning: {w}").into(),
             ui.visuals().warn_fg_color,
         );
+    }
+    if let Some(note) = at_sensors {
+        super::super::message(ui, &note.into(), ui.visuals().warn_fg_color);
     }
 }
 

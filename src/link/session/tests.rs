@@ -34,8 +34,19 @@ fn samples_reach_the_file_and_the_coverage_only_while_recording() {
     let log = crate::log::import(&path).unwrap();
     assert_eq!(log.t_s.len(), 300);
     assert_eq!(log.site_total_field_nt, Some(50_000.0));
-    // The pause left a gap, so the log has two segments.
+    // The pause left a gap, so the log has two segments; it is told as the pause it was,
+    // not as samples the instrument lost.
     assert_eq!(log.segments.len(), 2);
+    assert_eq!((summary.gaps, summary.missing_samples), (0, 0));
+    assert_eq!((summary.pauses, summary.paused_samples), (1, 50));
+    assert!(summary.lacks().is_empty(), "{:?}", summary.lacks());
+    assert!(
+        summary.clauses().contains(
+            "paused once (50 of the instrument's samples not recorded meanwhile: a gap in the log, as asked)"
+        ),
+        "{}",
+        summary.clauses()
+    );
 }
 
 #[test]
@@ -398,4 +409,34 @@ fn an_instrument_restarted_mid_recording_leaves_a_log_that_imports_and_a_trace_t
     let log = crate::log::import(&path).expect("the recording imports");
     assert_eq!(log.t_s.len(), 1200);
     assert_eq!(log.segments.len(), 2);
+}
+
+#[test]
+fn a_total_field_reading_with_a_digit_dropped_is_said_before_recording() {
+    let mut stream = Stream::new(sim::Kind::Ground, 2, 40.0, 30.0, Faults::default());
+    let mut session = Session::new("test", None).unwrap();
+    assert!(session.total_field_slip(5_678.6).is_none(), "no sample yet");
+    session
+        .handle(LinkEvent::Samples(
+            vec![stream.next_sample()],
+            Instant::now(),
+        ))
+        .unwrap();
+    let s = session.latest.unwrap();
+    let live = s
+        .b_nt
+        .iter()
+        .map(|b| b.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>().sqrt())
+        .sum::<f64>()
+        / 4.0;
+    // The site's own reading, and one a per cent off (a scale, a car nearby): taken.
+    assert!(session.total_field_slip(live).is_none());
+    assert!(session.total_field_slip(live * 1.01).is_none());
+    let words = session
+        .total_field_slip(live / 10.0)
+        .expect("a digit dropped");
+    assert!(
+        words.contains("is 90 % from the") && words.contains("a digit dropped or swapped?"),
+        "{words}"
+    );
 }
