@@ -567,7 +567,7 @@ pub const MAX_SCALE: f32 = 2.0;
 const FLAG_WORDS: [(&str, &str); 8] = [
     (
         "--survey-temp-c or Settings",
-        "Settings: Survey's head temperatures",
+        "in Settings: Survey's head temperatures",
     ),
     (
         "(--min-alt-m or --flight-time)",
