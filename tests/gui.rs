@@ -1261,3 +1261,35 @@ fn a_head_terms_file_loaded_in_settings_becomes_the_solves_priors_and_is_remembe
         "None: each term's prior is the datasheet's range above."
     ));
 }
+
+#[test]
+fn a_time_range_that_selects_nothing_is_refused_in_screen_2s_words_until_mended() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(app_in(dir.path(), 1.0));
+    h.step();
+    open_flight(&mut h, &fixture("flight.mcap"));
+    h.state_mut().flight.automatic = false;
+    h.state_mut().flight.range = (500.0, 100.0);
+    h.run();
+    click(&mut h, "3  Solve and export");
+    h.key_press(egui::Key::F9);
+    h.run();
+    let problem = h
+        .state()
+        .problem(Tab::Solve)
+        .unwrap_or_default()
+        .to_string();
+    // The fields' seconds after the log's start, not the log's clock.
+    assert!(
+        problem.starts_with(
+            "not solved (screen 2): the time range ends (100 s after the log's start) before it begins (500 s)"
+        ),
+        "{problem}"
+    );
+    assert!(!h.state().solve.is_solving());
+    // Automatic again on screen 2: screen 3's refusal is answered.
+    click(&mut h, "2  Flight log");
+    h.state_mut().flight.automatic = true;
+    h.run();
+    assert!(h.state().problem(Tab::Solve).is_none());
+}

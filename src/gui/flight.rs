@@ -146,6 +146,15 @@ impl FlightPane {
         })
     }
 
+    /// Why the time range selects nothing (it ends before it begins), in its fields' words;
+    /// `None` for a range that selects, or the automatic selection.
+    pub(in crate::gui) fn range_problem(&self) -> Option<String> {
+        let (a, b) = self.range;
+        (!self.automatic && b < a)
+            .then(|| self.range_words())
+            .flatten()
+    }
+
     /// The used runs of samples for the current selection (cached).
     fn used_runs(&mut self) -> Option<&Used> {
         let selection = self.selection();
@@ -383,6 +392,15 @@ impl App {
             );
         });
         let runs = self.flight.used_runs().cloned();
+        // Screen 3's "not solved" for a range that selected nothing is answered once the
+        // selection is one (automatic again, or the range mended).
+        if self.flight.range_problem().is_none()
+            && self.problems[Tab::Solve.index()]
+                .as_ref()
+                .is_some_and(|p| p.words.starts_with(RANGE_NOT_SOLVED))
+        {
+            self.problems[Tab::Solve.index()] = None;
+        }
         if let Some(u) = &runs {
             // A range that selects nothing (one that ends before it begins) is said as what
             // is wrong, not as a selection.
@@ -489,6 +507,10 @@ fn summary_ui(ui: &mut egui::Ui, data: &FlightData, duration: f64) {
 
 /// What screen 3 says when Solve is pressed before a flight is open.
 pub(super) const NO_FLIGHT_YET: &str = "import the flight log first (screen 2)";
+
+/// How screen 3 begins its refusal of a time range that selects nothing (screen 2 takes it
+/// back once the range selects).
+pub(super) const RANGE_NOT_SOLVED: &str = "not solved (screen 2)";
 
 const STAGE1_ALONE: &str =
     "stage 1 alone, so the rotation guide can show C_T and the predicted uncertainty";

@@ -177,6 +177,15 @@ impl App {
             self.fail(Tab::Solve, super::flight::NO_FLIGHT_YET);
             return;
         };
+        // In the words of screen 2's fields (seconds after the log's start), not the log's
+        // clock the solver would name.
+        if let Some(why) = self.flight.range_problem() {
+            self.fail(
+                Tab::Solve,
+                format!("{}: {why}", super::flight::RANGE_NOT_SOLVED),
+            );
+            return;
+        }
         let Some(ground) = self.solve.ground.path() else {
             self.fail(
                 Tab::Solve,
