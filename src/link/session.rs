@@ -125,6 +125,8 @@ pub struct Session {
     pub port: String,
     pub connected: bool,
     pub last_disconnect: Option<String>,
+    /// When it went, UTC ("HH:MM:SS").
+    pub last_disconnect_utc: Option<String>,
     pub stats: LinkStats,
     /// The instrument's serial number from its info frames (empty until one arrives).
     pub serial: String,
@@ -183,6 +185,7 @@ impl Session {
             port: port.to_string(),
             connected: true,
             last_disconnect: None,
+            last_disconnect_utc: None,
             stats: LinkStats::default(),
             serial: String::new(),
             baselines: None,
@@ -581,6 +584,9 @@ impl Session {
                 if let Some(r) = &mut self.recorder {
                     r.flush()?;
                 }
+                // With the time of day (UTC): said after the link came back too.
+                let now = crate::coefficients::now_utc();
+                self.last_disconnect_utc = Some(now.get(11..19).unwrap_or(&now).to_string());
                 self.last_disconnect = Some(reason);
             }
         }
@@ -602,7 +608,7 @@ impl Session {
     pub fn temperature_words(&self) -> Option<String> {
         let (now, at) = self.temperature_c?;
         let mut s = format!(
-            "heads {} degrees C",
+            "heads 0-3 {} degrees C",
             now.iter()
                 .map(|v| reading_words(*v, 2))
                 .collect::<Vec<_>>()

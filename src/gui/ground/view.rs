@@ -586,7 +586,8 @@ fn link_status(ui: &mut egui::Ui, s: &mut Session) {
             ui.end_row();
             if let Some(why) = &s.last_disconnect {
                 ui.label("Last drop");
-                value(ui, RichText::new(why));
+                let at = s.last_disconnect_utc.as_deref().unwrap_or("?");
+                value(ui, RichText::new(format!("{at} UTC: {why}")));
                 ui.end_row();
             }
             ui.label("Instrument");
