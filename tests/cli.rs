@@ -153,6 +153,13 @@ fn batch_without_inputs_runs_the_whole_job_on_the_fixtures() {
     assert_eq!(quality["stage2"]["scale_source"], "AHRS");
     assert_eq!(quality["frame_source"], "AHRS");
     assert!(text.contains("Offset change since the flight"), "{text}");
+    // The fixture flight's heads cool fast after take-off: applied at their sensors' readings
+    // (the cores lag them), the file leaves the flight far above the floor, and says so.
+    assert!(
+        text.contains("Note: Applied as the survey logger applies it, at the heads' sensor readings (SPEC 4), the file leaves up to ")
+            && text.contains("the noise floor on this flight"),
+        "{text}"
+    );
     // Scales agree with the simulator's truth.
     let truth = Truth::read(&repo("fixtures/ground.truth.json")).unwrap();
     for c in gradcal::geometry::Component::ALL {

@@ -180,6 +180,18 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
             })?;
     }
     let mut text = summary_table(&cal, &flight_path, &ground_path);
+    // What the file leaves on the flight as the survey logger applies it, where that is far
+    // above the floor (the app and the report say it beside their warnings).
+    let at_sensors = crate::report::flight_at_sensors(&flight, &cal, &settings.stage1.selection)?;
+    if let Some(words) = at_sensors.and_then(|(rms, sensors_c)| {
+        crate::report::page::at_sensors_headline(
+            &cal.quality.stage1.components,
+            Some(rms),
+            sensors_c,
+        )
+    }) {
+        let _ = writeln!(text, "Note: {words}");
+    }
     if let (Some(path), Some(v)) = (&args.validate, &cal.quality.validation) {
         let _ = writeln!(
             text,

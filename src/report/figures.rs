@@ -92,6 +92,54 @@ fn track_runs(position: &[[f64; 3]], keep: impl Fn(usize) -> bool) -> Runs {
         .collect()
 }
 
+/// Each component's RMS, nT/m, and the heads' sensors' lowest and highest reading, degrees C
+/// ([`flight_at_sensors`]).
+pub type AtSensors = ([f64; 6], Option<[f64; 2]>);
+
+/// The file's formula over the flight's samples `used` at the heads' sensor readings, as the
+/// survey logger applies it (SPEC 4): each component's RMS, nT/m, and the sensors' lowest and
+/// highest reading there, degrees C ([`Figures::fig3_at_sensors_rms_nt_m`]).
+fn at_sensors_of(
+    flight: &Log,
+    after: &Corrector,
+    used: &(dyn Fn(usize) -> bool + Sync),
+) -> AtSensors {
+    let at_sensors = after.correct(flight, Temperatures::OfLog, Some(used));
+    let rms: [f64; 6] = std::array::from_fn(|k| {
+        let (s, n) = at_sensors
+            .g
+            .iter()
+            .map(|g| g[k])
+            .filter(|v| v.is_finite())
+            .fold((0.0, 0usize), |(s, n), v| (s + v * v, n + 1));
+        (s / n.max(1) as f64).sqrt()
+    });
+    let range = flight
+        .temperature
+        .as_ref()
+        .and_then(|t| t.range_c(Some(used)))
+        .map(|(a, b)| [a, b]);
+    (rms, range)
+}
+
+/// [`at_sensors_of`] for a calibration of `flight` with the samples `selection` picks, without
+/// the other figures (`--batch` says it without a report); `None` where the logs have no
+/// head temperatures (the sensors' and the cores' are then the same).
+pub fn flight_at_sensors(
+    flight: &Log,
+    cal: &Calibration,
+    selection: &Selection,
+) -> Result<Option<AtSensors>, ReportError> {
+    if cal.flight_core_c.is_none() {
+        return Ok(None);
+    }
+    let mask = stage1::select(flight, selection)
+        .map_err(ReportError::Selection)?
+        .mask;
+    let after = Corrector::new(&cal.coefficients).map_err(ReportError::Filter)?;
+    Ok(Some(at_sensors_of(flight, &after, &|i| mask[i])))
+}
+
 impl Figures {
     /// The figures of a calibration of `flight` (with the samples `selection` picks) and
     /// `ground`.
@@ -115,21 +163,7 @@ impl Figures {
         let used = |i: usize| mask[i];
         let (corrected, at_sensors_rms, sensors_c) = match &cal.flight_core_c {
             Some(core) => {
-                let at_sensors = after.correct(flight, Temperatures::OfLog, Some(&used));
-                let rms: [f64; 6] = std::array::from_fn(|k| {
-                    let (s, n) = at_sensors
-                        .g
-                        .iter()
-                        .map(|g| g[k])
-                        .filter(|v| v.is_finite())
-                        .fold((0.0, 0usize), |(s, n), v| (s + v * v, n + 1));
-                    (s / n.max(1) as f64).sqrt()
-                });
-                let range = flight
-                    .temperature
-                    .as_ref()
-                    .and_then(|t| t.range_c(Some(&used)))
-                    .map(|(a, b)| [a, b]);
+                let (rms, range) = at_sensors_of(flight, &after, &used);
                 (
                     after.correct(flight, Temperatures::PerSample(core), Some(&used)),
                     Some(rms),

@@ -10,7 +10,7 @@ pub mod svg;
 
 use std::path::Path;
 
-pub use figures::{BeforeAfter, Figures, POINTS, ReportError, Runs};
+pub use figures::{BeforeAfter, Figures, POINTS, ReportError, Runs, flight_at_sensors};
 pub use page::html;
 
 /// Writes the page to `path` whole or not at all; never over a log, a device or a folder.

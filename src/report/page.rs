@@ -255,7 +255,11 @@ fn summary(
         esc(text(at(inputs, "/ground/file"), "?")),
     );
     if let Some(q) = q {
-        let at_sensors = at_sensors_headline(&q.stage1.components, figures);
+        let at_sensors = at_sensors_headline(
+            &q.stage1.components,
+            figures.fig3_at_sensors_rms_nt_m,
+            figures.fig3_sensors_c,
+        );
         warnings_list(out, &q.warnings, at_sensors.as_deref());
     }
     out.push_str("</section>\n");
@@ -365,8 +369,12 @@ pub const AT_SENSORS_NOTABLE: f64 = 2.0;
 /// fails there (the fit is at the cores' temperatures, as it should be), but a green "no
 /// warnings" beside a file that leaves 20 times the floor on its own flight as the survey
 /// logger applies it would mislead. Said in the app and the report.
-pub fn at_sensors_headline(components: &[ComponentFit], figures: &Figures) -> Option<String> {
-    let rms = figures.fig3_at_sensors_rms_nt_m?;
+pub fn at_sensors_headline(
+    components: &[ComponentFit],
+    rms: Option<[f64; 6]>,
+    sensors_c: Option<[f64; 2]>,
+) -> Option<String> {
+    let rms = rms?;
     let (c, r, ratio) = Component::ALL
         .iter()
         .filter_map(|c| {
@@ -375,13 +383,12 @@ pub fn at_sensors_headline(components: &[ComponentFit], figures: &Figures) -> Op
             ratio.is_finite().then_some((*c, rms[c.index()], ratio))
         })
         .max_by(|a, b| a.2.total_cmp(&b.2))?;
-    let heads = figures
-        .fig3_sensors_c
+    let heads = sensors_c
         .map(|[a, b]| format!("; its heads' sensors read {a:.1} to {b:.1} degrees C"))
         .unwrap_or_default();
     (ratio > AT_SENSORS_NOTABLE).then(|| {
         format!(
-            "Applied as the survey logger applies it, at the heads' sensor readings (SPEC 4), the file leaves up to {ratio:.1}x the noise floor on this flight ({} {r:.2} nT/m rms{heads}): each core lags its sensor by minutes, and while the heads cool or warm fast the formula cannot follow. A survey whose heads change as fast sees the same: let them settle before the survey (under the plot over the flight: every component).",
+            "Applied as the survey logger applies it, at the heads' sensor readings (SPEC 4), the file leaves up to {ratio:.1}x the noise floor on this flight ({} {r:.2} nT/m rms{heads}): each core lags its sensor by minutes, and while the heads cool or warm fast the formula cannot follow. A survey whose heads change as fast sees the same: let them settle before the survey.",
             c.name()
         )
     })

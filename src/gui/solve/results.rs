@@ -49,7 +49,11 @@ impl App {
         warnings_ui(
             ui,
             cal,
-            report::page::at_sensors_headline(&cal.quality.stage1.components, &r.figures),
+            report::page::at_sensors_headline(
+                &cal.quality.stage1.components,
+                r.figures.fig3_at_sensors_rms_nt_m,
+                r.figures.fig3_sensors_c,
+            ),
         );
         if let Some(f) = &cal.quality.full_tensor {
             mixing_ui(ui, f);
