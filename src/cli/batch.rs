@@ -167,22 +167,32 @@ pub(super) fn batch(args: &BatchArgs) -> Result<()> {
     cal.coefficients
         .write(&args.out)
         .with_context(|| format!("writing {}", args.out.display()))?;
-    if let Some(path) = &args.report {
-        let figures =
-            crate::report::Figures::new(&flight, &ground, &cal, &settings.stage1.selection)?;
-        crate::report::write(path, &crate::report::html(&cal.coefficients, &figures))
+    let was_written = || format!("the coefficient file {} was written", args.out.display());
+    // What the file leaves on the flight as the survey logger applies it, from the report's
+    // figures when there is one.
+    let at_sensors = match &args.report {
+        Some(path) => {
+            let figures =
+                crate::report::Figures::new(&flight, &ground, &cal, &settings.stage1.selection)
+                    .with_context(|| format!("the report's figures ({})", was_written()))?;
+            crate::report::write(path, &crate::report::html(&cal.coefficients, &figures))
+                .with_context(|| {
+                    format!("writing the report {} ({})", path.display(), was_written())
+                })?;
+            figures
+                .fig3_at_sensors_rms_nt_m
+                .map(|rms| (rms, figures.fig3_sensors_c))
+        }
+        None => crate::report::flight_at_sensors(&flight, &cal, &settings.stage1.selection)
             .with_context(|| {
                 format!(
-                    "writing the report {} (the coefficient file {} was written)",
-                    path.display(),
-                    args.out.display()
+                    "the flight at the heads' sensor readings ({})",
+                    was_written()
                 )
-            })?;
-    }
+            })?,
+    };
     let mut text = summary_table(&cal, &flight_path, &ground_path);
-    // What the file leaves on the flight as the survey logger applies it, where that is far
-    // above the floor (the app and the report say it beside their warnings).
-    let at_sensors = crate::report::flight_at_sensors(&flight, &cal, &settings.stage1.selection)?;
+    // Where that is far above the floor: the app and the report say it beside their warnings.
     if let Some(words) = at_sensors.and_then(|(rms, sensors_c)| {
         crate::report::page::at_sensors_headline(
             &cal.quality.stage1.components,

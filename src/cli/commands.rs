@@ -131,7 +131,7 @@ pub(super) fn apply(
         // Every sample without some head's temperature: no component has both its heads'.
         if survey.samples > 0 && survey.samples_without == survey.samples {
             bail!(
-                "no sample of {} gets a corrected value: at every sample some head has no temperature (none within {} s of a reading), and each component needs both its heads' (the warnings above say which are missing); give --assume-temp-c T to take one temperature for every head",
+                "no sample of {} gets a corrected value: at every sample some head has no temperature (none within {} s of a reading), and each component needs both its heads' (the warning above counts them); give --assume-temp-c T to take one temperature for every head",
                 input.display(),
                 crate::log::temperature::MAX_GAP_S
             );

@@ -777,8 +777,6 @@ pub(crate) mod tests {
         );
     }
 
-    /// Values a file may hold by its shape but no calibration of a real instrument gives:
-    /// each refused with the figures, where the formula would give a wrong survey silently.
     /// The SPEC example as version 2: a temperature object and terms on gxx's `n`.
     pub(crate) fn example_version_2() -> serde_json::Value {
         let mut v: serde_json::Value =
@@ -834,6 +832,8 @@ pub(crate) mod tests {
         );
     }
 
+    /// Values a file may hold by its shape but no calibration of a real instrument gives:
+    /// each refused with the figures, where the formula would give a wrong survey silently.
     #[test]
     fn a_file_no_calibration_gives_is_refused() {
         let refused = |edit: &dyn Fn(&mut serde_json::Value), says: &str| {

@@ -339,7 +339,7 @@ impl App {
             self.close_asked = false;
             return;
         };
-        egui::Modal::new(egui::Id::unique("close-while-recording")).show(ctx, |ui| {
+        let asked = egui::Modal::new(egui::Id::unique("close-while-recording")).show(ctx, |ui| {
             ui.set_max_width(420.0);
             ui.heading("A recording is going on");
             ui.label(format!(
@@ -356,6 +356,10 @@ impl App {
                 }
             });
         });
+        // Escape or a click beside the question: keep recording.
+        if asked.should_close() && !self.close_confirmed {
+            self.close_asked = false;
+        }
     }
 
     /// The settings that have no place on a screen.
@@ -524,8 +528,11 @@ impl App {
                     }
                 });
                 let (words, color) = match (state, link) {
-                    (crate::link::session::RecordState::Paused, _) => (
-                        format!("Paused at {recorded} samples (F6 resume, F7 finish)"),
+                    (crate::link::session::RecordState::Paused, link) => (
+                        format!(
+                            "Paused at {recorded} samples{} (F6 resume, F7 finish)",
+                            link.map(|l| format!(", {l}")).unwrap_or_default()
+                        ),
                         ui.visuals().warn_fg_color,
                     ),
                     (_, Some(link)) => (

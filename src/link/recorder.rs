@@ -155,7 +155,7 @@ impl RecordingSummary {
         }
         if self.housekeeping_off_clock > 0 {
             out.push(format!(
-                "{} housekeeping frames (the heads' temperatures) were stamped over {} s from the samples by the instrument's clock: recorded, but their readings reach no sample (the instrument's clocks disagree)",
+                "{} housekeeping frames (the heads' temperatures) were stamped over {} s from every sample by the instrument's clock: recorded, but their readings reach no sample (the instrument's clocks disagree, or its samples stopped)",
                 self.housekeeping_off_clock,
                 crate::log::temperature::MAX_GAP_S
             ));
@@ -176,14 +176,18 @@ impl RecordingSummary {
     /// recording lacks, since nothing was lost.
     pub fn paused_words(&self) -> Option<String> {
         (self.pauses > 0).then(|| {
-            format!(
-                "paused {} ({} of the instrument's samples not recorded meanwhile: a gap in the log, as asked)",
-                match self.pauses {
-                    1 => "once".to_string(),
-                    n => format!("{n} times"),
-                },
-                self.paused_samples
-            )
+            let times = match self.pauses {
+                1 => "once".to_string(),
+                n => format!("{n} times"),
+            };
+            // (A recording finished while paused has no later sample to count the last
+            // pause's by.)
+            match self.paused_samples {
+                0 => format!("paused {times} (a gap in the log, as asked)"),
+                n => format!(
+                    "paused {times} ({n} of the instrument's samples not recorded meanwhile: a gap in the log, as asked)"
+                ),
+            }
         })
     }
 
@@ -211,6 +215,9 @@ pub struct Recorder {
     last_seq: Option<u32>,
     /// Paused since the last sample recorded: the next one's jump in seq is the pause's.
     resuming: bool,
+    /// Log times of housekeeping frames stamped far from the last sample, to be judged
+    /// against the next ([`far_from`]).
+    far_housekeeping_us: Vec<u64>,
     last_flush: Instant,
 }
 
@@ -255,6 +262,7 @@ impl Recorder {
             clock: Clock::default(),
             last_seq: None,
             resuming: false,
+            far_housekeeping_us: Vec::new(),
             last_flush: Instant::now(),
         })
     }
@@ -298,6 +306,13 @@ impl Recorder {
                 return Ok(());
             }
         };
+        // The housekeeping stamped far from the sample before: off clock if far from this one
+        // too.
+        for h in std::mem::take(&mut self.far_housekeeping_us) {
+            if far_from(h, t_us) {
+                self.summary.housekeeping_off_clock += 1;
+            }
+        }
         if let Some(prev) = self.last_seq
             && s.seq != prev.wrapping_add(1)
         {
@@ -349,13 +364,15 @@ impl Recorder {
         self.writer
             .write_temperature(h.temp_c.map(f64::from), t_us.saturating_mul(1000))
             .map_err(std::io::Error::other)?;
-        // Stamped seconds from the samples: its readings reach none of them (SPEC 2's 5 s).
-        if self
-            .clock
-            .sample_log_us
-            .is_some_and(|s| s.abs_diff(t_us) as f64 * 1e-6 > crate::log::temperature::MAX_GAP_S)
-        {
-            self.summary.housekeeping_off_clock += 1;
+        // Stamped seconds from the last sample: judged again at the next one (after a pause
+        // or a drop the last sample is long past, and the reader may hand on a housekeeping
+        // frame before the samples that came with it).
+        if self.clock.sample_log_us.is_some_and(|s| far_from(s, t_us)) {
+            if self.far_housekeeping_us.len() < MAX_FAR_HOUSEKEEPING {
+                self.far_housekeeping_us.push(t_us);
+            } else {
+                self.summary.housekeeping_off_clock += 1;
+            }
         }
         // The summary as the logs read it: a value out of range is no reading.
         let temp = h
@@ -416,6 +433,8 @@ impl Recorder {
     /// removed instead (`discarded`), so it can never stand in for a log.
     pub fn finish(mut self) -> std::io::Result<RecordingSummary> {
         use std::io::Write;
+        // Far from the last sample, and no sample came after.
+        self.summary.housekeeping_off_clock += self.far_housekeeping_us.len() as u64;
         let mut inner = self.writer.finish().map_err(std::io::Error::other)?;
         inner.flush()?;
         if self.summary.samples == 0 {
@@ -431,6 +450,16 @@ impl Recorder {
         Ok(self.summary)
     }
 }
+
+/// Whether two log times are further apart than SPEC 2's 5 s (a head's reading reaches no
+/// sample further than that).
+fn far_from(a_us: u64, b_us: u64) -> bool {
+    a_us.abs_diff(b_us) as f64 * 1e-6 > crate::log::temperature::MAX_GAP_S
+}
+
+/// Housekeeping frames held for judging at the next sample, at most (a day at 1 Hz is 86,400;
+/// past this a frame far from the last sample is off clock at once).
+const MAX_FAR_HOUSEKEEPING: usize = 100_000;
 
 /// Where a sample stands on the log's clock.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -655,6 +684,10 @@ mod tests {
         // The samples stamped before the last believed one (0.175 s of them) are left out.
         assert_eq!(summary.samples_back_in_time, 7);
         assert_eq!(summary.housekeeping_back_in_time, 0, "late, not back");
+        assert_eq!(
+            summary.housekeeping_off_clock, 0,
+            "4 s late is within SPEC 2's 5 s"
+        );
         let log = crate::log::import(&path).expect("the recording imports");
         assert_eq!(log.t_s.len(), 593);
         assert_eq!(log.temperature.as_ref().unwrap().records.len(), 11);
@@ -664,7 +697,7 @@ mod tests {
     fn housekeeping_far_from_the_samples_and_readings_out_of_range_are_told_as_the_logs_read_them()
     {
         let (_dir, path, mut rec) = recording();
-        let mut stream = Stream::new(sim::Kind::Ground, 2, 40.0, 10.0, Faults::default());
+        let mut stream = Stream::new(sim::Kind::Ground, 2, 40.0, 400.0, Faults::default());
         for k in 0..400u64 {
             let s = stream.next_sample();
             if k % 40 == 0 {
@@ -677,11 +710,21 @@ mod tests {
             }
             rec.sample(&s).unwrap();
         }
+        // A pause of a minute: the first frame after it, handed on before the samples that
+        // came with it, is far from the sample before the pause but not from the next.
+        for _ in 0..12_000 {
+            stream.next_sample();
+        }
+        let s = stream.next_sample();
+        rec.pause();
+        rec.housekeeping(&heads_at(s.t_us, [1e30, -300.0, 20.9, 18.0]))
+            .unwrap();
+        rec.sample(&s).unwrap();
         let summary = rec.finish().unwrap();
         assert_eq!(summary.housekeeping_off_clock, 3);
         let clauses = summary.clauses();
         assert!(
-            clauses.contains("3 housekeeping frames (the heads' temperatures) were stamped over 5 s from the samples"),
+            clauses.contains("3 housekeeping frames (the heads' temperatures) were stamped over 5 s from every sample"),
             "{clauses}"
         );
         // The broken heads are no reading, as the logs read them: not 1e30, not -300.
@@ -693,7 +736,8 @@ mod tests {
         );
         // Recorded as sent: nothing lost.
         let log = crate::log::import(&path).expect("the recording imports");
-        assert_eq!(log.temperature.as_ref().unwrap().records.len(), 10);
+        assert_eq!(log.temperature.as_ref().unwrap().records.len(), 11);
+        assert_eq!((summary.pauses, summary.paused_samples), (1, 12_000));
     }
 
     #[test]

@@ -293,19 +293,32 @@ impl Session {
     }
 
     /// Where a total field reading `given_nt` is further than [`TOTAL_FIELD_SLIP`] from what
-    /// the fluxgates read at the last sample (the four heads' mean magnitude), in words: a slip
+    /// the fluxgates read at the last sample (the median of the heads' magnitudes), in words: a slip
     /// of the keyboard (a digit dropped), said while the operator is still at the rotation
     /// point rather than at the solve. `None` where it agrees, or before a full sample.
     pub fn total_field_slip(&self, given_nt: f64) -> Option<String> {
-        let s = self.latest.as_ref()?;
-        let heads = s
+        // The median of the heads that read (an over-range sample, a dead head reading zeros,
+        // a clamped one: none decides it alone).
+        let s = self
+            .latest
+            .as_ref()
+            .filter(|s| s.status & super::frame::STATUS_OVER_RANGE == 0)?;
+        let mut heads: Vec<f64> = s
             .b_nt
-            .map(|b| b.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>().sqrt());
-        let live = heads.iter().sum::<f64>() / 4.0;
+            .iter()
+            .map(|b| b.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>().sqrt())
+            .filter(|m| m.is_finite() && *m > 0.0)
+            .collect();
+        heads.sort_by(f64::total_cmp);
+        let live = match heads.len() {
+            0 => return None,
+            n if n % 2 == 1 => heads[n / 2],
+            n => 0.5 * (heads[n / 2 - 1] + heads[n / 2]),
+        };
         let off = given_nt / live - 1.0;
-        (live.is_finite() && live > 0.0 && off.abs() > TOTAL_FIELD_SLIP).then(|| {
+        (off.abs() > TOTAL_FIELD_SLIP).then(|| {
             format!(
-                "the total field reading, {given_nt:.1} nT, is {:.0} % from the {live:.0} nT the fluxgates read now (their scales are within a few per cent of 1); check it (a digit dropped or swapped?), or leave the field empty",
+                "the total field reading, {given_nt:.1} nT, is {:.1} % from the {live:.0} nT the fluxgates read now (their scales are within a few per cent of 1); check it (a digit dropped or swapped?), or leave the field empty",
                 100.0 * off.abs()
             )
         })
@@ -608,7 +621,7 @@ impl Session {
     pub fn temperature_words(&self) -> Option<String> {
         let (now, at) = self.temperature_c?;
         let mut s = format!(
-            "heads 0-3 {} degrees C",
+            "heads 0-3: {} degrees C",
             now.iter()
                 .map(|v| reading_words(*v, 2))
                 .collect::<Vec<_>>()

@@ -365,53 +365,55 @@ fn heldout_table(out: &mut String, components: &[ComponentFit], order_gain: f64)
 pub const AT_SENSORS_NOTABLE: f64 = 2.0;
 
 /// The flight's worst component at the heads' sensor readings ([`at_sensors_words`]) in a
-/// sentence, where it is over [`AT_SENSORS_NOTABLE`] times its floor: no check of the solve
-/// fails there (the fit is at the cores' temperatures, as it should be), but a green "no
+/// sentence, where it is over [`AT_SENSORS_NOTABLE`] times its floor and as many times what
+/// the same file leaves at the cores' temperatures (Table I's after-residual: so the sensors'
+/// readings are the cause, not the fit): no check of the solve fails there, but a green "no
 /// warnings" beside a file that leaves 20 times the floor on its own flight as the survey
-/// logger applies it would mislead. Said in the app and the report.
+/// logger applies it would mislead. Said in the app, the report and `--batch`.
 pub fn at_sensors_headline(
     components: &[ComponentFit],
     rms: Option<[f64; 6]>,
     sensors_c: Option<[f64; 2]>,
 ) -> Option<String> {
-    let rms = rms?;
-    let (c, r, ratio) = Component::ALL
-        .iter()
-        .filter_map(|c| {
-            let floor = components.iter().find(|x| x.component == *c)?.noise_nt_m;
-            let ratio = rms[c.index()] / floor;
-            ratio.is_finite().then_some((*c, rms[c.index()], ratio))
-        })
+    let (c, r, ratio, _) = at_sensors_rows(components, &rms?)
+        .into_iter()
+        .filter(|row| row.2 > AT_SENSORS_NOTABLE && row.3 > AT_SENSORS_NOTABLE)
         .max_by(|a, b| a.2.total_cmp(&b.2))?;
     let heads = sensors_c
         .map(|[a, b]| format!("; its heads' sensors read {a:.1} to {b:.1} degrees C"))
         .unwrap_or_default();
-    (ratio > AT_SENSORS_NOTABLE).then(|| {
-        format!(
-            "Applied as the survey logger applies it, at the heads' sensor readings (SPEC 4), the file leaves up to {ratio:.1}x the noise floor on this flight ({} {r:.2} nT/m rms{heads}): each core lags its sensor by minutes, and while the heads cool or warm fast the formula cannot follow. A survey whose heads change as fast sees the same: let them settle before the survey.",
-            c.name()
-        )
-    })
+    Some(format!(
+        "Applied as the survey logger applies it, at the heads' sensor readings (SPEC 4), the file leaves up to {ratio:.1}x the noise floor on this flight ({} {r:.2} nT/m rms{heads}): each core lags its sensor by minutes, and while the heads cool or warm fast the formula cannot follow. A survey whose heads change as fast sees the same: let them settle before the survey.",
+        c.name()
+    ))
+}
+
+/// Per component, the flight at the heads' sensor readings: its RMS `rms`, nT/m, that over the
+/// component's noise floor, and over its RMS at the cores' temperatures (Table I's after);
+/// NaN where the stage-1 figures lack the component.
+fn at_sensors_rows(components: &[ComponentFit], rms: &[f64; 6]) -> Vec<(Component, f64, f64, f64)> {
+    Component::ALL
+        .iter()
+        .map(|c| {
+            let r = rms[c.index()];
+            let fit = components.iter().find(|x| x.component == *c);
+            (
+                *c,
+                r,
+                fit.map_or(f64::NAN, |f| r / f.noise_nt_m),
+                fit.map_or(f64::NAN, |f| r / f.rms_after_nt_m),
+            )
+        })
+        .collect()
 }
 
 /// What the file's formula leaves at the flight's sensor readings, beside the after-plot at the
 /// cores' temperatures ([`Figures::fig3_at_sensors_rms_nt_m`]), in words; the app says it too.
 pub fn at_sensors_words(components: &[ComponentFit], figures: &Figures) -> Option<String> {
     let rms = figures.fig3_at_sensors_rms_nt_m?;
-    let list: Vec<String> = Component::ALL
+    let list: Vec<String> = at_sensors_rows(components, &rms)
         .iter()
-        .map(|c| {
-            let floor = components
-                .iter()
-                .find(|x| x.component == *c)
-                .map_or(f64::NAN, |x| x.noise_nt_m);
-            format!(
-                "{} {:.2} ({:.1}x)",
-                c.name(),
-                rms[c.index()],
-                rms[c.index()] / floor
-            )
-        })
+        .map(|(c, r, floors, _)| format!("{} {r:.2} ({floors:.1}x)", c.name()))
         .collect();
     let heads = figures
         .fig3_sensors_c
@@ -1097,9 +1099,20 @@ mod tests {
         );
         // Beside the warnings, in the summary, and no green "every check passed" alone.
         assert!(page.find(r#"id="at-sensors""#) < page.find(r#"<section id="stage1">"#));
-        if q.warnings.is_empty() {
-            assert!(!page.contains(r#"<p class="good">No warnings"#));
+        assert!(
+            q.warnings.is_empty(),
+            "the example's solve warns of nothing"
+        );
+        assert!(!page.contains(r#"<p class="good">No warnings"#));
+        // As far above the floor at the cores' temperatures (a poor fit, not the sensors):
+        // not said as the cores' lag.
+        let mut poor = q.clone();
+        for c in &mut poor.stage1.components {
+            c.rms_after_nt_m = 20.0 * c.noise_nt_m;
         }
+        file.quality = Some(poor.to_value());
+        let page = html(&file, &at([1.1, 1.3, 1.9, 1.2, 1.0, 24.3]));
+        assert!(!page.contains(r#"id="at-sensors""#));
     }
 
     #[test]

@@ -423,12 +423,13 @@ fn a_total_field_reading_with_a_digit_dropped_is_said_before_recording() {
         ))
         .unwrap();
     let s = session.latest.unwrap();
-    let live = s
+    let mut heads: Vec<f64> = s
         .b_nt
         .iter()
         .map(|b| b.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>().sqrt())
-        .sum::<f64>()
-        / 4.0;
+        .collect();
+    heads.sort_by(f64::total_cmp);
+    let live = 0.5 * (heads[1] + heads[2]);
     // The site's own reading, and one a per cent off (a scale, a car nearby): taken.
     assert!(session.total_field_slip(live).is_none());
     assert!(session.total_field_slip(live * 1.01).is_none());
@@ -436,7 +437,16 @@ fn a_total_field_reading_with_a_digit_dropped_is_said_before_recording() {
         .total_field_slip(live / 10.0)
         .expect("a digit dropped");
     assert!(
-        words.contains("is 90 % from the") && words.contains("a digit dropped or swapped?"),
+        words.contains("is 90.0 % from the") && words.contains("a digit dropped or swapped?"),
         "{words}"
     );
+    // A dead head reading zeros does not move the fluxgates' figure; an over-range sample
+    // says nothing.
+    let mut dead = s;
+    dead.b_nt[0] = [0.0; 3];
+    session.latest = Some(dead);
+    assert!(session.total_field_slip(live * 1.01).is_none());
+    dead.status |= crate::link::frame::STATUS_OVER_RANGE;
+    session.latest = Some(dead);
+    assert!(session.total_field_slip(live / 10.0).is_none());
 }
