@@ -76,6 +76,11 @@ fn click(h: &mut Harness<'_, App>, label: &str) {
     h.step();
 }
 
+/// The failure shown on screen `tab` (empty when none).
+fn problem_on(h: &Harness<'_, App>, tab: Tab) -> String {
+    h.state().problem(tab).unwrap_or_default().to_string()
+}
+
 fn shows(h: &Harness<'_, App>, text: &str) -> bool {
     h.query_all_by_label_contains(text).next().is_some()
 }
@@ -792,11 +797,7 @@ fn bad_input_is_reported_not_ignored() {
     h.get_by_label("Open coefficient file").click_accesskit();
     h.step();
     h.step();
-    let problem = h
-        .state()
-        .problem(Tab::Solve)
-        .unwrap_or_default()
-        .to_string();
+    let problem = problem_on(&h, Tab::Solve);
     let words = "bad.json is not a coefficient file gradcal can read: it ends before its JSON does (cut off?) (open one gradcal wrote)";
     assert!(problem.contains(words), "{problem}");
     // The parser's own words only behind Details.
@@ -1034,11 +1035,7 @@ fn results_and_the_flight_are_replaced_only_by_a_success() {
         h.get_by_label("Export coefficients Ctrl+S").rect(),
         export_at
     );
-    let problem = h
-        .state()
-        .problem(Tab::Solve)
-        .unwrap_or_default()
-        .to_string();
+    let problem = problem_on(&h, Tab::Solve);
     assert!(
         problem.starts_with("not solved: ")
             && problem.contains(&format!("The results shown are still those of the solve at {solved} (flight flight.mcap, ground ground.mcap), and can be exported")),
@@ -1053,11 +1050,7 @@ fn results_and_the_flight_are_replaced_only_by_a_success() {
     // taken.
     open_flight(&mut h, &fixture("ground.mcap"));
     assert_eq!(h.state().flight.data.as_ref().unwrap().log.source, flight);
-    let problem = h
-        .state()
-        .problem(Tab::Flight)
-        .unwrap_or_default()
-        .to_string();
+    let problem = problem_on(&h, Tab::Flight);
     assert!(
         problem.contains("stands still (at most 0.0 m/s in nine of ten seconds, where a flight moves at more than 5): it looks like a ground log, not a flight, so the flight stays"),
         "{problem}"
@@ -1082,11 +1075,7 @@ fn results_and_the_flight_are_replaced_only_by_a_success() {
     wait_until(&mut h, Duration::from_secs(300), "the refused solve", |h| {
         !h.state().solve.is_solving()
     });
-    let problem = h
-        .state()
-        .problem(Tab::Solve)
-        .unwrap_or_default()
-        .to_string();
+    let problem = problem_on(&h, Tab::Solve);
     assert!(
         problem.contains("(screen 2: the altitude threshold or a time range)")
             && !problem.contains("--"),
@@ -1274,11 +1263,7 @@ fn a_time_range_that_selects_nothing_is_refused_in_screen_2s_words_until_mended(
     click(&mut h, "3  Solve and export");
     h.key_press(egui::Key::F9);
     h.run();
-    let problem = h
-        .state()
-        .problem(Tab::Solve)
-        .unwrap_or_default()
-        .to_string();
+    let problem = problem_on(&h, Tab::Solve);
     // The fields' seconds after the log's start, not the log's clock.
     assert!(
         problem.starts_with(
