@@ -122,9 +122,10 @@ fn at_sensors_of(
     (rms, range)
 }
 
-/// [`at_sensors_of`] for a calibration of `flight` with the samples `selection` picks, without
-/// the other figures (`--batch` says it without a report); `None` where the logs have no
-/// head temperatures (the sensors' and the cores' are then the same).
+/// The file's formula at the heads' sensor readings ([`Figures::fig3_at_sensors_rms_nt_m`]),
+/// for a calibration of `flight` with the samples `selection` picks, without the other figures
+/// (`--batch` says it without a report); `None` where the logs have no head temperatures (the
+/// sensors' and the cores' are then the same).
 pub fn flight_at_sensors(
     flight: &Log,
     cal: &Calibration,
