@@ -419,10 +419,7 @@ impl Recorder {
 
     /// The link dropped while recording (it may come back: [`Recorder::note_reconnection`]).
     pub fn note_drop(&mut self) {
-        let now = crate::coefficients::now_utc();
-        // "2026-12-18T01:02:03Z": the time of day.
-        let time = now.get(11..19).unwrap_or(&now).to_string();
-        self.summary.drops.push(time);
+        self.summary.drops.push(time_of_day_utc());
     }
 
     pub fn note_reconnection(&mut self) {
@@ -449,6 +446,13 @@ impl Recorder {
         }
         Ok(self.summary)
     }
+}
+
+/// The time of day now, UTC, "HH:MM:SS": when a link dropped.
+pub(super) fn time_of_day_utc() -> String {
+    let now = crate::coefficients::now_utc();
+    // "2026-12-18T01:02:03Z": the time of day.
+    now.get(11..19).unwrap_or(&now).to_string()
 }
 
 /// Whether two log times are further apart than SPEC 2's 5 s (a head's reading reaches no

@@ -598,8 +598,7 @@ impl Session {
                     r.flush()?;
                 }
                 // With the time of day (UTC): said after the link came back too.
-                let now = crate::coefficients::now_utc();
-                self.last_disconnect_utc = Some(now.get(11..19).unwrap_or(&now).to_string());
+                self.last_disconnect_utc = Some(super::recorder::time_of_day_utc());
                 self.last_disconnect = Some(reason);
             }
         }
