@@ -1064,6 +1064,82 @@ fn head_readings_that_contradict_each_other_are_none_and_said() {
     );
 }
 
+#[test]
+fn a_step_in_the_heads_temperatures_within_a_log_is_said() {
+    // The ground rotation's heads 8 degrees warmer from its middle on, as an emulator's replay
+    // jumps back to its start or two recordings joined would give: no head's housing moves so
+    // fast, and the cores' lag fitted across it was 0 s, 4x worse, without a word (stop 44).
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    simulate(d, "flight", "1", "f.mcap", &[]);
+    let (mut ground, _) = sim::simulate(&sim::Settings::new(Kind::Ground, 1));
+    let mid = 0.5 * (ground.t_s[0] + ground.t_s[ground.t_s.len() - 1]);
+    let t = ground
+        .temperature
+        .as_mut()
+        .expect("the simulator logs its heads");
+    for (time, r) in &mut t.records {
+        if *time >= mid {
+            r.iter_mut().for_each(|v| *v += 8.0);
+        }
+    }
+    gradcal::log::mcap::write(&d.join("g.mcap"), &ground, 10).unwrap();
+    let o = gradcal(
+        d,
+        &[
+            "--batch", "--flight", "f.mcap", "--ground", "g.mcap", "--out", "c.json",
+        ],
+    );
+    let err = stderr(&o);
+    assert!(!err.contains("panicked"), "{err}");
+    let said: Vec<&str> = err
+        .lines()
+        .filter(|l| l.starts_with("warning:") && l.contains("steps from"))
+        .collect();
+    assert_eq!(said.len(), 1, "the ground's step once: {err}");
+    let line = said[0];
+    assert!(
+        line.contains("g.mcap") && line.contains("(4 steps of over 3 degrees in all)"),
+        "{line}"
+    );
+    // Said at the step (within the glitch window's half, where the readings beside it are
+    // taken as glitches), and by how much.
+    let at: f64 = line
+        .split("at t = ")
+        .nth(1)
+        .and_then(|r| r.split(" s").next())
+        .and_then(|v| v.parse().ok())
+        .expect("the step's time");
+    assert!((at - mid).abs() <= 16.0, "{at} against {mid}: {line}");
+    let from_to: Vec<f64> = line
+        .split("steps from ")
+        .nth(1)
+        .unwrap()
+        .split(" degrees")
+        .next()
+        .unwrap()
+        .split(" to ")
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert!(
+        (from_to[1] - from_to[0] - 8.0).abs() < 1.0,
+        "{from_to:?}: {line}"
+    );
+    // The flight, whose heads cool by the simulator's course, has none.
+    assert!(!err.contains("f.mcap: head"), "{err}");
+    // The rotation's scales are then not determined, and the refusal names the step before
+    // its own advice (more orientations, the AHRS), which would not mend it.
+    if !o.status.success() {
+        let e = one_error(&o);
+        assert!(
+            e.contains("g.mcap: head ")
+                && e.contains("steps from")
+                && e.contains("the solve refused, perhaps for that: "),
+            "{e}"
+        );
+    }
+}
+
 /// Each head's terms error against the truth linearised at the file's reference, in units of
 /// the datasheet's sd (15 ppm, 0.15 nT per degree), rms; and the share within 3 of their sigmas.
 fn head_terms_error(cal: &solve::Calibration, truth: &sim::Truth) -> (f64, f64) {

@@ -414,6 +414,10 @@ pub(crate) struct Housekeeping {
     /// Head readings taken as a sensor's glitches ([`temperature::SPIKE_C`]) within the
     /// samples' time.
     pub spikes: usize,
+    /// Steps in a head's readings ([`temperature::Step`]) within the samples' time, and the
+    /// largest.
+    pub steps: usize,
+    pub largest_step: Option<temperature::Step>,
 }
 
 impl Housekeeping {
@@ -424,6 +428,12 @@ impl Housekeeping {
         self.contradiction_c = self.contradiction_c.max(next.contradiction_c);
         self.out_of_range += next.out_of_range;
         self.spikes += next.spikes;
+        self.steps += next.steps;
+        self.note_largest(next.largest_step);
+    }
+
+    fn note_largest(&mut self, step: Option<temperature::Step>) {
+        self.largest_step = temperature::Step::largest(self.largest_step.iter().chain(&step));
     }
 
     /// The warnings, in words.
@@ -447,6 +457,21 @@ impl Housekeeping {
                 self.spikes,
                 temperature::SPIKE_C,
                 temperature::SPIKE_WINDOW_S / 2.0
+            ));
+        }
+        if let Some(s) = self.largest_step {
+            let others = match self.steps {
+                1 => String::new(),
+                n => format!(
+                    " ({n} steps of over {:.0} degrees in all)",
+                    temperature::SPIKE_C
+                ),
+            };
+            out.push(format!(
+                "{}: {}{others}: {}; a fit of the cores' lag may be off: look at the heads' temperatures there, or calibrate from a part of the log on one side of it",
+                path.display(),
+                s.words(),
+                temperature::STEP_WHY
             ));
         }
         // Merging loses nothing worth a word at a few records a second (10 Hz housekeeping,
@@ -734,6 +759,10 @@ impl RawStreams {
                 .iter()
                 .filter(|(at, _)| own_time.contains(at))
                 .count();
+            for step in t.steps.iter().filter(|s| own_time.contains(&s.t_s)) {
+                tally.housekeeping.steps += 1;
+                tally.housekeeping.note_largest(Some(*step));
+            }
         }
         let log = Log {
             source: path.to_path_buf(),

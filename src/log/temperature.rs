@@ -47,7 +47,52 @@ pub struct HeadTemperatures {
     pub at_sample: Vec<[f64; HEADS]>,
     /// The readings taken as glitches ([`SPIKE_C`]): time, s, and head.
     pub spikes: Vec<(f64, usize)>,
+    /// Where a head's readings step ([`steps`]), time order.
+    pub steps: Vec<Step>,
 }
+
+/// Two consecutive readings of one head (glitches left out) more than [`SPIKE_C`] apart within
+/// [`SPIKE_WINDOW_S`]: no head warms or cools that fast (a few tenths of a degree in that
+/// time), so its readings there are not one history of its housing (a log joined from two
+/// recordings, an emulator's replay, a sensor moved or failing). A core lagging by minutes
+/// cannot be modelled across it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    /// The time of the reading after the step, s.
+    pub t_s: f64,
+    pub head: usize,
+    /// The readings before and after it, degrees Celsius, and the time between them, s.
+    pub from_c: f64,
+    pub to_c: f64,
+    pub within_s: f64,
+}
+
+impl Step {
+    /// The step in words: "head 1's temperature steps from 18.8 to 26.9 degrees C within 2 s at
+    /// t = 1150.4 s".
+    pub fn words(&self) -> String {
+        format!(
+            "head {}'s temperature steps from {:.1} to {:.1} degrees C within {:.0} s at t = {:.1} s",
+            self.head, self.from_c, self.to_c, self.within_s, self.t_s
+        )
+    }
+
+    /// Its size, degrees.
+    pub fn size_c(&self) -> f64 {
+        (self.to_c - self.from_c).abs()
+    }
+
+    /// The largest of `steps`.
+    pub fn largest<'a>(steps: impl IntoIterator<Item = &'a Step>) -> Option<Step> {
+        steps
+            .into_iter()
+            .copied()
+            .max_by(|a, b| a.size_c().total_cmp(&b.size_c()))
+    }
+}
+
+/// Why a step matters, for the warning and a refusal that may come of it.
+pub const STEP_WHY: &str = "no head warms or cools that fast, so the readings there are not one history of the head (a log joined from two recordings, an emulator's replay, a sensor moved or failing), and a core's lag cannot be followed across it";
 
 /// One head's temperatures over a log: where it started, ended and the range it covered.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -77,10 +122,11 @@ impl HeadTemperatures {
             *r = r.map(reading);
         }
         records.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let spikes = if glitches {
-            despike(&mut records)
+        let (spikes, steps) = if glitches {
+            let spikes = despike(&mut records);
+            (spikes, steps(&records))
         } else {
-            Vec::new()
+            (Vec::new(), Vec::new())
         };
         let mut at_sample = vec![[f64::NAN; HEADS]; t_s.len()];
         for head in 0..HEADS {
@@ -93,6 +139,7 @@ impl HeadTemperatures {
             records,
             at_sample,
             spikes,
+            steps,
         }
     }
 
@@ -154,6 +201,28 @@ impl HeadTemperatures {
                 Some((lo, hi)) => Some((lo.min(s.min_c), hi.max(s.max_c))),
             })
     }
+}
+
+/// The [`Step`]s in `records` (time order, glitches taken out), time order.
+fn steps(records: &[(f64, [f64; HEADS])]) -> Vec<Step> {
+    let mut out = Vec::new();
+    for head in 0..HEADS {
+        let series = head_series(records, head);
+        for w in series.windows(2) {
+            let ((t0, a), (t1, b)) = (w[0], w[1]);
+            if (b - a).abs() > SPIKE_C && t1 - t0 <= SPIKE_WINDOW_S {
+                out.push(Step {
+                    t_s: t1,
+                    head,
+                    from_c: a,
+                    to_c: b,
+                    within_s: t1 - t0,
+                });
+            }
+        }
+    }
+    out.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+    out
 }
 
 /// One head's readings of `records`: `(t, value)` where both are finite.
@@ -288,6 +357,15 @@ mod tests {
         // either side.
         let step: Vec<f64> = h.spikes.iter().filter(|s| s.1 == 3).map(|s| s.0).collect();
         assert!(step.iter().all(|t| (393.0..407.0).contains(t)), "{step:?}");
+        // ... and the step itself is told, once, between the readings left around it; the
+        // warming (0.02 a second) and the glitch (taken out) are not.
+        assert_eq!(h.steps.len(), 1, "{:?}", h.steps);
+        let s = h.steps[0];
+        assert_eq!((s.head, s.from_c, s.to_c), (3, 13.0, 18.0));
+        assert!(
+            (393.0..407.0).contains(&s.t_s) && s.within_s <= 15.0,
+            "{s:?}"
+        );
         assert_eq!(h.at_sample[5000][3], 18.0);
         assert_eq!(h.at_sample[3000][3], 13.0);
     }

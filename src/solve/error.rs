@@ -32,6 +32,13 @@ pub enum SolveError {
         mismatch: String,
         refusal: Box<SolveError>,
     },
+    /// A log's heads' temperatures step ([`crate::log::temperature::Step`]), which the model
+    /// cannot follow: perhaps why the stage refused.
+    #[error("{step}; the solve refused, perhaps for that: {refusal}")]
+    TemperatureStep {
+        step: String,
+        refusal: Box<SolveError>,
+    },
 }
 
 impl SolveError {
@@ -44,6 +51,21 @@ impl SolveError {
                 refusal: Box::new(e),
             },
             (e, None) => e,
+        }
+    }
+
+    /// This refusal, said to come perhaps of `step` (a step in a log's head temperatures, in
+    /// words) when there is one. Only a refusal of what the data give: not a cancel, bad
+    /// settings or two instruments.
+    pub(crate) fn of_temperature_step(self, step: Option<String>) -> SolveError {
+        match (self, step) {
+            (e @ (SolveError::Unsolvable(_) | SolveError::Fit { .. }), Some(step)) => {
+                SolveError::TemperatureStep {
+                    step,
+                    refusal: Box::new(e),
+                }
+            }
+            (e, _) => e,
         }
     }
 
