@@ -47,7 +47,7 @@ pub struct HeadTemperatures {
     pub at_sample: Vec<[f64; HEADS]>,
     /// The readings taken as glitches ([`SPIKE_C`]): time, s, and head.
     pub spikes: Vec<(f64, usize)>,
-    /// Where a head's readings step ([`steps`]), time order.
+    /// Where a head's readings step ([`Step`]), time order.
     pub steps: Vec<Step>,
 }
 
