@@ -151,6 +151,9 @@ pub struct Session {
     /// The trace's clock: the instrument's, moved on past its restarts (a restart is a gap).
     trace_clock: super::recorder::Clock,
     last_seq: Option<u32>,
+    /// Samples of the last finished recording: what its coverage and live C_T's spread are of
+    /// until the next one starts.
+    finished_samples: u64,
     live: Option<LiveTensor>,
     /// The stage-1 coefficients, for checking that the solve accepts the recording.
     stage1: Option<CoefficientFile>,
@@ -198,6 +201,7 @@ impl Session {
             ct_trace: Vec::new(),
             trace_clock: Default::default(),
             last_seq: None,
+            finished_samples: 0,
             live,
             stage1,
             solver: Default::default(),
@@ -266,6 +270,11 @@ impl Session {
         })
     }
 
+    /// The coefficients the live C_T goes through.
+    pub fn coefficients(&self) -> Option<&CoefficientFile> {
+        self.stage1.as_ref()
+    }
+
     /// Whether live C_T is computed.
     pub fn has_coefficients(&self) -> bool {
         self.live.is_some()
@@ -278,9 +287,14 @@ impl Session {
         self.stage1 = Some(file.clone());
         self.check = Check::None;
         self.ct_trace.clear();
-        // The maps stay (a finished recording's are what it covered); the prediction was made
-        // with other coefficients.
-        self.coverage.forget_prediction();
+        // A recording going on rebuilds the prediction from its next samples, through these
+        // coefficients. A finished one's stays as it was judged while recorded, maps and
+        // prediction: its samples are not kept to judge again, and without the prediction
+        // the guide judged its maps by the stricter fractions (a solve after Finish took it
+        // from 98 % to 65 % of the same maps).
+        if self.recorder.is_some() {
+            self.coverage.forget_prediction();
+        }
         Ok(())
     }
 
@@ -378,6 +392,7 @@ impl Session {
         self.recording_since = None;
         // How far the heads moved is the finished recording's summary's to say now.
         self.recording_temperature_c = None;
+        self.finished_samples = self.recorder.as_ref().map_or(0, Recorder::samples);
         self.recorder.take()
     }
 
@@ -463,6 +478,14 @@ impl Session {
     /// Samples in the current recording.
     pub fn recorded(&self) -> u64 {
         self.recorder.as_ref().map_or(0, Recorder::samples)
+    }
+
+    /// Samples of the recording going on, else of the last finished one (what the coverage
+    /// and live C_T's spread are of).
+    pub fn recorded_or_finished(&self) -> u64 {
+        self.recorder
+            .as_ref()
+            .map_or(self.finished_samples, Recorder::samples)
     }
 
     /// The current recording so far.

@@ -220,8 +220,11 @@ impl App {
             }
         }
         match &self.ground.coefficients {
-            Some((_, from)) => {
-                ui.label(format!("Live C_T from the stage-1 coefficients of {from}"));
+            Some((file, from)) => {
+                ui.label(format!(
+                    "Live C_T from the {} of {from}",
+                    coefficients_kind(file)
+                ));
             }
             None => {
                 ui.weak("Live C_T and the predicted uncertainty appear once stage-1 coefficients are known: solve stage 1 on screen 2, or open a coefficient file on screen 3.");
@@ -413,9 +416,11 @@ fn next_step(
 
 /// The coverage maps of both axes (one without attitude) and the attitude dial.
 fn maps_ui(ui: &mut egui::Ui, s: &Session) {
+    // Now: not the last attitude before the link dropped or went silent.
+    let live = s.connected && s.silent_for().is_none();
     let attitude = s
         .latest
-        .filter(|l| l.status & crate::link::frame::STATUS_ATTITUDE_VALID != 0)
+        .filter(|l| live && l.status & crate::link::frame::STATUS_ATTITUDE_VALID != 0)
         .map(|l| l.attitude_deg.map(f64::from));
     // The maps shrink to the column (down to 140 points each), and the dial goes below
     // them when even that does not fit: nothing is cut off at the right.
@@ -445,7 +450,11 @@ fn maps_ui(ui: &mut egui::Ui, s: &Session) {
             });
         }
         ui.vertical(|ui| {
-            ui.label("Attitude now");
+            ui.label(if live {
+                "Attitude now"
+            } else {
+                "Attitude now: none (no link)"
+            });
             attitude_view(ui, attitude, 150.0);
         });
     });
@@ -454,7 +463,20 @@ fn maps_ui(ui: &mut egui::Ui, s: &Session) {
     );
 }
 
-/// The live C_T through the stage-1 coefficients, with its spread over the recording.
+/// What a coefficient file the live C_T goes through holds: stage 1's alone (every scale 1),
+/// or both stages'.
+fn coefficients_kind(file: &crate::coefficients::CoefficientFile) -> &'static str {
+    if crate::geometry::Component::ALL
+        .iter()
+        .all(|&c| file.components.get(c).scale == 1.0)
+    {
+        "stage-1 coefficients"
+    } else {
+        "coefficients (both stages)"
+    }
+}
+
+/// The live C_T through the coefficients, with its spread over the recording.
 fn live_ct_ui(ui: &mut egui::Ui, s: &Session) {
     let spread = s
         .ct_spread()
@@ -462,12 +484,13 @@ fn live_ct_ui(ui: &mut egui::Ui, s: &Session) {
         // (Of the recording's samples, those since the coefficients came whose filter
         // window is whole: fewer than recorded where they came late.)
         .map(|(sd, n)| {
-            let of = s.recorded().max(n);
+            let of = s.recorded_or_finished().max(n);
             format!(" · spread {sd:.3} nT/m over {n} of {of} recorded samples")
         })
         .unwrap_or_default();
     ui.label(format!(
-        "Live C_T (stage-1 corrected){}{spread}",
+        "Live C_T (through the {}){}{spread}",
+        s.coefficients().map_or("coefficients", coefficients_kind),
         s.ct_now()
             .map(|c| format!(": {c:.2} nT/m"))
             .unwrap_or_default()

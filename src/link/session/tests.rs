@@ -331,7 +331,19 @@ fn the_predicted_uncertainty_is_the_solves_with_and_without_a_total_field() {
         ask.starts_with("The site's total field makes the scales"),
         "{ask}"
     );
+    let (progress, recorded) = (session.coverage.progress(), session.recorded());
     session.finish_recording().unwrap().unwrap();
+    // A finished recording's guide stays as it was judged (a solve after Finish brought the
+    // full file and the guide went from 98 % to 65 % of the same maps), and its count stays
+    // what the live C_T's spread is of.
+    assert_eq!(session.recorded_or_finished(), recorded);
+    let mut full = s1.coefficients.clone();
+    for c in crate::geometry::Component::ALL {
+        full.components.get_mut(c).scale = 1.003;
+    }
+    session.set_coefficients(&full).unwrap();
+    assert_eq!(session.coverage.progress(), progress);
+    assert!(session.prediction().is_some());
     let ground = crate::log::import(&path).unwrap();
     let solved = |total_field_nt: Option<f64>| {
         let mut settings = crate::solve::Settings::default();
