@@ -412,10 +412,8 @@ fn primary_buttons_out_of_view(h: &Harness<'_, App>, tab: Tab) -> Vec<String> {
 /// it scrolls both ways, so its content may extend past the window; the status line is one
 /// line cut with an ellipsis.
 fn layout_problems(h: &Harness<'_, App>) -> Vec<String> {
-    let window = egui::Rect::from_min_size(
-        egui::Pos2::ZERO,
-        egui::vec2(1366.0, 768.0) / h.ctx.zoom_factor(),
-    );
+    // (The harness's screen, in points at the scale.)
+    let window = h.ctx.content_rect();
     let widgets = [
         Role::Button,
         Role::Label,
@@ -1277,4 +1275,73 @@ fn a_time_range_that_selects_nothing_is_refused_in_screen_2s_words_until_mended(
     h.state_mut().flight.automatic = true;
     h.run();
     assert!(h.state().problem(Tab::Solve).is_none());
+}
+
+#[test]
+fn f9_pressed_right_after_typing_solves_with_what_was_typed() {
+    // The key came before the fields took the frame's typing: the solve ran with the value
+    // before the last keys.
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(app_in(dir.path(), 1.0));
+    h.step();
+    open_flight(&mut h, &fixture("flight.mcap"));
+    click(&mut h, "3  Solve and export");
+    let field = "Ground rotation log (the last recording, or an earlier one)";
+    let typed = dir.path().join("nowhere-1");
+    set_text(&mut h, field, typed.to_str().unwrap());
+    h.get_by_role_and_label(Role::TextInput, field).focus();
+    h.step();
+    // The last key and F9 in the same frame (as a quick hand gives them; the harness's
+    // own presses take a frame each).
+    for event in [
+        egui::Event::Text("2".into()),
+        egui::Event::Key {
+            key: egui::Key::F9,
+            physical_key: None,
+            pressed: true,
+            repeat: false,
+            modifiers: egui::Modifiers::NONE,
+        },
+    ] {
+        h.input_mut().events.push(event);
+    }
+    h.step();
+    h.run();
+    wait_until(&mut h, Duration::from_secs(60), "the solve", |h| {
+        !h.state().solve.is_solving()
+    });
+    let problem = problem_on(&h, Tab::Solve);
+    assert!(problem.contains("nowhere-12"), "{problem}");
+}
+
+#[test]
+fn a_small_screen_at_a_large_scale_cuts_nothing_off_at_the_right() {
+    // 800x600 at 150 % (533 points wide, narrower than 1366 at 200 %): the walk found a
+    // screen cut at the right edge.
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = Harness::builder()
+        .with_size(egui::vec2(800.0, 600.0))
+        .with_max_steps(200)
+        .build_ui_state(|ui, app: &mut App| app.show(ui), app_in(dir.path(), 1.0));
+    h.step();
+    open_flight(&mut h, &fixture("flight.mcap"));
+    solve_with_the_fixture_ground(&mut h);
+    assert!(h.state().solve.result.is_some(), "solved");
+    let mut all = Vec::new();
+    for step in 10..=15 {
+        let scale = step as f32 / 10.0;
+        h.state_mut().settings.ui_scale = scale;
+        for tab in Tab::ALL {
+            h.state_mut().tab = tab;
+            for _ in 0..4 {
+                h.step();
+            }
+            all.extend(
+                layout_problems(&h)
+                    .into_iter()
+                    .map(|p| format!("{tab:?} at {:.0} %: {p}", 100.0 * scale)),
+            );
+        }
+    }
+    assert!(all.is_empty(), "{}", all.join("\n"));
 }

@@ -369,14 +369,20 @@ impl App {
     /// that selects; returns the selected runs.
     fn selection_ui(&mut self, ui: &mut egui::Ui, duration: f64) -> Option<Used> {
         ui.horizontal_wrapped(|ui| {
-            ui.label("Samples used for stage 1:");
+            // (Each text whole on its row: a text broken across the wrap lay over the row.)
+            ui.add(
+                egui::Label::new("Samples used for stage 1:").wrap_mode(egui::TextWrapMode::Extend),
+            );
             ui.radio_value(&mut self.flight.automatic, true, "Automatic (by altitude)");
             ui.radio_value(&mut self.flight.automatic, false, "Time range");
             // (Each widget enabled by itself: a nested enabled ui does not wrap with the line.)
             let on = !self.flight.automatic;
             let (a, b) = &mut self.flight.range;
             for (name, v) in [("from", a), ("to", b)] {
-                let l = ui.add_enabled(on, egui::Label::new(name));
+                let l = ui.add_enabled(
+                    on,
+                    egui::Label::new(name).wrap_mode(egui::TextWrapMode::Extend),
+                );
                 ui.add_enabled(
                     on,
                     egui::DragValue::new(v)

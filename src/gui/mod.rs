@@ -30,6 +30,9 @@ use crate::error::Message;
 /// (1366 px above about 125 %) the second column goes under the first.
 const SIDE_BY_SIDE: f32 = 1060.0;
 
+/// The narrowest top bar (points) that has room for the app's name beside the tabs.
+const NAMED_TOP_BAR: f32 = 640.0;
+
 /// The most height a failure's words take at the foot of a screen before they scroll: about
 /// five lines, so a long refusal leaves the screen above it usable.
 const PROBLEM_HEIGHT: f32 = 110.0;
@@ -275,11 +278,7 @@ impl App {
             }
         }
         // The recording's keys work on every screen (the status line names them there): pause
-        // and finish where the operator is, start on screen 1, where the guide is.
-        if self.take_key(keys::START) && self.recording_now().is_none() {
-            self.tab = Tab::Ground;
-            self.start_recording();
-        }
+        // and finish where the operator is, start (below) on screen 1, where the guide is.
         if self.take_key(keys::PAUSE) {
             self.toggle_pause();
         }
@@ -319,6 +318,16 @@ impl App {
                 });
         });
         self.settings_window(&ctx);
+        // The keys that act on what was typed, once every field has taken this frame's
+        // typing: a value typed just before the key (the total field, a path, a setting) is
+        // the one acted on, not the one before (F9 solved with the path less its last key).
+        if self.take_key(keys::START) && self.recording_now().is_none() {
+            self.tab = Tab::Ground;
+            self.start_recording();
+        }
+        if self.tab == Tab::Solve {
+            self.solve_keys(&ctx);
+        }
         self.close_while_recording(&ctx);
         self.save_settings_if_changed();
     }
@@ -432,9 +441,14 @@ impl App {
         // The tabs and the view controls on one row when they fit (1366 px at up to about
         // 125 %), the controls on a row of their own otherwise.
         let one_row = ui.available_width() >= SIDE_BY_SIDE;
+        // The name only where it leaves room for the tabs (the window's title has it too):
+        // 800 px at 150 % has 533 points, and the last tab went past the window's edge.
+        let named = ui.available_width() >= NAMED_TOP_BAR;
         ui.horizontal(|ui| {
-            ui.heading("gradcal");
-            ui.add_space(12.0);
+            if named {
+                ui.heading("gradcal");
+                ui.add_space(12.0);
+            }
             self.tabs(ui);
             if one_row {
                 ui.with_layout(egui::Layout::right_to_left(egui::Align::Center), |ui| {

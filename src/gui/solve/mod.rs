@@ -278,18 +278,23 @@ impl App {
         }
     }
 
+    /// Screen 3's keys that act on its fields (F9 solve, Ctrl+S export), taken after the
+    /// frame's fields ([`App::show`]).
+    pub(super) fn solve_keys(&mut self, ctx: &egui::Context) {
+        if self.take_key(keys::SOLVE) {
+            self.start_solve(ctx);
+        }
+        if self.take_key(keys::EXPORT) {
+            self.write_output(Output::Coefficients, false);
+        }
+    }
+
     pub(super) fn solve_ui(&mut self, ui: &mut egui::Ui) {
         let ctx = ui.ctx().clone();
-        if self.take_key(keys::SOLVE) {
-            self.start_solve(&ctx);
-        }
         if self.take_key(keys::CANCEL)
             && let Some(job) = &self.solve.job
         {
             job.cancel();
-        }
-        if self.take_key(keys::EXPORT) {
-            self.write_output(Output::Coefficients, false);
         }
         // Side by side when there is room (1366 px up to about 125 %), else the results
         // below the inputs, so nothing needs a sideways scroll.

@@ -64,8 +64,13 @@ impl App {
 
     /// Fig. 3 of one component, chosen above it.
     fn fig3_ui(&mut self, ui: &mut egui::Ui) {
-        ui.horizontal(|ui| {
-            ui.label("Before and after calibration over the flight:");
+        // (Wrapped: on a small screen at a large scale the last components went past the
+        // right edge.)
+        ui.horizontal_wrapped(|ui| {
+            ui.add(
+                egui::Label::new("Before and after calibration over the flight:")
+                    .wrap_mode(egui::TextWrapMode::Extend),
+            );
             for (i, c) in Component::ALL.iter().enumerate() {
                 ui.selectable_value(&mut self.solve.figure_component, i, c.name());
             }
