@@ -176,3 +176,10 @@ mod tests {
         );
     }
 }
+
+/// A warning on standard error, for the terminal's commands; one that cannot be written (a
+/// full disk, a closed pipe) is no reason to stop.
+pub(crate) fn warn(words: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "warning: {}", printable(words));
+}

@@ -105,9 +105,21 @@ pub struct RecordOptions {
 struct View {
     session: Session,
     out: PathBuf,
+    /// The site's total field given (`--total-field-nt`), and whether its slip was said.
+    total_field_nt: Option<f64>,
+    slip_said: bool,
 }
 
 impl View {
+    /// Where the total field given is far from what the fluxgates read (a digit dropped), in
+    /// words with what to do: `record` starts before any sample, so it is judged as they come.
+    fn slip(&self) -> Option<String> {
+        let slip = self.session.total_field_slip(self.total_field_nt?)?;
+        Some(format!(
+            "{slip}; it goes into the file as the site's reading: give the right one to --batch as --total-field-nt (it takes the file's place), or stop (Ctrl-C) and record again"
+        ))
+    }
+
     fn verdict(&self) -> String {
         match self.session.verdict() {
             Verdict::Enough => "ENOUGH: the rotation determines stage 2; finish with Ctrl-C".into(),
@@ -154,6 +166,9 @@ impl View {
         );
         if let Some(t) = v.temperature_words() {
             let _ = writeln!(s, "{t}");
+        }
+        if let Some(slip) = self.slip() {
+            let _ = writeln!(s, "TOTAL FIELD: {slip}");
         }
         let [x, z] = v.coverage.fractions();
         let _ = writeln!(
@@ -268,6 +283,8 @@ pub fn record(o: &RecordOptions) -> Result<()> {
     let mut view = View {
         session,
         out: o.out.clone(),
+        total_field_nt: o.total_field_nt,
+        slip_said: false,
     };
     let mut last_draw = Instant::now() - Duration::from_secs(10);
     let draw_every = if tty {
@@ -293,6 +310,11 @@ pub fn record(o: &RecordOptions) -> Result<()> {
                 let _ = write!(out, "\x1b[H\x1b[2J{}", view.screen());
             } else {
                 let _ = writeln!(out, "{}", view.line());
+                // Once, as a warning of its own (the screen shows it while it holds).
+                if let Some(slip) = view.slip().filter(|_| !view.slip_said) {
+                    view.slip_said = true;
+                    crate::error::warn(&slip);
+                }
             }
             let _ = out.flush();
         }
@@ -315,6 +337,10 @@ pub fn record(o: &RecordOptions) -> Result<()> {
             o.port,
             waited_s
         );
+    }
+    // Said again after the screen is gone (at the last sample).
+    if let Some(slip) = view.slip() {
+        crate::error::warn(&slip);
     }
     let [x, z] = view.session.coverage.fractions();
     let _ = writeln!(

@@ -337,3 +337,45 @@ fn what_the_port_held_before_it_was_opened_is_not_read_as_a_gap() {
     assert_eq!(stats.seq_gaps, 0, "{stats:?}");
     assert_eq!(stats.missing_samples, 0, "{stats:?}");
 }
+
+#[test]
+fn record_says_a_total_field_far_from_what_the_fluxgates_read() {
+    // `record` starts before any sample comes, so a digit dropped from --total-field-nt went
+    // into the file without a word, to be refused at the solve (the app says it at Start).
+    let dir = tempfile::tempdir().unwrap();
+    let (mut emulate, port) = emulator(&["--seed", "3", "--speed", "4", "--duration-s", "30"]);
+    let out = dir.path().join("r.mcap");
+    let record = Command::new(env!("CARGO_BIN_EXE_gradcal"))
+        .args([
+            "record",
+            "--port",
+            &port,
+            "--out",
+            out.to_str().unwrap(),
+            "--total-field-nt",
+            "5678.6",
+            "--duration-s",
+            "3",
+        ])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let _ = emulate.kill();
+    let _ = emulate.wait();
+    let err = String::from_utf8_lossy(&record.stderr).into_owned();
+    assert!(record.status.success(), "{err}");
+    let said: Vec<&str> = err
+        .lines()
+        .filter(|l| l.starts_with("warning: the total field reading, 5678.6 nT, is"))
+        .collect();
+    // Once as it came, once at the end (after the live lines).
+    assert_eq!(said.len(), 2, "{err}");
+    assert!(
+        said[0].contains("give the right one to --batch as --total-field-nt"),
+        "{}",
+        said[0]
+    );
+    // Recorded all the same: the operator decides.
+    let log = gradcal::log::import(&out).unwrap();
+    assert_eq!(log.site_total_field_nt, Some(5678.6));
+}

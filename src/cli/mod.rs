@@ -586,16 +586,7 @@ fn fixture(name: &str) -> Result<PathBuf> {
     )
 }
 
-/// A warning on standard error; one that cannot be written (a full disk, a closed pipe) is no
-/// reason to stop.
-pub(crate) fn warn(words: &str) {
-    use std::io::Write;
-    let _ = writeln!(
-        std::io::stderr(),
-        "warning: {}",
-        crate::error::printable(words)
-    );
-}
+pub(crate) use crate::error::warn;
 
 /// A command's output on standard output, written and flushed: the error when it cannot take
 /// it (a full disk, a closed pipe), never a panic.

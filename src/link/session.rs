@@ -332,7 +332,7 @@ impl Session {
         let off = given_nt / live - 1.0;
         (off.abs() > TOTAL_FIELD_SLIP).then(|| {
             format!(
-                "the total field reading, {given_nt:.1} nT, is {:.1} % from the {live:.0} nT the fluxgates read now (their scales are within a few per cent of 1); check it (a digit dropped or swapped?), or leave the field empty",
+                "the total field reading, {given_nt:.1} nT, is {:.1} % from the {live:.0} nT the fluxgates read now (their scales are within a few per cent of 1): check it (a digit dropped or swapped?)",
                 100.0 * off.abs()
             )
         })

@@ -413,7 +413,10 @@ impl App {
         // dropped): said while the operator is still at the rotation point, not at the solve.
         if let Some(slip) = total_field.and_then(|f| session.total_field_slip(f)) {
             drop(session);
-            self.fail(Tab::Ground, format!("nothing was started: {slip}"));
+            self.fail(
+                Tab::Ground,
+                format!("nothing was started: {slip}, or leave the field empty"),
+            );
             return;
         }
         let started = session.start_recording(&path, total_field);
