@@ -401,6 +401,40 @@ fn a_version_2_file_takes_the_surveys_head_temperatures_or_an_assumed_one() {
             && e.contains("each component needs both its heads'"),
         "{e}"
     );
+    // Heads 1-3 read once, 30 s in, and the fluxgates there lose every fifth sample: the
+    // samples with all four heads' temperatures make no run the filter can take. The error
+    // blamed the runs alone ("its 1 continuous runs are all shorter than ...").
+    let mut log = survey.clone();
+    let t0 = log.t_s[0];
+    for (t, r) in &mut log.temperature.as_mut().unwrap().records {
+        if (*t - t0 - 30.0).abs() > 0.5 {
+            r[1..].iter_mut().for_each(|v| *v = f64::NAN);
+        }
+    }
+    for (i, b) in log.b_nt.iter_mut().enumerate() {
+        if i % 5 == 0 {
+            *b = [[f64::NAN; 3]; 4];
+        }
+    }
+    gradcal::log::mcap::write(&d.join("apart.mcap"), &log, 8).unwrap();
+    let o = gradcal(
+        d,
+        &[
+            "apply",
+            "--coeffs",
+            "c.json",
+            "--in",
+            "apart.mcap",
+            "--out",
+            "e.csv",
+        ],
+    );
+    let e = one_error(&o);
+    assert!(
+        e.contains("of its 2400 samples some head has no temperature")
+            && e.contains("and the others give no run as long as the derivative filter's"),
+        "{e}"
+    );
     let o = apply(&["--assume-temp-c", "11"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let e = one_error(&gradcal(

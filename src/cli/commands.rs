@@ -128,10 +128,25 @@ pub(super) fn apply(
         .into());
     }
     if written == 0 {
-        // Every sample without some head's temperature: no component has both its heads'.
-        if survey.samples > 0 && survey.samples_without == survey.samples {
+        // Samples without some head's temperature: no component has both its heads' there,
+        // and the few with all of them (if any) make no run the filter can take.
+        if survey.samples_without > 0 {
+            let (at, rest) = if survey.samples_without == survey.samples {
+                ("at every sample".to_string(), String::new())
+            } else {
+                (
+                    format!(
+                        "at {} of its {} samples",
+                        survey.samples_without, survey.samples
+                    ),
+                    format!(
+                        ", and the others give no run as long as the derivative filter's {} samples",
+                        file.derivative.window
+                    ),
+                )
+            };
             bail!(
-                "no sample of {} gets a corrected value: at every sample some head has no temperature (none within {} s of a reading), and each component needs both its heads' (the warning above counts them); give --assume-temp-c T to take one temperature for every head",
+                "no sample of {} gets a corrected value: {at} some head has no temperature (none within {} s of a reading), and each component needs both its heads'{rest} (the warning above counts them); give --assume-temp-c T to take one temperature for every head",
                 input.display(),
                 crate::log::temperature::MAX_GAP_S
             );
