@@ -113,10 +113,16 @@ struct View {
 impl View {
     /// Where the total field given is far from what the fluxgates read (a digit dropped), in
     /// words with what to do: `record` starts before any sample, so it is judged as they come.
-    fn slip(&self) -> Option<String> {
+    /// `finished`: said after the recording, when stopping is no longer the remedy.
+    fn slip(&self, finished: bool) -> Option<String> {
         let slip = self.session.total_field_slip(self.total_field_nt?)?;
+        let (goes, again) = if finished {
+            ("went", "record again")
+        } else {
+            ("goes", "stop (Ctrl-C) and record again")
+        };
         Some(format!(
-            "{slip}; it goes into the file as the site's reading: give the right one to --batch as --total-field-nt (it takes the file's place), or stop (Ctrl-C) and record again"
+            "{slip}; it {goes} into the file as the site's reading: give the right one to --batch as --total-field-nt (it takes the file's place), or {again}"
         ))
     }
 
@@ -167,7 +173,7 @@ impl View {
         if let Some(t) = v.temperature_words() {
             let _ = writeln!(s, "{t}");
         }
-        if let Some(slip) = self.slip() {
+        if let Some(slip) = self.slip(false) {
             let _ = writeln!(s, "TOTAL FIELD: {slip}");
         }
         let [x, z] = v.coverage.fractions();
@@ -311,7 +317,7 @@ pub fn record(o: &RecordOptions) -> Result<()> {
             } else {
                 let _ = writeln!(out, "{}", view.line());
                 // Once, as a warning of its own (the screen shows it while it holds).
-                if let Some(slip) = view.slip().filter(|_| !view.slip_said) {
+                if let Some(slip) = view.slip(false).filter(|_| !view.slip_said) {
                     view.slip_said = true;
                     crate::error::warn(&slip);
                 }
@@ -339,7 +345,7 @@ pub fn record(o: &RecordOptions) -> Result<()> {
         );
     }
     // Said again after the screen is gone (at the last sample).
-    if let Some(slip) = view.slip() {
+    if let Some(slip) = view.slip(true) {
         crate::error::warn(&slip);
     }
     let [x, z] = view.session.coverage.fractions();

@@ -368,13 +368,15 @@ fn record_says_a_total_field_far_from_what_the_fluxgates_read() {
         .lines()
         .filter(|l| l.starts_with("warning: the total field reading, 5678.6 nT, is"))
         .collect();
-    // Once as it came, once at the end (after the live lines).
+    // Once as it came, once at the end (after the live lines), each with what to do then.
     assert_eq!(said.len(), 2, "{err}");
     assert!(
-        said[0].contains("give the right one to --batch as --total-field-nt"),
+        said[0].contains("give the right one to --batch as --total-field-nt")
+            && said[0].ends_with("or stop (Ctrl-C) and record again"),
         "{}",
         said[0]
     );
+    assert!(said[1].ends_with("went into the file as the site's reading: give the right one to --batch as --total-field-nt (it takes the file's place), or record again"), "{}", said[1]);
     // Recorded all the same: the operator decides.
     let log = gradcal::log::import(&out).unwrap();
     assert_eq!(log.site_total_field_nt, Some(5678.6));
