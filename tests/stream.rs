@@ -164,6 +164,49 @@ fn a_log_read_in_pieces_corrects_exactly_as_the_whole_log_does() {
 }
 
 #[test]
+fn steps_in_the_heads_temperatures_are_said_alike_whole_and_in_pieces() {
+    let dir = tempfile::tempdir().unwrap();
+    let coeffs = CoefficientFile::read(&fixture_coefficients(dir.path())).unwrap();
+    let ground = gradcal::log::import(&repo("fixtures/ground.mcap")).unwrap();
+    // The ground log with its heads' temperatures stepping, one step close to where pieces
+    // of 997 samples are cut and one close to a cut of 4096 (a piece's records reach only a
+    // reading past its samples: judged piece by piece, the readings after a step at a piece's
+    // end were glitches against those before, and the step went unsaid).
+    let mut stepped_log = ground.clone();
+    let t0 = stepped_log.t_s[0];
+    let rate = stepped_log.sample_rate_hz;
+    for (t, r) in &mut stepped_log.temperature.as_mut().unwrap().records {
+        let at = (*t - t0) * rate;
+        let by = [990.0, 4093.0, 6000.0]
+            .iter()
+            .zip([5.0, 5.0, -12.0])
+            .filter(|(s, _)| at >= **s)
+            .map(|(_, d)| d)
+            .sum::<f64>();
+        r.iter_mut().for_each(|v| *v += by);
+    }
+    let stepped = dir.path().join("stepped.mcap");
+    gradcal::log::mcap::write(&stepped, &stepped_log, 8).unwrap();
+
+    let (_, warnings) = whole(&coeffs, &stepped);
+    let said: Vec<&String> = warnings
+        .iter()
+        .filter(|w| w.contains("steps from"))
+        .collect();
+    assert_eq!(said.len(), 1, "{warnings:?}");
+    // Three steps of each of the four heads.
+    assert!(
+        said[0].contains("(12 steps of over 3 degrees in all)"),
+        "{}",
+        said[0]
+    );
+    for piece in [997, 4096, 1500] {
+        let (_, streamed_warnings, _) = in_pieces(&coeffs, &stepped, piece);
+        assert_eq!(streamed_warnings, warnings, "in pieces of {piece}");
+    }
+}
+
+#[test]
 fn apply_writes_an_mcap_of_the_corrected_tensor_beside_the_inputs_other_topics() {
     let dir = tempfile::tempdir().unwrap();
     let coeffs = fixture_coefficients(dir.path());

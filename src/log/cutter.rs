@@ -112,7 +112,20 @@ pub(crate) struct Cutter<'a> {
     /// those kept so far, by piece: only theirs are counted.
     pub(super) thinning: Option<super::bounded::KeptRuns>,
     kept_glitches: Vec<(usize, super::Glitches)>,
+    /// The log's housekeeping records, each once, within [`STEP_CONTEXT_S`] of its samples'
+    /// time, and the time of the last taken: its steps ([`super::temperature::Step`]) and
+    /// glitches are counted over them all at the end, as the whole log's are. A piece's records reach only
+    /// a reading or so past its samples, and a step near its end had its readings after it
+    /// taken as glitches against those before.
+    records: Vec<(f64, [f64; 4])>,
+    records_until: Option<f64>,
+    /// The time of the last sample handed on.
+    last_t_s: Option<f64>,
 }
+
+/// How far beyond the samples' time the records for the steps are taken, s: the glitch
+/// window's half, what a reading at the samples' edge is judged against.
+const STEP_CONTEXT_S: f64 = super::temperature::SPIKE_WINDOW_S / 2.0;
 
 impl<'a> Cutter<'a> {
     pub fn new(
@@ -135,7 +148,62 @@ impl<'a> Cutter<'a> {
             pieces: 0,
             thinning: None,
             kept_glitches: Vec::new(),
+            records: Vec::new(),
+            records_until: None,
+            last_t_s: None,
         }
+    }
+
+    /// Takes the records of `piece` (whose own samples are `own`) not taken before, but for
+    /// its last (which a record of the next piece may still be merged into) unless it is the
+    /// log's `last` piece.
+    fn take_records(&mut self, piece: &RawStreams, own: &Range<usize>, last: bool) {
+        let (Some(first), Some(&end)) = (
+            self.first_t_s,
+            own.end.checked_sub(1).and_then(|i| piece.t_s.get(i)),
+        ) else {
+            return;
+        };
+        self.last_t_s = Some(end);
+        let records = &piece.temperature;
+        let settled = if last {
+            records.len()
+        } else {
+            records.len().saturating_sub(1)
+        };
+        for &(t, r) in &records[..settled] {
+            if !last && t > end + STEP_CONTEXT_S {
+                // The next piece has it again.
+                break;
+            }
+            if t >= first - STEP_CONTEXT_S && self.records_until.is_none_or(|u| t > u) {
+                self.records.push((t, r));
+                self.records_until = Some(t);
+            }
+        }
+    }
+
+    /// The steps and glitches in the heads' temperatures within the samples' time, judged over
+    /// the whole log's records, in place of the pieces' own counts.
+    fn judge_steps(&mut self) {
+        let (Some(lo), Some(hi)) = (self.first_t_s, self.last_t_s) else {
+            return;
+        };
+        let records = std::mem::take(&mut self.records);
+        let judged = super::HeadTemperatures::new(records, &[]);
+        let steps: Vec<super::temperature::Step> = judged
+            .steps
+            .into_iter()
+            .filter(|s| (lo..=hi).contains(&s.t_s))
+            .collect();
+        self.tally.housekeeping.steps = steps.len();
+        self.tally.housekeeping.largest_step = super::temperature::Step::largest(&steps);
+        // The glitches alike (a piece judged a reading near its edge by those on one side).
+        self.tally.housekeeping.spikes = judged
+            .spikes
+            .iter()
+            .filter(|(t, _)| (lo..=hi).contains(t))
+            .count();
     }
 
     /// Whether the reader keeps the other topics' messages for the pieces.
@@ -256,10 +324,17 @@ impl<'a> Cutter<'a> {
         let own = self.owned_before..own_end;
         self.owned_before = own_end - keep_from;
         self.first_t_s = self.first_t_s.or(piece.t_s.first().copied());
-        self.hand_on(piece, own)
+        self.hand_on(piece, own, false)
     }
 
-    fn hand_on(&mut self, mut piece: RawStreams, own: Range<usize>) -> Result<(), LogError> {
+    fn hand_on(
+        &mut self,
+        mut piece: RawStreams,
+        own: Range<usize>,
+        last: bool,
+    ) -> Result<(), LogError> {
+        self.first_t_s = self.first_t_s.or(piece.t_s.first().copied());
+        self.take_records(&piece, &own, last);
         // A log of which some sample has no sequence number has none (as a whole log).
         if piece
             .seq
@@ -312,11 +387,12 @@ impl<'a> Cutter<'a> {
     pub fn finish(&mut self, raw: RawStreams) -> Result<(), LogError> {
         let n = raw.t_s.len();
         let own = self.owned_before..n;
-        self.hand_on(raw, own)
+        self.hand_on(raw, own, true)
     }
 
     /// What the whole log said, once the reader is done; the consumer's failure first.
     pub fn end(mut self, read: Result<(), LogError>) -> Result<Streamed, Failed> {
+        self.judge_steps();
         for (_, glitches) in std::mem::take(&mut self.kept_glitches) {
             self.tally.glitches.add(glitches);
         }

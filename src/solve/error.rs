@@ -25,18 +25,20 @@ pub enum SolveError {
     Cancelled,
     /// The logs (or the coefficients and the log) are of two instruments: most likely why the
     /// stage refused.
-    #[error(
-        "{mismatch}: the coefficients of one instrument do not fit another. The solve refused: {refusal}"
-    )]
+    /// (The refusal is the source: a fit's own reason is its source in turn, which a
+    /// refusal's words alone leave out.)
+    #[error("{mismatch}: the coefficients of one instrument do not fit another. The solve refused")]
     OtherInstrument {
         mismatch: String,
+        #[source]
         refusal: Box<SolveError>,
     },
     /// A log's heads' temperatures step ([`crate::log::temperature::Step`]), which the model
     /// cannot follow: perhaps why the stage refused.
-    #[error("{step}; the solve refused, perhaps for that: {refusal}")]
+    #[error("{step}; the solve refused, perhaps for that")]
     TemperatureStep {
         step: String,
+        #[source]
         refusal: Box<SolveError>,
     },
 }

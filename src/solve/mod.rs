@@ -148,14 +148,8 @@ pub fn calibrate(
         ),
         ..settings.stage1.clone()
     };
-    // The flight's part the stage selects (a step outside a chosen time range is not its).
-    let flight_span = match settings.stage1.selection {
-        stage1::Selection::TimeRange(a, b) => a..=b,
-        _ => f64::NEG_INFINITY..=f64::INFINITY,
-    };
-    let flight_steps = || steps_of(flight, &flight_span);
-    let first = stage1::solve(flight, &stage1_settings, progress, cancel)
-        .map_err(|e| e.of_temperature_step(step_words(&[flight_steps()])))?;
+    // (Stage 1's refusals name a step in the flight's heads' temperatures itself.)
+    let first = stage1::solve(flight, &stage1_settings, progress, cancel)?;
     with_stage1(flight, ground, first, settings, progress, cancel).map_err(|e| {
         let mismatch =
             log_instrument_differs(ground, (&flight.info.serial, flight.info.baselines()));
@@ -163,41 +157,12 @@ pub fn calibrate(
             Some(m) => e.of_instruments(Some(format!(
                 "the ground rotation is from another instrument than the flight ({m})"
             ))),
-            None => e.of_temperature_step(step_words(&[
-                flight_steps(),
-                steps_of(ground, &(f64::NEG_INFINITY..=f64::INFINITY)),
+            None => e.of_temperature_step(temperature::largest_step_words(&[
+                (flight, &settings.stage1.selection),
+                (ground, &stage1::Selection::All),
             ])),
         }
     })
-}
-
-/// The steps in `log`'s heads' temperatures within `span` (log time, s), and the log.
-fn steps_of<'a>(
-    log: &'a Log,
-    span: &std::ops::RangeInclusive<f64>,
-) -> (&'a Log, Vec<crate::log::temperature::Step>) {
-    let steps = log.temperature.as_ref().map_or(Vec::new(), |t| {
-        t.steps
-            .iter()
-            .filter(|s| span.contains(&s.t_s))
-            .copied()
-            .collect()
-    });
-    (log, steps)
-}
-
-/// The largest of the logs' steps in words, with the log and why it matters.
-fn step_words(logs: &[(&Log, Vec<crate::log::temperature::Step>)]) -> Option<String> {
-    let (log, step) = logs
-        .iter()
-        .filter_map(|(log, steps)| Some((*log, crate::log::temperature::Step::largest(steps)?)))
-        .max_by(|a, b| a.1.size_c().total_cmp(&b.1.size_c()))?;
-    Some(format!(
-        "{}: {}: {}",
-        log.source.display(),
-        step.words(),
-        crate::log::temperature::STEP_WHY
-    ))
 }
 
 /// [`calibrate`] once stage 1 has solved the flight.

@@ -44,6 +44,34 @@ pub fn unused_remedy(flight: &Log, ground: Option<&Log>, use_temperature: bool) 
     }
 }
 
+/// The largest step in the heads' temperatures ([`crate::log::temperature::Step`]) of the
+/// logs, each within the samples its selection can take (the log's samples' time; a time
+/// range's, where the step's readings reach into it), in words with the log and why it
+/// matters: for a refusal that may come of it ([`crate::solve::SolveError::TemperatureStep`]).
+pub(crate) fn largest_step_words(
+    logs: &[(&Log, &crate::solve::stage1::Selection)],
+) -> Option<String> {
+    use crate::log::temperature::{STEP_WHY, Step};
+    let (log, step) = logs
+        .iter()
+        .filter_map(|&(log, selection)| {
+            let (first, last) = (*log.t_s.first()?, *log.t_s.last()?);
+            let (a, b) = match *selection {
+                crate::solve::stage1::Selection::TimeRange(a, b) => (a.max(first), b.min(last)),
+                _ => (first, last),
+            };
+            let steps = log.temperature.as_ref()?.steps.iter();
+            let within = steps.filter(|s| s.t_s >= a && s.t_s - s.within_s <= b);
+            Some((log, Step::largest(within)?))
+        })
+        .max_by(|a, b| a.1.size_c().total_cmp(&b.1.size_c()))?;
+    Some(format!(
+        "{}: {}: {STEP_WHY}",
+        log.source.display(),
+        step.words()
+    ))
+}
+
 /// Seconds of sensor readings the start's rate is fitted over.
 const START_RATE_S: f64 = 120.0;
 /// The window of the smoothing of the heads' mean, s.

@@ -270,6 +270,22 @@ pub fn solve(
     progress: &dyn Progress,
     cancel: &Cancel,
 ) -> Result<Stage1, SolveError> {
+    // A refusal of a flight whose heads' temperatures step names the step first: the model's
+    // cores cannot follow it, and the refusal's own advice may not mend it.
+    solve_as_is(log, settings, progress, cancel).map_err(|e| {
+        e.of_temperature_step(crate::solve::temperature::largest_step_words(&[(
+            log,
+            &settings.selection,
+        )]))
+    })
+}
+
+fn solve_as_is(
+    log: &Log,
+    settings: &Settings,
+    progress: &dyn Progress,
+    cancel: &Cancel,
+) -> Result<Stage1, SolveError> {
     if settings.max_order > settings.polyorder {
         return Err(SolveError::Settings(format!(
             "derivative order {} needs a Savitzky-Golay polyorder of at least that, got {}",
