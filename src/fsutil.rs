@@ -141,6 +141,21 @@ pub fn read_small_input(path: &Path, max_bytes: u64) -> std::io::Result<Option<V
 
 /// Whether `path` holds a log: an MCAP file, or a CSV whose header has the SPEC columns
 /// `t_s` and `b0x`. Outputs never replace one.
+/// An error where `path` is a log ([`is_log`]), which gradcal never writes over: `what` is
+/// the output that would have gone there ("the report").
+pub fn not_a_log(path: &Path, what: &str) -> std::io::Result<()> {
+    if is_log(path) {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::AlreadyExists,
+            format!(
+                "{} is a log: gradcal never overwrites a log; give {what} another name",
+                path.display()
+            ),
+        ));
+    }
+    Ok(())
+}
+
 pub fn is_log(path: &Path) -> bool {
     use std::io::Read;
     // As much as the CSV reader takes for its first line.

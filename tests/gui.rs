@@ -1312,6 +1312,11 @@ fn f9_pressed_right_after_typing_solves_with_what_was_typed() {
     });
     let problem = problem_on(&h, Tab::Solve);
     assert!(problem.contains("nowhere-12"), "{problem}");
+    // F9 on screen 2 (the status line names it on every screen) goes to screen 3 and solves.
+    click(&mut h, "2  Flight log");
+    h.key_press(egui::Key::F9);
+    h.run();
+    assert_eq!(h.state().tab, Tab::Solve);
 }
 
 #[test]
@@ -1344,4 +1349,49 @@ fn a_small_screen_at_a_large_scale_cuts_nothing_off_at_the_right() {
         }
     }
     assert!(all.is_empty(), "{}", all.join("\n"));
+}
+
+#[test]
+fn export_never_writes_over_a_log_and_replaces_only_the_file_it_asked_about() {
+    // The walk: a ground log in the export field was met with "Replace it?", and Replace
+    // wrote the coefficients over it; a question about x1 answered after the field said x2
+    // wrote over x2, never asked about.
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(app_in(dir.path(), 1.0));
+    h.step();
+    open_flight(&mut h, &fixture("flight.mcap"));
+    solve_with_the_fixture_ground(&mut h);
+    assert!(h.state().solve.result.is_some(), "solved");
+    let log = dir.path().join("a-log.mcap");
+    std::fs::copy(fixture("ground.mcap"), &log).unwrap();
+    let before = std::fs::read(&log).unwrap();
+    set_text(
+        &mut h,
+        "Save the coefficient file as",
+        log.to_str().unwrap(),
+    );
+    click(&mut h, "Export coefficients Ctrl+S");
+    assert!(!shows(&h, "exists already"), "no question for a log");
+    let problem = problem_on(&h, Tab::Solve);
+    assert!(
+        problem.contains("is a log: gradcal never overwrites a log"),
+        "{problem}"
+    );
+    assert_eq!(std::fs::read(&log).unwrap(), before, "the log untouched");
+
+    let (x1, x2) = (dir.path().join("x1.json"), dir.path().join("x2.json"));
+    std::fs::write(&x1, b"x1 before").unwrap();
+    std::fs::write(&x2, b"x2 before").unwrap();
+    set_text(&mut h, "Save the coefficient file as", x1.to_str().unwrap());
+    click(&mut h, "Export coefficients Ctrl+S");
+    assert!(shows(&h, "x1.json exists already. Replace it"));
+    set_text(&mut h, "Save the coefficient file as", x2.to_str().unwrap());
+    click(&mut h, "Replace");
+    // Asked again, of x2 now; neither file written yet.
+    assert!(shows(&h, "x2.json exists already. Replace it"));
+    assert_eq!(std::fs::read(&x1).unwrap(), b"x1 before");
+    assert_eq!(std::fs::read(&x2).unwrap(), b"x2 before");
+    click(&mut h, "Replace");
+    assert!(CoefficientFile::read(&x2).is_ok(), "x2 replaced once asked");
+    assert_eq!(std::fs::read(&x1).unwrap(), b"x1 before");
 }

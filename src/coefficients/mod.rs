@@ -629,6 +629,8 @@ impl CoefficientFile {
 
     /// Writes the file atomically (temp file in the same folder, then rename).
     pub fn write(&self, path: &Path) -> std::io::Result<()> {
+        // Never over a log (the app asked only "Replace it?", and a ground log went).
+        crate::fsutil::not_a_log(path, "the coefficient file")?;
         // Never a file the reader would refuse.
         self.validate().map_err(|e| {
             std::io::Error::new(

@@ -325,9 +325,7 @@ impl App {
             self.tab = Tab::Ground;
             self.start_recording();
         }
-        if self.tab == Tab::Solve {
-            self.solve_keys(&ctx);
-        }
+        self.solve_keys(&ctx);
         self.close_while_recording(&ctx);
         self.save_settings_if_changed();
     }

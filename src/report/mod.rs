@@ -15,14 +15,6 @@ pub use page::html;
 
 /// Writes the page to `path` whole or not at all; never over a log, a device or a folder.
 pub fn write(path: &Path, page: &str) -> std::io::Result<()> {
-    if crate::fsutil::is_log(path) {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::AlreadyExists,
-            format!(
-                "{} is a log: gradcal never overwrites a log; give the report another name",
-                path.display()
-            ),
-        ));
-    }
+    crate::fsutil::not_a_log(path, "the report")?;
     crate::fsutil::write_atomically(path, page.as_bytes())
 }

@@ -150,6 +150,12 @@ impl App {
             self.fail(Tab::Solve, format!("give the {} a name", output.noun()));
             return None;
         };
+        // A log is refused before any question (gradcal never overwrites one).
+        if let Err(e) = crate::fsutil::not_a_log(&path, &format!("the {}", output.noun())) {
+            self.solve.confirm = None;
+            self.fail(Tab::Solve, e.to_string());
+            return None;
+        }
         if path.is_file() && !replace {
             self.solve.confirm = Some((output, path));
             self.solve.confirm_to_view = true;
@@ -239,11 +245,18 @@ impl App {
                     }
                 });
             });
-        match (answer, output) {
-            (Some(true), Output::Coefficients) => self.write_output(Output::Coefficients, true),
-            (Some(true), Output::Report) => self.write_output(Output::Report, true),
-            (Some(false), _) => self.solve.confirm = None,
-            (None, _) => {}
+        // The answer is for the file the question named: a path changed in the field since
+        // is asked about afresh (Replace wrote over the new one, never asked about).
+        let field = match output {
+            Output::Coefficients => &self.solve.export,
+            Output::Report => &self.solve.report,
+        };
+        let asked_of_this = field.path().as_deref() == Some(path.as_path());
+        match answer {
+            Some(true) if asked_of_this => self.write_output(output, true),
+            Some(true) => self.write_output(output, false),
+            Some(false) => self.solve.confirm = None,
+            None => {}
         }
     }
 

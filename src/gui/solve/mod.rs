@@ -278,13 +278,17 @@ impl App {
         }
     }
 
-    /// Screen 3's keys that act on its fields (F9 solve, Ctrl+S export), taken after the
-    /// frame's fields ([`App::show`]).
+    /// Screen 3's keys (F9 solve, Ctrl+S export), taken after the frame's fields
+    /// ([`App::show`]). They work on every screen, as the status line says, and go to screen
+    /// 3, where the solve's progress, a question or a failure is (on screens 1 and 2 they did
+    /// nothing).
     pub(super) fn solve_keys(&mut self, ctx: &egui::Context) {
         if self.take_key(keys::SOLVE) {
+            self.tab = Tab::Solve;
             self.start_solve(ctx);
         }
         if self.take_key(keys::EXPORT) {
+            self.tab = Tab::Solve;
             self.write_output(Output::Coefficients, false);
         }
     }
