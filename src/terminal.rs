@@ -108,14 +108,24 @@ struct View {
     /// The site's total field given (`--total-field-nt`), and whether its slip was said.
     total_field_nt: Option<f64>,
     slip_said: bool,
+    last_slip: Option<String>,
 }
 
 impl View {
     /// Where the total field given is far from what the fluxgates read (a digit dropped), in
     /// words with what to do: `record` starts before any sample, so it is judged as they come.
-    /// `finished`: said after the recording, when stopping is no longer the remedy.
-    fn slip(&self, finished: bool) -> Option<String> {
-        let slip = self.session.total_field_slip(self.total_field_nt?)?;
+    /// `finished`: said after the recording, when stopping is no longer the remedy (and of
+    /// the last sample that could judge it: the last one may be over range).
+    fn slip(&mut self, finished: bool) -> Option<String> {
+        let now = self.session.total_field_slip(self.total_field_nt?);
+        if now.is_some() {
+            self.last_slip.clone_from(&now);
+        }
+        let slip = if finished {
+            now.or(self.last_slip.clone())?
+        } else {
+            now?
+        };
         let (goes, again) = if finished {
             ("went", "record again")
         } else {
@@ -136,6 +146,7 @@ impl View {
     fn screen(&mut self) -> String {
         let rate = self.session.instrument_rate_hz().unwrap_or(0.0);
         let verdict = self.verdict();
+        let slip = self.slip(false);
         let v = &self.session;
         let mut s = String::new();
         let link = match (v.connected, v.silent_for()) {
@@ -173,7 +184,7 @@ impl View {
         if let Some(t) = v.temperature_words() {
             let _ = writeln!(s, "{t}");
         }
-        if let Some(slip) = self.slip(false) {
+        if let Some(slip) = slip {
             let _ = writeln!(s, "TOTAL FIELD: {slip}");
         }
         let [x, z] = v.coverage.fractions();
@@ -291,6 +302,7 @@ pub fn record(o: &RecordOptions) -> Result<()> {
         out: o.out.clone(),
         total_field_nt: o.total_field_nt,
         slip_said: false,
+        last_slip: None,
     };
     let mut last_draw = Instant::now() - Duration::from_secs(10);
     let draw_every = if tty {

@@ -435,6 +435,32 @@ fn a_version_2_file_takes_the_surveys_head_temperatures_or_an_assumed_one() {
             && e.contains("and the others give no run as long as the derivative filter's"),
         "{e}"
     );
+    // The same gaps with every head read throughout: the runs are the cause, and said.
+    let mut log = survey.clone();
+    for (i, b) in log.b_nt.iter_mut().enumerate() {
+        if i % 5 == 0 {
+            *b = [[f64::NAN; 3]; 4];
+        }
+    }
+    gradcal::log::mcap::write(&d.join("gappy.mcap"), &log, 8).unwrap();
+    let o = gradcal(
+        d,
+        &[
+            "apply",
+            "--coeffs",
+            "c.json",
+            "--in",
+            "gappy.mcap",
+            "--out",
+            "e.csv",
+        ],
+    );
+    let e = one_error(&o);
+    assert!(
+        e.contains("continuous runs are all shorter than the derivative filter's")
+            && !e.contains("--assume-temp-c"),
+        "{e}"
+    );
     let o = apply(&["--assume-temp-c", "11"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let e = one_error(&gradcal(

@@ -128,9 +128,10 @@ pub(super) fn apply(
         .into());
     }
     if written == 0 {
-        // Samples without some head's temperature: no component has both its heads' there,
-        // and the few with all of them (if any) make no run the filter can take.
-        if survey.samples_without > 0 {
+        // Most samples without some head's temperature: no component has both its heads'
+        // there, and the few with all of them (if any) make no run the filter can take. (A
+        // few without, as most logs have where the housekeeping begins late, are no cause.)
+        if survey.samples_without > 0 && 2 * survey.samples_without >= survey.samples {
             let (at, rest) = if survey.samples_without == survey.samples {
                 ("at every sample".to_string(), String::new())
             } else {

@@ -154,6 +154,9 @@ pub struct Session {
     /// Samples of the last finished recording: what its coverage and live C_T's spread are of
     /// until the next one starts.
     finished_samples: u64,
+    /// The mean live C_T over the last finished recording, for its prediction once other
+    /// coefficients came (their live C_T starts from nothing).
+    finished_ct_mean: Option<f64>,
     live: Option<LiveTensor>,
     /// The stage-1 coefficients, for checking that the solve accepts the recording.
     stage1: Option<CoefficientFile>,
@@ -202,6 +205,7 @@ impl Session {
             trace_clock: Default::default(),
             last_seq: None,
             finished_samples: 0,
+            finished_ct_mean: None,
             live,
             stage1,
             solver: Default::default(),
@@ -241,7 +245,9 @@ impl Session {
             .live
             .as_ref()
             .filter(|l| l.count > 0)
-            .map_or(0.0, |l| l.mean.abs());
+            .map(|l| l.mean)
+            .or(self.finished_ct_mean.filter(|_| self.recorder.is_none()))
+            .map_or(0.0, f64::abs);
         // The solve's order: a total field set for it (screen 3's override), else the one
         // the recording carries.
         let field = self.solver.total_field_nt.or(self.recording_field_nt);
@@ -280,8 +286,8 @@ impl Session {
         self.live.is_some()
     }
 
-    /// Uses new stage-1 coefficients from here on (the coverage's uncertainty prediction
-    /// restarts, since it depends on them).
+    /// Uses new coefficients from here on (a recording going on restarts the coverage's
+    /// uncertainty prediction, since it depends on them; a finished one's stays).
     pub fn set_coefficients(&mut self, file: &CoefficientFile) -> Result<(), SavgolError> {
         self.live = Some(LiveTensor::new(Corrector::new(file)?));
         self.stage1 = Some(file.clone());
@@ -392,7 +398,11 @@ impl Session {
         self.recording_since = None;
         // How far the heads moved is the finished recording's summary's to say now.
         self.recording_temperature_c = None;
-        self.finished_samples = self.recorder.as_ref().map_or(0, Recorder::samples);
+        // (A session without a recording keeps the last one's figures.)
+        if let Some(r) = &self.recorder {
+            self.finished_samples = r.samples();
+            self.finished_ct_mean = self.live.as_ref().filter(|l| l.count > 0).map(|l| l.mean);
+        }
         self.recorder.take()
     }
 

@@ -468,7 +468,7 @@ impl Housekeeping {
                 ),
             };
             out.push(format!(
-                "{}: {}{others}: {}; a fit of the cores' lag may be off: look at the heads' temperatures there, or calibrate from a part of the log on one side of it",
+                "{}: {}{others}: {}; a fit of the cores' lag may be off: look at the heads' temperatures there, and record a ground rotation again in one go, or give a flight a time range on one side of it",
                 path.display(),
                 s.words(),
                 temperature::STEP_WHY

@@ -68,11 +68,11 @@ pub struct Step {
 }
 
 impl Step {
-    /// The step in words: "head 1's temperature steps from 18.8 to 26.9 degrees C within 2 s at
-    /// t = 1150.4 s".
+    /// The step in words: "head 1's temperature steps from 18.8 to 26.9 degrees C within 2.0 s
+    /// at t = 1150.4 s".
     pub fn words(&self) -> String {
         format!(
-            "head {}'s temperature steps from {:.1} to {:.1} degrees C within {:.0} s at t = {:.1} s",
+            "head {}'s temperature steps from {:.1} to {:.1} degrees C within {:.1} s at t = {:.1} s",
             self.head, self.from_c, self.to_c, self.within_s, self.t_s
         )
     }

@@ -453,7 +453,7 @@ fn maps_ui(ui: &mut egui::Ui, s: &Session) {
             ui.label(if live {
                 "Attitude now"
             } else {
-                "Attitude now: none (no link)"
+                "Attitude now: none (link lost or silent)"
             });
             attitude_view(ui, attitude, 150.0);
         });

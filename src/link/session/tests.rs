@@ -341,9 +341,15 @@ fn the_predicted_uncertainty_is_the_solves_with_and_without_a_total_field() {
     for c in crate::geometry::Component::ALL {
         full.components.get_mut(c).scale = 1.003;
     }
+    let predicted_at_finish = session.prediction().unwrap();
     session.set_coefficients(&full).unwrap();
     assert_eq!(session.coverage.progress(), progress);
-    assert!(session.prediction().is_some());
+    // The same prediction, the recording's C_T level kept (the new coefficients' live C_T
+    // starts from nothing, and a level of 0 made it optimistic).
+    let kept = session.prediction().unwrap();
+    assert_eq!(kept.rotation, predicted_at_finish.rotation);
+    assert_eq!(kept.common, predicted_at_finish.common);
+    assert_eq!(kept.with_field, predicted_at_finish.with_field);
     let ground = crate::log::import(&path).unwrap();
     let solved = |total_field_nt: Option<f64>| {
         let mut settings = crate::solve::Settings::default();
