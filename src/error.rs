@@ -124,6 +124,13 @@ pub fn printable(text: &str) -> std::borrow::Cow<'_, str> {
     std::borrow::Cow::Owned(out)
 }
 
+/// A warning on standard error, for the terminal's commands; one that cannot be written (a
+/// full disk, a closed pipe) is no reason to stop.
+pub(crate) fn warn(words: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "warning: {}", printable(words));
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -175,11 +182,4 @@ mod tests {
             "A\\u{1b}[2J\\u{a}error: x"
         );
     }
-}
-
-/// A warning on standard error, for the terminal's commands; one that cannot be written (a
-/// full disk, a closed pipe) is no reason to stop.
-pub(crate) fn warn(words: &str) {
-    use std::io::Write;
-    let _ = writeln!(std::io::stderr(), "warning: {}", printable(words));
 }
