@@ -744,17 +744,22 @@ fn a_total_field_with_a_dropped_digit_is_an_error_naming_both_numbers() {
             "--out",
             out.to_str().unwrap(),
         ],
-        &["5678.1 nT", "disagrees with the fluxgates"],
+        &[
+            "the total field reading, 5678.1 nT, is 90.0 % from the",
+            "a digit dropped or swapped?",
+            "it is the one given for the solve (--total-field-nt)",
+        ],
     );
-    // ... and the field the fluxgates imply, near the fixture site's 56,780 nT whatever was
-    // typed (it once said 567 nT here: the typed field divided by the scale, not times it).
-    let implied: f64 = e
-        .split("imply ")
+    // ... and the field the fluxgates read, near the fixture site's 56,780 nT whatever was
+    // typed (it once said 567 nT here: the typed field divided by the scale, not times it),
+    // before any fit (the app's walk had it refused for "not turned about its centre").
+    let read: f64 = e
+        .split("% from the ")
         .nth(1)
         .and_then(|r| r.split_whitespace().next())
         .and_then(|v| v.parse().ok())
-        .unwrap_or_else(|| panic!("no implied field in {e}"));
-    assert!((implied / 56_780.8 - 1.0).abs() < 0.005, "{e}");
+        .unwrap_or_else(|| panic!("no field read in {e}"));
+    assert!((read / 56_780.8 - 1.0).abs() < 0.03, "{e}");
     assert!(!out.exists());
     // On the fixtures as they are, the file says the same field.
     let good = dir.path().join("good.json");

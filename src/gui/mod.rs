@@ -583,7 +583,7 @@ pub const MAX_SCALE: f32 = 2.0;
 
 /// The command line's words in a domain message, and what the app calls the same thing: the
 /// operator has controls, not flags.
-const FLAG_WORDS: [(&str, &str); 8] = [
+const FLAG_WORDS: [(&str, &str); 9] = [
     (
         "--survey-temp-c or Settings",
         "in Settings: Survey's head temperatures",
@@ -603,6 +603,7 @@ const FLAG_WORDS: [(&str, &str); 8] = [
         "Settings: Fluxgate axis scale tolerance",
     ),
     ("--core-lag-s", "Settings: Cores' lag"),
+    ("--total-field-nt", "screen 3's total field override"),
     ("--no-temperature", "Settings: Heads' temperatures"),
 ];
 

@@ -25,11 +25,6 @@ fn sample_is_valid(s: &Sample) -> bool {
 /// sending, or nothing is on the port.
 pub const SILENT_AFTER: std::time::Duration = std::time::Duration::from_secs(2);
 
-/// A total field reading further than this share from the fluxgates' own is a slip
-/// ([`Session::total_field_slip`]): their scales are within a few per cent of 1, a nearby car
-/// moves the field by a few hundred nT, and a digit dropped moves it ninefold.
-pub const TOTAL_FIELD_SLIP: f64 = 0.05;
-
 /// The live C_T level beyond which the stage-1 coefficients cannot be this instrument's: a
 /// ground site reads some hundreds of nT/m (the fixtures' about 200), another instrument's
 /// coefficients give some 10,000.
@@ -312,36 +307,18 @@ impl Session {
         }
     }
 
-    /// Where a total field reading `given_nt` is further than [`TOTAL_FIELD_SLIP`] from what
-    /// the fluxgates read at the last sample (the median of the heads' magnitudes), in words: a slip
-    /// of the keyboard (a digit dropped), said while the operator is still at the rotation
-    /// point rather than at the solve. `None` where it agrees, or before a full sample.
+    /// Where a total field reading `given_nt` is further than
+    /// [`crate::log::TOTAL_FIELD_SLIP`] from what the fluxgates read at the last sample
+    /// ([`crate::log::field_read_nt`]), in words: a slip of the keyboard (a digit dropped),
+    /// said while the operator is still at the rotation point rather than at the solve. `None`
+    /// where it agrees, or before a full sample.
     pub fn total_field_slip(&self, given_nt: f64) -> Option<String> {
-        // The median of the heads that read (an over-range sample, a dead head reading zeros,
-        // a clamped one: none decides it alone).
         let s = self
             .latest
             .as_ref()
             .filter(|s| s.status & super::frame::STATUS_OVER_RANGE == 0)?;
-        let mut heads: Vec<f64> = s
-            .b_nt
-            .iter()
-            .map(|b| b.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>().sqrt())
-            .filter(|m| m.is_finite() && *m > 0.0)
-            .collect();
-        heads.sort_by(f64::total_cmp);
-        let live = match heads.len() {
-            0 => return None,
-            n if n % 2 == 1 => heads[n / 2],
-            n => 0.5 * (heads[n / 2 - 1] + heads[n / 2]),
-        };
-        let off = given_nt / live - 1.0;
-        (off.abs() > TOTAL_FIELD_SLIP).then(|| {
-            format!(
-                "the total field reading, {given_nt:.1} nT, is {:.1} % from the {live:.0} nT the fluxgates read now (their scales are within a few per cent of 1): check it (a digit dropped or swapped?)",
-                100.0 * off.abs()
-            )
-        })
+        let read = crate::log::field_read_nt(&s.b_nt.map(|b| b.map(f64::from)))?;
+        crate::log::total_field_slip(given_nt, read, "now")
     }
 
     /// Opens a new recording (coverage starts from nothing).

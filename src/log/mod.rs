@@ -62,6 +62,41 @@ pub fn plausible_total_field_nt(value: f64) -> Result<f64, Invalid> {
     }
 }
 
+/// A total field reading further than this share from the fluxgates' own is a slip
+/// ([`total_field_slip`]): their scales are within a few per cent of 1, a nearby car moves the
+/// field by a few hundred nT, and a digit dropped moves it ninefold.
+pub const TOTAL_FIELD_SLIP: f64 = 0.05;
+
+/// What one sample's fluxgates read of the total field, nT: the median of the heads'
+/// magnitudes that read (a dead head reading zeros, a clamped one: none decides it alone);
+/// `None` without any.
+pub fn field_read_nt(b_nt: &crate::geometry::Fluxgates) -> Option<f64> {
+    let mut heads: Vec<f64> = b_nt
+        .iter()
+        .map(|b| b.iter().map(|v| v * v).sum::<f64>().sqrt())
+        .filter(|m| m.is_finite() && *m > 0.0)
+        .collect();
+    heads.sort_by(f64::total_cmp);
+    match heads.len() {
+        0 => None,
+        n if n % 2 == 1 => Some(heads[n / 2]),
+        n => Some(0.5 * (heads[n / 2 - 1] + heads[n / 2])),
+    }
+}
+
+/// Where a total field reading `given_nt` is further than [`TOTAL_FIELD_SLIP`] from the
+/// `read_nt` the fluxgates read `when` ("now", "in ground.mcap"), in words: a slip of the
+/// keyboard (a digit dropped). `None` where it agrees.
+pub fn total_field_slip(given_nt: f64, read_nt: f64, when: &str) -> Option<String> {
+    let off = given_nt / read_nt - 1.0;
+    (off.abs() > TOTAL_FIELD_SLIP).then(|| {
+        format!(
+            "the total field reading, {given_nt:.1} nT, is {:.1} % from the {read_nt:.0} nT the fluxgates read {when} (their scales are within a few per cent of 1): check it (a digit dropped or swapped?)",
+            100.0 * off.abs()
+        )
+    })
+}
+
 /// [`plausible_total_field_nt`] for typed text.
 pub fn parse_total_field_nt(text: &str) -> Result<f64, Invalid> {
     let value: f64 = text.trim().parse().map_err(|_| {

@@ -158,8 +158,8 @@ pub fn calibrate(
                 "the ground rotation is from another instrument than the flight ({m})"
             ))),
             None => e.of_temperature_step(temperature::largest_step_words(&[
-                (flight, &settings.stage1.selection),
-                (ground, &stage1::Selection::All),
+                (flight, settings.stage1.selection.time_range()),
+                (ground, None),
             ])),
         }
     })

@@ -45,21 +45,16 @@ pub fn unused_remedy(flight: &Log, ground: Option<&Log>, use_temperature: bool) 
 }
 
 /// The largest step in the heads' temperatures ([`crate::log::temperature::Step`]) of the
-/// logs, each within the samples its selection can take (the log's samples' time; a time
-/// range's, where the step's readings reach into it), in words with the log and why it
+/// logs, each within the samples it can give (the log's samples' time, or within a time range,
+/// log time, s, where the step's readings reach into it), in words with the log and why it
 /// matters: for a refusal that may come of it ([`crate::solve::SolveError::TemperatureStep`]).
-pub(crate) fn largest_step_words(
-    logs: &[(&Log, &crate::solve::stage1::Selection)],
-) -> Option<String> {
+pub(crate) fn largest_step_words(logs: &[(&Log, Option<(f64, f64)>)]) -> Option<String> {
     use crate::log::temperature::{STEP_WHY, Step};
     let (log, step) = logs
         .iter()
-        .filter_map(|&(log, selection)| {
+        .filter_map(|&(log, range)| {
             let (first, last) = (*log.t_s.first()?, *log.t_s.last()?);
-            let (a, b) = match *selection {
-                crate::solve::stage1::Selection::TimeRange(a, b) => (a.max(first), b.min(last)),
-                _ => (first, last),
-            };
+            let (a, b) = range.map_or((first, last), |(a, b)| (a.max(first), b.min(last)));
             let steps = log.temperature.as_ref()?.steps.iter();
             let within = steps.filter(|s| s.t_s >= a && s.t_s - s.within_s <= b);
             Some((log, Step::largest(within)?))

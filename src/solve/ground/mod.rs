@@ -171,6 +171,7 @@ pub fn measure(
         f_sigma: total_field_sigma_nt(settings, gate.c_bar),
         baseline_sigma: baseline_scale_sigma(settings, stage1),
     };
+    total_field_as_read(log, settings.total_field_nt)?;
     let mut fits = Fits::run(log, &samples, &given, settings)?;
     fits.warnings.extend(samples.thinned_warning());
     step(progress, 3, "the scales and their uncertainties");
@@ -309,6 +310,39 @@ fn diagnose_refusal(
             r.ct_spread_after_nt_m / r.noise_nt_m.max(1e-9),
             r.noise_nt_m
         ),
+    }
+}
+
+/// Refuses a total field reading far from what the ground log's fluxgates read (the median over
+/// its samples of [`crate::log::field_read_nt`]): a slip of the keyboard, in words that say so
+/// and where it came from (`override_nt`, the solve's, else the log's own). The fits refused it
+/// later, for causes it did not have ("not turned about its centre").
+fn total_field_as_read(log: &Log, override_nt: Option<f64>) -> Result<(), SolveError> {
+    let Some(given) = override_nt.or(log.site_total_field_nt) else {
+        return Ok(());
+    };
+    // (A few thousand samples evenly over the log say it as well as all.)
+    let every = (log.b_nt.len() / 4096).max(1);
+    let mut read: Vec<f64> = log
+        .b_nt
+        .iter()
+        .step_by(every)
+        .filter_map(crate::log::field_read_nt)
+        .collect();
+    if read.is_empty() {
+        return Ok(());
+    }
+    read.sort_by(f64::total_cmp);
+    let median = read[read.len() / 2];
+    let where_ = format!("in {}", log.source.display());
+    match crate::log::total_field_slip(given, median, &where_) {
+        None => Ok(()),
+        Some(slip) => Err(SolveError::Unsolvable(match override_nt {
+            Some(_) => format!("{slip}: it is the one given for the solve (--total-field-nt)"),
+            None => format!(
+                "{slip}: it is the one the ground log carries (typed when the recording began); give the right one with --total-field-nt, which takes its place"
+            ),
+        })),
     }
 }
 

@@ -275,7 +275,7 @@ pub fn solve(
     solve_as_is(log, settings, progress, cancel).map_err(|e| {
         e.of_temperature_step(crate::solve::temperature::largest_step_words(&[(
             log,
-            &settings.selection,
+            settings.selection.time_range(),
         )]))
     })
 }

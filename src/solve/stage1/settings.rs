@@ -18,6 +18,16 @@ pub enum Selection {
     All,
 }
 
+impl Selection {
+    /// The time range it selects within, when it is one.
+    pub fn time_range(&self) -> Option<(f64, f64)> {
+        match *self {
+            Selection::TimeRange(a, b) => Some((a, b)),
+            _ => None,
+        }
+    }
+}
+
 /// Settings of stage 1.
 #[derive(Debug, Clone, Serialize)]
 pub struct Settings {
