@@ -132,7 +132,7 @@ impl View {
             ("goes", "stop (Ctrl-C) and record again")
         };
         Some(format!(
-            "{slip}; it {goes} into the file as the site's reading: give the right one to --batch as --total-field-nt (it takes the file's place), or {again}"
+            "{slip}; it {goes} into the file as the site's reading: give the right one to --batch as --total-field-nt (it takes the file's place; or --no-total-field), or {again}"
         ))
     }
 

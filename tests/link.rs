@@ -376,7 +376,7 @@ fn record_says_a_total_field_far_from_what_the_fluxgates_read() {
         "{}",
         said[0]
     );
-    assert!(said[1].ends_with("went into the file as the site's reading: give the right one to --batch as --total-field-nt (it takes the file's place), or record again"), "{}", said[1]);
+    assert!(said[1].ends_with("went into the file as the site's reading: give the right one to --batch as --total-field-nt (it takes the file's place; or --no-total-field), or record again"), "{}", said[1]);
     // Recorded all the same: the operator decides.
     let log = gradcal::log::import(&out).unwrap();
     assert_eq!(log.site_total_field_nt, Some(5678.6));
