@@ -14,7 +14,7 @@ use gradcal::sim::Kind;
 
 #[path = "support/run.rs"]
 mod support_run;
-use support_run::emulator;
+use support_run::{emulator, record_from_emulator};
 
 /// Writes all of `bytes`, waiting while the terminal's buffer is full.
 fn write_fully(port: &mut dyn Write, mut bytes: &[u8]) {
@@ -343,25 +343,12 @@ fn record_says_a_total_field_far_from_what_the_fluxgates_read() {
     // `record` starts before any sample comes, so a digit dropped from --total-field-nt went
     // into the file without a word, to be refused at the solve (the app says it at Start).
     let dir = tempfile::tempdir().unwrap();
-    let (mut emulate, port) = emulator(&["--seed", "3", "--speed", "4", "--duration-s", "30"]);
     let out = dir.path().join("r.mcap");
-    let record = Command::new(env!("CARGO_BIN_EXE_gradcal"))
-        .args([
-            "record",
-            "--port",
-            &port,
-            "--out",
-            out.to_str().unwrap(),
-            "--total-field-nt",
-            "5678.6",
-            "--duration-s",
-            "3",
-        ])
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    let _ = emulate.kill();
-    let _ = emulate.wait();
+    let record = record_from_emulator(
+        &["--seed", "3", "--speed", "4", "--duration-s", "30"],
+        &out,
+        &["--total-field-nt", "5678.6", "--duration-s", "3"],
+    );
     let err = String::from_utf8_lossy(&record.stderr).into_owned();
     assert!(record.status.success(), "{err}");
     let said: Vec<&str> = err

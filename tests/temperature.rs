@@ -6,7 +6,7 @@
 //! that names the cause.
 
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
+use std::process::Output;
 use std::time::Duration;
 
 use gradcal::coefficients::CoefficientFile;
@@ -22,7 +22,7 @@ use support_mcap::{flux, timed_mcap};
 mod support_csv;
 #[path = "support/run.rs"]
 mod support_run;
-use support_run::{emulator, gradcal, stderr};
+use support_run::{gradcal, record_from_emulator, stderr};
 
 /// The one `error:` line of a command that must fail, and no panic.
 fn one_error(o: &Output) -> String {
@@ -562,24 +562,12 @@ fn head_temperatures_are_read_per_head_and_a_bad_reading_is_none() {
 #[test]
 fn the_recorder_keeps_the_heads_temperatures_the_instrument_sends() {
     let dir = tempfile::tempdir().unwrap();
-    let exe = env!("CARGO_BIN_EXE_gradcal");
-    let (mut emulate, port) = emulator(&["--seed", "3", "--speed", "4", "--duration-s", "30"]);
     let out = dir.path().join("r.mcap");
-    let record = Command::new(exe)
-        .args([
-            "record",
-            "--port",
-            &port,
-            "--out",
-            out.to_str().unwrap(),
-            "--duration-s",
-            "4",
-        ])
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    let _ = emulate.kill();
-    let _ = emulate.wait();
+    let record = record_from_emulator(
+        &["--seed", "3", "--speed", "4", "--duration-s", "30"],
+        &out,
+        &["--duration-s", "4"],
+    );
     let said = String::from_utf8_lossy(&record.stdout).into_owned() + &stderr(&record);
     assert!(record.status.success(), "{said}");
     assert!(

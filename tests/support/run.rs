@@ -47,6 +47,21 @@ pub fn emulator(args: &[&str]) -> (Child, String) {
     (emulate, line.trim().to_string())
 }
 
+/// `gradcal record --port <the emulator's> --out out` and `more`, from an emulator started
+/// with `emulate`, which is stopped after.
+pub fn record_from_emulator(emulate: &[&str], out: &Path, more: &[&str]) -> Output {
+    let (mut emulator, port) = emulator(emulate);
+    let record = Command::new(env!("CARGO_BIN_EXE_gradcal"))
+        .args(["record", "--port", &port, "--out", out.to_str().unwrap()])
+        .args(more)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let _ = emulator.kill();
+    let _ = emulator.wait();
+    record
+}
+
 /// Runs `gradcal args` in `dir`, its output piped, calling `each` with its process id every
 /// few milliseconds while it runs; fails the test when it runs longer than `limit_s`.
 pub fn gradcal_within(
