@@ -729,6 +729,17 @@ fn unsolvable_data_gives_a_reason_and_no_file() {
         &repo("fixtures/ground.mcap"),
         &["does not look like a high-altitude flight", "times its own"],
     );
+    // The flight given as the ground rotation: said for what it is, not "too uniform" with
+    // advice to turn it near a magnet.
+    batch_fails(
+        d,
+        &repo("fixtures/flight.mcap"),
+        &repo("fixtures/flight.mcap"),
+        &[
+            "flight.mcap moves",
+            "looks like a flight log, not the ground rotation",
+        ],
+    );
 }
 
 #[test]

@@ -422,9 +422,34 @@ fn ground_data_that_cannot_fix_the_scales_is_refused_with_a_reason() {
     let (short, _) = simulated(Kind::Ground, 1, 1, |s| s.duration_s = 5.0);
     let why = try2(&short);
     assert!(why.contains("too few ground samples"), "{why}");
-    // A flight at altitude rotated all round is a near-uniform field.
+    // The flight given as the ground log is said for what it is, before the gates below would
+    // advise a magnet.
     let why = try2(&flight);
+    assert!(why.contains("looks like a flight log"), "{why}");
+    // Without positions, a flight at altitude rotated all round is a near-uniform field.
+    let mut unplaced = flight.clone();
+    unplaced.position = None;
+    let why = try2(&unplaced);
     assert!(why.contains("too uniform"), "{why}");
+    // A rotation whose GNSS fixes jitter by metres (a "speed" past a flight's threshold) still
+    // stands at one point: it is measured, not refused as a flight.
+    let (mut jittery, _) = simulated(Kind::Ground, 1, 1, |_| {});
+    let metres = 1.0 / 111_320.0;
+    for (i, p) in jittery.position.as_mut().unwrap().iter_mut().enumerate() {
+        let k = i as f64;
+        p[0] += 8.0 * metres * (k * 12.9898).sin();
+        p[1] += 8.0 * metres * (k * 78.233).cos();
+    }
+    assert!(stage1::ground_speed_m_s(&jittery).unwrap() > stage1::MIN_FLIGHT_SPEED_M_S);
+    ground::measure(
+        &jittery,
+        &s1.coefficients,
+        Temperatures::OfLog,
+        &ground::Settings::default(),
+        &Silent,
+        &Cancel::default(),
+    )
+    .expect("a jittery GNSS on the ground is no flight");
 }
 
 /// Progress as the app's bar sees it: (phase, total, done) after every report.

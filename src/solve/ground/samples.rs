@@ -1,7 +1,7 @@
 //! The ground samples every ground model uses ([`GroundSamples`]): the stage-1 components of
 //! every sample that has them and, where the attitude is valid, the reference fluxgates moved
-//! to the rotation centre; and the gate that refuses a rotation too short, too uniform or too
-//! small before any fit.
+//! to the rotation centre; and the gate that refuses a flight given as the ground log, and a
+//! rotation too short, too uniform or too small, before any fit.
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -199,6 +199,42 @@ pub(super) struct Gate {
     pub(super) rotation_deg: f64,
 }
 
+/// A ground log whose positions lie this far apart, m, and that moves at a flight's speed, is
+/// refused as a flight: the spread keeps a standing instrument with a jittery GNSS receiver (a
+/// few metres from one fix to the next, a fast "speed") from being taken for one.
+const MAX_GROUND_SPREAD_M: f64 = 200.0;
+
+/// How far apart a log's positions lie, m: the 90th percentile of their horizontal distances
+/// from the median position, one position a second (`None` without positions).
+fn position_spread_m(log: &Log) -> Option<f64> {
+    let p = log.position.as_ref()?;
+    let step = (log.sample_rate_hz.round() as usize).max(1);
+    let mut lat: Vec<f64> = p.iter().step_by(step).map(|q| q[0]).collect();
+    let mut lon: Vec<f64> = p.iter().step_by(step).map(|q| q[1]).collect();
+    if lat.is_empty() {
+        return None;
+    }
+    let mid = lat.len() / 2;
+    let lat0 = *lat.select_nth_unstable_by(mid, f64::total_cmp).1;
+    let lon0 = *lon.select_nth_unstable_by(mid, f64::total_cmp).1;
+    let metres_per_degree = 111_320.0;
+    let mut d: Vec<f64> = p
+        .iter()
+        .step_by(step)
+        .map(|q| {
+            let north = (q[0] - lat0) * metres_per_degree;
+            let east = (q[1] - lon0) * metres_per_degree * lat0.to_radians().cos();
+            north.hypot(east)
+        })
+        .filter(|d| d.is_finite())
+        .collect();
+    if d.is_empty() {
+        return None;
+    }
+    let k = (d.len() - 1) * 9 / 10;
+    Some(*d.select_nth_unstable_by(k, f64::total_cmp).1)
+}
+
 /// The ground samples, refused when there are too few, the field is too uniform or the
 /// instrument hardly turned.
 pub(super) fn gated_samples(
@@ -209,6 +245,17 @@ pub(super) fn gated_samples(
     settings: &Settings,
 ) -> Result<(GroundSamples, Gate), SolveError> {
     let where_ = log.source.display();
+    if let Some(speed) = crate::solve::stage1::ground_speed_m_s(log)
+        && speed >= crate::solve::stage1::MIN_FLIGHT_SPEED_M_S
+        && let Some(spread) = position_spread_m(log)
+        && spread >= MAX_GROUND_SPREAD_M
+    {
+        // Said first: a flight's field is uniform at altitude and its rotation small, and the
+        // gates below would advise a magnet or more turning.
+        return Err(SolveError::Unsolvable(format!(
+            "{where_} moves (at {speed:.0} m/s or faster in one second of ten, its positions spread over {spread:.0} m, where a ground rotation stands at one point): it looks like a flight log, not the ground rotation; give the log recorded on the ground"
+        )));
+    }
     if (log.sample_rate_hz / stage1.sample_rate_hz - 1.0).abs() > 0.01 {
         return Err(SolveError::Unsolvable(format!(
             "{where_} is sampled at {:.3} Hz but the flight at {:.3} Hz; the derivative terms need the same rate",
