@@ -163,6 +163,15 @@ pub type AttitudeDeg = [f64; 3];
 /// Position: latitude and longitude in degrees, altitude in metres.
 pub type Position = [f64; 3];
 
+/// The horizontal distance between two positions, m (a flat earth around `a`: for the metres
+/// to kilometres a log's positions move between neighbours or about their middle).
+pub fn horizontal_distance_m(a: Position, b: Position) -> f64 {
+    let metres_per_degree = 111_320.0;
+    let north = (b[0] - a[0]) * metres_per_degree;
+    let east = (b[1] - a[1]) * metres_per_degree * a[0].to_radians().cos();
+    north.hypot(east)
+}
+
 /// One imported log.
 #[derive(Debug, Clone, Default)]
 pub struct Log {

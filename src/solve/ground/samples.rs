@@ -217,15 +217,10 @@ fn position_spread_m(log: &Log) -> Option<f64> {
     let mid = lat.len() / 2;
     let lat0 = *lat.select_nth_unstable_by(mid, f64::total_cmp).1;
     let lon0 = *lon.select_nth_unstable_by(mid, f64::total_cmp).1;
-    let metres_per_degree = 111_320.0;
     let mut d: Vec<f64> = p
         .iter()
         .step_by(step)
-        .map(|q| {
-            let north = (q[0] - lat0) * metres_per_degree;
-            let east = (q[1] - lon0) * metres_per_degree * lat0.to_radians().cos();
-            north.hypot(east)
-        })
+        .map(|&q| crate::log::horizontal_distance_m([lat0, lon0, 0.0], q))
         .filter(|d| d.is_finite())
         .collect();
     if d.is_empty() {

@@ -52,12 +52,8 @@ pub fn ground_speed_m_s(log: &Log) -> Option<f64> {
     let mut speeds: Vec<f64> = (step..p.len())
         .step_by(step)
         .filter_map(|i| {
-            let (a, b) = (p[i - step], p[i]);
             let dt = log.t_s[i] - log.t_s[i - step];
-            let metres_per_degree = 111_320.0;
-            let north = (b[0] - a[0]) * metres_per_degree;
-            let east = (b[1] - a[1]) * metres_per_degree * a[0].to_radians().cos();
-            (dt > 0.0).then(|| north.hypot(east) / dt)
+            (dt > 0.0).then(|| crate::log::horizontal_distance_m(p[i - step], p[i]) / dt)
         })
         .collect();
     if speeds.is_empty() {
