@@ -445,7 +445,7 @@ fn layout_problems(h: &Harness<'_, App>) -> Vec<String> {
     // shortcut list.
     let tab_bottom = nodes
         .iter()
-        .filter(|(name, _)| name.contains("Ground rotation") || name.contains("Solve and export"))
+        .filter(|(name, _)| name.contains("1  Ground") || name.contains("3  Solve"))
         .map(|(_, r)| r.bottom())
         .fold(0.0, f32::max);
     let top_bar_bottom = nodes
@@ -478,7 +478,11 @@ fn layout_problems(h: &Harness<'_, App>) -> Vec<String> {
     let group = |name: &str, r: &egui::Rect| {
         if r.bottom() <= top_bar_bottom {
             0
-        } else if name == "Button \"Clear\"" || name.contains(&status_start) {
+        } else if name == "Button \"Clear\""
+            || name.contains(&status_start)
+            || name.contains(" F7 finish)")
+        {
+            // (The status line says a recording's keys while one goes on.)
             2
         } else if r.top() >= problem_top {
             3
@@ -1322,18 +1326,25 @@ fn f9_pressed_right_after_typing_solves_with_what_was_typed() {
 #[test]
 fn a_small_screen_at_a_large_scale_cuts_nothing_off_at_the_right() {
     // 800x600 at 150 % (533 points wide, narrower than 1366 at 200 %): the walk found a
-    // screen cut at the right edge.
+    // screen cut at the right edge; and at 140 % and above, with a recording going on, the
+    // coverage maps and the attitude dial in a row wider than the window, the tabs past it
+    // at 180 %.
     let dir = tempfile::tempdir().unwrap();
     let mut h = Harness::builder()
         .with_size(egui::vec2(800.0, 600.0))
         .with_max_steps(200)
-        .build_ui_state(|ui, app: &mut App| app.show(ui), app_in(dir.path(), 1.0));
+        .build_ui_state(|ui, app: &mut App| app.show(ui), app_in(dir.path(), 25.0));
     h.step();
+    click(&mut h, "Connect");
+    wait_until(&mut h, Duration::from_secs(120), "the emulator", |h| {
+        shows(h, "connected: built-in emulator")
+    });
+    click(&mut h, "Start F5");
     open_flight(&mut h, &fixture("flight.mcap"));
     solve_with_the_fixture_ground(&mut h);
     assert!(h.state().solve.result.is_some(), "solved");
     let mut all = Vec::new();
-    for step in 10..=15 {
+    for step in 10..=20 {
         let scale = step as f32 / 10.0;
         h.state_mut().settings.ui_scale = scale;
         for tab in Tab::ALL {

@@ -33,6 +33,12 @@ const SIDE_BY_SIDE: f32 = 1060.0;
 /// The narrowest top bar (points) that has room for the app's name beside the tabs.
 const NAMED_TOP_BAR: f32 = 640.0;
 
+/// The narrowest status line (points) that has room for news beside a recording's words.
+const NEWS_BESIDE_RECORDING: f32 = 480.0;
+
+/// The size of the tabs' titles, points.
+const TAB_TEXT_SIZE: f32 = 17.0;
+
 /// The most height a failure's words take at the foot of a screen before they scroll: about
 /// five lines, so a long refusal leaves the screen above it usable.
 const PROBLEM_HEIGHT: f32 = 110.0;
@@ -57,6 +63,15 @@ impl Tab {
             Tab::Ground => "1  Ground rotation",
             Tab::Flight => "2  Flight log",
             Tab::Solve => "3  Solve and export",
+        }
+    }
+
+    /// The title where the full ones do not fit in the top bar (800 px at 180 %).
+    fn short_title(self) -> &'static str {
+        match self {
+            Tab::Ground => "1  Ground",
+            Tab::Flight => "2  Flight",
+            Tab::Solve => "3  Solve",
         }
     }
 }
@@ -473,17 +488,40 @@ impl App {
             .ground
             .session()
             .is_some_and(|s| !s.connected && s.state() != crate::link::session::RecordState::Idle);
-        for (tab, key) in Tab::ALL.into_iter().zip(keys::TABS) {
-            // A screen with a failure on it says so on its tab.
-            let problem = self.problems[tab.index()].is_some() || (tab == Tab::Ground && link_lost);
-            let title = if problem {
-                format!("{} (!)", tab.title())
-            } else {
-                tab.title().to_string()
-            };
-            let button =
-                egui::Button::selectable(self.tab == tab, egui::RichText::new(title).size(17.0))
-                    .min_size(egui::vec2(0.0, 40.0));
+        // A screen with a failure on it says so on its tab.
+        let titles = |short: bool| {
+            Tab::ALL.map(|tab| {
+                let problem =
+                    self.problems[tab.index()].is_some() || (tab == Tab::Ground && link_lost);
+                let title = if short {
+                    tab.short_title()
+                } else {
+                    tab.title()
+                };
+                if problem {
+                    format!("{title} (!)")
+                } else {
+                    title.to_string()
+                }
+            })
+        };
+        let font = egui::FontId::proportional(TAB_TEXT_SIZE);
+        let width: f32 = titles(false)
+            .into_iter()
+            .map(|t| {
+                let text = ui
+                    .painter()
+                    .layout_no_wrap(t, font.clone(), egui::Color32::PLACEHOLDER);
+                text.size().x + 2.0 * ui.spacing().button_padding.x + ui.spacing().item_spacing.x
+            })
+            .sum();
+        let short = width > ui.available_width();
+        for ((tab, key), title) in Tab::ALL.into_iter().zip(keys::TABS).zip(titles(short)) {
+            let button = egui::Button::selectable(
+                self.tab == tab,
+                egui::RichText::new(title).size(TAB_TEXT_SIZE),
+            )
+            .min_size(egui::vec2(0.0, 40.0));
             if ui
                 .add(button)
                 .on_hover_text(ui.ctx().format_shortcut(&key))
@@ -556,7 +594,14 @@ impl App {
                         ui.visuals().error_fg_color,
                     ),
                 };
-                ui.label(egui::RichText::new(words).strong().color(color));
+                let words = egui::RichText::new(words).strong().color(color);
+                if ui.available_width() < NEWS_BESIDE_RECORDING {
+                    // Too narrow for the news beside it (800 px at 200 %): the recording alone,
+                    // cut with an ellipsis; the news waits for a wider line or the recording's end.
+                    ui.add(egui::Label::new(words).truncate());
+                    return;
+                }
+                ui.label(words);
                 ui.separator();
             }
             if self.status.is_some() && ui.small_button("Clear").clicked() {

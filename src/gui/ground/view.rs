@@ -249,7 +249,7 @@ impl App {
             shortcut(keys::FINISH),
         );
         let mut clicked = [false; 3];
-        ui.horizontal(|ui| {
+        ui.horizontal_wrapped(|ui| {
             clicked[0] = ui
                 .add_enabled(
                     connected && idle,
@@ -422,33 +422,30 @@ fn maps_ui(ui: &mut egui::Ui, s: &Session) {
         .latest
         .filter(|l| live && l.status & crate::link::frame::STATUS_ATTITUDE_VALID != 0)
         .map(|l| l.attitude_deg.map(f64::from));
-    // The maps shrink to the column (down to 140 points each), and the dial goes below
-    // them when even that does not fit: nothing is cut off at the right.
-    // Each map has 62 points of margin; the dial is 150 wide.
-    let map_width = ((ui.available_width() - 170.0 - 2.0 * 62.0 - 24.0) / 2.0).clamp(140.0, 250.0);
-    let map_size = vec2(map_width, map_width * 0.6);
-    ui.horizontal_wrapped(|ui| {
-        let titles = if s.coverage.from_attitude() {
-            [
-                "Where the x axis has pointed",
-                "Where the z axis has pointed",
-            ]
-        } else {
-            [
-                "Field direction seen by the instrument",
-                "(no attitude: one map)",
-            ]
-        };
-        for (axis, title) in Axis::BOTH.into_iter().zip(titles) {
-            if !s.coverage.from_attitude() && axis == Axis::Z {
-                break;
-            }
+    let titles = if s.coverage.from_attitude() {
+        [
+            "Where the x axis has pointed",
+            "Where the z axis has pointed",
+        ]
+    } else {
+        [
+            "Field direction seen by the instrument",
+            "(no attitude: one map)",
+        ]
+    };
+    let maps = if s.coverage.from_attitude() { 2 } else { 1 };
+    let layout = MapsLayout::for_width(ui.available_width(), maps);
+    let map_size = vec2(layout.map_width, layout.map_width * 0.6);
+    let draw_maps = |ui: &mut egui::Ui| {
+        for (axis, title) in Axis::BOTH.into_iter().zip(titles).take(maps) {
             ui.vertical(|ui| {
                 ui.label(title);
                 let dir = attitude.map(|a| Coverage::axis_direction(&a, axis));
                 coverage_map(ui, &s.coverage, axis, dir, map_size);
             });
         }
+    };
+    let dial = |ui: &mut egui::Ui| {
         ui.vertical(|ui| {
             ui.label(if live {
                 "Attitude now"
@@ -457,10 +454,54 @@ fn maps_ui(ui: &mut egui::Ui, s: &Session) {
             });
             attitude_view(ui, attitude, 150.0);
         });
-    });
+    };
+    if layout.maps_in_a_row {
+        ui.horizontal_top(|ui| {
+            draw_maps(ui);
+            if layout.dial_beside {
+                dial(ui);
+            }
+        });
+    } else {
+        draw_maps(ui);
+    }
+    if !layout.dial_beside {
+        dial(ui);
+    }
     ui.label(
         "Maps: filled, visited; orange edge, still to visit; blank, not needed (the z axis need not point up). The ring: where the axis points now.",
     );
+}
+
+/// How the coverage maps and the attitude dial share the column: the maps shrink to it (down
+/// to 140 points each), the dial goes below them when even that does not fit, and the maps
+/// stack when two side by side do not: nothing is cut off at the right (an egui row does not
+/// wrap a group that is wider than what is left of it).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct MapsLayout {
+    map_width: f32,
+    maps_in_a_row: bool,
+    dial_beside: bool,
+}
+
+impl MapsLayout {
+    /// Each map's labels take 62 points beside it, the dial 170, the spacing 24.
+    fn for_width(available: f32, maps: usize) -> Self {
+        let n = maps as f32;
+        let width = |n: f32, dial: f32| ((available - dial - n * 62.0 - 24.0) / n).min(250.0);
+        let (map_width, maps_in_a_row, dial_beside) = if width(n, 170.0) >= 140.0 {
+            (width(n, 170.0), true, true)
+        } else if width(n, 0.0) >= 140.0 {
+            (width(n, 0.0), true, false)
+        } else {
+            (width(1.0, 0.0).max(100.0), false, false)
+        };
+        Self {
+            map_width,
+            maps_in_a_row,
+            dial_beside,
+        }
+    }
 }
 
 /// What a coefficient file the live C_T goes through holds: stage 1's alone (every scale 1),
@@ -658,6 +699,34 @@ const LINK_NAME_WIDTH: f32 = 95.0;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_maps_and_the_dial_fit_the_column_they_are_given() {
+        // What each layout takes: the maps with their labels, the dial beside them or not.
+        let used = |l: MapsLayout, maps: usize| {
+            let row = if l.maps_in_a_row { maps as f32 } else { 1.0 };
+            row * (l.map_width + 62.0) + if l.dial_beside { 170.0 } else { 0.0 } + 24.0
+        };
+        for maps in [1, 2] {
+            for available in [
+                300.0, 384.0, 420.0, 470.0, 533.0, 571.0, 640.0, 900.0, 1300.0,
+            ] {
+                let l = MapsLayout::for_width(available, maps);
+                assert!(
+                    used(l, maps) <= available.max(100.0 + 62.0 + 24.0) + 0.01,
+                    "{available}, {maps}: {l:?}"
+                );
+                assert!(l.map_width >= 100.0 && l.map_width <= 250.0, "{l:?}");
+            }
+        }
+        // A wide column keeps one row; 150 % at 800x600 puts the dial below two maps.
+        let wide = MapsLayout::for_width(1300.0, 2);
+        assert!(wide.maps_in_a_row && wide.dial_beside && wide.map_width == 250.0);
+        let narrow = MapsLayout::for_width(533.0, 2);
+        assert!(narrow.maps_in_a_row && !narrow.dial_beside, "{narrow:?}");
+        let tiny = MapsLayout::for_width(384.0, 2);
+        assert!(!tiny.maps_in_a_row && !tiny.dial_beside, "{tiny:?}");
+    }
 
     #[test]
     fn the_heading_says_why_a_recording_gets_no_samples() {

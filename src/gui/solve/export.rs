@@ -54,9 +54,10 @@ impl App {
         // "Replace it?" right above the buttons, where the eye is.
         self.confirm_ui(ui, Output::Coefficients);
         self.confirm_ui(ui, Output::Report);
-        // Both on one row, so the screen's first view holds them.
+        // Both on one row, so the screen's first view holds them (one under the other where
+        // the row is narrower than the two: 800 px at 190 %).
         let big = egui::vec2(190.0, 50.0);
-        let row = ui.horizontal(|ui| {
+        let row = ui.horizontal_wrapped(|ui| {
             let export = ui
                 .add_enabled(
                     has_result,

@@ -237,34 +237,9 @@ fn tables_ui(ui: &mut egui::Ui, cal: &Calibration) {
         egui::Layout::top_down(egui::Align::Min)
     };
     ui.with_layout(layout, |ui| {
-        egui::Grid::new("table-1")
-            .num_columns(4)
-            .striped(true)
-            .min_row_height(22.0)
-            .min_col_width(80.0)
-            .show(ui, |ui| {
-                for h in [
-                    "Component",
-                    "RMS before (nT/m)",
-                    "RMS after (nT/m)",
-                    "Improvement ratio",
-                ] {
-                    ui.strong(h);
-                }
-                ui.end_row();
-                for f in &s1.components {
-                    ui.label(f.component.name());
-                    ui.monospace(format!("{:.3}", f.rms_before_nt_m));
-                    ui.monospace(format!("{:.3}", f.rms_after_nt_m));
-                    ui.monospace(format!("{:.1}", f.improvement_ratio));
-                    ui.end_row();
-                }
-                ui.label("C_T");
-                ui.monospace(format!("{:.3}", s1.ct.rms_before_nt_m));
-                ui.monospace(format!("{:.3}", s1.ct.rms_after_nt_m));
-                ui.monospace(format!("{:.1}", s1.ct.improvement_ratio));
-                ui.end_row();
-            });
+        // Its headers on two lines: a grid does not wrap, and one wider than the column (800
+        // px at 180 %) would widen the whole screen past the window, cutting every paragraph.
+        table_1(ui, s1);
         ui.add_space(16.0);
         egui::Grid::new("scales")
             .num_columns(4)
@@ -286,6 +261,38 @@ fn tables_ui(ui: &mut egui::Ui, cal: &Calibration) {
     });
 }
 
+/// Table I: stage 1's residuals before and after, per component and for C_T.
+fn table_1(ui: &mut egui::Ui, s1: &crate::solve::stage1::Report) {
+    egui::Grid::new("table-1")
+        .num_columns(4)
+        .striped(true)
+        .min_row_height(22.0)
+        .min_col_width(80.0)
+        .show(ui, |ui| {
+            for h in [
+                "Component",
+                "RMS before\n(nT/m)",
+                "RMS after\n(nT/m)",
+                "Improvement\nratio",
+            ] {
+                ui.strong(h);
+            }
+            ui.end_row();
+            for f in &s1.components {
+                ui.label(f.component.name());
+                ui.monospace(format!("{:.3}", f.rms_before_nt_m));
+                ui.monospace(format!("{:.3}", f.rms_after_nt_m));
+                ui.monospace(format!("{:.1}", f.improvement_ratio));
+                ui.end_row();
+            }
+            ui.label("C_T");
+            ui.monospace(format!("{:.3}", s1.ct.rms_before_nt_m));
+            ui.monospace(format!("{:.3}", s1.ct.rms_after_nt_m));
+            ui.monospace(format!("{:.1}", s1.ct.improvement_ratio));
+            ui.end_row();
+        });
+}
+
 /// C_T on the ground before and after, and the offset change since the flight.
 fn offset_change_ui(ui: &mut egui::Ui, cal: &Calibration) {
     let s2 = &cal.quality.stage2;
@@ -296,11 +303,11 @@ fn offset_change_ui(ui: &mut egui::Ui, cal: &Calibration) {
     ui.label(
         "Offset change since the flight, nT/m (fitted on the ground and left out of the coefficients, which keep the flight's offsets; tens of nT/m are usual, above 100 you are warned):",
     );
-    // Six columns where they fit, else two rows of three.
-    let per_row = if ui.available_width() >= 6.0 * 144.0 {
-        6
-    } else {
-        3
+    // Six columns where they fit, else rows of three, else of two (800 px at 180 %).
+    let per_row = match ui.available_width() {
+        w if w >= 6.0 * 144.0 => 6,
+        w if w >= 3.0 * 144.0 => 3,
+        _ => 2,
     };
     egui::Grid::new("offset-change")
         .num_columns(per_row)
