@@ -524,6 +524,9 @@ const STAGE1_ALONE: &str =
 const NO_POSITION: &str = "No position topic: no altitude or track. Pick a time range to leave out the climb and descent.";
 
 /// Altitude and track with the used samples shaded, and the raw components.
+/// The narrowest screen (points) that puts the altitude and the track side by side.
+const PLOTS_SIDE_BY_SIDE: f32 = 640.0;
+
 fn plots_ui(ui: &mut egui::Ui, data: &FlightData, runs: Option<&Used>) {
     // Grey: no component's colour (the green was gzx's).
     let used = Color32::from_rgba_unmultiplied(110, 110, 110, 60);
@@ -537,34 +540,45 @@ fn plots_ui(ui: &mut egui::Ui, data: &FlightData, runs: Option<&Used>) {
     // Both rows of plots on screen when the window allows: a share of the scrolled view's
     // height (not of what is left below the cursor, which changes as it scrolls).
     let height = ((ui.clip_rect().height() - 330.0) / 2.0).clamp(150.0, 320.0);
-    ui.columns(2, |cols| {
-        if data.altitude.is_empty() {
-            cols[0].label(NO_POSITION);
-        } else {
-            cols[0].label("Altitude (shaded grey: samples used)");
-            plot::framed("altitude", height)
-                .x_axis_label("time since start, s")
-                .y_axis_label("altitude, m")
-                .show(&mut cols[0], |p| {
-                    spans(p);
-                    plot::lines(p, "altitude", plot::COMPONENT_COLORS[0], &data.altitude);
-                });
-            cols[1].label("Track");
-            // To scale: a degree of longitude is cos(latitude) of one of latitude on the ground.
-            let lat = data.track.first().map_or(0.0, |p| p[1]);
-            egui_plot::Plot::new("track")
-                .y_axis_min_width(80.0)
-                .y_grid_spacer(plot::grid_1_2_5)
-                .height(height)
-                .data_aspect(geometry::longitude_per_latitude_degree(lat) as f32)
-                .allow_scroll(false)
-                .x_axis_label("longitude, °")
-                .y_axis_label("latitude, °")
-                .show(&mut cols[1], |p| {
-                    p.line(egui_plot::Line::new("track", data.track.clone()));
-                });
-        }
-    });
+    let altitude = |ui: &mut egui::Ui| {
+        ui.label("Altitude (shaded grey: samples used)");
+        plot::framed("altitude", height)
+            .x_axis_label("time since start, s")
+            .y_axis_label("altitude, m")
+            .show(ui, |p| {
+                spans(p);
+                plot::lines(p, "altitude", plot::COMPONENT_COLORS[0], &data.altitude);
+            });
+    };
+    let track = |ui: &mut egui::Ui| {
+        ui.label("Track");
+        // To scale: a degree of longitude is cos(latitude) of one of latitude on the ground.
+        let lat = data.track.first().map_or(0.0, |p| p[1]);
+        egui_plot::Plot::new("track")
+            .y_axis_min_width(80.0)
+            .y_grid_spacer(plot::grid_1_2_5)
+            .height(height)
+            .data_aspect(geometry::longitude_per_latitude_degree(lat) as f32)
+            .allow_scroll(false)
+            .x_axis_label("longitude, °")
+            .y_axis_label("latitude, °")
+            .show(ui, |p| {
+                p.line(egui_plot::Line::new("track", data.track.clone()));
+            });
+    };
+    if data.altitude.is_empty() {
+        ui.label(NO_POSITION);
+    } else if ui.available_width() >= PLOTS_SIDE_BY_SIDE {
+        ui.columns(2, |cols| {
+            altitude(&mut cols[0]);
+            track(&mut cols[1]);
+        });
+    } else {
+        // One under the other where half the width would wrap the altitude's title word by
+        // word and leave its time axis one tick (800 px at 150 %).
+        altitude(ui);
+        track(ui);
+    }
     ui.label("Raw components (fluxgate differences over the baseline, uncorrected)");
     let mut items: Vec<(&str, Color32)> = Component::ALL
         .iter()
