@@ -539,6 +539,9 @@ impl App {
         // scale changes, and egui would not see a second click until the pointer moves.
         egui::ComboBox::from_label("Scale")
             .selected_text(format!("{:.0} %", 100.0 * s.ui_scale))
+            // As wide as "200 %" needs: the default left the row past the window at 200 %
+            // on 800 px.
+            .width(76.0)
             .height(600.0)
             .show_ui(ui, |ui| {
                 for percent in (70..=200).step_by(10) {

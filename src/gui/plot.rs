@@ -29,13 +29,25 @@ pub fn lines(
 pub fn key(ui: &mut eframe::egui::Ui, items: &[(&str, eframe::egui::Color32)]) {
     use eframe::egui;
     ui.horizontal_wrapped(|ui| {
-        for (name, color) in items {
+        for (i, (name, color)) in items.iter().enumerate() {
+            // An item whole on the next row where it does not fit ("used (shaded)" split).
+            let text = egui::WidgetText::from(*name).into_galley(
+                ui,
+                Some(egui::TextWrapMode::Extend),
+                f32::INFINITY,
+                egui::TextStyle::Body,
+            );
+            if i > 0
+                && ui.available_width() < 22.0 + 2.0 * ui.spacing().item_spacing.x + text.size().x
+            {
+                ui.end_row();
+            }
             let (rect, _) = ui.allocate_exact_size(egui::vec2(22.0, 14.0), egui::Sense::hover());
             ui.painter().line_segment(
                 [rect.left_center(), rect.right_center()],
                 egui::Stroke::new(3.0, *color),
             );
-            ui.label(*name);
+            ui.add(egui::Label::new(text));
             ui.add_space(6.0);
         }
     });
