@@ -237,8 +237,9 @@ fn tables_ui(ui: &mut egui::Ui, cal: &Calibration) {
         egui::Layout::top_down(egui::Align::Min)
     };
     ui.with_layout(layout, |ui| {
-        // Its headers on two lines: a grid does not wrap, and one wider than the column (800
-        // px at 180 %) would widen the whole screen past the window, cutting every paragraph.
+        // Its headers on two lines where narrow: a grid does not wrap, and one wider than the
+        // column (800 px at 180 %) would widen the whole screen past the window, cutting every
+        // paragraph.
         table_1(ui, s1);
         ui.add_space(16.0);
         egui::Grid::new("scales")
@@ -261,6 +262,9 @@ fn tables_ui(ui: &mut egui::Ui, cal: &Calibration) {
     });
 }
 
+/// The narrowest column (points) in which Table I's headers stand on one line.
+const TABLE_1_ONE_LINE: f32 = 560.0;
+
 /// Table I: stage 1's residuals before and after, per component and for C_T.
 fn table_1(ui: &mut egui::Ui, s1: &crate::solve::stage1::Report) {
     egui::Grid::new("table-1")
@@ -269,13 +273,19 @@ fn table_1(ui: &mut egui::Ui, s1: &crate::solve::stage1::Report) {
         .min_row_height(22.0)
         .min_col_width(80.0)
         .show(ui, |ui| {
+            // (Two lines each only where one would not fit: the wide table reads as before.)
+            let narrow = ui.available_width() < TABLE_1_ONE_LINE;
             for h in [
                 "Component",
                 "RMS before\n(nT/m)",
                 "RMS after\n(nT/m)",
                 "Improvement\nratio",
             ] {
-                ui.strong(h);
+                ui.strong(if narrow {
+                    h.to_string()
+                } else {
+                    h.replace('\n', " ")
+                });
             }
             ui.end_row();
             for f in &s1.components {
