@@ -523,10 +523,10 @@ const STAGE1_ALONE: &str =
 
 const NO_POSITION: &str = "No position topic: no altitude or track. Pick a time range to leave out the climb and descent.";
 
-/// Altitude and track with the used samples shaded, and the raw components.
 /// The narrowest screen (points) that puts the altitude and the track side by side.
 const PLOTS_SIDE_BY_SIDE: f32 = 640.0;
 
+/// Altitude and track with the used samples shaded, and the raw components.
 fn plots_ui(ui: &mut egui::Ui, data: &FlightData, runs: Option<&Used>) {
     // Grey: no component's colour (the green was gzx's).
     let used = Color32::from_rgba_unmultiplied(110, 110, 110, 60);
