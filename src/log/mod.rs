@@ -164,11 +164,13 @@ pub type AttitudeDeg = [f64; 3];
 pub type Position = [f64; 3];
 
 /// The horizontal distance between two positions, m (a flat earth around `a`: for the metres
-/// to kilometres a log's positions move between neighbours or about their middle).
+/// to kilometres a log's positions move between neighbours or about their middle; across the
+/// antimeridian the short way round).
 pub fn horizontal_distance_m(a: Position, b: Position) -> f64 {
     let metres_per_degree = 111_320.0;
     let north = (b[0] - a[0]) * metres_per_degree;
-    let east = (b[1] - a[1]) * metres_per_degree * a[0].to_radians().cos();
+    let east_deg = (b[1] - a[1] + 180.0).rem_euclid(360.0) - 180.0;
+    let east = east_deg * metres_per_degree * a[0].to_radians().cos();
     north.hypot(east)
 }
 

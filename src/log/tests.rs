@@ -198,3 +198,15 @@ fn housekeeping_read_on_two_threads_is_merged_as_read_on_one() {
         same(&a, &after, &format!("split at {at}, then one more"));
     }
 }
+
+#[test]
+fn a_horizontal_distance_goes_the_short_way_across_the_antimeridian() {
+    // A degree of latitude, and of longitude at 60 degrees: half as far.
+    let d = horizontal_distance_m([0.0, 10.0, 0.0], [1.0, 10.0, 500.0]);
+    assert!((d - 111_320.0).abs() < 1e-6, "{d}");
+    let d = horizontal_distance_m([60.0, 10.0, 0.0], [60.0, 11.0, 0.0]);
+    assert!((d - 55_660.0).abs() < 1.0, "{d}");
+    // 179.9999 E to 179.9999 W: 22 m at the equator, not the world round.
+    let d = horizontal_distance_m([0.0, 179.9999, 0.0], [0.0, -179.9999, 0.0]);
+    assert!((d - 22.264).abs() < 0.01, "{d}");
+}
