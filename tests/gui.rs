@@ -480,7 +480,7 @@ fn layout_problems(h: &Harness<'_, App>) -> Vec<String> {
             0
         } else if name == "Button \"Clear\""
             || name.contains(&status_start)
-            || name.contains(" F7 finish)")
+            || name.contains("F7 finish)")
         {
             // (The status line says a recording's keys while one goes on.)
             2
@@ -1344,19 +1344,27 @@ fn a_small_screen_at_a_large_scale_cuts_nothing_off_at_the_right() {
     solve_with_the_fixture_ground(&mut h);
     assert!(h.state().solve.result.is_some(), "solved");
     let mut all = Vec::new();
-    for step in 10..=20 {
-        let scale = step as f32 / 10.0;
-        h.state_mut().settings.ui_scale = scale;
-        for tab in Tab::ALL {
-            h.state_mut().tab = tab;
-            for _ in 0..4 {
-                h.step();
+    // Recording, then paused (the status line's longer words).
+    for paused in [false, true] {
+        if paused {
+            h.key_press(egui::Key::F6);
+            h.step();
+            assert!(shows(&h, "Paused at "), "F6 pauses");
+        }
+        for step in 10..=20 {
+            let scale = step as f32 / 10.0;
+            h.state_mut().settings.ui_scale = scale;
+            for tab in Tab::ALL {
+                h.state_mut().tab = tab;
+                for _ in 0..4 {
+                    h.step();
+                }
+                all.extend(
+                    layout_problems(&h).into_iter().map(|p| {
+                        format!("{tab:?} at {:.0} % (paused {paused}): {p}", 100.0 * scale)
+                    }),
+                );
             }
-            all.extend(
-                layout_problems(&h)
-                    .into_iter()
-                    .map(|p| format!("{tab:?} at {:.0} %: {p}", 100.0 * scale)),
-            );
         }
     }
     assert!(all.is_empty(), "{}", all.join("\n"));

@@ -450,6 +450,26 @@ fn ground_data_that_cannot_fix_the_scales_is_refused_with_a_reason() {
         &Cancel::default(),
     )
     .expect("a jittery GNSS on the ground is no flight");
+    // The same standing on the antimeridian, its fixes either side of it.
+    let positions = jittery.position.as_ref().unwrap();
+    let lon0 = positions.iter().map(|p| p[1]).sum::<f64>() / positions.len() as f64;
+    let mut sides = [0, 0];
+    for p in jittery.position.as_mut().unwrap() {
+        let lon = 180.0 + (p[1] - lon0);
+        p[1] = if lon > 180.0 { lon - 360.0 } else { lon };
+        sides[usize::from(p[1] < 0.0)] += 1;
+    }
+    assert!(sides[0] > 100 && sides[1] > 100, "{sides:?}");
+    assert!(stage1::ground_speed_m_s(&jittery).unwrap() > stage1::MIN_FLIGHT_SPEED_M_S);
+    ground::measure(
+        &jittery,
+        &s1.coefficients,
+        Temperatures::OfLog,
+        &ground::Settings::default(),
+        &Silent,
+        &Cancel::default(),
+    )
+    .expect("standing across the antimeridian is no flight");
 }
 
 /// Progress as the app's bar sees it: (phase, total, done) after every report.

@@ -33,8 +33,8 @@ const SIDE_BY_SIDE: f32 = 1060.0;
 /// The narrowest top bar (points) that has room for the app's name beside the tabs.
 const NAMED_TOP_BAR: f32 = 640.0;
 
-/// The narrowest status line (points) that has room for news beside a recording's words.
-const NEWS_BESIDE_RECORDING: f32 = 480.0;
+/// The least room (points) the status line's news takes beside a recording's words.
+const NEWS_BESIDE_RECORDING: f32 = 160.0;
 
 /// The size of the tabs' titles, points.
 const TAB_TEXT_SIZE: f32 = 17.0;
@@ -597,11 +597,24 @@ impl App {
                         ui.visuals().error_fg_color,
                     ),
                 };
+                let wide = ui
+                    .painter()
+                    .layout_no_wrap(
+                        words.clone(),
+                        egui::TextStyle::Body.resolve(ui.style()),
+                        egui::Color32::PLACEHOLDER,
+                    )
+                    .size()
+                    .x;
                 let words = egui::RichText::new(words).strong().color(color);
-                if ui.available_width() < NEWS_BESIDE_RECORDING {
-                    // Too narrow for the news beside it (800 px at 200 %): the recording alone,
-                    // cut with an ellipsis; the news waits for a wider line or the recording's end.
-                    ui.add(egui::Label::new(words).truncate());
+                if wide + NEWS_BESIDE_RECORDING > ui.available_width() {
+                    // No room for news beside it (800 px at 200 %, or a lost link's longer
+                    // words at 150 %): the recording alone, cut with an ellipsis, the news on
+                    // hover; the news comes back when the line has room again.
+                    let label = ui.add(egui::Label::new(words).truncate());
+                    if let Some(news) = &self.status {
+                        label.on_hover_text(news.as_str());
+                    }
                     return;
                 }
                 ui.label(words);

@@ -439,6 +439,8 @@ fn maps_ui(ui: &mut egui::Ui, s: &Session) {
     let draw_maps = |ui: &mut egui::Ui| {
         for (axis, title) in Axis::BOTH.into_iter().zip(titles).take(maps) {
             ui.vertical(|ui| {
+                // The title wraps within its map's column, which the layout counted.
+                ui.set_max_width(map_size.x + 62.0);
                 ui.label(title);
                 let dir = attitude.map(|a| Coverage::axis_direction(&a, axis));
                 coverage_map(ui, &s.coverage, axis, dir, map_size);
@@ -447,6 +449,7 @@ fn maps_ui(ui: &mut egui::Ui, s: &Session) {
     };
     let dial = |ui: &mut egui::Ui| {
         ui.vertical(|ui| {
+            ui.set_max_width(170.0);
             ui.label(if live {
                 "Attitude now"
             } else {

@@ -267,14 +267,15 @@ const TABLE_1_ONE_LINE: f32 = 560.0;
 
 /// Table I: stage 1's residuals before and after, per component and for C_T.
 fn table_1(ui: &mut egui::Ui, s1: &crate::solve::stage1::Report) {
+    // (Two lines each only where one would not fit: the wide table reads as before. Measured
+    // before the grid: inside it, the width left is its first column's.)
+    let narrow = ui.available_width() < TABLE_1_ONE_LINE;
     egui::Grid::new("table-1")
         .num_columns(4)
         .striped(true)
         .min_row_height(22.0)
         .min_col_width(80.0)
         .show(ui, |ui| {
-            // (Two lines each only where one would not fit: the wide table reads as before.)
-            let narrow = ui.available_width() < TABLE_1_ONE_LINE;
             for h in [
                 "Component",
                 "RMS before\n(nT/m)",

@@ -204,8 +204,10 @@ pub(super) struct Gate {
 /// few metres from one fix to the next, a fast "speed") from being taken for one.
 const MAX_GROUND_SPREAD_M: f64 = 200.0;
 
-/// How far apart a log's positions lie, m: the 90th percentile of their horizontal distances
-/// from the median position, one position a second (`None` without positions).
+/// How far apart a log's positions lie, m: the median of their horizontal distances from the
+/// median position, one position a second (`None` without positions, or without a finite
+/// distance). The median: a rotation whose first minutes were driven to the site, or whose
+/// receiver wrote "no fix" as (0, 0) for a while, still stands at one point for most of it.
 fn position_spread_m(log: &Log) -> Option<f64> {
     let p = log.position.as_ref()?;
     let step = (log.sample_rate_hz.round() as usize).max(1);
@@ -226,12 +228,12 @@ fn position_spread_m(log: &Log) -> Option<f64> {
     if d.is_empty() {
         return None;
     }
-    let k = (d.len() - 1) * 9 / 10;
+    let k = d.len() / 2;
     Some(*d.select_nth_unstable_by(k, f64::total_cmp).1)
 }
 
-/// The ground samples, refused when there are too few, the field is too uniform or the
-/// instrument hardly turned.
+/// The ground samples, refused when the log moves like a flight, is sampled at another rate
+/// than the flight, has too few samples, a field too uniform, or the instrument hardly turned.
 pub(super) fn gated_samples(
     log: &Log,
     stage1: &CoefficientFile,
@@ -248,7 +250,7 @@ pub(super) fn gated_samples(
         // Said first: a flight's field is uniform at altitude and its rotation small, and the
         // gates below would advise a magnet or more turning.
         return Err(SolveError::Unsolvable(format!(
-            "{where_} moves (at {speed:.0} m/s or faster in one second of ten, its positions spread over {spread:.0} m, where a ground rotation stands at one point): it looks like a flight log, not the ground rotation; give the log recorded on the ground"
+            "{where_} moves (at {speed:.0} m/s or faster in one second of ten, half its positions over {spread:.0} m from their middle, where a ground rotation stands at one point): it looks like a flight log, not the ground rotation; give the log recorded on the ground"
         )));
     }
     if (log.sample_rate_hz / stage1.sample_rate_hz - 1.0).abs() > 0.01 {

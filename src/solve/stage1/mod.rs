@@ -36,7 +36,8 @@ pub const MIN_CLIMB_M: f64 = 100.0;
 /// flight: a towed bird flies at 25 m/s and more, a ground rotation stands (a flight with a
 /// long wait on the apron, or without GPS for a part, still moves in more than one second of
 /// ten). The automatic selection says
-/// so; a level flight at a constant altitude is a flight.
+/// so; a level flight at a constant altitude is a flight. The ground stage refuses a ground
+/// log that moves faster, far from one point, as a flight.
 pub const MIN_FLIGHT_SPEED_M_S: f64 = 5.0;
 /// The automatic selection takes the top tenth of the altitude range flown, but never a band
 /// narrower than this, m: a flight logged at altitude only (1185-1215 m) would otherwise keep its
