@@ -403,19 +403,18 @@ fn a_straight_and_level_flight_is_refused_with_a_reason() {
 fn ground_data_that_cannot_fix_the_scales_is_refused_with_a_reason() {
     let (flight, _) = simulated(Kind::Flight, 1, 1, |_| {});
     let s1 = stage1_of(&flight, &stage1::Settings::default());
-    let try2 = |ground: &Log| {
-        unsolvable(
-            ground::measure(
-                ground,
-                &s1.coefficients,
-                Temperatures::OfLog,
-                &ground::Settings::default(),
-                &Silent,
-                &Cancel::default(),
-            )
-            .map(|_| ()),
+    let measure = |ground: &Log| {
+        ground::measure(
+            ground,
+            &s1.coefficients,
+            Temperatures::OfLog,
+            &ground::Settings::default(),
+            &Silent,
+            &Cancel::default(),
         )
+        .map(|_| ())
     };
+    let try2 = |ground: &Log| unsolvable(measure(ground));
     let (still, _) = simulated(Kind::Ground, 1, 1, |s| s.motion_scale = 0.0);
     let why = try2(&still);
     assert!(why.contains("too little rotation"), "{why}");
@@ -441,15 +440,7 @@ fn ground_data_that_cannot_fix_the_scales_is_refused_with_a_reason() {
         p[1] += 8.0 * metres * (k * 78.233).cos();
     }
     assert!(stage1::ground_speed_m_s(&jittery).unwrap() > stage1::MIN_FLIGHT_SPEED_M_S);
-    ground::measure(
-        &jittery,
-        &s1.coefficients,
-        Temperatures::OfLog,
-        &ground::Settings::default(),
-        &Silent,
-        &Cancel::default(),
-    )
-    .expect("a jittery GNSS on the ground is no flight");
+    measure(&jittery).expect("a jittery GNSS on the ground is no flight");
     // The same standing on the antimeridian, its fixes either side of it.
     let positions = jittery.position.as_ref().unwrap();
     let lon0 = positions.iter().map(|p| p[1]).sum::<f64>() / positions.len() as f64;
@@ -461,15 +452,7 @@ fn ground_data_that_cannot_fix_the_scales_is_refused_with_a_reason() {
     }
     assert!(sides[0] > 100 && sides[1] > 100, "{sides:?}");
     assert!(stage1::ground_speed_m_s(&jittery).unwrap() > stage1::MIN_FLIGHT_SPEED_M_S);
-    ground::measure(
-        &jittery,
-        &s1.coefficients,
-        Temperatures::OfLog,
-        &ground::Settings::default(),
-        &Silent,
-        &Cancel::default(),
-    )
-    .expect("standing across the antimeridian is no flight");
+    measure(&jittery).expect("standing across the antimeridian is no flight");
 }
 
 /// Progress as the app's bar sees it: (phase, total, done) after every report.
