@@ -139,8 +139,6 @@ pub fn read_small_input(path: &Path, max_bytes: u64) -> std::io::Result<Option<V
     Ok((bytes.len() as u64 <= max_bytes).then_some(bytes))
 }
 
-/// Whether `path` holds a log: an MCAP file, or a CSV whose header has the SPEC columns
-/// `t_s` and `b0x`. Outputs never replace one.
 /// An error where `path` is a log ([`is_log`]), which gradcal never writes over: `what` is
 /// the output that would have gone there ("the report").
 pub fn not_a_log(path: &Path, what: &str) -> std::io::Result<()> {
@@ -156,6 +154,8 @@ pub fn not_a_log(path: &Path, what: &str) -> std::io::Result<()> {
     Ok(())
 }
 
+/// Whether `path` holds a log: an MCAP file, or a CSV whose header has the SPEC columns
+/// `t_s` and `b0x`. Outputs never replace one.
 pub fn is_log(path: &Path) -> bool {
     use std::io::Read;
     // As much as the CSV reader takes for its first line.

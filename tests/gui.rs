@@ -89,11 +89,16 @@ fn shows(h: &Harness<'_, App>, text: &str) -> bool {
 fn connected_to_the_emulator(dir: &Path) -> Harness<'static, App> {
     let mut h = harness(app_in(dir, 25.0));
     h.step();
-    click(&mut h, "Connect");
-    wait_until(&mut h, Duration::from_secs(120), "the emulator", |h| {
+    connect(&mut h);
+    h
+}
+
+/// Connects the app's chosen source and waits until the built-in emulator is heard.
+fn connect(h: &mut Harness<'_, App>) {
+    click(h, "Connect");
+    wait_until(h, Duration::from_secs(120), "the emulator", |h| {
         shows(h, "connected: built-in emulator")
     });
-    h
 }
 
 fn set_text(h: &mut Harness<'_, App>, label: &str, text: &str) {
@@ -1335,10 +1340,7 @@ fn a_small_screen_at_a_large_scale_cuts_nothing_off_at_the_right() {
         .with_max_steps(200)
         .build_ui_state(|ui, app: &mut App| app.show(ui), app_in(dir.path(), 25.0));
     h.step();
-    click(&mut h, "Connect");
-    wait_until(&mut h, Duration::from_secs(120), "the emulator", |h| {
-        shows(h, "connected: built-in emulator")
-    });
+    connect(&mut h);
     click(&mut h, "Start F5");
     open_flight(&mut h, &fixture("flight.mcap"));
     solve_with_the_fixture_ground(&mut h);

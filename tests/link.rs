@@ -14,7 +14,7 @@ use gradcal::sim::Kind;
 
 #[path = "support/run.rs"]
 mod support_run;
-use support_run::{emulator, record_from_emulator};
+use support_run::{emulator, record_from_emulator, stderr};
 
 /// Writes all of `bytes`, waiting while the terminal's buffer is full.
 fn write_fully(port: &mut dyn Write, mut bytes: &[u8]) {
@@ -241,7 +241,7 @@ fn opening_a_missing_port_is_a_clear_error() {
         .output()
         .unwrap();
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("no serial port at"));
+    assert!(stderr(&o).contains("no serial port at"));
 }
 
 #[test]
@@ -349,7 +349,7 @@ fn record_says_a_total_field_far_from_what_the_fluxgates_read() {
         &out,
         &["--total-field-nt", "5678.6", "--duration-s", "3"],
     );
-    let err = String::from_utf8_lossy(&record.stderr).into_owned();
+    let err = stderr(&record);
     assert!(record.status.success(), "{err}");
     let said: Vec<&str> = err
         .lines()

@@ -369,14 +369,10 @@ fn a_version_2_file_takes_the_surveys_head_temperatures_or_an_assumed_one() {
         ..sim::Settings::new(Kind::Ground, 1)
     });
     type Record = (f64, [f64; 4]);
-    let edited = |name: &str, edit: &dyn Fn(&mut Record)| {
+    // The survey edited, written as `name` and applied: refused, with one error line.
+    let refused = |name: &str, edit: &dyn Fn(&mut gradcal::log::Log)| {
         let mut log = survey.clone();
-        log.temperature
-            .as_mut()
-            .unwrap()
-            .records
-            .iter_mut()
-            .for_each(edit);
+        edit(&mut log);
         gradcal::log::mcap::write(&d.join(name), &log, 8).unwrap();
         let o = gradcal(
             d,
@@ -386,6 +382,16 @@ fn a_version_2_file_takes_the_surveys_head_temperatures_or_an_assumed_one() {
         );
         assert!(!d.join("e.csv").exists(), "nothing written");
         one_error(&o)
+    };
+    let edited = |name: &str, edit: &dyn Fn(&mut Record)| {
+        refused(name, &|log| {
+            log.temperature
+                .as_mut()
+                .unwrap()
+                .records
+                .iter_mut()
+                .for_each(edit)
+        })
     };
     let e = edited("far.mcap", &|r| r.0 += 1e5);
     assert!(
@@ -404,58 +410,29 @@ fn a_version_2_file_takes_the_surveys_head_temperatures_or_an_assumed_one() {
     // Heads 1-3 read once, 30 s in, and the fluxgates there lose every fifth sample: the
     // samples with all four heads' temperatures make no run the filter can take. The error
     // blamed the runs alone ("its 1 continuous runs are all shorter than ...").
-    let mut log = survey.clone();
-    let t0 = log.t_s[0];
-    for (t, r) in &mut log.temperature.as_mut().unwrap().records {
-        if (*t - t0 - 30.0).abs() > 0.5 {
-            r[1..].iter_mut().for_each(|v| *v = f64::NAN);
+    let every_fifth_lost = |log: &mut gradcal::log::Log| {
+        for (i, b) in log.b_nt.iter_mut().enumerate() {
+            if i % 5 == 0 {
+                *b = [[f64::NAN; 3]; 4];
+            }
         }
-    }
-    for (i, b) in log.b_nt.iter_mut().enumerate() {
-        if i % 5 == 0 {
-            *b = [[f64::NAN; 3]; 4];
+    };
+    let e = refused("apart.mcap", &|log| {
+        let t0 = log.t_s[0];
+        for (t, r) in &mut log.temperature.as_mut().unwrap().records {
+            if (*t - t0 - 30.0).abs() > 0.5 {
+                r[1..].iter_mut().for_each(|v| *v = f64::NAN);
+            }
         }
-    }
-    gradcal::log::mcap::write(&d.join("apart.mcap"), &log, 8).unwrap();
-    let o = gradcal(
-        d,
-        &[
-            "apply",
-            "--coeffs",
-            "c.json",
-            "--in",
-            "apart.mcap",
-            "--out",
-            "e.csv",
-        ],
-    );
-    let e = one_error(&o);
+        every_fifth_lost(log);
+    });
     assert!(
         e.contains("of its 2400 samples some head has no temperature")
             && e.contains("and the others give no run as long as the derivative filter's"),
         "{e}"
     );
     // The same gaps with every head read throughout: the runs are the cause, and said.
-    let mut log = survey.clone();
-    for (i, b) in log.b_nt.iter_mut().enumerate() {
-        if i % 5 == 0 {
-            *b = [[f64::NAN; 3]; 4];
-        }
-    }
-    gradcal::log::mcap::write(&d.join("gappy.mcap"), &log, 8).unwrap();
-    let o = gradcal(
-        d,
-        &[
-            "apply",
-            "--coeffs",
-            "c.json",
-            "--in",
-            "gappy.mcap",
-            "--out",
-            "e.csv",
-        ],
-    );
-    let e = one_error(&o);
+    let e = refused("gappy.mcap", &every_fifth_lost);
     assert!(
         e.contains("continuous runs are all shorter than the derivative filter's")
             && !e.contains("--assume-temp-c"),

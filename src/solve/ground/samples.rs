@@ -209,20 +209,19 @@ const MAX_GROUND_SPREAD_M: f64 = 200.0;
 /// distance). The median: a rotation whose first minutes were driven to the site, or whose
 /// receiver wrote "no fix" as (0, 0) for a while, still stands at one point for most of it.
 fn position_spread_m(log: &Log) -> Option<f64> {
-    let p = log.position.as_ref()?;
     let step = (log.sample_rate_hz.round() as usize).max(1);
-    let mut lat: Vec<f64> = p.iter().step_by(step).map(|q| q[0]).collect();
-    let mut lon: Vec<f64> = p.iter().step_by(step).map(|q| q[1]).collect();
-    if lat.is_empty() {
+    let p: Vec<_> = log.position.as_ref()?.iter().step_by(step).collect();
+    if p.is_empty() {
         return None;
     }
-    let mid = lat.len() / 2;
+    let mid = p.len() / 2;
+    let mut lat: Vec<f64> = p.iter().map(|q| q[0]).collect();
+    let mut lon: Vec<f64> = p.iter().map(|q| q[1]).collect();
     let lat0 = *lat.select_nth_unstable_by(mid, f64::total_cmp).1;
     let lon0 = *lon.select_nth_unstable_by(mid, f64::total_cmp).1;
     let mut d: Vec<f64> = p
         .iter()
-        .step_by(step)
-        .map(|&q| crate::log::horizontal_distance_m([lat0, lon0, 0.0], q))
+        .map(|&&q| crate::log::horizontal_distance_m([lat0, lon0, 0.0], q))
         .filter(|d| d.is_finite())
         .collect();
     if d.is_empty() {
